@@ -1,0 +1,454 @@
+//! The plant loop: newest setpoints → failsafe → RK4 step → publish, at the plant rate.
+//!
+//! Tick k's sample describes the swarm at k·T. Between the samples of k and k+1 the plant holds the
+//! newest valid setpoint of each UAV (zero-order hold); a setpoint computed from tick k therefore
+//! acts over [k, k+1] when it arrives before the plant publishes k+1 (the inner-loop deadline).
+//! In realtime mode the plant sleeps to absolute deadlines; in lockstep mode it advances as soon
+//! as every live agent has answered the current tick.
+
+use core::time::Duration;
+use std::fmt;
+
+use encircle_runtime::clock::{monotonic_ns, Clock, LockstepClock, MonotonicClock};
+use encircle_runtime::msg::{control, flags, run_flags, Setpoint, SwarmState, TargetState};
+use encircle_runtime::scenario::{Mode, Scenario};
+use encircle_runtime::service::{
+    react, termination_requested, Domain, Flow, ReactEnd, Source, StateTx, TransportError, Wake,
+    RECORDER_BUFFER,
+};
+
+use crate::dynamics::Qball;
+
+/// How the plant is started.
+#[derive(Debug, Clone)]
+pub struct PlantOptions {
+    /// Subscribers of the state service (agents, recorder) to wait for before tick 0.
+    pub expect_subscribers: usize,
+}
+
+/// How a plant run ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum PlantEnd {
+    /// All ticks of the scenario were simulated.
+    Completed,
+    /// A SHUTDOWN control event, SIGINT or SIGTERM ended the run early.
+    Shutdown,
+}
+
+/// What the plant saw, for the launcher's summary.
+#[derive(Debug, Clone)]
+pub struct PlantReport {
+    pub end: PlantEnd,
+    /// Ticks simulated.
+    pub ticks: u64,
+    /// Times any UAV entered failsafe.
+    pub failsafe_entries: u64,
+    /// Setpoints rejected as invalid.
+    pub rejected_setpoints: u64,
+    /// Lockstep: times an agent did not answer within the lockstep timeout.
+    pub lockstep_timeouts: u64,
+    /// Realtime: ticks whose wake-up came later than one period after the ideal time.
+    pub overruns: u64,
+}
+
+/// Why the plant could not run.
+#[derive(Debug)]
+pub enum PlantError {
+    /// The transport failed.
+    Transport(TransportError),
+    /// Not all expected subscribers connected within `timing.startup_timeout`.
+    StartupTimeout { connected: usize, expected: usize, waited_s: f64 },
+}
+
+impl fmt::Display for PlantError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Self::Transport(e) => write!(f, "{e}"),
+            Self::StartupTimeout { connected, expected, waited_s } => write!(
+                f,
+                "only {connected} of {expected} state subscribers connected within {waited_s} s \
+                 (timing.startup_timeout): are the agents running with the same --domain?"
+            ),
+        }
+    }
+}
+
+impl std::error::Error for PlantError {}
+
+impl From<TransportError> for PlantError {
+    fn from(e: TransportError) -> Self {
+        Self::Transport(e)
+    }
+}
+
+/// The simulated swarm: the caller-owned vehicle states and the plant's bookkeeping.
+/// Every buffer is allocated in [`Vehicles::new`].
+pub struct Vehicles {
+    model: Qball,
+    /// `[x, y, vx, vy]` per UAV.
+    s: Vec<[f64; 4]>,
+    /// The command held over the current tick.
+    cmd: Vec<[f64; 2]>,
+    /// The newest accepted setpoint's state tick and sequence number.
+    sp_tick: Vec<Option<u64>>,
+    sp_seq: Vec<Option<u64>>,
+    /// Failsafe hover position, while in failsafe.
+    failsafe: Vec<Option<[f64; 2]>>,
+    flags: Vec<u32>,
+    max_command: f64,
+    timeout_ticks: u64,
+    h: f64,
+    pub failsafe_entries: u64,
+    pub rejected_setpoints: u64,
+}
+
+impl Vehicles {
+    pub fn new(scenario: &Scenario) -> Self {
+        let n = scenario.swarm.n;
+        let model = Qball::new(scenario.plant.qball);
+        let s: Vec<[f64; 4]> = scenario.plant.initial.iter().map(|p| [p[0], p[1], 0.0, 0.0]).collect();
+        let cmd = s.iter().map(|v| model.hover_command(v[0], v[1])).collect();
+        Self {
+            model,
+            s,
+            cmd,
+            sp_tick: vec![None; n],
+            sp_seq: vec![None; n],
+            failsafe: vec![None; n],
+            flags: vec![flags::ACTIVE; n],
+            max_command: scenario.plant.max_command,
+            timeout_ticks: scenario.setpoint_timeout_ticks(),
+            h: scenario.tick_s(),
+            failsafe_entries: 0,
+            rejected_setpoints: 0,
+        }
+    }
+
+    pub fn len(&self) -> usize {
+        self.s.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.s.is_empty()
+    }
+
+    /// The newest accepted setpoint's state tick of UAV `i`.
+    pub fn setpoint_tick(&self, i: usize) -> Option<u64> {
+        self.sp_tick[i]
+    }
+
+    /// Takes `sp` if it is valid and newer than the held one. Returns whether it was taken.
+    pub fn accept(&mut self, sp: &Setpoint) -> bool {
+        let i = sp.uav as usize;
+        if i >= self.s.len() {
+            self.rejected_setpoints += 1;
+            return false;
+        }
+        let valid = sp.cmd.iter().all(|c| c.is_finite() && c.abs() <= self.max_command);
+        if !valid {
+            self.flags[i] |= flags::INVALID_SETPOINT;
+            self.rejected_setpoints += 1;
+            return false;
+        }
+        // Newer means a later state tick, or the same tick with a later sequence number (a
+        // restarted agent starts its sequence again, so the tick decides first).
+        let newer = match (self.sp_tick[i], self.sp_seq[i]) {
+            (Some(t), Some(q)) => sp.tick > t || (sp.tick == t && sp.seq > q),
+            _ => true,
+        };
+        if !newer {
+            return false;
+        }
+        self.flags[i] &= !flags::INVALID_SETPOINT;
+        self.sp_tick[i] = Some(sp.tick);
+        self.sp_seq[i] = Some(sp.seq);
+        self.cmd[i] = sp.cmd;
+        true
+    }
+
+    /// Applies the failsafe rule for the interval [k, k+1] and integrates every vehicle over it.
+    pub fn step(&mut self, k: u64) {
+        for i in 0..self.s.len() {
+            let age = k - self.sp_tick[i].unwrap_or(0).min(k);
+            let stale = age > self.timeout_ticks;
+            if stale {
+                self.flags[i] |= flags::STALE_SETPOINT | flags::FAILSAFE;
+                let hover = *self.failsafe[i].get_or_insert_with(|| {
+                    self.failsafe_entries += 1;
+                    [self.s[i][0], self.s[i][1]]
+                });
+                self.cmd[i] = self.model.hover_command(hover[0], hover[1]);
+            } else if self.failsafe[i].take().is_some() || self.flags[i] & flags::FAILSAFE != 0 {
+                self.flags[i] &= !(flags::STALE_SETPOINT | flags::FAILSAFE);
+            }
+            self.model.rk4_step(&mut self.s[i], self.cmd[i], self.h);
+        }
+    }
+
+    /// Writes the swarm into a state sample.
+    pub fn write(&self, out: &mut SwarmState) {
+        out.n = self.s.len() as u32;
+        for (i, u) in out.uavs[..self.s.len()].iter_mut().enumerate() {
+            let s = &self.s[i];
+            u.x = s[0];
+            u.y = s[1];
+            u.vx = s[2];
+            u.vy = s[3];
+            u.speed = s[2].hypot(s[3]);
+            u.theta = s[3].atan2(s[2]);
+            u.applied = self.cmd[i];
+            u.setpoint_tick = self.sp_tick[i].unwrap_or(0);
+            u.flags = self.flags[i];
+        }
+    }
+}
+
+/// Runs the plant of `scenario` in `domain` until the end of the scenario or a shutdown.
+pub fn run(scenario: &Scenario, domain: &Domain, opts: &PlantOptions) -> Result<PlantReport, PlantError> {
+    let node = domain.node("plant")?;
+    let state_tx = domain.state_tx(&node)?;
+    let lockstep = scenario.timing.mode == Mode::Lockstep;
+    let setpoints = domain.setpoint_rx(&node, scenario.swarm.n, RECORDER_BUFFER, lockstep)?;
+    let control_rx = domain.control_rx(&node)?;
+    let mut vehicles = Vehicles::new(scenario);
+
+    wait_for_subscribers(&state_tx, scenario, opts)?;
+
+    let target = TargetState { x: scenario.target.x, y: scenario.target.y, ..Default::default() };
+    let total = scenario.total_ticks();
+    let tick_ns = scenario.tick_ns();
+    let mode_flag = if lockstep { run_flags::LOCKSTEP } else { 0 };
+    let publish = |v: &Vehicles, k: u64, wake_ns: u64, ideal_ns: u64, end: bool| {
+        state_tx.publish(|out| {
+            out.tick = k;
+            out.t_ns = k * tick_ns;
+            out.wake_ns = wake_ns;
+            out.ideal_ns = ideal_ns;
+            out.run_flags = mode_flag | if end { run_flags::END } else { 0 };
+            out.target = target;
+            v.write(out);
+        })
+    };
+
+    let mut report = PlantReport {
+        end: PlantEnd::Completed,
+        ticks: 0,
+        failsafe_entries: 0,
+        rejected_setpoints: 0,
+        lockstep_timeouts: 0,
+        overruns: 0,
+    };
+
+    if lockstep {
+        run_lockstep(scenario, &mut vehicles, &setpoints, &control_rx, &publish, &mut report)?;
+    } else {
+        run_realtime(scenario, &mut vehicles, &setpoints, &control_rx, &publish, &mut report)?;
+    }
+    report.failsafe_entries = vehicles.failsafe_entries;
+    report.rejected_setpoints = vehicles.rejected_setpoints;
+    tracing::info!(ticks = report.ticks, total, end = ?report.end, "plant finished");
+    Ok(report)
+}
+
+fn wait_for_subscribers(state_tx: &StateTx, scenario: &Scenario, opts: &PlantOptions) -> Result<(), PlantError> {
+    let limit = Duration::from_secs_f64(scenario.timing.startup_timeout);
+    state_tx.wait_for_subscribers(opts.expect_subscribers, limit).map_err(|connected| {
+        PlantError::StartupTimeout {
+            connected,
+            expected: opts.expect_subscribers,
+            waited_s: scenario.timing.startup_timeout,
+        }
+    })
+}
+
+type Publish<'a> = dyn Fn(&Vehicles, u64, u64, u64, bool) -> Result<(), TransportError> + 'a;
+
+fn run_realtime(
+    scenario: &Scenario,
+    vehicles: &mut Vehicles,
+    setpoints: &encircle_runtime::service::SetpointRx,
+    control_rx: &encircle_runtime::service::ControlRx,
+    publish: &Publish<'_>,
+    report: &mut PlantReport,
+) -> Result<(), PlantError> {
+    let clock = MonotonicClock::default();
+    let total = scenario.total_ticks();
+    let tick_ns = scenario.tick_ns();
+    // Tick 0 one period from now, so that the first sleep is a real one.
+    let start = clock.now_ns() + tick_ns;
+    clock.sleep_until(start);
+    publish(vehicles, 0, clock.now_ns(), start, total == 0)?;
+    let mut shutdown = false;
+    for k in 0..total {
+        let ideal = start + (k + 1) * tick_ns;
+        clock.sleep_until(ideal);
+        let wake = clock.now_ns();
+        if wake > ideal + tick_ns {
+            report.overruns += 1;
+        }
+        for i in 0..vehicles.len() {
+            setpoints.drain(i, |sp| {
+                vehicles.accept(sp);
+            })?;
+        }
+        vehicles.step(k);
+        let end = k + 1 == total || shutdown;
+        publish(vehicles, k + 1, wake, ideal, end)?;
+        report.ticks = k + 1;
+        if end {
+            break;
+        }
+        // Outside the deadline: look for a shutdown request.
+        let _ = control_rx.listener().try_wait(|act| {
+            if act.id.as_value() == control::SHUTDOWN {
+                shutdown = true;
+            }
+        });
+        shutdown |= termination_requested();
+    }
+    if shutdown {
+        report.end = PlantEnd::Shutdown;
+    }
+    Ok(())
+}
+
+fn run_lockstep(
+    scenario: &Scenario,
+    vehicles: &mut Vehicles,
+    setpoints: &encircle_runtime::service::SetpointRx,
+    control_rx: &encircle_runtime::service::ControlRx,
+    publish: &Publish<'_>,
+    report: &mut PlantReport,
+) -> Result<(), PlantError> {
+    let clock = LockstepClock::new(0);
+    let total = scenario.total_ticks();
+    let tick_ns = scenario.tick_ns();
+    let n = vehicles.len();
+    let mut live = vec![true; n];
+    let mut k: u64 = 0;
+    publish(vehicles, 0, monotonic_ns(), clock.now_ns(), total == 0)?;
+    if total == 0 {
+        return Ok(());
+    }
+    let Some(listener) = setpoints.listener() else { return Ok(()) };
+    let timeout = Duration::from_secs_f64(scenario.timing.lockstep_timeout);
+    let mut error: Option<TransportError> = None;
+    let mut shutdown = false;
+
+    let sources = [
+        Source { listener, deadline: None },
+        Source { listener: control_rx.listener(), deadline: None },
+    ];
+    let end = react(&sources, timeout, |wake| {
+        let mut timed_out = false;
+        match wake {
+            Wake::Event { source: 0, id } if id < n => {
+                if let Err(e) = setpoints.drain(id, |sp| {
+                    vehicles.accept(sp);
+                }) {
+                    error = Some(e);
+                    return Flow::Stop;
+                }
+                if vehicles.setpoint_tick(id).is_some() {
+                    live[id] = true;
+                }
+            }
+            Wake::Event { source: 1, id } if id == control::SHUTDOWN => {
+                shutdown = true;
+            }
+            Wake::Timeout => timed_out = true,
+            _ => {}
+        }
+        if timed_out {
+            for i in 0..n {
+                if live[i] && vehicles.setpoint_tick(i).is_none_or(|t| t < k) {
+                    live[i] = false;
+                    report.lockstep_timeouts += 1;
+                    tracing::warn!(uav = i, tick = k, "agent did not answer within timing.lockstep_timeout");
+                }
+            }
+        }
+        // Advance while every live agent has answered the current tick. With no live agent, the
+        // plant advances one tick per timeout, so that failsafe still plays out.
+        loop {
+            let any_live = live.iter().any(|l| *l);
+            let all_answered =
+                (0..n).all(|i| !live[i] || vehicles.setpoint_tick(i).is_some_and(|t| t >= k));
+            if !(shutdown || (any_live && all_answered) || (!any_live && timed_out)) {
+                return Flow::Continue;
+            }
+            vehicles.step(k);
+            k += 1;
+            clock.sleep_until(k * tick_ns);
+            let last = k == total || shutdown;
+            if let Err(e) = publish(vehicles, k, monotonic_ns(), clock.now_ns(), last) {
+                error = Some(e);
+                return Flow::Stop;
+            }
+            report.ticks = k;
+            if last {
+                return Flow::Stop;
+            }
+            if !any_live {
+                return Flow::Continue;
+            }
+        }
+    })?;
+    if let Some(e) = error {
+        return Err(e.into());
+    }
+    if shutdown || end == ReactEnd::TerminationRequest {
+        report.end = PlantEnd::Shutdown;
+        if end == ReactEnd::TerminationRequest {
+            // Tell the subscribers that the run is over.
+            publish(vehicles, k, monotonic_ns(), clock.now_ns(), true)?;
+        }
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn setpoint(uav: u32, tick: u64, seq: u64, cmd: [f64; 2]) -> Setpoint {
+        Setpoint { uav, tick, seq, cmd, ..Default::default() }
+    }
+
+    #[test]
+    fn stale_setpoints_put_the_uav_in_failsafe_and_a_fresh_one_takes_it_out() {
+        let s = Scenario::default();
+        let mut v = Vehicles::new(&s);
+        let timeout = s.setpoint_timeout_ticks();
+        assert!(v.accept(&setpoint(0, 0, 0, [1.0, 0.0])));
+        for k in 0..=timeout {
+            v.step(k);
+            assert_eq!(v.flags[0] & flags::FAILSAFE, 0, "tick {k}");
+        }
+        v.step(timeout + 1);
+        assert_ne!(v.flags[0] & flags::FAILSAFE, 0);
+        assert_eq!(v.failsafe_entries, 3, "UAVs 1 and 2 never got a setpoint");
+        // Hovering: the held command is the hover command of the latched position.
+        let hover = v.failsafe[0].unwrap();
+        assert_eq!(v.cmd[0], v.model.hover_command(hover[0], hover[1]));
+        assert!(v.accept(&setpoint(0, timeout + 2, 1, [0.5, 0.5])));
+        v.step(timeout + 2);
+        assert_eq!(v.flags[0] & flags::FAILSAFE, 0);
+        assert_eq!(v.cmd[0], [0.5, 0.5]);
+    }
+
+    #[test]
+    fn invalid_and_old_setpoints_are_rejected() {
+        let s = Scenario::default();
+        let mut v = Vehicles::new(&s);
+        assert!(!v.accept(&setpoint(0, 0, 0, [f64::NAN, 0.0])));
+        assert_ne!(v.flags[0] & flags::INVALID_SETPOINT, 0);
+        assert!(!v.accept(&setpoint(0, 0, 0, [1e9, 0.0])));
+        assert!(!v.accept(&setpoint(7, 0, 0, [0.0, 0.0])), "UAV out of range");
+        assert_eq!(v.rejected_setpoints, 3);
+        assert!(v.accept(&setpoint(0, 5, 3, [1.0, 1.0])));
+        assert!(!v.accept(&setpoint(0, 4, 9, [2.0, 2.0])), "older tick");
+        assert!(v.accept(&setpoint(0, 5, 4, [3.0, 3.0])), "same tick, later sequence");
+        assert_eq!(v.cmd[0], [3.0, 3.0]);
+    }
+}

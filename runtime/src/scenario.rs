@@ -1,0 +1,787 @@
+//! The scenario file (DESIGN §7): typed, loaded and validated once.
+//!
+//! A scenario is TOML. Every key has a default, and the defaults are the paper's three-UAV LMPC
+//! case, which is also shipped as `scenarios/paper-lmpc.toml`. Unknown keys, wrong types and
+//! out-of-range values are errors that name the key, the line and the allowed range; nothing starts
+//! on a bad scenario.
+
+use std::fmt;
+use std::ops::Range;
+use std::path::Path;
+
+use serde::{Deserialize, Serialize};
+use toml_edit::{DocumentMut, Item, Value};
+
+use crate::msg::MAX_UAVS;
+
+/// The built-in default scenario: the paper's LMPC case (Sec. VIII), N = 3, 240 s.
+pub const PAPER_LMPC_TOML: &str = include_str!("../../scenarios/paper-lmpc.toml");
+
+/// A whole run's parameters.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Scenario {
+    /// A short name, printed in summaries.
+    pub name: String,
+    pub swarm: Swarm,
+    pub plant: Plant,
+    pub controller: Controller,
+    pub timing: Timing,
+    pub target: Target,
+    pub record: Record,
+}
+
+/// `[swarm]`: the formation objectives.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Swarm {
+    /// Number of UAVs N.
+    pub n: usize,
+    /// Desired radius R_D, m.
+    pub r_d: f64,
+    /// Desired angular speed φ_D, rad/s.
+    pub phi_d: f64,
+    /// Gain γ ∈ [0, 1] of the adaptive law φ_Di = φ_D + (γ/3)(Δlead − Δlag) (eq. 33).
+    pub gamma: f64,
+}
+
+/// Which vehicle model the plant simulates.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Vehicle {
+    /// The Qball-X4 identified model with its autopilot in the loop (eq. 36).
+    Qball,
+}
+
+/// Second-order axis models x″ = −kx x − cx x′ + bx Xd and y″ = −ky y − cy y′ + by Yd.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct QballConstants {
+    pub kx: f64,
+    pub cx: f64,
+    pub bx: f64,
+    pub ky: f64,
+    pub cy: f64,
+    pub by: f64,
+}
+
+impl Default for QballConstants {
+    /// The paper's identified constants (eq. 36), with the consistent input gains 1.75 and 0.50.
+    fn default() -> Self {
+        Self { kx: 2.6, cx: 1.7, bx: 1.75, ky: 1.4, cy: 0.5, by: 0.50 }
+    }
+}
+
+/// `[plant]`: the simulated vehicles.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Plant {
+    pub vehicle: Vehicle,
+    /// Plant rate 1/T, Hz.
+    pub rate_hz: f64,
+    /// The model the plant simulates.
+    pub qball: QballConstants,
+    /// Initial positions `[x, y]`, one per UAV; the vehicles start hovering.
+    pub initial: Vec<[f64; 2]>,
+    /// The plant rejects a setpoint whose command exceeds this magnitude (or is not finite).
+    pub max_command: f64,
+}
+
+/// Which controller the agents run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ControllerKind {
+    /// Linear MPC on the feedback-linearised Qball-X4 (Sec. VII–VIII).
+    Lmpc,
+}
+
+/// `[controller]`: the MPC.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Controller {
+    pub kind: ControllerKind,
+    /// Horizon M, steps.
+    pub horizon: usize,
+    /// Step δ of the MPC model, which is also the control period Tc, s.
+    pub dt: f64,
+    pub alpha: f64,
+    pub beta: f64,
+    pub mu: f64,
+    /// Bound on v1 = r̈, m/s².
+    pub v1_max: f64,
+    /// Bound on v2 = φ̈, rad/s².
+    pub v2_max: f64,
+    /// Bound on |φ̇| over the horizon, rad/s (the paper's ω bound).
+    pub phidot_max: f64,
+    /// Constraint r ≥ r_min that guards the feedback linearisation's singularity, m.
+    pub r_min: f64,
+    /// The model the agents linearise (by default the same as the plant's).
+    pub model: QballConstants,
+}
+
+/// `[timing]`: the timing contract (DESIGN §3).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Timing {
+    pub mode: Mode,
+    /// Simulated duration of the run, s.
+    pub duration: f64,
+    /// MPC deadline D, s (a multiple of the plant period).
+    pub mpc_deadline: f64,
+    /// A UAV whose newest setpoint is older than this is put in failsafe, s.
+    pub setpoint_timeout: f64,
+    /// Lockstep only: how long (wall clock) the plant waits for an agent's answer before it treats
+    /// the agent as not answering, s.
+    pub lockstep_timeout: f64,
+    /// How long (wall clock) the plant waits for the agents to connect before tick 0, s.
+    pub startup_timeout: f64,
+}
+
+/// The plant's clock.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Mode {
+    /// Absolute-deadline sleeps on CLOCK_MONOTONIC: the mode the deadline contract is about.
+    Realtime,
+    /// The plant advances when every live agent has answered; deterministic and fast.
+    Lockstep,
+}
+
+impl Mode {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Mode::Realtime => "realtime",
+            Mode::Lockstep => "lockstep",
+        }
+    }
+}
+
+/// `[target]`: what the swarm encircles.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Target {
+    pub motion: TargetMotion,
+    /// Initial position, m.
+    pub x: f64,
+    pub y: f64,
+}
+
+/// How the target moves.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum TargetMotion {
+    Stationary,
+}
+
+/// `[record]`: the run's MCAP record.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Record {
+    /// Output path; empty means `runs/<run-id>.mcap`.
+    pub path: String,
+}
+
+impl Default for Scenario {
+    fn default() -> Self {
+        Self {
+            name: "paper-lmpc".into(),
+            swarm: Swarm::default(),
+            plant: Plant::default(),
+            controller: Controller::default(),
+            timing: Timing::default(),
+            target: Target::default(),
+            record: Record::default(),
+        }
+    }
+}
+
+impl Default for Swarm {
+    fn default() -> Self {
+        Self { n: 3, r_d: 1.5, phi_d: 0.15, gamma: 0.1 }
+    }
+}
+
+impl Default for Plant {
+    fn default() -> Self {
+        Self {
+            vehicle: Vehicle::Qball,
+            rate_hz: 100.0,
+            qball: QballConstants::default(),
+            initial: vec![[1.8, 0.18], [-1.4, 2.1], [-0.93, -1.613]],
+            max_command: 50.0,
+        }
+    }
+}
+
+impl Default for Controller {
+    fn default() -> Self {
+        Self {
+            kind: ControllerKind::Lmpc,
+            horizon: 5,
+            dt: 0.1,
+            alpha: 2.0,
+            beta: 1.0,
+            mu: 0.01,
+            v1_max: 1.0,
+            v2_max: 1.0,
+            phidot_max: 0.5,
+            r_min: 0.3,
+            model: QballConstants::default(),
+        }
+    }
+}
+
+impl Default for Timing {
+    fn default() -> Self {
+        Self {
+            mode: Mode::Lockstep,
+            duration: 240.0,
+            mpc_deadline: 0.1,
+            setpoint_timeout: 0.2,
+            lockstep_timeout: 2.0,
+            startup_timeout: 10.0,
+        }
+    }
+}
+
+impl Default for Target {
+    fn default() -> Self {
+        Self { motion: TargetMotion::Stationary, x: 0.0, y: 0.0 }
+    }
+}
+
+impl Default for Record {
+    fn default() -> Self {
+        Self { path: String::new() }
+    }
+}
+
+/// Derived quantities every process needs, computed once from a validated scenario.
+impl Scenario {
+    /// Plant period T, ns.
+    pub fn tick_ns(&self) -> u64 {
+        (1e9 / self.plant.rate_hz).round() as u64
+    }
+    /// Plant period T, s.
+    pub fn tick_s(&self) -> f64 {
+        1.0 / self.plant.rate_hz
+    }
+    /// Control period Tc in plant ticks.
+    pub fn ticks_per_control(&self) -> u64 {
+        (self.controller.dt * self.plant.rate_hz).round() as u64
+    }
+    /// MPC deadline D in plant ticks.
+    pub fn mpc_deadline_ticks(&self) -> u64 {
+        (self.timing.mpc_deadline * self.plant.rate_hz).round() as u64
+    }
+    /// Setpoint timeout in plant ticks.
+    pub fn setpoint_timeout_ticks(&self) -> u64 {
+        (self.timing.setpoint_timeout * self.plant.rate_hz).round() as u64
+    }
+    /// Number of plant ticks in the run.
+    pub fn total_ticks(&self) -> u64 {
+        (self.timing.duration * self.plant.rate_hz).round() as u64
+    }
+}
+
+/// What was wrong with a scenario. Nothing starts on any of these.
+#[derive(Debug, Clone, PartialEq)]
+pub enum ScenarioErrorKind {
+    /// The file could not be read.
+    Io,
+    /// The text is not TOML.
+    Syntax,
+    /// A key is not part of the scenario format.
+    UnknownKey,
+    /// A value has the wrong type, or an enum value is not one of the allowed names.
+    Type,
+    /// A value is outside its allowed range, or inconsistent with another.
+    Range,
+    /// A `--set` override is not of the form `section.key=value`.
+    BadOverride,
+}
+
+/// A scenario error: the key, where it came from, and what is allowed.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ScenarioError {
+    pub kind: ScenarioErrorKind,
+    /// The file, or `<built-in>`.
+    pub origin: String,
+    /// The dotted key, when known (`swarm.n`).
+    pub key: Option<String>,
+    /// The 1-based line in the file, when the key is in the file.
+    pub line: Option<usize>,
+    /// The `--set` override that set the value, when it came from the command line.
+    pub via_set: Option<String>,
+    pub message: String,
+}
+
+impl fmt::Display for ScenarioError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "{}", self.origin)?;
+        if let Some(line) = self.line {
+            write!(f, ":{line}")?;
+        }
+        if let Some(set) = &self.via_set {
+            write!(f, " (--set {set})")?;
+        }
+        write!(f, ": ")?;
+        if let Some(key) = &self.key {
+            write!(f, "{key}: ")?;
+        }
+        write!(f, "{}", self.message)
+    }
+}
+
+impl std::error::Error for ScenarioError {}
+
+/// Loads scenarios: the source text, the overrides, and where each value came from.
+pub struct ScenarioSource {
+    origin: String,
+    doc: DocumentMut,
+    /// Spans of the original text, for line numbers.
+    original: String,
+    /// The keys set with `--set`, and the override text.
+    overrides: Vec<(String, String)>,
+}
+
+impl ScenarioSource {
+    /// The built-in default (the paper's LMPC case).
+    pub fn builtin() -> Self {
+        Self::from_str("<built-in paper-lmpc>", PAPER_LMPC_TOML)
+            .expect("the built-in scenario is valid TOML")
+    }
+
+    /// Reads a scenario file.
+    pub fn from_file(path: &Path) -> Result<Self, ScenarioError> {
+        let origin = path.display().to_string();
+        let text = std::fs::read_to_string(path).map_err(|e| ScenarioError {
+            kind: ScenarioErrorKind::Io,
+            origin: origin.clone(),
+            key: None,
+            line: None,
+            via_set: None,
+            message: format!("cannot read the scenario file: {e}"),
+        })?;
+        Self::from_str(&origin, &text)
+    }
+
+    /// Parses scenario text; `origin` names it in errors.
+    pub fn from_str(origin: &str, text: &str) -> Result<Self, ScenarioError> {
+        let doc: DocumentMut = text.parse().map_err(|e: toml_edit::TomlError| ScenarioError {
+            kind: ScenarioErrorKind::Syntax,
+            origin: origin.into(),
+            key: None,
+            line: e.span().map(|s| line_of(text, s.start)),
+            via_set: None,
+            message: format!("not valid TOML: {}", first_line(e.message())),
+        })?;
+        Ok(Self { origin: origin.into(), doc, original: text.into(), overrides: Vec::new() })
+    }
+
+    /// Applies one `section.key=value` override. The value is read as TOML (`3`, `0.5`, `true`,
+    /// `[1, 2]`) and otherwise as a string (`realtime`). An unknown key is an error.
+    pub fn set(&mut self, assignment: &str) -> Result<(), ScenarioError> {
+        let err = |kind, key: Option<String>, message: String| ScenarioError {
+            kind,
+            origin: "command line".into(),
+            key,
+            line: None,
+            via_set: Some(assignment.into()),
+            message,
+        };
+        let Some((key, raw)) = assignment.split_once('=') else {
+            return Err(err(
+                ScenarioErrorKind::BadOverride,
+                None,
+                "expected section.key=value".into(),
+            ));
+        };
+        let key = key.trim();
+        let raw = raw.trim();
+        let path: Vec<&str> = key.split('.').collect();
+        if path.iter().any(|p| p.is_empty()) {
+            return Err(err(
+                ScenarioErrorKind::BadOverride,
+                Some(key.into()),
+                "expected section.key=value".into(),
+            ));
+        }
+        let known = known_keys();
+        if !known.iter().any(|k| k == key) {
+            let section = path[0];
+            let hint: Vec<&str> = known
+                .iter()
+                .filter(|k| k.split('.').next() == Some(section))
+                .map(String::as_str)
+                .collect();
+            let message = if hint.is_empty() {
+                format!(
+                    "unknown key; the sections are {}",
+                    "name, swarm, plant, controller, timing, target, record"
+                )
+            } else {
+                format!("unknown key; [{section}] has {}", hint.join(", "))
+            };
+            return Err(err(ScenarioErrorKind::UnknownKey, Some(key.into()), message));
+        }
+        let value = parse_value(raw);
+        let mut table = self.doc.as_table_mut();
+        for part in &path[..path.len() - 1] {
+            let entry = table.entry(part).or_insert(Item::Table(toml_edit::Table::new()));
+            if let Some(t) = entry.as_inline_table_mut() {
+                let owned = t.clone().into_table();
+                *entry = Item::Table(owned);
+            }
+            table = match entry.as_table_mut() {
+                Some(t) => t,
+                None => {
+                    return Err(err(
+                        ScenarioErrorKind::Type,
+                        Some(key.into()),
+                        format!("{part} is not a table in the scenario"),
+                    ))
+                }
+            };
+        }
+        table.insert(path[path.len() - 1], Item::Value(value));
+        self.overrides.push((key.into(), assignment.into()));
+        Ok(())
+    }
+
+    /// Deserialises and validates. This is the only way to get a [`Scenario`].
+    pub fn load(&self) -> Result<Scenario, ScenarioError> {
+        let text = self.doc.to_string();
+        let scenario: Scenario = toml_edit::de::from_str(&text).map_err(|e| {
+            let msg = first_line(e.message()).to_string();
+            let kind = if msg.contains("unknown field") {
+                ScenarioErrorKind::UnknownKey
+            } else {
+                ScenarioErrorKind::Type
+            };
+            let key = self.key_at(&text, e.span());
+            self.error(kind, key, msg)
+        })?;
+        validate(&scenario).map_err(|(key, msg)| self.error(ScenarioErrorKind::Range, Some(key), msg))?;
+        Ok(scenario)
+    }
+
+    /// The fully resolved scenario (after `--set`), as TOML.
+    pub fn resolved_toml(scenario: &Scenario) -> String {
+        toml_edit::ser::to_string_pretty(scenario).unwrap_or_default()
+    }
+
+    fn error(&self, kind: ScenarioErrorKind, key: Option<String>, message: String) -> ScenarioError {
+        let via_set = key.as_ref().and_then(|k| {
+            self.overrides.iter().rev().find(|(s, _)| s == k).map(|(_, a)| a.clone())
+        });
+        let line = match (&key, &via_set) {
+            (Some(k), None) => span_of_key(&self.original, k).map(|s| line_of(&self.original, s.start)),
+            _ => None,
+        };
+        ScenarioError {
+            kind,
+            origin: if via_set.is_some() { "command line".into() } else { self.origin.clone() },
+            key,
+            line,
+            via_set,
+            message,
+        }
+    }
+
+    /// The dotted key whose value covers `span` of `text` (the serialised, overridden document).
+    fn key_at(&self, text: &str, span: Option<Range<usize>>) -> Option<String> {
+        let span = span?;
+        let doc = toml_edit::Document::parse(text.to_string()).ok()?;
+        let mut best: Option<(String, usize)> = None;
+        visit(doc.as_table(), String::new(), &mut |key, s| {
+            if s.start <= span.start && span.end <= s.end.max(s.start + 1) {
+                let len = s.end - s.start;
+                if best.as_ref().is_none_or(|(_, l)| len <= *l) {
+                    best = Some((key.to_string(), len));
+                }
+            }
+        });
+        best.map(|(k, _)| k)
+    }
+}
+
+/// Every dotted key of the format, from the serialised defaults.
+pub fn known_keys() -> Vec<String> {
+    let doc = toml_edit::ser::to_document(&Scenario::default()).unwrap_or_default();
+    let mut keys = Vec::new();
+    fn walk(table: &toml_edit::Table, prefix: &str, keys: &mut Vec<String>) {
+        for (k, item) in table.iter() {
+            let key = if prefix.is_empty() { k.to_string() } else { format!("{prefix}.{k}") };
+            match item {
+                Item::Table(t) => walk(t, &key, keys),
+                Item::Value(Value::InlineTable(t)) => {
+                    walk(&t.clone().into_table(), &key, keys);
+                    keys.push(key);
+                }
+                _ => keys.push(key),
+            }
+        }
+    }
+    walk(doc.as_table(), "", &mut keys);
+    keys
+}
+
+fn visit(table: &toml_edit::Table, prefix: String, f: &mut dyn FnMut(&str, Range<usize>)) {
+    for (k, item) in table.iter() {
+        let key = if prefix.is_empty() { k.to_string() } else { format!("{prefix}.{k}") };
+        match item {
+            Item::Table(t) => visit(t, key, f),
+            Item::Value(v) => {
+                if let Some(s) = v.span() {
+                    f(&key, s);
+                }
+                if let Value::InlineTable(t) = v {
+                    for (ik, iv) in t.iter() {
+                        if let Some(s) = iv.span() {
+                            f(&format!("{key}.{ik}"), s);
+                        }
+                    }
+                }
+            }
+            _ => {}
+        }
+    }
+}
+
+/// The span of `key`'s value in `text`, if the key is written there.
+fn span_of_key(text: &str, key: &str) -> Option<Range<usize>> {
+    let doc = toml_edit::Document::parse(text.to_string()).ok()?;
+    let mut found = None;
+    visit(doc.as_table(), String::new(), &mut |k, s| {
+        if k == key {
+            found = Some(s);
+        }
+    });
+    if found.is_none() {
+        // The key's section, so that at least the line of its table is named.
+        let section = key.split('.').next()?;
+        if let Some(Item::Table(t)) = doc.as_table().get(section) {
+            found = t.span();
+        }
+    }
+    found
+}
+
+fn line_of(text: &str, offset: usize) -> usize {
+    text[..offset.min(text.len())].bytes().filter(|b| *b == b'\n').count() + 1
+}
+
+fn first_line(s: &str) -> &str {
+    s.trim().lines().next().unwrap_or("")
+}
+
+fn parse_value(raw: &str) -> Value {
+    match format!("v = {raw}").parse::<DocumentMut>() {
+        Ok(doc) => match doc.get("v") {
+            Some(Item::Value(v)) => {
+                let mut v = v.clone();
+                v.decor_mut().clear();
+                v
+            }
+            _ => Value::from(raw),
+        },
+        Err(_) => Value::from(raw),
+    }
+}
+
+type Invalid = (String, String);
+
+fn check(ok: bool, key: &str, msg: impl FnOnce() -> String) -> Result<(), Invalid> {
+    if ok {
+        Ok(())
+    } else {
+        Err((key.into(), msg()))
+    }
+}
+
+fn positive(key: &str, v: f64) -> Result<(), Invalid> {
+    check(v.is_finite() && v > 0.0, key, || format!("= {v} is out of range: allowed > 0"))
+}
+
+fn non_negative(key: &str, v: f64) -> Result<(), Invalid> {
+    check(v.is_finite() && v >= 0.0, key, || format!("= {v} is out of range: allowed ≥ 0"))
+}
+
+fn finite(key: &str, v: f64) -> Result<(), Invalid> {
+    check(v.is_finite(), key, || format!("= {v} is out of range: allowed a finite number"))
+}
+
+/// Range and consistency checks, done once.
+fn validate(s: &Scenario) -> Result<(), Invalid> {
+    let w = &s.swarm;
+    check((1..=MAX_UAVS).contains(&w.n), "swarm.n", || {
+        format!("= {} is out of range: allowed 1..={MAX_UAVS}", w.n)
+    })?;
+    positive("swarm.r_d", w.r_d)?;
+    finite("swarm.phi_d", w.phi_d)?;
+    check((0.0..=1.0).contains(&w.gamma), "swarm.gamma", || {
+        format!("= {} is out of range: allowed 0..=1", w.gamma)
+    })?;
+
+    let p = &s.plant;
+    check(p.rate_hz.is_finite() && (1.0..=10_000.0).contains(&p.rate_hz), "plant.rate_hz", || {
+        format!("= {} is out of range: allowed 1..=10000", p.rate_hz)
+    })?;
+    positive("plant.max_command", p.max_command)?;
+    for (prefix, m) in [("plant.qball", &p.qball), ("controller.model", &s.controller.model)] {
+        non_negative(&format!("{prefix}.kx"), m.kx)?;
+        non_negative(&format!("{prefix}.cx"), m.cx)?;
+        positive(&format!("{prefix}.bx"), m.bx)?;
+        non_negative(&format!("{prefix}.ky"), m.ky)?;
+        non_negative(&format!("{prefix}.cy"), m.cy)?;
+        positive(&format!("{prefix}.by"), m.by)?;
+    }
+    check(p.initial.len() == w.n, "plant.initial", || {
+        format!("has {} positions but swarm.n = {}: give exactly one [x, y] per UAV", p.initial.len(), w.n)
+    })?;
+    for (i, q) in p.initial.iter().enumerate() {
+        check(q.iter().all(|v| v.is_finite()), "plant.initial", || {
+            format!("position {i} = {q:?} is not finite")
+        })?;
+        let r = ((q[0] - s.target.x).powi(2) + (q[1] - s.target.y).powi(2)).sqrt();
+        check(r > s.controller.r_min, "plant.initial", || {
+            format!(
+                "position {i} = {q:?} is {r:.3} m from the target: allowed > controller.r_min = {}",
+                s.controller.r_min
+            )
+        })?;
+    }
+
+    let c = &s.controller;
+    check((1..=50).contains(&c.horizon), "controller.horizon", || {
+        format!("= {} is out of range: allowed 1..=50", c.horizon)
+    })?;
+    positive("controller.dt", c.dt)?;
+    let tpc = c.dt * p.rate_hz;
+    check((tpc - tpc.round()).abs() < 1e-6 && tpc.round() >= 1.0, "controller.dt", || {
+        format!("= {} must be a whole number (≥ 1) of plant periods 1/plant.rate_hz = {} s", c.dt, 1.0 / p.rate_hz)
+    })?;
+    non_negative("controller.alpha", c.alpha)?;
+    non_negative("controller.beta", c.beta)?;
+    non_negative("controller.mu", c.mu)?;
+    positive("controller.v1_max", c.v1_max)?;
+    positive("controller.v2_max", c.v2_max)?;
+    positive("controller.phidot_max", c.phidot_max)?;
+    non_negative("controller.r_min", c.r_min)?;
+    check(c.r_min < w.r_d, "controller.r_min", || {
+        format!("= {} is out of range: allowed < swarm.r_d = {}", c.r_min, w.r_d)
+    })?;
+    check(w.phi_d.abs() < c.phidot_max, "swarm.phi_d", || {
+        format!("= {} is out of range: allowed |φ_D| < controller.phidot_max = {}", w.phi_d, c.phidot_max)
+    })?;
+
+    let t = &s.timing;
+    positive("timing.duration", t.duration)?;
+    check(t.duration <= 86_400.0, "timing.duration", || {
+        format!("= {} is out of range: allowed 0 < duration ≤ 86400 s", t.duration)
+    })?;
+    positive("timing.mpc_deadline", t.mpc_deadline)?;
+    check(t.mpc_deadline <= t.duration, "timing.mpc_deadline", || {
+        format!("= {} s is longer than the run (timing.duration = {} s)", t.mpc_deadline, t.duration)
+    })?;
+    let dt = t.mpc_deadline * p.rate_hz;
+    check((dt - dt.round()).abs() < 1e-6 && dt.round() >= 1.0, "timing.mpc_deadline", || {
+        format!("= {} must be a whole number (≥ 1) of plant periods", t.mpc_deadline)
+    })?;
+    positive("timing.setpoint_timeout", t.setpoint_timeout)?;
+    check(t.setpoint_timeout * p.rate_hz >= 1.0, "timing.setpoint_timeout", || {
+        format!("= {} is out of range: allowed ≥ one plant period", t.setpoint_timeout)
+    })?;
+    positive("timing.lockstep_timeout", t.lockstep_timeout)?;
+    positive("timing.startup_timeout", t.startup_timeout)?;
+
+    finite("target.x", s.target.x)?;
+    finite("target.y", s.target.y)?;
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn builtin_is_the_default() {
+        assert_eq!(ScenarioSource::builtin().load().unwrap(), Scenario::default());
+    }
+
+    #[test]
+    fn resolved_toml_round_trips() {
+        let s = Scenario::default();
+        let text = ScenarioSource::resolved_toml(&s);
+        let back = ScenarioSource::from_str("x", &text).unwrap().load().unwrap();
+        assert_eq!(back, s);
+    }
+
+    #[test]
+    fn range_error_names_key_line_and_range() {
+        let src = ScenarioSource::from_str("f.toml", "[swarm]\nr_d = 1.5\nn = 0\n").unwrap();
+        let e = src.load().unwrap_err();
+        assert_eq!(e.kind, ScenarioErrorKind::Range);
+        assert_eq!(e.key.as_deref(), Some("swarm.n"));
+        assert_eq!(e.line, Some(3));
+        assert!(e.to_string().contains("1..=1024"), "{e}");
+    }
+
+    #[test]
+    fn unknown_key_in_file_names_its_line() {
+        let src = ScenarioSource::from_str("f.toml", "[swarm]\nn = 3\nradius = 2\n").unwrap();
+        let e = src.load().unwrap_err();
+        assert_eq!(e.kind, ScenarioErrorKind::UnknownKey);
+        assert_eq!(e.line, Some(3), "{e}");
+        assert!(e.to_string().contains("radius"), "{e}");
+    }
+
+    #[test]
+    fn wrong_type_is_an_error() {
+        let src = ScenarioSource::from_str("f.toml", "[swarm]\nn = \"three\"\n").unwrap();
+        let e = src.load().unwrap_err();
+        assert_eq!(e.kind, ScenarioErrorKind::Type);
+        assert_eq!(e.line, Some(2), "{e}");
+    }
+
+    #[test]
+    fn syntax_error_names_line() {
+        let e = ScenarioSource::from_str("f.toml", "[swarm]\nn = = 3\n").err().unwrap();
+        assert_eq!(e.kind, ScenarioErrorKind::Syntax);
+        assert_eq!(e.line, Some(2));
+    }
+
+    #[test]
+    fn overrides_apply_and_unknown_ones_fail() {
+        let mut src = ScenarioSource::builtin();
+        src.set("controller.mu=1").unwrap();
+        src.set("timing.mode=realtime").unwrap();
+        src.set("plant.qball.kx=2.5").unwrap();
+        let s = src.load().unwrap();
+        assert_eq!(s.controller.mu, 1.0);
+        assert_eq!(s.timing.mode, Mode::Realtime);
+        assert_eq!(s.plant.qball.kx, 2.5);
+        let e = src.set("controller.nu=1").unwrap_err();
+        assert_eq!(e.kind, ScenarioErrorKind::UnknownKey);
+        assert!(e.to_string().contains("controller.nu"), "{e}");
+        assert_eq!(src.set("swarm").unwrap_err().kind, ScenarioErrorKind::BadOverride);
+    }
+
+    #[test]
+    fn override_out_of_range_names_the_override() {
+        let mut src = ScenarioSource::builtin();
+        src.set("swarm.r_d=0").unwrap();
+        let e = src.load().unwrap_err();
+        assert_eq!(e.key.as_deref(), Some("swarm.r_d"));
+        assert!(e.to_string().contains("--set swarm.r_d=0"), "{e}");
+    }
+
+    #[test]
+    fn inconsistent_initial_positions() {
+        let mut src = ScenarioSource::builtin();
+        src.set("swarm.n=4").unwrap();
+        let e = src.load().unwrap_err();
+        assert_eq!(e.key.as_deref(), Some("plant.initial"));
+    }
+}

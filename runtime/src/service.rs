@@ -1,0 +1,674 @@
+//! The run's domain and its services (DESIGN §2). This is the only module that calls iceoryx2's
+//! builders; the plant, the agents and the tools use the small port types defined here.
+//!
+//! | service              | pattern                       | payload        |
+//! |----------------------|-------------------------------|----------------|
+//! | `encircle/<run>/state`        | publish-subscribe + event | [`SwarmState`] |
+//! | `encircle/<run>/setpoint/<i>` | publish-subscribe         | [`Setpoint`]   |
+//! | `encircle/<run>/setpoint`     | event, id = UAV index     | –              |
+//! | `encircle/<run>/control`      | event, ids in [`control`](crate::msg::control) | – |
+//!
+//! One event service is shared by all setpoint services, with the UAV index as the event id: a
+//! plant then waits on one listener whatever N is, and drains only the subscriber that notified.
+
+use core::time::Duration;
+use std::fmt;
+
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::port::BackpressureAction;
+use iceoryx2::prelude::*;
+use iceoryx2::sample::Sample;
+use iceoryx2::service::port_factory::event::PortFactory as EventFactory;
+use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
+use iceoryx2::waitset::WaitSetRunResult;
+
+use crate::msg::{Setpoint, SwarmState, MAX_UAVS};
+
+/// The iceoryx2 service flavour of every run: inter-process, single-threaded ports.
+pub type Svc = ipc::Service;
+
+/// A received state sample, read in place in shared memory.
+pub type StateSample = Sample<Svc, SwarmState, ()>;
+
+/// Buffer a recorder's subscriber may hold, in samples (0.64 s of state at 100 Hz).
+pub const RECORDER_BUFFER: usize = 64;
+/// Buffer of an agent's state subscriber: it only ever wants the newest sample.
+pub const AGENT_BUFFER: usize = 2;
+/// Spare ports on every service, for monitors attaching to a running bench and restarted agents.
+const SPARE: usize = 4;
+
+/// What went wrong in the transport. The message says what to do next.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum TransportError {
+    /// The run id is not usable as a domain name (allowed: 1–64 of `A-Z a-z 0-9 _ -`).
+    InvalidRunId(String),
+    /// The iceoryx2 node could not be created.
+    CreateNode { reason: String },
+    /// A service could not be opened or created; a mismatching build or scenario is the usual cause.
+    OpenService { service: String, reason: String },
+    /// A port (publisher, subscriber, notifier, listener) could not be created.
+    CreatePort { service: String, reason: String },
+    /// A sample could not be loaned or sent.
+    Send { service: String, reason: String },
+    /// A sample could not be received.
+    Receive { service: String, reason: String },
+    /// Waiting on events failed.
+    Wait { reason: String },
+}
+
+impl fmt::Display for TransportError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Self::InvalidRunId(id) => write!(
+                f,
+                "run id {id:?} is not valid: use 1 to 64 characters of A-Z, a-z, 0-9, '_' and '-'"
+            ),
+            Self::CreateNode { reason } => write!(f, "cannot create the iceoryx2 node: {reason}"),
+            Self::OpenService { service, reason } => write!(
+                f,
+                "cannot open service {service}: {reason} (are all processes of the run the same build, started with the same scenario?)"
+            ),
+            Self::CreatePort { service, reason } => {
+                write!(f, "cannot create a port on {service}: {reason}")
+            }
+            Self::Send { service, reason } => write!(f, "cannot send on {service}: {reason}"),
+            Self::Receive { service, reason } => {
+                write!(f, "cannot receive on {service}: {reason}")
+            }
+            Self::Wait { reason } => write!(f, "waiting for events failed: {reason}"),
+        }
+    }
+}
+
+impl std::error::Error for TransportError {}
+
+/// A run's domain: its id, and the iceoryx2 configuration that isolates it from every other run on
+/// the host (its own file prefix in `/dev/shm` and its own root directory).
+#[derive(Clone)]
+pub struct Domain {
+    run_id: String,
+    config: Config,
+    lockstep: bool,
+    n: usize,
+}
+
+impl Domain {
+    /// The domain of run `run_id`, for a swarm of `n` UAVs. `lockstep` selects lossless delivery
+    /// (publishers wait for slow readers) over realtime delivery (slow readers lose the oldest).
+    pub fn new(run_id: &str, n: usize, lockstep: bool) -> Result<Self, TransportError> {
+        let valid = !run_id.is_empty()
+            && run_id.len() <= 64
+            && run_id.bytes().all(|b| b.is_ascii_alphanumeric() || b == b'_' || b == b'-');
+        if !valid {
+            return Err(TransportError::InvalidRunId(run_id.into()));
+        }
+        let mut config = Config::default();
+        let bad = |e: &dyn fmt::Debug| TransportError::CreateNode { reason: format!("{e:?}") };
+        config.global.prefix =
+            FileName::new(Self::prefix_for(run_id).as_bytes()).map_err(|e| bad(&e))?;
+        config
+            .global
+            .set_root_path(&Path::new(Self::root_for(run_id).as_bytes()).map_err(|e| bad(&e))?);
+        Ok(Self { run_id: run_id.into(), config, lockstep, n: n.clamp(1, MAX_UAVS) })
+    }
+
+    /// The file prefix of a run's resources in `/dev/shm`.
+    pub fn prefix_for(run_id: &str) -> String {
+        format!("iox2_enc_{run_id}_")
+    }
+
+    /// The root directory of a run's iceoryx2 resources.
+    pub fn root_for(run_id: &str) -> String {
+        format!("/tmp/iceoryx2/encircle/{run_id}/")
+    }
+
+    pub fn run_id(&self) -> &str {
+        &self.run_id
+    }
+
+    pub fn is_lockstep(&self) -> bool {
+        self.lockstep
+    }
+
+    fn name(&self, suffix: &str) -> Result<ServiceName, TransportError> {
+        let full = format!("encircle/{}/{suffix}", self.run_id);
+        ServiceName::new(&full)
+            .map_err(|e| TransportError::OpenService { service: full, reason: format!("{e:?}") })
+    }
+
+    /// Creates this process's node, and removes the resources of dead nodes of the domain, so
+    /// that a SIGKILLed run never blocks the next one.
+    pub fn node(&self, name: &str) -> Result<Node<Svc>, TransportError> {
+        let node_name = NodeName::new(name)
+            .map_err(|e| TransportError::CreateNode { reason: format!("{name:?}: {e:?}") })?;
+        let node = NodeBuilder::new()
+            .name(&node_name)
+            .config(&self.config)
+            .signal_handling_mode(SignalHandlingMode::HandleTerminationRequests)
+            .create::<Svc>()
+            .map_err(|e| TransportError::CreateNode { reason: format!("{e:?}") })?;
+        let cleaned = node.try_cleanup_dead_nodes();
+        if cleaned.cleanups > 0 {
+            tracing::info!(run = %self.run_id, cleanups = cleaned.cleanups, "removed the resources of dead nodes");
+        }
+        Ok(node)
+    }
+
+    /// Removes the run's remaining files (`/dev/shm/<prefix>*` and the root directory). Call it
+    /// when every process of the run has ended.
+    pub fn remove_files(run_id: &str) {
+        let prefix = Self::prefix_for(run_id);
+        if let Ok(dir) = std::fs::read_dir("/dev/shm") {
+            for entry in dir.flatten() {
+                if entry.file_name().to_string_lossy().starts_with(&prefix) {
+                    let _ = std::fs::remove_file(entry.path());
+                }
+            }
+        }
+        let _ = std::fs::remove_dir_all(Self::root_for(run_id));
+    }
+
+    fn pubsub<T: std::fmt::Debug + ZeroCopySend + 'static>(
+        &self,
+        node: &Node<Svc>,
+        suffix: &str,
+        max_subscribers: usize,
+        max_nodes: usize,
+    ) -> Result<(String, PubSubFactory<Svc, T, ()>), TransportError> {
+        let name = self.name(suffix)?;
+        let factory = node
+            .service_builder(&name)
+            .publish_subscribe::<T>()
+            .max_publishers(2)
+            .max_subscribers(max_subscribers)
+            .max_nodes(max_nodes)
+            .subscriber_max_buffer_size(RECORDER_BUFFER)
+            .subscriber_max_borrowed_samples(2)
+            .history_size(0)
+            .enable_safe_overflow(!self.lockstep)
+            .open_or_create()
+            .map_err(|e| TransportError::OpenService {
+                service: name.to_string(),
+                reason: format!("{e:?}"),
+            })?;
+        Ok((name.to_string(), factory))
+    }
+
+    fn event(
+        &self,
+        node: &Node<Svc>,
+        suffix: &str,
+        max_notifiers: usize,
+        max_listeners: usize,
+    ) -> Result<(String, EventFactory<Svc>), TransportError> {
+        let name = self.name(suffix)?;
+        let factory = node
+            .service_builder(&name)
+            .event()
+            .max_notifiers(max_notifiers)
+            .max_listeners(max_listeners)
+            .max_nodes(max_notifiers + max_listeners)
+            .event_id_max_value(MAX_UAVS)
+            .open_or_create()
+            .map_err(|e| TransportError::OpenService {
+                service: name.to_string(),
+                reason: format!("{e:?}"),
+            })?;
+        Ok((name.to_string(), factory))
+    }
+
+    fn state_services(
+        &self,
+        node: &Node<Svc>,
+    ) -> Result<(String, PubSubFactory<Svc, SwarmState, ()>, EventFactory<Svc>), TransportError> {
+        let subs = self.n + SPARE + 2;
+        let (name, pubsub) = self.pubsub::<SwarmState>(node, "state", subs, subs + 2)?;
+        let (_, event) = self.event(node, "state", 2 + SPARE, subs)?;
+        Ok((name, pubsub, event))
+    }
+
+    fn setpoint_service(
+        &self,
+        node: &Node<Svc>,
+        uav: usize,
+    ) -> Result<(String, PubSubFactory<Svc, Setpoint, ()>), TransportError> {
+        self.pubsub::<Setpoint>(node, &format!("setpoint/{uav}"), 2 + SPARE, 4 + SPARE)
+    }
+
+    fn setpoint_event(&self, node: &Node<Svc>) -> Result<EventFactory<Svc>, TransportError> {
+        Ok(self.event(node, "setpoint", self.n + SPARE, 2 + SPARE)?.1)
+    }
+
+    fn control_event(&self, node: &Node<Svc>) -> Result<EventFactory<Svc>, TransportError> {
+        Ok(self.event(node, "control", 1 + SPARE, self.n + 2 + SPARE)?.1)
+    }
+
+    /// Creates every service of the run, so that they all exist before the first process starts
+    /// its loop. The launcher calls this; each process also opens what it needs.
+    pub fn create_all(&self, node: &Node<Svc>, n: usize) -> Result<Vec<Box<dyn std::any::Any>>, TransportError> {
+        let mut keep: Vec<Box<dyn std::any::Any>> = Vec::new();
+        let (_, s, e) = self.state_services(node)?;
+        keep.push(Box::new(s));
+        keep.push(Box::new(e));
+        for i in 0..n {
+            keep.push(Box::new(self.setpoint_service(node, i)?.1));
+        }
+        keep.push(Box::new(self.setpoint_event(node)?));
+        keep.push(Box::new(self.control_event(node)?));
+        Ok(keep)
+    }
+
+    /// The plant's side of the state service.
+    pub fn state_tx(&self, node: &Node<Svc>) -> Result<StateTx, TransportError> {
+        let (name, pubsub, event) = self.state_services(node)?;
+        let port_err = |e: &dyn fmt::Debug| TransportError::CreatePort {
+            service: name.clone(),
+            reason: format!("{e:?}"),
+        };
+        let publisher = pubsub
+            .publisher_builder()
+            .max_loaned_samples(1)
+            .set_backpressure_handler(lockstep_backpressure)
+            .create()
+            .map_err(|e| port_err(&e))?;
+        let notifier = event.notifier_builder().create().map_err(|e| port_err(&e))?;
+        Ok(StateTx { name, pubsub, publisher, notifier })
+    }
+
+    /// A subscriber of the state service, with its wake-up listener. `buffer` is
+    /// [`AGENT_BUFFER`] for a controller and [`RECORDER_BUFFER`] for a recorder.
+    pub fn state_rx(&self, node: &Node<Svc>, buffer: usize) -> Result<StateRx, TransportError> {
+        let (name, pubsub, event) = self.state_services(node)?;
+        let port_err = |e: &dyn fmt::Debug| TransportError::CreatePort {
+            service: name.clone(),
+            reason: format!("{e:?}"),
+        };
+        let subscriber = pubsub
+            .subscriber_builder()
+            .buffer_size(buffer.clamp(1, RECORDER_BUFFER))
+            .create()
+            .map_err(|e| port_err(&e))?;
+        let listener = event.listener_builder().create().map_err(|e| port_err(&e))?;
+        Ok(StateRx { name, subscriber, listener, _pubsub: pubsub })
+    }
+
+    /// Agent `uav`'s side of its setpoint service.
+    pub fn setpoint_tx(&self, node: &Node<Svc>, uav: usize) -> Result<SetpointTx, TransportError> {
+        let (name, pubsub) = self.setpoint_service(node, uav)?;
+        let event = self.setpoint_event(node)?;
+        let port_err = |e: &dyn fmt::Debug| TransportError::CreatePort {
+            service: name.clone(),
+            reason: format!("{e:?}"),
+        };
+        let publisher = pubsub
+            .publisher_builder()
+            .max_loaned_samples(1)
+            .set_backpressure_handler(lockstep_backpressure)
+            .create()
+            .map_err(|e| port_err(&e))?;
+        let notifier = event
+            .notifier_builder()
+            .default_event_id(EventId::new(uav))
+            .create()
+            .map_err(|e| port_err(&e))?;
+        Ok(SetpointTx { name, publisher, notifier, _pubsub: pubsub, _event: event })
+    }
+
+    /// Subscribers of every setpoint service `0..n`, and one listener for all of them.
+    /// `with_listener = false` skips the listener, for a reader that polls once per tick.
+    pub fn setpoint_rx(
+        &self,
+        node: &Node<Svc>,
+        n: usize,
+        buffer: usize,
+        with_listener: bool,
+    ) -> Result<SetpointRx, TransportError> {
+        let mut subscribers = Vec::with_capacity(n);
+        let mut factories = Vec::with_capacity(n);
+        for uav in 0..n {
+            let (name, pubsub) = self.setpoint_service(node, uav)?;
+            let sub = pubsub
+                .subscriber_builder()
+                .buffer_size(buffer.clamp(1, RECORDER_BUFFER))
+                .create()
+                .map_err(|e| TransportError::CreatePort { service: name, reason: format!("{e:?}") })?;
+            subscribers.push(sub);
+            factories.push(pubsub);
+        }
+        let event = self.setpoint_event(node)?;
+        let listener = if with_listener {
+            Some(event.listener_builder().create().map_err(|e| TransportError::CreatePort {
+                service: "setpoint".into(),
+                reason: format!("{e:?}"),
+            })?)
+        } else {
+            None
+        };
+        Ok(SetpointRx { subscribers, listener, _factories: factories, _event: event })
+    }
+
+    /// The launcher's side of the control service.
+    pub fn control_tx(&self, node: &Node<Svc>) -> Result<ControlTx, TransportError> {
+        let event = self.control_event(node)?;
+        let notifier = event.notifier_builder().create().map_err(|e| TransportError::CreatePort {
+            service: "control".into(),
+            reason: format!("{e:?}"),
+        })?;
+        Ok(ControlTx { notifier, _event: event })
+    }
+
+    /// A listener on the control service.
+    pub fn control_rx(&self, node: &Node<Svc>) -> Result<ControlRx, TransportError> {
+        let event = self.control_event(node)?;
+        let listener = event.listener_builder().create().map_err(|e| TransportError::CreatePort {
+            service: "control".into(),
+            reason: format!("{e:?}"),
+        })?;
+        Ok(ControlRx { listener, _event: event })
+    }
+}
+
+/// In lockstep (no safe overflow) a full reader's buffer makes the publisher retry: it yields,
+/// and after 2 s gives up on that reader, so that a stalled reader cannot hang a run.
+fn lockstep_backpressure(info: &iceoryx2::port::BackpressureInfo) -> BackpressureAction {
+    if info.elapsed_time > Duration::from_secs(2) {
+        BackpressureAction::DiscardData
+    } else {
+        if info.retries > 64 {
+            std::thread::sleep(Duration::from_micros(20));
+        } else {
+            std::thread::yield_now();
+        }
+        BackpressureAction::Retry
+    }
+}
+
+/// Publishes the swarm state and wakes its subscribers.
+pub struct StateTx {
+    name: String,
+    pubsub: PubSubFactory<Svc, SwarmState, ()>,
+    publisher: Publisher<Svc, SwarmState, ()>,
+    notifier: Notifier<Svc>,
+}
+
+impl StateTx {
+    /// Loans a sample, resets it, lets `fill` write it in place, sends it and notifies.
+    pub fn publish(&self, fill: impl FnOnce(&mut SwarmState)) -> Result<(), TransportError> {
+        let err = |e: &dyn fmt::Debug| TransportError::Send {
+            service: self.name.clone(),
+            reason: format!("{e:?}"),
+        };
+        let mut sample = self.publisher.loan_uninit().map_err(|e| err(&e))?;
+        // SAFETY: `placement_default` fully initialises the payload in place, which makes
+        // `assume_init` sound.
+        let mut sample = unsafe {
+            SwarmState::placement_default(sample.payload_mut().as_mut_ptr());
+            sample.assume_init()
+        };
+        fill(sample.payload_mut());
+        sample.payload_mut().publish_ns = crate::clock::monotonic_ns();
+        sample.send().map_err(|e| err(&e))?;
+        self.notifier.notify().map_err(|e| err(&e))?;
+        Ok(())
+    }
+
+    /// Number of subscribers currently connected (agents, recorder, monitors).
+    pub fn subscribers(&self) -> usize {
+        self.pubsub.dynamic_config().number_of_subscribers()
+    }
+
+    /// Start-up only: waits until `expected` subscribers are connected, for at most `limit`.
+    /// Returns the number connected on a time-out or a termination request.
+    pub fn wait_for_subscribers(&self, expected: usize, limit: Duration) -> Result<(), usize> {
+        let start = crate::clock::monotonic_ns();
+        while self.subscribers() < expected {
+            let waited = crate::clock::monotonic_ns() - start;
+            if waited > limit.as_nanos() as u64 || termination_requested() {
+                return Err(self.subscribers());
+            }
+            std::thread::sleep(Duration::from_millis(1));
+        }
+        Ok(())
+    }
+}
+
+// SwarmState is large; placement_default avoids building it on the stack.
+impl PlacementDefault for SwarmState {
+    unsafe fn placement_default(ptr: *mut Self) {
+        // SAFETY: the caller passes a valid, aligned, writable pointer; all-zero bytes are a valid
+        // SwarmState (integers and floats only).
+        unsafe { core::ptr::write_bytes(ptr, 0, 1) };
+    }
+}
+
+/// Receives the swarm state.
+pub struct StateRx {
+    name: String,
+    subscriber: Subscriber<Svc, SwarmState, ()>,
+    listener: Listener<Svc>,
+    _pubsub: PubSubFactory<Svc, SwarmState, ()>,
+}
+
+impl StateRx {
+    /// The next buffered sample, oldest first.
+    pub fn receive(&self) -> Result<Option<StateSample>, TransportError> {
+        self.subscriber.receive().map_err(|e| TransportError::Receive {
+            service: self.name.clone(),
+            reason: format!("{e:?}"),
+        })
+    }
+
+    /// The newest buffered sample, dropping older ones.
+    pub fn latest(&self) -> Result<Option<StateSample>, TransportError> {
+        let mut newest = None;
+        while let Some(s) = self.receive()? {
+            newest = Some(s);
+        }
+        Ok(newest)
+    }
+
+    pub fn listener(&self) -> &Listener<Svc> {
+        &self.listener
+    }
+}
+
+/// Publishes one agent's setpoints and wakes the plant.
+pub struct SetpointTx {
+    name: String,
+    publisher: Publisher<Svc, Setpoint, ()>,
+    notifier: Notifier<Svc>,
+    _pubsub: PubSubFactory<Svc, Setpoint, ()>,
+    _event: EventFactory<Svc>,
+}
+
+impl SetpointTx {
+    /// Sends `sp`, stamping `publish_ns`, and notifies with this UAV's event id.
+    pub fn publish(&self, sp: &Setpoint) -> Result<(), TransportError> {
+        let err = |e: &dyn fmt::Debug| TransportError::Send {
+            service: self.name.clone(),
+            reason: format!("{e:?}"),
+        };
+        let sample = self.publisher.loan_uninit().map_err(|e| err(&e))?;
+        let mut out = *sp;
+        out.publish_ns = crate::clock::monotonic_ns();
+        let sample = sample.write_payload(out);
+        sample.send().map_err(|e| err(&e))?;
+        self.notifier.notify().map_err(|e| err(&e))?;
+        Ok(())
+    }
+}
+
+/// Receives the setpoints of every agent.
+pub struct SetpointRx {
+    subscribers: Vec<Subscriber<Svc, Setpoint, ()>>,
+    listener: Option<Listener<Svc>>,
+    _factories: Vec<PubSubFactory<Svc, Setpoint, ()>>,
+    _event: EventFactory<Svc>,
+}
+
+impl SetpointRx {
+    /// Calls `f` with every buffered setpoint of UAV `uav`, oldest first.
+    pub fn drain(&self, uav: usize, mut f: impl FnMut(&Setpoint)) -> Result<(), TransportError> {
+        let Some(sub) = self.subscribers.get(uav) else { return Ok(()) };
+        loop {
+            match sub.receive() {
+                Ok(Some(s)) => f(s.payload()),
+                Ok(None) => return Ok(()),
+                Err(e) => {
+                    return Err(TransportError::Receive {
+                        service: format!("setpoint/{uav}"),
+                        reason: format!("{e:?}"),
+                    })
+                }
+            }
+        }
+    }
+
+    pub fn len(&self) -> usize {
+        self.subscribers.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.subscribers.is_empty()
+    }
+
+    pub fn listener(&self) -> Option<&Listener<Svc>> {
+        self.listener.as_ref()
+    }
+}
+
+/// Sends control events.
+pub struct ControlTx {
+    notifier: Notifier<Svc>,
+    _event: EventFactory<Svc>,
+}
+
+impl ControlTx {
+    pub fn send(&self, id: usize) -> Result<(), TransportError> {
+        self.notifier
+            .notify_with_custom_event_id(EventId::new(id))
+            .map(|_| ())
+            .map_err(|e| TransportError::Send { service: "control".into(), reason: format!("{e:?}") })
+    }
+}
+
+/// Receives control events.
+pub struct ControlRx {
+    listener: Listener<Svc>,
+    _event: EventFactory<Svc>,
+}
+
+impl ControlRx {
+    pub fn listener(&self) -> &Listener<Svc> {
+        &self.listener
+    }
+}
+
+/// What woke a [`react`] loop.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Wake {
+    /// Source `source` fired, with event id `id`.
+    Event { source: usize, id: usize },
+    /// Source `source` had a deadline attached and no event arrived in time.
+    MissedDeadline { source: usize },
+    /// Nothing arrived within the loop's timeout.
+    Timeout,
+}
+
+/// Whether a [`react`] loop goes on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Flow {
+    Continue,
+    Stop,
+}
+
+/// How a [`react`] loop ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ReactEnd {
+    /// The callback returned [`Flow::Stop`].
+    Stopped,
+    /// SIGINT or SIGTERM arrived.
+    TerminationRequest,
+}
+
+/// One thing a [`react`] loop waits on: a listener, and optionally a deadline by which it must
+/// fire (a missed deadline is reported before the late event arrives).
+pub struct Source<'a> {
+    pub listener: &'a Listener<Svc>,
+    pub deadline: Option<Duration>,
+}
+
+/// Blocks on a WaitSet over `sources` (no busy polling), and calls `on_wake` for every event,
+/// every missed deadline, and every `timeout` without either. The WaitSet and its attachments are
+/// built once, before the loop.
+pub fn react(
+    sources: &[Source<'_>],
+    timeout: Duration,
+    mut on_wake: impl FnMut(Wake) -> Flow,
+) -> Result<ReactEnd, TransportError> {
+    let wait_err = |e: &dyn fmt::Debug| TransportError::Wait { reason: format!("{e:?}") };
+    let waitset = WaitSetBuilder::new()
+        .signal_handling_mode(SignalHandlingMode::HandleTerminationRequests)
+        .create::<Svc>()
+        .map_err(|e| wait_err(&e))?;
+    let mut guards = Vec::with_capacity(sources.len());
+    for s in sources {
+        let guard = match s.deadline {
+            Some(d) => waitset.attach_deadline(s.listener, d),
+            None => waitset.attach_notification(s.listener),
+        }
+        .map_err(|e| wait_err(&e))?;
+        guards.push(guard);
+    }
+    let mut stop = false;
+    loop {
+        let mut woke = false;
+        let result = waitset
+            .wait_and_process_once_with_timeout(
+                |id| {
+                    woke = true;
+                    for (i, g) in guards.iter().enumerate() {
+                        if id.has_event_from(g) {
+                            let _ = sources[i].listener.try_wait(|act| {
+                                if !stop
+                                    && on_wake(Wake::Event { source: i, id: act.id.as_value() })
+                                        == Flow::Stop
+                                {
+                                    stop = true;
+                                }
+                            });
+                        } else if id.has_missed_deadline(g)
+                            && !stop
+                            && on_wake(Wake::MissedDeadline { source: i }) == Flow::Stop
+                        {
+                            stop = true;
+                        }
+                    }
+                    if stop {
+                        CallbackProgression::Stop
+                    } else {
+                        CallbackProgression::Continue
+                    }
+                },
+                timeout,
+            )
+            .map_err(|e| wait_err(&e))?;
+        if stop {
+            return Ok(ReactEnd::Stopped);
+        }
+        if result == WaitSetRunResult::TerminationRequest {
+            return Ok(ReactEnd::TerminationRequest);
+        }
+        if !woke && on_wake(Wake::Timeout) == Flow::Stop {
+            return Ok(ReactEnd::Stopped);
+        }
+    }
+}
+
+/// Whether SIGINT or SIGTERM has arrived (iceoryx2's signal handler records them).
+pub fn termination_requested() -> bool {
+    iceoryx2_bb_posix::signal::SignalHandler::termination_requested()
+}

@@ -33,7 +33,12 @@ impl Qball {
     /// One classical Runge–Kutta step of length `h` with the input held (zero-order hold).
     pub fn rk4_step(&self, s: &mut [f64; 4], u: [f64; 2], h: f64) {
         let add = |a: &[f64; 4], k: &[f64; 4], f: f64| {
-            [a[0] + f * k[0], a[1] + f * k[1], a[2] + f * k[2], a[3] + f * k[3]]
+            [
+                a[0] + f * k[0],
+                a[1] + f * k[1],
+                a[2] + f * k[2],
+                a[3] + f * k[3],
+            ]
         };
         let k1 = self.derivative(s, u);
         let k2 = self.derivative(&add(s, &k1, h / 2.0), u);

@@ -57,14 +57,22 @@ pub enum PlantError {
     /// The transport failed.
     Transport(TransportError),
     /// Not all expected subscribers connected within `timing.startup_timeout`.
-    StartupTimeout { connected: usize, expected: usize, waited_s: f64 },
+    StartupTimeout {
+        connected: usize,
+        expected: usize,
+        waited_s: f64,
+    },
 }
 
 impl fmt::Display for PlantError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
             Self::Transport(e) => write!(f, "{e}"),
-            Self::StartupTimeout { connected, expected, waited_s } => write!(
+            Self::StartupTimeout {
+                connected,
+                expected,
+                waited_s,
+            } => write!(
                 f,
                 "only {connected} of {expected} state subscribers connected within {waited_s} s \
                  (timing.startup_timeout): are the agents running with the same --domain?"
@@ -106,7 +114,12 @@ impl Vehicles {
     pub fn new(scenario: &Scenario) -> Self {
         let n = scenario.swarm.n;
         let model = Qball::new(scenario.plant.qball);
-        let s: Vec<[f64; 4]> = scenario.plant.initial.iter().map(|p| [p[0], p[1], 0.0, 0.0]).collect();
+        let s: Vec<[f64; 4]> = scenario
+            .plant
+            .initial
+            .iter()
+            .map(|p| [p[0], p[1], 0.0, 0.0])
+            .collect();
         let cmd = s.iter().map(|v| model.hover_command(v[0], v[1])).collect();
         Self {
             model,
@@ -144,7 +157,10 @@ impl Vehicles {
             self.rejected_setpoints += 1;
             return false;
         }
-        let valid = sp.cmd.iter().all(|c| c.is_finite() && c.abs() <= self.max_command);
+        let valid = sp
+            .cmd
+            .iter()
+            .all(|c| c.is_finite() && c.abs() <= self.max_command);
         if !valid {
             self.flags[i] |= flags::INVALID_SETPOINT;
             self.rejected_setpoints += 1;
@@ -204,7 +220,11 @@ impl Vehicles {
 }
 
 /// Runs the plant of `scenario` in `domain` until the end of the scenario or a shutdown.
-pub fn run(scenario: &Scenario, domain: &Domain, opts: &PlantOptions) -> Result<PlantReport, PlantError> {
+pub fn run(
+    scenario: &Scenario,
+    domain: &Domain,
+    opts: &PlantOptions,
+) -> Result<PlantReport, PlantError> {
     let node = domain.node("plant")?;
     let state_tx = domain.state_tx(&node)?;
     let lockstep = scenario.timing.mode == Mode::Lockstep;
@@ -214,7 +234,11 @@ pub fn run(scenario: &Scenario, domain: &Domain, opts: &PlantOptions) -> Result<
 
     wait_for_subscribers(&state_tx, scenario, opts)?;
 
-    let target = TargetState { x: scenario.target.x, y: scenario.target.y, ..Default::default() };
+    let target = TargetState {
+        x: scenario.target.x,
+        y: scenario.target.y,
+        ..Default::default()
+    };
     let total = scenario.total_ticks();
     let tick_ns = scenario.tick_ns();
     let mode_flag = if lockstep { run_flags::LOCKSTEP } else { 0 };
@@ -240,9 +264,23 @@ pub fn run(scenario: &Scenario, domain: &Domain, opts: &PlantOptions) -> Result<
     };
 
     if lockstep {
-        run_lockstep(scenario, &mut vehicles, &setpoints, &control_rx, &publish, &mut report)?;
+        run_lockstep(
+            scenario,
+            &mut vehicles,
+            &setpoints,
+            &control_rx,
+            &publish,
+            &mut report,
+        )?;
     } else {
-        run_realtime(scenario, &mut vehicles, &setpoints, &control_rx, &publish, &mut report)?;
+        run_realtime(
+            scenario,
+            &mut vehicles,
+            &setpoints,
+            &control_rx,
+            &publish,
+            &mut report,
+        )?;
     }
     report.failsafe_entries = vehicles.failsafe_entries;
     report.rejected_setpoints = vehicles.rejected_setpoints;
@@ -250,16 +288,23 @@ pub fn run(scenario: &Scenario, domain: &Domain, opts: &PlantOptions) -> Result<
     Ok(report)
 }
 
-fn wait_for_subscribers(state_tx: &StateTx, scenario: &Scenario, opts: &PlantOptions) -> Result<(), PlantError> {
+fn wait_for_subscribers(
+    state_tx: &StateTx,
+    scenario: &Scenario,
+    opts: &PlantOptions,
+) -> Result<(), PlantError> {
     let limit = Duration::from_secs_f64(scenario.timing.startup_timeout);
-    state_tx.wait_for_subscribers(opts.expect_subscribers, limit).map_err(|connected| {
-        PlantError::StartupTimeout {
+    state_tx
+        .wait_for_subscribers(opts.expect_subscribers, limit)
+        .map_err(|connected| PlantError::StartupTimeout {
             connected,
             expected: opts.expect_subscribers,
             waited_s: scenario.timing.startup_timeout,
-        }
-    })
+        })
 }
+
+/// Lockstep: how long the plant polls (yielding) for the agents' answers before it blocks.
+const LOCKSTEP_POLL_NS: u64 = 300_000;
 
 type Publish<'a> = dyn Fn(&Vehicles, u64, u64, u64, bool) -> Result<(), TransportError> + 'a;
 
@@ -330,14 +375,22 @@ fn run_lockstep(
     if total == 0 {
         return Ok(());
     }
-    let Some(listener) = setpoints.listener() else { return Ok(()) };
+    let Some(listener) = setpoints.listener() else {
+        return Ok(());
+    };
     let timeout = Duration::from_secs_f64(scenario.timing.lockstep_timeout);
     let mut error: Option<TransportError> = None;
     let mut shutdown = false;
 
     let sources = [
-        Source { listener, deadline: None },
-        Source { listener: control_rx.listener(), deadline: None },
+        Source {
+            listener,
+            deadline: None,
+        },
+        Source {
+            listener: control_rx.listener(),
+            deadline: None,
+        },
     ];
     let end = react(&sources, timeout, |wake| {
         let mut timed_out = false;
@@ -364,7 +417,11 @@ fn run_lockstep(
                 if live[i] && vehicles.setpoint_tick(i).is_none_or(|t| t < k) {
                     live[i] = false;
                     report.lockstep_timeouts += 1;
-                    tracing::warn!(uav = i, tick = k, "agent did not answer within timing.lockstep_timeout");
+                    tracing::warn!(
+                        uav = i,
+                        tick = k,
+                        "agent did not answer within timing.lockstep_timeout"
+                    );
                 }
             }
         }
@@ -392,6 +449,26 @@ fn run_lockstep(
             if !any_live {
                 return Flow::Continue;
             }
+            // The answers usually come within tens of µs, faster than a blocked process wakes
+            // up on this class of machine (DESIGN §9): poll for them, yielding the CPU, for a
+            // short budget before blocking on the WaitSet again.
+            let polled = monotonic_ns();
+            while !(0..n).all(|i| !live[i] || vehicles.setpoint_tick(i).is_some_and(|t| t >= k)) {
+                if monotonic_ns() - polled > LOCKSTEP_POLL_NS {
+                    return Flow::Continue;
+                }
+                std::thread::yield_now();
+                for i in 0..n {
+                    if live[i] && vehicles.setpoint_tick(i).is_none_or(|t| t < k) {
+                        if let Err(e) = setpoints.drain(i, |sp| {
+                            vehicles.accept(sp);
+                        }) {
+                            error = Some(e);
+                            return Flow::Stop;
+                        }
+                    }
+                }
+            }
         }
     })?;
     if let Some(e) = error {
@@ -412,7 +489,13 @@ mod tests {
     use super::*;
 
     fn setpoint(uav: u32, tick: u64, seq: u64, cmd: [f64; 2]) -> Setpoint {
-        Setpoint { uav, tick, seq, cmd, ..Default::default() }
+        Setpoint {
+            uav,
+            tick,
+            seq,
+            cmd,
+            ..Default::default()
+        }
     }
 
     #[test]
@@ -444,11 +527,17 @@ mod tests {
         assert!(!v.accept(&setpoint(0, 0, 0, [f64::NAN, 0.0])));
         assert_ne!(v.flags[0] & flags::INVALID_SETPOINT, 0);
         assert!(!v.accept(&setpoint(0, 0, 0, [1e9, 0.0])));
-        assert!(!v.accept(&setpoint(7, 0, 0, [0.0, 0.0])), "UAV out of range");
+        assert!(
+            !v.accept(&setpoint(7, 0, 0, [0.0, 0.0])),
+            "UAV out of range"
+        );
         assert_eq!(v.rejected_setpoints, 3);
         assert!(v.accept(&setpoint(0, 5, 3, [1.0, 1.0])));
         assert!(!v.accept(&setpoint(0, 4, 9, [2.0, 2.0])), "older tick");
-        assert!(v.accept(&setpoint(0, 5, 4, [3.0, 3.0])), "same tick, later sequence");
+        assert!(
+            v.accept(&setpoint(0, 5, 4, [3.0, 3.0])),
+            "same tick, later sequence"
+        );
         assert_eq!(v.cmd[0], [3.0, 3.0]);
     }
 }

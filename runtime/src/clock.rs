@@ -8,7 +8,10 @@ use std::cell::Cell;
 
 /// CLOCK_MONOTONIC, ns.
 pub fn monotonic_ns() -> u64 {
-    let mut ts = libc::timespec { tv_sec: 0, tv_nsec: 0 };
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
     // SAFETY: `ts` is a valid, writable timespec; CLOCK_MONOTONIC always exists on Linux.
     unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
     ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
@@ -45,7 +48,12 @@ impl Clock for MonotonicClock {
         loop {
             // SAFETY: `ts` is a valid timespec; a null remainder is allowed with TIMER_ABSTIME.
             let rc = unsafe {
-                libc::clock_nanosleep(libc::CLOCK_MONOTONIC, libc::TIMER_ABSTIME, &ts, std::ptr::null_mut())
+                libc::clock_nanosleep(
+                    libc::CLOCK_MONOTONIC,
+                    libc::TIMER_ABSTIME,
+                    &ts,
+                    std::ptr::null_mut(),
+                )
             };
             if rc != libc::EINTR {
                 break;
@@ -66,7 +74,9 @@ pub struct LockstepClock {
 
 impl LockstepClock {
     pub fn new(start_ns: u64) -> Self {
-        Self { now: Cell::new(start_ns) }
+        Self {
+            now: Cell::new(start_ns),
+        }
     }
 }
 

@@ -77,7 +77,9 @@ impl UavState {
     pub fn is_live(&self) -> bool {
         self.has(flags::ACTIVE)
             && !self.has(flags::REMOVED | flags::INVALID_STATE)
-            && [self.x, self.y, self.vx, self.vy].iter().all(|v| v.is_finite())
+            && [self.x, self.y, self.vx, self.vy]
+                .iter()
+                .all(|v| v.is_finite())
     }
 }
 

@@ -68,7 +68,14 @@ pub struct QballConstants {
 impl Default for QballConstants {
     /// The paper's identified constants (eq. 36), with the consistent input gains 1.75 and 0.50.
     fn default() -> Self {
-        Self { kx: 2.6, cx: 1.7, bx: 1.75, ky: 1.4, cy: 0.5, by: 0.50 }
+        Self {
+            kx: 2.6,
+            cx: 1.7,
+            bx: 1.75,
+            ky: 1.4,
+            cy: 0.5,
+            by: 0.50,
+        }
     }
 }
 
@@ -197,7 +204,12 @@ impl Default for Scenario {
 
 impl Default for Swarm {
     fn default() -> Self {
-        Self { n: 3, r_d: 1.5, phi_d: 0.15, gamma: 0.1 }
+        Self {
+            n: 3,
+            r_d: 1.5,
+            phi_d: 0.15,
+            gamma: 0.1,
+        }
     }
 }
 
@@ -246,13 +258,19 @@ impl Default for Timing {
 
 impl Default for Target {
     fn default() -> Self {
-        Self { motion: TargetMotion::Stationary, x: 0.0, y: 0.0 }
+        Self {
+            motion: TargetMotion::Stationary,
+            x: 0.0,
+            y: 0.0,
+        }
     }
 }
 
 impl Default for Record {
     fn default() -> Self {
-        Self { path: String::new() }
+        Self {
+            path: String::new(),
+        }
     }
 }
 
@@ -368,15 +386,22 @@ impl ScenarioSource {
 
     /// Parses scenario text; `origin` names it in errors.
     pub fn from_str(origin: &str, text: &str) -> Result<Self, ScenarioError> {
-        let doc: DocumentMut = text.parse().map_err(|e: toml_edit::TomlError| ScenarioError {
-            kind: ScenarioErrorKind::Syntax,
+        let doc: DocumentMut = text
+            .parse()
+            .map_err(|e: toml_edit::TomlError| ScenarioError {
+                kind: ScenarioErrorKind::Syntax,
+                origin: origin.into(),
+                key: None,
+                line: e.span().map(|s| line_of(text, s.start)),
+                via_set: None,
+                message: format!("not valid TOML: {}", first_line(e.message())),
+            })?;
+        Ok(Self {
             origin: origin.into(),
-            key: None,
-            line: e.span().map(|s| line_of(text, s.start)),
-            via_set: None,
-            message: format!("not valid TOML: {}", first_line(e.message())),
-        })?;
-        Ok(Self { origin: origin.into(), doc, original: text.into(), overrides: Vec::new() })
+            doc,
+            original: text.into(),
+            overrides: Vec::new(),
+        })
     }
 
     /// Applies one `section.key=value` override. The value is read as TOML (`3`, `0.5`, `true`,
@@ -423,12 +448,18 @@ impl ScenarioSource {
             } else {
                 format!("unknown key; [{section}] has {}", hint.join(", "))
             };
-            return Err(err(ScenarioErrorKind::UnknownKey, Some(key.into()), message));
+            return Err(err(
+                ScenarioErrorKind::UnknownKey,
+                Some(key.into()),
+                message,
+            ));
         }
         let value = parse_value(raw);
         let mut table = self.doc.as_table_mut();
         for part in &path[..path.len() - 1] {
-            let entry = table.entry(part).or_insert(Item::Table(toml_edit::Table::new()));
+            let entry = table
+                .entry(part)
+                .or_insert(Item::Table(toml_edit::Table::new()));
             if let Some(t) = entry.as_inline_table_mut() {
                 let owned = t.clone().into_table();
                 *entry = Item::Table(owned);
@@ -460,9 +491,15 @@ impl ScenarioSource {
                 ScenarioErrorKind::Type
             };
             let key = self.key_at(&text, e.span());
-            self.error(kind, key, msg)
+            let mut err = self.error(kind, key, msg);
+            if err.line.is_none() && err.via_set.is_none() {
+                // An unknown key has no value span of a known key: name the line of the error.
+                err.line = e.span().map(|s| line_of(&text, s.start));
+            }
+            err
         })?;
-        validate(&scenario).map_err(|(key, msg)| self.error(ScenarioErrorKind::Range, Some(key), msg))?;
+        validate(&scenario)
+            .map_err(|(key, msg)| self.error(ScenarioErrorKind::Range, Some(key), msg))?;
         Ok(scenario)
     }
 
@@ -471,17 +508,32 @@ impl ScenarioSource {
         toml_edit::ser::to_string_pretty(scenario).unwrap_or_default()
     }
 
-    fn error(&self, kind: ScenarioErrorKind, key: Option<String>, message: String) -> ScenarioError {
+    fn error(
+        &self,
+        kind: ScenarioErrorKind,
+        key: Option<String>,
+        message: String,
+    ) -> ScenarioError {
         let via_set = key.as_ref().and_then(|k| {
-            self.overrides.iter().rev().find(|(s, _)| s == k).map(|(_, a)| a.clone())
+            self.overrides
+                .iter()
+                .rev()
+                .find(|(s, _)| s == k)
+                .map(|(_, a)| a.clone())
         });
         let line = match (&key, &via_set) {
-            (Some(k), None) => span_of_key(&self.original, k).map(|s| line_of(&self.original, s.start)),
+            (Some(k), None) => {
+                span_of_key(&self.original, k).map(|s| line_of(&self.original, s.start))
+            }
             _ => None,
         };
         ScenarioError {
             kind,
-            origin: if via_set.is_some() { "command line".into() } else { self.origin.clone() },
+            origin: if via_set.is_some() {
+                "command line".into()
+            } else {
+                self.origin.clone()
+            },
             key,
             line,
             via_set,
@@ -512,7 +564,11 @@ pub fn known_keys() -> Vec<String> {
     let mut keys = Vec::new();
     fn walk(table: &toml_edit::Table, prefix: &str, keys: &mut Vec<String>) {
         for (k, item) in table.iter() {
-            let key = if prefix.is_empty() { k.to_string() } else { format!("{prefix}.{k}") };
+            let key = if prefix.is_empty() {
+                k.to_string()
+            } else {
+                format!("{prefix}.{k}")
+            };
             match item {
                 Item::Table(t) => walk(t, &key, keys),
                 Item::Value(Value::InlineTable(t)) => {
@@ -529,7 +585,11 @@ pub fn known_keys() -> Vec<String> {
 
 fn visit(table: &toml_edit::Table, prefix: String, f: &mut dyn FnMut(&str, Range<usize>)) {
     for (k, item) in table.iter() {
-        let key = if prefix.is_empty() { k.to_string() } else { format!("{prefix}.{k}") };
+        let key = if prefix.is_empty() {
+            k.to_string()
+        } else {
+            format!("{prefix}.{k}")
+        };
         match item {
             Item::Table(t) => visit(t, key, f),
             Item::Value(v) => {
@@ -569,7 +629,11 @@ fn span_of_key(text: &str, key: &str) -> Option<Range<usize>> {
 }
 
 fn line_of(text: &str, offset: usize) -> usize {
-    text[..offset.min(text.len())].bytes().filter(|b| *b == b'\n').count() + 1
+    text[..offset.min(text.len())]
+        .bytes()
+        .filter(|b| *b == b'\n')
+        .count()
+        + 1
 }
 
 fn first_line(s: &str) -> &str {
@@ -601,15 +665,21 @@ fn check(ok: bool, key: &str, msg: impl FnOnce() -> String) -> Result<(), Invali
 }
 
 fn positive(key: &str, v: f64) -> Result<(), Invalid> {
-    check(v.is_finite() && v > 0.0, key, || format!("= {v} is out of range: allowed > 0"))
+    check(v.is_finite() && v > 0.0, key, || {
+        format!("= {v} is out of range: allowed > 0")
+    })
 }
 
 fn non_negative(key: &str, v: f64) -> Result<(), Invalid> {
-    check(v.is_finite() && v >= 0.0, key, || format!("= {v} is out of range: allowed ≥ 0"))
+    check(v.is_finite() && v >= 0.0, key, || {
+        format!("= {v} is out of range: allowed ≥ 0")
+    })
 }
 
 fn finite(key: &str, v: f64) -> Result<(), Invalid> {
-    check(v.is_finite(), key, || format!("= {v} is out of range: allowed a finite number"))
+    check(v.is_finite(), key, || {
+        format!("= {v} is out of range: allowed a finite number")
+    })
 }
 
 /// Range and consistency checks, done once.
@@ -625,11 +695,16 @@ fn validate(s: &Scenario) -> Result<(), Invalid> {
     })?;
 
     let p = &s.plant;
-    check(p.rate_hz.is_finite() && (1.0..=10_000.0).contains(&p.rate_hz), "plant.rate_hz", || {
-        format!("= {} is out of range: allowed 1..=10000", p.rate_hz)
-    })?;
+    check(
+        p.rate_hz.is_finite() && (1.0..=10_000.0).contains(&p.rate_hz),
+        "plant.rate_hz",
+        || format!("= {} is out of range: allowed 1..=10000", p.rate_hz),
+    )?;
     positive("plant.max_command", p.max_command)?;
-    for (prefix, m) in [("plant.qball", &p.qball), ("controller.model", &s.controller.model)] {
+    for (prefix, m) in [
+        ("plant.qball", &p.qball),
+        ("controller.model", &s.controller.model),
+    ] {
         non_negative(&format!("{prefix}.kx"), m.kx)?;
         non_negative(&format!("{prefix}.cx"), m.cx)?;
         positive(&format!("{prefix}.bx"), m.bx)?;
@@ -638,7 +713,11 @@ fn validate(s: &Scenario) -> Result<(), Invalid> {
         positive(&format!("{prefix}.by"), m.by)?;
     }
     check(p.initial.len() == w.n, "plant.initial", || {
-        format!("has {} positions but swarm.n = {}: give exactly one [x, y] per UAV", p.initial.len(), w.n)
+        format!(
+            "has {} positions but swarm.n = {}: give exactly one [x, y] per UAV",
+            p.initial.len(),
+            w.n
+        )
     })?;
     for (i, q) in p.initial.iter().enumerate() {
         check(q.iter().all(|v| v.is_finite()), "plant.initial", || {
@@ -659,9 +738,17 @@ fn validate(s: &Scenario) -> Result<(), Invalid> {
     })?;
     positive("controller.dt", c.dt)?;
     let tpc = c.dt * p.rate_hz;
-    check((tpc - tpc.round()).abs() < 1e-6 && tpc.round() >= 1.0, "controller.dt", || {
-        format!("= {} must be a whole number (≥ 1) of plant periods 1/plant.rate_hz = {} s", c.dt, 1.0 / p.rate_hz)
-    })?;
+    check(
+        (tpc - tpc.round()).abs() < 1e-6 && tpc.round() >= 1.0,
+        "controller.dt",
+        || {
+            format!(
+                "= {} must be a whole number (≥ 1) of plant periods 1/plant.rate_hz = {} s",
+                c.dt,
+                1.0 / p.rate_hz
+            )
+        },
+    )?;
     non_negative("controller.alpha", c.alpha)?;
     non_negative("controller.beta", c.beta)?;
     non_negative("controller.mu", c.mu)?;
@@ -670,29 +757,55 @@ fn validate(s: &Scenario) -> Result<(), Invalid> {
     positive("controller.phidot_max", c.phidot_max)?;
     non_negative("controller.r_min", c.r_min)?;
     check(c.r_min < w.r_d, "controller.r_min", || {
-        format!("= {} is out of range: allowed < swarm.r_d = {}", c.r_min, w.r_d)
+        format!(
+            "= {} is out of range: allowed < swarm.r_d = {}",
+            c.r_min, w.r_d
+        )
     })?;
     check(w.phi_d.abs() < c.phidot_max, "swarm.phi_d", || {
-        format!("= {} is out of range: allowed |φ_D| < controller.phidot_max = {}", w.phi_d, c.phidot_max)
+        format!(
+            "= {} is out of range: allowed |φ_D| < controller.phidot_max = {}",
+            w.phi_d, c.phidot_max
+        )
     })?;
 
     let t = &s.timing;
     positive("timing.duration", t.duration)?;
     check(t.duration <= 86_400.0, "timing.duration", || {
-        format!("= {} is out of range: allowed 0 < duration ≤ 86400 s", t.duration)
+        format!(
+            "= {} is out of range: allowed 0 < duration ≤ 86400 s",
+            t.duration
+        )
     })?;
     positive("timing.mpc_deadline", t.mpc_deadline)?;
     check(t.mpc_deadline <= t.duration, "timing.mpc_deadline", || {
-        format!("= {} s is longer than the run (timing.duration = {} s)", t.mpc_deadline, t.duration)
+        format!(
+            "= {} s is longer than the run (timing.duration = {} s)",
+            t.mpc_deadline, t.duration
+        )
     })?;
     let dt = t.mpc_deadline * p.rate_hz;
-    check((dt - dt.round()).abs() < 1e-6 && dt.round() >= 1.0, "timing.mpc_deadline", || {
-        format!("= {} must be a whole number (≥ 1) of plant periods", t.mpc_deadline)
-    })?;
+    check(
+        (dt - dt.round()).abs() < 1e-6 && dt.round() >= 1.0,
+        "timing.mpc_deadline",
+        || {
+            format!(
+                "= {} must be a whole number (≥ 1) of plant periods",
+                t.mpc_deadline
+            )
+        },
+    )?;
     positive("timing.setpoint_timeout", t.setpoint_timeout)?;
-    check(t.setpoint_timeout * p.rate_hz >= 1.0, "timing.setpoint_timeout", || {
-        format!("= {} is out of range: allowed ≥ one plant period", t.setpoint_timeout)
-    })?;
+    check(
+        t.setpoint_timeout * p.rate_hz >= 1.0,
+        "timing.setpoint_timeout",
+        || {
+            format!(
+                "= {} is out of range: allowed ≥ one plant period",
+                t.setpoint_timeout
+            )
+        },
+    )?;
     positive("timing.lockstep_timeout", t.lockstep_timeout)?;
     positive("timing.startup_timeout", t.startup_timeout)?;
 
@@ -707,14 +820,20 @@ mod tests {
 
     #[test]
     fn builtin_is_the_default() {
-        assert_eq!(ScenarioSource::builtin().load().unwrap(), Scenario::default());
+        assert_eq!(
+            ScenarioSource::builtin().load().unwrap(),
+            Scenario::default()
+        );
     }
 
     #[test]
     fn resolved_toml_round_trips() {
         let s = Scenario::default();
         let text = ScenarioSource::resolved_toml(&s);
-        let back = ScenarioSource::from_str("x", &text).unwrap().load().unwrap();
+        let back = ScenarioSource::from_str("x", &text)
+            .unwrap()
+            .load()
+            .unwrap();
         assert_eq!(back, s);
     }
 
@@ -747,7 +866,9 @@ mod tests {
 
     #[test]
     fn syntax_error_names_line() {
-        let e = ScenarioSource::from_str("f.toml", "[swarm]\nn = = 3\n").err().unwrap();
+        let e = ScenarioSource::from_str("f.toml", "[swarm]\nn = = 3\n")
+            .err()
+            .unwrap();
         assert_eq!(e.kind, ScenarioErrorKind::Syntax);
         assert_eq!(e.line, Some(2));
     }
@@ -765,7 +886,10 @@ mod tests {
         let e = src.set("controller.nu=1").unwrap_err();
         assert_eq!(e.kind, ScenarioErrorKind::UnknownKey);
         assert!(e.to_string().contains("controller.nu"), "{e}");
-        assert_eq!(src.set("swarm").unwrap_err().kind, ScenarioErrorKind::BadOverride);
+        assert_eq!(
+            src.set("swarm").unwrap_err().kind,
+            ScenarioErrorKind::BadOverride
+        );
     }
 
     #[test]

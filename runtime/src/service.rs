@@ -101,18 +101,27 @@ impl Domain {
     pub fn new(run_id: &str, n: usize, lockstep: bool) -> Result<Self, TransportError> {
         let valid = !run_id.is_empty()
             && run_id.len() <= 64
-            && run_id.bytes().all(|b| b.is_ascii_alphanumeric() || b == b'_' || b == b'-');
+            && run_id
+                .bytes()
+                .all(|b| b.is_ascii_alphanumeric() || b == b'_' || b == b'-');
         if !valid {
             return Err(TransportError::InvalidRunId(run_id.into()));
         }
         let mut config = Config::default();
-        let bad = |e: &dyn fmt::Debug| TransportError::CreateNode { reason: format!("{e:?}") };
+        let bad = |e: &dyn fmt::Debug| TransportError::CreateNode {
+            reason: format!("{e:?}"),
+        };
         config.global.prefix =
             FileName::new(Self::prefix_for(run_id).as_bytes()).map_err(|e| bad(&e))?;
         config
             .global
             .set_root_path(&Path::new(Self::root_for(run_id).as_bytes()).map_err(|e| bad(&e))?);
-        Ok(Self { run_id: run_id.into(), config, lockstep, n: n.clamp(1, MAX_UAVS) })
+        Ok(Self {
+            run_id: run_id.into(),
+            config,
+            lockstep,
+            n: n.clamp(1, MAX_UAVS),
+        })
     }
 
     /// The file prefix of a run's resources in `/dev/shm`.
@@ -135,21 +144,26 @@ impl Domain {
 
     fn name(&self, suffix: &str) -> Result<ServiceName, TransportError> {
         let full = format!("encircle/{}/{suffix}", self.run_id);
-        ServiceName::new(&full)
-            .map_err(|e| TransportError::OpenService { service: full, reason: format!("{e:?}") })
+        ServiceName::new(&full).map_err(|e| TransportError::OpenService {
+            service: full,
+            reason: format!("{e:?}"),
+        })
     }
 
     /// Creates this process's node, and removes the resources of dead nodes of the domain, so
     /// that a SIGKILLed run never blocks the next one.
     pub fn node(&self, name: &str) -> Result<Node<Svc>, TransportError> {
-        let node_name = NodeName::new(name)
-            .map_err(|e| TransportError::CreateNode { reason: format!("{name:?}: {e:?}") })?;
+        let node_name = NodeName::new(name).map_err(|e| TransportError::CreateNode {
+            reason: format!("{name:?}: {e:?}"),
+        })?;
         let node = NodeBuilder::new()
             .name(&node_name)
             .config(&self.config)
             .signal_handling_mode(SignalHandlingMode::HandleTerminationRequests)
             .create::<Svc>()
-            .map_err(|e| TransportError::CreateNode { reason: format!("{e:?}") })?;
+            .map_err(|e| TransportError::CreateNode {
+                reason: format!("{e:?}"),
+            })?;
         let cleaned = node.try_cleanup_dead_nodes();
         if cleaned.cleanups > 0 {
             tracing::info!(run = %self.run_id, cleanups = cleaned.cleanups, "removed the resources of dead nodes");
@@ -223,7 +237,14 @@ impl Domain {
     fn state_services(
         &self,
         node: &Node<Svc>,
-    ) -> Result<(String, PubSubFactory<Svc, SwarmState, ()>, EventFactory<Svc>), TransportError> {
+    ) -> Result<
+        (
+            String,
+            PubSubFactory<Svc, SwarmState, ()>,
+            EventFactory<Svc>,
+        ),
+        TransportError,
+    > {
         let subs = self.n + SPARE + 2;
         let (name, pubsub) = self.pubsub::<SwarmState>(node, "state", subs, subs + 2)?;
         let (_, event) = self.event(node, "state", 2 + SPARE, subs)?;
@@ -243,12 +264,18 @@ impl Domain {
     }
 
     fn control_event(&self, node: &Node<Svc>) -> Result<EventFactory<Svc>, TransportError> {
-        Ok(self.event(node, "control", 1 + SPARE, self.n + 2 + SPARE)?.1)
+        Ok(self
+            .event(node, "control", 1 + SPARE, self.n + 2 + SPARE)?
+            .1)
     }
 
     /// Creates every service of the run, so that they all exist before the first process starts
     /// its loop. The launcher calls this; each process also opens what it needs.
-    pub fn create_all(&self, node: &Node<Svc>, n: usize) -> Result<Vec<Box<dyn std::any::Any>>, TransportError> {
+    pub fn create_all(
+        &self,
+        node: &Node<Svc>,
+        n: usize,
+    ) -> Result<Vec<Box<dyn std::any::Any>>, TransportError> {
         let mut keep: Vec<Box<dyn std::any::Any>> = Vec::new();
         let (_, s, e) = self.state_services(node)?;
         keep.push(Box::new(s));
@@ -274,25 +301,45 @@ impl Domain {
             .set_backpressure_handler(lockstep_backpressure)
             .create()
             .map_err(|e| port_err(&e))?;
-        let notifier = event.notifier_builder().create().map_err(|e| port_err(&e))?;
-        Ok(StateTx { name, pubsub, publisher, notifier })
+        let notifier = event
+            .notifier_builder()
+            .create()
+            .map_err(|e| port_err(&e))?;
+        Ok(StateTx {
+            name,
+            pubsub,
+            publisher,
+            notifier,
+        })
     }
 
     /// A subscriber of the state service, with its wake-up listener. `buffer` is
-    /// [`AGENT_BUFFER`] for a controller and [`RECORDER_BUFFER`] for a recorder.
+    /// [`AGENT_BUFFER`] for a controller and [`RECORDER_BUFFER`] for a recorder. The plant starts
+    /// once it counts its expected subscribers, so a process creates this port last, when it is
+    /// ready for tick 0.
     pub fn state_rx(&self, node: &Node<Svc>, buffer: usize) -> Result<StateRx, TransportError> {
         let (name, pubsub, event) = self.state_services(node)?;
         let port_err = |e: &dyn fmt::Debug| TransportError::CreatePort {
             service: name.clone(),
             reason: format!("{e:?}"),
         };
+        // The listener first: the plant starts when it counts the subscribers, and a subscriber
+        // must not miss the wake-up of tick 0.
+        let listener = event
+            .listener_builder()
+            .create()
+            .map_err(|e| port_err(&e))?;
         let subscriber = pubsub
             .subscriber_builder()
             .buffer_size(buffer.clamp(1, RECORDER_BUFFER))
             .create()
             .map_err(|e| port_err(&e))?;
-        let listener = event.listener_builder().create().map_err(|e| port_err(&e))?;
-        Ok(StateRx { name, subscriber, listener, _pubsub: pubsub })
+        Ok(StateRx {
+            name,
+            subscriber,
+            listener,
+            _pubsub: pubsub,
+        })
     }
 
     /// Agent `uav`'s side of its setpoint service.
@@ -314,7 +361,13 @@ impl Domain {
             .default_event_id(EventId::new(uav))
             .create()
             .map_err(|e| port_err(&e))?;
-        Ok(SetpointTx { name, publisher, notifier, _pubsub: pubsub, _event: event })
+        Ok(SetpointTx {
+            name,
+            publisher,
+            notifier,
+            _pubsub: pubsub,
+            _event: event,
+        })
     }
 
     /// Subscribers of every setpoint service `0..n`, and one listener for all of them.
@@ -334,40 +387,67 @@ impl Domain {
                 .subscriber_builder()
                 .buffer_size(buffer.clamp(1, RECORDER_BUFFER))
                 .create()
-                .map_err(|e| TransportError::CreatePort { service: name, reason: format!("{e:?}") })?;
+                .map_err(|e| TransportError::CreatePort {
+                    service: name,
+                    reason: format!("{e:?}"),
+                })?;
             subscribers.push(sub);
             factories.push(pubsub);
         }
         let event = self.setpoint_event(node)?;
         let listener = if with_listener {
-            Some(event.listener_builder().create().map_err(|e| TransportError::CreatePort {
-                service: "setpoint".into(),
-                reason: format!("{e:?}"),
-            })?)
+            Some(
+                event
+                    .listener_builder()
+                    .create()
+                    .map_err(|e| TransportError::CreatePort {
+                        service: "setpoint".into(),
+                        reason: format!("{e:?}"),
+                    })?,
+            )
         } else {
             None
         };
-        Ok(SetpointRx { subscribers, listener, _factories: factories, _event: event })
+        Ok(SetpointRx {
+            subscribers,
+            listener,
+            _factories: factories,
+            _event: event,
+        })
     }
 
     /// The launcher's side of the control service.
     pub fn control_tx(&self, node: &Node<Svc>) -> Result<ControlTx, TransportError> {
         let event = self.control_event(node)?;
-        let notifier = event.notifier_builder().create().map_err(|e| TransportError::CreatePort {
-            service: "control".into(),
-            reason: format!("{e:?}"),
-        })?;
-        Ok(ControlTx { notifier, _event: event })
+        let notifier =
+            event
+                .notifier_builder()
+                .create()
+                .map_err(|e| TransportError::CreatePort {
+                    service: "control".into(),
+                    reason: format!("{e:?}"),
+                })?;
+        Ok(ControlTx {
+            notifier,
+            _event: event,
+        })
     }
 
     /// A listener on the control service.
     pub fn control_rx(&self, node: &Node<Svc>) -> Result<ControlRx, TransportError> {
         let event = self.control_event(node)?;
-        let listener = event.listener_builder().create().map_err(|e| TransportError::CreatePort {
-            service: "control".into(),
-            reason: format!("{e:?}"),
-        })?;
-        Ok(ControlRx { listener, _event: event })
+        let listener =
+            event
+                .listener_builder()
+                .create()
+                .map_err(|e| TransportError::CreatePort {
+                    service: "control".into(),
+                    reason: format!("{e:?}"),
+                })?;
+        Ok(ControlRx {
+            listener,
+            _event: event,
+        })
     }
 }
 
@@ -455,10 +535,12 @@ pub struct StateRx {
 impl StateRx {
     /// The next buffered sample, oldest first.
     pub fn receive(&self) -> Result<Option<StateSample>, TransportError> {
-        self.subscriber.receive().map_err(|e| TransportError::Receive {
-            service: self.name.clone(),
-            reason: format!("{e:?}"),
-        })
+        self.subscriber
+            .receive()
+            .map_err(|e| TransportError::Receive {
+                service: self.name.clone(),
+                reason: format!("{e:?}"),
+            })
     }
 
     /// The newest buffered sample, dropping older ones.
@@ -512,7 +594,9 @@ pub struct SetpointRx {
 impl SetpointRx {
     /// Calls `f` with every buffered setpoint of UAV `uav`, oldest first.
     pub fn drain(&self, uav: usize, mut f: impl FnMut(&Setpoint)) -> Result<(), TransportError> {
-        let Some(sub) = self.subscribers.get(uav) else { return Ok(()) };
+        let Some(sub) = self.subscribers.get(uav) else {
+            return Ok(());
+        };
         loop {
             match sub.receive() {
                 Ok(Some(s)) => f(s.payload()),
@@ -551,7 +635,10 @@ impl ControlTx {
         self.notifier
             .notify_with_custom_event_id(EventId::new(id))
             .map(|_| ())
-            .map_err(|e| TransportError::Send { service: "control".into(), reason: format!("{e:?}") })
+            .map_err(|e| TransportError::Send {
+                service: "control".into(),
+                reason: format!("{e:?}"),
+            })
     }
 }
 
@@ -609,7 +696,9 @@ pub fn react(
     timeout: Duration,
     mut on_wake: impl FnMut(Wake) -> Flow,
 ) -> Result<ReactEnd, TransportError> {
-    let wait_err = |e: &dyn fmt::Debug| TransportError::Wait { reason: format!("{e:?}") };
+    let wait_err = |e: &dyn fmt::Debug| TransportError::Wait {
+        reason: format!("{e:?}"),
+    };
     let waitset = WaitSetBuilder::new()
         .signal_handling_mode(SignalHandlingMode::HandleTerminationRequests)
         .create::<Svc>()
@@ -634,8 +723,10 @@ pub fn react(
                         if id.has_event_from(g) {
                             let _ = sources[i].listener.try_wait(|act| {
                                 if !stop
-                                    && on_wake(Wake::Event { source: i, id: act.id.as_value() })
-                                        == Flow::Stop
+                                    && on_wake(Wake::Event {
+                                        source: i,
+                                        id: act.id.as_value(),
+                                    }) == Flow::Stop
                                 {
                                     stop = true;
                                 }

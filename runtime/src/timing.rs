@@ -29,7 +29,11 @@ impl LatencyHistogram {
     pub fn new(range_ns: u64) -> Self {
         let hist = Histogram::new_with_bounds(1, range_ns.max(2), 3)
             .expect("bounds 1..range with 3 significant digits are valid");
-        Self { hist, overflows: 0, max_ns: 0 }
+        Self {
+            hist,
+            overflows: 0,
+            max_ns: 0,
+        }
     }
 
     pub fn record(&mut self, value_ns: u64) {

@@ -1,0 +1,305 @@
+//! The agent: a plain [`Controller`] (state in → setpoint out, no IPC), and the thin task
+//! [`run`] that wires it to the transport.
+//!
+//! The two-rate loop (DESIGN §4.3): at each control release (tick k with k mod Tc/T = 0) the
+//! controller sorts the swarm by angle, applies the adaptive law and solves its LMPC, and holds the
+//! first input v = (r̈, φ̈). At every plant tick it re-evaluates the exact feedback linearisation
+//! from the newest state with the held v, and publishes a fresh `Xd, Yd`.
+
+use core::time::Duration;
+use std::fmt;
+
+use encircle_runtime::clock::monotonic_ns;
+use encircle_runtime::msg::{control, Setpoint, SetpointKind, SwarmState, MAX_UAVS};
+use encircle_runtime::scenario::Scenario;
+use encircle_runtime::service::{
+    react, Domain, Flow, ReactEnd, Source, TransportError, Wake, AGENT_BUFFER,
+};
+
+use crate::geometry::{polar, Ring};
+use crate::lmpc::{
+    feedback_linearise, Lmpc, LmpcError, LmpcInput, LmpcOutput, LmpcParams, QballModel,
+    SolveStatus, TargetKinematics,
+};
+
+/// Why an agent could not start or run.
+#[derive(Debug)]
+pub enum AgentError {
+    /// `--uav` is not a UAV of the scenario.
+    NoSuchUav { uav: usize, n: usize },
+    /// The controller's parameters are invalid.
+    Controller(LmpcError),
+    /// The transport failed.
+    Transport(TransportError),
+}
+
+impl fmt::Display for AgentError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Self::NoSuchUav { uav, n } => {
+                write!(
+                    f,
+                    "--uav {uav} is out of range: the scenario has UAVs 0..{n}"
+                )
+            }
+            Self::Controller(e) => write!(f, "controller: {e}"),
+            Self::Transport(e) => write!(f, "{e}"),
+        }
+    }
+}
+
+impl std::error::Error for AgentError {}
+
+impl From<TransportError> for AgentError {
+    fn from(e: TransportError) -> Self {
+        Self::Transport(e)
+    }
+}
+
+impl From<LmpcError> for AgentError {
+    fn from(e: LmpcError) -> Self {
+        Self::Controller(e)
+    }
+}
+
+/// The LMPC parameters of a scenario.
+pub fn lmpc_params(s: &Scenario) -> LmpcParams {
+    let c = &s.controller;
+    LmpcParams {
+        horizon: c.horizon,
+        dt: c.dt,
+        alpha: c.alpha,
+        beta: c.beta,
+        mu: c.mu,
+        gamma: s.swarm.gamma,
+        r_d: s.swarm.r_d,
+        phi_d: s.swarm.phi_d,
+        v1_max: c.v1_max,
+        v2_max: c.v2_max,
+        phidot_max: c.phidot_max,
+        r_min: c.r_min,
+    }
+}
+
+/// The controller model of a scenario (what the agents believe the vehicle is).
+pub fn controller_model(s: &Scenario) -> QballModel {
+    let m = &s.controller.model;
+    QballModel {
+        kx: m.kx,
+        cx: m.cx,
+        bx: m.bx,
+        ky: m.ky,
+        cy: m.cy,
+        by: m.by,
+    }
+}
+
+/// One UAV's controller. It owns its solver and scratch buffers, all allocated in
+/// [`Controller::new`]; [`Controller::step`] does not allocate.
+pub struct Controller {
+    uav: usize,
+    lmpc: Lmpc,
+    ring: Ring,
+    model: QballModel,
+    ticks_per_control: u64,
+    /// The held MPC solution and the tick of its release.
+    held: Option<(u64, LmpcOutput, u64 /* solve ns */)>,
+    /// The newest state tick acted on: older or duplicate samples are ignored.
+    last_tick: Option<u64>,
+    /// The last setpoint computed from a valid own state.
+    last_good: Option<Setpoint>,
+    seq: u64,
+}
+
+impl Controller {
+    pub fn new(scenario: &Scenario, uav: usize) -> Result<Self, AgentError> {
+        let n = scenario.swarm.n;
+        if uav >= n {
+            return Err(AgentError::NoSuchUav { uav, n });
+        }
+        Ok(Self {
+            uav,
+            lmpc: Lmpc::new(lmpc_params(scenario))?,
+            ring: Ring::with_capacity(MAX_UAVS),
+            model: controller_model(scenario),
+            ticks_per_control: scenario.ticks_per_control(),
+            held: None,
+            last_tick: None,
+            last_good: None,
+            seq: 0,
+        })
+    }
+
+    /// The setpoint for the state sample `state`, woken at `release_ns`. Returns `None` for a
+    /// sample that is not newer than the last one acted on (stale or duplicate data).
+    pub fn step(&mut self, state: &SwarmState, release_ns: u64) -> Option<Setpoint> {
+        let k = state.tick;
+        if self.last_tick.is_some_and(|t| k <= t) {
+            return None;
+        }
+        self.last_tick = Some(k);
+        let uavs = state.active();
+        let Some(own) = uavs.get(self.uav).filter(|u| u.is_live()) else {
+            // Invalid own state: hold the last good setpoint, flagged.
+            let mut sp = self.last_good.unwrap_or(Setpoint {
+                uav: self.uav as u32,
+                cmd: [0.0; 2],
+                ..Default::default()
+            });
+            sp.status = SolveStatus::InvalidInput as u32;
+            sp.tick = k;
+            sp.seq = self.next_seq();
+            sp.kind = SetpointKind::Inner as u32;
+            sp.release_ns = release_ns;
+            sp.finish_ns = monotonic_ns();
+            return Some(sp);
+        };
+        let t = &state.target;
+        let target = TargetKinematics {
+            x: t.x,
+            y: t.y,
+            vx: t.vx,
+            vy: t.vy,
+            ax: t.ax,
+            ay: t.ay,
+        };
+        let p = polar(own.x - t.x, own.y - t.y, own.vx - t.vx, own.vy - t.vy);
+
+        // An MPC release on the control grid, or at once when the held input is missing or older
+        // than one control period (start-up, or after a stall: never act on pre-stall data).
+        let release = k % self.ticks_per_control == 0
+            || self
+                .held
+                .is_none_or(|(tk, _, _)| k >= tk + self.ticks_per_control);
+        if release {
+            self.ring.rebuild(
+                uavs.iter()
+                    .enumerate()
+                    .filter(|(_, u)| u.is_live())
+                    .map(|(i, u)| (i, (u.y - t.y).atan2(u.x - t.x))),
+            );
+            let (d_lead, d_lag) = match self.ring.neighbours(self.uav) {
+                Some(nb) => (nb.d_lead, nb.d_lag),
+                None => (std::f64::consts::TAU, std::f64::consts::TAU),
+            };
+            let started = monotonic_ns();
+            let out = self.lmpc.solve(&LmpcInput {
+                own: p,
+                d_lead,
+                d_lag,
+            });
+            let solve_ns = monotonic_ns() - started;
+            self.held = Some((k, out, solve_ns));
+        }
+        let (mpc_tick, out, solve_ns) = self.held?;
+        let cmd = feedback_linearise(&self.model, [own.x, own.y, own.vx, own.vy], &target, out.v);
+        let sp = Setpoint {
+            uav: self.uav as u32,
+            kind: if release {
+                SetpointKind::Mpc
+            } else {
+                SetpointKind::Inner
+            } as u32,
+            seq: self.next_seq(),
+            tick: k,
+            mpc_tick,
+            release_ns,
+            finish_ns: monotonic_ns(),
+            publish_ns: 0,
+            solve_ns: if release { solve_ns } else { 0 },
+            status: out.status as u32,
+            iterations: out.iterations,
+            cmd,
+            v: out.v,
+            phi_di: out.phi_di,
+        };
+        if cmd.iter().all(|c| c.is_finite()) {
+            self.last_good = Some(sp);
+            Some(sp)
+        } else {
+            let mut held = self.last_good?;
+            held.status = SolveStatus::NumericalError as u32;
+            held.tick = k;
+            Some(held)
+        }
+    }
+
+    fn next_seq(&mut self) -> u64 {
+        let s = self.seq;
+        self.seq += 1;
+        s
+    }
+}
+
+/// What an agent saw, for its exit line.
+#[derive(Debug, Clone, Default)]
+pub struct AgentReport {
+    pub setpoints: u64,
+    pub releases: u64,
+    /// Times no state arrived within the setpoint timeout (the plant stalled or is gone).
+    pub state_gaps: u64,
+    /// Setpoints that could not be sent.
+    pub send_errors: u64,
+}
+
+/// Runs agent `uav` of `scenario` in `domain`, until the plant's last sample or a shutdown.
+pub fn run(scenario: &Scenario, domain: &Domain, uav: usize) -> Result<AgentReport, AgentError> {
+    let mut controller = Controller::new(scenario, uav)?;
+    let node = domain.node(&format!("agent-{uav}"))?;
+    let setpoint_tx = domain.setpoint_tx(&node, uav)?;
+    let control_rx = domain.control_rx(&node)?;
+    // Last: the plant starts on counting this subscriber.
+    let state_rx = domain.state_rx(&node, AGENT_BUFFER)?;
+    let mut report = AgentReport::default();
+    let mut error = None;
+
+    let sources = [
+        Source {
+            listener: state_rx.listener(),
+            deadline: Some(Duration::from_secs_f64(scenario.timing.setpoint_timeout)),
+        },
+        Source {
+            listener: control_rx.listener(),
+            deadline: None,
+        },
+    ];
+    let end = react(&sources, Duration::from_secs(1), |wake| match wake {
+        Wake::Event { source: 0, .. } => {
+            let release_ns = monotonic_ns();
+            let sample = match state_rx.latest() {
+                Ok(Some(s)) => s,
+                Ok(None) => return Flow::Continue,
+                Err(e) => {
+                    error = Some(e);
+                    return Flow::Stop;
+                }
+            };
+            let state = sample.payload();
+            if state.is_end() {
+                // The run is over: nothing will apply another setpoint.
+                return Flow::Stop;
+            }
+            if let Some(sp) = controller.step(state, release_ns) {
+                report.setpoints += 1;
+                report.releases += sp.is_mpc() as u64;
+                if setpoint_tx.publish(&sp).is_err() {
+                    report.send_errors += 1;
+                }
+            }
+            Flow::Continue
+        }
+        Wake::MissedDeadline { source: 0 } => {
+            report.state_gaps += 1;
+            Flow::Continue
+        }
+        Wake::Event { source: 1, id } if id == control::SHUTDOWN => Flow::Stop,
+        _ => Flow::Continue,
+    })?;
+    if let Some(e) = error {
+        return Err(e.into());
+    }
+    if end == ReactEnd::TerminationRequest {
+        tracing::info!(uav, "termination requested");
+    }
+    Ok(report)
+}

@@ -1,0 +1,3 @@
+pub mod agent;
+pub mod geometry;
+pub mod lmpc;

@@ -1,0 +1,1258 @@
+//! LMPC with exact feedback linearisation (DESIGN 4.3, the paper's Sec. VII–VIII).
+//!
+//! - [`feedback_linearise`] turns the polar inputs v1 = r̈, v2 = φ̈ into the Qball-X4 setpoints
+//!   (Xd, Yd), exactly, for any state away from the target.
+//! - [`Lmpc`] solves the condensed QP over the two resulting double integrators, (r, ṙ) and
+//!   (φ, φ̇), with clarabel. The solver is built once, then only q and b are updated in place.
+
+use std::fmt;
+
+use clarabel::algebra::CscMatrix;
+use clarabel::solver::{
+    DefaultSettings, DefaultSettingsBuilder, DefaultSolver, IPSolver, SolverStatus, SupportedConeT,
+};
+
+use crate::geometry::{adaptive_phi_d, polar, Polar};
+
+/// The Qball-X4 with its autopilot in the loop (eq. 36, DESIGN 4.1):
+/// x″ = −kx x − cx x′ + bx Xd and y″ = −ky y − cy y′ + by Yd, with x, y the absolute position.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct QballModel {
+    /// Position gain of the x axis (1/s²).
+    pub kx: f64,
+    /// Damping of the x axis (1/s).
+    pub cx: f64,
+    /// Input gain of the x axis.
+    pub bx: f64,
+    /// Position gain of the y axis (1/s²).
+    pub ky: f64,
+    /// Damping of the y axis (1/s).
+    pub cy: f64,
+    /// Input gain of the y axis.
+    pub by: f64,
+}
+
+impl QballModel {
+    /// The paper's constants, with the consistent input gains 1.75 and 0.50 (DESIGN 4.1).
+    pub const PAPER: QballModel = QballModel {
+        kx: 2.6,
+        cx: 1.7,
+        bx: 1.75,
+        ky: 1.4,
+        cy: 0.5,
+        by: 0.50,
+    };
+}
+
+/// Position, velocity and acceleration of the target.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct TargetKinematics {
+    /// Position xo (m).
+    pub x: f64,
+    /// Position yo (m).
+    pub y: f64,
+    /// Velocity ẋo (m/s).
+    pub vx: f64,
+    /// Velocity ẏo (m/s).
+    pub vy: f64,
+    /// Acceleration ẍo (m/s²).
+    pub ax: f64,
+    /// Acceleration ÿo (m/s²).
+    pub ay: f64,
+}
+
+/// Exact feedback linearisation (DESIGN 4.3): the setpoints `[Xd, Yd]` that give r̈ = v1 and
+/// φ̈ = v2 for the UAV at `p = [x, y, ẋ, ẏ]` (absolute) about `target`.
+///
+/// - [ẍ, ÿ]_des = Rot(φ)·[v1 − r φ̇², r v2 + 2 ṙ φ̇] + [ẍo, ÿo]
+/// - Xd = (ẍ_des + kx x + cx ẋ)/bx and Yd = (ÿ_des + ky y + cy ẏ)/by
+///
+/// The map is singular at r = 0, where the result is NaN; the LMPC keeps r ≥ r_min.
+pub fn feedback_linearise(
+    model: &QballModel,
+    p: [f64; 4],
+    target: &TargetKinematics,
+    v: [f64; 2],
+) -> [f64; 2] {
+    let [x, y, vx, vy] = p;
+    let (dx, dy) = (x - target.x, y - target.y);
+    let Polar {
+        r, rdot, phidot, ..
+    } = polar(dx, dy, vx - target.vx, vy - target.vy);
+    // cos φ and sin φ without trigonometry.
+    let (cos_phi, sin_phi) = (dx / r, dy / r);
+    let a_radial = v[0] - r * phidot * phidot;
+    let a_tangential = r * v[1] + 2.0 * rdot * phidot;
+    let xdd = cos_phi * a_radial - sin_phi * a_tangential + target.ax;
+    let ydd = sin_phi * a_radial + cos_phi * a_tangential + target.ay;
+    [
+        (xdd + model.kx * x + model.cx * vx) / model.bx,
+        (ydd + model.ky * y + model.cy * vy) / model.by,
+    ]
+}
+
+/// Parameters of the LMPC (DESIGN 4.3).
+///
+/// The default μ = 0.01 is the design's choice; the paper's μ = 1 is allowed but makes the radial
+/// loop's time constant about 25 s.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct LmpcParams {
+    /// Horizon M (steps), 1..=50.
+    pub horizon: usize,
+    /// Step δ of the discretisation (s); also the control period the plan assumes.
+    pub dt: f64,
+    /// Weight α of the radius error (r_l − R_D)².
+    pub alpha: f64,
+    /// Weight β of the angular speed error (φ̇_l − φ_Di,l)².
+    pub beta: f64,
+    /// Weight μ of the input ‖v_l‖².
+    pub mu: f64,
+    /// Gain γ ∈ [0, 1] of the adaptive angular speed (eq. 33).
+    pub gamma: f64,
+    /// Desired radius R_D (m).
+    pub r_d: f64,
+    /// Desired angular speed φ_D (rad/s).
+    pub phi_d: f64,
+    /// Bound on |v1| = |r̈| (m/s²).
+    pub v1_max: f64,
+    /// Bound on |v2| = |φ̈| (rad/s²).
+    pub v2_max: f64,
+    /// Bound on |φ̇_l| (rad/s), the paper's ω bound.
+    pub phidot_max: f64,
+    /// Smallest radius allowed over the horizon (m), away from the linearisation's singularity.
+    pub r_min: f64,
+}
+
+impl Default for LmpcParams {
+    fn default() -> LmpcParams {
+        LmpcParams {
+            horizon: 5,
+            dt: 0.1,
+            alpha: 2.0,
+            beta: 1.0,
+            mu: 0.01,
+            gamma: 0.1,
+            r_d: 1.5,
+            phi_d: 0.15,
+            v1_max: 1.0,
+            v2_max: 1.0,
+            phidot_max: 0.5,
+            r_min: 0.3,
+        }
+    }
+}
+
+/// The largest horizon [`Lmpc::new`] accepts.
+pub const MAX_HORIZON: usize = 50;
+
+/// Why [`Lmpc::new`] refused its parameters.
+#[derive(Debug)]
+pub enum LmpcError {
+    /// `horizon` is outside `1..=MAX_HORIZON`.
+    Horizon {
+        /// The horizon given.
+        value: usize,
+    },
+    /// A real parameter is not finite or is outside its allowed range.
+    Parameter {
+        /// The field of [`LmpcParams`].
+        name: &'static str,
+        /// The value given.
+        value: f64,
+        /// The allowed range, in words.
+        allowed: &'static str,
+    },
+    /// clarabel refused to set up the QP. This is a bug for valid parameters; the message is
+    /// clarabel's.
+    Solver(String),
+}
+
+impl fmt::Display for LmpcError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            LmpcError::Horizon { value } => write!(
+                f,
+                "LMPC parameter `horizon` = {value} is out of range: use 1..={MAX_HORIZON} (default 5)"
+            ),
+            LmpcError::Parameter {
+                name,
+                value,
+                allowed,
+            } => write!(
+                f,
+                "LMPC parameter `{name}` = {value} is out of range: it must be {allowed}"
+            ),
+            LmpcError::Solver(msg) => write!(
+                f,
+                "clarabel could not set up the LMPC QP ({msg}); please report this with the parameters"
+            ),
+        }
+    }
+}
+
+impl std::error::Error for LmpcError {}
+
+/// Outcome of one QP solve. A status, not an error: the output always carries a usable command.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[repr(u32)]
+pub enum SolveStatus {
+    /// Solved to full accuracy.
+    Solved = 0,
+    /// Solved to reduced accuracy.
+    AlmostSolved = 1,
+    /// The constraints cannot all hold (e.g. flying towards r_min too fast to stop, or φ̇ beyond
+    /// φ̇_max + δ·v2_max); the fallback was used.
+    Infeasible = 2,
+    /// clarabel ran out of iterations; the fallback was used.
+    MaxIterations = 3,
+    /// clarabel ran out of time; the fallback was used.
+    MaxTime = 4,
+    /// clarabel failed numerically or made no progress; the fallback was used.
+    NumericalError = 5,
+    /// The input was not finite (or r ≤ 0); the solver was not called and the fallback was used.
+    InvalidInput = 6,
+}
+
+impl SolveStatus {
+    /// Whether the command is the QP's solution (`Solved` or `AlmostSolved`).
+    pub fn is_usable(self) -> bool {
+        matches!(self, SolveStatus::Solved | SolveStatus::AlmostSolved)
+    }
+
+    fn from_clarabel(status: SolverStatus) -> SolveStatus {
+        match status {
+            SolverStatus::Solved => SolveStatus::Solved,
+            SolverStatus::AlmostSolved => SolveStatus::AlmostSolved,
+            SolverStatus::PrimalInfeasible
+            | SolverStatus::DualInfeasible
+            | SolverStatus::AlmostPrimalInfeasible
+            | SolverStatus::AlmostDualInfeasible => SolveStatus::Infeasible,
+            SolverStatus::MaxIterations => SolveStatus::MaxIterations,
+            SolverStatus::MaxTime | SolverStatus::CallbackTerminated => SolveStatus::MaxTime,
+            SolverStatus::Unsolved
+            | SolverStatus::NumericalError
+            | SolverStatus::InsufficientProgress => SolveStatus::NumericalError,
+        }
+    }
+}
+
+/// What one LMPC release needs: the UAV's polar state, and its gaps from the [`crate::geometry::Ring`].
+#[derive(Clone, Copy, Debug)]
+pub struct LmpcInput {
+    /// Polar state of the UAV about the target.
+    pub own: Polar,
+    /// Δlead, the gap to the leader (rad).
+    pub d_lead: f64,
+    /// Δlag, the gap to the lagger (rad).
+    pub d_lag: f64,
+}
+
+/// The result of one LMPC release.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct LmpcOutput {
+    /// The command to hold until the next release: v1 = r̈ (m/s²) and v2 = φ̈ (rad/s²). The QP's
+    /// first input when `status` is usable, the fallback otherwise; always finite and within bounds.
+    pub v: [f64; 2],
+    /// What the solver reported.
+    pub status: SolveStatus,
+    /// Interior-point iterations (0 when the solver was not called).
+    pub iterations: u32,
+    /// φ_Di at l = 0 (eq. 33); φ_D when the input is not finite.
+    pub phi_di: f64,
+}
+
+/// The LMPC of one UAV: the condensed QP over horizon M, solved with clarabel.
+///
+/// Decision z = [v1_0 … v1_{M−1}, v2_0 … v2_{M−1}]. With the exact zero-order-hold integrators,
+/// r_l = r_0 + l δ ṙ_0 + Σ_{j<l} δ²(l − j − ½) v1_j and φ̇_l = φ̇_0 + δ Σ_{j<l} v2_j. The cost is
+/// Σ_{l=1..M} α (r_l − R_D)² + β (φ̇_l − φ_Di,l)² + μ Σ_{l=0..M−1} ‖v_l‖², where the neighbours are
+/// assumed to move at φ_D (eq. 35), so that φ̇_l − φ_Di,l = φ̇_l + (2γ/3)(φ_l − φ_0) − c_l is affine
+/// in z. Constraints, as A z + s = b with s ≥ 0: |v1_l| ≤ v1_max, |v2_l| ≤ v2_max, and for
+/// l = 1..M, |φ̇_l| ≤ φ̇_max and r_l ≥ r_min.
+///
+/// P and A depend only on the parameters; each release rewrites q and b in place and calls
+/// `update_q`, `update_b` and `solve` on the solver built in [`Lmpc::new`] (presolve off,
+/// structural zeros kept). The variables are scaled once in `new` by the input bounds, and
+/// clarabel's own equilibration is off, so that a solve updated in place is identical to a fresh
+/// one (and takes fewer iterations; see `Scaling`).
+///
+/// Memory, allocated once in `new` (n = 2M variables, m = 7M constraints):
+/// - the prediction matrices S (r_l to v1) and G (tracking error to v2): 2·M² f64;
+/// - P (upper triangle, M(M+1) entries) and A (4M + 3M(M+1)/2 entries) in CSC, kept for
+///   [`Lmpc::solve_fresh`], and the variables' scaling (n);
+/// - q (n), b (m) and the last input sequence z (n);
+/// - the clarabel solver: its copy of the data, the equilibration, the KKT system and its LDLᵀ
+///   factors, and the iterates.
+///
+/// [`Lmpc::solve`] itself does not allocate.
+pub struct Lmpc {
+    params: LmpcParams,
+    /// S, row-major M×M: ∂r_{i+1}/∂v1_j.
+    s_r: Vec<f64>,
+    /// G, row-major M×M: ∂(φ̇_{i+1} + (2γ/3)(φ_{i+1} − φ_0))/∂v2_j.
+    g_phi: Vec<f64>,
+    /// Static scaling of the QP's variables.
+    scaling: Scaling,
+    /// P and A as handed to clarabel (scaled).
+    p_mat: CscMatrix<f64>,
+    a_mat: CscMatrix<f64>,
+    q: Vec<f64>,
+    b: Vec<f64>,
+    z: Vec<f64>,
+    cones: [SupportedConeT<f64>; 1],
+    settings: DefaultSettings<f64>,
+    solver: DefaultSolver<f64>,
+}
+
+impl Lmpc {
+    /// Validates the parameters, builds the QP matrices and the clarabel solver.
+    pub fn new(params: LmpcParams) -> Result<Lmpc, LmpcError> {
+        validate(&params)?;
+        let m = params.horizon;
+        let dt = params.dt;
+
+        let mut s_r = vec![0.0; m * m];
+        let mut g_phi = vec![0.0; m * m];
+        let kappa = 2.0 * params.gamma / 3.0;
+        for i in 0..m {
+            let l = (i + 1) as f64;
+            for j in 0..=i {
+                let s = dt * dt * (l - j as f64 - 0.5);
+                s_r[i * m + j] = s;
+                g_phi[i * m + j] = dt + kappa * s;
+            }
+        }
+
+        let mut p_mat = build_p(&params, &s_r, &g_phi);
+        let mut a_mat = build_a(m, &s_r, dt);
+        let scaling = Scaling::new(&params, &mut p_mat, &mut a_mat);
+        let cones = [SupportedConeT::NonnegativeConeT(7 * m)];
+        let settings = DefaultSettingsBuilder::default()
+            .presolve_enable(false)
+            .input_sparse_dropzeros(false)
+            .verbose(false)
+            // The variables are scaled once, here (see `Scaling`); clarabel's equilibration is off.
+            .equilibrate_enable(false)
+            .build()
+            .map_err(|e| LmpcError::Solver(e.to_string()))?;
+
+        let mut q = vec![0.0; 2 * m];
+        let mut b = vec![0.0; 7 * m];
+        // Any state will do for the set-up (equilibration is off): take the orbit, with q = 0.
+        let nominal = LmpcInput {
+            own: Polar {
+                r: params.r_d,
+                rdot: 0.0,
+                phi: 0.0,
+                phidot: params.phi_d,
+            },
+            d_lead: 1.0,
+            d_lag: 1.0,
+        };
+        fill_qb(&params, &s_r, &g_phi, &scaling, &nominal, &mut q, &mut b);
+        let solver = DefaultSolver::new(&p_mat, &q, &a_mat, &b, &cones, settings.clone())
+            .map_err(|e| LmpcError::Solver(e.to_string()))?;
+        if !solver.is_data_update_allowed() {
+            return Err(LmpcError::Solver(
+                "the solver does not accept in-place updates".to_owned(),
+            ));
+        }
+
+        Ok(Lmpc {
+            params,
+            s_r,
+            g_phi,
+            scaling,
+            p_mat,
+            a_mat,
+            q,
+            b,
+            z: vec![0.0; 2 * m],
+            cones,
+            settings,
+            solver,
+        })
+    }
+
+    /// The parameters the LMPC was built with.
+    pub fn params(&self) -> &LmpcParams {
+        &self.params
+    }
+
+    /// Solves the QP for one release, updating the solver built in [`Lmpc::new`] in place.
+    ///
+    /// Never fails: a non-finite input, an infeasible QP or a solver failure gives the fallback
+    /// command (see [`LmpcOutput::v`]) with the matching status.
+    pub fn solve(&mut self, input: &LmpcInput) -> LmpcOutput {
+        let Some(phi_di) = self.prepare(input) else {
+            return self.fallback(input, SolveStatus::InvalidInput, 0);
+        };
+        if self.solver.update_q(&self.q).is_err() || self.solver.update_b(&self.b).is_err() {
+            return self.fallback(input, SolveStatus::NumericalError, 0);
+        }
+        self.solver.solve();
+        let solution = &self.solver.solution;
+        let status = SolveStatus::from_clarabel(solution.status);
+        let iterations = solution.iterations;
+        self.scaling.unscale(&solution.x, &mut self.z);
+        self.finish(input, status, iterations, phi_di)
+    }
+
+    /// Solves the same QP as [`Lmpc::solve`] with a clarabel solver built from scratch for this
+    /// call: the baseline that in-place updating is measured against. It allocates; do not use it
+    /// in a control loop.
+    pub fn solve_fresh(&mut self, input: &LmpcInput) -> LmpcOutput {
+        let Some(phi_di) = self.prepare(input) else {
+            return self.fallback(input, SolveStatus::InvalidInput, 0);
+        };
+        let Ok(mut solver) = DefaultSolver::new(
+            &self.p_mat,
+            &self.q,
+            &self.a_mat,
+            &self.b,
+            &self.cones,
+            self.settings.clone(),
+        ) else {
+            return self.fallback(input, SolveStatus::NumericalError, 0);
+        };
+        solver.solve();
+        let status = SolveStatus::from_clarabel(solver.solution.status);
+        self.scaling.unscale(&solver.solution.x, &mut self.z);
+        self.finish(input, status, solver.solution.iterations, phi_di)
+    }
+
+    /// The input sequences (v1_0 … v1_{M−1}, v2_0 … v2_{M−1}) of the last solve; on a fallback,
+    /// the fallback command repeated.
+    pub fn horizon_inputs(&self) -> (&[f64], &[f64]) {
+        self.z.split_at(self.params.horizon)
+    }
+
+    /// Validates the input and writes q and b; returns φ_Di at l = 0, or `None` for bad input.
+    fn prepare(&mut self, input: &LmpcInput) -> Option<f64> {
+        let own = &input.own;
+        let finite = [
+            own.r,
+            own.rdot,
+            own.phi,
+            own.phidot,
+            input.d_lead,
+            input.d_lag,
+        ]
+        .iter()
+        .all(|x| x.is_finite());
+        if !finite || own.r <= 0.0 {
+            return None;
+        }
+        fill_qb(
+            &self.params,
+            &self.s_r,
+            &self.g_phi,
+            &self.scaling,
+            input,
+            &mut self.q,
+            &mut self.b,
+        );
+        Some(adaptive_phi_d(
+            self.params.phi_d,
+            self.params.gamma,
+            input.d_lead,
+            input.d_lag,
+        ))
+    }
+
+    /// Output from the solution in `self.z`, or the fallback if it is not usable.
+    fn finish(
+        &mut self,
+        input: &LmpcInput,
+        status: SolveStatus,
+        iterations: u32,
+        phi_di: f64,
+    ) -> LmpcOutput {
+        if !status.is_usable() {
+            return self.fallback(input, status, iterations);
+        }
+        if !self.z.iter().all(|x| x.is_finite()) {
+            return self.fallback(input, SolveStatus::NumericalError, iterations);
+        }
+        let m = self.params.horizon;
+        LmpcOutput {
+            // Interior-point iterates may overshoot a bound by the tolerance.
+            v: [
+                clip(self.z[0], self.params.v1_max),
+                clip(self.z[m], self.params.v2_max),
+            ],
+            status,
+            iterations,
+            phi_di,
+        }
+    }
+
+    /// The fallback that holds the orbit: v1 = −(2(r − R_D) + 2ṙ) and v2 = −(φ̇ − φ_D)/δ, clipped
+    /// to the bounds, with non-finite parts of the state read as on the orbit.
+    fn fallback(&mut self, input: &LmpcInput, status: SolveStatus, iterations: u32) -> LmpcOutput {
+        let p = &self.params;
+        let own = &input.own;
+        let r = finite_or(own.r, p.r_d);
+        let rdot = finite_or(own.rdot, 0.0);
+        let phidot = finite_or(own.phidot, p.phi_d);
+        let v = [
+            clip(-(2.0 * (r - p.r_d) + 2.0 * rdot), p.v1_max),
+            clip(-(phidot - p.phi_d) / p.dt, p.v2_max),
+        ];
+        let (v1s, v2s) = self.z.split_at_mut(p.horizon);
+        v1s.fill(v[0]);
+        v2s.fill(v[1]);
+        let phi_di = adaptive_phi_d(p.phi_d, p.gamma, input.d_lead, input.d_lag);
+        LmpcOutput {
+            v,
+            status,
+            iterations,
+            phi_di: finite_or(phi_di, p.phi_d),
+        }
+    }
+}
+
+fn finite_or(x: f64, default: f64) -> f64 {
+    if x.is_finite() {
+        x
+    } else {
+        default
+    }
+}
+
+/// Clips `x` into [−bound, bound]; a NaN becomes 0.
+fn clip(x: f64, bound: f64) -> f64 {
+    if x.is_nan() {
+        0.0
+    } else {
+        x.clamp(-bound, bound)
+    }
+}
+
+fn validate(p: &LmpcParams) -> Result<(), LmpcError> {
+    if !(1..=MAX_HORIZON).contains(&p.horizon) {
+        return Err(LmpcError::Horizon { value: p.horizon });
+    }
+    let check = |name: &'static str, value: f64, ok: bool, allowed: &'static str| {
+        if value.is_finite() && ok {
+            Ok(())
+        } else {
+            Err(LmpcError::Parameter {
+                name,
+                value,
+                allowed,
+            })
+        }
+    };
+    check("dt", p.dt, p.dt > 0.0, "finite and > 0 (s)")?;
+    check("alpha", p.alpha, p.alpha >= 0.0, "finite and >= 0")?;
+    check("beta", p.beta, p.beta >= 0.0, "finite and >= 0")?;
+    check("mu", p.mu, p.mu >= 0.0, "finite and >= 0")?;
+    check(
+        "gamma",
+        p.gamma,
+        (0.0..=1.0).contains(&p.gamma),
+        "in [0, 1]",
+    )?;
+    check("v1_max", p.v1_max, p.v1_max > 0.0, "finite and > 0 (m/s²)")?;
+    check(
+        "v2_max",
+        p.v2_max,
+        p.v2_max > 0.0,
+        "finite and > 0 (rad/s²)",
+    )?;
+    check(
+        "phidot_max",
+        p.phidot_max,
+        p.phidot_max > 0.0,
+        "finite and > 0 (rad/s)",
+    )?;
+    check("r_min", p.r_min, p.r_min >= 0.0, "finite and >= 0 (m)")?;
+    check(
+        "r_d",
+        p.r_d,
+        p.r_d > p.r_min,
+        "finite and > r_min (m), so that the orbit is allowed",
+    )?;
+    check(
+        "phi_d",
+        p.phi_d,
+        p.phi_d.abs() < p.phidot_max,
+        "finite with |phi_d| < phidot_max (rad/s), so that the orbit is allowed",
+    )?;
+    Ok(())
+}
+
+/// P = 2 blockdiag(α SᵀS + μI, β GᵀG + μI), upper triangle in CSC, every entry of the upper
+/// triangles of the two blocks stored (structural zeros kept).
+fn build_p(params: &LmpcParams, s_r: &[f64], g_phi: &[f64]) -> CscMatrix<f64> {
+    let m = params.horizon;
+    let nnz = m * (m + 1);
+    let mut colptr = Vec::with_capacity(2 * m + 1);
+    let mut rowval = Vec::with_capacity(nnz);
+    let mut nzval = Vec::with_capacity(nnz);
+    colptr.push(0);
+    for (block, weight, mat) in [(0, params.alpha, s_r), (1, params.beta, g_phi)] {
+        for k in 0..m {
+            for j in 0..=k {
+                let gram: f64 = (0..m).map(|i| mat[i * m + j] * mat[i * m + k]).sum();
+                let diag = if j == k { params.mu } else { 0.0 };
+                rowval.push(block * m + j);
+                nzval.push(2.0 * (weight * gram + diag));
+            }
+            colptr.push(rowval.len());
+        }
+    }
+    CscMatrix::new(2 * m, 2 * m, colptr, rowval, nzval)
+}
+
+/// A in CSC, 7M rows:
+/// - 0..M: v1_j ≤ v1_max; M..2M: −v1_j ≤ v1_max;
+/// - 2M..3M: v2_j ≤ v2_max; 3M..4M: −v2_j ≤ v2_max;
+/// - 4M..5M: φ̇_l ≤ φ̇_max; 5M..6M: −φ̇_l ≤ φ̇_max (l = 1..M);
+/// - 6M..7M: −r_l ≤ −r_min.
+fn build_a(m: usize, s_r: &[f64], dt: f64) -> CscMatrix<f64> {
+    let nnz = 4 * m + 3 * m * (m + 1) / 2;
+    let mut colptr = Vec::with_capacity(2 * m + 1);
+    let mut entries: Vec<(usize, f64)> = Vec::with_capacity(nnz);
+    colptr.push(0);
+    // v1 columns; rows ascend within each column.
+    for j in 0..m {
+        entries.push((j, 1.0));
+        entries.push((m + j, -1.0));
+        entries.extend((j..m).map(|i| (6 * m + i, -s_r[i * m + j])));
+        colptr.push(entries.len());
+    }
+    // v2 columns.
+    for j in 0..m {
+        entries.push((2 * m + j, 1.0));
+        entries.push((3 * m + j, -1.0));
+        entries.extend((j..m).map(|i| (4 * m + i, dt)));
+        entries.extend((j..m).map(|i| (5 * m + i, -dt)));
+        colptr.push(entries.len());
+    }
+    let (rowval, nzval) = entries.into_iter().unzip();
+    CscMatrix::new(7 * m, 2 * m, colptr, rowval, nzval)
+}
+
+/// Writes q and b for one input (see [`Lmpc`]'s doc for the QP).
+fn fill_qb(
+    params: &LmpcParams,
+    s_r: &[f64],
+    g_phi: &[f64],
+    scaling: &Scaling,
+    input: &LmpcInput,
+    q: &mut [f64],
+    b: &mut [f64],
+) {
+    let m = params.horizon;
+    let dt = params.dt;
+    let own = &input.own;
+    let third = params.gamma / 3.0;
+    let (q1, q2) = q.split_at_mut(m);
+    q1.fill(0.0);
+    q2.fill(0.0);
+    for i in 0..m {
+        let l = (i + 1) as f64;
+        // Free responses (z = 0) at step l.
+        let r_free = own.r + l * dt * own.rdot;
+        let c_l = params.phi_d + third * (input.d_lead - input.d_lag + 2.0 * l * dt * params.phi_d);
+        let e_free = own.phidot * (1.0 + 2.0 * third * l * dt) - c_l;
+        for j in 0..=i {
+            q1[j] += 2.0 * params.alpha * s_r[i * m + j] * (r_free - params.r_d);
+            q2[j] += 2.0 * params.beta * g_phi[i * m + j] * e_free;
+        }
+        b[4 * m + i] = params.phidot_max - own.phidot;
+        b[5 * m + i] = params.phidot_max + own.phidot;
+        b[6 * m + i] = r_free - params.r_min;
+    }
+    b[..2 * m].fill(params.v1_max);
+    b[2 * m..4 * m].fill(params.v2_max);
+    scaling.scale(q);
+}
+
+/// A static scaling of the QP's variables, fixed in [`Lmpc::new`]: clarabel solves for
+/// z' = D⁻¹ z, with D the input bounds, so that |z'| ≤ 1 whatever the bounds:
+/// ½ z'ᵀ (D P D) z' + (D q)ᵀ z' subject to (A D) z' + s = b.
+///
+/// clarabel's own equilibration stays off: with it on, a solver updated in place keeps the cost
+/// scale chosen from its first q and differs from a fresh solve by the solver tolerance (~5e-5 in
+/// v), and it took ~3 more interior-point iterations (11 against 8) on these QPs. Scaling the rows
+/// of A or the cost as well was measured too, and only added iterations or lost accuracy.
+struct Scaling {
+    /// D, one entry per variable.
+    col: Vec<f64>,
+}
+
+impl Scaling {
+    /// Chooses the scaling, and scales `p` and `a` in place.
+    fn new(params: &LmpcParams, p: &mut CscMatrix<f64>, a: &mut CscMatrix<f64>) -> Scaling {
+        let m = params.horizon;
+        let col: Vec<f64> = (0..2 * m)
+            .map(|k| if k < m { params.v1_max } else { params.v2_max })
+            .collect();
+        for (k, d) in col.iter().enumerate() {
+            for x in &mut a.nzval[a.colptr[k]..a.colptr[k + 1]] {
+                *x *= d;
+            }
+        }
+        for k in 0..p.n {
+            for idx in p.colptr[k]..p.colptr[k + 1] {
+                p.nzval[idx] *= col[p.rowval[idx]] * col[k];
+            }
+        }
+        Scaling { col }
+    }
+
+    /// Scales q, given unscaled, in place.
+    fn scale(&self, q: &mut [f64]) {
+        for (x, d) in q.iter_mut().zip(&self.col) {
+            *x *= d;
+        }
+    }
+
+    /// The inputs z = D z' from clarabel's solution z'.
+    fn unscale(&self, x: &[f64], z: &mut [f64]) {
+        for ((z, x), d) in z.iter_mut().zip(x).zip(&self.col) {
+            *z = x * d;
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geometry::{wrap_2pi, Ring};
+    use std::f64::consts::TAU;
+    use std::time::Instant;
+
+    /// A tiny deterministic PRNG (xorshift64).
+    struct Xorshift(u64);
+
+    impl Xorshift {
+        fn uniform(&mut self, lo: f64, hi: f64) -> f64 {
+            self.0 ^= self.0 << 13;
+            self.0 ^= self.0 >> 7;
+            self.0 ^= self.0 << 17;
+            lo + (hi - lo) * ((self.0 >> 11) as f64 / (1u64 << 53) as f64)
+        }
+    }
+
+    fn derivative(model: &QballModel, s: [f64; 4], u: [f64; 2]) -> [f64; 4] {
+        [
+            s[2],
+            s[3],
+            -model.kx * s[0] - model.cx * s[2] + model.bx * u[0],
+            -model.ky * s[1] - model.cy * s[3] + model.by * u[1],
+        ]
+    }
+
+    /// One RK4 step of the Qball model with the setpoint held.
+    fn rk4(model: &QballModel, s: [f64; 4], u: [f64; 2], h: f64) -> [f64; 4] {
+        let add = |a: [f64; 4], k: [f64; 4], c: f64| std::array::from_fn(|i| a[i] + c * k[i]);
+        let k1 = derivative(model, s, u);
+        let k2 = derivative(model, add(s, k1, h / 2.0), u);
+        let k3 = derivative(model, add(s, k2, h / 2.0), u);
+        let k4 = derivative(model, add(s, k3, h), u);
+        std::array::from_fn(|i| s[i] + h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]))
+    }
+
+    fn random_input(rng: &mut Xorshift) -> LmpcInput {
+        LmpcInput {
+            own: Polar {
+                r: rng.uniform(0.5, 3.0),
+                rdot: rng.uniform(-0.3, 0.3),
+                phi: rng.uniform(-3.0, 3.0),
+                phidot: rng.uniform(-0.3, 0.4),
+            },
+            d_lead: rng.uniform(0.3, 3.0),
+            d_lag: rng.uniform(0.3, 3.0),
+        }
+    }
+
+    /// Propagates the double integrators under the input sequences; returns (r_l, φ̇_l), l = 1..M.
+    fn predict(input: &LmpcInput, v1: &[f64], v2: &[f64], dt: f64) -> Vec<(f64, f64)> {
+        let (mut r, mut rdot, mut phidot) = (input.own.r, input.own.rdot, input.own.phidot);
+        v1.iter()
+            .zip(v2)
+            .map(|(&a1, &a2)| {
+                r += dt * rdot + dt * dt / 2.0 * a1;
+                rdot += dt * a1;
+                phidot += dt * a2;
+                (r, phidot)
+            })
+            .collect()
+    }
+
+    #[test]
+    fn feedback_linearisation_is_exact() {
+        let model = QballModel::PAPER;
+        let mut rng = Xorshift(0x2545_F491_4F6C_DD1D);
+        let mut worst: f64 = 0.0;
+        for _ in 0..1000 {
+            let target = TargetKinematics {
+                x: rng.uniform(-5.0, 5.0),
+                y: rng.uniform(-5.0, 5.0),
+                vx: rng.uniform(-1.0, 1.0),
+                vy: rng.uniform(-1.0, 1.0),
+                ax: rng.uniform(-0.5, 0.5),
+                ay: rng.uniform(-0.5, 0.5),
+            };
+            let (r, angle) = (rng.uniform(0.5, 5.0), rng.uniform(-3.2, 3.2));
+            let p = [
+                target.x + r * angle.cos(),
+                target.y + r * angle.sin(),
+                rng.uniform(-2.0, 2.0),
+                rng.uniform(-2.0, 2.0),
+            ];
+            let v = [rng.uniform(-2.0, 2.0), rng.uniform(-2.0, 2.0)];
+            let u = feedback_linearise(&model, p, &target, v);
+            let acc = derivative(&model, p, u);
+            // Relative position, velocity and acceleration.
+            let (dx, dy) = (p[0] - target.x, p[1] - target.y);
+            let (wx, wy) = (p[2] - target.vx, p[3] - target.vy);
+            let (ax, ay) = (acc[2] - target.ax, acc[3] - target.ay);
+            let rr = dx.hypot(dy);
+            let rdot = (dx * wx + dy * wy) / rr;
+            let phidot = (dx * wy - dy * wx) / (rr * rr);
+            let rddot = (wx * wx + wy * wy + dx * ax + dy * ay - rdot * rdot) / rr;
+            let phiddot = (dx * ay - dy * ax) / (rr * rr) - 2.0 * rdot * phidot / rr;
+            worst = worst.max((rddot - v[0]).abs()).max((phiddot - v[1]).abs());
+            assert!((rddot - v[0]).abs() < 1e-9, "r̈ {rddot} vs v1 {}", v[0]);
+            assert!((phiddot - v[1]).abs() < 1e-9, "φ̈ {phiddot} vs v2 {}", v[1]);
+        }
+        eprintln!("feedback linearisation: worst error {worst:.2e}");
+    }
+
+    #[test]
+    fn in_place_matches_fresh() {
+        let mut lmpc = Lmpc::new(LmpcParams::default()).expect("default params are valid");
+        let mut rng = Xorshift(0xDEAD_BEEF_CAFE_F00D);
+        let mut usable = 0;
+        for k in 0..50 {
+            let input = if k == 17 {
+                // Infeasible (too fast towards r_min): both must fall back, and recover after.
+                LmpcInput {
+                    own: Polar {
+                        r: 0.35,
+                        rdot: -0.8,
+                        phi: 0.0,
+                        phidot: 0.1,
+                    },
+                    d_lead: 2.0,
+                    d_lag: 2.0,
+                }
+            } else {
+                random_input(&mut rng)
+            };
+            let a = lmpc.solve(&input);
+            let b = lmpc.solve_fresh(&input);
+            assert_eq!(a.status, b.status, "input {k}");
+            assert_eq!(a.phi_di, b.phi_di);
+            for i in 0..2 {
+                assert!((a.v[i] - b.v[i]).abs() < 1e-6, "input {k}: {a:?} vs {b:?}");
+            }
+            usable += usize::from(a.status.is_usable());
+        }
+        assert_eq!(usable, 49);
+    }
+
+    #[test]
+    fn constraints_hold() {
+        let params = LmpcParams::default();
+        let mut lmpc = Lmpc::new(params).expect("valid");
+        // Near r_min, flying inwards, spinning faster than allowed after one step without braking.
+        let input = LmpcInput {
+            own: Polar {
+                r: 0.35,
+                rdot: -0.25,
+                phi: 1.0,
+                phidot: 0.58,
+            },
+            d_lead: TAU / 3.0,
+            d_lag: TAU / 3.0,
+        };
+        let out = lmpc.solve(&input);
+        assert!(out.status.is_usable(), "{out:?}");
+        assert!(out.v[0].abs() <= params.v1_max && out.v[1].abs() <= params.v2_max);
+        let (v1, v2) = lmpc.horizon_inputs();
+        assert_eq!(v1[0], out.v[0]);
+        assert!(v1.iter().all(|v| v.abs() <= params.v1_max + 1e-7));
+        assert!(v2.iter().all(|v| v.abs() <= params.v2_max + 1e-7));
+        for (l, (r, phidot)) in predict(&input, v1, v2, params.dt).into_iter().enumerate() {
+            assert!(r >= params.r_min - 1e-7, "r_{} = {r}", l + 1);
+            assert!(
+                phidot.abs() <= params.phidot_max + 1e-7,
+                "φ̇_{} = {phidot}",
+                l + 1
+            );
+        }
+        // The constraint is active: it brakes harder than the unconstrained optimum would.
+        assert!(out.v[0] > 0.5, "{out:?}");
+        assert!(out.v[1] < -0.5, "{out:?}");
+
+        // Too fast to stop before r_min: infeasible, and the fallback pushes outwards.
+        let fast = LmpcInput {
+            own: Polar {
+                rdot: -0.6,
+                ..input.own
+            },
+            ..input
+        };
+        let out = lmpc.solve(&fast);
+        assert_eq!(out.status, SolveStatus::Infeasible);
+        assert_eq!(out.v[0], params.v1_max);
+        assert_eq!(out.v[1], -params.v2_max);
+        // And the solver updated in place recovers.
+        assert!(lmpc.solve(&input).status.is_usable());
+    }
+
+    /// The cost of the input sequences, by a rollout written straight from the paper's terms:
+    /// the neighbours move at φ_D (eq. 35) and φ_Di,l follows eq. 33.
+    fn rollout_cost(p: &LmpcParams, input: &LmpcInput, v1: &[f64], v2: &[f64]) -> f64 {
+        let dt = p.dt;
+        let (mut r, mut rdot) = (input.own.r, input.own.rdot);
+        let (mut phi, mut phidot) = (0.0, input.own.phidot); // φ − φ_0
+        let mut cost = 0.0;
+        for (j, (&a1, &a2)) in v1.iter().zip(v2).enumerate() {
+            let l = (j + 1) as f64;
+            r += dt * rdot + dt * dt / 2.0 * a1;
+            rdot += dt * a1;
+            phi += dt * phidot + dt * dt / 2.0 * a2;
+            phidot += dt * a2;
+            let d_lead = input.d_lead + l * dt * p.phi_d - phi;
+            let d_lag = input.d_lag + phi - l * dt * p.phi_d;
+            let phi_di = adaptive_phi_d(p.phi_d, p.gamma, d_lead, d_lag);
+            cost += p.alpha * (r - p.r_d).powi(2) + p.beta * (phidot - phi_di).powi(2);
+            cost += p.mu * (a1 * a1 + a2 * a2);
+        }
+        cost
+    }
+
+    #[test]
+    fn solution_minimises_the_paper_cost() {
+        let mut rng = Xorshift(0x0BAD_5EED_1234_5678);
+        for params in [
+            LmpcParams::default(),
+            LmpcParams {
+                gamma: 0.9,
+                alpha: 5.0,
+                mu: 0.1,
+                horizon: 8,
+                ..LmpcParams::default()
+            },
+        ] {
+            let mut lmpc = Lmpc::new(params).expect("valid");
+            let m = params.horizon;
+            let mut checked = 0;
+            for _ in 0..200 {
+                let input = LmpcInput {
+                    own: Polar {
+                        r: rng.uniform(1.3, 1.7),
+                        rdot: rng.uniform(-0.1, 0.1),
+                        phi: rng.uniform(-3.0, 3.0),
+                        phidot: rng.uniform(0.05, 0.25),
+                    },
+                    d_lead: rng.uniform(1.5, 2.7),
+                    d_lag: rng.uniform(1.5, 2.7),
+                };
+                assert!(lmpc.solve(&input).status.is_usable());
+                let (v1, v2) = lmpc.horizon_inputs();
+                let z: Vec<f64> = v1.iter().chain(v2).copied().collect();
+                let inactive = z[..m].iter().all(|v| v.abs() < 0.95 * params.v1_max)
+                    && z[m..].iter().all(|v| v.abs() < 0.95 * params.v2_max)
+                    && predict(&input, &z[..m], &z[m..], params.dt)
+                        .iter()
+                        .all(|&(r, w)| {
+                            r > params.r_min + 0.01 && w.abs() < params.phidot_max - 0.01
+                        });
+                if !inactive {
+                    continue;
+                }
+                checked += 1;
+                // Unconstrained optimum: the gradient of the rollout cost vanishes (central
+                // differences are exact on a quadratic, up to rounding).
+                let h = 1e-4;
+                let cost = |z: &[f64]| rollout_cost(&params, &input, &z[..m], &z[m..]);
+                let zero = vec![0.0; 2 * m];
+                let mut grad_at_opt: f64 = 0.0;
+                let mut grad_at_zero: f64 = 0.0;
+                for k in 0..2 * m {
+                    let partial = |base: &[f64]| {
+                        let (mut up, mut down) = (base.to_vec(), base.to_vec());
+                        up[k] += h;
+                        down[k] -= h;
+                        (cost(&up) - cost(&down)) / (2.0 * h)
+                    };
+                    grad_at_opt = grad_at_opt.max(partial(&z).abs());
+                    grad_at_zero = grad_at_zero.max(partial(&zero).abs());
+                }
+                assert!(
+                    grad_at_opt < 1e-6 + 1e-4 * grad_at_zero,
+                    "{input:?}: gradient {grad_at_opt:e} at the solution, {grad_at_zero:e} at 0"
+                );
+            }
+            assert!(checked > 50, "only {checked} unconstrained cases");
+        }
+    }
+
+    /// The time after which `ok` holds to the end (samples every `step` s from t = 0), or `None`
+    /// if it fails at the end.
+    fn settle_time(ok: impl Iterator<Item = bool>, step: f64) -> Option<f64> {
+        let mut last_bad = None;
+        let mut n = 0;
+        for (k, good) in ok.enumerate() {
+            if !good {
+                last_bad = Some(k);
+            }
+            n = k + 1;
+        }
+        match last_bad {
+            None => Some(0.0),
+            Some(k) if k + 1 == n => None,
+            Some(k) => Some((k + 1) as f64 * step),
+        }
+    }
+
+    fn show(t: Option<f64>) -> String {
+        t.map_or_else(|| "never".to_owned(), |t| format!("{t:.2} s"))
+    }
+
+    #[test]
+    fn paper_scenario_converges() {
+        const N: usize = 3;
+        const T: f64 = 0.01;
+        const TICKS_PER_RELEASE: usize = 10;
+        let ticks = 6000;
+        let model = QballModel::PAPER;
+        let params = LmpcParams::default();
+        let target = TargetKinematics::default();
+        let start = [(1.8, 0.18), (-1.4, 2.1), (-0.93, -1.613)];
+        let mut state: [[f64; 4]; N] = std::array::from_fn(|i| [start[i].0, start[i].1, 0.0, 0.0]);
+        let mut lmpcs: Vec<Lmpc> = (0..N).map(|_| Lmpc::new(params).expect("valid")).collect();
+        let mut ring = Ring::with_capacity(N);
+        let mut held = [[0.0; 2]; N];
+        let mut history = Vec::with_capacity(ticks + 1);
+        for k in 0..=ticks {
+            let polars: [Polar; N] = std::array::from_fn(|i| {
+                let s = state[i];
+                polar(
+                    s[0] - target.x,
+                    s[1] - target.y,
+                    s[2] - target.vx,
+                    s[3] - target.vy,
+                )
+            });
+            ring.rebuild(polars.iter().enumerate().map(|(i, p)| (i, p.phi)));
+            if k % TICKS_PER_RELEASE == 0 {
+                for i in 0..N {
+                    let n = ring.neighbours(i).expect("all live");
+                    let out = lmpcs[i].solve(&LmpcInput {
+                        own: polars[i],
+                        d_lead: n.d_lead,
+                        d_lag: n.d_lag,
+                    });
+                    assert!(out.status.is_usable(), "tick {k}, UAV {i}: {out:?}");
+                    held[i] = out.v;
+                }
+            }
+            let d_lead: [f64; N] =
+                std::array::from_fn(|i| ring.neighbours(i).map_or(f64::NAN, |n| n.d_lead));
+            history.push((polars, d_lead));
+            if k == ticks {
+                break;
+            }
+            // The inner loop: feedback linearisation at every tick with the held v.
+            for i in 0..N {
+                let u = feedback_linearise(&model, state[i], &target, held[i]);
+                state[i] = rk4(&model, state[i], u, T);
+            }
+        }
+
+        let (polars, d_lead) = history[ticks];
+        let gap = TAU / N as f64;
+        for i in 0..N {
+            let settle_r = settle_time(
+                history.iter().map(|h| (h.0[i].r - params.r_d).abs() < 0.05),
+                T,
+            );
+            let settle_w = settle_time(
+                history
+                    .iter()
+                    .map(|h| (h.0[i].phidot - params.phi_d).abs() < 0.01),
+                T,
+            );
+            let settle_g = settle_time(history.iter().map(|h| (h.1[i] - gap).abs() < 0.05), T);
+            eprintln!(
+                "UAV {i}: settle r {}, φ̇ {}, lead gap {}; \
+                 final errors r {:+.2e} m, φ̇ {:+.2e} rad/s, lead gap {:+.2e} rad",
+                show(settle_r),
+                show(settle_w),
+                show(settle_g),
+                polars[i].r - params.r_d,
+                polars[i].phidot - params.phi_d,
+                d_lead[i] - gap,
+            );
+        }
+        let settle_gaps = settle_time(
+            history
+                .iter()
+                .map(|h| h.1.iter().all(|g| (g - gap).abs() < 0.05)),
+            T,
+        );
+        eprintln!("all gaps settle at {}", show(settle_gaps));
+        for (i, p) in polars.iter().enumerate() {
+            assert!((p.r - params.r_d).abs() < 1e-3, "UAV {i}: {p:?}");
+            assert!((p.phidot - params.phi_d).abs() < 1e-3, "UAV {i}: {p:?}");
+        }
+        ring.rebuild(polars.iter().enumerate().map(|(i, p)| (i, p.phi)));
+        assert!(ring.gaps().all(|g| (g - gap).abs() < 5e-3), "{d_lead:?}");
+        assert!(d_lead.iter().all(|g| (wrap_2pi(*g) - gap).abs() < 5e-3));
+    }
+
+    #[test]
+    fn bad_input_and_bad_params() {
+        let params = LmpcParams::default();
+        let mut lmpc = Lmpc::new(params).expect("valid");
+        for bad in [
+            LmpcInput {
+                own: Polar {
+                    r: f64::NAN,
+                    rdot: 0.0,
+                    phi: 0.0,
+                    phidot: 0.0,
+                },
+                d_lead: 1.0,
+                d_lag: 1.0,
+            },
+            LmpcInput {
+                own: Polar {
+                    r: 1.0,
+                    rdot: f64::INFINITY,
+                    phi: 0.0,
+                    phidot: f64::NAN,
+                },
+                d_lead: f64::NAN,
+                d_lag: 1.0,
+            },
+            LmpcInput {
+                own: Polar::default(),
+                d_lead: 1.0,
+                d_lag: 1.0,
+            },
+        ] {
+            for out in [lmpc.solve(&bad), lmpc.solve_fresh(&bad)] {
+                assert_eq!(out.status, SolveStatus::InvalidInput);
+                assert_eq!(out.iterations, 0);
+                assert!(out.v.iter().all(|v| v.is_finite()), "{out:?}");
+                assert!(out.v[0].abs() <= params.v1_max && out.v[1].abs() <= params.v2_max);
+                assert!(out.phi_di.is_finite());
+            }
+        }
+        assert!(!SolveStatus::InvalidInput.is_usable());
+        assert_eq!(SolveStatus::InvalidInput as u32, 6);
+
+        let cases: [(&str, LmpcParams); 8] = [
+            (
+                "horizon",
+                LmpcParams {
+                    horizon: 0,
+                    ..params
+                },
+            ),
+            (
+                "horizon",
+                LmpcParams {
+                    horizon: 51,
+                    ..params
+                },
+            ),
+            ("dt", LmpcParams { dt: -0.1, ..params }),
+            (
+                "mu",
+                LmpcParams {
+                    mu: f64::NAN,
+                    ..params
+                },
+            ),
+            (
+                "gamma",
+                LmpcParams {
+                    gamma: 1.5,
+                    ..params
+                },
+            ),
+            (
+                "v2_max",
+                LmpcParams {
+                    v2_max: 0.0,
+                    ..params
+                },
+            ),
+            (
+                "r_d",
+                LmpcParams {
+                    r_min: 2.0,
+                    ..params
+                },
+            ),
+            (
+                "phi_d",
+                LmpcParams {
+                    phi_d: 0.6,
+                    ..params
+                },
+            ),
+        ];
+        for (name, p) in cases {
+            let err = Lmpc::new(p).err().expect("invalid params must be refused");
+            let msg = err.to_string();
+            assert!(msg.contains(&format!("`{name}`")), "{msg}");
+            eprintln!("{msg}");
+        }
+        // The paper's μ = 1 and a long horizon are allowed.
+        assert!(Lmpc::new(LmpcParams {
+            mu: 1.0,
+            horizon: 50,
+            ..params
+        })
+        .is_ok());
+    }
+
+    #[test]
+    fn solve_time_in_place_vs_fresh() {
+        fn median(mut t: Vec<f64>) -> f64 {
+            t.sort_unstable_by(f64::total_cmp);
+            t[t.len() / 2]
+        }
+        let mut lmpc = Lmpc::new(LmpcParams::default()).expect("valid");
+        let mut rng = Xorshift(0x1234_5678_9ABC_DEF1);
+        let inputs: Vec<LmpcInput> = (0..1000).map(|_| random_input(&mut rng)).collect();
+        let mut in_place = Vec::with_capacity(inputs.len());
+        let mut fresh = Vec::with_capacity(inputs.len());
+        let mut iterations = Vec::with_capacity(inputs.len());
+        let mut worst: f64 = 0.0;
+        for input in &inputs {
+            let t0 = Instant::now();
+            let a = lmpc.solve(input);
+            let t1 = Instant::now();
+            let b = lmpc.solve_fresh(input);
+            let t2 = Instant::now();
+            assert!(a.status.is_usable() && b.status.is_usable(), "{a:?} {b:?}");
+            worst = worst
+                .max((a.v[0] - b.v[0]).abs())
+                .max((a.v[1] - b.v[1]).abs());
+            in_place.push((t1 - t0).as_secs_f64() * 1e6);
+            fresh.push((t2 - t1).as_secs_f64() * 1e6);
+            iterations.push(f64::from(a.iterations));
+        }
+        let (a, b) = (median(in_place), median(fresh));
+        eprintln!(
+            "median solve time over 1000 QPs (M = 5): in place {a:.1} µs, fresh {b:.1} µs, \
+             fresh/in place {:.2}; median iterations {}; largest |Δv| {worst:.1e}",
+            b / a,
+            median(iterations)
+        );
+        assert!(worst < 1e-6);
+    }
+}

@@ -1,0 +1,320 @@
+//! Helpers for the black-box tests: start `encircle` as a real OS process with a unique run id,
+//! bound its time, end everything it started, and read its record back independently of the
+//! code that wrote it.
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Output, Stdio};
+use std::sync::atomic::{AtomicU32, Ordering};
+use std::time::{Duration, Instant};
+
+use encircle_runtime::service::Domain;
+
+/// The `encircle` binary built with the tests (`ENCIRCLE_BIN` overrides).
+pub fn encircle_bin() -> PathBuf {
+    if let Ok(p) = std::env::var("ENCIRCLE_BIN") {
+        return p.into();
+    }
+    // target/<profile>/deps/<test>-<hash> → target/<profile>/encircle
+    let exe = std::env::current_exe().expect("current exe");
+    let dir = exe.parent().and_then(Path::parent).expect("target dir");
+    let bin = dir.join("encircle");
+    assert!(
+        bin.exists(),
+        "{} is missing: build the workspace first (cargo test --workspace builds it)",
+        bin.display()
+    );
+    bin
+}
+
+/// The workspace root (for `scenarios/`).
+pub fn workspace() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .expect("workspace")
+        .to_path_buf()
+}
+
+/// A run id no other test, and no other test process, uses.
+pub fn unique_run_id(tag: &str) -> String {
+    static COUNTER: AtomicU32 = AtomicU32::new(0);
+    format!(
+        "t-{tag}-{}-{}",
+        std::process::id(),
+        COUNTER.fetch_add(1, Ordering::Relaxed)
+    )
+}
+
+/// A scratch directory for one test, removed on drop.
+pub struct Scratch(pub PathBuf);
+
+impl Scratch {
+    pub fn new(tag: &str) -> Self {
+        let dir = std::env::temp_dir().join(format!("encircle-{}", unique_run_id(tag)));
+        std::fs::create_dir_all(&dir).expect("scratch dir");
+        Self(dir)
+    }
+    pub fn path(&self, name: &str) -> PathBuf {
+        self.0.join(name)
+    }
+}
+
+impl Drop for Scratch {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
+
+/// A launched `encircle` process. Dropping it kills it (its children die with it) and removes the
+/// run's shared-memory files.
+pub struct Launched {
+    child: Option<Child>,
+    pub run_id: String,
+}
+
+impl Launched {
+    pub fn start(run_id: &str, args: &[&str]) -> Self {
+        let child = Command::new(encircle_bin())
+            .args(args)
+            .arg("--run-id")
+            .arg(run_id)
+            .env("RUST_LOG", "warn")
+            .stdin(Stdio::null())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .expect("start encircle");
+        Self {
+            child: Some(child),
+            run_id: run_id.into(),
+        }
+    }
+
+    pub fn pid(&self) -> u32 {
+        self.child.as_ref().map(Child::id).unwrap_or(0)
+    }
+
+    /// Whether the process has ended.
+    pub fn has_ended(&mut self) -> bool {
+        self.child
+            .as_mut()
+            .is_none_or(|c| matches!(c.try_wait(), Ok(Some(_))))
+    }
+
+    /// Waits for the process to end, at most `limit`; kills it and panics past that.
+    pub fn finish(mut self, limit: Duration) -> Output {
+        let deadline = Instant::now() + limit;
+        while !self.has_ended() {
+            if Instant::now() > deadline {
+                panic!("encircle {} did not end within {limit:?}", self.run_id);
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        let child = self.child.take().expect("a child");
+        child.wait_with_output().expect("output")
+    }
+}
+
+impl Drop for Launched {
+    fn drop(&mut self) {
+        if let Some(c) = self.child.as_mut() {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+        Domain::remove_files(&self.run_id);
+    }
+}
+
+/// Runs `encircle ARGS --run-id ID` to the end (bounded by `limit`).
+pub fn run_encircle(run_id: &str, args: &[&str], limit: Duration) -> Output {
+    Launched::start(run_id, args).finish(limit)
+}
+
+pub fn text(o: &Output) -> String {
+    format!(
+        "stdout:\n{}\nstderr:\n{}",
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    )
+}
+
+/// One state message, as read from the record.
+#[derive(Debug, Clone, Copy)]
+pub struct StateRow {
+    pub t: f64,
+    pub tick: u64,
+    pub x: f64,
+    pub y: f64,
+    pub vx: f64,
+    pub vy: f64,
+    pub flags: u64,
+}
+
+/// What a test reads back from a record.
+#[derive(Debug, Default)]
+pub struct RecordData {
+    /// Per UAV, in tick order.
+    pub states: Vec<Vec<StateRow>>,
+    /// Per UAV: (tick, kind, solve_ns) of every setpoint.
+    pub setpoints: Vec<Vec<(u64, String, u64)>>,
+    /// Target positions, in tick order.
+    pub target: Vec<(f64, f64, f64)>,
+    pub summary: Option<serde_json::Value>,
+}
+
+fn topic_index(topic: &str, suffix: &str) -> Option<usize> {
+    topic
+        .strip_prefix("/uav/")?
+        .strip_suffix(suffix)?
+        .parse()
+        .ok()
+}
+
+/// Reads a record with the `mcap` crate and `serde_json` alone.
+pub fn read_record(path: &Path) -> RecordData {
+    let bytes = std::fs::read(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    let mut data = RecordData::default();
+    for msg in mcap::MessageStream::new(&bytes).expect("an MCAP file") {
+        let msg = msg.expect("a readable message");
+        assert_eq!(msg.channel.message_encoding, "json");
+        assert_eq!(
+            msg.channel.schema.as_ref().map(|s| s.encoding.as_str()),
+            Some("jsonschema")
+        );
+        let v: serde_json::Value = serde_json::from_slice(&msg.data).expect("a JSON message");
+        let topic = msg.channel.topic.as_str();
+        let f = |k: &str| v[k].as_f64().unwrap_or(f64::NAN);
+        if let Some(i) = topic_index(topic, "/state") {
+            if data.states.len() <= i {
+                data.states.resize(i + 1, Vec::new());
+            }
+            data.states[i].push(StateRow {
+                t: f("t"),
+                tick: v["tick"].as_u64().unwrap_or(0),
+                x: f("x"),
+                y: f("y"),
+                vx: f("vx"),
+                vy: f("vy"),
+                flags: v["flags"].as_u64().unwrap_or(0),
+            });
+        } else if let Some(i) = topic_index(topic, "/setpoint") {
+            if data.setpoints.len() <= i {
+                data.setpoints.resize(i + 1, Vec::new());
+            }
+            data.setpoints[i].push((
+                v["tick"].as_u64().unwrap_or(0),
+                v["kind"].as_str().unwrap_or("").to_string(),
+                v["solve_ns"].as_u64().unwrap_or(0),
+            ));
+        } else if topic == "/target" {
+            data.target.push((f("t"), f("x"), f("y")));
+        } else if topic == "/summary" {
+            data.summary = Some(v);
+        }
+    }
+    data
+}
+
+/// Settle times and final errors, computed from the recorded positions and velocities only
+/// (DESIGN §4.5), independently of the recorder's own metrics.
+#[derive(Debug, Clone)]
+pub struct Convergence {
+    pub settle_r: Vec<Option<f64>>,
+    pub settle_phidot: Vec<Option<f64>>,
+    pub settle_gaps: Option<f64>,
+    pub final_r_err: Vec<f64>,
+    pub final_phidot_err: Vec<f64>,
+    pub final_gap_err: f64,
+}
+
+pub fn convergence(data: &RecordData, r_d: f64, phi_d: f64) -> Convergence {
+    let n = data.states.len();
+    let ticks = data.states.iter().map(Vec::len).min().unwrap_or(0);
+    assert!(ticks > 0, "no state in the record");
+    let mut last_bad_r = vec![None::<usize>; n];
+    let mut last_bad_w = vec![None::<usize>; n];
+    let mut last_bad_gap = None::<usize>;
+    let (mut fr, mut fw, mut fg) = (vec![0.0; n], vec![0.0; n], 0.0);
+    for k in 0..ticks {
+        let (tx, ty) = data.target.get(k).map(|t| (t.1, t.2)).unwrap_or((0.0, 0.0));
+        let mut phis = Vec::with_capacity(n);
+        for i in 0..n {
+            let s = data.states[i][k];
+            let (dx, dy) = (s.x - tx, s.y - ty);
+            let r = dx.hypot(dy);
+            let w = (dx * s.vy - dy * s.vx) / (r * r);
+            let (er, ew) = ((r - r_d).abs(), (w - phi_d).abs());
+            if er >= 0.05 {
+                last_bad_r[i] = Some(k);
+            }
+            if ew >= 0.01 {
+                last_bad_w[i] = Some(k);
+            }
+            fr[i] = er;
+            fw[i] = ew;
+            phis.push(dy.atan2(dx));
+        }
+        phis.sort_by(f64::total_cmp);
+        let want = std::f64::consts::TAU / n as f64;
+        let mut worst: f64 = 0.0;
+        for j in 0..n {
+            let next = if j + 1 < n {
+                phis[j + 1]
+            } else {
+                phis[0] + std::f64::consts::TAU
+            };
+            worst = worst.max((next - phis[j] - want).abs());
+        }
+        if worst >= 0.05 {
+            last_bad_gap = Some(k);
+        }
+        fg = worst;
+    }
+    let t_of = |i: usize, bad: Option<usize>| -> Option<f64> {
+        match bad {
+            None => Some(data.states[i][0].t),
+            Some(k) if k + 1 < ticks => Some(data.states[i][k + 1].t),
+            Some(_) => None,
+        }
+    };
+    Convergence {
+        settle_r: (0..n).map(|i| t_of(i, last_bad_r[i])).collect(),
+        settle_phidot: (0..n).map(|i| t_of(i, last_bad_w[i])).collect(),
+        settle_gaps: t_of(0, last_bad_gap),
+        final_r_err: fr,
+        final_phidot_err: fw,
+        final_gap_err: fg,
+    }
+}
+
+/// The pids and command lines of the processes whose command line mentions `needle`.
+pub fn processes_with(needle: &str) -> Vec<(u32, String)> {
+    let mut out = Vec::new();
+    let Ok(dir) = std::fs::read_dir("/proc") else {
+        return out;
+    };
+    for e in dir.flatten() {
+        let Ok(pid) = e.file_name().to_string_lossy().parse::<u32>() else {
+            continue;
+        };
+        let Ok(raw) = std::fs::read(e.path().join("cmdline")) else {
+            continue;
+        };
+        let cmd = String::from_utf8_lossy(&raw).replace('\0', " ");
+        if cmd.contains(needle) {
+            out.push((pid, cmd.trim().to_string()));
+        }
+    }
+    out
+}
+
+/// Files of run `run_id` left in `/dev/shm`.
+pub fn shm_files(run_id: &str) -> usize {
+    let prefix = Domain::prefix_for(run_id);
+    std::fs::read_dir("/dev/shm")
+        .map(|d| {
+            d.flatten()
+                .filter(|e| e.file_name().to_string_lossy().starts_with(&prefix))
+                .count()
+        })
+        .unwrap_or(0)
+}

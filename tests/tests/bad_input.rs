@@ -1,0 +1,94 @@
+//! Bad input fails before anything starts, with a message naming the problem.
+
+use std::time::Duration;
+
+use encircle_tests::{processes_with, run_encircle, shm_files, text, unique_run_id, Scratch};
+
+/// Runs `encircle run ARGS` and checks that it refused to start: exit status 2, a message that
+/// contains every `expect` string, no record, no process and no shared memory of the run.
+fn refused(args: &[&str], expect: &[&str]) {
+    let scratch = Scratch::new("bad");
+    let record = scratch.path("never.mcap");
+    let id = unique_run_id("bad");
+    let mut full = vec!["run"];
+    full.extend_from_slice(args);
+    full.extend_from_slice(&["--record", record.to_str().unwrap()]);
+    let out = run_encircle(&id, &full, Duration::from_secs(30));
+    let all = text(&out);
+    assert_eq!(out.status.code(), Some(2), "{all}");
+    for e in expect {
+        assert!(all.contains(e), "expected {e:?} in the message: {all}");
+    }
+    assert!(!record.exists(), "nothing is recorded");
+    assert!(
+        !record.with_extension("toml").exists(),
+        "nothing is written"
+    );
+    assert_eq!(shm_files(&id), 0, "no shared memory was created");
+    assert!(processes_with(&id).is_empty(), "no process was started");
+}
+
+#[test]
+fn malformed_scenario_file() {
+    let scratch = Scratch::new("malformed");
+    let f = scratch.path("bad.toml");
+    std::fs::write(&f, "[swarm]\nn = 3\nr_d = = 1.5\n").unwrap();
+    refused(&[f.to_str().unwrap()], &["bad.toml:3", "not valid TOML"]);
+}
+
+#[test]
+fn unknown_key_in_the_file() {
+    let scratch = Scratch::new("unknown");
+    let f = scratch.path("unknown.toml");
+    std::fs::write(
+        &f,
+        "[swarm]\nn = 3\n\n[controller]\nhorizon = 5\nhorizont = 6\n",
+    )
+    .unwrap();
+    refused(
+        &[f.to_str().unwrap()],
+        &["unknown.toml:6", "unknown field", "horizont"],
+    );
+}
+
+#[test]
+fn zero_uavs() {
+    let scratch = Scratch::new("zero");
+    let f = scratch.path("zero.toml");
+    std::fs::write(&f, "[swarm]\nn = 0\n").unwrap();
+    refused(
+        &[f.to_str().unwrap()],
+        &["zero.toml:2", "swarm.n", "1..=1024"],
+    );
+}
+
+#[test]
+fn non_positive_radius() {
+    refused(
+        &["--set", "swarm.r_d=0"],
+        &["swarm.r_d", "--set swarm.r_d=0", "allowed > 0"],
+    );
+    refused(&["--set", "swarm.r_d=-1.5"], &["swarm.r_d", "allowed > 0"]);
+}
+
+#[test]
+fn unknown_set_key() {
+    refused(
+        &["--set", "controller.nu=1"],
+        &["controller.nu", "unknown key", "controller.mu"],
+    );
+    refused(&["--set", "nosuch.key=1"], &["nosuch.key", "unknown key"]);
+}
+
+#[test]
+fn wrong_type_in_set() {
+    refused(&["--set", "swarm.n=three"], &["swarm.n"]);
+}
+
+#[test]
+fn missing_scenario_file() {
+    refused(
+        &["/nonexistent/scenario.toml"],
+        &["/nonexistent/scenario.toml", "cannot read"],
+    );
+}

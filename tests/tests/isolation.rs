@@ -1,0 +1,50 @@
+//! Two runs started at the same time on one host do not disturb each other.
+
+use std::time::Duration;
+
+use encircle_tests::{convergence, read_record, text, unique_run_id, Launched, Scratch};
+
+#[test]
+fn two_simultaneous_runs_do_not_disturb_each_other() {
+    let scratch = Scratch::new("two");
+    let (ra, rb) = (scratch.path("a.mcap"), scratch.path("b.mcap"));
+    let (ia, ib) = (unique_run_id("two-a"), unique_run_id("two-b"));
+    // Different scenarios, so that crosstalk would show: B flies a larger, faster circle.
+    let a = Launched::start(
+        &ia,
+        &["run", "--duration", "60", "--record", ra.to_str().unwrap()],
+    );
+    let b = Launched::start(
+        &ib,
+        &[
+            "run",
+            "--duration",
+            "60",
+            "--set",
+            "swarm.r_d=2.0",
+            "--set",
+            "swarm.phi_d=0.2",
+            "--record",
+            rb.to_str().unwrap(),
+        ],
+    );
+    let (oa, ob) = (
+        a.finish(Duration::from_secs(300)),
+        b.finish(Duration::from_secs(300)),
+    );
+    assert!(oa.status.success(), "{}", text(&oa));
+    assert!(ob.status.success(), "{}", text(&ob));
+    for (rec, r_d, phi_d) in [(&ra, 1.5, 0.15), (&rb, 2.0, 0.2)] {
+        let data = read_record(rec);
+        assert_eq!(data.states.len(), 3);
+        for s in &data.states {
+            assert_eq!(s.len(), 6001, "every tick of this run, and only this run's");
+        }
+        let c = convergence(&data, r_d, phi_d);
+        for i in 0..3 {
+            assert!(c.final_r_err[i] < 1e-3, "{rec:?} UAV {i}: {c:?}");
+            assert!(c.final_phidot_err[i] < 1e-3, "{rec:?} UAV {i}: {c:?}");
+        }
+        assert!(c.final_gap_err < 5e-3, "{rec:?}: {c:?}");
+    }
+}

@@ -1,0 +1,65 @@
+//! The payload types have the size, alignment and type names the contract says (DESIGN §2).
+
+use std::mem::{align_of, size_of};
+
+use encircle_runtime::msg::{FaultCommand, Setpoint, SwarmState, TargetState, UavState, MAX_UAVS};
+use encircle_runtime::ZeroCopySend;
+
+#[test]
+fn max_uavs_is_at_least_1024() {
+    assert!(MAX_UAVS >= 1024);
+}
+
+#[test]
+fn sizes_and_alignment_are_fixed() {
+    assert_eq!(size_of::<TargetState>(), 48);
+    assert_eq!(size_of::<UavState>(), 80);
+    assert_eq!(size_of::<SwarmState>(), 40 + 8 + 48 + 80 * MAX_UAVS);
+    assert_eq!(size_of::<Setpoint>(), 112);
+    assert_eq!(size_of::<FaultCommand>(), 56);
+    for a in [
+        align_of::<TargetState>(),
+        align_of::<UavState>(),
+        align_of::<SwarmState>(),
+        align_of::<Setpoint>(),
+        align_of::<FaultCommand>(),
+    ] {
+        assert_eq!(a, 8);
+    }
+}
+
+#[test]
+fn field_offsets_match_the_contract() {
+    assert_eq!(std::mem::offset_of!(SwarmState, tick), 0);
+    assert_eq!(std::mem::offset_of!(SwarmState, publish_ns), 24);
+    assert_eq!(std::mem::offset_of!(SwarmState, n), 40);
+    assert_eq!(std::mem::offset_of!(SwarmState, target), 48);
+    assert_eq!(std::mem::offset_of!(SwarmState, uavs), 96);
+    assert_eq!(std::mem::offset_of!(UavState, flags), 72);
+    assert_eq!(std::mem::offset_of!(Setpoint, tick), 16);
+    assert_eq!(std::mem::offset_of!(Setpoint, cmd), 72);
+}
+
+#[test]
+fn type_names_are_versioned_and_module_independent() {
+    // SAFETY: type_name is unsafe only because implementors must return a stable name.
+    let names = unsafe {
+        [
+            <TargetState as ZeroCopySend>::type_name(),
+            <UavState as ZeroCopySend>::type_name(),
+            <SwarmState as ZeroCopySend>::type_name(),
+            <Setpoint as ZeroCopySend>::type_name(),
+            <FaultCommand as ZeroCopySend>::type_name(),
+        ]
+    };
+    assert_eq!(
+        names,
+        [
+            "encircle::msg::TargetState::v1",
+            "encircle::msg::UavState::v1",
+            "encircle::msg::SwarmState::v1",
+            "encircle::msg::Setpoint::v1",
+            "encircle::msg::FaultCommand::v1",
+        ]
+    );
+}

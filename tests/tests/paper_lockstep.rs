@@ -1,0 +1,110 @@
+//! End to end, through real processes and real iceoryx2 services: the built-in paper scenario in
+//! lockstep mode converges, read back from the record.
+
+use std::time::Duration;
+
+use encircle_tests::{convergence, read_record, run_encircle, text, unique_run_id, Scratch};
+
+#[test]
+fn default_scenario_converges_in_lockstep() {
+    let scratch = Scratch::new("paper");
+    let record = scratch.path("paper.mcap");
+    let id = unique_run_id("paper");
+    let out = run_encircle(
+        &id,
+        &[
+            "run",
+            "--mode",
+            "lockstep",
+            "--record",
+            record.to_str().unwrap(),
+        ],
+        Duration::from_secs(300),
+    );
+    assert!(out.status.success(), "{}", text(&out));
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(stdout.contains("LMPC solve time"), "{}", text(&out));
+    assert!(
+        stdout.contains(record.to_str().unwrap()),
+        "the record path is printed: {}",
+        text(&out)
+    );
+
+    let data = read_record(&record);
+    assert_eq!(data.states.len(), 3);
+    for (i, s) in data.states.iter().enumerate() {
+        // 240 s at 100 Hz: ticks 0..=24000, every one recorded, in order.
+        assert_eq!(s.len(), 24001, "UAV {i}");
+        assert!(
+            s.windows(2).all(|w| w[1].tick == w[0].tick + 1),
+            "UAV {i}: ticks in order, none lost"
+        );
+        let failsafe: Vec<u64> = s
+            .iter()
+            .filter(|r| r.flags & 2 != 0)
+            .map(|r| r.tick)
+            .collect();
+        assert!(
+            failsafe.is_empty(),
+            "UAV {i}: in failsafe at ticks {:?}…",
+            &failsafe[..failsafe.len().min(10)]
+        );
+    }
+    assert_eq!(data.target.len(), 24001);
+    for (i, sp) in data.setpoints.iter().enumerate() {
+        assert_eq!(
+            sp.len(),
+            24000,
+            "UAV {i}: a setpoint for every tick but the last"
+        );
+        assert_eq!(
+            sp.iter().filter(|s| s.1 == "mpc").count(),
+            2400,
+            "UAV {i}: an MPC release every 10 ticks"
+        );
+    }
+
+    let c = convergence(&data, 1.5, 0.15);
+    eprintln!("{c:?}");
+    for i in 0..3 {
+        let sr = c.settle_r[i].expect("radius settles");
+        let sw = c.settle_phidot[i].expect("angular speed settles");
+        assert!(sr <= 15.0, "UAV {i} radius settles at {sr} s");
+        assert!(sw <= 10.0, "UAV {i} angular speed settles at {sw} s");
+        assert!(
+            c.final_r_err[i] <= 1e-3,
+            "UAV {i} final radius error {}",
+            c.final_r_err[i]
+        );
+        assert!(
+            c.final_phidot_err[i] <= 1e-3,
+            "UAV {i} final φ̇ error {}",
+            c.final_phidot_err[i]
+        );
+    }
+    let sg = c.settle_gaps.expect("gaps settle");
+    assert!(sg <= 20.0, "gaps settle at {sg} s");
+    assert!(
+        c.final_gap_err <= 5e-3,
+        "final gap error {}",
+        c.final_gap_err
+    );
+
+    // The recorder's own summary agrees with the independent reading.
+    let summary = data.summary.expect("a /summary message");
+    assert_eq!(summary["complete"], true);
+    for i in 0..3 {
+        let u = &summary["uavs"][i];
+        let close = |a: f64, b: Option<f64>| (a - b.unwrap()).abs() < 0.011;
+        assert!(
+            close(u["settle_radius_s"].as_f64().unwrap(), c.settle_r[i]),
+            "{u}"
+        );
+        assert!(
+            close(u["settle_phidot_s"].as_f64().unwrap(), c.settle_phidot[i]),
+            "{u}"
+        );
+    }
+    assert!(summary["solve_time"]["count"].as_u64().unwrap() == 7200);
+    assert!(summary["solve_time"]["p50_ns"].as_u64().unwrap() > 0);
+}

@@ -1,0 +1,145 @@
+//! Realtime runs: separate OS processes on real shared memory. These tests share the machine's
+//! two cores, so they run one at a time (a lock), and none asserts a run time.
+
+use std::sync::Mutex;
+use std::time::{Duration, Instant};
+
+use encircle_tests::{
+    processes_with, read_record, run_encircle, shm_files, text, unique_run_id, Launched, Scratch,
+};
+
+static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
+
+#[test]
+fn default_scenario_in_realtime_runs_as_separate_processes() {
+    let _guard = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let scratch = Scratch::new("rt");
+    let record = scratch.path("rt.mcap");
+    let id = unique_run_id("rt");
+    let mut run = Launched::start(
+        &id,
+        &[
+            "run",
+            "--mode",
+            "realtime",
+            "--duration",
+            "3",
+            "--record",
+            record.to_str().unwrap(),
+        ],
+    );
+    // While it runs: the plant, three agents and the recorder are separate processes.
+    let deadline = Instant::now() + Duration::from_secs(20);
+    let mut seen = Vec::new();
+    while Instant::now() < deadline && !run.has_ended() {
+        seen = processes_with(&format!("--domain {id}"));
+        if seen.len() >= 5 {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let roles: Vec<&str> = [
+        "plant",
+        "agent --uav 0",
+        "agent --uav 1",
+        "agent --uav 2",
+        "monitor",
+    ]
+    .into();
+    for role in &roles {
+        assert!(
+            seen.iter()
+                .any(|(_, c)| c.contains(&format!("encircle {role}"))),
+            "{role} not among {seen:?}"
+        );
+    }
+    let pids: std::collections::BTreeSet<u32> = seen.iter().map(|(p, _)| *p).collect();
+    assert_eq!(pids.len(), seen.len());
+    assert!(!pids.contains(&run.pid()) && !pids.contains(&std::process::id()));
+
+    let out = run.finish(Duration::from_secs(60));
+    assert!(out.status.success(), "{}", text(&out));
+    assert!(
+        processes_with(&format!("--domain {id}")).is_empty(),
+        "no process is left"
+    );
+    assert_eq!(shm_files(&id), 0, "the run's shared memory is removed");
+
+    let data = read_record(&record);
+    assert_eq!(data.states.len(), 3);
+    for (i, s) in data.states.iter().enumerate() {
+        assert!(s.len() >= 290, "UAV {i}: {} states", s.len());
+        assert_eq!(s.last().unwrap().tick, 300);
+    }
+    for (i, sp) in data.setpoints.iter().enumerate() {
+        assert!(sp.len() >= 250, "UAV {i}: {} setpoints", sp.len());
+        assert!(
+            sp.iter().any(|s| s.1 == "mpc" && s.2 > 0),
+            "UAV {i} solved its MPC"
+        );
+    }
+    assert_eq!(data.summary.expect("summary")["mode"], "realtime");
+}
+
+#[test]
+fn a_run_after_a_sigkilled_one_starts_cleanly() {
+    let _guard = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let scratch = Scratch::new("kill");
+    let id = unique_run_id("kill");
+    let first = scratch.path("first.mcap");
+    let mut run = Launched::start(
+        &id,
+        &[
+            "run",
+            "--mode",
+            "realtime",
+            "--duration",
+            "30",
+            "--record",
+            first.to_str().unwrap(),
+        ],
+    );
+    // Wait until the run is flying (its state is being recorded), then SIGKILL the launcher; its
+    // children die with it (PR_SET_PDEATHSIG), leaving their shared memory behind.
+    let deadline = Instant::now() + Duration::from_secs(20);
+    while processes_with(&format!("--domain {id}")).len() < 5 && Instant::now() < deadline {
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    std::thread::sleep(Duration::from_millis(500));
+    // SAFETY: plain kill(2) on our own child.
+    unsafe { libc::kill(run.pid() as i32, libc::SIGKILL) };
+    let deadline = Instant::now() + Duration::from_secs(10);
+    while !processes_with(&format!("--domain {id}")).is_empty() && Instant::now() < deadline {
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    assert!(
+        processes_with(&format!("--domain {id}")).is_empty(),
+        "no orphan survives the launcher"
+    );
+    assert!(run.has_ended());
+    assert!(
+        shm_files(&id) > 0,
+        "a SIGKILLed run leaves its resources behind"
+    );
+
+    // The same run id again: dead-node cleanup at start-up lets it start and finish cleanly.
+    let second = scratch.path("second.mcap");
+    let out = run_encircle(
+        &id,
+        &[
+            "run",
+            "--mode",
+            "realtime",
+            "--duration",
+            "2",
+            "--record",
+            second.to_str().unwrap(),
+        ],
+        Duration::from_secs(60),
+    );
+    assert!(out.status.success(), "{}", text(&out));
+    let data = read_record(&second);
+    assert_eq!(data.states[0].last().unwrap().tick, 200);
+    assert_eq!(shm_files(&id), 0);
+    drop(run);
+}

@@ -1,0 +1,164 @@
+//! `encircle bench`: benchmarks that print figures against a baseline measured in the same run.
+//! Speed is measured here, never asserted in tests.
+
+use std::process::ExitCode;
+use std::time::Instant;
+
+use encircle_agents::agent::{controller_model, lmpc_params};
+use encircle_agents::geometry::{polar, Ring};
+use encircle_agents::lmpc::{feedback_linearise, Lmpc, LmpcInput, TargetKinematics};
+use encircle_plant::plant::Vehicles;
+use encircle_runtime::msg::{Setpoint, SwarmState, MAX_UAVS};
+use encircle_runtime::timing::{LatencyHistogram, LatencySummary};
+
+use crate::common::load_scenario;
+
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    #[command(subcommand)]
+    pub what: What,
+}
+
+#[derive(clap::Subcommand, Debug)]
+pub enum What {
+    /// LMPC solve time: the solver built once and updated in place, against a fresh solver per
+    /// release, on the same QPs of the paper case flown in closed loop (no IPC).
+    Lmpc {
+        /// Scenario file (default: the built-in paper case).
+        scenario: Option<std::path::PathBuf>,
+        /// Simulated seconds to fly.
+        #[arg(long, default_value_t = 240.0)]
+        seconds: f64,
+    },
+}
+
+pub fn main(args: Args) -> ExitCode {
+    match args.what {
+        What::Lmpc { scenario, seconds } => bench_lmpc(scenario, seconds),
+    }
+}
+
+fn line(name: &str, s: &LatencySummary) {
+    let us = |ns: u64| ns as f64 / 1e3;
+    println!(
+        "{name:<24} {:>8} {:>10.1} {:>10.1} {:>10.1} {:>10.1}",
+        s.count,
+        us(s.min_ns),
+        us(s.p50_ns),
+        us(s.p99_ns),
+        us(s.max_ns)
+    );
+}
+
+fn bench_lmpc(path: Option<std::path::PathBuf>, seconds: f64) -> ExitCode {
+    let scenario = match load_scenario(path.as_ref(), &[format!("timing.duration={seconds}")]) {
+        Ok(s) => s,
+        Err(e) => {
+            eprintln!("error: {e}");
+            return ExitCode::from(2);
+        }
+    };
+    let n = scenario.swarm.n;
+    let (mut in_place, mut fresh) = match (
+        Lmpc::new(lmpc_params(&scenario)),
+        Lmpc::new(lmpc_params(&scenario)),
+    ) {
+        (Ok(a), Ok(b)) => (a, b),
+        (Err(e), _) | (_, Err(e)) => {
+            eprintln!("error: {e}");
+            return ExitCode::from(2);
+        }
+    };
+    let model = controller_model(&scenario);
+    let mut vehicles = Vehicles::new(&scenario);
+    let mut state = Box::new(SwarmState::default());
+    let mut ring = Ring::with_capacity(MAX_UAVS);
+    let mut held = vec![[0.0f64; 2]; n];
+    let (mut h_in, mut h_fresh) = (
+        LatencyHistogram::new(1_000_000_000),
+        LatencyHistogram::new(1_000_000_000),
+    );
+    let mut max_dv = 0.0f64;
+    let tpc = scenario.ticks_per_control();
+    let mut releases = 0u64;
+    for k in 0..scenario.total_ticks() {
+        vehicles.write(&mut state);
+        state.tick = k;
+        let t = state.target;
+        let uavs = &state.uavs[..n];
+        if k % tpc == 0 {
+            ring.rebuild(
+                uavs.iter()
+                    .enumerate()
+                    .map(|(i, u)| (i, (u.y - t.y).atan2(u.x - t.x))),
+            );
+            for (i, u) in uavs.iter().enumerate() {
+                let nb = ring.neighbours(i).expect("every UAV is in the ring");
+                let input = LmpcInput {
+                    own: polar(u.x - t.x, u.y - t.y, u.vx - t.vx, u.vy - t.vy),
+                    d_lead: nb.d_lead,
+                    d_lag: nb.d_lag,
+                };
+                // Alternate which runs first, so that cache effects do not favour either.
+                let (a, b) = if releases % 2 == 0 {
+                    let t0 = Instant::now();
+                    let a = in_place.solve(&input);
+                    let t1 = Instant::now();
+                    let b = fresh.solve_fresh(&input);
+                    h_in.record((t1 - t0).as_nanos() as u64);
+                    h_fresh.record(t1.elapsed().as_nanos() as u64);
+                    (a, b)
+                } else {
+                    let t0 = Instant::now();
+                    let b = fresh.solve_fresh(&input);
+                    let t1 = Instant::now();
+                    let a = in_place.solve(&input);
+                    h_fresh.record((t1 - t0).as_nanos() as u64);
+                    h_in.record(t1.elapsed().as_nanos() as u64);
+                    (a, b)
+                };
+                releases += 1;
+                max_dv = max_dv
+                    .max((a.v[0] - b.v[0]).abs())
+                    .max((a.v[1] - b.v[1]).abs());
+                held[i] = a.v;
+            }
+        }
+        let target = TargetKinematics {
+            x: t.x,
+            y: t.y,
+            vx: t.vx,
+            vy: t.vy,
+            ax: t.ax,
+            ay: t.ay,
+        };
+        for (i, u) in state.uavs[..n].iter().enumerate() {
+            let cmd = feedback_linearise(&model, [u.x, u.y, u.vx, u.vy], &target, held[i]);
+            vehicles.accept(&Setpoint {
+                uav: i as u32,
+                tick: k,
+                seq: k,
+                cmd,
+                ..Default::default()
+            });
+        }
+        vehicles.step(k);
+    }
+    let (a, b) = (h_in.summary(), h_fresh.summary());
+    println!(
+        "LMPC solve time, {} ({n} UAVs, {seconds} s, {releases} releases), µs:",
+        scenario.name
+    );
+    println!(
+        "{:<24} {:>8} {:>10} {:>10} {:>10} {:>10}",
+        "solver", "count", "min", "p50", "p99", "max"
+    );
+    line("in place (update_q/b)", &a);
+    line("fresh per release", &b);
+    println!(
+        "ratio fresh / in place: p50 {:.2}×, p99 {:.2}×; largest |Δv| between the two: {max_dv:.1e}",
+        b.p50_ns as f64 / a.p50_ns.max(1) as f64,
+        b.p99_ns as f64 / a.p99_ns.max(1) as f64
+    );
+    ExitCode::SUCCESS
+}

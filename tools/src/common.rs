@@ -1,0 +1,57 @@
+//! What every subcommand shares: logging, and loading the scenario a child process is given.
+
+use std::path::PathBuf;
+
+use encircle_runtime::scenario::{Scenario, ScenarioError, ScenarioSource};
+use encircle_runtime::service::{Domain, TransportError};
+use tracing_subscriber::EnvFilter;
+
+/// `RUST_LOG`-style filtering (default `info`), to stderr. Hot loops log only rare events.
+pub fn init_logging() {
+    let filter = EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new("info"));
+    let _ = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .with_target(false)
+        .try_init();
+}
+
+/// The arguments of a process that joins a run: its domain and its scenario.
+#[derive(clap::Args, Debug, Clone)]
+pub struct RunArgs {
+    /// The run id whose domain to join (printed by `encircle run`).
+    #[arg(long)]
+    pub domain: String,
+    /// The resolved scenario file of the run (default: the built-in paper case).
+    #[arg(long)]
+    pub scenario: Option<PathBuf>,
+    /// Override a scenario key (`section.key=value`); repeatable.
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub set: Vec<String>,
+}
+
+impl RunArgs {
+    pub fn load(&self) -> Result<Scenario, ScenarioError> {
+        load_scenario(self.scenario.as_ref(), &self.set)
+    }
+
+    pub fn domain(&self, scenario: &Scenario) -> Result<Domain, TransportError> {
+        Domain::new(
+            &self.domain,
+            scenario.swarm.n,
+            scenario.timing.mode == encircle_runtime::scenario::Mode::Lockstep,
+        )
+    }
+}
+
+/// Loads a scenario file (or the built-in default) and applies `--set` overrides.
+pub fn load_scenario(path: Option<&PathBuf>, sets: &[String]) -> Result<Scenario, ScenarioError> {
+    let mut source = match path {
+        Some(p) => ScenarioSource::from_file(p)?,
+        None => ScenarioSource::builtin(),
+    };
+    for s in sets {
+        source.set(s)?;
+    }
+    source.load()
+}

@@ -1,0 +1,57 @@
+//! `encircle plant`: simulates the vehicles and publishes their states.
+
+use std::process::ExitCode;
+
+use encircle_plant::{plant::PlantEnd, PlantOptions};
+
+use crate::common::RunArgs;
+
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    #[command(flatten)]
+    pub run: RunArgs,
+    /// State subscribers (agents and recorder) to wait for before tick 0 (default: N).
+    #[arg(long)]
+    pub expect_subscribers: Option<usize>,
+}
+
+pub fn main(args: Args) -> ExitCode {
+    let scenario = match args.run.load() {
+        Ok(s) => s,
+        Err(e) => {
+            eprintln!("error: {e}");
+            return ExitCode::from(2);
+        }
+    };
+    let domain = match args.run.domain(&scenario) {
+        Ok(d) => d,
+        Err(e) => {
+            eprintln!("error: {e}");
+            return ExitCode::from(2);
+        }
+    };
+    let opts = PlantOptions {
+        expect_subscribers: args.expect_subscribers.unwrap_or(scenario.swarm.n),
+    };
+    match encircle_plant::run(&scenario, &domain, &opts) {
+        Ok(r) => {
+            tracing::info!(
+                ticks = r.ticks,
+                failsafe_entries = r.failsafe_entries,
+                rejected_setpoints = r.rejected_setpoints,
+                lockstep_timeouts = r.lockstep_timeouts,
+                overruns = r.overruns,
+                "plant done"
+            );
+            if r.end == PlantEnd::Completed {
+                ExitCode::SUCCESS
+            } else {
+                ExitCode::from(130)
+            }
+        }
+        Err(e) => {
+            eprintln!("error: plant: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}

@@ -1,0 +1,333 @@
+//! The run's record (DESIGN §6): one MCAP file, JSON messages, a JSON schema per channel, written
+//! in compressed chunks so that a crash of the writer still leaves a file readable up to its last
+//! chunk. Only the recorder process writes it, never a plant or agent loop.
+
+use std::collections::BTreeMap;
+use std::fs::File;
+use std::io::BufWriter;
+use std::path::{Path, PathBuf};
+
+use encircle_agents::geometry::polar;
+use encircle_runtime::msg::{Setpoint, SwarmState};
+use encircle_runtime::timing::LatencySummary;
+use serde::{Deserialize, Serialize};
+
+use crate::metrics::UavMetrics;
+
+/// Channel names.
+pub fn state_topic(i: usize) -> String {
+    format!("/uav/{i}/state")
+}
+pub fn setpoint_topic(i: usize) -> String {
+    format!("/uav/{i}/setpoint")
+}
+pub const TARGET_TOPIC: &str = "/target";
+pub const SUMMARY_TOPIC: &str = "/summary";
+
+const STATE_SCHEMA: &str = r#"{"type":"object","title":"encircle.UavState","properties":{
+"t":{"type":"number","description":"sim time, s"},"x":{"type":"number"},"y":{"type":"number"},
+"vx":{"type":"number"},"vy":{"type":"number"},"r":{"type":"number","description":"distance to the target, m"},
+"phi":{"type":"number","description":"angle about the target, rad"},"phidot":{"type":"number","description":"angular speed, rad/s"},
+"flags":{"type":"integer"},"tick":{"type":"integer"}}}"#;
+const SETPOINT_SCHEMA: &str = r#"{"type":"object","title":"encircle.Setpoint","properties":{
+"t":{"type":"number"},"tick":{"type":"integer"},"seq":{"type":"integer"},"kind":{"type":"string"},
+"mpc_tick":{"type":"integer"},"release_ns":{"type":"integer"},"finish_ns":{"type":"integer"},
+"publish_ns":{"type":"integer"},"solve_ns":{"type":"integer"},"response_ns":{"type":["integer","null"]},
+"status":{"type":"integer"},"iterations":{"type":"integer"},"xd":{"type":"number"},"yd":{"type":"number"},
+"v1":{"type":"number"},"v2":{"type":"number"},"phi_di":{"type":"number"}}}"#;
+const TARGET_SCHEMA: &str = r#"{"type":"object","title":"encircle.Target","properties":{
+"t":{"type":"number"},"x":{"type":"number"},"y":{"type":"number"},"vx":{"type":"number"},"vy":{"type":"number"}}}"#;
+const SUMMARY_SCHEMA: &str = r#"{"type":"object","title":"encircle.Summary"}"#;
+
+/// One `/uav/<i>/state` message.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct StateMsg {
+    pub t: f64,
+    pub tick: u64,
+    pub x: f64,
+    pub y: f64,
+    pub vx: f64,
+    pub vy: f64,
+    pub r: f64,
+    pub phi: f64,
+    pub phidot: f64,
+    pub flags: u32,
+}
+
+#[derive(Serialize)]
+struct SetpointMsg {
+    t: f64,
+    tick: u64,
+    seq: u64,
+    kind: &'static str,
+    mpc_tick: u64,
+    release_ns: u64,
+    finish_ns: u64,
+    publish_ns: u64,
+    solve_ns: u64,
+    response_ns: Option<u64>,
+    status: u32,
+    iterations: u32,
+    xd: f64,
+    yd: f64,
+    v1: f64,
+    v2: f64,
+    phi_di: f64,
+}
+
+#[derive(Serialize)]
+struct TargetMsg {
+    t: f64,
+    x: f64,
+    y: f64,
+    vx: f64,
+    vy: f64,
+}
+
+/// The `/summary` message: what `encircle run` prints at the end.
+#[derive(Debug, Clone, Default, Serialize, Deserialize)]
+pub struct Summary {
+    pub run_id: String,
+    pub scenario: String,
+    pub mode: String,
+    pub n: usize,
+    /// The recorder saw the plant's last sample.
+    pub complete: bool,
+    pub ticks: u64,
+    pub sim_time_s: f64,
+    /// Wall time from the first to the last state sample, s.
+    pub wall_time_s: f64,
+    pub uavs: Vec<UavMetrics>,
+    /// When every angle-sorted gap has settled, s.
+    pub gaps_settle_s: Option<f64>,
+    /// LMPC solve time over all releases of all agents, ns.
+    pub solve_time: LatencySummary,
+    /// State publish → setpoint publish, per loop, ns.
+    pub response_time_inner: LatencySummary,
+    pub response_time_mpc: LatencySummary,
+    /// MPC releases whose solver status was not usable (the agent fell back).
+    pub solver_fallbacks: u64,
+    /// State samples the recorder did not see (realtime mode drops the oldest for a slow reader).
+    pub lost_state_samples: u64,
+    /// UAV-ticks spent in failsafe.
+    pub failsafe_ticks: u64,
+}
+
+/// Why the record could not be written or read.
+#[derive(Debug, thiserror::Error)]
+pub enum RecordError {
+    /// The file could not be created or written.
+    #[error("{path}: {source}")]
+    Io {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    /// The MCAP writer or reader failed (for a reader: not an MCAP file, or damaged).
+    #[error("{path}: {source}")]
+    Mcap {
+        path: PathBuf,
+        source: mcap::McapError,
+    },
+}
+
+/// Writes the record.
+pub struct Recorder {
+    path: PathBuf,
+    w: mcap::Writer<BufWriter<File>>,
+    state_ch: Vec<u16>,
+    setpoint_ch: Vec<u16>,
+    target_ch: u16,
+    summary_ch: u16,
+    buf: Vec<u8>,
+    seq: u32,
+}
+
+impl Recorder {
+    pub fn create(path: &Path, n: usize) -> Result<Self, RecordError> {
+        let io = |source| RecordError::Io {
+            path: path.into(),
+            source,
+        };
+        let mc = |source| RecordError::Mcap {
+            path: path.into(),
+            source,
+        };
+        if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+            std::fs::create_dir_all(dir).map_err(io)?;
+        }
+        let file = File::create(path).map_err(io)?;
+        let mut w = mcap::WriteOptions::new()
+            .compression(Some(mcap::Compression::Zstd))
+            .chunk_size(Some(256 * 1024))
+            .profile("")
+            .create(BufWriter::new(file))
+            .map_err(mc)?;
+        let meta = BTreeMap::new();
+        let s_state = w
+            .add_schema("encircle.UavState", "jsonschema", STATE_SCHEMA.as_bytes())
+            .map_err(mc)?;
+        let s_sp = w
+            .add_schema(
+                "encircle.Setpoint",
+                "jsonschema",
+                SETPOINT_SCHEMA.as_bytes(),
+            )
+            .map_err(mc)?;
+        let s_tg = w
+            .add_schema("encircle.Target", "jsonschema", TARGET_SCHEMA.as_bytes())
+            .map_err(mc)?;
+        let s_sum = w
+            .add_schema("encircle.Summary", "jsonschema", SUMMARY_SCHEMA.as_bytes())
+            .map_err(mc)?;
+        let mut state_ch = Vec::with_capacity(n);
+        let mut setpoint_ch = Vec::with_capacity(n);
+        for i in 0..n {
+            state_ch.push(
+                w.add_channel(s_state, &state_topic(i), "json", &meta)
+                    .map_err(mc)?,
+            );
+            setpoint_ch.push(
+                w.add_channel(s_sp, &setpoint_topic(i), "json", &meta)
+                    .map_err(mc)?,
+            );
+        }
+        let target_ch = w
+            .add_channel(s_tg, TARGET_TOPIC, "json", &meta)
+            .map_err(mc)?;
+        let summary_ch = w
+            .add_channel(s_sum, SUMMARY_TOPIC, "json", &meta)
+            .map_err(mc)?;
+        Ok(Self {
+            path: path.into(),
+            w,
+            state_ch,
+            setpoint_ch,
+            target_ch,
+            summary_ch,
+            buf: Vec::with_capacity(1024),
+            seq: 0,
+        })
+    }
+
+    fn write<T: Serialize>(
+        &mut self,
+        channel: u16,
+        log_ns: u64,
+        publish_ns: u64,
+        msg: &T,
+    ) -> Result<(), RecordError> {
+        self.buf.clear();
+        serde_json::to_writer(&mut self.buf, msg).expect("plain structs serialise");
+        self.seq = self.seq.wrapping_add(1);
+        let header = mcap::records::MessageHeader {
+            channel_id: channel,
+            sequence: self.seq,
+            log_time: log_ns,
+            publish_time: publish_ns,
+        };
+        self.w
+            .write_to_known_channel(&header, &self.buf)
+            .map_err(|source| RecordError::Mcap {
+                path: self.path.clone(),
+                source,
+            })
+    }
+
+    /// Records one state sample: `/uav/<i>/state` for every UAV, and `/target`.
+    pub fn state(&mut self, s: &SwarmState) -> Result<(), RecordError> {
+        let t = s.t_ns as f64 * 1e-9;
+        let tg = s.target;
+        for (i, u) in s.active().iter().enumerate().take(self.state_ch.len()) {
+            let p = polar(u.x - tg.x, u.y - tg.y, u.vx - tg.vx, u.vy - tg.vy);
+            let msg = StateMsg {
+                t,
+                tick: s.tick,
+                x: u.x,
+                y: u.y,
+                vx: u.vx,
+                vy: u.vy,
+                r: p.r,
+                phi: p.phi,
+                phidot: p.phidot,
+                flags: u.flags,
+            };
+            self.write(self.state_ch[i], s.t_ns, s.publish_ns, &msg)?;
+        }
+        let msg = TargetMsg {
+            t,
+            x: tg.x,
+            y: tg.y,
+            vx: tg.vx,
+            vy: tg.vy,
+        };
+        self.write(self.target_ch, s.t_ns, s.publish_ns, &msg)
+    }
+
+    /// Records one setpoint; `tick_ns` is the sim time of its state tick.
+    pub fn setpoint(
+        &mut self,
+        sp: &Setpoint,
+        tick_ns: u64,
+        response_ns: Option<u64>,
+    ) -> Result<(), RecordError> {
+        let Some(&ch) = self.setpoint_ch.get(sp.uav as usize) else {
+            return Ok(());
+        };
+        let msg = SetpointMsg {
+            t: tick_ns as f64 * 1e-9,
+            tick: sp.tick,
+            seq: sp.seq,
+            kind: if sp.is_mpc() { "mpc" } else { "inner" },
+            mpc_tick: sp.mpc_tick,
+            release_ns: sp.release_ns,
+            finish_ns: sp.finish_ns,
+            publish_ns: sp.publish_ns,
+            solve_ns: sp.solve_ns,
+            response_ns,
+            status: sp.status,
+            iterations: sp.iterations,
+            xd: sp.cmd[0],
+            yd: sp.cmd[1],
+            v1: sp.v[0],
+            v2: sp.v[1],
+            phi_di: sp.phi_di,
+        };
+        self.write(ch, tick_ns, sp.publish_ns, &msg)
+    }
+
+    pub fn summary(&mut self, s: &Summary, log_ns: u64) -> Result<(), RecordError> {
+        self.write(self.summary_ch, log_ns, log_ns, s)
+    }
+
+    /// Writes the summary section and closes the file.
+    pub fn finish(mut self) -> Result<(), RecordError> {
+        self.w.finish().map_err(|source| RecordError::Mcap {
+            path: self.path.clone(),
+            source,
+        })?;
+        Ok(())
+    }
+}
+
+/// Reads the `/summary` of a record.
+pub fn read_summary(path: &Path) -> Result<Option<Summary>, RecordError> {
+    let bytes = std::fs::read(path).map_err(|source| RecordError::Io {
+        path: path.into(),
+        source,
+    })?;
+    let stream = mcap::MessageStream::new(&bytes).map_err(|source| RecordError::Mcap {
+        path: path.into(),
+        source,
+    })?;
+    let mut found = None;
+    for msg in stream {
+        let msg = msg.map_err(|source| RecordError::Mcap {
+            path: path.into(),
+            source,
+        })?;
+        if msg.channel.topic == SUMMARY_TOPIC {
+            found = serde_json::from_slice(&msg.data).ok();
+        }
+    }
+    Ok(found)
+}

@@ -11,6 +11,7 @@ use clarabel::algebra::CscMatrix;
 use clarabel::solver::{
     DefaultSettings, DefaultSettingsBuilder, DefaultSolver, IPSolver, SolverStatus, SupportedConeT,
 };
+use nalgebra::DMatrix;
 
 use crate::geometry::{adaptive_phi_d, polar, Polar};
 
@@ -287,10 +288,10 @@ pub struct LmpcOutput {
 /// [`Lmpc::solve`] itself does not allocate.
 pub struct Lmpc {
     params: LmpcParams,
-    /// S, row-major M×M: ∂r_{i+1}/∂v1_j.
-    s_r: Vec<f64>,
-    /// G, row-major M×M: ∂(φ̇_{i+1} + (2γ/3)(φ_{i+1} − φ_0))/∂v2_j.
-    g_phi: Vec<f64>,
+    /// S, M×M: ∂r_{i+1}/∂v1_j.
+    s_r: DMatrix<f64>,
+    /// G, M×M: ∂(φ̇_{i+1} + (2γ/3)(φ_{i+1} − φ_0))/∂v2_j.
+    g_phi: DMatrix<f64>,
     /// Static scaling of the QP's variables.
     scaling: Scaling,
     /// P and A as handed to clarabel (scaled).
@@ -311,17 +312,22 @@ impl Lmpc {
         let m = params.horizon;
         let dt = params.dt;
 
-        let mut s_r = vec![0.0; m * m];
-        let mut g_phi = vec![0.0; m * m];
         let kappa = 2.0 * params.gamma / 3.0;
-        for i in 0..m {
-            let l = (i + 1) as f64;
-            for j in 0..=i {
-                let s = dt * dt * (l - j as f64 - 0.5);
-                s_r[i * m + j] = s;
-                g_phi[i * m + j] = dt + kappa * s;
+        // Lower-triangular prediction matrices of the two zero-order-hold double integrators.
+        let s_r = DMatrix::from_fn(m, m, |i, j| {
+            if j <= i {
+                dt * dt * ((i + 1) as f64 - j as f64 - 0.5)
+            } else {
+                0.0
             }
-        }
+        });
+        let g_phi = DMatrix::from_fn(m, m, |i, j| {
+            if j <= i {
+                dt + kappa * s_r[(i, j)]
+            } else {
+                0.0
+            }
+        });
 
         let mut p_mat = build_p(&params, &s_r, &g_phi);
         let mut a_mat = build_a(m, &s_r, dt);
@@ -585,7 +591,7 @@ fn validate(p: &LmpcParams) -> Result<(), LmpcError> {
 
 /// P = 2 blockdiag(α SᵀS + μI, β GᵀG + μI), upper triangle in CSC, every entry of the upper
 /// triangles of the two blocks stored (structural zeros kept).
-fn build_p(params: &LmpcParams, s_r: &[f64], g_phi: &[f64]) -> CscMatrix<f64> {
+fn build_p(params: &LmpcParams, s_r: &DMatrix<f64>, g_phi: &DMatrix<f64>) -> CscMatrix<f64> {
     let m = params.horizon;
     let nnz = m * (m + 1);
     let mut colptr = Vec::with_capacity(2 * m + 1);
@@ -593,9 +599,10 @@ fn build_p(params: &LmpcParams, s_r: &[f64], g_phi: &[f64]) -> CscMatrix<f64> {
     let mut nzval = Vec::with_capacity(nnz);
     colptr.push(0);
     for (block, weight, mat) in [(0, params.alpha, s_r), (1, params.beta, g_phi)] {
+        let gram = mat.transpose() * mat;
         for k in 0..m {
             for j in 0..=k {
-                let gram: f64 = (0..m).map(|i| mat[i * m + j] * mat[i * m + k]).sum();
+                let gram = gram[(j, k)];
                 let diag = if j == k { params.mu } else { 0.0 };
                 rowval.push(block * m + j);
                 nzval.push(2.0 * (weight * gram + diag));
@@ -611,7 +618,7 @@ fn build_p(params: &LmpcParams, s_r: &[f64], g_phi: &[f64]) -> CscMatrix<f64> {
 /// - 2M..3M: v2_j ≤ v2_max; 3M..4M: −v2_j ≤ v2_max;
 /// - 4M..5M: φ̇_l ≤ φ̇_max; 5M..6M: −φ̇_l ≤ φ̇_max (l = 1..M);
 /// - 6M..7M: −r_l ≤ −r_min.
-fn build_a(m: usize, s_r: &[f64], dt: f64) -> CscMatrix<f64> {
+fn build_a(m: usize, s_r: &DMatrix<f64>, dt: f64) -> CscMatrix<f64> {
     let nnz = 4 * m + 3 * m * (m + 1) / 2;
     let mut colptr = Vec::with_capacity(2 * m + 1);
     let mut entries: Vec<(usize, f64)> = Vec::with_capacity(nnz);
@@ -620,7 +627,7 @@ fn build_a(m: usize, s_r: &[f64], dt: f64) -> CscMatrix<f64> {
     for j in 0..m {
         entries.push((j, 1.0));
         entries.push((m + j, -1.0));
-        entries.extend((j..m).map(|i| (6 * m + i, -s_r[i * m + j])));
+        entries.extend((j..m).map(|i| (6 * m + i, -s_r[(i, j)])));
         colptr.push(entries.len());
     }
     // v2 columns.
@@ -638,8 +645,8 @@ fn build_a(m: usize, s_r: &[f64], dt: f64) -> CscMatrix<f64> {
 /// Writes q and b for one input (see [`Lmpc`]'s doc for the QP).
 fn fill_qb(
     params: &LmpcParams,
-    s_r: &[f64],
-    g_phi: &[f64],
+    s_r: &DMatrix<f64>,
+    g_phi: &DMatrix<f64>,
     scaling: &Scaling,
     input: &LmpcInput,
     q: &mut [f64],
@@ -659,8 +666,8 @@ fn fill_qb(
         let c_l = params.phi_d + third * (input.d_lead - input.d_lag + 2.0 * l * dt * params.phi_d);
         let e_free = own.phidot * (1.0 + 2.0 * third * l * dt) - c_l;
         for j in 0..=i {
-            q1[j] += 2.0 * params.alpha * s_r[i * m + j] * (r_free - params.r_d);
-            q2[j] += 2.0 * params.beta * g_phi[i * m + j] * e_free;
+            q1[j] += 2.0 * params.alpha * s_r[(i, j)] * (r_free - params.r_d);
+            q2[j] += 2.0 * params.beta * g_phi[(i, j)] * e_free;
         }
         b[4 * m + i] = params.phidot_max - own.phidot;
         b[5 * m + i] = params.phidot_max + own.phidot;

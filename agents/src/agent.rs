@@ -231,6 +231,9 @@ impl Controller {
     }
 }
 
+/// Lockstep only: how long an agent polls (yielding) for the next state before it blocks.
+const LOCKSTEP_POLL_NS: u64 = 200_000;
+
 /// What an agent saw, for its exit line.
 #[derive(Debug, Clone, Default)]
 pub struct AgentReport {
@@ -263,30 +266,51 @@ pub fn run(scenario: &Scenario, domain: &Domain, uav: usize) -> Result<AgentRepo
             deadline: None,
         },
     ];
+    let lockstep = domain.is_lockstep();
+    // Handles the newest state sample, if any. Returns None when there was none.
+    let mut handle = |report: &mut AgentReport| -> Option<Flow> {
+        let release_ns = monotonic_ns();
+        let sample = match state_rx.latest() {
+            Ok(Some(s)) => s,
+            Ok(None) => return None,
+            Err(e) => {
+                error = Some(e);
+                return Some(Flow::Stop);
+            }
+        };
+        let state = sample.payload();
+        if state.is_end() {
+            // The run is over: nothing will apply another setpoint.
+            return Some(Flow::Stop);
+        }
+        if let Some(sp) = controller.step(state, release_ns) {
+            report.setpoints += 1;
+            report.releases += sp.is_mpc() as u64;
+            if setpoint_tx.publish(&sp).is_err() {
+                report.send_errors += 1;
+            }
+        }
+        Some(Flow::Continue)
+    };
     let end = react(&sources, Duration::from_secs(1), |wake| match wake {
         Wake::Event { source: 0, .. } => {
-            let release_ns = monotonic_ns();
-            let sample = match state_rx.latest() {
-                Ok(Some(s)) => s,
-                Ok(None) => return Flow::Continue,
-                Err(e) => {
-                    error = Some(e);
-                    return Flow::Stop;
-                }
-            };
-            let state = sample.payload();
-            if state.is_end() {
-                // The run is over: nothing will apply another setpoint.
+            if handle(&mut report) == Some(Flow::Stop) {
                 return Flow::Stop;
             }
-            if let Some(sp) = controller.step(state, release_ns) {
-                report.setpoints += 1;
-                report.releases += sp.is_mpc() as u64;
-                if setpoint_tx.publish(&sp).is_err() {
-                    report.send_errors += 1;
+            if !lockstep {
+                return Flow::Continue;
+            }
+            // Lockstep: the next sample follows within tens of µs, sooner than a blocked
+            // process wakes up; poll for it, yielding the CPU, before blocking again.
+            let mut since = monotonic_ns();
+            loop {
+                match handle(&mut report) {
+                    Some(Flow::Stop) => return Flow::Stop,
+                    Some(Flow::Continue) => since = monotonic_ns(),
+                    None if monotonic_ns() - since > LOCKSTEP_POLL_NS => return Flow::Continue,
+                    None => std::thread::yield_now(),
                 }
             }
-            Flow::Continue
         }
         Wake::MissedDeadline { source: 0 } => {
             report.state_gaps += 1;

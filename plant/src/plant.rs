@@ -106,6 +106,8 @@ pub struct Vehicles {
     max_command: f64,
     timeout_ticks: u64,
     h: f64,
+    /// The tick the vehicles' states describe.
+    tick: u64,
     pub failsafe_entries: u64,
     pub rejected_setpoints: u64,
 }
@@ -132,6 +134,7 @@ impl Vehicles {
             max_command: scenario.plant.max_command,
             timeout_ticks: scenario.setpoint_timeout_ticks(),
             h: scenario.tick_s(),
+            tick: 0,
             failsafe_entries: 0,
             rejected_setpoints: 0,
         }
@@ -150,7 +153,8 @@ impl Vehicles {
         self.sp_tick[i]
     }
 
-    /// Takes `sp` if it is valid and newer than the held one. Returns whether it was taken.
+    /// Takes `sp` if it is valid and newer than the held one. Returns whether it was taken. A fresh
+    /// setpoint takes the UAV out of failsafe.
     pub fn accept(&mut self, sp: &Setpoint) -> bool {
         let i = sp.uav as usize;
         if i >= self.s.len() {
@@ -178,26 +182,39 @@ impl Vehicles {
         self.flags[i] &= !flags::INVALID_SETPOINT;
         self.sp_tick[i] = Some(sp.tick);
         self.sp_seq[i] = Some(sp.seq);
+        if self.is_stale(i) {
+            // Newer, but still too old to fly on: stay in failsafe.
+            return true;
+        }
         self.cmd[i] = sp.cmd;
+        if self.failsafe[i].take().is_some() {
+            self.flags[i] &= !(flags::STALE_SETPOINT | flags::FAILSAFE);
+        }
         true
     }
 
-    /// Applies the failsafe rule for the interval [k, k+1] and integrates every vehicle over it.
+    /// Whether UAV `i`'s newest setpoint is at least the setpoint timeout old at the current tick.
+    fn is_stale(&self, i: usize) -> bool {
+        let newest = self.sp_tick[i].unwrap_or(0).min(self.tick);
+        self.tick - newest >= self.timeout_ticks
+    }
+
+    /// Integrates every vehicle over [k, k+1] with its held command (the hover command in
+    /// failsafe), then puts every UAV whose newest setpoint has reached the timeout at k+1 in
+    /// failsafe: it hovers at its position at k+1.
     pub fn step(&mut self, k: u64) {
         for i in 0..self.s.len() {
-            let age = k - self.sp_tick[i].unwrap_or(0).min(k);
-            let stale = age > self.timeout_ticks;
-            if stale {
-                self.flags[i] |= flags::STALE_SETPOINT | flags::FAILSAFE;
-                let hover = *self.failsafe[i].get_or_insert_with(|| {
-                    self.failsafe_entries += 1;
-                    [self.s[i][0], self.s[i][1]]
-                });
-                self.cmd[i] = self.model.hover_command(hover[0], hover[1]);
-            } else if self.failsafe[i].take().is_some() || self.flags[i] & flags::FAILSAFE != 0 {
-                self.flags[i] &= !(flags::STALE_SETPOINT | flags::FAILSAFE);
-            }
             self.model.rk4_step(&mut self.s[i], self.cmd[i], self.h);
+        }
+        self.tick = k + 1;
+        for i in 0..self.s.len() {
+            if self.is_stale(i) && self.failsafe[i].is_none() {
+                self.failsafe_entries += 1;
+                let hover = [self.s[i][0], self.s[i][1]];
+                self.failsafe[i] = Some(hover);
+                self.flags[i] |= flags::STALE_SETPOINT | flags::FAILSAFE;
+                self.cmd[i] = self.model.hover_command(hover[0], hover[1]);
+            }
         }
     }
 
@@ -504,20 +521,26 @@ mod tests {
         let mut v = Vehicles::new(&s);
         let timeout = s.setpoint_timeout_ticks();
         assert!(v.accept(&setpoint(0, 0, 0, [1.0, 0.0])));
-        for k in 0..=timeout {
+        // The state of tick j is flagged when the newest setpoint (tick 0) is j ≥ timeout old.
+        for k in 0..timeout - 1 {
             v.step(k);
-            assert_eq!(v.flags[0] & flags::FAILSAFE, 0, "tick {k}");
+            assert_eq!(v.flags[0] & flags::FAILSAFE, 0, "tick {}", k + 1);
         }
-        v.step(timeout + 1);
-        assert_ne!(v.flags[0] & flags::FAILSAFE, 0);
+        v.step(timeout - 1);
+        assert_ne!(v.flags[0] & flags::FAILSAFE, 0, "tick {timeout}");
         assert_eq!(v.failsafe_entries, 3, "UAVs 1 and 2 never got a setpoint");
         // Hovering: the held command is the hover command of the latched position.
         let hover = v.failsafe[0].unwrap();
         assert_eq!(v.cmd[0], v.model.hover_command(hover[0], hover[1]));
-        assert!(v.accept(&setpoint(0, timeout + 2, 1, [0.5, 0.5])));
-        v.step(timeout + 2);
+        // A setpoint that is newer but itself too old does not end the failsafe.
+        assert!(v.accept(&setpoint(0, 0, 1, [0.5, 0.5])));
+        assert_ne!(v.flags[0] & flags::FAILSAFE, 0);
+        // A fresh one does.
+        assert!(v.accept(&setpoint(0, timeout, 2, [0.5, 0.5])));
         assert_eq!(v.flags[0] & flags::FAILSAFE, 0);
         assert_eq!(v.cmd[0], [0.5, 0.5]);
+        v.step(timeout);
+        assert_eq!(v.flags[0] & flags::FAILSAFE, 0);
     }
 
     #[test]

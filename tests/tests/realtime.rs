@@ -143,3 +143,125 @@ fn a_run_after_a_sigkilled_one_starts_cleanly() {
     assert_eq!(shm_files(&id), 0);
     drop(run);
 }
+
+/// Waits until the five processes of run `id` are up; returns them.
+fn wait_for_processes(id: &str) -> Vec<(u32, String)> {
+    let deadline = Instant::now() + Duration::from_secs(20);
+    loop {
+        let seen = processes_with(&format!("--domain {id}"));
+        if seen.len() >= 5 || Instant::now() > deadline {
+            return seen;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+#[test]
+fn ctrl_c_ends_every_process_and_keeps_the_record() {
+    let _guard = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let scratch = Scratch::new("int");
+    let record = scratch.path("int.mcap");
+    let id = unique_run_id("int");
+    let run = Launched::start(
+        &id,
+        &[
+            "run",
+            "--mode",
+            "realtime",
+            "--duration",
+            "60",
+            "--record",
+            record.to_str().unwrap(),
+        ],
+    );
+    assert_eq!(wait_for_processes(&id).len(), 5);
+    std::thread::sleep(Duration::from_secs(1));
+    // A terminal's Ctrl-C sends SIGINT to the launcher (and its process group); the launcher alone
+    // must be enough.
+    // SAFETY: plain kill(2) on our own child.
+    unsafe { libc::kill(run.pid() as i32, libc::SIGINT) };
+    let out = run.finish(Duration::from_secs(30));
+    assert!(
+        !out.status.success(),
+        "an interrupted run does not report success: {}",
+        text(&out)
+    );
+    assert!(
+        String::from_utf8_lossy(&out.stderr).contains("interrupted"),
+        "{}",
+        text(&out)
+    );
+    assert!(
+        processes_with(&format!("--domain {id}")).is_empty(),
+        "no orphans"
+    );
+    assert_eq!(shm_files(&id), 0);
+    // The record is intact up to the interruption, and says it is incomplete.
+    let data = read_record(&record);
+    assert!(data.states[0].len() > 50, "{} states", data.states[0].len());
+    assert_eq!(data.summary.expect("summary")["complete"], false);
+}
+
+#[test]
+fn a_child_that_dies_is_reported_and_the_run_goes_on() {
+    let _guard = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let scratch = Scratch::new("die");
+    let record = scratch.path("die.mcap");
+    let id = unique_run_id("die");
+    let run = Launched::start(
+        &id,
+        &[
+            "run",
+            "--mode",
+            "realtime",
+            "--duration",
+            "3",
+            "--record",
+            record.to_str().unwrap(),
+        ],
+    );
+    let procs = wait_for_processes(&id);
+    let (agent, _) = procs
+        .iter()
+        .find(|(_, c)| c.contains("encircle agent --uav 1"))
+        .expect("agent 1")
+        .clone();
+    std::thread::sleep(Duration::from_millis(500));
+    // SAFETY: plain kill(2) on a process of this test's run.
+    unsafe { libc::kill(agent as i32, libc::SIGKILL) };
+    let out = run.finish(Duration::from_secs(60));
+    let all = text(&out);
+    assert!(!out.status.success(), "{all}");
+    assert!(
+        all.contains(&format!("agent 1 (pid {agent}) died: signal 9")),
+        "{all}"
+    );
+    assert!(
+        processes_with(&format!("--domain {id}")).is_empty(),
+        "no orphans"
+    );
+    // The plant put the orphaned UAV in failsafe within the setpoint timeout, and the run finished.
+    let data = read_record(&record);
+    let s1 = &data.states[1];
+    assert_eq!(s1.last().unwrap().tick, 300, "the run went on to the end");
+    let last_sp = data.setpoints[1]
+        .last()
+        .expect("setpoints before the crash")
+        .0;
+    let failsafe_at = s1
+        .iter()
+        .find(|r| r.tick > last_sp && r.flags & 2 != 0)
+        .expect("failsafe")
+        .tick;
+    // The setpoint timeout is 0.2 s = 20 ticks after the tick of the last setpoint.
+    assert_eq!(
+        failsafe_at - last_sp,
+        20,
+        "failsafe {} ticks after the last setpoint",
+        failsafe_at - last_sp
+    );
+    assert!(
+        data.states[0].iter().all(|r| r.flags & 2 == 0),
+        "the others fly on"
+    );
+}

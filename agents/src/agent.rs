@@ -167,7 +167,7 @@ impl Controller {
 
         // An MPC release on the control grid, or at once when the held input is missing or older
         // than one control period (start-up, or after a stall: never act on pre-stall data).
-        let release = k % self.ticks_per_control == 0
+        let release = k.is_multiple_of(self.ticks_per_control)
             || self
                 .held
                 .is_none_or(|(tk, _, _)| k >= tk + self.ticks_per_control);

@@ -256,7 +256,6 @@ pub fn run(
         y: scenario.target.y,
         ..Default::default()
     };
-    let total = scenario.total_ticks();
     let tick_ns = scenario.tick_ns();
     let mode_flag = if lockstep { run_flags::LOCKSTEP } else { 0 };
     let publish = |v: &Vehicles, k: u64, wake_ns: u64, ideal_ns: u64, end: bool| {
@@ -301,7 +300,6 @@ pub fn run(
     }
     report.failsafe_entries = vehicles.failsafe_entries;
     report.rejected_setpoints = vehicles.rejected_setpoints;
-    tracing::info!(ticks = report.ticks, total, end = ?report.end, "plant finished");
     Ok(report)
 }
 

@@ -183,6 +183,7 @@ pub enum TargetMotion {
 /// `[record]`: the run's MCAP record.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
+#[derive(Default)]
 pub struct Record {
     /// Output path; empty means `runs/<run-id>.mcap`.
     pub path: String,
@@ -266,13 +267,6 @@ impl Default for Target {
     }
 }
 
-impl Default for Record {
-    fn default() -> Self {
-        Self {
-            path: String::new(),
-        }
-    }
-}
 
 /// Derived quantities every process needs, computed once from a validated scenario.
 impl Scenario {

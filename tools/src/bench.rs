@@ -100,7 +100,7 @@ fn bench_lmpc(path: Option<std::path::PathBuf>, seconds: f64) -> ExitCode {
                     d_lag: nb.d_lag,
                 };
                 // Alternate which runs first, so that cache effects do not favour either.
-                let (a, b) = if releases % 2 == 0 {
+                let (a, b) = if releases.is_multiple_of(2) {
                     let t0 = Instant::now();
                     let a = in_place.solve(&input);
                     let t1 = Instant::now();

@@ -84,7 +84,7 @@ struct Accounts {
     complete: bool,
 }
 
-fn monitor(scenario: &Scenario, domain: &Domain, path: &PathBuf) -> Result<Summary, MonitorError> {
+fn monitor(scenario: &Scenario, domain: &Domain, path: &std::path::Path) -> Result<Summary, MonitorError> {
     let n = scenario.swarm.n;
     let node = domain.node("monitor")?;
     // The recorder drains the setpoints whenever a state sample arrives, rather than waking on

@@ -109,6 +109,8 @@ pub struct Controller {
     /// The last setpoint computed from a valid own state.
     last_good: Option<Setpoint>,
     seq: u64,
+    /// Test-only: extra time spent in every solve (`[debug] solve_delay`).
+    solve_delay: Option<Duration>,
 }
 
 impl Controller {
@@ -127,6 +129,11 @@ impl Controller {
             last_tick: None,
             last_good: None,
             seq: 0,
+            solve_delay: {
+                let d = &scenario.debug;
+                (d.solve_delay > 0.0 && (d.solve_delay_uav < 0 || d.solve_delay_uav as usize == uav))
+                    .then(|| Duration::from_secs_f64(d.solve_delay))
+            },
         })
     }
 
@@ -150,6 +157,7 @@ impl Controller {
             sp.tick = k;
             sp.seq = self.next_seq();
             sp.kind = SetpointKind::Inner as u32;
+            sp.state_publish_ns = state.publish_ns;
             sp.release_ns = release_ns;
             sp.finish_ns = monotonic_ns();
             return Some(sp);
@@ -188,6 +196,9 @@ impl Controller {
                 d_lead,
                 d_lag,
             });
+            if let Some(d) = self.solve_delay {
+                std::thread::sleep(d);
+            }
             let solve_ns = monotonic_ns() - started;
             self.held = Some((k, out, solve_ns));
         }
@@ -203,6 +214,7 @@ impl Controller {
             seq: self.next_seq(),
             tick: k,
             mpc_tick,
+            state_publish_ns: state.publish_ns,
             release_ns,
             finish_ns: monotonic_ns(),
             publish_ns: 0,
@@ -220,6 +232,8 @@ impl Controller {
             let mut held = self.last_good?;
             held.status = SolveStatus::NumericalError as u32;
             held.tick = k;
+            held.state_publish_ns = state.publish_ns;
+            held.release_ns = release_ns;
             Some(held)
         }
     }
@@ -248,6 +262,9 @@ pub struct AgentReport {
 /// Runs agent `uav` of `scenario` in `domain`, until the plant's last sample or a shutdown.
 pub fn run(scenario: &Scenario, domain: &Domain, uav: usize) -> Result<AgentReport, AgentError> {
     let mut controller = Controller::new(scenario, uav)?;
+    if scenario.timing.mode == encircle_runtime::scenario::Mode::Realtime {
+        encircle_runtime::rt::apply_or_warn(&format!("agent {uav}"), &scenario.timing.realtime);
+    }
     let node = domain.node(&format!("agent-{uav}"))?;
     let setpoint_tx = domain.setpoint_tx(&node, uav)?;
     let control_rx = domain.control_rx(&node)?;

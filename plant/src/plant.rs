@@ -10,7 +10,9 @@ use core::time::Duration;
 use std::fmt;
 
 use encircle_runtime::clock::{monotonic_ns, Clock, LockstepClock, MonotonicClock};
-use encircle_runtime::msg::{control, flags, run_flags, Setpoint, SwarmState, TargetState};
+use encircle_runtime::msg::{
+    control, flags, run_flags, Setpoint, SwarmState, TargetState, NO_SETPOINT,
+};
 use encircle_runtime::scenario::{Mode, Scenario};
 use encircle_runtime::service::{
     react, termination_requested, Domain, Flow, ReactEnd, Source, StateTx, TransportError, Wake,
@@ -100,6 +102,7 @@ pub struct Vehicles {
     /// The newest accepted setpoint's state tick and sequence number.
     sp_tick: Vec<Option<u64>>,
     sp_seq: Vec<Option<u64>>,
+    sp_mpc_tick: Vec<Option<u64>>,
     /// Failsafe hover position, while in failsafe.
     failsafe: Vec<Option<[f64; 2]>>,
     flags: Vec<u32>,
@@ -129,6 +132,7 @@ impl Vehicles {
             cmd,
             sp_tick: vec![None; n],
             sp_seq: vec![None; n],
+            sp_mpc_tick: vec![None; n],
             failsafe: vec![None; n],
             flags: vec![flags::ACTIVE; n],
             max_command: scenario.plant.max_command,
@@ -182,6 +186,7 @@ impl Vehicles {
         self.flags[i] &= !flags::INVALID_SETPOINT;
         self.sp_tick[i] = Some(sp.tick);
         self.sp_seq[i] = Some(sp.seq);
+        self.sp_mpc_tick[i] = Some(sp.mpc_tick);
         if self.is_stale(i) {
             // Newer, but still too old to fly on: stay in failsafe.
             return true;
@@ -230,7 +235,8 @@ impl Vehicles {
             u.speed = s[2].hypot(s[3]);
             u.theta = s[3].atan2(s[2]);
             u.applied = self.cmd[i];
-            u.setpoint_tick = self.sp_tick[i].unwrap_or(0);
+            u.setpoint_tick = self.sp_tick[i].unwrap_or(NO_SETPOINT);
+            u.setpoint_mpc_tick = self.sp_mpc_tick[i].unwrap_or(NO_SETPOINT);
             u.flags = self.flags[i];
         }
     }
@@ -248,6 +254,9 @@ pub fn run(
     let setpoints = domain.setpoint_rx(&node, scenario.swarm.n, RECORDER_BUFFER, lockstep)?;
     let control_rx = domain.control_rx(&node)?;
     let mut vehicles = Vehicles::new(scenario);
+    if !lockstep {
+        encircle_runtime::rt::apply_or_warn("plant", &scenario.timing.realtime);
+    }
 
     wait_for_subscribers(&state_tx, scenario, opts)?;
 

@@ -12,6 +12,7 @@
 
 pub mod clock;
 pub mod msg;
+pub mod rt;
 pub mod scenario;
 pub mod service;
 pub mod timing;

@@ -10,6 +10,9 @@ use iceoryx2::prelude::*;
 /// whatever N is.
 pub const MAX_UAVS: usize = 1024;
 
+/// [`UavState::setpoint_tick`] before the plant has taken any setpoint of the UAV.
+pub const NO_SETPOINT: u64 = u64::MAX;
+
 /// Per-UAV flags in [`UavState::flags`].
 pub mod flags {
     /// The slot holds a vehicle of this run (set for `i < n`).
@@ -62,8 +65,12 @@ pub struct UavState {
     pub speed: f64,
     /// The command the plant applied over the last tick (`Xd, Yd`, or `ω, a`).
     pub applied: [f64; 2],
-    /// The state tick of the setpoint the plant applied over the last tick.
+    /// The state tick of the newest setpoint the plant has taken ([`NO_SETPOINT`] before the
+    /// first). The setpoint based on tick k met its inner-loop deadline iff the sample of tick
+    /// k + 1 shows `setpoint_tick ≥ k`.
     pub setpoint_tick: u64,
+    /// The MPC release tick held by that setpoint ([`NO_SETPOINT`] before the first).
+    pub setpoint_mpc_tick: u64,
     /// Bits of [`flags`].
     pub flags: u32,
     pub _reserved: u32,
@@ -156,6 +163,9 @@ pub struct Setpoint {
     pub tick: u64,
     /// The release tick of the MPC solution the command holds.
     pub mpc_tick: u64,
+    /// CLOCK_MONOTONIC: when the plant published the state of `tick`, ns (copied from it, so that
+    /// any reader can compute the response time `publish_ns − state_publish_ns`).
+    pub state_publish_ns: u64,
     /// CLOCK_MONOTONIC: when the agent woke on the state of `tick`, ns.
     pub release_ns: u64,
     /// CLOCK_MONOTONIC: when the computation finished, ns.

@@ -29,6 +29,36 @@ pub struct Scenario {
     pub timing: Timing,
     pub target: Target,
     pub record: Record,
+    pub debug: Debug,
+}
+
+/// `[debug]`: test-only knobs, off by default. They make a run misbehave on purpose.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Debug {
+    /// Extra time spent in every MPC solve, s (a slow agent, for the deadline monitor's tests).
+    pub solve_delay: f64,
+    /// The UAV whose solve is delayed; −1 for every UAV.
+    pub solve_delay_uav: i64,
+}
+
+impl Default for Debug {
+    fn default() -> Self {
+        Self { solve_delay: 0.0, solve_delay_uav: -1 }
+    }
+}
+
+/// `[timing.realtime]`: scheduling for the plant and the agents in realtime mode. Where the system
+/// refuses an option, the run goes on without it, with one warning naming what was not granted.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RealtimeOptions {
+    /// SCHED_FIFO priority 1..=99; 0 keeps the default scheduler.
+    pub fifo_priority: u32,
+    /// mlockall(MCL_CURRENT | MCL_FUTURE): no page faults in the loops.
+    pub lock_memory: bool,
+    /// CPUs the plant and agents may run on; empty for all.
+    pub cpu: Vec<usize>,
 }
 
 /// `[swarm]`: the formation objectives.
@@ -142,6 +172,8 @@ pub struct Timing {
     pub lockstep_timeout: f64,
     /// How long (wall clock) the plant waits for the agents to connect before tick 0, s.
     pub startup_timeout: f64,
+    /// Scheduling options of the realtime mode.
+    pub realtime: RealtimeOptions,
 }
 
 /// The plant's clock.
@@ -199,6 +231,7 @@ impl Default for Scenario {
             timing: Timing::default(),
             target: Target::default(),
             record: Record::default(),
+            debug: Debug::default(),
         }
     }
 }
@@ -253,6 +286,7 @@ impl Default for Timing {
             setpoint_timeout: 0.2,
             lockstep_timeout: 2.0,
             startup_timeout: 10.0,
+            realtime: RealtimeOptions::default(),
         }
     }
 }
@@ -803,6 +837,19 @@ fn validate(s: &Scenario) -> Result<(), Invalid> {
     positive("timing.lockstep_timeout", t.lockstep_timeout)?;
     positive("timing.startup_timeout", t.startup_timeout)?;
 
+    let rt = &t.realtime;
+    check(rt.fifo_priority <= 99, "timing.realtime.fifo_priority", || {
+        format!("= {} is out of range: allowed 0 (off) or 1..=99", rt.fifo_priority)
+    })?;
+    check(rt.cpu.iter().all(|c| *c < 1024), "timing.realtime.cpu", || {
+        format!("= {:?} is out of range: allowed CPU numbers 0..1024", rt.cpu)
+    })?;
+    non_negative("debug.solve_delay", s.debug.solve_delay)?;
+    check(
+        s.debug.solve_delay_uav >= -1 && s.debug.solve_delay_uav < w.n as i64,
+        "debug.solve_delay_uav",
+        || format!("= {} is out of range: allowed -1 (all) or 0..{}", s.debug.solve_delay_uav, w.n),
+    )?;
     finite("target.x", s.target.x)?;
     finite("target.y", s.target.y)?;
     Ok(())

@@ -4,6 +4,8 @@
 use hdrhistogram::Histogram;
 use serde::{Deserialize, Serialize};
 
+use crate::msg::{flags, Setpoint, SwarmState, NO_SETPOINT};
+
 /// A latency histogram in ns, with a fixed range; values past the range count as overflows and
 /// still set the maximum. All memory is allocated in [`LatencyHistogram::new`].
 pub struct LatencyHistogram {
@@ -27,8 +29,14 @@ pub struct LatencySummary {
 impl LatencyHistogram {
     /// Values up to `range_ns` are binned with 3 significant digits.
     pub fn new(range_ns: u64) -> Self {
-        let hist = Histogram::new_with_bounds(1, range_ns.max(2), 3)
-            .expect("bounds 1..range with 3 significant digits are valid");
+        Self::with_precision(range_ns, 3)
+    }
+
+    /// Values from 100 ns up to `range_ns`, binned with `digits` significant digits (2 uses about
+    /// 8× less memory than 3: for a range of 10 s, about 30 KB against 250 KB).
+    pub fn with_precision(range_ns: u64, digits: u8) -> Self {
+        let hist = Histogram::new_with_bounds(100, range_ns.max(200), digits.clamp(1, 5))
+            .expect("bounds 100..range with 1 to 5 significant digits are valid");
         Self {
             hist,
             overflows: 0,
@@ -38,7 +46,7 @@ impl LatencyHistogram {
 
     pub fn record(&mut self, value_ns: u64) {
         self.max_ns = self.max_ns.max(value_ns);
-        if self.hist.record(value_ns.max(1)).is_err() {
+        if self.hist.record(value_ns.max(100)).is_err() {
             self.overflows += 1;
         }
     }
@@ -57,9 +65,427 @@ impl LatencyHistogram {
     }
 }
 
+
+/// The two control loops of an agent (DESIGN §3).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Loop {
+    /// MPC: released at every control tick, deadline D.
+    Mpc,
+    /// Inner loop: released at every plant tick, deadline T.
+    Inner,
+}
+
+impl Loop {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Loop::Mpc => "mpc",
+            Loop::Inner => "inner",
+        }
+    }
+}
+
+/// The outcome of one release, decided from the plant's own samples.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Release {
+    pub uav: usize,
+    pub loop_: Loop,
+    /// The release tick.
+    pub tick: u64,
+    /// Whether its setpoint reached the plant before the deadline.
+    pub met: bool,
+}
+
+/// How many miss ticks each loop keeps, to say when the contract broke.
+pub const KEPT_MISSES: usize = 16;
+
+/// Releases, responses and misses of one loop of one agent.
+pub struct LoopStats {
+    pub releases: u64,
+    pub responses: u64,
+    pub misses: u64,
+    /// `misses` at the last [`LoopStats::take_new_misses`].
+    reported: u64,
+    /// State publish → setpoint publish, for every setpoint of the loop.
+    pub response: LatencyHistogram,
+    first_misses: [u64; KEPT_MISSES],
+}
+
+impl LoopStats {
+    fn new() -> Self {
+        Self {
+            releases: 0,
+            responses: 0,
+            misses: 0,
+            reported: 0,
+            response: LatencyHistogram::with_precision(10_000_000_000, 2),
+            first_misses: [0; KEPT_MISSES],
+        }
+    }
+
+    fn count(&mut self, met: bool, tick: u64) {
+        self.releases += 1;
+        if met {
+            self.responses += 1;
+        } else {
+            if (self.misses as usize) < KEPT_MISSES {
+                self.first_misses[self.misses as usize] = tick;
+            }
+            self.misses += 1;
+        }
+    }
+
+    /// Misses since the last call.
+    pub fn take_new_misses(&mut self) -> u64 {
+        let new = self.misses - self.reported;
+        self.reported = self.misses;
+        new
+    }
+
+    /// The first release ticks that missed (at most [`KEPT_MISSES`]).
+    pub fn first_misses(&self) -> &[u64] {
+        &self.first_misses[..(self.misses as usize).min(KEPT_MISSES)]
+    }
+
+    pub fn summary(&self) -> LoopSummary {
+        LoopSummary {
+            releases: self.releases,
+            responses: self.responses,
+            misses: self.misses,
+            response: self.response.summary(),
+            first_misses: self.first_misses().to_vec(),
+        }
+    }
+}
+
+/// The figures of a [`LoopStats`].
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct LoopSummary {
+    pub releases: u64,
+    pub responses: u64,
+    pub misses: u64,
+    pub response: LatencySummary,
+    /// Release ticks of the first misses.
+    pub first_misses: Vec<u64>,
+}
+
+/// One agent's timing.
+pub struct AgentTiming {
+    pub mpc: LoopStats,
+    pub inner: LoopStats,
+    pub solve: LatencyHistogram,
+    /// Open MPC releases (tick), oldest first; at most `pending_len` are in use.
+    pending: [u64; 8],
+    pending_len: usize,
+}
+
+/// Per-agent timing, as the run's summary and JSON report carry it.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct AgentTimingSummary {
+    pub uav: usize,
+    pub mpc: LoopSummary,
+    pub inner: LoopSummary,
+    pub solve: LatencySummary,
+}
+
+/// The plant's timing.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct PlantTimingSummary {
+    pub ticks: u64,
+    /// Wake time minus ideal tick time (realtime mode).
+    pub lateness: LatencySummary,
+    /// Ticks that woke more than one period late.
+    pub overruns: u64,
+    /// Ticks the monitor did not see (it was too slow, or attached late).
+    pub unseen_ticks: u64,
+}
+
+/// The timing section of a run's report.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct TimingSummary {
+    pub agents: Vec<AgentTimingSummary>,
+    pub plant: PlantTimingSummary,
+    pub mpc_releases: u64,
+    pub mpc_misses: u64,
+    pub inner_releases: u64,
+    pub inner_misses: u64,
+}
+
+/// The deadline bookkeeping of a run (DESIGN §3), decided from the plant's own samples: the sample
+/// of tick j tells which setpoint the plant had taken when it published j.
+///
+/// - Inner loop: the release of tick k met its deadline iff the sample of k + 1 shows a setpoint
+///   based on a tick ≥ k.
+/// - MPC loop: the release of control tick k met its deadline iff a sample up to tick k + D/T shows
+///   the plant holding the solution of release k; otherwise it is a miss, whether its setpoint
+///   came late or never.
+///
+/// Response times (state publish → setpoint publish) come from the setpoints. All memory is
+/// allocated in [`DeadlineBook::new`].
+pub struct DeadlineBook {
+    pub agents: Vec<AgentTiming>,
+    ticks_per_control: u64,
+    deadline_ticks: u64,
+    tick_ns: u64,
+    pub lateness: LatencyHistogram,
+    pub overruns: u64,
+    pub ticks: u64,
+    pub unseen_ticks: u64,
+    last_tick: Option<u64>,
+}
+
+impl DeadlineBook {
+    pub fn new(n: usize, ticks_per_control: u64, deadline_ticks: u64, tick_ns: u64) -> Self {
+        Self {
+            agents: (0..n)
+                .map(|_| AgentTiming {
+                    mpc: LoopStats::new(),
+                    inner: LoopStats::new(),
+                    solve: LatencyHistogram::with_precision(10_000_000_000, 2),
+                    pending: [0; 8],
+                    pending_len: 0,
+                })
+                .collect(),
+            ticks_per_control: ticks_per_control.max(1),
+            deadline_ticks: deadline_ticks.max(1),
+            tick_ns,
+            lateness: LatencyHistogram::new(10_000_000_000),
+            overruns: 0,
+            ticks: 0,
+            unseen_ticks: 0,
+            last_tick: None,
+        }
+    }
+
+    /// Accounts for the state sample `s`, and calls `on_release` for every release it decides.
+    pub fn on_state(&mut self, s: &SwarmState, mut on_release: impl FnMut(Release)) {
+        let j = s.tick;
+        if s.ideal_ns > 0 && s.wake_ns >= s.ideal_ns {
+            let late = s.wake_ns - s.ideal_ns;
+            self.lateness.record(late);
+            if late > self.tick_ns {
+                self.overruns += 1;
+            }
+        }
+        let contiguous = self.last_tick.is_some_and(|t| j == t + 1);
+        if let Some(t) = self.last_tick {
+            self.unseen_ticks += j.saturating_sub(t + 1);
+        }
+        self.last_tick = Some(j);
+        self.ticks += 1;
+        for (i, u) in s.active().iter().enumerate().take(self.agents.len()) {
+            let a = &mut self.agents[i];
+            if !u.has(flags::ACTIVE) || u.has(flags::REMOVED) {
+                a.pending_len = 0;
+                continue;
+            }
+            // Inner loop: release j − 1, decided only if its sample was seen.
+            if contiguous {
+                let met = u.setpoint_tick != NO_SETPOINT && u.setpoint_tick + 1 >= j;
+                a.inner.count(met, j - 1);
+                on_release(Release { uav: i, loop_: Loop::Inner, tick: j - 1, met });
+            }
+            // MPC loop: close the open releases that the plant now holds, or whose deadline passed.
+            let mut keep = 0;
+            for p in 0..a.pending_len {
+                let k = a.pending[p];
+                let met = u.setpoint_mpc_tick != NO_SETPOINT && u.setpoint_mpc_tick == k;
+                if met || j >= k + self.deadline_ticks {
+                    a.mpc.count(met, k);
+                    on_release(Release { uav: i, loop_: Loop::Mpc, tick: k, met });
+                } else {
+                    a.pending[keep] = k;
+                    keep += 1;
+                }
+            }
+            a.pending_len = keep;
+            if j % self.ticks_per_control == 0 && !s.is_end() {
+                if a.pending_len == a.pending.len() {
+                    // More open releases than the deadline allows: the oldest counts as missed.
+                    let k = a.pending[0];
+                    a.mpc.count(false, k);
+                    on_release(Release { uav: i, loop_: Loop::Mpc, tick: k, met: false });
+                    a.pending.copy_within(1.., 0);
+                    a.pending_len -= 1;
+                }
+                a.pending[a.pending_len] = j;
+                a.pending_len += 1;
+            }
+        }
+    }
+
+    /// Accounts for one setpoint; returns its response time (state publish → setpoint publish).
+    pub fn on_setpoint(&mut self, sp: &Setpoint) -> Option<u64> {
+        let a = self.agents.get_mut(sp.uav as usize)?;
+        let response = sp.publish_ns.checked_sub(sp.state_publish_ns).filter(|_| sp.state_publish_ns > 0)?;
+        if sp.is_mpc() {
+            a.mpc.response.record(response);
+            a.solve.record(sp.solve_ns);
+        } else {
+            a.inner.response.record(response);
+        }
+        Some(response)
+    }
+
+    pub fn summary(&self) -> TimingSummary {
+        let agents: Vec<AgentTimingSummary> = self
+            .agents
+            .iter()
+            .enumerate()
+            .map(|(uav, a)| AgentTimingSummary {
+                uav,
+                mpc: a.mpc.summary(),
+                inner: a.inner.summary(),
+                solve: a.solve.summary(),
+            })
+            .collect();
+        TimingSummary {
+            mpc_releases: agents.iter().map(|a| a.mpc.releases).sum(),
+            mpc_misses: agents.iter().map(|a| a.mpc.misses).sum(),
+            inner_releases: agents.iter().map(|a| a.inner.releases).sum(),
+            inner_misses: agents.iter().map(|a| a.inner.misses).sum(),
+            agents,
+            plant: PlantTimingSummary {
+                ticks: self.ticks,
+                lateness: self.lateness.summary(),
+                overruns: self.overruns,
+                unseen_ticks: self.unseen_ticks,
+            },
+        }
+    }
+}
+
+/// The contract a `--check` holds a run to.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Contract {
+    /// MPC-loop misses allowed, over all agents.
+    pub max_mpc_misses: u64,
+    /// Inner-loop misses allowed, as a fraction of its releases (per agent).
+    pub max_inner_miss_rate: f64,
+}
+
+impl TimingSummary {
+    /// The ways the run broke `contract`, one line each; empty when it held.
+    pub fn violations(&self, contract: &Contract, tick_s: f64) -> Vec<String> {
+        let mut out = Vec::new();
+        let times = |ticks: &[u64]| {
+            ticks.iter().map(|k| format!("{:.2}", *k as f64 * tick_s)).collect::<Vec<_>>().join(", ")
+        };
+        if self.mpc_misses > contract.max_mpc_misses {
+            for a in self.agents.iter().filter(|a| a.mpc.misses > 0) {
+                out.push(format!(
+                    "agent {}: {} of {} MPC releases missed their deadline, first at t = {} s",
+                    a.uav,
+                    a.mpc.misses,
+                    a.mpc.releases,
+                    times(&a.mpc.first_misses)
+                ));
+            }
+        }
+        for a in &self.agents {
+            let allowed = (contract.max_inner_miss_rate * a.inner.releases as f64).floor() as u64;
+            if a.inner.misses > allowed {
+                out.push(format!(
+                    "agent {}: {} of {} inner-loop releases missed (allowed {allowed}), first at t = {} s",
+                    a.uav,
+                    a.inner.misses,
+                    a.inner.releases,
+                    times(&a.inner.first_misses)
+                ));
+            }
+        }
+        out
+    }
+}
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    use crate::msg::{SetpointKind, MAX_UAVS};
+
+    fn state(tick: u64, sp_ticks: &[(u64, u64)]) -> Box<SwarmState> {
+        let mut s = Box::new(SwarmState::default());
+        s.tick = tick;
+        s.n = sp_ticks.len() as u32;
+        for (i, (t, m)) in sp_ticks.iter().enumerate() {
+            s.uavs[i].flags = flags::ACTIVE;
+            s.uavs[i].setpoint_tick = *t;
+            s.uavs[i].setpoint_mpc_tick = *m;
+        }
+        assert!(sp_ticks.len() <= MAX_UAVS);
+        s
+    }
+
+    #[test]
+    fn a_stalled_agent_misses_exactly_its_stalled_releases() {
+        // Two agents, 10 ticks per control period, D = 10 ticks. Agent 1 stalls over ticks
+        // 20..=69: its newest setpoint stays the one of tick 19 (MPC release 10).
+        let mut book = DeadlineBook::new(2, 10, 10, 10_000_000);
+        let mut missed = Vec::new();
+        for j in 0..=120u64 {
+            let ok = (j.saturating_sub(1), (j.saturating_sub(1) / 10) * 10);
+            let agent1 = if (21..=70).contains(&j) { (19, 10) } else { ok };
+            let s = if j == 0 { state(0, &[(NO_SETPOINT, NO_SETPOINT); 2]) } else { state(j, &[ok, agent1]) };
+            book.on_state(&s, |r| {
+                if !r.met {
+                    missed.push(r)
+                }
+            });
+        }
+        let t = book.summary();
+        assert_eq!(t.agents[0].inner.misses, 0);
+        assert_eq!(t.agents[0].mpc.misses, 0);
+        assert_eq!(t.agents[1].inner.misses, 50, "{missed:?}");
+        // Releases 20, 30, 40, 50 and 60 were never answered in time.
+        assert_eq!(t.agents[1].mpc.misses, 5, "{missed:?}");
+        assert_eq!(t.agents[1].mpc.first_misses, vec![20, 30, 40, 50, 60]);
+        assert_eq!(t.agents[0].inner.releases, 120);
+        assert_eq!(t.agents[0].mpc.releases, 12, "releases 0..=110 decided by tick 120");
+        let c = Contract { max_mpc_misses: 0, max_inner_miss_rate: 0.001 };
+        let v = t.violations(&c, 0.01);
+        assert_eq!(v.len(), 2, "{v:?}");
+        assert!(v[0].contains("agent 1") && v[0].contains("0.20"), "{v:?}");
+    }
+
+    #[test]
+    fn late_answers_and_lost_samples() {
+        let mut book = DeadlineBook::new(1, 10, 10, 10_000_000);
+        book.on_state(&state(0, &[(NO_SETPOINT, NO_SETPOINT)]), |_| {});
+        // The answer to tick 0 arrives only after tick 1 was published: a miss, though it came.
+        book.on_state(&state(1, &[(NO_SETPOINT, NO_SETPOINT)]), |_| {});
+        book.on_state(&state(2, &[(0, 0)]), |_| {});
+        // Ticks 3..=4 unseen by the monitor: not decided, counted as unseen.
+        book.on_state(&state(5, &[(4, 0)]), |_| {});
+        let t = book.summary();
+        assert_eq!(t.agents[0].inner.releases, 2);
+        assert_eq!(t.agents[0].inner.misses, 2, "ticks 0 and 1");
+        assert_eq!(t.agents[0].mpc.misses, 0, "release 0 is held by tick 2, within D");
+        assert_eq!(t.plant.unseen_ticks, 2);
+    }
+
+    #[test]
+    fn response_times_come_from_the_setpoints() {
+        let mut book = DeadlineBook::new(1, 10, 10, 10_000_000);
+        let sp = Setpoint { kind: SetpointKind::Mpc as u32, state_publish_ns: 1_000, publish_ns: 51_000, solve_ns: 40_000, ..Default::default() };
+        assert_eq!(book.on_setpoint(&sp), Some(50_000));
+        let t = book.summary();
+        assert_eq!(t.agents[0].mpc.response.count, 1);
+        assert!((t.agents[0].solve.p50_ns as f64 - 40_000.0).abs() < 500.0);
+    }
+
+    #[test]
+    fn plant_lateness_and_overruns() {
+        let mut book = DeadlineBook::new(0, 10, 10, 10_000_000);
+        for (j, late) in [(0u64, 100_000u64), (1, 20_000_000)] {
+            let mut s = state(j, &[]);
+            s.ideal_ns = 1_000_000_000;
+            s.wake_ns = s.ideal_ns + late;
+            book.on_state(&s, |_| {});
+        }
+        let t = book.summary();
+        assert_eq!(t.plant.overruns, 1);
+        assert_eq!(t.plant.lateness.max_ns, 20_000_000);
+    }
 
     #[test]
     fn percentiles_and_overflows() {

@@ -13,9 +13,9 @@ fn max_uavs_is_at_least_1024() {
 #[test]
 fn sizes_and_alignment_are_fixed() {
     assert_eq!(size_of::<TargetState>(), 48);
-    assert_eq!(size_of::<UavState>(), 80);
-    assert_eq!(size_of::<SwarmState>(), 40 + 8 + 48 + 80 * MAX_UAVS);
-    assert_eq!(size_of::<Setpoint>(), 112);
+    assert_eq!(size_of::<UavState>(), 88);
+    assert_eq!(size_of::<SwarmState>(), 40 + 8 + 48 + 88 * MAX_UAVS);
+    assert_eq!(size_of::<Setpoint>(), 120);
     assert_eq!(size_of::<FaultCommand>(), 56);
     for a in [
         align_of::<TargetState>(),
@@ -35,9 +35,9 @@ fn field_offsets_match_the_contract() {
     assert_eq!(std::mem::offset_of!(SwarmState, n), 40);
     assert_eq!(std::mem::offset_of!(SwarmState, target), 48);
     assert_eq!(std::mem::offset_of!(SwarmState, uavs), 96);
-    assert_eq!(std::mem::offset_of!(UavState, flags), 72);
+    assert_eq!(std::mem::offset_of!(UavState, flags), 80);
     assert_eq!(std::mem::offset_of!(Setpoint, tick), 16);
-    assert_eq!(std::mem::offset_of!(Setpoint, cmd), 72);
+    assert_eq!(std::mem::offset_of!(Setpoint, cmd), 80);
 }
 
 #[test]

@@ -19,6 +19,8 @@ use encircle_runtime::service::{
     RECORDER_BUFFER,
 };
 
+use encircle_runtime::timing::{LatencyHistogram, LatencySummary};
+
 use crate::dynamics::Qball;
 
 /// How the plant is started.
@@ -51,6 +53,9 @@ pub struct PlantReport {
     pub lockstep_timeouts: u64,
     /// Realtime: ticks whose wake-up came later than one period after the ideal time.
     pub overruns: u64,
+    /// Response time of the setpoints taken (state publish → setpoint publish), as the plant sees
+    /// it: the same figure with or without a monitor attached.
+    pub response: LatencySummary,
 }
 
 /// Why the plant could not run.
@@ -113,6 +118,8 @@ pub struct Vehicles {
     tick: u64,
     pub failsafe_entries: u64,
     pub rejected_setpoints: u64,
+    /// Response times of the setpoints taken.
+    pub response: LatencyHistogram,
 }
 
 impl Vehicles {
@@ -141,6 +148,7 @@ impl Vehicles {
             tick: 0,
             failsafe_entries: 0,
             rejected_setpoints: 0,
+            response: LatencyHistogram::new(10_000_000_000),
         }
     }
 
@@ -184,6 +192,9 @@ impl Vehicles {
             return false;
         }
         self.flags[i] &= !flags::INVALID_SETPOINT;
+        if sp.state_publish_ns > 0 && sp.publish_ns >= sp.state_publish_ns {
+            self.response.record(sp.publish_ns - sp.state_publish_ns);
+        }
         self.sp_tick[i] = Some(sp.tick);
         self.sp_seq[i] = Some(sp.seq);
         self.sp_mpc_tick[i] = Some(sp.mpc_tick);
@@ -286,6 +297,7 @@ pub fn run(
         rejected_setpoints: 0,
         lockstep_timeouts: 0,
         overruns: 0,
+        response: LatencySummary::default(),
     };
 
     if lockstep {
@@ -307,6 +319,7 @@ pub fn run(
             &mut report,
         )?;
     }
+    report.response = vehicles.response.summary();
     report.failsafe_entries = vehicles.failsafe_entries;
     report.rejected_setpoints = vehicles.rejected_setpoints;
     Ok(report)
@@ -389,13 +402,15 @@ fn run_lockstep(
     publish: &Publish<'_>,
     report: &mut PlantReport,
 ) -> Result<(), PlantError> {
+    // Lockstep time is virtual: the clock jumps to each tick, and samples carry no ideal wall time
+    // (ideal_ns = 0), so that no one reads lateness into them.
     let clock = LockstepClock::new(0);
     let total = scenario.total_ticks();
     let tick_ns = scenario.tick_ns();
     let n = vehicles.len();
     let mut live = vec![true; n];
     let mut k: u64 = 0;
-    publish(vehicles, 0, monotonic_ns(), clock.now_ns(), total == 0)?;
+    publish(vehicles, 0, monotonic_ns(), 0, total == 0)?;
     if total == 0 {
         return Ok(());
     }
@@ -462,7 +477,7 @@ fn run_lockstep(
             k += 1;
             clock.sleep_until(k * tick_ns);
             let last = k == total || shutdown;
-            if let Err(e) = publish(vehicles, k, monotonic_ns(), clock.now_ns(), last) {
+            if let Err(e) = publish(vehicles, k, monotonic_ns(), 0, last) {
                 error = Some(e);
                 return Flow::Stop;
             }
@@ -502,7 +517,7 @@ fn run_lockstep(
         report.end = PlantEnd::Shutdown;
         if end == ReactEnd::TerminationRequest {
             // Tell the subscribers that the run is over.
-            publish(vehicles, k, monotonic_ns(), clock.now_ns(), true)?;
+            publish(vehicles, k, monotonic_ns(), 0, true)?;
         }
     }
     Ok(())

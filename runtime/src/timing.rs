@@ -56,9 +56,10 @@ impl LatencyHistogram {
         LatencySummary {
             count: h.len() + self.overflows,
             min_ns: if h.is_empty() { 0 } else { h.min() },
-            p50_ns: h.value_at_quantile(0.5),
-            p99_ns: h.value_at_quantile(0.99),
-            p999_ns: h.value_at_quantile(0.999),
+            // Bucket edges can exceed the exact maximum; a percentile never does.
+            p50_ns: h.value_at_quantile(0.5).min(self.max_ns),
+            p99_ns: h.value_at_quantile(0.99).min(self.max_ns),
+            p999_ns: h.value_at_quantile(0.999).min(self.max_ns),
             max_ns: self.max_ns,
             overflows: self.overflows,
         }

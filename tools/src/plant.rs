@@ -13,6 +13,9 @@ pub struct Args {
     /// State subscribers (agents and recorder) to wait for before tick 0 (default: N).
     #[arg(long)]
     pub expect_subscribers: Option<usize>,
+    /// Write the plant's own report (ticks, failsafe entries, response times) as JSON.
+    #[arg(long)]
+    pub report: Option<std::path::PathBuf>,
 }
 
 pub fn main(args: Args) -> ExitCode {
@@ -35,6 +38,20 @@ pub fn main(args: Args) -> ExitCode {
     };
     match encircle_plant::run(&scenario, &domain, &opts) {
         Ok(r) => {
+            if let Some(path) = &args.report {
+                let json = serde_json::json!({
+                    "ticks": r.ticks,
+                    "completed": r.end == PlantEnd::Completed,
+                    "failsafe_entries": r.failsafe_entries,
+                    "rejected_setpoints": r.rejected_setpoints,
+                    "lockstep_timeouts": r.lockstep_timeouts,
+                    "overruns": r.overruns,
+                    "response": r.response,
+                });
+                if let Err(e) = std::fs::write(path, json.to_string()) {
+                    eprintln!("error: plant: {}: {e}", path.display());
+                }
+            }
             tracing::info!(
                 ticks = r.ticks,
                 failsafe_entries = r.failsafe_entries,

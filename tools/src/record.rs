@@ -9,7 +9,7 @@ use std::path::{Path, PathBuf};
 
 use encircle_agents::geometry::polar;
 use encircle_runtime::msg::{Setpoint, SwarmState};
-use encircle_runtime::timing::LatencySummary;
+use encircle_runtime::timing::{LatencySummary, Loop, LoopStats, TimingSummary};
 use serde::{Deserialize, Serialize};
 
 use crate::metrics::UavMetrics;
@@ -21,6 +21,10 @@ pub fn state_topic(i: usize) -> String {
 pub fn setpoint_topic(i: usize) -> String {
     format!("/uav/{i}/setpoint")
 }
+pub fn timing_topic(lp: Loop, i: usize) -> String {
+    format!("/timing/{}/{i}", lp.as_str())
+}
+pub const JITTER_TOPIC: &str = "/plant/jitter";
 pub const TARGET_TOPIC: &str = "/target";
 pub const SUMMARY_TOPIC: &str = "/summary";
 
@@ -37,6 +41,12 @@ const SETPOINT_SCHEMA: &str = r#"{"type":"object","title":"encircle.Setpoint","p
 "v1":{"type":"number"},"v2":{"type":"number"},"phi_di":{"type":"number"}}}"#;
 const TARGET_SCHEMA: &str = r#"{"type":"object","title":"encircle.Target","properties":{
 "t":{"type":"number"},"x":{"type":"number"},"y":{"type":"number"},"vx":{"type":"number"},"vy":{"type":"number"}}}"#;
+const TIMING_SCHEMA: &str = r#"{"type":"object","title":"encircle.Timing","description":"one loop of one agent, once per simulated second, cumulative",
+"properties":{"t":{"type":"number"},"releases":{"type":"integer"},"responses":{"type":"integer"},"misses":{"type":"integer"},
+"new_misses":{"type":"integer","description":"misses since the previous message"},"response_p50_ns":{"type":"integer"},
+"response_p99_ns":{"type":"integer"},"response_max_ns":{"type":"integer"}}}"#;
+const JITTER_SCHEMA: &str = r#"{"type":"object","title":"encircle.PlantJitter","properties":{
+"t":{"type":"number"},"tick":{"type":"integer"},"lateness_ns":{"type":"integer","description":"wake time minus ideal tick time"},"overrun":{"type":"boolean"}}}"#;
 const SUMMARY_SCHEMA: &str = r#"{"type":"object","title":"encircle.Summary"}"#;
 
 /// One `/uav/<i>/state` message.
@@ -76,6 +86,26 @@ struct SetpointMsg {
 }
 
 #[derive(Serialize)]
+struct TimingMsg {
+    t: f64,
+    releases: u64,
+    responses: u64,
+    misses: u64,
+    new_misses: u64,
+    response_p50_ns: u64,
+    response_p99_ns: u64,
+    response_max_ns: u64,
+}
+
+#[derive(Serialize)]
+struct JitterMsg {
+    t: f64,
+    tick: u64,
+    lateness_ns: u64,
+    overrun: bool,
+}
+
+#[derive(Serialize)]
 struct TargetMsg {
     t: f64,
     x: f64,
@@ -111,6 +141,12 @@ pub struct Summary {
     pub lost_state_samples: u64,
     /// UAV-ticks spent in failsafe.
     pub failsafe_ticks: u64,
+    /// Times the state did not arrive within 5 plant periods during the run.
+    pub plant_silences: u64,
+    /// The deadline monitor's figures.
+    pub timing: TimingSummary,
+    /// How the run broke the checked timing contract; empty when it held.
+    pub violations: Vec<String>,
 }
 
 /// Why the record could not be written or read.
@@ -138,6 +174,9 @@ pub struct Recorder {
     setpoint_ch: Vec<u16>,
     target_ch: u16,
     summary_ch: u16,
+    /// Per UAV: the MPC and inner-loop timing channels, and the misses last written to them.
+    timing_ch: Vec<[(u16, u64); 2]>,
+    jitter_ch: u16,
     buf: Vec<u8>,
     seq: u32,
 }
@@ -179,6 +218,8 @@ impl Recorder {
         let s_sum = w
             .add_schema("encircle.Summary", "jsonschema", SUMMARY_SCHEMA.as_bytes())
             .map_err(mc)?;
+        let s_timing = w.add_schema("encircle.Timing", "jsonschema", TIMING_SCHEMA.as_bytes()).map_err(mc)?;
+        let s_jitter = w.add_schema("encircle.PlantJitter", "jsonschema", JITTER_SCHEMA.as_bytes()).map_err(mc)?;
         let mut state_ch = Vec::with_capacity(n);
         let mut setpoint_ch = Vec::with_capacity(n);
         for i in 0..n {
@@ -197,6 +238,14 @@ impl Recorder {
         let summary_ch = w
             .add_channel(s_sum, SUMMARY_TOPIC, "json", &meta)
             .map_err(mc)?;
+        let mut timing_ch = Vec::with_capacity(n);
+        for i in 0..n {
+            timing_ch.push([
+                (w.add_channel(s_timing, &timing_topic(Loop::Mpc, i), "json", &meta).map_err(mc)?, 0),
+                (w.add_channel(s_timing, &timing_topic(Loop::Inner, i), "json", &meta).map_err(mc)?, 0),
+            ]);
+        }
+        let jitter_ch = w.add_channel(s_jitter, JITTER_TOPIC, "json", &meta).map_err(mc)?;
         Ok(Self {
             path: path.into(),
             w,
@@ -204,6 +253,8 @@ impl Recorder {
             setpoint_ch,
             target_ch,
             summary_ch,
+            timing_ch,
+            jitter_ch,
             buf: Vec::with_capacity(1024),
             seq: 0,
         })
@@ -293,6 +344,31 @@ impl Recorder {
             phi_di: sp.phi_di,
         };
         self.write(ch, tick_ns, sp.publish_ns, &msg)
+    }
+
+    /// Records the cumulative timing of one loop of agent `uav` at sim time `t_ns`.
+    pub fn timing(&mut self, lp: Loop, uav: usize, t_ns: u64, stats: &LoopStats) -> Result<(), RecordError> {
+        let k = if lp == Loop::Mpc { 0 } else { 1 };
+        let Some(&(ch, last)) = self.timing_ch.get(uav).map(|c| &c[k]) else { return Ok(()) };
+        let r = stats.response.summary();
+        let msg = TimingMsg {
+            t: t_ns as f64 * 1e-9,
+            releases: stats.releases,
+            responses: stats.responses,
+            misses: stats.misses,
+            new_misses: stats.misses - last,
+            response_p50_ns: r.p50_ns,
+            response_p99_ns: r.p99_ns,
+            response_max_ns: r.max_ns,
+        };
+        self.timing_ch[uav][k].1 = stats.misses;
+        self.write(ch, t_ns, t_ns, &msg)
+    }
+
+    /// Records the plant's lateness at one tick.
+    pub fn jitter(&mut self, t_ns: u64, tick: u64, lateness_ns: u64, overrun: bool) -> Result<(), RecordError> {
+        let msg = JitterMsg { t: t_ns as f64 * 1e-9, tick, lateness_ns, overrun };
+        self.write(self.jitter_ch, t_ns, t_ns, &msg)
     }
 
     pub fn summary(&mut self, s: &Summary, log_ns: u64) -> Result<(), RecordError> {

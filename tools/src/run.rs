@@ -36,6 +36,19 @@ pub struct Args {
     /// Print the summary as JSON instead of a table.
     #[arg(long)]
     pub json: bool,
+    /// Fail (exit status 4) unless the timing contract held; forwarded to the monitor.
+    #[arg(long)]
+    pub check: bool,
+    /// With --check: MPC-loop misses allowed, over all agents.
+    #[arg(long, default_value_t = 0)]
+    pub max_misses: u64,
+    /// With --check: inner-loop misses allowed per agent, as a fraction of its releases.
+    #[arg(long, default_value_t = 0.001)]
+    pub max_inner_miss_rate: f64,
+    /// Start no monitor (so no record): the plant's own report (`<record>.plant.json`) is all
+    /// there is. For measuring what the monitor costs.
+    #[arg(long, conflicts_with = "check")]
+    pub no_monitor: bool,
 }
 
 /// A supervised child process.
@@ -46,6 +59,13 @@ struct Proc {
 }
 
 impl Proc {
+    /// Whether `status` is a failure of this process. A monitor that reports a broken timing
+    /// contract did its job: the launcher reports the contract, not a crash.
+    fn failed(&self, status: ExitStatus) -> bool {
+        let broken_contract = self.role == "monitor" && status.code() == Some(i32::from(crate::monitor::EXIT_CONTRACT_BROKEN));
+        !status.success() && !broken_contract
+    }
+
     fn poll(&mut self) -> Option<ExitStatus> {
         if self.status.is_none() {
             if let Ok(Some(s)) = self.child.try_wait() {
@@ -100,8 +120,14 @@ pub fn main(args: Args) -> ExitCode {
             (!scenario.record.path.is_empty()).then(|| PathBuf::from(&scenario.record.path))
         })
         .unwrap_or_else(|| PathBuf::from(format!("runs/{run_id}.mcap")));
-    match launch(&scenario, &domain, &record) {
+    match launch(&scenario, &domain, &record, &args) {
         Ok((summary, wall, clean)) => {
+            if args.no_monitor {
+                let report = plant_report_path(&record);
+                let text = std::fs::read_to_string(&report).unwrap_or_default();
+                println!("run {}: no monitor; wall time {:.3} s; plant report {}: {text}", run_id, wall.as_secs_f64(), report.display());
+                return if clean { ExitCode::SUCCESS } else { ExitCode::FAILURE };
+            }
             let Some(summary) = summary else {
                 eprintln!(
                     "error: the record {} has no /summary: the recorder did not finish",
@@ -117,6 +143,13 @@ pub fn main(args: Args) -> ExitCode {
             } else {
                 print_summary(&summary, wall, &record);
             }
+            if args.check && !summary.violations.is_empty() {
+                eprintln!("encircle: the timing contract did not hold:");
+                for v in &summary.violations {
+                    eprintln!("  {v}");
+                }
+                return ExitCode::from(crate::monitor::EXIT_CONTRACT_BROKEN);
+            }
             if clean && summary.complete {
                 ExitCode::SUCCESS
             } else {
@@ -128,6 +161,11 @@ pub fn main(args: Args) -> ExitCode {
             ExitCode::FAILURE
         }
     }
+}
+
+/// Where the plant's own report goes, next to the record.
+fn plant_report_path(record: &Path) -> PathBuf {
+    record.with_extension("plant.json")
 }
 
 fn default_run_id(s: &Scenario) -> String {
@@ -154,6 +192,7 @@ fn launch(
     scenario: &Scenario,
     domain: &Domain,
     record: &Path,
+    args: &Args,
 ) -> Result<(Option<Summary>, Duration, bool), String> {
     let started = Instant::now();
     if let Some(dir) = record.parent().filter(|d| !d.as_os_str().is_empty()) {
@@ -165,6 +204,9 @@ fn launch(
         .map_err(|e| format!("{}: {e}", resolved.display()))?;
 
     let node = domain.node("launcher").map_err(|e| e.to_string())?;
+    // A monitor attaching to this run later finds its scenario in the domain's directory.
+    let attach = PathBuf::from(Domain::root_for(domain.run_id())).join("scenario.toml");
+    std::fs::write(&attach, ScenarioSource::resolved_toml(scenario)).map_err(|e| format!("{}: {e}", attach.display()))?;
     let services = domain
         .create_all(&node, scenario.swarm.n)
         .map_err(|e| e.to_string())?;
@@ -204,18 +246,23 @@ fn launch(
     let mut procs = Vec::new();
     let record_arg = record.to_string_lossy().into_owned();
     let mut start_all = || -> Result<(), String> {
-        procs.push(spawn(
-            "monitor".into(),
-            &["monitor", "--record", &record_arg],
-        )?);
+        let mut monitor = vec!["monitor", "--quiet", "--record", &record_arg];
+        let (max_misses, max_rate) = (args.max_misses.to_string(), args.max_inner_miss_rate.to_string());
+        if args.check {
+            monitor.extend(["--check", "--max-misses", &max_misses, "--max-inner-miss-rate", &max_rate]);
+        }
+        if !args.no_monitor {
+            procs.push(spawn("monitor".into(), &monitor)?);
+        }
         for i in 0..scenario.swarm.n {
             let uav = i.to_string();
             procs.push(spawn(format!("agent {i}"), &["agent", "--uav", &uav])?);
         }
-        let expect = (scenario.swarm.n + 1).to_string();
+        let expect = (scenario.swarm.n + usize::from(!args.no_monitor)).to_string();
+        let plant_report = plant_report_path(record).to_string_lossy().into_owned();
         procs.push(spawn(
             "plant".into(),
-            &["plant", "--expect-subscribers", &expect],
+            &["plant", "--expect-subscribers", &expect, "--report", &plant_report],
         )?);
         Ok(())
     };
@@ -244,7 +291,7 @@ fn launch(
         for p in procs.iter_mut() {
             let was = p.status;
             if let (None, Some(s)) = (was, p.poll()) {
-                if !s.success() {
+                if p.failed(s) {
                     clean = false;
                     eprintln!(
                         "encircle: {} (pid {}) died: {}",
@@ -293,11 +340,8 @@ fn launch(
         clean = false;
     }
     for p in procs.iter_mut() {
-        if let Some(s) = p.status.filter(|s| !s.success()) {
-            if p.role != "plant" || !interrupted {
-                clean = false;
-            }
-            let _ = s;
+        if p.status.is_some_and(|s| p.failed(s)) {
+            clean = false;
         }
     }
     drop(control_tx);
@@ -321,7 +365,7 @@ fn wait_all(procs: &mut [Proc], limit: Duration) -> bool {
         for p in procs.iter_mut() {
             let was = p.status;
             match p.poll() {
-                Some(s) if was.is_none() && !s.success() => {
+                Some(s) if was.is_none() && p.failed(s) => {
                     eprintln!(
                         "encircle: {} (pid {}) ended with {}",
                         p.role,
@@ -364,7 +408,7 @@ fn print_summary(s: &Summary, wall: Duration, record: &Path) {
     );
     for u in &s.uavs {
         println!(
-            "{:>4} {:>9}s {:>9}s {:>9}s {:>12.2e} {:>14.2e} {:>12.2e}",
+            "{:>4} {:>10} {:>10} {:>10} {:>12.2e} {:>14.2e} {:>12.2e}",
             u.uav,
             fmt_opt(u.settle_radius_s),
             fmt_opt(u.settle_phidot_s),
@@ -374,7 +418,7 @@ fn print_summary(s: &Summary, wall: Duration, record: &Path) {
             u.final_gap_error_rad
         );
     }
-    println!("gaps settled at {} s", fmt_opt(s.gaps_settle_s));
+    println!("gaps settled at {}", fmt_opt(s.gaps_settle_s));
     let us = |ns: u64| ns as f64 / 1e3;
     let st = &s.solve_time;
     println!(
@@ -390,6 +434,9 @@ fn print_summary(s: &Summary, wall: Duration, record: &Path) {
         "response (state publish → setpoint publish): inner p50 {:.1} µs p99 {:.1} µs max {:.1} µs; mpc p50 {:.1} µs p99 {:.1} µs max {:.1} µs",
         us(ri.p50_ns), us(ri.p99_ns), us(ri.max_ns), us(rm.p50_ns), us(rm.p99_ns), us(rm.max_ns)
     );
+    for (line, _) in crate::monitor::table(&s.timing, &[]) {
+        println!("{line}");
+    }
     if s.lost_state_samples > 0 || s.failsafe_ticks > 0 {
         println!(
             "lost state samples: {}, UAV-ticks in failsafe: {}",

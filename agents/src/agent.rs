@@ -131,7 +131,8 @@ impl Controller {
             seq: 0,
             solve_delay: {
                 let d = &scenario.debug;
-                (d.solve_delay > 0.0 && (d.solve_delay_uav < 0 || d.solve_delay_uav as usize == uav))
+                (d.solve_delay > 0.0
+                    && (d.solve_delay_uav < 0 || d.solve_delay_uav as usize == uav))
                     .then(|| Duration::from_secs_f64(d.solve_delay))
             },
         })

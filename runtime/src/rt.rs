@@ -26,14 +26,24 @@ pub fn apply(opts: &RealtimeOptions) -> Vec<String> {
             libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set) == 0
         };
         if !ok {
-            refused.push(format!("cpu {:?} (sched_setaffinity: {})", opts.cpu, errno()));
+            refused.push(format!(
+                "cpu {:?} (sched_setaffinity: {})",
+                opts.cpu,
+                errno()
+            ));
         }
     }
     if opts.fifo_priority > 0 {
-        let param = libc::sched_param { sched_priority: opts.fifo_priority as i32 };
+        let param = libc::sched_param {
+            sched_priority: opts.fifo_priority as i32,
+        };
         // SAFETY: `param` is a valid sched_param for the calling process (pid 0).
         if unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) } != 0 {
-            refused.push(format!("fifo_priority {} (sched_setscheduler: {})", opts.fifo_priority, errno()));
+            refused.push(format!(
+                "fifo_priority {} (sched_setscheduler: {})",
+                opts.fifo_priority,
+                errno()
+            ));
         }
     }
     refused
@@ -43,7 +53,10 @@ pub fn apply(opts: &RealtimeOptions) -> Vec<String> {
 pub fn apply_or_warn(who: &str, opts: &RealtimeOptions) {
     let refused = apply(opts);
     if !refused.is_empty() {
-        tracing::warn!("{who}: realtime options not granted, running without them: {}", refused.join("; "));
+        tracing::warn!(
+            "{who}: realtime options not granted, running without them: {}",
+            refused.join("; ")
+        );
     }
 }
 
@@ -59,7 +72,10 @@ mod tests {
     #[test]
     fn an_impossible_cpu_set_is_refused_not_fatal() {
         // CPU 1023 does not exist on this machine: the affinity call fails, and says so.
-        let refused = apply(&RealtimeOptions { cpu: vec![1023], ..Default::default() });
+        let refused = apply(&RealtimeOptions {
+            cpu: vec![1023],
+            ..Default::default()
+        });
         assert_eq!(refused.len(), 1, "{refused:?}");
         assert!(refused[0].starts_with("cpu [1023]"), "{refused:?}");
     }

@@ -44,7 +44,10 @@ pub struct Debug {
 
 impl Default for Debug {
     fn default() -> Self {
-        Self { solve_delay: 0.0, solve_delay_uav: -1 }
+        Self {
+            solve_delay: 0.0,
+            solve_delay_uav: -1,
+        }
     }
 }
 
@@ -300,7 +303,6 @@ impl Default for Target {
         }
     }
 }
-
 
 /// Derived quantities every process needs, computed once from a validated scenario.
 impl Scenario {
@@ -838,17 +840,36 @@ fn validate(s: &Scenario) -> Result<(), Invalid> {
     positive("timing.startup_timeout", t.startup_timeout)?;
 
     let rt = &t.realtime;
-    check(rt.fifo_priority <= 99, "timing.realtime.fifo_priority", || {
-        format!("= {} is out of range: allowed 0 (off) or 1..=99", rt.fifo_priority)
-    })?;
-    check(rt.cpu.iter().all(|c| *c < 1024), "timing.realtime.cpu", || {
-        format!("= {:?} is out of range: allowed CPU numbers 0..1024", rt.cpu)
-    })?;
+    check(
+        rt.fifo_priority <= 99,
+        "timing.realtime.fifo_priority",
+        || {
+            format!(
+                "= {} is out of range: allowed 0 (off) or 1..=99",
+                rt.fifo_priority
+            )
+        },
+    )?;
+    check(
+        rt.cpu.iter().all(|c| *c < 1024),
+        "timing.realtime.cpu",
+        || {
+            format!(
+                "= {:?} is out of range: allowed CPU numbers 0..1024",
+                rt.cpu
+            )
+        },
+    )?;
     non_negative("debug.solve_delay", s.debug.solve_delay)?;
     check(
         s.debug.solve_delay_uav >= -1 && s.debug.solve_delay_uav < w.n as i64,
         "debug.solve_delay_uav",
-        || format!("= {} is out of range: allowed -1 (all) or 0..{}", s.debug.solve_delay_uav, w.n),
+        || {
+            format!(
+                "= {} is out of range: allowed -1 (all) or 0..{}",
+                s.debug.solve_delay_uav, w.n
+            )
+        },
     )?;
     finite("target.x", s.target.x)?;
     finite("target.y", s.target.y)?;

@@ -27,6 +27,10 @@ use iceoryx2::waitset::WaitSetRunResult;
 
 use crate::msg::{Setpoint, SwarmState, MAX_UAVS};
 
+/// The longest run id: the root directory and the Unix socket paths under it must stay within
+/// the 107 bytes a socket path may have.
+pub const MAX_RUN_ID: usize = 40;
+
 /// The iceoryx2 service flavour of every run: inter-process, single-threaded ports.
 pub type Svc = ipc::Service;
 
@@ -43,7 +47,7 @@ const SPARE: usize = 4;
 /// What went wrong in the transport. The message says what to do next.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub enum TransportError {
-    /// The run id is not usable as a domain name (allowed: 1–64 of `A-Z a-z 0-9 _ -`).
+    /// The run id is not usable as a domain name (allowed: 1–40 of `A-Z a-z 0-9 _ -`).
     InvalidRunId(String),
     /// The iceoryx2 node could not be created.
     CreateNode { reason: String },
@@ -64,7 +68,7 @@ impl fmt::Display for TransportError {
         match self {
             Self::InvalidRunId(id) => write!(
                 f,
-                "run id {id:?} is not valid: use 1 to 64 characters of A-Z, a-z, 0-9, '_' and '-'"
+                "run id {id:?} is not valid: use 1 to {MAX_RUN_ID} characters of A-Z, a-z, 0-9, '_' and '-'"
             ),
             Self::CreateNode { reason } => write!(f, "cannot create the iceoryx2 node: {reason}"),
             Self::OpenService { service, reason } => write!(
@@ -100,7 +104,7 @@ impl Domain {
     /// (publishers wait for slow readers) over realtime delivery (slow readers lose the oldest).
     pub fn new(run_id: &str, n: usize, lockstep: bool) -> Result<Self, TransportError> {
         let valid = !run_id.is_empty()
-            && run_id.len() <= 64
+            && run_id.len() <= MAX_RUN_ID
             && run_id
                 .bytes()
                 .all(|b| b.is_ascii_alphanumeric() || b == b'_' || b == b'-');
@@ -124,14 +128,21 @@ impl Domain {
         })
     }
 
-    /// The file prefix of a run's resources in `/dev/shm`.
+    /// The file prefix of a run's resources in `/dev/shm`: `iox2_e` and a 48-bit FNV-1a hash of
+    /// the run id. It is short because iceoryx2 puts the prefix into Unix socket paths too, which
+    /// hold at most 107 bytes.
     pub fn prefix_for(run_id: &str) -> String {
-        format!("iox2_enc_{run_id}_")
+        let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+        for b in run_id.bytes() {
+            h ^= u64::from(b);
+            h = h.wrapping_mul(0x0000_0100_0000_01b3);
+        }
+        format!("iox2_e{:012x}_", h & 0xffff_ffff_ffff)
     }
 
-    /// The root directory of a run's iceoryx2 resources.
+    /// The root directory of a run's iceoryx2 resources (kept short, like the prefix).
     pub fn root_for(run_id: &str) -> String {
-        format!("/tmp/iceoryx2/encircle/{run_id}/")
+        format!("/tmp/iox2e/{run_id}/")
     }
 
     pub fn run_id(&self) -> &str {

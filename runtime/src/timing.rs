@@ -66,7 +66,6 @@ impl LatencyHistogram {
     }
 }
 
-
 /// The two control loops of an agent (DESIGN §3).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
@@ -284,7 +283,12 @@ impl DeadlineBook {
             if contiguous {
                 let met = u.setpoint_tick != NO_SETPOINT && u.setpoint_tick + 1 >= j;
                 a.inner.count(met, j - 1);
-                on_release(Release { uav: i, loop_: Loop::Inner, tick: j - 1, met });
+                on_release(Release {
+                    uav: i,
+                    loop_: Loop::Inner,
+                    tick: j - 1,
+                    met,
+                });
             }
             // MPC loop: close the open releases that the plant now holds, or whose deadline passed.
             let mut keep = 0;
@@ -293,7 +297,12 @@ impl DeadlineBook {
                 let met = u.setpoint_mpc_tick != NO_SETPOINT && u.setpoint_mpc_tick == k;
                 if met || j >= k + self.deadline_ticks {
                     a.mpc.count(met, k);
-                    on_release(Release { uav: i, loop_: Loop::Mpc, tick: k, met });
+                    on_release(Release {
+                        uav: i,
+                        loop_: Loop::Mpc,
+                        tick: k,
+                        met,
+                    });
                 } else {
                     a.pending[keep] = k;
                     keep += 1;
@@ -305,7 +314,12 @@ impl DeadlineBook {
                     // More open releases than the deadline allows: the oldest counts as missed.
                     let k = a.pending[0];
                     a.mpc.count(false, k);
-                    on_release(Release { uav: i, loop_: Loop::Mpc, tick: k, met: false });
+                    on_release(Release {
+                        uav: i,
+                        loop_: Loop::Mpc,
+                        tick: k,
+                        met: false,
+                    });
                     a.pending.copy_within(1.., 0);
                     a.pending_len -= 1;
                 }
@@ -318,7 +332,10 @@ impl DeadlineBook {
     /// Accounts for one setpoint; returns its response time (state publish → setpoint publish).
     pub fn on_setpoint(&mut self, sp: &Setpoint) -> Option<u64> {
         let a = self.agents.get_mut(sp.uav as usize)?;
-        let response = sp.publish_ns.checked_sub(sp.state_publish_ns).filter(|_| sp.state_publish_ns > 0)?;
+        let response = sp
+            .publish_ns
+            .checked_sub(sp.state_publish_ns)
+            .filter(|_| sp.state_publish_ns > 0)?;
         if sp.is_mpc() {
             a.mpc.response.record(response);
             a.solve.record(sp.solve_ns);
@@ -370,7 +387,11 @@ impl TimingSummary {
     pub fn violations(&self, contract: &Contract, tick_s: f64) -> Vec<String> {
         let mut out = Vec::new();
         let times = |ticks: &[u64]| {
-            ticks.iter().map(|k| format!("{:.2}", *k as f64 * tick_s)).collect::<Vec<_>>().join(", ")
+            ticks
+                .iter()
+                .map(|k| format!("{:.2}", *k as f64 * tick_s))
+                .collect::<Vec<_>>()
+                .join(", ")
         };
         if self.mpc_misses > contract.max_mpc_misses {
             for a in self.agents.iter().filter(|a| a.mpc.misses > 0) {
@@ -426,7 +447,11 @@ mod tests {
         for j in 0..=120u64 {
             let ok = (j.saturating_sub(1), (j.saturating_sub(1) / 10) * 10);
             let agent1 = if (21..=70).contains(&j) { (19, 10) } else { ok };
-            let s = if j == 0 { state(0, &[(NO_SETPOINT, NO_SETPOINT); 2]) } else { state(j, &[ok, agent1]) };
+            let s = if j == 0 {
+                state(0, &[(NO_SETPOINT, NO_SETPOINT); 2])
+            } else {
+                state(j, &[ok, agent1])
+            };
             book.on_state(&s, |r| {
                 if !r.met {
                     missed.push(r)
@@ -441,8 +466,14 @@ mod tests {
         assert_eq!(t.agents[1].mpc.misses, 5, "{missed:?}");
         assert_eq!(t.agents[1].mpc.first_misses, vec![20, 30, 40, 50, 60]);
         assert_eq!(t.agents[0].inner.releases, 120);
-        assert_eq!(t.agents[0].mpc.releases, 12, "releases 0..=110 decided by tick 120");
-        let c = Contract { max_mpc_misses: 0, max_inner_miss_rate: 0.001 };
+        assert_eq!(
+            t.agents[0].mpc.releases, 12,
+            "releases 0..=110 decided by tick 120"
+        );
+        let c = Contract {
+            max_mpc_misses: 0,
+            max_inner_miss_rate: 0.001,
+        };
         let v = t.violations(&c, 0.01);
         assert_eq!(v.len(), 2, "{v:?}");
         assert!(v[0].contains("agent 1") && v[0].contains("0.20"), "{v:?}");
@@ -460,14 +491,23 @@ mod tests {
         let t = book.summary();
         assert_eq!(t.agents[0].inner.releases, 2);
         assert_eq!(t.agents[0].inner.misses, 2, "ticks 0 and 1");
-        assert_eq!(t.agents[0].mpc.misses, 0, "release 0 is held by tick 2, within D");
+        assert_eq!(
+            t.agents[0].mpc.misses, 0,
+            "release 0 is held by tick 2, within D"
+        );
         assert_eq!(t.plant.unseen_ticks, 2);
     }
 
     #[test]
     fn response_times_come_from_the_setpoints() {
         let mut book = DeadlineBook::new(1, 10, 10, 10_000_000);
-        let sp = Setpoint { kind: SetpointKind::Mpc as u32, state_publish_ns: 1_000, publish_ns: 51_000, solve_ns: 40_000, ..Default::default() };
+        let sp = Setpoint {
+            kind: SetpointKind::Mpc as u32,
+            state_publish_ns: 1_000,
+            publish_ns: 51_000,
+            solve_ns: 40_000,
+            ..Default::default()
+        };
         assert_eq!(book.on_setpoint(&sp), Some(50_000));
         let t = book.summary();
         assert_eq!(t.agents[0].mpc.response.count, 1);

@@ -9,7 +9,10 @@ use encircle_tests::{encircle_bin, processes_with, text, unique_run_id, Launched
 static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
 
 fn report(path: &std::path::Path) -> serde_json::Value {
-    serde_json::from_slice(&std::fs::read(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()))).expect("JSON report")
+    serde_json::from_slice(
+        &std::fs::read(path).unwrap_or_else(|e| panic!("{}: {e}", path.display())),
+    )
+    .expect("JSON report")
 }
 
 fn misses(r: &serde_json::Value, uav: usize, lp: &str) -> u64 {
@@ -26,7 +29,11 @@ fn pid_of(id: &str, role: &str) -> u32 {
     loop {
         let seen = processes_with(&format!("--domain {id}"));
         if seen.len() >= 5 {
-            return seen.iter().find(|(_, c)| c.contains(role)).map(|(p, _)| *p).expect("role");
+            return seen
+                .iter()
+                .find(|(_, c)| c.contains(role))
+                .map(|(p, _)| *p)
+                .expect("role");
         }
         assert!(Instant::now() < deadline, "the run did not start: {seen:?}");
         std::thread::sleep(Duration::from_millis(10));
@@ -39,22 +46,43 @@ fn a_20_s_realtime_run_meets_its_deadlines() {
     let scratch = Scratch::new("dl");
     let record = scratch.path("dl.mcap");
     let id = unique_run_id("dl");
-    let out = Launched::start(&id, &["run", "--mode", "realtime", "--duration", "20", "--check", "--json", "--record", record.to_str().unwrap()])
-        .finish(Duration::from_secs(120));
+    let out = Launched::start(
+        &id,
+        &[
+            "run",
+            "--mode",
+            "realtime",
+            "--duration",
+            "20",
+            "--check",
+            "--json",
+            "--record",
+            record.to_str().unwrap(),
+        ],
+    )
+    .finish(Duration::from_secs(120));
     let all = text(&out);
     eprintln!("{all}");
     assert!(out.status.success(), "exit 0 when the contract held: {all}");
-    let summary: serde_json::Value = serde_json::from_str(&String::from_utf8_lossy(&out.stdout)).expect("--json summary");
+    let summary: serde_json::Value =
+        serde_json::from_str(&String::from_utf8_lossy(&out.stdout)).expect("--json summary");
     let t = &summary["timing"];
     assert_eq!(t["mpc_misses"], 0, "{t}");
     assert_eq!(t["mpc_releases"], 600);
     for uav in 0..3 {
-        let (m, r) = (misses(&summary, uav, "inner"), releases(&summary, uav, "inner"));
+        let (m, r) = (
+            misses(&summary, uav, "inner"),
+            releases(&summary, uav, "inner"),
+        );
         assert_eq!(r, 2000);
-        assert!(m * 1000 <= r, "agent {uav}: {m} of {r} inner releases missed");
+        assert!(
+            m * 1000 <= r,
+            "agent {uav}: {m} of {r} inner releases missed"
+        );
         eprintln!(
             "agent {uav}: inner p99 {} ns, mpc p99 {} ns",
-            t["agents"][uav]["inner"]["response"]["p99_ns"], t["agents"][uav]["mpc"]["response"]["p99_ns"]
+            t["agents"][uav]["inner"]["response"]["p99_ns"],
+            t["agents"][uav]["mpc"]["response"]["p99_ns"]
         );
     }
     eprintln!("plant lateness: {}", t["plant"]["lateness"]);
@@ -67,7 +95,20 @@ fn a_stalled_agent_is_caught_and_only_that_agent() {
     let scratch = Scratch::new("stall");
     let record = scratch.path("stall.mcap");
     let id = unique_run_id("stall");
-    let run = Launched::start(&id, &["run", "--mode", "realtime", "--duration", "6", "--check", "--json", "--record", record.to_str().unwrap()]);
+    let run = Launched::start(
+        &id,
+        &[
+            "run",
+            "--mode",
+            "realtime",
+            "--duration",
+            "6",
+            "--check",
+            "--json",
+            "--record",
+            record.to_str().unwrap(),
+        ],
+    );
     let agent = pid_of(&id, "encircle agent --uav 1");
     std::thread::sleep(Duration::from_secs(2));
     // SAFETY: plain kill(2) on a process of this test's run.
@@ -78,12 +119,19 @@ fn a_stalled_agent_is_caught_and_only_that_agent() {
     let out = run.finish(Duration::from_secs(60));
     let all = text(&out);
     assert_eq!(out.status.code(), Some(4), "--check fails: {all}");
-    assert!(all.contains("agent 1:") && all.contains("MPC releases missed"), "the offender is named: {all}");
-    let summary: serde_json::Value = serde_json::from_str(&String::from_utf8_lossy(&out.stdout)).expect("--json summary");
+    assert!(
+        all.contains("agent 1:") && all.contains("MPC releases missed"),
+        "the offender is named: {all}"
+    );
+    let summary: serde_json::Value =
+        serde_json::from_str(&String::from_utf8_lossy(&out.stdout)).expect("--json summary");
     let (mpc, inner) = (misses(&summary, 1, "mpc"), misses(&summary, 1, "inner"));
     eprintln!("agent 1: {mpc} MPC and {inner} inner-loop misses");
     assert!((4..=6).contains(&mpc), "MPC misses in a 0.5 s stall: {mpc}");
-    assert!((47..=53).contains(&inner), "inner-loop misses in a 0.5 s stall: {inner}");
+    assert!(
+        (47..=53).contains(&inner),
+        "inner-loop misses in a 0.5 s stall: {inner}"
+    );
     for uav in [0, 2] {
         assert_eq!(misses(&summary, uav, "mpc"), 0, "agent {uav}");
         assert_eq!(misses(&summary, uav, "inner"), 0, "agent {uav}");
@@ -98,14 +146,32 @@ fn a_slow_solver_is_caught() {
     let id = unique_run_id("slow");
     let out = Launched::start(
         &id,
-        &["run", "--mode", "realtime", "--duration", "4", "--check", "--json", "--set", "debug.solve_delay=0.15", "--set", "debug.solve_delay_uav=2", "--record", record.to_str().unwrap()],
+        &[
+            "run",
+            "--mode",
+            "realtime",
+            "--duration",
+            "4",
+            "--check",
+            "--json",
+            "--set",
+            "debug.solve_delay=0.15",
+            "--set",
+            "debug.solve_delay_uav=2",
+            "--record",
+            record.to_str().unwrap(),
+        ],
     )
     .finish(Duration::from_secs(60));
     let all = text(&out);
     assert_eq!(out.status.code(), Some(4), "{all}");
-    let summary: serde_json::Value = serde_json::from_str(&String::from_utf8_lossy(&out.stdout)).expect("--json summary");
+    let summary: serde_json::Value =
+        serde_json::from_str(&String::from_utf8_lossy(&out.stdout)).expect("--json summary");
     let (m, r) = (misses(&summary, 2, "mpc"), releases(&summary, 2, "mpc"));
-    assert!(r >= 35 && m * 10 >= r * 9, "a 150 ms solve misses its 100 ms deadline: {m} of {r}");
+    assert!(
+        r >= 35 && m * 10 >= r * 9,
+        "a 150 ms solve misses its 100 ms deadline: {m} of {r}"
+    );
     for uav in [0, 1] {
         assert_eq!(misses(&summary, uav, "mpc"), 0, "agent {uav}");
     }
@@ -118,11 +184,31 @@ fn a_monitor_attaches_to_a_running_swarm_and_detaches_without_disturbing_it() {
     let record = scratch.path("attach.mcap");
     let report_path = scratch.path("attached.json");
     let id = unique_run_id("attach");
-    let run = Launched::start(&id, &["run", "--mode", "realtime", "--duration", "5", "--check", "--json", "--record", record.to_str().unwrap()]);
+    let run = Launched::start(
+        &id,
+        &[
+            "run",
+            "--mode",
+            "realtime",
+            "--duration",
+            "5",
+            "--check",
+            "--json",
+            "--record",
+            record.to_str().unwrap(),
+        ],
+    );
     pid_of(&id, "encircle plant");
     std::thread::sleep(Duration::from_millis(500));
     let mut attached = std::process::Command::new(encircle_bin())
-        .args(["monitor", "--domain", &id, "--plain", "--json", report_path.to_str().unwrap()])
+        .args([
+            "monitor",
+            "--domain",
+            &id,
+            "--plain",
+            "--json",
+            report_path.to_str().unwrap(),
+        ])
         .env("RUST_LOG", "warn")
         .stdout(std::process::Stdio::piped())
         .stderr(std::process::Stdio::piped())
@@ -143,14 +229,28 @@ fn a_monitor_attaches_to_a_running_swarm_and_detaches_without_disturbing_it() {
     let mout = attached.wait_with_output().expect("output");
     let mtext = text(&mout);
     assert!(mout.status.success(), "{mtext}");
-    assert!(mtext.contains("plant ticks") && mtext.contains(" inner "), "it showed the table: {mtext}");
+    assert!(
+        mtext.contains("plant ticks") && mtext.contains(" inner "),
+        "it showed the table: {mtext}"
+    );
     let attached_report = report(&report_path);
-    assert!(attached_report["timing"]["plant"]["ticks"].as_u64().unwrap() > 100, "{attached_report}");
+    assert!(
+        attached_report["timing"]["plant"]["ticks"]
+            .as_u64()
+            .unwrap()
+            > 100,
+        "{attached_report}"
+    );
     assert_eq!(attached_report["timing"]["mpc_misses"], 0);
 
     let out = run.finish(Duration::from_secs(60));
-    assert!(out.status.success(), "the run was not disturbed: {}", text(&out));
-    let summary: serde_json::Value = serde_json::from_str(&String::from_utf8_lossy(&out.stdout)).expect("--json summary");
+    assert!(
+        out.status.success(),
+        "the run was not disturbed: {}",
+        text(&out)
+    );
+    let summary: serde_json::Value =
+        serde_json::from_str(&String::from_utf8_lossy(&out.stdout)).expect("--json summary");
     assert_eq!(summary["timing"]["mpc_misses"], 0);
     assert_eq!(summary["lost_state_samples"], 0);
     assert_eq!(summary["complete"], true);
@@ -166,13 +266,33 @@ fn refused_realtime_options_fall_back_with_one_warning() {
     // are granted to root.
     let out = Launched::start(
         &id,
-        &["run", "--mode", "realtime", "--duration", "2", "--set", "timing.realtime.cpu=[1023]", "--set", "timing.realtime.fifo_priority=10", "--set", "timing.realtime.lock_memory=true", "--record", record.to_str().unwrap()],
+        &[
+            "run",
+            "--mode",
+            "realtime",
+            "--duration",
+            "2",
+            "--set",
+            "timing.realtime.cpu=[1023]",
+            "--set",
+            "timing.realtime.fifo_priority=10",
+            "--set",
+            "timing.realtime.lock_memory=true",
+            "--record",
+            record.to_str().unwrap(),
+        ],
     )
     .finish(Duration::from_secs(60));
     let all = text(&out);
     assert!(out.status.success(), "{all}");
     // One warning per process (the plant and three agents), each naming what was refused.
-    let warnings: Vec<&str> = all.lines().filter(|l| l.contains("realtime options not granted")).collect();
+    let warnings: Vec<&str> = all
+        .lines()
+        .filter(|l| l.contains("realtime options not granted"))
+        .collect();
     assert_eq!(warnings.len(), 4, "{all}");
-    assert!(warnings.iter().all(|w| w.contains("cpu [1023]")), "{warnings:?}");
+    assert!(
+        warnings.iter().all(|w| w.contains("cpu [1023]")),
+        "{warnings:?}"
+    );
 }

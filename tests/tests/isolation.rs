@@ -48,3 +48,52 @@ fn two_simultaneous_runs_do_not_disturb_each_other() {
         assert!(c.final_gap_err < 5e-3, "{rec:?}: {c:?}");
     }
 }
+
+#[test]
+fn the_default_run_id_and_the_longest_one_work() {
+    // Without --run-id, as in the README's first command.
+    let scratch = Scratch::new("ids");
+    let record = scratch.path("default.mcap");
+    let out = std::process::Command::new(encircle_tests::encircle_bin())
+        .args([
+            "run",
+            "--duration",
+            "5",
+            "--record",
+            record.to_str().unwrap(),
+        ])
+        .env("RUST_LOG", "warn")
+        .output()
+        .expect("encircle run");
+    assert!(out.status.success(), "{}", text(&out));
+    assert!(
+        String::from_utf8_lossy(&out.stderr).contains("encircle: run paper-lmpc-"),
+        "{}",
+        text(&out)
+    );
+    assert_eq!(read_record(&record).states[0].len(), 501);
+    // The longest run id allowed: its socket paths still fit.
+    let long: String = format!("{}-", unique_run_id("long"))
+        .chars()
+        .cycle()
+        .take(40)
+        .collect();
+    let record = scratch.path("long.mcap");
+    let out = Launched::start(
+        &long,
+        &[
+            "run",
+            "--duration",
+            "2",
+            "--record",
+            record.to_str().unwrap(),
+        ],
+    )
+    .finish(Duration::from_secs(60));
+    assert!(out.status.success(), "{}", text(&out));
+    let too_long = format!("{long}x");
+    let out =
+        Launched::start(&too_long, &["run", "--duration", "2"]).finish(Duration::from_secs(60));
+    assert_eq!(out.status.code(), Some(2), "{}", text(&out));
+    assert!(text(&out).contains("is not valid"), "{}", text(&out));
+}

@@ -52,7 +52,11 @@ pub fn main(args: Args) -> ExitCode {
 
 fn median(v: &mut [f64]) -> f64 {
     v.sort_by(f64::total_cmp);
-    if v.is_empty() { f64::NAN } else { v[v.len() / 2] }
+    if v.is_empty() {
+        f64::NAN
+    } else {
+        v[v.len() / 2]
+    }
 }
 
 fn bench_monitor(seconds: f64, rounds: usize) -> ExitCode {
@@ -67,32 +71,65 @@ fn bench_monitor(seconds: f64, rounds: usize) -> ExitCode {
     let _ = std::fs::create_dir_all(&dir);
     let (mut with, mut without) = (Vec::new(), Vec::new());
     println!("monitor overhead: paper case, realtime, {seconds} s per run, {rounds} rounds");
-    println!("{:<16} {:>6} {:>12} {:>12}", "run", "round", "p50 µs", "p99 µs");
+    println!(
+        "{:<16} {:>6} {:>12} {:>12}",
+        "run", "round", "p50 µs", "p99 µs"
+    );
     for round in 0..rounds {
         for monitored in [true, false] {
             let record = dir.join(format!("r{round}-{monitored}.mcap"));
             let mut cmd = std::process::Command::new(&exe);
-            cmd.args(["run", "--mode", "realtime", "--duration", &seconds.to_string(), "--record"]).arg(&record);
-            cmd.args(["--run-id", &format!("bench-mon-{}-{round}-{monitored}", std::process::id())]);
+            cmd.args([
+                "run",
+                "--mode",
+                "realtime",
+                "--duration",
+                &seconds.to_string(),
+                "--record",
+            ])
+            .arg(&record);
+            cmd.args([
+                "--run-id",
+                &format!("bench-mon-{}-{round}-{monitored}", std::process::id()),
+            ]);
             if !monitored {
                 cmd.arg("--no-monitor");
             }
-            let ok = cmd.stdout(std::process::Stdio::null()).stderr(std::process::Stdio::null()).status().is_ok_and(|s| s.success());
+            let ok = cmd
+                .stdout(std::process::Stdio::null())
+                .env("RUST_LOG", "warn")
+                .status()
+                .is_ok_and(|s| s.success());
             let report: Option<serde_json::Value> =
-                std::fs::read(record.with_extension("plant.json")).ok().and_then(|b| serde_json::from_slice(&b).ok());
+                std::fs::read(record.with_extension("plant.json"))
+                    .ok()
+                    .and_then(|b| serde_json::from_slice(&b).ok());
             let Some(r) = report.filter(|_| ok) else {
                 eprintln!("error: run {round} (monitor: {monitored}) failed");
                 return ExitCode::FAILURE;
             };
             let p50 = r["response"]["p50_ns"].as_f64().unwrap_or(f64::NAN) / 1e3;
             let p99 = r["response"]["p99_ns"].as_f64().unwrap_or(f64::NAN) / 1e3;
-            println!("{:<16} {:>6} {:>12.1} {:>12.1}", if monitored { "with monitor" } else { "without" }, round, p50, p99);
-            if monitored { with.push(p50) } else { without.push(p50) }
+            println!(
+                "{:<16} {:>6} {:>12.1} {:>12.1}",
+                if monitored { "with monitor" } else { "without" },
+                round,
+                p50,
+                p99
+            );
+            if monitored {
+                with.push(p50)
+            } else {
+                without.push(p50)
+            }
         }
     }
     let _ = std::fs::remove_dir_all(&dir);
     let (a, b) = (median(&mut with), median(&mut without));
-    println!("median response p50: with {a:.1} µs, without {b:.1} µs; ratio with / without {:.2}", a / b);
+    println!(
+        "median response p50: with {a:.1} µs, without {b:.1} µs; ratio with / without {:.2}",
+        a / b
+    );
     ExitCode::SUCCESS
 }
 

@@ -14,12 +14,14 @@ use std::time::Duration;
 use encircle_runtime::clock::monotonic_ns;
 use encircle_runtime::msg::{control, flags};
 use encircle_runtime::scenario::{Mode, Scenario};
-use encircle_runtime::service::{react, Domain, Flow, Source, TransportError, Wake, RECORDER_BUFFER};
+use encircle_runtime::service::{
+    react, Domain, Flow, Source, TransportError, Wake, RECORDER_BUFFER,
+};
 use encircle_runtime::timing::{Contract, DeadlineBook, LatencyHistogram, Loop, TimingSummary};
 
 use crate::common::RunArgs;
 use crate::metrics::FormationMetrics;
-use crate::record::{Recorder, RecordError, Summary};
+use crate::record::{RecordError, Recorder, Summary};
 
 #[derive(clap::Args, Debug)]
 pub struct Args {
@@ -95,7 +97,10 @@ pub fn main(args: Args) -> ExitCode {
     } else {
         View::Live { lines: 0 }
     };
-    let contract = Contract { max_mpc_misses: args.max_misses, max_inner_miss_rate: args.max_inner_miss_rate };
+    let contract = Contract {
+        max_mpc_misses: args.max_misses,
+        max_inner_miss_rate: args.max_inner_miss_rate,
+    };
     match monitor(&scenario, &domain, args.record.as_deref(), view, &contract) {
         Ok(summary) => {
             if let Some(path) = &args.json {
@@ -131,7 +136,9 @@ enum View {
     None,
     Plain,
     /// A table redrawn in place; `lines` is the height of the last one.
-    Live { lines: usize },
+    Live {
+        lines: usize,
+    },
 }
 
 /// Ticks of state times kept for matching setpoints to their state.
@@ -180,7 +187,12 @@ fn monitor(
     let tick_s = scenario.tick_s();
     let mut acc = Accounts {
         metrics: FormationMetrics::new(n, scenario.swarm.r_d, scenario.swarm.phi_d),
-        book: DeadlineBook::new(n, scenario.ticks_per_control(), scenario.mpc_deadline_ticks(), tick_ns),
+        book: DeadlineBook::new(
+            n,
+            scenario.ticks_per_control(),
+            scenario.mpc_deadline_ticks(),
+            tick_ns,
+        ),
         solve_all: LatencyHistogram::new(10_000_000_000),
         inner_all: LatencyHistogram::new(10_000_000_000),
         mpc_all: LatencyHistogram::new(10_000_000_000),
@@ -208,13 +220,19 @@ fn monitor(
             acc.last_wall = now;
             acc.last_state_wall = now;
             acc.ticks = s.tick;
-            acc.failsafe_ticks += s.active().iter().filter(|u| u.has(flags::FAILSAFE)).count() as u64;
+            acc.failsafe_ticks +=
+                s.active().iter().filter(|u| u.has(flags::FAILSAFE)).count() as u64;
             acc.book.on_state(s, |_| {});
             acc.metrics.observe(s);
             if let Some(rec) = rec.as_mut() {
                 rec.state(s)?;
                 if s.ideal_ns > 0 {
-                    rec.jitter(s.t_ns, s.tick, s.wake_ns.saturating_sub(s.ideal_ns), s.wake_ns.saturating_sub(s.ideal_ns) > tick_ns)?;
+                    rec.jitter(
+                        s.t_ns,
+                        s.tick,
+                        s.wake_ns.saturating_sub(s.ideal_ns),
+                        s.wake_ns.saturating_sub(s.ideal_ns) > tick_ns,
+                    )?;
                 }
                 if s.tick % timing_every == 0 || s.is_end() {
                     for (i, a) in acc.book.agents.iter().enumerate() {
@@ -232,7 +250,11 @@ fn monitor(
             let mut result = Ok(());
             setpoints.drain(uav, |sp| {
                 let slot = acc.published[(sp.tick as usize) % PUBLISH_RING];
-                let t_ns = if slot.0 == sp.tick { slot.1 } else { sp.tick * tick_ns };
+                let t_ns = if slot.0 == sp.tick {
+                    slot.1
+                } else {
+                    sp.tick * tick_ns
+                };
                 let response = acc.book.on_setpoint(sp);
                 if sp.is_mpc() {
                     acc.solve_all.record(sp.solve_ns);
@@ -260,11 +282,20 @@ fn monitor(
 
     let state_deadline = Duration::from_nanos(tick_ns * 5);
     let mut sources = vec![
-        Source { listener: state_rx.listener(), deadline: Some(state_deadline) },
-        Source { listener: control_rx.listener(), deadline: None },
+        Source {
+            listener: state_rx.listener(),
+            deadline: Some(state_deadline),
+        },
+        Source {
+            listener: control_rx.listener(),
+            deadline: None,
+        },
     ];
     if let Some(l) = setpoints.listener() {
-        sources.push(Source { listener: l, deadline: None });
+        sources.push(Source {
+            listener: l,
+            deadline: None,
+        });
     }
     let end = react(&sources, Duration::from_millis(500), |wake| {
         match wake {
@@ -296,7 +327,10 @@ fn monitor(
     let drained = drain(&mut acc, &mut rec);
     show(&mut view, &mut acc, tick_s, monotonic_ns());
     let results = acc.metrics.results();
-    let gaps_settle_s = results.iter().map(|u| u.settle_gap_s).try_fold(0.0f64, |m, s| s.map(|s| m.max(s)));
+    let gaps_settle_s = results
+        .iter()
+        .map(|u| u.settle_gap_s)
+        .try_fold(0.0f64, |m, s| s.map(|s| m.max(s)));
     let timing = acc.book.summary();
     let violations = timing.violations(contract, tick_s);
     let summary = Summary {
@@ -307,7 +341,10 @@ fn monitor(
         complete: acc.complete,
         ticks: acc.ticks,
         sim_time_s: acc.metrics.last_t,
-        wall_time_s: acc.first_wall.map(|f| (acc.last_wall - f) as f64 * 1e-9).unwrap_or(0.0),
+        wall_time_s: acc
+            .first_wall
+            .map(|f| (acc.last_wall - f) as f64 * 1e-9)
+            .unwrap_or(0.0),
         uavs: results,
         gaps_settle_s,
         solve_time: acc.solve_all.summary(),
@@ -336,17 +373,35 @@ fn monitor(
 pub fn table(t: &TimingSummary, new_misses: &[[u64; 2]]) -> Vec<(String, bool)> {
     let us = |ns: u64| ns as f64 / 1e3;
     let mut rows = vec![(
-        format!("{:>4} {:<5} {:>8} {:>8} {:>6} {:>9} {:>9} {:>9} {:>9}", "uav", "loop", "releases", "misses", "new", "p50 µs", "p99 µs", "max µs", "solve p99"),
+        format!(
+            "{:>4} {:<5} {:>8} {:>8} {:>6} {:>9} {:>9} {:>9} {:>9}",
+            "uav", "loop", "releases", "misses", "new", "p50 µs", "p99 µs", "max µs", "solve p99"
+        ),
         false,
     )];
     for (i, a) in t.agents.iter().enumerate() {
-        for (k, (name, l)) in [("mpc", &a.mpc), ("inner", &a.inner)].into_iter().enumerate() {
+        for (k, (name, l)) in [("mpc", &a.mpc), ("inner", &a.inner)]
+            .into_iter()
+            .enumerate()
+        {
             let new = new_misses.get(i).map(|m| m[k]).unwrap_or(0);
-            let solve = if k == 0 { format!("{:>9.1}", us(a.solve.p99_ns)) } else { String::new() };
+            let solve = if k == 0 {
+                format!("{:>9.1}", us(a.solve.p99_ns))
+            } else {
+                String::new()
+            };
             rows.push((
                 format!(
                     "{:>4} {:<5} {:>8} {:>8} {:>+6} {:>9.1} {:>9.1} {:>9.1} {}",
-                    a.uav, name, l.releases, l.misses, new, us(l.response.p50_ns), us(l.response.p99_ns), us(l.response.max_ns), solve
+                    a.uav,
+                    name,
+                    l.releases,
+                    l.misses,
+                    new,
+                    us(l.response.p50_ns),
+                    us(l.response.p99_ns),
+                    us(l.response.max_ns),
+                    solve
                 ),
                 l.misses > 0,
             ));
@@ -356,7 +411,11 @@ pub fn table(t: &TimingSummary, new_misses: &[[u64; 2]]) -> Vec<(String, bool)> 
     rows.push((
         format!(
             "plant ticks {:>8}  late p50 {:>7.1} p99 {:>7.1} max {:>8.1} µs  overruns {}",
-            p.ticks, us(p.lateness.p50_ns), us(p.lateness.p99_ns), us(p.lateness.max_ns), p.overruns
+            p.ticks,
+            us(p.lateness.p50_ns),
+            us(p.lateness.p99_ns),
+            us(p.lateness.max_ns),
+            p.overruns
         ),
         p.overruns > 0,
     ));
@@ -368,14 +427,29 @@ fn show(view: &mut View, acc: &mut Accounts, tick_s: f64, now: u64) {
         return;
     }
     // The change in misses since the last report, per agent and loop.
-    let new: Vec<[u64; 2]> = acc.book.agents.iter_mut().map(|a| [a.mpc.take_new_misses(), a.inner.take_new_misses()]).collect();
+    let new: Vec<[u64; 2]> = acc
+        .book
+        .agents
+        .iter_mut()
+        .map(|a| [a.mpc.take_new_misses(), a.inner.take_new_misses()])
+        .collect();
     let t = acc.book.summary();
     let rows = table(&t, &new);
     let mut out = std::io::stdout().lock();
-    let silent = acc.first_wall.is_some() && !acc.complete && now - acc.last_state_wall > 500_000_000;
+    let silent =
+        acc.first_wall.is_some() && !acc.complete && now - acc.last_state_wall > 500_000_000;
     match view {
         View::Plain => {
-            let _ = writeln!(out, "t = {:.1} s{}", acc.ticks as f64 * tick_s, if silent { " (no state: is the plant stalled?)" } else { "" });
+            let _ = writeln!(
+                out,
+                "t = {:.1} s{}",
+                acc.ticks as f64 * tick_s,
+                if silent {
+                    " (no state: is the plant stalled?)"
+                } else {
+                    ""
+                }
+            );
             for (line, _) in &rows {
                 let _ = writeln!(out, "{line}");
             }
@@ -384,7 +458,16 @@ fn show(view: &mut View, acc: &mut Accounts, tick_s: f64, now: u64) {
             if *lines > 0 {
                 let _ = write!(out, "\x1b[{}A", lines);
             }
-            let _ = writeln!(out, "\x1b[2Kencircle monitor: t = {:.1} s{}", acc.ticks as f64 * tick_s, if silent { "  \x1b[31mno state: plant stalled?\x1b[0m" } else { "" });
+            let _ = writeln!(
+                out,
+                "\x1b[2Kencircle monitor: t = {:.1} s{}",
+                acc.ticks as f64 * tick_s,
+                if silent {
+                    "  \x1b[31mno state: plant stalled?\x1b[0m"
+                } else {
+                    ""
+                }
+            );
             for (line, missed) in &rows {
                 if *missed {
                     let _ = writeln!(out, "\x1b[2K\x1b[1;31m{line}\x1b[0m");

@@ -218,8 +218,16 @@ impl Recorder {
         let s_sum = w
             .add_schema("encircle.Summary", "jsonschema", SUMMARY_SCHEMA.as_bytes())
             .map_err(mc)?;
-        let s_timing = w.add_schema("encircle.Timing", "jsonschema", TIMING_SCHEMA.as_bytes()).map_err(mc)?;
-        let s_jitter = w.add_schema("encircle.PlantJitter", "jsonschema", JITTER_SCHEMA.as_bytes()).map_err(mc)?;
+        let s_timing = w
+            .add_schema("encircle.Timing", "jsonschema", TIMING_SCHEMA.as_bytes())
+            .map_err(mc)?;
+        let s_jitter = w
+            .add_schema(
+                "encircle.PlantJitter",
+                "jsonschema",
+                JITTER_SCHEMA.as_bytes(),
+            )
+            .map_err(mc)?;
         let mut state_ch = Vec::with_capacity(n);
         let mut setpoint_ch = Vec::with_capacity(n);
         for i in 0..n {
@@ -241,11 +249,21 @@ impl Recorder {
         let mut timing_ch = Vec::with_capacity(n);
         for i in 0..n {
             timing_ch.push([
-                (w.add_channel(s_timing, &timing_topic(Loop::Mpc, i), "json", &meta).map_err(mc)?, 0),
-                (w.add_channel(s_timing, &timing_topic(Loop::Inner, i), "json", &meta).map_err(mc)?, 0),
+                (
+                    w.add_channel(s_timing, &timing_topic(Loop::Mpc, i), "json", &meta)
+                        .map_err(mc)?,
+                    0,
+                ),
+                (
+                    w.add_channel(s_timing, &timing_topic(Loop::Inner, i), "json", &meta)
+                        .map_err(mc)?,
+                    0,
+                ),
             ]);
         }
-        let jitter_ch = w.add_channel(s_jitter, JITTER_TOPIC, "json", &meta).map_err(mc)?;
+        let jitter_ch = w
+            .add_channel(s_jitter, JITTER_TOPIC, "json", &meta)
+            .map_err(mc)?;
         Ok(Self {
             path: path.into(),
             w,
@@ -347,9 +365,17 @@ impl Recorder {
     }
 
     /// Records the cumulative timing of one loop of agent `uav` at sim time `t_ns`.
-    pub fn timing(&mut self, lp: Loop, uav: usize, t_ns: u64, stats: &LoopStats) -> Result<(), RecordError> {
+    pub fn timing(
+        &mut self,
+        lp: Loop,
+        uav: usize,
+        t_ns: u64,
+        stats: &LoopStats,
+    ) -> Result<(), RecordError> {
         let k = if lp == Loop::Mpc { 0 } else { 1 };
-        let Some(&(ch, last)) = self.timing_ch.get(uav).map(|c| &c[k]) else { return Ok(()) };
+        let Some(&(ch, last)) = self.timing_ch.get(uav).map(|c| &c[k]) else {
+            return Ok(());
+        };
         let r = stats.response.summary();
         let msg = TimingMsg {
             t: t_ns as f64 * 1e-9,
@@ -366,8 +392,19 @@ impl Recorder {
     }
 
     /// Records the plant's lateness at one tick.
-    pub fn jitter(&mut self, t_ns: u64, tick: u64, lateness_ns: u64, overrun: bool) -> Result<(), RecordError> {
-        let msg = JitterMsg { t: t_ns as f64 * 1e-9, tick, lateness_ns, overrun };
+    pub fn jitter(
+        &mut self,
+        t_ns: u64,
+        tick: u64,
+        lateness_ns: u64,
+        overrun: bool,
+    ) -> Result<(), RecordError> {
+        let msg = JitterMsg {
+            t: t_ns as f64 * 1e-9,
+            tick,
+            lateness_ns,
+            overrun,
+        };
         self.write(self.jitter_ch, t_ns, t_ns, &msg)
     }
 

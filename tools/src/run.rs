@@ -62,7 +62,8 @@ impl Proc {
     /// Whether `status` is a failure of this process. A monitor that reports a broken timing
     /// contract did its job: the launcher reports the contract, not a crash.
     fn failed(&self, status: ExitStatus) -> bool {
-        let broken_contract = self.role == "monitor" && status.code() == Some(i32::from(crate::monitor::EXIT_CONTRACT_BROKEN));
+        let broken_contract = self.role == "monitor"
+            && status.code() == Some(i32::from(crate::monitor::EXIT_CONTRACT_BROKEN));
         !status.success() && !broken_contract
     }
 
@@ -125,8 +126,17 @@ pub fn main(args: Args) -> ExitCode {
             if args.no_monitor {
                 let report = plant_report_path(&record);
                 let text = std::fs::read_to_string(&report).unwrap_or_default();
-                println!("run {}: no monitor; wall time {:.3} s; plant report {}: {text}", run_id, wall.as_secs_f64(), report.display());
-                return if clean { ExitCode::SUCCESS } else { ExitCode::FAILURE };
+                println!(
+                    "run {}: no monitor; wall time {:.3} s; plant report {}: {text}",
+                    run_id,
+                    wall.as_secs_f64(),
+                    report.display()
+                );
+                return if clean {
+                    ExitCode::SUCCESS
+                } else {
+                    ExitCode::FAILURE
+                };
             }
             let Some(summary) = summary else {
                 eprintln!(
@@ -177,7 +187,7 @@ fn default_run_id(s: &Scenario) -> String {
         .name
         .chars()
         .filter(|c| c.is_ascii_alphanumeric() || *c == '-' || *c == '_')
-        .take(24)
+        .take(16)
         .collect();
     format!(
         "{}-{secs}-{}",
@@ -206,7 +216,8 @@ fn launch(
     let node = domain.node("launcher").map_err(|e| e.to_string())?;
     // A monitor attaching to this run later finds its scenario in the domain's directory.
     let attach = PathBuf::from(Domain::root_for(domain.run_id())).join("scenario.toml");
-    std::fs::write(&attach, ScenarioSource::resolved_toml(scenario)).map_err(|e| format!("{}: {e}", attach.display()))?;
+    std::fs::write(&attach, ScenarioSource::resolved_toml(scenario))
+        .map_err(|e| format!("{}: {e}", attach.display()))?;
     let services = domain
         .create_all(&node, scenario.swarm.n)
         .map_err(|e| e.to_string())?;
@@ -247,9 +258,18 @@ fn launch(
     let record_arg = record.to_string_lossy().into_owned();
     let mut start_all = || -> Result<(), String> {
         let mut monitor = vec!["monitor", "--quiet", "--record", &record_arg];
-        let (max_misses, max_rate) = (args.max_misses.to_string(), args.max_inner_miss_rate.to_string());
+        let (max_misses, max_rate) = (
+            args.max_misses.to_string(),
+            args.max_inner_miss_rate.to_string(),
+        );
         if args.check {
-            monitor.extend(["--check", "--max-misses", &max_misses, "--max-inner-miss-rate", &max_rate]);
+            monitor.extend([
+                "--check",
+                "--max-misses",
+                &max_misses,
+                "--max-inner-miss-rate",
+                &max_rate,
+            ]);
         }
         if !args.no_monitor {
             procs.push(spawn("monitor".into(), &monitor)?);
@@ -262,7 +282,13 @@ fn launch(
         let plant_report = plant_report_path(record).to_string_lossy().into_owned();
         procs.push(spawn(
             "plant".into(),
-            &["plant", "--expect-subscribers", &expect, "--report", &plant_report],
+            &[
+                "plant",
+                "--expect-subscribers",
+                &expect,
+                "--report",
+                &plant_report,
+            ],
         )?);
         Ok(())
     };

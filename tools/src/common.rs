@@ -6,14 +6,18 @@ use encircle_runtime::scenario::{Scenario, ScenarioError, ScenarioSource};
 use encircle_runtime::service::{Domain, TransportError};
 use tracing_subscriber::EnvFilter;
 
-/// `RUST_LOG`-style filtering (default `info`), to stderr. Hot loops log only rare events.
-pub fn init_logging() {
+/// `RUST_LOG`-style filtering (default `info`), to stderr, through a non-blocking writer whose
+/// worker thread does the I/O. Keep the guard until the end of `main`: dropping it flushes.
+pub fn init_logging() -> tracing_appender::non_blocking::WorkerGuard {
     let filter = EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new("info"));
+    let (writer, guard) = tracing_appender::non_blocking(std::io::stderr());
     let _ = tracing_subscriber::fmt()
         .with_env_filter(filter)
-        .with_writer(std::io::stderr)
+        .with_writer(writer)
+        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
         .with_target(false)
         .try_init();
+    guard
 }
 
 /// The arguments of a process that joins a run: its domain and its scenario.

@@ -11,8 +11,11 @@ mod common;
 mod metrics;
 mod monitor;
 mod plant;
+mod plots;
 mod record;
+mod report;
 mod run;
+mod scenarios;
 
 #[derive(Parser)]
 #[command(
@@ -35,18 +38,25 @@ enum Command {
     Agent(agent::Args),
     /// Subscribe to a run and write its record.
     Monitor(monitor::Args),
+    /// Report a recorded run: control metrics, timing tables, plots, CSV.
+    Report(report::Args),
+    /// List the built-in and shipped scenarios.
+    Scenarios(scenarios::Args),
     /// Benchmarks that print ratios against a baseline measured in the same run.
     Bench(bench::Args),
 }
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
-    common::init_logging();
+    // Logs go through a non-blocking writer: a full stderr pipe never stalls a loop.
+    let _logs = common::init_logging();
     match cli.command {
         Command::Run(a) => run::main(a),
         Command::Plant(a) => plant::main(a),
         Command::Agent(a) => agent::main(a),
         Command::Monitor(a) => monitor::main(a),
+        Command::Report(a) => report::main(a),
+        Command::Scenarios(a) => scenarios::main(a),
         Command::Bench(a) => bench::main(a),
     }
 }

@@ -127,6 +127,37 @@ impl FormationMetrics {
     }
 }
 
+fn fmt_opt(v: Option<f64>) -> String {
+    v.map(|v| format!("{v:.2} s")).unwrap_or_else(|| "never".into())
+}
+
+/// The per-UAV control table that `run` and `report` print.
+pub fn control_table(uavs: &[UavMetrics], gaps_settle_s: Option<f64>) -> Vec<String> {
+    let mut out = vec![format!(
+        "{:>4} {:>10} {:>10} {:>10} {:>12} {:>14} {:>12}",
+        "uav", "settle r", "settle φ̇", "settle gap", "|r−R_D| m", "|φ̇−φ_D| rad/s", "|gap−2π/N|"
+    )];
+    for u in uavs {
+        out.push(format!(
+            "{:>4} {:>10} {:>10} {:>10} {:>12.2e} {:>14.2e} {:>12.2e}",
+            u.uav,
+            fmt_opt(u.settle_radius_s),
+            fmt_opt(u.settle_phidot_s),
+            fmt_opt(u.settle_gap_s),
+            u.final_radius_error_m,
+            u.final_phidot_error_rad_s,
+            u.final_gap_error_rad
+        ));
+    }
+    out.push(format!("gaps settled at {}", fmt_opt(gaps_settle_s)));
+    out
+}
+
+/// When every gap has settled: the latest of the per-UAV gap settle times.
+pub fn gaps_settle(uavs: &[UavMetrics]) -> Option<f64> {
+    uavs.iter().map(|u| u.settle_gap_s).try_fold(0.0f64, |m, s| s.map(|s| m.max(s)))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -21,7 +21,7 @@ use encircle_runtime::timing::{Contract, DeadlineBook, LatencyHistogram, Loop, T
 
 use crate::common::RunArgs;
 use crate::metrics::FormationMetrics;
-use crate::record::{RecordError, Recorder, Summary};
+use crate::record::{RecordError, Recorder, RunInfo, Summary};
 
 #[derive(clap::Args, Debug)]
 pub struct Args {
@@ -178,7 +178,7 @@ fn monitor(
     let setpoints = domain.setpoint_rx(&node, n, RECORDER_BUFFER, !lockstep)?;
     let control_rx = domain.control_rx(&node)?;
     let mut rec = match record {
-        Some(p) => Some(Recorder::create(p, n)?),
+        Some(p) => Some(Recorder::create(p, &RunInfo::of(domain.run_id(), scenario))?),
         None => None,
     };
     // Last: the plant starts on counting this subscriber.
@@ -327,10 +327,7 @@ fn monitor(
     let drained = drain(&mut acc, &mut rec);
     show(&mut view, &mut acc, tick_s, monotonic_ns());
     let results = acc.metrics.results();
-    let gaps_settle_s = results
-        .iter()
-        .map(|u| u.settle_gap_s)
-        .try_fold(0.0f64, |m, s| s.map(|s| m.max(s)));
+    let gaps_settle_s = crate::metrics::gaps_settle(&results);
     let timing = acc.book.summary();
     let violations = timing.violations(contract, tick_s);
     let summary = Summary {

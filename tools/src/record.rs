@@ -26,6 +26,12 @@ pub fn timing_topic(lp: Loop, i: usize) -> String {
 }
 pub const JITTER_TOPIC: &str = "/plant/jitter";
 pub const TARGET_TOPIC: &str = "/target";
+pub const RUN_TOPIC: &str = "/run";
+/// Foxglove's 3D panel shows `foxglove.PosesInFrame` without set-up.
+pub const POSES_TOPIC: &str = "/swarm/poses";
+pub const TARGET_POSE_TOPIC: &str = "/target/pose";
+/// How often the poses are published, in plant ticks (10 Hz at 100 Hz).
+const POSES_EVERY: u64 = 10;
 pub const SUMMARY_TOPIC: &str = "/summary";
 
 const STATE_SCHEMA: &str = r#"{"type":"object","title":"encircle.UavState","properties":{
@@ -47,6 +53,20 @@ const TIMING_SCHEMA: &str = r#"{"type":"object","title":"encircle.Timing","descr
 "response_p99_ns":{"type":"integer"},"response_max_ns":{"type":"integer"}}}"#;
 const JITTER_SCHEMA: &str = r#"{"type":"object","title":"encircle.PlantJitter","properties":{
 "t":{"type":"number"},"tick":{"type":"integer"},"lateness_ns":{"type":"integer","description":"wake time minus ideal tick time"},"overrun":{"type":"boolean"}}}"#;
+const RUN_SCHEMA: &str = r#"{"type":"object","title":"encircle.Run","properties":{"run_id":{"type":"string"},
+"n":{"type":"integer"},"r_d":{"type":"number"},"phi_d":{"type":"number"},"tick_s":{"type":"number"},"scenario":{"type":"string","description":"the resolved scenario, TOML"}}}"#;
+const POSES_SCHEMA: &str = r#"{"title":"foxglove.PosesInFrame","type":"object","properties":{
+"timestamp":{"type":"object","properties":{"sec":{"type":"integer"},"nsec":{"type":"integer"}}},
+"frame_id":{"type":"string"},
+"poses":{"type":"array","items":{"type":"object","properties":{
+"position":{"type":"object","properties":{"x":{"type":"number"},"y":{"type":"number"},"z":{"type":"number"}}},
+"orientation":{"type":"object","properties":{"x":{"type":"number"},"y":{"type":"number"},"z":{"type":"number"},"w":{"type":"number"}}}}}}}}"#;
+const POSE_SCHEMA: &str = r#"{"title":"foxglove.PoseInFrame","type":"object","properties":{
+"timestamp":{"type":"object","properties":{"sec":{"type":"integer"},"nsec":{"type":"integer"}}},
+"frame_id":{"type":"string"},
+"pose":{"type":"object","properties":{
+"position":{"type":"object","properties":{"x":{"type":"number"},"y":{"type":"number"},"z":{"type":"number"}}},
+"orientation":{"type":"object","properties":{"x":{"type":"number"},"y":{"type":"number"},"z":{"type":"number"},"w":{"type":"number"}}}}}}}"#;
 const SUMMARY_SCHEMA: &str = r#"{"type":"object","title":"encircle.Summary"}"#;
 
 /// One `/uav/<i>/state` message.
@@ -114,6 +134,79 @@ struct TargetMsg {
     vy: f64,
 }
 
+/// The `/run` message: what a reader needs to interpret the record alone.
+#[derive(Debug, Clone, Default, Serialize, Deserialize)]
+pub struct RunInfo {
+    pub run_id: String,
+    pub n: usize,
+    pub r_d: f64,
+    pub phi_d: f64,
+    pub tick_s: f64,
+    pub scenario: String,
+}
+
+impl RunInfo {
+    pub fn of(run_id: &str, s: &encircle_runtime::scenario::Scenario) -> Self {
+        Self {
+            run_id: run_id.into(),
+            n: s.swarm.n,
+            r_d: s.swarm.r_d,
+            phi_d: s.swarm.phi_d,
+            tick_s: s.tick_s(),
+            scenario: encircle_runtime::scenario::ScenarioSource::resolved_toml(s),
+        }
+    }
+}
+
+#[derive(Serialize)]
+struct Stamp {
+    sec: u64,
+    nsec: u64,
+}
+
+#[derive(Serialize)]
+struct Vec3 {
+    x: f64,
+    y: f64,
+    z: f64,
+}
+
+#[derive(Serialize)]
+struct Quat {
+    x: f64,
+    y: f64,
+    z: f64,
+    w: f64,
+}
+
+#[derive(Serialize)]
+struct Pose {
+    position: Vec3,
+    orientation: Quat,
+}
+
+impl Pose {
+    /// A pose in the plane, heading `theta` about z.
+    fn planar(x: f64, y: f64, theta: f64) -> Self {
+        let h = theta / 2.0;
+        Self { position: Vec3 { x, y, z: 0.0 }, orientation: Quat { x: 0.0, y: 0.0, z: h.sin(), w: h.cos() } }
+    }
+}
+
+#[derive(Serialize)]
+struct PosesMsg {
+    timestamp: Stamp,
+    frame_id: &'static str,
+    poses: Vec<Pose>,
+}
+
+#[derive(Serialize)]
+struct PoseMsg {
+    timestamp: Stamp,
+    frame_id: &'static str,
+    pose: Pose,
+}
+
 /// The `/summary` message: what `encircle run` prints at the end.
 #[derive(Debug, Clone, Default, Serialize, Deserialize)]
 pub struct Summary {
@@ -177,12 +270,15 @@ pub struct Recorder {
     /// Per UAV: the MPC and inner-loop timing channels, and the misses last written to them.
     timing_ch: Vec<[(u16, u64); 2]>,
     jitter_ch: u16,
+    poses_ch: u16,
+    target_pose_ch: u16,
     buf: Vec<u8>,
     seq: u32,
 }
 
 impl Recorder {
-    pub fn create(path: &Path, n: usize) -> Result<Self, RecordError> {
+    pub fn create(path: &Path, info: &RunInfo) -> Result<Self, RecordError> {
+        let n = info.n;
         let io = |source| RecordError::Io {
             path: path.into(),
             source,
@@ -264,7 +360,18 @@ impl Recorder {
         let jitter_ch = w
             .add_channel(s_jitter, JITTER_TOPIC, "json", &meta)
             .map_err(mc)?;
+        let s_run = w.add_schema("encircle.Run", "jsonschema", RUN_SCHEMA.as_bytes()).map_err(mc)?;
+        let s_poses = w.add_schema("foxglove.PosesInFrame", "jsonschema", POSES_SCHEMA.as_bytes()).map_err(mc)?;
+        let s_pose = w.add_schema("foxglove.PoseInFrame", "jsonschema", POSE_SCHEMA.as_bytes()).map_err(mc)?;
+        let run_ch = w.add_channel(s_run, RUN_TOPIC, "json", &meta).map_err(mc)?;
+        let poses_ch = w.add_channel(s_poses, POSES_TOPIC, "json", &meta).map_err(mc)?;
+        let target_pose_ch = w.add_channel(s_pose, TARGET_POSE_TOPIC, "json", &meta).map_err(mc)?;
+        let json = serde_json::to_vec(info).expect("plain struct serialises");
+        let header = mcap::records::MessageHeader { channel_id: run_ch, sequence: 0, log_time: 0, publish_time: 0 };
+        w.write_to_known_channel(&header, &json).map_err(mc)?;
         Ok(Self {
+            poses_ch,
+            target_pose_ch,
             path: path.into(),
             w,
             state_ch,
@@ -329,7 +436,15 @@ impl Recorder {
             vx: tg.vx,
             vy: tg.vy,
         };
-        self.write(self.target_ch, s.t_ns, s.publish_ns, &msg)
+        self.write(self.target_ch, s.t_ns, s.publish_ns, &msg)?;
+        if s.tick % POSES_EVERY == 0 || s.is_end() {
+            let stamp = || Stamp { sec: s.t_ns / 1_000_000_000, nsec: s.t_ns % 1_000_000_000 };
+            let poses = s.active().iter().map(|u| Pose::planar(u.x, u.y, u.vy.atan2(u.vx))).collect();
+            self.write(self.poses_ch, s.t_ns, s.publish_ns, &PosesMsg { timestamp: stamp(), frame_id: "world", poses })?;
+            let pose = PoseMsg { timestamp: stamp(), frame_id: "world", pose: Pose::planar(tg.x, tg.y, 0.0) };
+            self.write(self.target_pose_ch, s.t_ns, s.publish_ns, &pose)?;
+        }
+        Ok(())
     }
 
     /// Records one setpoint; `tick_ns` is the sim time of its state tick.

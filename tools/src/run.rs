@@ -413,11 +413,6 @@ fn wait_all(procs: &mut [Proc], limit: Duration) -> bool {
     }
 }
 
-fn fmt_opt(v: Option<f64>) -> String {
-    v.map(|v| format!("{v:.2}"))
-        .unwrap_or_else(|| "never".into())
-}
-
 fn print_summary(s: &Summary, wall: Duration, record: &Path) {
     println!(
         "run {}: {} ({} mode), N = {}, {:.1} s simulated{}",
@@ -428,23 +423,9 @@ fn print_summary(s: &Summary, wall: Duration, record: &Path) {
         s.sim_time_s,
         if s.complete { "" } else { " (INCOMPLETE)" }
     );
-    println!(
-        "{:>4} {:>10} {:>10} {:>10} {:>12} {:>14} {:>12}",
-        "uav", "settle r", "settle φ̇", "settle gap", "|r−R_D| m", "|φ̇−φ_D| rad/s", "|gap−2π/N|"
-    );
-    for u in &s.uavs {
-        println!(
-            "{:>4} {:>10} {:>10} {:>10} {:>12.2e} {:>14.2e} {:>12.2e}",
-            u.uav,
-            fmt_opt(u.settle_radius_s),
-            fmt_opt(u.settle_phidot_s),
-            fmt_opt(u.settle_gap_s),
-            u.final_radius_error_m,
-            u.final_phidot_error_rad_s,
-            u.final_gap_error_rad
-        );
+    for line in crate::metrics::control_table(&s.uavs, s.gaps_settle_s) {
+        println!("{line}");
     }
-    println!("gaps settled at {}", fmt_opt(s.gaps_settle_s));
     let us = |ns: u64| ns as f64 / 1e3;
     let st = &s.solve_time;
     println!(

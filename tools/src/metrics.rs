@@ -113,6 +113,13 @@ impl FormationMetrics {
         self.last_t = t;
     }
 
+    /// The worst current errors over the UAVs: |r − R_D|, |φ̇ − φ_D|, |gap − 2π/N|.
+    pub fn worst_now(&self) -> [f64; 3] {
+        self.uavs.iter().fold([0.0; 3], |w, m| {
+            [w[0].max(m.final_radius_error_m), w[1].max(m.final_phidot_error_rad_s), w[2].max(m.final_gap_error_rad)]
+        })
+    }
+
     pub fn results(&self) -> Vec<UavMetrics> {
         self.uavs
             .iter()

@@ -48,6 +48,10 @@ pub struct Args {
     /// No live view.
     #[arg(long)]
     pub quiet: bool,
+    /// Show the run's progress on stderr: a progress bar in a terminal, a line every 5 s
+    /// otherwise (what `encircle run` uses).
+    #[arg(long)]
+    pub progress: bool,
 }
 
 /// Exit status when `--check` finds the contract broken.
@@ -101,7 +105,8 @@ pub fn main(args: Args) -> ExitCode {
         max_mpc_misses: args.max_misses,
         max_inner_miss_rate: args.max_inner_miss_rate,
     };
-    match monitor(&scenario, &domain, args.record.as_deref(), view, &contract) {
+    let progress = args.progress.then(|| Progress::new(scenario.total_ticks(), scenario.tick_s()));
+    match monitor(&scenario, &domain, args.record.as_deref(), view, &contract, progress) {
         Ok(summary) => {
             if let Some(path) = &args.json {
                 let text = serde_json::to_string_pretty(&summary).unwrap_or_default();
@@ -169,6 +174,7 @@ fn monitor(
     record: Option<&Path>,
     mut view: View,
     contract: &Contract,
+    mut progress: Option<Progress>,
 ) -> Result<Summary, MonitorError> {
     let n = scenario.swarm.n;
     let lockstep = scenario.timing.mode == Mode::Lockstep;
@@ -313,6 +319,10 @@ fn monitor(
             return Flow::Stop;
         }
         let now = monotonic_ns();
+        if let Some(p) = progress.as_mut() {
+            let misses = acc.book.agents.iter().map(|a| a.mpc.misses + a.inner.misses).sum();
+            p.update(now, acc.ticks, acc.metrics.worst_now(), misses);
+        }
         if now - last_view >= 1_000_000_000 {
             last_view = now;
             show(&mut view, &mut acc, tick_s, now);
@@ -325,6 +335,9 @@ fn monitor(
     });
     // Whatever ended the loop, keep what arrived: the last setpoints, then the summary.
     let drained = drain(&mut acc, &mut rec);
+    if let Some(p) = progress.take() {
+        p.finish();
+    }
     show(&mut view, &mut acc, tick_s, monotonic_ns());
     let results = acc.metrics.results();
     let gaps_settle_s = crate::metrics::gaps_settle(&results);
@@ -477,4 +490,58 @@ fn show(view: &mut View, acc: &mut Accounts, tick_s: f64, now: u64) {
         View::None => {}
     }
     let _ = out.flush();
+}
+
+/// The run's progress on stderr: simulated time, real-time factor, worst errors, misses.
+struct Progress {
+    bar: Option<indicatif::ProgressBar>,
+    tick_s: f64,
+    total: u64,
+    started: u64,
+    last: u64,
+}
+
+impl Progress {
+    fn new(total_ticks: u64, tick_s: f64) -> Self {
+        let bar = std::io::stderr().is_terminal().then(|| {
+            let bar = indicatif::ProgressBar::new(total_ticks);
+            bar.set_style(
+                indicatif::ProgressStyle::with_template("{bar:30} {percent:>3}% {msg}")
+                    .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+            );
+            bar
+        });
+        Self { bar, tick_s, total: total_ticks, started: monotonic_ns(), last: 0 }
+    }
+
+    fn update(&mut self, now: u64, tick: u64, worst: [f64; 3], misses: u64) {
+        let every = if self.bar.is_some() { 100_000_000 } else { 5_000_000_000 };
+        if now - self.last < every {
+            return;
+        }
+        self.last = now;
+        let sim = tick as f64 * self.tick_s;
+        let wall = (now - self.started) as f64 * 1e-9;
+        let msg = format!(
+            "t {sim:.1}/{:.0} s  ×{:.1} real time  worst |r−R_D| {:.3} m  |φ̇−φ_D| {:.4} rad/s  |gap−2π/N| {:.3} rad  misses {misses}",
+            self.total as f64 * self.tick_s,
+            sim / wall.max(1e-9),
+            worst[0],
+            worst[1],
+            worst[2]
+        );
+        match &self.bar {
+            Some(bar) => {
+                bar.set_position(tick);
+                bar.set_message(msg);
+            }
+            None => eprintln!("progress: {msg}"),
+        }
+    }
+
+    fn finish(self) {
+        if let Some(bar) = self.bar {
+            bar.finish_and_clear();
+        }
+    }
 }

@@ -221,11 +221,7 @@ pub fn main(args: Args) -> ExitCode {
     }
     let mut plots = Vec::new();
     if !args.no_plots && !data.ticks.is_empty() {
-        let dir = args.out.clone().unwrap_or_else(|| {
-            let mut d = args.record.clone().into_os_string();
-            d.push("-plots");
-            PathBuf::from(d)
-        });
+        let dir = args.out.clone().unwrap_or_else(|| default_plot_dir(&args.record));
         match crate::plots::draw(&series_for_plots(&data), &dir) {
             Ok(p) => plots = p,
             Err(e) => {
@@ -279,6 +275,18 @@ pub fn main(args: Args) -> ExitCode {
         println!("plot: {}", p.display());
     }
     ExitCode::SUCCESS
+}
+
+/// Draws the plots of a record into `<record>-plots/`.
+pub fn plots_of(record: &Path) -> Result<Vec<PathBuf>, ReportError> {
+    let data = read(record)?;
+    crate::plots::draw(&series_for_plots(&data), &default_plot_dir(record))
+}
+
+fn default_plot_dir(record: &Path) -> PathBuf {
+    let mut d = record.to_path_buf().into_os_string();
+    d.push("-plots");
+    PathBuf::from(d)
 }
 
 fn series_for_plots(data: &RunData) -> crate::plots::PlotData {

@@ -45,6 +45,15 @@ pub struct Args {
     /// With --check: inner-loop misses allowed per agent, as a fraction of its releases.
     #[arg(long, default_value_t = 0.001)]
     pub max_inner_miss_rate: f64,
+    /// No progress display.
+    #[arg(long)]
+    pub quiet: bool,
+    /// Draw the report's plots at the end (into `<record>-plots/`).
+    #[arg(long)]
+    pub plots: bool,
+    /// Print the fully resolved scenario (after --set) as TOML, and exit without running.
+    #[arg(long)]
+    pub print_scenario: bool,
     /// Start no monitor (so no record): the plant's own report (`<record>.plant.json`) is all
     /// there is. For measuring what the monitor costs.
     #[arg(long, conflicts_with = "check")]
@@ -102,6 +111,10 @@ pub fn main(args: Args) -> ExitCode {
             return ExitCode::from(2);
         }
     };
+    if args.print_scenario {
+        print!("{}", ScenarioSource::resolved_toml(&scenario));
+        return ExitCode::SUCCESS;
+    }
     let run_id = args
         .run_id
         .clone()
@@ -152,6 +165,12 @@ pub fn main(args: Args) -> ExitCode {
                 );
             } else {
                 print_summary(&summary, wall, &record);
+            }
+            if args.plots {
+                match crate::report::plots_of(&record) {
+                    Ok(paths) => paths.iter().for_each(|p| println!("plot: {}", p.display())),
+                    Err(e) => eprintln!("error: plots: {e}"),
+                }
             }
             if args.check && !summary.violations.is_empty() {
                 eprintln!("encircle: the timing contract did not hold:");
@@ -270,6 +289,9 @@ fn launch(
                 "--max-inner-miss-rate",
                 &max_rate,
             ]);
+        }
+        if !args.quiet {
+            monitor.push("--progress");
         }
         if !args.no_monitor {
             procs.push(spawn("monitor".into(), &monitor)?);

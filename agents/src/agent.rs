@@ -18,8 +18,7 @@ use encircle_runtime::service::{
 
 use crate::geometry::{polar, Ring};
 use crate::lmpc::{
-    feedback_linearise, Lmpc, LmpcError, LmpcInput, LmpcOutput, LmpcParams, QballModel,
-    SolveStatus, TargetKinematics,
+    feedback_linearise, Lmpc, LmpcError, LmpcInput, LmpcOutput, LmpcParams, QballModel, SolveStatus,
 };
 
 /// Why an agent could not start or run.
@@ -81,19 +80,6 @@ pub fn lmpc_params(s: &Scenario) -> LmpcParams {
     }
 }
 
-/// The controller model of a scenario (what the agents believe the vehicle is).
-pub fn controller_model(s: &Scenario) -> QballModel {
-    let m = &s.controller.model;
-    QballModel {
-        kx: m.kx,
-        cx: m.cx,
-        bx: m.bx,
-        ky: m.ky,
-        cy: m.cy,
-        by: m.by,
-    }
-}
-
 /// One UAV's controller. It owns its solver and scratch buffers, all allocated in
 /// [`Controller::new`]; [`Controller::step`] does not allocate.
 pub struct Controller {
@@ -123,7 +109,7 @@ impl Controller {
             uav,
             lmpc: Lmpc::new(lmpc_params(scenario))?,
             ring: Ring::with_capacity(MAX_UAVS),
-            model: controller_model(scenario),
+            model: scenario.controller.model,
             ticks_per_control: scenario.ticks_per_control(),
             held: None,
             last_tick: None,
@@ -164,14 +150,7 @@ impl Controller {
             return Some(sp);
         };
         let t = &state.target;
-        let target = TargetKinematics {
-            x: t.x,
-            y: t.y,
-            vx: t.vx,
-            vy: t.vy,
-            ax: t.ax,
-            ay: t.ay,
-        };
+        let target = *t;
         let p = polar(own.x - t.x, own.y - t.y, own.vx - t.vx, own.vy - t.vy);
 
         // An MPC release on the control grid, or at once when the held input is missing or older

@@ -15,52 +15,13 @@ use nalgebra::DMatrix;
 
 use crate::geometry::{adaptive_phi_d, polar, Polar};
 
-/// The Qball-X4 with its autopilot in the loop (eq. 36, DESIGN 4.1):
+/// The Qball-X4 with its autopilot in the loop (eq. 36, DESIGN 4.1), as the agents believe it:
 /// x″ = −kx x − cx x′ + bx Xd and y″ = −ky y − cy y′ + by Yd, with x, y the absolute position.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct QballModel {
-    /// Position gain of the x axis (1/s²).
-    pub kx: f64,
-    /// Damping of the x axis (1/s).
-    pub cx: f64,
-    /// Input gain of the x axis.
-    pub bx: f64,
-    /// Position gain of the y axis (1/s²).
-    pub ky: f64,
-    /// Damping of the y axis (1/s).
-    pub cy: f64,
-    /// Input gain of the y axis.
-    pub by: f64,
-}
+/// The scenario's `[controller.model]`; its default is the paper's constants.
+pub use encircle_runtime::scenario::QballConstants as QballModel;
 
-impl QballModel {
-    /// The paper's constants, with the consistent input gains 1.75 and 0.50 (DESIGN 4.1).
-    pub const PAPER: QballModel = QballModel {
-        kx: 2.6,
-        cx: 1.7,
-        bx: 1.75,
-        ky: 1.4,
-        cy: 0.5,
-        by: 0.50,
-    };
-}
-
-/// Position, velocity and acceleration of the target.
-#[derive(Clone, Copy, Debug, Default)]
-pub struct TargetKinematics {
-    /// Position xo (m).
-    pub x: f64,
-    /// Position yo (m).
-    pub y: f64,
-    /// Velocity ẋo (m/s).
-    pub vx: f64,
-    /// Velocity ẏo (m/s).
-    pub vy: f64,
-    /// Acceleration ẍo (m/s²).
-    pub ax: f64,
-    /// Acceleration ÿo (m/s²).
-    pub ay: f64,
-}
+/// Position, velocity and acceleration of the target: the plant's published target state.
+pub use encircle_runtime::msg::TargetState as TargetKinematics;
 
 /// Exact feedback linearisation (DESIGN 4.3): the setpoints `[Xd, Yd]` that give r̈ = v1 and
 /// φ̈ = v2 for the UAV at `p = [x, y, ẋ, ẏ]` (absolute) about `target`.
@@ -793,7 +754,7 @@ mod tests {
 
     #[test]
     fn feedback_linearisation_is_exact() {
-        let model = QballModel::PAPER;
+        let model = QballModel::default();
         let mut rng = Xorshift(0x2545_F491_4F6C_DD1D);
         let mut worst: f64 = 0.0;
         for _ in 0..1000 {
@@ -1031,7 +992,7 @@ mod tests {
         const T: f64 = 0.01;
         const TICKS_PER_RELEASE: usize = 10;
         let ticks = 6000;
-        let model = QballModel::PAPER;
+        let model = QballModel::default();
         let params = LmpcParams::default();
         let target = TargetKinematics::default();
         let start = [(1.8, 0.18), (-1.4, 2.1), (-0.93, -1.613)];

@@ -318,3 +318,24 @@ pub fn shm_files(run_id: &str) -> usize {
         })
         .unwrap_or(0)
 }
+
+/// Waits (at most 20 s) until the five processes of run `id` are up; returns them.
+pub fn wait_for_run(id: &str) -> Vec<(u32, String)> {
+    let deadline = Instant::now() + Duration::from_secs(20);
+    loop {
+        let seen = processes_with(&format!("--domain {id}"));
+        if seen.len() >= 5 || Instant::now() > deadline {
+            return seen;
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+}
+
+/// The pid of the process of run `id` whose command line contains `role`, once the run is up.
+pub fn pid_of(id: &str, role: &str) -> u32 {
+    let seen = wait_for_run(id);
+    seen.iter()
+        .find(|(_, c)| c.contains(role))
+        .map(|(p, _)| *p)
+        .unwrap_or_else(|| panic!("{role} not among {seen:?}"))
+}

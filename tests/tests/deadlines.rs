@@ -4,7 +4,7 @@
 use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
-use encircle_tests::{encircle_bin, processes_with, text, unique_run_id, Launched, Scratch};
+use encircle_tests::{encircle_bin, pid_of, text, unique_run_id, Launched, Scratch};
 
 static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
 
@@ -21,23 +21,6 @@ fn misses(r: &serde_json::Value, uav: usize, lp: &str) -> u64 {
 
 fn releases(r: &serde_json::Value, uav: usize, lp: &str) -> u64 {
     r["timing"]["agents"][uav][lp]["releases"].as_u64().unwrap()
-}
-
-/// Waits until the run's five processes are up; returns the pid of `role`.
-fn pid_of(id: &str, role: &str) -> u32 {
-    let deadline = Instant::now() + Duration::from_secs(20);
-    loop {
-        let seen = processes_with(&format!("--domain {id}"));
-        if seen.len() >= 5 {
-            return seen
-                .iter()
-                .find(|(_, c)| c.contains(role))
-                .map(|(p, _)| *p)
-                .expect("role");
-        }
-        assert!(Instant::now() < deadline, "the run did not start: {seen:?}");
-        std::thread::sleep(Duration::from_millis(10));
-    }
 }
 
 #[test]

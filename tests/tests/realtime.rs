@@ -5,7 +5,8 @@ use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
 use encircle_tests::{
-    processes_with, read_record, run_encircle, shm_files, text, unique_run_id, Launched, Scratch,
+    processes_with, read_record, run_encircle, shm_files, text, unique_run_id, wait_for_run,
+    Launched, Scratch,
 };
 
 static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
@@ -16,7 +17,7 @@ fn default_scenario_in_realtime_runs_as_separate_processes() {
     let scratch = Scratch::new("rt");
     let record = scratch.path("rt.mcap");
     let id = unique_run_id("rt");
-    let mut run = Launched::start(
+    let run = Launched::start(
         &id,
         &[
             "run",
@@ -29,15 +30,7 @@ fn default_scenario_in_realtime_runs_as_separate_processes() {
         ],
     );
     // While it runs: the plant, three agents and the recorder are separate processes.
-    let deadline = Instant::now() + Duration::from_secs(20);
-    let mut seen = Vec::new();
-    while Instant::now() < deadline && !run.has_ended() {
-        seen = processes_with(&format!("--domain {id}"));
-        if seen.len() >= 5 {
-            break;
-        }
-        std::thread::sleep(Duration::from_millis(20));
-    }
+    let seen = wait_for_run(&id);
     let roles: Vec<&str> = [
         "plant",
         "agent --uav 0",
@@ -101,10 +94,7 @@ fn a_run_after_a_sigkilled_one_starts_cleanly() {
     );
     // Wait until the run is flying (its state is being recorded), then SIGKILL the launcher; its
     // children die with it (PR_SET_PDEATHSIG), leaving their shared memory behind.
-    let deadline = Instant::now() + Duration::from_secs(20);
-    while processes_with(&format!("--domain {id}")).len() < 5 && Instant::now() < deadline {
-        std::thread::sleep(Duration::from_millis(20));
-    }
+    assert_eq!(wait_for_run(&id).len(), 5);
     std::thread::sleep(Duration::from_millis(500));
     // SAFETY: plain kill(2) on our own child.
     unsafe { libc::kill(run.pid() as i32, libc::SIGKILL) };
@@ -144,18 +134,6 @@ fn a_run_after_a_sigkilled_one_starts_cleanly() {
     drop(run);
 }
 
-/// Waits until the five processes of run `id` are up; returns them.
-fn wait_for_processes(id: &str) -> Vec<(u32, String)> {
-    let deadline = Instant::now() + Duration::from_secs(20);
-    loop {
-        let seen = processes_with(&format!("--domain {id}"));
-        if seen.len() >= 5 || Instant::now() > deadline {
-            return seen;
-        }
-        std::thread::sleep(Duration::from_millis(20));
-    }
-}
-
 #[test]
 fn ctrl_c_ends_every_process_and_keeps_the_record() {
     let _guard = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
@@ -174,7 +152,7 @@ fn ctrl_c_ends_every_process_and_keeps_the_record() {
             record.to_str().unwrap(),
         ],
     );
-    assert_eq!(wait_for_processes(&id).len(), 5);
+    assert_eq!(wait_for_run(&id).len(), 5);
     std::thread::sleep(Duration::from_secs(1));
     // A terminal's Ctrl-C sends SIGINT to the launcher (and its process group); the launcher alone
     // must be enough.
@@ -220,7 +198,7 @@ fn a_child_that_dies_is_reported_and_the_run_goes_on() {
             record.to_str().unwrap(),
         ],
     );
-    let procs = wait_for_processes(&id);
+    let procs = wait_for_run(&id);
     let (agent, _) = procs
         .iter()
         .find(|(_, c)| c.contains("encircle agent --uav 1"))

@@ -7,17 +7,27 @@ use std::time::Duration;
 use encircle_tests::{encircle_bin, run_encircle, text, unique_run_id, Scratch};
 
 fn report(args: &[&str]) -> std::process::Output {
-    Command::new(encircle_bin()).arg("report").args(args).env("RUST_LOG", "warn").output().expect("encircle report")
+    Command::new(encircle_bin())
+        .arg("report")
+        .args(args)
+        .env("RUST_LOG", "warn")
+        .output()
+        .expect("encircle report")
 }
 
 /// Decodes a PNG; returns (width, height, variance of its grey levels).
 fn png_stats(path: &std::path::Path) -> (u32, u32, f64) {
-    let decoder = png::Decoder::new(std::io::BufReader::new(std::fs::File::open(path).expect("png file")));
+    let decoder = png::Decoder::new(std::io::BufReader::new(
+        std::fs::File::open(path).expect("png file"),
+    ));
     let mut reader = decoder.read_info().expect("a valid PNG");
     let mut buf = vec![0; reader.output_buffer_size().expect("size")];
     let info = reader.next_frame(&mut buf).expect("a PNG frame");
     let px = info.color_type.samples();
-    let grey: Vec<f64> = buf[..info.buffer_size()].chunks(px).map(|c| c.iter().take(3).map(|&v| v as f64).sum::<f64>() / 3.0).collect();
+    let grey: Vec<f64> = buf[..info.buffer_size()]
+        .chunks(px)
+        .map(|c| c.iter().take(3).map(|&v| v as f64).sum::<f64>() / 3.0)
+        .collect();
     let mean = grey.iter().sum::<f64>() / grey.len() as f64;
     let var = grey.iter().map(|g| (g - mean).powi(2)).sum::<f64>() / grey.len() as f64;
     (info.width, info.height, var)
@@ -28,29 +38,69 @@ fn report_matches_the_run_and_exports_csv_and_plots() {
     let scratch = Scratch::new("report");
     let record = scratch.path("paper.mcap");
     let id = unique_run_id("report");
-    let out = run_encircle(&id, &["run", "--json", "--quiet", "--record", record.to_str().unwrap()], Duration::from_secs(300));
+    let out = run_encircle(
+        &id,
+        &[
+            "run",
+            "--json",
+            "--quiet",
+            "--record",
+            record.to_str().unwrap(),
+        ],
+        Duration::from_secs(300),
+    );
     assert!(out.status.success(), "{}", text(&out));
     let summary: serde_json::Value = serde_json::from_slice(&out.stdout).expect("summary JSON");
 
     // The same metrics as the run's own summary.
     let plots = scratch.path("plots");
-    let out = report(&[record.to_str().unwrap(), "--format", "json", "--out", plots.to_str().unwrap()]);
+    let out = report(&[
+        record.to_str().unwrap(),
+        "--format",
+        "json",
+        "--out",
+        plots.to_str().unwrap(),
+    ]);
     assert!(out.status.success(), "{}", text(&out));
     let rep: serde_json::Value = serde_json::from_slice(&out.stdout).expect("report JSON");
     assert_eq!(rep["truncated"], serde_json::Value::Null);
     assert_eq!(rep["ticks"], 24001);
     for i in 0..3 {
-        for key in ["settle_radius_s", "settle_phidot_s", "settle_gap_s", "final_radius_error_m", "final_phidot_error_rad_s", "final_gap_error_rad"] {
-            let (a, b) = (rep["uavs"][i][key].as_f64().unwrap(), summary["uavs"][i][key].as_f64().unwrap());
-            assert!((a - b).abs() <= 1e-12 * b.abs().max(1.0), "UAV {i} {key}: report {a}, run {b}");
+        for key in [
+            "settle_radius_s",
+            "settle_phidot_s",
+            "settle_gap_s",
+            "final_radius_error_m",
+            "final_phidot_error_rad_s",
+            "final_gap_error_rad",
+        ] {
+            let (a, b) = (
+                rep["uavs"][i][key].as_f64().unwrap(),
+                summary["uavs"][i][key].as_f64().unwrap(),
+            );
+            assert!(
+                (a - b).abs() <= 1e-12 * b.abs().max(1.0),
+                "UAV {i} {key}: report {a}, run {b}"
+            );
         }
     }
     assert_eq!(rep["gaps_settle_s"], summary["gaps_settle_s"]);
 
     // The plots: valid PNGs of the expected size, not blank.
     let files = rep["plots"].as_array().expect("plots");
-    let names: Vec<String> = files.iter().map(|p| p.as_str().unwrap().rsplit('/').next().unwrap().to_string()).collect();
-    for want in ["xy.png", "radius.png", "phidot.png", "gaps.png", "response-0.png", "response-1.png", "response-2.png"] {
+    let names: Vec<String> = files
+        .iter()
+        .map(|p| p.as_str().unwrap().rsplit('/').next().unwrap().to_string())
+        .collect();
+    for want in [
+        "xy.png",
+        "radius.png",
+        "phidot.png",
+        "gaps.png",
+        "response-0.png",
+        "response-1.png",
+        "response-2.png",
+    ] {
         assert!(names.iter().any(|n| n == want), "{want} among {names:?}");
     }
     for f in files {
@@ -67,14 +117,23 @@ fn report_matches_the_run_and_exports_csv_and_plots() {
     let header: Vec<&str> = lines.next().unwrap().split(',').collect();
     assert_eq!(header.len(), 1 + 3 * 4 + 3, "{header:?}");
     assert_eq!(header[..5], ["t", "x_0", "y_0", "r_0", "phidot_0"]);
-    let rows: Vec<Vec<f64>> = lines.map(|l| l.split(',').map(|v| v.parse().unwrap()).collect()).collect();
+    let rows: Vec<Vec<f64>> = lines
+        .map(|l| l.split(',').map(|v| v.parse().unwrap()).collect())
+        .collect();
     assert_eq!(rows.len(), 24001, "ticks × 1");
     assert!(rows.iter().all(|r| r.len() == header.len()));
     let last = rows.last().unwrap();
     assert!((last[0] - 240.0).abs() < 1e-9);
     for i in 0..3 {
-        assert!((last[3 + 4 * i] - 1.5).abs() < 1e-3, "final radius of UAV {i}: {}", last[3 + 4 * i]);
-        assert!((last[13 + i] - std::f64::consts::TAU / 3.0).abs() < 5e-3, "final gap of UAV {i}");
+        assert!(
+            (last[3 + 4 * i] - 1.5).abs() < 1e-3,
+            "final radius of UAV {i}: {}",
+            last[3 + 4 * i]
+        );
+        assert!(
+            (last[13 + i] - std::f64::consts::TAU / 3.0).abs() < 5e-3,
+            "final gap of UAV {i}"
+        );
     }
 
     // A record cut in the middle still reports up to the cut, and says it is truncated.
@@ -84,11 +143,17 @@ fn report_matches_the_run_and_exports_csv_and_plots() {
     let out = report(&[cut.to_str().unwrap(), "--no-plots"]);
     let all = text(&out);
     assert!(out.status.success(), "{all}");
-    assert!(all.contains("truncated") && all.contains("TRUNCATED"), "{all}");
+    assert!(
+        all.contains("truncated") && all.contains("TRUNCATED"),
+        "{all}"
+    );
     let out = report(&[cut.to_str().unwrap(), "--format", "json", "--no-plots"]);
     let rep: serde_json::Value = serde_json::from_slice(&out.stdout).expect("report JSON");
     let ticks = rep["ticks"].as_u64().unwrap();
-    assert!(ticks > 1000 && ticks < 24001, "reports up to the cut: {ticks} ticks");
+    assert!(
+        ticks > 1000 && ticks < 24001,
+        "reports up to the cut: {ticks} ticks"
+    );
     assert!(rep["truncated"].is_string());
 }
 
@@ -99,7 +164,11 @@ fn a_file_that_is_not_a_record_is_refused_clearly() {
     std::fs::write(&f, "hello, this is not an MCAP file\n").unwrap();
     let out = report(&[f.to_str().unwrap()]);
     assert_eq!(out.status.code(), Some(2), "{}", text(&out));
-    assert!(text(&out).contains("is not an MCAP record"), "{}", text(&out));
+    assert!(
+        text(&out).contains("is not an MCAP record"),
+        "{}",
+        text(&out)
+    );
     let out = report(&[scratch.path("missing.mcap").to_str().unwrap()]);
     assert_eq!(out.status.code(), Some(2), "{}", text(&out));
     assert!(text(&out).contains("missing.mcap"), "{}", text(&out));
@@ -107,23 +176,46 @@ fn a_file_that_is_not_a_record_is_refused_clearly() {
 
 #[test]
 fn scenarios_are_listed_and_the_resolved_scenario_reproduces() {
-    let out = Command::new(encircle_bin()).arg("scenarios").current_dir(encircle_tests::workspace()).output().unwrap();
+    let out = Command::new(encircle_bin())
+        .arg("scenarios")
+        .current_dir(encircle_tests::workspace())
+        .output()
+        .unwrap();
     let listing = String::from_utf8_lossy(&out.stdout);
     assert!(out.status.success());
     assert!(listing.contains("(built-in) paper-lmpc"), "{listing}");
-    for f in std::fs::read_dir(encircle_tests::workspace().join("scenarios")).unwrap().flatten() {
+    for f in std::fs::read_dir(encircle_tests::workspace().join("scenarios"))
+        .unwrap()
+        .flatten()
+    {
         let name = f.file_name().to_string_lossy().into_owned();
         assert!(listing.contains(&name), "{name} in {listing}");
     }
     assert!(!listing.contains("INVALID"), "{listing}");
 
     let scratch = Scratch::new("print");
-    let first = Command::new(encircle_bin()).args(["run", "--print-scenario", "--set", "swarm.gamma=0.3", "--duration", "60"]).output().unwrap();
+    let first = Command::new(encircle_bin())
+        .args([
+            "run",
+            "--print-scenario",
+            "--set",
+            "swarm.gamma=0.3",
+            "--duration",
+            "60",
+        ])
+        .output()
+        .unwrap();
     assert!(first.status.success());
     let resolved = scratch.path("resolved.toml");
     std::fs::write(&resolved, &first.stdout).unwrap();
-    let again = Command::new(encircle_bin()).args(["run", resolved.to_str().unwrap(), "--print-scenario"]).output().unwrap();
-    assert_eq!(String::from_utf8_lossy(&first.stdout), String::from_utf8_lossy(&again.stdout));
+    let again = Command::new(encircle_bin())
+        .args(["run", resolved.to_str().unwrap(), "--print-scenario"])
+        .output()
+        .unwrap();
+    assert_eq!(
+        String::from_utf8_lossy(&first.stdout),
+        String::from_utf8_lossy(&again.stdout)
+    );
     assert!(String::from_utf8_lossy(&first.stdout).contains("gamma = 0.3"));
 }
 
@@ -131,11 +223,40 @@ fn scenarios_are_listed_and_the_resolved_scenario_reproduces() {
 fn progress_is_shown_as_plain_lines_off_a_terminal_and_quiet_turns_it_off() {
     let scratch = Scratch::new("progress");
     let id = unique_run_id("progress");
-    let out = run_encircle(&id, &["run", "--duration", "30", "--record", scratch.path("a.mcap").to_str().unwrap()], Duration::from_secs(120));
+    let out = run_encircle(
+        &id,
+        &[
+            "run",
+            "--duration",
+            "30",
+            "--record",
+            scratch.path("a.mcap").to_str().unwrap(),
+        ],
+        Duration::from_secs(120),
+    );
     assert!(out.status.success(), "{}", text(&out));
-    assert!(String::from_utf8_lossy(&out.stderr).contains("progress: t "), "{}", text(&out));
+    assert!(
+        String::from_utf8_lossy(&out.stderr).contains("progress: t "),
+        "{}",
+        text(&out)
+    );
     let id = unique_run_id("quiet");
-    let out = run_encircle(&id, &["run", "--duration", "30", "--quiet", "--record", scratch.path("b.mcap").to_str().unwrap()], Duration::from_secs(120));
+    let out = run_encircle(
+        &id,
+        &[
+            "run",
+            "--duration",
+            "30",
+            "--quiet",
+            "--record",
+            scratch.path("b.mcap").to_str().unwrap(),
+        ],
+        Duration::from_secs(120),
+    );
     assert!(out.status.success(), "{}", text(&out));
-    assert!(!String::from_utf8_lossy(&out.stderr).contains("progress:"), "{}", text(&out));
+    assert!(
+        !String::from_utf8_lossy(&out.stderr).contains("progress:"),
+        "{}",
+        text(&out)
+    );
 }

@@ -14,19 +14,9 @@ pub struct Args {
 }
 
 pub fn main(args: Args) -> ExitCode {
-    let scenario = match args.run.load() {
-        Ok(s) => s,
-        Err(e) => {
-            eprintln!("error: {e}");
-            return ExitCode::from(2);
-        }
-    };
-    let domain = match args.run.domain(&scenario) {
-        Ok(d) => d,
-        Err(e) => {
-            eprintln!("error: {e}");
-            return ExitCode::from(2);
-        }
+    let (scenario, domain) = match args.run.open() {
+        Ok(v) => v,
+        Err(code) => return code,
     };
     match encircle_agents::agent::run(&scenario, &domain, args.uav) {
         Ok(r) => {

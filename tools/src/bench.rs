@@ -4,9 +4,9 @@
 use std::process::ExitCode;
 use std::time::Instant;
 
-use encircle_agents::agent::{controller_model, lmpc_params};
+use encircle_agents::agent::lmpc_params;
 use encircle_agents::geometry::{polar, Ring};
-use encircle_agents::lmpc::{feedback_linearise, Lmpc, LmpcInput, TargetKinematics};
+use encircle_agents::lmpc::{feedback_linearise, Lmpc, LmpcInput};
 use encircle_plant::plant::Vehicles;
 use encircle_runtime::msg::{Setpoint, SwarmState, MAX_UAVS};
 use encircle_runtime::timing::{LatencyHistogram, LatencySummary};
@@ -164,7 +164,7 @@ fn bench_lmpc(path: Option<std::path::PathBuf>, seconds: f64) -> ExitCode {
             return ExitCode::from(2);
         }
     };
-    let model = controller_model(&scenario);
+    let model = scenario.controller.model;
     let mut vehicles = Vehicles::new(&scenario);
     let mut state = Box::new(SwarmState::default());
     let mut ring = Ring::with_capacity(MAX_UAVS);
@@ -219,14 +219,7 @@ fn bench_lmpc(path: Option<std::path::PathBuf>, seconds: f64) -> ExitCode {
                 held[i] = a.v;
             }
         }
-        let target = TargetKinematics {
-            x: t.x,
-            y: t.y,
-            vx: t.vx,
-            vy: t.vy,
-            ax: t.ax,
-            ay: t.ay,
-        };
+        let target = t;
         for (i, u) in state.uavs[..n].iter().enumerate() {
             let cmd = feedback_linearise(&model, [u.x, u.y, u.vx, u.vy], &target, held[i]);
             vehicles.accept(&Setpoint {

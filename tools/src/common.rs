@@ -39,6 +39,14 @@ impl RunArgs {
         load_scenario(self.scenario.as_ref(), &self.set)
     }
 
+    /// The scenario and the domain of the run, or the exit status of bad input (its message
+    /// printed).
+    pub fn open(&self) -> Result<(Scenario, Domain), std::process::ExitCode> {
+        let scenario = self.load().map_err(bad_input)?;
+        let domain = self.domain(&scenario).map_err(bad_input)?;
+        Ok((scenario, domain))
+    }
+
     pub fn domain(&self, scenario: &Scenario) -> Result<Domain, TransportError> {
         Domain::new(
             &self.domain,
@@ -58,4 +66,10 @@ pub fn load_scenario(path: Option<&PathBuf>, sets: &[String]) -> Result<Scenario
         source.set(s)?;
     }
     source.load()
+}
+
+/// Prints bad input and gives its exit status, 2: nothing was started.
+pub fn bad_input(e: impl std::fmt::Display) -> std::process::ExitCode {
+    eprintln!("error: {e}");
+    std::process::ExitCode::from(2)
 }

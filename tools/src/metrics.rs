@@ -116,7 +116,11 @@ impl FormationMetrics {
     /// The worst current errors over the UAVs: |r − R_D|, |φ̇ − φ_D|, |gap − 2π/N|.
     pub fn worst_now(&self) -> [f64; 3] {
         self.uavs.iter().fold([0.0; 3], |w, m| {
-            [w[0].max(m.final_radius_error_m), w[1].max(m.final_phidot_error_rad_s), w[2].max(m.final_gap_error_rad)]
+            [
+                w[0].max(m.final_radius_error_m),
+                w[1].max(m.final_phidot_error_rad_s),
+                w[2].max(m.final_gap_error_rad),
+            ]
         })
     }
 
@@ -135,7 +139,8 @@ impl FormationMetrics {
 }
 
 fn fmt_opt(v: Option<f64>) -> String {
-    v.map(|v| format!("{v:.2} s")).unwrap_or_else(|| "never".into())
+    v.map(|v| format!("{v:.2} s"))
+        .unwrap_or_else(|| "never".into())
 }
 
 /// The per-UAV control table that `run` and `report` print.
@@ -162,7 +167,9 @@ pub fn control_table(uavs: &[UavMetrics], gaps_settle_s: Option<f64>) -> Vec<Str
 
 /// When every gap has settled: the latest of the per-UAV gap settle times.
 pub fn gaps_settle(uavs: &[UavMetrics]) -> Option<f64> {
-    uavs.iter().map(|u| u.settle_gap_s).try_fold(0.0f64, |m, s| s.map(|s| m.max(s)))
+    uavs.iter()
+        .map(|u| u.settle_gap_s)
+        .try_fold(0.0f64, |m, s| s.map(|s| m.max(s)))
 }
 
 #[cfg(test)]

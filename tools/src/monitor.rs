@@ -82,17 +82,11 @@ fn attach_scenario(args: &RunArgs) -> Result<Scenario, String> {
 pub fn main(args: Args) -> ExitCode {
     let scenario = match attach_scenario(&args.run) {
         Ok(s) => s,
-        Err(e) => {
-            eprintln!("error: {e}");
-            return ExitCode::from(2);
-        }
+        Err(e) => return crate::common::bad_input(e),
     };
     let domain = match args.run.domain(&scenario) {
         Ok(d) => d,
-        Err(e) => {
-            eprintln!("error: {e}");
-            return ExitCode::from(2);
-        }
+        Err(e) => return crate::common::bad_input(e),
     };
     let view = if args.quiet {
         View::None
@@ -105,8 +99,17 @@ pub fn main(args: Args) -> ExitCode {
         max_mpc_misses: args.max_misses,
         max_inner_miss_rate: args.max_inner_miss_rate,
     };
-    let progress = args.progress.then(|| Progress::new(scenario.total_ticks(), scenario.tick_s()));
-    match monitor(&scenario, &domain, args.record.as_deref(), view, &contract, progress) {
+    let progress = args
+        .progress
+        .then(|| Progress::new(scenario.total_ticks(), scenario.tick_s()));
+    match monitor(
+        &scenario,
+        &domain,
+        args.record.as_deref(),
+        view,
+        &contract,
+        progress,
+    ) {
         Ok(summary) => {
             if let Some(path) = &args.json {
                 let text = serde_json::to_string_pretty(&summary).unwrap_or_default();
@@ -184,7 +187,10 @@ fn monitor(
     let setpoints = domain.setpoint_rx(&node, n, RECORDER_BUFFER, !lockstep)?;
     let control_rx = domain.control_rx(&node)?;
     let mut rec = match record {
-        Some(p) => Some(Recorder::create(p, &RunInfo::of(domain.run_id(), scenario))?),
+        Some(p) => Some(Recorder::create(
+            p,
+            &RunInfo::of(domain.run_id(), scenario),
+        )?),
         None => None,
     };
     // Last: the plant starts on counting this subscriber.
@@ -320,7 +326,12 @@ fn monitor(
         }
         let now = monotonic_ns();
         if let Some(p) = progress.as_mut() {
-            let misses = acc.book.agents.iter().map(|a| a.mpc.misses + a.inner.misses).sum();
+            let misses = acc
+                .book
+                .agents
+                .iter()
+                .map(|a| a.mpc.misses + a.inner.misses)
+                .sum();
             p.update(now, acc.ticks, acc.metrics.worst_now(), misses);
         }
         if now - last_view >= 1_000_000_000 {
@@ -511,11 +522,21 @@ impl Progress {
             );
             bar
         });
-        Self { bar, tick_s, total: total_ticks, started: monotonic_ns(), last: 0 }
+        Self {
+            bar,
+            tick_s,
+            total: total_ticks,
+            started: monotonic_ns(),
+            last: 0,
+        }
     }
 
     fn update(&mut self, now: u64, tick: u64, worst: [f64; 3], misses: u64) {
-        let every = if self.bar.is_some() { 100_000_000 } else { 5_000_000_000 };
+        let every = if self.bar.is_some() {
+            100_000_000
+        } else {
+            5_000_000_000
+        };
         if now - self.last < every {
             return;
         }

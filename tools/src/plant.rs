@@ -19,19 +19,9 @@ pub struct Args {
 }
 
 pub fn main(args: Args) -> ExitCode {
-    let scenario = match args.run.load() {
-        Ok(s) => s,
-        Err(e) => {
-            eprintln!("error: {e}");
-            return ExitCode::from(2);
-        }
-    };
-    let domain = match args.run.domain(&scenario) {
-        Ok(d) => d,
-        Err(e) => {
-            eprintln!("error: {e}");
-            return ExitCode::from(2);
-        }
+    let (scenario, domain) = match args.run.open() {
+        Ok(v) => v,
+        Err(code) => return code,
     };
     let opts = PlantOptions {
         expect_subscribers: args.expect_subscribers.unwrap_or(scenario.swarm.n),

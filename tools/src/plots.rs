@@ -43,15 +43,25 @@ fn colour(i: usize) -> RGBColor {
 
 fn thin<T: Copy>(v: &[T]) -> impl Iterator<Item = T> + '_ {
     let step = v.len().div_ceil(MAX_POINTS).max(1);
-    v.iter().copied().step_by(step).chain(v.last().copied().filter(|_| v.len() % step != 1))
+    v.iter()
+        .copied()
+        .step_by(step)
+        .chain(v.last().copied().filter(|_| v.len() % step != 1))
 }
 
 fn err(path: &Path, e: impl std::fmt::Display) -> ReportError {
-    ReportError::Plot { path: path.into(), reason: e.to_string() }
+    ReportError::Plot {
+        path: path.into(),
+        reason: e.to_string(),
+    }
 }
 
 fn range(values: impl Iterator<Item = f64>, pad: f64) -> (f64, f64) {
-    let (lo, hi) = values.filter(|v| v.is_finite()).fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| (lo.min(v), hi.max(v)));
+    let (lo, hi) = values
+        .filter(|v| v.is_finite())
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| {
+            (lo.min(v), hi.max(v))
+        });
     if !lo.is_finite() {
         return (0.0, 1.0);
     }
@@ -64,10 +74,37 @@ pub fn draw(d: &PlotData, dir: &Path) -> Result<Vec<PathBuf>, ReportError> {
     std::fs::create_dir_all(dir).map_err(|e| err(dir, e))?;
     let mut out = vec![xy(d, &dir.join("xy.png"))?];
     let t_end = d.t.last().copied().unwrap_or(1.0).max(1e-3);
-    out.push(time_plot(&dir.join("radius.png"), "Radius (Fig. 8)", "r [m]", t_end, d, &d.r, d.r_d, 0.05)?);
-    out.push(time_plot(&dir.join("phidot.png"), "Angular speed (Fig. 9)", "φ̇ [rad/s]", t_end, d, &d.phidot, d.phi_d, 0.01)?);
+    out.push(time_plot(
+        &dir.join("radius.png"),
+        "Radius (Fig. 8)",
+        "r [m]",
+        t_end,
+        d,
+        &d.r,
+        d.r_d,
+        0.05,
+    )?);
+    out.push(time_plot(
+        &dir.join("phidot.png"),
+        "Angular speed (Fig. 9)",
+        "φ̇ [rad/s]",
+        t_end,
+        d,
+        &d.phidot,
+        d.phi_d,
+        0.01,
+    )?);
     let want = std::f64::consts::TAU / d.n.max(1) as f64;
-    out.push(time_plot(&dir.join("gaps.png"), "Angle-sorted gaps (Fig. 10)", "gap to leader [rad]", t_end, d, &d.gap, want, 0.05)?);
+    out.push(time_plot(
+        &dir.join("gaps.png"),
+        "Angle-sorted gaps (Fig. 10)",
+        "gap to leader [rad]",
+        t_end,
+        d,
+        &d.gap,
+        want,
+        0.05,
+    )?);
     for (i, r) in d.responses.iter().enumerate() {
         if r[0].is_empty() && r[1].is_empty() {
             continue;
@@ -87,13 +124,24 @@ fn xy(d: &PlotData, path: &Path) -> Result<PathBuf, ReportError> {
     let span = (x1 - x0).max(y1 - y0) / 2.0;
     let (cx, cy) = ((x0 + x1) / 2.0, (y0 + y1) / 2.0);
     let mut chart = ChartBuilder::on(&root)
-        .caption("x–y paths and the final formation (Fig. 7)", ("sans-serif", 26))
+        .caption(
+            "x–y paths and the final formation (Fig. 7)",
+            ("sans-serif", 26),
+        )
         .margin(16)
         .x_label_area_size(48)
         .y_label_area_size(64)
-        .build_cartesian_2d((cx - span * 4.0 / 3.0)..(cx + span * 4.0 / 3.0), (cy - span)..(cy + span))
+        .build_cartesian_2d(
+            (cx - span * 4.0 / 3.0)..(cx + span * 4.0 / 3.0),
+            (cy - span)..(cy + span),
+        )
         .map_err(|e| err(path, e))?;
-    chart.configure_mesh().x_desc("x [m]").y_desc("y [m]").draw().map_err(|e| err(path, e))?;
+    chart
+        .configure_mesh()
+        .x_desc("x [m]")
+        .y_desc("y [m]")
+        .draw()
+        .map_err(|e| err(path, e))?;
     for (i, p) in d.paths.iter().enumerate() {
         let c = colour(i);
         chart
@@ -102,17 +150,23 @@ fn xy(d: &PlotData, path: &Path) -> Result<PathBuf, ReportError> {
             .label(format!("UAV {i}"))
             .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(3)));
         if let Some(&last) = p.last() {
-            chart.draw_series(std::iter::once(Circle::new(last, 7, c.filled()))).map_err(|e| err(path, e))?;
+            chart
+                .draw_series(std::iter::once(Circle::new(last, 7, c.filled())))
+                .map_err(|e| err(path, e))?;
         }
         if let Some(&first) = p.first() {
-            chart.draw_series(std::iter::once(Cross::new(first, 6, c.stroke_width(2)))).map_err(|e| err(path, e))?;
+            chart
+                .draw_series(std::iter::once(Cross::new(first, 6, c.stroke_width(2))))
+                .map_err(|e| err(path, e))?;
         }
     }
     if let Some(&(tx, ty)) = d.target.last() {
-        let circle: Vec<(f64, f64)> = (0..=180).map(|k| {
-            let a = k as f64 / 180.0 * std::f64::consts::TAU;
-            (tx + d.r_d * a.cos(), ty + d.r_d * a.sin())
-        }).collect();
+        let circle: Vec<(f64, f64)> = (0..=180)
+            .map(|k| {
+                let a = k as f64 / 180.0 * std::f64::consts::TAU;
+                (tx + d.r_d * a.cos(), ty + d.r_d * a.sin())
+            })
+            .collect();
         chart
             .draw_series(LineSeries::new(circle, BLACK.mix(0.4).stroke_width(1)))
             .map_err(|e| err(path, e))?
@@ -120,7 +174,11 @@ fn xy(d: &PlotData, path: &Path) -> Result<PathBuf, ReportError> {
             .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK.mix(0.4)));
         // The final formation: the polygon of the final positions, angle-sorted.
         let mut last: Vec<(f64, f64)> = d.paths.iter().filter_map(|p| p.last().copied()).collect();
-        last.sort_by(|a, b| (a.1 - ty).atan2(a.0 - tx).total_cmp(&(b.1 - ty).atan2(b.0 - tx)));
+        last.sort_by(|a, b| {
+            (a.1 - ty)
+                .atan2(a.0 - tx)
+                .total_cmp(&(b.1 - ty).atan2(b.0 - tx))
+        });
         if let Some(&first) = last.first() {
             last.push(first);
             chart
@@ -140,16 +198,33 @@ fn xy(d: &PlotData, path: &Path) -> Result<PathBuf, ReportError> {
             .label("target")
             .legend(|(x, y)| TriangleMarker::new((x + 10, y), 6, BLACK.filled()));
     }
-    chart.configure_series_labels().background_style(WHITE.mix(0.85)).border_style(BLACK).draw().map_err(|e| err(path, e))?;
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .draw()
+        .map_err(|e| err(path, e))?;
     root.present().map_err(|e| err(path, e))?;
     Ok(path.into())
 }
 
 #[allow(clippy::too_many_arguments)]
-fn time_plot(path: &Path, title: &str, y_desc: &str, t_end: f64, d: &PlotData, ys: &[Vec<f64>], want: f64, tol: f64) -> Result<PathBuf, ReportError> {
+fn time_plot(
+    path: &Path,
+    title: &str,
+    y_desc: &str,
+    t_end: f64,
+    d: &PlotData,
+    ys: &[Vec<f64>],
+    want: f64,
+    tol: f64,
+) -> Result<PathBuf, ReportError> {
     let root = BitMapBackend::new(path, SIZE).into_drawing_area();
     root.fill(&WHITE).map_err(|e| err(path, e))?;
-    let (y0, y1) = range(ys.iter().flatten().copied().chain([want - tol, want + tol]), 0.06);
+    let (y0, y1) = range(
+        ys.iter().flatten().copied().chain([want - tol, want + tol]),
+        0.06,
+    );
     let mut chart = ChartBuilder::on(&root)
         .caption(title, ("sans-serif", 26))
         .margin(16)
@@ -157,10 +232,18 @@ fn time_plot(path: &Path, title: &str, y_desc: &str, t_end: f64, d: &PlotData, y
         .y_label_area_size(72)
         .build_cartesian_2d(0.0..t_end, y0..y1)
         .map_err(|e| err(path, e))?;
-    chart.configure_mesh().x_desc("t [s]").y_desc(y_desc).draw().map_err(|e| err(path, e))?;
+    chart
+        .configure_mesh()
+        .x_desc("t [s]")
+        .y_desc(y_desc)
+        .draw()
+        .map_err(|e| err(path, e))?;
     // The tolerance band of "settled" (DESIGN §4.5).
     chart
-        .draw_series(std::iter::once(Rectangle::new([(0.0, want - tol), (t_end, want + tol)], GREEN.mix(0.15).filled())))
+        .draw_series(std::iter::once(Rectangle::new(
+            [(0.0, want - tol), (t_end, want + tol)],
+            GREEN.mix(0.15).filled(),
+        )))
         .map_err(|e| err(path, e))?
         .label(format!("{want:.3} ± {tol}"))
         .legend(|(x, y)| Rectangle::new([(x, y - 5), (x + 20, y + 5)], GREEN.mix(0.3).filled()));
@@ -173,7 +256,12 @@ fn time_plot(path: &Path, title: &str, y_desc: &str, t_end: f64, d: &PlotData, y
             .label(format!("UAV {i}"))
             .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(3)));
     }
-    chart.configure_series_labels().background_style(WHITE.mix(0.85)).border_style(BLACK).draw().map_err(|e| err(path, e))?;
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .draw()
+        .map_err(|e| err(path, e))?;
     root.present().map_err(|e| err(path, e))?;
     Ok(path.into())
 }
@@ -196,22 +284,47 @@ fn histogram(path: &Path, uav: usize, r: &[Vec<u64>; 2]) -> Result<PathBuf, Repo
     }
     let top = counts.iter().flatten().copied().max().unwrap_or(1).max(1);
     let mut chart = ChartBuilder::on(&root)
-        .caption(format!("Response time, agent {uav} (state publish → setpoint publish)"), ("sans-serif", 24))
+        .caption(
+            format!("Response time, agent {uav} (state publish → setpoint publish)"),
+            ("sans-serif", 24),
+        )
         .margin(16)
         .x_label_area_size(48)
         .y_label_area_size(72)
         .build_cartesian_2d(0.0..(bin * bins as f64), 0u64..(top + top / 10 + 1))
         .map_err(|e| err(path, e))?;
-    chart.configure_mesh().x_desc("response time [µs] (last bin: ≥ p99.9)").y_desc("setpoints").draw().map_err(|e| err(path, e))?;
-    for (k, (name, c)) in [("inner loop", colour(0)), ("MPC release", colour(1))].into_iter().enumerate() {
-        let pts: Vec<(f64, u64)> = counts[k].iter().enumerate().map(|(b, &n)| ((b as f64 + 0.5) * bin, n)).collect();
+    chart
+        .configure_mesh()
+        .x_desc("response time [µs] (last bin: ≥ p99.9)")
+        .y_desc("setpoints")
+        .draw()
+        .map_err(|e| err(path, e))?;
+    for (k, (name, c)) in [("inner loop", colour(0)), ("MPC release", colour(1))]
+        .into_iter()
+        .enumerate()
+    {
+        let pts: Vec<(f64, u64)> = counts[k]
+            .iter()
+            .enumerate()
+            .map(|(b, &n)| ((b as f64 + 0.5) * bin, n))
+            .collect();
         chart
-            .draw_series(pts.iter().map(|&(x, n)| Rectangle::new([(x - bin * 0.45, 0), (x + bin * 0.45, n)], c.mix(0.55).filled())))
+            .draw_series(pts.iter().map(|&(x, n)| {
+                Rectangle::new(
+                    [(x - bin * 0.45, 0), (x + bin * 0.45, n)],
+                    c.mix(0.55).filled(),
+                )
+            }))
             .map_err(|e| err(path, e))?
             .label(format!("{name} ({} setpoints)", r[k].len()))
             .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 20, y + 5)], c.filled()));
     }
-    chart.configure_series_labels().background_style(WHITE.mix(0.85)).border_style(BLACK).draw().map_err(|e| err(path, e))?;
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .draw()
+        .map_err(|e| err(path, e))?;
     root.present().map_err(|e| err(path, e))?;
     Ok(path.into())
 }

@@ -189,7 +189,15 @@ impl Pose {
     /// A pose in the plane, heading `theta` about z.
     fn planar(x: f64, y: f64, theta: f64) -> Self {
         let h = theta / 2.0;
-        Self { position: Vec3 { x, y, z: 0.0 }, orientation: Quat { x: 0.0, y: 0.0, z: h.sin(), w: h.cos() } }
+        Self {
+            position: Vec3 { x, y, z: 0.0 },
+            orientation: Quat {
+                x: 0.0,
+                y: 0.0,
+                z: h.sin(),
+                w: h.cos(),
+            },
+        }
     }
 }
 
@@ -360,14 +368,33 @@ impl Recorder {
         let jitter_ch = w
             .add_channel(s_jitter, JITTER_TOPIC, "json", &meta)
             .map_err(mc)?;
-        let s_run = w.add_schema("encircle.Run", "jsonschema", RUN_SCHEMA.as_bytes()).map_err(mc)?;
-        let s_poses = w.add_schema("foxglove.PosesInFrame", "jsonschema", POSES_SCHEMA.as_bytes()).map_err(mc)?;
-        let s_pose = w.add_schema("foxglove.PoseInFrame", "jsonschema", POSE_SCHEMA.as_bytes()).map_err(mc)?;
+        let s_run = w
+            .add_schema("encircle.Run", "jsonschema", RUN_SCHEMA.as_bytes())
+            .map_err(mc)?;
+        let s_poses = w
+            .add_schema(
+                "foxglove.PosesInFrame",
+                "jsonschema",
+                POSES_SCHEMA.as_bytes(),
+            )
+            .map_err(mc)?;
+        let s_pose = w
+            .add_schema("foxglove.PoseInFrame", "jsonschema", POSE_SCHEMA.as_bytes())
+            .map_err(mc)?;
         let run_ch = w.add_channel(s_run, RUN_TOPIC, "json", &meta).map_err(mc)?;
-        let poses_ch = w.add_channel(s_poses, POSES_TOPIC, "json", &meta).map_err(mc)?;
-        let target_pose_ch = w.add_channel(s_pose, TARGET_POSE_TOPIC, "json", &meta).map_err(mc)?;
+        let poses_ch = w
+            .add_channel(s_poses, POSES_TOPIC, "json", &meta)
+            .map_err(mc)?;
+        let target_pose_ch = w
+            .add_channel(s_pose, TARGET_POSE_TOPIC, "json", &meta)
+            .map_err(mc)?;
         let json = serde_json::to_vec(info).expect("plain struct serialises");
-        let header = mcap::records::MessageHeader { channel_id: run_ch, sequence: 0, log_time: 0, publish_time: 0 };
+        let header = mcap::records::MessageHeader {
+            channel_id: run_ch,
+            sequence: 0,
+            log_time: 0,
+            publish_time: 0,
+        };
         w.write_to_known_channel(&header, &json).map_err(mc)?;
         Ok(Self {
             poses_ch,
@@ -438,10 +465,30 @@ impl Recorder {
         };
         self.write(self.target_ch, s.t_ns, s.publish_ns, &msg)?;
         if s.tick % POSES_EVERY == 0 || s.is_end() {
-            let stamp = || Stamp { sec: s.t_ns / 1_000_000_000, nsec: s.t_ns % 1_000_000_000 };
-            let poses = s.active().iter().map(|u| Pose::planar(u.x, u.y, u.vy.atan2(u.vx))).collect();
-            self.write(self.poses_ch, s.t_ns, s.publish_ns, &PosesMsg { timestamp: stamp(), frame_id: "world", poses })?;
-            let pose = PoseMsg { timestamp: stamp(), frame_id: "world", pose: Pose::planar(tg.x, tg.y, 0.0) };
+            let stamp = || Stamp {
+                sec: s.t_ns / 1_000_000_000,
+                nsec: s.t_ns % 1_000_000_000,
+            };
+            let poses = s
+                .active()
+                .iter()
+                .map(|u| Pose::planar(u.x, u.y, u.vy.atan2(u.vx)))
+                .collect();
+            self.write(
+                self.poses_ch,
+                s.t_ns,
+                s.publish_ns,
+                &PosesMsg {
+                    timestamp: stamp(),
+                    frame_id: "world",
+                    poses,
+                },
+            )?;
+            let pose = PoseMsg {
+                timestamp: stamp(),
+                frame_id: "world",
+                pose: Pose::planar(tg.x, tg.y, 0.0),
+            };
             self.write(self.target_pose_ch, s.t_ns, s.publish_ns, &pose)?;
         }
         Ok(())

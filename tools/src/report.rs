@@ -34,7 +34,10 @@ pub struct Args {
 pub enum ReportError {
     /// The file could not be read.
     #[error("{path}: {source}")]
-    Io { path: PathBuf, source: std::io::Error },
+    Io {
+        path: PathBuf,
+        source: std::io::Error,
+    },
     /// The file is not an MCAP record (wrong magic bytes, or unreadable from the start).
     #[error("{path} is not an MCAP record: {reason}")]
     NotMcap { path: PathBuf, reason: String },
@@ -70,13 +73,23 @@ pub struct RunData {
 
 /// Reads a record. Whatever precedes a cut is kept; the cut is described in `truncated`.
 pub fn read(path: &Path) -> Result<RunData, ReportError> {
-    let bytes = std::fs::read(path).map_err(|source| ReportError::Io { path: path.into(), source })?;
+    let bytes = std::fs::read(path).map_err(|source| ReportError::Io {
+        path: path.into(),
+        source,
+    })?;
     if bytes.len() < 8 || &bytes[..8] != b"\x89MCAP0\r\n" {
-        return Err(ReportError::NotMcap { path: path.into(), reason: "it does not start with the MCAP magic bytes".into() });
+        return Err(ReportError::NotMcap {
+            path: path.into(),
+            reason: "it does not start with the MCAP magic bytes".into(),
+        });
     }
     let options = enumset::enum_set!(mcap::read::Options::IgnoreEndMagic);
-    let stream = mcap::MessageStream::new_with_options(&bytes, options)
-        .map_err(|e| ReportError::NotMcap { path: path.into(), reason: e.to_string() })?;
+    let stream = mcap::MessageStream::new_with_options(&bytes, options).map_err(|e| {
+        ReportError::NotMcap {
+            path: path.into(),
+            reason: e.to_string(),
+        }
+    })?;
     let mut data = RunData::default();
     let mut by_tick: BTreeMap<u64, Tick> = BTreeMap::new();
     let mut have_info = false;
@@ -102,10 +115,16 @@ pub fn read(path: &Path) -> Result<RunData, ReportError> {
             let f = |k: &str| v[k].as_f64().unwrap_or(0.0);
             let tick = (msg.log_time as f64 * 1e-9 / data.info.tick_s.max(1e-9)).round() as u64;
             let n = data.info.n;
-            let entry = by_tick.entry(tick).or_insert_with(|| Tick { t: f("t"), target: [0.0; 4], uavs: vec![None; n] });
+            let entry = by_tick.entry(tick).or_insert_with(|| Tick {
+                t: f("t"),
+                target: [0.0; 4],
+                uavs: vec![None; n],
+            });
             entry.target = [f("x"), f("y"), f("vx"), f("vy")];
         } else if let Some(rest) = topic.strip_prefix("/uav/") {
-            let Some((i, kind)) = rest.split_once('/') else { continue };
+            let Some((i, kind)) = rest.split_once('/') else {
+                continue;
+            };
             let Ok(i) = i.parse::<usize>() else { continue };
             if i >= data.info.n {
                 continue;
@@ -113,7 +132,11 @@ pub fn read(path: &Path) -> Result<RunData, ReportError> {
             if kind == "state" {
                 if let Ok(s) = serde_json::from_slice::<StateMsg>(&msg.data) {
                     let n = data.info.n;
-                    let entry = by_tick.entry(s.tick).or_insert_with(|| Tick { t: s.t, target: [0.0; 4], uavs: vec![None; n] });
+                    let entry = by_tick.entry(s.tick).or_insert_with(|| Tick {
+                        t: s.t,
+                        target: [0.0; 4],
+                        uavs: vec![None; n],
+                    });
                     entry.uavs[i] = Some(s);
                 }
             } else if kind == "setpoint" {
@@ -135,7 +158,10 @@ pub fn read(path: &Path) -> Result<RunData, ReportError> {
         data.truncated = Some("the record has no /summary: the recorder did not finish".into());
     }
     // Keep whole ticks only: the tick at a cut may lack some UAVs.
-    data.ticks = by_tick.into_values().filter(|t| t.uavs.iter().all(Option::is_some)).collect();
+    data.ticks = by_tick
+        .into_values()
+        .filter(|t| t.uavs.iter().all(Option::is_some))
+        .collect();
     Ok(data)
 }
 
@@ -153,7 +179,14 @@ pub fn metrics(data: &RunData) -> Vec<UavMetrics> {
         state.target.vy = tick.target[3];
         for (u, s) in state.uavs.iter_mut().zip(&tick.uavs) {
             let s = s.as_ref().expect("whole ticks only");
-            *u = UavState { x: s.x, y: s.y, vx: s.vx, vy: s.vy, flags: s.flags, ..Default::default() };
+            *u = UavState {
+                x: s.x,
+                y: s.y,
+                vx: s.vx,
+                vy: s.vy,
+                flags: s.flags,
+                ..Default::default()
+            };
         }
         m.observe(&state);
     }
@@ -170,12 +203,21 @@ struct Series {
 
 fn series(data: &RunData) -> Series {
     let n = data.info.n;
-    let mut s = Series { t: Vec::new(), r: vec![Vec::new(); n], phidot: vec![Vec::new(); n], gap: vec![Vec::new(); n] };
+    let mut s = Series {
+        t: Vec::new(),
+        r: vec![Vec::new(); n],
+        phidot: vec![Vec::new(); n],
+        gap: vec![Vec::new(); n],
+    };
     let mut ring = Ring::with_capacity(MAX_UAVS);
     for tick in &data.ticks {
         let [tx, ty, tvx, tvy] = tick.target;
         let uavs: Vec<&StateMsg> = tick.uavs.iter().flatten().collect();
-        ring.rebuild(uavs.iter().enumerate().map(|(i, u)| (i, (u.y - ty).atan2(u.x - tx))));
+        ring.rebuild(
+            uavs.iter()
+                .enumerate()
+                .map(|(i, u)| (i, (u.y - ty).atan2(u.x - tx))),
+        );
         s.t.push(tick.t);
         for (i, u) in uavs.iter().enumerate() {
             let p = polar(u.x - tx, u.y - ty, u.vx - tvx, u.vy - tvy);
@@ -211,7 +253,10 @@ pub fn main(args: Args) -> ExitCode {
     };
     if let Some(why) = &data.truncated {
         let t = data.ticks.last().map(|t| t.t).unwrap_or(0.0);
-        eprintln!("warning: {} is truncated ({why}); reporting up to t = {t:.2} s", args.record.display());
+        eprintln!(
+            "warning: {} is truncated ({why}); reporting up to t = {t:.2} s",
+            args.record.display()
+        );
     }
     let uavs = metrics(&data);
     let gaps = gaps_settle(&uavs);
@@ -221,7 +266,10 @@ pub fn main(args: Args) -> ExitCode {
     }
     let mut plots = Vec::new();
     if !args.no_plots && !data.ticks.is_empty() {
-        let dir = args.out.clone().unwrap_or_else(|| default_plot_dir(&args.record));
+        let dir = args
+            .out
+            .clone()
+            .unwrap_or_else(|| default_plot_dir(&args.record));
         match crate::plots::draw(&series_for_plots(&data), &dir) {
             Ok(p) => plots = p,
             Err(e) => {
@@ -244,7 +292,10 @@ pub fn main(args: Args) -> ExitCode {
             summary: data.summary.as_ref(),
             plots: plots.iter().map(|p| p.display().to_string()).collect(),
         };
-        println!("{}", serde_json::to_string_pretty(&report).unwrap_or_default());
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&report).unwrap_or_default()
+        );
         return ExitCode::SUCCESS;
     }
     println!(
@@ -254,12 +305,21 @@ pub fn main(args: Args) -> ExitCode {
         data.info.n,
         data.ticks.len(),
         sim_time_s,
-        if data.truncated.is_some() { " (TRUNCATED)" } else { "" }
+        if data.truncated.is_some() {
+            " (TRUNCATED)"
+        } else {
+            ""
+        }
     );
     for line in control_table(&uavs, gaps) {
         println!("{line}");
     }
-    if let Some(t) = data.summary.as_ref().map(|s| &s.timing).filter(|t| !t.agents.is_empty()) {
+    if let Some(t) = data
+        .summary
+        .as_ref()
+        .map(|s| &s.timing)
+        .filter(|t| !t.agents.is_empty())
+    {
         println!("timing:");
         for (line, _) in crate::monitor::table(t, &[]) {
             println!("{line}");
@@ -267,7 +327,12 @@ pub fn main(args: Args) -> ExitCode {
     } else if !data.timing.is_empty() {
         println!("timing (from the last /timing messages before the cut):");
         for (topic, v) in &data.timing {
-            println!("{topic:<18} releases {:>7} misses {:>5} response p99 {:>9.1} µs", v["releases"], v["misses"], v["response_p99_ns"].as_f64().unwrap_or(0.0) / 1e3);
+            println!(
+                "{topic:<18} releases {:>7} misses {:>5} response p99 {:>9.1} µs",
+                v["releases"],
+                v["misses"],
+                v["response_p99_ns"].as_f64().unwrap_or(0.0) / 1e3
+            );
         }
     }
     println!("faults: none recorded");
@@ -292,9 +357,18 @@ fn default_plot_dir(record: &Path) -> PathBuf {
 fn series_for_plots(data: &RunData) -> crate::plots::PlotData {
     let s = series(data);
     let paths = (0..data.info.n)
-        .map(|i| data.ticks.iter().filter_map(|t| t.uavs[i].as_ref().map(|u| (u.x, u.y))).collect())
+        .map(|i| {
+            data.ticks
+                .iter()
+                .filter_map(|t| t.uavs[i].as_ref().map(|u| (u.x, u.y)))
+                .collect()
+        })
         .collect();
-    let target = data.ticks.iter().map(|t| (t.target[0], t.target[1])).collect();
+    let target = data
+        .ticks
+        .iter()
+        .map(|t| (t.target[0], t.target[1]))
+        .collect();
     crate::plots::PlotData {
         n: data.info.n,
         r_d: data.info.r_d,

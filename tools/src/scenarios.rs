@@ -14,17 +14,32 @@ pub struct Args {
 
 /// The first comment line of a scenario file: its description.
 fn description(text: &str) -> String {
-    text.lines().find_map(|l| l.strip_prefix('#')).map(|l| l.trim().to_string()).unwrap_or_default()
+    text.lines()
+        .find_map(|l| l.strip_prefix('#'))
+        .map(|l| l.trim().to_string())
+        .unwrap_or_default()
 }
 
 fn shipped_dir(args: &Args) -> Option<PathBuf> {
-    let candidates = [args.dir.clone(), Some(PathBuf::from("scenarios")), Some(PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../scenarios")))];
+    let candidates = [
+        args.dir.clone(),
+        Some(PathBuf::from("scenarios")),
+        Some(PathBuf::from(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../scenarios"
+        ))),
+    ];
     candidates.into_iter().flatten().find(|d| d.is_dir())
 }
 
 pub fn main(args: Args) -> ExitCode {
-    println!("{:<28} {:<8} {:>4} {:>7}  description", "scenario", "vehicle", "N", "secs");
-    let line = |name: &str, text: &str| match ScenarioSource::from_str(name, text).and_then(|s| s.load()) {
+    println!(
+        "{:<28} {:<8} {:>4} {:>7}  description",
+        "scenario", "vehicle", "N", "secs"
+    );
+    let line = |name: &str, text: &str| match ScenarioSource::from_str(name, text)
+        .and_then(|s| s.load())
+    {
         Ok(s) => println!(
             "{:<28} {:<8} {:>4} {:>7}  {}",
             name,
@@ -38,7 +53,12 @@ pub fn main(args: Args) -> ExitCode {
     line("(built-in) paper-lmpc", PAPER_LMPC_TOML);
     if let Some(dir) = shipped_dir(&args) {
         let mut files: Vec<PathBuf> = std::fs::read_dir(&dir)
-            .map(|d| d.flatten().map(|e| e.path()).filter(|p| p.extension().is_some_and(|x| x == "toml")).collect())
+            .map(|d| {
+                d.flatten()
+                    .map(|e| e.path())
+                    .filter(|p| p.extension().is_some_and(|x| x == "toml"))
+                    .collect()
+            })
             .unwrap_or_default();
         files.sort();
         for f in files {

@@ -18,16 +18,20 @@ use encircle_runtime::service::{
 
 use crate::geometry::{polar, Ring};
 use crate::lmpc::{
-    feedback_linearise, Lmpc, LmpcError, LmpcInput, LmpcOutput, LmpcParams, QballModel, SolveStatus,
+    feedback_linearise, Lmpc, LmpcError, LmpcInput, LmpcParams, QballModel, SolveStatus,
 };
+use crate::nmpc::{Nmpc, NmpcError, NmpcInput, NmpcParams, SqpMode, UnicycleBounds};
+use encircle_runtime::scenario::{ControllerKind, NmpcMode};
 
 /// Why an agent could not start or run.
 #[derive(Debug)]
 pub enum AgentError {
     /// `--uav` is not a UAV of the scenario.
     NoSuchUav { uav: usize, n: usize },
-    /// The controller's parameters are invalid.
+    /// The LMPC's parameters are invalid.
     Controller(LmpcError),
+    /// The NMPC's parameters are invalid.
+    Nmpc(NmpcError),
     /// The transport failed.
     Transport(TransportError),
 }
@@ -42,6 +46,7 @@ impl fmt::Display for AgentError {
                 )
             }
             Self::Controller(e) => write!(f, "controller: {e}"),
+            Self::Nmpc(e) => write!(f, "controller: {e}"),
             Self::Transport(e) => write!(f, "{e}"),
         }
     }
@@ -76,7 +81,37 @@ pub fn lmpc_params(s: &Scenario) -> LmpcParams {
         v1_max: c.v1_max,
         v2_max: c.v2_max,
         phidot_max: c.phidot_max,
-        r_min: c.r_min,
+        r_min: c.r_safe,
+    }
+}
+
+/// The NMPC parameters of a scenario.
+pub fn nmpc_params(s: &Scenario) -> NmpcParams {
+    let c = &s.controller;
+    let u = &s.plant.unicycle;
+    NmpcParams {
+        horizon: c.horizon,
+        dt: c.dt,
+        alpha: c.alpha,
+        beta: c.beta,
+        mu: c.mu,
+        gamma: s.swarm.gamma,
+        r_d: s.swarm.r_d,
+        phi_d: s.swarm.phi_d,
+        r_safe: c.r_safe,
+        bounds: UnicycleBounds {
+            v_min: u.v_min,
+            v_max: u.v_max,
+            a_max: u.a_max,
+            w_max: u.w_max,
+        },
+        mode: match c.nmpc.mode {
+            NmpcMode::Rti => SqpMode::Rti,
+            NmpcMode::Sqp => SqpMode::Full {
+                max_iterations: c.nmpc.max_iterations,
+            },
+        },
+        budget_ns: (c.nmpc.budget * 1e9) as u64,
     }
 }
 
@@ -84,12 +119,11 @@ pub fn lmpc_params(s: &Scenario) -> LmpcParams {
 /// [`Controller::new`]; [`Controller::step`] does not allocate.
 pub struct Controller {
     uav: usize,
-    lmpc: Lmpc,
+    law: Law,
     ring: Ring,
-    model: QballModel,
     ticks_per_control: u64,
-    /// The held MPC solution and the tick of its release.
-    held: Option<(u64, LmpcOutput, u64 /* solve ns */)>,
+    /// The held MPC solution.
+    held: Option<Held>,
     /// The newest state tick acted on: older or duplicate samples are ignored.
     last_tick: Option<u64>,
     /// The last setpoint computed from a valid own state.
@@ -99,17 +133,46 @@ pub struct Controller {
     solve_delay: Option<Duration>,
 }
 
+/// The control law of an agent.
+enum Law {
+    /// LMPC on the feedback-linearised Qball-X4; the inner loop re-linearises every tick.
+    Lmpc { lmpc: Lmpc, model: QballModel },
+    /// NMPC on the unicycle; its command (ω, a) is held between releases.
+    Nmpc(Box<Nmpc>),
+}
+
+/// The solution of the last release, held until the next one.
+#[derive(Debug, Clone, Copy)]
+struct Held {
+    /// The release tick.
+    tick: u64,
+    /// The LMPC's v = (r̈, φ̈), or the NMPC's u = (ω, a).
+    v: [f64; 2],
+    status: SolveStatus,
+    iterations: u32,
+    phi_di: f64,
+    solve_ns: u64,
+}
+
 impl Controller {
     pub fn new(scenario: &Scenario, uav: usize) -> Result<Self, AgentError> {
         let n = scenario.swarm.n;
         if uav >= n {
             return Err(AgentError::NoSuchUav { uav, n });
         }
+        let law = match scenario.controller.kind {
+            ControllerKind::Lmpc => Law::Lmpc {
+                lmpc: Lmpc::new(lmpc_params(scenario))?,
+                model: scenario.controller.model,
+            },
+            ControllerKind::Nmpc => Law::Nmpc(Box::new(
+                Nmpc::new(nmpc_params(scenario)).map_err(AgentError::Nmpc)?,
+            )),
+        };
         Ok(Self {
             uav,
-            lmpc: Lmpc::new(lmpc_params(scenario))?,
+            law,
             ring: Ring::with_capacity(MAX_UAVS),
-            model: scenario.controller.model,
             ticks_per_control: scenario.ticks_per_control(),
             held: None,
             last_tick: None,
@@ -158,7 +221,7 @@ impl Controller {
         let release = k.is_multiple_of(self.ticks_per_control)
             || self
                 .held
-                .is_none_or(|(tk, _, _)| k >= tk + self.ticks_per_control);
+                .is_none_or(|h| k >= h.tick + self.ticks_per_control);
         if release {
             self.ring.rebuild(
                 uavs.iter()
@@ -171,19 +234,46 @@ impl Controller {
                 None => (std::f64::consts::TAU, std::f64::consts::TAU),
             };
             let started = monotonic_ns();
-            let out = self.lmpc.solve(&LmpcInput {
-                own: p,
-                d_lead,
-                d_lag,
-            });
+            let (v, status, iterations, phi_di) = match &mut self.law {
+                Law::Lmpc { lmpc, .. } => {
+                    let o = lmpc.solve(&LmpcInput {
+                        own: p,
+                        d_lead,
+                        d_lag,
+                    });
+                    (o.v, o.status, o.iterations, o.phi_di)
+                }
+                Law::Nmpc(nmpc) => {
+                    let o = nmpc.solve(&NmpcInput {
+                        p: [own.x, own.y, own.theta, own.speed],
+                        target,
+                        d_lead,
+                        d_lag,
+                    });
+                    (o.u, o.status, o.iterations, o.phi_di)
+                }
+            };
             if let Some(d) = self.solve_delay {
                 std::thread::sleep(d);
             }
             let solve_ns = monotonic_ns() - started;
-            self.held = Some((k, out, solve_ns));
+            self.held = Some(Held {
+                tick: k,
+                v,
+                status,
+                iterations,
+                phi_di,
+                solve_ns,
+            });
         }
-        let (mpc_tick, out, solve_ns) = self.held?;
-        let cmd = feedback_linearise(&self.model, [own.x, own.y, own.vx, own.vy], &target, out.v);
+        let held = self.held?;
+        let (mpc_tick, solve_ns) = (held.tick, held.solve_ns);
+        let cmd = match &self.law {
+            Law::Lmpc { model, .. } => {
+                feedback_linearise(model, [own.x, own.y, own.vx, own.vy], &target, held.v)
+            }
+            Law::Nmpc(_) => held.v,
+        };
         let sp = Setpoint {
             uav: self.uav as u32,
             kind: if release {
@@ -199,11 +289,11 @@ impl Controller {
             finish_ns: monotonic_ns(),
             publish_ns: 0,
             solve_ns: if release { solve_ns } else { 0 },
-            status: out.status as u32,
-            iterations: out.iterations,
+            status: held.status as u32,
+            iterations: held.iterations,
             cmd,
-            v: out.v,
-            phi_di: out.phi_di,
+            v: held.v,
+            phi_di: held.phi_di,
         };
         if cmd.iter().all(|c| c.is_finite()) {
             self.last_good = Some(sp);

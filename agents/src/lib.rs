@@ -1,3 +1,4 @@
 pub mod agent;
 pub mod geometry;
 pub mod lmpc;
+pub mod nmpc;

@@ -1,6 +1,7 @@
 //! Pure vehicle models: state in, derivative out. No IPC, no clock. The caller owns the state.
 
-use encircle_runtime::scenario::QballConstants;
+use encircle_runtime::msg::TargetState;
+use encircle_runtime::scenario::{QballConstants, Target, TargetMotion, UnicycleConstants};
 
 /// Qball-X4 with its autopilot in the loop (eq. 36): per axis x″ = −k x − c x′ + b u.
 /// State `[x, y, vx, vy]`, input `[Xd, Yd]`.
@@ -50,9 +51,211 @@ impl Qball {
     }
 }
 
+/// The unicycle (Sec. III-B): state `[x, y, θ, V]`, input `[ω, a]`. The plant enforces the bounds:
+/// ω and a are clamped, and V is held in [v_min, v_max].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Unicycle {
+    pub c: UnicycleConstants,
+}
+
+impl Unicycle {
+    pub fn new(c: UnicycleConstants) -> Self {
+        Self { c }
+    }
+
+    /// The input as the vehicle can apply it.
+    pub fn clamp(&self, u: [f64; 2]) -> [f64; 2] {
+        [
+            u[0].clamp(-self.c.w_max, self.c.w_max),
+            u[1].clamp(-self.c.a_max, self.c.a_max),
+        ]
+    }
+
+    fn derivative(s: &[f64; 4], u: [f64; 2]) -> [f64; 4] {
+        [s[3] * s[2].cos(), s[3] * s[2].sin(), u[0], u[1]]
+    }
+
+    /// One RK4 step of length `h` with the (clamped) input held; V saturates at its bounds.
+    pub fn rk4_step(&self, s: &mut [f64; 4], u: [f64; 2], h: f64) {
+        let u = self.clamp(u);
+        let add = |a: &[f64; 4], k: &[f64; 4], f: f64| {
+            [
+                a[0] + f * k[0],
+                a[1] + f * k[1],
+                a[2] + f * k[2],
+                a[3] + f * k[3],
+            ]
+        };
+        let k1 = Self::derivative(s, u);
+        let k2 = Self::derivative(&add(s, &k1, h / 2.0), u);
+        let k3 = Self::derivative(&add(s, &k2, h / 2.0), u);
+        let k4 = Self::derivative(&add(s, &k3, h), u);
+        for i in 0..4 {
+            s[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
+        }
+        s[3] = s[3].clamp(self.c.v_min, self.c.v_max);
+    }
+
+    /// The failsafe of a vehicle that cannot hover: loiter at the slowest speed on the tightest
+    /// circle (radius v_min / w_max).
+    pub fn loiter_command(&self, s: &[f64; 4], h: f64) -> [f64; 2] {
+        [
+            self.c.w_max,
+            ((self.c.v_min - s[3]) / h).clamp(-self.c.a_max, self.c.a_max),
+        ]
+    }
+}
+
+/// The target's motion (`[target]`): position, velocity and acceleration at every tick. A random
+/// walk draws from a seeded generator, so a run reproduces exactly.
+#[derive(Debug, Clone)]
+pub struct TargetPath {
+    cfg: Target,
+    state: TargetState,
+    rng: u64,
+}
+
+impl TargetPath {
+    pub fn new(cfg: &Target) -> Self {
+        let mut path = Self {
+            cfg: cfg.clone(),
+            state: TargetState::default(),
+            rng: cfg.seed.max(1),
+        };
+        path.state = path.at(0.0);
+        path
+    }
+
+    /// The closed-form motions at time t.
+    fn at(&self, t: f64) -> TargetState {
+        let c = &self.cfg;
+        match c.motion {
+            TargetMotion::Stationary | TargetMotion::RandomWalk => TargetState {
+                x: c.x,
+                y: c.y,
+                ..Default::default()
+            },
+            TargetMotion::Line => TargetState {
+                x: c.x + c.vx * t,
+                y: c.y + c.vy * t,
+                vx: c.vx,
+                vy: c.vy,
+                ax: 0.0,
+                ay: 0.0,
+            },
+            TargetMotion::Circle => {
+                let (w, r, a) = (c.omega, c.radius, c.omega * t);
+                TargetState {
+                    x: c.x + r * a.cos(),
+                    y: c.y + r * a.sin(),
+                    vx: -r * w * a.sin(),
+                    vy: r * w * a.cos(),
+                    ax: -r * w * w * a.cos(),
+                    ay: -r * w * w * a.sin(),
+                }
+            }
+        }
+    }
+
+    /// A standard normal draw (xorshift64* and Box–Muller).
+    fn normal(&mut self) -> f64 {
+        let mut uniform = || {
+            self.rng ^= self.rng >> 12;
+            self.rng ^= self.rng << 25;
+            self.rng ^= self.rng >> 27;
+            ((self.rng.wrapping_mul(0x2545_f491_4f6c_dd1d) >> 11) as f64 + 0.5)
+                / (1u64 << 53) as f64
+        };
+        let (u1, u2) = (uniform(), uniform());
+        (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
+    }
+
+    /// The target at tick k + 1, given that `self` is at tick k, with ticks of `h` s.
+    pub fn advance(&mut self, k: u64, h: f64) -> TargetState {
+        if self.cfg.motion == TargetMotion::RandomWalk {
+            // Ornstein–Uhlenbeck velocity: a = −v/τ + σ·ξ; the acceleration is what the agents see.
+            let (tau, sigma) = (self.cfg.tau, self.cfg.sigma);
+            let (nx, ny) = (self.normal(), self.normal());
+            let s = &mut self.state;
+            s.ax = -s.vx / tau + sigma * nx;
+            s.ay = -s.vy / tau + sigma * ny;
+            s.x += s.vx * h + 0.5 * s.ax * h * h;
+            s.y += s.vy * h + 0.5 * s.ay * h * h;
+            s.vx += s.ax * h;
+            s.vy += s.ay * h;
+        } else {
+            self.state = self.at((k + 1) as f64 * h);
+        }
+        self.state
+    }
+
+    pub fn state(&self) -> TargetState {
+        self.state
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_unicycle_keeps_its_bounds() {
+        let m = Unicycle::new(UnicycleConstants::default());
+        let mut s = [0.0, 0.0, 0.0, 0.2];
+        for _ in 0..200 {
+            m.rk4_step(&mut s, [9.0, 9.0], 0.01);
+        }
+        assert!(
+            (s[3] - 0.5).abs() < 1e-12,
+            "speed saturates at v_max: {s:?}"
+        );
+        // ω was clamped to 0.5 rad/s: θ after 2 s is 1 rad.
+        assert!((s[2] - 1.0).abs() < 1e-9, "{s:?}");
+        for _ in 0..200 {
+            m.rk4_step(&mut s, [0.0, -9.0], 0.01);
+        }
+        assert!(
+            (s[3] - 0.1).abs() < 1e-12,
+            "speed saturates at v_min: {s:?}"
+        );
+    }
+
+    #[test]
+    fn target_motions() {
+        let mut circle = TargetPath::new(&Target {
+            motion: TargetMotion::Circle,
+            radius: 1.0,
+            omega: 0.1,
+            ..Default::default()
+        });
+        assert!((circle.state().x - 1.0).abs() < 1e-12);
+        let mut last = circle.state();
+        for k in 0..1000 {
+            last = circle.advance(k, 0.01);
+        }
+        // 10 s at 0.1 rad/s: 1 rad round the unit circle, with the matching velocity.
+        assert!((last.x - 1f64.cos()).abs() < 1e-12 && (last.y - 1f64.sin()).abs() < 1e-12);
+        assert!((last.vx + 0.1 * 1f64.sin()).abs() < 1e-12);
+        let mut line = TargetPath::new(&Target {
+            motion: TargetMotion::Line,
+            vx: 0.05,
+            ..Default::default()
+        });
+        for k in 0..100 {
+            last = line.advance(k, 0.01);
+        }
+        assert!((last.x - 0.05).abs() < 1e-12);
+        let walk = |seed| {
+            let mut w = TargetPath::new(&Target {
+                motion: TargetMotion::RandomWalk,
+                seed,
+                ..Default::default()
+            });
+            (0..1000).map(|k| w.advance(k, 0.01)).last().unwrap()
+        };
+        assert_eq!(walk(7), walk(7), "a seeded walk reproduces");
+        assert_ne!(walk(7), walk(8));
+    }
 
     #[test]
     fn hover_command_is_an_equilibrium() {

@@ -10,10 +10,8 @@ use core::time::Duration;
 use std::fmt;
 
 use encircle_runtime::clock::{monotonic_ns, Clock, LockstepClock, MonotonicClock};
-use encircle_runtime::msg::{
-    control, flags, run_flags, Setpoint, SwarmState, TargetState, NO_SETPOINT,
-};
-use encircle_runtime::scenario::{Mode, Scenario};
+use encircle_runtime::msg::{control, flags, run_flags, Setpoint, SwarmState, NO_SETPOINT};
+use encircle_runtime::scenario::{Mode, Scenario, Vehicle};
 use encircle_runtime::service::{
     react, termination_requested, Domain, Flow, ReactEnd, Source, StateTx, TransportError, Wake,
     RECORDER_BUFFER,
@@ -21,7 +19,7 @@ use encircle_runtime::service::{
 
 use encircle_runtime::timing::{LatencyHistogram, LatencySummary};
 
-use crate::dynamics::Qball;
+use crate::dynamics::{Qball, TargetPath, Unicycle};
 
 /// How the plant is started.
 #[derive(Debug, Clone)]
@@ -99,9 +97,11 @@ impl From<TransportError> for PlantError {
 /// The simulated swarm: the caller-owned vehicle states and the plant's bookkeeping.
 /// Every buffer is allocated in [`Vehicles::new`].
 pub struct Vehicles {
-    model: Qball,
-    /// `[x, y, vx, vy]` per UAV.
+    model: Model,
+    /// `[x, y, vx, vy]` per Qball-X4, `[x, y, θ, V]` per unicycle.
     s: Vec<[f64; 4]>,
+    /// The target, which moves with the swarm's clock.
+    target: TargetPath,
     /// The command held over the current tick.
     cmd: Vec<[f64; 2]>,
     /// The newest accepted setpoint's state tick and sequence number.
@@ -122,20 +122,46 @@ pub struct Vehicles {
     pub response: LatencyHistogram,
 }
 
+/// The vehicle model of a run.
+#[derive(Debug, Clone, Copy)]
+enum Model {
+    Qball(Qball),
+    Unicycle(Unicycle),
+}
+
 impl Vehicles {
     pub fn new(scenario: &Scenario) -> Self {
         let n = scenario.swarm.n;
-        let model = Qball::new(scenario.plant.qball);
-        let s: Vec<[f64; 4]> = scenario
-            .plant
+        let pl = &scenario.plant;
+        let model = match pl.vehicle {
+            Vehicle::Qball => Model::Qball(Qball::new(pl.qball)),
+            Vehicle::Unicycle => Model::Unicycle(Unicycle::new(pl.unicycle)),
+        };
+        let s: Vec<[f64; 4]> = pl
             .initial
             .iter()
-            .map(|p| [p[0], p[1], 0.0, 0.0])
+            .map(|p| match model {
+                // The Qball-X4 starts hovering; the unicycle at its initial speed and heading.
+                Model::Qball(_) => [p[0], p[1], 0.0, 0.0],
+                Model::Unicycle(_) => [
+                    p[0],
+                    p[1],
+                    pl.unicycle.initial_heading,
+                    pl.unicycle.initial_speed,
+                ],
+            })
             .collect();
-        let cmd = s.iter().map(|v| model.hover_command(v[0], v[1])).collect();
+        let cmd = s
+            .iter()
+            .map(|v| match model {
+                Model::Qball(q) => q.hover_command(v[0], v[1]),
+                Model::Unicycle(_) => [0.0, 0.0],
+            })
+            .collect();
         Self {
             model,
             s,
+            target: TargetPath::new(&scenario.target),
             cmd,
             sp_tick: vec![None; n],
             sp_seq: vec![None; n],
@@ -220,8 +246,17 @@ impl Vehicles {
     /// failsafe: it hovers at its position at k+1.
     pub fn step(&mut self, k: u64) {
         for i in 0..self.s.len() {
-            self.model.rk4_step(&mut self.s[i], self.cmd[i], self.h);
+            match &self.model {
+                Model::Qball(q) => q.rk4_step(&mut self.s[i], self.cmd[i], self.h),
+                Model::Unicycle(u) => {
+                    if self.failsafe[i].is_some() {
+                        self.cmd[i] = u.loiter_command(&self.s[i], self.h);
+                    }
+                    u.rk4_step(&mut self.s[i], self.cmd[i], self.h)
+                }
+            }
         }
+        self.target.advance(k, self.h);
         self.tick = k + 1;
         for i in 0..self.s.len() {
             if self.is_stale(i) && self.failsafe[i].is_none() {
@@ -229,7 +264,10 @@ impl Vehicles {
                 let hover = [self.s[i][0], self.s[i][1]];
                 self.failsafe[i] = Some(hover);
                 self.flags[i] |= flags::STALE_SETPOINT | flags::FAILSAFE;
-                self.cmd[i] = self.model.hover_command(hover[0], hover[1]);
+                self.cmd[i] = match &self.model {
+                    Model::Qball(q) => q.hover_command(hover[0], hover[1]),
+                    Model::Unicycle(u) => u.loiter_command(&self.s[i], self.h),
+                };
             }
         }
     }
@@ -237,15 +275,28 @@ impl Vehicles {
     /// Writes the swarm into a state sample.
     pub fn write(&self, out: &mut SwarmState) {
         out.n = self.s.len() as u32;
+        out.target = self.target.state();
         for (i, u) in out.uavs[..self.s.len()].iter_mut().enumerate() {
             let s = &self.s[i];
             u.x = s[0];
             u.y = s[1];
-            u.vx = s[2];
-            u.vy = s[3];
-            u.speed = s[2].hypot(s[3]);
-            u.theta = s[3].atan2(s[2]);
-            u.applied = self.cmd[i];
+            match &self.model {
+                Model::Qball(_) => {
+                    u.vx = s[2];
+                    u.vy = s[3];
+                    u.speed = s[2].hypot(s[3]);
+                    u.theta = s[3].atan2(s[2]);
+                    u.applied = self.cmd[i];
+                }
+                Model::Unicycle(m) => {
+                    u.vx = s[3] * s[2].cos();
+                    u.vy = s[3] * s[2].sin();
+                    u.speed = s[3];
+                    u.theta = s[2];
+                    // What the vehicle applies: the plant enforces the bounds.
+                    u.applied = m.clamp(self.cmd[i]);
+                }
+            }
             u.setpoint_tick = self.sp_tick[i].unwrap_or(NO_SETPOINT);
             u.setpoint_mpc_tick = self.sp_mpc_tick[i].unwrap_or(NO_SETPOINT);
             u.flags = self.flags[i];
@@ -271,11 +322,6 @@ pub fn run(
 
     wait_for_subscribers(&state_tx, scenario, opts)?;
 
-    let target = TargetState {
-        x: scenario.target.x,
-        y: scenario.target.y,
-        ..Default::default()
-    };
     let tick_ns = scenario.tick_ns();
     let mode_flag = if lockstep { run_flags::LOCKSTEP } else { 0 };
     let publish = |v: &Vehicles, k: u64, wake_ns: u64, ideal_ns: u64, end: bool| {
@@ -285,7 +331,6 @@ pub fn run(
             out.wake_ns = wake_ns;
             out.ideal_ns = ideal_ns;
             out.run_flags = mode_flag | if end { run_flags::END } else { 0 };
-            out.target = target;
             v.write(out);
         })
     };
@@ -553,7 +598,10 @@ mod tests {
         assert_eq!(v.failsafe_entries, 3, "UAVs 1 and 2 never got a setpoint");
         // Hovering: the held command is the hover command of the latched position.
         let hover = v.failsafe[0].unwrap();
-        assert_eq!(v.cmd[0], v.model.hover_command(hover[0], hover[1]));
+        let Model::Qball(q) = v.model else {
+            panic!("the paper case flies the Qball-X4")
+        };
+        assert_eq!(v.cmd[0], q.hover_command(hover[0], hover[1]));
         // A setpoint that is newer but itself too old does not end the failsafe.
         assert!(v.accept(&setpoint(0, 0, 1, [0.5, 0.5])));
         assert_ne!(v.flags[0] & flags::FAILSAFE, 0);

@@ -84,6 +84,39 @@ pub struct Swarm {
 pub enum Vehicle {
     /// The Qball-X4 identified model with its autopilot in the loop (eq. 36).
     Qball,
+    /// The unicycle of Sec. III-B: state [x, y, θ, V], input [ω, a] (for the NMPC).
+    Unicycle,
+}
+
+/// `[plant.unicycle]`: the unicycle's bounds, which the plant enforces too, and its start.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct UnicycleConstants {
+    /// Speed bounds V ∈ [v_min, v_max], m/s.
+    pub v_min: f64,
+    pub v_max: f64,
+    /// |a| ≤ a_max, m/s².
+    pub a_max: f64,
+    /// |ω| ≤ w_max, rad/s.
+    pub w_max: f64,
+    /// Initial speed of every UAV, m/s.
+    pub initial_speed: f64,
+    /// Initial heading of every UAV, rad.
+    pub initial_heading: f64,
+}
+
+impl Default for UnicycleConstants {
+    /// The paper's Sec. VI values.
+    fn default() -> Self {
+        Self {
+            v_min: 0.1,
+            v_max: 0.5,
+            a_max: 0.5,
+            w_max: 0.5,
+            initial_speed: 0.2,
+            initial_heading: 0.0,
+        }
+    }
 }
 
 /// Second-order axis models x″ = −kx x − cx x′ + bx Xd and y″ = −ky y − cy y′ + by Yd.
@@ -119,8 +152,10 @@ pub struct Plant {
     pub vehicle: Vehicle,
     /// Plant rate 1/T, Hz.
     pub rate_hz: f64,
-    /// The model the plant simulates.
+    /// The Qball-X4 model the plant simulates (`vehicle = "qball"`).
     pub qball: QballConstants,
+    /// The unicycle's bounds and start (`vehicle = "unicycle"`).
+    pub unicycle: UnicycleConstants,
     /// Initial positions `[x, y]`, one per UAV; the vehicles start hovering.
     pub initial: Vec<[f64; 2]>,
     /// The plant rejects a setpoint whose command exceeds this magnitude (or is not finite).
@@ -133,6 +168,39 @@ pub struct Plant {
 pub enum ControllerKind {
     /// Linear MPC on the feedback-linearised Qball-X4 (Sec. VII–VIII).
     Lmpc,
+    /// Nonlinear MPC on the unicycle (Sec. V–VI), by Gauss-Newton SQP.
+    Nmpc,
+}
+
+/// How the NMPC iterates.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum NmpcMode {
+    /// The real-time iteration: one QP per release.
+    Rti,
+    /// Full SQP, under `controller.nmpc.budget`.
+    Sqp,
+}
+
+/// `[controller.nmpc]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct NmpcSettings {
+    pub mode: NmpcMode,
+    /// Full SQP: most iterations per release.
+    pub max_iterations: u32,
+    /// Full SQP: wall-time budget per release, s. Running out is a status, not an error.
+    pub budget: f64,
+}
+
+impl Default for NmpcSettings {
+    fn default() -> Self {
+        Self {
+            mode: NmpcMode::Rti,
+            max_iterations: 10,
+            budget: 0.002,
+        }
+    }
 }
 
 /// `[controller]`: the MPC.
@@ -153,10 +221,13 @@ pub struct Controller {
     pub v2_max: f64,
     /// Bound on |φ̇| over the horizon, rad/s (the paper's ω bound).
     pub phidot_max: f64,
-    /// Constraint r ≥ r_min that guards the feedback linearisation's singularity, m.
-    pub r_min: f64,
+    /// Safety distance: every controller keeps r ≥ r_safe as a constraint (it also guards the
+    /// feedback linearisation's singularity at r = 0), m.
+    pub r_safe: f64,
     /// The model the agents linearise (by default the same as the plant's).
     pub model: QballConstants,
+    /// The NMPC's iteration scheme.
+    pub nmpc: NmpcSettings,
 }
 
 /// `[timing]`: the timing contract (DESIGN §3).
@@ -203,9 +274,20 @@ impl Mode {
 #[serde(deny_unknown_fields, default)]
 pub struct Target {
     pub motion: TargetMotion,
-    /// Initial position, m.
+    /// Initial position (the centre, for a circle), m.
     pub x: f64,
     pub y: f64,
+    /// Circle: radius, m, and angular speed, rad/s.
+    pub radius: f64,
+    pub omega: f64,
+    /// Line: velocity, m/s.
+    pub vx: f64,
+    pub vy: f64,
+    /// Random walk: standard deviation of the acceleration noise, m/s², its correlation time, s,
+    /// and the seed that makes the walk reproducible.
+    pub sigma: f64,
+    pub tau: f64,
+    pub seed: u64,
 }
 
 /// How the target moves.
@@ -213,6 +295,13 @@ pub struct Target {
 #[serde(rename_all = "lowercase")]
 pub enum TargetMotion {
     Stationary,
+    /// On a circle of `radius` about (x, y), at `omega`.
+    Circle,
+    /// On a straight line from (x, y) at (vx, vy).
+    Line,
+    /// A seeded random walk: the velocity is an Ornstein–Uhlenbeck process.
+    #[serde(rename = "random_walk")]
+    RandomWalk,
 }
 
 /// `[record]`: the run's MCAP record.
@@ -256,6 +345,7 @@ impl Default for Plant {
             vehicle: Vehicle::Qball,
             rate_hz: 100.0,
             qball: QballConstants::default(),
+            unicycle: UnicycleConstants::default(),
             initial: vec![[1.8, 0.18], [-1.4, 2.1], [-0.93, -1.613]],
             max_command: 50.0,
         }
@@ -274,8 +364,9 @@ impl Default for Controller {
             v1_max: 1.0,
             v2_max: 1.0,
             phidot_max: 0.5,
-            r_min: 0.3,
+            r_safe: 0.3,
             model: QballConstants::default(),
+            nmpc: NmpcSettings::default(),
         }
     }
 }
@@ -300,6 +391,13 @@ impl Default for Target {
             motion: TargetMotion::Stationary,
             x: 0.0,
             y: 0.0,
+            radius: 1.0,
+            omega: 0.02,
+            vx: 0.0,
+            vy: 0.0,
+            sigma: 0.01,
+            tau: 10.0,
+            seed: 1,
         }
     }
 }
@@ -753,11 +851,16 @@ fn validate(s: &Scenario) -> Result<(), Invalid> {
         check(q.iter().all(|v| v.is_finite()), "plant.initial", || {
             format!("position {i} = {q:?} is not finite")
         })?;
-        let r = ((q[0] - s.target.x).powi(2) + (q[1] - s.target.y).powi(2)).sqrt();
-        check(r > s.controller.r_min, "plant.initial", || {
+        // The target's starting point (a circle starts at its centre + radius).
+        let (tx, ty) = match s.target.motion {
+            TargetMotion::Circle => (s.target.x + s.target.radius, s.target.y),
+            _ => (s.target.x, s.target.y),
+        };
+        let r = ((q[0] - tx).powi(2) + (q[1] - ty).powi(2)).sqrt();
+        check(r > s.controller.r_safe, "plant.initial", || {
             format!(
-                "position {i} = {q:?} is {r:.3} m from the target: allowed > controller.r_min = {}",
-                s.controller.r_min
+                "position {i} = {q:?} is {r:.3} m from the target: allowed > controller.r_safe = {}",
+                s.controller.r_safe
             )
         })?;
     }
@@ -785,11 +888,64 @@ fn validate(s: &Scenario) -> Result<(), Invalid> {
     positive("controller.v1_max", c.v1_max)?;
     positive("controller.v2_max", c.v2_max)?;
     positive("controller.phidot_max", c.phidot_max)?;
-    non_negative("controller.r_min", c.r_min)?;
-    check(c.r_min < w.r_d, "controller.r_min", || {
+    non_negative("controller.r_safe", c.r_safe)?;
+    check(
+        c.nmpc.max_iterations >= 1 && c.nmpc.max_iterations <= 1000,
+        "controller.nmpc.max_iterations",
+        || {
+            format!(
+                "= {} is out of range: allowed 1..=1000",
+                c.nmpc.max_iterations
+            )
+        },
+    )?;
+    positive("controller.nmpc.budget", c.nmpc.budget)?;
+    check(c.nmpc.budget <= c.dt, "controller.nmpc.budget", || {
+        format!(
+            "= {} s is out of range: allowed ≤ controller.dt = {} s",
+            c.nmpc.budget, c.dt
+        )
+    })?;
+    let u = &p.unicycle;
+    positive("plant.unicycle.v_min", u.v_min)?;
+    check(
+        u.v_max.is_finite() && u.v_max > u.v_min,
+        "plant.unicycle.v_max",
+        || {
+            format!(
+                "= {} is out of range: allowed > plant.unicycle.v_min = {}",
+                u.v_max, u.v_min
+            )
+        },
+    )?;
+    positive("plant.unicycle.a_max", u.a_max)?;
+    positive("plant.unicycle.w_max", u.w_max)?;
+    check(
+        (u.v_min..=u.v_max).contains(&u.initial_speed),
+        "plant.unicycle.initial_speed",
+        || {
+            format!(
+                "= {} is out of range: allowed {}..={}",
+                u.initial_speed, u.v_min, u.v_max
+            )
+        },
+    )?;
+    finite("plant.unicycle.initial_heading", u.initial_heading)?;
+    let pairs_ok = matches!(
+        (p.vehicle, c.kind),
+        (Vehicle::Qball, ControllerKind::Lmpc) | (Vehicle::Unicycle, ControllerKind::Nmpc)
+    );
+    check(pairs_ok, "controller.kind", || {
+        format!(
+            "= {:?} does not fly plant.vehicle = {:?}: the LMPC flies the qball, the NMPC the unicycle",
+            c.kind, p.vehicle
+        )
+        .to_lowercase()
+    })?;
+    check(c.r_safe < w.r_d, "controller.r_safe", || {
         format!(
             "= {} is out of range: allowed < swarm.r_d = {}",
-            c.r_min, w.r_d
+            c.r_safe, w.r_d
         )
     })?;
     check(w.phi_d.abs() < c.phidot_max, "swarm.phi_d", || {
@@ -871,8 +1027,19 @@ fn validate(s: &Scenario) -> Result<(), Invalid> {
             )
         },
     )?;
-    finite("target.x", s.target.x)?;
-    finite("target.y", s.target.y)?;
+    let tg = &s.target;
+    for (k, v) in [
+        ("target.x", tg.x),
+        ("target.y", tg.y),
+        ("target.vx", tg.vx),
+        ("target.vy", tg.vy),
+        ("target.omega", tg.omega),
+    ] {
+        finite(k, v)?;
+    }
+    positive("target.radius", tg.radius)?;
+    non_negative("target.sigma", tg.sigma)?;
+    positive("target.tau", tg.tau)?;
     Ok(())
 }
 

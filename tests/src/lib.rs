@@ -156,8 +156,10 @@ pub struct RecordData {
     pub states: Vec<Vec<StateRow>>,
     /// Per UAV: (tick, kind, solve_ns) of every setpoint.
     pub setpoints: Vec<Vec<(u64, String, u64)>>,
-    /// Target positions, in tick order.
-    pub target: Vec<(f64, f64, f64)>,
+    /// Per UAV: the command of every setpoint.
+    pub cmds: Vec<Vec<[f64; 2]>>,
+    /// Target (t, x, y, vx, vy), in tick order.
+    pub target: Vec<(f64, f64, f64, f64, f64)>,
     pub summary: Option<serde_json::Value>,
 }
 
@@ -199,14 +201,20 @@ pub fn read_record(path: &Path) -> RecordData {
         } else if let Some(i) = topic_index(topic, "/setpoint") {
             if data.setpoints.len() <= i {
                 data.setpoints.resize(i + 1, Vec::new());
+                data.cmds.resize(i + 1, Vec::new());
             }
+            let c = &v["cmd"];
+            data.cmds[i].push([
+                c[0].as_f64().unwrap_or(f64::NAN),
+                c[1].as_f64().unwrap_or(f64::NAN),
+            ]);
             data.setpoints[i].push((
                 v["tick"].as_u64().unwrap_or(0),
                 v["kind"].as_str().unwrap_or("").to_string(),
                 v["solve_ns"].as_u64().unwrap_or(0),
             ));
         } else if topic == "/target" {
-            data.target.push((f("t"), f("x"), f("y")));
+            data.target.push((f("t"), f("x"), f("y"), f("vx"), f("vy")));
         } else if topic == "/summary" {
             data.summary = Some(v);
         }
@@ -218,6 +226,11 @@ pub fn read_record(path: &Path) -> RecordData {
 /// (DESIGN §4.5), independently of the recorder's own metrics.
 #[derive(Debug, Clone)]
 pub struct Convergence {
+    /// Per UAV, over the whole run: the closest approach to the target, m.
+    pub min_r: Vec<f64>,
+    /// Over the ticks from `after` on: the largest |r − R_D| and the largest |gap − 2π/N|.
+    pub late_r_err: f64,
+    pub late_gap_err: f64,
     pub settle_r: Vec<Option<f64>>,
     pub settle_phidot: Vec<Option<f64>>,
     pub settle_gaps: Option<f64>,
@@ -227,21 +240,38 @@ pub struct Convergence {
 }
 
 pub fn convergence(data: &RecordData, r_d: f64, phi_d: f64) -> Convergence {
+    let t_end = data
+        .states
+        .first()
+        .and_then(|s| s.last())
+        .map(|r| r.t)
+        .unwrap_or(0.0);
+    convergence_after(data, r_d, phi_d, t_end / 2.0)
+}
+
+/// As [`convergence`], with the "late" bounds taken over t ≥ `late_from`.
+pub fn convergence_after(data: &RecordData, r_d: f64, phi_d: f64, late_from: f64) -> Convergence {
     let n = data.states.len();
     let ticks = data.states.iter().map(Vec::len).min().unwrap_or(0);
     assert!(ticks > 0, "no state in the record");
+    let mut min_r = vec![f64::INFINITY; n];
+    let (mut late_r_err, mut late_gap_err) = (0.0f64, 0.0f64);
     let mut last_bad_r = vec![None::<usize>; n];
     let mut last_bad_w = vec![None::<usize>; n];
     let mut last_bad_gap = None::<usize>;
     let (mut fr, mut fw, mut fg) = (vec![0.0; n], vec![0.0; n], 0.0);
     for k in 0..ticks {
-        let (tx, ty) = data.target.get(k).map(|t| (t.1, t.2)).unwrap_or((0.0, 0.0));
+        let (tx, ty, tvx, tvy) = data
+            .target
+            .get(k)
+            .map(|t| (t.1, t.2, t.3, t.4))
+            .unwrap_or_default();
         let mut phis = Vec::with_capacity(n);
         for i in 0..n {
             let s = data.states[i][k];
             let (dx, dy) = (s.x - tx, s.y - ty);
             let r = dx.hypot(dy);
-            let w = (dx * s.vy - dy * s.vx) / (r * r);
+            let w = (dx * (s.vy - tvy) - dy * (s.vx - tvx)) / (r * r);
             let (er, ew) = ((r - r_d).abs(), (w - phi_d).abs());
             if er >= 0.05 {
                 last_bad_r[i] = Some(k);
@@ -251,6 +281,10 @@ pub fn convergence(data: &RecordData, r_d: f64, phi_d: f64) -> Convergence {
             }
             fr[i] = er;
             fw[i] = ew;
+            min_r[i] = min_r[i].min(r);
+            if s.t >= late_from {
+                late_r_err = late_r_err.max(er);
+            }
             phis.push(dy.atan2(dx));
         }
         phis.sort_by(f64::total_cmp);
@@ -267,6 +301,9 @@ pub fn convergence(data: &RecordData, r_d: f64, phi_d: f64) -> Convergence {
         if worst >= 0.05 {
             last_bad_gap = Some(k);
         }
+        if data.states[0][k].t >= late_from {
+            late_gap_err = late_gap_err.max(worst);
+        }
         fg = worst;
     }
     let t_of = |i: usize, bad: Option<usize>| -> Option<f64> {
@@ -277,6 +314,9 @@ pub fn convergence(data: &RecordData, r_d: f64, phi_d: f64) -> Convergence {
         }
     };
     Convergence {
+        min_r,
+        late_r_err,
+        late_gap_err,
         settle_r: (0..n).map(|i| t_of(i, last_bad_r[i])).collect(),
         settle_phidot: (0..n).map(|i| t_of(i, last_bad_w[i])).collect(),
         settle_gaps: t_of(0, last_bad_gap),

@@ -23,7 +23,7 @@ fn default_scenario_converges_in_lockstep() {
     );
     assert!(out.status.success(), "{}", text(&out));
     let stdout = String::from_utf8_lossy(&out.stdout);
-    assert!(stdout.contains("LMPC solve time"), "{}", text(&out));
+    assert!(stdout.contains("MPC solve time"), "{}", text(&out));
     assert!(
         stdout.contains(record.to_str().unwrap()),
         "the record path is printed: {}",

@@ -30,6 +30,15 @@ pub enum What {
         #[arg(long, default_value_t = 240.0)]
         seconds: f64,
     },
+    /// NMPC solve time on the paper's NMPC case flown in closed loop (no IPC): the real-time
+    /// iteration flies, and a full SQP under its budget solves the same releases alongside.
+    Nmpc {
+        /// Scenario file (default: scenarios/paper-nmpc.toml).
+        scenario: Option<std::path::PathBuf>,
+        /// Simulated seconds to fly.
+        #[arg(long, default_value_t = 240.0)]
+        seconds: f64,
+    },
     /// What the monitor costs the loops: realtime runs of the paper case with and without a
     /// monitor, alternated in one benchmark run, compared by the response time the plant itself
     /// measures (state publish → setpoint publish).
@@ -47,6 +56,7 @@ pub fn main(args: Args) -> ExitCode {
     match args.what {
         What::Lmpc { scenario, seconds } => bench_lmpc(scenario, seconds),
         What::Monitor { seconds, rounds } => bench_monitor(seconds, rounds),
+        What::Nmpc { scenario, seconds } => bench_nmpc(scenario, seconds),
     }
 }
 
@@ -247,6 +257,119 @@ fn bench_lmpc(path: Option<std::path::PathBuf>, seconds: f64) -> ExitCode {
         "ratio fresh / in place: p50 {:.2}×, p99 {:.2}×; largest |Δv| between the two: {max_dv:.1e}",
         b.p50_ns as f64 / a.p50_ns.max(1) as f64,
         b.p99_ns as f64 / a.p99_ns.max(1) as f64
+    );
+    ExitCode::SUCCESS
+}
+
+fn bench_nmpc(path: Option<std::path::PathBuf>, seconds: f64) -> ExitCode {
+    let path = path.unwrap_or_else(|| {
+        std::path::PathBuf::from(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../scenarios/paper-nmpc.toml"
+        ))
+    });
+    let scenario = match load_scenario(Some(&path), &[format!("timing.duration={seconds}")]) {
+        Ok(s) => s,
+        Err(e) => {
+            eprintln!("error: {e}");
+            return ExitCode::from(2);
+        }
+    };
+    let n = scenario.swarm.n;
+    let rti_params = encircle_agents::agent::nmpc_params(&scenario);
+    let full_params = encircle_agents::nmpc::NmpcParams {
+        mode: encircle_agents::nmpc::SqpMode::Full {
+            max_iterations: scenario.controller.nmpc.max_iterations,
+        },
+        ..rti_params
+    };
+    let make = |p| encircle_agents::nmpc::Nmpc::new(p);
+    let mut rti: Vec<_> = match (0..n)
+        .map(|_| make(rti_params))
+        .collect::<Result<Vec<_>, _>>()
+    {
+        Ok(v) => v,
+        Err(e) => {
+            eprintln!("error: {e}");
+            return ExitCode::from(2);
+        }
+    };
+    let mut full: Vec<_> = match (0..n)
+        .map(|_| make(full_params))
+        .collect::<Result<Vec<_>, _>>()
+    {
+        Ok(v) => v,
+        Err(e) => {
+            eprintln!("error: {e}");
+            return ExitCode::from(2);
+        }
+    };
+    let mut vehicles = Vehicles::new(&scenario);
+    let mut state = Box::new(SwarmState::default());
+    let mut ring = Ring::with_capacity(MAX_UAVS);
+    let mut held = vec![[0.0f64; 2]; n];
+    let (mut h_rti, mut h_full) = (
+        LatencyHistogram::new(1_000_000_000),
+        LatencyHistogram::new(1_000_000_000),
+    );
+    let mut out_of_time = 0u64;
+    let tpc = scenario.ticks_per_control();
+    for k in 0..scenario.total_ticks() {
+        vehicles.write(&mut state);
+        state.tick = k;
+        let t = state.target;
+        if k % tpc == 0 {
+            let uavs = &state.uavs[..n];
+            ring.rebuild(
+                uavs.iter()
+                    .enumerate()
+                    .map(|(i, u)| (i, (u.y - t.y).atan2(u.x - t.x))),
+            );
+            for (i, u) in uavs.iter().enumerate() {
+                let nb = ring.neighbours(i).expect("every UAV is in the ring");
+                let input = encircle_agents::nmpc::NmpcInput {
+                    p: [u.x, u.y, u.theta, u.speed],
+                    target: t,
+                    d_lead: nb.d_lead,
+                    d_lag: nb.d_lag,
+                };
+                let t0 = Instant::now();
+                let a = rti[i].solve(&input);
+                let t1 = Instant::now();
+                let b = full[i].solve(&input);
+                h_rti.record((t1 - t0).as_nanos() as u64);
+                h_full.record(t1.elapsed().as_nanos() as u64);
+                out_of_time += u64::from(b.status == encircle_agents::lmpc::SolveStatus::MaxTime);
+                held[i] = a.u;
+            }
+        }
+        for (i, cmd) in held.iter().enumerate() {
+            vehicles.accept(&Setpoint {
+                uav: i as u32,
+                tick: k,
+                seq: k,
+                cmd: *cmd,
+                ..Default::default()
+            });
+        }
+        vehicles.step(k);
+    }
+    let (a, b) = (h_rti.summary(), h_full.summary());
+    println!(
+        "NMPC solve time, {} ({n} UAVs, {seconds} s), µs:",
+        scenario.name
+    );
+    println!(
+        "{:<24} {:>8} {:>10} {:>10} {:>10} {:>10}",
+        "solver", "count", "min", "p50", "p99", "max"
+    );
+    line("real-time iteration", &a);
+    line("full SQP (budget)", &b);
+    println!(
+        "full SQP / RTI: p50 {:.2}×, p99 {:.2}×; full SQP ran out of its {} ms budget {out_of_time} times",
+        b.p50_ns as f64 / a.p50_ns.max(1) as f64,
+        b.p99_ns as f64 / a.p99_ns.max(1) as f64,
+        scenario.controller.nmpc.budget * 1e3
     );
     ExitCode::SUCCESS
 }

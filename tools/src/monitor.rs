@@ -270,7 +270,8 @@ fn monitor(
                 let response = acc.book.on_setpoint(sp);
                 if sp.is_mpc() {
                     acc.solve_all.record(sp.solve_ns);
-                    if sp.status > 1 {
+                    // MaxIterations (3) and MaxTime (4) still carry a usable iterate.
+                    if matches!(sp.status, 2 | 5 | 6) {
                         acc.fallbacks += 1;
                     }
                 }

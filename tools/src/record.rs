@@ -43,7 +43,7 @@ const SETPOINT_SCHEMA: &str = r#"{"type":"object","title":"encircle.Setpoint","p
 "t":{"type":"number"},"tick":{"type":"integer"},"seq":{"type":"integer"},"kind":{"type":"string"},
 "mpc_tick":{"type":"integer"},"release_ns":{"type":"integer"},"finish_ns":{"type":"integer"},
 "publish_ns":{"type":"integer"},"solve_ns":{"type":"integer"},"response_ns":{"type":["integer","null"]},
-"status":{"type":"integer"},"iterations":{"type":"integer"},"xd":{"type":"number"},"yd":{"type":"number"},
+"status":{"type":"integer"},"iterations":{"type":"integer"},"cmd":{"type":"array","items":{"type":"number"},"description":"Xd, Yd (Qball-X4) or omega, a (unicycle)"},"xd":{"type":"number"},"yd":{"type":"number"},
 "v1":{"type":"number"},"v2":{"type":"number"},"phi_di":{"type":"number"}}}"#;
 const TARGET_SCHEMA: &str = r#"{"type":"object","title":"encircle.Target","properties":{
 "t":{"type":"number"},"x":{"type":"number"},"y":{"type":"number"},"vx":{"type":"number"},"vy":{"type":"number"}}}"#;
@@ -98,6 +98,8 @@ struct SetpointMsg {
     response_ns: Option<u64>,
     status: u32,
     iterations: u32,
+    /// The command: `Xd, Yd` for the Qball-X4, `ω, a` for the unicycle.
+    cmd: [f64; 2],
     xd: f64,
     yd: f64,
     v1: f64,
@@ -517,6 +519,7 @@ impl Recorder {
             response_ns,
             status: sp.status,
             iterations: sp.iterations,
+            cmd: sp.cmd,
             xd: sp.cmd[0],
             yd: sp.cmd[1],
             v1: sp.v[0],

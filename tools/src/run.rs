@@ -451,7 +451,7 @@ fn print_summary(s: &Summary, wall: Duration, record: &Path) {
     let us = |ns: u64| ns as f64 / 1e3;
     let st = &s.solve_time;
     println!(
-        "LMPC solve time: p50 {:.1} µs, p99 {:.1} µs, max {:.1} µs over {} releases ({} fallbacks)",
+        "MPC solve time: p50 {:.1} µs, p99 {:.1} µs, max {:.1} µs over {} releases ({} fallbacks)",
         us(st.p50_ns),
         us(st.p99_ns),
         us(st.max_ns),

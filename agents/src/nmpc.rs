@@ -1118,26 +1118,10 @@ mod tests {
         flight
     }
 
-    /// The time after which `ok` holds to the end (samples every `H` from t = 0), or `None` if
-    /// it fails at the end.
-    fn settle_time(ok: impl Iterator<Item = bool>) -> Option<f64> {
-        let mut last_bad = None;
-        let mut n = 0;
-        for (k, good) in ok.enumerate() {
-            if !good {
-                last_bad = Some(k);
-            }
-            n = k + 1;
-        }
-        match last_bad {
-            None => Some(0.0),
-            Some(k) if k + 1 == n => None,
-            Some(k) => Some((k + 1) as f64 * H),
-        }
-    }
+    use crate::test_support::show;
 
-    fn show(t: Option<f64>) -> String {
-        t.map_or_else(|| "never".to_owned(), |t| format!("{t:.2} s"))
+    fn settle_time(ok: impl Iterator<Item = bool>) -> Option<f64> {
+        crate::test_support::settle_time(ok, H)
     }
 
     fn percentiles(mut t: Vec<f64>) -> String {

@@ -13,8 +13,8 @@ use encircle_runtime::clock::{monotonic_ns, Clock, LockstepClock, MonotonicClock
 use encircle_runtime::msg::{control, flags, run_flags, Setpoint, SwarmState, NO_SETPOINT};
 use encircle_runtime::scenario::{Mode, Scenario, Vehicle};
 use encircle_runtime::service::{
-    react, termination_requested, Domain, Flow, ReactEnd, Source, StateTx, TransportError, Wake,
-    RECORDER_BUFFER,
+    react, termination_requested, ControlRx, Domain, Flow, ReactEnd, SetpointRx, Source, StateTx,
+    TransportError, Wake, RECORDER_BUFFER,
 };
 
 use encircle_runtime::timing::{LatencyHistogram, LatencySummary};
@@ -235,6 +235,13 @@ impl Vehicles {
         true
     }
 
+    /// Takes every buffered setpoint of UAV `uav` from `rx` (the newest valid one wins).
+    pub fn take(&mut self, rx: &SetpointRx, uav: usize) -> Result<(), TransportError> {
+        rx.drain(uav, |sp| {
+            self.accept(sp);
+        })
+    }
+
     /// Whether UAV `i`'s newest setpoint is at least the setpoint timeout old at the current tick.
     fn is_stale(&self, i: usize) -> bool {
         let newest = self.sp_tick[i].unwrap_or(0).min(self.tick);
@@ -385,6 +392,13 @@ fn wait_for_subscribers(
         })
 }
 
+/// Lockstep: whether every live agent has answered tick `k`.
+fn all_answered(vehicles: &Vehicles, live: &[bool], k: u64) -> bool {
+    live.iter()
+        .enumerate()
+        .all(|(i, l)| !l || vehicles.setpoint_tick(i).is_some_and(|t| t >= k))
+}
+
 /// Lockstep: how long the plant polls (yielding) for the agents' answers before it blocks.
 const LOCKSTEP_POLL_NS: u64 = 300_000;
 
@@ -393,8 +407,8 @@ type Publish<'a> = dyn Fn(&Vehicles, u64, u64, u64, bool) -> Result<(), Transpor
 fn run_realtime(
     scenario: &Scenario,
     vehicles: &mut Vehicles,
-    setpoints: &encircle_runtime::service::SetpointRx,
-    control_rx: &encircle_runtime::service::ControlRx,
+    setpoints: &SetpointRx,
+    control_rx: &ControlRx,
     publish: &Publish<'_>,
     report: &mut PlantReport,
 ) -> Result<(), PlantError> {
@@ -414,9 +428,7 @@ fn run_realtime(
             report.overruns += 1;
         }
         for i in 0..vehicles.len() {
-            setpoints.drain(i, |sp| {
-                vehicles.accept(sp);
-            })?;
+            vehicles.take(setpoints, i)?;
         }
         vehicles.step(k);
         let end = k + 1 == total || shutdown;
@@ -442,8 +454,8 @@ fn run_realtime(
 fn run_lockstep(
     scenario: &Scenario,
     vehicles: &mut Vehicles,
-    setpoints: &encircle_runtime::service::SetpointRx,
-    control_rx: &encircle_runtime::service::ControlRx,
+    setpoints: &SetpointRx,
+    control_rx: &ControlRx,
     publish: &Publish<'_>,
     report: &mut PlantReport,
 ) -> Result<(), PlantError> {
@@ -480,9 +492,7 @@ fn run_lockstep(
         let mut timed_out = false;
         match wake {
             Wake::Event { source: 0, id } if id < n => {
-                if let Err(e) = setpoints.drain(id, |sp| {
-                    vehicles.accept(sp);
-                }) {
+                if let Err(e) = vehicles.take(setpoints, id) {
                     error = Some(e);
                     return Flow::Stop;
                 }
@@ -513,9 +523,8 @@ fn run_lockstep(
         // plant advances one tick per timeout, so that failsafe still plays out.
         loop {
             let any_live = live.iter().any(|l| *l);
-            let all_answered =
-                (0..n).all(|i| !live[i] || vehicles.setpoint_tick(i).is_some_and(|t| t >= k));
-            if !(shutdown || (any_live && all_answered) || (!any_live && timed_out)) {
+            let answered = all_answered(vehicles, &live, k);
+            if !(shutdown || (any_live && answered) || (!any_live && timed_out)) {
                 return Flow::Continue;
             }
             vehicles.step(k);
@@ -537,16 +546,14 @@ fn run_lockstep(
             // up on this class of machine (DESIGN §9): poll for them, yielding the CPU, for a
             // short budget before blocking on the WaitSet again.
             let polled = monotonic_ns();
-            while !(0..n).all(|i| !live[i] || vehicles.setpoint_tick(i).is_some_and(|t| t >= k)) {
+            while !all_answered(vehicles, &live, k) {
                 if monotonic_ns() - polled > LOCKSTEP_POLL_NS {
                     return Flow::Continue;
                 }
                 std::thread::yield_now();
                 for i in 0..n {
                     if live[i] && vehicles.setpoint_tick(i).is_none_or(|t| t < k) {
-                        if let Err(e) = setpoints.drain(i, |sp| {
-                            vehicles.accept(sp);
-                        }) {
+                        if let Err(e) = vehicles.take(setpoints, i) {
                             error = Some(e);
                             return Flow::Stop;
                         }

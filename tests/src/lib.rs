@@ -124,6 +124,34 @@ impl Drop for Launched {
     }
 }
 
+/// A run started by [`start_run`]: its scratch directory (removed on drop), record path, run id,
+/// and the launcher.
+pub struct TestRun {
+    pub scratch: Scratch,
+    pub record: PathBuf,
+    pub id: String,
+    pub run: Launched,
+}
+
+/// Starts `encircle run --mode MODE --duration SECONDS EXTRA… --record <scratch>/run.mcap` with a
+/// unique run id.
+pub fn start_run(tag: &str, mode: &str, seconds: &str, extra: &[&str]) -> TestRun {
+    let scratch = Scratch::new(tag);
+    let record = scratch.path("run.mcap");
+    let id = unique_run_id(tag);
+    let mut args = vec!["run", "--mode", mode, "--duration", seconds];
+    args.extend_from_slice(extra);
+    let record_arg = record.to_string_lossy().into_owned();
+    args.extend_from_slice(&["--record", &record_arg]);
+    let run = Launched::start(&id, &args);
+    TestRun {
+        scratch,
+        record,
+        id,
+        run,
+    }
+}
+
 /// Runs `encircle ARGS --run-id ID` to the end (bounded by `limit`).
 pub fn run_encircle(run_id: &str, args: &[&str], limit: Duration) -> Output {
     Launched::start(run_id, args).finish(limit)

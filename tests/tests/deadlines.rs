@@ -4,7 +4,7 @@
 use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
-use encircle_tests::{encircle_bin, pid_of, text, unique_run_id, Launched, Scratch};
+use encircle_tests::{encircle_bin, pid_of, start_run, text, TestRun};
 
 static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
 
@@ -26,24 +26,12 @@ fn releases(r: &serde_json::Value, uav: usize, lp: &str) -> u64 {
 #[test]
 fn a_20_s_realtime_run_meets_its_deadlines() {
     let _guard = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
-    let scratch = Scratch::new("dl");
-    let record = scratch.path("dl.mcap");
-    let id = unique_run_id("dl");
-    let out = Launched::start(
-        &id,
-        &[
-            "run",
-            "--mode",
-            "realtime",
-            "--duration",
-            "20",
-            "--check",
-            "--json",
-            "--record",
-            record.to_str().unwrap(),
-        ],
-    )
-    .finish(Duration::from_secs(120));
+    let TestRun {
+        scratch: _scratch,
+        run: out,
+        ..
+    } = start_run("dl", "realtime", "20", &["--check", "--json"]);
+    let out = out.finish(Duration::from_secs(120));
     let all = text(&out);
     eprintln!("{all}");
     assert!(out.status.success(), "exit 0 when the contract held: {all}");
@@ -75,23 +63,12 @@ fn a_20_s_realtime_run_meets_its_deadlines() {
 #[test]
 fn a_stalled_agent_is_caught_and_only_that_agent() {
     let _guard = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
-    let scratch = Scratch::new("stall");
-    let record = scratch.path("stall.mcap");
-    let id = unique_run_id("stall");
-    let run = Launched::start(
-        &id,
-        &[
-            "run",
-            "--mode",
-            "realtime",
-            "--duration",
-            "10",
-            "--check",
-            "--json",
-            "--record",
-            record.to_str().unwrap(),
-        ],
-    );
+    let TestRun {
+        scratch: _scratch,
+        id,
+        run,
+        ..
+    } = start_run("stall", "realtime", "10", &["--check", "--json"]);
     let agent = pid_of(&id, "encircle agent --uav 1");
     std::thread::sleep(Duration::from_secs(2));
     // SAFETY: plain kill(2) on a process of this test's run.
@@ -133,28 +110,24 @@ fn a_stalled_agent_is_caught_and_only_that_agent() {
 #[test]
 fn a_slow_solver_is_caught() {
     let _guard = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
-    let scratch = Scratch::new("slow");
-    let record = scratch.path("slow.mcap");
-    let id = unique_run_id("slow");
-    let out = Launched::start(
-        &id,
+    let TestRun {
+        scratch: _scratch,
+        run: out,
+        ..
+    } = start_run(
+        "slow",
+        "realtime",
+        "4",
         &[
-            "run",
-            "--mode",
-            "realtime",
-            "--duration",
-            "4",
             "--check",
             "--json",
             "--set",
             "debug.solve_delay=0.15",
             "--set",
             "debug.solve_delay_uav=2",
-            "--record",
-            record.to_str().unwrap(),
         ],
-    )
-    .finish(Duration::from_secs(60));
+    );
+    let out = out.finish(Duration::from_secs(60));
     let all = text(&out);
     assert_eq!(out.status.code(), Some(4), "{all}");
     let summary: serde_json::Value =
@@ -172,24 +145,13 @@ fn a_slow_solver_is_caught() {
 #[test]
 fn a_monitor_attaches_to_a_running_swarm_and_detaches_without_disturbing_it() {
     let _guard = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
-    let scratch = Scratch::new("attach");
-    let record = scratch.path("attach.mcap");
+    let TestRun {
+        scratch,
+        record: _,
+        id,
+        run,
+    } = start_run("attach", "realtime", "5", &["--check", "--json"]);
     let report_path = scratch.path("attached.json");
-    let id = unique_run_id("attach");
-    let run = Launched::start(
-        &id,
-        &[
-            "run",
-            "--mode",
-            "realtime",
-            "--duration",
-            "5",
-            "--check",
-            "--json",
-            "--record",
-            record.to_str().unwrap(),
-        ],
-    );
     pid_of(&id, "encircle plant");
     std::thread::sleep(Duration::from_millis(500));
     let mut attached = std::process::Command::new(encircle_bin())
@@ -251,30 +213,26 @@ fn a_monitor_attaches_to_a_running_swarm_and_detaches_without_disturbing_it() {
 #[test]
 fn refused_realtime_options_fall_back_with_one_warning() {
     let _guard = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
-    let scratch = Scratch::new("rtopt");
-    let record = scratch.path("rtopt.mcap");
-    let id = unique_run_id("rtopt");
     // CPU 1023 does not exist: the affinity is refused, the run goes on; the other two options
     // are granted to root.
-    let out = Launched::start(
-        &id,
+    let TestRun {
+        scratch: _scratch,
+        run,
+        ..
+    } = start_run(
+        "rtopt",
+        "realtime",
+        "2",
         &[
-            "run",
-            "--mode",
-            "realtime",
-            "--duration",
-            "2",
             "--set",
             "timing.realtime.cpu=[1023]",
             "--set",
             "timing.realtime.fifo_priority=10",
             "--set",
             "timing.realtime.lock_memory=true",
-            "--record",
-            record.to_str().unwrap(),
         ],
-    )
-    .finish(Duration::from_secs(60));
+    );
+    let out = run.finish(Duration::from_secs(60));
     let all = text(&out);
     assert!(out.status.success(), "{all}");
     // One warning per process (the plant and three agents), each naming what was refused.

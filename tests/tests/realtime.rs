@@ -5,8 +5,7 @@ use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
 use encircle_tests::{
-    processes_with, read_record, run_encircle, shm_files, text, unique_run_id, wait_for_run,
-    Launched, Scratch,
+    processes_with, read_record, run_encircle, shm_files, start_run, text, wait_for_run, TestRun,
 };
 
 static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
@@ -14,21 +13,12 @@ static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
 #[test]
 fn default_scenario_in_realtime_runs_as_separate_processes() {
     let _guard = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
-    let scratch = Scratch::new("rt");
-    let record = scratch.path("rt.mcap");
-    let id = unique_run_id("rt");
-    let run = Launched::start(
-        &id,
-        &[
-            "run",
-            "--mode",
-            "realtime",
-            "--duration",
-            "3",
-            "--record",
-            record.to_str().unwrap(),
-        ],
-    );
+    let TestRun {
+        scratch: _scratch,
+        record,
+        id,
+        run,
+    } = start_run("rt", "realtime", "3", &[]);
     // While it runs: the plant, three agents and the recorder are separate processes.
     let seen = wait_for_run(&id);
     let roles: Vec<&str> = [
@@ -77,21 +67,12 @@ fn default_scenario_in_realtime_runs_as_separate_processes() {
 #[test]
 fn a_run_after_a_sigkilled_one_starts_cleanly() {
     let _guard = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
-    let scratch = Scratch::new("kill");
-    let id = unique_run_id("kill");
-    let first = scratch.path("first.mcap");
-    let mut run = Launched::start(
-        &id,
-        &[
-            "run",
-            "--mode",
-            "realtime",
-            "--duration",
-            "30",
-            "--record",
-            first.to_str().unwrap(),
-        ],
-    );
+    let TestRun {
+        scratch,
+        id,
+        mut run,
+        ..
+    } = start_run("kill", "realtime", "30", &[]);
     // Wait until the run is flying (its state is being recorded), then SIGKILL the launcher; its
     // children die with it (PR_SET_PDEATHSIG), leaving their shared memory behind.
     assert_eq!(wait_for_run(&id).len(), 5);
@@ -106,7 +87,13 @@ fn a_run_after_a_sigkilled_one_starts_cleanly() {
         processes_with(&format!("--domain {id}")).is_empty(),
         "no orphan survives the launcher"
     );
-    assert!(run.has_ended());
+    // The kernel signals the children on the launcher's exit before the launcher can be reaped,
+    // so wait (bounded) for it to be reaped too.
+    let deadline = Instant::now() + Duration::from_secs(10);
+    while !run.has_ended() && Instant::now() < deadline {
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    assert!(run.has_ended(), "the SIGKILLed launcher ended");
     assert!(
         shm_files(&id) > 0,
         "a SIGKILLed run leaves its resources behind"
@@ -137,21 +124,12 @@ fn a_run_after_a_sigkilled_one_starts_cleanly() {
 #[test]
 fn ctrl_c_ends_every_process_and_keeps_the_record() {
     let _guard = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
-    let scratch = Scratch::new("int");
-    let record = scratch.path("int.mcap");
-    let id = unique_run_id("int");
-    let run = Launched::start(
-        &id,
-        &[
-            "run",
-            "--mode",
-            "realtime",
-            "--duration",
-            "60",
-            "--record",
-            record.to_str().unwrap(),
-        ],
-    );
+    let TestRun {
+        scratch: _scratch,
+        record,
+        id,
+        run,
+    } = start_run("int", "realtime", "60", &[]);
     assert_eq!(wait_for_run(&id).len(), 5);
     std::thread::sleep(Duration::from_secs(1));
     // A terminal's Ctrl-C sends SIGINT to the launcher (and its process group); the launcher alone
@@ -183,21 +161,12 @@ fn ctrl_c_ends_every_process_and_keeps_the_record() {
 #[test]
 fn a_child_that_dies_is_reported_and_the_run_goes_on() {
     let _guard = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
-    let scratch = Scratch::new("die");
-    let record = scratch.path("die.mcap");
-    let id = unique_run_id("die");
-    let run = Launched::start(
-        &id,
-        &[
-            "run",
-            "--mode",
-            "realtime",
-            "--duration",
-            "3",
-            "--record",
-            record.to_str().unwrap(),
-        ],
-    );
+    let TestRun {
+        scratch: _scratch,
+        record,
+        id,
+        run,
+    } = start_run("die", "realtime", "3", &[]);
     let procs = wait_for_run(&id);
     let (agent, _) = procs
         .iter()

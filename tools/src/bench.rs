@@ -143,6 +143,18 @@ fn bench_monitor(seconds: f64, rounds: usize) -> ExitCode {
     ExitCode::SUCCESS
 }
 
+/// A solve-time table: a title, then one row per solver, µs.
+fn table(title: &str, rows: &[(&str, &LatencySummary)]) {
+    println!("{title}");
+    println!(
+        "{:<24} {:>8} {:>10} {:>10} {:>10} {:>10}",
+        "solver", "count", "min", "p50", "p99", "max"
+    );
+    for (name, s) in rows {
+        line(name, s);
+    }
+}
+
 fn line(name: &str, s: &LatencySummary) {
     let us = |ns: u64| ns as f64 / 1e3;
     println!(
@@ -243,16 +255,13 @@ fn bench_lmpc(path: Option<std::path::PathBuf>, seconds: f64) -> ExitCode {
         vehicles.step(k);
     }
     let (a, b) = (h_in.summary(), h_fresh.summary());
-    println!(
-        "LMPC solve time, {} ({n} UAVs, {seconds} s, {releases} releases), µs:",
-        scenario.name
+    table(
+        &format!(
+            "LMPC solve time, {} ({n} UAVs, {seconds} s, {releases} releases), µs:",
+            scenario.name
+        ),
+        &[("in place (update_q/b)", &a), ("fresh per release", &b)],
     );
-    println!(
-        "{:<24} {:>8} {:>10} {:>10} {:>10} {:>10}",
-        "solver", "count", "min", "p50", "p99", "max"
-    );
-    line("in place (update_q/b)", &a);
-    line("fresh per release", &b);
     println!(
         "ratio fresh / in place: p50 {:.2}×, p99 {:.2}×; largest |Δv| between the two: {max_dv:.1e}",
         b.p50_ns as f64 / a.p50_ns.max(1) as f64,
@@ -355,16 +364,13 @@ fn bench_nmpc(path: Option<std::path::PathBuf>, seconds: f64) -> ExitCode {
         vehicles.step(k);
     }
     let (a, b) = (h_rti.summary(), h_full.summary());
-    println!(
-        "NMPC solve time, {} ({n} UAVs, {seconds} s), µs:",
-        scenario.name
+    table(
+        &format!(
+            "NMPC solve time, {} ({n} UAVs, {seconds} s), µs:",
+            scenario.name
+        ),
+        &[("real-time iteration", &a), ("full SQP (budget)", &b)],
     );
-    println!(
-        "{:<24} {:>8} {:>10} {:>10} {:>10} {:>10}",
-        "solver", "count", "min", "p50", "p99", "max"
-    );
-    line("real-time iteration", &a);
-    line("full SQP (budget)", &b);
     println!(
         "full SQP / RTI: p50 {:.2}×, p99 {:.2}×; full SQP ran out of its {} ms budget {out_of_time} times",
         b.p50_ns as f64 / a.p50_ns.max(1) as f64,

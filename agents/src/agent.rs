@@ -10,11 +10,16 @@ use core::time::Duration;
 use std::fmt;
 
 use encircle_runtime::clock::monotonic_ns;
-use encircle_runtime::msg::{control, Setpoint, SetpointKind, SwarmState, MAX_UAVS};
+use encircle_runtime::msg::{
+    control, fault_kind, fault_source, flags, setpoint_flags, Setpoint, SetpointKind, SwarmState,
+    TargetState, UavState, MAX_UAVS, NO_UAV,
+};
 use encircle_runtime::scenario::Scenario;
 use encircle_runtime::service::{
     react, Domain, Flow, ReactEnd, Source, TransportError, Wake, AGENT_BUFFER,
 };
+
+use encircle_runtime::fault::FaultSet;
 
 use crate::geometry::{polar, Ring};
 use crate::lmpc::{
@@ -152,6 +157,31 @@ struct Held {
     iterations: u32,
     phi_di: f64,
     solve_ns: u64,
+    /// What the solver was given: r, φ, Δlead, Δlag.
+    input: [f64; 4],
+    lead: u32,
+    lag: u32,
+    absent: u32,
+}
+
+/// What a controller reads of one state sample: the sample in shared memory, or a delayed copy.
+#[derive(Debug, Clone, Copy)]
+pub struct StateView<'a> {
+    pub tick: u64,
+    pub publish_ns: u64,
+    pub target: TargetState,
+    pub uavs: &'a [UavState],
+}
+
+impl<'a> From<&'a SwarmState> for StateView<'a> {
+    fn from(s: &'a SwarmState) -> Self {
+        Self {
+            tick: s.tick,
+            publish_ns: s.publish_ns,
+            target: s.target,
+            uavs: s.active(),
+        }
+    }
 }
 
 impl Controller {
@@ -189,27 +219,40 @@ impl Controller {
 
     /// The setpoint for the state sample `state`, woken at `release_ns`. Returns `None` for a
     /// sample that is not newer than the last one acted on (stale or duplicate data).
-    pub fn step(&mut self, state: &SwarmState, release_ns: u64) -> Option<Setpoint> {
+    ///
+    /// Invalid data never reaches a solver: a neighbour that is removed, flagged, non-finite, out
+    /// of range or stale (its stamp is not the sample's tick) is treated as absent. If the UAV's own
+    /// state is unusable, the agent holds its last good command, flagged
+    /// [`setpoint_flags::HOLD`], or answers with a [`SetpointKind::Skip`] if it has none.
+    pub fn step(&mut self, state: &StateView<'_>, release_ns: u64) -> Option<Setpoint> {
         let k = state.tick;
         if self.last_tick.is_some_and(|t| k <= t) {
             return None;
         }
         self.last_tick = Some(k);
-        let uavs = state.active();
-        let Some(own) = uavs.get(self.uav).filter(|u| u.is_live()) else {
-            // Invalid own state: hold the last good setpoint, flagged.
-            let mut sp = self.last_good.unwrap_or(Setpoint {
-                uav: self.uav as u32,
-                cmd: [0.0; 2],
-                ..Default::default()
-            });
-            sp.status = SolveStatus::InvalidInput as u32;
+        let uavs = state.uavs;
+        let own_ok = |u: &&UavState| {
+            u.has(flags::ACTIVE)
+                && !u.has(flags::INVALID_STATE)
+                && u.stamp_tick == k
+                && u.is_valid()
+        };
+        let Some(own) = uavs.get(self.uav).filter(own_ok) else {
+            let mut sp = match self.last_good {
+                Some(sp) => sp,
+                None => self.skip(state, release_ns, setpoint_flags::HOLD),
+            };
+            sp.flags |= setpoint_flags::HOLD;
             sp.tick = k;
+            sp.reply_tick = k;
             sp.seq = self.next_seq();
-            sp.kind = SetpointKind::Inner as u32;
             sp.state_publish_ns = state.publish_ns;
             sp.release_ns = release_ns;
+            sp.solve_ns = 0;
             sp.finish_ns = monotonic_ns();
+            if !sp.is_skip() {
+                sp.kind = SetpointKind::Inner as u32;
+            }
             return Some(sp);
         };
         let t = &state.target;
@@ -223,13 +266,21 @@ impl Controller {
                 .held
                 .is_none_or(|h| k >= h.tick + self.ticks_per_control);
         if release {
+            let me = self.uav;
+            let mut absent = 0u32;
             self.ring.rebuild(
                 uavs.iter()
                     .enumerate()
-                    .filter(|(_, u)| u.is_live())
+                    .filter(|(i, u)| {
+                        // Its own UAV flies even while removed: a fresh setpoint makes it rejoin.
+                        let live = *i == me || u.is_live(k);
+                        absent += u32::from(!live);
+                        live
+                    })
                     .map(|(i, u)| (i, (u.y - t.y).atan2(u.x - t.x))),
             );
-            let (d_lead, d_lag) = match self.ring.neighbours(self.uav) {
+            let nb = self.ring.neighbours(self.uav);
+            let (d_lead, d_lag) = match nb {
                 Some(nb) => (nb.d_lead, nb.d_lag),
                 None => (std::f64::consts::TAU, std::f64::consts::TAU),
             };
@@ -264,6 +315,10 @@ impl Controller {
                 iterations,
                 phi_di,
                 solve_ns,
+                input: [p.r, p.phi, d_lead, d_lag],
+                lead: nb.map_or(NO_UAV, |n| n.lead as u32),
+                lag: nb.map_or(NO_UAV, |n| n.lag as u32),
+                absent,
             });
         }
         let held = self.held?;
@@ -281,6 +336,7 @@ impl Controller {
             } else {
                 SetpointKind::Inner
             } as u32,
+            reply_tick: k,
             seq: self.next_seq(),
             tick: k,
             mpc_tick,
@@ -294,6 +350,15 @@ impl Controller {
             cmd,
             v: held.v,
             phi_di: held.phi_di,
+            input: held.input,
+            lead: held.lead,
+            lag: held.lag,
+            absent: held.absent,
+            flags: if held.status.is_usable() {
+                0
+            } else {
+                setpoint_flags::FALLBACK
+            },
         };
         if cmd.iter().all(|c| c.is_finite()) {
             self.last_good = Some(sp);
@@ -301,10 +366,32 @@ impl Controller {
         } else {
             let mut held = self.last_good?;
             held.status = SolveStatus::NumericalError as u32;
+            held.flags |= setpoint_flags::HOLD | setpoint_flags::FALLBACK;
             held.tick = k;
+            held.reply_tick = k;
+            held.seq = self.next_seq();
             held.state_publish_ns = state.publish_ns;
             held.release_ns = release_ns;
             Some(held)
+        }
+    }
+
+    /// An answer without a command, for tick `state.tick` (see [`SetpointKind::Skip`]).
+    pub fn skip(&mut self, state: &StateView<'_>, release_ns: u64, flags: u32) -> Setpoint {
+        Setpoint {
+            uav: self.uav as u32,
+            kind: SetpointKind::Skip as u32,
+            reply_tick: state.tick,
+            seq: self.next_seq(),
+            tick: self.last_good.map_or(0, |s| s.tick),
+            mpc_tick: self.held.map_or(0, |h| h.tick),
+            state_publish_ns: state.publish_ns,
+            release_ns,
+            finish_ns: monotonic_ns(),
+            lead: NO_UAV,
+            lag: NO_UAV,
+            flags,
+            ..Default::default()
         }
     }
 
@@ -327,21 +414,125 @@ pub struct AgentReport {
     pub state_gaps: u64,
     /// Setpoints that could not be sent.
     pub send_errors: u64,
+    /// State samples ignored by an injected `state_drop`.
+    pub dropped_states: u64,
+    /// State samples read late through an injected `state_delay`.
+    pub delayed_states: u64,
+}
+
+/// Slots of the state delay line: at most this many samples can be in flight at once.
+pub const DELAY_SLOTS: usize = 64;
+
+/// An injected `state_delay`: copies of recent samples, each read once its due tick comes. Every
+/// slot is allocated for N UAVs in [`DelayLine::new`]; pushing and reading do not allocate.
+struct DelayLine {
+    slots: Vec<Delayed>,
+}
+
+struct Delayed {
+    used: bool,
+    due_tick: u64,
+    tick: u64,
+    publish_ns: u64,
+    target: TargetState,
+    uavs: Vec<UavState>,
+}
+
+impl DelayLine {
+    fn new(n: usize) -> Self {
+        Self {
+            slots: (0..DELAY_SLOTS)
+                .map(|_| Delayed {
+                    used: false,
+                    due_tick: 0,
+                    tick: 0,
+                    publish_ns: 0,
+                    target: TargetState::default(),
+                    uavs: Vec::with_capacity(n),
+                })
+                .collect(),
+        }
+    }
+
+    /// Queues a copy of `state`, to be read at `due_tick`. A full line overwrites its oldest entry.
+    fn push(&mut self, state: &StateView<'_>, due_tick: u64) {
+        let slot = match self.slots.iter().position(|d| !d.used) {
+            Some(i) => i,
+            None => (0..self.slots.len())
+                .min_by_key(|&i| self.slots[i].tick)
+                .unwrap_or(0),
+        };
+        let d = &mut self.slots[slot];
+        d.used = true;
+        d.due_tick = due_tick;
+        d.tick = state.tick;
+        d.publish_ns = state.publish_ns;
+        d.target = state.target;
+        d.uavs.clear();
+        let take = state.uavs.len().min(d.uavs.capacity());
+        d.uavs.extend_from_slice(&state.uavs[..take]);
+    }
+
+    /// The newest entry due at `now_tick`; it and every older entry leave the line.
+    fn take_due(&mut self, now_tick: u64) -> Option<usize> {
+        let newest = (0..self.slots.len())
+            .filter(|&i| self.slots[i].used && self.slots[i].due_tick <= now_tick)
+            .max_by_key(|&i| self.slots[i].tick)?;
+        let tick = self.slots[newest].tick;
+        for (i, d) in self.slots.iter_mut().enumerate() {
+            if d.used && d.tick <= tick && i != newest {
+                d.used = false;
+            }
+        }
+        self.slots[newest].used = false;
+        Some(newest)
+    }
+
+    fn view(&self, i: usize) -> StateView<'_> {
+        let d = &self.slots[i];
+        StateView {
+            tick: d.tick,
+            publish_ns: d.publish_ns,
+            target: d.target,
+            uavs: &d.uavs,
+        }
+    }
+
+    fn clear(&mut self) {
+        for d in &mut self.slots {
+            d.used = false;
+        }
+    }
+
+    fn is_empty(&self) -> bool {
+        self.slots.iter().all(|d| !d.used)
+    }
 }
 
 /// Runs agent `uav` of `scenario` in `domain`, until the plant's last sample or a shutdown.
+///
+/// Faults this task applies (DESIGN §5): `agent_crash` and `agent_stall` of the timeline (a
+/// SIGKILL of itself; a stall sleeps, reading and sending nothing), and `state_drop` and
+/// `state_delay` from the timeline or from `encircle inject`. A delay is counted in plant ticks.
+/// A dropped or not yet due sample is answered with a [`SetpointKind::Skip`], so that a lockstep
+/// plant knows the agent has seen the tick.
 pub fn run(scenario: &Scenario, domain: &Domain, uav: usize) -> Result<AgentReport, AgentError> {
     let mut controller = Controller::new(scenario, uav)?;
     if scenario.timing.mode == encircle_runtime::scenario::Mode::Realtime {
         encircle_runtime::rt::apply_or_warn(&format!("agent {uav}"), &scenario.timing.realtime);
     }
+    let mut faults = FaultSet::new(&scenario.fault);
+    let mut delay_line = DelayLine::new(scenario.swarm.n);
+    let tick_ns = scenario.tick_ns();
     let node = domain.node(&format!("agent-{uav}"))?;
     let setpoint_tx = domain.setpoint_tx(&node, uav)?;
     let control_rx = domain.control_rx(&node)?;
+    let fault_rx = domain.fault_rx(&node)?;
     // Last: the plant starts on counting this subscriber.
     let state_rx = domain.state_rx(&node, AGENT_BUFFER)?;
     let mut report = AgentReport::default();
     let mut error = None;
+    let mut prev_t_ns: Option<u64> = None;
 
     let sources = [
         Source {
@@ -370,12 +561,79 @@ pub fn run(scenario: &Scenario, domain: &Domain, uav: usize) -> Result<AgentRepo
             // The run is over: nothing will apply another setpoint.
             return Some(Flow::Stop);
         }
-        if let Some(sp) = controller.step(state, release_ns) {
+        let t = state.t_ns;
+        let _ = fault_rx.poll(|c| {
+            if c.source == fault_source::INJECT
+                && matches!(c.kind, fault_kind::STATE_DROP | fault_kind::STATE_DELAY)
+            {
+                let mut c = *c;
+                c.at_ns = t;
+                faults.push(c);
+            }
+        });
+        let prev = prev_t_ns.replace(t);
+        if let Some(prev) = prev {
+            if faults
+                .crossed(fault_kind::AGENT_CRASH, uav, prev, t)
+                .is_some()
+            {
+                tracing::warn!(uav, t_s = t as f64 * 1e-9, "fault: agent_crash (SIGKILL)");
+                encircle_runtime::fault::kill_self();
+            }
+            if let Some(a) = faults.crossed(fault_kind::AGENT_STALL, uav, prev, t) {
+                // Outside any deadline on purpose: this is the fault.
+                std::thread::sleep(Duration::from_nanos(a.cmd.duration_ns));
+                return Some(Flow::Continue);
+            }
+        }
+        let view = StateView::from(state);
+        let send = |sp: &Setpoint, report: &mut AgentReport| {
             report.setpoints += 1;
             report.releases += sp.is_mpc() as u64;
-            if setpoint_tx.publish(&sp).is_err() {
+            if setpoint_tx.publish(sp).is_err() {
                 report.send_errors += 1;
             }
+        };
+        let mut dropped = false;
+        faults.each_on(fault_kind::STATE_DROP, uav, t, |a| {
+            dropped |= a.rng.uniform() < a.cmd.params[0];
+        });
+        if dropped {
+            report.dropped_states += 1;
+            let sp = controller.skip(&view, release_ns, setpoint_flags::DROPPED_STATE);
+            send(&sp, report);
+            return Some(Flow::Continue);
+        }
+        if faults.any_on(fault_kind::STATE_DELAY, uav, t) {
+            let mut delay_ns = 0u64;
+            faults.each_on(fault_kind::STATE_DELAY, uav, t, |a| {
+                let d = a.cmd.params[0] + a.cmd.params[1] * a.rng.uniform();
+                delay_ns = delay_ns.max((d * 1e9) as u64);
+            });
+            delay_line.push(&view, state.tick + delay_ns.div_ceil(tick_ns));
+            report.delayed_states += 1;
+            let sp = match delay_line.take_due(state.tick) {
+                Some(i) => controller
+                    .step(&delay_line.view(i), release_ns)
+                    .map(|mut sp| {
+                        sp.reply_tick = state.tick;
+                        sp.flags |= setpoint_flags::DELAYED_STATE;
+                        sp
+                    }),
+                None => None,
+            };
+            let sp = sp.unwrap_or_else(|| {
+                controller.skip(&view, release_ns, setpoint_flags::DELAYED_STATE)
+            });
+            send(&sp, report);
+            return Some(Flow::Continue);
+        }
+        if !delay_line.is_empty() {
+            // The delay is over: the newest sample is fresher than anything still queued.
+            delay_line.clear();
+        }
+        if let Some(sp) = controller.step(&view, release_ns) {
+            send(&sp, report);
         }
         Some(Flow::Continue)
     };

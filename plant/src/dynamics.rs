@@ -17,12 +17,17 @@ impl Qball {
 
     /// ṡ = f(s, u).
     pub fn derivative(&self, s: &[f64; 4], u: [f64; 2]) -> [f64; 4] {
+        self.derivative_disturbed(s, u, [0.0; 2])
+    }
+
+    /// ṡ = f(s, u) + [0, 0, a_x, a_y]: with an external acceleration `a` (a gust's F/m).
+    pub fn derivative_disturbed(&self, s: &[f64; 4], u: [f64; 2], a: [f64; 2]) -> [f64; 4] {
         let c = &self.c;
         [
             s[2],
             s[3],
-            -c.kx * s[0] - c.cx * s[2] + c.bx * u[0],
-            -c.ky * s[1] - c.cy * s[3] + c.by * u[1],
+            -c.kx * s[0] - c.cx * s[2] + c.bx * u[0] + a[0],
+            -c.ky * s[1] - c.cy * s[3] + c.by * u[1] + a[1],
         ]
     }
 
@@ -33,6 +38,11 @@ impl Qball {
 
     /// One classical Runge–Kutta step of length `h` with the input held (zero-order hold).
     pub fn rk4_step(&self, s: &mut [f64; 4], u: [f64; 2], h: f64) {
+        self.rk4_step_disturbed(s, u, [0.0; 2], h)
+    }
+
+    /// [`Qball::rk4_step`] under an external acceleration `a`, held over the step.
+    pub fn rk4_step_disturbed(&self, s: &mut [f64; 4], u: [f64; 2], a: [f64; 2], h: f64) {
         let add = |a: &[f64; 4], k: &[f64; 4], f: f64| {
             [
                 a[0] + f * k[0],
@@ -41,10 +51,10 @@ impl Qball {
                 a[3] + f * k[3],
             ]
         };
-        let k1 = self.derivative(s, u);
-        let k2 = self.derivative(&add(s, &k1, h / 2.0), u);
-        let k3 = self.derivative(&add(s, &k2, h / 2.0), u);
-        let k4 = self.derivative(&add(s, &k3, h), u);
+        let k1 = self.derivative_disturbed(s, u, a);
+        let k2 = self.derivative_disturbed(&add(s, &k1, h / 2.0), u, a);
+        let k3 = self.derivative_disturbed(&add(s, &k2, h / 2.0), u, a);
+        let k4 = self.derivative_disturbed(&add(s, &k3, h), u, a);
         for i in 0..4 {
             s[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
         }

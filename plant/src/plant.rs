@@ -10,11 +10,15 @@ use core::time::Duration;
 use std::fmt;
 
 use encircle_runtime::clock::{monotonic_ns, Clock, LockstepClock, MonotonicClock};
-use encircle_runtime::msg::{control, flags, run_flags, Setpoint, SwarmState, NO_SETPOINT};
+use encircle_runtime::fault::{FaultSet, Rng};
+use encircle_runtime::msg::{
+    control, fault_kind, fault_source, flags, run_flags, FaultCommand, Setpoint, SwarmState,
+    UavState, MAX_POSITION, NO_SETPOINT,
+};
 use encircle_runtime::scenario::{Mode, Scenario, Vehicle};
 use encircle_runtime::service::{
-    react, termination_requested, ControlRx, Domain, Flow, ReactEnd, SetpointRx, Source, StateTx,
-    TransportError, Wake, RECORDER_BUFFER,
+    react, termination_requested, ControlRx, Domain, FaultRx, Flow, ReactEnd, SetpointRx, Source,
+    StateTx, TransportError, Wake, RECORDER_BUFFER,
 };
 
 use encircle_runtime::timing::{LatencyHistogram, LatencySummary};
@@ -26,6 +30,11 @@ use crate::dynamics::{Qball, TargetPath, Unicycle};
 pub struct PlantOptions {
     /// Subscribers of the state service (agents, recorder) to wait for before tick 0.
     pub expect_subscribers: usize,
+    /// Realtime only: a restart after a crash. The plant continues the run's tick clock from the
+    /// epoch the first plant left in the domain's directory, so that ticks never go backwards;
+    /// the simulated vehicles start again from the scenario's initial state (a rebooted
+    /// simulator).
+    pub resume: bool,
 }
 
 /// How a plant run ended.
@@ -45,8 +54,18 @@ pub struct PlantReport {
     pub ticks: u64,
     /// Times any UAV entered failsafe.
     pub failsafe_entries: u64,
-    /// Setpoints rejected as invalid.
+    /// Setpoints rejected as invalid, from the future, or of an unknown UAV.
     pub rejected_setpoints: u64,
+    /// Setpoints discarded by an injected `setpoint_drop`.
+    pub dropped_setpoints: u64,
+    /// Setpoints held back by an injected `setpoint_delay`.
+    pub delayed_setpoints: u64,
+    /// UAVs declared dead (no setpoint within `timing.removal_timeout`) and removed.
+    pub removals: u64,
+    /// Removed UAVs that rejoined on a fresh setpoint.
+    pub rejoins: u64,
+    /// The first tick this plant published (0, or later after a restart).
+    pub first_tick: u64,
     /// Lockstep: times an agent did not answer within the lockstep timeout.
     pub lockstep_timeouts: u64,
     /// Realtime: ticks whose wake-up came later than one period after the ideal time.
@@ -67,6 +86,8 @@ pub enum PlantError {
         expected: usize,
         waited_s: f64,
     },
+    /// `--resume` found no epoch of an earlier plant of this run, or is not in realtime mode.
+    CannotResume { reason: String },
 }
 
 impl fmt::Display for PlantError {
@@ -82,6 +103,7 @@ impl fmt::Display for PlantError {
                 "only {connected} of {expected} state subscribers connected within {waited_s} s \
                  (timing.startup_timeout): are the agents running with the same --domain?"
             ),
+            Self::CannotResume { reason } => write!(f, "cannot resume the run: {reason}"),
         }
     }
 }
@@ -108,19 +130,44 @@ pub struct Vehicles {
     sp_tick: Vec<Option<u64>>,
     sp_seq: Vec<Option<u64>>,
     sp_mpc_tick: Vec<Option<u64>>,
+    /// The newest tick each agent has answered (any setpoint, a skip, or a dropped one).
+    answered: Vec<Option<u64>>,
     /// Failsafe hover position, while in failsafe.
     failsafe: Vec<Option<[f64; 2]>>,
     flags: Vec<u32>,
     max_command: f64,
     timeout_ticks: u64,
+    removal_ticks: u64,
     h: f64,
+    tick_ns: u64,
     /// The tick the vehicles' states describe.
     tick: u64,
+    /// The tick this plant started at: setpoint ages count from here.
+    origin_tick: u64,
+    /// The faults in force, and their random streams.
+    faults: FaultSet,
+    mass: f64,
+    /// Setpoints held back by a `setpoint_delay`: (due tick, setpoint), per UAV.
+    pending: Vec<Vec<(u64, Setpoint)>>,
+    /// The unicycle's drift velocity under a gust (it has no lateral dynamics of its own).
+    drift: Vec<[f64; 2]>,
+    /// A stuck sensor's frozen entry, per UAV.
+    stuck: Vec<Option<UavState>>,
+    dropped: Vec<u32>,
     pub failsafe_entries: u64,
     pub rejected_setpoints: u64,
+    pub dropped_setpoints: u64,
+    pub delayed_setpoints: u64,
+    pub removals: u64,
+    pub rejoins: u64,
     /// Response times of the setpoints taken.
     pub response: LatencyHistogram,
 }
+
+/// Setpoints one UAV can have in flight under a `setpoint_delay`; more are dropped (and counted).
+pub const PENDING_SLOTS: usize = 64;
+/// Time constant of the unicycle's gust drift, s.
+const DRIFT_TAU: f64 = 1.0;
 
 /// The vehicle model of a run.
 #[derive(Debug, Clone, Copy)]
@@ -166,15 +213,145 @@ impl Vehicles {
             sp_tick: vec![None; n],
             sp_seq: vec![None; n],
             sp_mpc_tick: vec![None; n],
+            answered: vec![None; n],
             failsafe: vec![None; n],
             flags: vec![flags::ACTIVE; n],
             max_command: scenario.plant.max_command,
             timeout_ticks: scenario.setpoint_timeout_ticks(),
+            removal_ticks: scenario.removal_timeout_ticks(),
             h: scenario.tick_s(),
+            tick_ns: scenario.tick_ns(),
             tick: 0,
+            origin_tick: 0,
+            faults: FaultSet::new(&scenario.fault),
+            mass: scenario.plant.mass,
+            pending: (0..n).map(|_| Vec::with_capacity(PENDING_SLOTS)).collect(),
+            drift: vec![[0.0; 2]; n],
+            stuck: vec![None; n],
+            dropped: vec![0; n],
             failsafe_entries: 0,
             rejected_setpoints: 0,
+            dropped_setpoints: 0,
+            delayed_setpoints: 0,
+            removals: 0,
+            rejoins: 0,
             response: LatencyHistogram::new(10_000_000_000),
+        }
+    }
+
+    /// Starts the bookkeeping at tick `k` (a restarted plant): the target moves on to `k`, and
+    /// setpoint ages count from `k`.
+    pub fn start_at(&mut self, k: u64) {
+        for j in self.tick..k {
+            self.target.advance(j, self.h);
+        }
+        self.tick = k;
+        self.origin_tick = k;
+    }
+
+    /// The sim time of the current tick, ns.
+    fn t_ns(&self) -> u64 {
+        self.tick * self.tick_ns
+    }
+
+    /// Adds a live fault from `encircle inject`, starting at the next tick. Returns whether it
+    /// was taken (the plant applies setpoint drops and delays, sensor faults, garbage and gusts).
+    pub fn inject(&mut self, cmd: &FaultCommand) -> bool {
+        let plant_kind = matches!(
+            cmd.kind,
+            fault_kind::SETPOINT_DROP
+                | fault_kind::SETPOINT_DELAY
+                | fault_kind::SENSOR_NOISE
+                | fault_kind::SENSOR_BIAS
+                | fault_kind::SENSOR_STUCK
+                | fault_kind::GARBAGE
+                | fault_kind::WIND_GUST
+        );
+        if cmd.source != fault_source::INJECT || !plant_kind {
+            return false;
+        }
+        let mut c = *cmd;
+        c.at_ns = self.t_ns() + self.tick_ns;
+        self.faults.push(c)
+    }
+
+    /// Whether a `plant_crash` of the timeline starts in (prev, now] (sim ticks).
+    pub fn crash_due(&self, prev_tick: u64, tick: u64) -> bool {
+        self.faults
+            .crossed(
+                fault_kind::PLANT_CRASH,
+                encircle_runtime::msg::PLANT as usize,
+                prev_tick * self.tick_ns,
+                tick * self.tick_ns,
+            )
+            .is_some()
+    }
+
+    /// The newest tick agent `i` has answered.
+    pub fn answered(&self, i: usize) -> Option<u64> {
+        self.answered[i]
+    }
+
+    /// A received setpoint, through the injected faults: a `setpoint_drop` may discard it, a
+    /// `setpoint_delay` holds it back; otherwise [`Vehicles::accept`] takes it.
+    pub fn intake(&mut self, sp: &Setpoint) {
+        let i = sp.uav as usize;
+        if i >= self.s.len() || self.faults.is_empty() || sp.is_skip() {
+            self.accept(sp);
+            return;
+        }
+        let t = self.t_ns();
+        let mut drop = false;
+        self.faults.each_on(fault_kind::SETPOINT_DROP, i, t, |a| {
+            drop |= a.rng.uniform() < a.cmd.params[0];
+        });
+        if drop {
+            self.note_answer(sp);
+            self.dropped_setpoints += 1;
+            self.dropped[i] = self.dropped[i].saturating_add(1);
+            return;
+        }
+        let mut delay = 0.0f64;
+        let mut delayed = false;
+        self.faults.each_on(fault_kind::SETPOINT_DELAY, i, t, |a| {
+            delayed = true;
+            delay = delay.max(a.cmd.params[0] + a.cmd.params[1] * a.rng.uniform());
+        });
+        if delayed {
+            self.note_answer(sp);
+            let due = self.tick + ((delay * 1e9) as u64).div_ceil(self.tick_ns);
+            if self.pending[i].len() < PENDING_SLOTS {
+                self.pending[i].push((due, *sp));
+                self.delayed_setpoints += 1;
+            } else {
+                self.dropped_setpoints += 1;
+                self.dropped[i] = self.dropped[i].saturating_add(1);
+            }
+            return;
+        }
+        self.accept(sp);
+    }
+
+    /// Takes the delayed setpoints that are due at the current tick.
+    pub fn release_due(&mut self) {
+        for i in 0..self.pending.len() {
+            let mut j = 0;
+            while j < self.pending[i].len() {
+                if self.pending[i][j].0 <= self.tick {
+                    let (_, sp) = self.pending[i].swap_remove(j);
+                    self.accept(&sp);
+                } else {
+                    j += 1;
+                }
+            }
+        }
+    }
+
+    fn note_answer(&mut self, sp: &Setpoint) {
+        let i = sp.uav as usize;
+        let reply = sp.reply_tick.max(sp.tick);
+        if self.answered[i].is_none_or(|a| reply > a) {
+            self.answered[i] = Some(reply);
         }
     }
 
@@ -197,6 +374,15 @@ impl Vehicles {
         let i = sp.uav as usize;
         if i >= self.s.len() {
             self.rejected_setpoints += 1;
+            return false;
+        }
+        if sp.tick > self.tick {
+            // From the future: a setpoint cannot be based on a state not yet published.
+            self.rejected_setpoints += 1;
+            return false;
+        }
+        self.note_answer(sp);
+        if sp.is_skip() {
             return false;
         }
         let valid = sp
@@ -232,40 +418,77 @@ impl Vehicles {
         if self.failsafe[i].take().is_some() {
             self.flags[i] &= !(flags::STALE_SETPOINT | flags::FAILSAFE);
         }
+        if self.flags[i] & flags::REMOVED != 0 {
+            self.flags[i] &= !flags::REMOVED;
+            self.rejoins += 1;
+        }
         true
     }
 
     /// Takes every buffered setpoint of UAV `uav` from `rx` (the newest valid one wins).
     pub fn take(&mut self, rx: &SetpointRx, uav: usize) -> Result<(), TransportError> {
-        rx.drain(uav, |sp| {
-            self.accept(sp);
-        })
+        rx.drain(uav, |sp| self.intake(sp))
+    }
+
+    /// Ticks since UAV `i`'s newest setpoint (since the plant started, before the first).
+    fn age(&self, i: usize) -> u64 {
+        let newest = self.sp_tick[i]
+            .unwrap_or(self.origin_tick)
+            .max(self.origin_tick)
+            .min(self.tick);
+        self.tick - newest
     }
 
     /// Whether UAV `i`'s newest setpoint is at least the setpoint timeout old at the current tick.
     fn is_stale(&self, i: usize) -> bool {
-        let newest = self.sp_tick[i].unwrap_or(0).min(self.tick);
-        self.tick - newest >= self.timeout_ticks
+        self.age(i) >= self.timeout_ticks
     }
 
     /// Integrates every vehicle over [k, k+1] with its held command (the hover command in
     /// failsafe), then puts every UAV whose newest setpoint has reached the timeout at k+1 in
     /// failsafe: it hovers at its position at k+1.
     pub fn step(&mut self, k: u64) {
+        let gusts = self.faults.has_kind(fault_kind::WIND_GUST);
+        let t = k * self.tick_ns;
         for i in 0..self.s.len() {
+            let mut a = [0.0; 2];
+            if gusts {
+                let m = self.mass;
+                self.faults.each_on(fault_kind::WIND_GUST, i, t, |g| {
+                    let p = g.profile(t);
+                    a[0] += g.cmd.params[0] * p / m;
+                    a[1] += g.cmd.params[1] * p / m;
+                });
+            }
             match &self.model {
-                Model::Qball(q) => q.rk4_step(&mut self.s[i], self.cmd[i], self.h),
+                Model::Qball(q) => q.rk4_step_disturbed(&mut self.s[i], self.cmd[i], a, self.h),
                 Model::Unicycle(u) => {
                     if self.failsafe[i].is_some() {
                         self.cmd[i] = u.loiter_command(&self.s[i], self.h);
                     }
-                    u.rk4_step(&mut self.s[i], self.cmd[i], self.h)
+                    u.rk4_step(&mut self.s[i], self.cmd[i], self.h);
+                    if gusts || self.drift[i] != [0.0; 2] {
+                        // A gust pushes the vehicle sideways: a drift velocity that decays.
+                        let d = &mut self.drift[i];
+                        d[0] += self.h * (a[0] - d[0] / DRIFT_TAU);
+                        d[1] += self.h * (a[1] - d[1] / DRIFT_TAU);
+                        if d[0].abs() < 1e-9 && d[1].abs() < 1e-9 {
+                            *d = [0.0; 2];
+                        }
+                        self.s[i][0] += self.h * d[0];
+                        self.s[i][1] += self.h * d[1];
+                    }
                 }
             }
         }
         self.target.advance(k, self.h);
         self.tick = k + 1;
         for i in 0..self.s.len() {
+            if self.age(i) >= self.removal_ticks && self.flags[i] & flags::REMOVED == 0 {
+                // Declared dead: the survivors re-space without it.
+                self.flags[i] |= flags::REMOVED;
+                self.removals += 1;
+            }
             if self.is_stale(i) && self.failsafe[i].is_none() {
                 self.failsafe_entries += 1;
                 let hover = [self.s[i][0], self.s[i][1]];
@@ -279,8 +502,9 @@ impl Vehicles {
         }
     }
 
-    /// Writes the swarm into a state sample.
-    pub fn write(&self, out: &mut SwarmState) {
+    /// Writes the swarm into a state sample: what the sensors measure, after any injected sensor
+    /// fault (noise, bias, a stuck value, garbage). The vehicles' true states are not touched.
+    pub fn write(&mut self, out: &mut SwarmState) {
         out.n = self.s.len() as u32;
         out.target = self.target.state();
         for (i, u) in out.uavs[..self.s.len()].iter_mut().enumerate() {
@@ -296,17 +520,71 @@ impl Vehicles {
                     u.applied = self.cmd[i];
                 }
                 Model::Unicycle(m) => {
-                    u.vx = s[3] * s[2].cos();
-                    u.vy = s[3] * s[2].sin();
+                    u.vx = s[3] * s[2].cos() + self.drift[i][0];
+                    u.vy = s[3] * s[2].sin() + self.drift[i][1];
                     u.speed = s[3];
                     u.theta = s[2];
                     // What the vehicle applies: the plant enforces the bounds.
                     u.applied = m.clamp(self.cmd[i]);
                 }
             }
+            u.stamp_tick = self.tick;
             u.setpoint_tick = self.sp_tick[i].unwrap_or(NO_SETPOINT);
             u.setpoint_mpc_tick = self.sp_mpc_tick[i].unwrap_or(NO_SETPOINT);
             u.flags = self.flags[i];
+            u.dropped_setpoints = self.dropped[i];
+        }
+        if !self.faults.is_empty() {
+            self.sensor_faults(out);
+        }
+    }
+
+    fn sensor_faults(&mut self, out: &mut SwarmState) {
+        let t = self.t_ns();
+        for i in 0..self.s.len() {
+            let u = &mut out.uavs[i];
+            self.faults.each_on(fault_kind::SENSOR_NOISE, i, t, |a| {
+                let (sp, sv) = (a.cmd.params[0], a.cmd.params[1]);
+                let rng: &mut Rng = &mut a.rng;
+                u.x += sp * rng.normal();
+                u.y += sp * rng.normal();
+                u.vx += sv * rng.normal();
+                u.vy += sv * rng.normal();
+            });
+            self.faults.each_on(fault_kind::SENSOR_BIAS, i, t, |a| {
+                u.x += a.cmd.params[0];
+                u.y += a.cmd.params[1];
+            });
+            if self.faults.any_on(fault_kind::SENSOR_STUCK, i, t) {
+                // The measured values and their stamp freeze; the plant's own flags stay live.
+                let frozen = *self.stuck[i].get_or_insert(*u);
+                let (flags, sp, mpc, dropped) = (
+                    u.flags,
+                    u.setpoint_tick,
+                    u.setpoint_mpc_tick,
+                    u.dropped_setpoints,
+                );
+                *u = frozen;
+                u.flags = flags;
+                u.setpoint_tick = sp;
+                u.setpoint_mpc_tick = mpc;
+                u.dropped_setpoints = dropped;
+            } else {
+                self.stuck[i] = None;
+            }
+            self.faults.each_on(fault_kind::GARBAGE, i, t, |a| {
+                match a.cmd.params[0] as u32 {
+                    0 => {
+                        u.x = f64::NAN;
+                        u.vy = f64::NAN;
+                    }
+                    1 => {
+                        u.y = f64::INFINITY;
+                        u.vx = f64::NEG_INFINITY;
+                    }
+                    _ => u.x = 10.0 * MAX_POSITION,
+                }
+            });
         }
     }
 }
@@ -317,21 +595,29 @@ pub fn run(
     domain: &Domain,
     opts: &PlantOptions,
 ) -> Result<PlantReport, PlantError> {
+    let lockstep = scenario.timing.mode == Mode::Lockstep;
+    if opts.resume && lockstep {
+        return Err(PlantError::CannotResume {
+            reason: "a lockstep run has no clock to resume on: start the run again".into(),
+        });
+    }
     let node = domain.node("plant")?;
     let state_tx = domain.state_tx(&node)?;
-    let lockstep = scenario.timing.mode == Mode::Lockstep;
     let setpoints = domain.setpoint_rx(&node, scenario.swarm.n, RECORDER_BUFFER, lockstep)?;
     let control_rx = domain.control_rx(&node)?;
+    let fault_rx = domain.fault_rx(&node)?;
     let mut vehicles = Vehicles::new(scenario);
     if !lockstep {
         encircle_runtime::rt::apply_or_warn("plant", &scenario.timing.realtime);
     }
 
-    wait_for_subscribers(&state_tx, scenario, opts)?;
+    if !opts.resume {
+        wait_for_subscribers(&state_tx, scenario, opts)?;
+    }
 
     let tick_ns = scenario.tick_ns();
     let mode_flag = if lockstep { run_flags::LOCKSTEP } else { 0 };
-    let publish = |v: &Vehicles, k: u64, wake_ns: u64, ideal_ns: u64, end: bool| {
+    let publish = |v: &mut Vehicles, k: u64, wake_ns: u64, ideal_ns: u64, end: bool| {
         state_tx.publish(|out| {
             out.tick = k;
             out.t_ns = k * tick_ns;
@@ -347,34 +633,69 @@ pub fn run(
         ticks: 0,
         failsafe_entries: 0,
         rejected_setpoints: 0,
+        dropped_setpoints: 0,
+        delayed_setpoints: 0,
+        removals: 0,
+        rejoins: 0,
+        first_tick: 0,
         lockstep_timeouts: 0,
         overruns: 0,
         response: LatencySummary::default(),
     };
+    let ports = Ports {
+        setpoints: &setpoints,
+        control_rx: &control_rx,
+        fault_rx: &fault_rx,
+    };
 
     if lockstep {
-        run_lockstep(
-            scenario,
-            &mut vehicles,
-            &setpoints,
-            &control_rx,
-            &publish,
-            &mut report,
-        )?;
+        run_lockstep(scenario, &mut vehicles, &ports, &publish, &mut report)?;
     } else {
+        let epoch = epoch_path(domain);
+        let start = if opts.resume {
+            let text = std::fs::read_to_string(&epoch).map_err(|e| PlantError::CannotResume {
+                reason: format!("{}: {e}", epoch.display()),
+            })?;
+            Some(
+                text.trim()
+                    .parse::<u64>()
+                    .map_err(|e| PlantError::CannotResume {
+                        reason: format!("{}: {e}", epoch.display()),
+                    })?,
+            )
+        } else {
+            None
+        };
         run_realtime(
             scenario,
             &mut vehicles,
-            &setpoints,
-            &control_rx,
+            &ports,
             &publish,
             &mut report,
+            start,
+            &epoch,
         )?;
     }
     report.response = vehicles.response.summary();
     report.failsafe_entries = vehicles.failsafe_entries;
     report.rejected_setpoints = vehicles.rejected_setpoints;
+    report.dropped_setpoints = vehicles.dropped_setpoints;
+    report.delayed_setpoints = vehicles.delayed_setpoints;
+    report.removals = vehicles.removals;
+    report.rejoins = vehicles.rejoins;
     Ok(report)
+}
+
+/// The plant's ports.
+struct Ports<'a> {
+    setpoints: &'a SetpointRx,
+    control_rx: &'a ControlRx,
+    fault_rx: &'a FaultRx,
+}
+
+/// Where a realtime plant leaves the run's epoch (CLOCK_MONOTONIC of tick 0, ns), for a restart.
+fn epoch_path(domain: &Domain) -> std::path::PathBuf {
+    std::path::Path::new(&Domain::root_for(domain.run_id())).join("plant.epoch")
 }
 
 fn wait_for_subscribers(
@@ -396,39 +717,63 @@ fn wait_for_subscribers(
 fn all_answered(vehicles: &Vehicles, live: &[bool], k: u64) -> bool {
     live.iter()
         .enumerate()
-        .all(|(i, l)| !l || vehicles.setpoint_tick(i).is_some_and(|t| t >= k))
+        .all(|(i, l)| !l || vehicles.answered(i).is_some_and(|t| t >= k))
 }
 
 /// Lockstep: how long the plant polls (yielding) for the agents' answers before it blocks.
 const LOCKSTEP_POLL_NS: u64 = 300_000;
 
-type Publish<'a> = dyn Fn(&Vehicles, u64, u64, u64, bool) -> Result<(), TransportError> + 'a;
+type Publish<'a> = dyn Fn(&mut Vehicles, u64, u64, u64, bool) -> Result<(), TransportError> + 'a;
 
 fn run_realtime(
     scenario: &Scenario,
     vehicles: &mut Vehicles,
-    setpoints: &SetpointRx,
-    control_rx: &ControlRx,
+    ports: &Ports<'_>,
     publish: &Publish<'_>,
     report: &mut PlantReport,
+    resume_epoch: Option<u64>,
+    epoch_file: &std::path::Path,
 ) -> Result<(), PlantError> {
     let clock = MonotonicClock::default();
     let total = scenario.total_ticks();
     let tick_ns = scenario.tick_ns();
-    // Tick 0 one period from now, so that the first sleep is a real one.
-    let start = clock.now_ns() + tick_ns;
-    clock.sleep_until(start);
-    publish(vehicles, 0, clock.now_ns(), start, total == 0)?;
+    let (start, first) = match resume_epoch {
+        // A restart: the next tick of the run's clock, one period from now at least.
+        Some(epoch) => {
+            let now = clock.now_ns();
+            let k = now.saturating_sub(epoch) / tick_ns + 1;
+            (epoch, k.min(total))
+        }
+        // Tick 0 one period from now, so that the first sleep is a real one.
+        None => {
+            let start = clock.now_ns() + tick_ns;
+            if let Err(e) = std::fs::write(epoch_file, format!("{start}\n")) {
+                tracing::warn!(file = %epoch_file.display(), "cannot save the run's epoch, so a restarted plant cannot resume: {e}");
+            }
+            (start, 0)
+        }
+    };
+    vehicles.start_at(first);
+    report.first_tick = first;
+    clock.sleep_until(start + first * tick_ns);
+    publish(
+        vehicles,
+        first,
+        clock.now_ns(),
+        start + first * tick_ns,
+        first >= total,
+    )?;
     let mut shutdown = false;
-    for k in 0..total {
+    for k in first..total {
         let ideal = start + (k + 1) * tick_ns;
         clock.sleep_until(ideal);
         let wake = clock.now_ns();
         if wake > ideal + tick_ns {
             report.overruns += 1;
         }
+        vehicles.release_due();
         for i in 0..vehicles.len() {
-            vehicles.take(setpoints, i)?;
+            vehicles.take(ports.setpoints, i)?;
         }
         vehicles.step(k);
         let end = k + 1 == total || shutdown;
@@ -437,8 +782,15 @@ fn run_realtime(
         if end {
             break;
         }
-        // Outside the deadline: look for a shutdown request.
-        let _ = control_rx.listener().try_wait(|act| {
+        // Outside the deadline: faults, and a shutdown request.
+        if vehicles.crash_due(k, k + 1) {
+            tracing::warn!(tick = k + 1, "fault: plant_crash (SIGKILL)");
+            encircle_runtime::fault::kill_self();
+        }
+        let _ = ports.fault_rx.poll(|c| {
+            vehicles.inject(c);
+        });
+        let _ = ports.control_rx.listener().try_wait(|act| {
             if act.id.as_value() == control::SHUTDOWN {
                 shutdown = true;
             }
@@ -454,11 +806,11 @@ fn run_realtime(
 fn run_lockstep(
     scenario: &Scenario,
     vehicles: &mut Vehicles,
-    setpoints: &SetpointRx,
-    control_rx: &ControlRx,
+    ports: &Ports<'_>,
     publish: &Publish<'_>,
     report: &mut PlantReport,
 ) -> Result<(), PlantError> {
+    let (setpoints, control_rx) = (ports.setpoints, ports.control_rx);
     // Lockstep time is virtual: the clock jumps to each tick, and samples carry no ideal wall time
     // (ideal_ns = 0), so that no one reads lateness into them.
     let clock = LockstepClock::new(0);
@@ -496,7 +848,7 @@ fn run_lockstep(
                     error = Some(e);
                     return Flow::Stop;
                 }
-                if vehicles.setpoint_tick(id).is_some() {
+                if vehicles.answered(id).is_some() {
                     live[id] = true;
                 }
             }
@@ -508,7 +860,7 @@ fn run_lockstep(
         }
         if timed_out {
             for i in 0..n {
-                if live[i] && vehicles.setpoint_tick(i).is_none_or(|t| t < k) {
+                if live[i] && vehicles.answered(i).is_none_or(|t| t < k) {
                     live[i] = false;
                     report.lockstep_timeouts += 1;
                     tracing::warn!(
@@ -530,6 +882,10 @@ fn run_lockstep(
             vehicles.step(k);
             k += 1;
             clock.sleep_until(k * tick_ns);
+            let _ = ports.fault_rx.poll(|c| {
+                vehicles.inject(c);
+            });
+            vehicles.release_due();
             let last = k == total || shutdown;
             if let Err(e) = publish(vehicles, k, monotonic_ns(), 0, last) {
                 error = Some(e);
@@ -552,7 +908,7 @@ fn run_lockstep(
                 }
                 std::thread::yield_now();
                 for i in 0..n {
-                    if live[i] && vehicles.setpoint_tick(i).is_none_or(|t| t < k) {
+                    if live[i] && vehicles.answered(i).is_none_or(|t| t < k) {
                         if let Err(e) = vehicles.take(setpoints, i) {
                             error = Some(e);
                             return Flow::Stop;

@@ -9,8 +9,10 @@
 //! - [`clock`]: the [`clock::Clock`] trait, a monotonic realtime clock and a lockstep clock.
 //! - [`timing`]: latency histograms.
 //! - [`scenario`]: the typed, validated scenario.
+//! - [`fault`]: the faults in force in a process, with seeded random streams.
 
 pub mod clock;
+pub mod fault;
 pub mod msg;
 pub mod rt;
 pub mod scenario;

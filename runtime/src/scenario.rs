@@ -29,7 +29,234 @@ pub struct Scenario {
     pub timing: Timing,
     pub target: Target,
     pub record: Record,
+    /// `[supervisor]`: what the launcher does when a child process dies.
+    pub supervisor: Supervisor,
+    /// `[[fault]]`: the fault timeline (DESIGN §5), in sim time.
+    pub fault: Vec<Fault>,
     pub debug: Debug,
+}
+
+/// `[supervisor]`: how `encircle run` treats a child that dies before the end of the run.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Supervisor {
+    /// Restart a crashed agent or plant with the same id. Off by default: a crash then stays a
+    /// crash, as on a bench where the process is gone.
+    pub restart: bool,
+    /// Wall time between a crash and its restart, s.
+    pub restart_delay: f64,
+    /// Most restarts per process in one run.
+    pub max_restarts: u32,
+}
+
+impl Default for Supervisor {
+    fn default() -> Self {
+        Self {
+            restart: false,
+            restart_delay: 1.0,
+            max_restarts: 3,
+        }
+    }
+}
+
+/// A fault kind of the timeline (`[[fault]] kind`), after PX4's failure injection and the ROS 2
+/// fault-injection tools.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum FaultKind {
+    /// The agent of `uav` is SIGKILLed at `at`.
+    AgentCrash,
+    /// The agent of `uav` stops for `duration`: it reads and sends nothing.
+    AgentStall,
+    /// The plant discards each setpoint of `uav` with `probability`.
+    SetpointDrop,
+    /// The agent of `uav` ignores each state sample with `probability`.
+    StateDrop,
+    /// Setpoints of `uav` reach the plant `delay` (+ uniform `jitter`) late.
+    SetpointDelay,
+    /// The agent of `uav` reads each state sample `delay` (+ uniform `jitter`) late.
+    StateDelay,
+    /// Gaussian noise of `sigma` (position) and `sigma_v` (velocity) on the published state.
+    SensorNoise,
+    /// A constant `bias = [bx, by]` on the published position.
+    SensorBias,
+    /// The published state of `uav` freezes, stamp and all.
+    SensorStuck,
+    /// The published state of `uav` becomes `value`: NaN, inf or out of range.
+    Garbage,
+    /// A force `force = [Fx, Fy]` (N) on `uav`, with a `profile`.
+    WindGust,
+    /// The plant is SIGKILLed at `at`.
+    PlantCrash,
+}
+
+impl FaultKind {
+    /// The contract's code ([`crate::msg::fault_kind`]).
+    pub fn code(self) -> u32 {
+        use crate::msg::fault_kind as k;
+        match self {
+            Self::AgentCrash => k::AGENT_CRASH,
+            Self::AgentStall => k::AGENT_STALL,
+            Self::SetpointDrop => k::SETPOINT_DROP,
+            Self::StateDrop => k::STATE_DROP,
+            Self::SetpointDelay => k::SETPOINT_DELAY,
+            Self::StateDelay => k::STATE_DELAY,
+            Self::SensorNoise => k::SENSOR_NOISE,
+            Self::SensorBias => k::SENSOR_BIAS,
+            Self::SensorStuck => k::SENSOR_STUCK,
+            Self::Garbage => k::GARBAGE,
+            Self::WindGust => k::WIND_GUST,
+            Self::PlantCrash => k::PLANT_CRASH,
+        }
+    }
+}
+
+/// What `garbage` writes into the state.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum GarbageValue {
+    #[default]
+    Nan,
+    Inf,
+    OutOfRange,
+}
+
+/// The time profile of a `wind_gust`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum GustProfile {
+    /// Full force over [at, at + duration).
+    #[default]
+    Step,
+    /// The "1 − cos" gust: F·(1 − cos(2π t/duration))/2, peaking mid-way.
+    OneMinusCos,
+}
+
+/// Which UAVs a fault hits: one index, or `"all"`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(untagged)]
+pub enum UavSelect {
+    One(usize),
+    All(AllUavs),
+}
+
+/// The word `"all"`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum AllUavs {
+    All,
+}
+
+impl UavSelect {
+    /// The contract's `uav` field: the index, or [`crate::msg::NO_UAV`] for all.
+    pub fn code(self) -> u32 {
+        match self {
+            Self::One(i) => i as u32,
+            Self::All(_) => crate::msg::NO_UAV,
+        }
+    }
+}
+
+/// One `[[fault]]` entry. Parameters a kind does not use are ignored.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Fault {
+    /// Sim time of the start, s.
+    pub at: f64,
+    /// How long it lasts, s (0 for a crash: it lasts until a restart).
+    #[serde(default)]
+    pub duration: f64,
+    /// The UAV, or `"all"`. Not used by `plant_crash`.
+    #[serde(default = "all_uavs")]
+    pub uav: UavSelect,
+    pub kind: FaultKind,
+    /// Drops: probability of each drop, 0..=1.
+    #[serde(default)]
+    pub probability: f64,
+    /// Delays: fixed delay, s.
+    #[serde(default)]
+    pub delay: f64,
+    /// Delays: extra uniform delay in [0, jitter], s.
+    #[serde(default)]
+    pub jitter: f64,
+    /// Noise: σ of the position, m.
+    #[serde(default)]
+    pub sigma: f64,
+    /// Noise: σ of the velocity, m/s.
+    #[serde(default)]
+    pub sigma_v: f64,
+    /// Bias of the position, m.
+    #[serde(default)]
+    pub bias: [f64; 2],
+    /// Garbage: what the state becomes.
+    #[serde(default)]
+    pub value: GarbageValue,
+    /// Gust: force, N.
+    #[serde(default)]
+    pub force: [f64; 2],
+    #[serde(default)]
+    pub profile: GustProfile,
+    /// Seed of the fault's random draws.
+    #[serde(default = "one")]
+    pub seed: u64,
+}
+
+fn all_uavs() -> UavSelect {
+    UavSelect::All(AllUavs::All)
+}
+
+fn one() -> u64 {
+    1
+}
+
+/// The longest injected delay + jitter, s: the delay lines hold this much.
+pub const MAX_FAULT_DELAY: f64 = 0.25;
+
+impl Fault {
+    /// The fault as the `fault` service carries it.
+    pub fn command(&self) -> crate::msg::FaultCommand {
+        let params = match self.kind {
+            FaultKind::SetpointDrop | FaultKind::StateDrop => [self.probability, 0.0, 0.0, 0.0],
+            FaultKind::SetpointDelay | FaultKind::StateDelay => [self.delay, self.jitter, 0.0, 0.0],
+            FaultKind::SensorNoise => [self.sigma, self.sigma_v, 0.0, 0.0],
+            FaultKind::SensorBias => [self.bias[0], self.bias[1], 0.0, 0.0],
+            FaultKind::Garbage => [
+                match self.value {
+                    GarbageValue::Nan => 0.0,
+                    GarbageValue::Inf => 1.0,
+                    GarbageValue::OutOfRange => 2.0,
+                },
+                0.0,
+                0.0,
+                0.0,
+            ],
+            FaultKind::WindGust => [
+                self.force[0],
+                self.force[1],
+                match self.profile {
+                    GustProfile::Step => 0.0,
+                    GustProfile::OneMinusCos => 1.0,
+                },
+                0.0,
+            ],
+            _ => [0.0; 4],
+        };
+        crate::msg::FaultCommand {
+            kind: self.kind.code(),
+            uav: if self.kind == FaultKind::PlantCrash {
+                crate::msg::PLANT
+            } else {
+                self.uav.code()
+            },
+            at_ns: (self.at * 1e9).round() as u64,
+            duration_ns: (self.duration * 1e9).round() as u64,
+            seed: self.seed,
+            params,
+            source: crate::msg::fault_source::TIMELINE,
+            _reserved: 0,
+            sent_ns: 0,
+        }
+    }
 }
 
 /// `[debug]`: test-only knobs, off by default. They make a run misbehave on purpose.
@@ -160,6 +387,8 @@ pub struct Plant {
     pub initial: Vec<[f64; 2]>,
     /// The plant rejects a setpoint whose command exceeds this magnitude (or is not finite).
     pub max_command: f64,
+    /// Vehicle mass, kg: turns the forces of a `wind_gust` into accelerations.
+    pub mass: f64,
 }
 
 /// Which controller the agents run.
@@ -241,6 +470,9 @@ pub struct Timing {
     pub mpc_deadline: f64,
     /// A UAV whose newest setpoint is older than this is put in failsafe, s.
     pub setpoint_timeout: f64,
+    /// A UAV whose newest setpoint is older than this is declared dead and removed from the
+    /// formation; the survivors re-space to 2π/(N−1). A fresh setpoint makes it rejoin, s.
+    pub removal_timeout: f64,
     /// Lockstep only: how long (wall clock) the plant waits for an agent's answer before it treats
     /// the agent as not answering, s.
     pub lockstep_timeout: f64,
@@ -323,6 +555,8 @@ impl Default for Scenario {
             timing: Timing::default(),
             target: Target::default(),
             record: Record::default(),
+            supervisor: Supervisor::default(),
+            fault: Vec::new(),
             debug: Debug::default(),
         }
     }
@@ -348,6 +582,7 @@ impl Default for Plant {
             unicycle: UnicycleConstants::default(),
             initial: vec![[1.8, 0.18], [-1.4, 2.1], [-0.93, -1.613]],
             max_command: 50.0,
+            mass: 1.4,
         }
     }
 }
@@ -378,6 +613,7 @@ impl Default for Timing {
             duration: 240.0,
             mpc_deadline: 0.1,
             setpoint_timeout: 0.2,
+            removal_timeout: 1.0,
             lockstep_timeout: 2.0,
             startup_timeout: 10.0,
             realtime: RealtimeOptions::default(),
@@ -423,6 +659,10 @@ impl Scenario {
     /// Setpoint timeout in plant ticks.
     pub fn setpoint_timeout_ticks(&self) -> u64 {
         (self.timing.setpoint_timeout * self.plant.rate_hz).round() as u64
+    }
+    /// Removal timeout in plant ticks.
+    pub fn removal_timeout_ticks(&self) -> u64 {
+        (self.timing.removal_timeout * self.plant.rate_hz).round() as u64
     }
     /// Number of plant ticks in the run.
     pub fn total_ticks(&self) -> u64 {
@@ -720,6 +960,11 @@ fn visit(table: &toml_edit::Table, prefix: String, f: &mut dyn FnMut(&str, Range
         };
         match item {
             Item::Table(t) => visit(t, key, f),
+            Item::ArrayOfTables(a) => {
+                for (j, t) in a.iter().enumerate() {
+                    visit(t, format!("{key}[{j}]"), f);
+                }
+            }
             Item::Value(v) => {
                 if let Some(s) = v.span() {
                     f(&key, s);
@@ -749,8 +994,18 @@ fn span_of_key(text: &str, key: &str) -> Option<Range<usize>> {
     if found.is_none() {
         // The key's section, so that at least the line of its table is named.
         let section = key.split('.').next()?;
-        if let Some(Item::Table(t)) = doc.as_table().get(section) {
-            found = t.span();
+        match section.split_once('[') {
+            Some((name, index)) => {
+                let j: usize = index.trim_end_matches(']').parse().ok()?;
+                if let Some(Item::ArrayOfTables(a)) = doc.as_table().get(name) {
+                    found = a.get(j).and_then(|t| t.span());
+                }
+            }
+            None => {
+                if let Some(Item::Table(t)) = doc.as_table().get(section) {
+                    found = t.span();
+                }
+            }
         }
     }
     found
@@ -992,6 +1247,16 @@ fn validate(s: &Scenario) -> Result<(), Invalid> {
             )
         },
     )?;
+    check(
+        t.removal_timeout.is_finite() && t.removal_timeout > t.setpoint_timeout,
+        "timing.removal_timeout",
+        || {
+            format!(
+                "= {} is out of range: allowed > timing.setpoint_timeout = {}",
+                t.removal_timeout, t.setpoint_timeout
+            )
+        },
+    )?;
     positive("timing.lockstep_timeout", t.lockstep_timeout)?;
     positive("timing.startup_timeout", t.startup_timeout)?;
 
@@ -1040,6 +1305,87 @@ fn validate(s: &Scenario) -> Result<(), Invalid> {
     positive("target.radius", tg.radius)?;
     non_negative("target.sigma", tg.sigma)?;
     positive("target.tau", tg.tau)?;
+    positive("plant.mass", p.mass)?;
+    let sv = &s.supervisor;
+    non_negative("supervisor.restart_delay", sv.restart_delay)?;
+    check(sv.max_restarts <= 100, "supervisor.max_restarts", || {
+        format!("= {} is out of range: allowed 0..=100", sv.max_restarts)
+    })?;
+    for (i, f) in s.fault.iter().enumerate() {
+        validate_fault(s, i, f)?;
+    }
+    Ok(())
+}
+
+/// One `[[fault]]` entry; keys are named `fault[i].key`.
+fn validate_fault(s: &Scenario, i: usize, f: &Fault) -> Result<(), Invalid> {
+    let key = |k: &str| format!("fault[{i}].{k}");
+    check(
+        f.at.is_finite() && f.at >= 0.0 && f.at < s.timing.duration,
+        &key("at"),
+        || {
+            format!(
+                "= {} is out of range: allowed 0 ≤ at < timing.duration = {} s",
+                f.at, s.timing.duration
+            )
+        },
+    )?;
+    non_negative(&key("duration"), f.duration)?;
+    if let UavSelect::One(u) = f.uav {
+        check(u < s.swarm.n, &key("uav"), || {
+            format!(
+                "= {u} names a UAV that does not exist: allowed 0..{} or \"all\"",
+                s.swarm.n
+            )
+        })?;
+    }
+    match f.kind {
+        FaultKind::AgentCrash | FaultKind::AgentStall => {
+            check(matches!(f.uav, UavSelect::One(_)), &key("uav"), || {
+                format!("{:?} needs one UAV: allowed 0..{}", f.kind, s.swarm.n).to_lowercase()
+            })?;
+        }
+        FaultKind::PlantCrash => {
+            check(s.timing.mode == Mode::Realtime, &key("kind"), || {
+                "= \"plant_crash\" needs timing.mode = \"realtime\": a lockstep run has no clock \
+                 to resume on"
+                    .into()
+            })?;
+        }
+        _ => {}
+    }
+    let needs_duration = !matches!(f.kind, FaultKind::AgentCrash | FaultKind::PlantCrash);
+    check(
+        !needs_duration || f.duration > 0.0,
+        &key("duration"),
+        || {
+            format!(
+                "= {} is out of range: this kind needs a duration > 0 s",
+                f.duration
+            )
+        },
+    )?;
+    check(
+        (0.0..=1.0).contains(&f.probability),
+        &key("probability"),
+        || format!("= {} is out of range: allowed 0..=1", f.probability),
+    )?;
+    non_negative(&key("delay"), f.delay)?;
+    non_negative(&key("jitter"), f.jitter)?;
+    check(f.delay + f.jitter <= MAX_FAULT_DELAY, &key("delay"), || {
+        format!(
+            "+ jitter = {} s is out of range: allowed ≤ {MAX_FAULT_DELAY} s",
+            f.delay + f.jitter
+        )
+    })?;
+    non_negative(&key("sigma"), f.sigma)?;
+    non_negative(&key("sigma_v"), f.sigma_v)?;
+    for v in f.bias {
+        finite(&key("bias"), v)?;
+    }
+    for v in f.force {
+        finite(&key("force"), v)?;
+    }
     Ok(())
 }
 
@@ -1128,6 +1474,63 @@ mod tests {
         let e = src.load().unwrap_err();
         assert_eq!(e.key.as_deref(), Some("swarm.r_d"));
         assert!(e.to_string().contains("--set swarm.r_d=0"), "{e}");
+    }
+
+    #[test]
+    fn fault_timeline_parses_and_bad_entries_name_their_line() {
+        let text =
+            "[swarm]\nn = 3\n\n[[fault]]\nat = 5.0\nduration = 2.0\nkind = \"setpoint_drop\"\n\
+                    probability = 0.2\n\n[[fault]]\nat = 20.0\nuav = 1\nkind = \"agent_crash\"\n";
+        let s = ScenarioSource::from_str("f.toml", text)
+            .unwrap()
+            .load()
+            .unwrap();
+        assert_eq!(s.fault.len(), 2);
+        assert_eq!(s.fault[0].uav, UavSelect::All(AllUavs::All));
+        assert_eq!(s.fault[1].uav, UavSelect::One(1));
+        let c = s.fault[0].command();
+        assert_eq!(c.kind, crate::msg::fault_kind::SETPOINT_DROP);
+        assert_eq!(c.at_ns, 5_000_000_000);
+        assert_eq!(c.params[0], 0.2);
+        // Round trip through the resolved TOML.
+        let back = ScenarioSource::from_str("x", &ScenarioSource::resolved_toml(&s))
+            .unwrap()
+            .load()
+            .unwrap();
+        assert_eq!(back, s);
+
+        let bad = "[[fault]]\nat = 1.0\nkind = \"agent_crash\"\nuav = 7\n";
+        let e = ScenarioSource::from_str("f.toml", bad)
+            .unwrap()
+            .load()
+            .unwrap_err();
+        assert_eq!(e.key.as_deref(), Some("fault[0].uav"), "{e}");
+        assert_eq!(e.line, Some(4), "{e}");
+        assert!(e.to_string().contains("does not exist"), "{e}");
+
+        let bad = "[[fault]]\nat = 1.0\nkind = \"melt\"\n";
+        let e = ScenarioSource::from_str("f.toml", bad)
+            .unwrap()
+            .load()
+            .unwrap_err();
+        assert_eq!(e.kind, ScenarioErrorKind::Type, "{e}");
+        assert_eq!(e.line, Some(3), "{e}");
+
+        let bad =
+            "[[fault]]\nat = 1.0\nduration = 1.0\nkind = \"setpoint_drop\"\nprobability = 2\n";
+        let e = ScenarioSource::from_str("f.toml", bad)
+            .unwrap()
+            .load()
+            .unwrap_err();
+        assert_eq!(e.key.as_deref(), Some("fault[0].probability"), "{e}");
+        assert_eq!(e.line, Some(5), "{e}");
+
+        let bad = "[[fault]]\nat = 1.0\nkind = \"plant_crash\"\n";
+        let e = ScenarioSource::from_str("f.toml", bad)
+            .unwrap()
+            .load()
+            .unwrap_err();
+        assert!(e.to_string().contains("realtime"), "{e}");
     }
 
     #[test]

@@ -7,6 +7,7 @@
 //! | `encircle/<run>/setpoint/<i>` | publish-subscribe         | [`Setpoint`]   |
 //! | `encircle/<run>/setpoint`     | event, id = UAV index     | –              |
 //! | `encircle/<run>/control`      | event, ids in [`control`](crate::msg::control) | – |
+//! | `encircle/<run>/fault`        | publish-subscribe         | [`FaultCommand`] |
 //!
 //! One event service is shared by all setpoint services, with the UAV index as the event id: a
 //! plant then waits on one listener whatever N is, and drains only the subscriber that notified.
@@ -17,6 +18,7 @@ use std::fmt;
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::publisher::PublisherCreateError;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::port::BackpressureAction;
 use iceoryx2::prelude::*;
@@ -25,7 +27,7 @@ use iceoryx2::service::port_factory::event::PortFactory as EventFactory;
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
 use iceoryx2::waitset::WaitSetRunResult;
 
-use crate::msg::{Setpoint, SwarmState, MAX_UAVS};
+use crate::msg::{FaultCommand, Setpoint, SwarmState, MAX_UAVS};
 
 /// The longest run id: the root directory and the Unix socket paths under it must stay within
 /// the 107 bytes a socket path may have.
@@ -43,6 +45,10 @@ pub const RECORDER_BUFFER: usize = 64;
 pub const AGENT_BUFFER: usize = 2;
 /// Spare ports on every service, for monitors attaching to a running bench and restarted agents.
 const SPARE: usize = 4;
+/// Publishers of the `fault` service: injectors and the launcher.
+const FAULT_PUBLISHERS: usize = 8;
+/// Faults a reader of the `fault` service may have pending.
+const FAULT_BUFFER: usize = 16;
 
 /// What went wrong in the transport. The message says what to do next.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -55,6 +61,9 @@ pub enum TransportError {
     OpenService { service: String, reason: String },
     /// A port (publisher, subscriber, notifier, listener) could not be created.
     CreatePort { service: String, reason: String },
+    /// Another live process already publishes on this service: a second agent for one UAV, or a
+    /// second plant. Stop it first; a dead one is cleaned up by itself.
+    Taken { service: String },
     /// A sample could not be loaned or sent.
     Send { service: String, reason: String },
     /// A sample could not be received.
@@ -78,6 +87,11 @@ impl fmt::Display for TransportError {
             Self::CreatePort { service, reason } => {
                 write!(f, "cannot create a port on {service}: {reason}")
             }
+            Self::Taken { service } => write!(
+                f,
+                "{service} already has a live publisher: another process of this run holds it \
+                 (a duplicate agent or plant); stop that one first"
+            ),
             Self::Send { service, reason } => write!(f, "cannot send on {service}: {reason}"),
             Self::Receive { service, reason } => {
                 write!(f, "cannot receive on {service}: {reason}")
@@ -200,6 +214,7 @@ impl Domain {
         &self,
         node: &Node<Svc>,
         suffix: &str,
+        max_publishers: usize,
         max_subscribers: usize,
         max_nodes: usize,
     ) -> Result<(String, PubSubFactory<Svc, T, ()>), TransportError> {
@@ -207,7 +222,7 @@ impl Domain {
         let factory = node
             .service_builder(&name)
             .publish_subscribe::<T>()
-            .max_publishers(2)
+            .max_publishers(max_publishers)
             .max_subscribers(max_subscribers)
             .max_nodes(max_nodes)
             .subscriber_max_buffer_size(RECORDER_BUFFER)
@@ -257,7 +272,7 @@ impl Domain {
         TransportError,
     > {
         let subs = self.n + SPARE + 2;
-        let (name, pubsub) = self.pubsub::<SwarmState>(node, "state", subs, subs + 2)?;
+        let (name, pubsub) = self.pubsub::<SwarmState>(node, "state", 1, subs, subs + 2)?;
         let (_, event) = self.event(node, "state", 2 + SPARE, subs)?;
         Ok((name, pubsub, event))
     }
@@ -267,7 +282,21 @@ impl Domain {
         node: &Node<Svc>,
         uav: usize,
     ) -> Result<(String, PubSubFactory<Svc, Setpoint, ()>), TransportError> {
-        self.pubsub::<Setpoint>(node, &format!("setpoint/{uav}"), 2 + SPARE, 4 + SPARE)
+        self.pubsub::<Setpoint>(node, &format!("setpoint/{uav}"), 1, 2 + SPARE, 4 + SPARE)
+    }
+
+    fn fault_service(
+        &self,
+        node: &Node<Svc>,
+    ) -> Result<(String, PubSubFactory<Svc, FaultCommand, ()>), TransportError> {
+        let subs = self.n + SPARE + 2;
+        self.pubsub::<FaultCommand>(
+            node,
+            "fault",
+            FAULT_PUBLISHERS,
+            subs,
+            subs + FAULT_PUBLISHERS,
+        )
     }
 
     fn setpoint_event(&self, node: &Node<Svc>) -> Result<EventFactory<Svc>, TransportError> {
@@ -296,7 +325,45 @@ impl Domain {
         }
         keep.push(Box::new(self.setpoint_event(node)?));
         keep.push(Box::new(self.control_event(node)?));
+        keep.push(Box::new(self.fault_service(node)?.1));
         Ok(keep)
+    }
+
+    /// A sender of faults (an injector) or of process events (the launcher).
+    pub fn fault_tx(&self, node: &Node<Svc>) -> Result<FaultTx, TransportError> {
+        let (name, pubsub) = self.fault_service(node)?;
+        let publisher = pubsub
+            .publisher_builder()
+            .max_loaned_samples(1)
+            .create()
+            .map_err(|e| TransportError::CreatePort {
+                service: name.clone(),
+                reason: format!("{e:?}"),
+            })?;
+        Ok(FaultTx {
+            name,
+            publisher,
+            _pubsub: pubsub,
+        })
+    }
+
+    /// A reader of the `fault` service (the plant, the agents, the monitor). It is polled, once
+    /// per tick, outside the deadlines.
+    pub fn fault_rx(&self, node: &Node<Svc>) -> Result<FaultRx, TransportError> {
+        let (name, pubsub) = self.fault_service(node)?;
+        let subscriber = pubsub
+            .subscriber_builder()
+            .buffer_size(FAULT_BUFFER)
+            .create()
+            .map_err(|e| TransportError::CreatePort {
+                service: name.clone(),
+                reason: format!("{e:?}"),
+            })?;
+        Ok(FaultRx {
+            name,
+            subscriber,
+            _pubsub: pubsub,
+        })
     }
 
     /// The plant's side of the state service.
@@ -311,7 +378,12 @@ impl Domain {
             .max_loaned_samples(1)
             .set_backpressure_handler(lockstep_backpressure)
             .create()
-            .map_err(|e| port_err(&e))?;
+            .map_err(|e| match e {
+                PublisherCreateError::ExceedsMaxSupportedPublishers => TransportError::Taken {
+                    service: name.clone(),
+                },
+                e => port_err(&e),
+            })?;
         let notifier = event
             .notifier_builder()
             .create()
@@ -366,7 +438,12 @@ impl Domain {
             .max_loaned_samples(1)
             .set_backpressure_handler(lockstep_backpressure)
             .create()
-            .map_err(|e| port_err(&e))?;
+            .map_err(|e| match e {
+                PublisherCreateError::ExceedsMaxSupportedPublishers => TransportError::Taken {
+                    service: name.clone(),
+                },
+                e => port_err(&e),
+            })?;
         let notifier = event
             .notifier_builder()
             .default_event_id(EventId::new(uav))
@@ -474,6 +551,58 @@ fn lockstep_backpressure(info: &iceoryx2::port::BackpressureInfo) -> Backpressur
             std::thread::yield_now();
         }
         BackpressureAction::Retry
+    }
+}
+
+/// Sends [`FaultCommand`]s.
+pub struct FaultTx {
+    name: String,
+    publisher: Publisher<Svc, FaultCommand, ()>,
+    _pubsub: PubSubFactory<Svc, FaultCommand, ()>,
+}
+
+impl FaultTx {
+    /// Sends `cmd`, stamping `sent_ns`.
+    pub fn send(&self, cmd: &FaultCommand) -> Result<(), TransportError> {
+        let err = |e: &dyn fmt::Debug| TransportError::Send {
+            service: self.name.clone(),
+            reason: format!("{e:?}"),
+        };
+        let sample = self.publisher.loan_uninit().map_err(|e| err(&e))?;
+        let mut out = *cmd;
+        out.sent_ns = crate::clock::monotonic_ns();
+        sample.write_payload(out).send().map_err(|e| err(&e))?;
+        Ok(())
+    }
+
+    /// Readers connected: the plant, agents and monitors of the run.
+    pub fn readers(&self) -> usize {
+        self._pubsub.dynamic_config().number_of_subscribers()
+    }
+}
+
+/// Receives [`FaultCommand`]s.
+pub struct FaultRx {
+    name: String,
+    subscriber: Subscriber<Svc, FaultCommand, ()>,
+    _pubsub: PubSubFactory<Svc, FaultCommand, ()>,
+}
+
+impl FaultRx {
+    /// Calls `f` with every pending fault, oldest first. Non-blocking.
+    pub fn poll(&self, mut f: impl FnMut(&FaultCommand)) -> Result<(), TransportError> {
+        loop {
+            match self.subscriber.receive() {
+                Ok(Some(s)) => f(s.payload()),
+                Ok(None) => return Ok(()),
+                Err(e) => {
+                    return Err(TransportError::Receive {
+                        service: self.name.clone(),
+                        reason: format!("{e:?}"),
+                    })
+                }
+            }
+        }
     }
 }
 

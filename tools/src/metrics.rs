@@ -86,7 +86,7 @@ impl FormationMetrics {
         self.ring.rebuild(
             uavs.iter()
                 .enumerate()
-                .filter(|(_, u)| u.is_live())
+                .filter(|(_, u)| u.is_live(state.tick))
                 .map(|(i, u)| (i, (u.y - tg.y).atan2(u.x - tg.x))),
         );
         let live = self.ring.len().max(1);

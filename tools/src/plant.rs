@@ -16,6 +16,10 @@ pub struct Args {
     /// Write the plant's own report (ticks, failsafe entries, response times) as JSON.
     #[arg(long)]
     pub report: Option<std::path::PathBuf>,
+    /// Realtime: restart a crashed plant. It continues the run's tick clock and does not wait
+    /// for subscribers; the vehicles start again from the scenario's initial state.
+    #[arg(long)]
+    pub resume: bool,
 }
 
 pub fn main(args: Args) -> ExitCode {
@@ -25,6 +29,7 @@ pub fn main(args: Args) -> ExitCode {
     };
     let opts = PlantOptions {
         expect_subscribers: args.expect_subscribers.unwrap_or(scenario.swarm.n),
+        resume: args.resume,
     };
     match encircle_plant::run(&scenario, &domain, &opts) {
         Ok(r) => {
@@ -34,6 +39,11 @@ pub fn main(args: Args) -> ExitCode {
                     "completed": r.end == PlantEnd::Completed,
                     "failsafe_entries": r.failsafe_entries,
                     "rejected_setpoints": r.rejected_setpoints,
+                    "dropped_setpoints": r.dropped_setpoints,
+                    "delayed_setpoints": r.delayed_setpoints,
+                    "removals": r.removals,
+                    "rejoins": r.rejoins,
+                    "first_tick": r.first_tick,
                     "lockstep_timeouts": r.lockstep_timeouts,
                     "overruns": r.overruns,
                     "response": r.response,

@@ -1,0 +1,210 @@
+//! The faults in force (DESIGN §5), shared by the plant and the agents.
+//!
+//! A [`FaultSet`] holds the scenario's timeline and the live injections from the `fault` service,
+//! each with its own seeded random stream, so that a lockstep run with the same seeds draws the
+//! same drops, jitter and noise. It holds at most [`MAX_FAULTS`] entries, allocated once; a full
+//! set refuses more ([`FaultSet::push`] returns `false`).
+
+use crate::msg::{fault_kind, FaultCommand, NO_UAV};
+use crate::scenario::Fault;
+
+/// Faults one process keeps: its timeline plus live injections.
+pub const MAX_FAULTS: usize = 64;
+
+/// A small seeded generator (SplitMix64): fast, allocation-free and reproducible.
+#[derive(Debug, Clone, Copy)]
+pub struct Rng(u64);
+
+impl Rng {
+    pub fn new(seed: u64) -> Self {
+        Self(seed ^ 0x9e37_79b9_7f4a_7c15)
+    }
+    pub fn next_u64(&mut self) -> u64 {
+        self.0 = self.0.wrapping_add(0x9e37_79b9_7f4a_7c15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+        z ^ (z >> 31)
+    }
+    /// Uniform in [0, 1).
+    pub fn uniform(&mut self) -> f64 {
+        (self.next_u64() >> 11) as f64 / (1u64 << 53) as f64
+    }
+    /// Standard normal (Box–Muller).
+    pub fn normal(&mut self) -> f64 {
+        let u1 = self.uniform().max(f64::MIN_POSITIVE);
+        let u2 = self.uniform();
+        (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
+    }
+}
+
+/// One fault and its random stream.
+#[derive(Debug, Clone, Copy)]
+pub struct Active {
+    pub cmd: FaultCommand,
+    pub rng: Rng,
+}
+
+impl Active {
+    /// Whether the fault hits `uav`.
+    pub fn hits(&self, uav: usize) -> bool {
+        self.cmd.uav == NO_UAV || self.cmd.uav as usize == uav
+    }
+    /// Whether sim time `t_ns` is within [at, at + duration).
+    pub fn is_on(&self, t_ns: u64) -> bool {
+        t_ns >= self.cmd.at_ns && t_ns - self.cmd.at_ns < self.cmd.duration_ns
+    }
+    /// The fault's time profile at `t_ns` (1 for a step; the 1 − cos gust shape for a gust with
+    /// profile 1).
+    pub fn profile(&self, t_ns: u64) -> f64 {
+        if self.cmd.kind == fault_kind::WIND_GUST && self.cmd.params[2] == 1.0 {
+            let s = (t_ns - self.cmd.at_ns) as f64 / self.cmd.duration_ns.max(1) as f64;
+            0.5 * (1.0 - (std::f64::consts::TAU * s).cos())
+        } else {
+            1.0
+        }
+    }
+}
+
+/// The faults one process applies.
+#[derive(Debug, Clone)]
+pub struct FaultSet {
+    faults: Vec<Active>,
+}
+
+impl FaultSet {
+    /// The set for a scenario's timeline; room for [`MAX_FAULTS`] in all.
+    pub fn new(timeline: &[Fault]) -> Self {
+        let mut set = Self {
+            faults: Vec::with_capacity(MAX_FAULTS),
+        };
+        for f in timeline {
+            set.push(f.command());
+        }
+        set
+    }
+
+    /// Adds a fault. Returns `false` (and drops it) when the set is full or the kind is not an
+    /// injection.
+    pub fn push(&mut self, cmd: FaultCommand) -> bool {
+        if self.faults.len() == MAX_FAULTS || cmd.kind >= fault_kind::PROCESS_EXIT {
+            return false;
+        }
+        // Distinct streams for equal seeds of different faults.
+        let salt = (self.faults.len() as u64) << 32 | u64::from(cmd.kind);
+        self.faults.push(Active {
+            cmd,
+            rng: Rng::new(cmd.seed ^ salt.wrapping_mul(0x2545_f491_4f6c_dd1d)),
+        });
+        true
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.faults.is_empty()
+    }
+
+    /// Whether any fault of `kind` is on for `uav` at `t_ns`.
+    pub fn any_on(&self, kind: u32, uav: usize, t_ns: u64) -> bool {
+        self.faults
+            .iter()
+            .any(|a| a.cmd.kind == kind && a.hits(uav) && a.is_on(t_ns))
+    }
+
+    /// Calls `f` with every fault of `kind` that is on for `uav` at `t_ns`.
+    pub fn each_on(&mut self, kind: u32, uav: usize, t_ns: u64, mut f: impl FnMut(&mut Active)) {
+        for a in self.faults.iter_mut() {
+            if a.cmd.kind == kind && a.hits(uav) && a.is_on(t_ns) {
+                f(a);
+            }
+        }
+    }
+
+    /// A fault of `kind` for `uav` whose start lies in (prev_ns, t_ns]: a one-shot event such as
+    /// a crash, which fires once, and never for a process that started after it.
+    pub fn crossed(&self, kind: u32, uav: usize, prev_ns: u64, t_ns: u64) -> Option<&Active> {
+        self.faults.iter().find(|a| {
+            a.cmd.kind == kind && a.hits(uav) && prev_ns < a.cmd.at_ns && a.cmd.at_ns <= t_ns
+        })
+    }
+
+    /// Whether any fault hits the process at all (the plant skips its fault pass when not).
+    pub fn has_kind(&self, kind: u32) -> bool {
+        self.faults.iter().any(|a| a.cmd.kind == kind)
+    }
+}
+
+/// Ends the calling process with SIGKILL, as `kill -9` would: no destructor, no clean-up. The
+/// `agent_crash` and `plant_crash` faults of a timeline use it.
+pub fn kill_self() -> ! {
+    // SAFETY: kill and getpid take plain integers.
+    unsafe {
+        libc::kill(libc::getpid(), libc::SIGKILL);
+    }
+    // SIGKILL cannot be caught; this is not reached.
+    std::process::abort()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::scenario::ScenarioSource;
+
+    #[test]
+    fn timeline_faults_are_on_over_their_window_and_hit_their_uav() {
+        let text = "[[fault]]\nat = 1.0\nduration = 0.5\nuav = 1\nkind = \"setpoint_drop\"\nprobability = 0.5\n\
+                    [[fault]]\nat = 2.0\nuav = 2\nkind = \"agent_crash\"\n";
+        let s = ScenarioSource::from_str("f", text).unwrap().load().unwrap();
+        let set = FaultSet::new(&s.fault);
+        let ms = 1_000_000;
+        assert!(!set.any_on(fault_kind::SETPOINT_DROP, 1, 999 * ms));
+        assert!(set.any_on(fault_kind::SETPOINT_DROP, 1, 1000 * ms));
+        assert!(set.any_on(fault_kind::SETPOINT_DROP, 1, 1499 * ms));
+        assert!(!set.any_on(fault_kind::SETPOINT_DROP, 1, 1500 * ms));
+        assert!(!set.any_on(fault_kind::SETPOINT_DROP, 0, 1200 * ms));
+        assert!(set
+            .crossed(fault_kind::AGENT_CRASH, 2, 1990 * ms, 2000 * ms)
+            .is_some());
+        assert!(set
+            .crossed(fault_kind::AGENT_CRASH, 2, 2000 * ms, 2010 * ms)
+            .is_none());
+        assert!(set
+            .crossed(fault_kind::AGENT_CRASH, 1, 1990 * ms, 2000 * ms)
+            .is_none());
+    }
+
+    #[test]
+    fn random_streams_are_reproducible_and_uniform() {
+        let mut a = Rng::new(7);
+        let mut b = Rng::new(7);
+        let xs: Vec<f64> = (0..10_000).map(|_| a.uniform()).collect();
+        assert!(xs
+            .iter()
+            .zip((0..).map(|_| b.uniform()))
+            .all(|(x, y)| *x == y));
+        let mean = xs.iter().sum::<f64>() / xs.len() as f64;
+        assert!((mean - 0.5).abs() < 0.02, "{mean}");
+        let mut c = Rng::new(3);
+        let ns: Vec<f64> = (0..10_000).map(|_| c.normal()).collect();
+        let m = ns.iter().sum::<f64>() / ns.len() as f64;
+        let v = ns.iter().map(|x| (x - m).powi(2)).sum::<f64>() / ns.len() as f64;
+        assert!(m.abs() < 0.05 && (v - 1.0).abs() < 0.05, "{m} {v}");
+    }
+
+    #[test]
+    fn a_full_set_refuses_more() {
+        let mut set = FaultSet::new(&[]);
+        let cmd = FaultCommand {
+            kind: fault_kind::SENSOR_NOISE,
+            ..Default::default()
+        };
+        for _ in 0..MAX_FAULTS {
+            assert!(set.push(cmd));
+        }
+        assert!(!set.push(cmd));
+        let event = FaultCommand {
+            kind: fault_kind::PROCESS_EXIT,
+            ..Default::default()
+        };
+        assert!(!FaultSet::new(&[]).push(event));
+    }
+}

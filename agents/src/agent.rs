@@ -672,3 +672,121 @@ pub fn run(scenario: &Scenario, domain: &Domain, uav: usize) -> Result<AgentRepo
     }
     Ok(report)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The paper's swarm at tick `k`, hovering at its initial positions.
+    fn sample(k: u64) -> Box<SwarmState> {
+        let s = Scenario::default();
+        let mut st = Box::new(SwarmState::default());
+        st.tick = k;
+        st.n = s.swarm.n as u32;
+        for (u, p) in st.uavs.iter_mut().zip(&s.plant.initial) {
+            u.x = p[0];
+            u.y = p[1];
+            u.flags = flags::ACTIVE;
+            u.stamp_tick = k;
+        }
+        st
+    }
+
+    fn step(c: &mut Controller, st: &SwarmState) -> Setpoint {
+        c.step(&StateView::from(st), 0).expect("a setpoint")
+    }
+
+    #[test]
+    fn garbage_or_stale_neighbours_are_absent_and_never_reach_the_solver() {
+        let s = Scenario::default();
+        let mut c = Controller::new(&s, 0).unwrap();
+        let clean = step(&mut c, &sample(0));
+        assert_eq!(clean.absent, 0);
+        assert!(clean.lead == 1 || clean.lead == 2);
+        for (j, bad) in [
+            (10u64, [f64::NAN, 0.0]),
+            (20, [f64::INFINITY, 0.0]),
+            (30, [1e9, 0.0]),
+        ] {
+            let mut st = sample(j);
+            st.uavs[1].x = bad[0];
+            let sp = step(&mut c, &st);
+            assert!(sp.is_mpc());
+            assert!(sp.input.iter().all(|v| v.is_finite()), "{:?}", sp.input);
+            assert!(sp.cmd.iter().all(|v| v.is_finite()));
+            assert_eq!(sp.absent, 1);
+            assert!(sp.lead == 2 && sp.lag == 2, "UAV 1 is absent: {sp:?}");
+        }
+        // A stuck neighbour: its stamp is older than the sample.
+        let mut st = sample(40);
+        st.uavs[2].stamp_tick = 35;
+        let sp = step(&mut c, &st);
+        assert_eq!((sp.absent, sp.lead, sp.lag), (1, 1, 1));
+        // A removed one.
+        let mut st = sample(50);
+        st.uavs[1].flags |= flags::REMOVED;
+        assert_eq!(step(&mut c, &st).absent, 1);
+    }
+
+    #[test]
+    fn an_invalid_own_state_holds_the_last_good_setpoint_and_flags_it() {
+        let s = Scenario::default();
+        let mut c = Controller::new(&s, 1).unwrap();
+        let mut st = sample(0);
+        st.uavs[1].vx = f64::NAN;
+        let sp = step(&mut c, &st);
+        assert!(
+            sp.is_skip(),
+            "no good setpoint yet: answer without a command"
+        );
+        let good = step(&mut c, &sample(1));
+        let mut st = sample(2);
+        st.uavs[1].y = f64::NEG_INFINITY;
+        let held = step(&mut c, &st);
+        assert_ne!(held.flags & setpoint_flags::HOLD, 0);
+        assert_eq!(held.cmd, good.cmd);
+        assert_eq!(held.tick, 2);
+        // Removed, but valid: its own agent still flies it (so that it can rejoin).
+        let mut st = sample(3);
+        st.uavs[1].flags |= flags::REMOVED;
+        let sp = step(&mut c, &st);
+        assert_eq!(sp.flags & setpoint_flags::HOLD, 0);
+        // Old or duplicate samples are ignored.
+        assert!(c.step(&StateView::from(&*sample(3)), 0).is_none());
+        assert!(c.step(&StateView::from(&*sample(1)), 0).is_none());
+    }
+
+    #[test]
+    fn after_a_stall_the_first_setpoint_comes_from_a_fresh_release() {
+        let s = Scenario::default();
+        let mut c = Controller::new(&s, 0).unwrap();
+        for k in 0..15 {
+            step(&mut c, &sample(k));
+        }
+        // 0.5 s without samples, then tick 65 (not on the control grid).
+        let sp = step(&mut c, &sample(65));
+        assert!(sp.is_mpc(), "released at once on fresh state");
+        assert_eq!(sp.mpc_tick, 65);
+    }
+
+    #[test]
+    fn the_delay_line_hands_out_the_newest_due_sample_once() {
+        let mut line = DelayLine::new(3);
+        for k in 0..5u64 {
+            let st = sample(k);
+            line.push(&StateView::from(&*st), k + 3);
+        }
+        assert!(line.take_due(2).is_none());
+        let i = line.take_due(4).unwrap();
+        assert_eq!(
+            line.view(i).tick,
+            1,
+            "due at 3 and 4: ticks 0 and 1, the newest wins"
+        );
+        assert_eq!(line.view(i).uavs.len(), 3);
+        assert!(line.take_due(4).is_none(), "taken once, older ones gone");
+        let i = line.take_due(10).unwrap();
+        assert_eq!(line.view(i).tick, 4);
+        assert!(line.is_empty());
+    }
+}

@@ -643,6 +643,8 @@ pub fn run(
         response: LatencySummary::default(),
     };
     let ports = Ports {
+        domain,
+        node: &node,
         setpoints: &setpoints,
         control_rx: &control_rx,
         fault_rx: &fault_rx,
@@ -688,6 +690,8 @@ pub fn run(
 
 /// The plant's ports.
 struct Ports<'a> {
+    domain: &'a Domain,
+    node: &'a encircle_runtime::service::RunNode,
     setpoints: &'a SetpointRx,
     control_rx: &'a ControlRx,
     fault_rx: &'a FaultRx,
@@ -859,6 +863,11 @@ fn run_lockstep(
             _ => {}
         }
         if timed_out {
+            // A SIGKILLed agent's subscriber would hold every lossless publish back.
+            let cleaned = ports.domain.remove_dead_nodes(ports.node);
+            if cleaned > 0 {
+                tracing::warn!(cleaned, tick = k, "removed the resources of dead nodes");
+            }
             for i in 0..n {
                 if live[i] && vehicles.answered(i).is_none_or(|t| t < k) {
                     live[i] = false;
@@ -934,6 +943,7 @@ fn run_lockstep(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use encircle_runtime::msg::SetpointKind;
 
     fn setpoint(uav: u32, tick: u64, seq: u64, cmd: [f64; 2]) -> Setpoint {
         Setpoint {
@@ -976,6 +986,127 @@ mod tests {
         assert_eq!(v.flags[0] & flags::FAILSAFE, 0);
     }
 
+    fn scenario_with(faults: &str) -> Scenario {
+        encircle_runtime::scenario::ScenarioSource::from_str("t", faults)
+            .unwrap()
+            .load()
+            .unwrap()
+    }
+
+    #[test]
+    fn a_silent_uav_is_removed_after_the_removal_timeout_and_rejoins_on_a_fresh_setpoint() {
+        let s = Scenario::default();
+        let mut v = Vehicles::new(&s);
+        let removal = s.removal_timeout_ticks();
+        for k in 0..removal + 5 {
+            for i in 1..3u32 {
+                assert!(v.accept(&setpoint(i, k, k, v.cmd[i as usize])));
+            }
+            v.step(k);
+            let removed = v.flags[0] & flags::REMOVED != 0;
+            assert_eq!(removed, k + 1 >= removal, "tick {}", k + 1);
+            assert_eq!(v.flags[1] & flags::REMOVED, 0);
+        }
+        assert_eq!(v.removals, 1);
+        let k = v.tick;
+        assert!(v.accept(&setpoint(0, k, 0, [0.1, 0.1])));
+        assert_eq!(v.flags[0] & (flags::REMOVED | flags::FAILSAFE), 0);
+        assert_eq!(v.rejoins, 1);
+    }
+
+    #[test]
+    fn setpoints_from_the_future_are_rejected_and_a_skip_only_answers() {
+        let s = Scenario::default();
+        let mut v = Vehicles::new(&s);
+        assert!(
+            !v.accept(&setpoint(0, 5, 0, [1.0, 1.0])),
+            "tick 5 is not published yet"
+        );
+        assert_eq!(v.rejected_setpoints, 1);
+        let skip = Setpoint {
+            uav: 1,
+            kind: SetpointKind::Skip as u32,
+            reply_tick: 0,
+            ..Default::default()
+        };
+        let before = v.cmd[1];
+        assert!(!v.accept(&skip));
+        assert_eq!(v.answered(1), Some(0));
+        assert_eq!(v.setpoint_tick(1), None);
+        assert_eq!(v.cmd[1], before);
+    }
+
+    #[test]
+    fn injected_drops_are_counted_and_delays_apply_late() {
+        let s = scenario_with(
+            "[[fault]]\nat = 0.0\nduration = 1.0\nuav = 0\nkind = \"setpoint_drop\"\nprobability = 1.0\n\
+             [[fault]]\nat = 0.0\nduration = 1.0\nuav = 1\nkind = \"setpoint_delay\"\ndelay = 0.03\n",
+        );
+        let mut v = Vehicles::new(&s);
+        v.intake(&setpoint(0, 0, 0, [1.0, 1.0]));
+        assert_eq!(v.setpoint_tick(0), None, "dropped");
+        assert_eq!(v.answered(0), Some(0), "but answered");
+        assert_eq!(v.dropped_setpoints, 1);
+        v.intake(&setpoint(1, 0, 0, [2.0, 2.0]));
+        assert_eq!(v.setpoint_tick(1), None, "held back");
+        let mut out = Box::new(SwarmState::default());
+        for k in 0..3 {
+            v.step(k);
+            v.release_due();
+            assert_eq!(v.setpoint_tick(1).is_some(), k + 1 >= 3, "tick {}", k + 1);
+        }
+        v.write(&mut out);
+        assert_eq!(out.uavs[0].dropped_setpoints, 1);
+        assert_eq!(v.delayed_setpoints, 1);
+    }
+
+    #[test]
+    fn sensor_faults_change_what_is_published_not_the_vehicle() {
+        let s = scenario_with(
+            "[[fault]]\nat = 0.0\nduration = 1.0\nuav = 0\nkind = \"garbage\"\nvalue = \"nan\"\n\
+             [[fault]]\nat = 0.0\nduration = 1.0\nuav = 1\nkind = \"sensor_stuck\"\n\
+             [[fault]]\nat = 0.0\nduration = 1.0\nuav = 2\nkind = \"sensor_bias\"\nbias = [0.5, 0.0]\n",
+        );
+        let mut v = Vehicles::new(&s);
+        let mut out = Box::new(SwarmState::default());
+        v.write(&mut out);
+        let first = out.uavs[1];
+        assert!(out.uavs[0].x.is_nan() && !out.uavs[0].is_valid());
+        assert!(v.s[0][0].is_finite(), "the vehicle itself is fine");
+        assert!((out.uavs[2].x - (v.s[2][0] + 0.5)).abs() < 1e-12);
+        for k in 0..5 {
+            v.step(k);
+        }
+        v.write(&mut out);
+        assert_eq!(
+            out.uavs[1].stamp_tick, first.stamp_tick,
+            "stuck: the stamp is frozen"
+        );
+        assert_eq!(out.uavs[1].x, first.x);
+        assert!(!out.uavs[1].is_live(out_tick(&v)));
+        assert_eq!(out.uavs[2].stamp_tick, 5);
+    }
+
+    fn out_tick(v: &Vehicles) -> u64 {
+        v.tick
+    }
+
+    #[test]
+    fn a_gust_pushes_the_vehicle_it_hits() {
+        let calm = Scenario::default();
+        let gusty = scenario_with(
+            "[[fault]]\nat = 0.0\nduration = 1.0\nuav = 0\nkind = \"wind_gust\"\nforce = [2.8, 0.0]\n",
+        );
+        let (mut a, mut b) = (Vehicles::new(&calm), Vehicles::new(&gusty));
+        for k in 0..100 {
+            a.step(k);
+            b.step(k);
+        }
+        let dx = b.s[0][0] - a.s[0][0];
+        assert!(dx > 0.05, "pushed along +x by {dx}");
+        assert_eq!(a.s[1], b.s[1], "the others are not hit");
+    }
+
     #[test]
     fn invalid_and_old_setpoints_are_rejected() {
         let s = Scenario::default();
@@ -988,6 +1119,9 @@ mod tests {
             "UAV out of range"
         );
         assert_eq!(v.rejected_setpoints, 3);
+        for k in 0..5 {
+            v.step(k);
+        }
         assert!(v.accept(&setpoint(0, 5, 3, [1.0, 1.0])));
         assert!(!v.accept(&setpoint(0, 4, 9, [2.0, 2.0])), "older tick");
         assert!(

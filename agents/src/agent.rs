@@ -418,6 +418,9 @@ pub struct AgentReport {
     pub dropped_states: u64,
     /// State samples read late through an injected `state_delay`.
     pub delayed_states: u64,
+    /// Realtime: setpoints not sent because their state was older than the setpoint timeout by
+    /// the time they were ready (the agent was stopped mid-computation).
+    pub stale_discarded: u64,
 }
 
 /// Slots of the state delay line: at most this many samples can be in flight at once.
@@ -533,6 +536,7 @@ pub fn run(scenario: &Scenario, domain: &Domain, uav: usize) -> Result<AgentRepo
     let mut report = AgentReport::default();
     let mut error = None;
     let mut prev_t_ns: Option<u64> = None;
+    let stale_after_ns = (scenario.timing.setpoint_timeout * 1e9) as u64;
 
     let sources = [
         Source {
@@ -588,6 +592,11 @@ pub fn run(scenario: &Scenario, domain: &Domain, uav: usize) -> Result<AgentRepo
         }
         let view = StateView::from(state);
         let send = |sp: &Setpoint, report: &mut AgentReport| {
+            if !lockstep && monotonic_ns().saturating_sub(sp.state_publish_ns) > stale_after_ns {
+                // Computed before a stall (SIGSTOP in the middle of a solve): too old to send.
+                report.stale_discarded += 1;
+                return;
+            }
             report.setpoints += 1;
             report.releases += sp.is_mpc() as u64;
             if setpoint_tx.publish(sp).is_err() {

@@ -407,3 +407,115 @@ pub fn pid_of(id: &str, role: &str) -> u32 {
         .map(|(p, _)| *p)
         .unwrap_or_else(|| panic!("{role} not among {seen:?}"))
 }
+
+/// Every message of a record, as (topic, JSON), in file order, read with the `mcap` crate's
+/// linear reader. It stops at the first unreadable record: for a file whose writer was killed,
+/// that is the truncated tail. Returns the messages and whether the whole file was readable.
+pub fn read_messages(path: &Path) -> (Vec<(String, serde_json::Value)>, bool) {
+    let bytes = std::fs::read(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    let mut out = Vec::new();
+    let Ok(stream) = mcap::MessageStream::new(&bytes) else {
+        return (out, false);
+    };
+    for msg in stream {
+        match msg {
+            Ok(msg) => {
+                let v: serde_json::Value =
+                    serde_json::from_slice(&msg.data).expect("a JSON message");
+                out.push((msg.channel.topic.clone(), v));
+            }
+            Err(_) => return (out, false),
+        }
+    }
+    (out, true)
+}
+
+/// The messages of `topic`.
+pub fn on_topic<'a>(
+    msgs: &'a [(String, serde_json::Value)],
+    topic: &str,
+) -> impl Iterator<Item = &'a serde_json::Value> + 'a {
+    let topic = topic.to_string();
+    msgs.iter()
+        .filter(move |(t, _)| *t == topic)
+        .map(|(_, v)| v)
+}
+
+/// Formation errors over sample indices `range` of a record (DESIGN §4.5), over the UAVs in
+/// `members` only: the largest |r − R_D|, |φ̇ − φ_D| and |gap − 2π/|members||.
+pub fn window_errors(
+    data: &RecordData,
+    members: &[usize],
+    range: std::ops::Range<usize>,
+    r_d: f64,
+    phi_d: f64,
+) -> (f64, f64, f64) {
+    let (mut er, mut ew, mut eg) = (0.0f64, 0.0f64, 0.0f64);
+    for k in range {
+        let Some(&(_, tx, ty, tvx, tvy)) = data.target.get(k) else {
+            break;
+        };
+        let mut phis = Vec::with_capacity(members.len());
+        for &i in members {
+            let Some(s) = data.states[i].get(k) else {
+                continue;
+            };
+            let (dx, dy) = (s.x - tx, s.y - ty);
+            let r = dx.hypot(dy);
+            let w = (dx * (s.vy - tvy) - dy * (s.vx - tvx)) / (r * r);
+            er = er.max((r - r_d).abs());
+            ew = ew.max((w - phi_d).abs());
+            phis.push(dy.atan2(dx));
+        }
+        eg = eg.max(gap_error(&mut phis));
+    }
+    (er, ew, eg)
+}
+
+/// The largest |gap − 2π/n| between the angle-sorted `phis`.
+pub fn gap_error(phis: &mut [f64]) -> f64 {
+    let n = phis.len();
+    if n < 2 {
+        return 0.0;
+    }
+    phis.sort_by(f64::total_cmp);
+    let want = std::f64::consts::TAU / n as f64;
+    (0..n)
+        .map(|j| {
+            let next = if j + 1 < n {
+                phis[j + 1]
+            } else {
+                phis[0] + std::f64::consts::TAU
+            };
+            (next - phis[j] - want).abs()
+        })
+        .fold(0.0, f64::max)
+}
+
+/// The first sample index from which the gaps between `members` stay within `tol` of 2π/n up to
+/// (not including) `end`; `None` if they are out of it at `end − 1`.
+pub fn gaps_settle(
+    data: &RecordData,
+    members: &[usize],
+    start: usize,
+    end: usize,
+    tol: f64,
+) -> Option<usize> {
+    let mut settled = None;
+    for k in start..end {
+        let Some(&(_, tx, ty, _, _)) = data.target.get(k) else {
+            break;
+        };
+        let mut phis: Vec<f64> = members
+            .iter()
+            .filter_map(|&i| data.states[i].get(k))
+            .map(|s| (s.y - ty).atan2(s.x - tx))
+            .collect();
+        if gap_error(&mut phis) < tol {
+            settled.get_or_insert(k);
+        } else {
+            settled = None;
+        }
+    }
+    settled
+}

@@ -92,3 +92,36 @@ fn missing_scenario_file() {
         &["/nonexistent/scenario.toml", "cannot read"],
     );
 }
+
+#[test]
+fn a_fault_naming_a_uav_that_does_not_exist() {
+    let scratch = Scratch::new("faultuav");
+    let f = scratch.path("fault.toml");
+    std::fs::write(
+        &f,
+        "[swarm]\nn = 3\n\n[[fault]]\nat = 10.0\nkind = \"agent_crash\"\nuav = 5\n",
+    )
+    .unwrap();
+    refused(
+        &[f.to_str().unwrap()],
+        &["fault.toml:7", "fault[0].uav", "does not exist", "0..3"],
+    );
+}
+
+#[test]
+fn a_fault_after_the_end_of_the_run_or_of_an_unknown_kind() {
+    let scratch = Scratch::new("faultat");
+    let f = scratch.path("late.toml");
+    std::fs::write(
+        &f,
+        "[timing]\nduration = 30.0\n\n[[fault]]\nat = 45.0\nduration = 1.0\nkind = \"sensor_stuck\"\n",
+    )
+    .unwrap();
+    refused(
+        &[f.to_str().unwrap()],
+        &["late.toml:5", "fault[0].at", "timing.duration"],
+    );
+    let g = scratch.path("kind.toml");
+    std::fs::write(&g, "[[fault]]\nat = 5.0\nkind = \"meltdown\"\n").unwrap();
+    refused(&[g.to_str().unwrap()], &["kind.toml:3", "meltdown"]);
+}

@@ -13,10 +13,10 @@ fn max_uavs_is_at_least_1024() {
 #[test]
 fn sizes_and_alignment_are_fixed() {
     assert_eq!(size_of::<TargetState>(), 48);
-    assert_eq!(size_of::<UavState>(), 88);
-    assert_eq!(size_of::<SwarmState>(), 40 + 8 + 48 + 88 * MAX_UAVS);
-    assert_eq!(size_of::<Setpoint>(), 120);
-    assert_eq!(size_of::<FaultCommand>(), 56);
+    assert_eq!(size_of::<UavState>(), 96);
+    assert_eq!(size_of::<SwarmState>(), 40 + 8 + 48 + 96 * MAX_UAVS);
+    assert_eq!(size_of::<Setpoint>(), 176);
+    assert_eq!(size_of::<FaultCommand>(), 80);
     for a in [
         align_of::<TargetState>(),
         align_of::<UavState>(),
@@ -35,9 +35,13 @@ fn field_offsets_match_the_contract() {
     assert_eq!(std::mem::offset_of!(SwarmState, n), 40);
     assert_eq!(std::mem::offset_of!(SwarmState, target), 48);
     assert_eq!(std::mem::offset_of!(SwarmState, uavs), 96);
-    assert_eq!(std::mem::offset_of!(UavState, flags), 80);
-    assert_eq!(std::mem::offset_of!(Setpoint, tick), 16);
-    assert_eq!(std::mem::offset_of!(Setpoint, cmd), 80);
+    assert_eq!(std::mem::offset_of!(UavState, stamp_tick), 80);
+    assert_eq!(std::mem::offset_of!(UavState, flags), 88);
+    assert_eq!(std::mem::offset_of!(Setpoint, reply_tick), 8);
+    assert_eq!(std::mem::offset_of!(Setpoint, tick), 24);
+    assert_eq!(std::mem::offset_of!(Setpoint, cmd), 88);
+    assert_eq!(std::mem::offset_of!(Setpoint, input), 128);
+    assert_eq!(std::mem::offset_of!(FaultCommand, params), 32);
 }
 
 #[test]
@@ -56,10 +60,10 @@ fn type_names_are_versioned_and_module_independent() {
         names,
         [
             "encircle::msg::TargetState::v1",
-            "encircle::msg::UavState::v1",
-            "encircle::msg::SwarmState::v1",
-            "encircle::msg::Setpoint::v1",
-            "encircle::msg::FaultCommand::v1",
+            "encircle::msg::UavState::v2",
+            "encircle::msg::SwarmState::v2",
+            "encircle::msg::Setpoint::v2",
+            "encircle::msg::FaultCommand::v2",
         ]
     );
 }

@@ -147,6 +147,11 @@ fn every_shipped_scenario_runs() {
         .flatten()
     {
         let path = f.path();
+        let name = f.file_name().to_string_lossy().into_owned();
+        // Fault scenarios and the realtime four-UAV bench are run by tests/faults.rs.
+        if name.starts_with("faults-") || name == "four-uavs.toml" {
+            continue;
+        }
         if path.extension().is_some_and(|x| x == "toml") {
             let data = fly("every", &[path.to_str().unwrap(), "--duration", "5"]);
             assert_eq!(data.states[0].len(), 501, "{}", path.display());

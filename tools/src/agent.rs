@@ -25,6 +25,9 @@ pub fn main(args: Args) -> ExitCode {
                 setpoints = r.setpoints,
                 releases = r.releases,
                 state_gaps = r.state_gaps,
+                dropped_states = r.dropped_states,
+                delayed_states = r.delayed_states,
+                stale_discarded = r.stale_discarded,
                 "agent done"
             );
             if r.send_errors > 0 {
@@ -38,7 +41,14 @@ pub fn main(args: Args) -> ExitCode {
         }
         Err(e) => {
             eprintln!("error: agent {}: {e}", args.uav);
-            ExitCode::FAILURE
+            match e {
+                // A duplicate agent is bad input, like a bad --uav.
+                encircle_agents::agent::AgentError::Transport(
+                    encircle_runtime::service::TransportError::Taken { .. },
+                )
+                | encircle_agents::agent::AgentError::NoSuchUav { .. } => ExitCode::from(2),
+                _ => ExitCode::FAILURE,
+            }
         }
     }
 }

@@ -1,0 +1,628 @@
+//! Fault injection through real processes (DESIGN §5): every `scenarios/faults-*.toml` and live
+//! `encircle inject` into a running swarm. Every test here takes one lock: the realtime ones need
+//! the machine's two cores to themselves, and the lockstep ones would otherwise load them.
+
+use std::sync::Mutex;
+use std::time::Duration;
+
+use serde_json::Value;
+
+use encircle_tests::{
+    gaps_settle, on_topic, pid_of, processes_with, read_messages, read_record, run_encircle,
+    shm_files, start_run, text, unique_run_id, wait_for_run, window_errors, workspace, RecordData,
+    Scratch, TestRun,
+};
+
+static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
+
+const R_D: f64 = 1.5;
+const PHI_D: f64 = 0.15;
+/// Ticks per second at the default 100 Hz.
+const HZ: usize = 100;
+
+/// The fault scenarios, each run by a test below.
+const COVERED: &[&str] = &[
+    "faults-agent-crash.toml",
+    "faults-agent-stall.toml",
+    "faults-garbage.toml",
+    "faults-gust.toml",
+    "faults-plant-crash.toml",
+    "faults-sensor.toml",
+    "faults-setpoint-drop.toml",
+];
+
+fn scenario(name: &str) -> String {
+    workspace()
+        .join("scenarios")
+        .join(name)
+        .to_string_lossy()
+        .into_owned()
+}
+
+fn lock() -> std::sync::MutexGuard<'static, ()> {
+    ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+/// Runs a shipped scenario to its end; returns the launcher's output and the record.
+fn fly(name: &str, tag: &str) -> (std::process::Output, RecordData, Vec<(String, Value)>) {
+    let scratch = Scratch::new(tag);
+    let record = scratch.path("run.mcap");
+    let id = unique_run_id(tag);
+    let out = run_encircle(
+        &id,
+        &[
+            "run",
+            &scenario(name),
+            "--quiet",
+            "--record",
+            record.to_str().unwrap(),
+        ],
+        Duration::from_secs(600),
+    );
+    let data = read_record(&record);
+    let (msgs, whole) = read_messages(&record);
+    assert!(whole, "the record is complete: {}", text(&out));
+    (out, data, msgs)
+}
+
+/// `/fault` messages of `kind` (and `uav`, when given).
+fn fault_events<'a>(msgs: &'a [(String, Value)], kind: &str, uav: Option<u64>) -> Vec<&'a Value> {
+    on_topic(msgs, "/fault")
+        .filter(|v| v["kind"] == kind && uav.is_none_or(|u| v["uav"].as_u64() == Some(u)))
+        .collect()
+}
+
+/// All messages of `/uav/<i>/setpoint`.
+fn setpoints(msgs: &[(String, Value)], i: usize) -> Vec<&Value> {
+    on_topic(msgs, &format!("/uav/{i}/setpoint")).collect()
+}
+
+fn u(v: &Value, k: &str) -> u64 {
+    v[k].as_u64().unwrap_or_else(|| panic!("{k} in {v}"))
+}
+
+const FAILSAFE: u64 = 1 << 1;
+const REMOVED: u64 = 1 << 5;
+const INVALID_SETPOINT: u64 = 1 << 3;
+const HOLD: u64 = 1;
+const DELAYED_STATE: u64 = 4;
+const DROPPED_STATE: u64 = 8;
+
+#[test]
+fn every_fault_scenario_is_covered_by_a_test() {
+    for f in std::fs::read_dir(workspace().join("scenarios"))
+        .unwrap()
+        .flatten()
+    {
+        let name = f.file_name().to_string_lossy().into_owned();
+        if name.starts_with("faults-") {
+            assert!(COVERED.contains(&name.as_str()), "{name} has no test");
+        }
+    }
+}
+
+#[test]
+fn an_agent_sigkilled_at_20_s_is_removed_the_survivors_respace_and_its_restart_rejoins() {
+    let _guard = lock();
+    let (out, data, msgs) = fly("faults-agent-crash.toml", "crash");
+    let log = text(&out);
+    assert!(out.status.success(), "{log}");
+    assert!(log.contains("agent 1") && log.contains("signal 9"), "{log}");
+
+    // The record is complete across the crash: every UAV has every tick.
+    for (i, s) in data.states.iter().enumerate() {
+        assert_eq!(s.len(), 75 * HZ + 1, "UAV {i}");
+        assert!(s.windows(2).all(|w| w[1].tick == w[0].tick + 1), "UAV {i}");
+    }
+    // Failsafe within 0.2 s of the crash (its last setpoint), then removal.
+    let sp1 = setpoints(&msgs, 1);
+    let last_before = sp1
+        .iter()
+        .map(|v| u(v, "tick"))
+        .filter(|&t| t < 21 * HZ as u64)
+        .max()
+        .expect("setpoints before the crash");
+    assert!(
+        (20 * HZ as u64 - 2..=20 * HZ as u64 + 1).contains(&last_before),
+        "the agent died at 20 s: last setpoint tick {last_before}"
+    );
+    let s1 = &data.states[1];
+    let failsafe_at = s1
+        .iter()
+        .find(|s| s.tick > last_before && s.flags & FAILSAFE != 0)
+        .expect("failsafe")
+        .tick;
+    assert!(
+        failsafe_at - last_before <= 20,
+        "failsafe {} ticks after the last setpoint",
+        failsafe_at - last_before
+    );
+    let removed_at = s1
+        .iter()
+        .find(|s| s.tick > last_before && s.flags & REMOVED != 0)
+        .expect("removed")
+        .tick;
+    let rejoined_at = s1
+        .iter()
+        .find(|s| s.tick > removed_at && s.flags & REMOVED == 0)
+        .expect("rejoined after the restart")
+        .tick;
+    eprintln!(
+        "agent 1: last setpoint tick {last_before}, failsafe at {failsafe_at}, removed at \
+         {removed_at}, rejoined at {rejoined_at}"
+    );
+    // The survivors' gaps settle to 2π/3 within 30 s of the crash, and stay until the rejoin.
+    let survivors = [0, 2, 3];
+    let settled = gaps_settle(
+        &data,
+        &survivors,
+        removed_at as usize,
+        rejoined_at as usize,
+        0.05,
+    )
+    .expect("the survivors' gaps settle before the restart");
+    let took = (settled as f64 - 20.0 * HZ as f64) / HZ as f64;
+    eprintln!(
+        "survivors' gaps within 0.05 rad of 2π/3 from {:.2} s ({took:.2} s after the crash)",
+        settled as f64 / HZ as f64
+    );
+    assert!(took <= 30.0, "{took} s");
+    // After the rejoin the four re-space to π/2.
+    let all = [0, 1, 2, 3];
+    let end = data.states[0].len();
+    let settled4 = gaps_settle(&data, &all, rejoined_at as usize, end, 0.05)
+        .expect("the four re-space to π/2");
+    eprintln!(
+        "four UAVs within 0.05 rad of π/2 from {:.2} s ({:.2} s after the rejoin)",
+        settled4 as f64 / HZ as f64,
+        (settled4 - rejoined_at as usize) as f64 / HZ as f64
+    );
+    let (er, _, eg) = window_errors(&data, &all, end - 2 * HZ..end, R_D, PHI_D);
+    assert!(er < 0.05 && eg < 0.05, "end: |r−R_D| {er}, gap {eg}");
+    // Everything is in /fault.
+    for (kind, uav) in [
+        ("agent_crash", Some(1)),
+        ("process_exit", Some(1)),
+        ("process_restart", Some(1)),
+        ("failsafe_entered", Some(1)),
+        ("removed", Some(1)),
+        ("rejoined", Some(1)),
+    ] {
+        assert!(
+            !fault_events(&msgs, kind, uav).is_empty(),
+            "{kind} in /fault"
+        );
+    }
+}
+
+#[test]
+fn a_stalled_agent_resumes_on_fresh_state_and_never_acts_on_pre_stall_data() {
+    let _guard = lock();
+    // The timeline stalls agent 1 at 5 s (it sleeps); here agent 2 also gets a real SIGSTOP for
+    // 0.5 s from `encircle inject`, once the run is past 7 s.
+    let TestRun {
+        scratch: _s,
+        record,
+        id,
+        run,
+    } = start_run(
+        "stall",
+        "realtime",
+        "12",
+        &[&scenario("faults-agent-stall.toml"), "--quiet"],
+    );
+    assert_eq!(wait_for_run(&id).len(), 5);
+    std::thread::sleep(Duration::from_secs(7));
+    let inj = run_encircle(
+        &unique_run_id("inj"),
+        &[
+            "inject",
+            "--domain",
+            &id,
+            "agent_stall",
+            "--uav",
+            "2",
+            "--for",
+            "0.5",
+        ],
+        Duration::from_secs(30),
+    );
+    assert!(inj.status.success(), "{}", text(&inj));
+    let out = run.finish(Duration::from_secs(60));
+    assert!(out.status.success(), "{}", text(&out));
+    let data = read_record(&record);
+    let (msgs, whole) = read_messages(&record);
+    assert!(whole);
+    for uav in [1usize, 2] {
+        let states = on_topic(&msgs, &format!("/uav/{uav}/state")).collect::<Vec<_>>();
+        assert!(
+            states.iter().any(|s| u(s, "flags") & FAILSAFE != 0),
+            "UAV {uav} went to failsafe while its agent stalled"
+        );
+        // The plant never flies on a setpoint older than the timeout: when not in failsafe,
+        // the held setpoint is fresh.
+        for s in &states {
+            let (k, f) = (u(s, "tick"), u(s, "flags"));
+            if f & FAILSAFE == 0 && k > 50 {
+                let sp = u(s, "setpoint_tick");
+                assert!(
+                    k - sp < 20,
+                    "UAV {uav} at tick {k} flies on the setpoint of {sp}"
+                );
+            }
+        }
+        // The agent's first setpoint after the stall comes from a release on fresh state.
+        let sps = setpoints(&msgs, uav);
+        let mut resumed = 0;
+        for w in sps.windows(2) {
+            let (a, b) = (u(w[0], "tick"), u(w[1], "tick"));
+            if b > a + 20 {
+                resumed += 1;
+                assert_eq!(w[1]["kind"], "mpc", "after the stall: {}", w[1]);
+                assert_eq!(
+                    u(w[1], "mpc_tick"),
+                    b,
+                    "released on the fresh state: {}",
+                    w[1]
+                );
+            }
+        }
+        assert!(resumed >= 1, "UAV {uav}: no stall in its setpoints");
+    }
+    let summary = data.summary.expect("summary");
+    let agents = &summary["timing"]["agents"];
+    for uav in [1usize, 2] {
+        assert!(u(&agents[uav]["mpc"], "misses") >= 3, "{}", agents[uav]);
+    }
+    assert_eq!(u(&agents[0]["mpc"], "misses"), 0, "{}", agents[0]);
+    assert!(!fault_events(&msgs, "agent_stall", Some(2)).is_empty());
+}
+
+#[test]
+fn garbage_state_never_reaches_a_solver_or_the_plant() {
+    let _guard = lock();
+    let (out, data, msgs) = fly("faults-garbage.toml", "garbage");
+    assert!(out.status.success(), "{}", text(&out));
+    // (uav, from, to) in ticks, as in the scenario.
+    let windows = [
+        (2u32, 40 * HZ, 50 * HZ),
+        (0, 70 * HZ, 75 * HZ),
+        (1, 95 * HZ, 100 * HZ),
+    ];
+    for i in 0..3 {
+        for v in setpoints(&msgs, i) {
+            let finite = |k: &str| {
+                v[k].as_array()
+                    .is_some_and(|a| a.iter().all(|x| x.as_f64().is_some_and(f64::is_finite)))
+            };
+            assert!(finite("cmd"), "UAV {i}: {v}");
+            if v["kind"] != "skip" {
+                assert!(finite("input"), "UAV {i}: solver input {v}");
+            }
+        }
+    }
+    for &(bad, from, to) in &windows {
+        let mut seen = 0;
+        for i in (0..3).filter(|&i| i != bad as usize) {
+            for v in setpoints(&msgs, i) {
+                let k = u(v, "tick") as usize;
+                if v["kind"] == "mpc" && k > from && k < to {
+                    seen += 1;
+                    assert!(u(v, "absent") >= 1, "{v}");
+                    assert_ne!(v["lead"].as_u64(), Some(u64::from(bad)), "{v}");
+                    assert_ne!(v["lag"].as_u64(), Some(u64::from(bad)), "{v}");
+                }
+            }
+        }
+        assert!(
+            seen > 50,
+            "releases of the others during UAV {bad}'s garbage: {seen}"
+        );
+        // Its own agent holds its last good setpoint, flagged.
+        for v in setpoints(&msgs, bad as usize) {
+            let k = u(v, "tick") as usize;
+            if k > from && k < to {
+                assert_ne!(u(v, "flags") & HOLD, 0, "{v}");
+            }
+        }
+    }
+    // Nothing invalid reached the plant.
+    for (i, s) in data.states.iter().enumerate() {
+        assert!(s.iter().all(|r| r.flags & INVALID_SETPOINT == 0), "UAV {i}");
+    }
+    // And the formation comes back.
+    let end = data.states[0].len();
+    let (er, ew, eg) = window_errors(&data, &[0, 1, 2], end - 5 * HZ..end, R_D, PHI_D);
+    assert!(er < 0.05 && ew < 0.01 && eg < 0.05, "{er} {ew} {eg}");
+    assert!(!fault_events(&msgs, "state_invalid", Some(2)).is_empty());
+}
+
+#[test]
+fn a_wind_gust_is_recovered_from_and_its_recovery_time_reported() {
+    let _guard = lock();
+    let (out, data, msgs) = fly("faults-gust.toml", "gust");
+    assert!(out.status.success(), "{}", text(&out));
+    let (er, _, _) = window_errors(&data, &[0], 60 * HZ..64 * HZ, R_D, PHI_D);
+    assert!(er > 0.05, "the gust pushed UAV 0 off its circle: {er}");
+    let summary = data.summary.clone().expect("summary");
+    let gust = summary["faults"]
+        .as_array()
+        .and_then(|f| f.iter().find(|f| f["kind"] == "wind_gust"))
+        .unwrap_or_else(|| panic!("the gust in {}", summary["faults"]));
+    let recovery = gust["recovery_s"].as_f64().expect("a recovery time");
+    eprintln!("wind gust: largest |r − R_D| {er:.3} m, recovery {recovery:.2} s");
+    assert!(recovery > 0.0 && recovery < 60.0, "{gust}");
+    let end = data.states[0].len();
+    let (er, ew, eg) = window_errors(&data, &[0, 1, 2], end - 5 * HZ..end, R_D, PHI_D);
+    assert!(er < 0.05 && ew < 0.01 && eg < 0.05, "{er} {ew} {eg}");
+    assert!(!fault_events(&msgs, "wind_gust", Some(0)).is_empty());
+}
+
+#[test]
+fn dropping_20_percent_of_setpoints_holds_the_formation_and_every_drop_is_a_miss() {
+    let _guard = lock();
+    let (out, data, _msgs) = fly("faults-setpoint-drop.toml", "drop");
+    // Misses break the contract's zero-miss default only under --check; this run is unchecked.
+    assert!(out.status.success(), "{}", text(&out));
+    let (er, ew, eg) = window_errors(&data, &[0, 1, 2], 60 * HZ..75 * HZ, R_D, PHI_D);
+    eprintln!("20 % setpoint drops: |r−R_D| ≤ {er:.2e}, |φ̇−φ_D| ≤ {ew:.2e}, gap ≤ {eg:.2e}");
+    assert!(
+        er < 0.1 && ew < 0.02 && eg < 0.1,
+        "within twice the tolerances"
+    );
+    let summary = data.summary.expect("summary");
+    let mut total = 0;
+    for (i, a) in summary["timing"]["agents"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .enumerate()
+    {
+        let dropped = u(a, "dropped_setpoints");
+        let misses = u(&a["inner"], "misses");
+        eprintln!("UAV {i}: {dropped} setpoints dropped, {misses} inner-loop misses");
+        // Lockstep: one setpoint per tick, and each dropped one is exactly one inner miss.
+        assert_eq!(misses, dropped, "{a}");
+        assert!(
+            (100..=320).contains(&dropped),
+            "about 20 % of 1000: {dropped}"
+        );
+        assert_eq!(u(&a["mpc"], "misses"), 0, "{a}");
+        total += dropped;
+    }
+    assert_eq!(u(&summary["timing"], "dropped_setpoints"), total);
+}
+
+#[test]
+fn sensor_and_data_faults_degrade_the_formation_gracefully() {
+    let _guard = lock();
+    let (out, data, msgs) = fly("faults-sensor.toml", "sensor");
+    assert!(out.status.success(), "{}", text(&out));
+    // Under noise (30–50 s), within twice the tolerances.
+    let (er, ew, eg) = window_errors(&data, &[0, 1, 2], 35 * HZ..50 * HZ, R_D, PHI_D);
+    eprintln!("sensor noise: |r−R_D| ≤ {er:.2e}, |φ̇−φ_D| ≤ {ew:.2e}, gap ≤ {eg:.2e} (measured)");
+    assert!(er < 0.1 && eg < 0.1, "{er} {ew} {eg}");
+    // A stuck sensor (UAV 2, 100–103 s) is detected by its frozen stamp: the others leave it out.
+    let frozen = on_topic(&msgs, "/uav/2/state")
+        .filter(|s| u(s, "stamp_tick") != u(s, "tick"))
+        .count();
+    assert!((290..=300).contains(&frozen), "frozen samples: {frozen}");
+    let absent = setpoints(&msgs, 0)
+        .into_iter()
+        .filter(|v| (10_001..10_300).contains(&u(v, "tick")) && v["kind"] == "mpc")
+        .all(|v| u(v, "absent") == 1);
+    assert!(absent, "UAV 0 treats the stuck UAV 2 as absent");
+    // A delayed state (UAV 0, 120–130 s): its setpoints are computed from older ticks.
+    let delayed: Vec<_> = setpoints(&msgs, 0)
+        .into_iter()
+        .filter(|v| u(v, "flags") & DELAYED_STATE != 0)
+        .collect();
+    assert!(delayed.len() > 900, "{}", delayed.len());
+    assert!(delayed
+        .iter()
+        .filter(|v| v["kind"] != "skip")
+        .all(|v| u(v, "tick") + 3 <= u(v, "reply_tick")));
+    // Dropped states (UAV 1, 140–150 s) are answered with a skip.
+    let skips = setpoints(&msgs, 1)
+        .into_iter()
+        .filter(|v| v["kind"] == "skip" && u(v, "flags") & DROPPED_STATE != 0)
+        .count();
+    assert!((100..=320).contains(&skips), "{skips}");
+    let end = data.states[0].len();
+    let (er, ew, eg) = window_errors(&data, &[0, 1, 2], end - 5 * HZ..end, R_D, PHI_D);
+    assert!(er < 0.05 && ew < 0.01 && eg < 0.05, "end: {er} {ew} {eg}");
+}
+
+#[test]
+fn a_sigkilled_plant_is_restarted_the_agents_pause_and_resume() {
+    let _guard = lock();
+    let scratch = Scratch::new("plantkill");
+    let record = scratch.path("run.mcap");
+    let id = unique_run_id("plantkill");
+    let out = run_encircle(
+        &id,
+        &[
+            "run",
+            &scenario("faults-plant-crash.toml"),
+            "--quiet",
+            "--record",
+            record.to_str().unwrap(),
+        ],
+        Duration::from_secs(120),
+    );
+    let log = text(&out);
+    assert!(out.status.success(), "{log}");
+    assert!(log.contains("plant") && log.contains("signal 9"), "{log}");
+    assert_eq!(shm_files(&id), 0, "{log}");
+    let (msgs, whole) = read_messages(&record);
+    assert!(whole);
+    let states: Vec<&Value> = on_topic(&msgs, "/uav/0/state").collect();
+    let gap = states
+        .windows(2)
+        .find(|w| u(w[1], "tick") > u(w[0], "tick") + 1)
+        .expect("a gap in the ticks while the plant was down");
+    let (before, after) = (u(gap[0], "tick"), u(gap[1], "tick"));
+    eprintln!("plant down from tick {before} to {after}");
+    assert!((799..=801).contains(&before), "the crash at 8 s: {before}");
+    assert!(after >= before + 90, "restarted about 1 s later: {after}");
+    // No agent commanded while the plant was gone: every setpoint is based on a published tick,
+    // and each agent was silent from its answer to the last state until the restart.
+    for i in 0..3 {
+        let sps = setpoints(&msgs, i);
+        assert!(sps
+            .iter()
+            .all(|v| u(v, "tick") <= before || u(v, "tick") >= after));
+        let (pre, post): (Vec<&&Value>, Vec<&&Value>) =
+            sps.iter().partition(|v| u(v, "tick") <= before);
+        let last_pre = pre.iter().map(|v| u(v, "publish_ns")).max().unwrap();
+        // The agent's last command before the gap answered the plant's last state within 0.2 s.
+        let answer = pre
+            .iter()
+            .max_by_key(|v| u(v, "publish_ns"))
+            .and_then(|v| v["response_ns"].as_u64())
+            .expect("a response time");
+        assert!(answer < 200_000_000, "agent {i}: {answer} ns");
+        let first_post = post
+            .iter()
+            .map(|v| u(v, "publish_ns"))
+            .min()
+            .expect("resumed");
+        let idle = (first_post - last_pre) as f64 * 1e-9;
+        assert!(
+            idle > 0.9,
+            "agent {i} was silent while the plant was down: {idle} s"
+        );
+        assert!(
+            post.len() > 1500,
+            "agent {i} resumed: {} setpoints",
+            post.len()
+        );
+    }
+    for kind in [
+        "plant_crash",
+        "process_exit",
+        "process_restart",
+        "plant_lost",
+        "plant_back",
+    ] {
+        assert!(
+            !fault_events(&msgs, kind, None).is_empty(),
+            "{kind} in /fault"
+        );
+    }
+    let data = read_record(&record);
+    let end = data.states[0].len();
+    let (er, ew, eg) = window_errors(&data, &[0, 1, 2], end - 2 * HZ..end, R_D, PHI_D);
+    assert!(er < 0.05 && ew < 0.01 && eg < 0.05, "end: {er} {ew} {eg}");
+}
+
+#[test]
+fn the_record_survives_a_sigkill_of_the_monitor() {
+    let _guard = lock();
+    let TestRun {
+        scratch: _s,
+        record,
+        id,
+        run,
+    } = start_run("monkill", "realtime", "10", &["--quiet"]);
+    let monitor = pid_of(&id, "monitor");
+    std::thread::sleep(Duration::from_secs(6));
+    // SAFETY: kill(2) with a pid of our run.
+    unsafe {
+        libc::kill(monitor as i32, libc::SIGKILL);
+    }
+    let out = run.finish(Duration::from_secs(60));
+    let log = text(&out);
+    assert!(log.contains("monitor") && log.contains("signal 9"), "{log}");
+    assert!(
+        processes_with(&format!("--domain {id}")).is_empty(),
+        "{log}"
+    );
+    // Every chunk written before the kill reads back, from tick 0 on, without a gap.
+    let (msgs, _) = read_messages(&record);
+    let ticks: Vec<u64> = on_topic(&msgs, "/uav/0/state")
+        .map(|v| u(v, "tick"))
+        .collect();
+    eprintln!(
+        "after the monitor's SIGKILL at ~6 s: {} states of UAV 0 readable",
+        ticks.len()
+    );
+    assert!(ticks.len() >= 300, "{} states", ticks.len());
+    assert!(ticks.iter().enumerate().all(|(j, t)| *t == j as u64));
+}
+
+#[test]
+fn live_injection_into_a_running_four_uav_swarm() {
+    let _guard = lock();
+    let TestRun {
+        scratch: _s,
+        record,
+        id,
+        run,
+    } = start_run(
+        "live",
+        "realtime",
+        "12",
+        &[&scenario("four-uavs.toml"), "--quiet"],
+    );
+    assert_eq!(wait_for_run(&id).len(), 6, "plant, four agents, monitor");
+    // Bad input: a UAV that does not exist, a probability out of range.
+    for bad in [
+        vec![
+            "inject",
+            "--domain",
+            &id,
+            "setpoint_drop",
+            "--uav",
+            "9",
+            "--for",
+            "1",
+        ],
+        vec![
+            "inject",
+            "--domain",
+            &id,
+            "setpoint_drop",
+            "--probability",
+            "2",
+            "--for",
+            "1",
+        ],
+    ] {
+        let o = run_encircle(&unique_run_id("bad"), &bad, Duration::from_secs(30));
+        assert_eq!(o.status.code(), Some(2), "{}", text(&o));
+    }
+    std::thread::sleep(Duration::from_secs(3));
+    let inj = run_encircle(
+        &unique_run_id("inj"),
+        &[
+            "inject",
+            "--domain",
+            &id,
+            "setpoint_drop",
+            "--uav",
+            "0",
+            "--for",
+            "3",
+            "--probability",
+            "0.5",
+        ],
+        Duration::from_secs(30),
+    );
+    assert!(inj.status.success(), "{}", text(&inj));
+    let out = run.finish(Duration::from_secs(60));
+    assert!(out.status.success(), "{}", text(&out));
+    let (msgs, _) = read_messages(&record);
+    let last = |i: usize| {
+        on_topic(&msgs, &format!("/uav/{i}/state"))
+            .last()
+            .map(|v| u(v, "dropped_setpoints"))
+            .unwrap()
+    };
+    let dropped = last(0);
+    eprintln!("live setpoint_drop p = 0.5 for 3 s on UAV 0: {dropped} dropped");
+    assert!((100..=200).contains(&dropped), "{dropped}");
+    assert_eq!(last(1), 0);
+    let events = fault_events(&msgs, "setpoint_drop", Some(0));
+    assert!(events.iter().any(|e| e["source"] == "inject"), "{events:?}");
+}

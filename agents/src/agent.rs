@@ -39,6 +39,8 @@ pub enum AgentError {
     Nmpc(NmpcError),
     /// The transport failed.
     Transport(TransportError),
+    /// An agent host's worker thread ended unexpectedly (it panicked).
+    WorkerLost,
 }
 
 impl fmt::Display for AgentError {
@@ -53,6 +55,7 @@ impl fmt::Display for AgentError {
             Self::Controller(e) => write!(f, "controller: {e}"),
             Self::Nmpc(e) => write!(f, "controller: {e}"),
             Self::Transport(e) => write!(f, "{e}"),
+            Self::WorkerLost => write!(f, "a worker thread of the agent host ended unexpectedly"),
         }
     }
 }
@@ -225,6 +228,38 @@ impl Controller {
     /// state is unusable, the agent holds its last good command, flagged
     /// [`setpoint_flags::HOLD`], or answers with a [`SetpointKind::Skip`] if it has none.
     pub fn step(&mut self, state: &StateView<'_>, release_ns: u64) -> Option<Setpoint> {
+        // Its own ring, rebuilt at its releases; an agent host shares one ring instead.
+        let mut ring = std::mem::replace(&mut self.ring, Ring::with_capacity(0));
+        let absent = if self.releases_at(state.tick) {
+            rebuild_ring(&mut ring, state, Some(self.uav))
+        } else {
+            0
+        };
+        let sp = self.step_shared(state, &ring, absent, release_ns);
+        self.ring = ring;
+        sp
+    }
+
+    /// Whether the sample of tick `k` is an MPC release for this controller: on the control
+    /// grid, or at once when the held input is missing or older than one control period
+    /// (start-up, or after a stall: never act on pre-stall data).
+    pub fn releases_at(&self, k: u64) -> bool {
+        k.is_multiple_of(self.ticks_per_control)
+            || self
+                .held
+                .is_none_or(|h| k >= h.tick + self.ticks_per_control)
+    }
+
+    /// [`Controller::step`] with a ring built by the caller with [`rebuild_ring`] from the same
+    /// sample, shared by every controller of an agent host: one sort per sample. `absent` is what
+    /// [`rebuild_ring`] returned.
+    pub fn step_shared(
+        &mut self,
+        state: &StateView<'_>,
+        ring: &Ring,
+        absent: u32,
+        release_ns: u64,
+    ) -> Option<Setpoint> {
         let k = state.tick;
         if self.last_tick.is_some_and(|t| k <= t) {
             return None;
@@ -259,27 +294,9 @@ impl Controller {
         let target = *t;
         let p = polar(own.x - t.x, own.y - t.y, own.vx - t.vx, own.vy - t.vy);
 
-        // An MPC release on the control grid, or at once when the held input is missing or older
-        // than one control period (start-up, or after a stall: never act on pre-stall data).
-        let release = k.is_multiple_of(self.ticks_per_control)
-            || self
-                .held
-                .is_none_or(|h| k >= h.tick + self.ticks_per_control);
+        let release = self.releases_at(k);
         if release {
-            let me = self.uav;
-            let mut absent = 0u32;
-            self.ring.rebuild(
-                uavs.iter()
-                    .enumerate()
-                    .filter(|(i, u)| {
-                        // Its own UAV flies even while removed: a fresh setpoint makes it rejoin.
-                        let live = *i == me || u.is_live(k);
-                        absent += u32::from(!live);
-                        live
-                    })
-                    .map(|(i, u)| (i, (u.y - t.y).atan2(u.x - t.x))),
-            );
-            let nb = self.ring.neighbours(self.uav);
+            let nb = ring.neighbours(self.uav);
             let (d_lead, d_lag) = match nb {
                 Some(nb) => (nb.d_lead, nb.d_lag),
                 None => (std::f64::consts::TAU, std::f64::consts::TAU),
@@ -400,6 +417,27 @@ impl Controller {
         self.seq += 1;
         s
     }
+}
+
+/// Sorts the live UAVs of `state` by angle about the target into `ring`; returns how many were
+/// left out as absent (removed, flagged, invalid or stale). `include` is a UAV kept in even while
+/// removed (an agent's own: a fresh setpoint makes it rejoin), if its values are valid.
+pub fn rebuild_ring(ring: &mut Ring, state: &StateView<'_>, include: Option<usize>) -> u32 {
+    let (k, t) = (state.tick, state.target);
+    let mut absent = 0u32;
+    ring.rebuild(
+        state
+            .uavs
+            .iter()
+            .enumerate()
+            .filter(|(i, u)| {
+                let live = u.is_live(k) || (include == Some(*i) && u.is_valid());
+                absent += u32::from(!live);
+                live
+            })
+            .map(|(i, u)| (i, (u.y - t.y).atan2(u.x - t.x))),
+    );
+    absent
 }
 
 /// Lockstep only: how long an agent polls (yielding) for the next state before it blocks.

@@ -303,6 +303,11 @@ pub struct Swarm {
     pub phi_d: f64,
     /// Gain γ ∈ [0, 1] of the adaptive law φ_Di = φ_D + (γ/3)(Δlead − Δlag) (eq. 33).
     pub gamma: f64,
+    /// UAVs per agent process: `encircle run` starts ⌈N/K⌉ agent hosts (`agent --uavs A..B`).
+    /// 1 (the default) runs one process per UAV.
+    pub agents_per_process: usize,
+    /// Worker threads of each agent host.
+    pub agent_threads: usize,
 }
 
 /// Which vehicle model the plant simulates.
@@ -389,6 +394,29 @@ pub struct Plant {
     pub max_command: f64,
     /// Vehicle mass, kg: turns the forces of a `wind_gust` into accelerations.
     pub mass: f64,
+    /// With `initial = []`: draw the initial positions from a seed instead.
+    pub scatter: Scatter,
+}
+
+/// `[plant.scatter]`: initial positions drawn uniformly in the annulus r_min ≤ r ≤ r_max about
+/// the target's start, from `seed`, when `plant.initial` is empty. The draw happens once, when the
+/// scenario is loaded, so that every process of a run sees the same positions.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Scatter {
+    pub seed: u64,
+    pub r_min: f64,
+    pub r_max: f64,
+}
+
+impl Default for Scatter {
+    fn default() -> Self {
+        Self {
+            seed: 1,
+            r_min: 1.0,
+            r_max: 2.5,
+        }
+    }
 }
 
 /// Which controller the agents run.
@@ -569,6 +597,8 @@ impl Default for Swarm {
             r_d: 1.5,
             phi_d: 0.15,
             gamma: 0.1,
+            agents_per_process: 1,
+            agent_threads: 2,
         }
     }
 }
@@ -583,6 +613,7 @@ impl Default for Plant {
             initial: vec![[1.8, 0.18], [-1.4, 2.1], [-0.93, -1.613]],
             max_command: 50.0,
             mass: 1.4,
+            scatter: Scatter::default(),
         }
     }
 }
@@ -866,6 +897,9 @@ impl ScenarioSource {
             }
             err
         })?;
+        let mut scenario = scenario;
+        scatter_initial(&mut scenario)
+            .map_err(|(key, msg)| self.error(ScenarioErrorKind::Range, Some(key), msg))?;
         validate(&scenario)
             .map_err(|(key, msg)| self.error(ScenarioErrorKind::Range, Some(key), msg))?;
         Ok(scenario)
@@ -1039,6 +1073,40 @@ fn parse_value(raw: &str) -> Value {
 
 type Invalid = (String, String);
 
+/// Fills an empty `plant.initial` from `[plant.scatter]`.
+fn scatter_initial(s: &mut Scenario) -> Result<(), Invalid> {
+    if !s.plant.initial.is_empty() {
+        return Ok(());
+    }
+    let sc = &s.plant.scatter;
+    check(
+        sc.r_min.is_finite() && sc.r_min > 0.0 && sc.r_max.is_finite() && sc.r_max >= sc.r_min,
+        "plant.scatter.r_max",
+        || {
+            format!(
+                "r_min = {}, r_max = {}: allowed 0 < r_min ≤ r_max",
+                sc.r_min, sc.r_max
+            )
+        },
+    )?;
+    let (tx, ty) = match s.target.motion {
+        TargetMotion::Circle => (s.target.x + s.target.radius, s.target.y),
+        _ => (s.target.x, s.target.y),
+    };
+    let mut rng = crate::fault::Rng::new(sc.seed);
+    let n = s.swarm.n.min(MAX_UAVS);
+    s.plant.initial = (0..n)
+        .map(|_| {
+            // Uniform in the annulus: r² uniform.
+            let u = rng.uniform();
+            let r = (sc.r_min * sc.r_min + u * (sc.r_max * sc.r_max - sc.r_min * sc.r_min)).sqrt();
+            let a = std::f64::consts::TAU * rng.uniform();
+            [tx + r * a.cos(), ty + r * a.sin()]
+        })
+        .collect();
+    Ok(())
+}
+
 fn check(ok: bool, key: &str, msg: impl FnOnce() -> String) -> Result<(), Invalid> {
     if ok {
         Ok(())
@@ -1076,6 +1144,21 @@ fn validate(s: &Scenario) -> Result<(), Invalid> {
     check((0.0..=1.0).contains(&w.gamma), "swarm.gamma", || {
         format!("= {} is out of range: allowed 0..=1", w.gamma)
     })?;
+    check(
+        (1..=MAX_UAVS).contains(&w.agents_per_process),
+        "swarm.agents_per_process",
+        || {
+            format!(
+                "= {} is out of range: allowed 1..={MAX_UAVS}",
+                w.agents_per_process
+            )
+        },
+    )?;
+    check(
+        (1..=64).contains(&w.agent_threads),
+        "swarm.agent_threads",
+        || format!("= {} is out of range: allowed 1..=64", w.agent_threads),
+    )?;
 
     let p = &s.plant;
     check(
@@ -1338,6 +1421,19 @@ fn validate_fault(s: &Scenario, i: usize, f: &Fault) -> Result<(), Invalid> {
                 s.swarm.n
             )
         })?;
+    }
+    if s.swarm.agents_per_process > 1 {
+        check(
+            !matches!(f.kind, FaultKind::StateDrop | FaultKind::StateDelay),
+            &key("kind"),
+            || {
+                format!(
+                    "{:?} is applied by a single-UAV agent: it needs swarm.agents_per_process = 1",
+                    f.kind
+                )
+                .to_lowercase()
+            },
+        )?;
     }
     match f.kind {
         FaultKind::AgentCrash | FaultKind::AgentStall => {

@@ -36,6 +36,9 @@ pub const MAX_RUN_ID: usize = 40;
 /// The iceoryx2 service flavour of every run: inter-process, single-threaded ports.
 pub type Svc = ipc::Service;
 
+/// A process's iceoryx2 node in a run's domain (from [`Domain::node`]).
+pub type RunNode = Node<Svc>;
+
 /// A received state sample, read in place in shared memory.
 pub type StateSample = Sample<Svc, SwarmState, ()>;
 
@@ -335,6 +338,8 @@ impl Domain {
         let publisher = pubsub
             .publisher_builder()
             .max_loaned_samples(1)
+            // In lockstep a stopped reader's full buffer must not hang the sender.
+            .set_backpressure_handler(lockstep_backpressure)
             .create()
             .map_err(|e| TransportError::CreatePort {
                 service: name.clone(),
@@ -536,6 +541,34 @@ impl Domain {
             listener,
             _event: event,
         })
+    }
+
+    /// The pid of a live node of this domain named `name` (`"plant"`, `"agent-I"`, `"monitor"`,
+    /// `"launcher"`), or `None` when no live node has that name. `encircle inject` signals it.
+    pub fn node_pid(&self, name: &str) -> Result<Option<u32>, TransportError> {
+        let mut pid = None;
+        Node::<Svc>::list(&self.config, |state| {
+            if let NodeState::Alive(view) = state {
+                let details = iceoryx2::node::NodeView::details(&view);
+                if let Some(d) = details.as_ref().filter(|d| d.name().as_str() == name) {
+                    pid = u32::try_from(d.process_id().value()).ok();
+                    return CallbackProgression::Stop;
+                }
+            }
+            CallbackProgression::Continue
+        })
+        .map_err(|e| TransportError::Receive {
+            service: format!("the node list of run {}", self.run_id),
+            reason: format!("{e:?}"),
+        })?;
+        Ok(pid)
+    }
+
+    /// Removes the resources of the domain's dead nodes, through `node`; returns how many were
+    /// removed. The launcher calls it when a child dies, so that no reader keeps a dead
+    /// subscriber's full buffer in the way of a lockstep publisher.
+    pub fn remove_dead_nodes(&self, node: &Node<Svc>) -> u64 {
+        node.try_cleanup_dead_nodes().cleanups
     }
 }
 

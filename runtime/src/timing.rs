@@ -174,9 +174,20 @@ pub struct AgentTiming {
     pub mpc: LoopStats,
     pub inner: LoopStats,
     pub solve: LatencyHistogram,
+    /// Setpoints the plant discarded on purpose (an injected `setpoint_drop`), summed over plant
+    /// restarts.
+    pub dropped_setpoints: u64,
+    /// State samples in which the UAV was removed: no release is counted for them.
+    pub removed_ticks: u64,
+    /// [`SetpointKind::Skip`](crate::msg::SetpointKind::Skip) answers received: not responses.
+    pub skips: u64,
     /// Open MPC releases (tick), oldest first; at most `pending_len` are in use.
     pending: [u64; 8],
     pending_len: usize,
+    /// Whether the UAV was removed (or not active) in the previous sample.
+    was_removed: bool,
+    /// `UavState::dropped_setpoints` in the previous sample.
+    last_dropped: u32,
 }
 
 /// Per-agent timing, as the run's summary and JSON report carry it.
@@ -186,6 +197,15 @@ pub struct AgentTimingSummary {
     pub mpc: LoopSummary,
     pub inner: LoopSummary,
     pub solve: LatencySummary,
+    /// Setpoints the plant dropped on purpose: compare with the misses they cause.
+    #[serde(default)]
+    pub dropped_setpoints: u64,
+    /// Samples in which the UAV was removed (declared dead): releases not counted.
+    #[serde(default)]
+    pub removed_ticks: u64,
+    /// Skip answers ("no new command"), which are not responses.
+    #[serde(default)]
+    pub skips: u64,
 }
 
 /// The plant's timing.
@@ -209,6 +229,9 @@ pub struct TimingSummary {
     pub mpc_misses: u64,
     pub inner_releases: u64,
     pub inner_misses: u64,
+    /// Setpoints the plant dropped on purpose, over all agents.
+    #[serde(default)]
+    pub dropped_setpoints: u64,
 }
 
 /// The deadline bookkeeping of a run (DESIGN §3), decided from the plant's own samples: the sample
@@ -220,7 +243,12 @@ pub struct TimingSummary {
 ///   the plant holding the solution of release k; otherwise it is a miss, whether its setpoint
 ///   came late or never.
 ///
-/// Response times (state publish → setpoint publish) come from the setpoints. All memory is
+/// A UAV that is removed (declared dead) opens no release while removed, so a dead agent's
+/// silence after its removal is not counted against it; its releases from before the removal
+/// (failsafe but not yet removed) are still decided, and count as misses when unanswered.
+///
+/// Response times (state publish → setpoint publish) come from the setpoints; a
+/// [`SetpointKind::Skip`](crate::msg::SetpointKind::Skip) is not a response. All memory is
 /// allocated in [`DeadlineBook::new`].
 pub struct DeadlineBook {
     pub agents: Vec<AgentTiming>,
@@ -242,8 +270,13 @@ impl DeadlineBook {
                     mpc: LoopStats::new(),
                     inner: LoopStats::new(),
                     solve: LatencyHistogram::with_precision(10_000_000_000, 2),
+                    dropped_setpoints: 0,
+                    removed_ticks: 0,
+                    skips: 0,
                     pending: [0; 8],
                     pending_len: 0,
+                    was_removed: false,
+                    last_dropped: 0,
                 })
                 .collect(),
             ticks_per_control: ticks_per_control.max(1),
@@ -275,12 +308,21 @@ impl DeadlineBook {
         self.ticks += 1;
         for (i, u) in s.active().iter().enumerate().take(self.agents.len()) {
             let a = &mut self.agents[i];
-            if !u.has(flags::ACTIVE) || u.has(flags::REMOVED) {
-                a.pending_len = 0;
-                continue;
+            // Injected drops: a cumulative count, which restarts with a restarted plant.
+            let d = u.dropped_setpoints;
+            a.dropped_setpoints += u64::from(if d >= a.last_dropped {
+                d - a.last_dropped
+            } else {
+                d
+            });
+            a.last_dropped = d;
+            let removed = !u.has(flags::ACTIVE) || u.has(flags::REMOVED);
+            if removed {
+                a.removed_ticks += 1;
             }
-            // Inner loop: release j − 1, decided only if its sample was seen.
-            if contiguous {
+            // Inner loop: release j − 1, decided only if its sample was seen, and only if the
+            // UAV was in the formation when it was released.
+            if contiguous && !a.was_removed {
                 let met = u.setpoint_tick != NO_SETPOINT && u.setpoint_tick + 1 >= j;
                 a.inner.count(met, j - 1);
                 on_release(Release {
@@ -290,6 +332,7 @@ impl DeadlineBook {
                     met,
                 });
             }
+            a.was_removed = removed;
             // MPC loop: close the open releases that the plant now holds, or whose deadline passed.
             let mut keep = 0;
             for p in 0..a.pending_len {
@@ -309,7 +352,7 @@ impl DeadlineBook {
                 }
             }
             a.pending_len = keep;
-            if j % self.ticks_per_control == 0 && !s.is_end() {
+            if j.is_multiple_of(self.ticks_per_control) && !s.is_end() && !removed {
                 if a.pending_len == a.pending.len() {
                     // More open releases than the deadline allows: the oldest counts as missed.
                     let k = a.pending[0];
@@ -330,8 +373,14 @@ impl DeadlineBook {
     }
 
     /// Accounts for one setpoint; returns its response time (state publish → setpoint publish).
+    /// A [`SetpointKind::Skip`](crate::msg::SetpointKind::Skip) carries no command: it is counted,
+    /// and is not a response.
     pub fn on_setpoint(&mut self, sp: &Setpoint) -> Option<u64> {
         let a = self.agents.get_mut(sp.uav as usize)?;
+        if sp.is_skip() {
+            a.skips += 1;
+            return None;
+        }
         let response = sp
             .publish_ns
             .checked_sub(sp.state_publish_ns)
@@ -355,6 +404,9 @@ impl DeadlineBook {
                 mpc: a.mpc.summary(),
                 inner: a.inner.summary(),
                 solve: a.solve.summary(),
+                dropped_setpoints: a.dropped_setpoints,
+                removed_ticks: a.removed_ticks,
+                skips: a.skips,
             })
             .collect();
         TimingSummary {
@@ -362,6 +414,7 @@ impl DeadlineBook {
             mpc_misses: agents.iter().map(|a| a.mpc.misses).sum(),
             inner_releases: agents.iter().map(|a| a.inner.releases).sum(),
             inner_misses: agents.iter().map(|a| a.inner.misses).sum(),
+            dropped_setpoints: agents.iter().map(|a| a.dropped_setpoints).sum(),
             agents,
             plant: PlantTimingSummary {
                 ticks: self.ticks,
@@ -512,6 +565,63 @@ mod tests {
         let t = book.summary();
         assert_eq!(t.agents[0].mpc.response.count, 1);
         assert!((t.agents[0].solve.p50_ns as f64 - 40_000.0).abs() < 500.0);
+    }
+
+    #[test]
+    fn a_removed_uav_accumulates_no_misses_while_removed() {
+        // One agent, 10 ticks per control period, D = 10 ticks. It answers every tick until it
+        // dies after tick 29 (its newest setpoint stays that of tick 29). The plant removes it at
+        // tick 60 and it rejoins (answering again) from tick 100.
+        let mut book = DeadlineBook::new(1, 10, 10, 10_000_000);
+        for j in 0..=150u64 {
+            let mut s = if j == 0 {
+                state(0, &[(NO_SETPOINT, NO_SETPOINT)])
+            } else if (31..=100).contains(&j) {
+                state(j, &[(29, 20)])
+            } else {
+                state(j, &[(j - 1, ((j - 1) / 10) * 10)])
+            };
+            if (60..100).contains(&j) {
+                s.uavs[0].flags |= flags::REMOVED | flags::FAILSAFE;
+            } else if (50..60).contains(&j) {
+                s.uavs[0].flags |= flags::FAILSAFE;
+            }
+            book.on_state(&s, |_| {});
+        }
+        let t = book.summary();
+        let a = &t.agents[0];
+        // Inner releases 30..=59 were made while it was in the formation: all missed. Releases
+        // 60..=99 (removed) are not counted; release 100 is answered by tick 101.
+        assert_eq!(a.inner.misses, 30, "{:?}", a.inner.first_misses);
+        assert_eq!(a.inner.first_misses[0], 30);
+        assert_eq!(a.inner.releases, 150 - 40);
+        // MPC releases 30, 40, 50 missed; none opened at 60..=90.
+        assert_eq!(a.mpc.misses, 3, "{:?}", a.mpc.first_misses);
+        assert_eq!(a.mpc.first_misses, vec![30, 40, 50]);
+        assert_eq!(a.removed_ticks, 40);
+    }
+
+    #[test]
+    fn a_skip_is_not_a_response_and_drops_are_counted_across_plant_restarts() {
+        let mut book = DeadlineBook::new(1, 10, 10, 10_000_000);
+        let skip = Setpoint {
+            kind: SetpointKind::Skip as u32,
+            state_publish_ns: 1_000,
+            publish_ns: 51_000,
+            ..Default::default()
+        };
+        assert_eq!(book.on_setpoint(&skip), None);
+        for (j, dropped) in [(0u64, 0u32), (1, 2), (2, 5), (3, 5), (10, 1), (11, 3)] {
+            let mut s = state(j, &[(j.saturating_sub(1), 0)]);
+            s.uavs[0].dropped_setpoints = dropped;
+            book.on_state(&s, |_| {});
+        }
+        let t = book.summary();
+        assert_eq!(t.agents[0].inner.response.count, 0);
+        assert_eq!(t.agents[0].skips, 1);
+        // 5 before the plant restarted (its count went back to 1), then 3 more.
+        assert_eq!(t.agents[0].dropped_setpoints, 8);
+        assert_eq!(t.dropped_setpoints, 8);
     }
 
     #[test]

@@ -1,4 +1,5 @@
-//! `encircle agent --uav I`: controls one UAV.
+//! `encircle agent --uav I`: controls one UAV. `encircle agent --uavs A..B`: an agent host, the
+//! controllers of UAVs A..B (B excluded) in one process on `--threads` workers.
 
 use std::process::ExitCode;
 
@@ -7,10 +8,27 @@ use crate::common::RunArgs;
 #[derive(clap::Args, Debug)]
 pub struct Args {
     /// The UAV to control (0-based).
+    #[arg(long, required_unless_present = "uavs", conflicts_with = "uavs")]
+    pub uav: Option<usize>,
+    /// An agent host: the UAVs A..B (B excluded), in one process.
+    #[arg(long, value_parser = parse_range)]
+    pub uavs: Option<std::ops::Range<usize>>,
+    /// Worker threads of an agent host (default: swarm.agent_threads).
     #[arg(long)]
-    pub uav: usize,
+    pub threads: Option<usize>,
     #[command(flatten)]
     pub run: RunArgs,
+}
+
+fn parse_range(s: &str) -> Result<std::ops::Range<usize>, String> {
+    let bad = || format!("{s:?} is not a range A..B of UAV indices (B excluded, A < B)");
+    let (a, b) = s.split_once("..").ok_or_else(bad)?;
+    let (a, b): (usize, usize) = (a.parse().map_err(|_| bad())?, b.parse().map_err(|_| bad())?);
+    if a < b {
+        Ok(a..b)
+    } else {
+        Err(bad())
+    }
 }
 
 pub fn main(args: Args) -> ExitCode {
@@ -18,10 +36,26 @@ pub fn main(args: Args) -> ExitCode {
         Ok(v) => v,
         Err(code) => return code,
     };
-    match encircle_agents::agent::run(&scenario, &domain, args.uav) {
+    let (who, result) = match (&args.uavs, args.uav) {
+        (Some(r), _) => (
+            format!("agents {}..{}", r.start, r.end),
+            encircle_agents::host::run_host(
+                &scenario,
+                &domain,
+                r.clone(),
+                args.threads.unwrap_or(scenario.swarm.agent_threads),
+            ),
+        ),
+        (None, Some(i)) => (
+            format!("agent {i}"),
+            encircle_agents::agent::run(&scenario, &domain, i),
+        ),
+        (None, None) => unreachable!("clap requires --uav or --uavs"),
+    };
+    match result {
         Ok(r) => {
             tracing::debug!(
-                uav = args.uav,
+                who,
                 setpoints = r.setpoints,
                 releases = r.releases,
                 state_gaps = r.state_gaps,
@@ -32,7 +66,7 @@ pub fn main(args: Args) -> ExitCode {
             );
             if r.send_errors > 0 {
                 tracing::warn!(
-                    uav = args.uav,
+                    who,
                     send_errors = r.send_errors,
                     "some setpoints could not be sent"
                 );
@@ -40,7 +74,7 @@ pub fn main(args: Args) -> ExitCode {
             ExitCode::SUCCESS
         }
         Err(e) => {
-            eprintln!("error: agent {}: {e}", args.uav);
+            eprintln!("error: {who}: {e}");
             match e {
                 // A duplicate agent is bad input, like a bad --uav.
                 encircle_agents::agent::AgentError::Transport(

@@ -50,6 +50,12 @@ pub enum What {
         #[arg(long, default_value_t = 2)]
         rounds: usize,
     },
+    /// State delivery to P reader processes at 100 Hz: iceoryx2 zero-copy against a Unix-socket
+    /// baseline, and the readers' wake-up strategies (WaitSet, sleep + yield-poll), in one run.
+    Delivery(crate::bench_delivery::Args),
+    /// One reader process of `bench delivery` (started by it).
+    #[command(hide = true)]
+    DeliveryReader(crate::bench_delivery::ReaderArgs),
 }
 
 pub fn main(args: Args) -> ExitCode {
@@ -57,6 +63,8 @@ pub fn main(args: Args) -> ExitCode {
         What::Lmpc { scenario, seconds } => bench_lmpc(scenario, seconds),
         What::Monitor { seconds, rounds } => bench_monitor(seconds, rounds),
         What::Nmpc { scenario, seconds } => bench_nmpc(scenario, seconds),
+        What::Delivery(a) => crate::bench_delivery::main(a),
+        What::DeliveryReader(a) => crate::bench_delivery::reader_main(a),
     }
 }
 

@@ -7,7 +7,9 @@ use clap::{Parser, Subcommand};
 
 mod agent;
 mod bench;
+mod bench_delivery;
 mod common;
+mod inject;
 mod metrics;
 mod monitor;
 mod plant;
@@ -44,6 +46,8 @@ enum Command {
     Scenarios(scenarios::Args),
     /// Benchmarks that print ratios against a baseline measured in the same run.
     Bench(bench::Args),
+    /// Send a fault into a running swarm: a crash, stall, drop, delay, sensor fault or gust.
+    Inject(inject::Args),
 }
 
 fn main() -> ExitCode {
@@ -58,5 +62,6 @@ fn main() -> ExitCode {
         Command::Report(a) => report::main(a),
         Command::Scenarios(a) => scenarios::main(a),
         Command::Bench(a) => bench::main(a),
+        Command::Inject(a) => inject::main(a),
     }
 }

@@ -11,17 +11,26 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::Duration;
 
+use std::borrow::Cow;
+use std::collections::BTreeMap;
+
 use encircle_runtime::clock::monotonic_ns;
-use encircle_runtime::msg::{control, flags};
-use encircle_runtime::scenario::{Mode, Scenario};
+use encircle_runtime::msg::{
+    control, fault_kind, fault_source, flags, setpoint_flags, FaultCommand, Setpoint, SwarmState,
+    MAX_UAVS, PLANT,
+};
+use encircle_runtime::scenario::{Fault, Mode, Scenario};
 use encircle_runtime::service::{
     react, Domain, Flow, Source, TransportError, Wake, RECORDER_BUFFER,
 };
 use encircle_runtime::timing::{Contract, DeadlineBook, LatencyHistogram, Loop, TimingSummary};
 
 use crate::common::RunArgs;
-use crate::metrics::FormationMetrics;
-use crate::record::{RecordError, Recorder, RunInfo, Summary};
+use crate::metrics::{FormationMetrics, RecoveryBook, MAX_TRACKED_FAULTS};
+use crate::record::{
+    event, FaultEvent, FaultReport, RecordError, Recorder, RunInfo, Summary, UavRef,
+    SUMMARY_REACTIONS,
+};
 
 #[derive(clap::Args, Debug)]
 pub struct Args {
@@ -167,8 +176,14 @@ struct Accounts {
     last_wall: u64,
     last_state_wall: u64,
     ticks: u64,
+    /// Sim time of the newest state sample, ns: "now" for a live injection.
+    sim_ns: u64,
     complete: bool,
     plant_silences: u64,
+    reactions: Reactions,
+    faults: Faults,
+    /// No state sample for longer than the plant-lost limit: `plant_lost` was reported.
+    plant_lost: bool,
 }
 
 fn monitor(
@@ -186,6 +201,7 @@ fn monitor(
     // state sample, which keeps it to one wake-up per tick.
     let setpoints = domain.setpoint_rx(&node, n, RECORDER_BUFFER, !lockstep)?;
     let control_rx = domain.control_rx(&node)?;
+    let fault_rx = domain.fault_rx(&node)?;
     let mut rec = match record {
         Some(p) => Some(Recorder::create(
             p,
@@ -197,6 +213,15 @@ fn monitor(
     let state_rx = domain.state_rx(&node, RECORDER_BUFFER)?;
     let tick_ns = scenario.tick_ns();
     let tick_s = scenario.tick_s();
+    // The plant is lost after a setpoint timeout without a sample; in lockstep it may wait that
+    // long for a silent agent on purpose, so allow for that too.
+    let lost_after_ns = ((scenario.timing.setpoint_timeout
+        + if lockstep {
+            scenario.timing.lockstep_timeout
+        } else {
+            0.0
+        })
+        * 1e9) as u64;
     let mut acc = Accounts {
         metrics: FormationMetrics::new(n, scenario.swarm.r_d, scenario.swarm.phi_d),
         book: DeadlineBook::new(
@@ -215,12 +240,27 @@ fn monitor(
         last_wall: 0,
         last_state_wall: 0,
         ticks: 0,
+        sim_ns: 0,
         complete: false,
         plant_silences: 0,
+        reactions: Reactions::new(n),
+        faults: Faults::new(&scenario.fault),
+        plant_lost: false,
     };
     let mut error: Option<MonitorError> = None;
     let mut last_view = monotonic_ns();
     let timing_every = scenario.plant.rate_hz.round().max(1.0) as u64;
+
+    let poll_faults =
+        |acc: &mut Accounts, rec: &mut Option<Recorder>| -> Result<(), MonitorError> {
+            let mut result = Ok(());
+            fault_rx.poll(|cmd| {
+                if result.is_ok() {
+                    result = acc.faults.received(cmd, acc.sim_ns, rec);
+                }
+            })?;
+            Ok(result?)
+        };
 
     let drain = |acc: &mut Accounts, rec: &mut Option<Recorder>| -> Result<(), MonitorError> {
         // States first, so that every setpoint finds the time of its tick.
@@ -228,14 +268,38 @@ fn monitor(
             let s = sample.payload();
             acc.published[(s.tick as usize) % PUBLISH_RING] = (s.tick, s.t_ns);
             let now = monotonic_ns();
+            if acc.plant_lost {
+                acc.plant_lost = false;
+                let mut e = FaultEvent::new(
+                    s.t_ns as f64 / 1e9,
+                    event::REACTION,
+                    "plant_back",
+                    UavRef::Plant,
+                    "monitor",
+                );
+                e.tick = Some(s.tick);
+                e.gap_s = Some(now.saturating_sub(acc.last_state_wall) as f64 / 1e9);
+                acc.faults.emit(e, s.t_ns, rec)?;
+            }
             acc.first_wall.get_or_insert(now);
             acc.last_wall = now;
             acc.last_state_wall = now;
             acc.ticks = s.tick;
+            acc.sim_ns = s.t_ns;
+            acc.faults.due(s.t_ns, rec)?;
             acc.failsafe_ticks +=
                 s.active().iter().filter(|u| u.has(flags::FAILSAFE)).count() as u64;
             acc.book.on_state(s, |_| {});
-            acc.metrics.observe(s);
+            let formation = acc.metrics.observe(s);
+            acc.faults.recovery.observe(&formation);
+            let mut result = Ok(());
+            let faults = &mut acc.faults;
+            acc.reactions.on_state(s, |e| {
+                if result.is_ok() {
+                    result = faults.emit(e, s.t_ns, rec);
+                }
+            });
+            result?;
             if let Some(rec) = rec.as_mut() {
                 rec.state(s)?;
                 if s.ideal_ns > 0 {
@@ -261,11 +325,13 @@ fn monitor(
         for uav in 0..setpoints.len() {
             let mut result = Ok(());
             setpoints.drain(uav, |sp| {
-                let slot = acc.published[(sp.tick as usize) % PUBLISH_RING];
-                let t_ns = if slot.0 == sp.tick {
+                // A skip answers `reply_tick`; it holds no computation of its own.
+                let tick = if sp.is_skip() { sp.reply_tick } else { sp.tick };
+                let slot = acc.published[(tick as usize) % PUBLISH_RING];
+                let t_ns = if slot.0 == tick {
                     slot.1
                 } else {
-                    sp.tick * tick_ns
+                    tick * tick_ns
                 };
                 let response = acc.book.on_setpoint(sp);
                 if sp.is_mpc() {
@@ -282,6 +348,12 @@ fn monitor(
                         acc.inner_all.record(r)
                     }
                 }
+                let faults = &mut acc.faults;
+                acc.reactions.on_setpoint(sp, t_ns, |e| {
+                    if result.is_ok() {
+                        result = faults.emit(e, t_ns, rec);
+                    }
+                });
                 if let Some(rec) = rec.as_mut() {
                     if result.is_ok() {
                         result = rec.setpoint(sp, t_ns, response);
@@ -314,18 +386,42 @@ fn monitor(
         match wake {
             Wake::Event { source: 1, id } if id == control::SHUTDOWN => return Flow::Stop,
             Wake::Event { source: 1, .. } => return Flow::Continue,
-            Wake::MissedDeadline { source: 0 } => {
-                if acc.first_wall.is_some() && !acc.complete {
-                    acc.plant_silences += 1;
-                }
+            Wake::MissedDeadline { source: 0 } if acc.first_wall.is_some() && !acc.complete => {
+                acc.plant_silences += 1;
             }
             _ => {}
         }
-        if let Err(e) = drain(&mut acc, &mut rec) {
+        let step = poll_faults(&mut acc, &mut rec).and_then(|_| drain(&mut acc, &mut rec));
+        if let Err(e) = step {
             error = Some(e);
             return Flow::Stop;
         }
         let now = monotonic_ns();
+        if acc.first_wall.is_some()
+            && !acc.complete
+            && !acc.plant_lost
+            && now.saturating_sub(acc.last_state_wall) > lost_after_ns
+        {
+            acc.plant_lost = true;
+            let mut e = FaultEvent::new(
+                acc.sim_ns as f64 / 1e9,
+                event::REACTION,
+                "plant_lost",
+                UavRef::Plant,
+                "monitor",
+            );
+            e.tick = Some(acc.ticks);
+            if let Err(e) = acc.faults.emit(e, acc.sim_ns, &mut rec) {
+                error = Some(e.into());
+                return Flow::Stop;
+            }
+        }
+        if let Some(r) = rec.as_mut() {
+            if let Err(e) = r.flush_due(acc.sim_ns, now) {
+                error = Some(e.into());
+                return Flow::Stop;
+            }
+        }
         if let Some(p) = progress.as_mut() {
             let misses = acc
                 .book
@@ -345,8 +441,8 @@ fn monitor(
             Flow::Continue
         }
     });
-    // Whatever ended the loop, keep what arrived: the last setpoints, then the summary.
-    let drained = drain(&mut acc, &mut rec);
+    // Whatever ended the loop, keep what arrived: the last faults and setpoints, then the summary.
+    let drained = poll_faults(&mut acc, &mut rec).and_then(|_| drain(&mut acc, &mut rec));
     if let Some(p) = progress.take() {
         p.finish();
     }
@@ -355,6 +451,9 @@ fn monitor(
     let gaps_settle_s = crate::metrics::gaps_settle(&results);
     let timing = acc.book.summary();
     let violations = timing.violations(contract, tick_s);
+    let faults = acc.faults.reports();
+    // Setpoints are drained after the states they answer; list the reactions in sim time.
+    acc.faults.reactions.sort_by(|a, b| a.t.total_cmp(&b.t));
     let summary = Summary {
         run_id: domain.run_id().into(),
         scenario: scenario.name.clone(),
@@ -365,10 +464,15 @@ fn monitor(
         sim_time_s: acc.metrics.last_t,
         wall_time_s: acc
             .first_wall
-            .map(|f| (acc.last_wall - f) as f64 * 1e-9)
+            .map(|f| (acc.last_wall - f) as f64 / 1e9)
             .unwrap_or(0.0),
+        n_live: acc.metrics.last().n_live,
+        formation_settle_s: acc.metrics.formation_settle(),
         uavs: results,
         gaps_settle_s,
+        faults,
+        reactions: std::mem::take(&mut acc.faults.reactions),
+        reaction_counts: std::mem::take(&mut acc.faults.counts),
         solve_time: acc.solve_all.summary(),
         response_time_inner: acc.inner_all.summary(),
         response_time_mpc: acc.mpc_all.summary(),
@@ -389,6 +493,358 @@ fn monitor(
     drained?;
     end?;
     Ok(summary)
+}
+
+/// The reactions (DESIGN §5) the monitor derives from what it reads: the plant's per-UAV flags
+/// and the validity of the published state, and the agents' setpoint flags. Only changes are
+/// reported. All memory is allocated in [`Reactions::new`]; a sample costs a few comparisons per
+/// UAV.
+pub struct Reactions {
+    uavs: Vec<Watch>,
+}
+
+#[derive(Debug, Clone, Copy, Default)]
+struct Watch {
+    /// Flags of the previous sample.
+    flags: u32,
+    failsafe_since: u64,
+    removed_since: u64,
+    /// The entry is invalid or stale, since `bad_since`.
+    bad: bool,
+    bad_since: u64,
+    /// The agent holds its last good command (setpoint HOLD), since `hold_since`.
+    hold: bool,
+    hold_since: u64,
+    /// In a run of FALLBACK setpoints.
+    fallback: bool,
+}
+
+impl Reactions {
+    pub fn new(n: usize) -> Self {
+        Self {
+            uavs: vec![Watch::default(); n.min(MAX_UAVS)],
+        }
+    }
+
+    /// The plant's reactions and the state's validity in sample `s`.
+    pub fn on_state(&mut self, s: &SwarmState, mut emit: impl FnMut(FaultEvent)) {
+        let t_ns = s.t_ns;
+        let t = t_ns as f64 / 1e9;
+        let lasted = |since: u64| Some(t_ns.saturating_sub(since) as f64 / 1e9);
+        for (i, u) in s.active().iter().enumerate().take(self.uavs.len()) {
+            let w = &mut self.uavs[i];
+            let uav = UavRef::One(i as u32);
+            let ev = |kind: &'static str, source: &'static str| {
+                let mut e = FaultEvent::new(t, event::REACTION, kind, uav, source);
+                e.tick = Some(s.tick);
+                e
+            };
+            let changed = u.flags ^ w.flags;
+            if changed != 0 {
+                if changed & flags::FAILSAFE != 0 {
+                    if u.has(flags::FAILSAFE) {
+                        w.failsafe_since = t_ns;
+                        emit(ev("failsafe_entered", "plant"));
+                    } else {
+                        let mut e = ev("failsafe_left", "plant");
+                        e.lasted_s = lasted(w.failsafe_since);
+                        emit(e);
+                    }
+                }
+                if changed & flags::REMOVED != 0 {
+                    if u.has(flags::REMOVED) {
+                        w.removed_since = t_ns;
+                        emit(ev("removed", "plant"));
+                    } else {
+                        let mut e = ev("rejoined", "plant");
+                        e.lasted_s = lasted(w.removed_since);
+                        emit(e);
+                    }
+                }
+                if changed & flags::INVALID_SETPOINT != 0 && u.has(flags::INVALID_SETPOINT) {
+                    emit(ev("setpoint_rejected", "plant"));
+                }
+                w.flags = u.flags;
+            }
+            let reason = if u.has(flags::INVALID_STATE) {
+                Some("flagged")
+            } else if !u.is_valid() {
+                Some("invalid")
+            } else if u.stamp_tick != s.tick {
+                Some("stale")
+            } else {
+                None
+            };
+            if reason.is_some() != w.bad {
+                w.bad = reason.is_some();
+                if let Some(r) = reason {
+                    w.bad_since = t_ns;
+                    let mut e = ev("state_invalid", "monitor");
+                    e.reason = Some(Cow::Borrowed(r));
+                    emit(e);
+                } else {
+                    let mut e = ev("state_valid_again", "monitor");
+                    e.lasted_s = lasted(w.bad_since);
+                    emit(e);
+                }
+            }
+        }
+    }
+
+    /// The agent's reactions in setpoint `sp`, which answers a state of sim time `t_ns`.
+    pub fn on_setpoint(&mut self, sp: &Setpoint, t_ns: u64, mut emit: impl FnMut(FaultEvent)) {
+        let Some(w) = self.uavs.get_mut(sp.uav as usize) else {
+            return;
+        };
+        let t = t_ns as f64 / 1e9;
+        let ev = |kind: &'static str| {
+            let mut e = FaultEvent::new(t, event::REACTION, kind, UavRef::One(sp.uav), "agent");
+            e.tick = Some(if sp.is_skip() { sp.reply_tick } else { sp.tick });
+            e
+        };
+        let hold = sp.flags & setpoint_flags::HOLD != 0;
+        // A skip for a dropped or late sample says nothing about a hold; a held skip does.
+        if (!sp.is_skip() || hold) && hold != w.hold {
+            w.hold = hold;
+            if hold {
+                w.hold_since = t_ns;
+                emit(ev("hold_entered"));
+            } else {
+                let mut e = ev("hold_left");
+                e.lasted_s = Some(t_ns.saturating_sub(w.hold_since) as f64 / 1e9);
+                emit(e);
+            }
+        }
+        if !sp.is_skip() {
+            let fallback = sp.flags & setpoint_flags::FALLBACK != 0;
+            if fallback && !w.fallback {
+                let mut e = ev("fallback");
+                e.status = Some(sp.status);
+                emit(e);
+            }
+            w.fallback = fallback;
+        }
+    }
+}
+
+/// How long after an injected crash the launcher's report of that process's exit is taken as
+/// its consequence rather than a fault of its own, sim ns.
+const CRASH_EXPLAINS_NS: u64 = 10_000_000_000;
+
+/// How far ahead of the monitor's sim time a timeline crash may explain a reported exit, ns:
+/// the crashed process acted on a sample the monitor has not read yet.
+const CRASH_AHEAD_NS: u64 = 1_000_000_000;
+
+/// One fault of the run.
+struct FaultEntry {
+    cmd: FaultCommand,
+    source: &'static str,
+    track: Option<usize>,
+}
+
+/// The faults of the run: the scenario's timeline, released as sim time reaches each onset, the
+/// live ones from the `fault` service, and what they led to.
+struct Faults {
+    /// The timeline still to come, by onset.
+    timeline: Vec<FaultCommand>,
+    next: usize,
+    /// The scenario's own timeline, to recognise a copy of it sent on the `fault` service.
+    scenario: Vec<FaultCommand>,
+    entries: Vec<FaultEntry>,
+    recovery: RecoveryBook,
+    /// Process events and reactions, for the summary (the first SUMMARY_REACTIONS).
+    reactions: Vec<FaultEvent>,
+    counts: BTreeMap<String, u64>,
+}
+
+fn same_fault(a: &FaultCommand, b: &FaultCommand) -> bool {
+    (a.kind, a.uav, a.at_ns, a.duration_ns, a.seed)
+        == (b.kind, b.uav, b.at_ns, b.duration_ns, b.seed)
+}
+
+impl Faults {
+    fn new(timeline: &[Fault]) -> Self {
+        let mut cmds: Vec<FaultCommand> = timeline.iter().map(Fault::command).collect();
+        cmds.sort_by_key(|c| c.at_ns);
+        Self {
+            scenario: cmds.clone(),
+            timeline: cmds,
+            next: 0,
+            entries: Vec::with_capacity(MAX_TRACKED_FAULTS),
+            recovery: RecoveryBook::new(),
+            reactions: Vec::new(),
+            counts: BTreeMap::new(),
+        }
+    }
+
+    /// Writes `e` to the record, and keeps a process event or a reaction for the summary.
+    fn emit(
+        &mut self,
+        e: FaultEvent,
+        log_ns: u64,
+        rec: &mut Option<Recorder>,
+    ) -> Result<(), RecordError> {
+        if let Some(rec) = rec.as_mut() {
+            rec.fault(&e, log_ns)?;
+        }
+        if !e.is_injection() {
+            match self.counts.get_mut(e.kind.as_ref()) {
+                Some(c) => *c += 1,
+                None => {
+                    self.counts.insert(e.kind.to_string(), 1);
+                }
+            }
+            if self.reactions.len() < SUMMARY_REACTIONS {
+                self.reactions.push(e);
+            }
+        }
+        Ok(())
+    }
+
+    /// A fault starts: into the record, and its recovery window opens.
+    fn inject(
+        &mut self,
+        cmd: FaultCommand,
+        source: &'static str,
+        now_ns: u64,
+        rec: &mut Option<Recorder>,
+    ) -> Result<(), RecordError> {
+        let at = cmd.at_ns as f64 / 1e9;
+        let mut e = FaultEvent::new(
+            now_ns.max(cmd.at_ns) as f64 / 1e9,
+            event::INJECTION,
+            fault_kind::name(cmd.kind),
+            UavRef::of(cmd.uav),
+            source,
+        );
+        e.at = Some(at);
+        e.duration = Some(cmd.duration_ns as f64 / 1e9);
+        e.params = Some(cmd.params);
+        e.seed = Some(cmd.seed);
+        self.emit(e, cmd.at_ns.max(now_ns), rec)?;
+        self.track(cmd, source);
+        Ok(())
+    }
+
+    fn track(&mut self, cmd: FaultCommand, source: &'static str) {
+        if self.entries.len() < MAX_TRACKED_FAULTS {
+            let track = self
+                .recovery
+                .onset(cmd.at_ns as f64 / 1e9, cmd.duration_ns as f64 / 1e9);
+            self.entries.push(FaultEntry { cmd, source, track });
+        }
+    }
+
+    /// Releases the timeline's faults whose onset sim time `t_ns` has reached.
+    fn due(&mut self, t_ns: u64, rec: &mut Option<Recorder>) -> Result<(), RecordError> {
+        while let Some(&cmd) = self.timeline.get(self.next).filter(|c| c.at_ns <= t_ns) {
+            self.next += 1;
+            self.inject(cmd, "timeline", cmd.at_ns, rec)?;
+        }
+        Ok(())
+    }
+
+    /// A command from the `fault` service, received at sim time `now_ns`.
+    fn received(
+        &mut self,
+        cmd: &FaultCommand,
+        now_ns: u64,
+        rec: &mut Option<Recorder>,
+    ) -> Result<(), RecordError> {
+        let mut cmd = *cmd;
+        if cmd.kind >= fault_kind::PROCESS_EXIT {
+            return self.process(cmd, now_ns, rec);
+        }
+        if cmd.source == fault_source::TIMELINE {
+            if self.scenario.iter().any(|c| same_fault(c, &cmd)) {
+                // The launcher's copy of our own timeline.
+                return Ok(());
+            }
+            if cmd.at_ns > now_ns {
+                let at = self.timeline[self.next..].partition_point(|c| c.at_ns <= cmd.at_ns);
+                self.timeline.insert(self.next + at, cmd);
+                return Ok(());
+            }
+            return self.inject(cmd, "timeline", now_ns, rec);
+        }
+        // A live injection starts now: re-base it to this monitor's sim time.
+        cmd.at_ns = now_ns;
+        self.inject(cmd, "inject", now_ns, rec)
+    }
+
+    /// A process event from the launcher.
+    fn process(
+        &mut self,
+        cmd: FaultCommand,
+        now_ns: u64,
+        rec: &mut Option<Recorder>,
+    ) -> Result<(), RecordError> {
+        let exit = cmd.kind == fault_kind::PROCESS_EXIT;
+        let t_ns = if cmd.at_ns > 0 { cmd.at_ns } else { now_ns };
+        let mut e = FaultEvent::new(
+            t_ns as f64 / 1e9,
+            event::PROCESS,
+            fault_kind::name(cmd.kind),
+            UavRef::of(cmd.uav),
+            "launcher",
+        );
+        let code = cmd.params[0];
+        if exit {
+            if code > 0.0 {
+                e.signal = Some(code as i32);
+            } else {
+                e.exit_code = Some((-code) as i32);
+            }
+        }
+        if cmd.params[1] > 0.0 {
+            e.pid = Some(cmd.params[1] as u32);
+        }
+        self.emit(e, t_ns, rec)?;
+        // A process that died without an injected crash to explain it is a fault of its own.
+        let crash = if cmd.uav == PLANT {
+            fault_kind::PLANT_CRASH
+        } else {
+            fault_kind::AGENT_CRASH
+        };
+        let released = self.entries.iter().map(|f| &f.cmd);
+        // The crash's sample may not have reached this monitor yet when the launcher reports.
+        let coming = self.timeline[self.next..]
+            .iter()
+            .take_while(|c| c.at_ns <= t_ns + CRASH_AHEAD_NS);
+        let explained = released.chain(coming).any(|c| {
+            c.kind == crash
+                && c.uav == cmd.uav
+                && c.at_ns <= t_ns + CRASH_AHEAD_NS
+                && t_ns.saturating_sub(c.at_ns) <= CRASH_EXPLAINS_NS
+        });
+        if exit && code != 0.0 && !explained {
+            let mut c = cmd;
+            c.at_ns = t_ns;
+            self.track(c, "launcher");
+        }
+        Ok(())
+    }
+
+    /// Every fault with its recovery.
+    fn reports(&self) -> Vec<FaultReport> {
+        let rec = self.recovery.results();
+        self.entries
+            .iter()
+            .map(|f| FaultReport {
+                source: f.source.into(),
+                kind: fault_kind::name(f.cmd.kind).into(),
+                uav: UavRef::of(f.cmd.uav),
+                at: f.cmd.at_ns as f64 / 1e9,
+                duration: f.cmd.duration_ns as f64 / 1e9,
+                params: f.cmd.params,
+                seed: f.cmd.seed,
+                recovery: f
+                    .track
+                    .and_then(|k| rec.get(k).copied())
+                    .unwrap_or_default(),
+            })
+            .collect()
+    }
 }
 
 /// One line per agent and loop, and the plant's line; at most 80 columns.
@@ -441,6 +897,24 @@ pub fn table(t: &TimingSummary, new_misses: &[[u64; 2]]) -> Vec<(String, bool)> 
         ),
         p.overruns > 0,
     ));
+    // Misses against the setpoints the plant dropped on purpose: each drop costs a miss.
+    if t.dropped_setpoints > 0 {
+        let hit: Vec<_> = t
+            .agents
+            .iter()
+            .filter(|a| a.dropped_setpoints > 0)
+            .collect();
+        let misses: u64 = hit.iter().map(|a| a.inner.misses).sum();
+        rows.push((
+            format!(
+                "injected setpoint drops {} on {} agent(s); their inner-loop misses {}",
+                t.dropped_setpoints,
+                hit.len(),
+                misses
+            ),
+            false,
+        ));
+    }
     rows
 }
 
@@ -565,5 +1039,226 @@ impl Progress {
         if let Some(bar) = self.bar {
             bar.finish_and_clear();
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use encircle_runtime::msg::{fault_source, SetpointKind};
+    use encircle_runtime::scenario::ScenarioSource;
+
+    fn sample(tick: u64, n: usize) -> Box<SwarmState> {
+        let mut s = Box::new(SwarmState::default());
+        s.tick = tick;
+        s.t_ns = tick * 10_000_000;
+        s.n = n as u32;
+        for (i, u) in s.uavs.iter_mut().take(n).enumerate() {
+            u.x = 1.5 * (i as f64).cos();
+            u.y = 1.5 * (i as f64).sin();
+            u.flags = flags::ACTIVE;
+            u.stamp_tick = tick;
+        }
+        s
+    }
+
+    fn kinds(events: &[FaultEvent]) -> Vec<(u64, String, String)> {
+        events
+            .iter()
+            .map(|e| (e.tick.unwrap(), e.uav.to_string(), e.kind.to_string()))
+            .collect()
+    }
+
+    #[test]
+    fn reactions_are_the_changes_of_the_plants_flags_and_of_the_states_validity() {
+        let mut r = Reactions::new(2);
+        let mut out = Vec::new();
+        for tick in 0..100u64 {
+            let mut s = sample(tick, 2);
+            let u = &mut s.uavs[0];
+            if (20..60).contains(&tick) {
+                u.flags |= flags::FAILSAFE | flags::STALE_SETPOINT;
+            }
+            if (40..60).contains(&tick) {
+                u.flags |= flags::REMOVED;
+            }
+            if (70..72).contains(&tick) {
+                u.flags |= flags::INVALID_SETPOINT;
+            }
+            let u = &mut s.uavs[1];
+            if (10..15).contains(&tick) {
+                u.x = f64::NAN;
+            }
+            if (15..30).contains(&tick) {
+                u.stamp_tick = 14;
+            }
+            if (50..55).contains(&tick) {
+                u.y = 2.0e4;
+            }
+            r.on_state(&s, |e| out.push(e));
+        }
+        let k = |t: u64, u: &str, kind: &str| (t, u.to_string(), kind.to_string());
+        assert_eq!(
+            kinds(&out),
+            vec![
+                k(10, "1", "state_invalid"),
+                // NaN then a frozen stamp: one run of bad samples.
+                k(20, "0", "failsafe_entered"),
+                k(30, "1", "state_valid_again"),
+                k(40, "0", "removed"),
+                k(50, "1", "state_invalid"),
+                k(55, "1", "state_valid_again"),
+                k(60, "0", "failsafe_left"),
+                k(60, "0", "rejoined"),
+                k(70, "0", "setpoint_rejected"),
+            ]
+        );
+        assert_eq!(out[0].reason.as_deref(), Some("invalid"));
+        assert_eq!(out[2].lasted_s, Some(0.2));
+        assert_eq!(out[4].reason.as_deref(), Some("invalid"));
+        assert!((out[6].lasted_s.unwrap() - 0.4).abs() < 1e-9);
+        assert!((out[7].lasted_s.unwrap() - 0.2).abs() < 1e-9);
+        assert!(out.iter().all(|e| e.event == event::REACTION));
+        assert_eq!(out[1].source, "plant");
+
+        // A stuck sensor alone: the stamp freezes while the values stay valid.
+        let mut r = Reactions::new(1);
+        let mut out = Vec::new();
+        for tick in 0..10u64 {
+            let mut s = sample(tick, 1);
+            if tick >= 5 {
+                s.uavs[0].stamp_tick = 4;
+            }
+            r.on_state(&s, |e| out.push(e));
+        }
+        assert_eq!(kinds(&out), vec![k(5, "0", "state_invalid")]);
+        assert_eq!(out[0].reason.as_deref(), Some("stale"));
+    }
+
+    #[test]
+    fn agent_reactions_hold_and_fallback_once_per_episode() {
+        let mut r = Reactions::new(1);
+        let mut out = Vec::new();
+        let sp = |tick: u64, kind: SetpointKind, fl: u32| Setpoint {
+            uav: 0,
+            kind: kind as u32,
+            tick,
+            reply_tick: tick,
+            flags: fl,
+            status: if fl & setpoint_flags::FALLBACK != 0 {
+                5
+            } else {
+                0
+            },
+            ..Default::default()
+        };
+        let seq = [
+            sp(1, SetpointKind::Inner, 0),
+            sp(2, SetpointKind::Inner, setpoint_flags::HOLD),
+            sp(3, SetpointKind::Skip, setpoint_flags::DROPPED_STATE),
+            sp(4, SetpointKind::Inner, setpoint_flags::HOLD),
+            sp(5, SetpointKind::Inner, 0),
+            sp(6, SetpointKind::Mpc, setpoint_flags::FALLBACK),
+            sp(7, SetpointKind::Inner, setpoint_flags::FALLBACK),
+            sp(8, SetpointKind::Skip, setpoint_flags::DELAYED_STATE),
+            sp(9, SetpointKind::Inner, setpoint_flags::FALLBACK),
+            sp(10, SetpointKind::Mpc, 0),
+            sp(20, SetpointKind::Mpc, setpoint_flags::FALLBACK),
+            // A held skip (own state invalid before any good command) is a hold.
+            sp(21, SetpointKind::Skip, setpoint_flags::HOLD),
+        ];
+        for s in &seq {
+            r.on_setpoint(s, s.tick * 10_000_000, |e| out.push(e));
+        }
+        let k = |t: u64, kind: &str| (t, "0".to_string(), kind.to_string());
+        assert_eq!(
+            kinds(&out),
+            vec![
+                k(2, "hold_entered"),
+                k(5, "hold_left"),
+                k(6, "fallback"),
+                k(20, "fallback"),
+                k(21, "hold_entered"),
+            ]
+        );
+        assert_eq!(out[2].status, Some(5));
+        assert!((out[1].lasted_s.unwrap() - 0.03).abs() < 1e-9);
+        assert!(out.iter().all(|e| e.source == "agent"));
+    }
+
+    #[test]
+    fn timeline_live_and_process_faults_are_recorded_once_and_tracked() {
+        let text = "[swarm]\nn = 3\n\n[[fault]]\nat = 30.0\nduration = 10.0\nkind = \"setpoint_drop\"\nprobability = 0.2\n\n\
+                    [[fault]]\nat = 5.0\nuav = 1\nkind = \"agent_crash\"\n";
+        let s = ScenarioSource::from_str("f.toml", text)
+            .unwrap()
+            .load()
+            .unwrap();
+        let mut f = Faults::new(&s.fault);
+        let mut rec = None;
+        let s_ns = 1_000_000_000u64;
+        // The launcher's copy of the timeline is not recorded twice.
+        f.received(&s.fault[0].command(), 0, &mut rec).unwrap();
+        f.due(4 * s_ns, &mut rec).unwrap();
+        assert!(f.entries.is_empty());
+        // Agent 1's exit reported a little before this monitor reads the crash's sample.
+        let early = FaultCommand {
+            kind: fault_kind::PROCESS_EXIT,
+            uav: 1,
+            params: [9.0, 4241.0, 0.0, 0.0],
+            source: fault_source::LAUNCHER,
+            ..Default::default()
+        };
+        f.received(&early, 4 * s_ns + 990_000_000, &mut rec)
+            .unwrap();
+        assert!(f.entries.is_empty(), "explained by the crash to come");
+        f.due(5 * s_ns, &mut rec).unwrap();
+        assert_eq!(f.entries.len(), 1);
+        // The crashed agent's exit, SIGKILL: explained by the injected crash.
+        let exit = FaultCommand {
+            kind: fault_kind::PROCESS_EXIT,
+            uav: 1,
+            params: [9.0, 4242.0, 0.0, 0.0],
+            source: fault_source::LAUNCHER,
+            ..Default::default()
+        };
+        f.received(&exit, 5 * s_ns + 10_000_000, &mut rec).unwrap();
+        assert_eq!(f.entries.len(), 1, "explained by the crash");
+        // An exit of agent 2 that nothing explains is a fault of its own.
+        f.received(&FaultCommand { uav: 2, ..exit }, 12 * s_ns, &mut rec)
+            .unwrap();
+        assert_eq!(f.entries.len(), 2);
+        // A live injection starts at the monitor's sim time.
+        let live = FaultCommand {
+            kind: fault_kind::WIND_GUST,
+            uav: 0,
+            duration_ns: 2 * s_ns,
+            params: [1.0, 0.0, 0.0, 0.0],
+            source: fault_source::INJECT,
+            ..Default::default()
+        };
+        f.received(&live, 17 * s_ns, &mut rec).unwrap();
+        f.due(31 * s_ns, &mut rec).unwrap();
+        let reports = f.reports();
+        let got: Vec<_> = reports
+            .iter()
+            .map(|r| (r.kind.as_str(), r.uav.to_string(), r.at, r.source.as_str()))
+            .collect();
+        assert_eq!(
+            got,
+            vec![
+                ("agent_crash", "1".into(), 5.0, "timeline"),
+                ("process_exit", "2".into(), 12.0, "launcher"),
+                ("wind_gust", "0".into(), 17.0, "inject"),
+                ("setpoint_drop", "all".into(), 30.0, "timeline"),
+            ]
+        );
+        // The process events are kept for the summary, with their signal and pid.
+        assert_eq!(f.counts.get("process_exit"), Some(&3));
+        assert_eq!(f.reactions[1].signal, Some(9));
+        assert_eq!(f.reactions[1].pid, Some(4242));
+        // Every recovery window closes at the next onset.
+        assert_eq!(reports[0].recovery.window_end_s, 12.0);
+        assert_eq!(reports[2].recovery.window_end_s, 30.0);
     }
 }

@@ -25,6 +25,8 @@ pub struct PlotData {
     pub target: Vec<(f64, f64)>,
     /// Per UAV: inner-loop and MPC response times, ns.
     pub responses: Vec<[Vec<u64>; 2]>,
+    /// Onsets of the run's faults, s: a vertical line on the time plots.
+    pub faults: Vec<f64>,
 }
 
 fn colour(i: usize) -> RGBColor {
@@ -144,6 +146,13 @@ fn xy(d: &PlotData, path: &Path) -> Result<PathBuf, ReportError> {
         .map_err(|e| err(path, e))?;
     for (i, p) in d.paths.iter().enumerate() {
         let c = colour(i);
+        // Garbage (non-finite or far out) states are not drawn.
+        let p: Vec<(f64, f64)> = p
+            .iter()
+            .copied()
+            .filter(|q| q.0.is_finite() && q.1.is_finite())
+            .collect();
+        let p = &p;
         chart
             .draw_series(LineSeries::new(thin(p), c.stroke_width(2)))
             .map_err(|e| err(path, e))?
@@ -247,9 +256,27 @@ fn time_plot(
         .map_err(|e| err(path, e))?
         .label(format!("{want:.3} ± {tol}"))
         .legend(|(x, y)| Rectangle::new([(x, y - 5), (x + 20, y + 5)], GREEN.mix(0.3).filled()));
+    for (k, &at) in d.faults.iter().enumerate() {
+        let line = chart
+            .draw_series(LineSeries::new(
+                [(at, y0), (at, y1)],
+                RED.mix(0.6).stroke_width(1),
+            ))
+            .map_err(|e| err(path, e))?;
+        if k == 0 {
+            line.label("fault onset")
+                .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], RED.mix(0.6)));
+        }
+    }
     for (i, y) in ys.iter().enumerate() {
         let c = colour(i);
-        let pts: Vec<(f64, f64)> = d.t.iter().copied().zip(y.iter().copied()).collect();
+        // A UAV's samples while it is absent (invalid or stale) are NaN: not drawn.
+        let pts: Vec<(f64, f64)> =
+            d.t.iter()
+                .copied()
+                .zip(y.iter().copied())
+                .filter(|p| p.1.is_finite())
+                .collect();
         chart
             .draw_series(LineSeries::new(thin(&pts), c.stroke_width(2)))
             .map_err(|e| err(path, e))?

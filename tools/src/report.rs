@@ -11,8 +11,11 @@ use encircle_agents::geometry::{polar, Ring};
 use encircle_runtime::msg::{SwarmState, UavState, MAX_UAVS};
 use serde::Serialize;
 
-use crate::metrics::{control_table, gaps_settle, FormationMetrics, UavMetrics};
-use crate::record::{RunInfo, StateMsg, Summary, RUN_TOPIC, SUMMARY_TOPIC, TARGET_TOPIC};
+use crate::metrics::{control_table, gaps_settle, FormationMetrics, RecoveryBook, UavMetrics};
+use crate::record::{
+    event, FaultEvent, FaultReport, RunInfo, StateMsg, Summary, UavRef, FAULT_TOPIC, RUN_TOPIC,
+    SUMMARY_TOPIC, TARGET_TOPIC,
+};
 
 #[derive(clap::Args, Debug)]
 pub struct Args {
@@ -52,6 +55,7 @@ pub enum ReportError {
 /// One tick of the record: the target and every UAV (None where the record was cut).
 #[derive(Debug, Clone)]
 pub struct Tick {
+    pub tick: u64,
     pub t: f64,
     pub target: [f64; 4],
     pub uavs: Vec<Option<StateMsg>>,
@@ -67,6 +71,8 @@ pub struct RunData {
     /// The last `/timing/<loop>/<i>` message of each channel.
     pub timing: BTreeMap<String, serde_json::Value>,
     pub summary: Option<Summary>,
+    /// The `/fault` messages, in record order.
+    pub faults: Vec<FaultEvent>,
     /// Why the record ends early, if it does.
     pub truncated: Option<String>,
 }
@@ -110,12 +116,17 @@ pub fn read(path: &Path) -> Result<RunData, ReportError> {
             }
         } else if topic == SUMMARY_TOPIC {
             data.summary = serde_json::from_slice(&msg.data).ok();
+        } else if topic == FAULT_TOPIC {
+            if let Ok(e) = serde_json::from_slice::<FaultEvent>(&msg.data) {
+                data.faults.push(e);
+            }
         } else if topic == TARGET_TOPIC {
             let v: serde_json::Value = serde_json::from_slice(&msg.data).unwrap_or_default();
             let f = |k: &str| v[k].as_f64().unwrap_or(0.0);
             let tick = (msg.log_time as f64 * 1e-9 / data.info.tick_s.max(1e-9)).round() as u64;
             let n = data.info.n;
             let entry = by_tick.entry(tick).or_insert_with(|| Tick {
+                tick,
                 t: f("t"),
                 target: [0.0; 4],
                 uavs: vec![None; n],
@@ -133,6 +144,7 @@ pub fn read(path: &Path) -> Result<RunData, ReportError> {
                 if let Ok(s) = serde_json::from_slice::<StateMsg>(&msg.data) {
                     let n = data.info.n;
                     let entry = by_tick.entry(s.tick).or_insert_with(|| Tick {
+                        tick: s.tick,
                         t: s.t,
                         target: [0.0; 4],
                         uavs: vec![None; n],
@@ -172,25 +184,259 @@ pub fn metrics(data: &RunData) -> Vec<UavMetrics> {
     let mut state = Box::new(SwarmState::default());
     state.n = info.n.min(MAX_UAVS) as u32;
     for tick in &data.ticks {
-        state.t_ns = (tick.t * 1e9).round() as u64;
-        state.target.x = tick.target[0];
-        state.target.y = tick.target[1];
-        state.target.vx = tick.target[2];
-        state.target.vy = tick.target[3];
-        for (u, s) in state.uavs.iter_mut().zip(&tick.uavs) {
-            let s = s.as_ref().expect("whole ticks only");
-            *u = UavState {
-                x: s.x,
-                y: s.y,
-                vx: s.vx,
-                vy: s.vy,
-                flags: s.flags,
-                ..Default::default()
-            };
-        }
+        fill(&mut state, tick);
         m.observe(&state);
     }
     m.results()
+}
+
+/// The state sample of `tick`, as far as the record holds it.
+fn fill(state: &mut SwarmState, tick: &Tick) {
+    state.tick = tick.tick;
+    state.t_ns = (tick.t * 1e9).round() as u64;
+    state.target.x = tick.target[0];
+    state.target.y = tick.target[1];
+    state.target.vx = tick.target[2];
+    state.target.vy = tick.target[3];
+    for (u, s) in state.uavs.iter_mut().zip(&tick.uavs) {
+        let s = s.as_ref().expect("whole ticks only");
+        *u = UavState {
+            x: s.x,
+            y: s.y,
+            vx: s.vx,
+            vy: s.vy,
+            flags: s.flags,
+            stamp_tick: s.stamp_tick.unwrap_or(tick.tick),
+            dropped_setpoints: s.dropped_setpoints,
+            ..Default::default()
+        };
+    }
+}
+
+/// Whether a UAV's recorded entry was usable (as `UavState::is_live`, without the flags).
+fn usable(u: &StateMsg, tick: u64) -> bool {
+    let ok = |v: f64, max: f64| v.is_finite() && v.abs() <= max;
+    use encircle_runtime::msg::{MAX_POSITION, MAX_SPEED};
+    ok(u.x, MAX_POSITION)
+        && ok(u.y, MAX_POSITION)
+        && ok(u.vx, MAX_SPEED)
+        && ok(u.vy, MAX_SPEED)
+        && u.stamp_tick.unwrap_or(tick) == tick
+}
+
+/// How long after an injected crash a process exit is its consequence, s (as the monitor).
+const CRASH_EXPLAINS_S: f64 = 10.0;
+
+/// The faults of a record with their recovery times, recomputed from its `/fault` injections
+/// and state samples alone, as the monitor computes them: the injections, and the process exits
+/// that no injected crash of the same process explains.
+pub fn recoveries(data: &RunData) -> Vec<FaultReport> {
+    let mut tracked: Vec<FaultReport> = Vec::new();
+    for e in &data.faults {
+        let at = e.at.unwrap_or(e.t);
+        if e.is_injection() {
+            tracked.push(FaultReport {
+                source: e.source.to_string(),
+                kind: e.kind.to_string(),
+                uav: e.uav,
+                at,
+                duration: e.duration.unwrap_or(0.0),
+                params: e.params.unwrap_or_default(),
+                seed: e.seed.unwrap_or(0),
+                recovery: Default::default(),
+            });
+        } else if e.event == event::PROCESS
+            && e.kind == "process_exit"
+            && (e.signal.is_some_and(|s| s != 0) || e.exit_code.is_some_and(|c| c != 0))
+        {
+            let crash = if e.uav == UavRef::Plant {
+                "plant_crash"
+            } else {
+                "agent_crash"
+            };
+            let explained = tracked.iter().any(|f| {
+                f.kind == crash && f.uav == e.uav && f.at <= at && at - f.at <= CRASH_EXPLAINS_S
+            });
+            if !explained {
+                tracked.push(FaultReport {
+                    source: "launcher".into(),
+                    kind: e.kind.to_string(),
+                    uav: e.uav,
+                    at,
+                    duration: 0.0,
+                    params: [0.0; 4],
+                    seed: 0,
+                    recovery: Default::default(),
+                });
+            }
+        }
+    }
+    let info = &data.info;
+    let mut m = FormationMetrics::new(info.n, info.r_d, info.phi_d);
+    let mut book = RecoveryBook::new();
+    let mut order: Vec<usize> = (0..tracked.len()).collect();
+    order.sort_by(|&a, &b| tracked[a].at.total_cmp(&tracked[b].at));
+    let mut index = vec![None; tracked.len()];
+    let mut next = 0;
+    let mut state = Box::new(SwarmState::default());
+    state.n = info.n.min(MAX_UAVS) as u32;
+    for tick in &data.ticks {
+        while next < order.len() && tracked[order[next]].at <= tick.t + 1e-9 {
+            index[order[next]] = book.onset(tracked[order[next]].at, tracked[order[next]].duration);
+            next += 1;
+        }
+        fill(&mut state, tick);
+        let f = m.observe(&state);
+        book.observe(&f);
+    }
+    while next < order.len() {
+        index[order[next]] = book.onset(tracked[order[next]].at, tracked[order[next]].duration);
+        next += 1;
+    }
+    let results = book.results();
+    for (f, k) in tracked.iter_mut().zip(index) {
+        if let Some(r) = k.and_then(|k| results.get(k)) {
+            f.recovery = *r;
+        }
+    }
+    tracked
+}
+
+fn secs(v: Option<f64>) -> String {
+    v.map(|v| format!("{v:.2}"))
+        .unwrap_or_else(|| "never".into())
+}
+
+/// The faults table (kind, UAV, onset, duration, recovery, the largest errors until recovery)
+/// and the list of process events and reactions; `counts` adds a count per kind when the list
+/// was cut.
+pub fn fault_lines(
+    faults: &[FaultReport],
+    reactions: &[FaultEvent],
+    counts: Option<&BTreeMap<String, u64>>,
+) -> Vec<String> {
+    let mut out = Vec::new();
+    if faults.is_empty() && reactions.is_empty() {
+        out.push("faults: none recorded".into());
+        return out;
+    }
+    if faults.is_empty() {
+        out.push("faults: none injected".into());
+    } else {
+        out.push(format!("faults ({}):", faults.len()));
+        out.push(format!(
+            "{:<16} {:>5} {:>8} {:>7} {:>10} {:>10} {:>12} {:>10} {:>4}",
+            "kind",
+            "uav",
+            "at s",
+            "for s",
+            "recovery s",
+            "max|r−R_D|",
+            "max|φ̇−φ_D|",
+            "max|gap|",
+            "live"
+        ));
+        for f in faults {
+            let r = &f.recovery;
+            out.push(format!(
+                "{:<16} {:>5} {:>8.2} {:>7.2} {:>10} {:>10.2e} {:>12.2e} {:>10.2e} {:>4}",
+                f.kind,
+                f.uav.to_string(),
+                f.at,
+                f.duration,
+                secs(r.recovery_s),
+                r.max_radius_error_m,
+                r.max_phidot_error_rad_s,
+                r.max_gap_error_rad,
+                r.n_live
+            ));
+        }
+    }
+    let shown = reactions.iter().filter(|e| !e.is_injection());
+    let total = counts
+        .map(|c| c.values().sum::<u64>() as usize)
+        .unwrap_or_else(|| shown.clone().count());
+    if total == 0 {
+        out.push("reactions: none".into());
+        return out;
+    }
+    out.push(format!("reactions ({total}):"));
+    for e in shown.take(MAX_PRINTED_REACTIONS) {
+        out.push(format!("  {}", describe(e)));
+    }
+    if total > MAX_PRINTED_REACTIONS {
+        out.push(format!(
+            "  … {} more; by kind: {}",
+            total - MAX_PRINTED_REACTIONS,
+            by_kind(reactions, counts)
+        ));
+    }
+    out
+}
+
+/// Reactions printed one per line; the rest are counted.
+const MAX_PRINTED_REACTIONS: usize = 40;
+
+fn by_kind(reactions: &[FaultEvent], counts: Option<&BTreeMap<String, u64>>) -> String {
+    let mut tally = BTreeMap::new();
+    let counts = match counts {
+        Some(c) => c,
+        None => {
+            for e in reactions.iter().filter(|e| !e.is_injection()) {
+                *tally.entry(e.kind.to_string()).or_insert(0u64) += 1;
+            }
+            &tally
+        }
+    };
+    counts
+        .iter()
+        .map(|(k, v)| format!("{k} {v}"))
+        .collect::<Vec<_>>()
+        .join(", ")
+}
+
+/// One line for a process event or a reaction.
+fn describe(e: &FaultEvent) -> String {
+    let mut line = format!(
+        "t = {:>8.2} s  {:<6} {:<18} ({})",
+        e.t,
+        match e.uav {
+            UavRef::One(i) => format!("uav {i}"),
+            u => u.to_string(),
+        },
+        e.kind,
+        e.source
+    );
+    if let Some(r) = &e.reason {
+        let _ = write!(line, " {r}");
+    }
+    if let Some(s) = e.signal {
+        let _ = write!(line, " signal {s}");
+    }
+    if let Some(c) = e.exit_code {
+        let _ = write!(line, " exit code {c}");
+    }
+    if let Some(p) = e.pid {
+        let _ = write!(line, " pid {p}");
+    }
+    if let Some(s) = e.status {
+        let _ = write!(line, " status {s}");
+    }
+    if let Some(l) = e.lasted_s {
+        let _ = write!(line, " after {l:.2} s");
+    }
+    if let Some(g) = e.gap_s {
+        let _ = write!(line, " after {g:.2} s without state (wall)");
+    }
+    line
+}
+
+/// Prints the faults of a run's summary with their recovery times, and its reactions (what
+/// `encircle run` shows after its convergence table).
+pub fn print_faults(s: &Summary) {
+    for line in fault_lines(&s.faults, &s.reactions, Some(&s.reaction_counts)) {
+        println!("{line}");
+    }
 }
 
 /// Per tick and UAV: r, φ̇ and the gap to the leader (angle-sorted).
@@ -213,16 +459,25 @@ fn series(data: &RunData) -> Series {
     for tick in &data.ticks {
         let [tx, ty, tvx, tvy] = tick.target;
         let uavs: Vec<&StateMsg> = tick.uavs.iter().flatten().collect();
+        // The gaps of the formation: its live UAVs only, as the metrics and the agents see it.
+        let removed =
+            encircle_runtime::msg::flags::REMOVED | encircle_runtime::msg::flags::INVALID_STATE;
         ring.rebuild(
             uavs.iter()
                 .enumerate()
+                .filter(|(_, u)| u.flags & removed == 0 && usable(u, tick.tick))
                 .map(|(i, u)| (i, (u.y - ty).atan2(u.x - tx))),
         );
         s.t.push(tick.t);
         for (i, u) in uavs.iter().enumerate() {
-            let p = polar(u.x - tx, u.y - ty, u.vx - tvx, u.vy - tvy);
-            s.r[i].push(p.r);
-            s.phidot[i].push(p.phidot);
+            if usable(u, tick.tick) {
+                let p = polar(u.x - tx, u.y - ty, u.vx - tvx, u.vy - tvy);
+                s.r[i].push(p.r);
+                s.phidot[i].push(p.phidot);
+            } else {
+                s.r[i].push(f64::NAN);
+                s.phidot[i].push(f64::NAN);
+            }
             s.gap[i].push(ring.neighbours(i).map(|nb| nb.d_lead).unwrap_or(f64::NAN));
         }
     }
@@ -239,6 +494,10 @@ struct JsonReport<'a> {
     uavs: &'a [UavMetrics],
     gaps_settle_s: Option<f64>,
     timing: &'a BTreeMap<String, serde_json::Value>,
+    /// The faults with their recovery times, recomputed from the record.
+    faults: &'a [FaultReport],
+    /// Every `/fault` message: injections, process events and reactions.
+    fault_events: &'a [FaultEvent],
     summary: Option<&'a Summary>,
     plots: Vec<String>,
 }
@@ -260,6 +519,7 @@ pub fn main(args: Args) -> ExitCode {
     }
     let uavs = metrics(&data);
     let gaps = gaps_settle(&uavs);
+    let faults = recoveries(&data);
     if args.format == "csv" {
         print!("{}", csv(&data));
         return ExitCode::SUCCESS;
@@ -289,6 +549,8 @@ pub fn main(args: Args) -> ExitCode {
             uavs: &uavs,
             gaps_settle_s: gaps,
             timing: &data.timing,
+            faults: &faults,
+            fault_events: &data.faults,
             summary: data.summary.as_ref(),
             plots: plots.iter().map(|p| p.display().to_string()).collect(),
         };
@@ -335,7 +597,15 @@ pub fn main(args: Args) -> ExitCode {
             );
         }
     }
-    println!("faults: none recorded");
+    // The monitor's own figures when it finished; else recomputed from what the record holds.
+    match &data.summary {
+        Some(summary) => print_faults(summary),
+        None => {
+            for line in fault_lines(&faults, &data.faults, None) {
+                println!("{line}");
+            }
+        }
+    }
     for p in &plots {
         println!("plot: {}", p.display());
     }
@@ -360,7 +630,8 @@ fn series_for_plots(data: &RunData) -> crate::plots::PlotData {
         .map(|i| {
             data.ticks
                 .iter()
-                .filter_map(|t| t.uavs[i].as_ref().map(|u| (u.x, u.y)))
+                .filter_map(|t| t.uavs[i].as_ref().filter(|u| usable(u, t.tick)))
+                .map(|u| (u.x, u.y))
                 .collect()
         })
         .collect();
@@ -380,6 +651,7 @@ fn series_for_plots(data: &RunData) -> crate::plots::PlotData {
         paths,
         target,
         responses: data.responses.clone(),
+        faults: recoveries(data).iter().map(|f| f.at).collect(),
     }
 }
 

@@ -1,15 +1,36 @@
 //! `encircle run [SCENARIO]`: the main job. It validates the scenario, pre-creates the services,
 //! starts the recorder, one agent per UAV and the plant as child processes, supervises them, and
 //! prints the summary read back from the record.
+//!
+//! Supervision (DESIGN §5), polled every 10 ms:
+//! - Every child that dies is reported ("agent 1 (pid N) died: signal 9"), and published on the
+//!   `fault` service as a `PROCESS_EXIT` (`uav` = the UAV, or `PLANT`; params\[0\] = the signal,
+//!   or −exit code; params\[1\] = the pid; source `LAUNCHER`) for the record (the contract has
+//!   no code for the monitor, the recorder itself). The resources of dead nodes are removed at
+//!   once.
+//! - The run goes on when an agent dies (its UAV goes into failsafe, then is removed), and when
+//!   the monitor dies: the swarm flies on, the record stops at the crash, and the end prints the
+//!   plant's own report instead of the summary, with exit status 1.
+//! - With `[supervisor] restart = true`, a crashed agent or plant is started again with the same
+//!   arguments after `restart_delay` s, at most `max_restarts` times each; a plant restarts with
+//!   `--resume` and continues the run's clock. Each restart is published as a `PROCESS_RESTART`
+//!   (params\[1\] = the new pid). The monitor is never restarted (it would overwrite the record),
+//!   nor is a child that ended normally. A lockstep plant cannot resume: its death ends the run.
+//! - A plant that dies and is not restarted ends the run.
+//! - Exit status: 0 only if every process ended cleanly and the record is complete. A SIGKILL
+//!   the run planned (a timeline `agent_crash` or `plant_crash`, or an `encircle inject` crash the
+//!   launcher saw on the `fault` service) is no failure; any other death is, restarted or not.
 
 use std::os::unix::process::{CommandExt, ExitStatusExt};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitCode, ExitStatus, Stdio};
 use std::time::{Duration, Instant};
 
-use encircle_runtime::msg::control;
-use encircle_runtime::scenario::{Mode, Scenario, ScenarioSource};
-use encircle_runtime::service::{termination_requested, Domain};
+use encircle_runtime::msg::{self, control, fault_kind, fault_source, FaultCommand};
+use encircle_runtime::scenario::{
+    FaultKind, Mode, Scenario, ScenarioSource, Supervisor, UavSelect,
+};
+use encircle_runtime::service::{termination_requested, Domain, FaultTx};
 
 use crate::common::load_scenario;
 use crate::record::{read_summary, Summary};
@@ -60,18 +81,60 @@ pub struct Args {
     pub no_monitor: bool,
 }
 
-/// A supervised child process.
+/// What a child process is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Role {
+    Monitor,
+    Agent(usize),
+    /// An agent host: UAVs `a..b` in one process (`[swarm] agents_per_process` > 1).
+    Host(usize, usize),
+    Plant,
+}
+
+impl std::fmt::Display for Role {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Self::Monitor => write!(f, "monitor"),
+            Self::Agent(i) => write!(f, "agent {i}"),
+            Self::Host(a, b) => write!(f, "agents {a}..{b}"),
+            Self::Plant => write!(f, "plant"),
+        }
+    }
+}
+
+impl Role {
+    /// The contract's `uav` of a process event about this child (none for the monitor).
+    fn code(self) -> Option<u32> {
+        match self {
+            Self::Monitor => None,
+            Self::Agent(i) => Some(i as u32),
+            // A host's events name its first UAV.
+            Self::Host(a, _) => Some(a as u32),
+            Self::Plant => Some(msg::PLANT),
+        }
+    }
+}
+
+/// A supervised child process, with what it takes to start it again.
 struct Proc {
-    role: String,
+    role: Role,
+    args: Vec<String>,
     child: Child,
     status: Option<ExitStatus>,
+    restarts: u32,
+    /// When a restart is due (wall clock).
+    restart_at: Option<Instant>,
+    /// SIGKILLs of this process that the fault timeline or an injection announced, not yet seen.
+    expected_kills: u32,
+    /// The current `status` is such a planned SIGKILL: no failure of the run.
+    planned: bool,
 }
 
 impl Proc {
     /// Whether `status` is a failure of this process. A monitor that reports a broken timing
     /// contract did its job: the launcher reports the contract, not a crash.
     fn failed(&self, status: ExitStatus) -> bool {
-        let broken_contract = self.role == "monitor"
+        let broken_contract = self.role == Role::Monitor
             && status.code() == Some(i32::from(crate::monitor::EXIT_CONTRACT_BROKEN));
         !status.success() && !broken_contract
     }
@@ -84,6 +147,11 @@ impl Proc {
         }
         self.status
     }
+
+    /// Whether the process ended in a way that fails the run.
+    fn failed_run(&self) -> bool {
+        self.status.is_some_and(|s| self.failed(s)) && !self.planned
+    }
 }
 
 fn describe(status: ExitStatus) -> String {
@@ -91,6 +159,17 @@ fn describe(status: ExitStatus) -> String {
         (Some(c), _) => format!("exit status {c}"),
         (None, Some(sig)) => format!("signal {sig}"),
         _ => "unknown status".into(),
+    }
+}
+
+/// A process event for the `/fault` record: `kind` is PROCESS_EXIT or PROCESS_RESTART.
+fn process_event(kind: u32, uav: u32, param0: f64, pid: u32) -> FaultCommand {
+    FaultCommand {
+        kind,
+        uav,
+        params: [param0, f64::from(pid), 0.0, 0.0],
+        source: fault_source::LAUNCHER,
+        ..FaultCommand::default()
     }
 }
 
@@ -134,67 +213,81 @@ pub fn main(args: Args) -> ExitCode {
             (!scenario.record.path.is_empty()).then(|| PathBuf::from(&scenario.record.path))
         })
         .unwrap_or_else(|| PathBuf::from(format!("runs/{run_id}.mcap")));
-    match launch(&scenario, &domain, &record, &args) {
-        Ok((summary, wall, clean)) => {
-            if args.no_monitor {
-                let report = plant_report_path(&record);
-                let text = std::fs::read_to_string(&report).unwrap_or_default();
-                println!(
-                    "run {}: no monitor; wall time {:.3} s; plant report {}: {text}",
-                    run_id,
-                    wall.as_secs_f64(),
-                    report.display()
-                );
-                return if clean {
-                    ExitCode::SUCCESS
-                } else {
-                    ExitCode::FAILURE
-                };
-            }
-            let Some(summary) = summary else {
-                eprintln!(
-                    "error: the record {} has no /summary: the recorder did not finish",
-                    record.display()
-                );
-                return ExitCode::FAILURE;
-            };
-            if args.json {
-                println!(
-                    "{}",
-                    serde_json::to_string_pretty(&summary).unwrap_or_default()
-                );
-            } else {
-                print_summary(&summary, wall, &record);
-            }
-            if args.plots {
-                match crate::report::plots_of(&record) {
-                    Ok(paths) => paths.iter().for_each(|p| println!("plot: {}", p.display())),
-                    Err(e) => eprintln!("error: plots: {e}"),
-                }
-            }
-            if args.check && !summary.violations.is_empty() {
-                eprintln!("encircle: the timing contract did not hold:");
-                for v in &summary.violations {
-                    eprintln!("  {v}");
-                }
-                return ExitCode::from(crate::monitor::EXIT_CONTRACT_BROKEN);
-            }
-            if clean && summary.complete {
-                ExitCode::SUCCESS
-            } else {
-                ExitCode::FAILURE
-            }
-        }
+    let out = match launch(&scenario, &domain, &record, &args) {
+        Ok(out) => out,
         Err(e) => {
             eprintln!("error: {e}");
+            return ExitCode::FAILURE;
+        }
+    };
+    let status = |ok: bool| {
+        if ok {
+            ExitCode::SUCCESS
+        } else {
             ExitCode::FAILURE
         }
+    };
+    if args.no_monitor {
+        print_plant_report(&run_id, "no monitor", out.wall, &record);
+        return status(out.clean);
     }
+    let summary = match out.summary {
+        Ok(Some(summary)) => summary,
+        // No summary: say why, and print what is known instead.
+        missing => {
+            let why = match (&missing, out.monitor_died) {
+                (_, true) => "the monitor died, so the record stops at its crash".to_string(),
+                (Err(e), false) => format!("it cannot be read to the end: {e}"),
+                _ => "the recorder did not finish".into(),
+            };
+            eprintln!(
+                "error: the record {} has no /summary: {why}",
+                record.display()
+            );
+            print_plant_report(&run_id, "no summary", out.wall, &record);
+            return ExitCode::FAILURE;
+        }
+    };
+    if args.json {
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&summary).unwrap_or_default()
+        );
+    } else {
+        print_summary(&summary, out.wall, &record);
+    }
+    if args.plots {
+        match crate::report::plots_of(&record) {
+            Ok(paths) => paths.iter().for_each(|p| println!("plot: {}", p.display())),
+            Err(e) => eprintln!("error: plots: {e}"),
+        }
+    }
+    if args.check && !summary.violations.is_empty() {
+        eprintln!("encircle: the timing contract did not hold:");
+        for v in &summary.violations {
+            eprintln!("  {v}");
+        }
+        return ExitCode::from(crate::monitor::EXIT_CONTRACT_BROKEN);
+    }
+    status(out.clean && summary.complete)
 }
 
 /// Where the plant's own report goes, next to the record.
 fn plant_report_path(record: &Path) -> PathBuf {
     record.with_extension("plant.json")
+}
+
+/// The one line of a run without a record summary: the plant's own report (the last plant's,
+/// after a restart).
+fn print_plant_report(run_id: &str, why: &str, wall: Duration, record: &Path) {
+    let report = plant_report_path(record);
+    let text = std::fs::read_to_string(&report)
+        .unwrap_or_else(|_| "none (the plant did not finish)".into());
+    println!(
+        "run {run_id}: {why}; wall time {:.3} s; plant report {}: {text}",
+        wall.as_secs_f64(),
+        report.display()
+    );
 }
 
 fn default_run_id(s: &Scenario) -> String {
@@ -215,14 +308,38 @@ fn default_run_id(s: &Scenario) -> String {
     )
 }
 
-/// Starts and supervises the run. Returns the summary read back from the record, the wall time,
-/// and whether every process ended cleanly.
+/// What [`launch`] found out.
+struct Outcome {
+    /// The summary read back from the record (`Ok(None)`: no record, or no `/summary` in it).
+    summary: Result<Option<Summary>, String>,
+    wall: Duration,
+    /// Every process ended cleanly, or by a crash the fault timeline or an injection planned.
+    clean: bool,
+    monitor_died: bool,
+}
+
+/// SIGKILLs of each process that the fault timeline plans: `(agents, plant)`.
+fn planned_kills(scenario: &Scenario) -> (Vec<u32>, u32) {
+    let mut agents = vec![0; scenario.swarm.n];
+    let mut plant = 0;
+    for f in &scenario.fault {
+        match (f.kind, f.uav) {
+            (FaultKind::AgentCrash, UavSelect::One(i)) if i < agents.len() => agents[i] += 1,
+            (FaultKind::PlantCrash, _) => plant += 1,
+            _ => {}
+        }
+    }
+    (agents, plant)
+}
+
+/// Starts and supervises the run (see the module doc), and reads the summary back from the
+/// record.
 fn launch(
     scenario: &Scenario,
     domain: &Domain,
     record: &Path,
     args: &Args,
-) -> Result<(Option<Summary>, Duration, bool), String> {
+) -> Result<Outcome, String> {
     let started = Instant::now();
     if let Some(dir) = record.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
@@ -241,19 +358,20 @@ fn launch(
         .create_all(&node, scenario.swarm.n)
         .map_err(|e| e.to_string())?;
     let control_tx = domain.control_tx(&node).map_err(|e| e.to_string())?;
+    // Process events out; injected crashes in, so that a planned SIGKILL is no failure.
+    let fault_tx = domain.fault_tx(&node).map_err(|e| e.to_string())?;
+    let fault_rx = domain.fault_rx(&node).map_err(|e| e.to_string())?;
 
     let exe =
         std::env::current_exe().map_err(|e| format!("cannot find the encircle binary: {e}"))?;
-    let common = |cmd: &mut Command| {
-        cmd.arg("--domain")
+    let spawn = |role: Role, args: &[String]| -> Result<Child, String> {
+        let mut cmd = Command::new(&exe);
+        cmd.arg0("encircle")
+            .args(args)
+            .arg("--domain")
             .arg(domain.run_id())
             .arg("--scenario")
             .arg(&resolved);
-    };
-    let spawn = |role: String, args: &[&str]| -> Result<Proc, String> {
-        let mut cmd = Command::new(&exe);
-        cmd.arg0("encircle").args(args);
-        common(&mut cmd);
         cmd.stdin(Stdio::null());
         // SAFETY: prctl is async-signal-safe; the child dies with the launcher, so no orphans
         // survive even a SIGKILLed launcher.
@@ -263,16 +381,10 @@ fn launch(
                 Ok(())
             });
         }
-        let child = cmd
-            .spawn()
-            .map_err(|e| format!("cannot start {role}: {e}"))?;
-        Ok(Proc {
-            role,
-            child,
-            status: None,
-        })
+        cmd.spawn().map_err(|e| format!("cannot start {role}: {e}"))
     };
 
+    let (agent_kills, plant_kills) = planned_kills(scenario);
     let mut procs = Vec::new();
     let record_arg = record.to_string_lossy().into_owned();
     let mut start_all = || -> Result<(), String> {
@@ -293,29 +405,56 @@ fn launch(
         if !args.quiet {
             monitor.push("--progress");
         }
-        if !args.no_monitor {
-            procs.push(spawn("monitor".into(), &monitor)?);
-        }
-        for i in 0..scenario.swarm.n {
-            let uav = i.to_string();
-            procs.push(spawn(format!("agent {i}"), &["agent", "--uav", &uav])?);
-        }
-        let expect = (scenario.swarm.n + usize::from(!args.no_monitor)).to_string();
+        // One state subscriber per agent process, and the recorder's.
+        let agent_procs = scenario
+            .swarm
+            .n
+            .div_ceil(scenario.swarm.agents_per_process.max(1));
+        let expect = (agent_procs + usize::from(!args.no_monitor)).to_string();
         let plant_report = plant_report_path(record).to_string_lossy().into_owned();
-        procs.push(spawn(
-            "plant".into(),
-            &[
-                "plant",
-                "--expect-subscribers",
-                &expect,
-                "--report",
-                &plant_report,
-            ],
-        )?);
+        let plant = [
+            "plant",
+            "--expect-subscribers",
+            &expect,
+            "--report",
+            &plant_report,
+        ];
+        let mut children: Vec<(Role, Vec<String>, u32)> = Vec::new();
+        if !args.no_monitor {
+            children.push((Role::Monitor, owned(&monitor), 0));
+        }
+        let per = scenario.swarm.agents_per_process;
+        if per <= 1 {
+            for (i, kills) in agent_kills.iter().enumerate() {
+                let uav = i.to_string();
+                children.push((Role::Agent(i), owned(&["agent", "--uav", &uav]), *kills));
+            }
+        } else {
+            // ⌈N/K⌉ agent hosts of K UAVs each (the last one may have fewer).
+            let n = scenario.swarm.n;
+            for a in (0..n).step_by(per) {
+                let b = (a + per).min(n);
+                let range = format!("{a}..{b}");
+                let kills = agent_kills[a..b].iter().sum();
+                children.push((Role::Host(a, b), owned(&["agent", "--uavs", &range]), kills));
+            }
+        }
+        children.push((Role::Plant, owned(&plant), plant_kills));
+        for (role, args, expected_kills) in children {
+            procs.push(Proc {
+                role,
+                child: spawn(role, &args)?,
+                args,
+                status: None,
+                restarts: 0,
+                restart_at: None,
+                expected_kills,
+                planned: false,
+            });
+        }
         Ok(())
     };
     let started_ok = start_all();
-    let plant = procs.len().saturating_sub(1);
     eprintln!(
         "encircle: run {} ({}, {} mode, N = {}, {} s): {} processes started",
         domain.run_id(),
@@ -330,31 +469,58 @@ fn launch(
     if let Err(e) = &started_ok {
         eprintln!("error: {e}");
     }
-    // Supervise: report every child that ends, end everything on Ctrl-C or when the plant ends.
+    let sv = Supervision {
+        fault_tx: &fault_tx,
+        config: &scenario.supervisor,
+        lockstep: domain.is_lockstep(),
+        record,
+    };
+    // Supervise: report every child that ends, restart what may be restarted, and end everything
+    // on Ctrl-C or when the plant has ended for good.
     let mut interrupted = false;
+    let mut monitor_died = false;
     let mut plant_done = started_ok.is_err();
     while !plant_done {
-        // The plant first: the others end on its last sample, which is no news.
-        plant_done = procs.get_mut(plant).is_some_and(|p| p.poll().is_some());
-        for p in procs.iter_mut() {
-            let was = p.status;
-            if let (None, Some(s)) = (was, p.poll()) {
-                if p.failed(s) {
-                    clean = false;
-                    eprintln!(
-                        "encircle: {} (pid {}) died: {}",
-                        p.role,
-                        p.child.id(),
-                        describe(s)
-                    );
-                }
-            }
-        }
+        // First: the children get the terminal's Ctrl-C too, and their ends are no crashes.
         if termination_requested() {
             interrupted = true;
             clean = false;
             eprintln!("encircle: interrupted; ending every process of the run");
             break;
+        }
+        let mut ended = Vec::new();
+        for (i, p) in procs.iter_mut().enumerate() {
+            let was = p.status;
+            if let (None, Some(s)) = (was, p.poll()) {
+                ended.push((i, s));
+            }
+        }
+        // An injection announces a crash before it signals it: those of these deaths are in.
+        let _ = fault_rx.poll(|c| note_injected_kill(&mut procs, c));
+        if ended.iter().any(|&(i, s)| procs[i].failed(s)) {
+            // The dead one's ports go now, so that no lockstep publisher waits on its buffers.
+            domain.remove_dead_nodes(&node);
+        }
+        for (i, s) in ended {
+            let p = &mut procs[i];
+            if !p.failed(s) {
+                // The plant completed the run; the others end on its last sample: no news.
+                plant_done |= p.role == Role::Plant;
+                continue;
+            }
+            clean &= sv.died(p, s);
+            monitor_died |= p.role == Role::Monitor;
+            // A plant that is not restarted ends the run.
+            plant_done |= p.role == Role::Plant && p.restart_at.is_none();
+        }
+        for p in procs.iter_mut() {
+            if !plant_done && p.restart_at.is_some_and(|at| Instant::now() >= at) {
+                if let Err(e) = sv.restart(p, spawn) {
+                    eprintln!("error: {e}");
+                    clean = false;
+                    plant_done |= p.role == Role::Plant;
+                }
+            }
         }
         std::thread::sleep(Duration::from_millis(10));
     }
@@ -362,7 +528,7 @@ fn launch(
     if interrupted
         || procs
             .iter_mut()
-            .any(|p| p.role == "plant" && p.poll().is_some_and(|s| !s.success()))
+            .any(|p| p.role == Role::Plant && p.poll().is_some_and(|s| !s.success()))
     {
         let _ = control_tx.send(control::SHUTDOWN);
     }
@@ -387,22 +553,132 @@ fn launch(
         }
         clean = false;
     }
-    for p in procs.iter_mut() {
-        if p.status.is_some_and(|s| p.failed(s)) {
-            clean = false;
-        }
-    }
-    drop(control_tx);
-    drop(services);
-    drop(node);
+    clean &= !procs.iter().any(Proc::failed_run);
+    drop((control_tx, fault_tx, fault_rx, services, node));
     Domain::remove_files(domain.run_id());
     let wall = started.elapsed();
-    let summary = if record.exists() {
-        read_summary(record).map_err(|e| e.to_string())?
+    let summary = if record.exists() && !args.no_monitor {
+        read_summary(record).map_err(|e| e.to_string())
     } else {
-        None
+        Ok(None)
     };
-    Ok((summary, wall, clean && !interrupted))
+    Ok(Outcome {
+        summary,
+        wall,
+        clean: clean && !interrupted,
+        monitor_died,
+    })
+}
+
+fn owned(args: &[&str]) -> Vec<String> {
+    args.iter().map(|a| a.to_string()).collect()
+}
+
+/// Counts an injected crash (`encircle inject agent_crash | plant_crash`) as planned.
+fn note_injected_kill(procs: &mut [Proc], c: &FaultCommand) {
+    let i = c.uav as usize;
+    let hits = |role: Role| match (c.kind, role) {
+        (fault_kind::AGENT_CRASH, Role::Agent(j)) => i == j,
+        (fault_kind::AGENT_CRASH, Role::Host(a, b)) => (a..b).contains(&i),
+        (fault_kind::PLANT_CRASH, Role::Plant) => true,
+        _ => false,
+    };
+    if c.source == fault_source::INJECT {
+        if let Some(p) = procs.iter_mut().find(|p| hits(p.role)) {
+            p.expected_kills += 1;
+        }
+    }
+}
+
+/// What the supervisor needs when a child dies or restarts.
+struct Supervision<'a> {
+    fault_tx: &'a FaultTx,
+    config: &'a Supervisor,
+    lockstep: bool,
+    record: &'a Path,
+}
+
+impl Supervision<'_> {
+    /// A child died (`status` is a failure): report it, in the log and on the `fault` service,
+    /// and schedule its restart if it may have one. Returns false if the death fails the run.
+    fn died(&self, p: &mut Proc, status: ExitStatus) -> bool {
+        let pid = p.child.id();
+        p.planned = status.signal() == Some(libc::SIGKILL) && p.expected_kills > 0;
+        p.expected_kills -= u32::from(p.planned);
+        eprintln!(
+            "encircle: {} (pid {pid}) died: {}{}",
+            p.role,
+            describe(status),
+            if p.planned { " (a planned fault)" } else { "" }
+        );
+        if let Some(uav) = p.role.code() {
+            let code = status
+                .signal()
+                .map_or(-f64::from(status.code().unwrap_or(0)), f64::from);
+            let event = process_event(fault_kind::PROCESS_EXIT, uav, code, pid);
+            if let Err(e) = self.fault_tx.send(&event) {
+                eprintln!("encircle: cannot publish the death of {}: {e}", p.role);
+            }
+        }
+        let c = self.config;
+        let can_restart = c.restart && p.restarts < c.max_restarts;
+        match p.role {
+            Role::Monitor => eprintln!(
+                "encircle: the record {} stops here; the swarm flies on without a recorder",
+                self.record.display()
+            ),
+            Role::Plant if self.lockstep => {
+                eprintln!("encircle: a lockstep run cannot go on without its plant: the run ends")
+            }
+            _ if can_restart => {
+                p.restart_at = Some(Instant::now() + Duration::from_secs_f64(c.restart_delay));
+                eprintln!(
+                    "encircle: restarting {} in {} s (restart {} of {})",
+                    p.role,
+                    c.restart_delay,
+                    p.restarts + 1,
+                    c.max_restarts
+                );
+            }
+            Role::Plant if c.restart => {
+                eprintln!("encircle: the plant has used all its restarts: the run ends")
+            }
+            Role::Plant => eprintln!(
+                "encircle: the run ends without its plant ([supervisor] restart = true restarts it)"
+            ),
+            Role::Agent(_) | Role::Host(..) if c.restart => {
+                eprintln!(
+                    "encircle: {} has used all its restarts: it stays down",
+                    p.role
+                )
+            }
+            Role::Agent(_) | Role::Host(..) => {}
+        }
+        p.planned
+    }
+
+    /// Starts `p` again with its arguments (a plant with `--resume`), and reports it.
+    fn restart(
+        &self,
+        p: &mut Proc,
+        spawn: impl Fn(Role, &[String]) -> Result<Child, String>,
+    ) -> Result<(), String> {
+        p.restart_at = None;
+        p.restarts += 1;
+        if p.role == Role::Plant && !p.args.iter().any(|a| a == "--resume") {
+            p.args.push("--resume".into());
+        }
+        p.child = spawn(p.role, &p.args)?;
+        (p.status, p.planned) = (None, false);
+        let pid = p.child.id();
+        eprintln!("encircle: {} restarted (pid {pid})", p.role);
+        let uav = p.role.code().unwrap_or(msg::NO_UAV);
+        let event = process_event(fault_kind::PROCESS_RESTART, uav, 0.0, pid);
+        if let Err(e) = self.fault_tx.send(&event) {
+            eprintln!("encircle: cannot publish the restart of {}: {e}", p.role);
+        }
+        Ok(())
+    }
 }
 
 /// Waits up to `limit` for every process to end; true if they all did.
@@ -478,4 +754,27 @@ fn print_summary(s: &Summary, wall: Duration, record: &Path) {
         wall.as_secs_f64()
     );
     println!("record: {}", record.display());
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn timeline_crashes_are_planned_kills() {
+        let text = "[swarm]\nn = 3\n[timing]\nmode = \"realtime\"\nduration = 30.0\n\
+                    [[fault]]\nat = 5.0\nuav = 1\nkind = \"agent_crash\"\n\
+                    [[fault]]\nat = 6.0\nuav = 1\nkind = \"agent_stall\"\nduration = 1.0\n\
+                    [[fault]]\nat = 8.0\nkind = \"plant_crash\"\n";
+        let s = ScenarioSource::from_str("t.toml", text)
+            .unwrap()
+            .load()
+            .unwrap();
+        assert_eq!(planned_kills(&s), (vec![0, 1, 0], 1));
+        let c = process_event(fault_kind::PROCESS_EXIT, msg::PLANT, 9.0, 42);
+        assert_eq!(
+            (c.params[0], c.params[1], c.source),
+            (9.0, 42.0, fault_source::LAUNCHER)
+        );
+    }
 }

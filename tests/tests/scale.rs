@@ -1,0 +1,62 @@
+//! Scale: a hundred UAVs in lockstep, flown by two agent hosts (DESIGN §8).
+
+use std::time::{Duration, Instant};
+
+use encircle_tests::{
+    gaps_settle, processes_with, read_record, start_run, text, window_errors, workspace, TestRun,
+};
+
+#[test]
+fn a_hundred_uavs_in_lockstep_converge_and_their_gaps_settle() {
+    let scenario = workspace().join("scenarios/scale-100.toml");
+    let TestRun {
+        scratch: _s,
+        record,
+        id,
+        run,
+    } = start_run(
+        "n100",
+        "lockstep",
+        "60",
+        &[scenario.to_str().unwrap(), "--quiet"],
+    );
+    // Two agent hosts of 50 UAVs each, not a hundred processes.
+    let deadline = Instant::now() + Duration::from_secs(30);
+    let hosts = loop {
+        let hosts: Vec<_> = processes_with(&format!("--domain {id}"))
+            .into_iter()
+            .filter(|(_, c)| c.contains("agent --uavs"))
+            .collect();
+        if hosts.len() >= 2 || Instant::now() > deadline {
+            break hosts;
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    };
+    assert_eq!(hosts.len(), 2, "{hosts:?}");
+    let out = run.finish(Duration::from_secs(900));
+    assert!(out.status.success(), "{}", text(&out));
+    assert!(processes_with(&format!("--domain {id}")).is_empty());
+
+    let data = read_record(&record);
+    assert_eq!(data.states.len(), 100);
+    assert!(
+        data.states.iter().all(|s| s.len() == 6001),
+        "every state of every UAV"
+    );
+    let all: Vec<usize> = (0..100).collect();
+    let end = 6001;
+    let settled = gaps_settle(&data, &all, 0, end, 0.05).expect("the gaps settle") as f64 / 100.0;
+    let (er, ew, eg) = window_errors(&data, &all, end - 500..end, 20.0, 0.05);
+    eprintln!(
+        "N = 100: gaps within 0.05 rad of 2π/100 from {settled:.2} s; last 5 s: |r−R_D| ≤ \
+         {er:.2e} m, |φ̇−φ_D| ≤ {ew:.2e} rad/s, |gap−2π/N| ≤ {eg:.2e} rad"
+    );
+    assert!(er < 0.05 && ew < 0.01 && eg < 0.05, "{er} {ew} {eg}");
+    let summary = data.summary.expect("summary");
+    assert_eq!(summary["n"], 100);
+    assert!(
+        summary["gaps_settle_s"].as_f64().is_some(),
+        "{}",
+        summary["gaps_settle_s"]
+    );
+}

@@ -73,10 +73,16 @@ pub struct Launched {
 
 impl Launched {
     pub fn start(run_id: &str, args: &[&str]) -> Self {
-        let child = Command::new(encircle_bin())
-            .args(args)
-            .arg("--run-id")
-            .arg(run_id)
+        Self::spawn(run_id, args, true)
+    }
+
+    fn spawn(run_id: &str, args: &[&str], with_run_id: bool) -> Self {
+        let mut cmd = Command::new(encircle_bin());
+        cmd.args(args);
+        if with_run_id {
+            cmd.arg("--run-id").arg(run_id);
+        }
+        let child = cmd
             .env("RUST_LOG", "warn")
             .stdin(Stdio::null())
             .stdout(Stdio::piped())
@@ -120,7 +126,9 @@ impl Drop for Launched {
             let _ = c.kill();
             let _ = c.wait();
         }
-        Domain::remove_files(&self.run_id);
+        if !self.run_id.is_empty() {
+            Domain::remove_files(&self.run_id);
+        }
     }
 }
 
@@ -155,6 +163,16 @@ pub fn start_run(tag: &str, mode: &str, seconds: &str, extra: &[&str]) -> TestRu
 /// Runs `encircle ARGS --run-id ID` to the end (bounded by `limit`).
 pub fn run_encircle(run_id: &str, args: &[&str], limit: Duration) -> Output {
     Launched::start(run_id, args).finish(limit)
+}
+
+/// Runs `encircle ARGS` against the existing run `run_id` (such as `inject --domain ID …`), to the
+/// end, bounded by `limit`. Unlike [`run_encircle`], it adds no `--run-id`, and it leaves the
+/// run's files alone.
+pub fn run_against(run_id: &str, args: &[&str], limit: Duration) -> Output {
+    let mut l = Launched::spawn(run_id, args, false);
+    // Not our run to clean up.
+    l.run_id.clear();
+    l.finish(limit)
 }
 
 pub fn text(o: &Output) -> String {

@@ -8,9 +8,9 @@ use std::time::Duration;
 use serde_json::Value;
 
 use encircle_tests::{
-    gaps_settle, on_topic, pid_of, processes_with, read_messages, read_record, run_encircle,
-    shm_files, start_run, text, unique_run_id, wait_for_run, window_errors, workspace, RecordData,
-    Scratch, TestRun,
+    gaps_settle, on_topic, pid_of, processes_with, read_messages, read_record, run_against,
+    run_encircle, shm_files, start_run, text, unique_run_id, wait_for_run, window_errors,
+    workspace, RecordData, Scratch, TestRun,
 };
 
 static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
@@ -213,8 +213,8 @@ fn a_stalled_agent_resumes_on_fresh_state_and_never_acts_on_pre_stall_data() {
     );
     assert_eq!(wait_for_run(&id).len(), 5);
     std::thread::sleep(Duration::from_secs(7));
-    let inj = run_encircle(
-        &unique_run_id("inj"),
+    let inj = run_against(
+        &id,
         &[
             "inject",
             "--domain",
@@ -589,12 +589,12 @@ fn live_injection_into_a_running_four_uav_swarm() {
             "1",
         ],
     ] {
-        let o = run_encircle(&unique_run_id("bad"), &bad, Duration::from_secs(30));
+        let o = run_against(&id, &bad, Duration::from_secs(30));
         assert_eq!(o.status.code(), Some(2), "{}", text(&o));
     }
     std::thread::sleep(Duration::from_secs(3));
-    let inj = run_encircle(
-        &unique_run_id("inj"),
+    let inj = run_against(
+        &id,
         &[
             "inject",
             "--domain",

@@ -398,7 +398,7 @@ struct Readers {
 
 impl Readers {
     fn spawn(case: &Case, args: &Args, run_id: &str, socket: &Path) -> Result<Self, String> {
-        let exe = std::env::current_exe().map_err(|e| format!("cannot find encircle: {e}"))?;
+        let exe = own_binary()?;
         let (send, outputs) = mpsc::channel();
         let mut readers = Self {
             children: Vec::with_capacity(case.readers),
@@ -532,6 +532,16 @@ impl Drop for Readers {
             }
         }
     }
+}
+
+/// This very binary, for the readers: `/proc/self/exe` names the running build even when a
+/// concurrent `cargo build` has replaced the file that `current_exe()` points to.
+fn own_binary() -> Result<PathBuf, String> {
+    let proc_exe = PathBuf::from("/proc/self/exe");
+    if proc_exe.exists() {
+        return Ok(proc_exe);
+    }
+    std::env::current_exe().map_err(|e| format!("cannot find the encircle binary: {e}"))
 }
 
 /// Busy threads that compete with the plant and the readers for the cores.
@@ -720,8 +730,9 @@ impl<'a> Plant<'a> {
         self.wire.n = 0;
         self.wire.run_flags = run_flags::END;
         for fd in &self.fds {
-            // Blocking (with the socket's send time-out): the end must arrive.
-            send_packet(fd, &self.wire, HEADER, 0)?;
+            // Blocking (with the socket's send time-out). A reader that took the iceoryx2 end
+            // sample may have closed its socket already: that is no error.
+            let _ = send_packet(fd, &self.wire, HEADER, 0);
         }
         Ok(())
     }
@@ -830,16 +841,16 @@ fn print_case(r: &CaseResult, args: &Args, sched: Schedule) {
         r.load_average
     );
     println!(
-        "{:<30} {:>19} {:>28} {:>13}",
+        "{:<30} {:>19} {:>29} {:>15}",
         "", "plant CPU/tick µs", "wake-to-read latency µs", "reader CPU µs"
     );
     println!(
-        "{:<30} {:>9} {:>9} {:>9} {:>9} {:>9} {:>13}",
+        "{:<30} {:>9} {:>9} {:>9} {:>9} {:>9} {:>15}",
         "transport, wake", "p50", "p99", "p50", "p99", "max", "per tick"
     );
     for row in r.rows.iter().flatten() {
         println!(
-            "{:<30} {:>9.1} {:>9.1} {:>9.1} {:>9.1} {:>9.1} {:>13.1}",
+            "{:<30} {:>9.1} {:>9.1} {:>9.1} {:>9.1} {:>9.1} {:>15.1}",
             row.mode,
             us(row.publisher_cpu.p50_ns),
             us(row.publisher_cpu.p99_ns),
@@ -968,24 +979,36 @@ fn recommend(results: &[CaseResult], sched: Schedule) -> Advice {
         })
         .collect::<Vec<_>>()
         .join("; ");
-    let sleep_wins = loaded && tail_holds(true) && tail_holds(false) && cpu_ok;
-    let why = if sleep_wins {
-        "sleep + poll keeps a p99 no worse than the WaitSet's, with and without load, at a CPU cost \
-         within 1.5×"
-    } else if !loaded {
-        "sleep + poll was not measured under load (run with --load), so the WaitSet stays; it \
-         holds its tail without burning CPU"
-    } else if !cpu_ok {
-        "sleep + poll costs the readers more than 1.5× the WaitSet's CPU, which the solvers need"
-    } else {
-        "sleep + poll's p99 does not hold against the WaitSet's in every case"
-    };
-    Advice {
-        default: if sleep_wins {
-            Mode::Sleep.label()
+    let mut against = Vec::new();
+    if !loaded {
+        against.push("it was not measured under load (run with --load)");
+    } else if !tail_holds(true) {
+        against.push("its p99 under load is worse than the WaitSet's");
+    }
+    if !tail_holds(false) {
+        against.push("its p99 without load is worse than the WaitSet's");
+    }
+    if !cpu_ok {
+        against
+            .push("it costs the readers more than 1.5× the WaitSet's CPU, which the solvers need");
+    }
+    let (default, why) =
+        if against.is_empty() {
+            (
+            Mode::Sleep,
+            "sleep + poll keeps a p99 no worse than the WaitSet's, with and without load, at a CPU \
+             cost within 1.5×"
+                .to_string(),
+        )
         } else {
-            Mode::Wait.label()
-        },
+            (
+            Mode::Wait,
+            format!("the WaitSet stays: sleep + poll wins only if its tail holds and its CPU stays \
+                     within 1.5×, and {}", against.join("; ")),
+        )
+        };
+    Advice {
+        default: default.label(),
         reason: format!("{why} (WaitSet vs sleep + poll: {figures})"),
     }
 }

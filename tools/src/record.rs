@@ -9,7 +9,7 @@ use std::io::BufWriter;
 use std::path::{Path, PathBuf};
 
 use encircle_agents::geometry::polar;
-use encircle_runtime::msg::{Setpoint, SetpointKind, SwarmState, NO_UAV, PLANT};
+use encircle_runtime::msg::{Setpoint, SetpointKind, SwarmState, NO_SETPOINT, NO_UAV, PLANT};
 use encircle_runtime::timing::{LatencySummary, Loop, LoopStats, TimingSummary};
 use serde::{Deserialize, Deserializer, Serialize, Serializer};
 
@@ -50,7 +50,9 @@ const STATE_SCHEMA: &str = r#"{"type":"object","title":"encircle.UavState","prop
 "phi":{"type":"number","description":"angle about the target, rad"},"phidot":{"type":"number","description":"angular speed, rad/s"},
 "flags":{"type":"integer"},"tick":{"type":"integer"},
 "stamp_tick":{"type":"integer","description":"the tick the entry was measured; frozen (≠ tick) when the sensor is stuck"},
-"dropped_setpoints":{"type":"integer","description":"setpoints of this UAV the plant dropped on purpose, since it started"}}}"#;
+"dropped_setpoints":{"type":"integer","description":"setpoints of this UAV the plant dropped on purpose, since it started"},
+"setpoint_tick":{"type":["integer","null"],"description":"state tick of the newest setpoint the plant has taken (null before the first)"},
+"setpoint_mpc_tick":{"type":["integer","null"],"description":"MPC release tick held by that setpoint"}}}"#;
 const SETPOINT_SCHEMA: &str = r#"{"type":"object","title":"encircle.Setpoint","properties":{
 "t":{"type":"number"},"tick":{"type":"integer"},"seq":{"type":"integer"},"kind":{"type":"string"},
 "mpc_tick":{"type":"integer"},"release_ns":{"type":"integer"},"finish_ns":{"type":"integer"},
@@ -136,6 +138,12 @@ pub struct StateMsg {
     pub stamp_tick: Option<u64>,
     #[serde(default)]
     pub dropped_setpoints: u32,
+    /// The state tick of the newest setpoint the plant has taken (`None` before the first).
+    #[serde(default)]
+    pub setpoint_tick: Option<u64>,
+    /// The MPC release tick that setpoint holds.
+    #[serde(default)]
+    pub setpoint_mpc_tick: Option<u64>,
 }
 
 /// A UAV of a `/fault` message: one index, all of them, or the plant.
@@ -734,6 +742,9 @@ impl Recorder {
                 flags: u.flags,
                 stamp_tick: Some(u.stamp_tick),
                 dropped_setpoints: u.dropped_setpoints,
+                setpoint_tick: (u.setpoint_tick != NO_SETPOINT).then_some(u.setpoint_tick),
+                setpoint_mpc_tick: (u.setpoint_mpc_tick != NO_SETPOINT)
+                    .then_some(u.setpoint_mpc_tick),
             };
             self.write(self.state_ch[i], s.t_ns, s.publish_ns, &msg)?;
         }

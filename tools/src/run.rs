@@ -724,6 +724,7 @@ fn print_summary(s: &Summary, wall: Duration, record: &Path) {
     for line in crate::metrics::control_table(&s.uavs, s.gaps_settle_s) {
         println!("{line}");
     }
+    crate::report::print_faults(s);
     let us = |ns: u64| ns as f64 / 1e3;
     let st = &s.solve_time;
     println!(

@@ -106,17 +106,25 @@ impl Launched {
             .is_none_or(|c| matches!(c.try_wait(), Ok(Some(_))))
     }
 
-    /// Waits for the process to end, at most `limit`; kills it and panics past that.
+    /// Waits for the process to end, at most `limit`; kills it and panics past that. Its output
+    /// is read while it runs, so that a long summary cannot fill the pipe and block it.
     pub fn finish(mut self, limit: Duration) -> Output {
-        let deadline = Instant::now() + limit;
-        while !self.has_ended() {
-            if Instant::now() > deadline {
+        let child = self.child.take().expect("a child");
+        let pid = child.id();
+        let (tx, rx) = std::sync::mpsc::channel();
+        std::thread::spawn(move || {
+            let _ = tx.send(child.wait_with_output());
+        });
+        match rx.recv_timeout(limit) {
+            Ok(out) => out.expect("output"),
+            Err(_) => {
+                // SAFETY: kill(2) of our own child.
+                unsafe {
+                    libc::kill(pid as i32, libc::SIGKILL);
+                }
                 panic!("encircle {} did not end within {limit:?}", self.run_id);
             }
-            std::thread::sleep(Duration::from_millis(20));
         }
-        let child = self.child.take().expect("a child");
-        child.wait_with_output().expect("output")
     }
 }
 

@@ -60,3 +60,35 @@ fn a_hundred_uavs_in_lockstep_converge_and_their_gaps_settle() {
         summary["gaps_settle_s"]
     );
 }
+
+#[test]
+fn a_thousand_uavs_fly_in_lockstep_on_four_agent_hosts() {
+    let scenario = workspace().join("scenarios/scale-1000.toml");
+    let TestRun {
+        scratch: _s,
+        record,
+        id,
+        run,
+    } = start_run(
+        "n1000",
+        "lockstep",
+        "2",
+        &[scenario.to_str().unwrap(), "--quiet"],
+    );
+    let out = run.finish(Duration::from_secs(900));
+    assert!(out.status.success(), "{}", text(&out));
+    assert!(processes_with(&format!("--domain {id}")).is_empty());
+    let data = read_record(&record);
+    assert_eq!(data.states.len(), 1000);
+    assert!(
+        data.states.iter().all(|s| s.len() == 201),
+        "every state of every UAV"
+    );
+    // Every UAV was commanded on every tick: none went to failsafe.
+    const FAILSAFE: u64 = 1 << 1;
+    assert!(data
+        .states
+        .iter()
+        .all(|s| s.iter().all(|r| r.flags & FAILSAFE == 0)));
+    assert!(data.setpoints.iter().all(|s| s.len() >= 200));
+}

@@ -33,8 +33,9 @@
 //! - each reader's CPU per tick, per mode: the thread CPU clock between two processed samples is
 //!   charged to the mode of the second (sleeping and polling included). `getrusage` of each reader
 //!   at exit is reported as a cross-check;
-//! - inside `StateTx::publish`, the wall time from the call to the start of the caller's fill:
-//!   the loan plus the zeroing of the whole 98 KB sample (a planned change removes the zeroing).
+//! - inside `StateTx::publish`, wall times: from the call to the start of the caller's fill (the
+//!   loan plus the zeroing of the whole 98 KB sample, which a planned change removes), the fill,
+//!   and from the end of the fill to the return (send + notify).
 //!
 //! The first cycle of blocks is a warm-up and is not counted. Readers print one JSON line with
 //! their raw latencies at exit; the bench merges them into [`LatencyHistogram`]s. `--load` measures
@@ -372,6 +373,10 @@ fn run_case(case: &Case, args: &Args, sched: Schedule) -> Result<CaseResult, Str
     let mut plant = Plant::new(&tx, fds, case.n, sched);
     let burner = case.load.then(|| Burner::start(BURNERS));
     if let Err(e) = plant.run(case.ticks) {
+        // On Ctrl-C the readers get SIGINT too, and may end before the plant notices.
+        if termination_requested() {
+            return Err("interrupted".into());
+        }
         std::thread::sleep(Duration::from_millis(100));
         return Err(format!("{e}; exited: [{}]", readers.exited()));
     }
@@ -887,15 +892,16 @@ fn print_notes(r: &CaseResult, args: &Args, sched: Schedule) {
         us(s.p99_ns),
         us(r.zeroing_hot.p50_ns),
     );
-    println!(
-        "  plant minor page faults per tick: {}",
-        r.rows
-            .iter()
-            .flatten()
-            .map(|row| format!("{:.1} ({})", row.minor_faults_per_tick, row.mode))
-            .collect::<Vec<_>>()
-            .join(", ")
-    );
+    let faults: Vec<_> = r
+        .rows
+        .iter()
+        .flatten()
+        .filter(|row| row.minor_faults_per_tick >= 0.05)
+        .map(|row| format!("{:.1} ({})", row.minor_faults_per_tick, row.mode))
+        .collect();
+    if !faults.is_empty() {
+        println!("  plant minor page faults per tick: {}", faults.join(", "));
+    }
     if sched.has(Mode::Sleep) {
         println!(
             "  sleep + poll (wake {} µs early, poll ≤ {} µs late): {} of {} ticks fell back to \

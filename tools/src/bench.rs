@@ -53,6 +53,9 @@ pub enum What {
     /// State delivery to P reader processes at 100 Hz: iceoryx2 zero-copy against a Unix-socket
     /// baseline, and the readers' wake-up strategies (WaitSet, sleep + yield-poll), in one run.
     Delivery(crate::bench_delivery::Args),
+    /// CPU time per control period of whole realtime runs as N grows, the fitted slope, and the
+    /// largest N that met every MPC deadline.
+    Scaling(crate::bench_scaling::Args),
     /// One reader process of `bench delivery` (started by it).
     #[command(hide = true)]
     DeliveryReader(crate::bench_delivery::ReaderArgs),
@@ -64,6 +67,7 @@ pub fn main(args: Args) -> ExitCode {
         What::Monitor { seconds, rounds } => bench_monitor(seconds, rounds),
         What::Nmpc { scenario, seconds } => bench_nmpc(scenario, seconds),
         What::Delivery(a) => crate::bench_delivery::main(a),
+        What::Scaling(a) => crate::bench_scaling::main(a),
         What::DeliveryReader(a) => crate::bench_delivery::reader_main(a),
     }
 }

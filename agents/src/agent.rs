@@ -419,6 +419,45 @@ impl Controller {
     }
 }
 
+/// The state loop of an agent or an agent host: waits on `sources` (the state listener first,
+/// with the setpoint timeout as its deadline, then the control listener) and calls `handle` for
+/// each state wake-up until it returns `Stop` or a shutdown arrives. `handle` returns `None` when
+/// there was no new sample. In lockstep the next sample follows within tens of µs, sooner than a
+/// blocked process wakes up, so after each sample it polls for the next, yielding the CPU, for
+/// [`LOCKSTEP_POLL_NS`] before blocking again.
+pub(crate) fn serve_states(
+    sources: &[Source<'_>],
+    lockstep: bool,
+    report: &mut AgentReport,
+    mut handle: impl FnMut(&mut AgentReport) -> Option<Flow>,
+) -> Result<ReactEnd, TransportError> {
+    react(sources, Duration::from_secs(1), |wake| match wake {
+        Wake::Event { source: 0, .. } => {
+            if handle(report) == Some(Flow::Stop) {
+                return Flow::Stop;
+            }
+            if !lockstep {
+                return Flow::Continue;
+            }
+            let mut since = monotonic_ns();
+            loop {
+                match handle(report) {
+                    Some(Flow::Stop) => return Flow::Stop,
+                    Some(Flow::Continue) => since = monotonic_ns(),
+                    None if monotonic_ns() - since > LOCKSTEP_POLL_NS => return Flow::Continue,
+                    None => std::thread::yield_now(),
+                }
+            }
+        }
+        Wake::MissedDeadline { source: 0 } => {
+            report.state_gaps += 1;
+            Flow::Continue
+        }
+        Wake::Event { source: 1, id } if id == control::SHUTDOWN => Flow::Stop,
+        _ => Flow::Continue,
+    })
+}
+
 /// Sorts the live UAVs of `state` by angle about the target into `ring`; returns how many were
 /// left out as absent (removed, flagged, invalid or stale). `include` is a UAV kept in even while
 /// removed (an agent's own: a fresh setpoint makes it rejoin), if its values are valid.
@@ -588,7 +627,7 @@ pub fn run(scenario: &Scenario, domain: &Domain, uav: usize) -> Result<AgentRepo
     ];
     let lockstep = domain.is_lockstep();
     // Handles the newest state sample, if any. Returns None when there was none.
-    let mut handle = |report: &mut AgentReport| -> Option<Flow> {
+    let handle = |report: &mut AgentReport| -> Option<Flow> {
         let release_ns = monotonic_ns();
         let sample = match state_rx.latest() {
             Ok(Some(s)) => s,
@@ -684,33 +723,7 @@ pub fn run(scenario: &Scenario, domain: &Domain, uav: usize) -> Result<AgentRepo
         }
         Some(Flow::Continue)
     };
-    let end = react(&sources, Duration::from_secs(1), |wake| match wake {
-        Wake::Event { source: 0, .. } => {
-            if handle(&mut report) == Some(Flow::Stop) {
-                return Flow::Stop;
-            }
-            if !lockstep {
-                return Flow::Continue;
-            }
-            // Lockstep: the next sample follows within tens of µs, sooner than a blocked
-            // process wakes up; poll for it, yielding the CPU, before blocking again.
-            let mut since = monotonic_ns();
-            loop {
-                match handle(&mut report) {
-                    Some(Flow::Stop) => return Flow::Stop,
-                    Some(Flow::Continue) => since = monotonic_ns(),
-                    None if monotonic_ns() - since > LOCKSTEP_POLL_NS => return Flow::Continue,
-                    None => std::thread::yield_now(),
-                }
-            }
-        }
-        Wake::MissedDeadline { source: 0 } => {
-            report.state_gaps += 1;
-            Flow::Continue
-        }
-        Wake::Event { source: 1, id } if id == control::SHUTDOWN => Flow::Stop,
-        _ => Flow::Continue,
-    })?;
+    let end = serve_states(&sources, lockstep, &mut report, handle)?;
     if let Some(e) = error {
         return Err(e.into());
     }

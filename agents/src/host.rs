@@ -20,15 +20,12 @@ use crossbeam::channel::{bounded, Receiver, Sender};
 
 use encircle_runtime::clock::monotonic_ns;
 use encircle_runtime::fault::FaultSet;
-use encircle_runtime::msg::{control, fault_kind, Setpoint, SwarmState, MAX_UAVS};
+use encircle_runtime::msg::{fault_kind, Setpoint, SwarmState, MAX_UAVS};
 use encircle_runtime::scenario::{Mode, Scenario};
-use encircle_runtime::service::{react, Domain, Flow, ReactEnd, Source, Wake, AGENT_BUFFER};
+use encircle_runtime::service::{Domain, Flow, ReactEnd, Source, AGENT_BUFFER};
 
-use crate::agent::{rebuild_ring, AgentError, AgentReport, Controller, StateView};
+use crate::agent::{rebuild_ring, serve_states, AgentError, AgentReport, Controller, StateView};
 use crate::geometry::Ring;
-
-/// Lockstep only: how long the host polls (yielding) for the next state before it blocks.
-const LOCKSTEP_POLL_NS: u64 = 200_000;
 
 /// One sample's work for one worker.
 struct Job {
@@ -118,7 +115,7 @@ pub fn run_host(
                 deadline: None,
             },
         ];
-        let mut handle = |report: &mut AgentReport| -> Option<Flow> {
+        let handle = |report: &mut AgentReport| -> Option<Flow> {
             let release_ns = monotonic_ns();
             let sample = match state_rx.latest() {
                 Ok(Some(s)) => s,
@@ -208,31 +205,7 @@ pub fn run_host(
             drop(sample);
             Some(Flow::Continue)
         };
-        let end = react(&sources, Duration::from_secs(1), |wake| match wake {
-            Wake::Event { source: 0, .. } => {
-                if handle(&mut report) == Some(Flow::Stop) {
-                    return Flow::Stop;
-                }
-                if !lockstep {
-                    return Flow::Continue;
-                }
-                let mut since = monotonic_ns();
-                loop {
-                    match handle(&mut report) {
-                        Some(Flow::Stop) => return Flow::Stop,
-                        Some(Flow::Continue) => since = monotonic_ns(),
-                        None if monotonic_ns() - since > LOCKSTEP_POLL_NS => return Flow::Continue,
-                        None => std::thread::yield_now(),
-                    }
-                }
-            }
-            Wake::MissedDeadline { source: 0 } => {
-                report.state_gaps += 1;
-                Flow::Continue
-            }
-            Wake::Event { source: 1, id } if id == control::SHUTDOWN => Flow::Stop,
-            _ => Flow::Continue,
-        });
+        let end = serve_states(&sources, lockstep, &mut report, handle);
         // Dropping the job senders ends the workers.
         drop(to_workers);
         end

@@ -1,13 +1,18 @@
-//! Scale: a hundred UAVs in lockstep, flown by two agent hosts (DESIGN §8).
+//! Scale: a hundred UAVs in lockstep, flown by two agent hosts (DESIGN §8). The tests take one
+//! lock: run side by side, their ten processes on two cores slowed a lockstep run to a crawl once.
 
+use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
 use encircle_tests::{
     gaps_settle, processes_with, read_record, start_run, text, window_errors, workspace, TestRun,
 };
 
+static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
+
 #[test]
 fn a_hundred_uavs_in_lockstep_converge_and_their_gaps_settle() {
+    let _guard = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let scenario = workspace().join("scenarios/scale-100.toml");
     let TestRun {
         scratch: _s,
@@ -33,7 +38,7 @@ fn a_hundred_uavs_in_lockstep_converge_and_their_gaps_settle() {
         std::thread::sleep(Duration::from_millis(10));
     };
     assert_eq!(hosts.len(), 2, "{hosts:?}");
-    let out = run.finish(Duration::from_secs(900));
+    let out = run.finish(Duration::from_secs(300));
     assert!(out.status.success(), "{}", text(&out));
     assert!(processes_with(&format!("--domain {id}")).is_empty());
 
@@ -63,6 +68,7 @@ fn a_hundred_uavs_in_lockstep_converge_and_their_gaps_settle() {
 
 #[test]
 fn a_thousand_uavs_fly_in_lockstep_on_four_agent_hosts() {
+    let _guard = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let scenario = workspace().join("scenarios/scale-1000.toml");
     let TestRun {
         scratch: _s,
@@ -75,7 +81,7 @@ fn a_thousand_uavs_fly_in_lockstep_on_four_agent_hosts() {
         "2",
         &[scenario.to_str().unwrap(), "--quiet"],
     );
-    let out = run.finish(Duration::from_secs(900));
+    let out = run.finish(Duration::from_secs(300));
     assert!(out.status.success(), "{}", text(&out));
     assert!(processes_with(&format!("--domain {id}")).is_empty());
     let data = read_record(&record);

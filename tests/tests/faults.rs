@@ -565,7 +565,18 @@ fn live_injection_into_a_running_four_uav_swarm() {
         "12",
         &[&scenario("four-uavs.toml"), "--quiet"],
     );
-    assert_eq!(wait_for_run(&id).len(), 6, "plant, four agents, monitor");
+    // wait_for_run returns once five are up; this run has six.
+    let deadline = std::time::Instant::now() + Duration::from_secs(20);
+    while processes_with(&format!("--domain {id}")).len() < 6
+        && std::time::Instant::now() < deadline
+    {
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    assert_eq!(
+        processes_with(&format!("--domain {id}")).len(),
+        6,
+        "plant, four agents, monitor"
+    );
     // Bad input: a UAV that does not exist, a probability out of range.
     for bad in [
         vec![

@@ -415,10 +415,15 @@ pub fn shm_files(run_id: &str) -> usize {
 
 /// Waits (at most 20 s) until the five processes of run `id` are up; returns them.
 pub fn wait_for_run(id: &str) -> Vec<(u32, String)> {
-    let deadline = Instant::now() + Duration::from_secs(20);
+    wait_for_processes(id, 5)
+}
+
+/// Waits (at most 30 s) until `count` processes of run `id` are up; returns what it saw.
+pub fn wait_for_processes(id: &str, count: usize) -> Vec<(u32, String)> {
+    let deadline = Instant::now() + Duration::from_secs(30);
     loop {
         let seen = processes_with(&format!("--domain {id}"));
-        if seen.len() >= 5 || Instant::now() > deadline {
+        if seen.len() >= count || Instant::now() > deadline {
             return seen;
         }
         std::thread::sleep(Duration::from_millis(10));

@@ -9,8 +9,8 @@ use serde_json::Value;
 
 use encircle_tests::{
     gaps_settle, on_topic, pid_of, processes_with, read_messages, read_record, run_against,
-    run_encircle, shm_files, start_run, text, unique_run_id, wait_for_run, window_errors,
-    workspace, RecordData, Scratch, TestRun,
+    run_encircle, shm_files, start_run, text, unique_run_id, wait_for_processes, wait_for_run,
+    window_errors, workspace, RecordData, Scratch, TestRun,
 };
 
 static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
@@ -565,15 +565,8 @@ fn live_injection_into_a_running_four_uav_swarm() {
         "12",
         &[&scenario("four-uavs.toml"), "--quiet"],
     );
-    // wait_for_run returns once five are up; this run has six.
-    let deadline = std::time::Instant::now() + Duration::from_secs(20);
-    while processes_with(&format!("--domain {id}")).len() < 6
-        && std::time::Instant::now() < deadline
-    {
-        std::thread::sleep(Duration::from_millis(10));
-    }
     assert_eq!(
-        processes_with(&format!("--domain {id}")).len(),
+        wait_for_processes(&id, 6).len(),
         6,
         "plant, four agents, monitor"
     );

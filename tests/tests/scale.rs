@@ -2,10 +2,11 @@
 //! lock: run side by side, their ten processes on two cores slowed a lockstep run to a crawl once.
 
 use std::sync::Mutex;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use encircle_tests::{
-    gaps_settle, processes_with, read_record, start_run, text, window_errors, workspace, TestRun,
+    gaps_settle, processes_with, read_record, start_run, text, wait_for_processes, window_errors,
+    workspace, TestRun,
 };
 
 static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
@@ -25,18 +26,12 @@ fn a_hundred_uavs_in_lockstep_converge_and_their_gaps_settle() {
         "60",
         &[scenario.to_str().unwrap(), "--quiet"],
     );
-    // Two agent hosts of 50 UAVs each, not a hundred processes.
-    let deadline = Instant::now() + Duration::from_secs(30);
-    let hosts = loop {
-        let hosts: Vec<_> = processes_with(&format!("--domain {id}"))
-            .into_iter()
-            .filter(|(_, c)| c.contains("agent --uavs"))
-            .collect();
-        if hosts.len() >= 2 || Instant::now() > deadline {
-            break hosts;
-        }
-        std::thread::sleep(Duration::from_millis(10));
-    };
+    // Plant, monitor and two agent hosts of 50 UAVs each, not a hundred processes.
+    let seen = wait_for_processes(&id, 4);
+    let hosts: Vec<_> = seen
+        .iter()
+        .filter(|(_, c)| c.contains("agent --uavs"))
+        .collect();
     assert_eq!(hosts.len(), 2, "{hosts:?}");
     let out = run.finish(Duration::from_secs(300));
     assert!(out.status.success(), "{}", text(&out));

@@ -94,6 +94,9 @@ pub struct Release {
     pub tick: u64,
     /// Whether its setpoint reached the plant before the deadline.
     pub met: bool,
+    /// A miss whose window the plant cut short (see [`DeadlineBook`]): the plant's or the
+    /// host's lateness, not the agent's.
+    pub plant_late: bool,
 }
 
 /// How many miss ticks each loop keeps, to say when the contract broke.
@@ -104,6 +107,9 @@ pub struct LoopStats {
     pub releases: u64,
     pub responses: u64,
     pub misses: u64,
+    /// Of `misses`, those whose window the plant cut short (it published the deadline tick
+    /// early relative to the release, catching up after waking late).
+    pub plant_late: u64,
     /// `misses` at the last [`LoopStats::take_new_misses`].
     reported: u64,
     /// State publish → setpoint publish, for every setpoint of the loop.
@@ -117,17 +123,19 @@ impl LoopStats {
             releases: 0,
             responses: 0,
             misses: 0,
+            plant_late: 0,
             reported: 0,
             response: LatencyHistogram::with_precision(10_000_000_000, 2),
             first_misses: [0; KEPT_MISSES],
         }
     }
 
-    fn count(&mut self, met: bool, tick: u64) {
+    fn count(&mut self, met: bool, plant_late: bool, tick: u64) {
         self.releases += 1;
         if met {
             self.responses += 1;
         } else {
+            self.plant_late += u64::from(plant_late);
             if (self.misses as usize) < KEPT_MISSES {
                 self.first_misses[self.misses as usize] = tick;
             }
@@ -152,6 +160,7 @@ impl LoopStats {
             releases: self.releases,
             responses: self.responses,
             misses: self.misses,
+            plant_late: self.plant_late,
             response: self.response.summary(),
             first_misses: self.first_misses().to_vec(),
         }
@@ -164,6 +173,10 @@ pub struct LoopSummary {
     pub releases: u64,
     pub responses: u64,
     pub misses: u64,
+    /// Of `misses`, those whose window the plant cut short: the plant's or the host's
+    /// lateness, not the agent's.
+    #[serde(default)]
+    pub plant_late: u64,
     pub response: LatencySummary,
     /// Release ticks of the first misses.
     pub first_misses: Vec<u64>,
@@ -181,8 +194,9 @@ pub struct AgentTiming {
     pub removed_ticks: u64,
     /// [`SetpointKind::Skip`](crate::msg::SetpointKind::Skip) answers received: not responses.
     pub skips: u64,
-    /// Open MPC releases (tick), oldest first; at most `pending_len` are in use.
-    pending: [u64; 8],
+    /// Open MPC releases (tick, the plant's publish time of that tick), oldest first; at most
+    /// `pending_len` are in use.
+    pending: [(u64, u64); 8],
     pending_len: usize,
     /// Whether the UAV was removed (or not active) in the previous sample.
     was_removed: bool,
@@ -240,8 +254,16 @@ pub struct TimingSummary {
 /// - Inner loop: the release of tick k met its deadline iff the sample of k + 1 shows a setpoint
 ///   based on a tick ≥ k.
 /// - MPC loop: the release of control tick k met its deadline iff a sample up to tick k + D/T shows
-///   the plant holding the solution of release k; otherwise it is a miss, whether its setpoint
+///   the plant holding an MPC solution of release k or later (an agent that woke late and read a
+///   newer sample answers with a fresher solution); otherwise it is a miss, whether its setpoint
 ///   came late or never.
+///
+/// A miss is **plant-late** when the plant cut its window short: in realtime, it published the
+/// deadline's sample less than the deadline minus half a period after the release's sample. That
+/// happens when the plant (or the whole host) stalls and then publishes the ticks it owes back to
+/// back; no agent could have met it. Plant-late misses are counted within `misses` and apart,
+/// so that [`TimingSummary::violations`] holds the agents to the releases they had time for and
+/// the plant to its own overruns.
 ///
 /// A UAV that is removed (declared dead) opens no release while removed, so a dead agent's
 /// silence after its removal is not counted against it; its releases from before the removal
@@ -260,6 +282,8 @@ pub struct DeadlineBook {
     pub ticks: u64,
     pub unseen_ticks: u64,
     last_tick: Option<u64>,
+    /// The plant's publish time of the last sample.
+    last_publish_ns: u64,
 }
 
 impl DeadlineBook {
@@ -273,7 +297,7 @@ impl DeadlineBook {
                     dropped_setpoints: 0,
                     removed_ticks: 0,
                     skips: 0,
-                    pending: [0; 8],
+                    pending: [(0, 0); 8],
                     pending_len: 0,
                     was_removed: false,
                     last_dropped: 0,
@@ -287,24 +311,37 @@ impl DeadlineBook {
             ticks: 0,
             unseen_ticks: 0,
             last_tick: None,
+            last_publish_ns: 0,
         }
     }
 
     /// Accounts for the state sample `s`, and calls `on_release` for every release it decides.
     pub fn on_state(&mut self, s: &SwarmState, mut on_release: impl FnMut(Release)) {
         let j = s.tick;
-        if s.ideal_ns > 0 && s.wake_ns >= s.ideal_ns {
+        // Realtime samples carry their ideal time; lockstep ones do not, and have no windows.
+        let realtime = s.ideal_ns > 0;
+        if realtime && s.wake_ns >= s.ideal_ns {
             let late = s.wake_ns - s.ideal_ns;
             self.lateness.record(late);
             if late > self.tick_ns {
                 self.overruns += 1;
             }
         }
+        // Whether the plant published this sample less than `ticks` periods (less half a
+        // period) after a sample it published at `since_ns`.
+        let (tick_ns, now_ns) = (self.tick_ns, s.publish_ns);
+        let cut_short = |since_ns: u64, ticks: u64| {
+            realtime
+                && since_ns > 0
+                && now_ns.saturating_sub(since_ns) + tick_ns / 2 < ticks * tick_ns
+        };
         let contiguous = self.last_tick.is_some_and(|t| j == t + 1);
         if let Some(t) = self.last_tick {
             self.unseen_ticks += j.saturating_sub(t + 1);
         }
         self.last_tick = Some(j);
+        let inner_cut = contiguous && cut_short(self.last_publish_ns, 1);
+        self.last_publish_ns = s.publish_ns;
         self.ticks += 1;
         for (i, u) in s.active().iter().enumerate().take(self.agents.len()) {
             let a = &mut self.agents[i];
@@ -324,30 +361,34 @@ impl DeadlineBook {
             // UAV was in the formation when it was released.
             if contiguous && !a.was_removed {
                 let met = u.setpoint_tick != NO_SETPOINT && u.setpoint_tick + 1 >= j;
-                a.inner.count(met, j - 1);
+                a.inner.count(met, inner_cut, j - 1);
                 on_release(Release {
                     uav: i,
                     loop_: Loop::Inner,
                     tick: j - 1,
                     met,
+                    plant_late: !met && inner_cut,
                 });
             }
             a.was_removed = removed;
             // MPC loop: close the open releases that the plant now holds, or whose deadline passed.
+            let held = (u.setpoint_mpc_tick != NO_SETPOINT).then_some(u.setpoint_mpc_tick);
             let mut keep = 0;
             for p in 0..a.pending_len {
-                let k = a.pending[p];
-                let met = u.setpoint_mpc_tick != NO_SETPOINT && u.setpoint_mpc_tick == k;
+                let (k, released_ns) = a.pending[p];
+                let met = held.is_some_and(|m| m >= k);
                 if met || j >= k + self.deadline_ticks {
-                    a.mpc.count(met, k);
+                    let late = !met && cut_short(released_ns, self.deadline_ticks);
+                    a.mpc.count(met, late, k);
                     on_release(Release {
                         uav: i,
                         loop_: Loop::Mpc,
                         tick: k,
                         met,
+                        plant_late: late,
                     });
                 } else {
-                    a.pending[keep] = k;
+                    a.pending[keep] = a.pending[p];
                     keep += 1;
                 }
             }
@@ -355,18 +396,19 @@ impl DeadlineBook {
             if j.is_multiple_of(self.ticks_per_control) && !s.is_end() && !removed {
                 if a.pending_len == a.pending.len() {
                     // More open releases than the deadline allows: the oldest counts as missed.
-                    let k = a.pending[0];
-                    a.mpc.count(false, k);
+                    let (k, _) = a.pending[0];
+                    a.mpc.count(false, false, k);
                     on_release(Release {
                         uav: i,
                         loop_: Loop::Mpc,
                         tick: k,
                         met: false,
+                        plant_late: false,
                     });
                     a.pending.copy_within(1.., 0);
                     a.pending_len -= 1;
                 }
-                a.pending[a.pending_len] = j;
+                a.pending[a.pending_len] = (j, s.publish_ns);
                 a.pending_len += 1;
             }
         }
@@ -433,10 +475,33 @@ pub struct Contract {
     pub max_mpc_misses: u64,
     /// Inner-loop misses allowed, as a fraction of its releases (per agent).
     pub max_inner_miss_rate: f64,
+    /// Plant ticks allowed to wake more than one period late, as a fraction of its ticks.
+    pub max_plant_overrun_rate: f64,
+}
+
+impl Default for Contract {
+    /// The defaults of `--check`: no MPC miss, and on a shared, non-realtime kernel the rare
+    /// honest miss of a 10 ms deadline (1 in 1000) and the rare host stall (1 tick in 100).
+    fn default() -> Self {
+        Self {
+            max_mpc_misses: 0,
+            max_inner_miss_rate: 0.001,
+            max_plant_overrun_rate: 0.01,
+        }
+    }
+}
+
+impl LoopSummary {
+    /// The misses the agent had time to avoid (not plant-late).
+    pub fn agent_misses(&self) -> u64 {
+        self.misses - self.plant_late.min(self.misses)
+    }
 }
 
 impl TimingSummary {
-    /// The ways the run broke `contract`, one line each; empty when it held.
+    /// The ways the run broke `contract`, one line each; empty when it held. The agents are held
+    /// to the releases they had time for (plant-late misses are not theirs); the plant to its
+    /// overruns.
     pub fn violations(&self, contract: &Contract, tick_s: f64) -> Vec<String> {
         let mut out = Vec::new();
         let times = |ticks: &[u64]| {
@@ -446,28 +511,48 @@ impl TimingSummary {
                 .collect::<Vec<_>>()
                 .join(", ")
         };
-        if self.mpc_misses > contract.max_mpc_misses {
-            for a in self.agents.iter().filter(|a| a.mpc.misses > 0) {
+        let plant_late = |l: &LoopSummary| match l.plant_late {
+            0 => String::new(),
+            n => format!(" ({n} more plant-late)"),
+        };
+        let mpc: u64 = self.agents.iter().map(|a| a.mpc.agent_misses()).sum();
+        if mpc > contract.max_mpc_misses {
+            for a in self.agents.iter().filter(|a| a.mpc.agent_misses() > 0) {
                 out.push(format!(
-                    "agent {}: {} of {} MPC releases missed their deadline, first at t = {} s",
+                    "agent {}: {} of {} MPC releases missed their deadline{}, first at t = {} s",
                     a.uav,
-                    a.mpc.misses,
+                    a.mpc.agent_misses(),
                     a.mpc.releases,
+                    plant_late(&a.mpc),
                     times(&a.mpc.first_misses)
                 ));
             }
         }
         for a in &self.agents {
             let allowed = (contract.max_inner_miss_rate * a.inner.releases as f64).floor() as u64;
-            if a.inner.misses > allowed {
+            if a.inner.agent_misses() > allowed {
                 out.push(format!(
-                    "agent {}: {} of {} inner-loop releases missed (allowed {allowed}), first at t = {} s",
+                    "agent {}: {} of {} inner-loop releases missed (allowed {allowed}){}, first at t = {} s",
                     a.uav,
-                    a.inner.misses,
+                    a.inner.agent_misses(),
                     a.inner.releases,
+                    plant_late(&a.inner),
                     times(&a.inner.first_misses)
                 ));
             }
+        }
+        let p = &self.plant;
+        let allowed = (contract.max_plant_overrun_rate * p.ticks as f64).floor() as u64;
+        if p.overruns > allowed {
+            let (mpc, inner) = self.agents.iter().fold((0, 0), |(m, i), a| {
+                (m + a.mpc.plant_late, i + a.inner.plant_late)
+            });
+            out.push(format!(
+                "plant: {} of {} ticks woke more than one period late (allowed {allowed}), worst {:.1} ms late; they cut {mpc} MPC and {inner} inner-loop windows short",
+                p.overruns,
+                p.ticks,
+                p.lateness.max_ns as f64 * 1e-6
+            ));
         }
         out
     }
@@ -523,13 +608,107 @@ mod tests {
             t.agents[0].mpc.releases, 12,
             "releases 0..=110 decided by tick 120"
         );
-        let c = Contract {
-            max_mpc_misses: 0,
-            max_inner_miss_rate: 0.001,
-        };
+        let c = Contract::default();
         let v = t.violations(&c, 0.01);
         assert_eq!(v.len(), 2, "{v:?}");
         assert!(v[0].contains("agent 1") && v[0].contains("0.20"), "{v:?}");
+    }
+
+    /// A realtime sample of tick `tick`, published at `publish_ms`, ideal at `ideal_ms`.
+    fn timed(tick: u64, sp: (u64, u64), publish_ms: u64, ideal_ms: u64) -> Box<SwarmState> {
+        let mut s = state(tick, &[sp]);
+        s.publish_ns = publish_ms * 1_000_000;
+        s.wake_ns = s.publish_ns;
+        s.ideal_ns = ideal_ms * 1_000_000;
+        s
+    }
+
+    #[test]
+    fn a_fresher_solution_meets_an_earlier_release() {
+        // The agent woke late and first read tick 2: its solution of tick 2 is held by tick 3,
+        // within release 0's deadline. Release 10 is answered by nothing newer than 2: missed.
+        let mut book = DeadlineBook::new(1, 10, 10, 10_000_000);
+        for j in 0..=25u64 {
+            let sp = match j {
+                0..=2 => (NO_SETPOINT, NO_SETPOINT),
+                _ => (j - 1, 2),
+            };
+            book.on_state(&timed(j, sp, 10 * j + 1, 10 * j), |_| {});
+        }
+        let t = book.summary();
+        assert_eq!(t.agents[0].mpc.releases, 2, "releases 0 and 10");
+        assert_eq!(t.agents[0].mpc.misses, 1);
+        assert_eq!(t.agents[0].mpc.first_misses, vec![10]);
+        assert_eq!(t.agents[0].mpc.plant_late, 0, "the plant was on time");
+    }
+
+    #[test]
+    fn misses_in_a_plant_catch_up_burst_are_plant_late() {
+        // The plant stalls 35 ms after tick 4, then publishes ticks 5..=8 back to back: nobody
+        // could answer 5, 6 or 7 before the next sample. Release 4 had its full window (it is
+        // decided by the sample of 5, published 39 ms after it, late as the agent is): its miss
+        // is the agent's. Ticks 11..=12 miss with the plant on time: the agent's too.
+        let mut book = DeadlineBook::new(1, 10, 10, 10_000_000);
+        let mut late = Vec::new();
+        for j in 0..=20u64 {
+            let publish = match j {
+                5..=8 => 85 + (j - 5),
+                _ => 10 * j + 1,
+            };
+            let sp = match j {
+                0 => (NO_SETPOINT, NO_SETPOINT),
+                5..=8 | 12 | 13 => (3, 0),
+                _ => (j - 1, (j - 1) / 10 * 10),
+            };
+            book.on_state(&timed(j, sp, publish, 10 * j), |r| {
+                if !r.met {
+                    late.push((r.tick, r.plant_late));
+                }
+            });
+        }
+        assert_eq!(
+            late,
+            vec![
+                (4, false),
+                (5, true),
+                (6, true),
+                (7, true),
+                (11, false),
+                (12, false)
+            ]
+        );
+        let t = book.summary();
+        assert_eq!((t.agents[0].inner.misses, t.agents[0].inner.plant_late), (6, 3));
+        assert_eq!(t.agents[0].inner.agent_misses(), 3);
+        assert_eq!(t.plant.overruns, 3, "ticks 5, 6 and 7 woke more than 10 ms late");
+        // The contract: 3 agent misses of 20 inner releases break a rate of 0.001; 3 overruns of
+        // 21 ticks break the plant's 1 in 100.
+        let v = t.violations(&Contract::default(), 0.01);
+        assert_eq!(v.len(), 2, "{v:?}");
+        assert!(v[0].starts_with("agent 0: 3 of 20 inner-loop releases missed (allowed 0) (3 more plant-late)"), "{v:?}");
+        assert!(v[1].starts_with("plant: 3 of 21 ticks"), "{v:?}");
+        assert!(v[1].contains("cut 0 MPC and 3 inner-loop windows short"), "{v:?}");
+        let lenient = Contract {
+            max_inner_miss_rate: 0.2,
+            max_plant_overrun_rate: 0.2,
+            ..Contract::default()
+        };
+        assert!(t.violations(&lenient, 0.01).is_empty());
+    }
+
+    #[test]
+    fn lockstep_misses_are_never_plant_late() {
+        let mut book = DeadlineBook::new(1, 10, 10, 10_000_000);
+        for j in 0..=12u64 {
+            // Lockstep samples carry no ideal time, and are published microseconds apart.
+            let mut s = state(j, &[(NO_SETPOINT, NO_SETPOINT)]);
+            s.publish_ns = 1_000 + j * 1_000;
+            book.on_state(&s, |_| {});
+        }
+        let t = book.summary();
+        assert_eq!(t.agents[0].inner.misses, 12);
+        assert_eq!(t.agents[0].inner.plant_late, 0);
+        assert_eq!(t.agents[0].mpc.plant_late, 0);
     }
 
     #[test]

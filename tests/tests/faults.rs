@@ -274,7 +274,10 @@ fn a_stalled_agent_resumes_on_fresh_state_and_never_acts_on_pre_stall_data() {
     for uav in [1usize, 2] {
         assert!(u(&agents[uav]["mpc"], "misses") >= 3, "{}", agents[uav]);
     }
-    assert_eq!(u(&agents[0]["mpc"], "misses"), 0, "{}", agents[0]);
+    // UAV 0's agent ran throughout: none of its misses is its own (a host stall can cut a window
+    // short, which the monitor counts as plant-late).
+    let own = u(&agents[0]["mpc"], "misses") - u(&agents[0]["mpc"], "plant_late");
+    assert_eq!(own, 0, "{}", agents[0]);
     assert!(!fault_events(&msgs, "agent_stall", Some(2)).is_empty());
 }
 

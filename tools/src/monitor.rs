@@ -48,6 +48,10 @@ pub struct Args {
     /// With --check: inner-loop misses allowed per agent, as a fraction of its releases.
     #[arg(long, default_value_t = 0.001)]
     pub max_inner_miss_rate: f64,
+    /// With --check: plant ticks allowed to wake more than one period late (a host stall), as a
+    /// fraction of its ticks. The misses such a tick causes are plant-late, not the agents'.
+    #[arg(long, default_value_t = 0.01)]
+    pub max_plant_overrun_rate: f64,
     /// Write the final report (the summary with its timing section) as JSON.
     #[arg(long)]
     pub json: Option<PathBuf>,
@@ -107,6 +111,7 @@ pub fn main(args: Args) -> ExitCode {
     let contract = Contract {
         max_mpc_misses: args.max_misses,
         max_inner_miss_rate: args.max_inner_miss_rate,
+        max_plant_overrun_rate: args.max_plant_overrun_rate,
     };
     let progress = args
         .progress
@@ -897,6 +902,18 @@ pub fn table(t: &TimingSummary, new_misses: &[[u64; 2]]) -> Vec<(String, bool)> 
         ),
         p.overruns > 0,
     ));
+    // Misses no agent could have avoided: the plant published the deadline's sample early.
+    let (mpc_late, inner_late) = t.agents.iter().fold((0, 0), |(m, i), a| {
+        (m + a.mpc.plant_late, i + a.inner.plant_late)
+    });
+    if mpc_late + inner_late > 0 {
+        rows.push((
+            format!(
+                "of the misses, plant-late (windows the plant cut short): mpc {mpc_late}, inner {inner_late}"
+            ),
+            false,
+        ));
+    }
     // Misses against the setpoints the plant dropped on purpose: each drop costs a miss.
     if t.dropped_setpoints > 0 {
         let hit: Vec<_> = t

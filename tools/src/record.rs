@@ -67,7 +67,8 @@ const TARGET_SCHEMA: &str = r#"{"type":"object","title":"encircle.Target","prope
 "t":{"type":"number"},"x":{"type":"number"},"y":{"type":"number"},"vx":{"type":"number"},"vy":{"type":"number"}}}"#;
 const TIMING_SCHEMA: &str = r#"{"type":"object","title":"encircle.Timing","description":"one loop of one agent, once per simulated second, cumulative",
 "properties":{"t":{"type":"number"},"releases":{"type":"integer"},"responses":{"type":"integer"},"misses":{"type":"integer"},
-"new_misses":{"type":"integer","description":"misses since the previous message"},"response_p50_ns":{"type":"integer"},
+"new_misses":{"type":"integer","description":"misses since the previous message"},
+"plant_late":{"type":"integer","description":"of the misses, those whose window the plant cut short"},"response_p50_ns":{"type":"integer"},
 "response_p99_ns":{"type":"integer"},"response_max_ns":{"type":"integer"}}}"#;
 const JITTER_SCHEMA: &str = r#"{"type":"object","title":"encircle.PlantJitter","properties":{
 "t":{"type":"number"},"tick":{"type":"integer"},"lateness_ns":{"type":"integer","description":"wake time minus ideal tick time"},"overrun":{"type":"boolean"}}}"#;
@@ -358,6 +359,7 @@ struct TimingMsg {
     responses: u64,
     misses: u64,
     new_misses: u64,
+    plant_late: u64,
     response_p50_ns: u64,
     response_p99_ns: u64,
     response_max_ns: u64,
@@ -849,6 +851,7 @@ impl Recorder {
             responses: stats.responses,
             misses: stats.misses,
             new_misses: stats.misses - last,
+            plant_late: stats.plant_late,
             response_p50_ns: r.p50_ns,
             response_p99_ns: r.p99_ns,
             response_max_ns: r.max_ns,

@@ -66,6 +66,10 @@ pub struct Args {
     /// With --check: inner-loop misses allowed per agent, as a fraction of its releases.
     #[arg(long, default_value_t = 0.001)]
     pub max_inner_miss_rate: f64,
+    /// With --check: plant ticks allowed to wake more than one period late (a host stall), as a
+    /// fraction of its ticks. The misses such a tick causes are plant-late, not the agents'.
+    #[arg(long, default_value_t = 0.01)]
+    pub max_plant_overrun_rate: f64,
     /// No progress display.
     #[arg(long)]
     pub quiet: bool,
@@ -389,9 +393,10 @@ fn launch(
     let record_arg = record.to_string_lossy().into_owned();
     let mut start_all = || -> Result<(), String> {
         let mut monitor = vec!["monitor", "--quiet", "--record", &record_arg];
-        let (max_misses, max_rate) = (
+        let (max_misses, max_rate, max_overruns) = (
             args.max_misses.to_string(),
             args.max_inner_miss_rate.to_string(),
+            args.max_plant_overrun_rate.to_string(),
         );
         if args.check {
             monitor.extend([
@@ -400,6 +405,8 @@ fn launch(
                 &max_misses,
                 "--max-inner-miss-rate",
                 &max_rate,
+                "--max-plant-overrun-rate",
+                &max_overruns,
             ]);
         }
         if !args.quiet {

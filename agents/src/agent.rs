@@ -614,6 +614,10 @@ pub fn run(scenario: &Scenario, domain: &Domain, uav: usize) -> Result<AgentRepo
     let mut error = None;
     let mut prev_t_ns: Option<u64> = None;
     let stale_after_ns = (scenario.timing.setpoint_timeout * 1e9) as u64;
+    // Across a link the state's publish stamp is another host's clock: age is then measured
+    // from this agent's own reading of the sample (a stall mid-computation), and the plant,
+    // which judges setpoints by tick, drops what the link delivered too late.
+    let far = scenario.deploy.is_far(uav);
 
     let sources = [
         Source {
@@ -669,7 +673,12 @@ pub fn run(scenario: &Scenario, domain: &Domain, uav: usize) -> Result<AgentRepo
         }
         let view = StateView::from(state);
         let send = |sp: &Setpoint, report: &mut AgentReport| {
-            if !lockstep && monotonic_ns().saturating_sub(sp.state_publish_ns) > stale_after_ns {
+            let since = if far {
+                sp.release_ns
+            } else {
+                sp.state_publish_ns
+            };
+            if !lockstep && monotonic_ns().saturating_sub(since) > stale_after_ns {
                 // Computed before a stall (SIGSTOP in the middle of a solve): too old to send.
                 report.stale_discarded += 1;
                 return;

@@ -272,11 +272,22 @@ pub mod fault_kind {
     /// params[0], params[1]: force Fx, Fy (N); params[2]: profile, 0 = step, 1 = 1 − cos.
     pub const WIND_GUST: u32 = 11;
     pub const PLANT_CRASH: u32 = 12;
+    /// The link between two sides of a deployment carries nothing for the duration (the near
+    /// side's tunnel stops relaying, both ways).
+    pub const LINK_CUT: u32 = 13;
     /// The launcher saw a process end. `uav` is the UAV, or [`super::PLANT`]; params[0] is the
     /// signal (or −exit code); params[1] the pid.
     pub const PROCESS_EXIT: u32 = 100;
     /// The launcher restarted a process. params[1]: the new pid.
     pub const PROCESS_RESTART: u32 = 101;
+    /// A tunnel stopped carrying (an injected `link_cut`). `uav` is [`super::NO_UAV`].
+    pub const LINK_DOWN: u32 = 102;
+    /// A tunnel carries again.
+    pub const LINK_UP: u32 = 103;
+    /// The far side of a deployment is up: its agents subscribed and its tunnel runs. The far
+    /// launcher repeats it until the first state arrives; the near launcher starts the plant on it.
+    /// params[0]: the far side's agents.
+    pub const SIDE_READY: u32 = 104;
 
     /// The scenario name of a kind.
     pub fn name(kind: u32) -> &'static str {
@@ -293,8 +304,12 @@ pub mod fault_kind {
             GARBAGE => "garbage",
             WIND_GUST => "wind_gust",
             PLANT_CRASH => "plant_crash",
+            LINK_CUT => "link_cut",
             PROCESS_EXIT => "process_exit",
             PROCESS_RESTART => "process_restart",
+            LINK_DOWN => "link_down",
+            LINK_UP => "link_up",
+            SIDE_READY => "side_ready",
             _ => "unknown",
         }
     }
@@ -308,6 +323,8 @@ pub mod fault_source {
     pub const INJECT: u32 = 1;
     /// The launcher, about its processes.
     pub const LAUNCHER: u32 = 2;
+    /// A tunnel, about its link.
+    pub const LINK: u32 = 3;
 }
 
 /// A fault on the `fault` service (injector → plant, agents and monitor), or a process event

@@ -33,7 +33,67 @@ pub struct Scenario {
     pub supervisor: Supervisor,
     /// `[[fault]]`: the fault timeline (DESIGN §5), in sim time.
     pub fault: Vec<Fault>,
+    /// `[deploy]`: which agents run on the far side of a Zenoh link (DESIGN §8).
+    pub deploy: Deploy,
     pub debug: Debug,
+}
+
+/// `[deploy]`: a run over two sides, each its own iceoryx2 domain, bridged by iceoryx2's Zenoh
+/// tunnel. The near side holds the plant, the monitor (and record) and the other agents; the far
+/// side the agents of `far_agents`. Empty `far_agents`: one host, no tunnel.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Deploy {
+    /// The UAVs whose agents run on the far side.
+    pub far_agents: Vec<usize>,
+    /// The Zenoh endpoint the near side's tunnel listens on (`tcp/host:port`).
+    pub listen: String,
+    /// The endpoint the far side's tunnel connects to; empty: `listen`.
+    pub connect: String,
+    /// Run the far side (its launcher, agents and tunnel) in this network namespace, made
+    /// beforehand (`ip netns add`); empty: the host's. Only for a far side started by the near
+    /// launcher on the same machine.
+    pub netns: String,
+    /// How long either side waits for the other: the near launcher for the far side to come
+    /// up, the far side for the plant's first state (and, later, for any state), s.
+    pub connect_timeout: f64,
+    /// The near launcher starts the far side on this machine (in `netns` if set). Off: the far
+    /// side is started elsewhere, with `encircle run --far` and the same run id.
+    pub start_far: bool,
+}
+
+impl Default for Deploy {
+    fn default() -> Self {
+        Self {
+            far_agents: Vec::new(),
+            listen: "tcp/127.0.0.1:7447".into(),
+            connect: String::new(),
+            netns: String::new(),
+            connect_timeout: 30.0,
+            start_far: true,
+        }
+    }
+}
+
+impl Deploy {
+    /// Whether the run spans two sides.
+    pub fn is_split(&self) -> bool {
+        !self.far_agents.is_empty()
+    }
+
+    /// Whether the agent of `uav` runs on the far side.
+    pub fn is_far(&self, uav: usize) -> bool {
+        self.far_agents.contains(&uav)
+    }
+
+    /// The endpoint the far side connects to.
+    pub fn connect_endpoint(&self) -> &str {
+        if self.connect.is_empty() {
+            &self.listen
+        } else {
+            &self.connect
+        }
+    }
 }
 
 /// `[supervisor]`: how `encircle run` treats a child that dies before the end of the run.
@@ -88,6 +148,8 @@ pub enum FaultKind {
     WindGust,
     /// The plant is SIGKILLed at `at`.
     PlantCrash,
+    /// The link between the two sides of a `[deploy]` carries nothing for `duration`.
+    LinkCut,
 }
 
 impl FaultKind {
@@ -107,6 +169,7 @@ impl FaultKind {
             Self::Garbage => k::GARBAGE,
             Self::WindGust => k::WIND_GUST,
             Self::PlantCrash => k::PLANT_CRASH,
+            Self::LinkCut => k::LINK_CUT,
         }
     }
 }
@@ -585,6 +648,7 @@ impl Default for Scenario {
             record: Record::default(),
             supervisor: Supervisor::default(),
             fault: Vec::new(),
+            deploy: Deploy::default(),
             debug: Debug::default(),
         }
     }
@@ -1397,7 +1461,57 @@ fn validate(s: &Scenario) -> Result<(), Invalid> {
     for (i, f) in s.fault.iter().enumerate() {
         validate_fault(s, i, f)?;
     }
-    Ok(())
+    validate_deploy(s)
+}
+
+/// `[deploy]`: far agents that exist, once each; realtime, one process per UAV; endpoints that
+/// name a protocol.
+fn validate_deploy(s: &Scenario) -> Result<(), Invalid> {
+    let d = &s.deploy;
+    for (i, &u) in d.far_agents.iter().enumerate() {
+        check(u < s.swarm.n, "deploy.far_agents", || {
+            format!(
+                "[{i}] = {u} names a UAV that does not exist: allowed 0..{}",
+                s.swarm.n
+            )
+        })?;
+        check(!d.far_agents[..i].contains(&u), "deploy.far_agents", || {
+            format!("[{i}] = {u} is listed twice")
+        })?;
+    }
+    if !d.is_split() {
+        return Ok(());
+    }
+    check(s.timing.mode == Mode::Realtime, "deploy.far_agents", || {
+        "needs timing.mode = \"realtime\": a lockstep plant would wait on the link every tick, \
+         and its lossless delivery would stall on it"
+            .into()
+    })?;
+    check(s.swarm.agents_per_process == 1, "deploy.far_agents", || {
+        "needs swarm.agents_per_process = 1".into()
+    })?;
+    for (key, ep) in [("deploy.listen", &d.listen), ("deploy.connect", &d.connect)] {
+        let ok = ep.is_empty() && key == "deploy.connect"
+            || ep
+                .split_once('/')
+                .is_some_and(|(proto, addr)| !proto.is_empty() && !addr.is_empty());
+        check(ok, key, || {
+            format!("= {ep:?} is not a Zenoh endpoint: allowed \"tcp/host:port\" and the like")
+        })?;
+    }
+    check(
+        d.netns
+            .bytes()
+            .all(|b| b.is_ascii_alphanumeric() || b == b'-' || b == b'_'),
+        "deploy.netns",
+        || {
+            format!(
+                "= {:?} is not a namespace name: allowed letters, digits, - and _",
+                d.netns
+            )
+        },
+    )?;
+    positive("deploy.connect_timeout", d.connect_timeout)
 }
 
 /// One `[[fault]]` entry; keys are named `fault[i].key`.
@@ -1439,6 +1553,11 @@ fn validate_fault(s: &Scenario, i: usize, f: &Fault) -> Result<(), Invalid> {
         FaultKind::AgentCrash | FaultKind::AgentStall => {
             check(matches!(f.uav, UavSelect::One(_)), &key("uav"), || {
                 format!("{:?} needs one UAV: allowed 0..{}", f.kind, s.swarm.n).to_lowercase()
+            })?;
+        }
+        FaultKind::LinkCut => {
+            check(s.deploy.is_split(), &key("kind"), || {
+                "= \"link_cut\" needs a link: deploy.far_agents is empty".into()
             })?;
         }
         FaultKind::PlantCrash => {

@@ -111,10 +111,18 @@ impl std::error::Error for TransportError {}
 #[derive(Clone)]
 pub struct Domain {
     run_id: String,
+    /// What isolates the domain: the run id, or `<run id>.far` for the far side of a link.
+    key: String,
     config: Config,
     lockstep: bool,
     n: usize,
+    /// Every service leaves room for a tunnel's ports (a publisher, a subscriber, a notifier and
+    /// a listener, and the tunnel's own wake listeners).
+    bridged: bool,
 }
+
+/// The ports a tunnel adds to each service it bridges (its relay's, and its wake listener).
+const TUNNEL_PORTS: usize = 2;
 
 impl Domain {
     /// The domain of run `run_id`, for a swarm of `n` UAVs. `lockstep` selects lossless delivery
@@ -128,21 +136,75 @@ impl Domain {
         if !valid {
             return Err(TransportError::InvalidRunId(run_id.into()));
         }
+        Ok(Self {
+            run_id: run_id.into(),
+            key: run_id.into(),
+            config: Self::config_for(run_id)?,
+            lockstep,
+            n: n.clamp(1, MAX_UAVS),
+            bridged: false,
+        })
+    }
+
+    /// This domain as one side of a link (DESIGN §8): its services leave room for a tunnel's
+    /// ports, and the far side is a domain of its own (`<run id>.far`) with the same service
+    /// names, so that the tunnel can bridge the two.
+    pub fn bridged(mut self, far: bool) -> Result<Self, TransportError> {
+        self.bridged = true;
+        if far {
+            let key = Self::far_key(&self.run_id);
+            if key.len() > MAX_RUN_ID {
+                return Err(TransportError::InvalidRunId(format!(
+                    "{} (a run over a link needs an id of at most {} characters)",
+                    self.run_id,
+                    MAX_RUN_ID - 4
+                )));
+            }
+            self.config = Self::config_for(&key)?;
+            self.key = key;
+        }
+        Ok(self)
+    }
+
+    /// The key of the far side's domain of run `run_id`: its files are `prefix_for(key)`, its
+    /// root `root_for(key)`.
+    pub fn far_key(run_id: &str) -> String {
+        format!("{run_id}.far")
+    }
+
+    fn config_for(key: &str) -> Result<Config, TransportError> {
         let mut config = Config::default();
         let bad = |e: &dyn fmt::Debug| TransportError::CreateNode {
             reason: format!("{e:?}"),
         };
         config.global.prefix =
-            FileName::new(Self::prefix_for(run_id).as_bytes()).map_err(|e| bad(&e))?;
+            FileName::new(Self::prefix_for(key).as_bytes()).map_err(|e| bad(&e))?;
         config
             .global
-            .set_root_path(&Path::new(Self::root_for(run_id).as_bytes()).map_err(|e| bad(&e))?);
-        Ok(Self {
-            run_id: run_id.into(),
-            config,
-            lockstep,
-            n: n.clamp(1, MAX_UAVS),
-        })
+            .set_root_path(&Path::new(Self::root_for(key).as_bytes()).map_err(|e| bad(&e))?);
+        Ok(config)
+    }
+
+    /// The iceoryx2 configuration of the domain, for a tunnel's node.
+    pub fn config(&self) -> &Config {
+        &self.config
+    }
+
+    /// What isolates the domain (the run id, or the far side's key): for
+    /// [`Domain::root_for`] and [`Domain::remove_files`].
+    pub fn key(&self) -> &str {
+        &self.key
+    }
+
+    /// Whether the domain is one side of a link.
+    pub fn is_bridged(&self) -> bool {
+        self.bridged
+    }
+
+    /// The name every service of the run starts with (`encircle/<run id>/`): what a tunnel
+    /// bridges.
+    pub fn service_prefix(&self) -> String {
+        format!("encircle/{}/", self.run_id)
     }
 
     /// The file prefix of a run's resources in `/dev/shm`: `iox2_e` and a 48-bit FNV-1a hash of
@@ -222,6 +284,12 @@ impl Domain {
         max_nodes: usize,
     ) -> Result<(String, PubSubFactory<Svc, T, ()>), TransportError> {
         let name = self.name(suffix)?;
+        let extra = if self.bridged { TUNNEL_PORTS } else { 0 };
+        let (max_publishers, max_subscribers, max_nodes) = (
+            max_publishers + extra,
+            max_subscribers + extra,
+            max_nodes + extra,
+        );
         let factory = node
             .service_builder(&name)
             .publish_subscribe::<T>()
@@ -248,6 +316,8 @@ impl Domain {
         max_listeners: usize,
     ) -> Result<(String, EventFactory<Svc>), TransportError> {
         let name = self.name(suffix)?;
+        let extra = if self.bridged { TUNNEL_PORTS } else { 0 };
+        let (max_notifiers, max_listeners) = (max_notifiers + extra, max_listeners + extra);
         let factory = node
             .service_builder(&name)
             .event()
@@ -507,6 +577,31 @@ impl Domain {
             _factories: factories,
             _event: event,
         })
+    }
+
+    /// How many subscribers the state service has now (agents, recorders, a tunnel's relay).
+    pub fn state_subscribers(&self, node: &Node<Svc>) -> Result<usize, TransportError> {
+        let (_, pubsub, _) = self.state_services(node)?;
+        Ok(pubsub.dynamic_config().number_of_subscribers())
+    }
+
+    /// Listeners on the state and the setpoint events, for a tunnel to wake on what its side
+    /// publishes. (The tunnel's own relayed notifications skip its node's listeners.)
+    pub fn wake_listeners(&self, node: &Node<Svc>) -> Result<Vec<Listener<Svc>>, TransportError> {
+        let (_, _, state) = self.state_services(node)?;
+        let setpoint = self.setpoint_event(node)?;
+        [("state", state), ("setpoint", setpoint)]
+            .into_iter()
+            .map(|(name, event)| {
+                event
+                    .listener_builder()
+                    .create()
+                    .map_err(|e| TransportError::CreatePort {
+                        service: name.into(),
+                        reason: format!("{e:?}"),
+                    })
+            })
+            .collect()
     }
 
     /// The launcher's side of the control service.

@@ -194,6 +194,15 @@ pub struct AgentTiming {
     pub removed_ticks: u64,
     /// [`SetpointKind::Skip`](crate::msg::SetpointKind::Skip) answers received: not responses.
     pub skips: u64,
+    /// State publish → the monitor's receipt of the setpoint, both on the plant host's clock
+    /// (the monitor runs beside the plant): a round trip that does not depend on two hosts'
+    /// clocks agreeing.
+    pub round_trip: LatencyHistogram,
+    /// The round trip less the agent's own time (its wake-up to its publish, a duration on its
+    /// own clock): what the transport (shared memory, or the link and the tunnels) took.
+    pub transport: LatencyHistogram,
+    /// The agent runs on the far side of a link: its response times are round trips.
+    pub far: bool,
     /// Open MPC releases (tick, the plant's publish time of that tick), oldest first; at most
     /// `pending_len` are in use.
     pending: [(u64, u64); 8],
@@ -211,6 +220,15 @@ pub struct AgentTimingSummary {
     pub mpc: LoopSummary,
     pub inner: LoopSummary,
     pub solve: LatencySummary,
+    /// State publish → the monitor's receipt of the setpoint, on the plant host's clock.
+    #[serde(default)]
+    pub round_trip: LatencySummary,
+    /// The round trip less the agent's own time: the transport's share.
+    #[serde(default)]
+    pub transport: LatencySummary,
+    /// The agent ran on the far side of a link.
+    #[serde(default)]
+    pub far: bool,
     /// Setpoints the plant dropped on purpose: compare with the misses they cause.
     #[serde(default)]
     pub dropped_setpoints: u64,
@@ -294,6 +312,9 @@ impl DeadlineBook {
                     mpc: LoopStats::new(),
                     inner: LoopStats::new(),
                     solve: LatencyHistogram::with_precision(10_000_000_000, 2),
+                    round_trip: LatencyHistogram::with_precision(10_000_000_000, 2),
+                    transport: LatencyHistogram::with_precision(10_000_000_000, 2),
+                    far: false,
                     dropped_setpoints: 0,
                     removed_ticks: 0,
                     skips: 0,
@@ -414,19 +435,40 @@ impl DeadlineBook {
         }
     }
 
-    /// Accounts for one setpoint; returns its response time (state publish → setpoint publish).
-    /// A [`SetpointKind::Skip`](crate::msg::SetpointKind::Skip) carries no command: it is counted,
+    /// Marks the agents of `uavs` as running on the far side of a link.
+    pub fn set_far(&mut self, uavs: &[usize]) {
+        for &u in uavs {
+            if let Some(a) = self.agents.get_mut(u) {
+                a.far = true;
+            }
+        }
+    }
+
+    /// Accounts for one setpoint, which the monitor received at `recv_ns` (its clock, the
+    /// plant's host's); returns its response time: state publish → setpoint publish, or for an
+    /// agent on the far side of a link (another host's clock), the round trip. A
+    /// [`SetpointKind::Skip`](crate::msg::SetpointKind::Skip) carries no command: it is counted,
     /// and is not a response.
-    pub fn on_setpoint(&mut self, sp: &Setpoint) -> Option<u64> {
+    pub fn on_setpoint(&mut self, sp: &Setpoint, recv_ns: u64) -> Option<u64> {
         let a = self.agents.get_mut(sp.uav as usize)?;
         if sp.is_skip() {
             a.skips += 1;
             return None;
         }
-        let response = sp
-            .publish_ns
-            .checked_sub(sp.state_publish_ns)
-            .filter(|_| sp.state_publish_ns > 0)?;
+        if sp.state_publish_ns == 0 {
+            return None;
+        }
+        let round_trip = recv_ns.checked_sub(sp.state_publish_ns);
+        if let Some(rt) = round_trip {
+            a.round_trip.record(rt);
+            let own = sp.publish_ns.saturating_sub(sp.release_ns);
+            a.transport.record(rt.saturating_sub(own));
+        }
+        let response = if a.far {
+            round_trip?
+        } else {
+            sp.publish_ns.checked_sub(sp.state_publish_ns)?
+        };
         if sp.is_mpc() {
             a.mpc.response.record(response);
             a.solve.record(sp.solve_ns);
@@ -446,6 +488,9 @@ impl DeadlineBook {
                 mpc: a.mpc.summary(),
                 inner: a.inner.summary(),
                 solve: a.solve.summary(),
+                round_trip: a.round_trip.summary(),
+                transport: a.transport.summary(),
+                far: a.far,
                 dropped_setpoints: a.dropped_setpoints,
                 removed_ticks: a.removed_ticks,
                 skips: a.skips,
@@ -678,16 +723,30 @@ mod tests {
             ]
         );
         let t = book.summary();
-        assert_eq!((t.agents[0].inner.misses, t.agents[0].inner.plant_late), (6, 3));
+        assert_eq!(
+            (t.agents[0].inner.misses, t.agents[0].inner.plant_late),
+            (6, 3)
+        );
         assert_eq!(t.agents[0].inner.agent_misses(), 3);
-        assert_eq!(t.plant.overruns, 3, "ticks 5, 6 and 7 woke more than 10 ms late");
+        assert_eq!(
+            t.plant.overruns, 3,
+            "ticks 5, 6 and 7 woke more than 10 ms late"
+        );
         // The contract: 3 agent misses of 20 inner releases break a rate of 0.001; 3 overruns of
         // 21 ticks break the plant's 1 in 100.
         let v = t.violations(&Contract::default(), 0.01);
         assert_eq!(v.len(), 2, "{v:?}");
-        assert!(v[0].starts_with("agent 0: 3 of 20 inner-loop releases missed (allowed 0) (3 more plant-late)"), "{v:?}");
+        assert!(
+            v[0].starts_with(
+                "agent 0: 3 of 20 inner-loop releases missed (allowed 0) (3 more plant-late)"
+            ),
+            "{v:?}"
+        );
         assert!(v[1].starts_with("plant: 3 of 21 ticks"), "{v:?}");
-        assert!(v[1].contains("cut 0 MPC and 3 inner-loop windows short"), "{v:?}");
+        assert!(
+            v[1].contains("cut 0 MPC and 3 inner-loop windows short"),
+            "{v:?}"
+        );
         let lenient = Contract {
             max_inner_miss_rate: 0.2,
             max_plant_overrun_rate: 0.2,
@@ -740,10 +799,49 @@ mod tests {
             solve_ns: 40_000,
             ..Default::default()
         };
-        assert_eq!(book.on_setpoint(&sp), Some(50_000));
+        assert_eq!(book.on_setpoint(&sp, 61_000), Some(50_000));
         let t = book.summary();
         assert_eq!(t.agents[0].mpc.response.count, 1);
         assert!((t.agents[0].solve.p50_ns as f64 - 40_000.0).abs() < 500.0);
+    }
+
+    #[test]
+    fn a_far_agent_is_timed_by_round_trip_on_the_plant_hosts_clock() {
+        // Agent 1 is across a link, its host's clock 5 s ahead: its publish stamp means nothing
+        // against the plant's. The round trip (state publish → receipt here) and the agent's own
+        // time (release → publish, one clock) do.
+        let mut book = DeadlineBook::new(2, 10, 10, 10_000_000);
+        book.set_far(&[1]);
+        let near = Setpoint {
+            uav: 0,
+            kind: SetpointKind::Inner as u32,
+            state_publish_ns: 1_000_000,
+            release_ns: 1_060_000,
+            publish_ns: 1_100_000,
+            ..Default::default()
+        };
+        let skew = 5_000_000_000;
+        let far = Setpoint {
+            uav: 1,
+            release_ns: skew + 3_000_000,
+            publish_ns: skew + 3_040_000,
+            ..near
+        };
+        assert_eq!(book.on_setpoint(&near, 1_150_000), Some(100_000));
+        assert_eq!(
+            book.on_setpoint(&far, 7_000_000),
+            Some(6_000_000),
+            "a round trip"
+        );
+        let t = book.summary();
+        let (n, f) = (&t.agents[0], &t.agents[1]);
+        assert!(!n.far && f.far);
+        let close = |a: u64, b: u64| (a as f64 - b as f64).abs() <= b as f64 * 0.01;
+        assert!(close(n.round_trip.p50_ns, 150_000), "{:?}", n.round_trip);
+        assert!(close(n.transport.p50_ns, 110_000), "{:?}", n.transport);
+        assert!(close(f.round_trip.p50_ns, 6_000_000), "{:?}", f.round_trip);
+        assert!(close(f.transport.p50_ns, 5_960_000), "{:?}", f.transport);
+        assert!(close(f.inner.response.p50_ns, 6_000_000));
     }
 
     #[test]
@@ -789,7 +887,7 @@ mod tests {
             publish_ns: 51_000,
             ..Default::default()
         };
-        assert_eq!(book.on_setpoint(&skip), None);
+        assert_eq!(book.on_setpoint(&skip, 61_000), None);
         for (j, dropped) in [(0u64, 0u32), (1, 2), (2, 5), (3, 5), (10, 1), (11, 3)] {
             let mut s = state(j, &[(j.saturating_sub(1), 0)]);
             s.uavs[0].dropped_setpoints = dropped;

@@ -136,6 +136,8 @@ impl Drop for Launched {
         }
         if !self.run_id.is_empty() {
             Domain::remove_files(&self.run_id);
+            // The far side of a run over a link, if it had one.
+            Domain::remove_files(&Domain::far_key(&self.run_id));
         }
     }
 }

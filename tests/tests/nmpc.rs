@@ -149,8 +149,12 @@ fn every_shipped_scenario_runs() {
         let path = f.path();
         let name = f.file_name().to_string_lossy().into_owned();
         // Fault scenarios and the realtime four-UAV bench are run by tests/faults.rs, the
-        // thousand-UAV case by tests/scale.rs.
-        if name.starts_with("faults-") || name == "four-uavs.toml" || name == "scale-1000.toml" {
+        // thousand-UAV case by tests/scale.rs, the runs over a link by tests/link.rs.
+        if name.starts_with("faults-")
+            || name.starts_with("link-")
+            || name == "four-uavs.toml"
+            || name == "scale-1000.toml"
+        {
             continue;
         }
         if path.extension().is_some_and(|x| x == "toml") {

@@ -32,6 +32,9 @@ pub struct RunArgs {
     /// Override a scenario key (`section.key=value`); repeatable.
     #[arg(long = "set", value_name = "KEY=VALUE")]
     pub set: Vec<String>,
+    /// Join the far side's domain of a run over a link (`[deploy]`), not the near side's.
+    #[arg(long)]
+    pub far: bool,
 }
 
 impl RunArgs {
@@ -48,11 +51,26 @@ impl RunArgs {
     }
 
     pub fn domain(&self, scenario: &Scenario) -> Result<Domain, TransportError> {
-        Domain::new(
-            &self.domain,
-            scenario.swarm.n,
-            scenario.timing.mode == encircle_runtime::scenario::Mode::Lockstep,
-        )
+        side_domain(&self.domain, scenario, self.far)
+    }
+}
+
+/// The domain of run `run_id` on its near side, or on its far side (`far`) of a `[deploy]` link.
+pub fn side_domain(run_id: &str, scenario: &Scenario, far: bool) -> Result<Domain, TransportError> {
+    let d = Domain::new(
+        run_id,
+        scenario.swarm.n,
+        scenario.timing.mode == encircle_runtime::scenario::Mode::Lockstep,
+    )?;
+    if scenario.deploy.is_split() {
+        d.bridged(far)
+    } else if far {
+        Err(TransportError::InvalidRunId(format!(
+            "{run_id}: --far joins the far side of a link, and this scenario has none \
+             (deploy.far_agents is empty)"
+        )))
+    } else {
+        Ok(d)
     }
 }
 

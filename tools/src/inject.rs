@@ -198,6 +198,9 @@ fn fault_of(a: &Args, s: &Scenario) -> Result<Fault, String> {
     if matches!(kind, K::AgentCrash | K::AgentStall) && a.uav.is_none() {
         return Err(format!("{name} needs --uav I: allowed 0..{n}"));
     }
+    if kind == K::LinkCut && !s.deploy.is_split() {
+        return Err("link_cut needs a run over a link: its deploy.far_agents is empty".into());
+    }
     if kind == K::PlantCrash && s.timing.mode != Mode::Realtime {
         return Err(
             "plant_crash needs a realtime run: a lockstep plant has no clock to resume on".into(),

@@ -252,6 +252,7 @@ fn monitor(
         faults: Faults::new(&scenario.fault),
         plant_lost: false,
     };
+    acc.book.set_far(&scenario.deploy.far_agents);
     let mut error: Option<MonitorError> = None;
     let mut last_view = monotonic_ns();
     let timing_every = scenario.plant.rate_hz.round().max(1.0) as u64;
@@ -268,6 +269,9 @@ fn monitor(
         };
 
     let drain = |acc: &mut Accounts, rec: &mut Option<Recorder>| -> Result<(), MonitorError> {
+        // Setpoint receipt times are this wake-up's, on this host's (the plant's) clock: round
+        // trips need no other clock.
+        let recv_ns = monotonic_ns();
         // States first, so that every setpoint finds the time of its tick.
         while let Some(sample) = state_rx.receive()? {
             let s = sample.payload();
@@ -338,7 +342,7 @@ fn monitor(
                 } else {
                     tick * tick_ns
                 };
-                let response = acc.book.on_setpoint(sp);
+                let response = acc.book.on_setpoint(sp, recv_ns);
                 if sp.is_mpc() {
                     acc.solve_all.record(sp.solve_ns);
                     // MaxIterations (3) and MaxTime (4) still carry a usable iterate.
@@ -660,6 +664,8 @@ struct Faults {
     /// Process events and reactions, for the summary (the first SUMMARY_REACTIONS).
     reactions: Vec<FaultEvent>,
     counts: BTreeMap<String, u64>,
+    /// A `side_ready` was recorded (the far launcher repeats it).
+    side_ready: bool,
 }
 
 fn same_fault(a: &FaultCommand, b: &FaultCommand) -> bool {
@@ -679,6 +685,7 @@ impl Faults {
             recovery: RecoveryBook::new(),
             reactions: Vec::new(),
             counts: BTreeMap::new(),
+            side_ready: false,
         }
     }
 
@@ -785,13 +792,23 @@ impl Faults {
         rec: &mut Option<Recorder>,
     ) -> Result<(), RecordError> {
         let exit = cmd.kind == fault_kind::PROCESS_EXIT;
+        if cmd.kind == fault_kind::SIDE_READY {
+            // Repeated by the far launcher until the plant starts: the first one is the news.
+            if std::mem::replace(&mut self.side_ready, true) {
+                return Ok(());
+            }
+        }
         let t_ns = if cmd.at_ns > 0 { cmd.at_ns } else { now_ns };
         let mut e = FaultEvent::new(
             t_ns as f64 / 1e9,
             event::PROCESS,
             fault_kind::name(cmd.kind),
             UavRef::of(cmd.uav),
-            "launcher",
+            if cmd.source == fault_source::LINK {
+                "link"
+            } else {
+                "launcher"
+            },
         );
         let code = cmd.params[0];
         if exit {
@@ -902,6 +919,29 @@ pub fn table(t: &TimingSummary, new_misses: &[[u64; 2]]) -> Vec<(String, bool)> 
         ),
         p.overruns > 0,
     ));
+    // Across a link: each agent's round trip on the plant host's clock, and the transport's
+    // share of it (the link and tunnels for a far agent, shared memory for a near one).
+    if t.agents.iter().any(|a| a.far) {
+        for a in &t.agents {
+            let share = if a.round_trip.p50_ns > 0 {
+                100.0 * a.transport.p50_ns as f64 / a.round_trip.p50_ns as f64
+            } else {
+                0.0
+            };
+            rows.push((
+                format!(
+                    "{:>4} {:<4} round trip p50 {:>8.1} p99 {:>8.1} µs; transport p50 {:>8.1} p99 {:>8.1} µs ({share:.0} %)",
+                    a.uav,
+                    if a.far { "far" } else { "near" },
+                    us(a.round_trip.p50_ns),
+                    us(a.round_trip.p99_ns),
+                    us(a.transport.p50_ns),
+                    us(a.transport.p99_ns),
+                ),
+                false,
+            ));
+        }
+    }
     // Misses no agent could have avoided: the plant published the deadline's sample early.
     let (mpc_late, inner_late) = t.agents.iter().fold((0, 0), |(m, i), a| {
         (m + a.mpc.plant_late, i + a.inner.plant_late)

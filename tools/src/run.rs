@@ -27,9 +27,7 @@ use std::process::{Child, Command, ExitCode, ExitStatus, Stdio};
 use std::time::{Duration, Instant};
 
 use encircle_runtime::msg::{self, control, fault_kind, fault_source, FaultCommand};
-use encircle_runtime::scenario::{
-    FaultKind, Mode, Scenario, ScenarioSource, Supervisor, UavSelect,
-};
+use encircle_runtime::scenario::{FaultKind, Scenario, ScenarioSource, Supervisor, UavSelect};
 use encircle_runtime::service::{termination_requested, Domain, FaultTx};
 
 use crate::common::load_scenario;
@@ -83,6 +81,12 @@ pub struct Args {
     /// there is. For measuring what the monitor costs.
     #[arg(long, conflicts_with = "check")]
     pub no_monitor: bool,
+    /// Be the far side of a run over a link (`[deploy]`): start the agents of
+    /// `deploy.far_agents` and a tunnel that connects to `deploy.connect`, here, and end with
+    /// the run. Give the near side's `--run-id`. (With `deploy.start_far`, the near launcher
+    /// starts this itself.)
+    #[arg(long)]
+    pub far: bool,
 }
 
 /// What a child process is.
@@ -93,6 +97,10 @@ enum Role {
     /// An agent host: UAVs `a..b` in one process (`[swarm] agents_per_process` > 1).
     Host(usize, usize),
     Plant,
+    /// This side's end of the link (`encircle-tunnel`).
+    Tunnel,
+    /// The far side's launcher (`encircle run --far`), started by the near one.
+    FarSide,
 }
 
 impl std::fmt::Display for Role {
@@ -102,6 +110,8 @@ impl std::fmt::Display for Role {
             Self::Agent(i) => write!(f, "agent {i}"),
             Self::Host(a, b) => write!(f, "agents {a}..{b}"),
             Self::Plant => write!(f, "plant"),
+            Self::Tunnel => write!(f, "tunnel"),
+            Self::FarSide => write!(f, "far side"),
         }
     }
 }
@@ -110,7 +120,7 @@ impl Role {
     /// The contract's `uav` of a process event about this child (none for the monitor).
     fn code(self) -> Option<u32> {
         match self {
-            Self::Monitor => None,
+            Self::Monitor | Self::Tunnel | Self::FarSide => None,
             Self::Agent(i) => Some(i as u32),
             // A host's events name its first UAV.
             Self::Host(a, _) => Some(a as u32),
@@ -135,6 +145,24 @@ struct Proc {
 }
 
 impl Proc {
+    fn start(
+        role: Role,
+        args: Vec<String>,
+        expected_kills: u32,
+        spawn: impl Fn(Role, &[String]) -> Result<Child, String>,
+    ) -> Result<Self, String> {
+        Ok(Self {
+            role,
+            child: spawn(role, &args)?,
+            args,
+            status: None,
+            restarts: 0,
+            restart_at: None,
+            expected_kills,
+            planned: false,
+        })
+    }
+
     /// Whether `status` is a failure of this process. A monitor that reports a broken timing
     /// contract did its job: the launcher reports the contract, not a crash.
     fn failed(&self, status: ExitStatus) -> bool {
@@ -202,8 +230,7 @@ pub fn main(args: Args) -> ExitCode {
         .run_id
         .clone()
         .unwrap_or_else(|| default_run_id(&scenario));
-    let lockstep = scenario.timing.mode == Mode::Lockstep;
-    let domain = match Domain::new(&run_id, scenario.swarm.n, lockstep) {
+    let domain = match crate::common::side_domain(&run_id, &scenario, args.far) {
         Ok(d) => d,
         Err(e) => {
             eprintln!("error: {e}");
@@ -231,6 +258,19 @@ pub fn main(args: Args) -> ExitCode {
             ExitCode::FAILURE
         }
     };
+    if args.far {
+        // The record is the near side's.
+        eprintln!(
+            "encircle: far side of run {run_id}: {} after {:.1} s",
+            if out.clean {
+                "ended cleanly"
+            } else {
+                "ended with errors"
+            },
+            out.wall.as_secs_f64()
+        );
+        return status(out.clean);
+    }
     if args.no_monitor {
         print_plant_report(&run_id, "no monitor", out.wall, &record);
         return status(out.clean);
@@ -355,7 +395,7 @@ fn launch(
 
     let node = domain.node("launcher").map_err(|e| e.to_string())?;
     // A monitor attaching to this run later finds its scenario in the domain's directory.
-    let attach = PathBuf::from(Domain::root_for(domain.run_id())).join("scenario.toml");
+    let attach = PathBuf::from(Domain::root_for(domain.key())).join("scenario.toml");
     std::fs::write(&attach, ScenarioSource::resolved_toml(scenario))
         .map_err(|e| format!("{}: {e}", attach.display()))?;
     let services = domain
@@ -368,17 +408,48 @@ fn launch(
 
     let exe =
         std::env::current_exe().map_err(|e| format!("cannot find the encircle binary: {e}"))?;
+    let split = scenario.deploy.is_split();
+    let far = args.far;
+    let tunnel_exe = exe.with_file_name("encircle-tunnel");
+    if split && !tunnel_exe.exists() {
+        return Err(format!(
+            "a run over a link needs {} (cargo build --release --workspace builds it)",
+            tunnel_exe.display()
+        ));
+    }
+    let far_record = record.with_extension("far.mcap");
     let spawn = |role: Role, args: &[String]| -> Result<Child, String> {
-        let mut cmd = Command::new(&exe);
-        cmd.arg0("encircle")
-            .args(args)
-            .arg("--domain")
-            .arg(domain.run_id())
-            .arg("--scenario")
-            .arg(&resolved);
+        let mut cmd = match role {
+            Role::Tunnel => {
+                let mut c = Command::new(&tunnel_exe);
+                c.args(args);
+                c
+            }
+            Role::FarSide if !scenario.deploy.netns.is_empty() => {
+                let mut c = Command::new("ip");
+                c.args(["netns", "exec", &scenario.deploy.netns])
+                    .arg(&exe)
+                    .args(args);
+                c
+            }
+            _ => {
+                let mut c = Command::new(&exe);
+                c.arg0("encircle").args(args);
+                c
+            }
+        };
+        if role != Role::FarSide {
+            cmd.arg("--domain")
+                .arg(domain.run_id())
+                .arg("--scenario")
+                .arg(&resolved);
+            if far {
+                cmd.arg("--far");
+            }
+        }
         cmd.stdin(Stdio::null());
         // SAFETY: prctl is async-signal-safe; the child dies with the launcher, so no orphans
-        // survive even a SIGKILLed launcher.
+        // survive a killed run.
         unsafe {
             cmd.pre_exec(|| {
                 libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGKILL);
@@ -391,6 +462,8 @@ fn launch(
     let (agent_kills, plant_kills) = planned_kills(scenario);
     let mut procs = Vec::new();
     let record_arg = record.to_string_lossy().into_owned();
+    // The plant's arguments, when it is started later (the near side waits for the far one).
+    let mut pending_plant: Option<(Vec<String>, u32)> = None;
     let mut start_all = || -> Result<(), String> {
         let mut monitor = vec!["monitor", "--quiet", "--record", &record_arg];
         let (max_misses, max_rate, max_overruns) = (
@@ -412,12 +485,18 @@ fn launch(
         if !args.quiet {
             monitor.push("--progress");
         }
-        // One state subscriber per agent process, and the recorder's.
-        let agent_procs = scenario
-            .swarm
-            .n
-            .div_ceil(scenario.swarm.agents_per_process.max(1));
-        let expect = (agent_procs + usize::from(!args.no_monitor)).to_string();
+        // The agents of this side.
+        let here = |i: usize| scenario.deploy.is_far(i) == far;
+        // One state subscriber per agent process of this side, the recorder's, and the tunnel's.
+        let agent_procs = if split {
+            (0..scenario.swarm.n).filter(|&i| here(i)).count()
+        } else {
+            scenario
+                .swarm
+                .n
+                .div_ceil(scenario.swarm.agents_per_process.max(1))
+        };
+        let expect = (agent_procs + usize::from(!args.no_monitor) + usize::from(split)).to_string();
         let plant_report = plant_report_path(record).to_string_lossy().into_owned();
         let plant = [
             "plant",
@@ -427,12 +506,12 @@ fn launch(
             &plant_report,
         ];
         let mut children: Vec<(Role, Vec<String>, u32)> = Vec::new();
-        if !args.no_monitor {
+        if !args.no_monitor && !far {
             children.push((Role::Monitor, owned(&monitor), 0));
         }
         let per = scenario.swarm.agents_per_process;
         if per <= 1 {
-            for (i, kills) in agent_kills.iter().enumerate() {
+            for (i, kills) in agent_kills.iter().enumerate().filter(|(i, _)| here(*i)) {
                 let uav = i.to_string();
                 children.push((Role::Agent(i), owned(&["agent", "--uav", &uav]), *kills));
             }
@@ -446,29 +525,53 @@ fn launch(
                 children.push((Role::Host(a, b), owned(&["agent", "--uavs", &range]), kills));
             }
         }
-        children.push((Role::Plant, owned(&plant), plant_kills));
+        if split {
+            children.push((Role::Tunnel, Vec::new(), 0));
+        }
+        if split && !far && scenario.deploy.start_far {
+            let far_args = [
+                "run",
+                &resolved.to_string_lossy(),
+                "--far",
+                "--quiet",
+                "--run-id",
+                domain.run_id(),
+                "--record",
+                &far_record.to_string_lossy(),
+            ]
+            .map(String::from)
+            .to_vec();
+            children.push((Role::FarSide, far_args, 0));
+        }
+        if split && !far {
+            pending_plant = Some((owned(&plant), plant_kills));
+        } else if !far {
+            children.push((Role::Plant, owned(&plant), plant_kills));
+        }
         for (role, args, expected_kills) in children {
-            procs.push(Proc {
-                role,
-                child: spawn(role, &args)?,
-                args,
-                status: None,
-                restarts: 0,
-                restart_at: None,
-                expected_kills,
-                planned: false,
-            });
+            procs.push(Proc::start(role, args, expected_kills, spawn)?);
         }
         Ok(())
     };
     let started_ok = start_all();
     eprintln!(
-        "encircle: run {} ({}, {} mode, N = {}, {} s): {} processes started",
+        "encircle: run {} ({}, {} mode, N = {}, {} s){}: {} processes started",
         domain.run_id(),
         scenario.name,
         scenario.timing.mode.as_str(),
         scenario.swarm.n,
         scenario.timing.duration,
+        match (split, far) {
+            (false, _) => String::new(),
+            (true, false) => format!(
+                ", near side of a link on {} (far agents {:?})",
+                scenario.deploy.listen, scenario.deploy.far_agents
+            ),
+            (true, true) => format!(
+                ", far side of a link to {}",
+                scenario.deploy.connect_endpoint()
+            ),
+        },
         procs.len()
     );
 
@@ -482,8 +585,20 @@ fn launch(
         lockstep: domain.is_lockstep(),
         record,
     };
+    // The far side: a state reader, to know when the near side's plant is on the link.
+    let far_states = if far {
+        Some(domain.state_rx(&node, 2).map_err(|e| e.to_string())?)
+    } else {
+        None
+    };
+    let far_agents = scenario.deploy.far_agents.len();
+    let link_timeout = Duration::from_secs_f64(scenario.deploy.connect_timeout);
+    let mut side_ready = false;
+    let mut last_state = Instant::now();
+    let mut last_ready_sent: Option<Instant> = None;
+    let mut seen_state = false;
     // Supervise: report every child that ends, restart what may be restarted, and end everything
-    // on Ctrl-C or when the plant has ended for good.
+    // on Ctrl-C or when the plant has ended for good (the far side: when its agents have).
     let mut interrupted = false;
     let mut monitor_died = false;
     let mut plant_done = started_ok.is_err();
@@ -503,7 +618,10 @@ fn launch(
             }
         }
         // An injection announces a crash before it signals it: those of these deaths are in.
-        let _ = fault_rx.poll(|c| note_injected_kill(&mut procs, c));
+        let _ = fault_rx.poll(|c| {
+            side_ready |= c.kind == fault_kind::SIDE_READY;
+            note_injected_kill(&mut procs, c)
+        });
         if ended.iter().any(|&(i, s)| procs[i].failed(s)) {
             // The dead one's ports go now, so that no lockstep publisher waits on its buffers.
             domain.remove_dead_nodes(&node);
@@ -517,8 +635,9 @@ fn launch(
             }
             clean &= sv.died(p, s);
             monitor_died |= p.role == Role::Monitor;
-            // A plant that is not restarted ends the run.
-            plant_done |= p.role == Role::Plant && p.restart_at.is_none();
+            // A plant that is not restarted ends the run, as does a lost link's end.
+            plant_done |= matches!(p.role, Role::Plant | Role::FarSide) && p.restart_at.is_none()
+                || p.role == Role::Tunnel && p.restart_at.is_none();
         }
         for p in procs.iter_mut() {
             if !plant_done && p.restart_at.is_some_and(|at| Instant::now() >= at) {
@@ -527,6 +646,72 @@ fn launch(
                     clean = false;
                     plant_done |= p.role == Role::Plant;
                 }
+            }
+        }
+        // The near side: the plant starts once the far side is up, across the link.
+        if let Some((plant_args, kills)) = pending_plant.take_if(|_| side_ready) {
+            match Proc::start(Role::Plant, plant_args, kills, spawn) {
+                Ok(p) => {
+                    eprintln!("encircle: the far side is up across the link; plant started");
+                    procs.push(p);
+                }
+                Err(e) => {
+                    eprintln!("error: {e}");
+                    clean = false;
+                    plant_done = true;
+                }
+            }
+        } else if pending_plant.is_some() && started.elapsed() > link_timeout {
+            eprintln!(
+                "error: the far side did not come up across the link within {} s (deploy.connect_timeout): \
+                 is it started (encircle run --far, or deploy.start_far), and does deploy.connect reach {}?",
+                link_timeout.as_secs_f64(),
+                scenario.deploy.listen
+            );
+            clean = false;
+            plant_done = true;
+        }
+        // The far side: say it is up until the plant's first state arrives; end with its agents.
+        if let Some(rx) = &far_states {
+            if matches!(rx.latest(), Ok(Some(_))) {
+                seen_state = true;
+                last_state = Instant::now();
+            }
+            let subscribed = domain.state_subscribers(&node).unwrap_or(0);
+            // Its agents, this reader and the tunnel's relay.
+            if !seen_state
+                && subscribed >= far_agents + 2
+                && last_ready_sent.is_none_or(|t| t.elapsed() > Duration::from_millis(200))
+            {
+                last_ready_sent = Some(Instant::now());
+                let ready = FaultCommand {
+                    kind: fault_kind::SIDE_READY,
+                    uav: msg::NO_UAV,
+                    params: [far_agents as f64, 0.0, 0.0, 0.0],
+                    source: fault_source::LAUNCHER,
+                    ..FaultCommand::default()
+                };
+                let _ = fault_tx.send(&ready);
+            }
+            let agents_done = procs
+                .iter_mut()
+                .filter(|p| matches!(p.role, Role::Agent(_)))
+                .all(|p| p.poll().is_some() && p.restart_at.is_none());
+            if agents_done {
+                plant_done = true;
+            } else if last_state.elapsed() > link_timeout {
+                eprintln!(
+                    "error: no state from the near side for {} s (deploy.connect_timeout): {}",
+                    link_timeout.as_secs_f64(),
+                    if seen_state {
+                        "the link or the near side is gone; ending the far side"
+                    } else {
+                        "is the near side up, and does deploy.connect reach it?"
+                    }
+                );
+                clean = false;
+                plant_done = true;
+                let _ = control_tx.send(control::SHUTDOWN);
             }
         }
         std::thread::sleep(Duration::from_millis(10));
@@ -540,7 +725,18 @@ fn launch(
         let _ = control_tx.send(control::SHUTDOWN);
     }
     let grace = Duration::from_secs(if interrupted { 3 } else { 10 });
-    if !wait_all(&mut procs, grace) {
+    // Everything but the tunnel first: the last samples and the far side's end cross the link.
+    let not_tunnel = |p: &Proc| p.role != Role::Tunnel;
+    let mut ended_in_grace = wait_all(&mut procs, grace, not_tunnel);
+    for p in procs
+        .iter_mut()
+        .filter(|p| p.role == Role::Tunnel && p.status.is_none())
+    {
+        // SAFETY: plain kill(2) on our own child's pid.
+        unsafe { libc::kill(p.child.id() as i32, libc::SIGTERM) };
+    }
+    ended_in_grace &= wait_all(&mut procs, Duration::from_secs(3), |_| true);
+    if !ended_in_grace {
         let _ = control_tx.send(control::SHUTDOWN);
         for p in procs.iter_mut().filter(|p| p.status.is_none()) {
             eprintln!(
@@ -551,7 +747,7 @@ fn launch(
             // SAFETY: plain kill(2) on our own child's pid.
             unsafe { libc::kill(p.child.id() as i32, libc::SIGTERM) };
         }
-        if !wait_all(&mut procs, Duration::from_secs(3)) {
+        if !wait_all(&mut procs, Duration::from_secs(3), |_| true) {
             for p in procs.iter_mut().filter(|p| p.status.is_none()) {
                 eprintln!("encircle: {} (pid {}) killed", p.role, p.child.id());
                 let _ = p.child.kill();
@@ -561,10 +757,10 @@ fn launch(
         clean = false;
     }
     clean &= !procs.iter().any(Proc::failed_run);
-    drop((control_tx, fault_tx, fault_rx, services, node));
-    Domain::remove_files(domain.run_id());
+    drop((control_tx, fault_tx, fault_rx, far_states, services, node));
+    Domain::remove_files(domain.key());
     let wall = started.elapsed();
-    let summary = if record.exists() && !args.no_monitor {
+    let summary = if record.exists() && !args.no_monitor && !far {
         read_summary(record).map_err(|e| e.to_string())
     } else {
         Ok(None)
@@ -634,6 +830,12 @@ impl Supervision<'_> {
                 "encircle: the record {} stops here; the swarm flies on without a recorder",
                 self.record.display()
             ),
+            Role::FarSide => {
+                eprintln!("encircle: the far side of the link is gone, and its agents with it")
+            }
+            Role::Tunnel if !can_restart => {
+                eprintln!("encircle: this side's end of the link is gone: the run ends")
+            }
             Role::Plant if self.lockstep => {
                 eprintln!("encircle: a lockstep run cannot go on without its plant: the run ends")
             }
@@ -659,7 +861,7 @@ impl Supervision<'_> {
                     p.role
                 )
             }
-            Role::Agent(_) | Role::Host(..) => {}
+            Role::Agent(_) | Role::Host(..) | Role::Tunnel => {}
         }
         p.planned
     }
@@ -688,12 +890,12 @@ impl Supervision<'_> {
     }
 }
 
-/// Waits up to `limit` for every process to end; true if they all did.
-fn wait_all(procs: &mut [Proc], limit: Duration) -> bool {
+/// Waits up to `limit` for every process that `which` selects to end; true if they all did.
+fn wait_all(procs: &mut [Proc], limit: Duration, which: impl Fn(&Proc) -> bool) -> bool {
     let deadline = Instant::now() + limit;
     loop {
         let mut all = true;
-        for p in procs.iter_mut() {
+        for p in procs.iter_mut().filter(|p| which(p)) {
             let was = p.status;
             match p.poll() {
                 Some(s) if was.is_none() && p.failed(s) => {

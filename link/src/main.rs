@@ -1,0 +1,347 @@
+//! `encircle-tunnel`: one side's end of the link between the two iceoryx2 domains of a run over
+//! `[deploy]` (DESIGN §8). It is iceoryx2's own Zenoh tunnel (`iceoryx2-link` over the Zenoh
+//! carrier), used as a library rather than as the `iox2-link-tunnel-zenoh` binary, so that it:
+//! - joins the side's domain with the run's own iceoryx2 configuration (prefix and root), which
+//!   the binary can only take from a config file;
+//! - bridges the run's services only (`encircle/<run id>/…`);
+//! - wakes on what its side publishes (the state and setpoint events) and on the peer's frames,
+//!   instead of polling, and runs discovery rarely (see [`DISCOVERY_LATER`]);
+//! - applies the run's `link_cut` faults and reports them, and ends on the launcher's SIGTERM;
+//! - is built and pinned with the workspace (`Cargo.lock`), not installed separately.
+//!
+//! `encircle run` starts one tunnel per side and supervises it. The near side's tunnel listens on
+//! `deploy.listen`; the far side's connects to `deploy.connect` (default: the same), retrying
+//! every 0.1–1 s. Scouting is off: a tunnel talks only to the peer it is given.
+//!
+//! A `link_cut` (the scenario's timeline, in the plant's sim time; or `encircle inject
+//! link_cut`, from now) makes the near tunnel carry nothing, either way, for its duration, as a
+//! broken connection would: the peer's frames queue in its inbox and its side's samples in its
+//! subscriber, and flow (late) once the link is back. It publishes `link_down` and `link_up` on
+//! its side's `fault` service, for the record.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::time::Duration;
+
+use clap::Parser;
+use encircle_runtime::clock::monotonic_ns;
+use encircle_runtime::msg::{fault_kind, fault_source, FaultCommand, NO_UAV};
+use encircle_runtime::scenario::{FaultKind, Scenario, ScenarioSource};
+use encircle_runtime::service::{termination_requested, Domain, FaultTx, Svc};
+use iceoryx2::prelude::*;
+use iceoryx2::service::service_name::ServiceName;
+use iceoryx2_integrations_zenoh_link_carrier::ZenohCarrier;
+use iceoryx2_link::Link;
+use iceoryx2_link_tunnel::Tunnel;
+
+/// How often the tunnel wakes without news, to check its faults and to look for new services.
+const INTERVAL: Duration = Duration::from_millis(100);
+/// Discovery lists every service of the domain and every offer of the peer, which takes
+/// milliseconds and holds up the samples waiting behind it: it runs every 100 ms while the run
+/// starts (its services appear, and the peer's offers arrive), then every 2 s (a restarted process
+/// reuses the services the launcher keeps; the peer's offers may come back after a broken link).
+const DISCOVERY_EARLY: Duration = Duration::from_millis(100);
+const DISCOVERY_LATER: Duration = Duration::from_secs(2);
+const EARLY: Duration = Duration::from_secs(5);
+
+#[derive(Parser, Debug)]
+#[command(
+    name = "encircle-tunnel",
+    version,
+    about = "One side's end of the Zenoh link of a run over [deploy] (started by encircle run)"
+)]
+struct Args {
+    /// The run id whose domain to join.
+    #[arg(long)]
+    domain: String,
+    /// The resolved scenario file of the run.
+    #[arg(long)]
+    scenario: Option<PathBuf>,
+    /// Override a scenario key (`section.key=value`); repeatable.
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    set: Vec<String>,
+    /// Be the far side's end (connect), not the near side's (listen).
+    #[arg(long)]
+    far: bool,
+}
+
+/// A cut of the link, in the wall clock (CLOCK_MONOTONIC, ns).
+#[derive(Debug, Clone, Copy)]
+struct Cut {
+    from_ns: u64,
+    until_ns: u64,
+    /// Sim time of its start, for the record.
+    at_sim_ns: u64,
+}
+
+fn main() -> ExitCode {
+    let args = Args::parse();
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
+    let _ = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .with_target(false)
+        .try_init();
+    let scenario = match load(&args) {
+        Ok(s) => s,
+        Err(e) => {
+            eprintln!("error: {e}");
+            return ExitCode::from(2);
+        }
+    };
+    match run(&args, &scenario) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: tunnel ({}): {e}", side(args.far));
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn side(far: bool) -> &'static str {
+    if far {
+        "far side"
+    } else {
+        "near side"
+    }
+}
+
+fn load(args: &Args) -> Result<Scenario, String> {
+    let mut source = match &args.scenario {
+        Some(p) => ScenarioSource::from_file(p).map_err(|e| e.to_string())?,
+        None => ScenarioSource::builtin(),
+    };
+    for s in &args.set {
+        source.set(s).map_err(|e| e.to_string())?;
+    }
+    let scenario = source.load().map_err(|e| e.to_string())?;
+    if !scenario.deploy.is_split() {
+        return Err("the scenario has no link: deploy.far_agents is empty".into());
+    }
+    Ok(scenario)
+}
+
+/// The Zenoh session's configuration: a peer that listens (near) or connects (far) on the one
+/// endpoint of the scenario, with scouting off, and quick reconnection after a broken link.
+fn zenoh_config(scenario: &Scenario, far: bool) -> Result<zenoh::Config, String> {
+    let d = &scenario.deploy;
+    let quoted = |ep: &str| serde_quote(ep);
+    let (listen, connect) = if far {
+        (String::new(), quoted(d.connect_endpoint()))
+    } else {
+        (quoted(&d.listen), String::new())
+    };
+    let json = format!(
+        r#"{{
+  mode: "peer",
+  listen: {{ endpoints: [{listen}], timeout_ms: 0 }},
+  connect: {{
+    endpoints: [{connect}],
+    timeout_ms: 0,
+    exit_on_failure: false,
+    retry: {{ period_init_ms: 100, period_max_ms: 1000, period_increase_factor: 2 }},
+  }},
+  scouting: {{ multicast: {{ enabled: false }}, gossip: {{ enabled: false }}, delay: 0 }},
+}}"#
+    );
+    zenoh::Config::from_json5(&json).map_err(|e| format!("the Zenoh configuration: {e}"))
+}
+
+/// `s` as a JSON string.
+fn serde_quote(s: &str) -> String {
+    let escaped: String = s
+        .chars()
+        .flat_map(|c| match c {
+            '"' | '\\' => vec!['\\', c],
+            c => vec![c],
+        })
+        .collect();
+    format!("\"{escaped}\"")
+}
+
+/// The plant's epoch (CLOCK_MONOTONIC ns of tick 0), once the plant has written it.
+fn plant_epoch(domain: &Domain) -> Option<u64> {
+    let path = PathBuf::from(Domain::root_for(domain.run_id())).join("plant.epoch");
+    std::fs::read_to_string(path).ok()?.trim().parse().ok()
+}
+
+fn run(args: &Args, scenario: &Scenario) -> Result<(), String> {
+    let far = args.far;
+    let domain = Domain::new(&args.domain, scenario.swarm.n, false)
+        .and_then(|d| d.bridged(far))
+        .map_err(|e| e.to_string())?;
+    let node = domain
+        .node(if far { "tunnel-far" } else { "tunnel-near" })
+        .map_err(|e| e.to_string())?;
+    let wake = domain.wake_listeners(&node).map_err(|e| e.to_string())?;
+    // Only the near side's tunnel cuts the link, and reports it.
+    let faults = if far {
+        None
+    } else {
+        Some((
+            domain.fault_tx(&node).map_err(|e| e.to_string())?,
+            domain.fault_rx(&node).map_err(|e| e.to_string())?,
+        ))
+    };
+    let config = zenoh_config(scenario, far)?;
+    let carrier = ZenohCarrier::create(config)
+        .map_err(|e| format!("cannot open the Zenoh session: {e:?}"))?;
+    let prefix = domain.service_prefix();
+    let mut link = Link::new(node, Tunnel::new(carrier, domain.config()))
+        .with_filter(move |name: &ServiceName| name.as_str().starts_with(&prefix));
+    let link_wake = link
+        .listener()
+        .map_err(|e| format!("cannot create the tunnel's wake-up: {e:?}"))?;
+    let waitset = WaitSetBuilder::new()
+        .signal_handling_mode(SignalHandlingMode::HandleTerminationRequests)
+        .create::<Svc>()
+        .map_err(|e| format!("cannot create the wait set: {e:?}"))?;
+    let wait_err = |e: &dyn std::fmt::Debug| format!("cannot attach to the wait set: {e:?}");
+    let _interval = waitset
+        .attach_interval(INTERVAL)
+        .map_err(|e| wait_err(&e))?;
+    let _peer = waitset
+        .attach_notification(&link_wake)
+        .map_err(|e| wait_err(&e))?;
+    let _local: Vec<_> = wake
+        .iter()
+        .map(|l| waitset.attach_notification(l))
+        .collect::<Result<_, _>>()
+        .map_err(|e| wait_err(&e))?;
+    tracing::info!(
+        run = %domain.run_id(),
+        side = side(far),
+        endpoint = if far { scenario.deploy.connect_endpoint() } else { &scenario.deploy.listen },
+        "tunnel up"
+    );
+
+    let timeline: Vec<(u64, u64)> = scenario
+        .fault
+        .iter()
+        .filter(|f| f.kind == FaultKind::LinkCut)
+        .map(|f| ((f.at * 1e9) as u64, (f.duration * 1e9) as u64))
+        .collect();
+    let mut next_cut = 0;
+    let mut cut: Option<Cut> = None;
+    let mut epoch = None;
+    let started_ns = monotonic_ns();
+    let mut last_discovery = 0u64;
+    let (mut discoveries, mut discovery_ns, mut discovery_max_ns) = (0u64, 0u64, 0u64);
+    let mut failures = 0u64;
+    let mut moved_rounds = 0u64;
+    let result = waitset.wait_and_process(|_| {
+        for l in &wake {
+            let _ = l.try_wait(|_| {});
+        }
+        let _ = link_wake.try_wait(|_| {});
+        let tx = faults.as_ref().map(|(tx, _)| tx);
+        let now = monotonic_ns();
+        if let Some((_, rx)) = &faults {
+            // The timeline, in the plant's sim time.
+            epoch = epoch.or_else(|| plant_epoch(&domain));
+            let sim = epoch.map(|e| now.saturating_sub(e));
+            if let (Some(sim), Some(&(at, dur))) = (sim, timeline.get(next_cut)) {
+                if sim >= at {
+                    next_cut += 1;
+                    let start = now - (sim - at);
+                    let c = Cut {
+                        from_ns: now,
+                        until_ns: (start + dur).max(now),
+                        at_sim_ns: at,
+                    };
+                    cut = Some(c);
+                    tracing::warn!(
+                        t_s = at as f64 * 1e-9,
+                        dur_s = dur as f64 * 1e-9,
+                        "fault: link_cut"
+                    );
+                    report(tx, fault_kind::LINK_DOWN, &c);
+                }
+            }
+            // A live injection starts now.
+            let _ = rx.poll(|c| {
+                if c.kind == fault_kind::LINK_CUT && c.source == fault_source::INJECT {
+                    let cnew = Cut {
+                        from_ns: now,
+                        until_ns: now + c.duration_ns,
+                        at_sim_ns: sim.unwrap_or(0),
+                    };
+                    tracing::warn!(
+                        dur_s = c.duration_ns as f64 * 1e-9,
+                        "fault: link_cut (injected)"
+                    );
+                    cut = Some(cnew);
+                    report(tx, fault_kind::LINK_DOWN, &cnew);
+                }
+            });
+        }
+        if let Some(c) = cut {
+            if now < c.until_ns {
+                return CallbackProgression::Continue;
+            }
+            cut = None;
+            let back = Cut {
+                at_sim_ns: c.at_sim_ns + (c.until_ns - c.from_ns),
+                ..c
+            };
+            tracing::warn!("link back");
+            report(tx, fault_kind::LINK_UP, &back);
+        }
+        let every = if now - started_ns < EARLY.as_nanos() as u64 {
+            DISCOVERY_EARLY
+        } else {
+            DISCOVERY_LATER
+        };
+        if now - last_discovery >= every.as_nanos() as u64 {
+            last_discovery = now;
+            if let Err(e) = link.discover() {
+                failures += 1;
+                tracing::debug!("discovery failed: {e:?}");
+            }
+            let took = monotonic_ns() - now;
+            discoveries += 1;
+            discovery_ns += took;
+            discovery_max_ns = discovery_max_ns.max(took);
+        }
+        match link.propagate() {
+            Ok(()) => moved_rounds += 1,
+            Err(e) => {
+                failures += 1;
+                tracing::debug!("propagation failed: {e:?}");
+            }
+        }
+        if termination_requested() {
+            return CallbackProgression::Stop;
+        }
+        CallbackProgression::Continue
+    });
+    tracing::info!(
+        side = side(far),
+        rounds = moved_rounds,
+        failures,
+        discoveries,
+        discovery_mean_ms = discovery_ns as f64 * 1e-6 / discoveries.max(1) as f64,
+        discovery_max_ms = discovery_max_ns as f64 * 1e-6,
+        "tunnel down"
+    );
+    result
+        .map(|_| ())
+        .map_err(|e| format!("the wait set failed: {e:?}"))
+}
+
+/// Publishes a link event (`LINK_DOWN` or `LINK_UP`) about `c` on the side's `fault` service.
+fn report(tx: Option<&FaultTx>, kind: u32, c: &Cut) {
+    let Some(tx) = tx else { return };
+    let cmd = FaultCommand {
+        kind,
+        uav: NO_UAV,
+        at_ns: c.at_sim_ns,
+        duration_ns: c.until_ns - c.from_ns,
+        source: fault_source::LINK,
+        ..FaultCommand::default()
+    };
+    if let Err(e) = tx.send(&cmd) {
+        tracing::warn!("cannot report {}: {e}", fault_kind::name(kind));
+    }
+}

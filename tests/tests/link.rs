@@ -1,0 +1,250 @@
+//! Runs over a Zenoh link (DESIGN §8), through real processes: two iceoryx2 domains on this
+//! machine, each with its own prefix and root, bridged by two `encircle-tunnel`s over loopback
+//! TCP, on a port no other test uses. Realtime runs share the two cores, so the tests here take
+//! one lock; none asserts a run time.
+
+use std::sync::Mutex;
+use std::time::Duration;
+
+use encircle_runtime::service::Domain;
+use encircle_tests::{
+    convergence, gaps_settle, processes_with, read_messages, read_record, shm_files, text,
+    unique_run_id, window_errors, Launched, Scratch,
+};
+
+static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
+const FAILSAFE: u64 = 2;
+const HZ: usize = 100;
+
+/// A loopback TCP port that was free a moment ago.
+fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .and_then(|l| l.local_addr())
+        .map(|a| a.port())
+        .expect("a free port")
+}
+
+/// Runs `scenario` over a link on a fresh port; returns the output and the record's path.
+fn fly(scratch: &Scratch, id: &str, scenario: &str, extra: &[&str]) -> std::process::Output {
+    let record = scratch.path("link.mcap");
+    let scenario = encircle_tests::workspace().join("scenarios").join(scenario);
+    let listen = format!("deploy.listen=\"tcp/127.0.0.1:{}\"", free_port());
+    let mut args = vec![
+        "run",
+        scenario.to_str().unwrap(),
+        "--record",
+        record.to_str().unwrap(),
+        "--set",
+        &listen,
+        "--json",
+        "--quiet",
+    ];
+    args.extend_from_slice(extra);
+    let out = Launched::start(id, &args).finish(Duration::from_secs(240));
+    // Every process of both sides has ended, and both domains' files are gone.
+    let left = processes_with(&format!("--domain {id}"));
+    assert!(left.is_empty(), "processes left: {left:?}");
+    assert_eq!(shm_files(id), 0, "near side's shared memory");
+    assert_eq!(
+        shm_files(&Domain::far_key(id)),
+        0,
+        "far side's shared memory"
+    );
+    out
+}
+
+fn summary(out: &std::process::Output) -> serde_json::Value {
+    serde_json::from_slice(&out.stdout).unwrap_or_else(|e| panic!("{e}: {}", text(out)))
+}
+
+#[test]
+fn the_paper_case_converges_with_its_three_agents_across_the_link() {
+    let _guard = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let scratch = Scratch::new("link");
+    let id = unique_run_id("link");
+    let out = fly(&scratch, &id, "link-paper.toml", &[]);
+    let log = text(&out);
+    assert!(out.status.success(), "{log}");
+    assert!(log.contains("the far side is up across the link"), "{log}");
+    let s = summary(&out);
+    assert_eq!(s["complete"], true, "{s}");
+
+    let data = read_record(&scratch.path("link.mcap"));
+    assert_eq!(data.states.len(), 3);
+    for (i, sp) in data.setpoints.iter().enumerate() {
+        // Every setpoint of the far agents crossed the link to reach the record.
+        assert!(sp.len() > 3000, "UAV {i}: {} setpoints", sp.len());
+    }
+    // As in the single-host test: radius within 15 s, angular speed within 10 s, gaps within
+    // 20 s; the final errors are a realtime run's (some inner-loop setpoints arrive a tick late).
+    let c = convergence(&data, 1.5, 0.15);
+    eprintln!("{c:?}");
+    for i in 0..3 {
+        let sr = c.settle_r[i].expect("radius settles");
+        let sw = c.settle_phidot[i].expect("angular speed settles");
+        assert!(sr <= 15.0, "UAV {i} radius settles at {sr} s");
+        assert!(sw <= 10.0, "UAV {i} angular speed settles at {sw} s");
+        assert!(c.final_r_err[i] <= 1e-2, "UAV {i}: {}", c.final_r_err[i]);
+        assert!(
+            c.final_phidot_err[i] <= 1e-2,
+            "UAV {i}: {}",
+            c.final_phidot_err[i]
+        );
+    }
+    let sg = c.settle_gaps.expect("gaps settle");
+    assert!(sg <= 20.0, "gaps settle at {sg} s");
+    assert!(
+        c.final_gap_err <= 2e-2,
+        "final gap error {}",
+        c.final_gap_err
+    );
+
+    // Timed across the link on the plant host's clock: every agent is far, with round trips
+    // and a transport share; the MPC loop (100 ms) kept its deadlines.
+    for (i, a) in s["timing"]["agents"].as_array().unwrap().iter().enumerate() {
+        assert_eq!(a["far"], true, "{a}");
+        let (rt, tr) = (&a["round_trip"], &a["transport"]);
+        assert!(rt["count"].as_u64().unwrap() > 3000, "{a}");
+        assert!(tr["p50_ns"].as_u64().unwrap() <= rt["p50_ns"].as_u64().unwrap());
+        eprintln!(
+            "agent {i} (far): round trip p50 {} p99 {} ns, transport p50 {} p99 {} ns; misses: mpc {} inner {} of {}",
+            rt["p50_ns"], rt["p99_ns"], tr["p50_ns"], tr["p99_ns"],
+            a["mpc"]["misses"], a["inner"]["misses"], a["inner"]["releases"]
+        );
+        let own = a["mpc"]["misses"].as_u64().unwrap() - a["mpc"]["plant_late"].as_u64().unwrap();
+        assert_eq!(own, 0, "agent {i}: {a}");
+    }
+}
+
+#[test]
+fn a_1_s_link_cut_sends_the_far_uavs_to_failsafe_and_the_formation_recovers() {
+    let _guard = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let scratch = Scratch::new("cut");
+    let id = unique_run_id("cut");
+    let out = fly(&scratch, &id, "link-cut.toml", &[]);
+    let log = text(&out);
+    assert!(out.status.success(), "{log}");
+    let s = summary(&out);
+    let data = read_record(&scratch.path("link.mcap"));
+    let (msgs, _) = read_messages(&scratch.path("link.mcap"));
+
+    // The record is whole across the cut: it is on the plant's side.
+    for (i, st) in data.states.iter().enumerate() {
+        assert_eq!(st.len(), 45 * HZ + 1, "UAV {i}");
+    }
+    // UAVs 1 and 2 (far) go to failsafe during the cut and leave it after; UAV 0 (near) never.
+    let cut = 20 * HZ as u64;
+    for uav in [1usize, 2] {
+        let st = &data.states[uav];
+        let entered = st
+            .iter()
+            .find(|r| r.tick > cut && r.flags & FAILSAFE != 0)
+            .unwrap_or_else(|| panic!("UAV {uav} never went to failsafe"))
+            .tick;
+        let left = st
+            .iter()
+            .find(|r| r.tick > entered && r.flags & FAILSAFE == 0)
+            .unwrap_or_else(|| panic!("UAV {uav} never left failsafe"))
+            .tick;
+        eprintln!(
+            "UAV {uav}: failsafe from {:.2} s to {:.2} s",
+            entered as f64 / HZ as f64,
+            left as f64 / HZ as f64
+        );
+        assert!(
+            entered <= cut + 30,
+            "failsafe {} ticks into the cut",
+            entered - cut
+        );
+        assert!(
+            left >= cut + 100,
+            "left failsafe before the link was back: {left}"
+        );
+        assert!(
+            left <= cut + 300,
+            "left failsafe {} ticks after the cut",
+            left - cut
+        );
+    }
+    assert!(
+        data.states[0].iter().all(|r| r.flags & FAILSAFE == 0),
+        "the near UAV flies on"
+    );
+    // The formation recovers: the gaps settle back to 2π/3 after the cut, and the end is tight.
+    let end = data.states[0].len();
+    let settled = gaps_settle(&data, &[0, 1, 2], cut as usize + 100, end, 0.05)
+        .expect("the gaps settle after the cut");
+    eprintln!(
+        "gaps within 0.05 rad of 2π/3 from {:.2} s",
+        settled as f64 / HZ as f64
+    );
+    let (er, ew, eg) = window_errors(&data, &[0, 1, 2], end - 3 * HZ..end, 1.5, 0.15);
+    eprintln!("end: |r−R_D| {er:.2e}, |φ̇−φ_D| {ew:.2e}, gap {eg:.2e}");
+    assert!(er < 0.05 && ew < 0.02 && eg < 0.05, "{er} {ew} {eg}");
+
+    // The cut and what it caused are in the record.
+    let events: Vec<String> = msgs
+        .iter()
+        .filter(|(t, _)| t == "/fault")
+        .map(|(_, v)| v["kind"].as_str().unwrap_or("").to_string())
+        .collect();
+    for kind in [
+        "link_cut",
+        "link_down",
+        "link_up",
+        "side_ready",
+        "failsafe_entered",
+        "failsafe_left",
+    ] {
+        assert!(
+            events.iter().any(|e| e == kind),
+            "{kind} in /fault: {events:?}"
+        );
+    }
+    let faults = s["faults"].as_array().expect("faults");
+    assert!(
+        faults.iter().any(|f| f["kind"] == "link_cut"),
+        "the cut in the summary: {faults:?}"
+    );
+
+    // One run, both sides of the comparison: the near agent's transport is shared memory, the far
+    // ones' the link.
+    for a in s["timing"]["agents"].as_array().unwrap() {
+        eprintln!(
+            "agent {} ({}): round trip p50 {} p99 {} ns, transport p50 {} p99 {} ns",
+            a["uav"],
+            if a["far"] == true { "far" } else { "near" },
+            a["round_trip"]["p50_ns"],
+            a["round_trip"]["p99_ns"],
+            a["transport"]["p50_ns"],
+            a["transport"]["p99_ns"]
+        );
+    }
+    assert_eq!(s["timing"]["agents"][0]["far"], false);
+    assert_eq!(s["timing"]["agents"][1]["far"], true);
+}
+
+#[test]
+fn a_far_side_that_never_comes_up_is_a_clear_error() {
+    let _guard = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let scratch = Scratch::new("nofar");
+    let id = unique_run_id("nofar");
+    // The far side is not started here, and nobody else will: the near side gives up.
+    let out = fly(
+        &scratch,
+        &id,
+        "link-paper.toml",
+        &[
+            "--set",
+            "deploy.start_far=false",
+            "--set",
+            "deploy.connect_timeout=2",
+        ],
+    );
+    let log = text(&out);
+    assert!(!out.status.success(), "{log}");
+    assert!(
+        log.contains("the far side did not come up across the link within 2 s"),
+        "{log}"
+    );
+}

@@ -56,6 +56,9 @@ pub enum What {
     /// CPU time per control period of whole realtime runs as N grows, the fitted slope, and the
     /// largest N that met every MPC deadline.
     Scaling(crate::bench_scaling::Args),
+    /// What the Zenoh link costs: round trips of agents across it against one beside the plant,
+    /// in the same realtime runs.
+    Link(crate::bench_link::Args),
     /// One reader process of `bench delivery` (started by it).
     #[command(hide = true)]
     DeliveryReader(crate::bench_delivery::ReaderArgs),
@@ -68,6 +71,7 @@ pub fn main(args: Args) -> ExitCode {
         What::Nmpc { scenario, seconds } => bench_nmpc(scenario, seconds),
         What::Delivery(a) => crate::bench_delivery::main(a),
         What::Scaling(a) => crate::bench_scaling::main(a),
+        What::Link(a) => crate::bench_link::main(a),
         What::DeliveryReader(a) => crate::bench_delivery::reader_main(a),
     }
 }

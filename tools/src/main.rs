@@ -8,6 +8,7 @@ use clap::{Parser, Subcommand};
 mod agent;
 mod bench;
 mod bench_delivery;
+mod bench_link;
 mod bench_scaling;
 mod common;
 mod inject;

@@ -248,3 +248,159 @@ fn a_far_side_that_never_comes_up_is_a_clear_error() {
         "{log}"
     );
 }
+
+/// A network namespace of its own, joined to the host's by a veth pair, for one test; removed
+/// (with the pair) on drop.
+struct Netns {
+    name: String,
+    host_if: String,
+    host_ip: String,
+}
+
+impl Netns {
+    fn new() -> Self {
+        let pid = std::process::id();
+        let name = format!("enc-{pid}");
+        let (host_if, ns_if) = (
+            format!("ve{}a", pid % 100_000),
+            format!("ve{}b", pid % 100_000),
+        );
+        let (a, b) = (pid % 250, (pid / 250) % 250);
+        let host_ip = format!("10.{}.{a}.1", 200 + b % 50);
+        let ns_ip = format!("10.{}.{a}.2", 200 + b % 50);
+        let ip = |args: &str| {
+            let out = std::process::Command::new("ip")
+                .args(args.split_whitespace())
+                .output()
+                .unwrap_or_else(|e| panic!("ip {args}: {e}"));
+            assert!(
+                out.status.success(),
+                "ip {args}: {}",
+                String::from_utf8_lossy(&out.stderr)
+            );
+        };
+        let _ = std::process::Command::new("ip")
+            .args(["netns", "del", &name])
+            .output();
+        ip(&format!("netns add {name}"));
+        let ns = Self {
+            name: name.clone(),
+            host_if: host_if.clone(),
+            host_ip: host_ip.clone(),
+        };
+        ip(&format!("link add {host_if} type veth peer name {ns_if}"));
+        ip(&format!("link set {ns_if} netns {name}"));
+        ip(&format!("addr add {host_ip}/30 dev {host_if}"));
+        ip(&format!("link set {host_if} up"));
+        ip(&format!(
+            "netns exec {name} ip addr add {ns_ip}/30 dev {ns_if}"
+        ));
+        ip(&format!("netns exec {name} ip link set {ns_if} up"));
+        ip(&format!("netns exec {name} ip link set lo up"));
+        ns
+    }
+
+    /// Takes the host's end of the pair down or up: a real cut of the link.
+    fn set_link(&self, up: bool) {
+        let state = if up { "up" } else { "down" };
+        let out = std::process::Command::new("ip")
+            .args(["link", "set", &self.host_if, state])
+            .output()
+            .expect("ip link set");
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    }
+}
+
+impl Drop for Netns {
+    fn drop(&mut self) {
+        // Deleting the namespace deletes its end of the pair, and with it the host's.
+        let _ = std::process::Command::new("ip")
+            .args(["netns", "del", &self.name])
+            .output();
+    }
+}
+
+#[test]
+fn the_far_side_in_its_own_network_namespace_rides_out_a_real_1_s_cut_of_its_veth() {
+    // SAFETY: geteuid has no preconditions.
+    if unsafe { libc::geteuid() } != 0 {
+        eprintln!("skipped: ip netns needs root, and this test runs as another user");
+        return;
+    }
+    let _guard = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let ns = Netns::new();
+    let scratch = Scratch::new("netns");
+    let id = unique_run_id("netns");
+    let record = scratch.path("link.mcap");
+    let scenario = encircle_tests::workspace().join("scenarios/link-paper.toml");
+    let listen = format!("deploy.listen=\"tcp/{}:{}\"", ns.host_ip, free_port());
+    let netns = format!("deploy.netns=\"{}\"", ns.name);
+    let run = Launched::start(
+        &id,
+        &[
+            "run",
+            scenario.to_str().unwrap(),
+            "--duration",
+            "40",
+            "--record",
+            record.to_str().unwrap(),
+            "--set",
+            "deploy.far_agents=[1,2]",
+            "--set",
+            &listen,
+            "--set",
+            &netns,
+            "--json",
+            "--quiet",
+        ],
+    );
+    // Far into the run (start-up takes a second or two), the veth goes down for 1 s.
+    std::thread::sleep(Duration::from_secs(14));
+    ns.set_link(false);
+    std::thread::sleep(Duration::from_secs(1));
+    ns.set_link(true);
+    let out = run.finish(Duration::from_secs(120));
+    let log = text(&out);
+    assert!(out.status.success(), "{log}");
+    let left = processes_with(&format!("--domain {id}"));
+    assert!(left.is_empty(), "processes left: {left:?}");
+    assert_eq!(shm_files(&Domain::far_key(&id)), 0);
+    let data = read_record(&record);
+    // The far UAVs went to failsafe once, for about the cut, and came back; the near one never.
+    for uav in [1usize, 2] {
+        let st = &data.states[uav];
+        let entered: Vec<u64> = st
+            .windows(2)
+            .filter(|w| w[0].flags & FAILSAFE == 0 && w[1].flags & FAILSAFE != 0)
+            .map(|w| w[1].tick)
+            .collect();
+        assert_eq!(
+            entered.len(),
+            1,
+            "UAV {uav}: failsafe entries at ticks {entered:?}"
+        );
+        let left = st
+            .iter()
+            .find(|r| r.tick > entered[0] && r.flags & FAILSAFE == 0)
+            .expect("left failsafe")
+            .tick;
+        let took = (left - entered[0]) as f64 / HZ as f64;
+        eprintln!(
+            "UAV {uav}: failsafe at {:.2} s for {took:.2} s",
+            entered[0] as f64 / HZ as f64
+        );
+        assert!(
+            (0.5..5.0).contains(&took),
+            "UAV {uav}: {took} s in failsafe"
+        );
+    }
+    assert!(data.states[0].iter().all(|r| r.flags & FAILSAFE == 0));
+    let end = data.states[0].len();
+    let (er, ew, eg) = window_errors(&data, &[0, 1, 2], end - 3 * HZ..end, 1.5, 0.15);
+    eprintln!("end: |r−R_D| {er:.2e}, |φ̇−φ_D| {ew:.2e}, gap {eg:.2e}");
+    assert!(er < 0.05 && ew < 0.02 && eg < 0.05, "{er} {ew} {eg}");
+}

@@ -725,9 +725,15 @@ fn launch(
         let _ = control_tx.send(control::SHUTDOWN);
     }
     let grace = Duration::from_secs(if interrupted { 3 } else { 10 });
-    // Everything but the tunnel first: the last samples and the far side's end cross the link.
-    let not_tunnel = |p: &Proc| p.role != Role::Tunnel;
-    let mut ended_in_grace = wait_all(&mut procs, grace, not_tunnel);
+    // This side first, then the far side (its end crosses the link), then the tunnel. The far
+    // agents end on the plant's last sample; should the link have lost it, the SHUTDOWN sent once
+    // this side is done crosses it too.
+    let here = |p: &Proc| !matches!(p.role, Role::Tunnel | Role::FarSide);
+    let mut ended_in_grace = wait_all(&mut procs, grace, here);
+    if split && !far {
+        let _ = control_tx.send(control::SHUTDOWN);
+    }
+    ended_in_grace &= wait_all(&mut procs, grace, |p| p.role != Role::Tunnel);
     for p in procs
         .iter_mut()
         .filter(|p| p.role == Role::Tunnel && p.status.is_none())

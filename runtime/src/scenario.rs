@@ -906,7 +906,7 @@ impl ScenarioSource {
             let message = if hint.is_empty() {
                 format!(
                     "unknown key; the sections are {}",
-                    "name, swarm, plant, controller, timing, target, record"
+                    "name, swarm, plant, controller, timing, target, record, supervisor, deploy, debug"
                 )
             } else {
                 format!("unknown key; [{section}] has {}", hint.join(", "))
@@ -1746,6 +1746,57 @@ mod tests {
             .load()
             .unwrap_err();
         assert!(e.to_string().contains("realtime"), "{e}");
+    }
+
+    #[test]
+    fn deploy_is_validated_and_names_what_is_wrong() {
+        let load = |sets: &[&str]| {
+            let mut src = ScenarioSource::from_str(
+                "d.toml",
+                "[timing]\nmode = \"realtime\"\n[deploy]\nfar_agents = [1, 2]\n",
+            )
+            .unwrap();
+            for s in sets {
+                src.set(s).unwrap();
+            }
+            src.load()
+        };
+        let s = load(&[]).unwrap();
+        assert!(s.deploy.is_split() && s.deploy.is_far(2) && !s.deploy.is_far(0));
+        assert_eq!(s.deploy.connect_endpoint(), "tcp/127.0.0.1:7447");
+        for (set, key, says) in [
+            (
+                "deploy.far_agents=[3]",
+                "deploy.far_agents",
+                "does not exist",
+            ),
+            ("deploy.far_agents=[1, 1]", "deploy.far_agents", "twice"),
+            ("timing.mode=\"lockstep\"", "deploy.far_agents", "realtime"),
+            (
+                "deploy.listen=\"127.0.0.1\"",
+                "deploy.listen",
+                "Zenoh endpoint",
+            ),
+            (
+                "deploy.connect=\"tcp/\"",
+                "deploy.connect",
+                "Zenoh endpoint",
+            ),
+            ("deploy.netns=\"a b\"", "deploy.netns", "namespace"),
+            ("deploy.connect_timeout=0", "deploy.connect_timeout", "> 0"),
+        ] {
+            let e = load(&[set]).unwrap_err();
+            assert_eq!(e.key.as_deref(), Some(key), "{set}: {e}");
+            assert!(e.to_string().contains(says), "{set}: {e}");
+        }
+        // A link cut needs a link.
+        let bad = "[[fault]]\nat = 1.0\nduration = 1.0\nkind = \"link_cut\"\n";
+        let e = ScenarioSource::from_str("f.toml", bad)
+            .unwrap()
+            .load()
+            .unwrap_err();
+        assert_eq!(e.key.as_deref(), Some("fault[0].kind"), "{e}");
+        assert!(e.to_string().contains("needs a link"), "{e}");
     }
 
     #[test]

@@ -435,6 +435,19 @@ impl DeadlineBook {
         }
     }
 
+    /// The round trip of setpoint `sp` received at `recv_ns` (state publish → receipt, on the
+    /// plant host's clock) and the transport's share of it (the round trip less the agent's own
+    /// wake-up → publish, a duration on its clock); `None` for a skip or a setpoint without a
+    /// state stamp.
+    pub fn round_trip(sp: &Setpoint, recv_ns: u64) -> Option<(u64, u64)> {
+        if sp.is_skip() || sp.state_publish_ns == 0 {
+            return None;
+        }
+        let rt = recv_ns.checked_sub(sp.state_publish_ns)?;
+        let own = sp.publish_ns.saturating_sub(sp.release_ns);
+        Some((rt, rt.saturating_sub(own)))
+    }
+
     /// Marks the agents of `uavs` as running on the far side of a link.
     pub fn set_far(&mut self, uavs: &[usize]) {
         for &u in uavs {
@@ -458,12 +471,12 @@ impl DeadlineBook {
         if sp.state_publish_ns == 0 {
             return None;
         }
-        let round_trip = recv_ns.checked_sub(sp.state_publish_ns);
-        if let Some(rt) = round_trip {
+        let round_trip = Self::round_trip(sp, recv_ns);
+        if let Some((rt, transport)) = round_trip {
             a.round_trip.record(rt);
-            let own = sp.publish_ns.saturating_sub(sp.release_ns);
-            a.transport.record(rt.saturating_sub(own));
+            a.transport.record(transport);
         }
+        let round_trip = round_trip.map(|(rt, _)| rt);
         let response = if a.far {
             round_trip?
         } else {

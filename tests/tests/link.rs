@@ -99,6 +99,15 @@ fn the_paper_case_converges_with_its_three_agents_across_the_link() {
         c.final_gap_err
     );
 
+    // Each setpoint in the record carries its round trip and the transport's share of it.
+    let (msgs, _) = read_messages(&scratch.path("link.mcap"));
+    let timed: Vec<(u64, u64)> = msgs
+        .iter()
+        .filter(|(t, v)| t == "/uav/1/setpoint" && v["kind"] != "skip")
+        .filter_map(|(_, v)| Some((v["round_trip_ns"].as_u64()?, v["transport_ns"].as_u64()?)))
+        .collect();
+    assert!(timed.len() > 3000, "{} timed setpoints", timed.len());
+    assert!(timed.iter().all(|(rt, tr)| tr <= rt));
     // Timed across the link on the plant host's clock: every agent is far, with round trips
     // and a transport share; the MPC loop (100 ms) kept its deadlines.
     for (i, a) in s["timing"]["agents"].as_array().unwrap().iter().enumerate() {

@@ -365,7 +365,8 @@ fn monitor(
                 });
                 if let Some(rec) = rec.as_mut() {
                     if result.is_ok() {
-                        result = rec.setpoint(sp, t_ns, response);
+                        let link = DeadlineBook::round_trip(sp, recv_ns);
+                        result = rec.setpoint(sp, t_ns, response, link);
                     }
                 }
             })?;

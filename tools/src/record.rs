@@ -57,6 +57,8 @@ const SETPOINT_SCHEMA: &str = r#"{"type":"object","title":"encircle.Setpoint","p
 "t":{"type":"number"},"tick":{"type":"integer"},"seq":{"type":"integer"},"kind":{"type":"string"},
 "mpc_tick":{"type":"integer"},"release_ns":{"type":"integer"},"finish_ns":{"type":"integer"},
 "publish_ns":{"type":"integer"},"solve_ns":{"type":"integer"},"response_ns":{"type":["integer","null"]},
+"round_trip_ns":{"type":["integer","null"],"description":"state publish → the monitor's receipt, on the plant host's clock"},
+"transport_ns":{"type":["integer","null"],"description":"the round trip less the agent's own wake-up → publish: what shared memory or the link took"},
 "status":{"type":"integer"},"iterations":{"type":"integer"},"cmd":{"type":"array","items":{"type":"number"},"description":"Xd, Yd (Qball-X4) or omega, a (unicycle)"},"xd":{"type":"number"},"yd":{"type":"number"},
 "v1":{"type":"number"},"v2":{"type":"number"},"phi_di":{"type":"number"},
 "reply_tick":{"type":"integer","description":"the newest state tick the agent had read: the tick it answers"},
@@ -336,6 +338,8 @@ struct SetpointMsg {
     publish_ns: u64,
     solve_ns: u64,
     response_ns: Option<u64>,
+    round_trip_ns: Option<u64>,
+    transport_ns: Option<u64>,
     status: u32,
     iterations: u32,
     /// The command: `Xd, Yd` for the Qball-X4, `ω, a` for the unicycle.
@@ -794,6 +798,7 @@ impl Recorder {
         sp: &Setpoint,
         tick_ns: u64,
         response_ns: Option<u64>,
+        round_trip: Option<(u64, u64)>,
     ) -> Result<(), RecordError> {
         let Some(&ch) = self.setpoint_ch.get(sp.uav as usize) else {
             return Ok(());
@@ -815,6 +820,8 @@ impl Recorder {
             publish_ns: sp.publish_ns,
             solve_ns: sp.solve_ns,
             response_ns,
+            round_trip_ns: round_trip.map(|r| r.0),
+            transport_ns: round_trip.map(|r| r.1),
             status: sp.status,
             iterations: sp.iterations,
             cmd: sp.cmd,
@@ -1015,7 +1022,8 @@ mod tests {
                     lag: NO_UAV,
                     ..Default::default()
                 };
-                rec.setpoint(&sp, s.t_ns, Some(50_000)).unwrap();
+                rec.setpoint(&sp, s.t_ns, Some(50_000), Some((60_000, 20_000)))
+                    .unwrap();
             }
             if tick == 500 {
                 let e = FaultEvent::new(

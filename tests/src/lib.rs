@@ -295,6 +295,27 @@ pub struct Convergence {
     pub final_gap_err: f64,
 }
 
+impl Convergence {
+    /// The paper case's convergence: every UAV's radius settles within 15 s and its angular speed
+    /// within 10 s, the gaps within 20 s; the final radius and angular-speed errors are at most
+    /// `final_tol`, the final gap error at most `gap_tol`.
+    pub fn assert_paper_case(&self, final_tol: f64, gap_tol: f64) {
+        for i in 0..self.settle_r.len() {
+            let sr = self.settle_r[i].expect("radius settles");
+            let sw = self.settle_phidot[i].expect("angular speed settles");
+            assert!(sr <= 15.0, "UAV {i} radius settles at {sr} s");
+            assert!(sw <= 10.0, "UAV {i} angular speed settles at {sw} s");
+            let (er, ew) = (self.final_r_err[i], self.final_phidot_err[i]);
+            assert!(er <= final_tol, "UAV {i} final radius error {er}");
+            assert!(ew <= final_tol, "UAV {i} final φ̇ error {ew}");
+        }
+        let sg = self.settle_gaps.expect("gaps settle");
+        assert!(sg <= 20.0, "gaps settle at {sg} s");
+        let eg = self.final_gap_err;
+        assert!(eg <= gap_tol, "final gap error {eg}");
+    }
+}
+
 pub fn convergence(data: &RecordData, r_d: f64, phi_d: f64) -> Convergence {
     let t_end = data
         .states

@@ -79,25 +79,7 @@ fn the_paper_case_converges_with_its_three_agents_across_the_link() {
     // 20 s; the final errors are a realtime run's (some inner-loop setpoints arrive a tick late).
     let c = convergence(&data, 1.5, 0.15);
     eprintln!("{c:?}");
-    for i in 0..3 {
-        let sr = c.settle_r[i].expect("radius settles");
-        let sw = c.settle_phidot[i].expect("angular speed settles");
-        assert!(sr <= 15.0, "UAV {i} radius settles at {sr} s");
-        assert!(sw <= 10.0, "UAV {i} angular speed settles at {sw} s");
-        assert!(c.final_r_err[i] <= 1e-2, "UAV {i}: {}", c.final_r_err[i]);
-        assert!(
-            c.final_phidot_err[i] <= 1e-2,
-            "UAV {i}: {}",
-            c.final_phidot_err[i]
-        );
-    }
-    let sg = c.settle_gaps.expect("gaps settle");
-    assert!(sg <= 20.0, "gaps settle at {sg} s");
-    assert!(
-        c.final_gap_err <= 2e-2,
-        "final gap error {}",
-        c.final_gap_err
-    );
+    c.assert_paper_case(1e-2, 2e-2);
 
     // Each setpoint in the record carries its round trip and the transport's share of it.
     let (msgs, _) = read_messages(&scratch.path("link.mcap"));

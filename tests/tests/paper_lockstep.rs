@@ -66,29 +66,7 @@ fn default_scenario_converges_in_lockstep() {
 
     let c = convergence(&data, 1.5, 0.15);
     eprintln!("{c:?}");
-    for i in 0..3 {
-        let sr = c.settle_r[i].expect("radius settles");
-        let sw = c.settle_phidot[i].expect("angular speed settles");
-        assert!(sr <= 15.0, "UAV {i} radius settles at {sr} s");
-        assert!(sw <= 10.0, "UAV {i} angular speed settles at {sw} s");
-        assert!(
-            c.final_r_err[i] <= 1e-3,
-            "UAV {i} final radius error {}",
-            c.final_r_err[i]
-        );
-        assert!(
-            c.final_phidot_err[i] <= 1e-3,
-            "UAV {i} final φ̇ error {}",
-            c.final_phidot_err[i]
-        );
-    }
-    let sg = c.settle_gaps.expect("gaps settle");
-    assert!(sg <= 20.0, "gaps settle at {sg} s");
-    assert!(
-        c.final_gap_err <= 5e-3,
-        "final gap error {}",
-        c.final_gap_err
-    );
+    c.assert_paper_case(1e-3, 5e-3);
 
     // The recorder's own summary agrees with the independent reading.
     let summary = data.summary.expect("a /summary message");

@@ -33,18 +33,6 @@ struct Agent {
     inner_releases: u64,
 }
 
-fn default_scenario() -> Option<PathBuf> {
-    [
-        PathBuf::from("scenarios/link-paper.toml"),
-        PathBuf::from(concat!(
-            env!("CARGO_MANIFEST_DIR"),
-            "/../scenarios/link-paper.toml"
-        )),
-    ]
-    .into_iter()
-    .find(|p| p.exists())
-}
-
 fn free_port() -> Option<u16> {
     let l = std::net::TcpListener::bind("127.0.0.1:0").ok()?;
     Some(l.local_addr().ok()?.port())
@@ -107,7 +95,11 @@ fn median(mut v: Vec<f64>) -> f64 {
 }
 
 pub fn main(a: Args) -> ExitCode {
-    let Some(scenario) = a.scenario.clone().or_else(default_scenario) else {
+    let Some(scenario) = a
+        .scenario
+        .clone()
+        .or_else(|| crate::common::shipped_scenario("link-paper.toml"))
+    else {
         eprintln!("error: scenarios/link-paper.toml not found: give --scenario");
         return ExitCode::from(2);
     };

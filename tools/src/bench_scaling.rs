@@ -42,18 +42,6 @@ fn children_cpu_s() -> f64 {
     t(ru.ru_utime) + t(ru.ru_stime)
 }
 
-fn default_scenario() -> Option<PathBuf> {
-    [
-        PathBuf::from("scenarios/scale-1000.toml"),
-        PathBuf::from(concat!(
-            env!("CARGO_MANIFEST_DIR"),
-            "/../scenarios/scale-1000.toml"
-        )),
-    ]
-    .into_iter()
-    .find(|p| p.exists())
-}
-
 fn run_one(
     exe: &std::path::Path,
     scenario: &std::path::Path,
@@ -97,7 +85,11 @@ fn run_one(
 }
 
 pub fn main(args: Args) -> ExitCode {
-    let Some(scenario) = args.scenario.clone().or_else(default_scenario) else {
+    let Some(scenario) = args
+        .scenario
+        .clone()
+        .or_else(|| crate::common::shipped_scenario("scale-1000.toml"))
+    else {
         eprintln!("error: bench scaling: no scenarios/scale-1000.toml here: pass --scenario");
         return ExitCode::from(2);
     };

@@ -91,3 +91,14 @@ pub fn bad_input(e: impl std::fmt::Display) -> std::process::ExitCode {
     eprintln!("error: {e}");
     std::process::ExitCode::from(2)
 }
+
+/// A scenario shipped in `scenarios/`: from the working directory, or from the source tree the
+/// binary was built from.
+pub fn shipped_scenario(name: &str) -> Option<PathBuf> {
+    [
+        PathBuf::from("scenarios").join(name),
+        PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../scenarios")).join(name),
+    ]
+    .into_iter()
+    .find(|p| p.exists())
+}

@@ -511,7 +511,7 @@ impl Domain {
         let publisher = pubsub
             .publisher_builder()
             .max_loaned_samples(1)
-            .set_backpressure_handler(lockstep_backpressure)
+            .set_backpressure_handler(setpoint_backpressure)
             .create()
             .map_err(|e| match e {
                 PublisherCreateError::ExceedsMaxSupportedPublishers => TransportError::Taken {
@@ -670,7 +670,20 @@ impl Domain {
 /// In lockstep (no safe overflow) a full reader's buffer makes the publisher retry: it yields,
 /// and after 2 s gives up on that reader, so that a stalled reader cannot hang a run.
 fn lockstep_backpressure(info: &iceoryx2::port::BackpressureInfo) -> BackpressureAction {
-    if info.elapsed_time > Duration::from_secs(2) {
+    backpressure(info, Duration::from_secs(2))
+}
+
+/// An agent's setpoints in lockstep: as [`lockstep_backpressure`], but it gives up only after
+/// 10 s. The reader that falls behind is the recorder, while it is busy (at N = 1000 it encodes
+/// ~2000 messages a tick on CPUs it shares with the agent hosts): a setpoint discarded after 2 s
+/// was a setpoint missing from the record of a lossless run (seen once in a CI rehearsal). A
+/// stopped recorder still cannot hang the run.
+fn setpoint_backpressure(info: &iceoryx2::port::BackpressureInfo) -> BackpressureAction {
+    backpressure(info, Duration::from_secs(10))
+}
+
+fn backpressure(info: &iceoryx2::port::BackpressureInfo, give_up: Duration) -> BackpressureAction {
+    if info.elapsed_time > give_up {
         BackpressureAction::DiscardData
     } else {
         if info.retries > 64 {

@@ -635,9 +635,9 @@ fn launch(
             }
             clean &= sv.died(p, s);
             monitor_died |= p.role == Role::Monitor;
-            // A plant that is not restarted ends the run, as does a lost link's end.
-            plant_done |= matches!(p.role, Role::Plant | Role::FarSide) && p.restart_at.is_none()
-                || p.role == Role::Tunnel && p.restart_at.is_none();
+            // A plant, a tunnel or the far side that is not restarted ends the run.
+            plant_done |= matches!(p.role, Role::Plant | Role::Tunnel | Role::FarSide)
+                && p.restart_at.is_none();
         }
         for p in procs.iter_mut() {
             if !plant_done && p.restart_at.is_some_and(|at| Instant::now() >= at) {

@@ -615,8 +615,9 @@ pub fn run(scenario: &Scenario, domain: &Domain, uav: usize) -> Result<AgentRepo
     let mut prev_t_ns: Option<u64> = None;
     let stale_after_ns = (scenario.timing.setpoint_timeout * 1e9) as u64;
     // Across a link the state's publish stamp is another host's clock: age is then measured
-    // from this agent's own reading of the sample (a stall mid-computation), and the plant,
-    // which judges setpoints by tick, drops what the link delivered too late.
+    // from this agent's own reading of the sample (a stall mid-computation). What the link
+    // delivered too late the plant judges by tick: a UAV whose newest setpoint is older than the
+    // timeout stays in failsafe.
     let far = scenario.deploy.is_far(uav);
 
     let sources = [

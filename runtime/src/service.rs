@@ -668,18 +668,19 @@ impl Domain {
 }
 
 /// In lockstep (no safe overflow) a full reader's buffer makes the publisher retry: it yields,
-/// and after 2 s gives up on that reader, so that a stalled reader cannot hang a run.
+/// and after 10 s gives up on that reader, so that a stopped reader cannot hang a run (a dead one's
+/// port is removed at once by the launcher). The wait is long because a busy reader is waited
+/// for in a chain: at N = 1000 the recorder encodes ~2000 messages a tick on CPUs it shares with
+/// the agent hosts, a host waits for it to take its setpoints, and the plant waits for the host to
+/// take its state. Given up after 2 s, a state or a setpoint was missing from the record of a
+/// lossless run (seen in CI rehearsals).
 fn lockstep_backpressure(info: &iceoryx2::port::BackpressureInfo) -> BackpressureAction {
-    backpressure(info, Duration::from_secs(2))
+    backpressure(info, Duration::from_secs(10))
 }
 
-/// An agent's setpoints in lockstep: as [`lockstep_backpressure`], but it gives up only after
-/// 10 s. The reader that falls behind is the recorder, while it is busy (at N = 1000 it encodes
-/// ~2000 messages a tick on CPUs it shares with the agent hosts): a setpoint discarded after 2 s
-/// was a setpoint missing from the record of a lossless run (seen once in a CI rehearsal). A
-/// stopped recorder still cannot hang the run.
+/// An agent's setpoints in lockstep: as [`lockstep_backpressure`].
 fn setpoint_backpressure(info: &iceoryx2::port::BackpressureInfo) -> BackpressureAction {
-    backpressure(info, Duration::from_secs(10))
+    lockstep_backpressure(info)
 }
 
 fn backpressure(info: &iceoryx2::port::BackpressureInfo, give_up: Duration) -> BackpressureAction {

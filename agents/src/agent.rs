@@ -636,7 +636,15 @@ pub fn run(scenario: &Scenario, domain: &Domain, uav: usize) -> Result<AgentRepo
         let release_ns = monotonic_ns();
         let sample = match state_rx.latest() {
             Ok(Some(s)) => s,
-            Ok(None) => return None,
+            Ok(None) => {
+                if prev_t_ns.is_none() {
+                    // The plant's announcement (or a spurious wake-up) before the first sample:
+                    // connect to the plant and the recorder now, not inside the first deadline.
+                    // A failure shows on the first publish, which is counted.
+                    let _ = setpoint_tx.connect();
+                }
+                return None;
+            }
             Err(e) => {
                 error = Some(e);
                 return Some(Flow::Stop);

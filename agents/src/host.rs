@@ -119,7 +119,16 @@ pub fn run_host(
             let release_ns = monotonic_ns();
             let sample = match state_rx.latest() {
                 Ok(Some(s)) => s,
-                Ok(None) => return None,
+                Ok(None) => {
+                    if prev_t_ns.is_none() {
+                        // Before the first sample (the plant's announcement): connect now, not
+                        // inside the first deadline. A failure shows on the first publish.
+                        for tx in &setpoint_tx {
+                            let _ = tx.connect();
+                        }
+                    }
+                    return None;
+                }
                 Err(e) => {
                     error = Some(AgentError::Transport(e));
                     return Some(Flow::Stop);

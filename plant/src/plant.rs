@@ -614,6 +614,10 @@ pub fn run(
     if !opts.resume {
         wait_for_subscribers(&state_tx, scenario, opts)?;
     }
+    // Connections are made here, before the first deadline: the plant's to every agent's
+    // setpoints, and every subscriber's to the state (each wakes once, without a sample).
+    setpoints.connect()?;
+    state_tx.announce()?;
 
     let tick_ns = scenario.tick_ns();
     let mode_flag = if lockstep { run_flags::LOCKSTEP } else { 0 };
@@ -697,6 +701,12 @@ struct Ports<'a> {
     fault_rx: &'a FaultRx,
 }
 
+/// Realtime: how long after the last expected subscriber connected the plant publishes tick 0.
+/// A process that has just subscribed is still starting (its wait loop, its first mapping of the
+/// plant's memory, page faults of code run once); in CI, without this settle, all three agents of
+/// a run once missed the inner-loop deadlines of ticks 0 and 1.
+pub const START_SETTLE_NS: u64 = 100_000_000;
+
 /// Where a realtime plant leaves the run's epoch (CLOCK_MONOTONIC of tick 0, ns), for a restart.
 fn epoch_path(domain: &Domain) -> std::path::PathBuf {
     std::path::Path::new(&Domain::root_for(domain.run_id())).join("plant.epoch")
@@ -748,9 +758,11 @@ fn run_realtime(
             let k = now.saturating_sub(epoch) / tick_ns + 1;
             (epoch, k.min(total))
         }
-        // Tick 0 one period from now, so that the first sleep is a real one.
+        // Tick 0 a start-up settle from now (and at least a period, so that the first sleep is
+        // a real one): every process has then finished its own start-up, and its first wake-up
+        // on the announcement, before the first deadline.
         None => {
-            let start = clock.now_ns() + tick_ns;
+            let start = clock.now_ns() + tick_ns.max(START_SETTLE_NS);
             if let Err(e) = std::fs::write(epoch_file, format!("{start}\n")) {
                 tracing::warn!(file = %epoch_file.display(), "cannot save the run's epoch, so a restarted plant cannot resume: {e}");
             }

@@ -20,6 +20,7 @@ use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::publisher::PublisherCreateError;
 use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::port::BackpressureAction;
 use iceoryx2::prelude::*;
 use iceoryx2::sample::Sample;
@@ -777,6 +778,19 @@ impl StateTx {
         Ok(())
     }
 
+    /// Start-up, before the first sample: connects to every subscriber now, and wakes them
+    /// without a sample, so that each connects to this publisher's memory on that (empty) wake-up
+    /// rather than on the first deadline. Cheap, but not free: off the hot path.
+    pub fn announce(&self) -> Result<(), TransportError> {
+        let err = |e: &dyn fmt::Debug| TransportError::Send {
+            service: self.name.clone(),
+            reason: format!("{e:?}"),
+        };
+        self.publisher.update_connections().map_err(|e| err(&e))?;
+        self.notifier.notify().map_err(|e| err(&e))?;
+        Ok(())
+    }
+
     /// Number of subscribers currently connected (agents, recorder, monitors).
     pub fn subscribers(&self) -> usize {
         self.pubsub.dynamic_config().number_of_subscribers()
@@ -863,6 +877,17 @@ impl SetpointTx {
         self.notifier.notify().map_err(|e| err(&e))?;
         Ok(())
     }
+
+    /// Start-up: connects to every subscriber (the plant, the recorder) now, not on the first
+    /// publish inside a deadline.
+    pub fn connect(&self) -> Result<(), TransportError> {
+        self.publisher
+            .update_connections()
+            .map_err(|e| TransportError::Send {
+                service: self.name.clone(),
+                reason: format!("{e:?}"),
+            })
+    }
 }
 
 /// Receives the setpoints of every agent.
@@ -891,6 +916,19 @@ impl SetpointRx {
                 }
             }
         }
+    }
+
+    /// Start-up: connects to every agent's publisher (maps its memory) now, not on the first
+    /// receive inside a deadline.
+    pub fn connect(&self) -> Result<(), TransportError> {
+        for (uav, sub) in self.subscribers.iter().enumerate() {
+            sub.update_connections()
+                .map_err(|e| TransportError::Receive {
+                    service: format!("setpoint/{uav}"),
+                    reason: format!("{e:?}"),
+                })?;
+        }
+        Ok(())
     }
 
     pub fn len(&self) -> usize {

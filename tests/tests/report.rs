@@ -136,6 +136,21 @@ fn report_matches_the_run_and_exports_csv_and_plots() {
         );
     }
 
+    // A reader that stops early (`| head -1`) ends the CSV quietly, without a panic.
+    let mut child = Command::new(encircle_bin())
+        .args(["report", record.to_str().unwrap(), "--format", "csv"])
+        .env("RUST_LOG", "warn")
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("encircle report");
+    let mut first = [0u8; 64];
+    std::io::Read::read_exact(child.stdout.as_mut().unwrap(), &mut first).expect("a first line");
+    drop(child.stdout.take());
+    let out = child.wait_with_output().expect("report ends");
+    assert!(out.status.success(), "{}", text(&out));
+    assert!(!text(&out).contains("panicked"), "{}", text(&out));
+
     // A record cut in the middle still reports up to the cut, and says it is truncated.
     let bytes = std::fs::read(&record).unwrap();
     let cut = scratch.path("cut.mcap");

@@ -431,6 +431,21 @@ fn describe(e: &FaultEvent) -> String {
     line
 }
 
+/// Writes `text` to standard output. A reader that stops early (`| head`) ends the output, not
+/// the program with a panic; any other write error is reported.
+fn emit(text: &str) -> ExitCode {
+    use std::io::Write as _;
+    let mut out = std::io::stdout().lock();
+    match out.write_all(text.as_bytes()).and_then(|()| out.flush()) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: writing the report: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
 /// Prints the faults of a run's summary with their recovery times, and its reactions (what
 /// `encircle run` shows after its convergence table).
 pub fn print_faults(s: &Summary) {
@@ -521,8 +536,7 @@ pub fn main(args: Args) -> ExitCode {
     let gaps = gaps_settle(&uavs);
     let faults = recoveries(&data);
     if args.format == "csv" {
-        print!("{}", csv(&data));
-        return ExitCode::SUCCESS;
+        return emit(&csv(&data));
     }
     let mut plots = Vec::new();
     if !args.no_plots && !data.ticks.is_empty() {
@@ -554,11 +568,9 @@ pub fn main(args: Args) -> ExitCode {
             summary: data.summary.as_ref(),
             plots: plots.iter().map(|p| p.display().to_string()).collect(),
         };
-        println!(
-            "{}",
-            serde_json::to_string_pretty(&report).unwrap_or_default()
-        );
-        return ExitCode::SUCCESS;
+        let mut text = serde_json::to_string_pretty(&report).unwrap_or_default();
+        text.push('\n');
+        return emit(&text);
     }
     println!(
         "record {}: run {}, N = {}, {} ticks, {:.1} s simulated{}",

@@ -1,0 +1,62 @@
+//! The transport's start-up handshake, in one process over real iceoryx2 services (a unique run
+//! id, its files removed at the end).
+
+use std::time::Duration;
+
+use encircle_runtime::service::Domain;
+use encircle_tests::unique_run_id;
+
+/// Removes the run's files even when an assertion fails.
+struct Files(String);
+
+impl Drop for Files {
+    fn drop(&mut self) {
+        Domain::remove_files(&self.0);
+    }
+}
+
+#[test]
+fn the_plants_announcement_wakes_every_subscriber_without_a_sample() {
+    let id = unique_run_id("announce");
+    let _files = Files(id.clone());
+    let domain = Domain::new(&id, 2, false).expect("domain");
+    let node = domain.node("test").expect("node");
+    let rx = [
+        domain.state_rx(&node, 4).expect("state subscriber"),
+        domain.state_rx(&node, 4).expect("state subscriber"),
+    ];
+    let sp_tx = domain.setpoint_tx(&node, 1).expect("setpoint publisher");
+    let sp_rx = domain
+        .setpoint_rx(&node, 2, 4, false)
+        .expect("setpoint subscribers");
+    let tx = domain.state_tx(&node).expect("state publisher");
+    assert_eq!(tx.subscribers(), 2);
+
+    sp_rx.connect().expect("the plant connects to the agents");
+    sp_tx.connect().expect("an agent connects to the plant");
+    tx.announce().expect("announce");
+    for r in &rx {
+        let mut events = 0;
+        r.listener()
+            .timed_wait(|_| events += 1, Duration::from_secs(2))
+            .expect("wait");
+        assert_eq!(events, 1, "one wake-up each");
+        assert!(r.receive().expect("receive").is_none(), "and no sample");
+    }
+
+    // The connections made ahead carry the first messages as usual.
+    tx.publish(|s| s.tick = 0).expect("publish");
+    for r in &rx {
+        let s = r.latest().expect("receive").expect("the first sample");
+        assert_eq!(s.payload().tick, 0);
+    }
+    let mut sp = encircle_runtime::msg::Setpoint {
+        uav: 1,
+        ..Default::default()
+    };
+    sp.tick = 7;
+    sp_tx.publish(&sp).expect("publish a setpoint");
+    let mut got = Vec::new();
+    sp_rx.drain(1, |s| got.push(s.tick)).expect("drain");
+    assert_eq!(got, [7]);
+}

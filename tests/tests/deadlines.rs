@@ -158,12 +158,15 @@ fn a_slow_solver_is_caught() {
 #[test]
 fn a_monitor_attaches_to_a_running_swarm_and_detaches_without_disturbing_it() {
     let _guard = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    // 10 s: long enough that `--check` allows the contract's 1 honest inner-loop miss in 1000 on a
+    // shared kernel (a 5 s run allows none; CI once saw one per agent at start-up). An attach or
+    // a detach that held the loops up would show as misses beyond that.
     let TestRun {
         scratch,
         record: _,
         id,
         run,
-    } = start_run("attach", "realtime", "5", &["--check", "--json"]);
+    } = start_run("attach", "realtime", "10", &["--check", "--json"]);
     let report_path = scratch.path("attached.json");
     pid_of(&id, "encircle plant");
     std::thread::sleep(Duration::from_millis(500));

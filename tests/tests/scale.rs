@@ -91,5 +91,19 @@ fn a_thousand_uavs_fly_in_lockstep_on_four_agent_hosts() {
         .states
         .iter()
         .all(|s| s.iter().all(|r| r.flags & FAILSAFE == 0)));
-    assert!(data.setpoints.iter().all(|s| s.len() >= 200));
+    // …and the record holds every setpoint: one per tick, ticks 0 to 199.
+    let short: Vec<String> = data
+        .setpoints
+        .iter()
+        .enumerate()
+        .filter(|(_, s)| s.len() < 200)
+        .map(|(i, s)| {
+            let missing: Vec<u64> = (0..200u64)
+                .filter(|k| !s.iter().any(|(t, _, _)| t == k))
+                .take(5)
+                .collect();
+            format!("UAV {i}: {} setpoints, missing ticks {missing:?}", s.len())
+        })
+        .collect();
+    assert!(short.is_empty(), "{} UAVs: {:?}", short.len(), &short[..short.len().min(10)]);
 }

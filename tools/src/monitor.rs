@@ -17,7 +17,7 @@ use std::collections::BTreeMap;
 use encircle_runtime::clock::monotonic_ns;
 use encircle_runtime::msg::{
     control, fault_kind, fault_source, flags, setpoint_flags, FaultCommand, Setpoint, SwarmState,
-    MAX_UAVS, PLANT,
+    MAX_UAVS, NO_SETPOINT, PLANT,
 };
 use encircle_runtime::scenario::{Fault, Mode, Scenario};
 use encircle_runtime::service::{
@@ -166,6 +166,10 @@ enum View {
 /// Ticks of state times kept for matching setpoints to their state.
 const PUBLISH_RING: usize = 1024;
 
+/// After the final sample: how long the recorder waits for setpoints the plant took but it has
+/// not received yet.
+const END_GRACE: Duration = Duration::from_secs(1);
+
 /// Everything the monitor accumulates; allocated before the loop.
 struct Accounts {
     metrics: FormationMetrics,
@@ -175,6 +179,10 @@ struct Accounts {
     mpc_all: LatencyHistogram,
     /// (tick, t_ns) of recent state samples, indexed by tick mod PUBLISH_RING.
     published: Vec<(u64, u64)>,
+    /// Per UAV: 1 + the newest tick of a (non-skip) setpoint taken, 0 before the first.
+    taken: Vec<u64>,
+    /// Per UAV, from the final state: 1 + the tick of the newest setpoint the plant took.
+    owed: Vec<u64>,
     fallbacks: u64,
     failsafe_ticks: u64,
     first_wall: Option<u64>,
@@ -239,6 +247,8 @@ fn monitor(
         inner_all: LatencyHistogram::new(10_000_000_000),
         mpc_all: LatencyHistogram::new(10_000_000_000),
         published: vec![(u64::MAX, 0); PUBLISH_RING],
+        taken: vec![0; n],
+        owed: vec![0; n],
         fallbacks: 0,
         failsafe_ticks: 0,
         first_wall: None,
@@ -268,11 +278,66 @@ fn monitor(
             Ok(result?)
         };
 
+    // Every buffered setpoint of every UAV. Called after each state sample, not after a batch of
+    // them: in lockstep a recorder that is behind would otherwise leave the setpoints in its
+    // buffers while it encodes up to 64 states, the agents would wait for it to take theirs, and
+    // the plant, waiting for the agents, would time out on them (seen at N = 1000 in CI).
+    let take_setpoints =
+        |acc: &mut Accounts, rec: &mut Option<Recorder>| -> Result<(), MonitorError> {
+            // Receipt times are this pass's, on this host's (the plant's) clock: round trips
+            // need no other clock.
+            let recv_ns = monotonic_ns();
+            for uav in 0..setpoints.len() {
+                let mut result = Ok(());
+                setpoints.drain(uav, |sp| {
+                    if !sp.is_skip() {
+                        let seen = &mut acc.taken[uav];
+                        *seen = (*seen).max(sp.tick + 1);
+                    }
+                    // A skip answers `reply_tick`; it holds no computation of its own.
+                    let tick = if sp.is_skip() { sp.reply_tick } else { sp.tick };
+                    let slot = acc.published[(tick as usize) % PUBLISH_RING];
+                    let t_ns = if slot.0 == tick {
+                        slot.1
+                    } else {
+                        tick * tick_ns
+                    };
+                    let response = acc.book.on_setpoint(sp, recv_ns);
+                    if sp.is_mpc() {
+                        acc.solve_all.record(sp.solve_ns);
+                        // MaxIterations (3) and MaxTime (4) still carry a usable iterate.
+                        if matches!(sp.status, 2 | 5 | 6) {
+                            acc.fallbacks += 1;
+                        }
+                    }
+                    if let Some(r) = response {
+                        if sp.is_mpc() {
+                            acc.mpc_all.record(r)
+                        } else {
+                            acc.inner_all.record(r)
+                        }
+                    }
+                    let faults = &mut acc.faults;
+                    acc.reactions.on_setpoint(sp, t_ns, |e| {
+                        if result.is_ok() {
+                            result = faults.emit(e, t_ns, rec);
+                        }
+                    });
+                    if let Some(rec) = rec.as_mut() {
+                        if result.is_ok() {
+                            let link = DeadlineBook::round_trip(sp, recv_ns);
+                            result = rec.setpoint(sp, t_ns, response, link);
+                        }
+                    }
+                })?;
+                result?;
+            }
+            Ok(())
+        };
+
     let drain = |acc: &mut Accounts, rec: &mut Option<Recorder>| -> Result<(), MonitorError> {
-        // Setpoint receipt times are this wake-up's, on this host's (the plant's) clock: round
-        // trips need no other clock.
-        let recv_ns = monotonic_ns();
-        // States first, so that every setpoint finds the time of its tick.
+        // Each state, then the setpoints that arrived with it, so that most setpoints find the
+        // time of their tick (a later one falls back to tick × period, which is the same).
         while let Some(sample) = state_rx.receive()? {
             let s = sample.payload();
             acc.published[(s.tick as usize) % PUBLISH_RING] = (s.tick, s.t_ns);
@@ -329,50 +394,19 @@ fn monitor(
             }
             if s.is_end() {
                 acc.complete = true;
-            }
-        }
-        for uav in 0..setpoints.len() {
-            let mut result = Ok(());
-            setpoints.drain(uav, |sp| {
-                // A skip answers `reply_tick`; it holds no computation of its own.
-                let tick = if sp.is_skip() { sp.reply_tick } else { sp.tick };
-                let slot = acc.published[(tick as usize) % PUBLISH_RING];
-                let t_ns = if slot.0 == tick {
-                    slot.1
-                } else {
-                    tick * tick_ns
-                };
-                let response = acc.book.on_setpoint(sp, recv_ns);
-                if sp.is_mpc() {
-                    acc.solve_all.record(sp.solve_ns);
-                    // MaxIterations (3) and MaxTime (4) still carry a usable iterate.
-                    if matches!(sp.status, 2 | 5 | 6) {
-                        acc.fallbacks += 1;
-                    }
-                }
-                if let Some(r) = response {
-                    if sp.is_mpc() {
-                        acc.mpc_all.record(r)
+                // What the plant took last, per UAV: the record must hold it too.
+                for (owed, u) in acc.owed.iter_mut().zip(s.active()) {
+                    *owed = if u.setpoint_tick == NO_SETPOINT {
+                        0
                     } else {
-                        acc.inner_all.record(r)
-                    }
+                        u.setpoint_tick + 1
+                    };
                 }
-                let faults = &mut acc.faults;
-                acc.reactions.on_setpoint(sp, t_ns, |e| {
-                    if result.is_ok() {
-                        result = faults.emit(e, t_ns, rec);
-                    }
-                });
-                if let Some(rec) = rec.as_mut() {
-                    if result.is_ok() {
-                        let link = DeadlineBook::round_trip(sp, recv_ns);
-                        result = rec.setpoint(sp, t_ns, response, link);
-                    }
-                }
-            })?;
-            result?;
+            }
+            drop(sample);
+            take_setpoints(acc, rec)?;
         }
-        Ok(())
+        take_setpoints(acc, rec)
     };
 
     let state_deadline = Duration::from_nanos(tick_ns * 5);
@@ -452,7 +486,25 @@ fn monitor(
         }
     });
     // Whatever ended the loop, keep what arrived: the last faults and setpoints, then the summary.
-    let drained = poll_faults(&mut acc, &mut rec).and_then(|_| drain(&mut acc, &mut rec));
+    let mut drained = poll_faults(&mut acc, &mut rec).and_then(|_| drain(&mut acc, &mut rec));
+    if acc.complete {
+        // A setpoint reaches the plant's buffer and then the recorder's: the plant may have
+        // published its last sample before the last setpoints were in this one's. Wait for them,
+        // for at most END_GRACE.
+        let until = monotonic_ns() + END_GRACE.as_nanos() as u64;
+        let owed = |acc: &Accounts| (0..n).filter(|&i| acc.taken[i] < acc.owed[i]).count();
+        while drained.is_ok() && owed(&acc) > 0 && monotonic_ns() < until {
+            std::thread::sleep(Duration::from_millis(1));
+            drained = take_setpoints(&mut acc, &mut rec);
+        }
+        let missing = owed(&acc);
+        if missing > 0 {
+            tracing::warn!(
+                uavs = missing,
+                "the record lacks the last setpoint the plant took of some UAVs (not received within {END_GRACE:?})"
+            );
+        }
+    }
     if let Some(p) = progress.take() {
         p.finish();
     }

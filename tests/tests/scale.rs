@@ -105,5 +105,10 @@ fn a_thousand_uavs_fly_in_lockstep_on_four_agent_hosts() {
             format!("UAV {i}: {} setpoints, missing ticks {missing:?}", s.len())
         })
         .collect();
-    assert!(short.is_empty(), "{} UAVs: {:?}", short.len(), &short[..short.len().min(10)]);
+    assert!(
+        short.is_empty(),
+        "{} UAVs: {:?}",
+        short.len(),
+        &short[..short.len().min(10)]
+    );
 }

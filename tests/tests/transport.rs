@@ -60,3 +60,27 @@ fn the_plants_announcement_wakes_every_subscriber_without_a_sample() {
     sp_rx.drain(1, |s| got.push(s.tick)).expect("drain");
     assert_eq!(got, [7]);
 }
+
+/// Why every reader connects before the first sample: iceoryx2 makes a connection when its reader
+/// first receives, and until then a lockstep (lossless) writer does not wait for a full buffer; what
+/// does not fit is dropped. This is what cost the N = 1000 record one host's setpoints of tick 64
+/// while the recorder was reading states.
+#[test]
+fn a_lockstep_reader_that_has_not_connected_loses_what_overflows_its_buffer() {
+    let id = unique_run_id("unconnected");
+    let _files = Files(id.clone());
+    let domain = Domain::new(&id, 1, true).expect("domain");
+    let node = domain.node("test").expect("node");
+    let rx = domain.setpoint_rx(&node, 1, 4, false).expect("subscriber");
+    let tx = domain.setpoint_tx(&node, 0).expect("publisher");
+    for tick in 0..10 {
+        let sp = encircle_runtime::msg::Setpoint {
+            tick,
+            ..Default::default()
+        };
+        tx.publish(&sp).expect("a publish that does not block");
+    }
+    let mut got = Vec::new();
+    rx.drain(0, |s| got.push(s.tick)).expect("drain");
+    assert_eq!(got, [0, 1, 2, 3], "the buffer's worth, the rest dropped");
+}

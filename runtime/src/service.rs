@@ -660,6 +660,38 @@ impl Domain {
         Ok(pid)
     }
 
+    /// The live process that controls UAV `uav`: its pid and node name, either an agent of its
+    /// own (`agent-<uav>`) or the agent host whose range holds it (`agents-<a>-<b>`, a ≤ uav < b).
+    pub fn agent_node(&self, uav: usize) -> Result<Option<(u32, String)>, TransportError> {
+        let own = format!("agent-{uav}");
+        let holds = |name: &str| {
+            name == own
+                || name
+                    .strip_prefix("agents-")
+                    .and_then(|r| r.split_once('-'))
+                    .and_then(|(a, b)| Some((a.parse::<usize>().ok()?, b.parse::<usize>().ok()?)))
+                    .is_some_and(|(a, b)| (a..b).contains(&uav))
+        };
+        let mut found = None;
+        Node::<Svc>::list(&self.config, |state| {
+            if let NodeState::Alive(view) = state {
+                let details = iceoryx2::node::NodeView::details(&view);
+                if let Some(d) = details.as_ref().filter(|d| holds(d.name().as_str())) {
+                    if let Ok(pid) = u32::try_from(d.process_id().value()) {
+                        found = Some((pid, d.name().as_str().to_string()));
+                        return CallbackProgression::Stop;
+                    }
+                }
+            }
+            CallbackProgression::Continue
+        })
+        .map_err(|e| TransportError::Receive {
+            service: format!("the node list of run {}", self.run_id),
+            reason: format!("{e:?}"),
+        })?;
+        Ok(found)
+    }
+
     /// Removes the resources of the domain's dead nodes, through `node`; returns how many were
     /// removed. The launcher calls it when a child dies, so that no reader keeps a dead
     /// subscriber's full buffer in the way of a lockstep publisher.

@@ -282,6 +282,71 @@ fn a_stalled_agent_resumes_on_fresh_state_and_never_acts_on_pre_stall_data() {
 }
 
 #[test]
+fn a_live_stall_of_a_uav_in_an_agent_host_stops_that_host_and_only_it() {
+    let _guard = lock();
+    // Four UAVs on two agent hosts (0..2 and 2..4), realtime.
+    let TestRun {
+        scratch: _s,
+        record,
+        id,
+        run,
+    } = start_run(
+        "hoststall",
+        "realtime",
+        "8",
+        &[
+            &scenario("four-uavs.toml"),
+            "--set",
+            "swarm.agents_per_process=2",
+            "--quiet",
+        ],
+    );
+    assert_eq!(
+        wait_for_processes(&id, 4).len(),
+        4,
+        "plant, recorder, two hosts"
+    );
+    std::thread::sleep(Duration::from_secs(3));
+    let inj = run_against(
+        &id,
+        &[
+            "inject",
+            "--domain",
+            &id,
+            "agent_stall",
+            "--uav",
+            "3",
+            "--for",
+            "0.5",
+        ],
+        Duration::from_secs(30),
+    );
+    let said = text(&inj);
+    assert!(inj.status.success(), "{said}");
+    assert!(
+        said.contains("agent host of UAVs 2..4"),
+        "it says the whole host stops: {said}"
+    );
+    let out = run.finish(Duration::from_secs(60));
+    assert!(out.status.success(), "{}", text(&out));
+    let (msgs, whole) = read_messages(&record);
+    assert!(whole);
+    let failsafe = |uav: usize| {
+        on_topic(&msgs, &format!("/uav/{uav}/state")).any(|s| u(s, "flags") & FAILSAFE != 0)
+    };
+    for uav in [2, 3] {
+        assert!(
+            failsafe(uav),
+            "UAV {uav}, on the stopped host, went to failsafe"
+        );
+    }
+    for uav in [0, 1] {
+        assert!(!failsafe(uav), "UAV {uav}, on the other host, flew on");
+    }
+    assert!(!fault_events(&msgs, "agent_stall", Some(3)).is_empty());
+}
+
+#[test]
 fn garbage_state_never_reaches_a_solver_or_the_plant() {
     let _guard = lock();
     let (out, data, msgs) = fly("faults-garbage.toml", "garbage");

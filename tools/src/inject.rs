@@ -6,7 +6,8 @@
 //! an injected crash as planned. The process faults also send real signals, after publishing:
 //! `agent_crash` SIGKILLs the agent of `--uav`, `agent_stall` SIGSTOPs it for `--for` s and then
 //! SIGCONTs it (at once on Ctrl-C), and `plant_crash` SIGKILLs the plant. Their pids come from
-//! iceoryx2's node list of the domain.
+//! iceoryx2's node list of the domain. A UAV controlled by an agent host (`--uavs A..B`) shares
+//! its process: the signal stops the whole host, and the injector says so.
 //!
 //! The run's scenario is the one `encircle run` left in the domain's directory (or `--scenario`),
 //! so that `--uav` is checked against N. Exit status: 0 injected, 1 no such run or no live process
@@ -99,6 +100,17 @@ pub fn main(args: Args) -> ExitCode {
     }
 }
 
+/// What a signal to the agent process `node` of UAV `uav` stops: its agent, or the agent host
+/// that holds it with its whole range (`agents-<a>-<b>`).
+fn agent_what(uav: usize, node: &str) -> String {
+    match node.strip_prefix("agents-").and_then(|r| r.split_once('-')) {
+        Some((a, b)) => {
+            format!("agent host of UAVs {a}..{b} (UAV {uav} and every other UAV it controls)")
+        }
+        None => format!("agent for UAV {uav}"),
+    }
+}
+
 /// How long the injector keeps its publisher after sending (see [`inject`]).
 const LINGER: Duration = Duration::from_millis(500);
 
@@ -107,19 +119,18 @@ fn inject(args: &Args, scenario: &Scenario, fault: &Fault) -> Result<(), String>
     let domain = args.run.domain(scenario).map_err(|e| e.to_string())?;
     let node = domain.node("inject").map_err(|e| e.to_string())?;
     let uav = args.uav.unwrap_or(0);
-    let target = match fault.kind {
+    let pid = match fault.kind {
         FaultKind::AgentCrash | FaultKind::AgentStall => {
-            Some((format!("agent-{uav}"), format!("agent for UAV {uav}")))
+            match domain.agent_node(uav).map_err(|e| e.to_string())? {
+                Some((pid, name)) => Some((pid, agent_what(uav, &name))),
+                None => return Err(format!("no live agent for UAV {uav} in run {id}")),
+            }
         }
-        FaultKind::PlantCrash => Some(("plant".into(), "plant".into())),
-        _ => None,
-    };
-    let pid = match &target {
-        Some((name, what)) => match domain.node_pid(name).map_err(|e| e.to_string())? {
-            Some(pid) => Some((pid, what)),
-            None => return Err(format!("no live {what} in run {id}")),
+        FaultKind::PlantCrash => match domain.node_pid("plant").map_err(|e| e.to_string())? {
+            Some(pid) => Some((pid, "plant".to_string())),
+            None => return Err(format!("no live plant in run {id}")),
         },
-        None => None,
+        _ => None,
     };
     let tx = domain.fault_tx(&node).map_err(|e| e.to_string())?;
     if tx.readers() == 0 {

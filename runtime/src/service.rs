@@ -642,41 +642,33 @@ impl Domain {
     /// The pid of a live node of this domain named `name` (`"plant"`, `"agent-I"`, `"monitor"`,
     /// `"launcher"`), or `None` when no live node has that name. `encircle inject` signals it.
     pub fn node_pid(&self, name: &str) -> Result<Option<u32>, TransportError> {
-        let mut pid = None;
-        Node::<Svc>::list(&self.config, |state| {
-            if let NodeState::Alive(view) = state {
-                let details = iceoryx2::node::NodeView::details(&view);
-                if let Some(d) = details.as_ref().filter(|d| d.name().as_str() == name) {
-                    pid = u32::try_from(d.process_id().value()).ok();
-                    return CallbackProgression::Stop;
-                }
-            }
-            CallbackProgression::Continue
-        })
-        .map_err(|e| TransportError::Receive {
-            service: format!("the node list of run {}", self.run_id),
-            reason: format!("{e:?}"),
-        })?;
-        Ok(pid)
+        Ok(self.live_node(|n| n == name)?.map(|(pid, _)| pid))
     }
 
     /// The live process that controls UAV `uav`: its pid and node name, either an agent of its
     /// own (`agent-<uav>`) or the agent host whose range holds it (`agents-<a>-<b>`, a ≤ uav < b).
     pub fn agent_node(&self, uav: usize) -> Result<Option<(u32, String)>, TransportError> {
         let own = format!("agent-{uav}");
-        let holds = |name: &str| {
+        self.live_node(|name| {
             name == own
                 || name
                     .strip_prefix("agents-")
                     .and_then(|r| r.split_once('-'))
                     .and_then(|(a, b)| Some((a.parse::<usize>().ok()?, b.parse::<usize>().ok()?)))
                     .is_some_and(|(a, b)| (a..b).contains(&uav))
-        };
+        })
+    }
+
+    /// The first live node of this domain whose name `wanted` accepts: its pid and name.
+    fn live_node(
+        &self,
+        wanted: impl Fn(&str) -> bool,
+    ) -> Result<Option<(u32, String)>, TransportError> {
         let mut found = None;
         Node::<Svc>::list(&self.config, |state| {
             if let NodeState::Alive(view) = state {
                 let details = iceoryx2::node::NodeView::details(&view);
-                if let Some(d) = details.as_ref().filter(|d| holds(d.name().as_str())) {
+                if let Some(d) = details.as_ref().filter(|d| wanted(d.name().as_str())) {
                     if let Ok(pid) = u32::try_from(d.process_id().value()) {
                         found = Some((pid, d.name().as_str().to_string()));
                         return CallbackProgression::Stop;

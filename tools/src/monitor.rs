@@ -279,9 +279,10 @@ fn monitor(
         };
 
     // Every buffered setpoint of every UAV. Called after each state sample, not after a batch of
-    // them: in lockstep a recorder that is behind would otherwise leave the setpoints in its
-    // buffers while it encodes up to 64 states, the agents would wait for it to take theirs, and
-    // the plant, waiting for the agents, would time out on them (seen at N = 1000 in CI).
+    // them: in lockstep a recorder that is behind keeps finding a next state (each one it reads
+    // frees a slot for the plant's next), and would leave its setpoint buffers unread. A buffer
+    // never read is not yet connected, and iceoryx2 drops what overflows it, even in lockstep:
+    // at N = 1000 one host's setpoints of tick 64 were missing from the record.
     let take_setpoints =
         |acc: &mut Accounts, rec: &mut Option<Recorder>| -> Result<(), MonitorError> {
             // Receipt times are this pass's, on this host's (the plant's) clock: round trips

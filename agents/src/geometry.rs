@@ -1,4 +1,4 @@
-//! Encirclement geometry relative to the target (DESIGN 4.2).
+//! Encirclement geometry relative to the target (docs/ARCHITECTURE.md §4.2).
 //!
 //! - [`polar`]: the polar state (r, ṙ, φ, φ̇) of one UAV about the target, with ṙ and φ̇ taken from
 //!   the velocities (never from differenced angles).
@@ -58,6 +58,27 @@ pub fn adaptive_phi_d(phi_d: f64, gamma: f64, d_lead: f64, d_lag: f64) -> f64 {
     phi_d + gamma / 3.0 * (d_lead - d_lag)
 }
 
+/// The gap tolerance of a settled formation, rad (docs/ARCHITECTURE.md §4.5).
+pub const SETTLED_GAP_TOL: f64 = 0.05;
+
+/// The live count of the last formation a UAV saw settled: `n_live` when both its gaps are
+/// within [`SETTLED_GAP_TOL`] of 2π/n_live, `settled` otherwise (non-finite gaps never settle).
+pub fn settled_count(settled: usize, n_live: usize, d_lead: f64, d_lag: f64) -> usize {
+    let want = TAU / n_live.max(1) as f64;
+    let near = |d: f64| (d - want).abs() < SETTLED_GAP_TOL;
+    if n_live > 0 && near(d_lead) && near(d_lag) {
+        n_live
+    } else {
+        settled
+    }
+}
+
+/// Whether a UAV is re-spacing: its live count differs from that of the last formation it saw
+/// settled (after a crash, a removal or a rejoin), so that eq. 33 may use its recovery γ.
+pub fn recovering(settled: usize, n_live: usize) -> bool {
+    settled != n_live
+}
+
 /// A UAV's neighbours on the ring, and the gaps to them.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Neighbours {
@@ -74,7 +95,7 @@ pub struct Neighbours {
 /// Marks an id that is not on the ring.
 const ABSENT: usize = usize::MAX;
 
-/// The live UAVs sorted by φ (DESIGN 4.2, "Neighbours").
+/// The live UAVs sorted by φ (docs/ARCHITECTURE.md §4.2, "Neighbours").
 ///
 /// Build it once per state sample with [`Ring::rebuild`] (O(N log N)) and share it between all the
 /// controllers; [`Ring::neighbours`] is then O(1) per UAV.
@@ -201,6 +222,22 @@ impl Ring {
 
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn a_uav_recovers_until_its_gaps_settle_at_the_new_live_count() {
+        let third = TAU / 3.0;
+        // Four settled; a crash leaves three with gaps π/2 and π: re-spacing.
+        let s = settled_count(4, 3, TAU / 4.0, TAU / 2.0);
+        assert_eq!(s, 4);
+        assert!(recovering(s, 3));
+        // Both gaps within the tolerance of 2π/3: settled with three, no longer re-spacing.
+        let s = settled_count(s, 3, third + 0.04, third - 0.04);
+        assert_eq!(s, 3);
+        assert!(!recovering(s, 3));
+        // The crashed UAV rejoins: four live against a formation of three.
+        assert!(recovering(settled_count(s, 4, third, third), 4));
+        assert_eq!(settled_count(3, 4, f64::NAN, TAU / 4.0), 3);
+    }
+
     use super::*;
     use std::f64::consts::PI;
 

@@ -2,14 +2,18 @@
 //!
 //! The controllers of an Encircle run, kept apart from the transport: [`geometry`] (polar state,
 //! angle-sorted neighbours, the adaptive law), [`lmpc`] (feedback linearisation and the condensed
-//! LMPC), [`nmpc`] (Gauss-Newton SQP on the unicycle), and the thin task in [`agent`] that wires a
-//! plain [`agent::Controller`] to the services, and [`host`], which runs many controllers in one
-//! process on a thread pool.
+//! LMPC), [`nmpc`] (Gauss-Newton SQP on the unicycle), the plain [`agent::Controller`] of one UAV
+//! (state in → setpoint out), and the one [`task`] that wires controllers to the services, for a
+//! single agent and for an agent host of many on a thread pool alike.
 
 pub mod agent;
+mod delay;
 pub mod geometry;
-pub mod host;
 pub mod lmpc;
 pub mod nmpc;
+mod pool;
+pub mod task;
 #[cfg(test)]
 mod test_support;
+
+pub use task::{run, AgentError, AgentReport, Team};

@@ -1,4 +1,5 @@
-//! LMPC with exact feedback linearisation (DESIGN 4.3, the paper's Sec. VII–VIII).
+//! LMPC with exact feedback linearisation (docs/ARCHITECTURE.md §4.3, the paper's
+//! Sec. VII–VIII).
 //!
 //! - [`feedback_linearise`] turns the polar inputs v1 = r̈, v2 = φ̈ into the Qball-X4 setpoints
 //!   (Xd, Yd), exactly, for any state away from the target.
@@ -15,16 +16,17 @@ use nalgebra::DMatrix;
 
 use crate::geometry::{adaptive_phi_d, polar, Polar};
 
-/// The Qball-X4 with its autopilot in the loop (eq. 36, DESIGN 4.1), as the agents believe it:
-/// x″ = −kx x − cx x′ + bx Xd and y″ = −ky y − cy y′ + by Yd, with x, y the absolute position.
+/// The Qball-X4 with its autopilot in the loop (eq. 36, docs/ARCHITECTURE.md §4.1), as the
+/// agents believe it: x″ = −kx x − cx x′ + bx Xd and y″ = −ky y − cy y′ + by Yd, with x, y the
+/// absolute position.
 /// The scenario's `[controller.model]`; its default is the paper's constants.
 pub use encircle_runtime::scenario::QballConstants as QballModel;
 
 /// Position, velocity and acceleration of the target: the plant's published target state.
 pub use encircle_runtime::msg::TargetState as TargetKinematics;
 
-/// Exact feedback linearisation (DESIGN 4.3): the setpoints `[Xd, Yd]` that give r̈ = v1 and
-/// φ̈ = v2 for the UAV at `p = [x, y, ẋ, ẏ]` (absolute) about `target`.
+/// Exact feedback linearisation (docs/ARCHITECTURE.md §4.3): the setpoints `[Xd, Yd]` that give
+/// r̈ = v1 and φ̈ = v2 for the UAV at `p = [x, y, ẋ, ẏ]` (absolute) about `target`.
 ///
 /// - [ẍ, ÿ]_des = Rot(φ)·[v1 − r φ̇², r v2 + 2 ṙ φ̇] + [ẍo, ÿo]
 /// - Xd = (ẍ_des + kx x + cx ẋ)/bx and Yd = (ÿ_des + ky y + cy ẏ)/by
@@ -53,7 +55,7 @@ pub fn feedback_linearise(
     ]
 }
 
-/// Parameters of the LMPC (DESIGN 4.3).
+/// Parameters of the LMPC (docs/ARCHITECTURE.md §4.3).
 ///
 /// The default μ = 0.01 is the design's choice; the paper's μ = 1 is allowed but makes the radial
 /// loop's time constant about 25 s.
@@ -154,47 +156,27 @@ impl fmt::Display for LmpcError {
 
 impl std::error::Error for LmpcError {}
 
-/// Outcome of one QP solve. A status, not an error: the output always carries a usable command.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-#[repr(u32)]
-pub enum SolveStatus {
-    /// Solved to full accuracy.
-    Solved = 0,
-    /// Solved to reduced accuracy.
-    AlmostSolved = 1,
-    /// The constraints cannot all hold (e.g. flying towards r_min too fast to stop, or φ̇ beyond
-    /// φ̇_max + δ·v2_max); the fallback was used.
-    Infeasible = 2,
-    /// clarabel ran out of iterations; the fallback was used.
-    MaxIterations = 3,
-    /// clarabel ran out of time; the fallback was used.
-    MaxTime = 4,
-    /// clarabel failed numerically or made no progress; the fallback was used.
-    NumericalError = 5,
-    /// The input was not finite (or r ≤ 0); the solver was not called and the fallback was used.
-    InvalidInput = 6,
-}
+/// Outcome of one release. A status, not an error: the output always carries a usable command.
+/// Defined once for every controller in [`encircle_runtime::msg::SolveStatus`].
+pub use encircle_runtime::msg::SolveStatus;
 
-impl SolveStatus {
-    /// Whether the command is the QP's solution (`Solved` or `AlmostSolved`).
-    pub fn is_usable(self) -> bool {
-        matches!(self, SolveStatus::Solved | SolveStatus::AlmostSolved)
-    }
-
-    fn from_clarabel(status: SolverStatus) -> SolveStatus {
-        match status {
-            SolverStatus::Solved => SolveStatus::Solved,
-            SolverStatus::AlmostSolved => SolveStatus::AlmostSolved,
-            SolverStatus::PrimalInfeasible
-            | SolverStatus::DualInfeasible
-            | SolverStatus::AlmostPrimalInfeasible
-            | SolverStatus::AlmostDualInfeasible => SolveStatus::Infeasible,
-            SolverStatus::MaxIterations => SolveStatus::MaxIterations,
-            SolverStatus::MaxTime | SolverStatus::CallbackTerminated => SolveStatus::MaxTime,
-            SolverStatus::Unsolved
-            | SolverStatus::NumericalError
-            | SolverStatus::InsufficientProgress => SolveStatus::NumericalError,
-        }
+/// The status of one clarabel QP solve. A QP stopped at clarabel's own iteration or time limit
+/// has no solution to use: `NumericalError` ([`SolveStatus`] keeps `MaxIterations` and `MaxTime`
+/// for a controller's own limits, which stop at a usable iterate).
+pub(crate) fn qp_status(status: SolverStatus) -> SolveStatus {
+    match status {
+        SolverStatus::Solved => SolveStatus::Solved,
+        SolverStatus::AlmostSolved => SolveStatus::AlmostSolved,
+        SolverStatus::PrimalInfeasible
+        | SolverStatus::DualInfeasible
+        | SolverStatus::AlmostPrimalInfeasible
+        | SolverStatus::AlmostDualInfeasible => SolveStatus::Infeasible,
+        SolverStatus::MaxIterations
+        | SolverStatus::MaxTime
+        | SolverStatus::CallbackTerminated
+        | SolverStatus::Unsolved
+        | SolverStatus::NumericalError
+        | SolverStatus::InsufficientProgress => SolveStatus::NumericalError,
     }
 }
 
@@ -271,51 +253,17 @@ impl Lmpc {
     pub fn new(params: LmpcParams) -> Result<Lmpc, LmpcError> {
         validate(&params)?;
         let m = params.horizon;
-        let dt = params.dt;
-
-        let kappa = 2.0 * params.gamma / 3.0;
-        // Lower-triangular prediction matrices of the two zero-order-hold double integrators.
-        let s_r = DMatrix::from_fn(m, m, |i, j| {
-            if j <= i {
-                dt * dt * ((i + 1) as f64 - j as f64 - 0.5)
-            } else {
-                0.0
-            }
-        });
-        let g_phi = DMatrix::from_fn(m, m, |i, j| {
-            if j <= i {
-                dt + kappa * s_r[(i, j)]
-            } else {
-                0.0
-            }
-        });
-
+        let (s_r, g_phi) = prediction_matrices(&params);
         let mut p_mat = build_p(&params, &s_r, &g_phi);
-        let mut a_mat = build_a(m, &s_r, dt);
+        let mut a_mat = build_a(m, &s_r, params.dt);
         let scaling = Scaling::new(&params, &mut p_mat, &mut a_mat);
         let cones = [SupportedConeT::NonnegativeConeT(7 * m)];
-        let settings = DefaultSettingsBuilder::default()
-            .presolve_enable(false)
-            .input_sparse_dropzeros(false)
-            .verbose(false)
-            // The variables are scaled once, here (see `Scaling`); clarabel's equilibration is off.
-            .equilibrate_enable(false)
-            .build()
-            .map_err(|e| LmpcError::Solver(e.to_string()))?;
+        let settings = qp_settings().map_err(LmpcError::Solver)?;
 
         let mut q = vec![0.0; 2 * m];
         let mut b = vec![0.0; 7 * m];
         // Any state will do for the set-up (equilibration is off): take the orbit, with q = 0.
-        let nominal = LmpcInput {
-            own: Polar {
-                r: params.r_d,
-                rdot: 0.0,
-                phi: 0.0,
-                phidot: params.phi_d,
-            },
-            d_lead: 1.0,
-            d_lag: 1.0,
-        };
+        let nominal = orbit_input(&params);
         fill_qb(&params, &s_r, &g_phi, &scaling, &nominal, &mut q, &mut b);
         let solver = DefaultSolver::new(&p_mat, &q, &a_mat, &b, &cones, settings.clone())
             .map_err(|e| LmpcError::Solver(e.to_string()))?;
@@ -359,7 +307,7 @@ impl Lmpc {
         }
         self.solver.solve();
         let solution = &self.solver.solution;
-        let status = SolveStatus::from_clarabel(solution.status);
+        let status = qp_status(solution.status);
         let iterations = solution.iterations;
         self.scaling.unscale(&solution.x, &mut self.z);
         self.finish(input, status, iterations, phi_di)
@@ -383,7 +331,7 @@ impl Lmpc {
             return self.fallback(input, SolveStatus::NumericalError, 0);
         };
         solver.solve();
-        let status = SolveStatus::from_clarabel(solver.solution.status);
+        let status = qp_status(solver.solution.status);
         self.scaling.unscale(&solver.solution.x, &mut self.z);
         self.finish(input, status, solver.solution.iterations, phi_di)
     }
@@ -550,6 +498,58 @@ fn validate(p: &LmpcParams) -> Result<(), LmpcError> {
     Ok(())
 }
 
+/// The lower-triangular prediction matrices of the two zero-order-hold double integrators:
+/// S (r_{i+1} to v1_j) and G (φ̇_{i+1} + (2γ/3)(φ_{i+1} − φ_0) to v2_j), M × M each.
+fn prediction_matrices(params: &LmpcParams) -> (DMatrix<f64>, DMatrix<f64>) {
+    let m = params.horizon;
+    let dt = params.dt;
+    let kappa = 2.0 * params.gamma / 3.0;
+    let s_r = DMatrix::from_fn(m, m, |i, j| {
+        if j <= i {
+            dt * dt * ((i + 1) as f64 - j as f64 - 0.5)
+        } else {
+            0.0
+        }
+    });
+    let g_phi = DMatrix::from_fn(m, m, |i, j| {
+        if j <= i {
+            dt + kappa * s_r[(i, j)]
+        } else {
+            0.0
+        }
+    });
+    (s_r, g_phi)
+}
+
+/// clarabel's settings for a QP updated in place, the LMPC's and the NMPC's: presolve off and
+/// structural zeros kept, so that the patterns of P and A stay fixed and `update_*` can overwrite
+/// their values; equilibration off, because each controller scales its variables once itself
+/// (the LMPC by `Scaling`, the NMPC by its bounds), and equilibration chosen from the first P
+/// and A would go stale as they change.
+pub(crate) fn qp_settings() -> Result<DefaultSettings<f64>, String> {
+    DefaultSettingsBuilder::default()
+        .presolve_enable(false)
+        .input_sparse_dropzeros(false)
+        .verbose(false)
+        .equilibrate_enable(false)
+        .build()
+        .map_err(|e| e.to_string())
+}
+
+/// A UAV on the orbit (r = R_D, φ̇ = φ_D, at rest radially), with even gaps.
+fn orbit_input(params: &LmpcParams) -> LmpcInput {
+    LmpcInput {
+        own: Polar {
+            r: params.r_d,
+            rdot: 0.0,
+            phi: 0.0,
+            phidot: params.phi_d,
+        },
+        d_lead: 1.0,
+        d_lag: 1.0,
+    }
+}
+
 /// P = 2 blockdiag(α SᵀS + μI, β GᵀG + μI), upper triangle in CSC, every entry of the upper
 /// triangles of the two blocks stored (structural zeros kept).
 fn build_p(params: &LmpcParams, s_r: &DMatrix<f64>, g_phi: &DMatrix<f64>) -> CscMatrix<f64> {
@@ -645,8 +645,8 @@ fn fill_qb(
 ///
 /// clarabel's own equilibration stays off: with it on, a solver updated in place keeps the cost
 /// scale chosen from its first q and differs from a fresh solve by the solver tolerance (~5e-5 in
-/// v), and it took ~3 more interior-point iterations (11 against 8) on these QPs. Scaling the rows
-/// of A or the cost as well was measured too, and only added iterations or lost accuracy.
+/// v), and it takes ~3 more interior-point iterations (11 against 8) on these QPs. Scaling the
+/// rows of A or the cost as well only adds iterations or loses accuracy.
 struct Scaling {
     /// D, one entry per variable.
     col: Vec<f64>,

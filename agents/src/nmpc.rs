@@ -1,4 +1,5 @@
-//! NMPC on the unicycle (DESIGN 4.4, the paper's Sec. V–VI), by Gauss-Newton SQP.
+//! NMPC on the unicycle (docs/ARCHITECTURE.md §4.4, the paper's Sec. V–VI), by Gauss-Newton
+//! SQP.
 //!
 //! - [`unicycle_step`] is the discretisation the NMPC predicts with: one RK4 step with the input
 //!   held, which for this model is exactly Simpson's rule on ∫ V cos θ and ∫ V sin θ.
@@ -12,28 +13,29 @@ use std::fmt;
 use std::time::Instant;
 
 use clarabel::algebra::CscMatrix;
-use clarabel::solver::{DefaultSettingsBuilder, DefaultSolver, IPSolver, SupportedConeT};
+use clarabel::solver::{DefaultSettings, DefaultSolver, IPSolver, SupportedConeT};
 
 use crate::geometry::adaptive_phi_d;
 
-/// The NMPC reports the LMPC's statuses (see [`Nmpc::solve`] for what each means here).
+use crate::lmpc::qp_status;
+/// The controllers' one solver status (see [`Nmpc::solve`] for when the NMPC reports each).
 pub use crate::lmpc::SolveStatus;
 
 /// The target's position, velocity and acceleration: the plant's published target state.
 pub use encircle_runtime::msg::TargetState;
 
-/// The largest horizon [`Nmpc::new`] accepts.
 /// The safety constraints hold at the prediction's 0.1 s grid; between grid points the path can
-/// dip a few tens of µm closer (measured: 22 µm at μ = 1). The QP keeps this much more, m, so
-/// that the flown path itself stays at r ≥ r_safe.
+/// dip a few tens of µm closer (22 µm at μ = 1). The QP keeps this much more, m, so that the
+/// flown path itself stays at r ≥ r_safe.
 pub const SAFETY_MARGIN: f64 = 1e-3;
 
+/// The largest horizon [`Nmpc::new`] accepts.
 pub const MAX_HORIZON: usize = 50;
 
 /// Full SQP stops when the step is this small: ‖Δu‖∞ < `STEP_TOL` (rad/s and m/s²).
 pub const STEP_TOL: f64 = 1e-6;
 
-/// The unicycle's bounds (DESIGN 4.1).
+/// The unicycle's bounds (docs/ARCHITECTURE.md §4.1).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct UnicycleBounds {
     /// Smallest speed V (m/s).
@@ -71,7 +73,7 @@ pub enum SqpMode {
     },
 }
 
-/// Parameters of the NMPC (DESIGN 4.4).
+/// Parameters of the NMPC (docs/ARCHITECTURE.md §4.4).
 ///
 /// The default μ = 0.01 is the design's choice; the paper's μ = 1 is allowed and converges slowly,
 /// but the safety constraint r_l ≥ r_safe still keeps the UAVs away from the target.
@@ -280,9 +282,9 @@ fn unicycle_step_jacobian(p: [f64; 4], u: [f64; 2], h: f64) -> ([f64; 4], [f64; 
 ///   clearance of the circle the UAV flies if it then holds |ω| = w_max away from the target:
 ///   d = p_M − o_M, ρ = V_M/w_max and ν the heading's unit normal on the side away from the
 ///   target. Circling on it keeps r ≥ r_safe (about a stationary target), so the shifted plan
-///   stays feasible: without this row the horizon of 0.5 s sees the target too late, and with
-///   μ = 1 a UAV reached r = 0.34 m heading at the target at v_min, where even its tightest turn
-///   (radius v_min/w_max = 0.2 m) passes within 0.2 m, and the QP became infeasible.
+///   stays feasible. Without this row the horizon of 0.5 s sees the target too late: with
+///   μ = 1 a UAV can reach r = 0.34 m heading at the target at v_min, where even its tightest
+///   turn (radius v_min/w_max = 0.2 m) passes within 0.2 m, and the QP becomes infeasible.
 ///
 /// The pattern of P and A is fixed (dense, causal); each QP overwrites their values, q and b, and
 /// calls `update_P`, `update_A`, `update_q`, `update_b` and `solve` on the solver built in
@@ -348,77 +350,19 @@ impl Nmpc {
     /// Validates the parameters, allocates everything and builds the clarabel solver.
     pub fn new(params: NmpcParams) -> Result<Nmpc, NmpcError> {
         validate(&params)?;
-        let m = params.horizon;
-        let n = 2 * m;
-        let bounds = &params.bounds;
-        let scale: Vec<f64> = (0..n)
-            .map(|k| if k < m { bounds.w_max } else { bounds.a_max })
-            .collect();
-        let (a_colptr, a_rowval) = a_pattern(m);
-        let (p_colptr, p_rowval) = p_pattern(n);
-        let settings = DefaultSettingsBuilder::default()
-            .presolve_enable(false)
-            .input_sparse_dropzeros(false)
-            .verbose(false)
-            // The variables are scaled by the bounds (see `Nmpc`); clarabel's equilibration, chosen
-            // from the first P and A, would go stale as they change.
-            .equilibrate_enable(false)
-            .build()
-            .map_err(|e| NmpcError::Solver(e.to_string()))?;
-        let mut buf = Buffers {
-            u_bar: vec![[params.phi_d, 0.0]; m],
-            plan: vec![[params.phi_d, 0.0]; m],
-            p_bar: vec![[0.0; 4]; m + 1],
-            target_path: vec![[0.0; 4]; m + 1],
-            sens: vec![0.0; 4 * n * m],
-            g_r: vec![0.0; n * m],
-            g_w: vec![0.0; n * m],
-            r: vec![0.0; m],
-            e_w: vec![0.0; m],
-            v_lo: vec![0.0; m],
-            v_hi: vec![0.0; m],
-            h: 0.0,
-            g_h: vec![0.0; n],
-            scale,
-            p_nz: vec![0.0; p_rowval.len()],
-            a_nz: vec![0.0; a_rowval.len()],
-            q: vec![0.0; n],
-            b: vec![0.0; ROWS_PER_STEP * m + 1],
-        };
+        let (a_colptr, a_rowval) = a_pattern(params.horizon);
+        let (p_colptr, p_rowval) = p_pattern(2 * params.horizon);
+        let settings = crate::lmpc::qp_settings().map_err(NmpcError::Solver)?;
+        let mut buf = Buffers::new(&params, p_rowval.len(), a_rowval.len());
         // Set up on the orbit (the values only have to make a valid QP: equilibration is off).
-        let orbit = NmpcInput {
-            p: [
-                params.r_d,
-                0.0,
-                FRAC_PI_2 * params.phi_d.signum(),
-                params.r_d * params.phi_d.abs(),
-            ],
-            target: TargetState::default(),
-            d_lead: 1.0,
-            d_lag: 1.0,
-        };
+        let orbit = orbit_input(&params);
         buf.project(&params, orbit.p[3]);
         if !buf.build_qp(&params, &orbit) {
             return Err(NmpcError::Solver(
                 "the QP at the orbit is not finite".to_owned(),
             ));
         }
-        let p_mat = CscMatrix::new(n, n, p_colptr, p_rowval, buf.p_nz.clone());
-        let a_mat = CscMatrix::new(
-            ROWS_PER_STEP * m + 1,
-            n,
-            a_colptr,
-            a_rowval,
-            buf.a_nz.clone(),
-        );
-        let cones = [SupportedConeT::NonnegativeConeT(ROWS_PER_STEP * m + 1)];
-        let solver = DefaultSolver::new(&p_mat, &buf.q, &a_mat, &buf.b, &cones, settings)
-            .map_err(|e| NmpcError::Solver(e.to_string()))?;
-        if !solver.is_data_update_allowed() {
-            return Err(NmpcError::Solver(
-                "the solver does not accept in-place updates".to_owned(),
-            ));
-        }
+        let solver = build_solver(&buf, settings, (p_colptr, p_rowval), (a_colptr, a_rowval))?;
         Ok(Nmpc {
             params,
             warm: false,
@@ -453,30 +397,73 @@ impl Nmpc {
     /// - `MaxTime` (full mode): the budget ran out; the command is the last iterate, which is
     ///   usable. The budget is checked before each QP after the first (the first is always
     ///   solved, so it is never worse than RTI), so a release overruns it by at most one QP.
-    /// - `Infeasible`, `MaxIterations`, `NumericalError` from the first QP: the fallback that
-    ///   holds the orbit (see [`Nmpc::fallback_command`]).
+    /// - `Infeasible` or `NumericalError` from the first QP (a QP stopped at clarabel's own
+    ///   limits is `NumericalError`): the fallback that holds the orbit (see
+    ///   [`Nmpc::fallback_command`]).
     /// - `InvalidInput`: a non-finite input, or the UAV on the target; no QP, the fallback.
     pub fn solve(&mut self, input: &NmpcInput) -> NmpcOutput {
         let start = Instant::now();
+        if !self.input_ok(input) {
+            return self.fallback(input, SolveStatus::InvalidInput, 0, 0);
+        }
         let p = &self.params;
+        let phi_di = adaptive_phi_d(p.phi_d, p.gamma, input.d_lead, input.d_lag);
+        self.warm_start();
+        let (status, iterations, sqp) = match self.iterate(input, start) {
+            Ok(done) => done,
+            Err((status, iterations, sqp)) => {
+                return self.fallback(input, status, iterations, sqp);
+            }
+        };
+        self.buf.plan.copy_from_slice(&self.buf.u_bar);
+        self.warm = true;
+        let b = &self.params.bounds;
+        NmpcOutput {
+            u: [
+                clip(self.buf.u_bar[0][0], -b.w_max, b.w_max),
+                clip(self.buf.u_bar[0][1], -b.a_max, b.a_max),
+            ],
+            status,
+            iterations,
+            sqp_iterations: sqp,
+            phi_di,
+        }
+    }
+
+    /// Whether the input is finite and the UAV is off the target (so that its polar state is
+    /// defined).
+    fn input_ok(&self, input: &NmpcInput) -> bool {
         let t = &input.target;
         let finite = input.p.iter().all(|x| x.is_finite())
             && [t.x, t.y, t.vx, t.vy, t.ax, t.ay, input.d_lead, input.d_lag]
                 .iter()
                 .all(|x| x.is_finite());
-        if !finite || (input.p[0] - t.x).hypot(input.p[1] - t.y) <= 0.0 {
-            return self.fallback(input, SolveStatus::InvalidInput, 0, 0);
-        }
-        let phi_di = adaptive_phi_d(p.phi_d, p.gamma, input.d_lead, input.d_lag);
-        // Warm start: the previous plan shifted by one, its last input repeated.
-        let m = p.horizon;
+        finite && (input.p[0] - t.x).hypot(input.p[1] - t.y) > 0.0
+    }
+
+    /// Sets ū to the previous plan shifted by one, its last input repeated, or without a warm
+    /// start to u_D = (φ_D, 0).
+    fn warm_start(&mut self) {
+        let m = self.params.horizon;
         if self.warm {
             for j in 0..m {
                 self.buf.u_bar[j] = self.buf.plan[(j + 1).min(m - 1)];
             }
         } else {
-            self.buf.u_bar.fill([p.phi_d, 0.0]);
+            self.buf.u_bar.fill([self.params.phi_d, 0.0]);
         }
+    }
+
+    /// The SQP iterations of one release from ū, under the mode's limits and the budget counted
+    /// from `start`. Returns (status, interior-point iterations, QPs) with ū the command's
+    /// sequence, or the same with `Err` when the first QP failed and the release needs the
+    /// fallback.
+    fn iterate(
+        &mut self,
+        input: &NmpcInput,
+        start: Instant,
+    ) -> Result<(SolveStatus, u32, u32), (SolveStatus, u32, u32)> {
+        let p = &self.params;
         let (max_sqp, full) = match p.mode {
             SqpMode::Rti => (1, false),
             SqpMode::Full { max_iterations } => (max_iterations, true),
@@ -496,7 +483,7 @@ impl Nmpc {
             let step = match qp {
                 Ok(step) => step,
                 Err(status) if sqp == 1 => {
-                    return self.fallback(input, status, iterations, sqp);
+                    return Err((status, iterations, sqp));
                 }
                 Err(_) => break SolveStatus::AlmostSolved,
             };
@@ -507,19 +494,7 @@ impl Nmpc {
                 break self.last_qp_status();
             }
         };
-        self.buf.plan.copy_from_slice(&self.buf.u_bar);
-        self.warm = true;
-        let b = &self.params.bounds;
-        NmpcOutput {
-            u: [
-                clip(self.buf.u_bar[0][0], -b.w_max, b.w_max),
-                clip(self.buf.u_bar[0][1], -b.a_max, b.a_max),
-            ],
-            status,
-            iterations,
-            sqp_iterations: sqp,
-            phi_di,
-        }
+        Ok((status, iterations, sqp))
     }
 
     fn last_qp_status(&self) -> SolveStatus {
@@ -613,23 +588,39 @@ impl Nmpc {
     }
 }
 
-/// The status of one QP.
-fn qp_status(status: clarabel::solver::SolverStatus) -> SolveStatus {
-    use clarabel::solver::SolverStatus as S;
-    match status {
-        S::Solved => SolveStatus::Solved,
-        S::AlmostSolved => SolveStatus::AlmostSolved,
-        S::PrimalInfeasible
-        | S::DualInfeasible
-        | S::AlmostPrimalInfeasible
-        | S::AlmostDualInfeasible => SolveStatus::Infeasible,
-        S::MaxIterations => SolveStatus::MaxIterations,
-        S::MaxTime | S::CallbackTerminated => SolveStatus::MaxTime,
-        S::Unsolved | S::NumericalError | S::InsufficientProgress => SolveStatus::NumericalError,
-    }
-}
-
 impl Buffers {
+    /// Every buffer of horizon M, with ū and the plan at u_D = (φ_D, 0), and the scaling D of
+    /// each variable by its input bound; `p_nnz` and `a_nnz` are the sizes of P's and A's
+    /// patterns.
+    fn new(params: &NmpcParams, p_nnz: usize, a_nnz: usize) -> Buffers {
+        let m = params.horizon;
+        let n = 2 * m;
+        let bounds = &params.bounds;
+        let scale: Vec<f64> = (0..n)
+            .map(|k| if k < m { bounds.w_max } else { bounds.a_max })
+            .collect();
+        Buffers {
+            u_bar: vec![[params.phi_d, 0.0]; m],
+            plan: vec![[params.phi_d, 0.0]; m],
+            p_bar: vec![[0.0; 4]; m + 1],
+            target_path: vec![[0.0; 4]; m + 1],
+            sens: vec![0.0; 4 * n * m],
+            g_r: vec![0.0; n * m],
+            g_w: vec![0.0; n * m],
+            r: vec![0.0; m],
+            e_w: vec![0.0; m],
+            v_lo: vec![0.0; m],
+            v_hi: vec![0.0; m],
+            h: 0.0,
+            g_h: vec![0.0; n],
+            scale,
+            p_nz: vec![0.0; p_nnz],
+            a_nz: vec![0.0; a_nnz],
+            q: vec![0.0; n],
+            b: vec![0.0; ROWS_PER_STEP * m + 1],
+        }
+    }
+
     /// Projects ū onto the bounds: |ω_j| ≤ w_max, and a_j clipped along the speed profile so that
     /// |a_j| ≤ a_max and V_{j+1} ∈ [v_lo, v_hi]. Also sets the speed bounds, [v_min, v_max]
     /// widened to what is reachable from V_0.
@@ -652,12 +643,24 @@ impl Buffers {
     /// Rolls ū out from the input's state, linearises, and writes P, q, A and b (scaled).
     /// Returns false if any of them is not finite.
     fn build_qp(&mut self, params: &NmpcParams, input: &NmpcInput) -> bool {
-        let m = params.horizon;
-        let n = 2 * m;
+        self.predict_target(params, &input.target);
+        self.roll_out(params, input.p);
+        self.residuals(params, input);
+        self.escape_circle(params);
+        self.fill_p(params);
+        self.fill_q(params);
+        self.fill_a(params);
+        self.fill_b(params);
+        self.p_nz.iter().all(|x| x.is_finite())
+            && self.a_nz.iter().all(|x| x.is_finite())
+            && self.q.iter().all(|x| x.is_finite())
+            && self.b.iter().all(|x| x.is_finite())
+            && self.g_h.iter().all(|x| x.is_finite())
+    }
+
+    /// The target's path at l = 0..M, at constant acceleration: p_o(t) = p + v t + ½ a t².
+    fn predict_target(&mut self, params: &NmpcParams, t: &TargetState) {
         let dt = params.dt;
-        let bounds = &params.bounds;
-        let t = &input.target;
-        let kappa = 2.0 * params.gamma / 3.0;
         for (l, o) in self.target_path.iter_mut().enumerate() {
             let tl = l as f64 * dt;
             *o = [
@@ -667,8 +670,15 @@ impl Buffers {
                 t.vy + tl * t.ay,
             ];
         }
-        // Rollout and sensitivities: S_{l+1} = A_l S_l + B_l E_l, with S_0 = 0.
-        self.p_bar[0] = input.p;
+    }
+
+    /// The nominal path p̄_0 = `p0`, p̄_{l+1} = F(p̄_l, ū_l), and its sensitivities
+    /// S_{l+1} = A_l S_l + B_l E_l, with S_0 = 0.
+    fn roll_out(&mut self, params: &NmpcParams, p0: [f64; 4]) {
+        let m = params.horizon;
+        let n = 2 * m;
+        let dt = params.dt;
+        self.p_bar[0] = p0;
         self.sens.fill(0.0);
         let block = 4 * n;
         for l in 0..m {
@@ -696,7 +706,16 @@ impl Buffers {
             next[2 * n + kw] += dt;
             next[3 * n + ka] += dt;
         }
-        // Residuals and their gradients, l = 1..M.
+    }
+
+    /// The residuals r̄_l and φ̇̄_l − φ_Di,l and their gradients g_r,l and g_w,l, l = 1..M, from
+    /// the nominal path and the target's (see [`Nmpc`]).
+    fn residuals(&mut self, params: &NmpcParams, input: &NmpcInput) {
+        let m = params.horizon;
+        let n = 2 * m;
+        let dt = params.dt;
+        let kappa = 2.0 * params.gamma / 3.0;
+        let block = 4 * n;
         let o0 = self.target_path[0];
         let mut phi_prev = (input.p[1] - o0[1]).atan2(input.p[0] - o0[0]);
         let mut phi_rel = 0.0; // φ_l − φ_0, unwrapped.
@@ -742,33 +761,43 @@ impl Buffers {
                 self.g_w[i * n + k] = dot4(&grad_w, &col);
             }
         }
-        // The escape circle at l = M: h = ‖d + ρ ν‖ − ρ, with d = p_M − o_M, ρ = V_M/w_max and ν
-        // the unit normal of the heading on the side away from the target.
-        {
-            let [x, y, theta, v] = self.p_bar[m];
-            let o = self.target_path[m];
-            let (s, c) = theta.sin_cos();
-            let (dx, dy) = (x - o[0], y - o[1]);
-            // σ = +1 when the target is on the left of the heading: turn right.
-            let sigma = if s * dx - c * dy > 0.0 { 1.0 } else { -1.0 };
-            let nu = [sigma * s, -sigma * c];
-            let rho = v / bounds.w_max;
-            let (cx, cy) = (dx + rho * nu[0], dy + rho * nu[1]);
-            let norm = cx.hypot(cy);
-            self.h = norm - rho;
-            let grad_h = [
-                cx / norm,
-                cy / norm,
-                rho * sigma * (cx * c + cy * s) / norm,
-                ((cx * nu[0] + cy * nu[1]) / norm - 1.0) / bounds.w_max,
-            ];
-            let s_m = &self.sens[(m - 1) * block..m * block];
-            for k in 0..n {
-                let col = [s_m[k], s_m[n + k], s_m[2 * n + k], s_m[3 * n + k]];
-                self.g_h[k] = dot4(&grad_h, &col);
-            }
+    }
+
+    /// The escape circle at l = M: h = ‖d + ρ ν‖ − ρ, with d = p_M − o_M, ρ = V_M/w_max and ν
+    /// the unit normal of the heading on the side away from the target, and its gradient g_h.
+    fn escape_circle(&mut self, params: &NmpcParams) {
+        let m = params.horizon;
+        let n = 2 * m;
+        let bounds = &params.bounds;
+        let block = 4 * n;
+        let [x, y, theta, v] = self.p_bar[m];
+        let o = self.target_path[m];
+        let (s, c) = theta.sin_cos();
+        let (dx, dy) = (x - o[0], y - o[1]);
+        // σ = +1 when the target is on the left of the heading: turn right.
+        let sigma = if s * dx - c * dy > 0.0 { 1.0 } else { -1.0 };
+        let nu = [sigma * s, -sigma * c];
+        let rho = v / bounds.w_max;
+        let (cx, cy) = (dx + rho * nu[0], dy + rho * nu[1]);
+        let norm = cx.hypot(cy);
+        self.h = norm - rho;
+        let grad_h = [
+            cx / norm,
+            cy / norm,
+            rho * sigma * (cx * c + cy * s) / norm,
+            ((cx * nu[0] + cy * nu[1]) / norm - 1.0) / bounds.w_max,
+        ];
+        let s_m = &self.sens[(m - 1) * block..m * block];
+        for k in 0..n {
+            let col = [s_m[k], s_m[n + k], s_m[2 * n + k], s_m[3 * n + k]];
+            self.g_h[k] = dot4(&grad_h, &col);
         }
-        // P = 2 (Σ α g_rᵀ g_r + β g_wᵀ g_w + μ I), upper triangle by columns, scaled by D.
+    }
+
+    /// P = 2 (Σ α g_rᵀ g_r + β g_wᵀ g_w + μ I), upper triangle by columns, scaled by D.
+    fn fill_p(&mut self, params: &NmpcParams) {
+        let m = params.horizon;
+        let n = 2 * m;
         let mut idx = 0;
         for k in 0..n {
             for j in 0..=k {
@@ -781,7 +810,12 @@ impl Buffers {
                 idx += 1;
             }
         }
-        // q = 2 (Σ α (r_l − R_D) g_rᵀ + β e_w,l g_wᵀ + μ (ū − u_D)), scaled by D.
+    }
+
+    /// q = 2 (Σ α (r_l − R_D) g_rᵀ + β e_w,l g_wᵀ + μ (ū − u_D)), scaled by D.
+    fn fill_q(&mut self, params: &NmpcParams) {
+        let m = params.horizon;
+        let n = 2 * m;
         for k in 0..n {
             let (j, d) = if k < m { (k, 0) } else { (k - m, 1) };
             let u_d = if d == 0 { params.phi_d } else { 0.0 };
@@ -792,7 +826,13 @@ impl Buffers {
             }
             self.q[k] = 2.0 * g * self.scale[k];
         }
-        // A, in the order of `a_pattern`, scaled by D.
+    }
+
+    /// A, in the order of `a_pattern`, scaled by D.
+    fn fill_a(&mut self, params: &NmpcParams) {
+        let m = params.horizon;
+        let n = 2 * m;
+        let dt = params.dt;
         let mut idx = 0;
         for j in 0..m {
             let d = self.scale[j];
@@ -827,7 +867,13 @@ impl Buffers {
             self.a_nz[idx] = -self.g_h[k] * d;
             idx += 1;
         }
-        // b.
+    }
+
+    /// b, in the row order of [`Nmpc`]: the input bounds, the speed bounds, the safety rows and
+    /// the escape circle, each with the safety margin.
+    fn fill_b(&mut self, params: &NmpcParams) {
+        let m = params.horizon;
+        let bounds = &params.bounds;
         for j in 0..m {
             let [w, a] = self.u_bar[j];
             let v = self.p_bar[j + 1][3];
@@ -840,12 +886,46 @@ impl Buffers {
             self.b[6 * m + j] = self.r[j] - (params.r_safe + SAFETY_MARGIN);
         }
         self.b[7 * m] = self.h - (params.r_safe + SAFETY_MARGIN);
-        self.p_nz.iter().all(|x| x.is_finite())
-            && self.a_nz.iter().all(|x| x.is_finite())
-            && self.q.iter().all(|x| x.is_finite())
-            && self.b.iter().all(|x| x.is_finite())
-            && self.g_h.iter().all(|x| x.is_finite())
     }
+}
+
+/// A UAV on the orbit, heading along it at the orbit's speed, about a target at rest at the
+/// origin, with even gaps: the state [`Nmpc::new`] sets the solver up with.
+fn orbit_input(params: &NmpcParams) -> NmpcInput {
+    NmpcInput {
+        p: [
+            params.r_d,
+            0.0,
+            FRAC_PI_2 * params.phi_d.signum(),
+            params.r_d * params.phi_d.abs(),
+        ],
+        target: TargetState::default(),
+        d_lead: 1.0,
+        d_lag: 1.0,
+    }
+}
+
+/// The clarabel solver for the QP in `buf`, with P and A in the given patterns (column pointers,
+/// row indices).
+fn build_solver(
+    buf: &Buffers,
+    settings: DefaultSettings<f64>,
+    (p_colptr, p_rowval): (Vec<usize>, Vec<usize>),
+    (a_colptr, a_rowval): (Vec<usize>, Vec<usize>),
+) -> Result<DefaultSolver<f64>, NmpcError> {
+    let n = buf.q.len();
+    let rows = buf.b.len();
+    let p_mat = CscMatrix::new(n, n, p_colptr, p_rowval, buf.p_nz.clone());
+    let a_mat = CscMatrix::new(rows, n, a_colptr, a_rowval, buf.a_nz.clone());
+    let cones = [SupportedConeT::NonnegativeConeT(rows)];
+    let solver = DefaultSolver::new(&p_mat, &buf.q, &a_mat, &buf.b, &cones, settings)
+        .map_err(|e| NmpcError::Solver(e.to_string()))?;
+    if !solver.is_data_update_allowed() {
+        return Err(NmpcError::Solver(
+            "the solver does not accept in-place updates".to_owned(),
+        ));
+    }
+    Ok(solver)
 }
 
 fn dot4(a: &[f64; 4], b: &[f64; 4]) -> f64 {
@@ -908,6 +988,7 @@ fn clip(x: f64, lo: f64, hi: f64) -> f64 {
     x.min(hi).max(lo)
 }
 
+/// Checks the parameters in a fixed order; the first that fails is the error.
 fn validate(p: &NmpcParams) -> Result<(), NmpcError> {
     if !(1..=MAX_HORIZON).contains(&p.horizon) {
         return Err(NmpcError::Horizon { value: p.horizon });
@@ -915,18 +996,27 @@ fn validate(p: &NmpcParams) -> Result<(), NmpcError> {
     if p.mode == (SqpMode::Full { max_iterations: 0 }) {
         return Err(NmpcError::MaxIterations);
     }
-    let check = |name: &'static str, value: f64, ok: bool, allowed: &'static str| {
-        if value.is_finite() && ok {
-            Ok(())
-        } else {
-            Err(NmpcError::Parameter {
-                name,
-                value,
-                allowed,
-            })
-        }
-    };
-    let b = &p.bounds;
+    validate_weights(p)?;
+    validate_bounds(&p.bounds)?;
+    validate_orbit(p)
+}
+
+/// `Ok` when `value` is finite and `ok`, else the error that names the parameter and what is
+/// allowed.
+fn check(name: &'static str, value: f64, ok: bool, allowed: &'static str) -> Result<(), NmpcError> {
+    if value.is_finite() && ok {
+        Ok(())
+    } else {
+        Err(NmpcError::Parameter {
+            name,
+            value,
+            allowed,
+        })
+    }
+}
+
+/// The step and the cost's weights.
+fn validate_weights(p: &NmpcParams) -> Result<(), NmpcError> {
     check("dt", p.dt, p.dt > 0.0, "finite and > 0 (s)")?;
     check("alpha", p.alpha, p.alpha >= 0.0, "finite and >= 0")?;
     check("beta", p.beta, p.beta >= 0.0, "finite and >= 0")?;
@@ -936,7 +1026,11 @@ fn validate(p: &NmpcParams) -> Result<(), NmpcError> {
         p.gamma,
         (0.0..=1.0).contains(&p.gamma),
         "in [0, 1]",
-    )?;
+    )
+}
+
+/// The unicycle's bounds: a speed range, and input bounds > 0 (the variables are scaled by them).
+fn validate_bounds(b: &UnicycleBounds) -> Result<(), NmpcError> {
     check(
         "bounds.v_min",
         b.v_min,
@@ -960,7 +1054,12 @@ fn validate(p: &NmpcParams) -> Result<(), NmpcError> {
         b.w_max,
         b.w_max > 0.0,
         "finite and > 0 (rad/s)",
-    )?;
+    )
+}
+
+/// The orbit (R_D, φ_D) is allowed: outside r_safe, its turn rate and speed within the bounds.
+fn validate_orbit(p: &NmpcParams) -> Result<(), NmpcError> {
+    let b = &p.bounds;
     check("r_safe", p.r_safe, p.r_safe >= 0.0, "finite and >= 0 (m)")?;
     check(
         "r_d",
@@ -975,8 +1074,7 @@ fn validate(p: &NmpcParams) -> Result<(), NmpcError> {
         p.phi_d.abs() < b.w_max && orbit_speed >= b.v_min && orbit_speed <= b.v_max,
         "finite with |phi_d| < bounds.w_max and r_d·|phi_d| in [bounds.v_min, bounds.v_max] \
          (rad/s), so that the orbit is allowed",
-    )?;
-    Ok(())
+    )
 }
 
 #[cfg(test)]

@@ -1,7 +1,7 @@
 //! Helpers shared by the controllers' closed-loop tests.
 
 /// The time after which `ok` holds to the end (samples every `step` s from t = 0), or `None` if
-/// it fails at the end (DESIGN §4.5's settle time).
+/// it fails at the end (docs/ARCHITECTURE.md §4.5: the settle time).
 pub fn settle_time(ok: impl Iterator<Item = bool>, step: f64) -> Option<f64> {
     let mut last_bad = None;
     let mut n = 0;

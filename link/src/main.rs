@@ -1,5 +1,5 @@
 //! `encircle-tunnel`: one side's end of the link between the two iceoryx2 domains of a run over
-//! `[deploy]` (DESIGN §8). It is iceoryx2's own Zenoh tunnel (`iceoryx2-link` over the Zenoh
+//! `[deploy]` (docs/ARCHITECTURE.md §8). It is iceoryx2's own Zenoh tunnel (`iceoryx2-link` over the Zenoh
 //! carrier), used as a library rather than as the `iox2-link-tunnel-zenoh` binary, so that it:
 //! - joins the side's domain with the run's own iceoryx2 configuration (prefix and root), which
 //!   the binary can only take from a config file;
@@ -17,7 +17,7 @@
 //! link_cut`, from now) makes the near tunnel carry nothing, either way, for its duration, as a
 //! broken connection would: the peer's frames queue in its inbox and its side's samples in its
 //! subscriber, and flow (late) once the link is back. It publishes `link_down` and `link_up` on
-//! its side's `fault` service, for the record.
+//! its side's `lifecycle` service, for the record.
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -25,9 +25,12 @@ use std::time::Duration;
 
 use clap::Parser;
 use encircle_runtime::clock::monotonic_ns;
-use encircle_runtime::msg::{fault_kind, fault_source, FaultCommand, NO_UAV};
-use encircle_runtime::scenario::{FaultKind, Scenario, ScenarioSource};
-use encircle_runtime::service::{termination_requested, Domain, FaultTx, Svc};
+use encircle_runtime::msg::{fault_source, FaultKind, Lifecycle};
+use encircle_runtime::paths::RunDir;
+use encircle_runtime::scenario::{Scenario, ScenarioSource};
+use encircle_runtime::service::{
+    termination_requested, Domain, FaultRx, LifecycleTx, RunNode, Svc,
+};
 use iceoryx2::prelude::*;
 use iceoryx2::service::service_name::ServiceName;
 use iceoryx2_integrations_zenoh_link_carrier::ZenohCarrier;
@@ -160,11 +163,8 @@ fn serde_quote(s: &str) -> String {
     format!("\"{escaped}\"")
 }
 
-/// The plant's epoch (CLOCK_MONOTONIC ns of tick 0), once the plant has written it.
-fn plant_epoch(domain: &Domain) -> Option<u64> {
-    let path = PathBuf::from(Domain::root_for(domain.run_id())).join("plant.epoch");
-    std::fs::read_to_string(path).ok()?.trim().parse().ok()
-}
+/// The tunnel of one side: the link, and what it holds.
+type TunnelLink = Link<Svc, Tunnel<ZenohCarrier>>;
 
 fn run(args: &Args, scenario: &Scenario) -> Result<(), String> {
     let far = args.far;
@@ -176,16 +176,12 @@ fn run(args: &Args, scenario: &Scenario) -> Result<(), String> {
         .map_err(|e| e.to_string())?;
     let wake = domain.wake_listeners(&node).map_err(|e| e.to_string())?;
     // Only the near side's tunnel cuts the link, and reports it.
-    let faults = if far {
+    let mut cuts = if far {
         None
     } else {
-        Some((
-            domain.fault_tx(&node).map_err(|e| e.to_string())?,
-            domain.fault_rx(&node).map_err(|e| e.to_string())?,
-        ))
+        Some(Cuts::new(&domain, &node, scenario)?)
     };
-    let config = zenoh_config(scenario, far)?;
-    let carrier = ZenohCarrier::create(config)
+    let carrier = ZenohCarrier::create(zenoh_config(scenario, far)?)
         .map_err(|e| format!("cannot open the Zenoh session: {e:?}"))?;
     let prefix = domain.service_prefix();
     let mut link = Link::new(node, Tunnel::new(carrier, domain.config()))
@@ -215,133 +211,215 @@ fn run(args: &Args, scenario: &Scenario) -> Result<(), String> {
         endpoint = if far { scenario.deploy.connect_endpoint() } else { &scenario.deploy.listen },
         "tunnel up"
     );
-
-    let timeline: Vec<(u64, u64)> = scenario
-        .fault
-        .iter()
-        .filter(|f| f.kind == FaultKind::LinkCut)
-        .map(|f| ((f.at * 1e9) as u64, (f.duration * 1e9) as u64))
-        .collect();
-    let mut next_cut = 0;
-    let mut cut: Option<Cut> = None;
-    let mut epoch = None;
-    let started_ns = monotonic_ns();
-    let mut last_discovery = 0u64;
-    let (mut discoveries, mut discovery_ns, mut discovery_max_ns) = (0u64, 0u64, 0u64);
-    let mut failures = 0u64;
-    let mut moved_rounds = 0u64;
+    let mut relay = Relay::new(monotonic_ns());
     let result = waitset.wait_and_process(|_| {
         for l in &wake {
             let _ = l.try_wait(|_| {});
         }
         let _ = link_wake.try_wait(|_| {});
-        let tx = faults.as_ref().map(|(tx, _)| tx);
         let now = monotonic_ns();
-        if let Some((_, rx)) = &faults {
-            // The timeline, in the plant's sim time.
-            epoch = epoch.or_else(|| plant_epoch(&domain));
-            let sim = epoch.map(|e| now.saturating_sub(e));
-            if let (Some(sim), Some(&(at, dur))) = (sim, timeline.get(next_cut)) {
-                if sim >= at {
-                    next_cut += 1;
-                    let start = now - (sim - at);
-                    let c = Cut {
-                        from_ns: now,
-                        until_ns: (start + dur).max(now),
-                        at_sim_ns: at,
-                    };
-                    cut = Some(c);
-                    tracing::warn!(
-                        t_s = at as f64 * 1e-9,
-                        dur_s = dur as f64 * 1e-9,
-                        "fault: link_cut"
-                    );
-                    report(tx, fault_kind::LINK_DOWN, &c);
-                }
-            }
-            // A live injection starts now.
-            let _ = rx.poll(|c| {
-                if c.kind == fault_kind::LINK_CUT && c.source == fault_source::INJECT {
-                    let cnew = Cut {
-                        from_ns: now,
-                        until_ns: now + c.duration_ns,
-                        at_sim_ns: sim.unwrap_or(0),
-                    };
-                    tracing::warn!(
-                        dur_s = c.duration_ns as f64 * 1e-9,
-                        "fault: link_cut (injected)"
-                    );
-                    cut = Some(cnew);
-                    report(tx, fault_kind::LINK_DOWN, &cnew);
-                }
-            });
+        if cuts.as_mut().is_some_and(|c| c.is_cut(now)) {
+            return CallbackProgression::Continue;
         }
-        if let Some(c) = cut {
-            if now < c.until_ns {
-                return CallbackProgression::Continue;
-            }
-            cut = None;
-            let back = Cut {
-                at_sim_ns: c.at_sim_ns + (c.until_ns - c.from_ns),
-                ..c
-            };
-            tracing::warn!("link back");
-            report(tx, fault_kind::LINK_UP, &back);
-        }
-        let every = if now - started_ns < EARLY.as_nanos() as u64 {
-            DISCOVERY_EARLY
-        } else {
-            DISCOVERY_LATER
-        };
-        if now - last_discovery >= every.as_nanos() as u64 {
-            last_discovery = now;
-            if let Err(e) = link.discover() {
-                failures += 1;
-                tracing::debug!("discovery failed: {e:?}");
-            }
-            let took = monotonic_ns() - now;
-            discoveries += 1;
-            discovery_ns += took;
-            discovery_max_ns = discovery_max_ns.max(took);
-        }
-        match link.propagate() {
-            Ok(()) => moved_rounds += 1,
-            Err(e) => {
-                failures += 1;
-                tracing::debug!("propagation failed: {e:?}");
-            }
-        }
+        relay.round(&mut link, now);
         if termination_requested() {
             return CallbackProgression::Stop;
         }
         CallbackProgression::Continue
     });
-    tracing::info!(
-        side = side(far),
-        rounds = moved_rounds,
-        failures,
-        discoveries,
-        discovery_mean_ms = discovery_ns as f64 * 1e-6 / discoveries.max(1) as f64,
-        discovery_max_ms = discovery_max_ns as f64 * 1e-6,
-        "tunnel down"
-    );
+    relay.log(far);
     result
         .map(|_| ())
         .map_err(|e| format!("the wait set failed: {e:?}"))
 }
 
-/// Publishes a link event (`LINK_DOWN` or `LINK_UP`) about `c` on the side's `fault` service.
-fn report(tx: Option<&FaultTx>, kind: u32, c: &Cut) {
-    let Some(tx) = tx else { return };
-    let cmd = FaultCommand {
-        kind,
-        uav: NO_UAV,
-        at_ns: c.at_sim_ns,
-        duration_ns: c.until_ns - c.from_ns,
-        source: fault_source::LINK,
-        ..FaultCommand::default()
-    };
-    if let Err(e) = tx.send(&cmd) {
-        tracing::warn!("cannot report {}: {e}", fault_kind::name(kind));
+/// The near side's cuts of the link: the scenario's `link_cut` timeline (in the plant's sim time)
+/// and the live injections, each reported as `link_down` and `link_up` on the side's
+/// `lifecycle` service.
+struct Cuts {
+    dir: RunDir,
+    events: LifecycleTx,
+    faults: FaultRx,
+    /// The timeline's cuts, (at, duration) in sim ns, by onset.
+    timeline: Vec<(u64, u64)>,
+    next: usize,
+    cut: Option<Cut>,
+    /// The plant's epoch, once it has written it.
+    epoch: Option<u64>,
+}
+
+impl Cuts {
+    fn new(domain: &Domain, node: &RunNode, scenario: &Scenario) -> Result<Self, String> {
+        let timeline: Vec<(u64, u64)> = scenario
+            .fault
+            .iter()
+            .filter(|f| f.kind == FaultKind::LinkCut)
+            .map(|f| ((f.at * 1e9) as u64, (f.duration * 1e9) as u64))
+            .collect();
+        Ok(Self {
+            dir: domain.run_dir(),
+            events: domain.lifecycle_tx(node).map_err(|e| e.to_string())?,
+            faults: domain.fault_rx(node).map_err(|e| e.to_string())?,
+            timeline,
+            next: 0,
+            cut: None,
+            epoch: None,
+        })
+    }
+
+    /// Whether the link is cut at `now` (CLOCK_MONOTONIC ns): starts the cuts that are due,
+    /// and ends the one that is over.
+    fn is_cut(&mut self, now: u64) -> bool {
+        self.epoch = self.epoch.or_else(|| self.dir.read_plant_epoch());
+        let sim = self.epoch.map(|e| now.saturating_sub(e));
+        self.start_timeline(now, sim);
+        self.start_injected(now, sim);
+        let Some(c) = self.cut else {
+            return false;
+        };
+        if now < c.until_ns {
+            return true;
+        }
+        self.cut = None;
+        tracing::warn!("link back");
+        report(
+            &self.events,
+            Lifecycle::LinkUp {
+                at_ns: c.at_sim_ns + (c.until_ns - c.from_ns),
+                duration_ns: c.until_ns - c.from_ns,
+            },
+        );
+        false
+    }
+
+    /// The timeline's next cut, once the plant's sim time `sim` has reached it.
+    fn start_timeline(&mut self, now: u64, sim: Option<u64>) {
+        let (Some(sim), Some(&(at, dur))) = (sim, self.timeline.get(self.next)) else {
+            return;
+        };
+        if sim < at {
+            return;
+        }
+        self.next += 1;
+        let start = now - (sim - at);
+        tracing::warn!(
+            t_s = at as f64 * 1e-9,
+            dur_s = dur as f64 * 1e-9,
+            "fault: link_cut"
+        );
+        let c = Cut {
+            from_ns: now,
+            until_ns: (start + dur).max(now),
+            at_sim_ns: at,
+        };
+        self.cut = Some(begin(&self.events, c));
+    }
+
+    /// A live `link_cut` from `encircle inject`: it starts now.
+    fn start_injected(&mut self, now: u64, sim: Option<u64>) {
+        let Self {
+            faults,
+            events,
+            cut,
+            ..
+        } = self;
+        let _ = faults.poll(|kind, c| {
+            if kind == FaultKind::LinkCut && c.source == fault_source::INJECT {
+                tracing::warn!(
+                    dur_s = c.duration_ns as f64 * 1e-9,
+                    "fault: link_cut (injected)"
+                );
+                *cut = Some(begin(
+                    events,
+                    Cut {
+                        from_ns: now,
+                        until_ns: now + c.duration_ns,
+                        at_sim_ns: sim.unwrap_or(0),
+                    },
+                ));
+            }
+        });
+    }
+}
+
+/// Reports the start of cut `c`, and returns it.
+fn begin(events: &LifecycleTx, c: Cut) -> Cut {
+    report(
+        events,
+        Lifecycle::LinkDown {
+            at_ns: c.at_sim_ns,
+            duration_ns: c.until_ns - c.from_ns,
+        },
+    );
+    c
+}
+
+fn report(events: &LifecycleTx, event: Lifecycle) {
+    if let Err(e) = events.send(&event) {
+        tracing::warn!("cannot report {}: {e}", event.kind().name());
+    }
+}
+
+/// Discovery and propagation rounds of the link, and their costs (logged at the end).
+struct Relay {
+    started_ns: u64,
+    last_discovery: u64,
+    discoveries: u64,
+    discovery_ns: u64,
+    discovery_max_ns: u64,
+    failures: u64,
+    rounds: u64,
+}
+
+impl Relay {
+    fn new(started_ns: u64) -> Self {
+        Self {
+            started_ns,
+            last_discovery: 0,
+            discoveries: 0,
+            discovery_ns: 0,
+            discovery_max_ns: 0,
+            failures: 0,
+            rounds: 0,
+        }
+    }
+
+    /// Discovers when it is due (see [`DISCOVERY_LATER`]), then moves what is queued both ways.
+    fn round(&mut self, link: &mut TunnelLink, now: u64) {
+        let every = if now - self.started_ns < EARLY.as_nanos() as u64 {
+            DISCOVERY_EARLY
+        } else {
+            DISCOVERY_LATER
+        };
+        if now - self.last_discovery >= every.as_nanos() as u64 {
+            self.last_discovery = now;
+            if let Err(e) = link.discover() {
+                self.failures += 1;
+                tracing::debug!("discovery failed: {e:?}");
+            }
+            let took = monotonic_ns() - now;
+            self.discoveries += 1;
+            self.discovery_ns += took;
+            self.discovery_max_ns = self.discovery_max_ns.max(took);
+        }
+        match link.propagate() {
+            Ok(()) => self.rounds += 1,
+            Err(e) => {
+                self.failures += 1;
+                tracing::debug!("propagation failed: {e:?}");
+            }
+        }
+    }
+
+    fn log(&self, far: bool) {
+        tracing::info!(
+            side = side(far),
+            rounds = self.rounds,
+            failures = self.failures,
+            discoveries = self.discoveries,
+            discovery_mean_ms = self.discovery_ns as f64 * 1e-6 / self.discoveries.max(1) as f64,
+            discovery_max_ms = self.discovery_max_ns as f64 * 1e-6,
+            "tunnel down"
+        );
     }
 }

@@ -9,10 +9,11 @@
 use core::time::Duration;
 use std::fmt;
 
+use encircle_runtime::accept::{accept_setpoint, answered_tick, Rejections};
 use encircle_runtime::clock::{monotonic_ns, Clock, LockstepClock, MonotonicClock};
 use encircle_runtime::fault::{FaultSet, Rng};
 use encircle_runtime::msg::{
-    control, fault_kind, fault_source, flags, run_flags, FaultCommand, Setpoint, SwarmState,
+    control, fault_source, flags, run_flags, FaultCommand, FaultKind, Setpoint, SwarmState,
     UavState, MAX_POSITION, NO_SETPOINT,
 };
 use encircle_runtime::scenario::{Mode, Scenario, Vehicle};
@@ -154,6 +155,11 @@ pub struct Vehicles {
     /// A stuck sensor's frozen entry, per UAV.
     stuck: Vec<Option<UavState>>,
     dropped: Vec<u32>,
+    /// Per UAV: the tick its last setpoint taken from the transport answered, and how many
+    /// answering that tick were taken (a flood is rejected).
+    per_tick: Vec<(u64, u32)>,
+    /// Setpoints rejected where they arrive (docs/ARCHITECTURE.md §5.1), by reason.
+    pub hostile: Rejections,
     pub failsafe_entries: u64,
     pub rejected_setpoints: u64,
     pub dropped_setpoints: u64,
@@ -229,6 +235,8 @@ impl Vehicles {
             drift: vec![[0.0; 2]; n],
             stuck: vec![None; n],
             dropped: vec![0; n],
+            per_tick: vec![(0, 0); n],
+            hostile: Rejections::default(),
             failsafe_entries: 0,
             rejected_setpoints: 0,
             dropped_setpoints: 0,
@@ -257,15 +265,16 @@ impl Vehicles {
     /// Adds a live fault from `encircle inject`, starting at the next tick. Returns whether it
     /// was taken (the plant applies setpoint drops and delays, sensor faults, garbage and gusts).
     pub fn inject(&mut self, cmd: &FaultCommand) -> bool {
+        use FaultKind as K;
         let plant_kind = matches!(
-            cmd.kind,
-            fault_kind::SETPOINT_DROP
-                | fault_kind::SETPOINT_DELAY
-                | fault_kind::SENSOR_NOISE
-                | fault_kind::SENSOR_BIAS
-                | fault_kind::SENSOR_STUCK
-                | fault_kind::GARBAGE
-                | fault_kind::WIND_GUST
+            cmd.fault_kind(),
+            Ok(K::SetpointDrop
+                | K::SetpointDelay
+                | K::SensorNoise
+                | K::SensorBias
+                | K::SensorStuck
+                | K::Garbage
+                | K::WindGust)
         );
         if cmd.source != fault_source::INJECT || !plant_kind {
             return false;
@@ -279,7 +288,7 @@ impl Vehicles {
     pub fn crash_due(&self, prev_tick: u64, tick: u64) -> bool {
         self.faults
             .crossed(
-                fault_kind::PLANT_CRASH,
+                FaultKind::PlantCrash,
                 encircle_runtime::msg::PLANT as usize,
                 prev_tick * self.tick_ns,
                 tick * self.tick_ns,
@@ -302,7 +311,7 @@ impl Vehicles {
         }
         let t = self.t_ns();
         let mut drop = false;
-        self.faults.each_on(fault_kind::SETPOINT_DROP, i, t, |a| {
+        self.faults.each_on(FaultKind::SetpointDrop, i, t, |a| {
             drop |= a.rng.uniform() < a.cmd.params[0];
         });
         if drop {
@@ -313,7 +322,7 @@ impl Vehicles {
         }
         let mut delay = 0.0f64;
         let mut delayed = false;
-        self.faults.each_on(fault_kind::SETPOINT_DELAY, i, t, |a| {
+        self.faults.each_on(FaultKind::SetpointDelay, i, t, |a| {
             delayed = true;
             delay = delay.max(a.cmd.params[0] + a.cmd.params[1] * a.rng.uniform());
         });
@@ -427,7 +436,41 @@ impl Vehicles {
 
     /// Takes every buffered setpoint of UAV `uav` from `rx` (the newest valid one wins).
     pub fn take(&mut self, rx: &SetpointRx, uav: usize) -> Result<(), TransportError> {
-        rx.drain(uav, |sp| self.intake(sp))
+        rx.drain(uav, |sp| {
+            if self.admit(uav, sp) {
+                self.intake(sp);
+            }
+        })
+    }
+
+    /// Whether `sp`, read from the service of UAV `uav`, may go any further: it names that UAV,
+    /// answers a tick already published, and is not one too many for that tick. A rejection is
+    /// counted (in `rejected_setpoints` too) and the first one of the process logged.
+    fn admit(&mut self, uav: usize, sp: &Setpoint) -> bool {
+        let Some(slot) = self.per_tick.get_mut(uav) else {
+            return false;
+        };
+        let answers = answered_tick(sp);
+        // An answer to an older tick counts against the newest tick's allowance.
+        let taken = if answers <= slot.0 { slot.1 } else { 0 };
+        match accept_setpoint(uav, self.tick, sp, taken) {
+            Ok(()) => {
+                *slot = (answers.max(slot.0), taken + 1);
+                true
+            }
+            Err(r) => {
+                self.rejected_setpoints += 1;
+                if self.hostile.count(r) {
+                    tracing::warn!(
+                        uav,
+                        tick = self.tick,
+                        reason = r.name(),
+                        "rejected a setpoint from the transport (further ones are only counted)"
+                    );
+                }
+                false
+            }
+        }
     }
 
     /// Ticks since UAV `i`'s newest setpoint (since the plant started, before the first).
@@ -448,13 +491,13 @@ impl Vehicles {
     /// failsafe), then puts every UAV whose newest setpoint has reached the timeout at k+1 in
     /// failsafe: it hovers at its position at k+1.
     pub fn step(&mut self, k: u64) {
-        let gusts = self.faults.has_kind(fault_kind::WIND_GUST);
+        let gusts = self.faults.has_kind(FaultKind::WindGust);
         let t = k * self.tick_ns;
         for i in 0..self.s.len() {
             let mut a = [0.0; 2];
             if gusts {
                 let m = self.mass;
-                self.faults.each_on(fault_kind::WIND_GUST, i, t, |g| {
+                self.faults.each_on(FaultKind::WindGust, i, t, |g| {
                     let p = g.profile(t);
                     a[0] += g.cmd.params[0] * p / m;
                     a[1] += g.cmd.params[1] * p / m;
@@ -543,7 +586,7 @@ impl Vehicles {
         let t = self.t_ns();
         for i in 0..self.s.len() {
             let u = &mut out.uavs[i];
-            self.faults.each_on(fault_kind::SENSOR_NOISE, i, t, |a| {
+            self.faults.each_on(FaultKind::SensorNoise, i, t, |a| {
                 let (sp, sv) = (a.cmd.params[0], a.cmd.params[1]);
                 let rng: &mut Rng = &mut a.rng;
                 u.x += sp * rng.normal();
@@ -551,11 +594,11 @@ impl Vehicles {
                 u.vx += sv * rng.normal();
                 u.vy += sv * rng.normal();
             });
-            self.faults.each_on(fault_kind::SENSOR_BIAS, i, t, |a| {
+            self.faults.each_on(FaultKind::SensorBias, i, t, |a| {
                 u.x += a.cmd.params[0];
                 u.y += a.cmd.params[1];
             });
-            if self.faults.any_on(fault_kind::SENSOR_STUCK, i, t) {
+            if self.faults.any_on(FaultKind::SensorStuck, i, t) {
                 // The measured values and their stamp freeze; the plant's own flags stay live.
                 let frozen = *self.stuck[i].get_or_insert(*u);
                 let (flags, sp, mpc, dropped) = (
@@ -572,8 +615,8 @@ impl Vehicles {
             } else {
                 self.stuck[i] = None;
             }
-            self.faults.each_on(fault_kind::GARBAGE, i, t, |a| {
-                match a.cmd.params[0] as u32 {
+            self.faults
+                .each_on(FaultKind::Garbage, i, t, |a| match a.cmd.params[0] as u32 {
                     0 => {
                         u.x = f64::NAN;
                         u.vy = f64::NAN;
@@ -583,8 +626,7 @@ impl Vehicles {
                         u.vx = f64::NEG_INFINITY;
                     }
                     _ => u.x = 10.0 * MAX_POSITION,
-                }
-            });
+                });
         }
     }
 }
@@ -632,20 +674,7 @@ pub fn run(
         })
     };
 
-    let mut report = PlantReport {
-        end: PlantEnd::Completed,
-        ticks: 0,
-        failsafe_entries: 0,
-        rejected_setpoints: 0,
-        dropped_setpoints: 0,
-        delayed_setpoints: 0,
-        removals: 0,
-        rejoins: 0,
-        first_tick: 0,
-        lockstep_timeouts: 0,
-        overruns: 0,
-        response: LatencySummary::default(),
-    };
+    let mut report = PlantReport::new();
     let ports = Ports {
         domain,
         node: &node,
@@ -657,18 +686,9 @@ pub fn run(
     if lockstep {
         run_lockstep(scenario, &mut vehicles, &ports, &publish, &mut report)?;
     } else {
-        let epoch = epoch_path(domain);
+        let epoch = domain.run_dir().plant_epoch();
         let start = if opts.resume {
-            let text = std::fs::read_to_string(&epoch).map_err(|e| PlantError::CannotResume {
-                reason: format!("{}: {e}", epoch.display()),
-            })?;
-            Some(
-                text.trim()
-                    .parse::<u64>()
-                    .map_err(|e| PlantError::CannotResume {
-                        reason: format!("{}: {e}", epoch.display()),
-                    })?,
-            )
+            Some(read_epoch(&epoch)?)
         } else {
             None
         };
@@ -682,14 +702,47 @@ pub fn run(
             &epoch,
         )?;
     }
-    report.response = vehicles.response.summary();
-    report.failsafe_entries = vehicles.failsafe_entries;
-    report.rejected_setpoints = vehicles.rejected_setpoints;
-    report.dropped_setpoints = vehicles.dropped_setpoints;
-    report.delayed_setpoints = vehicles.delayed_setpoints;
-    report.removals = vehicles.removals;
-    report.rejoins = vehicles.rejoins;
+    report.add(&vehicles);
     Ok(report)
+}
+
+impl PlantReport {
+    fn new() -> Self {
+        Self {
+            end: PlantEnd::Completed,
+            ticks: 0,
+            failsafe_entries: 0,
+            rejected_setpoints: 0,
+            dropped_setpoints: 0,
+            delayed_setpoints: 0,
+            removals: 0,
+            rejoins: 0,
+            first_tick: 0,
+            lockstep_timeouts: 0,
+            overruns: 0,
+            response: LatencySummary::default(),
+        }
+    }
+
+    /// Takes the vehicles' counts at the end of the run.
+    fn add(&mut self, vehicles: &Vehicles) {
+        self.response = vehicles.response.summary();
+        self.failsafe_entries = vehicles.failsafe_entries;
+        self.rejected_setpoints = vehicles.rejected_setpoints;
+        self.dropped_setpoints = vehicles.dropped_setpoints;
+        self.delayed_setpoints = vehicles.delayed_setpoints;
+        self.removals = vehicles.removals;
+        self.rejoins = vehicles.rejoins;
+    }
+}
+
+/// The epoch an earlier plant of the run left (CLOCK_MONOTONIC of tick 0, ns), for `--resume`.
+fn read_epoch(path: &std::path::Path) -> Result<u64, PlantError> {
+    let cannot = |e: &dyn fmt::Display| PlantError::CannotResume {
+        reason: format!("{}: {e}", path.display()),
+    };
+    let text = std::fs::read_to_string(path).map_err(|e| cannot(&e))?;
+    text.trim().parse::<u64>().map_err(|e| cannot(&e))
 }
 
 /// The plant's ports.
@@ -703,14 +756,9 @@ struct Ports<'a> {
 
 /// Realtime: how long after the last expected subscriber connected the plant publishes tick 0.
 /// A process that has just subscribed is still starting (its wait loop, its first mapping of the
-/// plant's memory, page faults of code run once); in CI, without this settle, all three agents of
-/// a run once missed the inner-loop deadlines of ticks 0 and 1.
+/// plant's memory, page faults of code run once); without this settle, its first wake-ups can
+/// miss the inner-loop deadlines of ticks 0 and 1.
 pub const START_SETTLE_NS: u64 = 100_000_000;
-
-/// Where a realtime plant leaves the run's epoch (CLOCK_MONOTONIC of tick 0, ns), for a restart.
-fn epoch_path(domain: &Domain) -> std::path::PathBuf {
-    std::path::Path::new(&Domain::root_for(domain.run_id())).join("plant.epoch")
-}
 
 fn wait_for_subscribers(
     state_tx: &StateTx,
@@ -739,19 +787,16 @@ const LOCKSTEP_POLL_NS: u64 = 300_000;
 
 type Publish<'a> = dyn Fn(&mut Vehicles, u64, u64, u64, bool) -> Result<(), TransportError> + 'a;
 
-fn run_realtime(
-    scenario: &Scenario,
-    vehicles: &mut Vehicles,
-    ports: &Ports<'_>,
-    publish: &Publish<'_>,
-    report: &mut PlantReport,
+/// The run's epoch and the first tick this plant publishes: a restart's next tick of the run's
+/// clock (one period from now at least), or tick 0 of a new epoch, which it saves for a restart.
+fn realtime_start(
+    clock: &MonotonicClock,
+    tick_ns: u64,
+    total: u64,
     resume_epoch: Option<u64>,
     epoch_file: &std::path::Path,
-) -> Result<(), PlantError> {
-    let clock = MonotonicClock::default();
-    let total = scenario.total_ticks();
-    let tick_ns = scenario.tick_ns();
-    let (start, first) = match resume_epoch {
+) -> (u64, u64) {
+    match resume_epoch {
         // A restart: the next tick of the run's clock, one period from now at least.
         Some(epoch) => {
             let now = clock.now_ns();
@@ -768,7 +813,22 @@ fn run_realtime(
             }
             (start, 0)
         }
-    };
+    }
+}
+
+fn run_realtime(
+    scenario: &Scenario,
+    vehicles: &mut Vehicles,
+    ports: &Ports<'_>,
+    publish: &Publish<'_>,
+    report: &mut PlantReport,
+    resume_epoch: Option<u64>,
+    epoch_file: &std::path::Path,
+) -> Result<(), PlantError> {
+    let clock = MonotonicClock::default();
+    let total = scenario.total_ticks();
+    let tick_ns = scenario.tick_ns();
+    let (start, first) = realtime_start(&clock, tick_ns, total, resume_epoch, epoch_file);
     vehicles.start_at(first);
     report.first_tick = first;
     clock.sleep_until(start + first * tick_ns);
@@ -803,7 +863,7 @@ fn run_realtime(
             tracing::warn!(tick = k + 1, "fault: plant_crash (SIGKILL)");
             encircle_runtime::fault::kill_self();
         }
-        let _ = ports.fault_rx.poll(|c| {
+        let _ = ports.fault_rx.poll(|_, c| {
             vehicles.inject(c);
         });
         let _ = ports.control_rx.listener().try_wait(|act| {
@@ -826,130 +886,181 @@ fn run_lockstep(
     publish: &Publish<'_>,
     report: &mut PlantReport,
 ) -> Result<(), PlantError> {
-    let (setpoints, control_rx) = (ports.setpoints, ports.control_rx);
-    // Lockstep time is virtual: the clock jumps to each tick, and samples carry no ideal wall time
-    // (ideal_ns = 0), so that no one reads lateness into them.
-    let clock = LockstepClock::new(0);
     let total = scenario.total_ticks();
-    let tick_ns = scenario.tick_ns();
-    let n = vehicles.len();
-    let mut live = vec![true; n];
-    let mut k: u64 = 0;
     publish(vehicles, 0, monotonic_ns(), 0, total == 0)?;
     if total == 0 {
         return Ok(());
     }
-    let Some(listener) = setpoints.listener() else {
+    let Some(listener) = ports.setpoints.listener() else {
         return Ok(());
     };
     let timeout = Duration::from_secs_f64(scenario.timing.lockstep_timeout);
-    let mut error: Option<TransportError> = None;
-    let mut shutdown = false;
-
     let sources = [
         Source {
             listener,
             deadline: None,
         },
         Source {
-            listener: control_rx.listener(),
+            listener: ports.control_rx.listener(),
             deadline: None,
         },
     ];
-    let end = react(&sources, timeout, |wake| {
+    let mut ls = Lockstep {
+        live: vec![true; vehicles.len()],
+        vehicles,
+        ports,
+        publish,
+        report,
+        // Lockstep time is virtual: the clock jumps to each tick, and samples carry no ideal
+        // wall time (ideal_ns = 0), so that no one reads lateness into them.
+        clock: LockstepClock::new(0),
+        k: 0,
+        total,
+        tick_ns: scenario.tick_ns(),
+        shutdown: false,
+        error: None,
+    };
+    let end = react(&sources, timeout, |wake| ls.on_wake(wake))?;
+    if let Some(e) = ls.error {
+        return Err(e.into());
+    }
+    if ls.shutdown || end == ReactEnd::TerminationRequest {
+        ls.report.end = PlantEnd::Shutdown;
+        if end == ReactEnd::TerminationRequest {
+            // Tell the subscribers that the run is over.
+            publish(ls.vehicles, ls.k, monotonic_ns(), 0, true)?;
+        }
+    }
+    Ok(())
+}
+
+/// The lockstep loop between its wake-ups: tick `k` is published, and the plant waits for the
+/// answers of the `live` agents to it.
+struct Lockstep<'a, 'p> {
+    vehicles: &'a mut Vehicles,
+    ports: &'a Ports<'p>,
+    publish: &'a Publish<'p>,
+    report: &'a mut PlantReport,
+    clock: LockstepClock,
+    /// Agents the plant waits for; one that misses the lockstep timeout is left out until it
+    /// answers again.
+    live: Vec<bool>,
+    k: u64,
+    total: u64,
+    tick_ns: u64,
+    shutdown: bool,
+    /// The transport error that stopped the loop.
+    error: Option<TransportError>,
+}
+
+impl Lockstep<'_, '_> {
+    fn on_wake(&mut self, wake: Wake) -> Flow {
         let mut timed_out = false;
         match wake {
-            Wake::Event { source: 0, id } if id < n => {
-                if let Err(e) = vehicles.take(setpoints, id) {
-                    error = Some(e);
-                    return Flow::Stop;
+            Wake::Event { source: 0, id } if id < self.live.len() => {
+                if let Err(e) = self.vehicles.take(self.ports.setpoints, id) {
+                    return self.fail(e);
                 }
-                if vehicles.answered(id).is_some() {
-                    live[id] = true;
+                if self.vehicles.answered(id).is_some() {
+                    self.live[id] = true;
                 }
             }
-            Wake::Event { source: 1, id } if id == control::SHUTDOWN => {
-                shutdown = true;
+            Wake::Event { source: 1, id } if id == control::SHUTDOWN => self.shutdown = true,
+            Wake::Timeout => {
+                timed_out = true;
+                self.drop_silent();
             }
-            Wake::Timeout => timed_out = true,
             _ => {}
         }
-        if timed_out {
-            // A SIGKILLed agent's subscriber would hold every lossless publish back.
-            let cleaned = ports.domain.remove_dead_nodes(ports.node);
-            if cleaned > 0 {
-                tracing::warn!(cleaned, tick = k, "removed the resources of dead nodes");
-            }
-            for i in 0..n {
-                if live[i] && vehicles.answered(i).is_none_or(|t| t < k) {
-                    live[i] = false;
-                    report.lockstep_timeouts += 1;
-                    tracing::warn!(
-                        uav = i,
-                        tick = k,
-                        "agent did not answer within timing.lockstep_timeout"
-                    );
-                }
+        self.advance(timed_out)
+    }
+
+    fn fail(&mut self, e: TransportError) -> Flow {
+        self.error = Some(e);
+        Flow::Stop
+    }
+
+    /// After a timeout: removes dead nodes' ports (a SIGKILLed agent's subscriber would hold
+    /// every lossless publish back), and stops waiting for the agents that did not answer.
+    fn drop_silent(&mut self) {
+        let (k, ports) = (self.k, self.ports);
+        let cleaned = ports.domain.remove_dead_nodes(ports.node);
+        if cleaned > 0 {
+            tracing::warn!(cleaned, tick = k, "removed the resources of dead nodes");
+        }
+        for i in 0..self.live.len() {
+            if self.live[i] && self.vehicles.answered(i).is_none_or(|t| t < k) {
+                self.live[i] = false;
+                self.report.lockstep_timeouts += 1;
+                tracing::warn!(
+                    uav = i,
+                    tick = k,
+                    "agent did not answer within timing.lockstep_timeout"
+                );
             }
         }
-        // Advance while every live agent has answered the current tick. With no live agent, the
-        // plant advances one tick per timeout, so that failsafe still plays out.
+    }
+
+    /// Advances while every live agent has answered the current tick. With no live agent, the
+    /// plant advances one tick per timeout, so that failsafe still plays out.
+    fn advance(&mut self, timed_out: bool) -> Flow {
         loop {
-            let any_live = live.iter().any(|l| *l);
-            let answered = all_answered(vehicles, &live, k);
-            if !(shutdown || (any_live && answered) || (!any_live && timed_out)) {
+            let any_live = self.live.iter().any(|l| *l);
+            let answered = all_answered(self.vehicles, &self.live, self.k);
+            if !(self.shutdown || (any_live && answered) || (!any_live && timed_out)) {
                 return Flow::Continue;
             }
-            vehicles.step(k);
-            k += 1;
-            clock.sleep_until(k * tick_ns);
-            let _ = ports.fault_rx.poll(|c| {
-                vehicles.inject(c);
-            });
-            vehicles.release_due();
-            let last = k == total || shutdown;
-            if let Err(e) = publish(vehicles, k, monotonic_ns(), 0, last) {
-                error = Some(e);
-                return Flow::Stop;
-            }
-            report.ticks = k;
-            if last {
-                return Flow::Stop;
+            match self.tick() {
+                Ok(true) => return Flow::Stop,
+                Ok(false) => {}
+                Err(e) => return self.fail(e),
             }
             if !any_live {
                 return Flow::Continue;
             }
-            // The answers usually come within tens of µs, faster than a blocked process wakes
-            // up on this class of machine (DESIGN §9): poll for them, yielding the CPU, for a
-            // short budget before blocking on the WaitSet again.
-            let polled = monotonic_ns();
-            while !all_answered(vehicles, &live, k) {
-                if monotonic_ns() - polled > LOCKSTEP_POLL_NS {
-                    return Flow::Continue;
-                }
-                std::thread::yield_now();
-                for i in 0..n {
-                    if live[i] && vehicles.answered(i).is_none_or(|t| t < k) {
-                        if let Err(e) = vehicles.take(setpoints, i) {
-                            error = Some(e);
-                            return Flow::Stop;
-                        }
-                    }
+            match self.poll_answers() {
+                Ok(true) => {}
+                Ok(false) => return Flow::Continue,
+                Err(e) => return self.fail(e),
+            }
+        }
+    }
+
+    /// Steps to tick k + 1 and publishes it; true if it was the last.
+    fn tick(&mut self) -> Result<bool, TransportError> {
+        self.vehicles.step(self.k);
+        self.k += 1;
+        let k = self.k;
+        self.clock.sleep_until(k * self.tick_ns);
+        let vehicles = &mut *self.vehicles;
+        let _ = self.ports.fault_rx.poll(|_, c| {
+            vehicles.inject(c);
+        });
+        self.vehicles.release_due();
+        let last = k == self.total || self.shutdown;
+        (self.publish)(self.vehicles, k, monotonic_ns(), 0, last)?;
+        self.report.ticks = k;
+        Ok(last)
+    }
+
+    /// The answers usually come within tens of µs, faster than a blocked process wakes up on
+    /// this class of machine (docs/ARCHITECTURE.md §9): polls for them, yielding the CPU, for
+    /// [`LOCKSTEP_POLL_NS`] before the loop blocks on its WaitSet again. True if all came.
+    fn poll_answers(&mut self) -> Result<bool, TransportError> {
+        let (k, polled) = (self.k, monotonic_ns());
+        while !all_answered(self.vehicles, &self.live, k) {
+            if monotonic_ns() - polled > LOCKSTEP_POLL_NS {
+                return Ok(false);
+            }
+            std::thread::yield_now();
+            for i in 0..self.live.len() {
+                if self.live[i] && self.vehicles.answered(i).is_none_or(|t| t < k) {
+                    self.vehicles.take(self.ports.setpoints, i)?;
                 }
             }
         }
-    })?;
-    if let Some(e) = error {
-        return Err(e.into());
+        Ok(true)
     }
-    if shutdown || end == ReactEnd::TerminationRequest {
-        report.end = PlantEnd::Shutdown;
-        if end == ReactEnd::TerminationRequest {
-            // Tell the subscribers that the run is over.
-            publish(vehicles, k, monotonic_ns(), 0, true)?;
-        }
-    }
-    Ok(())
 }
 
 #[cfg(test)]
@@ -1024,6 +1135,38 @@ mod tests {
         assert!(v.accept(&setpoint(0, k, 0, [0.1, 0.1])));
         assert_eq!(v.flags[0] & (flags::REMOVED | flags::FAILSAFE), 0);
         assert_eq!(v.rejoins, 1);
+    }
+
+    #[test]
+    fn hostile_setpoints_are_rejected_at_the_intake_and_never_flown() {
+        use encircle_runtime::accept::{Rejection, FLOOD_PER_TICK};
+        let s = Scenario::default();
+        let mut v = Vehicles::new(&s);
+        v.step(0);
+        let held = v.cmd[0];
+        // Another UAV's service, and a skip claiming every future tick.
+        assert!(!v.admit(2, &setpoint(0, 1, 0, [9.0, 9.0])));
+        let mut skip = setpoint(0, 0, 1, [0.0; 2]);
+        skip.kind = SetpointKind::Skip as u32;
+        skip.reply_tick = u64::MAX;
+        assert!(!v.admit(0, &skip));
+        assert_eq!(v.answered(0), None, "a future skip answers nothing");
+        // A flood: the first FLOOD_PER_TICK of one tick pass, the rest are rejected.
+        let passed = (0..3 * FLOOD_PER_TICK as u64)
+            .filter(|q| v.admit(1, &setpoint(1, 1 - q % 2, *q, [0.1, 0.1])))
+            .count();
+        assert_eq!(passed, FLOOD_PER_TICK as usize);
+        assert_eq!(v.cmd[0], held);
+        assert_eq!(v.hostile.of(Rejection::ForeignUav), 1);
+        assert_eq!(v.hostile.of(Rejection::FromFuture), 1);
+        assert_eq!(v.hostile.of(Rejection::Flood), 2 * FLOOD_PER_TICK as u64);
+        assert_eq!(v.rejected_setpoints, v.hostile.total());
+        // An answer to the next tick starts a new count.
+        v.step(1);
+        assert!(v.admit(1, &setpoint(1, 2, 0, [0.1, 0.1])));
+        // Older answers count against the newest tick's allowance.
+        assert!((1..FLOOD_PER_TICK).all(|q| v.admit(1, &setpoint(1, 1, q.into(), [0.1; 2]))));
+        assert!(!v.admit(1, &setpoint(1, 2, 99, [0.1, 0.1])));
     }
 
     #[test]

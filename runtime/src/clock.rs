@@ -29,7 +29,7 @@ pub trait Clock {
 /// short spin at the end of each sleep.
 #[derive(Debug, Clone, Copy, Default)]
 pub struct MonotonicClock {
-    /// Wake this many ns early and spin the rest (0: no spin). DESIGN §9: spinning cuts the median
+    /// Wake this many ns early and spin the rest (0: no spin). docs/ARCHITECTURE.md §9: spinning cuts the median
     /// but hurts under CPU contention, so it is off by default.
     pub spin_ns: u64,
 }

@@ -1,11 +1,11 @@
-//! The faults in force (DESIGN §5), shared by the plant and the agents.
+//! The faults in force (docs/ARCHITECTURE.md §5), shared by the plant and the agents.
 //!
 //! A [`FaultSet`] holds the scenario's timeline and the live injections from the `fault` service,
 //! each with its own seeded random stream, so that a lockstep run with the same seeds draws the
 //! same drops, jitter and noise. It holds at most [`MAX_FAULTS`] entries, allocated once; a full
 //! set refuses more ([`FaultSet::push`] returns `false`).
 
-use crate::msg::{fault_kind, FaultCommand, NO_UAV};
+use crate::msg::{FaultCommand, FaultKind, NO_UAV};
 use crate::scenario::Fault;
 
 /// Faults one process keeps: its timeline plus live injections.
@@ -41,6 +41,8 @@ impl Rng {
 /// One fault and its random stream.
 #[derive(Debug, Clone, Copy)]
 pub struct Active {
+    /// `cmd.kind`, decoded.
+    pub kind: FaultKind,
     pub cmd: FaultCommand,
     pub rng: Rng,
 }
@@ -57,7 +59,7 @@ impl Active {
     /// The fault's time profile at `t_ns` (1 for a step; the 1 − cos gust shape for a gust with
     /// profile 1).
     pub fn profile(&self, t_ns: u64) -> f64 {
-        if self.cmd.kind == fault_kind::WIND_GUST && self.cmd.params[2] == 1.0 {
+        if self.kind == FaultKind::WindGust && self.cmd.params[2] == 1.0 {
             let s = (t_ns - self.cmd.at_ns) as f64 / self.cmd.duration_ns.max(1) as f64;
             0.5 * (1.0 - (std::f64::consts::TAU * s).cos())
         } else {
@@ -84,15 +86,18 @@ impl FaultSet {
         set
     }
 
-    /// Adds a fault. Returns `false` (and drops it) when the set is full or the kind is not an
-    /// injection.
+    /// Adds a fault. Returns `false` (and drops it) when the set is full or the kind is unknown.
     pub fn push(&mut self, cmd: FaultCommand) -> bool {
-        if self.faults.len() == MAX_FAULTS || cmd.kind >= fault_kind::PROCESS_EXIT {
+        let Ok(kind) = cmd.fault_kind() else {
+            return false;
+        };
+        if self.faults.len() == MAX_FAULTS {
             return false;
         }
         // Distinct streams for equal seeds of different faults.
         let salt = (self.faults.len() as u64) << 32 | u64::from(cmd.kind);
         self.faults.push(Active {
+            kind,
             cmd,
             rng: Rng::new(cmd.seed ^ salt.wrapping_mul(0x2545_f491_4f6c_dd1d)),
         });
@@ -104,16 +109,22 @@ impl FaultSet {
     }
 
     /// Whether any fault of `kind` is on for `uav` at `t_ns`.
-    pub fn any_on(&self, kind: u32, uav: usize, t_ns: u64) -> bool {
+    pub fn any_on(&self, kind: FaultKind, uav: usize, t_ns: u64) -> bool {
         self.faults
             .iter()
-            .any(|a| a.cmd.kind == kind && a.hits(uav) && a.is_on(t_ns))
+            .any(|a| a.kind == kind && a.hits(uav) && a.is_on(t_ns))
     }
 
     /// Calls `f` with every fault of `kind` that is on for `uav` at `t_ns`.
-    pub fn each_on(&mut self, kind: u32, uav: usize, t_ns: u64, mut f: impl FnMut(&mut Active)) {
+    pub fn each_on(
+        &mut self,
+        kind: FaultKind,
+        uav: usize,
+        t_ns: u64,
+        mut f: impl FnMut(&mut Active),
+    ) {
         for a in self.faults.iter_mut() {
-            if a.cmd.kind == kind && a.hits(uav) && a.is_on(t_ns) {
+            if a.kind == kind && a.hits(uav) && a.is_on(t_ns) {
                 f(a);
             }
         }
@@ -121,15 +132,15 @@ impl FaultSet {
 
     /// A fault of `kind` for `uav` whose start lies in (prev_ns, t_ns]: a one-shot event such as
     /// a crash, which fires once, and never for a process that started after it.
-    pub fn crossed(&self, kind: u32, uav: usize, prev_ns: u64, t_ns: u64) -> Option<&Active> {
-        self.faults.iter().find(|a| {
-            a.cmd.kind == kind && a.hits(uav) && prev_ns < a.cmd.at_ns && a.cmd.at_ns <= t_ns
-        })
+    pub fn crossed(&self, kind: FaultKind, uav: usize, prev_ns: u64, t_ns: u64) -> Option<&Active> {
+        self.faults
+            .iter()
+            .find(|a| a.kind == kind && a.hits(uav) && prev_ns < a.cmd.at_ns && a.cmd.at_ns <= t_ns)
     }
 
     /// Whether any fault hits the process at all (the plant skips its fault pass when not).
-    pub fn has_kind(&self, kind: u32) -> bool {
-        self.faults.iter().any(|a| a.cmd.kind == kind)
+    pub fn has_kind(&self, kind: FaultKind) -> bool {
+        self.faults.iter().any(|a| a.kind == kind)
     }
 }
 
@@ -156,19 +167,19 @@ mod tests {
         let s = ScenarioSource::from_str("f", text).unwrap().load().unwrap();
         let set = FaultSet::new(&s.fault);
         let ms = 1_000_000;
-        assert!(!set.any_on(fault_kind::SETPOINT_DROP, 1, 999 * ms));
-        assert!(set.any_on(fault_kind::SETPOINT_DROP, 1, 1000 * ms));
-        assert!(set.any_on(fault_kind::SETPOINT_DROP, 1, 1499 * ms));
-        assert!(!set.any_on(fault_kind::SETPOINT_DROP, 1, 1500 * ms));
-        assert!(!set.any_on(fault_kind::SETPOINT_DROP, 0, 1200 * ms));
+        assert!(!set.any_on(FaultKind::SetpointDrop, 1, 999 * ms));
+        assert!(set.any_on(FaultKind::SetpointDrop, 1, 1000 * ms));
+        assert!(set.any_on(FaultKind::SetpointDrop, 1, 1499 * ms));
+        assert!(!set.any_on(FaultKind::SetpointDrop, 1, 1500 * ms));
+        assert!(!set.any_on(FaultKind::SetpointDrop, 0, 1200 * ms));
         assert!(set
-            .crossed(fault_kind::AGENT_CRASH, 2, 1990 * ms, 2000 * ms)
+            .crossed(FaultKind::AgentCrash, 2, 1990 * ms, 2000 * ms)
             .is_some());
         assert!(set
-            .crossed(fault_kind::AGENT_CRASH, 2, 2000 * ms, 2010 * ms)
+            .crossed(FaultKind::AgentCrash, 2, 2000 * ms, 2010 * ms)
             .is_none());
         assert!(set
-            .crossed(fault_kind::AGENT_CRASH, 1, 1990 * ms, 2000 * ms)
+            .crossed(FaultKind::AgentCrash, 1, 1990 * ms, 2000 * ms)
             .is_none());
     }
 
@@ -191,20 +202,90 @@ mod tests {
     }
 
     #[test]
-    fn a_full_set_refuses_more() {
+    fn a_full_set_and_an_unknown_kind_are_refused() {
         let mut set = FaultSet::new(&[]);
         let cmd = FaultCommand {
-            kind: fault_kind::SENSOR_NOISE,
+            kind: FaultKind::SensorNoise.code(),
             ..Default::default()
         };
         for _ in 0..MAX_FAULTS {
             assert!(set.push(cmd));
         }
         assert!(!set.push(cmd));
-        let event = FaultCommand {
-            kind: fault_kind::PROCESS_EXIT,
+        let unknown = FaultCommand {
+            kind: 100,
             ..Default::default()
         };
-        assert!(!FaultSet::new(&[]).push(event));
+        assert!(!FaultSet::new(&[]).push(unknown));
+    }
+
+    #[test]
+    fn fault_kinds_keep_their_wire_values_and_names() {
+        use crate::msg::UnknownKind;
+        for (i, k) in FaultKind::ALL.into_iter().enumerate() {
+            assert_eq!(k.code(), i as u32 + 1);
+            assert_eq!(FaultKind::try_from(k.code()), Ok(k));
+            // The scenario's spelling is the record's.
+            let json = serde_json::to_value(k).unwrap();
+            assert_eq!(json.as_str(), Some(k.name()));
+        }
+        assert_eq!(
+            (FaultKind::WindGust.code(), FaultKind::LinkCut.code()),
+            (11, 13)
+        );
+        let bad = FaultKind::try_from(42).unwrap_err();
+        assert_eq!(
+            bad,
+            UnknownKind {
+                what: "fault",
+                value: 42
+            }
+        );
+        assert!(bad.to_string().contains("42"), "{bad}");
+        assert!(FaultKind::try_from(0).is_err());
+    }
+
+    #[test]
+    fn lifecycle_events_survive_the_wire() {
+        use crate::msg::{Lifecycle, LifecycleEvent, ProcessEnd, PLANT};
+        let events = [
+            Lifecycle::ProcessExit {
+                uav: PLANT,
+                pid: 42,
+                end: ProcessEnd::Signal(9),
+            },
+            Lifecycle::ProcessExit {
+                uav: 1,
+                pid: 7,
+                end: ProcessEnd::Exit(3),
+            },
+            Lifecycle::ProcessRestart {
+                uav: NO_UAV,
+                pid: 8,
+            },
+            Lifecycle::LinkDown {
+                at_ns: 20_000_000_000,
+                duration_ns: 1_000_000_000,
+            },
+            Lifecycle::LinkUp {
+                at_ns: 21_000_000_000,
+                duration_ns: 1_000_000_000,
+            },
+            Lifecycle::SideReady { far_agents: 2 },
+        ];
+        for e in events {
+            assert_eq!(Lifecycle::try_from(&e.event()), Ok(e));
+        }
+        let exit = events[0].event();
+        assert_eq!(
+            (exit.uav, exit.pid, exit.signal, exit.exit_code),
+            (PLANT, 42, 9, 0)
+        );
+        let bad = LifecycleEvent {
+            kind: 99,
+            ..Default::default()
+        };
+        let err = Lifecycle::try_from(&bad).unwrap_err();
+        assert!(err.to_string().contains("99"), "{err}");
     }
 }

@@ -1,22 +1,28 @@
 //! # encircle-runtime
 //!
-//! The transport contract of an Encircle run (DESIGN §2), its clocks (§3), timing bookkeeping and
-//! the scenario file (§7). The plant, the agents and the tools build on this crate; it depends on
+//! The transport contract of an Encircle run (docs/ARCHITECTURE.md §2), its clocks (§3), timing
+//! bookkeeping and the scenario file (§7). The plant, the agents and the tools build on this crate; it depends on
 //! none of them.
 //!
+//! - [`accept`]: the checks every reader applies to what arrives (hostile input).
 //! - [`msg`]: the `#[repr(C)]` shared-memory payloads, with versioned type names.
 //! - [`service`]: the run's domain, its services and ports, and the WaitSet-based [`service::react`] loop.
 //! - [`clock`]: the [`clock::Clock`] trait, a monotonic realtime clock and a lockstep clock.
 //! - [`timing`]: latency histograms.
 //! - [`scenario`]: the typed, validated scenario.
 //! - [`fault`]: the faults in force in a process, with seeded random streams.
+//! - [`paths`]: the files of a run's directory ([`paths::RunDir`]).
+//! - [`sweep`]: crash hygiene: finds and removes the files of runs whose every process died.
 
+pub mod accept;
 pub mod clock;
 pub mod fault;
 pub mod msg;
+pub mod paths;
 pub mod rt;
 pub mod scenario;
 pub mod service;
+pub mod sweep;
 pub mod timing;
 
 pub use iceoryx2::prelude::ZeroCopySend;

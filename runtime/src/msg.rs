@@ -1,4 +1,4 @@
-//! The shared-memory payloads of the transport contract (DESIGN §2).
+//! The shared-memory payloads of the transport contract (docs/ARCHITECTURE.md §2).
 //!
 //! Every type here is `#[repr(C)]`, fixed-size and [`ZeroCopySend`]: no pointers, no heap. Each
 //! carries a versioned type name, so that two builds with different layouts refuse to connect
@@ -21,7 +21,8 @@ pub const MAX_SPEED: f64 = 1.0e3;
 
 /// "No UAV": a [`Setpoint`] neighbour field without a neighbour, or a [`FaultCommand`] for all.
 pub const NO_UAV: u32 = u32::MAX;
-/// [`FaultCommand::uav`] of an event about the plant process.
+/// [`FaultCommand::uav`] of a fault of the plant process ([`LifecycleEvent::uav`] of an event
+/// about it).
 pub const PLANT: u32 = u32::MAX - 1;
 
 /// Per-UAV flags in [`UavState::flags`].
@@ -178,11 +179,95 @@ pub enum SetpointKind {
     Skip = 2,
 }
 
+/// How the command of an MPC release came about: [`Setpoint::status`] as a type.
+///
+/// One meaning for every controller. The statuses fall in two groups:
+/// - **usable** ([`SolveStatus::is_usable`]): the command comes from the solver's solution or
+///   iterate for its release (`Solved`, `AlmostSolved`, `MaxIterations`, `MaxTime`);
+/// - **fallback** ([`SolveStatus::is_fallback`]): the solver gave nothing usable and the command
+///   is the controller's orbit-holding fallback (`Infeasible`, `NumericalError`, `InvalidInput`).
+///
+/// `MaxIterations` and `MaxTime` are the controller's own limits on an iterative method (the
+/// NMPC's SQP iterations and its time budget), which stop at a usable iterate. A single QP that
+/// stops at the QP solver's internal iteration or time limit has no usable iterate: that is
+/// `NumericalError`. The LMPC, which solves one QP per release with no budget, therefore never
+/// reports `MaxIterations` or `MaxTime`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[repr(u32)]
+pub enum SolveStatus {
+    /// Solved to full accuracy.
+    Solved = 0,
+    /// Solved to reduced accuracy; the command is the solution.
+    AlmostSolved = 1,
+    /// The constraints cannot all hold (e.g. flying towards r_min too fast to stop); the
+    /// fallback was used.
+    Infeasible = 2,
+    /// The controller's iteration limit (NMPC full SQP: `max_iterations` QPs) was reached
+    /// without converging; the command is the last iterate, which is usable.
+    MaxIterations = 3,
+    /// The controller's time budget ran out; the command is the last iterate, which is usable.
+    MaxTime = 4,
+    /// The QP solver failed numerically, made no progress, or stopped at its own iteration or
+    /// time limit without a solution; the fallback was used.
+    NumericalError = 5,
+    /// The input was not finite (or the UAV sat on the target); no solver was called and the
+    /// fallback was used.
+    InvalidInput = 6,
+}
+
+impl SolveStatus {
+    /// Whether the command comes from the solver (a solution, or a usable iterate).
+    pub fn is_usable(self) -> bool {
+        !self.is_fallback()
+    }
+
+    /// Whether the command is the controller's fallback: the solver gave nothing usable.
+    pub fn is_fallback(self) -> bool {
+        matches!(
+            self,
+            SolveStatus::Infeasible | SolveStatus::NumericalError | SolveStatus::InvalidInput
+        )
+    }
+}
+
+/// A [`Setpoint::status`] that names no [`SolveStatus`] (a record of another build, or garbage).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct UnknownStatus(pub u32);
+
+impl core::fmt::Display for UnknownStatus {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        write!(f, "unknown solver status {}", self.0)
+    }
+}
+
+impl std::error::Error for UnknownStatus {}
+
+impl TryFrom<u32> for SolveStatus {
+    type Error = UnknownStatus;
+
+    fn try_from(v: u32) -> Result<Self, UnknownStatus> {
+        use SolveStatus::*;
+        [
+            Solved,
+            AlmostSolved,
+            Infeasible,
+            MaxIterations,
+            MaxTime,
+            NumericalError,
+            InvalidInput,
+        ]
+        .into_iter()
+        .find(|s| *s as u32 == v)
+        .ok_or(UnknownStatus(v))
+    }
+}
+
 /// Agent-side reactions in [`Setpoint::flags`].
 pub mod setpoint_flags {
     /// The agent's own state was invalid or stale: this is its last good command, held.
     pub const HOLD: u32 = 1 << 0;
-    /// The solver failed or ran out of time: the command holds the orbit (a safe fallback).
+    /// The command is the controller's fallback, not a usable solution of its release: set
+    /// exactly when [`super::Setpoint::is_fallback`] holds.
     pub const FALLBACK: u32 = 1 << 1;
     /// The state this setpoint was computed from came late (an injected `state_delay`).
     pub const DELAYED_STATE: u32 = 1 << 2;
@@ -218,7 +303,8 @@ pub struct Setpoint {
     pub publish_ns: u64,
     /// Wall time spent in the MPC solver for `mpc_tick`, ns (0 for an inner-loop setpoint).
     pub solve_ns: u64,
-    /// The solver status of `mpc_tick` (the controller's `SolveStatus` as u32).
+    /// The solver status of `mpc_tick`: a [`SolveStatus`] as u32 (read it with
+    /// [`Setpoint::solve_status`]).
     pub status: u32,
     /// Solver iterations of `mpc_tick`.
     pub iterations: u32,
@@ -247,71 +333,142 @@ impl Setpoint {
     pub fn is_skip(&self) -> bool {
         self.kind == SetpointKind::Skip as u32
     }
+    /// The solver status of `mpc_tick`.
+    pub fn solve_status(&self) -> Result<SolveStatus, UnknownStatus> {
+        SolveStatus::try_from(self.status)
+    }
+    /// Whether this setpoint's command did not come from a usable solution of its release: its
+    /// status is a fallback ([`SolveStatus::is_fallback`]) or unknown. A skip carries no command
+    /// and is never a fallback. The agent sets [`setpoint_flags::FALLBACK`] from this.
+    pub fn is_fallback(&self) -> bool {
+        !self.is_skip()
+            && self
+                .solve_status()
+                .ok()
+                .is_none_or(SolveStatus::is_fallback)
+    }
 }
 
-/// Fault kinds of [`FaultCommand::kind`] (DESIGN §5). Kinds below 100 are injections; kinds from
-/// 100 are events the launcher reports about its processes.
-pub mod fault_kind {
-    pub const AGENT_CRASH: u32 = 1;
-    pub const AGENT_STALL: u32 = 2;
-    /// params[0]: probability.
-    pub const SETPOINT_DROP: u32 = 3;
-    /// params[0]: probability.
-    pub const STATE_DROP: u32 = 4;
-    /// params[0]: delay (s), params[1]: jitter (s, uniform in [0, jitter]).
-    pub const SETPOINT_DELAY: u32 = 5;
-    /// params[0]: delay (s), params[1]: jitter (s).
-    pub const STATE_DELAY: u32 = 6;
-    /// params[0]: σ of position (m), params[1]: σ of velocity (m/s).
-    pub const SENSOR_NOISE: u32 = 7;
-    /// params[0], params[1]: bias of x, y (m).
-    pub const SENSOR_BIAS: u32 = 8;
-    pub const SENSOR_STUCK: u32 = 9;
-    /// params[0]: 0 = NaN, 1 = +inf, 2 = out of range.
-    pub const GARBAGE: u32 = 10;
-    /// params[0], params[1]: force Fx, Fy (N); params[2]: profile, 0 = step, 1 = 1 − cos.
-    pub const WIND_GUST: u32 = 11;
-    pub const PLANT_CRASH: u32 = 12;
-    /// The link between two sides of a deployment carries nothing for the duration (the near
+/// The kind of an injected fault (docs/ARCHITECTURE.md §5): the `[[fault]] kind` of a scenario,
+/// the `KIND` of `encircle inject`, and [`FaultCommand::kind`] on the wire (as its `u32` value,
+/// decoded with `TryFrom<u32>` where it arrives). The values are the contract's: never renumber.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+#[repr(u32)]
+pub enum FaultKind {
+    /// The agent of `uav` is SIGKILLed at `at`.
+    AgentCrash = 1,
+    /// The agent of `uav` stops for `duration`: it reads and sends nothing.
+    AgentStall = 2,
+    /// The plant discards each setpoint of `uav` with `probability` (params\[0\]).
+    SetpointDrop = 3,
+    /// The agent of `uav` ignores each state sample with `probability` (params\[0\]).
+    StateDrop = 4,
+    /// Setpoints of `uav` reach the plant `delay` (params\[0\], s) + uniform `jitter`
+    /// (params\[1\], s) late.
+    SetpointDelay = 5,
+    /// The agent of `uav` reads each state sample `delay` (params\[0\]) + uniform `jitter`
+    /// (params\[1\]) late.
+    StateDelay = 6,
+    /// Gaussian noise of `sigma` (params\[0\], m) on the position and `sigma_v` (params\[1\],
+    /// m/s) on the velocity of the published state.
+    SensorNoise = 7,
+    /// A constant bias (params\[0\], params\[1\], m) on the published position.
+    SensorBias = 8,
+    /// The published state of `uav` freezes, stamp and all.
+    SensorStuck = 9,
+    /// The published state of `uav` becomes NaN, +inf or out of range (params\[0\] = 0, 1, 2).
+    Garbage = 10,
+    /// A force Fx, Fy (params\[0\], params\[1\], N) on `uav`; params\[2\]: the profile,
+    /// 0 = step, 1 = 1 − cos.
+    WindGust = 11,
+    /// The plant is SIGKILLed at `at`.
+    PlantCrash = 12,
+    /// The link between the two sides of a deployment carries nothing for the duration (the near
     /// side's tunnel stops relaying, both ways).
-    pub const LINK_CUT: u32 = 13;
-    /// The launcher saw a process end. `uav` is the UAV, or [`super::PLANT`]; params[0] is the
-    /// signal (or −exit code); params[1] the pid.
-    pub const PROCESS_EXIT: u32 = 100;
-    /// The launcher restarted a process. params[1]: the new pid.
-    pub const PROCESS_RESTART: u32 = 101;
-    /// A tunnel stopped carrying (an injected `link_cut`). `uav` is [`super::NO_UAV`].
-    pub const LINK_DOWN: u32 = 102;
-    /// A tunnel carries again.
-    pub const LINK_UP: u32 = 103;
-    /// The far side of a deployment is up: its agents subscribed and its tunnel runs. The far
-    /// launcher repeats it until the first state arrives; the near launcher starts the plant on it.
-    /// params[0]: the far side's agents.
-    pub const SIDE_READY: u32 = 104;
+    LinkCut = 13,
+}
 
-    /// The scenario name of a kind.
-    pub fn name(kind: u32) -> &'static str {
-        match kind {
-            AGENT_CRASH => "agent_crash",
-            AGENT_STALL => "agent_stall",
-            SETPOINT_DROP => "setpoint_drop",
-            STATE_DROP => "state_drop",
-            SETPOINT_DELAY => "setpoint_delay",
-            STATE_DELAY => "state_delay",
-            SENSOR_NOISE => "sensor_noise",
-            SENSOR_BIAS => "sensor_bias",
-            SENSOR_STUCK => "sensor_stuck",
-            GARBAGE => "garbage",
-            WIND_GUST => "wind_gust",
-            PLANT_CRASH => "plant_crash",
-            LINK_CUT => "link_cut",
-            PROCESS_EXIT => "process_exit",
-            PROCESS_RESTART => "process_restart",
-            LINK_DOWN => "link_down",
-            LINK_UP => "link_up",
-            SIDE_READY => "side_ready",
-            _ => "unknown",
+impl FaultKind {
+    /// Every kind, by wire value.
+    pub const ALL: [FaultKind; 13] = [
+        Self::AgentCrash,
+        Self::AgentStall,
+        Self::SetpointDrop,
+        Self::StateDrop,
+        Self::SetpointDelay,
+        Self::StateDelay,
+        Self::SensorNoise,
+        Self::SensorBias,
+        Self::SensorStuck,
+        Self::Garbage,
+        Self::WindGust,
+        Self::PlantCrash,
+        Self::LinkCut,
+    ];
+
+    /// The wire value ([`FaultCommand::kind`]).
+    pub const fn code(self) -> u32 {
+        self as u32
+    }
+
+    /// The scenario name (`[[fault]] kind`), as the record writes it.
+    pub const fn name(self) -> &'static str {
+        match self {
+            Self::AgentCrash => "agent_crash",
+            Self::AgentStall => "agent_stall",
+            Self::SetpointDrop => "setpoint_drop",
+            Self::StateDrop => "state_drop",
+            Self::SetpointDelay => "setpoint_delay",
+            Self::StateDelay => "state_delay",
+            Self::SensorNoise => "sensor_noise",
+            Self::SensorBias => "sensor_bias",
+            Self::SensorStuck => "sensor_stuck",
+            Self::Garbage => "garbage",
+            Self::WindGust => "wind_gust",
+            Self::PlantCrash => "plant_crash",
+            Self::LinkCut => "link_cut",
         }
+    }
+}
+
+impl From<FaultKind> for u32 {
+    fn from(kind: FaultKind) -> u32 {
+        kind.code()
+    }
+}
+
+/// A wire value that names no [`FaultKind`] (or no [`LifecycleKind`]): a peer of another build,
+/// or a corrupt sample. The receiver drops the message.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct UnknownKind {
+    /// What the message was: `"fault"` or `"lifecycle event"`.
+    pub what: &'static str,
+    pub value: u32,
+}
+
+impl std::fmt::Display for UnknownKind {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "unknown {} kind {} (is every process of the run the same build?)",
+            self.what, self.value
+        )
+    }
+}
+
+impl std::error::Error for UnknownKind {}
+
+impl TryFrom<u32> for FaultKind {
+    type Error = UnknownKind;
+    fn try_from(value: u32) -> Result<Self, UnknownKind> {
+        Self::ALL
+            .into_iter()
+            .find(|k| k.code() == value)
+            .ok_or(UnknownKind {
+                what: "fault",
+                value,
+            })
     }
 }
 
@@ -321,21 +478,17 @@ pub mod fault_source {
     pub const TIMELINE: u32 = 0;
     /// `encircle inject`.
     pub const INJECT: u32 = 1;
-    /// The launcher, about its processes.
-    pub const LAUNCHER: u32 = 2;
-    /// A tunnel, about its link.
-    pub const LINK: u32 = 3;
 }
 
-/// A fault on the `fault` service (injector → plant, agents and monitor), or a process event
-/// from the launcher. Receivers apply an injection over sim time `[at_ns, at_ns + duration_ns)`.
+/// A fault on the `fault` service (injector or launcher → plant, agents, tunnel and monitor).
+/// Receivers apply an injection over sim time `[at_ns, at_ns + duration_ns)`.
 /// A live injection (`source` = [`fault_source::INJECT`]) starts "now": each receiver re-bases
 /// `at_ns` to its own sim time when the command arrives (the injector cannot know it).
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
 #[repr(C)]
 #[type_name("encircle::msg::FaultCommand::v2")]
 pub struct FaultCommand {
-    /// A [`fault_kind`].
+    /// A [`FaultKind`] as u32 ([`FaultCommand::fault_kind`] decodes it).
     pub kind: u32,
     /// Target UAV, [`NO_UAV`] for all, or [`PLANT`].
     pub uav: u32,
@@ -344,13 +497,196 @@ pub struct FaultCommand {
     pub duration_ns: u64,
     /// Seed of the fault's random draws (drops, noise, jitter).
     pub seed: u64,
-    /// Kind-specific parameters, see [`fault_kind`].
+    /// Kind-specific parameters, see [`FaultKind`].
     pub params: [f64; 4],
     /// A [`fault_source`].
     pub source: u32,
     pub _reserved: u32,
     /// CLOCK_MONOTONIC when sent, ns.
     pub sent_ns: u64,
+}
+
+impl FaultCommand {
+    /// The command's kind, or the error that names an unknown wire value.
+    pub fn fault_kind(&self) -> Result<FaultKind, UnknownKind> {
+        FaultKind::try_from(self.kind)
+    }
+}
+
+/// How a process ended, as its launcher saw it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ProcessEnd {
+    /// Killed by this signal.
+    Signal(u32),
+    /// Exited with this status.
+    Exit(i32),
+}
+
+/// An event of a run's life on the `lifecycle` service (docs/ARCHITECTURE.md §5, §8): what the
+/// launchers report about their processes and each other, and what the tunnel reports about its
+/// link. The monitor records each on `/fault`. On the wire it is a [`LifecycleEvent`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Lifecycle {
+    /// The launcher saw a process end. `uav` is the UAV of an agent (or the first of a host),
+    /// or [`PLANT`].
+    ProcessExit { uav: u32, pid: u32, end: ProcessEnd },
+    /// The launcher started a process again. `uav` as for an exit, or [`NO_UAV`] for a process
+    /// without a UAV (the tunnel).
+    ProcessRestart { uav: u32, pid: u32 },
+    /// The tunnel stopped carrying (a `link_cut`): from sim time `at_ns` (0 when the plant's
+    /// clock is not known: the receiver's now), for `duration_ns`.
+    LinkDown { at_ns: u64, duration_ns: u64 },
+    /// The tunnel carries again, from sim time `at_ns`, after `duration_ns` down.
+    LinkUp { at_ns: u64, duration_ns: u64 },
+    /// The far side of a deployment is up: its `far_agents` agents subscribed and its tunnel
+    /// runs. The far launcher repeats it until the first state arrives; the near launcher starts
+    /// the plant on it.
+    SideReady { far_agents: u32 },
+}
+
+/// The kind of a [`Lifecycle`] event: [`LifecycleEvent::kind`] on the wire.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[repr(u32)]
+pub enum LifecycleKind {
+    ProcessExit = 1,
+    ProcessRestart = 2,
+    LinkDown = 3,
+    LinkUp = 4,
+    SideReady = 5,
+}
+
+impl LifecycleKind {
+    pub const ALL: [LifecycleKind; 5] = [
+        Self::ProcessExit,
+        Self::ProcessRestart,
+        Self::LinkDown,
+        Self::LinkUp,
+        Self::SideReady,
+    ];
+
+    /// The name the record writes (`/fault` `kind`).
+    pub const fn name(self) -> &'static str {
+        match self {
+            Self::ProcessExit => "process_exit",
+            Self::ProcessRestart => "process_restart",
+            Self::LinkDown => "link_down",
+            Self::LinkUp => "link_up",
+            Self::SideReady => "side_ready",
+        }
+    }
+}
+
+impl TryFrom<u32> for LifecycleKind {
+    type Error = UnknownKind;
+    fn try_from(value: u32) -> Result<Self, UnknownKind> {
+        Self::ALL
+            .into_iter()
+            .find(|k| *k as u32 == value)
+            .ok_or(UnknownKind {
+                what: "lifecycle event",
+                value,
+            })
+    }
+}
+
+impl Lifecycle {
+    pub fn kind(&self) -> LifecycleKind {
+        match self {
+            Self::ProcessExit { .. } => LifecycleKind::ProcessExit,
+            Self::ProcessRestart { .. } => LifecycleKind::ProcessRestart,
+            Self::LinkDown { .. } => LifecycleKind::LinkDown,
+            Self::LinkUp { .. } => LifecycleKind::LinkUp,
+            Self::SideReady { .. } => LifecycleKind::SideReady,
+        }
+    }
+
+    /// The UAV the event is about: the process's, or [`NO_UAV`] (link and side events).
+    pub fn uav(&self) -> u32 {
+        match *self {
+            Self::ProcessExit { uav, .. } | Self::ProcessRestart { uav, .. } => uav,
+            _ => NO_UAV,
+        }
+    }
+
+    /// The event as the `lifecycle` service carries it (`sent_ns` is stamped by the sender).
+    pub fn event(&self) -> LifecycleEvent {
+        let mut e = LifecycleEvent {
+            kind: self.kind() as u32,
+            uav: self.uav(),
+            ..LifecycleEvent::default()
+        };
+        match *self {
+            Self::ProcessExit { pid, end, .. } => {
+                e.pid = pid;
+                match end {
+                    ProcessEnd::Signal(sig) => e.signal = sig,
+                    ProcessEnd::Exit(code) => e.exit_code = code,
+                }
+            }
+            Self::ProcessRestart { pid, .. } => e.pid = pid,
+            Self::LinkDown { at_ns, duration_ns } | Self::LinkUp { at_ns, duration_ns } => {
+                (e.at_ns, e.duration_ns) = (at_ns, duration_ns);
+            }
+            Self::SideReady { far_agents } => e.far_agents = far_agents,
+        }
+        e
+    }
+}
+
+/// A [`Lifecycle`] event on the `lifecycle` service (launchers and tunnels → monitor and
+/// launchers). Each field has one meaning; those a kind does not use are 0.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("encircle::msg::LifecycleEvent::v1")]
+pub struct LifecycleEvent {
+    /// A [`LifecycleKind`] as u32.
+    pub kind: u32,
+    /// The UAV of the process, [`PLANT`], or [`NO_UAV`].
+    pub uav: u32,
+    /// The process's pid (exit: the one that ended; restart: the new one).
+    pub pid: u32,
+    /// Exit: the signal that ended the process, 0 when it exited with `exit_code`.
+    pub signal: u32,
+    /// Exit: the process's exit status, when `signal` is 0.
+    pub exit_code: i32,
+    /// Side ready: the far side's agents.
+    pub far_agents: u32,
+    /// Link events: sim time of the change, ns (0: not known).
+    pub at_ns: u64,
+    /// Link events: how long the link is (or was) down, ns.
+    pub duration_ns: u64,
+    /// CLOCK_MONOTONIC when sent, ns.
+    pub sent_ns: u64,
+}
+
+impl TryFrom<&LifecycleEvent> for Lifecycle {
+    type Error = UnknownKind;
+    fn try_from(e: &LifecycleEvent) -> Result<Self, UnknownKind> {
+        let (uav, pid) = (e.uav, e.pid);
+        Ok(match LifecycleKind::try_from(e.kind)? {
+            LifecycleKind::ProcessExit => Self::ProcessExit {
+                uav,
+                pid,
+                end: if e.signal > 0 {
+                    ProcessEnd::Signal(e.signal)
+                } else {
+                    ProcessEnd::Exit(e.exit_code)
+                },
+            },
+            LifecycleKind::ProcessRestart => Self::ProcessRestart { uav, pid },
+            LifecycleKind::LinkDown => Self::LinkDown {
+                at_ns: e.at_ns,
+                duration_ns: e.duration_ns,
+            },
+            LifecycleKind::LinkUp => Self::LinkUp {
+                at_ns: e.at_ns,
+                duration_ns: e.duration_ns,
+            },
+            LifecycleKind::SideReady => Self::SideReady {
+                far_agents: e.far_agents,
+            },
+        })
+    }
 }
 
 /// Event ids on the `control` event service (launcher → all).
@@ -361,4 +697,38 @@ pub mod control {
     pub const STOP: usize = 2;
     /// End every process of the run cleanly.
     pub const SHUTDOWN: usize = 3;
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_status_round_trips_and_only_fallbacks_flag_a_setpoint() {
+        for v in 0..7 {
+            let s = SolveStatus::try_from(v).unwrap();
+            assert_eq!(s as u32, v);
+            assert_eq!(s.is_usable(), !s.is_fallback());
+        }
+        assert_eq!(SolveStatus::try_from(7), Err(UnknownStatus(7)));
+        let fallbacks: Vec<u32> = (0..7)
+            .filter(|&v| SolveStatus::try_from(v).unwrap().is_fallback())
+            .collect();
+        assert_eq!(fallbacks, [2, 5, 6]);
+        let sp = |kind: SetpointKind, status: u32| Setpoint {
+            kind: kind as u32,
+            status,
+            ..Default::default()
+        };
+        assert!(!sp(SetpointKind::Mpc, SolveStatus::MaxTime as u32).is_fallback());
+        assert!(sp(SetpointKind::Inner, SolveStatus::Infeasible as u32).is_fallback());
+        assert!(
+            sp(SetpointKind::Mpc, 99).is_fallback(),
+            "unknown: not a usable solution"
+        );
+        assert!(
+            !sp(SetpointKind::Skip, 99).is_fallback(),
+            "a skip has no command"
+        );
+    }
 }

@@ -1,4 +1,4 @@
-//! The scenario file (DESIGN §7): typed, loaded and validated once.
+//! The scenario file (docs/ARCHITECTURE.md §7): typed, loaded and validated once.
 //!
 //! A scenario is TOML. Every key has a default, and the defaults are the paper's three-UAV LMPC
 //! case, which is also shipped as `scenarios/paper-lmpc.toml`. Unknown keys, wrong types and
@@ -31,9 +31,9 @@ pub struct Scenario {
     pub record: Record,
     /// `[supervisor]`: what the launcher does when a child process dies.
     pub supervisor: Supervisor,
-    /// `[[fault]]`: the fault timeline (DESIGN §5), in sim time.
+    /// `[[fault]]`: the fault timeline (docs/ARCHITECTURE.md §5), in sim time.
     pub fault: Vec<Fault>,
-    /// `[deploy]`: which agents run on the far side of a Zenoh link (DESIGN §8).
+    /// `[deploy]`: which agents run on the far side of a Zenoh link (docs/ARCHITECTURE.md §8).
     pub deploy: Deploy,
     pub debug: Debug,
 }
@@ -120,59 +120,8 @@ impl Default for Supervisor {
 }
 
 /// A fault kind of the timeline (`[[fault]] kind`), after PX4's failure injection and the ROS 2
-/// fault-injection tools.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum FaultKind {
-    /// The agent of `uav` is SIGKILLed at `at`.
-    AgentCrash,
-    /// The agent of `uav` stops for `duration`: it reads and sends nothing.
-    AgentStall,
-    /// The plant discards each setpoint of `uav` with `probability`.
-    SetpointDrop,
-    /// The agent of `uav` ignores each state sample with `probability`.
-    StateDrop,
-    /// Setpoints of `uav` reach the plant `delay` (+ uniform `jitter`) late.
-    SetpointDelay,
-    /// The agent of `uav` reads each state sample `delay` (+ uniform `jitter`) late.
-    StateDelay,
-    /// Gaussian noise of `sigma` (position) and `sigma_v` (velocity) on the published state.
-    SensorNoise,
-    /// A constant `bias = [bx, by]` on the published position.
-    SensorBias,
-    /// The published state of `uav` freezes, stamp and all.
-    SensorStuck,
-    /// The published state of `uav` becomes `value`: NaN, inf or out of range.
-    Garbage,
-    /// A force `force = [Fx, Fy]` (N) on `uav`, with a `profile`.
-    WindGust,
-    /// The plant is SIGKILLed at `at`.
-    PlantCrash,
-    /// The link between the two sides of a `[deploy]` carries nothing for `duration`.
-    LinkCut,
-}
-
-impl FaultKind {
-    /// The contract's code ([`crate::msg::fault_kind`]).
-    pub fn code(self) -> u32 {
-        use crate::msg::fault_kind as k;
-        match self {
-            Self::AgentCrash => k::AGENT_CRASH,
-            Self::AgentStall => k::AGENT_STALL,
-            Self::SetpointDrop => k::SETPOINT_DROP,
-            Self::StateDrop => k::STATE_DROP,
-            Self::SetpointDelay => k::SETPOINT_DELAY,
-            Self::StateDelay => k::STATE_DELAY,
-            Self::SensorNoise => k::SENSOR_NOISE,
-            Self::SensorBias => k::SENSOR_BIAS,
-            Self::SensorStuck => k::SENSOR_STUCK,
-            Self::Garbage => k::GARBAGE,
-            Self::WindGust => k::WIND_GUST,
-            Self::PlantCrash => k::PLANT_CRASH,
-            Self::LinkCut => k::LINK_CUT,
-        }
-    }
-}
+/// fault-injection tools: the one enum of the contract, with its wire values.
+pub use crate::msg::FaultKind;
 
 /// What `garbage` writes into the state.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
@@ -366,11 +315,22 @@ pub struct Swarm {
     pub phi_d: f64,
     /// Gain γ ∈ [0, 1] of the adaptive law φ_Di = φ_D + (γ/3)(Δlead − Δlag) (eq. 33).
     pub gamma: f64,
+    /// γ ∈ [0, 1] while an agent's live count differs from that of the last formation it saw
+    /// settled (N at the start): re-spacing after a crash or a rejoin. Unset: `gamma`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub gamma_recovery: Option<f64>,
     /// UAVs per agent process: `encircle run` starts ⌈N/K⌉ agent hosts (`agent --uavs A..B`).
     /// 1 (the default) runs one process per UAV.
     pub agents_per_process: usize,
     /// Worker threads of each agent host.
     pub agent_threads: usize,
+}
+
+impl Swarm {
+    /// γ during re-spacing (`gamma_recovery`, or `gamma` when unset).
+    pub fn recovery_gamma(&self) -> f64 {
+        self.gamma_recovery.unwrap_or(self.gamma)
+    }
 }
 
 /// Which vehicle model the plant simulates.
@@ -550,7 +510,7 @@ pub struct Controller {
     pub nmpc: NmpcSettings,
 }
 
-/// `[timing]`: the timing contract (DESIGN §3).
+/// `[timing]`: the timing contract (docs/ARCHITECTURE.md §3).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct Timing {
@@ -661,6 +621,7 @@ impl Default for Swarm {
             r_d: 1.5,
             phi_d: 0.15,
             gamma: 0.1,
+            gamma_recovery: None,
             agents_per_process: 1,
             agent_threads: 2,
         }
@@ -870,75 +831,38 @@ impl ScenarioSource {
     /// Applies one `section.key=value` override. The value is read as TOML (`3`, `0.5`, `true`,
     /// `[1, 2]`) and otherwise as a string (`realtime`). An unknown key is an error.
     pub fn set(&mut self, assignment: &str) -> Result<(), ScenarioError> {
-        let err = |kind, key: Option<String>, message: String| ScenarioError {
+        let err = |kind, key: Option<&str>, message: String| ScenarioError {
             kind,
             origin: "command line".into(),
-            key,
+            key: key.map(Into::into),
             line: None,
             via_set: Some(assignment.into()),
             message,
         };
-        let Some((key, raw)) = assignment.split_once('=') else {
-            return Err(err(
+        let malformed = |key| {
+            err(
                 ScenarioErrorKind::BadOverride,
-                None,
+                key,
                 "expected section.key=value".into(),
-            ));
+            )
         };
+        let (key, raw) = assignment.split_once('=').ok_or_else(|| malformed(None))?;
         let key = key.trim();
-        let raw = raw.trim();
         let path: Vec<&str> = key.split('.').collect();
         if path.iter().any(|p| p.is_empty()) {
-            return Err(err(
-                ScenarioErrorKind::BadOverride,
-                Some(key.into()),
-                "expected section.key=value".into(),
-            ));
+            return Err(malformed(Some(key)));
         }
-        let known = known_keys();
-        if !known.iter().any(|k| k == key) {
-            let section = path[0];
-            let hint: Vec<&str> = known
-                .iter()
-                .filter(|k| k.split('.').next() == Some(section))
-                .map(String::as_str)
-                .collect();
-            let message = if hint.is_empty() {
-                format!(
-                    "unknown key; the sections are {}",
-                    "name, swarm, plant, controller, timing, target, record, supervisor, deploy, debug"
-                )
-            } else {
-                format!("unknown key; [{section}] has {}", hint.join(", "))
-            };
-            return Err(err(
-                ScenarioErrorKind::UnknownKey,
-                Some(key.into()),
-                message,
-            ));
+        if let Some(message) = unknown_key(key) {
+            return Err(err(ScenarioErrorKind::UnknownKey, Some(key), message));
         }
-        let value = parse_value(raw);
-        let mut table = self.doc.as_table_mut();
-        for part in &path[..path.len() - 1] {
-            let entry = table
-                .entry(part)
-                .or_insert(Item::Table(toml_edit::Table::new()));
-            if let Some(t) = entry.as_inline_table_mut() {
-                let owned = t.clone().into_table();
-                *entry = Item::Table(owned);
-            }
-            table = match entry.as_table_mut() {
-                Some(t) => t,
-                None => {
-                    return Err(err(
-                        ScenarioErrorKind::Type,
-                        Some(key.into()),
-                        format!("{part} is not a table in the scenario"),
-                    ))
-                }
-            };
-        }
-        table.insert(path[path.len() - 1], Item::Value(value));
+        let value = parse_value(raw.trim());
+        insert_at(self.doc.as_table_mut(), &path, value).map_err(|part| {
+            err(
+                ScenarioErrorKind::Type,
+                Some(key),
+                format!("{part} is not a table in the scenario"),
+            )
+        })?;
         self.overrides.push((key.into(), assignment.into()));
         Ok(())
     }
@@ -1024,7 +948,58 @@ impl ScenarioSource {
     }
 }
 
-/// Every dotted key of the format, from the serialised defaults.
+/// Why `key` cannot be overridden, naming the keys its section has (or the sections, for an
+/// unknown section); `None` when it is a key of the format.
+fn unknown_key(key: &str) -> Option<String> {
+    let known = known_keys();
+    if known.iter().any(|k| k == key) {
+        return None;
+    }
+    let section = key.split('.').next().unwrap_or(key);
+    let hint: Vec<&str> = known
+        .iter()
+        .filter(|k| k.split('.').next() == Some(section))
+        .map(String::as_str)
+        .collect();
+    Some(if hint.is_empty() {
+        format!(
+            "unknown key; the sections are {}",
+            "name, swarm, plant, controller, timing, target, record, supervisor, deploy, debug"
+        )
+    } else {
+        format!("unknown key; [{section}] has {}", hint.join(", "))
+    })
+}
+
+/// Writes `value` at the dotted `path` under `table`, creating the tables on the way (an inline
+/// table is turned into a regular one, so that the key can be added to it). Fails with the part
+/// of the path that names something other than a table.
+fn insert_at<'p>(
+    mut table: &mut toml_edit::Table,
+    path: &[&'p str],
+    value: Value,
+) -> Result<(), &'p str> {
+    let (last, parents) = path
+        .split_last()
+        .expect("a dotted key has at least one part");
+    for part in parents {
+        let entry = table
+            .entry(part)
+            .or_insert(Item::Table(toml_edit::Table::new()));
+        if let Some(t) = entry.as_inline_table_mut() {
+            let owned = t.clone().into_table();
+            *entry = Item::Table(owned);
+        }
+        table = entry.as_table_mut().ok_or(*part)?;
+    }
+    table.insert(last, Item::Value(value));
+    Ok(())
+}
+
+/// Keys whose default is unset (so the serialised defaults leave them out).
+const UNSET_BY_DEFAULT: &[&str] = &["swarm.gamma_recovery"];
+
+/// Every dotted key of the format, from the serialised defaults and [`UNSET_BY_DEFAULT`].
 pub fn known_keys() -> Vec<String> {
     let doc = toml_edit::ser::to_document(&Scenario::default()).unwrap_or_default();
     let mut keys = Vec::new();
@@ -1046,6 +1021,7 @@ pub fn known_keys() -> Vec<String> {
         }
     }
     walk(doc.as_table(), "", &mut keys);
+    keys.extend(UNSET_BY_DEFAULT.iter().map(|k| k.to_string()));
     keys
 }
 
@@ -1153,10 +1129,7 @@ fn scatter_initial(s: &mut Scenario) -> Result<(), Invalid> {
             )
         },
     )?;
-    let (tx, ty) = match s.target.motion {
-        TargetMotion::Circle => (s.target.x + s.target.radius, s.target.y),
-        _ => (s.target.x, s.target.y),
-    };
+    let (tx, ty) = target_start(&s.target);
     let mut rng = crate::fault::Rng::new(sc.seed);
     let n = s.swarm.n.min(MAX_UAVS);
     s.plant.initial = (0..n)
@@ -1197,9 +1170,27 @@ fn finite(key: &str, v: f64) -> Result<(), Invalid> {
     })
 }
 
-/// Range and consistency checks, done once.
+/// Range and consistency checks, done once. The checks run in a fixed order and the first that
+/// fails is the error, so a scenario with several mistakes always names the same one.
 fn validate(s: &Scenario) -> Result<(), Invalid> {
-    let w = &s.swarm;
+    validate_swarm(&s.swarm)?;
+    validate_plant(s)?;
+    validate_controller(&s.controller, s.plant.rate_hz)?;
+    validate_unicycle(&s.plant.unicycle)?;
+    validate_pairing(s)?;
+    validate_timing(&s.timing, s.plant.rate_hz)?;
+    validate_debug(&s.debug, s.swarm.n)?;
+    validate_target(&s.target)?;
+    positive("plant.mass", s.plant.mass)?;
+    validate_supervisor(&s.supervisor)?;
+    for (i, f) in s.fault.iter().enumerate() {
+        validate_fault(s, i, f)?;
+    }
+    validate_deploy(s)
+}
+
+/// `[swarm]`: N within the message arrays, the formation's objectives, the process layout.
+fn validate_swarm(w: &Swarm) -> Result<(), Invalid> {
     check((1..=MAX_UAVS).contains(&w.n), "swarm.n", || {
         format!("= {} is out of range: allowed 1..={MAX_UAVS}", w.n)
     })?;
@@ -1207,6 +1198,10 @@ fn validate(s: &Scenario) -> Result<(), Invalid> {
     finite("swarm.phi_d", w.phi_d)?;
     check((0.0..=1.0).contains(&w.gamma), "swarm.gamma", || {
         format!("= {} is out of range: allowed 0..=1", w.gamma)
+    })?;
+    let g = w.recovery_gamma();
+    check((0.0..=1.0).contains(&g), "swarm.gamma_recovery", || {
+        format!("= {g} is out of range: allowed 0..=1")
     })?;
     check(
         (1..=MAX_UAVS).contains(&w.agents_per_process),
@@ -1222,8 +1217,12 @@ fn validate(s: &Scenario) -> Result<(), Invalid> {
         (1..=64).contains(&w.agent_threads),
         "swarm.agent_threads",
         || format!("= {} is out of range: allowed 1..=64", w.agent_threads),
-    )?;
+    )
+}
 
+/// `[plant]`: its rate and command limit, the axis models (the plant's and the one the
+/// controller believes), and the initial positions.
+fn validate_plant(s: &Scenario) -> Result<(), Invalid> {
     let p = &s.plant;
     check(
         p.rate_hz.is_finite() && (1.0..=10_000.0).contains(&p.rate_hz),
@@ -1231,33 +1230,38 @@ fn validate(s: &Scenario) -> Result<(), Invalid> {
         || format!("= {} is out of range: allowed 1..=10000", p.rate_hz),
     )?;
     positive("plant.max_command", p.max_command)?;
-    for (prefix, m) in [
-        ("plant.qball", &p.qball),
-        ("controller.model", &s.controller.model),
-    ] {
-        non_negative(&format!("{prefix}.kx"), m.kx)?;
-        non_negative(&format!("{prefix}.cx"), m.cx)?;
-        positive(&format!("{prefix}.bx"), m.bx)?;
-        non_negative(&format!("{prefix}.ky"), m.ky)?;
-        non_negative(&format!("{prefix}.cy"), m.cy)?;
-        positive(&format!("{prefix}.by"), m.by)?;
-    }
-    check(p.initial.len() == w.n, "plant.initial", || {
+    validate_model("plant.qball", &p.qball)?;
+    validate_model("controller.model", &s.controller.model)?;
+    validate_initial(s)
+}
+
+/// One second-order axis model, its keys under `prefix`: damping and stiffness ≥ 0, input gains
+/// > 0 (the feedback linearisation divides by them).
+fn validate_model(prefix: &str, m: &QballConstants) -> Result<(), Invalid> {
+    non_negative(&format!("{prefix}.kx"), m.kx)?;
+    non_negative(&format!("{prefix}.cx"), m.cx)?;
+    positive(&format!("{prefix}.bx"), m.bx)?;
+    non_negative(&format!("{prefix}.ky"), m.ky)?;
+    non_negative(&format!("{prefix}.cy"), m.cy)?;
+    positive(&format!("{prefix}.by"), m.by)
+}
+
+/// `plant.initial`: one finite position per UAV, each outside the safety distance of the
+/// target's starting point, so that no controller starts with its constraint violated.
+fn validate_initial(s: &Scenario) -> Result<(), Invalid> {
+    let p = &s.plant;
+    check(p.initial.len() == s.swarm.n, "plant.initial", || {
         format!(
             "has {} positions but swarm.n = {}: give exactly one [x, y] per UAV",
             p.initial.len(),
-            w.n
+            s.swarm.n
         )
     })?;
+    let (tx, ty) = target_start(&s.target);
     for (i, q) in p.initial.iter().enumerate() {
         check(q.iter().all(|v| v.is_finite()), "plant.initial", || {
             format!("position {i} = {q:?} is not finite")
         })?;
-        // The target's starting point (a circle starts at its centre + radius).
-        let (tx, ty) = match s.target.motion {
-            TargetMotion::Circle => (s.target.x + s.target.radius, s.target.y),
-            _ => (s.target.x, s.target.y),
-        };
         let r = ((q[0] - tx).powi(2) + (q[1] - ty).powi(2)).sqrt();
         check(r > s.controller.r_safe, "plant.initial", || {
             format!(
@@ -1266,13 +1270,25 @@ fn validate(s: &Scenario) -> Result<(), Invalid> {
             )
         })?;
     }
+    Ok(())
+}
 
-    let c = &s.controller;
+/// The target's starting point: a circle starts at its centre + radius.
+fn target_start(t: &Target) -> (f64, f64) {
+    match t.motion {
+        TargetMotion::Circle => (t.x + t.radius, t.y),
+        _ => (t.x, t.y),
+    }
+}
+
+/// `[controller]`: the horizon, a control period of whole plant ticks, the weights and bounds,
+/// and the NMPC's iteration limits (its budget fits in one control period).
+fn validate_controller(c: &Controller, rate_hz: f64) -> Result<(), Invalid> {
     check((1..=50).contains(&c.horizon), "controller.horizon", || {
         format!("= {} is out of range: allowed 1..=50", c.horizon)
     })?;
     positive("controller.dt", c.dt)?;
-    let tpc = c.dt * p.rate_hz;
+    let tpc = c.dt * rate_hz;
     check(
         (tpc - tpc.round()).abs() < 1e-6 && tpc.round() >= 1.0,
         "controller.dt",
@@ -1280,7 +1296,7 @@ fn validate(s: &Scenario) -> Result<(), Invalid> {
             format!(
                 "= {} must be a whole number (≥ 1) of plant periods 1/plant.rate_hz = {} s",
                 c.dt,
-                1.0 / p.rate_hz
+                1.0 / rate_hz
             )
         },
     )?;
@@ -1307,8 +1323,12 @@ fn validate(s: &Scenario) -> Result<(), Invalid> {
             "= {} s is out of range: allowed ≤ controller.dt = {} s",
             c.nmpc.budget, c.dt
         )
-    })?;
-    let u = &p.unicycle;
+    })
+}
+
+/// `[plant.unicycle]`: a speed range above zero that holds the initial speed, and bounds on
+/// the inputs.
+fn validate_unicycle(u: &UnicycleConstants) -> Result<(), Invalid> {
     positive("plant.unicycle.v_min", u.v_min)?;
     check(
         u.v_max.is_finite() && u.v_max > u.v_min,
@@ -1332,7 +1352,13 @@ fn validate(s: &Scenario) -> Result<(), Invalid> {
             )
         },
     )?;
-    finite("plant.unicycle.initial_heading", u.initial_heading)?;
+    finite("plant.unicycle.initial_heading", u.initial_heading)
+}
+
+/// Consistency across sections: the controller flies the plant's vehicle, and the orbit
+/// (R_D, φ_D) lies inside the controller's constraints.
+fn validate_pairing(s: &Scenario) -> Result<(), Invalid> {
+    let (w, p, c) = (&s.swarm, &s.plant, &s.controller);
     let pairs_ok = matches!(
         (p.vehicle, c.kind),
         (Vehicle::Qball, ControllerKind::Lmpc) | (Vehicle::Unicycle, ControllerKind::Nmpc)
@@ -1355,9 +1381,12 @@ fn validate(s: &Scenario) -> Result<(), Invalid> {
             "= {} is out of range: allowed |φ_D| < controller.phidot_max = {}",
             w.phi_d, c.phidot_max
         )
-    })?;
+    })
+}
 
-    let t = &s.timing;
+/// `[timing]`: a bounded run, a deadline of whole plant ticks within it, timeouts ordered
+/// failsafe < removal, then `[timing.realtime]`.
+fn validate_timing(t: &Timing, rate_hz: f64) -> Result<(), Invalid> {
     positive("timing.duration", t.duration)?;
     check(t.duration <= 86_400.0, "timing.duration", || {
         format!(
@@ -1372,7 +1401,7 @@ fn validate(s: &Scenario) -> Result<(), Invalid> {
             t.mpc_deadline, t.duration
         )
     })?;
-    let dt = t.mpc_deadline * p.rate_hz;
+    let dt = t.mpc_deadline * rate_hz;
     check(
         (dt - dt.round()).abs() < 1e-6 && dt.round() >= 1.0,
         "timing.mpc_deadline",
@@ -1383,9 +1412,15 @@ fn validate(s: &Scenario) -> Result<(), Invalid> {
             )
         },
     )?;
+    validate_timeouts(t, rate_hz)?;
+    validate_realtime(&t.realtime)
+}
+
+/// The failsafe and removal timeouts (removal strictly later), and the wall-clock waits.
+fn validate_timeouts(t: &Timing, rate_hz: f64) -> Result<(), Invalid> {
     positive("timing.setpoint_timeout", t.setpoint_timeout)?;
     check(
-        t.setpoint_timeout * p.rate_hz >= 1.0,
+        t.setpoint_timeout * rate_hz >= 1.0,
         "timing.setpoint_timeout",
         || {
             format!(
@@ -1405,9 +1440,11 @@ fn validate(s: &Scenario) -> Result<(), Invalid> {
         },
     )?;
     positive("timing.lockstep_timeout", t.lockstep_timeout)?;
-    positive("timing.startup_timeout", t.startup_timeout)?;
+    positive("timing.startup_timeout", t.startup_timeout)
+}
 
-    let rt = &t.realtime;
+/// `[timing.realtime]`: a SCHED_FIFO priority the kernel accepts and CPU numbers a CPU set holds.
+fn validate_realtime(rt: &RealtimeOptions) -> Result<(), Invalid> {
     check(
         rt.fifo_priority <= 99,
         "timing.realtime.fifo_priority",
@@ -1427,19 +1464,26 @@ fn validate(s: &Scenario) -> Result<(), Invalid> {
                 rt.cpu
             )
         },
-    )?;
-    non_negative("debug.solve_delay", s.debug.solve_delay)?;
+    )
+}
+
+/// `[debug]`: a delay ≥ 0, for every UAV or one that exists.
+fn validate_debug(d: &Debug, n: usize) -> Result<(), Invalid> {
+    non_negative("debug.solve_delay", d.solve_delay)?;
     check(
-        s.debug.solve_delay_uav >= -1 && s.debug.solve_delay_uav < w.n as i64,
+        d.solve_delay_uav >= -1 && d.solve_delay_uav < n as i64,
         "debug.solve_delay_uav",
         || {
             format!(
                 "= {} is out of range: allowed -1 (all) or 0..{}",
-                s.debug.solve_delay_uav, w.n
+                d.solve_delay_uav, n
             )
         },
-    )?;
-    let tg = &s.target;
+    )
+}
+
+/// `[target]`: a finite start and motion, and the random walk's σ and τ.
+fn validate_target(tg: &Target) -> Result<(), Invalid> {
     for (k, v) in [
         ("target.x", tg.x),
         ("target.y", tg.y),
@@ -1451,17 +1495,15 @@ fn validate(s: &Scenario) -> Result<(), Invalid> {
     }
     positive("target.radius", tg.radius)?;
     non_negative("target.sigma", tg.sigma)?;
-    positive("target.tau", tg.tau)?;
-    positive("plant.mass", p.mass)?;
-    let sv = &s.supervisor;
+    positive("target.tau", tg.tau)
+}
+
+/// `[supervisor]`: a restart delay ≥ 0 and a bounded number of restarts.
+fn validate_supervisor(sv: &Supervisor) -> Result<(), Invalid> {
     non_negative("supervisor.restart_delay", sv.restart_delay)?;
     check(sv.max_restarts <= 100, "supervisor.max_restarts", || {
         format!("= {} is out of range: allowed 0..=100", sv.max_restarts)
-    })?;
-    for (i, f) in s.fault.iter().enumerate() {
-        validate_fault(s, i, f)?;
-    }
-    validate_deploy(s)
+    })
 }
 
 /// `[deploy]`: far agents that exist, once each; realtime, one process per UAV; endpoints that
@@ -1517,6 +1559,17 @@ fn validate_deploy(s: &Scenario) -> Result<(), Invalid> {
 /// One `[[fault]]` entry; keys are named `fault[i].key`.
 fn validate_fault(s: &Scenario, i: usize, f: &Fault) -> Result<(), Invalid> {
     let key = |k: &str| format!("fault[{i}].{k}");
+    validate_fault_window(s, f, &key)?;
+    validate_fault_kind(s, f, &key)?;
+    validate_fault_params(f, &key)
+}
+
+/// When and whom a fault hits: a start within the run, a duration ≥ 0, a UAV that exists.
+fn validate_fault_window(
+    s: &Scenario,
+    f: &Fault,
+    key: &impl Fn(&str) -> String,
+) -> Result<(), Invalid> {
     check(
         f.at.is_finite() && f.at >= 0.0 && f.at < s.timing.duration,
         &key("at"),
@@ -1536,6 +1589,17 @@ fn validate_fault(s: &Scenario, i: usize, f: &Fault) -> Result<(), Invalid> {
             )
         })?;
     }
+    Ok(())
+}
+
+/// What the kind needs from the run: state faults a single-UAV agent to apply them, process
+/// faults one UAV, a link cut a link, a plant crash a realtime clock to resume on; every kind
+/// but the crashes a duration > 0.
+fn validate_fault_kind(
+    s: &Scenario,
+    f: &Fault,
+    key: &impl Fn(&str) -> String,
+) -> Result<(), Invalid> {
     if s.swarm.agents_per_process > 1 {
         check(
             !matches!(f.kind, FaultKind::StateDrop | FaultKind::StateDelay),
@@ -1579,7 +1643,12 @@ fn validate_fault(s: &Scenario, i: usize, f: &Fault) -> Result<(), Invalid> {
                 f.duration
             )
         },
-    )?;
+    )
+}
+
+/// The kind's parameters: a probability, delays the delay lines can hold, finite noise, bias
+/// and force.
+fn validate_fault_params(f: &Fault, key: &impl Fn(&str) -> String) -> Result<(), Invalid> {
     check(
         (0.0..=1.0).contains(&f.probability),
         &key("probability"),
@@ -1683,6 +1752,85 @@ mod tests {
     }
 
     #[test]
+    fn override_errors_say_what_is_wrong() {
+        let mut src = ScenarioSource::builtin();
+        let e = src.set("swarm..n=3").unwrap_err();
+        assert_eq!(e.kind, ScenarioErrorKind::BadOverride);
+        assert_eq!(e.key.as_deref(), Some("swarm..n"));
+        assert_eq!(e.message, "expected section.key=value");
+        let e = src.set("nosuch.key=1").unwrap_err();
+        assert_eq!(e.kind, ScenarioErrorKind::UnknownKey);
+        assert!(
+            e.message
+                .starts_with("unknown key; the sections are name, swarm"),
+            "{e}"
+        );
+        let e = src.set("supervisor.restrat=true").unwrap_err();
+        assert!(
+            e.message
+                .starts_with("unknown key; [supervisor] has supervisor."),
+            "{e}"
+        );
+        // A key under a value that is not a table.
+        let mut src = ScenarioSource::from_str("t.toml", "plant = 3\n").unwrap();
+        let e = src.set("plant.rate_hz=50").unwrap_err();
+        assert_eq!(e.kind, ScenarioErrorKind::Type);
+        assert_eq!(e.message, "plant is not a table in the scenario");
+        // An inline table takes a new key.
+        let mut src = ScenarioSource::from_str("t.toml", "plant = { rate_hz = 50.0 }\n").unwrap();
+        src.set("plant.mass=2").unwrap();
+        let s = src.load().unwrap();
+        assert_eq!((s.plant.rate_hz, s.plant.mass), (50.0, 2.0));
+    }
+
+    #[test]
+    fn the_first_broken_check_is_the_error() {
+        // One bad value per group of checks, in the order they run: with the values from `k` on
+        // all bad, the error names the `k`-th.
+        let bad = [
+            ("swarm.gamma", "2"),
+            ("swarm.gamma_recovery", "-0.5"),
+            ("plant.rate_hz", "0"),
+            ("plant.qball.bx", "0"),
+            ("controller.model.kx", "-1"),
+            ("controller.horizon", "0"),
+            ("plant.unicycle.v_min", "0"),
+            ("controller.kind", "nmpc"),
+            ("timing.duration", "0"),
+            ("timing.setpoint_timeout", "0"),
+            ("timing.realtime.fifo_priority", "100"),
+            ("debug.solve_delay", "-1"),
+            ("target.tau", "0"),
+            ("plant.mass", "0"),
+            ("supervisor.max_restarts", "101"),
+        ];
+        for k in 0..bad.len() {
+            let mut src = ScenarioSource::builtin();
+            for (key, value) in &bad[k..] {
+                src.set(&format!("{key}={value}")).unwrap();
+            }
+            let e = src.load().unwrap_err();
+            assert_eq!(e.kind, ScenarioErrorKind::Range, "{e}");
+            assert_eq!(e.key.as_deref(), Some(bad[k].0), "{e}");
+        }
+    }
+
+    #[test]
+    fn gamma_recovery_defaults_to_gamma() {
+        let src = || ScenarioSource::from_str("g.toml", "[swarm]\ngamma = 0.3\n").unwrap();
+        assert_eq!(src().load().unwrap().swarm.recovery_gamma(), 0.3);
+        let mut src = src();
+        src.set("swarm.gamma_recovery=0.8").unwrap();
+        let s = src.load().unwrap();
+        assert_eq!((s.swarm.gamma, s.swarm.recovery_gamma()), (0.3, 0.8));
+        let e = ScenarioSource::from_str("g.toml", "[swarm]\ngamma_recovery = 1.5\n")
+            .unwrap()
+            .load()
+            .unwrap_err();
+        assert_eq!(e.key.as_deref(), Some("swarm.gamma_recovery"), "{e}");
+    }
+
+    #[test]
     fn override_out_of_range_names_the_override() {
         let mut src = ScenarioSource::builtin();
         src.set("swarm.r_d=0").unwrap();
@@ -1704,7 +1852,7 @@ mod tests {
         assert_eq!(s.fault[0].uav, UavSelect::All(AllUavs::All));
         assert_eq!(s.fault[1].uav, UavSelect::One(1));
         let c = s.fault[0].command();
-        assert_eq!(c.kind, crate::msg::fault_kind::SETPOINT_DROP);
+        assert_eq!(c.kind, FaultKind::SetpointDrop as u32);
         assert_eq!(c.at_ns, 5_000_000_000);
         assert_eq!(c.params[0], 0.2);
         // Round trip through the resolved TOML.

@@ -1,4 +1,4 @@
-//! The run's domain and its services (DESIGN §2). This is the only module that calls iceoryx2's
+//! The run's domain and its services (docs/ARCHITECTURE.md §2). This is the only module that calls iceoryx2's
 //! builders; the plant, the agents and the tools use the small port types defined here.
 //!
 //! | service              | pattern                       | payload        |
@@ -8,11 +8,13 @@
 //! | `encircle/<run>/setpoint`     | event, id = UAV index     | –              |
 //! | `encircle/<run>/control`      | event, ids in [`control`](crate::msg::control) | – |
 //! | `encircle/<run>/fault`        | publish-subscribe         | [`FaultCommand`] |
+//! | `encircle/<run>/lifecycle`    | publish-subscribe         | [`LifecycleEvent`] |
 //!
 //! One event service is shared by all setpoint services, with the UAV index as the event id: a
 //! plant then waits on one listener whatever N is, and drains only the subscriber that notified.
 
 use core::time::Duration;
+use std::cell::Cell;
 use std::fmt;
 
 use iceoryx2::port::listener::Listener;
@@ -28,7 +30,10 @@ use iceoryx2::service::port_factory::event::PortFactory as EventFactory;
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
 use iceoryx2::waitset::WaitSetRunResult;
 
-use crate::msg::{FaultCommand, Setpoint, SwarmState, MAX_UAVS};
+use crate::msg::{
+    FaultCommand, FaultKind, Lifecycle, LifecycleEvent, Setpoint, SwarmState, UnknownKind, MAX_UAVS,
+};
+use crate::paths::RunDir;
 
 /// The longest run id: the root directory and the Unix socket paths under it must stay within
 /// the 107 bytes a socket path may have.
@@ -53,6 +58,14 @@ const SPARE: usize = 4;
 const FAULT_PUBLISHERS: usize = 8;
 /// Faults a reader of the `fault` service may have pending.
 const FAULT_BUFFER: usize = 16;
+/// Publishers of the `lifecycle` service: the launcher and the tunnel of a side (the peer side's
+/// events come through the tunnel's relay, counted in [`TUNNEL_PORTS`]).
+const LIFECYCLE_PUBLISHERS: usize = 2;
+/// Readers of the `lifecycle` service: the monitor and the launcher.
+const LIFECYCLE_READERS: usize = 2;
+/// Events a reader of the `lifecycle` service may have pending: a restart storm of every agent
+/// host fits, and the far side's repeated `side_ready` (every 200 ms) never fills it.
+const LIFECYCLE_BUFFER: usize = 16;
 
 /// What went wrong in the transport. The message says what to do next.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -147,7 +160,7 @@ impl Domain {
         })
     }
 
-    /// This domain as one side of a link (DESIGN §8): its services leave room for a tunnel's
+    /// This domain as one side of a link (docs/ARCHITECTURE.md §8): its services leave room for a tunnel's
     /// ports, and the far side is a domain of its own (`<run id>.far`) with the same service
     /// names, so that the tunnel can bridge the two.
     pub fn bridged(mut self, far: bool) -> Result<Self, TransportError> {
@@ -168,12 +181,12 @@ impl Domain {
     }
 
     /// The key of the far side's domain of run `run_id`: its files are `prefix_for(key)`, its
-    /// root `root_for(key)`.
+    /// directory `RunDir::new(key)`.
     pub fn far_key(run_id: &str) -> String {
         format!("{run_id}.far")
     }
 
-    fn config_for(key: &str) -> Result<Config, TransportError> {
+    pub(crate) fn config_for(key: &str) -> Result<Config, TransportError> {
         let mut config = Config::default();
         let bad = |e: &dyn fmt::Debug| TransportError::CreateNode {
             reason: format!("{e:?}"),
@@ -191,8 +204,8 @@ impl Domain {
         &self.config
     }
 
-    /// What isolates the domain (the run id, or the far side's key): for
-    /// [`Domain::root_for`] and [`Domain::remove_files`].
+    /// What isolates the domain (the run id, or the far side's key): for [`RunDir::new`] and
+    /// [`Domain::remove_files`].
     pub fn key(&self) -> &str {
         &self.key
     }
@@ -220,9 +233,14 @@ impl Domain {
         format!("iox2_e{:012x}_", h & 0xffff_ffff_ffff)
     }
 
-    /// The root directory of a run's iceoryx2 resources (kept short, like the prefix).
-    pub fn root_for(run_id: &str) -> String {
-        format!("/tmp/iox2e/{run_id}/")
+    /// The iceoryx2 root directory of the domain `key`: its [`RunDir`].
+    fn root_for(key: &str) -> String {
+        RunDir::new(key).iceoryx2_root()
+    }
+
+    /// This side's run directory (iceoryx2's root, and the files of [`RunDir`]).
+    pub fn run_dir(&self) -> RunDir {
+        RunDir::new(&self.key)
     }
 
     pub fn run_id(&self) -> &str {
@@ -241,9 +259,20 @@ impl Domain {
         })
     }
 
-    /// Creates this process's node, and removes the resources of dead nodes of the domain, so
-    /// that a SIGKILLed run never blocks the next one.
+    /// Creates this process's node, removes the resources of dead nodes of the domain, so that a
+    /// SIGKILLed run never blocks the next one, and sweeps every other dead domain of the host
+    /// ([`crate::sweep`]). It runs once per node, before any loop; the host lock it holds makes
+    /// node creation and sweeping exclusive, so a sweeper never sees a node half-created.
     pub fn node(&self, name: &str) -> Result<Node<Svc>, TransportError> {
+        let lock = crate::sweep::HostLock::take();
+        let node = self.create_node(name)?;
+        if lock.is_some() {
+            crate::sweep::sweep_host(&self.key);
+        }
+        Ok(node)
+    }
+
+    fn create_node(&self, name: &str) -> Result<Node<Svc>, TransportError> {
         let node_name = NodeName::new(name).map_err(|e| TransportError::CreateNode {
             reason: format!("{name:?}: {e:?}"),
         })?;
@@ -373,6 +402,14 @@ impl Domain {
         )
     }
 
+    fn lifecycle_service(
+        &self,
+        node: &Node<Svc>,
+    ) -> Result<(String, PubSubFactory<Svc, LifecycleEvent, ()>), TransportError> {
+        let (publishers, readers) = (LIFECYCLE_PUBLISHERS + SPARE, LIFECYCLE_READERS + SPARE);
+        self.pubsub::<LifecycleEvent>(node, "lifecycle", publishers, readers, publishers + readers)
+    }
+
     fn setpoint_event(&self, node: &Node<Svc>) -> Result<EventFactory<Svc>, TransportError> {
         Ok(self.event(node, "setpoint", self.n + SPARE, 2 + SPARE)?.1)
     }
@@ -400,22 +437,14 @@ impl Domain {
         keep.push(Box::new(self.setpoint_event(node)?));
         keep.push(Box::new(self.control_event(node)?));
         keep.push(Box::new(self.fault_service(node)?.1));
+        keep.push(Box::new(self.lifecycle_service(node)?.1));
         Ok(keep)
     }
 
-    /// A sender of faults (an injector) or of process events (the launcher).
+    /// A sender of faults: an injector, or the launcher's copy of the timeline.
     pub fn fault_tx(&self, node: &Node<Svc>) -> Result<FaultTx, TransportError> {
         let (name, pubsub) = self.fault_service(node)?;
-        let publisher = pubsub
-            .publisher_builder()
-            .max_loaned_samples(1)
-            // In lockstep a stopped reader's full buffer must not hang the sender.
-            .set_backpressure_handler(lockstep_backpressure)
-            .create()
-            .map_err(|e| TransportError::CreatePort {
-                service: name.clone(),
-                reason: format!("{e:?}"),
-            })?;
+        let publisher = message_publisher(&name, &pubsub)?;
         Ok(FaultTx {
             name,
             publisher,
@@ -423,19 +452,38 @@ impl Domain {
         })
     }
 
-    /// A reader of the `fault` service (the plant, the agents, the monitor). It is polled, once
-    /// per tick, outside the deadlines.
+    /// A reader of the `fault` service (the plant, the agents, the tunnel, the monitor, the
+    /// launcher). It is polled, once per tick, outside the deadlines.
     pub fn fault_rx(&self, node: &Node<Svc>) -> Result<FaultRx, TransportError> {
         let (name, pubsub) = self.fault_service(node)?;
-        let subscriber = pubsub
-            .subscriber_builder()
-            .buffer_size(FAULT_BUFFER)
-            .create()
-            .map_err(|e| TransportError::CreatePort {
-                service: name.clone(),
-                reason: format!("{e:?}"),
-            })?;
+        let subscriber = message_subscriber(&name, &pubsub, FAULT_BUFFER)?;
         Ok(FaultRx {
+            rejects: Rejects::default(),
+            name,
+            subscriber,
+            _pubsub: pubsub,
+        })
+    }
+
+    /// A sender of lifecycle events: a launcher (its processes, the far side's readiness) or a
+    /// tunnel (its link).
+    pub fn lifecycle_tx(&self, node: &Node<Svc>) -> Result<LifecycleTx, TransportError> {
+        let (name, pubsub) = self.lifecycle_service(node)?;
+        let publisher = message_publisher(&name, &pubsub)?;
+        Ok(LifecycleTx {
+            name,
+            publisher,
+            _pubsub: pubsub,
+        })
+    }
+
+    /// A reader of the `lifecycle` service (the monitor; the near launcher, for `side_ready`).
+    /// It is polled.
+    pub fn lifecycle_rx(&self, node: &Node<Svc>) -> Result<LifecycleRx, TransportError> {
+        let (name, pubsub) = self.lifecycle_service(node)?;
+        let subscriber = message_subscriber(&name, &pubsub, LIFECYCLE_BUFFER)?;
+        Ok(LifecycleRx {
+            rejects: Rejects::default(),
             name,
             subscriber,
             _pubsub: pubsub,
@@ -697,8 +745,7 @@ impl Domain {
 /// port is removed at once by the launcher). The wait is long because a busy reader is waited
 /// for in a chain: at N = 1000 the recorder encodes ~2000 messages a tick on CPUs it shares with
 /// the agent hosts, a host waits for it to take its setpoints, and the plant waits for the host to
-/// take its state. Given up after 2 s, a state or a setpoint was missing from the record of a
-/// lossless run (seen in CI rehearsals).
+/// take its state; a shorter limit drops states or setpoints from the record of a lossless run.
 fn lockstep_backpressure(info: &iceoryx2::port::BackpressureInfo) -> BackpressureAction {
     backpressure(info, Duration::from_secs(10))
 }
@@ -731,15 +778,9 @@ pub struct FaultTx {
 impl FaultTx {
     /// Sends `cmd`, stamping `sent_ns`.
     pub fn send(&self, cmd: &FaultCommand) -> Result<(), TransportError> {
-        let err = |e: &dyn fmt::Debug| TransportError::Send {
-            service: self.name.clone(),
-            reason: format!("{e:?}"),
-        };
-        let sample = self.publisher.loan_uninit().map_err(|e| err(&e))?;
         let mut out = *cmd;
         out.sent_ns = crate::clock::monotonic_ns();
-        sample.write_payload(out).send().map_err(|e| err(&e))?;
-        Ok(())
+        send_message(&self.name, &self.publisher, out)
     }
 
     /// Readers connected: the plant, agents and monitors of the run.
@@ -748,28 +789,149 @@ impl FaultTx {
     }
 }
 
+/// Messages of unknown kind a reader dropped: the first is logged (with its value), the rest
+/// only counted, so that a peer of another build cannot flood the log of a loop.
+#[derive(Debug, Default)]
+struct Rejects(Cell<u64>);
+
+impl Rejects {
+    fn note(&self, service: &str, e: UnknownKind) {
+        let n = self.0.get();
+        if n == 0 {
+            tracing::warn!(%service, "dropped a message: {e}; further ones are dropped silently");
+        }
+        self.0.set(n + 1);
+    }
+}
+
+/// The publisher of a polled message service (`fault`, `lifecycle`): one sample on loan at a
+/// time, and in lockstep a stopped reader's full buffer does not hang the sender for good.
+fn message_publisher<T: std::fmt::Debug + ZeroCopySend>(
+    name: &str,
+    pubsub: &PubSubFactory<Svc, T, ()>,
+) -> Result<Publisher<Svc, T, ()>, TransportError> {
+    pubsub
+        .publisher_builder()
+        .max_loaned_samples(1)
+        .set_backpressure_handler(lockstep_backpressure)
+        .create()
+        .map_err(|e| TransportError::CreatePort {
+            service: name.into(),
+            reason: format!("{e:?}"),
+        })
+}
+
+/// A reader of a polled message service, holding up to `buffer` unread messages.
+fn message_subscriber<T: std::fmt::Debug + ZeroCopySend>(
+    name: &str,
+    pubsub: &PubSubFactory<Svc, T, ()>,
+    buffer: usize,
+) -> Result<Subscriber<Svc, T, ()>, TransportError> {
+    pubsub
+        .subscriber_builder()
+        .buffer_size(buffer)
+        .create()
+        .map_err(|e| TransportError::CreatePort {
+            service: name.into(),
+            reason: format!("{e:?}"),
+        })
+}
+
+/// Sends one message by copy.
+fn send_message<T: std::fmt::Debug + ZeroCopySend>(
+    name: &str,
+    publisher: &Publisher<Svc, T, ()>,
+    payload: T,
+) -> Result<(), TransportError> {
+    let err = |e: &dyn fmt::Debug| TransportError::Send {
+        service: name.into(),
+        reason: format!("{e:?}"),
+    };
+    let sample = publisher.loan_uninit().map_err(|e| err(&e))?;
+    sample.write_payload(payload).send().map_err(|e| err(&e))?;
+    Ok(())
+}
+
+/// Calls `f` with every pending sample of `subscriber`, oldest first. Non-blocking.
+fn drain_pending<T: std::fmt::Debug + ZeroCopySend>(
+    name: &str,
+    subscriber: &Subscriber<Svc, T, ()>,
+    mut f: impl FnMut(&T),
+) -> Result<(), TransportError> {
+    loop {
+        match subscriber.receive() {
+            Ok(Some(s)) => f(s.payload()),
+            Ok(None) => return Ok(()),
+            Err(e) => {
+                return Err(TransportError::Receive {
+                    service: name.into(),
+                    reason: format!("{e:?}"),
+                })
+            }
+        }
+    }
+}
+
 /// Receives [`FaultCommand`]s.
 pub struct FaultRx {
     name: String,
+    rejects: Rejects,
     subscriber: Subscriber<Svc, FaultCommand, ()>,
     _pubsub: PubSubFactory<Svc, FaultCommand, ()>,
 }
 
 impl FaultRx {
-    /// Calls `f` with every pending fault, oldest first. Non-blocking.
-    pub fn poll(&self, mut f: impl FnMut(&FaultCommand)) -> Result<(), TransportError> {
-        loop {
-            match self.subscriber.receive() {
-                Ok(Some(s)) => f(s.payload()),
-                Ok(None) => return Ok(()),
-                Err(e) => {
-                    return Err(TransportError::Receive {
-                        service: self.name.clone(),
-                        reason: format!("{e:?}"),
-                    })
-                }
-            }
-        }
+    /// Calls `f` with every pending fault, oldest first, and its decoded kind. Non-blocking. A
+    /// command of unknown kind is dropped (the first one logged).
+    pub fn poll(&self, mut f: impl FnMut(FaultKind, &FaultCommand)) -> Result<(), TransportError> {
+        drain_pending(&self.name, &self.subscriber, |c| match c.fault_kind() {
+            Ok(kind) => f(kind, c),
+            Err(e) => self.rejects.note(&self.name, e),
+        })
+    }
+
+    /// Commands of unknown kind dropped so far.
+    pub fn rejected(&self) -> u64 {
+        self.rejects.0.get()
+    }
+}
+
+/// Sends [`Lifecycle`] events.
+pub struct LifecycleTx {
+    name: String,
+    publisher: Publisher<Svc, LifecycleEvent, ()>,
+    _pubsub: PubSubFactory<Svc, LifecycleEvent, ()>,
+}
+
+impl LifecycleTx {
+    /// Sends `event`, stamping `sent_ns`.
+    pub fn send(&self, event: &Lifecycle) -> Result<(), TransportError> {
+        let mut out = event.event();
+        out.sent_ns = crate::clock::monotonic_ns();
+        send_message(&self.name, &self.publisher, out)
+    }
+}
+
+/// Receives [`Lifecycle`] events.
+pub struct LifecycleRx {
+    name: String,
+    rejects: Rejects,
+    subscriber: Subscriber<Svc, LifecycleEvent, ()>,
+    _pubsub: PubSubFactory<Svc, LifecycleEvent, ()>,
+}
+
+impl LifecycleRx {
+    /// Calls `f` with every pending event, oldest first. Non-blocking. An event of unknown kind
+    /// is dropped (the first one logged).
+    pub fn poll(&self, mut f: impl FnMut(Lifecycle)) -> Result<(), TransportError> {
+        drain_pending(
+            &self.name,
+            &self.subscriber,
+            |e| match Lifecycle::try_from(e) {
+                Ok(event) => f(event),
+                Err(e) => self.rejects.note(&self.name, e),
+            },
+        )
     }
 }
 

@@ -4,7 +4,7 @@
 use hdrhistogram::Histogram;
 use serde::{Deserialize, Serialize};
 
-use crate::msg::{flags, Setpoint, SwarmState, NO_SETPOINT};
+use crate::msg::{flags, Setpoint, SwarmState, UavState, NO_SETPOINT};
 
 /// A latency histogram in ns, with a fixed range; values past the range count as overflows and
 /// still set the maximum. All memory is allocated in [`LatencyHistogram::new`].
@@ -66,7 +66,7 @@ impl LatencyHistogram {
     }
 }
 
-/// The two control loops of an agent (DESIGN §3).
+/// The two control loops of an agent (docs/ARCHITECTURE.md §3).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Loop {
@@ -213,6 +213,132 @@ pub struct AgentTiming {
     last_dropped: u32,
 }
 
+/// What one plant sample decides releases against, computed once per sample by
+/// [`DeadlineBook::on_state`].
+struct Sample {
+    /// The sample's tick j.
+    tick: u64,
+    /// The plant's publish time of the sample.
+    publish_ns: u64,
+    /// Realtime samples have windows that the plant can cut short; lockstep ones do not.
+    realtime: bool,
+    /// The plant period T, ns.
+    tick_ns: u64,
+    /// The MPC deadline D, in plant ticks.
+    deadline_ticks: u64,
+    /// The sample of tick j − 1 was seen, so inner release j − 1 can be decided.
+    contiguous: bool,
+    /// The plant published this sample less than half a period after tick j − 1's.
+    inner_cut: bool,
+    /// Tick j is a control tick of the run (not its end sample): it opens an MPC release.
+    opens_control: bool,
+}
+
+impl Sample {
+    /// Whether the plant published this sample less than `ticks` periods (less half a period)
+    /// after a sample it published at `since_ns`: a window the plant cut short.
+    fn cut_short(&self, since_ns: u64, ticks: u64) -> bool {
+        self.realtime
+            && since_ns > 0
+            && self.publish_ns.saturating_sub(since_ns) + self.tick_ns / 2 < ticks * self.tick_ns
+    }
+}
+
+impl AgentTiming {
+    /// Accounts for UAV `uav`'s entry `u` of `sample`, in the order the deadlines are defined:
+    /// the injected drops, inner release j − 1, the open MPC releases, then the release j opens.
+    fn on_sample(
+        &mut self,
+        uav: usize,
+        u: &UavState,
+        sample: &Sample,
+        on_release: &mut impl FnMut(Release),
+    ) {
+        // Injected drops: a cumulative count, which restarts with a restarted plant.
+        let d = u.dropped_setpoints;
+        self.dropped_setpoints += u64::from(if d >= self.last_dropped {
+            d - self.last_dropped
+        } else {
+            d
+        });
+        self.last_dropped = d;
+        let removed = !u.has(flags::ACTIVE) || u.has(flags::REMOVED);
+        if removed {
+            self.removed_ticks += 1;
+        }
+        // Inner loop: release j − 1, decided only if its sample was seen, and only if the UAV
+        // was in the formation when it was released.
+        if sample.contiguous && !self.was_removed {
+            let j = sample.tick;
+            let met = u.setpoint_tick != NO_SETPOINT && u.setpoint_tick + 1 >= j;
+            self.inner.count(met, sample.inner_cut, j - 1);
+            on_release(Release {
+                uav,
+                loop_: Loop::Inner,
+                tick: j - 1,
+                met,
+                plant_late: !met && sample.inner_cut,
+            });
+        }
+        self.was_removed = removed;
+        self.close_mpc(uav, u, sample, on_release);
+        if sample.opens_control && !removed {
+            self.open_mpc(uav, sample, on_release);
+        }
+    }
+
+    /// MPC loop: closes the open releases that the plant now holds, or whose deadline passed.
+    fn close_mpc(
+        &mut self,
+        uav: usize,
+        u: &UavState,
+        sample: &Sample,
+        on_release: &mut impl FnMut(Release),
+    ) {
+        let held = (u.setpoint_mpc_tick != NO_SETPOINT).then_some(u.setpoint_mpc_tick);
+        let mut keep = 0;
+        for p in 0..self.pending_len {
+            let (k, released_ns) = self.pending[p];
+            let met = held.is_some_and(|m| m >= k);
+            if met || sample.tick >= k + sample.deadline_ticks {
+                let late = !met && sample.cut_short(released_ns, sample.deadline_ticks);
+                self.mpc.count(met, late, k);
+                on_release(Release {
+                    uav,
+                    loop_: Loop::Mpc,
+                    tick: k,
+                    met,
+                    plant_late: late,
+                });
+            } else {
+                self.pending[keep] = self.pending[p];
+                keep += 1;
+            }
+        }
+        self.pending_len = keep;
+    }
+
+    /// Opens the MPC release of the sample's tick.
+    fn open_mpc(&mut self, uav: usize, sample: &Sample, on_release: &mut impl FnMut(Release)) {
+        if self.pending_len == self.pending.len() {
+            // More open releases than the deadline allows: the oldest counts as missed.
+            let (k, _) = self.pending[0];
+            self.mpc.count(false, false, k);
+            on_release(Release {
+                uav,
+                loop_: Loop::Mpc,
+                tick: k,
+                met: false,
+                plant_late: false,
+            });
+            self.pending.copy_within(1.., 0);
+            self.pending_len -= 1;
+        }
+        self.pending[self.pending_len] = (sample.tick, sample.publish_ns);
+        self.pending_len += 1;
+    }
+}
+
 /// Per-agent timing, as the run's summary and JSON report carry it.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct AgentTimingSummary {
@@ -266,8 +392,8 @@ pub struct TimingSummary {
     pub dropped_setpoints: u64,
 }
 
-/// The deadline bookkeeping of a run (DESIGN §3), decided from the plant's own samples: the sample
-/// of tick j tells which setpoint the plant had taken when it published j.
+/// The deadline bookkeeping of a run (docs/ARCHITECTURE.md §3), decided from the plant's own
+/// samples: the sample of tick j tells which setpoint the plant had taken when it published j.
 ///
 /// - Inner loop: the release of tick k met its deadline iff the sample of k + 1 shows a setpoint
 ///   based on a tick ≥ k.
@@ -338,6 +464,15 @@ impl DeadlineBook {
 
     /// Accounts for the state sample `s`, and calls `on_release` for every release it decides.
     pub fn on_state(&mut self, s: &SwarmState, mut on_release: impl FnMut(Release)) {
+        let sample = self.advance(s);
+        for (i, u) in s.active().iter().enumerate().take(self.agents.len()) {
+            self.agents[i].on_sample(i, u, &sample, &mut on_release);
+        }
+    }
+
+    /// The plant's side of sample `s`: its wake-up lateness, the ticks the monitor did not see,
+    /// and what the agents' releases are decided against.
+    fn advance(&mut self, s: &SwarmState) -> Sample {
         let j = s.tick;
         // Realtime samples carry their ideal time; lockstep ones do not, and have no windows.
         let realtime = s.ideal_ns > 0;
@@ -348,91 +483,25 @@ impl DeadlineBook {
                 self.overruns += 1;
             }
         }
-        // Whether the plant published this sample less than `ticks` periods (less half a
-        // period) after a sample it published at `since_ns`.
-        let (tick_ns, now_ns) = (self.tick_ns, s.publish_ns);
-        let cut_short = |since_ns: u64, ticks: u64| {
-            realtime
-                && since_ns > 0
-                && now_ns.saturating_sub(since_ns) + tick_ns / 2 < ticks * tick_ns
-        };
         let contiguous = self.last_tick.is_some_and(|t| j == t + 1);
         if let Some(t) = self.last_tick {
             self.unseen_ticks += j.saturating_sub(t + 1);
         }
         self.last_tick = Some(j);
-        let inner_cut = contiguous && cut_short(self.last_publish_ns, 1);
+        let mut sample = Sample {
+            tick: j,
+            publish_ns: s.publish_ns,
+            realtime,
+            tick_ns: self.tick_ns,
+            deadline_ticks: self.deadline_ticks,
+            contiguous,
+            inner_cut: false,
+            opens_control: j.is_multiple_of(self.ticks_per_control) && !s.is_end(),
+        };
+        sample.inner_cut = contiguous && sample.cut_short(self.last_publish_ns, 1);
         self.last_publish_ns = s.publish_ns;
         self.ticks += 1;
-        for (i, u) in s.active().iter().enumerate().take(self.agents.len()) {
-            let a = &mut self.agents[i];
-            // Injected drops: a cumulative count, which restarts with a restarted plant.
-            let d = u.dropped_setpoints;
-            a.dropped_setpoints += u64::from(if d >= a.last_dropped {
-                d - a.last_dropped
-            } else {
-                d
-            });
-            a.last_dropped = d;
-            let removed = !u.has(flags::ACTIVE) || u.has(flags::REMOVED);
-            if removed {
-                a.removed_ticks += 1;
-            }
-            // Inner loop: release j − 1, decided only if its sample was seen, and only if the
-            // UAV was in the formation when it was released.
-            if contiguous && !a.was_removed {
-                let met = u.setpoint_tick != NO_SETPOINT && u.setpoint_tick + 1 >= j;
-                a.inner.count(met, inner_cut, j - 1);
-                on_release(Release {
-                    uav: i,
-                    loop_: Loop::Inner,
-                    tick: j - 1,
-                    met,
-                    plant_late: !met && inner_cut,
-                });
-            }
-            a.was_removed = removed;
-            // MPC loop: close the open releases that the plant now holds, or whose deadline passed.
-            let held = (u.setpoint_mpc_tick != NO_SETPOINT).then_some(u.setpoint_mpc_tick);
-            let mut keep = 0;
-            for p in 0..a.pending_len {
-                let (k, released_ns) = a.pending[p];
-                let met = held.is_some_and(|m| m >= k);
-                if met || j >= k + self.deadline_ticks {
-                    let late = !met && cut_short(released_ns, self.deadline_ticks);
-                    a.mpc.count(met, late, k);
-                    on_release(Release {
-                        uav: i,
-                        loop_: Loop::Mpc,
-                        tick: k,
-                        met,
-                        plant_late: late,
-                    });
-                } else {
-                    a.pending[keep] = a.pending[p];
-                    keep += 1;
-                }
-            }
-            a.pending_len = keep;
-            if j.is_multiple_of(self.ticks_per_control) && !s.is_end() && !removed {
-                if a.pending_len == a.pending.len() {
-                    // More open releases than the deadline allows: the oldest counts as missed.
-                    let (k, _) = a.pending[0];
-                    a.mpc.count(false, false, k);
-                    on_release(Release {
-                        uav: i,
-                        loop_: Loop::Mpc,
-                        tick: k,
-                        met: false,
-                        plant_late: false,
-                    });
-                    a.pending.copy_within(1.., 0);
-                    a.pending_len -= 1;
-                }
-                a.pending[a.pending_len] = (j, s.publish_ns);
-                a.pending_len += 1;
-            }
-        }
+        sample
     }
 
     /// The round trip of setpoint `sp` received at `recv_ns` (state publish → receipt, on the

@@ -1,12 +1,13 @@
 //! Helpers for the black-box tests: start `encircle` as a real OS process with a unique run id,
-//! bound its time, end everything it started, and read its record back independently of the
-//! code that wrote it.
+//! bound its time, end everything it started, and read its record back through the record's own
+//! message types.
 
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
 use std::sync::atomic::{AtomicU32, Ordering};
 use std::time::{Duration, Instant};
 
+pub use encircle_record::{FaultEvent, Message, SetpointMsg, StateMsg, Summary, UavRef};
 use encircle_runtime::service::Domain;
 
 /// The `encircle` binary built with the tests (`ENCIRCLE_BIN` overrides).
@@ -216,18 +217,18 @@ pub struct RecordData {
     pub cmds: Vec<Vec<[f64; 2]>>,
     /// Target (t, x, y, vx, vy), in tick order.
     pub target: Vec<(f64, f64, f64, f64, f64)>,
-    pub summary: Option<serde_json::Value>,
+    pub summary: Option<Summary>,
 }
 
-fn topic_index(topic: &str, suffix: &str) -> Option<usize> {
-    topic
-        .strip_prefix("/uav/")?
-        .strip_suffix(suffix)?
-        .parse()
-        .ok()
+fn per_uav<T: Clone>(v: &mut Vec<Vec<T>>, i: usize) -> &mut Vec<T> {
+    if v.len() <= i {
+        v.resize(i + 1, Vec::new());
+    }
+    &mut v[i]
 }
 
-/// Reads a record with the `mcap` crate and `serde_json` alone.
+/// Reads a record with the `mcap` crate, through the record's own message types
+/// (`encircle_record::Message`); every channel must be JSON with a JSON schema.
 pub fn read_record(path: &Path) -> RecordData {
     let bytes = std::fs::read(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
     let mut data = RecordData::default();
@@ -238,48 +239,36 @@ pub fn read_record(path: &Path) -> RecordData {
             msg.channel.schema.as_ref().map(|s| s.encoding.as_str()),
             Some("jsonschema")
         );
-        let v: serde_json::Value = serde_json::from_slice(&msg.data).expect("a JSON message");
         let topic = msg.channel.topic.as_str();
-        let f = |k: &str| v[k].as_f64().unwrap_or(f64::NAN);
-        if let Some(i) = topic_index(topic, "/state") {
-            if data.states.len() <= i {
-                data.states.resize(i + 1, Vec::new());
+        let m = Message::parse(topic, &msg.data)
+            .unwrap_or_else(|e| panic!("{topic}: not a message of its channel: {e}"));
+        match m {
+            Message::State(i, s) => per_uav(&mut data.states, i).push(StateRow {
+                t: s.t,
+                tick: s.tick,
+                x: s.x,
+                y: s.y,
+                vx: s.vx,
+                vy: s.vy,
+                flags: u64::from(s.flags),
+            }),
+            Message::Setpoint(i, sp) => {
+                per_uav(&mut data.cmds, i).push(sp.cmd);
+                per_uav(&mut data.setpoints, i).push((sp.tick, sp.kind.into_owned(), sp.solve_ns));
             }
-            data.states[i].push(StateRow {
-                t: f("t"),
-                tick: v["tick"].as_u64().unwrap_or(0),
-                x: f("x"),
-                y: f("y"),
-                vx: f("vx"),
-                vy: f("vy"),
-                flags: v["flags"].as_u64().unwrap_or(0),
-            });
-        } else if let Some(i) = topic_index(topic, "/setpoint") {
-            if data.setpoints.len() <= i {
-                data.setpoints.resize(i + 1, Vec::new());
-                data.cmds.resize(i + 1, Vec::new());
-            }
-            let c = &v["cmd"];
-            data.cmds[i].push([
-                c[0].as_f64().unwrap_or(f64::NAN),
-                c[1].as_f64().unwrap_or(f64::NAN),
-            ]);
-            data.setpoints[i].push((
-                v["tick"].as_u64().unwrap_or(0),
-                v["kind"].as_str().unwrap_or("").to_string(),
-                v["solve_ns"].as_u64().unwrap_or(0),
-            ));
-        } else if topic == "/target" {
-            data.target.push((f("t"), f("x"), f("y"), f("vx"), f("vy")));
-        } else if topic == "/summary" {
-            data.summary = Some(v);
+            Message::Target(t) => data.target.push((t.t, t.x, t.y, t.vx, t.vy)),
+            Message::Summary(s) => data.summary = Some(*s),
+            _ => {}
         }
+    }
+    if data.cmds.len() < data.setpoints.len() {
+        data.cmds.resize(data.setpoints.len(), Vec::new());
     }
     data
 }
 
 /// Settle times and final errors, computed from the recorded positions and velocities only
-/// (DESIGN §4.5), independently of the recorder's own metrics.
+/// (docs/ARCHITECTURE.md §4.5), independently of the recorder's own metrics.
 #[derive(Debug, Clone)]
 pub struct Convergence {
     /// Per UAV, over the whole run: the closest approach to the target, m.
@@ -453,6 +442,16 @@ pub fn wait_for_processes(id: &str, count: usize) -> Vec<(u32, String)> {
     }
 }
 
+/// SIGKILLs the process of run `id` whose command line contains `role`, `after` the run is up.
+pub fn sigkill_after(id: &str, role: &str, after: Duration) {
+    let pid = pid_of(id, role);
+    std::thread::sleep(after);
+    // SAFETY: kill(2) only sends a signal; `pid` is a process of this test's own run.
+    unsafe {
+        libc::kill(pid as i32, libc::SIGKILL);
+    }
+}
+
 /// The pid of the process of run `id` whose command line contains `role`, once the run is up.
 pub fn pid_of(id: &str, role: &str) -> u32 {
     let seen = wait_for_run(id);
@@ -462,10 +461,12 @@ pub fn pid_of(id: &str, role: &str) -> u32 {
         .unwrap_or_else(|| panic!("{role} not among {seen:?}"))
 }
 
-/// Every message of a record, as (topic, JSON), in file order, read with the `mcap` crate's
-/// linear reader. It stops at the first unreadable record: for a file whose writer was killed,
-/// that is the truncated tail. Returns the messages and whether the whole file was readable.
-pub fn read_messages(path: &Path) -> (Vec<(String, serde_json::Value)>, bool) {
+/// Every message of a record, as (topic, message), in file order, read with the `mcap` crate's
+/// linear reader and parsed through the record's own message types
+/// (`encircle_record::Message`). It stops at the first unreadable record: for a file whose writer
+/// was killed, that is the truncated tail. A readable message that does not parse as its
+/// channel's type is a failure. Returns the messages and whether the whole file was readable.
+pub fn read_messages(path: &Path) -> (Vec<(String, Message)>, bool) {
     let bytes = std::fs::read(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
     let mut out = Vec::new();
     let Ok(stream) = mcap::MessageStream::new(&bytes) else {
@@ -474,9 +475,10 @@ pub fn read_messages(path: &Path) -> (Vec<(String, serde_json::Value)>, bool) {
     for msg in stream {
         match msg {
             Ok(msg) => {
-                let v: serde_json::Value =
-                    serde_json::from_slice(&msg.data).expect("a JSON message");
-                out.push((msg.channel.topic.clone(), v));
+                let topic = msg.channel.topic.clone();
+                let m = Message::parse(&topic, &msg.data)
+                    .unwrap_or_else(|e| panic!("{topic}: not a message of its channel: {e}"));
+                out.push((topic, m));
             }
             Err(_) => return (out, false),
         }
@@ -484,18 +486,40 @@ pub fn read_messages(path: &Path) -> (Vec<(String, serde_json::Value)>, bool) {
     (out, true)
 }
 
-/// The messages of `topic`.
-pub fn on_topic<'a>(
-    msgs: &'a [(String, serde_json::Value)],
-    topic: &str,
-) -> impl Iterator<Item = &'a serde_json::Value> + 'a {
-    let topic = topic.to_string();
-    msgs.iter()
-        .filter(move |(t, _)| *t == topic)
-        .map(|(_, v)| v)
+/// The `/uav/<i>/state` messages of UAV `i`, in file order.
+pub fn states_of(msgs: &[(String, Message)], i: usize) -> impl Iterator<Item = &StateMsg> + '_ {
+    msgs.iter().filter_map(move |(_, m)| match m {
+        Message::State(j, s) if *j == i => Some(s),
+        _ => None,
+    })
 }
 
-/// Formation errors over sample indices `range` of a record (DESIGN §4.5), over the UAVs in
+/// The `/uav/<i>/setpoint` messages of UAV `i`, in file order.
+pub fn setpoints_of(
+    msgs: &[(String, Message)],
+    i: usize,
+) -> impl Iterator<Item = &SetpointMsg> + '_ {
+    msgs.iter().filter_map(move |(_, m)| match m {
+        Message::Setpoint(j, s) if *j == i => Some(s),
+        _ => None,
+    })
+}
+
+/// The `/fault` messages, in file order.
+pub fn faults_of(msgs: &[(String, Message)]) -> impl Iterator<Item = &FaultEvent> + '_ {
+    msgs.iter().filter_map(|(_, m)| match m {
+        Message::Fault(e) => Some(e),
+        _ => None,
+    })
+}
+
+/// The summary `encircle run --json` printed on its standard output (a serialised [`Summary`]).
+pub fn json_summary(out: &Output) -> Summary {
+    serde_json::from_str::<Summary>(&String::from_utf8_lossy(&out.stdout))
+        .unwrap_or_else(|e| panic!("--json summary: {e}: {}", text(out)))
+}
+
+/// Formation errors over sample indices `range` of a record (docs/ARCHITECTURE.md §4.5), over the UAVs in
 /// `members` only: the largest |r − R_D|, |φ̇ − φ_D| and |gap − 2π/|members||.
 pub fn window_errors(
     data: &RecordData,

@@ -4,33 +4,44 @@
 use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
-use encircle_tests::{encircle_bin, pid_of, start_run, text, TestRun};
+use encircle_runtime::timing::{Loop, LoopSummary};
+use encircle_tests::{encircle_bin, json_summary, pid_of, start_run, text, Summary, TestRun};
 
 static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
 
-fn report(path: &std::path::Path) -> serde_json::Value {
-    serde_json::from_slice(
-        &std::fs::read(path).unwrap_or_else(|e| panic!("{}: {e}", path.display())),
+/// The monitor's `--json` report: a serialised [`Summary`].
+fn report(path: &std::path::Path) -> Summary {
+    serde_json::from_str::<Summary>(
+        &std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display())),
     )
     .expect("JSON report")
 }
 
+/// Loop `lp` of agent `uav` in the summary's timing section.
+fn timing_of(r: &Summary, uav: usize, lp: Loop) -> &LoopSummary {
+    let a = &r.timing.agents[uav];
+    match lp {
+        Loop::Mpc => &a.mpc,
+        Loop::Inner => &a.inner,
+    }
+}
+
 /// The misses of one loop the agent had time to avoid: all of them, less those whose window the
 /// plant cut short (a host stall makes the plant publish the ticks it owes back to back).
-fn misses(r: &serde_json::Value, uav: usize, lp: &str) -> u64 {
-    let l = &r["timing"]["agents"][uav][lp];
-    let (all, plant_late) = (
-        l["misses"].as_u64().unwrap(),
-        l["plant_late"].as_u64().unwrap(),
-    );
+fn misses(r: &Summary, uav: usize, lp: Loop) -> u64 {
+    let l = timing_of(r, uav, lp);
+    let (all, plant_late) = (l.misses, l.plant_late);
     if plant_late > 0 {
-        eprintln!("agent {uav} {lp}: {plant_late} of {all} misses plant-late");
+        eprintln!(
+            "agent {uav} {}: {plant_late} of {all} misses plant-late",
+            lp.as_str()
+        );
     }
     all - plant_late
 }
 
-fn releases(r: &serde_json::Value, uav: usize, lp: &str) -> u64 {
-    r["timing"]["agents"][uav][lp]["releases"].as_u64().unwrap()
+fn releases(r: &Summary, uav: usize, lp: Loop) -> u64 {
+    timing_of(r, uav, lp).releases
 }
 
 #[test]
@@ -45,15 +56,14 @@ fn a_20_s_realtime_run_meets_its_deadlines() {
     let all = text(&out);
     eprintln!("{all}");
     assert!(out.status.success(), "exit 0 when the contract held: {all}");
-    let summary: serde_json::Value =
-        serde_json::from_str(&String::from_utf8_lossy(&out.stdout)).expect("--json summary");
-    let t = &summary["timing"];
-    assert_eq!(t["mpc_releases"], 600);
+    let summary = json_summary(&out);
+    let t = &summary.timing;
+    assert_eq!(t.mpc_releases, 600);
     for uav in 0..3 {
-        assert_eq!(misses(&summary, uav, "mpc"), 0, "agent {uav}: {t}");
+        assert_eq!(misses(&summary, uav, Loop::Mpc), 0, "agent {uav}: {t:?}");
         let (m, r) = (
-            misses(&summary, uav, "inner"),
-            releases(&summary, uav, "inner"),
+            misses(&summary, uav, Loop::Inner),
+            releases(&summary, uav, Loop::Inner),
         );
         assert_eq!(r, 2000);
         assert!(
@@ -62,15 +72,14 @@ fn a_20_s_realtime_run_meets_its_deadlines() {
         );
         eprintln!(
             "agent {uav}: inner p99 {} ns, mpc p99 {} ns",
-            t["agents"][uav]["inner"]["response"]["p99_ns"],
-            t["agents"][uav]["mpc"]["response"]["p99_ns"]
+            t.agents[uav].inner.response.p99_ns, t.agents[uav].mpc.response.p99_ns
         );
     }
     eprintln!(
-        "plant lateness: {}, overruns {}",
-        t["plant"]["lateness"], t["plant"]["overruns"]
+        "plant lateness: {:?}, overruns {}",
+        t.plant.lateness, t.plant.overruns
     );
-    assert!(t["plant"]["lateness"]["count"].as_u64().unwrap() >= 2000);
+    assert!(t.plant.lateness.count >= 2000);
 }
 
 #[test]
@@ -96,9 +105,11 @@ fn a_stalled_agent_is_caught_and_only_that_agent() {
         all.contains("agent 1:") && all.contains("MPC releases missed"),
         "the offender is named: {all}"
     );
-    let summary: serde_json::Value =
-        serde_json::from_str(&String::from_utf8_lossy(&out.stdout)).expect("--json summary");
-    let (mpc, inner) = (misses(&summary, 1, "mpc"), misses(&summary, 1, "inner"));
+    let summary = json_summary(&out);
+    let (mpc, inner) = (
+        misses(&summary, 1, Loop::Mpc),
+        misses(&summary, 1, Loop::Inner),
+    );
     eprintln!("agent 1: {mpc} MPC and {inner} inner-loop misses");
     assert!((4..=6).contains(&mpc), "MPC misses in a 0.5 s stall: {mpc}");
     assert!(
@@ -106,12 +117,12 @@ fn a_stalled_agent_is_caught_and_only_that_agent() {
         "inner-loop misses in a 0.5 s stall: {inner}"
     );
     for uav in [0, 2] {
-        assert_eq!(misses(&summary, uav, "mpc"), 0, "agent {uav}");
+        assert_eq!(misses(&summary, uav, Loop::Mpc), 0, "agent {uav}");
         // The other agents' inner loops stay within the contract's allowance for honest misses
         // of a 10 ms deadline on a shared, non-realtime kernel (1 in 1000; seen: 0, once 1).
         let (m, r) = (
-            misses(&summary, uav, "inner"),
-            releases(&summary, uav, "inner"),
+            misses(&summary, uav, Loop::Inner),
+            releases(&summary, uav, Loop::Inner),
         );
         assert!(
             m * 1000 <= r,
@@ -143,15 +154,17 @@ fn a_slow_solver_is_caught() {
     let out = out.finish(Duration::from_secs(60));
     let all = text(&out);
     assert_eq!(out.status.code(), Some(4), "{all}");
-    let summary: serde_json::Value =
-        serde_json::from_str(&String::from_utf8_lossy(&out.stdout)).expect("--json summary");
-    let (m, r) = (misses(&summary, 2, "mpc"), releases(&summary, 2, "mpc"));
+    let summary = json_summary(&out);
+    let (m, r) = (
+        misses(&summary, 2, Loop::Mpc),
+        releases(&summary, 2, Loop::Mpc),
+    );
     assert!(
         r >= 35 && m * 10 >= r * 9,
         "a 150 ms solve misses its 100 ms deadline: {m} of {r}"
     );
     for uav in [0, 1] {
-        assert_eq!(misses(&summary, uav, "mpc"), 0, "agent {uav}");
+        assert_eq!(misses(&summary, uav, Loop::Mpc), 0, "agent {uav}");
     }
 }
 
@@ -159,7 +172,7 @@ fn a_slow_solver_is_caught() {
 fn a_monitor_attaches_to_a_running_swarm_and_detaches_without_disturbing_it() {
     let _guard = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     // 10 s: long enough that `--check` allows the contract's 1 honest inner-loop miss in 1000 on a
-    // shared kernel (a 5 s run allows none; CI once saw one per agent at start-up). An attach or
+    // shared kernel (a 5 s run of 500 releases allows none). An attach or
     // a detach that held the loops up would show as misses beyond that.
     let TestRun {
         scratch,
@@ -205,14 +218,11 @@ fn a_monitor_attaches_to_a_running_swarm_and_detaches_without_disturbing_it() {
     );
     let attached_report = report(&report_path);
     assert!(
-        attached_report["timing"]["plant"]["ticks"]
-            .as_u64()
-            .unwrap()
-            > 100,
-        "{attached_report}"
+        attached_report.timing.plant.ticks > 100,
+        "{attached_report:?}"
     );
     for uav in 0..3 {
-        assert_eq!(misses(&attached_report, uav, "mpc"), 0, "agent {uav}");
+        assert_eq!(misses(&attached_report, uav, Loop::Mpc), 0, "agent {uav}");
     }
 
     let out = run.finish(Duration::from_secs(60));
@@ -221,13 +231,12 @@ fn a_monitor_attaches_to_a_running_swarm_and_detaches_without_disturbing_it() {
         "the run was not disturbed: {}",
         text(&out)
     );
-    let summary: serde_json::Value =
-        serde_json::from_str(&String::from_utf8_lossy(&out.stdout)).expect("--json summary");
+    let summary = json_summary(&out);
     for uav in 0..3 {
-        assert_eq!(misses(&summary, uav, "mpc"), 0, "agent {uav}");
+        assert_eq!(misses(&summary, uav, Loop::Mpc), 0, "agent {uav}");
     }
-    assert_eq!(summary["lost_state_samples"], 0);
-    assert_eq!(summary["complete"], true);
+    assert_eq!(summary.lost_state_samples, 0);
+    assert!(summary.complete);
 }
 
 #[test]

@@ -1,16 +1,15 @@
-//! Fault injection through real processes (DESIGN §5): every `scenarios/faults-*.toml` and live
+//! Fault injection through real processes (docs/ARCHITECTURE.md §5): every `scenarios/faults-*.toml` and live
 //! `encircle inject` into a running swarm. Every test here takes one lock: the realtime ones need
 //! the machine's two cores to themselves, and the lockstep ones would otherwise load them.
 
 use std::sync::Mutex;
 use std::time::Duration;
 
-use serde_json::Value;
-
 use encircle_tests::{
-    gaps_settle, on_topic, pid_of, processes_with, read_messages, read_record, run_against,
-    run_encircle, shm_files, start_run, text, unique_run_id, wait_for_processes, wait_for_run,
-    window_errors, workspace, RecordData, Scratch, TestRun,
+    faults_of, gaps_settle, json_summary, processes_with, read_messages, read_record, run_against,
+    run_encircle, setpoints_of, shm_files, sigkill_after, start_run, states_of, text,
+    unique_run_id, wait_for_processes, wait_for_run, window_errors, workspace, FaultEvent, Message,
+    RecordData, Scratch, SetpointMsg, TestRun, UavRef,
 };
 
 static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
@@ -44,7 +43,7 @@ fn lock() -> std::sync::MutexGuard<'static, ()> {
 }
 
 /// Runs a shipped scenario to its end; returns the launcher's output and the record.
-fn fly(name: &str, tag: &str) -> (std::process::Output, RecordData, Vec<(String, Value)>) {
+fn fly(name: &str, tag: &str) -> (std::process::Output, RecordData, Vec<(String, Message)>) {
     let scratch = Scratch::new(tag);
     let record = scratch.path("run.mcap");
     let id = unique_run_id(tag);
@@ -66,27 +65,29 @@ fn fly(name: &str, tag: &str) -> (std::process::Output, RecordData, Vec<(String,
 }
 
 /// `/fault` messages of `kind` (and `uav`, when given).
-fn fault_events<'a>(msgs: &'a [(String, Value)], kind: &str, uav: Option<u64>) -> Vec<&'a Value> {
-    on_topic(msgs, "/fault")
-        .filter(|v| v["kind"] == kind && uav.is_none_or(|u| v["uav"].as_u64() == Some(u)))
+fn fault_events<'a>(
+    msgs: &'a [(String, Message)],
+    kind: &str,
+    uav: Option<u32>,
+) -> Vec<&'a FaultEvent> {
+    faults_of(msgs)
+        .filter(|e| e.kind == kind && uav.is_none_or(|u| e.uav == UavRef::One(u)))
         .collect()
 }
 
 /// All messages of `/uav/<i>/setpoint`.
-fn setpoints(msgs: &[(String, Value)], i: usize) -> Vec<&Value> {
-    on_topic(msgs, &format!("/uav/{i}/setpoint")).collect()
+fn setpoints(msgs: &[(String, Message)], i: usize) -> Vec<&SetpointMsg> {
+    setpoints_of(msgs, i).collect()
 }
 
-fn u(v: &Value, k: &str) -> u64 {
-    v[k].as_u64().unwrap_or_else(|| panic!("{k} in {v}"))
-}
-
+/// A state flag (`msg::flags`) of the record's states (`StateRow::flags`, `StateMsg::flags`).
 const FAILSAFE: u64 = 1 << 1;
 const REMOVED: u64 = 1 << 5;
 const INVALID_SETPOINT: u64 = 1 << 3;
-const HOLD: u64 = 1;
-const DELAYED_STATE: u64 = 4;
-const DROPPED_STATE: u64 = 8;
+/// A setpoint flag (`SetpointMsg::flags`).
+const HOLD: u32 = 1;
+const DELAYED_STATE: u32 = 4;
+const DROPPED_STATE: u32 = 8;
 
 #[test]
 fn every_fault_scenario_is_covered_by_a_test() {
@@ -118,7 +119,7 @@ fn an_agent_sigkilled_at_20_s_is_removed_the_survivors_respace_and_its_restart_r
     let sp1 = setpoints(&msgs, 1);
     let last_before = sp1
         .iter()
-        .map(|v| u(v, "tick"))
+        .map(|v| v.tick)
         .filter(|&t| t < 21 * HZ as u64)
         .max()
         .expect("setpoints before the crash");
@@ -193,6 +194,61 @@ fn an_agent_sigkilled_at_20_s_is_removed_the_survivors_respace_and_its_restart_r
             "{kind} in /fault"
         );
     }
+    // The summary reports the crash's two re-form figures: with the three survivors, and after
+    // the rejoin with all four (or says "not re-formed"); the table prints both.
+    let summary = data.summary.as_ref().expect("a summary");
+    let crash = summary
+        .faults
+        .iter()
+        .find(|f| f.kind == "agent_crash")
+        .expect("the crash in the summary");
+    let r = &crash.recovery;
+    eprintln!("realtime crash recovery: {r:?}");
+    assert_eq!(r.reform_live_n, 3, "{r:?}");
+    assert!(r.rejoin_s.is_some(), "the restart rejoins: {r:?}");
+    assert_eq!(r.reform_rejoin_n, 4, "{r:?}");
+    assert!(r.reform_rejoin_s.is_some(), "the four re-form: {r:?}");
+    assert!(log.contains("re-form s (live)"), "{log}");
+
+    // In lockstep, a recovery γ re-spaces the three survivors sooner than γ alone.
+    let scratch = Scratch::new("crash-gamma");
+    let reform = |set: &[&str]| {
+        let record = scratch.path(&format!("run-{}.mcap", set.len()));
+        let mut args = vec![
+            "run".to_string(),
+            scenario("faults-agent-crash.toml"),
+            "--json".into(),
+            "--record".into(),
+            record.to_string_lossy().into_owned(),
+        ];
+        for s in ["timing.mode=lockstep"].iter().chain(set) {
+            args.extend(["--set".into(), s.to_string()]);
+        }
+        let args: Vec<&str> = args.iter().map(String::as_str).collect();
+        let out = run_encircle(
+            &unique_run_id("crash-gamma"),
+            &args,
+            Duration::from_secs(600),
+        );
+        assert!(out.status.success(), "{}", text(&out));
+        let s = json_summary(&out);
+        let r = s
+            .faults
+            .iter()
+            .find(|f| f.kind == "agent_crash")
+            .unwrap()
+            .recovery;
+        assert_eq!(r.reform_live_n, 3, "{r:?}");
+        r.reform_live_s
+            .unwrap_or_else(|| panic!("the survivors re-form with {set:?}: {r:?}"))
+    };
+    let plain = reform(&[]);
+    let fast = reform(&["swarm.gamma_recovery=0.6"]);
+    eprintln!("lockstep: survivors re-formed {plain:.2} s after the crash, {fast:.2} s with gamma_recovery 0.6");
+    assert!(
+        fast < plain,
+        "{fast} s with gamma_recovery = 0.6, {plain} s without"
+    );
 }
 
 #[test]
@@ -234,17 +290,19 @@ fn a_stalled_agent_resumes_on_fresh_state_and_never_acts_on_pre_stall_data() {
     let (msgs, whole) = read_messages(&record);
     assert!(whole);
     for uav in [1usize, 2] {
-        let states = on_topic(&msgs, &format!("/uav/{uav}/state")).collect::<Vec<_>>();
+        let states = states_of(&msgs, uav).collect::<Vec<_>>();
         assert!(
-            states.iter().any(|s| u(s, "flags") & FAILSAFE != 0),
+            states.iter().any(|s| u64::from(s.flags) & FAILSAFE != 0),
             "UAV {uav} went to failsafe while its agent stalled"
         );
         // The plant never flies on a setpoint older than the timeout: when not in failsafe,
         // the held setpoint is fresh.
         for s in &states {
-            let (k, f) = (u(s, "tick"), u(s, "flags"));
+            let (k, f) = (s.tick, u64::from(s.flags));
             if f & FAILSAFE == 0 && k > 50 {
-                let sp = u(s, "setpoint_tick");
+                let sp = s
+                    .setpoint_tick
+                    .unwrap_or_else(|| panic!("setpoint_tick in {s:?}"));
                 assert!(
                     k - sp < 20,
                     "UAV {uav} at tick {k} flies on the setpoint of {sp}"
@@ -255,29 +313,24 @@ fn a_stalled_agent_resumes_on_fresh_state_and_never_acts_on_pre_stall_data() {
         let sps = setpoints(&msgs, uav);
         let mut resumed = 0;
         for w in sps.windows(2) {
-            let (a, b) = (u(w[0], "tick"), u(w[1], "tick"));
+            let (a, b) = (w[0].tick, w[1].tick);
             if b > a + 20 {
                 resumed += 1;
-                assert_eq!(w[1]["kind"], "mpc", "after the stall: {}", w[1]);
-                assert_eq!(
-                    u(w[1], "mpc_tick"),
-                    b,
-                    "released on the fresh state: {}",
-                    w[1]
-                );
+                assert_eq!(w[1].kind, "mpc", "after the stall: {:?}", w[1]);
+                assert_eq!(w[1].mpc_tick, b, "released on the fresh state: {:?}", w[1]);
             }
         }
         assert!(resumed >= 1, "UAV {uav}: no stall in its setpoints");
     }
     let summary = data.summary.expect("summary");
-    let agents = &summary["timing"]["agents"];
+    let agents = &summary.timing.agents;
     for uav in [1usize, 2] {
-        assert!(u(&agents[uav]["mpc"], "misses") >= 3, "{}", agents[uav]);
+        assert!(agents[uav].mpc.misses >= 3, "{:?}", agents[uav]);
     }
     // UAV 0's agent ran throughout: none of its misses is its own (a host stall can cut a window
     // short, which the monitor counts as plant-late).
-    let own = u(&agents[0]["mpc"], "misses") - u(&agents[0]["mpc"], "plant_late");
-    assert_eq!(own, 0, "{}", agents[0]);
+    let own = agents[0].mpc.misses - agents[0].mpc.plant_late;
+    assert_eq!(own, 0, "{:?}", agents[0]);
     assert!(!fault_events(&msgs, "agent_stall", Some(2)).is_empty());
 }
 
@@ -331,9 +384,7 @@ fn a_live_stall_of_a_uav_in_an_agent_host_stops_that_host_and_only_it() {
     assert!(out.status.success(), "{}", text(&out));
     let (msgs, whole) = read_messages(&record);
     assert!(whole);
-    let failsafe = |uav: usize| {
-        on_topic(&msgs, &format!("/uav/{uav}/state")).any(|s| u(s, "flags") & FAILSAFE != 0)
-    };
+    let failsafe = |uav: usize| states_of(&msgs, uav).any(|s| u64::from(s.flags) & FAILSAFE != 0);
     for uav in [2, 3] {
         assert!(
             failsafe(uav),
@@ -359,13 +410,13 @@ fn garbage_state_never_reaches_a_solver_or_the_plant() {
     ];
     for i in 0..3 {
         for v in setpoints(&msgs, i) {
-            let finite = |k: &str| {
-                v[k].as_array()
-                    .is_some_and(|a| a.iter().all(|x| x.as_f64().is_some_and(f64::is_finite)))
-            };
-            assert!(finite("cmd"), "UAV {i}: {v}");
-            if v["kind"] != "skip" {
-                assert!(finite("input"), "UAV {i}: solver input {v}");
+            // A non-finite value is written as null and reads back as NaN.
+            assert!(v.cmd.iter().all(|x| x.is_finite()), "UAV {i}: {v:?}");
+            if v.kind != "skip" {
+                assert!(
+                    v.input.iter().all(|x| x.is_finite()),
+                    "UAV {i}: solver input {v:?}"
+                );
             }
         }
     }
@@ -373,12 +424,12 @@ fn garbage_state_never_reaches_a_solver_or_the_plant() {
         let mut seen = 0;
         for i in (0..3).filter(|&i| i != bad as usize) {
             for v in setpoints(&msgs, i) {
-                let k = u(v, "tick") as usize;
-                if v["kind"] == "mpc" && k > from && k < to {
+                let k = v.tick as usize;
+                if v.kind == "mpc" && k > from && k < to {
                     seen += 1;
-                    assert!(u(v, "absent") >= 1, "{v}");
-                    assert_ne!(v["lead"].as_u64(), Some(u64::from(bad)), "{v}");
-                    assert_ne!(v["lag"].as_u64(), Some(u64::from(bad)), "{v}");
+                    assert!(v.absent >= 1, "{v:?}");
+                    assert_ne!(v.lead, Some(bad), "{v:?}");
+                    assert_ne!(v.lag, Some(bad), "{v:?}");
                 }
             }
         }
@@ -388,9 +439,9 @@ fn garbage_state_never_reaches_a_solver_or_the_plant() {
         );
         // Its own agent holds its last good setpoint, flagged.
         for v in setpoints(&msgs, bad as usize) {
-            let k = u(v, "tick") as usize;
+            let k = v.tick as usize;
             if k > from && k < to {
-                assert_ne!(u(v, "flags") & HOLD, 0, "{v}");
+                assert_ne!(v.flags & HOLD, 0, "{v:?}");
             }
         }
     }
@@ -413,13 +464,14 @@ fn a_wind_gust_is_recovered_from_and_its_recovery_time_reported() {
     let (er, _, _) = window_errors(&data, &[0], 60 * HZ..64 * HZ, R_D, PHI_D);
     assert!(er > 0.05, "the gust pushed UAV 0 off its circle: {er}");
     let summary = data.summary.clone().expect("summary");
-    let gust = summary["faults"]
-        .as_array()
-        .and_then(|f| f.iter().find(|f| f["kind"] == "wind_gust"))
-        .unwrap_or_else(|| panic!("the gust in {}", summary["faults"]));
-    let recovery = gust["recovery_s"].as_f64().expect("a recovery time");
+    let gust = summary
+        .faults
+        .iter()
+        .find(|f| f.kind == "wind_gust")
+        .unwrap_or_else(|| panic!("the gust in {:?}", summary.faults));
+    let recovery = gust.recovery.recovery_s.expect("a recovery time");
     eprintln!("wind gust: largest |r − R_D| {er:.3} m, recovery {recovery:.2} s");
-    assert!(recovery > 0.0 && recovery < 60.0, "{gust}");
+    assert!(recovery > 0.0 && recovery < 60.0, "{gust:?}");
     let end = data.states[0].len();
     let (er, ew, eg) = window_errors(&data, &[0, 1, 2], end - 5 * HZ..end, R_D, PHI_D);
     assert!(er < 0.05 && ew < 0.01 && eg < 0.05, "{er} {ew} {eg}");
@@ -440,25 +492,20 @@ fn dropping_20_percent_of_setpoints_holds_the_formation_and_every_drop_is_a_miss
     );
     let summary = data.summary.expect("summary");
     let mut total = 0;
-    for (i, a) in summary["timing"]["agents"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .enumerate()
-    {
-        let dropped = u(a, "dropped_setpoints");
-        let misses = u(&a["inner"], "misses");
+    for (i, a) in summary.timing.agents.iter().enumerate() {
+        let dropped = a.dropped_setpoints;
+        let misses = a.inner.misses;
         eprintln!("UAV {i}: {dropped} setpoints dropped, {misses} inner-loop misses");
         // Lockstep: one setpoint per tick, and each dropped one is exactly one inner miss.
-        assert_eq!(misses, dropped, "{a}");
+        assert_eq!(misses, dropped, "{a:?}");
         assert!(
             (100..=320).contains(&dropped),
             "about 20 % of 1000: {dropped}"
         );
-        assert_eq!(u(&a["mpc"], "misses"), 0, "{a}");
+        assert_eq!(a.mpc.misses, 0, "{a:?}");
         total += dropped;
     }
-    assert_eq!(u(&summary["timing"], "dropped_setpoints"), total);
+    assert_eq!(summary.timing.dropped_setpoints, total);
 }
 
 #[test]
@@ -471,29 +518,33 @@ fn sensor_and_data_faults_degrade_the_formation_gracefully() {
     eprintln!("sensor noise: |r−R_D| ≤ {er:.2e}, |φ̇−φ_D| ≤ {ew:.2e}, gap ≤ {eg:.2e} (measured)");
     assert!(er < 0.1 && eg < 0.1, "{er} {ew} {eg}");
     // A stuck sensor (UAV 2, 100–103 s) is detected by its frozen stamp: the others leave it out.
-    let frozen = on_topic(&msgs, "/uav/2/state")
-        .filter(|s| u(s, "stamp_tick") != u(s, "tick"))
+    let frozen = states_of(&msgs, 2)
+        .filter(|s| {
+            s.stamp_tick
+                .unwrap_or_else(|| panic!("stamp_tick in {s:?}"))
+                != s.tick
+        })
         .count();
     assert!((290..=300).contains(&frozen), "frozen samples: {frozen}");
     let absent = setpoints(&msgs, 0)
         .into_iter()
-        .filter(|v| (10_001..10_300).contains(&u(v, "tick")) && v["kind"] == "mpc")
-        .all(|v| u(v, "absent") == 1);
+        .filter(|v| (10_001..10_300).contains(&v.tick) && v.kind == "mpc")
+        .all(|v| v.absent == 1);
     assert!(absent, "UAV 0 treats the stuck UAV 2 as absent");
     // A delayed state (UAV 0, 120–130 s): its setpoints are computed from older ticks.
     let delayed: Vec<_> = setpoints(&msgs, 0)
         .into_iter()
-        .filter(|v| u(v, "flags") & DELAYED_STATE != 0)
+        .filter(|v| v.flags & DELAYED_STATE != 0)
         .collect();
     assert!(delayed.len() > 900, "{}", delayed.len());
     assert!(delayed
         .iter()
-        .filter(|v| v["kind"] != "skip")
-        .all(|v| u(v, "tick") + 3 <= u(v, "reply_tick")));
+        .filter(|v| v.kind != "skip")
+        .all(|v| v.tick + 3 <= v.reply_tick));
     // Dropped states (UAV 1, 140–150 s) are answered with a skip.
     let skips = setpoints(&msgs, 1)
         .into_iter()
-        .filter(|v| v["kind"] == "skip" && u(v, "flags") & DROPPED_STATE != 0)
+        .filter(|v| v.kind == "skip" && v.flags & DROPPED_STATE != 0)
         .count();
     assert!((100..=320).contains(&skips), "{skips}");
     let end = data.states[0].len();
@@ -524,12 +575,12 @@ fn a_sigkilled_plant_is_restarted_the_agents_pause_and_resume() {
     assert_eq!(shm_files(&id), 0, "{log}");
     let (msgs, whole) = read_messages(&record);
     assert!(whole);
-    let states: Vec<&Value> = on_topic(&msgs, "/uav/0/state").collect();
+    let states: Vec<_> = states_of(&msgs, 0).collect();
     let gap = states
         .windows(2)
-        .find(|w| u(w[1], "tick") > u(w[0], "tick") + 1)
+        .find(|w| w[1].tick > w[0].tick + 1)
         .expect("a gap in the ticks while the plant was down");
-    let (before, after) = (u(gap[0], "tick"), u(gap[1], "tick"));
+    let (before, after) = (gap[0].tick, gap[1].tick);
     eprintln!("plant down from tick {before} to {after}");
     assert!((799..=801).contains(&before), "the crash at 8 s: {before}");
     assert!(after >= before + 90, "restarted about 1 s later: {after}");
@@ -537,24 +588,18 @@ fn a_sigkilled_plant_is_restarted_the_agents_pause_and_resume() {
     // and each agent was silent from its answer to the last state until the restart.
     for i in 0..3 {
         let sps = setpoints(&msgs, i);
-        assert!(sps
-            .iter()
-            .all(|v| u(v, "tick") <= before || u(v, "tick") >= after));
-        let (pre, post): (Vec<&&Value>, Vec<&&Value>) =
-            sps.iter().partition(|v| u(v, "tick") <= before);
-        let last_pre = pre.iter().map(|v| u(v, "publish_ns")).max().unwrap();
+        assert!(sps.iter().all(|v| v.tick <= before || v.tick >= after));
+        let (pre, post): (Vec<&&SetpointMsg>, Vec<&&SetpointMsg>) =
+            sps.iter().partition(|v| v.tick <= before);
+        let last_pre = pre.iter().map(|v| v.publish_ns).max().unwrap();
         // The agent's last command before the gap answered the plant's last state within 0.2 s.
         let answer = pre
             .iter()
-            .max_by_key(|v| u(v, "publish_ns"))
-            .and_then(|v| v["response_ns"].as_u64())
+            .max_by_key(|v| v.publish_ns)
+            .and_then(|v| v.response_ns)
             .expect("a response time");
         assert!(answer < 200_000_000, "agent {i}: {answer} ns");
-        let first_post = post
-            .iter()
-            .map(|v| u(v, "publish_ns"))
-            .min()
-            .expect("resumed");
+        let first_post = post.iter().map(|v| v.publish_ns).min().expect("resumed");
         let idle = (first_post - last_pre) as f64 * 1e-9;
         assert!(
             idle > 0.9,
@@ -593,12 +638,7 @@ fn the_record_survives_a_sigkill_of_the_monitor() {
         id,
         run,
     } = start_run("monkill", "realtime", "10", &["--quiet"]);
-    let monitor = pid_of(&id, "monitor");
-    std::thread::sleep(Duration::from_secs(6));
-    // SAFETY: kill(2) with a pid of our run.
-    unsafe {
-        libc::kill(monitor as i32, libc::SIGKILL);
-    }
+    sigkill_after(&id, "monitor", Duration::from_secs(6));
     let out = run.finish(Duration::from_secs(60));
     let log = text(&out);
     assert!(log.contains("monitor") && log.contains("signal 9"), "{log}");
@@ -608,9 +648,7 @@ fn the_record_survives_a_sigkill_of_the_monitor() {
     );
     // Every chunk written before the kill reads back, from tick 0 on, without a gap.
     let (msgs, _) = read_messages(&record);
-    let ticks: Vec<u64> = on_topic(&msgs, "/uav/0/state")
-        .map(|v| u(v, "tick"))
-        .collect();
+    let ticks: Vec<u64> = states_of(&msgs, 0).map(|v| v.tick).collect();
     eprintln!(
         "after the monitor's SIGKILL at ~6 s: {} states of UAV 0 readable",
         ticks.len()
@@ -686,9 +724,9 @@ fn live_injection_into_a_running_four_uav_swarm() {
     assert!(out.status.success(), "{}", text(&out));
     let (msgs, _) = read_messages(&record);
     let last = |i: usize| {
-        on_topic(&msgs, &format!("/uav/{i}/state"))
+        states_of(&msgs, i)
             .last()
-            .map(|v| u(v, "dropped_setpoints"))
+            .map(|v| v.dropped_setpoints)
             .unwrap()
     };
     let dropped = last(0);
@@ -696,5 +734,5 @@ fn live_injection_into_a_running_four_uav_swarm() {
     assert!((100..=200).contains(&dropped), "{dropped}");
     assert_eq!(last(1), 0);
     let events = fault_events(&msgs, "setpoint_drop", Some(0));
-    assert!(events.iter().any(|e| e["source"] == "inject"), "{events:?}");
+    assert!(events.iter().any(|e| e.source == "inject"), "{events:?}");
 }

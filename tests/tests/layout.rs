@@ -1,8 +1,10 @@
-//! The payload types have the size, alignment and type names the contract says (DESIGN §2).
+//! The payload types have the size, alignment and type names the contract says (docs/ARCHITECTURE.md §2).
 
 use std::mem::{align_of, size_of};
 
-use encircle_runtime::msg::{FaultCommand, Setpoint, SwarmState, TargetState, UavState, MAX_UAVS};
+use encircle_runtime::msg::{
+    FaultCommand, LifecycleEvent, Setpoint, SwarmState, TargetState, UavState, MAX_UAVS,
+};
 use encircle_runtime::ZeroCopySend;
 
 #[test]
@@ -17,12 +19,14 @@ fn sizes_and_alignment_are_fixed() {
     assert_eq!(size_of::<SwarmState>(), 40 + 8 + 48 + 96 * MAX_UAVS);
     assert_eq!(size_of::<Setpoint>(), 176);
     assert_eq!(size_of::<FaultCommand>(), 80);
+    assert_eq!(size_of::<LifecycleEvent>(), 48);
     for a in [
         align_of::<TargetState>(),
         align_of::<UavState>(),
         align_of::<SwarmState>(),
         align_of::<Setpoint>(),
         align_of::<FaultCommand>(),
+        align_of::<LifecycleEvent>(),
     ] {
         assert_eq!(a, 8);
     }
@@ -42,6 +46,10 @@ fn field_offsets_match_the_contract() {
     assert_eq!(std::mem::offset_of!(Setpoint, cmd), 88);
     assert_eq!(std::mem::offset_of!(Setpoint, input), 128);
     assert_eq!(std::mem::offset_of!(FaultCommand, params), 32);
+    assert_eq!(std::mem::offset_of!(LifecycleEvent, pid), 8);
+    assert_eq!(std::mem::offset_of!(LifecycleEvent, far_agents), 20);
+    assert_eq!(std::mem::offset_of!(LifecycleEvent, at_ns), 24);
+    assert_eq!(std::mem::offset_of!(LifecycleEvent, sent_ns), 40);
 }
 
 #[test]
@@ -54,6 +62,7 @@ fn type_names_are_versioned_and_module_independent() {
             <SwarmState as ZeroCopySend>::type_name(),
             <Setpoint as ZeroCopySend>::type_name(),
             <FaultCommand as ZeroCopySend>::type_name(),
+            <LifecycleEvent as ZeroCopySend>::type_name(),
         ]
     };
     assert_eq!(
@@ -64,6 +73,7 @@ fn type_names_are_versioned_and_module_independent() {
             "encircle::msg::SwarmState::v2",
             "encircle::msg::Setpoint::v2",
             "encircle::msg::FaultCommand::v2",
+            "encircle::msg::LifecycleEvent::v1",
         ]
     );
 }

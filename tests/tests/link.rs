@@ -1,4 +1,4 @@
-//! Runs over a Zenoh link (DESIGN §8), through real processes: two iceoryx2 domains on this
+//! Runs over a Zenoh link (docs/ARCHITECTURE.md §8), through real processes: two iceoryx2 domains on this
 //! machine, each with its own prefix and root, bridged by two `encircle-tunnel`s over loopback
 //! TCP, on a port no other test uses. Realtime runs share the two cores, so the tests here take
 //! one lock; none asserts a run time.
@@ -8,8 +8,8 @@ use std::time::Duration;
 
 use encircle_runtime::service::Domain;
 use encircle_tests::{
-    convergence, gaps_settle, processes_with, read_messages, read_record, shm_files, text,
-    unique_run_id, window_errors, Launched, Scratch,
+    convergence, faults_of, gaps_settle, json_summary, processes_with, read_messages, read_record,
+    setpoints_of, shm_files, text, unique_run_id, window_errors, Launched, Scratch, Summary,
 };
 
 static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
@@ -53,8 +53,8 @@ fn fly(scratch: &Scratch, id: &str, scenario: &str, extra: &[&str]) -> std::proc
     out
 }
 
-fn summary(out: &std::process::Output) -> serde_json::Value {
-    serde_json::from_slice(&out.stdout).unwrap_or_else(|e| panic!("{e}: {}", text(out)))
+fn summary(out: &std::process::Output) -> Summary {
+    json_summary(out)
 }
 
 #[test]
@@ -67,7 +67,7 @@ fn the_paper_case_converges_with_its_three_agents_across_the_link() {
     assert!(out.status.success(), "{log}");
     assert!(log.contains("the far side is up across the link"), "{log}");
     let s = summary(&out);
-    assert_eq!(s["complete"], true, "{s}");
+    assert!(s.complete, "{s:?}");
 
     let data = read_record(&scratch.path("link.mcap"));
     assert_eq!(data.states.len(), 3);
@@ -83,27 +83,26 @@ fn the_paper_case_converges_with_its_three_agents_across_the_link() {
 
     // Each setpoint in the record carries its round trip and the transport's share of it.
     let (msgs, _) = read_messages(&scratch.path("link.mcap"));
-    let timed: Vec<(u64, u64)> = msgs
-        .iter()
-        .filter(|(t, v)| t == "/uav/1/setpoint" && v["kind"] != "skip")
-        .filter_map(|(_, v)| Some((v["round_trip_ns"].as_u64()?, v["transport_ns"].as_u64()?)))
+    let timed: Vec<(u64, u64)> = setpoints_of(&msgs, 1)
+        .filter(|v| v.kind != "skip")
+        .filter_map(|v| Some((v.round_trip_ns?, v.transport_ns?)))
         .collect();
     assert!(timed.len() > 3000, "{} timed setpoints", timed.len());
     assert!(timed.iter().all(|(rt, tr)| tr <= rt));
     // Timed across the link on the plant host's clock: every agent is far, with round trips
     // and a transport share; the MPC loop (100 ms) kept its deadlines.
-    for (i, a) in s["timing"]["agents"].as_array().unwrap().iter().enumerate() {
-        assert_eq!(a["far"], true, "{a}");
-        let (rt, tr) = (&a["round_trip"], &a["transport"]);
-        assert!(rt["count"].as_u64().unwrap() > 3000, "{a}");
-        assert!(tr["p50_ns"].as_u64().unwrap() <= rt["p50_ns"].as_u64().unwrap());
+    for (i, a) in s.timing.agents.iter().enumerate() {
+        assert!(a.far, "{a:?}");
+        let (rt, tr) = (&a.round_trip, &a.transport);
+        assert!(rt.count > 3000, "{a:?}");
+        assert!(tr.p50_ns <= rt.p50_ns);
         eprintln!(
             "agent {i} (far): round trip p50 {} p99 {} ns, transport p50 {} p99 {} ns; misses: mpc {} inner {} of {}",
-            rt["p50_ns"], rt["p99_ns"], tr["p50_ns"], tr["p99_ns"],
-            a["mpc"]["misses"], a["inner"]["misses"], a["inner"]["releases"]
+            rt.p50_ns, rt.p99_ns, tr.p50_ns, tr.p99_ns,
+            a.mpc.misses, a.inner.misses, a.inner.releases
         );
-        let own = a["mpc"]["misses"].as_u64().unwrap() - a["mpc"]["plant_late"].as_u64().unwrap();
-        assert_eq!(own, 0, "agent {i}: {a}");
+        let own = a.mpc.misses - a.mpc.plant_late;
+        assert_eq!(own, 0, "agent {i}: {a:?}");
     }
 }
 
@@ -174,11 +173,7 @@ fn a_1_s_link_cut_sends_the_far_uavs_to_failsafe_and_the_formation_recovers() {
     assert!(er < 0.05 && ew < 0.02 && eg < 0.05, "{er} {ew} {eg}");
 
     // The cut and what it caused are in the record.
-    let events: Vec<String> = msgs
-        .iter()
-        .filter(|(t, _)| t == "/fault")
-        .map(|(_, v)| v["kind"].as_str().unwrap_or("").to_string())
-        .collect();
+    let events: Vec<String> = faults_of(&msgs).map(|e| e.kind.to_string()).collect();
     for kind in [
         "link_cut",
         "link_down",
@@ -192,27 +187,27 @@ fn a_1_s_link_cut_sends_the_far_uavs_to_failsafe_and_the_formation_recovers() {
             "{kind} in /fault: {events:?}"
         );
     }
-    let faults = s["faults"].as_array().expect("faults");
+    let faults = &s.faults;
     assert!(
-        faults.iter().any(|f| f["kind"] == "link_cut"),
+        faults.iter().any(|f| f.kind == "link_cut"),
         "the cut in the summary: {faults:?}"
     );
 
     // One run, both sides of the comparison: the near agent's transport is shared memory, the far
     // ones' the link.
-    for a in s["timing"]["agents"].as_array().unwrap() {
+    for a in &s.timing.agents {
         eprintln!(
             "agent {} ({}): round trip p50 {} p99 {} ns, transport p50 {} p99 {} ns",
-            a["uav"],
-            if a["far"] == true { "far" } else { "near" },
-            a["round_trip"]["p50_ns"],
-            a["round_trip"]["p99_ns"],
-            a["transport"]["p50_ns"],
-            a["transport"]["p99_ns"]
+            a.uav,
+            if a.far { "far" } else { "near" },
+            a.round_trip.p50_ns,
+            a.round_trip.p99_ns,
+            a.transport.p50_ns,
+            a.transport.p99_ns
         );
     }
-    assert_eq!(s["timing"]["agents"][0]["far"], false);
-    assert_eq!(s["timing"]["agents"][1]["far"], true);
+    assert!(!s.timing.agents[0].far);
+    assert!(s.timing.agents[1].far);
 }
 
 #[test]

@@ -70,19 +70,13 @@ fn default_scenario_converges_in_lockstep() {
 
     // The recorder's own summary agrees with the independent reading.
     let summary = data.summary.expect("a /summary message");
-    assert_eq!(summary["complete"], true);
+    assert!(summary.complete);
     for i in 0..3 {
-        let u = &summary["uavs"][i];
-        let close = |a: f64, b: Option<f64>| (a - b.unwrap()).abs() < 0.011;
-        assert!(
-            close(u["settle_radius_s"].as_f64().unwrap(), c.settle_r[i]),
-            "{u}"
-        );
-        assert!(
-            close(u["settle_phidot_s"].as_f64().unwrap(), c.settle_phidot[i]),
-            "{u}"
-        );
+        let u = &summary.uavs[i];
+        let close = |a: Option<f64>, b: Option<f64>| (a.unwrap() - b.unwrap()).abs() < 0.011;
+        assert!(close(u.settle_radius_s, c.settle_r[i]), "{u:?}");
+        assert!(close(u.settle_phidot_s, c.settle_phidot[i]), "{u:?}");
     }
-    assert!(summary["solve_time"]["count"].as_u64().unwrap() == 7200);
-    assert!(summary["solve_time"]["p50_ns"].as_u64().unwrap() > 0);
+    assert!(summary.solve_time.count == 7200);
+    assert!(summary.solve_time.p50_ns > 0);
 }

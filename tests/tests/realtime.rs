@@ -61,7 +61,7 @@ fn default_scenario_in_realtime_runs_as_separate_processes() {
             "UAV {i} solved its MPC"
         );
     }
-    assert_eq!(data.summary.expect("summary")["mode"], "realtime");
+    assert_eq!(data.summary.expect("summary").mode, "realtime");
 }
 
 #[test]
@@ -155,7 +155,7 @@ fn ctrl_c_ends_every_process_and_keeps_the_record() {
     // The record is intact up to the interruption, and says it is incomplete.
     let data = read_record(&record);
     assert!(data.states[0].len() > 50, "{} states", data.states[0].len());
-    assert_eq!(data.summary.expect("summary")["complete"], false);
+    assert!(!data.summary.expect("summary").complete);
 }
 
 #[test]

@@ -1,4 +1,4 @@
-//! Scale: a hundred UAVs in lockstep, flown by two agent hosts (DESIGN §8). The tests take one
+//! Scale: a hundred UAVs in lockstep, flown by two agent hosts (docs/ARCHITECTURE.md §8). The tests take one
 //! lock: run side by side, their ten processes on two cores slowed a lockstep run to a crawl once.
 
 use std::sync::Mutex;
@@ -53,11 +53,11 @@ fn a_hundred_uavs_in_lockstep_converge_and_their_gaps_settle() {
     );
     assert!(er < 0.05 && ew < 0.01 && eg < 0.05, "{er} {ew} {eg}");
     let summary = data.summary.expect("summary");
-    assert_eq!(summary["n"], 100);
+    assert_eq!(summary.n, 100);
     assert!(
-        summary["gaps_settle_s"].as_f64().is_some(),
-        "{}",
-        summary["gaps_settle_s"]
+        summary.gaps_settle_s.is_some(),
+        "{:?}",
+        summary.gaps_settle_s
     );
 }
 

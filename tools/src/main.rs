@@ -1,25 +1,13 @@
-//! `encircle`: the one user-facing binary. Each subcommand lives in its own module; this file only
-//! parses the command line and dispatches.
+//! `encircle`: the one user-facing binary. Each subcommand's command line is a file of its own
+//! (under `cli/`); this file only parses the command line and dispatches.
 
 use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 
-mod agent;
-mod bench;
-mod bench_delivery;
-mod bench_link;
-mod bench_scaling;
-mod common;
-mod inject;
-mod metrics;
-mod monitor;
-mod plant;
-mod plots;
-mod record;
+mod cli;
+mod launch;
 mod report;
-mod run;
-mod scenarios;
 
 #[derive(Parser)]
 #[command(
@@ -35,35 +23,46 @@ struct Cli {
 #[derive(Subcommand)]
 enum Command {
     /// Run a scenario: the plant, one agent per UAV and the recorder, as child processes.
-    Run(run::Args),
+    Run(cli::run::Args),
     /// Simulate the vehicles and publish their states (started by `run`, or on its own on a bench).
-    Plant(plant::Args),
+    Plant(cli::plant::Args),
     /// Control one UAV.
-    Agent(agent::Args),
+    Agent(cli::agent::Args),
     /// Subscribe to a run and write its record.
-    Monitor(monitor::Args),
+    Monitor(cli::monitor::Args),
     /// Report a recorded run: control metrics, timing tables, plots, CSV.
-    Report(report::Args),
+    Report(cli::report::Args),
     /// List the built-in and shipped scenarios.
-    Scenarios(scenarios::Args),
-    /// Benchmarks that print ratios against a baseline measured in the same run.
-    Bench(bench::Args),
+    Scenarios(cli::scenarios::Args),
     /// Send a fault into a running swarm: a crash, stall, drop, delay, sensor fault or gust.
-    Inject(inject::Args),
+    Inject(cli::inject::Args),
+    /// Remove the shared-memory files and run directories of runs whose every process died.
+    Clean(cli::clean::Args),
 }
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
-    // Logs go through a non-blocking writer: a full stderr pipe never stalls a loop.
-    let _logs = common::init_logging();
+    let _logs = encircle_tools::init_logging();
     match cli.command {
-        Command::Run(a) => run::main(a),
-        Command::Plant(a) => plant::main(a),
-        Command::Agent(a) => agent::main(a),
-        Command::Monitor(a) => monitor::main(a),
-        Command::Report(a) => report::main(a),
-        Command::Scenarios(a) => scenarios::main(a),
-        Command::Bench(a) => bench::main(a),
-        Command::Inject(a) => inject::main(a),
+        Command::Run(a) => cli::run::main(a),
+        Command::Plant(a) => cli::plant::main(a),
+        Command::Agent(a) => cli::agent::main(a),
+        Command::Monitor(a) => cli::monitor::main(a),
+        Command::Report(a) => cli::report::main(a),
+        Command::Scenarios(a) => cli::scenarios::main(a),
+        Command::Inject(a) => cli::inject::main(a),
+        Command::Clean(a) => cli::clean::main(a),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use clap::CommandFactory;
+
+    /// clap checks a command line's consistency (unique argument and group names, among
+    /// others) only in debug builds, when it is first parsed: this checks it in every build.
+    #[test]
+    fn the_command_line_is_consistent() {
+        super::Cli::command().debug_assert();
     }
 }

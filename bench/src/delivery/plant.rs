@@ -1,0 +1,251 @@
+//! The plant's side of the bench: one state sample every 10 ms, over iceoryx2 or the socket
+//! baseline by the schedule, with the publisher's CPU, page faults and the split of a publish.
+
+use std::os::fd::OwnedFd;
+
+use encircle_runtime::clock::{monotonic_ns, Clock, MonotonicClock};
+use encircle_runtime::msg::{flags, run_flags, SwarmState, UavState};
+use encircle_runtime::service::{termination_requested, StateTx};
+use encircle_runtime::timing::{LatencyHistogram, LatencySummary};
+
+use super::sys::{minor_faults, send_packet, thread_cpu_ns};
+use super::{
+    wire_len, Case, CaseResult, Mode, ReaderReport, Row, Schedule, HEADER, KEPT_GAPS, MODES,
+    PERIOD_NS,
+};
+
+/// The plant's side: its own state, the UDS send buffer, the ports and the histograms. Everything
+/// is allocated in [`Plant::new`].
+pub(super) struct Plant<'a> {
+    tx: &'a StateTx,
+    fds: Vec<OwnedFd>,
+    n: usize,
+    sched: Schedule,
+    /// The vehicles' state, as the plant's integrator leaves it.
+    own: Box<SwarmState>,
+    /// The plant's buffer for the socket baseline.
+    wire: Box<SwarmState>,
+    cpu: [LatencyHistogram; 3],
+    faults: [u64; 3],
+    ticks: [u64; 3],
+    /// Inside `StateTx::publish`, wall ns: [loan + zeroing, fill, send + notify].
+    split: [LatencyHistogram; 3],
+    uds_drops: u64,
+}
+
+/// Where one iceoryx2 publish spends its time, wall ns.
+struct PublishSplit {
+    /// From the call to the start of the fill: the loan and the zeroing of the whole sample.
+    loan_and_zeroing: u64,
+    /// Writing the header and the N entries.
+    fill: u64,
+    /// From the end of the fill to the return: send and notify.
+    send_and_notify: u64,
+}
+
+impl<'a> Plant<'a> {
+    pub(super) fn new(tx: &'a StateTx, fds: Vec<OwnedFd>, n: usize, sched: Schedule) -> Self {
+        let mut own = Box::new(SwarmState::default());
+        for (i, u) in own.uavs[..n].iter_mut().enumerate() {
+            let phi = i as f64 * std::f64::consts::TAU / n as f64;
+            *u = UavState {
+                x: 1.5 * phi.cos(),
+                y: 1.5 * phi.sin(),
+                vx: -0.2 * phi.sin(),
+                vy: 0.2 * phi.cos(),
+                flags: flags::ACTIVE,
+                ..Default::default()
+            };
+        }
+        let hist = || LatencyHistogram::new(1_000_000_000);
+        Self {
+            tx,
+            fds,
+            n,
+            sched,
+            own,
+            wire: Box::new(SwarmState::default()),
+            cpu: [hist(), hist(), hist()],
+            faults: [0; 3],
+            ticks: [0; 3],
+            split: [hist(), hist(), hist()],
+            uds_drops: 0,
+        }
+    }
+
+    /// Publishes ticks `0..ticks` at `epoch + k·T`, then the end sample on both transports.
+    pub(super) fn run(&mut self, ticks: u64) -> Result<(), String> {
+        let clock = MonotonicClock::default();
+        let epoch = (monotonic_ns() / PERIOD_NS + 5) * PERIOD_NS;
+        for k in 0..ticks {
+            if termination_requested() {
+                return Err("interrupted".into());
+            }
+            let ideal = epoch + k * PERIOD_NS;
+            clock.sleep_until(ideal);
+            self.tick(k, ideal, monotonic_ns())?;
+        }
+        self.end(ticks)
+    }
+
+    fn tick(&mut self, k: u64, ideal: u64, wake: u64) -> Result<(), String> {
+        let mode = self.sched.mode(k);
+        for u in &mut self.own.uavs[..self.n] {
+            u.stamp_tick = k;
+        }
+        let faults0 = minor_faults();
+        let cpu0 = thread_cpu_ns();
+        let split = match mode {
+            Mode::Uds => self.deliver_uds(k, ideal, wake).map(|()| None),
+            Mode::Wait | Mode::Sleep => self.deliver_ipc(k, ideal, wake).map(Some),
+        };
+        let cpu1 = thread_cpu_ns();
+        let faults1 = minor_faults();
+        let split = split?;
+        if k >= self.sched.warm_up() {
+            let m = mode.idx();
+            self.cpu[m].record(cpu1.saturating_sub(cpu0));
+            self.faults[m] += faults1.saturating_sub(faults0);
+            self.ticks[m] += 1;
+            if let Some(p) = split {
+                self.split[0].record(p.loan_and_zeroing);
+                self.split[1].record(p.fill);
+                self.split[2].record(p.send_and_notify);
+            }
+        }
+        Ok(())
+    }
+
+    /// Publishes over iceoryx2, as the plant does, and says where the time went.
+    fn deliver_ipc(&self, k: u64, ideal: u64, wake: u64) -> Result<PublishSplit, String> {
+        let (own, n) = (&*self.own, self.n);
+        let (mut fill_start, mut fill_end) = (0, 0);
+        let called = monotonic_ns();
+        self.tx
+            .publish(|s| {
+                fill_start = monotonic_ns();
+                write_header(s, own, k, ideal, wake, n);
+                s.uavs[..n].copy_from_slice(&own.uavs[..n]);
+                fill_end = monotonic_ns();
+            })
+            .map_err(|e| e.to_string())?;
+        let returned = monotonic_ns();
+        Ok(PublishSplit {
+            loan_and_zeroing: fill_start.saturating_sub(called),
+            fill: fill_end.saturating_sub(fill_start),
+            send_and_notify: returned.saturating_sub(fill_end),
+        })
+    }
+
+    /// Writes the same bytes into the plant's buffer once, and sends them to every reader.
+    fn deliver_uds(&mut self, k: u64, ideal: u64, wake: u64) -> Result<(), String> {
+        let n = self.n;
+        write_header(&mut self.wire, &self.own, k, ideal, wake, n);
+        self.wire.uavs[..n].copy_from_slice(&self.own.uavs[..n]);
+        self.wire.publish_ns = monotonic_ns();
+        for fd in &self.fds {
+            if !send_packet(fd, &self.wire, wire_len(n), libc::MSG_DONTWAIT)? {
+                self.uds_drops += 1;
+            }
+        }
+        Ok(())
+    }
+
+    /// The end sample, on both transports: every reader is waiting on one of them.
+    fn end(&mut self, ticks: u64) -> Result<(), String> {
+        let now = monotonic_ns();
+        self.tx
+            .publish(|s| {
+                s.tick = ticks;
+                s.ideal_ns = now;
+                s.run_flags = run_flags::END;
+            })
+            .map_err(|e| e.to_string())?;
+        self.wire.tick = ticks;
+        self.wire.n = 0;
+        self.wire.run_flags = run_flags::END;
+        for fd in &self.fds {
+            // Blocking (with the socket's send time-out). A reader that took the iceoryx2 end
+            // sample may have closed its socket already: that is no error.
+            let _ = send_packet(fd, &self.wire, HEADER, 0);
+        }
+        Ok(())
+    }
+}
+
+fn write_header(s: &mut SwarmState, own: &SwarmState, k: u64, ideal: u64, wake: u64, n: usize) {
+    s.tick = k;
+    s.t_ns = k * PERIOD_NS;
+    s.wake_ns = wake;
+    s.ideal_ns = ideal;
+    s.n = n as u32;
+    s.run_flags = 0;
+    s.target = own.target;
+}
+
+/// Zeroing a private, cache-hot sample, as `placement_default` does the loaned one: thread CPU.
+fn zeroing_hot() -> LatencySummary {
+    let mut s = Box::new(SwarmState::default());
+    let mut h = LatencyHistogram::new(1_000_000_000);
+    for k in 0..200u64 {
+        let t0 = thread_cpu_ns();
+        s.uavs.fill(UavState::default());
+        s.tick = k;
+        std::hint::black_box(&mut *s);
+        h.record(thread_cpu_ns().saturating_sub(t0));
+    }
+    h.summary()
+}
+
+/// One case's figures: the plant's, and the readers' reports merged per mode.
+pub(super) fn merge(
+    case: &Case,
+    sched: Schedule,
+    plant: &Plant,
+    reports: &[ReaderReport],
+) -> CaseResult {
+    let rows = MODES.map(|m| {
+        sched.has(m).then(|| {
+            let i = m.idx();
+            let mut lat = LatencyHistogram::new(10_000_000_000);
+            for v in reports.iter().flat_map(|r| &r.latency_ns[i]) {
+                lat.record(*v);
+            }
+            let cpu: u64 = reports.iter().map(|r| r.cpu_ns[i]).sum();
+            let samples: u64 = reports.iter().map(|r| r.cpu_samples[i]).sum();
+            Row {
+                mode: m.label(),
+                publisher_cpu: plant.cpu[i].summary(),
+                latency: lat.summary(),
+                reader_cpu_per_tick_ns: cpu as f64 / samples.max(1) as f64,
+                minor_faults_per_tick: plant.faults[i] as f64 / plant.ticks[i].max(1) as f64,
+            }
+        })
+    });
+    let sum = |f: fn(&ReaderReport) -> u64| reports.iter().map(f).sum::<u64>();
+    let samples = sum(|r| r.samples);
+    CaseResult {
+        n: case.n,
+        readers: case.readers,
+        load: case.load,
+        rows,
+        load_average: case.load_average,
+        loan_and_zeroing: plant.split[0].summary(),
+        fill: plant.split[1].summary(),
+        send_and_notify: plant.split[2].summary(),
+        zeroing_hot: zeroing_hot(),
+        waitset_setup_ns: sum(|r| r.waitset_setup_ns) / reports.len().max(1) as u64,
+        sleep_ticks: sum(|r| r.cpu_samples[Mode::Sleep.idx()]),
+        sleep_fallbacks: sum(|r| r.fallbacks),
+        sleep_polls: sum(|r| r.polls),
+        skipped: sum(|r| r.skipped),
+        gaps: reports
+            .iter()
+            .flat_map(|r| r.gaps.iter().map(|t| (r.index, *t)))
+            .take(KEPT_GAPS)
+            .collect(),
+        stale: sum(|r| r.stale),
+        uds_drops: plant.uds_drops,
+        rusage_per_tick_ns: sum(|r| r.rusage_ns) as f64 / samples.max(1) as f64,
+    }
+}

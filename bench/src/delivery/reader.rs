@@ -1,0 +1,305 @@
+//! One reader process (`encircle-bench delivery-reader`): an agent host's share of the state
+//! sample, read in the mode the schedule gives each tick, its latency and CPU measured.
+
+use std::os::fd::OwnedFd;
+use std::process::ExitCode;
+use std::time::Duration;
+
+use encircle_runtime::clock::{monotonic_ns, Clock, MonotonicClock};
+use encircle_runtime::msg::{SwarmState, MAX_UAVS};
+use encircle_runtime::service::{
+    react, termination_requested, Domain, Flow, ReactEnd, Source, StateRx, Wake, AGENT_BUFFER,
+};
+
+use super::sys::{recv_packet, rusage_ns, thread_cpu_ns, uds_connect, Received};
+use super::{
+    wire_len, Mode, ReaderArgs, ReaderReport, Schedule, HEADER, KEPT_GAPS, MAX_TIMEOUTS, PERIOD_NS,
+    RX_TIMEOUT,
+};
+
+pub fn reader_main(args: ReaderArgs) -> ExitCode {
+    match run_reader(&args) {
+        Ok(report) => match serde_json::to_string(&report) {
+            Ok(line) => {
+                println!("{line}");
+                ExitCode::SUCCESS
+            }
+            Err(e) => {
+                eprintln!("error: reader {}: {e}", args.index);
+                ExitCode::FAILURE
+            }
+        },
+        Err(e) => {
+            eprintln!("error: bench delivery reader {}: {e}", args.index);
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn run_reader(a: &ReaderArgs) -> Result<ReaderReport, String> {
+    let domain = Domain::new(&a.domain, a.readers, false).map_err(|e| e.to_string())?;
+    let node = domain
+        .node(&format!("reader-{}", a.index))
+        .map_err(|e| e.to_string())?;
+    let rx = domain
+        .state_rx(&node, AGENT_BUFFER)
+        .map_err(|e| e.to_string())?;
+    let waitset_setup_ns = waitset_setup_cost(&rx);
+    let socket = uds_connect(&a.socket)?;
+    let mut buf = Box::new(SwarmState::default());
+    let mut r = Reader::new(a);
+    r.report.waitset_setup_ns = waitset_setup_ns;
+    r.cpu_mark = thread_cpu_ns();
+    while !r.done && !termination_requested() {
+        match r.sched.mode(r.next) {
+            Mode::Wait => r.wait_block(&rx)?,
+            Mode::Sleep => r.sleep_tick(&rx)?,
+            Mode::Uds => r.uds_tick(&socket, &mut buf)?,
+        }
+    }
+    tracing::debug!(
+        reader = a.index,
+        next = r.next,
+        end = ?r.end,
+        termination = termination_requested(),
+        "reader ends"
+    );
+    r.report.rusage_ns = rusage_ns();
+    Ok(r.report)
+}
+
+/// Thread CPU of one `react` call that builds a WaitSet, waits with a zero time-out and tears it
+/// down, averaged over a few calls.
+fn waitset_setup_cost(rx: &StateRx) -> u64 {
+    const TRIES: u64 = 20;
+    let t0 = thread_cpu_ns();
+    for _ in 0..TRIES {
+        let source = Source {
+            listener: rx.listener(),
+            deadline: None,
+        };
+        let _ = react(&[source], Duration::ZERO, |_| Flow::Stop);
+    }
+    thread_cpu_ns().saturating_sub(t0) / TRIES
+}
+
+/// A reader's state: what it expects next, and what it measured. Allocated in [`Reader::new`].
+struct Reader {
+    sched: Schedule,
+    /// Its share of the UAVs.
+    lo: usize,
+    hi: usize,
+    lead_ns: u64,
+    poll_max_ns: u64,
+    /// The next tick it expects.
+    next: u64,
+    /// The plant's tick epoch, from the first sample's `ideal_ns`.
+    epoch: Option<u64>,
+    done: bool,
+    /// Why it is done.
+    end: Option<&'static str>,
+    /// Thread CPU at the end of the last processed sample.
+    cpu_mark: u64,
+    timeouts: u32,
+    sink: f64,
+    report: ReaderReport,
+}
+
+impl Reader {
+    fn new(a: &ReaderArgs) -> Self {
+        let share = |i: usize| i * a.n / a.readers.max(1);
+        let capacity = a.ticks as usize + 1;
+        Self {
+            sched: Schedule::new(a.wake, a.block),
+            lo: share(a.index),
+            hi: share(a.index + 1),
+            lead_ns: a.lead_us * 1000,
+            poll_max_ns: a.poll_max_us * 1000,
+            next: 0,
+            epoch: None,
+            done: false,
+            end: None,
+            cpu_mark: 0,
+            timeouts: 0,
+            sink: 0.0,
+            report: ReaderReport {
+                index: a.index,
+                latency_ns: std::array::from_fn(|_| Vec::with_capacity(capacity)),
+                gaps: Vec::with_capacity(KEPT_GAPS),
+                ..Default::default()
+            },
+        }
+    }
+
+    fn finish(&mut self, why: &'static str) {
+        self.done = true;
+        self.end = Some(why);
+    }
+
+    /// Reads this reader's share of `s`, stamps the latency and charges the CPU since the last
+    /// sample to the mode of `s`'s tick.
+    fn on_sample(&mut self, s: &SwarmState) {
+        if s.is_end() {
+            self.finish("end sample");
+            return;
+        }
+        let t = s.tick;
+        if t < self.next {
+            self.report.stale += 1;
+            return;
+        }
+        let hi = self.hi.min(s.n as usize);
+        let lo = self.lo.min(hi);
+        let sum: f64 = s.uavs[lo..hi].iter().map(|u| u.x + u.y + u.vx + u.vy).sum();
+        let now = monotonic_ns();
+        self.sink += std::hint::black_box(sum);
+        let cpu = thread_cpu_ns();
+        if t > self.next && self.report.gaps.len() < KEPT_GAPS {
+            self.report.gaps.push(t);
+        }
+        self.report.skipped += t - self.next;
+        self.report.samples += 1;
+        self.next = t + 1;
+        self.timeouts = 0;
+        if self.epoch.is_none() && s.ideal_ns >= t * PERIOD_NS {
+            self.epoch = Some(s.ideal_ns - t * PERIOD_NS);
+        }
+        if t >= self.sched.warm_up() {
+            let m = self.sched.mode(t).idx();
+            let lat = &mut self.report.latency_ns[m];
+            if lat.len() < lat.capacity() {
+                lat.push(now.saturating_sub(s.publish_ns));
+            }
+            self.report.cpu_ns[m] += cpu.saturating_sub(self.cpu_mark);
+            self.report.cpu_samples[m] += 1;
+        }
+        self.cpu_mark = cpu;
+    }
+
+    /// Processes every buffered iceoryx2 sample; returns how many.
+    fn drain_samples(&mut self, rx: &StateRx) -> Result<usize, String> {
+        let mut count = 0;
+        while let Some(s) = rx.receive().map_err(|e| e.to_string())? {
+            self.on_sample(s.payload());
+            count += 1;
+        }
+        Ok(count)
+    }
+
+    fn timed_out(&mut self) -> Result<(), String> {
+        self.timeouts += 1;
+        if self.timeouts >= MAX_TIMEOUTS {
+            return Err(format!("no state sample for {MAX_TIMEOUTS} s"));
+        }
+        Ok(())
+    }
+
+    /// A block of WaitSet ticks: one WaitSet (the agents' `react` loop) until the next tick
+    /// expected belongs to another mode.
+    fn wait_block(&mut self, rx: &StateRx) -> Result<(), String> {
+        drain_listener(rx)?;
+        self.drain_samples(rx)?;
+        if self.done || self.sched.mode(self.next) != Mode::Wait {
+            return Ok(());
+        }
+        let mut failure = None;
+        let source = Source {
+            listener: rx.listener(),
+            deadline: None,
+        };
+        let end = react(&[source], RX_TIMEOUT, |wake| {
+            let step = match wake {
+                Wake::Event { .. } => self.drain_samples(rx).map(|_| ()),
+                Wake::MissedDeadline { .. } | Wake::Timeout => self.timed_out(),
+            };
+            if let Err(e) = step {
+                failure = Some(e);
+                return Flow::Stop;
+            }
+            if self.done || self.sched.mode(self.next) != Mode::Wait {
+                Flow::Stop
+            } else {
+                Flow::Continue
+            }
+        })
+        .map_err(|e| e.to_string())?;
+        // The tear-down belongs to this block, not to the next mode's first tick.
+        let cpu = thread_cpu_ns();
+        if self.next > self.sched.warm_up() {
+            self.report.cpu_ns[Mode::Wait.idx()] += cpu.saturating_sub(self.cpu_mark);
+        }
+        self.cpu_mark = cpu;
+        if end == ReactEnd::TerminationRequest {
+            self.finish("termination request (WaitSet)");
+        }
+        failure.map_or(Ok(()), Err)
+    }
+
+    /// One sleep + poll tick: sleep until `lead` before the tick's known time, then yield-poll;
+    /// block on the listener if the sample is more than `poll_max` late.
+    fn sleep_tick(&mut self, rx: &StateRx) -> Result<(), String> {
+        // Wake-ups of earlier samples, so that none is left for a later WaitSet block.
+        drain_listener(rx)?;
+        if self.drain_samples(rx)? > 0 {
+            return Ok(());
+        }
+        let Some(epoch) = self.epoch else {
+            return self.block_until_sample(rx);
+        };
+        let due = epoch + self.next * PERIOD_NS;
+        MonotonicClock::default().sleep_until(due.saturating_sub(self.lead_ns));
+        let give_up = due + self.poll_max_ns;
+        while self.drain_samples(rx)? == 0 {
+            if monotonic_ns() > give_up {
+                self.report.fallbacks += 1;
+                return self.block_until_sample(rx);
+            }
+            self.report.polls += 1;
+            std::thread::yield_now();
+        }
+        Ok(())
+    }
+
+    /// Blocks on the state event until a sample arrives (bounded).
+    fn block_until_sample(&mut self, rx: &StateRx) -> Result<(), String> {
+        while self.drain_samples(rx)? == 0 {
+            let woken = rx
+                .listener()
+                .timed_wait(|_| {}, RX_TIMEOUT)
+                .map_err(|e| format!("waiting on the state event: {e:?}"))?;
+            if termination_requested() {
+                self.finish("termination request");
+                return Ok(());
+            }
+            if woken == 0 {
+                self.timed_out()?;
+            }
+        }
+        Ok(())
+    }
+
+    /// One socket tick: block in `recv()` for one whole sample.
+    fn uds_tick(&mut self, fd: &OwnedFd, buf: &mut SwarmState) -> Result<(), String> {
+        match recv_packet(fd, buf)? {
+            Received::Packet(len) => {
+                let n = buf.n as usize;
+                if len < HEADER || n > MAX_UAVS || len != wire_len(n) {
+                    return Err(format!("a {len}-byte packet does not hold {n} UAVs"));
+                }
+                self.on_sample(buf);
+            }
+            Received::TimedOut => self.timed_out()?,
+            Received::Interrupted => {}
+            Received::Closed => self.finish("socket closed"),
+        }
+        Ok(())
+    }
+}
+
+/// Takes every pending wake-up of the state event, without blocking.
+fn drain_listener(rx: &StateRx) -> Result<(), String> {
+    rx.listener()
+        .try_wait(|_| {})
+        .map(|_| ())
+        .map_err(|e| format!("draining the state event: {e:?}"))
+}

@@ -1,0 +1,107 @@
+//! `encircle-bench`: the benchmarks, apart from the `encircle` binary users run. Each prints its
+//! figures against a baseline measured in the same run; speed is measured here, never asserted
+//! in tests. The benchmarks that start whole runs start the `encircle` binary next to this one.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+
+mod delivery;
+mod encircle;
+mod hostile;
+mod link;
+mod monitor;
+mod scaling;
+mod soak;
+mod solve;
+
+#[derive(Parser)]
+#[command(
+    name = "encircle-bench",
+    version,
+    about = "Benchmarks that print ratios against a baseline measured in the same run"
+)]
+struct Cli {
+    #[command(subcommand)]
+    what: What,
+}
+
+#[derive(Subcommand, Debug)]
+enum What {
+    /// LMPC solve time: the solver built once and updated in place, against a fresh solver per
+    /// release, on the same QPs of the paper case flown in closed loop (no IPC).
+    Lmpc {
+        /// Scenario file (default: the built-in paper case).
+        scenario: Option<PathBuf>,
+        /// Simulated seconds to fly.
+        #[arg(long, default_value_t = 240.0)]
+        seconds: f64,
+    },
+    /// NMPC solve time on the paper's NMPC case flown in closed loop (no IPC): the real-time
+    /// iteration flies, and a full SQP under its budget solves the same releases alongside.
+    Nmpc {
+        /// Scenario file (default: scenarios/paper-nmpc.toml).
+        scenario: Option<PathBuf>,
+        /// Simulated seconds to fly.
+        #[arg(long, default_value_t = 240.0)]
+        seconds: f64,
+    },
+    /// What the monitor costs the loops: realtime runs of the paper case with and without a
+    /// monitor, alternated in one benchmark run, compared by the response time the plant itself
+    /// measures (state publish → setpoint publish).
+    Monitor {
+        /// Realtime seconds per run.
+        #[arg(long, default_value_t = 10.0)]
+        seconds: f64,
+        /// Pairs of runs (with, without).
+        #[arg(long, default_value_t = 2)]
+        rounds: usize,
+    },
+    /// State delivery to P reader processes at 100 Hz: iceoryx2 zero-copy against a Unix-socket
+    /// baseline, and the readers' wake-up strategies (WaitSet, sleep + yield-poll), in one run.
+    Delivery(delivery::Args),
+    /// CPU time per control period of whole realtime runs as N grows, the fitted slope, and the
+    /// largest N that met every MPC deadline.
+    Scaling(scaling::Args),
+    /// What the Zenoh link costs: round trips of agents across it against one beside the plant,
+    /// in the same realtime runs.
+    Link(link::Args),
+    /// Crash hygiene: K cycles of start a run, SIGKILL a random process of it, start the next;
+    /// the files left after the last clean-up, unreadable records, clean-up times.
+    Soak(soak::Args),
+    /// Test-only: a hostile peer on a run's services (tests/tests/hostile.rs).
+    #[command(hide = true)]
+    Hostile(hostile::Args),
+    /// One reader process of `delivery` (started by it).
+    #[command(hide = true)]
+    DeliveryReader(delivery::ReaderArgs),
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let _logs = encircle_tools::init_logging();
+    match cli.what {
+        What::Lmpc { scenario, seconds } => solve::lmpc(scenario, seconds),
+        What::Nmpc { scenario, seconds } => solve::nmpc(scenario, seconds),
+        What::Monitor { seconds, rounds } => monitor::main(seconds, rounds),
+        What::Delivery(a) => delivery::main(a),
+        What::Scaling(a) => scaling::main(a),
+        What::Link(a) => link::main(a),
+        What::Soak(a) => soak::main(a),
+        What::DeliveryReader(a) => delivery::reader_main(a),
+        What::Hostile(a) => hostile::main(a),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use clap::CommandFactory;
+
+    /// clap checks a command line's consistency only in debug builds, when it is first parsed:
+    /// this checks it in every build.
+    #[test]
+    fn the_command_line_is_consistent() {
+        super::Cli::command().debug_assert();
+    }
+}

@@ -1,0 +1,555 @@
+//! The monitor's book: everything it learns from the run's samples, with no IPC and no clock.
+//! The loop in `live` feeds it what it reads, with the wall time of each read, and writes what
+//! the book decides (fault events, the summary) to the record.
+
+use encircle_record::metrics::{gaps_settle, FormationMetrics};
+use encircle_record::{FaultEvent, Summary, UavRef};
+use encircle_runtime::msg::{
+    flags, FaultCommand, FaultKind, Lifecycle, Setpoint, SwarmState, NO_SETPOINT,
+};
+use encircle_runtime::scenario::{Mode, Scenario};
+use encircle_runtime::timing::{Contract, DeadlineBook, LatencyHistogram, TimingSummary};
+
+use crate::faults::Faults;
+use crate::reactions::{Hostile, Reactions};
+
+/// Ticks of state times kept for matching setpoints to their state.
+const PUBLISH_RING: usize = 1024;
+
+/// What the book made of one setpoint, for its record.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Answer {
+    /// Sim time of the state tick the setpoint answers, ns.
+    pub tick_ns: u64,
+    /// State publish → setpoint publish (a round trip for a far agent), ns; `None` for a skip or
+    /// a setpoint without a state stamp.
+    pub response_ns: Option<u64>,
+}
+
+/// The run's deadline book, control metrics, reactions and faults. All per-UAV memory is
+/// allocated in [`Book::new`].
+pub struct Book {
+    run_id: String,
+    scenario: String,
+    mode: Mode,
+    n: usize,
+    tick_ns: u64,
+    tick_s: f64,
+    /// No state sample for this long (wall ns) means the plant is lost.
+    lost_after_ns: u64,
+    contract: Contract,
+    metrics: FormationMetrics,
+    deadlines: DeadlineBook,
+    solve_all: LatencyHistogram,
+    inner_all: LatencyHistogram,
+    mpc_all: LatencyHistogram,
+    /// (tick, t_ns) of recent state samples, indexed by tick mod PUBLISH_RING.
+    published: Vec<(u64, u64)>,
+    /// Per UAV: 1 + the newest tick of a (non-skip) setpoint taken, 0 before the first.
+    taken: Vec<u64>,
+    /// Per UAV, from the final state: 1 + the tick of the newest setpoint the plant took.
+    owed: Vec<u64>,
+    fallbacks: u64,
+    failsafe_ticks: u64,
+    /// Wall time of the first and of the newest state sample, ns.
+    first_wall: Option<u64>,
+    last_wall: u64,
+    ticks: u64,
+    /// Sim time of the newest state sample, ns: "now" for a live injection.
+    sim_ns: u64,
+    complete: bool,
+    plant_silences: u64,
+    reactions: Reactions,
+    /// What no reader may take (docs/ARCHITECTURE.md §5.1), checked before anything else.
+    hostile: Hostile,
+    faults: Faults,
+    /// No state sample for longer than `lost_after_ns`: `plant_lost` was reported.
+    plant_lost: bool,
+}
+
+impl Book {
+    /// The book of run `run_id` of `scenario`, which `finish` holds to `contract`.
+    pub fn new(scenario: &Scenario, run_id: &str, contract: Contract) -> Self {
+        let n = scenario.swarm.n;
+        let tick_ns = scenario.tick_ns();
+        let mut deadlines = DeadlineBook::new(
+            n,
+            scenario.ticks_per_control(),
+            scenario.mpc_deadline_ticks(),
+            tick_ns,
+        );
+        deadlines.set_far(&scenario.deploy.far_agents);
+        // The plant is lost after a setpoint timeout without a sample; in lockstep it may wait
+        // that long for a silent agent on purpose, so allow for that too.
+        let lockstep = scenario.timing.mode == Mode::Lockstep;
+        let wait = if lockstep {
+            scenario.timing.lockstep_timeout
+        } else {
+            0.0
+        };
+        Self {
+            run_id: run_id.into(),
+            scenario: scenario.name.clone(),
+            mode: scenario.timing.mode,
+            n,
+            tick_ns,
+            tick_s: scenario.tick_s(),
+            lost_after_ns: ((scenario.timing.setpoint_timeout + wait) * 1e9) as u64,
+            contract,
+            metrics: FormationMetrics::new(n, scenario.swarm.r_d, scenario.swarm.phi_d),
+            deadlines,
+            solve_all: LatencyHistogram::new(10_000_000_000),
+            inner_all: LatencyHistogram::new(10_000_000_000),
+            mpc_all: LatencyHistogram::new(10_000_000_000),
+            published: vec![(u64::MAX, 0); PUBLISH_RING],
+            taken: vec![0; n],
+            owed: vec![0; n],
+            fallbacks: 0,
+            failsafe_ticks: 0,
+            first_wall: None,
+            last_wall: 0,
+            ticks: 0,
+            sim_ns: 0,
+            complete: false,
+            plant_silences: 0,
+            reactions: Reactions::new(n),
+            hostile: Hostile::new(n, tick_ns),
+            faults: Faults::new(&scenario.fault),
+            plant_lost: false,
+        }
+    }
+
+    /// A state sample, read at wall time `now_ns`: its releases, metrics, reactions, and the
+    /// timeline's faults whose onset it reaches. Returns false for a sample rejected as hostile
+    /// input, which is only counted (and must not be recorded).
+    pub fn on_state(&mut self, s: &SwarmState, now_ns: u64) -> bool {
+        let faults = &mut self.faults;
+        if !self.hostile.state(s, |e| {
+            let t = (e.t * 1e9) as u64;
+            faults.emit(e, t)
+        }) {
+            return false;
+        }
+        self.published[(s.tick as usize) % PUBLISH_RING] = (s.tick, s.t_ns);
+        if std::mem::take(&mut self.plant_lost) {
+            let mut e = reaction(s.t_ns, "plant_back", s.tick);
+            e.gap_s = Some(now_ns.saturating_sub(self.last_wall) as f64 / 1e9);
+            self.faults.emit(e, s.t_ns);
+        }
+        self.first_wall.get_or_insert(now_ns);
+        self.last_wall = now_ns;
+        self.ticks = s.tick;
+        self.sim_ns = s.t_ns;
+        self.faults.due(s.t_ns);
+        self.failsafe_ticks += s.active().iter().filter(|u| u.has(flags::FAILSAFE)).count() as u64;
+        self.deadlines.on_state(s, |_| {});
+        let formation = self.metrics.observe(s);
+        self.faults.recovery.observe(&formation);
+        let faults = &mut self.faults;
+        self.reactions.on_state(s, |e| faults.emit(e, s.t_ns));
+        if s.is_end() {
+            self.complete = true;
+            // What the plant took last, per UAV: the record must hold it too.
+            for (owed, u) in self.owed.iter_mut().zip(s.active()) {
+                *owed = if u.setpoint_tick == NO_SETPOINT {
+                    0
+                } else {
+                    u.setpoint_tick + 1
+                };
+            }
+        }
+        true
+    }
+
+    /// A setpoint of the service of UAV `uav`, received at wall time `recv_ns` (on the plant
+    /// host's clock): its response time, solve time and reactions; `None` for a setpoint
+    /// rejected as hostile input, which is only counted (and must not be recorded).
+    pub fn on_setpoint(&mut self, uav: usize, sp: &Setpoint, recv_ns: u64) -> Option<Answer> {
+        let faults = &mut self.faults;
+        if !self.hostile.setpoint(uav, sp, |e| {
+            let t = (e.t * 1e9) as u64;
+            faults.emit(e, t)
+        }) {
+            return None;
+        }
+        if !sp.is_skip() {
+            if let Some(seen) = self.taken.get_mut(uav) {
+                *seen = (*seen).max(sp.tick + 1);
+            }
+        }
+        // A skip answers `reply_tick`; it holds no computation of its own.
+        let tick = if sp.is_skip() { sp.reply_tick } else { sp.tick };
+        let slot = self.published[(tick as usize) % PUBLISH_RING];
+        let tick_ns = if slot.0 == tick {
+            slot.1
+        } else {
+            tick * self.tick_ns
+        };
+        let response_ns = self.deadlines.on_setpoint(sp, recv_ns);
+        if sp.is_mpc() {
+            self.solve_all.record(sp.solve_ns);
+            if sp.is_fallback() {
+                self.fallbacks += 1;
+            }
+        }
+        if let Some(r) = response_ns {
+            if sp.is_mpc() {
+                self.mpc_all.record(r)
+            } else {
+                self.inner_all.record(r)
+            }
+        }
+        let faults = &mut self.faults;
+        self.reactions
+            .on_setpoint(sp, tick_ns, |e| faults.emit(e, tick_ns));
+        Some(Answer {
+            tick_ns,
+            response_ns,
+        })
+    }
+
+    /// An injection of `kind` from the `fault` service, at the sim time of the newest state
+    /// sample.
+    pub fn on_fault(&mut self, kind: FaultKind, cmd: &FaultCommand) {
+        self.faults.received(kind, cmd, self.sim_ns);
+    }
+
+    /// An event of the `lifecycle` service (a process exit or restart, a link or side event), at
+    /// the sim time of the newest state sample.
+    pub fn on_lifecycle(&mut self, event: Lifecycle) {
+        self.faults.lifecycle(event, self.sim_ns);
+    }
+
+    /// The state did not arrive within its deadline (5 plant periods).
+    pub fn on_silence(&mut self) {
+        if self.started() && !self.complete {
+            self.plant_silences += 1;
+        }
+    }
+
+    /// The loop woke at wall time `now_ns`: a plant silent for longer than the plant-lost
+    /// limit is reported once, as `plant_lost`.
+    pub fn on_wake(&mut self, now_ns: u64) {
+        if self.started()
+            && !self.complete
+            && !self.plant_lost
+            && now_ns.saturating_sub(self.last_wall) > self.lost_after_ns
+        {
+            self.plant_lost = true;
+            let e = reaction(self.sim_ns, "plant_lost", self.ticks);
+            self.faults.emit(e, self.sim_ns);
+        }
+    }
+
+    /// The fault events decided since the last call, with their log time (sim ns), in order.
+    pub fn events(&mut self) -> std::vec::Drain<'_, (FaultEvent, u64)> {
+        self.faults.out.drain(..)
+    }
+
+    /// The deadline book: per agent and loop, releases, responses and misses so far.
+    pub fn deadlines(&self) -> &DeadlineBook {
+        &self.deadlines
+    }
+
+    /// The change in misses since the last call, per agent: MPC, inner.
+    pub fn take_new_misses(&mut self) -> Vec<[u64; 2]> {
+        self.deadlines
+            .agents
+            .iter_mut()
+            .map(|a| [a.mpc.take_new_misses(), a.inner.take_new_misses()])
+            .collect()
+    }
+
+    pub fn timing(&self) -> TimingSummary {
+        self.deadlines.summary()
+    }
+
+    /// Misses so far, over all agents and loops.
+    pub fn misses(&self) -> u64 {
+        let a = &self.deadlines.agents;
+        a.iter().map(|a| a.mpc.misses + a.inner.misses).sum()
+    }
+
+    /// The worst current errors over the live UAVs: |r − R_D|, |φ̇ − φ_D|, |gap − 2π/n_live|.
+    pub fn worst_now(&self) -> [f64; 3] {
+        self.metrics.worst_now()
+    }
+
+    /// The tick of the newest state sample.
+    pub fn tick(&self) -> u64 {
+        self.ticks
+    }
+
+    /// Sim time of the newest state sample, ns.
+    pub fn sim_ns(&self) -> u64 {
+        self.sim_ns
+    }
+
+    /// A state sample has arrived.
+    pub fn started(&self) -> bool {
+        self.first_wall.is_some()
+    }
+
+    /// The plant's last sample has arrived.
+    pub fn complete(&self) -> bool {
+        self.complete
+    }
+
+    /// Whether, at wall time `now_ns`, the run has started and not ended, and no state sample
+    /// came for more than `ns`.
+    pub fn silent_for(&self, now_ns: u64, ns: u64) -> bool {
+        self.started() && !self.complete && now_ns.saturating_sub(self.last_wall) > ns
+    }
+
+    /// UAVs whose last setpoint taken by the plant has not been received yet.
+    pub fn owed_setpoints(&self) -> usize {
+        (0..self.n)
+            .filter(|&i| self.taken[i] < self.owed[i])
+            .count()
+    }
+
+    /// The run's summary.
+    pub fn finish(mut self) -> Summary {
+        let results = self.metrics.results();
+        let gaps_settle_s = gaps_settle(&results);
+        let timing = self.deadlines.summary();
+        let violations = timing.violations(&self.contract, self.tick_s);
+        let faults = self.faults.reports();
+        // Setpoints are taken after the states they answer; list the reactions in sim time.
+        let mut reactions = std::mem::take(&mut self.faults.reactions);
+        reactions.sort_by(|a, b| a.t.total_cmp(&b.t));
+        Summary {
+            run_id: self.run_id,
+            scenario: self.scenario,
+            mode: self.mode.as_str().into(),
+            n: self.n,
+            complete: self.complete,
+            ticks: self.ticks,
+            sim_time_s: self.metrics.last_t,
+            wall_time_s: self
+                .first_wall
+                .map(|f| (self.last_wall - f) as f64 / 1e9)
+                .unwrap_or(0.0),
+            n_live: self.metrics.last().n_live,
+            formation_settle_s: self.metrics.formation_settle(),
+            uavs: results,
+            gaps_settle_s,
+            faults,
+            reactions,
+            reaction_counts: std::mem::take(&mut self.faults.counts),
+            solve_time: self.solve_all.summary(),
+            response_time_inner: self.inner_all.summary(),
+            response_time_mpc: self.mpc_all.summary(),
+            solver_fallbacks: self.fallbacks,
+            lost_state_samples: timing.plant.unseen_ticks,
+            failsafe_ticks: self.failsafe_ticks,
+            plant_silences: self.plant_silences,
+            timing,
+            violations,
+        }
+    }
+}
+
+/// A reaction of the monitor about the plant, at sim time `t_ns` and tick `tick`.
+fn reaction(t_ns: u64, kind: &'static str, tick: u64) -> FaultEvent {
+    let mut e = FaultEvent::new(
+        t_ns as f64 / 1e9,
+        encircle_record::event::REACTION,
+        kind,
+        UavRef::Plant,
+        "monitor",
+    );
+    e.tick = Some(tick);
+    e
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use encircle_runtime::msg::{run_flags, setpoint_flags, SetpointKind, NO_SETPOINT};
+    use encircle_runtime::scenario::ScenarioSource;
+
+    const MS: u64 = 1_000_000;
+    /// CLOCK_MONOTONIC of tick 0.
+    const BASE: u64 = 5_000 * MS;
+
+    fn scenario() -> Scenario {
+        let text = "[swarm]\nn = 2\n\n[timing]\nmode = \"realtime\"\n\n[plant]\ninitial = [[1.5, 0.0], [-1.5, 0.0]]\n";
+        ScenarioSource::from_str("book.toml", text)
+            .unwrap()
+            .load()
+            .unwrap()
+    }
+
+    /// The realtime sample of tick `j` (10 ms a tick, published on time), each UAV holding the
+    /// setpoint of the previous tick and the newest MPC release before it.
+    fn sample(j: u64) -> Box<SwarmState> {
+        let mut s = Box::new(SwarmState::default());
+        s.tick = j;
+        s.t_ns = j * 10 * MS;
+        s.n = 2;
+        (s.ideal_ns, s.wake_ns, s.publish_ns) = (BASE + s.t_ns, BASE + s.t_ns, BASE + s.t_ns);
+        for (i, u) in s.uavs.iter_mut().take(2).enumerate() {
+            let a = i as f64 * std::f64::consts::PI + 0.0015 * j as f64;
+            (u.x, u.y) = (1.5 * a.cos(), 1.5 * a.sin());
+            u.flags = flags::ACTIVE;
+            u.stamp_tick = j;
+            (u.setpoint_tick, u.setpoint_mpc_tick) = match j {
+                0 => (NO_SETPOINT, NO_SETPOINT),
+                _ => (j - 1, (j - 1) / 10 * 10),
+            };
+        }
+        s
+    }
+
+    fn inner(uav: u32, j: u64) -> Setpoint {
+        let published = BASE + j * 10 * MS;
+        Setpoint {
+            uav,
+            kind: SetpointKind::Inner as u32,
+            tick: j,
+            reply_tick: j,
+            state_publish_ns: published,
+            release_ns: published + MS / 20,
+            publish_ns: published + MS / 5,
+            ..Default::default()
+        }
+    }
+
+    /// 0.5 s of a two-UAV run: UAV 1 answers tick 24 late and never has its MPC release 20
+    /// held; the plant publishes tick 40 1 ms after tick 39 (catching up), before UAV 0's answer
+    /// to 39 reaches it.
+    fn run(book: &mut Book) -> Vec<Answer> {
+        let mut answers = Vec::new();
+        for j in 0..=50u64 {
+            let mut s = sample(j);
+            if j == 25 {
+                s.uavs[1].setpoint_tick = 23;
+            }
+            if (21..=30).contains(&j) {
+                s.uavs[1].setpoint_mpc_tick = 10;
+            }
+            if j == 40 {
+                s.publish_ns = BASE + 391 * MS;
+                s.uavs[0].setpoint_tick = 38;
+            }
+            if j == 50 {
+                s.run_flags |= run_flags::END;
+            }
+            book.on_state(&s, s.publish_ns + MS / 10);
+            answers.push(
+                book.on_setpoint(0, &inner(0, j), s.publish_ns + 3 * MS / 10)
+                    .unwrap(),
+            );
+            if j == 10 {
+                let mut sp = inner(0, j);
+                sp.kind = SetpointKind::Mpc as u32;
+                (sp.status, sp.flags, sp.solve_ns) = (5, setpoint_flags::FALLBACK, MS);
+                book.on_setpoint(0, &sp, s.publish_ns + MS).unwrap();
+            }
+            if j == 24 {
+                let mut sp = inner(1, j);
+                sp.kind = SetpointKind::Skip as u32;
+                answers.push(book.on_setpoint(1, &sp, s.publish_ns + MS).unwrap());
+            }
+        }
+        answers
+    }
+
+    #[test]
+    fn releases_responses_and_misses_come_from_the_plants_samples() {
+        let mut book = Book::new(&scenario(), "book", Contract::default());
+        let answers = run(&mut book);
+        // A setpoint's answer: its tick's sim time, and state publish → setpoint publish.
+        assert_eq!(
+            answers[3],
+            Answer {
+                tick_ns: 30 * MS,
+                response_ns: Some(MS / 5)
+            }
+        );
+        let skip = answers[25];
+        assert_eq!((skip.tick_ns, skip.response_ns), (240 * MS, None));
+        let t = book.timing();
+        let (a0, a1) = (&t.agents[0], &t.agents[1]);
+        // 50 inner releases (ticks 0..49, each decided by the next sample), and MPC releases at
+        // 0, 10, 20, 30, 40 (the end sample opens none).
+        for a in [a0, a1] {
+            assert_eq!((a.inner.releases, a.mpc.releases), (50, 5));
+        }
+        // UAV 1: its late answer to 24, and its MPC release 20 never held within D.
+        assert_eq!(
+            (a1.inner.misses, a1.inner.first_misses.clone()),
+            (1, vec![24])
+        );
+        assert_eq!((a1.mpc.misses, a1.mpc.first_misses.clone()), (1, vec![20]));
+        assert_eq!(a1.inner.plant_late + a1.mpc.plant_late, 0);
+        assert_eq!(a1.skips, 1);
+        // UAV 0: one miss, in the window the plant cut short.
+        assert_eq!((a0.inner.misses, a0.inner.plant_late), (1, 1));
+        assert_eq!((a0.mpc.misses, a0.inner.responses), (0, 49));
+        assert_eq!(book.misses(), 3);
+        assert_eq!(book.take_new_misses(), vec![[0, 1], [1, 1]]);
+        assert_eq!(book.take_new_misses(), vec![[0, 0], [0, 0]]);
+        // The fallback MPC setpoint is a reaction of the agent.
+        let events: Vec<_> = book.events().map(|(e, ns)| (e.kind, ns)).collect();
+        assert_eq!(events, vec![("fallback".into(), 100 * MS)]);
+        // UAV 1's last setpoint taken (tick 49) has not been received.
+        assert!(book.complete());
+        assert_eq!(book.owed_setpoints(), 1);
+    }
+
+    #[test]
+    fn the_summary_holds_the_book_and_the_contract() {
+        let mut book = Book::new(&scenario(), "book", Contract::default());
+        run(&mut book);
+        let s = book.finish();
+        assert_eq!(
+            (s.run_id.as_str(), s.mode.as_str(), s.n),
+            ("book", "realtime", 2)
+        );
+        assert!(s.complete);
+        assert_eq!((s.ticks, s.sim_time_s), (50, 0.5));
+        assert!((s.wall_time_s - 0.5).abs() < 1e-9, "{}", s.wall_time_s);
+        assert_eq!((s.timing.inner_misses, s.timing.mpc_misses), (2, 1));
+        assert_eq!(s.solver_fallbacks, 1);
+        assert_eq!(s.reaction_counts.get("fallback"), Some(&1));
+        assert_eq!((s.lost_state_samples, s.plant_silences), (0, 0));
+        let p50 = s.response_time_inner.p50_ns as f64;
+        assert!((p50 / (MS / 5) as f64 - 1.0).abs() < 0.01, "{p50}");
+        assert_eq!(s.solve_time.max_ns / 1000, MS / 1000);
+        // UAV 1's misses break the default contract; UAV 0's plant-late one is the plant's.
+        let v = &s.violations;
+        assert_eq!(v.len(), 2, "{v:?}");
+        assert!(v.iter().all(|v| v.starts_with("agent 1: 1 of")), "{v:?}");
+        assert!(v[0].contains("MPC releases missed"), "{v:?}");
+        assert_eq!(s.uavs.len(), 2);
+    }
+
+    #[test]
+    fn a_silent_plant_is_lost_once_and_back_with_its_gap() {
+        let sc = scenario();
+        let mut book = Book::new(&sc, "book", Contract::default());
+        book.on_silence();
+        book.on_wake(u64::MAX / 2);
+        assert_eq!(book.events().count(), 0, "nothing before the first sample");
+        let s = sample(0);
+        book.on_state(&s, BASE);
+        let lost_after = (sc.timing.setpoint_timeout * 1e9) as u64;
+        book.on_wake(BASE + lost_after);
+        assert_eq!(book.events().count(), 0, "not yet");
+        book.on_silence();
+        book.on_wake(BASE + lost_after + MS);
+        book.on_wake(BASE + lost_after + 2 * MS);
+        book.on_state(&sample(1), BASE + 2 * lost_after);
+        let events: Vec<_> = book.events().map(|(e, _)| e).collect();
+        let kinds: Vec<_> = events.iter().map(|e| e.kind.as_ref()).collect();
+        assert_eq!(kinds, ["plant_lost", "plant_back"]);
+        assert_eq!(events[0].uav, UavRef::Plant);
+        assert_eq!(events[1].gap_s, Some(2.0 * lost_after as f64 / 1e9));
+        assert!(book.silent_for(BASE + 3 * lost_after, MS));
+        let s = book.finish();
+        assert_eq!(s.plant_silences, 1);
+        assert_eq!(s.reaction_counts.get("plant_lost"), Some(&1));
+    }
+}

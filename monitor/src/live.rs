@@ -1,0 +1,314 @@
+//! The thin loop that drives the [`Book`]: it owns the iceoryx2 subscribers, the live view and
+//! the record writer, feeds the book every sample with the time it read it, and writes what the
+//! book decides.
+
+use std::path::Path;
+use std::time::Duration;
+
+use encircle_record::{Recorder, RunInfo, Summary};
+use encircle_runtime::clock::monotonic_ns;
+use encircle_runtime::msg::{control, Setpoint, SwarmState};
+use encircle_runtime::scenario::{Mode, Scenario};
+use encircle_runtime::service::{
+    react, ControlRx, Domain, FaultRx, Flow, LifecycleRx, ReactEnd, SetpointRx, Source, StateRx,
+    TransportError, Wake, RECORDER_BUFFER,
+};
+use encircle_runtime::timing::{DeadlineBook, Loop};
+
+use crate::book::Book;
+use crate::view::{show, Progress, View};
+use crate::MonitorError;
+
+/// After the final sample: how long the recorder waits for setpoints the plant took but it has
+/// not received yet.
+const END_GRACE: Duration = Duration::from_secs(1);
+
+/// The subscribers of the monitor's node.
+struct Ports {
+    setpoints: SetpointRx,
+    control: ControlRx,
+    faults: FaultRx,
+    lifecycle: LifecycleRx,
+    state: StateRx,
+}
+
+/// The book and the record it is written to.
+struct Sink {
+    book: Book,
+    rec: Option<Recorder>,
+    tick_ns: u64,
+    /// Timing messages every this many plant ticks (once per simulated second).
+    timing_every: u64,
+}
+
+impl Sink {
+    /// Writes the fault events the book decided since the last call.
+    fn events(&mut self) -> Result<(), MonitorError> {
+        for (e, log_ns) in self.book.events() {
+            if let Some(rec) = self.rec.as_mut() {
+                rec.fault(&e, log_ns)?;
+            }
+        }
+        Ok(())
+    }
+
+    fn state(&mut self, s: &SwarmState, now_ns: u64) -> Result<(), MonitorError> {
+        let accepted = self.book.on_state(s, now_ns);
+        self.events()?;
+        if !accepted {
+            return Ok(());
+        }
+        let Some(rec) = self.rec.as_mut() else {
+            return Ok(());
+        };
+        rec.state(s)?;
+        if s.ideal_ns > 0 {
+            let late = s.wake_ns.saturating_sub(s.ideal_ns);
+            rec.jitter(s.t_ns, s.tick, late, late > self.tick_ns)?;
+        }
+        if s.tick % self.timing_every == 0 || s.is_end() {
+            for (i, a) in self.book.deadlines().agents.iter().enumerate() {
+                for (lp, stats) in [(Loop::Mpc, &a.mpc), (Loop::Inner, &a.inner)] {
+                    rec.timing(lp, i, s.t_ns, stats)?;
+                }
+            }
+        }
+        Ok(())
+    }
+
+    fn setpoint(&mut self, uav: usize, sp: &Setpoint, recv_ns: u64) -> Result<(), MonitorError> {
+        let a = self.book.on_setpoint(uav, sp, recv_ns);
+        self.events()?;
+        let Some(a) = a else {
+            return Ok(());
+        };
+        if let Some(rec) = self.rec.as_mut() {
+            let link = DeadlineBook::round_trip(sp, recv_ns);
+            rec.setpoint(sp, a.tick_ns, a.response_ns, link)?;
+        }
+        Ok(())
+    }
+}
+
+impl Ports {
+    /// The injections and the lifecycle events. The lifecycle events are taken before the
+    /// injections and handled after them: a crash is injected before its signal is sent, so an
+    /// exit taken here finds its injection in the book.
+    fn faults(&self, sink: &mut Sink) -> Result<(), MonitorError> {
+        // Lifecycle events are rare: this stays empty, and allocates nothing, on almost every
+        // wake-up.
+        let mut events = Vec::new();
+        self.lifecycle.poll(|e| events.push(e))?;
+        self.faults
+            .poll(|kind, cmd| sink.book.on_fault(kind, cmd))?;
+        for e in events {
+            sink.book.on_lifecycle(e);
+        }
+        sink.events()
+    }
+
+    /// Every buffered setpoint of every UAV. Called after each state sample, not after a batch
+    /// of them: in lockstep a recorder that is behind keeps finding a next state (each one it
+    /// reads frees a slot for the plant's next), and would leave its setpoint buffers unread. A
+    /// buffer never read is not yet connected, and iceoryx2 drops what overflows it, even in
+    /// lockstep (docs/ARCHITECTURE.md §9).
+    fn setpoints(&self, sink: &mut Sink) -> Result<(), MonitorError> {
+        // Receipt times are this pass's, on this host's (the plant's) clock: round trips need no
+        // other clock.
+        let recv_ns = monotonic_ns();
+        for uav in 0..self.setpoints.len() {
+            let mut result = Ok(());
+            self.setpoints.drain(uav, |sp| {
+                if result.is_ok() {
+                    result = sink.setpoint(uav, sp, recv_ns);
+                }
+            })?;
+            result?;
+        }
+        Ok(())
+    }
+
+    /// Each state, then the setpoints that arrived with it, so that most setpoints find the
+    /// time of their tick (a later one falls back to tick × period, which is the same).
+    fn drain(&self, sink: &mut Sink) -> Result<(), MonitorError> {
+        while let Some(sample) = self.state.receive()? {
+            sink.state(sample.payload(), monotonic_ns())?;
+            drop(sample);
+            self.setpoints(sink)?;
+        }
+        self.setpoints(sink)
+    }
+
+    /// One wake-up of the loop: faults, states and setpoints, the plant-lost check, the record's
+    /// flush, the progress and (every second) the view.
+    fn step(&self, sink: &mut Sink, out: &mut Output, wake: Wake) -> Result<Flow, MonitorError> {
+        match wake {
+            Wake::Event { source: 1, id } if id == control::SHUTDOWN => return Ok(Flow::Stop),
+            Wake::Event { source: 1, .. } => return Ok(Flow::Continue),
+            Wake::MissedDeadline { source: 0 } => sink.book.on_silence(),
+            _ => {}
+        }
+        self.faults(sink)?;
+        self.drain(sink)?;
+        let now = monotonic_ns();
+        sink.book.on_wake(now);
+        sink.events()?;
+        if let Some(r) = sink.rec.as_mut() {
+            r.flush_due(sink.book.sim_ns(), now)?;
+        }
+        out.update(&mut sink.book, now);
+        Ok(if sink.book.complete() {
+            Flow::Stop
+        } else {
+            Flow::Continue
+        })
+    }
+
+    /// After the plant's last sample, the setpoints the plant took that have not arrived yet,
+    /// for at most [`END_GRACE`]: a setpoint reaches the plant's buffer and then the recorder's.
+    fn owed(&self, sink: &mut Sink) -> Result<(), MonitorError> {
+        let until = monotonic_ns() + END_GRACE.as_nanos() as u64;
+        while sink.book.owed_setpoints() > 0 && monotonic_ns() < until {
+            std::thread::sleep(Duration::from_millis(1));
+            self.setpoints(sink)?;
+        }
+        let missing = sink.book.owed_setpoints();
+        if missing > 0 {
+            tracing::warn!(
+                uavs = missing,
+                "the record lacks the last setpoint the plant took of some UAVs (not received within {END_GRACE:?})"
+            );
+        }
+        Ok(())
+    }
+}
+
+/// The view and the progress line.
+struct Output {
+    view: View,
+    progress: Option<Progress>,
+    tick_s: f64,
+    last_view: u64,
+}
+
+impl Output {
+    fn update(&mut self, book: &mut Book, now: u64) {
+        if let Some(p) = self.progress.as_mut() {
+            p.update(now, book.tick(), book.worst_now(), book.misses());
+        }
+        if now - self.last_view >= 1_000_000_000 {
+            self.last_view = now;
+            show(&mut self.view, book, self.tick_s, now);
+        }
+    }
+}
+
+/// Connects to the run, feeds `book` until the plant's last sample (or a shutdown), and
+/// returns the summary, also written to `record` if given.
+pub(crate) fn run(
+    scenario: &Scenario,
+    domain: &Domain,
+    record: Option<&Path>,
+    book: Book,
+    view: View,
+    progress: Option<Progress>,
+) -> Result<Summary, MonitorError> {
+    let lockstep = scenario.timing.mode == Mode::Lockstep;
+    let node = domain.node("monitor")?;
+    // In realtime the monitor also wakes on every setpoint; in lockstep it drains them with each
+    // state sample, which keeps it to one wake-up per tick.
+    let setpoints = domain.setpoint_rx(&node, scenario.swarm.n, RECORDER_BUFFER, !lockstep)?;
+    let control = domain.control_rx(&node)?;
+    let faults = domain.fault_rx(&node)?;
+    let lifecycle = domain.lifecycle_rx(&node)?;
+    let rec = match record {
+        Some(p) => Some(Recorder::create(
+            p,
+            &RunInfo::of(domain.run_id(), scenario),
+        )?),
+        None => None,
+    };
+    // Last: the plant starts on counting this subscriber.
+    let state = domain.state_rx(&node, RECORDER_BUFFER)?;
+    let ports = Ports {
+        setpoints,
+        control,
+        faults,
+        lifecycle,
+        state,
+    };
+    let mut sink = Sink {
+        book,
+        rec,
+        tick_ns: scenario.tick_ns(),
+        timing_every: scenario.plant.rate_hz.round().max(1.0) as u64,
+    };
+    let mut out = Output {
+        view,
+        progress,
+        tick_s: scenario.tick_s(),
+        last_view: monotonic_ns(),
+    };
+    let (end, error) = ports.react(&mut sink, &mut out);
+    // Whatever ended the loop, keep what arrived: the last faults and setpoints, then the summary.
+    let mut drained = ports.faults(&mut sink).and_then(|_| ports.drain(&mut sink));
+    if sink.book.complete() && drained.is_ok() {
+        drained = ports.owed(&mut sink);
+    }
+    if let Some(p) = out.progress.take() {
+        p.finish();
+    }
+    show(&mut out.view, &mut sink.book, out.tick_s, monotonic_ns());
+    let last_ns = sink.book.tick() * sink.tick_ns;
+    let summary = sink.book.finish();
+    if let Some(mut rec) = sink.rec {
+        rec.summary(&summary, last_ns)?;
+        rec.finish()?;
+    }
+    if let Some(e) = error {
+        return Err(e);
+    }
+    drained?;
+    end?;
+    Ok(summary)
+}
+
+impl Ports {
+    /// Waits on the state (with its deadline), the control events and, in realtime, the
+    /// setpoints, stepping at each wake-up until the run ends. Returns how the wait ended and
+    /// the error that stopped a step.
+    fn react(
+        &self,
+        sink: &mut Sink,
+        out: &mut Output,
+    ) -> (Result<ReactEnd, TransportError>, Option<MonitorError>) {
+        let state_deadline = Duration::from_nanos(sink.tick_ns * 5);
+        let mut sources = vec![
+            Source {
+                listener: self.state.listener(),
+                deadline: Some(state_deadline),
+            },
+            Source {
+                listener: self.control.listener(),
+                deadline: None,
+            },
+        ];
+        if let Some(l) = self.setpoints.listener() {
+            sources.push(Source {
+                listener: l,
+                deadline: None,
+            });
+        }
+        let mut error = None;
+        let end = react(&sources, Duration::from_millis(500), |wake| {
+            match self.step(sink, out, wake) {
+                Ok(flow) => flow,
+                Err(e) => {
+                    error = Some(e);
+                    Flow::Stop
+                }
+            }
+        });
+        (end, error)
+    }
+}

@@ -1,0 +1,474 @@
+//! The reactions the monitor derives from what the plant and the agents publish.
+
+use std::borrow::Cow;
+
+use encircle_record::{event, FaultEvent, UavRef};
+use encircle_runtime::accept::{
+    accept_setpoint, accept_state, answered_tick, Rejection, Rejections, REJECTIONS,
+};
+use encircle_runtime::msg::{flags, setpoint_flags, Setpoint, SwarmState, MAX_UAVS};
+use encircle_runtime::service::RECORDER_BUFFER;
+
+/// Sim time between two `input_rejected` reports of one reason while rejections go on.
+const REJECTION_REPORT_NS: u64 = 1_000_000_000;
+
+/// How far past the newest state this monitor has read a setpoint may answer and still be taken
+/// as from the present, ticks. The monitor reads states and setpoints from separate buffers of
+/// [`RECORDER_BUFFER`] samples each, so the plant can be that far ahead of its reading (in
+/// lockstep the plant runs on while the monitor works through its state buffer, and the agents
+/// answer the newer ticks). Only the plant, which knows what it published, can judge the present
+/// tick exactly; it rejects every answer to a tick it has not published. The monitor's own check
+/// catches what is beyond any lag it can have.
+const MONITOR_LAG_TICKS: u64 = 2 * RECORDER_BUFFER as u64;
+
+/// Hostile input on the transport (docs/ARCHITECTURE.md §5.1), seen by the monitor itself: it
+/// reads every state and every setpoint service, and applies to each message the checks its
+/// readers apply ([`accept_state`] as the agents do, [`accept_setpoint`] as the plant does), so
+/// a rejected message reaches neither the book nor the record. Reactions `input_rejected`
+/// (reason, cumulative count): at the first rejection of a reason, then at most once per sim
+/// second while the count grows, and on the plant's last sample; the last one of a reason holds
+/// its total. No allocation per message.
+pub struct Hostile {
+    n: usize,
+    tick_ns: u64,
+    accepted_tick: Option<u64>,
+    /// Per UAV: the newest tick a setpoint answered, and how many answering it were taken.
+    per_tick: Vec<(u64, u32)>,
+    counts: Rejections,
+    reported: [u64; REJECTIONS.len()],
+    reported_at: [u64; REJECTIONS.len()],
+}
+
+impl Hostile {
+    pub fn new(n: usize, tick_ns: u64) -> Self {
+        Self {
+            n: n.min(MAX_UAVS),
+            tick_ns,
+            accepted_tick: None,
+            per_tick: vec![(0, 0); n.min(MAX_UAVS)],
+            counts: Rejections::default(),
+            reported: [0; REJECTIONS.len()],
+            reported_at: [0; REJECTIONS.len()],
+        }
+    }
+
+    /// Whether state sample `s` may be read; reports rejections through `emit`.
+    pub fn state(&mut self, s: &SwarmState, mut emit: impl FnMut(FaultEvent)) -> bool {
+        match accept_state(self.accepted_tick, s, self.n, self.tick_ns) {
+            Ok(()) => {
+                self.accepted_tick = Some(s.tick);
+                self.report_due(s.t_ns, s.tick, s.is_end(), &mut emit);
+                true
+            }
+            Err(r) => {
+                self.reject(r, UavRef::All, &mut emit);
+                false
+            }
+        }
+    }
+
+    /// Whether setpoint `sp`, read from the service of UAV `uav`, may be read.
+    pub fn setpoint(
+        &mut self,
+        uav: usize,
+        sp: &Setpoint,
+        mut emit: impl FnMut(FaultEvent),
+    ) -> bool {
+        let Some(slot) = self.per_tick.get_mut(uav) else {
+            return false;
+        };
+        let answers = answered_tick(sp);
+        let taken = if answers <= slot.0 { slot.1 } else { 0 };
+        let newest = self.accepted_tick.unwrap_or(0) + MONITOR_LAG_TICKS;
+        match accept_setpoint(uav, newest, sp, taken) {
+            Ok(()) => {
+                *slot = (answers.max(slot.0), taken + 1);
+                true
+            }
+            Err(r) => {
+                self.reject(r, UavRef::One(uav as u32), &mut emit);
+                false
+            }
+        }
+    }
+
+    /// How many messages were rejected for `r`.
+    #[cfg(test)]
+    pub fn count(&self, r: Rejection) -> u64 {
+        self.counts.of(r)
+    }
+
+    fn reject(&mut self, r: Rejection, uav: UavRef, emit: &mut impl FnMut(FaultEvent)) {
+        if self.counts.count(r) {
+            tracing::warn!(reason = r.name(), "rejected a message from the transport (further ones are only counted, and recorded on /fault)");
+        }
+        if self.reported[r.index()] == 0 {
+            let t_ns = self.accepted_tick.unwrap_or(0) * self.tick_ns;
+            emit(self.event(r, uav, t_ns));
+        }
+    }
+
+    /// Reports the counts that grew, once a second or at the end.
+    fn report_due(&mut self, t_ns: u64, tick: u64, end: bool, emit: &mut impl FnMut(FaultEvent)) {
+        for r in REJECTIONS {
+            let i = r.index();
+            let due = end || t_ns >= self.reported_at[i] + REJECTION_REPORT_NS;
+            if self.counts.of(r) > self.reported[i] && due {
+                let mut e = self.event(r, UavRef::All, t_ns);
+                e.tick = Some(tick);
+                emit(e);
+            }
+        }
+    }
+
+    /// The reaction for reason `r` now, and marks its count reported.
+    fn event(&mut self, r: Rejection, uav: UavRef, t_ns: u64) -> FaultEvent {
+        let i = r.index();
+        self.reported[i] = self.counts.of(r);
+        self.reported_at[i] = t_ns;
+        let t = t_ns as f64 / 1e9;
+        let mut e = FaultEvent::new(t, event::REACTION, "input_rejected", uav, "monitor");
+        e.tick = self.accepted_tick;
+        e.reason = Some(Cow::Borrowed(r.name()));
+        e.count = Some(self.counts.of(r));
+        e
+    }
+}
+
+/// The reactions (docs/ARCHITECTURE.md §5) the monitor derives from what it reads: the plant's per-UAV flags
+/// and the validity of the published state, and the agents' setpoint flags. Only changes are
+/// reported. All memory is allocated in [`Reactions::new`]; a sample costs a few comparisons per
+/// UAV.
+pub struct Reactions {
+    uavs: Vec<Watch>,
+}
+
+#[derive(Debug, Clone, Copy, Default)]
+struct Watch {
+    /// Flags of the previous sample.
+    flags: u32,
+    failsafe_since: u64,
+    removed_since: u64,
+    /// The entry is invalid or stale, since `bad_since`.
+    bad: bool,
+    bad_since: u64,
+    /// The agent holds its last good command (setpoint HOLD), since `hold_since`.
+    hold: bool,
+    hold_since: u64,
+    /// In a run of FALLBACK setpoints.
+    fallback: bool,
+}
+
+impl Reactions {
+    pub fn new(n: usize) -> Self {
+        Self {
+            uavs: vec![Watch::default(); n.min(MAX_UAVS)],
+        }
+    }
+
+    /// The plant's reactions and the state's validity in sample `s`.
+    pub fn on_state(&mut self, s: &SwarmState, mut emit: impl FnMut(FaultEvent)) {
+        let t_ns = s.t_ns;
+        let t = t_ns as f64 / 1e9;
+        let lasted = |since: u64| Some(t_ns.saturating_sub(since) as f64 / 1e9);
+        for (i, u) in s.active().iter().enumerate().take(self.uavs.len()) {
+            let w = &mut self.uavs[i];
+            let uav = UavRef::One(i as u32);
+            let ev = |kind: &'static str, source: &'static str| {
+                let mut e = FaultEvent::new(t, event::REACTION, kind, uav, source);
+                e.tick = Some(s.tick);
+                e
+            };
+            let changed = u.flags ^ w.flags;
+            if changed != 0 {
+                if changed & flags::FAILSAFE != 0 {
+                    if u.has(flags::FAILSAFE) {
+                        w.failsafe_since = t_ns;
+                        emit(ev("failsafe_entered", "plant"));
+                    } else {
+                        let mut e = ev("failsafe_left", "plant");
+                        e.lasted_s = lasted(w.failsafe_since);
+                        emit(e);
+                    }
+                }
+                if changed & flags::REMOVED != 0 {
+                    if u.has(flags::REMOVED) {
+                        w.removed_since = t_ns;
+                        emit(ev("removed", "plant"));
+                    } else {
+                        let mut e = ev("rejoined", "plant");
+                        e.lasted_s = lasted(w.removed_since);
+                        emit(e);
+                    }
+                }
+                if changed & flags::INVALID_SETPOINT != 0 && u.has(flags::INVALID_SETPOINT) {
+                    emit(ev("setpoint_rejected", "plant"));
+                }
+                w.flags = u.flags;
+            }
+            let reason = if u.has(flags::INVALID_STATE) {
+                Some("flagged")
+            } else if !u.is_valid() {
+                Some("invalid")
+            } else if u.stamp_tick != s.tick {
+                Some("stale")
+            } else {
+                None
+            };
+            if reason.is_some() != w.bad {
+                w.bad = reason.is_some();
+                if let Some(r) = reason {
+                    w.bad_since = t_ns;
+                    let mut e = ev("state_invalid", "monitor");
+                    e.reason = Some(Cow::Borrowed(r));
+                    emit(e);
+                } else {
+                    let mut e = ev("state_valid_again", "monitor");
+                    e.lasted_s = lasted(w.bad_since);
+                    emit(e);
+                }
+            }
+        }
+    }
+
+    /// The agent's reactions in setpoint `sp`, which answers a state of sim time `t_ns`.
+    pub fn on_setpoint(&mut self, sp: &Setpoint, t_ns: u64, mut emit: impl FnMut(FaultEvent)) {
+        let Some(w) = self.uavs.get_mut(sp.uav as usize) else {
+            return;
+        };
+        let t = t_ns as f64 / 1e9;
+        let ev = |kind: &'static str| {
+            let mut e = FaultEvent::new(t, event::REACTION, kind, UavRef::One(sp.uav), "agent");
+            e.tick = Some(if sp.is_skip() { sp.reply_tick } else { sp.tick });
+            e
+        };
+        let hold = sp.flags & setpoint_flags::HOLD != 0;
+        // A skip for a dropped or late sample says nothing about a hold; a held skip does.
+        if (!sp.is_skip() || hold) && hold != w.hold {
+            w.hold = hold;
+            if hold {
+                w.hold_since = t_ns;
+                emit(ev("hold_entered"));
+            } else {
+                let mut e = ev("hold_left");
+                e.lasted_s = Some(t_ns.saturating_sub(w.hold_since) as f64 / 1e9);
+                emit(e);
+            }
+        }
+        if !sp.is_skip() {
+            let fallback = sp.flags & setpoint_flags::FALLBACK != 0;
+            if fallback && !w.fallback {
+                let mut e = ev("fallback");
+                e.status = Some(sp.status);
+                emit(e);
+            }
+            w.fallback = fallback;
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use encircle_runtime::msg::SetpointKind;
+
+    fn sample(tick: u64, n: usize) -> Box<SwarmState> {
+        let mut s = Box::new(SwarmState::default());
+        s.tick = tick;
+        s.t_ns = tick * 10_000_000;
+        s.n = n as u32;
+        for (i, u) in s.uavs.iter_mut().take(n).enumerate() {
+            u.x = 1.5 * (i as f64).cos();
+            u.y = 1.5 * (i as f64).sin();
+            u.flags = flags::ACTIVE;
+            u.stamp_tick = tick;
+        }
+        s
+    }
+
+    fn kinds(events: &[FaultEvent]) -> Vec<(u64, String, String)> {
+        events
+            .iter()
+            .map(|e| (e.tick.unwrap(), e.uav.to_string(), e.kind.to_string()))
+            .collect()
+    }
+
+    #[test]
+    fn reactions_are_the_changes_of_the_plants_flags_and_of_the_states_validity() {
+        let mut r = Reactions::new(2);
+        let mut out = Vec::new();
+        for tick in 0..100u64 {
+            let mut s = sample(tick, 2);
+            let u = &mut s.uavs[0];
+            if (20..60).contains(&tick) {
+                u.flags |= flags::FAILSAFE | flags::STALE_SETPOINT;
+            }
+            if (40..60).contains(&tick) {
+                u.flags |= flags::REMOVED;
+            }
+            if (70..72).contains(&tick) {
+                u.flags |= flags::INVALID_SETPOINT;
+            }
+            let u = &mut s.uavs[1];
+            if (10..15).contains(&tick) {
+                u.x = f64::NAN;
+            }
+            if (15..30).contains(&tick) {
+                u.stamp_tick = 14;
+            }
+            if (50..55).contains(&tick) {
+                u.y = 2.0e4;
+            }
+            r.on_state(&s, |e| out.push(e));
+        }
+        let k = |t: u64, u: &str, kind: &str| (t, u.to_string(), kind.to_string());
+        assert_eq!(
+            kinds(&out),
+            vec![
+                k(10, "1", "state_invalid"),
+                // NaN then a frozen stamp: one run of bad samples.
+                k(20, "0", "failsafe_entered"),
+                k(30, "1", "state_valid_again"),
+                k(40, "0", "removed"),
+                k(50, "1", "state_invalid"),
+                k(55, "1", "state_valid_again"),
+                k(60, "0", "failsafe_left"),
+                k(60, "0", "rejoined"),
+                k(70, "0", "setpoint_rejected"),
+            ]
+        );
+        assert_eq!(out[0].reason.as_deref(), Some("invalid"));
+        assert_eq!(out[2].lasted_s, Some(0.2));
+        assert_eq!(out[4].reason.as_deref(), Some("invalid"));
+        assert!((out[6].lasted_s.unwrap() - 0.4).abs() < 1e-9);
+        assert!((out[7].lasted_s.unwrap() - 0.2).abs() < 1e-9);
+        assert!(out.iter().all(|e| e.event == event::REACTION));
+        assert_eq!(out[1].source, "plant");
+
+        // A stuck sensor alone: the stamp freezes while the values stay valid.
+        let mut r = Reactions::new(1);
+        let mut out = Vec::new();
+        for tick in 0..10u64 {
+            let mut s = sample(tick, 1);
+            if tick >= 5 {
+                s.uavs[0].stamp_tick = 4;
+            }
+            r.on_state(&s, |e| out.push(e));
+        }
+        assert_eq!(kinds(&out), vec![k(5, "0", "state_invalid")]);
+        assert_eq!(out[0].reason.as_deref(), Some("stale"));
+    }
+
+    #[test]
+    fn hostile_input_is_rejected_counted_and_reported_with_its_count() {
+        let mut h = Hostile::new(2, 10_000_000);
+        let mut out = Vec::new();
+        let mut run = |s: &SwarmState, out: &mut Vec<FaultEvent>| h.state(s, |e| out.push(e));
+        let mut accepted = 0;
+        for tick in 0..300u64 {
+            accepted += run(&sample(tick, 2), &mut out) as u32;
+            // Every tick a hostile sample repeats an old tick.
+            accepted += run(&sample(tick / 2, 2), &mut out) as u32;
+        }
+        assert_eq!(accepted, 300);
+        let big = sample(300, 3);
+        assert!(!run(&big, &mut out));
+        let mut end = sample(301, 2);
+        end.run_flags = encircle_runtime::msg::run_flags::END;
+        assert!(run(&end, &mut out));
+        let last = |reason: &str| {
+            out.iter()
+                .filter(|e| e.reason.as_deref() == Some(reason))
+                .map(|e| e.count.unwrap())
+                .max()
+        };
+        assert!(out
+            .iter()
+            .all(|e| e.kind == "input_rejected" && e.source == "monitor"));
+        assert_eq!(last("too_many_uavs"), Some(1));
+        let back = h.count(Rejection::BackwardsTick) + h.count(Rejection::RepeatedTick);
+        assert_eq!(back, 300);
+        assert_eq!(
+            last("backwards_tick").unwrap() + last("repeated_tick").unwrap(),
+            back
+        );
+        // Reported at the first, about once per sim second, and at the end: never per message.
+        assert!(out.len() < 12, "{}", out.len());
+        // Setpoints: another UAV's, and one from the future. An answer to a tick the monitor has
+        // not read yet, but within its lag behind the plant, is of the present.
+        let sp = Setpoint {
+            uav: 1,
+            tick: 301,
+            reply_tick: 301,
+            ..Default::default()
+        };
+        assert!(h.setpoint(1, &sp, |_| {}));
+        assert!(!h.setpoint(0, &sp, |_| {}));
+        let newest = h.accepted_tick.unwrap();
+        let ahead = Setpoint {
+            tick: newest + MONITOR_LAG_TICKS,
+            reply_tick: newest + MONITOR_LAG_TICKS,
+            ..sp
+        };
+        assert!(h.setpoint(1, &ahead, |_| {}));
+        let future = Setpoint {
+            tick: newest + MONITOR_LAG_TICKS + 1,
+            reply_tick: newest + MONITOR_LAG_TICKS + 1,
+            ..sp
+        };
+        assert!(!h.setpoint(1, &future, |_| {}));
+        assert_eq!(h.count(Rejection::ForeignUav), 1);
+        assert_eq!(h.count(Rejection::FromFuture), 1);
+    }
+
+    #[test]
+    fn agent_reactions_hold_and_fallback_once_per_episode() {
+        let mut r = Reactions::new(1);
+        let mut out = Vec::new();
+        let sp = |tick: u64, kind: SetpointKind, fl: u32| Setpoint {
+            uav: 0,
+            kind: kind as u32,
+            tick,
+            reply_tick: tick,
+            flags: fl,
+            status: if fl & setpoint_flags::FALLBACK != 0 {
+                5
+            } else {
+                0
+            },
+            ..Default::default()
+        };
+        let seq = [
+            sp(1, SetpointKind::Inner, 0),
+            sp(2, SetpointKind::Inner, setpoint_flags::HOLD),
+            sp(3, SetpointKind::Skip, setpoint_flags::DROPPED_STATE),
+            sp(4, SetpointKind::Inner, setpoint_flags::HOLD),
+            sp(5, SetpointKind::Inner, 0),
+            sp(6, SetpointKind::Mpc, setpoint_flags::FALLBACK),
+            sp(7, SetpointKind::Inner, setpoint_flags::FALLBACK),
+            sp(8, SetpointKind::Skip, setpoint_flags::DELAYED_STATE),
+            sp(9, SetpointKind::Inner, setpoint_flags::FALLBACK),
+            sp(10, SetpointKind::Mpc, 0),
+            sp(20, SetpointKind::Mpc, setpoint_flags::FALLBACK),
+            // A held skip (own state invalid before any good command) is a hold.
+            sp(21, SetpointKind::Skip, setpoint_flags::HOLD),
+        ];
+        for s in &seq {
+            r.on_setpoint(s, s.tick * 10_000_000, |e| out.push(e));
+        }
+        let k = |t: u64, kind: &str| (t, "0".to_string(), kind.to_string());
+        assert_eq!(
+            kinds(&out),
+            vec![
+                k(2, "hold_entered"),
+                k(5, "hold_left"),
+                k(6, "fallback"),
+                k(20, "fallback"),
+                k(21, "hold_entered"),
+            ]
+        );
+        assert_eq!(out[2].status, Some(5));
+        assert!((out[1].lasted_s.unwrap() - 0.03).abs() < 1e-9);
+        assert!(out.iter().all(|e| e.source == "agent"));
+    }
+}

@@ -1,0 +1,787 @@
+//! Control metrics of a run (docs/ARCHITECTURE.md §4.5): settle times and final errors, per UAV. Pure: fed one
+//! state sample at a time, by the recorder during a run and by tests and reports afterwards.
+
+use encircle_agents::geometry::{polar, Ring};
+use encircle_runtime::msg::{SwarmState, MAX_UAVS};
+use schemars::JsonSchema;
+use serde::{Deserialize, Serialize};
+
+/// The tolerances of "settled".
+pub const TOL_R: f64 = 0.05;
+pub const TOL_PHIDOT: f64 = 0.01;
+pub const TOL_GAP: f64 = 0.05;
+
+/// The first time after which a condition holds to the end of the run.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Settle {
+    /// Start of the current run of good samples, if the newest sample is good.
+    since: Option<f64>,
+    seen: bool,
+}
+
+impl Settle {
+    pub fn observe(&mut self, t: f64, ok: bool) {
+        self.seen = true;
+        if !ok {
+            self.since = None;
+        } else if self.since.is_none() {
+            self.since = Some(t);
+        }
+    }
+
+    /// The settle time, or `None` if the condition does not hold at the end.
+    pub fn time(&self) -> Option<f64> {
+        if self.seen {
+            self.since
+        } else {
+            None
+        }
+    }
+}
+
+/// Per-UAV results.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct UavMetrics {
+    pub uav: usize,
+    pub settle_radius_s: Option<f64>,
+    pub settle_phidot_s: Option<f64>,
+    pub settle_gap_s: Option<f64>,
+    /// The errors of the UAV's last live sample (always finite: a UAV whose state is removed,
+    /// invalid or stale keeps the errors it had when it was last in the formation).
+    pub final_radius_error_m: f64,
+    pub final_phidot_error_rad_s: f64,
+    pub final_gap_error_rad: f64,
+    /// Whether the UAV was in the formation (live: not removed, valid, fresh) at the end. A UAV
+    /// that is not has no settle time.
+    #[serde(default = "yes")]
+    pub live: bool,
+}
+
+fn yes() -> bool {
+    true
+}
+
+impl Default for UavMetrics {
+    fn default() -> Self {
+        Self {
+            uav: 0,
+            settle_radius_s: None,
+            settle_phidot_s: None,
+            settle_gap_s: None,
+            final_radius_error_m: 0.0,
+            final_phidot_error_rad_s: 0.0,
+            final_gap_error_rad: 0.0,
+            live: true,
+        }
+    }
+}
+
+/// The formation at one sample, over its live UAVs.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct FormationSample {
+    /// Sim time, s.
+    pub t: f64,
+    /// UAVs in the formation: active, not removed, valid and fresh (`UavState::is_live`).
+    pub n_live: usize,
+    /// The largest |r − R_D|, |φ̇ − φ_D| and |gap − 2π/n_live| over the live UAVs (0 when none).
+    pub worst: [f64; 3],
+    /// Every live UAV is within the tolerances (false when there is none).
+    pub ok: bool,
+}
+
+/// Feeds on state samples; all memory is allocated in [`FormationMetrics::new`].
+///
+/// Only live UAVs ([`UavState::is_live`](encircle_runtime::msg::UavState::is_live)) count: the
+/// gaps are those of the angle-sorted live UAVs against 2π/n_live, and a removed, invalid or
+/// stale UAV contributes no error at all (so garbage never turns a metric into NaN). A UAV that
+/// is not live at a sample breaks its own settle stretch.
+pub struct FormationMetrics {
+    r_d: f64,
+    phi_d: f64,
+    ring: Ring,
+    uavs: Vec<UavMetrics>,
+    settle: Vec<[Settle; 3]>,
+    formation: Settle,
+    last: FormationSample,
+    pub samples: u64,
+    pub last_t: f64,
+}
+
+impl FormationMetrics {
+    pub fn new(n: usize, r_d: f64, phi_d: f64) -> Self {
+        Self {
+            r_d,
+            phi_d,
+            ring: Ring::with_capacity(MAX_UAVS),
+            uavs: (0..n)
+                .map(|uav| UavMetrics {
+                    uav,
+                    live: false,
+                    ..Default::default()
+                })
+                .collect(),
+            settle: vec![[Settle::default(); 3]; n],
+            formation: Settle::default(),
+            last: FormationSample::default(),
+            samples: 0,
+            last_t: 0.0,
+        }
+    }
+
+    pub fn observe(&mut self, state: &SwarmState) -> FormationSample {
+        let t = state.t_ns as f64 / 1e9;
+        let tg = &state.target;
+        let uavs = state.active();
+        self.ring.rebuild(
+            uavs.iter()
+                .enumerate()
+                .filter(|(_, u)| u.is_live(state.tick))
+                .map(|(i, u)| (i, (u.y - tg.y).atan2(u.x - tg.x))),
+        );
+        let n_live = self.ring.len();
+        let want_gap = std::f64::consts::TAU / n_live.max(1) as f64;
+        let tol = [TOL_R, TOL_PHIDOT, TOL_GAP];
+        let mut worst = [0.0f64; 3];
+        let mut ok = n_live > 0;
+        for (i, u) in uavs.iter().enumerate().take(self.uavs.len()) {
+            let m = &mut self.uavs[i];
+            let s = &mut self.settle[i];
+            let Some(nb) = self.ring.neighbours(i) else {
+                m.live = false;
+                for k in s.iter_mut() {
+                    k.observe(t, false);
+                }
+                continue;
+            };
+            m.live = true;
+            let p = polar(u.x - tg.x, u.y - tg.y, u.vx - tg.vx, u.vy - tg.vy);
+            let e = [
+                (p.r - self.r_d).abs(),
+                (p.phidot - self.phi_d).abs(),
+                (nb.d_lead - want_gap).abs(),
+            ];
+            let finals = [
+                &mut m.final_radius_error_m,
+                &mut m.final_phidot_error_rad_s,
+                &mut m.final_gap_error_rad,
+            ];
+            for (k, f) in finals.into_iter().enumerate() {
+                // Non-finite only at r = 0 (φ̇ undefined): not within tolerance, not an error value.
+                let good = e[k].is_finite() && e[k] < tol[k];
+                s[k].observe(t, good);
+                ok &= good;
+                if e[k].is_finite() {
+                    *f = e[k];
+                    worst[k] = worst[k].max(e[k]);
+                }
+            }
+        }
+        self.formation.observe(t, ok);
+        self.samples += 1;
+        self.last_t = t;
+        self.last = FormationSample {
+            t,
+            n_live,
+            worst,
+            ok,
+        };
+        self.last
+    }
+
+    /// The newest sample's formation figures.
+    pub fn last(&self) -> FormationSample {
+        self.last
+    }
+
+    /// The worst current errors over the live UAVs: |r − R_D|, |φ̇ − φ_D|, |gap − 2π/n_live|.
+    pub fn worst_now(&self) -> [f64; 3] {
+        self.last.worst
+    }
+
+    /// When the whole formation (every live UAV, all three tolerances) settled for good.
+    pub fn formation_settle(&self) -> Option<f64> {
+        self.formation.time()
+    }
+
+    pub fn results(&self) -> Vec<UavMetrics> {
+        self.uavs
+            .iter()
+            .zip(&self.settle)
+            .map(|(m, s)| UavMetrics {
+                settle_radius_s: s[0].time(),
+                settle_phidot_s: s[1].time(),
+                settle_gap_s: s[2].time(),
+                ..m.clone()
+            })
+            .collect()
+    }
+}
+
+/// Faults whose recovery a [`RecoveryBook`] tracks; later ones are recorded but not tracked.
+pub const MAX_TRACKED_FAULTS: usize = 256;
+
+/// How the formation came back after one fault.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct Recovery {
+    /// From the onset until the formation is back within the tolerances of docs/ARCHITECTURE.md §4.5 and stays
+    /// there until the next fault's onset or the end of the run, s; `None` if it never is.
+    pub recovery_s: Option<f64>,
+    /// The largest errors over the live UAVs during [onset, recovery] (up to the end of the
+    /// window when it never recovers).
+    pub max_radius_error_m: f64,
+    pub max_phidot_error_rad_s: f64,
+    pub max_gap_error_rad: f64,
+    /// The largest errors while the fault was on, [onset, onset + duration] (the onset sample
+    /// for an instant fault such as a crash): r, φ̇, gap.
+    pub active_max_errors: [f64; 3],
+    /// Live UAVs when it recovered (at the end of the window when it did not).
+    pub n_live: usize,
+    /// Where the window ends: the next fault's onset, or the last sample, s.
+    pub window_end_s: f64,
+    /// From the onset until the formation is within the tolerances with the UAVs live before
+    /// any rejoin (N − 1 after a crash: gaps against 2π/n_live), and stays so at that live count
+    /// until the rejoin, the next fault's onset or the end, s; `None`: not re-formed.
+    #[serde(default)]
+    pub reform_live_s: Option<f64>,
+    /// The live count of that formation (at the rejoin, or at the end of the window).
+    #[serde(default)]
+    pub reform_live_n: usize,
+    /// When the live count first rose above the lowest it had since the onset (a UAV rejoined),
+    /// s after the onset; `None` when none did in the window.
+    #[serde(default)]
+    pub rejoin_s: Option<f64>,
+    /// From the rejoin until the formation is within the tolerances with the UAVs live then (N
+    /// when the crashed UAV is back) and stays so at that count to the end of the window, s;
+    /// `None`: not re-formed, or no rejoin.
+    #[serde(default)]
+    pub reform_rejoin_s: Option<f64>,
+    /// The live count of that formation (at the end of the window); 0 when there is no rejoin.
+    #[serde(default)]
+    pub reform_rejoin_n: usize,
+}
+
+/// A stretch of good samples at one live count: a change of the count starts a new one.
+#[derive(Debug, Clone, Copy, Default)]
+struct Phase {
+    since: Option<f64>,
+    n: usize,
+}
+
+impl Phase {
+    fn observe(&mut self, s: &FormationSample) {
+        if s.n_live != self.n {
+            self.n = s.n_live;
+            self.since = None;
+        }
+        if !s.ok {
+            self.since = None;
+        } else if self.since.is_none() {
+            self.since = Some(s.t);
+        }
+    }
+}
+
+/// The two re-form figures of one window: with the UAVs live after the fault, and after a
+/// rejoin (the live count rising above its lowest since the onset).
+#[derive(Debug, Clone, Copy, Default)]
+struct Reform {
+    /// The lowest live count since the onset (before any rejoin).
+    min_live: Option<usize>,
+    /// The rejoin's time, and the live phase as it stood then.
+    rejoin: Option<(f64, Phase)>,
+    phase: Phase,
+}
+
+impl Reform {
+    fn observe(&mut self, s: &FormationSample) {
+        if self.rejoin.is_none() {
+            match self.min_live {
+                Some(m) if s.n_live > m => self.rejoin = Some((s.t, self.phase)),
+                _ => self.min_live = Some(self.min_live.map_or(s.n_live, |m| m.min(s.n_live))),
+            }
+        }
+        self.phase.observe(s);
+    }
+
+    /// (reform_live_s, reform_live_n, rejoin_s, reform_rejoin_s, reform_rejoin_n) for a fault
+    /// at `at`.
+    fn figures(&self, at: f64) -> (Option<f64>, usize, Option<f64>, Option<f64>, usize) {
+        match self.rejoin {
+            None => (
+                self.phase.since.map(|s| s - at),
+                self.phase.n,
+                None,
+                None,
+                0,
+            ),
+            Some((t, live)) => (
+                live.since.map(|s| s - at),
+                live.n,
+                Some(t - at),
+                self.phase.since.map(|s| s - t),
+                self.phase.n,
+            ),
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy)]
+struct Track {
+    at: f64,
+    /// End of the fault's own span, onset + duration.
+    until: f64,
+    active_max: [f64; 3],
+    /// The next fault's onset, once known.
+    end: Option<f64>,
+    /// Start of the current stretch of good samples.
+    since: Option<f64>,
+    max: [f64; 3],
+    max_at_since: [f64; 3],
+    n_live: usize,
+    last_t: Option<f64>,
+    reform: Reform,
+}
+
+/// Recovery times per fault (docs/ARCHITECTURE.md §5, "reports its recovery time"). Fed the fault onsets and
+/// the formation's samples ([`FormationMetrics::observe`]); all memory is allocated in
+/// [`RecoveryBook::new`], and a sample costs O(open windows).
+pub struct RecoveryBook {
+    tracks: Vec<Track>,
+    /// Tracks before this index are closed.
+    first_open: usize,
+    last_t: f64,
+}
+
+impl Default for RecoveryBook {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl RecoveryBook {
+    pub fn new() -> Self {
+        Self {
+            tracks: Vec::with_capacity(MAX_TRACKED_FAULTS),
+            first_open: 0,
+            last_t: 0.0,
+        }
+    }
+
+    /// A fault starts at sim time `at` and lasts `duration` (s): its window opens, and the
+    /// windows of earlier faults close there. Returns the fault's index for
+    /// [`RecoveryBook::results`], or `None` when [`MAX_TRACKED_FAULTS`] are tracked already.
+    pub fn onset(&mut self, at: f64, duration: f64) -> Option<usize> {
+        for t in &mut self.tracks[self.first_open..] {
+            if t.end.is_none() && t.at < at {
+                t.end = Some(at);
+            }
+        }
+        while self
+            .tracks
+            .get(self.first_open)
+            .is_some_and(|t| t.end.is_some())
+        {
+            self.first_open += 1;
+        }
+        if self.tracks.len() == MAX_TRACKED_FAULTS {
+            return None;
+        }
+        self.tracks.push(Track {
+            at,
+            until: at + duration.max(0.0),
+            active_max: [0.0; 3],
+            end: None,
+            since: None,
+            max: [0.0; 3],
+            max_at_since: [0.0; 3],
+            n_live: 0,
+            last_t: None,
+            reform: Reform::default(),
+        });
+        Some(self.tracks.len() - 1)
+    }
+
+    pub fn observe(&mut self, s: &FormationSample) {
+        self.last_t = s.t;
+        for t in &mut self.tracks[self.first_open..] {
+            if t.end.is_some() || s.t < t.at {
+                continue;
+            }
+            let active = s.t <= t.until || t.last_t.is_none();
+            t.last_t = Some(s.t);
+            t.reform.observe(s);
+            for k in 0..3 {
+                t.max[k] = t.max[k].max(s.worst[k]);
+                if active {
+                    t.active_max[k] = t.active_max[k].max(s.worst[k]);
+                }
+            }
+            if !s.ok {
+                t.since = None;
+                t.n_live = s.n_live;
+            } else if t.since.is_none() {
+                t.since = Some(s.t);
+                t.max_at_since = t.max;
+                t.n_live = s.n_live;
+            }
+        }
+    }
+
+    /// The recovery of every tracked fault, in onset order of the calls.
+    pub fn results(&self) -> Vec<Recovery> {
+        self.tracks
+            .iter()
+            .map(|t| {
+                let window_end_s = t.end.unwrap_or(self.last_t.max(t.at));
+                let (reform_live_s, reform_live_n, rejoin_s, reform_rejoin_s, reform_rejoin_n) =
+                    t.reform.figures(t.at);
+                let max = if t.since.is_some() {
+                    t.max_at_since
+                } else {
+                    t.max
+                };
+                Recovery {
+                    recovery_s: t.since.map(|s| s - t.at),
+                    max_radius_error_m: max[0],
+                    max_phidot_error_rad_s: max[1],
+                    max_gap_error_rad: max[2],
+                    active_max_errors: t.active_max,
+                    n_live: t.n_live,
+                    window_end_s,
+                    reform_live_s,
+                    reform_live_n,
+                    rejoin_s,
+                    reform_rejoin_s,
+                    reform_rejoin_n,
+                }
+            })
+            .collect()
+    }
+}
+
+fn fmt_opt(v: Option<f64>) -> String {
+    v.map(|v| format!("{v:.2} s"))
+        .unwrap_or_else(|| "never".into())
+}
+
+/// The per-UAV control table that `run` and `report` print. A UAV that is not in the formation
+/// at the end (removed, invalid or stale) shows "absent" instead of settle times, and the errors
+/// it had when it was last in it.
+pub fn control_table(uavs: &[UavMetrics], gaps_settle_s: Option<f64>) -> Vec<String> {
+    let mut out = vec![format!(
+        "{:>4} {:>10} {:>10} {:>10} {:>12} {:>14} {:>12}",
+        "uav", "settle r", "settle φ̇", "settle gap", "|r−R_D| m", "|φ̇−φ_D| rad/s", "|gap−2π/N|"
+    )];
+    for u in uavs {
+        let settle = |v| {
+            if u.live {
+                fmt_opt(v)
+            } else {
+                "absent".into()
+            }
+        };
+        out.push(format!(
+            "{:>4} {:>10} {:>10} {:>10} {:>12.2e} {:>14.2e} {:>12.2e}",
+            u.uav,
+            settle(u.settle_radius_s),
+            settle(u.settle_phidot_s),
+            settle(u.settle_gap_s),
+            u.final_radius_error_m,
+            u.final_phidot_error_rad_s,
+            u.final_gap_error_rad
+        ));
+    }
+    let live = uavs.iter().filter(|u| u.live).count();
+    if live == uavs.len() {
+        out.push(format!("gaps settled at {}", fmt_opt(gaps_settle_s)));
+    } else {
+        out.push(format!(
+            "gaps settled at {} (against 2π/{live}: {live} of {} UAVs in the formation at the end)",
+            fmt_opt(gaps_settle_s),
+            uavs.len()
+        ));
+    }
+    out
+}
+
+/// When every gap has settled: the latest of the per-UAV gap settle times of the UAVs in the
+/// formation at the end (`None` if there is none, or one has not settled).
+pub fn gaps_settle(uavs: &[UavMetrics]) -> Option<f64> {
+    let mut live = uavs.iter().filter(|u| u.live).peekable();
+    live.peek()?;
+    live.map(|u| u.settle_gap_s)
+        .try_fold(0.0f64, |m, s| s.map(|s| m.max(s)))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn settle_is_the_start_of_the_last_good_stretch() {
+        let mut s = Settle::default();
+        for (t, ok) in [
+            (0.0, false),
+            (1.0, true),
+            (2.0, false),
+            (3.0, true),
+            (4.0, true),
+        ] {
+            s.observe(t, ok);
+        }
+        assert_eq!(s.time(), Some(3.0));
+        s.observe(5.0, false);
+        assert_eq!(s.time(), None);
+        assert_eq!(Settle::default().time(), None);
+    }
+
+    use encircle_runtime::msg::flags;
+    use std::f64::consts::TAU;
+
+    const R_D: f64 = 1.5;
+    const PHI_D: f64 = 0.15;
+
+    /// A sample at `tick` (10 ms each) with the UAVs of `phis` on the circle at R_D + dr[i],
+    /// turning at φ_D.
+    fn sample(tick: u64, phis: &[f64], dr: &[f64]) -> Box<SwarmState> {
+        let mut s = Box::new(SwarmState::default());
+        s.tick = tick;
+        s.t_ns = tick * 10_000_000;
+        s.n = phis.len() as u32;
+        for (i, &phi) in phis.iter().enumerate() {
+            let r = R_D + dr.get(i).copied().unwrap_or(0.0);
+            let u = &mut s.uavs[i];
+            u.x = r * phi.cos();
+            u.y = r * phi.sin();
+            u.vx = -PHI_D * r * phi.sin();
+            u.vy = PHI_D * r * phi.cos();
+            u.flags = flags::ACTIVE;
+            u.stamp_tick = tick;
+        }
+        s
+    }
+
+    fn even(n: usize) -> Vec<f64> {
+        (0..n).map(|i| i as f64 * TAU / n as f64 + 0.3).collect()
+    }
+
+    #[test]
+    fn recovery_time_is_the_start_of_the_last_good_stretch_of_each_window() {
+        let mut m = FormationMetrics::new(3, R_D, PHI_D);
+        let mut book = RecoveryBook::new();
+        let phis = even(3);
+        let mut onsets = Vec::new();
+        for tick in 0..=3000u64 {
+            let t = tick as f64 * 0.01;
+            if tick == 1000 {
+                onsets.push(book.onset(10.0, 1.0).unwrap());
+            }
+            if tick == 2000 {
+                onsets.push(book.onset(20.0, 0.0).unwrap());
+            }
+            // Fault 1: UAV 0 off by 0.2 m over [10.5, 11), good over [11, 11.5), off by 0.1 m
+            // over [11.5, 12), then good until fault 2. Fault 2: UAV 1 off by 0.08 m to the end.
+            let dr = if (10.5..11.0).contains(&t) {
+                [0.2, 0.0, 0.0]
+            } else if (11.5..12.0).contains(&t) {
+                [0.1, 0.0, 0.0]
+            } else if t >= 20.5 {
+                [0.0, 0.08, 0.0]
+            } else {
+                [0.0; 3]
+            };
+            let f = m.observe(&sample(tick, &phis, &dr));
+            assert_eq!(f.n_live, 3);
+            book.observe(&f);
+        }
+        let r = book.results();
+        assert_eq!(onsets, vec![0, 1]);
+        let first = r[0];
+        assert!((first.recovery_s.unwrap() - 2.0).abs() < 1e-9, "{first:?}");
+        assert!((first.max_radius_error_m - 0.2).abs() < 1e-9, "{first:?}");
+        assert!(first.max_gap_error_rad < 1e-9, "{first:?}");
+        assert_eq!(first.window_end_s, 20.0);
+        // While on, [10, 11]: the first excursion only.
+        assert!((first.active_max_errors[0] - 0.2).abs() < 1e-9, "{first:?}");
+        assert_eq!(first.n_live, 3);
+        let second = r[1];
+        assert_eq!(second.recovery_s, None, "{second:?}");
+        assert!((second.max_radius_error_m - 0.08).abs() < 1e-9);
+        assert!((second.window_end_s - 30.0).abs() < 1e-9);
+        assert_eq!(
+            second.active_max_errors[0], 0.0,
+            "an instant fault: its onset sample"
+        );
+        // The run's end: the formation is off, and so is UAV 1's radius.
+        assert_eq!(m.formation_settle(), None);
+        let u = m.results();
+        assert_eq!(u[1].settle_radius_s, None);
+        assert!((u[0].settle_radius_s.unwrap() - 12.0).abs() < 1e-9);
+        assert!(u.iter().all(|u| u.live));
+    }
+
+    /// Four UAVs, UAV 1 crashes at `crash`: removed from crash + 1 s; the survivors re-space to
+    /// 2π/3 at `respaced` (if any); UAV 1 rejoins at `rejoin` and the four re-space to π/2 at
+    /// `reformed` (if any). Runs to 60 s; returns the crash's recovery.
+    fn crash_run(respaced: Option<f64>, rejoin: Option<f64>, reformed: Option<f64>) -> Recovery {
+        let mut m = FormationMetrics::new(4, R_D, PHI_D);
+        let mut book = RecoveryBook::new();
+        let (crash, end) = (10.0, 60.0);
+        let reached = |t: f64, at: Option<f64>| at.is_some_and(|a| t >= a);
+        for tick in 0..=6000u64 {
+            let t = tick as f64 * 0.01;
+            if tick == 1000 {
+                book.onset(crash, 0.0);
+            }
+            let back = reached(t, rejoin);
+            let removed = t >= crash + 1.0 && !back;
+            // Before the re-spacing the survivors keep their places of four: gaps π/2, π/2, π.
+            let mut phis = even(4);
+            if removed && reached(t, respaced) {
+                let three = even(3);
+                phis = vec![three[0], 5.0, three[1], three[2]];
+            } else if back && !reached(t, reformed) {
+                phis[1] += 0.4;
+            }
+            let mut s = sample(tick, &phis, &[]);
+            if removed {
+                s.uavs[1].flags |= flags::REMOVED;
+            } else if t >= crash && !back {
+                s.uavs[1].x += 0.5; // in failsafe, off the circle
+            }
+            book.observe(&m.observe(&s));
+        }
+        assert_eq!(m.last_t, end);
+        book.results()[0]
+    }
+
+    fn close(a: Option<f64>, b: f64) -> bool {
+        a.is_some_and(|a| (a - b).abs() < 1e-9)
+    }
+
+    #[test]
+    fn a_crash_has_a_reform_time_with_the_survivors_and_one_after_the_rejoin() {
+        let r = crash_run(Some(25.0), Some(40.0), Some(47.5));
+        assert!(close(r.reform_live_s, 15.0), "{r:?}");
+        assert_eq!(r.reform_live_n, 3);
+        assert!(close(r.rejoin_s, 30.0), "{r:?}");
+        assert!(close(r.reform_rejoin_s, 7.5), "{r:?}");
+        assert_eq!(r.reform_rejoin_n, 4);
+        // The overall figure runs through the rejoin.
+        assert!(close(r.recovery_s, 37.5), "{r:?}");
+        // Old records, without the new figures, read back as "not re-formed".
+        let old = r#"{"recovery_s":1.0,"max_radius_error_m":0.0,"max_phidot_error_rad_s":0.0,
+            "max_gap_error_rad":0.0,"active_max_errors":[0,0,0],"n_live":3,"window_end_s":2.0}"#;
+        let back: Recovery = serde_json::from_str(old).unwrap();
+        assert_eq!((back.reform_live_s, back.rejoin_s), (None, None));
+    }
+
+    #[test]
+    fn a_formation_that_never_re_forms_is_not_re_formed() {
+        // No re-spacing and no rejoin: not re-formed with the survivors, and no rejoin.
+        let r = crash_run(None, None, None);
+        assert_eq!((r.reform_live_s, r.reform_live_n), (None, 3), "{r:?}");
+        assert_eq!(
+            (r.rejoin_s, r.reform_rejoin_s, r.reform_rejoin_n),
+            (None, None, 0)
+        );
+        assert_eq!(r.recovery_s, None);
+        // The rejoin comes before the survivors re-space, and the four never re-form.
+        let r = crash_run(None, Some(40.0), None);
+        assert_eq!((r.reform_live_s, r.reform_live_n), (None, 3), "{r:?}");
+        assert!(close(r.rejoin_s, 30.0), "{r:?}");
+        assert_eq!((r.reform_rejoin_s, r.reform_rejoin_n), (None, 4), "{r:?}");
+        // A good stretch at the survivors' count does not carry over into the rejoin.
+        let r = crash_run(Some(25.0), Some(40.0), None);
+        assert!(close(r.reform_live_s, 15.0), "{r:?}");
+        assert_eq!(r.reform_rejoin_s, None, "{r:?}");
+    }
+
+    #[test]
+    fn a_fault_that_disturbs_nothing_recovers_at_once() {
+        let mut m = FormationMetrics::new(3, R_D, PHI_D);
+        let mut book = RecoveryBook::new();
+        for tick in 0..=200u64 {
+            if tick == 100 {
+                book.onset(1.0, 0.5);
+            }
+            let f = m.observe(&sample(tick, &even(3), &[]));
+            book.observe(&f);
+        }
+        assert_eq!(book.results()[0].recovery_s, Some(0.0));
+        assert_eq!(m.formation_settle(), Some(0.0));
+    }
+
+    #[test]
+    fn removed_invalid_and_stale_uavs_are_absent_and_never_nan() {
+        // Four UAVs: 3 is removed, so the others settle against 2π/3.
+        let mut m = FormationMetrics::new(4, R_D, PHI_D);
+        let mut book = RecoveryBook::new();
+        book.onset(0.0, 0.0);
+        let mut phis = even(3);
+        phis.push(1.0);
+        for tick in 0..=100u64 {
+            let mut s = sample(tick, &phis, &[0.0, 0.0, 0.0, 0.7]);
+            s.uavs[3].flags |= flags::REMOVED;
+            let f = m.observe(&s);
+            assert_eq!(f.n_live, 3);
+            assert!(f.ok, "{f:?}");
+            book.observe(&f);
+        }
+        let u = m.results();
+        assert!(!u[3].live && u.iter().take(3).all(|u| u.live));
+        assert_eq!(
+            u[3].settle_radius_s, None,
+            "a removed UAV has no settle time"
+        );
+        assert_eq!(gaps_settle(&u), Some(0.0));
+        assert_eq!(book.results()[0].recovery_s, Some(0.0));
+        assert_eq!(book.results()[0].n_live, 3);
+
+        // Then UAV 0 turns to garbage and UAV 1 freezes (its stamp stops): both absent, and
+        // UAV 2 alone is a formation of one.
+        let mut m = FormationMetrics::new(3, R_D, PHI_D);
+        for tick in 0..=100u64 {
+            let mut s = sample(tick, &even(3), &[]);
+            if tick >= 50 {
+                s.uavs[0].x = f64::NAN;
+                s.uavs[0].vy = f64::INFINITY;
+                s.uavs[1].stamp_tick = 49;
+            }
+            let f = m.observe(&s);
+            assert!(f.worst.iter().all(|e| e.is_finite()), "{f:?}");
+            if tick >= 50 {
+                assert_eq!(f.n_live, 1);
+                assert!(f.ok, "one UAV alone has its gap 2π: {f:?}");
+            }
+        }
+        let u = m.results();
+        assert!(!u[0].live && !u[1].live && u[2].live);
+        assert_eq!(u[2].settle_gap_s, Some(0.0));
+        for u in &u {
+            assert!(u.final_radius_error_m.is_finite());
+            assert!(u.final_phidot_error_rad_s.is_finite());
+            assert!(u.final_gap_error_rad.is_finite());
+        }
+        // The summary's JSON round-trips (serde_json writes NaN and inf as null, which would
+        // not read back into an f64).
+        let text = serde_json::to_string(&u).unwrap();
+        let back: Vec<UavMetrics> = serde_json::from_str(&text).unwrap();
+        assert_eq!(back, u);
+        let table = control_table(&u, gaps_settle(&u));
+        assert!(table[1].contains("absent"), "{table:?}");
+        assert!(table.last().unwrap().contains("2π/1"), "{table:?}");
+    }
+
+    #[test]
+    fn no_live_uav_is_not_a_formation() {
+        let mut m = FormationMetrics::new(2, R_D, PHI_D);
+        let mut s = sample(0, &even(2), &[]);
+        for u in s.uavs.iter_mut().take(2) {
+            u.flags |= flags::REMOVED;
+        }
+        let f = m.observe(&s);
+        assert_eq!((f.n_live, f.ok, f.worst), (0, false, [0.0; 3]));
+        assert_eq!(gaps_settle(&m.results()), None);
+    }
+}

@@ -1,0 +1,363 @@
+//! Crash hygiene: finds the domains of runs whose every process has died (a SIGKILLed launcher
+//! takes its children with it but leaves their iceoryx2 files behind) and removes their files in
+//! `/dev/shm` and their [`RunDir`]. Every process start sweeps the host through [`sweep_host`]
+//! (called by [`Domain::node`](crate::service::Domain::node), once, before any loop), and
+//! `encircle clean` does it on demand.
+//!
+//! The decision is [`verdict`], a pure function of what the node list says and of the directory's
+//! age; the rest only gathers its inputs and removes files. A domain is never removed while a node
+//! of it is alive, and a domain without a node yet (a launcher between making the directory and
+//! its node) is left alone for [`GRACE`]. Node creation and sweeping hold one host lock
+//! ([`HostLock`]), so that a sweeper never sees a domain half-way through a process's start.
+
+use std::collections::HashSet;
+use std::fs::File;
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant, SystemTime};
+
+use iceoryx2::prelude::*;
+
+use crate::paths::{RunDir, RUNS_ROOT};
+use crate::service::{Domain, Svc};
+
+/// How long a domain without any live or dead node, or a `/dev/shm` prefix without a directory,
+/// is taken to be starting: a launcher makes its node within milliseconds of the directory.
+pub const GRACE: Duration = Duration::from_secs(10);
+
+/// Where iceoryx2 keeps every domain's shared memory.
+pub const SHM_DIR: &str = "/dev/shm";
+
+/// What the node list of a domain says.
+#[derive(Debug, Default, Clone, Copy, PartialEq, Eq)]
+pub struct Nodes {
+    pub alive: usize,
+    pub dead: usize,
+    /// Nodes of another user's processes: their liveness cannot be told, so they count as alive.
+    pub inaccessible: usize,
+    /// Nodes whose files are incomplete: being created, or their process died while creating.
+    pub undefined: usize,
+}
+
+/// Whether a domain may be removed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Verdict {
+    /// A process of it is alive (or cannot be told dead).
+    Live,
+    /// No node proves it live or dead, and it is younger than the grace age: it may be starting.
+    Young,
+    /// Every process of it is dead: its files may go.
+    Dead,
+}
+
+/// The decision. `age` is the time since the domain's directory last changed (`None` when it
+/// cannot be told, e.g. a clock step put it in the future: then it counts as young).
+pub fn verdict(nodes: Nodes, age: Option<Duration>, grace: Duration) -> Verdict {
+    if nodes.alive > 0 || nodes.inaccessible > 0 {
+        return Verdict::Live;
+    }
+    if nodes.dead > 0 && nodes.undefined == 0 {
+        return Verdict::Dead;
+    }
+    match age {
+        Some(a) if a >= grace => Verdict::Dead,
+        _ => Verdict::Young,
+    }
+}
+
+/// One domain found on the host: a run's directory and its `/dev/shm` files, or (`key` = `None`)
+/// `/dev/shm` files of an Encircle prefix whose directory is gone.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Found {
+    pub key: Option<String>,
+    pub prefix: String,
+    pub verdict: Verdict,
+    /// Files in `/dev/shm` and under the directory.
+    pub files: u64,
+    pub bytes: u64,
+}
+
+impl Found {
+    /// The key, or the file prefix for files without a directory.
+    pub fn label(&self) -> &str {
+        self.key.as_deref().unwrap_or(&self.prefix)
+    }
+}
+
+/// An exclusive lock of the host's domains (`/tmp/iox2e/.lock`), held while a process creates its
+/// node and while it sweeps.
+pub struct HostLock(#[allow(dead_code)] File);
+
+impl HostLock {
+    /// Waits for the lock; `None` when the lock file cannot be opened (then nobody sweeps).
+    pub fn take() -> Option<Self> {
+        std::fs::create_dir_all(RUNS_ROOT).ok()?;
+        let file = File::options()
+            .create(true)
+            .truncate(false)
+            .write(true)
+            .open(Path::new(RUNS_ROOT).join(".lock"))
+            .ok()?;
+        file.lock().ok()?;
+        Some(Self(file))
+    }
+}
+
+/// Whether `name` starts with an Encircle domain's prefix (`iox2_e` and 12 hex digits and `_`,
+/// [`Domain::prefix_for`]); returns the prefix.
+pub fn encircle_prefix(name: &str) -> Option<&str> {
+    let p = name.get(..19)?;
+    let hex = p.strip_prefix("iox2_e")?.strip_suffix('_')?;
+    (hex.len() == 12 && hex.bytes().all(|b| b.is_ascii_hexdigit())).then_some(p)
+}
+
+/// Every domain on the host, with its verdict.
+pub fn survey(grace: Duration) -> Vec<Found> {
+    let shm = shm_files();
+    let mut found = Vec::new();
+    let mut prefixes = HashSet::new();
+    for (key, dir) in run_dirs() {
+        let prefix = Domain::prefix_for(&key);
+        let Some(nodes) = node_states(&key) else {
+            continue;
+        };
+        let (files, bytes) = tree_size(&dir);
+        let (shm_n, shm_bytes, _) = prefix_size(&shm, &prefix);
+        let v = verdict(nodes, age_of(&dir), grace);
+        prefixes.insert(prefix.clone());
+        found.push(Found {
+            key: Some(key),
+            prefix,
+            verdict: v,
+            files: files + shm_n,
+            bytes: bytes + shm_bytes,
+        });
+    }
+    let mut orphans: Vec<&str> = shm
+        .iter()
+        .filter_map(|(name, _, _)| encircle_prefix(name))
+        .filter(|p| !prefixes.contains(*p))
+        .collect();
+    orphans.sort_unstable();
+    orphans.dedup();
+    for prefix in orphans {
+        let (files, bytes, newest) = prefix_size(&shm, prefix);
+        let age = newest.and_then(|t| SystemTime::now().duration_since(t).ok());
+        found.push(Found {
+            key: None,
+            prefix: prefix.to_string(),
+            verdict: verdict(Nodes::default(), age, grace),
+            files,
+            bytes,
+        });
+    }
+    found
+}
+
+/// Removes a domain's files: its `/dev/shm` files and its directory. Files that vanish meanwhile
+/// (another sweeper) are not an error.
+pub fn remove(found: &Found) {
+    if let Ok(dir) = std::fs::read_dir(SHM_DIR) {
+        for entry in dir.flatten() {
+            if entry
+                .file_name()
+                .to_string_lossy()
+                .starts_with(&found.prefix)
+            {
+                let _ = std::fs::remove_file(entry.path());
+            }
+        }
+    }
+    if let Some(key) = &found.key {
+        let _ = std::fs::remove_dir_all(RunDir::new(key).root());
+    }
+}
+
+/// What one sweep removed.
+#[derive(Debug, Default, Clone)]
+pub struct Swept {
+    pub removed: Vec<Found>,
+    pub took: Duration,
+}
+
+impl Swept {
+    pub fn files(&self) -> u64 {
+        self.removed.iter().map(|f| f.files).sum()
+    }
+    pub fn bytes(&self) -> u64 {
+        self.removed.iter().map(|f| f.bytes).sum()
+    }
+}
+
+/// Removes every dead domain on the host but `own` (the caller's, whose dead nodes iceoryx2's own
+/// clean-up handles). The caller holds the [`HostLock`].
+pub fn sweep_dead(own: Option<&str>) -> Swept {
+    let start = Instant::now();
+    let removed: Vec<Found> = survey(GRACE)
+        .into_iter()
+        .filter(|f| f.verdict == Verdict::Dead && (f.key.is_none() || f.key.as_deref() != own))
+        .collect();
+    removed.iter().for_each(remove);
+    Swept {
+        removed,
+        took: start.elapsed(),
+    }
+}
+
+/// A process start's sweep: removes every dead domain but `own`, and logs once what it removed.
+pub fn sweep_host(own: &str) {
+    let swept = sweep_dead(Some(own));
+    if !swept.removed.is_empty() {
+        let runs: Vec<&str> = swept.removed.iter().map(Found::label).collect();
+        tracing::info!(
+            runs = ?runs,
+            files = swept.files(),
+            bytes = swept.bytes(),
+            took_ms = swept.took.as_secs_f64() * 1e3,
+            "removed the files of dead runs"
+        );
+    }
+}
+
+/// The directories under `/tmp/iox2e/` (name and path).
+fn run_dirs() -> Vec<(String, PathBuf)> {
+    let Ok(dir) = std::fs::read_dir(RUNS_ROOT) else {
+        return Vec::new();
+    };
+    dir.flatten()
+        .filter(|e| e.file_type().is_ok_and(|t| t.is_dir()))
+        .filter_map(|e| Some((e.file_name().into_string().ok()?, e.path())))
+        .collect()
+}
+
+/// The node states of domain `key`; `None` if `key` names no domain Encircle could have made.
+fn node_states(key: &str) -> Option<Nodes> {
+    let config = Domain::config_for(key).ok()?;
+    let mut nodes = Nodes::default();
+    Node::<Svc>::list(&config, |state| {
+        match state {
+            NodeState::Alive(_) => nodes.alive += 1,
+            NodeState::Dead(_) => nodes.dead += 1,
+            NodeState::Inaccessible(_) => nodes.inaccessible += 1,
+            NodeState::Undefined(_) => nodes.undefined += 1,
+        }
+        CallbackProgression::Continue
+    })
+    .ok()?;
+    Some(nodes)
+}
+
+/// The files in `/dev/shm`: name, size, modification time.
+fn shm_files() -> Vec<(String, u64, Option<SystemTime>)> {
+    let Ok(dir) = std::fs::read_dir(SHM_DIR) else {
+        return Vec::new();
+    };
+    dir.flatten()
+        .filter_map(|e| {
+            let meta = e.metadata().ok()?;
+            Some((
+                e.file_name().into_string().ok()?,
+                meta.len(),
+                meta.modified().ok(),
+            ))
+        })
+        .collect()
+}
+
+/// Count, bytes and newest modification time of the files starting with `prefix`.
+fn prefix_size(
+    shm: &[(String, u64, Option<SystemTime>)],
+    prefix: &str,
+) -> (u64, u64, Option<SystemTime>) {
+    shm.iter()
+        .filter(|(name, _, _)| name.starts_with(prefix))
+        .fold((0, 0, None), |(n, b, t), (_, len, m)| {
+            (n + 1, b + len, t.max(*m))
+        })
+}
+
+/// Files and bytes under `dir`.
+fn tree_size(dir: &Path) -> (u64, u64) {
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return (0, 0);
+    };
+    entries
+        .flatten()
+        .fold((0, 0), |(n, b), e| match e.file_type() {
+            Ok(t) if t.is_dir() => {
+                let (n2, b2) = tree_size(&e.path());
+                (n + n2, b + b2)
+            }
+            _ => (n + 1, b + e.metadata().map_or(0, |m| m.len())),
+        })
+}
+
+/// Time since `dir` last changed.
+fn age_of(dir: &Path) -> Option<Duration> {
+    let modified = std::fs::metadata(dir).ok()?.modified().ok()?;
+    SystemTime::now().duration_since(modified).ok()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const G: Duration = GRACE;
+    const OLD: Option<Duration> = Some(Duration::from_secs(60));
+    const NEW: Option<Duration> = Some(Duration::from_secs(1));
+
+    fn nodes(alive: usize, dead: usize, inaccessible: usize, undefined: usize) -> Nodes {
+        Nodes {
+            alive,
+            dead,
+            inaccessible,
+            undefined,
+        }
+    }
+
+    #[test]
+    fn a_domain_with_a_live_node_is_live_however_old_and_however_many_are_dead() {
+        assert_eq!(verdict(nodes(1, 0, 0, 0), OLD, G), Verdict::Live);
+        assert_eq!(verdict(nodes(1, 999, 0, 3), OLD, G), Verdict::Live);
+        assert_eq!(verdict(nodes(1, 5, 0, 0), NEW, G), Verdict::Live);
+    }
+
+    #[test]
+    fn a_node_whose_liveness_cannot_be_told_keeps_its_domain() {
+        assert_eq!(verdict(nodes(0, 4, 1, 0), OLD, G), Verdict::Live);
+    }
+
+    #[test]
+    fn a_domain_whose_every_node_is_dead_is_dead_even_when_young() {
+        assert_eq!(verdict(nodes(0, 4, 0, 0), NEW, G), Verdict::Dead);
+        assert_eq!(verdict(nodes(0, 1, 0, 0), None, G), Verdict::Dead);
+    }
+
+    #[test]
+    fn a_domain_without_nodes_is_starting_until_the_grace_age() {
+        assert_eq!(verdict(Nodes::default(), NEW, G), Verdict::Young);
+        assert_eq!(verdict(Nodes::default(), Some(G), G), Verdict::Dead);
+        assert_eq!(verdict(Nodes::default(), OLD, G), Verdict::Dead);
+        assert_eq!(verdict(Nodes::default(), None, G), Verdict::Young);
+    }
+
+    #[test]
+    fn a_node_being_created_keeps_its_domain_until_the_grace_age() {
+        assert_eq!(verdict(nodes(0, 3, 0, 1), NEW, G), Verdict::Young);
+        assert_eq!(verdict(nodes(0, 3, 0, 1), OLD, G), Verdict::Dead);
+    }
+
+    #[test]
+    fn only_encircle_prefixes_are_recognised() {
+        let p = Domain::prefix_for("r1");
+        let file = format!("{p}0354a2_79228.data");
+        assert_eq!(encircle_prefix(&file), Some(p.as_str()));
+        assert_eq!(
+            encircle_prefix("iox2_0354a209029e7d094a819e2d4030ea.service"),
+            None
+        );
+        assert_eq!(encircle_prefix("iox2_e4f11d6c2378_short"), None);
+        assert_eq!(encircle_prefix("iox2_e4f11d6c23787x_bad"), None);
+        assert_eq!(encircle_prefix("iox2_eZf11d6c23787_bad"), None);
+        assert_eq!(encircle_prefix("sem.other"), None);
+    }
+}

@@ -1,0 +1,69 @@
+//! Joining a run: the options of a process that joins one (declared once, flattened into each
+//! subcommand's and benchmark's arguments), its domain, and the exit status of bad input.
+
+use std::path::PathBuf;
+
+use encircle_runtime::scenario::{Scenario, ScenarioError};
+use encircle_runtime::service::{Domain, TransportError};
+
+use crate::load_scenario;
+
+/// The arguments of a process that joins a run: its domain and its scenario.
+#[derive(clap::Args, Debug, Clone)]
+pub struct RunArgs {
+    /// The run id whose domain to join (printed by `encircle run`).
+    #[arg(long)]
+    pub domain: String,
+    /// The resolved scenario file of the run (default: the built-in paper case).
+    #[arg(long)]
+    pub scenario: Option<PathBuf>,
+    /// Override a scenario key (`section.key=value`); repeatable.
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub set: Vec<String>,
+    /// Join the far side's domain of a run over a link (`[deploy]`), not the near side's.
+    #[arg(long)]
+    pub far: bool,
+}
+
+impl RunArgs {
+    pub fn load(&self) -> Result<Scenario, ScenarioError> {
+        load_scenario(self.scenario.as_ref(), &self.set)
+    }
+
+    /// The scenario and the domain of the run, or the exit status of bad input (its message
+    /// printed).
+    pub fn open(&self) -> Result<(Scenario, Domain), std::process::ExitCode> {
+        let scenario = self.load().map_err(bad_input)?;
+        let domain = self.domain(&scenario).map_err(bad_input)?;
+        Ok((scenario, domain))
+    }
+
+    pub fn domain(&self, scenario: &Scenario) -> Result<Domain, TransportError> {
+        side_domain(&self.domain, scenario, self.far)
+    }
+}
+
+/// The domain of run `run_id` on its near side, or on its far side (`far`) of a `[deploy]` link.
+pub fn side_domain(run_id: &str, scenario: &Scenario, far: bool) -> Result<Domain, TransportError> {
+    let d = Domain::new(
+        run_id,
+        scenario.swarm.n,
+        scenario.timing.mode == encircle_runtime::scenario::Mode::Lockstep,
+    )?;
+    if scenario.deploy.is_split() {
+        d.bridged(far)
+    } else if far {
+        Err(TransportError::InvalidRunId(format!(
+            "{run_id}: --far joins the far side of a link, and this scenario has none \
+             (deploy.far_agents is empty)"
+        )))
+    } else {
+        Ok(d)
+    }
+}
+
+/// Prints bad input and gives its exit status, 2: nothing was started.
+pub fn bad_input(e: impl std::fmt::Display) -> std::process::ExitCode {
+    eprintln!("error: {e}");
+    std::process::ExitCode::from(2)
+}

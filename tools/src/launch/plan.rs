@@ -1,0 +1,619 @@
+//! The plan of a run: from the scenario and the launcher's options to the children to start, each
+//! with its command line and what the supervisor expects of it. Pure: it starts nothing, and every
+//! decision about which processes a side runs is made here.
+
+use std::ops::Range;
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+use encircle_runtime::scenario::{FaultKind, Mode, Scenario, UavSelect};
+
+/// Which launcher this is. A run over a link (`[deploy]`) has two, one per side.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Side {
+    /// The whole run on one host: recorder, agents, plant.
+    Single,
+    /// The plant's side of a link: recorder, plant, the near agents and a tunnel; it starts the
+    /// plant once the far side says it is ready.
+    Near(Link),
+    /// The other side of a link (`encircle run --far`): the far agents and a tunnel.
+    Far(Link),
+}
+
+/// What either side of a link needs to know of it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Link {
+    /// How long a side waits for the other (`deploy.connect_timeout`).
+    pub connect_timeout: Duration,
+    /// Where the near side's tunnel listens (`deploy.listen`).
+    pub listen: String,
+    /// Where the far side's tunnel connects (`deploy.connect`, or `listen`).
+    pub connect: String,
+    /// How many agents the far side runs.
+    pub far_agents: usize,
+}
+
+impl Side {
+    /// The side a launcher is, from the scenario and `--far`. (`--far` without a `[deploy]` link
+    /// is refused earlier, when the domain is opened.)
+    pub fn of(scenario: &Scenario, far: bool) -> Self {
+        let d = &scenario.deploy;
+        if !d.is_split() {
+            return Self::Single;
+        }
+        let link = Link {
+            connect_timeout: Duration::from_secs_f64(d.connect_timeout),
+            listen: d.listen.clone(),
+            connect: d.connect_endpoint().to_string(),
+            far_agents: d.far_agents.len(),
+        };
+        if far {
+            Self::Far(link)
+        } else {
+            Self::Near(link)
+        }
+    }
+
+    pub fn is_far(&self) -> bool {
+        matches!(self, Self::Far(_))
+    }
+
+    pub fn link(&self) -> Option<&Link> {
+        match self {
+            Self::Single => None,
+            Self::Near(l) | Self::Far(l) => Some(l),
+        }
+    }
+}
+
+/// What a child process is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Role {
+    Monitor,
+    Agent(usize),
+    /// An agent host: UAVs `a..b` in one process (`[swarm] agents_per_process` > 1).
+    Host(usize, usize),
+    Plant,
+    /// This side's end of the link (`encircle-tunnel`).
+    Tunnel,
+    /// The far side's launcher (`encircle run --far`), started by the near one.
+    FarSide,
+}
+
+impl std::fmt::Display for Role {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Self::Monitor => write!(f, "monitor"),
+            Self::Agent(i) => write!(f, "agent {i}"),
+            Self::Host(a, b) => write!(f, "agents {a}..{b}"),
+            Self::Plant => write!(f, "plant"),
+            Self::Tunnel => write!(f, "tunnel"),
+            Self::FarSide => write!(f, "far side"),
+        }
+    }
+}
+
+/// The executable a child runs.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Program {
+    /// This `encircle` binary.
+    Encircle,
+    /// `encircle-tunnel`, next to it.
+    Tunnel,
+    /// This binary, in network namespace `netns` (`ip netns exec`).
+    EncircleIn(String),
+}
+
+/// When a child starts.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Start {
+    AtOnce,
+    /// The near side's plant: once the far side is up across the link.
+    WhenFarSideReady,
+}
+
+/// What the end of a child means for the run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum EndsRun {
+    /// Nothing: the run goes on without it.
+    Never,
+    /// Its death, unless it is restarted (a tunnel, the far side's launcher).
+    WhenDown,
+    /// Any end: a plant that finishes has completed the run, and one that dies and is not
+    /// restarted leaves the swarm nothing to fly.
+    WhenEnded,
+}
+
+/// Whether a child that died may be started again.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Restart {
+    /// With `[supervisor] restart = true`, up to `max_restarts` times, with the same arguments.
+    OnCrash,
+    /// As `OnCrash`, with `--resume` (a plant continues the run's clock).
+    Resuming,
+    /// Never, and why.
+    Never(NoRestart),
+}
+
+/// Why a child is never restarted.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum NoRestart {
+    /// A second recorder would overwrite the record.
+    Recorder,
+    /// The far side's launcher ends with its agents; the link cannot be rebuilt from here.
+    FarSide,
+    /// A lockstep plant cannot resume: its clock is the run.
+    LockstepPlant,
+}
+
+/// One child of the plan.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ChildPlan {
+    pub role: Role,
+    pub program: Program,
+    /// The subcommand and its own arguments.
+    pub args: Vec<String>,
+    /// The arguments that join it to the run (domain, scenario, side), after `args`.
+    pub join: Vec<String>,
+    pub start: Start,
+    pub ends_run: EndsRun,
+    pub restart: Restart,
+    /// The UAVs it controls (empty for every process but agents and hosts).
+    pub uavs: Range<usize>,
+    /// SIGKILLs of it that the fault timeline plans.
+    pub planned_kills: u32,
+}
+
+impl ChildPlan {
+    /// Its command line; `resumed` for a restart (a plant then gets `--resume`).
+    pub fn argv(&self, resumed: bool) -> Vec<String> {
+        let mut argv = self.args.clone();
+        if resumed && self.restart == Restart::Resuming {
+            argv.push("--resume".into());
+        }
+        argv.extend(self.join.iter().cloned());
+        argv
+    }
+
+    /// Whether an injected crash of `target` hits this child.
+    pub fn hit_by(&self, target: KillTarget) -> bool {
+        match target {
+            KillTarget::Uav(i) => self.uavs.contains(&i),
+            KillTarget::Plant => self.role == Role::Plant,
+        }
+    }
+}
+
+/// What an injected crash (`encircle inject agent_crash | plant_crash`) kills.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum KillTarget {
+    /// The process that controls this UAV (its agent, or its agent host).
+    Uav(usize),
+    Plant,
+}
+
+/// The launcher's options that shape the plan.
+#[derive(Debug, Clone)]
+pub struct Options {
+    pub run_id: String,
+    /// The MCAP record (the recorder's output; the plant's report and the far side's record
+    /// are named after it).
+    pub record: PathBuf,
+    /// The fully resolved scenario the children read.
+    pub resolved: PathBuf,
+    /// The recorder's timing-contract flags (empty without `--check`).
+    pub contract: Vec<String>,
+    /// No progress display.
+    pub quiet: bool,
+    /// Start no recorder.
+    pub no_monitor: bool,
+}
+
+/// Where the plant's own report goes, next to the record.
+pub fn plant_report_path(record: &Path) -> PathBuf {
+    record.with_extension("plant.json")
+}
+
+/// The far side's own record path, when the near side starts it.
+pub fn far_record_path(record: &Path) -> PathBuf {
+    record.with_extension("far.mcap")
+}
+
+/// The children of this side, in the order they start.
+pub fn plan(scenario: &Scenario, side: &Side, o: &Options) -> Vec<ChildPlan> {
+    let far = side.is_far();
+    let mut join = strings(&["--domain", &o.run_id, "--scenario", &path(&o.resolved)]);
+    if far {
+        join.push("--far".into());
+    }
+    let child = |role, args| joined(role, args, &join);
+    let mut children = Vec::new();
+    if !o.no_monitor && !far {
+        children.push(ChildPlan {
+            restart: Restart::Never(NoRestart::Recorder),
+            ..child(Role::Monitor, monitor_args(o))
+        });
+    }
+    let (agent_kills, plant_kills) = planned_kills(scenario);
+    for (role, args) in agent_processes(scenario, far) {
+        let uavs = match role {
+            Role::Host(a, b) => a..b,
+            Role::Agent(i) => i..i + 1,
+            _ => 0..0,
+        };
+        let planned_kills = agent_kills[uavs.clone()].iter().sum();
+        children.push(ChildPlan {
+            uavs,
+            planned_kills,
+            ..child(role, args)
+        });
+    }
+    if side.link().is_some() {
+        children.push(ChildPlan {
+            program: Program::Tunnel,
+            ends_run: EndsRun::WhenDown,
+            ..child(Role::Tunnel, Vec::new())
+        });
+    }
+    if matches!(side, Side::Near(_)) && scenario.deploy.start_far {
+        children.push(far_side(scenario, o));
+    }
+    if !far {
+        children.push(ChildPlan {
+            planned_kills: plant_kills,
+            ..plant(scenario, side, o, &join)
+        });
+    }
+    children
+}
+
+/// A child that joins the run with `join`, expected to end with it and restartable.
+fn joined(role: Role, args: Vec<String>, join: &[String]) -> ChildPlan {
+    ChildPlan {
+        role,
+        program: Program::Encircle,
+        args,
+        join: join.to_vec(),
+        start: Start::AtOnce,
+        ends_run: EndsRun::Never,
+        restart: Restart::OnCrash,
+        uavs: 0..0,
+        planned_kills: 0,
+    }
+}
+
+/// The plant: the near side defers it until the far side is ready; a realtime plant resumes
+/// the run's clock when restarted, a lockstep one cannot.
+fn plant(scenario: &Scenario, side: &Side, o: &Options, join: &[String]) -> ChildPlan {
+    ChildPlan {
+        start: match side {
+            Side::Near(_) => Start::WhenFarSideReady,
+            _ => Start::AtOnce,
+        },
+        ends_run: EndsRun::WhenEnded,
+        restart: if scenario.timing.mode == Mode::Lockstep {
+            Restart::Never(NoRestart::LockstepPlant)
+        } else {
+            Restart::Resuming
+        },
+        ..joined(Role::Plant, plant_args(scenario, side, o), join)
+    }
+}
+
+/// The recorder's arguments.
+fn monitor_args(o: &Options) -> Vec<String> {
+    let mut args = strings(&["monitor", "--quiet", "--record", &path(&o.record)]);
+    args.extend(o.contract.iter().cloned());
+    if !o.quiet {
+        args.push("--progress".into());
+    }
+    args
+}
+
+/// The agent processes of this side: one per UAV, or (`agents_per_process` = K > 1) ⌈N/K⌉ hosts
+/// of K UAVs each, the last one with the rest. (A run over a link has one agent per UAV: the
+/// scenario refuses hosts there.)
+fn agent_processes(scenario: &Scenario, far: bool) -> Vec<(Role, Vec<String>)> {
+    let n = scenario.swarm.n;
+    let per = scenario.swarm.agents_per_process;
+    if per <= 1 {
+        (0..n)
+            .filter(|&i| scenario.deploy.is_far(i) == far)
+            .map(|i| (Role::Agent(i), strings(&["agent", "--uav", &i.to_string()])))
+            .collect()
+    } else {
+        (0..n)
+            .step_by(per)
+            .map(|a| {
+                let b = (a + per).min(n);
+                (
+                    Role::Host(a, b),
+                    strings(&["agent", "--uavs", &format!("{a}..{b}")]),
+                )
+            })
+            .collect()
+    }
+}
+
+/// The plant's arguments. It waits for one state subscriber per agent process of this side, the
+/// recorder's, and the tunnel's.
+fn plant_args(scenario: &Scenario, side: &Side, o: &Options) -> Vec<String> {
+    let agent_procs = agent_processes(scenario, side.is_far()).len();
+    let expect = agent_procs + usize::from(!o.no_monitor) + usize::from(side.link().is_some());
+    strings(&[
+        "plant",
+        "--expect-subscribers",
+        &expect.to_string(),
+        "--report",
+        &path(&plant_report_path(&o.record)),
+    ])
+}
+
+/// The far side's launcher, started by the near one (`deploy.start_far`), in `deploy.netns` if
+/// one is given. It joins the run by its `--run-id` and reads the same resolved scenario.
+fn far_side(scenario: &Scenario, o: &Options) -> ChildPlan {
+    let netns = &scenario.deploy.netns;
+    ChildPlan {
+        role: Role::FarSide,
+        program: if netns.is_empty() {
+            Program::Encircle
+        } else {
+            Program::EncircleIn(netns.clone())
+        },
+        args: strings(&[
+            "run",
+            &path(&o.resolved),
+            "--far",
+            "--quiet",
+            "--run-id",
+            &o.run_id,
+            "--record",
+            &path(&far_record_path(&o.record)),
+        ]),
+        join: Vec::new(),
+        start: Start::AtOnce,
+        ends_run: EndsRun::WhenDown,
+        restart: Restart::Never(NoRestart::FarSide),
+        uavs: 0..0,
+        planned_kills: 0,
+    }
+}
+
+/// SIGKILLs of each process that the fault timeline plans: `(per UAV's agent, plant)`.
+fn planned_kills(scenario: &Scenario) -> (Vec<u32>, u32) {
+    let mut agents = vec![0; scenario.swarm.n];
+    let mut plant = 0;
+    for f in &scenario.fault {
+        match (f.kind, f.uav) {
+            (FaultKind::AgentCrash, UavSelect::One(i)) if i < agents.len() => agents[i] += 1,
+            (FaultKind::PlantCrash, _) => plant += 1,
+            _ => {}
+        }
+    }
+    (agents, plant)
+}
+
+fn strings(args: &[&str]) -> Vec<String> {
+    args.iter().map(|a| a.to_string()).collect()
+}
+
+fn path(p: &Path) -> String {
+    p.to_string_lossy().into_owned()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use encircle_runtime::scenario::ScenarioSource;
+
+    fn scenario(text: &str, sets: &[&str]) -> Scenario {
+        let mut s = ScenarioSource::from_str("t.toml", text).unwrap();
+        for set in sets {
+            s.set(set).unwrap();
+        }
+        s.load().unwrap()
+    }
+
+    fn options() -> Options {
+        Options {
+            run_id: "r1".into(),
+            record: PathBuf::from("runs/r1.mcap"),
+            resolved: PathBuf::from("runs/r1.toml"),
+            contract: Vec::new(),
+            quiet: true,
+            no_monitor: false,
+        }
+    }
+
+    fn roles(plan: &[ChildPlan]) -> Vec<Role> {
+        plan.iter().map(|c| c.role).collect()
+    }
+
+    const JOIN: [&str; 4] = ["--domain", "r1", "--scenario", "runs/r1.toml"];
+
+    #[test]
+    fn the_paper_case_is_a_recorder_three_agents_and_a_plant() {
+        let s = ScenarioSource::builtin().load().unwrap();
+        let side = Side::of(&s, false);
+        assert_eq!(side, Side::Single);
+        let p = plan(&s, &side, &options());
+        use Role::*;
+        assert_eq!(roles(&p), [Monitor, Agent(0), Agent(1), Agent(2), Plant]);
+        assert_eq!(
+            p[0].argv(false),
+            strings(&["monitor", "--quiet", "--record", "runs/r1.mcap"])
+                .into_iter()
+                .chain(strings(&JOIN))
+                .collect::<Vec<_>>()
+        );
+        assert_eq!(&p[2].argv(false)[..3], ["agent", "--uav", "1"]);
+        assert_eq!(&p[2].argv(false)[3..], JOIN);
+        assert_eq!(p[2].uavs, 1..2);
+        // The plant waits for three agents and the recorder; it ends the run; only it resumes.
+        let plant = &p[4];
+        assert_eq!(
+            plant.args,
+            strings(&[
+                "plant",
+                "--expect-subscribers",
+                "4",
+                "--report",
+                "runs/r1.plant.json"
+            ])
+        );
+        assert_eq!(plant.ends_run, EndsRun::WhenEnded);
+        assert_eq!(plant.start, Start::AtOnce);
+        // The built-in case is lockstep: its plant cannot resume.
+        assert_eq!(plant.restart, Restart::Never(NoRestart::LockstepPlant));
+        assert_eq!(p[0].restart, Restart::Never(NoRestart::Recorder));
+        assert!(p[..4].iter().all(|c| c.ends_run == EndsRun::Never));
+        assert!(p.iter().all(|c| c.program == Program::Encircle));
+    }
+
+    #[test]
+    fn a_realtime_plant_restarts_with_resume_before_its_join_arguments() {
+        let s = scenario("[timing]\nmode = \"realtime\"\n", &[]);
+        let plant = plan(&s, &Side::Single, &options()).pop().unwrap();
+        assert_eq!(plant.restart, Restart::Resuming);
+        let argv = plant.argv(true);
+        assert_eq!(argv[5], "--resume");
+        assert_eq!(&argv[6..], JOIN);
+        assert!(!plant.argv(false).contains(&"--resume".to_string()));
+    }
+
+    #[test]
+    fn contract_flags_progress_and_no_monitor_shape_the_recorder_and_the_plant() {
+        let s = ScenarioSource::builtin().load().unwrap();
+        let o = Options {
+            contract: strings(&["--check", "--max-misses", "0"]),
+            quiet: false,
+            ..options()
+        };
+        let p = plan(&s, &Side::Single, &o);
+        assert_eq!(
+            &p[0].args[4..],
+            strings(&["--check", "--max-misses", "0", "--progress"])
+        );
+        let o = Options {
+            no_monitor: true,
+            ..options()
+        };
+        let p = plan(&s, &Side::Single, &o);
+        assert!(!roles(&p).contains(&Role::Monitor));
+        assert_eq!(p.last().unwrap().args[2], "3", "three agents, no recorder");
+    }
+
+    #[test]
+    fn agent_hosts_share_the_uavs_and_their_planned_kills() {
+        let s = scenario(
+            "[swarm]\nn = 5\nagents_per_process = 2\n[plant]\ninitial = []\n[timing]\nmode = \"realtime\"\n\
+             [[fault]]\nat = 5.0\nuav = 3\nkind = \"agent_crash\"\n",
+            &[],
+        );
+        let p = plan(&s, &Side::Single, &options());
+        use Role::*;
+        assert_eq!(
+            roles(&p),
+            [Monitor, Host(0, 2), Host(2, 4), Host(4, 5), Plant]
+        );
+        assert_eq!(&p[2].args, &strings(&["agent", "--uavs", "2..4"]));
+        assert_eq!(p[3].uavs, 4..5);
+        assert_eq!(
+            p.iter().map(|c| c.planned_kills).collect::<Vec<_>>(),
+            [0, 0, 1, 0, 0]
+        );
+        // Three hosts and the recorder.
+        assert_eq!(p[4].args[2], "4");
+        // An injected crash of UAV 3 hits its host; of the plant, the plant.
+        let hit: Vec<Role> = p
+            .iter()
+            .filter(|c| c.hit_by(KillTarget::Uav(3)))
+            .map(|c| c.role)
+            .collect();
+        assert_eq!(hit, [Host(2, 4)]);
+        assert!(p[4].hit_by(KillTarget::Plant) && !p[2].hit_by(KillTarget::Plant));
+    }
+
+    #[test]
+    fn timeline_crashes_are_planned_kills() {
+        let s = scenario(
+            "[swarm]\nn = 3\n[timing]\nmode = \"realtime\"\nduration = 30.0\n\
+             [[fault]]\nat = 5.0\nuav = 1\nkind = \"agent_crash\"\n\
+             [[fault]]\nat = 6.0\nuav = 1\nkind = \"agent_stall\"\nduration = 1.0\n\
+             [[fault]]\nat = 8.0\nkind = \"plant_crash\"\n",
+            &[],
+        );
+        assert_eq!(planned_kills(&s), (vec![0, 1, 0], 1));
+        let p = plan(&s, &Side::Single, &options());
+        let kills: Vec<(Role, u32)> = p.iter().map(|c| (c.role, c.planned_kills)).collect();
+        use Role::*;
+        assert_eq!(
+            kills,
+            [
+                (Monitor, 0),
+                (Agent(0), 0),
+                (Agent(1), 1),
+                (Agent(2), 0),
+                (Plant, 1)
+            ]
+        );
+    }
+
+    const LINK: &str = "[timing]\nmode = \"realtime\"\n[deploy]\nfar_agents = [1, 2]\n";
+
+    #[test]
+    fn the_near_side_runs_the_near_agents_a_tunnel_the_far_side_and_a_deferred_plant() {
+        let s = scenario(LINK, &["deploy.connect_timeout=2"]);
+        let side = Side::of(&s, false);
+        let Side::Near(link) = &side else {
+            panic!("{side:?}")
+        };
+        assert_eq!(link.connect_timeout, Duration::from_secs(2));
+        assert_eq!(link.far_agents, 2);
+        let p = plan(&s, &side, &options());
+        use Role::*;
+        assert_eq!(roles(&p), [Monitor, Agent(0), Tunnel, FarSide, Plant]);
+        let (tunnel, far, plant) = (&p[2], &p[3], &p[4]);
+        assert_eq!(tunnel.program, Program::Tunnel);
+        assert!(tunnel.args.is_empty() && tunnel.join == JOIN);
+        assert_eq!(tunnel.ends_run, EndsRun::WhenDown);
+        assert_eq!(far.ends_run, EndsRun::WhenDown);
+        assert_eq!(far.restart, Restart::Never(NoRestart::FarSide));
+        assert!(far.join.is_empty());
+        assert_eq!(
+            far.argv(false),
+            strings(&[
+                "run",
+                "runs/r1.toml",
+                "--far",
+                "--quiet",
+                "--run-id",
+                "r1",
+                "--record",
+                "runs/r1.far.mcap"
+            ])
+        );
+        // One near agent, the recorder and the tunnel's relay.
+        assert_eq!(plant.args[2], "3");
+        assert_eq!(plant.start, Start::WhenFarSideReady);
+        // Without start_far, the far side is someone else's; in a namespace, `ip netns exec`.
+        let s2 = scenario(LINK, &["deploy.start_far=false"]);
+        assert!(!roles(&plan(&s2, &side, &options())).contains(&FarSide));
+        let s3 = scenario(LINK, &["deploy.netns=\"ns1\""]);
+        let far = plan(&s3, &side, &options())[3].clone();
+        assert_eq!(far.program, Program::EncircleIn("ns1".into()));
+    }
+
+    #[test]
+    fn the_far_side_runs_its_agents_and_a_tunnel_joined_with_far() {
+        let s = scenario(LINK, &[]);
+        let side = Side::of(&s, true);
+        assert!(side.is_far());
+        let p = plan(&s, &side, &options());
+        use Role::*;
+        assert_eq!(roles(&p), [Agent(1), Agent(2), Tunnel]);
+        for c in &p {
+            assert_eq!(c.join.last().map(String::as_str), Some("--far"), "{c:?}");
+        }
+    }
+}

@@ -1,0 +1,476 @@
+//! The report of a run, from its record alone: reading the record back, the control metrics,
+//! the faults with their recovery times, the tables, the per-tick CSV and the plots. A record cut
+//! short (a crashed writer, a copy in progress) is reported up to the cut, and says so.
+//!
+//! What the rest of the binary uses: [`read`] and [`RunData`], the outputs [`print_text`],
+//! [`json`] and [`csv`], [`draw_plots`] and [`plots_of`], and [`print_faults`] for the launcher's
+//! summary.
+
+mod faults;
+mod plots;
+
+use std::collections::BTreeMap;
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+pub use faults::print_faults;
+use faults::{fault_lines, recoveries};
+
+use encircle_agents::geometry::{polar, Ring};
+use encircle_runtime::msg::{SwarmState, UavState, MAX_UAVS};
+use serde::Serialize;
+
+use encircle_record::metrics::{control_table, gaps_settle, FormationMetrics, UavMetrics};
+use encircle_record::{
+    FaultEvent, FaultReport, RunInfo, StateMsg, Summary, FAULT_TOPIC, RUN_TOPIC, SUMMARY_TOPIC,
+    TARGET_TOPIC,
+};
+
+/// Why a record could not be reported at all.
+#[derive(Debug, thiserror::Error)]
+pub enum ReportError {
+    /// The file could not be read.
+    #[error("{path}: {source}")]
+    Io {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    /// The file is not an MCAP record (wrong magic bytes, or unreadable from the start).
+    #[error("{path} is not an MCAP record: {reason}")]
+    NotMcap { path: PathBuf, reason: String },
+    /// The file is MCAP but holds no Encircle run (no `/run` channel before the cut).
+    #[error("{path} holds no Encircle run (no {RUN_TOPIC} message)")]
+    NotARun { path: PathBuf },
+    /// A plot could not be drawn.
+    #[error("plot {path}: {reason}")]
+    Plot { path: PathBuf, reason: String },
+}
+
+/// One tick of the record: the target and every UAV (None where the record was cut).
+#[derive(Debug, Clone)]
+pub struct Tick {
+    pub tick: u64,
+    pub t: f64,
+    pub target: [f64; 4],
+    pub uavs: Vec<Option<StateMsg>>,
+}
+
+/// What a record holds, read back.
+#[derive(Debug, Default)]
+pub struct RunData {
+    pub info: RunInfo,
+    pub ticks: Vec<Tick>,
+    /// Per UAV: response times (ns) of the inner-loop and MPC setpoints.
+    pub responses: Vec<[Vec<u64>; 2]>,
+    /// The last `/timing/<loop>/<i>` message of each channel.
+    pub timing: BTreeMap<String, serde_json::Value>,
+    pub summary: Option<Summary>,
+    /// The `/fault` messages, in record order.
+    pub faults: Vec<FaultEvent>,
+    /// Why the record ends early, if it does.
+    pub truncated: Option<String>,
+}
+
+/// Reads a record. Whatever precedes a cut is kept; the cut is described in `truncated`.
+pub fn read(path: &Path) -> Result<RunData, ReportError> {
+    let bytes = std::fs::read(path).map_err(|source| ReportError::Io {
+        path: path.into(),
+        source,
+    })?;
+    let not_mcap = |reason: String| ReportError::NotMcap {
+        path: path.into(),
+        reason,
+    };
+    if bytes.len() < 8 || &bytes[..8] != b"\x89MCAP0\r\n" {
+        return Err(not_mcap(
+            "it does not start with the MCAP magic bytes".into(),
+        ));
+    }
+    let options = enumset::enum_set!(mcap::read::Options::IgnoreEndMagic);
+    let stream = mcap::MessageStream::new_with_options(&bytes, options)
+        .map_err(|e| not_mcap(e.to_string()))?;
+    let mut reader = Reader::default();
+    for msg in stream {
+        match msg {
+            Ok(m) => reader.take(&m),
+            Err(e) => {
+                reader.data.truncated = Some(e.to_string());
+                break;
+            }
+        }
+    }
+    if !reader.have_info {
+        return Err(ReportError::NotARun { path: path.into() });
+    }
+    Ok(reader.finish())
+}
+
+/// What [`read`] has gathered so far, message by message.
+#[derive(Default)]
+struct Reader {
+    data: RunData,
+    by_tick: BTreeMap<u64, Tick>,
+    /// Whether the `/run` message came (the others need its N and tick length).
+    have_info: bool,
+}
+
+impl Reader {
+    fn take(&mut self, msg: &mcap::Message) {
+        let topic = msg.channel.topic.as_str();
+        let data = &mut self.data;
+        if topic == RUN_TOPIC {
+            if let Ok(info) = serde_json::from_slice::<RunInfo>(&msg.data) {
+                data.responses = vec![[Vec::new(), Vec::new()]; info.n];
+                data.info = info;
+                self.have_info = true;
+            }
+        } else if topic == SUMMARY_TOPIC {
+            data.summary = serde_json::from_slice(&msg.data).ok();
+        } else if topic == FAULT_TOPIC {
+            if let Ok(e) = serde_json::from_slice::<FaultEvent>(&msg.data) {
+                data.faults.push(e);
+            }
+        } else if topic == TARGET_TOPIC {
+            self.take_target(msg);
+        } else if let Some(rest) = topic.strip_prefix("/uav/") {
+            self.take_uav(rest, &msg.data);
+        } else if topic.starts_with("/timing/") {
+            if let Ok(v) = serde_json::from_slice(&msg.data) {
+                data.timing.insert(topic.to_string(), v);
+            }
+        }
+    }
+
+    /// The tick at sim time `t`, created empty if it is new.
+    fn tick(&mut self, tick: u64, t: f64) -> &mut Tick {
+        let n = self.data.info.n;
+        self.by_tick.entry(tick).or_insert_with(|| Tick {
+            tick,
+            t,
+            target: [0.0; 4],
+            uavs: vec![None; n],
+        })
+    }
+
+    fn take_target(&mut self, msg: &mcap::Message) {
+        let v: serde_json::Value = serde_json::from_slice(&msg.data).unwrap_or_default();
+        let f = |k: &str| v[k].as_f64().unwrap_or(0.0);
+        let tick =
+            (msg.publish_time as f64 * 1e-9 / self.data.info.tick_s.max(1e-9)).round() as u64;
+        self.tick(tick, f("t")).target = [f("x"), f("y"), f("vx"), f("vy")];
+    }
+
+    /// `/uav/<i>/state` and `/uav/<i>/setpoint`, `rest` being what follows `/uav/`.
+    fn take_uav(&mut self, rest: &str, bytes: &[u8]) {
+        let Some((i, kind)) = rest.split_once('/') else {
+            return;
+        };
+        let Some(i) = i.parse::<usize>().ok().filter(|&i| i < self.data.info.n) else {
+            return;
+        };
+        if kind == "state" {
+            if let Ok(s) = serde_json::from_slice::<StateMsg>(bytes) {
+                let (tick, t) = (s.tick, s.t);
+                self.tick(tick, t).uavs[i] = Some(s);
+            }
+        } else if kind == "setpoint" {
+            let v: serde_json::Value = serde_json::from_slice(bytes).unwrap_or_default();
+            if let Some(r) = v["response_ns"].as_u64() {
+                self.data.responses[i][usize::from(v["kind"] == "mpc")].push(r);
+            }
+        }
+    }
+
+    fn finish(self) -> RunData {
+        let mut data = self.data;
+        if data.truncated.is_none() && data.summary.is_none() {
+            data.truncated = Some("the record has no /summary: the recorder did not finish".into());
+        }
+        // Keep whole ticks only: the tick at a cut may lack some UAVs.
+        data.ticks = self
+            .by_tick
+            .into_values()
+            .filter(|t| t.uavs.iter().all(Option::is_some))
+            .collect();
+        data
+    }
+}
+
+/// The control metrics of the record, computed as the recorder computes them.
+pub fn metrics(data: &RunData) -> Vec<UavMetrics> {
+    let info = &data.info;
+    let mut m = FormationMetrics::new(info.n, info.r_d, info.phi_d);
+    let mut state = Box::new(SwarmState::default());
+    state.n = info.n.min(MAX_UAVS) as u32;
+    for tick in &data.ticks {
+        fill(&mut state, tick);
+        m.observe(&state);
+    }
+    m.results()
+}
+
+/// The state sample of `tick`, as far as the record holds it.
+fn fill(state: &mut SwarmState, tick: &Tick) {
+    state.tick = tick.tick;
+    state.t_ns = (tick.t * 1e9).round() as u64;
+    state.target.x = tick.target[0];
+    state.target.y = tick.target[1];
+    state.target.vx = tick.target[2];
+    state.target.vy = tick.target[3];
+    for (u, s) in state.uavs.iter_mut().zip(&tick.uavs) {
+        let s = s.as_ref().expect("whole ticks only");
+        *u = UavState {
+            x: s.x,
+            y: s.y,
+            vx: s.vx,
+            vy: s.vy,
+            flags: s.flags,
+            stamp_tick: s.stamp_tick.unwrap_or(tick.tick),
+            dropped_setpoints: s.dropped_setpoints,
+            ..Default::default()
+        };
+    }
+}
+
+/// Whether a UAV's recorded entry was usable (as `UavState::is_live`, without the flags).
+fn usable(u: &StateMsg, tick: u64) -> bool {
+    let ok = |v: f64, max: f64| v.is_finite() && v.abs() <= max;
+    use encircle_runtime::msg::{MAX_POSITION, MAX_SPEED};
+    ok(u.x, MAX_POSITION)
+        && ok(u.y, MAX_POSITION)
+        && ok(u.vx, MAX_SPEED)
+        && ok(u.vy, MAX_SPEED)
+        && u.stamp_tick.unwrap_or(tick) == tick
+}
+
+/// Per tick and UAV: r, φ̇ and the gap to the leader (angle-sorted).
+struct Series {
+    t: Vec<f64>,
+    r: Vec<Vec<f64>>,
+    phidot: Vec<Vec<f64>>,
+    gap: Vec<Vec<f64>>,
+}
+
+fn series(data: &RunData) -> Series {
+    let n = data.info.n;
+    let mut s = Series {
+        t: Vec::new(),
+        r: vec![Vec::new(); n],
+        phidot: vec![Vec::new(); n],
+        gap: vec![Vec::new(); n],
+    };
+    let mut ring = Ring::with_capacity(MAX_UAVS);
+    for tick in &data.ticks {
+        let [tx, ty, tvx, tvy] = tick.target;
+        let uavs: Vec<&StateMsg> = tick.uavs.iter().flatten().collect();
+        // The gaps of the formation: its live UAVs only, as the metrics and the agents see it.
+        let removed =
+            encircle_runtime::msg::flags::REMOVED | encircle_runtime::msg::flags::INVALID_STATE;
+        ring.rebuild(
+            uavs.iter()
+                .enumerate()
+                .filter(|(_, u)| u.flags & removed == 0 && usable(u, tick.tick))
+                .map(|(i, u)| (i, (u.y - ty).atan2(u.x - tx))),
+        );
+        s.t.push(tick.t);
+        for (i, u) in uavs.iter().enumerate() {
+            if usable(u, tick.tick) {
+                let p = polar(u.x - tx, u.y - ty, u.vx - tvx, u.vy - tvy);
+                s.r[i].push(p.r);
+                s.phidot[i].push(p.phidot);
+            } else {
+                s.r[i].push(f64::NAN);
+                s.phidot[i].push(f64::NAN);
+            }
+            s.gap[i].push(ring.neighbours(i).map(|nb| nb.d_lead).unwrap_or(f64::NAN));
+        }
+    }
+    s
+}
+
+#[derive(Serialize)]
+struct JsonReport<'a> {
+    record: String,
+    run: &'a RunInfo,
+    ticks: usize,
+    sim_time_s: f64,
+    truncated: Option<&'a str>,
+    uavs: &'a [UavMetrics],
+    gaps_settle_s: Option<f64>,
+    timing: &'a BTreeMap<String, serde_json::Value>,
+    /// The faults with their recovery times, recomputed from the record.
+    faults: &'a [FaultReport],
+    /// Every `/fault` message: injections, process events and reactions.
+    fault_events: &'a [FaultEvent],
+    summary: Option<&'a Summary>,
+    plots: Vec<String>,
+}
+
+impl RunData {
+    /// The sim time of the last whole tick, s (0 for a record without one).
+    pub fn sim_time_s(&self) -> f64 {
+        self.ticks.last().map(|t| t.t).unwrap_or(0.0)
+    }
+}
+
+/// The report as pretty JSON, with a final newline: the run, the control metrics, the timing,
+/// the faults with their recovery times, every `/fault` message, the summary and the plots.
+pub fn json(record: &Path, data: &RunData, plots: &[PathBuf]) -> String {
+    let uavs = metrics(data);
+    let report = JsonReport {
+        record: record.display().to_string(),
+        run: &data.info,
+        ticks: data.ticks.len(),
+        sim_time_s: data.sim_time_s(),
+        truncated: data.truncated.as_deref(),
+        uavs: &uavs,
+        gaps_settle_s: gaps_settle(&uavs),
+        timing: &data.timing,
+        faults: &recoveries(data),
+        fault_events: &data.faults,
+        summary: data.summary.as_ref(),
+        plots: plots.iter().map(|p| p.display().to_string()).collect(),
+    };
+    let mut text = serde_json::to_string_pretty(&report).unwrap_or_default();
+    text.push('\n');
+    text
+}
+
+/// Prints the report's tables: the run, the control metrics, the timing, the faults and
+/// reactions, and the plots drawn.
+pub fn print_text(record: &Path, data: &RunData, plots: &[PathBuf]) {
+    let uavs = metrics(data);
+    println!(
+        "record {}: run {}, N = {}, {} ticks, {:.1} s simulated{}",
+        record.display(),
+        data.info.run_id,
+        data.info.n,
+        data.ticks.len(),
+        data.sim_time_s(),
+        if data.truncated.is_some() {
+            " (TRUNCATED)"
+        } else {
+            ""
+        }
+    );
+    for line in control_table(&uavs, gaps_settle(&uavs)) {
+        println!("{line}");
+    }
+    print_timing(data);
+    // The monitor's own figures when it finished; else recomputed from what the record holds.
+    match &data.summary {
+        Some(summary) => print_faults(summary),
+        None => {
+            for line in fault_lines(&recoveries(data), &data.faults, None) {
+                println!("{line}");
+            }
+        }
+    }
+    for p in plots {
+        println!("plot: {}", p.display());
+    }
+}
+
+/// The timing tables of the monitor's summary, or the last `/timing` messages before a cut.
+fn print_timing(data: &RunData) {
+    if let Some(t) = data
+        .summary
+        .as_ref()
+        .map(|s| &s.timing)
+        .filter(|t| !t.agents.is_empty())
+    {
+        println!("timing:");
+        for (line, _) in encircle_record::table::table(t, &[]) {
+            println!("{line}");
+        }
+    } else if !data.timing.is_empty() {
+        println!("timing (from the last /timing messages before the cut):");
+        for (topic, v) in &data.timing {
+            println!(
+                "{topic:<18} releases {:>7} misses {:>5} response p99 {:>9.1} µs",
+                v["releases"],
+                v["misses"],
+                v["response_p99_ns"].as_f64().unwrap_or(0.0) / 1e3
+            );
+        }
+    }
+}
+
+/// Draws the plots of `data` into `dir` (default: next to the record, `<record>-plots/`).
+pub fn draw_plots(
+    data: &RunData,
+    record: &Path,
+    dir: Option<&Path>,
+) -> Result<Vec<PathBuf>, ReportError> {
+    let dir = dir.map_or_else(|| default_plot_dir(record), Path::to_path_buf);
+    plots::draw(&series_for_plots(data), &dir)
+}
+
+/// Draws the plots of a record into `<record>-plots/`.
+pub fn plots_of(record: &Path) -> Result<Vec<PathBuf>, ReportError> {
+    let data = read(record)?;
+    plots::draw(&series_for_plots(&data), &default_plot_dir(record))
+}
+
+fn default_plot_dir(record: &Path) -> PathBuf {
+    let mut d = record.to_path_buf().into_os_string();
+    d.push("-plots");
+    PathBuf::from(d)
+}
+
+fn series_for_plots(data: &RunData) -> plots::PlotData {
+    let s = series(data);
+    let paths = (0..data.info.n)
+        .map(|i| {
+            data.ticks
+                .iter()
+                .filter_map(|t| t.uavs[i].as_ref().filter(|u| usable(u, t.tick)))
+                .map(|u| (u.x, u.y))
+                .collect()
+        })
+        .collect();
+    let target = data
+        .ticks
+        .iter()
+        .map(|t| (t.target[0], t.target[1]))
+        .collect();
+    plots::PlotData {
+        n: data.info.n,
+        r_d: data.info.r_d,
+        phi_d: data.info.phi_d,
+        t: s.t,
+        r: s.r,
+        phidot: s.phidot,
+        gap: s.gap,
+        paths,
+        target,
+        responses: data.responses.clone(),
+        faults: recoveries(data).iter().map(|f| f.at).collect(),
+    }
+}
+
+/// The per-tick table: `t`, then per UAV `x_i, y_i, r_i, phidot_i`, then per UAV `gap_i`.
+pub fn csv(data: &RunData) -> String {
+    let n = data.info.n;
+    let s = series(data);
+    let mut out = String::from("t");
+    for i in 0..n {
+        let _ = write!(out, ",x_{i},y_{i},r_{i},phidot_{i}");
+    }
+    for i in 0..n {
+        let _ = write!(out, ",gap_{i}");
+    }
+    out.push('\n');
+    for (k, tick) in data.ticks.iter().enumerate() {
+        let _ = write!(out, "{}", tick.t);
+        for i in 0..n {
+            let u = tick.uavs[i].as_ref().expect("whole ticks only");
+            let _ = write!(out, ",{},{},{},{}", u.x, u.y, s.r[i][k], s.phidot[i][k]);
+        }
+        for i in 0..n {
+            let _ = write!(out, ",{}", s.gap[i][k]);
+        }
+        out.push('\n');
+    }
+    out
+}

@@ -1,0 +1,464 @@
+//! The report's plots (PNG, with `plotters`): the paper's Figs. 7–10 and the response-time
+//! histograms. Every plot has axis labels with units, one colour per UAV and a legend.
+
+use std::path::{Path, PathBuf};
+
+use plotters::coord::types::RangedCoordf64;
+use plotters::coord::{CoordTranslate, Shift};
+use plotters::prelude::*;
+
+use super::ReportError;
+
+/// Width and height of every plot, px.
+pub const SIZE: (u32, u32) = (1024, 768);
+/// Most points drawn per series (long runs are thinned evenly).
+const MAX_POINTS: usize = 4000;
+
+/// What the plots draw.
+pub struct PlotData {
+    pub n: usize,
+    pub r_d: f64,
+    pub phi_d: f64,
+    pub t: Vec<f64>,
+    pub r: Vec<Vec<f64>>,
+    pub phidot: Vec<Vec<f64>>,
+    pub gap: Vec<Vec<f64>>,
+    pub paths: Vec<Vec<(f64, f64)>>,
+    pub target: Vec<(f64, f64)>,
+    /// Per UAV: inner-loop and MPC response times, ns.
+    pub responses: Vec<[Vec<u64>; 2]>,
+    /// Onsets of the run's faults, s: a vertical line on the time plots.
+    pub faults: Vec<f64>,
+}
+
+fn colour(i: usize) -> RGBColor {
+    const PALETTE: [RGBColor; 8] = [
+        RGBColor(31, 119, 180),
+        RGBColor(255, 127, 14),
+        RGBColor(44, 160, 44),
+        RGBColor(214, 39, 40),
+        RGBColor(148, 103, 189),
+        RGBColor(140, 86, 75),
+        RGBColor(227, 119, 194),
+        RGBColor(127, 127, 127),
+    ];
+    PALETTE[i % PALETTE.len()]
+}
+
+fn thin<T: Copy>(v: &[T]) -> impl Iterator<Item = T> + '_ {
+    let step = v.len().div_ceil(MAX_POINTS).max(1);
+    v.iter()
+        .copied()
+        .step_by(step)
+        .chain(v.last().copied().filter(|_| v.len() % step != 1))
+}
+
+fn err(path: &Path, e: impl std::fmt::Display) -> ReportError {
+    ReportError::Plot {
+        path: path.into(),
+        reason: e.to_string(),
+    }
+}
+
+fn range(values: impl Iterator<Item = f64>, pad: f64) -> (f64, f64) {
+    let (lo, hi) = values
+        .filter(|v| v.is_finite())
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| {
+            (lo.min(v), hi.max(v))
+        });
+    if !lo.is_finite() {
+        return (0.0, 1.0);
+    }
+    let span = (hi - lo).max(1e-6);
+    (lo - pad * span, hi + pad * span)
+}
+
+/// One of the time plots (Figs. 8–10): per UAV one series over t, and the bands `want ± tol` in
+/// which a UAV counts as settled, each over its stretch of time.
+struct TimePlot<'a> {
+    file: &'a str,
+    title: &'a str,
+    y_desc: &'a str,
+    ys: &'a [Vec<f64>],
+    /// (from, to, want), s and the series' unit.
+    bands: Vec<(f64, f64, f64)>,
+    band_label: String,
+    tol: f64,
+}
+
+/// The stretches of constant live count of the gap series (a UAV is in the formation at a
+/// sample when its gap is finite), each with its desired gap 2π/n_live: (from, to, 2π/n), s and
+/// rad. A stretch with no UAV in the formation has no band; with no samples, one band of 2π/`n`.
+fn gap_bands(t: &[f64], gap: &[Vec<f64>], n: usize, t_end: f64) -> Vec<(f64, f64, f64)> {
+    let live = |k: usize| {
+        gap.iter()
+            .filter(|g| g.get(k).is_some_and(|v| v.is_finite()))
+            .count()
+    };
+    let want = |n: usize| std::f64::consts::TAU / n as f64;
+    if t.is_empty() {
+        return vec![(0.0, t_end, want(n.max(1)))];
+    }
+    let mut out = Vec::new();
+    let mut start = (0.0, live(0));
+    for k in 1..t.len() {
+        let n_k = live(k);
+        if n_k != start.1 {
+            if start.1 > 0 {
+                out.push((start.0, t[k], want(start.1)));
+            }
+            start = (t[k], n_k);
+        }
+    }
+    if start.1 > 0 {
+        out.push((start.0, t_end, want(start.1)));
+    }
+    out
+}
+
+/// Draws every plot into `dir`; returns their paths.
+pub fn draw(d: &PlotData, dir: &Path) -> Result<Vec<PathBuf>, ReportError> {
+    std::fs::create_dir_all(dir).map_err(|e| err(dir, e))?;
+    let mut out = vec![xy(d, &dir.join("xy.png"))?];
+    let t_end = d.t.last().copied().unwrap_or(1.0).max(1e-3);
+    let time_plots = [
+        TimePlot {
+            file: "radius.png",
+            title: "Radius (Fig. 8)",
+            y_desc: "r [m]",
+            ys: &d.r,
+            bands: vec![(0.0, t_end, d.r_d)],
+            band_label: format!("{:.3} ± 0.05", d.r_d),
+            tol: 0.05,
+        },
+        TimePlot {
+            file: "phidot.png",
+            title: "Angular speed (Fig. 9)",
+            y_desc: "φ̇ [rad/s]",
+            ys: &d.phidot,
+            bands: vec![(0.0, t_end, d.phi_d)],
+            band_label: format!("{:.3} ± 0.01", d.phi_d),
+            tol: 0.01,
+        },
+        TimePlot {
+            file: "gaps.png",
+            title: "Angle-sorted gaps (Fig. 10)",
+            y_desc: "gap to leader [rad]",
+            ys: &d.gap,
+            bands: gap_bands(&d.t, &d.gap, d.n, t_end),
+            band_label: "2π/n_live ± 0.05 (UAVs in the formation)".into(),
+            tol: 0.05,
+        },
+    ];
+    for p in &time_plots {
+        out.push(time_plot(&dir.join(p.file), p, t_end, d)?);
+    }
+    for (i, r) in d.responses.iter().enumerate() {
+        if r[0].is_empty() && r[1].is_empty() {
+            continue;
+        }
+        out.push(histogram(&dir.join(format!("response-{i}.png")), i, r)?);
+    }
+    Ok(out)
+}
+
+/// A chart whose axes are both f64.
+type Chart<'a, 'b> =
+    ChartContext<'a, BitMapBackend<'b>, Cartesian2d<RangedCoordf64, RangedCoordf64>>;
+
+/// Draws the legend of `chart` and writes the file.
+fn finish<'a, CT: CoordTranslate>(
+    mut chart: ChartContext<'a, BitMapBackend<'a>, CT>,
+    root: &DrawingArea<BitMapBackend<'a>, Shift>,
+    path: &Path,
+) -> Result<PathBuf, ReportError> {
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .draw()
+        .map_err(|e| err(path, e))?;
+    root.present().map_err(|e| err(path, e))?;
+    Ok(path.into())
+}
+
+/// Fig. 7: the x–y paths, the final formation and the target.
+fn xy(d: &PlotData, path: &Path) -> Result<PathBuf, ReportError> {
+    let root = BitMapBackend::new(path, SIZE).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| err(path, e))?;
+    let all = || d.paths.iter().flatten().chain(d.target.iter());
+    let (x0, x1) = range(all().map(|p| p.0), 0.08);
+    let (y0, y1) = range(all().map(|p| p.1), 0.08);
+    // Equal scales on both axes, as in the paper's Fig. 7.
+    let span = (x1 - x0).max(y1 - y0) / 2.0;
+    let (cx, cy) = ((x0 + x1) / 2.0, (y0 + y1) / 2.0);
+    let mut chart = ChartBuilder::on(&root)
+        .caption(
+            "x–y paths and the final formation (Fig. 7)",
+            ("sans-serif", 26),
+        )
+        .margin(16)
+        .x_label_area_size(48)
+        .y_label_area_size(64)
+        .build_cartesian_2d(
+            (cx - span * 4.0 / 3.0)..(cx + span * 4.0 / 3.0),
+            (cy - span)..(cy + span),
+        )
+        .map_err(|e| err(path, e))?;
+    chart
+        .configure_mesh()
+        .x_desc("x [m]")
+        .y_desc("y [m]")
+        .draw()
+        .map_err(|e| err(path, e))?;
+    for (i, p) in d.paths.iter().enumerate() {
+        draw_path(&mut chart, i, p, path)?;
+    }
+    if let Some(&target) = d.target.last() {
+        draw_formation(&mut chart, d, target, path)?;
+    }
+    draw_target(&mut chart, d, path)?;
+    finish(chart, &root, path)
+}
+
+/// UAV `i`'s path, a cross where it starts and a dot where it ends.
+fn draw_path(
+    chart: &mut Chart,
+    i: usize,
+    p: &[(f64, f64)],
+    path: &Path,
+) -> Result<(), ReportError> {
+    let c = colour(i);
+    // Garbage (non-finite or far out) states are not drawn.
+    let p: Vec<(f64, f64)> = p
+        .iter()
+        .copied()
+        .filter(|q| q.0.is_finite() && q.1.is_finite())
+        .collect();
+    chart
+        .draw_series(LineSeries::new(thin(&p), c.stroke_width(2)))
+        .map_err(|e| err(path, e))?
+        .label(format!("UAV {i}"))
+        .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(3)));
+    if let Some(&last) = p.last() {
+        chart
+            .draw_series(std::iter::once(Circle::new(last, 7, c.filled())))
+            .map_err(|e| err(path, e))?;
+    }
+    if let Some(&first) = p.first() {
+        chart
+            .draw_series(std::iter::once(Cross::new(first, 6, c.stroke_width(2))))
+            .map_err(|e| err(path, e))?;
+    }
+    Ok(())
+}
+
+/// The circle of radius R_D about the final target, and the polygon of the final positions,
+/// angle-sorted.
+fn draw_formation(
+    chart: &mut Chart,
+    d: &PlotData,
+    (tx, ty): (f64, f64),
+    path: &Path,
+) -> Result<(), ReportError> {
+    let circle: Vec<(f64, f64)> = (0..=180)
+        .map(|k| {
+            let a = k as f64 / 180.0 * std::f64::consts::TAU;
+            (tx + d.r_d * a.cos(), ty + d.r_d * a.sin())
+        })
+        .collect();
+    chart
+        .draw_series(LineSeries::new(circle, BLACK.mix(0.4).stroke_width(1)))
+        .map_err(|e| err(path, e))?
+        .label("R_D about the final target")
+        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK.mix(0.4)));
+    let mut last: Vec<(f64, f64)> = d.paths.iter().filter_map(|p| p.last().copied()).collect();
+    last.sort_by(|a, b| {
+        (a.1 - ty)
+            .atan2(a.0 - tx)
+            .total_cmp(&(b.1 - ty).atan2(b.0 - tx))
+    });
+    if let Some(&first) = last.first() {
+        last.push(first);
+        chart
+            .draw_series(LineSeries::new(last, BLACK.stroke_width(1)))
+            .map_err(|e| err(path, e))?
+            .label("final formation")
+            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK));
+    }
+    Ok(())
+}
+
+/// The target's path, and a triangle where it ends.
+fn draw_target(chart: &mut Chart, d: &PlotData, path: &Path) -> Result<(), ReportError> {
+    chart
+        .draw_series(LineSeries::new(thin(&d.target), BLACK.stroke_width(2)))
+        .map_err(|e| err(path, e))?;
+    if let Some(&tg) = d.target.last() {
+        chart
+            .draw_series(std::iter::once(TriangleMarker::new(tg, 9, BLACK.filled())))
+            .map_err(|e| err(path, e))?
+            .label("target")
+            .legend(|(x, y)| TriangleMarker::new((x + 10, y), 6, BLACK.filled()));
+    }
+    Ok(())
+}
+
+/// A time plot: its settled band, the faults' onsets and one series per UAV.
+fn time_plot(path: &Path, p: &TimePlot, t_end: f64, d: &PlotData) -> Result<PathBuf, ReportError> {
+    let root = BitMapBackend::new(path, SIZE).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| err(path, e))?;
+    let tol = p.tol;
+    let (y0, y1) = range(
+        p.ys.iter()
+            .flatten()
+            .copied()
+            .chain(p.bands.iter().flat_map(|b| [b.2 - tol, b.2 + tol])),
+        0.06,
+    );
+    let mut chart = ChartBuilder::on(&root)
+        .caption(p.title, ("sans-serif", 26))
+        .margin(16)
+        .x_label_area_size(48)
+        .y_label_area_size(72)
+        .build_cartesian_2d(0.0..t_end, y0..y1)
+        .map_err(|e| err(path, e))?;
+    chart
+        .configure_mesh()
+        .x_desc("t [s]")
+        .y_desc(p.y_desc)
+        .draw()
+        .map_err(|e| err(path, e))?;
+    // The tolerance bands of "settled" (docs/ARCHITECTURE.md §4.5).
+    chart
+        .draw_series(p.bands.iter().map(|&(a, b, want)| {
+            Rectangle::new([(a, want - tol), (b, want + tol)], GREEN.mix(0.15).filled())
+        }))
+        .map_err(|e| err(path, e))?
+        .label(p.band_label.as_str())
+        .legend(|(x, y)| Rectangle::new([(x, y - 5), (x + 20, y + 5)], GREEN.mix(0.3).filled()));
+    draw_onsets(&mut chart, &d.faults, (y0, y1), path)?;
+    for (i, y) in p.ys.iter().enumerate() {
+        let c = colour(i);
+        // A UAV's samples while it is absent (invalid or stale) are NaN: not drawn.
+        let pts: Vec<(f64, f64)> =
+            d.t.iter()
+                .copied()
+                .zip(y.iter().copied())
+                .filter(|p| p.1.is_finite())
+                .collect();
+        chart
+            .draw_series(LineSeries::new(thin(&pts), c.stroke_width(2)))
+            .map_err(|e| err(path, e))?
+            .label(format!("UAV {i}"))
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(3)));
+    }
+    finish(chart, &root, path)
+}
+
+/// A vertical line at each fault's onset, across `y0..y1`; one legend entry for all.
+fn draw_onsets(
+    chart: &mut Chart,
+    faults: &[f64],
+    (y0, y1): (f64, f64),
+    path: &Path,
+) -> Result<(), ReportError> {
+    for (k, &at) in faults.iter().enumerate() {
+        let line = chart
+            .draw_series(LineSeries::new(
+                [(at, y0), (at, y1)],
+                RED.mix(0.6).stroke_width(1),
+            ))
+            .map_err(|e| err(path, e))?;
+        if k == 0 {
+            line.label("fault onset")
+                .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], RED.mix(0.6)));
+        }
+    }
+    Ok(())
+}
+
+/// The response times of one agent, inner loop and MPC releases.
+fn histogram(path: &Path, uav: usize, r: &[Vec<u64>; 2]) -> Result<PathBuf, ReportError> {
+    let root = BitMapBackend::new(path, SIZE).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| err(path, e))?;
+    // Bins of 1/100 of the 99.9th percentile, so that one outlier does not squash the rest.
+    let mut all: Vec<u64> = r.iter().flatten().copied().collect();
+    all.sort_unstable();
+    let p999 = all[((all.len() as f64 * 0.999) as usize).min(all.len() - 1)].max(1000) as f64 / 1e3;
+    let bin = p999 / 100.0;
+    let bins = 101usize;
+    let mut counts = [vec![0u64; bins], vec![0u64; bins]];
+    for (k, v) in r.iter().enumerate() {
+        for &ns in v {
+            let b = ((ns as f64 / 1e3 / bin) as usize).min(bins - 1);
+            counts[k][b] += 1;
+        }
+    }
+    let top = counts.iter().flatten().copied().max().unwrap_or(1).max(1);
+    let mut chart = ChartBuilder::on(&root)
+        .caption(
+            format!("Response time, agent {uav} (state publish → setpoint publish)"),
+            ("sans-serif", 24),
+        )
+        .margin(16)
+        .x_label_area_size(48)
+        .y_label_area_size(72)
+        .build_cartesian_2d(0.0..(bin * bins as f64), 0u64..(top + top / 10 + 1))
+        .map_err(|e| err(path, e))?;
+    chart
+        .configure_mesh()
+        .x_desc("response time [µs] (last bin: ≥ p99.9)")
+        .y_desc("setpoints")
+        .draw()
+        .map_err(|e| err(path, e))?;
+    for (k, (name, c)) in [("inner loop", colour(0)), ("MPC release", colour(1))]
+        .into_iter()
+        .enumerate()
+    {
+        let pts: Vec<(f64, u64)> = counts[k]
+            .iter()
+            .enumerate()
+            .map(|(b, &n)| ((b as f64 + 0.5) * bin, n))
+            .collect();
+        chart
+            .draw_series(pts.iter().map(|&(x, n)| {
+                Rectangle::new(
+                    [(x - bin * 0.45, 0), (x + bin * 0.45, n)],
+                    c.mix(0.55).filled(),
+                )
+            }))
+            .map_err(|e| err(path, e))?
+            .label(format!("{name} ({} setpoints)", r[k].len()))
+            .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 20, y + 5)], c.filled()));
+    }
+    finish(chart, &root, path)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::f64::consts::TAU;
+
+    #[test]
+    fn the_gap_band_follows_the_live_count() {
+        // Four UAVs; UAV 1 is out of the formation over samples 2..4, then back.
+        let t: Vec<f64> = (0..6).map(f64::from).collect();
+        let mut gap = vec![vec![1.0; 6]; 4];
+        gap[1][2] = f64::NAN;
+        gap[1][3] = f64::NAN;
+        let bands = gap_bands(&t, &gap, 4, 5.0);
+        assert_eq!(
+            bands,
+            vec![
+                (0.0, 2.0, TAU / 4.0),
+                (2.0, 4.0, TAU / 3.0),
+                (4.0, 5.0, TAU / 4.0)
+            ]
+        );
+        // No UAV in the formation: no band there; no samples: the band of N.
+        let none = vec![vec![f64::NAN, 1.0]];
+        assert_eq!(gap_bands(&[0.0, 1.0], &none, 1, 2.0), vec![(1.0, 2.0, TAU)]);
+        assert_eq!(gap_bands(&[], &[], 3, 1.0), vec![(0.0, 1.0, TAU / 3.0)]);
+    }
+}

@@ -39,6 +39,8 @@ pub mod flags {
     pub const INVALID_STATE: u32 = 1 << 4;
     /// The UAV has been removed from the formation (declared dead).
     pub const REMOVED: u32 = 1 << 5;
+    /// Another vehicle is closer than `controller.d_min` (the plant's check, every tick).
+    pub const NEAR_MISS: u32 = 1 << 6;
 }
 
 /// Run-level flags in [`SwarmState::run_flags`].
@@ -47,6 +49,10 @@ pub mod run_flags {
     pub const END: u32 = 1 << 0;
     /// The run is in lockstep mode: the plant waits for every live agent each tick.
     pub const LOCKSTEP: u32 = 1 << 1;
+    /// The tactic has not started (`timing.start`), or a STOP holds it: the agents command a
+    /// hover where the vehicles are, flagged [`super::setpoint_flags::WAITING`], and the
+    /// monitor counts no MPC release. Clear: encircle.
+    pub const WAITING: u32 = 1 << 2;
 }
 
 /// Kinematics of the target, in the world frame.
@@ -273,6 +279,9 @@ pub mod setpoint_flags {
     pub const DELAYED_STATE: u32 = 1 << 2;
     /// The state sample of `reply_tick` was dropped (an injected `state_drop`).
     pub const DROPPED_STATE: u32 = 1 << 3;
+    /// The tactic is not running ([`super::run_flags::WAITING`]): the command is the hover
+    /// where the vehicle was when the wait began. Not a fault and not a release.
+    pub const WAITING: u32 = 1 << 4;
 }
 
 /// A command from agent `uav` to the plant, on the `setpoint/<uav>` service.
@@ -689,11 +698,13 @@ impl TryFrom<&LifecycleEvent> for Lifecycle {
     }
 }
 
-/// Event ids on the `control` event service (launcher → all).
+/// Event ids on the `control` event service (launcher and `encircle start`/`stop` → all).
 pub mod control {
-    /// Begin the run (the plant publishes tick 0).
+    /// Start the tactic (`timing.start = "on_command"`, or again after a STOP): the plant
+    /// clears [`super::run_flags::WAITING`] from its next tick on.
     pub const START: usize = 1;
-    /// Stop commanding; the plant holds every UAV in failsafe.
+    /// Stop the tactic: the plant sets [`super::run_flags::WAITING`] from its next tick on, and
+    /// the agents hover where the vehicles are.
     pub const STOP: usize = 2;
     /// End every process of the run cleanly.
     pub const SHUTDOWN: usize = 3;

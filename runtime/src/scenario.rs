@@ -343,6 +343,18 @@ pub enum Vehicle {
     Unicycle,
 }
 
+impl Vehicle {
+    /// The separation kept when `controller.d_min` is unset, m: a Qball-X4 is about 0.7 m
+    /// across its rotor guards, so two of them touch below 0.7 m between centres; 0.1 m more
+    /// covers the tracking error between releases and the other's wash. The unicycle stands
+    /// for the same airframe (Sec. III-B), so it keeps the same distance.
+    pub fn default_d_min(self) -> f64 {
+        match self {
+            Vehicle::Qball | Vehicle::Unicycle => 0.8,
+        }
+    }
+}
+
 /// `[plant.unicycle]`: the unicycle's bounds, which the plant enforces too, and its start.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -419,6 +431,37 @@ pub struct Plant {
     pub mass: f64,
     /// With `initial = []`: draw the initial positions from a seed instead.
     pub scatter: Scatter,
+    /// The rotors' downwash of each vehicle on its neighbours (off unless `strength > 0`).
+    pub wash: Wash,
+}
+
+/// `[plant.wash]`: the disturbance the rotors of each vehicle put on the others (the noise of
+/// the paper's Figs. 11–13). Off when `strength = 0` (the default). The model and its
+/// parameters are in docs/ARCHITECTURE.md §4.1.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Wash {
+    /// Acceleration a neighbour's wash gives at zero distance, m/s².
+    pub strength: f64,
+    /// Distance over which it falls off by e, m.
+    pub length: f64,
+    /// Relative size of the turbulent part (0 = a steady push only).
+    pub turbulence: f64,
+    /// Correlation time of the turbulence, s.
+    pub tau: f64,
+    pub seed: u64,
+}
+
+impl Default for Wash {
+    fn default() -> Self {
+        Self {
+            strength: 0.0,
+            length: 0.5,
+            turbulence: 1.0,
+            tau: 0.5,
+            seed: 1,
+        }
+    }
 }
 
 /// `[plant.scatter]`: initial positions drawn uniformly in the annulus r_min ≤ r ≤ r_max about
@@ -504,6 +547,11 @@ pub struct Controller {
     /// Safety distance: every controller keeps r ≥ r_safe as a constraint (it also guards the
     /// feedback linearisation's singularity at r = 0), m.
     pub r_safe: f64,
+    /// Separation: no two UAVs closer than this, m. Every controller keeps it as a constraint
+    /// against its ring neighbours, the scatter never draws closer pairs, and the plant flags a
+    /// pair that comes closer (`near_miss`). Unset: [`Vehicle::default_d_min`] of the plant's
+    /// vehicle, filled in when the scenario is loaded; 0 turns separation off.
+    pub d_min: Option<f64>,
     /// The model the agents linearise (by default the same as the plant's).
     pub model: QballConstants,
     /// The NMPC's iteration scheme.
@@ -529,8 +577,65 @@ pub struct Timing {
     pub lockstep_timeout: f64,
     /// How long (wall clock) the plant waits for the agents to connect before tick 0, s.
     pub startup_timeout: f64,
+    /// When the tactic starts: until then the agents hover where the vehicles are.
+    pub start: Start,
     /// Scheduling options of the realtime mode.
     pub realtime: RealtimeOptions,
+}
+
+/// `timing.start`: when the encirclement starts. Before it (and after a STOP) the plant
+/// publishes [`crate::msg::run_flags::WAITING`] and the agents hover where the vehicles are.
+/// Written `"immediately"` (the default), `"at 20.0"` (sim seconds) or `"on_command"`
+/// (`encircle start`).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(try_from = "String", into = "String")]
+pub enum Start {
+    Immediately,
+    /// At this sim time, s.
+    At(f64),
+    /// On the `control` event START.
+    OnCommand,
+}
+
+impl Start {
+    /// The sim time of the start, ns, if the scenario fixes it.
+    pub fn at_ns(self) -> Option<u64> {
+        match self {
+            Start::Immediately => Some(0),
+            Start::At(t) => Some((t * 1e9).round() as u64),
+            Start::OnCommand => None,
+        }
+    }
+}
+
+impl TryFrom<String> for Start {
+    type Error = String;
+    fn try_from(s: String) -> Result<Start, String> {
+        let t = s.trim();
+        match t {
+            "immediately" => return Ok(Start::Immediately),
+            "on_command" => return Ok(Start::OnCommand),
+            _ => {}
+        }
+        let bad = || format!("\"{s}\": allowed \"immediately\", \"at SECONDS\" or \"on_command\"");
+        let secs = t.strip_prefix("at ").ok_or_else(bad)?;
+        let v: f64 = secs.trim().parse().map_err(|_| bad())?;
+        if v.is_finite() && v >= 0.0 {
+            Ok(Start::At(v))
+        } else {
+            Err(format!("\"{s}\": the start time must be a finite number ≥ 0 s"))
+        }
+    }
+}
+
+impl From<Start> for String {
+    fn from(s: Start) -> String {
+        match s {
+            Start::Immediately => "immediately".into(),
+            Start::At(t) => format!("at {t:?}"),
+            Start::OnCommand => "on_command".into(),
+        }
+    }
 }
 
 /// The plant's clock.
@@ -639,6 +744,7 @@ impl Default for Plant {
             max_command: 50.0,
             mass: 1.4,
             scatter: Scatter::default(),
+            wash: Wash::default(),
         }
     }
 }
@@ -656,6 +762,7 @@ impl Default for Controller {
             v2_max: 1.0,
             phidot_max: 0.5,
             r_safe: 0.3,
+            d_min: None,
             model: QballConstants::default(),
             nmpc: NmpcSettings::default(),
         }
@@ -672,6 +779,7 @@ impl Default for Timing {
             removal_timeout: 1.0,
             lockstep_timeout: 2.0,
             startup_timeout: 10.0,
+            start: Start::Immediately,
             realtime: RealtimeOptions::default(),
         }
     }
@@ -696,6 +804,13 @@ impl Default for Target {
 
 /// Derived quantities every process needs, computed once from a validated scenario.
 impl Scenario {
+    /// The separation every controller keeps, m (0: off). Resolved when the scenario is loaded.
+    pub fn d_min(&self) -> f64 {
+        self.controller
+            .d_min
+            .unwrap_or_else(|| self.plant.vehicle.default_d_min())
+    }
+
     /// Plant period T, ns.
     pub fn tick_ns(&self) -> u64 {
         (1e9 / self.plant.rate_hz).round() as u64
@@ -886,6 +1001,9 @@ impl ScenarioSource {
             err
         })?;
         let mut scenario = scenario;
+        if scenario.controller.d_min.is_none() {
+            scenario.controller.d_min = Some(scenario.plant.vehicle.default_d_min());
+        }
         scatter_initial(&mut scenario)
             .map_err(|(key, msg)| self.error(ScenarioErrorKind::Range, Some(key), msg))?;
         validate(&scenario)
@@ -1307,6 +1425,9 @@ fn validate_controller(c: &Controller, rate_hz: f64) -> Result<(), Invalid> {
     positive("controller.v2_max", c.v2_max)?;
     positive("controller.phidot_max", c.phidot_max)?;
     non_negative("controller.r_safe", c.r_safe)?;
+    if let Some(d) = c.d_min {
+        non_negative("controller.d_min", d)?;
+    }
     check(
         c.nmpc.max_iterations >= 1 && c.nmpc.max_iterations <= 1000,
         "controller.nmpc.max_iterations",

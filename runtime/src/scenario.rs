@@ -702,12 +702,18 @@ pub struct Record {
 }
 
 impl Default for Scenario {
+    /// The built-in scenario as it loads: `controller.d_min` resolved for its vehicle.
     fn default() -> Self {
+        let plant = Plant::default();
+        let controller = Controller {
+            d_min: Some(plant.vehicle.default_d_min()),
+            ..Controller::default()
+        };
         Self {
             name: "paper-lmpc".into(),
             swarm: Swarm::default(),
-            plant: Plant::default(),
-            controller: Controller::default(),
+            plant,
+            controller,
             timing: Timing::default(),
             target: Target::default(),
             record: Record::default(),

@@ -12,7 +12,8 @@ use std::fmt;
 
 use encircle_runtime::clock::monotonic_ns;
 use encircle_runtime::msg::{
-    flags, setpoint_flags, Setpoint, SetpointKind, SwarmState, TargetState, UavState, NO_UAV,
+    flags, setpoint_flags, Setpoint, SetpointKind, SwarmState, TargetState, UavState, NO_SETPOINT,
+    NO_UAV,
 };
 use encircle_runtime::scenario::{ControllerKind, NmpcMode, Scenario};
 
@@ -192,6 +193,35 @@ pub struct Controller {
     seq: u64,
     /// Test-only: extra time spent in every solve (`[debug] solve_delay`).
     solve_delay: Option<Duration>,
+    /// While the tactic waits: what the UAV flies instead of the MPC, latched when the wait
+    /// began ([`Controller::wait`]).
+    waiting: Option<Idle>,
+    /// The plant period, s (the unicycle's loiter command is for one tick).
+    tick_s: f64,
+}
+
+/// What a waiting UAV flies: the failsafe's command (docs/ARCHITECTURE.md §4.1), but from the
+/// agents' model and flagged [`setpoint_flags::WAITING`].
+#[derive(Debug, Clone, Copy)]
+enum Idle {
+    /// The Qball-X4's hover where it was when the wait began: `Xd = k_x x / b_x`,
+    /// `Yd = k_y y / b_y` (an equilibrium of eq. 36).
+    Hover([f64; 2]),
+    /// The unicycle cannot hover: it loiters at v_min on its tightest circle.
+    Loiter(UnicycleBounds),
+}
+
+impl Idle {
+    /// The command for one tick of `h` s with own state `own` (`None`: unusable).
+    fn command(&self, own: Option<&UavState>, h: f64) -> [f64; 2] {
+        match self {
+            Idle::Hover(c) => *c,
+            Idle::Loiter(b) => {
+                let v = own.map_or(b.v_min, |u| u.speed);
+                [b.w_max, ((b.v_min - v) / h).clamp(-b.a_max, b.a_max)]
+            }
+        }
+    }
 }
 
 /// The control law of an agent.
@@ -285,7 +315,72 @@ impl Controller {
             last_good: None,
             seq: 0,
             solve_delay: delayed.then(|| Duration::from_secs_f64(d.solve_delay)),
+            waiting: None,
+            tick_s: scenario.tick_s(),
         })
+    }
+
+    /// The answer to `state` while the tactic waits ([`run_flags::WAITING`]): no solve, the
+    /// command that holds the vehicle where it was when the wait began (latched from the first
+    /// waiting sample with a usable own state), as an inner-loop setpoint flagged
+    /// [`setpoint_flags::WAITING`] that holds no MPC solution (`mpc_tick` = [`NO_SETPOINT`]).
+    /// The plan is forgotten at the latch, so the MPC starts clean when the wait ends. Like
+    /// [`Controller::step`], `None` for a sample not newer than the last one acted on; before
+    /// a latch, an unusable own state is held as [`Controller::step`] holds it.
+    ///
+    /// [`run_flags::WAITING`]: encircle_runtime::msg::run_flags::WAITING
+    pub fn wait(&mut self, state: &StateView<'_>, release_ns: u64) -> Option<Setpoint> {
+        let k = state.tick;
+        if self.last_tick.is_some_and(|t| k <= t) {
+            return None;
+        }
+        self.last_tick = Some(k);
+        let own = state.uavs.get(self.uav).filter(|u| own_ok(u, k));
+        let idle = match (self.waiting, own) {
+            (Some(idle), _) => idle,
+            (None, Some(u)) => self.latch(u),
+            (None, None) => return Some(self.hold(state, release_ns)),
+        };
+        Some(Setpoint {
+            uav: self.uav as u32,
+            kind: SetpointKind::Inner as u32,
+            reply_tick: k,
+            seq: self.next_seq(),
+            tick: k,
+            mpc_tick: NO_SETPOINT,
+            state_publish_ns: state.publish_ns,
+            release_ns,
+            finish_ns: monotonic_ns(),
+            status: SolveStatus::Solved as u32,
+            cmd: idle.command(own, self.tick_s),
+            lead: NO_UAV,
+            lag: NO_UAV,
+            flags: setpoint_flags::WAITING,
+            ..Default::default()
+        })
+    }
+
+    /// Begins a wait at own state `own`: latches its idle command and forgets the plan (the
+    /// held solution, the last good command, the NMPC's warm start).
+    fn latch(&mut self, own: &UavState) -> Idle {
+        let idle = match &self.law {
+            Law::Lmpc { model: m, .. } => Idle::Hover([m.kx * own.x / m.bx, m.ky * own.y / m.by]),
+            Law::Nmpc(n) => Idle::Loiter(n.params().bounds),
+        };
+        self.waiting = Some(idle);
+        self.held = None;
+        self.last_good = None;
+        for law in std::iter::once(&mut self.law).chain(self.recovery_law.as_mut()) {
+            if let Law::Nmpc(n) = law {
+                n.reset();
+            }
+        }
+        idle
+    }
+
+    /// Whether the controller is waiting (it answered the last sample with [`Controller::wait`]).
+    pub fn is_waiting(&self) -> bool {
+        self.waiting.is_some()
     }
 
     /// The UAV this controller flies.
@@ -340,6 +435,8 @@ impl Controller {
             return None;
         }
         self.last_tick = Some(k);
+        // The wait is over: no plan is held (forgotten at the latch), so this releases at once.
+        self.waiting = None;
         let Some(own) = state.uavs.get(self.uav).filter(|u| own_ok(u, k)) else {
             return Some(self.hold(state, release_ns));
         };
@@ -669,6 +766,70 @@ mod tests {
                 "tick {k}"
             );
         }
+    }
+
+    #[test]
+    fn a_waiting_controller_hovers_where_the_wait_began_and_restarts_clean() {
+        let s = Scenario::default();
+        let m = s.controller.model;
+        let mut c = Controller::new(&s, 1).unwrap();
+        let (x0, y0) = (s.plant.initial[1][0], s.plant.initial[1][1]);
+        let hover = [m.kx * x0 / m.bx, m.ky * y0 / m.by];
+        for k in 0..25 {
+            let mut st = sample(k);
+            // Drifting off the latch: the command stays the latched hover.
+            st.uavs[1].x += 0.001 * k as f64;
+            let sp = c
+                .wait(&StateView::from(&*st), 0)
+                .expect("one answer per sample");
+            assert_eq!(sp.cmd, hover, "tick {k}");
+            assert_eq!(sp.flags, setpoint_flags::WAITING);
+            assert!(!sp.is_mpc() && !sp.is_skip() && !sp.is_fallback());
+            assert_eq!((sp.tick, sp.reply_tick, sp.mpc_tick), (k, k, NO_SETPOINT));
+            assert_eq!(sp.solve_ns, 0);
+        }
+        assert!(c.is_waiting());
+        assert!(
+            c.wait(&StateView::from(&*sample(24)), 0).is_none(),
+            "old sample"
+        );
+        // The wait ends off the control grid: an MPC release at once, not a held plan.
+        let sp = step(&mut c, &sample(25));
+        assert!(sp.is_mpc() && sp.mpc_tick == 25, "{sp:?}");
+        assert_eq!(sp.flags & setpoint_flags::WAITING, 0);
+        assert!(!c.is_waiting());
+        // A STOP in flight latches the hover where the UAV is then.
+        let mut st = sample(40);
+        st.uavs[1].x = 1.0;
+        st.uavs[1].y = -0.5;
+        let sp = c.wait(&StateView::from(&*st), 0).unwrap();
+        assert_eq!(sp.cmd, [m.kx * 1.0 / m.bx, m.ky * -0.5 / m.by]);
+        let sp = step(&mut c, &sample(47));
+        assert!(
+            sp.is_mpc() && sp.mpc_tick == 47,
+            "released again at once: {sp:?}"
+        );
+    }
+
+    #[test]
+    fn a_waiting_unicycle_loiters() {
+        let s = encircle_runtime::scenario::ScenarioSource::from_file(
+            &std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/paper-nmpc.toml"),
+        )
+        .unwrap()
+        .load()
+        .unwrap();
+        let u = s.plant.unicycle;
+        let mut c = Controller::new(&s, 0).unwrap();
+        let mut st = sample(0);
+        st.uavs[0].speed = u.v_min;
+        let sp = c.wait(&StateView::from(&*st), 0).unwrap();
+        assert_eq!(sp.cmd, [u.w_max, 0.0]);
+        let mut st = sample(1);
+        st.uavs[0].speed = u.v_max;
+        let sp = c.wait(&StateView::from(&*st), 0).unwrap();
+        assert_eq!(sp.cmd, [u.w_max, -u.a_max], "slows down to v_min");
+        assert_ne!(sp.flags & setpoint_flags::WAITING, 0);
     }
 
     #[test]

@@ -18,6 +18,10 @@
 //!   `encircle inject`, each UAV drawing from its own fault streams as its own agent would. A
 //!   delay is counted in plant ticks. A dropped or not yet due sample is answered with a
 //!   [`SetpointKind::Skip`], so that a lockstep plant knows the agent has seen the tick.
+//! - **Waiting.** On a sample flagged `run_flags::WAITING` (before the tactic's start, or after
+//!   a STOP) no controller solves: each answers with the hover (or loiter) latched when the wait
+//!   began, flagged `setpoint_flags::WAITING` ([`Controller::wait`]), one answer per sample as
+//!   always; the first sample without the flag releases every MPC at once, from a clean plan.
 //! - **Age rule.** In realtime a setpoint older than the setpoint timeout when it is ready (the
 //!   agent was stopped mid-computation) is discarded, not sent. Its age counts from the state's
 //!   publish stamp, or, for a UAV on the far side of a link (whose state stamp is another host's
@@ -275,6 +279,9 @@ pub(crate) struct Tick<'a> {
     injected: &'a [FaultCommand],
     /// When the task woke for the sample.
     release_ns: u64,
+    /// The tactic is not running (`run_flags::WAITING`): every controller answers with its
+    /// idle command, and none solves.
+    waiting: bool,
 }
 
 /// One UAV of the team: its controller and its data faults.
@@ -327,6 +334,11 @@ impl Seat {
             self.dropped_states += 1;
             let flag = setpoint_flags::DROPPED_STATE;
             return Some(self.controller.skip(view, tick.release_ns, flag));
+        }
+        if tick.waiting {
+            // The idle command needs no fresh state (only the latch reads one), so a delay has
+            // nothing to hold back.
+            return self.controller.wait(view, tick.release_ns);
         }
         if self.faults.any_on(FaultKind::StateDelay, uav, t) {
             self.delayed_states += 1;
@@ -470,13 +482,17 @@ impl Task {
             return Some(flow);
         }
         let view = StateView::from(state);
-        self.sort_for_releases(&view);
+        let waiting = state.is_waiting();
+        if !waiting {
+            self.sort_for_releases(&view);
+        }
         let tick = Tick {
             state: view,
             t_ns: state.t_ns,
             sorted: &self.sorted,
             injected: &self.injected,
             release_ns,
+            waiting,
         };
         let stepped = pool.step(&tick, |sp| self.send(ports, sp, report));
         self.injected.clear();

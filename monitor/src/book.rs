@@ -65,6 +65,8 @@ pub struct Book {
     faults: Faults,
     /// No state sample for longer than `lost_after_ns`: `plant_lost` was reported.
     plant_lost: bool,
+    /// Whether the last sample was flagged `WAITING` (the tactic not running).
+    was_waiting: Option<bool>,
 }
 
 impl Book {
@@ -116,6 +118,7 @@ impl Book {
             hostile: Hostile::new(n, tick_ns),
             faults: Faults::new(&scenario.fault),
             plant_lost: false,
+            was_waiting: None,
         }
     }
 
@@ -141,6 +144,7 @@ impl Book {
         self.ticks = s.tick;
         self.sim_ns = s.t_ns;
         self.faults.due(s.t_ns);
+        self.tactic(s);
         self.failsafe_ticks += s.active().iter().filter(|u| u.has(flags::FAILSAFE)).count() as u64;
         self.deadlines.on_state(s, |_| {});
         let formation = self.metrics.observe(s);
@@ -159,6 +163,26 @@ impl Book {
             }
         }
         true
+    }
+
+    /// Marks each start and stop of the tactic (a change of the plant's `WAITING` flag) with a
+    /// `tactic_started` or `tactic_stopped` reaction. A run that does not begin waiting has no
+    /// start to mark.
+    fn tactic(&mut self, s: &SwarmState) {
+        let waiting = s.is_waiting();
+        let was = self.was_waiting.replace(waiting);
+        if was.is_none_or(|w| w == waiting) || s.is_end() {
+            return;
+        }
+        let kind = if waiting {
+            "tactic_stopped"
+        } else {
+            "tactic_started"
+        };
+        let mut e = reaction(s.t_ns, kind, s.tick);
+        e.uav = UavRef::All;
+        e.source = "plant".into();
+        self.faults.emit(e, s.t_ns);
     }
 
     /// A setpoint of the service of UAV `uav`, received at wall time `recv_ns` (on the plant
@@ -332,6 +356,7 @@ impl Book {
                 .unwrap_or(0.0),
             n_live: self.metrics.last().n_live,
             formation_settle_s: self.metrics.formation_settle(),
+            tactic_started_s: self.metrics.started(),
             uavs: results,
             gaps_settle_s,
             faults,
@@ -414,6 +439,39 @@ mod tests {
             publish_ns: published + MS / 5,
             ..Default::default()
         }
+    }
+
+    #[test]
+    fn each_start_and_stop_of_the_tactic_is_marked_and_settle_counts_from_the_start() {
+        let mut book = Book::new(&scenario(), "t", Contract::default());
+        for j in 0..=60u64 {
+            let mut s = sample(j);
+            if j < 20 || (40..50).contains(&j) {
+                s.run_flags |= run_flags::WAITING;
+            }
+            if j == 60 {
+                s.run_flags |= run_flags::END;
+            }
+            book.on_state(&s, s.publish_ns);
+        }
+        let marks: Vec<(String, u64, UavRef)> = book
+            .events()
+            .filter(|(e, _)| e.kind.starts_with("tactic_"))
+            .map(|(e, _)| (e.kind.to_string(), e.tick.unwrap(), e.uav))
+            .collect();
+        let want = [
+            ("tactic_started", 20),
+            ("tactic_stopped", 40),
+            ("tactic_started", 50),
+        ];
+        let want: Vec<_> = want
+            .iter()
+            .map(|(k, t)| (k.to_string(), *t, UavRef::All))
+            .collect();
+        assert_eq!(marks, want);
+        let summary = book.finish();
+        assert_eq!(summary.tactic_started_s, Some(0.2));
+        assert_eq!(summary.reaction_counts["tactic_started"], 2);
     }
 
     /// 0.5 s of a two-UAV run: UAV 1 answers tick 24 late and never has its MPC release 20

@@ -16,7 +16,7 @@ use encircle_runtime::msg::{
     control, fault_source, flags, run_flags, FaultCommand, FaultKind, Setpoint, SwarmState,
     UavState, MAX_POSITION, NO_SETPOINT,
 };
-use encircle_runtime::scenario::{Mode, Scenario, Vehicle};
+use encircle_runtime::scenario::{Mode, Scenario, Start, Vehicle};
 use encircle_runtime::service::{
     react, termination_requested, ControlRx, Domain, FaultRx, Flow, ReactEnd, SetpointRx, Source,
     StateTx, TransportError, Wake, RECORDER_BUFFER,
@@ -663,13 +663,13 @@ pub fn run(
 
     let tick_ns = scenario.tick_ns();
     let mode_flag = if lockstep { run_flags::LOCKSTEP } else { 0 };
-    let publish = |v: &mut Vehicles, k: u64, wake_ns: u64, ideal_ns: u64, end: bool| {
+    let publish = |v: &mut Vehicles, k: u64, wake_ns: u64, ideal_ns: u64, flags: u32| {
         state_tx.publish(|out| {
             out.tick = k;
             out.t_ns = k * tick_ns;
             out.wake_ns = wake_ns;
             out.ideal_ns = ideal_ns;
-            out.run_flags = mode_flag | if end { run_flags::END } else { 0 };
+            out.run_flags = mode_flag | flags;
             v.write(out);
         })
     };
@@ -745,6 +745,44 @@ fn read_epoch(path: &std::path::Path) -> Result<u64, PlantError> {
     text.trim().parse::<u64>().map_err(|e| cannot(&e))
 }
 
+/// The tactic's phase (docs/ARCHITECTURE.md §3.7): the plant decides it and publishes it as
+/// [`run_flags::WAITING`] on every sample that is not [`Phase::Encircling`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Phase {
+    /// Before the start: the agents hover where the vehicles are.
+    Waiting,
+    /// The encirclement runs.
+    Encircling,
+    /// A STOP holds the swarm in hover; only a START resumes.
+    Stopped,
+}
+
+impl Phase {
+    /// The phase at sim time `t_ns` after the control event `command` (a [`control`] id, or
+    /// `None` for a tick without one), from `self`. `timing.start` decides only the first wait
+    /// (`Immediately` ends it at once, `At(t)` at sim time t, so that a lockstep run reproduces);
+    /// START ends any wait, STOP begins one, whatever the start rule. Other ids change nothing.
+    pub fn next(self, start: Start, t_ns: u64, command: Option<usize>) -> Phase {
+        let timed = match (self, start.at_ns()) {
+            (Phase::Waiting, Some(at)) if t_ns >= at => Phase::Encircling,
+            (p, _) => p,
+        };
+        match command {
+            Some(control::START) => Phase::Encircling,
+            Some(control::STOP) => Phase::Stopped,
+            _ => timed,
+        }
+    }
+
+    /// The run flag of the phase.
+    pub fn run_flags(self) -> u32 {
+        match self {
+            Phase::Encircling => 0,
+            Phase::Waiting | Phase::Stopped => run_flags::WAITING,
+        }
+    }
+}
+
 /// The plant's ports.
 struct Ports<'a> {
     domain: &'a Domain,
@@ -785,7 +823,18 @@ fn all_answered(vehicles: &Vehicles, live: &[bool], k: u64) -> bool {
 /// Lockstep: how long the plant polls (yielding) for the agents' answers before it blocks.
 const LOCKSTEP_POLL_NS: u64 = 300_000;
 
-type Publish<'a> = dyn Fn(&mut Vehicles, u64, u64, u64, bool) -> Result<(), TransportError> + 'a;
+/// Publishes a sample: the vehicles, tick, wake and ideal times, and run flags (`END`,
+/// `WAITING`; the mode's flag is added).
+type Publish<'a> = dyn Fn(&mut Vehicles, u64, u64, u64, u32) -> Result<(), TransportError> + 'a;
+
+/// `END` if `end`.
+fn end_flag(end: bool) -> u32 {
+    if end {
+        run_flags::END
+    } else {
+        0
+    }
+}
 
 /// The run's epoch and the first tick this plant publishes: a restart's next tick of the run's
 /// clock (one period from now at least), or tick 0 of a new epoch, which it saves for a restart.
@@ -831,13 +880,16 @@ fn run_realtime(
     let (start, first) = realtime_start(&clock, tick_ns, total, resume_epoch, epoch_file);
     vehicles.start_at(first);
     report.first_tick = first;
+    let rule = scenario.timing.start;
+    // A resumed plant restarts the phase too: by sim time it is the same, a START is needed again.
+    let mut phase = Phase::Waiting.next(rule, first * tick_ns, None);
     clock.sleep_until(start + first * tick_ns);
     publish(
         vehicles,
         first,
         clock.now_ns(),
         start + first * tick_ns,
-        first >= total,
+        end_flag(first >= total) | phase.run_flags(),
     )?;
     let mut shutdown = false;
     for k in first..total {
@@ -853,7 +905,14 @@ fn run_realtime(
         }
         vehicles.step(k);
         let end = k + 1 == total || shutdown;
-        publish(vehicles, k + 1, wake, ideal, end)?;
+        phase = phase.next(rule, (k + 1) * tick_ns, None);
+        publish(
+            vehicles,
+            k + 1,
+            wake,
+            ideal,
+            end_flag(end) | phase.run_flags(),
+        )?;
         report.ticks = k + 1;
         if end {
             break;
@@ -867,9 +926,9 @@ fn run_realtime(
             vehicles.inject(c);
         });
         let _ = ports.control_rx.listener().try_wait(|act| {
-            if act.id.as_value() == control::SHUTDOWN {
-                shutdown = true;
-            }
+            let id = act.id.as_value();
+            shutdown |= id == control::SHUTDOWN;
+            phase = phase.next(rule, (k + 1) * tick_ns, Some(id));
         });
         shutdown |= termination_requested();
     }
@@ -887,7 +946,15 @@ fn run_lockstep(
     report: &mut PlantReport,
 ) -> Result<(), PlantError> {
     let total = scenario.total_ticks();
-    publish(vehicles, 0, monotonic_ns(), 0, total == 0)?;
+    let rule = scenario.timing.start;
+    let phase = Phase::Waiting.next(rule, 0, None);
+    publish(
+        vehicles,
+        0,
+        monotonic_ns(),
+        0,
+        end_flag(total == 0) | phase.run_flags(),
+    )?;
     if total == 0 {
         return Ok(());
     }
@@ -917,6 +984,8 @@ fn run_lockstep(
         k: 0,
         total,
         tick_ns: scenario.tick_ns(),
+        rule,
+        phase,
         shutdown: false,
         error: None,
     };
@@ -928,7 +997,8 @@ fn run_lockstep(
         ls.report.end = PlantEnd::Shutdown;
         if end == ReactEnd::TerminationRequest {
             // Tell the subscribers that the run is over.
-            publish(ls.vehicles, ls.k, monotonic_ns(), 0, true)?;
+            let flags = run_flags::END | ls.phase.run_flags();
+            publish(ls.vehicles, ls.k, monotonic_ns(), 0, flags)?;
         }
     }
     Ok(())
@@ -948,6 +1018,10 @@ struct Lockstep<'a, 'p> {
     k: u64,
     total: u64,
     tick_ns: u64,
+    /// `timing.start`, and the phase of the last published tick (START and STOP take effect
+    /// from the next).
+    rule: Start,
+    phase: Phase,
     shutdown: bool,
     /// The transport error that stopped the loop.
     error: Option<TransportError>,
@@ -966,6 +1040,10 @@ impl Lockstep<'_, '_> {
                 }
             }
             Wake::Event { source: 1, id } if id == control::SHUTDOWN => self.shutdown = true,
+            Wake::Event { source: 1, id } => {
+                let t = self.k * self.tick_ns;
+                self.phase = self.phase.next(self.rule, t, Some(id));
+            }
             Wake::Timeout => {
                 timed_out = true;
                 self.drop_silent();
@@ -1038,7 +1116,9 @@ impl Lockstep<'_, '_> {
         });
         self.vehicles.release_due();
         let last = k == self.total || self.shutdown;
-        (self.publish)(self.vehicles, k, monotonic_ns(), 0, last)?;
+        self.phase = self.phase.next(self.rule, k * self.tick_ns, None);
+        let flags = end_flag(last) | self.phase.run_flags();
+        (self.publish)(self.vehicles, k, monotonic_ns(), 0, flags)?;
         self.report.ticks = k;
         Ok(last)
     }
@@ -1076,6 +1156,41 @@ mod tests {
             cmd,
             ..Default::default()
         }
+    }
+
+    #[test]
+    fn the_phase_follows_the_start_rule_and_the_commands() {
+        use control::{SHUTDOWN, START, STOP};
+        let s = 1_000_000_000u64;
+        let w = Phase::Waiting;
+        // Immediately: encircling from tick 0; commands still stop and restart it.
+        assert_eq!(w.next(Start::Immediately, 0, None), Phase::Encircling);
+        // At(20): waiting up to 20 s, by sim time alone.
+        let at = Start::At(20.0);
+        assert_eq!(w.next(at, 20 * s - 10_000_000, None), Phase::Waiting);
+        assert_eq!(w.next(at, 20 * s, None), Phase::Encircling);
+        // On command: only START ends the wait; SHUTDOWN or an unknown id changes nothing.
+        let cmd = Start::OnCommand;
+        assert_eq!(w.next(cmd, 1000 * s, None), Phase::Waiting);
+        assert_eq!(w.next(cmd, 0, Some(SHUTDOWN)), Phase::Waiting);
+        assert_eq!(w.next(cmd, 0, Some(99)), Phase::Waiting);
+        assert_eq!(w.next(cmd, 3 * s, Some(START)), Phase::Encircling);
+        // STOP holds; time never resumes a stop (not even past an At start); START does.
+        let e = Phase::Encircling;
+        assert_eq!(e.next(at, 30 * s, Some(STOP)), Phase::Stopped);
+        assert_eq!(Phase::Stopped.next(at, 40 * s, None), Phase::Stopped);
+        assert_eq!(
+            Phase::Stopped.next(at, 40 * s, Some(START)),
+            Phase::Encircling
+        );
+        assert_eq!(e.next(at, 40 * s, Some(START)), Phase::Encircling);
+        // A STOP before an At start: the wait becomes a stop, which the time does not end.
+        assert_eq!(w.next(at, 5 * s, Some(STOP)), Phase::Stopped);
+        assert_eq!(Phase::Stopped.next(at, 25 * s, None), Phase::Stopped);
+        // Flags: WAITING for every phase but encircling.
+        assert_eq!(w.run_flags(), run_flags::WAITING);
+        assert_eq!(Phase::Stopped.run_flags(), run_flags::WAITING);
+        assert_eq!(e.run_flags(), 0);
     }
 
     #[test]

@@ -103,6 +103,8 @@ pub struct FormationMetrics {
     settle: Vec<[Settle; 3]>,
     formation: Settle,
     last: FormationSample,
+    /// Sim time of the tactic's first start (the first sample not flagged `WAITING`), s.
+    started: Option<f64>,
     pub samples: u64,
     pub last_t: f64,
 }
@@ -123,13 +125,20 @@ impl FormationMetrics {
             settle: vec![[Settle::default(); 3]; n],
             formation: Settle::default(),
             last: FormationSample::default(),
+            started: None,
             samples: 0,
             last_t: 0.0,
         }
     }
 
+    /// Takes one sample. Before the tactic's first start (samples flagged `WAITING`) nothing
+    /// counts as settled, so that settle times are measured from the start.
     pub fn observe(&mut self, state: &SwarmState) -> FormationSample {
         let t = state.t_ns as f64 / 1e9;
+        if self.started.is_none() && !state.is_waiting() {
+            self.started = Some(t);
+        }
+        let before_start = self.started.is_none();
         let tg = &state.target;
         let uavs = state.active();
         self.ring.rebuild(
@@ -168,7 +177,7 @@ impl FormationMetrics {
             for (k, f) in finals.into_iter().enumerate() {
                 // Non-finite only at r = 0 (φ̇ undefined): not within tolerance, not an error value.
                 let good = e[k].is_finite() && e[k] < tol[k];
-                s[k].observe(t, good);
+                s[k].observe(t, good && !before_start);
                 ok &= good;
                 if e[k].is_finite() {
                     *f = e[k];
@@ -176,7 +185,7 @@ impl FormationMetrics {
                 }
             }
         }
-        self.formation.observe(t, ok);
+        self.formation.observe(t, ok && !before_start);
         self.samples += 1;
         self.last_t = t;
         self.last = FormationSample {
@@ -198,19 +207,32 @@ impl FormationMetrics {
         self.last.worst
     }
 
-    /// When the whole formation (every live UAV, all three tolerances) settled for good.
+    /// When the whole formation (every live UAV, all three tolerances) settled for good, s
+    /// after the tactic's start.
     pub fn formation_settle(&self) -> Option<f64> {
-        self.formation.time()
+        self.since_start(self.formation.time())
     }
 
+    /// Sim time of the tactic's first start, s; `None` while it has not started.
+    pub fn started(&self) -> Option<f64> {
+        self.started
+    }
+
+    /// A settle instant as a settle time: s after the start (the start is 0 unless the run
+    /// began waiting).
+    fn since_start(&self, t: Option<f64>) -> Option<f64> {
+        Some(t? - self.started?)
+    }
+
+    /// Per UAV, the settle times (s after the tactic's start) and final errors.
     pub fn results(&self) -> Vec<UavMetrics> {
         self.uavs
             .iter()
             .zip(&self.settle)
             .map(|(m, s)| UavMetrics {
-                settle_radius_s: s[0].time(),
-                settle_phidot_s: s[1].time(),
-                settle_gap_s: s[2].time(),
+                settle_radius_s: self.since_start(s[0].time()),
+                settle_phidot_s: self.since_start(s[1].time()),
+                settle_gap_s: self.since_start(s[2].time()),
                 ..m.clone()
             })
             .collect()
@@ -464,6 +486,18 @@ fn fmt_opt(v: Option<f64>) -> String {
         .unwrap_or_else(|| "never".into())
 }
 
+/// What `run` and `report` say of the tactic's start above the control table: nothing when it
+/// started at 0, else when it started (the settle times count from it), or that it never did.
+pub fn start_line(started: Option<f64>) -> Option<String> {
+    match started {
+        Some(t) if t > 0.0 => Some(format!(
+            "tactic started at {t:.2} s (timing.start): settle times are from it"
+        )),
+        Some(_) => None,
+        None => Some("tactic never started (timing.start): no settle times".into()),
+    }
+}
+
 /// The per-UAV control table that `run` and `report` print. A UAV that is not in the formation
 /// at the end (removed, invalid or stale) shows "absent" instead of settle times, and the errors
 /// it had when it was last in it.
@@ -563,6 +597,44 @@ mod tests {
 
     fn even(n: usize) -> Vec<f64> {
         (0..n).map(|i| i as f64 * TAU / n as f64 + 0.3).collect()
+    }
+
+    #[test]
+    fn settle_times_count_from_the_tactics_first_start() {
+        use encircle_runtime::msg::run_flags::WAITING;
+        let mut m = FormationMetrics::new(3, R_D, PHI_D);
+        let phis = even(3);
+        // In formation from tick 0, but waiting until 20 s; UAV 0 off by 0.1 m until 23 s.
+        // A STOP over [40, 41) does not move the start, and the formation holds through it.
+        for tick in 0..=6000u64 {
+            let t = tick as f64 * 0.01;
+            let dr = if t < 23.0 { [0.1, 0.0, 0.0] } else { [0.0; 3] };
+            let mut s = sample(tick, &phis, &dr);
+            if t < 20.0 || (40.0..41.0).contains(&t) {
+                s.run_flags |= WAITING;
+            }
+            m.observe(&s);
+        }
+        assert_eq!(m.started(), Some(20.0));
+        let u = m.results();
+        assert!((u[0].settle_radius_s.unwrap() - 3.0).abs() < 1e-9, "{u:?}");
+        assert_eq!(
+            u[1].settle_radius_s,
+            Some(0.0),
+            "settled at the start itself"
+        );
+        assert_eq!(u[1].settle_phidot_s, Some(0.0));
+        assert!((m.formation_settle().unwrap() - 3.0).abs() < 1e-9);
+        // Never started: nothing settled.
+        let mut m = FormationMetrics::new(3, R_D, PHI_D);
+        for tick in 0..100u64 {
+            let mut s = sample(tick, &phis, &[0.0; 3]);
+            s.run_flags |= WAITING;
+            m.observe(&s);
+        }
+        assert_eq!(m.started(), None);
+        assert!(m.results().iter().all(|u| u.settle_gap_s.is_none()));
+        assert_eq!(m.formation_settle(), None);
     }
 
     #[test]

@@ -424,7 +424,7 @@ pub struct FaultEvent {
     /// fault kind (`FaultKind::name`), a lifecycle event (`LifecycleKind::name`), or reaction
     /// (failsafe_entered, failsafe_left, removed, rejoined, setpoint_rejected, state_invalid,
     /// state_valid_again, hold_entered, hold_left, fallback, plant_lost, plant_back,
-    /// input_rejected)
+    /// input_rejected, tactic_started, tactic_stopped)
     pub kind: Cow<'static, str>,
     pub uav: UavRef,
     /// timeline, inject, launcher; for a reaction, who reacted: plant, agent, or monitor (what it
@@ -679,13 +679,18 @@ pub struct Summary {
     /// Wall time from the first to the last state sample, s.
     pub wall_time_s: f64,
     pub uavs: Vec<UavMetrics>,
-    /// When every angle-sorted gap has settled, s (over the UAVs in the formation at the end,
-    /// against 2π/n_live).
+    /// When every angle-sorted gap has settled, s after the tactic's start (over the UAVs in
+    /// the formation at the end, against 2π/n_live).
     pub gaps_settle_s: Option<f64>,
     /// When the whole formation settled for good: every live UAV within all three tolerances of
     /// docs/ARCHITECTURE.md §4.5, s.
     #[serde(default)]
     pub formation_settle_s: Option<f64>,
+    /// When the tactic first started (`timing.start`: 0 unless the run began waiting), sim s;
+    /// every settle time above is measured from it. `None`: it never started. Records from
+    /// before the start rule read as 0.
+    #[serde(default = "started_at_zero")]
+    pub tactic_started_s: Option<f64>,
     /// UAVs in the formation (not removed, valid, fresh) at the end.
     #[serde(default)]
     pub n_live: usize,
@@ -721,6 +726,10 @@ pub struct Summary {
     pub timing: TimingSummary,
     /// How the run broke the checked timing contract; empty when it held.
     pub violations: Vec<String>,
+}
+
+fn started_at_zero() -> Option<f64> {
+    Some(0.0)
 }
 
 #[cfg(test)]

@@ -154,6 +154,10 @@ impl SwarmState {
     pub fn is_end(&self) -> bool {
         self.run_flags & run_flags::END != 0
     }
+    /// The tactic is not running at this tick ([`run_flags::WAITING`]).
+    pub fn is_waiting(&self) -> bool {
+        self.run_flags & run_flags::WAITING != 0
+    }
 }
 
 impl Default for SwarmState {

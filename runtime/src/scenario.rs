@@ -623,7 +623,9 @@ impl TryFrom<String> for Start {
         if v.is_finite() && v >= 0.0 {
             Ok(Start::At(v))
         } else {
-            Err(format!("\"{s}\": the start time must be a finite number ≥ 0 s"))
+            Err(format!(
+                "\"{s}\": the start time must be a finite number ≥ 0 s"
+            ))
         }
     }
 }
@@ -1804,6 +1806,59 @@ mod tests {
             ScenarioSource::builtin().load().unwrap(),
             Scenario::default()
         );
+    }
+
+    #[test]
+    fn the_start_rule_parses_and_bad_ones_name_the_key() {
+        let load = |v: &str| {
+            ScenarioSource::from_str("f.toml", &format!("[timing]\nstart = {v}\n"))
+                .unwrap()
+                .load()
+        };
+        assert_eq!(Scenario::default().timing.start, Start::Immediately);
+        assert_eq!(
+            load("\"immediately\"").unwrap().timing.start,
+            Start::Immediately
+        );
+        assert_eq!(
+            load("\"on_command\"").unwrap().timing.start,
+            Start::OnCommand
+        );
+        assert_eq!(load("\"at 20.0\"").unwrap().timing.start, Start::At(20.0));
+        assert_eq!(load("\" at  2.5 \"").unwrap().timing.start, Start::At(2.5));
+        assert_eq!(Start::At(20.0).at_ns(), Some(20_000_000_000));
+        assert_eq!(Start::Immediately.at_ns(), Some(0));
+        assert_eq!(Start::OnCommand.at_ns(), None);
+        // It survives the resolved scenario that every process of a run reads.
+        let mut s = Scenario::default();
+        s.timing.start = Start::At(20.0);
+        let text = ScenarioSource::resolved_toml(&s);
+        assert!(text.contains("start = \"at 20.0\""), "{text}");
+        let back = ScenarioSource::from_str("x", &text)
+            .unwrap()
+            .load()
+            .unwrap();
+        assert_eq!(back.timing.start, Start::At(20.0));
+        for bad in [
+            "\"later\"",
+            "\"at\"",
+            "\"at x\"",
+            "\"at -1\"",
+            "\"at inf\"",
+            "20.0",
+        ] {
+            let e = load(bad).unwrap_err();
+            assert_eq!(e.line, Some(2), "{bad}: {e}");
+            assert!(e.to_string().contains("start"), "{bad}: {e}");
+        }
+        let e = load("\"later\"").unwrap_err().to_string();
+        assert!(e.contains("on_command") && e.contains("at SECONDS"), "{e}");
+        let e = load("\"at -1\"").unwrap_err().to_string();
+        assert!(e.contains("≥ 0"), "{e}");
+        // --set takes it as a string.
+        let mut src = ScenarioSource::builtin();
+        src.set("timing.start=on_command").unwrap();
+        assert_eq!(src.load().unwrap().timing.start, Start::OnCommand);
     }
 
     #[test]

@@ -230,8 +230,11 @@ struct Sample {
     contiguous: bool,
     /// The plant published this sample less than half a period after tick j − 1's.
     inner_cut: bool,
-    /// Tick j is a control tick of the run (not its end sample): it opens an MPC release.
+    /// Tick j is a control tick of the run (not its end sample, not a sample of a tactic that
+    /// is waiting): it opens an MPC release.
     opens_control: bool,
+    /// The tactic is not running (`run_flags::WAITING`): no MPC release is owed.
+    waiting: bool,
 }
 
 impl Sample {
@@ -282,6 +285,10 @@ impl AgentTiming {
         }
         self.was_removed = removed;
         self.close_mpc(uav, u, sample, on_release);
+        if sample.waiting {
+            // The tactic stopped: what is still open is owed no more (neither met nor missed).
+            self.pending_len = 0;
+        }
         if sample.opens_control && !removed {
             self.open_mpc(uav, sample, on_release);
         }
@@ -496,7 +503,10 @@ impl DeadlineBook {
             deadline_ticks: self.deadline_ticks,
             contiguous,
             inner_cut: false,
-            opens_control: j.is_multiple_of(self.ticks_per_control) && !s.is_end(),
+            opens_control: j.is_multiple_of(self.ticks_per_control)
+                && !s.is_end()
+                && !s.is_waiting(),
+            waiting: s.is_waiting(),
         };
         sample.inner_cut = contiguous && sample.cut_short(self.last_publish_ns, 1);
         self.last_publish_ns = s.publish_ns;
@@ -739,6 +749,41 @@ mod tests {
         let v = t.violations(&c, 0.01);
         assert_eq!(v.len(), 2, "{v:?}");
         assert!(v[0].contains("agent 1") && v[0].contains("0.20"), "{v:?}");
+    }
+
+    #[test]
+    fn no_mpc_release_is_owed_while_the_tactic_waits() {
+        use crate::msg::run_flags::WAITING;
+        // One agent; waiting over ticks 0..30, encircling 30..58, stopped 58..90 (the STOP
+        // comes with release 50 open and unanswered), encircling again from 90.
+        let mut book = DeadlineBook::new(1, 10, 10, 10_000_000);
+        let mut misses = Vec::new();
+        for j in 0..=120u64 {
+            let waiting = j < 30 || (58..90).contains(&j);
+            // The hover holds no MPC solution; the MPC answers each release at once, except
+            // release 50, which is never answered.
+            let mpc = match j {
+                ..=30 | 59..=90 => NO_SETPOINT,
+                51..=58 => 40,
+                _ => (j - 1) / 10 * 10,
+            };
+            let mut s = state(j, &[(j.saturating_sub(1), mpc)]);
+            if waiting {
+                s.run_flags |= WAITING;
+            }
+            book.on_state(&s, |r| {
+                if !r.met {
+                    misses.push((r.loop_, r.tick));
+                }
+            });
+        }
+        let t = book.summary();
+        // Releases 30, 40 and 90..=110 decided (120 still open); 50 was cut by the STOP, and
+        // the waiting samples opened none.
+        assert_eq!(t.agents[0].mpc.releases, 5, "{misses:?}");
+        assert_eq!(t.agents[0].mpc.misses, 0, "{misses:?}");
+        // The inner loop is owed every tick, waiting or not.
+        assert_eq!(t.agents[0].inner.releases, 120);
     }
 
     /// A realtime sample of tick `tick`, published at `publish_ms`, ideal at `ideal_ms`.

@@ -36,6 +36,10 @@ enum Command {
     Scenarios(cli::scenarios::Args),
     /// Send a fault into a running swarm: a crash, stall, drop, delay, sensor fault or gust.
     Inject(cli::inject::Args),
+    /// Start the tactic of a running swarm (`timing.start = "on_command"`, or after a stop).
+    Start(cli::tactic::Args),
+    /// Stop the tactic of a running swarm: every UAV hovers where it is, until a start.
+    Stop(cli::tactic::Args),
     /// Remove the shared-memory files and run directories of runs whose every process died.
     Clean(cli::clean::Args),
 }
@@ -51,6 +55,8 @@ fn main() -> ExitCode {
         Command::Report(a) => cli::report::main(a),
         Command::Scenarios(a) => cli::scenarios::main(a),
         Command::Inject(a) => cli::inject::main(a),
+        Command::Start(a) => cli::tactic::main(a, cli::tactic::Command::Start),
+        Command::Stop(a) => cli::tactic::main(a, cli::tactic::Command::Stop),
         Command::Clean(a) => cli::clean::main(a),
     }
 }

@@ -11,3 +11,4 @@ pub mod plant;
 pub mod report;
 pub mod run;
 pub mod scenarios;
+pub mod tactic;

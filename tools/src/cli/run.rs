@@ -262,6 +262,9 @@ mod summary {
             s.sim_time_s,
             if s.complete { "" } else { " (INCOMPLETE)" }
         );
+        if let Some(line) = encircle_record::metrics::start_line(s.tactic_started_s) {
+            println!("{line}");
+        }
         for line in encircle_record::metrics::control_table(&s.uavs, s.gaps_settle_s) {
             println!("{line}");
         }

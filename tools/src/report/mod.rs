@@ -17,10 +17,13 @@ pub use faults::print_faults;
 use faults::{fault_lines, recoveries};
 
 use encircle_agents::geometry::{polar, Ring};
-use encircle_runtime::msg::{SwarmState, UavState, MAX_UAVS};
+use encircle_runtime::msg::{run_flags, SwarmState, UavState, MAX_UAVS};
+use encircle_runtime::scenario::{ScenarioSource, Start};
 use serde::Serialize;
 
-use encircle_record::metrics::{control_table, gaps_settle, FormationMetrics, UavMetrics};
+use encircle_record::metrics::{
+    control_table, gaps_settle, start_line, FormationMetrics, UavMetrics,
+};
 use encircle_record::{
     FaultEvent, FaultReport, RunInfo, StateMsg, Summary, FAULT_TOPIC, RUN_TOPIC, SUMMARY_TOPIC,
     TARGET_TOPIC,
@@ -196,14 +199,67 @@ impl Reader {
     }
 }
 
-/// The control metrics of the record, computed as the recorder computes them.
+/// The tactic's starts and stops in a record (docs/ARCHITECTURE.md §3.7): the `tactic_started`
+/// and `tactic_stopped` marks of `/fault`, and whether the run began waiting (its
+/// `timing.start` is not `immediately`; a record without the rule did not).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Tactic {
+    pub began_waiting: bool,
+    /// Sim s, in order.
+    pub starts: Vec<f64>,
+    pub stops: Vec<f64>,
+}
+
+impl Tactic {
+    pub fn of(data: &RunData) -> Self {
+        let began_waiting = ScenarioSource::from_str("run", &data.info.scenario)
+            .and_then(|s| s.load())
+            .is_ok_and(|s| s.timing.start != Start::Immediately);
+        let at = |kind: &str| -> Vec<f64> {
+            let marks = data.faults.iter().filter(|e| e.kind == kind);
+            marks.map(|e| e.t).collect()
+        };
+        let mut starts = at("tactic_started");
+        if !began_waiting {
+            starts.insert(0, 0.0);
+        }
+        Self {
+            began_waiting,
+            starts,
+            stops: at("tactic_stopped"),
+        }
+    }
+
+    /// Whether the tactic was waiting (not running) at sim time `t`.
+    pub fn waiting_at(&self, t: f64) -> bool {
+        let last = |v: &[f64]| {
+            v.iter()
+                .copied()
+                .filter(|s| *s <= t)
+                .fold(None, |_, s| Some(s))
+        };
+        match (last(&self.starts), last(&self.stops)) {
+            (None, None) => self.began_waiting,
+            (Some(_), None) => false,
+            (None, Some(_)) => true,
+            (Some(a), Some(b)) => b >= a,
+        }
+    }
+}
+
+/// The control metrics of the record, computed as the recorder computes them (settle times from
+/// the tactic's first start).
 pub fn metrics(data: &RunData) -> Vec<UavMetrics> {
     let info = &data.info;
+    let tactic = Tactic::of(data);
     let mut m = FormationMetrics::new(info.n, info.r_d, info.phi_d);
     let mut state = Box::new(SwarmState::default());
     state.n = info.n.min(MAX_UAVS) as u32;
     for tick in &data.ticks {
         fill(&mut state, tick);
+        if tactic.waiting_at(tick.t) {
+            state.run_flags |= run_flags::WAITING;
+        }
         m.observe(&state);
     }
     m.results()
@@ -213,6 +269,7 @@ pub fn metrics(data: &RunData) -> Vec<UavMetrics> {
 fn fill(state: &mut SwarmState, tick: &Tick) {
     state.tick = tick.tick;
     state.t_ns = (tick.t * 1e9).round() as u64;
+    state.run_flags = 0;
     state.target.x = tick.target[0];
     state.target.y = tick.target[1];
     state.target.vx = tick.target[2];
@@ -243,12 +300,14 @@ fn usable(u: &StateMsg, tick: u64) -> bool {
         && u.stamp_tick.unwrap_or(tick) == tick
 }
 
-/// Per tick and UAV: r, φ̇ and the gap to the leader (angle-sorted).
+/// Per tick and UAV: r, φ̇, the gap to the leader (angle-sorted), and the separation to the
+/// next UAV by index (i → i + 1 mod N, in [0, 2π)).
 struct Series {
     t: Vec<f64>,
     r: Vec<Vec<f64>>,
     phidot: Vec<Vec<f64>>,
     gap: Vec<Vec<f64>>,
+    separation: Vec<Vec<f64>>,
 }
 
 fn series(data: &RunData) -> Series {
@@ -258,6 +317,7 @@ fn series(data: &RunData) -> Series {
         r: vec![Vec::new(); n],
         phidot: vec![Vec::new(); n],
         gap: vec![Vec::new(); n],
+        separation: vec![Vec::new(); n],
     };
     let mut ring = Ring::with_capacity(MAX_UAVS);
     for tick in &data.ticks {
@@ -284,6 +344,13 @@ fn series(data: &RunData) -> Series {
             }
             s.gap[i].push(ring.neighbours(i).map(|nb| nb.d_lead).unwrap_or(f64::NAN));
         }
+        for (i, u) in uavs.iter().enumerate() {
+            let next = uavs[(i + 1) % uavs.len()];
+            let phi = |u: &StateMsg| (u.y - ty).atan2(u.x - tx);
+            let both = usable(u, tick.tick) && usable(next, tick.tick);
+            let d = (phi(next) - phi(u)).rem_euclid(std::f64::consts::TAU);
+            s.separation[i].push(if both { d } else { f64::NAN });
+        }
     }
     s
 }
@@ -296,6 +363,8 @@ struct JsonReport<'a> {
     sim_time_s: f64,
     truncated: Option<&'a str>,
     uavs: &'a [UavMetrics],
+    /// When the tactic first started, sim s (`None`: never); the settle times are from it.
+    tactic_started_s: Option<f64>,
     gaps_settle_s: Option<f64>,
     timing: &'a BTreeMap<String, serde_json::Value>,
     /// The faults with their recovery times, recomputed from the record.
@@ -324,6 +393,7 @@ pub fn json(record: &Path, data: &RunData, plots: &[PathBuf]) -> String {
         sim_time_s: data.sim_time_s(),
         truncated: data.truncated.as_deref(),
         uavs: &uavs,
+        tactic_started_s: Tactic::of(data).starts.first().copied(),
         gaps_settle_s: gaps_settle(&uavs),
         timing: &data.timing,
         faults: &recoveries(data),
@@ -353,6 +423,9 @@ pub fn print_text(record: &Path, data: &RunData, plots: &[PathBuf]) {
             ""
         }
     );
+    if let Some(line) = start_line(Tactic::of(data).starts.first().copied()) {
+        println!("{line}");
+    }
     for line in control_table(&uavs, gaps_settle(&uavs)) {
         println!("{line}");
     }
@@ -420,6 +493,7 @@ fn default_plot_dir(record: &Path) -> PathBuf {
 
 fn series_for_plots(data: &RunData) -> plots::PlotData {
     let s = series(data);
+    let tactic = Tactic::of(data);
     let paths = (0..data.info.n)
         .map(|i| {
             data.ticks
@@ -446,6 +520,9 @@ fn series_for_plots(data: &RunData) -> plots::PlotData {
         target,
         responses: data.responses.clone(),
         faults: recoveries(data).iter().map(|f| f.at).collect(),
+        separation: s.separation,
+        starts: tactic.starts,
+        stops: tactic.stops,
     }
 }
 

@@ -29,7 +29,19 @@ pub struct PlotData {
     pub responses: Vec<[Vec<u64>; 2]>,
     /// Onsets of the run's faults, s: a vertical line on the time plots.
     pub faults: Vec<f64>,
+    /// Per UAV i: the angle from UAV i to UAV i + 1 (mod N) about the target, in [0, 2π), rad
+    /// (the paper's Fig. 13 separation between consecutive UAVs).
+    pub separation: Vec<Vec<f64>>,
+    /// The tactic's starts and stops, sim s (`tactic_started`, `tactic_stopped` on `/fault`),
+    /// in order; the first start later than 0 makes the experiment's plots.
+    pub starts: Vec<f64>,
+    pub stops: Vec<f64>,
 }
+
+/// The experiment's plots (the paper's Figs. 11–13), drawn when the tactic started later than
+/// at 0: radius, angular speed and separation between consecutive UAVs, on a time axis from the
+/// first start, with this much of the wait before it shown, s.
+const BEFORE_START_S: f64 = 5.0;
 
 fn colour(i: usize) -> RGBColor {
     const PALETTE: [RGBColor; 8] = [
@@ -84,6 +96,8 @@ struct TimePlot<'a> {
     bands: Vec<(f64, f64, f64)>,
     band_label: String,
     tol: f64,
+    /// Sim time drawn at x = 0 (the tactic's start on the experiment's plots), s.
+    shift: f64,
 }
 
 /// The stretches of constant live count of the gap series (a UAV is in the formation at a
@@ -130,6 +144,7 @@ pub fn draw(d: &PlotData, dir: &Path) -> Result<Vec<PathBuf>, ReportError> {
             bands: vec![(0.0, t_end, d.r_d)],
             band_label: format!("{:.3} ± 0.05", d.r_d),
             tol: 0.05,
+            shift: 0.0,
         },
         TimePlot {
             file: "phidot.png",
@@ -139,6 +154,7 @@ pub fn draw(d: &PlotData, dir: &Path) -> Result<Vec<PathBuf>, ReportError> {
             bands: vec![(0.0, t_end, d.phi_d)],
             band_label: format!("{:.3} ± 0.01", d.phi_d),
             tol: 0.01,
+            shift: 0.0,
         },
         TimePlot {
             file: "gaps.png",
@@ -148,10 +164,14 @@ pub fn draw(d: &PlotData, dir: &Path) -> Result<Vec<PathBuf>, ReportError> {
             bands: gap_bands(&d.t, &d.gap, d.n, t_end),
             band_label: "2π/n_live ± 0.05 (UAVs in the formation)".into(),
             tol: 0.05,
+            shift: 0.0,
         },
     ];
     for p in &time_plots {
-        out.push(time_plot(&dir.join(p.file), p, t_end, d)?);
+        out.push(time_plot(&dir.join(p.file), p, (0.0, t_end), d)?);
+    }
+    if let Some(&start) = d.starts.first().filter(|s| **s > 0.0) {
+        out.extend(experiment(d, dir, start, t_end)?);
     }
     for (i, r) in d.responses.iter().enumerate() {
         if r[0].is_empty() && r[1].is_empty() {
@@ -160,6 +180,63 @@ pub fn draw(d: &PlotData, dir: &Path) -> Result<Vec<PathBuf>, ReportError> {
         out.push(histogram(&dir.join(format!("response-{i}.png")), i, r)?);
     }
     Ok(out)
+}
+
+/// The experiment's Figs. 11–13 (`experiment-radius.png`, `experiment-phidot.png`,
+/// `experiment-separation.png`): the time axis starts at the tactic's first start, marked with
+/// its stops and restarts.
+fn experiment(
+    d: &PlotData,
+    dir: &Path,
+    start: f64,
+    t_end: f64,
+) -> Result<Vec<PathBuf>, ReportError> {
+    let from = -BEFORE_START_S.min(start);
+    let x = (from, (t_end - start).max(1e-3));
+    let plot = |file, title, y_desc, ys, want: f64, label: String, tol| TimePlot {
+        file,
+        title,
+        y_desc,
+        ys,
+        bands: vec![(from + start, t_end, want)],
+        band_label: label,
+        tol,
+        shift: start,
+    };
+    let sep = std::f64::consts::TAU / d.n.max(1) as f64;
+    let plots = [
+        plot(
+            "experiment-radius.png",
+            "Radius from the start (Fig. 11)",
+            "r [m]",
+            &d.r,
+            d.r_d,
+            format!("{:.3} ± 0.05", d.r_d),
+            0.05,
+        ),
+        plot(
+            "experiment-phidot.png",
+            "Angular speed from the start (Fig. 12)",
+            "φ̇ [rad/s]",
+            &d.phidot,
+            d.phi_d,
+            format!("{:.3} ± 0.01", d.phi_d),
+            0.01,
+        ),
+        plot(
+            "experiment-separation.png",
+            "Separation between consecutive UAVs, i → i + 1 (Fig. 13)",
+            "separation [rad]",
+            &d.separation,
+            sep,
+            format!("2π/{} ± 0.05", d.n),
+            0.05,
+        ),
+    ];
+    plots
+        .iter()
+        .map(|p| time_plot(&dir.join(p.file), p, x, d))
+        .collect()
 }
 
 /// A chart whose axes are both f64.
@@ -304,15 +381,26 @@ fn draw_target(chart: &mut Chart, d: &PlotData, path: &Path) -> Result<(), Repor
     Ok(())
 }
 
-/// A time plot: its settled band, the faults' onsets and one series per UAV.
-fn time_plot(path: &Path, p: &TimePlot, t_end: f64, d: &PlotData) -> Result<PathBuf, ReportError> {
+/// A time plot over `x0..x1` (s after `p.shift`): its settled band, the faults' onsets, the
+/// tactic's starts and stops on a shifted plot, and one series per UAV.
+fn time_plot(
+    path: &Path,
+    p: &TimePlot,
+    (x0, x1): (f64, f64),
+    d: &PlotData,
+) -> Result<PathBuf, ReportError> {
     let root = BitMapBackend::new(path, SIZE).into_drawing_area();
     root.fill(&WHITE).map_err(|e| err(path, e))?;
-    let tol = p.tol;
+    let (tol, shift) = (p.tol, p.shift);
+    let shown = |t: f64| t - shift >= x0;
     let (y0, y1) = range(
         p.ys.iter()
-            .flatten()
-            .copied()
+            .flat_map(|y| {
+                d.t.iter()
+                    .zip(y)
+                    .filter(|(t, _)| shown(**t))
+                    .map(|(_, v)| *v)
+            })
             .chain(p.bands.iter().flat_map(|b| [b.2 - tol, b.2 + tol])),
         0.06,
     );
@@ -321,31 +409,49 @@ fn time_plot(path: &Path, p: &TimePlot, t_end: f64, d: &PlotData) -> Result<Path
         .margin(16)
         .x_label_area_size(48)
         .y_label_area_size(72)
-        .build_cartesian_2d(0.0..t_end, y0..y1)
+        .build_cartesian_2d(x0..x1, y0..y1)
         .map_err(|e| err(path, e))?;
+    let x_desc = if shift > 0.0 {
+        format!("t − {shift:.1} s (since the tactic started) [s]")
+    } else {
+        "t [s]".into()
+    };
     chart
         .configure_mesh()
-        .x_desc("t [s]")
+        .x_desc(x_desc)
         .y_desc(p.y_desc)
         .draw()
         .map_err(|e| err(path, e))?;
     // The tolerance bands of "settled" (docs/ARCHITECTURE.md §4.5).
     chart
         .draw_series(p.bands.iter().map(|&(a, b, want)| {
-            Rectangle::new([(a, want - tol), (b, want + tol)], GREEN.mix(0.15).filled())
+            Rectangle::new(
+                [(a - shift, want - tol), (b - shift, want + tol)],
+                GREEN.mix(0.15).filled(),
+            )
         }))
         .map_err(|e| err(path, e))?
         .label(p.band_label.as_str())
         .legend(|(x, y)| Rectangle::new([(x, y - 5), (x + 20, y + 5)], GREEN.mix(0.3).filled()));
-    draw_onsets(&mut chart, &d.faults, (y0, y1), path)?;
+    let at = |v: &[f64]| -> Vec<f64> { v.iter().map(|t| t - shift).collect() };
+    draw_onsets(&mut chart, &at(&d.faults), (y0, y1), path)?;
+    if shift > 0.0 {
+        let marks = [
+            ("tactic start", &d.starts, BLUE),
+            ("tactic stop", &d.stops, BLACK),
+        ];
+        for (label, times, c) in marks {
+            draw_marks(&mut chart, &at(times), (y0, y1), label, c, path)?;
+        }
+    }
     for (i, y) in p.ys.iter().enumerate() {
         let c = colour(i);
         // A UAV's samples while it is absent (invalid or stale) are NaN: not drawn.
         let pts: Vec<(f64, f64)> =
             d.t.iter()
-                .copied()
+                .map(|t| t - shift)
                 .zip(y.iter().copied())
-                .filter(|p| p.1.is_finite())
+                .filter(|p| p.0 >= x0 && p.1.is_finite())
                 .collect();
         chart
             .draw_series(LineSeries::new(thin(&pts), c.stroke_width(2)))
@@ -354,6 +460,28 @@ fn time_plot(path: &Path, p: &TimePlot, t_end: f64, d: &PlotData) -> Result<Path
             .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(3)));
     }
     finish(chart, &root, path)
+}
+
+/// A dashed vertical line at each of `times`, across `y0..y1`; one legend entry for all.
+fn draw_marks(
+    chart: &mut Chart,
+    times: &[f64],
+    (y0, y1): (f64, f64),
+    label: &str,
+    c: RGBColor,
+    path: &Path,
+) -> Result<(), ReportError> {
+    for (k, &at) in times.iter().enumerate() {
+        let style = c.stroke_width(2);
+        let line = chart
+            .draw_series(DashedLineSeries::new([(at, y0), (at, y1)], 8, 6, style))
+            .map_err(|e| err(path, e))?;
+        if k == 0 {
+            line.label(label.to_string())
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], style));
+        }
+    }
+    Ok(())
 }
 
 /// A vertical line at each fault's onset, across `y0..y1`; one legend entry for all.

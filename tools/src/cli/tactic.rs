@@ -1,0 +1,107 @@
+//! `encircle start --domain RUN-ID` and `encircle stop --domain RUN-ID`: start or stop the
+//! tactic of a running swarm (docs/ARCHITECTURE.md §3.7). Each publishes one event, START or
+//! STOP, on the run's `control` service; the plant acts on it from its next tick (it clears or
+//! sets `run_flags::WAITING`), and the agents follow the flag.
+//!
+//! The domain is opened as `encircle inject` opens it: the run id is checked, the run must exist
+//! on this host, and its scenario is the one its launcher left in the domain's directory (or
+//! `--scenario`). Exit status: 0 sent, 1 no such run or no live plant in it (nothing sent),
+//! 2 bad input.
+
+use std::process::ExitCode;
+
+use encircle_runtime::msg::control;
+use encircle_runtime::paths::RunDir;
+use encircle_runtime::service::Domain;
+
+use encircle_tools::join::{bad_input, RunArgs};
+use encircle_tools::load_scenario;
+
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    #[command(flatten)]
+    pub run: RunArgs,
+}
+
+/// Which event to send.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Command {
+    Start,
+    Stop,
+}
+
+impl Command {
+    fn id(self) -> usize {
+        match self {
+            Command::Start => control::START,
+            Command::Stop => control::STOP,
+        }
+    }
+
+    fn name(self) -> &'static str {
+        match self {
+            Command::Start => "START",
+            Command::Stop => "STOP",
+        }
+    }
+}
+
+pub fn main(args: Args, command: Command) -> ExitCode {
+    let id = &args.run.domain;
+    if let Err(e) = Domain::new(id, 1, false) {
+        return bad_input(e);
+    }
+    let dir = RunDir::new(id);
+    if !dir.exists() {
+        eprintln!(
+            "error: no run {id} on this host (no {}): nothing sent",
+            dir.iceoryx2_root()
+        );
+        return ExitCode::FAILURE;
+    }
+    let left = dir.scenario();
+    let path = args.run.scenario.clone().or(left.exists().then_some(left));
+    let scenario = match load_scenario(path.as_ref(), &args.run.set) {
+        Ok(s) => s,
+        Err(e) => return bad_input(e),
+    };
+    match send(&args, &scenario, command) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+/// Sends `command` to the plant of the run, if it has a live one.
+fn send(
+    args: &Args,
+    scenario: &encircle_runtime::scenario::Scenario,
+    command: Command,
+) -> Result<(), String> {
+    let id = &args.run.domain;
+    let domain = args.run.domain(scenario).map_err(|e| e.to_string())?;
+    // Before this process creates a node: creating one sweeps dead domains, this one included.
+    if domain
+        .node_pid("plant")
+        .map_err(|e| e.to_string())?
+        .is_none()
+    {
+        return Err(format!(
+            "run {id} has no live plant (it is over, or its processes died): nothing sent"
+        ));
+    }
+    let node = domain.node("control").map_err(|e| e.to_string())?;
+    let tx = domain.control_tx(&node).map_err(|e| e.to_string())?;
+    tx.send(command.id()).map_err(|e| e.to_string())?;
+    println!(
+        "sent {} to run {id}: the plant {} from its next tick",
+        command.name(),
+        match command {
+            Command::Start => "starts the tactic",
+            Command::Stop => "holds every UAV in hover",
+        }
+    );
+    Ok(())
+}

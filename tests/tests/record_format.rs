@@ -114,7 +114,8 @@ fn a_record_whose_recorder_was_sigkilled_opens_in_python_and_in_report() {
     assert!(report.status.success(), "{}", text(&report));
 }
 
-/// Every shipped fault scenario (`scenarios/faults-*.toml`), so that a new one is checked too.
+/// Every shipped fault scenario (`scenarios/faults-*.toml`), so that a new one is checked too,
+/// and the paper's experiment, whose record holds waiting setpoints and the tactic's marks.
 fn fault_scenarios() -> Vec<String> {
     let dir = workspace().join("scenarios");
     let mut names: Vec<String> = std::fs::read_dir(&dir)
@@ -129,6 +130,7 @@ fn fault_scenarios() -> Vec<String> {
         "fault scenarios in {}: {names:?}",
         dir.display()
     );
+    names.push("paper-experiment.toml".into());
     names
 }
 

@@ -1,5 +1,6 @@
 //! Pure vehicle models: state in, derivative out. No IPC, no clock. The caller owns the state.
 
+use encircle_runtime::fault::Rng;
 use encircle_runtime::msg::TargetState;
 use encircle_runtime::scenario::{QballConstants, Target, TargetMotion, UnicycleConstants};
 
@@ -204,6 +205,81 @@ impl TargetPath {
     }
 }
 
+/// How far the wash reaches, in e-fold lengths: beyond 5λ it is below 1 % of its strength.
+pub const WASH_REACH: f64 = 5.0;
+
+/// The rotors' downwash (`[plant.wash]`, docs/ARCHITECTURE.md §4.1): each vehicle j pushes each
+/// neighbour i away from itself, a_i = Σ_j a0 e^(−d_ij/λ) (1 + turbulence · w_j(t)) u_ji, u_ji
+/// the unit vector from j to i, over the neighbours within [`WASH_REACH`] λ. The turbulence w_j
+/// is one Ornstein–Uhlenbeck process per vehicle (the fluctuation of the wake that vehicle j
+/// sheds, felt alike by every neighbour), of unit variance and correlation time τ, drawn from
+/// one seeded stream in vehicle order: the same seed gives the same draws.
+#[derive(Debug, Clone)]
+pub struct Wash {
+    strength: f64,
+    length: f64,
+    turbulence: f64,
+    /// e^(−h/τ) and √(1 − e^(−2h/τ)): the OU process sampled exactly at the tick.
+    decay: f64,
+    kick: f64,
+    w: Vec<f64>,
+    rng: Rng,
+}
+
+impl Wash {
+    /// The wash of `n` vehicles, sampled every `h` s; off when `strength` is 0.
+    pub fn new(cfg: &encircle_runtime::scenario::Wash, n: usize, h: f64) -> Self {
+        let decay = (-h / cfg.tau).exp();
+        let mut rng = Rng::new(cfg.seed);
+        // Drawn from the stationary law, so the turbulence is as strong at tick 0 as later.
+        let w = (0..n).map(|_| rng.normal()).collect();
+        Self {
+            strength: cfg.strength,
+            length: cfg.length,
+            turbulence: cfg.turbulence,
+            decay,
+            kick: (1.0 - decay * decay).sqrt(),
+            w,
+            rng,
+        }
+    }
+
+    pub fn is_on(&self) -> bool {
+        self.strength > 0.0
+    }
+
+    /// Beyond this distance the wash is left out, m.
+    pub fn cutoff(&self) -> f64 {
+        WASH_REACH * self.length
+    }
+
+    /// The push vehicle j gives a vehicle `d` m away, along the line from j to it, m/s².
+    pub fn push(&self, j: usize, d: f64) -> f64 {
+        self.strength * (-d / self.length).exp() * (1.0 + self.turbulence * self.w[j])
+    }
+
+    /// Adds the pushes of the pair (i, j), `d` m apart, to their accelerations `acc`.
+    pub fn add_pair(&self, acc: &mut [[f64; 2]], p: &[[f64; 2]], (i, j): (usize, usize), d: f64) {
+        // Vehicles on top of each other have no direction to push in.
+        if d <= 0.0 || d >= self.cutoff() {
+            return;
+        }
+        let u = [(p[i][0] - p[j][0]) / d, (p[i][1] - p[j][1]) / d];
+        let (on_i, on_j) = (self.push(j, d), self.push(i, d));
+        acc[i][0] += on_i * u[0];
+        acc[i][1] += on_i * u[1];
+        acc[j][0] -= on_j * u[0];
+        acc[j][1] -= on_j * u[1];
+    }
+
+    /// Moves the turbulence on by one tick.
+    pub fn advance(&mut self) {
+        for w in &mut self.w {
+            *w = self.decay * *w + self.kick * self.rng.normal();
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -289,5 +365,104 @@ mod tests {
         let t = 3.0;
         let exact = (-z * t).exp() * ((w * t).cos() + z / w * (w * t).sin());
         assert!((s[0] - exact).abs() < 1e-8, "{} vs {exact}", s[0]);
+    }
+
+    fn wash(strength: f64, seed: u64) -> encircle_runtime::scenario::Wash {
+        encircle_runtime::scenario::Wash {
+            strength,
+            length: 0.6,
+            turbulence: 1.0,
+            tau: 0.5,
+            seed,
+        }
+    }
+
+    /// The wash accelerations of the vehicles at `p`, by comparing every pair.
+    fn pushes(w: &Wash, p: &[[f64; 2]]) -> Vec<[f64; 2]> {
+        let mut acc = vec![[0.0; 2]; p.len()];
+        for i in 0..p.len() {
+            for j in i + 1..p.len() {
+                let d = (p[i][0] - p[j][0]).hypot(p[i][1] - p[j][1]);
+                w.add_pair(&mut acc, p, (i, j), d);
+            }
+        }
+        acc
+    }
+
+    #[test]
+    fn the_wash_pushes_apart_falls_off_with_distance_and_is_off_at_zero_strength() {
+        let steady = Wash {
+            turbulence: 0.0,
+            ..Wash::new(&wash(0.3, 11), 2, 0.01)
+        };
+        let near = pushes(&steady, &[[0.0, 0.0], [0.5, 0.0]]);
+        let far = pushes(&steady, &[[0.0, 0.0], [1.5, 0.0]]);
+        assert!(near[1][0] > 0.0 && near[0][0] < 0.0, "apart: {near:?}");
+        assert!((near[1][0] - 0.3 * (-0.5f64 / 0.6).exp()).abs() < 1e-12);
+        assert!((far[1][0] / near[1][0] - (-1.0f64 / 0.6).exp()).abs() < 1e-12);
+        assert_eq!(near[0][1], 0.0);
+        assert_eq!(
+            pushes(&steady, &[[0.0, 0.0], [3.1, 0.0]])[1],
+            [0.0; 2],
+            "beyond 5λ"
+        );
+        let off = Wash::new(&wash(0.0, 11), 2, 0.01);
+        assert!(!off.is_on());
+        assert_eq!(pushes(&off, &[[0.0, 0.0], [0.5, 0.0]]), vec![[0.0; 2]; 2]);
+    }
+
+    #[test]
+    fn the_turbulence_is_seeded_and_has_unit_variance_and_its_correlation_time() {
+        let run = |seed| {
+            let mut w = Wash::new(&wash(0.3, seed), 3, 0.01);
+            (0..500)
+                .map(|_| {
+                    w.advance();
+                    w.w.clone()
+                })
+                .collect::<Vec<_>>()
+        };
+        assert_eq!(run(11), run(11), "same seed, same draws");
+        assert_ne!(run(11), run(12));
+        // 200 000 ticks of 10 ms = 4000 τ: variance 1, lag-τ autocorrelation e^(−1).
+        let mut w = Wash::new(&wash(0.3, 3), 1, 0.01);
+        let xs: Vec<f64> = (0..200_000)
+            .map(|_| {
+                w.advance();
+                w.w[0]
+            })
+            .collect();
+        let var = xs.iter().map(|x| x * x).sum::<f64>() / xs.len() as f64;
+        assert!((var - 1.0).abs() < 0.1, "variance {var}");
+        let lag = 50;
+        let cov = xs.windows(lag + 1).map(|p| p[0] * p[lag]).sum::<f64>() / xs.len() as f64;
+        assert!(
+            (cov / var - (-1.0f64).exp()).abs() < 0.08,
+            "autocorrelation {}",
+            cov / var
+        );
+    }
+
+    #[test]
+    fn a_hovering_qball_2_6_m_from_two_others_stays_within_2_cm() {
+        // The paper's start (Sec. IX): three vehicles on a circle of 1.5 m, 2.6 m apart, each
+        // holding its hover command; 20 s of the paper-experiment wash.
+        let q = Qball::new(QballConstants::default());
+        let start = [[1.5, 0.0], [-0.75, 1.299], [-0.75, -1.299]];
+        let mut s: Vec<[f64; 4]> = start.iter().map(|p| [p[0], p[1], 0.0, 0.0]).collect();
+        let mut w = Wash::new(&wash(0.3, 11), 3, 0.01);
+        let mut worst = 0.0f64;
+        for _ in 0..2000 {
+            let p: Vec<[f64; 2]> = s.iter().map(|v| [v[0], v[1]]).collect();
+            let acc = pushes(&w, &p);
+            for (i, v) in s.iter_mut().enumerate() {
+                q.rk4_step_disturbed(v, q.hover_command(start[i][0], start[i][1]), acc[i], 0.01);
+                let off = (v[0] - start[i][0]).hypot(v[1] - start[i][1]);
+                worst = worst.max(off);
+            }
+            w.advance();
+        }
+        assert!(worst < 0.02, "{worst} m off the hover point");
+        assert!(worst > 1e-4, "the wash does move it: {worst} m");
     }
 }

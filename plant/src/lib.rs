@@ -1,9 +1,13 @@
 //! # encircle-plant
 //!
 //! The simulated vehicles of an Encircle run: pure models in [`dynamics`], and the plant loop in
-//! [`plant`] (newest setpoints → failsafe → RK4 step → publish).
+//! [`plant`] (newest setpoints → failsafe → RK4 step → publish). [`grid`] finds the pairs of
+//! vehicles within a distance in O(N), which [`separation`] uses for the near-miss check and the
+//! rotor wash (and the monitor and the record for their separation figures).
 
 pub mod dynamics;
+pub mod grid;
 pub mod plant;
+pub mod separation;
 
 pub use plant::{run, PlantError, PlantOptions, PlantReport};

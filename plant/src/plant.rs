@@ -25,6 +25,7 @@ use encircle_runtime::service::{
 use encircle_runtime::timing::{LatencyHistogram, LatencySummary};
 
 use crate::dynamics::{Qball, TargetPath, Unicycle};
+use crate::separation::Separation;
 
 /// How the plant is started.
 #[derive(Debug, Clone)]
@@ -154,6 +155,8 @@ pub struct Vehicles {
     drift: Vec<[f64; 2]>,
     /// A stuck sensor's frozen entry, per UAV.
     stuck: Vec<Option<UavState>>,
+    /// The near-miss check and the rotor wash, from the true positions at each tick.
+    separation: Separation,
     dropped: Vec<u32>,
     /// Per UAV: the tick its last setpoint taken from the transport answered, and how many
     /// answering that tick were taken (a flood is rejected).
@@ -211,7 +214,7 @@ impl Vehicles {
                 Model::Unicycle(_) => [0.0, 0.0],
             })
             .collect();
-        Self {
+        let mut v = Self {
             model,
             s,
             target: TargetPath::new(&scenario.target),
@@ -234,6 +237,7 @@ impl Vehicles {
             pending: (0..n).map(|_| Vec::with_capacity(PENDING_SLOTS)).collect(),
             drift: vec![[0.0; 2]; n],
             stuck: vec![None; n],
+            separation: Separation::new(scenario),
             dropped: vec![0; n],
             per_tick: vec![(0, 0); n],
             hostile: Rejections::default(),
@@ -244,6 +248,24 @@ impl Vehicles {
             removals: 0,
             rejoins: 0,
             response: LatencyHistogram::new(10_000_000_000),
+        };
+        v.separate();
+        v
+    }
+
+    /// The near misses and the wash at the current tick, from the true positions: sets or
+    /// clears each vehicle's NEAR_MISS flag.
+    fn separate(&mut self) {
+        if !self.separation.is_on() {
+            return;
+        }
+        self.separation.update(self.s.iter().map(|s| [s[0], s[1]]));
+        for (i, f) in self.flags.iter_mut().enumerate() {
+            if self.separation.near_miss(i) {
+                *f |= flags::NEAR_MISS;
+            } else {
+                *f &= !flags::NEAR_MISS;
+            }
         }
     }
 
@@ -494,7 +516,8 @@ impl Vehicles {
         let gusts = self.faults.has_kind(FaultKind::WindGust);
         let t = k * self.tick_ns;
         for i in 0..self.s.len() {
-            let mut a = [0.0; 2];
+            // The wash of the tick's start, held over it like the command.
+            let mut a = self.separation.wash(i);
             if gusts {
                 let m = self.mass;
                 self.faults.each_on(FaultKind::WindGust, i, t, |g| {
@@ -510,8 +533,9 @@ impl Vehicles {
                         self.cmd[i] = u.loiter_command(&self.s[i], self.h);
                     }
                     u.rk4_step(&mut self.s[i], self.cmd[i], self.h);
-                    if gusts || self.drift[i] != [0.0; 2] {
-                        // A gust pushes the vehicle sideways: a drift velocity that decays.
+                    if a != [0.0; 2] || self.drift[i] != [0.0; 2] {
+                        // A gust or the wash pushes the vehicle sideways: a drift velocity
+                        // that decays.
                         let d = &mut self.drift[i];
                         d[0] += self.h * (a[0] - d[0] / DRIFT_TAU);
                         d[1] += self.h * (a[1] - d[1] / DRIFT_TAU);
@@ -543,6 +567,7 @@ impl Vehicles {
                 };
             }
         }
+        self.separate();
     }
 
     /// Writes the swarm into a state sample: what the sensors measure, after any injected sensor
@@ -1260,6 +1285,89 @@ mod tests {
         let dx = b.s[0][0] - a.s[0][0];
         assert!(dx > 0.05, "pushed along +x by {dx}");
         assert_eq!(a.s[1], b.s[1], "the others are not hit");
+    }
+
+    #[test]
+    fn vehicles_closer_than_d_min_are_flagged_near_miss_while_they_are() {
+        let near = |v: &Vehicles| -> Vec<bool> {
+            v.flags.iter().map(|f| f & flags::NEAR_MISS != 0).collect()
+        };
+        let mut v = Vehicles::new(&Scenario::default());
+        assert_eq!(
+            near(&v),
+            [false; 3],
+            "the paper's start is 2.6 m apart and more"
+        );
+        v.s[1] = [v.s[0][0], v.s[0][1] + 0.5, 0.0, 0.0];
+        v.step(0);
+        assert_eq!(near(&v), [true, true, false]);
+        let mut out = Box::new(SwarmState::default());
+        v.write(&mut out);
+        assert!(out.uavs[1].has(flags::NEAR_MISS) && !out.uavs[2].has(flags::NEAR_MISS));
+        v.s[1] = [v.s[0][0], v.s[0][1] + 0.81, 0.0, 0.0];
+        v.step(1);
+        assert_eq!(near(&v), [false; 3], "0.81 m: apart again");
+        // Removed or in failsafe, a vehicle is still there: the check is of all of them.
+        let mut v = Vehicles::new(&scenario_with("[controller]\nd_min = 1.2\n"));
+        v.flags[2] |= flags::REMOVED | flags::FAILSAFE;
+        v.s[0] = [v.s[2][0] + 1.0, v.s[2][1], 0.0, 0.0];
+        v.step(0);
+        assert_eq!(near(&v), [true, false, true], "1.0 m < d_min = 1.2 m");
+        let mut off = Vehicles::new(&scenario_with("[controller]\nd_min = 0.0\n"));
+        off.s[1] = off.s[0];
+        off.step(0);
+        assert_eq!(near(&off), [false; 3], "d_min = 0 turns the check off");
+    }
+
+    #[test]
+    fn the_wash_pushes_neighbours_apart_reproducibly_and_is_off_by_default() {
+        // Two vehicles 0.9 m apart, each holding its start; `plant` adds keys to [plant].
+        let text = |plant: &str, seed: Option<u64>, turbulence: f64| {
+            let mut t =
+                format!("[swarm]\nn = 2\n[plant]\ninitial = [[1.5, 0.0], [1.5, 0.9]]\n{plant}");
+            if let Some(seed) = seed {
+                t += &format!(
+                    "[plant.wash]\nstrength = 0.3\nlength = 0.6\nturbulence = {turbulence:?}\nseed = {seed}\n"
+                );
+            }
+            if plant.contains("unicycle") {
+                t += "[controller]\nkind = \"nmpc\"\n";
+            }
+            t
+        };
+        let fly = |text: String| {
+            let mut v = Vehicles::new(&scenario_with(&text));
+            for k in 0..1000 {
+                v.step(k);
+            }
+            v.s.clone()
+        };
+        let gap = |s: &[[f64; 4]]| (s[0][0] - s[1][0]).hypot(s[0][1] - s[1][1]);
+        let calm = fly(text("", None, 0.0));
+        assert!((gap(&calm) - 0.9).abs() < 1e-9, "hovering: {calm:?}");
+        let steady = fly(text("", Some(11), 0.0));
+        // 0.3 e^(−0.9/0.6) ≈ 0.067 m/s² against k_y = 1.4 /s²: about 5 cm each way in y.
+        assert!(gap(&steady) > 0.97, "pushed apart: {}", gap(&steady));
+        let washed = fly(text("", Some(11), 1.0));
+        assert_eq!(
+            fly(text("", Some(11), 1.0)),
+            washed,
+            "same seed, same flight"
+        );
+        assert_ne!(
+            fly(text("", Some(12), 1.0)),
+            washed,
+            "another seed, other turbulence"
+        );
+        // The unicycle drifts sideways under it, as under a gust.
+        let uni = "vehicle = \"unicycle\"\n";
+        let (calm, washed) = (fly(text(uni, None, 0.0)), fly(text(uni, Some(11), 1.0)));
+        assert!(
+            gap(&washed) > gap(&calm) + 0.01,
+            "{} vs {}",
+            gap(&washed),
+            gap(&calm)
+        );
     }
 
     #[test]

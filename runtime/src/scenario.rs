@@ -623,7 +623,9 @@ impl TryFrom<String> for Start {
         if v.is_finite() && v >= 0.0 {
             Ok(Start::At(v))
         } else {
-            Err(format!("\"{s}\": the start time must be a finite number ≥ 0 s"))
+            Err(format!(
+                "\"{s}\": the start time must be a finite number ≥ 0 s"
+            ))
         }
     }
 }
@@ -1348,6 +1350,11 @@ fn validate_plant(s: &Scenario) -> Result<(), Invalid> {
         || format!("= {} is out of range: allowed 1..=10000", p.rate_hz),
     )?;
     positive("plant.max_command", p.max_command)?;
+    let w = &p.wash;
+    non_negative("plant.wash.strength", w.strength)?;
+    positive("plant.wash.length", w.length)?;
+    non_negative("plant.wash.turbulence", w.turbulence)?;
+    positive("plant.wash.tau", w.tau)?;
     validate_model("plant.qball", &p.qball)?;
     validate_model("controller.model", &s.controller.model)?;
     validate_initial(s)
@@ -1933,6 +1940,22 @@ mod tests {
             let e = src.load().unwrap_err();
             assert_eq!(e.kind, ScenarioErrorKind::Range, "{e}");
             assert_eq!(e.key.as_deref(), Some(bad[k].0), "{e}");
+        }
+    }
+
+    #[test]
+    fn the_wash_is_off_by_default_and_its_keys_are_checked() {
+        assert_eq!(Scenario::default().plant.wash.strength, 0.0);
+        for (key, value) in [
+            ("plant.wash.strength", "-0.1"),
+            ("plant.wash.length", "0"),
+            ("plant.wash.turbulence", "-1"),
+            ("plant.wash.tau", "0"),
+        ] {
+            let mut src = ScenarioSource::builtin();
+            src.set(&format!("{key}={value}")).unwrap();
+            let e = src.load().unwrap_err();
+            assert_eq!(e.key.as_deref(), Some(key), "{e}");
         }
     }
 

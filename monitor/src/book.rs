@@ -2,7 +2,7 @@
 //! The loop in `live` feeds it what it reads, with the wall time of each read, and writes what
 //! the book decides (fault events, the summary) to the record.
 
-use encircle_record::metrics::{gaps_settle, FormationMetrics};
+use encircle_record::metrics::{gaps_settle, FormationMetrics, SeparationMetrics};
 use encircle_record::{FaultEvent, Summary, UavRef};
 use encircle_runtime::msg::{
     flags, FaultCommand, FaultKind, Lifecycle, Setpoint, SwarmState, NO_SETPOINT,
@@ -39,6 +39,7 @@ pub struct Book {
     lost_after_ns: u64,
     contract: Contract,
     metrics: FormationMetrics,
+    separation: SeparationMetrics,
     deadlines: DeadlineBook,
     solve_all: LatencyHistogram,
     inner_all: LatencyHistogram,
@@ -97,6 +98,7 @@ impl Book {
             lost_after_ns: ((scenario.timing.setpoint_timeout + wait) * 1e9) as u64,
             contract,
             metrics: FormationMetrics::new(n, scenario.swarm.r_d, scenario.swarm.phi_d),
+            separation: SeparationMetrics::new(n, scenario.d_min()),
             deadlines,
             solve_all: LatencyHistogram::new(10_000_000_000),
             inner_all: LatencyHistogram::new(10_000_000_000),
@@ -144,6 +146,7 @@ impl Book {
         self.failsafe_ticks += s.active().iter().filter(|u| u.has(flags::FAILSAFE)).count() as u64;
         self.deadlines.on_state(s, |_| {});
         let formation = self.metrics.observe(s);
+        self.separation.observe(s);
         self.faults.recovery.observe(&formation);
         let faults = &mut self.faults;
         self.reactions.on_state(s, |e| faults.emit(e, s.t_ns));
@@ -337,6 +340,7 @@ impl Book {
             faults,
             reactions,
             reaction_counts: std::mem::take(&mut self.faults.counts),
+            separation: self.separation.results(),
             solve_time: self.solve_all.summary(),
             response_time_inner: self.inner_all.summary(),
             response_time_mpc: self.mpc_all.summary(),

@@ -2,6 +2,7 @@
 
 use std::borrow::Cow;
 
+use encircle_plant::grid::Grid;
 use encircle_record::{event, FaultEvent, UavRef};
 use encircle_runtime::accept::{
     accept_setpoint, accept_state, answered_tick, Rejection, Rejections, REJECTIONS,
@@ -138,10 +139,18 @@ impl Hostile {
 /// The reactions (docs/ARCHITECTURE.md §5) the monitor derives from what it reads: the plant's per-UAV flags
 /// and the validity of the published state, and the agents' setpoint flags. Only changes are
 /// reported. All memory is allocated in [`Reactions::new`]; a sample costs a few comparisons per
-/// UAV.
+/// UAV, and O(N) more when a near miss begins.
 pub struct Reactions {
     uavs: Vec<Watch>,
+    /// UAVs whose NEAR_MISS flag rose in the current sample.
+    near: Vec<u32>,
+    /// Finds the other UAV of a near miss (the plant flags each vehicle, not the pair).
+    grid: Grid,
 }
+
+/// The grid's cell, m: about the separation kept, so the partner of a near miss is a few cells
+/// away at most (any distance is found, only slower).
+const NEAR_CELL: f64 = 1.0;
 
 #[derive(Debug, Clone, Copy, Default)]
 struct Watch {
@@ -161,8 +170,11 @@ struct Watch {
 
 impl Reactions {
     pub fn new(n: usize) -> Self {
+        let n = n.min(MAX_UAVS);
         Self {
-            uavs: vec![Watch::default(); n.min(MAX_UAVS)],
+            uavs: vec![Watch::default(); n],
+            near: Vec::with_capacity(n),
+            grid: Grid::new(n, NEAR_CELL),
         }
     }
 
@@ -204,6 +216,9 @@ impl Reactions {
                 if changed & flags::INVALID_SETPOINT != 0 && u.has(flags::INVALID_SETPOINT) {
                     emit(ev("setpoint_rejected", "plant"));
                 }
+                if changed & flags::NEAR_MISS != 0 && u.has(flags::NEAR_MISS) {
+                    self.near.push(i as u32);
+                }
                 w.flags = u.flags;
             }
             let reason = if u.has(flags::INVALID_STATE) {
@@ -229,6 +244,40 @@ impl Reactions {
                 }
             }
         }
+        self.near_misses(s, &mut emit);
+    }
+
+    /// `near_miss` for each UAV whose flag rose in `s`, naming the UAV nearest to it by the
+    /// published positions, and their distance. The plant judges by the true positions; under a
+    /// sensor fault the published ones may disagree, and a UAV whose own entry is unusable has
+    /// no partner named.
+    fn near_misses(&mut self, s: &SwarmState, emit: &mut impl FnMut(FaultEvent)) {
+        if self.near.is_empty() {
+            return;
+        }
+        let uavs = &s.active()[..s.active().len().min(self.uavs.len())];
+        self.grid.rebuild(uavs.iter().map(|u| {
+            if u.is_valid() {
+                [u.x, u.y]
+            } else {
+                [f64::NAN; 2]
+            }
+        }));
+        for &i in &self.near {
+            let mut e = FaultEvent::new(
+                s.t_ns as f64 / 1e9,
+                event::REACTION,
+                "near_miss",
+                UavRef::One(i),
+                "plant",
+            );
+            e.tick = Some(s.tick);
+            if let Some((j, d)) = self.grid.nearest(i as usize, f64::INFINITY) {
+                (e.other, e.distance_m) = (Some(j as u32), Some(d));
+            }
+            emit(e);
+        }
+        self.near.clear();
     }
 
     /// The agent's reactions in setpoint `sp`, which answers a state of sim time `t_ns`.
@@ -357,6 +406,52 @@ mod tests {
         }
         assert_eq!(kinds(&out), vec![k(5, "0", "state_invalid")]);
         assert_eq!(out[0].reason.as_deref(), Some("stale"));
+    }
+
+    #[test]
+    fn a_near_miss_is_reported_once_per_episode_with_the_other_uav_and_the_distance() {
+        let mut r = Reactions::new(4);
+        let mut out = Vec::new();
+        for tick in 0..50u64 {
+            let mut s = sample(tick, 4);
+            let close = (10..20).contains(&tick) || (30..35).contains(&tick);
+            if close {
+                // UAV 2 comes within 0.5 m of UAV 0; the plant flags both.
+                (s.uavs[2].x, s.uavs[2].y) = (s.uavs[0].x, s.uavs[0].y + 0.5);
+                s.uavs[0].flags |= flags::NEAR_MISS;
+                s.uavs[2].flags |= flags::NEAR_MISS;
+            }
+            if tick == 30 {
+                s.uavs[3].x = f64::NAN; // garbage elsewhere does not matter
+            }
+            r.on_state(&s, |e| out.push(e));
+        }
+        let near: Vec<_> = out.iter().filter(|e| e.kind == "near_miss").collect();
+        let seen: Vec<_> = near
+            .iter()
+            .map(|e| (e.tick.unwrap(), e.uav, e.other))
+            .collect();
+        assert_eq!(
+            seen,
+            [
+                (10, UavRef::One(0), Some(2)),
+                (10, UavRef::One(2), Some(0)),
+                (30, UavRef::One(0), Some(2)),
+                (30, UavRef::One(2), Some(0)),
+            ]
+        );
+        assert!(near
+            .iter()
+            .all(|e| (e.distance_m.unwrap() - 0.5).abs() < 1e-9 && e.source == "plant"));
+        assert!((near[2].t - 0.3).abs() < 1e-9);
+        // A flagged UAV whose own entry is garbage has no partner named.
+        let mut s = sample(60, 2);
+        s.uavs[0].flags |= flags::NEAR_MISS;
+        s.uavs[0].y = f64::INFINITY;
+        let mut out = Vec::new();
+        Reactions::new(2).on_state(&s, |e| out.push(e));
+        let e = out.iter().find(|e| e.kind == "near_miss").unwrap();
+        assert_eq!((e.other, e.distance_m), (None, None));
     }
 
     #[test]

@@ -53,6 +53,13 @@ impl Grid {
         self.cell
     }
 
+    /// Sets the side of a cell (m, > 0; anything else is ignored) for the next rebuild.
+    pub fn set_cell(&mut self, cell: f64) {
+        if cell.is_finite() && cell > 0.0 {
+            self.cell = cell;
+        }
+    }
+
     /// Points given to the last rebuild (those that take no part included).
     pub fn len(&self) -> usize {
         self.xy.len()

@@ -2,7 +2,8 @@
 //! state sample at a time, by the recorder during a run and by tests and reports afterwards.
 
 use encircle_agents::geometry::{polar, Ring};
-use encircle_runtime::msg::{SwarmState, MAX_UAVS};
+use encircle_plant::grid::Grid;
+use encircle_runtime::msg::{flags, SwarmState, UavState, MAX_POSITION, MAX_UAVS};
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
@@ -459,6 +460,213 @@ impl RecoveryBook {
     }
 }
 
+/// One UAV's separation over the run (docs/ARCHITECTURE.md §4.6).
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct UavSeparation {
+    pub uav: usize,
+    /// The least distance to any other UAV over the run, m, from the recorded positions
+    /// (`null`: never measured beside another UAV).
+    pub min_distance_m: Option<f64>,
+    /// When it happened (the first time), s.
+    pub min_distance_t_s: Option<f64>,
+    /// The other UAV.
+    pub min_distance_to: Option<usize>,
+    /// Times the plant flagged this UAV NEAR_MISS (rising edges of the flag).
+    pub near_misses: u64,
+}
+
+/// The swarm's separation over the run (docs/ARCHITECTURE.md §4.6), from the recorded positions
+/// of every UAV whose position is finite and fresh (removed ones too: they are still there).
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct Separation {
+    /// `controller.d_min` of the run, m (0: separation off).
+    pub d_min_m: f64,
+    /// The least distance between any two UAVs over the run, m.
+    pub min_distance_m: Option<f64>,
+    /// When it happened (the first time), s.
+    pub min_distance_t_s: Option<f64>,
+    /// The pair, lower index first.
+    pub min_pair: Option<[usize; 2]>,
+    /// Near misses over all UAVs: the per-UAV counts summed (a pair counts twice, once for
+    /// each vehicle the plant flags); equals the `near_miss` reactions of a complete record.
+    pub near_misses: u64,
+    /// Samples in which some pair was closer than d_min by the recorded positions.
+    pub below_d_min_ticks: u64,
+    pub uavs: Vec<UavSeparation>,
+}
+
+/// Feeds on state samples, as [`FormationMetrics`]: each UAV's nearest other UAV at each
+/// sample, through a [`Grid`] whose cell follows the swarm's spread, so a sample costs O(N).
+/// All memory is allocated in [`SeparationMetrics::new`].
+pub struct SeparationMetrics {
+    grid: Grid,
+    /// Scratch for the spread's quantiles.
+    coord: Vec<f64>,
+    flagged: Vec<bool>,
+    out: Separation,
+}
+
+/// Whether a recorded position counts: finite, in range, measured at `tick` (not stuck).
+fn position_counts(u: &UavState, tick: u64) -> bool {
+    let ok = |v: f64| v.is_finite() && v.abs() <= MAX_POSITION;
+    ok(u.x) && ok(u.y) && u.stamp_tick == tick
+}
+
+impl SeparationMetrics {
+    pub fn new(n: usize, d_min: f64) -> Self {
+        let n = n.min(MAX_UAVS);
+        Self {
+            grid: Grid::new(n, 1.0),
+            coord: Vec::with_capacity(n),
+            flagged: vec![false; n],
+            out: Separation {
+                d_min_m: d_min,
+                uavs: (0..n)
+                    .map(|uav| UavSeparation {
+                        uav,
+                        ..Default::default()
+                    })
+                    .collect(),
+                ..Default::default()
+            },
+        }
+    }
+
+    /// Takes sample `s`; returns its least pairwise distance (`None` with fewer than two UAVs).
+    pub fn observe(&mut self, s: &SwarmState) -> Option<f64> {
+        let t = s.t_ns as f64 / 1e9;
+        let uavs = &s.active()[..s.active().len().min(self.flagged.len())];
+        self.count_flags(uavs);
+        let at = |u: &UavState| {
+            if position_counts(u, s.tick) {
+                [u.x, u.y]
+            } else {
+                [f64::NAN; 2]
+            }
+        };
+        let cell = self.spread_cell(uavs.iter().map(at));
+        self.grid.set_cell(cell);
+        self.grid.rebuild(uavs.iter().map(at));
+        let mut least: Option<(usize, usize, f64)> = None;
+        for i in 0..self.grid.len() {
+            let m = &mut self.out.uavs[i];
+            // Only a distance below this UAV's record or this sample's least matters.
+            let bound = m
+                .min_distance_m
+                .unwrap_or(f64::INFINITY)
+                .max(least.map_or(f64::INFINITY, |l| l.2));
+            let Some((j, d)) = self.grid.nearest(i, bound) else {
+                continue;
+            };
+            if m.min_distance_m.is_none_or(|v| d < v) {
+                (m.min_distance_m, m.min_distance_t_s) = (Some(d), Some(t));
+                m.min_distance_to = Some(j);
+            }
+            if least.is_none_or(|l| d < l.2) {
+                least = Some((i.min(j), i.max(j), d));
+            }
+        }
+        let (i, j, d) = least?;
+        let o = &mut self.out;
+        if o.min_distance_m.is_none_or(|v| d < v) {
+            (o.min_distance_m, o.min_distance_t_s) = (Some(d), Some(t));
+            o.min_pair = Some([i, j]);
+        }
+        if d < o.d_min_m {
+            o.below_d_min_ticks += 1;
+        }
+        Some(d)
+    }
+
+    fn count_flags(&mut self, uavs: &[UavState]) {
+        for (i, u) in uavs.iter().enumerate() {
+            let on = u.has(flags::NEAR_MISS);
+            if on && !self.flagged[i] {
+                self.out.uavs[i].near_misses += 1;
+                self.out.near_misses += 1;
+            }
+            self.flagged[i] = on;
+        }
+    }
+
+    /// A cell of about one UAV's share of the area the middle 80 % of the UAVs span in x and
+    /// in y, so a cell holds a few UAVs whatever the swarm's size, and a few far-out ones
+    /// do not make it coarse.
+    fn spread_cell(&mut self, points: impl Iterator<Item = [f64; 2]> + Clone) -> f64 {
+        let mut span = [0.0; 2];
+        let mut n = 0;
+        for (k, s) in span.iter_mut().enumerate() {
+            self.coord.clear();
+            self.coord.extend(
+                points
+                    .clone()
+                    .map(|p| p[k])
+                    .filter(|v| v.is_finite())
+                    .take(self.coord.capacity()),
+            );
+            n = self.coord.len();
+            if n < 2 {
+                return 1.0;
+            }
+            let (lo, hi) = (n / 10, n - 1 - n / 10);
+            let low = *self.coord.select_nth_unstable_by(lo, f64::total_cmp).1;
+            let high = *self.coord.select_nth_unstable_by(hi, f64::total_cmp).1;
+            *s = (high - low) / 0.8;
+        }
+        let area = span[0] * span[1];
+        let cell = if area > 0.0 {
+            (area / n as f64).sqrt()
+        } else {
+            span[0].max(span[1]) / n as f64
+        };
+        cell.max(1e-3)
+    }
+
+    pub fn results(&self) -> Separation {
+        self.out.clone()
+    }
+}
+
+/// The separation table that `run` and `report` print.
+pub fn separation_table(s: &Separation) -> Vec<String> {
+    // Millimetres show at three decimals; a pass through another vehicle needs more.
+    let m = |v: Option<f64>| match v {
+        None => "-".into(),
+        Some(v) if v >= 0.01 => format!("{v:.3}"),
+        Some(v) => format!("{v:.1e}"),
+    };
+    let mut out = vec![format!(
+        "{:>4} {:>12} {:>9} {:>6} {:>11}",
+        "uav", "min dist m", "at s", "to", "near misses"
+    )];
+    for u in &s.uavs {
+        out.push(format!(
+            "{:>4} {:>12} {:>9} {:>6} {:>11}",
+            u.uav,
+            m(u.min_distance_m),
+            u.min_distance_t_s
+                .map_or_else(|| "-".into(), |t| format!("{t:.2}")),
+            u.min_distance_to
+                .map_or_else(|| "-".into(), |j| j.to_string()),
+            u.near_misses
+        ));
+    }
+    let pair = s
+        .min_pair
+        .map_or_else(String::new, |[i, j]| format!(" (UAVs {i} and {j})"));
+    let at = s
+        .min_distance_t_s
+        .map_or_else(String::new, |t| format!(" at {t:.2} s"));
+    out.push(format!(
+        "separation: least pairwise distance {} m{pair}{at}; d_min {} m; {} near misses; {} samples below d_min",
+        m(s.min_distance_m),
+        s.d_min_m,
+        s.near_misses,
+        s.below_d_min_ticks
+    ));
+    out
+}
+
 fn fmt_opt(v: Option<f64>) -> String {
     v.map(|v| format!("{v:.2} s"))
         .unwrap_or_else(|| "never".into())
@@ -771,6 +979,92 @@ mod tests {
         let table = control_table(&u, gaps_settle(&u));
         assert!(table[1].contains("absent"), "{table:?}");
         assert!(table.last().unwrap().contains("2π/1"), "{table:?}");
+    }
+
+    /// Per UAV the least distance to another (and to which), and the swarm's least, by
+    /// comparing every pair of the UAVs whose positions count.
+    fn brute(s: &SwarmState) -> (Vec<Option<(f64, usize)>>, Option<f64>) {
+        let u = s.active();
+        let ok = |i: usize| position_counts(&u[i], s.tick);
+        let per: Vec<_> = (0..u.len())
+            .map(|i| {
+                (0..u.len())
+                    .filter(|&j| j != i && ok(i) && ok(j))
+                    .map(|j| ((u[i].x - u[j].x).hypot(u[i].y - u[j].y), j))
+                    .min_by(|a, b| a.0.total_cmp(&b.0))
+            })
+            .collect();
+        let least = per.iter().flatten().map(|p| p.0).min_by(f64::total_cmp);
+        (per, least)
+    }
+
+    #[test]
+    fn separation_matches_the_brute_force_over_a_run() {
+        use encircle_runtime::fault::Rng;
+        let mut rng = Rng::new(3);
+        for (n, spread) in [(2usize, 3.0), (3, 3.0), (60, 8.0), (1000, 60.0)] {
+            let mut m = SeparationMetrics::new(n, 0.8);
+            let mut pos: Vec<[f64; 2]> = (0..n)
+                .map(|_| [spread * rng.normal(), spread * rng.normal()])
+                .collect();
+            let mut want: Vec<Option<(f64, f64, usize)>> = vec![None; n];
+            let mut swarm: Option<(f64, f64)> = None;
+            let (mut below, mut edges) = (0u64, vec![0u64; n]);
+            for tick in 0..40u64 {
+                let mut s = Box::new(SwarmState::default());
+                (s.tick, s.t_ns, s.n) = (tick, tick * 10_000_000, n as u32);
+                for (i, p) in pos.iter_mut().enumerate() {
+                    p[0] += 0.3 * rng.normal();
+                    p[1] += 0.3 * rng.normal();
+                    let u = &mut s.uavs[i];
+                    (u.x, u.y, u.stamp_tick, u.flags) = (p[0], p[1], tick, flags::ACTIVE);
+                }
+                if n > 2 {
+                    s.uavs[0].x = 9.0e3; // far from everyone
+                    s.uavs[1].stamp_tick = 0; // stuck: does not count
+                    if tick % 7 < 3 {
+                        s.uavs[2].flags |= flags::NEAR_MISS | flags::REMOVED;
+                    }
+                }
+                let t = tick as f64 / 100.0;
+                let (per, least) = brute(&s);
+                for (w, p) in want.iter_mut().zip(&per) {
+                    if let Some((d, j)) = *p {
+                        if w.is_none_or(|w| d < w.0) {
+                            *w = Some((d, t, j));
+                        }
+                    }
+                }
+                if let Some(d) = least {
+                    below += u64::from(d < 0.8);
+                    if swarm.is_none_or(|w| d < w.0) {
+                        swarm = Some((d, t));
+                    }
+                }
+                if n > 2 && tick % 7 == 0 {
+                    edges[2] += 1;
+                }
+                assert_eq!(m.observe(&s), least, "n {n}, tick {tick}");
+            }
+            let r = m.results();
+            for (i, u) in r.uavs.iter().enumerate() {
+                let got = u
+                    .min_distance_m
+                    .map(|d| (d, u.min_distance_t_s.unwrap(), u.min_distance_to.unwrap()));
+                assert_eq!(got, want[i], "n {n}, UAV {i}");
+                assert_eq!(u.near_misses, edges[i]);
+            }
+            assert_eq!(
+                (r.min_distance_m, r.min_distance_t_s),
+                (swarm.map(|s| s.0), swarm.map(|s| s.1))
+            );
+            let [i, j] = r.min_pair.unwrap();
+            assert!(i < j && want[i].is_some_and(|w| w.0 == r.min_distance_m.unwrap()));
+            assert_eq!(r.below_d_min_ticks, below);
+            assert_eq!(r.near_misses, edges.iter().sum::<u64>());
+            let table = separation_table(&r);
+            assert_eq!(table.len(), n + 2);
+        }
     }
 
     #[test]

@@ -12,7 +12,7 @@ use encircle_runtime::timing::{LatencySummary, LoopStats, TimingSummary};
 use schemars::{JsonSchema, Schema, SchemaGenerator};
 use serde::{Deserialize, Deserializer, Serialize, Serializer};
 
-use crate::metrics::{Recovery, UavMetrics};
+use crate::metrics::{Recovery, Separation, UavMetrics};
 
 /// The JSON schema of `T` and its name (the schema's `title`, such as `encircle.UavState`), as
 /// the record's channels carry them.
@@ -424,7 +424,7 @@ pub struct FaultEvent {
     /// fault kind (`FaultKind::name`), a lifecycle event (`LifecycleKind::name`), or reaction
     /// (failsafe_entered, failsafe_left, removed, rejoined, setpoint_rejected, state_invalid,
     /// state_valid_again, hold_entered, hold_left, fallback, plant_lost, plant_back,
-    /// input_rejected)
+    /// input_rejected, near_miss)
     pub kind: Cow<'static, str>,
     pub uav: UavRef,
     /// timeline, inject, launcher; for a reaction, who reacted: plant, agent, or monitor (what it
@@ -474,6 +474,12 @@ pub struct FaultEvent {
     /// input_rejected: how many messages were rejected for this reason so far
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub count: Option<u64>,
+    /// near_miss: the other UAV (the nearest to this one by the published positions)
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub other: Option<u32>,
+    /// near_miss: the distance between the two by the published positions, m
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub distance_m: Option<f64>,
 }
 
 impl FaultEvent {
@@ -504,6 +510,8 @@ impl FaultEvent {
             reason: None,
             status: None,
             count: None,
+            other: None,
+            distance_m: None,
         }
     }
 
@@ -700,6 +708,9 @@ pub struct Summary {
     /// How many of each reaction and process event there were.
     #[serde(default)]
     pub reaction_counts: BTreeMap<String, u64>,
+    /// Each UAV's and the swarm's least distance to another over the run, and the near misses.
+    #[serde(default)]
+    pub separation: Separation,
     /// LMPC solve time over all releases of all agents, ns.
     #[schemars(with = "crate::timing_schema::LatencySummary")]
     pub solve_time: LatencySummary,
@@ -911,6 +922,10 @@ mod schema_tests {
                 ..Default::default()
             },
             uavs: vec![Default::default()],
+            separation: Separation {
+                uavs: vec![Default::default()],
+                ..Default::default()
+            },
             ..Default::default()
         };
         let v = serde_json::to_value(&summary).unwrap();

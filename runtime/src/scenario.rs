@@ -1117,7 +1117,7 @@ fn insert_at<'p>(
 }
 
 /// Keys whose default is unset (so the serialised defaults leave them out).
-const UNSET_BY_DEFAULT: &[&str] = &["swarm.gamma_recovery"];
+const UNSET_BY_DEFAULT: &[&str] = &["swarm.gamma_recovery", "controller.d_min"];
 
 /// Every dotted key of the format, from the serialised defaults and [`UNSET_BY_DEFAULT`].
 pub fn known_keys() -> Vec<String> {
@@ -1941,6 +1941,22 @@ mod tests {
             assert_eq!(e.kind, ScenarioErrorKind::Range, "{e}");
             assert_eq!(e.key.as_deref(), Some(bad[k].0), "{e}");
         }
+    }
+
+    #[test]
+    fn d_min_defaults_to_the_vehicles_and_can_be_set_or_turned_off() {
+        assert_eq!(ScenarioSource::builtin().load().unwrap().d_min(), 0.8);
+        for (value, want) in [("0", 0.0), ("1.1", 1.1)] {
+            let mut src = ScenarioSource::builtin();
+            src.set(&format!("controller.d_min={value}")).unwrap();
+            assert_eq!(src.load().unwrap().d_min(), want);
+        }
+        let mut src = ScenarioSource::builtin();
+        src.set("controller.d_min=-1").unwrap();
+        assert_eq!(
+            src.load().unwrap_err().key.as_deref(),
+            Some("controller.d_min")
+        );
     }
 
     #[test]

@@ -265,6 +265,9 @@ mod summary {
         for line in encircle_record::metrics::control_table(&s.uavs, s.gaps_settle_s) {
             println!("{line}");
         }
+        for line in encircle_record::metrics::separation_table(&s.separation) {
+            println!("{line}");
+        }
         crate::report::print_faults(s);
         let us = |ns: u64| ns as f64 / 1e3;
         let st = &s.solve_time;

@@ -243,6 +243,12 @@ fn describe(e: &FaultEvent) -> String {
     if let Some(g) = e.gap_s {
         let _ = write!(line, " after {g:.2} s without state (wall)");
     }
+    if let Some(o) = e.other {
+        let _ = write!(line, " with uav {o}");
+    }
+    if let Some(d) = e.distance_m {
+        let _ = write!(line, " at {d:.3} m");
+    }
     line
 }
 

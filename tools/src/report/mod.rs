@@ -8,6 +8,7 @@
 
 mod faults;
 mod plots;
+mod separation;
 
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
@@ -20,7 +21,9 @@ use encircle_agents::geometry::{polar, Ring};
 use encircle_runtime::msg::{SwarmState, UavState, MAX_UAVS};
 use serde::Serialize;
 
-use encircle_record::metrics::{control_table, gaps_settle, FormationMetrics, UavMetrics};
+use encircle_record::metrics::{
+    control_table, gaps_settle, separation_table, FormationMetrics, Separation, UavMetrics,
+};
 use encircle_record::{
     FaultEvent, FaultReport, RunInfo, StateMsg, Summary, FAULT_TOPIC, RUN_TOPIC, SUMMARY_TOPIC,
     TARGET_TOPIC,
@@ -303,6 +306,8 @@ struct JsonReport<'a> {
     /// Every `/fault` message: injections, process events and reactions.
     fault_events: &'a [FaultEvent],
     summary: Option<&'a Summary>,
+    /// Each UAV's and the swarm's least distance to another, recomputed from the record.
+    separation: Separation,
     plots: Vec<String>,
 }
 
@@ -329,6 +334,7 @@ pub fn json(record: &Path, data: &RunData, plots: &[PathBuf]) -> String {
         faults: &recoveries(data),
         fault_events: &data.faults,
         summary: data.summary.as_ref(),
+        separation: separation::separation(data).0,
         plots: plots.iter().map(|p| p.display().to_string()).collect(),
     };
     let mut text = serde_json::to_string_pretty(&report).unwrap_or_default();
@@ -354,6 +360,9 @@ pub fn print_text(record: &Path, data: &RunData, plots: &[PathBuf]) {
         }
     );
     for line in control_table(&uavs, gaps_settle(&uavs)) {
+        println!("{line}");
+    }
+    for line in separation_table(&separation::separation(data).0) {
         println!("{line}");
     }
     print_timing(data);
@@ -403,13 +412,20 @@ pub fn draw_plots(
     dir: Option<&Path>,
 ) -> Result<Vec<PathBuf>, ReportError> {
     let dir = dir.map_or_else(|| default_plot_dir(record), Path::to_path_buf);
-    plots::draw(&series_for_plots(data), &dir)
+    draw_all(data, &dir)
 }
 
 /// Draws the plots of a record into `<record>-plots/`.
 pub fn plots_of(record: &Path) -> Result<Vec<PathBuf>, ReportError> {
     let data = read(record)?;
-    plots::draw(&series_for_plots(&data), &default_plot_dir(record))
+    draw_all(&data, &default_plot_dir(record))
+}
+
+fn draw_all(data: &RunData, dir: &Path) -> Result<Vec<PathBuf>, ReportError> {
+    let d = series_for_plots(data);
+    let mut out = plots::draw(&d, dir)?;
+    out.push(separation::draw(data, &d.faults, dir)?);
+    Ok(out)
 }
 
 fn default_plot_dir(record: &Path) -> PathBuf {

@@ -45,7 +45,7 @@ fn colour(i: usize) -> RGBColor {
     PALETTE[i % PALETTE.len()]
 }
 
-fn thin<T: Copy>(v: &[T]) -> impl Iterator<Item = T> + '_ {
+pub(super) fn thin<T: Copy>(v: &[T]) -> impl Iterator<Item = T> + '_ {
     let step = v.len().div_ceil(MAX_POINTS).max(1);
     v.iter()
         .copied()
@@ -53,14 +53,14 @@ fn thin<T: Copy>(v: &[T]) -> impl Iterator<Item = T> + '_ {
         .chain(v.last().copied().filter(|_| v.len() % step != 1))
 }
 
-fn err(path: &Path, e: impl std::fmt::Display) -> ReportError {
+pub(super) fn err(path: &Path, e: impl std::fmt::Display) -> ReportError {
     ReportError::Plot {
         path: path.into(),
         reason: e.to_string(),
     }
 }
 
-fn range(values: impl Iterator<Item = f64>, pad: f64) -> (f64, f64) {
+pub(super) fn range(values: impl Iterator<Item = f64>, pad: f64) -> (f64, f64) {
     let (lo, hi) = values
         .filter(|v| v.is_finite())
         .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| {
@@ -163,11 +163,11 @@ pub fn draw(d: &PlotData, dir: &Path) -> Result<Vec<PathBuf>, ReportError> {
 }
 
 /// A chart whose axes are both f64.
-type Chart<'a, 'b> =
+pub(super) type Chart<'a, 'b> =
     ChartContext<'a, BitMapBackend<'b>, Cartesian2d<RangedCoordf64, RangedCoordf64>>;
 
 /// Draws the legend of `chart` and writes the file.
-fn finish<'a, CT: CoordTranslate>(
+pub(super) fn finish<'a, CT: CoordTranslate>(
     mut chart: ChartContext<'a, BitMapBackend<'a>, CT>,
     root: &DrawingArea<BitMapBackend<'a>, Shift>,
     path: &Path,
@@ -357,7 +357,7 @@ fn time_plot(path: &Path, p: &TimePlot, t_end: f64, d: &PlotData) -> Result<Path
 }
 
 /// A vertical line at each fault's onset, across `y0..y1`; one legend entry for all.
-fn draw_onsets(
+pub(super) fn draw_onsets(
     chart: &mut Chart,
     faults: &[f64],
     (y0, y1): (f64, f64),

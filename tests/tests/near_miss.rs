@@ -1,0 +1,195 @@
+//! Near misses and separation through real processes, in lockstep: the plant flags vehicles
+//! closer than `controller.d_min`, the monitor records a `near_miss` naming both UAVs, and the
+//! summary's least distances match a brute-force recomputation from the record's positions.
+//!
+//! The case is one no controller can avoid: in `faults-agent-crash.toml` agent 1 is SIGKILLed
+//! at 20 s, its vehicle hovers in failsafe on the circle and is removed from the formation, and
+//! the three survivors, re-spacing to 2π/3 on the same circle, fly past (and through) it.
+
+use std::time::Duration;
+
+use encircle_tests::{
+    faults_of, json_summary, read_messages, read_record, run_encircle, text, unique_run_id,
+    workspace, FaultEvent, RecordData, Scratch, Summary, UavRef,
+};
+
+/// `msg::flags::NEAR_MISS`, as the record's states carry it.
+const NEAR_MISS: u64 = 1 << 6;
+const D_MIN: f64 = 0.8;
+/// The crash of the timeline, s, and the UAV it hits.
+const CRASH_AT: f64 = 20.0;
+const CRASHED: u32 = 1;
+
+/// Flies `faults-agent-crash.toml` in lockstep without the restart; returns the summary, the
+/// record and its `/fault` messages.
+fn fly(tag: &str, set: &[&str]) -> (Summary, RecordData, Vec<FaultEvent>) {
+    let scratch = Scratch::new(tag);
+    let record = scratch.path("run.mcap");
+    let scenario = workspace().join("scenarios/faults-agent-crash.toml");
+    let mut args = vec![
+        "run".to_string(),
+        scenario.to_string_lossy().into_owned(),
+        "--json".into(),
+        "--quiet".into(),
+        "--record".into(),
+        record.to_string_lossy().into_owned(),
+    ];
+    for s in ["timing.mode=lockstep", "supervisor.restart=false"]
+        .iter()
+        .chain(set)
+    {
+        args.extend(["--set".into(), s.to_string()]);
+    }
+    let args: Vec<&str> = args.iter().map(String::as_str).collect();
+    let out = run_encircle(&unique_run_id(tag), &args, Duration::from_secs(600));
+    assert!(out.status.success(), "{}", text(&out));
+    let (msgs, whole) = read_messages(&record);
+    assert!(whole, "the record is complete");
+    let faults = faults_of(&msgs).cloned().collect();
+    (json_summary(&out), read_record(&record), faults)
+}
+
+fn distance(data: &RecordData, i: usize, j: usize, k: usize) -> f64 {
+    let (a, b) = (&data.states[i][k], &data.states[j][k]);
+    (a.x - b.x).hypot(a.y - b.y)
+}
+
+/// Per UAV (least distance, its sample index, the other UAV), and the swarm's (distance,
+/// index, pair), by comparing every pair at every tick.
+type Least = (f64, usize, usize);
+fn brute_force(data: &RecordData) -> (Vec<Least>, (f64, usize, [usize; 2])) {
+    let n = data.states.len();
+    let mut per = vec![(f64::INFINITY, 0, 0); n];
+    let mut swarm = (f64::INFINITY, 0, [0, 0]);
+    for k in 0..data.states[0].len() {
+        for i in 0..n {
+            for j in (0..n).filter(|&j| j != i) {
+                let d = distance(data, i, j, k);
+                if d < per[i].0 {
+                    per[i] = (d, k, j);
+                }
+                if d < swarm.0 {
+                    swarm = (d, k, [i.min(j), i.max(j)]);
+                }
+            }
+        }
+    }
+    (per, swarm)
+}
+
+/// Every near miss names a UAV and the other one of its pair, with their distance as recorded,
+/// when it begins: below d_min at its tick, not the tick before; its partner is flagged too and
+/// has the mirror event.
+fn check_events(data: &RecordData, near: &[&FaultEvent]) {
+    for e in near {
+        let UavRef::One(i) = e.uav else {
+            panic!("a near miss of one UAV: {e:?}")
+        };
+        let j = e.other.unwrap_or_else(|| panic!("the other UAV: {e:?}"));
+        assert!(i != j && (i == CRASHED || j == CRASHED), "{e:?}");
+        let d = e.distance_m.expect("the distance");
+        let k = e.tick.expect("its tick") as usize;
+        assert_eq!(data.states[0][k].tick as usize, k);
+        assert!((e.t - data.states[0][k].t).abs() < 1e-9, "{e:?}");
+        assert!(e.t > CRASH_AT, "only after the crash: {e:?}");
+        let (i, j) = (i as usize, j as usize);
+        assert!((distance(data, i, j, k) - d).abs() < 1e-12, "{e:?}");
+        assert!(d < D_MIN && distance(data, i, j, k - 1) >= D_MIN, "{e:?}");
+        let flagged = |u: usize, k: usize| data.states[u][k].flags & NEAR_MISS != 0;
+        assert!(
+            flagged(i, k) && !flagged(i, k - 1) && flagged(j, k),
+            "{e:?}"
+        );
+        let mirror = |f: &FaultEvent| {
+            f.uav == UavRef::One(j as u32) && f.other == Some(i as u32) && f.tick == e.tick
+        };
+        assert!(near.iter().any(|f| mirror(f)), "the mirror of {e:?}");
+    }
+}
+
+/// The summary: each UAV's least distance, when and to whom, and the swarm's, as the brute force
+/// finds them in the record; the near misses as the reactions and the flags count them.
+fn check_summary(summary: &Summary, data: &RecordData, near: &[&FaultEvent]) {
+    let (per, swarm) = brute_force(data);
+    let sep = &summary.separation;
+    assert_eq!(sep.d_min_m, D_MIN);
+    for (i, u) in sep.uavs.iter().enumerate() {
+        let (d, k, j) = per[i];
+        assert_eq!(u.uav, i);
+        let got = u.min_distance_m.unwrap();
+        assert!((got - d).abs() < 1e-12, "UAV {i}: {u:?} vs {d}");
+        assert!(
+            (u.min_distance_t_s.unwrap() - data.states[i][k].t).abs() < 1e-9,
+            "UAV {i}"
+        );
+        assert_eq!(u.min_distance_to, Some(j), "UAV {i}");
+        let reactions = near
+            .iter()
+            .filter(|e| e.uav == UavRef::One(i as u32))
+            .count();
+        let s = &data.states[i];
+        let edges = s
+            .windows(2)
+            .filter(|w| w[1].flags & NEAR_MISS != 0 && w[0].flags & NEAR_MISS == 0)
+            .count()
+            + usize::from(s[0].flags & NEAR_MISS != 0);
+        assert_eq!(
+            (u.near_misses as usize, reactions),
+            (edges, edges),
+            "UAV {i}"
+        );
+    }
+    assert!((sep.min_distance_m.unwrap() - swarm.0).abs() < 1e-12);
+    assert!((sep.min_distance_t_s.unwrap() - data.states[0][swarm.1].t).abs() < 1e-9);
+    assert_eq!(sep.min_pair, Some(swarm.2));
+    assert_eq!(sep.near_misses as usize, near.len());
+    let counted = summary.reaction_counts.get("near_miss").copied();
+    assert_eq!(counted, Some(near.len() as u64));
+    let n = data.states.len();
+    let below = (0..data.states[0].len())
+        .filter(|&k| (0..n).any(|i| (i + 1..n).any(|j| distance(data, i, j, k) < D_MIN)))
+        .count();
+    assert_eq!(sep.below_d_min_ticks as usize, below);
+}
+
+#[test]
+fn survivors_passing_a_hovering_crashed_vehicle_are_near_misses_and_the_summary_has_the_separation()
+{
+    let (summary, data, faults) = fly("near-miss", &[]);
+    assert_eq!(data.states.len(), 4);
+    let ticks = data.states[0].len();
+    assert!(data.states.iter().all(|s| s.len() == ticks));
+    // The record's own positions: the survivors really come closer than d_min to the crashed one.
+    let (_, swarm) = brute_force(&data);
+    let at = data.states[0][swarm.1].t;
+    eprintln!(
+        "least distance {:.2e} m between UAVs {:?} at {at:.2} s",
+        swarm.0, swarm.2
+    );
+    assert!(swarm.0 < D_MIN, "{swarm:?}");
+    assert!(swarm.2.contains(&(CRASHED as usize)), "{swarm:?}");
+    let near: Vec<&FaultEvent> = faults.iter().filter(|e| e.kind == "near_miss").collect();
+    assert!(!near.is_empty(), "no near_miss among {faults:?}");
+    eprintln!(
+        "{} near_miss reactions, the first at {:.2} s",
+        near.len(),
+        near[0].t
+    );
+    check_events(&data, &near);
+    check_summary(&summary, &data, &near);
+
+    // d_min = 0 turns the check off: the same close passes, and no near miss.
+    let (summary, data, faults) = fly("near-miss-off", &["controller.d_min=0"]);
+    assert!(faults.iter().all(|e| e.kind != "near_miss"), "{faults:?}");
+    assert!(data
+        .states
+        .iter()
+        .flatten()
+        .all(|s| s.flags & NEAR_MISS == 0));
+    let sep = &summary.separation;
+    assert_eq!(
+        (sep.d_min_m, sep.near_misses, sep.below_d_min_ticks),
+        (0.0, 0, 0)
+    );
+    assert!(sep.min_distance_m.is_some_and(|d| d < D_MIN), "{sep:?}");
+}

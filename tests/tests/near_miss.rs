@@ -54,19 +54,20 @@ fn distance(data: &RecordData, i: usize, j: usize, k: usize) -> f64 {
     (a.x - b.x).hypot(a.y - b.y)
 }
 
+type Least = (f64, usize, usize);
+
 /// Per UAV (least distance, its sample index, the other UAV), and the swarm's (distance,
 /// index, pair), by comparing every pair at every tick.
-type Least = (f64, usize, usize);
 fn brute_force(data: &RecordData) -> (Vec<Least>, (f64, usize, [usize; 2])) {
     let n = data.states.len();
     let mut per = vec![(f64::INFINITY, 0, 0); n];
     let mut swarm = (f64::INFINITY, 0, [0, 0]);
     for k in 0..data.states[0].len() {
-        for i in 0..n {
+        for (i, least) in per.iter_mut().enumerate() {
             for j in (0..n).filter(|&j| j != i) {
                 let d = distance(data, i, j, k);
-                if d < per[i].0 {
-                    per[i] = (d, k, j);
+                if d < least.0 {
+                    *least = (d, k, j);
                 }
                 if d < swarm.0 {
                     swarm = (d, k, [i.min(j), i.max(j)]);

@@ -17,6 +17,7 @@
 pub mod accept;
 pub mod clock;
 pub mod fault;
+pub mod grid;
 pub mod msg;
 pub mod paths;
 pub mod rt;

@@ -1123,7 +1123,7 @@ fn insert_at<'p>(
 }
 
 /// Keys whose default is unset (so the serialised defaults leave them out).
-const UNSET_BY_DEFAULT: &[&str] = &["swarm.gamma_recovery"];
+const UNSET_BY_DEFAULT: &[&str] = &["swarm.gamma_recovery", "controller.d_min"];
 
 /// Every dotted key of the format, from the serialised defaults and [`UNSET_BY_DEFAULT`].
 pub fn known_keys() -> Vec<String> {
@@ -1356,6 +1356,11 @@ fn validate_plant(s: &Scenario) -> Result<(), Invalid> {
         || format!("= {} is out of range: allowed 1..=10000", p.rate_hz),
     )?;
     positive("plant.max_command", p.max_command)?;
+    let w = &p.wash;
+    non_negative("plant.wash.strength", w.strength)?;
+    positive("plant.wash.length", w.length)?;
+    non_negative("plant.wash.turbulence", w.turbulence)?;
+    positive("plant.wash.tau", w.tau)?;
     validate_model("plant.qball", &p.qball)?;
     validate_model("controller.model", &s.controller.model)?;
     validate_initial(s)
@@ -1994,6 +1999,38 @@ mod tests {
             let e = src.load().unwrap_err();
             assert_eq!(e.kind, ScenarioErrorKind::Range, "{e}");
             assert_eq!(e.key.as_deref(), Some(bad[k].0), "{e}");
+        }
+    }
+
+    #[test]
+    fn d_min_defaults_to_the_vehicles_and_can_be_set_or_turned_off() {
+        assert_eq!(ScenarioSource::builtin().load().unwrap().d_min(), 0.8);
+        for (value, want) in [("0", 0.0), ("1.1", 1.1)] {
+            let mut src = ScenarioSource::builtin();
+            src.set(&format!("controller.d_min={value}")).unwrap();
+            assert_eq!(src.load().unwrap().d_min(), want);
+        }
+        let mut src = ScenarioSource::builtin();
+        src.set("controller.d_min=-1").unwrap();
+        assert_eq!(
+            src.load().unwrap_err().key.as_deref(),
+            Some("controller.d_min")
+        );
+    }
+
+    #[test]
+    fn the_wash_is_off_by_default_and_its_keys_are_checked() {
+        assert_eq!(Scenario::default().plant.wash.strength, 0.0);
+        for (key, value) in [
+            ("plant.wash.strength", "-0.1"),
+            ("plant.wash.length", "0"),
+            ("plant.wash.turbulence", "-1"),
+            ("plant.wash.tau", "0"),
+        ] {
+            let mut src = ScenarioSource::builtin();
+            src.set(&format!("{key}={value}")).unwrap();
+            let e = src.load().unwrap_err();
+            assert_eq!(e.key.as_deref(), Some(key), "{e}");
         }
     }
 

@@ -8,6 +8,7 @@
 
 mod faults;
 mod plots;
+mod separation;
 
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
@@ -22,7 +23,8 @@ use encircle_runtime::scenario::{ScenarioSource, Start};
 use serde::Serialize;
 
 use encircle_record::metrics::{
-    control_table, gaps_settle, start_line, FormationMetrics, UavMetrics,
+    control_table, gaps_settle, separation_table, start_line, FormationMetrics, Separation,
+    UavMetrics,
 };
 use encircle_record::{
     FaultEvent, FaultReport, RunInfo, StateMsg, Summary, FAULT_TOPIC, RUN_TOPIC, SUMMARY_TOPIC,
@@ -372,6 +374,8 @@ struct JsonReport<'a> {
     /// Every `/fault` message: injections, process events and reactions.
     fault_events: &'a [FaultEvent],
     summary: Option<&'a Summary>,
+    /// Each UAV's and the swarm's least distance to another, recomputed from the record.
+    separation: Separation,
     plots: Vec<String>,
 }
 
@@ -399,6 +403,7 @@ pub fn json(record: &Path, data: &RunData, plots: &[PathBuf]) -> String {
         faults: &recoveries(data),
         fault_events: &data.faults,
         summary: data.summary.as_ref(),
+        separation: separation::separation(data).0,
         plots: plots.iter().map(|p| p.display().to_string()).collect(),
     };
     let mut text = serde_json::to_string_pretty(&report).unwrap_or_default();
@@ -427,6 +432,9 @@ pub fn print_text(record: &Path, data: &RunData, plots: &[PathBuf]) {
         println!("{line}");
     }
     for line in control_table(&uavs, gaps_settle(&uavs)) {
+        println!("{line}");
+    }
+    for line in separation_table(&separation::separation(data).0) {
         println!("{line}");
     }
     print_timing(data);
@@ -476,13 +484,20 @@ pub fn draw_plots(
     dir: Option<&Path>,
 ) -> Result<Vec<PathBuf>, ReportError> {
     let dir = dir.map_or_else(|| default_plot_dir(record), Path::to_path_buf);
-    plots::draw(&series_for_plots(data), &dir)
+    draw_all(data, &dir)
 }
 
 /// Draws the plots of a record into `<record>-plots/`.
 pub fn plots_of(record: &Path) -> Result<Vec<PathBuf>, ReportError> {
     let data = read(record)?;
-    plots::draw(&series_for_plots(&data), &default_plot_dir(record))
+    draw_all(&data, &default_plot_dir(record))
+}
+
+fn draw_all(data: &RunData, dir: &Path) -> Result<Vec<PathBuf>, ReportError> {
+    let d = series_for_plots(data);
+    let mut out = plots::draw(&d, dir)?;
+    out.push(separation::draw(data, &d.faults, dir)?);
+    Ok(out)
 }
 
 fn default_plot_dir(record: &Path) -> PathBuf {

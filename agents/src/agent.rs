@@ -21,6 +21,7 @@ use crate::lmpc::{
     feedback_linearise, Lmpc, LmpcError, LmpcInput, LmpcParams, QballModel, SolveStatus,
 };
 use crate::nmpc::{Nmpc, NmpcError, NmpcInput, NmpcParams, SqpMode, UnicycleBounds};
+use crate::separation::{gather_near, Near};
 
 /// Why a [`Controller`] could not be built.
 #[derive(Debug)]
@@ -63,6 +64,7 @@ pub fn lmpc_params(s: &Scenario) -> LmpcParams {
         v2_max: c.v2_max,
         phidot_max: c.phidot_max,
         r_min: c.r_safe,
+        d_min: s.d_min(),
     }
 }
 
@@ -93,6 +95,7 @@ pub fn nmpc_params(s: &Scenario) -> NmpcParams {
             },
         },
         budget_ns: (c.nmpc.budget * 1e9) as u64,
+        d_min: s.d_min(),
     }
 }
 
@@ -161,11 +164,9 @@ impl SortedSwarm {
         self.tick = Some(state.tick);
     }
 
-    /// The neighbours of `uav` and the absent count, if this sort is of the sample of `tick` and
-    /// holds `uav`.
-    fn neighbours(&self, uav: usize, tick: u64) -> Option<(Option<Neighbours>, u32)> {
-        (self.tick == Some(tick) && self.ring.contains(uav))
-            .then(|| (self.ring.neighbours(uav), self.absent))
+    /// The ring and the absent count, if this sort is of the sample of `tick` and holds `uav`.
+    fn covering(&self, uav: usize, tick: u64) -> Option<(&Ring, u32)> {
+        (self.tick == Some(tick) && self.ring.contains(uav)).then_some((&self.ring, self.absent))
     }
 }
 
@@ -183,6 +184,9 @@ pub struct Controller {
     /// Its own sort, for a sample no shared sort covers (see [`Controller::step_sorted`]).
     ring: Ring,
     ticks_per_control: u64,
+    /// The separation kept from near UAVs (m, 0: none), and the horizon M δ (s) it looks over.
+    d_min: f64,
+    horizon_s: f64,
     /// The held MPC solution.
     held: Option<Held>,
     /// The newest state tick acted on: older or duplicate samples are ignored.
@@ -280,6 +284,8 @@ impl Controller {
             settled_n: n,
             ring: Ring::with_capacity(n),
             ticks_per_control: scenario.ticks_per_control(),
+            d_min: scenario.d_min(),
+            horizon_s: scenario.controller.horizon as f64 * scenario.controller.dt,
             held: None,
             last_tick: None,
             last_good: None,
@@ -389,22 +395,25 @@ impl Controller {
     /// An MPC release: finds the neighbours, solves, and holds the solution.
     fn release(&mut self, state: &StateView<'_>, own: &UavState, sorted: Option<&SortedSwarm>) {
         let k = state.tick;
-        let (nb, absent) = match sorted.and_then(|s| s.neighbours(self.uav, k)) {
+        let (ring, absent) = match sorted.and_then(|s| s.covering(self.uav, k)) {
             Some(shared) => shared,
             None => {
                 let absent = rebuild_ring(&mut self.ring, state, Some(self.uav));
-                (self.ring.neighbours(self.uav), absent)
+                (&self.ring, absent)
             }
         };
+        let nb: Option<Neighbours> = ring.neighbours(self.uav);
+        let (t, uav) = (&state.target, self.uav);
+        let near = gather_near(ring, state.uavs, t, uav, self.d_min, self.horizon_s);
         let (d_lead, d_lag) = nb.map_or((std::f64::consts::TAU, std::f64::consts::TAU), |n| {
             (n.d_lead, n.d_lag)
         });
         let n_live = (state.uavs.len() as u32).saturating_sub(absent) as usize;
         self.settled_n = settled_count(self.settled_n, n_live, d_lead, d_lag);
-        let t = &state.target;
         let p = polar(own.x - t.x, own.y - t.y, own.vx - t.vx, own.vy - t.vy);
         let started = monotonic_ns();
-        let o = self.solve(own, p, t, d_lead, d_lag, recovering(self.settled_n, n_live));
+        let respacing = recovering(self.settled_n, n_live);
+        let o = self.solve(own, p, t, (d_lead, d_lag), &near, respacing);
         if let Some(d) = self.solve_delay {
             std::thread::sleep(d);
         }
@@ -428,8 +437,8 @@ impl Controller {
         own: &UavState,
         p: Polar,
         target: &TargetState,
-        d_lead: f64,
-        d_lag: f64,
+        (d_lead, d_lag): (f64, f64),
+        near: &Near,
         respacing: bool,
     ) -> Solved {
         let law = match (&mut self.recovery_law, respacing) {
@@ -438,11 +447,12 @@ impl Controller {
         };
         match law {
             Law::Lmpc { lmpc, .. } => {
-                let o = lmpc.solve(&LmpcInput {
+                let input = LmpcInput {
                     own: p,
                     d_lead,
                     d_lag,
-                });
+                };
+                let o = lmpc.solve_with(&input, near);
                 Solved {
                     v: o.v,
                     status: o.status,
@@ -451,12 +461,13 @@ impl Controller {
                 }
             }
             Law::Nmpc(nmpc) => {
-                let o = nmpc.solve(&NmpcInput {
+                let input = NmpcInput {
                     p: [own.x, own.y, own.theta, own.speed],
                     target: *target,
                     d_lead,
                     d_lag,
-                });
+                };
+                let o = nmpc.solve_with(&input, near);
                 Solved {
                     v: o.u,
                     status: o.status,

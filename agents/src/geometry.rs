@@ -185,6 +185,17 @@ impl Ring {
         self.order.iter().map(|&(phi, id)| (id, phi))
     }
 
+    /// The position of UAV `id` in counter-clockwise order (0 = smallest φ), if it is on the ring.
+    pub fn position(&self, id: usize) -> Option<usize> {
+        self.position.get(id).copied().filter(|&p| p != ABSENT)
+    }
+
+    /// The id of the UAV at position `k` (see [`Ring::position`]); `k` must be below
+    /// [`Ring::len`].
+    pub fn id_at(&self, k: usize) -> usize {
+        self.order[k].1
+    }
+
     /// The leader, the lagger and the gaps to them of UAV `id`, or `None` if it is not on the
     /// ring. A UAV alone is its own leader and lagger, with both gaps 2π. O(1).
     pub fn neighbours(&self, id: usize) -> Option<Neighbours> {

@@ -12,6 +12,7 @@ pub mod geometry;
 pub mod lmpc;
 pub mod nmpc;
 mod pool;
+pub mod separation;
 pub mod task;
 #[cfg(test)]
 mod test_support;

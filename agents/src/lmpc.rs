@@ -15,6 +15,7 @@ use clarabel::solver::{
 use nalgebra::DMatrix;
 
 use crate::geometry::{adaptive_phi_d, polar, Polar};
+use crate::separation::{Half, Limits, Near, MAX_NEAR, SLACK_WEIGHT};
 
 /// The Qball-X4 with its autopilot in the loop (eq. 36, docs/ARCHITECTURE.md §4.1), as the
 /// agents believe it: x″ = −kx x − cx x′ + bx Xd and y″ = −ky y − cy y′ + by Yd, with x, y the
@@ -85,6 +86,9 @@ pub struct LmpcParams {
     pub phidot_max: f64,
     /// Smallest radius allowed over the horizon (m), away from the linearisation's singularity.
     pub r_min: f64,
+    /// Separation kept from the UAVs given to [`Lmpc::solve_with`] (m); 0 builds the QP without
+    /// separation rows.
+    pub d_min: f64,
 }
 
 impl Default for LmpcParams {
@@ -102,6 +106,7 @@ impl Default for LmpcParams {
             v2_max: 1.0,
             phidot_max: 0.5,
             r_min: 0.3,
+            d_min: 0.0,
         }
     }
 }
@@ -203,6 +208,9 @@ pub struct LmpcOutput {
     pub iterations: u32,
     /// φ_Di at l = 0 (eq. 33); φ_D when the input is not finite.
     pub phi_di: f64,
+    /// The largest slack of a separation row (m): how far the plan falls short of keeping
+    /// `d_min` from a near UAV; 0 when it keeps it, and on a fallback.
+    pub slack: f64,
 }
 
 /// The LMPC of one UAV: the condensed QP over horizon M, solved with clarabel.
@@ -214,15 +222,25 @@ pub struct LmpcOutput {
 /// in z. Constraints, as A z + s = b with s ≥ 0: |v1_l| ≤ v1_max, |v2_l| ≤ v2_max, and for
 /// l = 1..M, |φ̇_l| ≤ φ̇_max and r_l ≥ r_min.
 ///
-/// P and A depend only on the parameters; each release rewrites q and b in place and calls
-/// `update_q`, `update_b` and `solve` on the solver built in [`Lmpc::new`] (presolve off,
-/// structural zeros kept). The variables are scaled once in `new` by the input bounds, and
+/// **Separation** (d_min > 0; docs/ARCHITECTURE.md §4.5): K = [`MAX_NEAR`] slots, one per near
+/// UAV, each with a slack σ_k ≥ 0 (a row of its own; z = [v1…, v2…, σ_0 … σ_{K−1}]) costing
+/// [`SLACK_WEIGHT`] σ_k (an exact L1 penalty: the QP is always feasible, and σ = 0 whenever
+/// the rows can hold) and M rows, a_r r_l + a_φ (φ_l − φ_0) + σ_k ≥ bound_k(lδ), the UAV's
+/// [`Half`] of the pair. r_l and φ_l − φ_0 = lδφ̇_0 + (S v2)_l are both linear in z. A slot
+/// without a UAV is a zero row with bound 1 (its σ_k is 0 at the optimum), so the pattern never
+/// changes.
+///
+/// P depends only on the parameters; each release rewrites q and b (and, with separation, the
+/// separation entries of A) in place and calls `update_q`, `update_b` (`update_A`) and `solve`
+/// on the solver built in [`Lmpc::new`] (presolve off, structural zeros kept). The variables are scaled once in `new` by the input bounds, and
 /// clarabel's own equilibration is off, so that a solve updated in place is identical to a fresh
 /// one (and takes fewer iterations; see `Scaling`).
 ///
-/// Memory, allocated once in `new` (n = 2M variables, m = 7M constraints):
+/// Memory, allocated once in `new` (n = 2M + K variables, m = 7M + K(M + 1) constraints; K = 0
+/// without separation):
 /// - the prediction matrices S (r_l to v1) and G (tracking error to v2): 2·M² f64;
-/// - P (upper triangle, M(M+1) entries) and A (4M + 3M(M+1)/2 entries) in CSC, kept for
+/// - P (upper triangle, M(M+1) entries) and A (4M + 3M(M+1)/2 + K(M(M+1) + M + 1) entries) in CSC,
+///   kept for
 ///   [`Lmpc::solve_fresh`], and the variables' scaling (n);
 /// - q (n), b (m) and the last input sequence z (n);
 /// - the clarabel solver: its copy of the data, the equilibration, the KKT system and its LDLᵀ
@@ -243,6 +261,11 @@ pub struct Lmpc {
     q: Vec<f64>,
     b: Vec<f64>,
     z: Vec<f64>,
+    /// Separation slots K (0 without separation).
+    slots: usize,
+    /// Per input column j (2M): where its separation entries start in A's values, in the order
+    /// (slot k, step i = j..M).
+    sep_start: Vec<usize>,
     cones: [SupportedConeT<f64>; 1],
     settings: DefaultSettings<f64>,
     solver: DefaultSolver<f64>,
@@ -253,18 +276,22 @@ impl Lmpc {
     pub fn new(params: LmpcParams) -> Result<Lmpc, LmpcError> {
         validate(&params)?;
         let m = params.horizon;
+        let slots = if params.d_min > 0.0 { MAX_NEAR } else { 0 };
         let (s_r, g_phi) = prediction_matrices(&params);
-        let mut p_mat = build_p(&params, &s_r, &g_phi);
-        let mut a_mat = build_a(m, &s_r, params.dt);
-        let scaling = Scaling::new(&params, &mut p_mat, &mut a_mat);
-        let cones = [SupportedConeT::NonnegativeConeT(7 * m)];
+        let mut p_mat = build_p(&params, &s_r, &g_phi, slots);
+        let (mut a_mat, sep_start) = build_a(m, &s_r, params.dt, slots);
+        let scaling = Scaling::new(&params, slots, &mut p_mat, &mut a_mat);
+        let rows = 7 * m + slots * (m + 1);
+        let cones = [SupportedConeT::NonnegativeConeT(rows)];
         let settings = qp_settings().map_err(LmpcError::Solver)?;
 
-        let mut q = vec![0.0; 2 * m];
-        let mut b = vec![0.0; 7 * m];
+        let mut q = vec![0.0; 2 * m + slots];
+        let mut b = vec![0.0; rows];
         // Any state will do for the set-up (equilibration is off): take the orbit, with q = 0.
         let nominal = orbit_input(&params);
         fill_qb(&params, &s_r, &g_phi, &scaling, &nominal, &mut q, &mut b);
+        b[7 * m..7 * m + slots * m].fill(1.0);
+        b[7 * m + slots * m..].fill(0.0);
         let solver = DefaultSolver::new(&p_mat, &q, &a_mat, &b, &cones, settings.clone())
             .map_err(|e| LmpcError::Solver(e.to_string()))?;
         if !solver.is_data_update_allowed() {
@@ -283,6 +310,8 @@ impl Lmpc {
             q,
             b,
             z: vec![0.0; 2 * m],
+            slots,
+            sep_start,
             cones,
             settings,
             solver,
@@ -299,10 +328,18 @@ impl Lmpc {
     /// Never fails: a non-finite input, an infeasible QP or a solver failure gives the fallback
     /// command (see [`LmpcOutput::v`]) with the matching status.
     pub fn solve(&mut self, input: &LmpcInput) -> LmpcOutput {
-        let Some(phi_di) = self.prepare(input) else {
+        self.solve_with(input, &Near::NONE)
+    }
+
+    /// [`Lmpc::solve`], keeping `d_min` from the UAVs in `near` (see [`Lmpc`], "Separation";
+    /// without separation rows, `near` is ignored).
+    pub fn solve_with(&mut self, input: &LmpcInput, near: &Near) -> LmpcOutput {
+        let Some(phi_di) = self.prepare(input, near) else {
             return self.fallback(input, SolveStatus::InvalidInput, 0);
         };
-        if self.solver.update_q(&self.q).is_err() || self.solver.update_b(&self.b).is_err() {
+        let a_ok = self.slots == 0 || self.solver.update_A(&self.a_mat.nzval).is_ok();
+        if !a_ok || self.solver.update_q(&self.q).is_err() || self.solver.update_b(&self.b).is_err()
+        {
             return self.fallback(input, SolveStatus::NumericalError, 0);
         }
         self.solver.solve();
@@ -310,14 +347,20 @@ impl Lmpc {
         let status = qp_status(solution.status);
         let iterations = solution.iterations;
         self.scaling.unscale(&solution.x, &mut self.z);
-        self.finish(input, status, iterations, phi_di)
+        let slack = max_slack(&solution.x[2 * self.params.horizon..]);
+        self.finish(input, status, iterations, phi_di, slack)
     }
 
     /// Solves the same QP as [`Lmpc::solve`] with a clarabel solver built from scratch for this
     /// call: the baseline that in-place updating is measured against. It allocates; do not use it
     /// in a control loop.
     pub fn solve_fresh(&mut self, input: &LmpcInput) -> LmpcOutput {
-        let Some(phi_di) = self.prepare(input) else {
+        self.solve_fresh_with(input, &Near::NONE)
+    }
+
+    /// [`Lmpc::solve_fresh`] with separation from `near`, as [`Lmpc::solve_with`].
+    pub fn solve_fresh_with(&mut self, input: &LmpcInput, near: &Near) -> LmpcOutput {
+        let Some(phi_di) = self.prepare(input, near) else {
             return self.fallback(input, SolveStatus::InvalidInput, 0);
         };
         let Ok(mut solver) = DefaultSolver::new(
@@ -333,7 +376,8 @@ impl Lmpc {
         solver.solve();
         let status = qp_status(solver.solution.status);
         self.scaling.unscale(&solver.solution.x, &mut self.z);
-        self.finish(input, status, solver.solution.iterations, phi_di)
+        let slack = max_slack(&solver.solution.x[2 * self.params.horizon..]);
+        self.finish(input, status, solver.solution.iterations, phi_di, slack)
     }
 
     /// The input sequences (v1_0 … v1_{M−1}, v2_0 … v2_{M−1}) of the last solve; on a fallback,
@@ -342,8 +386,9 @@ impl Lmpc {
         self.z.split_at(self.params.horizon)
     }
 
-    /// Validates the input and writes q and b; returns φ_Di at l = 0, or `None` for bad input.
-    fn prepare(&mut self, input: &LmpcInput) -> Option<f64> {
+    /// Validates the input and writes q, b and the separation rows; returns φ_Di at l = 0, or
+    /// `None` for bad input.
+    fn prepare(&mut self, input: &LmpcInput, near: &Near) -> Option<f64> {
         let own = &input.own;
         let finite = [
             own.r,
@@ -367,12 +412,50 @@ impl Lmpc {
             &mut self.q,
             &mut self.b,
         );
+        self.fill_separation(&input.own, near);
         Some(adaptive_phi_d(
             self.params.phi_d,
             self.params.gamma,
             input.d_lead,
             input.d_lag,
         ))
+    }
+
+    /// Writes the separation slots: the entries of A (scaled) and b of each slot's M rows, from
+    /// the UAV's [`Half`] of its pair with each near UAV; a zero row with bound 1 for an unused
+    /// slot. q's slack entries are fixed at [`SLACK_WEIGHT`].
+    fn fill_separation(&mut self, own: &Polar, near: &Near) {
+        let p = &self.params;
+        let (m, dt) = (p.horizon, p.dt);
+        let limits = Limits {
+            horizon_s: m as f64 * dt,
+            v1_max: p.v1_max,
+            phidot_max: p.phidot_max,
+            r_safe: p.r_min,
+        };
+        let others = near.as_slice();
+        for k in 0..self.slots {
+            let half = others.get(k).map(|o| Half::new(own, o, p.d_min, &limits));
+            for i in 0..m {
+                let l = (i + 1) as f64;
+                let row = 7 * m + k * m + i;
+                let (a_r, a_phi) = half.map_or((0.0, 0.0), |h| (h.a_r, h.a_phi));
+                self.b[row] = match &half {
+                    Some(h) => {
+                        a_r * (own.r + l * dt * own.rdot) + a_phi * l * dt * own.phidot
+                            - h.bound(l * dt)
+                    }
+                    None => 1.0,
+                };
+                for j in 0..=i {
+                    let at = |start: usize| start + k * (m - j) + (i - j);
+                    let (d1, d2) = (self.scaling.col[j], self.scaling.col[m + j]);
+                    self.a_mat.nzval[at(self.sep_start[j])] = -a_r * self.s_r[(i, j)] * d1;
+                    self.a_mat.nzval[at(self.sep_start[m + j])] = -a_phi * self.s_r[(i, j)] * d2;
+                }
+            }
+        }
+        self.q[2 * m..].fill(SLACK_WEIGHT);
     }
 
     /// Output from the solution in `self.z`, or the fallback if it is not usable.
@@ -382,6 +465,7 @@ impl Lmpc {
         status: SolveStatus,
         iterations: u32,
         phi_di: f64,
+        slack: f64,
     ) -> LmpcOutput {
         if !status.is_usable() {
             return self.fallback(input, status, iterations);
@@ -399,6 +483,7 @@ impl Lmpc {
             status,
             iterations,
             phi_di,
+            slack,
         }
     }
 
@@ -423,8 +508,14 @@ impl Lmpc {
             status,
             iterations,
             phi_di: finite_or(phi_di, p.phi_d),
+            slack: 0.0,
         }
     }
+}
+
+/// The largest of the slacks (0 for none; a NaN reads as 0, the fallback catches it).
+fn max_slack(slacks: &[f64]) -> f64 {
+    slacks.iter().fold(0.0, |a: f64, &s| a.max(s))
 }
 
 fn finite_or(x: f64, default: f64) -> f64 {
@@ -483,6 +574,7 @@ fn validate(p: &LmpcParams) -> Result<(), LmpcError> {
         "finite and > 0 (rad/s)",
     )?;
     check("r_min", p.r_min, p.r_min >= 0.0, "finite and >= 0 (m)")?;
+    check("d_min", p.d_min, p.d_min >= 0.0, "finite and >= 0 (m)")?;
     check(
         "r_d",
         p.r_d,
@@ -550,9 +642,15 @@ fn orbit_input(params: &LmpcParams) -> LmpcInput {
     }
 }
 
-/// P = 2 blockdiag(α SᵀS + μI, β GᵀG + μI), upper triangle in CSC, every entry of the upper
-/// triangles of the two blocks stored (structural zeros kept).
-fn build_p(params: &LmpcParams, s_r: &DMatrix<f64>, g_phi: &DMatrix<f64>) -> CscMatrix<f64> {
+/// P = 2 blockdiag(α SᵀS + μI, β GᵀG + μI, 0), upper triangle in CSC, every entry of the upper
+/// triangles of the two blocks stored (structural zeros kept); the `slots` slack columns are
+/// empty (their cost is linear).
+fn build_p(
+    params: &LmpcParams,
+    s_r: &DMatrix<f64>,
+    g_phi: &DMatrix<f64>,
+    slots: usize,
+) -> CscMatrix<f64> {
     let m = params.horizon;
     let nnz = m * (m + 1);
     let mut colptr = Vec::with_capacity(2 * m + 1);
@@ -571,24 +669,39 @@ fn build_p(params: &LmpcParams, s_r: &DMatrix<f64>, g_phi: &DMatrix<f64>) -> Csc
             colptr.push(rowval.len());
         }
     }
-    CscMatrix::new(2 * m, 2 * m, colptr, rowval, nzval)
+    colptr.extend(std::iter::repeat_n(rowval.len(), slots));
+    let n = 2 * m + slots;
+    CscMatrix::new(n, n, colptr, rowval, nzval)
 }
 
 /// A in CSC, 7M rows:
 /// - 0..M: v1_j ≤ v1_max; M..2M: −v1_j ≤ v1_max;
 /// - 2M..3M: v2_j ≤ v2_max; 3M..4M: −v2_j ≤ v2_max;
 /// - 4M..5M: φ̇_l ≤ φ̇_max; 5M..6M: −φ̇_l ≤ φ̇_max (l = 1..M);
-/// - 6M..7M: −r_l ≤ −r_min.
-fn build_a(m: usize, s_r: &DMatrix<f64>, dt: f64) -> CscMatrix<f64> {
-    let nnz = 4 * m + 3 * m * (m + 1) / 2;
-    let mut colptr = Vec::with_capacity(2 * m + 1);
+/// - 6M..7M: −r_l ≤ −r_min;
+/// - 7M + kM + i (slot k, step l = i + 1): the separation rows, −(a_r r_l + a_φ (φ_l − φ_0))
+///   − σ_k ≤ −bound, stored as zeros here (see [`Lmpc::fill_separation`]);
+/// - 7M + KM + k: −σ_k ≤ 0.
+///
+/// Returns A and, per input column, where its separation entries start in A's values.
+fn build_a(m: usize, s_r: &DMatrix<f64>, dt: f64, slots: usize) -> (CscMatrix<f64>, Vec<usize>) {
+    let nnz = 4 * m + 3 * m * (m + 1) / 2 + slots * (m * (m + 1) + m + 1);
+    let mut colptr = Vec::with_capacity(2 * m + slots + 1);
     let mut entries: Vec<(usize, f64)> = Vec::with_capacity(nnz);
+    let mut sep_start = Vec::with_capacity(2 * m);
+    let separation = |j: usize, entries: &mut Vec<(usize, f64)>| {
+        for k in 0..slots {
+            entries.extend((j..m).map(|i| (7 * m + k * m + i, 0.0)));
+        }
+    };
     colptr.push(0);
     // v1 columns; rows ascend within each column.
     for j in 0..m {
         entries.push((j, 1.0));
         entries.push((m + j, -1.0));
         entries.extend((j..m).map(|i| (6 * m + i, -s_r[(i, j)])));
+        sep_start.push(entries.len());
+        separation(j, &mut entries);
         colptr.push(entries.len());
     }
     // v2 columns.
@@ -597,10 +710,25 @@ fn build_a(m: usize, s_r: &DMatrix<f64>, dt: f64) -> CscMatrix<f64> {
         entries.push((3 * m + j, -1.0));
         entries.extend((j..m).map(|i| (4 * m + i, dt)));
         entries.extend((j..m).map(|i| (5 * m + i, -dt)));
+        sep_start.push(entries.len());
+        separation(j, &mut entries);
+        colptr.push(entries.len());
+    }
+    // Slack columns: −σ_k in each of slot k's rows, and σ_k ≥ 0.
+    for k in 0..slots {
+        entries.extend((0..m).map(|i| (7 * m + k * m + i, -1.0)));
+        entries.push((7 * m + slots * m + k, -1.0));
         colptr.push(entries.len());
     }
     let (rowval, nzval) = entries.into_iter().unzip();
-    CscMatrix::new(7 * m, 2 * m, colptr, rowval, nzval)
+    let a = CscMatrix::new(
+        7 * m + slots * (m + 1),
+        2 * m + slots,
+        colptr,
+        rowval,
+        nzval,
+    );
+    (a, sep_start)
 }
 
 /// Writes q and b for one input (see [`Lmpc`]'s doc for the QP).
@@ -617,7 +745,7 @@ fn fill_qb(
     let dt = params.dt;
     let own = &input.own;
     let third = params.gamma / 3.0;
-    let (q1, q2) = q.split_at_mut(m);
+    let (q1, q2) = q[..2 * m].split_at_mut(m);
     q1.fill(0.0);
     q2.fill(0.0);
     for i in 0..m {
@@ -653,11 +781,21 @@ struct Scaling {
 }
 
 impl Scaling {
-    /// Chooses the scaling, and scales `p` and `a` in place.
-    fn new(params: &LmpcParams, p: &mut CscMatrix<f64>, a: &mut CscMatrix<f64>) -> Scaling {
+    /// Chooses the scaling, and scales `p` and `a` in place. The `slots` slacks are in metres
+    /// already and keep scale 1.
+    fn new(
+        params: &LmpcParams,
+        slots: usize,
+        p: &mut CscMatrix<f64>,
+        a: &mut CscMatrix<f64>,
+    ) -> Scaling {
         let m = params.horizon;
-        let col: Vec<f64> = (0..2 * m)
-            .map(|k| if k < m { params.v1_max } else { params.v2_max })
+        let col: Vec<f64> = (0..2 * m + slots)
+            .map(|k| match k {
+                k if k < m => params.v1_max,
+                k if k < 2 * m => params.v2_max,
+                _ => 1.0,
+            })
             .collect();
         for (k, d) in col.iter().enumerate() {
             for x in &mut a.nzval[a.colptr[k]..a.colptr[k + 1]] {
@@ -691,6 +829,7 @@ impl Scaling {
 mod tests {
     use super::*;
     use crate::geometry::{wrap_2pi, Ring};
+    use crate::separation::Other;
     use std::f64::consts::TAU;
     use std::time::Instant;
 
@@ -750,6 +889,130 @@ mod tests {
                 (r, phidot)
             })
             .collect()
+    }
+
+    /// (r_l, φ_l − φ_0), l = 1..M, of the input sequences.
+    fn predict_polar(own: &Polar, v1: &[f64], v2: &[f64], dt: f64) -> Vec<(f64, f64)> {
+        let (mut r, mut rdot, mut psi, mut phidot) = (own.r, own.rdot, 0.0, own.phidot);
+        v1.iter()
+            .zip(v2)
+            .map(|(&a1, &a2)| {
+                r += dt * rdot + dt * dt / 2.0 * a1;
+                rdot += dt * a1;
+                psi += dt * phidot + dt * dt / 2.0 * a2;
+                phidot += dt * a2;
+                (r, psi)
+            })
+            .collect()
+    }
+
+    fn other_of(p: Polar, own_first: bool) -> Other {
+        Other {
+            polar: p,
+            dx: p.r * p.phi.cos(),
+            dy: p.r * p.phi.sin(),
+            own_first,
+        }
+    }
+
+    fn random_pair(rng: &mut Xorshift) -> (LmpcInput, LmpcInput) {
+        let r = rng.uniform(0.8, 3.0);
+        let phi = rng.uniform(-3.0, 3.0);
+        let a = Polar {
+            r,
+            rdot: rng.uniform(-0.3, 0.3),
+            phi,
+            phidot: rng.uniform(-0.1, 0.3),
+        };
+        let b = Polar {
+            r: (r + rng.uniform(-1.2, 1.2)).max(0.5),
+            rdot: rng.uniform(-0.3, 0.3),
+            phi: phi + rng.uniform(-0.8, 0.8),
+            phidot: rng.uniform(-0.1, 0.3),
+        };
+        let mut input = |own| LmpcInput {
+            own,
+            d_lead: rng.uniform(0.5, 3.0),
+            d_lag: rng.uniform(0.5, 3.0),
+        };
+        (input(a), input(b))
+    }
+
+    #[test]
+    fn both_halves_keep_a_pair_apart_on_random_inputs() {
+        let d = 0.8;
+        let params = LmpcParams {
+            d_min: d,
+            ..LmpcParams::default()
+        };
+        let (mut la, mut lb) = (Lmpc::new(params).unwrap(), Lmpc::new(params).unwrap());
+        let mut free = Lmpc::new(LmpcParams::default()).unwrap();
+        let mut rng = Xorshift(0x5EED_0F_5E9A_7A7E);
+        let (mut kept, mut active, mut violated) = (0, 0, 0);
+        for _ in 0..2000 {
+            let (ia, ib) = random_pair(&mut rng);
+            let mut na = Near::new(d);
+            na.push(other_of(ib.own, true));
+            let mut nb = Near::new(d);
+            nb.push(other_of(ia.own, false));
+            let (oa, ob) = (la.solve_with(&ia, &na), lb.solve_with(&ib, &nb));
+            if !(oa.status.is_usable() && ob.status.is_usable()) {
+                continue;
+            }
+            if oa.slack > 1e-6 || ob.slack > 1e-6 {
+                violated += 1;
+                continue;
+            }
+            kept += 1;
+            let (a1, a2) = la.horizon_inputs();
+            let pa = predict_polar(&ia.own, a1, a2, params.dt);
+            let (b1, b2) = lb.horizon_inputs();
+            let pb = predict_polar(&ib.own, b1, b2, params.dt);
+            for (l, (&(ra, sa), &(rb, sb))) in pa.iter().zip(&pb).enumerate() {
+                let dphi = ia.own.phi + sa - ib.own.phi - sb;
+                let dist = ((ra - rb).powi(2) + 4.0 * ra * rb * (0.5 * dphi).sin().powi(2)).sqrt();
+                assert!(dist >= d - 1e-6, "l = {}: {dist} m, {ia:?} {ib:?}", l + 1);
+            }
+            let f = free.solve(&ia);
+            active += usize::from((f.v[0] - oa.v[0]).abs() + (f.v[1] - oa.v[1]).abs() > 1e-3);
+        }
+        eprintln!("pairs kept apart {kept}, constraint active {active}, infeasible {violated}");
+        assert!(kept > 1000 && active > 100, "{kept} {active}");
+    }
+
+    #[test]
+    fn an_inactive_separation_is_the_unconstrained_solution_with_zero_slack() {
+        let params = LmpcParams {
+            d_min: 0.8,
+            ..LmpcParams::default()
+        };
+        let mut sep = Lmpc::new(params).unwrap();
+        let mut free = Lmpc::new(LmpcParams::default()).unwrap();
+        let mut rng = Xorshift(0xFACE_FEED_0BAD_CAFE);
+        for k in 0..300 {
+            let input = random_input(&mut rng);
+            // A UAV across the target, or none at all.
+            let mut near = Near::new(0.8);
+            if k % 2 == 0 {
+                let own = input.own;
+                near.push(other_of(
+                    Polar {
+                        phi: own.phi + 3.0,
+                        ..own
+                    },
+                    true,
+                ));
+            }
+            let (a, b) = (sep.solve_with(&input, &near), free.solve(&input));
+            assert_eq!(a.status, b.status);
+            assert!(a.slack < 1e-7, "{a:?}");
+            assert!((a.v[0] - b.v[0]).abs() < 1e-6 && (a.v[1] - b.v[1]).abs() < 1e-6);
+            let (s1, s2) = sep.horizon_inputs();
+            let (f1, f2) = free.horizon_inputs();
+            for (x, y) in s1.iter().chain(s2).zip(f1.iter().chain(f2)) {
+                assert!((x - y).abs() < 1e-5, "{input:?}: {x} vs {y}");
+            }
+        }
     }
 
     #[test]

@@ -16,6 +16,7 @@ use clarabel::algebra::CscMatrix;
 use clarabel::solver::{DefaultSettings, DefaultSolver, IPSolver, SupportedConeT};
 
 use crate::geometry::adaptive_phi_d;
+use crate::separation::{Near, MAX_NEAR, SLACK_WEIGHT};
 
 use crate::lmpc::qp_status;
 /// The controllers' one solver status (see [`Nmpc::solve`] for when the NMPC reports each).
@@ -103,6 +104,9 @@ pub struct NmpcParams {
     pub mode: SqpMode,
     /// Wall-time budget of one full-SQP release (ns); unused by [`SqpMode::Rti`].
     pub budget_ns: u64,
+    /// Separation kept from the UAVs given to [`Nmpc::solve_with`] (m); 0 builds the QP without
+    /// separation rows.
+    pub d_min: f64,
 }
 
 impl Default for NmpcParams {
@@ -120,6 +124,7 @@ impl Default for NmpcParams {
             bounds: UnicycleBounds::default(),
             mode: SqpMode::Rti,
             budget_ns: 2_000_000,
+            d_min: 0.0,
         }
     }
 }
@@ -151,6 +156,8 @@ pub struct NmpcOutput {
     pub sqp_iterations: u32,
     /// φ_Di at l = 0 (eq. 33); φ_D when the input is not finite.
     pub phi_di: f64,
+    /// The largest slack of a separation row in the last QP (m, linearised); 0 on a fallback.
+    pub slack: f64,
 }
 
 /// Why [`Nmpc::new`] refused its parameters.
@@ -284,7 +291,14 @@ fn unicycle_step_jacobian(p: [f64; 4], u: [f64; 2], h: f64) -> ([f64; 4], [f64; 
 ///   target. Circling on it keeps r ≥ r_safe (about a stationary target), so the shifted plan
 ///   stays feasible. Without this row the horizon of 0.5 s sees the target too late: with
 ///   μ = 1 a UAV can reach r = 0.34 m heading at the target at v_min, where even its tightest
-///   turn (radius v_min/w_max = 0.2 m) passes within 0.2 m, and the QP becomes infeasible.
+///   turn (radius v_min/w_max = 0.2 m) passes within 0.2 m, and the QP becomes infeasible;
+/// - with d_min > 0, 7M + 1 + kM + i (slot k of [`MAX_NEAR`], step l = i + 1): a separating
+///   half-plane from the near UAV k, n_l·(p̄_l + S_l z − q_l) + σ_k ≥ d_min, where q_l is that
+///   UAV predicted at φ_D about the (predicted) target at its current radius and n_l the unit
+///   vector from q_l to the nominal p̄_l. σ_k ≥ 0 (rows 7M + 1 + KM + k) is slot k's slack (a
+///   variable after Δu) with
+///   cost [`SLACK_WEIGHT`] σ_k, an exact L1 penalty: the QP is always feasible. An unused slot
+///   is a zero row with bound 1.
 ///
 /// The pattern of P and A is fixed (dense, causal); each QP overwrites their values, q and b, and
 /// calls `update_P`, `update_A`, `update_q`, `update_b` and `solve` on the solver built in
@@ -296,11 +310,13 @@ fn unicycle_step_jacobian(p: [f64; 4], u: [f64; 2], h: f64) -> ([f64; 4], [f64; 
 /// them to its tolerance). No line search: the QP's input bounds already limit the step, and
 /// from the warm start the Gauss-Newton iteration converged in the tests without one.
 ///
-/// Memory, allocated once in `new` (n = 2M variables, m = 7M + 1 constraints):
+/// Memory, allocated once in `new` (n = 2M + K variables, m = 7M + 1 + K(M + 1) constraints, K = 0
+/// without separation):
 /// - the input sequences ū and the plan (2 · M pairs), the nominal path (M + 1 states) and the
 ///   predicted target (M + 1);
 /// - the sensitivities S_l (4 · n · M f64), the gradients g_r, g_w (2 · n · M) and g_h (n),
-///   the residuals and the speed bounds (4M);
+///   the residuals and the speed bounds (4M); the separation rows' gradients and values
+///   (KM(2M + 1));
 /// - P (n(n+1)/2 values), A (6M + 5M(M+1)/2 values), q (n), b (m), the scaling (n);
 /// - the clarabel solver: its copy of the data, the KKT system and its LDLᵀ factors, the iterates.
 ///
@@ -337,7 +353,14 @@ struct Buffers {
     /// The escape-circle clearance h̄_M and its gradient g_h = ∂h_M/∂z (n).
     h: f64,
     g_h: Vec<f64>,
-    /// D, the scaling of each variable.
+    /// The UAVs to keep d_min from at this release, and the separation slots K.
+    near: Near,
+    slots: usize,
+    /// Per separation row (k, i): its gradient n_l·S_l (2M) and its value n_l·(p̄_l − q_l) −
+    /// d_min (1 for an unused slot).
+    sep_g: Vec<f64>,
+    sep_h: Vec<f64>,
+    /// D, the scaling of each variable (1 for the slacks, in metres).
     scale: Vec<f64>,
     /// The values of P and A in their fixed patterns, q and b, all scaled.
     p_nz: Vec<f64>,
@@ -350,10 +373,11 @@ impl Nmpc {
     /// Validates the parameters, allocates everything and builds the clarabel solver.
     pub fn new(params: NmpcParams) -> Result<Nmpc, NmpcError> {
         validate(&params)?;
-        let (a_colptr, a_rowval) = a_pattern(params.horizon);
-        let (p_colptr, p_rowval) = p_pattern(2 * params.horizon);
+        let slots = if params.d_min > 0.0 { MAX_NEAR } else { 0 };
+        let (a_colptr, a_rowval) = a_pattern(params.horizon, slots);
+        let (p_colptr, p_rowval) = p_pattern(2 * params.horizon, slots);
         let settings = crate::lmpc::qp_settings().map_err(NmpcError::Solver)?;
-        let mut buf = Buffers::new(&params, p_rowval.len(), a_rowval.len());
+        let mut buf = Buffers::new(&params, p_rowval.len(), a_rowval.len(), slots);
         // Set up on the orbit (the values only have to make a valid QP: equilibration is off).
         let orbit = orbit_input(&params);
         buf.project(&params, orbit.p[3]);
@@ -402,7 +426,14 @@ impl Nmpc {
     ///   [`Nmpc::fallback_command`]).
     /// - `InvalidInput`: a non-finite input, or the UAV on the target; no QP, the fallback.
     pub fn solve(&mut self, input: &NmpcInput) -> NmpcOutput {
+        self.solve_with(input, &Near::NONE)
+    }
+
+    /// [`Nmpc::solve`], keeping `d_min` from the UAVs in `near` (see [`Nmpc`]; without
+    /// separation rows, `near` is ignored).
+    pub fn solve_with(&mut self, input: &NmpcInput, near: &Near) -> NmpcOutput {
         let start = Instant::now();
+        self.buf.near = *near;
         if !self.input_ok(input) {
             return self.fallback(input, SolveStatus::InvalidInput, 0, 0);
         }
@@ -427,6 +458,9 @@ impl Nmpc {
             iterations,
             sqp_iterations: sqp,
             phi_di,
+            slack: self.solver.solution.x[2 * self.params.horizon..]
+                .iter()
+                .fold(0.0, |a: f64, &x| a.max(x)),
         }
     }
 
@@ -584,6 +618,7 @@ impl Nmpc {
             iterations,
             sqp_iterations,
             phi_di: if phi_di.is_finite() { phi_di } else { p.phi_d },
+            slack: 0.0,
         }
     }
 }
@@ -592,12 +627,16 @@ impl Buffers {
     /// Every buffer of horizon M, with ū and the plan at u_D = (φ_D, 0), and the scaling D of
     /// each variable by its input bound; `p_nnz` and `a_nnz` are the sizes of P's and A's
     /// patterns.
-    fn new(params: &NmpcParams, p_nnz: usize, a_nnz: usize) -> Buffers {
+    fn new(params: &NmpcParams, p_nnz: usize, a_nnz: usize, slots: usize) -> Buffers {
         let m = params.horizon;
         let n = 2 * m;
         let bounds = &params.bounds;
-        let scale: Vec<f64> = (0..n)
-            .map(|k| if k < m { bounds.w_max } else { bounds.a_max })
+        let scale: Vec<f64> = (0..n + slots)
+            .map(|k| match k {
+                k if k < m => bounds.w_max,
+                k if k < n => bounds.a_max,
+                _ => 1.0,
+            })
             .collect();
         Buffers {
             u_bar: vec![[params.phi_d, 0.0]; m],
@@ -613,11 +652,15 @@ impl Buffers {
             v_hi: vec![0.0; m],
             h: 0.0,
             g_h: vec![0.0; n],
+            near: Near::NONE,
+            slots,
+            sep_g: vec![0.0; slots * m * n],
+            sep_h: vec![1.0; slots * m],
             scale,
             p_nz: vec![0.0; p_nnz],
             a_nz: vec![0.0; a_nnz],
-            q: vec![0.0; n],
-            b: vec![0.0; ROWS_PER_STEP * m + 1],
+            q: vec![0.0; n + slots],
+            b: vec![0.0; ROWS_PER_STEP * m + 1 + slots * (m + 1)],
         }
     }
 
@@ -647,6 +690,7 @@ impl Buffers {
         self.roll_out(params, input.p);
         self.residuals(params, input);
         self.escape_circle(params);
+        self.separation(params);
         self.fill_p(params);
         self.fill_q(params);
         self.fill_a(params);
@@ -656,6 +700,47 @@ impl Buffers {
             && self.q.iter().all(|x| x.is_finite())
             && self.b.iter().all(|x| x.is_finite())
             && self.g_h.iter().all(|x| x.is_finite())
+    }
+
+    /// The separating half-planes of every slot and step (see [`Nmpc`]): the near UAV k at
+    /// q_l, its relative position at the release turned by φ_D lδ about the predicted target,
+    /// and the gradient of n_l·p_l along the nominal path.
+    fn separation(&mut self, params: &NmpcParams) {
+        let m = params.horizon;
+        let n = 2 * m;
+        let block = 4 * n;
+        for k in 0..self.slots {
+            let other = self.near.as_slice().get(k).copied();
+            for i in 0..m {
+                let row = k * m + i;
+                let g = &mut self.sep_g[row * n..(row + 1) * n];
+                let Some(o) = other else {
+                    g.fill(0.0);
+                    self.sep_h[row] = 1.0;
+                    continue;
+                };
+                let l = i + 1;
+                let (s, c) = (params.phi_d * l as f64 * params.dt).sin_cos();
+                let tp = self.target_path[l];
+                let q = [tp[0] + c * o.dx - s * o.dy, tp[1] + s * o.dx + c * o.dy];
+                let p = self.p_bar[l];
+                let (ex, ey) = (p[0] - q[0], p[1] - q[1]);
+                let dist = ex.hypot(ey);
+                // On top of each other: push outwards from the target.
+                let nrm = if dist > 1e-9 {
+                    [ex / dist, ey / dist]
+                } else {
+                    let (rx, ry) = (p[0] - tp[0], p[1] - tp[1]);
+                    let r = rx.hypot(ry).max(1e-9);
+                    [rx / r, ry / r]
+                };
+                self.sep_h[row] = nrm[0] * ex + nrm[1] * ey - params.d_min;
+                let s_l = &self.sens[i * block..(i + 1) * block];
+                for (col, gc) in g.iter_mut().enumerate() {
+                    *gc = nrm[0] * s_l[col] + nrm[1] * s_l[n + col];
+                }
+            }
+        }
     }
 
     /// The target's path at l = 0..M, at constant acceleration: p_o(t) = p + v t + ½ a t².
@@ -826,6 +911,7 @@ impl Buffers {
             }
             self.q[k] = 2.0 * g * self.scale[k];
         }
+        self.q[n..].fill(SLACK_WEIGHT);
     }
 
     /// A, in the order of `a_pattern`, scaled by D.
@@ -845,6 +931,7 @@ impl Buffers {
             }
             self.a_nz[idx] = -self.g_h[j] * d;
             idx += 1;
+            idx = self.fill_a_separation(j, j, d, idx);
         }
         for j in 0..m {
             let k = m + j;
@@ -866,7 +953,24 @@ impl Buffers {
             }
             self.a_nz[idx] = -self.g_h[k] * d;
             idx += 1;
+            idx = self.fill_a_separation(k, j, d, idx);
         }
+        // The slack columns: −σ_k in each of slot k's rows.
+        self.a_nz[idx..].fill(-1.0);
+    }
+
+    /// The separation entries of input column `col` (scale `d`), which reaches steps
+    /// `first..M`, from `idx` in A's values; returns the index after them.
+    fn fill_a_separation(&mut self, col: usize, first: usize, d: f64, mut idx: usize) -> usize {
+        let m = self.r.len();
+        let n = 2 * m;
+        for k in 0..self.slots {
+            for i in first..m {
+                self.a_nz[idx] = -self.sep_g[(k * m + i) * n + col] * d;
+                idx += 1;
+            }
+        }
+        idx
     }
 
     /// b, in the row order of [`Nmpc`]: the input bounds, the speed bounds, the safety rows and
@@ -886,6 +990,9 @@ impl Buffers {
             self.b[6 * m + j] = self.r[j] - (params.r_safe + SAFETY_MARGIN);
         }
         self.b[7 * m] = self.h - (params.r_safe + SAFETY_MARGIN);
+        let sep = 7 * m + 1;
+        self.b[sep..sep + self.sep_h.len()].copy_from_slice(&self.sep_h);
+        self.b[sep + self.sep_h.len()..].fill(0.0);
     }
 }
 
@@ -932,32 +1039,43 @@ fn dot4(a: &[f64; 4], b: &[f64; 4]) -> f64 {
     a[0] * b[0] + a[1] * b[1] + a[2] * b[2] + a[3] * b[3]
 }
 
-/// The pattern of P: the whole upper triangle of n × n, by columns.
-fn p_pattern(n: usize) -> (Vec<usize>, Vec<usize>) {
-    let mut colptr = Vec::with_capacity(n + 1);
+/// The pattern of P: the whole upper triangle of n × n, by columns, then `slots` empty columns
+/// (the slacks' cost is linear).
+fn p_pattern(n: usize, slots: usize) -> (Vec<usize>, Vec<usize>) {
+    let mut colptr = Vec::with_capacity(n + slots + 1);
     let mut rowval = Vec::with_capacity(n * (n + 1) / 2);
     colptr.push(0);
     for k in 0..n {
         rowval.extend(0..=k);
         colptr.push(rowval.len());
     }
+    colptr.extend(std::iter::repeat_n(rowval.len(), slots));
     (colptr, rowval)
 }
 
 /// Rows of A per horizon step; A has `ROWS_PER_STEP · M + 1` rows (see [`Nmpc`]).
 const ROWS_PER_STEP: usize = 7;
 
-/// The pattern of A (7M + 1 rows, see [`Nmpc`]), by columns with rows ascending:
-/// - ω_j: rows j, M + j, then 6M + i for i = j..M (the safety rows it reaches), then 7M;
-/// - a_j: rows 2M + j, 3M + j, then 4M + i, 5M + i and 6M + i for i = j..M, then 7M.
-fn a_pattern(m: usize) -> (Vec<usize>, Vec<usize>) {
-    let mut colptr = Vec::with_capacity(2 * m + 1);
-    let mut rowval = Vec::with_capacity(6 * m + 5 * m * (m + 1) / 2);
+/// The pattern of A (7M + 1 + K(M + 1) rows, see [`Nmpc`]), by columns with rows ascending:
+/// - ω_j: rows j, M + j, then 6M + i for i = j..M (the safety rows it reaches), then 7M, then
+///   7M + 1 + kM + i for each slot k and i = j..M;
+/// - a_j: rows 2M + j, 3M + j, then 4M + i, 5M + i and 6M + i for i = j..M, then 7M, then the
+///   separation rows as for ω_j;
+/// - σ_k: 7M + 1 + kM + i for i = 0..M, then 7M + 1 + KM + k (σ_k ≥ 0).
+fn a_pattern(m: usize, slots: usize) -> (Vec<usize>, Vec<usize>) {
+    let mut colptr = Vec::with_capacity(2 * m + slots + 1);
+    let mut rowval = Vec::with_capacity(6 * m + 5 * m * (m + 1) / 2 + slots * (m * (m + 2) + 1));
+    let separation = |j: usize, rowval: &mut Vec<usize>| {
+        for k in 0..slots {
+            rowval.extend((j..m).map(|i| 7 * m + 1 + k * m + i));
+        }
+    };
     colptr.push(0);
     for j in 0..m {
         rowval.extend([j, m + j]);
         rowval.extend((j..m).map(|i| 6 * m + i));
         rowval.push(7 * m);
+        separation(j, &mut rowval);
         colptr.push(rowval.len());
     }
     for j in 0..m {
@@ -966,6 +1084,12 @@ fn a_pattern(m: usize) -> (Vec<usize>, Vec<usize>) {
         rowval.extend((j..m).map(|i| 5 * m + i));
         rowval.extend((j..m).map(|i| 6 * m + i));
         rowval.push(7 * m);
+        separation(j, &mut rowval);
+        colptr.push(rowval.len());
+    }
+    for k in 0..slots {
+        rowval.extend((0..m).map(|i| 7 * m + 1 + k * m + i));
+        rowval.push(7 * m + 1 + slots * m + k);
         colptr.push(rowval.len());
     }
     (colptr, rowval)
@@ -997,6 +1121,7 @@ fn validate(p: &NmpcParams) -> Result<(), NmpcError> {
         return Err(NmpcError::MaxIterations);
     }
     validate_weights(p)?;
+    check("d_min", p.d_min, p.d_min >= 0.0, "finite and >= 0 (m)")?;
     validate_bounds(&p.bounds)?;
     validate_orbit(p)
 }

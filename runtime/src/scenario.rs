@@ -623,7 +623,9 @@ impl TryFrom<String> for Start {
         if v.is_finite() && v >= 0.0 {
             Ok(Start::At(v))
         } else {
-            Err(format!("\"{s}\": the start time must be a finite number ≥ 0 s"))
+            Err(format!(
+                "\"{s}\": the start time must be a finite number ≥ 0 s"
+            ))
         }
     }
 }
@@ -1115,7 +1117,7 @@ fn insert_at<'p>(
 }
 
 /// Keys whose default is unset (so the serialised defaults leave them out).
-const UNSET_BY_DEFAULT: &[&str] = &["swarm.gamma_recovery"];
+const UNSET_BY_DEFAULT: &[&str] = &["swarm.gamma_recovery", "controller.d_min"];
 
 /// Every dotted key of the format, from the serialised defaults and [`UNSET_BY_DEFAULT`].
 pub fn known_keys() -> Vec<String> {
@@ -1231,7 +1233,13 @@ fn parse_value(raw: &str) -> Value {
 
 type Invalid = (String, String);
 
-/// Fills an empty `plant.initial` from `[plant.scatter]`.
+/// Candidates the scatter draws per UAV before it gives up on placing it `controller.d_min` from
+/// the others.
+const SCATTER_ATTEMPTS: usize = 10_000;
+
+/// Fills an empty `plant.initial` from `[plant.scatter]`: uniform in the annulus, redrawing a
+/// position closer than `controller.d_min` to one already placed (at most
+/// [`SCATTER_ATTEMPTS`] draws per UAV, checked on a grid of d_min cells, so O(1) per draw).
 fn scatter_initial(s: &mut Scenario) -> Result<(), Invalid> {
     if !s.plant.initial.is_empty() {
         return Ok(());
@@ -1250,16 +1258,81 @@ fn scatter_initial(s: &mut Scenario) -> Result<(), Invalid> {
     let (tx, ty) = target_start(&s.target);
     let mut rng = crate::fault::Rng::new(sc.seed);
     let n = s.swarm.n.min(MAX_UAVS);
-    s.plant.initial = (0..n)
-        .map(|_| {
+    let d = s.d_min();
+    let mut grid = SpacingGrid::new(d);
+    let mut initial = Vec::with_capacity(n);
+    for i in 0..n {
+        let mut placed = false;
+        for _ in 0..SCATTER_ATTEMPTS {
             // Uniform in the annulus: r² uniform.
             let u = rng.uniform();
             let r = (sc.r_min * sc.r_min + u * (sc.r_max * sc.r_max - sc.r_min * sc.r_min)).sqrt();
             let a = std::f64::consts::TAU * rng.uniform();
-            [tx + r * a.cos(), ty + r * a.sin()]
-        })
-        .collect();
+            let q = [tx + r * a.cos(), ty + r * a.sin()];
+            if grid.clear_of(q, &initial) {
+                grid.insert(q, initial.len());
+                initial.push(q);
+                placed = true;
+                break;
+            }
+        }
+        check(placed, "plant.scatter", || {
+            format!(
+                "cannot hold swarm.n = {n} UAVs at least controller.d_min = {d} m apart in the \
+                 annulus r_min = {} .. r_max = {} m: UAV {i} found no place in \
+                 {SCATTER_ATTEMPTS} draws; widen the annulus or lower controller.d_min",
+                sc.r_min, sc.r_max
+            )
+        })?;
+    }
+    s.plant.initial = initial;
     Ok(())
+}
+
+/// Positions hashed into square cells of side d, so that the points within d of a point are
+/// found among its 3 × 3 cells.
+struct SpacingGrid {
+    d: f64,
+    cells: std::collections::HashMap<(i64, i64), Vec<usize>>,
+}
+
+impl SpacingGrid {
+    fn new(d: f64) -> Self {
+        Self {
+            d,
+            cells: std::collections::HashMap::new(),
+        }
+    }
+
+    fn cell(&self, q: [f64; 2]) -> (i64, i64) {
+        (
+            (q[0] / self.d).floor() as i64,
+            (q[1] / self.d).floor() as i64,
+        )
+    }
+
+    /// Whether `q` is at least d from every point of `points` in the grid (always, for d = 0).
+    fn clear_of(&self, q: [f64; 2], points: &[[f64; 2]]) -> bool {
+        if self.d <= 0.0 {
+            return true;
+        }
+        let (cx, cy) = self.cell(q);
+        (-1..=1).all(|i| {
+            (-1..=1).all(|j| {
+                self.cells.get(&(cx + i, cy + j)).is_none_or(|ids| {
+                    ids.iter()
+                        .all(|&k| (points[k][0] - q[0]).hypot(points[k][1] - q[1]) >= self.d)
+                })
+            })
+        })
+    }
+
+    fn insert(&mut self, q: [f64; 2], id: usize) {
+        if self.d > 0.0 {
+            let c = self.cell(q);
+            self.cells.entry(c).or_default().push(id);
+        }
+    }
 }
 
 fn check(ok: bool, key: &str, msg: impl FnOnce() -> String) -> Result<(), Invalid> {
@@ -1388,6 +1461,31 @@ fn validate_initial(s: &Scenario) -> Result<(), Invalid> {
             )
         })?;
     }
+    validate_spacing(s)
+}
+
+/// No two initial positions closer than `controller.d_min` (checked on a grid: O(N)).
+fn validate_spacing(s: &Scenario) -> Result<(), Invalid> {
+    let d = s.d_min();
+    let points = &s.plant.initial;
+    let mut grid = SpacingGrid::new(d);
+    for (i, &q) in points.iter().enumerate() {
+        if !grid.clear_of(q, &points[..i]) {
+            let (j, dist) = (0..i)
+                .map(|j| (j, (points[j][0] - q[0]).hypot(points[j][1] - q[1])))
+                .min_by(|a, b| a.1.total_cmp(&b.1))
+                .unwrap_or((0, 0.0));
+            return Err((
+                "plant.initial".into(),
+                format!(
+                    "UAVs {j} at {:?} and {i} at {q:?} are {dist:.3} m apart: allowed ≥ \
+                     controller.d_min = {d} m",
+                    points[j]
+                ),
+            ));
+        }
+        grid.insert(q, i);
+    }
     Ok(())
 }
 
@@ -1501,6 +1599,17 @@ fn validate_pairing(s: &Scenario) -> Result<(), Invalid> {
         format!(
             "= {} is out of range: allowed |φ_D| < controller.phidot_max = {}",
             w.phi_d, c.phidot_max
+        )
+    })?;
+    // Neighbours on the formation are 2 R_D sin(π/N) apart: it must hold d_min.
+    let spacing = 2.0 * w.r_d * (std::f64::consts::PI / w.n as f64).sin();
+    let d = s.d_min();
+    check(w.n < 2 || spacing >= d, "controller.d_min", || {
+        format!(
+            "= {d} m is out of range: the formation of swarm.n = {} on swarm.r_d = {} m spaces \
+             neighbours {spacing:.3} m apart (2 R_D sin(π/N)); allowed ≤ {spacing:.3}, or a larger \
+             swarm.r_d",
+            w.n, w.r_d
         )
     })
 }

@@ -222,7 +222,7 @@ pub struct LmpcOutput {
 /// in z. Constraints, as A z + s = b with s ≥ 0: |v1_l| ≤ v1_max, |v2_l| ≤ v2_max, and for
 /// l = 1..M, |φ̇_l| ≤ φ̇_max and r_l ≥ r_min.
 ///
-/// **Separation** (d_min > 0; docs/ARCHITECTURE.md §4.5): K = [`MAX_NEAR`] slots, one per near
+/// **Separation** (d_min > 0; docs/ARCHITECTURE.md §4.4.1): K = [`MAX_NEAR`] slots, one per near
 /// UAV, each with a slack σ_k ≥ 0 (a row of its own; z = [v1…, v2…, σ_0 … σ_{K−1}]) costing
 /// [`SLACK_WEIGHT`] σ_k (an exact L1 penalty: the QP is always feasible, and σ = 0 whenever
 /// the rows can hold) and M rows, a_r r_l + a_φ (φ_l − φ_0) + σ_k ≥ bound_k(lδ), the UAV's
@@ -1006,7 +1006,8 @@ mod tests {
             let (a, b) = (sep.solve_with(&input, &near), free.solve(&input));
             assert_eq!(a.status, b.status);
             assert!(a.slack < 1e-7, "{a:?}");
-            assert!((a.v[0] - b.v[0]).abs() < 1e-6 && (a.v[1] - b.v[1]).abs() < 1e-6);
+            // Equal to the solver's tolerance (an input at its bound differs by up to ~6e-6).
+            assert!((a.v[0] - b.v[0]).abs() < 1e-5 && (a.v[1] - b.v[1]).abs() < 1e-5);
             let (s1, s2) = sep.horizon_inputs();
             let (f1, f2) = free.horizon_inputs();
             for (x, y) in s1.iter().chain(s2).zip(f1.iter().chain(f2)) {

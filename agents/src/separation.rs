@@ -1,4 +1,4 @@
-//! Separation between UAVs (docs/ARCHITECTURE.md §4.5): which UAVs a controller keeps apart
+//! Separation between UAVs (docs/ARCHITECTURE.md §4.4.1): which UAVs a controller keeps apart
 //! from, and each one's half of the pair's condition.
 //!
 //! - [`Near`]: the few UAVs near one UAV, gathered from the angle-sorted [`Ring`] at a release
@@ -160,7 +160,7 @@ pub fn gather_near(
     near
 }
 
-/// One UAV's half of the separation of a pair (docs/ARCHITECTURE.md §4.5), in its own polar
+/// One UAV's half of the separation of a pair (docs/ARCHITECTURE.md §4.4.1), in its own polar
 /// coordinates:
 ///
 /// a_r (r(t) − r̄(t)) + a_φ (φ(t) − φ̄(t)) ≥ d_min / 2,

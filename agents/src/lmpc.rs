@@ -991,12 +991,13 @@ mod tests {
         let mut rng = Xorshift(0xFACE_FEED_0BAD_CAFE);
         for k in 0..300 {
             let input = random_input(&mut rng);
-            // A UAV across the target, or none at all.
+            // A UAV across the target and 5 m farther out, or none at all.
             let mut near = Near::new(0.8);
             if k % 2 == 0 {
                 let own = input.own;
                 near.push(other_of(
                     Polar {
+                        r: own.r + 5.0,
                         phi: own.phi + 3.0,
                         ..own
                     },

@@ -1007,12 +1007,14 @@ mod tests {
             let (a, b) = (sep.solve_with(&input, &near), free.solve(&input));
             assert_eq!(a.status, b.status);
             assert!(a.slack < 1e-7, "{a:?}");
-            // Equal to the solver's tolerance (an input at its bound differs by up to ~6e-6).
-            assert!((a.v[0] - b.v[0]).abs() < 1e-5 && (a.v[1] - b.v[1]).abs() < 1e-5);
+            // Equal to the solver's tolerance: an input at its bound differs by up to ~5e-5 (the
+            // slack's weight enlarges the objective, against which clarabel's gap is relative).
+            let dv = (a.v[0] - b.v[0]).abs().max((a.v[1] - b.v[1]).abs());
+            assert!(dv < 1e-4, "{input:?}: {a:?} vs {b:?}");
             let (s1, s2) = sep.horizon_inputs();
             let (f1, f2) = free.horizon_inputs();
             for (x, y) in s1.iter().chain(s2).zip(f1.iter().chain(f2)) {
-                assert!((x - y).abs() < 1e-5, "{input:?}: {x} vs {y}");
+                assert!((x - y).abs() < 1e-4, "{input:?}: {x} vs {y}");
             }
         }
     }

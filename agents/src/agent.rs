@@ -231,30 +231,81 @@ impl Idle {
 /// The control law of an agent.
 enum Law {
     /// LMPC on the feedback-linearised Qball-X4; the inner loop re-linearises every tick.
-    Lmpc { lmpc: Lmpc, model: QballModel },
+    Lmpc { lmpc: Pair<Lmpc>, model: QballModel },
     /// NMPC on the unicycle; its command (ω, a) is held between releases.
-    Nmpc(Box<Nmpc>),
+    Nmpc(Box<Pair<Nmpc>>),
+}
+
+/// A controller's solver with separation rows and, when `d_min > 0`, the same solver built
+/// without them. Most releases have no UAV near (the paper case never has one), and empty rows
+/// still cost the interior-point method 3–4× the solve (`encircle-bench lmpc`), so those
+/// releases take the plain solver. Both are built once; an NMPC switching between them hands
+/// its plan over, so that the warm start is the one plan of the UAV.
+struct Pair<T> {
+    sep: T,
+    plain: Option<T>,
+    /// Whether the last release used `plain`.
+    last_plain: bool,
+}
+
+impl<T> Pair<T> {
+    fn new(
+        build: impl Fn(f64) -> Result<T, ControllerError>,
+        d_min: f64,
+    ) -> Result<Self, ControllerError> {
+        Ok(Pair {
+            sep: build(d_min)?,
+            plain: if d_min > 0.0 { Some(build(0.0)?) } else { None },
+            last_plain: false,
+        })
+    }
+
+    /// The solver for a release with `near`, and the one used last if it was the other.
+    fn pick(&mut self, near: &Near) -> (&mut T, Option<&T>) {
+        let use_plain = near.is_empty() && self.plain.is_some();
+        let switched = use_plain != self.last_plain;
+        self.last_plain = use_plain;
+        match (&mut self.plain, use_plain) {
+            (Some(plain), true) => (plain, switched.then_some(&self.sep)),
+            (plain, _) => (&mut self.sep, plain.as_ref().filter(|_| switched)),
+        }
+    }
+
+    fn each(&mut self) -> impl Iterator<Item = &mut T> {
+        std::iter::once(&mut self.sep).chain(self.plain.as_mut())
+    }
 }
 
 impl Law {
     /// The scenario's law with `gamma` in eq. 33.
     fn new(scenario: &Scenario, gamma: f64) -> Result<Self, ControllerError> {
+        let d_min = scenario.d_min();
         Ok(match scenario.controller.kind {
             ControllerKind::Lmpc => Law::Lmpc {
-                lmpc: Lmpc::new(LmpcParams {
-                    gamma,
-                    ..lmpc_params(scenario)
-                })
-                .map_err(ControllerError::Lmpc)?,
+                lmpc: Pair::new(
+                    |d_min| {
+                        Lmpc::new(LmpcParams {
+                            gamma,
+                            d_min,
+                            ..lmpc_params(scenario)
+                        })
+                        .map_err(ControllerError::Lmpc)
+                    },
+                    d_min,
+                )?,
                 model: scenario.controller.model,
             },
-            ControllerKind::Nmpc => Law::Nmpc(Box::new(
-                Nmpc::new(NmpcParams {
-                    gamma,
-                    ..nmpc_params(scenario)
-                })
-                .map_err(ControllerError::Nmpc)?,
-            )),
+            ControllerKind::Nmpc => Law::Nmpc(Box::new(Pair::new(
+                |d_min| {
+                    Nmpc::new(NmpcParams {
+                        gamma,
+                        d_min,
+                        ..nmpc_params(scenario)
+                    })
+                    .map_err(ControllerError::Nmpc)
+                },
+                d_min,
+            )?)),
         })
     }
 }
@@ -371,14 +422,14 @@ impl Controller {
     fn latch(&mut self, own: &UavState) -> Idle {
         let idle = match &self.law {
             Law::Lmpc { model: m, .. } => Idle::Hover([m.kx * own.x / m.bx, m.ky * own.y / m.by]),
-            Law::Nmpc(n) => Idle::Loiter(n.params().bounds),
+            Law::Nmpc(n) => Idle::Loiter(n.sep.params().bounds),
         };
         self.waiting = Some(idle);
         self.held = None;
         self.last_good = None;
         for law in std::iter::once(&mut self.law).chain(self.recovery_law.as_mut()) {
-            if let Law::Nmpc(n) = law {
-                n.reset();
+            if let Law::Nmpc(pair) = law {
+                pair.each().for_each(Nmpc::reset);
             }
         }
         idle
@@ -549,7 +600,7 @@ impl Controller {
                     d_lead,
                     d_lag,
                 };
-                let o = lmpc.solve_with(&input, near);
+                let o = lmpc.pick(near).0.solve_with(&input, near);
                 Solved {
                     v: o.v,
                     status: o.status,
@@ -564,7 +615,11 @@ impl Controller {
                     d_lead,
                     d_lag,
                 };
-                let o = nmpc.solve_with(&input, near);
+                let (solver, last) = nmpc.pick(near);
+                if let Some(last) = last {
+                    solver.adopt_plan(last);
+                }
+                let o = solver.solve_with(&input, near);
                 Solved {
                     v: o.u,
                     status: o.status,

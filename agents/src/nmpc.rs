@@ -400,6 +400,15 @@ impl Nmpc {
         &self.params
     }
 
+    /// Takes `other`'s plan as this solver's warm start, so that a controller switching between
+    /// two solvers of one UAV (with and without separation rows) keeps one plan.
+    pub fn adopt_plan(&mut self, other: &Nmpc) {
+        if self.buf.plan.len() == other.buf.plan.len() {
+            self.buf.plan.copy_from_slice(&other.buf.plan);
+            self.warm = other.warm;
+        }
+    }
+
     /// Forgets the warm start: the next release starts from u_D = (φ_D, 0) over the horizon.
     pub fn reset(&mut self) {
         self.warm = false;

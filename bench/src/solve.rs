@@ -7,78 +7,99 @@ use std::time::Instant;
 
 use encircle_agents::agent::{lmpc_params, nmpc_params};
 use encircle_agents::geometry::{polar, Neighbours, Ring};
-use encircle_agents::lmpc::{feedback_linearise, Lmpc, LmpcInput, SolveStatus};
+use encircle_agents::lmpc::{feedback_linearise, Lmpc, LmpcInput, LmpcParams, SolveStatus};
 use encircle_agents::nmpc::{Nmpc, NmpcInput, NmpcParams, SqpMode};
+use encircle_agents::separation::{gather_near, Near};
 use encircle_plant::plant::Vehicles;
 use encircle_runtime::msg::{Setpoint, SwarmState, TargetState, UavState, MAX_UAVS};
 use encircle_runtime::scenario::Scenario;
 use encircle_runtime::timing::{LatencyHistogram, LatencySummary};
 
-/// The LMPC built once and updated in place, against a fresh solver per release, on the same
-/// QPs; which runs first alternates, so that cache effects favour neither.
+/// The LMPC as the agents solve it (built once and updated in place; the solver with separation
+/// rows at the releases with a UAV near, the one without otherwise) against the solver with rows
+/// at every release, a fresh solver per release, and no separation at all (`d_min = 0`), on the
+/// same releases. The order of the in-place and fresh solves alternates, so that cache effects
+/// favour neither.
 pub fn lmpc(path: Option<PathBuf>, seconds: f64) -> ExitCode {
     let scenario = match load(path, seconds) {
         Ok(s) => s,
         Err(code) => return code,
     };
-    let (mut in_place, mut fresh) = match (
-        Lmpc::new(lmpc_params(&scenario)),
-        Lmpc::new(lmpc_params(&scenario)),
-    ) {
-        (Ok(a), Ok(b)) => (a, b),
-        (Err(e), _) | (_, Err(e)) => return bad_input(e),
-    };
+    let with = lmpc_params(&scenario);
+    let without = LmpcParams { d_min: 0.0, ..with };
+    let (mut rows, mut fresh, mut plain) =
+        match (Lmpc::new(with), Lmpc::new(with), Lmpc::new(without)) {
+            (Ok(a), Ok(b), Ok(c)) => (a, b, c),
+            (Err(e), _, _) | (_, Err(e), _) | (_, _, Err(e)) => return bad_input(e),
+        };
     let model = scenario.controller.model;
-    let (mut h_in, mut h_fresh) = (histogram(), histogram());
+    let mut h = [(); 4].map(|_| histogram());
     let (mut releases, mut max_dv) = (0u64, 0.0f64);
-    let release = |_: usize, u: &UavState, t: &TargetState, nb: &Neighbours| {
+    let mut sep = SeparationCount::default();
+    let release = |_: usize, u: &UavState, t: &TargetState, nb: &Neighbours, near: &Near| {
         let input = LmpcInput {
             own: polar(u.x - t.x, u.y - t.y, u.vx - t.vx, u.vy - t.vy),
             d_lead: nb.d_lead,
             d_lag: nb.d_lag,
         };
+        let [h_agent, h_rows, h_fresh, h_plain] = &mut h;
         let (a, b) = if releases.is_multiple_of(2) {
             time_both(
-                || in_place.solve(&input),
-                || fresh.solve_fresh(&input),
-                [&mut h_in, &mut h_fresh],
+                || rows.solve_with(&input, near),
+                || fresh.solve_fresh_with(&input, near),
+                [h_rows, h_fresh],
             )
         } else {
             let (b, a) = time_both(
-                || fresh.solve_fresh(&input),
-                || in_place.solve(&input),
-                [&mut h_fresh, &mut h_in],
+                || fresh.solve_fresh_with(&input, near),
+                || rows.solve_with(&input, near),
+                [h_fresh, h_rows],
             );
             (a, b)
         };
+        time_one(|| plain.solve(&input), h_plain);
+        // The agents' choice (agents/src/agent.rs, `Pair`): rows only with a UAV near.
+        let flown = if near.is_empty() {
+            time_one(|| plain.solve(&input), h_agent)
+        } else {
+            time_one(|| rows.solve_with(&input, near), h_agent)
+        };
         releases += 1;
+        sep.add(near, a.slack);
         max_dv = max_dv
             .max((a.v[0] - b.v[0]).abs())
             .max((a.v[1] - b.v[1]).abs());
-        a.v
+        flown.v
     };
     fly(&scenario, release, |u, t, held| {
         feedback_linearise(&model, [u.x, u.y, u.vx, u.vy], t, held)
     });
-    let (a, b) = (h_in.summary(), h_fresh.summary());
+    let [agent, rows, fresh, none] = h.map(|h| h.summary());
     let n = scenario.swarm.n;
     table(
         &format!(
-            "LMPC solve time, {} ({n} UAVs, {seconds} s, {releases} releases), µs:",
-            scenario.name
+            "LMPC solve time, {} ({n} UAVs, {seconds} s, {releases} releases, d_min = {} m), µs:",
+            scenario.name,
+            scenario.d_min()
         ),
-        &[("in place (update_q/b)", &a), ("fresh per release", &b)],
+        &[
+            ("as the agents solve", &agent),
+            ("rows at every release", &rows),
+            ("fresh per release", &fresh),
+            ("no separation", &none),
+        ],
     );
     println!(
-        "ratio fresh / in place: p50 {:.2}×, p99 {:.2}×; largest |Δv| between the two: {max_dv:.1e}",
-        b.p50_ns as f64 / a.p50_ns.max(1) as f64,
-        b.p99_ns as f64 / a.p99_ns.max(1) as f64
+        "ratio fresh / in place (rows at every release): p50 {:.2}×, p99 {:.2}×; largest |Δv| between the two: {max_dv:.1e}",
+        ratio(fresh.p50_ns, rows.p50_ns),
+        ratio(fresh.p99_ns, rows.p99_ns)
     );
+    sep.print(releases, &agent, &rows, &none);
     ExitCode::SUCCESS
 }
 
-/// The NMPC's real-time iteration flies; a full SQP under its budget solves the same releases
-/// alongside.
+/// The NMPC's real-time iteration flies; a full SQP under its budget, and the real-time
+/// iteration without separation (`d_min = 0`), solve the same releases alongside.
 pub fn nmpc(path: Option<PathBuf>, seconds: f64) -> ExitCode {
     let path = path.unwrap_or_else(|| {
         encircle_tools::shipped_scenario("paper-nmpc.toml")
@@ -95,45 +116,136 @@ pub fn nmpc(path: Option<PathBuf>, seconds: f64) -> ExitCode {
         },
         ..rti_params
     };
+    let plain_params = NmpcParams {
+        d_min: 0.0,
+        ..rti_params
+    };
     let n = scenario.swarm.n;
     let solvers = |p: NmpcParams| (0..n).map(|_| Nmpc::new(p)).collect::<Result<Vec<_>, _>>();
-    let (mut rti, mut full) = match (solvers(rti_params), solvers(full_params)) {
-        (Ok(a), Ok(b)) => (a, b),
-        (Err(e), _) | (_, Err(e)) => return bad_input(e),
+    let built = [
+        rti_params,
+        full_params,
+        plain_params,
+        rti_params,
+        plain_params,
+    ]
+    .map(solvers);
+    let [mut rti, mut full, mut plain, mut agent, mut none] = match built {
+        [Ok(a), Ok(b), Ok(c), Ok(d), Ok(e)] => [a, b, c, d, e],
+        [Err(e), ..] | [_, Err(e), ..] | [_, _, Err(e), ..] | [.., Err(e), _] | [.., Err(e)] => {
+            return bad_input(e)
+        }
     };
-    let (mut h_rti, mut h_full) = (histogram(), histogram());
-    let mut out_of_time = 0u64;
-    let release = |i: usize, u: &UavState, t: &TargetState, nb: &Neighbours| {
+    let mut h = [(); 4].map(|_| histogram());
+    let (mut out_of_time, mut releases) = (0u64, 0u64);
+    // `none` flies alongside on its own plan, never given one: the NMPC without separation.
+    let mut last_plain = vec![false; n];
+    let mut sep = SeparationCount::default();
+    let release = |i: usize, u: &UavState, t: &TargetState, nb: &Neighbours, near: &Near| {
         let input = NmpcInput {
             p: [u.x, u.y, u.theta, u.speed],
             target: *t,
             d_lead: nb.d_lead,
             d_lag: nb.d_lag,
         };
+        let [h_agent, h_rti, h_full, h_none] = &mut h;
+        time_one(|| none[i].solve(&input), h_none);
         let (a, b) = time_both(
-            || rti[i].solve(&input),
-            || full[i].solve(&input),
-            [&mut h_rti, &mut h_full],
+            || rti[i].solve_with(&input, near),
+            || full[i].solve_with(&input, near),
+            [h_rti, h_full],
         );
+        // The agents' choice (agents/src/agent.rs, `Pair`): rows only with a UAV near, the
+        // plan handed over at a switch. Timed on its own solver, so the others keep theirs.
+        let use_plain = near.is_empty();
+        if use_plain != last_plain[i] {
+            let (to, from) = if use_plain {
+                (&mut plain[i], &agent[i])
+            } else {
+                (&mut agent[i], &plain[i])
+            };
+            to.adopt_plan(from);
+            last_plain[i] = use_plain;
+        }
+        let flown = if use_plain {
+            time_one(|| plain[i].solve(&input), h_agent)
+        } else {
+            time_one(|| agent[i].solve_with(&input, near), h_agent)
+        };
         out_of_time += u64::from(b.status == SolveStatus::MaxTime);
-        a.u
+        releases += 1;
+        sep.add(near, a.slack);
+        flown.u
     };
     fly(&scenario, release, |_, _, held| held);
-    let (a, b) = (h_rti.summary(), h_full.summary());
+    let [agent, rti, full, no_sep] = h.map(|h| h.summary());
     table(
         &format!(
-            "NMPC solve time, {} ({n} UAVs, {seconds} s), µs:",
-            scenario.name
+            "NMPC solve time, {} ({n} UAVs, {seconds} s, d_min = {} m), µs:",
+            scenario.name,
+            scenario.d_min()
         ),
-        &[("real-time iteration", &a), ("full SQP (budget)", &b)],
+        &[
+            ("RTI as the agents solve", &agent),
+            ("RTI, rows every release", &rti),
+            ("full SQP (budget)", &full),
+            ("RTI, no separation", &no_sep),
+        ],
     );
     println!(
         "full SQP / RTI: p50 {:.2}×, p99 {:.2}×; full SQP ran out of its {} ms budget {out_of_time} times",
-        b.p50_ns as f64 / a.p50_ns.max(1) as f64,
-        b.p99_ns as f64 / a.p99_ns.max(1) as f64,
+        ratio(full.p50_ns, rti.p50_ns),
+        ratio(full.p99_ns, rti.p99_ns),
         scenario.controller.nmpc.budget * 1e3
     );
+    sep.print(releases, &agent, &rti, &no_sep);
     ExitCode::SUCCESS
+}
+
+/// How often the separation constraint had UAVs to keep apart from, and how often it bound.
+#[derive(Default)]
+struct SeparationCount {
+    with_near: u64,
+    slack: u64,
+}
+
+impl SeparationCount {
+    fn add(&mut self, near: &Near, slack: f64) {
+        self.with_near += u64::from(!near.is_empty());
+        self.slack += u64::from(slack > 1e-6);
+    }
+
+    /// The share of releases with near UAVs, and what separation costs: as the agents solve
+    /// and with rows at every release, against no separation.
+    fn print(
+        &self,
+        releases: u64,
+        agent: &LatencySummary,
+        rows: &LatencySummary,
+        none: &LatencySummary,
+    ) {
+        self.share(releases);
+        println!(
+            "  as the agents solve / no separation: p50 {:.2}×, p99 {:.2}×; rows at every release / no separation: p50 {:.2}×, p99 {:.2}×",
+            ratio(agent.p50_ns, none.p50_ns),
+            ratio(agent.p99_ns, none.p99_ns),
+            ratio(rows.p50_ns, none.p50_ns),
+            ratio(rows.p99_ns, none.p99_ns)
+        );
+    }
+
+    fn share(&self, releases: u64) {
+        println!(
+            "separation: {} of {releases} releases had a UAV near ({:.1} %), {} needed slack",
+            self.with_near,
+            100.0 * self.with_near as f64 / releases.max(1) as f64,
+            self.slack
+        );
+    }
+}
+
+fn ratio(a: u64, b: u64) -> f64 {
+    a as f64 / b.max(1) as f64
 }
 
 /// The scenario at `path` (default: the built-in paper case), to fly for `seconds`.
@@ -150,6 +262,14 @@ fn bad_input(e: impl std::fmt::Display) -> ExitCode {
 
 fn histogram() -> LatencyHistogram {
     LatencyHistogram::new(1_000_000_000)
+}
+
+/// Runs `f` and records its wall time.
+fn time_one<A>(f: impl FnOnce() -> A, into: &mut LatencyHistogram) -> A {
+    let t0 = Instant::now();
+    let a = f();
+    into.record(t0.elapsed().as_nanos() as u64);
+    a
 }
 
 /// Runs `first`, then `second`, and records the wall time of each into its histogram.
@@ -170,12 +290,13 @@ fn time_both<A, B>(
 }
 
 /// Flies `scenario` in closed loop on the plant's vehicle models, with no IPC: at every control
-/// release, `release(i, uav, target, neighbours)` gives UAV i's new held input (the UAVs sorted
-/// by angle once per release); every tick, `command(uav, target, held)` turns the held input
+/// release, `release(i, uav, target, neighbours, near)` gives UAV i's new held input (the UAVs
+/// sorted by angle once per release; `near` the UAVs to keep `d_min` from, as an agent gathers
+/// them); every tick, `command(uav, target, held)` turns the held input
 /// into the command the plant applies.
 fn fly(
     scenario: &Scenario,
-    mut release: impl FnMut(usize, &UavState, &TargetState, &Neighbours) -> [f64; 2],
+    mut release: impl FnMut(usize, &UavState, &TargetState, &Neighbours, &Near) -> [f64; 2],
     command: impl Fn(&UavState, &TargetState, [f64; 2]) -> [f64; 2],
 ) {
     let n = scenario.swarm.n;
@@ -184,6 +305,8 @@ fn fly(
     let mut ring = Ring::with_capacity(MAX_UAVS);
     let mut held = vec![[0.0f64; 2]; n];
     let tpc = scenario.ticks_per_control();
+    let d_min = scenario.d_min();
+    let horizon_s = scenario.controller.horizon as f64 * scenario.controller.dt;
     for k in 0..scenario.total_ticks() {
         vehicles.write(&mut state);
         state.tick = k;
@@ -197,7 +320,8 @@ fn fly(
             );
             for (i, u) in uavs.iter().enumerate() {
                 let nb = ring.neighbours(i).expect("every UAV is in the ring");
-                held[i] = release(i, u, &t, &nb);
+                let near = gather_near(&ring, uavs, &t, i, d_min, horizon_s);
+                held[i] = release(i, u, &t, &nb, &near);
             }
         }
         for (i, u) in uavs.iter().enumerate() {

@@ -41,6 +41,26 @@ impl RunArgs {
     pub fn domain(&self, scenario: &Scenario) -> Result<Domain, TransportError> {
         side_domain(&self.domain, scenario, self.far)
     }
+
+    /// The scenario of a run that is already on this host: `--scenario`, else the one its
+    /// launcher left in the run directory, else the built-in one. A malformed run id is bad
+    /// input (exit status 2); a run with no directory here is an error (exit status 1), said
+    /// with `what_then` (what the caller did not do).
+    pub fn existing_run(&self, what_then: &str) -> Result<Scenario, std::process::ExitCode> {
+        let id = &self.domain;
+        Domain::new(id, 1, false).map_err(bad_input)?;
+        let dir = encircle_runtime::paths::RunDir::new(id);
+        if !dir.exists() {
+            eprintln!(
+                "error: no run {id} on this host (no {}){what_then}",
+                dir.iceoryx2_root()
+            );
+            return Err(std::process::ExitCode::FAILURE);
+        }
+        let left = dir.scenario();
+        let path = self.scenario.clone().or(left.exists().then_some(left));
+        load_scenario(path.as_ref(), &self.set).map_err(bad_input)
+    }
 }
 
 /// The domain of run `run_id` on its near side, or on its far side (`far`) of a `[deploy]` link.

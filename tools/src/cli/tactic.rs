@@ -11,11 +11,8 @@
 use std::process::ExitCode;
 
 use encircle_runtime::msg::control;
-use encircle_runtime::paths::RunDir;
-use encircle_runtime::service::Domain;
 
-use encircle_tools::join::{bad_input, RunArgs};
-use encircle_tools::load_scenario;
+use encircle_tools::join::RunArgs;
 
 #[derive(clap::Args, Debug)]
 pub struct Args {
@@ -47,23 +44,9 @@ impl Command {
 }
 
 pub fn main(args: Args, command: Command) -> ExitCode {
-    let id = &args.run.domain;
-    if let Err(e) = Domain::new(id, 1, false) {
-        return bad_input(e);
-    }
-    let dir = RunDir::new(id);
-    if !dir.exists() {
-        eprintln!(
-            "error: no run {id} on this host (no {}): nothing sent",
-            dir.iceoryx2_root()
-        );
-        return ExitCode::FAILURE;
-    }
-    let left = dir.scenario();
-    let path = args.run.scenario.clone().or(left.exists().then_some(left));
-    let scenario = match load_scenario(path.as_ref(), &args.run.set) {
+    let scenario = match args.run.existing_run(": nothing sent") {
         Ok(s) => s,
-        Err(e) => return bad_input(e),
+        Err(code) => return code,
     };
     match send(&args, &scenario, command) {
         Ok(()) => ExitCode::SUCCESS,

@@ -18,12 +18,9 @@ mod send;
 
 use std::process::ExitCode;
 
-use encircle_runtime::paths::RunDir;
 use encircle_runtime::scenario::{Fault, FaultKind};
-use encircle_runtime::service::Domain;
 
 use encircle_tools::join::{bad_input, RunArgs};
-use encircle_tools::load_scenario;
 use fault::fault_of;
 use send::inject;
 
@@ -74,23 +71,9 @@ pub struct Args {
 }
 
 pub fn main(args: Args) -> ExitCode {
-    let id = &args.run.domain;
-    if let Err(e) = Domain::new(id, 1, false) {
-        return bad_input(e);
-    }
-    let dir = RunDir::new(id);
-    if !dir.exists() {
-        eprintln!(
-            "error: no run {id} on this host (no {})",
-            dir.iceoryx2_root()
-        );
-        return ExitCode::FAILURE;
-    }
-    let left = dir.scenario();
-    let path = args.run.scenario.clone().or(left.exists().then_some(left));
-    let scenario = match load_scenario(path.as_ref(), &args.run.set) {
+    let scenario = match args.run.existing_run("") {
         Ok(s) => s,
-        Err(e) => return bad_input(e),
+        Err(code) => return code,
     };
     let fault = match fault_of(&args, &scenario) {
         Ok(f) => f,

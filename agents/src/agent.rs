@@ -66,6 +66,7 @@ pub fn lmpc_params(s: &Scenario) -> LmpcParams {
         phidot_max: c.phidot_max,
         r_min: c.r_safe,
         d_min: s.d_min(),
+        rdot_max: c.rdot_max.unwrap_or(f64::INFINITY),
     }
 }
 

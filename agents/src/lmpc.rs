@@ -89,6 +89,8 @@ pub struct LmpcParams {
     /// Separation kept from the UAVs given to [`Lmpc::solve_with`] (m); 0 builds the QP without
     /// separation rows.
     pub d_min: f64,
+    /// Bound on |ṙ_l| over the horizon (m/s); infinite builds the QP without its rows.
+    pub rdot_max: f64,
 }
 
 impl Default for LmpcParams {
@@ -107,6 +109,7 @@ impl Default for LmpcParams {
             phidot_max: 0.5,
             r_min: 0.3,
             d_min: 0.0,
+            rdot_max: f64::INFINITY,
         }
     }
 }
@@ -220,7 +223,8 @@ pub struct LmpcOutput {
 /// Σ_{l=1..M} α (r_l − R_D)² + β (φ̇_l − φ_Di,l)² + μ Σ_{l=0..M−1} ‖v_l‖², where the neighbours are
 /// assumed to move at φ_D (eq. 35), so that φ̇_l − φ_Di,l = φ̇_l + (2γ/3)(φ_l − φ_0) − c_l is affine
 /// in z. Constraints, as A z + s = b with s ≥ 0: |v1_l| ≤ v1_max, |v2_l| ≤ v2_max, and for
-/// l = 1..M, |φ̇_l| ≤ φ̇_max and r_l ≥ r_min.
+/// l = 1..M, |φ̇_l| ≤ φ̇_max and r_l ≥ r_min; with a finite `rdot_max`, also |ṙ_l| ≤ rdot_max
+/// (relaxed while the UAV is faster, see [`fill_speed`]).
 ///
 /// **Separation** (d_min > 0; docs/ARCHITECTURE.md §4.4.1): K = [`MAX_NEAR`] slots, one per near
 /// UAV, each with a slack σ_k ≥ 0 (a row of its own; z = [v1…, v2…, σ_0 … σ_{K−1}]) costing
@@ -236,10 +240,11 @@ pub struct LmpcOutput {
 /// clarabel's own equilibration is off, so that a solve updated in place is identical to a fresh
 /// one (and takes fewer iterations; see `Scaling`).
 ///
-/// Memory, allocated once in `new` (n = 2M + K variables, m = 7M + K(M + 1) constraints; K = 0
-/// without separation):
+/// Memory, allocated once in `new` (n = 2M + K variables, m = 7M + K(M + 1) constraints, 2M more
+/// with `rdot_max`; K = 0 without separation):
 /// - the prediction matrices S (r_l to v1) and G (tracking error to v2): 2·M² f64;
-/// - P (upper triangle, M(M+1) entries) and A (4M + 3M(M+1)/2 + K(M(M+1) + M + 1) entries) in CSC,
+/// - P (upper triangle, M(M+1) entries) and A (4M + 3M(M+1)/2 + K(M(M+1) + M + 1) entries, and
+///   M(M+1) more with `rdot_max`) in CSC,
 ///   kept for
 ///   [`Lmpc::solve_fresh`], and the variables' scaling (n);
 /// - q (n), b (m) and the last input sequence z (n);
@@ -279,9 +284,10 @@ impl Lmpc {
         let slots = if params.d_min > 0.0 { MAX_NEAR } else { 0 };
         let (s_r, g_phi) = prediction_matrices(&params);
         let mut p_mat = build_p(&params, &s_r, &g_phi, slots);
-        let (mut a_mat, sep_start) = build_a(m, &s_r, params.dt, slots);
+        let speed = params.rdot_max.is_finite();
+        let (mut a_mat, sep_start) = build_a(m, &s_r, params.dt, slots, speed);
         let scaling = Scaling::new(&params, slots, &mut p_mat, &mut a_mat);
-        let rows = 7 * m + slots * (m + 1);
+        let rows = 7 * m + slots * (m + 1) + if speed { 2 * m } else { 0 };
         let cones = [SupportedConeT::NonnegativeConeT(rows)];
         let settings = qp_settings().map_err(LmpcError::Solver)?;
 
@@ -291,7 +297,8 @@ impl Lmpc {
         let nominal = orbit_input(&params);
         fill_qb(&params, &s_r, &g_phi, &scaling, &nominal, &mut q, &mut b);
         b[7 * m..7 * m + slots * m].fill(1.0);
-        b[7 * m + slots * m..].fill(0.0);
+        b[7 * m + slots * m..7 * m + slots * (m + 1)].fill(0.0);
+        fill_speed(&params, &nominal.own, &mut b[7 * m + slots * (m + 1)..]);
         let solver = DefaultSolver::new(&p_mat, &q, &a_mat, &b, &cones, settings.clone())
             .map_err(|e| LmpcError::Solver(e.to_string()))?;
         if !solver.is_data_update_allowed() {
@@ -413,6 +420,9 @@ impl Lmpc {
             &mut self.b,
         );
         self.fill_separation(&input.own, near);
+        let m = self.params.horizon;
+        let base = 7 * m + self.slots * (m + 1);
+        fill_speed(&self.params, &input.own, &mut self.b[base..]);
         Some(adaptive_phi_d(
             self.params.phi_d,
             self.params.gamma,
@@ -575,6 +585,14 @@ fn validate(p: &LmpcParams) -> Result<(), LmpcError> {
     )?;
     check("r_min", p.r_min, p.r_min >= 0.0, "finite and >= 0 (m)")?;
     check("d_min", p.d_min, p.d_min >= 0.0, "finite and >= 0 (m)")?;
+    if p.rdot_max != f64::INFINITY {
+        check(
+            "rdot_max",
+            p.rdot_max,
+            p.rdot_max > 0.0,
+            "> 0 (m/s), or infinite for none",
+        )?;
+    }
     check(
         "r_d",
         p.r_d,
@@ -681,11 +699,24 @@ fn build_p(
 /// - 6M..7M: −r_l ≤ −r_min;
 /// - 7M + kM + i (slot k, step l = i + 1): the separation rows, −(a_r r_l + a_φ (φ_l − φ_0))
 ///   − σ_k ≤ −bound, stored as zeros here (see [`Lmpc::fill_separation`]);
-/// - 7M + KM + k: −σ_k ≤ 0.
+/// - 7M + KM + k: −σ_k ≤ 0;
+/// - with `speed` (a finite rdot_max), 7M + K(M + 1) + i: ṙ_l − ṙ_0 ≤ b, and
+///   7M + K(M + 1) + M + i: −(ṙ_l − ṙ_0) ≤ b (see [`fill_speed`]).
 ///
 /// Returns A and, per input column, where its separation entries start in A's values.
-fn build_a(m: usize, s_r: &DMatrix<f64>, dt: f64, slots: usize) -> (CscMatrix<f64>, Vec<usize>) {
-    let nnz = 4 * m + 3 * m * (m + 1) / 2 + slots * (m * (m + 1) + m + 1);
+fn build_a(
+    m: usize,
+    s_r: &DMatrix<f64>,
+    dt: f64,
+    slots: usize,
+    speed: bool,
+) -> (CscMatrix<f64>, Vec<usize>) {
+    let speed_rows = if speed { 2 * m } else { 0 };
+    let base = 7 * m + slots * (m + 1);
+    let nnz = 4 * m
+        + 3 * m * (m + 1) / 2
+        + slots * (m * (m + 1) + m + 1)
+        + if speed { m * (m + 1) } else { 0 };
     let mut colptr = Vec::with_capacity(2 * m + slots + 1);
     let mut entries: Vec<(usize, f64)> = Vec::with_capacity(nnz);
     let mut sep_start = Vec::with_capacity(2 * m);
@@ -702,6 +733,11 @@ fn build_a(m: usize, s_r: &DMatrix<f64>, dt: f64, slots: usize) -> (CscMatrix<f6
         entries.extend((j..m).map(|i| (6 * m + i, -s_r[(i, j)])));
         sep_start.push(entries.len());
         separation(j, &mut entries);
+        if speed {
+            // ṙ_l − ṙ_0 = δ Σ_{j<l} v1_j.
+            entries.extend((j..m).map(|i| (base + i, dt)));
+            entries.extend((j..m).map(|i| (base + m + i, -dt)));
+        }
         colptr.push(entries.len());
     }
     // v2 columns.
@@ -721,14 +757,23 @@ fn build_a(m: usize, s_r: &DMatrix<f64>, dt: f64, slots: usize) -> (CscMatrix<f6
         colptr.push(entries.len());
     }
     let (rowval, nzval) = entries.into_iter().unzip();
-    let a = CscMatrix::new(
-        7 * m + slots * (m + 1),
-        2 * m + slots,
-        colptr,
-        rowval,
-        nzval,
-    );
+    let a = CscMatrix::new(base + speed_rows, 2 * m + slots, colptr, rowval, nzval);
     (a, sep_start)
+}
+
+/// Writes the bounds of the radial speed rows (2M entries of b, none without them):
+/// |ṙ_l| ≤ rdot_max, relaxed while the UAV is faster than that to what braking at 0.9 v1_max
+/// from ṙ_0 reaches by step l, so that the QP stays feasible.
+fn fill_speed(params: &LmpcParams, own: &Polar, b: &mut [f64]) {
+    if b.is_empty() {
+        return;
+    }
+    let m = params.horizon;
+    for i in 0..m {
+        let reach = -0.9 * (i + 1) as f64 * params.dt * params.v1_max;
+        b[i] = (params.rdot_max - own.rdot).max(reach);
+        b[m + i] = (params.rdot_max + own.rdot).max(reach);
+    }
 }
 
 /// Writes q and b for one input (see [`Lmpc`]'s doc for the QP).
@@ -1140,6 +1185,75 @@ mod tests {
         assert_eq!(out.v[1], -params.v2_max);
         // And the solver updated in place recovers.
         assert!(lmpc.solve(&input).status.is_usable());
+    }
+
+    #[test]
+    fn the_radial_speed_bound_holds_and_stays_feasible_when_exceeded() {
+        let params = LmpcParams {
+            r_d: 20.0,
+            d_min: 0.8,
+            rdot_max: 0.5,
+            ..LmpcParams::default()
+        };
+        let mut lmpc = Lmpc::new(params).expect("valid");
+        // 5 m outside R_D at rest: unbounded, it would accelerate inwards at v1_max.
+        let input = LmpcInput {
+            own: Polar {
+                r: 25.0,
+                rdot: 0.0,
+                phi: 0.3,
+                phidot: 0.05,
+            },
+            d_lead: TAU / 100.0,
+            d_lag: TAU / 100.0,
+        };
+        let rdot_l = |rdot0: f64, v1: &[f64]| {
+            v1.iter()
+                .scan(rdot0, |v, a| {
+                    *v += a * params.dt;
+                    Some(*v)
+                })
+                .collect::<Vec<_>>()
+        };
+        for rdot in [0.0, -0.45, -1.0, 1.0] {
+            let input = LmpcInput {
+                own: Polar { rdot, ..input.own },
+                ..input
+            };
+            let out = lmpc.solve(&input);
+            assert!(out.status.is_usable(), "ṙ_0 = {rdot}: {out:?}");
+            let (v1, _) = lmpc.horizon_inputs();
+            for (l, v) in rdot_l(rdot, v1).into_iter().enumerate() {
+                // Within the bound, or braking towards it at 0.9 v1_max.
+                let reach = (rdot.abs() - 0.9 * (l + 1) as f64 * params.dt * params.v1_max)
+                    .max(params.rdot_max);
+                assert!(v.abs() <= reach + 1e-6, "ṙ_0 = {rdot}: ṙ_{} = {v}", l + 1);
+            }
+        }
+        // Without the bound the same state plans past it.
+        let mut free = Lmpc::new(LmpcParams {
+            rdot_max: f64::INFINITY,
+            ..params
+        })
+        .expect("valid");
+        let input = LmpcInput {
+            own: Polar {
+                rdot: -0.45,
+                ..input.own
+            },
+            ..input
+        };
+        assert!(free.solve(&input).status.is_usable());
+        let fastest = rdot_l(-0.45, free.horizon_inputs().0)
+            .into_iter()
+            .fold(0.0, |m: f64, v| m.max(v.abs()));
+        assert!(fastest > 0.6, "{fastest}");
+        // A bound <= 0 is refused.
+        assert!(Lmpc::new(LmpcParams {
+            rdot_max: 0.0,
+            ..params
+        })
+        .is_err());
     }
 
     /// The cost of the input sequences, by a rollout written straight from the paper's terms:

@@ -552,6 +552,10 @@ pub struct Controller {
     /// pair that comes closer (`near_miss`). Unset: [`Vehicle::default_d_min`] of the plant's
     /// vehicle, filled in when the scenario is loaded; 0 turns separation off.
     pub d_min: Option<f64>,
+    /// Bound on the radial speed |ṙ| over the LMPC's horizon, m/s (docs/ARCHITECTURE.md §4.3).
+    /// Unset: none. A swarm scattered far from R_D otherwise closes radially faster than its
+    /// UAVs can brake within the horizon.
+    pub rdot_max: Option<f64>,
     /// The model the agents linearise (by default the same as the plant's).
     pub model: QballConstants,
     /// The NMPC's iteration scheme.
@@ -771,6 +775,7 @@ impl Default for Controller {
             phidot_max: 0.5,
             r_safe: 0.3,
             d_min: None,
+            rdot_max: None,
             model: QballConstants::default(),
             nmpc: NmpcSettings::default(),
         }
@@ -1123,7 +1128,11 @@ fn insert_at<'p>(
 }
 
 /// Keys whose default is unset (so the serialised defaults leave them out).
-const UNSET_BY_DEFAULT: &[&str] = &["swarm.gamma_recovery", "controller.d_min"];
+const UNSET_BY_DEFAULT: &[&str] = &[
+    "swarm.gamma_recovery",
+    "controller.d_min",
+    "controller.rdot_max",
+];
 
 /// Every dotted key of the format, from the serialised defaults and [`UNSET_BY_DEFAULT`].
 pub fn known_keys() -> Vec<String> {
@@ -1536,6 +1545,9 @@ fn validate_controller(c: &Controller, rate_hz: f64) -> Result<(), Invalid> {
     non_negative("controller.r_safe", c.r_safe)?;
     if let Some(d) = c.d_min {
         non_negative("controller.d_min", d)?;
+    }
+    if let Some(v) = c.rdot_max {
+        positive("controller.rdot_max", v)?;
     }
     check(
         c.nmpc.max_iterations >= 1 && c.nmpc.max_iterations <= 1000,

@@ -8,7 +8,7 @@ use std::time::Instant;
 use encircle_agents::agent::{lmpc_params, nmpc_params};
 use encircle_agents::geometry::{polar, Neighbours, Ring};
 use encircle_agents::lmpc::{feedback_linearise, Lmpc, LmpcInput, LmpcParams, SolveStatus};
-use encircle_agents::nmpc::{Nmpc, NmpcInput, NmpcParams, SqpMode};
+use encircle_agents::nmpc::{Nmpc, NmpcError, NmpcInput, NmpcOutput, NmpcParams, SqpMode};
 use encircle_agents::separation::{gather_near, Near};
 use encircle_plant::plant::Vehicles;
 use encircle_runtime::msg::{Setpoint, SwarmState, TargetState, UavState, MAX_UAVS};
@@ -98,8 +98,9 @@ pub fn lmpc(path: Option<PathBuf>, seconds: f64) -> ExitCode {
     ExitCode::SUCCESS
 }
 
-/// The NMPC's real-time iteration flies; a full SQP under its budget, and the real-time
-/// iteration without separation (`d_min = 0`), solve the same releases alongside.
+/// The NMPC's real-time iteration as the agents solve it flies; the real-time iteration with
+/// separation rows at every release, a full SQP under its budget, and the real-time iteration
+/// without separation (`d_min = 0`) solve the same releases alongside.
 pub fn nmpc(path: Option<PathBuf>, seconds: f64) -> ExitCode {
     let path = path.unwrap_or_else(|| {
         encircle_tools::shipped_scenario("paper-nmpc.toml")
@@ -109,37 +110,13 @@ pub fn nmpc(path: Option<PathBuf>, seconds: f64) -> ExitCode {
         Ok(s) => s,
         Err(code) => return code,
     };
-    let rti_params = nmpc_params(&scenario);
-    let full_params = NmpcParams {
-        mode: SqpMode::Full {
-            max_iterations: scenario.controller.nmpc.max_iterations,
-        },
-        ..rti_params
+    let [mut rti, mut full, plain, sep_rows, mut none] = match nmpc_solvers(&scenario) {
+        Ok(s) => s,
+        Err(e) => return bad_input(e),
     };
-    let plain_params = NmpcParams {
-        d_min: 0.0,
-        ..rti_params
-    };
-    let n = scenario.swarm.n;
-    let solvers = |p: NmpcParams| (0..n).map(|_| Nmpc::new(p)).collect::<Result<Vec<_>, _>>();
-    let built = [
-        rti_params,
-        full_params,
-        plain_params,
-        rti_params,
-        plain_params,
-    ]
-    .map(solvers);
-    let [mut rti, mut full, mut plain, mut agent, mut none] = match built {
-        [Ok(a), Ok(b), Ok(c), Ok(d), Ok(e)] => [a, b, c, d, e],
-        [Err(e), ..] | [_, Err(e), ..] | [_, _, Err(e), ..] | [.., Err(e), _] | [.., Err(e)] => {
-            return bad_input(e)
-        }
-    };
+    let mut agent = AgentNmpc::new(plain, sep_rows);
     let mut h = [(); 4].map(|_| histogram());
     let (mut out_of_time, mut releases) = (0u64, 0u64);
-    // `none` flies alongside on its own plan, never given one: the NMPC without separation.
-    let mut last_plain = vec![false; n];
     let mut sep = SeparationCount::default();
     let release = |i: usize, u: &UavState, t: &TargetState, nb: &Neighbours, near: &Near| {
         let input = NmpcInput {
@@ -149,29 +126,14 @@ pub fn nmpc(path: Option<PathBuf>, seconds: f64) -> ExitCode {
             d_lag: nb.d_lag,
         };
         let [h_agent, h_rti, h_full, h_none] = &mut h;
+        // `none` flies alongside on its own plan: the NMPC without separation.
         time_one(|| none[i].solve(&input), h_none);
         let (a, b) = time_both(
             || rti[i].solve_with(&input, near),
             || full[i].solve_with(&input, near),
             [h_rti, h_full],
         );
-        // The agents' choice (agents/src/agent.rs, `Pair`): rows only with a UAV near, the
-        // plan handed over at a switch. Timed on its own solver, so the others keep theirs.
-        let use_plain = near.is_empty();
-        if use_plain != last_plain[i] {
-            let (to, from) = if use_plain {
-                (&mut plain[i], &agent[i])
-            } else {
-                (&mut agent[i], &plain[i])
-            };
-            to.adopt_plan(from);
-            last_plain[i] = use_plain;
-        }
-        let flown = if use_plain {
-            time_one(|| plain[i].solve(&input), h_agent)
-        } else {
-            time_one(|| agent[i].solve_with(&input, near), h_agent)
-        };
+        let flown = agent.solve(i, &input, near, h_agent);
         out_of_time += u64::from(b.status == SolveStatus::MaxTime);
         releases += 1;
         sep.add(near, a.slack);
@@ -179,6 +141,7 @@ pub fn nmpc(path: Option<PathBuf>, seconds: f64) -> ExitCode {
     };
     fly(&scenario, release, |_, _, held| held);
     let [agent, rti, full, no_sep] = h.map(|h| h.summary());
+    let n = scenario.swarm.n;
     table(
         &format!(
             "NMPC solve time, {} ({n} UAVs, {seconds} s, d_min = {} m), µs:",
@@ -200,6 +163,71 @@ pub fn nmpc(path: Option<PathBuf>, seconds: f64) -> ExitCode {
     );
     sep.print(releases, &agent, &rti, &no_sep);
     ExitCode::SUCCESS
+}
+
+/// One NMPC per UAV for each of: the real-time iteration, the full SQP, the real-time
+/// iteration without separation rows (for the agents' choice), with them (likewise), and
+/// without them again (flown alongside, never handed a plan).
+fn nmpc_solvers(scenario: &Scenario) -> Result<[Vec<Nmpc>; 5], NmpcError> {
+    let rti = nmpc_params(scenario);
+    let full = NmpcParams {
+        mode: SqpMode::Full {
+            max_iterations: scenario.controller.nmpc.max_iterations,
+        },
+        ..rti
+    };
+    let plain = NmpcParams { d_min: 0.0, ..rti };
+    let n = scenario.swarm.n;
+    let solvers = |p: NmpcParams| (0..n).map(|_| Nmpc::new(p)).collect::<Result<Vec<_>, _>>();
+    Ok([
+        solvers(rti)?,
+        solvers(full)?,
+        solvers(plain)?,
+        solvers(rti)?,
+        solvers(plain)?,
+    ])
+}
+
+/// The agents' choice (agents/src/agent.rs, `Pair`): separation rows only at a release with a
+/// UAV near, the plan handed over at a switch.
+struct AgentNmpc {
+    plain: Vec<Nmpc>,
+    rows: Vec<Nmpc>,
+    last_plain: Vec<bool>,
+}
+
+impl AgentNmpc {
+    fn new(plain: Vec<Nmpc>, rows: Vec<Nmpc>) -> Self {
+        let n = plain.len();
+        Self {
+            plain,
+            rows,
+            last_plain: vec![false; n],
+        }
+    }
+
+    fn solve(
+        &mut self,
+        i: usize,
+        input: &NmpcInput,
+        near: &Near,
+        h: &mut LatencyHistogram,
+    ) -> NmpcOutput {
+        let use_plain = near.is_empty();
+        if use_plain != self.last_plain[i] {
+            if use_plain {
+                self.plain[i].adopt_plan(&self.rows[i]);
+            } else {
+                self.rows[i].adopt_plan(&self.plain[i]);
+            }
+            self.last_plain[i] = use_plain;
+        }
+        if use_plain {
+            time_one(|| self.plain[i].solve(input), h)
+        } else {
+            time_one(|| self.rows[i].solve_with(input, near), h)
+        }
+    }
 }
 
 /// How often the separation constraint had UAVs to keep apart from, and how often it bound.

@@ -16,7 +16,7 @@ use clarabel::algebra::CscMatrix;
 use clarabel::solver::{DefaultSettings, DefaultSolver, IPSolver, SupportedConeT};
 
 use crate::geometry::adaptive_phi_d;
-use crate::separation::{Near, MAX_NEAR, SLACK_WEIGHT};
+use crate::separation::{Near, Other, MAX_NEAR, SLACK_WEIGHT};
 
 use crate::lmpc::qp_status;
 /// The controllers' one solver status (see [`Nmpc::solve`] for when the NMPC reports each).
@@ -294,7 +294,7 @@ fn unicycle_step_jacobian(p: [f64; 4], u: [f64; 2], h: f64) -> ([f64; 4], [f64; 
 ///   turn (radius v_min/w_max = 0.2 m) passes within 0.2 m, and the QP becomes infeasible;
 /// - with d_min > 0, 7M + 1 + kM + i (slot k of [`MAX_NEAR`], step l = i + 1): a separating
 ///   half-plane from the near UAV k, n_l·(p̄_l + S_l z − q_l) + σ_k ≥ d_min, where q_l is that
-///   UAV predicted at φ_D about the (predicted) target at its current radius and n_l the unit
+///   UAV predicted at its own current ṙ and φ̇ about the (predicted) target and n_l the unit
 ///   vector from q_l to the nominal p̄_l. σ_k ≥ 0 (rows 7M + 1 + KM + k) is slot k's slack (a
 ///   variable after Δu) with
 ///   cost [`SLACK_WEIGHT`] σ_k, an exact L1 penalty: the QP is always feasible. An unused slot
@@ -729,9 +729,8 @@ impl Buffers {
                     continue;
                 };
                 let l = i + 1;
-                let (s, c) = (params.phi_d * l as f64 * params.dt).sin_cos();
                 let tp = self.target_path[l];
-                let q = [tp[0] + c * o.dx - s * o.dy, tp[1] + s * o.dx + c * o.dy];
+                let q = predict_other(&o, [tp[0], tp[1]], l as f64 * params.dt);
                 let p = self.p_bar[l];
                 let (ex, ey) = (p[0] - q[0], p[1] - q[1]);
                 let dist = ex.hypot(ey);
@@ -1209,6 +1208,19 @@ fn validate_orbit(p: &NmpcParams) -> Result<(), NmpcError> {
         "finite with |phi_d| < bounds.w_max and r_d·|phi_d| in [bounds.v_min, bounds.v_max] \
          (rad/s), so that the orbit is allowed",
     )
+}
+
+/// Where the near UAV `o` is `t` s after the release, about the target's predicted position
+/// `tp`: its radius and angle about the target carried on at its own current ṙ and φ̇. A
+/// neighbour moving across the circle (on its way to the formation, or round another) is where
+/// its own motion takes it, not where the formation's φ_D would. On a unicycle collision course
+/// (tests/tests/separation.rs) the φ_D prediction let the pair come to 0.788 m of d_min = 0.8 m;
+/// this one keeps 0.808 m.
+fn predict_other(o: &Other, tp: [f64; 2], t: f64) -> [f64; 2] {
+    let p = &o.polar;
+    let r = (p.r + p.rdot * t).max(0.0);
+    let (s, c) = (p.phi + p.phidot * t).sin_cos();
+    [tp[0] + r * c, tp[1] + r * s]
 }
 
 #[cfg(test)]

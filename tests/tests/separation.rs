@@ -143,6 +143,44 @@ fn the_collision_course_meets_without_separation_and_keeps_d_min_with_it() {
     assert!(c.final_gap_err < 1e-2, "{c:?}");
 }
 
+/// The collision course flown by the NMPC on unicycles: UAVs 0 and 1 on the same ray at 2.5 m
+/// and 1.0 m, every vehicle heading −π/2 at the start.
+const UNICYCLE_COURSE: [&str; 8] = [
+    "--set",
+    "controller.kind=nmpc",
+    "--set",
+    "plant.vehicle=unicycle",
+    "--set",
+    "plant.initial=[[0.0, 2.5], [0.0, 1.0], [0.0, -1.5]]",
+    "--set",
+    "plant.unicycle.initial_heading=-1.5708",
+];
+
+#[test]
+fn the_nmpc_keeps_d_min_on_a_unicycle_collision_course() {
+    let closest = |tag: &str, extra: &[&str]| {
+        let mut args = UNICYCLE_COURSE.to_vec();
+        args.extend_from_slice(extra);
+        let (data, settle) = collision_course(tag, &args);
+        let min = closest_per_tick(&data, 10.0)
+            .iter()
+            .map(|c| c.0)
+            .fold(f64::INFINITY, f64::min);
+        (min, settle, data)
+    };
+    let (free, _, _) = closest("ccn0", &["--set", "controller.d_min=0"]);
+    let (kept, settle, data) = closest("ccn1", &[]);
+    eprintln!("unicycle course: closest {free:.3} m without separation, {kept:.3} m with it");
+    assert!(
+        free < D_MIN,
+        "the course must be a collision course: {free} m"
+    );
+    assert!(kept >= D_MIN, "{kept} m");
+    assert!(settle.is_some(), "the formation must still settle");
+    let c = convergence(&data, 1.5, 0.15);
+    assert!(c.final_gap_err < 5e-2, "{c:?}");
+}
+
 #[test]
 fn separation_leaves_the_paper_case_alone() {
     let settle = |extra: &[&str]| {

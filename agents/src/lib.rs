@@ -9,6 +9,7 @@
 pub mod agent;
 mod delay;
 pub mod geometry;
+pub mod liveness;
 pub mod lmpc;
 pub mod nmpc;
 mod pool;

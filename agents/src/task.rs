@@ -49,6 +49,7 @@ use crate::agent::{Controller, ControllerError, SortedSwarm, StateView};
 use crate::delay::DelayLine;
 use crate::lmpc::LmpcError;
 use crate::nmpc::NmpcError;
+use crate::liveness::Notices;
 use crate::pool::{self, Pool, Share};
 
 /// The UAVs one agent process controls.
@@ -414,12 +415,15 @@ struct Task {
     tick_ns: u64,
     accepted_tick: Option<u64>,
     hostile: Rejections,
+    /// Why an own UAV is not live, said once per reason ([`crate::liveness`]).
+    notices: Notices,
     error: Option<AgentError>,
 }
 
 impl Task {
     fn new(scenario: &Scenario, domain: &Domain, team: &Team) -> Self {
         let uavs = team.uavs();
+        let team_size = uavs.len();
         Self {
             team: team.clone(),
             first: uavs.start,
@@ -436,6 +440,7 @@ impl Task {
             tick_ns: scenario.tick_ns(),
             accepted_tick: None,
             hostile: Rejections::default(),
+            notices: Notices::new(team_size),
             error: None,
         }
     }
@@ -496,11 +501,25 @@ impl Task {
         };
         let stepped = pool.step(&tick, |sp| self.send(ports, sp, report));
         self.injected.clear();
+        // After the setpoints are out: the log line is not in the deadline.
+        self.say_why_not_live(&view);
         // Every worker is done with the sample and the sort: both may go now.
         drop(sample);
         match stepped {
             Ok(()) => Some(Flow::Continue),
             Err(pool::WorkerLost) => Some(self.fail(AgentError::WorkerLost)),
+        }
+    }
+
+    /// Logs, once per reason and UAV, why an own UAV's state is unusable: its agent then holds
+    /// or skips, which a bench's plant would otherwise never learn.
+    fn say_why_not_live(&mut self, view: &StateView<'_>) {
+        for (j, i) in self.team.uavs().enumerate() {
+            let Some(u) = view.uavs.get(i) else { continue };
+            if let Some(why) = self.notices.first(j, u, view.tick) {
+                let tick = view.tick;
+                tracing::warn!(uav = i, tick, "UAV {i} is not live: {}; its agent holds its last command (or skips) until it is", why.explain());
+            }
         }
     }
 

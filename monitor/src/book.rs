@@ -35,6 +35,8 @@ pub struct Book {
     n: usize,
     tick_ns: u64,
     tick_s: f64,
+    /// The control period, s.
+    control_s: f64,
     /// No state sample for this long (wall ns) means the plant is lost.
     lost_after_ns: u64,
     contract: Contract,
@@ -97,6 +99,7 @@ impl Book {
             n,
             tick_ns,
             tick_s: scenario.tick_s(),
+            control_s: scenario.tick_s() * scenario.ticks_per_control() as f64,
             lost_after_ns: ((scenario.timing.setpoint_timeout + wait) * 1e9) as u64,
             contract,
             metrics: FormationMetrics::new(n, scenario.swarm.r_d, scenario.swarm.phi_d),
@@ -340,7 +343,10 @@ impl Book {
         let results = self.metrics.results();
         let gaps_settle_s = gaps_settle(&results);
         let timing = self.deadlines.summary();
-        let violations = timing.violations(&self.contract, self.tick_s);
+        let mut violations = timing.violations(&self.contract, self.tick_s);
+        let ran_s = (self.metrics.started()).map_or(0.0, |t0| self.metrics.last_t - t0);
+        let warnings = silent_agents(&timing, ran_s, self.control_s);
+        violations.extend(warnings.iter().cloned());
         let faults = self.faults.reports();
         // Setpoints are taken after the states they answer; list the reactions in sim time.
         let mut reactions = std::mem::take(&mut self.faults.reactions);
@@ -375,8 +381,33 @@ impl Book {
             plant_silences: self.plant_silences,
             timing,
             violations,
+            warnings,
         }
     }
+}
+
+/// The agents that made no MPC release although the tactic ran for `ran_s` (at least two
+/// control periods of `control_s`): each answered only with holds or skips, which a plant that
+/// omits `ACTIVE` or stamps the wrong tick causes, or never answered at all. One line for a
+/// swarm where no agent made one.
+fn silent_agents(timing: &TimingSummary, ran_s: f64, control_s: f64) -> Vec<String> {
+    if ran_s < 2.0 * control_s {
+        return Vec::new();
+    }
+    let silent: Vec<usize> = (timing.agents.iter())
+        .filter(|a| a.mpc.releases == 0)
+        .map(|a| a.uav)
+        .collect();
+    let hint = "is its UAV live in the plant's samples (ACTIVE set, stamp_tick = tick, not \
+                REMOVED)? the agent's log names the reason";
+    if !silent.is_empty() && silent.len() == timing.agents.len() {
+        return vec![format!(
+            "no agent made an MPC release in {ran_s:.1} s of tactic: {hint}"
+        )];
+    }
+    (silent.iter())
+        .map(|i| format!("agent {i}: no MPC release in {ran_s:.1} s of tactic: {hint}"))
+        .collect()
 }
 
 /// A reaction of the monitor about the plant, at sim time `t_ns` and tick `tick`.

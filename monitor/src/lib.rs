@@ -82,6 +82,9 @@ fn exit_status(args: &Options, summary: &Summary) -> ExitCode {
             return ExitCode::FAILURE;
         }
     }
+    for w in &summary.warnings {
+        eprintln!("warning: monitor: {w}");
+    }
     if args.contract.check && !summary.violations.is_empty() {
         eprintln!("encircle monitor: the timing contract did not hold:");
         for v in &summary.violations {

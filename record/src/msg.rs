@@ -737,6 +737,10 @@ pub struct Summary {
     pub timing: TimingSummary,
     /// How the run broke the checked timing contract; empty when it held.
     pub violations: Vec<String>,
+    /// What looks wrong with the run whether or not it is checked (an agent that never made an
+    /// MPC release: docs/PROTOCOL.md); also in `violations`.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub warnings: Vec<String>,
 }
 
 fn started_at_zero() -> Option<f64> {

@@ -66,6 +66,12 @@ impl RunDir {
             .ok()
     }
 
+    /// How many state subscribers the plant waits for before its first tick (decimal text),
+    /// written by the launcher for an external plant (docs/PROTOCOL.md).
+    pub fn expected_subscribers(&self) -> PathBuf {
+        self.root.join("expect_subscribers")
+    }
+
     /// A file of the run's own that the contract does not name (a bench's socket, say).
     pub fn file(&self, name: &str) -> PathBuf {
         self.root.join(name)

@@ -324,6 +324,10 @@ pub struct Swarm {
     pub agents_per_process: usize,
     /// Worker threads of each agent host.
     pub agent_threads: usize,
+    /// UAVs whose agent is the bench's own (docs/PROTOCOL.md): `encircle run` starts no agent
+    /// for them and the plant waits for the bench's, as for any agent.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub external_agents: Vec<usize>,
 }
 
 impl Swarm {
@@ -433,6 +437,10 @@ pub struct Plant {
     pub scatter: Scatter,
     /// The rotors' downwash of each vehicle on its neighbours (off unless `strength > 0`).
     pub wash: Wash,
+    /// The plant is the bench's own (a bridge to real vehicles or its simulator,
+    /// docs/PROTOCOL.md): `encircle run` starts every other process and waits for it.
+    #[serde(skip_serializing_if = "std::ops::Not::not")]
+    pub external: bool,
 }
 
 /// `[plant.wash]`: the disturbance the rotors of each vehicle put on the others (the noise of
@@ -741,6 +749,7 @@ impl Default for Swarm {
             gamma_recovery: None,
             agents_per_process: 1,
             agent_threads: 2,
+            external_agents: Vec::new(),
         }
     }
 }
@@ -757,6 +766,7 @@ impl Default for Plant {
             mass: 1.4,
             scatter: Scatter::default(),
             wash: Wash::default(),
+            external: false,
         }
     }
 }
@@ -1127,11 +1137,13 @@ fn insert_at<'p>(
     Ok(())
 }
 
-/// Keys whose default is unset (so the serialised defaults leave them out).
+/// Keys whose default is unset or off (so the serialised defaults leave them out).
 const UNSET_BY_DEFAULT: &[&str] = &[
     "swarm.gamma_recovery",
     "controller.d_min",
     "controller.rdot_max",
+    "plant.external",
+    "swarm.external_agents",
 ];
 
 /// Every dotted key of the format, from the serialised defaults and [`UNSET_BY_DEFAULT`].
@@ -1392,7 +1404,45 @@ fn validate(s: &Scenario) -> Result<(), Invalid> {
     for (i, f) in s.fault.iter().enumerate() {
         validate_fault(s, i, f)?;
     }
-    validate_deploy(s)
+    validate_deploy(s)?;
+    validate_external(s)
+}
+
+/// `[plant] external` and `[swarm] external_agents`: UAVs that exist, once each; one process
+/// per UAV (a host's range cannot leave one out); no link (its far side would need the bench's
+/// processes too); no fault that kills a process the launcher did not start.
+fn validate_external(s: &Scenario) -> Result<(), Invalid> {
+    let ext = &s.swarm.external_agents;
+    let key = "swarm.external_agents";
+    for (i, &u) in ext.iter().enumerate() {
+        check(u < s.swarm.n, key, || {
+            format!("[{i}] = {u} names a UAV that does not exist: allowed 0..{}", s.swarm.n)
+        })?;
+        check(!ext[..i].contains(&u), key, || format!("[{i}] = {u} is listed twice"))?;
+    }
+    let external = s.plant.external || !ext.is_empty();
+    let key = if s.plant.external { "plant.external" } else { key };
+    check(!external || s.swarm.agents_per_process == 1 || ext.is_empty(), key, || {
+        "needs swarm.agents_per_process = 1".into()
+    })?;
+    check(!external || !s.deploy.is_split(), key, || {
+        "cannot be combined with a link (deploy.far_agents)".into()
+    })?;
+    for (i, f) in s.fault.iter().enumerate() {
+        let kills_external = match (f.kind, f.uav) {
+            (FaultKind::PlantCrash, _) => s.plant.external,
+            (FaultKind::AgentCrash | FaultKind::AgentStall, UavSelect::One(u)) => ext.contains(&u),
+            _ => false,
+        };
+        check(!kills_external, &format!("fault[{i}].kind"), || {
+            format!(
+                "{:?} hits a process of the bench's own, which the launcher did not start",
+                f.kind
+            )
+            .to_lowercase()
+        })?;
+    }
+    Ok(())
 }
 
 /// `[swarm]`: N within the message arrays, the formation's objectives, the process layout.
@@ -2232,6 +2282,41 @@ mod tests {
             .load()
             .unwrap_err();
         assert!(e.to_string().contains("realtime"), "{e}");
+    }
+
+    #[test]
+    fn an_external_plant_and_agents_are_validated_and_name_what_is_wrong() {
+        let crash = "[timing]\nmode = \"realtime\"\n[[fault]]\nat = 1.0\nkind = \"plant_crash\"\n";
+        let load_text = |text: &str, sets: &[&str]| {
+            let mut src = ScenarioSource::from_str("e.toml", text).unwrap();
+            for s in sets {
+                src.set(s).unwrap();
+            }
+            src.load()
+        };
+        let load = |sets: &[&str]| load_text("", sets);
+        let s = load(&["plant.external=true", "swarm.external_agents=[2, 0]"]).unwrap();
+        assert!(s.plant.external);
+        assert_eq!(s.swarm.external_agents, [2, 0]);
+        // Unset, they are not written into a resolved scenario.
+        let plain = ScenarioSource::resolved_toml(&load(&[]).unwrap());
+        assert!(!plain.contains("external"), "{plain}");
+        for (sets, key, says) in [
+            (&["swarm.external_agents=[3]"][..], "swarm.external_agents", "does not exist"),
+            (&["swarm.external_agents=[1, 1]"], "swarm.external_agents", "twice"),
+            (
+                &["swarm.external_agents=[1]", "swarm.agents_per_process=2"],
+                "swarm.external_agents",
+                "agents_per_process = 1",
+            ),
+        ] {
+            let e = load(sets).unwrap_err();
+            assert_eq!(e.key.as_deref(), Some(key), "{sets:?}: {e}");
+            assert!(e.to_string().contains(says), "{sets:?}: {e}");
+        }
+        let e = load_text(crash, &["plant.external=true"]).unwrap_err();
+        assert_eq!(e.key.as_deref(), Some("fault[0].kind"), "{e}");
+        assert!(e.to_string().contains("did not start"), "{e}");
     }
 
     #[test]

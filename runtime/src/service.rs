@@ -707,6 +707,53 @@ impl Domain {
         })
     }
 
+    /// A watch on who publishes the swarm's state: an external plant, for the launcher
+    /// (docs/PROTOCOL.md). It holds the service open, so that reading it never re-opens it (an
+    /// open removes dead nodes' resources, and with them the evidence of a crash).
+    pub fn state_watch(&self, node: &Node<Svc>) -> Result<StateWatch, TransportError> {
+        let (_, pubsub, _) = self.state_services(node)?;
+        Ok(StateWatch {
+            domain: self.clone(),
+            pubsub,
+        })
+    }
+
+    /// The live nodes of this domain, but `except` (a node name): the processes that still use
+    /// its files. The launcher leaves the files of a run whose bench still runs.
+    pub fn live_nodes(&self, except: &str) -> Result<Vec<Peer>, TransportError> {
+        let mut live = Vec::new();
+        self.list_nodes(|_, alive, pid, name| {
+            if alive && name != except {
+                live.push(Peer { pid, name: name.to_string(), alive });
+            }
+        })?;
+        Ok(live)
+    }
+
+    /// Every node of the domain with details: its id, whether its process lives, pid and name.
+    fn list_nodes(
+        &self,
+        mut f: impl FnMut(&iceoryx2::identifiers::UniqueNodeId, bool, u32, &str),
+    ) -> Result<(), TransportError> {
+        use iceoryx2::node::NodeView;
+        Node::<Svc>::list(&self.config, |state| {
+            let (id, details, alive) = match &state {
+                NodeState::Alive(v) => (v.id(), v.details(), true),
+                NodeState::Dead(v) => (v.id(), v.details(), false),
+                _ => return CallbackProgression::Continue,
+            };
+            if let Some(d) = details {
+                let pid = u32::try_from(d.process_id().value()).unwrap_or(0);
+                f(id, alive, pid, d.name().as_str());
+            }
+            CallbackProgression::Continue
+        })
+        .map_err(|e| TransportError::Receive {
+            service: format!("the node list of run {}", self.run_id),
+            reason: format!("{e:?}"),
+        })
+    }
+
     /// The first live node of this domain whose name `wanted` accepts: its pid and name.
     fn live_node(
         &self,
@@ -738,6 +785,50 @@ impl Domain {
     pub fn remove_dead_nodes(&self, node: &Node<Svc>) -> u64 {
         node.try_cleanup_dead_nodes().cleanups
     }
+}
+
+/// Who publishes the swarm's state (from [`Domain::state_watch`]).
+pub struct StateWatch {
+    domain: Domain,
+    pubsub: PubSubFactory<Svc, SwarmState, ()>,
+}
+
+impl StateWatch {
+    /// The process that publishes the state, if one does. A publisher whose process died
+    /// without cleaning up is reported with `alive = false` until its resources are removed; one
+    /// whose node is already gone from the list is a process that has just ended, and is not
+    /// reported.
+    pub fn publisher(&self) -> Result<Option<Peer>, TransportError> {
+        let mut owner = None;
+        self.pubsub.dynamic_config().list_publishers(|p| {
+            owner = Some(p.node_id);
+            CallbackProgression::Stop
+        });
+        let Some(owner) = owner else {
+            return Ok(None);
+        };
+        let mut found = None;
+        self.domain.list_nodes(|id, alive, pid, name| {
+            if *id == owner {
+                found = Some(Peer {
+                    pid,
+                    name: name.to_string(),
+                    alive,
+                });
+            }
+        })?;
+        Ok(found)
+    }
+}
+
+/// A process of the run seen through iceoryx2's node list.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Peer {
+    pub pid: u32,
+    /// Its node's name.
+    pub name: String,
+    /// Whether its process lives (a dead one left its resources behind).
+    pub alive: bool,
 }
 
 /// In lockstep (no safe overflow) a full reader's buffer makes the publisher retry: it yields,

@@ -186,6 +186,38 @@ pub fn run_against(run_id: &str, args: &[&str], limit: Duration) -> Output {
     l.finish(limit)
 }
 
+/// Starts `encircle ARGS` against the existing run `run_id` (a bench's process, such as `plant
+/// --domain ID …`) without waiting for it. Dropping it kills it; it leaves the run's files alone.
+pub fn start_against(run_id: &str, args: &[&str]) -> Launched {
+    let mut l = Launched::spawn(run_id, args, false);
+    l.run_id.clear();
+    l
+}
+
+/// Waits (at most 30 s) for the file `path` to exist, and returns its text.
+pub fn wait_for_file(path: &Path) -> String {
+    let deadline = Instant::now() + Duration::from_secs(30);
+    loop {
+        if let Ok(text) = std::fs::read_to_string(path) {
+            if !text.is_empty() {
+                return text;
+            }
+        }
+        assert!(Instant::now() < deadline, "{} never appeared", path.display());
+        std::thread::sleep(Duration::from_millis(10));
+    }
+}
+
+/// `encircle report RECORD --format csv`: the per-tick table of a record.
+pub fn report_csv(record: &Path) -> String {
+    let out = Command::new(encircle_bin())
+        .args(["report", &record.to_string_lossy(), "--format", "csv"])
+        .output()
+        .expect("encircle report");
+    assert!(out.status.success(), "{}", text(&out));
+    String::from_utf8(out.stdout).expect("csv is text")
+}
+
 pub fn text(o: &Output) -> String {
     format!(
         "stdout:\n{}\nstderr:\n{}",

@@ -43,9 +43,10 @@ impl RunArgs {
     }
 
     /// The scenario of a run that is already on this host: `--scenario`, else the one its
-    /// launcher left in the run directory, else the built-in one. A malformed run id is bad
-    /// input (exit status 2); a run with no directory here is an error (exit status 1), said
-    /// with `what_then` (what the caller did not do).
+    /// launcher left in the run directory. A malformed run id is bad input (exit status 2); a
+    /// run with no directory here, or none of its scenario, is an error (exit status 1), said
+    /// with `what_then` (what the caller did not do). (The built-in scenario is never guessed:
+    /// a run of another one has other services, and opening them would fail obscurely.)
     pub fn existing_run(&self, what_then: &str) -> Result<Scenario, std::process::ExitCode> {
         let id = &self.domain;
         Domain::new(id, 1, false).map_err(bad_input)?;
@@ -58,7 +59,15 @@ impl RunArgs {
             return Err(std::process::ExitCode::FAILURE);
         }
         let left = dir.scenario();
-        let path = self.scenario.clone().or(left.exists().then_some(left));
+        let path = self.scenario.clone().or(left.exists().then_some(left.clone()));
+        if path.is_none() {
+            eprintln!(
+                "error: run {id} left no scenario on this host (no {}){what_then}: give the \
+                 scenario it was started with, --scenario FILE",
+                left.display()
+            );
+            return Err(std::process::ExitCode::FAILURE);
+        }
         load_scenario(path.as_ref(), &self.set).map_err(bad_input)
     }
 }

@@ -2,7 +2,11 @@
 
 use std::process::ExitCode;
 
-use encircle_plant::{plant::PlantEnd, PlantOptions};
+use encircle_plant::{
+    plant::{PlantEnd, PlantError},
+    PlantOptions,
+};
+use encircle_runtime::service::TransportError;
 
 use encircle_tools::join::RunArgs;
 
@@ -68,7 +72,11 @@ pub fn main(args: Args) -> ExitCode {
         }
         Err(e) => {
             eprintln!("error: plant: {e}");
-            ExitCode::FAILURE
+            // Another live plant of the run (a bench's, say) is bad input: nothing was started.
+            match e {
+                PlantError::Transport(TransportError::Taken { .. }) => ExitCode::from(2),
+                _ => ExitCode::FAILURE,
+            }
         }
     }
 }

@@ -59,6 +59,13 @@ pub struct Args {
     /// starts this itself.)
     #[arg(long)]
     pub far: bool,
+    /// The plant is the bench's own (`plant.external = true`): start every other process, print
+    /// what it must connect to, and wait `timing.startup_timeout` for it (docs/PROTOCOL.md).
+    #[arg(long)]
+    pub external_plant: bool,
+    /// UAV I's agent is the bench's own (adds I to `swarm.external_agents`); repeatable.
+    #[arg(long = "external-agent", value_name = "I")]
+    pub external_agents: Vec<usize>,
 }
 
 /// A run, resolved from the command line before anything starts.
@@ -130,7 +137,12 @@ fn resolve(args: &Args) -> Result<Option<Resolved>, String> {
     if let Some(d) = args.duration {
         sets.push(format!("timing.duration={d}"));
     }
+    if args.external_plant {
+        sets.push("plant.external=true".into());
+    }
     sets.extend(args.set.iter().cloned());
+    let external = external_agents_set(args, &sets)?;
+    sets.extend(external);
     let scenario = load_scenario(args.scenario.as_ref(), &sets).map_err(|e| e.to_string())?;
     if args.print_scenario {
         print!("{}", ScenarioSource::resolved_toml(&scenario));
@@ -158,6 +170,19 @@ fn resolve(args: &Args) -> Result<Option<Resolved>, String> {
         domain,
         options,
     }))
+}
+
+/// `--external-agent I…` as a `swarm.external_agents` override that keeps the scenario's own
+/// list (and any `--set` of it): the list is loaded first, then extended.
+fn external_agents_set(args: &Args, sets: &[String]) -> Result<Option<String>, String> {
+    if args.external_agents.is_empty() {
+        return Ok(None);
+    }
+    let base = load_scenario(args.scenario.as_ref(), sets).map_err(|e| e.to_string())?;
+    let mut all = base.swarm.external_agents;
+    all.extend(args.external_agents.iter().filter(|i| !all.contains(i)).collect::<Vec<_>>());
+    let list: Vec<String> = all.iter().map(usize::to_string).collect();
+    Ok(Some(format!("swarm.external_agents=[{}]", list.join(", "))))
 }
 
 /// The one line of a run without a record summary: the plant's own report (the last plant's,
@@ -241,6 +266,9 @@ mod summary {
                 Ok(paths) => paths.iter().for_each(|p| println!("plot: {}", p.display())),
                 Err(e) => eprintln!("error: plots: {e}"),
             }
+        }
+        for w in &summary.warnings {
+            eprintln!("warning: {w}");
         }
         if args.contract.check && !summary.violations.is_empty() {
             eprintln!("encircle: the timing contract did not hold:");

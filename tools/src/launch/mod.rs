@@ -31,6 +31,7 @@
 
 pub mod events;
 pub mod exit;
+pub mod foreign;
 pub mod phase;
 pub mod plan;
 pub mod policy;
@@ -42,7 +43,7 @@ use std::time::{Duration, Instant};
 
 use encircle_runtime::scenario::{Scenario, ScenarioSource};
 use encircle_runtime::service::{
-    ControlTx, Domain, FaultRx, LifecycleRx, LifecycleTx, RunNode, StateRx,
+    ControlTx, Domain, FaultRx, LifecycleRx, LifecycleTx, RunNode, StateRx, StateWatch,
 };
 
 pub use plan::{plant_report_path, Options, Side};
@@ -66,6 +67,8 @@ pub struct Ports {
     lifecycle_rx: LifecycleRx,
     /// The far side: a state reader, to know when the near side's plant is on the link.
     far_states: Option<StateRx>,
+    /// An external plant: who publishes the state.
+    state_watch: Option<StateWatch>,
     _services: Vec<Box<dyn std::any::Any>>,
     node: RunNode,
 }
@@ -98,17 +101,42 @@ pub fn launch(
         config: &scenario.supervisor,
         record: &options.record,
         contract_broken,
+        external_plant: (scenario.plant.external)
+            .then(|| Duration::from_secs_f64(scenario.timing.startup_timeout)),
     };
     let plan = plan::plan(scenario, side, options);
-    let accounts = supervision.run(plan, |n| started_line(scenario, side, domain, n));
+    let expect = plan::expected_subscribers(scenario, side, options);
+    let expect_file = domain.run_dir().expected_subscribers();
+    std::fs::write(&expect_file, format!("{expect}\n"))
+        .map_err(|e| format!("{}: {e}", expect_file.display()))?;
+    let accounts = supervision.run(plan, |n| started_line(scenario, side, domain, n, expect));
     drop(supervision);
     drop(ports);
-    Domain::remove_files(domain.key());
+    remove_files_unless_used(domain);
     Ok(Outcome {
         wall: started.elapsed(),
         clean: accounts.clean,
         monitor_died: accounts.monitor_died,
     })
+}
+
+/// Removes the domain's files, unless a process the launcher did not start still uses them (an
+/// external plant or agent, a monitor attached by hand): those are left to `encircle clean`
+/// once it ends.
+fn remove_files_unless_used(domain: &Domain) {
+    match domain.live_nodes("") {
+        Ok(live) if !live.is_empty() => {
+            let who: Vec<String> = (live.iter())
+                .map(|p| format!("{:?} (pid {})", p.name, p.pid))
+                .collect();
+            eprintln!(
+                "encircle: leaving the run's iceoryx2 files: {} still use them \
+                 (`encircle clean` removes them once they end)",
+                who.join(", ")
+            );
+        }
+        _ => Domain::remove_files(domain.key()),
+    }
 }
 
 /// The record's folder, and the resolved scenario beside the record.
@@ -140,13 +168,23 @@ fn open_ports(scenario: &Scenario, domain: &Domain, side: &Side) -> Result<Ports
         lifecycle_tx: domain.lifecycle_tx(&node).map_err(e)?,
         lifecycle_rx: domain.lifecycle_rx(&node).map_err(e)?,
         far_states,
+        state_watch: match scenario.plant.external {
+            true => Some(domain.state_watch(&node).map_err(e)?),
+            false => None,
+        },
         _services: services,
         node,
     })
 }
 
-/// The line that says the run is up.
-fn started_line(scenario: &Scenario, side: &Side, domain: &Domain, processes: usize) -> String {
+/// The line that says the run is up; with an external plant, what the bench must connect to.
+fn started_line(
+    scenario: &Scenario,
+    side: &Side,
+    domain: &Domain,
+    processes: usize,
+    expect: usize,
+) -> String {
     let where_ = match side {
         Side::Single => String::new(),
         Side::Near(_) => format!(
@@ -155,6 +193,22 @@ fn started_line(scenario: &Scenario, side: &Side, domain: &Domain, processes: us
         ),
         Side::Far(link) => format!(", far side of a link to {}", link.connect),
     };
+    let mut bench = String::new();
+    if scenario.plant.external {
+        bench = format!(
+            "\nencircle: waiting for an external plant: publish SwarmState on {}state once {expect} \
+             subscribers are connected (scenario: {}; contract: `encircle contract --run-id {}`)",
+            domain.service_prefix(),
+            domain.run_dir().scenario().display(),
+            domain.run_id(),
+        );
+    }
+    for i in &scenario.swarm.external_agents {
+        bench += &format!(
+            "\nencircle: waiting for the bench's agent of UAV {i}: publish Setpoint on {}setpoint/{i}",
+            domain.service_prefix()
+        );
+    }
     format!(
         "encircle: run {} ({}, {} mode, N = {}, {} s){where_}: {processes} processes started",
         domain.run_id(),
@@ -162,5 +216,5 @@ fn started_line(scenario: &Scenario, side: &Side, domain: &Domain, processes: us
         scenario.timing.mode.as_str(),
         scenario.swarm.n,
         scenario.timing.duration,
-    )
+    ) + &bench
 }

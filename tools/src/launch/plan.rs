@@ -258,7 +258,8 @@ pub fn plan(scenario: &Scenario, side: &Side, o: &Options) -> Vec<ChildPlan> {
     if matches!(side, Side::Near(_)) && scenario.deploy.start_far {
         children.push(far_side(scenario, o));
     }
-    if !far {
+    // An external plant is the bench's: it is waited for, not started (launch::foreign).
+    if !far && !scenario.plant.external {
         children.push(ChildPlan {
             planned_kills: plant_kills,
             ..plant(scenario, side, o, &join)
@@ -319,6 +320,7 @@ fn agent_processes(scenario: &Scenario, far: bool) -> Vec<(Role, Vec<String>)> {
     if per <= 1 {
         (0..n)
             .filter(|&i| scenario.deploy.is_far(i) == far)
+            .filter(|i| !scenario.swarm.external_agents.contains(i))
             .map(|i| (Role::Agent(i), strings(&["agent", "--uav", &i.to_string()])))
             .collect()
     } else {
@@ -335,11 +337,18 @@ fn agent_processes(scenario: &Scenario, far: bool) -> Vec<(Role, Vec<String>)> {
     }
 }
 
-/// The plant's arguments. It waits for one state subscriber per agent process of this side, the
-/// recorder's, and the tunnel's.
-fn plant_args(scenario: &Scenario, side: &Side, o: &Options) -> Vec<String> {
+/// How many state subscribers the plant waits for before its first tick: one per agent process
+/// of this side (the bench's external agents too), the recorder's, and the tunnel's. An external
+/// plant is told the same number (docs/PROTOCOL.md).
+pub fn expected_subscribers(scenario: &Scenario, side: &Side, o: &Options) -> usize {
     let agent_procs = agent_processes(scenario, side.is_far()).len();
-    let expect = agent_procs + usize::from(!o.no_monitor) + usize::from(side.link().is_some());
+    let external = scenario.swarm.external_agents.len();
+    agent_procs + external + usize::from(!o.no_monitor) + usize::from(side.link().is_some())
+}
+
+/// The plant's arguments.
+fn plant_args(scenario: &Scenario, side: &Side, o: &Options) -> Vec<String> {
+    let expect = expected_subscribers(scenario, side, o);
     strings(&[
         "plant",
         "--expect-subscribers",
@@ -615,5 +624,20 @@ mod tests {
         for c in &p {
             assert_eq!(c.join.last().map(String::as_str), Some("--far"), "{c:?}");
         }
+    }
+
+    #[test]
+    fn an_external_plant_is_not_started_and_external_agents_are_left_to_the_bench() {
+        use Role::*;
+        let s = scenario("", &["plant.external=true"]);
+        let p = plan(&s, &Side::Single, &options());
+        assert_eq!(roles(&p), [Monitor, Agent(0), Agent(1), Agent(2)]);
+        assert_eq!(expected_subscribers(&s, &Side::Single, &options()), 4);
+        let s = scenario("", &["swarm.external_agents=[1]"]);
+        let p = plan(&s, &Side::Single, &options());
+        assert_eq!(roles(&p), [Monitor, Agent(0), Agent(2), Plant]);
+        // The plant still waits for the bench's agent 1.
+        let plant = p.last().unwrap();
+        assert_eq!(plant.args[1..3], strings(&["--expect-subscribers", "4"]));
     }
 }

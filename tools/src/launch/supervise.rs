@@ -10,6 +10,7 @@ use encircle_runtime::scenario::Supervisor;
 use encircle_runtime::service::{termination_requested, Domain};
 
 use super::events::{self, NearWatch};
+use super::foreign::{PlantEvent, PlantWatch};
 use super::exit::{classify, Exit, Status};
 use super::phase::{Action, Failure, Phase, Seen, Stage};
 use super::plan::{ChildPlan, KillTarget, Role, Side};
@@ -77,6 +78,8 @@ pub struct Supervision<'a> {
     pub record: &'a Path,
     /// The recorder's exit code for a broken timing contract.
     pub contract_broken: u8,
+    /// An external plant, and how long to wait for it (`timing.startup_timeout`).
+    pub external_plant: Option<std::time::Duration>,
 }
 
 /// The loop's state between two steps.
@@ -88,7 +91,14 @@ struct Run {
     run_over: bool,
     far_side_ready: bool,
     near: NearWatch,
+    /// The external plant, if the plant is the bench's.
+    plant: Option<PlantWatch>,
+    /// When the node list was last read for it.
+    plant_checked: Option<Instant>,
 }
+
+/// How often the launcher reads the node list for an external plant.
+const PLANT_CHECK_EVERY: std::time::Duration = std::time::Duration::from_millis(50);
 
 impl Supervision<'_> {
     /// Starts the plan's children, supervises them through the phases until every one has
@@ -106,6 +116,8 @@ impl Supervision<'_> {
             run_over: false,
             far_side_ready: false,
             near: NearWatch::new(Instant::now()),
+            plant: (self.external_plant).map(|t| PlantWatch::new(Instant::now(), t)),
+            plant_checked: None,
         };
         let started = self.start_all(&mut run, plan);
         eprintln!("{}", started_line(run.procs.len()));
@@ -196,14 +208,52 @@ impl Supervision<'_> {
         self.on_ends(run, &ended, now);
         self.restart_due(run, now);
         let agents_down = self.watch_near_side(run, now);
+        self.watch_external_plant(run, now);
+        let external_failed = run.plant.as_ref().is_some_and(PlantWatch::failed);
         Seen {
             run_over: run.run_over,
             far_side_ready: run.far_side_ready,
             agents_down,
             near_state: Some((run.near.last_state, run.near.seen_state)),
-            plant_failed: plant_failed(&run.procs),
+            plant_failed: plant_failed(&run.procs) || external_failed,
             ..Seen::default()
         }
+    }
+
+    /// An external plant: follows it through the node list (every [`PLANT_CHECK_EVERY`]), says
+    /// what changed, and ends the run when it is gone or never came, or when every child has
+    /// ended (they end on its END flag, whether or not it stays up).
+    fn watch_external_plant(&self, run: &mut Run, now: Instant) {
+        let Some(watch) = &run.plant else {
+            return;
+        };
+        if run.plant_checked.is_some_and(|t| now.duration_since(t) < PLANT_CHECK_EVERY) {
+            return;
+        }
+        run.plant_checked = Some(now);
+        let Some(state) = &self.ports.state_watch else {
+            return;
+        };
+        let publisher = match state.publisher() {
+            Ok(p) => p,
+            Err(e) => {
+                eprintln!("encircle: cannot read the node list for the external plant: {e}");
+                return;
+            }
+        };
+        let ended = run.procs.iter().filter(|p| !p.running()).count();
+        let (next, event) = watch.step(publisher.as_ref(), ended, now);
+        if let Some(event) = &event {
+            let service = format!("{}state", self.domain.service_prefix());
+            eprintln!("{}", event.line(&service));
+            if matches!(event, PlantEvent::Crashed { .. }) {
+                // Its ports go now, so that no lockstep publisher waits on its buffers.
+                self.domain.remove_dead_nodes(&self.ports.node);
+            }
+        }
+        run.accounts.clean &= !next.failed();
+        run.run_over |= next.is_over() || run.procs.iter().all(Proc::down_for_good);
+        run.plant = Some(next);
     }
 
     fn read_faults(&self, run: &mut Run) {

@@ -182,9 +182,16 @@ fn start_and_stop_without_a_live_run_fail_clearly() {
         Duration::from_secs(30),
     );
     assert_eq!(out.status.code(), Some(2), "{}", text(&out));
-    // A domain whose processes are gone (only its directory is left): no live plant.
+    // A directory without the scenario its launcher leaves: said, nothing guessed.
     let dir = encircle_runtime::paths::RunDir::new(&id);
     std::fs::create_dir_all(dir.root()).unwrap();
+    let out = run_against("", &["start", "--domain", &id], Duration::from_secs(30));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{}", text(&out));
+    assert!(err.contains("left no scenario") && err.contains("--scenario"), "{err}");
+    // A domain whose processes are gone (only its directory and scenario are left): no live
+    // plant.
+    std::fs::copy(workspace().join("scenarios/paper-lmpc.toml"), dir.scenario()).unwrap();
     let out = run_against("", &["start", "--domain", &id], Duration::from_secs(30));
     let _ = std::fs::remove_dir_all(dir.root());
     let err = String::from_utf8_lossy(&out.stderr);

@@ -3,7 +3,11 @@
 
 use std::process::ExitCode;
 
+use encircle_runtime::paths::RunDir;
+use encircle_runtime::scenario::Scenario;
+
 use encircle_tools::join::{bad_input, RunArgs};
+use encircle_tools::load_scenario;
 
 #[derive(clap::Args, Debug)]
 pub struct Args {
@@ -14,18 +18,32 @@ pub struct Args {
 }
 
 pub fn main(args: Args) -> ExitCode {
-    // A monitor started with the run's scenario may attach before the run exists; without one
-    // it reads the scenario the run's launcher left, or says that there is none.
-    let scenario = match &args.run.scenario {
-        Some(_) => args.run.load().map_err(bad_input),
-        None => args.run.existing_run(": nothing recorded"),
-    };
-    let scenario = match scenario {
+    let scenario = match attach_scenario(&args.run) {
         Ok(s) => s,
-        Err(code) => return code,
+        Err(e) => return bad_input(e),
     };
     match args.run.domain(&scenario) {
         Ok(domain) => encircle_monitor::main(&args.monitor, &scenario, &domain),
         Err(e) => bad_input(e),
     }
+}
+
+/// The scenario of a run to attach to: `--scenario`, else the one its launcher left in the
+/// run's directory, else the built-in default, saying so (a run of another scenario has other
+/// services, and opening them then fails with what differs).
+fn attach_scenario(args: &RunArgs) -> Result<Scenario, String> {
+    if args.scenario.is_some() {
+        return args.load().map_err(|e| e.to_string());
+    }
+    let left = RunDir::new(&args.domain).scenario();
+    let path = left.exists().then_some(left.clone());
+    if path.is_none() {
+        eprintln!(
+            "encircle monitor: run {} left no scenario on this host (no {}): using the built-in \
+             one; give --scenario FILE if the run was started with another",
+            args.domain,
+            left.display()
+        );
+    }
+    load_scenario(path.as_ref(), &args.set).map_err(|e| e.to_string())
 }

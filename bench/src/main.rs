@@ -9,6 +9,7 @@ use clap::{Parser, Subcommand};
 
 mod delivery;
 mod encircle;
+mod hil;
 mod hostile;
 mod link;
 mod monitor;
@@ -67,6 +68,10 @@ enum What {
     /// What the Zenoh link costs: round trips of agents across it against one beside the plant,
     /// in the same realtime runs.
     Link(link::Args),
+    /// A bench's plant against ours: realtime paper-case runs with our plant and with the
+    /// reference Python plant (`--external-plant`), alternated; plant lateness and the agents'
+    /// response times, p50/p99, medians and the ratio.
+    Hil(hil::Args),
     /// Crash hygiene: K cycles of start a run, SIGKILL a random process of it, start the next;
     /// the files left after the last clean-up, unreadable records, clean-up times.
     Soak(soak::Args),
@@ -89,6 +94,7 @@ fn main() -> ExitCode {
         What::Scaling(a) => scaling::main(a),
         What::Link(a) => link::main(a),
         What::Soak(a) => soak::main(a),
+        What::Hil(a) => hil::main(a),
         What::DeliveryReader(a) => delivery::reader_main(a),
         What::Hostile(a) => hostile::main(a),
     }

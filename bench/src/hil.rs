@@ -1,0 +1,184 @@
+//! `encircle-bench hil`: a bench's plant against ours. Realtime runs of the paper case with our
+//! plant and with the reference Python plant (`examples/python/plant.py` under
+//! `encircle run --external-plant`) alternate in one benchmark run, and are compared by what the
+//! deadline monitor measured: the plant's tick lateness (wake − ideal) and the agents' response
+//! times (state publish → setpoint publish), p50 and p99, medians over the rounds.
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitCode, Stdio};
+use std::time::{Duration, Instant};
+
+use encircle_runtime::paths::RunDir;
+
+use crate::encircle::{binary, median};
+
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    /// Realtime seconds per run.
+    #[arg(long, default_value_t = 20.0)]
+    seconds: f64,
+    /// Pairs of runs (ours, the bench's).
+    #[arg(long, default_value_t = 3)]
+    rounds: usize,
+    /// The Python with the `encircle` package and iceoryx2 installed (default: $ENCIRCLE_PYTHON,
+    /// else python3).
+    #[arg(long)]
+    python: Option<PathBuf>,
+    /// The bench's plant script.
+    #[arg(long, default_value = "examples/python/plant.py")]
+    plant: PathBuf,
+}
+
+/// What one run measured, µs: plant lateness, inner-loop and MPC response, each (p50, p99).
+#[derive(Debug, Clone, Copy)]
+struct Figures {
+    lateness: (f64, f64),
+    inner: (f64, f64),
+    mpc: (f64, f64),
+}
+
+pub fn main(args: Args) -> ExitCode {
+    let exe = match binary() {
+        Ok(e) => e,
+        Err(e) => {
+            eprintln!("error: {e}");
+            return ExitCode::FAILURE;
+        }
+    };
+    let python = (args.python.clone())
+        .or_else(|| std::env::var_os("ENCIRCLE_PYTHON").map(PathBuf::from))
+        .unwrap_or_else(|| PathBuf::from("python3"));
+    let dir = std::env::temp_dir().join(format!("encircle-bench-hil-{}", std::process::id()));
+    let _ = std::fs::create_dir_all(&dir);
+    println!(
+        "HIL plant: paper case, realtime, {} s per run, {} rounds; ours against {} {}",
+        args.seconds,
+        args.rounds,
+        python.display(),
+        args.plant.display()
+    );
+    println!(
+        "{:<8} {:>5} {:>11} {:>11} {:>11} {:>11} {:>11} {:>11}",
+        "plant", "round", "late p50", "late p99", "inner p50", "inner p99", "mpc p50", "mpc p99"
+    );
+    let mut all: [Vec<Figures>; 2] = [Vec::new(), Vec::new()];
+    for round in 0..args.rounds {
+        for (k, external) in [false, true].into_iter().enumerate() {
+            let run = Run { exe: &exe, dir: &dir, seconds: args.seconds, round };
+            let bench = external.then_some((python.as_path(), args.plant.as_path()));
+            match run.once(bench) {
+                Ok(f) => {
+                    print_row(if external { "python" } else { "ours" }, round, &f);
+                    all[k].push(f);
+                }
+                Err(e) => {
+                    eprintln!("error: round {round} ({}): {e}", if external { "python" } else { "ours" });
+                    let _ = std::fs::remove_dir_all(&dir);
+                    return ExitCode::FAILURE;
+                }
+            }
+        }
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+    print_medians(&all);
+    ExitCode::SUCCESS
+}
+
+fn print_row(name: &str, round: usize, f: &Figures) {
+    println!(
+        "{name:<8} {round:>5} {:>11.1} {:>11.1} {:>11.1} {:>11.1} {:>11.1} {:>11.1}",
+        f.lateness.0, f.lateness.1, f.inner.0, f.inner.1, f.mpc.0, f.mpc.1
+    );
+}
+
+/// Medians of each figure for both plants, and the ratio Python / ours.
+fn print_medians(all: &[Vec<Figures>; 2]) {
+    type Pick = fn(&Figures) -> f64;
+    let figures: [(&str, Pick); 6] = [
+        ("plant lateness p50", |f| f.lateness.0),
+        ("plant lateness p99", |f| f.lateness.1),
+        ("inner response p50", |f| f.inner.0),
+        ("inner response p99", |f| f.inner.1),
+        ("MPC response p50", |f| f.mpc.0),
+        ("MPC response p99", |f| f.mpc.1),
+    ];
+    println!("medians over the rounds (µs):");
+    for (name, pick) in figures {
+        let mut ours: Vec<f64> = all[0].iter().map(pick).collect();
+        let mut theirs: Vec<f64> = all[1].iter().map(pick).collect();
+        let (a, b) = (median(&mut ours), median(&mut theirs));
+        println!("  {name:<20} ours {a:>9.1}  python {b:>9.1}  ratio python / ours {:.2}", b / a);
+    }
+}
+
+/// One realtime run of the paper case.
+struct Run<'a> {
+    exe: &'a Path,
+    dir: &'a Path,
+    seconds: f64,
+    round: usize,
+}
+
+impl Run<'_> {
+    /// Runs it with our plant, or with the bench's (`python`, `script`), and reads the
+    /// monitor's figures from the summary it prints.
+    fn once(&self, bench: Option<(&Path, &Path)>) -> Result<Figures, String> {
+        let tag = if bench.is_some() { "py" } else { "rs" };
+        let id = format!("bench-hil-{}-{}-{tag}", std::process::id(), self.round);
+        let mut cmd = Command::new(self.exe);
+        cmd.args(["run", "--mode", "realtime", "--json", "--quiet", "--duration"])
+            .arg(self.seconds.to_string())
+            .args(["--run-id", &id, "--record"])
+            .arg(self.dir.join(format!("{id}.mcap")));
+        if bench.is_some() {
+            cmd.arg("--external-plant");
+        }
+        let launcher = (cmd.stdout(Stdio::piped()).stderr(Stdio::null()).env("RUST_LOG", "warn"))
+            .spawn()
+            .map_err(|e| format!("cannot start {}: {e}", self.exe.display()))?;
+        let plant = match bench {
+            Some((python, script)) => Some(start_bench_plant(python, script, &id)?),
+            None => None,
+        };
+        let out = launcher.wait_with_output().map_err(|e| e.to_string())?;
+        if let Some(mut p) = plant {
+            let _ = p.wait();
+        }
+        if !out.status.success() {
+            return Err(format!("encircle run exited with {}", out.status));
+        }
+        let summary: serde_json::Value =
+            serde_json::from_slice(&out.stdout).map_err(|e| format!("the summary: {e}"))?;
+        Ok(figures(&summary))
+    }
+}
+
+/// Starts the bench's plant once the launcher has written what it waits for.
+fn start_bench_plant(python: &Path, script: &Path, id: &str) -> Result<Child, String> {
+    let expect = RunDir::new(id).expected_subscribers();
+    let until = Instant::now() + Duration::from_secs(30);
+    while !expect.exists() {
+        if Instant::now() > until {
+            return Err(format!("{} never appeared", expect.display()));
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    Command::new(python)
+        .arg(script)
+        .args(["--run-id", id])
+        .stdout(Stdio::null())
+        .spawn()
+        .map_err(|e| format!("cannot start {} {}: {e}", python.display(), script.display()))
+}
+
+fn figures(summary: &serde_json::Value) -> Figures {
+    let pair = |v: &serde_json::Value| {
+        let us = |k: &str| v[k].as_f64().unwrap_or(f64::NAN) / 1e3;
+        (us("p50_ns"), us("p99_ns"))
+    };
+    Figures {
+        lateness: pair(&summary["timing"]["plant"]["lateness"]),
+        inner: pair(&summary["response_time_inner"]),
+        mpc: pair(&summary["response_time_mpc"]),
+    }
+}

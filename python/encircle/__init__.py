@@ -1,0 +1,30 @@
+"""Encircle's transport contract in Python: payloads, services, a reference plant and an observer.
+
+    import encircle
+    config = encircle.domain.domain("my-run")           # iceoryx2 Config of the run
+    params = encircle.ServiceParams(n=3, lockstep=True)  # every service's creation parameters
+    plant = encircle.Plant("my-run", encircle.Scenario.of_run("my-run"))
+    plant.run()
+"""
+
+from . import payloads
+from .contract import check_contract
+from . import domain
+from .domain import (ServiceParams, create_node, open_control, open_fault, open_lifecycle,
+                     open_setpoint, open_setpoint_event, open_state, prefix_for, run_dir)
+from .observer import Observer
+from .payloads import (MAX_UAVS, NO_SETPOINT, NO_UAV, PLANT, FaultCommand, FaultKind, LifecycleEvent,
+                       LifecycleKind, Setpoint, SetpointKind, SolveStatus, SwarmState, TargetState,
+                       UavState, control, flags, run_flags, setpoint_flags)
+from .plant import Plant, StartupTimeout
+from .scenario import Scenario, ScenarioError
+from .vehicles import UnsupportedScenario, Vehicles
+
+__all__ = [
+    "payloads", "check_contract", "ServiceParams", "create_node", "domain", "open_control", "open_fault",
+    "open_lifecycle", "open_setpoint", "open_setpoint_event", "open_state", "prefix_for", "run_dir",
+    "Observer", "MAX_UAVS", "NO_SETPOINT", "NO_UAV", "PLANT", "FaultCommand", "FaultKind", "LifecycleEvent",
+    "LifecycleKind", "Setpoint", "SetpointKind", "SolveStatus", "SwarmState", "TargetState", "UavState",
+    "control", "flags", "run_flags", "setpoint_flags", "Plant", "StartupTimeout", "Scenario",
+    "ScenarioError", "UnsupportedScenario", "Vehicles",
+]

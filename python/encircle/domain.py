@@ -211,3 +211,24 @@ def open_lifecycle(node, run_id: str, params: ServiceParams):
 def monotonic_ns() -> int:
     """CLOCK_MONOTONIC, ns: the clock of every `*_ns` stamp of the contract."""
     return time.clock_gettime_ns(time.CLOCK_MONOTONIC)
+
+
+def verify_services(node, run_id: str, params: ServiceParams, n_setpoints: int | None = None) -> list:
+    """Opens every service of a run that exists (a launcher made them) and compares each one's
+    static configuration with `params`; returns the differences as sentences (empty: agreement)."""
+    diffs = []
+    for s in params.all(n_setpoints):
+        if s.pattern == "event":
+            cfg = _open_event(node, run_id, s).static_config
+            have = dict(max_notifiers=cfg.max_notifiers, max_listeners=cfg.max_listeners,
+                        max_nodes=cfg.max_nodes, event_id_max_value=cfg.event_id_max_value)
+        else:
+            cfg = _open_pubsub(node, run_id, s).static_config
+            have = dict(max_publishers=cfg.max_publishers, max_subscribers=cfg.max_subscribers,
+                        max_nodes=cfg.max_nodes, subscriber_max_buffer_size=cfg.subscriber_max_buffer_size,
+                        subscriber_max_borrowed_samples=cfg.subscriber_max_borrowed_samples,
+                        history_size=cfg.history_size, safe_overflow=cfg.has_safe_overflow)
+        for k, v in have.items():
+            if getattr(s, k) != v:
+                diffs.append(f"service {s.name}: {k} is {v} in the run, {getattr(s, k)} here")
+    return diffs

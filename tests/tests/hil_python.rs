@@ -1,0 +1,422 @@
+//! A hardware-in-the-loop bench in Python (issue 13): the package in python/ and the reference
+//! plant of examples/python/plant.py, against real `encircle` processes and real iceoryx2
+//! services.
+//!
+//! - The Python plant flies the unchanged agents in lockstep to the same record as ours: the
+//!   `encircle report --format csv` tables are byte-identical (paper LMPC and NMPC cases).
+//! - In realtime it keeps the timing contract (`--check`).
+//! - The package's payload layouts and service parameters are the Rust build's.
+//!
+//! The interpreter is `ENCIRCLE_PYTHON` (default `python3`), with `iceoryx2==0.10.0`; the package
+//! is taken from the working tree (PYTHONPATH). Without iceoryx2 these tests skip loudly, except
+//! under `CI`, where that is a failure (.ci/run installs it).
+
+use std::io::Write;
+use std::path::Path;
+use std::process::{Child, Command, Output, Stdio};
+use std::sync::Mutex;
+use std::time::{Duration, Instant};
+
+use encircle_runtime::msg::{FaultCommand, LifecycleEvent, Setpoint, SwarmState, TargetState, UavState};
+use encircle_runtime::service::Domain;
+use encircle_tests::{encircle_bin, text, unique_run_id, workspace, Scratch};
+
+/// The runs here load the machine's two cores: one at a time.
+static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
+
+fn lock() -> std::sync::MutexGuard<'static, ()> {
+    ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+/// The Python interpreter with iceoryx2, or `None` (after saying so loudly) outside CI.
+fn python() -> Option<String> {
+    let py = std::env::var("ENCIRCLE_PYTHON").unwrap_or_else(|_| "python3".into());
+    let probe = py_command(&py).args(["-c", "import iceoryx2, encircle"]).output();
+    let missing = match probe {
+        Ok(o) if o.status.success() => return Some(py),
+        Ok(o) => String::from_utf8_lossy(&o.stderr).into_owned(),
+        Err(e) => format!("{py} did not start: {e}"),
+    };
+    let ci = std::env::var("CI").is_ok_and(|v| !v.is_empty() && v != "false");
+    assert!(
+        !ci,
+        "CI: {py} cannot import iceoryx2 and the encircle package (set ENCIRCLE_PYTHON to a venv \
+         with `pip install iceoryx2==0.10.0 ./python`): {missing}"
+    );
+    let _ = writeln!(
+        std::io::stderr(),
+        "\n!!!!!!!! SKIPPED: {py} cannot import iceoryx2, so the Python bench is NOT tested. Make a \
+         venv (python3 -m venv .venv && .venv/bin/pip install iceoryx2==0.10.0 ./python) and set \
+         ENCIRCLE_PYTHON=.venv/bin/python. {missing}\n"
+    );
+    None
+}
+
+/// `py` with the working tree's package first on its path.
+fn py_command(py: &str) -> Command {
+    let mut cmd = Command::new(py);
+    cmd.env("PYTHONPATH", workspace().join("python"));
+    cmd
+}
+
+/// The processes of one hand-assembled run: killed on drop, and the run's files removed.
+struct Run {
+    id: String,
+    children: Vec<(String, Child)>,
+}
+
+impl Run {
+    fn new(tag: &str) -> Self {
+        Self {
+            id: unique_run_id(tag),
+            children: Vec::new(),
+        }
+    }
+
+    fn spawn(&mut self, role: &str, mut cmd: Command) {
+        let child = cmd
+            .env("RUST_LOG", "warn")
+            .stdin(Stdio::null())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap_or_else(|e| panic!("start {role}: {e}"));
+        self.children.push((role.into(), child));
+    }
+
+    /// `encircle ARGS --domain ID --scenario F`.
+    fn encircle(&mut self, role: &str, args: &[&str], scenario: &Path) {
+        let mut cmd = Command::new(encircle_bin());
+        cmd.args(args)
+            .args(["--domain", &self.id, "--scenario"])
+            .arg(scenario);
+        self.spawn(role, cmd);
+    }
+
+    /// Waits for every process to end, at most `limit` in all; panics past it (the drop kills
+    /// them). Returns each one's role and output.
+    fn finish(&mut self, limit: Duration) -> Vec<(String, Output)> {
+        let start = Instant::now();
+        while self.children.iter_mut().any(|(_, c)| matches!(c.try_wait(), Ok(None))) {
+            assert!(start.elapsed() < limit, "run {} did not end within {limit:?}", self.id);
+            std::thread::sleep(Duration::from_millis(50));
+        }
+        self.children
+            .drain(..)
+            .map(|(role, c)| (role, c.wait_with_output().expect("output")))
+            .collect()
+    }
+}
+
+impl Drop for Run {
+    fn drop(&mut self) {
+        for (_, c) in &mut self.children {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+        Domain::remove_files(&self.id);
+    }
+}
+
+/// The resolved scenario of `encircle run SCENARIO ARGS --print-scenario`, written to `out`.
+fn resolve(scenario: &str, args: &[&str], out: &Path) {
+    let o = Command::new(encircle_bin())
+        .arg("run")
+        .arg(workspace().join(scenario))
+        .args(args)
+        .arg("--print-scenario")
+        .output()
+        .expect("encircle run --print-scenario");
+    assert!(o.status.success(), "{}", text(&o));
+    std::fs::write(out, &o.stdout).expect("write the resolved scenario");
+}
+
+/// `encircle report RECORD --format csv`.
+fn csv(record: &Path) -> String {
+    let o = Command::new(encircle_bin())
+        .arg("report")
+        .arg(record)
+        .args(["--format", "csv", "--no-plots"])
+        .output()
+        .expect("encircle report");
+    assert!(o.status.success(), "{}", text(&o));
+    String::from_utf8(o.stdout).expect("UTF-8 CSV")
+}
+
+/// Flies `scenario` (resolved at `file`) with the Python plant: the monitor recording to
+/// `record`, one agent per UAV. Returns every process's output.
+fn fly_with_python_plant(
+    py: &str,
+    tag: &str,
+    file: &Path,
+    n: usize,
+    record: &Path,
+    monitor_flags: &[&str],
+) -> Vec<(String, Output)> {
+    let mut run = Run::new(tag);
+    let mut monitor = vec!["monitor", "--quiet", "--record", record.to_str().unwrap()];
+    monitor.extend_from_slice(monitor_flags);
+    run.encircle("monitor", &monitor, file);
+    for i in 0..n {
+        run.encircle(&format!("agent {i}"), &["agent", "--uav", &i.to_string()], file);
+    }
+    let mut plant = py_command(py);
+    plant
+        .arg(workspace().join("examples/python/plant.py"))
+        .args(["--run-id", &run.id, "--scenario"])
+        .arg(file)
+        .args(["--expect-subscribers", &(n + 1).to_string()]);
+    run.spawn("python plant", plant);
+    run.finish(Duration::from_secs(600))
+}
+
+fn assert_all_succeeded(outputs: &[(String, Output)]) {
+    for (role, o) in outputs {
+        assert!(o.status.success(), "{role}: {}", text(o));
+    }
+}
+
+fn python_plant_report(outputs: &[(String, Output)]) -> String {
+    let (_, o) = outputs.iter().find(|(r, _)| r == "python plant").expect("the plant");
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+/// The same scenario, in lockstep for `seconds`, with our plant and with the Python one: the
+/// report's per-tick tables must be the same bytes.
+fn conformance(scenario: &str, seconds: &str) {
+    let Some(py) = python() else { return };
+    let _guard = lock();
+    let scratch = Scratch::new("hilpy");
+    let file = scratch.path("resolved.toml");
+    let args = ["--mode", "lockstep", "--duration", seconds];
+    resolve(scenario, &args, &file);
+    let ours = scratch.path("ours.mcap");
+    let id = unique_run_id("hilpy-ours");
+    let o = Command::new(encircle_bin())
+        .arg("run")
+        .arg(&file)
+        .args(["--quiet", "--run-id", &id, "--record"])
+        .arg(&ours)
+        .output()
+        .expect("encircle run");
+    Domain::remove_files(&id);
+    assert!(o.status.success(), "{}", text(&o));
+
+    let theirs = scratch.path("python.mcap");
+    let outputs = fly_with_python_plant(&py, "hilpy", &file, 3, &theirs, &[]);
+    assert_all_succeeded(&outputs);
+    eprintln!("{}", python_plant_report(&outputs));
+    let (a, b) = (csv(&ours), csv(&theirs));
+    assert!(a.lines().count() > 100, "a table of every tick: {}", &a[..a.len().min(500)]);
+    if a != b {
+        let first = a.lines().zip(b.lines()).position(|(x, y)| x != y);
+        panic!(
+            "the tables differ (ours {} lines, Python {}), first at line {first:?}:\n{:?}\n{:?}",
+            a.lines().count(),
+            b.lines().count(),
+            first.and_then(|i| a.lines().nth(i)),
+            first.and_then(|i| b.lines().nth(i)),
+        );
+    }
+}
+
+#[test]
+fn the_python_plant_flies_the_paper_lmpc_case_to_the_same_record_as_ours() {
+    conformance("scenarios/paper-lmpc.toml", "30");
+}
+
+#[test]
+fn the_python_plant_flies_the_paper_nmpc_case_to_the_same_record_as_ours() {
+    conformance("scenarios/paper-nmpc.toml", "30");
+}
+
+#[test]
+fn the_python_plant_keeps_the_timing_contract_in_realtime() {
+    let Some(py) = python() else { return };
+    let _guard = lock();
+    let scratch = Scratch::new("hilpy-rt");
+    let file = scratch.path("resolved.toml");
+    resolve(
+        "scenarios/paper-lmpc.toml",
+        &["--mode", "realtime", "--duration", "20"],
+        &file,
+    );
+    let record = scratch.path("rt.mcap");
+    let outputs = fly_with_python_plant(&py, "hilpy-rt", &file, 3, &record, &["--check"]);
+    assert_all_succeeded(&outputs);
+    eprintln!("{}", python_plant_report(&outputs));
+    let table = csv(&record);
+    assert_eq!(table.lines().count(), 1 + 2001, "a row per tick, 0..=2000");
+}
+
+/// A plant made to forget `ACTIVE` (a bench's bug) publishes no UAV as active, and says it ran.
+#[test]
+fn the_python_plant_can_omit_active_for_the_diagnostic_tests() {
+    let Some(py) = python() else { return };
+    let _guard = lock();
+    let scratch = Scratch::new("hilpy-omit");
+    let file = scratch.path("resolved.toml");
+    resolve(
+        "scenarios/paper-lmpc.toml",
+        &["--mode", "realtime", "--duration", "1"],
+        &file,
+    );
+    let mut run = Run::new("hilpy-omit");
+    let mut plant = py_command(&py);
+    plant
+        .arg(workspace().join("examples/python/plant.py"))
+        .args(["--run-id", &run.id, "--omit-active", "--expect-subscribers", "1", "--scenario"])
+        .arg(&file);
+    run.spawn("python plant", plant);
+    let mut reader = py_command(&py);
+    reader.arg("-c").arg(OMIT_ACTIVE_READER).arg(&run.id).arg(&file);
+    run.spawn("reader", reader);
+    let outputs = run.finish(Duration::from_secs(60));
+    assert_all_succeeded(&outputs);
+    let (_, o) = outputs.iter().find(|(r, _)| r == "reader").unwrap();
+    let seen = String::from_utf8_lossy(&o.stdout);
+    assert!(seen.contains("samples 101 active 0 end 1"), "{}", text(o));
+}
+
+/// Counts the samples of a run and how many UAV entries carry ACTIVE.
+const OMIT_ACTIVE_READER: &str = r#"
+import sys, encircle
+obs = encircle.Observer(sys.argv[1], encircle.Scenario.load(sys.argv[2]))
+count = active = 0
+while not obs.ended and obs.wait(10.0):
+    for s in obs.states():
+        count += 1
+        active += sum(u.has(encircle.flags.ACTIVE) for u in s.active())
+print(f"samples {count} active {active} end {int(obs.ended)}")
+"#;
+
+/// The package's layouts against the Rust types' (`size_of`, `align_of`, `offset_of!`), in the
+/// JSON layout of `encircle contract --json`, through `encircle.check_contract`.
+#[test]
+fn the_python_payloads_have_the_rust_layouts() {
+    let Some(py) = python() else { return };
+    let contract = serde_json::json!({ "payloads": rust_payloads() });
+    let out = run_python(&py, CHECK_CONTRACT, &contract.to_string());
+    assert!(out.status.success(), "{}", text(&out));
+    assert_eq!(String::from_utf8_lossy(&out.stdout).trim(), "[]", "{}", text(&out));
+    // And the check does see a difference.
+    let mut wrong = contract.clone();
+    wrong["payloads"][0]["size"] = serde_json::json!(1);
+    let out = run_python(&py, CHECK_CONTRACT, &wrong.to_string());
+    assert!(String::from_utf8_lossy(&out.stdout).contains("size is 1"), "{}", text(&out));
+}
+
+const CHECK_CONTRACT: &str =
+    "import sys, json, encircle; print(json.dumps(encircle.check_contract(json.load(sys.stdin))))";
+
+fn run_python(py: &str, code: &str, stdin: &str) -> Output {
+    let mut child = py_command(py)
+        .args(["-c", code])
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("start python");
+    child
+        .stdin
+        .take()
+        .unwrap()
+        .write_all(stdin.as_bytes())
+        .expect("write stdin");
+    child.wait_with_output().expect("python output")
+}
+
+macro_rules! layout {
+    ($t:ty, $name:literal, $tn:literal, [$(($f:ident, $ft:ty, $ty:literal, $count:expr)),* $(,)?]) => {
+        serde_json::json!({
+            "name": $name,
+            "type_name": $tn,
+            "size": std::mem::size_of::<$t>(),
+            "align": std::mem::align_of::<$t>(),
+            "fields": [$(serde_json::json!({
+                "name": stringify!($f),
+                "offset": std::mem::offset_of!($t, $f),
+                "size": std::mem::size_of::<$ft>(),
+                "type": $ty,
+                "count": $count,
+            })),*],
+        })
+    };
+}
+
+fn rust_payloads() -> Vec<serde_json::Value> {
+    let mut out = vec![
+        layout!(TargetState, "TargetState", "encircle::msg::TargetState::v1", [
+            (x, f64, "f64", 1), (y, f64, "f64", 1), (vx, f64, "f64", 1), (vy, f64, "f64", 1),
+            (ax, f64, "f64", 1), (ay, f64, "f64", 1),
+        ]),
+        layout!(UavState, "UavState", "encircle::msg::UavState::v2", [
+            (x, f64, "f64", 1), (y, f64, "f64", 1), (vx, f64, "f64", 1), (vy, f64, "f64", 1),
+            (theta, f64, "f64", 1), (speed, f64, "f64", 1), (applied, [f64; 2], "f64", 2),
+            (setpoint_tick, u64, "u64", 1), (setpoint_mpc_tick, u64, "u64", 1),
+            (stamp_tick, u64, "u64", 1), (flags, u32, "u32", 1), (dropped_setpoints, u32, "u32", 1),
+        ]),
+        layout!(SwarmState, "SwarmState", "encircle::msg::SwarmState::v2", [
+            (tick, u64, "u64", 1), (t_ns, u64, "u64", 1), (wake_ns, u64, "u64", 1),
+            (publish_ns, u64, "u64", 1), (ideal_ns, u64, "u64", 1), (n, u32, "u32", 1),
+            (run_flags, u32, "u32", 1), (target, TargetState, "TargetState", 1),
+            (uavs, [UavState; 1024], "UavState", 1024),
+        ]),
+    ];
+    out.extend(message_payloads());
+    out
+}
+
+fn message_payloads() -> Vec<serde_json::Value> {
+    vec![
+        layout!(Setpoint, "Setpoint", "encircle::msg::Setpoint::v2", [
+            (uav, u32, "u32", 1), (kind, u32, "u32", 1), (reply_tick, u64, "u64", 1),
+            (seq, u64, "u64", 1), (tick, u64, "u64", 1), (mpc_tick, u64, "u64", 1),
+            (state_publish_ns, u64, "u64", 1), (release_ns, u64, "u64", 1),
+            (finish_ns, u64, "u64", 1), (publish_ns, u64, "u64", 1), (solve_ns, u64, "u64", 1),
+            (status, u32, "u32", 1), (iterations, u32, "u32", 1), (cmd, [f64; 2], "f64", 2),
+            (v, [f64; 2], "f64", 2), (phi_di, f64, "f64", 1), (input, [f64; 4], "f64", 4),
+            (lead, u32, "u32", 1), (lag, u32, "u32", 1), (absent, u32, "u32", 1),
+            (flags, u32, "u32", 1),
+        ]),
+        layout!(FaultCommand, "FaultCommand", "encircle::msg::FaultCommand::v2", [
+            (kind, u32, "u32", 1), (uav, u32, "u32", 1), (at_ns, u64, "u64", 1),
+            (duration_ns, u64, "u64", 1), (seed, u64, "u64", 1), (params, [f64; 4], "f64", 4),
+            (source, u32, "u32", 1), (_reserved, u32, "u32", 1), (sent_ns, u64, "u64", 1),
+        ]),
+        layout!(LifecycleEvent, "LifecycleEvent", "encircle::msg::LifecycleEvent::v1", [
+            (kind, u32, "u32", 1), (uav, u32, "u32", 1), (pid, u32, "u32", 1),
+            (signal, u32, "u32", 1), (exit_code, i32, "i32", 1), (far_agents, u32, "u32", 1),
+            (at_ns, u64, "u64", 1), (duration_ns, u64, "u64", 1), (sent_ns, u64, "u64", 1),
+        ]),
+    ]
+}
+
+/// The services as the Rust `Domain` creates them (`create_all`), opened from Python with the
+/// package's parameters: every static configuration agrees, in both modes and bridged.
+#[test]
+fn the_python_service_parameters_are_the_rust_ones() {
+    let Some(py) = python() else { return };
+    for (n, lockstep, bridged) in [(3, true, false), (7, false, false), (5, true, true)] {
+        let id = unique_run_id("hilpy-svc");
+        let mut domain = Domain::new(&id, n, lockstep).expect("domain");
+        if bridged {
+            domain = domain.bridged(false).expect("bridged");
+        }
+        let node = domain.node("launcher").expect("node");
+        let services = domain.create_all(&node, n).expect("create every service");
+        let code = format!(
+            "import encircle; from encircle import domain as d\n\
+             node = d.create_node({id:?}, 'check')\n\
+             print(d.verify_services(node, {id:?}, d.ServiceParams({n}, {lockstep}, {bridged})))",
+            lockstep = if lockstep { "True" } else { "False" },
+            bridged = if bridged { "True" } else { "False" },
+        );
+        let out = run_python(&py, &code, "");
+        drop(services);
+        drop(node);
+        Domain::remove_files(&id);
+        assert!(out.status.success(), "n {n}: {}", text(&out));
+        assert_eq!(String::from_utf8_lossy(&out.stdout).trim(), "[]", "n {n}, lockstep {lockstep}, bridged {bridged}");
+    }
+}

@@ -30,9 +30,15 @@ def line(state, setpoints: int) -> str:
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--run-id", required=True)
+    ap.add_argument("--scenario", help="a resolved scenario (default: the one in the run's directory)")
     ap.add_argument("--seconds", type=float, default=math.inf, help="stop after this much sim time")
     args = ap.parse_args()
-    obs = encircle.Observer(args.run_id)
+    try:
+        sc = encircle.Scenario.load(args.scenario) if args.scenario else encircle.Scenario.of_run(args.run_id)
+    except encircle.ScenarioError as e:
+        print(f"observe.py: {e}", file=sys.stderr)
+        return 2
+    obs = encircle.Observer(args.run_id, sc)
     next_print, setpoints, idle = 0, 0, 0.0
     while not obs.ended:
         if not obs.wait(1.0):

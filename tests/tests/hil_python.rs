@@ -420,3 +420,15 @@ fn the_python_service_parameters_are_the_rust_ones() {
         assert_eq!(String::from_utf8_lossy(&out.stdout).trim(), "[]", "n {n}, lockstep {lockstep}, bridged {bridged}");
     }
 }
+
+/// The package's own unit tests (python/tests): the plant's rules without transport.
+#[test]
+fn the_python_packages_unit_tests_pass() {
+    let Some(py) = python() else { return };
+    let out = py_command(&py)
+        .args(["-m", "unittest", "discover", "-s"])
+        .arg(workspace().join("python/tests"))
+        .output()
+        .expect("python -m unittest");
+    assert!(out.status.success(), "{}", text(&out));
+}

@@ -17,7 +17,9 @@ use std::process::{Child, Command, Output, Stdio};
 use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
-use encircle_runtime::msg::{FaultCommand, LifecycleEvent, Setpoint, SwarmState, TargetState, UavState};
+use encircle_runtime::msg::{
+    FaultCommand, LifecycleEvent, Setpoint, SwarmState, TargetState, UavState,
+};
 use encircle_runtime::service::Domain;
 use encircle_tests::{encircle_bin, text, unique_run_id, workspace, Scratch};
 
@@ -31,7 +33,9 @@ fn lock() -> std::sync::MutexGuard<'static, ()> {
 /// The Python interpreter with iceoryx2, or `None` (after saying so loudly) outside CI.
 fn python() -> Option<String> {
     let py = std::env::var("ENCIRCLE_PYTHON").unwrap_or_else(|_| "python3".into());
-    let probe = py_command(&py).args(["-c", "import iceoryx2, encircle"]).output();
+    let probe = py_command(&py)
+        .args(["-c", "import iceoryx2, encircle"])
+        .output();
     let missing = match probe {
         Ok(o) if o.status.success() => return Some(py),
         Ok(o) => String::from_utf8_lossy(&o.stderr).into_owned(),
@@ -97,8 +101,16 @@ impl Run {
     /// them). Returns each one's role and output.
     fn finish(&mut self, limit: Duration) -> Vec<(String, Output)> {
         let start = Instant::now();
-        while self.children.iter_mut().any(|(_, c)| matches!(c.try_wait(), Ok(None))) {
-            assert!(start.elapsed() < limit, "run {} did not end within {limit:?}", self.id);
+        while self
+            .children
+            .iter_mut()
+            .any(|(_, c)| matches!(c.try_wait(), Ok(None)))
+        {
+            assert!(
+                start.elapsed() < limit,
+                "run {} did not end within {limit:?}",
+                self.id
+            );
             std::thread::sleep(Duration::from_millis(50));
         }
         self.children
@@ -158,7 +170,11 @@ fn fly_with_python_plant(
     monitor.extend_from_slice(monitor_flags);
     run.encircle("monitor", &monitor, file);
     for i in 0..n {
-        run.encircle(&format!("agent {i}"), &["agent", "--uav", &i.to_string()], file);
+        run.encircle(
+            &format!("agent {i}"),
+            &["agent", "--uav", &i.to_string()],
+            file,
+        );
     }
     let mut plant = py_command(py);
     plant
@@ -177,7 +193,10 @@ fn assert_all_succeeded(outputs: &[(String, Output)]) {
 }
 
 fn python_plant_report(outputs: &[(String, Output)]) -> String {
-    let (_, o) = outputs.iter().find(|(r, _)| r == "python plant").expect("the plant");
+    let (_, o) = outputs
+        .iter()
+        .find(|(r, _)| r == "python plant")
+        .expect("the plant");
     String::from_utf8_lossy(&o.stderr).into_owned()
 }
 
@@ -207,7 +226,11 @@ fn conformance(scenario: &str, seconds: &str) {
     assert_all_succeeded(&outputs);
     eprintln!("{}", python_plant_report(&outputs));
     let (a, b) = (csv(&ours), csv(&theirs));
-    assert!(a.lines().count() > 100, "a table of every tick: {}", &a[..a.len().min(500)]);
+    assert!(
+        a.lines().count() > 100,
+        "a table of every tick: {}",
+        &a[..a.len().min(500)]
+    );
     if a != b {
         let first = a.lines().zip(b.lines()).position(|(x, y)| x != y);
         panic!(
@@ -265,11 +288,22 @@ fn the_python_plant_can_omit_active_for_the_diagnostic_tests() {
     let mut plant = py_command(&py);
     plant
         .arg(workspace().join("examples/python/plant.py"))
-        .args(["--run-id", &run.id, "--omit-active", "--expect-subscribers", "1", "--scenario"])
+        .args([
+            "--run-id",
+            &run.id,
+            "--omit-active",
+            "--expect-subscribers",
+            "1",
+            "--scenario",
+        ])
         .arg(&file);
     run.spawn("python plant", plant);
     let mut reader = py_command(&py);
-    reader.arg("-c").arg(OMIT_ACTIVE_READER).arg(&run.id).arg(&file);
+    reader
+        .arg("-c")
+        .arg(OMIT_ACTIVE_READER)
+        .arg(&run.id)
+        .arg(&file);
     run.spawn("reader", reader);
     let outputs = run.finish(Duration::from_secs(60));
     assert_all_succeeded(&outputs);
@@ -298,12 +332,21 @@ fn the_python_payloads_have_the_rust_layouts() {
     let contract = serde_json::json!({ "payloads": rust_payloads() });
     let out = run_python(&py, CHECK_CONTRACT, &contract.to_string());
     assert!(out.status.success(), "{}", text(&out));
-    assert_eq!(String::from_utf8_lossy(&out.stdout).trim(), "[]", "{}", text(&out));
+    assert_eq!(
+        String::from_utf8_lossy(&out.stdout).trim(),
+        "[]",
+        "{}",
+        text(&out)
+    );
     // And the check does see a difference.
     let mut wrong = contract.clone();
     wrong["payloads"][0]["size"] = serde_json::json!(1);
     let out = run_python(&py, CHECK_CONTRACT, &wrong.to_string());
-    assert!(String::from_utf8_lossy(&out.stdout).contains("size is 1"), "{}", text(&out));
+    assert!(
+        String::from_utf8_lossy(&out.stdout).contains("size is 1"),
+        "{}",
+        text(&out)
+    );
 }
 
 const CHECK_CONTRACT: &str =
@@ -346,22 +389,54 @@ macro_rules! layout {
 
 fn rust_payloads() -> Vec<serde_json::Value> {
     let mut out = vec![
-        layout!(TargetState, "TargetState", "encircle::msg::TargetState::v1", [
-            (x, f64, "f64", 1), (y, f64, "f64", 1), (vx, f64, "f64", 1), (vy, f64, "f64", 1),
-            (ax, f64, "f64", 1), (ay, f64, "f64", 1),
-        ]),
-        layout!(UavState, "UavState", "encircle::msg::UavState::v2", [
-            (x, f64, "f64", 1), (y, f64, "f64", 1), (vx, f64, "f64", 1), (vy, f64, "f64", 1),
-            (theta, f64, "f64", 1), (speed, f64, "f64", 1), (applied, [f64; 2], "f64", 2),
-            (setpoint_tick, u64, "u64", 1), (setpoint_mpc_tick, u64, "u64", 1),
-            (stamp_tick, u64, "u64", 1), (flags, u32, "u32", 1), (dropped_setpoints, u32, "u32", 1),
-        ]),
-        layout!(SwarmState, "SwarmState", "encircle::msg::SwarmState::v2", [
-            (tick, u64, "u64", 1), (t_ns, u64, "u64", 1), (wake_ns, u64, "u64", 1),
-            (publish_ns, u64, "u64", 1), (ideal_ns, u64, "u64", 1), (n, u32, "u32", 1),
-            (run_flags, u32, "u32", 1), (target, TargetState, "TargetState", 1),
-            (uavs, [UavState; 1024], "UavState", 1024),
-        ]),
+        layout!(
+            TargetState,
+            "TargetState",
+            "encircle::msg::TargetState::v1",
+            [
+                (x, f64, "f64", 1),
+                (y, f64, "f64", 1),
+                (vx, f64, "f64", 1),
+                (vy, f64, "f64", 1),
+                (ax, f64, "f64", 1),
+                (ay, f64, "f64", 1),
+            ]
+        ),
+        layout!(
+            UavState,
+            "UavState",
+            "encircle::msg::UavState::v2",
+            [
+                (x, f64, "f64", 1),
+                (y, f64, "f64", 1),
+                (vx, f64, "f64", 1),
+                (vy, f64, "f64", 1),
+                (theta, f64, "f64", 1),
+                (speed, f64, "f64", 1),
+                (applied, [f64; 2], "f64", 2),
+                (setpoint_tick, u64, "u64", 1),
+                (setpoint_mpc_tick, u64, "u64", 1),
+                (stamp_tick, u64, "u64", 1),
+                (flags, u32, "u32", 1),
+                (dropped_setpoints, u32, "u32", 1),
+            ]
+        ),
+        layout!(
+            SwarmState,
+            "SwarmState",
+            "encircle::msg::SwarmState::v2",
+            [
+                (tick, u64, "u64", 1),
+                (t_ns, u64, "u64", 1),
+                (wake_ns, u64, "u64", 1),
+                (publish_ns, u64, "u64", 1),
+                (ideal_ns, u64, "u64", 1),
+                (n, u32, "u32", 1),
+                (run_flags, u32, "u32", 1),
+                (target, TargetState, "TargetState", 1),
+                (uavs, [UavState; 1024], "UavState", 1024),
+            ]
+        ),
     ];
     out.extend(message_payloads());
     out
@@ -369,26 +444,66 @@ fn rust_payloads() -> Vec<serde_json::Value> {
 
 fn message_payloads() -> Vec<serde_json::Value> {
     vec![
-        layout!(Setpoint, "Setpoint", "encircle::msg::Setpoint::v2", [
-            (uav, u32, "u32", 1), (kind, u32, "u32", 1), (reply_tick, u64, "u64", 1),
-            (seq, u64, "u64", 1), (tick, u64, "u64", 1), (mpc_tick, u64, "u64", 1),
-            (state_publish_ns, u64, "u64", 1), (release_ns, u64, "u64", 1),
-            (finish_ns, u64, "u64", 1), (publish_ns, u64, "u64", 1), (solve_ns, u64, "u64", 1),
-            (status, u32, "u32", 1), (iterations, u32, "u32", 1), (cmd, [f64; 2], "f64", 2),
-            (v, [f64; 2], "f64", 2), (phi_di, f64, "f64", 1), (input, [f64; 4], "f64", 4),
-            (lead, u32, "u32", 1), (lag, u32, "u32", 1), (absent, u32, "u32", 1),
-            (flags, u32, "u32", 1),
-        ]),
-        layout!(FaultCommand, "FaultCommand", "encircle::msg::FaultCommand::v2", [
-            (kind, u32, "u32", 1), (uav, u32, "u32", 1), (at_ns, u64, "u64", 1),
-            (duration_ns, u64, "u64", 1), (seed, u64, "u64", 1), (params, [f64; 4], "f64", 4),
-            (source, u32, "u32", 1), (_reserved, u32, "u32", 1), (sent_ns, u64, "u64", 1),
-        ]),
-        layout!(LifecycleEvent, "LifecycleEvent", "encircle::msg::LifecycleEvent::v1", [
-            (kind, u32, "u32", 1), (uav, u32, "u32", 1), (pid, u32, "u32", 1),
-            (signal, u32, "u32", 1), (exit_code, i32, "i32", 1), (far_agents, u32, "u32", 1),
-            (at_ns, u64, "u64", 1), (duration_ns, u64, "u64", 1), (sent_ns, u64, "u64", 1),
-        ]),
+        layout!(
+            Setpoint,
+            "Setpoint",
+            "encircle::msg::Setpoint::v2",
+            [
+                (uav, u32, "u32", 1),
+                (kind, u32, "u32", 1),
+                (reply_tick, u64, "u64", 1),
+                (seq, u64, "u64", 1),
+                (tick, u64, "u64", 1),
+                (mpc_tick, u64, "u64", 1),
+                (state_publish_ns, u64, "u64", 1),
+                (release_ns, u64, "u64", 1),
+                (finish_ns, u64, "u64", 1),
+                (publish_ns, u64, "u64", 1),
+                (solve_ns, u64, "u64", 1),
+                (status, u32, "u32", 1),
+                (iterations, u32, "u32", 1),
+                (cmd, [f64; 2], "f64", 2),
+                (v, [f64; 2], "f64", 2),
+                (phi_di, f64, "f64", 1),
+                (input, [f64; 4], "f64", 4),
+                (lead, u32, "u32", 1),
+                (lag, u32, "u32", 1),
+                (absent, u32, "u32", 1),
+                (flags, u32, "u32", 1),
+            ]
+        ),
+        layout!(
+            FaultCommand,
+            "FaultCommand",
+            "encircle::msg::FaultCommand::v2",
+            [
+                (kind, u32, "u32", 1),
+                (uav, u32, "u32", 1),
+                (at_ns, u64, "u64", 1),
+                (duration_ns, u64, "u64", 1),
+                (seed, u64, "u64", 1),
+                (params, [f64; 4], "f64", 4),
+                (source, u32, "u32", 1),
+                (_reserved, u32, "u32", 1),
+                (sent_ns, u64, "u64", 1),
+            ]
+        ),
+        layout!(
+            LifecycleEvent,
+            "LifecycleEvent",
+            "encircle::msg::LifecycleEvent::v1",
+            [
+                (kind, u32, "u32", 1),
+                (uav, u32, "u32", 1),
+                (pid, u32, "u32", 1),
+                (signal, u32, "u32", 1),
+                (exit_code, i32, "i32", 1),
+                (far_agents, u32, "u32", 1),
+                (at_ns, u64, "u64", 1),
+                (duration_ns, u64, "u64", 1),
+                (sent_ns, u64, "u64", 1),
+            ]
+        ),
     ]
 }
 
@@ -417,7 +532,11 @@ fn the_python_service_parameters_are_the_rust_ones() {
         drop(node);
         Domain::remove_files(&id);
         assert!(out.status.success(), "n {n}: {}", text(&out));
-        assert_eq!(String::from_utf8_lossy(&out.stdout).trim(), "[]", "n {n}, lockstep {lockstep}, bridged {bridged}");
+        assert_eq!(
+            String::from_utf8_lossy(&out.stdout).trim(),
+            "[]",
+            "n {n}, lockstep {lockstep}, bridged {bridged}"
+        );
     }
 }
 

@@ -22,6 +22,22 @@ def field_layout(cls) -> list:
     return out
 
 
+def _norm_type(t) -> str:
+    """`[f64; 2]` → `f64`, `encircle::msg::TargetState::v1` → `TargetState`."""
+    t = str(t).strip()
+    m = re.fullmatch(r"\[\s*(.+?)\s*;\s*\d+\s*\]", t)
+    t = m.group(1) if m else t
+    parts = [x for x in t.split("::") if not re.fullmatch(r"v\d+", x)]
+    return parts[-1] if parts else t
+
+
+def _pairs(values) -> dict:
+    """A contract's {name: value}, also from a list of {"name", "value"}."""
+    if isinstance(values, list):
+        return {v.get("name"): v.get("value") for v in values if isinstance(v, dict)}
+    return dict(values)
+
+
 def _key(name: str) -> str:
     return re.sub(r"[^a-z0-9]", "", name.lower())
 
@@ -42,7 +58,10 @@ def _check_payload(want: dict, diffs: list) -> None:
         diffs.append(f"payload {name}: field {fname} only in {where}")
     for fname in sorted(set(ours) & set(theirs)):
         for k in ("offset", "size", "type", "count"):
-            if k in theirs[fname] and theirs[fname][k] != ours[fname][k]:
+            want_v, have_v = theirs[fname].get(k), ours[fname][k]
+            if k == "type" and want_v is not None:
+                want_v, have_v = _norm_type(want_v), _norm_type(have_v)
+            if k in theirs[fname] and want_v != have_v:
                 diffs.append(f"payload {name}.{fname}: {k} is {theirs[fname][k]!r} in the contract, "
                              f"{ours[fname][k]!r} here")
 
@@ -75,7 +94,7 @@ def _check_service(want: dict, params: d.ServiceParams, diffs: list) -> None:
 
 def _check_values(what: str, theirs: dict, ours: dict, diffs: list) -> None:
     norm = {_key(k): v for k, v in ours.items()}
-    for k, v in theirs.items():
+    for k, v in _pairs(theirs).items():
         if _key(k) not in norm:
             diffs.append(f"{what} {k}: not in the package")
         elif norm[_key(k)] != v:
@@ -100,7 +119,7 @@ def check_contract(contract: dict, n: int | None = None, lockstep: bool | None =
     for want in contract.get("services", []):
         _check_service(want, params, diffs)
     consts = {k: v for k, v in vars(p).items() if k.isupper() and isinstance(v, (int, float))}
-    consts.update({k: v for k, v in vars(d).items() if k.isupper() and isinstance(v, int)})
+    consts.update({k: v for k, v in vars(d).items() if k.isupper() and isinstance(v, (int, str))})
     _check_values("constant", contract.get("constants", {}), consts, diffs)
     for group, values in contract.get("flags", {}).items():
         ns = _FLAGS.get(group)

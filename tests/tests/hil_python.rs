@@ -551,3 +551,32 @@ fn the_python_packages_unit_tests_pass() {
         .expect("python -m unittest");
     assert!(out.status.success(), "{}", text(&out));
 }
+
+/// The package against the build's own description of the contract, `encircle contract --json`:
+/// payloads, services, constants, flags and enums all agree. (Until that subcommand exists this
+/// test says so loudly and checks nothing.)
+#[test]
+fn the_python_package_agrees_with_encircle_contract() {
+    let Some(py) = python() else { return };
+    let o = Command::new(encircle_bin())
+        .args(["contract", "--json"])
+        .output()
+        .expect("encircle contract");
+    if !o.status.success() && String::from_utf8_lossy(&o.stderr).contains("unrecognized subcommand")
+    {
+        let _ = writeln!(
+            std::io::stderr(),
+            "\n!!!!!!!! SKIPPED: this build has no `encircle contract`: the package is NOT checked against it\n"
+        );
+        return;
+    }
+    assert!(o.status.success(), "{}", text(&o));
+    let out = run_python(&py, CHECK_CONTRACT, &String::from_utf8_lossy(&o.stdout));
+    assert!(out.status.success(), "{}", text(&out));
+    assert_eq!(
+        String::from_utf8_lossy(&out.stdout).trim(),
+        "[]",
+        "{}",
+        text(&out)
+    );
+}

@@ -11,10 +11,10 @@
 //! is taken from the working tree (PYTHONPATH). Without iceoryx2 these tests skip loudly, except
 //! under `CI`, where that is a failure (.ci/run installs it).
 
-use std::io::Write;
+use std::io::{BufRead, BufReader, Write};
 use std::path::Path;
 use std::process::{Child, Command, Output, Stdio};
-use std::sync::Mutex;
+use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use encircle_runtime::msg::{
@@ -88,6 +88,22 @@ impl Run {
         self.children.push((role.into(), child));
     }
 
+    /// Like [`Run::spawn`], with its stderr collected as it comes, into the returned buffer.
+    fn spawn_watched(&mut self, role: &str, cmd: Command) -> Arc<Mutex<String>> {
+        self.spawn(role, cmd);
+        let pipe = self.children.last_mut().unwrap().1.stderr.take().unwrap();
+        let buffer = Arc::new(Mutex::new(String::new()));
+        let sink = Arc::clone(&buffer);
+        std::thread::spawn(move || {
+            for line in BufReader::new(pipe).lines().map_while(Result::ok) {
+                let mut b = sink.lock().unwrap();
+                b.push_str(&line);
+                b.push('\n');
+            }
+        });
+        buffer
+    }
+
     /// `encircle ARGS --domain ID --scenario F`.
     fn encircle(&mut self, role: &str, args: &[&str], scenario: &Path) {
         let mut cmd = Command::new(encircle_bin());
@@ -155,8 +171,9 @@ fn csv(record: &Path) -> String {
     String::from_utf8(o.stdout).expect("UTF-8 CSV")
 }
 
-/// Flies `scenario` (resolved at `file`) with the Python plant: the monitor recording to
-/// `record`, one agent per UAV. Returns every process's output.
+/// Flies `scenario` (resolved at `file`) with the Python plant, the monitor recording to
+/// `record` with `monitor_flags`: through `encircle run --external-plant` when the build has it,
+/// else with the monitor and one agent per UAV started by hand. Returns every process's output.
 fn fly_with_python_plant(
     py: &str,
     tag: &str,
@@ -165,6 +182,9 @@ fn fly_with_python_plant(
     record: &Path,
     monitor_flags: &[&str],
 ) -> Vec<(String, Output)> {
+    if has_external_plant() {
+        return fly_external(py, tag, file, record, monitor_flags);
+    }
     let mut run = Run::new(tag);
     let mut monitor = vec!["monitor", "--quiet", "--record", record.to_str().unwrap()];
     monitor.extend_from_slice(monitor_flags);
@@ -184,6 +204,65 @@ fn fly_with_python_plant(
         .args(["--expect-subscribers", &(n + 1).to_string()]);
     run.spawn("python plant", plant);
     run.finish(Duration::from_secs(600))
+}
+
+fn has_external_plant() -> bool {
+    let o = Command::new(encircle_bin())
+        .args(["run", "--help"])
+        .output()
+        .expect("encircle run --help");
+    String::from_utf8_lossy(&o.stdout).contains("--external-plant")
+}
+
+/// `encircle run FILE --external-plant`: once it says it waits, the Python plant joins the run
+/// by its id alone (the scenario is the one the launcher left in the run's directory).
+fn fly_external(
+    py: &str,
+    tag: &str,
+    file: &Path,
+    record: &Path,
+    flags: &[&str],
+) -> Vec<(String, Output)> {
+    let mut run = Run::new(tag);
+    let mut launcher = Command::new(encircle_bin());
+    launcher
+        .arg("run")
+        .arg(file)
+        .args([
+            "--external-plant",
+            "--quiet",
+            "--run-id",
+            &run.id,
+            "--record",
+        ])
+        .arg(record)
+        .args(flags);
+    let stderr = run.spawn_watched("launcher", launcher);
+    let start = Instant::now();
+    while !stderr
+        .lock()
+        .unwrap()
+        .contains("waiting for an external plant")
+    {
+        assert!(
+            start.elapsed() < Duration::from_secs(60),
+            "the launcher never said it waits for an external plant: {}",
+            stderr.lock().unwrap()
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let mut plant = py_command(py);
+    plant
+        .arg(workspace().join("examples/python/plant.py"))
+        .args(["--run-id", &run.id]);
+    run.spawn("python plant", plant);
+    let mut outputs = run.finish(Duration::from_secs(600));
+    for (role, o) in &mut outputs {
+        if role == "launcher" {
+            o.stderr = stderr.lock().unwrap().clone().into_bytes();
+        }
+    }
+    outputs
 }
 
 fn assert_all_succeeded(outputs: &[(String, Output)]) {

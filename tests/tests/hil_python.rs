@@ -21,7 +21,9 @@ use encircle_runtime::msg::{
     FaultCommand, LifecycleEvent, Setpoint, SwarmState, TargetState, UavState,
 };
 use encircle_runtime::service::Domain;
-use encircle_tests::{encircle_bin, text, unique_run_id, workspace, Scratch};
+use encircle_tests::{
+    encircle_bin, read_messages, states_of, text, unique_run_id, workspace, Message, Scratch,
+};
 
 /// The runs here load the machine's two cores: one at a time.
 static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
@@ -304,6 +306,7 @@ fn conformance(scenario: &str, seconds: &str) {
     let outputs = fly_with_python_plant(&py, "hilpy", &file, 3, &theirs, &[]);
     assert_all_succeeded(&outputs);
     eprintln!("{}", python_plant_report(&outputs));
+    same_states(&ours, &theirs, 3);
     let (a, b) = (csv(&ours), csv(&theirs));
     assert!(
         a.lines().count() > 100,
@@ -319,6 +322,24 @@ fn conformance(scenario: &str, seconds: &str) {
             first.and_then(|i| a.lines().nth(i)),
             first.and_then(|i| b.lines().nth(i)),
         );
+    }
+}
+
+/// Every `/uav/<i>/state` message of the two records is the same (flags, setpoint ticks and
+/// stamps too, beyond the table's columns).
+fn same_states(ours: &Path, theirs: &Path, n: usize) {
+    let (a, b) = (read_messages(ours).0, read_messages(theirs).0);
+    for i in 0..n {
+        let json = |m: &[(String, Message)]| -> Vec<String> {
+            states_of(m, i)
+                .map(|s| serde_json::to_string(s).expect("JSON"))
+                .collect()
+        };
+        let (x, y) = (json(&a), json(&b));
+        assert_eq!(x.len(), y.len(), "UAV {i}: state messages");
+        if let Some(k) = (0..x.len()).find(|&k| x[k] != y[k]) {
+            panic!("UAV {i}: state {k} differs:\n{}\n{}", x[k], y[k]);
+        }
     }
 }
 

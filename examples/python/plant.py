@@ -11,7 +11,6 @@ bench replaces `encircle.Vehicles` with its bridge to the vehicles or its simula
 """
 
 import argparse
-import statistics
 import sys
 
 import encircle
@@ -34,10 +33,11 @@ def main() -> int:
     except (encircle.ScenarioError, encircle.UnsupportedScenario, encircle.StartupTimeout) as e:
         print(f"plant.py: {e}", file=sys.stderr)
         return 2
-    cost = statistics.median(plant.tick_cost_ns) / 1e3 if plant.tick_cost_ns else 0.0
-    print(f"plant.py: {end} after {plant.vehicles.tick} ticks; median {cost:.1f} µs per tick; "
-          f"failsafe entries {plant.vehicles.counts['failsafe_entries']}, "
-          f"rejected setpoints {plant.vehicles.counts['rejected_setpoints']}", file=sys.stderr)
+    r = plant.report()
+    print(f"plant.py: {end} after {r['ticks']} ticks; median {r['median_tick_us']:.1f} µs per tick; "
+          f"failsafe entries {r['failsafe_entries']}, rejected setpoints {r['rejected_setpoints']}, "
+          f"removals {r['removals']}, lockstep timeouts {r['lockstep_timeouts']}, overruns {r['overruns']}",
+          file=sys.stderr)
     return 0
 
 

@@ -47,6 +47,8 @@ class Plant:
         self.phase = Phase.next(Phase.WAITING, self.start_at, 0)
         self.stop_requested = False
         self.tick_cost_ns = []
+        self.overruns = 0
+        self.lockstep_timeouts = 0
         self._open()
 
     def _open(self) -> None:
@@ -120,6 +122,14 @@ class Plant:
                 self.phase = Phase.next(self.phase, self.start_at, self.vehicles.tick * self.tick_ns, a.id.as_value)
         return shutdown
 
+    def report(self) -> dict:
+        """What the plant saw: ticks, the counts of the accept rules, overruns, timeouts, and the
+        median cost of a tick (µs, from the wake-up, or the answers, to the publish)."""
+        costs = sorted(self.tick_cost_ns)
+        median = costs[len(costs) // 2] / 1e3 if costs else 0.0
+        return dict(ticks=self.vehicles.tick, **self.vehicles.counts, overruns=self.overruns,
+                    lockstep_timeouts=self.lockstep_timeouts, median_tick_us=median)
+
     def run(self) -> str:
         """Flies the run; returns "completed" or "shutdown"."""
         for sig in (signal.SIGINT, signal.SIGTERM):
@@ -135,7 +145,6 @@ class Plant:
         start = d.monotonic_ns() + max(tick_ns, START_SETTLE_NS)
         with open(d.run_dir(self.run_id) + "/plant.epoch", "w") as f:
             f.write(f"{start}\n")
-        self.overruns = 0
         sleep_until(start)
         self.publish(0, d.monotonic_ns(), start, p.run_flags.END if total == 0 else 0)
         shutdown = False
@@ -162,7 +171,6 @@ class Plant:
         if self.total == 0:
             return "completed"
         self.live = [True] * v.n
-        self.lockstep_timeouts = 0
         ws = iox2.WaitSetBuilder.new().signal_handling_mode(
             iox2.SignalHandlingMode.HandleTerminationRequests).create(iox2.ServiceType.Ipc)
         guards = (ws.attach_notification(self.setpoint_listener), ws.attach_notification(self.control))

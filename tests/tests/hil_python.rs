@@ -424,12 +424,14 @@ while not obs.ended and obs.wait(10.0):
 print(f"samples {count} active {active} end {int(obs.ended)}")
 "#;
 
-/// The package's layouts against the Rust types' (`size_of`, `align_of`, `offset_of!`), in the
-/// JSON layout of `encircle contract --json`, through `encircle.check_contract`.
+/// The package's layouts against the Rust types' (`size_of`, `align_of`, `offset_of!`), and its
+/// constants, flags and enums against the Rust values, in the JSON layout of `encircle contract
+/// --json`, through `encircle.check_contract`.
 #[test]
 fn the_python_payloads_have_the_rust_layouts() {
     let Some(py) = python() else { return };
-    let contract = serde_json::json!({ "payloads": rust_payloads() });
+    let mut contract = rust_values();
+    contract["payloads"] = serde_json::Value::Array(rust_payloads());
     let out = run_python(&py, CHECK_CONTRACT, &contract.to_string());
     assert!(out.status.success(), "{}", text(&out));
     assert_eq!(
@@ -447,6 +449,55 @@ fn the_python_payloads_have_the_rust_layouts() {
         "{}",
         text(&out)
     );
+}
+
+/// The contract's constants, flags and enums, from the Rust definitions.
+fn rust_values() -> serde_json::Value {
+    use encircle_runtime::msg::{self, control, flags, run_flags, setpoint_flags};
+    use encircle_runtime::{accept, service};
+    let kinds = |pairs: Vec<(String, u32)>| -> serde_json::Value {
+        let map: serde_json::Map<String, serde_json::Value> =
+            pairs.into_iter().map(|(k, v)| (k, v.into())).collect();
+        map.into()
+    };
+    let kv = |pairs: &[(&str, u64)]| -> serde_json::Value {
+        let map: serde_json::Map<String, serde_json::Value> = pairs
+            .iter()
+            .map(|(k, v)| (k.to_string(), (*v).into()))
+            .collect();
+        map.into()
+    };
+    serde_json::json!({
+        "constants": {
+            "MAX_UAVS": msg::MAX_UAVS, "NO_SETPOINT": msg::NO_SETPOINT, "NO_UAV": msg::NO_UAV,
+            "PLANT": msg::PLANT, "MAX_POSITION": msg::MAX_POSITION, "MAX_SPEED": msg::MAX_SPEED,
+            "FLOOD_PER_TICK": accept::FLOOD_PER_TICK, "MAX_RUN_ID": service::MAX_RUN_ID,
+            "RECORDER_BUFFER": service::RECORDER_BUFFER, "AGENT_BUFFER": service::AGENT_BUFFER,
+        },
+        "flags": {
+            "uav": kv(&[("ACTIVE", flags::ACTIVE.into()), ("FAILSAFE", flags::FAILSAFE.into()),
+                ("STALE_SETPOINT", flags::STALE_SETPOINT.into()),
+                ("INVALID_SETPOINT", flags::INVALID_SETPOINT.into()),
+                ("INVALID_STATE", flags::INVALID_STATE.into()), ("REMOVED", flags::REMOVED.into()),
+                ("NEAR_MISS", flags::NEAR_MISS.into())]),
+            "run": kv(&[("END", run_flags::END.into()), ("LOCKSTEP", run_flags::LOCKSTEP.into()),
+                ("WAITING", run_flags::WAITING.into())]),
+            "setpoint": kv(&[("HOLD", setpoint_flags::HOLD.into()),
+                ("FALLBACK", setpoint_flags::FALLBACK.into()),
+                ("DELAYED_STATE", setpoint_flags::DELAYED_STATE.into()),
+                ("DROPPED_STATE", setpoint_flags::DROPPED_STATE.into()),
+                ("WAITING", setpoint_flags::WAITING.into())]),
+            "control": kv(&[("START", control::START as u64), ("STOP", control::STOP as u64),
+                ("SHUTDOWN", control::SHUTDOWN as u64)]),
+        },
+        "enums": {
+            "FaultKind": kinds(msg::FaultKind::ALL.iter().map(|k| (k.name().into(), k.code())).collect()),
+            "LifecycleKind": kinds(msg::LifecycleKind::ALL.iter().map(|k| (k.name().into(), *k as u32)).collect()),
+            "SolveStatus": kinds((0..7).map(|v| (format!("{:?}", msg::SolveStatus::try_from(v).unwrap()), v)).collect()),
+            "SetpointKind": kinds([msg::SetpointKind::Inner, msg::SetpointKind::Mpc, msg::SetpointKind::Skip]
+                .iter().map(|k| (format!("{k:?}"), *k as u32)).collect()),
+        },
+    })
 }
 
 const CHECK_CONTRACT: &str =

@@ -126,11 +126,11 @@ def check_contract(contract: dict, n: int | None = None, lockstep: bool | None =
         if ns is None:
             diffs.append(f"flags {group}: not in the package")
         else:
-            _check_values(f"flag {group}.", values, _public(ns), diffs)
+            _check_values(f"flag {group}", values, _public(ns), diffs)
     for ename, values in contract.get("enums", {}).items():
         enum = _ENUMS.get(ename)
         if enum is None:
             diffs.append(f"enum {ename}: not in the package")
         else:
-            _check_values(f"enum {ename}.", values, {m.name: int(m) for m in enum}, diffs)
+            _check_values(f"enum {ename}", values, {m.name: int(m) for m in enum}, diffs)
     return diffs

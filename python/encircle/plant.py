@@ -186,7 +186,7 @@ class Plant:
                 self.tick_cost_ns.append(d.monotonic_ns() - began)
                 k += 1
                 if last:
-                    return "shutdown" if shutdown else "completed"
+                    return "shutdown" if shutdown or self.stop_requested else "completed"
                 if not any(self.live):
                     break
                 self._poll_answers(k)

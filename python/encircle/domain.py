@@ -6,6 +6,8 @@ created with, so every opener here passes the same numbers as the Rust `Domain`
 """
 
 import dataclasses
+import fcntl
+import os
 import re
 import time
 
@@ -65,14 +67,21 @@ def domain(run_id: str) -> "iox2.config.Config":
 
 
 def create_node(run_id: str, name: str) -> "iox2.Node":
-    """A node of the run (`plant`, `agent-I`, `monitor`, …) that turns SIGINT/SIGTERM into requests."""
-    node = (
-        iox2.NodeBuilder.new()
-        .name(iox2.NodeName.new(name))
-        .config(domain(run_id))
-        .signal_handling_mode(iox2.SignalHandlingMode.HandleTerminationRequests)
-        .create(iox2.ServiceType.Ipc)
-    )
+    """A node of the run (`plant`, `agent-I`, `monitor`, …) that turns SIGINT/SIGTERM into requests.
+
+    It is made under the host lock of the Rust processes (`/tmp/iox2e/.lock`, flock), which sweep
+    dead runs' files under it: a sweeper then never sees this domain half-created."""
+    config = domain(run_id)
+    os.makedirs(RUNS_ROOT, exist_ok=True)
+    with open(os.path.join(RUNS_ROOT, ".lock"), "a") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        node = (
+            iox2.NodeBuilder.new()
+            .name(iox2.NodeName.new(name))
+            .config(config)
+            .signal_handling_mode(iox2.SignalHandlingMode.HandleTerminationRequests)
+            .create(iox2.ServiceType.Ipc)
+        )
     node.try_cleanup_dead_nodes()
     return node
 

@@ -31,13 +31,18 @@ class StartupTimeout(RuntimeError):
 
 
 class Plant:
-    """The plant of run `run_id` with scenario `scenario` (a resolved `Scenario`)."""
+    """The plant of run `run_id` with scenario `scenario` (a resolved `Scenario`).
+
+    `vehicles` is the model (default: `Vehicles(scenario)`, the simulation of `encircle plant`); a
+    bench passes its bridge, an object with the same methods (`admit`, `accept`, `step`, `write`)
+    and attributes (`n`, `tick`, `answered`, `counts`).
+    """
 
     def __init__(self, run_id: str, scenario: Scenario, expect_subscribers: int | None = None,
-                 omit_active: bool = False):
+                 omit_active: bool = False, vehicles=None):
         self.run_id = d.check_run_id(run_id)
         self.sc = scenario
-        self.vehicles = Vehicles(scenario)
+        self.vehicles = Vehicles(scenario) if vehicles is None else vehicles
         self.omit_active = omit_active
         self.expect = scenario.agent_processes() + 1 if expect_subscribers is None else expect_subscribers
         self.lockstep = scenario.lockstep

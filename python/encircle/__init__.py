@@ -8,6 +8,7 @@
 """
 
 from . import payloads
+from .agent import Agent, Command
 from .contract import check_contract
 from . import domain
 from .domain import (ServiceParams, create_node, open_control, open_fault, open_lifecycle,
@@ -21,7 +22,7 @@ from .scenario import Scenario, ScenarioError
 from .vehicles import UnsupportedScenario, Vehicles
 
 __all__ = [
-    "payloads", "check_contract", "ServiceParams", "create_node", "domain", "open_control", "open_fault",
+    "payloads", "Agent", "Command", "check_contract", "ServiceParams", "create_node", "domain", "open_control", "open_fault",
     "open_lifecycle", "open_setpoint", "open_setpoint_event", "open_state", "prefix_for", "run_dir",
     "Observer", "MAX_UAVS", "NO_SETPOINT", "NO_UAV", "PLANT", "FaultCommand", "FaultKind", "LifecycleEvent",
     "LifecycleKind", "Setpoint", "SetpointKind", "SolveStatus", "SwarmState", "TargetState", "UavState",

@@ -218,6 +218,38 @@ pub fn report_csv(record: &Path) -> String {
     String::from_utf8(out.stdout).expect("csv is text")
 }
 
+/// The Python interpreter of the bench tests, with iceoryx2 and the working tree's `encircle`
+/// package (`ENCIRCLE_PYTHON`, default `python3`), or `None` after saying so loudly. Under CI (env
+/// `CI` set) a missing one fails instead: a skipped conformance test would be a silent one.
+pub fn bench_python() -> Option<String> {
+    let py = std::env::var("ENCIRCLE_PYTHON").unwrap_or_else(|_| "python3".into());
+    let probe = py_command(&py).args(["-c", "import iceoryx2, encircle"]).output();
+    let missing = match probe {
+        Ok(o) if o.status.success() => return Some(py),
+        Ok(o) => String::from_utf8_lossy(&o.stderr).into_owned(),
+        Err(e) => format!("{py} did not start: {e}"),
+    };
+    let ci = std::env::var("CI").is_ok_and(|v| !v.is_empty() && v != "false");
+    assert!(
+        !ci,
+        "CI: {py} cannot import iceoryx2 and the encircle package (set ENCIRCLE_PYTHON to a venv \
+         with `pip install iceoryx2==0.10.0 ./python`): {missing}"
+    );
+    eprintln!(
+        "\n!!!!!!!! SKIPPED: {py} cannot import iceoryx2, so the Python bench is NOT tested. Make a \
+         venv (python3 -m venv .venv && .venv/bin/pip install iceoryx2==0.10.0 ./python) and set \
+         ENCIRCLE_PYTHON=.venv/bin/python. {missing}\n"
+    );
+    None
+}
+
+/// `py` with the working tree's package first on its path.
+pub fn py_command(py: &str) -> Command {
+    let mut cmd = Command::new(py);
+    cmd.env("PYTHONPATH", workspace().join("python"));
+    cmd
+}
+
 pub fn text(o: &Output) -> String {
     format!(
         "stdout:\n{}\nstderr:\n{}",

@@ -1,0 +1,75 @@
+//! A bench's own processes under `encircle run`: a Python agent in place of one of ours, and a
+//! buggy bench plant that omits `ACTIVE`, which must be told so rather than left in silence
+//! (docs/PROTOCOL.md §5). The interpreter is `ENCIRCLE_PYTHON`, as in hil_python.rs.
+
+use std::process::{Child, Stdio};
+use std::time::Duration;
+
+use encircle_runtime::paths::RunDir;
+use encircle_tests::{
+    bench_python, convergence, py_command, read_record, start_run, text, wait_for_file, workspace,
+};
+
+const LIMIT: Duration = Duration::from_secs(180);
+
+/// Starts `examples/python/SCRIPT --run-id ID ARGS…` once the launcher has set the run up.
+fn bench_process(py: &str, script: &str, id: &str, args: &[&str]) -> Child {
+    wait_for_file(&RunDir::new(id).expected_subscribers());
+    py_command(py)
+        .arg(workspace().join("examples/python").join(script))
+        .args(["--run-id", id])
+        .args(args)
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("start the bench's Python process")
+}
+
+/// Ends a bench process: waits for it (it ends with the run), kills it past the limit.
+fn end(mut child: Child) -> std::process::Output {
+    let until = std::time::Instant::now() + Duration::from_secs(30);
+    while matches!(child.try_wait(), Ok(None)) && std::time::Instant::now() < until {
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let _ = child.kill();
+    child.wait_with_output().expect("the bench's output")
+}
+
+#[test]
+fn a_python_agent_replaces_agent_1_and_the_formation_converges() {
+    let Some(py) = bench_python() else { return };
+    let t = start_run("hil-agent", "lockstep", "60", &["--external-agent", "1", "--json"]);
+    let agent = bench_process(&py, "agent.py", &t.id, &["--uav", "1"]);
+    let out = t.run.finish(LIMIT);
+    let agent = end(agent);
+    assert!(out.status.success(), "{}\nagent: {}", text(&out), text(&agent));
+    assert!(text(&agent).contains("UAV 1: completed"), "{}", text(&agent));
+    let data = read_record(&t.record);
+    let summary = data.summary.as_ref().expect("a summary");
+    let one = &summary.timing.agents[1];
+    // Agent 1 is the bench's: it made every release of the control grid, on time.
+    assert_eq!((one.mpc.releases, one.mpc.misses), (600, 0), "{one:?}");
+    assert!(summary.warnings.is_empty(), "{:?}", summary.warnings);
+    let c = convergence(&data, 1.5, 0.15);
+    assert!(c.final_r_err.iter().all(|e| *e < 0.02), "{:?}", c.final_r_err);
+    assert!(c.final_gap_err < 0.03, "{}", c.final_gap_err);
+    assert!(c.settle_gaps.is_some(), "the gaps never settled");
+}
+
+#[test]
+fn a_bench_plant_that_omits_active_is_told_so() {
+    let Some(py) = bench_python() else { return };
+    let t = start_run("hil-inactive", "lockstep", "3", &["--external-plant", "--json"]);
+    let plant = bench_process(&py, "plant.py", &t.id, &["--omit-active"]);
+    let out = t.run.finish(LIMIT);
+    let log = text(&out);
+    end(plant);
+    for i in 0..3 {
+        let said = format!("UAV {i} is not live: flag ACTIVE is not set");
+        assert_eq!(log.matches(&said).count(), 1, "said once per UAV: {log}");
+    }
+    assert!(log.contains("warning: no agent made an MPC release in 3.0 s of tactic"), "{log}");
+    let summary = read_record(&t.record).summary.expect("a summary");
+    assert_eq!(summary.timing.mpc_releases, 0);
+    assert_eq!(summary.warnings.len(), 1, "{:?}", summary.warnings);
+}

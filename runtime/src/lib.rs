@@ -6,6 +6,8 @@
 //!
 //! - [`accept`]: the checks every reader applies to what arrives (hostile input).
 //! - [`msg`]: the `#[repr(C)]` shared-memory payloads, with versioned type names.
+//! - [`contract`]: the payloads' layouts, the constants and every service's creation parameters,
+//!   as data (`encircle contract`, `include/encircle.h`); [`service`] builds from it.
 //! - [`service`]: the run's domain, its services and ports, and the WaitSet-based [`service::react`] loop.
 //! - [`clock`]: the [`clock::Clock`] trait, a monotonic realtime clock and a lockstep clock.
 //! - [`timing`]: latency histograms.
@@ -16,6 +18,8 @@
 
 pub mod accept;
 pub mod clock;
+pub mod contract;
+mod diagnose;
 pub mod fault;
 pub mod grid;
 pub mod msg;

@@ -30,8 +30,11 @@ use iceoryx2::service::port_factory::event::PortFactory as EventFactory;
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
 use iceoryx2::waitset::WaitSetRunResult;
 
+use iceoryx2::service::static_config::StaticConfig;
+
+use crate::diagnose;
 use crate::msg::{
-    FaultCommand, FaultKind, Lifecycle, LifecycleEvent, Setpoint, SwarmState, UnknownKind, MAX_UAVS,
+    FaultCommand, FaultKind, Lifecycle, LifecycleEvent, Setpoint, SwarmState, UnknownKind,
 };
 use crate::paths::RunDir;
 
@@ -48,24 +51,11 @@ pub type RunNode = Node<Svc>;
 /// A received state sample, read in place in shared memory.
 pub type StateSample = Sample<Svc, SwarmState, ()>;
 
-/// Buffer a recorder's subscriber may hold, in samples (0.64 s of state at 100 Hz).
-pub const RECORDER_BUFFER: usize = 64;
-/// Buffer of an agent's state subscriber: it only ever wants the newest sample.
-pub const AGENT_BUFFER: usize = 2;
-/// Spare ports on every service, for monitors attaching to a running bench and restarted agents.
-const SPARE: usize = 4;
-/// Publishers of the `fault` service: injectors and the launcher.
-const FAULT_PUBLISHERS: usize = 8;
-/// Faults a reader of the `fault` service may have pending.
-const FAULT_BUFFER: usize = 16;
-/// Publishers of the `lifecycle` service: the launcher and the tunnel of a side (the peer side's
-/// events come through the tunnel's relay, counted in [`TUNNEL_PORTS`]).
-const LIFECYCLE_PUBLISHERS: usize = 2;
-/// Readers of the `lifecycle` service: the monitor and the launcher.
-const LIFECYCLE_READERS: usize = 2;
-/// Events a reader of the `lifecycle` service may have pending: a restart storm of every agent
-/// host fits, and the far side's repeated `side_ready` (every 200 ms) never fills it.
-const LIFECYCLE_BUFFER: usize = 16;
+use crate::contract::{
+    file_prefix, service_name, DomainFiles, EventSpec, Payload, PubSubSpec, RunShape, FAULT_BUFFER,
+    LIFECYCLE_BUFFER,
+};
+pub use crate::contract::{AGENT_BUFFER, RECORDER_BUFFER};
 
 /// What went wrong in the transport. The message says what to do next.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -74,8 +64,15 @@ pub enum TransportError {
     InvalidRunId(String),
     /// The iceoryx2 node could not be created.
     CreateNode { reason: String },
-    /// A service could not be opened or created; a mismatching build or scenario is the usual cause.
-    OpenService { service: String, reason: String },
+    /// A service could not be opened or created; a mismatching build or scenario is the usual
+    /// cause. `reason` says what differs from what this process asked for.
+    OpenService {
+        service: String,
+        /// The domain's file prefix and root directory: where the service was looked for.
+        prefix: String,
+        root: String,
+        reason: String,
+    },
     /// A port (publisher, subscriber, notifier, listener) could not be created.
     CreatePort { service: String, reason: String },
     /// Another live process already publishes on this service: a second agent for one UAV, or a
@@ -97,9 +94,14 @@ impl fmt::Display for TransportError {
                 "run id {id:?} is not valid: use 1 to {MAX_RUN_ID} characters of A-Z, a-z, 0-9, '_' and '-'"
             ),
             Self::CreateNode { reason } => write!(f, "cannot create the iceoryx2 node: {reason}"),
-            Self::OpenService { service, reason } => write!(
+            Self::OpenService {
+                service,
+                prefix,
+                root,
+                reason,
+            } => write!(
                 f,
-                "cannot open service {service}: {reason} (are all processes of the run the same build, started with the same scenario?)"
+                "cannot open service {service} (domain prefix {prefix}, root {root}): {reason}"
             ),
             Self::CreatePort { service, reason } => {
                 write!(f, "cannot create a port on {service}: {reason}")
@@ -128,15 +130,9 @@ pub struct Domain {
     /// What isolates the domain: the run id, or `<run id>.far` for the far side of a link.
     key: String,
     config: Config,
-    lockstep: bool,
-    n: usize,
-    /// Every service leaves room for a tunnel's ports (a publisher, a subscriber, a notifier and
-    /// a listener, and the tunnel's own wake listeners).
-    bridged: bool,
+    /// What the services' parameters are computed from (the contract's table).
+    shape: RunShape,
 }
-
-/// The ports a tunnel adds to each service it bridges (its relay's, and its wake listener).
-const TUNNEL_PORTS: usize = 2;
 
 impl Domain {
     /// The domain of run `run_id`, for a swarm of `n` UAVs. `lockstep` selects lossless delivery
@@ -154,9 +150,7 @@ impl Domain {
             run_id: run_id.into(),
             key: run_id.into(),
             config: Self::config_for(run_id)?,
-            lockstep,
-            n: n.clamp(1, MAX_UAVS),
-            bridged: false,
+            shape: RunShape::new(n, lockstep, false),
         })
     }
 
@@ -164,7 +158,7 @@ impl Domain {
     /// ports, and the far side is a domain of its own (`<run id>.far`) with the same service
     /// names, so that the tunnel can bridge the two.
     pub fn bridged(mut self, far: bool) -> Result<Self, TransportError> {
-        self.bridged = true;
+        self.shape.bridged = true;
         if far {
             let key = Self::far_key(&self.run_id);
             if key.len() > MAX_RUN_ID {
@@ -212,7 +206,17 @@ impl Domain {
 
     /// Whether the domain is one side of a link.
     pub fn is_bridged(&self) -> bool {
-        self.bridged
+        self.shape.bridged
+    }
+
+    /// What the domain's service parameters depend on.
+    pub fn shape(&self) -> RunShape {
+        self.shape
+    }
+
+    /// Where the domain's files are: what an open error names.
+    pub fn files(&self) -> DomainFiles {
+        DomainFiles::of(&self.key)
     }
 
     /// The name every service of the run starts with (`encircle/<run id>/`): what a tunnel
@@ -225,17 +229,12 @@ impl Domain {
     /// the run id. It is short because iceoryx2 puts the prefix into Unix socket paths too, which
     /// hold at most 107 bytes.
     pub fn prefix_for(run_id: &str) -> String {
-        let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-        for b in run_id.bytes() {
-            h ^= u64::from(b);
-            h = h.wrapping_mul(0x0000_0100_0000_01b3);
-        }
-        format!("iox2_e{:012x}_", h & 0xffff_ffff_ffff)
+        file_prefix(run_id)
     }
 
     /// The iceoryx2 root directory of the domain `key`: its [`RunDir`].
     fn root_for(key: &str) -> String {
-        RunDir::new(key).iceoryx2_root()
+        DomainFiles::of(key).root
     }
 
     /// This side's run directory (iceoryx2's root, and the files of [`RunDir`]).
@@ -248,15 +247,24 @@ impl Domain {
     }
 
     pub fn is_lockstep(&self) -> bool {
-        self.lockstep
+        self.shape.lockstep
     }
 
     fn name(&self, suffix: &str) -> Result<ServiceName, TransportError> {
-        let full = format!("encircle/{}/{suffix}", self.run_id);
-        ServiceName::new(&full).map_err(|e| TransportError::OpenService {
-            service: full,
-            reason: format!("{e:?}"),
-        })
+        let full = service_name(&self.run_id, suffix);
+        ServiceName::new(&full)
+            .map_err(|e| self.open_error(&full, format!("not a service name: {e:?}")))
+    }
+
+    /// An [`TransportError::OpenService`] of `service` in this domain.
+    fn open_error(&self, service: &str, reason: String) -> TransportError {
+        let files = self.files();
+        TransportError::OpenService {
+            service: service.into(),
+            prefix: files.prefix,
+            root: files.root,
+            reason,
+        }
     }
 
     /// Creates this process's node, removes the resources of dead nodes of the domain, so that a
@@ -305,35 +313,28 @@ impl Domain {
         let _ = std::fs::remove_dir_all(Self::root_for(run_id));
     }
 
-    fn pubsub<T: std::fmt::Debug + ZeroCopySend + 'static>(
+    fn pubsub<T: Payload>(
         &self,
         node: &Node<Svc>,
-        suffix: &str,
-        max_publishers: usize,
-        max_subscribers: usize,
-        max_nodes: usize,
+        spec: &PubSubSpec<T>,
     ) -> Result<(String, PubSubFactory<Svc, T, ()>), TransportError> {
-        let name = self.name(suffix)?;
-        let extra = if self.bridged { TUNNEL_PORTS } else { 0 };
-        let (max_publishers, max_subscribers, max_nodes) = (
-            max_publishers + extra,
-            max_subscribers + extra,
-            max_nodes + extra,
-        );
+        let name = self.name(&spec.suffix)?;
+        let p = &spec.params;
         let factory = node
             .service_builder(&name)
             .publish_subscribe::<T>()
-            .max_publishers(max_publishers)
-            .max_subscribers(max_subscribers)
-            .max_nodes(max_nodes)
-            .subscriber_max_buffer_size(RECORDER_BUFFER)
-            .subscriber_max_borrowed_samples(2)
-            .history_size(0)
-            .enable_safe_overflow(!self.lockstep)
+            .max_publishers(p.max_publishers)
+            .max_subscribers(p.max_subscribers)
+            .max_nodes(p.max_nodes)
+            .subscriber_max_buffer_size(p.subscriber_max_buffer_size)
+            .subscriber_max_borrowed_samples(p.subscriber_max_borrowed_samples)
+            .history_size(p.history_size)
+            .enable_safe_overflow(p.safe_overflow)
             .open_or_create()
-            .map_err(|e| TransportError::OpenService {
-                service: name.to_string(),
-                reason: format!("{e:?}"),
+            .map_err(|e| {
+                self.open_failure(&name, MessagingPattern::PublishSubscribe, &e, |existing| {
+                    diagnose::pubsub_differences(existing, p, spec.payload_type())
+                })
             })?;
         Ok((name.to_string(), factory))
     }
@@ -341,26 +342,49 @@ impl Domain {
     fn event(
         &self,
         node: &Node<Svc>,
-        suffix: &str,
-        max_notifiers: usize,
-        max_listeners: usize,
+        spec: &EventSpec,
     ) -> Result<(String, EventFactory<Svc>), TransportError> {
-        let name = self.name(suffix)?;
-        let extra = if self.bridged { TUNNEL_PORTS } else { 0 };
-        let (max_notifiers, max_listeners) = (max_notifiers + extra, max_listeners + extra);
+        let name = self.name(spec.suffix)?;
+        let p = &spec.params;
         let factory = node
             .service_builder(&name)
             .event()
-            .max_notifiers(max_notifiers)
-            .max_listeners(max_listeners)
-            .max_nodes(max_notifiers + max_listeners)
-            .event_id_max_value(MAX_UAVS)
+            .max_notifiers(p.max_notifiers)
+            .max_listeners(p.max_listeners)
+            .max_nodes(p.max_nodes)
+            .event_id_max_value(p.event_id_max_value)
             .open_or_create()
-            .map_err(|e| TransportError::OpenService {
-                service: name.to_string(),
-                reason: format!("{e:?}"),
+            .map_err(|e| {
+                self.open_failure(&name, MessagingPattern::Event, &e, |existing| {
+                    diagnose::event_differences(existing, p)
+                })
             })?;
         Ok((name.to_string(), factory))
+    }
+
+    /// The error of a failed `open_or_create` of `name`: what differs between the service that
+    /// exists and what this process asked for (`differences`), or iceoryx2's `raw` error when
+    /// nothing does (or the service cannot be read).
+    fn open_failure(
+        &self,
+        name: &ServiceName,
+        pattern: MessagingPattern,
+        raw: &dyn fmt::Debug,
+        differences: impl FnOnce(&StaticConfig) -> Vec<String>,
+    ) -> TransportError {
+        let reason = match Svc::details(name, &self.config, pattern) {
+            Ok(Some(d)) => {
+                let found = differences(&d.static_details);
+                if found.is_empty() {
+                    format!("{raw:?} (are all processes of the run the same build, started with the same scenario?)")
+                } else {
+                    format!("{} (iceoryx2: {raw:?})", found.join("; "))
+                }
+            }
+            Ok(None) => format!("{raw:?} (the service vanished while it was opened: a run ending, or another one starting with this id?)"),
+            Err(e) => format!("{raw:?} (its configuration cannot be read: {e:?})"),
+        };
+        self.open_error(name.as_str(), reason)
     }
 
     fn state_services(
@@ -374,9 +398,8 @@ impl Domain {
         ),
         TransportError,
     > {
-        let subs = self.n + SPARE + 2;
-        let (name, pubsub) = self.pubsub::<SwarmState>(node, "state", 1, subs, subs + 2)?;
-        let (_, event) = self.event(node, "state", 2 + SPARE, subs)?;
+        let (name, pubsub) = self.pubsub(node, &self.shape.state())?;
+        let (_, event) = self.event(node, &self.shape.state_event())?;
         Ok((name, pubsub, event))
     }
 
@@ -385,39 +408,109 @@ impl Domain {
         node: &Node<Svc>,
         uav: usize,
     ) -> Result<(String, PubSubFactory<Svc, Setpoint, ()>), TransportError> {
-        self.pubsub::<Setpoint>(node, &format!("setpoint/{uav}"), 1, 2 + SPARE, 4 + SPARE)
+        self.pubsub(node, &self.shape.setpoint(uav))
     }
 
     fn fault_service(
         &self,
         node: &Node<Svc>,
     ) -> Result<(String, PubSubFactory<Svc, FaultCommand, ()>), TransportError> {
-        let subs = self.n + SPARE + 2;
-        self.pubsub::<FaultCommand>(
-            node,
-            "fault",
-            FAULT_PUBLISHERS,
-            subs,
-            subs + FAULT_PUBLISHERS,
-        )
+        self.pubsub(node, &self.shape.fault())
     }
 
     fn lifecycle_service(
         &self,
         node: &Node<Svc>,
     ) -> Result<(String, PubSubFactory<Svc, LifecycleEvent, ()>), TransportError> {
-        let (publishers, readers) = (LIFECYCLE_PUBLISHERS + SPARE, LIFECYCLE_READERS + SPARE);
-        self.pubsub::<LifecycleEvent>(node, "lifecycle", publishers, readers, publishers + readers)
+        self.pubsub(node, &self.shape.lifecycle())
     }
 
     fn setpoint_event(&self, node: &Node<Svc>) -> Result<EventFactory<Svc>, TransportError> {
-        Ok(self.event(node, "setpoint", self.n + SPARE, 2 + SPARE)?.1)
+        Ok(self.event(node, &self.shape.setpoint_event())?.1)
     }
 
     fn control_event(&self, node: &Node<Svc>) -> Result<EventFactory<Svc>, TransportError> {
-        Ok(self
-            .event(node, "control", 1 + SPARE, self.n + 2 + SPARE)?
-            .1)
+        Ok(self.event(node, &self.shape.control_event())?.1)
+    }
+
+    /// Checks, creating nothing, that every service of the run exists under this domain's
+    /// prefix and root with the parameters of this build's contract: what a bench can run before
+    /// it joins (`encircle contract --run-id ID --check`). One error per service that is missing
+    /// or differs; none when the run is up and compatible.
+    pub fn check_services(&self) -> Vec<TransportError> {
+        let s = self.shape;
+        let mut problems = vec![
+            self.check_pubsub(&s.state()),
+            self.check_event(&s.state_event()),
+        ];
+        problems.extend((0..s.n).map(|uav| self.check_pubsub(&s.setpoint(uav))));
+        problems.extend([
+            self.check_event(&s.setpoint_event()),
+            self.check_event(&s.control_event()),
+            self.check_pubsub(&s.fault()),
+            self.check_pubsub(&s.lifecycle()),
+        ]);
+        problems.into_iter().flatten().collect()
+    }
+
+    fn check_pubsub<T: Payload>(&self, spec: &PubSubSpec<T>) -> Option<TransportError> {
+        self.check(
+            &spec.suffix,
+            MessagingPattern::PublishSubscribe,
+            |existing| diagnose::pubsub_differences(existing, &spec.params, spec.payload_type()),
+        )
+    }
+
+    fn check_event(&self, spec: &EventSpec) -> Option<TransportError> {
+        self.check(spec.suffix, MessagingPattern::Event, |existing| {
+            diagnose::event_differences(existing, &spec.params)
+        })
+    }
+
+    /// The problem with service `suffix` of `pattern`, if any: missing, or `differences`.
+    fn check(
+        &self,
+        suffix: &str,
+        pattern: MessagingPattern,
+        differences: impl FnOnce(&StaticConfig) -> Vec<String>,
+    ) -> Option<TransportError> {
+        let name = match self.name(suffix) {
+            Ok(name) => name,
+            Err(e) => return Some(e),
+        };
+        let reason = match Svc::details(&name, &self.config, pattern) {
+            Ok(Some(d)) => {
+                Some(differences(&d.static_details).join("; ")).filter(|r| !r.is_empty())
+            }
+            Ok(None) => Some(self.missing(pattern)),
+            Err(e) => Some(format!("its configuration cannot be read: {e:?}")),
+        };
+        reason.map(|r| self.open_error(name.as_str(), r))
+    }
+
+    /// Why a service of `pattern` is not there, with the usual causes.
+    fn missing(&self, pattern: MessagingPattern) -> String {
+        let pattern = match pattern {
+            MessagingPattern::Event => "event",
+            _ => "publish-subscribe",
+        };
+        let dir = self.run_dir();
+        if dir.exists() {
+            format!(
+                "no {pattern} service of that name under this prefix and root, though the run \
+                 directory exists: has the run's launcher created its services yet (is it \
+                 starting?), and is every process of the run the same build?"
+            )
+        } else {
+            format!(
+                "no {pattern} service of that name: there is no run directory {} on this host, \
+                 so no run {} is up here: is the run id right, has the run started (and not \
+                 ended), and does the bench use the same root directory ({})?",
+                dir.root().display(),
+                self.key,
+                RunDir::all_runs().display()
+            )
+        }
     }
 
     /// Creates every service of the run, so that they all exist before the first process starts

@@ -40,6 +40,9 @@ enum Command {
     Start(cli::tactic::Args),
     /// Stop the tactic of a running swarm: every UAV hovers where it is, until a start.
     Stop(cli::tactic::Args),
+    /// Print the transport contract of this build: payload layouts, constants, services (text,
+    /// JSON, Markdown or a C header), or check a running run's services against it.
+    Contract(cli::contract::Args),
     /// Remove the shared-memory files and run directories of runs whose every process died.
     Clean(cli::clean::Args),
 }
@@ -58,6 +61,7 @@ fn main() -> ExitCode {
         Command::Start(a) => cli::tactic::main(a, cli::tactic::Command::Start),
         Command::Stop(a) => cli::tactic::main(a, cli::tactic::Command::Stop),
         Command::Clean(a) => cli::clean::main(a),
+        Command::Contract(a) => cli::contract::main(a),
     }
 }
 

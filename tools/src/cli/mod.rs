@@ -5,6 +5,7 @@
 
 pub mod agent;
 pub mod clean;
+pub mod contract;
 pub mod inject;
 pub mod monitor;
 pub mod plant;

@@ -21,7 +21,7 @@ def main() -> int:
     ap.add_argument("--run-id", required=True, help="the run to join")
     ap.add_argument("--scenario", help="a resolved scenario (default: the one in the run's directory)")
     ap.add_argument("--expect-subscribers", type=int,
-                    help="state subscribers to wait for before tick 0 (default: agent processes + the recorder)")
+                    help="state subscribers to wait for before tick 0 (default: the launcher's expect_subscribers, else agent processes + the recorder)")
     ap.add_argument("--omit-active", action="store_true",
                     help="test only: publish the UAVs without their ACTIVE flag (a buggy bench)")
     args = ap.parse_args()

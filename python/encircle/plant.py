@@ -44,7 +44,7 @@ class Plant:
         self.sc = scenario
         self.vehicles = Vehicles(scenario) if vehicles is None else vehicles
         self.omit_active = omit_active
-        self.expect = scenario.agent_processes() + 1 if expect_subscribers is None else expect_subscribers
+        self.expect = expected_subscribers(run_id, scenario) if expect_subscribers is None else expect_subscribers
         self.lockstep = scenario.lockstep
         self.tick_ns = scenario.tick_ns()
         self.total = scenario.total_ticks()
@@ -253,6 +253,16 @@ class Plant:
         self.phase = Phase.next(self.phase, self.start_at, (k + 1) * self.tick_ns)
         self.publish(k + 1, d.monotonic_ns(), 0, p.run_flags.END if last else 0)
         return last
+
+
+def expected_subscribers(run_id: str, scenario: Scenario) -> int:
+    """The state subscribers to wait for: what the launcher wrote into the run's directory
+    (`expect_subscribers`), else one per agent process and the recorder."""
+    try:
+        with open(d.run_dir(run_id) + "/expect_subscribers") as f:
+            return int(f.read().strip())
+    except (OSError, ValueError):
+        return scenario.agent_processes() + 1
 
 
 def sleep_until(t_ns: int) -> None:

@@ -240,19 +240,7 @@ fn fly_external(
         .arg(record)
         .args(flags);
     let stderr = run.spawn_watched("launcher", launcher);
-    let start = Instant::now();
-    while !stderr
-        .lock()
-        .unwrap()
-        .contains("waiting for an external plant")
-    {
-        assert!(
-            start.elapsed() < Duration::from_secs(60),
-            "the launcher never said it waits for an external plant: {}",
-            stderr.lock().unwrap()
-        );
-        std::thread::sleep(Duration::from_millis(20));
-    }
+    wait_for_line(&stderr, "waiting for an external plant");
     let mut plant = py_command(py);
     plant
         .arg(workspace().join("examples/python/plant.py"))
@@ -410,6 +398,54 @@ fn the_python_plant_can_omit_active_for_the_diagnostic_tests() {
     let (_, o) = outputs.iter().find(|(r, _)| r == "reader").unwrap();
     let seen = String::from_utf8_lossy(&o.stdout);
     assert!(seen.contains("samples 101 active 0 end 1"), "{}", text(o));
+}
+
+/// Under `encircle run --external-plant`, a Python plant that forgets `ACTIVE` is named for it:
+/// the agents say why their UAV is not live.
+#[test]
+fn an_external_plant_that_omits_active_is_diagnosed() {
+    let Some(py) = python() else { return };
+    if !has_external_plant() {
+        return;
+    }
+    let _guard = lock();
+    let scratch = Scratch::new("hilpy-diag");
+    let file = scratch.path("resolved.toml");
+    let args = ["--mode", "realtime", "--duration", "3"];
+    resolve("scenarios/paper-lmpc.toml", &args, &file);
+    let record = scratch.path("diag.mcap");
+    let mut run = Run::new("hilpy-diag");
+    let mut launcher = Command::new(encircle_bin());
+    launcher.arg("run").arg(&file);
+    launcher.args([
+        "--external-plant",
+        "--quiet",
+        "--run-id",
+        &run.id,
+        "--record",
+    ]);
+    launcher.arg(&record);
+    let stderr = run.spawn_watched("launcher", launcher);
+    wait_for_line(&stderr, "waiting for an external plant");
+    let mut plant = py_command(&py);
+    plant.arg(workspace().join("examples/python/plant.py"));
+    plant.args(["--run-id", &run.id, "--omit-active"]);
+    run.spawn("python plant", plant);
+    run.finish(Duration::from_secs(120));
+    let said = stderr.lock().unwrap().clone();
+    assert!(said.contains("flag ACTIVE is not set"), "{said}");
+}
+
+fn wait_for_line(stderr: &Arc<Mutex<String>>, line: &str) {
+    let start = Instant::now();
+    while !stderr.lock().unwrap().contains(line) {
+        let said = stderr.lock().unwrap().clone();
+        assert!(
+            start.elapsed() < Duration::from_secs(60),
+            "never said {line:?}: {said}"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
 }
 
 /// Counts the samples of a run and how many UAV entries carry ACTIVE.

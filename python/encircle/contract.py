@@ -7,7 +7,10 @@ from . import domain as d
 from . import payloads as p
 
 _SCALARS = {ctypes.c_double: "f64", ctypes.c_uint64: "u64", ctypes.c_uint32: "u32", ctypes.c_int32: "i32"}
-_FLAGS = {"uav": p.flags, "run": p.run_flags, "setpoint": p.setpoint_flags, "control": p.control}
+_FLAGS = {"uav": p.flags, "run": p.run_flags, "setpoint": p.setpoint_flags, "control": p.control,
+          "fault_source": p.fault_source}
+# Keys of a contract's service that describe it to a reader and are no creation parameter.
+_DESCRIPTIVE = {"name", "pattern", "event_ids", "count"}
 _ENUMS = {"SetpointKind": p.SetpointKind, "SolveStatus": p.SolveStatus, "FaultKind": p.FaultKind,
           "LifecycleKind": p.LifecycleKind}
 
@@ -81,11 +84,16 @@ def _check_service(want: dict, params: d.ServiceParams, diffs: list) -> None:
         diffs.append(f"service {name} ({pattern}): not in the package")
         return
     for k, v in want.items():
-        if k in ("name", "pattern"):
+        if k in _DESCRIPTIVE:
             continue
         have = getattr(ours, k, None)
         if k == "payload":
             have = v if v in (ours.payload.__name__, ours.payload.type_name()) else ours.payload.__name__
+        elif k == "type_name":
+            have = ours.payload.type_name()
+        elif k == "user_header":
+            # The package opens every service with iceoryx2's default user header, `()`.
+            have = {"type_name": "()", "size": 0, "align": 1}
         if have is None:
             diffs.append(f"service {name}: {k} is not known here")
         elif have != v:

@@ -22,7 +22,8 @@ use encircle_runtime::msg::{
 };
 use encircle_runtime::service::Domain;
 use encircle_tests::{
-    encircle_bin, read_messages, states_of, text, unique_run_id, workspace, Message, Scratch,
+    bench_python, encircle_bin, py_command, read_messages, states_of, text, unique_run_id,
+    workspace, Message, Scratch,
 };
 
 /// The runs here load the machine's two cores: one at a time.
@@ -30,39 +31,6 @@ static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
 
 fn lock() -> std::sync::MutexGuard<'static, ()> {
     ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner())
-}
-
-/// The Python interpreter with iceoryx2, or `None` (after saying so loudly) outside CI.
-fn python() -> Option<String> {
-    let py = std::env::var("ENCIRCLE_PYTHON").unwrap_or_else(|_| "python3".into());
-    let probe = py_command(&py)
-        .args(["-c", "import iceoryx2, encircle"])
-        .output();
-    let missing = match probe {
-        Ok(o) if o.status.success() => return Some(py),
-        Ok(o) => String::from_utf8_lossy(&o.stderr).into_owned(),
-        Err(e) => format!("{py} did not start: {e}"),
-    };
-    let ci = std::env::var("CI").is_ok_and(|v| !v.is_empty() && v != "false");
-    assert!(
-        !ci,
-        "CI: {py} cannot import iceoryx2 and the encircle package (set ENCIRCLE_PYTHON to a venv \
-         with `pip install iceoryx2==0.10.0 ./python`): {missing}"
-    );
-    let _ = writeln!(
-        std::io::stderr(),
-        "\n!!!!!!!! SKIPPED: {py} cannot import iceoryx2, so the Python bench is NOT tested. Make a \
-         venv (python3 -m venv .venv && .venv/bin/pip install iceoryx2==0.10.0 ./python) and set \
-         ENCIRCLE_PYTHON=.venv/bin/python. {missing}\n"
-    );
-    None
-}
-
-/// `py` with the working tree's package first on its path.
-fn py_command(py: &str) -> Command {
-    let mut cmd = Command::new(py);
-    cmd.env("PYTHONPATH", workspace().join("python"));
-    cmd
 }
 
 /// The processes of one hand-assembled run: killed on drop, and the run's files removed.
@@ -272,7 +240,7 @@ fn python_plant_report(outputs: &[(String, Output)]) -> String {
 /// The same scenario, in lockstep for `seconds`, with our plant and with the Python one: the
 /// report's per-tick tables must be the same bytes.
 fn conformance(scenario: &str, seconds: &str) {
-    let Some(py) = python() else { return };
+    let Some(py) = bench_python() else { return };
     let _guard = lock();
     let scratch = Scratch::new("hilpy");
     let file = scratch.path("resolved.toml");
@@ -343,7 +311,7 @@ fn the_python_plant_flies_the_paper_nmpc_case_to_the_same_record_as_ours() {
 
 #[test]
 fn the_python_plant_keeps_the_timing_contract_in_realtime() {
-    let Some(py) = python() else { return };
+    let Some(py) = bench_python() else { return };
     let _guard = lock();
     let scratch = Scratch::new("hilpy-rt");
     let file = scratch.path("resolved.toml");
@@ -363,7 +331,7 @@ fn the_python_plant_keeps_the_timing_contract_in_realtime() {
 /// A plant made to forget `ACTIVE` (a bench's bug) publishes no UAV as active, and says it ran.
 #[test]
 fn the_python_plant_can_omit_active_for_the_diagnostic_tests() {
-    let Some(py) = python() else { return };
+    let Some(py) = bench_python() else { return };
     let _guard = lock();
     let scratch = Scratch::new("hilpy-omit");
     let file = scratch.path("resolved.toml");
@@ -404,7 +372,7 @@ fn the_python_plant_can_omit_active_for_the_diagnostic_tests() {
 /// the agents say why their UAV is not live.
 #[test]
 fn an_external_plant_that_omits_active_is_diagnosed() {
-    let Some(py) = python() else { return };
+    let Some(py) = bench_python() else { return };
     if !has_external_plant() {
         return;
     }
@@ -465,7 +433,7 @@ print(f"samples {count} active {active} end {int(obs.ended)}")
 /// --json`, through `encircle.check_contract`.
 #[test]
 fn the_python_payloads_have_the_rust_layouts() {
-    let Some(py) = python() else { return };
+    let Some(py) = bench_python() else { return };
     let mut contract = rust_values();
     contract["payloads"] = serde_json::Value::Array(rust_payloads());
     let out = run_python(&py, CHECK_CONTRACT, &contract.to_string());
@@ -698,7 +666,7 @@ fn message_payloads() -> Vec<serde_json::Value> {
 /// package's parameters: every static configuration agrees, in both modes and bridged.
 #[test]
 fn the_python_service_parameters_are_the_rust_ones() {
-    let Some(py) = python() else { return };
+    let Some(py) = bench_python() else { return };
     for (n, lockstep, bridged) in [(3, true, false), (7, false, false), (5, true, true)] {
         let id = unique_run_id("hilpy-svc");
         let mut domain = Domain::new(&id, n, lockstep).expect("domain");
@@ -730,7 +698,7 @@ fn the_python_service_parameters_are_the_rust_ones() {
 /// The package's own unit tests (python/tests): the plant's rules without transport.
 #[test]
 fn the_python_packages_unit_tests_pass() {
-    let Some(py) = python() else { return };
+    let Some(py) = bench_python() else { return };
     let out = py_command(&py)
         .args(["-m", "unittest", "discover", "-s"])
         .arg(workspace().join("python/tests"))
@@ -744,19 +712,11 @@ fn the_python_packages_unit_tests_pass() {
 /// test says so loudly and checks nothing.)
 #[test]
 fn the_python_package_agrees_with_encircle_contract() {
-    let Some(py) = python() else { return };
+    let Some(py) = bench_python() else { return };
     let o = Command::new(encircle_bin())
         .args(["contract", "--json"])
         .output()
         .expect("encircle contract");
-    if !o.status.success() && String::from_utf8_lossy(&o.stderr).contains("unrecognized subcommand")
-    {
-        let _ = writeln!(
-            std::io::stderr(),
-            "\n!!!!!!!! SKIPPED: this build has no `encircle contract`: the package is NOT checked against it\n"
-        );
-        return;
-    }
     assert!(o.status.success(), "{}", text(&o));
     let out = run_python(&py, CHECK_CONTRACT, &String::from_utf8_lossy(&o.stdout));
     assert!(out.status.success(), "{}", text(&out));

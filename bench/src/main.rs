@@ -11,6 +11,7 @@ mod delivery;
 mod encircle;
 mod hostile;
 mod link;
+mod foxglove;
 mod monitor;
 mod scaling;
 mod soak;
@@ -54,9 +55,14 @@ enum What {
         /// Realtime seconds per run.
         #[arg(long, default_value_t = 10.0)]
         seconds: f64,
-        /// Pairs of runs (with, without).
+        /// Pairs of runs (with, without); with --foxglove, triples.
         #[arg(long, default_value_t = 2)]
         rounds: usize,
+        /// Instead: what the live view in Foxglove costs. Runs with a monitor and no live view,
+        /// with `--foxglove` and no client, and with a client subscribed to every channel,
+        /// compared by response time and by the monitor's CPU time.
+        #[arg(long)]
+        foxglove: bool,
     },
     /// State delivery to P reader processes at 100 Hz: iceoryx2 zero-copy against a Unix-socket
     /// baseline, and the readers' wake-up strategies (WaitSet, sleep + yield-poll), in one run.
@@ -84,7 +90,14 @@ fn main() -> ExitCode {
     match cli.what {
         What::Lmpc { scenario, seconds } => solve::lmpc(scenario, seconds),
         What::Nmpc { scenario, seconds } => solve::nmpc(scenario, seconds),
-        What::Monitor { seconds, rounds } => monitor::main(seconds, rounds),
+        What::Monitor {
+            seconds,
+            rounds,
+            foxglove: true,
+        } => foxglove::main(seconds, rounds),
+        What::Monitor {
+            seconds, rounds, ..
+        } => monitor::main(seconds, rounds),
         What::Delivery(a) => delivery::main(a),
         What::Scaling(a) => scaling::main(a),
         What::Link(a) => link::main(a),

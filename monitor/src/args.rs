@@ -1,6 +1,7 @@
 //! The monitor's options, and the timing contract's flags, declared once for `monitor` and for
 //! `run`, which forwards them to the monitor it starts.
 
+use std::net::SocketAddr;
 use std::path::PathBuf;
 
 use encircle_runtime::timing::Contract;
@@ -52,6 +53,26 @@ impl ContractArgs {
     }
 }
 
+/// The live view, declared once for `monitor` and for `run`, which forwards it.
+#[derive(clap::Args, Debug, Clone, PartialEq)]
+pub struct LiveArgs {
+    /// Serve the run live to Foxglove (its WebSocket protocol, plain ws://, no TLS) at ADDR
+    /// (default 127.0.0.1:8765): the record's channels and a 3D scene of the swarm. If ADDR
+    /// cannot be bound, the monitor says so and goes on without it.
+    #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = crate::watch::DEFAULT_ADDR)]
+    pub foxglove: Option<SocketAddr>,
+}
+
+impl LiveArgs {
+    /// The flags for a child's command line.
+    pub fn argv(&self) -> Vec<String> {
+        match self.foxglove {
+            Some(a) => vec!["--foxglove".into(), a.to_string()],
+            None => Vec::new(),
+        }
+    }
+}
+
 /// What `encircle monitor` does with a run it has joined (the run itself is named by the
 /// command line's shared run options).
 #[derive(clap::Args, Debug)]
@@ -61,6 +82,8 @@ pub struct Options {
     pub record: Option<PathBuf>,
     #[command(flatten)]
     pub contract: ContractArgs,
+    #[command(flatten)]
+    pub live: LiveArgs,
     /// Write the final report (the summary with its timing section) as JSON.
     #[arg(long)]
     pub json: Option<PathBuf>,
@@ -85,6 +108,24 @@ mod tests {
     struct Cli {
         #[command(flatten)]
         contract: ContractArgs,
+        #[command(flatten)]
+        live: LiveArgs,
+    }
+
+    #[test]
+    fn the_live_view_is_off_by_default_and_its_address_defaults_and_survives_forwarding() {
+        assert_eq!(Cli::parse_from(["x"]).live.foxglove, None);
+        assert!(Cli::parse_from(["x"]).live.argv().is_empty());
+        let default = Cli::parse_from(["x", "--foxglove"]).live;
+        assert_eq!(default.foxglove, Some("127.0.0.1:8765".parse().unwrap()));
+        let given = Cli::parse_from(["x", "--foxglove", "0.0.0.0:9000"]).live;
+        let argv = given.argv();
+        assert_eq!(argv, ["--foxglove", "0.0.0.0:9000"]);
+        let back = Cli::parse_from(std::iter::once("x".to_string()).chain(argv)).live;
+        assert_eq!(back, given);
+        let bad = Cli::try_parse_from(["x", "--foxglove", "localhost"]);
+        let Err(e) = bad else { panic!("a host name is not an address") };
+        assert!(e.to_string().contains("--foxglove"), "{e}");
     }
 
     #[test]

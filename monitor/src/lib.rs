@@ -23,8 +23,9 @@ mod faults;
 mod live;
 mod reactions;
 mod view;
+mod watch;
 
-pub use args::{ContractArgs, Options};
+pub use args::{ContractArgs, LiveArgs, Options};
 pub use book::{Answer, Book};
 pub use reactions::Reactions;
 
@@ -56,6 +57,7 @@ pub fn main(args: &Options, scenario: &Scenario, domain: &Domain) -> ExitCode {
         .progress
         .then(|| view::Progress::new(scenario.total_ticks(), scenario.tick_s()));
     let book = Book::new(scenario, domain.run_id(), args.contract.contract());
+    let watch = args.live.foxglove.and_then(|addr| start_watch(addr, scenario, domain));
     match live::run(
         scenario,
         domain,
@@ -63,11 +65,35 @@ pub fn main(args: &Options, scenario: &Scenario, domain: &Domain) -> ExitCode {
         book,
         view,
         progress,
+        watch,
     ) {
         Ok(summary) => exit_status(args, &summary),
         Err(e) => {
             eprintln!("error: monitor: {e}");
             ExitCode::FAILURE
+        }
+    }
+}
+
+/// The live view at `addr`, or `None` (said once, on stderr) if it cannot start: the monitor
+/// proves the run's deadlines and writes its record, which matter more than watching it.
+fn start_watch(
+    addr: std::net::SocketAddr,
+    scenario: &Scenario,
+    domain: &Domain,
+) -> Option<watch::Watch> {
+    match watch::Watch::start(addr, domain.run_id(), scenario) {
+        Ok(w) => {
+            eprintln!(
+                "encircle monitor: live in Foxglove at ws://{}:{} (open it in Foxglove: Open connection, Foxglove WebSocket)",
+                addr.ip(),
+                w.port()
+            );
+            Some(w)
+        }
+        Err(e) => {
+            eprintln!("warning: monitor: {e}; going on without the live view");
+            None
         }
     }
 }

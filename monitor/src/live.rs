@@ -17,6 +17,7 @@ use encircle_runtime::timing::{DeadlineBook, Loop};
 
 use crate::book::Book;
 use crate::view::{show, Progress, View};
+use crate::watch::Watch;
 use crate::MonitorError;
 
 /// After the final sample: how long the recorder waits for setpoints the plant took but it has
@@ -32,10 +33,11 @@ struct Ports {
     state: StateRx,
 }
 
-/// The book and the record it is written to.
+/// The book, the record it is written to, and the live view.
 struct Sink {
     book: Book,
     rec: Option<Recorder>,
+    watch: Option<Watch>,
     tick_ns: u64,
     /// Timing messages every this many plant ticks (once per simulated second).
     timing_every: u64,
@@ -45,6 +47,9 @@ impl Sink {
     /// Writes the fault events the book decided since the last call.
     fn events(&mut self) -> Result<(), MonitorError> {
         for (e, log_ns) in self.book.events() {
+            if let Some(w) = self.watch.as_mut() {
+                w.fault(&e, log_ns);
+            }
             if let Some(rec) = self.rec.as_mut() {
                 rec.fault(&e, log_ns)?;
             }
@@ -58,18 +63,31 @@ impl Sink {
         if !accepted {
             return Ok(());
         }
-        let Some(rec) = self.rec.as_mut() else {
-            return Ok(());
-        };
-        rec.state(s)?;
-        if s.ideal_ns > 0 {
-            let late = s.wake_ns.saturating_sub(s.ideal_ns);
-            rec.jitter(s.t_ns, s.tick, late, late > self.tick_ns)?;
+        if let Some(w) = self.watch.as_mut() {
+            w.state(s, now_ns);
         }
-        if s.tick % self.timing_every == 0 || s.is_end() {
-            for (i, a) in self.book.deadlines().agents.iter().enumerate() {
-                for (lp, stats) in [(Loop::Mpc, &a.mpc), (Loop::Inner, &a.inner)] {
-                    rec.timing(lp, i, s.t_ns, stats)?;
+        if let Some(rec) = self.rec.as_mut() {
+            rec.state(s)?;
+            if s.ideal_ns > 0 {
+                let late = s.wake_ns.saturating_sub(s.ideal_ns);
+                rec.jitter(s.t_ns, s.tick, late, late > self.tick_ns)?;
+            }
+        }
+        if s.tick.is_multiple_of(self.timing_every) || s.is_end() {
+            self.timing(s.t_ns)?;
+        }
+        Ok(())
+    }
+
+    /// Every agent's cumulative timing, at sim time `t_ns`.
+    fn timing(&mut self, t_ns: u64) -> Result<(), MonitorError> {
+        for (i, a) in self.book.deadlines().agents.iter().enumerate() {
+            for (lp, stats) in [(Loop::Mpc, &a.mpc), (Loop::Inner, &a.inner)] {
+                if let Some(w) = self.watch.as_mut() {
+                    w.timing(lp, i, t_ns, stats);
+                }
+                if let Some(rec) = self.rec.as_mut() {
+                    rec.timing(lp, i, t_ns, stats)?;
                 }
             }
         }
@@ -82,8 +100,11 @@ impl Sink {
         let Some(a) = a else {
             return Ok(());
         };
+        let link = DeadlineBook::round_trip(sp, recv_ns);
+        if let Some(w) = self.watch.as_mut() {
+            w.setpoint(sp, a.tick_ns, a.response_ns, link, recv_ns);
+        }
         if let Some(rec) = self.rec.as_mut() {
-            let link = DeadlineBook::round_trip(sp, recv_ns);
             rec.setpoint(sp, a.tick_ns, a.response_ns, link)?;
         }
         Ok(())
@@ -212,6 +233,7 @@ pub(crate) fn run(
     book: Book,
     view: View,
     progress: Option<Progress>,
+    watch: Option<Watch>,
 ) -> Result<Summary, MonitorError> {
     let lockstep = scenario.timing.mode == Mode::Lockstep;
     let node = domain.node("monitor")?;
@@ -240,6 +262,7 @@ pub(crate) fn run(
     let mut sink = Sink {
         book,
         rec,
+        watch,
         tick_ns: scenario.tick_ns(),
         timing_every: scenario.plant.rate_hz.round().max(1.0) as u64,
     };
@@ -261,6 +284,9 @@ pub(crate) fn run(
     show(&mut out.view, &mut sink.book, out.tick_s, monotonic_ns());
     let last_ns = sink.book.tick() * sink.tick_ns;
     let summary = sink.book.finish();
+    if let Some(w) = sink.watch {
+        w.finish(&summary, last_ns);
+    }
     if let Some(mut rec) = sink.rec {
         rec.summary(&summary, last_ns)?;
         rec.finish()?;

@@ -23,8 +23,8 @@ mod timing_schema;
 mod writer;
 
 pub use msg::{
-    event, schema, FaultEvent, FaultReport, JitterMsg, RunInfo, SetpointMsg, StateMsg, Summary,
-    TargetMsg, TimingMsg, UavRef, SUMMARY_REACTIONS,
+    event, schema, FaultEvent, FaultReport, JitterMsg, PoseMsg, PosesMsg, RunInfo, SetpointMsg,
+    StateMsg, Summary, TargetMsg, TimingMsg, UavRef, POSES_SCHEMA, POSE_SCHEMA, SUMMARY_REACTIONS,
 };
 pub use reader::{read_messages, read_summary, Message, ReadError, Record};
 pub use writer::{LogClock, Recorder, CHUNK_SIZE, FLUSH_EVERY_NS};

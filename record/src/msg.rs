@@ -565,9 +565,9 @@ impl RunInfo {
 }
 
 /// Foxglove's official schema of `/swarm/poses` (record/schemas/foxglove/), verbatim.
-pub(crate) const POSES_SCHEMA: &str = include_str!("../schemas/foxglove/PosesInFrame.json");
+pub const POSES_SCHEMA: &str = include_str!("../schemas/foxglove/PosesInFrame.json");
 /// Foxglove's official schema of `/target/pose`, verbatim.
-pub(crate) const POSE_SCHEMA: &str = include_str!("../schemas/foxglove/PoseInFrame.json");
+pub const POSE_SCHEMA: &str = include_str!("../schemas/foxglove/PoseInFrame.json");
 
 #[derive(Serialize)]
 pub(crate) struct Stamp {
@@ -630,14 +630,14 @@ impl Pose {
 /// `/swarm/poses` (`foxglove.PosesInFrame`): every UAV whose position and velocity are finite,
 /// heading along its velocity.
 #[derive(Serialize)]
-pub(crate) struct PosesMsg {
+pub struct PosesMsg {
     timestamp: Stamp,
     frame_id: &'static str,
     poses: Vec<Pose>,
 }
 
 impl PosesMsg {
-    pub(crate) fn of(s: &SwarmState) -> Self {
+    pub fn of(s: &SwarmState) -> Self {
         Self {
             timestamp: Stamp::of_ns(s.t_ns),
             frame_id: "world",
@@ -652,7 +652,7 @@ impl PosesMsg {
 
 /// `/target/pose` (`foxglove.PoseInFrame`).
 #[derive(Serialize)]
-pub(crate) struct PoseMsg {
+pub struct PoseMsg {
     timestamp: Stamp,
     frame_id: &'static str,
     pose: Pose,
@@ -660,7 +660,7 @@ pub(crate) struct PoseMsg {
 
 impl PoseMsg {
     /// The target's pose, `None` when its position is not finite.
-    pub(crate) fn target(s: &SwarmState) -> Option<Self> {
+    pub fn target(s: &SwarmState) -> Option<Self> {
         Some(Self {
             timestamp: Stamp::of_ns(s.t_ns),
             frame_id: "world",

@@ -40,6 +40,9 @@ pub struct Args {
     /// The timing contract, forwarded to the monitor.
     #[command(flatten)]
     pub contract: encircle_monitor::ContractArgs,
+    /// The live view in Foxglove, forwarded to the monitor.
+    #[command(flatten)]
+    pub live: encircle_monitor::LiveArgs,
     /// No progress display.
     #[arg(long)]
     pub quiet: bool,
@@ -51,7 +54,7 @@ pub struct Args {
     pub print_scenario: bool,
     /// Start no monitor (so no record): the plant's own report (`<record>.plant.json`) is all
     /// there is. For measuring what the monitor costs.
-    #[arg(long, conflicts_with = "check")]
+    #[arg(long, conflicts_with_all = ["check", "foxglove"])]
     pub no_monitor: bool,
     /// Be the far side of a run over a link (`[deploy]`): start the agents of
     /// `deploy.far_agents` and a tunnel that connects to `deploy.connect`, here, and end with
@@ -148,7 +151,7 @@ fn resolve(args: &Args) -> Result<Option<Resolved>, String> {
         run_id,
         resolved: launch::resolved_path(&record),
         record,
-        contract: args.contract.argv(),
+        contract: [args.contract.argv(), args.live.argv()].concat(),
         quiet: args.quiet,
         no_monitor: args.no_monitor,
     };
@@ -337,5 +340,8 @@ mod tests {
             ]
         );
         assert!(Cli::try_parse_from(["run", "--check", "--no-monitor"]).is_err());
+        let live = Cli::parse_from(["run", "--foxglove", "127.0.0.1:9001"]).run.live;
+        assert_eq!(live.argv(), ["--foxglove", "127.0.0.1:9001"]);
+        assert!(Cli::try_parse_from(["run", "--foxglove", "--no-monitor"]).is_err());
     }
 }

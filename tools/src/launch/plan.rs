@@ -201,7 +201,8 @@ pub struct Options {
     pub record: PathBuf,
     /// The fully resolved scenario the children read.
     pub resolved: PathBuf,
-    /// The recorder's timing-contract flags (empty without `--check`).
+    /// The flags forwarded to the recorder: the timing contract's (none without `--check`) and
+    /// the live view's (`--foxglove`).
     pub contract: Vec<String>,
     /// No progress display.
     pub quiet: bool,

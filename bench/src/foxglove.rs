@@ -194,7 +194,7 @@ fn connect(port: u16, done: &AtomicBool) -> Option<Ws> {
     let deadline = Instant::now() + Duration::from_secs(20);
     while !done.load(Ordering::Relaxed) && Instant::now() < deadline {
         let mut req = format!("ws://127.0.0.1:{port}").into_client_request().ok()?;
-        let proto = "foxglove.websocket.v1".parse().ok()?;
+        let proto = "foxglove.sdk.v1".parse().ok()?;
         req.headers_mut().insert("Sec-WebSocket-Protocol", proto);
         if let Ok((ws, _)) = tungstenite::connect(req) {
             return Some(ws);

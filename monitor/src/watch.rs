@@ -149,6 +149,8 @@ impl Out {
 
 /// The live view: the server, its channels, and when each was last sent.
 pub(crate) struct Watch {
+    /// The channels' context: they close when it drops.
+    _ctx: Arc<Context>,
     ch: Channels,
     out: Out,
     server: WebSocketServerHandle,
@@ -196,6 +198,7 @@ impl Watch {
             .start_blocking()
             .map_err(|e| err(e.into()))?;
         Ok(Self {
+            _ctx: ctx,
             ch,
             out: Out {
                 buf: Vec::with_capacity(1024),
@@ -311,7 +314,8 @@ impl Watch {
             server, runtime, ..
         } = self;
         let stopped = server.stop();
-        let _ = runtime.block_on(tokio::time::timeout(STOP_WAIT, stopped.wait()));
+        // The timeout's timer is made inside the runtime: made outside, it panics.
+        let _ = runtime.block_on(async { tokio::time::timeout(STOP_WAIT, stopped.wait()).await });
         runtime.shutdown_timeout(STOP_WAIT);
     }
 }

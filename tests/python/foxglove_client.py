@@ -3,7 +3,7 @@ Foxglove app does, and prints what it saw as one JSON line.
 
     foxglove_client.py URL N [--listen S] [--connect-within S]
 
-It connects to URL with the subprotocol `foxglove.websocket.v1` (retrying until the monitor's
+It connects to URL with the subprotocol `foxglove.sdk.v1` (retrying until the monitor's
 server is up), reads `serverInfo` and the `advertise`d channels, subscribes to `/run`,
 `/swarm/poses`, `/swarm/scene` and `/uav/<i>/state` for i < N, and reads binary `messageData`
 frames (opcode 1: u32 subscription id, u64 log time, payload) and `time` frames (opcode 2) until
@@ -19,7 +19,9 @@ import time
 from websockets.exceptions import ConnectionClosed
 from websockets.sync.client import connect
 
-SUBPROTOCOL = "foxglove.websocket.v1"
+# The SDK (0.30) speaks `foxglove.sdk.v1`, the successor of `foxglove.websocket.v1` (same frames;
+# it refuses the old name with HTTP 400); `v1` has the schemas inline in `advertise`.
+SUBPROTOCOL = "foxglove.sdk.v1"
 
 
 def connect_retrying(url, within):

@@ -164,7 +164,7 @@ fn a_foxglove_client_watches_every_uav_of_a_live_run() {
     assert!(out.status.success(), "{id}: {}", text(&out));
     assert!(seen.status.success(), "foxglove_client.py: {}", text(&seen));
     let seen: Value = serde_json::from_slice(&seen.stdout).expect("one JSON line");
-    assert_eq!(seen["subprotocol"], "foxglove.websocket.v1");
+    assert_eq!(seen["subprotocol"], "foxglove.sdk.v1");
     assert!(seen["closed"].as_bool().unwrap(), "the server closes at the run's end");
     let caps = seen["server"]["capabilities"].as_array().expect("capabilities");
     assert!(caps.iter().any(|c| c == "time"), "{caps:?}");

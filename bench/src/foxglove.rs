@@ -85,7 +85,13 @@ pub fn main(seconds: f64, rounds: usize) -> ExitCode {
 }
 
 fn free_port() -> Option<u16> {
-    Some(TcpListener::bind("127.0.0.1:0").ok()?.local_addr().ok()?.port())
+    Some(
+        TcpListener::bind("127.0.0.1:0")
+            .ok()?
+            .local_addr()
+            .ok()?
+            .port(),
+    )
 }
 
 /// One realtime run recorded into `dir`, with the live view as `v` says.
@@ -94,10 +100,19 @@ fn run_once(exe: &Path, dir: &Path, seconds: f64, round: usize, v: Variant) -> O
     let record = dir.join(format!("r{tag}.mcap"));
     let port = free_port()?;
     let mut cmd = Command::new(exe);
-    cmd.args(["run", "--mode", "realtime", "--duration", &seconds.to_string()])
-        .arg("--record")
-        .arg(&record)
-        .args(["--run-id", &format!("bench-fox-{}-{tag}", std::process::id())]);
+    cmd.args([
+        "run",
+        "--mode",
+        "realtime",
+        "--duration",
+        &seconds.to_string(),
+    ])
+    .arg("--record")
+    .arg(&record)
+    .args([
+        "--run-id",
+        &format!("bench-fox-{}-{tag}", std::process::id()),
+    ]);
     if v != Variant::Off {
         cmd.args(["--foxglove", &format!("127.0.0.1:{port}")]);
     }
@@ -193,7 +208,9 @@ type Ws = tungstenite::WebSocket<tungstenite::stream::MaybeTlsStream<std::net::T
 fn connect(port: u16, done: &AtomicBool) -> Option<Ws> {
     let deadline = Instant::now() + Duration::from_secs(20);
     while !done.load(Ordering::Relaxed) && Instant::now() < deadline {
-        let mut req = format!("ws://127.0.0.1:{port}").into_client_request().ok()?;
+        let mut req = format!("ws://127.0.0.1:{port}")
+            .into_client_request()
+            .ok()?;
         let proto = "foxglove.sdk.v1".parse().ok()?;
         req.headers_mut().insert("Sec-WebSocket-Protocol", proto);
         if let Ok((ws, _)) = tungstenite::connect(req) {
@@ -209,7 +226,10 @@ fn subscribe_all(ws: &mut Ws, text: &str) {
     let Ok(msg) = serde_json::from_str::<serde_json::Value>(text) else {
         return;
     };
-    let Some(channels) = msg["channels"].as_array().filter(|_| msg["op"] == "advertise") else {
+    let Some(channels) = msg["channels"]
+        .as_array()
+        .filter(|_| msg["op"] == "advertise")
+    else {
         return;
     };
     let subs: Vec<_> = channels

@@ -9,9 +9,9 @@ use clap::{Parser, Subcommand};
 
 mod delivery;
 mod encircle;
+mod foxglove;
 mod hostile;
 mod link;
-mod foxglove;
 mod monitor;
 mod scaling;
 mod soak;

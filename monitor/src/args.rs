@@ -124,7 +124,9 @@ mod tests {
         let back = Cli::parse_from(std::iter::once("x".to_string()).chain(argv)).live;
         assert_eq!(back, given);
         let bad = Cli::try_parse_from(["x", "--foxglove", "localhost"]);
-        let Err(e) = bad else { panic!("a host name is not an address") };
+        let Err(e) = bad else {
+            panic!("a host name is not an address")
+        };
         assert!(e.to_string().contains("--foxglove"), "{e}");
     }
 

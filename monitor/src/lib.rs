@@ -57,7 +57,10 @@ pub fn main(args: &Options, scenario: &Scenario, domain: &Domain) -> ExitCode {
         .progress
         .then(|| view::Progress::new(scenario.total_ticks(), scenario.tick_s()));
     let book = Book::new(scenario, domain.run_id(), args.contract.contract());
-    let watch = args.live.foxglove.and_then(|addr| start_watch(addr, scenario, domain));
+    let watch = args
+        .live
+        .foxglove
+        .and_then(|addr| start_watch(addr, scenario, domain));
     match live::run(
         scenario,
         domain,

@@ -18,8 +18,8 @@ use std::net::SocketAddr;
 use std::sync::Arc;
 
 use encircle_record::{
-    schema, setpoint_topic, state_topic, timing_topic, FaultEvent, JitterMsg, LogClock, RunInfo,
-    PoseMsg, PosesMsg, SetpointMsg, StateMsg, Summary, TargetMsg, TimingMsg, FAULT_TOPIC,
+    schema, setpoint_topic, state_topic, timing_topic, FaultEvent, JitterMsg, LogClock, PoseMsg,
+    PosesMsg, RunInfo, SetpointMsg, StateMsg, Summary, TargetMsg, TimingMsg, FAULT_TOPIC,
     JITTER_TOPIC, POSES_SCHEMA, POSES_TOPIC, POSE_SCHEMA, RUN_TOPIC, SUMMARY_TOPIC,
     TARGET_POSE_TOPIC, TARGET_TOPIC,
 };
@@ -62,7 +62,12 @@ fn json_channel<T: JsonSchema>(ctx: &Arc<Context>, topic: &str) -> Arc<RawChanne
 }
 
 /// A JSON channel with one of Foxglove's official JSON schemas, `name` and its text.
-fn foxglove_channel(ctx: &Arc<Context>, topic: &str, name: &str, text: &'static str) -> Arc<RawChannel> {
+fn foxglove_channel(
+    ctx: &Arc<Context>,
+    topic: &str,
+    name: &str,
+    text: &'static str,
+) -> Arc<RawChannel> {
     raw_channel(ctx, topic, Schema::new(name, "jsonschema", text.as_bytes()))
 }
 
@@ -92,10 +97,13 @@ struct Channels {
 impl Channels {
     fn new(ctx: &Arc<Context>, n: usize) -> Self {
         let timing = (0..n).map(|i| {
-            [Loop::Mpc, Loop::Inner].map(|lp| (json_channel::<TimingMsg>(ctx, &timing_topic(lp, i)), 0))
+            [Loop::Mpc, Loop::Inner]
+                .map(|lp| (json_channel::<TimingMsg>(ctx, &timing_topic(lp, i)), 0))
         });
         Self {
-            state: (0..n).map(|i| json_channel::<StateMsg>(ctx, &state_topic(i))).collect(),
+            state: (0..n)
+                .map(|i| json_channel::<StateMsg>(ctx, &state_topic(i)))
+                .collect(),
             setpoint: (0..n)
                 .map(|i| json_channel::<SetpointMsg>(ctx, &setpoint_topic(i)))
                 .collect(),
@@ -105,7 +113,12 @@ impl Channels {
             fault: json_channel::<FaultEvent>(ctx, FAULT_TOPIC),
             summary: json_channel::<Summary>(ctx, SUMMARY_TOPIC),
             poses: foxglove_channel(ctx, POSES_TOPIC, "foxglove.PosesInFrame", POSES_SCHEMA),
-            target_pose: foxglove_channel(ctx, TARGET_POSE_TOPIC, "foxglove.PoseInFrame", POSE_SCHEMA),
+            target_pose: foxglove_channel(
+                ctx,
+                TARGET_POSE_TOPIC,
+                "foxglove.PoseInFrame",
+                POSE_SCHEMA,
+            ),
             scene: ctx.channel_builder(scene::SCENE_TOPIC).build(),
         }
     }
@@ -121,8 +134,11 @@ struct RunOnSubscribe {
 impl ServerListener for RunOnSubscribe {
     fn on_subscribe(&self, client: Client, channel: ChannelView) {
         if channel.id() == self.run.id() {
-            self.run
-                .log_with_meta_to_sink(&self.json, PartialMetadata::with_log_time(0), client.sink_id());
+            self.run.log_with_meta_to_sink(
+                &self.json,
+                PartialMetadata::with_log_time(0),
+                client.sink_id(),
+            );
         }
     }
 }
@@ -298,7 +314,8 @@ impl Watch {
             return;
         };
         let previous = std::mem::replace(last, stats.misses);
-        self.out.send(ch, t_ns, || TimingMsg::of(t_ns, stats, previous));
+        self.out
+            .send(ch, t_ns, || TimingMsg::of(t_ns, stats, previous));
     }
 
     /// One `/fault` message, seen at sim time `t_ns`.

@@ -79,13 +79,19 @@ fn assert_advancing(topic: &str, times: &[u64], span_s: f64) {
 fn assert_channels(seen: &Value) {
     let topics = &seen["topics"];
     let mut want = vec![
-        "/run", "/target", "/target/pose", "/plant/jitter", "/fault", "/summary",
+        "/run",
+        "/target",
+        "/target/pose",
+        "/plant/jitter",
+        "/fault",
+        "/summary",
     ];
     let per_uav: Vec<String> = (0..N)
         .flat_map(|i| {
-            ["state", "setpoint"].map(|c| format!("/uav/{i}/{c}")).into_iter().chain(
-                ["mpc", "inner"].map(|l| format!("/timing/{l}/{i}")),
-            )
+            ["state", "setpoint"]
+                .map(|c| format!("/uav/{i}/{c}"))
+                .into_iter()
+                .chain(["mpc", "inner"].map(|l| format!("/timing/{l}/{i}")))
         })
         .collect();
     want.extend(per_uav.iter().map(String::as_str));
@@ -93,7 +99,10 @@ fn assert_channels(seen: &Value) {
         assert_eq!(topics[t]["encoding"], "json", "{t}: {topics}");
     }
     assert_eq!(topics["/uav/0/state"]["schemaName"], "encircle.UavState");
-    assert_eq!(topics["/swarm/poses"]["schemaName"], "foxglove.PosesInFrame");
+    assert_eq!(
+        topics["/swarm/poses"]["schemaName"],
+        "foxglove.PosesInFrame"
+    );
     assert_eq!(topics["/swarm/scene"]["schemaName"], "foxglove.SceneUpdate");
     assert_eq!(topics["/swarm/scene"]["encoding"], "protobuf");
 }
@@ -110,7 +119,10 @@ fn assert_states(seen: &Value, i: usize) {
         let (Some(_), Some(_), Some(r)) = pos(b) else {
             panic!("{topic} at {t}: not finite: {b}");
         };
-        assert!((0.3 * R_D..3.0 * R_D).contains(&r), "{topic}: r = {r} at {t}");
+        assert!(
+            (0.3 * R_D..3.0 * R_D).contains(&r),
+            "{topic}: r = {r} at {t}"
+        );
         let lag = *t as f64 * 1e-9 - b["t"].as_f64().unwrap();
         assert!((0.0..0.1).contains(&lag), "{topic}: log time {t} vs {b}");
     }
@@ -150,14 +162,25 @@ fn a_foxglove_client_watches_every_uav_of_a_live_run() {
     let Some(py) = python() else { return };
     let _guard = lock();
     let addr = format!("127.0.0.1:{}", free_port());
-    let TestRun { id, run, .. } =
-        start_run("foxglove", "realtime", "8", &["--quiet", "--foxglove", &addr]);
+    let TestRun { id, run, .. } = start_run(
+        "foxglove",
+        "realtime",
+        "8",
+        &["--quiet", "--foxglove", &addr],
+    );
     let client = workspace().join("tests/python/foxglove_client.py");
     let url = format!("ws://{addr}");
     // Bounded by the client itself: 20 s to connect, 40 s to listen.
     let seen = Command::new(&py)
         .arg(&client)
-        .args([&url, &N.to_string(), "--connect-within", "20", "--listen", "40"])
+        .args([
+            &url,
+            &N.to_string(),
+            "--connect-within",
+            "20",
+            "--listen",
+            "40",
+        ])
         .output()
         .expect("run foxglove_client.py");
     let out = run.finish(Duration::from_secs(60));
@@ -165,10 +188,20 @@ fn a_foxglove_client_watches_every_uav_of_a_live_run() {
     assert!(seen.status.success(), "foxglove_client.py: {}", text(&seen));
     let seen: Value = serde_json::from_slice(&seen.stdout).expect("one JSON line");
     assert_eq!(seen["subprotocol"], "foxglove.sdk.v1");
-    assert!(seen["closed"].as_bool().unwrap(), "the server closes at the run's end");
-    let caps = seen["server"]["capabilities"].as_array().expect("capabilities");
+    assert!(
+        seen["closed"].as_bool().unwrap(),
+        "the server closes at the run's end"
+    );
+    let caps = seen["server"]["capabilities"]
+        .as_array()
+        .expect("capabilities");
     assert!(caps.iter().any(|c| c == "time"), "{caps:?}");
-    let times: Vec<u64> = seen["time"].as_array().unwrap().iter().map(|t| t.as_u64().unwrap()).collect();
+    let times: Vec<u64> = seen["time"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|t| t.as_u64().unwrap())
+        .collect();
     assert_advancing("time", &times, 2.0);
     assert_channels(&seen);
     let run_msgs = messages(&seen, "/run");
@@ -189,8 +222,16 @@ fn an_address_in_use_leaves_the_run_going_without_the_live_view() {
     let record = scratch.path("run.mcap");
     let id = unique_run_id("foxglove-taken");
     let args = [
-        "run", "--mode", "realtime", "--duration", "2", "--quiet", "--foxglove", &addr,
-        "--record", record.to_str().unwrap(),
+        "run",
+        "--mode",
+        "realtime",
+        "--duration",
+        "2",
+        "--quiet",
+        "--foxglove",
+        &addr,
+        "--record",
+        record.to_str().unwrap(),
     ];
     let out = run_encircle(&id, &args, Duration::from_secs(60));
     drop(taken);

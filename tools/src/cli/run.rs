@@ -340,7 +340,9 @@ mod tests {
             ]
         );
         assert!(Cli::try_parse_from(["run", "--check", "--no-monitor"]).is_err());
-        let live = Cli::parse_from(["run", "--foxglove", "127.0.0.1:9001"]).run.live;
+        let live = Cli::parse_from(["run", "--foxglove", "127.0.0.1:9001"])
+            .run
+            .live;
         assert_eq!(live.argv(), ["--foxglove", "127.0.0.1:9001"]);
         assert!(Cli::try_parse_from(["run", "--foxglove", "--no-monitor"]).is_err());
     }

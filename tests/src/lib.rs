@@ -219,11 +219,17 @@ pub fn report_csv(record: &Path) -> String {
 }
 
 /// The Python interpreter of the bench tests, with iceoryx2 and the working tree's `encircle`
-/// package (`ENCIRCLE_PYTHON`, default `python3`), or `None` after saying so loudly. Under CI (env
-/// `CI` set) a missing one fails instead: a skipped conformance test would be a silent one.
+/// package (`ENCIRCLE_PYTHON`, default `python3`), or `None` after saying so loudly.
 pub fn bench_python() -> Option<String> {
+    python_with("iceoryx2, encircle", "iceoryx2==0.10.0 ./python", "the Python bench")
+}
+
+/// `ENCIRCLE_PYTHON` (default `python3`) if it imports `modules`, else `None` after saying loudly
+/// that `what` is not tested and how to install them (`pip install {install}`). Under CI (env
+/// `CI` set) a missing module fails instead: a skipped test would be a silent one.
+pub fn python_with(modules: &str, install: &str, what: &str) -> Option<String> {
     let py = std::env::var("ENCIRCLE_PYTHON").unwrap_or_else(|_| "python3".into());
-    let probe = py_command(&py).args(["-c", "import iceoryx2, encircle"]).output();
+    let probe = py_command(&py).args(["-c", &format!("import {modules}")]).output();
     let missing = match probe {
         Ok(o) if o.status.success() => return Some(py),
         Ok(o) => String::from_utf8_lossy(&o.stderr).into_owned(),
@@ -232,12 +238,13 @@ pub fn bench_python() -> Option<String> {
     let ci = std::env::var("CI").is_ok_and(|v| !v.is_empty() && v != "false");
     assert!(
         !ci,
-        "CI: {py} cannot import iceoryx2 and the encircle package (set ENCIRCLE_PYTHON to a venv \
-         with `pip install iceoryx2==0.10.0 ./python`): {missing}"
+        "CI: {py} cannot import {modules} (set ENCIRCLE_PYTHON to a venv with `pip install \
+         {install}`): {missing}"
     );
+    // Straight to stderr, past the test harness's capture of a passing test's output.
     eprintln!(
-        "\n!!!!!!!! SKIPPED: {py} cannot import iceoryx2, so the Python bench is NOT tested. Make a \
-         venv (python3 -m venv .venv && .venv/bin/pip install iceoryx2==0.10.0 ./python) and set \
+        "\n!!!!!!!! SKIPPED: {py} cannot import {modules}, so {what} is NOT tested. Make a venv \
+         (python3 -m venv .venv && .venv/bin/pip install {install}) and set \
          ENCIRCLE_PYTHON=.venv/bin/python. {missing}\n"
     );
     None

@@ -17,9 +17,6 @@ use std::process::{Child, Command, Output, Stdio};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-use encircle_runtime::msg::{
-    FaultCommand, LifecycleEvent, Setpoint, SwarmState, TargetState, UavState,
-};
 use encircle_runtime::service::Domain;
 use encircle_tests::{
     bench_python, encircle_bin, py_command, read_messages, states_of, text, unique_run_id,
@@ -428,82 +425,7 @@ while not obs.ended and obs.wait(10.0):
 print(f"samples {count} active {active} end {int(obs.ended)}")
 "#;
 
-/// The package's layouts against the Rust types' (`size_of`, `align_of`, `offset_of!`), and its
-/// constants, flags and enums against the Rust values, in the JSON layout of `encircle contract
-/// --json`, through `encircle.check_contract`.
-#[test]
-fn the_python_payloads_have_the_rust_layouts() {
-    let Some(py) = bench_python() else { return };
-    let mut contract = rust_values();
-    contract["payloads"] = serde_json::Value::Array(rust_payloads());
-    let out = run_python(&py, CHECK_CONTRACT, &contract.to_string());
-    assert!(out.status.success(), "{}", text(&out));
-    assert_eq!(
-        String::from_utf8_lossy(&out.stdout).trim(),
-        "[]",
-        "{}",
-        text(&out)
-    );
-    // And the check does see a difference.
-    let mut wrong = contract.clone();
-    wrong["payloads"][0]["size"] = serde_json::json!(1);
-    let out = run_python(&py, CHECK_CONTRACT, &wrong.to_string());
-    assert!(
-        String::from_utf8_lossy(&out.stdout).contains("size is 1"),
-        "{}",
-        text(&out)
-    );
-}
-
-/// The contract's constants, flags and enums, from the Rust definitions.
-fn rust_values() -> serde_json::Value {
-    use encircle_runtime::msg::{self, control, flags, run_flags, setpoint_flags};
-    use encircle_runtime::{accept, service};
-    let kinds = |pairs: Vec<(String, u32)>| -> serde_json::Value {
-        let map: serde_json::Map<String, serde_json::Value> =
-            pairs.into_iter().map(|(k, v)| (k, v.into())).collect();
-        map.into()
-    };
-    let kv = |pairs: &[(&str, u64)]| -> serde_json::Value {
-        let map: serde_json::Map<String, serde_json::Value> = pairs
-            .iter()
-            .map(|(k, v)| (k.to_string(), (*v).into()))
-            .collect();
-        map.into()
-    };
-    serde_json::json!({
-        "constants": {
-            "MAX_UAVS": msg::MAX_UAVS, "NO_SETPOINT": msg::NO_SETPOINT, "NO_UAV": msg::NO_UAV,
-            "PLANT": msg::PLANT, "MAX_POSITION": msg::MAX_POSITION, "MAX_SPEED": msg::MAX_SPEED,
-            "FLOOD_PER_TICK": accept::FLOOD_PER_TICK, "MAX_RUN_ID": service::MAX_RUN_ID,
-            "RECORDER_BUFFER": service::RECORDER_BUFFER, "AGENT_BUFFER": service::AGENT_BUFFER,
-        },
-        "flags": {
-            "uav": kv(&[("ACTIVE", flags::ACTIVE.into()), ("FAILSAFE", flags::FAILSAFE.into()),
-                ("STALE_SETPOINT", flags::STALE_SETPOINT.into()),
-                ("INVALID_SETPOINT", flags::INVALID_SETPOINT.into()),
-                ("INVALID_STATE", flags::INVALID_STATE.into()), ("REMOVED", flags::REMOVED.into()),
-                ("NEAR_MISS", flags::NEAR_MISS.into())]),
-            "run": kv(&[("END", run_flags::END.into()), ("LOCKSTEP", run_flags::LOCKSTEP.into()),
-                ("WAITING", run_flags::WAITING.into())]),
-            "setpoint": kv(&[("HOLD", setpoint_flags::HOLD.into()),
-                ("FALLBACK", setpoint_flags::FALLBACK.into()),
-                ("DELAYED_STATE", setpoint_flags::DELAYED_STATE.into()),
-                ("DROPPED_STATE", setpoint_flags::DROPPED_STATE.into()),
-                ("WAITING", setpoint_flags::WAITING.into())]),
-            "control": kv(&[("START", control::START as u64), ("STOP", control::STOP as u64),
-                ("SHUTDOWN", control::SHUTDOWN as u64)]),
-        },
-        "enums": {
-            "FaultKind": kinds(msg::FaultKind::ALL.iter().map(|k| (k.name().into(), k.code())).collect()),
-            "LifecycleKind": kinds(msg::LifecycleKind::ALL.iter().map(|k| (k.name().into(), *k as u32)).collect()),
-            "SolveStatus": kinds((0..7).map(|v| (format!("{:?}", msg::SolveStatus::try_from(v).unwrap()), v)).collect()),
-            "SetpointKind": kinds([msg::SetpointKind::Inner, msg::SetpointKind::Mpc, msg::SetpointKind::Skip]
-                .iter().map(|k| (format!("{k:?}"), *k as u32)).collect()),
-        },
-    })
-}
-
+/// Prints the package's differences from the contract read on stdin, as JSON.
 const CHECK_CONTRACT: &str =
     "import sys, json, encircle; print(json.dumps(encircle.check_contract(json.load(sys.stdin))))";
 
@@ -522,144 +444,6 @@ fn run_python(py: &str, code: &str, stdin: &str) -> Output {
         .write_all(stdin.as_bytes())
         .expect("write stdin");
     child.wait_with_output().expect("python output")
-}
-
-macro_rules! layout {
-    ($t:ty, $name:literal, $tn:literal, [$(($f:ident, $ft:ty, $ty:literal, $count:expr)),* $(,)?]) => {
-        serde_json::json!({
-            "name": $name,
-            "type_name": $tn,
-            "size": std::mem::size_of::<$t>(),
-            "align": std::mem::align_of::<$t>(),
-            "fields": [$(serde_json::json!({
-                "name": stringify!($f),
-                "offset": std::mem::offset_of!($t, $f),
-                "size": std::mem::size_of::<$ft>(),
-                "type": $ty,
-                "count": $count,
-            })),*],
-        })
-    };
-}
-
-fn rust_payloads() -> Vec<serde_json::Value> {
-    let mut out = vec![
-        layout!(
-            TargetState,
-            "TargetState",
-            "encircle::msg::TargetState::v1",
-            [
-                (x, f64, "f64", 1),
-                (y, f64, "f64", 1),
-                (vx, f64, "f64", 1),
-                (vy, f64, "f64", 1),
-                (ax, f64, "f64", 1),
-                (ay, f64, "f64", 1),
-            ]
-        ),
-        layout!(
-            UavState,
-            "UavState",
-            "encircle::msg::UavState::v2",
-            [
-                (x, f64, "f64", 1),
-                (y, f64, "f64", 1),
-                (vx, f64, "f64", 1),
-                (vy, f64, "f64", 1),
-                (theta, f64, "f64", 1),
-                (speed, f64, "f64", 1),
-                (applied, [f64; 2], "f64", 2),
-                (setpoint_tick, u64, "u64", 1),
-                (setpoint_mpc_tick, u64, "u64", 1),
-                (stamp_tick, u64, "u64", 1),
-                (flags, u32, "u32", 1),
-                (dropped_setpoints, u32, "u32", 1),
-            ]
-        ),
-        layout!(
-            SwarmState,
-            "SwarmState",
-            "encircle::msg::SwarmState::v2",
-            [
-                (tick, u64, "u64", 1),
-                (t_ns, u64, "u64", 1),
-                (wake_ns, u64, "u64", 1),
-                (publish_ns, u64, "u64", 1),
-                (ideal_ns, u64, "u64", 1),
-                (n, u32, "u32", 1),
-                (run_flags, u32, "u32", 1),
-                (target, TargetState, "TargetState", 1),
-                (uavs, [UavState; 1024], "UavState", 1024),
-            ]
-        ),
-    ];
-    out.extend(message_payloads());
-    out
-}
-
-fn message_payloads() -> Vec<serde_json::Value> {
-    vec![
-        layout!(
-            Setpoint,
-            "Setpoint",
-            "encircle::msg::Setpoint::v2",
-            [
-                (uav, u32, "u32", 1),
-                (kind, u32, "u32", 1),
-                (reply_tick, u64, "u64", 1),
-                (seq, u64, "u64", 1),
-                (tick, u64, "u64", 1),
-                (mpc_tick, u64, "u64", 1),
-                (state_publish_ns, u64, "u64", 1),
-                (release_ns, u64, "u64", 1),
-                (finish_ns, u64, "u64", 1),
-                (publish_ns, u64, "u64", 1),
-                (solve_ns, u64, "u64", 1),
-                (status, u32, "u32", 1),
-                (iterations, u32, "u32", 1),
-                (cmd, [f64; 2], "f64", 2),
-                (v, [f64; 2], "f64", 2),
-                (phi_di, f64, "f64", 1),
-                (input, [f64; 4], "f64", 4),
-                (lead, u32, "u32", 1),
-                (lag, u32, "u32", 1),
-                (absent, u32, "u32", 1),
-                (flags, u32, "u32", 1),
-            ]
-        ),
-        layout!(
-            FaultCommand,
-            "FaultCommand",
-            "encircle::msg::FaultCommand::v2",
-            [
-                (kind, u32, "u32", 1),
-                (uav, u32, "u32", 1),
-                (at_ns, u64, "u64", 1),
-                (duration_ns, u64, "u64", 1),
-                (seed, u64, "u64", 1),
-                (params, [f64; 4], "f64", 4),
-                (source, u32, "u32", 1),
-                (_reserved, u32, "u32", 1),
-                (sent_ns, u64, "u64", 1),
-            ]
-        ),
-        layout!(
-            LifecycleEvent,
-            "LifecycleEvent",
-            "encircle::msg::LifecycleEvent::v1",
-            [
-                (kind, u32, "u32", 1),
-                (uav, u32, "u32", 1),
-                (pid, u32, "u32", 1),
-                (signal, u32, "u32", 1),
-                (exit_code, i32, "i32", 1),
-                (far_agents, u32, "u32", 1),
-                (at_ns, u64, "u64", 1),
-                (duration_ns, u64, "u64", 1),
-                (sent_ns, u64, "u64", 1),
-            ]
-        ),
-    ]
 }
 
 /// The services as the Rust `Domain` creates them (`create_all`), opened from Python with the
@@ -707,9 +491,9 @@ fn the_python_packages_unit_tests_pass() {
     assert!(out.status.success(), "{}", text(&out));
 }
 
-/// The package against the build's own description of the contract, `encircle contract --json`:
-/// payloads, services, constants, flags and enums all agree. (Until that subcommand exists this
-/// test says so loudly and checks nothing.)
+/// The package against the build's own description of the contract, `encircle contract --json`
+/// (read off the Rust types: `size_of`, `offset_of!`, the type names): payloads, services,
+/// constants, flags and enums all agree.
 #[test]
 fn the_python_package_agrees_with_encircle_contract() {
     let Some(py) = bench_python() else { return };

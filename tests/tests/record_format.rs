@@ -8,7 +8,6 @@
 //! skip with a loud message, except under `CI`, where that is a failure (.ci/run installs them
 //! in a venv).
 
-use std::io::Write;
 use std::path::Path;
 use std::process::Command;
 use std::sync::Mutex;
@@ -29,29 +28,7 @@ fn lock() -> std::sync::MutexGuard<'static, ()> {
 /// The Python interpreter with `mcap` and `jsonschema`, or `None` (after saying so loudly) when
 /// it lacks them outside CI.
 fn python() -> Option<String> {
-    let py = std::env::var("ENCIRCLE_PYTHON").unwrap_or_else(|_| "python3".into());
-    let probe = Command::new(&py)
-        .args(["-c", "import mcap, jsonschema"])
-        .output();
-    let missing = match probe {
-        Ok(o) if o.status.success() => return Some(py),
-        Ok(o) => String::from_utf8_lossy(&o.stderr).into_owned(),
-        Err(e) => format!("{py} did not start: {e}"),
-    };
-    let ci = std::env::var("CI").is_ok_and(|v| !v.is_empty() && v != "false");
-    assert!(
-        !ci,
-        "CI: {py} cannot import mcap and jsonschema (set ENCIRCLE_PYTHON to a venv with \
-         `pip install mcap jsonschema`): {missing}"
-    );
-    // Straight to stderr, past the test harness's capture of a passing test's output.
-    let _ = writeln!(
-        std::io::stderr(),
-        "\n!!!!!!!! SKIPPED: {py} cannot import the Python modules mcap and jsonschema, so the \
-         record's format is NOT checked. Make a venv (python3 -m venv .venv && .venv/bin/pip \
-         install mcap jsonschema) and set ENCIRCLE_PYTHON=.venv/bin/python. {missing}\n"
-    );
-    None
+    encircle_tests::python_with("mcap, jsonschema", "mcap jsonschema", "the record's format")
 }
 
 /// Runs check_record.py with `args`; panics with its output unless it succeeds. Returns its

@@ -739,7 +739,7 @@ pub struct Summary {
     pub violations: Vec<String>,
     /// What looks wrong with the run whether or not it is checked (an agent that never made an
     /// MPC release: docs/PROTOCOL.md); also in `violations`.
-    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    #[serde(default)]
     pub warnings: Vec<String>,
 }
 

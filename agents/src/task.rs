@@ -47,9 +47,9 @@ use encircle_runtime::service::{
 
 use crate::agent::{Controller, ControllerError, SortedSwarm, StateView};
 use crate::delay::DelayLine;
+use crate::liveness::Notices;
 use crate::lmpc::LmpcError;
 use crate::nmpc::NmpcError;
-use crate::liveness::Notices;
 use crate::pool::{self, Pool, Share};
 
 /// The UAVs one agent process controls.

@@ -64,7 +64,12 @@ pub fn main(args: Args) -> ExitCode {
     let mut all: [Vec<Figures>; 2] = [Vec::new(), Vec::new()];
     for round in 0..args.rounds {
         for (k, external) in [false, true].into_iter().enumerate() {
-            let run = Run { exe: &exe, dir: &dir, seconds: args.seconds, round };
+            let run = Run {
+                exe: &exe,
+                dir: &dir,
+                seconds: args.seconds,
+                round,
+            };
             let bench = external.then_some((python.as_path(), args.plant.as_path()));
             match run.once(bench) {
                 Ok(f) => {
@@ -72,7 +77,10 @@ pub fn main(args: Args) -> ExitCode {
                     all[k].push(f);
                 }
                 Err(e) => {
-                    eprintln!("error: round {round} ({}): {e}", if external { "python" } else { "ours" });
+                    eprintln!(
+                        "error: round {round} ({}): {e}",
+                        if external { "python" } else { "ours" }
+                    );
                     let _ = std::fs::remove_dir_all(&dir);
                     return ExitCode::FAILURE;
                 }
@@ -107,7 +115,10 @@ fn print_medians(all: &[Vec<Figures>; 2]) {
         let mut ours: Vec<f64> = all[0].iter().map(pick).collect();
         let mut theirs: Vec<f64> = all[1].iter().map(pick).collect();
         let (a, b) = (median(&mut ours), median(&mut theirs));
-        println!("  {name:<20} ours {a:>9.1}  python {b:>9.1}  ratio python / ours {:.2}", b / a);
+        println!(
+            "  {name:<20} ours {a:>9.1}  python {b:>9.1}  ratio python / ours {:.2}",
+            b / a
+        );
     }
 }
 
@@ -126,16 +137,26 @@ impl Run<'_> {
         let tag = if bench.is_some() { "py" } else { "rs" };
         let id = format!("bench-hil-{}-{}-{tag}", std::process::id(), self.round);
         let mut cmd = Command::new(self.exe);
-        cmd.args(["run", "--mode", "realtime", "--json", "--quiet", "--duration"])
-            .arg(self.seconds.to_string())
-            .args(["--run-id", &id, "--record"])
-            .arg(self.dir.join(format!("{id}.mcap")));
+        cmd.args([
+            "run",
+            "--mode",
+            "realtime",
+            "--json",
+            "--quiet",
+            "--duration",
+        ])
+        .arg(self.seconds.to_string())
+        .args(["--run-id", &id, "--record"])
+        .arg(self.dir.join(format!("{id}.mcap")));
         if bench.is_some() {
             cmd.arg("--external-plant");
         }
-        let launcher = (cmd.stdout(Stdio::piped()).stderr(Stdio::null()).env("RUST_LOG", "warn"))
-            .spawn()
-            .map_err(|e| format!("cannot start {}: {e}", self.exe.display()))?;
+        let launcher = (cmd
+            .stdout(Stdio::piped())
+            .stderr(Stdio::null())
+            .env("RUST_LOG", "warn"))
+        .spawn()
+        .map_err(|e| format!("cannot start {}: {e}", self.exe.display()))?;
         let plant = match bench {
             Some((python, script)) => Some(start_bench_plant(python, script, &id)?),
             None => None,
@@ -168,7 +189,13 @@ fn start_bench_plant(python: &Path, script: &Path, id: &str) -> Result<Child, St
         .args(["--run-id", id])
         .stdout(Stdio::null())
         .spawn()
-        .map_err(|e| format!("cannot start {} {}: {e}", python.display(), script.display()))
+        .map_err(|e| {
+            format!(
+                "cannot start {} {}: {e}",
+                python.display(),
+                script.display()
+            )
+        })
 }
 
 fn figures(summary: &serde_json::Value) -> Figures {

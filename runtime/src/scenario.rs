@@ -1416,15 +1416,26 @@ fn validate_external(s: &Scenario) -> Result<(), Invalid> {
     let key = "swarm.external_agents";
     for (i, &u) in ext.iter().enumerate() {
         check(u < s.swarm.n, key, || {
-            format!("[{i}] = {u} names a UAV that does not exist: allowed 0..{}", s.swarm.n)
+            format!(
+                "[{i}] = {u} names a UAV that does not exist: allowed 0..{}",
+                s.swarm.n
+            )
         })?;
-        check(!ext[..i].contains(&u), key, || format!("[{i}] = {u} is listed twice"))?;
+        check(!ext[..i].contains(&u), key, || {
+            format!("[{i}] = {u} is listed twice")
+        })?;
     }
     let external = s.plant.external || !ext.is_empty();
-    let key = if s.plant.external { "plant.external" } else { key };
-    check(!external || s.swarm.agents_per_process == 1 || ext.is_empty(), key, || {
-        "needs swarm.agents_per_process = 1".into()
-    })?;
+    let key = if s.plant.external {
+        "plant.external"
+    } else {
+        key
+    };
+    check(
+        !external || s.swarm.agents_per_process == 1 || ext.is_empty(),
+        key,
+        || "needs swarm.agents_per_process = 1".into(),
+    )?;
     check(!external || !s.deploy.is_split(), key, || {
         "cannot be combined with a link (deploy.far_agents)".into()
     })?;
@@ -2302,8 +2313,16 @@ mod tests {
         let plain = ScenarioSource::resolved_toml(&load(&[]).unwrap());
         assert!(!plain.contains("external"), "{plain}");
         for (sets, key, says) in [
-            (&["swarm.external_agents=[3]"][..], "swarm.external_agents", "does not exist"),
-            (&["swarm.external_agents=[1, 1]"], "swarm.external_agents", "twice"),
+            (
+                &["swarm.external_agents=[3]"][..],
+                "swarm.external_agents",
+                "does not exist",
+            ),
+            (
+                &["swarm.external_agents=[1, 1]"],
+                "swarm.external_agents",
+                "twice",
+            ),
             (
                 &["swarm.external_agents=[1]", "swarm.agents_per_process=2"],
                 "swarm.external_agents",

@@ -817,7 +817,11 @@ impl Domain {
         let mut live = Vec::new();
         self.list_nodes(|_, alive, pid, name| {
             if alive && name != except {
-                live.push(Peer { pid, name: name.to_string(), alive });
+                live.push(Peer {
+                    pid,
+                    name: name.to_string(),
+                    alive,
+                });
             }
         })?;
         Ok(live)

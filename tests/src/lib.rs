@@ -203,7 +203,11 @@ pub fn wait_for_file(path: &Path) -> String {
                 return text;
             }
         }
-        assert!(Instant::now() < deadline, "{} never appeared", path.display());
+        assert!(
+            Instant::now() < deadline,
+            "{} never appeared",
+            path.display()
+        );
         std::thread::sleep(Duration::from_millis(10));
     }
 }
@@ -221,7 +225,11 @@ pub fn report_csv(record: &Path) -> String {
 /// The Python interpreter of the bench tests, with iceoryx2 and the working tree's `encircle`
 /// package (`ENCIRCLE_PYTHON`, default `python3`), or `None` after saying so loudly.
 pub fn bench_python() -> Option<String> {
-    python_with("iceoryx2, encircle", "iceoryx2==0.10.0 ./python", "the Python bench")
+    python_with(
+        "iceoryx2, encircle",
+        "iceoryx2==0.10.0 ./python",
+        "the Python bench",
+    )
 }
 
 /// `ENCIRCLE_PYTHON` (default `python3`) if it imports `modules`, else `None` after saying loudly
@@ -229,7 +237,9 @@ pub fn bench_python() -> Option<String> {
 /// `CI` set) a missing module fails instead: a skipped test would be a silent one.
 pub fn python_with(modules: &str, install: &str, what: &str) -> Option<String> {
     let py = std::env::var("ENCIRCLE_PYTHON").unwrap_or_else(|_| "python3".into());
-    let probe = py_command(&py).args(["-c", &format!("import {modules}")]).output();
+    let probe = py_command(&py)
+        .args(["-c", &format!("import {modules}")])
+        .output();
     let missing = match probe {
         Ok(o) if o.status.success() => return Some(py),
         Ok(o) => String::from_utf8_lossy(&o.stderr).into_owned(),

@@ -188,10 +188,17 @@ fn start_and_stop_without_a_live_run_fail_clearly() {
     let out = run_against("", &["start", "--domain", &id], Duration::from_secs(30));
     let err = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(1), "{}", text(&out));
-    assert!(err.contains("left no scenario") && err.contains("--scenario"), "{err}");
+    assert!(
+        err.contains("left no scenario") && err.contains("--scenario"),
+        "{err}"
+    );
     // A domain whose processes are gone (only its directory and scenario are left): no live
     // plant.
-    std::fs::copy(workspace().join("scenarios/paper-lmpc.toml"), dir.scenario()).unwrap();
+    std::fs::copy(
+        workspace().join("scenarios/paper-lmpc.toml"),
+        dir.scenario(),
+    )
+    .unwrap();
     let out = run_against("", &["start", "--domain", &id], Duration::from_secs(30));
     let _ = std::fs::remove_dir_all(dir.root());
     let err = String::from_utf8_lossy(&out.stderr);

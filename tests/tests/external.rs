@@ -33,7 +33,10 @@ fn bench_plant(id: &str) -> encircle_tests::Launched {
 }
 
 fn assert_all_ended(id: &str) {
-    assert!(processes_with(&format!("--domain {id}")).is_empty(), "processes left");
+    assert!(
+        processes_with(&format!("--domain {id}")).is_empty(),
+        "processes left"
+    );
     assert_eq!(shm_files(id), 0, "shared-memory files left");
 }
 
@@ -43,8 +46,12 @@ fn an_external_plant_flies_the_agents_exactly_as_the_launchers_own() {
     let out = ours.run.finish(LIMIT);
     assert!(out.status.success(), "{}", text(&out));
 
-    let TestRun { scratch, record, id, run } =
-        start_run("ext-bench", "lockstep", "5", &["--external-plant"]);
+    let TestRun {
+        scratch,
+        record,
+        id,
+        run,
+    } = start_run("ext-bench", "lockstep", "5", &["--external-plant"]);
     let plant = bench_plant(&id);
     let out = run.finish(LIMIT);
     let log = text(&out);
@@ -55,7 +62,11 @@ fn an_external_plant_flies_the_agents_exactly_as_the_launchers_own() {
     let summary = read_record(&record).summary.expect("a summary");
     assert!(summary.complete, "{log}");
     assert_eq!(summary.ticks, 500);
-    assert_eq!(report_csv(&record), report_csv(&ours.record), "the CSVs differ");
+    assert_eq!(
+        report_csv(&record),
+        report_csv(&ours.record),
+        "the CSVs differ"
+    );
     assert_all_ended(&id);
     drop(scratch);
 }
@@ -72,7 +83,12 @@ fn no_external_plant_within_the_startup_timeout_is_a_clear_failure() {
     let log = text(&out);
     assert_eq!(out.status.code(), Some(1), "{log}");
     let service = format!("encircle/{}/state", t.id);
-    assert!(log.contains(&format!("no external plant published on {service} within 1 s")), "{log}");
+    assert!(
+        log.contains(&format!(
+            "no external plant published on {service} within 1 s"
+        )),
+        "{log}"
+    );
     assert_all_ended(&t.id);
 }
 
@@ -87,10 +103,17 @@ fn an_external_plant_that_dies_ends_the_run_and_a_second_plant_is_refused() {
 
     // A second plant of the same run: bad input, nothing started, and the run goes on.
     let scenario = dir.scenario().to_string_lossy().into_owned();
-    let second = start_against(&t.id, &["plant", "--domain", &t.id, "--scenario", &scenario]);
+    let second = start_against(
+        &t.id,
+        &["plant", "--domain", &t.id, "--scenario", &scenario],
+    );
     let out = second.finish(LIMIT);
     assert_eq!(out.status.code(), Some(2), "{}", text(&out));
-    assert!(text(&out).contains("already has a live publisher"), "{}", text(&out));
+    assert!(
+        text(&out).contains("already has a live publisher"),
+        "{}",
+        text(&out)
+    );
 
     // SAFETY: kill(2) only sends a signal, to the bench's plant this test started.
     unsafe {

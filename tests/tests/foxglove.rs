@@ -5,7 +5,6 @@
 //! The interpreter is `ENCIRCLE_PYTHON` (default `python3`). Without `websockets` the client test
 //! skips with a loud message, except under `CI`, where that is a failure (.ci/run installs it).
 
-use std::io::Write;
 use std::net::TcpListener;
 use std::process::Command;
 use std::sync::Mutex;
@@ -27,26 +26,7 @@ const N: usize = 3;
 
 /// The Python interpreter with `websockets`, or `None` (after saying so loudly) outside CI.
 fn python() -> Option<String> {
-    let py = std::env::var("ENCIRCLE_PYTHON").unwrap_or_else(|_| "python3".into());
-    let probe = Command::new(&py).args(["-c", "import websockets"]).output();
-    let missing = match probe {
-        Ok(o) if o.status.success() => return Some(py),
-        Ok(o) => String::from_utf8_lossy(&o.stderr).into_owned(),
-        Err(e) => format!("{py} did not start: {e}"),
-    };
-    let ci = std::env::var("CI").is_ok_and(|v| !v.is_empty() && v != "false");
-    assert!(
-        !ci,
-        "CI: {py} cannot import websockets (set ENCIRCLE_PYTHON to a venv with `pip install \
-         websockets`): {missing}"
-    );
-    let _ = writeln!(
-        std::io::stderr(),
-        "\n!!!!!!!! SKIPPED: {py} cannot import the Python module websockets, so the live view \
-         in Foxglove is NOT tested. Make a venv (python3 -m venv .venv && .venv/bin/pip install \
-         websockets) and set ENCIRCLE_PYTHON=.venv/bin/python. {missing}\n"
-    );
-    None
+    encircle_tests::python_with("websockets", "websockets", "the live view in Foxglove")
 }
 
 /// A port no one listens on now (the kernel's pick).

@@ -38,12 +38,26 @@ fn end(mut child: Child) -> std::process::Output {
 #[test]
 fn a_python_agent_replaces_agent_1_and_the_formation_converges() {
     let Some(py) = bench_python() else { return };
-    let t = start_run("hil-agent", "lockstep", "60", &["--external-agent", "1", "--json"]);
+    let t = start_run(
+        "hil-agent",
+        "lockstep",
+        "60",
+        &["--external-agent", "1", "--json"],
+    );
     let agent = bench_process(&py, "agent.py", &t.id, &["--uav", "1"]);
     let out = t.run.finish(LIMIT);
     let agent = end(agent);
-    assert!(out.status.success(), "{}\nagent: {}", text(&out), text(&agent));
-    assert!(text(&agent).contains("UAV 1: completed"), "{}", text(&agent));
+    assert!(
+        out.status.success(),
+        "{}\nagent: {}",
+        text(&out),
+        text(&agent)
+    );
+    assert!(
+        text(&agent).contains("UAV 1: completed"),
+        "{}",
+        text(&agent)
+    );
     let data = read_record(&t.record);
     let summary = data.summary.as_ref().expect("a summary");
     let one = &summary.timing.agents[1];
@@ -51,7 +65,11 @@ fn a_python_agent_replaces_agent_1_and_the_formation_converges() {
     assert_eq!((one.mpc.releases, one.mpc.misses), (600, 0), "{one:?}");
     assert!(summary.warnings.is_empty(), "{:?}", summary.warnings);
     let c = convergence(&data, 1.5, 0.15);
-    assert!(c.final_r_err.iter().all(|e| *e < 0.02), "{:?}", c.final_r_err);
+    assert!(
+        c.final_r_err.iter().all(|e| *e < 0.02),
+        "{:?}",
+        c.final_r_err
+    );
     assert!(c.final_gap_err < 0.03, "{}", c.final_gap_err);
     assert!(c.settle_gaps.is_some(), "the gaps never settled");
 }
@@ -59,7 +77,12 @@ fn a_python_agent_replaces_agent_1_and_the_formation_converges() {
 #[test]
 fn a_bench_plant_that_omits_active_is_told_so() {
     let Some(py) = bench_python() else { return };
-    let t = start_run("hil-inactive", "lockstep", "3", &["--external-plant", "--json"]);
+    let t = start_run(
+        "hil-inactive",
+        "lockstep",
+        "3",
+        &["--external-plant", "--json"],
+    );
     let plant = bench_process(&py, "plant.py", &t.id, &["--omit-active"]);
     let out = t.run.finish(LIMIT);
     let log = text(&out);
@@ -68,7 +91,10 @@ fn a_bench_plant_that_omits_active_is_told_so() {
         let said = format!("UAV {i} is not live: flag ACTIVE is not set");
         assert_eq!(log.matches(&said).count(), 1, "said once per UAV: {log}");
     }
-    assert!(log.contains("warning: no agent made an MPC release in 3.0 s of tactic"), "{log}");
+    assert!(
+        log.contains("warning: no agent made an MPC release in 3.0 s of tactic"),
+        "{log}"
+    );
     let summary = read_record(&t.record).summary.expect("a summary");
     assert_eq!(summary.timing.mpc_releases, 0);
     assert_eq!(summary.warnings.len(), 1, "{:?}", summary.warnings);

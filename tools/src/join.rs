@@ -59,7 +59,10 @@ impl RunArgs {
             return Err(std::process::ExitCode::FAILURE);
         }
         let left = dir.scenario();
-        let path = self.scenario.clone().or(left.exists().then_some(left.clone()));
+        let path = self
+            .scenario
+            .clone()
+            .or(left.exists().then_some(left.clone()));
         if path.is_none() {
             eprintln!(
                 "error: run {id} left no scenario on this host (no {}){what_then}: give the \

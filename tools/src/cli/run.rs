@@ -183,7 +183,12 @@ fn external_agents_set(args: &Args, sets: &[String]) -> Result<Option<String>, S
     }
     let base = load_scenario(args.scenario.as_ref(), sets).map_err(|e| e.to_string())?;
     let mut all = base.swarm.external_agents;
-    all.extend(args.external_agents.iter().filter(|i| !all.contains(i)).collect::<Vec<_>>());
+    all.extend(
+        args.external_agents
+            .iter()
+            .filter(|i| !all.contains(i))
+            .collect::<Vec<_>>(),
+    );
     let list: Vec<String> = all.iter().map(usize::to_string).collect();
     Ok(Some(format!("swarm.external_agents=[{}]", list.join(", "))))
 }

@@ -41,15 +41,27 @@ pub enum PlantWatch {
 /// What changed, for the supervisor to say and do.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub enum PlantEvent {
-    Connected { pid: u32, name: String },
+    Connected {
+        pid: u32,
+        name: String,
+    },
     /// Ended by itself, having dropped its publisher (after its END flag, or a `SHUTDOWN`).
-    Ended { pid: u32 },
+    Ended {
+        pid: u32,
+    },
     /// Its process died with the publisher still registered, or its publisher vanished and no
     /// child ended within [`END_GRACE`] (the `END` never came).
-    Crashed { pid: u32 },
+    Crashed {
+        pid: u32,
+    },
     /// Another process took over the state service (a restarted bench plant).
-    Replaced { pid: u32, name: String },
-    NeverCame { waited: Duration },
+    Replaced {
+        pid: u32,
+        name: String,
+    },
+    NeverCame {
+        waited: Duration,
+    },
 }
 
 impl PlantWatch {
@@ -91,11 +103,17 @@ impl PlantWatch {
             // A child that ended since: the END reached it.
             (Self::Vanished { pid, ended: e0, .. }, None) if ended > *e0 => {
                 let pid = *pid;
-                (Self::Gone { crashed: false }, Some(PlantEvent::Ended { pid }))
+                (
+                    Self::Gone { crashed: false },
+                    Some(PlantEvent::Ended { pid }),
+                )
             }
             (Self::Vanished { pid, since, .. }, None) if now.duration_since(*since) > END_GRACE => {
                 let pid = *pid;
-                (Self::Gone { crashed: true }, Some(PlantEvent::Crashed { pid }))
+                (
+                    Self::Gone { crashed: true },
+                    Some(PlantEvent::Crashed { pid }),
+                )
             }
             (Self::Vanished { .. }, Some(p)) if p.alive => {
                 let event = PlantEvent::Replaced {
@@ -106,7 +124,10 @@ impl PlantWatch {
             }
             (Self::Live { pid, .. }, Some(p)) if !p.alive => {
                 let pid = *pid;
-                (Self::Gone { crashed: true }, Some(PlantEvent::Crashed { pid }))
+                (
+                    Self::Gone { crashed: true },
+                    Some(PlantEvent::Crashed { pid }),
+                )
             }
             (Self::Live { pid, .. }, Some(p)) if p.pid != *pid => {
                 let event = PlantEvent::Replaced {
@@ -231,7 +252,10 @@ mod tests {
         let (w, e) = w.step(None, 0, t0 + secs(10.1));
         assert!(w.failed());
         let line = e.unwrap().line("encircle/r/state");
-        assert!(line.contains("encircle/r/state") && line.contains("10 s"), "{line}");
+        assert!(
+            line.contains("encircle/r/state") && line.contains("10 s"),
+            "{line}"
+        );
     }
 
     #[test]

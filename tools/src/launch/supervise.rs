@@ -10,8 +10,8 @@ use encircle_runtime::scenario::Supervisor;
 use encircle_runtime::service::{termination_requested, Domain};
 
 use super::events::{self, NearWatch};
-use super::foreign::{PlantEvent, PlantWatch};
 use super::exit::{classify, Exit, Status};
+use super::foreign::{PlantEvent, PlantWatch};
 use super::phase::{Action, Failure, Phase, Seen, Stage};
 use super::plan::{ChildPlan, KillTarget, Role, Side};
 use super::policy::{decide, explain, Decision};
@@ -227,7 +227,10 @@ impl Supervision<'_> {
         let Some(watch) = &run.plant else {
             return;
         };
-        if run.plant_checked.is_some_and(|t| now.duration_since(t) < PLANT_CHECK_EVERY) {
+        if run
+            .plant_checked
+            .is_some_and(|t| now.duration_since(t) < PLANT_CHECK_EVERY)
+        {
             return;
         }
         run.plant_checked = Some(now);

@@ -25,6 +25,18 @@ pub fn binary() -> Result<PathBuf, String> {
     Ok(bin)
 }
 
+/// What a benchmark of whole runs starts from: the `encircle` binary and a scratch directory of
+/// its own (`<tmp>/encircle-bench-<tag>-<pid>`), or the exit status after saying what is missing.
+pub fn binary_and_scratch(tag: &str) -> Result<(PathBuf, PathBuf), std::process::ExitCode> {
+    let exe = binary().map_err(|e| {
+        eprintln!("error: {e}");
+        std::process::ExitCode::FAILURE
+    })?;
+    let dir = std::env::temp_dir().join(format!("encircle-bench-{tag}-{}", std::process::id()));
+    let _ = std::fs::create_dir_all(&dir);
+    Ok((exe, dir))
+}
+
 /// The median of `v` (NaN if empty); sorts `v`.
 pub fn median(v: &mut [f64]) -> f64 {
     v.sort_by(f64::total_cmp);

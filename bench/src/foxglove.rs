@@ -14,7 +14,7 @@ use std::time::{Duration, Instant};
 use tungstenite::client::IntoClientRequest;
 use tungstenite::Message;
 
-use crate::encircle::{binary, median};
+use crate::encircle::{binary_and_scratch, median};
 
 #[derive(Clone, Copy, PartialEq)]
 enum Variant {
@@ -44,15 +44,10 @@ struct Figures {
 }
 
 pub fn main(seconds: f64, rounds: usize) -> ExitCode {
-    let exe = match binary() {
-        Ok(e) => e,
-        Err(e) => {
-            eprintln!("error: {e}");
-            return ExitCode::FAILURE;
-        }
+    let (exe, dir) = match binary_and_scratch("fox") {
+        Ok(v) => v,
+        Err(code) => return code,
     };
-    let dir = std::env::temp_dir().join(format!("encircle-bench-fox-{}", std::process::id()));
-    let _ = std::fs::create_dir_all(&dir);
     println!("live view overhead: paper case, realtime, {seconds} s per run, {rounds} rounds");
     println!(
         "{:<18} {:>5} {:>9} {:>9} {:>10} {:>9}",

@@ -10,7 +10,7 @@ use std::time::{Duration, Instant};
 
 use encircle_runtime::paths::RunDir;
 
-use crate::encircle::{binary, median};
+use crate::encircle::{binary_and_scratch, median};
 
 #[derive(clap::Args, Debug)]
 pub struct Args {
@@ -38,18 +38,13 @@ struct Figures {
 }
 
 pub fn main(args: Args) -> ExitCode {
-    let exe = match binary() {
-        Ok(e) => e,
-        Err(e) => {
-            eprintln!("error: {e}");
-            return ExitCode::FAILURE;
-        }
+    let (exe, dir) = match binary_and_scratch("hil") {
+        Ok(v) => v,
+        Err(code) => return code,
     };
     let python = (args.python.clone())
         .or_else(|| std::env::var_os("ENCIRCLE_PYTHON").map(PathBuf::from))
         .unwrap_or_else(|| PathBuf::from("python3"));
-    let dir = std::env::temp_dir().join(format!("encircle-bench-hil-{}", std::process::id()));
-    let _ = std::fs::create_dir_all(&dir);
     println!(
         "HIL plant: paper case, realtime, {} s per run, {} rounds; ours against {} {}",
         args.seconds,

@@ -5,18 +5,13 @@
 use std::path::Path;
 use std::process::{Command, ExitCode, Stdio};
 
-use crate::encircle::{binary, median};
+use crate::encircle::{binary_and_scratch, median};
 
 pub fn main(seconds: f64, rounds: usize) -> ExitCode {
-    let exe = match binary() {
-        Ok(e) => e,
-        Err(e) => {
-            eprintln!("error: {e}");
-            return ExitCode::FAILURE;
-        }
+    let (exe, dir) = match binary_and_scratch("monitor") {
+        Ok(v) => v,
+        Err(code) => return code,
     };
-    let dir = std::env::temp_dir().join(format!("encircle-bench-monitor-{}", std::process::id()));
-    let _ = std::fs::create_dir_all(&dir);
     let (mut with, mut without) = (Vec::new(), Vec::new());
     println!("monitor overhead: paper case, realtime, {seconds} s per run, {rounds} rounds");
     println!(

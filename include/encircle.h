@@ -9,6 +9,9 @@
  * Rust #[repr(C)] type; the static assertions check size, alignment and every offset against
  * what the Rust build measured. A service carries the payload's type name (*_TYPE_NAME), size
  * and alignment, and the user header "()" (size 0, alignment 1): open it with exactly these.
+ * The state service is the exception: its payload is a slice of N EncircleUavState (N the
+ * run's swarm size; iceoryx2 records the element's type name, size and alignment) under the
+ * user header EncircleStateHeader (ENCIRCLE_STATE_*).
  * The service names and creation parameters of a run: `encircle contract --json`, and
  * docs/PROTOCOL.md, "Payloads and services".
  */
@@ -118,10 +121,14 @@ typedef enum EncircleLifecycleKind {
 #define ENCIRCLE_SERVICE_FAULT "encircle/%s/fault"
 #define ENCIRCLE_SERVICE_LIFECYCLE "encircle/%s/lifecycle"
 
-/* The user header of every publish-subscribe service. */
+/* The user header of every publish-subscribe service but the state's. */
 #define ENCIRCLE_USER_HEADER_TYPE_NAME "()"
 #define ENCIRCLE_USER_HEADER_SIZE 0
 #define ENCIRCLE_USER_HEADER_ALIGN 1
+
+/* The state service: a slice of N EncircleUavState under an EncircleStateHeader. */
+#define ENCIRCLE_STATE_PAYLOAD_TYPE_NAME ENCIRCLE_UAV_STATE_TYPE_NAME
+#define ENCIRCLE_STATE_USER_HEADER_TYPE_NAME ENCIRCLE_STATE_HEADER_TYPE_NAME
 
 /* TargetState: 48 bytes, aligned to 8. */
 #define ENCIRCLE_TARGET_STATE_TYPE_NAME "encircle::msg::TargetState::v1"
@@ -177,11 +184,11 @@ ENCIRCLE_STATIC_ASSERT(offsetof(EncircleUavState, stamp_tick) == 80, "EncircleUa
 ENCIRCLE_STATIC_ASSERT(offsetof(EncircleUavState, flags) == 88, "EncircleUavState.flags: offset");
 ENCIRCLE_STATIC_ASSERT(offsetof(EncircleUavState, dropped_setpoints) == 92, "EncircleUavState.dropped_setpoints: offset");
 
-/* SwarmState: 98400 bytes, aligned to 8. */
-#define ENCIRCLE_SWARM_STATE_TYPE_NAME "encircle::msg::SwarmState::v2"
-#define ENCIRCLE_SWARM_STATE_SIZE 98400
-#define ENCIRCLE_SWARM_STATE_ALIGN 8
-typedef struct EncircleSwarmState {
+/* StateHeader: 96 bytes, aligned to 8. */
+#define ENCIRCLE_STATE_HEADER_TYPE_NAME "encircle::msg::StateHeader::v1"
+#define ENCIRCLE_STATE_HEADER_SIZE 96
+#define ENCIRCLE_STATE_HEADER_ALIGN 8
+typedef struct EncircleStateHeader {
     uint64_t tick;
     uint64_t t_ns;
     uint64_t wake_ns;
@@ -190,19 +197,17 @@ typedef struct EncircleSwarmState {
     uint32_t n;
     uint32_t run_flags;
     EncircleTargetState target;
-    EncircleUavState uavs[1024];
-} EncircleSwarmState;
-ENCIRCLE_STATIC_ASSERT(sizeof(EncircleSwarmState) == 98400, "EncircleSwarmState: size");
-ENCIRCLE_STATIC_ASSERT(ENCIRCLE_ALIGNOF(EncircleSwarmState) == 8, "EncircleSwarmState: alignment");
-ENCIRCLE_STATIC_ASSERT(offsetof(EncircleSwarmState, tick) == 0, "EncircleSwarmState.tick: offset");
-ENCIRCLE_STATIC_ASSERT(offsetof(EncircleSwarmState, t_ns) == 8, "EncircleSwarmState.t_ns: offset");
-ENCIRCLE_STATIC_ASSERT(offsetof(EncircleSwarmState, wake_ns) == 16, "EncircleSwarmState.wake_ns: offset");
-ENCIRCLE_STATIC_ASSERT(offsetof(EncircleSwarmState, publish_ns) == 24, "EncircleSwarmState.publish_ns: offset");
-ENCIRCLE_STATIC_ASSERT(offsetof(EncircleSwarmState, ideal_ns) == 32, "EncircleSwarmState.ideal_ns: offset");
-ENCIRCLE_STATIC_ASSERT(offsetof(EncircleSwarmState, n) == 40, "EncircleSwarmState.n: offset");
-ENCIRCLE_STATIC_ASSERT(offsetof(EncircleSwarmState, run_flags) == 44, "EncircleSwarmState.run_flags: offset");
-ENCIRCLE_STATIC_ASSERT(offsetof(EncircleSwarmState, target) == 48, "EncircleSwarmState.target: offset");
-ENCIRCLE_STATIC_ASSERT(offsetof(EncircleSwarmState, uavs) == 96, "EncircleSwarmState.uavs: offset");
+} EncircleStateHeader;
+ENCIRCLE_STATIC_ASSERT(sizeof(EncircleStateHeader) == 96, "EncircleStateHeader: size");
+ENCIRCLE_STATIC_ASSERT(ENCIRCLE_ALIGNOF(EncircleStateHeader) == 8, "EncircleStateHeader: alignment");
+ENCIRCLE_STATIC_ASSERT(offsetof(EncircleStateHeader, tick) == 0, "EncircleStateHeader.tick: offset");
+ENCIRCLE_STATIC_ASSERT(offsetof(EncircleStateHeader, t_ns) == 8, "EncircleStateHeader.t_ns: offset");
+ENCIRCLE_STATIC_ASSERT(offsetof(EncircleStateHeader, wake_ns) == 16, "EncircleStateHeader.wake_ns: offset");
+ENCIRCLE_STATIC_ASSERT(offsetof(EncircleStateHeader, publish_ns) == 24, "EncircleStateHeader.publish_ns: offset");
+ENCIRCLE_STATIC_ASSERT(offsetof(EncircleStateHeader, ideal_ns) == 32, "EncircleStateHeader.ideal_ns: offset");
+ENCIRCLE_STATIC_ASSERT(offsetof(EncircleStateHeader, n) == 40, "EncircleStateHeader.n: offset");
+ENCIRCLE_STATIC_ASSERT(offsetof(EncircleStateHeader, run_flags) == 44, "EncircleStateHeader.run_flags: offset");
+ENCIRCLE_STATIC_ASSERT(offsetof(EncircleStateHeader, target) == 48, "EncircleStateHeader.target: offset");
 
 /* Setpoint: 176 bytes, aligned to 8. */
 #define ENCIRCLE_SETPOINT_TYPE_NAME "encircle::msg::Setpoint::v2"

@@ -12,7 +12,8 @@ use std::fmt;
 
 use encircle_runtime::clock::monotonic_ns;
 use encircle_runtime::msg::{
-    flags, setpoint_flags, Setpoint, SetpointKind, SwarmState, TargetState, UavState, NO_SETPOINT,
+    flags, setpoint_flags, Setpoint, SetpointKind, StateHeader, SwarmState, TargetState, UavState,
+    NO_SETPOINT,
     NO_UAV,
 };
 use encircle_runtime::scenario::{ControllerKind, NmpcMode, Scenario};
@@ -110,14 +111,22 @@ pub struct StateView<'a> {
     pub uavs: &'a [UavState],
 }
 
+impl<'a> StateView<'a> {
+    /// The sample of header `head` and entries `uavs` (of which the first `head.n` are read),
+    /// in place.
+    pub fn of(head: &StateHeader, uavs: &'a [UavState]) -> Self {
+        Self {
+            tick: head.tick,
+            publish_ns: head.publish_ns,
+            target: head.target,
+            uavs: &uavs[..(head.n as usize).min(uavs.len())],
+        }
+    }
+}
+
 impl<'a> From<&'a SwarmState> for StateView<'a> {
     fn from(s: &'a SwarmState) -> Self {
-        Self {
-            tick: s.tick,
-            publish_ns: s.publish_ns,
-            target: s.target,
-            uavs: s.active(),
-        }
+        Self::of(&s.head, &s.uavs)
     }
 }
 

@@ -468,8 +468,8 @@ impl Task {
             }
             Err(e) => return Some(self.fail(e.into())),
         };
-        let state = sample.payload();
-        if let Err(r) = accept_state(self.accepted_tick, state, self.n, self.tick_ns) {
+        let (state, uavs) = (sample.user_header(), sample.payload());
+        if let Err(r) = accept_state(self.accepted_tick, state, uavs.len(), self.n, self.tick_ns) {
             // Never handed to a controller; counted, the first one logged.
             if self.hostile.count(r) {
                 let (agent, tick) = (&self.team, state.tick);
@@ -486,7 +486,7 @@ impl Task {
         if let Some(flow) = self.process_faults(state.t_ns) {
             return Some(flow);
         }
-        let view = StateView::from(state);
+        let view = StateView::of(state, uavs);
         let waiting = state.is_waiting();
         if !waiting {
             self.sort_for_releases(&view);

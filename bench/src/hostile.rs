@@ -2,7 +2,8 @@
 //! the run's own parameters through `Domain`, for tests/tests/hostile.rs. What a peer can really
 //! do under the one-publisher rule decides its role:
 //!
-//! - state kinds (`backwards-tick`, `big-n`, `time-jump`): it *is* the run's plant (a plant that
+//! - state kinds (`backwards-tick`, `big-n`, `short-sample`, `time-jump`): it *is* the run's
+//!   plant (a plant that
 //!   is not ours, as on a HIL bench): it publishes a valid circle formation every tick and, every
 //!   10th tick, one hostile sample after it; the last sample is END.
 //! - setpoint kinds (`foreign-setpoint`, `future-setpoint`, `flood`): it is the agent of `--uav`
@@ -12,13 +13,14 @@
 use std::process::ExitCode;
 use std::time::Duration;
 
-use encircle_runtime::msg::{flags, run_flags, Setpoint, SetpointKind, SwarmState};
+use encircle_runtime::msg::{flags, run_flags, Setpoint, SetpointKind, StateHeader, UavState};
 use encircle_runtime::service::{Domain, TransportError, AGENT_BUFFER};
 
 #[derive(clap::ValueEnum, Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Kind {
     BackwardsTick,
     BigN,
+    ShortSample,
     TimeJump,
     ForeignSetpoint,
     FutureSetpoint,
@@ -51,7 +53,7 @@ pub fn main(a: Args) -> ExitCode {
         }
     };
     let result = a.run.domain(&scenario).and_then(|d| match a.kind {
-        Kind::BackwardsTick | Kind::BigN | Kind::TimeJump => {
+        Kind::BackwardsTick | Kind::BigN | Kind::ShortSample | Kind::TimeJump => {
             plant(&d, &a, scenario.swarm.n, scenario.tick_ns())
         }
         _ => agent(&d, &a),
@@ -65,19 +67,44 @@ pub fn main(a: Args) -> ExitCode {
     }
 }
 
-/// A valid sample of tick `k`: the swarm evenly spaced on the desired circle, at rest.
-fn fill(out: &mut SwarmState, k: u64, n: usize, tick_ns: u64) {
-    out.tick = k;
-    out.t_ns = k * tick_ns;
-    out.n = n as u32;
-    for (i, u) in out.uavs[..n].iter_mut().enumerate() {
-        let phi = std::f64::consts::TAU * i as f64 / n as f64;
-        (u.x, u.y) = (1.5 * phi.cos(), 1.5 * phi.sin());
-        u.flags = flags::ACTIVE;
-        u.stamp_tick = k;
-        u.setpoint_tick = u64::MAX;
-        u.setpoint_mpc_tick = u64::MAX;
+/// The header of a valid sample of tick `k` of `n` UAVs.
+fn header(k: u64, n: usize, tick_ns: u64) -> StateHeader {
+    StateHeader {
+        tick: k,
+        t_ns: k * tick_ns,
+        n: n as u32,
+        ..StateHeader::default()
     }
+}
+
+/// Entry `i` of a valid sample of tick `k`: the swarm evenly spaced on the desired circle, at
+/// rest.
+fn entry(i: usize, k: u64, n: usize) -> UavState {
+    let phi = std::f64::consts::TAU * i as f64 / n as f64;
+    UavState {
+        x: 1.5 * phi.cos(),
+        y: 1.5 * phi.sin(),
+        flags: flags::ACTIVE,
+        stamp_tick: k,
+        setpoint_tick: u64::MAX,
+        setpoint_mpc_tick: u64::MAX,
+        ..UavState::default()
+    }
+}
+
+/// The hostile sample after tick `k`, and the entries it carries. Its UAV 0 is garbage that a
+/// solver must never see.
+fn hostile(kind: Kind, k: u64, n: usize, tick_ns: u64) -> (StateHeader, usize) {
+    let mut head = header(k, n, tick_ns);
+    let mut entries = n;
+    match kind {
+        Kind::BackwardsTick => (head.tick, head.t_ns) = (k - 3, (k - 3) * tick_ns),
+        Kind::BigN => head.n = n as u32 + 1,
+        // A header that counts one UAV more than the sample carries.
+        Kind::ShortSample => entries = n - 1,
+        _ => head.t_ns += 7 * tick_ns,
+    }
+    (head, entries)
 }
 
 fn plant(d: &Domain, a: &Args, n: usize, tick_ns: u64) -> Result<(), TransportError> {
@@ -87,25 +114,21 @@ fn plant(d: &Domain, a: &Args, n: usize, tick_ns: u64) -> Result<(), TransportEr
     tx.announce()?;
     std::thread::sleep(Duration::from_millis(100));
     for k in 0..a.ticks {
-        tx.publish(|out| fill(out, k, n, tick_ns))?;
+        tx.publish(header(k, n, tick_ns), n, |i| entry(i, k, n))?;
         if k % 10 == 5 {
-            tx.publish(|out| {
-                fill(out, k, n, tick_ns);
-                match a.kind {
-                    Kind::BackwardsTick => (out.tick, out.t_ns) = (k - 3, (k - 3) * tick_ns),
-                    Kind::BigN => out.n = n as u32 + 1,
-                    _ => out.t_ns += 7 * tick_ns,
-                }
-                // Garbage that a solver must never see.
-                out.uavs[0].x = 1e3;
+            let (head, entries) = hostile(a.kind, k, n, tick_ns);
+            tx.publish_as_is(head, entries, |i| UavState {
+                x: if i == 0 { 1e3 } else { entry(i, k, n).x },
+                ..entry(i, k, n)
             })?;
         }
         std::thread::sleep(Duration::from_nanos(tick_ns));
     }
-    tx.publish(|out| {
-        fill(out, a.ticks, n, tick_ns);
-        out.run_flags = run_flags::END;
-    })
+    let end = StateHeader {
+        run_flags: run_flags::END,
+        ..header(a.ticks, n, tick_ns)
+    };
+    tx.publish(end, n, |i| entry(i, a.ticks, n))
 }
 
 fn agent(d: &Domain, a: &Args) -> Result<(), TransportError> {
@@ -118,8 +141,8 @@ fn agent(d: &Domain, a: &Args) -> Result<(), TransportError> {
             std::thread::sleep(Duration::from_micros(500));
             continue;
         };
-        let st = s.payload();
-        if st.run_flags & run_flags::END != 0 {
+        let st = s.user_header();
+        if st.is_end() {
             return Ok(());
         }
         let mut sp = Setpoint {

@@ -11,7 +11,7 @@ use encircle_runtime::msg::{control, Setpoint, SwarmState};
 use encircle_runtime::scenario::{Mode, Scenario};
 use encircle_runtime::service::{
     react, ControlRx, Domain, FaultRx, Flow, LifecycleRx, ReactEnd, SetpointRx, Source, StateRx,
-    TransportError, Wake, RECORDER_BUFFER,
+    StateSample, TransportError, Wake, RECORDER_BUFFER,
 };
 use encircle_runtime::timing::{DeadlineBook, Loop};
 
@@ -41,6 +41,9 @@ struct Sink {
     tick_ns: u64,
     /// Timing messages every this many plant ticks (once per simulated second).
     timing_every: u64,
+    /// The sample being handled, copied off the transport into room reserved once, so that
+    /// the subscriber's sample is released at once.
+    copy: SwarmState,
 }
 
 impl Sink {
@@ -55,6 +58,15 @@ impl Sink {
             }
         }
         Ok(())
+    }
+
+    /// Handles a sample read off the transport at `now_ns`.
+    fn sample(&mut self, sample: &StateSample, now_ns: u64) -> Result<(), MonitorError> {
+        let mut copy = std::mem::replace(&mut self.copy, SwarmState::empty());
+        copy.load(sample.user_header(), sample.payload());
+        let handled = self.state(&copy, now_ns);
+        self.copy = copy;
+        handled
     }
 
     fn state(&mut self, s: &SwarmState, now_ns: u64) -> Result<(), MonitorError> {
@@ -153,7 +165,7 @@ impl Ports {
     /// time of their tick (a later one falls back to tick × period, which is the same).
     fn drain(&self, sink: &mut Sink) -> Result<(), MonitorError> {
         while let Some(sample) = self.state.receive()? {
-            sink.state(sample.payload(), monotonic_ns())?;
+            sink.sample(&sample, monotonic_ns())?;
             drop(sample);
             self.setpoints(sink)?;
         }
@@ -265,6 +277,7 @@ pub(crate) fn run(
         watch,
         tick_ns: scenario.tick_ns(),
         timing_every: scenario.plant.rate_hz.round().max(1.0) as u64,
+        copy: SwarmState::default(),
     };
     let mut out = Output {
         view,

@@ -13,8 +13,8 @@ use encircle_runtime::accept::{accept_setpoint, answered_tick, Rejections};
 use encircle_runtime::clock::{monotonic_ns, Clock, LockstepClock, MonotonicClock};
 use encircle_runtime::fault::{FaultSet, Rng};
 use encircle_runtime::msg::{
-    control, fault_source, flags, run_flags, FaultCommand, FaultKind, Setpoint, SwarmState,
-    UavState, MAX_POSITION, NO_SETPOINT,
+    control, fault_source, flags, run_flags, FaultCommand, FaultKind, Setpoint, StateHeader, SwarmState,
+    TargetState, UavState, MAX_POSITION, NO_SETPOINT,
 };
 use encircle_runtime::scenario::{Mode, Scenario, Start, Vehicle};
 use encircle_runtime::service::{
@@ -570,89 +570,104 @@ impl Vehicles {
         self.separate();
     }
 
-    /// Writes the swarm into a state sample: what the sensors measure, after any injected sensor
-    /// fault (noise, bias, a stuck value, garbage). The vehicles' true states are not touched.
+    /// The target's state, for a sample's header.
+    pub fn target_state(&self) -> TargetState {
+        self.target.state()
+    }
+
+    /// UAV `i`'s entry of the state sample: what its sensors measure, after any injected sensor
+    /// fault (noise, bias, a stuck value, garbage). The vehicle's true state is not touched.
+    pub fn entry(&mut self, i: usize) -> UavState {
+        let mut u = self.measured(i);
+        if !self.faults.is_empty() {
+            self.sensor_faults(i, &mut u);
+        }
+        u
+    }
+
+    /// A copy of the whole sample: the header's swarm fields and every entry (tests, and a
+    /// reader of what a plant would publish).
     pub fn write(&mut self, out: &mut SwarmState) {
         out.n = self.s.len() as u32;
-        out.target = self.target.state();
-        for (i, u) in out.uavs[..self.s.len()].iter_mut().enumerate() {
-            let s = &self.s[i];
-            u.x = s[0];
-            u.y = s[1];
-            match &self.model {
-                Model::Qball(_) => {
-                    u.vx = s[2];
-                    u.vy = s[3];
-                    u.speed = s[2].hypot(s[3]);
-                    u.theta = s[3].atan2(s[2]);
-                    u.applied = self.cmd[i];
-                }
-                Model::Unicycle(m) => {
-                    u.vx = s[3] * s[2].cos() + self.drift[i][0];
-                    u.vy = s[3] * s[2].sin() + self.drift[i][1];
-                    u.speed = s[3];
-                    u.theta = s[2];
-                    // What the vehicle applies: the plant enforces the bounds.
-                    u.applied = m.clamp(self.cmd[i]);
-                }
-            }
-            u.stamp_tick = self.tick;
-            u.setpoint_tick = self.sp_tick[i].unwrap_or(NO_SETPOINT);
-            u.setpoint_mpc_tick = self.sp_mpc_tick[i].unwrap_or(NO_SETPOINT);
-            u.flags = self.flags[i];
-            u.dropped_setpoints = self.dropped[i];
-        }
-        if !self.faults.is_empty() {
-            self.sensor_faults(out);
+        out.target = self.target_state();
+        for i in 0..self.s.len() {
+            out.uavs[i] = self.entry(i);
         }
     }
 
-    fn sensor_faults(&mut self, out: &mut SwarmState) {
-        let t = self.t_ns();
-        for i in 0..self.s.len() {
-            let u = &mut out.uavs[i];
-            self.faults.each_on(FaultKind::SensorNoise, i, t, |a| {
-                let (sp, sv) = (a.cmd.params[0], a.cmd.params[1]);
-                let rng: &mut Rng = &mut a.rng;
-                u.x += sp * rng.normal();
-                u.y += sp * rng.normal();
-                u.vx += sv * rng.normal();
-                u.vy += sv * rng.normal();
-            });
-            self.faults.each_on(FaultKind::SensorBias, i, t, |a| {
-                u.x += a.cmd.params[0];
-                u.y += a.cmd.params[1];
-            });
-            if self.faults.any_on(FaultKind::SensorStuck, i, t) {
-                // The measured values and their stamp freeze; the plant's own flags stay live.
-                let frozen = *self.stuck[i].get_or_insert(*u);
-                let (flags, sp, mpc, dropped) = (
-                    u.flags,
-                    u.setpoint_tick,
-                    u.setpoint_mpc_tick,
-                    u.dropped_setpoints,
-                );
-                *u = frozen;
-                u.flags = flags;
-                u.setpoint_tick = sp;
-                u.setpoint_mpc_tick = mpc;
-                u.dropped_setpoints = dropped;
-            } else {
-                self.stuck[i] = None;
-            }
-            self.faults
-                .each_on(FaultKind::Garbage, i, t, |a| match a.cmd.params[0] as u32 {
-                    0 => {
-                        u.x = f64::NAN;
-                        u.vy = f64::NAN;
-                    }
-                    1 => {
-                        u.y = f64::INFINITY;
-                        u.vx = f64::NEG_INFINITY;
-                    }
-                    _ => u.x = 10.0 * MAX_POSITION,
-                });
+    /// UAV `i` as measured without faults.
+    fn measured(&self, i: usize) -> UavState {
+        let s = &self.s[i];
+        let (vx, vy, speed, theta, applied) = match &self.model {
+            Model::Qball(_) => (s[2], s[3], s[2].hypot(s[3]), s[3].atan2(s[2]), self.cmd[i]),
+            Model::Unicycle(m) => (
+                s[3] * s[2].cos() + self.drift[i][0],
+                s[3] * s[2].sin() + self.drift[i][1],
+                s[3],
+                s[2],
+                // What the vehicle applies: the plant enforces the bounds.
+                m.clamp(self.cmd[i]),
+            ),
+        };
+        UavState {
+            x: s[0],
+            y: s[1],
+            vx,
+            vy,
+            theta,
+            speed,
+            applied,
+            stamp_tick: self.tick,
+            setpoint_tick: self.sp_tick[i].unwrap_or(NO_SETPOINT),
+            setpoint_mpc_tick: self.sp_mpc_tick[i].unwrap_or(NO_SETPOINT),
+            flags: self.flags[i],
+            dropped_setpoints: self.dropped[i],
         }
+    }
+
+    fn sensor_faults(&mut self, i: usize, u: &mut UavState) {
+        let t = self.t_ns();
+        self.faults.each_on(FaultKind::SensorNoise, i, t, |a| {
+            let (sp, sv) = (a.cmd.params[0], a.cmd.params[1]);
+            let rng: &mut Rng = &mut a.rng;
+            u.x += sp * rng.normal();
+            u.y += sp * rng.normal();
+            u.vx += sv * rng.normal();
+            u.vy += sv * rng.normal();
+        });
+        self.faults.each_on(FaultKind::SensorBias, i, t, |a| {
+            u.x += a.cmd.params[0];
+            u.y += a.cmd.params[1];
+        });
+        if self.faults.any_on(FaultKind::SensorStuck, i, t) {
+            // The measured values and their stamp freeze; the plant's own flags stay live.
+            let frozen = *self.stuck[i].get_or_insert(*u);
+            let (flags, sp, mpc, dropped) = (
+                u.flags,
+                u.setpoint_tick,
+                u.setpoint_mpc_tick,
+                u.dropped_setpoints,
+            );
+            *u = frozen;
+            u.flags = flags;
+            u.setpoint_tick = sp;
+            u.setpoint_mpc_tick = mpc;
+            u.dropped_setpoints = dropped;
+        } else {
+            self.stuck[i] = None;
+        }
+        self.faults
+            .each_on(FaultKind::Garbage, i, t, |a| match a.cmd.params[0] as u32 {
+                0 => {
+                    u.x = f64::NAN;
+                    u.vy = f64::NAN;
+                }
+                1 => {
+                    u.y = f64::INFINITY;
+                    u.vx = f64::NEG_INFINITY;
+                }
+                _ => u.x = 10.0 * MAX_POSITION,
+            });
     }
 }
 
@@ -689,14 +704,16 @@ pub fn run(
     let tick_ns = scenario.tick_ns();
     let mode_flag = if lockstep { run_flags::LOCKSTEP } else { 0 };
     let publish = |v: &mut Vehicles, k: u64, wake_ns: u64, ideal_ns: u64, flags: u32| {
-        state_tx.publish(|out| {
-            out.tick = k;
-            out.t_ns = k * tick_ns;
-            out.wake_ns = wake_ns;
-            out.ideal_ns = ideal_ns;
-            out.run_flags = mode_flag | flags;
-            v.write(out);
-        })
+        let head = StateHeader {
+            tick: k,
+            t_ns: k * tick_ns,
+            wake_ns,
+            ideal_ns,
+            run_flags: mode_flag | flags,
+            target: v.target_state(),
+            ..StateHeader::default()
+        };
+        state_tx.publish(head, v.len(), |i| v.entry(i))
     };
 
     let mut report = PlantReport::new();

@@ -15,7 +15,7 @@ from .domain import (ServiceParams, create_node, open_control, open_fault, open_
                      open_setpoint, open_setpoint_event, open_state, prefix_for, run_dir)
 from .observer import Observer
 from .payloads import (MAX_UAVS, NO_SETPOINT, NO_UAV, PLANT, FaultCommand, FaultKind, LifecycleEvent,
-                       LifecycleKind, Setpoint, SetpointKind, SolveStatus, SwarmState, TargetState,
+                       LifecycleKind, Setpoint, SetpointKind, SolveStatus, StateHeader, SwarmState, TargetState,
                        UavState, control, flags, run_flags, setpoint_flags)
 from .plant import Plant, StartupTimeout
 from .scenario import Scenario, ScenarioError
@@ -25,7 +25,7 @@ __all__ = [
     "payloads", "Agent", "Command", "check_contract", "ServiceParams", "create_node", "domain", "open_control", "open_fault",
     "open_lifecycle", "open_setpoint", "open_setpoint_event", "open_state", "prefix_for", "run_dir",
     "Observer", "MAX_UAVS", "NO_SETPOINT", "NO_UAV", "PLANT", "FaultCommand", "FaultKind", "LifecycleEvent",
-    "LifecycleKind", "Setpoint", "SetpointKind", "SolveStatus", "SwarmState", "TargetState", "UavState",
+    "LifecycleKind", "Setpoint", "SetpointKind", "SolveStatus", "StateHeader", "SwarmState", "TargetState", "UavState",
     "control", "flags", "run_flags", "setpoint_flags", "Plant", "StartupTimeout", "Scenario",
     "ScenarioError", "UnsupportedScenario", "Vehicles",
 ]

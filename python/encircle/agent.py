@@ -112,7 +112,7 @@ class Agent:
         if newest is None:
             self.publisher.update_connections()  # the plant's announcement: connect now
             return False
-        s = newest.payload().contents
+        s = p.SwarmState.view_of(newest)
         try:
             if self.last_tick is not None and s.tick <= self.last_tick:
                 return False

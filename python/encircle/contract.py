@@ -77,6 +77,16 @@ def _our_service(params: d.ServiceParams, name: str, pattern: str):
     return next((s for s in params.all(1) if s.name == name and (s.pattern == "event") == is_event), None)
 
 
+_UNKNOWN = object()
+
+
+def _header_type(header) -> dict:
+    """A user header as the contract lists it: iceoryx2's `()` for none."""
+    if header is None:
+        return {"type_name": "()", "size": 0, "align": 1}
+    return {"type_name": header.type_name(), "size": ctypes.sizeof(header), "align": ctypes.alignment(header)}
+
+
 def _check_service(want: dict, params: d.ServiceParams, diffs: list) -> None:
     name, pattern = want.get("name", "?"), want.get("pattern", "")
     ours = _our_service(params, name, pattern)
@@ -86,15 +96,17 @@ def _check_service(want: dict, params: d.ServiceParams, diffs: list) -> None:
     for k, v in want.items():
         if k in _DESCRIPTIVE:
             continue
-        have = getattr(ours, k, None)
+        have = getattr(ours, k, _UNKNOWN)
+        header = getattr(ours, "user_header", None)
         if k == "payload":
             have = v if v in (ours.payload.__name__, ours.payload.type_name()) else ours.payload.__name__
         elif k == "type_name":
             have = ours.payload.type_name()
         elif k == "user_header":
-            # The package opens every service with iceoryx2's default user header, `()`.
-            have = {"type_name": "()", "size": 0, "align": 1}
-        if have is None:
+            have = _header_type(header)
+        elif k == "user_header_payload":
+            have = None if header is None else header.__name__
+        if have is _UNKNOWN:
             diffs.append(f"service {name}: {k} is not known here")
         elif have != v:
             diffs.append(f"service {name}: {k} is {v!r} in the contract, {have!r} here")

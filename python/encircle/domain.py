@@ -98,6 +98,14 @@ class PubSub:
     history_size: int
     safe_overflow: bool
     pattern: str = "publish_subscribe"
+    slice_len: int | None = None
+    """A slice payload's length (the state's: N entries of `payload`); None for one value."""
+    user_header: type | None = None
+    """The user header's ctypes type (the state's `StateHeader`); None for none, `()`."""
+
+    def payload_type(self):
+        """What iceoryx2 is given: the payload, or a slice of it."""
+        return self.payload if self.slice_len is None else iox2.Slice[self.payload]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -129,7 +137,8 @@ class ServiceParams:
 
     def state(self) -> PubSub:
         subs = self.n + SPARE + 2
-        return self._pubsub("state", p.SwarmState, 1, subs, subs + 2)
+        spec = self._pubsub("state", p.UavState, 1, subs, subs + 2)
+        return dataclasses.replace(spec, slice_len=self.n, user_header=p.StateHeader)
 
     def state_event(self) -> Event:
         return self._event("state", 2 + SPARE, self.n + SPARE + 2)
@@ -163,9 +172,11 @@ def service_name(run_id: str, suffix: str) -> "iox2.ServiceName":
 
 
 def _open_pubsub(node, run_id: str, s: PubSub):
+    builder = node.service_builder(service_name(run_id, s.name)).publish_subscribe(s.payload_type())
+    if s.user_header is not None:
+        builder = builder.user_header(s.user_header)
     return (
-        node.service_builder(service_name(run_id, s.name))
-        .publish_subscribe(s.payload)
+        builder
         .max_publishers(s.max_publishers)
         .max_subscribers(s.max_subscribers)
         .max_nodes(s.max_nodes)

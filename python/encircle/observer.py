@@ -35,7 +35,7 @@ class Observer:
         """Every state sample received since the last call, oldest first, as copies."""
         out = []
         while (sample := self.subscriber.receive()) is not None:
-            s = p.SwarmState.from_buffer_copy(sample.payload().contents)
+            s = p.SwarmState.copy_of(sample)
             sample.delete()
             self.ended |= s.is_end()
             out.append(s)

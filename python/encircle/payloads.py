@@ -9,7 +9,7 @@ import ctypes
 import enum
 
 MAX_UAVS = 1024
-"""The largest swarm a run can hold: the state sample always has this many slots."""
+"""The largest swarm a run can hold (a state sample carries the run's N entries, not this many)."""
 NO_SETPOINT = 2**64 - 1
 """`UavState.setpoint_tick` before the plant has taken any setpoint of the UAV."""
 MAX_POSITION = 1.0e4
@@ -37,7 +37,7 @@ class flags:  # noqa: N801 (a namespace, as in msg.rs)
 
 
 class run_flags:  # noqa: N801
-    """Bits of `SwarmState.run_flags`."""
+    """Bits of `StateHeader.run_flags`."""
 
     END = 1 << 0
     LOCKSTEP = 1 << 1
@@ -170,8 +170,11 @@ class UavState(_Payload):
         return self.flags & flag != 0
 
 
-class SwarmState(_Payload):
-    _type_name = "encircle::msg::SwarmState::v2"
+class StateHeader(_Payload):
+    """The header of a state sample (the state service's user header); the sample's slice
+    payload holds exactly `n` `UavState` entries."""
+
+    _type_name = "encircle::msg::StateHeader::v1"
     _fields_ = [
         ("tick", _u64),
         ("t_ns", _u64),
@@ -181,15 +184,44 @@ class SwarmState(_Payload):
         ("n", _u32),
         ("run_flags", _u32),
         ("target", TargetState),
-        ("uavs", UavState * MAX_UAVS),
     ]
-
-    def active(self):
-        """The UAVs of this run (`uavs[:n]`)."""
-        return self.uavs[: min(self.n, MAX_UAVS)]
 
     def is_end(self) -> bool:
         return self.run_flags & run_flags.END != 0
+
+
+class SwarmState:
+    """A state sample read off the service: its header's fields (`tick`, `n`, `target`, ...)
+    and `uavs`, its entries. `copy_of` copies a received sample, `view_of` reads it in place
+    (valid until the sample is released)."""
+
+    def __init__(self, head: StateHeader, uavs):
+        self.head, self.uavs = head, uavs
+
+    @classmethod
+    def copy_of(cls, sample) -> "SwarmState":
+        entries = sample.payload()
+        head = StateHeader.from_buffer_copy(sample.user_header().contents)
+        count = entries.len()
+        uavs = (UavState * count).from_buffer_copy(entries.as_memory_view()) if count else []
+        return cls(head, uavs)
+
+    @classmethod
+    def view_of(cls, sample) -> "SwarmState":
+        entries = sample.payload()
+        count = entries.len()
+        uavs = (UavState * count).from_address(entries.as_ptr()) if count else []
+        return cls(sample.user_header().contents, uavs)
+
+    def __getattr__(self, name):
+        return getattr(self.head, name)
+
+    def active(self):
+        """The UAVs of this run (the first `n` entries)."""
+        return self.uavs[: min(self.head.n, len(self.uavs))]
+
+    def is_end(self) -> bool:
+        return self.head.is_end()
 
     def __repr__(self) -> str:
         return f"SwarmState(tick={self.tick}, n={self.n}, run_flags={self.run_flags:#x})"
@@ -259,5 +291,5 @@ class LifecycleEvent(_Payload):
     ]
 
 
-PAYLOADS = (TargetState, UavState, SwarmState, Setpoint, FaultCommand, LifecycleEvent)
+PAYLOADS = (TargetState, UavState, StateHeader, Setpoint, FaultCommand, LifecycleEvent)
 """Every payload type of the contract."""

@@ -60,7 +60,7 @@ class Plant:
         params = d.ServiceParams(self.sc.n, self.lockstep)
         node = self.node = d.create_node(self.run_id, "plant")
         self.state, state_event = d.open_state(node, self.run_id, params)
-        self.publisher = (self.state.publisher_builder().max_loaned_samples(1)
+        self.publisher = (self.state.publisher_builder().initial_max_slice_len(self.sc.n).max_loaned_samples(1)
                           .backpressure_strategy(iox2.BackpressureStrategy.RetryUntilDelivered).create())
         self.notifier = state_event.notifier_builder().create()
         self.setpoints = [d.open_setpoint(node, self.run_id, params, i).subscriber_builder()
@@ -71,15 +71,19 @@ class Plant:
         self._keep = (state_event,)
 
     def publish(self, k: int, wake_ns: int, ideal_ns: int, extra_flags: int) -> None:
-        """Loans a sample, zeroes it, writes tick k into it, sends it and notifies."""
-        sample = self.publisher.loan_uninit()
-        ctypes.memset(sample.payload_ptr, 0, ctypes.sizeof(p.SwarmState))
-        out = sample.payload().contents
-        out.tick, out.t_ns, out.wake_ns, out.ideal_ns = k, k * self.tick_ns, wake_ns, ideal_ns
+        """Loans a sample of the swarm's N entries, zeroes them, writes tick k into the header and
+        the entries, sends it and notifies."""
+        n = self.sc.n
+        sample = self.publisher.loan_slice_uninit(n)
+        entries = sample.payload()
+        ctypes.memset(entries.as_ptr(), 0, n * ctypes.sizeof(p.UavState))
+        head = sample.user_header().contents
+        ctypes.memset(ctypes.addressof(head), 0, ctypes.sizeof(p.StateHeader))
+        head.tick, head.t_ns, head.wake_ns, head.ideal_ns = k, k * self.tick_ns, wake_ns, ideal_ns
         mode = p.run_flags.LOCKSTEP if self.lockstep else 0
-        out.run_flags = mode | extra_flags | Phase.run_flags(self.phase)
-        self.vehicles.write(out, self.omit_active)
-        out.publish_ns = d.monotonic_ns()
+        head.run_flags = mode | extra_flags | Phase.run_flags(self.phase)
+        self.vehicles.write(head, (p.UavState * n).from_address(entries.as_ptr()), self.omit_active)
+        head.publish_ns = d.monotonic_ns()
         sample.assume_init().send()
         self.notifier.notify()
 

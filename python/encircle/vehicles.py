@@ -191,12 +191,12 @@ class Vehicles:
                 self.cmd[i] = model.loiter_command(self.s[i], h) if self.unicycle else model.hover_command(x, y)
         self.separate()
 
-    def write(self, out, omit_active: bool = False) -> None:
-        """Writes the swarm into a zeroed state sample (`omit_active`: a bench's bug, for tests)."""
-        out.n = self.n
-        t = out.target
+    def write(self, head, uavs, omit_active: bool = False) -> None:
+        """Writes the swarm into a zeroed state sample: its header's `n` and target, and its N
+        entries `uavs` (`omit_active`: a bench's bug, for tests)."""
+        head.n = self.n
+        t = head.target
         t.x, t.y, t.vx, t.vy, t.ax, t.ay = self.target.state
-        uavs = out.uavs
         for i in range(self.n):
             u, s, cmd = uavs[i], self.s[i], self.cmd[i]
             u.x, u.y = s[0], s[1]

@@ -5,13 +5,15 @@
 //! checks both with the same functions, so what it records on `/fault` is what the readers
 //! rejected.
 
-use crate::msg::{Setpoint, SwarmState, MAX_UAVS};
+use crate::msg::{Setpoint, StateHeader, MAX_UAVS};
 
 /// Why a message was rejected. Each variant is a reason the monitor records.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Rejection {
     /// A state sample claims more UAVs than `MAX_UAVS` or than the run's N.
     TooManyUavs,
+    /// A state sample's header counts more UAVs than the entries the sample carries.
+    ShortSample,
     /// A state sample's tick is older than the previous sample's.
     BackwardsTick,
     /// A state sample repeats the previous sample's tick (only the END sample may).
@@ -27,8 +29,9 @@ pub enum Rejection {
 }
 
 /// Every rejection, in the order of [`Rejection::index`].
-pub const REJECTIONS: [Rejection; 7] = [
+pub const REJECTIONS: [Rejection; 8] = [
     Rejection::TooManyUavs,
+    Rejection::ShortSample,
     Rejection::BackwardsTick,
     Rejection::RepeatedTick,
     Rejection::TimeJump,
@@ -42,6 +45,7 @@ impl Rejection {
     pub fn name(self) -> &'static str {
         match self {
             Self::TooManyUavs => "too_many_uavs",
+            Self::ShortSample => "short_sample",
             Self::BackwardsTick => "backwards_tick",
             Self::RepeatedTick => "repeated_tick",
             Self::TimeJump => "time_jump",
@@ -61,18 +65,23 @@ impl Rejection {
 /// sample it reads; more is a flood.
 pub const FLOOD_PER_TICK: u32 = 16;
 
-/// Accepts state sample `s` of a run of `n` UAVs with plant period `tick_ns`, after a previous
-/// accepted sample of tick `prev_tick` (`None` before the first). A plant restarted with
+/// Accepts the state sample of header `s` carrying `entries` UAV entries, of a run of `n` UAVs
+/// with plant period `tick_ns`, after a previous accepted sample of tick `prev_tick` (`None`
+/// before the first). A plant restarted with
 /// `--resume` continues the tick clock, so ticks only ever go forward; the END sample may
 /// repeat the last tick (a lockstep plant told to stop republishes it flagged END).
 pub fn accept_state(
     prev_tick: Option<u64>,
-    s: &SwarmState,
+    s: &StateHeader,
+    entries: usize,
     n: usize,
     tick_ns: u64,
 ) -> Result<(), Rejection> {
     if s.n as usize > MAX_UAVS || s.n as usize > n {
         return Err(Rejection::TooManyUavs);
+    }
+    if s.n as usize > entries {
+        return Err(Rejection::ShortSample);
     }
     if s.tick.checked_mul(tick_ns) != Some(s.t_ns) {
         return Err(Rejection::TimeJump);
@@ -144,26 +153,28 @@ mod tests {
 
     const T: u64 = 10_000_000;
 
-    fn state(tick: u64, n: u32) -> Box<SwarmState> {
-        let mut s = Box::<SwarmState>::default();
-        s.tick = tick;
-        s.t_ns = tick.wrapping_mul(T);
-        s.n = n;
-        s
+    fn state(tick: u64, n: u32) -> StateHeader {
+        StateHeader {
+            tick,
+            t_ns: tick.wrapping_mul(T),
+            n,
+            ..Default::default()
+        }
     }
 
     #[test]
     fn states_go_forward_in_ticks_of_one_period_with_at_most_n_uavs() {
-        assert_eq!(accept_state(None, &state(0, 3), 3, T), Ok(()));
-        assert_eq!(accept_state(Some(4), &state(5, 3), 3, T), Ok(()));
+        assert_eq!(accept_state(None, &state(0, 3), 3, 3, T), Ok(()));
+        assert_eq!(accept_state(Some(4), &state(5, 3), 3, 3, T), Ok(()));
         // A restarted plant skips ticks forward: fine.
-        assert_eq!(accept_state(Some(4), &state(90, 3), 3, T), Ok(()));
-        let r = |prev, s: &SwarmState| accept_state(prev, s, 3, T);
+        assert_eq!(accept_state(Some(4), &state(90, 3), 3, 3, T), Ok(()));
+        let r = |prev, s: &StateHeader| accept_state(prev, s, 3, 3, T);
         assert_eq!(r(Some(5), &state(4, 3)), Err(Rejection::BackwardsTick));
         assert_eq!(r(Some(5), &state(5, 3)), Err(Rejection::RepeatedTick));
         assert_eq!(r(None, &state(5, 4)), Err(Rejection::TooManyUavs));
+        let big = MAX_UAVS as u32 + 1;
         assert_eq!(
-            accept_state(None, &state(5, MAX_UAVS as u32 + 1), MAX_UAVS, T),
+            accept_state(None, &state(5, big), MAX_UAVS + 1, MAX_UAVS, T),
             Err(Rejection::TooManyUavs)
         );
         let mut jump = state(6, 3);
@@ -179,6 +190,17 @@ mod tests {
         end.tick = 4;
         end.t_ns = 4 * T;
         assert_eq!(r(Some(5), &end), Err(Rejection::BackwardsTick));
+    }
+
+    #[test]
+    fn a_header_counting_more_uavs_than_the_sample_carries_is_rejected() {
+        // A foreign plant that sets n = 3 on a slice of 2 would make readers run off its end.
+        assert_eq!(
+            accept_state(None, &state(0, 3), 2, 3, T),
+            Err(Rejection::ShortSample)
+        );
+        // Entries beyond n are ignored, as a reader only ever reads the first n.
+        assert_eq!(accept_state(None, &state(0, 2), 3, 3, T), Ok(()));
     }
 
     #[test]

@@ -23,7 +23,7 @@ use serde::ser::{Serialize, SerializeMap, Serializer};
 
 use crate::msg::{
     control, fault_source, flags, run_flags, setpoint_flags, FaultCommand, FaultKind,
-    LifecycleEvent, LifecycleKind, Setpoint, SetpointKind, SolveStatus, SwarmState, TargetState,
+    LifecycleEvent, LifecycleKind, Setpoint, SetpointKind, SolveStatus, StateHeader, TargetState,
     UavState, MAX_POSITION, MAX_SPEED, MAX_UAVS, NO_SETPOINT, NO_UAV, PLANT,
 };
 use crate::paths::RunDir;
@@ -46,7 +46,7 @@ pub enum CType {
     I32,
     I64,
     F64,
-    /// A nested payload, e.g. `UavState` in `SwarmState::uavs`.
+    /// A nested payload, e.g. `TargetState` in `StateHeader::target`.
     Payload(&'static str),
 }
 
@@ -215,7 +215,7 @@ payload!(UavState {
     flags,
     dropped_setpoints,
 });
-payload!(SwarmState {
+payload!(StateHeader {
     tick,
     t_ns,
     wake_ns,
@@ -224,7 +224,6 @@ payload!(SwarmState {
     n,
     run_flags,
     target,
-    uavs,
 });
 payload!(Setpoint {
     uav,
@@ -277,7 +276,7 @@ pub fn payloads() -> Vec<PayloadLayout> {
     vec![
         TargetState::layout(),
         UavState::layout(),
-        SwarmState::layout(),
+        StateHeader::layout(),
         Setpoint::layout(),
         FaultCommand::layout(),
         LifecycleEvent::layout(),

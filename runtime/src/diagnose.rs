@@ -46,17 +46,19 @@ fn type_difference(what: &str, existing: &TypeDetail, wanted: TypeInfo) -> Optio
 }
 
 /// The differences between an existing publish-subscribe service and the contract's `wanted`,
-/// for a payload of type `payload`. Empty when iceoryx2 would accept them.
+/// for a payload of type `payload` with user header `header`. Empty when iceoryx2 would accept
+/// them.
 pub(crate) fn pubsub_differences(
     existing: &StaticConfig,
     wanted: &PubSubParams,
     payload: TypeInfo,
+    header: TypeInfo,
 ) -> Vec<String> {
     let e = existing.publish_subscribe();
     let types = e.message_type_details();
     let mut out: Vec<String> = [
         type_difference("payload", &types.payload, payload),
-        type_difference("user header", &types.user_header, TypeInfo::user_header()),
+        type_difference("user header", &types.user_header, header),
     ]
     .into_iter()
     .flatten()

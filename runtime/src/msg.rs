@@ -6,8 +6,8 @@
 
 use iceoryx2::prelude::*;
 
-/// The largest swarm a run can hold. It bounds the state sample, which stays one zero-copy buffer
-/// whatever N is.
+/// The largest swarm a run can hold. A state sample carries the run's N entries, not this many;
+/// the bound sizes the event ids (a UAV index) and a reader's reusable copy ([`SwarmState`]).
 pub const MAX_UAVS: usize = 1024;
 
 /// [`UavState::setpoint_tick`] before the plant has taken any setpoint of the UAV.
@@ -123,11 +123,12 @@ impl UavState {
     }
 }
 
-/// The swarm state, published by the plant every tick on the `state` service.
-#[derive(Debug, Clone, Copy, ZeroCopySend)]
+/// The header of a state sample: the iceoryx2 user header of the `state` service, whose slice
+/// payload holds the N [`UavState`] entries (`n` of them, the run's swarm, and no more).
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("encircle::msg::SwarmState::v2")]
-pub struct SwarmState {
+#[type_name("encircle::msg::StateHeader::v1")]
+pub struct StateHeader {
     /// Tick number k; the sample describes the swarm at sim time k·T.
     pub tick: u64,
     /// Sim time, ns.
@@ -138,19 +139,14 @@ pub struct SwarmState {
     pub publish_ns: u64,
     /// The plant's ideal time for this tick on CLOCK_MONOTONIC (realtime mode), ns.
     pub ideal_ns: u64,
-    /// Number of UAV slots in use (`uavs[..n]`).
+    /// Number of UAV entries the sample carries: the length of its slice payload.
     pub n: u32,
     /// Bits of [`run_flags`].
     pub run_flags: u32,
     pub target: TargetState,
-    pub uavs: [UavState; MAX_UAVS],
 }
 
-impl SwarmState {
-    /// The UAVs of this run.
-    pub fn active(&self) -> &[UavState] {
-        &self.uavs[..(self.n as usize).min(MAX_UAVS)]
-    }
+impl StateHeader {
     pub fn is_end(&self) -> bool {
         self.run_flags & run_flags::END != 0
     }
@@ -160,18 +156,59 @@ impl SwarmState {
     }
 }
 
+/// A whole state sample held in memory: a reader's copy of one off the transport (the monitor's),
+/// one read back from a record, or a test's. On the transport a sample is a [`StateHeader`] and
+/// its `n` entries; a copy reserves room for [`MAX_UAVS`] once and is reused.
+#[derive(Debug, Clone)]
+pub struct SwarmState {
+    pub head: StateHeader,
+    /// The entries the sample carried (a default copy holds `MAX_UAVS`), of which the first
+    /// `head.n` are the swarm's.
+    pub uavs: Vec<UavState>,
+}
+
+impl SwarmState {
+    /// The UAVs of this sample.
+    pub fn active(&self) -> &[UavState] {
+        &self.uavs[..(self.head.n as usize).min(self.uavs.len())]
+    }
+
+    /// A copy with no room: a placeholder that does not allocate.
+    pub fn empty() -> Self {
+        Self {
+            head: StateHeader::default(),
+            uavs: Vec::new(),
+        }
+    }
+
+    /// Copies a sample off the transport: its header and its entries (at most [`MAX_UAVS`],
+    /// which the reserved room holds without allocating).
+    pub fn load(&mut self, head: &StateHeader, uavs: &[UavState]) {
+        self.head = *head;
+        self.uavs.clear();
+        self.uavs.extend_from_slice(&uavs[..uavs.len().min(MAX_UAVS)]);
+    }
+}
+
+// A copy is read like the header it carries (`s.tick`, `s.is_end()`), as the sample itself is.
+impl core::ops::Deref for SwarmState {
+    type Target = StateHeader;
+    fn deref(&self) -> &StateHeader {
+        &self.head
+    }
+}
+
+impl core::ops::DerefMut for SwarmState {
+    fn deref_mut(&mut self) -> &mut StateHeader {
+        &mut self.head
+    }
+}
+
 impl Default for SwarmState {
     fn default() -> Self {
         Self {
-            tick: 0,
-            t_ns: 0,
-            wake_ns: 0,
-            publish_ns: 0,
-            ideal_ns: 0,
-            n: 0,
-            run_flags: 0,
-            target: TargetState::default(),
-            uavs: [UavState::default(); MAX_UAVS],
+            head: StateHeader::default(),
+            uavs: vec![UavState::default(); MAX_UAVS],
         }
     }
 }

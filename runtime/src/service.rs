@@ -3,7 +3,7 @@
 //!
 //! | service              | pattern                       | payload        |
 //! |----------------------|-------------------------------|----------------|
-//! | `encircle/<run>/state`        | publish-subscribe + event | [`SwarmState`] |
+//! | `encircle/<run>/state`        | publish-subscribe + event | [`StateHeader`] + n × [`UavState`] |
 //! | `encircle/<run>/setpoint/<i>` | publish-subscribe         | [`Setpoint`]   |
 //! | `encircle/<run>/setpoint`     | event, id = UAV index     | –              |
 //! | `encircle/<run>/control`      | event, ids in [`control`](crate::msg::control) | – |
@@ -27,6 +27,7 @@ use iceoryx2::port::BackpressureAction;
 use iceoryx2::prelude::*;
 use iceoryx2::sample::Sample;
 use iceoryx2::service::port_factory::event::PortFactory as EventFactory;
+use iceoryx2::service::builder::publish_subscribe::Builder as PubSubBuilder;
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
 use iceoryx2::waitset::WaitSetRunResult;
 
@@ -34,7 +35,8 @@ use iceoryx2::service::static_config::StaticConfig;
 
 use crate::diagnose;
 use crate::msg::{
-    FaultCommand, FaultKind, Lifecycle, LifecycleEvent, Setpoint, SwarmState, UnknownKind,
+    FaultCommand, FaultKind, Lifecycle, LifecycleEvent, Setpoint, StateHeader, UavState,
+    UnknownKind,
 };
 use crate::paths::RunDir;
 
@@ -49,10 +51,14 @@ pub type Svc = ipc::Service;
 pub type RunNode = Node<Svc>;
 
 /// A received state sample, read in place in shared memory.
-pub type StateSample = Sample<Svc, SwarmState, ()>;
+pub type StateSample = Sample<Svc, [UavState], StateHeader>;
+
+/// The state service's factory: a slice of [`UavState`] under a [`StateHeader`].
+type StateFactory = PubSubFactory<Svc, [UavState], StateHeader>;
 
 use crate::contract::{
-    file_prefix, service_name, DomainFiles, EventSpec, Payload, PubSubSpec, RunShape, FAULT_BUFFER,
+    file_prefix, service_name, DomainFiles, EventSpec, Payload, PubSubParams, PubSubSpec, RunShape,
+    FAULT_BUFFER,
     LIFECYCLE_BUFFER,
 };
 pub use crate::contract::{AGENT_BUFFER, RECORDER_BUFFER};
@@ -319,21 +325,13 @@ impl Domain {
         spec: &PubSubSpec<T>,
     ) -> Result<(String, PubSubFactory<Svc, T, ()>), TransportError> {
         let name = self.name(&spec.suffix)?;
-        let p = &spec.params;
-        let factory = node
-            .service_builder(&name)
-            .publish_subscribe::<T>()
-            .max_publishers(p.max_publishers)
-            .max_subscribers(p.max_subscribers)
-            .max_nodes(p.max_nodes)
-            .subscriber_max_buffer_size(p.subscriber_max_buffer_size)
-            .subscriber_max_borrowed_samples(p.subscriber_max_borrowed_samples)
-            .history_size(p.history_size)
-            .enable_safe_overflow(p.safe_overflow)
+        let builder = node.service_builder(&name).publish_subscribe::<T>();
+        let factory = with_params(builder, &spec.params)
             .open_or_create()
             .map_err(|e| {
                 self.open_failure(&name, MessagingPattern::PublishSubscribe, &e, |existing| {
-                    diagnose::pubsub_differences(existing, p, spec.payload_type())
+                    let (payload, header) = (spec.payload_type(), spec.header_type());
+                    diagnose::pubsub_differences(existing, &spec.params, payload, header)
                 })
             })?;
         Ok((name.to_string(), factory))
@@ -390,17 +388,29 @@ impl Domain {
     fn state_services(
         &self,
         node: &Node<Svc>,
-    ) -> Result<
-        (
-            String,
-            PubSubFactory<Svc, SwarmState, ()>,
-            EventFactory<Svc>,
-        ),
-        TransportError,
-    > {
-        let (name, pubsub) = self.pubsub(node, &self.shape.state())?;
+    ) -> Result<(String, StateFactory, EventFactory<Svc>), TransportError> {
+        let (name, pubsub) = self.state_pubsub(node)?;
         let (_, event) = self.event(node, &self.shape.state_event())?;
         Ok((name, pubsub, event))
+    }
+
+    /// The state's publish-subscribe service: a slice payload under a user header.
+    fn state_pubsub(&self, node: &Node<Svc>) -> Result<(String, StateFactory), TransportError> {
+        let spec = self.shape.state();
+        let name = self.name(&spec.suffix)?;
+        let builder = node
+            .service_builder(&name)
+            .publish_subscribe::<[UavState]>()
+            .user_header::<StateHeader>();
+        let factory = with_params(builder, &spec.params)
+            .open_or_create()
+            .map_err(|e| {
+                self.open_failure(&name, MessagingPattern::PublishSubscribe, &e, |existing| {
+                    let (payload, header) = (spec.payload_type(), spec.header_type());
+                    diagnose::pubsub_differences(existing, &spec.params, payload, header)
+                })
+            })?;
+        Ok((name.to_string(), factory))
     }
 
     fn setpoint_service(
@@ -439,8 +449,12 @@ impl Domain {
     /// or differs; none when the run is up and compatible.
     pub fn check_services(&self) -> Vec<TransportError> {
         let s = self.shape;
+        let state = s.state();
         let mut problems = vec![
-            self.check_pubsub(&s.state()),
+            self.check(&state.suffix, MessagingPattern::PublishSubscribe, |existing| {
+                let (payload, header) = (state.payload_type(), state.header_type());
+                diagnose::pubsub_differences(existing, &state.params, payload, header)
+            }),
             self.check_event(&s.state_event()),
         ];
         problems.extend((0..s.n).map(|uav| self.check_pubsub(&s.setpoint(uav))));
@@ -457,7 +471,10 @@ impl Domain {
         self.check(
             &spec.suffix,
             MessagingPattern::PublishSubscribe,
-            |existing| diagnose::pubsub_differences(existing, &spec.params, spec.payload_type()),
+            |existing| {
+                let (payload, header) = (spec.payload_type(), spec.header_type());
+                diagnose::pubsub_differences(existing, &spec.params, payload, header)
+            },
         )
     }
 
@@ -592,6 +609,7 @@ impl Domain {
         };
         let publisher = pubsub
             .publisher_builder()
+            .initial_max_slice_len(self.shape.n)
             .max_loaned_samples(1)
             .set_backpressure_handler(lockstep_backpressure)
             .create()
@@ -887,7 +905,7 @@ impl Domain {
 /// Who publishes the swarm's state (from [`Domain::state_watch`]).
 pub struct StateWatch {
     domain: Domain,
-    pubsub: PubSubFactory<Svc, SwarmState, ()>,
+    pubsub: StateFactory,
 }
 
 impl StateWatch {
@@ -1009,6 +1027,20 @@ fn message_publisher<T: std::fmt::Debug + ZeroCopySend>(
         })
 }
 
+/// A publish-subscribe builder with the contract's creation parameters `p`.
+fn with_params<P: fmt::Debug + ?Sized + IceoryxSend, H: fmt::Debug + ZeroCopySend>(
+    b: PubSubBuilder<P, H, Svc>,
+    p: &PubSubParams,
+) -> PubSubBuilder<P, H, Svc> {
+    b.max_publishers(p.max_publishers)
+        .max_subscribers(p.max_subscribers)
+        .max_nodes(p.max_nodes)
+        .subscriber_max_buffer_size(p.subscriber_max_buffer_size)
+        .subscriber_max_borrowed_samples(p.subscriber_max_borrowed_samples)
+        .history_size(p.history_size)
+        .enable_safe_overflow(p.safe_overflow)
+}
+
 /// A reader of a polled message service, holding up to `buffer` unread messages.
 fn message_subscriber<T: std::fmt::Debug + ZeroCopySend>(
     name: &str,
@@ -1126,30 +1158,57 @@ impl LifecycleRx {
 /// Publishes the swarm state and wakes its subscribers.
 pub struct StateTx {
     name: String,
-    pubsub: PubSubFactory<Svc, SwarmState, ()>,
-    publisher: Publisher<Svc, SwarmState, ()>,
+    pubsub: StateFactory,
+    publisher: Publisher<Svc, [UavState], StateHeader>,
     notifier: Notifier<Svc>,
 }
 
 impl StateTx {
-    /// Loans a sample, resets it, lets `fill` write it in place, sends it and notifies.
-    pub fn publish(&self, fill: impl FnOnce(&mut SwarmState)) -> Result<(), TransportError> {
+    /// Publishes the sample of header `head` and `n` entries: loans exactly `n` entries, writes
+    /// entry `i` as `entry(i)` in place, writes the header with `n` and `publish_ns` set, sends
+    /// and notifies. Nothing but the header and the `n` entries is written.
+    pub fn publish(
+        &self,
+        head: StateHeader,
+        n: usize,
+        entry: impl FnMut(usize) -> UavState,
+    ) -> Result<(), TransportError> {
+        let head = StateHeader {
+            n: n as u32,
+            ..head
+        };
+        self.publish_as_is(head, n, entry)
+    }
+
+    /// As [`Self::publish`], but with the header's `n` as given, whatever the `entries` sent:
+    /// what a plant that is not ours can do, and the readers must reject (the hostile bench).
+    pub fn publish_as_is(
+        &self,
+        head: StateHeader,
+        entries: usize,
+        entry: impl FnMut(usize) -> UavState,
+    ) -> Result<(), TransportError> {
         let err = |e: &dyn fmt::Debug| TransportError::Send {
             service: self.name.clone(),
             reason: format!("{e:?}"),
         };
-        let mut sample = self.publisher.loan_uninit().map_err(|e| err(&e))?;
-        // SAFETY: `placement_default` fully initialises the payload in place, which makes
-        // `assume_init` sound.
-        let mut sample = unsafe {
-            SwarmState::placement_default(sample.payload_mut().as_mut_ptr());
-            sample.assume_init()
+        let sample = self
+            .publisher
+            .loan_slice_uninit(entries)
+            .map_err(|e| err(&e))?;
+        let mut sample = sample.write_from_fn(entry);
+        *sample.user_header_mut() = StateHeader {
+            publish_ns: crate::clock::monotonic_ns(),
+            ..head
         };
-        fill(sample.payload_mut());
-        sample.payload_mut().publish_ns = crate::clock::monotonic_ns();
         sample.send().map_err(|e| err(&e))?;
         self.notifier.notify().map_err(|e| err(&e))?;
         Ok(())
+    }
+
+    /// The largest `n` [`Self::publish`] takes: the run's N, which sizes the service's samples.
+    pub fn max_len(&self) -> usize {
+        self.publisher.initial_max_slice_len()
     }
 
     /// Start-up, before the first sample: connects to every subscriber now, and wakes them
@@ -1185,21 +1244,12 @@ impl StateTx {
     }
 }
 
-// SwarmState is large; placement_default avoids building it on the stack.
-impl PlacementDefault for SwarmState {
-    unsafe fn placement_default(ptr: *mut Self) {
-        // SAFETY: the caller passes a valid, aligned, writable pointer; all-zero bytes are a valid
-        // SwarmState (integers and floats only).
-        unsafe { core::ptr::write_bytes(ptr, 0, 1) };
-    }
-}
-
 /// Receives the swarm state.
 pub struct StateRx {
     name: String,
-    subscriber: Subscriber<Svc, SwarmState, ()>,
+    subscriber: Subscriber<Svc, [UavState], StateHeader>,
     listener: Listener<Svc>,
-    _pubsub: PubSubFactory<Svc, SwarmState, ()>,
+    _pubsub: StateFactory,
 }
 
 impl StateRx {

@@ -52,21 +52,25 @@ static void check_setpoint(const EncircleSetpoint *sp) {
     CHECK(sp->absent == 0 && sp->publish_ns == 0);
 }
 
-static void check_swarm(const EncircleSwarmState *s) {
+/* A state sample: the header, then exactly `n` entries (the slice of the state service). */
+static void check_swarm(const EncircleStateHeader *s, const EncircleUavState *uavs) {
     CHECK(s->tick == 99);
     CHECK(s->n == 3);
     CHECK(s->run_flags == (ENCIRCLE_RUN_LOCKSTEP | ENCIRCLE_RUN_WAITING));
     CHECK(s->target.vy == 0.25 && s->target.x == 0.0);
-    CHECK(s->uavs[2].flags == (ENCIRCLE_UAV_ACTIVE | ENCIRCLE_UAV_NEAR_MISS));
-    CHECK(s->uavs[ENCIRCLE_MAX_UAVS - 1].x == -1023.5);
-    CHECK(s->uavs[ENCIRCLE_MAX_UAVS - 1].setpoint_tick == ENCIRCLE_NO_SETPOINT);
-    CHECK(s->uavs[0].flags == 0);
+    CHECK(uavs[2].flags == (ENCIRCLE_UAV_ACTIVE | ENCIRCLE_UAV_NEAR_MISS));
+    CHECK(uavs[2].x == -2.5);
+    CHECK(uavs[2].setpoint_tick == ENCIRCLE_NO_SETPOINT);
+    CHECK(uavs[0].flags == 0);
 }
 
 #define PRINT_SIZE(name, type) printf("%s %zu %zu\n", name, sizeof(type), (size_t)ENCIRCLE_ALIGNOF(type))
 
 int main(int argc, char **argv) {
-    static EncircleSwarmState swarm; /* ~98 kB: not on the stack */
+    struct {
+        EncircleStateHeader head;
+        EncircleUavState uavs[3];
+    } swarm;
     EncircleSetpoint setpoint;
     if (argc != 3) {
         fprintf(stderr, "usage: %s SETPOINT_FILE SWARM_FILE\n", argv[0]);
@@ -76,10 +80,10 @@ int main(int argc, char **argv) {
         return 1;
     }
     check_setpoint(&setpoint);
-    check_swarm(&swarm);
+    check_swarm(&swarm.head, swarm.uavs);
     PRINT_SIZE("TargetState", EncircleTargetState);
     PRINT_SIZE("UavState", EncircleUavState);
-    PRINT_SIZE("SwarmState", EncircleSwarmState);
+    PRINT_SIZE("StateHeader", EncircleStateHeader);
     PRINT_SIZE("Setpoint", EncircleSetpoint);
     PRINT_SIZE("FaultCommand", EncircleFaultCommand);
     PRINT_SIZE("LifecycleEvent", EncircleLifecycleEvent);

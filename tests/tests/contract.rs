@@ -12,7 +12,8 @@ use std::time::Duration;
 
 use encircle_runtime::contract::{self, Payload, RunShape};
 use encircle_runtime::msg::{
-    flags, run_flags, setpoint_flags, Setpoint, SetpointKind, SolveStatus, SwarmState, NO_SETPOINT,
+    flags, run_flags, setpoint_flags, Setpoint, SetpointKind, SolveStatus, StateHeader, TargetState,
+    UavState, NO_SETPOINT,
     NO_UAV,
 };
 use encircle_runtime::scenario::{Mode, ScenarioSource};
@@ -110,16 +111,28 @@ fn written_setpoint() -> Setpoint {
     }
 }
 
-fn written_swarm() -> Box<SwarmState> {
-    let mut s = Box::<SwarmState>::default();
-    s.tick = 99;
-    s.n = 3;
-    s.run_flags = run_flags::LOCKSTEP | run_flags::WAITING;
-    s.target.vy = 0.25;
-    s.uavs[2].flags = flags::ACTIVE | flags::NEAR_MISS;
-    s.uavs[1023].x = -1023.5;
-    s.uavs[1023].setpoint_tick = NO_SETPOINT;
-    s
+/// A state sample as the service carries it, header then its `n` entries (iceoryx2 keeps the
+/// two apart; a file puts them one after the other).
+fn written_swarm() -> Vec<u8> {
+    let head = StateHeader {
+        tick: 99,
+        n: 3,
+        run_flags: run_flags::LOCKSTEP | run_flags::WAITING,
+        target: TargetState {
+            vy: 0.25,
+            ..TargetState::default()
+        },
+        ..StateHeader::default()
+    };
+    let mut uavs = [UavState::default(); 3];
+    uavs[2].flags = flags::ACTIVE | flags::NEAR_MISS;
+    uavs[2].x = -2.5;
+    uavs[2].setpoint_tick = NO_SETPOINT;
+    let mut bytes = bytes_of(&head).to_vec();
+    for u in &uavs {
+        bytes.extend_from_slice(bytes_of(u));
+    }
+    bytes
 }
 
 /// Compiles tests/c/layout.c against include/encircle.h into `out`.
@@ -159,7 +172,7 @@ fn a_c_program_reads_what_rust_wrote_and_agrees_with_encircle_contract_json() {
     compile_layout_program(&program);
     let (sp, swarm): (PathBuf, PathBuf) = (scratch.path("setpoint.bin"), scratch.path("swarm.bin"));
     std::fs::write(&sp, bytes_of(&written_setpoint())).unwrap();
-    std::fs::write(&swarm, bytes_of(written_swarm().as_ref())).unwrap();
+    std::fs::write(&swarm, written_swarm()).unwrap();
     let ran = Command::new(&program)
         .arg(&sp)
         .arg(&swarm)

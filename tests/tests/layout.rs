@@ -3,7 +3,7 @@
 use std::mem::{align_of, size_of};
 
 use encircle_runtime::msg::{
-    FaultCommand, LifecycleEvent, Setpoint, SwarmState, TargetState, UavState, MAX_UAVS,
+    FaultCommand, LifecycleEvent, Setpoint, StateHeader, TargetState, UavState, MAX_UAVS,
 };
 use encircle_runtime::ZeroCopySend;
 
@@ -16,14 +16,14 @@ fn max_uavs_is_at_least_1024() {
 fn sizes_and_alignment_are_fixed() {
     assert_eq!(size_of::<TargetState>(), 48);
     assert_eq!(size_of::<UavState>(), 96);
-    assert_eq!(size_of::<SwarmState>(), 40 + 8 + 48 + 96 * MAX_UAVS);
+    assert_eq!(size_of::<StateHeader>(), 40 + 8 + 48);
     assert_eq!(size_of::<Setpoint>(), 176);
     assert_eq!(size_of::<FaultCommand>(), 80);
     assert_eq!(size_of::<LifecycleEvent>(), 48);
     for a in [
         align_of::<TargetState>(),
         align_of::<UavState>(),
-        align_of::<SwarmState>(),
+        align_of::<StateHeader>(),
         align_of::<Setpoint>(),
         align_of::<FaultCommand>(),
         align_of::<LifecycleEvent>(),
@@ -34,11 +34,10 @@ fn sizes_and_alignment_are_fixed() {
 
 #[test]
 fn field_offsets_match_the_contract() {
-    assert_eq!(std::mem::offset_of!(SwarmState, tick), 0);
-    assert_eq!(std::mem::offset_of!(SwarmState, publish_ns), 24);
-    assert_eq!(std::mem::offset_of!(SwarmState, n), 40);
-    assert_eq!(std::mem::offset_of!(SwarmState, target), 48);
-    assert_eq!(std::mem::offset_of!(SwarmState, uavs), 96);
+    assert_eq!(std::mem::offset_of!(StateHeader, tick), 0);
+    assert_eq!(std::mem::offset_of!(StateHeader, publish_ns), 24);
+    assert_eq!(std::mem::offset_of!(StateHeader, n), 40);
+    assert_eq!(std::mem::offset_of!(StateHeader, target), 48);
     assert_eq!(std::mem::offset_of!(UavState, stamp_tick), 80);
     assert_eq!(std::mem::offset_of!(UavState, flags), 88);
     assert_eq!(std::mem::offset_of!(Setpoint, reply_tick), 8);
@@ -59,7 +58,7 @@ fn type_names_are_versioned_and_module_independent() {
         [
             <TargetState as ZeroCopySend>::type_name(),
             <UavState as ZeroCopySend>::type_name(),
-            <SwarmState as ZeroCopySend>::type_name(),
+            <StateHeader as ZeroCopySend>::type_name(),
             <Setpoint as ZeroCopySend>::type_name(),
             <FaultCommand as ZeroCopySend>::type_name(),
             <LifecycleEvent as ZeroCopySend>::type_name(),
@@ -70,10 +69,11 @@ fn type_names_are_versioned_and_module_independent() {
         [
             "encircle::msg::TargetState::v1",
             "encircle::msg::UavState::v2",
-            "encircle::msg::SwarmState::v2",
+            "encircle::msg::StateHeader::v1",
             "encircle::msg::Setpoint::v2",
             "encircle::msg::FaultCommand::v2",
             "encircle::msg::LifecycleEvent::v1",
         ]
     );
 }
+

@@ -3,7 +3,8 @@
 
 use std::time::Duration;
 
-use encircle_runtime::service::Domain;
+use encircle_runtime::msg::{flags, StateHeader, UavState};
+use encircle_runtime::service::{Domain, AGENT_BUFFER};
 use encircle_tests::unique_run_id;
 
 /// Removes the run's files even when an assertion fails.
@@ -45,10 +46,11 @@ fn the_plants_announcement_wakes_every_subscriber_without_a_sample() {
     }
 
     // The connections made ahead carry the first messages as usual.
-    tx.publish(|s| s.tick = 0).expect("publish");
+    tx.publish(StateHeader::default(), 2, |_| UavState::default())
+        .expect("publish");
     for r in &rx {
         let s = r.latest().expect("receive").expect("the first sample");
-        assert_eq!(s.payload().tick, 0);
+        assert_eq!((s.user_header().tick, s.payload().len()), (0, 2));
     }
     let mut sp = encircle_runtime::msg::Setpoint {
         uav: 1,
@@ -83,4 +85,40 @@ fn a_lockstep_reader_that_has_not_connected_loses_what_overflows_its_buffer() {
     let mut got = Vec::new();
     rx.drain(0, |s| got.push(s.tick)).expect("drain");
     assert_eq!(got, [0, 1, 2, 3], "the buffer's worth, the rest dropped");
+}
+
+/// A state sample is the header and exactly the run's N entries, written and read in place
+/// over a real iceoryx2 service: nothing is sized for `MAX_UAVS`.
+#[test]
+fn a_state_sample_carries_exactly_the_swarms_entries() {
+    let run = unique_run_id("slice");
+    let _files = Files(run.clone());
+    let n = 5;
+    let domain = Domain::new(&run, n, false).expect("domain");
+    let node = domain.node("layout-test").expect("node");
+    let rx = domain.state_rx(&node, AGENT_BUFFER).expect("state rx");
+    let tx = domain.state_tx(&node).expect("state tx");
+    assert_eq!(tx.max_len(), n, "the service's samples hold N entries");
+    let head = StateHeader {
+        tick: 7,
+        t_ns: 70_000_000,
+        n: 99, // `publish` sets n from the entries it writes
+        ..StateHeader::default()
+    };
+    let entry = |i: usize| UavState {
+        x: i as f64,
+        stamp_tick: 7,
+        flags: flags::ACTIVE,
+        ..UavState::default()
+    };
+    tx.publish(head, n, entry).expect("publish");
+    let sample = rx.receive().expect("receive").expect("a sample");
+    let (got, uavs) = (sample.user_header(), sample.payload());
+    assert_eq!((got.tick, got.t_ns, got.n), (7, 70_000_000, n as u32));
+    assert!(got.publish_ns > 0, "publish stamps publish_ns");
+    assert_eq!(uavs.len(), n);
+    assert!(uavs.iter().enumerate().all(|(i, u)| *u == entry(i)));
+    drop(sample);
+    // More entries than the run's N do not fit the service's samples: an error, not a panic.
+    assert!(tx.publish(head, n + 1, entry).is_err());
 }

@@ -51,7 +51,7 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::Duration;
 
-use encircle_runtime::msg::{SwarmState, UavState, MAX_UAVS};
+use encircle_runtime::msg::{StateHeader, UavState, MAX_UAVS};
 use encircle_runtime::paths::RunDir;
 use encircle_runtime::service::{termination_requested, Domain};
 use encircle_runtime::timing::LatencySummary;
@@ -66,7 +66,7 @@ use sys::uds_listen;
 /// The plant period, ns (100 Hz).
 const PERIOD_NS: u64 = 10_000_000;
 /// Bytes of the sample before the UAV entries.
-const HEADER: usize = std::mem::offset_of!(SwarmState, uavs);
+const HEADER: usize = std::mem::offset_of!(Packet, uavs);
 /// Busy threads of `--load`.
 const BURNERS: usize = 2;
 /// A reader's socket receive time-out, and its WaitSet's time-out.
@@ -77,6 +77,23 @@ const MAX_TIMEOUTS: u32 = 10;
 const KEPT_GAPS: usize = 8;
 /// How long the bench waits for its readers to connect, and to report at the end.
 const START_LIMIT: Duration = Duration::from_secs(30);
+
+/// The socket's packet: the header and the entries, contiguous; sent up to the N-th entry.
+#[derive(Debug, Clone, Copy)]
+#[repr(C)]
+struct Packet {
+    head: StateHeader,
+    uavs: [UavState; MAX_UAVS],
+}
+
+impl Default for Packet {
+    fn default() -> Self {
+        Self {
+            head: StateHeader::default(),
+            uavs: [UavState::default(); MAX_UAVS],
+        }
+    }
+}
 
 #[derive(clap::Args, Debug)]
 pub struct Args {
@@ -324,12 +341,13 @@ struct CaseResult {
     rows: [Option<Row>; 3],
     /// Load average (1 min) when the case started: other work on the host.
     load_average: f64,
-    /// Inside `StateTx::publish`, wall ns: the call → the start of the fill (loan + zeroing the
-    /// whole 98 KB sample), the fill, and the end of the fill → the return (send + notify).
-    loan_and_zeroing: LatencySummary,
+    /// Inside `StateTx::publish`, wall ns: the call → the start of the fill (the loan of the N
+    /// entries).
+    loan: LatencySummary,
     fill: LatencySummary,
     send_and_notify: LatencySummary,
-    /// The same zeroing of a private, cache-hot 98 KB sample, thread CPU ns.
+    /// Zeroing a private, cache-hot sample of `MAX_UAVS` entries (what every publish did before
+    /// the sample was sized to N), thread CPU ns.
     zeroing_hot: LatencySummary,
     waitset_setup_ns: u64,
     sleep_ticks: u64,

@@ -4,13 +4,13 @@
 use std::os::fd::OwnedFd;
 
 use encircle_runtime::clock::{monotonic_ns, Clock, MonotonicClock};
-use encircle_runtime::msg::{flags, run_flags, SwarmState, UavState};
+use encircle_runtime::msg::{flags, run_flags, StateHeader, UavState};
 use encircle_runtime::service::{termination_requested, StateTx};
 use encircle_runtime::timing::{LatencyHistogram, LatencySummary};
 
 use super::sys::{minor_faults, send_packet, thread_cpu_ns};
 use super::{
-    wire_len, Case, CaseResult, Mode, ReaderReport, Row, Schedule, HEADER, KEPT_GAPS, MODES,
+    wire_len, Case, CaseResult, Mode, Packet, ReaderReport, Row, Schedule, HEADER, KEPT_GAPS, MODES,
     PERIOD_NS,
 };
 
@@ -22,21 +22,21 @@ pub(super) struct Plant<'a> {
     n: usize,
     sched: Schedule,
     /// The vehicles' state, as the plant's integrator leaves it.
-    own: Box<SwarmState>,
+    own: Box<Packet>,
     /// The plant's buffer for the socket baseline.
-    wire: Box<SwarmState>,
+    wire: Box<Packet>,
     cpu: [LatencyHistogram; 3],
     faults: [u64; 3],
     ticks: [u64; 3],
-    /// Inside `StateTx::publish`, wall ns: [loan + zeroing, fill, send + notify].
+    /// Inside `StateTx::publish`, wall ns: [loan, fill, send + notify].
     split: [LatencyHistogram; 3],
     uds_drops: u64,
 }
 
 /// Where one iceoryx2 publish spends its time, wall ns.
 struct PublishSplit {
-    /// From the call to the start of the fill: the loan and the zeroing of the whole sample.
-    loan_and_zeroing: u64,
+    /// From the call to the start of the fill: the loan of the N entries.
+    loan: u64,
     /// Writing the header and the N entries.
     fill: u64,
     /// From the end of the fill to the return: send and notify.
@@ -45,7 +45,7 @@ struct PublishSplit {
 
 impl<'a> Plant<'a> {
     pub(super) fn new(tx: &'a StateTx, fds: Vec<OwnedFd>, n: usize, sched: Schedule) -> Self {
-        let mut own = Box::new(SwarmState::default());
+        let mut own = Box::<Packet>::default();
         for (i, u) in own.uavs[..n].iter_mut().enumerate() {
             let phi = i as f64 * std::f64::consts::TAU / n as f64;
             *u = UavState {
@@ -64,7 +64,7 @@ impl<'a> Plant<'a> {
             n,
             sched,
             own,
-            wire: Box::new(SwarmState::default()),
+            wire: Box::<Packet>::default(),
             cpu: [hist(), hist(), hist()],
             faults: [0; 3],
             ticks: [0; 3],
@@ -108,7 +108,7 @@ impl<'a> Plant<'a> {
             self.faults[m] += faults1.saturating_sub(faults0);
             self.ticks[m] += 1;
             if let Some(p) = split {
-                self.split[0].record(p.loan_and_zeroing);
+                self.split[0].record(p.loan);
                 self.split[1].record(p.fill);
                 self.split[2].record(p.send_and_notify);
             }
@@ -121,17 +121,21 @@ impl<'a> Plant<'a> {
         let (own, n) = (&*self.own, self.n);
         let (mut fill_start, mut fill_end) = (0, 0);
         let called = monotonic_ns();
+        let head = header(own, k, ideal, wake, n);
         self.tx
-            .publish(|s| {
-                fill_start = monotonic_ns();
-                write_header(s, own, k, ideal, wake, n);
-                s.uavs[..n].copy_from_slice(&own.uavs[..n]);
-                fill_end = monotonic_ns();
+            .publish(head, n, |i| {
+                if i == 0 {
+                    fill_start = monotonic_ns();
+                }
+                if i + 1 == n {
+                    fill_end = monotonic_ns();
+                }
+                own.uavs[i]
             })
             .map_err(|e| e.to_string())?;
         let returned = monotonic_ns();
         Ok(PublishSplit {
-            loan_and_zeroing: fill_start.saturating_sub(called),
+            loan: fill_start.saturating_sub(called),
             fill: fill_end.saturating_sub(fill_start),
             send_and_notify: returned.saturating_sub(fill_end),
         })
@@ -140,9 +144,9 @@ impl<'a> Plant<'a> {
     /// Writes the same bytes into the plant's buffer once, and sends them to every reader.
     fn deliver_uds(&mut self, k: u64, ideal: u64, wake: u64) -> Result<(), String> {
         let n = self.n;
-        write_header(&mut self.wire, &self.own, k, ideal, wake, n);
+        self.wire.head = header(&self.own, k, ideal, wake, n);
         self.wire.uavs[..n].copy_from_slice(&self.own.uavs[..n]);
-        self.wire.publish_ns = monotonic_ns();
+        self.wire.head.publish_ns = monotonic_ns();
         for fd in &self.fds {
             if !send_packet(fd, &self.wire, wire_len(n), libc::MSG_DONTWAIT)? {
                 self.uds_drops += 1;
@@ -154,16 +158,16 @@ impl<'a> Plant<'a> {
     /// The end sample, on both transports: every reader is waiting on one of them.
     fn end(&mut self, ticks: u64) -> Result<(), String> {
         let now = monotonic_ns();
+        let end = StateHeader {
+            tick: ticks,
+            ideal_ns: now,
+            run_flags: run_flags::END,
+            ..StateHeader::default()
+        };
         self.tx
-            .publish(|s| {
-                s.tick = ticks;
-                s.ideal_ns = now;
-                s.run_flags = run_flags::END;
-            })
+            .publish(end, 0, |_| UavState::default())
             .map_err(|e| e.to_string())?;
-        self.wire.tick = ticks;
-        self.wire.n = 0;
-        self.wire.run_flags = run_flags::END;
+        self.wire.head = StateHeader { n: 0, ..end };
         for fd in &self.fds {
             // Blocking (with the socket's send time-out). A reader that took the iceoryx2 end
             // sample may have closed its socket already: that is no error.
@@ -173,24 +177,28 @@ impl<'a> Plant<'a> {
     }
 }
 
-fn write_header(s: &mut SwarmState, own: &SwarmState, k: u64, ideal: u64, wake: u64, n: usize) {
-    s.tick = k;
-    s.t_ns = k * PERIOD_NS;
-    s.wake_ns = wake;
-    s.ideal_ns = ideal;
-    s.n = n as u32;
-    s.run_flags = 0;
-    s.target = own.target;
+fn header(own: &Packet, k: u64, ideal: u64, wake: u64, n: usize) -> StateHeader {
+    StateHeader {
+        tick: k,
+        t_ns: k * PERIOD_NS,
+        wake_ns: wake,
+        ideal_ns: ideal,
+        n: n as u32,
+        run_flags: 0,
+        target: own.head.target,
+        publish_ns: 0,
+    }
 }
 
-/// Zeroing a private, cache-hot sample, as `placement_default` does the loaned one: thread CPU.
+/// Zeroing a private, cache-hot sample of `MAX_UAVS` entries, as the plant zeroed every loaned
+/// sample before the sample was sized to N: thread CPU.
 fn zeroing_hot() -> LatencySummary {
-    let mut s = Box::new(SwarmState::default());
+    let mut s = Box::<Packet>::default();
     let mut h = LatencyHistogram::new(1_000_000_000);
     for k in 0..200u64 {
         let t0 = thread_cpu_ns();
         s.uavs.fill(UavState::default());
-        s.tick = k;
+        s.head.tick = k;
         std::hint::black_box(&mut *s);
         h.record(thread_cpu_ns().saturating_sub(t0));
     }
@@ -230,7 +238,7 @@ pub(super) fn merge(
         load: case.load,
         rows,
         load_average: case.load_average,
-        loan_and_zeroing: plant.split[0].summary(),
+        loan: plant.split[0].summary(),
         fill: plant.split[1].summary(),
         send_and_notify: plant.split[2].summary(),
         zeroing_hot: zeroing_hot(),

@@ -2,8 +2,8 @@
 
 use serde::Serialize;
 
-use super::{Args, CaseResult, Mode, Row, Schedule};
-use encircle_runtime::msg::SwarmState;
+use super::{Args, CaseResult, Mode, Packet, Row, Schedule};
+
 
 fn us(ns: u64) -> f64 {
     ns as f64 / 1e3
@@ -112,17 +112,19 @@ fn print_notes(r: &CaseResult, args: &Args, sched: Schedule) {
 
 /// Where an iceoryx2 publish spends its time, against a cache-hot memset of the sample.
 fn print_publish_split(r: &CaseResult) {
-    let (z, f, s) = (&r.loan_and_zeroing, &r.fill, &r.send_and_notify);
+    let (z, f, s) = (&r.loan, &r.fill, &r.send_and_notify);
     println!(
-        "  iceoryx2 publish, wall p50 (p99) µs: loan + zeroing the whole {} KB sample {:.1} ({:.1}), \
-         fill {:.1} ({:.1}), send + notify {:.1} ({:.1}); a cache-hot memset of the sample takes {:.1}",
-        std::mem::size_of::<SwarmState>() / 1000,
+        "  iceoryx2 publish, wall p50 (p99) µs: loan of the {} entries {:.1} ({:.1}), \
+         fill {:.1} ({:.1}), send + notify {:.1} ({:.1}); a cache-hot memset of a {} KB sample \
+         of MAX_UAVS entries (what each publish zeroed before) takes {:.1}",
+        r.n,
         us(z.p50_ns),
         us(z.p99_ns),
         us(f.p50_ns),
         us(f.p99_ns),
         us(s.p50_ns),
         us(s.p99_ns),
+        std::mem::size_of::<Packet>() / 1000,
         us(r.zeroing_hot.p50_ns),
     );
 }

@@ -6,14 +6,14 @@ use std::process::ExitCode;
 use std::time::Duration;
 
 use encircle_runtime::clock::{monotonic_ns, Clock, MonotonicClock};
-use encircle_runtime::msg::{SwarmState, MAX_UAVS};
+use encircle_runtime::msg::{StateHeader, UavState, MAX_UAVS};
 use encircle_runtime::service::{
     react, termination_requested, Domain, Flow, ReactEnd, Source, StateRx, Wake, AGENT_BUFFER,
 };
 
 use super::sys::{recv_packet, rusage_ns, thread_cpu_ns, uds_connect, Received};
 use super::{
-    wire_len, Mode, ReaderArgs, ReaderReport, Schedule, HEADER, KEPT_GAPS, MAX_TIMEOUTS, PERIOD_NS,
+    wire_len, Mode, Packet, ReaderArgs, ReaderReport, Schedule, HEADER, KEPT_GAPS, MAX_TIMEOUTS, PERIOD_NS,
     RX_TIMEOUT,
 };
 
@@ -46,7 +46,7 @@ fn run_reader(a: &ReaderArgs) -> Result<ReaderReport, String> {
         .map_err(|e| e.to_string())?;
     let waitset_setup_ns = waitset_setup_cost(&rx);
     let socket = uds_connect(&a.socket)?;
-    let mut buf = Box::new(SwarmState::default());
+    let mut buf = Box::<Packet>::default();
     let mut r = Reader::new(a);
     r.report.waitset_setup_ns = waitset_setup_ns;
     r.cpu_mark = thread_cpu_ns();
@@ -138,7 +138,7 @@ impl Reader {
 
     /// Reads this reader's share of `s`, stamps the latency and charges the CPU since the last
     /// sample to the mode of `s`'s tick.
-    fn on_sample(&mut self, s: &SwarmState) {
+    fn on_sample(&mut self, s: &StateHeader, uavs: &[UavState]) {
         if s.is_end() {
             self.finish("end sample");
             return;
@@ -150,7 +150,7 @@ impl Reader {
         }
         let hi = self.hi.min(s.n as usize);
         let lo = self.lo.min(hi);
-        let sum: f64 = s.uavs[lo..hi].iter().map(|u| u.x + u.y + u.vx + u.vy).sum();
+        let sum: f64 = uavs[lo..hi.min(uavs.len())].iter().map(|u| u.x + u.y + u.vx + u.vy).sum();
         let now = monotonic_ns();
         self.sink += std::hint::black_box(sum);
         let cpu = thread_cpu_ns();
@@ -180,7 +180,7 @@ impl Reader {
     fn drain_samples(&mut self, rx: &StateRx) -> Result<usize, String> {
         let mut count = 0;
         while let Some(s) = rx.receive().map_err(|e| e.to_string())? {
-            self.on_sample(s.payload());
+            self.on_sample(s.user_header(), s.payload());
             count += 1;
         }
         Ok(count)
@@ -279,14 +279,14 @@ impl Reader {
     }
 
     /// One socket tick: block in `recv()` for one whole sample.
-    fn uds_tick(&mut self, fd: &OwnedFd, buf: &mut SwarmState) -> Result<(), String> {
+    fn uds_tick(&mut self, fd: &OwnedFd, buf: &mut Packet) -> Result<(), String> {
         match recv_packet(fd, buf)? {
             Received::Packet(len) => {
-                let n = buf.n as usize;
+                let n = buf.head.n as usize;
                 if len < HEADER || n > MAX_UAVS || len != wire_len(n) {
                     return Err(format!("a {len}-byte packet does not hold {n} UAVs"));
                 }
-                self.on_sample(buf);
+                self.on_sample(&buf.head, &buf.uavs[..n]);
             }
             Received::TimedOut => self.timed_out()?,
             Received::Interrupted => {}

@@ -1,10 +1,10 @@
 //! Clocks and sockets, through libc: thread CPU time, rusage, and `SOCK_SEQPACKET` Unix sockets.
 
+use super::Packet;
 use std::os::fd::{AsRawFd, FromRawFd, OwnedFd};
 use std::os::unix::ffi::OsStrExt;
 use std::path::Path;
 
-use encircle_runtime::msg::SwarmState;
 
 fn timespec_ns(ts: &libc::timespec) -> u64 {
     ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
@@ -140,7 +140,7 @@ pub(super) fn uds_accept(listener: &OwnedFd) -> Result<Option<OwnedFd>, String> 
     }
     // SAFETY: `fd` is a fresh descriptor that nothing else owns.
     let fd = unsafe { OwnedFd::from_raw_fd(fd) };
-    let sndbuf = (4 * std::mem::size_of::<SwarmState>()) as libc::c_int;
+    let sndbuf = (4 * std::mem::size_of::<Packet>()) as libc::c_int;
     set_option(&fd, libc::SO_SNDBUF, &sndbuf)?;
     set_option(&fd, libc::SO_SNDTIMEO, &SECOND)?;
     Ok(Some(fd))
@@ -168,17 +168,17 @@ pub(super) fn uds_connect(path: &Path) -> Result<OwnedFd, String> {
 /// Sends the first `len` bytes of `s` as one packet; `false` if the socket was full.
 pub(super) fn send_packet(
     fd: &OwnedFd,
-    s: &SwarmState,
+    s: &Packet,
     len: usize,
     flags: libc::c_int,
 ) -> Result<bool, String> {
-    debug_assert!(len <= std::mem::size_of::<SwarmState>());
+    debug_assert!(len <= std::mem::size_of::<Packet>());
     // SAFETY: `s` is a live, fully initialised #[repr(C)] value without padding, of at least
     // `len` bytes.
     let sent = unsafe {
         libc::send(
             fd.as_raw_fd(),
-            (s as *const SwarmState).cast(),
+            (s as *const Packet).cast(),
             len,
             flags | libc::MSG_NOSIGNAL,
         )
@@ -201,14 +201,14 @@ pub(super) enum Received {
 }
 
 /// Blocks (up to the socket's time-out) for one packet, written into `buf`.
-pub(super) fn recv_packet(fd: &OwnedFd, buf: &mut SwarmState) -> Result<Received, String> {
-    // SAFETY: `buf` is a valid, writable SwarmState of the given size, and any bytes make a valid
-    // SwarmState (integers and floats only).
+pub(super) fn recv_packet(fd: &OwnedFd, buf: &mut Packet) -> Result<Received, String> {
+    // SAFETY: `buf` is a valid, writable Packet of the given size, and any bytes make a valid
+    // Packet (integers and floats only).
     let got = unsafe {
         libc::recv(
             fd.as_raw_fd(),
-            (buf as *mut SwarmState).cast(),
-            std::mem::size_of::<SwarmState>(),
+            (buf as *mut Packet).cast(),
+            std::mem::size_of::<Packet>(),
             0,
         )
     };

@@ -34,6 +34,9 @@ const PREAMBLE: &str = r#"/*
  * Rust #[repr(C)] type; the static assertions check size, alignment and every offset against
  * what the Rust build measured. A service carries the payload's type name (*_TYPE_NAME), size
  * and alignment, and the user header "()" (size 0, alignment 1): open it with exactly these.
+ * The state service is the exception: its payload is a slice of N EncircleUavState (N the
+ * run's swarm size; iceoryx2 records the element's type name, size and alignment) under the
+ * user header EncircleStateHeader (ENCIRCLE_STATE_*).
  * The service names and creation parameters of a run: `encircle contract --json`, and
  * docs/PROTOCOL.md, "Payloads and services".
  */
@@ -113,10 +116,10 @@ fn write_service_names(h: &mut String) {
             seen.push(macro_name);
         }
     }
-    let u = TypeInfo::user_header();
+    let u = TypeInfo::no_header();
     let _ = writeln!(
         h,
-        "\n/* The user header of every publish-subscribe service. */"
+        "\n/* The user header of every publish-subscribe service but the state's. */"
     );
     let _ = writeln!(
         h,
@@ -125,6 +128,12 @@ fn write_service_names(h: &mut String) {
     );
     let _ = writeln!(h, "#define ENCIRCLE_USER_HEADER_SIZE {}", u.size);
     let _ = writeln!(h, "#define ENCIRCLE_USER_HEADER_ALIGN {}", u.align);
+    let _ = writeln!(
+        h,
+        "\n/* The state service: a slice of N EncircleUavState under an EncircleStateHeader. */\n\
+         #define ENCIRCLE_STATE_PAYLOAD_TYPE_NAME ENCIRCLE_UAV_STATE_TYPE_NAME\n\
+         #define ENCIRCLE_STATE_USER_HEADER_TYPE_NAME ENCIRCLE_STATE_HEADER_TYPE_NAME"
+    );
 }
 
 fn write_payload(h: &mut String, p: &PayloadLayout) {

@@ -5,7 +5,7 @@
 use core::marker::PhantomData;
 use core::mem::{align_of, size_of};
 
-use crate::msg::{FaultCommand, LifecycleEvent, Setpoint, SwarmState, MAX_UAVS};
+use crate::msg::{FaultCommand, LifecycleEvent, Setpoint, StateHeader, UavState, MAX_UAVS};
 use crate::ZeroCopySend;
 
 use super::Payload;
@@ -81,14 +81,18 @@ pub struct EventParams {
     pub event_id_max_value: usize,
 }
 
-/// A publish-subscribe service of payload `T`: the type ties the builder's payload to the
-/// table's, so that a service cannot be created with a payload the contract does not list.
+/// A publish-subscribe service of payload `T` (one value, or a slice `[E]`) with user header
+/// `H`: the types tie the builder's payload to the table's, so that a service cannot be created
+/// with a payload the contract does not list.
 #[derive(Debug, Clone, PartialEq, Eq)]
-pub struct PubSubSpec<T> {
+pub struct PubSubSpec<T: ?Sized, H = ()> {
     /// The name after `encircle/<run>/`.
     pub suffix: String,
     pub params: PubSubParams,
-    payload: PhantomData<fn() -> T>,
+    /// A slice payload's length: the entries every sample carries (its publisher's
+    /// `initial_max_slice_len`). `None` for a payload of one value.
+    pub slice_len: Option<usize>,
+    payload: PhantomData<fn() -> (Box<T>, H)>,
 }
 
 /// An event service.
@@ -125,13 +129,13 @@ impl RunShape {
         self.n + SPARE + 2
     }
 
-    fn pubsub<T>(
+    fn pubsub<T: ?Sized, H>(
         self,
         suffix: String,
         publishers: usize,
         subscribers: usize,
         nodes: usize,
-    ) -> PubSubSpec<T> {
+    ) -> PubSubSpec<T, H> {
         let extra = self.tunnel_ports();
         PubSubSpec {
             suffix,
@@ -144,6 +148,7 @@ impl RunShape {
                 history_size: HISTORY_SIZE,
                 safe_overflow: !self.lockstep,
             },
+            slice_len: None,
             payload: PhantomData,
         }
     }
@@ -164,10 +169,13 @@ impl RunShape {
         }
     }
 
-    /// `state`: the plant publishes the swarm every tick.
-    pub fn state(self) -> PubSubSpec<SwarmState> {
+    /// `state`: the plant publishes the swarm every tick, a [`StateHeader`] and the n entries.
+    pub fn state(self) -> PubSubSpec<[UavState], StateHeader> {
         let readers = self.swarm_readers();
-        self.pubsub("state".into(), 1, readers, readers + 2)
+        PubSubSpec {
+            slice_len: Some(self.n),
+            ..self.pubsub("state".into(), 1, readers, readers + 2)
+        }
     }
 
     /// `state` (event): the plant, and a restarted one, wake the state's readers.
@@ -255,8 +263,8 @@ impl TypeInfo {
         }
     }
 
-    /// The user header of every publish-subscribe service: none, `()`.
-    pub fn user_header() -> Self {
+    /// No user header, `()`: every publish-subscribe service's but the state's.
+    pub fn no_header() -> Self {
         Self::of::<()>()
     }
 }
@@ -277,10 +285,16 @@ pub struct ServiceEntry {
 #[serde(tag = "pattern", rename_all = "snake_case")]
 pub enum ServiceKind {
     PublishSubscribe {
-        /// The payload's Rust name (a key of `payloads`).
+        /// The payload's Rust name (a key of `payloads`); of the elements, for a slice.
         payload: &'static str,
         type_name: &'static str,
+        /// A slice payload's length (every sample carries this many `payload` entries); null
+        /// for a payload of one value.
+        slice_len: Option<usize>,
+        /// The user header: `()` (size 0), or a payload of the table (`StateHeader`).
         user_header: TypeInfo,
+        /// The user header's Rust name (a key of `payloads`), null for none.
+        user_header_payload: Option<&'static str>,
         #[serde(flatten)]
         params: PubSubParams,
     },
@@ -298,13 +312,47 @@ impl<T: Payload> PubSubSpec<T> {
         TypeInfo::of::<T>()
     }
 
+    /// The user header's: none.
+    pub fn header_type(&self) -> TypeInfo {
+        TypeInfo::no_header()
+    }
+
     fn entry(self, run_id: &str, count: usize) -> ServiceEntry {
         ServiceEntry {
             name: service_name(run_id, &self.suffix),
             kind: ServiceKind::PublishSubscribe {
                 payload: T::NAME,
                 type_name: <T as Payload>::type_name(),
-                user_header: TypeInfo::user_header(),
+                slice_len: None,
+                user_header: TypeInfo::no_header(),
+                user_header_payload: None,
+                params: self.params,
+            },
+            count,
+        }
+    }
+}
+
+impl<T: Payload, H: Payload> PubSubSpec<[T], H> {
+    /// The payload's iceoryx2 type, as iceoryx2 records a slice: that of one element.
+    pub fn payload_type(&self) -> TypeInfo {
+        TypeInfo::of::<T>()
+    }
+
+    /// The user header's iceoryx2 type.
+    pub fn header_type(&self) -> TypeInfo {
+        TypeInfo::of::<H>()
+    }
+
+    fn entry(self, run_id: &str, count: usize) -> ServiceEntry {
+        ServiceEntry {
+            name: service_name(run_id, &self.suffix),
+            kind: ServiceKind::PublishSubscribe {
+                payload: T::NAME,
+                type_name: <T as Payload>::type_name(),
+                slice_len: self.slice_len,
+                user_header: TypeInfo::of::<H>(),
+                user_header_payload: Some(H::NAME),
                 params: self.params,
             },
             count,

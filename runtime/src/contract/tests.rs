@@ -100,17 +100,17 @@ fn type_names_are_the_types_own_and_versioned() {
     }
     let setpoint = all.iter().find(|p| p.name == "Setpoint").unwrap();
     assert_eq!(setpoint.type_name, "encircle::msg::Setpoint::v2");
-    let uavs = &all
+    let target = &all
         .iter()
-        .find(|p| p.name == "SwarmState")
+        .find(|p| p.name == "StateHeader")
         .unwrap()
         .fields
         .last()
         .cloned()
         .unwrap();
     assert_eq!(
-        (uavs.name, uavs.ty, uavs.count),
-        ("uavs", CType::Payload("UavState"), MAX_UAVS)
+        (target.name, target.ty, target.count),
+        ("target", CType::Payload("TargetState"), 1)
     );
 }
 
@@ -178,7 +178,13 @@ fn the_json_has_the_documented_keys() {
     assert_eq!(json["payloads"][2]["fields"][0]["type"], "u64");
     let state = &json["services"][0];
     assert_eq!(state["pattern"], "publish_subscribe");
-    assert_eq!(state["payload"], "SwarmState");
+    // A slice of the run's n entries under the state header.
+    assert_eq!(state["payload"], "UavState");
+    assert_eq!(state["slice_len"], 3);
+    assert_eq!(state["user_header_payload"], "StateHeader");
+    assert_eq!(state["user_header"]["type_name"], "encircle::msg::StateHeader::v1");
+    assert!(json["services"][2]["slice_len"].is_null());
+    assert_eq!(json["services"][2]["user_header"]["size"], 0);
     assert_eq!(state["safe_overflow"], false);
     assert_eq!(state["subscriber_max_buffer_size"], RECORDER_BUFFER);
     let event = &json["services"][1];

@@ -346,7 +346,7 @@ pub fn flag_groups() -> Vec<Group> {
     vec![
         group!("uav", flags, "bits of UavState.flags":
             ACTIVE, FAILSAFE, STALE_SETPOINT, INVALID_SETPOINT, INVALID_STATE, REMOVED, NEAR_MISS),
-        group!("run", run_flags, "bits of SwarmState.run_flags": END, LOCKSTEP, WAITING),
+        group!("run", run_flags, "bits of StateHeader.run_flags": END, LOCKSTEP, WAITING),
         group!("setpoint", setpoint_flags, "bits of Setpoint.flags":
             HOLD, FALLBACK, DELAYED_STATE, DROPPED_STATE, WAITING),
         group!("control", control, "event ids of the control service": START, STOP, SHUTDOWN),

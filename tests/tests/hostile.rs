@@ -115,6 +115,7 @@ fn hostile_states_are_rejected_counted_and_never_reach_a_solver() {
     for (kind, reason) in [
         ("backwards-tick", "backwards_tick"),
         ("big-n", "too_many_uavs"),
+        ("short-sample", "short_sample"),
         ("time-jump", "time_jump"),
     ] {
         let msgs = run("hs", kind, false);

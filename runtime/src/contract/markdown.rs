@@ -67,11 +67,10 @@ fn write_values(md: &mut String) {
 /// One row of the services table.
 fn service_row(s: &ServiceEntry) -> String {
     match &s.kind {
-        ServiceKind::PublishSubscribe {
-            payload, params: p, ..
-        } => format!(
-            "| `{}` | publish-subscribe | `{payload}` | {} | {} | {} | {} | {} | {} | {} | – |",
+        ServiceKind::PublishSubscribe { params: p, .. } => format!(
+            "| `{}` | publish-subscribe | `{}` | {} | {} | {} | {} | {} | {} | {} | – |",
             s.name,
+            s.kind.carries().unwrap_or_default(),
             p.max_publishers,
             p.max_subscribers,
             p.max_nodes,

@@ -306,6 +306,30 @@ pub enum ServiceKind {
     },
 }
 
+impl ServiceKind {
+    /// What a publish-subscribe service carries, as the tables say it: `Setpoint`, or
+    /// `StateHeader + 3 × UavState` for a slice under a header.
+    pub fn carries(&self) -> Option<String> {
+        let Self::PublishSubscribe {
+            payload,
+            slice_len,
+            user_header_payload,
+            ..
+        } = self
+        else {
+            return None;
+        };
+        let body = match slice_len {
+            Some(len) => format!("{len} × {payload}"),
+            None => payload.to_string(),
+        };
+        Some(match user_header_payload {
+            Some(header) => format!("{header} + {body}"),
+            None => body,
+        })
+    }
+}
+
 impl<T: Payload> PubSubSpec<T> {
     /// The payload's iceoryx2 type.
     pub fn payload_type(&self) -> TypeInfo {

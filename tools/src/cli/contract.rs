@@ -181,12 +181,11 @@ fn service_line(s: &ServiceEntry) -> String {
         String::new()
     };
     match &s.kind {
-        ServiceKind::PublishSubscribe {
-            payload, params: p, ..
-        } => format!(
-            "  {}{count}  publish-subscribe {payload}: publishers {}, subscribers {}, nodes {}, \
+        ServiceKind::PublishSubscribe { params: p, .. } => format!(
+            "  {}{count}  publish-subscribe {}: publishers {}, subscribers {}, nodes {}, \
              buffer {}, borrowed {}, history {}, safe overflow {}\n",
             s.name,
+            s.kind.carries().unwrap_or_default(),
             p.max_publishers,
             p.max_subscribers,
             p.max_nodes,

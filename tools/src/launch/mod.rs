@@ -196,7 +196,7 @@ fn started_line(
     let mut bench = String::new();
     if scenario.plant.external {
         bench = format!(
-            "\nencircle: waiting for an external plant: publish SwarmState on {}state once {expect} \
+            "\nencircle: waiting for an external plant: publish StateHeader + N UavState on {}state once {expect} \
              subscribers are connected (scenario: {}; contract: `encircle contract --run-id {}`)",
             domain.service_prefix(),
             domain.run_dir().scenario().display(),

@@ -30,6 +30,7 @@
 //! [`SetpointKind::Skip`]: encircle_runtime::msg::SetpointKind::Skip
 
 use core::time::Duration;
+use std::cell::Cell;
 use std::fmt;
 use std::ops::Range;
 
@@ -41,9 +42,10 @@ use encircle_runtime::msg::{
 };
 use encircle_runtime::scenario::{Mode, Scenario};
 use encircle_runtime::service::{
-    react, ControlRx, Domain, FaultRx, Flow, ReactEnd, SetpointTx, Source, StateRx, TransportError,
-    Wake, AGENT_BUFFER,
+    react_with, ControlRx, Domain, FaultRx, Flow, ReactEnd, SetpointTx, Source, StateRx,
+    TransportError, Wake, AGENT_BUFFER,
 };
+use encircle_runtime::wake::PollWake;
 
 use crate::agent::{Controller, ControllerError, SortedSwarm, StateView};
 use crate::delay::DelayLine;
@@ -169,6 +171,10 @@ pub struct AgentReport {
     /// State samples rejected where they arrived (docs/ARCHITECTURE.md §5.1): too many UAVs, a
     /// tick that goes back or repeats, a sim time that jumps.
     pub rejected_states: u64,
+    /// `timing.realtime.wake = "poll"`: samples found by sleeping and polling, and poll windows
+    /// that passed without one (the agent then blocked on the event).
+    pub polled_states: u64,
+    pub poll_misses: u64,
 }
 
 /// Runs the controllers of `team` in `domain` on `threads` threads (one for [`Team::One`]),
@@ -201,10 +207,17 @@ pub fn run(
     } else {
         threads
     };
+    let realtime = scenario.timing.mode == Mode::Realtime;
+    let mut wake = PollWake::new(&scenario.timing.realtime, scenario.tick_ns(), realtime);
+    // The stamps of the sample handled last, from the handler to the policy before each wait.
+    let stamps = Cell::new(None);
     let end = pool::scoped(&mut seats, threads, |pool| {
         let sources = ports.sources(scenario);
-        serve_states(&sources, task.lockstep, &mut report, |report| {
-            task.on_wake(&ports, pool, report)
+        let before_wait = || wake.before_wait(stamps.take(), &ports.state_rx);
+        serve_states(&sources, task.lockstep, &mut report, before_wait, |report| {
+            let flow = task.on_wake(&ports, pool, report);
+            stamps.set(task.stamps.take());
+            flow
         })
     })
     .map_err(|_| AgentError::WorkerLost)?;
@@ -213,6 +226,7 @@ pub fn run(
     }
     let end = end?;
     report.rejected_states = task.hostile.total();
+    (report.polled_states, report.poll_misses) = (wake.found, wake.missed);
     for seat in &seats {
         report.dropped_states += seat.dropped_states;
         report.delayed_states += seat.delayed_states;
@@ -414,6 +428,8 @@ struct Task {
     n: usize,
     tick_ns: u64,
     accepted_tick: Option<u64>,
+    /// `ideal_ns` and `publish_ns` of the sample accepted last, for the wake-up policy.
+    stamps: Option<(u64, u64)>,
     hostile: Rejections,
     /// Why an own UAV is not live, said once per reason ([`crate::liveness`]).
     notices: Notices,
@@ -439,6 +455,7 @@ impl Task {
             n: scenario.swarm.n,
             tick_ns: scenario.tick_ns(),
             accepted_tick: None,
+            stamps: None,
             hostile: Rejections::default(),
             notices: Notices::new(team_size),
             error: None,
@@ -478,6 +495,7 @@ impl Task {
             return Some(Flow::Continue);
         }
         self.accepted_tick = Some(state.tick);
+        self.stamps = Some((state.ideal_ns, state.publish_ns));
         if state.is_end() {
             // The run is over: nothing will apply another setpoint.
             return Some(Flow::Stop);
@@ -610,9 +628,11 @@ fn serve_states(
     sources: &[Source<'_>],
     lockstep: bool,
     report: &mut AgentReport,
+    mut before_wait: impl FnMut() -> bool,
     mut handle: impl FnMut(&mut AgentReport) -> Option<Flow>,
 ) -> Result<ReactEnd, TransportError> {
-    react(sources, Duration::from_secs(1), |wake| match wake {
+    let polled = || before_wait().then_some(Wake::Event { source: 0, id: 0 });
+    react_with(sources, Duration::from_secs(1), polled, |wake| match wake {
         Wake::Event { source: 0, .. } => on_state_event(lockstep, report, &mut handle),
         Wake::MissedDeadline { source: 0 } => {
             report.state_gaps += 1;

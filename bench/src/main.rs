@@ -7,6 +7,7 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 
+mod ab;
 mod delivery;
 mod encircle;
 mod foxglove;
@@ -78,6 +79,10 @@ enum What {
     /// reference Python plant (`--external-plant`), alternated; plant lateness and the agents'
     /// response times, p50/p99, medians and the ratio.
     Hil(hil::Args),
+    /// This build against another build's `encircle` binary (`--baseline`): paper-case runs of
+    /// the two alternated in one benchmark run; response times (inner, MPC, the plant's own) and
+    /// wall time, medians and the ratio.
+    Ab(ab::Args),
     /// Crash hygiene: K cycles of start a run, SIGKILL a random process of it, start the next;
     /// the files left after the last clean-up, unreadable records, clean-up times.
     Soak(soak::Args),
@@ -108,6 +113,7 @@ fn main() -> ExitCode {
         What::Link(a) => link::main(a),
         What::Soak(a) => soak::main(a),
         What::Hil(a) => hil::main(a),
+        What::Ab(a) => ab::main(a),
         What::DeliveryReader(a) => delivery::reader_main(a),
         What::Hostile(a) => hostile::main(a),
     }

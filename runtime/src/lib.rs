@@ -15,6 +15,7 @@
 //! - [`fault`]: the faults in force in a process, with seeded random streams.
 //! - [`paths`]: the files of a run's directory ([`paths::RunDir`]).
 //! - [`sweep`]: crash hygiene: finds and removes the files of runs whose every process died.
+//! - [`wake`]: when the next state sample is due, and whether a reader sleeps and polls for it.
 
 pub mod accept;
 pub mod clock;
@@ -29,5 +30,6 @@ pub mod scenario;
 pub mod service;
 pub mod sweep;
 pub mod timing;
+pub mod wake;
 
 pub use iceoryx2::prelude::ZeroCopySend;

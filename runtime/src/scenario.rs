@@ -292,7 +292,7 @@ impl Default for Debug {
 
 /// `[timing.realtime]`: scheduling for the plant and the agents in realtime mode. Where the system
 /// refuses an option, the run goes on without it, with one warning naming what was not granted.
-#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct RealtimeOptions {
     /// SCHED_FIFO priority 1..=99; 0 keeps the default scheduler.
@@ -301,6 +301,36 @@ pub struct RealtimeOptions {
     pub lock_memory: bool,
     /// CPUs the plant and agents may run on; empty for all.
     pub cpu: Vec<usize>,
+    /// How an agent waits for the next state sample (`crate::wake`).
+    pub wake: Wake,
+    /// `wake = "poll"`: start polling this long before the sample is due, µs.
+    pub wake_lead_us: u64,
+    /// `wake = "poll"`: poll at most this long after the sample was due, then block, µs.
+    pub wake_poll_us: u64,
+}
+
+impl Default for RealtimeOptions {
+    fn default() -> Self {
+        Self {
+            fifo_priority: 0,
+            lock_memory: false,
+            cpu: Vec::new(),
+            wake: Wake::Event,
+            wake_lead_us: 50,
+            wake_poll_us: 300,
+        }
+    }
+}
+
+/// `timing.realtime.wake`: how a reader of the state waits for the next sample.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Wake {
+    /// Block on the state event until the plant's notify wakes it.
+    Event,
+    /// Sleep to just before the sample is due (the plant's schedule, learned from the samples),
+    /// poll for it a bounded while, then block on the event as `event` does.
+    Poll,
 }
 
 /// `[swarm]`: the formation objectives.
@@ -1778,8 +1808,21 @@ fn validate_realtime(rt: &RealtimeOptions) -> Result<(), Invalid> {
                 rt.cpu
             )
         },
-    )
+    )?;
+    // Polling is bounded so that a waiting reader never keeps a core busy for long.
+    for (key, v) in [
+        ("timing.realtime.wake_lead_us", rt.wake_lead_us),
+        ("timing.realtime.wake_poll_us", rt.wake_poll_us),
+    ] {
+        check(v <= MAX_WAKE_POLL_US, key, || {
+            format!("= {v} is out of range: allowed 0..={MAX_WAKE_POLL_US} µs")
+        })?;
+    }
+    Ok(())
 }
+
+/// The longest `timing.realtime.wake_lead_us` and `wake_poll_us`: a fifth of the 100 Hz period.
+const MAX_WAKE_POLL_US: u64 = 2_000;
 
 /// `[debug]`: a delay ≥ 0, for every UAV or one that exists.
 fn validate_debug(d: &Debug, n: usize) -> Result<(), Invalid> {

@@ -1263,6 +1263,11 @@ impl StateRx {
             })
     }
 
+    /// Whether a sample is buffered, without taking it (a reader polling for one).
+    pub fn has_sample(&self) -> bool {
+        self.subscriber.has_samples().unwrap_or(false)
+    }
+
     /// The newest buffered sample, dropping older ones.
     pub fn latest(&self) -> Result<Option<StateSample>, TransportError> {
         let mut newest = None;
@@ -1438,6 +1443,18 @@ pub struct Source<'a> {
 pub fn react(
     sources: &[Source<'_>],
     timeout: Duration,
+    on_wake: impl FnMut(Wake) -> Flow,
+) -> Result<ReactEnd, TransportError> {
+    react_with(sources, timeout, || None, on_wake)
+}
+
+/// As [`react`], but before each wait `before_wait` may find what the wait is for (a sample it
+/// slept and polled for, `crate::wake`): its [`Wake`] is handled at once. The notification that
+/// came with it is still taken by the next wait, which resets the source's deadline as usual.
+pub fn react_with(
+    sources: &[Source<'_>],
+    timeout: Duration,
+    mut before_wait: impl FnMut() -> Option<Wake>,
     mut on_wake: impl FnMut(Wake) -> Flow,
 ) -> Result<ReactEnd, TransportError> {
     let wait_err = |e: &dyn fmt::Debug| TransportError::Wait {
@@ -1458,6 +1475,14 @@ pub fn react(
     }
     let mut stop = false;
     loop {
+        if let Some(wake) = before_wait() {
+            if on_wake(wake) == Flow::Stop {
+                return Ok(ReactEnd::Stopped);
+            }
+        }
+        if termination_requested() {
+            return Ok(ReactEnd::TerminationRequest);
+        }
         let mut woke = false;
         let result = waitset
             .wait_and_process_once_with_timeout(

@@ -55,6 +55,8 @@ pub fn main(args: Args) -> ExitCode {
                 delayed_states = r.delayed_states,
                 stale_discarded = r.stale_discarded,
                 rejected_states = r.rejected_states,
+                polled_states = r.polled_states,
+                poll_misses = r.poll_misses,
                 "agent done"
             );
             if r.send_errors > 0 {

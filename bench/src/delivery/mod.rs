@@ -7,18 +7,38 @@
 //! (`encircle-bench delivery-reader`, hidden; by default P = min(N, 10)), which model agent hosts:
 //! reader i reads only its share `[i·N/P, (i+1)·N/P)` of the UAVs (it sums their positions and
 //! velocities, so that the read is real) and then stamps the latency `now − publish_ns` on
-//! CLOCK_MONOTONIC.
+//! CLOCK_MONOTONIC. The readers run with a timer slack of 1 µs, so that the modes that sleep to an
+//! absolute time wake on it.
 //!
-//! Every tick goes over exactly one of these *modes*, which take turns in blocks of `--block` ticks
-//! (10 by default), so that machine noise hits all of them alike:
+//! Every tick goes over exactly one *mode*; the modes `--wake` names (comma-separated, the socket
+//! baseline always added, second) take turns in blocks of `--block` ticks (10 by default), so that
+//! machine noise hits all of them alike:
 //!
-//! - **iceoryx2, WaitSet**: `StateTx::publish` (as the plant does it: loan, zero the whole
-//!   sample, write the header and the N entries, send, notify); each reader blocks on the state
-//!   event in a WaitSet (`service::react`, the agents' loop) and reads the sample in place.
-//! - **iceoryx2, sleep + yield-poll**: the same publish; each reader sleeps
+//! - **iceoryx2, WaitSet** (`wait`): `StateTx::publish` (as the plant does it: loan, zero the
+//!   whole sample, write the header and the N entries, send, notify); each reader blocks on the
+//!   state event in a WaitSet (`service::react`, the agents' loop) and reads the sample in place.
+//! - **iceoryx2, sleep + yield-poll** (`sleep`): the same publish; each reader sleeps
 //!   (`clock_nanosleep(TIMER_ABSTIME)`) until `--lead-us` before the tick's known time (the epoch
 //!   comes from the first sample's `ideal_ns`), then polls `receive()` with `sched_yield` between
 //!   tries. After `--poll-max-us` past the tick's time it gives up and blocks on the listener.
+//! - **iceoryx2, learned time** (`learn`): the same publish; each reader learns when the plant
+//!   publishes (`publish_ns − ideal_ns`, the 10th percentile over its last 64 iceoryx2 samples of
+//!   any mode), sleeps until `--margin-us` before that, polls `receive()` for at most `--spin-us`
+//!   (`sched_yield` between polls, or `spin_loop` with `--busy-spin`), then blocks on the
+//!   listener (`timed_wait`). A reader that got its sample by polling leaves the wake-up pending:
+//!   iceoryx2 0.10 does not signal a listener whose last notification is still untaken (its
+//!   notification state is NOTIFIED), so the plant's notify to a reader that polled costs a
+//!   compare-and-swap instead of a `sendto`. **learned, drained** (`learn-drain`, not in the
+//!   default list) takes every wake-up, as `sleep` does, to measure that saving alone.
+//! - **iceoryx2-sem, sem_wait** (`sem`): a service type of the bench's own, `ipc::Service` in all
+//!   but the event, which is iceoryx2's `SemaphoreShmCountingBitSet` (a process-shared POSIX
+//!   semaphore in shared memory): separate pub-sub and event services of that type, same payload
+//!   and parameters, published by the same steps as `StateTx::publish`. A notify is `sem_post`:
+//!   an atomic increment, and a futex wake only if the reader is blocked. Readers block in
+//!   `sem_wait` (`blocking_wait`: the semaphore's timed wait in iceoryx2 0.10 is an adaptive busy
+//!   wait, and it has no descriptor for a WaitSet).
+//! - **iceoryx2-sem, learned time** (`sem-learn`): the semaphore service with the learned time;
+//!   its fallback blocks in `sem_wait`.
 //! - **Unix domain socket** (the baseline): one `SOCK_SEQPACKET` connection per reader. The plant
 //!   writes the same header and N entries into its buffer once, then sends those bytes to every
 //!   reader (non-blocking: a full socket is a drop, counted). Each reader blocks in `recv()`.
@@ -26,24 +46,39 @@
 //!   arrives in one `recv()` with no framing or partial reads, and it is connection-oriented like a
 //!   stream, so a dead peer shows as end-of-file.
 //!
+//! Every mode keeps the agents' guarantees: one wake-up per reader and tick (counted: `waits`),
+//! the realtime buffer (the oldest sample dropped), and no busy core when idle (a polling reader
+//! polls a bounded time per tick, then blocks).
+//!
 //! Measured:
 //! - the plant's CPU time to deliver one tick to all P readers (`CLOCK_THREAD_CPUTIME_ID` around the
 //!   delivery), and its minor page faults;
 //! - the wake-to-read latency of every reader, per mode;
 //! - each reader's CPU per tick, per mode: the thread CPU clock between two processed samples is
 //!   charged to the mode of the second (sleeping and polling included). `getrusage` of each reader
-//!   at exit is reported as a cross-check;
-//! - inside `StateTx::publish`, wall times: from the call to the start of the caller's fill (the
-//!   loan plus the zeroing of the whole 98 KB sample), the fill,
-//!   and from the end of the fill to the return (send + notify).
+//!   at exit is reported as a cross-check; also its blocking waits, polls and fall-backs per tick;
+//! - inside the publish, per service type, wall times: from the call to the start of the caller's
+//!   fill (the loan plus the zeroing of the whole 98 KB sample), the fill, and from the end of the
+//!   fill to the return (send + notify).
 //!
 //! The first cycle of blocks is a warm-up and is not counted. Readers print one JSON line with
 //! their raw latencies at exit; the bench merges them into [`LatencyHistogram`]s. `--load` measures
-//! every N a second time with two busy threads competing for the cores.
+//! every N a second time with two busy threads competing for the cores. `--repeat R` (3 by
+//! default) runs the whole measurement R times; the tables show, per case and mode, the median
+//! over the runs of each figure, and the ratios UDS / mode are computed from those medians. The
+//! recommendation (module `advice`) applies a stated rule to them. `--json` writes every run and
+//! the medians.
+//!
+//! [`LatencyHistogram`]: encircle_runtime::timing::LatencyHistogram
 
+mod advice;
+mod learn;
 mod plant;
 mod print;
 mod reader;
+mod runs;
+mod schedule;
+mod sem;
 mod spawn;
 mod sys;
 
@@ -57,9 +92,14 @@ use encircle_runtime::service::{termination_requested, Domain};
 use encircle_runtime::timing::LatencySummary;
 use serde::{Deserialize, Serialize};
 
+use advice::recommend;
 use plant::{merge, Plant};
-use print::{print_case, print_summary, recommend};
+use print::{print_case, print_summary};
 pub use reader::reader_main;
+use runs::merge_runs;
+pub use schedule::WakeChoice;
+use schedule::{Mode, Schedule, DEFAULT_WAKE, MODES, NMODES};
+use sem::SemServices;
 use spawn::{Burner, Readers};
 use sys::uds_listen;
 
@@ -86,12 +126,13 @@ pub struct Args {
     /// Reader processes (agent hosts), each reading its share of the N UAVs [default: min(N, 10)].
     #[arg(long)]
     readers: Option<usize>,
-    /// Measured seconds per N (after a warm-up cycle), shared by the modes.
+    /// Measured seconds per N and run (after a warm-up cycle), shared by the modes.
     #[arg(long, default_value_t = 10.0)]
     seconds: f64,
-    /// Wake-up strategies of the iceoryx2 readers to measure.
-    #[arg(long, value_enum, default_value_t = WakeChoice::Both)]
-    wake: WakeChoice,
+    /// Wake-up strategies of the iceoryx2 readers to measure, comma-separated; the socket
+    /// baseline always runs.
+    #[arg(long, value_enum, value_delimiter = ',', default_values_t = DEFAULT_WAKE)]
+    wake: Vec<WakeChoice>,
     /// Ticks per block: the modes take turns in blocks of this many ticks.
     #[arg(long, default_value_t = 10)]
     block: u64,
@@ -101,10 +142,22 @@ pub struct Args {
     /// Sleep + poll: poll at most this many µs past the tick's known time, then block.
     #[arg(long, default_value_t = 1000)]
     poll_max_us: u64,
+    /// Learned time: wake this many µs before the learned publish time.
+    #[arg(long, default_value_t = 30)]
+    margin_us: u64,
+    /// Learned time: poll at most this many µs after waking, then block.
+    #[arg(long, default_value_t = 200)]
+    spin_us: u64,
+    /// Learned time: spin (`spin_loop`) between polls instead of `sched_yield`.
+    #[arg(long)]
+    busy_spin: bool,
+    /// Runs of the whole measurement; the figures printed are the medians over the runs.
+    #[arg(long, default_value_t = 3)]
+    repeat: usize,
     /// Measure every N a second time under load: two busy threads competing for the cores.
     #[arg(long)]
     load: bool,
-    /// Also write the figures to this JSON file.
+    /// Also write the figures (every run, and the medians) to this JSON file.
     #[arg(long)]
     json: Option<PathBuf>,
 }
@@ -125,93 +178,20 @@ pub struct ReaderArgs {
     /// Ticks the plant publishes, warm-up included.
     #[arg(long)]
     ticks: u64,
-    #[arg(long, value_enum)]
-    wake: WakeChoice,
+    #[arg(long, value_enum, value_delimiter = ',')]
+    wake: Vec<WakeChoice>,
     #[arg(long)]
     block: u64,
     #[arg(long)]
     lead_us: u64,
     #[arg(long)]
     poll_max_us: u64,
-}
-
-/// Which wake-up strategies the iceoryx2 readers use.
-#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
-pub enum WakeChoice {
-    /// Both, in turns: WaitSet and sleep + yield-poll.
-    Both,
-    /// Blocking WaitSet on the state event.
-    Wait,
-    /// Sleep until just before the known tick time, then yield-poll.
-    Sleep,
-}
-
-impl WakeChoice {
-    fn as_arg(self) -> &'static str {
-        match self {
-            Self::Both => "both",
-            Self::Wait => "wait",
-            Self::Sleep => "sleep",
-        }
-    }
-}
-
-/// How one tick is delivered and awaited.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-enum Mode {
-    /// iceoryx2, readers blocked in a WaitSet.
-    Wait = 0,
-    /// iceoryx2, readers sleeping, then yield-polling.
-    Sleep = 1,
-    /// Unix domain socket, readers blocked in `recv()`.
-    Uds = 2,
-}
-
-const MODES: [Mode; 3] = [Mode::Wait, Mode::Sleep, Mode::Uds];
-
-impl Mode {
-    fn idx(self) -> usize {
-        self as usize
-    }
-    fn label(self) -> &'static str {
-        match self {
-            Self::Wait => "iceoryx2, WaitSet",
-            Self::Sleep => "iceoryx2, sleep + yield-poll",
-            Self::Uds => "UDS (SEQPACKET), recv()",
-        }
-    }
-}
-
-/// Which mode each tick uses: blocks of `block` ticks, taking turns. The plant and the readers
-/// compute it alike from the tick number.
-#[derive(Clone, Copy, Debug)]
-struct Schedule {
-    modes: &'static [Mode],
-    block: u64,
-}
-
-impl Schedule {
-    fn new(wake: WakeChoice, block: u64) -> Self {
-        let modes: &'static [Mode] = match wake {
-            WakeChoice::Both => &[Mode::Wait, Mode::Uds, Mode::Sleep],
-            WakeChoice::Wait => &[Mode::Wait, Mode::Uds],
-            WakeChoice::Sleep => &[Mode::Sleep, Mode::Uds],
-        };
-        Self {
-            modes,
-            block: block.max(1),
-        }
-    }
-    fn mode(&self, tick: u64) -> Mode {
-        self.modes[((tick / self.block) % self.modes.len() as u64) as usize]
-    }
-    /// Ticks of the uncounted warm-up: one full cycle of blocks.
-    fn warm_up(&self) -> u64 {
-        self.block * self.modes.len() as u64
-    }
-    fn has(&self, m: Mode) -> bool {
-        self.modes.contains(&m)
-    }
+    #[arg(long)]
+    margin_us: u64,
+    #[arg(long)]
+    spin_us: u64,
+    #[arg(long)]
+    busy_spin: bool,
 }
 
 /// What a reader prints at exit (one JSON line). Arrays are indexed by [`Mode`].
@@ -219,10 +199,10 @@ impl Schedule {
 struct ReaderReport {
     index: usize,
     /// Publish → share read, ns, of every counted sample.
-    latency_ns: [Vec<u64>; 3],
+    latency_ns: [Vec<u64>; NMODES],
     /// Thread CPU charged to each mode, ns, and the samples it was charged over.
-    cpu_ns: [u64; 3],
-    cpu_samples: [u64; 3],
+    cpu_ns: [u64; NMODES],
+    cpu_samples: [u64; NMODES],
     /// Samples processed, warm-up included.
     samples: u64,
     /// Ticks never seen, and samples older than one already seen.
@@ -230,9 +210,13 @@ struct ReaderReport {
     /// The first ticks seen after a gap (at most [`KEPT_GAPS`]).
     gaps: Vec<u64>,
     stale: u64,
-    /// Sleep + poll: ticks that fell back to blocking, and `sched_yield`s.
-    fallbacks: u64,
-    polls: u64,
+    /// Polling modes: ticks that fell back to blocking, and polls (`receive()` tries).
+    fallbacks: [u64; NMODES],
+    polls: [u64; NMODES],
+    /// Blocking waits (WaitSet wake-ups, listener waits, `recv()` calls), counted ticks only.
+    waits: [u64; NMODES],
+    /// The learned publish offset at exit, ns (0: none learned).
+    learned_offset_ns: u64,
     /// getrusage(RUSAGE_SELF) user + system time at exit, ns.
     rusage_ns: u64,
     /// Thread CPU of one WaitSet set-up, empty wait and tear-down, ns (once per WaitSet block).
@@ -241,46 +225,38 @@ struct ReaderReport {
 
 pub fn main(args: Args) -> ExitCode {
     sweep_dead_runs();
-    let sched = Schedule::new(args.wake, args.block);
-    let mut results = Vec::new();
-    let loads: &[bool] = if args.load { &[false, true] } else { &[false] };
+    let sched = Schedule::new(&args.wake, args.block);
+    let repeat = args.repeat.max(1);
     println!(
-        "state delivery at 100 Hz, {} s measured per case, blocks of {} ticks taking turns: {}",
+        "state delivery at 100 Hz, {} s measured per case and run, {repeat} run(s), blocks of {} \
+         ticks taking turns: {}",
         args.seconds,
         sched.block,
         sched
-            .modes
+            .modes()
             .iter()
             .map(|m| m.label())
             .collect::<Vec<_>>()
             .join(" → ")
     );
-    for (i, &n) in args.n.iter().enumerate() {
-        for &load in loads {
-            let case = Case {
-                index: results.len(),
-                n: n.clamp(1, MAX_UAVS),
-                readers: args.readers.unwrap_or(n.min(10)).clamp(1, 64),
-                load,
-                ticks: sched.warm_up() + (args.seconds * 1e9 / PERIOD_NS as f64).ceil() as u64,
-                load_average: load_average(),
-            };
-            match run_case(&case, &args, sched) {
-                Ok(r) => {
-                    print_case(&r, &args, sched);
-                    results.push(r);
-                }
-                Err(e) => {
-                    eprintln!("error: bench delivery, N = {} (case {i}): {e}", case.n);
-                    return ExitCode::FAILURE;
-                }
+    let mut runs = Vec::with_capacity(repeat);
+    for run in 0..repeat {
+        match run_all(&args, sched, run) {
+            Ok(r) => runs.push(r),
+            Err(e) => {
+                eprintln!("error: bench delivery, run {}: {e}", run + 1);
+                return ExitCode::FAILURE;
             }
         }
     }
-    let advice = recommend(&results, sched);
-    print_summary(&results, &advice);
+    let medians = merge_runs(&runs);
+    for c in &medians {
+        print_case(c, &args, sched);
+    }
+    let advice = recommend(&medians, sched);
+    print_summary(&medians, sched, &advice);
     if let Some(path) = &args.json {
-        let doc = serde_json::json!({ "cases": results, "recommendation": advice });
+        let doc = serde_json::json!({ "runs": runs, "medians": medians, "recommendation": advice });
         let text = serde_json::to_string_pretty(&doc).unwrap_or_default();
         if let Err(e) = std::fs::write(path, text) {
             eprintln!("error: {}: {e}", path.display());
@@ -288,6 +264,37 @@ pub fn main(args: Args) -> ExitCode {
         }
     }
     ExitCode::SUCCESS
+}
+
+/// One run: every N, without and (with `--load`) with load.
+fn run_all(args: &Args, sched: Schedule, run: usize) -> Result<Vec<CaseResult>, String> {
+    let loads: &[bool] = if args.load { &[false, true] } else { &[false] };
+    let mut results = Vec::new();
+    for &n in &args.n {
+        for &load in loads {
+            let case = Case {
+                index: run * 100 + results.len(),
+                n: n.clamp(1, MAX_UAVS),
+                readers: args.readers.unwrap_or(n.min(10)).clamp(1, 64),
+                load,
+                ticks: sched.warm_up() + (args.seconds * 1e9 / PERIOD_NS as f64).ceil() as u64,
+                load_average: load_average(),
+            };
+            let r = run_case(&case, args, sched).map_err(|e| format!("N = {}: {e}", case.n))?;
+            println!(
+                "  run {}, N = {}{}: done (load average {:.1}; skipped {}, stale {}, UDS drops {})",
+                run + 1,
+                r.n,
+                if load { ", under load" } else { "" },
+                r.load_average,
+                r.skipped,
+                r.stale,
+                r.uds_drops
+            );
+            results.push(r);
+        }
+    }
+    Ok(results)
 }
 
 /// One measurement: N UAVs, P readers, with or without load.
@@ -313,6 +320,24 @@ struct Row {
     reader_cpu_per_tick_ns: f64,
     /// The plant's minor page faults per delivered tick.
     minor_faults_per_tick: f64,
+    /// Samples the readers counted in this mode (all readers).
+    reader_ticks: u64,
+    /// Polling modes: the share of ticks that fell back to blocking, and polls per tick.
+    fallback_share: f64,
+    polls_per_tick: f64,
+    /// Blocking waits per reader and tick: 1 for a mode that blocks once per tick.
+    waits_per_tick: f64,
+}
+
+/// Where one iceoryx2 publish spends its time, wall ns, over a case.
+#[derive(Debug, Default, Serialize)]
+struct SplitSummary {
+    /// The call → the start of the fill: the loan and the zeroing of the whole sample.
+    loan_and_zeroing: LatencySummary,
+    /// Writing the header and the N entries.
+    fill: LatencySummary,
+    /// The end of the fill → the return: send and notify.
+    send_and_notify: LatencySummary,
 }
 
 #[derive(Debug, Serialize)]
@@ -321,20 +346,18 @@ struct CaseResult {
     readers: usize,
     load: bool,
     /// Indexed by [`Mode`]; `None` for a mode not measured.
-    rows: [Option<Row>; 3],
+    rows: [Option<Row>; NMODES],
     /// Load average (1 min) when the case started: other work on the host.
     load_average: f64,
-    /// Inside `StateTx::publish`, wall ns: the call → the start of the fill (loan + zeroing the
-    /// whole 98 KB sample), the fill, and the end of the fill → the return (send + notify).
-    loan_and_zeroing: LatencySummary,
-    fill: LatencySummary,
-    send_and_notify: LatencySummary,
+    /// Inside the publish, per event concept: `StateTx::publish` (`ipc::Service`), and the same
+    /// steps on the semaphore service type (none if not measured).
+    split_ipc: SplitSummary,
+    split_sem: Option<SplitSummary>,
     /// The same zeroing of a private, cache-hot 98 KB sample, thread CPU ns.
     zeroing_hot: LatencySummary,
     waitset_setup_ns: u64,
-    sleep_ticks: u64,
-    sleep_fallbacks: u64,
-    sleep_polls: u64,
+    /// The readers' learned publish offset at their exit, mean, ns.
+    learned_offset_ns: u64,
     skipped: u64,
     /// (reader, tick) of the first samples seen after a gap.
     gaps: Vec<(usize, u64)>,
@@ -344,16 +367,6 @@ struct CaseResult {
     rusage_per_tick_ns: f64,
 }
 
-impl CaseResult {
-    fn row(&self, m: Mode) -> Option<&Row> {
-        self.rows[m.idx()].as_ref()
-    }
-    /// The iceoryx2 row the baseline is compared with: the WaitSet if measured.
-    fn reference(&self) -> Option<&Row> {
-        self.row(Mode::Wait).or(self.row(Mode::Sleep))
-    }
-}
-
 fn run_case(case: &Case, args: &Args, sched: Schedule) -> Result<CaseResult, String> {
     let run_id = format!("bdl-{}-{}-{}", std::process::id(), case.n, case.index);
     Domain::remove_files(&run_id);
@@ -361,14 +374,22 @@ fn run_case(case: &Case, args: &Args, sched: Schedule) -> Result<CaseResult, Str
     let domain = Domain::new(&run_id, case.readers, false).map_err(|e| e.to_string())?;
     let node = domain.node("plant").map_err(|e| e.to_string())?;
     let tx = domain.state_tx(&node).map_err(|e| e.to_string())?;
+    let sem = match sched.has_sem() {
+        true => Some(SemServices::open(&domain, "plant-sem")?),
+        false => None,
+    };
+    let sem_tx = sem.as_ref().map(SemServices::tx).transpose()?;
     let dir = RunDir::new(&run_id);
     std::fs::create_dir_all(dir.root()).map_err(|e| format!("{}: {e}", dir.root().display()))?;
     let socket = dir.file("uds");
     let listener = uds_listen(&socket)?;
     let mut readers = Readers::spawn(case, args, &run_id, &socket)?;
-    readers.wait_subscribed(&tx, case.readers)?;
+    readers.wait_subscribed(|| tx.subscribers(), "state", case.readers)?;
+    if let Some(sem) = &sem {
+        readers.wait_subscribed(|| sem.subscribers(), "semaphore state", case.readers)?;
+    }
     let fds = readers.accept_all(&listener, case.readers)?;
-    let mut plant = Plant::new(&tx, fds, case.n, sched);
+    let mut plant = Plant::new(&tx, sem_tx.as_ref(), fds, case.n, sched);
     let burner = case.load.then(|| Burner::start(BURNERS));
     if let Err(e) = plant.run(case.ticks) {
         // On Ctrl-C the readers get SIGINT too, and may end before the plant notices.

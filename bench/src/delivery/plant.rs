@@ -1,5 +1,6 @@
-//! The plant's side of the bench: one state sample every 10 ms, over iceoryx2 or the socket
-//! baseline by the schedule, with the publisher's CPU, page faults and the split of a publish.
+//! The plant's side of the bench: one state sample every 10 ms, over iceoryx2 (either service
+//! type) or the socket baseline by the schedule, with the publisher's CPU, page faults and the
+//! split of a publish.
 
 use std::os::fd::OwnedFd;
 
@@ -8,16 +9,19 @@ use encircle_runtime::msg::{flags, run_flags, SwarmState, UavState};
 use encircle_runtime::service::{termination_requested, StateTx};
 use encircle_runtime::timing::{LatencyHistogram, LatencySummary};
 
+use super::sem::SemTx;
 use super::sys::{minor_faults, send_packet, thread_cpu_ns};
 use super::{
-    wire_len, Case, CaseResult, Mode, ReaderReport, Row, Schedule, HEADER, KEPT_GAPS, MODES,
-    PERIOD_NS,
+    wire_len, Case, CaseResult, Mode, ReaderReport, Row, Schedule, SplitSummary, HEADER, KEPT_GAPS,
+    MODES, NMODES, PERIOD_NS,
 };
 
 /// The plant's side: its own state, the UDS send buffer, the ports and the histograms. Everything
 /// is allocated in [`Plant::new`].
 pub(super) struct Plant<'a> {
     tx: &'a StateTx,
+    /// The semaphore service type's ports, if a mode uses them.
+    sem: Option<&'a SemTx>,
     fds: Vec<OwnedFd>,
     n: usize,
     sched: Schedule,
@@ -25,11 +29,12 @@ pub(super) struct Plant<'a> {
     own: Box<SwarmState>,
     /// The plant's buffer for the socket baseline.
     wire: Box<SwarmState>,
-    cpu: [LatencyHistogram; 3],
-    faults: [u64; 3],
-    ticks: [u64; 3],
-    /// Inside `StateTx::publish`, wall ns: [loan + zeroing, fill, send + notify].
-    split: [LatencyHistogram; 3],
+    cpu: [LatencyHistogram; NMODES],
+    faults: [u64; NMODES],
+    ticks: [u64; NMODES],
+    /// Inside the publish, wall ns, [`ipc::Service`, semaphore service] ×
+    /// [loan + zeroing, fill, send + notify].
+    split: [[LatencyHistogram; 3]; 2],
     uds_drops: u64,
 }
 
@@ -44,7 +49,13 @@ struct PublishSplit {
 }
 
 impl<'a> Plant<'a> {
-    pub(super) fn new(tx: &'a StateTx, fds: Vec<OwnedFd>, n: usize, sched: Schedule) -> Self {
+    pub(super) fn new(
+        tx: &'a StateTx,
+        sem: Option<&'a SemTx>,
+        fds: Vec<OwnedFd>,
+        n: usize,
+        sched: Schedule,
+    ) -> Self {
         let mut own = Box::new(SwarmState::default());
         for (i, u) in own.uavs[..n].iter_mut().enumerate() {
             let phi = i as f64 * std::f64::consts::TAU / n as f64;
@@ -60,15 +71,16 @@ impl<'a> Plant<'a> {
         let hist = || LatencyHistogram::new(1_000_000_000);
         Self {
             tx,
+            sem,
             fds,
             n,
             sched,
             own,
             wire: Box::new(SwarmState::default()),
-            cpu: [hist(), hist(), hist()],
-            faults: [0; 3],
-            ticks: [0; 3],
-            split: [hist(), hist(), hist()],
+            cpu: std::array::from_fn(|_| hist()),
+            faults: [0; NMODES],
+            ticks: [0; NMODES],
+            split: std::array::from_fn(|_| std::array::from_fn(|_| hist())),
             uds_drops: 0,
         }
     }
@@ -97,7 +109,7 @@ impl<'a> Plant<'a> {
         let cpu0 = thread_cpu_ns();
         let split = match mode {
             Mode::Uds => self.deliver_uds(k, ideal, wake).map(|()| None),
-            Mode::Wait | Mode::Sleep => self.deliver_ipc(k, ideal, wake).map(Some),
+            m => self.deliver_ipc(m.is_sem(), k, ideal, wake).map(Some),
         };
         let cpu1 = thread_cpu_ns();
         let faults1 = minor_faults();
@@ -108,27 +120,38 @@ impl<'a> Plant<'a> {
             self.faults[m] += faults1.saturating_sub(faults0);
             self.ticks[m] += 1;
             if let Some(p) = split {
-                self.split[0].record(p.loan_and_zeroing);
-                self.split[1].record(p.fill);
-                self.split[2].record(p.send_and_notify);
+                let h = &mut self.split[usize::from(mode.is_sem())];
+                h[0].record(p.loan_and_zeroing);
+                h[1].record(p.fill);
+                h[2].record(p.send_and_notify);
             }
         }
         Ok(())
     }
 
-    /// Publishes over iceoryx2, as the plant does, and says where the time went.
-    fn deliver_ipc(&self, k: u64, ideal: u64, wake: u64) -> Result<PublishSplit, String> {
+    /// Publishes over iceoryx2, as the plant does (`StateTx::publish`, or its steps on the
+    /// semaphore service type if `sem`), and says where the time went.
+    fn deliver_ipc(
+        &self,
+        sem: bool,
+        k: u64,
+        ideal: u64,
+        wake: u64,
+    ) -> Result<PublishSplit, String> {
         let (own, n) = (&*self.own, self.n);
         let (mut fill_start, mut fill_end) = (0, 0);
+        let fill = |s: &mut SwarmState| {
+            fill_start = monotonic_ns();
+            write_header(s, own, k, ideal, wake, n);
+            s.uavs[..n].copy_from_slice(&own.uavs[..n]);
+            fill_end = monotonic_ns();
+        };
         let called = monotonic_ns();
-        self.tx
-            .publish(|s| {
-                fill_start = monotonic_ns();
-                write_header(s, own, k, ideal, wake, n);
-                s.uavs[..n].copy_from_slice(&own.uavs[..n]);
-                fill_end = monotonic_ns();
-            })
-            .map_err(|e| e.to_string())?;
+        match (sem, self.sem) {
+            (true, Some(tx)) => tx.publish(fill)?,
+            (true, None) => return Err("the semaphore service is not open".into()),
+            (false, _) => self.tx.publish(fill).map_err(|e| e.to_string())?,
+        }
         let returned = monotonic_ns();
         Ok(PublishSplit {
             loan_and_zeroing: fill_start.saturating_sub(called),
@@ -151,16 +174,18 @@ impl<'a> Plant<'a> {
         Ok(())
     }
 
-    /// The end sample, on both transports: every reader is waiting on one of them.
+    /// The end sample, on every transport: every reader is waiting on one of them.
     fn end(&mut self, ticks: u64) -> Result<(), String> {
         let now = monotonic_ns();
-        self.tx
-            .publish(|s| {
-                s.tick = ticks;
-                s.ideal_ns = now;
-                s.run_flags = run_flags::END;
-            })
-            .map_err(|e| e.to_string())?;
+        let end = |s: &mut SwarmState| {
+            s.tick = ticks;
+            s.ideal_ns = now;
+            s.run_flags = run_flags::END;
+        };
+        self.tx.publish(end).map_err(|e| e.to_string())?;
+        if let Some(sem) = self.sem {
+            sem.publish(end)?;
+        }
         self.wire.tick = ticks;
         self.wire.n = 0;
         self.wire.run_flags = run_flags::END;
@@ -204,40 +229,26 @@ pub(super) fn merge(
     plant: &Plant,
     reports: &[ReaderReport],
 ) -> CaseResult {
-    let rows = MODES.map(|m| {
-        sched.has(m).then(|| {
-            let i = m.idx();
-            let mut lat = LatencyHistogram::new(10_000_000_000);
-            for v in reports.iter().flat_map(|r| &r.latency_ns[i]) {
-                lat.record(*v);
-            }
-            let cpu: u64 = reports.iter().map(|r| r.cpu_ns[i]).sum();
-            let samples: u64 = reports.iter().map(|r| r.cpu_samples[i]).sum();
-            Row {
-                mode: m.label(),
-                publisher_cpu: plant.cpu[i].summary(),
-                latency: lat.summary(),
-                reader_cpu_per_tick_ns: cpu as f64 / samples.max(1) as f64,
-                minor_faults_per_tick: plant.faults[i] as f64 / plant.ticks[i].max(1) as f64,
-            }
-        })
-    });
+    let rows = MODES.map(|m| sched.has(m).then(|| row(m, plant, reports)));
     let sum = |f: fn(&ReaderReport) -> u64| reports.iter().map(f).sum::<u64>();
     let samples = sum(|r| r.samples);
+    let readers = reports.len().max(1) as u64;
+    let split = |h: &[LatencyHistogram; 3]| SplitSummary {
+        loan_and_zeroing: h[0].summary(),
+        fill: h[1].summary(),
+        send_and_notify: h[2].summary(),
+    };
     CaseResult {
         n: case.n,
         readers: case.readers,
         load: case.load,
         rows,
         load_average: case.load_average,
-        loan_and_zeroing: plant.split[0].summary(),
-        fill: plant.split[1].summary(),
-        send_and_notify: plant.split[2].summary(),
+        split_ipc: split(&plant.split[0]),
+        split_sem: sched.has_sem().then(|| split(&plant.split[1])),
         zeroing_hot: zeroing_hot(),
-        waitset_setup_ns: sum(|r| r.waitset_setup_ns) / reports.len().max(1) as u64,
-        sleep_ticks: sum(|r| r.cpu_samples[Mode::Sleep.idx()]),
-        sleep_fallbacks: sum(|r| r.fallbacks),
-        sleep_polls: sum(|r| r.polls),
+        waitset_setup_ns: sum(|r| r.waitset_setup_ns) / readers,
+        learned_offset_ns: sum(|r| r.learned_offset_ns) / readers,
         skipped: sum(|r| r.skipped),
         gaps: reports
             .iter()
@@ -247,5 +258,28 @@ pub(super) fn merge(
         stale: sum(|r| r.stale),
         uds_drops: plant.uds_drops,
         rusage_per_tick_ns: sum(|r| r.rusage_ns) as f64 / samples.max(1) as f64,
+    }
+}
+
+/// Mode `m`'s row: the plant's figures and the readers' merged.
+fn row(m: Mode, plant: &Plant, reports: &[ReaderReport]) -> Row {
+    let i = m.idx();
+    let mut lat = LatencyHistogram::new(10_000_000_000);
+    for v in reports.iter().flat_map(|r| &r.latency_ns[i]) {
+        lat.record(*v);
+    }
+    let sum = |f: &dyn Fn(&ReaderReport) -> u64| reports.iter().map(f).sum::<u64>();
+    let samples = sum(&|r| r.cpu_samples[i]);
+    let per_tick = |v: u64| v as f64 / samples.max(1) as f64;
+    Row {
+        mode: m.label(),
+        publisher_cpu: plant.cpu[i].summary(),
+        latency: lat.summary(),
+        reader_cpu_per_tick_ns: per_tick(sum(&|r| r.cpu_ns[i])),
+        minor_faults_per_tick: plant.faults[i] as f64 / plant.ticks[i].max(1) as f64,
+        reader_ticks: samples,
+        fallback_share: per_tick(sum(&|r| r.fallbacks[i])),
+        polls_per_tick: per_tick(sum(&|r| r.polls[i])),
+        waits_per_tick: per_tick(sum(&|r| r.waits[i])),
     }
 }

@@ -11,11 +11,26 @@ use encircle_runtime::service::{
     react, termination_requested, Domain, Flow, ReactEnd, Source, StateRx, Wake, AGENT_BUFFER,
 };
 
-use super::sys::{recv_packet, rusage_ns, thread_cpu_ns, uds_connect, Received};
+use super::learn::OffsetLearner;
+use super::sem::{SemRx, SemServices};
+use super::sys::{
+    recv_packet, rusage_ns, set_timer_slack_ns, thread_cpu_ns, uds_connect, Received,
+};
 use super::{
     wire_len, Mode, ReaderArgs, ReaderReport, Schedule, HEADER, KEPT_GAPS, MAX_TIMEOUTS, PERIOD_NS,
     RX_TIMEOUT,
 };
+
+/// A reader's timer slack: a sleep to an absolute time wakes within this of it (the default,
+/// 50 µs, would be most of a learned margin).
+const TIMER_SLACK_NS: u64 = 1_000;
+
+/// The iceoryx2 port a polling or blocking tick reads: `ipc::Service`, or our semaphore type.
+#[derive(Clone, Copy)]
+enum Port<'a> {
+    Ipc(&'a StateRx),
+    Sem(&'a SemRx),
+}
 
 pub fn reader_main(args: ReaderArgs) -> ExitCode {
     match run_reader(&args) {
@@ -37,10 +52,21 @@ pub fn reader_main(args: ReaderArgs) -> ExitCode {
 }
 
 fn run_reader(a: &ReaderArgs) -> Result<ReaderReport, String> {
+    set_timer_slack_ns(TIMER_SLACK_NS);
     let domain = Domain::new(&a.domain, a.readers, false).map_err(|e| e.to_string())?;
     let node = domain
         .node(&format!("reader-{}", a.index))
         .map_err(|e| e.to_string())?;
+    let sched = Schedule::new(&a.wake, a.block);
+    let sem = match sched.has_sem() {
+        true => Some(SemServices::open(
+            &domain,
+            &format!("reader-sem-{}", a.index),
+        )?),
+        false => None,
+    };
+    let sem_rx = sem.as_ref().map(SemServices::rx).transpose()?;
+    // The `ipc::Service` subscriber last: the plant counts it first.
     let rx = domain
         .state_rx(&node, AGENT_BUFFER)
         .map_err(|e| e.to_string())?;
@@ -51,9 +77,14 @@ fn run_reader(a: &ReaderArgs) -> Result<ReaderReport, String> {
     r.report.waitset_setup_ns = waitset_setup_ns;
     r.cpu_mark = thread_cpu_ns();
     while !r.done && !termination_requested() {
+        let sem = || sem_rx.as_ref().map(Port::Sem).ok_or("no semaphore service");
         match r.sched.mode(r.next) {
             Mode::Wait => r.wait_block(&rx)?,
             Mode::Sleep => r.sleep_tick(&rx)?,
+            Mode::Learn => r.learn_tick(Port::Ipc(&rx), false)?,
+            Mode::LearnDrain => r.learn_tick(Port::Ipc(&rx), true)?,
+            Mode::Sem => r.sem_tick(sem()?)?,
+            Mode::SemLearn => r.learn_tick(sem()?, false)?,
             Mode::Uds => r.uds_tick(&socket, &mut buf)?,
         }
     }
@@ -65,6 +96,7 @@ fn run_reader(a: &ReaderArgs) -> Result<ReaderReport, String> {
         "reader ends"
     );
     r.report.rusage_ns = rusage_ns();
+    r.report.learned_offset_ns = r.learner.offset().unwrap_or(0);
     Ok(r.report)
 }
 
@@ -91,6 +123,11 @@ struct Reader {
     hi: usize,
     lead_ns: u64,
     poll_max_ns: u64,
+    margin_ns: u64,
+    spin_ns: u64,
+    busy_spin: bool,
+    /// When the plant publishes, from the iceoryx2 samples seen.
+    learner: OffsetLearner,
     /// The next tick it expects.
     next: u64,
     /// The plant's tick epoch, from the first sample's `ideal_ns`.
@@ -110,11 +147,15 @@ impl Reader {
         let share = |i: usize| i * a.n / a.readers.max(1);
         let capacity = a.ticks as usize + 1;
         Self {
-            sched: Schedule::new(a.wake, a.block),
+            sched: Schedule::new(&a.wake, a.block),
             lo: share(a.index),
             hi: share(a.index + 1),
             lead_ns: a.lead_us * 1000,
             poll_max_ns: a.poll_max_us * 1000,
+            margin_ns: a.margin_us * 1000,
+            spin_ns: a.spin_us * 1000,
+            busy_spin: a.busy_spin,
+            learner: OffsetLearner::default(),
             next: 0,
             epoch: None,
             done: false,
@@ -164,8 +205,14 @@ impl Reader {
         if self.epoch.is_none() && s.ideal_ns >= t * PERIOD_NS {
             self.epoch = Some(s.ideal_ns - t * PERIOD_NS);
         }
+        let mode = self.sched.mode(t);
+        // Every iceoryx2 sample teaches the learner (the socket's publish skips the loan and
+        // the zeroing, so it comes earlier).
+        if mode != Mode::Uds {
+            self.learner.add(s.publish_ns, s.ideal_ns);
+        }
         if t >= self.sched.warm_up() {
-            let m = self.sched.mode(t).idx();
+            let m = mode.idx();
             let lat = &mut self.report.latency_ns[m];
             if lat.len() < lat.capacity() {
                 lat.push(now.saturating_sub(s.publish_ns));
@@ -209,7 +256,10 @@ impl Reader {
         };
         let end = react(&[source], RX_TIMEOUT, |wake| {
             let step = match wake {
-                Wake::Event { .. } => self.drain_samples(rx).map(|_| ()),
+                Wake::Event { .. } => {
+                    self.count_wait();
+                    self.drain_samples(rx).map(|_| ())
+                }
                 Wake::MissedDeadline { .. } | Wake::Timeout => self.timed_out(),
             };
             if let Err(e) = step {
@@ -244,34 +294,106 @@ impl Reader {
             return Ok(());
         }
         let Some(epoch) = self.epoch else {
-            return self.block_until_sample(rx);
+            return self.block_until_sample(Port::Ipc(rx));
         };
         let due = epoch + self.next * PERIOD_NS;
         MonotonicClock::default().sleep_until(due.saturating_sub(self.lead_ns));
         let give_up = due + self.poll_max_ns;
+        let m = Mode::Sleep.idx();
         while self.drain_samples(rx)? == 0 {
             if monotonic_ns() > give_up {
-                self.report.fallbacks += 1;
-                return self.block_until_sample(rx);
+                self.report.fallbacks[m] += 1;
+                return self.block_until_sample(Port::Ipc(rx));
             }
-            self.report.polls += 1;
+            self.report.polls[m] += 1;
             std::thread::yield_now();
         }
         Ok(())
     }
 
-    /// Blocks on the state event until a sample arrives (bounded).
-    fn block_until_sample(&mut self, rx: &StateRx) -> Result<(), String> {
-        while self.drain_samples(rx)? == 0 {
-            let woken = rx
-                .listener()
-                .timed_wait(|_| {}, RX_TIMEOUT)
-                .map_err(|e| format!("waiting on the state event: {e:?}"))?;
+    /// One tick at the learned publish time: sleep until `margin` before it, poll for at most
+    /// `spin` after waking, then block on the listener. Unless `drain`, a wake-up left pending by
+    /// the last tick stays pending: iceoryx2 skips the notify of a listener whose last one was
+    /// not taken yet, so the plant's notify to a reader that polled is one compare-and-swap.
+    fn learn_tick(&mut self, port: Port, drain: bool) -> Result<(), String> {
+        if drain {
+            take_pending(port)?;
+        }
+        if self.drain_port(port)? > 0 {
+            return Ok(());
+        }
+        let (Some(epoch), Some(offset)) = (self.epoch, self.learner.offset()) else {
+            return self.block_until_sample(port);
+        };
+        let wake = (epoch + self.next * PERIOD_NS + offset).saturating_sub(self.margin_ns);
+        MonotonicClock::default().sleep_until(wake);
+        let give_up = wake.max(monotonic_ns()) + self.spin_ns;
+        let m = self.sched.mode(self.next).idx();
+        while self.drain_port(port)? == 0 {
+            if monotonic_ns() > give_up {
+                self.report.fallbacks[m] += 1;
+                return self.block_until_sample(port);
+            }
+            self.report.polls[m] += 1;
+            self.pause();
+        }
+        Ok(())
+    }
+
+    /// One semaphore tick: block in `sem_wait` until the sample is there. A wake-up another
+    /// mode left pending is taken first (`sem_trywait`, no syscall), so that it does not count as
+    /// a second wake-up of this tick.
+    fn sem_tick(&mut self, port: Port) -> Result<(), String> {
+        take_pending(port)?;
+        self.block_until_sample(port)
+    }
+
+    /// Between two polls: give the core away, or (`--busy-spin`) keep it.
+    fn pause(&self) {
+        if self.busy_spin {
+            for _ in 0..64 {
+                std::hint::spin_loop();
+            }
+        } else {
+            std::thread::yield_now();
+        }
+    }
+
+    /// Processes every buffered sample of `port`; returns how many.
+    fn drain_port(&mut self, port: Port) -> Result<usize, String> {
+        match port {
+            Port::Ipc(rx) => self.drain_samples(rx),
+            Port::Sem(rx) => rx.drain(|s| self.on_sample(s)),
+        }
+    }
+
+    /// Counts one blocking wait of the tick expected next, if it is counted.
+    fn count_wait(&mut self) {
+        if self.next >= self.sched.warm_up() {
+            self.report.waits[self.sched.mode(self.next).idx()] += 1;
+        }
+    }
+
+    /// Blocks on the port's event until a sample arrives: with a time-out on `ipc::Service`;
+    /// in `sem_wait` on the semaphore type, which the plant's end sample, a signal, or the
+    /// plant's death (PR_SET_PDEATHSIG) ends.
+    fn block_until_sample(&mut self, port: Port) -> Result<(), String> {
+        while self.drain_port(port)? == 0 {
+            self.count_wait();
+            let woken = match port {
+                Port::Ipc(rx) => {
+                    rx.listener()
+                        .timed_wait(|_| {}, RX_TIMEOUT)
+                        .map_err(|e| format!("waiting on the state event: {e:?}"))?
+                        > 0
+                }
+                Port::Sem(rx) => rx.block()?,
+            };
             if termination_requested() {
                 self.finish("termination request");
                 return Ok(());
             }
-            if woken == 0 {
+            if !woken && matches!(port, Port::Ipc(_)) {
                 self.timed_out()?;
             }
         }
@@ -280,6 +402,7 @@ impl Reader {
 
     /// One socket tick: block in `recv()` for one whole sample.
     fn uds_tick(&mut self, fd: &OwnedFd, buf: &mut SwarmState) -> Result<(), String> {
+        self.count_wait();
         match recv_packet(fd, buf)? {
             Received::Packet(len) => {
                 let n = buf.n as usize;
@@ -293,6 +416,14 @@ impl Reader {
             Received::Closed => self.finish("socket closed"),
         }
         Ok(())
+    }
+}
+
+/// Takes every pending wake-up of the port's event, without blocking.
+fn take_pending(port: Port) -> Result<(), String> {
+    match port {
+        Port::Ipc(rx) => drain_listener(rx),
+        Port::Sem(rx) => rx.take_pending(),
     }
 }
 

@@ -10,8 +10,9 @@ use std::sync::{mpsc, Arc};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
-use encircle_runtime::service::{termination_requested, StateTx};
+use encircle_runtime::service::termination_requested;
 
+use super::schedule::wake_arg;
 use super::sys::uds_accept;
 use super::{Args, Case, ReaderReport, START_LIMIT};
 
@@ -36,24 +37,7 @@ impl Readers {
             outputs,
         };
         for index in 0..case.readers {
-            let mut cmd = Command::new(&exe);
-            cmd.arg0("encircle-bench")
-                .args(["delivery-reader", "--domain", run_id, "--socket"])
-                .arg(socket)
-                .args(["--n", &case.n.to_string()])
-                .args(["--readers", &case.readers.to_string()])
-                .args(["--index", &index.to_string()])
-                .args(["--ticks", &case.ticks.to_string()])
-                .args(["--wake", args.wake.as_arg()])
-                .args(["--block", &args.block.to_string()])
-                .args(["--lead-us", &args.lead_us.to_string()])
-                .args(["--poll-max-us", &args.poll_max_us.to_string()])
-                .env(
-                    "RUST_LOG",
-                    std::env::var("RUST_LOG").unwrap_or_else(|_| "warn".into()),
-                )
-                .stdin(Stdio::null())
-                .stdout(Stdio::piped());
+            let mut cmd = reader_command(&exe, case, args, run_id, socket, index);
             let parent = std::process::id();
             // SAFETY: prctl, getppid and _exit are async-signal-safe. The child dies with the
             // bench; if the bench died before the prctl took effect, the child ends at once.
@@ -101,14 +85,20 @@ impl Readers {
         out.join(", ")
     }
 
-    pub(super) fn wait_subscribed(&mut self, tx: &StateTx, readers: usize) -> Result<(), String> {
+    /// Waits until `subscribers()` of service `what` counts every reader.
+    pub(super) fn wait_subscribed(
+        &mut self,
+        subscribers: impl Fn() -> usize,
+        what: &str,
+        readers: usize,
+    ) -> Result<(), String> {
         let start = Instant::now();
-        while tx.subscribers() < readers {
+        while subscribers() < readers {
             self.check_alive()?;
             if start.elapsed() > START_LIMIT || termination_requested() {
                 return Err(format!(
-                    "only {} of {readers} readers subscribed",
-                    tx.subscribers()
+                    "only {} of {readers} readers subscribed to the {what} service",
+                    subscribers()
                 ));
             }
             std::thread::sleep(Duration::from_millis(2));
@@ -167,6 +157,39 @@ impl Drop for Readers {
             }
         }
     }
+}
+
+/// The command line of reader `index`: its share, and the bench's wake-up settings.
+fn reader_command(
+    exe: &Path,
+    case: &Case,
+    args: &Args,
+    run_id: &str,
+    socket: &Path,
+    index: usize,
+) -> Command {
+    let mut cmd = Command::new(exe);
+    cmd.arg0("encircle-bench")
+        .args(["delivery-reader", "--domain", run_id, "--socket"])
+        .arg(socket)
+        .args(["--n", &case.n.to_string()])
+        .args(["--readers", &case.readers.to_string()])
+        .args(["--index", &index.to_string()])
+        .args(["--ticks", &case.ticks.to_string()])
+        .args(["--wake", &wake_arg(&args.wake)])
+        .args(["--block", &args.block.to_string()])
+        .args(["--lead-us", &args.lead_us.to_string()])
+        .args(["--poll-max-us", &args.poll_max_us.to_string()])
+        .args(["--margin-us", &args.margin_us.to_string()])
+        .args(["--spin-us", &args.spin_us.to_string()])
+        .args(args.busy_spin.then_some("--busy-spin"))
+        .env(
+            "RUST_LOG",
+            std::env::var("RUST_LOG").unwrap_or_else(|_| "warn".into()),
+        )
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped());
+    cmd
 }
 
 /// This very binary, for the readers: `/proc/self/exe` names the running build even when a

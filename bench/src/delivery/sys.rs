@@ -225,3 +225,9 @@ pub(super) fn recv_packet(fd: &OwnedFd, buf: &mut SwarmState) -> Result<Received
         _ => Err(format!("recv: {e}")),
     }
 }
+
+/// Sets the calling thread's timer slack, ns: how late the kernel may end its sleeps.
+pub(super) fn set_timer_slack_ns(ns: u64) {
+    // SAFETY: PR_SET_TIMERSLACK takes a plain integer and affects only the calling thread.
+    unsafe { libc::prctl(libc::PR_SET_TIMERSLACK, ns as libc::c_ulong, 0, 0, 0) };
+}

@@ -1,0 +1,227 @@
+//! A service type of the bench's own: iceoryx2's `ipc::Service` in every part but the event,
+//! which is a process-shared POSIX semaphore in shared memory instead of a Unix datagram socket.
+//! A notify is then `sem_post`: an atomic increment, and a futex wake only if the listener is
+//! blocked in `sem_wait`. It has no file descriptor, so it cannot be attached to a WaitSet.
+
+use core::fmt::Debug;
+
+use iceoryx2_bb_elementary_traits::testing::abandonable::Abandonable;
+use iceoryx2_bb_elementary_traits::zero_copy_send::ZeroCopySend;
+use iceoryx2_cal::shm_allocator::bump_allocator::BumpAllocator;
+use iceoryx2_cal::shm_allocator::pool_allocator::PoolAllocator;
+use iceoryx2_cal::*;
+
+use encircle_runtime::clock::monotonic_ns;
+use encircle_runtime::contract::service_name;
+use encircle_runtime::msg::SwarmState;
+use encircle_runtime::service::{Domain, AGENT_BUFFER};
+use iceoryx2::port::listener::{Listener, ListenerWaitError};
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::*;
+use iceoryx2::service::port_factory::event::PortFactory as EventFactory;
+use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
+
+/// `ipc::Service` with `Event = SemaphoreShmCountingBitSet`.
+#[derive(Debug, Clone)]
+pub(super) struct SemService {}
+
+impl iceoryx2::service::Service for SemService {
+    type StaticStorage = static_storage::recommended::Ipc;
+    type ConfigSerializer = serialize::recommended::Recommended;
+    type PersistentDynamicStorage<T: Debug + Send + Sync + ZeroCopySend + 'static> =
+        dynamic_storage::recommended::PersistentIpc<T>;
+    type Bag = bag::recommended::Recommended;
+    type DynamicStorage<T: Debug + Send + Sync + ZeroCopySend + 'static> =
+        dynamic_storage::recommended::Ipc<T>;
+    type ServiceNameHasher = hash::recommended::Recommended;
+    type SharedMemory = shared_memory::recommended::Ipc<PoolAllocator>;
+    type ResizableSharedMemory = resizable_shared_memory::recommended::Ipc<PoolAllocator>;
+    type Connection = zero_copy_connection::recommended::Ipc;
+    type Event = event::SemaphoreShmCountingBitSet;
+    type Monitoring = monitoring::recommended::Ipc;
+    type Reactor = reactor::recommended::Ipc;
+    type ArcThreadSafetyPolicy<T: Send + Debug + Abandonable> =
+        arc_sync_policy::single_threaded::SingleThreaded<T>;
+    type BlackboardMgmt<KeyType: Send + Sync + Debug + ZeroCopySend + 'static> =
+        dynamic_storage::recommended::Ipc<KeyType>;
+    type BlackboardPayload = shared_memory::recommended::Ipc<BumpAllocator>;
+    type UniqueId = iceoryx2::unique_id_generator::unique_system_id::UniqueSystemId;
+}
+
+impl iceoryx2::service::internal::ServiceInternal<SemService> for SemService {}
+
+/// The bench's state services of [`SemService`]: a publish-subscribe service with the same
+/// payload and parameters as the run's state, and its wake-up event. The names differ from the
+/// `ipc::Service` ones, so that neither type opens the other's files.
+pub(super) struct SemServices {
+    name: String,
+    pubsub: PubSubFactory<SemService, SwarmState, ()>,
+    event: EventFactory<SemService>,
+    /// Dropped last: the ports above belong to it.
+    _node: Node<SemService>,
+}
+
+impl SemServices {
+    /// Opens (or creates) both services on a node of this process named `node`.
+    pub(super) fn open(domain: &Domain, node: &str) -> Result<Self, String> {
+        let node_name = NodeName::new(node).map_err(|e| format!("node {node:?}: {e:?}"))?;
+        let node = NodeBuilder::new()
+            .name(&node_name)
+            .config(domain.config())
+            .signal_handling_mode(SignalHandlingMode::HandleTerminationRequests)
+            .create::<SemService>()
+            .map_err(|e| format!("node {node:?} of the semaphore service type: {e:?}"))?;
+        let name = service_name(domain.run_id(), "bench-sem/state");
+        let service = ServiceName::new(&name).map_err(|e| format!("{name}: {e:?}"))?;
+        let shape = domain.shape();
+        let (p, e) = (shape.state().params, shape.state_event().params);
+        let pubsub = node
+            .service_builder(&service)
+            .publish_subscribe::<SwarmState>()
+            .max_publishers(p.max_publishers)
+            .max_subscribers(p.max_subscribers)
+            .max_nodes(p.max_nodes)
+            .subscriber_max_buffer_size(p.subscriber_max_buffer_size)
+            .subscriber_max_borrowed_samples(p.subscriber_max_borrowed_samples)
+            .history_size(p.history_size)
+            .enable_safe_overflow(p.safe_overflow)
+            .open_or_create()
+            .map_err(|err| format!("{name} (publish-subscribe): {err:?}"))?;
+        let event = node
+            .service_builder(&service)
+            .event()
+            .max_notifiers(e.max_notifiers)
+            .max_listeners(e.max_listeners)
+            .max_nodes(e.max_nodes)
+            .event_id_max_value(e.event_id_max_value)
+            .open_or_create()
+            .map_err(|err| format!("{name} (event): {err:?}"))?;
+        Ok(Self {
+            name,
+            pubsub,
+            event,
+            _node: node,
+        })
+    }
+
+    fn port_error(&self, what: &str, e: &dyn Debug) -> String {
+        format!("{} ({what}): {e:?}", self.name)
+    }
+
+    pub(super) fn tx(&self) -> Result<SemTx, String> {
+        let publisher = self
+            .pubsub
+            .publisher_builder()
+            .max_loaned_samples(1)
+            .create()
+            .map_err(|e| self.port_error("publisher", &e))?;
+        let notifier = self
+            .event
+            .notifier_builder()
+            .create()
+            .map_err(|e| self.port_error("notifier", &e))?;
+        Ok(SemTx {
+            publisher,
+            notifier,
+        })
+    }
+
+    /// A subscriber and its listener; the listener first, as `Domain::state_rx` does, so that
+    /// the plant, which starts when it counts the subscribers, wakes every one.
+    pub(super) fn rx(&self) -> Result<SemRx, String> {
+        let listener = self
+            .event
+            .listener_builder()
+            .create()
+            .map_err(|e| self.port_error("listener", &e))?;
+        let subscriber = self
+            .pubsub
+            .subscriber_builder()
+            .buffer_size(AGENT_BUFFER)
+            .create()
+            .map_err(|e| self.port_error("subscriber", &e))?;
+        Ok(SemRx {
+            subscriber,
+            listener,
+        })
+    }
+
+    pub(super) fn subscribers(&self) -> usize {
+        self.pubsub.dynamic_config().number_of_subscribers()
+    }
+}
+
+/// The plant's ports of the semaphore services.
+pub(super) struct SemTx {
+    publisher: Publisher<SemService, SwarmState, ()>,
+    notifier: Notifier<SemService>,
+}
+
+impl SemTx {
+    /// The steps of `StateTx::publish`, on this service type: loan, zero the whole sample, let
+    /// `fill` write it, stamp `publish_ns`, send, notify. The one place to adapt when the payload
+    /// changes.
+    pub(super) fn publish(&self, fill: impl FnOnce(&mut SwarmState)) -> Result<(), String> {
+        let mut sample = self
+            .publisher
+            .loan_uninit()
+            .map_err(|e| format!("loan: {e:?}"))?;
+        // SAFETY: `placement_default` (runtime: zero bytes, a valid SwarmState) initialises the
+        // whole payload in place, which makes `assume_init` sound.
+        let mut sample = unsafe {
+            SwarmState::placement_default(sample.payload_mut().as_mut_ptr());
+            sample.assume_init()
+        };
+        fill(sample.payload_mut());
+        sample.payload_mut().publish_ns = monotonic_ns();
+        sample.send().map_err(|e| format!("send: {e:?}"))?;
+        self.notifier
+            .notify()
+            .map_err(|e| format!("notify: {e:?}"))?;
+        Ok(())
+    }
+}
+
+/// A reader's ports of the semaphore services.
+pub(super) struct SemRx {
+    subscriber: Subscriber<SemService, SwarmState, ()>,
+    listener: Listener<SemService>,
+}
+
+impl SemRx {
+    /// Hands every buffered sample to `f`, oldest first; returns how many. The one place to adapt
+    /// when the payload changes.
+    pub(super) fn drain(&self, mut f: impl FnMut(&SwarmState)) -> Result<usize, String> {
+        let mut count = 0;
+        while let Some(s) = self
+            .subscriber
+            .receive()
+            .map_err(|e| format!("receive (semaphore service): {e:?}"))?
+        {
+            f(s.payload());
+            count += 1;
+        }
+        Ok(count)
+    }
+
+    /// Blocks in `sem_wait` until notified (or a pending notification is taken); `false` if a
+    /// signal interrupted it. No time-out: the semaphore's timed wait in iceoryx2 0.10 is an
+    /// adaptive busy wait (10 000 `sched_yield`s first), which a reader must not do.
+    pub(super) fn block(&self) -> Result<bool, String> {
+        match self.listener.blocking_wait(|_| {}) {
+            Ok(_) => Ok(true),
+            Err(ListenerWaitError::InterruptSignal) => Ok(false),
+            Err(e) => Err(format!("waiting on the semaphore event: {e:?}")),
+        }
+    }
+
+    /// Takes a pending notification without blocking.
+    pub(super) fn take_pending(&self) -> Result<(), String> {
+        self.listener
+            .try_wait(|_| {})
+            .map(|_| ())
+            .map_err(|e| format!("draining the semaphore event: {e:?}"))
+    }
+}

@@ -24,7 +24,7 @@
 //! - **iceoryx2, learned time** (`learn`): the same publish; each reader learns when the plant
 //!   publishes (`publish_ns − ideal_ns`, the 10th percentile over its last 64 iceoryx2 samples of
 //!   any mode), sleeps until `--margin-us` before that, polls `receive()` for at most `--spin-us`
-//!   (`sched_yield` between polls, or `spin_loop` with `--busy-spin`), then blocks on the
+//!   (`--pause`: `sched_yield` between polls, `spin_loop`, or a 10 µs nap), then blocks on the
 //!   listener (`timed_wait`). A reader that got its sample by polling leaves the wake-up pending:
 //!   iceoryx2 0.10 does not signal a listener whose last notification is still untaken (its
 //!   notification state is NOTIFIED), so the plant's notify to a reader that polled costs a
@@ -148,9 +148,9 @@ pub struct Args {
     /// Learned time: poll at most this many µs after waking, then block.
     #[arg(long, default_value_t = 200)]
     spin_us: u64,
-    /// Learned time: spin (`spin_loop`) between polls instead of `sched_yield`.
-    #[arg(long)]
-    busy_spin: bool,
+    /// Learned time: what a reader does between two polls.
+    #[arg(long, value_enum, default_value_t = Pause::Yield)]
+    pause: Pause,
     /// Runs of the whole measurement; the figures printed are the medians over the runs.
     #[arg(long, default_value_t = 3)]
     repeat: usize,
@@ -190,8 +190,29 @@ pub struct ReaderArgs {
     margin_us: u64,
     #[arg(long)]
     spin_us: u64,
-    #[arg(long)]
-    busy_spin: bool,
+    #[arg(long, value_enum)]
+    pause: Pause,
+}
+
+/// What a polling reader of the learned time does between two polls.
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Pause {
+    /// `sched_yield`: gives the core to any runnable task.
+    Yield,
+    /// `spin_loop` hints: keeps the core.
+    Spin,
+    /// A 10 µs `clock_nanosleep`: leaves the core, but as a sleeper, not a yielder.
+    Nap,
+}
+
+impl Pause {
+    fn as_arg(self) -> &'static str {
+        match self {
+            Self::Yield => "yield",
+            Self::Spin => "spin",
+            Self::Nap => "nap",
+        }
+    }
 }
 
 /// What a reader prints at exit (one JSON line). Arrays are indexed by [`Mode`].

@@ -72,15 +72,11 @@ fn print_notes(c: &CaseMedian, args: &Args, sched: Schedule) {
     if sched.modes().iter().any(|m| m.learns()) {
         println!(
             "  learned time: the readers' learned publish offset {:.1} µs (p10 of the last 64 \
-             iceoryx2 samples); wake {} µs before it, poll ≤ {} µs ({}), then block",
+             iceoryx2 samples); wake {} µs before it, poll ≤ {} µs (pause: {}), then block",
             us(n.learned_offset_ns),
             args.margin_us,
             args.spin_us,
-            if args.busy_spin {
-                "spin_loop"
-            } else {
-                "sched_yield"
-            }
+            args.pause.as_arg()
         );
     }
     if sched.has(Mode::Wait) {

@@ -17,13 +17,16 @@ use super::sys::{
     recv_packet, rusage_ns, set_timer_slack_ns, thread_cpu_ns, uds_connect, Received,
 };
 use super::{
-    wire_len, Mode, ReaderArgs, ReaderReport, Schedule, HEADER, KEPT_GAPS, MAX_TIMEOUTS, PERIOD_NS,
-    RX_TIMEOUT,
+    wire_len, Mode, Pause, ReaderArgs, ReaderReport, Schedule, HEADER, KEPT_GAPS, MAX_TIMEOUTS,
+    PERIOD_NS, RX_TIMEOUT,
 };
 
 /// A reader's timer slack: a sleep to an absolute time wakes within this of it (the default,
 /// 50 µs, would be most of a learned margin).
 const TIMER_SLACK_NS: u64 = 1_000;
+
+/// `--pause nap`: how long a polling reader sleeps between two polls.
+const NAP_NS: u64 = 10_000;
 
 /// The iceoryx2 port a polling or blocking tick reads: `ipc::Service`, or our semaphore type.
 #[derive(Clone, Copy)]
@@ -125,7 +128,7 @@ struct Reader {
     poll_max_ns: u64,
     margin_ns: u64,
     spin_ns: u64,
-    busy_spin: bool,
+    pause: Pause,
     /// When the plant publishes, from the iceoryx2 samples seen.
     learner: OffsetLearner,
     /// The next tick it expects.
@@ -154,7 +157,7 @@ impl Reader {
             poll_max_ns: a.poll_max_us * 1000,
             margin_ns: a.margin_us * 1000,
             spin_ns: a.spin_us * 1000,
-            busy_spin: a.busy_spin,
+            pause: a.pause,
             learner: OffsetLearner::default(),
             next: 0,
             epoch: None,
@@ -348,14 +351,16 @@ impl Reader {
         self.block_until_sample(port)
     }
 
-    /// Between two polls: give the core away, or (`--busy-spin`) keep it.
+    /// Between two polls, as `--pause` says.
     fn pause(&self) {
-        if self.busy_spin {
-            for _ in 0..64 {
-                std::hint::spin_loop();
+        match self.pause {
+            Pause::Yield => std::thread::yield_now(),
+            Pause::Spin => {
+                for _ in 0..64 {
+                    std::hint::spin_loop();
+                }
             }
-        } else {
-            std::thread::yield_now();
+            Pause::Nap => MonotonicClock::default().sleep_until(monotonic_ns() + NAP_NS),
         }
     }
 

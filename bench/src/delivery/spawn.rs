@@ -182,7 +182,7 @@ fn reader_command(
         .args(["--poll-max-us", &args.poll_max_us.to_string()])
         .args(["--margin-us", &args.margin_us.to_string()])
         .args(["--spin-us", &args.spin_us.to_string()])
-        .args(args.busy_spin.then_some("--busy-spin"))
+        .args(["--pause", args.pause.as_arg()])
         .env(
             "RUST_LOG",
             std::env::var("RUST_LOG").unwrap_or_else(|_| "warn".into()),

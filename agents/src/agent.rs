@@ -13,8 +13,7 @@ use std::fmt;
 use encircle_runtime::clock::monotonic_ns;
 use encircle_runtime::msg::{
     flags, setpoint_flags, Setpoint, SetpointKind, StateHeader, SwarmState, TargetState, UavState,
-    NO_SETPOINT,
-    NO_UAV,
+    NO_SETPOINT, NO_UAV,
 };
 use encircle_runtime::scenario::{ControllerKind, NmpcMode, Scenario};
 

@@ -214,11 +214,17 @@ pub fn run(
     let end = pool::scoped(&mut seats, threads, |pool| {
         let sources = ports.sources(scenario);
         let before_wait = || wake.before_wait(stamps.take(), &ports.state_rx);
-        serve_states(&sources, task.lockstep, &mut report, before_wait, |report| {
-            let flow = task.on_wake(&ports, pool, report);
-            stamps.set(task.stamps.take());
-            flow
-        })
+        serve_states(
+            &sources,
+            task.lockstep,
+            &mut report,
+            before_wait,
+            |report| {
+                let flow = task.on_wake(&ports, pool, report);
+                stamps.set(task.stamps.take());
+                flow
+            },
+        )
     })
     .map_err(|_| AgentError::WorkerLost)?;
     if let Some(e) = task.error {

@@ -48,7 +48,10 @@ pub fn main(args: Args) -> ExitCode {
         Ok(v) => v,
         Err(code) => return code,
     };
-    let builds = [("baseline", args.baseline.as_path()), ("this", exe.as_path())];
+    let builds = [
+        ("baseline", args.baseline.as_path()),
+        ("this", exe.as_path()),
+    ];
     println!(
         "A/B: paper case, {}, {} s per run, {} rounds; baseline {} against this build {} {}",
         args.mode,

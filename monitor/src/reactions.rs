@@ -55,7 +55,13 @@ impl Hostile {
 
     /// Whether state sample `s` may be read; reports rejections through `emit`.
     pub fn state(&mut self, s: &SwarmState, mut emit: impl FnMut(FaultEvent)) -> bool {
-        match accept_state(self.accepted_tick, &s.head, s.uavs.len(), self.n, self.tick_ns) {
+        match accept_state(
+            self.accepted_tick,
+            &s.head,
+            s.uavs.len(),
+            self.n,
+            self.tick_ns,
+        ) {
             Ok(()) => {
                 self.accepted_tick = Some(s.tick);
                 self.report_due(s.t_ns, s.tick, s.is_end(), &mut emit);

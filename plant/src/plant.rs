@@ -13,8 +13,8 @@ use encircle_runtime::accept::{accept_setpoint, answered_tick, Rejections};
 use encircle_runtime::clock::{monotonic_ns, Clock, LockstepClock, MonotonicClock};
 use encircle_runtime::fault::{FaultSet, Rng};
 use encircle_runtime::msg::{
-    control, fault_source, flags, run_flags, FaultCommand, FaultKind, Setpoint, StateHeader, SwarmState,
-    TargetState, UavState, MAX_POSITION, NO_SETPOINT,
+    control, fault_source, flags, run_flags, FaultCommand, FaultKind, Setpoint, StateHeader,
+    SwarmState, TargetState, UavState, MAX_POSITION, NO_SETPOINT,
 };
 use encircle_runtime::scenario::{Mode, Scenario, Start, Vehicle};
 use encircle_runtime::service::{

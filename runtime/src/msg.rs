@@ -186,7 +186,8 @@ impl SwarmState {
     pub fn load(&mut self, head: &StateHeader, uavs: &[UavState]) {
         self.head = *head;
         self.uavs.clear();
-        self.uavs.extend_from_slice(&uavs[..uavs.len().min(MAX_UAVS)]);
+        self.uavs
+            .extend_from_slice(&uavs[..uavs.len().min(MAX_UAVS)]);
     }
 }
 

@@ -26,8 +26,8 @@ use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::port::BackpressureAction;
 use iceoryx2::prelude::*;
 use iceoryx2::sample::Sample;
-use iceoryx2::service::port_factory::event::PortFactory as EventFactory;
 use iceoryx2::service::builder::publish_subscribe::Builder as PubSubBuilder;
+use iceoryx2::service::port_factory::event::PortFactory as EventFactory;
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
 use iceoryx2::waitset::WaitSetRunResult;
 
@@ -58,8 +58,7 @@ type StateFactory = PubSubFactory<Svc, [UavState], StateHeader>;
 
 use crate::contract::{
     file_prefix, service_name, DomainFiles, EventSpec, Payload, PubSubParams, PubSubSpec, RunShape,
-    FAULT_BUFFER,
-    LIFECYCLE_BUFFER,
+    FAULT_BUFFER, LIFECYCLE_BUFFER,
 };
 pub use crate::contract::{AGENT_BUFFER, RECORDER_BUFFER};
 
@@ -451,10 +450,14 @@ impl Domain {
         let s = self.shape;
         let state = s.state();
         let mut problems = vec![
-            self.check(&state.suffix, MessagingPattern::PublishSubscribe, |existing| {
-                let (payload, header) = (state.payload_type(), state.header_type());
-                diagnose::pubsub_differences(existing, &state.params, payload, header)
-            }),
+            self.check(
+                &state.suffix,
+                MessagingPattern::PublishSubscribe,
+                |existing| {
+                    let (payload, header) = (state.payload_type(), state.header_type());
+                    diagnose::pubsub_differences(existing, &state.params, payload, header)
+                },
+            ),
             self.check_event(&s.state_event()),
         ];
         problems.extend((0..s.n).map(|uav| self.check_pubsub(&s.setpoint(uav))));

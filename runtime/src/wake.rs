@@ -208,9 +208,17 @@ mod tests {
             poll_until_ns: due + 300_000,
         };
         assert_eq!(p.plan(due - 5_000_000), plan, "just after the last sample");
-        assert_eq!(p.plan(due + 100_000), plan, "late: it polls at once, up to the bound");
+        assert_eq!(
+            p.plan(due + 100_000),
+            plan,
+            "late: it polls at once, up to the bound"
+        );
         assert_eq!(p.plan(due + 300_000), Plan::Block, "past the window: block");
-        assert_eq!(p.plan(due - 3 * T), Plan::Block, "more than a period early: block");
+        assert_eq!(
+            p.plan(due - 3 * T),
+            Plan::Block,
+            "more than a period early: block"
+        );
     }
 
     #[test]

@@ -12,9 +12,8 @@ use std::time::Duration;
 
 use encircle_runtime::contract::{self, Payload, RunShape};
 use encircle_runtime::msg::{
-    flags, run_flags, setpoint_flags, Setpoint, SetpointKind, SolveStatus, StateHeader, TargetState,
-    UavState, NO_SETPOINT,
-    NO_UAV,
+    flags, run_flags, setpoint_flags, Setpoint, SetpointKind, SolveStatus, StateHeader,
+    TargetState, UavState, NO_SETPOINT, NO_UAV,
 };
 use encircle_runtime::scenario::{Mode, ScenarioSource};
 use encircle_runtime::service::{Domain, RunNode, TransportError};

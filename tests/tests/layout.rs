@@ -76,4 +76,3 @@ fn type_names_are_versioned_and_module_independent() {
         ]
     );
 }
-

@@ -14,8 +14,8 @@
 //! baseline always added, second) take turns in blocks of `--block` ticks (10 by default), so that
 //! machine noise hits all of them alike:
 //!
-//! - **iceoryx2, WaitSet** (`wait`): `StateTx::publish` (as the plant does it: loan, zero the
-//!   whole sample, write the header and the N entries, send, notify); each reader blocks on the
+//! - **iceoryx2, WaitSet** (`wait`): `StateTx::publish` (as the plant does it: loan a slice of
+//!   N entries, write them and the header in place, send, notify); each reader blocks on the
 //!   state event in a WaitSet (`service::react`, the agents' loop) and reads the sample in place.
 //! - **iceoryx2, sleep + yield-poll** (`sleep`): the same publish; each reader sleeps
 //!   (`clock_nanosleep(TIMER_ABSTIME)`) until `--lead-us` before the tick's known time (the epoch
@@ -42,7 +42,7 @@
 //! - **Unix domain socket** (the baseline): one `SOCK_SEQPACKET` connection per reader. The plant
 //!   writes the same header and N entries into its buffer once, then sends those bytes to every
 //!   reader (non-blocking: a full socket is a drop, counted). Each reader blocks in `recv()`.
-//!   SEQPACKET rather than STREAM: it keeps message boundaries, so a whole sample (up to 98 KB)
+//!   SEQPACKET rather than STREAM: it keeps message boundaries, so a whole sample (up to 96 KB)
 //!   arrives in one `recv()` with no framing or partial reads, and it is connection-oriented like a
 //!   stream, so a dead peer shows as end-of-file.
 //!
@@ -57,9 +57,10 @@
 //! - each reader's CPU per tick, per mode: the thread CPU clock between two processed samples is
 //!   charged to the mode of the second (sleeping and polling included). `getrusage` of each reader
 //!   at exit is reported as a cross-check; also its blocking waits, polls and fall-backs per tick;
-//! - inside the publish, per service type, wall times: from the call to the start of the caller's
-//!   fill (the loan plus the zeroing of the whole 98 KB sample), the fill, and from the end of the
-//!   fill to the return (send + notify).
+//! - inside the publish, per service type, wall times: from the call to the first entry written
+//!   (the loan of the N entries), the fill (to the last entry), and from there to the return
+//!   (the header, send + notify); and, for comparison, a cache-hot memset of a sample of
+//!   `MAX_UAVS` entries, which every publish zeroed before the sample was sized to N.
 //!
 //! The first cycle of blocks is a warm-up and is not counted. Readers print one JSON line with
 //! their raw latencies at exit; the bench merges them into [`LatencyHistogram`]s. `--load` measures
@@ -410,7 +411,7 @@ fn run_case(case: &Case, args: &Args, sched: Schedule) -> Result<CaseResult, Str
     let run_id = format!("bdl-{}-{}-{}", std::process::id(), case.n, case.index);
     Domain::remove_files(&run_id);
     let _files = DomainFiles(run_id.clone());
-    let domain = Domain::new(&run_id, case.readers, false).map_err(|e| e.to_string())?;
+    let domain = Domain::new(&run_id, case.n, false).map_err(|e| e.to_string())?;
     let node = domain.node("plant").map_err(|e| e.to_string())?;
     let tx = domain.state_tx(&node).map_err(|e| e.to_string())?;
     let sem = match sched.has_sem() {

@@ -12,8 +12,8 @@ use encircle_runtime::timing::{LatencyHistogram, LatencySummary};
 use super::sem::SemTx;
 use super::sys::{minor_faults, send_packet, thread_cpu_ns};
 use super::{
-    wire_len, Case, CaseResult, Mode, Packet, ReaderReport, Row, Schedule, SplitSummary, HEADER, KEPT_GAPS,
-    MODES, NMODES, PERIOD_NS,
+    wire_len, Case, CaseResult, Mode, Packet, ReaderReport, Row, Schedule, SplitSummary, HEADER,
+    KEPT_GAPS, MODES, NMODES, PERIOD_NS,
 };
 
 /// The plant's side: its own state, the UDS send buffer, the ports and the histograms. Everything
@@ -156,10 +156,7 @@ impl<'a> Plant<'a> {
         match (sem, self.sem) {
             (true, Some(tx)) => tx.publish(head, n, entry)?,
             (true, None) => return Err("the semaphore service is not open".into()),
-            (false, _) => self
-                .tx
-                .publish(head, n, entry)
-                .map_err(|e| e.to_string())?,
+            (false, _) => self.tx.publish(head, n, entry).map_err(|e| e.to_string())?,
         }
         let returned = monotonic_ns();
         Ok(PublishSplit {

@@ -17,8 +17,8 @@ use super::sys::{
     recv_packet, rusage_ns, set_timer_slack_ns, thread_cpu_ns, uds_connect, Received,
 };
 use super::{
-    wire_len, Mode, Packet, Pause, ReaderArgs, ReaderReport, Schedule, HEADER, KEPT_GAPS, MAX_TIMEOUTS,
-    PERIOD_NS, RX_TIMEOUT,
+    wire_len, Mode, Packet, Pause, ReaderArgs, ReaderReport, Schedule, HEADER, KEPT_GAPS,
+    MAX_TIMEOUTS, PERIOD_NS, RX_TIMEOUT,
 };
 
 /// A reader's timer slack: a sleep to an absolute time wakes within this of it (the default,
@@ -56,7 +56,7 @@ pub fn reader_main(args: ReaderArgs) -> ExitCode {
 
 fn run_reader(a: &ReaderArgs) -> Result<ReaderReport, String> {
     set_timer_slack_ns(TIMER_SLACK_NS);
-    let domain = Domain::new(&a.domain, a.readers, false).map_err(|e| e.to_string())?;
+    let domain = Domain::new(&a.domain, a.n, false).map_err(|e| e.to_string())?;
     let node = domain
         .node(&format!("reader-{}", a.index))
         .map_err(|e| e.to_string())?;
@@ -194,7 +194,10 @@ impl Reader {
         }
         let hi = self.hi.min(s.n as usize);
         let lo = self.lo.min(hi);
-        let sum: f64 = uavs[lo..hi.min(uavs.len())].iter().map(|u| u.x + u.y + u.vx + u.vy).sum();
+        let sum: f64 = uavs[lo..hi.min(uavs.len())]
+            .iter()
+            .map(|u| u.x + u.y + u.vx + u.vy)
+            .sum();
         let now = monotonic_ns();
         self.sink += std::hint::black_box(sum);
         let cpu = thread_cpu_ns();

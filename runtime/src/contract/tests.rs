@@ -182,7 +182,10 @@ fn the_json_has_the_documented_keys() {
     assert_eq!(state["payload"], "UavState");
     assert_eq!(state["slice_len"], 3);
     assert_eq!(state["user_header_payload"], "StateHeader");
-    assert_eq!(state["user_header"]["type_name"], "encircle::msg::StateHeader::v1");
+    assert_eq!(
+        state["user_header"]["type_name"],
+        "encircle::msg::StateHeader::v1"
+    );
     assert!(json["services"][2]["slice_len"].is_null());
     assert_eq!(json["services"][2]["user_header"]["size"], 0);
     assert_eq!(state["safe_overflow"], false);

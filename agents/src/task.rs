@@ -207,8 +207,7 @@ pub fn run(
     } else {
         threads
     };
-    let realtime = scenario.timing.mode == Mode::Realtime;
-    let mut wake = PollWake::new(&scenario.timing.realtime, scenario.tick_ns(), realtime);
+    let mut wake = wake_policy(scenario, team);
     // The stamps of the sample handled last, from the handler to the policy before each wait.
     let stamps = Cell::new(None);
     let end = pool::scoped(&mut seats, threads, |pool| {
@@ -241,6 +240,19 @@ pub fn run(
         tracing::info!(agent = %team, "termination requested");
     }
     Ok(report)
+}
+
+/// How the agent waits for its samples (`timing.realtime.wake`), its timers made precise if it
+/// polls.
+fn wake_policy(scenario: &Scenario, team: &Team) -> PollWake {
+    let realtime = scenario.timing.mode == Mode::Realtime;
+    let wake = PollWake::new(&scenario.timing.realtime, scenario.tick_ns(), realtime);
+    if wake.polls() {
+        if let Err(e) = encircle_runtime::rt::precise_timers() {
+            tracing::warn!(agent = %team, "wake = \"poll\" without precise timers: {e}");
+        }
+    }
+    wake
 }
 
 /// The ports of an agent process, all created before the first deadline.

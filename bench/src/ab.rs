@@ -70,8 +70,8 @@ pub fn main(args: Args) -> ExitCode {
             match run_once(bin, &dir, &args, round, label) {
                 Ok(f) => {
                     print!("{label:<9} {round:>5}");
-                    f.iter().for_each(|v| print!(" {v:>10.1}"));
-                    println!();
+                    f[..6].iter().for_each(|v| print!(" {v:>10.1}"));
+                    println!(" {:>10.3}", f[6]);
                     all[k].push(f);
                 }
                 Err(e) => {
@@ -94,7 +94,7 @@ fn print_medians(all: &[Vec<[f64; 7]>; 2]) {
     for (c, name) in COLUMNS.iter().enumerate() {
         let (a, b) = (med(0, c), med(1, c));
         println!(
-            "  {name:<10} baseline {a:>10.1}  this {b:>10.1}  ratio {:.2}×",
+            "  {name:<10} baseline {a:>10.3}  this {b:>10.3}  ratio {:.2}×",
             a / b
         );
     }

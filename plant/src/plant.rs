@@ -671,6 +671,21 @@ impl Vehicles {
     }
 }
 
+/// The header of the sample of tick `k` at sim time `t_ns`, with the plant's wake-up and ideal
+/// times (`n` is the publish's).
+fn header(v: &Vehicles, k: u64, t_ns: u64, times: (u64, u64), run_flags: u32) -> StateHeader {
+    let (wake_ns, ideal_ns) = times;
+    StateHeader {
+        tick: k,
+        t_ns,
+        wake_ns,
+        ideal_ns,
+        run_flags,
+        target: v.target_state(),
+        ..StateHeader::default()
+    }
+}
+
 /// Runs the plant of `scenario` in `domain` until the end of the scenario or a shutdown.
 pub fn run(
     scenario: &Scenario,
@@ -704,15 +719,7 @@ pub fn run(
     let tick_ns = scenario.tick_ns();
     let mode_flag = if lockstep { run_flags::LOCKSTEP } else { 0 };
     let publish = |v: &mut Vehicles, k: u64, wake_ns: u64, ideal_ns: u64, flags: u32| {
-        let head = StateHeader {
-            tick: k,
-            t_ns: k * tick_ns,
-            wake_ns,
-            ideal_ns,
-            run_flags: mode_flag | flags,
-            target: v.target_state(),
-            ..StateHeader::default()
-        };
+        let head = header(v, k, k * tick_ns, (wake_ns, ideal_ns), mode_flag | flags);
         state_tx.publish(head, v.len(), |i| v.entry(i))
     };
 

@@ -49,6 +49,20 @@ pub fn apply(opts: &RealtimeOptions) -> Vec<String> {
     refused
 }
 
+/// Timer slack of the calling thread, ns: how late the kernel may fire its timers to batch them.
+const PRECISE_SLACK_NS: libc::c_ulong = 1_000;
+
+/// Lets the calling thread's sleeps end on time: a timer slack of 1 µs instead of the default
+/// 50 µs, for a reader that sleeps to just before a sample and naps between polls
+/// (`timing.realtime.wake = "poll"`). Threads it starts inherit it. A refusal is returned.
+pub fn precise_timers() -> Result<(), String> {
+    // SAFETY: PR_SET_TIMERSLACK takes a value and no pointer.
+    if unsafe { libc::prctl(libc::PR_SET_TIMERSLACK, PRECISE_SLACK_NS, 0, 0, 0) } != 0 {
+        return Err(format!("timer slack (prctl: {})", errno()));
+    }
+    Ok(())
+}
+
 /// Applies `opts` and logs one warning for whatever was refused.
 pub fn apply_or_warn(who: &str, opts: &RealtimeOptions) {
     let refused = apply(opts);
@@ -63,6 +77,17 @@ pub fn apply_or_warn(who: &str, opts: &RealtimeOptions) {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_thread_may_ask_for_precise_timers() {
+        // On a thread of its own: the slack is per thread, and the test harness's stays as is.
+        let slack = std::thread::spawn(|| {
+            precise_timers().unwrap();
+            // SAFETY: PR_GET_TIMERSLACK takes no argument and returns the slack.
+            unsafe { libc::prctl(libc::PR_GET_TIMERSLACK, 0, 0, 0, 0) }
+        });
+        assert_eq!(slack.join().unwrap() as libc::c_ulong, PRECISE_SLACK_NS);
+    }
 
     #[test]
     fn nothing_requested_nothing_refused() {

@@ -316,8 +316,8 @@ impl Default for RealtimeOptions {
             lock_memory: false,
             cpu: Vec::new(),
             wake: Wake::Event,
-            wake_lead_us: 50,
-            wake_poll_us: 300,
+            wake_lead_us: 30,
+            wake_poll_us: 1_000,
         }
     }
 }
@@ -2114,6 +2114,23 @@ mod tests {
         assert_eq!(e.key.as_deref(), Some("swarm.n"));
         assert_eq!(e.line, Some(3));
         assert!(e.to_string().contains("1..=1024"), "{e}");
+    }
+
+    #[test]
+    fn a_reader_may_poll_only_a_bounded_while_and_wakes_by_a_known_name() {
+        let mut src = ScenarioSource::builtin();
+        src.set("timing.realtime.wake_poll_us=5000").unwrap();
+        let e = src.load().unwrap_err();
+        assert_eq!(e.kind, ScenarioErrorKind::Range);
+        assert_eq!(e.key.as_deref(), Some("timing.realtime.wake_poll_us"));
+        assert!(e.to_string().contains("0..=2000"), "{e}");
+        let mut src = ScenarioSource::builtin();
+        src.set("timing.realtime.wake=spin").unwrap();
+        let e = src.load().unwrap_err();
+        assert!(e.to_string().contains("timing.realtime.wake"), "{e}");
+        let mut src = ScenarioSource::builtin();
+        src.set("timing.realtime.wake=poll").unwrap();
+        assert_eq!(src.load().unwrap().timing.realtime.wake, Wake::Poll);
     }
 
     #[test]

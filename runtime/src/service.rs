@@ -29,7 +29,7 @@ use iceoryx2::sample::Sample;
 use iceoryx2::service::builder::publish_subscribe::Builder as PubSubBuilder;
 use iceoryx2::service::port_factory::event::PortFactory as EventFactory;
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
-use iceoryx2::waitset::WaitSetRunResult;
+use iceoryx2::waitset::{WaitSetAttachmentId, WaitSetGuard, WaitSetRunResult};
 
 use iceoryx2::service::static_config::StaticConfig;
 
@@ -1491,25 +1491,7 @@ pub fn react_with(
             .wait_and_process_once_with_timeout(
                 |id| {
                     woke = true;
-                    for (i, g) in guards.iter().enumerate() {
-                        if id.has_event_from(g) {
-                            let _ = sources[i].listener.try_wait(|act| {
-                                if !stop
-                                    && on_wake(Wake::Event {
-                                        source: i,
-                                        id: act.id.as_value(),
-                                    }) == Flow::Stop
-                                {
-                                    stop = true;
-                                }
-                            });
-                        } else if id.has_missed_deadline(g)
-                            && !stop
-                            && on_wake(Wake::MissedDeadline { source: i }) == Flow::Stop
-                        {
-                            stop = true;
-                        }
-                    }
+                    stop = dispatch(&id, sources, &guards, stop, &mut on_wake);
                     if stop {
                         CallbackProgression::Stop
                     } else {
@@ -1529,6 +1511,36 @@ pub fn react_with(
             return Ok(ReactEnd::Stopped);
         }
     }
+}
+
+/// Hands what attachment `id` reports to `on_wake`: every event of its listener, or its missed
+/// deadline. Returns whether the loop stops (`stop` already, or `on_wake` said so).
+fn dispatch(
+    id: &WaitSetAttachmentId<Svc>,
+    sources: &[Source<'_>],
+    guards: &[WaitSetGuard<'_, '_, Svc>],
+    mut stop: bool,
+    on_wake: &mut impl FnMut(Wake) -> Flow,
+) -> bool {
+    for (i, g) in guards.iter().enumerate() {
+        if id.has_event_from(g) {
+            let _ = sources[i].listener.try_wait(|act| {
+                let wake = Wake::Event {
+                    source: i,
+                    id: act.id.as_value(),
+                };
+                if !stop && on_wake(wake) == Flow::Stop {
+                    stop = true;
+                }
+            });
+        } else if id.has_missed_deadline(g)
+            && !stop
+            && on_wake(Wake::MissedDeadline { source: i }) == Flow::Stop
+        {
+            stop = true;
+        }
+    }
+    stop
 }
 
 /// Whether SIGINT or SIGTERM has arrived (iceoryx2's signal handler records them).

@@ -13,6 +13,9 @@ use crate::clock::{monotonic_ns, Clock, MonotonicClock};
 use crate::scenario::{RealtimeOptions, Wake as WakeMode};
 use crate::service::StateRx;
 
+/// The pause between two polls for a sample (with the timer slack of `rt::precise_timers`).
+const POLL_NAP: std::time::Duration = std::time::Duration::from_micros(10);
+
 /// Samples whose publish offset the schedule keeps.
 const WINDOW: usize = 32;
 /// The rank of the offset the schedule expects, in the sorted window: a low quantile (1/4), so
@@ -135,7 +138,10 @@ impl PollWake {
                 self.missed += 1;
                 return false;
             }
-            std::thread::yield_now();
+            // A nap, not a yield: a reader that stays runnable can keep the plant itself off a
+            // core (`encircle-bench delivery --pause`: naps won 23 of 24 figures against the
+            // socket, yields 21, at a tail that yields lose at small N).
+            std::thread::sleep(POLL_NAP);
         }
         self.found += 1;
         true

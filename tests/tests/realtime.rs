@@ -212,3 +212,28 @@ fn a_child_that_dies_is_reported_and_the_run_goes_on() {
         "the others fly on"
     );
 }
+
+/// `timing.realtime.wake = "poll"`: the agents sleep to just before each sample and poll for it;
+/// the run flies and records as with the default event wake-ups.
+#[test]
+fn a_realtime_run_whose_agents_poll_for_their_samples_flies_as_usual() {
+    let _guard = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let extra = ["--set", "timing.realtime.wake=poll"];
+    let TestRun {
+        scratch: _scratch,
+        record,
+        id,
+        run,
+    } = start_run("rtpoll", "realtime", "3", &extra);
+    let out = run.finish(Duration::from_secs(60));
+    assert!(out.status.success(), "{}", text(&out));
+    assert_eq!(shm_files(&id), 0, "the run's shared memory is removed");
+    let data = read_record(&record);
+    for (i, s) in data.states.iter().enumerate() {
+        assert!(s.len() >= 290, "UAV {i}: {} states", s.len());
+        assert_eq!(s.last().unwrap().tick, 300);
+    }
+    for (i, sp) in data.setpoints.iter().enumerate() {
+        assert!(sp.len() >= 250, "UAV {i}: {} setpoints", sp.len());
+    }
+}

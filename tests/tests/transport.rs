@@ -3,8 +3,11 @@
 
 use std::time::Duration;
 
+use encircle_runtime::clock::{monotonic_ns, Clock, MonotonicClock};
 use encircle_runtime::msg::{flags, StateHeader, UavState};
+use encircle_runtime::scenario::{RealtimeOptions, Wake};
 use encircle_runtime::service::{Domain, AGENT_BUFFER};
+use encircle_runtime::wake::PollWake;
 use encircle_tests::unique_run_id;
 
 /// Removes the run's files even when an assertion fails.
@@ -121,4 +124,62 @@ fn a_state_sample_carries_exactly_the_swarms_entries() {
     drop(sample);
     // More entries than the run's N do not fit the service's samples: an error, not a panic.
     assert!(tx.publish(head, n + 1, entry).is_err());
+}
+
+/// `wake = "poll"` over a real service: a plant publishing on a 10 ms schedule (each sample
+/// 200 µs after its ideal time), and a reader that learns the schedule and then finds the
+/// samples by sleeping to them and polling, instead of blocking on the event.
+#[test]
+fn a_reader_that_learned_the_schedule_finds_the_samples_by_polling() {
+    const T: u64 = 10_000_000;
+    const TICKS: u64 = 80;
+    let id = unique_run_id("pollwake");
+    let _files = Files(id.clone());
+    let domain = Domain::new(&id, 1, false).expect("domain");
+    let node = domain.node("test").expect("node");
+    let rx = domain.state_rx(&node, AGENT_BUFFER).expect("state rx");
+    let opts = RealtimeOptions {
+        wake: Wake::Poll,
+        // A wide window: the test is about finding samples, not about a machine's latency.
+        wake_lead_us: 2_000,
+        wake_poll_us: 2_000,
+        ..RealtimeOptions::default()
+    };
+    let mut wake = PollWake::new(&opts, T, true);
+    let epoch = monotonic_ns() + 20_000_000;
+    let plant = std::thread::spawn(move || {
+        let domain = Domain::new(&id, 1, false).expect("domain");
+        let node = domain.node("plant").expect("node");
+        let tx = domain.state_tx(&node).expect("state tx");
+        for k in 0..TICKS {
+            let ideal_ns = epoch + k * T;
+            MonotonicClock::default().sleep_until(ideal_ns + 200_000);
+            let head = StateHeader {
+                tick: k,
+                ideal_ns,
+                ..StateHeader::default()
+            };
+            tx.publish(head, 1, |_| UavState::default())
+                .expect("publish");
+        }
+    });
+    let (mut read, mut stamps) = (0, None);
+    while read < TICKS {
+        if !wake.before_wait(stamps.take(), &rx) {
+            let _ = rx.listener().timed_wait(|_| {}, Duration::from_millis(100));
+        }
+        while let Some(s) = rx.receive().expect("receive") {
+            let h = s.user_header();
+            stamps = Some((h.ideal_ns, h.publish_ns));
+            read = h.tick + 1;
+        }
+    }
+    plant.join().unwrap();
+    // The first 32 samples teach the schedule; most of the rest are found by polling.
+    assert!(
+        wake.found >= (TICKS - 32) / 2,
+        "found {} missed {}",
+        wake.found,
+        wake.missed
+    );
 }

@@ -1030,11 +1030,14 @@ fn message_publisher<T: std::fmt::Debug + ZeroCopySend>(
         })
 }
 
-/// A publish-subscribe builder with the contract's creation parameters `p`.
-fn with_params<P: fmt::Debug + ?Sized + IceoryxSend, H: fmt::Debug + ZeroCopySend>(
-    b: PubSubBuilder<P, H, Svc>,
-    p: &PubSubParams,
-) -> PubSubBuilder<P, H, Svc> {
+/// A publish-subscribe builder with the contract's creation parameters `p`, for a service of any
+/// iceoryx2 service type (the delivery bench's own as well).
+pub fn with_params<S, P, H>(b: PubSubBuilder<P, H, S>, p: &PubSubParams) -> PubSubBuilder<P, H, S>
+where
+    S: iceoryx2::service::Service,
+    P: fmt::Debug + ?Sized + IceoryxSend,
+    H: fmt::Debug + ZeroCopySend,
+{
     b.max_publishers(p.max_publishers)
         .max_subscribers(p.max_subscribers)
         .max_nodes(p.max_nodes)

@@ -14,7 +14,7 @@ use iceoryx2_cal::*;
 use encircle_runtime::clock::monotonic_ns;
 use encircle_runtime::contract::service_name;
 use encircle_runtime::msg::{StateHeader, UavState};
-use encircle_runtime::service::{Domain, AGENT_BUFFER};
+use encircle_runtime::service::{with_params, Domain, AGENT_BUFFER};
 use iceoryx2::port::listener::{Listener, ListenerWaitError};
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
@@ -79,17 +79,11 @@ impl SemServices {
         let service = ServiceName::new(&name).map_err(|e| format!("{name}: {e:?}"))?;
         let shape = domain.shape();
         let (p, e) = (shape.state().params, shape.state_event().params);
-        let pubsub = node
+        let builder = node
             .service_builder(&service)
             .publish_subscribe::<[UavState]>()
-            .user_header::<StateHeader>()
-            .max_publishers(p.max_publishers)
-            .max_subscribers(p.max_subscribers)
-            .max_nodes(p.max_nodes)
-            .subscriber_max_buffer_size(p.subscriber_max_buffer_size)
-            .subscriber_max_borrowed_samples(p.subscriber_max_borrowed_samples)
-            .history_size(p.history_size)
-            .enable_safe_overflow(p.safe_overflow)
+            .user_header::<StateHeader>();
+        let pubsub = with_params(builder, &p)
             .open_or_create()
             .map_err(|err| format!("{name} (publish-subscribe): {err:?}"))?;
         let event = node

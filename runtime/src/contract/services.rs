@@ -342,18 +342,8 @@ impl<T: Payload> PubSubSpec<T> {
     }
 
     fn entry(self, run_id: &str, count: usize) -> ServiceEntry {
-        ServiceEntry {
-            name: service_name(run_id, &self.suffix),
-            kind: ServiceKind::PublishSubscribe {
-                payload: T::NAME,
-                type_name: <T as Payload>::type_name(),
-                slice_len: None,
-                user_header: TypeInfo::no_header(),
-                user_header_payload: None,
-                params: self.params,
-            },
-            count,
-        }
+        let name = service_name(run_id, &self.suffix);
+        pubsub_entry::<T>(name, None, None, self.params, count)
     }
 }
 
@@ -369,18 +359,32 @@ impl<T: Payload, H: Payload> PubSubSpec<[T], H> {
     }
 
     fn entry(self, run_id: &str, count: usize) -> ServiceEntry {
-        ServiceEntry {
-            name: service_name(run_id, &self.suffix),
-            kind: ServiceKind::PublishSubscribe {
-                payload: T::NAME,
-                type_name: <T as Payload>::type_name(),
-                slice_len: self.slice_len,
-                user_header: TypeInfo::of::<H>(),
-                user_header_payload: Some(H::NAME),
-                params: self.params,
-            },
-            count,
-        }
+        let name = service_name(run_id, &self.suffix);
+        let header = Some((TypeInfo::of::<H>(), H::NAME));
+        pubsub_entry::<T>(name, self.slice_len, header, self.params, count)
+    }
+}
+
+/// The entry of a publish-subscribe service of payload `T` (or a slice of `slice_len` of them)
+/// under `header` (its type and name; none for `()`).
+fn pubsub_entry<T: Payload>(
+    name: String,
+    slice_len: Option<usize>,
+    header: Option<(TypeInfo, &'static str)>,
+    params: PubSubParams,
+    count: usize,
+) -> ServiceEntry {
+    ServiceEntry {
+        name,
+        kind: ServiceKind::PublishSubscribe {
+            payload: T::NAME,
+            type_name: <T as Payload>::type_name(),
+            slice_len,
+            user_header: header.map_or_else(TypeInfo::no_header, |h| h.0),
+            user_header_payload: header.map(|h| h.1),
+            params,
+        },
+        count,
     }
 }
 

@@ -48,7 +48,7 @@
 #define ENCIRCLE_UAV_REMOVED UINT32_C(32)
 #define ENCIRCLE_UAV_NEAR_MISS UINT32_C(64)
 
-/* run: bits of SwarmState.run_flags (msg::run_flags). */
+/* run: bits of StateHeader.run_flags (msg::run_flags). */
 #define ENCIRCLE_RUN_END UINT32_C(1)
 #define ENCIRCLE_RUN_LOCKSTEP UINT32_C(2)
 #define ENCIRCLE_RUN_WAITING UINT32_C(4)

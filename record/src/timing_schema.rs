@@ -74,4 +74,7 @@ pub(crate) struct TimingSummary {
     inner_releases: u64,
     inner_misses: u64,
     dropped_setpoints: u64,
+    /// releases due in ticks the monitor never saw: undecided
+    unseen_mpc_releases: u64,
+    unseen_inner_releases: u64,
 }

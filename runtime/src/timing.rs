@@ -397,6 +397,12 @@ pub struct TimingSummary {
     /// Setpoints the plant dropped on purpose, over all agents.
     #[serde(default)]
     pub dropped_setpoints: u64,
+    /// Releases that were due in ticks the monitor never saw (`plant.unseen_ticks`), over all
+    /// agents: neither met nor missed, but not decided, which `--check` fails on.
+    #[serde(default)]
+    pub unseen_mpc_releases: u64,
+    #[serde(default)]
+    pub unseen_inner_releases: u64,
 }
 
 /// The deadline bookkeeping of a run (docs/ARCHITECTURE.md §3), decided from the plant's own
@@ -432,6 +438,9 @@ pub struct DeadlineBook {
     pub overruns: u64,
     pub ticks: u64,
     pub unseen_ticks: u64,
+    /// Releases due in the unseen ticks, over all agents.
+    pub unseen_mpc_releases: u64,
+    pub unseen_inner_releases: u64,
     last_tick: Option<u64>,
     /// The plant's publish time of the last sample.
     last_publish_ns: u64,
@@ -464,6 +473,8 @@ impl DeadlineBook {
             overruns: 0,
             ticks: 0,
             unseen_ticks: 0,
+            unseen_mpc_releases: 0,
+            unseen_inner_releases: 0,
             last_tick: None,
             last_publish_ns: 0,
         }
@@ -491,8 +502,8 @@ impl DeadlineBook {
             }
         }
         let contiguous = self.last_tick.is_some_and(|t| j == t + 1);
-        if let Some(t) = self.last_tick {
-            self.unseen_ticks += j.saturating_sub(t + 1);
+        if let Some(t) = self.last_tick.filter(|t| j > t + 1) {
+            self.count_unseen(t + 1, j - 1);
         }
         self.last_tick = Some(j);
         let mut sample = Sample {
@@ -512,6 +523,16 @@ impl DeadlineBook {
         self.last_publish_ns = s.publish_ns;
         self.ticks += 1;
         sample
+    }
+
+    /// Ticks `first..=last` were published but never seen: every agent had an inner release in
+    /// each, and an MPC release in each on the control grid.
+    fn count_unseen(&mut self, first: u64, last: u64) {
+        let agents = self.agents.len() as u64;
+        let control = control_ticks(first, last, self.ticks_per_control);
+        self.unseen_ticks += last - first + 1;
+        self.unseen_inner_releases += (last - first + 1) * agents;
+        self.unseen_mpc_releases += control * agents;
     }
 
     /// The round trip of setpoint `sp` received at `recv_ns` (state publish → receipt, on the
@@ -594,6 +615,8 @@ impl DeadlineBook {
             inner_releases: agents.iter().map(|a| a.inner.releases).sum(),
             inner_misses: agents.iter().map(|a| a.inner.misses).sum(),
             dropped_setpoints: agents.iter().map(|a| a.dropped_setpoints).sum(),
+            unseen_mpc_releases: self.unseen_mpc_releases,
+            unseen_inner_releases: self.unseen_inner_releases,
             agents,
             plant: PlantTimingSummary {
                 ticks: self.ticks,
@@ -603,6 +626,12 @@ impl DeadlineBook {
             },
         }
     }
+}
+
+/// The ticks in `first..=last` on the control grid (multiples of `per_control`).
+fn control_ticks(first: u64, last: u64, per_control: u64) -> u64 {
+    let upto = |t: u64| t / per_control + 1; // multiples in 0..=t
+    upto(last) - if first == 0 { 0 } else { upto(first - 1) }
 }
 
 /// The contract a `--check` holds a run to.
@@ -679,6 +708,16 @@ impl TimingSummary {
             }
         }
         let p = &self.plant;
+        if p.unseen_ticks > 0 {
+            out.push(format!(
+                "monitor: {} of {} plant ticks were never seen, so {} MPC and {} inner-loop \
+                 releases due in them are undecided (the monitor fell behind or lost samples)",
+                p.unseen_ticks,
+                p.ticks + p.unseen_ticks,
+                self.unseen_mpc_releases,
+                self.unseen_inner_releases
+            ));
+        }
         let allowed = (contract.max_plant_overrun_rate * p.ticks as f64).floor() as u64;
         if p.overruns > allowed {
             let (mpc, inner) = self.agents.iter().fold((0, 0), |(m, i), a| {
@@ -914,6 +953,32 @@ mod tests {
             "release 0 is held by tick 2, within D"
         );
         assert_eq!(t.plant.unseen_ticks, 2);
+        assert_eq!((t.unseen_inner_releases, t.unseen_mpc_releases), (2, 0));
+    }
+
+    #[test]
+    fn releases_due_in_unseen_ticks_are_counted_and_fail_the_check() {
+        // Two agents, a control tick every 10: ticks 8..=21 are never seen, with the control
+        // ticks 10 and 20 among them.
+        let mut book = DeadlineBook::new(2, 10, 10, 10_000_000);
+        let none = [(NO_SETPOINT, NO_SETPOINT); 2];
+        book.on_state(&state(7, &none), |_| {});
+        book.on_state(&state(22, &none), |_| {});
+        let t = book.summary();
+        assert_eq!(t.plant.unseen_ticks, 14);
+        assert_eq!(t.unseen_inner_releases, 28);
+        assert_eq!(t.unseen_mpc_releases, 4);
+        let v = t.violations(&Contract::default(), 0.01);
+        let unseen = v.iter().find(|l| l.starts_with("monitor:"));
+        assert!(
+            unseen.is_some_and(|l| l.contains("14 of 16 plant ticks were never seen")
+                && l.contains("4 MPC and 28 inner-loop releases")),
+            "{v:?}"
+        );
+        assert_eq!(control_ticks(0, 0, 10), 1);
+        assert_eq!(control_ticks(1, 9, 10), 0);
+        assert_eq!(control_ticks(10, 10, 10), 1);
+        assert_eq!(control_ticks(9, 31, 10), 3);
     }
 
     #[test]

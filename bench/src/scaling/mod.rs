@@ -6,7 +6,11 @@
 //! takes the CPU time of that whole process tree from `getrusage(RUSAGE_CHILDREN)` (the launcher
 //! waits for its children, so their time is included) and the deadline figures from the run's
 //! summary. The fit uses the runs that left CPU to spare (below 90 % of the machine); the largest N
-//! that met every MPC deadline is printed with it.
+//! that met every MPC deadline is printed with it: a run counts only if the monitor saw every
+//! tick, since a release in an unseen tick is neither met nor missed. The CPU of each component
+//! (the plant, the agent hosts, the monitor) is read from `/proc` while the run goes ([`cpu`]).
+
+mod cpu;
 
 use std::path::PathBuf;
 use std::process::{Command, ExitCode, Stdio};
@@ -34,6 +38,10 @@ struct Point {
     mpc: (u64, u64),
     inner: (u64, u64),
     lost: u64,
+    /// MPC releases due in the ticks the monitor never saw.
+    unseen_mpc: u64,
+    /// CPU ms per period by component: (role, processes, ms).
+    components: Vec<(String, usize, f64)>,
 }
 
 fn children_cpu_s() -> f64 {
@@ -54,7 +62,7 @@ fn run_one(
     let dir = std::env::temp_dir().join(format!("encircle-scaling-{}-{n}", std::process::id()));
     std::fs::create_dir_all(&dir).map_err(|e| e.to_string())?;
     let before = children_cpu_s();
-    let out = Command::new(exe)
+    let mut child = Command::new(exe)
         .arg("run")
         .arg(scenario)
         .args([
@@ -68,22 +76,36 @@ fn run_one(
         .args(["--duration", &args.seconds.to_string(), "--record"])
         .arg(dir.join("run.mcap"))
         .stdin(Stdio::null())
+        .stdout(Stdio::piped())
         .stderr(Stdio::null())
-        .output()
+        .spawn()
         .map_err(|e| format!("cannot start encircle run: {e}"))?;
+    let mut stdout = child.stdout.take().expect("piped");
+    let reader = std::thread::spawn(move || {
+        let mut buf = Vec::new();
+        let _ = std::io::Read::read_to_end(&mut stdout, &mut buf);
+        buf
+    });
+    let mut parts = cpu::ChildCpu::default();
+    let status = parts.follow(&mut child).map_err(|e| e.to_string())?;
+    let stdout = reader.join().unwrap_or_default();
     let cpu = children_cpu_s() - before;
     let _ = std::fs::remove_dir_all(&dir);
-    let v: serde_json::Value = serde_json::from_slice(&out.stdout)
-        .map_err(|e| format!("N = {n}: no summary ({e}); exit {:?}", out.status.code()))?;
+    let v: serde_json::Value = serde_json::from_slice(&stdout)
+        .map_err(|e| format!("N = {n}: no summary ({e}); exit {:?}", status.code()))?;
     let t = &v["timing"];
     let u = |x: &serde_json::Value| x.as_u64().unwrap_or(0);
-    let dt = 0.1;
+    let periods = args.seconds / 0.1;
     Ok(Point {
         n,
-        cpu_ms_per_period: cpu * 1e3 / (args.seconds / dt),
+        cpu_ms_per_period: cpu * 1e3 / periods,
         mpc: (u(&t["mpc_releases"]), u(&t["mpc_misses"])),
         inner: (u(&t["inner_releases"]), u(&t["inner_misses"])),
         lost: u(&v["lost_state_samples"]),
+        unseen_mpc: u(&t["unseen_mpc_releases"]),
+        components: (parts.by_role().into_iter())
+            .map(|(role, (count, s))| (role, count, s * 1e3 / periods))
+            .collect(),
     })
 }
 
@@ -111,33 +133,49 @@ pub fn main(args: Args) -> ExitCode {
         scenario.display()
     );
     println!(
-        "{:>6} {:>14} {:>16} {:>18} {:>7}",
-        "N", "CPU ms/period", "MPC rel / miss", "inner rel / miss", "lost"
+        "{:>6} {:>14} {:>16} {:>18} {:>7} {:>11}  CPU ms/period by component",
+        "N", "CPU ms/period", "MPC rel / miss", "inner rel / miss", "lost", "unseen MPC"
     );
     let mut points = Vec::new();
     for &n in &args.n {
         match run_one(&exe, &scenario, n, &args) {
             Ok(p) => {
-                println!(
-                    "{:>6} {:>14.2} {:>9} / {:<6} {:>10} / {:<7} {:>7}",
-                    p.n, p.cpu_ms_per_period, p.mpc.0, p.mpc.1, p.inner.0, p.inner.1, p.lost
-                );
+                print_point(&p);
                 points.push(p);
             }
             Err(e) => eprintln!("error: bench scaling: {e}"),
         }
     }
     print_fit(&points, cores, budget_ms);
-    match points
-        .iter()
-        .filter(|p| p.mpc.0 > 0 && p.mpc.1 == 0)
-        .map(|p| p.n)
-        .max()
-    {
-        Some(n) => println!("largest N with every MPC deadline met: {n}"),
-        None => println!("no run met every MPC deadline"),
+    match points.iter().filter(|p| met_all(p)).map(|p| p.n).max() {
+        Some(n) => println!("largest N with every MPC deadline met and every tick seen: {n}"),
+        None => println!("no run met every MPC deadline with every tick seen"),
     }
     ExitCode::SUCCESS
+}
+
+/// Whether a run met every MPC deadline that was due: some releases, no miss, and no release
+/// left undecided in a tick the monitor never saw.
+fn met_all(p: &Point) -> bool {
+    p.mpc.0 > 0 && p.mpc.1 == 0 && p.unseen_mpc == 0 && p.lost == 0
+}
+
+fn print_point(p: &Point) {
+    let parts: Vec<String> = (p.components.iter())
+        .map(|(role, count, ms)| format!("{role} ×{count} {ms:.2}"))
+        .collect();
+    println!(
+        "{:>6} {:>14.2} {:>9} / {:<6} {:>10} / {:<7} {:>7} {:>11}  {}",
+        p.n,
+        p.cpu_ms_per_period,
+        p.mpc.0,
+        p.mpc.1,
+        p.inner.0,
+        p.inner.1,
+        p.lost,
+        p.unseen_mpc,
+        parts.join(", ")
+    );
 }
 
 /// A least-squares line through the runs with CPU to spare (below 90 % of `budget_ms`), and the

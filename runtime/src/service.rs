@@ -58,7 +58,7 @@ type StateFactory = PubSubFactory<Svc, [UavState], StateHeader>;
 
 use crate::contract::{
     file_prefix, service_name, DomainFiles, EventSpec, Payload, PubSubParams, PubSubSpec, RunShape,
-    FAULT_BUFFER, LIFECYCLE_BUFFER,
+    TypeInfo, FAULT_BUFFER, LIFECYCLE_BUFFER,
 };
 pub use crate::contract::{AGENT_BUFFER, RECORDER_BUFFER};
 
@@ -325,14 +325,10 @@ impl Domain {
     ) -> Result<(String, PubSubFactory<Svc, T, ()>), TransportError> {
         let name = self.name(&spec.suffix)?;
         let builder = node.service_builder(&name).publish_subscribe::<T>();
+        let types = (spec.payload_type(), spec.header_type());
         let factory = with_params(builder, &spec.params)
             .open_or_create()
-            .map_err(|e| {
-                self.open_failure(&name, MessagingPattern::PublishSubscribe, &e, |existing| {
-                    let (payload, header) = (spec.payload_type(), spec.header_type());
-                    diagnose::pubsub_differences(existing, &spec.params, payload, header)
-                })
-            })?;
+            .map_err(|e| self.pubsub_failure(&name, &spec.params, types, &e))?;
         Ok((name.to_string(), factory))
     }
 
@@ -362,6 +358,20 @@ impl Domain {
     /// The error of a failed `open_or_create` of `name`: what differs between the service that
     /// exists and what this process asked for (`differences`), or iceoryx2's `raw` error when
     /// nothing does (or the service cannot be read).
+    /// Why publish-subscribe service `name` would not open with `params` and `types` (payload,
+    /// user header): [`Self::open_failure`] with the contract's differences.
+    fn pubsub_failure(
+        &self,
+        name: &ServiceName,
+        params: &PubSubParams,
+        types: (TypeInfo, TypeInfo),
+        raw: &dyn fmt::Debug,
+    ) -> TransportError {
+        self.open_failure(name, MessagingPattern::PublishSubscribe, raw, |existing| {
+            diagnose::pubsub_differences(existing, params, types.0, types.1)
+        })
+    }
+
     fn open_failure(
         &self,
         name: &ServiceName,
@@ -401,14 +411,10 @@ impl Domain {
             .service_builder(&name)
             .publish_subscribe::<[UavState]>()
             .user_header::<StateHeader>();
+        let types = (spec.payload_type(), spec.header_type());
         let factory = with_params(builder, &spec.params)
             .open_or_create()
-            .map_err(|e| {
-                self.open_failure(&name, MessagingPattern::PublishSubscribe, &e, |existing| {
-                    let (payload, header) = (spec.payload_type(), spec.header_type());
-                    diagnose::pubsub_differences(existing, &spec.params, payload, header)
-                })
-            })?;
+            .map_err(|e| self.pubsub_failure(&name, &spec.params, types, &e))?;
         Ok((name.to_string(), factory))
     }
 
@@ -449,15 +455,9 @@ impl Domain {
     pub fn check_services(&self) -> Vec<TransportError> {
         let s = self.shape;
         let state = s.state();
+        let state_types = (state.payload_type(), state.header_type());
         let mut problems = vec![
-            self.check(
-                &state.suffix,
-                MessagingPattern::PublishSubscribe,
-                |existing| {
-                    let (payload, header) = (state.payload_type(), state.header_type());
-                    diagnose::pubsub_differences(existing, &state.params, payload, header)
-                },
-            ),
+            self.check_types(&state.suffix, &state.params, state_types),
             self.check_event(&s.state_event()),
         ];
         problems.extend((0..s.n).map(|uav| self.check_pubsub(&s.setpoint(uav))));
@@ -471,14 +471,21 @@ impl Domain {
     }
 
     fn check_pubsub<T: Payload>(&self, spec: &PubSubSpec<T>) -> Option<TransportError> {
-        self.check(
-            &spec.suffix,
-            MessagingPattern::PublishSubscribe,
-            |existing| {
-                let (payload, header) = (spec.payload_type(), spec.header_type());
-                diagnose::pubsub_differences(existing, &spec.params, payload, header)
-            },
-        )
+        let types = (spec.payload_type(), spec.header_type());
+        self.check_types(&spec.suffix, &spec.params, types)
+    }
+
+    /// The problem with publish-subscribe service `suffix`, compared with `params` and `types`
+    /// (payload, user header), if any.
+    fn check_types(
+        &self,
+        suffix: &str,
+        params: &PubSubParams,
+        types: (TypeInfo, TypeInfo),
+    ) -> Option<TransportError> {
+        self.check(suffix, MessagingPattern::PublishSubscribe, |existing| {
+            diagnose::pubsub_differences(existing, params, types.0, types.1)
+        })
     }
 
     fn check_event(&self, spec: &EventSpec) -> Option<TransportError> {

@@ -16,7 +16,7 @@ use encircle_runtime::msg::{
     TargetState, UavState, NO_SETPOINT, NO_UAV,
 };
 use encircle_runtime::scenario::{Mode, ScenarioSource};
-use encircle_runtime::service::{Domain, RunNode, TransportError};
+use encircle_runtime::service::{with_params, Domain, RunNode, TransportError};
 use encircle_runtime::ZeroCopySend;
 use encircle_tests::{run_against, run_encircle, text, unique_run_id, workspace, Scratch};
 use iceoryx2::prelude::*;
@@ -336,16 +336,11 @@ fn another_builds_payload_is_named_with_its_size() {
     let raw = raw_node(&d);
     let p = RunShape::new(2, false, false).setpoint(0).params;
     let name = ServiceName::new(&format!("encircle/{}/setpoint/0", t.id)).unwrap();
-    let _old = raw
+    // The same parameters as the run's, only another payload.
+    let builder = raw
         .service_builder(&name)
-        .publish_subscribe::<OldSetpoint>()
-        .max_publishers(p.max_publishers)
-        .max_subscribers(p.max_subscribers)
-        .max_nodes(p.max_nodes)
-        .subscriber_max_buffer_size(p.subscriber_max_buffer_size)
-        .subscriber_max_borrowed_samples(p.subscriber_max_borrowed_samples)
-        .history_size(p.history_size)
-        .enable_safe_overflow(p.safe_overflow)
+        .publish_subscribe::<OldSetpoint>();
+    let _old = with_params(builder, &p)
         .create()
         .expect("the old build's service");
     let node: RunNode = d.node("agent-0").unwrap();

@@ -52,6 +52,11 @@ pub struct Book {
     taken: Vec<u64>,
     /// Per UAV, from the final state: 1 + the tick of the newest setpoint the plant took.
     owed: Vec<u64>,
+    /// Per UAV: the sequence number of the newest setpoint received.
+    last_seq: Vec<Option<u64>>,
+    /// Setpoints the agents sent that never reached the recorder: gaps in their sequence
+    /// numbers (a restarted agent counts from 0 again, which is not a gap).
+    lost_setpoints: u64,
     fallbacks: u64,
     failsafe_ticks: u64,
     /// Wall time of the first and of the newest state sample, ns.
@@ -111,6 +116,8 @@ impl Book {
             published: vec![(u64::MAX, 0); PUBLISH_RING],
             taken: vec![0; n],
             owed: vec![0; n],
+            last_seq: vec![None; n],
+            lost_setpoints: 0,
             fallbacks: 0,
             failsafe_ticks: 0,
             first_wall: None,
@@ -202,6 +209,7 @@ impl Book {
         }) {
             return None;
         }
+        self.count_gap(uav, sp.seq);
         if !sp.is_skip() {
             if let Some(seen) = self.taken.get_mut(uav) {
                 *seen = (*seen).max(sp.tick + 1);
@@ -331,6 +339,27 @@ impl Book {
         self.started() && !self.complete && now_ns.saturating_sub(self.last_wall) > ns
     }
 
+    /// Counts the setpoints of UAV `uav` sent between its previous one and sequence number `seq`.
+    fn count_gap(&mut self, uav: usize, seq: u64) {
+        if let Some(last) = self.last_seq.get_mut(uav) {
+            if let Some(l) = *last {
+                self.lost_setpoints += seq.saturating_sub(l + 1);
+            }
+            *last = Some(seq);
+        }
+    }
+
+    /// Setpoints that never reached the recorder: the gaps, and the last one the plant took of
+    /// each UAV if it has not arrived by the end.
+    pub fn lost_setpoints(&self) -> u64 {
+        let owed = if self.complete {
+            self.owed_setpoints() as u64
+        } else {
+            0
+        };
+        self.lost_setpoints + owed
+    }
+
     /// UAVs whose last setpoint taken by the plant has not been received yet.
     pub fn owed_setpoints(&self) -> usize {
         (0..self.n)
@@ -344,6 +373,12 @@ impl Book {
         let gaps_settle_s = gaps_settle(&results);
         let timing = self.deadlines.summary();
         let mut violations = timing.violations(&self.contract, self.tick_s);
+        let lost_setpoints = self.lost_setpoints();
+        if lost_setpoints > 0 {
+            violations.push(format!(
+                "monitor: {lost_setpoints} setpoints the agents sent were never received: the record lacks them"
+            ));
+        }
         let ran_s = (self.metrics.started()).map_or(0.0, |t0| self.metrics.last_t - t0);
         let warnings = silent_agents(&timing, ran_s, self.control_s);
         violations.extend(warnings.iter().cloned());
@@ -377,6 +412,7 @@ impl Book {
             response_time_mpc: self.mpc_all.summary(),
             solver_fallbacks: self.fallbacks,
             lost_state_samples: timing.plant.unseen_ticks,
+            lost_setpoints,
             failsafe_ticks: self.failsafe_ticks,
             plant_silences: self.plant_silences,
             timing,
@@ -612,11 +648,35 @@ mod tests {
         assert!((p50 / (MS / 5) as f64 - 1.0).abs() < 0.01, "{p50}");
         assert_eq!(s.solve_time.max_ns / 1000, MS / 1000);
         // UAV 1's misses break the default contract; UAV 0's plant-late one is the plant's.
+        // UAV 1's last setpoint taken never came: the record lacks it, which breaks it too.
         let v = &s.violations;
-        assert_eq!(v.len(), 2, "{v:?}");
-        assert!(v.iter().all(|v| v.starts_with("agent 1: 1 of")), "{v:?}");
+        assert_eq!(v.len(), 3, "{v:?}");
+        assert!(
+            v[..2].iter().all(|v| v.starts_with("agent 1: 1 of")),
+            "{v:?}"
+        );
         assert!(v[0].contains("MPC releases missed"), "{v:?}");
+        assert_eq!(s.lost_setpoints, 1);
+        assert!(v[2].starts_with("monitor: 1 setpoints the agents sent were never received"));
         assert_eq!(s.uavs.len(), 2);
+    }
+
+    #[test]
+    fn setpoints_missing_from_an_agents_sequence_are_counted_lost() {
+        let mut book = Book::new(&scenario(), "book", Contract::default());
+        let s = sample(0);
+        book.on_state(&s, s.publish_ns);
+        // UAV 0 sends 0, 1, 4 (2 and 3 lost), then restarts and counts from 0 again.
+        for seq in [0, 1, 4, 0, 1] {
+            let sp = Setpoint { seq, ..inner(0, 0) };
+            book.on_setpoint(0, &sp, s.publish_ns + MS);
+        }
+        assert_eq!(book.lost_setpoints(), 2);
+        let v = book.finish().violations;
+        assert!(
+            v.iter().any(|v| v.starts_with("monitor: 2 setpoints")),
+            "{v:?}"
+        );
     }
 
     #[test]

@@ -728,6 +728,10 @@ pub struct Summary {
     pub solver_fallbacks: u64,
     /// State samples the recorder did not see (realtime mode drops the oldest for a slow reader).
     pub lost_state_samples: u64,
+    /// Setpoints the agents sent that the recorder never received (gaps in their sequence
+    /// numbers, and a last setpoint the plant took that never arrived).
+    #[serde(default)]
+    pub lost_setpoints: u64,
     /// UAV-ticks spent in failsafe.
     pub failsafe_ticks: u64,
     /// Times the state did not arrive within 5 plant periods during the run.

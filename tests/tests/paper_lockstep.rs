@@ -51,11 +51,17 @@ fn default_scenario_converges_in_lockstep() {
         );
     }
     assert_eq!(data.target.len(), 24001);
+    let summary = data.summary.as_ref().expect("a /summary message");
     for (i, sp) in data.setpoints.iter().enumerate() {
+        let ticks: std::collections::BTreeSet<u64> = sp.iter().map(|s| s.0).collect();
+        let missing: Vec<u64> = (0..24000).filter(|k| !ticks.contains(k)).take(10).collect();
         assert_eq!(
             sp.len(),
             24000,
-            "UAV {i}: a setpoint for every tick but the last"
+            "UAV {i}: a setpoint for every tick but the last; missing ticks {missing:?}, \
+             the monitor counted {} lost; violations {:?}",
+            summary.lost_setpoints,
+            summary.violations
         );
         assert_eq!(
             sp.iter().filter(|s| s.1 == "mpc").count(),
@@ -69,8 +75,8 @@ fn default_scenario_converges_in_lockstep() {
     c.assert_paper_case(1e-3, 5e-3);
 
     // The recorder's own summary agrees with the independent reading.
-    let summary = data.summary.expect("a /summary message");
     assert!(summary.complete);
+    assert_eq!(summary.lost_setpoints, 0);
     for i in 0..3 {
         let u = &summary.uavs[i];
         let close = |a: Option<f64>, b: Option<f64>| (a.unwrap() - b.unwrap()).abs() < 0.011;

@@ -326,10 +326,10 @@ mod summary {
         for (line, _) in encircle_record::table::table(&s.timing, &[]) {
             println!("{line}");
         }
-        if s.lost_state_samples > 0 || s.failsafe_ticks > 0 {
+        if s.lost_state_samples > 0 || s.lost_setpoints > 0 || s.failsafe_ticks > 0 {
             println!(
-                "lost state samples: {}, UAV-ticks in failsafe: {}",
-                s.lost_state_samples, s.failsafe_ticks
+                "lost state samples: {}, lost setpoints: {}, UAV-ticks in failsafe: {}",
+                s.lost_state_samples, s.lost_setpoints, s.failsafe_ticks
             );
         }
         println!(

@@ -27,6 +27,9 @@ const END_GRACE: Duration = Duration::from_secs(1);
 /// The subscribers of the monitor's node.
 struct Ports {
     setpoints: SetpointRx,
+    /// Whether the setpoint subscribers were connected to the agents' publishers, which every
+    /// agent creates before it subscribes to the state, so all exist once a sample comes.
+    connected: std::cell::Cell<bool>,
     control: ControlRx,
     faults: FaultRx,
     lifecycle: LifecycleRx,
@@ -164,6 +167,13 @@ impl Ports {
     /// Each state, then the setpoints that arrived with it, so that most setpoints find the
     /// time of their tick (a later one falls back to tick × period, which is the same).
     fn drain(&self, sink: &mut Sink) -> Result<(), MonitorError> {
+        if !self.connected.get() {
+            // Before the first state is read, which lets a lockstep plant run past the 64
+            // setpoints a buffer holds: until its reader connects, iceoryx2 drops what
+            // overflows it (docs/ARCHITECTURE.md §2.3).
+            self.setpoints.connect()?;
+            self.connected.set(true);
+        }
         while let Some(sample) = self.state.receive()? {
             sink.sample(&sample, monotonic_ns())?;
             drop(sample);
@@ -266,6 +276,7 @@ pub(crate) fn run(
     let state = domain.state_rx(&node, RECORDER_BUFFER)?;
     let ports = Ports {
         setpoints,
+        connected: std::cell::Cell::new(false),
         control,
         faults,
         lifecycle,

@@ -109,7 +109,7 @@ fn run_once(exe: &Path, dir: &Path, seconds: f64, round: usize, v: Variant) -> O
         &format!("bench-fox-{}-{tag}", std::process::id()),
     ]);
     if v != Variant::Off {
-        cmd.args(["--foxglove", &format!("127.0.0.1:{port}")]);
+        cmd.arg(format!("--foxglove=127.0.0.1:{port}"));
     }
     let mut child = cmd
         .stdout(Stdio::null())

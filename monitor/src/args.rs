@@ -57,9 +57,11 @@ impl ContractArgs {
 #[derive(clap::Args, Debug, Clone, PartialEq)]
 pub struct LiveArgs {
     /// Serve the run live to Foxglove (its WebSocket protocol, plain ws://, no TLS) at ADDR
-    /// (default 127.0.0.1:8765): the record's channels and a 3D scene of the swarm. If ADDR
-    /// cannot be bound, the monitor says so and goes on without it.
-    #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = crate::watch::DEFAULT_ADDR)]
+    /// (`--foxglove=ADDR`; `--foxglove` alone is 127.0.0.1:8765): the record's channels and a
+    /// 3D scene of the swarm. If ADDR cannot be bound, the monitor says so and goes on without
+    /// it. The `=` is required so that `run --foxglove scenario.toml` reads the scenario as
+    /// the scenario, not as an address.
+    #[arg(long, value_name = "ADDR", num_args = 0..=1, require_equals = true, default_missing_value = crate::watch::DEFAULT_ADDR)]
     pub foxglove: Option<SocketAddr>,
 }
 
@@ -67,7 +69,7 @@ impl LiveArgs {
     /// The flags for a child's command line.
     pub fn argv(&self) -> Vec<String> {
         match self.foxglove {
-            Some(a) => vec!["--foxglove".into(), a.to_string()],
+            Some(a) => vec![format!("--foxglove={a}")],
             None => Vec::new(),
         }
     }
@@ -118,12 +120,12 @@ mod tests {
         assert!(Cli::parse_from(["x"]).live.argv().is_empty());
         let default = Cli::parse_from(["x", "--foxglove"]).live;
         assert_eq!(default.foxglove, Some("127.0.0.1:8765".parse().unwrap()));
-        let given = Cli::parse_from(["x", "--foxglove", "0.0.0.0:9000"]).live;
+        let given = Cli::parse_from(["x", "--foxglove=0.0.0.0:9000"]).live;
         let argv = given.argv();
-        assert_eq!(argv, ["--foxglove", "0.0.0.0:9000"]);
+        assert_eq!(argv, ["--foxglove=0.0.0.0:9000"]);
         let back = Cli::parse_from(std::iter::once("x".to_string()).chain(argv)).live;
         assert_eq!(back, given);
-        let bad = Cli::try_parse_from(["x", "--foxglove", "localhost"]);
+        let bad = Cli::try_parse_from(["x", "--foxglove=localhost"]);
         let Err(e) = bad else {
             panic!("a host name is not an address")
         };

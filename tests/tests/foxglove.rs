@@ -142,12 +142,8 @@ fn a_foxglove_client_watches_every_uav_of_a_live_run() {
     let Some(py) = python() else { return };
     let _guard = lock();
     let addr = format!("127.0.0.1:{}", free_port());
-    let TestRun { id, run, .. } = start_run(
-        "foxglove",
-        "realtime",
-        "8",
-        &["--quiet", "--foxglove", &addr],
-    );
+    let flag = format!("--foxglove={addr}");
+    let TestRun { id, run, .. } = start_run("foxglove", "realtime", "8", &["--quiet", &flag]);
     let client = workspace().join("tests/python/foxglove_client.py");
     let url = format!("ws://{addr}");
     // Bounded by the client itself: 20 s to connect, 40 s to listen.
@@ -208,8 +204,7 @@ fn an_address_in_use_leaves_the_run_going_without_the_live_view() {
         "--duration",
         "2",
         "--quiet",
-        "--foxglove",
-        &addr,
+        &format!("--foxglove={addr}"),
         "--record",
         record.to_str().unwrap(),
     ];

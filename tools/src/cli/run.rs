@@ -373,10 +373,17 @@ mod tests {
             ]
         );
         assert!(Cli::try_parse_from(["run", "--check", "--no-monitor"]).is_err());
-        let live = Cli::parse_from(["run", "--foxglove", "127.0.0.1:9001"])
+        let live = Cli::parse_from(["run", "--foxglove=127.0.0.1:9001"])
             .run
             .live;
-        assert_eq!(live.argv(), ["--foxglove", "127.0.0.1:9001"]);
+        assert_eq!(live.argv(), ["--foxglove=127.0.0.1:9001"]);
+        // The flag alone does not swallow the scenario after it.
+        let run = Cli::parse_from(["run", "--foxglove", "scenarios/four-uavs.toml"]).run;
+        assert_eq!(run.live.foxglove, Some("127.0.0.1:8765".parse().unwrap()));
+        assert_eq!(
+            run.scenario.as_deref(),
+            Some(std::path::Path::new("scenarios/four-uavs.toml"))
+        );
         assert!(Cli::try_parse_from(["run", "--foxglove", "--no-monitor"]).is_err());
     }
 }

@@ -10,8 +10,8 @@ use encircle_runtime::clock::monotonic_ns;
 use encircle_runtime::msg::{control, Setpoint, SwarmState};
 use encircle_runtime::scenario::{Mode, Scenario};
 use encircle_runtime::service::{
-    react, ControlRx, Domain, FaultRx, Flow, LifecycleRx, ReactEnd, SetpointRx, Source, StateRx,
-    StateSample, TransportError, Wake, RECORDER_BUFFER,
+    react, ControlRx, Domain, FaultRx, Flow, LifecycleRx, ReactEnd, RunNode, SetpointRx, Source,
+    StateRx, StateSample, TransportError, Wake, RECORDER_BUFFER,
 };
 use encircle_runtime::timing::{DeadlineBook, Loop};
 
@@ -257,31 +257,8 @@ pub(crate) fn run(
     progress: Option<Progress>,
     watch: Option<Watch>,
 ) -> Result<Summary, MonitorError> {
-    let lockstep = scenario.timing.mode == Mode::Lockstep;
     let node = domain.node("monitor")?;
-    // In realtime the monitor also wakes on every setpoint; in lockstep it drains them with each
-    // state sample, which keeps it to one wake-up per tick.
-    let setpoints = domain.setpoint_rx(&node, scenario.swarm.n, RECORDER_BUFFER, !lockstep)?;
-    let control = domain.control_rx(&node)?;
-    let faults = domain.fault_rx(&node)?;
-    let lifecycle = domain.lifecycle_rx(&node)?;
-    let rec = match record {
-        Some(p) => Some(Recorder::create(
-            p,
-            &RunInfo::of(domain.run_id(), scenario),
-        )?),
-        None => None,
-    };
-    // Last: the plant starts on counting this subscriber.
-    let state = domain.state_rx(&node, RECORDER_BUFFER)?;
-    let ports = Ports {
-        setpoints,
-        connected: std::cell::Cell::new(false),
-        control,
-        faults,
-        lifecycle,
-        state,
-    };
+    let (ports, rec) = Ports::open(scenario, domain, &node, record)?;
     let mut sink = Sink {
         book,
         rec,
@@ -302,19 +279,7 @@ pub(crate) fn run(
     if sink.book.complete() && drained.is_ok() {
         drained = ports.owed(&mut sink);
     }
-    if let Some(p) = out.progress.take() {
-        p.finish();
-    }
-    show(&mut out.view, &mut sink.book, out.tick_s, monotonic_ns());
-    let last_ns = sink.book.tick() * sink.tick_ns;
-    let summary = sink.book.finish();
-    if let Some(w) = sink.watch {
-        w.finish(&summary, last_ns);
-    }
-    if let Some(mut rec) = sink.rec {
-        rec.summary(&summary, last_ns)?;
-        rec.finish()?;
-    }
+    let summary = sink.finish(out)?;
     if let Some(e) = error {
         return Err(e);
     }
@@ -323,7 +288,61 @@ pub(crate) fn run(
     Ok(summary)
 }
 
+impl Sink {
+    /// Ends the view, the live watch and the record with the summary, and returns it.
+    fn finish(mut self, mut out: Output) -> Result<Summary, MonitorError> {
+        if let Some(p) = out.progress.take() {
+            p.finish();
+        }
+        show(&mut out.view, &mut self.book, out.tick_s, monotonic_ns());
+        let last_ns = self.book.tick() * self.tick_ns;
+        let summary = self.book.finish();
+        if let Some(w) = self.watch {
+            w.finish(&summary, last_ns);
+        }
+        if let Some(mut rec) = self.rec {
+            rec.summary(&summary, last_ns)?;
+            rec.finish()?;
+        }
+        Ok(summary)
+    }
+}
+
 impl Ports {
+    /// The monitor's subscribers on `node`, and the record it writes if given one. The state
+    /// subscriber comes last: the plant starts on counting it.
+    fn open(
+        scenario: &Scenario,
+        domain: &Domain,
+        node: &RunNode,
+        record: Option<&Path>,
+    ) -> Result<(Self, Option<Recorder>), MonitorError> {
+        let lockstep = scenario.timing.mode == Mode::Lockstep;
+        // In realtime the monitor also wakes on every setpoint; in lockstep it drains them with
+        // each state sample, which keeps it to one wake-up per tick.
+        let setpoints = domain.setpoint_rx(node, scenario.swarm.n, RECORDER_BUFFER, !lockstep)?;
+        let control = domain.control_rx(node)?;
+        let faults = domain.fault_rx(node)?;
+        let lifecycle = domain.lifecycle_rx(node)?;
+        let rec = match record {
+            Some(p) => Some(Recorder::create(
+                p,
+                &RunInfo::of(domain.run_id(), scenario),
+            )?),
+            None => None,
+        };
+        let state = domain.state_rx(node, RECORDER_BUFFER)?;
+        let ports = Ports {
+            setpoints,
+            connected: std::cell::Cell::new(false),
+            control,
+            faults,
+            lifecycle,
+            state,
+        };
+        Ok((ports, rec))
+    }
+
     /// Waits on the state (with its deadline), the control events and, in realtime, the
     /// setpoints, stepping at each wake-up until the run ends. Returns how the wait ended and
     /// the error that stopped a step.

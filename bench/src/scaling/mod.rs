@@ -29,6 +29,13 @@ pub struct Args {
     /// drawn for any N).
     #[arg(long)]
     pub scenario: Option<PathBuf>,
+    /// Another build's `encircle` binary, run in turn with this one at every N and round, so
+    /// that both are measured in the same benchmark run on the same machine state.
+    #[arg(long, value_name = "ENCIRCLE")]
+    pub baseline: Option<PathBuf>,
+    /// Rounds per N (per build); the medians over them are compared.
+    #[arg(long, default_value_t = 1)]
+    pub repeat: usize,
 }
 
 /// One run's figures.
@@ -38,6 +45,8 @@ struct Point {
     mpc: (u64, u64),
     inner: (u64, u64),
     lost: u64,
+    /// Setpoints the recorder never received (0 from a build that does not count them).
+    lost_setpoints: u64,
     /// MPC releases due in the ticks the monitor never saw.
     unseen_mpc: u64,
     /// CPU ms per period by component: (role, processes, ms).
@@ -102,6 +111,7 @@ fn run_one(
         mpc: (u(&t["mpc_releases"]), u(&t["mpc_misses"])),
         inner: (u(&t["inner_releases"]), u(&t["inner_misses"])),
         lost: u(&v["lost_state_samples"]),
+        lost_setpoints: u(&v["lost_setpoints"]),
         unseen_mpc: u(&t["unseen_mpc_releases"]),
         components: (parts.by_role().into_iter())
             .map(|(role, (count, s))| (role, count, s * 1e3 / periods))
@@ -125,6 +135,10 @@ pub fn main(args: Args) -> ExitCode {
             return ExitCode::FAILURE;
         }
     };
+    let mut builds = vec![("this", exe)];
+    if let Some(b) = &args.baseline {
+        builds.push(("baseline", b.clone()));
+    }
     let cores = std::thread::available_parallelism().map_or(1, |c| c.get()) as f64;
     let budget_ms = cores * 100.0;
     println!(
@@ -133,39 +147,104 @@ pub fn main(args: Args) -> ExitCode {
         scenario.display()
     );
     println!(
-        "{:>6} {:>14} {:>16} {:>18} {:>7} {:>11}  CPU ms/period by component",
-        "N", "CPU ms/period", "MPC rel / miss", "inner rel / miss", "lost", "unseen MPC"
+        "{:>8} {:>6} {:>14} {:>16} {:>18} {:>7} {:>8} {:>11}  CPU ms/period by component",
+        "build",
+        "N",
+        "CPU ms/period",
+        "MPC rel / miss",
+        "inner rel / miss",
+        "lost",
+        "lost sp",
+        "unseen MPC"
     );
-    let mut points = Vec::new();
-    for &n in &args.n {
-        match run_one(&exe, &scenario, n, &args) {
-            Ok(p) => {
-                print_point(&p);
-                points.push(p);
-            }
-            Err(e) => eprintln!("error: bench scaling: {e}"),
-        }
-    }
-    print_fit(&points, cores, budget_ms);
-    match points.iter().filter(|p| met_all(p)).map(|p| p.n).max() {
+    let runs = run_all(&builds, &scenario, &args);
+    let this: Vec<&Point> = runs
+        .iter()
+        .filter(|(b, _)| *b == 0)
+        .map(|(_, p)| p)
+        .collect();
+    let medians: Vec<(f64, f64)> = (args.n.iter())
+        .map(|&n| (n as f64, median_cpu(&runs, 0, n)))
+        .filter(|m| m.1.is_finite())
+        .collect();
+    print_fit(&medians, cores, budget_ms);
+    match this.iter().filter(|p| met_all(p)).map(|p| p.n).max() {
         Some(n) => println!("largest N with every MPC deadline met and every tick seen: {n}"),
         None => println!("no run met every MPC deadline with every tick seen"),
+    }
+    if builds.len() > 1 || args.repeat > 1 {
+        print_medians(&runs, &args.n, builds.len());
     }
     ExitCode::SUCCESS
 }
 
-/// Whether a run met every MPC deadline that was due: some releases, no miss, and no release
-/// left undecided in a tick the monitor never saw.
-fn met_all(p: &Point) -> bool {
-    p.mpc.0 > 0 && p.mpc.1 == 0 && p.unseen_mpc == 0 && p.lost == 0
+/// Every N, `repeat` rounds, each build in turn within a round; (build index, point).
+fn run_all(
+    builds: &[(&str, PathBuf)],
+    scenario: &std::path::Path,
+    args: &Args,
+) -> Vec<(usize, Point)> {
+    let mut runs = Vec::new();
+    for &n in &args.n {
+        for _ in 0..args.repeat.max(1) {
+            for (b, (label, exe)) in builds.iter().enumerate() {
+                match run_one(exe, scenario, n, args) {
+                    Ok(p) => {
+                        print_point(label, &p);
+                        runs.push((b, p));
+                    }
+                    Err(e) => eprintln!("error: bench scaling: {label}: {e}"),
+                }
+            }
+        }
+    }
+    runs
 }
 
-fn print_point(p: &Point) {
+/// Build `b`'s median CPU ms per period at `n` (NaN without a run).
+fn median_cpu(runs: &[(usize, Point)], b: usize, n: usize) -> f64 {
+    let mut v: Vec<f64> = (runs.iter())
+        .filter(|(i, p)| *i == b && p.n == n)
+        .map(|(_, p)| p.cpu_ms_per_period)
+        .collect();
+    crate::encircle::median(&mut v)
+}
+
+/// Per N: each build's median CPU ms per period (per UAV too), and the baseline's over this
+/// build's.
+fn print_medians(runs: &[(usize, Point)], ns: &[usize], builds: usize) {
+    println!("medians over the rounds (CPU ms per period; per UAV):");
+    for &n in ns {
+        let med = |b: usize| median_cpu(runs, b, n);
+        let this = med(0);
+        let mut line = format!(
+            "N = {n:>5}: this {this:.2} ({:.4} per UAV)",
+            this / n as f64
+        );
+        if builds > 1 {
+            let base = med(1);
+            line += &format!(
+                ", baseline {base:.2} ({:.4} per UAV), baseline / this {:.2}x",
+                base / n as f64,
+                base / this
+            );
+        }
+        println!("{line}");
+    }
+}
+
+/// Whether a run met every MPC deadline that was due: some releases, no miss, and no release
+/// left undecided in a tick the monitor never saw, and no state sample or setpoint lost.
+fn met_all(p: &Point) -> bool {
+    p.mpc.0 > 0 && p.mpc.1 == 0 && p.unseen_mpc == 0 && p.lost == 0 && p.lost_setpoints == 0
+}
+
+fn print_point(build: &str, p: &Point) {
     let parts: Vec<String> = (p.components.iter())
         .map(|(role, count, ms)| format!("{role} ×{count} {ms:.2}"))
         .collect();
     println!(
-        "{:>6} {:>14.2} {:>9} / {:<6} {:>10} / {:<7} {:>7} {:>11}  {}",
+        "{build:>8} {:>6} {:>14.2} {:>9} / {:<6} {:>10} / {:<7} {:>7} {:>8} {:>11}  {}",
         p.n,
         p.cpu_ms_per_period,
         p.mpc.0,
@@ -173,18 +252,18 @@ fn print_point(p: &Point) {
         p.inner.0,
         p.inner.1,
         p.lost,
+        p.lost_setpoints,
         p.unseen_mpc,
         parts.join(", ")
     );
 }
 
-/// A least-squares line through the runs with CPU to spare (below 90 % of `budget_ms`), and the
-/// N at which it reaches the budget; nothing with fewer than two such runs.
-fn print_fit(points: &[Point], cores: f64, budget_ms: f64) {
-    let fit: Vec<(f64, f64)> = points
-        .iter()
-        .filter(|p| p.cpu_ms_per_period < 0.9 * budget_ms)
-        .map(|p| (p.n as f64, p.cpu_ms_per_period))
+/// A least-squares line through the (N, median CPU ms per period) of the sizes with CPU to spare
+/// (below 90 % of `budget_ms`), and the N at which it reaches the budget; nothing with fewer than
+/// two such sizes.
+fn print_fit(medians: &[(f64, f64)], cores: f64, budget_ms: f64) {
+    let fit: Vec<(f64, f64)> = (medians.iter().copied())
+        .filter(|p| p.1 < 0.9 * budget_ms)
         .collect();
     if fit.len() < 2 {
         return;
@@ -200,7 +279,7 @@ fn print_fit(points: &[Point], cores: f64, budget_ms: f64) {
     let ss: f64 = fit.iter().map(|p| (p.1 - my).powi(2)).sum();
     let res: f64 = fit.iter().map(|p| (p.1 - slope * p.0 - icpt).powi(2)).sum();
     println!(
-        "fit over {} runs: {slope:.3} ms per UAV per period + {icpt:.2} ms (r² {:.4}); the {cores} CPUs run out at N ≈ {:.0}",
+        "fit over {} sizes: {slope:.3} ms per UAV per period + {icpt:.2} ms (r² {:.4}); the {cores} CPUs run out at N ≈ {:.0}",
         fit.len(),
         1.0 - res / ss.max(f64::MIN_POSITIVE),
         (budget_ms - icpt) / slope

@@ -170,6 +170,18 @@ fn report_matches_the_run_and_exports_csv_and_plots() {
         "reports up to the cut: {ticks} ticks"
     );
     assert!(rep["truncated"].is_string());
+
+    // A reader that stops at once (`| head -0`) ends the text report, not with a panic.
+    let mut child = Command::new(encircle_bin())
+        .args(["report", "--no-plots", record.to_str().unwrap()])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("encircle report");
+    drop(child.stdout.take());
+    let out = child.wait_with_output().expect("report ends");
+    assert!(out.status.success(), "{}", text(&out));
+    assert!(!text(&out).contains("panicked"), "{}", text(&out));
 }
 
 #[test]

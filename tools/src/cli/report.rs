@@ -52,8 +52,7 @@ pub fn main(args: Args) -> ExitCode {
     if args.format == "json" {
         return emit(&report::json(&args.record, &data, &plots));
     }
-    report::print_text(&args.record, &data, &plots);
-    ExitCode::SUCCESS
+    emit(&report::text(&args.record, &data, &plots))
 }
 
 /// Writes `text` to standard output. A reader that stops early (`| head`) ends the output, not

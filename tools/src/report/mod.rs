@@ -2,7 +2,7 @@
 //! the faults with their recovery times, the tables, the per-tick CSV and the plots. A record cut
 //! short (a crashed writer, a copy in progress) is reported up to the cut, and says so.
 //!
-//! What the rest of the binary uses: [`read`] and [`RunData`], the outputs [`print_text`],
+//! What the rest of the binary uses: [`read`] and [`RunData`], the outputs [`text`],
 //! [`json`] and [`csv`], [`draw_plots`] and [`plots_of`], and [`print_faults`] for the launcher's
 //! summary.
 
@@ -413,9 +413,11 @@ pub fn json(record: &Path, data: &RunData, plots: &[PathBuf]) -> String {
 
 /// Prints the report's tables: the run, the control metrics, the timing, the faults and
 /// reactions, and the plots drawn.
-pub fn print_text(record: &Path, data: &RunData, plots: &[PathBuf]) {
+pub fn text(record: &Path, data: &RunData, plots: &[PathBuf]) -> String {
+    let mut out = String::new();
     let uavs = metrics(data);
-    println!(
+    let _ = writeln!(
+        out,
         "record {}: run {}, N = {}, {} ticks, {:.1} s simulated{}",
         record.display(),
         data.info.run_id,
@@ -429,45 +431,54 @@ pub fn print_text(record: &Path, data: &RunData, plots: &[PathBuf]) {
         }
     );
     if let Some(line) = start_line(Tactic::of(data).starts.first().copied()) {
-        println!("{line}");
+        let _ = writeln!(out, "{line}");
     }
     for line in control_table(&uavs, gaps_settle(&uavs)) {
-        println!("{line}");
+        let _ = writeln!(out, "{line}");
     }
     for line in separation_table(&separation::separation(data).0) {
-        println!("{line}");
+        let _ = writeln!(out, "{line}");
     }
-    print_timing(data);
+    timing_text(data, &mut out);
     // The monitor's own figures when it finished; else recomputed from what the record holds.
     match &data.summary {
-        Some(summary) => print_faults(summary),
+        Some(s) => {
+            for line in fault_lines(&s.faults, &s.reactions, Some(&s.reaction_counts)) {
+                let _ = writeln!(out, "{line}");
+            }
+        }
         None => {
             for line in fault_lines(&recoveries(data), &data.faults, None) {
-                println!("{line}");
+                let _ = writeln!(out, "{line}");
             }
         }
     }
     for p in plots {
-        println!("plot: {}", p.display());
+        let _ = writeln!(out, "plot: {}", p.display());
     }
+    out
 }
 
 /// The timing tables of the monitor's summary, or the last `/timing` messages before a cut.
-fn print_timing(data: &RunData) {
+fn timing_text(data: &RunData, out: &mut String) {
     if let Some(t) = data
         .summary
         .as_ref()
         .map(|s| &s.timing)
         .filter(|t| !t.agents.is_empty())
     {
-        println!("timing:");
+        let _ = writeln!(out, "timing:");
         for (line, _) in encircle_record::table::table(t, &[]) {
-            println!("{line}");
+            let _ = writeln!(out, "{line}");
         }
     } else if !data.timing.is_empty() {
-        println!("timing (from the last /timing messages before the cut):");
+        let _ = writeln!(
+            out,
+            "timing (from the last /timing messages before the cut):"
+        );
         for (topic, v) in &data.timing {
-            println!(
+            let _ = writeln!(
+                out,
                 "{topic:<18} releases {:>7} misses {:>5} response p99 {:>9.1} µs",
                 v["releases"],
                 v["misses"],

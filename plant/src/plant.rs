@@ -735,12 +735,7 @@ pub fn run(
     if lockstep {
         run_lockstep(scenario, &mut vehicles, &ports, &publish, &mut report)?;
     } else {
-        let epoch = domain.run_dir().plant_epoch();
-        let start = if opts.resume {
-            Some(read_epoch(&epoch)?)
-        } else {
-            None
-        };
+        let (start, epoch) = resume_point(domain, opts)?;
         run_realtime(
             scenario,
             &mut vehicles,
@@ -783,6 +778,21 @@ impl PlantReport {
         self.removals = vehicles.removals;
         self.rejoins = vehicles.rejoins;
     }
+}
+
+/// Where a realtime plant starts its clock: at the epoch an earlier plant of the run left if it
+/// resumes (else now), and the file that holds the epoch.
+fn resume_point(
+    domain: &Domain,
+    opts: &PlantOptions,
+) -> Result<(Option<u64>, std::path::PathBuf), PlantError> {
+    let epoch = domain.run_dir().plant_epoch();
+    let start = if opts.resume {
+        Some(read_epoch(&epoch)?)
+    } else {
+        None
+    };
+    Ok((start, epoch))
 }
 
 /// The epoch an earlier plant of the run left (CLOCK_MONOTONIC of tick 0, ns), for `--resume`.
@@ -966,25 +976,38 @@ fn run_realtime(
         if end {
             break;
         }
-        // Outside the deadline: faults, and a shutdown request.
-        if vehicles.crash_due(k, k + 1) {
-            tracing::warn!(tick = k + 1, "fault: plant_crash (SIGKILL)");
-            encircle_runtime::fault::kill_self();
-        }
-        let _ = ports.fault_rx.poll(|_, c| {
-            vehicles.inject(c);
-        });
-        let _ = ports.control_rx.listener().try_wait(|act| {
-            let id = act.id.as_value();
-            shutdown |= id == control::SHUTDOWN;
-            phase = phase.next(rule, (k + 1) * tick_ns, Some(id));
-        });
-        shutdown |= termination_requested();
+        shutdown |= between_ticks(vehicles, ports, k, (k + 1) * tick_ns, (rule, &mut phase));
     }
     if shutdown {
         report.end = PlantEnd::Shutdown;
     }
     Ok(())
+}
+
+/// Realtime, outside the deadline after tick `k` was published (at sim time `t_ns`): a due
+/// `plant_crash`, the injected faults, and the control events (the tactic's start and stop,
+/// moving `phase` under `rule`). True if a shutdown was requested.
+fn between_ticks(
+    vehicles: &mut Vehicles,
+    ports: &Ports<'_>,
+    k: u64,
+    t_ns: u64,
+    (rule, phase): (Start, &mut Phase),
+) -> bool {
+    if vehicles.crash_due(k, k + 1) {
+        tracing::warn!(tick = k + 1, "fault: plant_crash (SIGKILL)");
+        encircle_runtime::fault::kill_self();
+    }
+    let _ = ports.fault_rx.poll(|_, c| {
+        vehicles.inject(c);
+    });
+    let mut shutdown = false;
+    let _ = ports.control_rx.listener().try_wait(|act| {
+        let id = act.id.as_value();
+        shutdown |= id == control::SHUTDOWN;
+        *phase = phase.next(rule, t_ns, Some(id));
+    });
+    shutdown || termination_requested()
 }
 
 fn run_lockstep(

@@ -8,7 +8,7 @@ connects, so a layout that drifted from the Rust one is refused instead of misre
 import ctypes
 import enum
 
-MAX_UAVS = 1024
+MAX_UAVS = 4096
 """The largest swarm a run can hold (a state sample carries the run's N entries, not this many)."""
 NO_SETPOINT = 2**64 - 1
 """`UavState.setpoint_tick` before the plant has taken any setpoint of the UAV."""

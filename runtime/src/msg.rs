@@ -8,7 +8,7 @@ use iceoryx2::prelude::*;
 
 /// The largest swarm a run can hold. A state sample carries the run's N entries, not this many;
 /// the bound sizes the event ids (a UAV index) and a reader's reusable copy ([`SwarmState`]).
-pub const MAX_UAVS: usize = 1024;
+pub const MAX_UAVS: usize = 4096;
 
 /// [`UavState::setpoint_tick`] before the plant has taken any setpoint of the UAV.
 pub const NO_SETPOINT: u64 = u64::MAX;

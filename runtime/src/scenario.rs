@@ -2113,7 +2113,7 @@ mod tests {
         assert_eq!(e.kind, ScenarioErrorKind::Range);
         assert_eq!(e.key.as_deref(), Some("swarm.n"));
         assert_eq!(e.line, Some(3));
-        assert!(e.to_string().contains("1..=1024"), "{e}");
+        assert!(e.to_string().contains("1..=4096"), "{e}");
     }
 
     #[test]

@@ -58,7 +58,7 @@ fn zero_uavs() {
     std::fs::write(&f, "[swarm]\nn = 0\n").unwrap();
     refused(
         &[f.to_str().unwrap()],
-        &["zero.toml:2", "swarm.n", "1..=1024"],
+        &["zero.toml:2", "swarm.n", "1..=4096"],
     );
 }
 

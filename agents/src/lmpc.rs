@@ -214,6 +214,10 @@ pub struct LmpcOutput {
     /// The largest slack of a separation row (m): how far the plan falls short of keeping
     /// `d_min` from a near UAV; 0 when it keeps it, and on a fallback.
     pub slack: f64,
+    /// Whether the closed-form fast path solved this release (see [`Lmpc::set_fast_path`]):
+    /// the unconstrained optimum, verified against every constraint and the KKT conditions;
+    /// clarabel was not called and `iterations` is 0.
+    pub fast: bool,
 }
 
 /// The LMPC of one UAV: the condensed QP over horizon M, solved with clarabel.
@@ -274,6 +278,10 @@ pub struct Lmpc {
     cones: [SupportedConeT<f64>; 1],
     settings: DefaultSettings<f64>,
     solver: DefaultSolver<f64>,
+    /// The closed-form unconstrained solution; `None` when P's input block is singular.
+    fast: Option<FastPath>,
+    /// Whether [`Lmpc::solve_with`] tries `fast` before clarabel.
+    fast_on: bool,
 }
 
 impl Lmpc {
@@ -306,6 +314,7 @@ impl Lmpc {
                 "the solver does not accept in-place updates".to_owned(),
             ));
         }
+        let fast = FastPath::new(&p_mat, 2 * m, rows, settings.tol_feas);
 
         Ok(Lmpc {
             params,
@@ -322,7 +331,24 @@ impl Lmpc {
             cones,
             settings,
             solver,
+            fast,
+            fast_on: true,
         })
+    }
+
+    /// Turns the fast path on (the default) or off. On, [`Lmpc::solve_with`] first evaluates
+    /// the unconstrained optimum in closed form and returns it when it satisfies every
+    /// constraint and the KKT conditions of the QP (then it is the QP's exact optimum; see
+    /// `FastPath`), and calls clarabel otherwise. Off, every release calls clarabel: the
+    /// baseline for tests and benchmarks.
+    pub fn set_fast_path(&mut self, on: bool) {
+        self.fast_on = on;
+    }
+
+    /// Whether [`Lmpc::solve_with`] tries the fast path: turned on, and available (P's input
+    /// block is positive definite, as it is whenever μ > 0).
+    pub fn fast_path(&self) -> bool {
+        self.fast_on && self.fast.is_some()
     }
 
     /// The parameters the LMPC was built with.
@@ -344,6 +370,14 @@ impl Lmpc {
         let Some(phi_di) = self.prepare(input, near) else {
             return self.fallback(input, SolveStatus::InvalidInput, 0);
         };
+        if self.try_fast() {
+            let mut out = self.finish(input, SolveStatus::Solved, 0, phi_di, 0.0);
+            // `finish` falls back only on a non-finite z, which the fast path's checks exclude.
+            out.fast = out.status == SolveStatus::Solved;
+            return out;
+        }
+        // The fast path leaves the solver untouched: every solve below rewrites all of q, b
+        // (and A's separation entries), so the solver is current whatever came before.
         let a_ok = self.slots == 0 || self.solver.update_A(&self.a_mat.nzval).is_ok();
         if !a_ok || self.solver.update_q(&self.q).is_err() || self.solver.update_b(&self.b).is_err()
         {
@@ -385,6 +419,22 @@ impl Lmpc {
         self.scaling.unscale(&solver.solution.x, &mut self.z);
         let slack = max_slack(&solver.solution.x[2 * self.params.horizon..]);
         self.finish(input, status, solver.solution.iterations, phi_di, slack)
+    }
+
+    /// Tries the fast path on the q, b and A just prepared; on success the solution is in
+    /// `self.z`.
+    fn try_fast(&mut self) -> bool {
+        if !self.fast_on {
+            return false;
+        }
+        let Some(fast) = self.fast.as_mut() else {
+            return false;
+        };
+        if !fast.solves(&self.q, &self.b, &self.a_mat) {
+            return false;
+        }
+        self.scaling.unscale(&fast.x, &mut self.z);
+        true
     }
 
     /// The input sequences (v1_0 … v1_{M−1}, v2_0 … v2_{M−1}) of the last solve; on a fallback,
@@ -494,6 +544,7 @@ impl Lmpc {
             iterations,
             phi_di,
             slack,
+            fast: false,
         }
     }
 
@@ -519,6 +570,7 @@ impl Lmpc {
             iterations,
             phi_di: finite_or(phi_di, p.phi_d),
             slack: 0.0,
+            fast: false,
         }
     }
 }
@@ -870,13 +922,128 @@ impl Scaling {
     }
 }
 
+/// The QP's exact optimum in closed form when no constraint binds, as in a settled encirclement
+/// (docs/ARCHITECTURE.md §4.3, "Fast path"). Built once in [`Lmpc::new`]; a release only
+/// multiplies and checks, in buffers allocated here.
+///
+/// The candidate, in clarabel's scaled variables x' = [x'_u, σ]: x'_u = −P_uu⁻¹ q_u for the 2M
+/// inputs, σ = 0 for the separation slacks. It is accepted only if it satisfies the KKT
+/// conditions of the whole QP, `min ½ x'ᵀP x' + qᵀx' s.t. A x' + s = b, s ≥ 0`, with multipliers
+/// y ≥ 0:
+/// - primal feasibility: every row, b − A x' ≥ 0 (σ = 0 included);
+/// - the inputs: every row that has an input entry gets y = 0, so stationarity is
+///   P_uu x'_u + q_u = 0, true by construction and checked against rounding;
+/// - the slacks: σ_k has no quadratic cost, the linear cost q_k ([`SLACK_WEIGHT`]), entries in its
+///   slot's separation rows (y = 0 there) and its bound row −σ_k ≤ 0, active at σ_k = 0.
+///   Stationarity q_k − y_k = 0 fixes the bound's multiplier y_k = q_k, which must be ≥ 0;
+///   complementarity y_k · 0 = 0 holds.
+///
+/// The QP is convex, so a KKT point is its optimum, unique in the inputs because P_uu is positive
+/// definite. The tolerances are clarabel's own stopping test (`tol_feas` on residuals relative
+/// to the data and the solution's size), so an accepted x' is at least as good a solution as
+/// clarabel would return.
+struct FastPath {
+    /// P_uu (scaled), dense, 2M × 2M.
+    p_uu: DMatrix<f64>,
+    /// −P_uu⁻¹.
+    gain: DMatrix<f64>,
+    /// The candidate x' (n entries; the slacks stay 0).
+    x: Vec<f64>,
+    /// b − A x', one entry per row.
+    resid: Vec<f64>,
+    /// clarabel's `tol_feas`.
+    tol: f64,
+}
+
+impl FastPath {
+    /// From the scaled P (upper triangle, CSC) with `inputs` input columns first; `None` when
+    /// P_uu is not positive definite (α = μ = 0 or β = μ = 0), where the QP has no unique
+    /// unconstrained optimum and only clarabel can solve it.
+    fn new(p: &CscMatrix<f64>, inputs: usize, rows: usize, tol: f64) -> Option<FastPath> {
+        let mut p_uu = DMatrix::zeros(inputs, inputs);
+        for col in 0..inputs {
+            for idx in p.colptr[col]..p.colptr[col + 1] {
+                let row = p.rowval[idx];
+                p_uu[(row, col)] = p.nzval[idx];
+                p_uu[(col, row)] = p.nzval[idx];
+            }
+        }
+        let gain = -nalgebra::Cholesky::new(p_uu.clone())?.inverse();
+        if !gain.iter().all(|g| g.is_finite()) {
+            return None;
+        }
+        Some(FastPath {
+            p_uu,
+            gain,
+            x: vec![0.0; p.n],
+            resid: vec![0.0; rows],
+            tol,
+        })
+    }
+
+    /// Evaluates the candidate for `q` and checks it against `b` and `a`; true if it is the
+    /// QP's optimum (then it is in `self.x`). Any NaN fails a check.
+    fn solves(&mut self, q: &[f64], b: &[f64], a: &CscMatrix<f64>) -> bool {
+        let inputs = self.gain.nrows();
+        for i in 0..inputs {
+            self.x[i] = (0..inputs).map(|j| self.gain[(i, j)] * q[j]).sum();
+        }
+        self.x[inputs..].fill(0.0);
+        // The slacks' multipliers y_k = q_k must be ≥ 0 (dual feasibility).
+        q[inputs..].iter().all(|&y| y >= 0.0) && self.stationary(q) && self.feasible(b, a)
+    }
+
+    /// |P_uu x'_u + q_u| within clarabel's dual residual test, restricted to the input rows
+    /// (stricter: clarabel's scale includes the slacks' large q_k and multipliers, which do not
+    /// enter these rows; the multipliers of every row with an input entry are 0).
+    fn stationary(&self, q: &[f64]) -> bool {
+        let inputs = self.gain.nrows();
+        let tol = self.tol * (norm_inf(&q[..inputs]) + norm_inf(&self.x[..inputs])).max(1.0);
+        (0..inputs).all(|i| {
+            let grad: f64 = (0..inputs).map(|j| self.p_uu[(i, j)] * self.x[j]).sum();
+            (grad + q[i]).abs() <= tol
+        })
+    }
+
+    /// Every row b − A x' ≥ 0, within clarabel's primal residual test.
+    fn feasible(&mut self, b: &[f64], a: &CscMatrix<f64>) -> bool {
+        self.resid.copy_from_slice(b);
+        for (col, &x) in self.x.iter().enumerate() {
+            for idx in a.colptr[col]..a.colptr[col + 1] {
+                self.resid[a.rowval[idx]] -= a.nzval[idx] * x;
+            }
+        }
+        let tol = self.tol * (norm_inf(b) + norm_inf(&self.x)).max(1.0);
+        self.resid.iter().all(|&s| s >= -tol)
+    }
+}
+
+/// The largest |x| (NaN if any entry is NaN, which then fails every check it bounds).
+fn norm_inf(x: &[f64]) -> f64 {
+    x.iter().fold(0.0, |m: f64, v| {
+        if v.is_nan() || m.is_nan() {
+            f64::NAN
+        } else {
+            m.max(v.abs())
+        }
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::geometry::{wrap_2pi, Ring};
     use crate::separation::Other;
+    use encircle_runtime::scenario::Scenario;
     use std::f64::consts::TAU;
     use std::time::Instant;
+
+    /// How far clarabel's solution may be from the fast path's exact optimum. Its interior-point
+    /// iterate stops at a duality gap of 1e-8 relative to the objective, and keeps off a bound
+    /// that is nearly active by a barrier multiplier ~gap/distance, which moves it along P's
+    /// weakly curved directions (μ = 0.01): 3e-4 seen with a bound 4e-5 away. The cost is the
+    /// sharp test (see `FastCheck::solve`).
+    const FAST_TOL: f64 = 1e-3;
 
     /// A tiny deterministic PRNG (xorshift64).
     struct Xorshift(u64);
@@ -919,6 +1086,20 @@ mod tests {
             },
             d_lead: rng.uniform(0.3, 3.0),
             d_lag: rng.uniform(0.3, 3.0),
+        }
+    }
+
+    /// A state near the orbit with near-even gaps, where no bound of the default LMPC binds.
+    fn near_orbit(rng: &mut Xorshift) -> LmpcInput {
+        LmpcInput {
+            own: Polar {
+                r: rng.uniform(1.3, 1.7),
+                rdot: rng.uniform(-0.1, 0.1),
+                phi: rng.uniform(-3.0, 3.0),
+                phidot: rng.uniform(0.05, 0.25),
+            },
+            d_lead: rng.uniform(1.5, 2.7),
+            d_lag: rng.uniform(1.5, 2.7),
         }
     }
 
@@ -1106,9 +1287,18 @@ mod tests {
 
     #[test]
     fn in_place_matches_fresh() {
+        for fast in [false, true] {
+            in_place_matches_fresh_with(fast);
+        }
+    }
+
+    /// Clarabel updated in place equals a fresh clarabel; with the fast path on, the releases
+    /// it takes equal clarabel to clarabel's tolerance and leave the solver in place current.
+    fn in_place_matches_fresh_with(fast: bool) {
         let mut lmpc = Lmpc::new(LmpcParams::default()).expect("default params are valid");
+        lmpc.set_fast_path(fast);
         let mut rng = Xorshift(0xDEAD_BEEF_CAFE_F00D);
-        let mut usable = 0;
+        let (mut usable, mut taken) = (0, 0);
         for k in 0..50 {
             let input = if k == 17 {
                 // Infeasible (too fast towards r_min): both must fall back, and recover after.
@@ -1129,12 +1319,15 @@ mod tests {
             let b = lmpc.solve_fresh(&input);
             assert_eq!(a.status, b.status, "input {k}");
             assert_eq!(a.phi_di, b.phi_di);
+            let tol = if a.fast { FAST_TOL } else { 1e-6 };
             for i in 0..2 {
-                assert!((a.v[i] - b.v[i]).abs() < 1e-6, "input {k}: {a:?} vs {b:?}");
+                assert!((a.v[i] - b.v[i]).abs() < tol, "input {k}: {a:?} vs {b:?}");
             }
             usable += usize::from(a.status.is_usable());
+            taken += usize::from(a.fast);
         }
         assert_eq!(usable, 49);
+        assert_eq!(taken > 0, fast, "{taken}");
     }
 
     #[test]
@@ -1295,16 +1488,7 @@ mod tests {
             let m = params.horizon;
             let mut checked = 0;
             for _ in 0..200 {
-                let input = LmpcInput {
-                    own: Polar {
-                        r: rng.uniform(1.3, 1.7),
-                        rdot: rng.uniform(-0.1, 0.1),
-                        phi: rng.uniform(-3.0, 3.0),
-                        phidot: rng.uniform(0.05, 0.25),
-                    },
-                    d_lead: rng.uniform(1.5, 2.7),
-                    d_lag: rng.uniform(1.5, 2.7),
-                };
+                let input = near_orbit(&mut rng);
                 assert!(lmpc.solve(&input).status.is_usable());
                 let (v1, v2) = lmpc.horizon_inputs();
                 let z: Vec<f64> = v1.iter().chain(v2).copied().collect();
@@ -1346,6 +1530,201 @@ mod tests {
     }
 
     use crate::test_support::{settle_time, show};
+
+    /// A solver with the fast path, checked at every release against clarabel from scratch.
+    struct FastCheck {
+        lmpc: Lmpc,
+        fresh: Lmpc,
+        releases: usize,
+        /// Releases the fast path took.
+        taken: usize,
+        /// Releases sent to clarabel whose unconstrained optimum clarabel moved by > 1e-3: a
+        /// bound was active, and the fast path rightly refused.
+        bound: usize,
+        /// The largest difference of a horizon input from clarabel's, fast path and not.
+        worst_fast: f64,
+        worst_clarabel: f64,
+        /// The largest relative excess of clarabel's cost over the fast path's.
+        worst_cost: f64,
+    }
+
+    impl FastCheck {
+        fn new(params: LmpcParams) -> FastCheck {
+            let lmpc = Lmpc::new(params).expect("valid");
+            assert!(lmpc.fast_path(), "the fast path is on by default");
+            FastCheck {
+                lmpc,
+                fresh: Lmpc::new(params).expect("valid"),
+                releases: 0,
+                taken: 0,
+                bound: 0,
+                worst_fast: 0.0,
+                worst_clarabel: 0.0,
+                worst_cost: 0.0,
+            }
+        }
+
+        fn solve(&mut self, input: &LmpcInput, near: &Near) -> LmpcOutput {
+            let a = self.lmpc.solve_with(input, near);
+            let b = self.fresh.solve_fresh_with(input, near);
+            assert_eq!(a.status, b.status, "{input:?}");
+            assert_eq!(a.phi_di, b.phi_di);
+            let (a1, a2) = self.lmpc.horizon_inputs();
+            let (b1, b2) = self.fresh.horizon_inputs();
+            let dz = a1.iter().chain(a2).zip(b1.iter().chain(b2));
+            let dz = dz.fold(0.0, |m: f64, (x, y)| m.max((x - y).abs()));
+            self.releases += 1;
+            if a.fast {
+                assert_eq!(
+                    (a.iterations, a.slack, a.status),
+                    (0, 0.0, SolveStatus::Solved)
+                );
+                assert!(b.slack < 1e-7, "{input:?}: clarabel needs slack {b:?}");
+                // The difference is clarabel's: the exact optimum costs no more than its iterate,
+                // which is suboptimal by at most its duality gap (1e-8 relative; 1e-7 here, the
+                // rollout's cost adding the constant terms the QP leaves out).
+                let p = self.lmpc.params;
+                let (fast, slow) = (
+                    rollout_cost(&p, input, a1, a2),
+                    rollout_cost(&p, input, b1, b2),
+                );
+                let excess = (slow - fast) / (1.0 + slow.abs());
+                assert!(
+                    excess > -1e-12 && excess < 1e-7,
+                    "{input:?}: {fast} vs {slow}"
+                );
+                self.worst_cost = self.worst_cost.max(excess);
+                self.taken += 1;
+                self.worst_fast = self.worst_fast.max(dz);
+            } else {
+                assert!(a.iterations > 0 || !a.status.is_usable(), "{a:?}");
+                assert_eq!(a.v, b.v, "{input:?}: in place must equal fresh");
+                self.worst_clarabel = self.worst_clarabel.max(dz);
+                let mut z = [0.0; 2 * MAX_HORIZON];
+                let fast = self.lmpc.fast.as_ref().expect("available");
+                self.lmpc.scaling.unscale(&fast.x, &mut z);
+                let moved = z
+                    .iter()
+                    .zip(a1.iter().chain(a2))
+                    .any(|(x, y)| (x - y).abs() > 1e-3);
+                self.bound += usize::from(moved && a.status.is_usable());
+            }
+            a
+        }
+
+        fn report(&self, what: &str) {
+            eprintln!(
+                "{what}: fast path {} of {} releases ({:.1} %), largest |Δz| from fresh clarabel \
+                 {:.1e} (fast path; clarabel's cost higher by up to {:.1e} relative), {:.1e} \
+                 (clarabel in place); {} refused with a bound active",
+                self.taken,
+                self.releases,
+                100.0 * self.taken as f64 / self.releases.max(1) as f64,
+                self.worst_fast,
+                self.worst_cost,
+                self.worst_clarabel,
+                self.bound
+            );
+        }
+    }
+
+    /// Flies the paper case (the built-in scenario's start, rates, target and agents' model) in
+    /// closed loop for `seconds`; `solve(input)` answers each release of each UAV.
+    fn fly_paper(seconds: f64, mut solve: impl FnMut(&LmpcInput) -> [f64; 2]) {
+        let s = Scenario::default();
+        let (model, target) = (s.controller.model, TargetKinematics::default());
+        let n = s.swarm.n;
+        let h = 1.0 / s.plant.rate_hz;
+        let tpc = s.ticks_per_control() as usize;
+        let mut state: Vec<[f64; 4]> = s
+            .plant
+            .initial
+            .iter()
+            .map(|p| [p[0], p[1], 0.0, 0.0])
+            .collect();
+        let mut ring = Ring::with_capacity(n);
+        let mut held = vec![[0.0; 2]; n];
+        for k in 0..(seconds / h).round() as usize {
+            if k % tpc == 0 {
+                let polars: Vec<Polar> = state
+                    .iter()
+                    .map(|s| polar(s[0] - target.x, s[1] - target.y, s[2], s[3]))
+                    .collect();
+                ring.rebuild(polars.iter().enumerate().map(|(i, p)| (i, p.phi)));
+                for (i, own) in polars.into_iter().enumerate() {
+                    let nb = ring.neighbours(i).expect("all live");
+                    let (d_lead, d_lag) = (nb.d_lead, nb.d_lag);
+                    held[i] = solve(&LmpcInput { own, d_lead, d_lag });
+                }
+            }
+            for (s, v) in state.iter_mut().zip(&held) {
+                let u = feedback_linearise(&model, *s, &target, *v);
+                *s = rk4(&model, *s, u, h);
+            }
+        }
+    }
+
+    #[test]
+    fn the_fast_path_equals_clarabel_and_refuses_active_bounds() {
+        let paper = crate::agent::lmpc_params(&Scenario::default());
+        assert!(paper.d_min > 0.0, "the paper case has separation rows");
+        // As the agents fly the paper case (no UAV is ever near: the solver without rows), and
+        // the solver with rows on the same releases.
+        let mut plain = FastCheck::new(LmpcParams {
+            d_min: 0.0,
+            ..paper
+        });
+        let mut rows = FastCheck::new(paper);
+        fly_paper(Scenario::default().timing.duration, |input| {
+            rows.solve(input, &Near::NONE);
+            plain.solve(input, &Near::NONE).v
+        });
+        plain.report("paper case, no rows");
+        rows.report("paper case, separation rows");
+        for c in [&plain, &rows] {
+            assert!(c.taken * 2 > c.releases, "{} of {}", c.taken, c.releases);
+        }
+        // Random states, many far from the orbit, and random pairs whose separation may bind.
+        let mut random = FastCheck::new(LmpcParams {
+            d_min: 0.0,
+            ..paper
+        });
+        let mut pairs = FastCheck::new(LmpcParams {
+            d_min: 0.8,
+            ..paper
+        });
+        let mut rng = Xorshift(0xF457_9A7B_0000_0001);
+        for k in 0..2000 {
+            let input = if k % 2 == 0 {
+                random_input(&mut rng)
+            } else {
+                near_orbit(&mut rng)
+            };
+            random.solve(&input, &Near::NONE);
+            let (a, b) = random_pair(&mut rng);
+            let mut near = Near::new(0.8);
+            near.push(other_of(b.own, true));
+            pairs.solve(&a, &near);
+        }
+        random.report("random inputs");
+        pairs.report("random pairs with separation");
+        for c in [&plain, &rows, &random, &pairs] {
+            assert!(c.worst_fast < FAST_TOL, "{}", c.worst_fast);
+            assert!(c.worst_clarabel < 1e-6, "{}", c.worst_clarabel);
+        }
+        assert!(
+            random.taken > 100 && random.bound > 100,
+            "{} {}",
+            random.taken,
+            random.bound
+        );
+        assert!(
+            pairs.taken > 20 && pairs.bound > 100,
+            "{} {}",
+            pairs.taken,
+            pairs.bound
+        );
+    }
 
     #[test]
     fn paper_scenario_converges() {
@@ -1555,6 +1934,8 @@ mod tests {
             t[t.len() / 2]
         }
         let mut lmpc = Lmpc::new(LmpcParams::default()).expect("valid");
+        // Clarabel in place against clarabel fresh (the fast path is timed by the bench).
+        lmpc.set_fast_path(false);
         let mut rng = Xorshift(0x1234_5678_9ABC_DEF1);
         let inputs: Vec<LmpcInput> = (0..1000).map(|_| random_input(&mut rng)).collect();
         let mut in_place = Vec::with_capacity(inputs.len());

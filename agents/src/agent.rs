@@ -330,6 +330,8 @@ struct Held {
     iterations: u32,
     phi_di: f64,
     solve_ns: u64,
+    /// Whether the LMPC's fast path solved it ([`setpoint_flags::FAST_PATH`]).
+    fast: bool,
     /// What the solver was given: r, φ, Δlead, Δlag.
     input: [f64; 4],
     lead: u32,
@@ -337,12 +339,14 @@ struct Held {
     absent: u32,
 }
 
-/// What one solve returns, whichever the law: the held input, status, iterations and φ_Di.
+/// What one solve returns, whichever the law: the held input, status, iterations, φ_Di, and
+/// whether the LMPC's fast path solved it (never for the NMPC).
 struct Solved {
     v: [f64; 2],
     status: SolveStatus,
     iterations: u32,
     phi_di: f64,
+    fast: bool,
 }
 
 /// Whether the UAV's own entry in the sample of tick `k` is usable: active, not flagged invalid,
@@ -520,6 +524,8 @@ impl Controller {
         let mut last = self.last_good?;
         last.status = SolveStatus::NumericalError as u32;
         last.flags |= setpoint_flags::HOLD | setpoint_flags::FALLBACK;
+        // Its status is no longer the solution's: neither is the fast path's word.
+        last.flags &= !setpoint_flags::FAST_PATH;
         self.restamp(&mut last, state, release_ns);
         Some(last)
     }
@@ -581,6 +587,7 @@ impl Controller {
             iterations: o.iterations,
             phi_di: o.phi_di,
             solve_ns: monotonic_ns() - started,
+            fast: o.fast,
             input: [p.r, p.phi, d_lead, d_lag],
             lead: nb.map_or(NO_UAV, |n| n.lead as u32),
             lag: nb.map_or(NO_UAV, |n| n.lag as u32),
@@ -615,6 +622,7 @@ impl Controller {
                     status: o.status,
                     iterations: o.iterations,
                     phi_di: o.phi_di,
+                    fast: o.fast,
                 }
             }
             Law::Nmpc(nmpc) => {
@@ -634,6 +642,7 @@ impl Controller {
                     status: o.status,
                     iterations: o.iterations,
                     phi_di: o.phi_di,
+                    fast: false,
                 }
             }
         }
@@ -684,6 +693,10 @@ impl Controller {
         };
         if sp.is_fallback() {
             sp.flags |= setpoint_flags::FALLBACK;
+        }
+        // Like status and iterations, on every setpoint that holds the solution of `mpc_tick`.
+        if held.fast {
+            sp.flags |= setpoint_flags::FAST_PATH;
         }
         sp
     }
@@ -922,5 +935,46 @@ mod tests {
         let sp = step(&mut c, &sample(10));
         assert!(!sp.is_fallback());
         assert_eq!(sp.flags & setpoint_flags::FALLBACK, 0);
+    }
+
+    /// A sample of tick `k` with the UAVs evenly spaced on the orbit at φ_D.
+    fn on_orbit(s: &Scenario, k: u64) -> Box<SwarmState> {
+        let mut st = sample(k);
+        let (r, w) = (s.swarm.r_d, s.swarm.phi_d);
+        for (i, u) in st.uavs[..s.swarm.n].iter_mut().enumerate() {
+            let phi = i as f64 * std::f64::consts::TAU / s.swarm.n as f64;
+            (u.x, u.y) = (r * phi.cos(), r * phi.sin());
+            (u.vx, u.vy) = (-r * w * phi.sin(), r * w * phi.cos());
+        }
+        st
+    }
+
+    #[test]
+    fn the_fast_path_flag_says_clarabel_was_not_called() {
+        let s = Scenario::default();
+        let mut c = Controller::new(&s, 0).unwrap();
+        let fast = |sp: &Setpoint| sp.flags & setpoint_flags::FAST_PATH != 0;
+        // Settled: no bound binds, the closed form solves the release and its inner ticks.
+        let sp = step(&mut c, &on_orbit(&s, 0));
+        assert!(sp.is_mpc() && fast(&sp), "{sp:?}");
+        assert_eq!(
+            (sp.solve_status(), sp.iterations),
+            (Ok(SolveStatus::Solved), 0)
+        );
+        let inner = step(&mut c, &on_orbit(&s, 1));
+        assert!(!inner.is_mpc() && fast(&inner), "{inner:?}");
+        // 1.5 m outside the orbit at rest: v1 saturates, clarabel solves.
+        let mut st = on_orbit(&s, 10);
+        (st.uavs[0].x, st.uavs[0].y, st.uavs[0].vx, st.uavs[0].vy) = (3.0, 0.0, 0.0, 0.0);
+        let sp = step(&mut c, &st);
+        assert!(sp.is_mpc() && !fast(&sp) && sp.iterations > 0, "{sp:?}");
+        assert_eq!(sp.solve_status(), Ok(SolveStatus::Solved));
+        // Inside r_safe: infeasible, clarabel said so, the fallback flies.
+        let mut st = on_orbit(&s, 20);
+        (st.uavs[0].x, st.uavs[0].y) = (0.05, 0.0);
+        let sp = step(&mut c, &st);
+        assert!(sp.is_fallback() && !fast(&sp), "{sp:?}");
+        let sp = step(&mut c, &on_orbit(&s, 30));
+        assert!(fast(&sp) && !sp.is_fallback(), "{sp:?}");
     }
 }

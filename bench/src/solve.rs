@@ -7,7 +7,9 @@ use std::time::Instant;
 
 use encircle_agents::agent::{lmpc_params, nmpc_params};
 use encircle_agents::geometry::{polar, Neighbours, Ring};
-use encircle_agents::lmpc::{feedback_linearise, Lmpc, LmpcInput, LmpcParams, SolveStatus};
+use encircle_agents::lmpc::{
+    feedback_linearise, Lmpc, LmpcError, LmpcInput, LmpcOutput, LmpcParams, SolveStatus,
+};
 use encircle_agents::nmpc::{Nmpc, NmpcError, NmpcInput, NmpcOutput, NmpcParams, SqpMode};
 use encircle_agents::separation::{gather_near, Near};
 use encircle_plant::plant::Vehicles;
@@ -16,10 +18,11 @@ use encircle_runtime::scenario::Scenario;
 use encircle_runtime::timing::{LatencyHistogram, LatencySummary};
 
 /// The LMPC as the agents solve it (built once and updated in place; the solver with separation
-/// rows at the releases with a UAV near, the one without otherwise) against the solver with rows
-/// at every release, a fresh solver per release, and no separation at all (`d_min = 0`), on the
-/// same releases. The order of the in-place and fresh solves alternates, so that cache effects
-/// favour neither.
+/// rows at the releases with a UAV near, the one without otherwise; the fast path first) against
+/// the same choice with clarabel alone, the solver with rows at every release, a fresh solver per
+/// release, and no separation at all (`d_min = 0`), on the same releases; all but the agents'
+/// call clarabel at every release. The order of each pair of solves alternates, so that cache
+/// effects favour neither.
 pub fn lmpc(path: Option<PathBuf>, seconds: f64) -> ExitCode {
     let scenario = match load(path, seconds) {
         Ok(s) => s,
@@ -27,13 +30,24 @@ pub fn lmpc(path: Option<PathBuf>, seconds: f64) -> ExitCode {
     };
     let with = lmpc_params(&scenario);
     let without = LmpcParams { d_min: 0.0, ..with };
-    let (mut rows, mut fresh, mut plain) =
-        match (Lmpc::new(with), Lmpc::new(with), Lmpc::new(without)) {
-            (Ok(a), Ok(b), Ok(c)) => (a, b, c),
-            (Err(e), _, _) | (_, Err(e), _) | (_, _, Err(e)) => return bad_input(e),
-        };
+    let solvers = (|| {
+        let built = [Lmpc::new(with)?, Lmpc::new(with)?, Lmpc::new(without)?];
+        Ok::<_, LmpcError>((
+            built.map(|mut l| {
+                l.set_fast_path(false);
+                l
+            }),
+            AgentLmpc::new(with, without, true)?,
+            AgentLmpc::new(with, without, false)?,
+        ))
+    })();
+    let ([mut rows, mut fresh, mut plain], mut agent, mut clarabel) = match solvers {
+        Ok(s) => s,
+        Err(e) => return bad_input(e),
+    };
     let model = scenario.controller.model;
-    let mut h = [(); 4].map(|_| histogram());
+    let mut h = [(); 3].map(|_| histogram());
+    let mut fast = FastCount::default();
     let (mut releases, mut max_dv) = (0u64, 0.0f64);
     let mut sep = SeparationCount::default();
     let release = |_: usize, u: &UavState, t: &TargetState, nb: &Neighbours, near: &Near| {
@@ -42,28 +56,21 @@ pub fn lmpc(path: Option<PathBuf>, seconds: f64) -> ExitCode {
             d_lead: nb.d_lead,
             d_lag: nb.d_lag,
         };
-        let [h_agent, h_rows, h_fresh, h_plain] = &mut h;
-        let (a, b) = if releases.is_multiple_of(2) {
-            time_both(
-                || rows.solve_with(&input, near),
-                || fresh.solve_fresh_with(&input, near),
-                [h_rows, h_fresh],
-            )
-        } else {
-            let (b, a) = time_both(
-                || fresh.solve_fresh_with(&input, near),
-                || rows.solve_with(&input, near),
-                [h_fresh, h_rows],
-            );
-            (a, b)
-        };
+        let [h_rows, h_fresh, h_plain] = &mut h;
+        let odd = !releases.is_multiple_of(2);
+        let ((a, ta), (b, tb)) = alternate(
+            odd,
+            || rows.solve_with(&input, near),
+            || fresh.solve_fresh_with(&input, near),
+        );
+        h_rows.record(ta);
+        h_fresh.record(tb);
         time_one(|| plain.solve(&input), h_plain);
-        // The agents' choice (agents/src/agent.rs, `Pair`): rows only with a UAV near.
-        let flown = if near.is_empty() {
-            time_one(|| plain.solve(&input), h_agent)
-        } else {
-            time_one(|| rows.solve_with(&input, near), h_agent)
-        };
+        let flown = fast.add(
+            odd,
+            || agent.solve(&input, near),
+            || clarabel.solve(&input, near),
+        );
         releases += 1;
         sep.add(near, a.slack);
         max_dv = max_dv
@@ -74,8 +81,9 @@ pub fn lmpc(path: Option<PathBuf>, seconds: f64) -> ExitCode {
     fly(&scenario, release, |u, t, held| {
         feedback_linearise(&model, [u.x, u.y, u.vx, u.vy], t, held)
     });
-    let [agent, rows, fresh, none] = h.map(|h| h.summary());
+    let [rows, fresh, none] = h.map(|h| h.summary());
     let n = scenario.swarm.n;
+    let [agent, clarabel, taken] = fast.summaries();
     table(
         &format!(
             "LMPC solve time, {} ({n} UAVs, {seconds} s, {releases} releases, d_min = {} m), µs:",
@@ -84,6 +92,7 @@ pub fn lmpc(path: Option<PathBuf>, seconds: f64) -> ExitCode {
         ),
         &[
             ("as the agents solve", &agent),
+            ("same, clarabel alone", &clarabel),
             ("rows at every release", &rows),
             ("fresh per release", &fresh),
             ("no separation", &none),
@@ -94,8 +103,111 @@ pub fn lmpc(path: Option<PathBuf>, seconds: f64) -> ExitCode {
         ratio(fresh.p50_ns, rows.p50_ns),
         ratio(fresh.p99_ns, rows.p99_ns)
     );
-    sep.print(releases, &agent, &rows, &none);
+    fast.print(releases, &taken, &clarabel, &agent);
+    sep.print(
+        releases,
+        ("as the agents solve, clarabel alone", &clarabel),
+        &rows,
+        &none,
+    );
     ExitCode::SUCCESS
+}
+
+/// The agents' choice of LMPC (agents/src/agent.rs, `Pair`): rows only with a UAV near.
+struct AgentLmpc {
+    rows: Lmpc,
+    plain: Lmpc,
+}
+
+impl AgentLmpc {
+    fn new(with: LmpcParams, without: LmpcParams, fast: bool) -> Result<Self, LmpcError> {
+        let (mut rows, mut plain) = (Lmpc::new(with)?, Lmpc::new(without)?);
+        rows.set_fast_path(fast);
+        plain.set_fast_path(fast);
+        Ok(Self { rows, plain })
+    }
+
+    fn solve(&mut self, input: &LmpcInput, near: &Near) -> LmpcOutput {
+        if near.is_empty() {
+            self.plain.solve(input)
+        } else {
+            self.rows.solve_with(input, near)
+        }
+    }
+}
+
+/// The agents' LMPC with its fast path (combined) against clarabel alone on the same releases,
+/// and the releases the fast path took.
+struct FastCount {
+    /// Combined, clarabel alone, and the combined solves the fast path took.
+    h: [LatencyHistogram; 3],
+    taken: u64,
+    /// The largest |Δv| between the combined solver and clarabel.
+    max_dv: f64,
+}
+
+impl Default for FastCount {
+    fn default() -> Self {
+        Self {
+            h: [(); 3].map(|_| histogram()),
+            taken: 0,
+            max_dv: 0.0,
+        }
+    }
+}
+
+impl FastCount {
+    /// Times both (clarabel first when `odd`); returns the combined solver's output.
+    fn add(
+        &mut self,
+        odd: bool,
+        combined: impl FnOnce() -> LmpcOutput,
+        clarabel: impl FnOnce() -> LmpcOutput,
+    ) -> LmpcOutput {
+        let ((a, ta), (b, tb)) = alternate(odd, combined, clarabel);
+        let [h_combined, h_clarabel, h_taken] = &mut self.h;
+        h_combined.record(ta);
+        h_clarabel.record(tb);
+        if a.fast {
+            self.taken += 1;
+            h_taken.record(ta);
+        }
+        let dv = (a.v[0] - b.v[0]).abs().max((a.v[1] - b.v[1]).abs());
+        self.max_dv = self.max_dv.max(dv);
+        a
+    }
+
+    /// Combined, clarabel alone, fast path taken.
+    fn summaries(&self) -> [LatencySummary; 3] {
+        [0, 1, 2].map(|i| self.h[i].summary())
+    }
+
+    fn print(
+        &self,
+        releases: u64,
+        taken: &LatencySummary,
+        clarabel: &LatencySummary,
+        combined: &LatencySummary,
+    ) {
+        let us = |ns: u64| ns as f64 / 1e3;
+        println!(
+            "fast path: taken at {} of {releases} releases ({:.1} %); p50/p99 µs: fast path {:.2}/{:.2}, clarabel alone {:.1}/{:.1}, combined {:.2}/{:.1}",
+            self.taken,
+            100.0 * self.taken as f64 / releases.max(1) as f64,
+            us(taken.p50_ns),
+            us(taken.p99_ns),
+            us(clarabel.p50_ns),
+            us(clarabel.p99_ns),
+            us(combined.p50_ns),
+            us(combined.p99_ns)
+        );
+        println!(
+            "  clarabel alone / combined: p50 {:.1}×, p99 {:.1}×; largest |Δv| between the two: {:.1e}",
+            ratio(clarabel.p50_ns, combined.p50_ns),
+            ratio(clarabel.p99_ns, combined.p99_ns),
+            self.max_dv
+        );
+    }
 }
 
 /// The NMPC's real-time iteration as the agents solve it flies; the real-time iteration with
@@ -161,7 +273,7 @@ pub fn nmpc(path: Option<PathBuf>, seconds: f64) -> ExitCode {
         ratio(full.p99_ns, rti.p99_ns),
         scenario.controller.nmpc.budget * 1e3
     );
-    sep.print(releases, &agent, &rti, &no_sep);
+    sep.print(releases, ("RTI as the agents solve", &agent), &rti, &no_sep);
     ExitCode::SUCCESS
 }
 
@@ -243,18 +355,18 @@ impl SeparationCount {
         self.slack += u64::from(slack > 1e-6);
     }
 
-    /// The share of releases with near UAVs, and what separation costs: as the agents solve
-    /// and with rows at every release, against no separation.
+    /// The share of releases with near UAVs, and what separation costs: the agents' choice of
+    /// solver (`agent`, named) and with rows at every release, against no separation.
     fn print(
         &self,
         releases: u64,
-        agent: &LatencySummary,
+        (name, agent): (&str, &LatencySummary),
         rows: &LatencySummary,
         none: &LatencySummary,
     ) {
         self.share(releases);
         println!(
-            "  as the agents solve / no separation: p50 {:.2}×, p99 {:.2}×; rows at every release / no separation: p50 {:.2}×, p99 {:.2}×",
+            "  {name} / no separation: p50 {:.2}×, p99 {:.2}×; rows at every release / no separation: p50 {:.2}×, p99 {:.2}×",
             ratio(agent.p50_ns, none.p50_ns),
             ratio(agent.p99_ns, none.p99_ns),
             ratio(rows.p50_ns, none.p50_ns),
@@ -298,6 +410,28 @@ fn time_one<A>(f: impl FnOnce() -> A, into: &mut LatencyHistogram) -> A {
     let a = f();
     into.record(t0.elapsed().as_nanos() as u64);
     a
+}
+
+/// Runs `a` and `b` (`b` first when `b_first`) and gives each output with its wall time, ns.
+fn alternate<A, B>(
+    b_first: bool,
+    a: impl FnOnce() -> A,
+    b: impl FnOnce() -> B,
+) -> ((A, u64), (B, u64)) {
+    if b_first {
+        let b = timed(b);
+        (timed(a), b)
+    } else {
+        let a = timed(a);
+        (a, timed(b))
+    }
+}
+
+/// Runs `f` and gives its output with its wall time, ns.
+fn timed<A>(f: impl FnOnce() -> A) -> (A, u64) {
+    let t0 = Instant::now();
+    let a = f();
+    (a, t0.elapsed().as_nanos() as u64)
 }
 
 /// Runs `first`, then `second`, and records the wall time of each into its histogram.

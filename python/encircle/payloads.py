@@ -52,6 +52,7 @@ class setpoint_flags:  # noqa: N801
     DELAYED_STATE = 1 << 2
     DROPPED_STATE = 1 << 3
     WAITING = 1 << 4
+    FAST_PATH = 1 << 5
 
 
 class control:  # noqa: N801

@@ -348,7 +348,7 @@ pub fn flag_groups() -> Vec<Group> {
             ACTIVE, FAILSAFE, STALE_SETPOINT, INVALID_SETPOINT, INVALID_STATE, REMOVED, NEAR_MISS),
         group!("run", run_flags, "bits of StateHeader.run_flags": END, LOCKSTEP, WAITING),
         group!("setpoint", setpoint_flags, "bits of Setpoint.flags":
-            HOLD, FALLBACK, DELAYED_STATE, DROPPED_STATE, WAITING),
+            HOLD, FALLBACK, DELAYED_STATE, DROPPED_STATE, WAITING, FAST_PATH),
         group!("control", control, "event ids of the control service": START, STOP, SHUTDOWN),
         group!("fault_source", fault_source, "values of FaultCommand.source": TIMELINE, INJECT),
     ]

@@ -324,6 +324,10 @@ pub mod setpoint_flags {
     /// The tactic is not running ([`super::run_flags::WAITING`]): the command is the hover
     /// where the vehicle was when the wait began. Not a fault and not a release.
     pub const WAITING: u32 = 1 << 4;
+    /// The MPC solution of `mpc_tick` came from the LMPC's closed-form unconstrained map,
+    /// verified against every constraint and the KKT conditions: it is the QP's exact optimum,
+    /// and clarabel was not called (`iterations` is 0).
+    pub const FAST_PATH: u32 = 1 << 5;
 }
 
 /// A command from agent `uav` to the plant, on the `setpoint/<uav>` service.

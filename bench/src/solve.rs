@@ -28,36 +28,21 @@ pub fn lmpc(path: Option<PathBuf>, seconds: f64) -> ExitCode {
         Ok(s) => s,
         Err(code) => return code,
     };
-    let with = lmpc_params(&scenario);
-    let without = LmpcParams { d_min: 0.0, ..with };
-    let solvers = (|| {
-        let built = [Lmpc::new(with)?, Lmpc::new(with)?, Lmpc::new(without)?];
-        Ok::<_, LmpcError>((
-            built.map(|mut l| {
-                l.set_fast_path(false);
-                l
-            }),
-            AgentLmpc::new(with, without, true)?,
-            AgentLmpc::new(with, without, false)?,
-        ))
-    })();
-    let ([mut rows, mut fresh, mut plain], mut agent, mut clarabel) = match solvers {
+    let ([mut rows, mut fresh, mut plain], mut agent, mut clarabel) = match lmpc_solvers(&scenario)
+    {
         Ok(s) => s,
         Err(e) => return bad_input(e),
     };
     let model = scenario.controller.model;
-    let mut h = [(); 3].map(|_| histogram());
-    let mut fast = FastCount::default();
-    let (mut releases, mut max_dv) = (0u64, 0.0f64);
-    let mut sep = SeparationCount::default();
+    let mut run = LmpcRun::default();
     let release = |_: usize, u: &UavState, t: &TargetState, nb: &Neighbours, near: &Near| {
         let input = LmpcInput {
             own: polar(u.x - t.x, u.y - t.y, u.vx - t.vx, u.vy - t.vy),
             d_lead: nb.d_lead,
             d_lag: nb.d_lag,
         };
-        let [h_rows, h_fresh, h_plain] = &mut h;
-        let odd = !releases.is_multiple_of(2);
+        let [h_rows, h_fresh, h_plain] = &mut run.h;
+        let odd = !run.releases.is_multiple_of(2);
         let ((a, ta), (b, tb)) = alternate(
             odd,
             || rows.solve_with(&input, near),
@@ -66,51 +51,92 @@ pub fn lmpc(path: Option<PathBuf>, seconds: f64) -> ExitCode {
         h_rows.record(ta);
         h_fresh.record(tb);
         time_one(|| plain.solve(&input), h_plain);
-        let flown = fast.add(
+        let flown = run.fast.add(
             odd,
             || agent.solve(&input, near),
             || clarabel.solve(&input, near),
         );
-        releases += 1;
-        sep.add(near, a.slack);
-        max_dv = max_dv
-            .max((a.v[0] - b.v[0]).abs())
-            .max((a.v[1] - b.v[1]).abs());
+        run.releases += 1;
+        run.sep.add(near, a.slack);
+        let dv = (a.v[0] - b.v[0]).abs().max((a.v[1] - b.v[1]).abs());
+        run.max_dv = run.max_dv.max(dv);
         flown.v
     };
     fly(&scenario, release, |u, t, held| {
         feedback_linearise(&model, [u.x, u.y, u.vx, u.vy], t, held)
     });
-    let [rows, fresh, none] = h.map(|h| h.summary());
-    let n = scenario.swarm.n;
-    let [agent, clarabel, taken] = fast.summaries();
-    table(
-        &format!(
-            "LMPC solve time, {} ({n} UAVs, {seconds} s, {releases} releases, d_min = {} m), µs:",
-            scenario.name,
-            scenario.d_min()
-        ),
-        &[
-            ("as the agents solve", &agent),
-            ("same, clarabel alone", &clarabel),
-            ("rows at every release", &rows),
-            ("fresh per release", &fresh),
-            ("no separation", &none),
-        ],
-    );
-    println!(
-        "ratio fresh / in place (rows at every release): p50 {:.2}×, p99 {:.2}×; largest |Δv| between the two: {max_dv:.1e}",
-        ratio(fresh.p50_ns, rows.p50_ns),
-        ratio(fresh.p99_ns, rows.p99_ns)
-    );
-    fast.print(releases, &taken, &clarabel, &agent);
-    sep.print(
-        releases,
-        ("as the agents solve, clarabel alone", &clarabel),
-        &rows,
-        &none,
-    );
+    run.print(&scenario, seconds);
     ExitCode::SUCCESS
+}
+
+/// The LMPCs of `encircle-bench lmpc`: clarabel alone with rows at every release, fresh, and
+/// without separation; the agents' choice with the fast path and with clarabel alone.
+fn lmpc_solvers(scenario: &Scenario) -> Result<([Lmpc; 3], AgentLmpc, AgentLmpc), LmpcError> {
+    let with = lmpc_params(scenario);
+    let without = LmpcParams { d_min: 0.0, ..with };
+    let clarabel = [Lmpc::new(with)?, Lmpc::new(with)?, Lmpc::new(without)?].map(|mut l| {
+        l.set_fast_path(false);
+        l
+    });
+    Ok((
+        clarabel,
+        AgentLmpc::new(with, without, true)?,
+        AgentLmpc::new(with, without, false)?,
+    ))
+}
+
+/// What `encircle-bench lmpc` measures.
+struct LmpcRun {
+    /// Rows at every release, fresh per release, no separation.
+    h: [LatencyHistogram; 3],
+    fast: FastCount,
+    sep: SeparationCount,
+    releases: u64,
+    /// The largest |Δv| between rows at every release in place and fresh.
+    max_dv: f64,
+}
+
+impl Default for LmpcRun {
+    fn default() -> Self {
+        Self {
+            h: [(); 3].map(|_| histogram()),
+            fast: FastCount::default(),
+            sep: SeparationCount::default(),
+            releases: 0,
+            max_dv: 0.0,
+        }
+    }
+}
+
+impl LmpcRun {
+    fn print(&self, scenario: &Scenario, seconds: f64) {
+        let [rows, fresh, none] = [0, 1, 2].map(|i| self.h[i].summary());
+        let [agent, clarabel, taken] = self.fast.summaries();
+        let (n, releases) = (scenario.swarm.n, self.releases);
+        table(
+            &format!(
+                "LMPC solve time, {} ({n} UAVs, {seconds} s, {releases} releases, d_min = {} m), µs:",
+                scenario.name,
+                scenario.d_min()
+            ),
+            &[
+                ("as the agents solve", &agent),
+                ("same, clarabel alone", &clarabel),
+                ("rows at every release", &rows),
+                ("fresh per release", &fresh),
+                ("no separation", &none),
+            ],
+        );
+        println!(
+            "ratio fresh / in place (rows at every release): p50 {:.2}×, p99 {:.2}×; largest |Δv| between the two: {:.1e}",
+            ratio(fresh.p50_ns, rows.p50_ns),
+            ratio(fresh.p99_ns, rows.p99_ns),
+            self.max_dv
+        );
+        self.fast.print(releases, &taken, &clarabel, &agent);
+        let agents = ("as the agents solve, clarabel alone", &clarabel);
+        self.sep.print(releases, agents, &rows, &none);
+    }
 }
 
 /// The agents' choice of LMPC (agents/src/agent.rs, `Pair`): rows only with a UAV near.

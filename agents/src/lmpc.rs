@@ -5,6 +5,8 @@
 //!   (Xd, Yd), exactly, for any state away from the target.
 //! - [`Lmpc`] solves the condensed QP over the two resulting double integrators, (r, ṙ) and
 //!   (φ, φ̇), with clarabel. The solver is built once, then only q and b are updated in place.
+//!   A release where no constraint binds takes the fast path instead: the unconstrained optimum
+//!   in closed form, used only once it is verified to satisfy the QP's KKT conditions.
 
 use std::fmt;
 
@@ -252,6 +254,8 @@ pub struct LmpcOutput {
 ///   kept for
 ///   [`Lmpc::solve_fresh`], and the variables' scaling (n);
 /// - q (n), b (m) and the last input sequence z (n);
+/// - the fast path (`FastPath`): P_uu and −P_uu⁻¹, 2·(2M)² f64, its candidate (n) and the row
+///   residuals (m);
 /// - the clarabel solver: its copy of the data, the equilibration, the KKT system and its LDLᵀ
 ///   factors, and the iterates.
 ///

@@ -185,7 +185,8 @@ pub struct SetpointMsg {
     #[serde(deserialize_with = "nullable")]
     #[schemars(with = "Nullable")]
     pub phi_di: f64,
-    /// 1 hold, 2 fallback, 4 delayed state, 8 dropped state
+    /// 1 hold, 2 fallback, 4 delayed state, 8 dropped state, 16 waiting, 32 fast path (the
+    /// LMPC's closed form solved mpc_tick; clarabel was not called)
     pub flags: u32,
     /// what the solver was given: r, phi, gap to leader, gap to lagger
     #[serde(deserialize_with = "nullable4")]

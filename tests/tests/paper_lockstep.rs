@@ -3,7 +3,11 @@
 
 use std::time::Duration;
 
-use encircle_tests::{convergence, read_record, run_encircle, text, unique_run_id, Scratch};
+use encircle_runtime::msg::{setpoint_flags, SolveStatus};
+use encircle_tests::{
+    convergence, read_messages, read_record, run_encircle, setpoints_of, text, unique_run_id,
+    Scratch, SetpointMsg,
+};
 
 #[test]
 fn default_scenario_converges_in_lockstep() {
@@ -79,4 +83,26 @@ fn default_scenario_converges_in_lockstep() {
     }
     assert!(summary.solve_time.count == 7200);
     assert!(summary.solve_time.p50_ns > 0);
+
+    // Settled, no bound binds: the LMPC's fast path solves most releases, clarabel the rest.
+    let (msgs, _) = read_messages(&record);
+    for i in 0..3 {
+        let mpc: Vec<&SetpointMsg> = setpoints_of(&msgs, i).filter(|s| s.kind == "mpc").collect();
+        let fast: Vec<&&SetpointMsg> = mpc
+            .iter()
+            .filter(|s| s.flags & setpoint_flags::FAST_PATH != 0)
+            .collect();
+        eprintln!(
+            "UAV {i}: fast path at {} of {} releases",
+            fast.len(),
+            mpc.len()
+        );
+        assert!(fast.len() * 10 > mpc.len() * 9, "UAV {i}: {}", fast.len());
+        let solved = SolveStatus::Solved as u32;
+        assert!(fast.iter().all(|s| s.iterations == 0 && s.status == solved));
+        let mut clarabel = mpc
+            .iter()
+            .filter(|s| s.flags & setpoint_flags::FAST_PATH == 0);
+        assert!(clarabel.clone().count() > 0 && clarabel.all(|s| s.iterations > 0));
+    }
 }

@@ -350,7 +350,7 @@ impl Lmpc {
     }
 
     /// Whether [`Lmpc::solve_with`] tries the fast path: turned on, and available (P's input
-    /// block is positive definite, as it is whenever μ > 0).
+    /// block is positive definite, as it is whenever μ > 0, or α > 0 and β > 0).
     pub fn fast_path(&self) -> bool {
         self.fast_on && self.fast.is_some()
     }
@@ -1666,6 +1666,27 @@ mod tests {
                 *s = rk4(&model, *s, u, h);
             }
         }
+    }
+
+    #[test]
+    fn without_a_definite_hessian_clarabel_solves_every_release() {
+        // α = μ = 0: v1 costs nothing, the unconstrained optimum is not unique.
+        let params = LmpcParams {
+            alpha: 0.0,
+            mu: 0.0,
+            ..LmpcParams::default()
+        };
+        let mut lmpc = Lmpc::new(params).expect("valid");
+        assert!(!lmpc.fast_path());
+        let out = lmpc.solve(&orbit_input(&params));
+        assert!(
+            out.status.is_usable() && !out.fast && out.iterations > 0,
+            "{out:?}"
+        );
+        let mut on = Lmpc::new(LmpcParams::default()).expect("valid");
+        assert!(on.fast_path());
+        on.set_fast_path(false);
+        assert!(!on.fast_path() && !on.solve(&orbit_input(&params)).fast);
     }
 
     #[test]

@@ -1,5 +1,6 @@
 //! The run's record (docs/ARCHITECTURE.md §6): one MCAP file of JSON messages, one JSON schema
-//! per channel, written in compressed chunks so that a crash of the writer still leaves a
+//! per channel, the swarm's states and setpoints as one message per tick each
+//! ([`SwarmStateMsg`], [`SwarmSetpointMsg`]), written in compressed chunks so that a crash of the writer still leaves a
 //! complete MCAP file, readable by any reader up to its last chunk. Messages are in log-time
 //! order; both their times are sim time. Only the recorder process writes it, never a plant or
 //! agent loop.
@@ -18,6 +19,7 @@ pub mod metrics;
 mod msg;
 pub mod reader;
 mod sink;
+mod swarm;
 pub mod table;
 mod timing_schema;
 mod writer;
@@ -26,14 +28,22 @@ pub use msg::{
     event, schema, FaultEvent, FaultReport, JitterMsg, PoseMsg, PosesMsg, RunInfo, SetpointMsg,
     StateMsg, Summary, TargetMsg, TimingMsg, UavRef, POSES_SCHEMA, POSE_SCHEMA, SUMMARY_REACTIONS,
 };
-pub use reader::{read_messages, read_summary, Message, ReadError, Record};
+pub use reader::{read_messages, read_summary, Message, Parser, ReadError, Record};
+pub use swarm::{HeldColumns, KindName, SwarmSetpointMsg, SwarmStateMsg};
 pub use writer::{LogClock, Recorder, CHUNK_SIZE, FLUSH_EVERY_NS};
 
-/// `/uav/<i>/state`: [`StateMsg`], every plant tick.
+/// [`SwarmStateMsg`], every plant tick: every UAV.
+pub const SWARM_STATE_TOPIC: &str = "/swarm/state";
+/// [`SwarmSetpointMsg`]: the setpoints received since the previous state tick, written before
+/// the next one (or a flush, or the end).
+pub const SWARM_SETPOINT_TOPIC: &str = "/swarm/setpoint";
+/// `/uav/<i>/state`: [`StateMsg`] of UAV `i`, every plant tick, on the live Foxglove server
+/// only (the record holds [`SWARM_STATE_TOPIC`]).
 pub fn state_topic(i: usize) -> String {
     format!("/uav/{i}/state")
 }
-/// `/uav/<i>/setpoint`: [`SetpointMsg`], every setpoint of agent `i`.
+/// `/uav/<i>/setpoint`: [`SetpointMsg`], every setpoint of agent `i`, on the live Foxglove
+/// server only (the record holds [`SWARM_SETPOINT_TOPIC`]).
 pub fn setpoint_topic(i: usize) -> String {
     format!("/uav/{i}/setpoint")
 }

@@ -28,7 +28,7 @@ pub fn schema<T: JsonSchema>() -> (String, Vec<u8>) {
 /// The schema of an `f64` that a fault can make non-finite: serde_json writes NaN and ±inf as
 /// `null`, so the schema declares `["number", "null"]`. Unlike `Option<f64>` the field is
 /// required: it is always written.
-struct Nullable;
+pub(crate) struct Nullable;
 
 impl JsonSchema for Nullable {
     fn schema_name() -> Cow<'static, str> {
@@ -50,16 +50,16 @@ impl JsonSchema for Nullable {
 
 /// serde_json writes NaN and ±inf as `null`: read a `null` back as NaN, so that a record of
 /// garbage data still reads.
-fn nullable<'de, D: Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+pub(crate) fn nullable<'de, D: Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
     Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
 }
 
 /// [`nullable`] for each element of an array (serde reads arrays of up to 32 elements).
-fn nullable2<'de, D: Deserializer<'de>>(d: D) -> Result<[f64; 2], D::Error> {
+pub(crate) fn nullable2<'de, D: Deserializer<'de>>(d: D) -> Result<[f64; 2], D::Error> {
     Ok(<[Option<f64>; 2]>::deserialize(d)?.map(|v| v.unwrap_or(f64::NAN)))
 }
 
-fn nullable4<'de, D: Deserializer<'de>>(d: D) -> Result<[f64; 4], D::Error> {
+pub(crate) fn nullable4<'de, D: Deserializer<'de>>(d: D) -> Result<[f64; 4], D::Error> {
     Ok(<[Option<f64>; 4]>::deserialize(d)?.map(|v| v.unwrap_or(f64::NAN)))
 }
 

@@ -1,13 +1,17 @@
-//! The record's reader: every channel's messages back into the types that wrote them.
+//! The record's reader: every channel's messages back into the types that wrote them, the
+//! swarm's columns ([`crate::SwarmStateMsg`], [`crate::SwarmSetpointMsg`]) expanded into one
+//! [`StateMsg`] per UAV and one [`SetpointMsg`] per setpoint.
 
 use std::path::Path;
 
 use encircle_runtime::timing::Loop;
 use serde::de::DeserializeOwned;
 
+use crate::swarm::{SetpointReader, SwarmSetpointMsg, SwarmStateMsg};
 use crate::{
     FaultEvent, JitterMsg, RecordError, RunInfo, SetpointMsg, StateMsg, Summary, TargetMsg,
-    TimingMsg, FAULT_TOPIC, JITTER_TOPIC, RUN_TOPIC, SUMMARY_TOPIC, TARGET_TOPIC,
+    TimingMsg, FAULT_TOPIC, JITTER_TOPIC, RUN_TOPIC, SUMMARY_TOPIC, SWARM_SETPOINT_TOPIC,
+    SWARM_STATE_TOPIC, TARGET_TOPIC,
 };
 
 /// One message of a record, by channel.
@@ -15,10 +19,11 @@ use crate::{
 pub enum Message {
     /// `/run`.
     Run(RunInfo),
-    /// `/uav/<i>/state`.
-    State(usize, StateMsg),
-    /// `/uav/<i>/setpoint`.
-    Setpoint(usize, SetpointMsg),
+    /// `/swarm/state`: every UAV of one tick, indexed by UAV.
+    States(Vec<StateMsg>),
+    /// `/swarm/setpoint`: the setpoints received since the previous tick, with their UAV, in
+    /// the order received.
+    Setpoints(Vec<(usize, SetpointMsg)>),
     /// `/target`.
     Target(TargetMsg),
     /// `/timing/<loop>/<i>`.
@@ -26,20 +31,11 @@ pub enum Message {
     /// `/plant/jitter`.
     Jitter(JitterMsg),
     /// `/fault`.
-    Fault(FaultEvent),
+    Fault(Box<FaultEvent>),
     /// `/summary`.
     Summary(Box<Summary>),
     /// A channel this reader does not interpret (the Foxglove poses); its topic.
     Other(String),
-}
-
-/// The UAV index of `/uav/<i><suffix>`.
-fn uav_index(topic: &str, suffix: &str) -> Option<usize> {
-    topic
-        .strip_prefix("/uav/")?
-        .strip_suffix(suffix)?
-        .parse()
-        .ok()
 }
 
 /// The loop and agent of `/timing/<loop>/<i>`.
@@ -51,29 +47,35 @@ fn timing_of(topic: &str) -> Option<(Loop, usize)> {
     Some((lp, i.parse().ok()?))
 }
 
-impl Message {
-    /// The message `data` of channel `topic`.
-    pub fn parse(topic: &str, data: &[u8]) -> Result<Self, serde_json::Error> {
+/// Parses a record's messages in file order. It keeps what a setpoint may take from an earlier
+/// message (the solution its agent last held, written only when it changes), so one parser
+/// reads one record, from its start.
+#[derive(Debug, Default)]
+pub struct Parser {
+    setpoints: SetpointReader,
+}
+
+impl Parser {
+    /// The message `data` of channel `topic`, the next in file order.
+    pub fn parse(&mut self, topic: &str, data: &[u8]) -> Result<Message, serde_json::Error> {
         fn json<T: DeserializeOwned>(data: &[u8]) -> Result<T, serde_json::Error> {
             serde_json::from_slice(data)
         }
         Ok(match topic {
-            RUN_TOPIC => Self::Run(json(data)?),
-            TARGET_TOPIC => Self::Target(json(data)?),
-            JITTER_TOPIC => Self::Jitter(json(data)?),
-            FAULT_TOPIC => Self::Fault(json(data)?),
-            SUMMARY_TOPIC => Self::Summary(Box::new(json(data)?)),
-            _ => {
-                if let Some(i) = uav_index(topic, "/state") {
-                    Self::State(i, json(data)?)
-                } else if let Some(i) = uav_index(topic, "/setpoint") {
-                    Self::Setpoint(i, json(data)?)
-                } else if let Some((lp, i)) = timing_of(topic) {
-                    Self::Timing(lp, i, json(data)?)
-                } else {
-                    Self::Other(topic.into())
-                }
+            RUN_TOPIC => Message::Run(json(data)?),
+            SWARM_STATE_TOPIC => Message::States(json::<SwarmStateMsg>(data)?.uavs()?),
+            SWARM_SETPOINT_TOPIC => {
+                let m: SwarmSetpointMsg = json(data)?;
+                Message::Setpoints(self.setpoints.expand(&m)?)
             }
+            TARGET_TOPIC => Message::Target(json(data)?),
+            JITTER_TOPIC => Message::Jitter(json(data)?),
+            FAULT_TOPIC => Message::Fault(Box::new(json(data)?)),
+            SUMMARY_TOPIC => Message::Summary(Box::new(json(data)?)),
+            _ => match timing_of(topic) {
+                Some((lp, i)) => Message::Timing(lp, i, json(data)?),
+                None => Message::Other(topic.into()),
+            },
         })
     }
 }
@@ -123,15 +125,16 @@ impl Record {
             source,
         };
         let mut record = Self::default();
+        let mut parser = Parser::default();
         for msg in mcap::MessageStream::new(&bytes).map_err(mc)? {
             let msg = msg.map_err(mc)?;
-            let m = Message::parse(&msg.channel.topic, &msg.data).map_err(|source| {
-                ReadError::Message {
+            let m = parser
+                .parse(&msg.channel.topic, &msg.data)
+                .map_err(|source| ReadError::Message {
                     topic: msg.channel.topic.clone(),
                     sequence: msg.sequence,
                     source,
-                }
-            })?;
+                })?;
             record.push(m);
         }
         Ok(record)
@@ -141,12 +144,20 @@ impl Record {
     pub fn push(&mut self, m: Message) {
         match m {
             Message::Run(r) => self.run = Some(r),
-            Message::State(i, s) => slot(&mut self.states, i).push(s),
-            Message::Setpoint(i, s) => slot(&mut self.setpoints, i).push(s),
+            Message::States(all) => {
+                for (i, s) in all.into_iter().enumerate() {
+                    slot(&mut self.states, i).push(s);
+                }
+            }
+            Message::Setpoints(all) => {
+                for (i, s) in all {
+                    slot(&mut self.setpoints, i).push(s);
+                }
+            }
             Message::Target(t) => self.target.push(t),
             Message::Timing(lp, i, t) => self.timing.push((lp, i, t)),
             Message::Jitter(j) => self.jitter.push(j),
-            Message::Fault(f) => self.faults.push(f),
+            Message::Fault(f) => self.faults.push(*f),
             Message::Summary(s) => self.summary = Some(*s),
             Message::Other(_) => {}
         }
@@ -171,11 +182,12 @@ pub fn read_messages(path: &Path) -> Result<(Vec<(String, Message)>, bool), Reco
         return Ok((out, false));
     };
     let mut whole = true;
+    let mut parser = Parser::default();
     for msg in stream {
         let Ok(msg) = msg else {
             return Ok((out, false));
         };
-        match Message::parse(&msg.channel.topic, &msg.data) {
+        match parser.parse(&msg.channel.topic, &msg.data) {
             Ok(m) => out.push((msg.channel.topic.clone(), m)),
             Err(_) => whole = false,
         }
@@ -206,19 +218,27 @@ mod tests {
 
     #[test]
     fn topics_name_their_channel_and_uav() {
-        assert_eq!(uav_index("/uav/12/state", "/state"), Some(12));
-        assert_eq!(uav_index("/uav/x/state", "/state"), None);
         assert_eq!(timing_of("/timing/inner/3"), Some((Loop::Inner, 3)));
         assert_eq!(timing_of("/timing/mpc/0"), Some((Loop::Mpc, 0)));
         assert_eq!(timing_of("/timing/other/0"), None);
-        let m = Message::parse("/swarm/poses", b"{}").unwrap();
+        let mut p = Parser::default();
+        let m = p.parse("/swarm/poses", b"{}").unwrap();
         assert!(matches!(m, Message::Other(t) if t == "/swarm/poses"));
-        let m = Message::parse(
-            "/uav/2/state",
-            br#"{"t":1.0,"tick":100,"x":null,"y":2.0,"vx":0.0,"vy":null,"r":null,"phi":null,"phidot":null,"flags":1}"#,
-        )
-        .unwrap();
-        assert!(matches!(m, Message::State(2, s) if s.x.is_nan() && s.y == 2.0));
-        assert!(Message::parse("/run", b"[]").is_err());
+        let m = p
+            .parse(
+                "/swarm/state",
+                br#"{"t":1.0,"tick":100,"target":[0.0,0.0,0.0,0.0],"x":[1.0,null],"y":[0.0,2.0],"vx":[0.0,0.0],"vy":[0.0,null],"flags":[1,1],"stamp_tick":[100,100],"dropped_setpoints":[0,0],"setpoint_tick":[99,null],"setpoint_mpc_tick":[90,null]}"#,
+            )
+            .unwrap();
+        let Message::States(s) = m else {
+            panic!("{m:?}")
+        };
+        assert_eq!((s.len(), s[0].r, s[1].y), (2, 1.0, 2.0));
+        assert!(s[1].x.is_nan() && s[1].setpoint_tick.is_none());
+        // A column short of one UAV is an error, not a panic.
+        let short = br#"{"t":1.0,"tick":100,"target":[0.0,0.0,0.0,0.0],"x":[1.0,null],"y":[0.0],"vx":[0.0,0.0],"vy":[0.0,null],"flags":[1,1],"stamp_tick":[100,100],"dropped_setpoints":[0,0],"setpoint_tick":[99,null],"setpoint_mpc_tick":[90,null]}"#;
+        let e = p.parse("/swarm/state", short).unwrap_err().to_string();
+        assert!(e.contains("unequal length"), "{e}");
+        assert!(p.parse("/run", b"[]").is_err());
     }
 }

@@ -13,10 +13,11 @@ use serde::Serialize;
 
 use crate::msg::{schema, PoseMsg, PosesMsg, POSES_SCHEMA, POSE_SCHEMA};
 use crate::sink::RecordFile;
+use crate::swarm::{SetpointBatch, SwarmSetpointMsg, SwarmStateMsg};
 use crate::{
-    setpoint_topic, state_topic, timing_topic, FaultEvent, JitterMsg, RecordError, RunInfo,
-    SetpointMsg, StateMsg, Summary, TargetMsg, TimingMsg, FAULT_TOPIC, JITTER_TOPIC, POSES_TOPIC,
-    RUN_TOPIC, SUMMARY_TOPIC, TARGET_POSE_TOPIC, TARGET_TOPIC,
+    timing_topic, FaultEvent, JitterMsg, RecordError, RunInfo, Summary, TargetMsg, TimingMsg,
+    FAULT_TOPIC, JITTER_TOPIC, POSES_TOPIC, RUN_TOPIC, SUMMARY_TOPIC, SWARM_SETPOINT_TOPIC,
+    SWARM_STATE_TOPIC, TARGET_POSE_TOPIC, TARGET_TOPIC,
 };
 
 /// Target size of a chunk before compression, bytes. A chunk also ends at every
@@ -70,8 +71,8 @@ impl LogClock {
 
 /// The channels of a record of `n` UAVs.
 struct Channels {
-    state: Vec<u16>,
-    setpoint: Vec<u16>,
+    state: u16,
+    setpoint: u16,
     target: u16,
     summary: u16,
     /// Per UAV: the MPC and inner-loop timing channels, and the misses last written to them.
@@ -85,12 +86,8 @@ struct Channels {
 
 impl Channels {
     fn add(w: &mut Writer, n: usize) -> Result<Self, mcap::McapError> {
-        let mut state = Vec::with_capacity(n);
-        let mut setpoint = Vec::with_capacity(n);
-        for i in 0..n {
-            state.push(channel::<StateMsg>(w, &state_topic(i))?);
-            setpoint.push(channel::<SetpointMsg>(w, &setpoint_topic(i))?);
-        }
+        let state = channel::<SwarmStateMsg>(w, SWARM_STATE_TOPIC)?;
+        let setpoint = channel::<SwarmSetpointMsg>(w, SWARM_SETPOINT_TOPIC)?;
         let target = channel::<TargetMsg>(w, TARGET_TOPIC)?;
         let summary = channel::<Summary>(w, SUMMARY_TOPIC)?;
         let mut timing = Vec::with_capacity(n);
@@ -125,6 +122,13 @@ pub struct Recorder {
     path: PathBuf,
     w: Writer,
     ch: Channels,
+    /// The UAVs recorded.
+    n: usize,
+    /// The `/swarm/state` message, refilled every tick in the same room.
+    states: SwarmStateMsg,
+    /// The setpoints received since the last `/swarm/setpoint` message.
+    setpoints: SetpointBatch,
+    /// The JSON of the message being written.
     buf: Vec<u8>,
     seq: u32,
     clock: LogClock,
@@ -174,7 +178,11 @@ impl Recorder {
             path: path.into(),
             w,
             ch,
-            buf: Vec::with_capacity(1024),
+            n: info.n,
+            states: SwarmStateMsg::with_capacity(info.n),
+            setpoints: SetpointBatch::new(info.n),
+            // A /swarm/setpoint message of 1000 UAVs is about 150 kB of JSON.
+            buf: Vec::with_capacity(1024 + 256 * info.n),
             seq: 0,
             clock: LogClock::default(),
             dirty: false,
@@ -208,13 +216,18 @@ impl Recorder {
             })
     }
 
-    /// Records one state sample: `/uav/<i>/state` for every UAV, and `/target`; every
+    /// Records one state sample: first the setpoints received since the previous one (as one
+    /// `/swarm/setpoint`), then `/swarm/state` with every UAV, and `/target`; every
     /// `POSES_EVERY` ticks and at the end, the Foxglove poses too (without the UAVs, or the
     /// target, whose pose is not finite: Foxglove's schemas allow numbers only).
     pub fn state(&mut self, s: &SwarmState) -> Result<(), RecordError> {
-        for (i, u) in s.active().iter().enumerate().take(self.ch.state.len()) {
-            self.write(self.ch.state[i], s.t_ns, &StateMsg::of(s, u))?;
-        }
+        self.write_setpoints()?;
+        // Taken out for the write and put back: the room is kept, nothing is allocated.
+        let mut msg = std::mem::take(&mut self.states);
+        msg.fill(s, self.n);
+        let written = self.write(self.ch.state, s.t_ns, &msg);
+        self.states = msg;
+        written?;
         self.write(self.ch.target, s.t_ns, &TargetMsg::of(s))?;
         if s.tick.is_multiple_of(POSES_EVERY) || s.is_end() {
             self.write(self.ch.poses, s.t_ns, &PosesMsg::of(s))?;
@@ -225,7 +238,8 @@ impl Recorder {
         Ok(())
     }
 
-    /// Records one setpoint; `tick_ns` is the sim time of its state tick.
+    /// Records one setpoint; `tick_ns` is the sim time of its state tick. It is written with
+    /// the others received before the next state sample, flush or end.
     pub fn setpoint(
         &mut self,
         sp: &Setpoint,
@@ -233,11 +247,23 @@ impl Recorder {
         response_ns: Option<u64>,
         round_trip: Option<(u64, u64)>,
     ) -> Result<(), RecordError> {
-        let Some(&ch) = self.ch.setpoint.get(sp.uav as usize) else {
+        self.setpoints.push(sp, tick_ns, response_ns, round_trip);
+        Ok(())
+    }
+
+    /// Writes the setpoints received since the last `/swarm/setpoint`, if any, published at the
+    /// newest state tick they answer.
+    fn write_setpoints(&mut self) -> Result<(), RecordError> {
+        if self.setpoints.msg.is_empty() {
             return Ok(());
-        };
-        let msg = SetpointMsg::of(sp, tick_ns, response_ns, round_trip);
-        self.write(ch, tick_ns, &msg)
+        }
+        let (ch, at) = (self.ch.setpoint, self.setpoints.newest_ns);
+        // Taken out for the write and put back: the room is kept, nothing is allocated.
+        let batch = std::mem::take(&mut self.setpoints);
+        let written = self.write(ch, at, &batch.msg);
+        self.setpoints = batch;
+        self.setpoints.clear();
+        written
     }
 
     /// Records the cumulative timing of one loop of agent `uav` at sim time `t_ns`.
@@ -275,6 +301,7 @@ impl Recorder {
 
     /// Records the `/summary`, published at sim time `t_ns` (the end of the run).
     pub fn summary(&mut self, s: &Summary, t_ns: u64) -> Result<(), RecordError> {
+        self.write_setpoints()?;
         self.write(self.ch.summary, t_ns, s)
     }
 
@@ -287,6 +314,7 @@ impl Recorder {
     /// trailer that makes it a complete MCAP file, so that a SIGKILL of the recorder loses
     /// nothing before this point and leaves a file every reader opens.
     pub fn flush(&mut self) -> Result<(), RecordError> {
+        self.write_setpoints()?;
         self.w.flush().map_err(|source| RecordError::Mcap {
             path: self.path.clone(),
             source,
@@ -302,7 +330,7 @@ impl Recorder {
     pub fn flush_due(&mut self, sim_ns: u64, wall_ns: u64) -> Result<bool, RecordError> {
         let due = sim_ns.abs_diff(self.flushed_sim_ns) >= FLUSH_EVERY_NS
             || wall_ns.saturating_sub(self.flushed_wall_ns) >= FLUSH_EVERY_NS;
-        if !(self.dirty && due) {
+        if !((self.dirty || !self.setpoints.msg.is_empty()) && due) {
             return Ok(false);
         }
         self.flush()?;
@@ -320,6 +348,7 @@ impl Recorder {
     /// Writes the summary section (the index) and closes the file, which then ends in its own
     /// footer.
     pub fn finish(mut self) -> Result<(), RecordError> {
+        self.write_setpoints()?;
         self.w.finish().map_err(|source| RecordError::Mcap {
             path: self.path.clone(),
             source,
@@ -335,8 +364,8 @@ impl Recorder {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::{event, UavRef};
-    use encircle_runtime::msg::{flags, SetpointKind, NO_UAV};
+    use crate::{event, SetpointMsg, StateMsg, UavRef};
+    use encircle_runtime::msg::{flags, SetpointKind, NO_SETPOINT, NO_UAV};
 
     struct TempDir(PathBuf);
 
@@ -428,6 +457,110 @@ mod tests {
             }
         }
         (seqs, false)
+    }
+
+    /// The state of tick `tick` and the setpoint of UAV `i` answering it: odd values (NaN,
+    /// a stuck stamp, no setpoint yet), an MPC release every 10 ticks, and at tick 15 an inner
+    /// setpoint whose held solution changed (a fallback) without a release.
+    fn sample(s: &mut SwarmState, tick: u64) {
+        (s.n, s.tick, s.t_ns) = (3, tick, tick * 10_000_000);
+        s.target.x = 0.1 * tick as f64;
+        for (i, u) in s.uavs.iter_mut().take(3).enumerate() {
+            let a = i as f64 * 2.1 + 0.0015 * tick as f64;
+            (u.x, u.y, u.vx, u.vy) = (1.5 * a.cos(), 1.5 * a.sin(), -a.sin() / 3.0, a.cos() / 7.0);
+            u.flags = flags::ACTIVE | (tick % 3) as u32;
+            u.stamp_tick = if i == 2 { 4 } else { tick };
+            u.setpoint_tick = if tick == 0 { NO_SETPOINT } else { tick - 1 };
+            u.setpoint_mpc_tick = tick / 10 * 10;
+        }
+        s.uavs[1].vy = if tick == 7 { f64::NAN } else { s.uavs[1].vy };
+    }
+
+    fn setpoint_of(i: u32, tick: u64) -> Setpoint {
+        let mpc = tick.is_multiple_of(10);
+        let release = tick / 10 * 10 + u64::from(tick >= 15 && i == 1);
+        Setpoint {
+            uav: i,
+            kind: if mpc {
+                SetpointKind::Mpc
+            } else {
+                SetpointKind::Inner
+            } as u32,
+            tick,
+            reply_tick: tick,
+            seq: tick,
+            mpc_tick: tick / 10 * 10,
+            release_ns: 1_000_000 + tick * 9_999_937,
+            finish_ns: 1_000_000 + tick * 9_999_937 + 4321,
+            publish_ns: 1_000_000 + tick * 9_999_937 + 5432,
+            solve_ns: if mpc { 80_000 + tick } else { 0 },
+            cmd: [(tick as f64).sqrt(), -1.0 / (1.0 + tick as f64)],
+            v: [release as f64 / 3.0, f64::NAN],
+            phi_di: 0.15 + release as f64 * 1e-7,
+            input: [1.5, -0.1 * release as f64, 2.0, 2.1],
+            lead: if i == 0 { NO_UAV } else { i - 1 },
+            lag: (i + 1) % 3,
+            status: u32::from(release % 10 != 0),
+            iterations: 6,
+            ..Default::default()
+        }
+    }
+
+    #[test]
+    fn the_swarm_channels_read_back_bit_for_bit() {
+        let dir = TempDir::new("columns");
+        let path = dir.0.join("run.mcap");
+        let mut rec = Recorder::create(&path, &info(3)).unwrap();
+        let mut s = Box::new(SwarmState::default());
+        let (mut states, mut setpoints) = (Vec::new(), vec![Vec::new(); 3]);
+        for tick in 0..40 {
+            sample(&mut s, tick);
+            rec.state(&s).unwrap();
+            states.push(
+                (0..3)
+                    .map(|i| StateMsg::of(&s, &s.uavs[i]))
+                    .collect::<Vec<_>>(),
+            );
+            for i in [2, 0, 1, 7] {
+                let sp = setpoint_of(i, tick);
+                let rt = (i != 2).then_some((60_000 + tick, 20_000));
+                rec.setpoint(&sp, s.t_ns, Some(50_000 + tick), rt).unwrap();
+                if let Some(v) = setpoints.get_mut(i as usize) {
+                    v.push(SetpointMsg::of(&sp, s.t_ns, Some(50_000 + tick), rt));
+                }
+            }
+            rec.flush_due(s.t_ns, 0).unwrap();
+        }
+        rec.finish().unwrap();
+        let json = |v: &[StateMsg]| serde_json::to_string(v).unwrap();
+        let back = crate::Record::read(&path).unwrap();
+        for i in 0..3 {
+            let want: Vec<StateMsg> = states.iter().map(|t| t[i].clone()).collect();
+            assert_eq!(json(&back.states[i]), json(&want), "UAV {i}");
+            let sp = |v: &[SetpointMsg]| serde_json::to_string(v).unwrap();
+            assert_eq!(sp(&back.setpoints[i]), sp(&setpoints[i]), "UAV {i}");
+        }
+        assert_eq!(
+            back.setpoints.len(),
+            3,
+            "UAV 7 of a 3-UAV record is not recorded"
+        );
+        // One message per tick on each channel; the solutions only when they change.
+        let bytes = std::fs::read(&path).unwrap();
+        let msgs: Vec<_> = mcap::MessageStream::new(&bytes)
+            .unwrap()
+            .collect::<Result<_, _>>()
+            .unwrap();
+        let on = |t: &str| msgs.iter().filter(|m| m.channel.topic == t).count();
+        assert_eq!((on(SWARM_STATE_TOPIC), on(SWARM_SETPOINT_TOPIC)), (40, 40));
+        let held: usize = msgs
+            .iter()
+            .filter(|m| m.channel.topic == SWARM_SETPOINT_TOPIC)
+            .map(|m| serde_json::from_slice::<SwarmSetpointMsg>(&m.data).unwrap())
+            .map(|m| m.held.at.len())
+            .sum();
+        // 3 UAVs × 4 releases, and UAV 1's solution changing at tick 15.
+        assert_eq!(held, 13);
     }
 
     #[test]
@@ -524,7 +657,9 @@ mod tests {
             .collect::<Result<_, _>>()
             .unwrap();
         assert!(msgs.windows(2).all(|w| w[0].log_time <= w[1].log_time));
-        let sp = msgs.iter().find(|m| m.channel.topic == "/uav/1/setpoint");
+        let sp = msgs
+            .iter()
+            .find(|m| m.channel.topic == SWARM_SETPOINT_TOPIC);
         let sp = sp.unwrap();
         assert_eq!((sp.log_time, sp.publish_time), (50_000_000, 30_000_000));
         // A finished file has its index, and no trailer after its own footer.

@@ -15,6 +15,7 @@ mod hil;
 mod hostile;
 mod link;
 mod monitor;
+mod record;
 mod scaling;
 mod soak;
 mod solve;
@@ -83,6 +84,9 @@ enum What {
     /// the two alternated in one benchmark run; response times (inner, MPC, the plant's own) and
     /// wall time, medians and the ratio.
     Ab(ab::Args),
+    /// What the recorder costs: N UAVs' states and setpoints fed to the record writer at 100 Hz
+    /// (no IPC); CPU per simulated second and record bytes per UAV per simulated second.
+    Record(record::Args),
     /// Crash hygiene: K cycles of start a run, SIGKILL a random process of it, start the next;
     /// the files left after the last clean-up, unreadable records, clean-up times.
     Soak(soak::Args),
@@ -112,6 +116,7 @@ fn main() -> ExitCode {
         What::Scaling(a) => scaling::main(a),
         What::Link(a) => link::main(a),
         What::Soak(a) => soak::main(a),
+        What::Record(a) => record::main(a),
         What::Hil(a) => hil::main(a),
         What::Ab(a) => ab::main(a),
         What::DeliveryReader(a) => delivery::reader_main(a),

@@ -157,8 +157,11 @@ impl Recorder {
         let file = File::create(path).map_err(io)?;
         // Without seeking, the writer builds each chunk in memory and writes it whole: no
         // placeholder chunk header is ever on file.
+        // zstd level 1: at N = 1000 it costs the recorder about half the CPU of the default
+        // level 3, and its records are no larger (`encircle-bench record`).
         let mut w = mcap::WriteOptions::new()
             .compression(Some(mcap::Compression::Zstd))
+            .compression_level(1)
             .chunk_size(Some(CHUNK_SIZE))
             .disable_seeking(true)
             .profile("")

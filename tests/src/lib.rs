@@ -7,7 +7,7 @@ use std::process::{Child, Command, Output, Stdio};
 use std::sync::atomic::{AtomicU32, Ordering};
 use std::time::{Duration, Instant};
 
-pub use encircle_record::{FaultEvent, Message, SetpointMsg, StateMsg, Summary, UavRef};
+pub use encircle_record::{FaultEvent, Message, Parser, SetpointMsg, StateMsg, Summary, UavRef};
 use encircle_runtime::service::Domain;
 
 /// The `encircle` binary built with the tests (`ENCIRCLE_BIN` overrides).
@@ -313,6 +313,7 @@ fn per_uav<T: Clone>(v: &mut Vec<Vec<T>>, i: usize) -> &mut Vec<T> {
 pub fn read_record(path: &Path) -> RecordData {
     let bytes = std::fs::read(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
     let mut data = RecordData::default();
+    let mut parser = Parser::default();
     for msg in mcap::MessageStream::new(&bytes).expect("an MCAP file") {
         let msg = msg.expect("a readable message");
         assert_eq!(msg.channel.message_encoding, "json");
@@ -321,21 +322,29 @@ pub fn read_record(path: &Path) -> RecordData {
             Some("jsonschema")
         );
         let topic = msg.channel.topic.as_str();
-        let m = Message::parse(topic, &msg.data)
+        let m = parser
+            .parse(topic, &msg.data)
             .unwrap_or_else(|e| panic!("{topic}: not a message of its channel: {e}"));
         match m {
-            Message::State(i, s) => per_uav(&mut data.states, i).push(StateRow {
-                t: s.t,
-                tick: s.tick,
-                x: s.x,
-                y: s.y,
-                vx: s.vx,
-                vy: s.vy,
-                flags: u64::from(s.flags),
-            }),
-            Message::Setpoint(i, sp) => {
-                per_uav(&mut data.cmds, i).push(sp.cmd);
-                per_uav(&mut data.setpoints, i).push((sp.tick, sp.kind.into_owned(), sp.solve_ns));
+            Message::States(all) => {
+                for (i, s) in all.into_iter().enumerate() {
+                    per_uav(&mut data.states, i).push(StateRow {
+                        t: s.t,
+                        tick: s.tick,
+                        x: s.x,
+                        y: s.y,
+                        vx: s.vx,
+                        vy: s.vy,
+                        flags: u64::from(s.flags),
+                    });
+                }
+            }
+            Message::Setpoints(all) => {
+                for (i, sp) in all {
+                    per_uav(&mut data.cmds, i).push(sp.cmd);
+                    let row = (sp.tick, sp.kind.into_owned(), sp.solve_ns);
+                    per_uav(&mut data.setpoints, i).push(row);
+                }
             }
             Message::Target(t) => data.target.push((t.t, t.x, t.y, t.vx, t.vy)),
             Message::Summary(s) => data.summary = Some(*s),
@@ -553,11 +562,13 @@ pub fn read_messages(path: &Path) -> (Vec<(String, Message)>, bool) {
     let Ok(stream) = mcap::MessageStream::new(&bytes) else {
         return (out, false);
     };
+    let mut parser = Parser::default();
     for msg in stream {
         match msg {
             Ok(msg) => {
                 let topic = msg.channel.topic.clone();
-                let m = Message::parse(&topic, &msg.data)
+                let m = parser
+                    .parse(&topic, &msg.data)
                     .unwrap_or_else(|e| panic!("{topic}: not a message of its channel: {e}"));
                 out.push((topic, m));
             }
@@ -567,29 +578,31 @@ pub fn read_messages(path: &Path) -> (Vec<(String, Message)>, bool) {
     (out, true)
 }
 
-/// The `/uav/<i>/state` messages of UAV `i`, in file order.
+/// UAV `i`'s entries of the `/swarm/state` messages, in file order.
 pub fn states_of(msgs: &[(String, Message)], i: usize) -> impl Iterator<Item = &StateMsg> + '_ {
     msgs.iter().filter_map(move |(_, m)| match m {
-        Message::State(j, s) if *j == i => Some(s),
+        Message::States(all) => all.get(i),
         _ => None,
     })
 }
 
-/// The `/uav/<i>/setpoint` messages of UAV `i`, in file order.
+/// UAV `i`'s setpoints of the `/swarm/setpoint` messages, in file order.
 pub fn setpoints_of(
     msgs: &[(String, Message)],
     i: usize,
 ) -> impl Iterator<Item = &SetpointMsg> + '_ {
-    msgs.iter().filter_map(move |(_, m)| match m {
-        Message::Setpoint(j, s) if *j == i => Some(s),
-        _ => None,
-    })
+    msgs.iter()
+        .flat_map(move |(_, m)| match m {
+            Message::Setpoints(all) => all.as_slice(),
+            _ => &[],
+        })
+        .filter_map(move |(j, s)| (*j == i).then_some(s))
 }
 
 /// The `/fault` messages, in file order.
 pub fn faults_of(msgs: &[(String, Message)]) -> impl Iterator<Item = &FaultEvent> + '_ {
     msgs.iter().filter_map(|(_, m)| match m {
-        Message::Fault(e) => Some(e),
+        Message::Fault(e) => Some(e.as_ref()),
         _ => None,
     })
 }

@@ -27,8 +27,8 @@ use encircle_record::metrics::{
     UavMetrics,
 };
 use encircle_record::{
-    FaultEvent, FaultReport, RunInfo, StateMsg, Summary, FAULT_TOPIC, RUN_TOPIC, SUMMARY_TOPIC,
-    TARGET_TOPIC,
+    FaultEvent, FaultReport, Message, Parser, RunInfo, SetpointMsg, StateMsg, Summary, FAULT_TOPIC,
+    RUN_TOPIC, SUMMARY_TOPIC, SWARM_SETPOINT_TOPIC, SWARM_STATE_TOPIC, TARGET_TOPIC,
 };
 
 /// Why a record could not be reported at all.
@@ -115,6 +115,7 @@ pub fn read(path: &Path) -> Result<RunData, ReportError> {
 struct Reader {
     data: RunData,
     by_tick: BTreeMap<u64, Tick>,
+    parser: Parser,
     /// Whether the `/run` message came (the others need its N and tick length).
     have_info: bool,
 }
@@ -137,8 +138,12 @@ impl Reader {
             }
         } else if topic == TARGET_TOPIC {
             self.take_target(msg);
-        } else if let Some(rest) = topic.strip_prefix("/uav/") {
-            self.take_uav(rest, &msg.data);
+        } else if topic == SWARM_STATE_TOPIC || topic == SWARM_SETPOINT_TOPIC {
+            match self.parser.parse(topic, &msg.data) {
+                Ok(Message::States(all)) => self.take_states(all),
+                Ok(Message::Setpoints(all)) => self.take_setpoints(&all),
+                _ => {}
+            }
         } else if topic.starts_with("/timing/") {
             if let Ok(v) = serde_json::from_slice(&msg.data) {
                 data.timing.insert(topic.to_string(), v);
@@ -165,23 +170,21 @@ impl Reader {
         self.tick(tick, f("t")).target = [f("x"), f("y"), f("vx"), f("vy")];
     }
 
-    /// `/uav/<i>/state` and `/uav/<i>/setpoint`, `rest` being what follows `/uav/`.
-    fn take_uav(&mut self, rest: &str, bytes: &[u8]) {
-        let Some((i, kind)) = rest.split_once('/') else {
+    /// One `/swarm/state`: every UAV of a tick (those beyond the run's N are left out).
+    fn take_states(&mut self, all: Vec<StateMsg>) {
+        let Some((tick, t)) = all.first().map(|s| (s.tick, s.t)) else {
             return;
         };
-        let Some(i) = i.parse::<usize>().ok().filter(|&i| i < self.data.info.n) else {
-            return;
-        };
-        if kind == "state" {
-            if let Ok(s) = serde_json::from_slice::<StateMsg>(bytes) {
-                let (tick, t) = (s.tick, s.t);
-                self.tick(tick, t).uavs[i] = Some(s);
-            }
-        } else if kind == "setpoint" {
-            let v: serde_json::Value = serde_json::from_slice(bytes).unwrap_or_default();
-            if let Some(r) = v["response_ns"].as_u64() {
-                self.data.responses[i][usize::from(v["kind"] == "mpc")].push(r);
+        let slots = &mut self.tick(tick, t).uavs;
+        for (slot, s) in slots.iter_mut().zip(all) {
+            *slot = Some(s);
+        }
+    }
+
+    fn take_setpoints(&mut self, all: &[(usize, SetpointMsg)]) {
+        for (i, sp) in all {
+            if let (Some(r), Some(slot)) = (sp.response_ns, self.data.responses.get_mut(*i)) {
+                slot[usize::from(sp.kind == "mpc")].push(r);
             }
         }
     }

@@ -503,7 +503,7 @@ mod tests {
             input: [1.5, -0.1 * release as f64, 2.0, 2.1],
             lead: if i == 0 { NO_UAV } else { i - 1 },
             lag: (i + 1) % 3,
-            status: u32::from(release % 10 != 0),
+            status: u32::from(!release.is_multiple_of(10)),
             iterations: 6,
             ..Default::default()
         }

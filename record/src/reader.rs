@@ -38,6 +38,15 @@ pub enum Message {
     Other(String),
 }
 
+/// The UAV index of `/uav/<i><suffix>` (the earlier layout's per-UAV channels).
+fn uav_index(topic: &str, suffix: &str) -> Option<usize> {
+    topic
+        .strip_prefix("/uav/")?
+        .strip_suffix(suffix)?
+        .parse()
+        .ok()
+}
+
 /// The loop and agent of `/timing/<loop>/<i>`.
 fn timing_of(topic: &str) -> Option<(Loop, usize)> {
     let (lp, i) = topic.strip_prefix("/timing/")?.split_once('/')?;
@@ -50,9 +59,16 @@ fn timing_of(topic: &str) -> Option<(Loop, usize)> {
 /// Parses a record's messages in file order. It keeps what a setpoint may take from an earlier
 /// message (the solution its agent last held, written only when it changes), so one parser
 /// reads one record, from its start.
+///
+/// A record of the earlier layout (one `/uav/<i>/state` and `/uav/<i>/setpoint` channel per UAV)
+/// reads into the same messages: each tick's states are gathered until the run's last UAV.
 #[derive(Debug, Default)]
 pub struct Parser {
     setpoints: SetpointReader,
+    /// The run's N, from `/run`.
+    n: usize,
+    /// An earlier layout's states of the tick being gathered, in UAV order.
+    per_uav: Vec<StateMsg>,
 }
 
 impl Parser {
@@ -62,7 +78,11 @@ impl Parser {
             serde_json::from_slice(data)
         }
         Ok(match topic {
-            RUN_TOPIC => Message::Run(json(data)?),
+            RUN_TOPIC => {
+                let run: RunInfo = json(data)?;
+                self.n = run.n;
+                Message::Run(run)
+            }
             SWARM_STATE_TOPIC => Message::States(json::<SwarmStateMsg>(data)?.uavs()?),
             SWARM_SETPOINT_TOPIC => {
                 let m: SwarmSetpointMsg = json(data)?;
@@ -72,11 +92,34 @@ impl Parser {
             JITTER_TOPIC => Message::Jitter(json(data)?),
             FAULT_TOPIC => Message::Fault(Box::new(json(data)?)),
             SUMMARY_TOPIC => Message::Summary(Box::new(json(data)?)),
-            _ => match timing_of(topic) {
-                Some((lp, i)) => Message::Timing(lp, i, json(data)?),
-                None => Message::Other(topic.into()),
-            },
+            _ => {
+                if let Some((lp, i)) = timing_of(topic) {
+                    Message::Timing(lp, i, json(data)?)
+                } else if let Some(i) = uav_index(topic, "/state") {
+                    self.per_uav_state(topic, i, json(data)?)
+                } else if let Some(i) = uav_index(topic, "/setpoint") {
+                    Message::Setpoints(vec![(i, json(data)?)])
+                } else {
+                    Message::Other(topic.into())
+                }
+            }
         })
+    }
+
+    /// UAV `i`'s state in a record of the earlier layout: the tick's states once the last UAV's
+    /// came. A tick that skips a UAV (a record cut mid-tick) is left out, as the new layout would.
+    fn per_uav_state(&mut self, topic: &str, i: usize, s: StateMsg) -> Message {
+        if i != self.per_uav.len() || self.per_uav.first().is_some_and(|f| f.tick != s.tick) {
+            self.per_uav.clear();
+        }
+        if i == self.per_uav.len() {
+            self.per_uav.push(s);
+        }
+        if self.n > 0 && self.per_uav.len() == self.n {
+            Message::States(std::mem::take(&mut self.per_uav))
+        } else {
+            Message::Other(topic.into())
+        }
     }
 }
 
@@ -240,5 +283,42 @@ mod tests {
         let e = p.parse("/swarm/state", short).unwrap_err().to_string();
         assert!(e.contains("unequal length"), "{e}");
         assert!(p.parse("/run", b"[]").is_err());
+    }
+
+    #[test]
+    fn a_record_of_the_per_uav_layout_reads_into_the_same_messages() {
+        let mut p = Parser::default();
+        let states = br#"{"t":1.0,"tick":100,"target":[0.0,0.0,0.0,0.0],"x":[1.0,null],"y":[0.0,2.0],"vx":[0.0,0.0],"vy":[0.0,null],"flags":[1,1],"stamp_tick":[100,100],"dropped_setpoints":[0,0],"setpoint_tick":[99,null],"setpoint_mpc_tick":[90,null]}"#;
+        let Message::States(swarm) = p.parse("/swarm/state", states).unwrap() else {
+            panic!("the swarm's states")
+        };
+        let mut scenario = encircle_runtime::scenario::Scenario::default();
+        scenario.swarm.n = 2;
+        let run = serde_json::to_vec(&RunInfo::of("old", &scenario)).unwrap();
+        let mut old = Parser::default();
+        assert!(matches!(old.parse("/run", &run).unwrap(), Message::Run(r) if r.n == 2));
+        let each: Vec<Vec<u8>> = swarm
+            .iter()
+            .map(|s| serde_json::to_vec(s).unwrap())
+            .collect();
+        // UAV 0 alone is not a tick yet; with UAV 1 it is, the same as the swarm message.
+        assert!(matches!(
+            old.parse("/uav/0/state", &each[0]).unwrap(),
+            Message::Other(_)
+        ));
+        let Message::States(back) = old.parse("/uav/1/state", &each[1]).unwrap() else {
+            panic!("the tick's states")
+        };
+        let json = |v: &[StateMsg]| serde_json::to_string(v).unwrap();
+        assert_eq!(json(&back), json(&swarm));
+        // A tick that lacks a UAV (a record cut mid-tick) is left out.
+        assert!(matches!(
+            old.parse("/uav/1/state", &each[1]).unwrap(),
+            Message::Other(_)
+        ));
+        assert!(matches!(
+            old.parse("/uav/0/state", &each[0]).unwrap(),
+            Message::Other(_)
+        ));
     }
 }

@@ -125,7 +125,8 @@ impl Reader {
         let topic = msg.channel.topic.as_str();
         let data = &mut self.data;
         if topic == RUN_TOPIC {
-            if let Ok(info) = serde_json::from_slice::<RunInfo>(&msg.data) {
+            // Through the parser, which needs N to read a record of the per-UAV layout.
+            if let Ok(Message::Run(info)) = self.parser.parse(topic, &msg.data) {
                 data.responses = vec![[Vec::new(), Vec::new()]; info.n];
                 data.info = info;
                 self.have_info = true;
@@ -138,7 +139,10 @@ impl Reader {
             }
         } else if topic == TARGET_TOPIC {
             self.take_target(msg);
-        } else if topic == SWARM_STATE_TOPIC || topic == SWARM_SETPOINT_TOPIC {
+        } else if topic == SWARM_STATE_TOPIC
+            || topic == SWARM_SETPOINT_TOPIC
+            || topic.starts_with("/uav/")
+        {
             match self.parser.parse(topic, &msg.data) {
                 Ok(Message::States(all)) => self.take_states(all),
                 Ok(Message::Setpoints(all)) => self.take_setpoints(&all),

@@ -153,15 +153,20 @@ impl Ports {
         // other clock.
         let recv_ns = monotonic_ns();
         for uav in 0..self.setpoints.len() {
-            let mut result = Ok(());
-            self.setpoints.drain(uav, |sp| {
-                if result.is_ok() {
-                    result = sink.setpoint(uav, sp, recv_ns);
-                }
-            })?;
-            result?;
+            self.setpoints_of(sink, uav, recv_ns)?;
         }
         Ok(())
+    }
+
+    /// Every buffered setpoint of UAV `uav`, received at `recv_ns`.
+    fn setpoints_of(&self, sink: &mut Sink, uav: usize, recv_ns: u64) -> Result<(), MonitorError> {
+        let mut result = Ok(());
+        self.setpoints.drain(uav, |sp| {
+            if result.is_ok() {
+                result = sink.setpoint(uav, sp, recv_ns);
+            }
+        })?;
+        result
     }
 
     /// Each state, then the setpoints that arrived with it, so that most setpoints find the
@@ -188,6 +193,13 @@ impl Ports {
         match wake {
             Wake::Event { source: 1, id } if id == control::SHUTDOWN => return Ok(Flow::Stop),
             Wake::Event { source: 1, .. } => return Ok(Flow::Continue),
+            // Realtime: a setpoint's notification names its UAV, whose buffer alone is read, so
+            // that a tick's N notifications cost N reads, not N²; the states' wake-ups still
+            // read every buffer, which catches any notification merged or missed.
+            Wake::Event { source: 2, id } if id < self.setpoints.len() && self.connected.get() => {
+                self.setpoints_of(sink, id, monotonic_ns())?;
+                return Ok(Flow::Continue);
+            }
             Wake::MissedDeadline { source: 0 } => sink.book.on_silence(),
             _ => {}
         }

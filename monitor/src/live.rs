@@ -24,6 +24,12 @@ use crate::MonitorError;
 /// not received yet.
 const END_GRACE: Duration = Duration::from_secs(1);
 
+/// The wait's sources, in the order [`Ports::react`] attaches them (the setpoints' listener only
+/// in realtime).
+const STATE: usize = 0;
+const CONTROL: usize = 1;
+const SETPOINTS: usize = 2;
+
 /// The subscribers of the monitor's node.
 struct Ports {
     setpoints: SetpointRx,
@@ -191,16 +197,24 @@ impl Ports {
     /// flush, the progress and (every second) the view.
     fn step(&self, sink: &mut Sink, out: &mut Output, wake: Wake) -> Result<Flow, MonitorError> {
         match wake {
-            Wake::Event { source: 1, id } if id == control::SHUTDOWN => return Ok(Flow::Stop),
-            Wake::Event { source: 1, .. } => return Ok(Flow::Continue),
+            Wake::Event {
+                source: CONTROL,
+                id,
+            } if id == control::SHUTDOWN => return Ok(Flow::Stop),
+            Wake::Event {
+                source: CONTROL, ..
+            } => return Ok(Flow::Continue),
             // Realtime: a setpoint's notification names its UAV, whose buffer alone is read, so
             // that a tick's N notifications cost N reads, not N²; the states' wake-ups still
             // read every buffer, which catches any notification merged or missed.
-            Wake::Event { source: 2, id } if id < self.setpoints.len() && self.connected.get() => {
+            Wake::Event {
+                source: SETPOINTS,
+                id,
+            } if id < self.setpoints.len() && self.connected.get() => {
                 self.setpoints_of(sink, id, monotonic_ns())?;
                 return Ok(Flow::Continue);
             }
-            Wake::MissedDeadline { source: 0 } => sink.book.on_silence(),
+            Wake::MissedDeadline { source: STATE } => sink.book.on_silence(),
             _ => {}
         }
         self.faults(sink)?;

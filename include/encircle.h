@@ -114,9 +114,11 @@ typedef enum EncircleLifecycleKind {
     ENCIRCLE_LIFECYCLE_KIND_SIDE_READY = 5,
 } EncircleLifecycleKind;
 
-/* Service names: printf patterns of the run id (%s) and UAV index (%u). */
+/* Service names: printf patterns of the run id (%s) and the setpoint service's index g (%u).
+   Setpoint service g carries a slice of up to `batch` EncircleSetpoint (swarm.agents_per_process;
+   1, and g the UAV index, with one agent per UAV): those of UAVs g*batch .. (g+1)*batch. */
 #define ENCIRCLE_SERVICE_STATE "encircle/%s/state"
-#define ENCIRCLE_SERVICE_SETPOINT_UAV "encircle/%s/setpoint/%u"
+#define ENCIRCLE_SERVICE_SETPOINT_GROUP "encircle/%s/setpoint/%u"
 #define ENCIRCLE_SERVICE_SETPOINT "encircle/%s/setpoint"
 #define ENCIRCLE_SERVICE_CONTROL "encircle/%s/control"
 #define ENCIRCLE_SERVICE_FAULT "encircle/%s/fault"

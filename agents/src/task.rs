@@ -10,7 +10,8 @@
 //!   with no sample before the first one) the setpoint publishers connect, not inside the first
 //!   deadline.
 //! - **Per sample.** One sort of the swarm, shared by every controller, when a release may need
-//!   it; the sample is read in place. The END sample ends the task.
+//!   it; the sample is read in place. The team's setpoints go out together, as one sample of its
+//!   setpoint service with one wake-up of the plant. The END sample ends the task.
 //! - **Process faults** hit the process as a whole, as they would on a bench: a timeline
 //!   `agent_crash` or `agent_stall` of any of its UAVs crashes (SIGKILL) or stalls (reads and
 //!   sends nothing for the duration) the process, and so all of its UAVs.
@@ -104,6 +105,15 @@ pub enum AgentError {
     Transport(TransportError),
     /// An agent host's worker thread ended unexpectedly (it panicked).
     WorkerLost,
+    /// The team's UAVs are not the UAVs of one setpoint service: with
+    /// `swarm.agents_per_process` = K, service g carries UAVs g·K .. (g+1)·K, and one process
+    /// controls all of them.
+    NotASetpointGroup {
+        uavs: Range<usize>,
+        /// The service of the team's first UAV, and its UAVs.
+        group: usize,
+        service: Range<usize>,
+    },
 }
 
 impl AgentError {
@@ -112,7 +122,9 @@ impl AgentError {
     pub fn is_bad_input(&self) -> bool {
         matches!(
             self,
-            AgentError::NoSuchUav { .. } | AgentError::Transport(TransportError::Taken { .. })
+            AgentError::NoSuchUav { .. }
+                | AgentError::NotASetpointGroup { .. }
+                | AgentError::Transport(TransportError::Taken { .. })
         )
     }
 }
@@ -130,6 +142,27 @@ impl fmt::Display for AgentError {
             Self::Nmpc(e) => write!(f, "controller: {e}"),
             Self::Transport(e) => write!(f, "{e}"),
             Self::WorkerLost => write!(f, "a worker thread of the agent host ended unexpectedly"),
+            Self::NotASetpointGroup {
+                uavs,
+                group,
+                service,
+            } => {
+                let (a, b) = (service.start, service.end);
+                write!(
+                    f,
+                    "UAVs {}..{} are not one agent process's: the scenario's \
+                     swarm.agents_per_process puts UAV {} with UAVs {a}..{b} on setpoint/{group}; \
+                     start {}",
+                    uavs.start,
+                    uavs.end,
+                    uavs.start,
+                    if b - a == 1 {
+                        format!("`encircle agent --uav {a}`")
+                    } else {
+                        format!("`encircle agent --uavs {a}..{b}`")
+                    }
+                )
+            }
         }
     }
 }
@@ -199,7 +232,7 @@ pub fn run(
         encircle_runtime::rt::apply_or_warn(&team.to_string(), &scenario.timing.realtime);
     }
     let node = domain.node(&team.node_name())?;
-    let ports = Ports::open(domain, &node, uavs.clone())?;
+    let ports = Ports::open(domain, &node, setpoint_group(domain, &uavs)?)?;
     let mut task = Task::new(scenario, domain, team);
     let mut report = AgentReport::default();
     let threads = if matches!(team, Team::One(_)) {
@@ -242,6 +275,23 @@ pub fn run(
     Ok(report)
 }
 
+/// The setpoint service of `uavs`: they must be exactly one service's UAVs, which a launcher's
+/// plan gives every agent process (docs/ARCHITECTURE.md §2.2).
+fn setpoint_group(domain: &Domain, uavs: &Range<usize>) -> Result<usize, AgentError> {
+    let shape = domain.shape();
+    let group = shape.setpoint_group_of(uavs.start);
+    let service = shape.setpoint_uavs(group);
+    if service == *uavs {
+        Ok(group)
+    } else {
+        Err(AgentError::NotASetpointGroup {
+            uavs: uavs.clone(),
+            service,
+            group,
+        })
+    }
+}
+
 /// How the agent waits for its samples (`timing.realtime.wake`), its timers made precise if it
 /// polls.
 fn wake_policy(scenario: &Scenario, team: &Team) -> PollWake {
@@ -257,8 +307,8 @@ fn wake_policy(scenario: &Scenario, team: &Team) -> PollWake {
 
 /// The ports of an agent process, all created before the first deadline.
 struct Ports {
-    /// One per UAV, indexed by UAV − the team's first.
-    setpoint_tx: Vec<SetpointTx>,
+    /// The setpoint service of the team's UAVs: one sample per state sample for all of them.
+    setpoint_tx: SetpointTx,
     control_rx: ControlRx,
     fault_rx: FaultRx,
     state_rx: StateRx,
@@ -268,11 +318,9 @@ impl Ports {
     fn open(
         domain: &Domain,
         node: &encircle_runtime::service::RunNode,
-        uavs: Range<usize>,
+        group: usize,
     ) -> Result<Self, TransportError> {
-        let setpoint_tx = uavs
-            .map(|i| domain.setpoint_tx(node, i))
-            .collect::<Result<Vec<_>, _>>()?;
+        let setpoint_tx = domain.setpoint_tx(node, group)?;
         let control_rx = domain.control_rx(node)?;
         let fault_rx = domain.fault_rx(node)?;
         // Last: the plant starts on counting this subscriber.
@@ -426,7 +474,6 @@ impl Share for Seat {
 /// The per-process state of the loop, on the thread that owns the ports.
 struct Task {
     team: Team,
-    first: usize,
     /// The timeline, for the process faults (`agent_crash`, `agent_stall`).
     process_faults: FaultSet,
     sorted: SortedSwarm,
@@ -437,10 +484,8 @@ struct Task {
     prev_t_ns: Option<u64>,
     /// Injections not yet handed to the controllers (room for [`MAX_FAULTS`]).
     injected: Vec<FaultCommand>,
-    /// Per UAV: whether it is on the far side of a link (see the age rule).
-    far: Vec<bool>,
+    outbox: Outbox,
     lockstep: bool,
-    stale_after_ns: u64,
     /// The run's N and plant period, and the tick of the last accepted sample, for
     /// [`accept_state`].
     n: usize,
@@ -460,16 +505,20 @@ impl Task {
         let team_size = uavs.len();
         Self {
             team: team.clone(),
-            first: uavs.start,
             process_faults: FaultSet::new(&scenario.fault),
             sorted: SortedSwarm::with_capacity(scenario.swarm.n),
             ticks_per_control: scenario.ticks_per_control(),
             last_tick: None,
             prev_t_ns: None,
             injected: Vec::with_capacity(MAX_FAULTS),
-            far: uavs.map(|i| scenario.deploy.is_far(i)).collect(),
+            outbox: Outbox {
+                first: uavs.start,
+                far: uavs.map(|i| scenario.deploy.is_far(i)).collect(),
+                stale_after_ns: (!domain.is_lockstep())
+                    .then_some((scenario.timing.setpoint_timeout * 1e9) as u64),
+                batch: Vec::with_capacity(team_size),
+            },
             lockstep: domain.is_lockstep(),
-            stale_after_ns: (scenario.timing.setpoint_timeout * 1e9) as u64,
             n: scenario.swarm.n,
             tick_ns: scenario.tick_ns(),
             accepted_tick: None,
@@ -495,9 +544,7 @@ impl Task {
                     // The plant's announcement (or a spurious wake-up) before the first sample:
                     // connect to the plant and the recorder now, not inside the first deadline.
                     // A failure shows on the first publish, which is counted.
-                    for tx in &ports.setpoint_tx {
-                        let _ = tx.connect();
-                    }
+                    let _ = ports.setpoint_tx.connect();
                 }
                 return None;
             }
@@ -535,7 +582,10 @@ impl Task {
             release_ns,
             waiting,
         };
-        let stepped = pool.step(&tick, |sp| self.send(ports, sp, report));
+        let outbox = &mut self.outbox;
+        outbox.batch.clear();
+        let stepped = pool.step(&tick, |sp| outbox.admit(sp, report));
+        outbox.send(ports, report);
         self.injected.clear();
         // After the setpoints are out: the log line is not in the deadline.
         self.say_why_not_live(&view);
@@ -614,24 +664,45 @@ impl Task {
         }
         self.last_tick = Some(k);
     }
+}
 
-    /// Publishes `sp`, unless the age rule discards it.
-    fn send(&self, ports: &Ports, sp: &Setpoint, report: &mut AgentReport) {
+/// The setpoints of one state sample, gathered from every controller of the team and sent as
+/// one sample of the team's setpoint service.
+struct Outbox {
+    first: usize,
+    /// Per UAV: whether it is on the far side of a link (see the age rule).
+    far: Vec<bool>,
+    /// Realtime: the age rule's limit, the setpoint timeout in ns (none in lockstep).
+    stale_after_ns: Option<u64>,
+    /// Room for the team, reserved once.
+    batch: Vec<Setpoint>,
+}
+
+impl Outbox {
+    /// Adds `sp` to the sample's batch, unless the age rule discards it.
+    fn admit(&mut self, sp: &Setpoint, report: &mut AgentReport) {
         let j = sp.uav as usize - self.first;
         let since = if self.far[j] {
             sp.release_ns
         } else {
             sp.state_publish_ns
         };
-        if !self.lockstep && monotonic_ns().saturating_sub(since) > self.stale_after_ns {
-            // Computed before a stall (SIGSTOP in the middle of a solve): too old to send.
-            report.stale_discarded += 1;
-            return;
+        if let Some(limit) = self.stale_after_ns {
+            if monotonic_ns().saturating_sub(since) > limit {
+                // Computed before a stall (SIGSTOP in the middle of a solve): too old to send.
+                report.stale_discarded += 1;
+                return;
+            }
         }
         report.setpoints += 1;
         report.releases += sp.is_mpc() as u64;
-        if ports.setpoint_tx[j].publish(sp).is_err() {
-            report.send_errors += 1;
+        self.batch.push(*sp);
+    }
+
+    /// Publishes the batch: one sample for every UAV of the team that answered, none if none did.
+    fn send(&self, ports: &Ports, report: &mut AgentReport) {
+        if ports.setpoint_tx.publish(&self.batch).is_err() {
+            report.send_errors += self.batch.len() as u64;
         }
     }
 }

@@ -169,7 +169,7 @@ fn agent(d: &Domain, a: &Args) -> Result<(), TransportError> {
         };
         for q in 0..copies {
             sp.seq = st.tick * 1000 + q;
-            tx.publish(&sp)?;
+            tx.publish(std::slice::from_ref(&sp))?;
         }
     }
     Ok(())

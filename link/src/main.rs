@@ -169,7 +169,7 @@ type TunnelLink = Link<Svc, Tunnel<ZenohCarrier>>;
 fn run(args: &Args, scenario: &Scenario) -> Result<(), String> {
     let far = args.far;
     let domain = Domain::new(&args.domain, scenario.swarm.n, false)
-        .and_then(|d| d.bridged(far))
+        .and_then(|d| d.batched(scenario.swarm.agents_per_process).bridged(far))
         .map_err(|e| e.to_string())?;
     let node = domain
         .node(if far { "tunnel-far" } else { "tunnel-near" })

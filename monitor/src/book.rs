@@ -7,6 +7,8 @@ use encircle_record::{FaultEvent, Summary, UavRef};
 use encircle_runtime::msg::{
     flags, FaultCommand, FaultKind, Lifecycle, Setpoint, SwarmState, NO_SETPOINT,
 };
+use std::ops::Range;
+
 use encircle_runtime::scenario::{Mode, Scenario};
 use encircle_runtime::timing::{Contract, DeadlineBook, LatencyHistogram, TimingSummary};
 
@@ -198,17 +200,24 @@ impl Book {
         self.faults.emit(e, s.t_ns);
     }
 
-    /// A setpoint of the service of UAV `uav`, received at wall time `recv_ns` (on the plant
+    /// A setpoint of the setpoint service of UAVs `service`, received at wall time `recv_ns` (on the plant
     /// host's clock): its response time, solve time and reactions; `None` for a setpoint
     /// rejected as hostile input, which is only counted (and must not be recorded).
-    pub fn on_setpoint(&mut self, uav: usize, sp: &Setpoint, recv_ns: u64) -> Option<Answer> {
+    pub fn on_setpoint(
+        &mut self,
+        service: Range<usize>,
+        sp: &Setpoint,
+        recv_ns: u64,
+    ) -> Option<Answer> {
         let faults = &mut self.faults;
-        if !self.hostile.setpoint(uav, sp, |e| {
+        if !self.hostile.setpoint(service, sp, |e| {
             let t = (e.t * 1e9) as u64;
             faults.emit(e, t)
         }) {
             return None;
         }
+        // Accepted: one of the service's UAVs, and so of the run's.
+        let uav = sp.uav as usize;
         self.count_gap(uav, sp.seq);
         if !sp.is_skip() {
             if let Some(seen) = self.taken.get_mut(uav) {
@@ -567,19 +576,19 @@ mod tests {
             }
             book.on_state(&s, s.publish_ns + MS / 10);
             answers.push(
-                book.on_setpoint(0, &inner(0, j), s.publish_ns + 3 * MS / 10)
+                book.on_setpoint(0..1, &inner(0, j), s.publish_ns + 3 * MS / 10)
                     .unwrap(),
             );
             if j == 10 {
                 let mut sp = inner(0, j);
                 sp.kind = SetpointKind::Mpc as u32;
                 (sp.status, sp.flags, sp.solve_ns) = (5, setpoint_flags::FALLBACK, MS);
-                book.on_setpoint(0, &sp, s.publish_ns + MS).unwrap();
+                book.on_setpoint(0..1, &sp, s.publish_ns + MS).unwrap();
             }
             if j == 24 {
                 let mut sp = inner(1, j);
                 sp.kind = SetpointKind::Skip as u32;
-                answers.push(book.on_setpoint(1, &sp, s.publish_ns + MS).unwrap());
+                answers.push(book.on_setpoint(1..2, &sp, s.publish_ns + MS).unwrap());
             }
         }
         answers
@@ -669,7 +678,7 @@ mod tests {
         // UAV 0 sends 0, 1, 4 (2 and 3 lost), then restarts and counts from 0 again.
         for seq in [0, 1, 4, 0, 1] {
             let sp = Setpoint { seq, ..inner(0, 0) };
-            book.on_setpoint(0, &sp, s.publish_ns + MS);
+            book.on_setpoint(0..1, &sp, s.publish_ns + MS);
         }
         assert_eq!(book.lost_setpoints(), 2);
         let v = book.finish().violations;

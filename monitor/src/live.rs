@@ -2,6 +2,7 @@
 //! the record writer, feeds the book every sample with the time it read it, and writes what the
 //! book decides.
 
+use std::ops::Range;
 use std::path::Path;
 use std::time::Duration;
 
@@ -115,8 +116,14 @@ impl Sink {
         Ok(())
     }
 
-    fn setpoint(&mut self, uav: usize, sp: &Setpoint, recv_ns: u64) -> Result<(), MonitorError> {
-        let a = self.book.on_setpoint(uav, sp, recv_ns);
+    /// Handles setpoint `sp`, read at `recv_ns` from the setpoint service of UAVs `service`.
+    fn setpoint(
+        &mut self,
+        service: Range<usize>,
+        sp: &Setpoint,
+        recv_ns: u64,
+    ) -> Result<(), MonitorError> {
+        let a = self.book.on_setpoint(service, sp, recv_ns);
         self.events()?;
         let Some(a) = a else {
             return Ok(());
@@ -149,7 +156,7 @@ impl Ports {
         sink.events()
     }
 
-    /// Every buffered setpoint of every UAV. Called after each state sample, not after a batch
+    /// Every buffered setpoint sample of every service. Called after each state sample, not after a batch
     /// of them: in lockstep a recorder that is behind keeps finding a next state (each one it
     /// reads frees a slot for the plant's next), and would leave its setpoint buffers unread. A
     /// buffer never read is not yet connected, and iceoryx2 drops what overflows it, even in
@@ -158,18 +165,24 @@ impl Ports {
         // Receipt times are this pass's, on this host's (the plant's) clock: round trips need no
         // other clock.
         let recv_ns = monotonic_ns();
-        for uav in 0..self.setpoints.len() {
-            self.setpoints_of(sink, uav, recv_ns)?;
+        for group in 0..self.setpoints.groups() {
+            self.setpoints_of(sink, group, recv_ns)?;
         }
         Ok(())
     }
 
-    /// Every buffered setpoint of UAV `uav`, received at `recv_ns`.
-    fn setpoints_of(&self, sink: &mut Sink, uav: usize, recv_ns: u64) -> Result<(), MonitorError> {
+    /// Every buffered sample of setpoint service `group`, received at `recv_ns`.
+    fn setpoints_of(
+        &self,
+        sink: &mut Sink,
+        group: usize,
+        recv_ns: u64,
+    ) -> Result<(), MonitorError> {
         let mut result = Ok(());
-        self.setpoints.drain(uav, |sp| {
+        let service = self.setpoints.uavs(group);
+        self.setpoints.drain(group, |sp| {
             if result.is_ok() {
-                result = sink.setpoint(uav, sp, recv_ns);
+                result = sink.setpoint(service.clone(), sp, recv_ns);
             }
         })?;
         result
@@ -204,13 +217,14 @@ impl Ports {
             Wake::Event {
                 source: CONTROL, ..
             } => return Ok(Flow::Continue),
-            // Realtime: a setpoint's notification names its UAV, whose buffer alone is read, so
-            // that a tick's N notifications cost N reads, not N²; the states' wake-ups still
-            // read every buffer, which catches any notification merged or missed.
+            // Realtime: a setpoint notification names its service, whose buffer alone is read,
+            // so that a tick's notifications (one per agent process) cost one read each, not one
+            // of every buffer; the states' wake-ups still read every buffer, which catches any
+            // notification merged or missed.
             Wake::Event {
                 source: SETPOINTS,
                 id,
-            } if id < self.setpoints.len() && self.connected.get() => {
+            } if id < self.setpoints.groups() && self.connected.get() => {
                 self.setpoints_of(sink, id, monotonic_ns())?;
                 return Ok(Flow::Continue);
             }
@@ -346,7 +360,7 @@ impl Ports {
         let lockstep = scenario.timing.mode == Mode::Lockstep;
         // In realtime the monitor also wakes on every setpoint; in lockstep it drains them with
         // each state sample, which keeps it to one wake-up per tick.
-        let setpoints = domain.setpoint_rx(node, scenario.swarm.n, RECORDER_BUFFER, !lockstep)?;
+        let setpoints = domain.setpoint_rx(node, RECORDER_BUFFER, !lockstep)?;
         let control = domain.control_rx(node)?;
         let faults = domain.fault_rx(node)?;
         let lifecycle = domain.lifecycle_rx(node)?;

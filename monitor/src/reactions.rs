@@ -3,6 +3,8 @@
 use std::borrow::Cow;
 
 use encircle_record::{event, FaultEvent, UavRef};
+use std::ops::Range;
+
 use encircle_runtime::accept::{
     accept_setpoint, accept_state, answered_tick, Rejection, Rejections, REJECTIONS,
 };
@@ -74,26 +76,37 @@ impl Hostile {
         }
     }
 
-    /// Whether setpoint `sp`, read from the service of UAV `uav`, may be read.
+    /// Whether setpoint `sp`, read from the setpoint service of UAVs `service`, may be read. A
+    /// rejection names the setpoint's UAV, or for one the service does not carry, the
+    /// service's first.
     pub fn setpoint(
         &mut self,
-        uav: usize,
+        service: Range<usize>,
         sp: &Setpoint,
         mut emit: impl FnMut(FaultEvent),
     ) -> bool {
-        let Some(slot) = self.per_tick.get_mut(uav) else {
-            return false;
-        };
+        let uav = sp.uav as usize;
         let answers = answered_tick(sp);
-        let taken = if answers <= slot.0 { slot.1 } else { 0 };
+        let taken = match self.per_tick.get(uav) {
+            Some(slot) if answers <= slot.0 => slot.1,
+            _ => 0,
+        };
         let newest = self.accepted_tick.unwrap_or(0) + MONITOR_LAG_TICKS;
-        match accept_setpoint(uav, newest, sp, taken) {
-            Ok(()) => {
+        let verdict = accept_setpoint(service.clone(), newest, sp, taken);
+        match verdict.map(|()| self.per_tick.get_mut(uav)) {
+            Ok(Some(slot)) => {
                 *slot = (answers.max(slot.0), taken + 1);
                 true
             }
+            // Within the service's UAVs, and so within the run's: never without a slot.
+            Ok(None) => false,
             Err(r) => {
-                self.reject(r, UavRef::One(uav as u32), &mut emit);
+                let named = if service.contains(&uav) {
+                    uav
+                } else {
+                    service.start
+                };
+                self.reject(r, UavRef::One(named as u32), &mut emit);
                 false
             }
         }
@@ -503,22 +516,25 @@ mod tests {
             reply_tick: 301,
             ..Default::default()
         };
-        assert!(h.setpoint(1, &sp, |_| {}));
-        assert!(!h.setpoint(0, &sp, |_| {}));
+        assert!(h.setpoint(1..2, &sp, |_| {}));
+        assert!(!h.setpoint(0..1, &sp, |_| {}));
+        // A host's service: any of its UAVs, none other.
+        assert!(h.setpoint(0..4, &Setpoint { seq: 1, ..sp }, |_| {}));
+        assert!(!h.setpoint(2..4, &sp, |_| {}));
         let newest = h.accepted_tick.unwrap();
         let ahead = Setpoint {
             tick: newest + MONITOR_LAG_TICKS,
             reply_tick: newest + MONITOR_LAG_TICKS,
             ..sp
         };
-        assert!(h.setpoint(1, &ahead, |_| {}));
+        assert!(h.setpoint(1..2, &ahead, |_| {}));
         let future = Setpoint {
             tick: newest + MONITOR_LAG_TICKS + 1,
             reply_tick: newest + MONITOR_LAG_TICKS + 1,
             ..sp
         };
-        assert!(!h.setpoint(1, &future, |_| {}));
-        assert_eq!(h.count(Rejection::ForeignUav), 1);
+        assert!(!h.setpoint(1..2, &future, |_| {}));
+        assert_eq!(h.count(Rejection::ForeignUav), 2);
         assert_eq!(h.count(Rejection::FromFuture), 1);
     }
 

@@ -8,6 +8,7 @@
 
 use core::time::Duration;
 use std::fmt;
+use std::ops::Range;
 
 use encircle_runtime::accept::{accept_setpoint, answered_tick, Rejections};
 use encircle_runtime::clock::{monotonic_ns, Clock, LockstepClock, MonotonicClock};
@@ -456,34 +457,43 @@ impl Vehicles {
         true
     }
 
-    /// Takes every buffered setpoint of UAV `uav` from `rx` (the newest valid one wins).
-    pub fn take(&mut self, rx: &SetpointRx, uav: usize) -> Result<(), TransportError> {
-        rx.drain(uav, |sp| {
-            if self.admit(uav, sp) {
+    /// Takes every buffered sample of setpoint service `group` from `rx`, in one pass (per UAV,
+    /// the newest valid setpoint wins).
+    pub fn take(&mut self, rx: &SetpointRx, group: usize) -> Result<(), TransportError> {
+        let service = rx.uavs(group);
+        rx.drain(group, |sp| {
+            if self.admit(service.clone(), sp) {
                 self.intake(sp);
             }
         })
     }
 
-    /// Whether `sp`, read from the service of UAV `uav`, may go any further: it names that UAV,
-    /// answers a tick already published, and is not one too many for that tick. A rejection is
-    /// counted (in `rejected_setpoints` too) and the first one of the process logged.
-    fn admit(&mut self, uav: usize, sp: &Setpoint) -> bool {
-        let Some(slot) = self.per_tick.get_mut(uav) else {
-            return false;
-        };
+    /// Whether `sp`, read from the setpoint service of UAVs `service`, may go any further: it
+    /// names one of them, answers a tick already published, and is not one too many for that
+    /// tick. A rejection is counted (in `rejected_setpoints` too) and the first one of the
+    /// process logged.
+    fn admit(&mut self, service: Range<usize>, sp: &Setpoint) -> bool {
+        let uav = sp.uav as usize;
         let answers = answered_tick(sp);
         // An answer to an older tick counts against the newest tick's allowance.
-        let taken = if answers <= slot.0 { slot.1 } else { 0 };
-        match accept_setpoint(uav, self.tick, sp, taken) {
-            Ok(()) => {
+        let taken = match self.per_tick.get(uav) {
+            Some(slot) if answers <= slot.0 => slot.1,
+            _ => 0,
+        };
+        let verdict = accept_setpoint(service.clone(), self.tick, sp, taken);
+        match verdict.map(|()| self.per_tick.get_mut(uav)) {
+            Ok(Some(slot)) => {
                 *slot = (answers.max(slot.0), taken + 1);
                 true
             }
+            // Within the service's UAVs, and so within the run's: never without a slot.
+            Ok(None) => false,
             Err(r) => {
                 self.rejected_setpoints += 1;
                 if self.hostile.count(r) {
+                    let service = service.start;
                     tracing::warn!(
+                        service,
                         uav,
                         tick = self.tick,
                         reason = r.name(),
@@ -700,7 +710,7 @@ pub fn run(
     }
     let node = domain.node("plant")?;
     let state_tx = domain.state_tx(&node)?;
-    let setpoints = domain.setpoint_rx(&node, scenario.swarm.n, RECORDER_BUFFER, lockstep)?;
+    let setpoints = domain.setpoint_rx(&node, RECORDER_BUFFER, lockstep)?;
     let control_rx = domain.control_rx(&node)?;
     let fault_rx = domain.fault_rx(&node)?;
     let mut vehicles = Vehicles::new(scenario);
@@ -959,8 +969,8 @@ fn run_realtime(
             report.overruns += 1;
         }
         vehicles.release_due();
-        for i in 0..vehicles.len() {
-            vehicles.take(ports.setpoints, i)?;
+        for g in 0..ports.setpoints.groups() {
+            vehicles.take(ports.setpoints, g)?;
         }
         vehicles.step(k);
         let end = k + 1 == total || shutdown;
@@ -1103,12 +1113,14 @@ impl Lockstep<'_, '_> {
     fn on_wake(&mut self, wake: Wake) -> Flow {
         let mut timed_out = false;
         match wake {
-            Wake::Event { source: 0, id } if id < self.live.len() => {
+            Wake::Event { source: 0, id } if id < self.ports.setpoints.groups() => {
                 if let Err(e) = self.vehicles.take(self.ports.setpoints, id) {
                     return self.fail(e);
                 }
-                if self.vehicles.answered(id).is_some() {
-                    self.live[id] = true;
+                for i in self.ports.setpoints.uavs(id) {
+                    if self.vehicles.answered(i).is_some() {
+                        self.live[i] = true;
+                    }
                 }
             }
             Wake::Event { source: 1, id } if id == control::SHUTDOWN => self.shutdown = true,
@@ -1205,9 +1217,12 @@ impl Lockstep<'_, '_> {
                 return Ok(false);
             }
             std::thread::yield_now();
-            for i in 0..self.live.len() {
-                if self.live[i] && self.vehicles.answered(i).is_none_or(|t| t < k) {
-                    self.vehicles.take(self.ports.setpoints, i)?;
+            let rx = self.ports.setpoints;
+            for g in 0..rx.groups() {
+                let owed =
+                    |i: usize| self.live[i] && self.vehicles.answered(i).is_none_or(|t| t < k);
+                if rx.uavs(g).any(owed) {
+                    self.vehicles.take(rx, g)?;
                 }
             }
         }
@@ -1332,15 +1347,15 @@ mod tests {
         v.step(0);
         let held = v.cmd[0];
         // Another UAV's service, and a skip claiming every future tick.
-        assert!(!v.admit(2, &setpoint(0, 1, 0, [9.0, 9.0])));
+        assert!(!v.admit(2..3, &setpoint(0, 1, 0, [9.0, 9.0])));
         let mut skip = setpoint(0, 0, 1, [0.0; 2]);
         skip.kind = SetpointKind::Skip as u32;
         skip.reply_tick = u64::MAX;
-        assert!(!v.admit(0, &skip));
+        assert!(!v.admit(0..1, &skip));
         assert_eq!(v.answered(0), None, "a future skip answers nothing");
         // A flood: the first FLOOD_PER_TICK of one tick pass, the rest are rejected.
         let passed = (0..3 * FLOOD_PER_TICK as u64)
-            .filter(|q| v.admit(1, &setpoint(1, 1 - q % 2, *q, [0.1, 0.1])))
+            .filter(|q| v.admit(1..2, &setpoint(1, 1 - q % 2, *q, [0.1, 0.1])))
             .count();
         assert_eq!(passed, FLOOD_PER_TICK as usize);
         assert_eq!(v.cmd[0], held);
@@ -1350,10 +1365,10 @@ mod tests {
         assert_eq!(v.rejected_setpoints, v.hostile.total());
         // An answer to the next tick starts a new count.
         v.step(1);
-        assert!(v.admit(1, &setpoint(1, 2, 0, [0.1, 0.1])));
+        assert!(v.admit(1..2, &setpoint(1, 2, 0, [0.1, 0.1])));
         // Older answers count against the newest tick's allowance.
-        assert!((1..FLOOD_PER_TICK).all(|q| v.admit(1, &setpoint(1, 1, q.into(), [0.1; 2]))));
-        assert!(!v.admit(1, &setpoint(1, 2, 99, [0.1, 0.1])));
+        assert!((1..FLOOD_PER_TICK).all(|q| v.admit(1..2, &setpoint(1, 1, q.into(), [0.1; 2]))));
+        assert!(!v.admit(1..2, &setpoint(1, 2, 99, [0.1, 0.1])));
     }
 
     #[test]

@@ -12,6 +12,7 @@ not usable (not `ACTIVE`, removed, stale stamp) it holds its last command, or sk
 first, and says why once.
 """
 
+import ctypes
 import dataclasses
 import math
 import sys
@@ -67,13 +68,17 @@ class Agent:
         self._open()
 
     def _open(self) -> None:
-        params = d.ServiceParams(self.sc.n, self.sc.lockstep)
+        params = d.ServiceParams.of(self.sc)
+        self.group = params.group_of(self.uav)
+        if len(params.uavs(self.group)) != 1:
+            raise ValueError(f"UAV {self.uav} shares setpoint/{self.group} with UAVs {params.uavs(self.group)} "
+                             "(swarm.agents_per_process > 1): an agent of one UAV needs swarm.agents_per_process = 1")
         node = self.node = d.create_node(self.run_id, f"agent-{self.uav}")
         state, state_event = d.open_state(node, self.run_id, params)
-        setpoint = d.open_setpoint(node, self.run_id, params, self.uav)
+        setpoint = d.open_setpoint(node, self.run_id, params, self.group)
         strategy = (iox2.BackpressureStrategy.RetryUntilDelivered if self.sc.lockstep
                     else iox2.BackpressureStrategy.DiscardData)
-        self.publisher = (setpoint.publisher_builder().max_loaned_samples(1)
+        self.publisher = (setpoint.publisher_builder().initial_max_slice_len(1).max_loaned_samples(1)
                           .backpressure_strategy(strategy).create())
         self.notifier = d.open_setpoint_event(node, self.run_id, params).notifier_builder().create()
         # The listener before the subscriber: a plant starts when it counts the subscribers.
@@ -177,6 +182,8 @@ class Agent:
         sp.seq, self.seq = self.seq, self.seq + 1
         sp.state_publish_ns, sp.release_ns = s.publish_ns, release_ns
         sp.finish_ns = d.monotonic_ns()
+        sample = self.publisher.loan_slice_uninit(1)
         sp.publish_ns = d.monotonic_ns()
-        self.publisher.send_copy(sp)
-        self.notifier.notify_with_custom_event_id(iox2.EventId.new(self.uav))
+        ctypes.memmove(sample.payload().as_ptr(), ctypes.addressof(sp), ctypes.sizeof(sp))
+        sample.assume_init().send()
+        self.notifier.notify_with_custom_event_id(iox2.EventId.new(self.group))

@@ -133,9 +133,10 @@ def check_contract(contract: dict, n: int | None = None, lockstep: bool | None =
     diffs: list = []
     for want in contract.get("payloads", []):
         _check_payload(want, diffs)
-    n = contract.get("n", 3) if n is None else n
-    lockstep = contract.get("lockstep", True) if lockstep is None else lockstep
-    params = d.ServiceParams(n, lockstep, bool(contract.get("bridged", False)))
+    shape = contract.get("shape", {})
+    n = shape.get("n", 3) if n is None else n
+    lockstep = shape.get("lockstep", True) if lockstep is None else lockstep
+    params = d.ServiceParams(n, lockstep, bool(shape.get("bridged", False)), int(shape.get("batch", 1)))
     for want in contract.get("services", []):
         _check_service(want, params, diffs)
     consts = {k: v for k, v in vars(p).items() if k.isupper() and isinstance(v, (int, float))}

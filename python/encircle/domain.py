@@ -119,12 +119,32 @@ class Event:
 
 
 class ServiceParams:
-    """Every service's creation parameters for a swarm of `n` (service.rs `Domain`)."""
+    """Every service's creation parameters for a swarm of `n` (service.rs `Domain`), with `batch`
+    UAVs per setpoint service (`swarm.agents_per_process`): setpoint service g carries UAVs
+    g·batch .. (g+1)·batch, the last one fewer."""
 
-    def __init__(self, n: int, lockstep: bool, bridged: bool = False):
+    def __init__(self, n: int, lockstep: bool, bridged: bool = False, batch: int = 1):
         self.n = min(max(n, 1), p.MAX_UAVS)
         self.lockstep = lockstep
         self.extra = TUNNEL_PORTS if bridged else 0
+        self.batch = min(max(batch, 1), self.n)
+
+    @classmethod
+    def of(cls, sc) -> "ServiceParams":
+        """The parameters of a run of scenario `sc` (a `Scenario`)."""
+        return cls(sc.n, sc.lockstep, batch=int(sc.get("swarm.agents_per_process", 1)))
+
+    def groups(self) -> int:
+        """How many setpoint services the run has."""
+        return -(-self.n // self.batch)
+
+    def uavs(self, group: int) -> range:
+        """The UAVs of setpoint service `group`."""
+        start = min(group * self.batch, self.n)
+        return range(start, min(start + self.batch, self.n))
+
+    def group_of(self, uav: int) -> int:
+        return uav // self.batch
 
     def _pubsub(self, name, payload, publishers, subscribers, nodes) -> PubSub:
         e = self.extra
@@ -143,11 +163,13 @@ class ServiceParams:
     def state_event(self) -> Event:
         return self._event("state", 2 + SPARE, self.n + SPARE + 2)
 
-    def setpoint(self, uav: int) -> PubSub:
-        return self._pubsub(f"setpoint/{uav}", p.Setpoint, 1, 2 + SPARE, 4 + SPARE)
+    def setpoint(self, group: int) -> PubSub:
+        """Setpoint service `group`: samples of up to `batch` setpoints, one per UAV that answered."""
+        spec = self._pubsub(f"setpoint/{group}", p.Setpoint, 1, 2 + SPARE, 4 + SPARE)
+        return dataclasses.replace(spec, slice_len=self.batch)
 
     def setpoint_event(self) -> Event:
-        return self._event("setpoint", self.n + SPARE, 2 + SPARE)
+        return self._event("setpoint", self.groups() + SPARE, 2 + SPARE)
 
     def control(self) -> Event:
         return self._event("control", 1 + SPARE, self.n + 2 + SPARE)
@@ -161,8 +183,8 @@ class ServiceParams:
         return self._pubsub("lifecycle", p.LifecycleEvent, pubs, readers, pubs + readers)
 
     def all(self, n_setpoints: int | None = None) -> list:
-        """Every service of the run (the setpoint services of UAVs 0..n)."""
-        count = self.n if n_setpoints is None else n_setpoints
+        """Every service of the run (its setpoint services, or the first `n_setpoints`)."""
+        count = self.groups() if n_setpoints is None else n_setpoints
         return [self.state(), self.state_event(), *(self.setpoint(i) for i in range(count)),
                 self.setpoint_event(), self.control(), self.fault(), self.lifecycle()]
 
@@ -205,13 +227,20 @@ def open_state(node, run_id: str, params: ServiceParams):
     return _open_pubsub(node, run_id, params.state()), _open_event(node, run_id, params.state_event())
 
 
-def open_setpoint(node, run_id: str, params: ServiceParams, uav: int):
-    """The `setpoint/<uav>` publish-subscribe service."""
-    return _open_pubsub(node, run_id, params.setpoint(uav))
+def open_setpoint(node, run_id: str, params: ServiceParams, group: int):
+    """The `setpoint/<group>` publish-subscribe service (the UAVs `params.uavs(group)`)."""
+    return _open_pubsub(node, run_id, params.setpoint(group))
+
+
+def read_setpoints(sample) -> list:
+    """The setpoints of a sample of a setpoint service, as copies, in the order sent."""
+    entries = sample.payload()
+    count = entries.len()
+    return list((p.Setpoint * count).from_buffer_copy(entries.as_memory_view())) if count else []
 
 
 def open_setpoint_event(node, run_id: str, params: ServiceParams):
-    """The `setpoint` event service shared by every UAV (event id = UAV index)."""
+    """The `setpoint` event service shared by every setpoint service (event id = its index)."""
     return _open_event(node, run_id, params.setpoint_event())
 
 

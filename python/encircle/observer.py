@@ -16,10 +16,12 @@ class Observer:
     def __init__(self, run_id: str, scenario: Scenario | None = None, name: str = "observer"):
         self.run_id = d.check_run_id(run_id)
         self.sc = scenario if scenario is not None else Scenario.of_run(run_id)
-        params = d.ServiceParams(self.sc.n, self.sc.lockstep)
+        params = self.params = d.ServiceParams.of(self.sc)
         node = self.node = d.create_node(run_id, name)
-        self.setpoints = [d.open_setpoint(node, run_id, params, i).subscriber_builder()
-                          .buffer_size(d.RECORDER_BUFFER).create() for i in range(self.sc.n)]
+        self.setpoints = [d.open_setpoint(node, run_id, params, g).subscriber_builder()
+                          .buffer_size(d.RECORDER_BUFFER).create() for g in range(params.groups())]
+        # Setpoints read off a service of several UAVs, until asked for by UAV.
+        self._pending: dict = {}
         self._state, event = d.open_state(node, run_id, params)
         # The listener before the subscriber: a plant starts when it counts the subscribers.
         self.listener = event.listener_builder().create()
@@ -41,13 +43,17 @@ class Observer:
             out.append(s)
         return out
 
+    def _read(self, group: int) -> None:
+        sub = self.setpoints[group]
+        while (sample := sub.receive()) is not None:
+            for sp in d.read_setpoints(sample):
+                self._pending.setdefault(sp.uav, []).append(sp)
+            sample.delete()
+
     def setpoints_of(self, uav: int) -> list:
         """Every setpoint of `uav` received since the last call, oldest first, as copies."""
-        out, sub = [], self.setpoints[uav]
-        while (sample := sub.receive()) is not None:
-            out.append(p.Setpoint.from_buffer_copy(sample.payload().contents))
-            sample.delete()
-        return out
+        self._read(self.params.group_of(uav))
+        return self._pending.pop(uav, [])
 
     def all_setpoints(self) -> list:
         return [sp for i in range(self.sc.n) for sp in self.setpoints_of(i)]

@@ -57,14 +57,14 @@ class Plant:
         self._open()
 
     def _open(self) -> None:
-        params = d.ServiceParams(self.sc.n, self.lockstep)
+        params = self.params = d.ServiceParams.of(self.sc)
         node = self.node = d.create_node(self.run_id, "plant")
         self.state, state_event = d.open_state(node, self.run_id, params)
         self.publisher = (self.state.publisher_builder().initial_max_slice_len(self.sc.n).max_loaned_samples(1)
                           .backpressure_strategy(iox2.BackpressureStrategy.RetryUntilDelivered).create())
         self.notifier = state_event.notifier_builder().create()
-        self.setpoints = [d.open_setpoint(node, self.run_id, params, i).subscriber_builder()
-                          .buffer_size(d.RECORDER_BUFFER).create() for i in range(self.sc.n)]
+        self.setpoints = [d.open_setpoint(node, self.run_id, params, g).subscriber_builder()
+                          .buffer_size(d.RECORDER_BUFFER).create() for g in range(params.groups())]
         self.setpoint_listener = d.open_setpoint_event(node, self.run_id, params).listener_builder().create()
         self.control = d.open_control(node, self.run_id, params).listener_builder().create()
         self.faults = d.open_fault(node, self.run_id, params).subscriber_builder().buffer_size(d.FAULT_BUFFER).create()
@@ -87,14 +87,16 @@ class Plant:
         sample.assume_init().send()
         self.notifier.notify()
 
-    def take(self, uav: int) -> None:
-        """Takes every buffered setpoint of `uav` through the accept rules (the newest valid wins)."""
-        sub, v = self.setpoints[uav], self.vehicles
+    def take(self, group: int) -> None:
+        """Takes every buffered sample of setpoint service `group` through the accept rules (per UAV,
+        the newest valid setpoint wins)."""
+        sub, v, service = self.setpoints[group], self.vehicles, self.params.uavs(group)
         while (sample := sub.receive()) is not None:
-            sp = p.Setpoint.from_buffer_copy(sample.payload().contents)
+            batch = d.read_setpoints(sample)
             sample.delete()
-            if v.admit(uav, sp):
-                v.accept(sp)
+            for sp in batch:
+                if v.admit(service, sp):
+                    v.accept(sp)
 
     def wait_for_subscribers(self) -> None:
         limit = float(self.sc.get("timing.startup_timeout")) * 1e9
@@ -162,8 +164,8 @@ class Plant:
             sleep_until(ideal)
             wake = d.monotonic_ns()
             self.overruns += wake > ideal + tick_ns
-            for i in range(v.n):
-                self.take(i)
+            for g in range(len(self.setpoints)):
+                self.take(g)
             v.step(k)
             end = k + 1 == total or shutdown
             self.phase = Phase.next(self.phase, self.start_at, (k + 1) * tick_ns)
@@ -216,11 +218,12 @@ class Plant:
         for attachment in ids:
             if attachment.has_event_from(guards[0]):
                 for a in self.setpoint_listener.try_wait():
-                    uav = a.id.as_value
-                    if uav < len(self.live):
-                        self.take(uav)
-                        if self.vehicles.answered[uav] is not None:
-                            self.live[uav] = True
+                    group = a.id.as_value
+                    if group < len(self.setpoints):
+                        self.take(group)
+                        for uav in self.params.uavs(group):
+                            if self.vehicles.answered[uav] is not None:
+                                self.live[uav] = True
             elif attachment.has_event_from(guards[1]):
                 shutdown |= self._control(self.control.try_wait())
         if ids:
@@ -244,9 +247,9 @@ class Plant:
         a = self.vehicles.answered
         while not self._all_answered(k) and d.monotonic_ns() - since < LOCKSTEP_POLL_NS:
             os.sched_yield()
-            for i, live in enumerate(self.live):
-                if live and (a[i] is None or a[i] < k):
-                    self.take(i)
+            for g in range(len(self.setpoints)):
+                if any(self.live[i] and (a[i] is None or a[i] < k) for i in self.params.uavs(g)):
+                    self.take(g)
 
     def _lockstep_tick(self, k: int, shutdown: bool) -> bool:
         """Steps to tick k + 1 and publishes it; True if it was the last."""

@@ -110,14 +110,14 @@ class Vehicles:
         for i in range(self.n):
             self.flags[i] = self.flags[i] | p.flags.NEAR_MISS if near[i] else self.flags[i] & ~p.flags.NEAR_MISS
 
-    def admit(self, uav: int, sp) -> bool:
-        """The transport's accept rules (runtime/src/accept.rs): own UAV, no future tick, no flood."""
-        if uav >= self.n:
-            return False
-        last, taken = self.per_tick[uav]
+    def admit(self, service: range, sp) -> bool:
+        """The transport's accept rules (runtime/src/accept.rs) for `sp`, read from the setpoint
+        service of the UAVs `service`: one of its UAVs, no future tick, no flood."""
+        uav = sp.uav
+        last, taken = self.per_tick[uav] if uav < self.n else (0, 0)
         answers = max(sp.tick, sp.reply_tick)
         taken = taken if answers <= last else 0
-        if sp.uav != uav or answers > self.tick or taken >= p.FLOOD_PER_TICK:
+        if uav not in service or uav >= self.n or answers > self.tick or taken >= p.FLOOD_PER_TICK:
             self.counts["rejected_setpoints"] += 1
             self.counts["hostile"] += 1
             return False

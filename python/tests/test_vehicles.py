@@ -61,9 +61,9 @@ class VehiclesTest(unittest.TestCase):
     def test_hostile_setpoints_are_rejected_at_the_intake(self):
         v = Vehicles(scenario())
         v.step(0)
-        self.assertFalse(v.admit(2, setpoint(0, 1, 0, (9.0, 9.0))), "another UAV's service")
-        self.assertFalse(v.admit(0, setpoint(0, 0, 1, (0.0, 0.0), p.SetpointKind.SKIP, 2**64 - 1)))
-        passed = sum(v.admit(1, setpoint(1, 1 - q % 2, q, (0.1, 0.1))) for q in range(3 * p.FLOOD_PER_TICK))
+        self.assertFalse(v.admit(range(2, 3), setpoint(0, 1, 0, (9.0, 9.0))), "another UAV's service")
+        self.assertFalse(v.admit(range(0, 1), setpoint(0, 0, 1, (0.0, 0.0), p.SetpointKind.SKIP, 2**64 - 1)))
+        passed = sum(v.admit(range(1, 2), setpoint(1, 1 - q % 2, q, (0.1, 0.1))) for q in range(3 * p.FLOOD_PER_TICK))
         self.assertEqual(passed, p.FLOOD_PER_TICK)
 
     def test_invalid_old_and_future_setpoints_are_rejected_and_a_skip_only_answers(self):

@@ -20,7 +20,7 @@ pub enum Rejection {
     RepeatedTick,
     /// A state sample's sim time is not its tick × the plant period.
     TimeJump,
-    /// A setpoint names another UAV than the service it came on.
+    /// A setpoint names a UAV that the service it came on does not carry.
     ForeignUav,
     /// A setpoint answers a tick the plant has not published yet.
     FromFuture,
@@ -93,16 +93,16 @@ pub fn accept_state(
     }
 }
 
-/// Accepts setpoint `sp`, read from the service of UAV `service_uav`, when the newest state tick
-/// published is `newest_tick` and `taken` setpoints of this UAV answering the same tick
+/// Accepts setpoint `sp`, read from the setpoint service of UAVs `service`, when the newest state
+/// tick published is `newest_tick` and `taken` setpoints of its UAV answering the same tick
 /// ([`answered_tick`]) were already taken.
 pub fn accept_setpoint(
-    service_uav: usize,
+    service: core::ops::Range<usize>,
     newest_tick: u64,
     sp: &Setpoint,
     taken: u32,
 ) -> Result<(), Rejection> {
-    if sp.uav as usize != service_uav {
+    if !service.contains(&(sp.uav as usize)) {
         return Err(Rejection::ForeignUav);
     }
     if answered_tick(sp) > newest_tick {
@@ -211,23 +211,29 @@ mod tests {
             reply_tick: reply,
             ..Default::default()
         };
-        assert_eq!(accept_setpoint(1, 10, &sp(1, 10, 10), 0), Ok(()));
-        assert_eq!(accept_setpoint(1, 10, &sp(1, 8, 10), 3), Ok(()));
+        assert_eq!(accept_setpoint(1..2, 10, &sp(1, 10, 10), 0), Ok(()));
+        assert_eq!(accept_setpoint(1..2, 10, &sp(1, 8, 10), 3), Ok(()));
         assert_eq!(
-            accept_setpoint(2, 10, &sp(1, 10, 10), 0),
+            accept_setpoint(2..3, 10, &sp(1, 10, 10), 0),
+            Err(Rejection::ForeignUav)
+        );
+        // A host's service carries its UAVs, and only them.
+        assert_eq!(accept_setpoint(0..4, 10, &sp(3, 10, 10), 0), Ok(()));
+        assert_eq!(
+            accept_setpoint(0..4, 10, &sp(4, 10, 10), 0),
             Err(Rejection::ForeignUav)
         );
         assert_eq!(
-            accept_setpoint(1, 10, &sp(1, 11, 11), 0),
+            accept_setpoint(1..2, 10, &sp(1, 11, 11), 0),
             Err(Rejection::FromFuture)
         );
         // A skip from the future would make a lockstep plant think every tick answered.
         assert_eq!(
-            accept_setpoint(1, 10, &sp(1, 0, u64::MAX), 0),
+            accept_setpoint(1..2, 10, &sp(1, 0, u64::MAX), 0),
             Err(Rejection::FromFuture)
         );
         assert_eq!(
-            accept_setpoint(1, 10, &sp(1, 10, 10), FLOOD_PER_TICK),
+            accept_setpoint(1..2, 10, &sp(1, 10, 10), FLOOD_PER_TICK),
             Err(Rejection::Flood)
         );
     }

@@ -4,7 +4,7 @@
 //! the contract asks for, the way iceoryx2's own open check does (a count may be larger than
 //! asked, the payload and the overflow mode must be equal).
 
-use iceoryx2::service::static_config::message_type_details::TypeDetail;
+use iceoryx2::service::static_config::message_type_details::{TypeDetail, TypeVariant};
 use iceoryx2::service::static_config::StaticConfig;
 
 use crate::contract::{EventParams, PubSubParams, TypeInfo};
@@ -33,6 +33,16 @@ fn type_difference(what: &str, existing: &TypeDetail, wanted: TypeInfo) -> Optio
             "{what} type name {name}, expected {} (size {size}, expected {}): the service was \
              created by another build; build every process of the run from one tree",
             wanted.type_name, wanted.size
+        ))
+    } else if (existing.variant() == TypeVariant::Dynamic) != wanted.slice {
+        let (is, expected) = match wanted.slice {
+            true => ("one value", "a slice of them"),
+            false => ("a slice", "one value"),
+        };
+        Some(format!(
+            "{what} {name} is {is}, expected {expected}: the service was created by another \
+             build (setpoint services carry a slice since agent hosts batch their setpoints); \
+             build every process of the run from one tree"
         ))
     } else if (size, align) != (wanted.size, wanted.align) {
         Some(format!(

@@ -4,14 +4,17 @@
 //! | service              | pattern                       | payload        |
 //! |----------------------|-------------------------------|----------------|
 //! | `encircle/<run>/state`        | publish-subscribe + event | [`StateHeader`] + n × [`UavState`] |
-//! | `encircle/<run>/setpoint/<i>` | publish-subscribe         | [`Setpoint`]   |
-//! | `encircle/<run>/setpoint`     | event, id = UAV index     | –              |
+//! | `encircle/<run>/setpoint/<g>` | publish-subscribe         | up to `batch` × [`Setpoint`] |
+//! | `encircle/<run>/setpoint`     | event, id = g             | –              |
 //! | `encircle/<run>/control`      | event, ids in [`control`](crate::msg::control) | – |
 //! | `encircle/<run>/fault`        | publish-subscribe         | [`FaultCommand`] |
 //! | `encircle/<run>/lifecycle`    | publish-subscribe         | [`LifecycleEvent`] |
 //!
-//! One event service is shared by all setpoint services, with the UAV index as the event id: a
-//! plant then waits on one listener whatever N is, and drains only the subscriber that notified.
+//! Setpoint service g carries UAVs `g·batch .. (g+1)·batch` (`batch` = `swarm.agents_per_process`,
+//! [`Domain::batched`]): an agent host sends one sample per tick for all of its UAVs, and a single
+//! agent a sample of one. One event service is shared by all setpoint services, with g as the
+//! event id: a plant then waits on one listener whatever N is, and drains only the subscriber
+//! that notified.
 
 use core::time::Duration;
 use std::cell::Cell;
@@ -55,6 +58,7 @@ pub type StateSample = Sample<Svc, [UavState], StateHeader>;
 
 /// The state service's factory: a slice of [`UavState`] under a [`StateHeader`].
 type StateFactory = PubSubFactory<Svc, [UavState], StateHeader>;
+type SetpointFactory = PubSubFactory<Svc, [Setpoint], ()>;
 
 use crate::contract::{
     file_prefix, service_name, DomainFiles, EventSpec, Payload, PubSubParams, PubSubSpec, RunShape,
@@ -157,6 +161,14 @@ impl Domain {
             config: Self::config_for(run_id)?,
             shape: RunShape::new(n, lockstep, false),
         })
+    }
+
+    /// This domain with `batch` UAVs per setpoint service (`swarm.agents_per_process`; clamped
+    /// to `1..=n`): an agent host publishes one sample per tick for all of its UAVs
+    /// (docs/ARCHITECTURE.md §2.2).
+    pub fn batched(mut self, batch: usize) -> Self {
+        self.shape = self.shape.with_batch(batch);
+        self
     }
 
     /// This domain as one side of a link (docs/ARCHITECTURE.md §8): its services leave room for a tunnel's
@@ -418,12 +430,22 @@ impl Domain {
         Ok((name.to_string(), factory))
     }
 
+    /// Setpoint service `group`: a slice payload, without a user header.
     fn setpoint_service(
         &self,
         node: &Node<Svc>,
-        uav: usize,
-    ) -> Result<(String, PubSubFactory<Svc, Setpoint, ()>), TransportError> {
-        self.pubsub(node, &self.shape.setpoint(uav))
+        group: usize,
+    ) -> Result<(String, SetpointFactory), TransportError> {
+        let spec = self.shape.setpoint(group);
+        let name = self.name(&spec.suffix)?;
+        let builder = node
+            .service_builder(&name)
+            .publish_subscribe::<[Setpoint]>();
+        let types = (spec.payload_type(), spec.header_type());
+        let factory = with_params(builder, &spec.params)
+            .open_or_create()
+            .map_err(|e| self.pubsub_failure(&name, &spec.params, types, &e))?;
+        Ok((name.to_string(), factory))
     }
 
     fn fault_service(
@@ -460,7 +482,11 @@ impl Domain {
             self.check_types(&state.suffix, &state.params, state_types),
             self.check_event(&s.state_event()),
         ];
-        problems.extend((0..s.n).map(|uav| self.check_pubsub(&s.setpoint(uav))));
+        problems.extend((0..s.setpoint_groups()).map(|g| {
+            let spec = s.setpoint(g);
+            let types = (spec.payload_type(), spec.header_type());
+            self.check_types(&spec.suffix, &spec.params, types)
+        }));
         problems.extend([
             self.check_event(&s.setpoint_event()),
             self.check_event(&s.control_event()),
@@ -545,14 +571,13 @@ impl Domain {
     pub fn create_all(
         &self,
         node: &Node<Svc>,
-        n: usize,
     ) -> Result<Vec<Box<dyn std::any::Any>>, TransportError> {
         let mut keep: Vec<Box<dyn std::any::Any>> = Vec::new();
         let (_, s, e) = self.state_services(node)?;
         keep.push(Box::new(s));
         keep.push(Box::new(e));
-        for i in 0..n {
-            keep.push(Box::new(self.setpoint_service(node, i)?.1));
+        for g in 0..self.shape.setpoint_groups() {
+            keep.push(Box::new(self.setpoint_service(node, g)?.1));
         }
         keep.push(Box::new(self.setpoint_event(node)?));
         keep.push(Box::new(self.control_event(node)?));
@@ -670,9 +695,15 @@ impl Domain {
         })
     }
 
-    /// Agent `uav`'s side of its setpoint service.
-    pub fn setpoint_tx(&self, node: &Node<Svc>, uav: usize) -> Result<SetpointTx, TransportError> {
-        let (name, pubsub) = self.setpoint_service(node, uav)?;
+    /// The publishing side of setpoint service `group`, for the agent (host) of its UAVs
+    /// ([`RunShape::setpoint_uavs`]).
+    pub fn setpoint_tx(
+        &self,
+        node: &Node<Svc>,
+        group: usize,
+    ) -> Result<SetpointTx, TransportError> {
+        let uavs = self.shape.setpoint_uavs(group);
+        let (name, pubsub) = self.setpoint_service(node, group)?;
         let event = self.setpoint_event(node)?;
         let port_err = |e: &dyn fmt::Debug| TransportError::CreatePort {
             service: name.clone(),
@@ -680,6 +711,7 @@ impl Domain {
         };
         let publisher = pubsub
             .publisher_builder()
+            .initial_max_slice_len(uavs.len().max(1))
             .max_loaned_samples(1)
             .set_backpressure_handler(setpoint_backpressure)
             .create()
@@ -691,11 +723,12 @@ impl Domain {
             })?;
         let notifier = event
             .notifier_builder()
-            .default_event_id(EventId::new(uav))
+            .default_event_id(EventId::new(group))
             .create()
             .map_err(|e| port_err(&e))?;
         Ok(SetpointTx {
             name,
+            uavs,
             publisher,
             notifier,
             _pubsub: pubsub,
@@ -703,19 +736,19 @@ impl Domain {
         })
     }
 
-    /// Subscribers of every setpoint service `0..n`, and one listener for all of them.
+    /// Subscribers of every setpoint service, and one listener for all of them.
     /// `with_listener = false` skips the listener, for a reader that polls once per tick.
     pub fn setpoint_rx(
         &self,
         node: &Node<Svc>,
-        n: usize,
         buffer: usize,
         with_listener: bool,
     ) -> Result<SetpointRx, TransportError> {
-        let mut subscribers = Vec::with_capacity(n);
-        let mut factories = Vec::with_capacity(n);
-        for uav in 0..n {
-            let (name, pubsub) = self.setpoint_service(node, uav)?;
+        let groups = self.shape.setpoint_groups();
+        let mut subscribers = Vec::with_capacity(groups);
+        let mut factories = Vec::with_capacity(groups);
+        for g in 0..groups {
+            let (name, pubsub) = self.setpoint_service(node, g)?;
             let sub = pubsub
                 .subscriber_builder()
                 .buffer_size(buffer.clamp(1, RECORDER_BUFFER))
@@ -742,6 +775,7 @@ impl Domain {
             None
         };
         Ok(SetpointRx {
+            shape: self.shape,
             subscribers,
             listener,
             _factories: factories,
@@ -1295,29 +1329,54 @@ impl StateRx {
     }
 }
 
-/// Publishes one agent's setpoints and wakes the plant.
+/// Publishes the setpoints of one setpoint service's UAVs, one sample for all of them, and wakes
+/// the plant once.
 pub struct SetpointTx {
     name: String,
-    publisher: Publisher<Svc, Setpoint, ()>,
+    /// The UAVs whose setpoints this service carries.
+    uavs: core::ops::Range<usize>,
+    publisher: Publisher<Svc, [Setpoint], ()>,
     notifier: Notifier<Svc>,
-    _pubsub: PubSubFactory<Svc, Setpoint, ()>,
+    _pubsub: SetpointFactory,
     _event: EventFactory<Svc>,
 }
 
 impl SetpointTx {
-    /// Sends `sp`, stamping `publish_ns`, and notifies with this UAV's event id.
-    pub fn publish(&self, sp: &Setpoint) -> Result<(), TransportError> {
+    /// Sends `batch` (at most one setpoint per UAV of the service) as one sample, stamping every
+    /// `publish_ns` with the same instant, and notifies once with the service's event id. An
+    /// empty batch sends nothing. More entries than the service's UAVs is an error, and nothing
+    /// is sent.
+    pub fn publish(&self, batch: &[Setpoint]) -> Result<(), TransportError> {
         let err = |e: &dyn fmt::Debug| TransportError::Send {
             service: self.name.clone(),
             reason: format!("{e:?}"),
         };
-        let sample = self.publisher.loan_uninit().map_err(|e| err(&e))?;
-        let mut out = *sp;
-        out.publish_ns = crate::clock::monotonic_ns();
-        let sample = sample.write_payload(out);
+        if batch.is_empty() {
+            return Ok(());
+        }
+        if batch.len() > self.uavs.len() {
+            let (len, room) = (batch.len(), self.uavs.len());
+            return Err(err(&format_args!(
+                "{len} setpoints in one sample, and the service carries {room} UAVs"
+            )));
+        }
+        let sample = self
+            .publisher
+            .loan_slice_uninit(batch.len())
+            .map_err(|e| err(&e))?;
+        let now = crate::clock::monotonic_ns();
+        let sample = sample.write_from_fn(|i| Setpoint {
+            publish_ns: now,
+            ..batch[i]
+        });
         sample.send().map_err(|e| err(&e))?;
         self.notifier.notify().map_err(|e| err(&e))?;
         Ok(())
+    }
+
+    /// The UAVs whose setpoints this service carries.
+    pub fn uavs(&self) -> core::ops::Range<usize> {
+        self.uavs.clone()
     }
 
     /// Start-up: connects to every subscriber (the plant, the recorder) now, not on the first
@@ -1332,27 +1391,31 @@ impl SetpointTx {
     }
 }
 
-/// Receives the setpoints of every agent.
+/// Receives the setpoints of every agent: one subscriber per setpoint service.
 pub struct SetpointRx {
-    subscribers: Vec<Subscriber<Svc, Setpoint, ()>>,
+    shape: RunShape,
+    subscribers: Vec<Subscriber<Svc, [Setpoint], ()>>,
     listener: Option<Listener<Svc>>,
-    _factories: Vec<PubSubFactory<Svc, Setpoint, ()>>,
+    _factories: Vec<SetpointFactory>,
     _event: EventFactory<Svc>,
 }
 
 impl SetpointRx {
-    /// Calls `f` with every buffered setpoint of UAV `uav`, oldest first.
-    pub fn drain(&self, uav: usize, mut f: impl FnMut(&Setpoint)) -> Result<(), TransportError> {
-        let Some(sub) = self.subscribers.get(uav) else {
+    /// Calls `f` with every setpoint of every buffered sample of setpoint service `group`,
+    /// oldest sample first, in the order each sample holds them. Which UAV a setpoint names is
+    /// the reader's to check ([`crate::accept::accept_setpoint`]): a hostile publisher may name
+    /// any.
+    pub fn drain(&self, group: usize, mut f: impl FnMut(&Setpoint)) -> Result<(), TransportError> {
+        let Some(sub) = self.subscribers.get(group) else {
             return Ok(());
         };
         loop {
             match sub.receive() {
-                Ok(Some(s)) => f(s.payload()),
+                Ok(Some(s)) => s.payload().iter().for_each(&mut f),
                 Ok(None) => return Ok(()),
                 Err(e) => {
                     return Err(TransportError::Receive {
-                        service: format!("setpoint/{uav}"),
+                        service: format!("setpoint/{group}"),
                         reason: format!("{e:?}"),
                     })
                 }
@@ -1360,25 +1423,27 @@ impl SetpointRx {
         }
     }
 
+    /// The UAVs of setpoint service `group`.
+    pub fn uavs(&self, group: usize) -> core::ops::Range<usize> {
+        self.shape.setpoint_uavs(group)
+    }
+
     /// Start-up: connects to every agent's publisher (maps its memory) now, not on the first
     /// receive inside a deadline.
     pub fn connect(&self) -> Result<(), TransportError> {
-        for (uav, sub) in self.subscribers.iter().enumerate() {
+        for (group, sub) in self.subscribers.iter().enumerate() {
             sub.update_connections()
                 .map_err(|e| TransportError::Receive {
-                    service: format!("setpoint/{uav}"),
+                    service: format!("setpoint/{group}"),
                     reason: format!("{e:?}"),
                 })?;
         }
         Ok(())
     }
 
-    pub fn len(&self) -> usize {
+    /// The setpoint services read: ⌈n / batch⌉.
+    pub fn groups(&self) -> usize {
         self.subscribers.len()
-    }
-
-    pub fn is_empty(&self) -> bool {
-        self.subscribers.is_empty()
     }
 
     pub fn listener(&self) -> Option<&Listener<Svc>> {

@@ -270,7 +270,7 @@ fn a_realtime_process_is_told_the_run_is_lockstep() {
     let t = TestDomain::new("contract-mode");
     let lockstep = t.domain(3, true);
     let node = lockstep.node("launcher").unwrap();
-    let _services = lockstep.create_all(&node, 3).unwrap();
+    let _services = lockstep.create_all(&node).unwrap();
     let realtime = t.domain(3, false);
     let node2 = realtime.node("agent-0").unwrap();
     let msg = open_message(realtime.state_rx(&node2, 2));
@@ -288,7 +288,7 @@ fn a_smaller_swarms_service_says_how_many_ports_it_lacks() {
     let t = TestDomain::new("contract-size");
     let small = t.domain(1, false);
     let node = small.node("launcher").unwrap();
-    let _services = small.create_all(&node, 1).unwrap();
+    let _services = small.create_all(&node).unwrap();
     let big = t.domain(8, false);
     let node2 = big.node("monitor").unwrap();
     let msg = open_message(big.state_rx(&node2, 64));
@@ -339,7 +339,7 @@ fn another_builds_payload_is_named_with_its_size() {
     // The same parameters as the run's, only another payload.
     let builder = raw
         .service_builder(&name)
-        .publish_subscribe::<OldSetpoint>();
+        .publish_subscribe::<[OldSetpoint]>();
     let _old = with_params(builder, &p)
         .create()
         .expect("the old build's service");
@@ -350,6 +350,29 @@ fn another_builds_payload_is_named_with_its_size() {
         <Setpoint as Payload>::type_name(),
         size_of::<OldSetpoint>(),
         size_of::<Setpoint>()
+    );
+    assert!(msg.contains(&expected), "{msg}");
+    assert_names_the_domain(&msg, &d);
+}
+
+/// A build from before agent hosts batched their setpoints made each setpoint service carry one
+/// `Setpoint`, of the same name and size: the open error says that it is one value, not a slice.
+#[test]
+fn a_setpoint_service_of_one_value_is_named_another_builds() {
+    let t = TestDomain::new("contract-variant");
+    let d = t.domain(2, false);
+    let raw = raw_node(&d);
+    let p = RunShape::new(2, false, false).setpoint(1).params;
+    let name = ServiceName::new(&format!("encircle/{}/setpoint/1", t.id)).unwrap();
+    let builder = raw.service_builder(&name).publish_subscribe::<Setpoint>();
+    let _old = with_params(builder, &p)
+        .create()
+        .expect("the old build's service");
+    let node: RunNode = d.node("agent-1").unwrap();
+    let msg = open_message(d.setpoint_tx(&node, 1));
+    let expected = format!(
+        "payload {} is one value, expected a slice of them",
+        <Setpoint as Payload>::type_name()
     );
     assert!(msg.contains(&expected), "{msg}");
     assert_names_the_domain(&msg, &d);
@@ -406,7 +429,7 @@ fn a_run_that_is_not_up_is_said_to_be_missing_and_a_compatible_one_passes() {
     assert_names_the_domain(&msg, &d);
 
     let node = d.node("launcher").unwrap();
-    let _services = d.create_all(&node, 2).unwrap();
+    let _services = d.create_all(&node).unwrap();
     assert!(d.check_services().is_empty(), "{:?}", d.check_services());
     let realtime = t.domain(2, false).check_services();
     assert_eq!(

@@ -458,7 +458,7 @@ fn the_python_service_parameters_are_the_rust_ones() {
             domain = domain.bridged(false).expect("bridged");
         }
         let node = domain.node("launcher").expect("node");
-        let services = domain.create_all(&node, n).expect("create every service");
+        let services = domain.create_all(&node).expect("create every service");
         let code = format!(
             "import encircle; from encircle import domain as d\n\
              node = d.create_node({id:?}, 'check')\n\

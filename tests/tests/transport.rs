@@ -31,7 +31,7 @@ fn the_plants_announcement_wakes_every_subscriber_without_a_sample() {
     ];
     let sp_tx = domain.setpoint_tx(&node, 1).expect("setpoint publisher");
     let sp_rx = domain
-        .setpoint_rx(&node, 2, 4, false)
+        .setpoint_rx(&node, 4, false)
         .expect("setpoint subscribers");
     let tx = domain.state_tx(&node).expect("state publisher");
     assert_eq!(tx.subscribers(), 2);
@@ -60,7 +60,7 @@ fn the_plants_announcement_wakes_every_subscriber_without_a_sample() {
         ..Default::default()
     };
     sp.tick = 7;
-    sp_tx.publish(&sp).expect("publish a setpoint");
+    sp_tx.publish(&[sp]).expect("publish a setpoint");
     let mut got = Vec::new();
     sp_rx.drain(1, |s| got.push(s.tick)).expect("drain");
     assert_eq!(got, [7]);
@@ -76,18 +76,70 @@ fn a_lockstep_reader_that_has_not_connected_loses_what_overflows_its_buffer() {
     let _files = Files(id.clone());
     let domain = Domain::new(&id, 1, true).expect("domain");
     let node = domain.node("test").expect("node");
-    let rx = domain.setpoint_rx(&node, 1, 4, false).expect("subscriber");
+    let rx = domain.setpoint_rx(&node, 4, false).expect("subscriber");
     let tx = domain.setpoint_tx(&node, 0).expect("publisher");
     for tick in 0..10 {
         let sp = encircle_runtime::msg::Setpoint {
             tick,
             ..Default::default()
         };
-        tx.publish(&sp).expect("a publish that does not block");
+        tx.publish(&[sp]).expect("a publish that does not block");
     }
     let mut got = Vec::new();
     rx.drain(0, |s| got.push(s.tick)).expect("drain");
     assert_eq!(got, [0, 1, 2, 3], "the buffer's worth, the rest dropped");
+}
+
+/// An agent host's setpoints travel as one sample of its service, with one notification: the
+/// reader gets them in the order sent, and the service's UAVs are the scenario's groups of
+/// `agents_per_process` (the last one shorter).
+#[test]
+fn a_hosts_setpoints_are_one_sample_with_one_wake_up() {
+    let id = unique_run_id("batch");
+    let _files = Files(id.clone());
+    let domain = Domain::new(&id, 5, false).expect("domain").batched(2);
+    let shape = domain.shape();
+    assert_eq!(shape.setpoint_groups(), 3);
+    assert_eq!(
+        (0..3).map(|g| shape.setpoint_uavs(g)).collect::<Vec<_>>(),
+        [0..2, 2..4, 4..5]
+    );
+    let node = domain.node("test").expect("node");
+    let rx = domain.setpoint_rx(&node, 4, true).expect("subscribers");
+    let tx = domain.setpoint_tx(&node, 1).expect("publisher");
+    assert_eq!(tx.uavs(), 2..4);
+    rx.connect().expect("connect");
+    tx.connect().expect("connect");
+    let sp = |uav: u32, tick: u64| encircle_runtime::msg::Setpoint {
+        uav,
+        tick,
+        ..Default::default()
+    };
+    tx.publish(&[sp(2, 7), sp(3, 7)])
+        .expect("one sample for two UAVs");
+    tx.publish(&[sp(3, 8)]).expect("a UAV that answered alone");
+    tx.publish(&[]).expect("nothing to send, and nothing sent");
+    let err = tx
+        .publish(&[sp(2, 9), sp(3, 9), sp(2, 9)])
+        .expect_err("more setpoints than the service's UAVs");
+    assert!(
+        err.to_string().contains("3 setpoints in one sample"),
+        "{err}"
+    );
+
+    let mut ids = Vec::new();
+    rx.listener()
+        .expect("a listener")
+        .timed_wait(|e| ids.push(e.id.as_value()), Duration::from_secs(2))
+        .expect("wait");
+    ids.dedup();
+    assert_eq!(ids, [1], "the service's index wakes the reader");
+    let mut got = Vec::new();
+    rx.drain(1, |s| got.push((s.uav, s.tick))).expect("drain");
+    assert_eq!(got, [(2, 7), (3, 7), (3, 8)]);
+    let mut none = Vec::new();
+    rx.drain(0, |s| none.push(s.uav)).expect("drain");
+    assert!(none.is_empty());
 }
 
 /// A state sample is the header and exactly the run's N entries, written and read in place

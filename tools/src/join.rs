@@ -81,7 +81,8 @@ pub fn side_domain(run_id: &str, scenario: &Scenario, far: bool) -> Result<Domai
         run_id,
         scenario.swarm.n,
         scenario.timing.mode == encircle_runtime::scenario::Mode::Lockstep,
-    )?;
+    )?
+    .batched(scenario.swarm.agents_per_process);
     if scenario.deploy.is_split() {
         d.bridged(far)
     } else if far {

@@ -97,11 +97,13 @@ fn write_values(h: &mut String) {
     }
 }
 
-/// The service names as `printf` patterns of the run id (and the UAV index).
+/// The service names as `printf` patterns of the run id (and the setpoint service's index).
 fn write_service_names(h: &mut String) {
     let _ = writeln!(
         h,
-        "\n/* Service names: printf patterns of the run id (%s) and UAV index (%u). */"
+        "\n/* Service names: printf patterns of the run id (%s) and the setpoint service's index g (%u).\n   \
+         Setpoint service g carries a slice of up to `batch` EncircleSetpoint (swarm.agents_per_process;\n   \
+         1, and g the UAV index, with one agent per UAV): those of UAVs g*batch .. (g+1)*batch. */"
     );
     let mut seen = Vec::new();
     for s in RunShape::new(1, false, false).services("%s") {
@@ -109,9 +111,9 @@ fn write_service_names(h: &mut String) {
             .name
             .strip_prefix(&service_name("%s", ""))
             .unwrap_or(s.name.as_str());
-        let macro_name = screaming(&suffix.replace("/<i>", "_uav").replace('/', "_"));
+        let macro_name = screaming(&suffix.replace("/<g>", "_group").replace('/', "_"));
         if !seen.contains(&macro_name) {
-            let pattern = s.name.replace("<i>", "%u");
+            let pattern = s.name.replace("<g>", "%u");
             let _ = writeln!(h, "#define ENCIRCLE_SERVICE_{macro_name} \"{pattern}\"");
             seen.push(macro_name);
         }

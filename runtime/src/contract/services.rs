@@ -55,6 +55,10 @@ pub struct RunShape {
     /// One side of a run over a link (`deploy.far_agents` set): every service leaves room for
     /// the tunnel's ports.
     pub bridged: bool,
+    /// UAVs per setpoint service (`swarm.agents_per_process`, 1 for one agent per UAV), within
+    /// `1..=n`: setpoint service g carries the setpoints of UAVs `g·batch .. (g+1)·batch` (the
+    /// last one fewer), as one sample per tick from the agent (host) that controls them.
+    pub batch: usize,
 }
 
 /// How a publish-subscribe service is created. Every process opens it with exactly these
@@ -111,7 +115,32 @@ impl RunShape {
             n: n.clamp(1, MAX_UAVS),
             lockstep,
             bridged,
+            batch: 1,
         }
+    }
+
+    /// The same run with `batch` UAVs per setpoint service (clamped to `1..=n`).
+    pub fn with_batch(self, batch: usize) -> Self {
+        Self {
+            batch: batch.clamp(1, self.n),
+            ..self
+        }
+    }
+
+    /// How many setpoint services the run has: ⌈n / batch⌉.
+    pub fn setpoint_groups(self) -> usize {
+        self.n.div_ceil(self.batch)
+    }
+
+    /// The UAVs of setpoint service `group` (empty past the last).
+    pub fn setpoint_uavs(self, group: usize) -> core::ops::Range<usize> {
+        let start = (group * self.batch).min(self.n);
+        start..(start + self.batch).min(self.n)
+    }
+
+    /// The setpoint service of UAV `uav`.
+    pub fn setpoint_group_of(self, uav: usize) -> usize {
+        uav / self.batch
     }
 
     /// Ports every service adds for a tunnel.
@@ -183,18 +212,24 @@ impl RunShape {
         self.event("state", 2 + SPARE, self.swarm_readers())
     }
 
-    /// `setpoint/<uav>`: agent `uav` publishes its setpoints; the plant and the recorder read.
-    pub fn setpoint(self, uav: usize) -> PubSubSpec<Setpoint> {
-        self.setpoint_named(format!("setpoint/{uav}"))
+    /// `setpoint/<g>`: the agent (or agent host) of the UAVs [`Self::setpoint_uavs`]`(g)`
+    /// publishes one sample per state sample it answers, a slice of at most `batch` setpoints,
+    /// one per UAV that answered; the plant and the recorder read.
+    pub fn setpoint(self, group: usize) -> PubSubSpec<[Setpoint]> {
+        self.setpoint_named(format!("setpoint/{group}"))
     }
 
-    fn setpoint_named(self, suffix: String) -> PubSubSpec<Setpoint> {
-        self.pubsub(suffix, 1, 2 + SPARE, 4 + SPARE)
+    fn setpoint_named(self, suffix: String) -> PubSubSpec<[Setpoint]> {
+        PubSubSpec {
+            slice_len: Some(self.batch),
+            ..self.pubsub(suffix, 1, 2 + SPARE, 4 + SPARE)
+        }
     }
 
-    /// `setpoint` (event): every agent wakes the plant with its UAV index as the event id.
+    /// `setpoint` (event): every agent (host) wakes the plant with its setpoint service's index
+    /// as the event id.
     pub fn setpoint_event(self) -> EventSpec {
-        self.event("setpoint", self.n + SPARE, 2 + SPARE)
+        self.event("setpoint", self.setpoint_groups() + SPARE, 2 + SPARE)
     }
 
     /// `control` (event): the launcher and `encircle start`/`stop` tell every process.
@@ -225,7 +260,8 @@ impl RunShape {
     }
 
     /// Every service of the run, named for `run_id` ([`RUN_PLACEHOLDER`] for none). The
-    /// setpoint services, alike but for their index, are one entry `setpoint/<i>` of `count` n.
+    /// setpoint services, alike but for their index, are one entry `setpoint/<g>` of `count`
+    /// ⌈n / batch⌉.
     pub fn services(self, run_id: &str) -> Vec<ServiceEntry> {
         let events = |s: EventSpec, ids: &'static str| s.entry(run_id, ids);
         vec![
@@ -234,9 +270,12 @@ impl RunShape {
                 self.state_event(),
                 "one wake-up per sample (the default id 0)",
             ),
-            self.setpoint_named("setpoint/<i>".into())
-                .entry(run_id, self.n),
-            events(self.setpoint_event(), "the UAV index i of setpoint/<i>"),
+            self.setpoint_named("setpoint/<g>".into())
+                .entry(run_id, self.setpoint_groups()),
+            events(
+                self.setpoint_event(),
+                "the index g of setpoint/<g>, whose UAVs are g·batch .. (g+1)·batch",
+            ),
             events(self.control_event(), "flags.control: START, STOP, SHUTDOWN"),
             self.fault().entry(run_id, 1),
             self.lifecycle().entry(run_id, 1),
@@ -250,6 +289,10 @@ pub struct TypeInfo {
     pub type_name: &'static str,
     pub size: usize,
     pub align: usize,
+    /// A slice's element (iceoryx2's `TypeVariant::Dynamic`) rather than one value. Not in the
+    /// contract's JSON, whose `slice_len` says it; kept for the open check's diagnosis.
+    #[serde(skip)]
+    pub slice: bool,
 }
 
 impl TypeInfo {
@@ -260,6 +303,15 @@ impl TypeInfo {
             type_name: unsafe { <T as ZeroCopySend>::type_name() },
             size: size_of::<T>(),
             align: align_of::<T>(),
+            slice: false,
+        }
+    }
+
+    /// The iceoryx2 type of a slice of `T`: that of one element, of the dynamic variant.
+    fn slice_of<T: ZeroCopySend>() -> Self {
+        Self {
+            slice: true,
+            ..Self::of::<T>()
         }
     }
 
@@ -276,7 +328,7 @@ pub struct ServiceEntry {
     pub name: String,
     #[serde(flatten)]
     pub kind: ServiceKind,
-    /// Services of this entry: n for `setpoint/<i>` (i = 0..n), else 1.
+    /// Services of this entry: ⌈n / batch⌉ for `setpoint/<g>`, else 1.
     pub count: usize,
 }
 
@@ -347,10 +399,27 @@ impl<T: Payload> PubSubSpec<T> {
     }
 }
 
+impl<T: Payload> PubSubSpec<[T]> {
+    /// The payload's iceoryx2 type, as iceoryx2 records a slice: that of one element.
+    pub fn payload_type(&self) -> TypeInfo {
+        TypeInfo::slice_of::<T>()
+    }
+
+    /// The user header's: none.
+    pub fn header_type(&self) -> TypeInfo {
+        TypeInfo::no_header()
+    }
+
+    fn entry(self, run_id: &str, count: usize) -> ServiceEntry {
+        let name = service_name(run_id, &self.suffix);
+        pubsub_entry::<T>(name, self.slice_len, None, self.params, count)
+    }
+}
+
 impl<T: Payload, H: Payload> PubSubSpec<[T], H> {
     /// The payload's iceoryx2 type, as iceoryx2 records a slice: that of one element.
     pub fn payload_type(&self) -> TypeInfo {
-        TypeInfo::of::<T>()
+        TypeInfo::slice_of::<T>()
     }
 
     /// The user header's iceoryx2 type.

@@ -151,13 +151,21 @@ fn service_parameters_follow_the_swarm_size_the_mode_and_the_link() {
         (3 + SPARE + 2) + (2 + SPARE + 2)
     );
     assert_eq!(RunShape::new(5000, false, false).n, MAX_UAVS);
+    // Agent hosts of 4: ⌈10 / 4⌉ setpoint services, the last of two UAVs, one notifier each.
+    let hosts = RunShape::new(10, false, false).with_batch(4);
+    assert_eq!(hosts.setpoint_groups(), 3);
+    assert_eq!(hosts.setpoint_uavs(2), 8..10);
+    assert_eq!(hosts.setpoint_group_of(9), 2);
+    assert_eq!(hosts.setpoint(2).slice_len, Some(4));
+    assert_eq!(hosts.setpoint_event().params.max_notifiers, 3 + SPARE);
+    assert_eq!(RunShape::new(3, false, false).with_batch(9).batch, 3);
     let names: Vec<String> = plain.services("r1").into_iter().map(|s| s.name).collect();
     assert_eq!(
         names,
         [
             "state",
             "state",
-            "setpoint/<i>",
+            "setpoint/<g>",
             "setpoint",
             "control",
             "fault",
@@ -186,7 +194,9 @@ fn the_json_has_the_documented_keys() {
         state["user_header"]["type_name"],
         "encircle::msg::StateHeader::v1"
     );
-    assert!(json["services"][2]["slice_len"].is_null());
+    // One setpoint per UAV of its service (one agent per UAV here).
+    assert_eq!(json["services"][2]["slice_len"], 1);
+    assert_eq!(json["shape"]["batch"], 1);
     assert_eq!(json["services"][2]["user_header"]["size"], 0);
     assert_eq!(state["safe_overflow"], false);
     assert_eq!(state["subscriber_max_buffer_size"], RECORDER_BUFFER);

@@ -71,7 +71,8 @@ fn scenario(args: &Args) -> Result<Scenario, String> {
 fn resolve(args: &Args) -> Result<(Contract, Option<encircle_runtime::service::Domain>), String> {
     let scenario = scenario(args)?;
     let lockstep = scenario.timing.mode == Mode::Lockstep;
-    let shape = contract::RunShape::new(scenario.swarm.n, lockstep, scenario.deploy.is_split());
+    let shape = contract::RunShape::new(scenario.swarm.n, lockstep, scenario.deploy.is_split())
+        .with_batch(scenario.swarm.agents_per_process);
     let Some(id) = &args.run_id else {
         return Ok((Contract::new(None, shape), None));
     };

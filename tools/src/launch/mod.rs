@@ -157,7 +157,7 @@ fn open_ports(scenario: &Scenario, domain: &Domain, side: &Side) -> Result<Ports
     let attach = domain.run_dir().scenario();
     std::fs::write(&attach, ScenarioSource::resolved_toml(scenario))
         .map_err(|e| format!("{}: {e}", attach.display()))?;
-    let services = domain.create_all(&node, scenario.swarm.n).map_err(e)?;
+    let services = domain.create_all(&node).map_err(e)?;
     let far_states = match side {
         Side::Far(_) => Some(domain.state_rx(&node, 2).map_err(e)?),
         _ => None,

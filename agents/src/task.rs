@@ -224,6 +224,8 @@ pub fn run(
         let uav = uavs.end.saturating_sub(1);
         return Err(AgentError::NoSuchUav { uav, n });
     }
+    // Before any resource of the run is touched: a process for the wrong UAVs changes nothing.
+    let group = setpoint_group(domain, &uavs)?;
     let mut seats = uavs
         .clone()
         .map(|i| Seat::new(scenario, i))
@@ -232,7 +234,7 @@ pub fn run(
         encircle_runtime::rt::apply_or_warn(&team.to_string(), &scenario.timing.realtime);
     }
     let node = domain.node(&team.node_name())?;
-    let ports = Ports::open(domain, &node, setpoint_group(domain, &uavs)?)?;
+    let ports = Ports::open(domain, &node, group)?;
     let mut task = Task::new(scenario, domain, team);
     let mut report = AgentReport::default();
     let threads = if matches!(team, Team::One(_)) {

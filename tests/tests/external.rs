@@ -8,8 +8,8 @@ use std::time::Duration;
 
 use encircle_runtime::paths::RunDir;
 use encircle_tests::{
-    processes_with, read_record, report_csv, shm_files, start_against, start_run, text,
-    wait_for_file, TestRun,
+    processes_with, read_record, report_csv, run_against, shm_files, start_against, start_run,
+    text, unique_run_id, wait_for_file, TestRun,
 };
 
 const LIMIT: Duration = Duration::from_secs(120);
@@ -128,4 +128,36 @@ fn an_external_plant_that_dies_ends_the_run_and_a_second_plant_is_refused() {
     assert!(summary.ticks > 100, "{log}");
     drop(plant);
     assert_all_ended(&t.id);
+}
+
+/// With agent hosts, a process must control exactly one setpoint service's UAVs: an agent for
+/// one UAV of a host's is bad input, named with the command that fits, and touches nothing.
+#[test]
+fn an_agent_for_part_of_a_hosts_uavs_is_refused_with_the_command_that_fits() {
+    let id = unique_run_id("ext-group");
+    let out = run_against(
+        &id,
+        &[
+            "agent",
+            "--domain",
+            &id,
+            "--set",
+            "swarm.n=5",
+            "--set",
+            "swarm.agents_per_process=2",
+            "--set",
+            "plant.initial=[]",
+            "--uav",
+            "3",
+        ],
+        LIMIT,
+    );
+    let log = text(&out);
+    assert_eq!(out.status.code(), Some(2), "{log}");
+    assert!(
+        log.contains("puts UAV 3 with UAVs 2..4 on setpoint/1")
+            && log.contains("`encircle agent --uavs 2..4`"),
+        "{log}"
+    );
+    assert_eq!(shm_files(&id), 0, "nothing of the run was created");
 }

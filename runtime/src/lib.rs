@@ -21,6 +21,7 @@ pub mod accept;
 pub mod clock;
 pub mod contract;
 mod diagnose;
+pub mod expect;
 pub mod fault;
 pub mod grid;
 pub mod msg;

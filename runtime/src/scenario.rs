@@ -12,6 +12,7 @@ use std::path::Path;
 use serde::{Deserialize, Serialize};
 use toml_edit::{DocumentMut, Item, Value};
 
+pub use crate::expect::Expect;
 use crate::msg::MAX_UAVS;
 
 /// The built-in default scenario: the paper's LMPC case (Sec. VIII), N = 3, 240 s.
@@ -33,6 +34,9 @@ pub struct Scenario {
     pub supervisor: Supervisor,
     /// `[[fault]]`: the fault timeline (docs/ARCHITECTURE.md §5), in sim time.
     pub fault: Vec<Fault>,
+    /// `[[expect]]`: the temporal rules the run is held to (docs/ARCHITECTURE.md §7.1).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub expect: Vec<Expect>,
     /// `[deploy]`: which agents run on the far side of a Zenoh link (docs/ARCHITECTURE.md §8).
     pub deploy: Deploy,
     pub debug: Debug,
@@ -763,6 +767,7 @@ impl Default for Scenario {
             record: Record::default(),
             supervisor: Supervisor::default(),
             fault: Vec::new(),
+            expect: Vec::new(),
             deploy: Deploy::default(),
             debug: Debug::default(),
         }
@@ -1062,6 +1067,34 @@ impl ScenarioSource {
         validate(&scenario)
             .map_err(|(key, msg)| self.error(ScenarioErrorKind::Range, Some(key), msg))?;
         Ok(scenario)
+    }
+
+    /// The `[[expect]]` rules of this text alone (a file of nothing else), validated against
+    /// `scenario`'s fault timeline: extra rules for a run already recorded.
+    pub fn load_expect(&self, scenario: &Scenario) -> Result<Vec<Expect>, ScenarioError> {
+        #[derive(Deserialize)]
+        #[serde(deny_unknown_fields)]
+        struct Rules {
+            #[serde(default)]
+            expect: Vec<Expect>,
+        }
+        let text = self.doc.to_string();
+        let rules: Rules = toml_edit::de::from_str(&text).map_err(|e| {
+            let msg = first_line(e.message()).to_string();
+            let kind = if msg.contains("unknown field") {
+                ScenarioErrorKind::UnknownKey
+            } else {
+                ScenarioErrorKind::Type
+            };
+            let mut err = self.error(kind, self.key_at(&text, e.span()), msg);
+            if err.line.is_none() {
+                err.line = e.span().map(|s| line_of(&text, s.start));
+            }
+            err
+        })?;
+        validate_expect(scenario, &rules.expect)
+            .map_err(|(key, msg)| self.error(ScenarioErrorKind::Range, Some(key), msg))?;
+        Ok(rules.expect)
     }
 
     /// The fully resolved scenario (after `--set`), as TOML.
@@ -1435,7 +1468,17 @@ fn validate(s: &Scenario) -> Result<(), Invalid> {
         validate_fault(s, i, f)?;
     }
     validate_deploy(s)?;
-    validate_external(s)
+    validate_external(s)?;
+    validate_expect(s, &s.expect)
+}
+
+/// `[[expect]]`: each rule against the run's fault timeline.
+fn validate_expect(s: &Scenario, rules: &[Expect]) -> Result<(), Invalid> {
+    let kinds: Vec<FaultKind> = s.fault.iter().map(|f| f.kind).collect();
+    for (i, e) in rules.iter().enumerate() {
+        crate::expect::validate(i, e, &kinds)?;
+    }
+    Ok(())
 }
 
 /// `[plant] external` and `[swarm] external_agents`: UAVs that exist, once each; one process
@@ -2353,6 +2396,61 @@ mod tests {
             .load()
             .unwrap_err();
         assert!(e.to_string().contains("realtime"), "{e}");
+    }
+
+    #[test]
+    fn expect_rules_load_and_bad_ones_name_key_and_line() {
+        let text = "[[fault]]\nat = 1.0\nuav = 1\nkind = \"agent_crash\"\n\n[[expect]]\n\
+                    name = \"crash\"\nafter = \"agent_crash\"\nexpect = \"failsafe_entered\"\n\
+                    within = 0.3\n\n[[expect]]\nalways = \"r_min\"\nat_least = 0.5\n";
+        let s = ScenarioSource::from_str("e.toml", text)
+            .unwrap()
+            .load()
+            .unwrap();
+        assert_eq!(s.expect.len(), 2);
+        assert_eq!(s.expect[0].label(0), "crash");
+        assert_eq!(s.expect[1].label(1), "expect[1]");
+        let back = ScenarioSource::from_str("x", &ScenarioSource::resolved_toml(&s))
+            .unwrap()
+            .load()
+            .unwrap();
+        assert_eq!(back, s);
+
+        let bad = |text: &str| {
+            ScenarioSource::from_str("e.toml", text)
+                .unwrap()
+                .load()
+                .unwrap_err()
+        };
+        let e = bad("[[expect]]\nafter = \"removed\"\nexpect = \"rejoined\"\nwithin = -1.0\n");
+        assert_eq!(e.key.as_deref(), Some("expect[0].within"), "{e}");
+        assert_eq!(e.line, Some(4), "{e}");
+        let e = bad("[[expect]]\nafter = \"removed\"\nexpect = \"rejoin\"\nwithin = 1.0\n");
+        assert_eq!(e.key.as_deref(), Some("expect[0].expect"), "{e}");
+        assert_eq!(e.line, Some(3), "{e}");
+        let e = bad("[[expect]]\nafter = \"link_cut\"\nexpect = \"formation\"\nwithin = 30.0\n");
+        assert_eq!(e.key.as_deref(), Some("expect[0].after"), "{e}");
+        assert_eq!(e.line, Some(2), "{e}");
+        assert!(e.to_string().contains("no [[fault]]"), "{e}");
+        let e = bad("[[expect]]\nnever = \"mpc_miss\"\nwithin = 1.0\n");
+        assert_eq!(e.key.as_deref(), Some("expect[0].within"), "{e}");
+        let e = bad("[[expect]]\nnever = \"mpc_miss\"\nsoon = 1.0\n");
+        assert_eq!(e.kind, ScenarioErrorKind::UnknownKey, "{e}");
+        assert_eq!(e.line, Some(3), "{e}");
+
+        // Extra rules for a recorded run, against its timeline.
+        let extra = ScenarioSource::from_str("x.toml", "[[expect]]\nnever = \"near_miss\"\n")
+            .unwrap()
+            .load_expect(&s)
+            .unwrap();
+        assert_eq!(extra.len(), 1);
+        let e = ScenarioSource::from_str("x.toml", "[[expect]]\nnever = \"near\"\n")
+            .unwrap()
+            .load_expect(&s)
+            .unwrap_err();
+        assert_eq!(e.key.as_deref(), Some("expect[0].never"), "{e}");
+        assert_eq!(e.line, Some(2), "{e}");
+        assert!(e.to_string().starts_with("x.toml:2"), "{e}");
     }
 
     #[test]

@@ -15,6 +15,7 @@ use std::path::PathBuf;
 
 use encircle_runtime::timing::Loop;
 
+pub mod expect;
 pub mod metrics;
 mod msg;
 pub mod reader;

@@ -2,13 +2,14 @@
 //! The loop in `live` feeds it what it reads, with the wall time of each read, and writes what
 //! the book decides (fault events, the summary) to the record.
 
+use encircle_record::expect::Expectations;
 use encircle_record::metrics::{gaps_settle, FormationMetrics, SeparationMetrics};
 use encircle_record::{FaultEvent, Summary, UavRef};
 use encircle_runtime::msg::{
     flags, FaultCommand, FaultKind, Lifecycle, Setpoint, SwarmState, NO_SETPOINT,
 };
 use encircle_runtime::scenario::{Mode, Scenario};
-use encircle_runtime::timing::{Contract, DeadlineBook, LatencyHistogram, TimingSummary};
+use encircle_runtime::timing::{Contract, DeadlineBook, LatencyHistogram, Loop, TimingSummary};
 
 use crate::faults::Faults;
 use crate::reactions::{Hostile, Reactions};
@@ -75,6 +76,8 @@ pub struct Book {
     plant_lost: bool,
     /// Whether the last sample was flagged `WAITING` (the tactic not running).
     was_waiting: Option<bool>,
+    /// The scenario's `[[expect]]` rules, fed what the record gets.
+    expect: Expectations,
 }
 
 impl Book {
@@ -131,6 +134,7 @@ impl Book {
             faults: Faults::new(&scenario.fault),
             plant_lost: false,
             was_waiting: None,
+            expect: Expectations::new(&scenario.expect),
         }
     }
 
@@ -158,8 +162,14 @@ impl Book {
         self.faults.due(s.t_ns);
         self.tactic(s);
         self.failsafe_ticks += s.active().iter().filter(|u| u.has(flags::FAILSAFE)).count() as u64;
-        self.deadlines.on_state(s, |_| {});
+        let (expect, tick_s) = (&mut self.expect, self.tick_s);
+        self.deadlines.on_state(s, |r| {
+            if r.loop_ == Loop::Mpc && !r.met {
+                expect.on_mpc_miss(r.uav, r.tick as f64 * tick_s);
+            }
+        });
         let formation = self.metrics.observe(s);
+        self.expect.on_state(s, &formation);
         self.separation.observe(s);
         self.faults.recovery.observe(&formation);
         let faults = &mut self.faults;
@@ -281,6 +291,9 @@ impl Book {
 
     /// The fault events decided since the last call, with their log time (sim ns), in order.
     pub fn events(&mut self) -> std::vec::Drain<'_, (FaultEvent, u64)> {
+        for (e, _) in &self.faults.out {
+            self.expect.on_event(e);
+        }
         self.faults.out.drain(..)
     }
 
@@ -382,6 +395,16 @@ impl Book {
         let ran_s = (self.metrics.started()).map_or(0.0, |t0| self.metrics.last_t - t0);
         let warnings = silent_agents(&timing, ran_s, self.control_s);
         violations.extend(warnings.iter().cloned());
+        // Events decided since the loop's last drain count too.
+        for (e, _) in &self.faults.out {
+            self.expect.on_event(e);
+        }
+        let expectations = self.expect.finish(self.metrics.last_t);
+        violations.extend(
+            expectations
+                .iter()
+                .flat_map(|r| r.violations.iter().cloned()),
+        );
         let faults = self.faults.reports();
         // Setpoints are taken after the states they answer; list the reactions in sim time.
         let mut reactions = std::mem::take(&mut self.faults.reactions);
@@ -418,6 +441,7 @@ impl Book {
             timing,
             violations,
             warnings,
+            expectations,
         }
     }
 }

@@ -746,6 +746,10 @@ pub struct Summary {
     /// MPC release: docs/PROTOCOL.md); also in `violations`.
     #[serde(default)]
     pub warnings: Vec<String>,
+    /// Each `[[expect]]` rule's result (docs/ARCHITECTURE.md §7.1); the broken ones' violations
+    /// are also in `violations`.
+    #[serde(default)]
+    pub expectations: Vec<crate::expect::ExpectResult>,
 }
 
 fn started_at_zero() -> Option<f64> {

@@ -19,16 +19,35 @@ pub struct Args {
     /// Skip the plots.
     #[arg(long)]
     pub no_plots: bool,
+    /// Also judge the `[[expect]]` rules of this TOML file (nothing else in it) against the
+    /// record, besides the scenario's own.
+    #[arg(long, value_name = "FILE.toml")]
+    pub expect: Option<PathBuf>,
+    /// Exit with status 4 when a rule is broken.
+    #[arg(long)]
+    pub check: bool,
 }
 
 pub fn main(args: Args) -> ExitCode {
-    let data = match report::read(&args.record) {
+    let mut data = match report::read(&args.record) {
         Ok(d) => d,
         Err(e) => {
             eprintln!("error: {e}");
             return ExitCode::from(2);
         }
     };
+    if let Some(path) = &args.expect {
+        let rules = std::fs::read_to_string(path)
+            .map_err(|e| format!("{}: {e}", path.display()))
+            .and_then(|text| report::extra_rules(&data, &path.display().to_string(), &text));
+        match rules {
+            Ok(r) => data.extra_rules = r,
+            Err(e) => {
+                eprintln!("error: {e}");
+                return ExitCode::from(2);
+            }
+        }
+    }
     if let Some(why) = &data.truncated {
         eprintln!(
             "warning: {} is truncated ({why}); reporting up to t = {:.2} s",
@@ -37,7 +56,7 @@ pub fn main(args: Args) -> ExitCode {
         );
     }
     if args.format == "csv" {
-        return emit(&report::csv(&data));
+        return then_check(&args, &data, emit(&report::csv(&data)));
     }
     let mut plots = Vec::new();
     if !args.no_plots && !data.ticks.is_empty() {
@@ -49,10 +68,37 @@ pub fn main(args: Args) -> ExitCode {
             }
         }
     }
-    if args.format == "json" {
-        return emit(&report::json(&args.record, &data, &plots));
+    let shown = if args.format == "json" {
+        emit(&report::json(&args.record, &data, &plots))
+    } else {
+        emit(&report::text(&args.record, &data, &plots))
+    };
+    then_check(&args, &data, shown)
+}
+
+/// After a report `shown` without error, `--check`'s status.
+fn then_check(args: &Args, data: &report::RunData, shown: ExitCode) -> ExitCode {
+    if args.check && shown == ExitCode::SUCCESS {
+        checked(data)
+    } else {
+        shown
     }
-    emit(&report::text(&args.record, &data, &plots))
+}
+
+/// Status 4 when a rule is broken, each violation on stderr.
+fn checked(data: &report::RunData) -> ExitCode {
+    let broken: Vec<String> = report::expectations(data)
+        .into_iter()
+        .flat_map(|r| r.violations)
+        .collect();
+    if broken.is_empty() {
+        return ExitCode::SUCCESS;
+    }
+    eprintln!("encircle report: the run broke its expectations:");
+    for v in &broken {
+        eprintln!("  {v}");
+    }
+    ExitCode::from(encircle_monitor::EXIT_CONTRACT_BROKEN)
 }
 
 /// Writes `text` to standard output. A reader that stops early (`| head`) ends the output, not

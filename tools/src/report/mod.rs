@@ -6,6 +6,7 @@
 //! [`json`] and [`csv`], [`draw_plots`] and [`plots_of`], and [`print_faults`] for the launcher's
 //! summary.
 
+mod expect;
 mod faults;
 mod plots;
 mod separation;
@@ -14,6 +15,7 @@ use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
+pub use expect::{expect_lines, expectations, extra_rules};
 pub use faults::print_faults;
 use faults::{fault_lines, recoveries};
 
@@ -74,6 +76,10 @@ pub struct RunData {
     pub faults: Vec<FaultEvent>,
     /// Why the record ends early, if it does.
     pub truncated: Option<String>,
+    /// Per `/timing/mpc/<i>` message: (i, t, cumulative misses), in record order.
+    pub mpc_misses: Vec<(usize, f64, u64)>,
+    /// Rules judged besides the scenario's own (`report --expect`).
+    pub extra_rules: Vec<encircle_runtime::scenario::Expect>,
 }
 
 /// Reads a record. Whatever precedes a cut is kept; the cut is described in `truncated`.
@@ -149,7 +155,13 @@ impl Reader {
                 _ => {}
             }
         } else if topic.starts_with("/timing/") {
-            if let Ok(v) = serde_json::from_slice(&msg.data) {
+            if let Ok(v) = serde_json::from_slice::<serde_json::Value>(&msg.data) {
+                let uav = topic
+                    .strip_prefix("/timing/mpc/")
+                    .and_then(|i| i.parse().ok());
+                if let (Some(i), Some(t), Some(m)) = (uav, v["t"].as_f64(), v["misses"].as_u64()) {
+                    data.mpc_misses.push((i, t, m));
+                }
                 data.timing.insert(topic.to_string(), v);
             }
         }
@@ -383,6 +395,7 @@ struct JsonReport<'a> {
     summary: Option<&'a Summary>,
     /// Each UAV's and the swarm's least distance to another, recomputed from the record.
     separation: Separation,
+    expectations: Vec<encircle_record::expect::ExpectResult>,
     plots: Vec<String>,
 }
 
@@ -411,6 +424,7 @@ pub fn json(record: &Path, data: &RunData, plots: &[PathBuf]) -> String {
         fault_events: &data.faults,
         summary: data.summary.as_ref(),
         separation: separation::separation(data).0,
+        expectations: expectations(data),
         plots: plots.iter().map(|p| p.display().to_string()).collect(),
     };
     let mut text = serde_json::to_string_pretty(&report).unwrap_or_default();
@@ -459,6 +473,9 @@ pub fn text(record: &Path, data: &RunData, plots: &[PathBuf]) -> String {
                 let _ = writeln!(out, "{line}");
             }
         }
+    }
+    for line in expect_lines(&expectations(data)) {
+        let _ = writeln!(out, "{line}");
     }
     for p in plots {
         let _ = writeln!(out, "plot: {}", p.display());

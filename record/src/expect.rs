@@ -14,6 +14,9 @@ use crate::{FaultEvent, UavRef};
 
 /// Sim-time slack of a comparison, s: times come from whole ns.
 const EPS: f64 = 1e-6;
+/// How long the formation must stay within its tolerances to count as formed, s: a moment's
+/// fit (one live UAV is always "in formation" while the others are removed) is not re-forming.
+pub const FORMATION_HOLD_S: f64 = 1.0;
 /// Occurrences a `never` rule keeps to re-judge at the end (more are counted as broken).
 const KEPT_OCCURRENCES: usize = 256;
 
@@ -84,6 +87,8 @@ pub struct Expectations {
     rules: Vec<Judged>,
     windows: Vec<Window>,
     last_t: f64,
+    /// Since when the formation has been within its tolerances, s.
+    formed_since: Option<f64>,
 }
 
 impl Expectations {
@@ -119,6 +124,7 @@ impl Expectations {
             rules,
             windows: Vec::with_capacity(16),
             last_t: 0.0,
+            formed_since: None,
         }
     }
 
@@ -210,6 +216,12 @@ impl Expectations {
     pub fn on_state(&mut self, s: &SwarmState, formation: &FormationSample) {
         let t = s.t_ns as f64 / 1e9;
         self.last_t = self.last_t.max(t);
+        self.formed_since = if formation.ok {
+            Some(self.formed_since.unwrap_or(t))
+        } else {
+            None
+        };
+        let since = self.formed_since;
         for j in &mut self.rules {
             match (&j.rule, &mut j.progress) {
                 (
@@ -218,7 +230,11 @@ impl Expectations {
                         ..
                     },
                     Progress::After(open),
-                ) if formation.ok => answer(open, t, UavRef::All, UavMatch::Any),
+                ) => {
+                    if let Some(since) = since {
+                        formed(open, since, t);
+                    }
+                }
                 (
                     Rule::RMin { at_least },
                     Progress::RMin {
@@ -366,6 +382,17 @@ fn answer(open: &mut [Obligation], t: f64, uav: UavRef, how: UavMatch) {
             || uav == o.uav;
         if matches && t >= o.from - EPS && o.first.is_none_or(|f| t < f) {
             o.first = Some(t);
+        }
+    }
+}
+
+/// The formation has held from `since` to `t`: an obligation is answered at the first time
+/// from its start on that the formation then held for [`FORMATION_HOLD_S`].
+fn formed(open: &mut [Obligation], since: f64, t: f64) {
+    for o in open.iter_mut().filter(|o| o.first.is_none()) {
+        let from = since.max(o.from);
+        if t - from >= FORMATION_HOLD_S - EPS {
+            o.first = Some(from);
         }
     }
 }
@@ -614,10 +641,23 @@ mod tests {
         };
         let mut x = Expectations::new(std::slice::from_ref(&rule));
         cut(&mut x);
-        // Within tolerance during the cut: not the re-forming the rule waits for.
-        x.on_state(&state(12.0, &[1.5]), &sample(12.0, true));
-        x.on_state(&state(20.0, &[1.5]), &sample(20.0, false));
-        x.on_state(&state(46.0, &[1.5]), &sample(46.0, true));
+        // Within tolerance during the cut: not the re-forming the rule waits for; nor a fit
+        // shorter than the hold.
+        let at =
+            |x: &mut Expectations, t: f64, ok: bool| x.on_state(&state(t, &[1.5]), &sample(t, ok));
+        at(&mut x, 12.0, true);
+        at(&mut x, 20.0, false);
+        at(&mut x, 21.0, true);
+        at(&mut x, 21.5, true);
+        at(&mut x, 21.6, false);
+        at(&mut x, 46.0, true);
+        at(&mut x, 46.5, true);
+        let r = &x.finish(60.0)[0];
+        assert!(
+            r.violations[0].ends_with("(not seen by the end, t=60.00 s)"),
+            "{r:?}"
+        );
+        at(&mut x, 47.0, true);
         let r = &x.finish(60.0)[0];
         assert_eq!(r.status, "broken");
         assert_eq!(
@@ -625,9 +665,11 @@ mod tests {
             "expect r: after link_cut of all UAVs ended at t=15.00 s: formation not seen within \
              30.00 s (first at 46.00 s)"
         );
+        // Formed before the window's end and still formed a hold later: formed at the end.
         let mut x = Expectations::new(&[rule]);
         cut(&mut x);
-        x.on_state(&state(30.0, &[1.5]), &sample(30.0, true));
+        at(&mut x, 14.0, true);
+        at(&mut x, 16.0, true);
         assert_eq!(x.finish(60.0)[0].status, "held");
     }
 

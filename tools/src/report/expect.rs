@@ -93,7 +93,14 @@ pub fn expect_lines(results: &[ExpectResult]) -> Vec<String> {
 /// scenario.
 pub fn extra_rules(data: &RunData, origin: &str, text: &str) -> Result<Vec<Expect>, String> {
     let scenario = scenario_of(data).unwrap_or_default();
-    ScenarioSource::from_str(origin, text)
+    let mut rules = ScenarioSource::from_str(origin, text)
         .and_then(|s| s.load_expect(&scenario))
-        .map_err(|e| e.to_string())
+        .map_err(|e| e.to_string())?;
+    // Named by their place in their own file, not after the scenario's.
+    for (i, r) in rules.iter_mut().enumerate() {
+        if r.name.is_empty() {
+            r.name = format!("{origin} expect[{i}]");
+        }
+    }
+    Ok(rules)
 }

@@ -6,7 +6,9 @@
 use std::sync::Mutex;
 use std::time::Duration;
 
-use encircle_tests::{json_summary, run_encircle, text, unique_run_id, Scratch, Summary};
+use encircle_tests::{
+    json_summary, run_against, run_encircle, text, unique_run_id, Scratch, Summary,
+};
 
 static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
 
@@ -71,7 +73,7 @@ fn fly(
 fn report(record: &std::path::Path, extra: &[&str]) -> std::process::Output {
     let mut args = vec!["report", record.to_str().unwrap(), "--no-plots", "--check"];
     args.extend_from_slice(extra);
-    run_encircle(&unique_run_id("rep"), &args, Duration::from_secs(120))
+    run_against(&unique_run_id("rep"), &args, Duration::from_secs(120))
 }
 
 fn status_of<'a>(s: &'a Summary, name: &str) -> &'a str {

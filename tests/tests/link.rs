@@ -9,7 +9,8 @@ use std::time::Duration;
 use encircle_runtime::service::Domain;
 use encircle_tests::{
     convergence, faults_of, gaps_settle, json_summary, processes_with, read_messages, read_record,
-    setpoints_of, shm_files, text, unique_run_id, window_errors, Launched, Scratch, Summary,
+    run_against, setpoints_of, shm_files, text, unique_run_id, window_errors, Launched, Scratch,
+    Summary,
 };
 
 static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
@@ -208,6 +209,42 @@ fn a_1_s_link_cut_sends_the_far_uavs_to_failsafe_and_the_formation_recovers() {
     }
     assert!(!s.timing.agents[0].far);
     assert!(s.timing.agents[1].far);
+
+    // The scenario's rule (the formation back within 20 s of the link's return) held, live and
+    // from the record; the same rule with 0.5 s is broken, and named with when it re-formed.
+    let rule = s
+        .expectations
+        .iter()
+        .find(|r| r.name == "re-forms-after-cut");
+    assert_eq!(
+        rule.map(|r| r.status.as_str()),
+        Some("held"),
+        "{:?}",
+        s.expectations
+    );
+    let tight = scratch.path("tight.toml");
+    std::fs::write(
+        &tight,
+        "[[expect]]\nname = \"too-soon\"\nafter = \"link_cut\"\nedge = \"end\"\n\
+         expect = \"formation\"\nwithin = 0.5\n",
+    )
+    .unwrap();
+    let record = scratch.path("link.mcap");
+    let args = [
+        "report",
+        record.to_str().unwrap(),
+        "--no-plots",
+        "--check",
+        "--expect",
+        tight.to_str().unwrap(),
+    ];
+    let rep = run_against(&unique_run_id("cutrep"), &args, Duration::from_secs(120));
+    let shown = text(&rep);
+    assert_eq!(rep.status.code(), Some(4), "{shown}");
+    assert!(shown.contains("held      re-forms-after-cut"), "{shown}");
+    let named = "expect too-soon: after link_cut of all UAVs ended at t=21.00 s: formation not \
+                 seen within 0.50 s (first at ";
+    assert!(shown.contains(named), "{shown}");
 }
 
 #[test]

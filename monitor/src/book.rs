@@ -2,7 +2,7 @@
 //! The loop in `live` feeds it what it reads, with the wall time of each read, and writes what
 //! the book decides (fault events, the summary) to the record.
 
-use encircle_record::expect::Expectations;
+use encircle_record::expect::{ExpectResult, Expectations};
 use encircle_record::metrics::{gaps_settle, FormationMetrics, SeparationMetrics};
 use encircle_record::{FaultEvent, Summary, UavRef};
 use encircle_runtime::msg::{
@@ -380,6 +380,17 @@ impl Book {
             .count()
     }
 
+    /// Each `[[expect]]` rule's result at the newest sample, the broken ones' violations added
+    /// to `violations`; events decided since the loop's last drain count too.
+    fn expectations(&mut self, violations: &mut Vec<String>) -> Vec<ExpectResult> {
+        for (e, _) in &self.faults.out {
+            self.expect.on_event(e);
+        }
+        let results = self.expect.finish(self.metrics.last_t);
+        violations.extend(results.iter().flat_map(|r| r.violations.iter().cloned()));
+        results
+    }
+
     /// The run's summary.
     pub fn finish(mut self) -> Summary {
         let results = self.metrics.results();
@@ -395,16 +406,7 @@ impl Book {
         let ran_s = (self.metrics.started()).map_or(0.0, |t0| self.metrics.last_t - t0);
         let warnings = silent_agents(&timing, ran_s, self.control_s);
         violations.extend(warnings.iter().cloned());
-        // Events decided since the loop's last drain count too.
-        for (e, _) in &self.faults.out {
-            self.expect.on_event(e);
-        }
-        let expectations = self.expect.finish(self.metrics.last_t);
-        violations.extend(
-            expectations
-                .iter()
-                .flat_map(|r| r.violations.iter().cloned()),
-        );
+        let expectations = self.expectations(&mut violations);
         let faults = self.faults.reports();
         // Setpoints are taken after the states they answer; list the reactions in sim time.
         let mut reactions = std::mem::take(&mut self.faults.reactions);

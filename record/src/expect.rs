@@ -136,30 +136,7 @@ impl Expectations {
     /// A `/fault` message: a fault's window, a trigger, an answer, or a forbidden occurrence.
     pub fn on_event(&mut self, e: &FaultEvent) {
         let injection = e.event == "injection";
-        if injection {
-            let start = e.at.unwrap_or(e.t);
-            let duration = e.duration.unwrap_or(0.0);
-            self.windows.push(Window {
-                start,
-                end: if duration > 0.0 {
-                    start + duration
-                } else {
-                    f64::INFINITY
-                },
-                uav: e.uav,
-                crash: duration <= 0.0,
-            });
-        } else if e.kind == "process_restart" {
-            for w in self
-                .windows
-                .iter_mut()
-                .filter(|w| w.crash && w.end.is_infinite())
-            {
-                if w.uav == e.uav {
-                    w.end = e.t;
-                }
-            }
-        }
+        self.window(e, injection);
         // A fault kind's occurrence is its injection; a reaction or process event is itself.
         let occurs = |name: &str| name == e.kind && (injection || fault_kind(name).is_none());
         let windows = &self.windows;
@@ -208,6 +185,32 @@ impl Expectations {
                     keep(windows, *outside_faults, kept, overflow, e.t, e.uav);
                 }
                 _ => {}
+            }
+        }
+    }
+
+    /// A fault's window opens at its injection; a crash's closes at its process's restart.
+    fn window(&mut self, e: &FaultEvent, injection: bool) {
+        if injection {
+            let start = e.at.unwrap_or(e.t);
+            let duration = e.duration.unwrap_or(0.0);
+            self.windows.push(Window {
+                start,
+                end: if duration > 0.0 {
+                    start + duration
+                } else {
+                    f64::INFINITY
+                },
+                uav: e.uav,
+                crash: duration <= 0.0,
+            });
+        } else if e.kind == "process_restart" {
+            let open = self
+                .windows
+                .iter_mut()
+                .filter(|w| w.crash && w.end.is_infinite());
+            for w in open.filter(|w| w.uav == e.uav) {
+                w.end = e.t;
             }
         }
     }
@@ -301,59 +304,16 @@ impl Expectations {
             (rule @ Rule::After { .. }, Progress::After(open)) => {
                 judge_after(&j.name, rule, open, end)
             }
-            (
-                Rule::RMin { at_least },
-                Progress::RMin {
-                    samples,
-                    below,
-                    first,
-                    least,
-                },
-            ) => {
-                let v = match (first, least) {
-                    (Some(f), Some(l)) => vec![format!(
-                        "expect {}: r_min ≥ {at_least:.2} m broken at t={:.2} s: UAV {} at r = {:.3} m \
-                         (least {:.3} m, UAV {} at t={:.2} s; {below} samples below)",
-                        j.name, f.0, f.1, f.2, l.2, l.1, l.0
-                    )],
-                    _ => Vec::new(),
-                };
-                (*samples, v, false)
+            (Rule::RMin { at_least }, p @ Progress::RMin { .. }) => {
+                judge_r_min(&j.name, *at_least, p)
             }
             (
                 Rule::Never {
                     what,
                     outside_faults,
                 },
-                Progress::Never {
-                    kept,
-                    overflow,
-                    seen,
-                },
-            ) => {
-                let name = match what {
-                    Forbidden::MpcMiss => "mpc_miss",
-                    Forbidden::Event(e) => e.as_str(),
-                };
-                let outside: Vec<&(f64, UavRef)> = kept
-                    .iter()
-                    .filter(|(t, u)| !in_window(&self.windows, *outside_faults, *t, *u))
-                    .collect();
-                let count = outside.len() as u64 + overflow;
-                let v = outside.first().map_or(Vec::new(), |(t, u)| {
-                    let where_ = if outside_faults.is_some() {
-                        " outside every fault window"
-                    } else {
-                        ""
-                    };
-                    vec![format!(
-                        "expect {}: {name} of {} at t={t:.2} s{where_} ({count} in all)",
-                        j.name,
-                        uav_name(*u)
-                    )]
-                });
-                (*seen, v, false)
-            }
+                p @ Progress::Never { .. },
+            ) => self.judge_never(&j.name, what, *outside_faults, p),
             _ => (0, Vec::new(), false),
         };
         let status = if !violations.is_empty() {
@@ -371,6 +331,71 @@ impl Expectations {
             violations,
         }
     }
+}
+
+impl Expectations {
+    fn judge_never(
+        &self,
+        name: &str,
+        what: &Forbidden,
+        outside_faults: Option<f64>,
+        p: &Progress,
+    ) -> Verdict {
+        let Progress::Never {
+            kept,
+            overflow,
+            seen,
+        } = p
+        else {
+            return (0, Vec::new(), false);
+        };
+        let what = match what {
+            Forbidden::MpcMiss => "mpc_miss",
+            Forbidden::Event(e) => e.as_str(),
+        };
+        let outside: Vec<&(f64, UavRef)> = kept
+            .iter()
+            .filter(|(t, u)| !in_window(&self.windows, outside_faults, *t, *u))
+            .collect();
+        let count = outside.len() as u64 + overflow;
+        let where_ = if outside_faults.is_some() {
+            " outside every fault window"
+        } else {
+            ""
+        };
+        let v = outside.first().map_or(Vec::new(), |(t, u)| {
+            vec![format!(
+                "expect {name}: {what} of {} at t={t:.2} s{where_} ({count} in all)",
+                uav_name(*u)
+            )]
+        });
+        (*seen, v, false)
+    }
+}
+
+/// What a rule was judged on, its violations, and whether an obligation is still open.
+type Verdict = (u64, Vec<String>, bool);
+
+fn judge_r_min(name: &str, at_least: f64, p: &Progress) -> Verdict {
+    let Progress::RMin {
+        samples,
+        below,
+        first: Some(f),
+        least: Some(l),
+    } = p
+    else {
+        let samples = match p {
+            Progress::RMin { samples, .. } => *samples,
+            _ => 0,
+        };
+        return (samples, Vec::new(), false);
+    };
+    let v = format!(
+        "expect {name}: r_min ≥ {at_least:.2} m broken at t={:.2} s: UAV {} at r = {:.3} m \
+         (least {:.3} m, UAV {} at t={:.2} s; {below} samples below)",
+        f.0, f.1, f.2, l.2, l.1, l.0
+    );
+    (*samples, vec![v], false)
 }
 
 /// An answer at `t` of `uav` to every open obligation it matches.

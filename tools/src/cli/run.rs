@@ -308,6 +308,9 @@ mod summary {
             println!("{line}");
         }
         crate::report::print_faults(s);
+        for line in crate::report::expect_lines(&s.expectations) {
+            println!("{line}");
+        }
         let us = |ns: u64| ns as f64 / 1e3;
         let st = &s.solve_time;
         println!(

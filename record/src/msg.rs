@@ -948,6 +948,13 @@ mod schema_tests {
                 uavs: vec![Default::default()],
                 ..Default::default()
             },
+            expectations: vec![crate::expect::ExpectResult {
+                name: "r".into(),
+                rule: "never near_miss".into(),
+                status: "held".into(),
+                checked: 0,
+                violations: Vec::new(),
+            }],
             ..Default::default()
         };
         let v = serde_json::to_value(&summary).unwrap();

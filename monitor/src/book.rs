@@ -2,6 +2,7 @@
 //! The loop in `live` feeds it what it reads, with the wall time of each read, and writes what
 //! the book decides (fault events, the summary) to the record.
 
+use encircle_record::expect::{ExpectResult, Expectations};
 use encircle_record::metrics::{gaps_settle, FormationMetrics, SeparationMetrics};
 use encircle_record::{FaultEvent, Summary, UavRef};
 use encircle_runtime::msg::{
@@ -10,7 +11,7 @@ use encircle_runtime::msg::{
 use std::ops::Range;
 
 use encircle_runtime::scenario::{Mode, Scenario};
-use encircle_runtime::timing::{Contract, DeadlineBook, LatencyHistogram, TimingSummary};
+use encircle_runtime::timing::{Contract, DeadlineBook, LatencyHistogram, Loop, TimingSummary};
 
 use crate::faults::Faults;
 use crate::reactions::{Hostile, Reactions};
@@ -77,6 +78,8 @@ pub struct Book {
     plant_lost: bool,
     /// Whether the last sample was flagged `WAITING` (the tactic not running).
     was_waiting: Option<bool>,
+    /// The scenario's `[[expect]]` rules, fed what the record gets.
+    expect: Expectations,
 }
 
 impl Book {
@@ -133,6 +136,7 @@ impl Book {
             faults: Faults::new(&scenario.fault),
             plant_lost: false,
             was_waiting: None,
+            expect: Expectations::new(&scenario.expect),
         }
     }
 
@@ -160,8 +164,14 @@ impl Book {
         self.faults.due(s.t_ns);
         self.tactic(s);
         self.failsafe_ticks += s.active().iter().filter(|u| u.has(flags::FAILSAFE)).count() as u64;
-        self.deadlines.on_state(s, |_| {});
+        let (expect, tick_s) = (&mut self.expect, self.tick_s);
+        self.deadlines.on_state(s, |r| {
+            if r.loop_ == Loop::Mpc && !r.met {
+                expect.on_mpc_miss(r.uav, r.tick as f64 * tick_s);
+            }
+        });
         let formation = self.metrics.observe(s);
+        self.expect.on_state(s, &formation);
         self.separation.observe(s);
         self.faults.recovery.observe(&formation);
         let faults = &mut self.faults;
@@ -290,6 +300,9 @@ impl Book {
 
     /// The fault events decided since the last call, with their log time (sim ns), in order.
     pub fn events(&mut self) -> std::vec::Drain<'_, (FaultEvent, u64)> {
+        for (e, _) in &self.faults.out {
+            self.expect.on_event(e);
+        }
         self.faults.out.drain(..)
     }
 
@@ -376,6 +389,17 @@ impl Book {
             .count()
     }
 
+    /// Each `[[expect]]` rule's result at the newest sample, the broken ones' violations added
+    /// to `violations`; events decided since the loop's last drain count too.
+    fn expectations(&mut self, violations: &mut Vec<String>) -> Vec<ExpectResult> {
+        for (e, _) in &self.faults.out {
+            self.expect.on_event(e);
+        }
+        let results = self.expect.finish(self.metrics.last_t);
+        violations.extend(results.iter().flat_map(|r| r.violations.iter().cloned()));
+        results
+    }
+
     /// The run's summary.
     pub fn finish(mut self) -> Summary {
         let results = self.metrics.results();
@@ -391,6 +415,7 @@ impl Book {
         let ran_s = (self.metrics.started()).map_or(0.0, |t0| self.metrics.last_t - t0);
         let warnings = silent_agents(&timing, ran_s, self.control_s);
         violations.extend(warnings.iter().cloned());
+        let expectations = self.expectations(&mut violations);
         let faults = self.faults.reports();
         // Setpoints are taken after the states they answer; list the reactions in sim time.
         let mut reactions = std::mem::take(&mut self.faults.reactions);
@@ -427,6 +452,7 @@ impl Book {
             timing,
             violations,
             warnings,
+            expectations,
         }
     }
 }

@@ -746,6 +746,10 @@ pub struct Summary {
     /// MPC release: docs/PROTOCOL.md); also in `violations`.
     #[serde(default)]
     pub warnings: Vec<String>,
+    /// Each `[[expect]]` rule's result (docs/ARCHITECTURE.md §7.1); the broken ones' violations
+    /// are also in `violations`.
+    #[serde(default)]
+    pub expectations: Vec<crate::expect::ExpectResult>,
 }
 
 fn started_at_zero() -> Option<f64> {
@@ -944,6 +948,13 @@ mod schema_tests {
                 uavs: vec![Default::default()],
                 ..Default::default()
             },
+            expectations: vec![crate::expect::ExpectResult {
+                name: "r".into(),
+                rule: "never near_miss".into(),
+                status: "held".into(),
+                checked: 0,
+                violations: Vec::new(),
+            }],
             ..Default::default()
         };
         let v = serde_json::to_value(&summary).unwrap();

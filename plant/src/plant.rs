@@ -332,9 +332,11 @@ impl Vehicles {
             return;
         }
         let t = self.t_ns();
+        // Keyed draws: the same setpoint meets the same fate whatever order setpoints arrive in.
+        let key = (sp.tick << 20) ^ sp.seq;
         let mut drop = false;
         self.faults.each_on(FaultKind::SetpointDrop, i, t, |a| {
-            drop |= a.rng.uniform() < a.cmd.params[0];
+            drop |= a.keyed(i, key).uniform() < a.cmd.params[0];
         });
         if drop {
             self.note_answer(sp);
@@ -346,7 +348,7 @@ impl Vehicles {
         let mut delayed = false;
         self.faults.each_on(FaultKind::SetpointDelay, i, t, |a| {
             delayed = true;
-            delay = delay.max(a.cmd.params[0] + a.cmd.params[1] * a.rng.uniform());
+            delay = delay.max(a.cmd.params[0] + a.cmd.params[1] * a.keyed(i, key).uniform());
         });
         if delayed {
             self.note_answer(sp);

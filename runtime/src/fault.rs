@@ -56,6 +56,18 @@ impl Active {
     pub fn is_on(&self, t_ns: u64) -> bool {
         t_ns >= self.cmd.at_ns && t_ns - self.cmd.at_ns < self.cmd.duration_ns
     }
+    /// A random stream of its own for the draw keyed by (`uav`, `key`), derived from the fault's
+    /// seed and not advancing its stream: the value does not depend on the order in which the
+    /// draws of different UAVs come. The plant draws a setpoint's drop and delay this way,
+    /// keyed by the setpoint's state tick and sequence number, because setpoints of different
+    /// agents arrive in an order no run controls, and a stream shared by `uav = "all"` drawn in
+    /// arrival order made two lockstep runs of one scenario drop different setpoints.
+    pub fn keyed(&self, uav: usize, key: u64) -> Rng {
+        let mut base = self.rng;
+        let salt = base.next_u64() ^ (uav as u64).wrapping_mul(0xd1b5_4a32_d192_ed03);
+        let mut mixed = Rng::new(salt ^ key.wrapping_mul(0x8cb9_2ba7_2f3d_8dd7));
+        Rng::new(mixed.next_u64())
+    }
     /// The fault's time profile at `t_ns` (1 for a step; the 1 − cos gust shape for a gust with
     /// profile 1).
     pub fn profile(&self, t_ns: u64) -> f64 {
@@ -158,6 +170,26 @@ pub fn kill_self() -> ! {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_keyed_draw_does_not_depend_on_the_order_of_draws() {
+        let text = "[[fault]]\nat = 1.0\nduration = 0.5\nkind = \"setpoint_drop\"\nprobability = 0.5\n";
+        let s = crate::scenario::ScenarioSource::from_str("t", text).unwrap().load().unwrap();
+        let set = FaultSet::new(&s.fault);
+        let a = set.faults[0];
+        let draw = |uav, key| a.keyed(uav, key).uniform();
+        // The same key gives the same value, whatever was drawn before; other keys differ.
+        let first = draw(1, 7);
+        let _ = (draw(0, 7), draw(2, 7), draw(1, 8));
+        assert_eq!(draw(1, 7).to_bits(), first.to_bits());
+        assert_ne!(draw(0, 7), first);
+        assert_ne!(draw(1, 8), first);
+        // Keyed draws still look uniform.
+        let xs: Vec<f64> = (0..10_000).map(|k| draw(k % 3, k as u64 / 3)).collect();
+        let mean = xs.iter().sum::<f64>() / xs.len() as f64;
+        assert!((mean - 0.5).abs() < 0.02, "mean {mean}");
+        assert!(xs.iter().all(|x| (0.0..1.0).contains(x)));
+    }
     use crate::scenario::ScenarioSource;
 
     #[test]

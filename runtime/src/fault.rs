@@ -173,8 +173,12 @@ mod tests {
 
     #[test]
     fn a_keyed_draw_does_not_depend_on_the_order_of_draws() {
-        let text = "[[fault]]\nat = 1.0\nduration = 0.5\nkind = \"setpoint_drop\"\nprobability = 0.5\n";
-        let s = crate::scenario::ScenarioSource::from_str("t", text).unwrap().load().unwrap();
+        let text =
+            "[[fault]]\nat = 1.0\nduration = 0.5\nkind = \"setpoint_drop\"\nprobability = 0.5\n";
+        let s = crate::scenario::ScenarioSource::from_str("t", text)
+            .unwrap()
+            .load()
+            .unwrap();
         let set = FaultSet::new(&s.fault);
         let a = set.faults[0];
         let draw = |uav, key| a.keyed(uav, key).uniform();

@@ -7,6 +7,7 @@ use clap::{Parser, Subcommand};
 
 mod cli;
 mod launch;
+mod replay;
 mod report;
 
 #[derive(Parser)]
@@ -32,6 +33,9 @@ enum Command {
     Monitor(cli::monitor::Args),
     /// Report a recorded run: control metrics, timing tables, plots, CSV.
     Report(cli::report::Args),
+    /// Run a recorded lockstep run again and compare it with its record, bit for bit: prints
+    /// "identical" or the first divergence (exit 0 identical, 1 divergent, 2 error).
+    Replay(cli::replay::Args),
     /// List the built-in and shipped scenarios.
     Scenarios(cli::scenarios::Args),
     /// Send a fault into a running swarm: a crash, stall, drop, delay, sensor fault or gust.
@@ -56,6 +60,7 @@ fn main() -> ExitCode {
         Command::Agent(a) => cli::agent::main(a),
         Command::Monitor(a) => cli::monitor::main(a),
         Command::Report(a) => cli::report::main(a),
+        Command::Replay(a) => cli::replay::main(a),
         Command::Scenarios(a) => cli::scenarios::main(a),
         Command::Inject(a) => cli::inject::main(a),
         Command::Start(a) => cli::tactic::main(a, cli::tactic::Command::Start),

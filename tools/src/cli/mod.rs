@@ -9,6 +9,7 @@ pub mod contract;
 pub mod inject;
 pub mod monitor;
 pub mod plant;
+pub mod replay;
 pub mod report;
 pub mod run;
 pub mod scenarios;

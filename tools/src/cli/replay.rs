@@ -1,0 +1,163 @@
+//! `encircle replay RUN.mcap`: runs a recorded lockstep run again, with the recorded scenario
+//! (and any `--set` on top), and compares the new run with the record, state by state and
+//! setpoint by setpoint (see [`crate::replay`]).
+//!
+//! Exit status: 0 identical; 1 divergent (the first divergence is printed); 2 for an error (the
+//! record cannot be read or replayed, or the re-run has no record).
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use crate::replay::compare::{first_divergence, Channel, Divergence, Tolerance, Trace};
+use crate::replay::{self, ReplayError};
+
+/// Exit status of a replay that differs from its record.
+const EXIT_DIVERGENT: u8 = 1;
+/// Exit status of a replay that could not compare.
+const EXIT_ERROR: u8 = 2;
+
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    /// The record of a lockstep run (`runs/<run-id>.mcap`).
+    pub record: PathBuf,
+    /// Override a key of the recorded scenario (`section.key=value`); repeatable.
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub set: Vec<String>,
+    /// Compare floats within this bound instead of bit for bit.
+    #[arg(long, value_name = "BOUND")]
+    pub tolerance: Option<f64>,
+    /// Write the replay's record here (and keep it).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Keep the replay's temporary record, and print where it is.
+    #[arg(long)]
+    pub keep: bool,
+    /// The replay's run id (default: replay-<pid>-<time>). It names its iceoryx2 domain.
+    #[arg(long)]
+    pub run_id: Option<String>,
+}
+
+pub fn main(args: Args) -> ExitCode {
+    match replay(&args) {
+        Ok(None) => ExitCode::SUCCESS,
+        Ok(Some(_)) => ExitCode::from(EXIT_DIVERGENT),
+        Err(e) => {
+            eprintln!("error: {e}");
+            ExitCode::from(EXIT_ERROR)
+        }
+    }
+}
+
+/// The replay, its verdict printed: `Some` is the first divergence.
+fn replay(args: &Args) -> Result<Option<Divergence>, ReplayError> {
+    let tolerance = match args.tolerance {
+        Some(b) if !(b >= 0.0 && b.is_finite()) => return Err(ReplayError::Tolerance(b)),
+        Some(b) => Tolerance::Within(b),
+        None => Tolerance::Exact,
+    };
+    let path = &args.record;
+    let recorded = replay::read(path)?;
+    let scenario = replay::scenario(path, &recorded.run, &args.set)?;
+    if let Some(why) = replay::unsupported(&scenario) {
+        return Err(ReplayError::Unsupported {
+            path: path.clone(),
+            why,
+        });
+    }
+    if scenario.timing.mode != encircle_runtime::scenario::Mode::Lockstep {
+        return Err(ReplayError::Unsupported {
+            path: path.clone(),
+            why: "a realtime record: this build replays lockstep records only (the open-loop \
+                  re-feed of a realtime record's states is not built yet)"
+                .into(),
+        });
+    }
+    if !recorded.complete {
+        eprintln!("warning: {}: the recorded run is incomplete (its plant's last sample is not in the record)", path.display());
+    }
+    for why in replay::wall_clock_dependencies(&scenario) {
+        eprintln!("warning: not reproducible bit for bit by construction: {why}");
+    }
+    let run_id = (args.run_id.clone()).unwrap_or_else(default_run_id);
+    let (record, scratch) = match &args.out {
+        Some(out) => (out.clone(), None),
+        None => {
+            let dir = std::env::temp_dir().join(format!("encircle-replay-{run_id}"));
+            (dir.join("replay.mcap"), Some(dir))
+        }
+    };
+    let rerun = replay::rerun(&scenario, &run_id, &record);
+    match (&scratch, args.keep) {
+        (Some(dir), false) => {
+            let _ = std::fs::remove_dir_all(dir);
+        }
+        _ => eprintln!("replay record: {}", record.display()),
+    }
+    let rerun = rerun?;
+    if !rerun.clean {
+        eprintln!("warning: the replayed run did not end cleanly (see above)");
+    }
+    let divergence = first_divergence(&recorded.trace, &rerun.trace, tolerance);
+    let name = &recorded.run.run_id;
+    match &divergence {
+        None => println!(
+            "replay of {name}: identical ({} ticks, {} setpoints; {}); replay wall time {:.3} s",
+            recorded.trace.states.len(),
+            recorded.trace.setpoints.len(),
+            match tolerance {
+                Tolerance::Exact => "bit for bit".to_string(),
+                Tolerance::Within(b) => format!("within {b:?}"),
+            },
+            rerun.wall_s
+        ),
+        Some(d) => print_divergence(name, d, &recorded.trace, &rerun.trace),
+    }
+    Ok(divergence)
+}
+
+fn default_run_id() -> String {
+    let secs = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_secs())
+        .unwrap_or(0);
+    format!("replay-{secs}-{}", std::process::id())
+}
+
+/// The divergence, and what led to it in both runs: the UAV's setpoint (its solver input, lead
+/// and lag, command) and its state at the tick the setpoint was computed from.
+fn print_divergence(name: &str, d: &Divergence, recorded: &Trace, replayed: &Trace) {
+    let what = match (d.channel, d.seq) {
+        (Channel::Setpoint, Some(seq)) => format!("setpoint (seq {seq})"),
+        _ => d.channel.as_str().into(),
+    };
+    println!(
+        "replay of {name}: DIVERGENT at tick {} (t = {:?} s), UAV {}, {what}, field {}",
+        d.tick, d.t, d.uav, d.field
+    );
+    println!("  recorded: {}", d.recorded);
+    println!("  replayed: {}", d.replayed);
+    // A state is what the plant made of the setpoint it held since the tick before.
+    let from = match d.channel {
+        Channel::Setpoint => d.tick,
+        Channel::State => d.tick.saturating_sub(1),
+    };
+    for (run, trace) in [("recorded", recorded), ("replayed", replayed)] {
+        match trace.setpoint_before(from, d.uav) {
+            Some(sp) => println!(
+                "  {run} setpoint of UAV {} at tick {} (seq {}, {}): input r, phi, gap lead, gap lag = {:?}, lead {:?}, lag {:?}, absent {:#x}, phi_di {:?}, cmd {:?}",
+                d.uav, sp.tick, sp.seq, sp.kind, sp.input, sp.lead, sp.lag, sp.absent, sp.phi_di, sp.cmd
+            ),
+            None => println!("  {run}: no setpoint of UAV {} up to tick {from}", d.uav),
+        }
+        let tick = trace
+            .setpoint_before(from, d.uav)
+            .map_or(from, |sp| sp.tick);
+        match trace.state(tick, d.uav) {
+            Some(s) => println!(
+                "  {run} state of UAV {} at tick {tick}: x {:?}, y {:?}, vx {:?}, vy {:?}, flags {:#x}",
+                d.uav, s.x, s.y, s.vx, s.vy, s.flags
+            ),
+            None => println!("  {run}: no state of UAV {} at tick {tick}", d.uav),
+        }
+    }
+}

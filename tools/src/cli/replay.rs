@@ -9,6 +9,8 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use crate::replay::compare::{first_divergence, Channel, Divergence, Tolerance, Trace};
+use encircle_runtime::scenario::{Mode, Scenario};
+
 use crate::replay::{self, ReplayError};
 
 /// Exit status of a replay that differs from its record.
@@ -55,45 +57,8 @@ fn replay(args: &Args) -> Result<Option<Divergence>, ReplayError> {
         Some(b) => Tolerance::Within(b),
         None => Tolerance::Exact,
     };
-    let path = &args.record;
-    let recorded = replay::read(path)?;
-    let scenario = replay::scenario(path, &recorded.run, &args.set)?;
-    if let Some(why) = replay::unsupported(&scenario) {
-        return Err(ReplayError::Unsupported {
-            path: path.clone(),
-            why,
-        });
-    }
-    if scenario.timing.mode != encircle_runtime::scenario::Mode::Lockstep {
-        return Err(ReplayError::Unsupported {
-            path: path.clone(),
-            why: "a realtime record: this build replays lockstep records only (the open-loop \
-                  re-feed of a realtime record's states is not built yet)"
-                .into(),
-        });
-    }
-    if !recorded.complete {
-        eprintln!("warning: {}: the recorded run is incomplete (its plant's last sample is not in the record)", path.display());
-    }
-    for why in replay::wall_clock_dependencies(&scenario) {
-        eprintln!("warning: not reproducible bit for bit by construction: {why}");
-    }
-    let run_id = (args.run_id.clone()).unwrap_or_else(default_run_id);
-    let (record, scratch) = match &args.out {
-        Some(out) => (out.clone(), None),
-        None => {
-            let dir = std::env::temp_dir().join(format!("encircle-replay-{run_id}"));
-            (dir.join("replay.mcap"), Some(dir))
-        }
-    };
-    let rerun = replay::rerun(&scenario, &run_id, &record);
-    match (&scratch, args.keep) {
-        (Some(dir), false) => {
-            let _ = std::fs::remove_dir_all(dir);
-        }
-        _ => eprintln!("replay record: {}", record.display()),
-    }
-    let rerun = rerun?;
+    let (recorded, scenario) = prepare(args)?;
+    let rerun = rerun(args, &scenario)?;
     if !rerun.clean {
         eprintln!("warning: the replayed run did not end cleanly (see above)");
     }
@@ -113,6 +78,59 @@ fn replay(args: &Args) -> Result<Option<Divergence>, ReplayError> {
         Some(d) => print_divergence(name, d, &recorded.trace, &rerun.trace),
     }
     Ok(divergence)
+}
+
+/// The record, and the scenario to run again: the recorded one with `--set` on top, refused
+/// if it cannot be re-run here, with a warning for what makes it differ by construction.
+fn prepare(args: &Args) -> Result<(replay::Recorded, Scenario), ReplayError> {
+    let path = &args.record;
+    let recorded = replay::read(path)?;
+    let scenario = replay::scenario(path, &recorded.run, &args.set)?;
+    let unsupported = |why: String| ReplayError::Unsupported {
+        path: path.clone(),
+        why,
+    };
+    if let Some(why) = replay::unsupported(&scenario) {
+        return Err(unsupported(why));
+    }
+    if scenario.timing.mode != Mode::Lockstep {
+        return Err(unsupported(
+            "a realtime record: this build replays lockstep records only (the open-loop \
+             re-feed of a realtime record's states is not built yet)"
+                .into(),
+        ));
+    }
+    if !recorded.complete {
+        eprintln!(
+            "warning: {}: the recorded run is incomplete (its plant's last sample is not in \
+             the record)",
+            path.display()
+        );
+    }
+    for why in replay::wall_clock_dependencies(&scenario) {
+        eprintln!("warning: not reproducible bit for bit by construction: {why}");
+    }
+    Ok((recorded, scenario))
+}
+
+/// The re-run, into `--out` or a temporary record that is removed unless `--keep`.
+fn rerun(args: &Args, scenario: &Scenario) -> Result<replay::Rerun, ReplayError> {
+    let run_id = (args.run_id.clone()).unwrap_or_else(default_run_id);
+    let (record, scratch) = match &args.out {
+        Some(out) => (out.clone(), None),
+        None => {
+            let dir = std::env::temp_dir().join(format!("encircle-replay-{run_id}"));
+            (dir.join("replay.mcap"), Some(dir))
+        }
+    };
+    let rerun = replay::rerun(scenario, &run_id, &record);
+    match (&scratch, args.keep) {
+        (Some(dir), false) => {
+            let _ = std::fs::remove_dir_all(dir);
+        }
+        _ => eprintln!("replay record: {}", record.display()),
+    }
+    rerun
 }
 
 fn default_run_id() -> String {

@@ -62,6 +62,18 @@ fn replay(args: &Args) -> Result<Option<Divergence>, ReplayError> {
     if !rerun.clean {
         eprintln!("warning: the replayed run did not end cleanly (see above)");
     }
+    for (run, t) in [
+        ("the record", &recorded.trace),
+        ("the replay", &rerun.trace),
+    ] {
+        if t.lost_states + t.lost_setpoints > 0 {
+            eprintln!(
+                "note: {run}'s recorder missed {} state samples and {} setpoints: what is \
+                 missing from it is not compared",
+                t.lost_states, t.lost_setpoints
+            );
+        }
+    }
     let divergence = first_divergence(&recorded.trace, &rerun.trace, tolerance);
     let name = &recorded.run.run_id;
     match &divergence {

@@ -19,6 +19,10 @@ pub struct Trace {
     pub states: BTreeMap<u64, Vec<StateMsg>>,
     /// Every setpoint, by (state tick, UAV, seq).
     pub setpoints: BTreeMap<(u64, usize, u64), SetpointMsg>,
+    /// State samples and setpoints the recorder missed (its summary's counts): when not 0, a
+    /// tick or setpoint absent from this trace may be one it did not record, and is not compared.
+    pub lost_states: u64,
+    pub lost_setpoints: u64,
 }
 
 impl Trace {
@@ -36,6 +40,10 @@ impl Trace {
                     for (uav, sp) in all {
                         trace.setpoints.insert((sp.tick, *uav, sp.seq), sp.clone());
                     }
+                }
+                Message::Summary(s) => {
+                    trace.lost_states = s.lost_state_samples;
+                    trace.lost_setpoints = s.lost_setpoints;
                 }
                 _ => {}
             }
@@ -210,7 +218,9 @@ fn first_field<T>(
 /// The first divergence of `replayed` from `recorded`, in tick order; within a tick, the states
 /// (by UAV) before the setpoints computed from them (by UAV, then seq); within a message, the
 /// fields in the order of [`STATE_FIELDS`] and [`SETPOINT_FIELDS`]. A tick, UAV or setpoint that
-/// only one run has is a divergence on the field `present`.
+/// only one run has is a divergence on the field `present`, unless the run that lacks it lost
+/// samples or setpoints in its recorder (then it may just not be in its record, and is skipped;
+/// what the lost message did to the run shows in the states that follow).
 pub fn first_divergence(recorded: &Trace, replayed: &Trace, tol: Tolerance) -> Option<Divergence> {
     let ticks = recorded
         .states
@@ -242,6 +252,8 @@ fn state_divergence(a: &Trace, b: &Trace, tick: u64, tol: Tolerance) -> Option<D
         let (x, y) = (sa.and_then(|s| s.get(uav)), sb.and_then(|s| s.get(uav)));
         let (field, recorded, replayed) = match (x, y) {
             (Some(x), Some(y)) => first_field(x, y, STATE_FIELDS, tol)?,
+            (None, _) if a.lost_states > 0 => return None,
+            (_, None) if b.lost_states > 0 => return None,
             _ => ("present", presence(x.is_some()), presence(y.is_some())),
         };
         let t = x.or(y).map_or(f64::NAN, |s| s.t);
@@ -273,6 +285,8 @@ fn setpoint_divergence(a: &Trace, b: &Trace, tick: u64, tol: Tolerance) -> Optio
         let (x, y) = (a.setpoints.get(&key), b.setpoints.get(&key));
         let (field, recorded, replayed) = match (x, y) {
             (Some(x), Some(y)) => first_field(x, y, SETPOINT_FIELDS, tol)?,
+            (None, _) if a.lost_setpoints > 0 => return None,
+            (_, None) if b.lost_setpoints > 0 => return None,
             _ => ("present", presence(x.is_some()), presence(y.is_some())),
         };
         Some(Divergence {
@@ -435,6 +449,12 @@ mod tests {
         // And a longer one.
         let d = first_divergence(&short, &a, Tolerance::Exact).unwrap();
         assert_eq!((d.tick, d.recorded), (12, Value::Absent));
+        // A setpoint its recorder lost is not compared; a changed one after it still is.
+        b.lost_setpoints = 1;
+        assert_eq!(first_divergence(&a, &b, Tolerance::Exact), None);
+        b.setpoints.get_mut(&(9, 1, 9)).unwrap().lead = None;
+        let d = first_divergence(&a, &b, Tolerance::Exact).unwrap();
+        assert_eq!((d.tick, d.field, d.replayed), (9, "lead", Value::Null));
     }
 
     #[test]

@@ -58,6 +58,9 @@ fn replay(args: &Args) -> Result<Option<Divergence>, ReplayError> {
         None => Tolerance::Exact,
     };
     let (recorded, scenario) = prepare(args)?;
+    if scenario.timing.mode == Mode::Realtime {
+        return refeed(args, &recorded, &scenario, tolerance);
+    }
     let rerun = rerun(args, &scenario)?;
     if !rerun.clean {
         eprintln!("warning: the replayed run did not end cleanly (see above)");
@@ -87,7 +90,7 @@ fn replay(args: &Args) -> Result<Option<Divergence>, ReplayError> {
             },
             rerun.wall_s
         ),
-        Some(d) => print_divergence(name, d, &recorded.trace, &rerun.trace),
+        Some(d) => print_divergence(name, d, &recorded.trace, Some(&rerun.trace)),
     }
     Ok(divergence)
 }
@@ -105,12 +108,12 @@ fn prepare(args: &Args) -> Result<(replay::Recorded, Scenario), ReplayError> {
     if let Some(why) = replay::unsupported(&scenario) {
         return Err(unsupported(why));
     }
-    if scenario.timing.mode != Mode::Lockstep {
-        return Err(unsupported(
-            "a realtime record: this build replays lockstep records only (the open-loop \
-             re-feed of a realtime record's states is not built yet)"
-                .into(),
-        ));
+    if scenario.timing.mode == Mode::Realtime {
+        if let Some(why) = replay::open_loop::refused(&scenario) {
+            return Err(unsupported(format!(
+                "a realtime record, fed open loop: {why}"
+            )));
+        }
     }
     if !recorded.complete {
         eprintln!(
@@ -119,7 +122,10 @@ fn prepare(args: &Args) -> Result<(replay::Recorded, Scenario), ReplayError> {
             path.display()
         );
     }
-    for why in replay::wall_clock_dependencies(&scenario) {
+    for why in replay::wall_clock_dependencies(&scenario)
+        .into_iter()
+        .filter(|_| scenario.timing.mode == Mode::Lockstep)
+    {
         eprintln!("warning: not reproducible bit for bit by construction: {why}");
     }
     Ok((recorded, scenario))
@@ -145,6 +151,48 @@ fn rerun(args: &Args, scenario: &Scenario) -> Result<replay::Rerun, ReplayError>
     rerun
 }
 
+/// A realtime record: its states fed again to the controllers, open loop, in this process.
+fn refeed(
+    args: &Args,
+    recorded: &replay::Recorded,
+    scenario: &Scenario,
+    tolerance: Tolerance,
+) -> Result<Option<Divergence>, ReplayError> {
+    if args.out.is_some() || args.keep {
+        eprintln!("note: a realtime record is fed open loop in this process: no run, no record");
+    }
+    let t = &recorded.trace;
+    if t.lost_setpoints > 0 {
+        eprintln!(
+            "warning: the record's recorder missed {} setpoints: a controller stepped on a \
+             state the record does not show, so the setpoints after it may differ",
+            t.lost_setpoints
+        );
+    }
+    let (divergence, count) = replay::open_loop::first_refeed_divergence(scenario, t, tolerance)
+        .map_err(|e| ReplayError::Scenario {
+            path: args.record.clone(),
+            message: e,
+        })?;
+    let name = &recorded.run.run_id;
+    let skipped = match count.no_state {
+        0 => String::new(),
+        k => format!("; {k} setpoints without their state in the record not compared"),
+    };
+    match &divergence {
+        None => println!(
+            "replay of {name} (realtime, open loop): identical ({} setpoints computed again from \
+             the recorded states{skipped})",
+            count.compared
+        ),
+        Some(d) => {
+            print_divergence(&format!("{name} (realtime, open loop)"), d, t, None);
+            println!("  ({} setpoints compared{skipped})", count.compared);
+        }
+    }
+    Ok(divergence)
+}
+
 fn default_run_id() -> String {
     let secs = std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
@@ -153,9 +201,10 @@ fn default_run_id() -> String {
     format!("replay-{secs}-{}", std::process::id())
 }
 
-/// The divergence, and what led to it in both runs: the UAV's setpoint (its solver input, lead
-/// and lag, command) and its state at the tick the setpoint was computed from.
-fn print_divergence(name: &str, d: &Divergence, recorded: &Trace, replayed: &Trace) {
+/// The divergence, and what led to it in both runs (in the record only, for an open-loop
+/// re-feed, whose inputs are the record's): the UAV's setpoint (its solver input, lead and lag,
+/// command) and its state at the tick the setpoint was computed from.
+fn print_divergence(name: &str, d: &Divergence, recorded: &Trace, replayed: Option<&Trace>) {
     let what = match (d.channel, d.seq) {
         (Channel::Setpoint, Some(seq)) => format!("setpoint (seq {seq})"),
         _ => d.channel.as_str().into(),
@@ -171,7 +220,8 @@ fn print_divergence(name: &str, d: &Divergence, recorded: &Trace, replayed: &Tra
         Channel::Setpoint => d.tick,
         Channel::State => d.tick.saturating_sub(1),
     };
-    for (run, trace) in [("recorded", recorded), ("replayed", replayed)] {
+    let runs = std::iter::once(("recorded", recorded)).chain(replayed.map(|r| ("replayed", r)));
+    for (run, trace) in runs {
         match trace.setpoint_before(from, d.uav) {
             Some(sp) => println!(
                 "  {run} setpoint of UAV {} at tick {} (seq {}, {}): input r, phi, gap lead, gap lag = {:?}, lead {:?}, lag {:?}, absent {:#x}, phi_di {:?}, cmd {:?}",

@@ -23,14 +23,22 @@ pub struct Trace {
     /// tick or setpoint absent from this trace may be one it did not record, and is not compared.
     pub lost_states: u64,
     pub lost_setpoints: u64,
+    /// The target's x, y, vx, vy, by plant tick (`/target`; not compared: the states' r, φ, φ̇
+    /// are computed from it).
+    pub targets: BTreeMap<u64, [f64; 4]>,
 }
 
 impl Trace {
     /// The trace of a record's messages, in file order.
     pub fn of<'a>(messages: impl IntoIterator<Item = &'a Message>) -> Self {
         let mut trace = Self::default();
+        // `/target` is matched to its tick by its sim time, computed as the states' is.
+        let mut targets = std::collections::HashMap::new();
         for m in messages {
             match m {
+                Message::Target(t) => {
+                    targets.insert(t.t.to_bits(), [t.x, t.y, t.vx, t.vy]);
+                }
                 Message::States(all) => {
                     if let Some(first) = all.first() {
                         trace.states.insert(first.tick, all.clone());
@@ -46,6 +54,11 @@ impl Trace {
                     trace.lost_setpoints = s.lost_setpoints;
                 }
                 _ => {}
+            }
+        }
+        for (tick, states) in &trace.states {
+            if let Some(t) = states.first().and_then(|s| targets.get(&s.t.to_bits())) {
+                trace.targets.insert(*tick, *t);
             }
         }
         trace
@@ -195,7 +208,7 @@ pub const SETPOINT_FIELDS: &[Field<SetpointMsg>] = &[
     ("flags", |s| Value::U64(s.flags.into())),
 ];
 
-fn same(a: &Value, b: &Value, tol: Tolerance) -> bool {
+pub(super) fn same(a: &Value, b: &Value, tol: Tolerance) -> bool {
     match (a, b) {
         (Value::F64(x), Value::F64(y)) => tol.accepts(*x, *y),
         _ => a == b,

@@ -3,6 +3,7 @@
 //! tick ([`compare`], pure). docs/ARCHITECTURE.md §6.1.
 
 pub mod compare;
+pub mod open_loop;
 
 use std::path::{Path, PathBuf};
 

@@ -1,10 +1,13 @@
 //! `encircle replay`: a recorded lockstep run with faults, run again through the real launcher,
 //! is identical to its record bit for bit; a changed controller parameter shows where it first
-//! differs; a file that is not a whole record is refused with an error that names it.
+//! differs; a realtime record's states fed again to the controllers give its setpoints; a file
+//! that is not a whole record is refused with an error that names it. One test at a time: the
+//! realtime one needs the machine's cores.
 
 use std::collections::BTreeMap;
 use std::path::Path;
 use std::process::Output;
+use std::sync::Mutex;
 use std::time::Duration;
 
 use encircle_tests::{
@@ -44,6 +47,12 @@ seed = 5
 
 const LIMIT: Duration = Duration::from_secs(300);
 
+static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
+
+fn lock() -> std::sync::MutexGuard<'static, ()> {
+    ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner())
+}
+
 fn replay(id: &str, args: &[&str]) -> Output {
     let mut all = vec!["replay"];
     all.extend_from_slice(args);
@@ -79,6 +88,7 @@ fn line_value<'a>(out: &'a str, name: &str) -> &'a str {
 
 #[test]
 fn a_lockstep_run_with_faults_replays_identically_and_a_changed_gain_diverges() {
+    let _guard = lock();
     let scratch = Scratch::new("replay");
     let scenario = scratch.path("faults.toml");
     std::fs::write(&scenario, SCENARIO).unwrap();
@@ -201,6 +211,7 @@ fn a_lockstep_run_with_faults_replays_identically_and_a_changed_gain_diverges() 
 
 #[test]
 fn a_file_that_is_not_a_record_is_refused_with_its_name() {
+    let _guard = lock();
     let scratch = Scratch::new("replay-bad");
     let garbage = scratch.path("garbage.mcap");
     std::fs::write(&garbage, b"this is not an MCAP file").unwrap();
@@ -223,6 +234,70 @@ fn a_file_that_is_not_a_record_is_refused_with_its_name() {
     assert_eq!(out.status.code(), Some(2), "{}", text(&out));
     assert!(
         String::from_utf8_lossy(&out.stderr).contains("--tolerance -1.0"),
+        "{}",
+        text(&out)
+    );
+}
+
+#[test]
+fn a_realtime_record_fed_again_open_loop_gives_its_setpoints() {
+    let _guard = lock();
+    let scratch = Scratch::new("replay-rt");
+    let record = scratch.path("rt.mcap");
+    let r = record.to_str().unwrap();
+    let args = [
+        "run",
+        "--mode",
+        "realtime",
+        "--duration",
+        "8",
+        "--quiet",
+        "--record",
+        r,
+    ];
+    let out = run_encircle(&unique_run_id("replay-rt"), &args, LIMIT);
+    assert!(out.status.success(), "{}", text(&out));
+    let out = replay(&unique_run_id("replay-rt-same"), &[r]);
+    assert_eq!(out.status.code(), Some(0), "{}", text(&out));
+    let o = stdout(&out);
+    let compared: usize = (o.split("identical (").nth(1))
+        .and_then(|rest| rest.split(' ').next())
+        .and_then(|n| n.parse().ok())
+        .unwrap_or_else(|| panic!("{}", text(&out)));
+    // 800 ticks, three UAVs: nearly every tick answered.
+    assert!(compared > 2000, "{o}");
+    let out = replay(
+        &unique_run_id("replay-rt-beta"),
+        &[r, "--set", "controller.beta=2.5"],
+    );
+    assert_eq!(out.status.code(), Some(1), "{}", text(&out));
+    let o = stdout(&out);
+    assert!(
+        o.contains("(realtime, open loop): DIVERGENT at tick "),
+        "{o}"
+    );
+    assert!(o.contains(", setpoint (seq "), "{o}");
+    // The NMPC reads what the record lacks: refused, saying so.
+    let nmpc = scratch.path("nmpc.mcap");
+    let scenario = encircle_tests::workspace().join("scenarios/paper-nmpc.toml");
+    let n = nmpc.to_str().unwrap();
+    let args = [
+        "run",
+        scenario.to_str().unwrap(),
+        "--mode",
+        "realtime",
+        "--duration",
+        "2",
+        "--quiet",
+        "--record",
+        n,
+    ];
+    let out = run_encircle(&unique_run_id("replay-rt-nmpc"), &args, LIMIT);
+    assert!(out.status.success(), "{}", text(&out));
+    let out = replay(&unique_run_id("replay-rt-nmpc-r"), &[n]);
+    assert_eq!(out.status.code(), Some(2), "{}", text(&out));
+    assert!(
+        String::from_utf8_lossy(&out.stderr).contains("heading and speed"),
         "{}",
         text(&out)
     );

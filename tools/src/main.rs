@@ -33,8 +33,9 @@ enum Command {
     Monitor(cli::monitor::Args),
     /// Report a recorded run: control metrics, timing tables, plots, CSV.
     Report(cli::report::Args),
-    /// Run a recorded lockstep run again and compare it with its record, bit for bit: prints
-    /// "identical" or the first divergence (exit 0 identical, 1 divergent, 2 error).
+    /// Run a recorded lockstep run again (or feed a realtime record's states to the controllers
+    /// again) and compare with the record, bit for bit: prints "identical" or the first
+    /// divergence (exit 0 identical, 1 divergent, 2 error).
     Replay(cli::replay::Args),
     /// List the built-in and shipped scenarios.
     Scenarios(cli::scenarios::Args),

@@ -1,6 +1,7 @@
 //! `encircle replay RUN.mcap`: runs a recorded lockstep run again, with the recorded scenario
 //! (and any `--set` on top), and compares the new run with the record, state by state and
-//! setpoint by setpoint (see [`crate::replay`]).
+//! setpoint by setpoint; feeds a realtime record's states to the controllers again, open loop,
+//! and compares their setpoints (see [`crate::replay`]).
 //!
 //! Exit status: 0 identical; 1 divergent (the first divergence is printed); 2 for an error (the
 //! record cannot be read or replayed, or the re-run has no record).
@@ -20,7 +21,7 @@ const EXIT_ERROR: u8 = 2;
 
 #[derive(clap::Args, Debug)]
 pub struct Args {
-    /// The record of a lockstep run (`runs/<run-id>.mcap`).
+    /// The record of a run (`runs/<run-id>.mcap`).
     pub record: PathBuf,
     /// Override a key of the recorded scenario (`section.key=value`); repeatable.
     #[arg(long = "set", value_name = "KEY=VALUE")]

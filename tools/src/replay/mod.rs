@@ -1,6 +1,7 @@
 //! `encircle replay`: a recorded lockstep run, run again through the launcher (real processes,
 //! a run id and domain of their own, a temporary record), and compared with its record tick by
-//! tick ([`compare`], pure). docs/ARCHITECTURE.md §6.1.
+//! tick ([`compare`], pure); a realtime record's states fed again to the controllers, open loop
+//! ([`open_loop`]). docs/ARCHITECTURE.md §6.1.
 
 pub mod compare;
 pub mod open_loop;

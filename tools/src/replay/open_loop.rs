@@ -10,7 +10,7 @@
 
 use encircle_agents::agent::{Controller, StateView};
 use encircle_record::{SetpointMsg, StateMsg};
-use encircle_runtime::msg::{setpoint_flags, TargetState, UavState, NO_SETPOINT};
+use encircle_runtime::msg::{setpoint_flags, Setpoint, TargetState, UavState, NO_SETPOINT};
 use encircle_runtime::scenario::{ControllerKind, Scenario, TargetMotion};
 
 use super::compare::{same, Channel, Divergence, Tolerance, Trace, Value, SETPOINT_FIELDS};
@@ -107,48 +107,66 @@ fn refeed_uav(
             },
             uavs: &entries,
         };
-        let sp = if skip {
-            Some(controller.skip(&view, 0, rec.flags))
-        } else if rec.flags & setpoint_flags::WAITING != 0 {
-            controller.wait(&view, 0)
-        } else {
-            controller.step(&view, 0).map(|mut sp| {
-                // A delayed state: the agent answered a newer sample with this one.
-                sp.reply_tick = rec.reply_tick;
-                sp.flags |= rec.flags & setpoint_flags::DELAYED_STATE;
-                sp
-            })
-        };
         count.compared += 1;
-        let Some(sp) = sp else {
+        let Some(sp) = step_as_recorded(&mut controller, rec, &view) else {
             return Ok(Some(divergence(rec, uav, "present", "present", "absent")));
         };
         let new = SetpointMsg::of(&sp, tick * tick_ns, None, None);
-        if new.seq != rec.seq || new.tick != rec.tick {
-            // The agent sent setpoints the record does not hold.
-            let (a, b) = (
-                format!("{}/{}", rec.tick, rec.seq),
-                format!("{}/{}", new.tick, new.seq),
-            );
-            return Ok(Some(divergence(rec, uav, "tick/seq", &a, &b)));
-        }
-        for (name, get) in SETPOINT_FIELDS {
-            let (a, b) = (get(rec), get(&new));
-            if !same(&a, &b, tol) {
-                return Ok(Some(Divergence {
-                    tick: rec.tick,
-                    t: rec.t,
-                    uav,
-                    channel: Channel::Setpoint,
-                    seq: Some(rec.seq),
-                    field: name,
-                    recorded: a,
-                    replayed: b,
-                }));
-            }
+        if let Some(d) = compare_one(rec, &new, uav, tol) {
+            return Ok(Some(d));
         }
     }
     Ok(None)
+}
+
+/// What the agent's task asked of the controller for the recorded setpoint `rec`: a skip, the
+/// wait's idle command, or a step (on a delayed state, answering a newer sample).
+fn step_as_recorded(
+    c: &mut Controller,
+    rec: &SetpointMsg,
+    view: &StateView<'_>,
+) -> Option<Setpoint> {
+    if rec.kind == "skip" {
+        Some(c.skip(view, 0, rec.flags))
+    } else if rec.flags & setpoint_flags::WAITING != 0 {
+        c.wait(view, 0)
+    } else {
+        c.step(view, 0).map(|mut sp| {
+            sp.reply_tick = rec.reply_tick;
+            sp.flags |= rec.flags & setpoint_flags::DELAYED_STATE;
+            sp
+        })
+    }
+}
+
+/// The first field on which the recomputed setpoint `new` differs from the recorded `rec`.
+fn compare_one(
+    rec: &SetpointMsg,
+    new: &SetpointMsg,
+    uav: usize,
+    tol: Tolerance,
+) -> Option<Divergence> {
+    if new.seq != rec.seq || new.tick != rec.tick {
+        // The agent sent setpoints the record does not hold.
+        let (a, b) = (
+            format!("{}/{}", rec.tick, rec.seq),
+            format!("{}/{}", new.tick, new.seq),
+        );
+        return Some(divergence(rec, uav, "tick/seq", &a, &b));
+    }
+    SETPOINT_FIELDS.iter().find_map(|(name, get)| {
+        let (a, b) = (get(rec), get(new));
+        (!same(&a, &b, tol)).then(|| Divergence {
+            tick: rec.tick,
+            t: rec.t,
+            uav,
+            channel: Channel::Setpoint,
+            seq: Some(rec.seq),
+            field: name,
+            recorded: a,
+            replayed: b,
+        })
+    })
 }
 
 fn divergence(rec: &SetpointMsg, uav: usize, field: &'static str, a: &str, b: &str) -> Divergence {

@@ -156,7 +156,7 @@ fn compare_one(
     }
     SETPOINT_FIELDS.iter().find_map(|(name, get)| {
         let (a, b) = (get(rec), get(new));
-        (!same(&a, &b, tol)).then(|| Divergence {
+        (!same(&a, &b, tol)).then_some(Divergence {
             tick: rec.tick,
             t: rec.t,
             uav,

@@ -926,9 +926,10 @@ impl Scaling {
     }
 }
 
-/// The QP's exact optimum in closed form when no constraint binds, as in a settled encirclement
-/// (docs/ARCHITECTURE.md §4.3, "Fast path"). Built once in [`Lmpc::new`]; a release only
-/// multiplies and checks, in buffers allocated here.
+/// The QP's exact optimum in closed form when no constraint binds, as in a settled encirclement,
+/// or when a few rows bind with every slack at 0 (docs/ARCHITECTURE.md §4.3, "Fast path"). Built
+/// once in [`Lmpc::new`]; a release only multiplies, solves a system of at most [`MAX_ACTIVE`]
+/// unknowns and checks, in buffers allocated here.
 ///
 /// The candidate, in clarabel's scaled variables x' = [x'_u, σ]: x'_u = −P_uu⁻¹ q_u for the 2M
 /// inputs, σ = 0 for the separation slacks. It is accepted only if it satisfies the KKT
@@ -941,6 +942,11 @@ impl Scaling {
 ///   slot's separation rows (y = 0 there) and its bound row −σ_k ≤ 0, active at σ_k = 0.
 ///   Stationarity q_k − y_k = 0 fixes the bound's multiplier y_k = q_k, which must be ≥ 0;
 ///   complementarity y_k · 0 = 0 holds.
+///
+/// When that candidate violates rows, a primal active-set search holds up to [`MAX_ACTIVE`] of
+/// them as equalities with multipliers y ≥ 0 (x'_u = −P_uu⁻¹ (q_u + A_Wᵀ y)), and the same test,
+/// with A_Wᵀ y in stationarity and the active separation rows' pull on each slack's bound
+/// multiplier, decides ([`FastPath::optimal`]).
 ///
 /// The QP is convex, so a KKT point is its optimum, unique in the inputs because P_uu is positive
 /// definite. The tolerances are clarabel's own stopping test (`tol_feas` on residuals relative
@@ -957,6 +963,26 @@ struct FastPath {
     resid: Vec<f64>,
     /// clarabel's `tol_feas`.
     tol: f64,
+    /// The rows held active, with their multipliers (see [`Active`]).
+    active: Active,
+}
+
+/// Most rows the fast path holds active at once; a release that needs more goes to clarabel.
+const MAX_ACTIVE: usize = 4;
+/// Passes of the active-set search: each adds the rows the last candidate violates, or drops
+/// the row whose multiplier came out negative.
+const ACTIVE_PASSES: usize = 6;
+
+/// The rows of A held active (as equalities, σ = 0) by the fast path, and their multipliers:
+/// room for [`MAX_ACTIVE`], allocated once.
+struct Active {
+    /// Row indices of A.
+    rows: Vec<usize>,
+    /// Per active row: its input entries a_i (dense, 2M), and P_uu⁻¹ a_i.
+    a: Vec<Vec<f64>>,
+    ga: Vec<Vec<f64>>,
+    /// The multipliers y_i ≥ 0.
+    y: [f64; MAX_ACTIVE],
 }
 
 impl FastPath {
@@ -982,44 +1008,218 @@ impl FastPath {
             x: vec![0.0; p.n],
             resid: vec![0.0; rows],
             tol,
+            active: Active {
+                rows: Vec::with_capacity(MAX_ACTIVE),
+                a: vec![vec![0.0; inputs]; MAX_ACTIVE],
+                ga: vec![vec![0.0; inputs]; MAX_ACTIVE],
+                y: [0.0; MAX_ACTIVE],
+            },
         })
     }
 
-    /// Evaluates the candidate for `q` and checks it against `b` and `a`; true if it is the
-    /// QP's optimum (then it is in `self.x`). Any NaN fails a check.
+    /// Whether the last accepted candidate held any row active.
+    #[cfg(test)]
+    fn had_active_rows(&self) -> bool {
+        !self.active.rows.is_empty()
+    }
+
+    /// Finds the QP's optimum for `q`, `b` and `a` with every slack at 0 and at most
+    /// [`MAX_ACTIVE`] rows active, if there is one: true if found (then it is in `self.x`).
+    /// The search (the unconstrained minimiser, then a few passes of a primal active set) only
+    /// proposes; a candidate is accepted by the KKT test ([`Self::optimal`]) alone, so a wrong
+    /// guess costs a clarabel solve, never a wrong answer. Any NaN fails a check.
     fn solves(&mut self, q: &[f64], b: &[f64], a: &CscMatrix<f64>) -> bool {
+        self.active.rows.clear();
+        for _ in 0..ACTIVE_PASSES {
+            if !self.candidate(q, b, a) {
+                return false;
+            }
+            if let Some(k) = self.negative_multiplier() {
+                self.active.rows.remove(k);
+                continue;
+            }
+            self.residuals(b, a);
+            if self.optimal(q, b, a) {
+                return true;
+            }
+            if !self.activate_violated(b) {
+                return false;
+            }
+        }
+        false
+    }
+
+    /// x'_u = −P_uu⁻¹ (q_u + A_Wᵀ y), σ = 0, with the multipliers y that make the active rows W
+    /// hold as equalities: (A_W P_uu⁻¹ A_Wᵀ) y = A_W x⁰ − b_W, x⁰ = −P_uu⁻¹ q_u. False if that
+    /// small system is singular (dependent active rows, or a row without inputs).
+    fn candidate(&mut self, q: &[f64], b: &[f64], a: &CscMatrix<f64>) -> bool {
         let inputs = self.gain.nrows();
         for i in 0..inputs {
             self.x[i] = (0..inputs).map(|j| self.gain[(i, j)] * q[j]).sum();
         }
         self.x[inputs..].fill(0.0);
-        // The slacks' multipliers y_k = q_k must be ≥ 0 (dual feasibility).
-        q[inputs..].iter().all(|&y| y >= 0.0) && self.stationary(q) && self.feasible(b, a)
+        let w = self.active.rows.len();
+        if w == 0 {
+            return true;
+        }
+        for k in 0..w {
+            self.fill_row(k, a);
+        }
+        let (act, x) = (&mut self.active, &mut self.x);
+        let mut s = [[0.0; MAX_ACTIVE]; MAX_ACTIVE];
+        let mut rhs = [0.0; MAX_ACTIVE];
+        for k in 0..w {
+            for l in 0..w {
+                s[k][l] = dot(&act.a[k], &act.ga[l]);
+            }
+            rhs[k] = dot(&act.a[k], &x[..inputs]) - b[act.rows[k]];
+        }
+        let Some(y) = solve_small(&mut s, &mut rhs, w) else {
+            return false;
+        };
+        act.y = y;
+        for k in 0..w {
+            for (xi, g) in x[..inputs].iter_mut().zip(&act.ga[k]) {
+                *xi -= act.y[k] * g;
+            }
+        }
+        true
     }
 
-    /// |P_uu x'_u + q_u| within clarabel's dual residual test, restricted to the input rows
-    /// (stricter: clarabel's scale includes the slacks' large q_k and multipliers, which do not
-    /// enter these rows; the multipliers of every row with an input entry are 0).
+    /// The input entries a_k of active row k, dense, and P_uu⁻¹ a_k.
+    fn fill_row(&mut self, k: usize, a: &CscMatrix<f64>) {
+        let row = self.active.rows[k];
+        let inputs = self.gain.nrows();
+        for j in 0..inputs {
+            let (lo, hi) = (a.colptr[j], a.colptr[j + 1]);
+            // Rows ascend within a column.
+            self.active.a[k][j] = match a.rowval[lo..hi].binary_search(&row) {
+                Ok(i) => a.nzval[lo + i],
+                Err(_) => 0.0,
+            };
+        }
+        for i in 0..inputs {
+            let g: f64 = (0..inputs)
+                .map(|j| self.gain[(i, j)] * self.active.a[k][j])
+                .sum();
+            self.active.ga[k][i] = -g;
+        }
+    }
+
+    /// The active row whose multiplier is the most negative, if any (it is to be released).
+    fn negative_multiplier(&self) -> Option<usize> {
+        let w = self.active.rows.len();
+        (0..w)
+            .filter(|&k| self.active.y[k] < 0.0)
+            .min_by(|&k, &l| self.active.y[k].total_cmp(&self.active.y[l]))
+    }
+
+    /// Holds the most violated row active; false if none is violated, it is held already, or
+    /// [`MAX_ACTIVE`] are.
+    fn activate_violated(&mut self, b: &[f64]) -> bool {
+        let tol = self.primal_tol(b);
+        let worst = (0..self.resid.len())
+            .filter(|&i| self.resid[i] < -tol)
+            .min_by(|&i, &j| self.resid[i].total_cmp(&self.resid[j]));
+        let Some(row) = worst else {
+            return false;
+        };
+        if self.active.rows.len() == MAX_ACTIVE || self.active.rows.contains(&row) {
+            return false;
+        }
+        self.active.rows.push(row);
+        true
+    }
+
+    /// The KKT conditions of the whole QP at the candidate, with the active rows' multipliers
+    /// y ≥ 0 (the search leaves no negative one) and every other input row's at 0:
+    /// - primal feasibility: every row b − A x' ≥ 0 (the active ones hold with equality);
+    /// - stationarity in the inputs: P_uu x'_u + q_u + A_Wᵀ y = 0, checked against rounding;
+    /// - the slacks, at σ = 0: stationarity in σ_k fixes the multiplier of its bound row
+    ///   −σ_k ≤ 0 at (q_k + Σ_W y_i A_{i,σ_k}) / |A_{bound,σ_k}|, which must be ≥ 0.
+    fn optimal(&self, q: &[f64], b: &[f64], a: &CscMatrix<f64>) -> bool {
+        let inputs = self.gain.nrows();
+        let tol = self.primal_tol(b);
+        let slacks_ok = (inputs..self.x.len()).all(|c| {
+            let (lo, hi) = (a.colptr[c], a.colptr[c + 1]);
+            let pulled: f64 = (lo..hi)
+                .filter_map(|idx| {
+                    let k = self.active.rows.iter().position(|&r| r == a.rowval[idx])?;
+                    Some(self.active.y[k] * a.nzval[idx])
+                })
+                .sum();
+            q[c] + pulled >= 0.0
+        });
+        slacks_ok && self.stationary(q) && self.resid.iter().all(|&s| s >= -tol)
+    }
+
+    /// |P_uu x'_u + q_u + A_Wᵀ y| within clarabel's dual residual test, restricted to the input
+    /// rows (stricter: clarabel's scale includes the slacks' large q_k, which do not enter them).
     fn stationary(&self, q: &[f64]) -> bool {
         let inputs = self.gain.nrows();
-        let tol = self.tol * (norm_inf(&q[..inputs]) + norm_inf(&self.x[..inputs])).max(1.0);
+        let w = self.active.rows.len();
+        let pull =
+            |i: usize| -> f64 { (0..w).map(|k| self.active.y[k] * self.active.a[k][i]).sum() };
+        let scale = (0..inputs).fold(0.0, |m: f64, i| m.max(pull(i).abs()));
+        let tol =
+            self.tol * (norm_inf(&q[..inputs]) + norm_inf(&self.x[..inputs]) + scale).max(1.0);
         (0..inputs).all(|i| {
             let grad: f64 = (0..inputs).map(|j| self.p_uu[(i, j)] * self.x[j]).sum();
-            (grad + q[i]).abs() <= tol
+            (grad + q[i] + pull(i)).abs() <= tol
         })
     }
 
-    /// Every row b − A x' ≥ 0, within clarabel's primal residual test.
-    fn feasible(&mut self, b: &[f64], a: &CscMatrix<f64>) -> bool {
+    /// b − A x' for every row.
+    fn residuals(&mut self, b: &[f64], a: &CscMatrix<f64>) {
         self.resid.copy_from_slice(b);
         for (col, &x) in self.x.iter().enumerate() {
             for idx in a.colptr[col]..a.colptr[col + 1] {
                 self.resid[a.rowval[idx]] -= a.nzval[idx] * x;
             }
         }
-        let tol = self.tol * (norm_inf(b) + norm_inf(&self.x)).max(1.0);
-        self.resid.iter().all(|&s| s >= -tol)
     }
+
+    /// clarabel's primal residual test: relative to the data and the candidate.
+    fn primal_tol(&self, b: &[f64]) -> f64 {
+        self.tol * (norm_inf(b) + norm_inf(&self.x)).max(1.0)
+    }
+}
+
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    a.iter().zip(b).map(|(x, y)| x * y).sum()
+}
+
+/// Solves the w × w system s y = rhs (w ≤ [`MAX_ACTIVE`]) by Gaussian elimination with partial
+/// pivoting, in place; `None` if it is singular to rounding.
+fn solve_small(
+    s: &mut [[f64; MAX_ACTIVE]; MAX_ACTIVE],
+    rhs: &mut [f64; MAX_ACTIVE],
+    w: usize,
+) -> Option<[f64; MAX_ACTIVE]> {
+    let scale = (0..w)
+        .flat_map(|i| (0..w).map(move |j| (i, j)))
+        .fold(0.0, |m: f64, (i, j)| m.max(s[i][j].abs()));
+    for c in 0..w {
+        let p = (c..w).max_by(|&i, &j| s[i][c].abs().total_cmp(&s[j][c].abs()))?;
+        if !(s[p][c].abs() > 1e-12 * scale) {
+            return None;
+        }
+        s.swap(c, p);
+        rhs.swap(c, p);
+        for r in c + 1..w {
+            let f = s[r][c] / s[c][c];
+            for k in c..w {
+                s[r][k] -= f * s[c][k];
+            }
+            rhs[r] -= f * rhs[c];
+        }
+    }
+    let mut y = [0.0; MAX_ACTIVE];
+    for c in (0..w).rev() {
+        let tail: f64 = (c + 1..w).map(|k| s[c][k] * y[k]).sum();
+        y[c] = (rhs[c] - tail) / s[c][c];
+    }
+    y[..w].iter().all(|v| v.is_finite()).then_some(y)
 }
 
 /// The largest |x| (NaN if any entry is NaN, which then fails every check it bounds).
@@ -1540,8 +1740,9 @@ mod tests {
         lmpc: Lmpc,
         fresh: Lmpc,
         releases: usize,
-        /// Releases the fast path took.
+        /// Releases the fast path took, and of them those with rows held active.
         taken: usize,
+        active: usize,
         /// Releases sent to clarabel whose unconstrained optimum clarabel moved by > 1e-3: a
         /// bound was active, and the fast path rightly refused.
         bound: usize,
@@ -1561,6 +1762,7 @@ mod tests {
                 fresh: Lmpc::new(params).expect("valid"),
                 releases: 0,
                 taken: 0,
+                active: 0,
                 bound: 0,
                 worst_fast: 0.0,
                 worst_clarabel: 0.0,
@@ -1599,6 +1801,8 @@ mod tests {
                 );
                 self.worst_cost = self.worst_cost.max(excess);
                 self.taken += 1;
+                let fast = self.lmpc.fast.as_ref().expect("available");
+                self.active += usize::from(fast.had_active_rows());
                 self.worst_fast = self.worst_fast.max(dz);
             } else {
                 assert!(a.iterations > 0 || !a.status.is_usable(), "{a:?}");
@@ -1618,12 +1822,13 @@ mod tests {
 
         fn report(&self, what: &str) {
             eprintln!(
-                "{what}: fast path {} of {} releases ({:.1} %), largest |Δz| from fresh clarabel \
-                 {:.1e} (fast path; clarabel's cost higher by up to {:.1e} relative), {:.1e} \
-                 (clarabel in place); {} refused with a bound active",
+                "{what}: fast path {} of {} releases ({:.1} %; {} with rows active), largest |Δz| \
+                 from fresh clarabel {:.1e} (fast path; clarabel's cost higher by up to {:.1e} \
+                 relative), {:.1e} (clarabel in place); {} refused with a bound active",
                 self.taken,
                 self.releases,
                 100.0 * self.taken as f64 / self.releases.max(1) as f64,
+                self.active,
                 self.worst_fast,
                 self.worst_cost,
                 self.worst_clarabel,
@@ -1690,7 +1895,7 @@ mod tests {
     }
 
     #[test]
-    fn the_fast_path_equals_clarabel_and_refuses_active_bounds() {
+    fn the_fast_path_equals_clarabel_with_rows_active_or_not() {
         let paper = crate::agent::lmpc_params(&Scenario::default());
         assert!(paper.d_min > 0.0, "the paper case has separation rows");
         // As the agents fly the paper case (no UAV is ever near: the solver without rows), and
@@ -1737,16 +1942,20 @@ mod tests {
             assert!(c.worst_fast < FAST_TOL, "{}", c.worst_fast);
             assert!(c.worst_clarabel < 1e-6, "{}", c.worst_clarabel);
         }
+        // Both paths are exercised: the unconstrained map, rows held active (bounds and
+        // separation rows), and clarabel where the active set needs a slack or more rows.
         assert!(
-            random.taken > 100 && random.bound > 100,
-            "{} {}",
+            random.taken > 100 && random.active > 300 && random.bound > 100,
+            "{} {} {}",
             random.taken,
+            random.active,
             random.bound
         );
         assert!(
-            pairs.taken > 20 && pairs.bound > 100,
-            "{} {}",
+            pairs.taken > 20 && pairs.active > 100 && pairs.bound > 100,
+            "{} {} {}",
             pairs.taken,
+            pairs.active,
             pairs.bound
         );
     }

@@ -324,9 +324,10 @@ pub mod setpoint_flags {
     /// The tactic is not running ([`super::run_flags::WAITING`]): the command is the hover
     /// where the vehicle was when the wait began. Not a fault and not a release.
     pub const WAITING: u32 = 1 << 4;
-    /// The MPC solution of `mpc_tick` came from the LMPC's closed-form unconstrained map,
-    /// verified against every constraint and the KKT conditions: it is the QP's exact optimum,
-    /// and clarabel was not called (`iterations` is 0).
+    /// The MPC solution of `mpc_tick` came from the LMPC's closed form (the unconstrained map,
+    /// or with a few rows held active and every slack at 0), verified against every constraint
+    /// and the KKT conditions: it is the QP's exact optimum, and clarabel was not called
+    /// (`iterations` is 0).
     pub const FAST_PATH: u32 = 1 << 5;
 }
 

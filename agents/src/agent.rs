@@ -963,11 +963,12 @@ mod tests {
         );
         let inner = step(&mut c, &on_orbit(&s, 1));
         assert!(!inner.is_mpc() && fast(&inner), "{inner:?}");
-        // 1.5 m outside the orbit at rest: v1 saturates, clarabel solves.
+        // 1.5 m outside the orbit at rest: v1 saturates, and the closed form holds its bound
+        // rows active (still clarabel-free, still the exact optimum: lmpc.rs tests that).
         let mut st = on_orbit(&s, 10);
         (st.uavs[0].x, st.uavs[0].y, st.uavs[0].vx, st.uavs[0].vy) = (3.0, 0.0, 0.0, 0.0);
         let sp = step(&mut c, &st);
-        assert!(sp.is_mpc() && !fast(&sp) && sp.iterations > 0, "{sp:?}");
+        assert!(sp.is_mpc() && fast(&sp) && sp.iterations == 0, "{sp:?}");
         assert_eq!(sp.solve_status(), Ok(SolveStatus::Solved));
         // Inside r_safe: infeasible, clarabel said so, the fallback flies.
         let mut st = on_orbit(&s, 20);

@@ -968,10 +968,10 @@ struct FastPath {
 }
 
 /// Most rows the fast path holds active at once; a release that needs more goes to clarabel.
-const MAX_ACTIVE: usize = 4;
+const MAX_ACTIVE: usize = 10;
 /// Passes of the active-set search: each adds the rows the last candidate violates, or drops
 /// the row whose multiplier came out negative.
-const ACTIVE_PASSES: usize = 6;
+const ACTIVE_PASSES: usize = 14;
 
 /// The rows of A held active (as equalities, σ = 0) by the fast path, and their multipliers:
 /// room for [`MAX_ACTIVE`], allocated once.
@@ -1942,14 +1942,13 @@ mod tests {
             assert!(c.worst_fast < FAST_TOL, "{}", c.worst_fast);
             assert!(c.worst_clarabel < 1e-6, "{}", c.worst_clarabel);
         }
-        // Both paths are exercised: the unconstrained map, rows held active (bounds and
-        // separation rows), and clarabel where the active set needs a slack or more rows.
+        // Every path is exercised: the unconstrained map, rows held active (bounds and
+        // separation rows), and clarabel where the optimum needs a slack > 0.
         assert!(
-            random.taken > 100 && random.active > 300 && random.bound > 100,
-            "{} {} {}",
+            random.taken > 100 && random.active > 300,
+            "{} {}",
             random.taken,
-            random.active,
-            random.bound
+            random.active
         );
         assert!(
             pairs.taken > 20 && pairs.active > 100 && pairs.bound > 100,

@@ -54,6 +54,9 @@ pub enum PlantEvent {
     Crashed {
         pid: u32,
     },
+    /// It published and ended between two looks at the node list: never seen, but its END
+    /// ended children cleanly.
+    CameAndWent,
     /// Another process took over the state service (a restarted bench plant).
     Replaced {
         pid: u32,
@@ -73,14 +76,21 @@ impl PlantWatch {
     }
 
     /// The next state from what the node list says of the state's publisher at `now`, and how
-    /// many children of the run (agents, the recorder) have ended so far.
+    /// many children of the run (agents, the recorder) have ended so far, and of them how many
+    /// with success (which they do only on the plant's END).
     pub fn step(
         &self,
         publisher: Option<&Peer>,
         ended: usize,
+        ended_clean: usize,
         now: Instant,
     ) -> (Self, Option<PlantEvent>) {
         match (self, publisher) {
+            // A plant that came and ended between two looks at the node list (a short lockstep
+            // run): its END reached children, which then ended cleanly.
+            (Self::Awaited { .. }, None) if ended_clean > 0 => {
+                (Self::Gone { crashed: false }, Some(PlantEvent::CameAndWent))
+            }
             (Self::Awaited { .. }, Some(p)) if p.alive => {
                 let event = PlantEvent::Connected {
                     pid: p.pid,
@@ -166,6 +176,9 @@ impl PlantEvent {
                 format!("encircle: external plant connected: node {name:?}, pid {pid}")
             }
             Self::Ended { pid } => format!("encircle: the external plant (pid {pid}) ended"),
+            Self::CameAndWent => "encircle: external plant connected and ended between two looks \
+                 at the node list (its END sample ended the run's processes)"
+                .into(),
             Self::Crashed { pid } => format!(
                 "error: the external plant (pid {pid}) died without ending the run; ending \
                  every process of it (SHUTDOWN)"
@@ -202,26 +215,40 @@ mod tests {
     fn a_plant_that_connects_and_ends_by_itself_ends_the_run_cleanly() {
         let t0 = Instant::now();
         let w = PlantWatch::new(t0, secs(10.0));
-        let (w, e) = w.step(None, 0, t0 + secs(1.0));
+        let (w, e) = w.step(None, 0, 0, t0 + secs(1.0));
         assert_eq!(e, None);
-        let (w, e) = w.step(Some(&peer(7, true)), 0, t0 + secs(2.0));
+        let (w, e) = w.step(Some(&peer(7, true)), 0, 0, t0 + secs(2.0));
         assert!(matches!(e, Some(PlantEvent::Connected { pid: 7, .. })));
-        let (w, e) = w.step(Some(&peer(7, true)), 0, t0 + secs(60.0));
+        let (w, e) = w.step(Some(&peer(7, true)), 0, 0, t0 + secs(60.0));
         assert_eq!(e, None, "a live plant past the start-up timeout is fine");
         // Its publisher goes first; the agents end on its END sample a moment later.
-        let (w, e) = w.step(None, 0, t0 + secs(61.0));
+        let (w, e) = w.step(None, 0, 0, t0 + secs(61.0));
         assert_eq!(e, None);
         assert!(!w.is_over());
-        let (w, e) = w.step(None, 1, t0 + secs(61.1));
+        let (w, e) = w.step(None, 1, 1, t0 + secs(61.1));
         assert_eq!(e, Some(PlantEvent::Ended { pid: 7 }));
         assert!(w.is_over() && !w.failed());
     }
 
     #[test]
+    fn a_plant_that_came_and_went_between_two_looks_ended_the_run_cleanly() {
+        let t0 = Instant::now();
+        let w = PlantWatch::new(t0, secs(10.0));
+        // A child that ended without success (a crash) is no evidence of a plant.
+        let (w, e) = w.step(None, 1, 0, t0 + secs(0.1));
+        assert_eq!(e, None);
+        assert!(!w.is_over());
+        let (w, e) = w.step(None, 3, 2, t0 + secs(0.2));
+        assert_eq!(e, Some(PlantEvent::CameAndWent));
+        assert!(w.is_over() && !w.failed());
+        assert!(e.unwrap().line("s").contains("external plant connected"));
+    }
+
+    #[test]
     fn a_plant_that_dies_holding_the_publisher_fails_the_run() {
         let t0 = Instant::now();
-        let (w, _) = PlantWatch::new(t0, secs(10.0)).step(Some(&peer(7, true)), 0, t0);
-        let (w, e) = w.step(Some(&peer(7, false)), 0, t0 + secs(3.0));
+        let (w, _) = PlantWatch::new(t0, secs(10.0)).step(Some(&peer(7, true)), 0, 0, t0);
+        let (w, e) = w.step(Some(&peer(7, false)), 0, 0, t0 + secs(3.0));
         assert_eq!(e, Some(PlantEvent::Crashed { pid: 7 }));
         assert!(w.is_over() && w.failed());
     }
@@ -230,12 +257,12 @@ mod tests {
     fn a_publisher_that_vanishes_without_its_end_reaching_anyone_is_a_crash() {
         let t0 = Instant::now();
         // One agent had crashed before: it does not count as hearing the END.
-        let (w, _) = PlantWatch::new(t0, secs(10.0)).step(Some(&peer(7, true)), 1, t0);
-        let (w, e) = w.step(None, 1, t0 + secs(1.0));
+        let (w, _) = PlantWatch::new(t0, secs(10.0)).step(Some(&peer(7, true)), 1, 1, t0);
+        let (w, e) = w.step(None, 1, 1, t0 + secs(1.0));
         assert_eq!(e, None);
-        let (w, e) = w.step(None, 1, t0 + secs(1.0) + END_GRACE / 2);
+        let (w, e) = w.step(None, 1, 1, t0 + secs(1.0) + END_GRACE / 2);
         assert_eq!(e, None);
-        let (w, e) = w.step(None, 1, t0 + secs(1.1) + END_GRACE);
+        let (w, e) = w.step(None, 1, 1, t0 + secs(1.1) + END_GRACE);
         assert_eq!(e, Some(PlantEvent::Crashed { pid: 7 }));
         assert!(w.failed());
     }
@@ -244,12 +271,12 @@ mod tests {
     fn no_plant_within_the_timeout_fails_the_run_and_says_so() {
         let t0 = Instant::now();
         let w = PlantWatch::new(t0, secs(10.0));
-        let (w, e) = w.step(None, 0, t0 + secs(9.9));
+        let (w, e) = w.step(None, 0, 0, t0 + secs(9.9));
         assert_eq!(e, None);
         // A dead publisher left by an earlier bench does not count as a plant.
-        let (w, e) = w.step(Some(&peer(3, false)), 0, t0 + secs(9.95));
+        let (w, e) = w.step(Some(&peer(3, false)), 0, 0, t0 + secs(9.95));
         assert_eq!(e, None);
-        let (w, e) = w.step(None, 0, t0 + secs(10.1));
+        let (w, e) = w.step(None, 0, 0, t0 + secs(10.1));
         assert!(w.failed());
         let line = e.unwrap().line("encircle/r/state");
         assert!(
@@ -261,8 +288,8 @@ mod tests {
     #[test]
     fn a_new_plant_that_takes_over_is_followed() {
         let t0 = Instant::now();
-        let (w, _) = PlantWatch::new(t0, secs(10.0)).step(Some(&peer(7, true)), 0, t0);
-        let (w, e) = w.step(Some(&peer(8, true)), 0, t0 + secs(1.0));
+        let (w, _) = PlantWatch::new(t0, secs(10.0)).step(Some(&peer(7, true)), 0, 0, t0);
+        let (w, e) = w.step(Some(&peer(8, true)), 0, 0, t0 + secs(1.0));
         assert!(matches!(e, Some(PlantEvent::Replaced { pid: 8, .. })));
         assert_eq!(
             w,

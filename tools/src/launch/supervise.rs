@@ -245,7 +245,11 @@ impl Supervision<'_> {
             }
         };
         let ended = run.procs.iter().filter(|p| !p.running()).count();
-        let (next, event) = watch.step(publisher.as_ref(), ended, now);
+        let clean = run
+            .procs
+            .iter()
+            .filter(|p| p.status.is_some_and(|s| s.success()));
+        let (next, event) = watch.step(publisher.as_ref(), ended, clean.count(), now);
         if let Some(event) = &event {
             let service = format!("{}state", self.domain.service_prefix());
             eprintln!("{}", event.line(&service));

@@ -39,8 +39,11 @@ fn a_launcher_sigkilled_at_n_1000_leaves_nothing_once_another_run_starts() {
     let up = wait_for_processes(&first.id, 6);
     assert!(up.len() >= 6, "the run did not come up: {up:?}");
     kill_launcher(&first);
+    // Its services (state, one setpoint service per agent host, the events, fault, lifecycle),
+    // their data segments and the dead nodes' ports: 13 files with four hosts (thousands when
+    // every UAV had a setpoint service of its own).
     let leaked = shm_files(&first.id);
-    assert!(leaked > 1000, "a killed run leaves its files: {leaked}");
+    assert!(leaked > 10, "a killed run leaves its files: {leaked}");
     assert!(RunDir::new(&first.id).exists());
 
     let next = start_run("hygnext", "lockstep", "0.5", &["--quiet"]);

@@ -9,6 +9,15 @@ use encircle_tests::{
     workspace, TestRun,
 };
 
+/// One test at a time: every process start sweeps the files of dead runs, and `clean` removes
+/// them, so one test's dead run is another's to sweep: run in parallel, a test could find the
+/// files it left gone before its own `clean`.
+static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn lock() -> std::sync::MutexGuard<'static, ()> {
+    ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner())
+}
+
 /// SIGKILLs the launcher of `run` and waits (at most 30 s) until its children have died with it.
 fn kill_launcher(run: &TestRun) {
     // SAFETY: kill(2) of our own child.
@@ -28,6 +37,7 @@ fn kill_launcher(run: &TestRun) {
 
 #[test]
 fn a_launcher_sigkilled_at_n_1000_leaves_nothing_once_another_run_starts() {
+    let _one = lock();
     let scenario = workspace().join("scenarios/scale-1000.toml");
     let first = start_run(
         "hyg1000",
@@ -55,6 +65,7 @@ fn a_launcher_sigkilled_at_n_1000_leaves_nothing_once_another_run_starts() {
 
 #[test]
 fn encircle_clean_refuses_a_live_run_and_leaves_its_files() {
+    let _one = lock();
     let live = start_run("hyglive", "realtime", "60", &["--quiet"]);
     wait_for_run(&live.id);
     let before = shm_files(&live.id);
@@ -87,6 +98,7 @@ fn encircle_clean_refuses_a_live_run_and_leaves_its_files() {
 
 #[test]
 fn a_dry_run_removes_nothing_and_clean_removes_a_dead_run() {
+    let _one = lock();
     let dead = start_run("hygdead", "realtime", "60", &["--quiet"]);
     wait_for_run(&dead.id);
     kill_launcher(&dead);

@@ -90,7 +90,8 @@ fn default_scenario_converges_in_lockstep() {
     assert!(summary.solve_time.count == 7200);
     assert!(summary.solve_time.p50_ns > 0);
 
-    // Settled, no bound binds: the LMPC's fast path solves most releases, clarabel the rest.
+    // The LMPC's fast path solves the releases in closed form, settled or with bounds active
+    // (all of them in this case); any it leaves goes through clarabel's iterations.
     let (msgs, _) = read_messages(&record);
     for i in 0..3 {
         let mpc: Vec<&SetpointMsg> = setpoints_of(&msgs, i).filter(|s| s.kind == "mpc").collect();
@@ -109,6 +110,6 @@ fn default_scenario_converges_in_lockstep() {
         let mut clarabel = mpc
             .iter()
             .filter(|s| s.flags & setpoint_flags::FAST_PATH == 0);
-        assert!(clarabel.clone().count() > 0 && clarabel.all(|s| s.iterations > 0));
+        assert!(clarabel.all(|s| s.iterations > 0));
     }
 }

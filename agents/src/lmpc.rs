@@ -959,6 +959,8 @@ struct FastPath {
     gain: DMatrix<f64>,
     /// The candidate x' (n entries; the slacks stay 0).
     x: Vec<f64>,
+    /// The unconstrained minimiser x⁰_u = −P_uu⁻¹ q_u of the release, computed once per release.
+    x0: Vec<f64>,
     /// b − A x', one entry per row.
     resid: Vec<f64>,
     /// clarabel's `tol_feas`.
@@ -1006,6 +1008,7 @@ impl FastPath {
             p_uu,
             gain,
             x: vec![0.0; p.n],
+            x0: vec![0.0; inputs],
             resid: vec![0.0; rows],
             tol,
             active: Active {
@@ -1030,40 +1033,48 @@ impl FastPath {
     /// guess costs a clarabel solve, never a wrong answer. Any NaN fails a check.
     fn solves(&mut self, q: &[f64], b: &[f64], a: &CscMatrix<f64>) -> bool {
         self.active.rows.clear();
+        let inputs = self.gain.nrows();
+        for i in 0..inputs {
+            self.x0[i] = (0..inputs).map(|j| self.gain[(i, j)] * q[j]).sum();
+        }
         for _ in 0..ACTIVE_PASSES {
-            if !self.candidate(q, b, a) {
+            if !self.candidate(b) {
                 return false;
             }
             if let Some(k) = self.negative_multiplier() {
-                self.active.rows.remove(k);
+                self.release(k);
                 continue;
             }
             self.residuals(b, a);
             if self.optimal(q, b, a) {
                 return true;
             }
-            if !self.activate_violated(b) {
+            if !self.activate_violated(b, a) {
                 return false;
             }
         }
         false
     }
 
+    /// Releases active row k, keeping the rows' entries aligned with their indices.
+    fn release(&mut self, k: usize) {
+        let act = &mut self.active;
+        let w = act.rows.len();
+        act.rows.remove(k);
+        act.a[k..w].rotate_left(1);
+        act.ga[k..w].rotate_left(1);
+    }
+
     /// x'_u = −P_uu⁻¹ (q_u + A_Wᵀ y), σ = 0, with the multipliers y that make the active rows W
     /// hold as equalities: (A_W P_uu⁻¹ A_Wᵀ) y = A_W x⁰ − b_W, x⁰ = −P_uu⁻¹ q_u. False if that
     /// small system is singular (dependent active rows, or a row without inputs).
-    fn candidate(&mut self, q: &[f64], b: &[f64], a: &CscMatrix<f64>) -> bool {
+    fn candidate(&mut self, b: &[f64]) -> bool {
         let inputs = self.gain.nrows();
-        for i in 0..inputs {
-            self.x[i] = (0..inputs).map(|j| self.gain[(i, j)] * q[j]).sum();
-        }
+        self.x[..inputs].copy_from_slice(&self.x0);
         self.x[inputs..].fill(0.0);
         let w = self.active.rows.len();
         if w == 0 {
             return true;
-        }
-        for k in 0..w {
-            self.fill_row(k, a);
         }
         let (act, x) = (&mut self.active, &mut self.x);
         let mut s = [[0.0; MAX_ACTIVE]; MAX_ACTIVE];
@@ -1114,9 +1125,9 @@ impl FastPath {
             .min_by(|&k, &l| self.active.y[k].total_cmp(&self.active.y[l]))
     }
 
-    /// Holds the most violated row active; false if none is violated, it is held already, or
-    /// [`MAX_ACTIVE`] are.
-    fn activate_violated(&mut self, b: &[f64]) -> bool {
+    /// Holds the most violated row active (its entries read once, here); false if none is
+    /// violated, it is held already, or [`MAX_ACTIVE`] are.
+    fn activate_violated(&mut self, b: &[f64], a: &CscMatrix<f64>) -> bool {
         let tol = self.primal_tol(b);
         let worst = (0..self.resid.len())
             .filter(|&i| self.resid[i] < -tol)
@@ -1128,6 +1139,7 @@ impl FastPath {
             return false;
         }
         self.active.rows.push(row);
+        self.fill_row(self.active.rows.len() - 1, a);
         true
     }
 

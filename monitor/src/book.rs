@@ -60,6 +60,8 @@ pub struct Book {
     /// Setpoints the agents sent that never reached the recorder: gaps in their sequence
     /// numbers (a restarted agent counts from 0 again, which is not a gap).
     lost_setpoints: u64,
+    /// The first gap: its UAV and the tick of the setpoint received after it.
+    first_lost: Option<(usize, u64)>,
     fallbacks: u64,
     failsafe_ticks: u64,
     /// Wall time of the first and of the newest state sample, ns.
@@ -123,6 +125,7 @@ impl Book {
             owed: vec![0; n],
             last_seq: vec![None; n],
             lost_setpoints: 0,
+            first_lost: None,
             fallbacks: 0,
             failsafe_ticks: 0,
             first_wall: None,
@@ -228,7 +231,7 @@ impl Book {
         }
         // Accepted: one of the service's UAVs, and so of the run's.
         let uav = sp.uav as usize;
-        self.count_gap(uav, sp.seq);
+        self.count_gap(uav, sp.seq, sp.tick);
         if !sp.is_skip() {
             if let Some(seen) = self.taken.get_mut(uav) {
                 *seen = (*seen).max(sp.tick + 1);
@@ -362,10 +365,14 @@ impl Book {
     }
 
     /// Counts the setpoints of UAV `uav` sent between its previous one and sequence number `seq`.
-    fn count_gap(&mut self, uav: usize, seq: u64) {
+    fn count_gap(&mut self, uav: usize, seq: u64, tick: u64) {
         if let Some(last) = self.last_seq.get_mut(uav) {
             if let Some(l) = *last {
-                self.lost_setpoints += seq.saturating_sub(l + 1);
+                let lost = seq.saturating_sub(l + 1);
+                self.lost_setpoints += lost;
+                if lost > 0 && self.first_lost.is_none() {
+                    self.first_lost = Some((uav, tick));
+                }
             }
             *last = Some(seq);
         }
@@ -408,8 +415,14 @@ impl Book {
         let mut violations = timing.violations(&self.contract, self.tick_s);
         let lost_setpoints = self.lost_setpoints();
         if lost_setpoints > 0 {
+            let first = match self.first_lost {
+                Some((uav, tick)) => {
+                    format!("; the first, of UAV {uav}, before its setpoint of tick {tick}")
+                }
+                None => String::new(),
+            };
             violations.push(format!(
-                "monitor: {lost_setpoints} setpoints the agents sent were never received: the record lacks them"
+                "monitor: {lost_setpoints} setpoints the agents sent were never received: the record lacks them{first}"
             ));
         }
         let ran_s = (self.metrics.started()).map_or(0.0, |t0| self.metrics.last_t - t0);
@@ -709,7 +722,8 @@ mod tests {
         assert_eq!(book.lost_setpoints(), 2);
         let v = book.finish().violations;
         assert!(
-            v.iter().any(|v| v.starts_with("monitor: 2 setpoints")),
+            v.iter().any(|v| v.starts_with("monitor: 2 setpoints")
+                && v.ends_with("the first, of UAV 0, before its setpoint of tick 0")),
             "{v:?}"
         );
     }

@@ -383,6 +383,10 @@ pub struct PlantTimingSummary {
     pub overruns: u64,
     /// Ticks the monitor did not see (it was too slow, or attached late).
     pub unseen_ticks: u64,
+    /// The first gaps of unseen ticks, `[first, last]` each (at most [`KEPT_MISSES`]): where
+    /// to look in the record.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub first_unseen: Vec<[u64; 2]>,
 }
 
 /// The timing section of a run's report.
@@ -441,6 +445,9 @@ pub struct DeadlineBook {
     /// Releases due in the unseen ticks, over all agents.
     pub unseen_mpc_releases: u64,
     pub unseen_inner_releases: u64,
+    /// The first gaps of unseen ticks, `[first, last]`, and how many gaps there were.
+    first_unseen: [[u64; 2]; KEPT_MISSES],
+    unseen_gaps: usize,
     last_tick: Option<u64>,
     /// The plant's publish time of the last sample.
     last_publish_ns: u64,
@@ -475,6 +482,8 @@ impl DeadlineBook {
             unseen_ticks: 0,
             unseen_mpc_releases: 0,
             unseen_inner_releases: 0,
+            first_unseen: [[0; 2]; KEPT_MISSES],
+            unseen_gaps: 0,
             last_tick: None,
             last_publish_ns: 0,
         }
@@ -531,6 +540,10 @@ impl DeadlineBook {
         let agents = self.agents.len() as u64;
         let control = control_ticks(first, last, self.ticks_per_control);
         self.unseen_ticks += last - first + 1;
+        if let Some(gap) = self.first_unseen.get_mut(self.unseen_gaps) {
+            *gap = [first, last];
+        }
+        self.unseen_gaps += 1;
         self.unseen_inner_releases += (last - first + 1) * agents;
         self.unseen_mpc_releases += control * agents;
     }
@@ -623,6 +636,7 @@ impl DeadlineBook {
                 lateness: self.lateness.summary(),
                 overruns: self.overruns,
                 unseen_ticks: self.unseen_ticks,
+                first_unseen: self.first_unseen[..self.unseen_gaps.min(KEPT_MISSES)].to_vec(),
             },
         }
     }
@@ -677,6 +691,13 @@ impl TimingSummary {
                 .collect::<Vec<_>>()
                 .join(", ")
         };
+        let gaps = |gaps: &[[u64; 2]]| {
+            let gap = |&[a, b]: &[u64; 2]| match a == b {
+                true => format!("tick {a} (t = {:.2} s)", a as f64 * tick_s),
+                false => format!("ticks {a}..={b} (t = {:.2} s)", a as f64 * tick_s),
+            };
+            gaps.iter().map(gap).collect::<Vec<_>>().join(", ")
+        };
         let plant_late = |l: &LoopSummary| match l.plant_late {
             0 => String::new(),
             n => format!(" ({n} more plant-late)"),
@@ -711,11 +732,13 @@ impl TimingSummary {
         if p.unseen_ticks > 0 {
             out.push(format!(
                 "monitor: {} of {} plant ticks were never seen, so {} MPC and {} inner-loop \
-                 releases due in them are undecided (the monitor fell behind or lost samples)",
+                 releases due in them are undecided (the monitor fell behind or lost samples); \
+                 first unseen: {}",
                 p.unseen_ticks,
                 p.ticks + p.unseen_ticks,
                 self.unseen_mpc_releases,
-                self.unseen_inner_releases
+                self.unseen_inner_releases,
+                gaps(&p.first_unseen)
             ));
         }
         let allowed = (contract.max_plant_overrun_rate * p.ticks as f64).floor() as u64;
@@ -953,6 +976,7 @@ mod tests {
             "release 0 is held by tick 2, within D"
         );
         assert_eq!(t.plant.unseen_ticks, 2);
+        assert_eq!(t.plant.first_unseen, vec![[3, 4]]);
         assert_eq!((t.unseen_inner_releases, t.unseen_mpc_releases), (2, 0));
     }
 
@@ -966,13 +990,15 @@ mod tests {
         book.on_state(&state(22, &none), |_| {});
         let t = book.summary();
         assert_eq!(t.plant.unseen_ticks, 14);
+        assert_eq!(t.plant.first_unseen, vec![[8, 21]]);
         assert_eq!(t.unseen_inner_releases, 28);
         assert_eq!(t.unseen_mpc_releases, 4);
         let v = t.violations(&Contract::default(), 0.01);
         let unseen = v.iter().find(|l| l.starts_with("monitor:"));
         assert!(
             unseen.is_some_and(|l| l.contains("14 of 16 plant ticks were never seen")
-                && l.contains("4 MPC and 28 inner-loop releases")),
+                && l.contains("4 MPC and 28 inner-loop releases")
+                && l.contains("first unseen: ticks 8..=21 (t = 0.08 s)")),
             "{v:?}"
         );
         assert_eq!(control_ticks(0, 0, 10), 1);

@@ -14,6 +14,7 @@ use encircle_runtime::scenario::{Mode, Scenario};
 use encircle_runtime::timing::{Contract, DeadlineBook, LatencyHistogram, Loop, TimingSummary};
 
 use crate::faults::Faults;
+use crate::misses::{self, MissLedger};
 use crate::reactions::{Hostile, Reactions};
 
 /// Ticks of state times kept for matching setpoints to their state.
@@ -76,6 +77,8 @@ pub struct Book {
     /// What no reader may take (docs/ARCHITECTURE.md §5.1), checked before anything else.
     hostile: Hostile,
     faults: Faults,
+    /// Each miss and why it happened (docs/ARCHITECTURE.md §3.8).
+    misses: MissLedger,
     /// No state sample for longer than `lost_after_ns`: `plant_lost` was reported.
     plant_lost: bool,
     /// Whether the last sample was flagged `WAITING` (the tactic not running).
@@ -137,6 +140,7 @@ impl Book {
             reactions: Reactions::new(n),
             hostile: Hostile::new(n, tick_ns),
             faults: Faults::new(&scenario.fault),
+            misses: MissLedger::new(n, scenario.tick_s(), scenario.ticks_per_control()),
             plant_lost: false,
             was_waiting: None,
             expect: Expectations::new(&scenario.expect),
@@ -167,11 +171,20 @@ impl Book {
         self.faults.due(s.t_ns);
         self.tactic(s);
         self.failsafe_ticks += s.active().iter().filter(|u| u.has(flags::FAILSAFE)).count() as u64;
-        let (expect, tick_s) = (&mut self.expect, self.tick_s);
+        if s.ideal_ns > 0 {
+            self.misses
+                .on_tick(s.tick, s.wake_ns.saturating_sub(s.ideal_ns));
+        }
+        let (expect, tick_s, tick_ns) = (&mut self.expect, self.tick_s, self.tick_ns);
+        let (ledger, faults) = (&mut self.misses, &self.faults);
         self.deadlines.on_state(s, |r| {
-            if r.loop_ == Loop::Mpc && !r.met {
+            if r.met {
+                return;
+            }
+            if r.loop_ == Loop::Mpc {
                 expect.on_mpc_miss(r.uav, r.tick as f64 * tick_s);
             }
+            ledger.on_miss(r, faults.timing_fault(r.uav, r.tick * tick_ns));
         });
         let formation = self.metrics.observe(s);
         self.expect.on_state(s, &formation);
@@ -245,6 +258,9 @@ impl Book {
         } else {
             tick * self.tick_ns
         };
+        let far = self.deadlines.agents.get(uav).is_some_and(|a| a.far);
+        self.misses
+            .on_answer(uav, misses::Answer::of(sp, recv_ns, far));
         let response_ns = self.deadlines.on_setpoint(sp, recv_ns);
         if sp.is_mpc() {
             self.solve_all.record(sp.solve_ns);
@@ -307,6 +323,17 @@ impl Book {
             self.expect.on_event(e);
         }
         self.faults.out.drain(..)
+    }
+
+    /// The misses explained since the last call, for the record.
+    pub fn take_misses(&mut self) -> std::vec::Drain<'_, encircle_record::MissMsg> {
+        self.misses.take()
+    }
+
+    /// The run is over: misses still waiting for an answer were never answered
+    /// ([`Book::take_misses`] then has them).
+    pub fn close_misses(&mut self) {
+        self.misses.finish();
     }
 
     /// The deadline book: per agent and loop, releases, responses and misses so far.
@@ -466,6 +493,10 @@ impl Book {
             violations,
             warnings,
             expectations,
+            miss_causes: {
+                self.misses.finish();
+                self.misses.counts()
+            },
         }
     }
 }

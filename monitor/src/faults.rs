@@ -6,7 +6,7 @@ use std::collections::BTreeMap;
 use encircle_record::metrics::{RecoveryBook, MAX_TRACKED_FAULTS};
 use encircle_record::{event, FaultEvent, FaultReport, UavRef, SUMMARY_REACTIONS};
 use encircle_runtime::msg::{
-    fault_source, FaultCommand, FaultKind, Lifecycle, LifecycleKind, ProcessEnd, PLANT,
+    fault_source, FaultCommand, FaultKind, Lifecycle, LifecycleKind, ProcessEnd, NO_UAV, PLANT,
 };
 use encircle_runtime::scenario::Fault;
 
@@ -45,6 +45,23 @@ pub(crate) struct Faults {
     pub(crate) out: Vec<(FaultEvent, u64)>,
     /// A `side_ready` was recorded (the far launcher repeats it).
     side_ready: bool,
+}
+
+/// Whether faults of `kind` can make an agent miss a deadline by themselves.
+fn delays_or_stops(kind: FaultKind) -> bool {
+    use FaultKind::*;
+    matches!(
+        kind,
+        AgentCrash
+            | AgentStall
+            | SetpointDrop
+            | StateDrop
+            | SetpointDelay
+            | StateDelay
+            | Garbage
+            | PlantCrash
+            | LinkCut
+    )
 }
 
 fn same_fault(a: &FaultCommand, b: &FaultCommand) -> bool {
@@ -222,6 +239,22 @@ impl Faults {
     }
 
     /// Every fault with its recovery.
+    /// The first fault known so far that delays or drops messages or stops an agent (not one
+    /// that moves a vehicle or its sensors) and acts on UAV `uav` at sim time `t_ns`: its window
+    /// is `[at, at + duration]`, or from `at` on for one without a duration (a crash).
+    pub(crate) fn timing_fault(&self, uav: usize, t_ns: u64) -> Option<FaultKind> {
+        self.entries.iter().find_map(|e| {
+            let kind = e.kind.filter(|k| delays_or_stops(*k))?;
+            let c = &e.cmd;
+            let on_uav = c.uav == NO_UAV || c.uav as usize == uav || c.uav == PLANT;
+            let end = match c.duration_ns {
+                0 => u64::MAX,
+                d => c.at_ns.saturating_add(d),
+            };
+            (on_uav && (c.at_ns..=end).contains(&t_ns)).then_some(kind)
+        })
+    }
+
     pub(crate) fn reports(&self) -> Vec<FaultReport> {
         let rec = self.recovery.results();
         self.entries

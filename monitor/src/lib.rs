@@ -21,6 +21,7 @@ mod args;
 mod book;
 mod faults;
 mod live;
+mod misses;
 mod reactions;
 mod view;
 mod watch;

@@ -67,6 +67,12 @@ impl Sink {
                 rec.fault(&e, log_ns)?;
             }
         }
+        let decided_ns = self.book.sim_ns();
+        for m in self.book.take_misses() {
+            if let Some(rec) = self.rec.as_mut() {
+                rec.miss(&m, decided_ns)?;
+            }
+        }
         Ok(())
     }
 
@@ -335,6 +341,8 @@ impl Sink {
             p.finish();
         }
         show(&mut out.view, &mut self.book, out.tick_s, monotonic_ns());
+        self.book.close_misses();
+        self.events()?;
         let last_ns = self.book.tick() * self.tick_ns;
         let summary = self.book.finish();
         if let Some(w) = self.watch {

@@ -26,8 +26,9 @@ mod timing_schema;
 mod writer;
 
 pub use msg::{
-    event, schema, FaultEvent, FaultReport, JitterMsg, PoseMsg, PosesMsg, RunInfo, SetpointMsg,
-    StateMsg, Summary, TargetMsg, TimingMsg, UavRef, POSES_SCHEMA, POSE_SCHEMA, SUMMARY_REACTIONS,
+    event, schema, FaultEvent, FaultReport, JitterMsg, MissCauseCount, MissMsg, PoseMsg, PosesMsg,
+    RunInfo, SetpointMsg, StateMsg, Summary, TargetMsg, TimingMsg, UavRef, POSES_SCHEMA,
+    POSE_SCHEMA, SUMMARY_REACTIONS,
 };
 pub use reader::{read_messages, read_summary, Message, Parser, ReadError, Record};
 pub use swarm::{HeldColumns, KindName, SwarmSetpointMsg, SwarmStateMsg};
@@ -54,6 +55,8 @@ pub fn timing_topic(lp: Loop, i: usize) -> String {
 }
 /// [`JitterMsg`], every plant tick of a realtime run.
 pub const JITTER_TOPIC: &str = "/plant/jitter";
+/// [`MissMsg`]: each deadline miss with its causal breakdown (docs/ARCHITECTURE.md §3.8).
+pub const MISS_TOPIC: &str = "/miss";
 /// [`TargetMsg`], every plant tick.
 pub const TARGET_TOPIC: &str = "/target";
 /// [`RunInfo`], the first message.

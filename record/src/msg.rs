@@ -292,6 +292,55 @@ pub struct JitterMsg {
     pub overrun: bool,
 }
 
+/// One `/miss` message: a deadline miss, why it happened, and the durations it is made of
+/// (docs/ARCHITECTURE.md §3.8). A duration the miss has no data for (no setpoint ever came;
+/// a lockstep run has no wake-up lateness) is `null`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[schemars(title = "encircle.Miss")]
+pub struct MissMsg {
+    /// Sim time of the release, s.
+    pub t: f64,
+    pub uav: usize,
+    /// `mpc` or `inner`.
+    #[serde(rename = "loop")]
+    pub loop_: String,
+    /// The release tick.
+    pub tick: u64,
+    /// The cause: `fault` (an injected fault of this UAV was active), `plant_late` (the
+    /// plant woke late or cut the window short), `no_answer`, `wake_up`, `queueing`, `solve`,
+    /// `publish` or `transport` (the largest share of the answer's time).
+    pub cause: String,
+    /// The injected fault active at the release, if any.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub fault: Option<String>,
+    /// The plant's wake-up lateness at the release tick (realtime), ns.
+    pub release_late_ns: Option<u64>,
+    /// State publish → the agent's wake-up on it, ns.
+    pub wake_ns: Option<u64>,
+    /// The agent's wake-up → its computation done, less the solve: waiting behind the other
+    /// UAVs of its host, ns.
+    pub queue_ns: Option<u64>,
+    /// The solve, ns.
+    pub solve_ns: Option<u64>,
+    /// Computation done → publish (the rest of the host's batch), ns.
+    pub publish_ns: Option<u64>,
+    /// Publish → received by the monitor, ns.
+    pub transport_ns: Option<u64>,
+    /// The tick whose setpoint answered the release (late), if one came.
+    pub answered_by: Option<u64>,
+}
+
+/// Misses of one cause in one loop, for the summary and the report's table.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[schemars(title = "encircle.MissCause")]
+pub struct MissCauseCount {
+    /// `mpc` or `inner`.
+    #[serde(rename = "loop")]
+    pub loop_: String,
+    pub cause: String,
+    pub misses: u64,
+}
+
 /// One `/target` message.
 #[derive(Debug, Clone, Serialize, Deserialize, JsonSchema)]
 #[schemars(title = "encircle.Target")]
@@ -750,6 +799,10 @@ pub struct Summary {
     /// are also in `violations`.
     #[serde(default)]
     pub expectations: Vec<crate::expect::ExpectResult>,
+    /// The misses of each loop by cause, most first (docs/ARCHITECTURE.md §3.8; each miss is
+    /// in `/miss`).
+    #[serde(default)]
+    pub miss_causes: Vec<MissCauseCount>,
 }
 
 fn started_at_zero() -> Option<f64> {
@@ -941,8 +994,13 @@ mod schema_tests {
         let summary = Summary {
             timing: TimingSummary {
                 agents: vec![AgentTimingSummary::default()],
+                plant: encircle_runtime::timing::PlantTimingSummary {
+                    first_unseen: vec![[3, 4]],
+                    ..Default::default()
+                },
                 ..Default::default()
             },
+            miss_causes: vec![MissCauseCount::default()],
             uavs: vec![Default::default()],
             separation: Separation {
                 uavs: vec![Default::default()],

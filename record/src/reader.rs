@@ -9,9 +9,9 @@ use serde::de::DeserializeOwned;
 
 use crate::swarm::{SetpointReader, SwarmSetpointMsg, SwarmStateMsg};
 use crate::{
-    FaultEvent, JitterMsg, RecordError, RunInfo, SetpointMsg, StateMsg, Summary, TargetMsg,
-    TimingMsg, FAULT_TOPIC, JITTER_TOPIC, RUN_TOPIC, SUMMARY_TOPIC, SWARM_SETPOINT_TOPIC,
-    SWARM_STATE_TOPIC, TARGET_TOPIC,
+    FaultEvent, JitterMsg, MissMsg, RecordError, RunInfo, SetpointMsg, StateMsg, Summary,
+    TargetMsg, TimingMsg, FAULT_TOPIC, JITTER_TOPIC, MISS_TOPIC, RUN_TOPIC, SUMMARY_TOPIC,
+    SWARM_SETPOINT_TOPIC, SWARM_STATE_TOPIC, TARGET_TOPIC,
 };
 
 /// One message of a record, by channel.
@@ -32,6 +32,8 @@ pub enum Message {
     Jitter(JitterMsg),
     /// `/fault`.
     Fault(Box<FaultEvent>),
+    /// `/miss`.
+    Miss(Box<MissMsg>),
     /// `/summary`.
     Summary(Box<Summary>),
     /// A channel this reader does not interpret (the Foxglove poses); its topic.
@@ -91,6 +93,7 @@ impl Parser {
             TARGET_TOPIC => Message::Target(json(data)?),
             JITTER_TOPIC => Message::Jitter(json(data)?),
             FAULT_TOPIC => Message::Fault(Box::new(json(data)?)),
+            MISS_TOPIC => Message::Miss(Box::new(json(data)?)),
             SUMMARY_TOPIC => Message::Summary(Box::new(json(data)?)),
             _ => {
                 if let Some((lp, i)) = timing_of(topic) {
@@ -149,6 +152,7 @@ pub struct Record {
     pub timing: Vec<(Loop, usize, TimingMsg)>,
     pub jitter: Vec<JitterMsg>,
     pub faults: Vec<FaultEvent>,
+    pub misses: Vec<MissMsg>,
     pub summary: Option<Summary>,
 }
 
@@ -200,6 +204,7 @@ impl Record {
             Message::Target(t) => self.target.push(t),
             Message::Timing(lp, i, t) => self.timing.push((lp, i, t)),
             Message::Jitter(j) => self.jitter.push(j),
+            Message::Miss(m) => self.misses.push(*m),
             Message::Fault(f) => self.faults.push(*f),
             Message::Summary(s) => self.summary = Some(*s),
             Message::Other(_) => {}

@@ -61,6 +61,9 @@ pub(crate) struct PlantTimingSummary {
     lateness: LatencySummary,
     overruns: u64,
     unseen_ticks: u64,
+    /// the first gaps of unseen ticks, [first, last] each (left out when none)
+    #[serde(default)]
+    first_unseen: Vec<[u64; 2]>,
 }
 
 /// `encircle_runtime::timing::TimingSummary`.

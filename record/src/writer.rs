@@ -15,9 +15,9 @@ use crate::msg::{schema, PoseMsg, PosesMsg, POSES_SCHEMA, POSE_SCHEMA};
 use crate::sink::RecordFile;
 use crate::swarm::{SetpointBatch, SwarmSetpointMsg, SwarmStateMsg};
 use crate::{
-    timing_topic, FaultEvent, JitterMsg, RecordError, RunInfo, Summary, TargetMsg, TimingMsg,
-    FAULT_TOPIC, JITTER_TOPIC, POSES_TOPIC, RUN_TOPIC, SUMMARY_TOPIC, SWARM_SETPOINT_TOPIC,
-    SWARM_STATE_TOPIC, TARGET_POSE_TOPIC, TARGET_TOPIC,
+    timing_topic, FaultEvent, JitterMsg, MissMsg, RecordError, RunInfo, Summary, TargetMsg,
+    TimingMsg, FAULT_TOPIC, JITTER_TOPIC, MISS_TOPIC, POSES_TOPIC, RUN_TOPIC, SUMMARY_TOPIC,
+    SWARM_SETPOINT_TOPIC, SWARM_STATE_TOPIC, TARGET_POSE_TOPIC, TARGET_TOPIC,
 };
 
 /// Target size of a chunk before compression, bytes. A chunk also ends at every
@@ -82,6 +82,7 @@ struct Channels {
     poses: u16,
     target_pose: u16,
     fault: u16,
+    miss: u16,
 }
 
 impl Channels {
@@ -113,6 +114,7 @@ impl Channels {
                 POSE_SCHEMA,
             )?,
             fault: channel::<FaultEvent>(w, FAULT_TOPIC)?,
+            miss: channel::<MissMsg>(w, MISS_TOPIC)?,
         })
     }
 }
@@ -311,6 +313,11 @@ impl Recorder {
     /// Records one `/fault` message, seen at sim time `t_ns`.
     pub fn fault(&mut self, e: &FaultEvent, t_ns: u64) -> Result<(), RecordError> {
         self.write(self.ch.fault, t_ns, e)
+    }
+
+    /// Records a deadline miss and its causes, decided at sim time `t_ns`.
+    pub fn miss(&mut self, m: &MissMsg, t_ns: u64) -> Result<(), RecordError> {
+        self.write(self.ch.miss, t_ns, m)
     }
 
     /// Ends the current chunk and hands everything written so far to the file, followed by the

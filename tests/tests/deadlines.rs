@@ -166,6 +166,28 @@ fn a_slow_solver_is_caught() {
     for uav in [0, 1] {
         assert_eq!(misses(&summary, uav, Loop::Mpc), 0, "agent {uav}");
     }
+    // Why (docs/ARCHITECTURE.md §3.8): the solve, for nearly every MPC miss, and all of them are
+    // explained.
+    let of = |cause: &str| {
+        let rows = summary.miss_causes.iter();
+        rows.filter(|c| c.loop_ == "mpc" && c.cause == cause)
+            .map(|c| c.misses)
+            .sum::<u64>()
+    };
+    let explained: u64 = (summary.miss_causes.iter())
+        .filter(|c| c.loop_ == "mpc")
+        .map(|c| c.misses)
+        .sum();
+    assert_eq!(
+        explained, summary.timing.mpc_misses,
+        "{:?}",
+        summary.miss_causes
+    );
+    assert!(
+        of("solve") * 10 >= m * 9,
+        "{m} MPC misses, by cause {:?}",
+        summary.miss_causes
+    );
 }
 
 #[test]

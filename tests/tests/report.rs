@@ -287,3 +287,76 @@ fn progress_is_shown_as_plain_lines_off_a_terminal_and_quiet_turns_it_off() {
         text(&out)
     );
 }
+
+/// Every deadline miss is in the record with its cause (docs/ARCHITECTURE.md §3.8): in
+/// lockstep, a 0.15 s `setpoint_delay` on UAV 1 for 1 s and a SIGKILL of agent 2 at 4 s miss
+/// only inside their windows, each blamed on its fault; the report ranks them, and the summary
+/// counts the same.
+#[test]
+fn each_miss_is_recorded_with_its_cause_and_the_report_ranks_them() {
+    let scratch = Scratch::new("misses");
+    let file = scratch.path("scenario.toml");
+    std::fs::write(
+        &file,
+        "name = \"miss-causes\"\n[timing]\nmode = \"lockstep\"\nduration = 6.0\n\
+         setpoint_timeout = 0.2\nremoval_timeout = 1.0\n\
+         [[fault]]\nat = 1.0\nduration = 1.0\nuav = 1\nkind = \"setpoint_delay\"\ndelay = 0.15\n\
+         [[fault]]\nat = 4.0\nuav = 2\nkind = \"agent_crash\"\n",
+    )
+    .unwrap();
+    let record = scratch.path("run.mcap");
+    let out = run_encircle(
+        &unique_run_id("misses"),
+        &[
+            "run",
+            file.to_str().unwrap(),
+            "--json",
+            "--quiet",
+            "--record",
+            record.to_str().unwrap(),
+        ],
+        Duration::from_secs(300),
+    );
+    assert!(out.status.success(), "{}", text(&out));
+    let summary: encircle_tests::Summary = serde_json::from_slice(&out.stdout).expect("summary");
+    let rec = encircle_record::Record::read(&record).expect("record");
+    let all = summary.timing.mpc_misses + summary.timing.inner_misses;
+    assert_eq!(rec.misses.len() as u64, all, "one /miss per miss");
+    assert!(all > 100, "{all}");
+    for m in &rec.misses {
+        let (want, window) = match m.uav {
+            1 => ("setpoint_delay", 1.0..=2.0),
+            2 => ("agent_crash", 4.0..=6.0),
+            _ => panic!("UAV 0 missed nothing: {m:?}"),
+        };
+        assert_eq!(
+            (m.cause.as_str(), m.fault.as_deref()),
+            ("fault", Some(want)),
+            "{m:?}"
+        );
+        assert!(window.contains(&m.t), "{m:?}");
+    }
+    // The delayed setpoints came, late; the crashed agent's never did.
+    assert!(rec
+        .misses
+        .iter()
+        .filter(|m| m.uav == 1)
+        .all(|m| m.answered_by.is_some()));
+    assert!(rec
+        .misses
+        .iter()
+        .filter(|m| m.uav == 2)
+        .all(|m| m.answered_by.is_none()));
+    let counted: u64 = summary.miss_causes.iter().map(|c| c.misses).sum();
+    assert_eq!(counted, all);
+
+    let out = report(&[record.to_str().unwrap(), "--no-plots"]);
+    let shown = text(&out);
+    assert!(out.status.success(), "{shown}");
+    let line = shown.lines().find(|l| l.trim_start().starts_with("fault "));
+    assert!(
+        shown.contains(&format!("misses by cause ({all} in /miss):"))
+            && line.is_some_and(|l| l.contains("100.0%") && l.contains("setpoint_delay")),
+        "{shown}"
+    );
+}

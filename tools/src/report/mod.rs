@@ -8,6 +8,7 @@
 
 mod expect;
 mod faults;
+mod misses;
 mod plots;
 mod separation;
 
@@ -29,8 +30,9 @@ use encircle_record::metrics::{
     UavMetrics,
 };
 use encircle_record::{
-    FaultEvent, FaultReport, Message, Parser, RunInfo, SetpointMsg, StateMsg, Summary, FAULT_TOPIC,
-    RUN_TOPIC, SUMMARY_TOPIC, SWARM_SETPOINT_TOPIC, SWARM_STATE_TOPIC, TARGET_TOPIC,
+    FaultEvent, FaultReport, Message, MissMsg, Parser, RunInfo, SetpointMsg, StateMsg, Summary,
+    FAULT_TOPIC, MISS_TOPIC, RUN_TOPIC, SUMMARY_TOPIC, SWARM_SETPOINT_TOPIC, SWARM_STATE_TOPIC,
+    TARGET_TOPIC,
 };
 
 /// Why a record could not be reported at all.
@@ -78,6 +80,8 @@ pub struct RunData {
     pub truncated: Option<String>,
     /// Per `/timing/mpc/<i>` message: (i, t, cumulative misses), in record order.
     pub mpc_misses: Vec<(usize, f64, u64)>,
+    /// The `/miss` messages: each deadline miss and its causes.
+    pub misses: Vec<MissMsg>,
     /// Rules judged besides the scenario's own (`report --expect`).
     pub extra_rules: Vec<encircle_runtime::scenario::Expect>,
 }
@@ -142,6 +146,10 @@ impl Reader {
         } else if topic == FAULT_TOPIC {
             if let Ok(e) = serde_json::from_slice::<FaultEvent>(&msg.data) {
                 data.faults.push(e);
+            }
+        } else if topic == MISS_TOPIC {
+            if let Ok(m) = serde_json::from_slice::<MissMsg>(&msg.data) {
+                data.misses.push(m);
             }
         } else if topic == TARGET_TOPIC {
             self.take_target(msg);
@@ -396,6 +404,8 @@ struct JsonReport<'a> {
     /// Each UAV's and the swarm's least distance to another, recomputed from the record.
     separation: Separation,
     expectations: Vec<encircle_record::expect::ExpectResult>,
+    /// The misses by cause, most first, from `/miss`.
+    misses_by_cause: Vec<misses::CauseRow>,
     plots: Vec<String>,
 }
 
@@ -425,6 +435,7 @@ pub fn json(record: &Path, data: &RunData, plots: &[PathBuf]) -> String {
         summary: data.summary.as_ref(),
         separation: separation::separation(data).0,
         expectations: expectations(data),
+        misses_by_cause: misses::by_cause(&data.misses),
         plots: plots.iter().map(|p| p.display().to_string()).collect(),
     };
     let mut text = serde_json::to_string_pretty(&report).unwrap_or_default();
@@ -461,6 +472,9 @@ pub fn text(record: &Path, data: &RunData, plots: &[PathBuf]) -> String {
         let _ = writeln!(out, "{line}");
     }
     timing_text(data, &mut out);
+    for line in misses::miss_lines(&data.misses) {
+        let _ = writeln!(out, "{line}");
+    }
     // The monitor's own figures when it finished; else recomputed from what the record holds.
     match &data.summary {
         Some(s) => {

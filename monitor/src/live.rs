@@ -356,6 +356,38 @@ impl Sink {
     }
 }
 
+/// The longest the monitor waits for the run's writers before it lets the plant count it.
+const WRITERS_WAIT: Duration = Duration::from_secs(5);
+
+/// Waits (at most [`WRITERS_WAIT`], or the startup timeout if shorter) until the plant and the
+/// agents of this host have their writers, then attaches to every setpoint writer, before the
+/// monitor creates the state reader the plant counts to start. Until a reader has attached, a
+/// lockstep writer drops what overflows its buffer, and a lockstep plant runs its first 64
+/// ticks in a few ms: a monitor that attached on its first wake-up lost the 65th sample of each
+/// writer whenever that wake-up came late (docs/ARCHITECTURE.md §2.3). Services of agents on
+/// the far side of a link are not waited for: their relay appears when the link is up.
+fn attach_writers(
+    scenario: &Scenario,
+    domain: &Domain,
+    node: &RunNode,
+    setpoints: &SetpointRx,
+) -> Result<(), MonitorError> {
+    let watch = domain.state_watch(node)?;
+    let far = &scenario.deploy.far_agents;
+    let local = |g: usize| !setpoints.uavs(g).any(|u| far.contains(&u));
+    let limit = WRITERS_WAIT.min(Duration::from_secs_f64(scenario.timing.startup_timeout.max(0.0)));
+    let until = std::time::Instant::now() + limit;
+    while std::time::Instant::now() < until {
+        let missing = (0..setpoints.groups()).any(|g| local(g) && !setpoints.has_writer(g));
+        if watch.has_writer() && !missing {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    setpoints.connect()?;
+    Ok(())
+}
+
 impl Ports {
     /// The monitor's subscribers on `node`, and the record it writes if given one. The state
     /// subscriber comes last: the plant starts on counting it.
@@ -379,7 +411,10 @@ impl Ports {
             )?),
             None => None,
         };
+        attach_writers(scenario, domain, node, &setpoints)?;
         let state = domain.state_rx(node, RECORDER_BUFFER)?;
+        // The plant may be counting this reader to start: attach to it at once.
+        state.connect()?;
         let ports = Ports {
             setpoints,
             connected: std::cell::Cell::new(false),

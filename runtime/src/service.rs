@@ -778,7 +778,7 @@ impl Domain {
             shape: self.shape,
             subscribers,
             listener,
-            _factories: factories,
+            factories,
             _event: event,
         })
     }
@@ -953,6 +953,11 @@ pub struct StateWatch {
 }
 
 impl StateWatch {
+    /// Whether the state service has a writer (a plant) yet, alive or not.
+    pub fn has_writer(&self) -> bool {
+        self.pubsub.dynamic_config().number_of_publishers() > 0
+    }
+
     /// The process that publishes the state, if one does. A publisher whose process died
     /// without cleaning up is reported with `alive = false` until its resources are removed; one
     /// whose node is already gone from the list is a process that has just ended, and is not
@@ -1310,6 +1315,17 @@ impl StateRx {
             })
     }
 
+    /// Attaches to the plant's memory now (if it publishes yet): until a reader has attached, a
+    /// lockstep writer drops what overflows its buffer (docs/ARCHITECTURE.md §2.3).
+    pub fn connect(&self) -> Result<(), TransportError> {
+        self.subscriber
+            .update_connections()
+            .map_err(|e| TransportError::Receive {
+                service: self.name.clone(),
+                reason: format!("{e:?}"),
+            })
+    }
+
     /// Whether a sample is buffered, without taking it (a reader polling for one).
     pub fn has_sample(&self) -> bool {
         self.subscriber.has_samples().unwrap_or(false)
@@ -1396,7 +1412,7 @@ pub struct SetpointRx {
     shape: RunShape,
     subscribers: Vec<Subscriber<Svc, [Setpoint], ()>>,
     listener: Option<Listener<Svc>>,
-    _factories: Vec<SetpointFactory>,
+    factories: Vec<SetpointFactory>,
     _event: EventFactory<Svc>,
 }
 
@@ -1439,6 +1455,13 @@ impl SetpointRx {
                 })?;
         }
         Ok(())
+    }
+
+    /// Whether setpoint service `group` has a writer (its agent, or a tunnel's relay) yet.
+    pub fn has_writer(&self, group: usize) -> bool {
+        self.factories
+            .get(group)
+            .is_some_and(|f| f.dynamic_config().number_of_publishers() > 0)
     }
 
     /// The setpoint services read: ⌈n / batch⌉.

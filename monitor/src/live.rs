@@ -375,7 +375,9 @@ fn attach_writers(
     let watch = domain.state_watch(node)?;
     let far = &scenario.deploy.far_agents;
     let local = |g: usize| !setpoints.uavs(g).any(|u| far.contains(&u));
-    let limit = WRITERS_WAIT.min(Duration::from_secs_f64(scenario.timing.startup_timeout.max(0.0)));
+    let limit = WRITERS_WAIT.min(Duration::from_secs_f64(
+        scenario.timing.startup_timeout.max(0.0),
+    ));
     let until = std::time::Instant::now() + limit;
     while std::time::Instant::now() < until {
         let missing = (0..setpoints.groups()).any(|g| local(g) && !setpoints.has_writer(g));

@@ -119,6 +119,36 @@ fn a_lockstep_run_with_faults_replays_identically_and_a_changed_gain_diverges() 
         .join(format!("encircle-replay-{id}"))
         .exists());
 
+    // Rules judged from the replay's record: one kept, one impossible; --check exits 4 though
+    // the replay is identical, and names the broken rule.
+    let rules = scratch.path("rules.toml");
+    std::fs::write(
+        &rules,
+        "[[expect]]\nname = \"r-safe\"\nalways = \"r_min\"\nat_least = 0.3\n\
+         [[expect]]\nname = \"far-away\"\nalways = \"r_min\"\nat_least = 1000.0\n",
+    )
+    .unwrap();
+    let out = replay(
+        &unique_run_id("replay-rules"),
+        &[r, "--expect", rules.to_str().unwrap(), "--check"],
+    );
+    let shown = stdout(&out);
+    assert_eq!(out.status.code(), Some(4), "{}", text(&out));
+    assert!(shown.contains(": identical ("), "{shown}");
+    let status = |name: &str| {
+        let line = shown.lines().find(|l| l.contains(&format!(" {name}: ")));
+        line.unwrap_or_else(|| panic!("{name} in {shown}"))
+            .split_whitespace()
+            .next()
+            .unwrap()
+            .to_string()
+    };
+    assert_eq!(
+        (status("r-safe"), status("far-away")),
+        ("held".into(), "broken".into()),
+        "{shown}"
+    );
+
     // A changed gain: the first divergent tick and field, whose values are those of the two
     // records, and nothing differs before that tick.
     let replayed = scratch.path("beta.mcap");

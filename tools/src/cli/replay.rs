@@ -3,8 +3,12 @@
 //! setpoint by setpoint; feeds a realtime record's states to the controllers again, open loop,
 //! and compares their setpoints (see [`crate::replay`]).
 //!
+//! The scenario's `[[expect]]` rules (and `--expect FILE`'s) are judged from the replay's record
+//! (a realtime record's own, for an open-loop replay) and printed.
+//!
 //! Exit status: 0 identical; 1 divergent (the first divergence is printed); 2 for an error (the
-//! record cannot be read or replayed, or the re-run has no record).
+//! record cannot be read or replayed, or the re-run has no record); 4 with `--check`, identical
+//! but a rule broken.
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -38,12 +42,31 @@ pub struct Args {
     /// The replay's run id (default: replay-<pid>-<time>). It names its iceoryx2 domain.
     #[arg(long)]
     pub run_id: Option<String>,
+    /// Also judge the `[[expect]]` rules of this TOML file (nothing else in it), besides the
+    /// scenario's own.
+    #[arg(long, value_name = "FILE.toml")]
+    pub expect: Option<PathBuf>,
+    /// Exit with status 4 when the replay is identical but a rule is broken.
+    #[arg(long)]
+    pub check: bool,
+}
+
+/// A replay's verdict: its first divergence, and whether a rule broke.
+struct Verdict {
+    divergence: Option<Divergence>,
+    broken: bool,
 }
 
 pub fn main(args: Args) -> ExitCode {
     match replay(&args) {
-        Ok(None) => ExitCode::SUCCESS,
-        Ok(Some(_)) => ExitCode::from(EXIT_DIVERGENT),
+        Ok(Verdict {
+            divergence: Some(_),
+            ..
+        }) => ExitCode::from(EXIT_DIVERGENT),
+        Ok(Verdict { broken: true, .. }) if args.check => {
+            ExitCode::from(encircle_monitor::EXIT_CONTRACT_BROKEN)
+        }
+        Ok(_) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("error: {e}");
             ExitCode::from(EXIT_ERROR)
@@ -51,8 +74,8 @@ pub fn main(args: Args) -> ExitCode {
     }
 }
 
-/// The replay, its verdict printed: `Some` is the first divergence.
-fn replay(args: &Args) -> Result<Option<Divergence>, ReplayError> {
+/// The replay, its verdict printed.
+fn replay(args: &Args) -> Result<Verdict, ReplayError> {
     let tolerance = match args.tolerance {
         Some(b) if !(b >= 0.0 && b.is_finite()) => return Err(ReplayError::Tolerance(b)),
         Some(b) => Tolerance::Within(b),
@@ -60,9 +83,11 @@ fn replay(args: &Args) -> Result<Option<Divergence>, ReplayError> {
     };
     let (recorded, scenario) = prepare(args)?;
     if scenario.timing.mode == Mode::Realtime {
-        return refeed(args, &recorded, &scenario, tolerance);
+        let divergence = refeed(args, &recorded, &scenario, tolerance)?;
+        let broken = judge(args, &args.record)?;
+        return Ok(Verdict { divergence, broken });
     }
-    let rerun = rerun(args, &scenario)?;
+    let (rerun, broken) = rerun(args, &scenario)?;
     if !rerun.clean {
         eprintln!("warning: the replayed run did not end cleanly (see above)");
     }
@@ -93,7 +118,23 @@ fn replay(args: &Args) -> Result<Option<Divergence>, ReplayError> {
         ),
         Some(d) => print_divergence(name, d, &recorded.trace, Some(&rerun.trace)),
     }
-    Ok(divergence)
+    Ok(Verdict { divergence, broken })
+}
+
+/// Judges the rules against `record` and prints their results; true if one broke.
+fn judge(args: &Args, record: &std::path::Path) -> Result<bool, ReplayError> {
+    let bad = |e: String| ReplayError::Rerun(e);
+    let mut data = crate::report::read(record).map_err(|e| bad(e.to_string()))?;
+    if let Some(path) = &args.expect {
+        let origin = path.display().to_string();
+        let text = std::fs::read_to_string(path).map_err(|e| bad(format!("{origin}: {e}")))?;
+        data.extra_rules = crate::report::extra_rules(&data, &origin, &text).map_err(bad)?;
+    }
+    let results = crate::report::expectations(&data);
+    for line in crate::report::expect_lines(&results) {
+        println!("{line}");
+    }
+    Ok(results.iter().any(|r| !r.violations.is_empty()))
 }
 
 /// The record, and the scenario to run again: the recorded one with `--set` on top, refused
@@ -132,8 +173,9 @@ fn prepare(args: &Args) -> Result<(replay::Recorded, Scenario), ReplayError> {
     Ok((recorded, scenario))
 }
 
-/// The re-run, into `--out` or a temporary record that is removed unless `--keep`.
-fn rerun(args: &Args, scenario: &Scenario) -> Result<replay::Rerun, ReplayError> {
+/// The re-run, into `--out` or a temporary record that is removed unless `--keep`, and whether
+/// it broke a rule.
+fn rerun(args: &Args, scenario: &Scenario) -> Result<(replay::Rerun, bool), ReplayError> {
     let run_id = (args.run_id.clone()).unwrap_or_else(default_run_id);
     let (record, scratch) = match &args.out {
         Some(out) => (out.clone(), None),
@@ -143,13 +185,17 @@ fn rerun(args: &Args, scenario: &Scenario) -> Result<replay::Rerun, ReplayError>
         }
     };
     let rerun = replay::rerun(scenario, &run_id, &record);
+    let broken = match &rerun {
+        Ok(_) => judge(args, &record),
+        Err(_) => Ok(false),
+    };
     match (&scratch, args.keep) {
         (Some(dir), false) => {
             let _ = std::fs::remove_dir_all(dir);
         }
         _ => eprintln!("replay record: {}", record.display()),
     }
-    rerun
+    Ok((rerun?, broken?))
 }
 
 /// A realtime record: its states fed again to the controllers, open loop, in this process.

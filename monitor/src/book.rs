@@ -434,6 +434,20 @@ impl Book {
         results
     }
 
+    /// The violation that setpoints were lost, if some were, with where the first gap is.
+    fn lost_line(&self) -> Option<String> {
+        let lost = self.lost_setpoints();
+        let first = match self.first_lost {
+            Some((uav, tick)) => {
+                format!("; the first, of UAV {uav}, before its setpoint of tick {tick}")
+            }
+            None => String::new(),
+        };
+        (lost > 0).then(|| {
+            format!("monitor: {lost} setpoints the agents sent were never received: the record lacks them{first}")
+        })
+    }
+
     /// The run's summary.
     pub fn finish(mut self) -> Summary {
         let results = self.metrics.results();
@@ -441,17 +455,7 @@ impl Book {
         let timing = self.deadlines.summary();
         let mut violations = timing.violations(&self.contract, self.tick_s);
         let lost_setpoints = self.lost_setpoints();
-        if lost_setpoints > 0 {
-            let first = match self.first_lost {
-                Some((uav, tick)) => {
-                    format!("; the first, of UAV {uav}, before its setpoint of tick {tick}")
-                }
-                None => String::new(),
-            };
-            violations.push(format!(
-                "monitor: {lost_setpoints} setpoints the agents sent were never received: the record lacks them{first}"
-            ));
-        }
+        violations.extend(self.lost_line());
         let ran_s = (self.metrics.started()).map_or(0.0, |t0| self.metrics.last_t - t0);
         let warnings = silent_agents(&timing, ran_s, self.control_s);
         violations.extend(warnings.iter().cloned());

@@ -678,26 +678,31 @@ impl LoopSummary {
     }
 }
 
+/// Release ticks as times, s: `0.10, 0.20`.
+fn times_of(ticks: &[u64], tick_s: f64) -> String {
+    let t: Vec<String> = ticks
+        .iter()
+        .map(|k| format!("{:.2}", *k as f64 * tick_s))
+        .collect();
+    t.join(", ")
+}
+
+/// Gaps of ticks, `[first, last]` each: `tick 64 (t = 0.64 s), ticks 8..=21 (t = 0.08 s)`.
+fn gaps_of(gaps: &[[u64; 2]], tick_s: f64) -> String {
+    let gap = |&[a, b]: &[u64; 2]| match a == b {
+        true => format!("tick {a} (t = {:.2} s)", a as f64 * tick_s),
+        false => format!("ticks {a}..={b} (t = {:.2} s)", a as f64 * tick_s),
+    };
+    gaps.iter().map(gap).collect::<Vec<_>>().join(", ")
+}
+
 impl TimingSummary {
     /// The ways the run broke `contract`, one line each; empty when it held. The agents are held
     /// to the releases they had time for (plant-late misses are not theirs); the plant to its
     /// overruns.
     pub fn violations(&self, contract: &Contract, tick_s: f64) -> Vec<String> {
         let mut out = Vec::new();
-        let times = |ticks: &[u64]| {
-            ticks
-                .iter()
-                .map(|k| format!("{:.2}", *k as f64 * tick_s))
-                .collect::<Vec<_>>()
-                .join(", ")
-        };
-        let gaps = |gaps: &[[u64; 2]]| {
-            let gap = |&[a, b]: &[u64; 2]| match a == b {
-                true => format!("tick {a} (t = {:.2} s)", a as f64 * tick_s),
-                false => format!("ticks {a}..={b} (t = {:.2} s)", a as f64 * tick_s),
-            };
-            gaps.iter().map(gap).collect::<Vec<_>>().join(", ")
-        };
+        let times = |ticks: &[u64]| times_of(ticks, tick_s);
         let plant_late = |l: &LoopSummary| match l.plant_late {
             0 => String::new(),
             n => format!(" ({n} more plant-late)"),
@@ -738,7 +743,7 @@ impl TimingSummary {
                 p.ticks + p.unseen_ticks,
                 self.unseen_mpc_releases,
                 self.unseen_inner_releases,
-                gaps(&p.first_unseen)
+                gaps_of(&p.first_unseen, tick_s)
             ));
         }
         let allowed = (contract.max_plant_overrun_rate * p.ticks as f64).floor() as u64;

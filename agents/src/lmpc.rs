@@ -375,7 +375,11 @@ impl Lmpc {
             return self.fallback(input, SolveStatus::InvalidInput, 0);
         };
         if self.try_fast() {
-            let mut out = self.finish(input, SolveStatus::Solved, 0, phi_di, 0.0);
+            let slack = self
+                .fast
+                .as_ref()
+                .map_or(0.0, |f| max_slack(&f.x[2 * self.params.horizon..]));
+            let mut out = self.finish(input, SolveStatus::Solved, 0, phi_di, slack);
             // `finish` falls back only on a non-finite z, which the fast path's checks exclude.
             out.fast = out.status == SolveStatus::Solved;
             return out;
@@ -971,6 +975,10 @@ struct FastPath {
 
 /// Most rows the fast path holds active at once; a release that needs more goes to clarabel.
 const MAX_ACTIVE: usize = 10;
+/// Most slacks the fast path frees (σ_k > 0: a pair that cannot keep d_min) at once.
+const MAX_FREE: usize = MAX_NEAR;
+/// Unknowns of the small system: the active rows' multipliers and the free slacks.
+const SMALL: usize = MAX_ACTIVE + MAX_FREE;
 /// Passes of the active-set search: each adds the rows the last candidate violates, or drops
 /// the row whose multiplier came out negative.
 const ACTIVE_PASSES: usize = 14;
@@ -985,6 +993,9 @@ struct Active {
     ga: Vec<Vec<f64>>,
     /// The multipliers y_i ≥ 0.
     y: [f64; MAX_ACTIVE],
+    /// Slack columns of x' set free (their bound row −σ ≤ 0 inactive), with their values.
+    free: Vec<usize>,
+    sigma: [f64; MAX_FREE],
 }
 
 impl FastPath {
@@ -1016,6 +1027,8 @@ impl FastPath {
                 a: vec![vec![0.0; inputs]; MAX_ACTIVE],
                 ga: vec![vec![0.0; inputs]; MAX_ACTIVE],
                 y: [0.0; MAX_ACTIVE],
+                free: Vec::with_capacity(MAX_FREE),
+                sigma: [0.0; MAX_FREE],
             },
         })
     }
@@ -1033,21 +1046,29 @@ impl FastPath {
     /// guess costs a clarabel solve, never a wrong answer. Any NaN fails a check.
     fn solves(&mut self, q: &[f64], b: &[f64], a: &CscMatrix<f64>) -> bool {
         self.active.rows.clear();
+        self.active.free.clear();
         let inputs = self.gain.nrows();
         for i in 0..inputs {
             self.x0[i] = (0..inputs).map(|j| self.gain[(i, j)] * q[j]).sum();
         }
         for _ in 0..ACTIVE_PASSES {
-            if !self.candidate(b) {
+            if !self.candidate(q, b, a) {
                 return false;
             }
             if let Some(k) = self.negative_multiplier() {
-                self.release(k);
+                self.release(k, a);
+                continue;
+            }
+            if let Some(k) = self.negative_slack() {
+                self.active.free.remove(k);
                 continue;
             }
             self.residuals(b, a);
             if self.optimal(q, b, a) {
                 return true;
+            }
+            if self.free_pulled_slack(q, a) {
+                continue;
             }
             if !self.activate_violated(b, a) {
                 return false;
@@ -1056,43 +1077,101 @@ impl FastPath {
         false
     }
 
-    /// Releases active row k, keeping the rows' entries aligned with their indices.
-    fn release(&mut self, k: usize) {
+    /// Σ_W y_i A_{i,c}: the active rows' pull on slack column `c`.
+    fn pull_on(&self, c: usize, a: &CscMatrix<f64>) -> f64 {
+        let (lo, hi) = (a.colptr[c], a.colptr[c + 1]);
+        (lo..hi)
+            .filter_map(|idx| {
+                let k = self.active.rows.iter().position(|&r| r == a.rowval[idx])?;
+                Some(self.active.y[k] * a.nzval[idx])
+            })
+            .sum()
+    }
+
+    /// Frees the slack whose bound multiplier q_c + Σ_W y_i A_{i,c} is the most negative (its
+    /// pair cannot keep apart at σ = 0 for the price of its L1 weight): false if none is, or
+    /// [`MAX_FREE`] are free.
+    fn free_pulled_slack(&mut self, q: &[f64], a: &CscMatrix<f64>) -> bool {
+        let inputs = self.gain.nrows();
+        let fixed = (inputs..self.x.len()).filter(|c| !self.active.free.contains(c));
+        let worst = fixed
+            .map(|c| (c, q[c] + self.pull_on(c, a)))
+            .filter(|&(_, m)| m < 0.0)
+            .min_by(|x, y| x.1.total_cmp(&y.1));
+        match worst {
+            Some((c, _)) if self.active.free.len() < MAX_FREE => {
+                self.active.free.push(c);
+                true
+            }
+            _ => false,
+        }
+    }
+
+    /// The free slack whose value came out negative, if any (it is to be fixed at 0 again).
+    fn negative_slack(&self) -> Option<usize> {
+        let f = self.active.free.len();
+        (0..f)
+            .filter(|&k| self.active.sigma[k] < 0.0)
+            .min_by(|&k, &l| self.active.sigma[k].total_cmp(&self.active.sigma[l]))
+    }
+
+    /// Releases active row k, keeping the rows' entries aligned with their indices; a free slack
+    /// left in no active row is fixed at 0 again (nothing would determine it).
+    fn release(&mut self, k: usize, a: &CscMatrix<f64>) {
         let act = &mut self.active;
         let w = act.rows.len();
         act.rows.remove(k);
         act.a[k..w].rotate_left(1);
         act.ga[k..w].rotate_left(1);
+        let rows = &act.rows;
+        act.free
+            .retain(|&c| (a.colptr[c]..a.colptr[c + 1]).any(|i| rows.contains(&a.rowval[i])));
     }
 
-    /// x'_u = −P_uu⁻¹ (q_u + A_Wᵀ y), σ = 0, with the multipliers y that make the active rows W
-    /// hold as equalities: (A_W P_uu⁻¹ A_Wᵀ) y = A_W x⁰ − b_W, x⁰ = −P_uu⁻¹ q_u. False if that
-    /// small system is singular (dependent active rows, or a row without inputs).
-    fn candidate(&mut self, b: &[f64]) -> bool {
+    /// x'_u = −P_uu⁻¹ (q_u + A_Wᵀ y), the fixed slacks at 0 and the free ones at σ_F, with the
+    /// y and σ_F that make the active rows W hold as equalities and zero each free slack's
+    /// gradient: with S = A_W P_uu⁻¹ A_Wᵀ and x⁰ = −P_uu⁻¹ q_u,
+    ///   S y − A_WF σ_F = A_W x⁰ − b_W   and   A_WFᵀ y = −q_F.
+    /// False if that small system is singular (dependent active rows, a row without inputs).
+    fn candidate(&mut self, q: &[f64], b: &[f64], a: &CscMatrix<f64>) -> bool {
         let inputs = self.gain.nrows();
         self.x[..inputs].copy_from_slice(&self.x0);
         self.x[inputs..].fill(0.0);
-        let w = self.active.rows.len();
+        let (w, f) = (self.active.rows.len(), self.active.free.len());
         if w == 0 {
-            return true;
+            return f == 0;
         }
-        let (act, x) = (&mut self.active, &mut self.x);
-        let mut s = [[0.0; MAX_ACTIVE]; MAX_ACTIVE];
-        let mut rhs = [0.0; MAX_ACTIVE];
+        let mut s = [[0.0; SMALL]; SMALL];
+        let mut rhs = [0.0; SMALL];
+        let act = &self.active;
         for k in 0..w {
             for l in 0..w {
                 s[k][l] = dot(&act.a[k], &act.ga[l]);
             }
-            rhs[k] = dot(&act.a[k], &x[..inputs]) - b[act.rows[k]];
+            rhs[k] = dot(&act.a[k], &self.x[..inputs]) - b[act.rows[k]];
         }
-        let Some(y) = solve_small(&mut s, &mut rhs, w) else {
+        for (j, &c) in act.free.iter().enumerate() {
+            for idx in a.colptr[c]..a.colptr[c + 1] {
+                if let Some(k) = act.rows.iter().position(|&r| r == a.rowval[idx]) {
+                    s[k][w + j] = -a.nzval[idx];
+                    s[w + j][k] = a.nzval[idx];
+                }
+            }
+            rhs[w + j] = -q[c];
+        }
+        let Some(sol) = solve_small(&mut s, &mut rhs, w + f) else {
             return false;
         };
-        act.y = y;
+        let (act, x) = (&mut self.active, &mut self.x);
+        act.y[..w].copy_from_slice(&sol[..w]);
+        act.sigma[..f].copy_from_slice(&sol[w..w + f]);
         for k in 0..w {
             for (xi, g) in x[..inputs].iter_mut().zip(&act.ga[k]) {
                 *xi -= act.y[k] * g;
             }
+        }
+        for (j, &c) in act.free.iter().enumerate() {
+            x[c] = act.sigma[j];
         }
         true
     }
@@ -1152,15 +1231,15 @@ impl FastPath {
     fn optimal(&self, q: &[f64], b: &[f64], a: &CscMatrix<f64>) -> bool {
         let inputs = self.gain.nrows();
         let tol = self.primal_tol(b);
+        let dual_tol = self.tol * norm_inf(&q[inputs..]).max(1.0);
         let slacks_ok = (inputs..self.x.len()).all(|c| {
-            let (lo, hi) = (a.colptr[c], a.colptr[c + 1]);
-            let pulled: f64 = (lo..hi)
-                .filter_map(|idx| {
-                    let k = self.active.rows.iter().position(|&r| r == a.rowval[idx])?;
-                    Some(self.active.y[k] * a.nzval[idx])
-                })
-                .sum();
-            q[c] + pulled >= 0.0
+            let m = q[c] + self.pull_on(c, a);
+            match self.active.free.contains(&c) {
+                // Free: its bound row is inactive (σ ≥ 0 is in the residuals), so its gradient
+                // must vanish.
+                true => m.abs() <= dual_tol,
+                false => m >= 0.0,
+            }
         });
         slacks_ok && self.stationary(q) && self.resid.iter().all(|&s| s >= -tol)
     }
@@ -1201,13 +1280,13 @@ fn dot(a: &[f64], b: &[f64]) -> f64 {
     a.iter().zip(b).map(|(x, y)| x * y).sum()
 }
 
-/// Solves the w × w system s y = rhs (w ≤ [`MAX_ACTIVE`]) by Gaussian elimination with partial
+/// Solves the w × w system s y = rhs (w ≤ [`SMALL`]) by Gaussian elimination with partial
 /// pivoting, in place; `None` if it is singular to rounding.
 fn solve_small(
-    s: &mut [[f64; MAX_ACTIVE]; MAX_ACTIVE],
-    rhs: &mut [f64; MAX_ACTIVE],
+    s: &mut [[f64; SMALL]; SMALL],
+    rhs: &mut [f64; SMALL],
     w: usize,
-) -> Option<[f64; MAX_ACTIVE]> {
+) -> Option<[f64; SMALL]> {
     let scale = (0..w)
         .flat_map(|i| (0..w).map(move |j| (i, j)))
         .fold(0.0, |m: f64, (i, j)| m.max(s[i][j].abs()));
@@ -1226,7 +1305,7 @@ fn solve_small(
             rhs[r] -= f * rhs[c];
         }
     }
-    let mut y = [0.0; MAX_ACTIVE];
+    let mut y = [0.0; SMALL];
     for c in (0..w).rev() {
         let tail: f64 = (c + 1..w).map(|k| s[c][k] * y[k]).sum();
         y[c] = (rhs[c] - tail) / s[c][c];
@@ -1758,6 +1837,11 @@ mod tests {
         /// Releases sent to clarabel whose unconstrained optimum clarabel moved by > 1e-3: a
         /// bound was active, and the fast path rightly refused.
         bound: usize,
+        /// Releases the fast path took with a slack > 0 (a pair that cannot keep d_min), and
+        /// their largest |Δz| and relative cost difference from clarabel's.
+        with_slack: usize,
+        worst_slack_dz: f64,
+        worst_slack_cost: f64,
         /// The largest difference of a horizon input from clarabel's, fast path and not.
         worst_fast: f64,
         worst_clarabel: f64,
@@ -1776,6 +1860,9 @@ mod tests {
                 taken: 0,
                 active: 0,
                 bound: 0,
+                with_slack: 0,
+                worst_slack_dz: 0.0,
+                worst_slack_cost: 0.0,
                 worst_fast: 0.0,
                 worst_clarabel: 0.0,
                 worst_cost: 0.0,
@@ -1793,29 +1880,54 @@ mod tests {
             let dz = dz.fold(0.0, |m: f64, (x, y)| m.max((x - y).abs()));
             self.releases += 1;
             if a.fast {
-                assert_eq!(
-                    (a.iterations, a.slack, a.status),
-                    (0, 0.0, SolveStatus::Solved)
+                assert_eq!((a.iterations, a.status), (0, SolveStatus::Solved));
+                // The same slack as clarabel's, to its tolerance: 0 where the rows can hold.
+                assert!(
+                    (a.slack - b.slack).abs() < 1e-6 * (1.0 + b.slack),
+                    "{input:?}: slack {} against clarabel's {}",
+                    a.slack,
+                    b.slack
                 );
-                assert!(b.slack < 1e-7, "{input:?}: clarabel needs slack {b:?}");
                 // The difference is clarabel's: the exact optimum costs no more than its iterate,
                 // which is suboptimal by at most its duality gap (1e-8 relative; 1e-7 here, the
-                // rollout's cost adding the constant terms the QP leaves out).
-                let p = self.lmpc.params;
-                let (fast, slow) = (
-                    rollout_cost(&p, input, a1, a2),
-                    rollout_cost(&p, input, b1, b2),
-                );
-                let excess = (slow - fast) / (1.0 + slow.abs());
-                assert!(
-                    excess > -1e-12 && excess < 1e-7,
-                    "{input:?}: {fast} vs {slow}"
-                );
-                self.worst_cost = self.worst_cost.max(excess);
+                // rollout's cost adding the constant terms the QP leaves out). With a slack > 0
+                // the slack's L1 cost is in the objective too: compared as |Δz| and slack above.
+                if b.slack < 1e-7 {
+                    let p = self.lmpc.params;
+                    let (fast, slow) = (
+                        rollout_cost(&p, input, a1, a2),
+                        rollout_cost(&p, input, b1, b2),
+                    );
+                    let excess = (slow - fast) / (1.0 + slow.abs());
+                    assert!(
+                        excess > -1e-12 && excess < 1e-7,
+                        "{input:?}: {fast} vs {slow}"
+                    );
+                    self.worst_cost = self.worst_cost.max(excess);
+                } else {
+                    // The whole objective: the tracking cost and the slack's L1 price (one
+                    // slack per near UAV; these cases have one).
+                    let p = self.lmpc.params;
+                    let (fast, slow) = (
+                        rollout_cost(&p, input, a1, a2) + SLACK_WEIGHT * a.slack,
+                        rollout_cost(&p, input, b1, b2) + SLACK_WEIGHT * b.slack,
+                    );
+                    // With a slack > 0 the objective is nearly flat along the held pair's
+                    // row: clarabel's iterate, within its 1e-8 gap, may sit 1e-2 from the
+                    // exact optimum in z while costing the same to 1e-8. So the test is the
+                    // cost, both ways within that gap, and |Δz| is reported apart.
+                    let excess = (slow - fast) / (1.0 + slow.abs());
+                    assert!(excess.abs() < 1e-7, "{input:?}: {fast} vs {slow}");
+                    self.worst_slack_cost = self.worst_slack_cost.max(excess.abs());
+                    self.worst_slack_dz = self.worst_slack_dz.max(dz);
+                    self.with_slack += 1;
+                }
                 self.taken += 1;
                 let fast = self.lmpc.fast.as_ref().expect("available");
                 self.active += usize::from(fast.had_active_rows());
-                self.worst_fast = self.worst_fast.max(dz);
+                if b.slack < 1e-7 {
+                    self.worst_fast = self.worst_fast.max(dz);
+                }
             } else {
                 assert!(a.iterations > 0 || !a.status.is_usable(), "{a:?}");
                 assert_eq!(a.v, b.v, "{input:?}: in place must equal fresh");
@@ -1834,13 +1946,17 @@ mod tests {
 
         fn report(&self, what: &str) {
             eprintln!(
-                "{what}: fast path {} of {} releases ({:.1} %; {} with rows active), largest |Δz| \
-                 from fresh clarabel {:.1e} (fast path; clarabel's cost higher by up to {:.1e} \
+                "{what}: fast path {} of {} releases ({:.1} %; {} with rows active, {} with a slack \
+                 > 0: |Δz| ≤ {:.1e}, cost within {:.1e} relative), largest |Δz| from fresh \
+                 clarabel {:.1e} (fast path without slack; clarabel's cost higher by up to {:.1e} \
                  relative), {:.1e} (clarabel in place); {} refused with a bound active",
                 self.taken,
                 self.releases,
                 100.0 * self.taken as f64 / self.releases.max(1) as f64,
                 self.active,
+                self.with_slack,
+                self.worst_slack_dz,
+                self.worst_slack_cost,
                 self.worst_fast,
                 self.worst_cost,
                 self.worst_clarabel,

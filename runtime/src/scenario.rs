@@ -1266,6 +1266,31 @@ fn visit(table: &toml_edit::Table, prefix: String, f: &mut dyn FnMut(&str, Range
     }
 }
 
+/// The 1-based line of the dotted `key` (`draw[2].at`) in the TOML `text`: its value's line,
+/// or its section's. For TOML files that name their keys as a scenario does (a campaign's).
+pub fn line_of_key(text: &str, key: &str) -> Option<usize> {
+    span_of_key(text, key).map(|s| line_of(text, s.start))
+}
+
+/// The dotted key whose value covers `span` of the TOML `text` (a deserialiser's error span),
+/// and the 1-based line of the span.
+pub fn key_and_line_at(text: &str, span: Range<usize>) -> (Option<String>, usize) {
+    let line = line_of(text, span.start);
+    let Ok(doc) = toml_edit::Document::parse(text.to_string()) else {
+        return (None, line);
+    };
+    let mut best: Option<(String, usize)> = None;
+    visit(doc.as_table(), String::new(), &mut |key, s| {
+        if s.start <= span.start && span.end <= s.end.max(s.start + 1) {
+            let len = s.end - s.start;
+            if best.as_ref().is_none_or(|(_, l)| len <= *l) {
+                best = Some((key.to_string(), len));
+            }
+        }
+    });
+    (best.map(|(k, _)| k), line)
+}
+
 /// The span of `key`'s value in `text`, if the key is written there.
 fn span_of_key(text: &str, key: &str) -> Option<Range<usize>> {
     let doc = toml_edit::Document::parse(text.to_string()).ok()?;

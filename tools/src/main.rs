@@ -5,6 +5,7 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 
+mod campaign;
 mod cli;
 mod launch;
 mod replay;
@@ -37,6 +38,10 @@ enum Command {
     /// again) and compare with the record, bit for bit: prints "identical" or the first
     /// divergence (exit 0 identical, 1 divergent, 2 error).
     Replay(cli::replay::Args),
+    /// Run a fault campaign: a base scenario with random fault draws over K seeds, in lockstep on
+    /// --jobs processes; a table per fault kind, JSON, CSV, plots, and a shrunk reproducer for
+    /// every failed run (exit 0 all passed, 4 some failed, 2 bad input).
+    Campaign(cli::campaign::Args),
     /// List the built-in and shipped scenarios.
     Scenarios(cli::scenarios::Args),
     /// Send a fault into a running swarm: a crash, stall, drop, delay, sensor fault or gust.
@@ -62,6 +67,7 @@ fn main() -> ExitCode {
         Command::Monitor(a) => cli::monitor::main(a),
         Command::Report(a) => cli::report::main(a),
         Command::Replay(a) => cli::replay::main(a),
+        Command::Campaign(a) => cli::campaign::main(a),
         Command::Scenarios(a) => cli::scenarios::main(a),
         Command::Inject(a) => cli::inject::main(a),
         Command::Start(a) => cli::tactic::main(a, cli::tactic::Command::Start),

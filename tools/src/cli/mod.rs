@@ -4,6 +4,7 @@
 //! their crates).
 
 pub mod agent;
+pub mod campaign;
 pub mod clean;
 pub mod contract;
 pub mod inject;

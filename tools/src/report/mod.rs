@@ -376,6 +376,22 @@ fn series(data: &RunData) -> Series {
     s
 }
 
+/// The least distance of a live UAV to the target over the record, m (`None`: no live sample).
+pub fn min_target_distance(data: &RunData) -> Option<f64> {
+    let s = series(data);
+    s.r.iter()
+        .flatten()
+        .copied()
+        .filter(|r| r.is_finite())
+        .fold(None, |m: Option<f64>, r| Some(m.map_or(r, |m| m.min(r))))
+}
+
+/// The recovery-time histogram of a campaign, one colour per fault kind: `kinds` are each
+/// kind's name and recovery times, s.
+pub fn recovery_histogram(path: &Path, kinds: &[(String, Vec<f64>)]) -> Result<PathBuf, ReportError> {
+    plots::recovery_histogram(path, kinds)
+}
+
 #[derive(Serialize)]
 struct JsonReport<'a> {
     record: String,

@@ -563,6 +563,62 @@ fn histogram(path: &Path, uav: usize, r: &[Vec<u64>; 2]) -> Result<PathBuf, Repo
     finish(chart, &root, path)
 }
 
+/// Recovery times of a campaign's faults, a series of bars per fault kind.
+pub fn recovery_histogram(
+    path: &Path,
+    kinds: &[(String, Vec<f64>)],
+) -> Result<PathBuf, ReportError> {
+    if let Some(dir) = path.parent() {
+        std::fs::create_dir_all(dir).map_err(|e| err(path, e))?;
+    }
+    let root = BitMapBackend::new(path, SIZE).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| err(path, e))?;
+    let top_s = kinds
+        .iter()
+        .flat_map(|(_, v)| v.iter().copied())
+        .fold(0.0f64, f64::max)
+        .max(0.1);
+    let bins = 40usize;
+    let bin = top_s / (bins - 1) as f64;
+    let counts: Vec<Vec<u64>> = kinds
+        .iter()
+        .map(|(_, v)| {
+            let mut c = vec![0u64; bins];
+            for &t in v {
+                c[((t / bin) as usize).min(bins - 1)] += 1;
+            }
+            c
+        })
+        .collect();
+    let top = counts.iter().flatten().copied().max().unwrap_or(1).max(1);
+    let mut chart = ChartBuilder::on(&root)
+        .caption("Recovery time per fault kind (campaign)", ("sans-serif", 24))
+        .margin(16)
+        .x_label_area_size(48)
+        .y_label_area_size(72)
+        .build_cartesian_2d(0.0..(bin * bins as f64), 0u64..(top + top / 10 + 1))
+        .map_err(|e| err(path, e))?;
+    chart
+        .configure_mesh()
+        .x_desc("recovery time [s] (onset → formation back within tolerances)")
+        .y_desc("faults")
+        .draw()
+        .map_err(|e| err(path, e))?;
+    let width = bin / kinds.len().max(1) as f64;
+    for (k, ((name, v), c)) in kinds.iter().zip(&counts).enumerate() {
+        let colour = colour(k);
+        let left = |b: usize| b as f64 * bin + k as f64 * width;
+        chart
+            .draw_series(c.iter().enumerate().filter(|(_, n)| **n > 0).map(|(b, &n)| {
+                Rectangle::new([(left(b), 0), (left(b) + width * 0.9, n)], colour.mix(0.7).filled())
+            }))
+            .map_err(|e| err(path, e))?
+            .label(format!("{name} ({} recovered)", v.len()))
+            .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 20, y + 5)], colour.filled()));
+    }
+    finish(chart, &root, path)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

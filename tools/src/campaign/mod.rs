@@ -169,7 +169,7 @@ pub fn shrink_run(
         let ran = runner::run(exe, &spec);
         // The verdict is all a candidate is run for.
         let _ = std::fs::remove_file(&spec.record);
-        let _ = std::fs::remove_file(runner::beside(&spec.record, ".plant.json"));
+        let _ = std::fs::remove_file(crate::launch::plant_report_path(&spec.record));
         still_fails = fails_the_same(original.0, original.1, &ran);
     }
     Shrunk {

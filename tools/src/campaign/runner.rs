@@ -259,6 +259,24 @@ mod tests {
     }
 
     #[test]
+    fn a_child_past_its_deadline_is_ended_and_reaped() {
+        let mut child = Command::new("sleep").arg("30").spawn().unwrap();
+        let ended = wait(&mut child, Instant::now() + Duration::from_millis(50));
+        assert!(matches!(ended, Ended::Killed(Verdict::TimedOut)));
+        assert!(child.try_wait().unwrap().is_some(), "reaped");
+        // One that ignores SIGTERM is SIGKILLed after the grace.
+        let mut stubborn = Command::new("sh")
+            .args(["-c", "trap '' TERM; exec sleep 30"])
+            .spawn()
+            .unwrap();
+        std::thread::sleep(Duration::from_millis(100));
+        end(&mut stubborn);
+        let status = stubborn.try_wait().unwrap().expect("reaped");
+        use std::os::unix::process::ExitStatusExt;
+        assert_eq!(status.signal(), Some(libc::SIGKILL));
+    }
+
+    #[test]
     fn exit_statuses_are_classified() {
         use std::os::unix::process::ExitStatusExt;
         assert_eq!(classify(ExitStatus::from_raw(0)), Verdict::Passed);

@@ -8,6 +8,7 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand};
 
 mod ab;
+mod campaign;
 mod delivery;
 mod encircle;
 mod foxglove;
@@ -84,6 +85,9 @@ enum What {
     /// the two alternated in one benchmark run; response times (inner, MPC, the plant's own) and
     /// wall time, medians and the ratio.
     Ab(ab::Args),
+    /// Campaign throughput: simulated seconds per wall second of `encircle campaign` (default:
+    /// scenarios/campaign-mixed.toml) on each job count, medians side by side and the ratio.
+    Campaign(campaign::Args),
     /// What the recorder costs: N UAVs' states and setpoints fed to the record writer at 100 Hz
     /// (no IPC); CPU per simulated second and record bytes per UAV per simulated second.
     Record(record::Args),
@@ -119,6 +123,7 @@ fn main() -> ExitCode {
         What::Record(a) => record::main(a),
         What::Hil(a) => hil::main(a),
         What::Ab(a) => ab::main(a),
+        What::Campaign(a) => campaign::main(a),
         What::DeliveryReader(a) => delivery::reader_main(a),
         What::Hostile(a) => hostile::main(a),
     }

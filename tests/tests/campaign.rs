@@ -6,7 +6,7 @@ use std::path::Path;
 use std::sync::Mutex;
 use std::time::Duration;
 
-use encircle_tests::{run_against, text, unique_run_id, workspace, Scratch};
+use encircle_tests::{text, unique_run_id, workspace, Scratch};
 
 static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
 
@@ -16,6 +16,11 @@ fn lock() -> std::sync::MutexGuard<'static, ()> {
 
 /// `encircle campaign FILE --jobs 2 --out OUT EXTRA…`, to the end.
 fn campaign(file: &Path, out: &Path, extra: &[&str]) -> std::process::Output {
+    campaign_with_pid(file, out, extra).0
+}
+
+/// [`campaign`], and the campaign's pid (its runs' ids are `cmp<pid>-<seed>`).
+fn campaign_with_pid(file: &Path, out: &Path, extra: &[&str]) -> (std::process::Output, u32) {
     let mut args = vec![
         "campaign",
         file.to_str().unwrap(),
@@ -25,7 +30,9 @@ fn campaign(file: &Path, out: &Path, extra: &[&str]) -> std::process::Output {
         out.to_str().unwrap(),
     ];
     args.extend_from_slice(extra);
-    run_against(&unique_run_id("cmp"), &args, Duration::from_secs(1200))
+    let launched = encircle_tests::start_against(&unique_run_id("cmp"), &args);
+    let pid = launched.pid();
+    (launched.finish(Duration::from_secs(1200)), pid)
 }
 
 fn json(out: &Path) -> serde_json::Value {
@@ -63,7 +70,9 @@ fn the_shipped_campaign_runs_every_seed_and_tabulates_every_kind() {
     let stdout = String::from_utf8_lossy(&o.stdout);
     for k in kinds.iter().chain(&["all"]) {
         assert!(
-            stdout.lines().any(|l| l.split_whitespace().next() == Some(k)),
+            stdout
+                .lines()
+                .any(|l| l.split_whitespace().next() == Some(k)),
             "a row for {k}: {stdout}"
         );
     }
@@ -111,7 +120,11 @@ fn a_planted_failing_rule_yields_shrunk_reproducers_that_still_fail() {
     let _guard = lock();
     let scratch = Scratch::new("cmpbad");
     let file = scratch.path("planted.toml");
-    std::fs::write(&file, planted(&workspace().join("scenarios/four-uavs.toml"))).unwrap();
+    std::fs::write(
+        &file,
+        planted(&workspace().join("scenarios/four-uavs.toml")),
+    )
+    .unwrap();
     let out = scratch.path("out");
     let o = campaign(&file, &out, &["--no-plots"]);
     let log = text(&o);
@@ -123,7 +136,10 @@ fn a_planted_failing_rule_yields_shrunk_reproducers_that_still_fail() {
         assert_eq!(r["verdict"], "check failed", "{r}");
         assert_eq!(r["broken_rules"][0], "too-fast", "{r}");
         let faults = r["faults"].as_array().unwrap().len() as u64;
-        let (kept, n) = (r["reproducer_faults"].as_u64().unwrap(), r["reproducer_uavs"].as_u64());
+        let (kept, n) = (
+            r["reproducer_faults"].as_u64().unwrap(),
+            r["reproducer_uavs"].as_u64(),
+        );
         let duration = r["reproducer_duration_s"].as_f64().unwrap();
         assert!(kept < faults && duration < 10.0, "shrunk: {r}");
         assert!(n.unwrap() < 4, "fewer UAVs: {r}");
@@ -142,7 +158,10 @@ fn a_planted_failing_rule_yields_shrunk_reproducers_that_still_fail() {
         let rerun = encircle_tests::run_encircle(&id, &args, Duration::from_secs(300));
         let shown = text(&rerun);
         assert_eq!(rerun.status.code(), Some(4), "{shown}");
-        assert!(shown.contains("expect too-fast: after agent_crash"), "{shown}");
+        assert!(
+            shown.contains("expect too-fast: after agent_crash"),
+            "{shown}"
+        );
     }
     assert!(log.contains("FAILED seed 100"), "{log}");
 }
@@ -154,10 +173,22 @@ fn bad_campaign_files_exit_2_naming_key_and_line() {
     let good = planted(&workspace().join("scenarios/four-uavs.toml"));
     let cases = [
         ("at = [2.0, 4.0]", "at = [2.0, 40.0]", ":15: draw[0].at:"),
-        ("seeds = 3", "seeds = 3\nrepeat = 2", ":4: unknown field `repeat`"),
-        ("timing.duration = 10.0", "timing.duratio = 10.0", ":6: set.timing.duratio:"),
+        (
+            "seeds = 3",
+            "seeds = 3\nrepeat = 2",
+            ":4: unknown field `repeat`",
+        ),
+        (
+            "timing.duration = 10.0",
+            "timing.duratio = 10.0",
+            ":6: set.timing.duratio:",
+        ),
         ("within = 0.001", "within = -1.0", "expect[0].within:"),
-        ("probability = [0.2, 0.5]", "", "draw[1].probability: is missing"),
+        (
+            "probability = [0.2, 0.5]",
+            "",
+            "draw[1].probability: is missing",
+        ),
     ];
     for (i, (from, to, needle)) in cases.iter().enumerate() {
         assert!(good.contains(from), "{from}");
@@ -173,4 +204,85 @@ fn bad_campaign_files_exit_2_naming_key_and_line() {
     let missing = campaign(&scratch.path("none.toml"), &scratch.path("o"), &[]);
     assert_eq!(missing.status.code(), Some(2));
     assert!(text(&missing).contains("cannot read the campaign file"));
+}
+
+/// Waits (at most 20 s) until no process mentions `needle`; returns what is left.
+fn wait_until_gone(needle: &str) -> Vec<(u32, String)> {
+    let deadline = std::time::Instant::now() + Duration::from_secs(20);
+    loop {
+        let left = encircle_tests::processes_with(needle);
+        if left.is_empty() || std::time::Instant::now() > deadline {
+            return left;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+#[test]
+fn a_run_past_the_timeout_is_killed_and_counted_as_failed() {
+    let _guard = lock();
+    let scratch = Scratch::new("cmpto");
+    let file = scratch.path("slow.toml");
+    let text_of = planted(&workspace().join("scenarios/four-uavs.toml"))
+        .replace("seeds = 3", "seeds = 2\ntimeout = 0.3");
+    std::fs::write(&file, text_of).unwrap();
+    let out = scratch.path("out");
+    let (o, pid) = campaign_with_pid(&file, &out, &["--no-plots", "--no-shrink"]);
+    let log = text(&o);
+    assert_eq!(o.status.code(), Some(4), "{log}");
+    let runs = json(&out)["runs"].as_array().unwrap().clone();
+    assert_eq!(runs.len(), 2);
+    for r in &runs {
+        assert_eq!(r["verdict"], "timed out", "{r}");
+        assert!(out.join(r["reproducer"].as_str().unwrap()).exists());
+    }
+    // The killed runs' processes and shared-memory files are gone.
+    let tag = format!("--run-id cmp{pid}-");
+    assert!(wait_until_gone(&tag).is_empty(), "{tag}");
+    for seed in [100, 101] {
+        let id = format!("cmp{pid}-{seed}");
+        assert_eq!(encircle_tests::shm_files(&id), 0, "{id}");
+    }
+}
+
+#[test]
+fn ctrl_c_ends_every_run_and_the_campaign() {
+    let _guard = lock();
+    let scratch = Scratch::new("cmpint");
+    let out = scratch.path("out");
+    let file = workspace().join("scenarios/campaign-mixed.toml");
+    let args = [
+        "campaign",
+        file.to_str().unwrap(),
+        "--jobs",
+        "2",
+        "--no-plots",
+        "--out",
+        out.to_str().unwrap(),
+    ];
+    let launched = encircle_tests::start_against(&unique_run_id("cmpint"), &args);
+    let pid = launched.pid();
+    let tag = format!("--run-id cmp{pid}-");
+    let deadline = std::time::Instant::now() + Duration::from_secs(60);
+    while encircle_tests::processes_with(&tag).is_empty() && std::time::Instant::now() < deadline {
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    assert!(
+        !encircle_tests::processes_with(&tag).is_empty(),
+        "a run started"
+    );
+    // SAFETY: kill(2) of the campaign this test started.
+    unsafe { libc::kill(launched.pid() as i32, libc::SIGINT) };
+    let o = launched.finish(Duration::from_secs(120));
+    let log = text(&o);
+    assert_eq!(o.status.code(), Some(1), "{log}");
+    assert!(log.contains("interrupted"), "{log}");
+    assert!(wait_until_gone(&tag).is_empty(), "every run ended: {tag}");
+    // What finished is written; fewer runs than seeds.
+    let runs = json(&out)["runs"].as_array().unwrap().len();
+    assert!(runs < 50, "{runs}");
+    for seed in 1..=50 {
+        let id = format!("cmp{pid}-{seed}");
+        assert_eq!(encircle_tests::shm_files(&id), 0, "{id}");
+    }
 }

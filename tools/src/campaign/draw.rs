@@ -97,7 +97,9 @@ pub fn validate(i: usize, d: &Draw, n: usize, duration: f64) -> Result<(), (Stri
     }
     for k in kinds {
         let why = match k {
-            FaultKind::LinkCut => "needs a link (deploy.far_agents), which a campaign does not set up",
+            FaultKind::LinkCut => {
+                "needs a link (deploy.far_agents), which a campaign does not set up"
+            }
             FaultKind::PlantCrash => "needs a realtime run; campaign runs are lockstep",
             _ => continue,
         };
@@ -113,7 +115,12 @@ pub fn validate(i: usize, d: &Draw, n: usize, duration: f64) -> Result<(), (Stri
     }
     validate_uav(&key("uav"), &d.uav, kinds, n)?;
     let timed = kinds.iter().any(|k| *k != FaultKind::AgentCrash);
-    need(d.duration, timed, &key("duration"), "every kind but agent_crash")?;
+    need(
+        d.duration,
+        timed,
+        &key("duration"),
+        "every kind but agent_crash",
+    )?;
     if let Some(s) = d.duration {
         span(&key("duration"), s, 1e-3, f64::INFINITY)?;
     }
@@ -160,7 +167,12 @@ fn validate_params(
     let delays = uses(&[K::SetpointDelay, K::StateDelay]);
     need(d.probability, drops, &key("probability"), "the drops")?;
     need(d.delay, delays, &key("delay"), "the delays")?;
-    need(d.sigma, uses(&[K::SensorNoise]), &key("sigma"), "sensor_noise")?;
+    need(
+        d.sigma,
+        uses(&[K::SensorNoise]),
+        &key("sigma"),
+        "sensor_noise",
+    )?;
     need(d.bias, uses(&[K::SensorBias]), &key("bias"), "sensor_bias")?;
     need(d.force, uses(&[K::WindGust]), &key("force"), "wind_gust")?;
     if let Some(s) = d.probability {
@@ -342,8 +354,15 @@ mod tests {
             }
         }
         // Every kind of the list turns up over enough seeds.
-        let kinds: Vec<FaultKind> = (0..40).flat_map(|s| draw(&draws, 4, s)).map(|f| f.kind).collect();
-        for k in [FaultKind::SetpointDrop, FaultKind::StateDelay, FaultKind::AgentCrash] {
+        let kinds: Vec<FaultKind> = (0..40)
+            .flat_map(|s| draw(&draws, 4, s))
+            .map(|f| f.kind)
+            .collect();
+        for k in [
+            FaultKind::SetpointDrop,
+            FaultKind::StateDelay,
+            FaultKind::AgentCrash,
+        ] {
             assert!(kinds.contains(&k), "{k:?}");
         }
     }
@@ -376,7 +395,10 @@ mod tests {
         assert_eq!(bad(&|d| d.at = [5.0, 4.0]).0, "draw[2].at");
         assert_eq!(bad(&|d| d.count = [3, 1]).0, "draw[2].count");
         assert_eq!(bad(&|d| d.probability = None).0, "draw[2].probability");
-        assert_eq!(bad(&|d| d.probability = Some([0.5, 1.5])).0, "draw[2].probability");
+        assert_eq!(
+            bad(&|d| d.probability = Some([0.5, 1.5])).0,
+            "draw[2].probability"
+        );
         assert_eq!(bad(&|d| d.duration = None).0, "draw[2].duration");
         assert_eq!(bad(&|d| d.uav = UavPick::List(vec![1, 4])).0, "draw[2].uav");
         assert_eq!(

@@ -164,9 +164,7 @@ impl Campaign {
             stem.unwrap_or_else(|| "campaign".into())
         });
         at.validate(&file, &base)?;
-        let timeout_s = file
-            .timeout
-            .unwrap_or(60.0 + 10.0 * base.timing.duration);
+        let timeout_s = file.timeout.unwrap_or(60.0 + 10.0 * base.timing.duration);
         Ok(Self {
             name,
             path: path.into(),
@@ -278,9 +276,9 @@ impl Located<'_> {
             None => ScenarioSource::builtin(),
         };
         for (key, assignment) in sets {
-            source.set(assignment).map_err(|e| {
-                self.at_key(&format!("set.{key}"), &format!("{}", e.message))
-            })?;
+            source
+                .set(assignment)
+                .map_err(|e| self.at_key(&format!("set.{key}"), &format!("{}", e.message)))?;
         }
         source.set("timing.mode=lockstep").map_err(from_scenario)?;
         source.load().map_err(|e| match &e.via_set {
@@ -323,7 +321,8 @@ impl Located<'_> {
         let mut kinds: Vec<FaultKind> = base.fault.iter().map(|f| f.kind).collect();
         kinds.extend(file.draw.iter().flat_map(|d| d.kind.list().iter().copied()));
         for (i, e) in file.expect.iter().enumerate() {
-            encircle_runtime::expect::validate(i, e, &kinds).map_err(|(k, m)| self.at_key(&k, &m))?;
+            encircle_runtime::expect::validate(i, e, &kinds)
+                .map_err(|(k, m)| self.at_key(&k, &m))?;
         }
         Ok(())
     }
@@ -374,7 +373,10 @@ mod tests {
         let c = parse(GOOD).unwrap();
         assert_eq!(c.base.swarm.n, 4);
         assert_eq!(c.base.timing.duration, 8.0);
-        assert_eq!(c.base.timing.mode, encircle_runtime::scenario::Mode::Lockstep);
+        assert_eq!(
+            c.base.timing.mode,
+            encircle_runtime::scenario::Mode::Lockstep
+        );
         assert_eq!(c.seed_list(), vec![10, 11, 12]);
         assert_eq!(c.limits.max_misses, 100);
         assert_eq!(c.timeout_s, 140.0);
@@ -386,7 +388,10 @@ mod tests {
             assert_eq!(s.expect.len(), usize::from(crash));
             // It loads as a scenario of its own.
             let text = ScenarioSource::resolved_toml(&s);
-            let back = ScenarioSource::from_str("r", &text).unwrap().load().unwrap();
+            let back = ScenarioSource::from_str("r", &text)
+                .unwrap()
+                .load()
+                .unwrap();
             assert_eq!(back, s);
         }
     }
@@ -415,7 +420,10 @@ mod tests {
         assert_eq!((e.key.as_deref(), e.line), (Some("seeds"), Some(2)), "{e}");
         let e = err("count = [1, 2]", "count = [1, \"x\"]");
         assert!(e.line.is_some(), "{e}");
-        let e = err("kind = [\"agent_crash\", \"setpoint_drop\"]", "kind = \"link_cut\"");
+        let e = err(
+            "kind = [\"agent_crash\", \"setpoint_drop\"]",
+            "kind = \"link_cut\"",
+        );
         assert_eq!(e.key.as_deref(), Some("draw[0].kind"), "{e}");
     }
 }

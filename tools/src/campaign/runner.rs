@@ -133,9 +133,7 @@ pub fn run(exe: &Path, spec: &Spec) -> Ran {
         .ok()
         .and_then(|t| serde_json::from_str::<Summary>(&t).ok());
     let verdict = match (verdict, &summary) {
-        (Verdict::CheckFailed, None) => {
-            Verdict::Crashed("exit status 4 without a summary".into())
-        }
+        (Verdict::CheckFailed, None) => Verdict::Crashed("exit status 4 without a summary".into()),
         (v, _) => v,
     };
     ran(verdict, summary)
@@ -254,7 +252,10 @@ mod tests {
             |i, r| seen.push((i, r)),
         );
         seen.sort_unstable();
-        assert_eq!(seen, (0..20).map(|i| (i as usize, i * 2)).collect::<Vec<_>>());
+        assert_eq!(
+            seen,
+            (0..20).map(|i| (i as usize, i * 2)).collect::<Vec<_>>()
+        );
         assert!(most.load(Ordering::SeqCst) <= 3);
     }
 
@@ -281,7 +282,13 @@ mod tests {
         use std::os::unix::process::ExitStatusExt;
         assert_eq!(classify(ExitStatus::from_raw(0)), Verdict::Passed);
         assert_eq!(classify(ExitStatus::from_raw(4 << 8)), Verdict::CheckFailed);
-        assert!(matches!(classify(ExitStatus::from_raw(1 << 8)), Verdict::Crashed(_)));
-        assert!(matches!(classify(ExitStatus::from_raw(9)), Verdict::Crashed(_)));
+        assert!(matches!(
+            classify(ExitStatus::from_raw(1 << 8)),
+            Verdict::Crashed(_)
+        ));
+        assert!(matches!(
+            classify(ExitStatus::from_raw(9)),
+            Verdict::Crashed(_)
+        ));
     }
 }

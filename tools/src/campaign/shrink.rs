@@ -16,9 +16,14 @@ const MIN_UAVS: usize = 2;
 #[derive(Debug, Clone, PartialEq)]
 enum Phase {
     /// Try without fault `next` of the current best.
-    Faults { next: usize },
+    Faults {
+        next: usize,
+    },
     /// The end lies in (lo, hi]: hi still fails, lo is too early (or the last onset).
-    Duration { lo: f64, hi: f64 },
+    Duration {
+        lo: f64,
+        hi: f64,
+    },
     /// Try one UAV fewer.
     Uavs,
     Done,
@@ -189,7 +194,10 @@ mod tests {
         let text = format!(
             "[[fault]]\nat = {at}\nduration = 1.0\nuav = 0\nkind = \"{kind}\"\nprobability = 0.5\n"
         );
-        let s = ScenarioSource::from_str("t", &text).unwrap().load().unwrap();
+        let s = ScenarioSource::from_str("t", &text)
+            .unwrap()
+            .load()
+            .unwrap();
         Fault {
             uav: UavSelect::One(uav),
             ..s.fault[0].clone()
@@ -239,7 +247,11 @@ mod tests {
         assert_eq!(best.fault.len(), 1);
         assert_eq!(best.fault[0].kind, FaultKind::AgentCrash);
         assert_eq!(best.fault[0].uav, UavSelect::One(1));
-        assert!(best.timing.duration > 7.0 && best.timing.duration <= 7.6, "{}", best.timing.duration);
+        assert!(
+            best.timing.duration > 7.0 && best.timing.duration <= 7.6,
+            "{}",
+            best.timing.duration
+        );
         // UAVs 3 and 2 go; UAV 0 stays, as two are the fewest.
         assert_eq!(best.swarm.n, 2);
         assert_eq!(best.plant.initial, vec![[2.0, 0.3], [-0.4, 1.9]]);

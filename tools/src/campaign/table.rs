@@ -257,10 +257,7 @@ pub fn csv(runs: &[RunOutcome]) -> String {
     );
     for r in runs {
         let kinds: Vec<&str> = r.faults.iter().map(|f| f.kind.as_str()).collect();
-        let worst_rec = r
-            .faults
-            .iter()
-            .fold(None, |m, f| max_opt(m, f.recovery_s));
+        let worst_rec = r.faults.iter().fold(None, |m, f| max_opt(m, f.recovery_s));
         out.push_str(&format!(
             "{},{},{},{},{},{},{},{},{},{},{},{},{:.3},{}\n",
             r.seed,
@@ -284,13 +281,16 @@ pub fn csv(runs: &[RunOutcome]) -> String {
 
 /// The run to plot: the largest |r − R_D|, a failed run first.
 pub fn worst(runs: &[RunOutcome]) -> Option<&RunOutcome> {
-    let key = |r: &RunOutcome| (!r.passed, r.worst_radius_error_m.unwrap_or(f64::NEG_INFINITY));
-    runs.iter()
-        .filter(|r| r.sim_time_s > 0.0)
-        .max_by(|a, b| {
-            let (ka, kb) = (key(a), key(b));
-            ka.0.cmp(&kb.0).then(ka.1.total_cmp(&kb.1))
-        })
+    let key = |r: &RunOutcome| {
+        (
+            !r.passed,
+            r.worst_radius_error_m.unwrap_or(f64::NEG_INFINITY),
+        )
+    };
+    runs.iter().filter(|r| r.sim_time_s > 0.0).max_by(|a, b| {
+        let (ka, kb) = (key(a), key(b));
+        ka.0.cmp(&kb.0).then(ka.1.total_cmp(&kb.1))
+    })
 }
 
 #[cfg(test)]
@@ -340,7 +340,10 @@ mod tests {
         let kinds: Vec<&str> = rows.iter().map(|r| r.kind.as_str()).collect();
         assert_eq!(kinds, ["agent_crash", "state_drop", "(no fault)", "all"]);
         let crash = &rows[0];
-        assert_eq!((crash.runs, crash.failed_runs, crash.faults, crash.recovered), (2, 1, 2, 1));
+        assert_eq!(
+            (crash.runs, crash.failed_runs, crash.faults, crash.recovered),
+            (2, 1, 2, 1)
+        );
         assert_eq!(crash.recovery_max_s, Some(2.0));
         assert_eq!(crash.worst_radius_error_m, Some(0.5));
         assert_eq!(crash.min_target_distance_m, Some(1.2));
@@ -353,7 +356,11 @@ mod tests {
         assert_eq!(worst(&runs).unwrap().seed, 2);
         let csv = csv(&runs);
         assert_eq!(csv.lines().count(), 4);
-        assert!(csv.lines().nth(2).unwrap().starts_with("2,check failed,2,agent_crash;state_drop,1,1,0.5,1.2,"));
+        assert!(csv
+            .lines()
+            .nth(2)
+            .unwrap()
+            .starts_with("2,check failed,2,agent_crash;state_drop,1,1,0.5,1.2,"));
     }
 
     #[test]

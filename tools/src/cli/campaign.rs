@@ -69,17 +69,21 @@ pub fn main(args: Args) -> ExitCode {
             return ExitCode::FAILURE;
         }
     };
-    let jobs = args.jobs.unwrap_or_else(|| {
-        std::thread::available_parallelism().map_or(1, std::num::NonZero::get)
-    });
+    let jobs = args
+        .jobs
+        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, std::num::NonZero::get));
     let mut done = run_all(&exe, &planned, jobs, &args);
-    let cancelled = runner::CANCEL.load(std::sync::atomic::Ordering::SeqCst);
-    if !cancelled {
+    let cancelled = || runner::CANCEL.load(std::sync::atomic::Ordering::SeqCst);
+    if !cancelled() {
+        // Ctrl-C while shrinking writes the smallest failing scenario found so far.
         reproducers(&c, &exe, &out, &planned, &mut done, jobs, &args);
     }
     match finish(&c, &out, &planned, &done, jobs, &args) {
-        Ok(_) if cancelled => {
-            eprintln!("encircle campaign: interrupted; the finished runs are in {}", out.display());
+        Ok(_) if cancelled() => {
+            eprintln!(
+                "encircle campaign: interrupted; the finished runs are in {}",
+                out.display()
+            );
             ExitCode::FAILURE
         }
         Ok(true) => ExitCode::SUCCESS,
@@ -96,7 +100,10 @@ fn prepare(args: &Args) -> Result<(Campaign, PathBuf, Vec<Planned>), String> {
     let mut c = Campaign::load(&args.campaign).map_err(|e| e.to_string())?;
     if let Some(k) = args.seeds {
         if k == 0 || k > campaign::file::MAX_SEEDS {
-            return Err(format!("--seeds {k}: allowed 1..={}", campaign::file::MAX_SEEDS));
+            return Err(format!(
+                "--seeds {k}: allowed 1..={}",
+                campaign::file::MAX_SEEDS
+            ));
         }
         c.seeds = k;
     }
@@ -124,11 +131,13 @@ struct Progress {
 }
 
 impl Progress {
-    fn new(total: usize, what: &str, quiet: bool) -> Self {
+    /// `what` names the bar, `items` what it counts.
+    fn new(total: usize, what: &str, items: &str, quiet: bool) -> Self {
         let terminal = std::io::stderr().is_terminal();
-        let bar = (!quiet && terminal).then(|| {
+        let bar = (!quiet && terminal && total > 0).then(|| {
             let bar = indicatif::ProgressBar::new(total as u64);
-            let template = format!("{what} {{bar:30}} {{pos}}/{{len}} runs, {{msg}}, ETA {{eta}}");
+            let template =
+                format!("{what} {{bar:30}} {{pos}}/{{len}} {items}, {{msg}}, ETA {{eta}}");
             bar.set_style(
                 indicatif::ProgressStyle::with_template(&template)
                     .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
@@ -168,14 +177,17 @@ impl Progress {
 
 fn run_all(exe: &Path, planned: &[Planned], jobs: usize, args: &Args) -> Done {
     let started = Instant::now();
-    let mut progress = Progress::new(planned.len(), "runs", args.quiet);
+    let mut progress = Progress::new(planned.len(), "campaign", "runs", args.quiet);
     let mut runs = vec![None; planned.len()];
     runner::pool(
         planned,
         jobs,
         |p| campaign::run_planned(exe, p),
         |i, (ran, outcome)| {
-            let line = format!("seed {} {} in {:.1} s", outcome.seed, outcome.verdict, ran.wall_s);
+            let line = format!(
+                "seed {} {} in {:.1} s",
+                outcome.seed, outcome.verdict, ran.wall_s
+            );
             progress.finished(&line, !ran.verdict.passed());
             if ran.verdict != Verdict::Cancelled {
                 runs[i] = Some((ran.verdict, outcome));
@@ -204,7 +216,7 @@ fn reproducers(
         .filter_map(|(i, r)| r.as_ref().map(|(v, o)| (i, v.clone(), o.clone())))
         .filter(|(_, v, _)| !v.passed())
         .collect();
-    let mut progress = Progress::new(failed.len(), "shrinking", args.quiet);
+    let mut progress = Progress::new(failed.len(), "shrinking", "failed runs", args.quiet);
     runner::pool(
         &failed,
         jobs,
@@ -236,7 +248,11 @@ fn reproducers(
                     outcome.reproducer_duration_s = Some(shrunk.scenario.timing.duration);
                     format!("seed {}: reproducer {}", outcome.seed, path.display())
                 }
-                Err(e) => format!("seed {}: cannot write {}: {e}", outcome.seed, path.display()),
+                Err(e) => format!(
+                    "seed {}: cannot write {}: {e}",
+                    outcome.seed,
+                    path.display()
+                ),
             };
             progress.finished(&line, false);
         },
@@ -277,28 +293,13 @@ fn finish(
     let rows = table::rows(&runs);
     let failed = runs.iter().filter(|r| !r.passed).count();
     let sim_s: f64 = runs.iter().map(|r| r.sim_time_s).sum();
-    println!(
-        "campaign {}: {} runs of {} ({} UAVs, {} s each, lockstep) on {jobs} jobs: {} passed, {failed} failed",
-        c.name,
-        runs.len(),
-        c.base.name,
-        c.base.swarm.n,
-        c.base.timing.duration,
-        runs.len() - failed
-    );
-    for line in table::table(&rows) {
-        println!("{line}");
-    }
+    print_table(c, &runs, &rows, jobs);
     let plots = if args.no_plots {
         Vec::new()
     } else {
         draw_plots(out, &runs, planned)
     };
-    for r in runs.iter().filter(|r| !r.passed) {
-        let why = r.why.first().map_or("", String::as_str);
-        let repro = r.reproducer.as_deref().unwrap_or("(no reproducer)");
-        println!("FAILED seed {}: {} — {why}; reproducer {}", r.seed, r.verdict, out.join(repro).display());
-    }
+    print_failures(out, &runs);
     let json = CampaignJson {
         campaign: &c.name,
         file: c.path.display().to_string(),
@@ -315,7 +316,10 @@ fn finish(
         runs: runs.iter().collect(),
         plots: plots.iter().map(|p| p.display().to_string()).collect(),
     };
-    write(&out.join("campaign.json"), &serde_json::to_string_pretty(&json).unwrap_or_default())?;
+    write(
+        &out.join("campaign.json"),
+        &serde_json::to_string_pretty(&json).unwrap_or_default(),
+    )?;
     write(&out.join("campaign.csv"), &table::csv(&runs))?;
     println!(
         "{sim_s:.1} simulated s in {:.1} wall s: {:.1} simulated s per wall s; results in {}",
@@ -327,6 +331,36 @@ fn finish(
         remove_passed_records(planned, &runs, table::worst(&runs).map(|w| w.seed));
     }
     Ok(failed == 0)
+}
+
+fn print_table(c: &Campaign, runs: &[RunOutcome], rows: &[KindRow], jobs: usize) {
+    let failed = runs.iter().filter(|r| !r.passed).count();
+    println!(
+        "campaign {}: {} runs of {} ({} UAVs, {} s each, lockstep) on {jobs} jobs: {} passed, \
+         {failed} failed",
+        c.name,
+        runs.len(),
+        c.base.name,
+        c.base.swarm.n,
+        c.base.timing.duration,
+        runs.len() - failed
+    );
+    for line in table::table(rows) {
+        println!("{line}");
+    }
+}
+
+fn print_failures(out: &Path, runs: &[RunOutcome]) {
+    for r in runs.iter().filter(|r| !r.passed) {
+        let why = r.why.first().map_or("", String::as_str);
+        let repro = r.reproducer.as_deref().unwrap_or("(no reproducer)");
+        println!(
+            "FAILED seed {}: {} — {why}; reproducer {}",
+            r.seed,
+            r.verdict,
+            out.join(repro).display()
+        );
+    }
 }
 
 fn write(path: &Path, text: &str) -> Result<(), String> {

@@ -388,7 +388,10 @@ pub fn min_target_distance(data: &RunData) -> Option<f64> {
 
 /// The recovery-time histogram of a campaign, one colour per fault kind: `kinds` are each
 /// kind's name and recovery times, s.
-pub fn recovery_histogram(path: &Path, kinds: &[(String, Vec<f64>)]) -> Result<PathBuf, ReportError> {
+pub fn recovery_histogram(
+    path: &Path,
+    kinds: &[(String, Vec<f64>)],
+) -> Result<PathBuf, ReportError> {
     plots::recovery_histogram(path, kinds)
 }
 

@@ -563,6 +563,27 @@ fn histogram(path: &Path, uav: usize, r: &[Vec<u64>; 2]) -> Result<PathBuf, Repo
     finish(chart, &root, path)
 }
 
+/// The bin width (s) and each kind's counts over `bins` bins from 0 to the longest recovery.
+fn recovery_bins(kinds: &[(String, Vec<f64>)], bins: usize) -> (f64, Vec<Vec<u64>>) {
+    let top_s = kinds
+        .iter()
+        .flat_map(|(_, v)| v.iter().copied())
+        .fold(0.0f64, f64::max)
+        .max(0.1);
+    let bin = top_s / (bins - 1) as f64;
+    let counts = kinds
+        .iter()
+        .map(|(_, v)| {
+            let mut c = vec![0u64; bins];
+            for &t in v {
+                c[((t / bin) as usize).min(bins - 1)] += 1;
+            }
+            c
+        })
+        .collect();
+    (bin, counts)
+}
+
 /// Recovery times of a campaign's faults, a series of bars per fault kind.
 pub fn recovery_histogram(
     path: &Path,
@@ -573,26 +594,14 @@ pub fn recovery_histogram(
     }
     let root = BitMapBackend::new(path, SIZE).into_drawing_area();
     root.fill(&WHITE).map_err(|e| err(path, e))?;
-    let top_s = kinds
-        .iter()
-        .flat_map(|(_, v)| v.iter().copied())
-        .fold(0.0f64, f64::max)
-        .max(0.1);
-    let bins = 40usize;
-    let bin = top_s / (bins - 1) as f64;
-    let counts: Vec<Vec<u64>> = kinds
-        .iter()
-        .map(|(_, v)| {
-            let mut c = vec![0u64; bins];
-            for &t in v {
-                c[((t / bin) as usize).min(bins - 1)] += 1;
-            }
-            c
-        })
-        .collect();
+    let bins = 40;
+    let (bin, counts) = recovery_bins(kinds, bins);
     let top = counts.iter().flatten().copied().max().unwrap_or(1).max(1);
     let mut chart = ChartBuilder::on(&root)
-        .caption("Recovery time per fault kind (campaign)", ("sans-serif", 24))
+        .caption(
+            "Recovery time per fault kind (campaign)",
+            ("sans-serif", 24),
+        )
         .margin(16)
         .x_label_area_size(48)
         .y_label_area_size(72)
@@ -609,9 +618,17 @@ pub fn recovery_histogram(
         let colour = colour(k);
         let left = |b: usize| b as f64 * bin + k as f64 * width;
         chart
-            .draw_series(c.iter().enumerate().filter(|(_, n)| **n > 0).map(|(b, &n)| {
-                Rectangle::new([(left(b), 0), (left(b) + width * 0.9, n)], colour.mix(0.7).filled())
-            }))
+            .draw_series(
+                c.iter()
+                    .enumerate()
+                    .filter(|(_, n)| **n > 0)
+                    .map(|(b, &n)| {
+                        Rectangle::new(
+                            [(left(b), 0), (left(b) + width * 0.9, n)],
+                            colour.mix(0.7).filled(),
+                        )
+                    }),
+            )
             .map_err(|e| err(path, e))?
             .label(format!("{name} ({} recovered)", v.len()))
             .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 20, y + 5)], colour.filled()));
@@ -623,6 +640,19 @@ pub fn recovery_histogram(
 mod tests {
     use super::*;
     use std::f64::consts::TAU;
+
+    #[test]
+    fn recovery_bins_span_the_longest_recovery() {
+        let kinds = vec![
+            ("a".to_string(), vec![0.0, 3.9, 4.0]),
+            ("b".to_string(), vec![2.0]),
+        ];
+        let (bin, counts) = recovery_bins(&kinds, 5);
+        assert_eq!(bin, 1.0);
+        assert_eq!(counts, vec![vec![1, 0, 0, 1, 1], vec![0, 0, 1, 0, 0]]);
+        let (_, none) = recovery_bins(&[], 5);
+        assert!(none.is_empty());
+    }
 
     #[test]
     fn the_gap_band_follows_the_live_count() {

@@ -149,9 +149,11 @@ fn every_shipped_scenario_runs() {
         let path = f.path();
         let name = f.file_name().to_string_lossy().into_owned();
         // Fault scenarios and the realtime four-UAV bench are run by tests/faults.rs, the
-        // thousand-UAV case by tests/scale.rs, the runs over a link by tests/link.rs.
+        // thousand-UAV case by tests/scale.rs, the runs over a link by tests/link.rs, the
+        // campaigns (not scenarios) by tests/campaign.rs.
         if name.starts_with("faults-")
             || name.starts_with("link-")
+            || name.starts_with("campaign-")
             || name == "four-uavs.toml"
             || name == "scale-1000.toml"
         {

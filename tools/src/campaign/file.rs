@@ -278,7 +278,7 @@ impl Located<'_> {
         for (key, assignment) in sets {
             source
                 .set(assignment)
-                .map_err(|e| self.at_key(&format!("set.{key}"), &format!("{}", e.message)))?;
+                .map_err(|e| self.at_key(&format!("set.{key}"), &e.message))?;
         }
         source.set("timing.mode=lockstep").map_err(from_scenario)?;
         source.load().map_err(|e| match &e.via_set {

@@ -1,4 +1,5 @@
-//! `encircle scenarios`: the built-in scenario and the shipped `scenarios/*.toml`, one line each.
+//! `encircle scenarios`: the built-in scenario and the shipped `scenarios/*.toml`, one line each;
+//! a campaign file (`campaign-*.toml`, docs/ARCHITECTURE.md §6.2) is listed as one, with its base.
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -56,8 +57,33 @@ pub fn main(args: Args) -> ExitCode {
         files.sort();
         for f in files {
             let text = std::fs::read_to_string(&f).unwrap_or_default();
-            line(&f.display().to_string(), &text);
+            let is_campaign = f
+                .file_name()
+                .is_some_and(|n| n.to_string_lossy().starts_with("campaign-"));
+            if is_campaign {
+                campaign_line(&f, &text);
+            } else {
+                line(&f.display().to_string(), &text);
+            }
         }
     }
     ExitCode::SUCCESS
+}
+
+/// A campaign's line: its base's vehicle, N and duration, and its seeds.
+fn campaign_line(path: &std::path::Path, text: &str) {
+    let name = path.display().to_string();
+    match crate::campaign::Campaign::parse(path, text) {
+        Ok(c) => println!(
+            "{:<28} {:<8} {:>4} {:>7}  campaign: {} seeds of {} — {}",
+            name,
+            format!("{:?}", c.base.plant.vehicle).to_lowercase(),
+            c.base.swarm.n,
+            c.base.timing.duration,
+            c.seeds,
+            c.base.name,
+            description(text)
+        ),
+        Err(e) => println!("{name:<28} INVALID: {e}"),
+    }
 }

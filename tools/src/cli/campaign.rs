@@ -42,7 +42,7 @@ pub struct Args {
     /// Keep every run's record (by default only failed runs' and the worst run's are kept).
     #[arg(long)]
     pub keep_runs: bool,
-    /// Write failed runs' reproducers unshrunk.
+    /// Write failed runs' reproducers unshrunk (a timed-out run's always is).
     #[arg(long)]
     pub no_shrink: bool,
 }
@@ -136,13 +136,12 @@ impl Progress {
         let terminal = std::io::stderr().is_terminal();
         let bar = (!quiet && terminal && total > 0).then(|| {
             let bar = indicatif::ProgressBar::new(total as u64);
-            let template =
-                format!("{what} {{bar:30}} {{pos}}/{{len}} {items}, {{msg}}, ETA {{eta}}");
+            let template = format!("{what} {{bar:30}} {{pos}}/{{len}} {items}{{msg}}, ETA {{eta}}");
             bar.set_style(
                 indicatif::ProgressStyle::with_template(&template)
                     .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
             );
-            bar.set_message("0 failed");
+            bar.set_message(if items == "runs" { ", 0 failed" } else { "" });
             bar
         });
         Self {
@@ -154,16 +153,22 @@ impl Progress {
         }
     }
 
-    fn finished(&mut self, line: &str, failed: bool) {
+    fn finished(&mut self, line: &str, failed: Option<bool>) {
         self.done += 1;
-        self.failed += usize::from(failed);
+        self.failed += usize::from(failed == Some(true));
         if let Some(bar) = &self.bar {
-            bar.set_message(format!("{} failed", self.failed));
+            if failed.is_some() {
+                bar.set_message(format!(", {} failed", self.failed));
+            }
             bar.inc(1);
         } else if self.lines {
+            let failures = match failed {
+                Some(_) => format!(", {} failed", self.failed),
+                None => String::new(),
+            };
             eprintln!(
-                "campaign: {line} ({}/{} done, {} failed)",
-                self.done, self.total, self.failed
+                "campaign: {line} ({}/{} done{failures})",
+                self.done, self.total
             );
         }
     }
@@ -188,7 +193,7 @@ fn run_all(exe: &Path, planned: &[Planned], jobs: usize, args: &Args) -> Done {
                 "seed {} {} in {:.1} s",
                 outcome.seed, outcome.verdict, ran.wall_s
             );
-            progress.finished(&line, !ran.verdict.passed());
+            progress.finished(&line, Some(!ran.verdict.passed()));
             if ran.verdict != Verdict::Cancelled {
                 runs[i] = Some((ran.verdict, outcome));
             }
@@ -222,7 +227,8 @@ fn reproducers(
         jobs,
         |(i, verdict, outcome)| {
             let p = &planned[*i];
-            let shrunk = if args.no_shrink {
+            // A hang is reproduced whole: each candidate would cost the whole timeout.
+            let shrunk = if args.no_shrink || *verdict == Verdict::TimedOut {
                 campaign::Shrunk {
                     scenario: p.scenario.clone(),
                     runs: 0,
@@ -254,7 +260,7 @@ fn reproducers(
                     path.display()
                 ),
             };
-            progress.finished(&line, false);
+            progress.finished(&line, None);
         },
     );
     progress.end();

@@ -14,6 +14,7 @@ use encircle_runtime::scenario::{Mode, Scenario};
 use encircle_runtime::timing::{Contract, DeadlineBook, LatencyHistogram, Loop, TimingSummary};
 
 use crate::faults::Faults;
+use crate::misses::{self, MissLedger};
 use crate::reactions::{Hostile, Reactions};
 
 /// Ticks of state times kept for matching setpoints to their state.
@@ -60,6 +61,8 @@ pub struct Book {
     /// Setpoints the agents sent that never reached the recorder: gaps in their sequence
     /// numbers (a restarted agent counts from 0 again, which is not a gap).
     lost_setpoints: u64,
+    /// The first gap: its UAV and the tick of the setpoint received after it.
+    first_lost: Option<(usize, u64)>,
     fallbacks: u64,
     failsafe_ticks: u64,
     /// Wall time of the first and of the newest state sample, ns.
@@ -74,6 +77,8 @@ pub struct Book {
     /// What no reader may take (docs/ARCHITECTURE.md §5.1), checked before anything else.
     hostile: Hostile,
     faults: Faults,
+    /// Each miss and why it happened (docs/ARCHITECTURE.md §3.8).
+    misses: MissLedger,
     /// No state sample for longer than `lost_after_ns`: `plant_lost` was reported.
     plant_lost: bool,
     /// Whether the last sample was flagged `WAITING` (the tactic not running).
@@ -123,6 +128,7 @@ impl Book {
             owed: vec![0; n],
             last_seq: vec![None; n],
             lost_setpoints: 0,
+            first_lost: None,
             fallbacks: 0,
             failsafe_ticks: 0,
             first_wall: None,
@@ -134,6 +140,7 @@ impl Book {
             reactions: Reactions::new(n),
             hostile: Hostile::new(n, tick_ns),
             faults: Faults::new(&scenario.fault),
+            misses: MissLedger::new(n, scenario.tick_s(), scenario.ticks_per_control()),
             plant_lost: false,
             was_waiting: None,
             expect: Expectations::new(&scenario.expect),
@@ -164,11 +171,20 @@ impl Book {
         self.faults.due(s.t_ns);
         self.tactic(s);
         self.failsafe_ticks += s.active().iter().filter(|u| u.has(flags::FAILSAFE)).count() as u64;
-        let (expect, tick_s) = (&mut self.expect, self.tick_s);
+        if s.ideal_ns > 0 {
+            self.misses
+                .on_tick(s.tick, s.wake_ns.saturating_sub(s.ideal_ns));
+        }
+        let (expect, tick_s, tick_ns) = (&mut self.expect, self.tick_s, self.tick_ns);
+        let (ledger, faults) = (&mut self.misses, &self.faults);
         self.deadlines.on_state(s, |r| {
-            if r.loop_ == Loop::Mpc && !r.met {
+            if r.met {
+                return;
+            }
+            if r.loop_ == Loop::Mpc {
                 expect.on_mpc_miss(r.uav, r.tick as f64 * tick_s);
             }
+            ledger.on_miss(r, faults.timing_fault(r.uav, r.tick * tick_ns));
         });
         let formation = self.metrics.observe(s);
         self.expect.on_state(s, &formation);
@@ -228,7 +244,7 @@ impl Book {
         }
         // Accepted: one of the service's UAVs, and so of the run's.
         let uav = sp.uav as usize;
-        self.count_gap(uav, sp.seq);
+        self.count_gap(uav, sp.seq, sp.tick);
         if !sp.is_skip() {
             if let Some(seen) = self.taken.get_mut(uav) {
                 *seen = (*seen).max(sp.tick + 1);
@@ -242,6 +258,9 @@ impl Book {
         } else {
             tick * self.tick_ns
         };
+        let far = self.deadlines.agents.get(uav).is_some_and(|a| a.far);
+        self.misses
+            .on_answer(uav, misses::Answer::of(sp, recv_ns, far));
         let response_ns = self.deadlines.on_setpoint(sp, recv_ns);
         if sp.is_mpc() {
             self.solve_all.record(sp.solve_ns);
@@ -306,6 +325,17 @@ impl Book {
         self.faults.out.drain(..)
     }
 
+    /// The misses explained since the last call, for the record.
+    pub fn take_misses(&mut self) -> std::vec::Drain<'_, encircle_record::MissMsg> {
+        self.misses.take()
+    }
+
+    /// The run is over: misses still waiting for an answer were never answered
+    /// ([`Book::take_misses`] then has them).
+    pub fn close_misses(&mut self) {
+        self.misses.finish();
+    }
+
     /// The deadline book: per agent and loop, releases, responses and misses so far.
     pub fn deadlines(&self) -> &DeadlineBook {
         &self.deadlines
@@ -362,10 +392,14 @@ impl Book {
     }
 
     /// Counts the setpoints of UAV `uav` sent between its previous one and sequence number `seq`.
-    fn count_gap(&mut self, uav: usize, seq: u64) {
+    fn count_gap(&mut self, uav: usize, seq: u64, tick: u64) {
         if let Some(last) = self.last_seq.get_mut(uav) {
             if let Some(l) = *last {
-                self.lost_setpoints += seq.saturating_sub(l + 1);
+                let lost = seq.saturating_sub(l + 1);
+                self.lost_setpoints += lost;
+                if lost > 0 && self.first_lost.is_none() {
+                    self.first_lost = Some((uav, tick));
+                }
             }
             *last = Some(seq);
         }
@@ -408,8 +442,14 @@ impl Book {
         let mut violations = timing.violations(&self.contract, self.tick_s);
         let lost_setpoints = self.lost_setpoints();
         if lost_setpoints > 0 {
+            let first = match self.first_lost {
+                Some((uav, tick)) => {
+                    format!("; the first, of UAV {uav}, before its setpoint of tick {tick}")
+                }
+                None => String::new(),
+            };
             violations.push(format!(
-                "monitor: {lost_setpoints} setpoints the agents sent were never received: the record lacks them"
+                "monitor: {lost_setpoints} setpoints the agents sent were never received: the record lacks them{first}"
             ));
         }
         let ran_s = (self.metrics.started()).map_or(0.0, |t0| self.metrics.last_t - t0);
@@ -453,6 +493,10 @@ impl Book {
             violations,
             warnings,
             expectations,
+            miss_causes: {
+                self.misses.finish();
+                self.misses.counts()
+            },
         }
     }
 }
@@ -709,7 +753,8 @@ mod tests {
         assert_eq!(book.lost_setpoints(), 2);
         let v = book.finish().violations;
         assert!(
-            v.iter().any(|v| v.starts_with("monitor: 2 setpoints")),
+            v.iter().any(|v| v.starts_with("monitor: 2 setpoints")
+                && v.ends_with("the first, of UAV 0, before its setpoint of tick 0")),
             "{v:?}"
         );
     }

@@ -131,10 +131,18 @@ impl<'a> From<&'a SwarmState> for StateView<'a> {
 
 /// Sorts the live UAVs of `state` by angle about the target into `ring`; returns how many were
 /// left out as absent (removed, flagged, invalid or stale). `include` is a UAV kept in even while
-/// removed (an agent's own: a fresh setpoint makes it rejoin), if its values are valid.
-pub fn rebuild_ring(ring: &mut Ring, state: &StateView<'_>, include: Option<usize>) -> u32 {
+/// removed (an agent's own: a fresh setpoint makes it rejoin), if its values are valid. The
+/// absent ones whose state is still valid (a crashed agent's vehicle, hovering in failsafe) go
+/// to `obstacles`: out of the formation, still in the way.
+pub fn rebuild_ring(
+    ring: &mut Ring,
+    obstacles: &mut Vec<usize>,
+    state: &StateView<'_>,
+    include: Option<usize>,
+) -> u32 {
     let (k, t) = (state.tick, state.target);
     let mut absent = 0u32;
+    obstacles.clear();
     ring.rebuild(
         state
             .uavs
@@ -143,6 +151,9 @@ pub fn rebuild_ring(ring: &mut Ring, state: &StateView<'_>, include: Option<usiz
             .filter(|(i, u)| {
                 let live = u.is_live(k) || (include == Some(*i) && u.is_valid());
                 absent += u32::from(!live);
+                if !live && u.is_valid() && obstacles.len() < obstacles.capacity() {
+                    obstacles.push(*i);
+                }
                 live
             })
             .map(|(i, u)| (i, (u.y - t.y).atan2(u.x - t.x))),
@@ -154,6 +165,8 @@ pub fn rebuild_ring(ring: &mut Ring, state: &StateView<'_>, include: Option<usiz
 /// steps on that sample ([`Controller::step_sorted`]).
 pub struct SortedSwarm {
     ring: Ring,
+    /// The absent UAVs still in the way (see [`rebuild_ring`]).
+    obstacles: Vec<usize>,
     absent: u32,
     tick: Option<u64>,
 }
@@ -163,6 +176,7 @@ impl SortedSwarm {
     pub fn with_capacity(n: usize) -> Self {
         Self {
             ring: Ring::with_capacity(n),
+            obstacles: Vec::with_capacity(n),
             absent: 0,
             tick: None,
         }
@@ -170,13 +184,15 @@ impl SortedSwarm {
 
     /// Sorts the live UAVs of `state` (see [`rebuild_ring`]; no UAV is kept in while removed).
     pub fn sort(&mut self, state: &StateView<'_>) {
-        self.absent = rebuild_ring(&mut self.ring, state, None);
+        self.absent = rebuild_ring(&mut self.ring, &mut self.obstacles, state, None);
         self.tick = Some(state.tick);
     }
 
-    /// The ring and the absent count, if this sort is of the sample of `tick` and holds `uav`.
-    fn covering(&self, uav: usize, tick: u64) -> Option<(&Ring, u32)> {
-        (self.tick == Some(tick) && self.ring.contains(uav)).then_some((&self.ring, self.absent))
+    /// The ring, its obstacles and the absent count, if this sort is of the sample of `tick`
+    /// and holds `uav`.
+    fn covering(&self, uav: usize, tick: u64) -> Option<(&Ring, &[usize], u32)> {
+        let covers = self.tick == Some(tick) && self.ring.contains(uav);
+        covers.then_some((&self.ring, &self.obstacles[..], self.absent))
     }
 }
 
@@ -193,6 +209,8 @@ pub struct Controller {
     settled_n: usize,
     /// Its own sort, for a sample no shared sort covers (see [`Controller::step_sorted`]).
     ring: Ring,
+    /// Its own sort's obstacles (see [`rebuild_ring`]).
+    obstacles: Vec<usize>,
     ticks_per_control: u64,
     /// The separation kept from near UAVs (m, 0: none), and the horizon M δ (s) it looks over.
     d_min: f64,
@@ -377,6 +395,7 @@ impl Controller {
             recovery_law,
             settled_n: n,
             ring: Ring::with_capacity(n),
+            obstacles: Vec::with_capacity(n),
             ticks_per_control: scenario.ticks_per_control(),
             d_min: scenario.d_min(),
             horizon_s: scenario.controller.horizon as f64 * scenario.controller.dt,
@@ -558,16 +577,25 @@ impl Controller {
     /// An MPC release: finds the neighbours, solves, and holds the solution.
     fn release(&mut self, state: &StateView<'_>, own: &UavState, sorted: Option<&SortedSwarm>) {
         let k = state.tick;
-        let (ring, absent) = match sorted.and_then(|s| s.covering(self.uav, k)) {
+        let (ring, obstacles, absent) = match sorted.and_then(|s| s.covering(self.uav, k)) {
             Some(shared) => shared,
             None => {
-                let absent = rebuild_ring(&mut self.ring, state, Some(self.uav));
-                (&self.ring, absent)
+                let (ring, obs) = (&mut self.ring, &mut self.obstacles);
+                let absent = rebuild_ring(ring, obs, state, Some(self.uav));
+                (&self.ring, &self.obstacles[..], absent)
             }
         };
         let nb: Option<Neighbours> = ring.neighbours(self.uav);
         let (t, uav) = (&state.target, self.uav);
-        let near = gather_near(ring, state.uavs, t, uav, self.d_min, self.horizon_s);
+        let near = gather_near(
+            ring,
+            obstacles,
+            state.uavs,
+            t,
+            uav,
+            self.d_min,
+            self.horizon_s,
+        );
         let (d_lead, d_lag) = nb.map_or((std::f64::consts::TAU, std::f64::consts::TAU), |n| {
             (n.d_lead, n.d_lag)
         });

@@ -1433,6 +1433,7 @@ mod tests {
             dx: p.r * p.phi.cos(),
             dy: p.r * p.phi.sin(),
             own_first,
+            cooperates: true,
         }
     }
 

@@ -23,6 +23,11 @@ pub const PER_SIDE: usize = 3;
 /// zero whenever the condition can hold.
 pub const SLACK_WEIGHT: f64 = 1e4;
 
+/// How much more than d_min a UAV keeps from an obstacle, which does not share the margin: the
+/// condition holds at the horizon's steps, and the vehicle's path between them and its
+/// autopilot's lag cut it by a little (measured: 0.15 mm of 0.8 m without it).
+pub const OBSTACLE_MARGIN: f64 = 1.02;
+
 /// Another UAV near the one being controlled, as seen at the release.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct Other {
@@ -34,6 +39,10 @@ pub struct Other {
     /// Whether the controlled UAV's id is the smaller: breaks exact ties the same way on both
     /// sides of the pair.
     pub own_first: bool,
+    /// Whether it keeps its half of the pair's separation (a live member of the formation).
+    /// One that does not (removed or in failsafe: a crashed agent's vehicle hovering where it
+    /// was) is an obstacle, and the controlled UAV keeps the whole distance from it.
+    pub cooperates: bool,
 }
 
 /// The UAVs one controller keeps apart from at a release, and the distance to keep.
@@ -59,6 +68,7 @@ impl Near {
             dx: 0.0,
             dy: 0.0,
             own_first: false,
+            cooperates: true,
         }; MAX_NEAR],
     };
 
@@ -119,6 +129,7 @@ pub fn is_near(dist: f64, v_own: f64, v_other: f64, d_min: f64, horizon_s: f64) 
 /// and the distance test is symmetric, so a pair is kept apart by both or by neither.
 pub fn gather_near(
     ring: &Ring,
+    obstacles: &[usize],
     uavs: &[UavState],
     target: &TargetState,
     uav: usize,
@@ -134,6 +145,21 @@ pub fn gather_near(
     }
     let n = ring.len();
     let v_own = own.vx.hypot(own.vy);
+    // Obstacles first: they do not give way.
+    for &j in obstacles.iter().filter(|&&j| j != uav) {
+        let Some(o) = uavs.get(j) else { continue };
+        let dist = (o.x - own.x).hypot(o.y - own.y);
+        if is_near(dist, v_own, o.vx.hypot(o.vy), d_min, horizon_s) {
+            let (dx, dy) = (o.x - target.x, o.y - target.y);
+            near.push(Other {
+                polar: polar(dx, dy, o.vx - target.vx, o.vy - target.vy),
+                dx,
+                dy,
+                own_first: uav < j,
+                cooperates: false,
+            });
+        }
+    }
     let steps = PER_SIDE.min(n.saturating_sub(1));
     let mut taken = [usize::MAX; MAX_NEAR];
     for side in [1, n - 1] {
@@ -151,6 +177,7 @@ pub fn gather_near(
                 dx,
                 dy,
                 own_first: uav < j,
+                cooperates: true,
             });
             if pushed {
                 taken[near.len() - 1] = j;
@@ -228,9 +255,25 @@ impl Half {
                 std::f64::consts::FRAC_1_SQRT_2,
             )
         };
+        let (a_r, a_phi) = (a * sign(dr), b * kappa * sign(g));
+        if !other.cooperates {
+            // An obstacle keeps no half, and an angular condition would stop the UAV behind it
+            // for good (it cannot pass along the circle): the whole distance, radially, outside
+            // it unless already well inside. d ≥ |Δr| ≥ ±Δr, so either sign bounds d.
+            let out = if dr >= -0.5 * d_min { 1.0 } else { -1.0 };
+            return Half {
+                a_r: out,
+                a_phi: 0.0,
+                r_mid: o.r,
+                rdot_mid: o.rdot,
+                phi_off: g,
+                phidot_mid: o.phidot,
+                half_d: OBSTACLE_MARGIN * d_min,
+            };
+        }
         Half {
-            a_r: a * sign(dr),
-            a_phi: b * kappa * sign(g),
+            a_r,
+            a_phi,
             r_mid: 0.5 * (own.r + o.r),
             rdot_mid: 0.5 * (own.rdot + o.rdot),
             phi_off: 0.5 * g,
@@ -291,6 +334,7 @@ mod tests {
             dx: r * phi.cos(),
             dy: r * phi.sin(),
             own_first,
+            cooperates: true,
         }
     }
 
@@ -349,5 +393,32 @@ mod tests {
         );
         let h = Half::new(&own, &other(2.0, 0.6, false), 0.8, &LIMITS);
         assert!(h.a_r.abs() < 1e-12 && h.a_phi < 0.0, "{h:?}");
+    }
+
+    #[test]
+    fn an_obstacle_is_kept_the_whole_distance_radially_outside_it() {
+        let own = Polar {
+            r: 1.5,
+            rdot: 0.0,
+            phi: 0.3,
+            phidot: 0.15,
+        };
+        let mut obstacle = other(1.5, 0.0, true);
+        obstacle.polar.phidot = 0.0;
+        obstacle.cooperates = false;
+        let h = Half::new(&own, &obstacle, 0.8, &LIMITS);
+        assert_eq!((h.a_r, h.a_phi), (1.0, 0.0), "radial, outside");
+        // r ≥ 1.5 + 0.8 (and the margin), wherever the angle is.
+        let need = 1.5 + OBSTACLE_MARGIN * 0.8;
+        assert!(h.margin(need, 0.7, 0.2).abs() < 1e-12);
+        assert!(h.margin(need - 0.01, 0.0, 0.0) < 0.0);
+        // Well inside it already: inside it stays.
+        let inner = Polar { r: 0.9, ..own };
+        let h = Half::new(&inner, &obstacle, 0.8, &LIMITS);
+        assert_eq!(h.a_r, -1.0);
+        assert!(h.margin(1.5 - OBSTACLE_MARGIN * 0.8, 0.0, 0.0).abs() < 1e-12);
+        // A cooperating neighbour at the same place is shared half and half, along the angle.
+        let shared = Half::new(&own, &other(1.5, 0.0, true), 0.8, &LIMITS);
+        assert!(shared.a_phi > 0.0 && shared.a_r.abs() < 1e-12);
     }
 }

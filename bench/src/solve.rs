@@ -508,7 +508,7 @@ fn fly(
             );
             for (i, u) in uavs.iter().enumerate() {
                 let nb = ring.neighbours(i).expect("every UAV is in the ring");
-                let near = gather_near(&ring, uavs, &t, i, d_min, horizon_s);
+                let near = gather_near(&ring, &[], uavs, &t, i, d_min, horizon_s);
                 held[i] = release(i, u, &t, &nb, &near);
             }
         }

@@ -209,3 +209,51 @@ fn separation_leaves_the_paper_case_alone() {
         "gaps: {x} s with separation, {y} s without"
     );
 }
+
+/// A crashed agent's vehicle hovers where it was, on the circle, out of the formation: the
+/// others keep d_min from it (before, they flew through it: 0.3 mm in this run) and still
+/// re-space to 2π/3, passing it outside.
+#[test]
+fn the_survivors_keep_d_min_from_a_crashed_uav_and_re_space_past_it() {
+    let scratch = Scratch::new("sepcrash");
+    let file = scratch.path("crash.toml");
+    std::fs::write(
+        &file,
+        "name = \"crash-obstacle\"\n[swarm]\nn = 4\nr_d = 1.5\nphi_d = 0.15\ngamma = 0.2\n\
+         gamma_recovery = 0.6\n[plant]\nvehicle = \"qball\"\n\
+         initial = [[1.5, 0.0], [0.0, 1.5], [-1.5, 0.0], [0.0, -1.5]]\n\
+         [timing]\nmode = \"lockstep\"\nduration = 30.0\nsetpoint_timeout = 0.2\n\
+         removal_timeout = 1.0\nlockstep_timeout = 1.0\n[supervisor]\nrestart = false\n\
+         [[fault]]\nat = 5.0\nuav = 1\nkind = \"agent_crash\"\n",
+    )
+    .unwrap();
+    let record = scratch.path("run.mcap");
+    let out = run_encircle(
+        &unique_run_id("sepcrash"),
+        &[
+            "run",
+            file.to_str().unwrap(),
+            "--quiet",
+            "--json",
+            "--record",
+            record.to_str().unwrap(),
+        ],
+        Duration::from_secs(300),
+    );
+    assert!(out.status.success(), "{}", text(&out));
+    let s = json_summary(&out);
+    let data = read_record(&record);
+    let closest = closest_per_tick(&data, 10.0);
+    let least = closest.iter().map(|c| c.0).fold(f64::INFINITY, f64::min);
+    eprintln!(
+        "crashed UAV as an obstacle: closest {least:.3} m; gaps settle at {:?} s",
+        s.gaps_settle_s
+    );
+    assert!(least >= D_MIN, "{least} m: {:?}", below(&closest, D_MIN));
+    assert_eq!(s.separation.near_misses, 0, "{:?}", s.separation);
+    assert!(
+        s.gaps_settle_s.is_some(),
+        "the three re-space: {:?}",
+        s.uavs
+    );
+}

@@ -210,7 +210,10 @@ fn an_agent_sigkilled_at_20_s_is_removed_the_survivors_respace_and_its_restart_r
     assert!(r.reform_rejoin_s.is_some(), "the four re-form: {r:?}");
     assert!(log.contains("re-form s (live)"), "{log}");
 
-    // In lockstep, a recovery γ re-spaces the three survivors sooner than γ alone.
+    // In lockstep, a recovery γ re-spaces the three survivors sooner than γ alone. Without
+    // separation: the crashed vehicle hovers on the circle, and with d_min each survivor
+    // detours around it on every pass (tests/tests/separation.rs), so the whole formation is
+    // never within its tolerances for good; re-spacing is what is compared here.
     let scratch = Scratch::new("crash-gamma");
     let reform = |set: &[&str]| {
         let record = scratch.path(&format!("run-{}.mcap", set.len()));
@@ -221,7 +224,7 @@ fn an_agent_sigkilled_at_20_s_is_removed_the_survivors_respace_and_its_restart_r
             "--record".into(),
             record.to_string_lossy().into_owned(),
         ];
-        for s in ["timing.mode=lockstep"].iter().chain(set) {
+        for s in ["timing.mode=lockstep", "controller.d_min=0"].iter().chain(set) {
             args.extend(["--set".into(), s.to_string()]);
         }
         let args: Vec<&str> = args.iter().map(String::as_str).collect();

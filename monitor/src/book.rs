@@ -171,10 +171,8 @@ impl Book {
         self.faults.due(s.t_ns);
         self.tactic(s);
         self.failsafe_ticks += s.active().iter().filter(|u| u.has(flags::FAILSAFE)).count() as u64;
-        if s.ideal_ns > 0 {
-            self.misses
-                .on_tick(s.tick, s.wake_ns.saturating_sub(s.ideal_ns));
-        }
+        let late = (s.ideal_ns > 0).then(|| s.wake_ns.saturating_sub(s.ideal_ns));
+        self.misses.on_tick(s.tick, late, s.publish_ns);
         let (expect, tick_s, tick_ns) = (&mut self.expect, self.tick_s, self.tick_ns);
         let (ledger, faults) = (&mut self.misses, &self.faults);
         self.deadlines.on_state(s, |r| {

@@ -253,8 +253,9 @@ pub struct MissLedger {
     tick_s: f64,
     /// Plant ticks per control period: MPC releases are this far apart.
     per_control: u64,
-    /// By tick modulo the ring: (tick, the plant's wake-up lateness, ns).
-    lateness: Vec<(u64, u64)>,
+    /// By tick modulo the ring: (tick, the plant's wake-up lateness (realtime), its publish
+    /// time), ns.
+    lateness: Vec<(u64, Option<u64>, u64)>,
     uavs: Vec<UavLedger>,
     /// Decided misses, until the loop records them.
     out: Vec<MissMsg>,
@@ -267,7 +268,7 @@ impl MissLedger {
         Self {
             tick_s,
             per_control: per_control.max(1),
-            lateness: vec![(u64::MAX, 0); LATENESS_RING],
+            lateness: vec![(u64::MAX, None, 0); LATENESS_RING],
             uavs: (0..n)
                 .map(|_| UavLedger {
                     inner: Answers::new(KEPT_TICKS),
@@ -280,9 +281,21 @@ impl MissLedger {
         }
     }
 
-    /// The plant published `tick` having woken `late_ns` late (realtime).
-    pub fn on_tick(&mut self, tick: u64, late_ns: u64) {
-        self.lateness[tick as usize % LATENESS_RING] = (tick, late_ns);
+    /// The plant published `tick` at `publish_ns`, having woken `late_ns` late (realtime).
+    pub fn on_tick(&mut self, tick: u64, late_ns: Option<u64>, publish_ns: u64) {
+        self.lateness[tick as usize % LATENESS_RING] = (tick, late_ns, publish_ns);
+    }
+
+    /// The answer UAV `uav` was still computing when the state of `tick` was published at
+    /// `publish_ns` (its wake-up before, its publish after): why it could not answer `tick`.
+    fn busy_with(&self, uav: usize, tick: u64, publish_ns: u64) -> Option<Answer> {
+        let slots = &self.uavs.get(uav)?.inner.slots;
+        slots
+            .iter()
+            .flatten()
+            .filter(|b| b.tick < tick && b.release_ns <= publish_ns && publish_ns < b.publish_ns)
+            .max_by_key(|b| b.tick)
+            .copied()
     }
 
     /// A miss, with the timing fault active for its UAV at its release, if any.
@@ -374,12 +387,32 @@ impl MissLedger {
         rows
     }
 
+    /// Explains miss `p`, answered late by `a` or never. One never answered, whose state came
+    /// while its agent was still computing an earlier answer, is explained by that answer's
+    /// work (its queueing, solve and publish: the agent was busy), else it is `no_answer`.
     fn decide(&mut self, p: Pending, a: Option<&Answer>) {
         let r = p.release;
-        let late = self.lateness[r.tick as usize % LATENESS_RING];
-        let release_late = (late.0 == r.tick).then_some(late.1);
-        let parts = parts(a, release_late);
-        let cause = cause(&parts, r.plant_late, p.fault, a.is_some());
+        let (tick, late, published) = self.lateness[r.tick as usize % LATENESS_RING];
+        let release_late = late.filter(|_| tick == r.tick);
+        let busy = match a {
+            None if tick == r.tick => self.busy_with(r.uav, r.tick, published),
+            _ => None,
+        };
+        let (parts, cause) = match (a, &busy) {
+            (None, Some(b)) => {
+                let own = parts(Some(b), release_late);
+                let work = Parts {
+                    wake: None,
+                    transport: None,
+                    ..own
+                };
+                (work, cause(&work, r.plant_late, p.fault, true))
+            }
+            _ => {
+                let parts = parts(a, release_late);
+                (parts, cause(&parts, r.plant_late, p.fault, a.is_some()))
+            }
+        };
         let l = usize::from(r.loop_ == Loop::Inner);
         let c = Cause::ALL.iter().position(|x| *x == cause).unwrap_or(0);
         self.counts[l][c] += 1;
@@ -397,6 +430,7 @@ impl MissLedger {
             publish_ns: parts.publish,
             transport_ns: parts.transport,
             answered_by: a.map(|a| a.tick),
+            busy_with: busy.map(|b| b.tick),
         });
     }
 }
@@ -472,7 +506,7 @@ mod tests {
     #[test]
     fn an_answer_before_or_after_the_decision_explains_its_miss() {
         let mut l = MissLedger::new(2, 0.01, 10);
-        l.on_tick(10, 3 * MS);
+        l.on_tick(10, Some(3 * MS), 100 * MS);
         // UAV 0: the answer came before the miss was decided.
         l.on_answer(0, mpc(10, 90, 20));
         l.on_miss(release(0, Loop::Mpc, 10), None);
@@ -544,6 +578,44 @@ mod tests {
             got,
             [("mpc", "solve", Some(10)), ("inner", "wake_up", Some(12))]
         );
+    }
+
+    #[test]
+    fn a_release_whose_state_came_while_its_agent_was_solving_is_blamed_on_that_solve() {
+        // Release 10 takes a 150 ms solve; the states of ticks 11..=25 come meanwhile, and the
+        // agent next answers tick 26: the inner releases between were never answered, because
+        // it was busy, and so was MPC release 20.
+        let mut l = MissLedger::new(1, 0.01, 10);
+        for k in 0..30 {
+            l.on_tick(k, None, k * 10 * MS);
+        }
+        l.on_answer(0, mpc(10, 0, 150));
+        for k in 11..=25 {
+            l.on_miss(release(0, Loop::Inner, k), None);
+        }
+        l.on_miss(release(0, Loop::Mpc, 20), None);
+        l.on_answer(
+            0,
+            Answer {
+                mpc: false,
+                ..mpc(26, 0, 0)
+            },
+        );
+        l.on_answer(0, mpc(30, 0, 150));
+        let out: Vec<MissMsg> = l.take().collect();
+        assert_eq!(out.len(), 16);
+        for m in &out {
+            assert_eq!(
+                (m.cause.as_str(), m.busy_with, m.answered_by),
+                ("solve", Some(10), None),
+                "{m:?}"
+            );
+            assert_eq!(m.solve_ns, Some(150 * MS));
+        }
+        // A state that came when the agent was idle, never answered: no answer.
+        l.on_miss(release(0, Loop::Inner, 28), None);
+        l.finish();
+        assert_eq!(l.take().next().unwrap().cause, "no_answer");
     }
 
     #[test]

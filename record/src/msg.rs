@@ -307,8 +307,9 @@ pub struct MissMsg {
     /// The release tick.
     pub tick: u64,
     /// The cause: `fault` (an injected fault of this UAV was active), `plant_late` (the
-    /// plant woke late or cut the window short), `no_answer`, `wake_up`, `queueing`, `solve`,
-    /// `publish` or `transport` (the largest share of the answer's time).
+    /// plant woke late or cut the window short), `no_answer` (none came, and its agent was not
+    /// busy with an earlier one), `wake_up`, `queueing`, `solve`, `publish` or `transport` (the
+    /// largest share of the answer's time, or of the work it was busy with).
     pub cause: String,
     /// The injected fault active at the release, if any.
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -328,6 +329,10 @@ pub struct MissMsg {
     pub transport_ns: Option<u64>,
     /// The tick whose setpoint answered the release (late), if one came.
     pub answered_by: Option<u64>,
+    /// For a release never answered: the tick of the answer its agent was still computing when
+    /// the release's state came (the parts above are then that answer's work).
+    #[serde(default)]
+    pub busy_with: Option<u64>,
 }
 
 /// Misses of one cause in one loop, for the summary and the report's table.

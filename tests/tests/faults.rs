@@ -224,7 +224,10 @@ fn an_agent_sigkilled_at_20_s_is_removed_the_survivors_respace_and_its_restart_r
             "--record".into(),
             record.to_string_lossy().into_owned(),
         ];
-        for s in ["timing.mode=lockstep", "controller.d_min=0"].iter().chain(set) {
+        for s in ["timing.mode=lockstep", "controller.d_min=0"]
+            .iter()
+            .chain(set)
+        {
             args.extend(["--set".into(), s.to_string()]);
         }
         let args: Vec<&str> = args.iter().map(String::as_str).collect();

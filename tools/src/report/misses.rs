@@ -132,6 +132,7 @@ mod tests {
             publish_ns: Some(0),
             transport_ns: Some(0),
             answered_by: Some(100),
+            busy_with: None,
         }
     }
 

@@ -288,14 +288,17 @@ impl MissLedger {
 
     /// The answer UAV `uav` was still computing when the state of `tick` was published at
     /// `publish_ns` (its wake-up before, its publish after): why it could not answer `tick`.
+    /// The answers come in order, so the last one computed before `tick` decides: it is the
+    /// newest kept answer of an earlier tick, found walking back from `tick` (a few slots when
+    /// the agent is busy or late, at most the ring).
     fn busy_with(&self, uav: usize, tick: u64, publish_ns: u64) -> Option<Answer> {
-        let slots = &self.uavs.get(uav)?.inner.slots;
-        slots
-            .iter()
-            .flatten()
-            .filter(|b| b.tick < tick && b.release_ns <= publish_ns && publish_ns < b.publish_ns)
-            .max_by_key(|b| b.tick)
-            .copied()
+        let inner = &self.uavs.get(uav)?.inner;
+        let kept = inner.slots.len() as u64;
+        let last = (1..=kept.min(tick)).find_map(|back| {
+            let j = tick - back;
+            inner.slots[inner.slot(j, 1)].filter(|b| b.tick == j)
+        })?;
+        (last.release_ns <= publish_ns && publish_ns < last.publish_ns).then_some(last)
     }
 
     /// A miss, with the timing fault active for its UAV at its release, if any.

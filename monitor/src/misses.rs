@@ -386,7 +386,7 @@ impl MissLedger {
                 misses: self.counts[l][c],
             })
             .collect();
-        rows.sort_by(|a, b| b.misses.cmp(&a.misses));
+        rows.sort_by_key(|r| std::cmp::Reverse(r.misses));
         rows
     }
 

@@ -2,30 +2,37 @@
 //! closer than `controller.d_min`, the monitor records a `near_miss` naming both UAVs, and the
 //! summary's least distances match a brute-force recomputation from the record's positions.
 //!
-//! The case is one no controller can avoid: in `faults-agent-crash.toml` agent 1 is SIGKILLed
-//! at 20 s, its vehicle hovers in failsafe on the circle and is removed from the formation, and
-//! the three survivors, re-spacing to 2π/3 on the same circle, fly past (and through) it.
+//! The case is one no controller can avoid: four UAVs on the circle, and at 20 s a 1 s wind gust
+//! of 10 m/s² throws UAV 0 at UAV 2 faster than any horizon can brake. (A crashed agent's
+//! hovering vehicle used to be the case, until the survivors learnt to keep clear of it:
+//! tests/tests/separation.rs.)
 
 use std::time::Duration;
 
 use encircle_tests::{
     faults_of, json_summary, read_messages, read_record, run_encircle, text, unique_run_id,
-    workspace, FaultEvent, RecordData, Scratch, Summary, UavRef,
+    FaultEvent, RecordData, Scratch, Summary, UavRef,
 };
 
 /// `msg::flags::NEAR_MISS`, as the record's states carry it.
 const NEAR_MISS: u64 = 1 << 6;
 const D_MIN: f64 = 0.8;
-/// The crash of the timeline, s, and the UAV it hits.
-const CRASH_AT: f64 = 20.0;
-const CRASHED: u32 = 1;
+/// The gust of the timeline, s, and the UAV it pushes.
+const GUST_AT: f64 = 20.0;
+const PUSHED: u32 = 0;
 
-/// Flies `faults-agent-crash.toml` in lockstep without the restart; returns the summary, the
-/// record and its `/fault` messages.
+const SCENARIO: &str = "name = \"gust-near-miss\"\n[swarm]\nn = 4\ngamma = 0.2\n[plant]\n\
+    initial = [[2.0, 0.3], [-0.4, 1.9], [-2.2, -0.5], [0.6, -1.7]]\n\
+    [timing]\nmode = \"lockstep\"\nduration = 30.0\n\
+    [[fault]]\nat = 20.0\nduration = 1.0\nuav = 0\nkind = \"wind_gust\"\nforce = [10.0, 0.0]\n\
+    profile = \"one_minus_cos\"\n";
+
+/// Flies [`SCENARIO`] with `set`; returns the summary, the record and its `/fault` messages.
 fn fly(tag: &str, set: &[&str]) -> (Summary, RecordData, Vec<FaultEvent>) {
     let scratch = Scratch::new(tag);
     let record = scratch.path("run.mcap");
-    let scenario = workspace().join("scenarios/faults-agent-crash.toml");
+    let scenario = scratch.path("gust.toml");
+    std::fs::write(&scenario, SCENARIO).unwrap();
     let mut args = vec![
         "run".to_string(),
         scenario.to_string_lossy().into_owned(),
@@ -34,10 +41,7 @@ fn fly(tag: &str, set: &[&str]) -> (Summary, RecordData, Vec<FaultEvent>) {
         "--record".into(),
         record.to_string_lossy().into_owned(),
     ];
-    for s in ["timing.mode=lockstep", "supervisor.restart=false"]
-        .iter()
-        .chain(set)
-    {
+    for s in set {
         args.extend(["--set".into(), s.to_string()]);
     }
     let args: Vec<&str> = args.iter().map(String::as_str).collect();
@@ -87,12 +91,12 @@ fn check_events(data: &RecordData, near: &[&FaultEvent]) {
             panic!("a near miss of one UAV: {e:?}")
         };
         let j = e.other.unwrap_or_else(|| panic!("the other UAV: {e:?}"));
-        assert!(i != j && (i == CRASHED || j == CRASHED), "{e:?}");
+        assert!(i != j && (i == PUSHED || j == PUSHED), "{e:?}");
         let d = e.distance_m.expect("the distance");
         let k = e.tick.expect("its tick") as usize;
         assert_eq!(data.states[0][k].tick as usize, k);
         assert!((e.t - data.states[0][k].t).abs() < 1e-9, "{e:?}");
-        assert!(e.t > CRASH_AT, "only after the crash: {e:?}");
+        assert!(e.t > GUST_AT, "only after the gust: {e:?}");
         let (i, j) = (i as usize, j as usize);
         assert!((distance(data, i, j, k) - d).abs() < 1e-12, "{e:?}");
         assert!(d < D_MIN && distance(data, i, j, k - 1) >= D_MIN, "{e:?}");
@@ -154,13 +158,12 @@ fn check_summary(summary: &Summary, data: &RecordData, near: &[&FaultEvent]) {
 }
 
 #[test]
-fn survivors_passing_a_hovering_crashed_vehicle_are_near_misses_and_the_summary_has_the_separation()
-{
+fn a_uav_thrown_at_another_by_a_gust_is_a_near_miss_and_the_summary_has_the_separation() {
     let (summary, data, faults) = fly("near-miss", &[]);
     assert_eq!(data.states.len(), 4);
     let ticks = data.states[0].len();
     assert!(data.states.iter().all(|s| s.len() == ticks));
-    // The record's own positions: the survivors really come closer than d_min to the crashed one.
+    // The record's own positions: the pushed UAV really comes closer than d_min to another.
     let (_, swarm) = brute_force(&data);
     let at = data.states[0][swarm.1].t;
     eprintln!(
@@ -168,7 +171,7 @@ fn survivors_passing_a_hovering_crashed_vehicle_are_near_misses_and_the_summary_
         swarm.0, swarm.2
     );
     assert!(swarm.0 < D_MIN, "{swarm:?}");
-    assert!(swarm.2.contains(&(CRASHED as usize)), "{swarm:?}");
+    assert!(swarm.2.contains(&(PUSHED as usize)), "{swarm:?}");
     let near: Vec<&FaultEvent> = faults.iter().filter(|e| e.kind == "near_miss").collect();
     assert!(!near.is_empty(), "no near_miss among {faults:?}");
     eprintln!(

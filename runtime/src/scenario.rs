@@ -1137,18 +1137,7 @@ impl ScenarioSource {
 
     /// The dotted key whose value covers `span` of `text` (the serialised, overridden document).
     fn key_at(&self, text: &str, span: Option<Range<usize>>) -> Option<String> {
-        let span = span?;
-        let doc = toml_edit::Document::parse(text.to_string()).ok()?;
-        let mut best: Option<(String, usize)> = None;
-        visit(doc.as_table(), String::new(), &mut |key, s| {
-            if s.start <= span.start && span.end <= s.end.max(s.start + 1) {
-                let len = s.end - s.start;
-                if best.as_ref().is_none_or(|(_, l)| len <= *l) {
-                    best = Some((key.to_string(), len));
-                }
-            }
-        });
-        best.map(|(k, _)| k)
+        key_covering(text, &span?)
     }
 }
 
@@ -1275,10 +1264,12 @@ pub fn line_of_key(text: &str, key: &str) -> Option<usize> {
 /// The dotted key whose value covers `span` of the TOML `text` (a deserialiser's error span),
 /// and the 1-based line of the span.
 pub fn key_and_line_at(text: &str, span: Range<usize>) -> (Option<String>, usize) {
-    let line = line_of(text, span.start);
-    let Ok(doc) = toml_edit::Document::parse(text.to_string()) else {
-        return (None, line);
-    };
+    (key_covering(text, &span), line_of(text, span.start))
+}
+
+/// The innermost dotted key whose value covers `span` of the TOML `text`.
+fn key_covering(text: &str, span: &Range<usize>) -> Option<String> {
+    let doc = toml_edit::Document::parse(text.to_string()).ok()?;
     let mut best: Option<(String, usize)> = None;
     visit(doc.as_table(), String::new(), &mut |key, s| {
         if s.start <= span.start && span.end <= s.end.max(s.start + 1) {
@@ -1288,7 +1279,7 @@ pub fn key_and_line_at(text: &str, span: Range<usize>) -> (Option<String>, usize
             }
         }
     });
-    (best.map(|(k, _)| k), line)
+    best.map(|(k, _)| k)
 }
 
 /// The span of `key`'s value in `text`, if the key is written there.

@@ -64,15 +64,13 @@ impl Default for Limits {
 impl Limits {
     /// The flags of `encircle run` that check a run against these limits.
     pub fn argv(&self) -> Vec<String> {
-        vec![
-            "--check".into(),
-            "--max-misses".into(),
-            self.max_misses.to_string(),
-            "--max-inner-miss-rate".into(),
-            self.max_inner_miss_rate.to_string(),
-            "--max-plant-overrun-rate".into(),
-            self.max_plant_overrun_rate.to_string(),
-        ]
+        encircle_monitor::ContractArgs {
+            check: true,
+            max_misses: self.max_misses,
+            max_inner_miss_rate: self.max_inner_miss_rate,
+            max_plant_overrun_rate: self.max_plant_overrun_rate,
+        }
+        .argv()
     }
 }
 

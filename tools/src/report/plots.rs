@@ -3,7 +3,7 @@
 
 use std::path::{Path, PathBuf};
 
-use plotters::coord::types::RangedCoordf64;
+use plotters::coord::types::{RangedCoordf64, RangedCoordu64};
 use plotters::coord::{CoordTranslate, Shift};
 use plotters::prelude::*;
 
@@ -508,8 +508,6 @@ pub(super) fn draw_onsets(
 
 /// The response times of one agent, inner loop and MPC releases.
 fn histogram(path: &Path, uav: usize, r: &[Vec<u64>; 2]) -> Result<PathBuf, ReportError> {
-    let root = BitMapBackend::new(path, SIZE).into_drawing_area();
-    root.fill(&WHITE).map_err(|e| err(path, e))?;
     // Bins of 1/100 of the 99.9th percentile, so that one outlier does not squash the rest.
     let mut all: Vec<u64> = r.iter().flatten().copied().collect();
     all.sort_unstable();
@@ -523,43 +521,72 @@ fn histogram(path: &Path, uav: usize, r: &[Vec<u64>; 2]) -> Result<PathBuf, Repo
             counts[k][b] += 1;
         }
     }
-    let top = counts.iter().flatten().copied().max().unwrap_or(1).max(1);
+    let caption = format!("Response time, agent {uav} (state publish → setpoint publish)");
+    let axes = Axes {
+        caption: &caption,
+        x: "response time [µs] (last bin: ≥ p99.9)",
+        y: "setpoints",
+        width: bin * bins as f64,
+        top: counts.iter().flatten().copied().max().unwrap_or(1).max(1),
+    };
+    bar_chart(path, &axes, |chart| {
+        for (k, (name, c)) in [("inner loop", colour(0)), ("MPC release", colour(1))]
+            .into_iter()
+            .enumerate()
+        {
+            let pts: Vec<(f64, u64)> = counts[k]
+                .iter()
+                .enumerate()
+                .map(|(b, &n)| ((b as f64 + 0.5) * bin, n))
+                .collect();
+            chart
+                .draw_series(pts.iter().map(|&(x, n)| {
+                    Rectangle::new(
+                        [(x - bin * 0.45, 0), (x + bin * 0.45, n)],
+                        c.mix(0.55).filled(),
+                    )
+                }))
+                .map_err(|e| err(path, e))?
+                .label(format!("{name} ({} setpoints)", r[k].len()))
+                .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 20, y + 5)], c.filled()));
+        }
+        Ok(())
+    })
+}
+
+/// The frame of a histogram: its caption, axis names, the x extent and the tallest bar.
+struct Axes<'a> {
+    caption: &'a str,
+    x: &'a str,
+    y: &'a str,
+    width: f64,
+    top: u64,
+}
+
+/// Draws a histogram at `path`: the frame of `a`, the bars `bars` draws, and the legend.
+fn bar_chart(
+    path: &Path,
+    a: &Axes<'_>,
+    bars: impl FnOnce(
+        &mut ChartContext<'_, BitMapBackend<'_>, Cartesian2d<RangedCoordf64, RangedCoordu64>>,
+    ) -> Result<(), ReportError>,
+) -> Result<PathBuf, ReportError> {
+    let root = BitMapBackend::new(path, SIZE).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| err(path, e))?;
     let mut chart = ChartBuilder::on(&root)
-        .caption(
-            format!("Response time, agent {uav} (state publish → setpoint publish)"),
-            ("sans-serif", 24),
-        )
+        .caption(a.caption, ("sans-serif", 24))
         .margin(16)
         .x_label_area_size(48)
         .y_label_area_size(72)
-        .build_cartesian_2d(0.0..(bin * bins as f64), 0u64..(top + top / 10 + 1))
+        .build_cartesian_2d(0.0..a.width, 0u64..(a.top + a.top / 10 + 1))
         .map_err(|e| err(path, e))?;
     chart
         .configure_mesh()
-        .x_desc("response time [µs] (last bin: ≥ p99.9)")
-        .y_desc("setpoints")
+        .x_desc(a.x)
+        .y_desc(a.y)
         .draw()
         .map_err(|e| err(path, e))?;
-    for (k, (name, c)) in [("inner loop", colour(0)), ("MPC release", colour(1))]
-        .into_iter()
-        .enumerate()
-    {
-        let pts: Vec<(f64, u64)> = counts[k]
-            .iter()
-            .enumerate()
-            .map(|(b, &n)| ((b as f64 + 0.5) * bin, n))
-            .collect();
-        chart
-            .draw_series(pts.iter().map(|&(x, n)| {
-                Rectangle::new(
-                    [(x - bin * 0.45, 0), (x + bin * 0.45, n)],
-                    c.mix(0.55).filled(),
-                )
-            }))
-            .map_err(|e| err(path, e))?
-            .label(format!("{name} ({} setpoints)", r[k].len()))
-            .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 20, y + 5)], c.filled()));
-    }
+    bars(&mut chart)?;
     finish(chart, &root, path)
 }
 
@@ -592,48 +619,40 @@ pub fn recovery_histogram(
     if let Some(dir) = path.parent() {
         std::fs::create_dir_all(dir).map_err(|e| err(path, e))?;
     }
-    let root = BitMapBackend::new(path, SIZE).into_drawing_area();
-    root.fill(&WHITE).map_err(|e| err(path, e))?;
     let bins = 40;
     let (bin, counts) = recovery_bins(kinds, bins);
-    let top = counts.iter().flatten().copied().max().unwrap_or(1).max(1);
-    let mut chart = ChartBuilder::on(&root)
-        .caption(
-            "Recovery time per fault kind (campaign)",
-            ("sans-serif", 24),
-        )
-        .margin(16)
-        .x_label_area_size(48)
-        .y_label_area_size(72)
-        .build_cartesian_2d(0.0..(bin * bins as f64), 0u64..(top + top / 10 + 1))
-        .map_err(|e| err(path, e))?;
-    chart
-        .configure_mesh()
-        .x_desc("recovery time [s] (onset → formation back within tolerances)")
-        .y_desc("faults")
-        .draw()
-        .map_err(|e| err(path, e))?;
+    let axes = Axes {
+        caption: "Recovery time per fault kind (campaign)",
+        x: "recovery time [s] (onset → formation back within tolerances)",
+        y: "faults",
+        width: bin * bins as f64,
+        top: counts.iter().flatten().copied().max().unwrap_or(1).max(1),
+    };
     let width = bin / kinds.len().max(1) as f64;
-    for (k, ((name, v), c)) in kinds.iter().zip(&counts).enumerate() {
-        let colour = colour(k);
-        let left = |b: usize| b as f64 * bin + k as f64 * width;
-        chart
-            .draw_series(
-                c.iter()
-                    .enumerate()
-                    .filter(|(_, n)| **n > 0)
-                    .map(|(b, &n)| {
-                        Rectangle::new(
-                            [(left(b), 0), (left(b) + width * 0.9, n)],
-                            colour.mix(0.7).filled(),
-                        )
-                    }),
-            )
-            .map_err(|e| err(path, e))?
-            .label(format!("{name} ({} recovered)", v.len()))
-            .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 20, y + 5)], colour.filled()));
-    }
-    finish(chart, &root, path)
+    bar_chart(path, &axes, |chart| {
+        for (k, ((name, v), c)) in kinds.iter().zip(&counts).enumerate() {
+            let colour = colour(k);
+            let left = |b: usize| b as f64 * bin + k as f64 * width;
+            chart
+                .draw_series(
+                    c.iter()
+                        .enumerate()
+                        .filter(|(_, n)| **n > 0)
+                        .map(|(b, &n)| {
+                            Rectangle::new(
+                                [(left(b), 0), (left(b) + width * 0.9, n)],
+                                colour.mix(0.7).filled(),
+                            )
+                        }),
+                )
+                .map_err(|e| err(path, e))?
+                .label(format!("{name} ({} recovered)", v.len()))
+                .legend(move |(x, y)| {
+                    Rectangle::new([(x, y - 5), (x + 20, y + 5)], colour.filled())
+                });
+        }
+        Ok(())
+    })
 }
 
 #[cfg(test)]

@@ -16,6 +16,7 @@ use encircle_runtime::msg::{
     NO_SETPOINT, NO_UAV,
 };
 use encircle_runtime::scenario::{ControllerKind, NmpcMode, Scenario};
+use encircle_runtime::timing::ReleaseGrid;
 
 use crate::geometry::{polar, recovering, settled_count, Neighbours, Polar, Ring};
 use crate::lmpc::{
@@ -211,7 +212,8 @@ pub struct Controller {
     ring: Ring,
     /// Its own sort's obstacles (see [`rebuild_ring`]).
     obstacles: Vec<usize>,
-    ticks_per_control: u64,
+    /// Its UAV's release ticks.
+    grid: ReleaseGrid,
     /// The separation kept from near UAVs (m, 0: none), and the horizon M δ (s) it looks over.
     d_min: f64,
     horizon_s: f64,
@@ -396,7 +398,7 @@ impl Controller {
             settled_n: n,
             ring: Ring::with_capacity(n),
             obstacles: Vec::with_capacity(n),
-            ticks_per_control: scenario.ticks_per_control(),
+            grid: scenario.release_grid(),
             d_min: scenario.d_min(),
             horizon_s: scenario.controller.horizon as f64 * scenario.controller.dt,
             held: None,
@@ -503,14 +505,11 @@ impl Controller {
         self.step_with(state, Some(sorted), release_ns)
     }
 
-    /// Whether the sample of tick `k` is an MPC release for this controller: on the control
-    /// grid, or at once when the held input is missing or older than one control period
-    /// (start-up, or after a stall: never act on pre-stall data).
+    /// Whether the sample of tick `k` is an MPC release for this controller: on its UAV's
+    /// release grid (`timing.releases`), or at once when the held input is missing or older
+    /// than one control period (start-up, or after a stall: never act on pre-stall data).
     pub fn releases_at(&self, k: u64) -> bool {
-        k.is_multiple_of(self.ticks_per_control)
-            || self
-                .held
-                .is_none_or(|h| k >= h.tick + self.ticks_per_control)
+        self.grid.on_grid(self.uav, k) || self.held.is_none_or(|h| k >= h.tick + self.grid.per())
     }
 
     fn step_with(

@@ -445,6 +445,12 @@ impl Lmpc {
         true
     }
 
+    /// Why the fast path gave the last release to clarabel; `None` if it took it, or if there
+    /// is no fast path.
+    pub fn fast_refusal(&self) -> Option<Refusal> {
+        self.fast.as_ref().and_then(|f| f.refused)
+    }
+
     /// The input sequences (v1_0 … v1_{M−1}, v2_0 … v2_{M−1}) of the last solve; on a fallback,
     /// the fallback command repeated.
     pub fn horizon_inputs(&self) -> (&[f64], &[f64]) {
@@ -971,6 +977,44 @@ struct FastPath {
     tol: f64,
     /// The rows held active, with their multipliers (see [`Active`]).
     active: Active,
+    /// Why the last release went to clarabel, if it did.
+    refused: Option<Refusal>,
+}
+
+/// Why the fast path gave a release to clarabel.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Refusal {
+    /// The small system was singular: dependent active rows.
+    Singular,
+    /// The candidate met every row but not the KKT test (a slack or stationarity), and no
+    /// slack could be freed.
+    NotOptimal,
+    /// A row held active came out violated (rounding).
+    HeldRowViolated,
+    /// More than [`MAX_ACTIVE`] rows would be active.
+    TooManyRows,
+    /// The search did not settle within its passes.
+    Passes,
+}
+
+impl Refusal {
+    pub const ALL: [Refusal; 5] = [
+        Refusal::Singular,
+        Refusal::NotOptimal,
+        Refusal::HeldRowViolated,
+        Refusal::TooManyRows,
+        Refusal::Passes,
+    ];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Refusal::Singular => "singular",
+            Refusal::NotOptimal => "not optimal",
+            Refusal::HeldRowViolated => "held row violated",
+            Refusal::TooManyRows => "too many rows",
+            Refusal::Passes => "passes",
+        }
+    }
 }
 
 /// Most rows the fast path holds active at once; a release that needs more goes to clarabel.
@@ -979,9 +1023,22 @@ const MAX_ACTIVE: usize = 10;
 const MAX_FREE: usize = MAX_NEAR;
 /// Unknowns of the small system: the active rows' multipliers and the free slacks.
 const SMALL: usize = MAX_ACTIVE + MAX_FREE;
+/// How small, relative to the row's own size, what is left of a row outside the span of the
+/// active rows may be for it to count as their combination (see [`FastPath::dependent`]).
+const DEPENDENT: f64 = 1e-9;
+
+/// How a violated row stands to the active ones.
+enum Dependence {
+    Independent,
+    /// It is a combination of them, and takes active row k's place.
+    Replaces(usize),
+    /// It is a combination of them that no trade can hold with multipliers ≥ 0.
+    Infeasible,
+}
+
 /// Passes of the active-set search: each adds the rows the last candidate violates, or drops
 /// the row whose multiplier came out negative.
-const ACTIVE_PASSES: usize = 14;
+const ACTIVE_PASSES: usize = 24;
 
 /// The rows of A held active (as equalities, σ = 0) by the fast path, and their multipliers:
 /// room for [`MAX_ACTIVE`], allocated once.
@@ -1023,13 +1080,15 @@ impl FastPath {
             resid: vec![0.0; rows],
             tol,
             active: Active {
-                rows: Vec::with_capacity(MAX_ACTIVE),
-                a: vec![vec![0.0; inputs]; MAX_ACTIVE],
-                ga: vec![vec![0.0; inputs]; MAX_ACTIVE],
+                rows: Vec::with_capacity(MAX_ACTIVE + 1),
+                // One more than held: a row is filled in before it is known to fit.
+                a: vec![vec![0.0; inputs]; MAX_ACTIVE + 1],
+                ga: vec![vec![0.0; inputs]; MAX_ACTIVE + 1],
                 y: [0.0; MAX_ACTIVE],
                 free: Vec::with_capacity(MAX_FREE),
                 sigma: [0.0; MAX_FREE],
             },
+            refused: None,
         })
     }
 
@@ -1045,6 +1104,12 @@ impl FastPath {
     /// proposes; a candidate is accepted by the KKT test ([`Self::optimal`]) alone, so a wrong
     /// guess costs a clarabel solve, never a wrong answer. Any NaN fails a check.
     fn solves(&mut self, q: &[f64], b: &[f64], a: &CscMatrix<f64>) -> bool {
+        self.refused = self.search(q, b, a).err();
+        self.refused.is_none()
+    }
+
+    /// The search of [`Self::solves`]; `Err` says why it gave the release to clarabel.
+    fn search(&mut self, q: &[f64], b: &[f64], a: &CscMatrix<f64>) -> Result<(), Refusal> {
         self.active.rows.clear();
         self.active.free.clear();
         let inputs = self.gain.nrows();
@@ -1053,7 +1118,7 @@ impl FastPath {
         }
         for _ in 0..ACTIVE_PASSES {
             if !self.candidate(q, b, a) {
-                return false;
+                return Err(Refusal::Singular);
             }
             if let Some(k) = self.negative_multiplier() {
                 self.release(k, a);
@@ -1065,16 +1130,14 @@ impl FastPath {
             }
             self.residuals(b, a);
             if self.optimal(q, b, a) {
-                return true;
+                return Ok(());
             }
             if self.free_pulled_slack(q, a) {
                 continue;
             }
-            if !self.activate_violated(b, a) {
-                return false;
-            }
+            self.activate_violated(b, a)?;
         }
-        false
+        Err(Refusal::Passes)
     }
 
     /// Σ_W y_i A_{i,c}: the active rows' pull on slack column `c`.
@@ -1204,22 +1267,69 @@ impl FastPath {
             .min_by(|&k, &l| self.active.y[k].total_cmp(&self.active.y[l]))
     }
 
-    /// Holds the most violated row active (its entries read once, here); false if none is
-    /// violated, it is held already, or [`MAX_ACTIVE`] are.
-    fn activate_violated(&mut self, b: &[f64], a: &CscMatrix<f64>) -> bool {
+    /// Holds the most violated row active (its entries read once, here); `Err` if none is
+    /// violated (the candidate is feasible but not optimal), it is held already, or
+    /// [`MAX_ACTIVE`] are.
+    fn activate_violated(&mut self, b: &[f64], a: &CscMatrix<f64>) -> Result<(), Refusal> {
         let tol = self.primal_tol(b);
         let worst = (0..self.resid.len())
             .filter(|&i| self.resid[i] < -tol)
             .min_by(|&i, &j| self.resid[i].total_cmp(&self.resid[j]));
         let Some(row) = worst else {
-            return false;
+            return Err(Refusal::NotOptimal);
         };
-        if self.active.rows.len() == MAX_ACTIVE || self.active.rows.contains(&row) {
-            return false;
+        if self.active.rows.contains(&row) {
+            return Err(Refusal::HeldRowViolated);
         }
+        let w = self.active.rows.len();
         self.active.rows.push(row);
-        self.fill_row(self.active.rows.len() - 1, a);
-        true
+        self.fill_row(w, a);
+        match self.dependent(w) {
+            Dependence::Independent if w < MAX_ACTIVE => {}
+            Dependence::Independent => {
+                self.active.rows.pop();
+                return Err(Refusal::TooManyRows);
+            }
+            Dependence::Replaces(k) => self.release(k, a),
+            Dependence::Infeasible => return Err(Refusal::Singular),
+        }
+        Ok(())
+    }
+
+    /// Whether row `w` (just filled in) is a combination a_w = Σ λ_k a_k of the active rows
+    /// 0..w, as at a degenerate vertex where more rows are tight than there are inputs (a
+    /// saturated v1 over the whole horizon that also reaches the radial-speed bound). Holding
+    /// it with them would make the small system singular. The dual step of Goldfarb and
+    /// Idnani's method instead trades it for the row that leaves first as its multiplier
+    /// grows: y_k − t λ_k reaches 0 at t = y_k / λ_k, the least over λ_k > 0. With no λ_k > 0
+    /// no trade keeps the multipliers ≥ 0: the search gives up. Only with no slack free (else
+    /// the small system's own test decides).
+    fn dependent(&self, w: usize) -> Dependence {
+        if w == 0 || !self.active.free.is_empty() {
+            return Dependence::Independent;
+        }
+        let act = &self.active;
+        // λ minimises ‖a_w − A_Wᵀ λ‖ in the P_uu⁻¹ metric: S λ = A_W P_uu⁻¹ a_w.
+        let mut s = [[0.0; SMALL]; SMALL];
+        let mut c = [0.0; SMALL];
+        for k in 0..w {
+            for l in 0..w {
+                s[k][l] = dot(&act.a[k], &act.ga[l]);
+            }
+            c[k] = dot(&act.a[k], &act.ga[w]);
+        }
+        let norm = dot(&act.a[w], &act.ga[w]);
+        let Some(lambda) = solve_small(&mut s, &mut c.clone(), w) else {
+            return Dependence::Independent;
+        };
+        let left = norm - dot(&lambda[..w], &c[..w]);
+        if left > DEPENDENT * norm {
+            return Dependence::Independent;
+        }
+        (0..w)
+            .filter(|&k| lambda[k] > DEPENDENT)
+            .min_by(|&k, &l| (act.y[k] / lambda[k]).total_cmp(&(act.y[l] / lambda[l])))
+            .map_or(Dependence::Infeasible, Dependence::Replaces)
     }
 
     /// The KKT conditions of the whole QP at the candidate, with the active rows' multipliers
@@ -1674,6 +1784,61 @@ mod tests {
         assert_eq!(out.v[1], -params.v2_max);
         // And the solver updated in place recovers.
         assert!(lmpc.solve(&input).status.is_usable());
+    }
+
+    #[test]
+    fn a_degenerate_vertex_is_taken_by_the_fast_path_and_is_clarabels_optimum() {
+        // A scattered start of scenarios/scale-1000.toml: 15 m off R_D = 200 m, closing. v1
+        // saturates for two steps and then ṙ sits on its bound: more rows are tight than there
+        // are inputs, so the active set must trade rows (FastPath::dependent), not stack them.
+        let params = LmpcParams {
+            r_d: 200.0,
+            phi_d: 0.005,
+            gamma: 0.3,
+            rdot_max: 0.5,
+            ..LmpcParams::default()
+        };
+        let mut fast = Lmpc::new(params).expect("valid");
+        let mut slow = Lmpc::new(params).expect("valid");
+        slow.set_fast_path(false);
+        for (r, rdot) in [
+            (215.0, -0.3),
+            (185.0, 0.45),
+            (215.0, 0.0),
+            (185.0, 0.3),
+            (212.0, -0.5),
+        ] {
+            let input = LmpcInput {
+                own: Polar {
+                    r,
+                    rdot,
+                    phi: 0.3,
+                    phidot: 0.005,
+                },
+                d_lead: TAU / 1000.0,
+                d_lag: TAU / 1000.0,
+            };
+            let (a, b) = (fast.solve(&input), slow.solve(&input));
+            assert!(
+                a.fast,
+                "r {r}, ṙ {rdot}: refused, {:?}",
+                fast.fast_refusal()
+            );
+            assert_eq!(b.status, SolveStatus::Solved);
+            let dz = fast
+                .horizon_inputs()
+                .0
+                .iter()
+                .chain(fast.horizon_inputs().1)
+                .zip(
+                    slow.horizon_inputs()
+                        .0
+                        .iter()
+                        .chain(slow.horizon_inputs().1),
+                )
+                .fold(0.0, |m: f64, (x, y)| m.max((x - y).abs()));
+            assert!(dz < 1e-3, "r {r}, ṙ {rdot}: |Δz| {dz}");
+        }
     }
 
     #[test]

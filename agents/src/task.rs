@@ -46,6 +46,7 @@ use encircle_runtime::service::{
     react_with, ControlRx, Domain, FaultRx, Flow, ReactEnd, SetpointTx, Source, StateRx,
     TransportError, Wake, AGENT_BUFFER,
 };
+use encircle_runtime::timing::ReleaseGrid;
 use encircle_runtime::wake::PollWake;
 
 use crate::agent::{Controller, ControllerError, SortedSwarm, StateView};
@@ -479,7 +480,8 @@ struct Task {
     /// The timeline, for the process faults (`agent_crash`, `agent_stall`).
     process_faults: FaultSet,
     sorted: SortedSwarm,
-    ticks_per_control: u64,
+    /// The team's release ticks.
+    grid: ReleaseGrid,
     /// The tick of the last sample handled.
     last_tick: Option<u64>,
     /// The sim time of the last sample read.
@@ -509,7 +511,7 @@ impl Task {
             team: team.clone(),
             process_faults: FaultSet::new(&scenario.fault),
             sorted: SortedSwarm::with_capacity(scenario.swarm.n),
-            ticks_per_control: scenario.ticks_per_control(),
+            grid: scenario.release_grid(),
             last_tick: None,
             prev_t_ns: None,
             injected: Vec::with_capacity(MAX_FAULTS),
@@ -653,14 +655,16 @@ impl Task {
     }
 
     /// Sorts the swarm once for every controller, when a release may need it: on the control
-    /// grid, or when a grid tick was skipped (the controllers then release at once). A controller
-    /// that releases off this schedule sorts by itself.
+    /// grid, or when a grid tick was skipped (the controllers then release at once), and on
+    /// every tick when the releases are spread over the period. A controller that releases off
+    /// this schedule sorts by itself.
     fn sort_for_releases(&mut self, view: &StateView<'_>) {
-        let (k, per) = (view.tick, self.ticks_per_control);
-        let grid = |k: u64| k / per;
-        if self
-            .last_tick
-            .is_none_or(|l| k.is_multiple_of(per) || grid(k) > grid(l))
+        let (k, per) = (view.tick, self.grid.per());
+        let period = |k: u64| k / per;
+        if self.grid.is_spread()
+            || self
+                .last_tick
+                .is_none_or(|l| k.is_multiple_of(per) || period(k) > period(l))
         {
             self.sorted.sort(view);
         }

@@ -14,7 +14,7 @@ use std::time::Instant;
 use clap::Args as ClapArgs;
 use encircle_record::{Recorder, RunInfo, Summary};
 use encircle_runtime::msg::{flags, Setpoint, SetpointKind, SwarmState};
-use encircle_runtime::timing::{DeadlineBook, Loop};
+use encircle_runtime::timing::{DeadlineBook, Loop, ReleaseGrid};
 
 #[derive(ClapArgs, Debug)]
 pub struct Args {
@@ -121,7 +121,7 @@ fn feed(n: usize, ticks: u64, path: Option<&std::path::Path>) -> Result<(f64, f6
         Some(p) => Some(Recorder::create(p, &info).map_err(|e| e.to_string())?),
         None => None,
     };
-    let book = DeadlineBook::new(n, 10, 1, TICK_NS);
+    let book = DeadlineBook::new(n, ReleaseGrid::aligned(10), 1, TICK_NS);
     let mut s = Box::new(SwarmState::default());
     let mut sps = vec![Setpoint::default(); n];
     let mut noise = Noise(0x9E37_79B9_7F4A_7C15);

@@ -8,7 +8,7 @@ use std::time::Instant;
 use encircle_agents::agent::{lmpc_params, nmpc_params};
 use encircle_agents::geometry::{polar, Neighbours, Ring};
 use encircle_agents::lmpc::{
-    feedback_linearise, Lmpc, LmpcError, LmpcInput, LmpcOutput, LmpcParams, SolveStatus,
+    feedback_linearise, Lmpc, LmpcError, LmpcInput, LmpcOutput, LmpcParams, Refusal, SolveStatus,
 };
 use encircle_agents::nmpc::{Nmpc, NmpcError, NmpcInput, NmpcOutput, NmpcParams, SqpMode};
 use encircle_agents::separation::{gather_near, Near};
@@ -56,6 +56,9 @@ pub fn lmpc(path: Option<PathBuf>, seconds: f64) -> ExitCode {
             || agent.solve(&input, near),
             || clarabel.solve(&input, near),
         );
+        if !flown.fast {
+            run.fast.refused(agent.refusal(near));
+        }
         run.releases += 1;
         run.sep.add(near, a.slack);
         let dv = (a.v[0] - b.v[0]).abs().max((a.v[1] - b.v[1]).abs());
@@ -160,6 +163,14 @@ impl AgentLmpc {
             self.rows.solve_with(input, near)
         }
     }
+
+    /// Why the fast path refused the last release solved with `near`.
+    fn refusal(&self, near: &Near) -> Option<Refusal> {
+        match near.is_empty() {
+            true => self.plain.fast_refusal(),
+            false => self.rows.fast_refusal(),
+        }
+    }
 }
 
 /// The agents' LMPC with its fast path (combined) against clarabel alone on the same releases,
@@ -168,6 +179,8 @@ struct FastCount {
     /// Combined, clarabel alone, and the combined solves the fast path took.
     h: [LatencyHistogram; 3],
     taken: u64,
+    /// Releases the fast path refused, by [`Refusal::ALL`] index.
+    refused: [u64; Refusal::ALL.len()],
     /// The largest |Δv| between the combined solver and clarabel.
     max_dv: f64,
 }
@@ -177,6 +190,7 @@ impl Default for FastCount {
         Self {
             h: [(); 3].map(|_| histogram()),
             taken: 0,
+            refused: [0; Refusal::ALL.len()],
             max_dv: 0.0,
         }
     }
@@ -201,6 +215,13 @@ impl FastCount {
         let dv = (a.v[0] - b.v[0]).abs().max((a.v[1] - b.v[1]).abs());
         self.max_dv = self.max_dv.max(dv);
         a
+    }
+
+    /// Counts a release the fast path gave to clarabel, by why (none: invalid input).
+    fn refused(&mut self, why: Option<Refusal>) {
+        if let Some(i) = why.and_then(|w| Refusal::ALL.iter().position(|&r| r == w)) {
+            self.refused[i] += 1;
+        }
     }
 
     /// Combined, clarabel alone, fast path taken.
@@ -233,6 +254,15 @@ impl FastCount {
             ratio(clarabel.p99_ns, combined.p99_ns),
             self.max_dv
         );
+        let why: Vec<String> = Refusal::ALL
+            .iter()
+            .zip(self.refused)
+            .filter(|&(_, n)| n > 0)
+            .map(|(r, n)| format!("{} {n}", r.name()))
+            .collect();
+        if !why.is_empty() {
+            println!("  refused: {}", why.join(", "));
+        }
     }
 }
 

@@ -94,7 +94,7 @@ impl Book {
         let tick_ns = scenario.tick_ns();
         let mut deadlines = DeadlineBook::new(
             n,
-            scenario.ticks_per_control(),
+            scenario.release_grid(),
             scenario.mpc_deadline_ticks(),
             tick_ns,
         );

@@ -5,8 +5,9 @@
 
 It speaks the contract as `encircle agent` does (docs/PROTOCOL.md §4): it answers every state
 sample with exactly one setpoint, stamped with the sample's tick, a sequence number and the
-CLOCK_MONOTONIC times the deadline monitor checks; a sample on the control grid (every
-`controller.dt`) is an MPC release, the others inner-loop ticks. While the tactic waits
+CLOCK_MONOTONIC times the deadline monitor checks; a sample on the UAV's control grid (every
+`controller.dt`, at the phase of `timing.releases`) is an MPC release, the others inner-loop
+ticks. While the tactic waits
 (`WAITING`) it commands the hover where the vehicle was when the wait began; when its own UAV is
 not usable (not `ACTIVE`, removed, stale stamp) it holds its last command, or skips before the
 first, and says why once.
@@ -59,6 +60,7 @@ class Agent:
             raise ValueError(f"uav {uav} is out of range: the scenario has UAVs 0..{self.sc.n}")
         self.uav, self.law = uav, law
         self.per_release = self.sc.ticks("controller.dt")
+        self.phase = self.sc.release_phase(uav)
         q = self.sc.section("controller.model")
         self.hover_gain = (q["kx"] / q["bx"], q["ky"] / q["by"])
         self.seq, self.last_tick, self.mpc_tick = 0, None, 0
@@ -144,7 +146,7 @@ class Agent:
             self._send(self._setpoint(s, cmd, p.SetpointKind.INNER, p.setpoint_flags.WAITING), s, release_ns)
             return
         self.hover = None
-        release = s.tick % self.per_release == 0 or self.last_good is None
+        release = s.tick % self.per_release == self.phase or self.last_good is None
         began = d.monotonic_ns()
         cmd = self.law(s, self.uav)
         kind = p.SetpointKind.MPC if release else p.SetpointKind.INNER

@@ -80,6 +80,12 @@ class Scenario:
         """A duration of the scenario (s, at `key`) in plant ticks."""
         return round_half_away(float(self.get(key)) * self.rate_hz)
 
+    def release_phase(self, uav: int) -> int:
+        """UAV `uav`'s MPC release phase: its releases are the ticks k with k mod Tc/T = phase,
+        0 for every UAV unless `timing.releases = "spread"` (docs/ARCHITECTURE.md §3.1)."""
+        per = self.ticks("controller.dt")
+        return uav % per if self.get("timing.releases", "aligned") == "spread" else 0
+
     def total_ticks(self) -> int:
         return self.ticks("timing.duration")
 

@@ -627,6 +627,21 @@ pub struct Timing {
     pub start: Start,
     /// Scheduling options of the realtime mode.
     pub realtime: RealtimeOptions,
+    /// On which ticks each UAV's MPC is released ([`crate::timing::ReleaseGrid`]).
+    pub releases: Releases,
+}
+
+/// `timing.releases`: the phase of each UAV's MPC releases within the control period
+/// (docs/ARCHITECTURE.md §3.1).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Releases {
+    /// Every UAV on the ticks k with k mod Tc/T = 0, as in the paper.
+    #[default]
+    Aligned,
+    /// UAV i on the ticks k with k mod Tc/T = i mod Tc/T: a swarm's solves fall evenly on the
+    /// ticks of a period (one UAV in Tc/T per tick) instead of all on one.
+    Spread,
 }
 
 /// `timing.start`: when the encirclement starts. Before it (and after a STOP) the plant
@@ -839,6 +854,7 @@ impl Default for Timing {
             startup_timeout: 10.0,
             start: Start::Immediately,
             realtime: RealtimeOptions::default(),
+            releases: Releases::Aligned,
         }
     }
 }
@@ -880,6 +896,14 @@ impl Scenario {
     /// Control period Tc in plant ticks.
     pub fn ticks_per_control(&self) -> u64 {
         (self.controller.dt * self.plant.rate_hz).round() as u64
+    }
+    /// The ticks on which each UAV's MPC is released.
+    pub fn release_grid(&self) -> crate::timing::ReleaseGrid {
+        let per = self.ticks_per_control();
+        match self.timing.releases {
+            Releases::Aligned => crate::timing::ReleaseGrid::aligned(per),
+            Releases::Spread => crate::timing::ReleaseGrid::spread(per),
+        }
     }
     /// MPC deadline D in plant ticks.
     pub fn mpc_deadline_ticks(&self) -> u64 {

@@ -230,9 +230,10 @@ struct Sample {
     contiguous: bool,
     /// The plant published this sample less than half a period after tick j − 1's.
     inner_cut: bool,
-    /// Tick j is a control tick of the run (not its end sample, not a sample of a tactic that
-    /// is waiting): it opens an MPC release.
+    /// Tick j may open MPC releases (it is not the run's end sample, nor a sample of a tactic
+    /// that is waiting): it opens one for each UAV whose grid it is on.
     opens_control: bool,
+    grid: ReleaseGrid,
     /// The tactic is not running (`run_flags::WAITING`): no MPC release is owed.
     waiting: bool,
 }
@@ -289,7 +290,7 @@ impl AgentTiming {
             // The tactic stopped: what is still open is owed no more (neither met nor missed).
             self.pending_len = 0;
         }
-        if sample.opens_control && !removed {
+        if sample.opens_control && sample.grid.on_grid(uav, sample.tick) && !removed {
             self.open_mpc(uav, sample, on_release);
         }
     }
@@ -435,7 +436,7 @@ pub struct TimingSummary {
 /// allocated in [`DeadlineBook::new`].
 pub struct DeadlineBook {
     pub agents: Vec<AgentTiming>,
-    ticks_per_control: u64,
+    grid: ReleaseGrid,
     deadline_ticks: u64,
     tick_ns: u64,
     pub lateness: LatencyHistogram,
@@ -454,7 +455,7 @@ pub struct DeadlineBook {
 }
 
 impl DeadlineBook {
-    pub fn new(n: usize, ticks_per_control: u64, deadline_ticks: u64, tick_ns: u64) -> Self {
+    pub fn new(n: usize, grid: ReleaseGrid, deadline_ticks: u64, tick_ns: u64) -> Self {
         Self {
             agents: (0..n)
                 .map(|_| AgentTiming {
@@ -473,7 +474,7 @@ impl DeadlineBook {
                     last_dropped: 0,
                 })
                 .collect(),
-            ticks_per_control: ticks_per_control.max(1),
+            grid,
             deadline_ticks: deadline_ticks.max(1),
             tick_ns,
             lateness: LatencyHistogram::new(10_000_000_000),
@@ -523,9 +524,8 @@ impl DeadlineBook {
             deadline_ticks: self.deadline_ticks,
             contiguous,
             inner_cut: false,
-            opens_control: j.is_multiple_of(self.ticks_per_control)
-                && !s.is_end()
-                && !s.is_waiting(),
+            opens_control: !s.is_end() && !s.is_waiting(),
+            grid: self.grid,
             waiting: s.is_waiting(),
         };
         sample.inner_cut = contiguous && sample.cut_short(self.last_publish_ns, 1);
@@ -538,14 +538,17 @@ impl DeadlineBook {
     /// each, and an MPC release in each on the control grid.
     fn count_unseen(&mut self, first: u64, last: u64) {
         let agents = self.agents.len() as u64;
-        let control = control_ticks(first, last, self.ticks_per_control);
+        let grid = self.grid;
+        let control: u64 = (0..self.agents.len())
+            .map(|i| grid.count(i, first, last))
+            .sum();
         self.unseen_ticks += last - first + 1;
         if let Some(gap) = self.first_unseen.get_mut(self.unseen_gaps) {
             *gap = [first, last];
         }
         self.unseen_gaps += 1;
         self.unseen_inner_releases += (last - first + 1) * agents;
-        self.unseen_mpc_releases += control * agents;
+        self.unseen_mpc_releases += control;
     }
 
     /// The round trip of setpoint `sp` received at `recv_ns` (state publish → receipt, on the
@@ -646,6 +649,65 @@ impl DeadlineBook {
 fn control_ticks(first: u64, last: u64, per_control: u64) -> u64 {
     let upto = |t: u64| t / per_control + 1; // multiples in 0..=t
     upto(last) - if first == 0 { 0 } else { upto(first - 1) }
+}
+
+/// On which plant ticks each UAV's MPC is released (`timing.releases`, docs/ARCHITECTURE.md
+/// §3.1): every Tc/T ticks, at a phase that is 0 for every UAV (`aligned`, the paper's
+/// schedule) or UAV i's index modulo Tc/T (`spread`), so that a large swarm's solves fall evenly
+/// on the ticks of a period instead of all on one. The agents, the deadline book and the miss
+/// ledger all read the grid from here.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ReleaseGrid {
+    per: u64,
+    spread: bool,
+}
+
+impl ReleaseGrid {
+    /// Every UAV released on the multiples of `per` ticks.
+    pub fn aligned(per: u64) -> Self {
+        Self {
+            per: per.max(1),
+            spread: false,
+        }
+    }
+
+    /// UAV i released on the ticks k with k mod `per` = i mod `per`.
+    pub fn spread(per: u64) -> Self {
+        Self {
+            per: per.max(1),
+            spread: true,
+        }
+    }
+
+    /// Plant ticks per control period, Tc/T.
+    pub fn per(&self) -> u64 {
+        self.per
+    }
+
+    /// Whether the phases differ between UAVs.
+    pub fn is_spread(&self) -> bool {
+        self.spread
+    }
+
+    /// UAV `uav`'s phase: its releases are the ticks k with k mod Tc/T = phase.
+    pub fn phase(&self, uav: usize) -> u64 {
+        if self.spread {
+            uav as u64 % self.per
+        } else {
+            0
+        }
+    }
+
+    /// Whether tick `k` is on UAV `uav`'s grid.
+    pub fn on_grid(&self, uav: usize, k: u64) -> bool {
+        k % self.per == self.phase(uav)
+    }
+
+    /// The ticks of UAV `uav`'s grid in `first..=last`.
+    pub fn count(&self, uav: usize, first: u64, last: u64) -> u64 {
+        let shift = (self.per - self.phase(uav)) % self.per;
+        control_ticks(first + shift, last + shift, self.per)
+    }
 }
 
 /// The contract a `--check` holds a run to.
@@ -784,7 +846,7 @@ mod tests {
     fn a_stalled_agent_misses_exactly_its_stalled_releases() {
         // Two agents, 10 ticks per control period, D = 10 ticks. Agent 1 stalls over ticks
         // 20..=69: its newest setpoint stays the one of tick 19 (MPC release 10).
-        let mut book = DeadlineBook::new(2, 10, 10, 10_000_000);
+        let mut book = DeadlineBook::new(2, ReleaseGrid::aligned(10), 10, 10_000_000);
         let mut missed = Vec::new();
         for j in 0..=120u64 {
             let ok = (j.saturating_sub(1), (j.saturating_sub(1) / 10) * 10);
@@ -819,11 +881,71 @@ mod tests {
     }
 
     #[test]
+    fn a_spread_grid_gives_each_uav_its_own_phase() {
+        let g = ReleaseGrid::spread(10);
+        assert_eq!((g.phase(0), g.phase(3), g.phase(13)), (0, 3, 3));
+        assert!(g.on_grid(13, 23) && !g.on_grid(13, 20) && g.on_grid(10, 20));
+        assert_eq!(g.count(3, 0, 29), 3, "ticks 3, 13, 23");
+        assert_eq!(g.count(3, 4, 12), 0);
+        assert_eq!(g.count(3, 3, 3), 1);
+        assert_eq!(g.count(9, 0, 9), 1);
+        let a = ReleaseGrid::aligned(10);
+        assert_eq!((a.phase(13), a.count(13, 0, 29)), (0, 3));
+        assert!(a.on_grid(13, 20) && !a.on_grid(13, 23));
+    }
+
+    #[test]
+    fn spread_releases_are_decided_on_each_uavs_own_grid() {
+        // Three agents on a spread grid, D = 10 ticks. Agents 0 and 1 answer each of their own
+        // releases one tick later; agent 2 answers its inner loop but never solves after tick
+        // 0, so it misses every release of its own grid (phase 2) after that.
+        let grid = ReleaseGrid::spread(10);
+        let mut book = DeadlineBook::new(3, grid, 10, 10_000_000);
+        let own = |i: usize, j: u64| {
+            let k = j - 1;
+            // The newest release at or before k on i's grid (tick 0 for the first, at once).
+            let p = grid.phase(i);
+            let m = if k < p { 0 } else { (k - p) / 10 * 10 + p };
+            (k, m)
+        };
+        let mut missed = Vec::new();
+        for j in 0..=60u64 {
+            let s = if j == 0 {
+                state(0, &[(NO_SETPOINT, NO_SETPOINT); 3])
+            } else {
+                state(j, &[own(0, j), own(1, j), (j - 1, 0)])
+            };
+            book.on_state(&s, |r| {
+                if !r.met && r.loop_ == Loop::Mpc {
+                    missed.push((r.uav, r.tick))
+                }
+            });
+        }
+        let t = book.summary();
+        assert_eq!((t.agents[0].mpc.misses, t.agents[1].mpc.misses), (0, 0));
+        assert_eq!(
+            t.agents[1].mpc.releases, 6,
+            "releases 1, 11, .., 51, each met at once"
+        );
+        assert_eq!(
+            t.agents[2].mpc.first_misses,
+            vec![2, 12, 22, 32, 42],
+            "{missed:?}"
+        );
+        // Ticks 25..=34 unseen: each UAV owes one release of its own (30, 31 and 32).
+        let mut gap = DeadlineBook::new(3, grid, 10, 10_000_000);
+        gap.count_unseen(25, 34);
+        assert_eq!(gap.unseen_mpc_releases, 3);
+        gap.count_unseen(36, 39);
+        assert_eq!(gap.unseen_mpc_releases, 3, "no UAV of phase 6..=9 among 3");
+    }
+
+    #[test]
     fn no_mpc_release_is_owed_while_the_tactic_waits() {
         use crate::msg::run_flags::WAITING;
         // One agent; waiting over ticks 0..30, encircling 30..58, stopped 58..90 (the STOP
         // comes with release 50 open and unanswered), encircling again from 90.
-        let mut book = DeadlineBook::new(1, 10, 10, 10_000_000);
+        let mut book = DeadlineBook::new(1, ReleaseGrid::aligned(10), 10, 10_000_000);
         let mut misses = Vec::new();
         for j in 0..=120u64 {
             let waiting = j < 30 || (58..90).contains(&j);
@@ -866,7 +988,7 @@ mod tests {
     fn a_fresher_solution_meets_an_earlier_release() {
         // The agent woke late and first read tick 2: its solution of tick 2 is held by tick 3,
         // within release 0's deadline. Release 10 is answered by nothing newer than 2: missed.
-        let mut book = DeadlineBook::new(1, 10, 10, 10_000_000);
+        let mut book = DeadlineBook::new(1, ReleaseGrid::aligned(10), 10, 10_000_000);
         for j in 0..=25u64 {
             let sp = match j {
                 0..=2 => (NO_SETPOINT, NO_SETPOINT),
@@ -887,7 +1009,7 @@ mod tests {
         // could answer 5, 6 or 7 before the next sample. Release 4 had its full window (it is
         // decided by the sample of 5, published 39 ms after it, late as the agent is): its miss
         // is the agent's. Ticks 11..=12 miss with the plant on time: the agent's too.
-        let mut book = DeadlineBook::new(1, 10, 10, 10_000_000);
+        let mut book = DeadlineBook::new(1, ReleaseGrid::aligned(10), 10, 10_000_000);
         let mut late = Vec::new();
         for j in 0..=20u64 {
             let publish = match j {
@@ -951,7 +1073,7 @@ mod tests {
 
     #[test]
     fn lockstep_misses_are_never_plant_late() {
-        let mut book = DeadlineBook::new(1, 10, 10, 10_000_000);
+        let mut book = DeadlineBook::new(1, ReleaseGrid::aligned(10), 10, 10_000_000);
         for j in 0..=12u64 {
             // Lockstep samples carry no ideal time, and are published microseconds apart.
             let mut s = state(j, &[(NO_SETPOINT, NO_SETPOINT)]);
@@ -966,7 +1088,7 @@ mod tests {
 
     #[test]
     fn late_answers_and_lost_samples() {
-        let mut book = DeadlineBook::new(1, 10, 10, 10_000_000);
+        let mut book = DeadlineBook::new(1, ReleaseGrid::aligned(10), 10, 10_000_000);
         book.on_state(&state(0, &[(NO_SETPOINT, NO_SETPOINT)]), |_| {});
         // The answer to tick 0 arrives only after tick 1 was published: a miss, though it came.
         book.on_state(&state(1, &[(NO_SETPOINT, NO_SETPOINT)]), |_| {});
@@ -989,7 +1111,7 @@ mod tests {
     fn releases_due_in_unseen_ticks_are_counted_and_fail_the_check() {
         // Two agents, a control tick every 10: ticks 8..=21 are never seen, with the control
         // ticks 10 and 20 among them.
-        let mut book = DeadlineBook::new(2, 10, 10, 10_000_000);
+        let mut book = DeadlineBook::new(2, ReleaseGrid::aligned(10), 10, 10_000_000);
         let none = [(NO_SETPOINT, NO_SETPOINT); 2];
         book.on_state(&state(7, &none), |_| {});
         book.on_state(&state(22, &none), |_| {});
@@ -1014,7 +1136,7 @@ mod tests {
 
     #[test]
     fn response_times_come_from_the_setpoints() {
-        let mut book = DeadlineBook::new(1, 10, 10, 10_000_000);
+        let mut book = DeadlineBook::new(1, ReleaseGrid::aligned(10), 10, 10_000_000);
         let sp = Setpoint {
             kind: SetpointKind::Mpc as u32,
             state_publish_ns: 1_000,
@@ -1033,7 +1155,7 @@ mod tests {
         // Agent 1 is across a link, its host's clock 5 s ahead: its publish stamp means nothing
         // against the plant's. The round trip (state publish → receipt here) and the agent's own
         // time (release → publish, one clock) do.
-        let mut book = DeadlineBook::new(2, 10, 10, 10_000_000);
+        let mut book = DeadlineBook::new(2, ReleaseGrid::aligned(10), 10, 10_000_000);
         book.set_far(&[1]);
         let near = Setpoint {
             uav: 0,
@@ -1072,7 +1194,7 @@ mod tests {
         // One agent, 10 ticks per control period, D = 10 ticks. It answers every tick until it
         // dies after tick 29 (its newest setpoint stays that of tick 29). The plant removes it at
         // tick 60 and it rejoins (answering again) from tick 100.
-        let mut book = DeadlineBook::new(1, 10, 10, 10_000_000);
+        let mut book = DeadlineBook::new(1, ReleaseGrid::aligned(10), 10, 10_000_000);
         for j in 0..=150u64 {
             let mut s = if j == 0 {
                 state(0, &[(NO_SETPOINT, NO_SETPOINT)])
@@ -1103,7 +1225,7 @@ mod tests {
 
     #[test]
     fn a_skip_is_not_a_response_and_drops_are_counted_across_plant_restarts() {
-        let mut book = DeadlineBook::new(1, 10, 10, 10_000_000);
+        let mut book = DeadlineBook::new(1, ReleaseGrid::aligned(10), 10, 10_000_000);
         let skip = Setpoint {
             kind: SetpointKind::Skip as u32,
             state_publish_ns: 1_000,
@@ -1126,7 +1248,7 @@ mod tests {
 
     #[test]
     fn plant_lateness_and_overruns() {
-        let mut book = DeadlineBook::new(0, 10, 10, 10_000_000);
+        let mut book = DeadlineBook::new(0, ReleaseGrid::aligned(10), 10, 10_000_000);
         for (j, late) in [(0u64, 100_000u64), (1, 20_000_000)] {
             let mut s = state(j, &[]);
             s.ideal_ns = 1_000_000_000;

@@ -1204,13 +1204,10 @@ impl FastPath {
         if w == 0 {
             return f == 0;
         }
-        let mut s = [[0.0; SMALL]; SMALL];
+        let mut s = self.gram(w);
         let mut rhs = [0.0; SMALL];
         let act = &self.active;
         for k in 0..w {
-            for l in 0..w {
-                s[k][l] = dot(&act.a[k], &act.ga[l]);
-            }
             rhs[k] = dot(&act.a[k], &self.x[..inputs]) - b[act.rows[k]];
         }
         for (j, &c) in act.free.iter().enumerate() {
@@ -1237,6 +1234,18 @@ impl FastPath {
             x[c] = act.sigma[j];
         }
         true
+    }
+
+    /// S = A_W P_uu⁻¹ A_Wᵀ of the first `w` active rows, in the top-left of a small system.
+    fn gram(&self, w: usize) -> [[f64; SMALL]; SMALL] {
+        let act = &self.active;
+        let mut s = [[0.0; SMALL]; SMALL];
+        for (k, row) in s.iter_mut().enumerate().take(w) {
+            for (l, v) in row.iter_mut().enumerate().take(w) {
+                *v = dot(&act.a[k], &act.ga[l]);
+            }
+        }
+        s
     }
 
     /// The input entries a_k of active row k, dense, and P_uu⁻¹ a_k.
@@ -1310,13 +1319,10 @@ impl FastPath {
         }
         let act = &self.active;
         // λ minimises ‖a_w − A_Wᵀ λ‖ in the P_uu⁻¹ metric: S λ = A_W P_uu⁻¹ a_w.
-        let mut s = [[0.0; SMALL]; SMALL];
+        let mut s = self.gram(w);
         let mut c = [0.0; SMALL];
-        for k in 0..w {
-            for l in 0..w {
-                s[k][l] = dot(&act.a[k], &act.ga[l]);
-            }
-            c[k] = dot(&act.a[k], &act.ga[w]);
+        for (k, ck) in c.iter_mut().enumerate().take(w) {
+            *ck = dot(&act.a[k], &act.ga[w]);
         }
         let norm = dot(&act.a[w], &act.ga[w]);
         let Some(lambda) = solve_small(&mut s, &mut c.clone(), w) else {
@@ -1579,7 +1585,7 @@ mod tests {
         };
         let (mut la, mut lb) = (Lmpc::new(params).unwrap(), Lmpc::new(params).unwrap());
         let mut free = Lmpc::new(LmpcParams::default()).unwrap();
-        let mut rng = Xorshift(0x5EED_0F_5E9A_7A7E);
+        let mut rng = Xorshift(0x005E_ED0F_5E9A_7A7E);
         let (mut kept, mut active, mut violated) = (0, 0, 0);
         for _ in 0..2000 {
             let (ia, ib) = random_pair(&mut rng);

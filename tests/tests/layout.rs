@@ -9,7 +9,7 @@ use encircle_runtime::ZeroCopySend;
 
 #[test]
 fn max_uavs_is_at_least_1024() {
-    assert!(MAX_UAVS >= 1024);
+    const { assert!(MAX_UAVS >= 1024) };
 }
 
 #[test]

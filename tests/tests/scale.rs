@@ -111,4 +111,26 @@ fn a_thousand_uavs_fly_in_lockstep_on_four_agent_hosts() {
         short.len(),
         &short[..short.len().min(10)]
     );
+    // Releases spread over the period (`timing.releases = "spread"`): every UAV solves at
+    // once on tick 0, having no plan, and then only on the ticks k ≡ i (mod 10), so each tick
+    // after the first carries 100 of the swarm's solves, not all 1000 on one tick in ten.
+    let off_grid: Vec<String> = (data.setpoints.iter().enumerate())
+        .filter_map(|(i, s)| {
+            let mpc: Vec<u64> = (s.iter())
+                .filter(|(_, kind, _)| kind == "mpc")
+                .map(|(t, _, _)| *t)
+                .collect();
+            let due: Vec<u64> = (0..200u64)
+                .filter(|&k| k == 0 || k % 10 == i as u64 % 10)
+                .collect();
+            (mpc != due).then(|| format!("UAV {i}: MPC at {mpc:?}"))
+        })
+        .collect();
+    assert!(
+        off_grid.is_empty(),
+        "{:?}",
+        &off_grid[..off_grid.len().min(5)]
+    );
+    let summary = data.summary.expect("summary");
+    assert_eq!(summary.timing.mpc_misses, 0, "{:?}", summary.violations);
 }

@@ -33,6 +33,10 @@ pub struct Args {
     /// that both are measured in the same benchmark run on the same machine state.
     #[arg(long, value_name = "ENCIRCLE")]
     pub baseline: Option<PathBuf>,
+    /// The scenario the baseline runs (default: the same): for a baseline that predates a key
+    /// the scenario uses.
+    #[arg(long, requires = "baseline")]
+    pub baseline_scenario: Option<PathBuf>,
     /// Rounds per N (per build); the medians over them are compared.
     #[arg(long, default_value_t = 1)]
     pub repeat: usize,
@@ -135,9 +139,10 @@ pub fn main(args: Args) -> ExitCode {
             return ExitCode::FAILURE;
         }
     };
-    let mut builds = vec![("this", exe)];
+    let mut builds = vec![("this", exe, scenario.clone())];
     if let Some(b) = &args.baseline {
-        builds.push(("baseline", b.clone()));
+        let theirs = args.baseline_scenario.clone().unwrap_or(scenario.clone());
+        builds.push(("baseline", b.clone(), theirs));
     }
     let cores = std::thread::available_parallelism().map_or(1, |c| c.get()) as f64;
     let budget_ms = cores * 100.0;
@@ -157,7 +162,7 @@ pub fn main(args: Args) -> ExitCode {
         "lost sp",
         "unseen MPC"
     );
-    let runs = run_all(&builds, &scenario, &args);
+    let runs = run_all(&builds, &args);
     let this: Vec<&Point> = runs
         .iter()
         .filter(|(b, _)| *b == 0)
@@ -168,26 +173,20 @@ pub fn main(args: Args) -> ExitCode {
         .filter(|m| m.1.is_finite())
         .collect();
     print_fit(&medians, cores, budget_ms);
-    match this.iter().filter(|p| met_all(p)).map(|p| p.n).max() {
-        Some(n) => println!("largest N with every MPC deadline met and every tick seen: {n}"),
-        None => println!("no run met every MPC deadline with every tick seen"),
-    }
+    print_largest(&this);
     if builds.len() > 1 || args.repeat > 1 {
         print_medians(&runs, &args.n, builds.len());
     }
     ExitCode::SUCCESS
 }
 
-/// Every N, `repeat` rounds, each build in turn within a round; (build index, point).
-fn run_all(
-    builds: &[(&str, PathBuf)],
-    scenario: &std::path::Path,
-    args: &Args,
-) -> Vec<(usize, Point)> {
+/// Every N, `repeat` rounds, each build (its binary and its scenario) in turn within a round;
+/// (build index, point).
+fn run_all(builds: &[(&str, PathBuf, PathBuf)], args: &Args) -> Vec<(usize, Point)> {
     let mut runs = Vec::new();
     for &n in &args.n {
         for _ in 0..args.repeat.max(1) {
-            for (b, (label, exe)) in builds.iter().enumerate() {
+            for (b, (label, exe, scenario)) in builds.iter().enumerate() {
                 match run_one(exe, scenario, n, args) {
                     Ok(p) => {
                         print_point(label, &p);
@@ -237,6 +236,26 @@ fn print_medians(runs: &[(usize, Point)], ns: &[usize], builds: usize) {
 /// left undecided in a tick the monitor never saw, and no state sample or setpoint lost.
 fn met_all(p: &Point) -> bool {
     p.mpc.0 > 0 && p.mpc.1 == 0 && p.unseen_mpc == 0 && p.lost == 0 && p.lost_setpoints == 0
+}
+
+/// The largest N of this build's runs that met every MPC deadline, and the whole contract.
+fn print_largest(this: &[&Point]) {
+    match this.iter().filter(|p| met_all(p)).map(|p| p.n).max() {
+        Some(n) => println!("largest N with every MPC deadline met and every tick seen: {n}"),
+        None => println!("no run met every MPC deadline with every tick seen"),
+    }
+    match this.iter().filter(|p| met_contract(p)).map(|p| p.n).max() {
+        Some(n) => println!(
+            "largest N that met the whole contract (that, and inner-loop misses ≤ 0.1 %): {n}"
+        ),
+        None => println!("no run met the whole contract"),
+    }
+}
+
+/// Whether a run met the whole contract of `--check`'s defaults that the bench can see:
+/// [`met_all`], and inner-loop misses at most 0.1 % of the inner releases.
+fn met_contract(p: &Point) -> bool {
+    met_all(p) && p.inner.0 > 0 && p.inner.1 * 1000 <= p.inner.0
 }
 
 fn print_point(build: &str, p: &Point) {

@@ -669,7 +669,7 @@ impl Controller {
                     status: o.status,
                     iterations: o.iterations,
                     phi_di: o.phi_di,
-                    fast: false,
+                    fast: o.fast,
                 }
             }
         }

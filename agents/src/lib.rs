@@ -8,6 +8,7 @@
 
 pub mod agent;
 mod delay;
+mod fast;
 pub mod geometry;
 pub mod liveness;
 pub mod lmpc;

@@ -4,8 +4,9 @@
 //! - [`unicycle_step`] is the discretisation the NMPC predicts with: one RK4 step with the input
 //!   held, which for this model is exactly Simpson's rule on ∫ V cos θ and ∫ V sin θ.
 //! - [`Nmpc`] linearises the predicted path along the shifted previous solution, solves the
-//!   condensed QP in the input increments with clarabel (built once, updated in place with
-//!   `update_P`, `update_A`, `update_q` and `update_b`), and steps. By default it does one QP per
+//!   condensed QP in the input increments, by the exact fast path ([`crate::fast`], P
+//!   refactored per QP) or, when its KKT test refuses, with clarabel (built once, updated in
+//!   place with `update_P`, `update_A`, `update_q` and `update_b`), and steps. By default it does one QP per
 //!   release (the real-time iteration); [`SqpMode::Full`] iterates under a wall-time budget.
 
 use std::f64::consts::{FRAC_PI_2, PI, TAU};
@@ -15,6 +16,7 @@ use std::time::Instant;
 use clarabel::algebra::CscMatrix;
 use clarabel::solver::{DefaultSettings, DefaultSolver, IPSolver, SupportedConeT};
 
+use crate::fast::{FastPath, Refusal};
 use crate::geometry::adaptive_phi_d;
 use crate::separation::{Near, Other, MAX_NEAR, SLACK_WEIGHT};
 
@@ -158,6 +160,8 @@ pub struct NmpcOutput {
     pub phi_di: f64,
     /// The largest slack of a separation row in the last QP (m, linearised); 0 on a fallback.
     pub slack: f64,
+    /// Every QP of the release was solved by the exact fast path ([`Nmpc::set_fast_path`]).
+    pub fast: bool,
 }
 
 /// Why [`Nmpc::new`] refused its parameters.
@@ -318,7 +322,9 @@ fn unicycle_step_jacobian(p: [f64; 4], u: [f64; 2], h: f64) -> ([f64; 4], [f64; 
 ///   the residuals and the speed bounds (4M); the separation rows' gradients and values
 ///   (KM(2M + 1));
 /// - P (n(n+1)/2 values), A (6M + 5M(M+1)/2 values), q (n), b (m), the scaling (n);
-/// - the clarabel solver: its copy of the data, the KKT system and its LDLᵀ factors, the iterates.
+/// - the clarabel solver: its copy of the data, the KKT system and its LDLᵀ factors, the iterates;
+/// - the fast path: P_uu, −P_uu⁻¹ and P_uu's Cholesky factor (3 · (2M)² f64), its candidate and
+///   residuals, and a copy of P and A (the values of each QP, for it to read).
 ///
 /// [`Nmpc::solve`] itself does not allocate.
 pub struct Nmpc {
@@ -327,6 +333,25 @@ pub struct Nmpc {
     warm: bool,
     buf: Buffers,
     solver: DefaultSolver<f64>,
+    /// The exact closed-form path tried before clarabel on every QP, and whether it is on.
+    fast: Option<FastPath>,
+    fast_on: bool,
+    /// P and A with the QP's values, for the fast path (clarabel keeps its own copy).
+    p_mat: CscMatrix<f64>,
+    a_mat: CscMatrix<f64>,
+    /// How the last QP was solved.
+    last: Qp,
+}
+
+/// How one QP of a release was solved.
+#[derive(Clone, Copy, Debug, Default)]
+struct Qp {
+    /// By the fast path (else by clarabel).
+    fast: bool,
+    /// Every QP of the release so far took the fast path.
+    all_fast: bool,
+    /// The largest separation slack of its solution, m.
+    slack: f64,
 }
 
 /// The buffers of one [`Nmpc`], allocated in [`Nmpc::new`].
@@ -386,13 +411,38 @@ impl Nmpc {
                 "the QP at the orbit is not finite".to_owned(),
             ));
         }
-        let solver = build_solver(&buf, settings, (p_colptr, p_rowval), (a_colptr, a_rowval))?;
+        let Solvers {
+            solver,
+            fast,
+            p_mat,
+            a_mat,
+        } = build_solver(&buf, settings, (p_colptr, p_rowval), (a_colptr, a_rowval))?;
         Ok(Nmpc {
             params,
             warm: false,
             buf,
             solver,
+            fast,
+            fast_on: true,
+            p_mat,
+            a_mat,
+            last: Qp::default(),
         })
+    }
+
+    /// Turns the fast path on (the default) or off. On, each QP is first tried in closed form
+    /// (the LMPC's exact fast path, docs/ARCHITECTURE.md §4.3, with P refactored per QP) and
+    /// given to clarabel only if the KKT test refuses it; off, clarabel solves every QP.
+    pub fn set_fast_path(&mut self, on: bool) {
+        self.fast_on = on;
+    }
+
+    /// Why the fast path gave the last QP to clarabel; `None` if it took it, or was off.
+    pub fn fast_refusal(&self) -> Option<Refusal> {
+        self.fast
+            .as_ref()
+            .filter(|_| self.fast_on)
+            .and_then(|f| f.refused)
     }
 
     /// The parameters the NMPC was built with.
@@ -467,9 +517,8 @@ impl Nmpc {
             iterations,
             sqp_iterations: sqp,
             phi_di,
-            slack: self.solver.solution.x[2 * self.params.horizon..]
-                .iter()
-                .fold(0.0, |a: f64, &x| a.max(x)),
+            slack: self.last.slack,
+            fast: self.last.all_fast,
         }
     }
 
@@ -512,6 +561,7 @@ impl Nmpc {
             SqpMode::Full { max_iterations } => (max_iterations, true),
         };
         let budget = std::time::Duration::from_nanos(p.budget_ns);
+        self.last.all_fast = true;
         let mut iterations = 0;
         let mut sqp = 0;
         let status = loop {
@@ -522,6 +572,7 @@ impl Nmpc {
                 break SolveStatus::MaxTime;
             }
             let qp = self.solve_qp(input, &mut iterations);
+            self.last.all_fast &= self.last.fast;
             sqp += 1;
             let step = match qp {
                 Ok(step) => step,
@@ -541,6 +592,9 @@ impl Nmpc {
     }
 
     fn last_qp_status(&self) -> SolveStatus {
+        if self.last.fast {
+            return SolveStatus::Solved;
+        }
         match qp_status(self.solver.solution.status) {
             SolveStatus::AlmostSolved => SolveStatus::AlmostSolved,
             _ => SolveStatus::Solved,
@@ -555,6 +609,45 @@ impl Nmpc {
         if !ok {
             return Err(SolveStatus::NumericalError);
         }
+        let fast = self.try_fast();
+        if !fast {
+            self.solve_clarabel(iterations)?;
+        }
+        let x: &[f64] = match self.fast.as_ref() {
+            Some(f) if fast => &f.x,
+            _ => &self.solver.solution.x,
+        };
+        let m = self.params.horizon;
+        self.last.slack = x[2 * m..].iter().fold(0.0, |a: f64, &v| a.max(v));
+        let mut step: f64 = 0.0;
+        for j in 0..m {
+            let dw = x[j] * self.buf.scale[j];
+            let da = x[m + j] * self.buf.scale[m + j];
+            self.buf.u_bar[j][0] += dw;
+            self.buf.u_bar[j][1] += da;
+            step = step.max(dw.abs()).max(da.abs());
+        }
+        self.buf.project(&self.params, input.p[3]);
+        Ok(step)
+    }
+
+    /// Tries the fast path on the QP just built: P refactored, then the KKT-checked active-set
+    /// search. The solution, if it took the QP, is in the fast path's `x`.
+    fn try_fast(&mut self) -> bool {
+        let Some(fast) = self.fast.as_mut().filter(|_| self.fast_on) else {
+            self.last.fast = false;
+            return false;
+        };
+        self.p_mat.nzval.copy_from_slice(&self.buf.p_nz);
+        self.a_mat.nzval.copy_from_slice(&self.buf.a_nz);
+        self.last.fast =
+            fast.refactor(&self.p_mat) && fast.solves(&self.buf.q, &self.buf.b, &self.a_mat);
+        self.last.fast
+    }
+
+    /// Solves the QP just built with clarabel, updated in place; `Err` with its status if its
+    /// solution is not usable.
+    fn solve_clarabel(&mut self, iterations: &mut u32) -> Result<(), SolveStatus> {
         if self.solver.update_P(&self.buf.p_nz).is_err()
             || self.solver.update_A(&self.buf.a_nz).is_err()
             || self.solver.update_q(&self.buf.q).is_err()
@@ -572,17 +665,7 @@ impl Nmpc {
         if !solution.x.iter().all(|x| x.is_finite()) {
             return Err(SolveStatus::NumericalError);
         }
-        let m = self.params.horizon;
-        let mut step: f64 = 0.0;
-        for j in 0..m {
-            let dw = solution.x[j] * self.buf.scale[j];
-            let da = solution.x[m + j] * self.buf.scale[m + j];
-            self.buf.u_bar[j][0] += dw;
-            self.buf.u_bar[j][1] += da;
-            step = step.max(dw.abs()).max(da.abs());
-        }
-        self.buf.project(&self.params, input.p[3]);
-        Ok(step)
+        Ok(())
     }
 
     /// The fallback that holds the orbit, for a state `p` about a target at `target`:
@@ -628,6 +711,7 @@ impl Nmpc {
             sqp_iterations,
             phi_di: if phi_di.is_finite() { phi_di } else { p.phi_d },
             slack: 0.0,
+            fast: false,
         }
     }
 }
@@ -1021,18 +1105,19 @@ fn orbit_input(params: &NmpcParams) -> NmpcInput {
 }
 
 /// The clarabel solver for the QP in `buf`, with P and A in the given patterns (column pointers,
-/// row indices).
+/// row indices), its fast path, and P and A themselves, whose values the fast path reads.
 fn build_solver(
     buf: &Buffers,
     settings: DefaultSettings<f64>,
     (p_colptr, p_rowval): (Vec<usize>, Vec<usize>),
     (a_colptr, a_rowval): (Vec<usize>, Vec<usize>),
-) -> Result<DefaultSolver<f64>, NmpcError> {
+) -> Result<Solvers, NmpcError> {
     let n = buf.q.len();
     let rows = buf.b.len();
     let p_mat = CscMatrix::new(n, n, p_colptr, p_rowval, buf.p_nz.clone());
     let a_mat = CscMatrix::new(rows, n, a_colptr, a_rowval, buf.a_nz.clone());
     let cones = [SupportedConeT::NonnegativeConeT(rows)];
+    let fast = FastPath::new(&p_mat, n - buf.slots, rows, settings.tol_feas);
     let solver = DefaultSolver::new(&p_mat, &buf.q, &a_mat, &buf.b, &cones, settings)
         .map_err(|e| NmpcError::Solver(e.to_string()))?;
     if !solver.is_data_update_allowed() {
@@ -1040,7 +1125,20 @@ fn build_solver(
             "the solver does not accept in-place updates".to_owned(),
         ));
     }
-    Ok(solver)
+    Ok(Solvers {
+        solver,
+        fast,
+        p_mat,
+        a_mat,
+    })
+}
+
+/// What [`build_solver`] makes.
+struct Solvers {
+    solver: DefaultSolver<f64>,
+    fast: Option<FastPath>,
+    p_mat: CscMatrix<f64>,
+    a_mat: CscMatrix<f64>,
 }
 
 fn dot4(a: &[f64; 4], b: &[f64; 4]) -> f64 {
@@ -1529,6 +1627,68 @@ mod tests {
                 .filter(|s| **s != SolveStatus::Solved)
                 .count()
         );
+    }
+
+    /// Flies the paper's case with the agents' NMPC (fast path on) and, on the same inputs,
+    /// a twin with clarabel alone: (releases the fast path took, releases, largest |Δu| between
+    /// the two).
+    fn fly_against_clarabel(params: NmpcParams, seconds: f64) -> (usize, usize, f64) {
+        let start = [(1.8, 0.18), (-1.4, 2.1), (-0.93, -1.613)];
+        let mut state: [[f64; 4]; N] = std::array::from_fn(|i| [start[i].0, start[i].1, 0.0, 0.2]);
+        let mut fast: Vec<Nmpc> = (0..N).map(|_| Nmpc::new(params).expect("valid")).collect();
+        let mut slow: Vec<Nmpc> = (0..N).map(|_| Nmpc::new(params).expect("valid")).collect();
+        slow.iter_mut().for_each(|s| s.set_fast_path(false));
+        let mut ring = Ring::with_capacity(N);
+        let (mut held, mut taken, mut releases, mut worst) = ([[0.0; 2]; N], 0, 0, 0.0_f64);
+        let b = params.bounds;
+        for k in 0..(seconds / H).round() as usize {
+            let o = target_circle(k as f64 * H);
+            let phis: [f64; N] =
+                std::array::from_fn(|i| (state[i][1] - o.y).atan2(state[i][0] - o.x));
+            ring.rebuild(phis.iter().copied().enumerate());
+            for i in (0..N).filter(|_| k % TICKS_PER_RELEASE == 0) {
+                let nb = ring.neighbours(i).expect("all live");
+                let input = NmpcInput {
+                    p: state[i],
+                    target: o,
+                    d_lead: nb.d_lead,
+                    d_lag: nb.d_lag,
+                };
+                let (a, c) = (fast[i].solve(&input), slow[i].solve(&input));
+                assert!(a.status.is_usable() && c.status.is_usable(), "{a:?} {c:?}");
+                assert!(!c.fast, "the twin has no fast path");
+                assert_eq!(a.fast, fast[i].fast_refusal().is_none(), "{a:?}");
+                taken += usize::from(a.fast);
+                releases += 1;
+                worst = worst.max((a.u[0] - c.u[0]).abs().max((a.u[1] - c.u[1]).abs()));
+                held[i] = a.u;
+            }
+            for i in 0..N {
+                let mut s = unicycle_step(state[i], held[i], H);
+                s[3] = s[3].clamp(b.v_min, b.v_max);
+                state[i] = s;
+            }
+        }
+        (taken, releases, worst)
+    }
+
+    #[test]
+    fn the_fast_path_takes_the_rti_qps_and_matches_clarabel() {
+        // The paper's weights, and μ = 1, whose UAVs ride the safety rows and the bounds, about
+        // a target that moves: the QP's P changes with every release, and is refactored.
+        for mu in [NmpcParams::default().mu, 1.0] {
+            let params = NmpcParams {
+                mu,
+                ..NmpcParams::default()
+            };
+            let (taken, releases, worst) = fly_against_clarabel(params, 60.0);
+            eprintln!(
+                "μ = {mu}: fast path {taken} of {releases} releases; largest |Δu| {worst:.1e}"
+            );
+            assert!(taken * 10 >= releases * 9, "{taken} of {releases}");
+            // clarabel's interior-point iterate stops within its tolerance of the exact optimum.
+            assert!(worst < 1e-3, "{worst}");
+        }
     }
 
     #[test]

@@ -173,8 +173,32 @@ impl AgentLmpc {
     }
 }
 
-/// The agents' LMPC with its fast path (combined) against clarabel alone on the same releases,
-/// and the releases the fast path took.
+/// What [`FastCount`] reads of a solve: whether the fast path took it, and the command.
+trait Flown {
+    fn fast(&self) -> bool;
+    fn command(&self) -> [f64; 2];
+}
+
+impl Flown for LmpcOutput {
+    fn fast(&self) -> bool {
+        self.fast
+    }
+    fn command(&self) -> [f64; 2] {
+        self.v
+    }
+}
+
+impl Flown for NmpcOutput {
+    fn fast(&self) -> bool {
+        self.fast
+    }
+    fn command(&self) -> [f64; 2] {
+        self.u
+    }
+}
+
+/// The agents' controller with its fast path (combined) against clarabel alone on the same
+/// releases, and the releases the fast path took.
 struct FastCount {
     /// Combined, clarabel alone, and the combined solves the fast path took.
     h: [LatencyHistogram; 3],
@@ -198,21 +222,22 @@ impl Default for FastCount {
 
 impl FastCount {
     /// Times both (clarabel first when `odd`); returns the combined solver's output.
-    fn add(
+    fn add<O: Flown>(
         &mut self,
         odd: bool,
-        combined: impl FnOnce() -> LmpcOutput,
-        clarabel: impl FnOnce() -> LmpcOutput,
-    ) -> LmpcOutput {
+        combined: impl FnOnce() -> O,
+        clarabel: impl FnOnce() -> O,
+    ) -> O {
         let ((a, ta), (b, tb)) = alternate(odd, combined, clarabel);
         let [h_combined, h_clarabel, h_taken] = &mut self.h;
         h_combined.record(ta);
         h_clarabel.record(tb);
-        if a.fast {
+        if a.fast() {
             self.taken += 1;
             h_taken.record(ta);
         }
-        let dv = (a.v[0] - b.v[0]).abs().max((a.v[1] - b.v[1]).abs());
+        let (va, vb) = (a.command(), b.command());
+        let dv = (va[0] - vb[0]).abs().max((va[1] - vb[1]).abs());
         self.max_dv = self.max_dv.max(dv);
         a
     }
@@ -278,14 +303,14 @@ pub fn nmpc(path: Option<PathBuf>, seconds: f64) -> ExitCode {
         Ok(s) => s,
         Err(code) => return code,
     };
-    let [mut rti, mut full, plain, sep_rows, mut none] = match nmpc_solvers(&scenario) {
-        Ok(s) => s,
-        Err(e) => return bad_input(e),
-    };
+    let [mut rti, mut full, plain, sep_rows, mut none, plain_c, sep_rows_c] =
+        match nmpc_solvers(&scenario) {
+            Ok(s) => s,
+            Err(e) => return bad_input(e),
+        };
     let mut agent = AgentNmpc::new(plain, sep_rows);
-    let mut h = [(); 4].map(|_| histogram());
-    let (mut out_of_time, mut releases) = (0u64, 0u64);
-    let mut sep = SeparationCount::default();
+    let mut twin = AgentNmpc::new(plain_c, sep_rows_c);
+    let mut run = NmpcRun::default();
     let release = |i: usize, u: &UavState, t: &TargetState, nb: &Neighbours, near: &Near| {
         let input = NmpcInput {
             p: [u.x, u.y, u.theta, u.speed],
@@ -293,50 +318,101 @@ pub fn nmpc(path: Option<PathBuf>, seconds: f64) -> ExitCode {
             d_lead: nb.d_lead,
             d_lag: nb.d_lag,
         };
-        let [h_agent, h_rti, h_full, h_none] = &mut h;
-        // `none` flies alongside on its own plan: the NMPC without separation.
+        let NmpcRun {
+            h: [h_rti, h_full, h_none],
+            fast,
+            sep,
+            out_of_time,
+            releases,
+        } = &mut run;
+        // `none` flies alongside on its own plan: the NMPC without separation; so does the
+        // agents' choice with clarabel alone.
         time_one(|| none[i].solve(&input), h_none);
         let (a, b) = time_both(
             || rti[i].solve_with(&input, near),
             || full[i].solve_with(&input, near),
             [h_rti, h_full],
         );
-        let flown = agent.solve(i, &input, near, h_agent);
-        out_of_time += u64::from(b.status == SolveStatus::MaxTime);
-        releases += 1;
+        let odd = !releases.is_multiple_of(2);
+        let flown = fast.add(
+            odd,
+            || agent.solve(i, &input, near),
+            || twin.solve(i, &input, near),
+        );
+        if !flown.fast {
+            fast.refused(agent.refusal(i, near));
+        }
+        *out_of_time += u64::from(b.status == SolveStatus::MaxTime);
+        *releases += 1;
         sep.add(near, a.slack);
         flown.u
     };
     fly(&scenario, release, |_, _, held| held);
-    let [agent, rti, full, no_sep] = h.map(|h| h.summary());
-    let n = scenario.swarm.n;
-    table(
-        &format!(
-            "NMPC solve time, {} ({n} UAVs, {seconds} s, d_min = {} m), µs:",
-            scenario.name,
-            scenario.d_min()
-        ),
-        &[
-            ("RTI as the agents solve", &agent),
-            ("RTI, rows every release", &rti),
-            ("full SQP (budget)", &full),
-            ("RTI, no separation", &no_sep),
-        ],
-    );
-    println!(
-        "full SQP / RTI: p50 {:.2}×, p99 {:.2}×; full SQP ran out of its {} ms budget {out_of_time} times",
-        ratio(full.p50_ns, rti.p50_ns),
-        ratio(full.p99_ns, rti.p99_ns),
-        scenario.controller.nmpc.budget * 1e3
-    );
-    sep.print(releases, ("RTI as the agents solve", &agent), &rti, &no_sep);
+    run.print(&scenario, seconds);
     ExitCode::SUCCESS
 }
 
+/// What `encircle-bench nmpc` measures.
+struct NmpcRun {
+    /// The real-time iteration with rows at every release, the full SQP, no separation.
+    h: [LatencyHistogram; 3],
+    /// The agents' choice against the same with clarabel alone.
+    fast: FastCount,
+    sep: SeparationCount,
+    /// Full SQP releases that ran out of their budget.
+    out_of_time: u64,
+    releases: u64,
+}
+
+impl Default for NmpcRun {
+    fn default() -> Self {
+        Self {
+            h: [(); 3].map(|_| histogram()),
+            fast: FastCount::default(),
+            sep: SeparationCount::default(),
+            out_of_time: 0,
+            releases: 0,
+        }
+    }
+}
+
+impl NmpcRun {
+    fn print(&self, scenario: &Scenario, seconds: f64) {
+        let [rti, full, no_sep] = [0, 1, 2].map(|i| self.h[i].summary());
+        let [agent, clarabel, taken] = self.fast.summaries();
+        let n = scenario.swarm.n;
+        table(
+            &format!(
+                "NMPC solve time, {} ({n} UAVs, {seconds} s, d_min = {} m), µs:",
+                scenario.name,
+                scenario.d_min()
+            ),
+            &[
+                ("RTI as the agents solve", &agent),
+                ("same, clarabel alone", &clarabel),
+                ("RTI, rows every release", &rti),
+                ("full SQP (budget)", &full),
+                ("RTI, no separation", &no_sep),
+            ],
+        );
+        println!(
+            "full SQP / RTI: p50 {:.2}×, p99 {:.2}×; full SQP ran out of its {} ms budget {} times",
+            ratio(full.p50_ns, rti.p50_ns),
+            ratio(full.p99_ns, rti.p99_ns),
+            scenario.controller.nmpc.budget * 1e3,
+            self.out_of_time
+        );
+        self.fast.print(self.releases, &taken, &clarabel, &agent);
+        let agents = ("RTI as the agents solve", &agent);
+        self.sep.print(self.releases, agents, &rti, &no_sep);
+    }
+}
+
 /// One NMPC per UAV for each of: the real-time iteration, the full SQP, the real-time
-/// iteration without separation rows (for the agents' choice), with them (likewise), and
-/// without them again (flown alongside, never handed a plan).
-fn nmpc_solvers(scenario: &Scenario) -> Result<[Vec<Nmpc>; 5], NmpcError> {
+/// iteration without separation rows (for the agents' choice), with them (likewise), without
+/// them again (flown alongside, never handed a plan), and the agents' pair once more. All but the
+/// agents' first pair solve with clarabel alone.
+fn nmpc_solvers(scenario: &Scenario) -> Result<[Vec<Nmpc>; 7], NmpcError> {
     let rti = nmpc_params(scenario);
     let full = NmpcParams {
         mode: SqpMode::Full {
@@ -346,13 +422,23 @@ fn nmpc_solvers(scenario: &Scenario) -> Result<[Vec<Nmpc>; 5], NmpcError> {
     };
     let plain = NmpcParams { d_min: 0.0, ..rti };
     let n = scenario.swarm.n;
-    let solvers = |p: NmpcParams| (0..n).map(|_| Nmpc::new(p)).collect::<Result<Vec<_>, _>>();
+    let solvers = |p: NmpcParams, fast: bool| {
+        (0..n)
+            .map(|_| {
+                let mut s = Nmpc::new(p)?;
+                s.set_fast_path(fast);
+                Ok(s)
+            })
+            .collect::<Result<Vec<_>, NmpcError>>()
+    };
     Ok([
-        solvers(rti)?,
-        solvers(full)?,
-        solvers(plain)?,
-        solvers(rti)?,
-        solvers(plain)?,
+        solvers(rti, false)?,
+        solvers(full, false)?,
+        solvers(plain, true)?,
+        solvers(rti, true)?,
+        solvers(plain, false)?,
+        solvers(plain, false)?,
+        solvers(rti, false)?,
     ])
 }
 
@@ -374,13 +460,7 @@ impl AgentNmpc {
         }
     }
 
-    fn solve(
-        &mut self,
-        i: usize,
-        input: &NmpcInput,
-        near: &Near,
-        h: &mut LatencyHistogram,
-    ) -> NmpcOutput {
+    fn solve(&mut self, i: usize, input: &NmpcInput, near: &Near) -> NmpcOutput {
         let use_plain = near.is_empty();
         if use_plain != self.last_plain[i] {
             if use_plain {
@@ -391,9 +471,17 @@ impl AgentNmpc {
             self.last_plain[i] = use_plain;
         }
         if use_plain {
-            time_one(|| self.plain[i].solve(input), h)
+            self.plain[i].solve(input)
         } else {
-            time_one(|| self.rows[i].solve_with(input, near), h)
+            self.rows[i].solve_with(input, near)
+        }
+    }
+
+    /// Why the fast path refused UAV `i`'s last QP solved with `near`.
+    fn refusal(&self, i: usize, near: &Near) -> Option<Refusal> {
+        match near.is_empty() {
+            true => self.plain[i].fast_refusal(),
+            false => self.rows[i].fast_refusal(),
         }
     }
 }

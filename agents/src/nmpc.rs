@@ -1410,13 +1410,7 @@ mod tests {
             ring.rebuild(polars.iter().enumerate().map(|(i, p)| (i, p.phi)));
             if k % TICKS_PER_RELEASE == 0 {
                 for i in 0..N {
-                    let nb = ring.neighbours(i).expect("all live");
-                    let input = NmpcInput {
-                        p: state[i],
-                        target: o,
-                        d_lead: nb.d_lead,
-                        d_lag: nb.d_lag,
-                    };
+                    let input = input_of(&ring, state[i], o, i);
                     let t0 = Instant::now();
                     let out = nmpcs[i].solve(&input);
                     let dt = t0.elapsed();
@@ -1629,6 +1623,17 @@ mod tests {
         );
     }
 
+    /// The release input of UAV `i` at state `p`, its gaps from `ring`.
+    fn input_of(ring: &Ring, p: [f64; 4], target: TargetState, i: usize) -> NmpcInput {
+        let nb = ring.neighbours(i).expect("all live");
+        NmpcInput {
+            p,
+            target,
+            d_lead: nb.d_lead,
+            d_lag: nb.d_lag,
+        }
+    }
+
     /// Flies the paper's case with the agents' NMPC (fast path on) and, on the same inputs,
     /// a twin with clarabel alone: (releases the fast path took, releases, largest |Δu| between
     /// the two).
@@ -1647,13 +1652,7 @@ mod tests {
                 std::array::from_fn(|i| (state[i][1] - o.y).atan2(state[i][0] - o.x));
             ring.rebuild(phis.iter().copied().enumerate());
             for i in (0..N).filter(|_| k % TICKS_PER_RELEASE == 0) {
-                let nb = ring.neighbours(i).expect("all live");
-                let input = NmpcInput {
-                    p: state[i],
-                    target: o,
-                    d_lead: nb.d_lead,
-                    d_lag: nb.d_lag,
-                };
+                let input = input_of(&ring, state[i], o, i);
                 let (a, c) = (fast[i].solve(&input), slow[i].solve(&input));
                 assert!(a.status.is_usable() && c.status.is_usable(), "{a:?} {c:?}");
                 assert!(!c.fast, "the twin has no fast path");

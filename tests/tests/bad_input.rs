@@ -83,6 +83,10 @@ fn unknown_set_key() {
 #[test]
 fn wrong_type_in_set() {
     refused(&["--set", "swarm.n=three"], &["swarm.n"]);
+    refused(
+        &["--set", "timing.releases=sometimes"],
+        &["timing.releases", "`sometimes`", "`aligned` or `spread`"],
+    );
 }
 
 #[test]

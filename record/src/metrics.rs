@@ -777,6 +777,7 @@ mod tests {
         assert_eq!(Settle::default().time(), None);
     }
 
+    use encircle_runtime::grid::distance;
     use encircle_runtime::msg::flags;
     use std::f64::consts::TAU;
 
@@ -1062,7 +1063,7 @@ mod tests {
             .map(|i| {
                 (0..u.len())
                     .filter(|&j| j != i && ok(i) && ok(j))
-                    .map(|j| ((u[i].x - u[j].x).hypot(u[i].y - u[j].y), j))
+                    .map(|j| (distance([u[i].x, u[i].y], [u[j].x, u[j].y]), j))
                     .min_by(|a, b| a.0.total_cmp(&b.0))
             })
             .collect();

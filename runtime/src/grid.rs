@@ -10,6 +10,16 @@
 //! few neighbours rather than all N: O(N) per rebuild and per sweep while the number of points
 //! per cell stays bounded, which the physical size of the vehicles guarantees.
 
+/// The distance between two points, √(dx² + dy²). Not `f64::hypot`, which guards against
+/// overflow and underflow at several times the cost (a profile of the monitor at N = 1000 put
+/// hypot at 23 % of its CPU); positions in metres are far from both limits. Every distance the
+/// grid and its reference scans compare is this one, so they agree to the bit.
+#[inline]
+pub fn distance(a: [f64; 2], b: [f64; 2]) -> f64 {
+    let (dx, dy) = (a[0] - b[0], a[1] - b[1]);
+    (dx * dx + dy * dy).sqrt()
+}
+
 /// A uniform grid over up to `capacity` points, indexed as they were given to
 /// [`Grid::rebuild`]. Points that are not finite take no part.
 #[derive(Debug, Clone)]
@@ -141,8 +151,7 @@ impl Grid {
     }
 
     fn distance(&self, i: usize, j: usize) -> f64 {
-        let (a, b) = (self.xy[i], self.xy[j]);
-        (a[0] - b[0]).hypot(a[1] - b[1])
+        distance(self.xy[i], self.xy[j])
     }
 
     /// Calls `f(i, j, d)` once for every pair i < j closer than `cutoff` (d < cutoff, m).
@@ -254,7 +263,7 @@ mod tests {
         let mut out = Vec::new();
         for i in 0..p.len() {
             for j in i + 1..p.len() {
-                let d = (p[i][0] - p[j][0]).hypot(p[i][1] - p[j][1]);
+                let d = distance(p[i], p[j]);
                 if d < cutoff {
                     out.push((i, j));
                 }
@@ -325,7 +334,7 @@ mod tests {
             for i in 0..n {
                 let want = (0..n)
                     .filter(|&j| j != i && j != 1)
-                    .map(|j| (j, (p[i][0] - p[j][0]).hypot(p[i][1] - p[j][1])))
+                    .map(|j| (j, distance(p[i], p[j])))
                     .min_by(|a, b| a.1.total_cmp(&b.1));
                 let got = g.nearest(i, f64::INFINITY);
                 if i == 1 {

@@ -654,8 +654,8 @@ fn control_ticks(first: u64, last: u64, per_control: u64) -> u64 {
 /// On which plant ticks each UAV's MPC is released (`timing.releases`, docs/ARCHITECTURE.md
 /// §3.1): every Tc/T ticks, at a phase that is 0 for every UAV (`aligned`, the paper's
 /// schedule) or UAV i's index modulo Tc/T (`spread`), so that a large swarm's solves fall evenly
-/// on the ticks of a period instead of all on one. The agents, the deadline book and the miss
-/// ledger all read the grid from here.
+/// on the ticks of a period instead of all on one. The agents and the deadline book read the
+/// grid from here.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct ReleaseGrid {
     per: u64,

@@ -324,7 +324,7 @@ fn unicycle_step_jacobian(p: [f64; 4], u: [f64; 2], h: f64) -> ([f64; 4], [f64; 
 /// - P (n(n+1)/2 values), A (6M + 5M(M+1)/2 values), q (n), b (m), the scaling (n);
 /// - the clarabel solver: its copy of the data, the KKT system and its LDLᵀ factors, the iterates;
 /// - the fast path: P_uu, −P_uu⁻¹ and P_uu's Cholesky factor (3 · (2M)² f64), its candidate and
-///   residuals, and a copy of P and A (the values of each QP, for it to read).
+///   residuals (it reads the same P and A as clarabel is updated from).
 ///
 /// [`Nmpc::solve`] itself does not allocate.
 pub struct Nmpc {
@@ -336,9 +336,6 @@ pub struct Nmpc {
     /// The exact closed-form path tried before clarabel on every QP, and whether it is on.
     fast: Option<FastPath>,
     fast_on: bool,
-    /// P and A with the QP's values, for the fast path (clarabel keeps its own copy).
-    p_mat: CscMatrix<f64>,
-    a_mat: CscMatrix<f64>,
     /// How the last QP was solved.
     last: Qp,
 }
@@ -387,9 +384,10 @@ struct Buffers {
     sep_h: Vec<f64>,
     /// D, the scaling of each variable (1 for the slacks, in metres).
     scale: Vec<f64>,
-    /// The values of P and A in their fixed patterns, q and b, all scaled.
-    p_nz: Vec<f64>,
-    a_nz: Vec<f64>,
+    /// P and A in their fixed patterns (each QP rewrites their values), q and b, all scaled:
+    /// what clarabel is updated with and what the fast path reads.
+    p: CscMatrix<f64>,
+    a: CscMatrix<f64>,
     q: Vec<f64>,
     b: Vec<f64>,
 }
@@ -402,7 +400,7 @@ impl Nmpc {
         let (a_colptr, a_rowval) = a_pattern(params.horizon, slots);
         let (p_colptr, p_rowval) = p_pattern(2 * params.horizon, slots);
         let settings = crate::lmpc::qp_settings().map_err(NmpcError::Solver)?;
-        let mut buf = Buffers::new(&params, p_rowval.len(), a_rowval.len(), slots);
+        let mut buf = Buffers::new(&params, (p_colptr, p_rowval), (a_colptr, a_rowval), slots);
         // Set up on the orbit (the values only have to make a valid QP: equilibration is off).
         let orbit = orbit_input(&params);
         buf.project(&params, orbit.p[3]);
@@ -411,12 +409,7 @@ impl Nmpc {
                 "the QP at the orbit is not finite".to_owned(),
             ));
         }
-        let Solvers {
-            solver,
-            fast,
-            p_mat,
-            a_mat,
-        } = build_solver(&buf, settings, (p_colptr, p_rowval), (a_colptr, a_rowval))?;
+        let (solver, fast) = build_solver(&buf, settings)?;
         Ok(Nmpc {
             params,
             warm: false,
@@ -424,8 +417,6 @@ impl Nmpc {
             solver,
             fast,
             fast_on: true,
-            p_mat,
-            a_mat,
             last: Qp::default(),
         })
     }
@@ -638,18 +629,16 @@ impl Nmpc {
             self.last.fast = false;
             return false;
         };
-        self.p_mat.nzval.copy_from_slice(&self.buf.p_nz);
-        self.a_mat.nzval.copy_from_slice(&self.buf.a_nz);
-        self.last.fast =
-            fast.refactor(&self.p_mat) && fast.solves(&self.buf.q, &self.buf.b, &self.a_mat);
+        let buf = &self.buf;
+        self.last.fast = fast.refactor(&buf.p) && fast.solves(&buf.q, &buf.b, &buf.a);
         self.last.fast
     }
 
     /// Solves the QP just built with clarabel, updated in place; `Err` with its status if its
     /// solution is not usable.
     fn solve_clarabel(&mut self, iterations: &mut u32) -> Result<(), SolveStatus> {
-        if self.solver.update_P(&self.buf.p_nz).is_err()
-            || self.solver.update_A(&self.buf.a_nz).is_err()
+        if self.solver.update_P(&self.buf.p.nzval).is_err()
+            || self.solver.update_A(&self.buf.a.nzval).is_err()
             || self.solver.update_q(&self.buf.q).is_err()
             || self.solver.update_b(&self.buf.b).is_err()
         {
@@ -718,11 +707,18 @@ impl Nmpc {
 
 impl Buffers {
     /// Every buffer of horizon M, with ū and the plan at u_D = (φ_D, 0), and the scaling D of
-    /// each variable by its input bound; `p_nnz` and `a_nnz` are the sizes of P's and A's
-    /// patterns.
-    fn new(params: &NmpcParams, p_nnz: usize, a_nnz: usize, slots: usize) -> Buffers {
+    /// each variable by its input bound; P and A in the given patterns (column pointers, row
+    /// indices), their values 0.
+    fn new(
+        params: &NmpcParams,
+        (p_colptr, p_rowval): (Vec<usize>, Vec<usize>),
+        (a_colptr, a_rowval): (Vec<usize>, Vec<usize>),
+        slots: usize,
+    ) -> Buffers {
         let m = params.horizon;
         let n = 2 * m;
+        let rows = ROWS_PER_STEP * m + 1 + slots * (m + 1);
+        let (p_nnz, a_nnz) = (p_rowval.len(), a_rowval.len());
         let bounds = &params.bounds;
         let scale: Vec<f64> = (0..n + slots)
             .map(|k| match k {
@@ -750,10 +746,10 @@ impl Buffers {
             sep_g: vec![0.0; slots * m * n],
             sep_h: vec![1.0; slots * m],
             scale,
-            p_nz: vec![0.0; p_nnz],
-            a_nz: vec![0.0; a_nnz],
+            p: CscMatrix::new(n + slots, n + slots, p_colptr, p_rowval, vec![0.0; p_nnz]),
+            a: CscMatrix::new(rows, n + slots, a_colptr, a_rowval, vec![0.0; a_nnz]),
             q: vec![0.0; n + slots],
-            b: vec![0.0; ROWS_PER_STEP * m + 1 + slots * (m + 1)],
+            b: vec![0.0; rows],
         }
     }
 
@@ -788,8 +784,8 @@ impl Buffers {
         self.fill_q(params);
         self.fill_a(params);
         self.fill_b(params);
-        self.p_nz.iter().all(|x| x.is_finite())
-            && self.a_nz.iter().all(|x| x.is_finite())
+        self.p.nzval.iter().all(|x| x.is_finite())
+            && self.a.nzval.iter().all(|x| x.is_finite())
             && self.q.iter().all(|x| x.is_finite())
             && self.b.iter().all(|x| x.is_finite())
             && self.g_h.iter().all(|x| x.is_finite())
@@ -983,7 +979,7 @@ impl Buffers {
                     let (gr, gw) = (&self.g_r[i * n..], &self.g_w[i * n..]);
                     h += params.alpha * gr[j] * gr[k] + params.beta * gw[j] * gw[k];
                 }
-                self.p_nz[idx] = 2.0 * h * self.scale[j] * self.scale[k];
+                self.p.nzval[idx] = 2.0 * h * self.scale[j] * self.scale[k];
                 idx += 1;
             }
         }
@@ -1014,41 +1010,41 @@ impl Buffers {
         let mut idx = 0;
         for j in 0..m {
             let d = self.scale[j];
-            self.a_nz[idx] = d;
-            self.a_nz[idx + 1] = -d;
+            self.a.nzval[idx] = d;
+            self.a.nzval[idx + 1] = -d;
             idx += 2;
             for i in j..m {
-                self.a_nz[idx] = -self.g_r[i * n + j] * d;
+                self.a.nzval[idx] = -self.g_r[i * n + j] * d;
                 idx += 1;
             }
-            self.a_nz[idx] = -self.g_h[j] * d;
+            self.a.nzval[idx] = -self.g_h[j] * d;
             idx += 1;
             idx = self.fill_a_separation(j, j, d, idx);
         }
         for j in 0..m {
             let k = m + j;
             let d = self.scale[k];
-            self.a_nz[idx] = d;
-            self.a_nz[idx + 1] = -d;
+            self.a.nzval[idx] = d;
+            self.a.nzval[idx + 1] = -d;
             idx += 2;
             for _ in j..m {
-                self.a_nz[idx] = dt * d;
+                self.a.nzval[idx] = dt * d;
                 idx += 1;
             }
             for _ in j..m {
-                self.a_nz[idx] = -dt * d;
+                self.a.nzval[idx] = -dt * d;
                 idx += 1;
             }
             for i in j..m {
-                self.a_nz[idx] = -self.g_r[i * n + k] * d;
+                self.a.nzval[idx] = -self.g_r[i * n + k] * d;
                 idx += 1;
             }
-            self.a_nz[idx] = -self.g_h[k] * d;
+            self.a.nzval[idx] = -self.g_h[k] * d;
             idx += 1;
             idx = self.fill_a_separation(k, j, d, idx);
         }
         // The slack columns: −σ_k in each of slot k's rows.
-        self.a_nz[idx..].fill(-1.0);
+        self.a.nzval[idx..].fill(-1.0);
     }
 
     /// The separation entries of input column `col` (scale `d`), which reaches steps
@@ -1058,7 +1054,7 @@ impl Buffers {
         let n = 2 * m;
         for k in 0..self.slots {
             for i in first..m {
-                self.a_nz[idx] = -self.sep_g[(k * m + i) * n + col] * d;
+                self.a.nzval[idx] = -self.sep_g[(k * m + i) * n + col] * d;
                 idx += 1;
             }
         }
@@ -1104,41 +1100,23 @@ fn orbit_input(params: &NmpcParams) -> NmpcInput {
     }
 }
 
-/// The clarabel solver for the QP in `buf`, with P and A in the given patterns (column pointers,
-/// row indices), its fast path, and P and A themselves, whose values the fast path reads.
+/// The clarabel solver for the QP in `buf`, and its fast path.
 fn build_solver(
     buf: &Buffers,
     settings: DefaultSettings<f64>,
-    (p_colptr, p_rowval): (Vec<usize>, Vec<usize>),
-    (a_colptr, a_rowval): (Vec<usize>, Vec<usize>),
-) -> Result<Solvers, NmpcError> {
-    let n = buf.q.len();
+) -> Result<(DefaultSolver<f64>, Option<FastPath>), NmpcError> {
     let rows = buf.b.len();
-    let p_mat = CscMatrix::new(n, n, p_colptr, p_rowval, buf.p_nz.clone());
-    let a_mat = CscMatrix::new(rows, n, a_colptr, a_rowval, buf.a_nz.clone());
     let cones = [SupportedConeT::NonnegativeConeT(rows)];
-    let fast = FastPath::new(&p_mat, n - buf.slots, rows, settings.tol_feas);
-    let solver = DefaultSolver::new(&p_mat, &buf.q, &a_mat, &buf.b, &cones, settings)
+    let inputs = buf.q.len() - buf.slots;
+    let fast = FastPath::new(&buf.p, inputs, rows, settings.tol_feas);
+    let solver = DefaultSolver::new(&buf.p, &buf.q, &buf.a, &buf.b, &cones, settings)
         .map_err(|e| NmpcError::Solver(e.to_string()))?;
     if !solver.is_data_update_allowed() {
         return Err(NmpcError::Solver(
             "the solver does not accept in-place updates".to_owned(),
         ));
     }
-    Ok(Solvers {
-        solver,
-        fast,
-        p_mat,
-        a_mat,
-    })
-}
-
-/// What [`build_solver`] makes.
-struct Solvers {
-    solver: DefaultSolver<f64>,
-    fast: Option<FastPath>,
-    p_mat: CscMatrix<f64>,
-    a_mat: CscMatrix<f64>,
+    Ok((solver, fast))
 }
 
 fn dot4(a: &[f64; 4], b: &[f64; 4]) -> f64 {

@@ -41,7 +41,7 @@ pub fn lmpc(path: Option<PathBuf>, seconds: f64) -> ExitCode {
             d_lead: nb.d_lead,
             d_lag: nb.d_lag,
         };
-        let [h_rows, h_fresh, h_plain] = &mut run.h;
+        let [h_rows, h_fresh, h_plain] = &mut run.h.0;
         let odd = !run.releases.is_multiple_of(2);
         let ((a, ta), (b, tb)) = alternate(
             odd,
@@ -89,9 +89,10 @@ fn lmpc_solvers(scenario: &Scenario) -> Result<([Lmpc; 3], AgentLmpc, AgentLmpc)
 }
 
 /// What `encircle-bench lmpc` measures.
+#[derive(Default)]
 struct LmpcRun {
     /// Rows at every release, fresh per release, no separation.
-    h: [LatencyHistogram; 3],
+    h: Histograms<3>,
     fast: FastCount,
     sep: SeparationCount,
     releases: u64,
@@ -99,21 +100,9 @@ struct LmpcRun {
     max_dv: f64,
 }
 
-impl Default for LmpcRun {
-    fn default() -> Self {
-        Self {
-            h: [(); 3].map(|_| histogram()),
-            fast: FastCount::default(),
-            sep: SeparationCount::default(),
-            releases: 0,
-            max_dv: 0.0,
-        }
-    }
-}
-
 impl LmpcRun {
     fn print(&self, scenario: &Scenario, seconds: f64) {
-        let [rows, fresh, none] = [0, 1, 2].map(|i| self.h[i].summary());
+        let [rows, fresh, none] = self.h.summaries();
         let [agent, clarabel, taken] = self.fast.summaries();
         let (n, releases) = (scenario.swarm.n, self.releases);
         table(
@@ -199,25 +188,15 @@ impl Flown for NmpcOutput {
 
 /// The agents' controller with its fast path (combined) against clarabel alone on the same
 /// releases, and the releases the fast path took.
+#[derive(Default)]
 struct FastCount {
     /// Combined, clarabel alone, and the combined solves the fast path took.
-    h: [LatencyHistogram; 3],
+    h: Histograms<3>,
     taken: u64,
     /// Releases the fast path refused, by [`Refusal::ALL`] index.
     refused: [u64; Refusal::ALL.len()],
     /// The largest |Δv| between the combined solver and clarabel.
     max_dv: f64,
-}
-
-impl Default for FastCount {
-    fn default() -> Self {
-        Self {
-            h: [(); 3].map(|_| histogram()),
-            taken: 0,
-            refused: [0; Refusal::ALL.len()],
-            max_dv: 0.0,
-        }
-    }
 }
 
 impl FastCount {
@@ -229,7 +208,7 @@ impl FastCount {
         clarabel: impl FnOnce() -> O,
     ) -> O {
         let ((a, ta), (b, tb)) = alternate(odd, combined, clarabel);
-        let [h_combined, h_clarabel, h_taken] = &mut self.h;
+        let [h_combined, h_clarabel, h_taken] = &mut self.h.0;
         h_combined.record(ta);
         h_clarabel.record(tb);
         if a.fast() {
@@ -251,7 +230,7 @@ impl FastCount {
 
     /// Combined, clarabel alone, fast path taken.
     fn summaries(&self) -> [LatencySummary; 3] {
-        [0, 1, 2].map(|i| self.h[i].summary())
+        self.h.summaries()
     }
 
     fn print(
@@ -319,7 +298,7 @@ pub fn nmpc(path: Option<PathBuf>, seconds: f64) -> ExitCode {
             d_lag: nb.d_lag,
         };
         let NmpcRun {
-            h: [h_rti, h_full, h_none],
+            h: Histograms([h_rti, h_full, h_none]),
             fast,
             sep,
             out_of_time,
@@ -353,9 +332,10 @@ pub fn nmpc(path: Option<PathBuf>, seconds: f64) -> ExitCode {
 }
 
 /// What `encircle-bench nmpc` measures.
+#[derive(Default)]
 struct NmpcRun {
     /// The real-time iteration with rows at every release, the full SQP, no separation.
-    h: [LatencyHistogram; 3],
+    h: Histograms<3>,
     /// The agents' choice against the same with clarabel alone.
     fast: FastCount,
     sep: SeparationCount,
@@ -364,21 +344,9 @@ struct NmpcRun {
     releases: u64,
 }
 
-impl Default for NmpcRun {
-    fn default() -> Self {
-        Self {
-            h: [(); 3].map(|_| histogram()),
-            fast: FastCount::default(),
-            sep: SeparationCount::default(),
-            out_of_time: 0,
-            releases: 0,
-        }
-    }
-}
-
 impl NmpcRun {
     fn print(&self, scenario: &Scenario, seconds: f64) {
-        let [rti, full, no_sep] = [0, 1, 2].map(|i| self.h[i].summary());
+        let [rti, full, no_sep] = self.h.summaries();
         let [agent, clarabel, taken] = self.fast.summaries();
         let n = scenario.swarm.n;
         table(
@@ -542,6 +510,21 @@ fn load(path: Option<PathBuf>, seconds: f64) -> Result<Scenario, ExitCode> {
 fn bad_input(e: impl std::fmt::Display) -> ExitCode {
     eprintln!("error: {e}");
     ExitCode::from(2)
+}
+
+/// K latency histograms of [`histogram`]'s range, for the benches' `Default` runs.
+struct Histograms<const K: usize>([LatencyHistogram; K]);
+
+impl<const K: usize> Default for Histograms<K> {
+    fn default() -> Self {
+        Self([(); K].map(|_| histogram()))
+    }
+}
+
+impl<const K: usize> Histograms<K> {
+    fn summaries(&self) -> [LatencySummary; K] {
+        std::array::from_fn(|i| self.0[i].summary())
+    }
 }
 
 fn histogram() -> LatencyHistogram {

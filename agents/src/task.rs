@@ -234,7 +234,7 @@ pub fn run(
     if scenario.timing.mode == Mode::Realtime {
         encircle_runtime::rt::apply_or_warn(&team.to_string(), &scenario.timing.realtime);
     }
-    let node = domain.node(&team.node_name())?;
+    let node = domain.join(&team.node_name())?;
     let ports = Ports::open(domain, &node, group)?;
     let mut task = Task::new(scenario, domain, team);
     let mut report = AgentReport::default();

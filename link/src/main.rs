@@ -172,7 +172,7 @@ fn run(args: &Args, scenario: &Scenario) -> Result<(), String> {
         .and_then(|d| d.batched(scenario.swarm.agents_per_process).bridged(far))
         .map_err(|e| e.to_string())?;
     let node = domain
-        .node(if far { "tunnel-far" } else { "tunnel-near" })
+        .join(if far { "tunnel-far" } else { "tunnel-near" })
         .map_err(|e| e.to_string())?;
     let wake = domain.wake_listeners(&node).map_err(|e| e.to_string())?;
     // Only the near side's tunnel cuts the link, and reports it.

@@ -303,7 +303,7 @@ pub(crate) fn run(
     progress: Option<Progress>,
     watch: Option<Watch>,
 ) -> Result<Summary, MonitorError> {
-    let node = domain.node("monitor")?;
+    let node = domain.join("monitor")?;
     let (ports, rec) = Ports::open(scenario, domain, &node, record)?;
     let mut sink = Sink {
         book,

@@ -710,7 +710,7 @@ pub fn run(
             reason: "a lockstep run has no clock to resume on: start the run again".into(),
         });
     }
-    let node = domain.node("plant")?;
+    let node = domain.join("plant")?;
     let state_tx = domain.state_tx(&node)?;
     let setpoints = domain.setpoint_rx(&node, RECORDER_BUFFER, lockstep)?;
     let control_rx = domain.control_rx(&node)?;

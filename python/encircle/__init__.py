@@ -11,8 +11,9 @@ from . import payloads
 from .agent import Agent, Command
 from .contract import check_contract
 from . import domain
-from .domain import (ServiceParams, create_node, open_control, open_fault, open_lifecycle,
-                     open_setpoint, open_setpoint_event, open_state, prefix_for, run_dir)
+from .domain import (NoRun, ServiceParams, UnsafeRuntimeDir, create_node, find_run, open_control, open_fault,
+                     open_lifecycle, open_setpoint, open_setpoint_event, open_state, prefix_for, run_dir,
+                     runtime_root)
 from .observer import Observer
 from .payloads import (MAX_UAVS, NO_SETPOINT, NO_UAV, PLANT, FaultCommand, FaultKind, LifecycleEvent,
                        LifecycleKind, Setpoint, SetpointKind, SolveStatus, StateHeader, SwarmState, TargetState,
@@ -22,8 +23,9 @@ from .scenario import Scenario, ScenarioError
 from .vehicles import UnsupportedScenario, Vehicles
 
 __all__ = [
-    "payloads", "Agent", "Command", "check_contract", "ServiceParams", "create_node", "domain", "open_control", "open_fault",
-    "open_lifecycle", "open_setpoint", "open_setpoint_event", "open_state", "prefix_for", "run_dir",
+    "payloads", "Agent", "Command", "check_contract", "NoRun", "ServiceParams", "UnsafeRuntimeDir", "create_node",
+    "domain", "find_run", "open_control", "open_fault", "open_lifecycle", "open_setpoint", "open_setpoint_event",
+    "open_state", "prefix_for", "run_dir", "runtime_root",
     "Observer", "MAX_UAVS", "NO_SETPOINT", "NO_UAV", "PLANT", "FaultCommand", "FaultKind", "LifecycleEvent",
     "LifecycleKind", "Setpoint", "SetpointKind", "SolveStatus", "StateHeader", "SwarmState", "TargetState", "UavState",
     "control", "flags", "run_flags", "setpoint_flags", "Plant", "StartupTimeout", "Scenario",

@@ -8,7 +8,9 @@ created with, so every opener here passes the same numbers as the Rust `Domain`
 import dataclasses
 import fcntl
 import os
+import pwd
 import re
+import stat
 import time
 
 import iceoryx2 as iox2
@@ -16,7 +18,6 @@ import iceoryx2 as iox2
 from . import payloads as p
 
 MAX_RUN_ID = 40
-RUNS_ROOT = "/tmp/iox2e"
 RECORDER_BUFFER = 64
 """Buffer of a recorder's (and the plant's) subscriber, in samples."""
 AGENT_BUFFER = 2
@@ -27,12 +28,23 @@ LIFECYCLE_PUBLISHERS = 2
 LIFECYCLE_READERS = 2
 LIFECYCLE_BUFFER = 16
 TUNNEL_PORTS = 2
+SHM_DIR = "/dev/shm"
+MAX_ROOT_LEN = 107 - 13 - 19 - 30 - 6
+"""The longest runtime root (with its trailing /) under which iceoryx2's socket paths fit."""
 
 _RUN_ID = re.compile(r"[A-Za-z0-9_-]{1,%d}" % MAX_RUN_ID)
 
 
 class InvalidRunId(ValueError):
     pass
+
+
+class UnsafeRuntimeDir(RuntimeError):
+    """The user's runtime directory, or a run's directory in it, is not private to this user."""
+
+
+class NoRun(RuntimeError):
+    """No run of this id for this user on this host (it may be another user's)."""
 
 
 def check_run_id(run_id: str) -> str:
@@ -43,18 +55,116 @@ def check_run_id(run_id: str) -> str:
     return run_id
 
 
-def prefix_for(key: str) -> str:
-    """The file prefix of a domain in /dev/shm: `iox2_e` and a 48-bit FNV-1a hash of the key."""
+def fnv1a_48(data: bytes) -> int:
+    """The low 48 bits of the 64-bit FNV-1a hash of `data`."""
     h = 0xCBF29CE484222325
-    for b in key.encode():
+    for b in data:
         h ^= b
         h = (h * 0x100000001B3) & 0xFFFFFFFFFFFFFFFF
-    return f"iox2_e{h & 0xFFFFFFFFFFFF:012x}_"
+    return h & 0xFFFFFFFFFFFF
+
+
+def domain_id(key: str, uid: int | None = None) -> str:
+    """The 12 hex digits naming domain `key` of user `uid` (default: this process's effective
+    user): FNV-1a-48 of `<uid>:<key>`. The run's directory and its file prefix carry them."""
+    uid = os.geteuid() if uid is None else uid
+    return f"{fnv1a_48(f'{uid}:{key}'.encode()):012x}"
+
+
+def prefix_for(key: str, uid: int | None = None) -> str:
+    """The file prefix of a domain in /dev/shm: `iox2_e`, its domain id and `_`."""
+    return f"iox2_e{domain_id(key, uid)}_"
+
+
+def runtime_root() -> str:
+    """The directory of this user's runs: `$XDG_RUNTIME_DIR/encircle` when that is an absolute
+    path, else `/tmp/encircle-<uid>` (docs/PROTOCOL.md §2)."""
+    xdg = os.environ.get("XDG_RUNTIME_DIR", "")
+    if xdg.startswith("/"):
+        return os.path.join(xdg, "encircle")
+    return f"/tmp/encircle-{os.geteuid()}"
+
+
+def _user(uid: int) -> str:
+    try:
+        return f"{pwd.getpwuid(uid).pw_name} (uid {uid})"
+    except KeyError:
+        return f"uid {uid}"
+
+
+def check_private_dir(path: str) -> None:
+    """Raises UnsafeRuntimeDir unless `path` is a real directory (not a link) of this user's
+    that group and others may not write to: the check every Encircle process makes."""
+    st = os.lstat(path)
+    facts = f"owner {_user(st.st_uid)}, mode {stat.S_IMODE(st.st_mode):04o}"
+    if stat.S_ISLNK(st.st_mode):
+        raise UnsafeRuntimeDir(f"refusing {path} ({facts}): it is a symbolic link; remove it and run again")
+    if not stat.S_ISDIR(st.st_mode):
+        raise UnsafeRuntimeDir(f"refusing {path} ({facts}): it is not a directory")
+    if st.st_uid != os.geteuid():
+        raise UnsafeRuntimeDir(
+            f"refusing {path} ({facts}): it belongs to {_user(st.st_uid)}, not to {_user(os.geteuid())}; "
+            "have it removed or set XDG_RUNTIME_DIR to a directory of your own"
+        )
+    if st.st_mode & 0o022:
+        raise UnsafeRuntimeDir(f"refusing {path} ({facts}): group or others may write to it")
 
 
 def run_dir(key: str) -> str:
     """The run's directory (iceoryx2's root; it holds `scenario.toml` and `plant.epoch`)."""
-    return f"{RUNS_ROOT}/{key}"
+    return f"{runtime_root()}/{domain_id(key)}"
+
+
+def find_run(run_id: str, create: bool = True) -> str:
+    """The checked directory of this user's run `run_id`. When there is none: NoRun if the run is
+    found elsewhere (under this user's other runtime root, or another user's: a bench started in
+    the wrong environment or as the wrong user) or `create` is false; else the directory is made
+    (mode 0700), as Encircle's processes do for a run composed by hand."""
+    root = runtime_root()
+    if len(root) + 1 > MAX_ROOT_LEN:
+        raise UnsafeRuntimeDir(f"refusing {root}: longer than the {MAX_ROOT_LEN - 1} bytes iceoryx2's socket paths leave")
+    directory = run_dir(run_id)
+    if not os.path.lexists(root):
+        os.mkdir(root, 0o700)
+    check_private_dir(root)
+    if os.path.lexists(directory):
+        check_private_dir(directory)
+        return directory
+    why = _no_run(run_id, directory)
+    if not create or why.elsewhere:
+        raise NoRun(why.text)
+    os.mkdir(directory, 0o700)
+    check_private_dir(directory)
+    with open(os.path.join(directory, "key"), "w") as f:
+        f.write(run_id + "\n")
+    return directory
+
+
+@dataclasses.dataclass(frozen=True)
+class _Why:
+    text: str
+    elsewhere: bool
+
+
+def _no_run(run_id: str, directory: str) -> _Why:
+    me = _user(os.geteuid())
+    text = f"there is no run {run_id} of {me} on this host (its directory would be {directory})"
+    for other in (f"/tmp/encircle-{os.geteuid()}", f"/run/user/{os.geteuid()}/encircle"):
+        if other != runtime_root() and os.path.isdir(f"{other}/{domain_id(run_id)}"):
+            return _Why(f"{text}; it is under {other}: the run's launcher and this process disagree about "
+                        "XDG_RUNTIME_DIR: start every process of a run with the same XDG_RUNTIME_DIR", True)
+    owners = {}
+    for name in os.listdir(SHM_DIR):
+        if name.startswith("iox2_e"):
+            try:
+                owners.setdefault(os.lstat(os.path.join(SHM_DIR, name)).st_uid, []).append(name)
+            except FileNotFoundError:
+                pass
+    for uid, names in sorted(owners.items()):
+        if uid != os.geteuid() and any(n.startswith(prefix_for(run_id, uid)) for n in names):
+            return _Why(f"{text}; a run {run_id} of {_user(uid)} is up, and this process runs as {me}: a run's "
+                        "files are private to the user who started it, so start this process as that user", True)
+    return _Why(f"{text}: is the run id right, and has the run started (and not ended)?", False)
 
 
 def domain(run_id: str) -> "iox2.config.Config":
@@ -67,13 +177,17 @@ def domain(run_id: str) -> "iox2.config.Config":
 
 
 def create_node(run_id: str, name: str) -> "iox2.Node":
-    """A node of the run (`plant`, `agent-I`, `monitor`, …) that turns SIGINT/SIGTERM into requests.
+    """A node of run `run_id` (`plant`, `agent-I`, `monitor`, …) that turns SIGINT/SIGTERM into
+    requests. NoRun when this user has no such run but it is found elsewhere (another user's, or
+    under this user's other runtime root): see `find_run`.
 
-    It is made under the host lock of the Rust processes (`/tmp/iox2e/.lock`, flock), which sweep
-    dead runs' files under it: a sweeper then never sees this domain half-created."""
+    It is made under the user's lock of the Rust processes (`<runtime root>/.lock`, flock),
+    which sweep dead runs' files under it: a sweeper then never sees this domain half-created."""
     config = domain(run_id)
-    os.makedirs(RUNS_ROOT, exist_ok=True)
-    with open(os.path.join(RUNS_ROOT, ".lock"), "a") as lock:
+    find_run(run_id)
+    lock_path = os.path.join(runtime_root(), ".lock")
+    fd = os.open(lock_path, os.O_WRONLY | os.O_CREAT | os.O_NOFOLLOW | os.O_CLOEXEC, 0o600)
+    with os.fdopen(fd, "w") as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)
         node = (
             iox2.NodeBuilder.new()

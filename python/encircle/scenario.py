@@ -1,5 +1,5 @@
 """The resolved scenario of a run: the TOML the launcher leaves in the run's directory
-(`/tmp/iox2e/<run id>/scenario.toml`), or one printed by `encircle run --print-scenario`.
+(`<runtime root>/<domain id>/scenario.toml`, `domain.run_dir(run_id)`), or one printed by `encircle run --print-scenario`.
 
 A resolved scenario names every key, so nothing here knows a default: a missing key is an
 error that names it.

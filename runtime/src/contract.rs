@@ -428,23 +428,28 @@ pub struct DomainFiles {
 impl DomainFiles {
     /// The files of domain `key` (a run id, or `<run id>.far` for the far side of a link).
     pub fn of(key: &str) -> Self {
+        Self::of_id(&crate::paths::domain_id(key))
+    }
+
+    /// The files of the domain with this id ([`crate::paths::domain_id`]).
+    pub fn of_id(id: &str) -> Self {
         Self {
-            prefix: file_prefix(key),
-            root: RunDir::new(key).iceoryx2_root(),
+            prefix: prefix_of_id(id),
+            root: RunDir::of_id(id).iceoryx2_root(),
         }
     }
 }
 
-/// The file prefix of a run's resources in `/dev/shm`: `iox2_e` and a 48-bit FNV-1a hash of the
-/// domain's key. It is short because iceoryx2 puts the prefix into Unix socket paths too, which
-/// hold at most 107 bytes.
+/// The file prefix of a domain's resources in `/dev/shm`: `iox2_e`, the domain id of the key for
+/// this user ([`crate::paths::domain_id`]) and `_`. It is short because iceoryx2 puts the prefix
+/// into Unix socket paths too, which hold at most 107 bytes.
 pub fn file_prefix(key: &str) -> String {
-    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-    for b in key.bytes() {
-        h ^= u64::from(b);
-        h = h.wrapping_mul(0x0000_0100_0000_01b3);
-    }
-    format!("iox2_e{:012x}_", h & 0xffff_ffff_ffff)
+    prefix_of_id(&crate::paths::domain_id(key))
+}
+
+/// The file prefix of the domain with this id.
+pub fn prefix_of_id(id: &str) -> String {
+    format!("iox2_e{id}_")
 }
 
 /// A list of named items that serialises as a JSON object, in order.

@@ -13,7 +13,8 @@
 //! - [`timing`]: latency histograms.
 //! - [`scenario`]: the typed, validated scenario.
 //! - [`fault`]: the faults in force in a process, with seeded random streams.
-//! - [`paths`]: the files of a run's directory ([`paths::RunDir`]).
+//! - [`paths`]: the user's runtime root and the files of a run's directory ([`paths::RunDir`]).
+//! - [`private`]: private directories, checked before use, and removal that follows no link.
 //! - [`sweep`]: crash hygiene: finds and removes the files of runs whose every process died.
 //! - [`wake`]: when the next state sample is due, and whether a reader sleeps and polls for it.
 
@@ -26,6 +27,7 @@ pub mod fault;
 pub mod grid;
 pub mod msg;
 pub mod paths;
+pub mod private;
 pub mod rt;
 pub mod scenario;
 pub mod service;

@@ -41,7 +41,8 @@ use crate::msg::{
     FaultCommand, FaultKind, Lifecycle, LifecycleEvent, Setpoint, StateHeader, UavState,
     UnknownKind,
 };
-use crate::paths::RunDir;
+use crate::paths::{NoRun, RunDir, RuntimeRoot};
+use crate::private::{Removal, UnsafeDir};
 
 /// The longest run id: the root directory and the Unix socket paths under it must stay within
 /// the 107 bytes a socket path may have.
@@ -93,6 +94,11 @@ pub enum TransportError {
     Receive { service: String, reason: String },
     /// Waiting on events failed.
     Wait { reason: String },
+    /// The user's runtime directory, or the run's directory in it, is not safe to use (or
+    /// could not be made): it names the path, its owner and mode, and what to do.
+    RuntimeDir(UnsafeDir),
+    /// A process that joins a run found none of this id for this user on this host.
+    NoRun(NoRun),
 }
 
 impl fmt::Display for TransportError {
@@ -125,6 +131,8 @@ impl fmt::Display for TransportError {
                 write!(f, "cannot receive on {service}: {reason}")
             }
             Self::Wait { reason } => write!(f, "waiting for events failed: {reason}"),
+            Self::RuntimeDir(e) => e.fmt(f),
+            Self::NoRun(e) => e.fmt(f),
         }
     }
 }
@@ -155,6 +163,7 @@ impl Domain {
         if !valid {
             return Err(TransportError::InvalidRunId(run_id.into()));
         }
+        RuntimeRoot::open().map_err(TransportError::RuntimeDir)?;
         Ok(Self {
             run_id: run_id.into(),
             key: run_id.into(),
@@ -178,13 +187,6 @@ impl Domain {
         self.shape.bridged = true;
         if far {
             let key = Self::far_key(&self.run_id);
-            if key.len() > MAX_RUN_ID {
-                return Err(TransportError::InvalidRunId(format!(
-                    "{} (a run over a link needs an id of at most {} characters)",
-                    self.run_id,
-                    MAX_RUN_ID - 4
-                )));
-            }
             self.config = Self::config_for(&key)?;
             self.key = key;
         }
@@ -198,15 +200,19 @@ impl Domain {
     }
 
     pub(crate) fn config_for(key: &str) -> Result<Config, TransportError> {
+        Self::config_of(&DomainFiles::of(key))
+    }
+
+    /// The iceoryx2 configuration of the domain whose files are `files`.
+    pub(crate) fn config_of(files: &DomainFiles) -> Result<Config, TransportError> {
         let mut config = Config::default();
         let bad = |e: &dyn fmt::Debug| TransportError::CreateNode {
             reason: format!("{e:?}"),
         };
-        config.global.prefix =
-            FileName::new(Self::prefix_for(key).as_bytes()).map_err(|e| bad(&e))?;
+        config.global.prefix = FileName::new(files.prefix.as_bytes()).map_err(|e| bad(&e))?;
         config
             .global
-            .set_root_path(&Path::new(Self::root_for(key).as_bytes()).map_err(|e| bad(&e))?);
+            .set_root_path(&Path::new(files.root.as_bytes()).map_err(|e| bad(&e))?);
         Ok(config)
     }
 
@@ -242,16 +248,10 @@ impl Domain {
         format!("encircle/{}/", self.run_id)
     }
 
-    /// The file prefix of a run's resources in `/dev/shm`: `iox2_e` and a 48-bit FNV-1a hash of
-    /// the run id. It is short because iceoryx2 puts the prefix into Unix socket paths too, which
-    /// hold at most 107 bytes.
-    pub fn prefix_for(run_id: &str) -> String {
-        file_prefix(run_id)
-    }
-
-    /// The iceoryx2 root directory of the domain `key`: its [`RunDir`].
-    fn root_for(key: &str) -> String {
-        DomainFiles::of(key).root
+    /// The file prefix of a domain's resources in `/dev/shm` (`iox2_e`, its domain id, `_`;
+    /// [`crate::paths`]).
+    pub fn prefix_for(key: &str) -> String {
+        file_prefix(key)
     }
 
     /// This side's run directory (iceoryx2's root, and the files of [`RunDir`]).
@@ -288,13 +288,40 @@ impl Domain {
     /// SIGKILLed run never blocks the next one, and sweeps every other dead domain of the host
     /// ([`crate::sweep`]). It runs once per node, before any loop; the host lock it holds makes
     /// node creation and sweeping exclusive, so a sweeper never sees a node half-created.
+    ///
+    /// The run's directory is made here (mode 0700, in the user's checked runtime root) if it
+    /// does not exist, so that iceoryx2 never makes or follows it: what a launcher does. A
+    /// process that must find its run already up calls [`Domain::join`].
     pub fn node(&self, name: &str) -> Result<Node<Svc>, TransportError> {
         let lock = crate::sweep::HostLock::take();
+        self.run_dir()
+            .ensure(&self.key)
+            .map_err(TransportError::RuntimeDir)?;
         let node = self.create_node(name)?;
         if lock.is_some() {
             crate::sweep::sweep_host(&self.key);
         }
         Ok(node)
+    }
+
+    /// [`Domain::node`] for a process that joins a run (a plant, an agent, a monitor, an
+    /// injector). When this user has no run of this id on the host but one is found elsewhere
+    /// (under this user's other runtime root, or another user's), that is a process started in
+    /// the wrong environment or as the wrong user, and it is refused with where the run is;
+    /// otherwise it joins, or starts, the domain as [`Domain::node`] does (a run composed by
+    /// hand, process by process, has no launcher to make it).
+    pub fn join(&self, name: &str) -> Result<Node<Svc>, TransportError> {
+        let dir = self.run_dir();
+        let found = RuntimeRoot::open()
+            .and_then(|root| root.open_child(dir.id()))
+            .map_err(TransportError::RuntimeDir)?;
+        if found.is_none() {
+            let elsewhere = NoRun::find(&self.key);
+            if elsewhere.elsewhere.is_some() {
+                return Err(TransportError::NoRun(elsewhere));
+            }
+        }
+        self.node(name)
     }
 
     fn create_node(&self, name: &str) -> Result<Node<Svc>, TransportError> {
@@ -316,18 +343,16 @@ impl Domain {
         Ok(node)
     }
 
-    /// Removes the run's remaining files (`/dev/shm/<prefix>*` and the root directory). Call it
-    /// when every process of the run has ended.
-    pub fn remove_files(run_id: &str) {
-        let prefix = Self::prefix_for(run_id);
-        if let Ok(dir) = std::fs::read_dir("/dev/shm") {
-            for entry in dir.flatten() {
-                if entry.file_name().to_string_lossy().starts_with(&prefix) {
-                    let _ = std::fs::remove_file(entry.path());
-                }
-            }
+    /// Removes the remaining files of domain `key` (`/dev/shm/<prefix>*` and its run directory)
+    /// that this user owns, following no link ([`crate::private`]). Call it when every process
+    /// of the run has ended. What it left alone (a planted link, another user's file) is logged
+    /// and returned.
+    pub fn remove_files(key: &str) -> Removal {
+        let removal = crate::sweep::remove_domain(&crate::paths::domain_id(key));
+        for left in &removal.left {
+            tracing::warn!(path = %left.path.display(), why = %left.why, "left alone");
         }
-        let _ = std::fs::remove_dir_all(Self::root_for(run_id));
+        removal
     }
 
     fn pubsub<T: Payload>(
@@ -547,21 +572,17 @@ impl Domain {
             MessagingPattern::Event => "event",
             _ => "publish-subscribe",
         };
-        let dir = self.run_dir();
-        if dir.exists() {
+        let up = self.live_nodes("").map_or(0, |l| l.len());
+        if up > 1 {
             format!(
-                "no {pattern} service of that name under this prefix and root, though the run \
-                 directory exists: has the run's launcher created its services yet (is it \
+                "no {pattern} service of that name under this prefix and root, though processes \
+                 of the run are up: has the run's launcher created its services yet (is it \
                  starting?), and is every process of the run the same build?"
             )
         } else {
             format!(
-                "no {pattern} service of that name: there is no run directory {} on this host, \
-                 so no run {} is up here: is the run id right, has the run started (and not \
-                 ended), and does the bench use the same root directory ({})?",
-                dir.root().display(),
-                self.key,
-                RunDir::all_runs().display()
+                "no {pattern} service of that name: {}",
+                NoRun::find(&self.key)
             )
         }
     }

@@ -4,20 +4,27 @@
 //! (called by [`Domain::node`](crate::service::Domain::node), once, before any loop), and
 //! `encircle clean` does it on demand.
 //!
+//! A sweep sees only the caller's runs: the run directories in the caller's runtime root, and
+//! the `/dev/shm` files the caller owns. Removal never follows a link and leaves alone, and
+//! reports, whatever is not the caller's ([`crate::private`]).
+//!
 //! The decision is [`verdict`], a pure function of what the node list says and of the directory's
 //! age; the rest only gathers its inputs and removes files. A domain is never removed while a node
 //! of it is alive, and a domain without a node yet (a launcher between making the directory and
-//! its node) is left alone for [`GRACE`]. Node creation and sweeping hold one host lock
+//! its node) is left alone for [`GRACE`]. Node creation and sweeping hold one lock per user
 //! ([`HostLock`]), so that a sweeper never sees a domain half-way through a process's start.
 
 use std::collections::HashSet;
 use std::fs::File;
-use std::path::{Path, PathBuf};
-use std::time::{Duration, Instant, SystemTime};
+use std::os::unix::fs::OpenOptionsExt;
+use std::path::Path;
+use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
 use iceoryx2::prelude::*;
 
-use crate::paths::{RunDir, RUNS_ROOT};
+use crate::contract::{prefix_of_id, DomainFiles};
+use crate::paths::{is_domain_id, RunDir, RuntimeRoot};
+use crate::private::{self, Kind, LeftAlone, Removal};
 use crate::service::{Domain, Svc};
 
 /// How long a domain without any live or dead node, or a `/dev/shm` prefix without a directory,
@@ -64,11 +71,15 @@ pub fn verdict(nodes: Nodes, age: Option<Duration>, grace: Duration) -> Verdict 
     }
 }
 
-/// One domain found on the host: a run's directory and its `/dev/shm` files, or (`key` = `None`)
-/// `/dev/shm` files of an Encircle prefix whose directory is gone.
+/// One domain of the caller's found on the host: a run's directory and its `/dev/shm` files, or
+/// (`dir` false) `/dev/shm` files of an Encircle prefix whose directory is gone.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct Found {
+    /// The domain id: the directory's name and the heart of the prefix.
+    pub id: String,
+    /// The domain's key (run id, or `<run id>.far`), as its directory names it.
     pub key: Option<String>,
+    pub dir: bool,
     pub prefix: String,
     pub verdict: Verdict,
     /// Files in `/dev/shm` and under the directory.
@@ -77,25 +88,36 @@ pub struct Found {
 }
 
 impl Found {
-    /// The key, or the file prefix for files without a directory.
+    /// The key, or the domain id, for a domain whose directory does not name its run.
     pub fn label(&self) -> &str {
-        self.key.as_deref().unwrap_or(&self.prefix)
+        self.key.as_deref().unwrap_or(&self.id)
     }
 }
 
-/// An exclusive lock of the host's domains (`/tmp/iox2e/.lock`), held while a process creates its
+/// What a survey of the caller's runs saw.
+#[derive(Debug, Default, Clone)]
+pub struct Survey {
+    pub found: Vec<Found>,
+    /// Entries of the runtime root that are no run directory of the caller's and look like one
+    /// (a link, another user's entry): reported, never touched.
+    pub odd: Vec<LeftAlone>,
+}
+
+/// The lock of this user's domains (`<runtime root>/.lock`), held while a process creates its
 /// node and while it sweeps.
 pub struct HostLock(#[allow(dead_code)] File);
 
 impl HostLock {
     /// Waits for the lock; `None` when the lock file cannot be opened (then nobody sweeps).
     pub fn take() -> Option<Self> {
-        std::fs::create_dir_all(RUNS_ROOT).ok()?;
+        let root = RuntimeRoot::open().ok()?;
         let file = File::options()
             .create(true)
             .truncate(false)
             .write(true)
-            .open(Path::new(RUNS_ROOT).join(".lock"))
+            .mode(0o600)
+            .custom_flags(libc::O_NOFOLLOW | libc::O_CLOEXEC)
+            .open(root.path().join(".lock"))
             .ok()?;
         file.lock().ok()?;
         Some(Self(file))
@@ -110,31 +132,35 @@ pub fn encircle_prefix(name: &str) -> Option<&str> {
     (hex.len() == 12 && hex.bytes().all(|b| b.is_ascii_hexdigit())).then_some(p)
 }
 
-/// Every domain on the host, with its verdict.
-pub fn survey(grace: Duration) -> Vec<Found> {
-    let shm = shm_files();
-    let mut found = Vec::new();
+/// Every domain of the caller's on the host, with its verdict, and what looked odd.
+pub fn survey(grace: Duration) -> Survey {
+    let me = private::euid();
+    let shm: Vec<_> = (private::list_prefixed(Path::new(SHM_DIR), "iox2_e").into_iter())
+        .filter(|f| f.1 == me)
+        .collect();
+    let mut out = Survey::default();
     let mut prefixes = HashSet::new();
-    for (key, dir) in run_dirs() {
-        let prefix = Domain::prefix_for(&key);
-        let Some(nodes) = node_states(&key) else {
+    for id in run_dirs(&mut out.odd) {
+        let prefix = prefix_of_id(&id);
+        let Some(nodes) = node_states(&id) else {
             continue;
         };
-        let (files, bytes) = tree_size(&dir);
+        let dir = RunDir::of_id(&id);
+        let (files, bytes) = tree_size(dir.root());
         let (shm_n, shm_bytes, _) = prefix_size(&shm, &prefix);
-        let v = verdict(nodes, age_of(&dir), grace);
         prefixes.insert(prefix.clone());
-        found.push(Found {
-            key: Some(key),
+        out.found.push(Found {
+            key: dir.read_key(),
+            verdict: verdict(nodes, age_of(dir.root()), grace),
+            id,
+            dir: true,
             prefix,
-            verdict: v,
             files: files + shm_n,
             bytes: bytes + shm_bytes,
         });
     }
-    let mut orphans: Vec<&str> = shm
-        .iter()
-        .filter_map(|(name, _, _)| encircle_prefix(name))
+    let mut orphans: Vec<&str> = (shm.iter())
+        .filter_map(|(name, ..)| encircle_prefix(name))
         .filter(|p| !prefixes.contains(*p))
         .collect();
     orphans.sort_unstable();
@@ -142,40 +168,41 @@ pub fn survey(grace: Duration) -> Vec<Found> {
     for prefix in orphans {
         let (files, bytes, newest) = prefix_size(&shm, prefix);
         let age = newest.and_then(|t| SystemTime::now().duration_since(t).ok());
-        found.push(Found {
+        out.found.push(Found {
+            id: prefix[6..18].to_string(),
             key: None,
+            dir: false,
             prefix: prefix.to_string(),
             verdict: verdict(Nodes::default(), age, grace),
             files,
             bytes,
         });
     }
-    found
+    out
 }
 
-/// Removes a domain's files: its `/dev/shm` files and its directory. Files that vanish meanwhile
-/// (another sweeper) are not an error.
-pub fn remove(found: &Found) {
-    if let Ok(dir) = std::fs::read_dir(SHM_DIR) {
-        for entry in dir.flatten() {
-            if entry
-                .file_name()
-                .to_string_lossy()
-                .starts_with(&found.prefix)
-            {
-                let _ = std::fs::remove_file(entry.path());
-            }
-        }
+/// Removes a domain's files: its `/dev/shm` files and its directory, the caller's only.
+pub fn remove(found: &Found) -> Removal {
+    remove_domain(&found.id)
+}
+
+/// Removes the files of the domain `id` that the caller owns, following no link: its
+/// `/dev/shm` files and its run directory. Files that vanish meanwhile (another sweeper) are not
+/// an error.
+pub fn remove_domain(id: &str) -> Removal {
+    let mut removal = private::remove_prefixed(Path::new(SHM_DIR), &prefix_of_id(id));
+    if let Ok(root) = RuntimeRoot::open() {
+        removal.absorb(private::remove_tree(&root, id));
     }
-    if let Some(key) = &found.key {
-        let _ = std::fs::remove_dir_all(RunDir::new(key).root());
-    }
+    removal
 }
 
 /// What one sweep removed.
 #[derive(Debug, Default, Clone)]
 pub struct Swept {
     pub removed: Vec<Found>,
+    /// What it found and left alone: odd entries of the root, and what removal left.
+    pub left: Vec<LeftAlone>,
     pub took: Duration,
 }
 
@@ -188,22 +215,28 @@ impl Swept {
     }
 }
 
-/// Removes every dead domain on the host but `own` (the caller's, whose dead nodes iceoryx2's own
-/// clean-up handles). The caller holds the [`HostLock`].
+/// Removes every dead domain of the caller's but `own` (the caller's domain key, whose dead
+/// nodes iceoryx2's own clean-up handles). The caller holds the [`HostLock`].
 pub fn sweep_dead(own: Option<&str>) -> Swept {
     let start = Instant::now();
-    let removed: Vec<Found> = survey(GRACE)
-        .into_iter()
-        .filter(|f| f.verdict == Verdict::Dead && (f.key.is_none() || f.key.as_deref() != own))
+    let own_id = own.map(crate::paths::domain_id);
+    let survey = survey(GRACE);
+    let mut left = survey.odd;
+    let removed: Vec<Found> = (survey.found.into_iter())
+        .filter(|f| f.verdict == Verdict::Dead && Some(&f.id) != own_id.as_ref())
         .collect();
-    removed.iter().for_each(remove);
+    for f in &removed {
+        left.extend(remove(f).left);
+    }
     Swept {
         removed,
+        left,
         took: start.elapsed(),
     }
 }
 
-/// A process start's sweep: removes every dead domain but `own`, and logs once what it removed.
+/// A process start's sweep: removes every dead domain of the caller's but `own`, and logs once
+/// what it removed and what it left alone.
 pub fn sweep_host(own: &str) {
     let swept = sweep_dead(Some(own));
     if !swept.removed.is_empty() {
@@ -216,22 +249,41 @@ pub fn sweep_host(own: &str) {
             "removed the files of dead runs"
         );
     }
+    for l in &swept.left {
+        tracing::warn!(path = %l.path.display(), why = %l.why, "left alone by the sweep");
+    }
 }
 
-/// The directories under `/tmp/iox2e/` (name and path).
-fn run_dirs() -> Vec<(String, PathBuf)> {
-    let Ok(dir) = std::fs::read_dir(RUNS_ROOT) else {
+/// The domain ids of the run directories in the caller's runtime root; entries that look like
+/// one but are a link or another user's go to `odd`.
+fn run_dirs(odd: &mut Vec<LeftAlone>) -> Vec<String> {
+    let Ok(mut root) = RuntimeRoot::open() else {
         return Vec::new();
     };
-    dir.flatten()
-        .filter(|e| e.file_type().is_ok_and(|t| t.is_dir()))
-        .filter_map(|e| Some((e.file_name().into_string().ok()?, e.path())))
-        .collect()
+    let me = private::euid();
+    let mut ids = Vec::new();
+    for (name, facts) in root.entries() {
+        let Some(facts) = facts.filter(|_| is_domain_id(&name)) else {
+            continue;
+        };
+        let path = root.path().join(&name);
+        let why = match facts.kind {
+            Kind::Dir if facts.owner == me => {
+                ids.push(name);
+                continue;
+            }
+            Kind::Symlink => "it is a symbolic link".to_string(),
+            _ if facts.owner != me => format!("it belongs to {}", private::user_name(facts.owner)),
+            _ => "it is not a directory".to_string(),
+        };
+        odd.push(LeftAlone { path, why });
+    }
+    ids
 }
 
-/// The node states of domain `key`; `None` if `key` names no domain Encircle could have made.
-fn node_states(key: &str) -> Option<Nodes> {
-    let config = Domain::config_for(key).ok()?;
+/// The node states of domain `id`; `None` if its configuration cannot be made.
+fn node_states(id: &str) -> Option<Nodes> {
+    let config = Domain::config_of(&DomainFiles::of_id(id)).ok()?;
     let mut nodes = Nodes::default();
     Node::<Svc>::list(&config, |state| {
         match state {
@@ -246,36 +298,19 @@ fn node_states(key: &str) -> Option<Nodes> {
     Some(nodes)
 }
 
-/// The files in `/dev/shm`: name, size, modification time.
-fn shm_files() -> Vec<(String, u64, Option<SystemTime>)> {
-    let Ok(dir) = std::fs::read_dir(SHM_DIR) else {
-        return Vec::new();
-    };
-    dir.flatten()
-        .filter_map(|e| {
-            let meta = e.metadata().ok()?;
-            Some((
-                e.file_name().into_string().ok()?,
-                meta.len(),
-                meta.modified().ok(),
-            ))
-        })
-        .collect()
-}
-
 /// Count, bytes and newest modification time of the files starting with `prefix`.
-fn prefix_size(
-    shm: &[(String, u64, Option<SystemTime>)],
-    prefix: &str,
-) -> (u64, u64, Option<SystemTime>) {
+fn prefix_size(shm: &[(String, u32, u64, i64)], prefix: &str) -> (u64, u64, Option<SystemTime>) {
     shm.iter()
-        .filter(|(name, _, _)| name.starts_with(prefix))
-        .fold((0, 0, None), |(n, b, t), (_, len, m)| {
-            (n + 1, b + len, t.max(*m))
+        .filter(|(name, ..)| name.starts_with(prefix))
+        .fold((0, 0, None), |(n, b, t), (_, _, len, m)| {
+            let m = u64::try_from(*m)
+                .ok()
+                .map(|s| UNIX_EPOCH + Duration::from_secs(s));
+            (n + 1, b + len, t.max(m))
         })
 }
 
-/// Files and bytes under `dir`.
+/// Files and bytes under `dir`, not following links.
 fn tree_size(dir: &Path) -> (u64, u64) {
     let Ok(entries) = std::fs::read_dir(dir) else {
         return (0, 0);
@@ -293,7 +328,7 @@ fn tree_size(dir: &Path) -> (u64, u64) {
 
 /// Time since `dir` last changed.
 fn age_of(dir: &Path) -> Option<Duration> {
-    let modified = std::fs::metadata(dir).ok()?.modified().ok()?;
+    let modified = std::fs::symlink_metadata(dir).ok()?.modified().ok()?;
     SystemTime::now().duration_since(modified).ok()
 }
 

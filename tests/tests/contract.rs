@@ -419,10 +419,11 @@ fn a_run_that_is_not_up_is_said_to_be_missing_and_a_compatible_one_passes() {
     eprintln!("{msg}");
     assert!(msg.contains(&format!("encircle/{}/state", t.id)), "{msg}");
     assert!(
-        msg.contains(&format!(
-            "no run directory {}",
-            d.run_dir().root().display()
-        )),
+        msg.contains(&format!("there is no run {} of ", t.id))
+            && msg.contains(&format!(
+                "its directory would be {}",
+                d.run_dir().root().display()
+            )),
         "{msg}"
     );
     assert!(msg.contains("is the run id right"), "{msg}");

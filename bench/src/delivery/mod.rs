@@ -419,9 +419,8 @@ fn run_case(case: &Case, args: &Args, sched: Schedule) -> Result<CaseResult, Str
         false => None,
     };
     let sem_tx = sem.as_ref().map(SemServices::tx).transpose()?;
-    let dir = RunDir::new(&run_id);
-    std::fs::create_dir_all(dir.root()).map_err(|e| format!("{}: {e}", dir.root().display()))?;
-    let socket = dir.file("uds");
+    // The node made the run's directory (private to this user).
+    let socket = RunDir::new(&run_id).file("uds");
     let listener = uds_listen(&socket)?;
     let mut readers = Readers::spawn(case, args, &run_id, &socket)?;
     readers.wait_subscribed(|| tx.subscribers(), "state", case.readers)?;
@@ -472,7 +471,10 @@ fn sweep_dead_runs() {
         return;
     };
     for entry in dir.flatten() {
-        let name = entry.file_name().to_string_lossy().into_owned();
+        let id = entry.file_name().to_string_lossy().into_owned();
+        let Some(name) = RunDir::of_id(&id).read_key() else {
+            continue;
+        };
         let pid = name.strip_prefix("bdl-").and_then(|r| r.split('-').next());
         if let Some(pid) = pid.filter(|p| !Path::new("/proc").join(p).exists()) {
             tracing::debug!(run = %name, pid, "removing the files of a dead bench");

@@ -1,9 +1,11 @@
-//! `encircle clean`: removes the iceoryx2 files (`/dev/shm`) and run directories (`/tmp/iox2e/`)
-//! of runs whose every process has died, as every process start does (`encircle_runtime::sweep`),
-//! and says what it removed. A live run's files are never touched.
+//! `encircle clean`: removes the iceoryx2 files (`/dev/shm`) and run directories (in the user's
+//! runtime root) of this user's runs whose every process has died, as every process start does
+//! (`encircle_runtime::sweep`), and says what it removed. A live run's files are never touched,
+//! nor any other user's, nor anything behind a link: those are reported and left alone.
 
 use std::process::ExitCode;
 
+use encircle_runtime::private::LeftAlone;
 use encircle_runtime::service::Domain;
 use encircle_runtime::sweep::{self, Found, HostLock, Verdict, GRACE};
 
@@ -20,9 +22,10 @@ pub struct Args {
 pub fn main(args: Args) -> ExitCode {
     // Held to the end: no process creates a node while the domains are judged and removed.
     let _lock = HostLock::take();
-    let found = sweep::survey(GRACE);
+    let survey = sweep::survey(GRACE);
+    print_left_alone(&survey.odd);
     let (dead, kept): (Vec<Found>, Vec<Found>) =
-        found.into_iter().partition(|f| f.verdict == Verdict::Dead);
+        (survey.found.into_iter()).partition(|f| f.verdict == Verdict::Dead);
     if let Some(id) = &args.run_id {
         return clean_one(id, dead, &kept, args.dry_run);
     }
@@ -68,13 +71,14 @@ fn clean_one(id: &str, dead: Vec<Found>, kept: &[Found], dry_run: bool) -> ExitC
 fn print_removed(dead: &[Found], dry_run: bool) {
     println!("{:<44} {:>7} {:>12}", "dead run", "files", "bytes");
     for f in dead {
-        let label = match &f.key {
-            Some(k) => k.clone(),
-            None => format!("{}* (no directory)", f.prefix),
+        let label = match (&f.key, f.dir) {
+            (Some(k), _) => k.clone(),
+            (None, true) => format!("{} (its directory names no run)", f.id),
+            (None, false) => format!("{}* (no directory)", f.prefix),
         };
         println!("{label:<44} {:>7} {:>12}", f.files, f.bytes);
         if !dry_run {
-            sweep::remove(f);
+            print_left_alone(&sweep::remove(f).left);
         }
     }
     let files: u64 = dead.iter().map(|f| f.files).sum();
@@ -89,4 +93,11 @@ fn print_removed(dead: &[Found], dry_run: bool) {
             "removed"
         }
     );
+}
+
+/// What the survey or a removal left alone, one line each on stderr.
+fn print_left_alone(left: &[LeftAlone]) {
+    for l in left {
+        eprintln!("left alone: {} ({})", l.path.display(), l.why);
+    }
 }

@@ -75,7 +75,7 @@ fn send(
             "run {id} has no live plant (it is over, or its processes died): nothing sent"
         ));
     }
-    let node = domain.node("control").map_err(|e| e.to_string())?;
+    let node = domain.join("control").map_err(|e| e.to_string())?;
     let tx = domain.control_tx(&node).map_err(|e| e.to_string())?;
     tx.send(command.id()).map_err(|e| e.to_string())?;
     println!(

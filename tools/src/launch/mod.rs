@@ -135,7 +135,15 @@ fn remove_files_unless_used(domain: &Domain) {
                 who.join(", ")
             );
         }
-        _ => Domain::remove_files(domain.key()),
+        _ => {
+            for left in Domain::remove_files(domain.key()).left {
+                eprintln!(
+                    "encircle: left alone: {} ({})",
+                    left.path.display(),
+                    left.why
+                );
+            }
+        }
     }
 }
 

@@ -25,7 +25,7 @@ struct Target {
 pub(super) fn inject(args: &Args, scenario: &Scenario, fault: &Fault) -> Result<(), String> {
     let id = &args.run.domain;
     let domain = args.run.domain(scenario).map_err(|e| e.to_string())?;
-    let node = domain.node("inject").map_err(|e| e.to_string())?;
+    let node = domain.join("inject").map_err(|e| e.to_string())?;
     let target = target_of(&domain, id, fault.kind, args.uav.unwrap_or(0))?;
     let tx = domain.fault_tx(&node).map_err(|e| e.to_string())?;
     if tx.readers() == 0 {

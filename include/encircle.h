@@ -133,6 +133,43 @@ typedef enum EncircleLifecycleKind {
 #define ENCIRCLE_STATE_PAYLOAD_TYPE_NAME ENCIRCLE_UAV_STATE_TYPE_NAME
 #define ENCIRCLE_STATE_USER_HEADER_TYPE_NAME ENCIRCLE_STATE_HEADER_TYPE_NAME
 
+/* The domain of a run (docs/PROTOCOL.md §2). A user's runs live in a runtime root only that user
+   can enter: ENCIRCLE_XDG_SUBDIR under $XDG_RUNTIME_DIR when that is an absolute path, else
+   ENCIRCLE_TMP_ROOT_FORMAT with the process's effective uid; at most ENCIRCLE_MAX_ROOT_LEN bytes
+   with its trailing '/'. Domain `key` (the run id, or "<run id>.far" for the far side of a link)
+   of user `uid` has the id encircle_domain_id(uid, key): its directory is <root>/<id>/ (the
+   iceoryx2 root path, with the '/') and its iceoryx2 prefix is ENCIRCLE_PREFIX_FORMAT. */
+#define ENCIRCLE_XDG_SUBDIR "encircle"
+#define ENCIRCLE_TMP_ROOT_FORMAT "/tmp/encircle-%u"
+#define ENCIRCLE_PREFIX_FORMAT "iox2_e%s_"
+#define ENCIRCLE_MAX_ROOT_LEN 39
+#define ENCIRCLE_DOMAIN_ID_LEN 12
+
+/* The id of domain `key` of user `uid`: the low 48 bits of 64-bit FNV-1a over the bytes of
+   "<uid>:<key>" (uid in decimal), as 12 lower-case hex digits and a NUL in `out`. */
+static inline void encircle_domain_id(uint32_t uid, const char *key, char out[13]) {
+    static const char hex[] = "0123456789abcdef";
+    char digits[11];
+    int n = 0, i;
+    uint64_t h = UINT64_C(0xcbf29ce484222325);
+    do {
+        digits[n++] = (char)('0' + uid % 10u);
+        uid /= 10u;
+    } while (uid != 0u);
+    while (n > 0) {
+        h = (h ^ (uint8_t)digits[--n]) * UINT64_C(0x100000001b3);
+    }
+    h = (h ^ (uint8_t)':') * UINT64_C(0x100000001b3);
+    for (; *key != '\0'; ++key) {
+        h = (h ^ (uint8_t)*key) * UINT64_C(0x100000001b3);
+    }
+    for (i = 11; i >= 0; --i) {
+        out[i] = hex[h & 0xfu];
+        h >>= 4;
+    }
+    out[12] = '\0';
+}
+
 /* TargetState: 48 bytes, aligned to 8. */
 #define ENCIRCLE_TARGET_STATE_TYPE_NAME "encircle::msg::TargetState::v1"
 #define ENCIRCLE_TARGET_STATE_SIZE 48

@@ -416,9 +416,15 @@ pub fn enums() -> Vec<EnumDef> {
     ]
 }
 
-/// Where a run's iceoryx2 domain keeps its files on this host.
+/// Where a run's iceoryx2 domain keeps its files on this host, for this process's user.
 #[derive(Debug, Clone, PartialEq, Eq, serde::Serialize)]
 pub struct DomainFiles {
+    /// The effective uid the domain belongs to: another user's processes cannot join it.
+    pub uid: u32,
+    /// The user's runtime root ([`crate::paths::RuntimeRoot`]).
+    pub runtime_root: String,
+    /// The domain id (12 hex digits of the user and the key, [`crate::paths::domain_id`]).
+    pub id: String,
     /// iceoryx2's file prefix (`/dev/shm/<prefix>*`, and in socket names).
     pub prefix: String,
     /// iceoryx2's root directory, the run's [`RunDir`] (with a trailing `/`).
@@ -434,6 +440,9 @@ impl DomainFiles {
     /// The files of the domain with this id ([`crate::paths::domain_id`]).
     pub fn of_id(id: &str) -> Self {
         Self {
+            uid: crate::private::euid(),
+            runtime_root: crate::paths::RuntimeRoot::path().display().to_string(),
+            id: id.into(),
             prefix: prefix_of_id(id),
             root: RunDir::of_id(id).iceoryx2_root(),
         }

@@ -283,7 +283,7 @@ impl std::fmt::Display for NoRun {
             Some(Elsewhere::OtherUser(uid)) => write!(
                 f,
                 "; a run {} of {} is up, and this process runs as {me}: a run's files are \
-                 private to the user who started it (docs/ARCHITECTURE.md §2.4), so start \
+                 private to the user who started it (docs/ARCHITECTURE.md §2.7), so start \
                  this process as that user",
                 self.key,
                 private::user_name(*uid)

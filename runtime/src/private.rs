@@ -8,7 +8,7 @@
 //! it. Removal works relative to directories it opened itself (`openat`, `unlinkat`,
 //! `O_NOFOLLOW`), so a link planted where a run's directory should be is reported and left
 //! alone, and so is every file that is not the caller's (root can remove anything, so ownership
-//! is checked rather than left to the kernel). docs/ARCHITECTURE.md §2.4 states who can open
+//! is checked rather than left to the kernel). docs/ARCHITECTURE.md §2.7 states who can open
 //! what.
 //!
 //! The decisions are the pure functions [`judge_dir`] and [`judge_parent`]; the rest gathers
@@ -155,7 +155,7 @@ impl fmt::Display for UnsafeDir {
             None => write!(
                 f,
                 "cannot use {p}, {what}: {}; it must be a directory that only {me} can enter \
-                 (docs/ARCHITECTURE.md §2.4)",
+                 (docs/ARCHITECTURE.md §2.7)",
                 self.io.as_deref().unwrap_or("refused")
             ),
             Some(Refusal::Symlink) => write!(
@@ -175,9 +175,10 @@ impl fmt::Display for UnsafeDir {
             ),
             Some(Refusal::Foreign { owner }) => write!(
                 f,
-                "refusing {p}{seen}, {what}: it belongs to {}, not to {me}, who could read or \
-                 replace this run's files; have it removed (it is theirs, or root's to remove) \
-                 or set XDG_RUNTIME_DIR to a directory of your own",
+                "refusing {p}{seen}, {what}: it belongs to {}, not to this process's user \
+                 {me}, and its owner could read or replace the run's files; have it removed (it \
+                 is theirs, or root's, to remove) or set XDG_RUNTIME_DIR to a directory of your \
+                 own",
                 user_name(*owner)
             ),
             Some(Refusal::Writable) if self.parent => write!(

@@ -87,5 +87,12 @@ int main(int argc, char **argv) {
     PRINT_SIZE("Setpoint", EncircleSetpoint);
     PRINT_SIZE("FaultCommand", EncircleFaultCommand);
     PRINT_SIZE("LifecycleEvent", EncircleLifecycleEvent);
+    {
+        char id[13];
+        encircle_domain_id(1000u, "r1", id);
+        printf("domain-id 1000:r1 %s\n", id);
+        encircle_domain_id(4294967295u, "bench.far", id);
+        printf("domain-id 4294967295:bench.far %s\n", id);
+    }
     return failures == 0 ? 0 : 1;
 }

@@ -15,6 +15,7 @@ use encircle_runtime::msg::{
     flags, run_flags, setpoint_flags, Setpoint, SetpointKind, SolveStatus, StateHeader,
     TargetState, UavState, NO_SETPOINT, NO_UAV,
 };
+use encircle_runtime::paths::domain_id_of;
 use encircle_runtime::scenario::{Mode, ScenarioSource};
 use encircle_runtime::service::{with_params, Domain, RunNode, TransportError};
 use encircle_runtime::ZeroCopySend;
@@ -182,8 +183,14 @@ fn a_c_program_reads_what_rust_wrote_and_agrees_with_encircle_contract_json() {
         "the C reader found wrong fields:\n{}",
         text(&ran)
     );
-    let sizes = c_sizes(&String::from_utf8_lossy(&ran.stdout));
+    let stdout = String::from_utf8_lossy(&ran.stdout);
+    let sizes = c_sizes(&stdout);
     assert_eq!(sizes.len(), contract::payloads().len(), "{}", text(&ran));
+    // The header's domain id is the runtime's.
+    for (uid, key) in [(1000, "r1"), (u32::MAX, "bench.far")] {
+        let line = format!("domain-id {uid}:{key} {}", domain_id_of(uid, key));
+        assert!(stdout.lines().any(|l| l == line), "{line} in\n{stdout}");
+    }
 
     let id = unique_run_id("contract-json");
     let out = run_encircle(&id, &["contract", "--json"], Duration::from_secs(60));

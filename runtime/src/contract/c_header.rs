@@ -138,6 +138,53 @@ fn write_service_names(h: &mut String) {
     );
 }
 
+/// Where a run's files are: the runtime root, the domain id and the file prefix
+/// (crate::paths), with the id as an inline function.
+fn write_domain(h: &mut String) {
+    let _ = writeln!(
+        h,
+        r#"
+/* The domain of a run (docs/PROTOCOL.md §2). A user's runs live in a runtime root only that user
+   can enter: ENCIRCLE_XDG_SUBDIR under $XDG_RUNTIME_DIR when that is an absolute path, else
+   ENCIRCLE_TMP_ROOT_FORMAT with the process's effective uid; at most ENCIRCLE_MAX_ROOT_LEN bytes
+   with its trailing '/'. Domain `key` (the run id, or "<run id>.far" for the far side of a link)
+   of user `uid` has the id encircle_domain_id(uid, key): its directory is <root>/<id>/ (the
+   iceoryx2 root path, with the '/') and its iceoryx2 prefix is ENCIRCLE_PREFIX_FORMAT. */
+#define ENCIRCLE_XDG_SUBDIR "{xdg}"
+#define ENCIRCLE_TMP_ROOT_FORMAT "/tmp/encircle-%u"
+#define ENCIRCLE_PREFIX_FORMAT "iox2_e%s_"
+#define ENCIRCLE_MAX_ROOT_LEN {max_root}
+#define ENCIRCLE_DOMAIN_ID_LEN 12
+
+/* The id of domain `key` of user `uid`: the low 48 bits of 64-bit FNV-1a over the bytes of
+   "<uid>:<key>" (uid in decimal), as 12 lower-case hex digits and a NUL in `out`. */
+static inline void encircle_domain_id(uint32_t uid, const char *key, char out[13]) {{
+    static const char hex[] = "0123456789abcdef";
+    char digits[11];
+    int n = 0, i;
+    uint64_t h = UINT64_C(0xcbf29ce484222325);
+    do {{
+        digits[n++] = (char)('0' + uid % 10u);
+        uid /= 10u;
+    }} while (uid != 0u);
+    while (n > 0) {{
+        h = (h ^ (uint8_t)digits[--n]) * UINT64_C(0x100000001b3);
+    }}
+    h = (h ^ (uint8_t)':') * UINT64_C(0x100000001b3);
+    for (; *key != '\0'; ++key) {{
+        h = (h ^ (uint8_t)*key) * UINT64_C(0x100000001b3);
+    }}
+    for (i = 11; i >= 0; --i) {{
+        out[i] = hex[h & 0xfu];
+        h >>= 4;
+    }}
+    out[12] = '\0';
+}}"#,
+        xdg = crate::paths::XDG_SUBDIR,
+        max_root = crate::paths::MAX_ROOT_LEN,
+    );
+}
+
 fn write_payload(h: &mut String, p: &PayloadLayout) {
     let (ty, prefix) = (c_struct_name(p.name), screaming(p.name));
     let _ = writeln!(
@@ -182,6 +229,7 @@ pub fn c_header() -> String {
     let mut h = String::from(PREAMBLE);
     write_values(&mut h);
     write_service_names(&mut h);
+    write_domain(&mut h);
     for p in payloads() {
         write_payload(&mut h, &p);
     }

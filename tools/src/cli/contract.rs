@@ -126,7 +126,11 @@ fn check(domain: &encircle_runtime::service::Domain) -> ExitCode {
 fn text(c: &Contract) -> String {
     let mut out = format!("encircle {} transport contract\n", c.version);
     if let (Some(id), Some(d)) = (&c.run_id, &c.domain) {
-        out += &format!("run {id}: file prefix {}, root {}\n", d.prefix, d.root);
+        out += &format!(
+            "run {id} of uid {}: file prefix {}, root {} (domain id {} in the runtime root {}, \
+             private to that user)\n",
+            d.uid, d.prefix, d.root, d.id, d.runtime_root
+        );
     }
     for p in &c.payloads {
         out += &format!(

@@ -56,9 +56,14 @@ pub enum Verdict {
     Dead,
 }
 
-/// The decision. `age` is the time since the domain's directory last changed (`None` when it
-/// cannot be told, e.g. a clock step put it in the future: then it counts as young).
-pub fn verdict(nodes: Nodes, age: Option<Duration>, grace: Duration) -> Verdict {
+/// The decision. `nodes` is `None` when the node list could not be read (a node being created
+/// or removed meanwhile): that proves nothing dead, so the domain is live. `age` is the time
+/// since the domain's directory last changed (`None` when it cannot be told, e.g. a clock step
+/// put it in the future: then it counts as young).
+pub fn verdict(nodes: Option<Nodes>, age: Option<Duration>, grace: Duration) -> Verdict {
+    let Some(nodes) = nodes else {
+        return Verdict::Live;
+    };
     if nodes.alive > 0 || nodes.inaccessible > 0 {
         return Verdict::Live;
     }
@@ -142,16 +147,15 @@ pub fn survey(grace: Duration) -> Survey {
     let mut prefixes = HashSet::new();
     for id in run_dirs(&mut out.odd) {
         let prefix = prefix_of_id(&id);
-        let Some(nodes) = node_states(&id) else {
-            continue;
-        };
+        // Its files are the domain's, whatever its node list says: never orphans.
+        prefixes.insert(prefix.clone());
         let dir = RunDir::of_id(&id);
+        let v = verdict(node_states(&id), age_of(dir.root()), grace);
         let (files, bytes) = tree_size(dir.root());
         let (shm_n, shm_bytes, _) = prefix_size(&shm, &prefix);
-        prefixes.insert(prefix.clone());
         out.found.push(Found {
             key: dir.read_key(),
-            verdict: verdict(nodes, age_of(dir.root()), grace),
+            verdict: v,
             id,
             dir: true,
             prefix,
@@ -173,7 +177,7 @@ pub fn survey(grace: Duration) -> Survey {
             key: None,
             dir: false,
             prefix: prefix.to_string(),
-            verdict: verdict(Nodes::default(), age, grace),
+            verdict: verdict(Some(Nodes::default()), age, grace),
             files,
             bytes,
         });
@@ -340,13 +344,19 @@ mod tests {
     const OLD: Option<Duration> = Some(Duration::from_secs(60));
     const NEW: Option<Duration> = Some(Duration::from_secs(1));
 
-    fn nodes(alive: usize, dead: usize, inaccessible: usize, undefined: usize) -> Nodes {
-        Nodes {
+    fn nodes(alive: usize, dead: usize, inaccessible: usize, undefined: usize) -> Option<Nodes> {
+        Some(Nodes {
             alive,
             dead,
             inaccessible,
             undefined,
-        }
+        })
+    }
+
+    #[test]
+    fn a_domain_whose_node_list_cannot_be_read_is_live_however_old() {
+        assert_eq!(verdict(None, OLD, G), Verdict::Live);
+        assert_eq!(verdict(None, None, G), Verdict::Live);
     }
 
     #[test]
@@ -369,10 +379,10 @@ mod tests {
 
     #[test]
     fn a_domain_without_nodes_is_starting_until_the_grace_age() {
-        assert_eq!(verdict(Nodes::default(), NEW, G), Verdict::Young);
-        assert_eq!(verdict(Nodes::default(), Some(G), G), Verdict::Dead);
-        assert_eq!(verdict(Nodes::default(), OLD, G), Verdict::Dead);
-        assert_eq!(verdict(Nodes::default(), None, G), Verdict::Young);
+        assert_eq!(verdict(Some(Nodes::default()), NEW, G), Verdict::Young);
+        assert_eq!(verdict(Some(Nodes::default()), Some(G), G), Verdict::Dead);
+        assert_eq!(verdict(Some(Nodes::default()), OLD, G), Verdict::Dead);
+        assert_eq!(verdict(Some(Nodes::default()), None, G), Verdict::Young);
     }
 
     #[test]

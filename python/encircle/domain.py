@@ -17,6 +17,11 @@ import iceoryx2 as iox2
 
 from . import payloads as p
 
+# iceoryx2 warns on stderr that it loaded no config file whenever something reads its global
+# config; a run's processes all use the run's own config (`domain`), so that warning only
+# misleads a bench's user. Its own IOX2_LOG_LEVEL still overrides this.
+iox2.set_log_level_from_env_or(iox2.LogLevel.Error)
+
 MAX_RUN_ID = 40
 RECORDER_BUFFER = 64
 """Buffer of a recorder's (and the plant's) subscriber, in samples."""
@@ -348,9 +353,8 @@ def open_setpoint(node, run_id: str, params: ServiceParams, group: int):
 
 def read_setpoints(sample) -> list:
     """The setpoints of a sample of a setpoint service, as copies, in the order sent."""
-    entries = sample.payload()
-    count = entries.len()
-    return list((p.Setpoint * count).from_buffer_copy(entries.as_memory_view())) if count else []
+    count, ptr = p.slice_of(sample, p.Setpoint)
+    return list((p.Setpoint * count).from_buffer_copy((p.Setpoint * count).from_address(ptr))) if count else []
 
 
 def open_setpoint_event(node, run_id: str, params: ServiceParams):

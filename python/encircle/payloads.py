@@ -191,6 +191,28 @@ class StateHeader(_Payload):
         return self.run_flags & run_flags.END != 0
 
 
+class SliceOverrun(ValueError):
+    """A received sample claims more elements than its payload holds."""
+
+
+def slice_of(sample, element) -> tuple:
+    """(count, address) of the elements of a received slice sample of `element`s.
+
+    The count is the sample header's `number_of_elements`, never `payload().len()`: iceoryx2
+    0.10's Python `Slice` of a *received* sample reports its length in bytes, so sizing an array
+    by it reads far past the sample (a `Setpoint` slice of 1 reads 176 "setpoints"). The byte
+    length still bounds the count from above, whichever of the two `len()` returns, so a count
+    that does not fit in the payload is refused instead of read.
+    """
+    entries = sample.payload()
+    count = int(sample.header.number_of_elements)
+    if count > entries.len():
+        raise SliceOverrun(
+            f"a sample of {element.__name__} claims {count} elements but its payload holds at most "
+            f"{entries.len()}")
+    return count, entries.as_ptr()
+
+
 class SwarmState:
     """A state sample read off the service: its header's fields (`tick`, `n`, `target`, ...)
     and `uavs`, its entries. `copy_of` copies a received sample, `view_of` reads it in place
@@ -201,17 +223,15 @@ class SwarmState:
 
     @classmethod
     def copy_of(cls, sample) -> "SwarmState":
-        entries = sample.payload()
+        count, ptr = slice_of(sample, UavState)
         head = StateHeader.from_buffer_copy(sample.user_header().contents)
-        count = entries.len()
-        uavs = (UavState * count).from_buffer_copy(entries.as_memory_view()) if count else []
+        uavs = (UavState * count).from_buffer_copy((UavState * count).from_address(ptr)) if count else []
         return cls(head, uavs)
 
     @classmethod
     def view_of(cls, sample) -> "SwarmState":
-        entries = sample.payload()
-        count = entries.len()
-        uavs = (UavState * count).from_address(entries.as_ptr()) if count else []
+        count, ptr = slice_of(sample, UavState)
+        uavs = (UavState * count).from_address(ptr) if count else []
         return cls(sample.user_header().contents, uavs)
 
     def __getattr__(self, name):

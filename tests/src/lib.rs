@@ -223,8 +223,8 @@ pub fn report_csv(record: &Path) -> String {
 }
 
 /// The Python interpreter of the bench tests, with iceoryx2 and the working tree's `encircle`
-/// package (`ENCIRCLE_PYTHON`, default `python3`), or `None` after saying so loudly.
-pub fn bench_python() -> Option<String> {
+/// package: see [`python_with`].
+pub fn bench_python() -> String {
     python_with(
         "iceoryx2, encircle",
         "iceoryx2==0.10.0 ./python",
@@ -232,32 +232,39 @@ pub fn bench_python() -> Option<String> {
     )
 }
 
-/// `ENCIRCLE_PYTHON` (default `python3`) if it imports `modules`, else `None` after saying loudly
-/// that `what` is not tested and how to install them (`pip install {install}`). Under CI (env
-/// `CI` set) a missing module fails instead: a skipped test would be a silent one.
-pub fn python_with(modules: &str, install: &str, what: &str) -> Option<String> {
-    let py = std::env::var("ENCIRCLE_PYTHON").unwrap_or_else(|_| "python3".into());
+/// The interpreter of the tests that run Python: `ENCIRCLE_PYTHON` if set, else the
+/// workspace's `.venv/bin/python` if there is one (the README's set-up command makes it), else
+/// `python3`.
+pub fn python_interpreter() -> String {
+    if let Ok(py) = std::env::var("ENCIRCLE_PYTHON") {
+        return py;
+    }
+    let venv = workspace().join(".venv/bin/python");
+    if venv.exists() {
+        return venv.to_string_lossy().into_owned();
+    }
+    "python3".into()
+}
+
+/// The interpreter of [`python_interpreter`], which must import `modules`: a test that cannot
+/// import them fails, naming the command that installs them (`pip install {install}`), because
+/// a test that did not run must never be reported as passed.
+pub fn python_with(modules: &str, install: &str, what: &str) -> String {
+    let py = python_interpreter();
     let probe = py_command(&py)
         .args(["-c", &format!("import {modules}")])
         .output();
     let missing = match probe {
-        Ok(o) if o.status.success() => return Some(py),
+        Ok(o) if o.status.success() => return py,
         Ok(o) => String::from_utf8_lossy(&o.stderr).into_owned(),
         Err(e) => format!("{py} did not start: {e}"),
     };
-    let ci = std::env::var("CI").is_ok_and(|v| !v.is_empty() && v != "false");
-    assert!(
-        !ci,
-        "CI: {py} cannot import {modules} (set ENCIRCLE_PYTHON to a venv with `pip install \
-         {install}`): {missing}"
+    panic!(
+        "{py} cannot import {modules}, so {what} cannot be tested. Make the tests' venv with \
+         `python3 -m venv .venv && .venv/bin/pip install -r python/requirements-test.txt ./python` \
+         (from the workspace's root; this test needs `pip install {install}`), or set \
+         ENCIRCLE_PYTHON to an interpreter that has them. {missing}"
     );
-    // Straight to stderr, past the test harness's capture of a passing test's output.
-    eprintln!(
-        "\n!!!!!!!! SKIPPED: {py} cannot import {modules}, so {what} is NOT tested. Make a venv \
-         (python3 -m venv .venv && .venv/bin/pip install {install}) and set \
-         ENCIRCLE_PYTHON=.venv/bin/python. {missing}\n"
-    );
-    None
 }
 
 /// `py` with the working tree's package first on its path.

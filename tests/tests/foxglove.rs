@@ -2,8 +2,8 @@
 //! (tests/python/foxglove_client.py, on the PyPI package `websockets`), and an address already
 //! in use, which leaves the run going without the live view.
 //!
-//! The interpreter is `ENCIRCLE_PYTHON` (default `python3`). Without `websockets` the client test
-//! skips with a loud message, except under `CI`, where that is a failure (.ci/run installs it).
+//! The interpreter is that of `encircle_tests::python_interpreter`. Without `websockets` the
+//! client test fails, naming the command that installs it.
 
 use std::net::TcpListener;
 use std::process::Command;
@@ -24,8 +24,8 @@ fn lock() -> std::sync::MutexGuard<'static, ()> {
 const R_D: f64 = 1.5;
 const N: usize = 3;
 
-/// The Python interpreter with `websockets`, or `None` (after saying so loudly) outside CI.
-fn python() -> Option<String> {
+/// The Python interpreter with `websockets` (the test fails without it).
+fn python() -> String {
     encircle_tests::python_with("websockets", "websockets", "the live view in Foxglove")
 }
 
@@ -139,7 +139,7 @@ fn assert_poses(seen: &Value) {
 
 #[test]
 fn a_foxglove_client_watches_every_uav_of_a_live_run() {
-    let Some(py) = python() else { return };
+    let py = python();
     let _guard = lock();
     let addr = format!("127.0.0.1:{}", free_port());
     let flag = format!("--foxglove={addr}");

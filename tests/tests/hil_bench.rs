@@ -37,7 +37,7 @@ fn end(mut child: Child) -> std::process::Output {
 
 #[test]
 fn a_python_agent_replaces_agent_1_and_the_formation_converges() {
-    let Some(py) = bench_python() else { return };
+    let py = bench_python();
     let t = start_run(
         "hil-agent",
         "lockstep",
@@ -76,7 +76,7 @@ fn a_python_agent_replaces_agent_1_and_the_formation_converges() {
 
 #[test]
 fn a_bench_plant_that_omits_active_is_told_so() {
-    let Some(py) = bench_python() else { return };
+    let py = bench_python();
     let t = start_run(
         "hil-inactive",
         "lockstep",

@@ -7,9 +7,9 @@
 //! - In realtime it keeps the timing contract (`--check`).
 //! - The package's payload layouts and service parameters are the Rust build's.
 //!
-//! The interpreter is `ENCIRCLE_PYTHON` (default `python3`), with `iceoryx2==0.10.0`; the package
-//! is taken from the working tree (PYTHONPATH). Without iceoryx2 these tests skip loudly, except
-//! under `CI`, where that is a failure (.ci/run installs it).
+//! The interpreter is that of `encircle_tests::python_interpreter`, with `iceoryx2==0.10.0`; the
+//! package is taken from the working tree (PYTHONPATH). Without iceoryx2 these tests fail, naming
+//! the command that installs it.
 
 use std::io::{BufRead, BufReader, Write};
 use std::path::Path;
@@ -71,15 +71,6 @@ impl Run {
         buffer
     }
 
-    /// `encircle ARGS --domain ID --scenario F`.
-    fn encircle(&mut self, role: &str, args: &[&str], scenario: &Path) {
-        let mut cmd = Command::new(encircle_bin());
-        cmd.args(args)
-            .args(["--domain", &self.id, "--scenario"])
-            .arg(scenario);
-        self.spawn(role, cmd);
-    }
-
     /// Waits for every process to end, at most `limit` in all; panics past it (the drop kills
     /// them). Returns each one's role and output.
     fn finish(&mut self, limit: Duration) -> Vec<(String, Output)> {
@@ -138,47 +129,17 @@ fn csv(record: &Path) -> String {
     String::from_utf8(o.stdout).expect("UTF-8 CSV")
 }
 
-/// Flies `scenario` (resolved at `file`) with the Python plant, the monitor recording to
-/// `record` with `monitor_flags`: through `encircle run --external-plant` when the build has it,
-/// else with the monitor and one agent per UAV started by hand. Returns every process's output.
+/// Flies `scenario` (resolved at `file`) with the Python plant under `encircle run
+/// --external-plant`, the monitor recording to `record` with `monitor_flags`. Returns every
+/// process's output.
 fn fly_with_python_plant(
     py: &str,
     tag: &str,
     file: &Path,
-    n: usize,
     record: &Path,
     monitor_flags: &[&str],
 ) -> Vec<(String, Output)> {
-    if has_external_plant() {
-        return fly_external(py, tag, file, record, monitor_flags);
-    }
-    let mut run = Run::new(tag);
-    let mut monitor = vec!["monitor", "--quiet", "--record", record.to_str().unwrap()];
-    monitor.extend_from_slice(monitor_flags);
-    run.encircle("monitor", &monitor, file);
-    for i in 0..n {
-        run.encircle(
-            &format!("agent {i}"),
-            &["agent", "--uav", &i.to_string()],
-            file,
-        );
-    }
-    let mut plant = py_command(py);
-    plant
-        .arg(workspace().join("examples/python/plant.py"))
-        .args(["--run-id", &run.id, "--scenario"])
-        .arg(file)
-        .args(["--expect-subscribers", &(n + 1).to_string()]);
-    run.spawn("python plant", plant);
-    run.finish(Duration::from_secs(600))
-}
-
-fn has_external_plant() -> bool {
-    let o = Command::new(encircle_bin())
-        .args(["run", "--help"])
-        .output()
-        .expect("encircle run --help");
-    String::from_utf8_lossy(&o.stdout).contains("--external-plant")
+    fly_external(py, tag, file, record, monitor_flags)
 }
 
 /// `encircle run FILE --external-plant`: once it says it waits, the Python plant joins the run
@@ -226,6 +187,14 @@ fn assert_all_succeeded(outputs: &[(String, Output)]) {
     }
 }
 
+/// The Python plant read exactly the setpoints the agents sent, all valid (a reader sized by a
+/// received slice's byte length would take hundreds per sample, and reject nearly all), and
+/// printed no iceoryx2 noise.
+fn assert_clean_plant_report(report: &str) {
+    assert!(report.contains("rejected setpoints 0,"), "{report}");
+    assert!(!report.contains("No config file was loaded"), "{report}");
+}
+
 fn python_plant_report(outputs: &[(String, Output)]) -> String {
     let (_, o) = outputs
         .iter()
@@ -237,7 +206,7 @@ fn python_plant_report(outputs: &[(String, Output)]) -> String {
 /// The same scenario, in lockstep for `seconds`, with our plant and with the Python one: the
 /// report's per-tick tables must be the same bytes.
 fn conformance(scenario: &str, seconds: &str) {
-    let Some(py) = bench_python() else { return };
+    let py = bench_python();
     let _guard = lock();
     let scratch = Scratch::new("hilpy");
     let file = scratch.path("resolved.toml");
@@ -256,9 +225,11 @@ fn conformance(scenario: &str, seconds: &str) {
     assert!(o.status.success(), "{}", text(&o));
 
     let theirs = scratch.path("python.mcap");
-    let outputs = fly_with_python_plant(&py, "hilpy", &file, 3, &theirs, &[]);
+    let outputs = fly_with_python_plant(&py, "hilpy", &file, &theirs, &[]);
     assert_all_succeeded(&outputs);
-    eprintln!("{}", python_plant_report(&outputs));
+    let report = python_plant_report(&outputs);
+    assert_clean_plant_report(&report);
+    assert!(report.contains("failsafe entries 0,"), "{report}");
     same_states(&ours, &theirs, 3);
     let (a, b) = (csv(&ours), csv(&theirs));
     assert!(
@@ -308,7 +279,7 @@ fn the_python_plant_flies_the_paper_nmpc_case_to_the_same_record_as_ours() {
 
 #[test]
 fn the_python_plant_keeps_the_timing_contract_in_realtime() {
-    let Some(py) = bench_python() else { return };
+    let py = bench_python();
     let _guard = lock();
     let scratch = Scratch::new("hilpy-rt");
     let file = scratch.path("resolved.toml");
@@ -318,9 +289,9 @@ fn the_python_plant_keeps_the_timing_contract_in_realtime() {
         &file,
     );
     let record = scratch.path("rt.mcap");
-    let outputs = fly_with_python_plant(&py, "hilpy-rt", &file, 3, &record, &["--check"]);
+    let outputs = fly_with_python_plant(&py, "hilpy-rt", &file, &record, &["--check"]);
     assert_all_succeeded(&outputs);
-    eprintln!("{}", python_plant_report(&outputs));
+    assert_clean_plant_report(&python_plant_report(&outputs));
     let table = csv(&record);
     assert_eq!(table.lines().count(), 1 + 2001, "a row per tick, 0..=2000");
 }
@@ -328,7 +299,7 @@ fn the_python_plant_keeps_the_timing_contract_in_realtime() {
 /// A plant made to forget `ACTIVE` (a bench's bug) publishes no UAV as active, and says it ran.
 #[test]
 fn the_python_plant_can_omit_active_for_the_diagnostic_tests() {
-    let Some(py) = bench_python() else { return };
+    let py = bench_python();
     let _guard = lock();
     let scratch = Scratch::new("hilpy-omit");
     let file = scratch.path("resolved.toml");
@@ -369,10 +340,7 @@ fn the_python_plant_can_omit_active_for_the_diagnostic_tests() {
 /// the agents say why their UAV is not live.
 #[test]
 fn an_external_plant_that_omits_active_is_diagnosed() {
-    let Some(py) = bench_python() else { return };
-    if !has_external_plant() {
-        return;
-    }
+    let py = bench_python();
     let _guard = lock();
     let scratch = Scratch::new("hilpy-diag");
     let file = scratch.path("resolved.toml");
@@ -450,7 +418,7 @@ fn run_python(py: &str, code: &str, stdin: &str) -> Output {
 /// package's parameters: every static configuration agrees, in both modes and bridged.
 #[test]
 fn the_python_service_parameters_are_the_rust_ones() {
-    let Some(py) = bench_python() else { return };
+    let py = bench_python();
     for (n, lockstep, bridged) in [(3, true, false), (7, false, false), (5, true, true)] {
         let id = unique_run_id("hilpy-svc");
         let mut domain = Domain::new(&id, n, lockstep).expect("domain");
@@ -482,7 +450,7 @@ fn the_python_service_parameters_are_the_rust_ones() {
 /// The package's own unit tests (python/tests): the plant's rules without transport.
 #[test]
 fn the_python_packages_unit_tests_pass() {
-    let Some(py) = bench_python() else { return };
+    let py = bench_python();
     let out = py_command(&py)
         .args(["-m", "unittest", "discover", "-s"])
         .arg(workspace().join("python/tests"))
@@ -496,7 +464,7 @@ fn the_python_packages_unit_tests_pass() {
 /// constants, flags and enums all agree.
 #[test]
 fn the_python_package_agrees_with_encircle_contract() {
-    let Some(py) = bench_python() else { return };
+    let py = bench_python();
     let o = Command::new(encircle_bin())
         .args(["contract", "--json"])
         .output()

@@ -350,10 +350,13 @@ impl Drop for Netns {
 #[test]
 fn the_far_side_in_its_own_network_namespace_rides_out_a_real_1_s_cut_of_its_veth() {
     // SAFETY: geteuid has no preconditions.
-    if unsafe { libc::geteuid() } != 0 {
-        eprintln!("skipped: ip netns needs root, and this test runs as another user");
-        return;
-    }
+    let root = unsafe { libc::geteuid() } == 0;
+    // A test that did not run must not pass.
+    assert!(
+        root,
+        "ip netns needs root: run this test as root (`sudo -E env PATH=$PATH cargo test --release \
+         -p encircle-tests --test link`), as CI does"
+    );
     let _guard = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let ns = Netns::new();
     let scratch = Scratch::new("netns");

@@ -4,9 +4,9 @@
 //! validates against its channel's schema, the Foxglove channels against Foxglove's official
 //! ones.
 //!
-//! The interpreter is `ENCIRCLE_PYTHON` (default `python3`). Without the modules these tests
-//! skip with a loud message, except under `CI`, where that is a failure (.ci/run installs them
-//! in a venv).
+//! The interpreter is `ENCIRCLE_PYTHON`, else the workspace's `.venv` (the README's set-up
+//! command makes it), else `python3`. Without the modules these tests fail, naming the command
+//! that installs them: a test that did not run is never reported as passed.
 
 use std::path::Path;
 use std::process::Command;
@@ -25,9 +25,8 @@ fn lock() -> std::sync::MutexGuard<'static, ()> {
     ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner())
 }
 
-/// The Python interpreter with `mcap` and `jsonschema`, or `None` (after saying so loudly) when
-/// it lacks them outside CI.
-fn python() -> Option<String> {
+/// The Python interpreter with `mcap` and `jsonschema` (the test fails without them).
+fn python() -> String {
     encircle_tests::python_with("mcap, jsonschema", "mcap jsonschema", "the record's format")
 }
 
@@ -53,7 +52,7 @@ fn check(py: &str, args: &[&str]) -> Vec<serde_json::Value> {
 
 #[test]
 fn a_record_whose_recorder_was_sigkilled_opens_in_python_and_in_report() {
-    let Some(py) = python() else { return };
+    let py = python();
     let _guard = lock();
     let TestRun {
         scratch,
@@ -113,7 +112,7 @@ fn fault_scenarios() -> Vec<String> {
 
 #[test]
 fn every_message_of_the_fault_scenarios_records_validates_against_its_schema() {
-    let Some(py) = python() else { return };
+    let py = python();
     let _guard = lock();
     let scratch = Scratch::new("recschema");
     let foxglove = workspace().join("record/schemas/foxglove");

@@ -509,7 +509,8 @@ fn a_bench_started_as_another_user_than_the_launcher_is_told_so() {
     );
     assert!(!err.contains("InternalError"), "{err}");
     // The Python package says the same (here as root, also not the launcher's user).
-    if let Some(py) = bench_python() {
+    {
+        let py = bench_python();
         let out = py_command(&py)
             .args(["-c", "import encircle\ntry:\n    encircle.create_node('bench-x', 'plant')\nexcept encircle.NoRun as e:\n    print(e)\n"])
             .output()

@@ -7,6 +7,7 @@ use clap::{Parser, Subcommand};
 
 mod campaign;
 mod cli;
+mod conform;
 mod launch;
 mod replay;
 mod report;
@@ -53,6 +54,10 @@ enum Command {
     /// Print the transport contract of this build: payload layouts, constants, services (text,
     /// JSON, Markdown or a C header), or check a running run's services against it.
     Contract(cli::contract::Args),
+    /// Test a bench against the protocol: its plant flies fixed lockstep cases to records
+    /// compared with ours bit for bit (`conform plant -- CMD …`), or its agent is held to the
+    /// answer rules and deadlines (`conform agent --uav I -- CMD …`); exit 0 when all pass.
+    Conform(cli::conform::Args),
     /// Remove the shared-memory files and run directories of runs whose every process died.
     Clean(cli::clean::Args),
 }
@@ -74,6 +79,7 @@ fn main() -> ExitCode {
         Command::Stop(a) => cli::tactic::main(a, cli::tactic::Command::Stop),
         Command::Clean(a) => cli::clean::main(a),
         Command::Contract(a) => cli::contract::main(a),
+        Command::Conform(a) => cli::conform::main(a),
     }
 }
 

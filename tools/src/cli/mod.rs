@@ -6,6 +6,7 @@
 pub mod agent;
 pub mod campaign;
 pub mod clean;
+pub mod conform;
 pub mod contract;
 pub mod inject;
 pub mod monitor;

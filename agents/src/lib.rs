@@ -12,6 +12,7 @@ mod fast;
 pub mod geometry;
 pub mod liveness;
 pub mod lmpc;
+pub mod misbehave;
 pub mod nmpc;
 mod pool;
 pub mod separation;

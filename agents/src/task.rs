@@ -53,6 +53,7 @@ use crate::agent::{Controller, ControllerError, SortedSwarm, StateView};
 use crate::delay::DelayLine;
 use crate::liveness::Notices;
 use crate::lmpc::LmpcError;
+use crate::misbehave::Misbehave;
 use crate::nmpc::NmpcError;
 use crate::pool::{self, Pool, Share};
 
@@ -219,6 +220,17 @@ pub fn run(
     team: &Team,
     threads: usize,
 ) -> Result<AgentReport, AgentError> {
+    run_misbehaving(scenario, domain, team, threads, None)
+}
+
+/// [`run`], with the answers sent wrongly by `misbehave` (`encircle conform`'s hostile agent).
+pub fn run_misbehaving(
+    scenario: &Scenario,
+    domain: &Domain,
+    team: &Team,
+    threads: usize,
+    misbehave: Option<Misbehave>,
+) -> Result<AgentReport, AgentError> {
     let uavs = team.uavs();
     let n = scenario.swarm.n;
     if uavs.is_empty() || uavs.end > n {
@@ -237,6 +249,11 @@ pub fn run(
     let node = domain.join(&team.node_name())?;
     let ports = Ports::open(domain, &node, group)?;
     let mut task = Task::new(scenario, domain, team);
+    if let Some(m) = misbehave {
+        let most = crate::misbehave::FLOOD_COPIES as usize * uavs.len();
+        task.outbox.wrong.reserve(most);
+        task.outbox.misbehave = Some(m);
+    }
     let mut report = AgentReport::default();
     let threads = if matches!(team, Team::One(_)) {
         1
@@ -521,6 +538,8 @@ impl Task {
                 stale_after_ns: (!domain.is_lockstep())
                     .then_some((scenario.timing.setpoint_timeout * 1e9) as u64),
                 batch: Vec::with_capacity(team_size),
+                misbehave: None,
+                wrong: Vec::new(),
             },
             lockstep: domain.is_lockstep(),
             n: scenario.swarm.n,
@@ -682,6 +701,10 @@ struct Outbox {
     stale_after_ns: Option<u64>,
     /// Room for the team, reserved once.
     batch: Vec<Setpoint>,
+    /// `encircle conform`'s hostile agent only: how its answers are sent wrongly, and room
+    /// for the wrong ones.
+    misbehave: Option<Misbehave>,
+    wrong: Vec<Setpoint>,
 }
 
 impl Outbox {
@@ -706,9 +729,30 @@ impl Outbox {
     }
 
     /// Publishes the batch: one sample for every UAV of the team that answered, none if none did.
-    fn send(&self, ports: &Ports, report: &mut AgentReport) {
+    fn send(&mut self, ports: &Ports, report: &mut AgentReport) {
+        if let Some(m) = self.misbehave {
+            return self.send_wrongly(m, ports, report);
+        }
         if ports.setpoint_tx.publish(&self.batch).is_err() {
             report.send_errors += self.batch.len() as u64;
+        }
+    }
+
+    /// The batch as `m` changes it, then a flood's copies, one sample each.
+    fn send_wrongly(&mut self, m: Misbehave, ports: &Ports, report: &mut AgentReport) {
+        m.apply(&self.batch, &mut self.wrong);
+        if ports.setpoint_tx.publish(&self.wrong).is_err() {
+            report.send_errors += self.wrong.len() as u64;
+        }
+        m.extra(&self.batch, &mut self.wrong);
+        for copy in &self.wrong {
+            if ports
+                .setpoint_tx
+                .publish(std::slice::from_ref(copy))
+                .is_err()
+            {
+                report.send_errors += 1;
+            }
         }
     }
 }

@@ -854,6 +854,38 @@ impl Phase {
     }
 }
 
+/// `timing.commands`: the STOPs and STARTs the plant applies itself, at sim times, in order.
+#[derive(Debug, Clone)]
+pub struct Schedule {
+    /// (sim time ns, `control` id), rising.
+    commands: Vec<(u64, usize)>,
+    /// The first not yet applied.
+    next: usize,
+}
+
+impl Schedule {
+    pub fn new(scenario: &Scenario) -> Self {
+        let commands = (scenario.timing.commands.iter())
+            .map(|c| (c.at_ns(), c.command.control_id()))
+            .collect();
+        Self { commands, next: 0 }
+    }
+
+    /// The phase the sample of sim time `t_ns` carries, from `phase` (the last sample's):
+    /// `timing.start`'s rule, then every scheduled command due by `t_ns` not yet applied.
+    pub fn phase_at(&mut self, phase: Phase, rule: Start, t_ns: u64) -> Phase {
+        let mut p = phase.next(rule, t_ns, None);
+        while let Some(&(at, id)) = self.commands.get(self.next) {
+            if at > t_ns {
+                break;
+            }
+            p = p.next(rule, t_ns, Some(id));
+            self.next += 1;
+        }
+        p
+    }
+}
+
 /// The plant's ports.
 struct Ports<'a> {
     domain: &'a Domain,
@@ -953,7 +985,8 @@ fn run_realtime(
     report.first_tick = first;
     let rule = scenario.timing.start;
     // A resumed plant restarts the phase too: by sim time it is the same, a START is needed again.
-    let mut phase = Phase::Waiting.next(rule, first * tick_ns, None);
+    let mut schedule = Schedule::new(scenario);
+    let mut phase = schedule.phase_at(Phase::Waiting, rule, first * tick_ns);
     clock.sleep_until(start + first * tick_ns);
     publish(
         vehicles,
@@ -976,7 +1009,7 @@ fn run_realtime(
         }
         vehicles.step(k);
         let end = k + 1 == total || shutdown;
-        phase = phase.next(rule, (k + 1) * tick_ns, None);
+        phase = schedule.phase_at(phase, rule, (k + 1) * tick_ns);
         publish(
             vehicles,
             k + 1,
@@ -1031,7 +1064,8 @@ fn run_lockstep(
 ) -> Result<(), PlantError> {
     let total = scenario.total_ticks();
     let rule = scenario.timing.start;
-    let phase = Phase::Waiting.next(rule, 0, None);
+    let mut schedule = Schedule::new(scenario);
+    let phase = schedule.phase_at(Phase::Waiting, rule, 0);
     publish(
         vehicles,
         0,
@@ -1070,6 +1104,7 @@ fn run_lockstep(
         tick_ns: scenario.tick_ns(),
         rule,
         phase,
+        schedule,
         shutdown: false,
         error: None,
     };
@@ -1106,6 +1141,7 @@ struct Lockstep<'a, 'p> {
     /// from the next).
     rule: Start,
     phase: Phase,
+    schedule: Schedule,
     shutdown: bool,
     /// The transport error that stopped the loop.
     error: Option<TransportError>,
@@ -1202,7 +1238,7 @@ impl Lockstep<'_, '_> {
         });
         self.vehicles.release_due();
         let last = k == self.total || self.shutdown;
-        self.phase = self.phase.next(self.rule, k * self.tick_ns, None);
+        self.phase = (self.schedule).phase_at(self.phase, self.rule, k * self.tick_ns);
         let flags = end_flag(last) | self.phase.run_flags();
         (self.publish)(self.vehicles, k, monotonic_ns(), 0, flags)?;
         self.report.ticks = k;
@@ -1280,6 +1316,33 @@ mod tests {
         assert_eq!(w.run_flags(), run_flags::WAITING);
         assert_eq!(Phase::Stopped.run_flags(), run_flags::WAITING);
         assert_eq!(e.run_flags(), 0);
+    }
+
+    #[test]
+    fn scheduled_commands_stop_and_start_the_tactic_at_their_sim_times() {
+        let s = scenario_with(
+            "[timing]\nstart = \"at 0.5\"\ncommands = [{ at = 1.0, command = \"stop\" }, \
+             { at = 1.5, command = \"start\" }]\n",
+        );
+        let mut schedule = Schedule::new(&s);
+        let ms = 1_000_000u64;
+        let mut phase = Phase::Waiting;
+        let mut seen = Vec::new();
+        for k in 0..200u64 {
+            phase = schedule.phase_at(phase, s.timing.start, k * 10 * ms);
+            seen.push(phase);
+        }
+        assert_eq!(seen[49], Phase::Waiting);
+        assert_eq!(seen[50], Phase::Encircling, "the start at 0.5 s");
+        assert_eq!(seen[99], Phase::Encircling);
+        assert_eq!(
+            seen[100],
+            Phase::Stopped,
+            "the sample of 1.0 s carries the STOP"
+        );
+        assert_eq!(seen[149], Phase::Stopped);
+        assert_eq!(seen[150], Phase::Encircling, "and of 1.5 s the START");
+        assert_eq!(seen[199], Phase::Encircling);
     }
 
     #[test]

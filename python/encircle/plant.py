@@ -18,7 +18,7 @@ import iceoryx2 as iox2
 from . import domain as d
 from . import payloads as p
 from .scenario import Scenario
-from .vehicles import Phase, UnsupportedScenario, Vehicles  # noqa: F401 (re-exported)
+from .vehicles import Phase, Schedule, UnsupportedScenario, Vehicles  # noqa: F401 (re-exported)
 
 START_SETTLE_NS = 100_000_000
 """Realtime: tick 0 comes this long after the last expected subscriber connected."""
@@ -49,7 +49,8 @@ class Plant:
         self.tick_ns = scenario.tick_ns()
         self.total = scenario.total_ticks()
         self.start_at = scenario.start_at_ns()
-        self.phase = Phase.next(Phase.WAITING, self.start_at, 0)
+        self.schedule = Schedule(scenario)
+        self.phase = self.schedule.phase_at(Phase.WAITING, 0)
         self.stop_requested = False
         self.tick_cost_ns = []
         self.overruns = 0
@@ -168,7 +169,7 @@ class Plant:
                 self.take(g)
             v.step(k)
             end = k + 1 == total or shutdown
-            self.phase = Phase.next(self.phase, self.start_at, (k + 1) * tick_ns)
+            self.phase = self.schedule.phase_at(self.phase, (k + 1) * tick_ns)
             self.publish(k + 1, wake, ideal, p.run_flags.END if end else 0)
             self.tick_cost_ns.append(d.monotonic_ns() - wake)
             if end:
@@ -257,7 +258,7 @@ class Plant:
         v.step(k)
         self._drain_faults()
         last = k + 1 == self.total or shutdown or self.stop_requested
-        self.phase = Phase.next(self.phase, self.start_at, (k + 1) * self.tick_ns)
+        self.phase = self.schedule.phase_at(self.phase, (k + 1) * self.tick_ns)
         self.publish(k + 1, d.monotonic_ns(), 0, p.run_flags.END if last else 0)
         return last
 

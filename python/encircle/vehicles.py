@@ -52,6 +52,28 @@ class Phase:
         return 0 if phase == Phase.ENCIRCLING else p.run_flags.WAITING
 
 
+class Schedule:
+    """`timing.commands` (plant.rs `Schedule`): the STOPs and STARTs the plant applies itself. The
+    sample of sim time t carries the phase after `timing.start`'s rule and then every command
+    with `at` <= t not applied yet, in order."""
+
+    _IDS = {"start": p.control.START, "stop": p.control.STOP}
+
+    def __init__(self, sc):
+        from .scenario import round_half_away
+        self.start_at = sc.start_at_ns()
+        self.commands = [(round_half_away(float(c["at"]) * 1e9), self._IDS[c["command"]])
+                         for c in sc.get("timing.commands", [])]
+        self.next = 0
+
+    def phase_at(self, phase: str, t_ns: int) -> str:
+        phase = Phase.next(phase, self.start_at, t_ns)
+        while self.next < len(self.commands) and self.commands[self.next][0] <= t_ns:
+            phase = Phase.next(phase, self.start_at, t_ns, self.commands[self.next][1])
+            self.next += 1
+        return phase
+
+
 class Vehicles:
     def __init__(self, sc):
         check_supported(sc)

@@ -629,6 +629,45 @@ pub struct Timing {
     pub realtime: RealtimeOptions,
     /// On which ticks each UAV's MPC is released ([`crate::timing::ReleaseGrid`]).
     pub releases: Releases,
+    /// STOP and START on the plant's own schedule (`[{ at = 1.0, command = "stop" }, …]`, sim
+    /// s, rising): the sample of tick k carries the phase after every command with
+    /// `at` ≤ k·T, as if the command had come on `control` just before it. Unlike `encircle
+    /// stop`, a lockstep run reproduces them. Default: none.
+    pub commands: Vec<Scheduled>,
+}
+
+/// One entry of `timing.commands`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Scheduled {
+    /// Sim time, s (0 ≤ at ≤ timing.duration).
+    pub at: f64,
+    pub command: TacticCommand,
+}
+
+/// A command of `timing.commands`: the `control` event it stands for.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum TacticCommand {
+    Start,
+    Stop,
+}
+
+impl TacticCommand {
+    /// The `control` event id ([`crate::msg::control`]).
+    pub fn control_id(self) -> usize {
+        match self {
+            Self::Start => crate::msg::control::START,
+            Self::Stop => crate::msg::control::STOP,
+        }
+    }
+}
+
+impl Scheduled {
+    /// The command's sim time, ns.
+    pub fn at_ns(&self) -> u64 {
+        (self.at * 1e9).round() as u64
+    }
 }
 
 /// `timing.releases`: the phase of each UAV's MPC releases within the control period
@@ -855,6 +894,7 @@ impl Default for Timing {
             start: Start::Immediately,
             realtime: RealtimeOptions::default(),
             releases: Releases::Aligned,
+            commands: Vec::new(),
         }
     }
 }
@@ -1867,7 +1907,28 @@ fn validate_timeouts(t: &Timing, rate_hz: f64) -> Result<(), Invalid> {
         },
     )?;
     positive("timing.lockstep_timeout", t.lockstep_timeout)?;
-    positive("timing.startup_timeout", t.startup_timeout)
+    positive("timing.startup_timeout", t.startup_timeout)?;
+    validate_commands(t)
+}
+
+/// `timing.commands`: sim times within the run, rising.
+fn validate_commands(t: &Timing) -> Result<(), Invalid> {
+    let mut last = -1.0f64;
+    for (j, c) in t.commands.iter().enumerate() {
+        check(
+            c.at.is_finite() && c.at >= 0.0 && c.at <= t.duration && c.at > last,
+            "timing.commands",
+            || {
+                format!(
+                    "[{j}].at = {} is out of range: allowed 0 ≤ at ≤ timing.duration = {} s, \
+                     each later than the one before",
+                    c.at, t.duration
+                )
+            },
+        )?;
+        last = c.at;
+    }
+    Ok(())
 }
 
 /// `[timing.realtime]`: a SCHED_FIFO priority the kernel accepts and CPU numbers a CPU set holds.

@@ -5,6 +5,8 @@ name where it first differs.
 
     mutant_plant.py --mutant rk4-order --run-id ID     # h·(k1 + 2k2 + 2k3 + k4)/6, not h/6·(…)
     mutant_plant.py --mutant failsafe-late --run-id ID # failsafe one tick after the timeout
+    mutant_plant.py --mutant no-flood-limit ...        # takes every setpoint of a tick
+    mutant_plant.py --mutant no-command-check ...      # flies commands above plant.max_command
 """
 
 import argparse
@@ -30,9 +32,22 @@ def failsafe_late(self, i):
     return self.age(i) >= self.timeout_ticks + 1
 
 
+def no_command_check():
+    """Commands above plant.max_command are flown (NaN is still refused)."""
+    init = vehicles.Vehicles.__init__
+
+    def patched(self, sc):
+        init(self, sc)
+        self.max_command = float("inf")
+
+    vehicles.Vehicles.__init__ = patched
+
+
 MUTANTS = {
     "rk4-order": lambda: setattr(dynamics.Qball, "rk4_step", rk4_reordered),
     "failsafe-late": lambda: setattr(vehicles.Vehicles, "is_stale", failsafe_late),
+    "no-flood-limit": lambda: setattr(vehicles.p, "FLOOD_PER_TICK", 1 << 62),
+    "no-command-check": no_command_check,
 }
 
 

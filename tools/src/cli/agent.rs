@@ -18,6 +18,23 @@ pub struct Args {
     pub threads: Option<usize>,
     #[command(flatten)]
     pub run: RunArgs,
+    /// `encircle conform` only: send the controller's answers wrongly between
+    /// `--misbehave-from` and `--misbehave-until` (sim s).
+    #[arg(long, value_enum, hide = true)]
+    pub misbehave: Option<Misbehave>,
+    #[arg(long, default_value_t = 0.0, hide = true)]
+    pub misbehave_from: f64,
+    #[arg(long, default_value_t = f64::INFINITY, hide = true)]
+    pub misbehave_until: f64,
+}
+
+/// `--misbehave`: see `encircle_agents::misbehave`.
+#[derive(clap::ValueEnum, Debug, Clone, Copy)]
+pub enum Misbehave {
+    /// More setpoints per tick than a plant takes, the extra ones with another command.
+    Flood,
+    /// NaN and out-of-range commands.
+    Invalid,
 }
 
 fn parse_range(s: &str) -> Result<std::ops::Range<usize>, String> {
@@ -42,7 +59,20 @@ pub fn main(args: Args) -> ExitCode {
         (None, None) => unreachable!("clap requires --uav or --uavs"),
     };
     let threads = args.threads.unwrap_or(scenario.swarm.agent_threads);
-    let result = encircle_agents::run(&scenario, &domain, &team, threads);
+    let misbehave = args
+        .misbehave
+        .map(|k| encircle_agents::misbehave::Misbehave {
+            kind: match k {
+                Misbehave::Flood => encircle_agents::misbehave::MisbehaveKind::Flood,
+                Misbehave::Invalid => encircle_agents::misbehave::MisbehaveKind::Invalid,
+            },
+            from_ns: (args.misbehave_from * 1e9).round() as u64,
+            until_ns: (args.misbehave_until.min(1e9) * 1e9).round() as u64,
+            max_command: scenario.plant.max_command,
+            tick_ns: scenario.tick_ns(),
+        });
+    let result =
+        encircle_agents::task::run_misbehaving(&scenario, &domain, &team, threads, misbehave);
     let who = team.to_string();
     match result {
         Ok(r) => {

@@ -78,8 +78,18 @@ const MISBEHAVE_WINDOW: (f64, f64) = (0.5, 1.5);
 
 pub fn main(args: Args) -> ExitCode {
     let (cases, common, uav, tag) = match &args.what {
-        What::Plant { unicycle, common } => (select(PLANT_CASES, &common.cases, *unicycle), common, None, "plant"),
-        What::Agent { uav, common } => (select(AGENT_CASES, &common.cases, true), common, Some(*uav), "agent"),
+        What::Plant { unicycle, common } => (
+            select(PLANT_CASES, &common.cases, *unicycle),
+            common,
+            None,
+            "plant",
+        ),
+        What::Agent { uav, common } => (
+            select(AGENT_CASES, &common.cases, true),
+            common,
+            Some(*uav),
+            "agent",
+        ),
     };
     let cases = match cases {
         Ok(c) => c,
@@ -124,7 +134,10 @@ pub fn main(args: Args) -> ExitCode {
     if passed == cases.len() && common.out.is_none() {
         let _ = std::fs::remove_dir_all(&dir);
     } else {
-        println!("conform {tag}: scenarios, records and logs in {}", dir.display());
+        println!(
+            "conform {tag}: scenarios, records and logs in {}",
+            dir.display()
+        );
     }
     if passed == cases.len() {
         ExitCode::SUCCESS
@@ -231,13 +244,22 @@ impl Job<'_> {
         let file = self.scenario_file(case)?;
         let flight = self.fly(case, &file, "bench", true)?;
         let log = self.dir.join(format!("{}-bench.log", case.name));
+        let scenario =
+            encircle_tools::load_scenario(Some(&file), &[]).map_err(|e| e.to_string())?;
+        let uav = self.uav.unwrap_or(0);
+        // The answer rules first: a breach of them explains the misses that follow from it.
+        let rules = flight
+            .trace()
+            .and_then(|t| crate::conform::answer_rules(&t, &scenario, uav));
+        if let Err(why) = &rules {
+            if flight.record.exists() {
+                return Err(why.clone());
+            }
+        }
         if let Some(why) = flight.failure("the bench's agent", &log) {
             return Err(why);
         }
-        let scenario = encircle_tools::load_scenario(Some(&file), &[]).map_err(|e| e.to_string())?;
-        let uav = self.uav.unwrap_or(0);
-        let trace = flight.trace()?;
-        crate::conform::answer_rules(&trace, &scenario, uav)
+        rules
     }
 
     /// Flies `case` (scenario `file`) under the launcher, on run id `<case>-<side>`, with the
@@ -248,7 +270,9 @@ impl Job<'_> {
         let exe = std::env::current_exe().map_err(|e| format!("this program's path: {e}"))?;
         let mut launcher = Command::new(&exe);
         launcher.arg("run").arg(file);
-        launcher.args(["--quiet", "--run-id", &id, "--record"]).arg(&record);
+        launcher
+            .args(["--quiet", "--run-id", &id, "--record"])
+            .arg(&record);
         let plant_bench = bench && self.uav.is_none();
         if plant_bench {
             launcher.arg("--external-plant");
@@ -263,29 +287,17 @@ impl Job<'_> {
         let (mut child, said) = spawn_watched(&mut launcher)?;
         let mut others = Others::default();
         let up = wait_for(&said, &mut child, "processes started", START_LIMIT);
-        if up {
-            if let Some(h) = case.hostile {
-                let log = self.dir.join(format!("{}-{side}-agent.log", case.name));
-                let mut cmd = Command::new(&exe);
-                cmd.args(["agent", "--uav", &h.uav.to_string(), "--domain", &id]);
-                cmd.arg("--scenario").arg(file);
-                let (from, until) = MISBEHAVE_WINDOW;
-                cmd.args(["--misbehave", h.misbehave]);
-                cmd.args(["--misbehave-from", &from.to_string()]);
-                cmd.args(["--misbehave-until", &until.to_string()]);
-                others.spawn(cmd, &log)?;
-            }
-            if bench {
-                let facts = facts(&id, self.uav);
-                let log = self.dir.join(format!("{}-bench.log", case.name));
-                let argv = facts.substitute(self.bench);
-                let mut cmd = Command::new(&argv[0]);
-                cmd.args(&argv[1..]);
-                for (_, var, value) in facts.pairs() {
-                    cmd.env(var, value);
-                }
-                others.spawn(cmd, &log)?;
-            }
+        let started = if up {
+            self.start_others(case, file, &id, side, bench, &mut others)
+        } else {
+            Ok(())
+        };
+        if let Err(e) = started {
+            let _ = child.kill();
+            let _ = child.wait();
+            others.end(Duration::ZERO);
+            Domain::remove_files(&id);
+            return Err(e);
         }
         let status = wait_or_kill(&mut child, self.limit);
         others.end(END_GRACE);
@@ -296,6 +308,44 @@ impl Job<'_> {
             said,
             record,
         })
+    }
+
+    /// Starts a case's misbehaving agent, and the bench's command if `bench`, on run `id`.
+    fn start_others(
+        &self,
+        case: &Case,
+        file: &Path,
+        id: &str,
+        side: &str,
+        bench: bool,
+        others: &mut Others,
+    ) -> Result<(), String> {
+        let exe = std::env::current_exe().map_err(|e| format!("this program's path: {e}"))?;
+        {
+            if let Some(h) = case.hostile {
+                let log = self.dir.join(format!("{}-{side}-agent.log", case.name));
+                let mut cmd = Command::new(&exe);
+                cmd.args(["agent", "--uav", &h.uav.to_string(), "--domain", id]);
+                cmd.arg("--scenario").arg(file);
+                let (from, until) = MISBEHAVE_WINDOW;
+                cmd.args(["--misbehave", h.misbehave]);
+                cmd.args(["--misbehave-from", &from.to_string()]);
+                cmd.args(["--misbehave-until", &until.to_string()]);
+                others.spawn(cmd, &log)?;
+            }
+            if bench {
+                let facts = facts(id, self.uav);
+                let log = self.dir.join(format!("{}-bench.log", case.name));
+                let argv = facts.substitute(self.bench);
+                let mut cmd = Command::new(&argv[0]);
+                cmd.args(&argv[1..]);
+                for (_, var, value) in facts.pairs() {
+                    cmd.env(var, value);
+                }
+                others.spawn(cmd, &log)?;
+            }
+        }
+        Ok(())
     }
 }
 
@@ -377,7 +427,9 @@ impl Others {
     /// Starts `cmd` with its output into `log`.
     fn spawn(&mut self, mut cmd: Command, log: &Path) -> Result<(), String> {
         let file = std::fs::File::create(log).map_err(|e| format!("{}: {e}", log.display()))?;
-        let err = file.try_clone().map_err(|e| format!("{}: {e}", log.display()))?;
+        let err = file
+            .try_clone()
+            .map_err(|e| format!("{}: {e}", log.display()))?;
         let child = cmd
             .stdin(Stdio::null())
             .stdout(file)

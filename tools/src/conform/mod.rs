@@ -204,11 +204,7 @@ impl RunFacts {
     pub fn substitute(&self, argv: &[String]) -> Vec<String> {
         let pairs = self.pairs();
         argv.iter()
-            .map(|a| {
-                pairs
-                    .iter()
-                    .fold(a.clone(), |a, (p, _, v)| a.replace(p, v))
-            })
+            .map(|a| pairs.iter().fold(a.clone(), |a, (p, _, v)| a.replace(p, v)))
             .collect()
     }
 }
@@ -307,7 +303,10 @@ mod tests {
     #[test]
     fn every_case_is_a_short_valid_lockstep_scenario() {
         for c in PLANT_CASES.iter().chain(AGENT_CASES) {
-            let s = load(&c.scenario_toml().unwrap_or_else(|e| panic!("{}: {e}", c.name)));
+            let s = load(
+                &c.scenario_toml()
+                    .unwrap_or_else(|e| panic!("{}: {e}", c.name)),
+            );
             assert_eq!(s.timing.mode, encircle_runtime::scenario::Mode::Lockstep);
             assert!(s.timing.duration <= 5.0, "{}: keep CI short", c.name);
             let unicycle = s.plant.vehicle == encircle_runtime::scenario::Vehicle::Unicycle;
@@ -324,9 +323,15 @@ mod tests {
             subscribers: 4,
             uav: None,
         };
-        let argv: Vec<String> = ["plant", "--run-id={run_id}", "{scenario}", "-n", "{subscribers}"]
-            .map(String::from)
-            .into();
+        let argv: Vec<String> = [
+            "plant",
+            "--run-id={run_id}",
+            "{scenario}",
+            "-n",
+            "{subscribers}",
+        ]
+        .map(String::from)
+        .into();
         assert_eq!(
             f.substitute(&argv),
             ["plant", "--run-id=c1", "/r/s.toml", "-n", "4"]
@@ -334,7 +339,10 @@ mod tests {
         assert_eq!(f.pairs().len(), 4);
         let all = select(PLANT_CASES, &[], false).unwrap();
         assert!(all.iter().all(|c| c.vehicle == Vehicle::Qball));
-        assert_eq!(select(PLANT_CASES, &[], true).unwrap().len(), PLANT_CASES.len());
+        assert_eq!(
+            select(PLANT_CASES, &[], true).unwrap().len(),
+            PLANT_CASES.len()
+        );
         let e = select(PLANT_CASES, &["nope".into()], false).unwrap_err();
         assert!(e.contains("nope") && e.contains("paper-lmpc"), "{e}");
     }

@@ -22,13 +22,16 @@ def main() -> int:
     ap.add_argument("--scenario", help="a resolved scenario (default: the one in the run's directory)")
     ap.add_argument("--expect-subscribers", type=int,
                     help="state subscribers to wait for before tick 0 (default: the launcher's expect_subscribers, else agent processes + the recorder)")
+    ap.add_argument("--node-name", default="plant",
+                    help="the iceoryx2 node's name (any: encircle start/stop find the state's publisher)")
     ap.add_argument("--omit-active", action="store_true",
                     help="test only: publish the UAVs without their ACTIVE flag (a buggy bench)")
     args = ap.parse_args()
     try:
         scenario = (encircle.Scenario.load(args.scenario) if args.scenario
                     else encircle.Scenario.of_run(args.run_id))
-        plant = encircle.Plant(args.run_id, scenario, args.expect_subscribers, args.omit_active)
+        plant = encircle.Plant(args.run_id, scenario, args.expect_subscribers, args.omit_active,
+                               node_name=args.node_name)
         end = plant.run()
     except (encircle.ScenarioError, encircle.UnsupportedScenario, encircle.StartupTimeout) as e:
         print(f"plant.py: {e}", file=sys.stderr)

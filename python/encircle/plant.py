@@ -35,15 +35,17 @@ class Plant:
 
     `vehicles` is the model (default: `Vehicles(scenario)`, the simulation of `encircle plant`); a
     bench passes its bridge, an object with the same methods (`admit`, `accept`, `step`, `write`)
-    and attributes (`n`, `tick`, `answered`, `counts`).
+    and attributes (`n`, `tick`, `answered`, `counts`). `node_name` is free: Encircle finds the
+    plant as the publisher of the run's state.
     """
 
     def __init__(self, run_id: str, scenario: Scenario, expect_subscribers: int | None = None,
-                 omit_active: bool = False, vehicles=None):
+                 omit_active: bool = False, vehicles=None, node_name: str = "plant"):
         self.run_id = d.check_run_id(run_id)
         self.sc = scenario
         self.vehicles = Vehicles(scenario) if vehicles is None else vehicles
         self.omit_active = omit_active
+        self.node_name = node_name
         self.expect = expected_subscribers(run_id, scenario) if expect_subscribers is None else expect_subscribers
         self.lockstep = scenario.lockstep
         self.tick_ns = scenario.tick_ns()
@@ -59,7 +61,7 @@ class Plant:
 
     def _open(self) -> None:
         params = self.params = d.ServiceParams.of(self.sc)
-        node = self.node = d.create_node(self.run_id, "plant")
+        node = self.node = d.create_node(self.run_id, self.node_name)
         self.state, state_event = d.open_state(node, self.run_id, params)
         self.publisher = (self.state.publisher_builder().initial_max_slice_len(self.sc.n).max_loaned_samples(1)
                           .backpressure_strategy(iox2.BackpressureStrategy.RetryUntilDelivered).create())

@@ -369,6 +369,54 @@ fn an_external_plant_that_omits_active_is_diagnosed() {
     assert!(said.contains("flag ACTIVE is not set"), "{said}");
 }
 
+/// `encircle start` finds a bench's plant by the state's publisher, whatever its node's name.
+#[test]
+fn encircle_start_reaches_a_bench_plant_whose_node_has_another_name() {
+    let py = bench_python();
+    let _guard = lock();
+    let scratch = Scratch::new("hilpy-name");
+    let file = scratch.path("resolved.toml");
+    let args = [
+        "--mode",
+        "realtime",
+        "--duration",
+        "3",
+        "--set",
+        "timing.start=on_command",
+    ];
+    resolve("scenarios/paper-lmpc.toml", &args, &file);
+    let mut run = Run::new("hilpy-name");
+    let mut launcher = Command::new(encircle_bin());
+    launcher.arg("run").arg(&file);
+    launcher.args([
+        "--external-plant",
+        "--quiet",
+        "--run-id",
+        &run.id,
+        "--record",
+    ]);
+    launcher.arg(scratch.path("name.mcap"));
+    let stderr = run.spawn_watched("launcher", launcher);
+    wait_for_line(&stderr, "waiting for an external plant");
+    let mut plant = py_command(&py);
+    plant.arg(workspace().join("examples/python/plant.py"));
+    plant.args(["--run-id", &run.id, "--node-name", "bench-bridge"]);
+    run.spawn("python plant", plant);
+    wait_for_line(&stderr, "external plant connected: node \"bench-bridge\"");
+    let o = Command::new(encircle_bin())
+        .args(["start", "--domain", &run.id])
+        .output()
+        .expect("encircle start");
+    assert!(o.status.success(), "{}", text(&o));
+    assert!(
+        String::from_utf8_lossy(&o.stdout).contains("sent START"),
+        "{}",
+        text(&o)
+    );
+    let outputs = run.finish(Duration::from_secs(120));
+    assert_all_succeeded(&outputs);
+}
+
 fn wait_for_line(stderr: &Arc<Mutex<String>>, line: &str) {
     let start = Instant::now();
     while !stderr.lock().unwrap().contains(line) {

@@ -5,8 +5,9 @@
 //!
 //! The domain is opened as `encircle inject` opens it: the run id is checked, the run must exist
 //! on this host, and its scenario is the one its launcher left in the domain's directory (or
-//! `--scenario`). Exit status: 0 sent, 1 no such run or no live plant in it (nothing sent),
-//! 2 bad input.
+//! `--scenario`). The plant is the process that publishes the run's state, whatever its node's
+//! name (a bench's plant may name it as it likes). Exit status: 0 sent, 1 no such run or no
+//! live plant in it (nothing sent), 2 bad input.
 
 use std::process::ExitCode;
 
@@ -66,16 +67,29 @@ fn send(
     let id = &args.run.domain;
     let domain = args.run.domain(scenario).map_err(|e| e.to_string())?;
     // Before this process creates a node: creating one sweeps dead domains, this one included.
-    if domain
-        .node_pid("plant")
-        .map_err(|e| e.to_string())?
-        .is_none()
-    {
+    let live = domain.live_nodes("").map_err(|e| e.to_string())?;
+    if live.is_empty() {
         return Err(format!(
             "run {id} has no live plant (it is over, or its processes died): nothing sent"
         ));
     }
     let node = domain.join("control").map_err(|e| e.to_string())?;
+    // The plant is whoever publishes the state, whatever its node is named (a bench's plant).
+    let watch = domain.state_watch(&node).map_err(|e| e.to_string())?;
+    match watch.publisher().map_err(|e| e.to_string())? {
+        Some(p) if p.alive => {}
+        _ => {
+            let who: Vec<String> = (live.iter())
+                .map(|p| format!("{:?} (pid {})", p.name, p.pid))
+                .collect();
+            return Err(format!(
+                "run {id} has no live plant: no live process publishes {}state (the run's live \
+                 nodes: {}): nothing sent",
+                domain.service_prefix(),
+                who.join(", ")
+            ));
+        }
+    }
     let tx = domain.control_tx(&node).map_err(|e| e.to_string())?;
     tx.send(command.id()).map_err(|e| e.to_string())?;
     println!(

@@ -2,7 +2,8 @@
 //! the run's own parameters through `Domain`, for tests/tests/hostile.rs. What a peer can really
 //! do under the one-publisher rule decides its role:
 //!
-//! - state kinds (`backwards-tick`, `big-n`, `short-sample`, `time-jump`): it *is* the run's
+//! - state kinds (`backwards-tick`, `big-n`, `short-sample`, `long-sample`, `time-jump`): it
+//!   *is* the run's
 //!   plant (a plant that
 //!   is not ours, as on a HIL bench): it publishes a valid circle formation every tick and, every
 //!   10th tick, one hostile sample after it; the last sample is END.
@@ -21,6 +22,7 @@ pub enum Kind {
     BackwardsTick,
     BigN,
     ShortSample,
+    LongSample,
     TimeJump,
     ForeignSetpoint,
     FutureSetpoint,
@@ -53,9 +55,11 @@ pub fn main(a: Args) -> ExitCode {
         }
     };
     let result = a.run.domain(&scenario).and_then(|d| match a.kind {
-        Kind::BackwardsTick | Kind::BigN | Kind::ShortSample | Kind::TimeJump => {
-            plant(&d, &a, scenario.swarm.n, scenario.tick_ns())
-        }
+        Kind::BackwardsTick
+        | Kind::BigN
+        | Kind::ShortSample
+        | Kind::LongSample
+        | Kind::TimeJump => plant(&d, &a, scenario.swarm.n, scenario.tick_ns()),
         _ => agent(&d, &a),
     });
     match result {
@@ -102,6 +106,8 @@ fn hostile(kind: Kind, k: u64, n: usize, tick_ns: u64) -> (StateHeader, usize) {
         Kind::BigN => head.n = n as u32 + 1,
         // A header that counts one UAV more than the sample carries.
         Kind::ShortSample => entries = n - 1,
+        // One entry more than the run's N (the header's n is right).
+        Kind::LongSample => entries = n + 1,
         _ => head.t_ns += 7 * tick_ns,
     }
     (head, entries)
@@ -109,7 +115,7 @@ fn hostile(kind: Kind, k: u64, n: usize, tick_ns: u64) -> (StateHeader, usize) {
 
 fn plant(d: &Domain, a: &Args, n: usize, tick_ns: u64) -> Result<(), TransportError> {
     let node = d.node("plant")?;
-    let tx = d.state_tx(&node)?;
+    let tx = d.state_tx_with_room(&node, n + 1)?;
     let _ = tx.wait_for_subscribers(a.expect_subscribers, Duration::from_secs(10));
     tx.announce()?;
     std::thread::sleep(Duration::from_millis(100));

@@ -65,6 +65,9 @@ pub struct Book {
     first_lost: Option<(usize, u64)>,
     fallbacks: u64,
     failsafe_ticks: u64,
+    /// Per UAV: the samples in which the plant did not set its `ACTIVE` (nor removed it): its
+    /// agent holds or skips on them, a bench plant's error the summary names.
+    inactive: Vec<u64>,
     /// Wall time of the first and of the newest state sample, ns.
     first_wall: Option<u64>,
     last_wall: u64,
@@ -131,6 +134,7 @@ impl Book {
             first_lost: None,
             fallbacks: 0,
             failsafe_ticks: 0,
+            inactive: vec![0; n],
             first_wall: None,
             last_wall: 0,
             ticks: 0,
@@ -171,6 +175,11 @@ impl Book {
         self.faults.due(s.t_ns);
         self.tactic(s);
         self.failsafe_ticks += s.active().iter().filter(|u| u.has(flags::FAILSAFE)).count() as u64;
+        for (i, u) in s.active().iter().enumerate().take(self.inactive.len()) {
+            if !u.has(flags::ACTIVE) && !u.has(flags::REMOVED) {
+                self.inactive[i] += 1;
+            }
+        }
         let late = (s.ideal_ns > 0).then(|| s.wake_ns.saturating_sub(s.ideal_ns));
         self.misses.on_tick(s.tick, late, s.publish_ns);
         let (expect, tick_s, tick_ns) = (&mut self.expect, self.tick_s, self.tick_ns);
@@ -455,7 +464,8 @@ impl Book {
         let lost_setpoints = self.lost_setpoints();
         violations.extend(self.lost_line());
         let ran_s = (self.metrics.started()).map_or(0.0, |t0| self.metrics.last_t - t0);
-        let warnings = silent_agents(&timing, ran_s, self.control_s);
+        let mut warnings = silent_agents(&timing, ran_s, self.control_s);
+        warnings.extend(inactive_uavs(&self.inactive, self.ticks + 1));
         violations.extend(warnings.iter().cloned());
         let expectations = self.expectations(&mut violations);
         let faults = self.faults.reports();
@@ -527,6 +537,21 @@ fn silent_agents(timing: &TimingSummary, ran_s: f64, control_s: f64) -> Vec<Stri
         .collect()
 }
 
+/// The UAVs the plant published without `ACTIVE` (and not `REMOVED`) in some of its `samples`
+/// samples (`inactive`, per UAV): their agents hold or skip there, so their vehicles fly no
+/// new command, whatever the agents' releases say.
+fn inactive_uavs(inactive: &[u64], samples: u64) -> Vec<String> {
+    (inactive.iter().enumerate())
+        .filter(|(_, &k)| k > 0)
+        .map(|(i, k)| {
+            format!(
+                "UAV {i}: not ACTIVE in {k} of the plant's {samples} samples: its agent holds \
+                 its command (or skips) on those; a plant sets ACTIVE on every vehicle it flies"
+            )
+        })
+        .collect()
+}
+
 /// A reaction of the monitor about the plant, at sim time `t_ns` and tick `tick`.
 fn reaction(t_ns: u64, kind: &'static str, tick: u64) -> FaultEvent {
     let mut e = FaultEvent::new(
@@ -576,6 +601,7 @@ mod tests {
                 _ => (j - 1, (j - 1) / 10 * 10),
             };
         }
+        s.uavs.truncate(2);
         s
     }
 

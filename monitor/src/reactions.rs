@@ -351,6 +351,7 @@ mod tests {
             u.flags = flags::ACTIVE;
             u.stamp_tick = tick;
         }
+        s.uavs.truncate(n);
         s
     }
 

@@ -26,10 +26,12 @@ pub enum Rejection {
     FromFuture,
     /// More setpoints of one UAV answering one tick than any agent sends.
     Flood,
+    /// A state sample carries more entries than the run's N (a plant must send exactly N).
+    LongSample,
 }
 
 /// Every rejection, in the order of [`Rejection::index`].
-pub const REJECTIONS: [Rejection; 8] = [
+pub const REJECTIONS: [Rejection; 9] = [
     Rejection::TooManyUavs,
     Rejection::ShortSample,
     Rejection::BackwardsTick,
@@ -38,6 +40,7 @@ pub const REJECTIONS: [Rejection; 8] = [
     Rejection::ForeignUav,
     Rejection::FromFuture,
     Rejection::Flood,
+    Rejection::LongSample,
 ];
 
 impl Rejection {
@@ -52,6 +55,7 @@ impl Rejection {
             Self::ForeignUav => "foreign_uav",
             Self::FromFuture => "from_future",
             Self::Flood => "flood",
+            Self::LongSample => "long_sample",
         }
     }
 
@@ -82,6 +86,9 @@ pub fn accept_state(
     }
     if s.n as usize > entries {
         return Err(Rejection::ShortSample);
+    }
+    if entries > n {
+        return Err(Rejection::LongSample);
     }
     if s.tick.checked_mul(tick_ns) != Some(s.t_ns) {
         return Err(Rejection::TimeJump);
@@ -199,8 +206,13 @@ mod tests {
             accept_state(None, &state(0, 3), 2, 3, T),
             Err(Rejection::ShortSample)
         );
-        // Entries beyond n are ignored, as a reader only ever reads the first n.
+        // Entries beyond n are ignored, as a reader only ever reads the first n; beyond the
+        // run's N they are a plant's error (it must send exactly N), rejected, not read.
         assert_eq!(accept_state(None, &state(0, 2), 3, 3, T), Ok(()));
+        assert_eq!(
+            accept_state(None, &state(0, 3), 4, 3, T),
+            Err(Rejection::LongSample)
+        );
     }
 
     #[test]

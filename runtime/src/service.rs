@@ -658,6 +658,16 @@ impl Domain {
 
     /// The plant's side of the state service.
     pub fn state_tx(&self, node: &Node<Svc>) -> Result<StateTx, TransportError> {
+        self.state_tx_with_room(node, self.shape.n)
+    }
+
+    /// [`Domain::state_tx`] whose samples may carry up to `entries` UAV entries: a test's
+    /// hostile plant, which sends more than the run's N (a plant must send exactly N).
+    pub fn state_tx_with_room(
+        &self,
+        node: &Node<Svc>,
+        entries: usize,
+    ) -> Result<StateTx, TransportError> {
         let (name, pubsub, event) = self.state_services(node)?;
         let port_err = |e: &dyn fmt::Debug| TransportError::CreatePort {
             service: name.clone(),
@@ -665,7 +675,7 @@ impl Domain {
         };
         let publisher = pubsub
             .publisher_builder()
-            .initial_max_slice_len(self.shape.n)
+            .initial_max_slice_len(entries)
             .max_loaned_samples(1)
             .set_backpressure_handler(lockstep_backpressure)
             .create()

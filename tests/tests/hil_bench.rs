@@ -97,5 +97,15 @@ fn a_bench_plant_that_omits_active_is_told_so() {
     );
     let summary = read_record(&t.record).summary.expect("a summary");
     assert_eq!(summary.timing.mpc_releases, 0);
-    assert_eq!(summary.warnings.len(), 1, "{:?}", summary.warnings);
+    // The swarm's line, and one per UAV the plant never set ACTIVE on (counted until it is
+    // removed, after timing.removal_timeout without a setpoint: 1 s, 100 samples).
+    assert_eq!(summary.warnings.len(), 4, "{:?}", summary.warnings);
+    for i in 0..3 {
+        let said = format!("UAV {i}: not ACTIVE in 100 of the plant's 301 samples");
+        assert!(
+            summary.warnings.iter().any(|w| w.starts_with(&said)),
+            "{:?}",
+            summary.warnings
+        );
+    }
 }

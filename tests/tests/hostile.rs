@@ -116,6 +116,7 @@ fn hostile_states_are_rejected_counted_and_never_reach_a_solver() {
         ("backwards-tick", "backwards_tick"),
         ("big-n", "too_many_uavs"),
         ("short-sample", "short_sample"),
+        ("long-sample", "long_sample"),
         ("time-jump", "time_jump"),
     ] {
         let msgs = run("hs", kind, false);

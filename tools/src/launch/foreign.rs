@@ -195,6 +195,24 @@ impl PlantEvent {
     }
 }
 
+/// The launcher's line when no plant came although other processes joined the run's domain
+/// (`foreign`: the live nodes the launcher did not start): a bench's plant whose open of the
+/// state service failed (another type name, size, user header or overflow mode) is there but
+/// never publishes, and the run id is right; it is named, with where to compare its parameters.
+pub fn never_came_but(service: &str, run_id: &str, waited: Duration, foreign: &[Peer]) -> String {
+    let who: Vec<String> = (foreign.iter())
+        .map(|p| format!("node {:?} (pid {})", p.name, p.pid))
+        .collect();
+    format!(
+        "error: no external plant published on {service} within {} s (timing.startup_timeout), \
+         but {} joined the run's domain and never published the state: its open of the state \
+         service may have failed (its own error says why): compare its type names, sizes and \
+         service parameters with `encircle contract --run-id {run_id}`",
+        waited.as_secs_f64(),
+        who.join(", ")
+    )
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -283,6 +301,14 @@ mod tests {
             line.contains("encircle/r/state") && line.contains("10 s"),
             "{line}"
         );
+    }
+
+    #[test]
+    fn a_process_in_the_domain_that_never_published_is_named() {
+        let line = never_came_but("encircle/r/state", "r", secs(10.0), &[peer(42, true)]);
+        assert!(line.contains("node \"bench-plant\" (pid 42)"), "{line}");
+        assert!(line.contains("`encircle contract --run-id r`"), "{line}");
+        assert!(!line.contains("started with this run id"), "{line}");
     }
 
     #[test]

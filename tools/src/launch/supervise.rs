@@ -11,7 +11,7 @@ use encircle_runtime::service::{termination_requested, Domain};
 
 use super::events::{self, NearWatch};
 use super::exit::{classify, Exit, Status};
-use super::foreign::{PlantEvent, PlantWatch};
+use super::foreign::{self, PlantEvent, PlantWatch};
 use super::phase::{Action, Failure, Phase, Seen, Stage};
 use super::plan::{ChildPlan, KillTarget, Role, Side};
 use super::policy::{decide, explain, Decision};
@@ -252,7 +252,16 @@ impl Supervision<'_> {
         let (next, event) = watch.step(publisher.as_ref(), ended, clean.count(), now);
         if let Some(event) = &event {
             let service = format!("{}state", self.domain.service_prefix());
-            eprintln!("{}", event.line(&service));
+            match (event, self.foreign_nodes(run)) {
+                (PlantEvent::NeverCame { waited }, foreign) if !foreign.is_empty() => {
+                    let id = self.domain.run_id();
+                    eprintln!(
+                        "{}",
+                        foreign::never_came_but(&service, id, *waited, &foreign)
+                    );
+                }
+                _ => eprintln!("{}", event.line(&service)),
+            }
             if matches!(event, PlantEvent::Crashed { .. }) {
                 // Its ports go now, so that no lockstep publisher waits on its buffers.
                 self.domain.remove_dead_nodes(&self.ports.node);
@@ -261,6 +270,17 @@ impl Supervision<'_> {
         run.accounts.clean &= !next.failed();
         run.run_over |= next.is_over() || run.procs.iter().all(Proc::down_for_good);
         run.plant = Some(next);
+    }
+
+    /// The live nodes of the run's domain that are neither the launcher's nor its children's.
+    fn foreign_nodes(&self, run: &Run) -> Vec<encircle_runtime::service::Peer> {
+        let ours: Vec<u32> = (run.procs.iter().map(Proc::pid))
+            .chain([std::process::id()])
+            .collect();
+        let live = self.domain.live_nodes("").unwrap_or_default();
+        live.into_iter()
+            .filter(|p| !ours.contains(&p.pid))
+            .collect()
     }
 
     fn read_faults(&self, run: &mut Run) {

@@ -417,6 +417,57 @@ fn encircle_start_reaches_a_bench_plant_whose_node_has_another_name() {
     assert_all_succeeded(&outputs);
 }
 
+/// A bench plant whose open of the state service fails (here: one `Setpoint` per sample
+/// instead of a slice of `UavState`) joined the run's domain but never publishes: the launcher
+/// names it and points at the contract, instead of doubting the run id.
+#[test]
+fn a_bench_plant_that_joined_but_never_published_is_named() {
+    let py = bench_python();
+    let _guard = lock();
+    let scratch = Scratch::new("hilpy-join");
+    let mut run = Run::new("hilpy-join");
+    let mut launcher = Command::new(encircle_bin());
+    launcher.args(["run", "--external-plant", "--quiet", "--run-id", &run.id]);
+    launcher.args(["--set", "timing.startup_timeout=2", "--record"]);
+    launcher.arg(scratch.path("join.mcap"));
+    let stderr = run.spawn_watched("launcher", launcher);
+    wait_for_line(&stderr, "waiting for an external plant");
+    let mut plant = py_command(&py);
+    plant.args(["-c", WRONG_OPEN, &run.id]);
+    let plant_err = run.spawn_watched("bad plant", plant);
+    let outputs = run.finish(Duration::from_secs(60));
+    let (_, launcher) = outputs.iter().find(|(r, _)| r == "launcher").unwrap();
+    assert_eq!(launcher.status.code(), Some(1));
+    let said = stderr.lock().unwrap().clone();
+    assert!(
+        said.contains("never published the state") && said.contains("node \"bad-plant\" (pid "),
+        "{said}"
+    );
+    assert!(
+        said.contains(&format!("`encircle contract --run-id {}`", run.id)),
+        "{said}"
+    );
+    assert!(!said.contains("started with this run id"), "{said}");
+    assert!(
+        plant_err.lock().unwrap().contains("open failed"),
+        "the bench saw its own error"
+    );
+}
+
+/// Joins run argv[1] as node "bad-plant", opens the state service with the wrong payload,
+/// and stays in the domain for 4 s.
+const WRONG_OPEN: &str = r#"
+import sys, time, iceoryx2 as iox2, encircle
+from encircle import domain as d
+node = d.create_node(sys.argv[1], "bad-plant")
+try:
+    d._open_pubsub(node, sys.argv[1], d.ServiceParams(3, True).state().__class__(
+        "state", encircle.Setpoint, 1, 9, 11, 64, 2, 0, False))
+except Exception as e:
+    print("open failed:", e, file=sys.stderr, flush=True)
+time.sleep(4)
+"#;
+
 fn wait_for_line(stderr: &Arc<Mutex<String>>, line: &str) {
     let start = Instant::now();
     while !stderr.lock().unwrap().contains(line) {

@@ -127,7 +127,9 @@ class Vehicles:
                 continue
             for j in range(i + 1, self.n):
                 if math.isfinite(s[j][0]) and math.isfinite(s[j][1]):
-                    if hypot(s[i][0] - s[j][0], s[i][1] - s[j][1]) < self.d_min:
+                    dx, dy = s[i][0] - s[j][0], s[i][1] - s[j][1]
+                    # runtime/src/grid.rs `distance`: √(dx² + dy²), not hypot.
+                    if math.sqrt(dx * dx + dy * dy) < self.d_min:
                         near[i] = near[j] = True
         for i in range(self.n):
             self.flags[i] = self.flags[i] | p.flags.NEAR_MISS if near[i] else self.flags[i] & ~p.flags.NEAR_MISS

@@ -7,6 +7,7 @@ name where it first differs.
     mutant_plant.py --mutant failsafe-late --run-id ID # failsafe one tick after the timeout
     mutant_plant.py --mutant no-flood-limit ...        # takes every setpoint of a tick
     mutant_plant.py --mutant no-command-check ...      # flies commands above plant.max_command
+    mutant_plant.py --mutant stale-stamp ...           # stamp_tick one tick behind the sample
 """
 
 import argparse
@@ -43,11 +44,24 @@ def no_command_check():
     vehicles.Vehicles.__init__ = patched
 
 
+def stale_stamp():
+    """Every entry stamped one tick old (a plant that stamps the tick it read its sensors on)."""
+    write = vehicles.Vehicles.write
+
+    def patched(self, head, uavs, omit_active=False):
+        write(self, head, uavs, omit_active)
+        for i in range(self.n):
+            uavs[i].stamp_tick = max(self.tick - 1, 0)
+
+    vehicles.Vehicles.write = patched
+
+
 MUTANTS = {
     "rk4-order": lambda: setattr(dynamics.Qball, "rk4_step", rk4_reordered),
     "failsafe-late": lambda: setattr(vehicles.Vehicles, "is_stale", failsafe_late),
     "no-flood-limit": lambda: setattr(vehicles.p, "FLOOD_PER_TICK", 1 << 62),
     "no-command-check": no_command_check,
+    "stale-stamp": stale_stamp,
 }
 
 

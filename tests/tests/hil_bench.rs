@@ -25,6 +25,18 @@ fn bench_process(py: &str, script: &str, id: &str, args: &[&str]) -> Child {
         .expect("start the bench's Python process")
 }
 
+/// A deliberately wrong plant of tests/python/mutant_plant.py joining run `id`.
+fn mutant_plant(py: &str, mutant: &str, id: &str) -> Child {
+    wait_for_file(&RunDir::new(id).expected_subscribers());
+    py_command(py)
+        .arg(workspace().join("tests/python/mutant_plant.py"))
+        .args(["--mutant", mutant, "--run-id", id])
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("start the mutant plant")
+}
+
 /// Ends a bench process: waits for it (it ends with the run), kills it past the limit.
 fn end(mut child: Child) -> std::process::Output {
     let until = std::time::Instant::now() + Duration::from_secs(30);
@@ -108,4 +120,19 @@ fn a_bench_plant_that_omits_active_is_told_so() {
             summary.warnings
         );
     }
+}
+
+#[test]
+fn a_bench_plant_that_stamps_the_wrong_tick_is_told_so() {
+    let py = bench_python();
+    let t = start_run("hil-stamp", "lockstep", "2", &["--external-plant", "--json"]);
+    let plant = mutant_plant(&py, "stale-stamp", &t.id);
+    let out = t.run.finish(LIMIT);
+    let log = text(&out);
+    end(plant);
+    for i in 0..3 {
+        let said = format!("UAV {i} is not live: its stamp_tick 0 is not the sample's tick 1");
+        assert_eq!(log.matches(&said).count(), 1, "said once per UAV: {log}");
+    }
+    assert!(out.status.success(), "the run itself goes on: {log}");
 }

@@ -92,6 +92,12 @@ pub struct Book {
 
 impl Book {
     /// The book of run `run_id` of `scenario`, which `finish` holds to `contract`.
+    /// Reads which plant-side fault kinds the plant applies from its declaration at `path`
+    /// (the run directory's `plant_faults`), at the first such fault.
+    pub fn plant_declaration(&mut self, path: std::path::PathBuf) {
+        self.faults.declared_in(path);
+    }
+
     pub fn new(scenario: &Scenario, run_id: &str, contract: Contract) -> Self {
         let n = scenario.swarm.n;
         let tick_ns = scenario.tick_ns();

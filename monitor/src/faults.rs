@@ -2,6 +2,7 @@
 //! (process exits and restarts, link and side events), each recorded once, and the recovery of each (docs/ARCHITECTURE.md §5).
 
 use std::collections::BTreeMap;
+use std::path::PathBuf;
 
 use encircle_record::metrics::{RecoveryBook, MAX_TRACKED_FAULTS};
 use encircle_record::{event, FaultEvent, FaultReport, UavRef, SUMMARY_REACTIONS};
@@ -25,6 +26,8 @@ struct FaultEntry {
     cmd: FaultCommand,
     source: &'static str,
     track: Option<usize>,
+    /// False for a plant-side kind the plant does not apply.
+    applied: bool,
 }
 
 /// The faults of the run: the scenario's timeline, released as sim time reaches each onset, the
@@ -45,7 +48,23 @@ pub(crate) struct Faults {
     pub(crate) out: Vec<(FaultEvent, u64)>,
     /// A `side_ready` was recorded (the far launcher repeats it).
     side_ready: bool,
+    /// The plant's declaration of the plant-side kinds it applies (docs/PROTOCOL.md §3.8): its
+    /// file, read once at the first plant-side fault; `None` (tests): every kind is applied.
+    declaration: Option<PathBuf>,
+    applies: Option<Vec<FaultKind>>,
 }
+
+/// The kinds the plant applies (the others are the agents', the tunnel's or signals).
+pub const PLANT_SIDE: [FaultKind; 8] = [
+    FaultKind::SetpointDrop,
+    FaultKind::SetpointDelay,
+    FaultKind::SensorNoise,
+    FaultKind::SensorBias,
+    FaultKind::SensorStuck,
+    FaultKind::Garbage,
+    FaultKind::WindGust,
+    FaultKind::PlantCrash,
+];
 
 /// Whether faults of `kind` can make an agent miss a deadline by themselves.
 fn delays_or_stops(kind: FaultKind) -> bool {
@@ -84,7 +103,33 @@ impl Faults {
             counts: BTreeMap::new(),
             side_ready: false,
             out: Vec::with_capacity(64),
+            declaration: None,
+            applies: None,
         }
+    }
+
+    /// Reads the plant's declaration from `path` (at the first plant-side fault).
+    pub(crate) fn declared_in(&mut self, path: PathBuf) {
+        self.declaration = Some(path);
+    }
+
+    /// Whether the run's plant applies faults of `kind`: every kind that is not plant-side;
+    /// a plant-side one if the plant's declaration names it (none when it wrote none).
+    fn applied(&mut self, kind: FaultKind) -> bool {
+        if !PLANT_SIDE.contains(&kind) {
+            return true;
+        }
+        let Some(path) = &self.declaration else {
+            return true;
+        };
+        let applies = self.applies.get_or_insert_with(|| {
+            let text = std::fs::read_to_string(path).unwrap_or_default();
+            FaultKind::ALL
+                .into_iter()
+                .filter(|k| text.lines().any(|l| l.trim() == k.name()))
+                .collect()
+        });
+        applies.contains(&kind)
     }
 
     /// Queues `e` for the record (logged at sim time `log_ns`), and keeps a process event or a
@@ -118,8 +163,23 @@ impl Faults {
         e.duration = Some(cmd.duration_ns as f64 / 1e9);
         e.params = Some(cmd.params);
         e.seed = Some(cmd.seed);
+        let applied = self.applied(kind);
+        if !applied {
+            e.applied = Some(false);
+        }
         self.emit(e, cmd.at_ns.max(now_ns));
-        self.track(Some(kind), cmd, source);
+        if applied {
+            self.track(Some(kind), cmd, source);
+        } else if self.entries.len() < MAX_TRACKED_FAULTS {
+            // Listed, without a recovery: it had no effect to recover from.
+            self.entries.push(FaultEntry {
+                kind: Some(kind),
+                cmd,
+                source,
+                track: None,
+                applied: false,
+            });
+        }
     }
 
     fn track(&mut self, kind: Option<FaultKind>, cmd: FaultCommand, source: &'static str) {
@@ -132,6 +192,7 @@ impl Faults {
                 cmd,
                 source,
                 track,
+                applied: true,
             });
         }
     }
@@ -270,6 +331,7 @@ impl Faults {
                 duration: f.cmd.duration_ns as f64 / 1e9,
                 params: f.cmd.params,
                 seed: f.cmd.seed,
+                applied: f.applied,
                 recovery: f
                     .track
                     .and_then(|k| rec.get(k).copied())

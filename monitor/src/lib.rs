@@ -57,7 +57,8 @@ pub fn main(args: &Options, scenario: &Scenario, domain: &Domain) -> ExitCode {
     let progress = args
         .progress
         .then(|| view::Progress::new(scenario.total_ticks(), scenario.tick_s()));
-    let book = Book::new(scenario, domain.run_id(), args.contract.contract());
+    let mut book = Book::new(scenario, domain.run_id(), args.contract.contract());
+    book.plant_declaration(domain.run_dir().plant_faults());
     let watch = args
         .live
         .foxglove

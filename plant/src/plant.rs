@@ -716,6 +716,7 @@ pub fn run(
     let control_rx = domain.control_rx(&node)?;
     let fault_rx = domain.fault_rx(&node)?;
     let mut vehicles = Vehicles::new(scenario);
+    declare_faults(domain);
     if !lockstep {
         encircle_runtime::rt::apply_or_warn("plant", &scenario.timing.realtime);
     }
@@ -760,6 +761,27 @@ pub fn run(
     }
     report.add(&vehicles);
     Ok(report)
+}
+
+/// The plant-side fault kinds this plant applies, every one (docs/PROTOCOL.md §3.8), into the
+/// run directory's `plant_faults`, before tick 0: the monitor measures recoveries of those only.
+fn declare_faults(domain: &Domain) {
+    use FaultKind as K;
+    let kinds = [
+        K::SetpointDrop,
+        K::SetpointDelay,
+        K::SensorNoise,
+        K::SensorBias,
+        K::SensorStuck,
+        K::Garbage,
+        K::WindGust,
+        K::PlantCrash,
+    ];
+    let text: String = kinds.iter().map(|k| format!("{}\n", k.name())).collect();
+    let path = domain.run_dir().plant_faults();
+    if let Err(e) = std::fs::write(&path, text) {
+        tracing::warn!(file = %path.display(), "cannot declare the faults this plant applies, so the monitor measures no recovery of them: {e}");
+    }
 }
 
 impl PlantReport {

@@ -46,6 +46,7 @@ class Plant:
         self.vehicles = Vehicles(scenario) if vehicles is None else vehicles
         self.omit_active = omit_active
         self.node_name = node_name
+        self.applies_faults = getattr(self.vehicles, "applies_faults", ())
         self.expect = expected_subscribers(run_id, scenario) if expect_subscribers is None else expect_subscribers
         self.lockstep = scenario.lockstep
         self.tick_ns = scenario.tick_ns()
@@ -71,6 +72,10 @@ class Plant:
         self.setpoint_listener = d.open_setpoint_event(node, self.run_id, params).listener_builder().create()
         self.control = d.open_control(node, self.run_id, params).listener_builder().create()
         self.faults = d.open_fault(node, self.run_id, params).subscriber_builder().buffer_size(d.FAULT_BUFFER).create()
+        # The plant-side fault kinds it applies (docs/PROTOCOL.md §3.8): none. The monitor then
+        # measures no recovery from an injected one, which had no effect here.
+        with open(d.run_dir(self.run_id) + "/plant_faults", "w") as f:
+            f.write("".join(f"{k}\n" for k in self.applies_faults))
         self._keep = (state_event,)
 
     def publish(self, k: int, wake_ns: int, ideal_ns: int, extra_flags: int) -> None:

@@ -535,6 +535,10 @@ pub struct FaultEvent {
     /// near_miss: the distance between the two by the published positions, m
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub distance_m: Option<f64>,
+    /// injection of a plant-side kind: false when the run's plant does not apply that kind
+    /// (its `plant_faults` declaration, docs/PROTOCOL.md §3.8), so it had no effect
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub applied: Option<bool>,
 }
 
 impl FaultEvent {
@@ -567,6 +571,7 @@ impl FaultEvent {
             count: None,
             other: None,
             distance_m: None,
+            applied: None,
         }
     }
 
@@ -589,8 +594,16 @@ pub struct FaultReport {
     #[schemars(with = "[Nullable; 4]")]
     pub params: [f64; 4],
     pub seed: u64,
+    /// False for a plant-side kind the run's plant does not apply: no recovery is measured
+    /// for it (it had no effect to recover from).
+    #[serde(default = "applied")]
+    pub applied: bool,
     #[serde(flatten)]
     pub recovery: Recovery,
+}
+
+fn applied() -> bool {
+    true
 }
 
 /// The `/run` message: what a reader needs to interpret the record alone.
@@ -853,6 +866,7 @@ mod tests {
                 duration: 2.0,
                 params: [2.0, 0.0, f64::INFINITY, 0.0],
                 seed: 1,
+                applied: true,
                 recovery: Recovery {
                     recovery_s: Some(12.5),
                     max_radius_error_m: 0.3,

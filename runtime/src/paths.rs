@@ -192,6 +192,13 @@ impl RunDir {
         self.root.join("plant.epoch")
     }
 
+    /// The plant's declaration of the plant-side fault kinds it applies (docs/PROTOCOL.md
+    /// §3.8): their names (`FaultKind::name`), one a line; the monitor gives no recovery
+    /// figures for a kind it does not name, nor for any when the plant wrote none.
+    pub fn plant_faults(&self) -> PathBuf {
+        self.root.join("plant_faults")
+    }
+
     /// Reads the plant's epoch, once a realtime plant has written it.
     pub fn read_plant_epoch(&self) -> Option<u64> {
         std::fs::read_to_string(self.plant_epoch())

@@ -125,7 +125,12 @@ fn a_bench_plant_that_omits_active_is_told_so() {
 #[test]
 fn a_bench_plant_that_stamps_the_wrong_tick_is_told_so() {
     let py = bench_python();
-    let t = start_run("hil-stamp", "lockstep", "2", &["--external-plant", "--json"]);
+    let t = start_run(
+        "hil-stamp",
+        "lockstep",
+        "2",
+        &["--external-plant", "--json"],
+    );
     let plant = mutant_plant(&py, "stale-stamp", &t.id);
     let out = t.run.finish(LIMIT);
     let log = text(&out);

@@ -468,6 +468,58 @@ except Exception as e:
 time.sleep(4)
 "#;
 
+/// The Python plant applies no plant-side fault and declares so (`plant_faults`): an injected
+/// gust is listed in the summary as not applied, with no recovery figures, and the plant says
+/// it ignored it.
+#[test]
+fn a_gust_the_bench_plant_does_not_apply_gets_no_recovery_figures() {
+    let py = bench_python();
+    let _guard = lock();
+    let scratch = Scratch::new("hilpy-gust");
+    let file = scratch.path("resolved.toml");
+    let args = ["--mode", "realtime", "--duration", "3"];
+    resolve("scenarios/paper-lmpc.toml", &args, &file);
+    let record = scratch.path("gust.mcap");
+    let mut run = Run::new("hilpy-gust");
+    let mut launcher = Command::new(encircle_bin());
+    launcher.arg("run").arg(&file);
+    launcher.args(["--external-plant", "--run-id", &run.id, "--record"]);
+    launcher.arg(&record);
+    let stderr = run.spawn_watched("launcher", launcher);
+    wait_for_line(&stderr, "waiting for an external plant");
+    let mut plant = py_command(&py);
+    plant.arg(workspace().join("examples/python/plant.py"));
+    plant.args(["--run-id", &run.id]);
+    run.spawn("python plant", plant);
+    wait_for_line(&stderr, "external plant connected");
+    std::thread::sleep(Duration::from_millis(800));
+    let o = Command::new(encircle_bin())
+        .args(["inject", "--domain", &run.id, "wind_gust", "--uav", "0"])
+        .args(["--for", "0.5", "--force", "2.0,0.0"])
+        .output()
+        .expect("encircle inject");
+    assert!(o.status.success(), "{}", text(&o));
+    let outputs = run.finish(Duration::from_secs(120));
+    assert_all_succeeded(&outputs);
+    let (_, launcher) = outputs.iter().find(|(r, _)| r == "launcher").unwrap();
+    let shown = String::from_utf8_lossy(&launcher.stdout);
+    assert!(
+        shown.contains("wind_gust") && shown.contains("not applied by the plant"),
+        "{shown}"
+    );
+    let summary = encircle_tests::read_record(&record)
+        .summary
+        .expect("a summary");
+    let gust = summary
+        .faults
+        .iter()
+        .find(|f| f.kind == "wind_gust")
+        .expect("the gust");
+    assert!(!gust.applied, "{gust:?}");
+    assert_eq!(gust.recovery.recovery_s, None, "{gust:?}");
+    assert!(python_plant_report(&outputs).contains("ignored an injected wind_gust"));
+}
+
 fn wait_for_line(stderr: &Arc<Mutex<String>>, line: &str) {
     let start = Instant::now();
     while !stderr.lock().unwrap().contains(line) {

@@ -29,6 +29,7 @@ pub(super) fn recoveries(data: &RunData) -> Vec<FaultReport> {
                 duration: e.duration.unwrap_or(0.0),
                 params: e.params.unwrap_or_default(),
                 seed: e.seed.unwrap_or(0),
+                applied: e.applied != Some(false),
                 recovery: Default::default(),
             });
         } else if is_unexplained_exit(e, at, &tracked) {
@@ -40,6 +41,7 @@ pub(super) fn recoveries(data: &RunData) -> Vec<FaultReport> {
                 duration: 0.0,
                 params: [0.0; 4],
                 seed: 0,
+                applied: true,
                 recovery: Default::default(),
             });
         }
@@ -79,7 +81,9 @@ fn measure_recoveries(data: &RunData, tracked: &mut [FaultReport]) {
     state.n = info.n.min(MAX_UAVS) as u32;
     for tick in &data.ticks {
         while next < order.len() && tracked[order[next]].at <= tick.t + 1e-9 {
-            index[order[next]] = book.onset(tracked[order[next]].at, tracked[order[next]].duration);
+            let f = &tracked[order[next]];
+            // A fault the plant did not apply opens no window, as in the monitor.
+            index[order[next]] = f.applied.then(|| book.onset(f.at, f.duration)).flatten();
             next += 1;
         }
         fill(&mut state, tick);
@@ -87,7 +91,8 @@ fn measure_recoveries(data: &RunData, tracked: &mut [FaultReport]) {
         book.observe(&f);
     }
     for &k in &order[next..] {
-        index[k] = book.onset(tracked[k].at, tracked[k].duration);
+        let f = &tracked[k];
+        index[k] = f.applied.then(|| book.onset(f.at, f.duration)).flatten();
     }
     let results = book.results();
     for (f, k) in tracked.iter_mut().zip(index) {
@@ -150,6 +155,16 @@ pub(super) fn fault_lines(
             "after rejoin s"
         ));
         for f in faults {
+            if !f.applied {
+                out.push(format!(
+                    "{:<16} {:>5} {:>8.2} {:>7.2}  not applied by the plant: no recovery measured",
+                    f.kind,
+                    f.uav.to_string(),
+                    f.at,
+                    f.duration
+                ));
+                continue;
+            }
             let r = &f.recovery;
             out.push(format!(
                 "{:<16} {:>5} {:>8.2} {:>7.2} {:>10} {:>10.2e} {:>12.2e} {:>10.2e} {:>4} {:>17} {:>17}",
@@ -274,6 +289,7 @@ mod tests {
             duration: 0.0,
             params: [0.0; 4],
             seed: 0,
+            applied: true,
             recovery,
         };
         let back = Recovery {

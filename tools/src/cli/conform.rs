@@ -14,8 +14,8 @@ use std::time::{Duration, Instant};
 use encircle_runtime::paths::RunDir;
 use encircle_runtime::service::Domain;
 
-use crate::conform::{select, Case, RunFacts, AGENT_CASES, PLANT_CASES};
-use crate::replay::compare::{first_divergence, Channel, Tolerance, Trace};
+use crate::conform::{flag_names, select, Case, RunFacts, AGENT_CASES, PLANT_CASES};
+use crate::replay::compare::{first_divergence, Channel, Tolerance, Trace, Value};
 
 #[derive(clap::Args, Debug)]
 pub struct Args {
@@ -230,8 +230,18 @@ impl Job<'_> {
                     (Channel::Setpoint, Some(seq)) => format!("setpoint (seq {seq})"),
                     _ => d.channel.as_str().into(),
                 };
+                let bits = match (d.field, &d.recorded, &d.replayed) {
+                    ("flags", Value::U64(a), Value::U64(b)) => {
+                        let group = match d.channel {
+                            Channel::State => "uav",
+                            Channel::Setpoint => "setpoint",
+                        };
+                        format!(" ({} vs {})", flag_names(group, *a), flag_names(group, *b))
+                    }
+                    _ => String::new(),
+                };
                 Err(format!(
-                    "at tick {} (t = {:?} s), UAV {}, {what}, field {}: ours {}, the bench's {}",
+                    "at tick {} (t = {:?} s), UAV {}, {what}, field {}: ours {}, the bench's {}{bits}",
                     d.tick, d.t, d.uav, d.field, d.recorded, d.replayed
                 ))
             }

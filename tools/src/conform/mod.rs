@@ -164,6 +164,24 @@ impl Case {
     }
 }
 
+/// The names of the bits of `value`, a state's (`uav`) or a setpoint's (`setpoint`) flags, as
+/// `ACTIVE|FAILSAFE` (`-` for none): a flags divergence says which bits differ.
+pub fn flag_names(group: &str, value: u64) -> String {
+    let groups = encircle_runtime::contract::flag_groups();
+    let Some(g) = groups.iter().find(|g| g.key == group) else {
+        return value.to_string();
+    };
+    let names: Vec<&str> = (g.values.iter())
+        .filter(|(_, bit)| value & bit != 0)
+        .map(|(name, _)| *name)
+        .collect();
+    if names.is_empty() {
+        "-".into()
+    } else {
+        names.join("|")
+    }
+}
+
 /// What a bench's command is told of the run it joins, as placeholders in its arguments and
 /// as environment variables (docs/PROTOCOL.md §6).
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -337,6 +355,8 @@ mod tests {
             ["plant", "--run-id=c1", "/r/s.toml", "-n", "4"]
         );
         assert_eq!(f.pairs().len(), 4);
+        assert_eq!(flag_names("uav", 7), "ACTIVE|FAILSAFE|STALE_SETPOINT");
+        assert_eq!(flag_names("setpoint", 0), "-");
         let all = select(PLANT_CASES, &[], false).unwrap();
         assert!(all.iter().all(|c| c.vehicle == Vehicle::Qball));
         assert_eq!(

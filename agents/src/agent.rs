@@ -18,7 +18,7 @@ use encircle_runtime::msg::{
 use encircle_runtime::scenario::{ControllerKind, NmpcMode, Scenario};
 use encircle_runtime::timing::ReleaseGrid;
 
-use crate::geometry::{polar, recovering, settled_count, Neighbours, Polar, Ring};
+use crate::geometry::{polar, recovering, settled_count, slot_error, Neighbours, Polar, Ring};
 use crate::lmpc::{
     feedback_linearise, Lmpc, LmpcError, LmpcInput, LmpcParams, QballModel, SolveStatus,
 };
@@ -131,10 +131,11 @@ impl<'a> From<&'a SwarmState> for StateView<'a> {
 }
 
 /// Sorts the live UAVs of `state` by angle about the target into `ring`; returns how many were
-/// left out as absent (removed, flagged, invalid or stale). `include` is a UAV kept in even while
-/// removed (an agent's own: a fresh setpoint makes it rejoin), if its values are valid. The
-/// absent ones whose state is still valid (a crashed agent's vehicle, hovering in failsafe) go
-/// to `obstacles`: out of the formation, still in the way.
+/// left out as absent (removed, landing, landed, flagged, invalid or stale). `include` is a UAV
+/// kept in even while removed (an agent's own: a fresh setpoint makes it rejoin), if its values
+/// are valid. The absent ones whose state is still valid and that are not on the ground (a
+/// crashed agent's vehicle, hovering in failsafe or landing) go to `obstacles`: out of the
+/// formation, still in the way. A landed vehicle is out of the airspace: in neither.
 pub fn rebuild_ring(
     ring: &mut Ring,
     obstacles: &mut Vec<usize>,
@@ -152,7 +153,8 @@ pub fn rebuild_ring(
             .filter(|(i, u)| {
                 let live = u.is_live(k) || (include == Some(*i) && u.is_valid());
                 absent += u32::from(!live);
-                if !live && u.is_valid() && obstacles.len() < obstacles.capacity() {
+                let in_the_air = !u.has(flags::LANDED);
+                if !live && in_the_air && u.is_valid() && obstacles.len() < obstacles.capacity() {
                     obstacles.push(*i);
                 }
                 live
@@ -231,6 +233,10 @@ pub struct Controller {
     waiting: Option<Idle>,
     /// The plant period, s (the unicycle's loiter command is for one tick).
     tick_s: f64,
+    slot_speeds: (f64, f64),
+    v2_max: f64,
+    r_d: f64,
+    phi_d: f64,
 }
 
 /// What a waiting UAV flies: the failsafe's command (docs/ARCHITECTURE.md §4.1), but from the
@@ -408,6 +414,13 @@ impl Controller {
             solve_delay: delayed.then(|| Duration::from_secs_f64(d.solve_delay)),
             waiting: None,
             tick_s: scenario.tick_s(),
+            v2_max: scenario.controller.v2_max,
+            r_d: scenario.swarm.r_d,
+            phi_d: scenario.swarm.phi_d,
+            slot_speeds: (
+                scenario.controller.phidot_max - scenario.swarm.phi_d,
+                scenario.controller.phidot_max + scenario.swarm.phi_d,
+            ),
         })
     }
 
@@ -599,11 +612,65 @@ impl Controller {
             (n.d_lead, n.d_lag)
         });
         let n_live = (state.uavs.len() as u32).saturating_sub(absent) as usize;
-        self.settled_n = settled_count(self.settled_n, n_live, d_lead, d_lag);
+        self.settled_n = match std::env::var("ENC_WIDE").ok().and_then(|v| v.parse::<f64>().ok()) {
+            Some(tol) => {
+                if self.settled_n != n_live && crate::geometry::evenly_spaced(ring, tol) {
+                    n_live
+                } else {
+                    self.settled_n
+                }
+            }
+            None => settled_count(self.settled_n, n_live, d_lead, d_lag),
+        };
         let p = polar(own.x - t.x, own.y - t.y, own.vx - t.vx, own.vy - t.vy);
         let started = monotonic_ns();
-        let respacing = recovering(self.settled_n, n_live);
-        let o = self.solve(own, p, t, (d_lead, d_lag), &near, respacing);
+        let pin = std::env::var("ENC_PIN").is_ok();
+        let pinned = if pin {
+            ring.iter().find(|&(j, _)| state.uavs[j].has(flags::FAILSAFE)).map(|(_, a)| a)
+        } else {
+            None
+        };
+        let holding_any = pin && obstacles.iter().any(|&j| state.uavs[j].has(flags::LANDING));
+        let respacing = recovering(self.settled_n, n_live) || pinned.is_some() || holding_any;
+        let respace = match (respacing && self.recovery_law.is_some(), std::env::var("ENC_SLOT")) {
+            (true, Ok(v)) if v != "0" => {
+                let k: f64 = v.parse().unwrap_or(2.0);
+                let frac: f64 = std::env::var("ENC_AB").ok().and_then(|v| v.parse().ok()).unwrap_or(0.5);
+                let (w_f, w_b) = self.slot_speeds;
+                let theta_min = 2.0 * (0.51 * self.d_min / self.r_d).min(1.0).asin() * std::env::var("ENC_TH").ok().and_then(|v| v.parse::<f64>().ok()).unwrap_or(1.0);
+                let cons = std::env::var("ENC_CONS").is_ok();
+                let holding = obstacles.iter().filter_map(|&j| {
+                    let u = state.uavs.get(j)?;
+                    (cons && u.has(flags::LANDING)).then(|| crate::geometry::wrap_2pi((u.y - t.y).atan2(u.x - t.x)))
+                });
+                let e = slot_error(ring, uav, (w_f, w_b), holding, theta_min, self.phi_d >= 0.0, pinned).unwrap_or(0.0);
+                let w = if e > 0.0 { w_f } else { w_b };
+                let brake = (2.0 * frac * self.v2_max * e.abs()).sqrt();
+                let mut u = e.signum() * w.min(brake).min(k * e.abs());
+                if let (Ok(gv), Some(nb)) = (std::env::var("ENC_GUARD"), nb) {
+                    let frac_g: f64 = gv.parse().unwrap_or(0.5);
+                    let step = std::f64::consts::TAU / ring.len().max(1) as f64;
+                    let guard = theta_min + frac_g * (step - theta_min).max(0.0);
+                    let rate = |j: usize| {
+                        let o = &state.uavs[j];
+                        polar(o.x - t.x, o.y - t.y, o.vx - t.vx, o.vy - t.vy).phidot - self.phi_d
+                    };
+                    if nb.d_lead < guard && nb.lead != uav {
+                        u = u.min(rate(nb.lead) - k * (guard - nb.d_lead));
+                    }
+                    if nb.d_lag < guard && nb.lag != uav {
+                        u = u.max(rate(nb.lag) + k * (guard - nb.d_lag));
+                    }
+                    u = u.clamp(-w_b, w_f);
+                }
+                if holding_any && std::env::var("ENC_HOLD").is_ok() {
+                    u = -self.phi_d;
+                }
+                u
+            }
+            _ => 0.0,
+        };
+        let o = self.solve(own, p, t, (d_lead, d_lag), respace, &near, respacing);
         if let Some(d) = self.solve_delay {
             std::thread::sleep(d);
         }
@@ -629,6 +696,7 @@ impl Controller {
         p: Polar,
         target: &TargetState,
         (d_lead, d_lag): (f64, f64),
+        respace: f64,
         near: &Near,
         respacing: bool,
     ) -> Solved {
@@ -642,6 +710,7 @@ impl Controller {
                     own: p,
                     d_lead,
                     d_lag,
+                    respace,
                 };
                 let o = lmpc.pick(near).0.solve_with(&input, near);
                 Solved {
@@ -658,6 +727,7 @@ impl Controller {
                     target: *target,
                     d_lead,
                     d_lag,
+                    respace,
                 };
                 let (solver, last) = nmpc.pick(near);
                 if let Some(last) = last {

@@ -11,6 +11,9 @@ use encircle_runtime::msg::{flags, UavState};
 pub enum NotLive {
     /// The plant removed it from the swarm (its agent was gone too long, or it crashed).
     Removed,
+    /// It is landing or on the ground (`plant.failsafe = "land"`): its setpoints stopped for
+    /// `plant.landing.after`; a fresh one takes it off.
+    Landed,
     /// `ACTIVE` is not set.
     Inactive,
     /// The plant flagged its state invalid.
@@ -30,6 +33,7 @@ impl NotLive {
             Self::InvalidState => 4,
             Self::StaleStamp { .. } => 8,
             Self::OutOfRange => 16,
+            Self::Landed => 32,
         }
     }
 
@@ -37,6 +41,9 @@ impl NotLive {
     pub fn explain(self) -> String {
         match self {
             Self::Removed => "the plant removed it from the swarm (flag REMOVED)".into(),
+            Self::Landed => {
+                "the plant landed it (flag LANDING or LANDED): a fresh setpoint takes it off".into()
+            }
             Self::Inactive => {
                 "flag ACTIVE is not set: a plant sets it on every vehicle it flies".into()
             }
@@ -55,6 +62,8 @@ impl NotLive {
 pub fn why_not_live(u: &UavState, k: u64) -> Option<NotLive> {
     if u.has(flags::REMOVED) {
         Some(NotLive::Removed)
+    } else if u.has(flags::LANDING | flags::LANDED) {
+        Some(NotLive::Landed)
     } else if !u.has(flags::ACTIVE) {
         Some(NotLive::Inactive)
     } else if u.has(flags::INVALID_STATE) {

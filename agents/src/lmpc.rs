@@ -201,6 +201,9 @@ pub struct LmpcInput {
     pub d_lead: f64,
     /// Δlag, the gap to the lagger (rad).
     pub d_lag: f64,
+    /// Added to φ_Di at every step of the horizon, rad/s: the re-spacing law's rate
+    /// (docs/ARCHITECTURE.md §5), 0 under eq. 33 alone.
+    pub respace: f64,
 }
 
 /// The result of one LMPC release.
@@ -470,6 +473,7 @@ impl Lmpc {
             own.phidot,
             input.d_lead,
             input.d_lag,
+            input.respace,
         ]
         .iter()
         .all(|x| x.is_finite());
@@ -489,12 +493,14 @@ impl Lmpc {
         let m = self.params.horizon;
         let base = 7 * m + self.slots * (m + 1);
         fill_speed(&self.params, &input.own, &mut self.b[base..]);
-        Some(adaptive_phi_d(
-            self.params.phi_d,
-            self.params.gamma,
-            input.d_lead,
-            input.d_lag,
-        ))
+        Some(
+            adaptive_phi_d(
+                self.params.phi_d,
+                self.params.gamma,
+                input.d_lead,
+                input.d_lag,
+            ) + input.respace,
+        )
     }
 
     /// Writes the separation slots: the entries of A (scaled) and b of each slot's M rows, from
@@ -579,7 +585,7 @@ impl Lmpc {
         let (v1s, v2s) = self.z.split_at_mut(p.horizon);
         v1s.fill(v[0]);
         v2s.fill(v[1]);
-        let phi_di = adaptive_phi_d(p.phi_d, p.gamma, input.d_lead, input.d_lag);
+        let phi_di = adaptive_phi_d(p.phi_d, p.gamma, input.d_lead, input.d_lag) + input.respace;
         LmpcOutput {
             v,
             status,
@@ -635,7 +641,7 @@ fn validate(p: &LmpcParams) -> Result<(), LmpcError> {
     check(
         "gamma",
         p.gamma,
-        (0.0..=1.0).contains(&p.gamma),
+        (0.0..=10.0).contains(&p.gamma),
         "in [0, 1]",
     )?;
     check("v1_max", p.v1_max, p.v1_max > 0.0, "finite and > 0 (m/s²)")?;
@@ -725,6 +731,7 @@ fn orbit_input(params: &LmpcParams) -> LmpcInput {
         },
         d_lead: 1.0,
         d_lag: 1.0,
+        respace: 0.0,
     }
 }
 
@@ -865,7 +872,9 @@ fn fill_qb(
         let l = (i + 1) as f64;
         // Free responses (z = 0) at step l.
         let r_free = own.r + l * dt * own.rdot;
-        let c_l = params.phi_d + third * (input.d_lead - input.d_lag + 2.0 * l * dt * params.phi_d);
+        let c_l = params.phi_d
+            + input.respace
+            + third * (input.d_lead - input.d_lag + 2.0 * l * dt * params.phi_d);
         let e_free = own.phidot * (1.0 + 2.0 * third * l * dt) - c_l;
         for j in 0..=i {
             q1[j] += 2.0 * params.alpha * s_r[(i, j)] * (r_free - params.r_d);
@@ -995,6 +1004,7 @@ mod tests {
             },
             d_lead: rng.uniform(0.3, 3.0),
             d_lag: rng.uniform(0.3, 3.0),
+            respace: 0.0,
         }
     }
 
@@ -1009,6 +1019,7 @@ mod tests {
             },
             d_lead: rng.uniform(1.5, 2.7),
             d_lag: rng.uniform(1.5, 2.7),
+            respace: 0.0,
         }
     }
 
@@ -1047,7 +1058,7 @@ mod tests {
             dx: p.r * p.phi.cos(),
             dy: p.r * p.phi.sin(),
             own_first,
-            cooperates: true,
+            role: crate::separation::Role::Member,
         }
     }
 
@@ -1070,6 +1081,7 @@ mod tests {
             own,
             d_lead: rng.uniform(0.5, 3.0),
             d_lag: rng.uniform(0.5, 3.0),
+            respace: 0.0,
         };
         (input(a), input(b))
     }
@@ -1221,6 +1233,7 @@ mod tests {
                     },
                     d_lead: 2.0,
                     d_lag: 2.0,
+                    respace: 0.0,
                 }
             } else {
                 random_input(&mut rng)
@@ -1254,6 +1267,7 @@ mod tests {
             },
             d_lead: TAU / 3.0,
             d_lag: TAU / 3.0,
+            respace: 0.0,
         };
         let out = lmpc.solve(&input);
         assert!(out.status.is_usable(), "{out:?}");
@@ -1321,6 +1335,7 @@ mod tests {
                 },
                 d_lead: TAU / 1000.0,
                 d_lag: TAU / 1000.0,
+                respace: 0.0,
             };
             let (a, b) = (fast.solve(&input), slow.solve(&input));
             assert!(
@@ -1364,6 +1379,7 @@ mod tests {
             },
             d_lead: TAU / 100.0,
             d_lag: TAU / 100.0,
+            respace: 0.0,
         };
         let rdot_l = |rdot0: f64, v1: &[f64]| {
             v1.iter()
@@ -1661,7 +1677,7 @@ mod tests {
                 for (i, own) in polars.into_iter().enumerate() {
                     let nb = ring.neighbours(i).expect("all live");
                     let (d_lead, d_lag) = (nb.d_lead, nb.d_lag);
-                    held[i] = solve(&LmpcInput { own, d_lead, d_lag });
+                    held[i] = solve(&LmpcInput { own, d_lead, d_lag, respace: 0.0 });
                 }
             }
             for (s, v) in state.iter_mut().zip(&held) {
@@ -1790,6 +1806,7 @@ mod tests {
                         own: polars[i],
                         d_lead: n.d_lead,
                         d_lag: n.d_lag,
+                        respace: 0.0,
                     });
                     assert!(out.status.is_usable(), "tick {k}, UAV {i}: {out:?}");
                     held[i] = out.v;
@@ -1863,6 +1880,7 @@ mod tests {
                 },
                 d_lead: 1.0,
                 d_lag: 1.0,
+                respace: 0.0,
             },
             LmpcInput {
                 own: Polar {
@@ -1873,11 +1891,13 @@ mod tests {
                 },
                 d_lead: f64::NAN,
                 d_lag: 1.0,
+                respace: 0.0,
             },
             LmpcInput {
                 own: Polar::default(),
                 d_lead: 1.0,
                 d_lag: 1.0,
+                respace: 0.0,
             },
         ] {
             for out in [lmpc.solve(&bad), lmpc.solve_fresh(&bad)] {

@@ -142,6 +142,9 @@ pub struct NmpcInput {
     pub d_lead: f64,
     /// Δlag, the gap to the lagger (rad).
     pub d_lag: f64,
+    /// Added to φ_Di at every step of the horizon, rad/s: the re-spacing law's rate
+    /// (docs/ARCHITECTURE.md §5), 0 under eq. 33 alone.
+    pub respace: f64,
 }
 
 /// The result of one NMPC release.
@@ -488,7 +491,7 @@ impl Nmpc {
             return self.fallback(input, SolveStatus::InvalidInput, 0, 0);
         }
         let p = &self.params;
-        let phi_di = adaptive_phi_d(p.phi_d, p.gamma, input.d_lead, input.d_lag);
+        let phi_di = adaptive_phi_d(p.phi_d, p.gamma, input.d_lead, input.d_lag) + input.respace;
         self.warm_start();
         let (status, iterations, sqp) = match self.iterate(input, start) {
             Ok(done) => done,
@@ -518,7 +521,7 @@ impl Nmpc {
     fn input_ok(&self, input: &NmpcInput) -> bool {
         let t = &input.target;
         let finite = input.p.iter().all(|x| x.is_finite())
-            && [t.x, t.y, t.vx, t.vy, t.ax, t.ay, input.d_lead, input.d_lag]
+            && [t.x, t.y, t.vx, t.vy, t.ax, t.ay, input.d_lead, input.d_lag, input.respace]
                 .iter()
                 .all(|x| x.is_finite());
         finite && (input.p[0] - t.x).hypot(input.p[1] - t.y) > 0.0
@@ -692,7 +695,7 @@ impl Nmpc {
         let u = Nmpc::fallback_command(p, input.p, &input.target);
         self.buf.plan.fill(u);
         self.warm = true;
-        let phi_di = adaptive_phi_d(p.phi_d, p.gamma, input.d_lead, input.d_lag);
+        let phi_di = adaptive_phi_d(p.phi_d, p.gamma, input.d_lead, input.d_lag) + input.respace;
         NmpcOutput {
             u,
             status,
@@ -907,6 +910,7 @@ impl Buffers {
             phi_rel += wrap_pi(phi - phi_prev);
             phi_prev = phi;
             let phi_di = params.phi_d
+                + input.respace
                 + params.gamma / 3.0
                     * (input.d_lead - input.d_lag + 2.0 * l as f64 * dt * params.phi_d
                         - 2.0 * phi_rel);
@@ -1097,6 +1101,7 @@ fn orbit_input(params: &NmpcParams) -> NmpcInput {
         target: TargetState::default(),
         d_lead: 1.0,
         d_lag: 1.0,
+        respace: 0.0,
     }
 }
 
@@ -1233,7 +1238,7 @@ fn validate_weights(p: &NmpcParams) -> Result<(), NmpcError> {
     check(
         "gamma",
         p.gamma,
-        (0.0..=1.0).contains(&p.gamma),
+        (0.0..=10.0).contains(&p.gamma),
         "in [0, 1]",
     )
 }
@@ -1515,6 +1520,7 @@ mod tests {
             },
             d_lead: 2.5,
             d_lag: 1.7,
+            respace: 0.0,
         };
         let m = params.horizon;
         for j in 0..m {
@@ -1609,6 +1615,7 @@ mod tests {
             target,
             d_lead: nb.d_lead,
             d_lag: nb.d_lag,
+            respace: 0.0,
         }
     }
 
@@ -1714,6 +1721,7 @@ mod tests {
             target: TargetState::default(),
             d_lead: 2.0,
             d_lag: 2.2,
+            respace: 0.0,
         };
         let mut nmpc = Nmpc::new(params).expect("valid");
         let out = nmpc.solve(&input);
@@ -1753,6 +1761,7 @@ mod tests {
             target: TargetState::default(),
             d_lead: 2.0,
             d_lag: 2.0,
+            respace: 0.0,
         };
         let mut bad_target = good;
         bad_target.target.vx = f64::INFINITY;

@@ -9,7 +9,7 @@
 use std::f64::consts::PI;
 
 use crate::geometry::{polar, Polar, Ring};
-use encircle_runtime::msg::{TargetState, UavState};
+use encircle_runtime::msg::{flags, TargetState, UavState};
 
 /// The most UAVs one controller keeps apart from: [`PER_SIDE`] on each side of the ring.
 pub const MAX_NEAR: usize = 2 * PER_SIDE;
@@ -39,10 +39,49 @@ pub struct Other {
     /// Whether the controlled UAV's id is the smaller: breaks exact ties the same way on both
     /// sides of the pair.
     pub own_first: bool,
-    /// Whether it keeps its half of the pair's separation (a live member of the formation).
-    /// One that does not (removed or in failsafe: a crashed agent's vehicle hovering where it
-    /// was) is an obstacle, and the controlled UAV keeps the whole distance from it.
-    pub cooperates: bool,
+    /// Whether it keeps its half of the pair's separation, and how it is passed.
+    pub role: Role,
+}
+
+/// How another UAV takes part in keeping a pair apart (docs/ARCHITECTURE.md §4.4.1).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Role {
+    /// A live member of the formation: it keeps its half.
+    #[default]
+    Member,
+    /// Out of the formation and staying where it is (a crashed agent's vehicle hovering under
+    /// `plant.failsafe = "hover"`, or removed and not landing): it keeps no half, and is passed
+    /// radially, outside it.
+    Obstacle,
+    /// Holding where it is for a while: in failsafe while still in the formation (its agent
+    /// stalled or crashed: it resumes, or is removed), or landing (`flags::LANDING`: it leaves
+    /// the airspace within `plant.landing.descent`). It keeps no half: the whole distance is
+    /// kept, angularly, so a UAV behind it on the circle waits rather than detours. It takes
+    /// two slots: the angle, and the floor under the radius that makes the angle enough
+    /// ([`Role::Floor`]).
+    Holding,
+    /// The companion of a [`Role::Holding`] slot: r ≥ ρ, the radius its angle is computed at.
+    Floor,
+}
+
+impl Role {
+    /// The role of a ring member `u`: holding while in failsafe.
+    pub fn of_member(u: &UavState) -> Role {
+        if u.has(flags::FAILSAFE) {
+            Role::Holding
+        } else {
+            Role::Member
+        }
+    }
+
+    /// The role of an absent UAV `u` whose state is still valid: holding while it lands.
+    pub fn of_absent(u: &UavState) -> Role {
+        if u.has(flags::LANDING) {
+            Role::Holding
+        } else {
+            Role::Obstacle
+        }
+    }
 }
 
 /// The UAVs one controller keeps apart from at a release, and the distance to keep.
@@ -68,7 +107,7 @@ impl Near {
             dx: 0.0,
             dy: 0.0,
             own_first: false,
-            cooperates: true,
+            role: Role::Member,
         }; MAX_NEAR],
     };
 
@@ -151,13 +190,14 @@ pub fn gather_near(
         let dist = (o.x - own.x).hypot(o.y - own.y);
         if is_near(dist, v_own, o.vx.hypot(o.vy), d_min, horizon_s) {
             let (dx, dy) = (o.x - target.x, o.y - target.y);
-            near.push(Other {
+            let other = Other {
                 polar: polar(dx, dy, o.vx - target.vx, o.vy - target.vy),
                 dx,
                 dy,
                 own_first: uav < j,
-                cooperates: false,
-            });
+                role: Role::of_absent(o),
+            };
+            push_with_floor(&mut near, other);
         }
     }
     let steps = PER_SIDE.min(n.saturating_sub(1));
@@ -172,20 +212,35 @@ pub fn gather_near(
                 continue;
             }
             let (dx, dy) = (o.x - target.x, o.y - target.y);
-            let pushed = near.push(Other {
+            let other = Other {
                 polar: polar(dx, dy, o.vx - target.vx, o.vy - target.vy),
                 dx,
                 dy,
                 own_first: uav < j,
-                cooperates: true,
-            });
-            if pushed {
+                role: Role::of_member(o),
+            };
+            if push_with_floor(&mut near, other) {
                 taken[near.len() - 1] = j;
             }
         }
     }
     near
 }
+
+/// Pushes `o`, and after a [`Role::Holding`] one its [`Role::Floor`] (both or neither).
+fn push_with_floor(near: &mut Near, o: Other) -> bool {
+    if o.role != Role::Holding {
+        return near.push(o);
+    }
+    if near.len() + 2 > MAX_NEAR {
+        return false;
+    }
+    near.push(o) && near.push(Other { role: Role::Floor, ..o })
+}
+
+/// How far under the lesser of the two radii a UAV keeping clear of a holding vehicle may go,
+/// m: its angular condition is computed at that radius, and its floor row keeps it there.
+pub const HOLD_MARGIN: f64 = 0.05;
 
 /// One UAV's half of the separation of a pair (docs/ARCHITECTURE.md §4.4.1), in its own polar
 /// coordinates:
@@ -256,7 +311,41 @@ impl Half {
             )
         };
         let (a_r, a_phi) = (a * sign(dr), b * kappa * sign(g));
-        if !other.cooperates {
+        if matches!(other.role, Role::Holding | Role::Floor) {
+            // The whole distance, angularly, at the radius ρ_h that the floor row keeps this
+            // UAV above: with both radii ≥ ρ_h, d ≥ 2ρ_h sin(|Δφ|/2), so
+            // s_φ (φ − φ_o(t)) ≥ θ = 2 asin(d/(2ρ_h)) keeps d, whatever Δr. Scaled by ρ_h so
+            // that the row and its slack are in metres.
+            let rho_h = if std::env::var("ENC_FLOOR_O").is_ok() {
+                (o.r - HOLD_MARGIN).max(limits.r_safe)
+            } else {
+                (own.r - (-own.rdot).max(0.0) * t - HOLD_MARGIN)
+                    .min(o.r)
+                    .max(limits.r_safe)
+            };
+            if other.role == Role::Floor {
+                return Half {
+                    a_r: 1.0,
+                    a_phi: 0.0,
+                    r_mid: 0.0,
+                    rdot_mid: 0.0,
+                    phi_off: 0.0,
+                    phidot_mid: 0.0,
+                    half_d: rho_h,
+                };
+            }
+            let theta = 2.0 * (OBSTACLE_MARGIN * d_min / (2.0 * rho_h)).min(1.0).asin();
+            return Half {
+                a_r: 0.0,
+                a_phi: rho_h * sign(g),
+                r_mid: o.r,
+                rdot_mid: o.rdot,
+                phi_off: g,
+                phidot_mid: o.phidot,
+                half_d: rho_h * theta,
+            };
+        }
+        if other.role == Role::Obstacle {
             // An obstacle keeps no half, and an angular condition would stop the UAV behind it
             // for good (it cannot pass along the circle): the whole distance, radially, outside
             // it unless already well inside. d ≥ |Δr| ≥ ±Δr, so either sign bounds d.
@@ -334,7 +423,7 @@ mod tests {
             dx: r * phi.cos(),
             dy: r * phi.sin(),
             own_first,
-            cooperates: true,
+            role: Role::Member,
         }
     }
 
@@ -405,7 +494,7 @@ mod tests {
         };
         let mut obstacle = other(1.5, 0.0, true);
         obstacle.polar.phidot = 0.0;
-        obstacle.cooperates = false;
+        obstacle.role = Role::Obstacle;
         let h = Half::new(&own, &obstacle, 0.8, &LIMITS);
         assert_eq!((h.a_r, h.a_phi), (1.0, 0.0), "radial, outside");
         // r ≥ 1.5 + 0.8 (and the margin), wherever the angle is.

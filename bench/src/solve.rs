@@ -40,6 +40,7 @@ pub fn lmpc(path: Option<PathBuf>, seconds: f64) -> ExitCode {
             own: polar(u.x - t.x, u.y - t.y, u.vx - t.vx, u.vy - t.vy),
             d_lead: nb.d_lead,
             d_lag: nb.d_lag,
+            respace: 0.0,
         };
         let [h_rows, h_fresh, h_plain] = &mut run.h.0;
         let odd = !run.releases.is_multiple_of(2);
@@ -296,6 +297,7 @@ pub fn nmpc(path: Option<PathBuf>, seconds: f64) -> ExitCode {
             target: *t,
             d_lead: nb.d_lead,
             d_lag: nb.d_lag,
+            respace: 0.0,
         };
         let NmpcRun {
             h: Histograms([h_rti, h_full, h_none]),

@@ -177,6 +177,7 @@ struct Watch {
     flags: u32,
     failsafe_since: u64,
     removed_since: u64,
+    landed_since: u64,
     /// The entry is invalid or stale, since `bad_since`.
     bad: bool,
     bad_since: u64,
@@ -232,6 +233,19 @@ impl Reactions {
                         emit(e);
                     }
                 }
+                if changed & flags::LANDING != 0 && u.has(flags::LANDING) {
+                    emit(ev("landing", "plant"));
+                }
+                if changed & flags::LANDED != 0 {
+                    if u.has(flags::LANDED) {
+                        w.landed_since = t_ns;
+                        emit(ev("landed", "plant"));
+                    } else {
+                        let mut e = ev("took_off", "plant");
+                        e.lasted_s = lasted(w.landed_since);
+                        emit(e);
+                    }
+                }
                 if changed & flags::INVALID_SETPOINT != 0 && u.has(flags::INVALID_SETPOINT) {
                     emit(ev("setpoint_rejected", "plant"));
                 }
@@ -275,8 +289,9 @@ impl Reactions {
             return;
         }
         let uavs = &s.active()[..s.active().len().min(self.uavs.len())];
+        // A landed vehicle is out of the airspace: never a partner.
         self.grid.rebuild(uavs.iter().map(|u| {
-            if u.is_valid() {
+            if u.is_valid() && !u.has(flags::LANDED) {
                 [u.x, u.y]
             } else {
                 [f64::NAN; 2]

@@ -67,6 +67,8 @@ pub struct PlantReport {
     pub removals: u64,
     /// Removed UAVs that rejoined on a fresh setpoint.
     pub rejoins: u64,
+    /// Vehicles in failsafe that landed (`plant.failsafe = "land"`).
+    pub landings: u64,
     /// The first tick this plant published (0, or later after a restart).
     pub first_tick: u64,
     /// Lockstep: times an agent did not answer within the lockstep timeout.
@@ -137,6 +139,11 @@ pub struct Vehicles {
     answered: Vec<Option<u64>>,
     /// Failsafe hover position, while in failsafe.
     failsafe: Vec<Option<[f64; 2]>>,
+    /// Where each vehicle is in a failsafe landing.
+    ground: Vec<Ground>,
+    /// `plant.failsafe = "land"`: the setpoint age at which a vehicle in failsafe starts to
+    /// land, and its descent, in ticks; `None` for `hover`.
+    landing: Option<(u64, u64)>,
     flags: Vec<u32>,
     max_command: f64,
     timeout_ticks: u64,
@@ -170,6 +177,7 @@ pub struct Vehicles {
     pub delayed_setpoints: u64,
     pub removals: u64,
     pub rejoins: u64,
+    pub landings: u64,
     /// Response times of the setpoints taken.
     pub response: LatencyHistogram,
 }
@@ -178,6 +186,18 @@ pub struct Vehicles {
 pub const PENDING_SLOTS: usize = 64;
 /// Time constant of the unicycle's gust drift, s.
 const DRIFT_TAU: f64 = 1.0;
+
+/// A vehicle's part in a failsafe landing (`plant.failsafe = "land"`), mirrored by the flags
+/// [`flags::LANDING`] and [`flags::LANDED`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Ground {
+    /// Flying (in failsafe or not).
+    Airborne,
+    /// Landing: it holds where it is, and is on the ground at tick `down_at`.
+    Descending { down_at: u64 },
+    /// On the ground, at rest, out of the airspace.
+    Landed,
+}
 
 /// The vehicle model of a run.
 #[derive(Debug, Clone, Copy)]
@@ -225,6 +245,8 @@ impl Vehicles {
             sp_mpc_tick: vec![None; n],
             answered: vec![None; n],
             failsafe: vec![None; n],
+            ground: vec![Ground::Airborne; n],
+            landing: scenario.landing_ticks(),
             flags: vec![flags::ACTIVE; n],
             max_command: scenario.plant.max_command,
             timeout_ticks: scenario.setpoint_timeout_ticks(),
@@ -248,6 +270,7 @@ impl Vehicles {
             delayed_setpoints: 0,
             removals: 0,
             rejoins: 0,
+            landings: 0,
             response: LatencyHistogram::new(10_000_000_000),
         };
         v.separate();
@@ -255,12 +278,18 @@ impl Vehicles {
     }
 
     /// The near misses and the wash at the current tick, from the true positions: sets or
-    /// clears each vehicle's NEAR_MISS flag.
+    /// clears each vehicle's NEAR_MISS flag. A landed vehicle is out of the airspace: it takes
+    /// no part.
     fn separate(&mut self) {
         if !self.separation.is_on() {
             return;
         }
-        self.separation.update(self.s.iter().map(|s| [s[0], s[1]]));
+        let ground = &self.ground;
+        self.separation
+            .update(self.s.iter().zip(ground).map(|(s, g)| match g {
+                Ground::Landed => [f64::NAN; 2],
+                _ => [s[0], s[1]],
+            }));
         for (i, f) in self.flags.iter_mut().enumerate() {
             if self.separation.near_miss(i) {
                 *f |= flags::NEAR_MISS;
@@ -452,6 +481,7 @@ impl Vehicles {
         if self.failsafe[i].take().is_some() {
             self.flags[i] &= !(flags::STALE_SETPOINT | flags::FAILSAFE);
         }
+        self.take_off(i);
         if self.flags[i] & flags::REMOVED != 0 {
             self.flags[i] &= !flags::REMOVED;
             self.rejoins += 1;
@@ -528,6 +558,10 @@ impl Vehicles {
         let gusts = self.faults.has_kind(FaultKind::WindGust);
         let t = k * self.tick_ns;
         for i in 0..self.s.len() {
+            if self.ground[i] == Ground::Landed {
+                // On the ground: at rest, no gust or wash moves it.
+                continue;
+            }
             // The wash of the tick's start, held over it like the command.
             let mut a = self.separation.wash(i);
             if gusts {
@@ -578,8 +612,55 @@ impl Vehicles {
                     Model::Unicycle(u) => u.loiter_command(&self.s[i], self.h),
                 };
             }
+            self.land(i);
         }
         self.separate();
+    }
+
+    /// `plant.failsafe = "land"`, at the current tick: a vehicle in failsafe whose newest
+    /// setpoint is `plant.landing.after` old starts to land (LANDING), holding its failsafe
+    /// command, and after `plant.landing.descent` is on the ground (LANDED): at rest, applying
+    /// no command.
+    fn land(&mut self, i: usize) {
+        let Some((after, descent)) = self.landing else {
+            return;
+        };
+        if self.ground[i] == Ground::Airborne
+            && self.failsafe[i].is_some()
+            && self.age(i) >= after
+        {
+            self.ground[i] = Ground::Descending {
+                down_at: self.tick + descent,
+            };
+            self.flags[i] |= flags::LANDING;
+        }
+        if let Ground::Descending { down_at } = self.ground[i] {
+            if self.tick >= down_at {
+                self.ground[i] = Ground::Landed;
+                self.flags[i] = (self.flags[i] & !flags::LANDING) | flags::LANDED;
+                self.landings += 1;
+                self.cmd[i] = [0.0; 2];
+                self.drift[i] = [0.0; 2];
+                match &self.model {
+                    Model::Qball(_) => (self.s[i][2], self.s[i][3]) = (0.0, 0.0),
+                    Model::Unicycle(_) => self.s[i][3] = 0.0,
+                }
+            }
+        }
+    }
+
+    /// A fresh setpoint for UAV `i`: a vehicle landing or on the ground takes off and flies it
+    /// from where it is (the climb is not modelled); a unicycle at rest starts at its least
+    /// speed.
+    fn take_off(&mut self, i: usize) {
+        if self.ground[i] == Ground::Airborne {
+            return;
+        }
+        self.ground[i] = Ground::Airborne;
+        self.flags[i] &= !(flags::LANDING | flags::LANDED);
+        if let Model::Unicycle(u) = &self.model {
+            self.s[i][3] = self.s[i][3].max(u.c.v_min);
+        }
     }
 
     /// The target's state, for a sample's header.
@@ -773,6 +854,7 @@ impl PlantReport {
             delayed_setpoints: 0,
             removals: 0,
             rejoins: 0,
+            landings: 0,
             first_tick: 0,
             lockstep_timeouts: 0,
             overruns: 0,
@@ -789,6 +871,7 @@ impl PlantReport {
         self.delayed_setpoints = vehicles.delayed_setpoints;
         self.removals = vehicles.removals;
         self.rejoins = vehicles.rejoins;
+        self.landings = vehicles.landings;
     }
 }
 

@@ -41,6 +41,8 @@ def why_not_live(u: "p.UavState", tick: int) -> str | None:
     """Why a UAV's own entry is unusable, as the Rust agents say it (agents/src/liveness.rs)."""
     if u.has(p.flags.REMOVED):
         return "the plant removed it from the swarm (flag REMOVED)"
+    if u.has(p.flags.LANDING | p.flags.LANDED):
+        return "the plant landed it (flag LANDING or LANDED): a fresh setpoint takes it off"
     if not u.has(p.flags.ACTIVE):
         return "flag ACTIVE is not set: a plant sets it on every vehicle it flies"
     if u.has(p.flags.INVALID_STATE):

@@ -34,6 +34,8 @@ class flags:  # noqa: N801 (a namespace, as in msg.rs)
     INVALID_STATE = 1 << 4
     REMOVED = 1 << 5
     NEAR_MISS = 1 << 6
+    LANDING = 1 << 7
+    LANDED = 1 << 8
 
 
 class run_flags:  # noqa: N801

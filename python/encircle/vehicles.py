@@ -1,5 +1,5 @@
 """The simulated swarm of plant/src/plant.rs `Vehicles`, without transport: setpoint intake with
-the accept rules, failsafe and removal, the RK4 step, the near-miss check, and the state it
+the accept rules, failsafe, landing and removal, the RK4 step, the near-miss check, and the state it
 publishes. Every rule here is the Rust plant's, in the same order, so a lockstep run reproduces
 ours bit for bit.
 """
@@ -52,6 +52,21 @@ class Phase:
         return 0 if phase == Phase.ENCIRCLING else p.run_flags.WAITING
 
 
+AIRBORNE, DESCENDING, LANDED = "airborne", "descending", "landed"
+"""A vehicle's part in a failsafe landing (plant.rs `Ground`)."""
+
+
+def landing_ticks(sc):
+    """`plant.failsafe = "land"`: (the setpoint age at which the landing starts, its descent) in
+    ticks; None for `hover`."""
+    policy = sc.get("plant.failsafe")
+    if policy == "hover":
+        return None
+    if policy != "land":
+        raise UnsupportedScenario(f"plant.failsafe = {policy!r} is not implemented")
+    return sc.ticks("plant.landing.after"), sc.ticks("plant.landing.descent")
+
+
 class Vehicles:
     def __init__(self, sc):
         check_supported(sc)
@@ -74,6 +89,9 @@ class Vehicles:
         self.sp_mpc_tick = [None] * n
         self.answered = [None] * n
         self.failsafe = [None] * n
+        self.ground = [AIRBORNE] * n
+        self.down_at = [0] * n
+        self.landing = landing_ticks(sc)
         self.flags = [p.flags.ACTIVE] * n
         self.per_tick = [(0, 0)] * n
         self.max_command = float(sc.get("plant.max_command"))
@@ -85,7 +103,7 @@ class Vehicles:
         self.origin_tick = 0
         self.d_min = sc.d_min()
         self.zero = [0.0, 0.0]
-        self.counts = dict(failsafe_entries=0, rejected_setpoints=0, removals=0, rejoins=0, hostile=0)
+        self.counts = dict(failsafe_entries=0, rejected_setpoints=0, removals=0, rejoins=0, landings=0, hostile=0)
         self.separate()
 
     def start_at(self, k: int) -> None:
@@ -95,16 +113,19 @@ class Vehicles:
         self.tick = self.origin_tick = k
 
     def separate(self) -> None:
-        """Flags every vehicle closer than d_min to another (from the true positions)."""
+        """Flags every vehicle closer than d_min to another (from the true positions); a landed
+        one takes no part."""
         if self.d_min <= 0.0:
             return
         near = [False] * self.n
         s = self.s
+        up = [self.ground[i] != LANDED and math.isfinite(s[i][0]) and math.isfinite(s[i][1])
+              for i in range(self.n)]
         for i in range(self.n):
-            if not (math.isfinite(s[i][0]) and math.isfinite(s[i][1])):
+            if not up[i]:
                 continue
             for j in range(i + 1, self.n):
-                if math.isfinite(s[j][0]) and math.isfinite(s[j][1]):
+                if up[j]:
                     if hypot(s[i][0] - s[j][0], s[i][1] - s[j][1]) < self.d_min:
                         near[i] = near[j] = True
         for i in range(self.n):
@@ -155,6 +176,7 @@ class Vehicles:
         if self.failsafe[i] is not None:
             self.failsafe[i] = None
             self.flags[i] &= ~(p.flags.STALE_SETPOINT | p.flags.FAILSAFE)
+        self.take_off(i)
         if self.flags[i] & p.flags.REMOVED:
             self.flags[i] &= ~p.flags.REMOVED
             self.counts["rejoins"] += 1
@@ -171,6 +193,8 @@ class Vehicles:
         """Integrates every vehicle over [k, k+1], then applies removal and failsafe at k+1."""
         h, model = self.h, self.model
         for i in range(self.n):
+            if self.ground[i] == LANDED:
+                continue
             if self.unicycle:
                 if self.failsafe[i] is not None:
                     self.cmd[i] = model.loiter_command(self.s[i], h)
@@ -189,7 +213,36 @@ class Vehicles:
                 self.failsafe[i] = (x, y)
                 self.flags[i] |= p.flags.STALE_SETPOINT | p.flags.FAILSAFE
                 self.cmd[i] = model.loiter_command(self.s[i], h) if self.unicycle else model.hover_command(x, y)
+            self.land(i)
         self.separate()
+
+    def land(self, i: int) -> None:
+        """`plant.failsafe = "land"`: from failsafe at setpoint age `after`, LANDING (holding the
+        failsafe command); `descent` later LANDED, at rest, applying no command."""
+        if self.landing is None:
+            return
+        after, descent = self.landing
+        if self.ground[i] == AIRBORNE and self.failsafe[i] is not None and self.age(i) >= after:
+            self.ground[i], self.down_at[i] = DESCENDING, self.tick + descent
+            self.flags[i] |= p.flags.LANDING
+        if self.ground[i] == DESCENDING and self.tick >= self.down_at[i]:
+            self.ground[i] = LANDED
+            self.flags[i] = (self.flags[i] & ~p.flags.LANDING) | p.flags.LANDED
+            self.counts["landings"] += 1
+            self.cmd[i] = [0.0, 0.0]
+            if self.unicycle:
+                self.s[i][3] = 0.0
+            else:
+                self.s[i][2], self.s[i][3] = 0.0, 0.0
+
+    def take_off(self, i: int) -> None:
+        """A fresh setpoint takes a landing or landed vehicle off; a unicycle at rest starts at v_min."""
+        if self.ground[i] == AIRBORNE:
+            return
+        self.ground[i] = AIRBORNE
+        self.flags[i] &= ~(p.flags.LANDING | p.flags.LANDED)
+        if self.unicycle:
+            self.s[i][3] = max(self.s[i][3], self.model.v_min)
 
     def write(self, head, uavs, omit_active: bool = False) -> None:
         """Writes the swarm into a zeroed state sample: its header's `n` and target, and its N

@@ -528,10 +528,11 @@ pub struct SeparationMetrics {
     out: Separation,
 }
 
-/// Whether a recorded position counts: finite, in range, measured at `tick` (not stuck).
+/// Whether a recorded position counts: finite, in range, measured at `tick` (not stuck), and in
+/// the airspace (a landed vehicle is on the ground: no distance to it counts).
 fn position_counts(u: &UavState, tick: u64) -> bool {
     let ok = |v: f64| v.is_finite() && v.abs() <= MAX_POSITION;
-    ok(u.x) && ok(u.y) && u.stamp_tick == tick
+    ok(u.x) && ok(u.y) && u.stamp_tick == tick && !u.has(flags::LANDED)
 }
 
 impl SeparationMetrics {

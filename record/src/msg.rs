@@ -477,9 +477,9 @@ pub struct FaultEvent {
     #[schemars(extend("enum" = ["injection", "process", "reaction"]))]
     pub event: Cow<'static, str>,
     /// fault kind (`FaultKind::name`), a lifecycle event (`LifecycleKind::name`), or reaction
-    /// (failsafe_entered, failsafe_left, removed, rejoined, setpoint_rejected, state_invalid,
-    /// state_valid_again, hold_entered, hold_left, fallback, plant_lost, plant_back,
-    /// input_rejected, tactic_started, tactic_stopped, near_miss)
+    /// (failsafe_entered, failsafe_left, removed, rejoined, landing, landed, took_off,
+    /// setpoint_rejected, state_invalid, state_valid_again, hold_entered, hold_left, fallback,
+    /// plant_lost, plant_back, input_rejected, tactic_started, tactic_stopped, near_miss)
     pub kind: Cow<'static, str>,
     pub uav: UavRef,
     /// timeline, inject, launcher; for a reaction, who reacted: plant, agent, or monitor (what it
@@ -512,8 +512,8 @@ pub struct FaultEvent {
     /// process exit: the pid that ended; restart: the new pid
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub pid: Option<u32>,
-    /// the end of an episode (failsafe_left, rejoined, state_valid_again, hold_left): how long
-    /// it lasted, sim s
+    /// the end of an episode (failsafe_left, rejoined, took_off, state_valid_again, hold_left):
+    /// how long it lasted, sim s
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub lasted_s: Option<f64>,
     /// plant_back: wall time without state samples, s

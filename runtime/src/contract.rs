@@ -345,7 +345,8 @@ macro_rules! group {
 pub fn flag_groups() -> Vec<Group> {
     vec![
         group!("uav", flags, "bits of UavState.flags":
-            ACTIVE, FAILSAFE, STALE_SETPOINT, INVALID_SETPOINT, INVALID_STATE, REMOVED, NEAR_MISS),
+            ACTIVE, FAILSAFE, STALE_SETPOINT, INVALID_SETPOINT, INVALID_STATE, REMOVED, NEAR_MISS,
+            LANDING, LANDED),
         group!("run", run_flags, "bits of StateHeader.run_flags": END, LOCKSTEP, WAITING),
         group!("setpoint", setpoint_flags, "bits of Setpoint.flags":
             HOLD, FALLBACK, DELAYED_STATE, DROPPED_STATE, WAITING, FAST_PATH),

@@ -41,6 +41,12 @@ pub mod flags {
     pub const REMOVED: u32 = 1 << 5;
     /// Another vehicle is closer than `controller.d_min` (the plant's check, every tick).
     pub const NEAR_MISS: u32 = 1 << 6;
+    /// The vehicle, in failsafe, is landing (`plant.failsafe = "land"`): it holds where it is
+    /// on its way down, still in the airspace, and leaves the formation.
+    pub const LANDING: u32 = 1 << 7;
+    /// The vehicle is on the ground, out of the airspace: no UAV keeps a distance from it, and
+    /// it feels and sheds no wash. A fresh setpoint takes it off (clears the flag).
+    pub const LANDED: u32 = 1 << 8;
 }
 
 /// Run-level flags in [`SwarmState::run_flags`].
@@ -114,10 +120,11 @@ impl UavState {
             && self.speed.is_finite()
     }
     /// Whether an agent may use this UAV as a neighbour in the sample of `tick`: active, not
-    /// removed or flagged invalid, with valid values measured at `tick` (not stuck).
+    /// removed, landing, landed or flagged invalid, with valid values measured at `tick` (not
+    /// stuck).
     pub fn is_live(&self, tick: u64) -> bool {
         self.has(flags::ACTIVE)
-            && !self.has(flags::REMOVED | flags::INVALID_STATE)
+            && !self.has(flags::REMOVED | flags::LANDING | flags::LANDED | flags::INVALID_STATE)
             && self.stamp_tick == tick
             && self.is_valid()
     }

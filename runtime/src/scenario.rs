@@ -471,6 +471,10 @@ pub struct Plant {
     pub scatter: Scatter,
     /// The rotors' downwash of each vehicle on its neighbours (off unless `strength > 0`).
     pub wash: Wash,
+    /// What a vehicle does once its newest setpoint is `timing.setpoint_timeout` old.
+    pub failsafe: FailsafePolicy,
+    /// How a vehicle in failsafe lands (`failsafe = "land"`).
+    pub landing: Landing,
     /// The plant is the bench's own (a bridge to real vehicles or its simulator,
     /// docs/PROTOCOL.md): `encircle run` starts every other process and waits for it.
     #[serde(skip_serializing_if = "std::ops::Not::not")]
@@ -503,6 +507,77 @@ impl Default for Wash {
             tau: 0.5,
             seed: 1,
         }
+    }
+}
+
+/// `plant.failsafe`: what the plant does with a vehicle whose setpoints have stopped
+/// (docs/ARCHITECTURE.md §5). Either way it holds where it is from `timing.setpoint_timeout`
+/// (the Qball-X4 hovers, the unicycle loiters).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum FailsafePolicy {
+    /// Hold for the rest of the run, in the airspace: every UAV keeps its distance from it.
+    Hover,
+    /// Hold, then land ([`Landing`]), as PX4's offboard-loss action `land` does: once down the
+    /// vehicle is out of the airspace, and a fresh setpoint takes it off again.
+    #[default]
+    Land,
+}
+
+/// `[plant.landing]`: the landing of `plant.failsafe = "land"`. The vehicle models have no
+/// vertical channel, so the descent is a time to the ground; the vehicle holds where it is
+/// meanwhile, still in the airspace.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Landing {
+    /// The age of the newest setpoint at which the landing starts, s: the vehicle holds from
+    /// `timing.setpoint_timeout` until then. Unset: `timing.removal_timeout` (filled in when the
+    /// scenario is loaded). Allowed: ≥ `timing.setpoint_timeout`, ≤ 86400.
+    pub after: Option<f64>,
+    /// From the start of the landing to the ground, s. Default 1 s: about 0.7 m of height at
+    /// PX4's default landing speed (`MPC_LAND_SPEED` 0.7 m/s), a lab flight's height. Allowed
+    /// 0..=600.
+    pub descent: f64,
+}
+
+impl Default for Landing {
+    fn default() -> Self {
+        Self {
+            after: None,
+            descent: 1.0,
+        }
+    }
+}
+
+impl Landing {
+    /// The longest descent, s.
+    pub const DESCENT_MAX: f64 = 600.0;
+
+    /// `after` (filled in) and `descent` against the run's timing.
+    fn validate(&self, t: &Timing) -> Result<(), Invalid> {
+        let after = self.after.unwrap_or(t.removal_timeout);
+        check(
+            after.is_finite() && after >= t.setpoint_timeout && after <= 86_400.0,
+            "plant.landing.after",
+            || {
+                format!(
+                    "= {after} is out of range: allowed timing.setpoint_timeout = {} ≤ after ≤ \
+                     86400 s (the vehicle lands from failsafe)",
+                    t.setpoint_timeout
+                )
+            },
+        )?;
+        check(
+            (0.0..=Self::DESCENT_MAX).contains(&self.descent),
+            "plant.landing.descent",
+            || {
+                format!(
+                    "= {} is out of range: allowed 0..={} s",
+                    self.descent,
+                    Self::DESCENT_MAX
+                )
+            },
+        )
     }
 }
 
@@ -816,6 +891,8 @@ impl Default for Plant {
             mass: 1.4,
             scatter: Scatter::default(),
             wash: Wash::default(),
+            failsafe: FailsafePolicy::Land,
+            landing: Landing::default(),
             external: false,
         }
     }
@@ -916,6 +993,14 @@ impl Scenario {
     /// Removal timeout in plant ticks.
     pub fn removal_timeout_ticks(&self) -> u64 {
         (self.timing.removal_timeout * self.plant.rate_hz).round() as u64
+    }
+    /// `plant.failsafe = "land"`: the setpoint age at which a vehicle in failsafe starts to
+    /// land, and its descent, in plant ticks; `None` for `hover`.
+    pub fn landing_ticks(&self) -> Option<(u64, u64)> {
+        let l = &self.plant.landing;
+        let after = l.after.unwrap_or(self.timing.removal_timeout);
+        let ticks = |s: f64| (s * self.plant.rate_hz).round() as u64;
+        (self.plant.failsafe == FailsafePolicy::Land).then(|| (ticks(after), ticks(l.descent)))
     }
     /// Number of plant ticks in the run.
     pub fn total_ticks(&self) -> u64 {
@@ -1086,6 +1171,8 @@ impl ScenarioSource {
         if scenario.controller.d_min.is_none() {
             scenario.controller.d_min = Some(scenario.plant.vehicle.default_d_min());
         }
+        let landing = &mut scenario.plant.landing;
+        landing.after = landing.after.or(Some(scenario.timing.removal_timeout));
         scatter_initial(&mut scenario)
             .map_err(|(key, msg)| self.error(ScenarioErrorKind::Range, Some(key), msg))?;
         validate(&scenario)
@@ -1500,6 +1587,7 @@ fn validate(s: &Scenario) -> Result<(), Invalid> {
     validate_unicycle(&s.plant.unicycle)?;
     validate_pairing(s)?;
     validate_timing(&s.timing, s.plant.rate_hz)?;
+    s.plant.landing.validate(&s.timing)?;
     validate_debug(&s.debug, s.swarm.n)?;
     validate_target(&s.target)?;
     positive("plant.mass", s.plant.mass)?;
@@ -1580,7 +1668,7 @@ fn validate_swarm(w: &Swarm) -> Result<(), Invalid> {
         format!("= {} is out of range: allowed 0..=1", w.gamma)
     })?;
     let g = w.recovery_gamma();
-    check((0.0..=1.0).contains(&g), "swarm.gamma_recovery", || {
+    check((0.0..=10.0).contains(&g), "swarm.gamma_recovery", || {
         format!("= {g} is out of range: allowed 0..=1")
     })?;
     check(

@@ -47,6 +47,7 @@ pub fn main(args: Args) -> ExitCode {
                     "delayed_setpoints": r.delayed_setpoints,
                     "removals": r.removals,
                     "rejoins": r.rejoins,
+                    "landings": r.landings,
                     "first_tick": r.first_tick,
                     "lockstep_timeouts": r.lockstep_timeouts,
                     "overruns": r.overruns,

@@ -8,6 +8,7 @@
 //! answers with a fresh setpoint.
 
 use core::time::Duration;
+use std::f64::consts::TAU;
 use std::fmt;
 
 use encircle_runtime::clock::monotonic_ns;
@@ -15,14 +16,18 @@ use encircle_runtime::msg::{
     flags, setpoint_flags, Setpoint, SetpointKind, StateHeader, SwarmState, TargetState, UavState,
     NO_SETPOINT, NO_UAV,
 };
-use encircle_runtime::scenario::{ControllerKind, NmpcMode, Scenario};
+use encircle_runtime::scenario::{ControllerKind, NmpcMode, Respacing, Scenario};
 use encircle_runtime::timing::ReleaseGrid;
 
-use crate::geometry::{polar, recovering, settled_count, slot_error, Neighbours, Polar, Ring};
+use crate::geometry::{
+    evenly_spaced, polar, recovering, settled_count, wrap_2pi, Neighbours, Polar, Ring,
+    SETTLED_GAP_TOL,
+};
 use crate::lmpc::{
     feedback_linearise, Lmpc, LmpcError, LmpcInput, LmpcParams, QballModel, SolveStatus,
 };
 use crate::nmpc::{Nmpc, NmpcError, NmpcInput, NmpcParams, SqpMode, UnicycleBounds};
+use crate::respace::{self, Anchor, Limits as RespaceLimits};
 use crate::separation::{gather_near, Near};
 
 /// Why a [`Controller`] could not be built.
@@ -204,11 +209,9 @@ impl SortedSwarm {
 pub struct Controller {
     uav: usize,
     law: Law,
-    /// The law with `swarm.gamma_recovery` in eq. 33, used while re-spacing
-    /// ([`recovering`]); `None` when that γ is `swarm.gamma`.
-    recovery_law: Option<Law>,
-    /// The live count of the last formation this UAV saw settled ([`settled_count`]); N at
-    /// the start.
+    /// How it re-spaces after a crash or a rejoin (`swarm.respacing`).
+    recovery: Recovery,
+    /// The live count of the last formation this UAV saw settled; N at the start.
     settled_n: usize,
     /// Its own sort, for a sample no shared sort covers (see [`Controller::step_sorted`]).
     ring: Ring,
@@ -233,10 +236,19 @@ pub struct Controller {
     waiting: Option<Idle>,
     /// The plant period, s (the unicycle's loiter command is for one tick).
     tick_s: f64,
-    slot_speeds: (f64, f64),
-    v2_max: f64,
-    r_d: f64,
-    phi_d: f64,
+}
+
+/// A controller's re-spacing (docs/ARCHITECTURE.md §5.2).
+enum Recovery {
+    /// Eq. 33 with `swarm.gamma` throughout.
+    None,
+    /// `respacing = "consensus"`: eq. 33 with `swarm.gamma_recovery` while its live count
+    /// differs from the last one it saw settled (its own two gaps, [`settled_count`]).
+    Consensus(Law),
+    /// `respacing = "slots"`: while the live count differs from the last one whose whole ring
+    /// it saw evenly spaced, or a vehicle holds where it is, the law of [`respace`] flown by a
+    /// solver without eq. 33's spacing term (γ = 0).
+    Slots { law: Law, limits: RespaceLimits },
 }
 
 /// What a waiting UAV flies: the failsafe's command (docs/ARCHITECTURE.md §4.1), but from the
@@ -375,6 +387,54 @@ struct Solved {
     fast: bool,
 }
 
+/// What a release sees of the swarm: the sample, its ring and obstacles, the UAV's own gaps
+/// (if it is on the ring), and how many UAVs are absent.
+struct RingView<'a, 's> {
+    state: &'a StateView<'s>,
+    ring: &'a Ring,
+    obstacles: &'a [usize],
+    gaps: Option<(f64, f64)>,
+    absent: u32,
+}
+
+/// Whether UAV `uav`'s release re-spaces under `recovery`, and the rate (rad/s, relative to
+/// φ_D) the slot law adds to φ_Di (0 for the consensus). Updates `settled_n`, the live count of
+/// the last formation it saw settled: its own two gaps even (consensus, as eq. 33's recovery
+/// γ always did), or the whole ring (slots).
+fn respacing(recovery: &Recovery, settled_n: &mut usize, uav: usize, v: &RingView<'_, '_>) -> (bool, f64) {
+    let n_live = (v.state.uavs.len() as u32).saturating_sub(v.absent) as usize;
+    let Recovery::Slots { limits, .. } = recovery else {
+        let (d_lead, d_lag) = v.gaps.unwrap_or((TAU, TAU));
+        *settled_n = settled_count(*settled_n, n_live, d_lead, d_lag);
+        return (recovering(*settled_n, n_live), 0.0);
+    };
+    if *settled_n != n_live && evenly_spaced(v.ring, SETTLED_GAP_TOL) {
+        *settled_n = n_live;
+    }
+    let t = &v.state.target;
+    let uavs = v.state.uavs;
+    let anchor = |u: &UavState| {
+        let q = polar(u.x - t.x, u.y - t.y, u.vx - t.vx, u.vy - t.vy);
+        Anchor {
+            phi: wrap_2pi(q.phi),
+            phidot: q.phidot,
+        }
+    };
+    // A ring member in failsafe anchors the ring; a landing vehicle bounds it.
+    let pinned = v.ring.iter().enumerate().find_map(|(k, (j, _))| {
+        let u = uavs.get(j)?;
+        u.has(flags::FAILSAFE).then(|| (k, anchor(u)))
+    });
+    let landing = |j: &usize| uavs.get(*j).filter(|u| u.has(flags::LANDING));
+    let waiting = pinned.is_some() || v.obstacles.iter().any(|j| landing(j).is_some());
+    if v.gaps.is_none() || !(recovering(*settled_n, n_live) || waiting) {
+        return (false, 0.0);
+    }
+    let holding = v.obstacles.iter().filter_map(landing).map(anchor);
+    let place = respace::place(v.ring, uav, limits, pinned, holding);
+    (true, place.map_or(0.0, |p| respace::rate(p, limits)))
+}
+
 /// Whether the UAV's own entry in the sample of tick `k` is usable: active, not flagged invalid,
 /// measured at `k` and with valid values. A removed UAV still flies (so that it can rejoin).
 fn own_ok(u: &UavState, k: u64) -> bool {
@@ -389,10 +449,15 @@ impl Controller {
         }
         let law = Law::new(scenario, scenario.swarm.gamma)?;
         let g = scenario.swarm.recovery_gamma();
-        let recovery_law = if g != scenario.swarm.gamma {
-            Some(Law::new(scenario, g)?)
-        } else {
-            None
+        let recovery = match scenario.swarm.respacing() {
+            Respacing::Slots => Recovery::Slots {
+                law: Law::new(scenario, 0.0)?,
+                limits: RespaceLimits::of(scenario),
+            },
+            Respacing::Consensus if g != scenario.swarm.gamma => {
+                Recovery::Consensus(Law::new(scenario, g)?)
+            }
+            Respacing::Consensus => Recovery::None,
         };
         let d = &scenario.debug;
         let delayed =
@@ -400,7 +465,7 @@ impl Controller {
         Ok(Self {
             uav,
             law,
-            recovery_law,
+            recovery,
             settled_n: n,
             ring: Ring::with_capacity(n),
             obstacles: Vec::with_capacity(n),
@@ -414,13 +479,6 @@ impl Controller {
             solve_delay: delayed.then(|| Duration::from_secs_f64(d.solve_delay)),
             waiting: None,
             tick_s: scenario.tick_s(),
-            v2_max: scenario.controller.v2_max,
-            r_d: scenario.swarm.r_d,
-            phi_d: scenario.swarm.phi_d,
-            slot_speeds: (
-                scenario.controller.phidot_max - scenario.swarm.phi_d,
-                scenario.controller.phidot_max + scenario.swarm.phi_d,
-            ),
         })
     }
 
@@ -474,7 +532,11 @@ impl Controller {
         self.waiting = Some(idle);
         self.held = None;
         self.last_good = None;
-        for law in std::iter::once(&mut self.law).chain(self.recovery_law.as_mut()) {
+        let recovery = match &mut self.recovery {
+            Recovery::None => None,
+            Recovery::Consensus(law) | Recovery::Slots { law, .. } => Some(law),
+        };
+        for law in std::iter::once(&mut self.law).chain(recovery) {
             if let Law::Nmpc(pair) = law {
                 pair.each().for_each(Nmpc::reset);
             }
@@ -611,65 +673,16 @@ impl Controller {
         let (d_lead, d_lag) = nb.map_or((std::f64::consts::TAU, std::f64::consts::TAU), |n| {
             (n.d_lead, n.d_lag)
         });
-        let n_live = (state.uavs.len() as u32).saturating_sub(absent) as usize;
-        self.settled_n = match std::env::var("ENC_WIDE").ok().and_then(|v| v.parse::<f64>().ok()) {
-            Some(tol) => {
-                if self.settled_n != n_live && crate::geometry::evenly_spaced(ring, tol) {
-                    n_live
-                } else {
-                    self.settled_n
-                }
-            }
-            None => settled_count(self.settled_n, n_live, d_lead, d_lag),
-        };
         let p = polar(own.x - t.x, own.y - t.y, own.vx - t.vx, own.vy - t.vy);
         let started = monotonic_ns();
-        let pin = std::env::var("ENC_PIN").is_ok();
-        let pinned = if pin {
-            ring.iter().find(|&(j, _)| state.uavs[j].has(flags::FAILSAFE)).map(|(_, a)| a)
-        } else {
-            None
+        let view = RingView {
+            state,
+            ring,
+            obstacles,
+            gaps: nb.map(|n| (n.d_lead, n.d_lag)),
+            absent,
         };
-        let holding_any = pin && obstacles.iter().any(|&j| state.uavs[j].has(flags::LANDING));
-        let respacing = recovering(self.settled_n, n_live) || pinned.is_some() || holding_any;
-        let respace = match (respacing && self.recovery_law.is_some(), std::env::var("ENC_SLOT")) {
-            (true, Ok(v)) if v != "0" => {
-                let k: f64 = v.parse().unwrap_or(2.0);
-                let frac: f64 = std::env::var("ENC_AB").ok().and_then(|v| v.parse().ok()).unwrap_or(0.5);
-                let (w_f, w_b) = self.slot_speeds;
-                let theta_min = 2.0 * (0.51 * self.d_min / self.r_d).min(1.0).asin() * std::env::var("ENC_TH").ok().and_then(|v| v.parse::<f64>().ok()).unwrap_or(1.0);
-                let cons = std::env::var("ENC_CONS").is_ok();
-                let holding = obstacles.iter().filter_map(|&j| {
-                    let u = state.uavs.get(j)?;
-                    (cons && u.has(flags::LANDING)).then(|| crate::geometry::wrap_2pi((u.y - t.y).atan2(u.x - t.x)))
-                });
-                let e = slot_error(ring, uav, (w_f, w_b), holding, theta_min, self.phi_d >= 0.0, pinned).unwrap_or(0.0);
-                let w = if e > 0.0 { w_f } else { w_b };
-                let brake = (2.0 * frac * self.v2_max * e.abs()).sqrt();
-                let mut u = e.signum() * w.min(brake).min(k * e.abs());
-                if let (Ok(gv), Some(nb)) = (std::env::var("ENC_GUARD"), nb) {
-                    let frac_g: f64 = gv.parse().unwrap_or(0.5);
-                    let step = std::f64::consts::TAU / ring.len().max(1) as f64;
-                    let guard = theta_min + frac_g * (step - theta_min).max(0.0);
-                    let rate = |j: usize| {
-                        let o = &state.uavs[j];
-                        polar(o.x - t.x, o.y - t.y, o.vx - t.vx, o.vy - t.vy).phidot - self.phi_d
-                    };
-                    if nb.d_lead < guard && nb.lead != uav {
-                        u = u.min(rate(nb.lead) - k * (guard - nb.d_lead));
-                    }
-                    if nb.d_lag < guard && nb.lag != uav {
-                        u = u.max(rate(nb.lag) + k * (guard - nb.d_lag));
-                    }
-                    u = u.clamp(-w_b, w_f);
-                }
-                if holding_any && std::env::var("ENC_HOLD").is_ok() {
-                    u = -self.phi_d;
-                }
-                u
-            }
-            _ => 0.0,
-        };
+        let (respacing, respace) = respacing(&self.recovery, &mut self.settled_n, uav, &view);
         let o = self.solve(own, p, t, (d_lead, d_lag), respace, &near, respacing);
         if let Some(d) = self.solve_delay {
             std::thread::sleep(d);
@@ -700,8 +713,8 @@ impl Controller {
         near: &Near,
         respacing: bool,
     ) -> Solved {
-        let law = match (&mut self.recovery_law, respacing) {
-            (Some(r), true) => r,
+        let law = match (&mut self.recovery, respacing) {
+            (Recovery::Consensus(law) | Recovery::Slots { law, .. }, true) => law,
             _ => &mut self.law,
         };
         match law {

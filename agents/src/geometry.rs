@@ -85,60 +85,6 @@ pub fn recovering(settled: usize, n_live: usize) -> bool {
     settled != n_live
 }
 
-/// The re-spacing law's slot error of UAV `id` (docs/ARCHITECTURE.md §5): how far, in rad
-/// (counter-clockwise positive), it is from its place in the evenly spaced ring of the live
-/// UAVs that every UAV reaches soonest when each moves at most `w_f` ahead of φ_D and `w_b`
-/// behind it. Every UAV keeps its order on the ring. The rotation of the even ring is chosen so
-/// that the UAV with the farthest to go ahead and the one with the farthest to go back need
-/// the same time at those speeds; it stays put while they move at them, so each agent, from
-/// the same sample, finds the same ring. A vehicle `holding` where it is (at those angles, in
-/// [0, 2π)) bounds the rotation so that no place lies within `theta_min` of it: the UAVs on
-/// either side wait rather than crowd it. `None` if `id` is not on the ring. O(n) per call, and
-/// O(log n) per holding vehicle.
-pub fn slot_error(
-    ring: &Ring,
-    id: usize,
-    (w_f, w_b): (f64, f64),
-    holding: impl Iterator<Item = f64>,
-    theta_min: f64,
-    forward: bool,
-    pinned: Option<f64>,
-) -> Option<f64> {
-    let p = ring.position(id)?;
-    let n = ring.len();
-    let step = TAU / n as f64;
-    let phi0 = ring.order[0].0;
-    // δ_j: where position j's slot is, relative to its angle, with slot 0 at UAV 0's angle.
-    let delta = |j: usize| j as f64 * step - (ring.order[j].0 - phi0);
-    let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
-    for j in 0..n {
-        let d = delta(j);
-        lo = lo.min(d);
-        hi = hi.max(d);
-    }
-    let mut c = -(w_b * hi + w_f * lo) / (w_b + w_f);
-    let (mut c_lo, mut c_hi) = (f64::NEG_INFINITY, f64::INFINITY);
-    for psi in holding.filter(|a| a.is_finite()) {
-        // The UAVs just behind and just ahead of it, counter-clockwise.
-        let ahead = ring.order.partition_point(|o| o.0 <= psi) % n;
-        let behind = (ahead + n - 1) % n;
-        let room_behind = wrap_2pi(psi - ring.order[behind].0) - theta_min;
-        let room_ahead = wrap_2pi(ring.order[ahead].0 - psi) - theta_min;
-        if std::env::var("ENC_BOTH").is_ok() || !forward {
-            c_lo = c_lo.max(-room_ahead - delta(ahead));
-        }
-        if std::env::var("ENC_BOTH").is_ok() || forward {
-            c_hi = c_hi.min(room_behind - delta(behind));
-        }
-    }
-    c = c.min(c_hi).max(c_lo);
-    if let Some(a) = pinned {
-        let j = ring.order.iter().position(|o| o.0 == a).unwrap_or(0);
-        c = -delta(j);
-    }
-    Some(c + delta(p))
-}
-
 /// A UAV's neighbours on the ring, and the gaps to them.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Neighbours {
@@ -254,6 +200,16 @@ impl Ring {
     /// [`Ring::len`].
     pub fn id_at(&self, k: usize) -> usize {
         self.order[k].1
+    }
+
+    /// The angle in [0, 2π) of the UAV at position `k`; `k` must be below [`Ring::len`].
+    pub fn angle_at(&self, k: usize) -> f64 {
+        self.order[k].0
+    }
+
+    /// The first position whose angle is above `phi` (rad, in [0, 2π)): [`Ring::len`] if none.
+    pub fn first_after(&self, phi: f64) -> usize {
+        self.order.partition_point(|o| o.0 <= phi)
     }
 
     /// The leader, the lagger and the gaps to them of UAV `id`, or `None` if it is not on the

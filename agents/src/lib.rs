@@ -14,6 +14,7 @@ pub mod liveness;
 pub mod lmpc;
 pub mod nmpc;
 mod pool;
+pub mod respace;
 pub mod separation;
 pub mod task;
 #[cfg(test)]

@@ -641,7 +641,7 @@ fn validate(p: &LmpcParams) -> Result<(), LmpcError> {
     check(
         "gamma",
         p.gamma,
-        (0.0..=10.0).contains(&p.gamma),
+        (0.0..=1.0).contains(&p.gamma),
         "in [0, 1]",
     )?;
     check("v1_max", p.v1_max, p.v1_max > 0.0, "finite and > 0 (m/s²)")?;

@@ -1238,7 +1238,7 @@ fn validate_weights(p: &NmpcParams) -> Result<(), NmpcError> {
     check(
         "gamma",
         p.gamma,
-        (0.0..=10.0).contains(&p.gamma),
+        (0.0..=1.0).contains(&p.gamma),
         "in [0, 1]",
     )
 }

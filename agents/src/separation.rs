@@ -316,13 +316,9 @@ impl Half {
             // UAV above: with both radii ≥ ρ_h, d ≥ 2ρ_h sin(|Δφ|/2), so
             // s_φ (φ − φ_o(t)) ≥ θ = 2 asin(d/(2ρ_h)) keeps d, whatever Δr. Scaled by ρ_h so
             // that the row and its slack are in metres.
-            let rho_h = if std::env::var("ENC_FLOOR_O").is_ok() {
-                (o.r - HOLD_MARGIN).max(limits.r_safe)
-            } else {
-                (own.r - (-own.rdot).max(0.0) * t - HOLD_MARGIN)
-                    .min(o.r)
-                    .max(limits.r_safe)
-            };
+            let rho_h = (own.r - (-own.rdot).max(0.0) * t - HOLD_MARGIN)
+                .min(o.r)
+                .max(limits.r_safe);
             if other.role == Role::Floor {
                 return Half {
                     a_r: 1.0,

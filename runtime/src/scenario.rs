@@ -349,8 +349,13 @@ pub struct Swarm {
     pub phi_d: f64,
     /// Gain γ ∈ [0, 1] of the adaptive law φ_Di = φ_D + (γ/3)(Δlead − Δlag) (eq. 33).
     pub gamma: f64,
-    /// γ ∈ [0, 1] while an agent's live count differs from that of the last formation it saw
-    /// settled (N at the start): re-spacing after a crash or a rejoin. Unset: `gamma`.
+    /// How the live UAVs re-space after a crash or a rejoin (docs/ARCHITECTURE.md §5.2). Unset:
+    /// `slots` when the vehicles land in failsafe (`plant.failsafe = "land"`), `consensus` when
+    /// they hover (the crashed vehicle stays on the circle, as in earlier versions); filled in
+    /// when the scenario is loaded.
+    pub respacing: Option<Respacing>,
+    /// `respacing = "consensus"`: γ ∈ [0, 1] while an agent's live count differs from that of
+    /// the last formation it saw settled (N at the start). Unset: `gamma`.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub gamma_recovery: Option<f64>,
     /// UAVs per agent process: `encircle run` starts ⌈N/K⌉ agent hosts (`agent --uavs A..B`).
@@ -369,6 +374,27 @@ impl Swarm {
     pub fn recovery_gamma(&self) -> f64 {
         self.gamma_recovery.unwrap_or(self.gamma)
     }
+
+    /// The re-spacing law (resolved when the scenario is loaded; `slots` before).
+    pub fn respacing(&self) -> Respacing {
+        self.respacing.unwrap_or(Respacing::Slots)
+    }
+}
+
+/// `swarm.respacing`: the law the live UAVs re-space by after a crash or a rejoin
+/// (docs/ARCHITECTURE.md §5.2).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Respacing {
+    /// Each UAV flies straight to its place in the evenly spaced ring of the live count, near
+    /// the limit of its angular speed, and the formation waits for a vehicle that holds where it
+    /// is (in failsafe, or landing). Re-spacing takes about 1.2× the shortest time the bounds
+    /// allow; afterwards eq. 33 with `gamma` keeps the spacing.
+    Slots,
+    /// Eq. 33 alone, with `gamma_recovery` while the live count differs from that of the last
+    /// formation an agent saw settled. Its slowest mode decays as e^(−γλt/3): tens of seconds
+    /// at the paper's γ.
+    Consensus,
 }
 
 /// Which vehicle model the plant simulates.
@@ -871,6 +897,7 @@ impl Default for Swarm {
             r_d: 1.5,
             phi_d: 0.15,
             gamma: 0.1,
+            respacing: None,
             gamma_recovery: None,
             agents_per_process: 1,
             agent_threads: 2,
@@ -1173,6 +1200,10 @@ impl ScenarioSource {
         }
         let landing = &mut scenario.plant.landing;
         landing.after = landing.after.or(Some(scenario.timing.removal_timeout));
+        scenario.swarm.respacing = scenario.swarm.respacing.or(Some(match scenario.plant.failsafe {
+            FailsafePolicy::Land => Respacing::Slots,
+            FailsafePolicy::Hover => Respacing::Consensus,
+        }));
         scatter_initial(&mut scenario)
             .map_err(|(key, msg)| self.error(ScenarioErrorKind::Range, Some(key), msg))?;
         validate(&scenario)
@@ -1668,9 +1699,18 @@ fn validate_swarm(w: &Swarm) -> Result<(), Invalid> {
         format!("= {} is out of range: allowed 0..=1", w.gamma)
     })?;
     let g = w.recovery_gamma();
-    check((0.0..=10.0).contains(&g), "swarm.gamma_recovery", || {
+    check((0.0..=1.0).contains(&g), "swarm.gamma_recovery", || {
         format!("= {g} is out of range: allowed 0..=1")
     })?;
+    check(
+        w.gamma_recovery.is_none() || w.respacing() == Respacing::Consensus,
+        "swarm.gamma_recovery",
+        || {
+            "is eq. 33's γ of swarm.respacing = \"consensus\"; with \"slots\" it has no use: \
+             remove it, or set swarm.respacing = \"consensus\""
+                .into()
+        },
+    )?;
     check(
         (1..=MAX_UAVS).contains(&w.agents_per_process),
         "swarm.agents_per_process",

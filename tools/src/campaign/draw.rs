@@ -249,6 +249,47 @@ pub fn draw(draws: &[Draw], n: usize, seed: u64) -> Vec<Fault> {
     out
 }
 
+/// Leaves `quiet` s after each `agent_crash` of `faults` (sorted by onset) in which no other
+/// fault starts, so that the crash's recovery is measured to the formation's return
+/// (docs/ARCHITECTURE.md §6.2): a fault drawn to start inside that window starts at its end
+/// instead, and is left out when that is not before `end` (the run's duration). Faults are
+/// taken in onset order, so a moved fault is checked against the crashes after it; the result
+/// is sorted by onset.
+pub fn keep_quiet(faults: &mut Vec<Fault>, quiet: f64, end: f64) {
+    if quiet <= 0.0 {
+        return;
+    }
+    // Latest first, a crash after the other faults of its onset, so that pop takes the earliest.
+    let later_first = |a: &Fault, b: &Fault| {
+        let key = |f: &Fault| (f.at, f.kind != FaultKind::AgentCrash);
+        let (ka, kb) = (key(a), key(b));
+        kb.0.total_cmp(&ka.0).then(kb.1.cmp(&ka.1))
+    };
+    let mut out: Vec<Fault> = Vec::with_capacity(faults.len());
+    let mut pending: Vec<Fault> = std::mem::take(faults);
+    pending.sort_by(later_first);
+    while let Some(mut f) = pending.pop() {
+        let window = out
+            .iter()
+            .filter(|c| c.kind == FaultKind::AgentCrash)
+            .map(|c| (c.at, c.at + quiet))
+            .find(|&(from, to)| from <= f.at && f.at < to);
+        if let Some((_, to)) = window {
+            // Rounded up to the draws' 1 ms, so that it is out of the window.
+            f.at = ((to * 1e3).ceil() / 1e3).max(to);
+            if f.at >= end {
+                continue;
+            }
+            // Back in onset order: it may fall inside a later crash's window.
+            pending.push(f);
+            pending.sort_by(later_first);
+            continue;
+        }
+        out.push(f);
+    }
+    *faults = out;
+}
+
 fn stream(seed: u64, entry: u64) -> Rng {
     let mut mixed = Rng::new(seed ^ (entry + 1).wrapping_mul(0xd6e8_feb8_6659_fd93));
     Rng::new(mixed.next_u64())

@@ -96,6 +96,10 @@ struct File {
     /// Most candidate runs spent shrinking one failure.
     #[serde(default)]
     shrink_runs: Option<usize>,
+    /// s after each drawn `agent_crash` in which no other drawn fault starts (default 0: none),
+    /// so that every crash's re-forming is judged (`draw::keep_quiet`).
+    #[serde(default)]
+    quiet_after_crash: f64,
     #[serde(default)]
     check: Limits,
     #[serde(default)]
@@ -119,6 +123,8 @@ pub struct Campaign {
     pub limits: Limits,
     pub timeout_s: f64,
     pub shrink_runs: usize,
+    /// s after a drawn crash in which no other drawn fault starts.
+    pub quiet_after_crash: f64,
 }
 
 /// Most seeds in one campaign.
@@ -174,6 +180,7 @@ impl Campaign {
             limits: file.check,
             timeout_s,
             shrink_runs: file.shrink_runs.unwrap_or(DEFAULT_SHRINK_RUNS),
+            quiet_after_crash: file.quiet_after_crash,
         })
     }
 
@@ -187,7 +194,9 @@ impl Campaign {
     pub fn scenario_for(&self, seed: u64) -> Scenario {
         let mut s = self.base.clone();
         s.name = format!("{}-seed-{seed}", self.name);
-        s.fault.extend(draw::draw(&self.draws, s.swarm.n, seed));
+        let mut drawn = draw::draw(&self.draws, s.swarm.n, seed);
+        draw::keep_quiet(&mut drawn, self.quiet_after_crash, s.timing.duration);
+        s.fault.extend(drawn);
         s.fault.sort_by(|a, b| a.at.total_cmp(&b.at));
         let kinds: Vec<FaultKind> = s.fault.iter().map(|f| f.kind).collect();
         s.expect
@@ -302,6 +311,16 @@ impl Located<'_> {
             if !(t.is_finite() && t > 0.0) {
                 return Err(self.at_key("timeout", &format!("= {t}: allowed > 0 s")));
             }
+        }
+        let q = file.quiet_after_crash;
+        if !(q.is_finite() && q >= 0.0 && q <= base.timing.duration) {
+            return Err(self.at_key(
+                "quiet_after_crash",
+                &format!(
+                    "= {q}: allowed 0 ≤ quiet_after_crash ≤ the run's timing.duration = {} s",
+                    base.timing.duration
+                ),
+            ));
         }
         let c = &file.check;
         for (k, v) in [

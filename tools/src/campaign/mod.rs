@@ -86,6 +86,9 @@ pub fn fault_outcomes(s: &Scenario) -> Vec<FaultOutcome> {
             duration: f.duration,
             recovery_s: None,
             max_radius_error_m: None,
+            reform_live_s: None,
+            reform_rejoin_s: None,
+            cut: false,
         })
         .collect()
 }

@@ -4,6 +4,7 @@
 use serde::Serialize;
 
 use encircle_record::Summary;
+use encircle_runtime::msg::FaultKind;
 
 /// One drawn (or base) fault of a run, with its recovery as the run's summary measured it.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -18,6 +19,28 @@ pub struct FaultOutcome {
     pub recovery_s: Option<f64>,
     /// The largest |r − R_D| of the live UAVs from the onset to the recovery, m.
     pub max_radius_error_m: Option<f64>,
+    /// A crash: from the onset until the survivors re-formed (`Recovery::reform_live_s`), s.
+    #[serde(default)]
+    pub reform_live_s: Option<f64>,
+    /// A crash: from the rejoin until the swarm re-formed with the rejoined UAV, s.
+    #[serde(default)]
+    pub reform_rejoin_s: Option<f64>,
+    /// Whether the window of this fault was cut by a later fault's onset before it recovered:
+    /// its recovery is not judged (neither recovered nor not).
+    #[serde(default)]
+    pub cut: bool,
+}
+
+impl FaultOutcome {
+    /// The recovery figure this fault is judged by: the survivors' re-forming for a crash
+    /// (its rejoin, if any, is judged apart), the formation's return otherwise.
+    pub fn recovered_s(&self) -> Option<f64> {
+        if self.kind == FaultKind::AgentCrash.name() {
+            self.reform_live_s
+        } else {
+            self.recovery_s
+        }
+    }
 }
 
 /// One run of a campaign.
@@ -68,8 +91,14 @@ impl RunOutcome {
         if let Some(s) = summary {
             let timeline = s.faults.iter().filter(|f| f.source == "timeline");
             for (f, r) in faults.iter_mut().zip(timeline) {
-                f.recovery_s = r.recovery.recovery_s;
-                f.max_radius_error_m = Some(r.recovery.max_radius_error_m);
+                let rec = &r.recovery;
+                f.recovery_s = rec.recovery_s;
+                f.max_radius_error_m = Some(rec.max_radius_error_m);
+                f.reform_live_s = rec.reform_live_s;
+                f.reform_rejoin_s = rec.reform_rejoin_s;
+                // A window that closed before the run's last sample was closed by a later
+                // onset (docs/ARCHITECTURE.md §5).
+                f.cut = f.recovered_s().is_none() && rec.window_end_s < s.sim_time_s - 1e-6;
             }
             if !verdict.passed() {
                 why.extend(s.violations.iter().cloned());
@@ -119,10 +148,18 @@ pub struct KindRow {
     pub runs: usize,
     pub failed_runs: usize,
     pub faults: usize,
+    /// Faults whose window a later fault cut before they recovered: not judged.
+    pub not_judged: usize,
     pub recovered: usize,
+    /// Recovery (a crash's: the survivors' re-forming) over the recovered faults, nearest rank.
     pub recovery_p50_s: Option<f64>,
     pub recovery_p95_s: Option<f64>,
     pub recovery_max_s: Option<f64>,
+    /// Crashes whose UAV rejoined and re-formed with the swarm, and those times from the rejoin.
+    pub rejoins: usize,
+    pub rejoin_p50_s: Option<f64>,
+    pub rejoin_p95_s: Option<f64>,
+    pub rejoin_max_s: Option<f64>,
     pub worst_radius_error_m: Option<f64>,
     pub min_target_distance_m: Option<f64>,
     pub violations: usize,
@@ -157,8 +194,10 @@ fn row(kind: &str, runs: &[&RunOutcome], counts: impl Fn(&FaultOutcome) -> bool)
         .iter()
         .flat_map(|r| r.faults.iter().filter(|f| counts(f)))
         .collect();
-    let mut rec: Vec<f64> = faults.iter().filter_map(|f| f.recovery_s).collect();
+    let mut rec: Vec<f64> = faults.iter().filter_map(|f| f.recovered_s()).collect();
     rec.sort_by(f64::total_cmp);
+    let mut rejoin: Vec<f64> = faults.iter().filter_map(|f| f.reform_rejoin_s).collect();
+    rejoin.sort_by(f64::total_cmp);
     let worst = faults
         .iter()
         .fold(None, |m, f| max_opt(m, f.max_radius_error_m));
@@ -167,10 +206,15 @@ fn row(kind: &str, runs: &[&RunOutcome], counts: impl Fn(&FaultOutcome) -> bool)
         runs: runs.len(),
         failed_runs: runs.iter().filter(|r| !r.passed).count(),
         faults: faults.len(),
+        not_judged: faults.iter().filter(|f| f.cut).count(),
         recovered: rec.len(),
         recovery_p50_s: percentile(&rec, 50.0),
         recovery_p95_s: percentile(&rec, 95.0),
         recovery_max_s: rec.last().copied(),
+        rejoins: rejoin.len(),
+        rejoin_p50_s: percentile(&rejoin, 50.0),
+        rejoin_p95_s: percentile(&rejoin, 95.0),
+        rejoin_max_s: rejoin.last().copied(),
         worst_radius_error_m: worst,
         min_target_distance_m: runs
             .iter()
@@ -214,14 +258,23 @@ fn metres(v: Option<f64>) -> String {
     v.map_or_else(|| "-".into(), |v| format!("{v:.3}"))
 }
 
-/// The table, as lines.
+/// The table, as lines: per kind, the faults recovered of those judged (a fault whose window a
+/// later fault cut before it recovered is counted apart, `cut`), and for crashes whose UAV
+/// rejoined a second line with the re-forming after the rejoin.
 pub fn table(rows: &[KindRow]) -> Vec<String> {
+    let line = |kind: &str, runs: String, failed: String, rec: String, cut: String, t: [Option<f64>; 3], err: String, min_r: String, viol: String| {
+        format!(
+            "{:<16} {:>5} {:>6} {:>11} {:>4} {:>8} {:>8} {:>8} {:>12} {:>11} {:>10}",
+            kind, runs, failed, rec, cut, secs(t[0]), secs(t[1]), secs(t[2]), err, min_r, viol
+        )
+    };
     let mut out = vec![format!(
-        "{:<16} {:>5} {:>6} {:>11} {:>8} {:>8} {:>8} {:>12} {:>11} {:>10}",
+        "{:<16} {:>5} {:>6} {:>11} {:>4} {:>8} {:>8} {:>8} {:>12} {:>11} {:>10}",
         "fault kind",
         "runs",
         "failed",
         "recovered",
+        "cut",
         "rec p50",
         "rec p95",
         "rec max",
@@ -230,19 +283,30 @@ pub fn table(rows: &[KindRow]) -> Vec<String> {
         "violations"
     )];
     for r in rows {
-        out.push(format!(
-            "{:<16} {:>5} {:>6} {:>11} {:>8} {:>8} {:>8} {:>12} {:>11} {:>10}",
-            r.kind,
-            r.runs,
-            r.failed_runs,
-            format!("{}/{}", r.recovered, r.faults),
-            secs(r.recovery_p50_s),
-            secs(r.recovery_p95_s),
-            secs(r.recovery_max_s),
+        out.push(line(
+            &r.kind,
+            r.runs.to_string(),
+            r.failed_runs.to_string(),
+            format!("{}/{}", r.recovered, r.faults - r.not_judged),
+            r.not_judged.to_string(),
+            [r.recovery_p50_s, r.recovery_p95_s, r.recovery_max_s],
             metres(r.worst_radius_error_m),
             metres(r.min_target_distance_m),
-            r.violations
+            r.violations.to_string(),
         ));
+        if r.rejoins > 0 {
+            out.push(line(
+                "  after rejoin",
+                String::new(),
+                String::new(),
+                r.rejoins.to_string(),
+                String::new(),
+                [r.rejoin_p50_s, r.rejoin_p95_s, r.rejoin_max_s],
+                String::new(),
+                String::new(),
+                String::new(),
+            ));
+        }
     }
     out
 }
@@ -257,14 +321,14 @@ pub fn csv(runs: &[RunOutcome]) -> String {
     );
     for r in runs {
         let kinds: Vec<&str> = r.faults.iter().map(|f| f.kind.as_str()).collect();
-        let worst_rec = r.faults.iter().fold(None, |m, f| max_opt(m, f.recovery_s));
+        let worst_rec = r.faults.iter().fold(None, |m, f| max_opt(m, f.recovered_s()));
         out.push_str(&format!(
             "{},{},{},{},{},{},{},{},{},{},{},{},{:.3},{}\n",
             r.seed,
             r.verdict,
             r.faults.len(),
             kinds.join(";"),
-            r.faults.iter().filter(|f| f.recovery_s.is_some()).count(),
+            r.faults.iter().filter(|f| f.recovered_s().is_some()).count(),
             opt(worst_rec),
             opt(r.worst_radius_error_m),
             opt(r.min_target_distance_m),
@@ -305,6 +369,9 @@ mod tests {
             duration: 1.0,
             recovery_s: rec,
             max_radius_error_m: Some(err),
+            reform_live_s: rec,
+            reform_rejoin_s: None,
+            cut: false,
         }
     }
 

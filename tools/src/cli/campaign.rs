@@ -354,6 +354,11 @@ fn print_table(c: &Campaign, runs: &[RunOutcome], rows: &[KindRow], jobs: usize)
     for line in table::table(rows) {
         println!("{line}");
     }
+    println!(
+        "recovered: of the faults judged (a crash: its survivors re-formed); cut: not judged, a \
+         later fault started before the formation returned (quiet_after_crash = {} s)",
+        c.quiet_after_crash
+    );
 }
 
 fn print_failures(out: &Path, runs: &[RunOutcome]) {
@@ -377,7 +382,7 @@ fn write(path: &Path, text: &str) -> Result<(), String> {
 fn draw_plots(out: &Path, runs: &[RunOutcome], planned: &[Planned]) -> Vec<PathBuf> {
     let mut kinds: Vec<(String, Vec<f64>)> = Vec::new();
     for f in runs.iter().flat_map(|r| &r.faults) {
-        let Some(t) = f.recovery_s else { continue };
+        let Some(t) = f.recovered_s() else { continue };
         match kinds.iter_mut().find(|(k, _)| *k == f.kind) {
             Some((_, v)) => v.push(t),
             None => kinds.push((f.kind.clone(), vec![t])),

@@ -144,6 +144,8 @@ pub struct Vehicles {
     /// `plant.failsafe = "land"`: the setpoint age at which a vehicle in failsafe starts to
     /// land, and its descent, in ticks; `None` for `hover`.
     landing: Option<(u64, u64)>,
+    /// `controller.d_min`: a landed vehicle takes off only with no vehicle this close above it.
+    d_min: f64,
     flags: Vec<u32>,
     max_command: f64,
     timeout_ticks: u64,
@@ -247,6 +249,7 @@ impl Vehicles {
             failsafe: vec![None; n],
             ground: vec![Ground::Airborne; n],
             landing: scenario.landing_ticks(),
+            d_min: scenario.d_min(),
             flags: vec![flags::ACTIVE; n],
             max_command: scenario.plant.max_command,
             timeout_ticks: scenario.setpoint_timeout_ticks(),
@@ -614,6 +617,9 @@ impl Vehicles {
             }
             self.land(i);
         }
+        if self.landings > 0 {
+            self.take_off_where_clear();
+        }
         self.separate();
     }
 
@@ -649,17 +655,40 @@ impl Vehicles {
         }
     }
 
-    /// A fresh setpoint for UAV `i`: a vehicle landing or on the ground takes off and flies it
-    /// from where it is (the climb is not modelled); a unicycle at rest starts at its least
-    /// speed.
+    /// A fresh setpoint for UAV `i`: a vehicle still landing flies it at once from where it is.
+    /// One on the ground takes off at a later tick, once the airspace above it is clear
+    /// ([`Vehicles::take_off_where_clear`]).
     fn take_off(&mut self, i: usize) {
-        if self.ground[i] == Ground::Airborne {
-            return;
+        if let Ground::Descending { .. } = self.ground[i] {
+            self.ground[i] = Ground::Airborne;
+            self.flags[i] &= !flags::LANDING;
         }
-        self.ground[i] = Ground::Airborne;
-        self.flags[i] &= !(flags::LANDING | flags::LANDED);
-        if let Model::Unicycle(u) = &self.model {
-            self.s[i][3] = self.s[i][3].max(u.c.v_min);
+    }
+
+    /// At the current tick: every landed vehicle that has a fresh setpoint (no longer in
+    /// failsafe) takes off if no vehicle in the air is within `controller.d_min` of it
+    /// (d² < d_min², from the true positions), and flies its setpoints from the next tick; the
+    /// climb is not modelled. A unicycle at rest starts at its least speed. Costs O(N) per
+    /// vehicle waiting to take off, nothing otherwise.
+    fn take_off_where_clear(&mut self) {
+        let d2 = self.d_min * self.d_min;
+        for i in 0..self.s.len() {
+            if self.ground[i] != Ground::Landed || self.failsafe[i].is_some() {
+                continue;
+            }
+            let (x, y) = (self.s[i][0], self.s[i][1]);
+            let crowded = (0..self.s.len()).any(|j| {
+                let (dx, dy) = (self.s[j][0] - x, self.s[j][1] - y);
+                j != i && self.ground[j] != Ground::Landed && dx * dx + dy * dy < d2
+            });
+            if crowded {
+                continue;
+            }
+            self.ground[i] = Ground::Airborne;
+            self.flags[i] &= !flags::LANDED;
+            if let Model::Unicycle(u) = &self.model {
+                self.s[i][3] = self.s[i][3].max(u.c.v_min);
+            }
         }
     }
 

@@ -214,6 +214,8 @@ class Vehicles:
                 self.flags[i] |= p.flags.STALE_SETPOINT | p.flags.FAILSAFE
                 self.cmd[i] = model.loiter_command(self.s[i], h) if self.unicycle else model.hover_command(x, y)
             self.land(i)
+        if self.counts["landings"] > 0:
+            self.take_off_where_clear()
         self.separate()
 
     def land(self, i: int) -> None:
@@ -236,13 +238,28 @@ class Vehicles:
                 self.s[i][2], self.s[i][3] = 0.0, 0.0
 
     def take_off(self, i: int) -> None:
-        """A fresh setpoint takes a landing or landed vehicle off; a unicycle at rest starts at v_min."""
-        if self.ground[i] == AIRBORNE:
-            return
-        self.ground[i] = AIRBORNE
-        self.flags[i] &= ~(p.flags.LANDING | p.flags.LANDED)
-        if self.unicycle:
-            self.s[i][3] = max(self.s[i][3], self.model.v_min)
+        """A fresh setpoint: a vehicle still landing flies it at once; a landed one waits for a
+        clear airspace (`take_off_where_clear`)."""
+        if self.ground[i] == DESCENDING:
+            self.ground[i] = AIRBORNE
+            self.flags[i] &= ~p.flags.LANDING
+
+    def take_off_where_clear(self) -> None:
+        """Every landed vehicle with a fresh setpoint takes off if no vehicle in the air is within
+        d_min of it (d² < d_min²); a unicycle at rest starts at v_min."""
+        d2 = self.d_min * self.d_min
+        s = self.s
+        for i in range(self.n):
+            if self.ground[i] != LANDED or self.failsafe[i] is not None:
+                continue
+            x, y = s[i][0], s[i][1]
+            if any(j != i and self.ground[j] != LANDED and (s[j][0] - x) * (s[j][0] - x) + (s[j][1] - y) * (s[j][1] - y) < d2
+                   for j in range(self.n)):
+                continue
+            self.ground[i] = AIRBORNE
+            self.flags[i] &= ~p.flags.LANDED
+            if self.unicycle:
+                s[i][3] = max(s[i][3], self.model.v_min)
 
     def write(self, head, uavs, omit_active: bool = False) -> None:
         """Writes the swarm into a zeroed state sample: its header's `n` and target, and its N

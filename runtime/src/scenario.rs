@@ -20,7 +20,7 @@ pub const PAPER_LMPC_TOML: &str = include_str!("../../scenarios/paper-lmpc.toml"
 
 /// A whole run's parameters.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
+#[serde(deny_unknown_fields, default = "Scenario::unresolved")]
 pub struct Scenario {
     /// A short name, printed in summaries.
     pub name: String,
@@ -866,18 +866,24 @@ pub struct Record {
 }
 
 impl Default for Scenario {
-    /// The built-in scenario as it loads: `controller.d_min` resolved for its vehicle.
+    /// The built-in scenario as it loads: the defaults that depend on other keys resolved
+    /// ([`Scenario::resolve_defaults`]).
     fn default() -> Self {
-        let plant = Plant::default();
-        let controller = Controller {
-            d_min: Some(plant.vehicle.default_d_min()),
-            ..Controller::default()
-        };
+        let mut s = Self::unresolved();
+        s.resolve_defaults();
+        s
+    }
+}
+
+impl Scenario {
+    /// Every key at its default, those that depend on other keys still unset: what a file's
+    /// missing keys are taken from, before [`Scenario::resolve_defaults`].
+    fn unresolved() -> Self {
         Self {
             name: "paper-lmpc".into(),
             swarm: Swarm::default(),
-            plant,
-            controller,
+            plant: Plant::default(),
+            controller: Controller::default(),
             timing: Timing::default(),
             target: Target::default(),
             record: Record::default(),
@@ -887,6 +893,21 @@ impl Default for Scenario {
             deploy: Deploy::default(),
             debug: Debug::default(),
         }
+    }
+
+    /// Fills in the defaults that depend on other keys, as loading does: `controller.d_min`
+    /// from the vehicle, `plant.landing.after` from `timing.removal_timeout`, and
+    /// `swarm.respacing` from `plant.failsafe`.
+    fn resolve_defaults(&mut self) {
+        if self.controller.d_min.is_none() {
+            self.controller.d_min = Some(self.plant.vehicle.default_d_min());
+        }
+        let landing = &mut self.plant.landing;
+        landing.after = landing.after.or(Some(self.timing.removal_timeout));
+        self.swarm.respacing = self.swarm.respacing.or(Some(match self.plant.failsafe {
+            FailsafePolicy::Land => Respacing::Slots,
+            FailsafePolicy::Hover => Respacing::Consensus,
+        }));
     }
 }
 
@@ -1195,15 +1216,7 @@ impl ScenarioSource {
             err
         })?;
         let mut scenario = scenario;
-        if scenario.controller.d_min.is_none() {
-            scenario.controller.d_min = Some(scenario.plant.vehicle.default_d_min());
-        }
-        let landing = &mut scenario.plant.landing;
-        landing.after = landing.after.or(Some(scenario.timing.removal_timeout));
-        scenario.swarm.respacing = scenario.swarm.respacing.or(Some(match scenario.plant.failsafe {
-            FailsafePolicy::Land => Respacing::Slots,
-            FailsafePolicy::Hover => Respacing::Consensus,
-        }));
+        scenario.resolve_defaults();
         scatter_initial(&mut scenario)
             .map_err(|(key, msg)| self.error(ScenarioErrorKind::Range, Some(key), msg))?;
         validate(&scenario)
@@ -2486,18 +2499,56 @@ mod tests {
     }
 
     #[test]
-    fn gamma_recovery_defaults_to_gamma() {
-        let src = || ScenarioSource::from_str("g.toml", "[swarm]\ngamma = 0.3\n").unwrap();
+    fn gamma_recovery_defaults_to_gamma_and_belongs_to_the_consensus() {
+        let text = "[swarm]\ngamma = 0.3\nrespacing = \"consensus\"\n";
+        let src = || ScenarioSource::from_str("g.toml", text).unwrap();
         assert_eq!(src().load().unwrap().swarm.recovery_gamma(), 0.3);
         let mut src = src();
         src.set("swarm.gamma_recovery=0.8").unwrap();
         let s = src.load().unwrap();
         assert_eq!((s.swarm.gamma, s.swarm.recovery_gamma()), (0.3, 0.8));
-        let e = ScenarioSource::from_str("g.toml", "[swarm]\ngamma_recovery = 1.5\n")
-            .unwrap()
-            .load()
-            .unwrap_err();
+        let load = |t: &str| ScenarioSource::from_str("g.toml", t).unwrap().load();
+        let e = load("[swarm]\nrespacing = \"consensus\"\ngamma_recovery = 1.5\n").unwrap_err();
         assert_eq!(e.key.as_deref(), Some("swarm.gamma_recovery"), "{e}");
+        // With the slot law (the default when vehicles land) it has no use, and says so.
+        let e = load("[swarm]\ngamma_recovery = 0.6\n").unwrap_err();
+        assert_eq!((e.key.as_deref(), e.line), (Some("swarm.gamma_recovery"), Some(2)));
+        assert!(e.message.contains("respacing = \"consensus\""), "{e}");
+    }
+
+    #[test]
+    fn the_failsafe_lands_by_default_and_its_keys_are_checked() {
+        let s = Scenario::default();
+        assert_eq!(s.plant.failsafe, FailsafePolicy::Land);
+        // Landing starts at the removal timeout unless set, 1 s to the ground; slots re-space.
+        assert_eq!(s.plant.landing.after, Some(s.timing.removal_timeout));
+        assert_eq!(s.landing_ticks(), Some((100, 100)));
+        assert_eq!(s.swarm.respacing, Some(Respacing::Slots));
+        let load = |t: &str| ScenarioSource::from_str("f.toml", t).unwrap().load();
+        let hover = load("[plant]\nfailsafe = \"hover\"\n").unwrap();
+        assert_eq!(hover.landing_ticks(), None);
+        assert_eq!(hover.swarm.respacing, Some(Respacing::Consensus), "as before");
+        let set = load("[plant]\nfailsafe = \"land\"\n[plant.landing]\nafter = 0.5\ndescent = 2.0\n");
+        assert_eq!(set.unwrap().landing_ticks(), Some((50, 200)));
+        // Each bad value names its key and line, and the range.
+        for (text, key, line, says) in [
+            ("[plant]\nfailsafe = \"drop\"\n", "plant.failsafe", 2, "unknown variant"),
+            ("[plant.landing]\nafter = 0.1\n", "plant.landing.after", 2, "setpoint_timeout"),
+            ("[plant.landing]\nafter = inf\n", "plant.landing.after", 2, "86400"),
+            ("[plant.landing]\ndescent = -1.0\n", "plant.landing.descent", 2, "0..=600"),
+            ("[swarm]\nrespacing = \"fast\"\n", "swarm.respacing", 2, "unknown variant"),
+        ] {
+            let e = load(text).unwrap_err();
+            assert_eq!(e.key.as_deref(), Some(key), "{text}: {e}");
+            assert_eq!(e.line, Some(line), "{text}: {e}");
+            assert!(e.to_string().contains(says), "{text}: {e}");
+        }
+        let e = load("[plant.landing]\nheight = 1.0\n").unwrap_err();
+        assert_eq!((&e.kind, e.line), (&ScenarioErrorKind::UnknownKey, Some(2)), "{e}");
+        assert!(e.to_string().contains("height"), "{e}");
+        // A removal timeout set in the file moves the landing with it.
+        let later = load("[timing]\nremoval_timeout = 2.0\n").unwrap();
+        assert_eq!(later.landing_ticks(), Some((200, 100)));
     }
 
     #[test]

@@ -204,3 +204,105 @@ pub fn bound(n: usize, limits: &Limits) -> Option<f64> {
     let c = 0.5 * (lo + hi);
     Some(travel(-c, limits.behind, limits.accel).max(travel(c + spread, limits.ahead, limits.accel)))
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::f64::consts::PI;
+
+    fn limits() -> Limits {
+        Limits::of(&Scenario::default())
+    }
+
+    fn ring(phis: &[f64]) -> Ring {
+        let mut r = Ring::with_capacity(phis.len());
+        r.rebuild(phis.iter().copied().enumerate());
+        r
+    }
+
+    #[test]
+    fn the_limits_are_the_controllers_bounds_about_phi_d() {
+        let l = limits();
+        assert_eq!((l.ahead, l.behind, l.accel, l.phi_d), (0.35, 0.65, 1.0, 0.15));
+        // 1.02 d_min at 1.45 m: 2 asin(0.816/2.9) = 0.570 rad, widened by CLEARANCE.
+        assert!((l.clear - CLEARANCE * 0.5705).abs() < 1e-3, "{}", l.clear);
+    }
+
+    #[test]
+    fn an_even_ring_is_in_place_and_a_hole_is_shared_by_the_fastest_balance() {
+        let l = limits();
+        let even = ring(&[0.1, 0.1 + 2.0 * PI / 3.0, 0.1 + 4.0 * PI / 3.0]);
+        for id in 0..3 {
+            let p = place(&even, id, &l, None, std::iter::empty()).unwrap();
+            assert!(p.error.abs() < 1e-12 && p.drift == 0.0, "{id}: {p:?}");
+            assert_eq!(rate(p, &l), 0.0);
+        }
+        // Four at π/2, UAV 0 gone: 1, 2, 3 at π/2, π, 3π/2 (1 after the hole).
+        let three = ring(&[PI / 2.0, PI, 1.5 * PI]);
+        let e: Vec<f64> = (0..3)
+            .map(|id| place(&three, id, &l, None, std::iter::empty()).unwrap().error)
+            .collect();
+        // Places 2π/3 apart, in order; the spread is split so that the UAV moving ahead (3,
+        // at 0.35 rad/s) and the one moving back (1, at 0.65 rad/s) need the same time.
+        let placed: Vec<f64> = (0..3).map(|i| three.angle_at(i) + e[i]).collect();
+        for w in placed.windows(2) {
+            assert!((w[1] - w[0] - 2.0 * PI / 3.0).abs() < 1e-12, "{placed:?}");
+        }
+        assert!((e[2] - e[0] - PI / 3.0).abs() < 1e-12, "{e:?}");
+        assert!((-e[0] / 0.65 - e[2] / 0.35).abs() < 1e-12, "{e:?}");
+        // Every agent finds the same ring: the places do not depend on which UAV asks.
+        assert!(e.iter().zip(&placed).all(|(_, p)| p.is_finite()));
+        assert_eq!(place(&three, 7, &l, None, std::iter::empty()), None);
+        // The rate: full speed far away, braking at √(2 a e) nearer, k e at the end.
+        assert_eq!(rate(Place { error: 1.0, drift: 0.0 }, &l), 0.35);
+        assert_eq!(rate(Place { error: -1.0, drift: 0.0 }, &l), -0.65);
+        assert!((rate(Place { error: -0.2, drift: 0.0 }, &l) + 0.2f64.sqrt()).abs() < 1e-12);
+        assert!((rate(Place { error: 0.01, drift: 0.0 }, &l) - GAIN * 0.01).abs() < 1e-12);
+    }
+
+    #[test]
+    fn a_vehicle_in_failsafe_anchors_the_ring_and_a_landing_one_bounds_it() {
+        let l = limits();
+        let four = ring(&[0.0, PI / 2.0, PI, 1.5 * PI]);
+        // UAV 0 in failsafe, stopped: everyone keeps its place relative to it, and slows to it.
+        let still = Anchor { phi: 0.0, phidot: 0.0 };
+        for id in 0..4 {
+            let p = place(&four, id, &l, Some((0, still)), std::iter::empty()).unwrap();
+            assert!(p.error.abs() < 1e-12, "{p:?}");
+            assert_eq!(p.drift, -0.15);
+            assert_eq!(rate(p, &l), -0.15);
+        }
+        // Eight at π/4, UAV 0 removed and landing at 0: the free ring would put the last
+        // survivor (at 7π/4, behind it: the ring turns towards it) within `clear` of it; the
+        // ring is turned back instead, and stays even.
+        let phis: Vec<f64> = (1..8).map(|k| k as f64 * PI / 4.0).collect();
+        let seven = ring(&phis);
+        let last = |p: Place| p.error + 1.75 * PI;
+        let free = place(&seven, 6, &l, None, std::iter::empty()).unwrap();
+        let landing = Anchor { phi: 0.0, phidot: 0.0 };
+        let held = place(&seven, 6, &l, None, std::iter::once(landing)).unwrap();
+        assert!(last(free) > 2.0 * PI - l.clear, "the free place is too close: {free:?}");
+        assert!((last(held) - (2.0 * PI - l.clear)).abs() < 1e-12, "{held:?}");
+        let first = place(&seven, 0, &l, None, std::iter::once(landing)).unwrap();
+        let spread = last(held) - (first.error + PI / 4.0);
+        assert!((spread - 6.0 * 2.0 * PI / 7.0).abs() < 1e-12, "{spread}");
+    }
+
+    #[test]
+    fn the_bound_is_the_balanced_travel_of_the_first_and_last_survivors() {
+        let l = limits();
+        assert_eq!(bound(2, &l), None);
+        // N = 3 and 4 both move the last survivor 2π/6 relative to the first.
+        let b3 = bound(3, &l).unwrap();
+        assert!((b3 - 1.592).abs() < 1e-3, "{b3}");
+        assert!((bound(4, &l).unwrap() - b3).abs() < 1e-9);
+        let want = [(6, 1.383), (10, 1.093)];
+        for (n, t) in want {
+            let b = bound(n, &l).unwrap();
+            assert!((b - t).abs() < 1e-3, "N = {n}: {b}");
+        }
+        assert_eq!(travel(0.0, 0.35, 1.0), 0.0);
+        assert!((travel(1.0, 0.35, 1.0) - (1.0 / 0.35 + 0.35)).abs() < 1e-12);
+        assert!((travel(0.04, 0.35, 1.0) - 0.4).abs() < 1e-12, "a triangle");
+    }
+}

@@ -481,6 +481,43 @@ mod tests {
     }
 
     #[test]
+    fn a_holding_vehicle_is_kept_the_whole_distance_angularly_above_a_radius_floor() {
+        let own = Polar {
+            r: 1.5,
+            rdot: 0.0,
+            phi: -0.8,
+            phidot: 0.15,
+        };
+        let mut holding = other(1.5, 0.0, true);
+        holding.polar.phidot = 0.0;
+        holding.role = Role::Holding;
+        let h = Half::new(&own, &holding, 0.8, &LIMITS);
+        assert_eq!(h.a_r, 0.0, "angular only");
+        // Behind it: φ − φ_o ≤ −θ with θ = 2 asin(1.02 d_min / (2 ρ)), ρ = 1.5 − HOLD_MARGIN.
+        let rho = 1.5 - HOLD_MARGIN;
+        let theta = 2.0 * (OBSTACLE_MARGIN * 0.8 / (2.0 * rho)).asin();
+        assert!(h.margin(1.5, -theta - (-0.8), 0.0).abs() < 1e-12, "at the limit");
+        assert!(h.margin(1.5, -theta + 0.8 - 0.01, 0.0) > 0.0);
+        assert!(h.margin(1.5, -theta + 0.8 + 0.01, 0.0) < 0.0);
+        // At that angle and radius ρ the chord is the whole distance: 2ρ sin(θ/2) = 1.02 d_min.
+        assert!((2.0 * rho * (theta / 2.0).sin() - OBSTACLE_MARGIN * 0.8).abs() < 1e-12);
+        // Its floor: r ≥ ρ, whatever the angle.
+        let floor = Half::new(&own, &Other { role: Role::Floor, ..holding }, 0.8, &LIMITS);
+        assert_eq!((floor.a_r, floor.a_phi), (1.0, 0.0));
+        assert!(floor.margin(rho, 0.3, 0.2).abs() < 1e-12);
+        // Both are gathered together, or neither.
+        let mut near = Near::new(0.8);
+        for _ in 0..2 {
+            assert!(push_with_floor(&mut near, holding));
+        }
+        let roles: Vec<Role> = near.as_slice().iter().map(|o| o.role).collect();
+        assert_eq!(roles, [Role::Holding, Role::Floor, Role::Holding, Role::Floor]);
+        assert!(push_with_floor(&mut near, other(1.5, 1.0, true)));
+        assert!(!push_with_floor(&mut near, holding), "one slot left: not half a pair");
+        assert_eq!(near.len(), 5);
+    }
+
+    #[test]
     fn an_obstacle_is_kept_the_whole_distance_radially_outside_it() {
         let own = Polar {
             r: 1.5,

@@ -440,6 +440,25 @@ mod tests {
         }
         assert_eq!(kinds(&out), vec![k(5, "0", "state_invalid")]);
         assert_eq!(out[0].reason.as_deref(), Some("stale"));
+
+        // A landing: its start, the touch-down, and the take-off with how long it was down.
+        let mut r = Reactions::new(1);
+        let mut out = Vec::new();
+        for tick in 0..60u64 {
+            let mut s = sample(tick, 1);
+            if (10..20).contains(&tick) {
+                s.uavs[0].flags |= flags::LANDING;
+            }
+            if (20..50).contains(&tick) {
+                s.uavs[0].flags |= flags::LANDED;
+            }
+            r.on_state(&s, |e| out.push(e));
+        }
+        assert_eq!(
+            kinds(&out),
+            vec![k(10, "0", "landing"), k(20, "0", "landed"), k(50, "0", "took_off")]
+        );
+        assert!((out[2].lasted_s.unwrap() - 0.3).abs() < 1e-9);
     }
 
     #[test]

@@ -1453,6 +1453,67 @@ mod tests {
         assert_eq!(v.rejoins, 1);
     }
 
+    /// Flies UAVs 1 and 2 on held setpoints while UAV 0 is silent, from tick `from` to `to`.
+    fn fly_silent_0(v: &mut Vehicles, from: u64, to: u64) {
+        for k in from..to {
+            for i in 1..3u32 {
+                assert!(v.accept(&setpoint(i, k, k, v.cmd[i as usize])));
+            }
+            v.step(k);
+        }
+    }
+
+    #[test]
+    fn a_silent_uav_lands_leaves_the_airspace_and_takes_off_once_the_air_above_is_clear() {
+        let s = Scenario::default();
+        let (after, descent) = s.landing_ticks().expect("lands by default");
+        let mut v = Vehicles::new(&s);
+        let flag = |v: &Vehicles, f: u32| v.flags[0] & f != 0;
+        fly_silent_0(&mut v, 0, after - 1);
+        assert!(flag(&v, flags::FAILSAFE) && !flag(&v, flags::LANDING));
+        fly_silent_0(&mut v, after - 1, after);
+        assert!(flag(&v, flags::LANDING | flags::REMOVED), "landing from the removal timeout");
+        let hover = v.failsafe[0].unwrap();
+        fly_silent_0(&mut v, after, after + descent - 1);
+        assert!(flag(&v, flags::LANDING) && !flag(&v, flags::LANDED));
+        fly_silent_0(&mut v, after + descent - 1, after + descent);
+        assert!(flag(&v, flags::LANDED) && !flag(&v, flags::LANDING));
+        assert_eq!(v.landings, 1);
+        // On the ground: at rest where it held, applying nothing, flags FAILSAFE and REMOVED.
+        let at = v.s[0];
+        assert!((at[0] - hover[0]).hypot(at[1] - hover[1]) < 1e-3, "{at:?} {hover:?}");
+        assert_eq!((at[2], at[3], v.cmd[0]), (0.0, 0.0, [0.0; 2]));
+        fly_silent_0(&mut v, after + descent, after + descent + 50);
+        assert_eq!(v.s[0], at, "no dynamics on the ground");
+        // Out of the airspace: another vehicle right above it is no near miss.
+        v.s[1] = [at[0] + 0.1, at[1], 0.0, 0.0];
+        let k = v.tick;
+        fly_silent_0(&mut v, k, k + 1);
+        assert_eq!(v.flags[1] & flags::NEAR_MISS, 0);
+        // A fresh setpoint rejoins it, but it takes off only once UAV 1 has moved away.
+        let k = v.tick;
+        assert!(v.accept(&setpoint(0, k, 0, Qball::new(s.plant.qball).hover_command(at[0], at[1]))));
+        assert!(!flag(&v, flags::REMOVED | flags::FAILSAFE) && flag(&v, flags::LANDED));
+        v.s[1] = [at[0] + 0.1, at[1], 0.0, 0.0];
+        v.step(k);
+        assert!(flag(&v, flags::LANDED), "UAV 1 is 0.1 m away: it waits");
+        v.s[1] = [at[0] + 0.81, at[1], 0.0, 0.0];
+        v.step(k + 1);
+        assert!(!flag(&v, flags::LANDED), "0.81 m > d_min: it takes off");
+        assert_eq!(v.landings, 1);
+    }
+
+    #[test]
+    fn under_hover_a_silent_uav_holds_its_hover_point_to_the_end() {
+        let s = scenario_with("[plant]\nfailsafe = \"hover\"\n");
+        let mut v = Vehicles::new(&s);
+        fly_silent_0(&mut v, 0, 2000);
+        let hover = v.failsafe[0].unwrap();
+        assert_eq!(v.flags[0] & (flags::LANDING | flags::LANDED), 0);
+        assert!((v.s[0][0] - hover[0]).hypot(v.s[0][1] - hover[1]) < 1e-6);
+        assert_eq!(v.landings, 0);
+    }
+
     #[test]
     fn hostile_setpoints_are_rejected_at_the_intake_and_never_flown() {
         use encircle_runtime::accept::{Rejection, FLOOD_PER_TICK};

@@ -1142,6 +1142,22 @@ mod tests {
     }
 
     #[test]
+    fn a_landed_vehicle_is_out_of_the_airspace_and_no_distance_to_it_counts() {
+        let mut m = SeparationMetrics::new(3, 0.8);
+        let mut s = Box::new(SwarmState::default());
+        s.n = 3;
+        for (i, x) in [0.0, 0.1, 5.0].into_iter().enumerate() {
+            let u = &mut s.uavs[i];
+            (u.x, u.y, u.flags) = (x, 0.0, flags::ACTIVE);
+        }
+        s.uavs[1].flags |= flags::LANDED | flags::REMOVED;
+        assert_eq!(m.observe(&s), Some(5.0), "UAV 1 is on the ground under UAV 0");
+        let r = m.results();
+        assert_eq!((r.below_d_min_ticks, r.min_pair), (0, Some([0, 2])));
+        assert_eq!(r.uavs[1].min_distance_m, None);
+    }
+
+    #[test]
     fn no_live_uav_is_not_a_formation() {
         let mut m = FormationMetrics::new(2, R_D, PHI_D);
         let mut s = sample(0, &even(2), &[]);

@@ -352,6 +352,17 @@ fn one(d: &Draw, n: usize, rng: &mut Rng) -> Fault {
 mod tests {
     use super::*;
 
+    trait At {
+        fn with_at(self, at: f64) -> Self;
+    }
+
+    impl At for Fault {
+        fn with_at(mut self, at: f64) -> Self {
+            self.at = at;
+            self
+        }
+    }
+
     fn entry(kinds: Vec<FaultKind>) -> Draw {
         Draw {
             kind: Kinds::Many(kinds),
@@ -421,6 +432,32 @@ mod tests {
                 .collect();
             assert_eq!(alone, with);
         }
+    }
+
+    #[test]
+    fn no_fault_starts_within_the_quiet_window_after_a_crash() {
+        let crash = |at: f64| Fault {
+            kind: FaultKind::AgentCrash,
+            ..one(&entry(vec![FaultKind::AgentCrash]), 4, &mut Rng::new(1))
+        }
+        .with_at(at);
+        let drop = |at: f64| one(&entry(vec![FaultKind::SetpointDrop]), 4, &mut Rng::new(2)).with_at(at);
+        let mut f = vec![drop(1.0), crash(2.0), drop(2.0), drop(4.5), crash(6.0), drop(9.0), drop(13.5)];
+        keep_quiet(&mut f, 5.0, 15.0);
+        let got: Vec<(FaultKind, f64)> = f.iter().map(|f| (f.kind, f.at)).collect();
+        use FaultKind::{AgentCrash as C, SetpointDrop as D};
+        // 2.0 and 4.5 move to 7.0, into the window of the crash at 6.0 (which itself moves to
+        // 7.0: crashes cut each other too), and on to 12.0; 13.5 is past 12.0; 12.0 + 5 > 15.
+        assert_eq!(
+            got,
+            vec![(D, 1.0), (C, 2.0), (C, 7.0), (D, 12.0), (D, 12.0), (D, 12.0), (D, 13.5)]
+        );
+        let mut f = vec![crash(12.0), drop(12.5)];
+        keep_quiet(&mut f, 5.0, 15.0);
+        assert_eq!(f.len(), 1, "a fault pushed past the run's end is left out");
+        let mut f = vec![crash(2.0), drop(3.0)];
+        keep_quiet(&mut f, 0.0, 15.0);
+        assert_eq!(f[1].at, 3.0, "no window: nothing moves");
     }
 
     #[test]

@@ -431,6 +431,32 @@ mod tests {
     }
 
     #[test]
+    fn a_crash_is_judged_by_its_survivors_re_forming_and_a_cut_window_is_not_judged() {
+        let crash = |live: Option<f64>, rejoin: Option<f64>, cut: bool| FaultOutcome {
+            reform_live_s: live,
+            reform_rejoin_s: rejoin,
+            cut,
+            // The whole formation's return is not what a crash is judged by.
+            recovery_s: None,
+            ..fault("agent_crash", None, 0.02)
+        };
+        let runs = vec![
+            run(1, true, vec![crash(Some(2.8), Some(3.2), false)], 1.4),
+            run(2, true, vec![crash(Some(3.0), None, false)], 1.4),
+            run(3, true, vec![crash(None, None, true)], 1.4),
+            run(4, true, vec![crash(None, None, false)], 1.4),
+        ];
+        let rows = rows(&runs);
+        let c = &rows[0];
+        assert_eq!((c.faults, c.not_judged, c.recovered), (4, 1, 2));
+        assert_eq!((c.recovery_p50_s, c.recovery_max_s), (Some(2.8), Some(3.0)));
+        assert_eq!((c.rejoins, c.rejoin_max_s), (1, Some(3.2)));
+        let lines = table(&rows);
+        assert!(lines[1].contains("2/3") && lines[1].contains(" 1 "), "{}", lines[1]);
+        assert!(lines[2].starts_with("  after rejoin") && lines[2].contains("3.20"), "{lines:?}");
+    }
+
+    #[test]
     fn percentiles_are_nearest_rank() {
         let v: Vec<f64> = (1..=20).map(f64::from).collect();
         assert_eq!(percentile(&v, 50.0), Some(10.0));

@@ -58,6 +58,47 @@ class VehiclesTest(unittest.TestCase):
         self.assertFalse(v.flags[0] & (p.flags.REMOVED | p.flags.FAILSAFE))
         self.assertEqual(v.counts["rejoins"], 1)
 
+    def test_a_silent_uav_lands_and_takes_off_once_the_air_above_is_clear(self):
+        v = Vehicles(scenario())
+        after, descent = v.landing
+        self.assertEqual((after, descent), (100, 100))
+
+        def fly(frm, to):
+            for k in range(frm, to):
+                for i in (1, 2):
+                    self.assertTrue(v.accept(setpoint(i, k, k, v.cmd[i])))
+                v.step(k)
+
+        fly(0, after)
+        self.assertTrue(v.flags[0] & p.flags.LANDING and v.flags[0] & p.flags.REMOVED)
+        fly(after, after + descent)
+        self.assertTrue(v.flags[0] & p.flags.LANDED and not v.flags[0] & p.flags.LANDING)
+        self.assertEqual(v.counts["landings"], 1)
+        at = list(v.s[0])
+        self.assertEqual((at[2], at[3], v.cmd[0]), (0.0, 0.0, [0.0, 0.0]))
+        fly(after + descent, after + descent + 50)
+        self.assertEqual(v.s[0], at, "no dynamics on the ground")
+        k = v.tick
+        self.assertTrue(v.accept(setpoint(0, k, 0, v.model.hover_command(at[0], at[1]))))
+        self.assertTrue(v.flags[0] & p.flags.LANDED and not v.flags[0] & p.flags.REMOVED)
+        v.s[1] = [at[0] + 0.1, at[1], 0.0, 0.0]
+        v.step(k)
+        self.assertTrue(v.flags[0] & p.flags.LANDED, "UAV 1 is 0.1 m away: it waits")
+        v.s[1] = [at[0] + 0.81, at[1], 0.0, 0.0]
+        v.step(k + 1)
+        self.assertFalse(v.flags[0] & p.flags.LANDED)
+
+    def test_under_hover_a_silent_uav_holds_to_the_end(self):
+        v = Vehicles(scenario(plant__failsafe="hover"))
+        self.assertIsNone(v.landing)
+        for k in range(2000):
+            for i in (1, 2):
+                v.accept(setpoint(i, k, k, v.cmd[i]))
+            v.step(k)
+        self.assertFalse(v.flags[0] & (p.flags.LANDING | p.flags.LANDED))
+        with self.assertRaisesRegex(UnsupportedScenario, "plant.failsafe = 'drop'"):
+            Vehicles(scenario(plant__failsafe="drop"))
+
     def test_hostile_setpoints_are_rejected_at_the_intake(self):
         v = Vehicles(scenario())
         v.step(0)

@@ -237,11 +237,20 @@ fn python_plant_report(outputs: &[(String, Output)]) -> String {
 /// The same scenario, in lockstep for `seconds`, with our plant and with the Python one: the
 /// report's per-tick tables must be the same bytes.
 fn conformance(scenario: &str, seconds: &str) {
-    let Some(py) = bench_python() else { return };
+    conformance_of(scenario, seconds, 3, &[]);
+}
+
+/// [`conformance`] for a scenario of `n` UAVs with `sets` (`key=value`) on top; returns the
+/// record of ours.
+fn conformance_of(scenario: &str, seconds: &str, n: usize, sets: &[&str]) -> Option<Scratch> {
+    let py = bench_python()?;
     let _guard = lock();
     let scratch = Scratch::new("hilpy");
     let file = scratch.path("resolved.toml");
-    let args = ["--mode", "lockstep", "--duration", seconds];
+    let mut args = vec!["--mode", "lockstep", "--duration", seconds];
+    for set in sets {
+        args.extend(["--set", set]);
+    }
     resolve(scenario, &args, &file);
     let ours = scratch.path("ours.mcap");
     let id = unique_run_id("hilpy-ours");
@@ -256,10 +265,10 @@ fn conformance(scenario: &str, seconds: &str) {
     assert!(o.status.success(), "{}", text(&o));
 
     let theirs = scratch.path("python.mcap");
-    let outputs = fly_with_python_plant(&py, "hilpy", &file, 3, &theirs, &[]);
+    let outputs = fly_with_python_plant(&py, "hilpy", &file, n, &theirs, &[]);
     assert_all_succeeded(&outputs);
     eprintln!("{}", python_plant_report(&outputs));
-    same_states(&ours, &theirs, 3);
+    same_states(&ours, &theirs, n);
     let (a, b) = (csv(&ours), csv(&theirs));
     assert!(
         a.lines().count() > 100,
@@ -276,6 +285,7 @@ fn conformance(scenario: &str, seconds: &str) {
             first.and_then(|i| b.lines().nth(i)),
         );
     }
+    Some(scratch)
 }
 
 /// Every `/uav/<i>/state` message of the two records is the same (flags, setpoint ticks and
@@ -304,6 +314,19 @@ fn the_python_plant_flies_the_paper_lmpc_case_to_the_same_record_as_ours() {
 #[test]
 fn the_python_plant_flies_the_paper_nmpc_case_to_the_same_record_as_ours() {
     conformance("scenarios/paper-nmpc.toml", "30");
+}
+
+/// An agent crash: failsafe, removal, the landing and the vehicle on the ground, bit for bit
+/// (the flags are in the states compared). No restart: the rejoin's tick depends on wall time.
+#[test]
+fn the_python_plant_lands_a_crashed_vehicle_as_ours() {
+    let sets = ["supervisor.restart=false", "timing.lockstep_timeout=0.5"];
+    let Some(scratch) = conformance_of("scenarios/faults-agent-crash.toml", "25", 4, &sets) else {
+        return;
+    };
+    let data = encircle_tests::read_record(&scratch.path("ours.mcap"));
+    let landed = data.states[1].iter().filter(|s| s.flags & (1 << 8) != 0).count();
+    assert!(landed > 200, "UAV 1 lands 2 s after its crash at 20 s: {landed} ticks down");
 }
 
 #[test]

@@ -129,3 +129,38 @@ fn a_fault_after_the_end_of_the_run_or_of_an_unknown_kind() {
     std::fs::write(&g, "[[fault]]\nat = 5.0\nkind = \"meltdown\"\n").unwrap();
     refused(&[g.to_str().unwrap()], &["kind.toml:3", "meltdown"]);
 }
+
+#[test]
+fn a_bad_failsafe_landing_or_respacing_names_its_key_and_line() {
+    let scratch = Scratch::new("failsafe");
+    for (name, text, expect) in [
+        (
+            "policy.toml",
+            "[plant]\nfailsafe = \"parachute\"\n",
+            &["policy.toml:2", "parachute", "hover", "land"][..],
+        ),
+        (
+            "after.toml",
+            "[timing]\nsetpoint_timeout = 0.5\nremoval_timeout = 1.0\n[plant.landing]\nafter = 0.2\n",
+            &["after.toml:5", "plant.landing.after", "timing.setpoint_timeout = 0.5"],
+        ),
+        (
+            "descent.toml",
+            "[plant.landing]\ndescent = 900.0\n",
+            &["descent.toml:2", "plant.landing.descent", "0..=600"],
+        ),
+        (
+            "gamma.toml",
+            "[swarm]\ngamma_recovery = 0.6\n",
+            &["gamma.toml:2", "swarm.gamma_recovery", "respacing = \"consensus\""],
+        ),
+    ] {
+        let f = scratch.path(name);
+        std::fs::write(&f, text).unwrap();
+        refused(&[f.to_str().unwrap()], expect);
+    }
+    refused(
+        &["--set", "swarm.respacing=faster"],
+        &["--set swarm.respacing=faster", "swarm.respacing", "slots", "consensus"],
+    );
+}

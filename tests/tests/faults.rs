@@ -83,6 +83,9 @@ fn setpoints(msgs: &[(String, Message)], i: usize) -> Vec<&SetpointMsg> {
 /// A state flag (`msg::flags`) of the record's states (`StateRow::flags`, `StateMsg::flags`).
 const FAILSAFE: u64 = 1 << 1;
 const REMOVED: u64 = 1 << 5;
+const NEAR_MISS: u64 = 1 << 6;
+const LANDING: u64 = 1 << 7;
+const LANDED: u64 = 1 << 8;
 const INVALID_SETPOINT: u64 = 1 << 3;
 /// A setpoint flag (`SetpointMsg::flags`).
 const HOLD: u32 = 1;
@@ -210,10 +213,15 @@ fn an_agent_sigkilled_at_20_s_is_removed_the_survivors_respace_and_its_restart_r
     assert!(r.reform_rejoin_s.is_some(), "the four re-form: {r:?}");
     assert!(log.contains("re-form s (live)"), "{log}");
 
-    // In lockstep, a recovery γ re-spaces the three survivors sooner than γ alone. Without
-    // separation: the crashed vehicle hovers on the circle, and with d_min each survivor
-    // detours around it on every pass (tests/tests/separation.rs), so the whole formation is
-    // never within its tolerances for good; re-spacing is what is compared here.
+    // The landing, and the take-off of the restarted agent's vehicle.
+    for kind in ["landing", "landed", "took_off"] {
+        assert!(!fault_events(&msgs, kind, Some(1)).is_empty(), "{kind} in /fault");
+    }
+
+    // The consensus of eq. 33 (`respacing = "consensus"`): in lockstep, a recovery γ
+    // re-spaces the three survivors sooner than γ alone. Without separation and hovering, as
+    // in earlier versions: with d_min each survivor would detour around the vehicle on every
+    // pass (tests/tests/separation.rs); re-spacing is what is compared here.
     let scratch = Scratch::new("crash-gamma");
     let reform = |set: &[&str]| {
         let record = scratch.path(&format!("run-{}.mcap", set.len()));
@@ -224,9 +232,13 @@ fn an_agent_sigkilled_at_20_s_is_removed_the_survivors_respace_and_its_restart_r
             "--record".into(),
             record.to_string_lossy().into_owned(),
         ];
-        for s in ["timing.mode=lockstep", "controller.d_min=0"]
-            .iter()
-            .chain(set)
+        let legacy = [
+            "timing.mode=lockstep",
+            "controller.d_min=0",
+            "plant.failsafe=hover",
+            "swarm.respacing=consensus",
+        ];
+        for s in legacy.iter().chain(set)
         {
             args.extend(["--set".into(), s.to_string()]);
         }
@@ -255,6 +267,160 @@ fn an_agent_sigkilled_at_20_s_is_removed_the_survivors_respace_and_its_restart_r
         fast < plain,
         "{fast} s with gamma_recovery = 0.6, {plain} s without"
     );
+}
+
+/// `faults-agent-crash.toml` in lockstep with `sets` on top, for `seconds`: the launcher's
+/// output, the record and its messages, and the summary.
+fn fly_crash(
+    tag: &str,
+    seconds: &str,
+    sets: &[&str],
+) -> (RecordData, Vec<(String, Message)>, encircle_tests::Summary) {
+    let scratch = Scratch::new(tag);
+    let record = scratch.path("run.mcap");
+    let file = scenario("faults-agent-crash.toml");
+    let mut args = vec![
+        "run",
+        &file,
+        "--mode",
+        "lockstep",
+        "--duration",
+        seconds,
+        "--json",
+        "--record",
+        record.to_str().unwrap(),
+    ];
+    for set in sets {
+        args.extend(["--set", set]);
+    }
+    let out = run_encircle(&unique_run_id(tag), &args, Duration::from_secs(300));
+    assert!(out.status.success(), "{}", text(&out));
+    let (msgs, whole) = read_messages(&record);
+    assert!(whole, "the record is complete");
+    (read_record(&record), msgs, json_summary(&out))
+}
+
+/// The first tick at or after `from` whose flags have `flag`.
+fn first_with(states: &[encircle_tests::StateRow], from: u64, flag: u64) -> Option<u64> {
+    states
+        .iter()
+        .find(|s| s.tick >= from && s.flags & flag != 0)
+        .map(|s| s.tick)
+}
+
+/// docs/ARCHITECTURE.md §5: the crashed vehicle holds, lands 1 s after its removal and is out of
+/// the airspace; the three survivors re-form within 1.5× the shortest re-spacing time (§5.2),
+/// keeping d_min and their radius; with a restart, the vehicle takes off and rejoins.
+#[test]
+fn in_lockstep_a_crashed_vehicle_lands_the_survivors_re_form_near_the_bound_and_it_rejoins() {
+    let _guard = lock();
+    let no_restart = ["supervisor.restart=false", "timing.lockstep_timeout=0.5"];
+    let (data, msgs, s) = fly_crash("crash-land", "30", &no_restart);
+    let s1 = &data.states[1];
+    let failsafe = first_with(s1, 1900, FAILSAFE).expect("failsafe");
+    let removed = first_with(s1, 1900, REMOVED).expect("removed");
+    let landing = first_with(s1, 1900, LANDING).expect("landing");
+    let landed = first_with(s1, 1900, LANDED).expect("landed");
+    eprintln!("UAV 1: failsafe {failsafe}, removed {removed}, landing {landing}, landed {landed}");
+    // Its last setpoint answered tick 2000: failsafe 0.2 s, removal and landing 1 s, down 2 s.
+    assert_eq!((failsafe, removed, landing, landed), (2019, 2099, 2099, 2199));
+    let down: Vec<_> = s1.iter().filter(|r| r.tick >= landed).collect();
+    assert!(down.iter().all(|r| r.flags & LANDED != 0 && r.flags & LANDING == 0));
+    assert!(down.iter().all(|r| (r.x, r.y, r.vx, r.vy) == (down[0].x, down[0].y, 0.0, 0.0)));
+    for kind in ["failsafe_entered", "removed", "landing", "landed"] {
+        assert_eq!(fault_events(&msgs, kind, Some(1)).len(), 1, "{kind} in /fault");
+    }
+    // Out of the airspace: no separation is kept from it, and none is missed.
+    assert_eq!(s.separation.near_misses, 0, "{:?}", s.separation);
+    assert_eq!(s.separation.below_d_min_ticks, 0, "{:?}", s.separation);
+    let survivors = [0, 2, 3];
+    assert!(survivors
+        .iter()
+        .all(|&i| data.states[i].iter().all(|r| r.flags & NEAR_MISS == 0)));
+    // The survivors' radius after the crash.
+    let worst_r = survivors
+        .iter()
+        .flat_map(|&i| data.states[i].iter().filter(|r| r.tick >= 2000))
+        .map(|r| (r.x.hypot(r.y) - R_D).abs())
+        .fold(0.0, f64::max);
+    eprintln!("survivors' largest |r − R_D| after the crash: {worst_r:.4} m");
+    assert!(worst_r <= 0.3, "{worst_r} m");
+    // Re-formed, measured from the removal (when the survivors learn of it), against the bound.
+    let sc = encircle_runtime::scenario::ScenarioSource::from_file(std::path::Path::new(
+        &scenario("faults-agent-crash.toml"),
+    ))
+    .and_then(|src| src.load())
+    .expect("the scenario loads");
+    let limits = encircle_agents::respace::Limits::of(&sc);
+    let bound = encircle_agents::respace::bound(4, &limits).expect("N = 4");
+    let crash = s.faults.iter().find(|f| f.kind == "agent_crash").expect("the crash");
+    let r = &crash.recovery;
+    assert_eq!(r.reform_live_n, 3, "{r:?}");
+    let reform = r.reform_live_s.expect("the survivors re-form");
+    let from_removal = reform - (removed as f64 / HZ as f64 - crash.at);
+    eprintln!(
+        "re-formed {reform:.2} s after the crash, {from_removal:.2} s after the removal;          bound {bound:.3} s, ratio {:.2}",
+        from_removal / bound
+    );
+    assert!(from_removal <= 1.5 * bound, "{from_removal} s > 1.5 × {bound} s");
+
+    // With a restart: the restarted agent's first fresh setpoint rejoins the vehicle, which
+    // takes off once nobody is above it, and the four re-form. The restart comes 1.5 s of wall
+    // time after the crash, 25 to 90 s of sim time here (lockstep runs at 25–60× real time on
+    // this VM): the run is long enough for either.
+    let restart = ["supervisor.restart_delay=1.5", "timing.lockstep_timeout=0.5"];
+    let (data, msgs, s) = fly_crash("crash-rejoin", "120", &restart);
+    let took_off = fault_events(&msgs, "took_off", Some(1));
+    let rejoined = fault_events(&msgs, "rejoined", Some(1));
+    assert!(!rejoined.is_empty(), "the restart rejoins");
+    if !fault_events(&msgs, "landed", Some(1)).is_empty() {
+        assert_eq!(took_off.len(), 1, "landed, so it took off");
+    }
+    let r = &s.faults.iter().find(|f| f.kind == "agent_crash").unwrap().recovery;
+    eprintln!("with a restart: {r:?}");
+    assert!(r.rejoin_s.is_some() && r.reform_rejoin_n == 4, "{r:?}");
+    assert!(r.reform_rejoin_s.is_some(), "the four re-form after the rejoin: {r:?}");
+    assert_eq!(s.separation.near_misses, 0, "{:?}", s.separation);
+    let end = data.states[0].len();
+    let (er, _, eg) = window_errors(&data, &[0, 1, 2, 3], end - 2 * HZ..end, R_D, PHI_D);
+    assert!(er < 0.05 && eg < 0.05, "end: |r−R_D| {er}, gap {eg}");
+}
+
+/// `plant.failsafe = "hover"` keeps the earlier behaviour: the crashed vehicle holds its hover
+/// point to the end and never lands, and the survivors keep d_min from it as they pass it,
+/// outside, on every lap (docs/ARCHITECTURE.md §4.4.1). (The record is byte-identical to an
+/// earlier build's; this checks what it shows.)
+#[test]
+fn under_hover_a_crashed_vehicle_holds_its_point_to_the_end_and_is_kept_clear_of() {
+    let _guard = lock();
+    let sets = [
+        "plant.failsafe=hover",
+        "supervisor.restart=false",
+        "timing.lockstep_timeout=0.5",
+    ];
+    let (data, msgs, s) = fly_crash("crash-hover", "40", &sets);
+    let s1 = &data.states[1];
+    let failsafe = first_with(s1, 1900, FAILSAFE).expect("failsafe");
+    assert!(s1.iter().all(|r| r.flags & (LANDING | LANDED) == 0), "never lands");
+    assert!(fault_events(&msgs, "landed", None).is_empty());
+    let settled: Vec<_> = s1.iter().filter(|r| r.tick >= failsafe + 300).collect();
+    let (x0, y0) = (settled[0].x, settled[0].y);
+    let drift = settled
+        .iter()
+        .map(|r| (r.x - x0).hypot(r.y - y0))
+        .fold(0.0, f64::max);
+    assert!(drift < 0.02, "holds its hover point: {drift} m");
+    let closest = [0, 2, 3]
+        .iter()
+        .flat_map(|&i| data.states[i].iter().zip(s1))
+        .filter(|(a, _)| a.tick >= failsafe)
+        .map(|(a, b)| (a.x - b.x).hypot(a.y - b.y))
+        .fold(f64::INFINITY, f64::min);
+    eprintln!("under hover: the survivors' closest to the hovering vehicle {closest:.3} m");
+    assert!((0.8..0.9).contains(&closest), "{closest} m: kept clear, passing close");
+    assert_eq!(s.separation.near_misses, 0, "{:?}", s.separation);
+    let r = &s.faults.iter().find(|f| f.kind == "agent_crash").unwrap().recovery;
+    assert_eq!(r.reform_live_s, None, "detouring on every lap, never within tolerance: {r:?}");
 }
 
 #[test]

@@ -205,6 +205,58 @@ pub fn bound(n: usize, limits: &Limits) -> Option<f64> {
     Some(travel(-c, limits.behind, limits.accel).max(travel(c + spread, limits.ahead, limits.accel)))
 }
 
+/// How long a crashed vehicle stays in the airspace where it stopped, and the angle that must
+/// be kept from it, for [`bound_landing`].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Obstruction {
+    /// From its failsafe to its removal, s (`timing.removal_timeout − setpoint_timeout`): the
+    /// ring turns on meanwhile.
+    pub hover_s: f64,
+    /// From its removal to the ground, s (`plant.landing.descent` when landing starts at the
+    /// removal).
+    pub descent_s: f64,
+    /// The angle at R_D that keeps d_min from it, rad: 2 asin(d_min / 2R_D).
+    pub theta: f64,
+}
+
+/// [`bound`] with the crashed vehicle in the way until it is down (docs/ARCHITECTURE.md §5.2).
+/// It stopped where it was while the ring turns on at φ_D, so the last survivor (the one it
+/// falls back towards) has 2π/N − φ_D·hover − θ of room at the removal, shrinking at φ_D until
+/// the vehicle is down; its place, c + (N − 2)s ahead, is reached at best by waiting at that
+/// room's edge (moving back at φ_D) and going on once it is down. The first survivor moves
+/// away from it. `None` below N = 3.
+pub fn bound_landing(n: usize, limits: &Limits, o: &Obstruction) -> Option<f64> {
+    if n < 3 {
+        return None;
+    }
+    let (w_f, w_b, a) = (limits.ahead, limits.behind, limits.accel);
+    let phi_d = limits.phi_d.abs();
+    let spread = (n - 2) as f64 * TAU / (n * (n - 1)) as f64;
+    let room0 = (TAU / n as f64 - phi_d * o.hover_s).max(o.theta) - o.theta;
+    let room_down = room0 - phi_d * o.descent_s;
+    let last = |ahead: f64| {
+        let free = travel(ahead, w_f, a);
+        if ahead <= room_down {
+            return free;
+        }
+        // Stop moving back at φ_D, then the rest of the way from rest.
+        let rest = ahead - room_down + phi_d * phi_d / (2.0 * a);
+        free.max(o.descent_s + phi_d / a + travel(rest, w_f, a))
+    };
+    // max(first, last) over c ∈ [−spread − 1, 0]: first decreases in c, last increases.
+    let (mut lo, mut hi) = (-spread - 1.0, 0.0);
+    for _ in 0..100 {
+        let c = 0.5 * (lo + hi);
+        if travel(-c, w_b, a) > last(c + spread) {
+            lo = c;
+        } else {
+            hi = c;
+        }
+    }
+    let c = 0.5 * (lo + hi);
+    Some(travel(-c, w_b, a).max(last(c + spread)))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -300,6 +352,19 @@ mod tests {
         for (n, t) in want {
             let b = bound(n, &l).unwrap();
             assert!((b - t).abs() < 1e-3, "N = {n}: {b}");
+        }
+        // With the vehicle in the way for 0.8 s of hover and 1 s of descent (θ at 0.8 m on
+        // 1.5 m): nothing changes while the last place stays clear of it, and from N = 6 on
+        // the last survivor waits for the landing.
+        let o = Obstruction {
+            hover_s: 0.8,
+            descent_s: 1.0,
+            theta: 2.0 * (0.8f64 / 3.0).asin(),
+        };
+        for (n, t) in [(3, 1.592), (4, 1.592), (6, 1.534), (10, 1.658)] {
+            let b = bound_landing(n, &l, &o).unwrap();
+            assert!((b - t).abs() < 2e-3, "N = {n}: {b}");
+            assert!(b >= bound(n, &l).unwrap() - 1e-9);
         }
         assert_eq!(travel(0.0, 0.35, 1.0), 0.0);
         assert!((travel(1.0, 0.35, 1.0) - (1.0 / 0.35 + 0.35)).abs() < 1e-12);

@@ -17,6 +17,7 @@ mod hostile;
 mod link;
 mod monitor;
 mod record;
+mod reform;
 mod scaling;
 mod soak;
 mod solve;
@@ -91,6 +92,9 @@ enum What {
     /// What the recorder costs: N UAVs' states and setpoints fed to the record writer at 100 Hz
     /// (no IPC); CPU per simulated second and record bytes per UAV per simulated second.
     Record(record::Args),
+    /// Re-forming after an agent crash at N = 3, 4, 6, 10 against the shortest re-spacing the
+    /// bounds allow, and against another build's `encircle` (`--baseline`).
+    Reform(reform::Args),
     /// Crash hygiene: K cycles of start a run, SIGKILL a random process of it, start the next;
     /// the files left after the last clean-up, unreadable records, clean-up times.
     Soak(soak::Args),
@@ -124,6 +128,7 @@ fn main() -> ExitCode {
         What::Hil(a) => hil::main(a),
         What::Ab(a) => ab::main(a),
         What::Campaign(a) => campaign::main(a),
+        What::Reform(a) => reform::main(a),
         What::DeliveryReader(a) => delivery::reader_main(a),
         What::Hostile(a) => hostile::main(a),
     }

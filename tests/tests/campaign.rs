@@ -40,13 +40,16 @@ fn json(out: &Path) -> serde_json::Value {
     serde_json::from_str(&text).expect("campaign.json parses")
 }
 
+/// `encircle campaign scenarios/campaign-mixed.toml --seeds 20`: every seed runs, every kind
+/// drawn has its row, and every crash is judged (no later fault cuts its window:
+/// `quiet_after_crash`), at least 90 % of them re-form, with their times in the table.
 #[test]
-fn the_shipped_campaign_runs_every_seed_and_tabulates_every_kind() {
+fn the_shipped_campaign_runs_every_seed_tabulates_every_kind_and_judges_every_crash() {
     let _guard = lock();
     let scratch = Scratch::new("cmpmix");
     let out = scratch.path("out");
     let file = workspace().join("scenarios/campaign-mixed.toml");
-    let o = campaign(&file, &out, &[]);
+    let o = campaign(&file, &out, &["--seeds", "20"]);
     let log = text(&o);
     let code = o.status.code();
     assert!(matches!(code, Some(0) | Some(4)), "{log}");
@@ -54,9 +57,30 @@ fn the_shipped_campaign_runs_every_seed_and_tabulates_every_kind() {
     let runs = j["runs"].as_array().unwrap();
     let mut seeds: Vec<u64> = runs.iter().map(|r| r["seed"].as_u64().unwrap()).collect();
     seeds.sort_unstable();
-    assert_eq!(seeds, (1..=50).collect::<Vec<_>>(), "one entry per seed");
+    assert_eq!(seeds, (1..=20).collect::<Vec<_>>(), "one entry per seed");
     let csv = std::fs::read_to_string(out.join("campaign.csv")).unwrap();
-    assert_eq!(csv.lines().count(), 51, "{csv}");
+    assert_eq!(csv.lines().count(), 21, "{csv}");
+    let crashes: Vec<&serde_json::Value> = runs
+        .iter()
+        .flat_map(|r| r["faults"].as_array().unwrap())
+        .filter(|f| f["kind"] == "agent_crash")
+        .collect();
+    assert!(crashes.len() >= 5, "the draws crash an agent in many runs: {}", crashes.len());
+    assert!(crashes.iter().all(|f| f["cut"] == false), "every crash judged: {crashes:?}");
+    let row = j["kinds"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|k| k["kind"] == "agent_crash")
+        .expect("a row for the crashes");
+    let (faults, recovered) = (row["faults"].as_u64().unwrap(), row["recovered"].as_u64().unwrap());
+    assert_eq!((row["not_judged"].as_u64(), faults), (Some(0), crashes.len() as u64), "{row}");
+    assert!(10 * recovered >= 9 * faults, "{recovered} of {faults} crashes re-formed: {log}");
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    let line = stdout.lines().find(|l| l.starts_with("agent_crash")).expect("its line");
+    let p95 = row["recovery_p95_s"].as_f64().expect("a p95");
+    eprintln!("{line}");
+    assert!(line.contains(&format!("{recovered}/{faults}")) && line.contains(&format!("{p95:.2}")), "{line}");
     // Four UAVs, mixed kinds; each kind drawn has its row in the table.
     assert!(log.contains("(4 UAVs, 15 s each, lockstep)"), "{log}");
     let mut kinds: Vec<&str> = runs

@@ -210,9 +210,9 @@ fn separation_leaves_the_paper_case_alone() {
     );
 }
 
-/// A crashed agent's vehicle hovers where it was, on the circle, out of the formation: the
-/// others keep d_min from it (before, they flew through it: 0.3 mm in this run) and still
-/// re-space to 2π/3, passing it outside.
+/// Under `plant.failsafe = "hover"` a crashed agent's vehicle hovers where it was, on the
+/// circle, out of the formation, for good: the others keep d_min from it (before, they flew
+/// through it: 0.3 mm in this run) and still re-space to 2π/3, passing it outside.
 #[test]
 fn the_survivors_keep_d_min_from_a_crashed_uav_and_re_space_past_it() {
     let scratch = Scratch::new("sepcrash");
@@ -220,7 +220,7 @@ fn the_survivors_keep_d_min_from_a_crashed_uav_and_re_space_past_it() {
     std::fs::write(
         &file,
         "name = \"crash-obstacle\"\n[swarm]\nn = 4\nr_d = 1.5\nphi_d = 0.15\ngamma = 0.2\n\
-         gamma_recovery = 0.6\n[plant]\nvehicle = \"qball\"\n\
+         gamma_recovery = 0.6\n[plant]\nvehicle = \"qball\"\nfailsafe = \"hover\"\n\
          initial = [[1.5, 0.0], [0.0, 1.5], [-1.5, 0.0], [0.0, -1.5]]\n\
          [timing]\nmode = \"lockstep\"\nduration = 30.0\nsetpoint_timeout = 0.2\n\
          removal_timeout = 1.0\nlockstep_timeout = 1.0\n[supervisor]\nrestart = false\n\

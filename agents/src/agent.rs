@@ -401,7 +401,12 @@ struct RingView<'a, 's> {
 /// φ_D) the slot law adds to φ_Di (0 for the consensus). Updates `settled_n`, the live count of
 /// the last formation it saw settled: its own two gaps even (consensus, as eq. 33's recovery
 /// γ always did), or the whole ring (slots).
-fn respacing(recovery: &Recovery, settled_n: &mut usize, uav: usize, v: &RingView<'_, '_>) -> (bool, f64) {
+fn respacing(
+    recovery: &Recovery,
+    settled_n: &mut usize,
+    uav: usize,
+    v: &RingView<'_, '_>,
+) -> (bool, f64) {
     let n_live = (v.state.uavs.len() as u32).saturating_sub(v.absent) as usize;
     let Recovery::Slots { limits, .. } = recovery else {
         let (d_lead, d_lag) = v.gaps.unwrap_or((TAU, TAU));

@@ -1677,7 +1677,12 @@ mod tests {
                 for (i, own) in polars.into_iter().enumerate() {
                     let nb = ring.neighbours(i).expect("all live");
                     let (d_lead, d_lag) = (nb.d_lead, nb.d_lag);
-                    held[i] = solve(&LmpcInput { own, d_lead, d_lag, respace: 0.0 });
+                    held[i] = solve(&LmpcInput {
+                        own,
+                        d_lead,
+                        d_lag,
+                        respace: 0.0,
+                    });
                 }
             }
             for (s, v) in state.iter_mut().zip(&held) {

@@ -521,9 +521,19 @@ impl Nmpc {
     fn input_ok(&self, input: &NmpcInput) -> bool {
         let t = &input.target;
         let finite = input.p.iter().all(|x| x.is_finite())
-            && [t.x, t.y, t.vx, t.vy, t.ax, t.ay, input.d_lead, input.d_lag, input.respace]
-                .iter()
-                .all(|x| x.is_finite());
+            && [
+                t.x,
+                t.y,
+                t.vx,
+                t.vy,
+                t.ax,
+                t.ay,
+                input.d_lead,
+                input.d_lag,
+                input.respace,
+            ]
+            .iter()
+            .all(|x| x.is_finite());
         finite && (input.p[0] - t.x).hypot(input.p[1] - t.y) > 0.0
     }
 

@@ -202,7 +202,11 @@ pub fn bound(n: usize, limits: &Limits) -> Option<f64> {
         }
     }
     let c = 0.5 * (lo + hi);
-    Some(travel(-c, limits.behind, limits.accel).max(travel(c + spread, limits.ahead, limits.accel)))
+    Some(travel(-c, limits.behind, limits.accel).max(travel(
+        c + spread,
+        limits.ahead,
+        limits.accel,
+    )))
 }
 
 /// How long a crashed vehicle stays in the airspace where it stopped, and the angle that must
@@ -275,7 +279,10 @@ mod tests {
     #[test]
     fn the_limits_are_the_controllers_bounds_about_phi_d() {
         let l = limits();
-        assert_eq!((l.ahead, l.behind, l.accel, l.phi_d), (0.35, 0.65, 1.0, 0.15));
+        assert_eq!(
+            (l.ahead, l.behind, l.accel, l.phi_d),
+            (0.35, 0.65, 1.0, 0.15)
+        );
         // 1.02 d_min at 1.45 m: 2 asin(0.816/2.9) = 0.570 rad, widened by CLEARANCE.
         assert!((l.clear - CLEARANCE * 0.5705).abs() < 1e-3, "{}", l.clear);
     }
@@ -292,7 +299,11 @@ mod tests {
         // Four at π/2, UAV 0 gone: 1, 2, 3 at π/2, π, 3π/2 (1 after the hole).
         let three = ring(&[PI / 2.0, PI, 1.5 * PI]);
         let e: Vec<f64> = (0..3)
-            .map(|id| place(&three, id, &l, None, std::iter::empty()).unwrap().error)
+            .map(|id| {
+                place(&three, id, &l, None, std::iter::empty())
+                    .unwrap()
+                    .error
+            })
             .collect();
         // Places 2π/3 apart, in order; the spread is split so that the UAV moving ahead (3,
         // at 0.35 rad/s) and the one moving back (1, at 0.65 rad/s) need the same time.
@@ -306,10 +317,48 @@ mod tests {
         assert!(e.iter().zip(&placed).all(|(_, p)| p.is_finite()));
         assert_eq!(place(&three, 7, &l, None, std::iter::empty()), None);
         // The rate: full speed far away, braking at √(2 a e) nearer, k e at the end.
-        assert_eq!(rate(Place { error: 1.0, drift: 0.0 }, &l), 0.35);
-        assert_eq!(rate(Place { error: -1.0, drift: 0.0 }, &l), -0.65);
-        assert!((rate(Place { error: -0.2, drift: 0.0 }, &l) + 0.2f64.sqrt()).abs() < 1e-12);
-        assert!((rate(Place { error: 0.01, drift: 0.0 }, &l) - GAIN * 0.01).abs() < 1e-12);
+        assert_eq!(
+            rate(
+                Place {
+                    error: 1.0,
+                    drift: 0.0
+                },
+                &l
+            ),
+            0.35
+        );
+        assert_eq!(
+            rate(
+                Place {
+                    error: -1.0,
+                    drift: 0.0
+                },
+                &l
+            ),
+            -0.65
+        );
+        assert!(
+            (rate(
+                Place {
+                    error: -0.2,
+                    drift: 0.0
+                },
+                &l
+            ) + 0.2f64.sqrt())
+            .abs()
+                < 1e-12
+        );
+        assert!(
+            (rate(
+                Place {
+                    error: 0.01,
+                    drift: 0.0
+                },
+                &l
+            ) - GAIN * 0.01)
+                .abs()
+                < 1e-12
+        );
     }
 
     #[test]
@@ -317,7 +366,10 @@ mod tests {
         let l = limits();
         let four = ring(&[0.0, PI / 2.0, PI, 1.5 * PI]);
         // UAV 0 in failsafe, stopped: everyone keeps its place relative to it, and slows to it.
-        let still = Anchor { phi: 0.0, phidot: 0.0 };
+        let still = Anchor {
+            phi: 0.0,
+            phidot: 0.0,
+        };
         for id in 0..4 {
             let p = place(&four, id, &l, Some((0, still)), std::iter::empty()).unwrap();
             assert!(p.error.abs() < 1e-12, "{p:?}");
@@ -331,10 +383,19 @@ mod tests {
         let seven = ring(&phis);
         let last = |p: Place| p.error + 1.75 * PI;
         let free = place(&seven, 6, &l, None, std::iter::empty()).unwrap();
-        let landing = Anchor { phi: 0.0, phidot: 0.0 };
+        let landing = Anchor {
+            phi: 0.0,
+            phidot: 0.0,
+        };
         let held = place(&seven, 6, &l, None, std::iter::once(landing)).unwrap();
-        assert!(last(free) > 2.0 * PI - l.clear, "the free place is too close: {free:?}");
-        assert!((last(held) - (2.0 * PI - l.clear)).abs() < 1e-12, "{held:?}");
+        assert!(
+            last(free) > 2.0 * PI - l.clear,
+            "the free place is too close: {free:?}"
+        );
+        assert!(
+            (last(held) - (2.0 * PI - l.clear)).abs() < 1e-12,
+            "{held:?}"
+        );
         let first = place(&seven, 0, &l, None, std::iter::once(landing)).unwrap();
         let spread = last(held) - (first.error + PI / 4.0);
         assert!((spread - 6.0 * 2.0 * PI / 7.0).abs() < 1e-12, "{spread}");

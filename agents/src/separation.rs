@@ -235,7 +235,11 @@ fn push_with_floor(near: &mut Near, o: Other) -> bool {
     if near.len() + 2 > MAX_NEAR {
         return false;
     }
-    near.push(o) && near.push(Other { role: Role::Floor, ..o })
+    near.push(o)
+        && near.push(Other {
+            role: Role::Floor,
+            ..o
+        })
 }
 
 /// How far under the lesser of the two radii a UAV keeping clear of a holding vehicle may go,
@@ -278,19 +282,18 @@ impl Half {
     /// radial separation (b = 0) when the UAVs share an angle, angular (a = 0) when they share a
     /// radius.
     pub fn new(own: &Polar, other: &Other, d_min: f64, limits: &Limits) -> Half {
+        match other.role {
+            Role::Member => Self::member(own, other, d_min, limits),
+            Role::Holding | Role::Floor => Self::holding(own, other, d_min, limits),
+            Role::Obstacle => Self::obstacle(own, other, d_min),
+        }
+    }
+
+    /// A member's half (see [`Half::new`]).
+    fn member(own: &Polar, other: &Other, d_min: f64, limits: &Limits) -> Half {
         let o = &other.polar;
         let g = wrap_pi(own.phi - o.phi);
         let dr = own.r - o.r;
-        let tie = if other.own_first { 1.0 } else { -1.0 };
-        let sign = |x: f64| {
-            if x > 0.0 {
-                1.0
-            } else if x < 0.0 {
-                -1.0
-            } else {
-                tie
-            }
-        };
         let t = limits.horizon_s;
         let low = |p: &Polar| p.r - (-p.rdot).max(0.0) * t - 0.5 * limits.v1_max * t * t;
         let rho = low(own).min(low(o)).max(limits.r_safe);
@@ -310,60 +313,69 @@ impl Half {
                 std::f64::consts::FRAC_1_SQRT_2,
             )
         };
-        let (a_r, a_phi) = (a * sign(dr), b * kappa * sign(g));
-        if matches!(other.role, Role::Holding | Role::Floor) {
-            // The whole distance, angularly, at the radius ρ_h that the floor row keeps this
-            // UAV above: with both radii ≥ ρ_h, d ≥ 2ρ_h sin(|Δφ|/2), so
-            // s_φ (φ − φ_o(t)) ≥ θ = 2 asin(d/(2ρ_h)) keeps d, whatever Δr. Scaled by ρ_h so
-            // that the row and its slack are in metres.
-            let rho_h = (own.r - (-own.rdot).max(0.0) * t - HOLD_MARGIN)
-                .min(o.r)
-                .max(limits.r_safe);
-            if other.role == Role::Floor {
-                return Half {
-                    a_r: 1.0,
-                    a_phi: 0.0,
-                    r_mid: 0.0,
-                    rdot_mid: 0.0,
-                    phi_off: 0.0,
-                    phidot_mid: 0.0,
-                    half_d: rho_h,
-                };
-            }
-            let theta = 2.0 * (OBSTACLE_MARGIN * d_min / (2.0 * rho_h)).min(1.0).asin();
-            return Half {
-                a_r: 0.0,
-                a_phi: rho_h * sign(g),
-                r_mid: o.r,
-                rdot_mid: o.rdot,
-                phi_off: g,
-                phidot_mid: o.phidot,
-                half_d: rho_h * theta,
-            };
-        }
-        if other.role == Role::Obstacle {
-            // An obstacle keeps no half, and an angular condition would stop the UAV behind it
-            // for good (it cannot pass along the circle): the whole distance, radially, outside
-            // it unless already well inside. d ≥ |Δr| ≥ ±Δr, so either sign bounds d.
-            let out = if dr >= -0.5 * d_min { 1.0 } else { -1.0 };
-            return Half {
-                a_r: out,
-                a_phi: 0.0,
-                r_mid: o.r,
-                rdot_mid: o.rdot,
-                phi_off: g,
-                phidot_mid: o.phidot,
-                half_d: OBSTACLE_MARGIN * d_min,
-            };
-        }
         Half {
-            a_r,
-            a_phi,
+            a_r: a * side(dr, other.own_first),
+            a_phi: b * kappa * side(g, other.own_first),
             r_mid: 0.5 * (own.r + o.r),
             rdot_mid: 0.5 * (own.rdot + o.rdot),
             phi_off: 0.5 * g,
             phidot_mid: 0.5 * (own.phidot + o.phidot),
             half_d: 0.5 * d_min,
+        }
+    }
+
+    /// A holding vehicle's rows: the whole distance, angularly, at the radius ρ_h that its
+    /// floor row keeps this UAV above. With both radii ≥ ρ_h, d ≥ 2ρ_h sin(|Δφ|/2), so
+    /// s_φ (φ − φ_o(t)) ≥ θ = 2 asin(1.02 d_min/(2ρ_h)) keeps it whatever Δr. Scaled by ρ_h so
+    /// that the row and its slack are in metres.
+    fn holding(own: &Polar, other: &Other, d_min: f64, limits: &Limits) -> Half {
+        let o = &other.polar;
+        let t = limits.horizon_s;
+        let rho_h = (own.r - (-own.rdot).max(0.0) * t - HOLD_MARGIN)
+            .min(o.r)
+            .max(limits.r_safe);
+        if other.role == Role::Floor {
+            return Half {
+                a_r: 1.0,
+                a_phi: 0.0,
+                r_mid: 0.0,
+                rdot_mid: 0.0,
+                phi_off: 0.0,
+                phidot_mid: 0.0,
+                half_d: rho_h,
+            };
+        }
+        let g = wrap_pi(own.phi - o.phi);
+        let theta = 2.0 * (OBSTACLE_MARGIN * d_min / (2.0 * rho_h)).min(1.0).asin();
+        Half {
+            a_r: 0.0,
+            a_phi: rho_h * side(g, other.own_first),
+            r_mid: o.r,
+            rdot_mid: o.rdot,
+            phi_off: g,
+            phidot_mid: o.phidot,
+            half_d: rho_h * theta,
+        }
+    }
+
+    /// An obstacle keeps no half, and an angular condition would stop the UAV behind it for
+    /// good (it cannot pass along the circle): the whole distance, radially, outside it unless
+    /// already well inside. d ≥ |Δr| ≥ ±Δr, so either sign bounds d.
+    fn obstacle(own: &Polar, other: &Other, d_min: f64) -> Half {
+        let o = &other.polar;
+        let out = if own.r - o.r >= -0.5 * d_min {
+            1.0
+        } else {
+            -1.0
+        };
+        Half {
+            a_r: out,
+            a_phi: 0.0,
+            r_mid: o.r,
+            rdot_mid: o.rdot,
+            phi_off: wrap_pi(own.phi - o.phi),
+            phidot_mid: o.phidot,
+            half_d: OBSTACLE_MARGIN * d_min,
         }
     }
 
@@ -392,6 +404,20 @@ pub struct Limits {
     pub phidot_max: f64,
     /// Every UAV keeps r ≥ r_safe, m.
     pub r_safe: f64,
+}
+
+/// The sign of `x`, an exact tie broken the same way on both sides of a pair (the UAV with the
+/// smaller id takes +1).
+fn side(x: f64, own_first: bool) -> f64 {
+    if x > 0.0 {
+        1.0
+    } else if x < 0.0 {
+        -1.0
+    } else if own_first {
+        1.0
+    } else {
+        -1.0
+    }
 }
 
 /// Wraps an angle into (−π, π].
@@ -496,13 +522,24 @@ mod tests {
         // Behind it: φ − φ_o ≤ −θ with θ = 2 asin(1.02 d_min / (2 ρ)), ρ = 1.5 − HOLD_MARGIN.
         let rho = 1.5 - HOLD_MARGIN;
         let theta = 2.0 * (OBSTACLE_MARGIN * 0.8 / (2.0 * rho)).asin();
-        assert!(h.margin(1.5, -theta - (-0.8), 0.0).abs() < 1e-12, "at the limit");
+        assert!(
+            h.margin(1.5, -theta - (-0.8), 0.0).abs() < 1e-12,
+            "at the limit"
+        );
         assert!(h.margin(1.5, -theta + 0.8 - 0.01, 0.0) > 0.0);
         assert!(h.margin(1.5, -theta + 0.8 + 0.01, 0.0) < 0.0);
         // At that angle and radius ρ the chord is the whole distance: 2ρ sin(θ/2) = 1.02 d_min.
         assert!((2.0 * rho * (theta / 2.0).sin() - OBSTACLE_MARGIN * 0.8).abs() < 1e-12);
         // Its floor: r ≥ ρ, whatever the angle.
-        let floor = Half::new(&own, &Other { role: Role::Floor, ..holding }, 0.8, &LIMITS);
+        let floor = Half::new(
+            &own,
+            &Other {
+                role: Role::Floor,
+                ..holding
+            },
+            0.8,
+            &LIMITS,
+        );
         assert_eq!((floor.a_r, floor.a_phi), (1.0, 0.0));
         assert!(floor.margin(rho, 0.3, 0.2).abs() < 1e-12);
         // Both are gathered together, or neither.
@@ -511,9 +548,15 @@ mod tests {
             assert!(push_with_floor(&mut near, holding));
         }
         let roles: Vec<Role> = near.as_slice().iter().map(|o| o.role).collect();
-        assert_eq!(roles, [Role::Holding, Role::Floor, Role::Holding, Role::Floor]);
+        assert_eq!(
+            roles,
+            [Role::Holding, Role::Floor, Role::Holding, Role::Floor]
+        );
         assert!(push_with_floor(&mut near, other(1.5, 1.0, true)));
-        assert!(!push_with_floor(&mut near, holding), "one slot left: not half a pair");
+        assert!(
+            !push_with_floor(&mut near, holding),
+            "one slot left: not half a pair"
+        );
         assert_eq!(near.len(), 5);
     }
 

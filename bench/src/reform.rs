@@ -67,8 +67,16 @@ fn run(exe: &Path, file: &Path) -> Result<Reformed, String> {
         let err = String::from_utf8_lossy(&out.stderr);
         format!("{}: no summary ({e}): {}", exe.display(), err.trim())
     })?;
-    let crash = s.faults.iter().find(|f| f.kind == "agent_crash").ok_or("no crash")?;
-    let removed = s.reactions.iter().find(|e| e.kind == "removed").map(|e| e.t - crash.at);
+    let crash = s
+        .faults
+        .iter()
+        .find(|f| f.kind == "agent_crash")
+        .ok_or("no crash")?;
+    let removed = s
+        .reactions
+        .iter()
+        .find(|e| e.kind == "removed")
+        .map(|e| e.t - crash.at);
     let r = &crash.recovery;
     Ok(Reformed {
         from_crash: r.reform_live_s,
@@ -94,6 +102,35 @@ fn line(r: &Reformed) -> String {
     )
 }
 
+/// The table's row of N: the bounds, the baseline's figures (if any) and this build's.
+fn row(n: usize, dir: &Path, exe: &Path, baseline: Option<&Path>) -> Result<String, String> {
+    let file = dir.join(format!("reform-{n}.toml"));
+    std::fs::write(&file, scenario(n)).map_err(|e| format!("{}: {e}", file.display()))?;
+    let sc = ScenarioSource::from_file(&file)
+        .and_then(|s| s.load())
+        .map_err(|e| format!("the scenario does not load: {e}"))?;
+    let limits = Limits::of(&sc);
+    let t = &sc.timing;
+    let obstruction = Obstruction {
+        hover_s: t.removal_timeout - t.setpoint_timeout,
+        descent_s: sc.plant.landing.descent,
+        theta: 2.0 * (sc.d_min() / (2.0 * sc.swarm.r_d)).min(1.0).asin(),
+    };
+    let b = bound(n, &limits).unwrap_or(f64::NAN);
+    let bl = bound_landing(n, &limits, &obstruction).unwrap_or(f64::NAN);
+    let mut out = format!("{n:>3} {b:>7.3} {bl:>7.3}");
+    if let Some(base) = baseline {
+        let r = run(base, &file).map_err(|e| format!("the baseline: {e}"))?;
+        out.push_str(&format!(" |       {}", line(&r)));
+    }
+    let r = run(exe, &file).map_err(|e| format!("this build: {e}"))?;
+    let ratio = r
+        .from_removal
+        .map_or("-".into(), |t| format!("{:.2}", t / b.max(bl)));
+    out.push_str(&format!(" |           {} {ratio:>6}", line(&r)));
+    Ok(out)
+}
+
 pub fn main(args: Args) -> ExitCode {
     let (exe, dir) = match binary_and_scratch("reform") {
         Ok(v) => v,
@@ -104,50 +141,24 @@ pub fn main(args: Args) -> ExitCode {
          {CRASH_AT} s, lockstep, {SECONDS} s; re-form s from the crash and from the removal"
     );
     let cols = "  crash removal  near least m max|r-Rd|";
-    let before = args.baseline.as_ref().map(|_| format!(" | before{cols}")).unwrap_or_default();
-    println!("{:>3} {:>7} {:>7}{before} | this build{cols} {:>6}", "N", "bound", "landing", "ratio");
+    let before = args
+        .baseline
+        .as_ref()
+        .map(|_| format!(" | before{cols}"))
+        .unwrap_or_default();
+    println!(
+        "{:>3} {:>7} {:>7}{before} | this build{cols} {:>6}",
+        "N", "bound", "landing", "ratio"
+    );
     let mut failed = false;
     for &n in &args.n {
-        let file = dir.join(format!("reform-{n}.toml"));
-        if let Err(e) = std::fs::write(&file, scenario(n)) {
-            eprintln!("error: {}: {e}", file.display());
-            return ExitCode::FAILURE;
-        }
-        let loaded = ScenarioSource::from_file(&file).and_then(|s| s.load());
-        let Ok(sc) = loaded else {
-            eprintln!("error: N = {n}: the scenario does not load: {:?}", loaded.err());
-            return ExitCode::FAILURE;
-        };
-        let limits = Limits::of(&sc);
-        let t = &sc.timing;
-        let obstruction = Obstruction {
-            hover_s: t.removal_timeout - t.setpoint_timeout,
-            descent_s: sc.plant.landing.descent,
-            theta: 2.0 * (sc.d_min() / (2.0 * sc.swarm.r_d)).min(1.0).asin(),
-        };
-        let b = bound(n, &limits).unwrap_or(f64::NAN);
-        let bl = bound_landing(n, &limits, &obstruction).unwrap_or(f64::NAN);
-        let mut row = format!("{n:>3} {b:>7.3} {bl:>7.3}");
-        if let Some(base) = &args.baseline {
-            match run(base, &file) {
-                Ok(r) => row.push_str(&format!(" |       {}", line(&r))),
-                Err(e) => {
-                    eprintln!("error: the baseline, N = {n}: {e}");
-                    failed = true;
-                }
-            }
-        }
-        match run(&exe, &file) {
-            Ok(r) => {
-                let ratio = r.from_removal.map_or("-".into(), |t| format!("{:.2}", t / b.max(bl)));
-                row.push_str(&format!(" |           {} {ratio:>6}", line(&r)));
-            }
+        match row(n, &dir, &exe, args.baseline.as_deref()) {
+            Ok(line) => println!("{line}"),
             Err(e) => {
-                eprintln!("error: this build, N = {n}: {e}");
+                eprintln!("error: N = {n}: {e}");
                 failed = true;
             }
         }
-        println!("{row}");
     }
     let _ = std::fs::remove_dir_all(&dir);
     println!(

@@ -171,13 +171,20 @@ pub struct Reactions {
 /// away at most (any distance is found, only slower).
 const NEAR_CELL: f64 = 1.0;
 
+/// The plant's flags whose rising and falling edges are reactions, and their names: the end's
+/// carries how long the episode lasted.
+const EPISODES: [(u32, &str, &str); 3] = [
+    (flags::FAILSAFE, "failsafe_entered", "failsafe_left"),
+    (flags::REMOVED, "removed", "rejoined"),
+    (flags::LANDED, "landed", "took_off"),
+];
+
 #[derive(Debug, Clone, Copy, Default)]
 struct Watch {
     /// Flags of the previous sample.
     flags: u32,
-    failsafe_since: u64,
-    removed_since: u64,
-    landed_since: u64,
+    /// Since when each of [`EPISODES`] has been on, sim ns.
+    since: [u64; EPISODES.len()],
     /// The entry is invalid or stale, since `bad_since`.
     bad: bool,
     bad_since: u64,
@@ -213,38 +220,21 @@ impl Reactions {
             };
             let changed = u.flags ^ w.flags;
             if changed != 0 {
-                if changed & flags::FAILSAFE != 0 {
-                    if u.has(flags::FAILSAFE) {
-                        w.failsafe_since = t_ns;
-                        emit(ev("failsafe_entered", "plant"));
-                    } else {
-                        let mut e = ev("failsafe_left", "plant");
-                        e.lasted_s = lasted(w.failsafe_since);
-                        emit(e);
+                for (k, &(flag, began, ended)) in EPISODES.iter().enumerate() {
+                    if changed & flag == 0 {
+                        continue;
                     }
-                }
-                if changed & flags::REMOVED != 0 {
-                    if u.has(flags::REMOVED) {
-                        w.removed_since = t_ns;
-                        emit(ev("removed", "plant"));
+                    if u.has(flag) {
+                        w.since[k] = t_ns;
+                        emit(ev(began, "plant"));
                     } else {
-                        let mut e = ev("rejoined", "plant");
-                        e.lasted_s = lasted(w.removed_since);
+                        let mut e = ev(ended, "plant");
+                        e.lasted_s = lasted(w.since[k]);
                         emit(e);
                     }
                 }
                 if changed & flags::LANDING != 0 && u.has(flags::LANDING) {
                     emit(ev("landing", "plant"));
-                }
-                if changed & flags::LANDED != 0 {
-                    if u.has(flags::LANDED) {
-                        w.landed_since = t_ns;
-                        emit(ev("landed", "plant"));
-                    } else {
-                        let mut e = ev("took_off", "plant");
-                        e.lasted_s = lasted(w.landed_since);
-                        emit(e);
-                    }
                 }
                 if changed & flags::INVALID_SETPOINT != 0 && u.has(flags::INVALID_SETPOINT) {
                     emit(ev("setpoint_rejected", "plant"));
@@ -456,7 +446,11 @@ mod tests {
         }
         assert_eq!(
             kinds(&out),
-            vec![k(10, "0", "landing"), k(20, "0", "landed"), k(50, "0", "took_off")]
+            vec![
+                k(10, "0", "landing"),
+                k(20, "0", "landed"),
+                k(50, "0", "took_off")
+            ]
         );
         assert!((out[2].lasted_s.unwrap() - 0.3).abs() < 1e-9);
     }

@@ -631,9 +631,7 @@ impl Vehicles {
         let Some((after, descent)) = self.landing else {
             return;
         };
-        if self.ground[i] == Ground::Airborne
-            && self.failsafe[i].is_some()
-            && self.age(i) >= after
+        if self.ground[i] == Ground::Airborne && self.failsafe[i].is_some() && self.age(i) >= after
         {
             self.ground[i] = Ground::Descending {
                 down_at: self.tick + descent,
@@ -1472,7 +1470,10 @@ mod tests {
         fly_silent_0(&mut v, 0, after - 1);
         assert!(flag(&v, flags::FAILSAFE) && !flag(&v, flags::LANDING));
         fly_silent_0(&mut v, after - 1, after);
-        assert!(flag(&v, flags::LANDING | flags::REMOVED), "landing from the removal timeout");
+        assert!(
+            flag(&v, flags::LANDING | flags::REMOVED),
+            "landing from the removal timeout"
+        );
         let hover = v.failsafe[0].unwrap();
         fly_silent_0(&mut v, after, after + descent - 1);
         assert!(flag(&v, flags::LANDING) && !flag(&v, flags::LANDED));
@@ -1481,7 +1482,10 @@ mod tests {
         assert_eq!(v.landings, 1);
         // On the ground: at rest where it held, applying nothing, flags FAILSAFE and REMOVED.
         let at = v.s[0];
-        assert!((at[0] - hover[0]).hypot(at[1] - hover[1]) < 1e-3, "{at:?} {hover:?}");
+        assert!(
+            (at[0] - hover[0]).hypot(at[1] - hover[1]) < 1e-3,
+            "{at:?} {hover:?}"
+        );
         assert_eq!((at[2], at[3], v.cmd[0]), (0.0, 0.0, [0.0; 2]));
         fly_silent_0(&mut v, after + descent, after + descent + 50);
         assert_eq!(v.s[0], at, "no dynamics on the ground");
@@ -1492,7 +1496,12 @@ mod tests {
         assert_eq!(v.flags[1] & flags::NEAR_MISS, 0);
         // A fresh setpoint rejoins it, but it takes off only once UAV 1 has moved away.
         let k = v.tick;
-        assert!(v.accept(&setpoint(0, k, 0, Qball::new(s.plant.qball).hover_command(at[0], at[1]))));
+        assert!(v.accept(&setpoint(
+            0,
+            k,
+            0,
+            Qball::new(s.plant.qball).hover_command(at[0], at[1])
+        )));
         assert!(!flag(&v, flags::REMOVED | flags::FAILSAFE) && flag(&v, flags::LANDED));
         v.s[1] = [at[0] + 0.1, at[1], 0.0, 0.0];
         v.step(k);

@@ -1151,7 +1151,11 @@ mod tests {
             (u.x, u.y, u.flags) = (x, 0.0, flags::ACTIVE);
         }
         s.uavs[1].flags |= flags::LANDED | flags::REMOVED;
-        assert_eq!(m.observe(&s), Some(5.0), "UAV 1 is on the ground under UAV 0");
+        assert_eq!(
+            m.observe(&s),
+            Some(5.0),
+            "UAV 1 is on the ground under UAV 0"
+        );
         let r = m.results();
         assert_eq!((r.below_d_min_ticks, r.min_pair), (0, Some([0, 2])));
         assert_eq!(r.uavs[1].min_distance_m, None);

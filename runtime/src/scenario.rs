@@ -2512,7 +2512,10 @@ mod tests {
         assert_eq!(e.key.as_deref(), Some("swarm.gamma_recovery"), "{e}");
         // With the slot law (the default when vehicles land) it has no use, and says so.
         let e = load("[swarm]\ngamma_recovery = 0.6\n").unwrap_err();
-        assert_eq!((e.key.as_deref(), e.line), (Some("swarm.gamma_recovery"), Some(2)));
+        assert_eq!(
+            (e.key.as_deref(), e.line),
+            (Some("swarm.gamma_recovery"), Some(2))
+        );
         assert!(e.message.contains("respacing = \"consensus\""), "{e}");
     }
 
@@ -2527,16 +2530,46 @@ mod tests {
         let load = |t: &str| ScenarioSource::from_str("f.toml", t).unwrap().load();
         let hover = load("[plant]\nfailsafe = \"hover\"\n").unwrap();
         assert_eq!(hover.landing_ticks(), None);
-        assert_eq!(hover.swarm.respacing, Some(Respacing::Consensus), "as before");
-        let set = load("[plant]\nfailsafe = \"land\"\n[plant.landing]\nafter = 0.5\ndescent = 2.0\n");
+        assert_eq!(
+            hover.swarm.respacing,
+            Some(Respacing::Consensus),
+            "as before"
+        );
+        let set =
+            load("[plant]\nfailsafe = \"land\"\n[plant.landing]\nafter = 0.5\ndescent = 2.0\n");
         assert_eq!(set.unwrap().landing_ticks(), Some((50, 200)));
         // Each bad value names its key and line, and the range.
         for (text, key, line, says) in [
-            ("[plant]\nfailsafe = \"drop\"\n", "plant.failsafe", 2, "unknown variant"),
-            ("[plant.landing]\nafter = 0.1\n", "plant.landing.after", 2, "setpoint_timeout"),
-            ("[plant.landing]\nafter = inf\n", "plant.landing.after", 2, "86400"),
-            ("[plant.landing]\ndescent = -1.0\n", "plant.landing.descent", 2, "0..=600"),
-            ("[swarm]\nrespacing = \"fast\"\n", "swarm.respacing", 2, "unknown variant"),
+            (
+                "[plant]\nfailsafe = \"drop\"\n",
+                "plant.failsafe",
+                2,
+                "unknown variant",
+            ),
+            (
+                "[plant.landing]\nafter = 0.1\n",
+                "plant.landing.after",
+                2,
+                "setpoint_timeout",
+            ),
+            (
+                "[plant.landing]\nafter = inf\n",
+                "plant.landing.after",
+                2,
+                "86400",
+            ),
+            (
+                "[plant.landing]\ndescent = -1.0\n",
+                "plant.landing.descent",
+                2,
+                "0..=600",
+            ),
+            (
+                "[swarm]\nrespacing = \"fast\"\n",
+                "swarm.respacing",
+                2,
+                "unknown variant",
+            ),
         ] {
             let e = load(text).unwrap_err();
             assert_eq!(e.key.as_deref(), Some(key), "{text}: {e}");
@@ -2544,7 +2577,11 @@ mod tests {
             assert!(e.to_string().contains(says), "{text}: {e}");
         }
         let e = load("[plant.landing]\nheight = 1.0\n").unwrap_err();
-        assert_eq!((&e.kind, e.line), (&ScenarioErrorKind::UnknownKey, Some(2)), "{e}");
+        assert_eq!(
+            (&e.kind, e.line),
+            (&ScenarioErrorKind::UnknownKey, Some(2)),
+            "{e}"
+        );
         assert!(e.to_string().contains("height"), "{e}");
         // A removal timeout set in the file moves the landing with it.
         let later = load("[timing]\nremoval_timeout = 2.0\n").unwrap();

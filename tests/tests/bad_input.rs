@@ -161,6 +161,11 @@ fn a_bad_failsafe_landing_or_respacing_names_its_key_and_line() {
     }
     refused(
         &["--set", "swarm.respacing=faster"],
-        &["--set swarm.respacing=faster", "swarm.respacing", "slots", "consensus"],
+        &[
+            "--set swarm.respacing=faster",
+            "swarm.respacing",
+            "slots",
+            "consensus",
+        ],
     );
 }

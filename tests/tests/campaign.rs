@@ -65,22 +65,45 @@ fn the_shipped_campaign_runs_every_seed_tabulates_every_kind_and_judges_every_cr
         .flat_map(|r| r["faults"].as_array().unwrap())
         .filter(|f| f["kind"] == "agent_crash")
         .collect();
-    assert!(crashes.len() >= 5, "the draws crash an agent in many runs: {}", crashes.len());
-    assert!(crashes.iter().all(|f| f["cut"] == false), "every crash judged: {crashes:?}");
+    assert!(
+        crashes.len() >= 5,
+        "the draws crash an agent in many runs: {}",
+        crashes.len()
+    );
+    assert!(
+        crashes.iter().all(|f| f["cut"] == false),
+        "every crash judged: {crashes:?}"
+    );
     let row = j["kinds"]
         .as_array()
         .unwrap()
         .iter()
         .find(|k| k["kind"] == "agent_crash")
         .expect("a row for the crashes");
-    let (faults, recovered) = (row["faults"].as_u64().unwrap(), row["recovered"].as_u64().unwrap());
-    assert_eq!((row["not_judged"].as_u64(), faults), (Some(0), crashes.len() as u64), "{row}");
-    assert!(10 * recovered >= 9 * faults, "{recovered} of {faults} crashes re-formed: {log}");
+    let (faults, recovered) = (
+        row["faults"].as_u64().unwrap(),
+        row["recovered"].as_u64().unwrap(),
+    );
+    assert_eq!(
+        (row["not_judged"].as_u64(), faults),
+        (Some(0), crashes.len() as u64),
+        "{row}"
+    );
+    assert!(
+        10 * recovered >= 9 * faults,
+        "{recovered} of {faults} crashes re-formed: {log}"
+    );
     let stdout = String::from_utf8_lossy(&o.stdout);
-    let line = stdout.lines().find(|l| l.starts_with("agent_crash")).expect("its line");
+    let line = stdout
+        .lines()
+        .find(|l| l.starts_with("agent_crash"))
+        .expect("its line");
     let p95 = row["recovery_p95_s"].as_f64().expect("a p95");
     eprintln!("{line}");
-    assert!(line.contains(&format!("{recovered}/{faults}")) && line.contains(&format!("{p95:.2}")), "{line}");
+    assert!(
+        line.contains(&format!("{recovered}/{faults}")) && line.contains(&format!("{p95:.2}")),
+        "{line}"
+    );
     // Four UAVs, mixed kinds; each kind drawn has its row in the table.
     assert!(log.contains("(4 UAVs, 15 s each, lockstep)"), "{log}");
     let mut kinds: Vec<&str> = runs

@@ -215,7 +215,10 @@ fn an_agent_sigkilled_at_20_s_is_removed_the_survivors_respace_and_its_restart_r
 
     // The landing, and the take-off of the restarted agent's vehicle.
     for kind in ["landing", "landed", "took_off"] {
-        assert!(!fault_events(&msgs, kind, Some(1)).is_empty(), "{kind} in /fault");
+        assert!(
+            !fault_events(&msgs, kind, Some(1)).is_empty(),
+            "{kind} in /fault"
+        );
     }
 
     // The consensus of eq. 33 (`respacing = "consensus"`): in lockstep, a recovery γ
@@ -238,8 +241,7 @@ fn an_agent_sigkilled_at_20_s_is_removed_the_survivors_respace_and_its_restart_r
             "plant.failsafe=hover",
             "swarm.respacing=consensus",
         ];
-        for s in legacy.iter().chain(set)
-        {
+        for s in legacy.iter().chain(set) {
             args.extend(["--set".into(), s.to_string()]);
         }
         let args: Vec<&str> = args.iter().map(String::as_str).collect();
@@ -323,12 +325,23 @@ fn in_lockstep_a_crashed_vehicle_lands_the_survivors_re_form_near_the_bound_and_
     let landed = first_with(s1, 1900, LANDED).expect("landed");
     eprintln!("UAV 1: failsafe {failsafe}, removed {removed}, landing {landing}, landed {landed}");
     // Its last setpoint answered tick 2000: failsafe 0.2 s, removal and landing 1 s, down 2 s.
-    assert_eq!((failsafe, removed, landing, landed), (2019, 2099, 2099, 2199));
+    assert_eq!(
+        (failsafe, removed, landing, landed),
+        (2019, 2099, 2099, 2199)
+    );
     let down: Vec<_> = s1.iter().filter(|r| r.tick >= landed).collect();
-    assert!(down.iter().all(|r| r.flags & LANDED != 0 && r.flags & LANDING == 0));
-    assert!(down.iter().all(|r| (r.x, r.y, r.vx, r.vy) == (down[0].x, down[0].y, 0.0, 0.0)));
+    assert!(down
+        .iter()
+        .all(|r| r.flags & LANDED != 0 && r.flags & LANDING == 0));
+    assert!(down
+        .iter()
+        .all(|r| (r.x, r.y, r.vx, r.vy) == (down[0].x, down[0].y, 0.0, 0.0)));
     for kind in ["failsafe_entered", "removed", "landing", "landed"] {
-        assert_eq!(fault_events(&msgs, kind, Some(1)).len(), 1, "{kind} in /fault");
+        assert_eq!(
+            fault_events(&msgs, kind, Some(1)).len(),
+            1,
+            "{kind} in /fault"
+        );
     }
     // Out of the airspace: no separation is kept from it, and none is missed.
     assert_eq!(s.separation.near_misses, 0, "{:?}", s.separation);
@@ -353,7 +366,11 @@ fn in_lockstep_a_crashed_vehicle_lands_the_survivors_re_form_near_the_bound_and_
     .expect("the scenario loads");
     let limits = encircle_agents::respace::Limits::of(&sc);
     let bound = encircle_agents::respace::bound(4, &limits).expect("N = 4");
-    let crash = s.faults.iter().find(|f| f.kind == "agent_crash").expect("the crash");
+    let crash = s
+        .faults
+        .iter()
+        .find(|f| f.kind == "agent_crash")
+        .expect("the crash");
     let r = &crash.recovery;
     assert_eq!(r.reform_live_n, 3, "{r:?}");
     let reform = r.reform_live_s.expect("the survivors re-form");
@@ -362,13 +379,19 @@ fn in_lockstep_a_crashed_vehicle_lands_the_survivors_re_form_near_the_bound_and_
         "re-formed {reform:.2} s after the crash, {from_removal:.2} s after the removal;          bound {bound:.3} s, ratio {:.2}",
         from_removal / bound
     );
-    assert!(from_removal <= 1.5 * bound, "{from_removal} s > 1.5 × {bound} s");
+    assert!(
+        from_removal <= 1.5 * bound,
+        "{from_removal} s > 1.5 × {bound} s"
+    );
 
     // With a restart: the restarted agent's first fresh setpoint rejoins the vehicle, which
     // takes off once nobody is above it, and the four re-form. The restart comes 1.5 s of wall
     // time after the crash, 25 to 90 s of sim time here (lockstep runs at 25–60× real time on
     // this VM): the run is long enough for either.
-    let restart = ["supervisor.restart_delay=1.5", "timing.lockstep_timeout=0.5"];
+    let restart = [
+        "supervisor.restart_delay=1.5",
+        "timing.lockstep_timeout=0.5",
+    ];
     let (data, msgs, s) = fly_crash("crash-rejoin", "120", &restart);
     let took_off = fault_events(&msgs, "took_off", Some(1));
     let rejoined = fault_events(&msgs, "rejoined", Some(1));
@@ -376,10 +399,18 @@ fn in_lockstep_a_crashed_vehicle_lands_the_survivors_re_form_near_the_bound_and_
     if !fault_events(&msgs, "landed", Some(1)).is_empty() {
         assert_eq!(took_off.len(), 1, "landed, so it took off");
     }
-    let r = &s.faults.iter().find(|f| f.kind == "agent_crash").unwrap().recovery;
+    let r = &s
+        .faults
+        .iter()
+        .find(|f| f.kind == "agent_crash")
+        .unwrap()
+        .recovery;
     eprintln!("with a restart: {r:?}");
     assert!(r.rejoin_s.is_some() && r.reform_rejoin_n == 4, "{r:?}");
-    assert!(r.reform_rejoin_s.is_some(), "the four re-form after the rejoin: {r:?}");
+    assert!(
+        r.reform_rejoin_s.is_some(),
+        "the four re-form after the rejoin: {r:?}"
+    );
     assert_eq!(s.separation.near_misses, 0, "{:?}", s.separation);
     let end = data.states[0].len();
     let (er, _, eg) = window_errors(&data, &[0, 1, 2, 3], end - 2 * HZ..end, R_D, PHI_D);
@@ -401,7 +432,10 @@ fn under_hover_a_crashed_vehicle_holds_its_point_to_the_end_and_is_kept_clear_of
     let (data, msgs, s) = fly_crash("crash-hover", "40", &sets);
     let s1 = &data.states[1];
     let failsafe = first_with(s1, 1900, FAILSAFE).expect("failsafe");
-    assert!(s1.iter().all(|r| r.flags & (LANDING | LANDED) == 0), "never lands");
+    assert!(
+        s1.iter().all(|r| r.flags & (LANDING | LANDED) == 0),
+        "never lands"
+    );
     assert!(fault_events(&msgs, "landed", None).is_empty());
     let settled: Vec<_> = s1.iter().filter(|r| r.tick >= failsafe + 300).collect();
     let (x0, y0) = (settled[0].x, settled[0].y);
@@ -417,10 +451,21 @@ fn under_hover_a_crashed_vehicle_holds_its_point_to_the_end_and_is_kept_clear_of
         .map(|(a, b)| (a.x - b.x).hypot(a.y - b.y))
         .fold(f64::INFINITY, f64::min);
     eprintln!("under hover: the survivors' closest to the hovering vehicle {closest:.3} m");
-    assert!((0.8..0.9).contains(&closest), "{closest} m: kept clear, passing close");
+    assert!(
+        (0.8..0.9).contains(&closest),
+        "{closest} m: kept clear, passing close"
+    );
     assert_eq!(s.separation.near_misses, 0, "{:?}", s.separation);
-    let r = &s.faults.iter().find(|f| f.kind == "agent_crash").unwrap().recovery;
-    assert_eq!(r.reform_live_s, None, "detouring on every lap, never within tolerance: {r:?}");
+    let r = &s
+        .faults
+        .iter()
+        .find(|f| f.kind == "agent_crash")
+        .unwrap()
+        .recovery;
+    assert_eq!(
+        r.reform_live_s, None,
+        "detouring on every lap, never within tolerance: {r:?}"
+    );
 }
 
 #[test]

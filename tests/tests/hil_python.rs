@@ -325,8 +325,14 @@ fn the_python_plant_lands_a_crashed_vehicle_as_ours() {
         return;
     };
     let data = encircle_tests::read_record(&scratch.path("ours.mcap"));
-    let landed = data.states[1].iter().filter(|s| s.flags & (1 << 8) != 0).count();
-    assert!(landed > 200, "UAV 1 lands 2 s after its crash at 20 s: {landed} ticks down");
+    let landed = data.states[1]
+        .iter()
+        .filter(|s| s.flags & (1 << 8) != 0)
+        .count();
+    assert!(
+        landed > 200,
+        "UAV 1 lands 2 s after its crash at 20 s: {landed} ticks down"
+    );
 }
 
 #[test]

@@ -436,13 +436,24 @@ mod tests {
 
     #[test]
     fn no_fault_starts_within_the_quiet_window_after_a_crash() {
-        let crash = |at: f64| Fault {
-            kind: FaultKind::AgentCrash,
-            ..one(&entry(vec![FaultKind::AgentCrash]), 4, &mut Rng::new(1))
-        }
-        .with_at(at);
-        let drop = |at: f64| one(&entry(vec![FaultKind::SetpointDrop]), 4, &mut Rng::new(2)).with_at(at);
-        let mut f = vec![drop(1.0), crash(2.0), drop(2.0), drop(4.5), crash(6.0), drop(9.0), drop(13.5)];
+        let crash = |at: f64| {
+            Fault {
+                kind: FaultKind::AgentCrash,
+                ..one(&entry(vec![FaultKind::AgentCrash]), 4, &mut Rng::new(1))
+            }
+            .with_at(at)
+        };
+        let drop =
+            |at: f64| one(&entry(vec![FaultKind::SetpointDrop]), 4, &mut Rng::new(2)).with_at(at);
+        let mut f = vec![
+            drop(1.0),
+            crash(2.0),
+            drop(2.0),
+            drop(4.5),
+            crash(6.0),
+            drop(9.0),
+            drop(13.5),
+        ];
         keep_quiet(&mut f, 5.0, 15.0);
         let got: Vec<(FaultKind, f64)> = f.iter().map(|f| (f.kind, f.at)).collect();
         use FaultKind::{AgentCrash as C, SetpointDrop as D};
@@ -450,7 +461,15 @@ mod tests {
         // 7.0: crashes cut each other too), and on to 12.0; 13.5 is past 12.0; 12.0 + 5 > 15.
         assert_eq!(
             got,
-            vec![(D, 1.0), (C, 2.0), (C, 7.0), (D, 12.0), (D, 12.0), (D, 12.0), (D, 13.5)]
+            vec![
+                (D, 1.0),
+                (C, 2.0),
+                (C, 7.0),
+                (D, 12.0),
+                (D, 12.0),
+                (D, 12.0),
+                (D, 13.5)
+            ]
         );
         let mut f = vec![crash(12.0), drop(12.5)];
         keep_quiet(&mut f, 5.0, 15.0);

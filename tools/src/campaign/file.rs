@@ -436,7 +436,11 @@ mod tests {
         let e = err("seeds = 3", "seeds = 0");
         assert_eq!((e.key.as_deref(), e.line), (Some("seeds"), Some(2)), "{e}");
         let e = err("seeds = 3", "seeds = 3\nquiet_after_crash = -1.0");
-        assert_eq!((e.key.as_deref(), e.line), (Some("quiet_after_crash"), Some(3)), "{e}");
+        assert_eq!(
+            (e.key.as_deref(), e.line),
+            (Some("quiet_after_crash"), Some(3)),
+            "{e}"
+        );
         assert!(e.message.contains("timing.duration"), "{e}");
         let e = err("count = [1, 2]", "count = [1, \"x\"]");
         assert!(e.line.is_some(), "{e}");

@@ -262,10 +262,28 @@ fn metres(v: Option<f64>) -> String {
 /// later fault cut before it recovered is counted apart, `cut`), and for crashes whose UAV
 /// rejoined a second line with the re-forming after the rejoin.
 pub fn table(rows: &[KindRow]) -> Vec<String> {
-    let line = |kind: &str, runs: String, failed: String, rec: String, cut: String, t: [Option<f64>; 3], err: String, min_r: String, viol: String| {
+    let line = |kind: &str,
+                runs: String,
+                failed: String,
+                rec: String,
+                cut: String,
+                t: [Option<f64>; 3],
+                err: String,
+                min_r: String,
+                viol: String| {
         format!(
             "{:<16} {:>5} {:>6} {:>11} {:>4} {:>8} {:>8} {:>8} {:>12} {:>11} {:>10}",
-            kind, runs, failed, rec, cut, secs(t[0]), secs(t[1]), secs(t[2]), err, min_r, viol
+            kind,
+            runs,
+            failed,
+            rec,
+            cut,
+            secs(t[0]),
+            secs(t[1]),
+            secs(t[2]),
+            err,
+            min_r,
+            viol
         )
     };
     let mut out = vec![format!(
@@ -321,14 +339,20 @@ pub fn csv(runs: &[RunOutcome]) -> String {
     );
     for r in runs {
         let kinds: Vec<&str> = r.faults.iter().map(|f| f.kind.as_str()).collect();
-        let worst_rec = r.faults.iter().fold(None, |m, f| max_opt(m, f.recovered_s()));
+        let worst_rec = r
+            .faults
+            .iter()
+            .fold(None, |m, f| max_opt(m, f.recovered_s()));
         out.push_str(&format!(
             "{},{},{},{},{},{},{},{},{},{},{},{},{:.3},{}\n",
             r.seed,
             r.verdict,
             r.faults.len(),
             kinds.join(";"),
-            r.faults.iter().filter(|f| f.recovered_s().is_some()).count(),
+            r.faults
+                .iter()
+                .filter(|f| f.recovered_s().is_some())
+                .count(),
             opt(worst_rec),
             opt(r.worst_radius_error_m),
             opt(r.min_target_distance_m),
@@ -452,8 +476,15 @@ mod tests {
         assert_eq!((c.recovery_p50_s, c.recovery_max_s), (Some(2.8), Some(3.0)));
         assert_eq!((c.rejoins, c.rejoin_max_s), (1, Some(3.2)));
         let lines = table(&rows);
-        assert!(lines[1].contains("2/3") && lines[1].contains(" 1 "), "{}", lines[1]);
-        assert!(lines[2].starts_with("  after rejoin") && lines[2].contains("3.20"), "{lines:?}");
+        assert!(
+            lines[1].contains("2/3") && lines[1].contains(" 1 "),
+            "{}",
+            lines[1]
+        );
+        assert!(
+            lines[2].starts_with("  after rejoin") && lines[2].contains("3.20"),
+            "{lines:?}"
+        );
     }
 
     #[test]

@@ -136,7 +136,9 @@ impl<'a> From<&'a SwarmState> for StateView<'a> {
 }
 
 /// Sorts the live UAVs of `state` by angle about the target into `ring`; returns how many were
-/// left out as absent (removed, landing, landed, flagged, invalid or stale). `include` is a UAV
+/// left out as absent (removed, landing, landed, flagged, invalid or stale), and whether a
+/// vehicle holds where it is (a live one in failsafe, or a landing one: see [`respace`]), found
+/// in the same pass so that a release without one pays nothing for it. `include` is a UAV
 /// kept in even while removed (an agent's own: a fresh setpoint makes it rejoin), if its values
 /// are valid. The absent ones whose state is still valid and that are not on the ground (a
 /// crashed agent's vehicle, hovering in failsafe or landing) go to `obstacles`: out of the
@@ -146,9 +148,10 @@ pub fn rebuild_ring(
     obstacles: &mut Vec<usize>,
     state: &StateView<'_>,
     include: Option<usize>,
-) -> u32 {
+) -> (u32, bool) {
     let (k, t) = (state.tick, state.target);
     let mut absent = 0u32;
+    let mut holding = false;
     obstacles.clear();
     ring.rebuild(
         state
@@ -162,11 +165,16 @@ pub fn rebuild_ring(
                 if !live && in_the_air && u.is_valid() && obstacles.len() < obstacles.capacity() {
                     obstacles.push(*i);
                 }
+                holding |= u.has(if live {
+                    flags::FAILSAFE
+                } else {
+                    flags::LANDING
+                });
                 live
             })
             .map(|(i, u)| (i, (u.y - t.y).atan2(u.x - t.x))),
     );
-    absent
+    (absent, holding)
 }
 
 /// The live UAVs of one state sample sorted by angle: one sort shared by every controller that
@@ -176,6 +184,8 @@ pub struct SortedSwarm {
     /// The absent UAVs still in the way (see [`rebuild_ring`]).
     obstacles: Vec<usize>,
     absent: u32,
+    /// Whether a vehicle holds where it is (see [`rebuild_ring`]).
+    holding: bool,
     tick: Option<u64>,
 }
 
@@ -186,21 +196,23 @@ impl SortedSwarm {
             ring: Ring::with_capacity(n),
             obstacles: Vec::with_capacity(n),
             absent: 0,
+            holding: false,
             tick: None,
         }
     }
 
     /// Sorts the live UAVs of `state` (see [`rebuild_ring`]; no UAV is kept in while removed).
     pub fn sort(&mut self, state: &StateView<'_>) {
-        self.absent = rebuild_ring(&mut self.ring, &mut self.obstacles, state, None);
+        (self.absent, self.holding) =
+            rebuild_ring(&mut self.ring, &mut self.obstacles, state, None);
         self.tick = Some(state.tick);
     }
 
-    /// The ring, its obstacles and the absent count, if this sort is of the sample of `tick`
-    /// and holds `uav`.
-    fn covering(&self, uav: usize, tick: u64) -> Option<(&Ring, &[usize], u32)> {
+    /// The ring, its obstacles, the absent count and whether a vehicle holds where it is, if
+    /// this sort is of the sample of `tick` and holds `uav`.
+    fn covering(&self, uav: usize, tick: u64) -> Option<(&Ring, &[usize], u32, bool)> {
         let covers = self.tick == Some(tick) && self.ring.contains(uav);
-        covers.then_some((&self.ring, &self.obstacles[..], self.absent))
+        covers.then_some((&self.ring, &self.obstacles[..], self.absent, self.holding))
     }
 }
 
@@ -395,6 +407,8 @@ struct RingView<'a, 's> {
     obstacles: &'a [usize],
     gaps: Option<(f64, f64)>,
     absent: u32,
+    /// Whether a vehicle holds where it is (see [`rebuild_ring`]).
+    holding: bool,
 }
 
 /// Whether UAV `uav`'s release re-spaces under `recovery`, and the rate (rad/s, relative to
@@ -415,6 +429,10 @@ fn respacing(
     };
     if *settled_n != n_live && evenly_spaced(v.ring, SETTLED_GAP_TOL) {
         *settled_n = n_live;
+    }
+    // The common case, a settled formation with nobody holding: nothing to scan.
+    if v.gaps.is_none() || !(v.holding || recovering(*settled_n, n_live)) {
+        return (false, 0.0);
     }
     let t = &v.state.target;
     let uavs = v.state.uavs;
@@ -656,12 +674,13 @@ impl Controller {
     /// An MPC release: finds the neighbours, solves, and holds the solution.
     fn release(&mut self, state: &StateView<'_>, own: &UavState, sorted: Option<&SortedSwarm>) {
         let k = state.tick;
-        let (ring, obstacles, absent) = match sorted.and_then(|s| s.covering(self.uav, k)) {
+        let (ring, obstacles, absent, holding) = match sorted.and_then(|s| s.covering(self.uav, k))
+        {
             Some(shared) => shared,
             None => {
                 let (ring, obs) = (&mut self.ring, &mut self.obstacles);
-                let absent = rebuild_ring(ring, obs, state, Some(self.uav));
-                (&self.ring, &self.obstacles[..], absent)
+                let (absent, holding) = rebuild_ring(ring, obs, state, Some(self.uav));
+                (&self.ring, &self.obstacles[..], absent, holding)
             }
         };
         let nb: Option<Neighbours> = ring.neighbours(self.uav);
@@ -686,6 +705,7 @@ impl Controller {
             obstacles,
             gaps: nb.map(|n| (n.d_lead, n.d_lag)),
             absent,
+            holding,
         };
         let (respacing, respace) = respacing(&self.recovery, &mut self.settled_n, uav, &view);
         let o = self.solve(own, p, t, (d_lead, d_lag), respace, &near, respacing);

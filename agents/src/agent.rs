@@ -8,6 +8,7 @@
 //! answers with a fresh setpoint.
 
 use core::time::Duration;
+use std::f64::consts::TAU;
 use std::fmt;
 
 use encircle_runtime::clock::monotonic_ns;
@@ -15,14 +16,18 @@ use encircle_runtime::msg::{
     flags, setpoint_flags, Setpoint, SetpointKind, StateHeader, SwarmState, TargetState, UavState,
     NO_SETPOINT, NO_UAV,
 };
-use encircle_runtime::scenario::{ControllerKind, NmpcMode, Scenario};
+use encircle_runtime::scenario::{ControllerKind, NmpcMode, Respacing, Scenario};
 use encircle_runtime::timing::ReleaseGrid;
 
-use crate::geometry::{polar, recovering, settled_count, Neighbours, Polar, Ring};
+use crate::geometry::{
+    evenly_spaced, polar, recovering, settled_count, wrap_2pi, Neighbours, Polar, Ring,
+    SETTLED_GAP_TOL,
+};
 use crate::lmpc::{
     feedback_linearise, Lmpc, LmpcError, LmpcInput, LmpcParams, QballModel, SolveStatus,
 };
 use crate::nmpc::{Nmpc, NmpcError, NmpcInput, NmpcParams, SqpMode, UnicycleBounds};
+use crate::respace::{self, Anchor, Limits as RespaceLimits};
 use crate::separation::{gather_near, Near};
 
 /// Why a [`Controller`] could not be built.
@@ -131,18 +136,22 @@ impl<'a> From<&'a SwarmState> for StateView<'a> {
 }
 
 /// Sorts the live UAVs of `state` by angle about the target into `ring`; returns how many were
-/// left out as absent (removed, flagged, invalid or stale). `include` is a UAV kept in even while
-/// removed (an agent's own: a fresh setpoint makes it rejoin), if its values are valid. The
-/// absent ones whose state is still valid (a crashed agent's vehicle, hovering in failsafe) go
-/// to `obstacles`: out of the formation, still in the way.
+/// left out as absent (removed, landing, landed, flagged, invalid or stale), and whether a
+/// vehicle holds where it is (a live one in failsafe, or a landing one: see [`respace`]), found
+/// in the same pass so that a release without one pays nothing for it. `include` is a UAV
+/// kept in even while removed (an agent's own: a fresh setpoint makes it rejoin), if its values
+/// are valid. The absent ones whose state is still valid and that are not on the ground (a
+/// crashed agent's vehicle, hovering in failsafe or landing) go to `obstacles`: out of the
+/// formation, still in the way. A landed vehicle is out of the airspace: in neither.
 pub fn rebuild_ring(
     ring: &mut Ring,
     obstacles: &mut Vec<usize>,
     state: &StateView<'_>,
     include: Option<usize>,
-) -> u32 {
+) -> (u32, bool) {
     let (k, t) = (state.tick, state.target);
     let mut absent = 0u32;
+    let mut holding = false;
     obstacles.clear();
     ring.rebuild(
         state
@@ -152,14 +161,20 @@ pub fn rebuild_ring(
             .filter(|(i, u)| {
                 let live = u.is_live(k) || (include == Some(*i) && u.is_valid());
                 absent += u32::from(!live);
-                if !live && u.is_valid() && obstacles.len() < obstacles.capacity() {
+                let in_the_air = !u.has(flags::LANDED);
+                if !live && in_the_air && u.is_valid() && obstacles.len() < obstacles.capacity() {
                     obstacles.push(*i);
                 }
+                holding |= u.has(if live {
+                    flags::FAILSAFE
+                } else {
+                    flags::LANDING
+                });
                 live
             })
             .map(|(i, u)| (i, (u.y - t.y).atan2(u.x - t.x))),
     );
-    absent
+    (absent, holding)
 }
 
 /// The live UAVs of one state sample sorted by angle: one sort shared by every controller that
@@ -169,6 +184,8 @@ pub struct SortedSwarm {
     /// The absent UAVs still in the way (see [`rebuild_ring`]).
     obstacles: Vec<usize>,
     absent: u32,
+    /// Whether a vehicle holds where it is (see [`rebuild_ring`]).
+    holding: bool,
     tick: Option<u64>,
 }
 
@@ -179,21 +196,23 @@ impl SortedSwarm {
             ring: Ring::with_capacity(n),
             obstacles: Vec::with_capacity(n),
             absent: 0,
+            holding: false,
             tick: None,
         }
     }
 
     /// Sorts the live UAVs of `state` (see [`rebuild_ring`]; no UAV is kept in while removed).
     pub fn sort(&mut self, state: &StateView<'_>) {
-        self.absent = rebuild_ring(&mut self.ring, &mut self.obstacles, state, None);
+        (self.absent, self.holding) =
+            rebuild_ring(&mut self.ring, &mut self.obstacles, state, None);
         self.tick = Some(state.tick);
     }
 
-    /// The ring, its obstacles and the absent count, if this sort is of the sample of `tick`
-    /// and holds `uav`.
-    fn covering(&self, uav: usize, tick: u64) -> Option<(&Ring, &[usize], u32)> {
+    /// The ring, its obstacles, the absent count and whether a vehicle holds where it is, if
+    /// this sort is of the sample of `tick` and holds `uav`.
+    fn covering(&self, uav: usize, tick: u64) -> Option<(&Ring, &[usize], u32, bool)> {
         let covers = self.tick == Some(tick) && self.ring.contains(uav);
-        covers.then_some((&self.ring, &self.obstacles[..], self.absent))
+        covers.then_some((&self.ring, &self.obstacles[..], self.absent, self.holding))
     }
 }
 
@@ -202,11 +221,9 @@ impl SortedSwarm {
 pub struct Controller {
     uav: usize,
     law: Law,
-    /// The law with `swarm.gamma_recovery` in eq. 33, used while re-spacing
-    /// ([`recovering`]); `None` when that γ is `swarm.gamma`.
-    recovery_law: Option<Law>,
-    /// The live count of the last formation this UAV saw settled ([`settled_count`]); N at
-    /// the start.
+    /// How it re-spaces after a crash or a rejoin (`swarm.respacing`).
+    recovery: Recovery,
+    /// The live count of the last formation this UAV saw settled; N at the start.
     settled_n: usize,
     /// Its own sort, for a sample no shared sort covers (see [`Controller::step_sorted`]).
     ring: Ring,
@@ -231,6 +248,19 @@ pub struct Controller {
     waiting: Option<Idle>,
     /// The plant period, s (the unicycle's loiter command is for one tick).
     tick_s: f64,
+}
+
+/// A controller's re-spacing (docs/ARCHITECTURE.md §5.2).
+enum Recovery {
+    /// Eq. 33 with `swarm.gamma` throughout.
+    None,
+    /// `respacing = "consensus"`: eq. 33 with `swarm.gamma_recovery` while its live count
+    /// differs from the last one it saw settled (its own two gaps, [`settled_count`]).
+    Consensus(Law),
+    /// `respacing = "slots"`: while the live count differs from the last one whose whole ring
+    /// it saw evenly spaced, or a vehicle holds where it is, the law of [`respace`] flown by a
+    /// solver without eq. 33's spacing term (γ = 0).
+    Slots { law: Law, limits: RespaceLimits },
 }
 
 /// What a waiting UAV flies: the failsafe's command (docs/ARCHITECTURE.md §4.1), but from the
@@ -369,6 +399,65 @@ struct Solved {
     fast: bool,
 }
 
+/// What a release sees of the swarm: the sample, its ring and obstacles, the UAV's own gaps
+/// (if it is on the ring), and how many UAVs are absent.
+struct RingView<'a, 's> {
+    state: &'a StateView<'s>,
+    ring: &'a Ring,
+    obstacles: &'a [usize],
+    gaps: Option<(f64, f64)>,
+    absent: u32,
+    /// Whether a vehicle holds where it is (see [`rebuild_ring`]).
+    holding: bool,
+}
+
+/// Whether UAV `uav`'s release re-spaces under `recovery`, and the rate (rad/s, relative to
+/// φ_D) the slot law adds to φ_Di (0 for the consensus). Updates `settled_n`, the live count of
+/// the last formation it saw settled: its own two gaps even (consensus, as eq. 33's recovery
+/// γ always did), or the whole ring (slots).
+fn respacing(
+    recovery: &Recovery,
+    settled_n: &mut usize,
+    uav: usize,
+    v: &RingView<'_, '_>,
+) -> (bool, f64) {
+    let n_live = (v.state.uavs.len() as u32).saturating_sub(v.absent) as usize;
+    let Recovery::Slots { limits, .. } = recovery else {
+        let (d_lead, d_lag) = v.gaps.unwrap_or((TAU, TAU));
+        *settled_n = settled_count(*settled_n, n_live, d_lead, d_lag);
+        return (recovering(*settled_n, n_live), 0.0);
+    };
+    if *settled_n != n_live && evenly_spaced(v.ring, SETTLED_GAP_TOL) {
+        *settled_n = n_live;
+    }
+    // The common case, a settled formation with nobody holding: nothing to scan.
+    if v.gaps.is_none() || !(v.holding || recovering(*settled_n, n_live)) {
+        return (false, 0.0);
+    }
+    let t = &v.state.target;
+    let uavs = v.state.uavs;
+    let anchor = |u: &UavState| {
+        let q = polar(u.x - t.x, u.y - t.y, u.vx - t.vx, u.vy - t.vy);
+        Anchor {
+            phi: wrap_2pi(q.phi),
+            phidot: q.phidot,
+        }
+    };
+    // A ring member in failsafe anchors the ring; a landing vehicle bounds it.
+    let pinned = v.ring.iter().enumerate().find_map(|(k, (j, _))| {
+        let u = uavs.get(j)?;
+        u.has(flags::FAILSAFE).then(|| (k, anchor(u)))
+    });
+    let landing = |j: &usize| uavs.get(*j).filter(|u| u.has(flags::LANDING));
+    let waiting = pinned.is_some() || v.obstacles.iter().any(|j| landing(j).is_some());
+    if v.gaps.is_none() || !(recovering(*settled_n, n_live) || waiting) {
+        return (false, 0.0);
+    }
+    let holding = v.obstacles.iter().filter_map(landing).map(anchor);
+    let place = respace::place(v.ring, uav, limits, pinned, holding);
+    (true, place.map_or(0.0, |p| respace::rate(p, limits)))
+}
+
 /// Whether the UAV's own entry in the sample of tick `k` is usable: active, not flagged invalid,
 /// measured at `k` and with valid values. A removed UAV still flies (so that it can rejoin).
 fn own_ok(u: &UavState, k: u64) -> bool {
@@ -383,10 +472,15 @@ impl Controller {
         }
         let law = Law::new(scenario, scenario.swarm.gamma)?;
         let g = scenario.swarm.recovery_gamma();
-        let recovery_law = if g != scenario.swarm.gamma {
-            Some(Law::new(scenario, g)?)
-        } else {
-            None
+        let recovery = match scenario.swarm.respacing() {
+            Respacing::Slots => Recovery::Slots {
+                law: Law::new(scenario, 0.0)?,
+                limits: RespaceLimits::of(scenario),
+            },
+            Respacing::Consensus if g != scenario.swarm.gamma => {
+                Recovery::Consensus(Law::new(scenario, g)?)
+            }
+            Respacing::Consensus => Recovery::None,
         };
         let d = &scenario.debug;
         let delayed =
@@ -394,7 +488,7 @@ impl Controller {
         Ok(Self {
             uav,
             law,
-            recovery_law,
+            recovery,
             settled_n: n,
             ring: Ring::with_capacity(n),
             obstacles: Vec::with_capacity(n),
@@ -461,7 +555,11 @@ impl Controller {
         self.waiting = Some(idle);
         self.held = None;
         self.last_good = None;
-        for law in std::iter::once(&mut self.law).chain(self.recovery_law.as_mut()) {
+        let recovery = match &mut self.recovery {
+            Recovery::None => None,
+            Recovery::Consensus(law) | Recovery::Slots { law, .. } => Some(law),
+        };
+        for law in std::iter::once(&mut self.law).chain(recovery) {
             if let Law::Nmpc(pair) = law {
                 pair.each().for_each(Nmpc::reset);
             }
@@ -576,12 +674,13 @@ impl Controller {
     /// An MPC release: finds the neighbours, solves, and holds the solution.
     fn release(&mut self, state: &StateView<'_>, own: &UavState, sorted: Option<&SortedSwarm>) {
         let k = state.tick;
-        let (ring, obstacles, absent) = match sorted.and_then(|s| s.covering(self.uav, k)) {
+        let (ring, obstacles, absent, holding) = match sorted.and_then(|s| s.covering(self.uav, k))
+        {
             Some(shared) => shared,
             None => {
                 let (ring, obs) = (&mut self.ring, &mut self.obstacles);
-                let absent = rebuild_ring(ring, obs, state, Some(self.uav));
-                (&self.ring, &self.obstacles[..], absent)
+                let (absent, holding) = rebuild_ring(ring, obs, state, Some(self.uav));
+                (&self.ring, &self.obstacles[..], absent, holding)
             }
         };
         let nb: Option<Neighbours> = ring.neighbours(self.uav);
@@ -598,12 +697,18 @@ impl Controller {
         let (d_lead, d_lag) = nb.map_or((std::f64::consts::TAU, std::f64::consts::TAU), |n| {
             (n.d_lead, n.d_lag)
         });
-        let n_live = (state.uavs.len() as u32).saturating_sub(absent) as usize;
-        self.settled_n = settled_count(self.settled_n, n_live, d_lead, d_lag);
         let p = polar(own.x - t.x, own.y - t.y, own.vx - t.vx, own.vy - t.vy);
         let started = monotonic_ns();
-        let respacing = recovering(self.settled_n, n_live);
-        let o = self.solve(own, p, t, (d_lead, d_lag), &near, respacing);
+        let view = RingView {
+            state,
+            ring,
+            obstacles,
+            gaps: nb.map(|n| (n.d_lead, n.d_lag)),
+            absent,
+            holding,
+        };
+        let (respacing, respace) = respacing(&self.recovery, &mut self.settled_n, uav, &view);
+        let o = self.solve(own, p, t, (d_lead, d_lag), respace, &near, respacing);
         if let Some(d) = self.solve_delay {
             std::thread::sleep(d);
         }
@@ -629,11 +734,12 @@ impl Controller {
         p: Polar,
         target: &TargetState,
         (d_lead, d_lag): (f64, f64),
+        respace: f64,
         near: &Near,
         respacing: bool,
     ) -> Solved {
-        let law = match (&mut self.recovery_law, respacing) {
-            (Some(r), true) => r,
+        let law = match (&mut self.recovery, respacing) {
+            (Recovery::Consensus(law) | Recovery::Slots { law, .. }, true) => law,
             _ => &mut self.law,
         };
         match law {
@@ -642,6 +748,7 @@ impl Controller {
                     own: p,
                     d_lead,
                     d_lag,
+                    respace,
                 };
                 let o = lmpc.pick(near).0.solve_with(&input, near);
                 Solved {
@@ -658,6 +765,7 @@ impl Controller {
                     target: *target,
                     d_lead,
                     d_lag,
+                    respace,
                 };
                 let (solver, last) = nmpc.pick(near);
                 if let Some(last) = last {

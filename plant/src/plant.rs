@@ -67,6 +67,8 @@ pub struct PlantReport {
     pub removals: u64,
     /// Removed UAVs that rejoined on a fresh setpoint.
     pub rejoins: u64,
+    /// Vehicles in failsafe that landed (`plant.failsafe = "land"`).
+    pub landings: u64,
     /// The first tick this plant published (0, or later after a restart).
     pub first_tick: u64,
     /// Lockstep: times an agent did not answer within the lockstep timeout.
@@ -137,6 +139,13 @@ pub struct Vehicles {
     answered: Vec<Option<u64>>,
     /// Failsafe hover position, while in failsafe.
     failsafe: Vec<Option<[f64; 2]>>,
+    /// Where each vehicle is in a failsafe landing.
+    ground: Vec<Ground>,
+    /// `plant.failsafe = "land"`: the setpoint age at which a vehicle in failsafe starts to
+    /// land, and its descent, in ticks; `None` for `hover`.
+    landing: Option<(u64, u64)>,
+    /// `controller.d_min`: a landed vehicle takes off only with no vehicle this close above it.
+    d_min: f64,
     flags: Vec<u32>,
     max_command: f64,
     timeout_ticks: u64,
@@ -170,6 +179,7 @@ pub struct Vehicles {
     pub delayed_setpoints: u64,
     pub removals: u64,
     pub rejoins: u64,
+    pub landings: u64,
     /// Response times of the setpoints taken.
     pub response: LatencyHistogram,
 }
@@ -178,6 +188,18 @@ pub struct Vehicles {
 pub const PENDING_SLOTS: usize = 64;
 /// Time constant of the unicycle's gust drift, s.
 const DRIFT_TAU: f64 = 1.0;
+
+/// A vehicle's part in a failsafe landing (`plant.failsafe = "land"`), mirrored by the flags
+/// [`flags::LANDING`] and [`flags::LANDED`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Ground {
+    /// Flying (in failsafe or not).
+    Airborne,
+    /// Landing: it holds where it is, and is on the ground at tick `down_at`.
+    Descending { down_at: u64 },
+    /// On the ground, at rest, out of the airspace.
+    Landed,
+}
 
 /// The vehicle model of a run.
 #[derive(Debug, Clone, Copy)]
@@ -225,6 +247,9 @@ impl Vehicles {
             sp_mpc_tick: vec![None; n],
             answered: vec![None; n],
             failsafe: vec![None; n],
+            ground: vec![Ground::Airborne; n],
+            landing: scenario.landing_ticks(),
+            d_min: scenario.d_min(),
             flags: vec![flags::ACTIVE; n],
             max_command: scenario.plant.max_command,
             timeout_ticks: scenario.setpoint_timeout_ticks(),
@@ -248,6 +273,7 @@ impl Vehicles {
             delayed_setpoints: 0,
             removals: 0,
             rejoins: 0,
+            landings: 0,
             response: LatencyHistogram::new(10_000_000_000),
         };
         v.separate();
@@ -255,12 +281,18 @@ impl Vehicles {
     }
 
     /// The near misses and the wash at the current tick, from the true positions: sets or
-    /// clears each vehicle's NEAR_MISS flag.
+    /// clears each vehicle's NEAR_MISS flag. A landed vehicle is out of the airspace: it takes
+    /// no part.
     fn separate(&mut self) {
         if !self.separation.is_on() {
             return;
         }
-        self.separation.update(self.s.iter().map(|s| [s[0], s[1]]));
+        let ground = &self.ground;
+        self.separation
+            .update(self.s.iter().zip(ground).map(|(s, g)| match g {
+                Ground::Landed => [f64::NAN; 2],
+                _ => [s[0], s[1]],
+            }));
         for (i, f) in self.flags.iter_mut().enumerate() {
             if self.separation.near_miss(i) {
                 *f |= flags::NEAR_MISS;
@@ -452,6 +484,7 @@ impl Vehicles {
         if self.failsafe[i].take().is_some() {
             self.flags[i] &= !(flags::STALE_SETPOINT | flags::FAILSAFE);
         }
+        self.take_off(i);
         if self.flags[i] & flags::REMOVED != 0 {
             self.flags[i] &= !flags::REMOVED;
             self.rejoins += 1;
@@ -528,6 +561,10 @@ impl Vehicles {
         let gusts = self.faults.has_kind(FaultKind::WindGust);
         let t = k * self.tick_ns;
         for i in 0..self.s.len() {
+            if self.ground[i] == Ground::Landed {
+                // On the ground: at rest, no gust or wash moves it.
+                continue;
+            }
             // The wash of the tick's start, held over it like the command.
             let mut a = self.separation.wash(i);
             if gusts {
@@ -578,8 +615,79 @@ impl Vehicles {
                     Model::Unicycle(u) => u.loiter_command(&self.s[i], self.h),
                 };
             }
+            self.land(i);
+        }
+        if self.landings > 0 {
+            self.take_off_where_clear();
         }
         self.separate();
+    }
+
+    /// `plant.failsafe = "land"`, at the current tick: a vehicle in failsafe whose newest
+    /// setpoint is `plant.landing.after` old starts to land (LANDING), holding its failsafe
+    /// command, and after `plant.landing.descent` is on the ground (LANDED): at rest, applying
+    /// no command.
+    fn land(&mut self, i: usize) {
+        let Some((after, descent)) = self.landing else {
+            return;
+        };
+        if self.ground[i] == Ground::Airborne && self.failsafe[i].is_some() && self.age(i) >= after
+        {
+            self.ground[i] = Ground::Descending {
+                down_at: self.tick + descent,
+            };
+            self.flags[i] |= flags::LANDING;
+        }
+        if let Ground::Descending { down_at } = self.ground[i] {
+            if self.tick >= down_at {
+                self.ground[i] = Ground::Landed;
+                self.flags[i] = (self.flags[i] & !flags::LANDING) | flags::LANDED;
+                self.landings += 1;
+                self.cmd[i] = [0.0; 2];
+                self.drift[i] = [0.0; 2];
+                match &self.model {
+                    Model::Qball(_) => (self.s[i][2], self.s[i][3]) = (0.0, 0.0),
+                    Model::Unicycle(_) => self.s[i][3] = 0.0,
+                }
+            }
+        }
+    }
+
+    /// A fresh setpoint for UAV `i`: a vehicle still landing flies it at once from where it is.
+    /// One on the ground takes off at a later tick, once the airspace above it is clear
+    /// ([`Vehicles::take_off_where_clear`]).
+    fn take_off(&mut self, i: usize) {
+        if let Ground::Descending { .. } = self.ground[i] {
+            self.ground[i] = Ground::Airborne;
+            self.flags[i] &= !flags::LANDING;
+        }
+    }
+
+    /// At the current tick: every landed vehicle that has a fresh setpoint (no longer in
+    /// failsafe) takes off if no vehicle in the air is within `controller.d_min` of it
+    /// (d² < d_min², from the true positions), and flies its setpoints from the next tick; the
+    /// climb is not modelled. A unicycle at rest starts at its least speed. Costs O(N) per
+    /// vehicle waiting to take off, nothing otherwise.
+    fn take_off_where_clear(&mut self) {
+        let d2 = self.d_min * self.d_min;
+        for i in 0..self.s.len() {
+            if self.ground[i] != Ground::Landed || self.failsafe[i].is_some() {
+                continue;
+            }
+            let (x, y) = (self.s[i][0], self.s[i][1]);
+            let crowded = (0..self.s.len()).any(|j| {
+                let (dx, dy) = (self.s[j][0] - x, self.s[j][1] - y);
+                j != i && self.ground[j] != Ground::Landed && dx * dx + dy * dy < d2
+            });
+            if crowded {
+                continue;
+            }
+            self.ground[i] = Ground::Airborne;
+            self.flags[i] &= !flags::LANDED;
+            if let Model::Unicycle(u) = &self.model {
+                self.s[i][3] = self.s[i][3].max(u.c.v_min);
+            }
+        }
     }
 
     /// The target's state, for a sample's header.
@@ -773,6 +881,7 @@ impl PlantReport {
             delayed_setpoints: 0,
             removals: 0,
             rejoins: 0,
+            landings: 0,
             first_tick: 0,
             lockstep_timeouts: 0,
             overruns: 0,
@@ -789,6 +898,7 @@ impl PlantReport {
         self.delayed_setpoints = vehicles.delayed_setpoints;
         self.removals = vehicles.removals;
         self.rejoins = vehicles.rejoins;
+        self.landings = vehicles.landings;
     }
 }
 
@@ -1339,6 +1449,78 @@ mod tests {
         assert!(v.accept(&setpoint(0, k, 0, [0.1, 0.1])));
         assert_eq!(v.flags[0] & (flags::REMOVED | flags::FAILSAFE), 0);
         assert_eq!(v.rejoins, 1);
+    }
+
+    /// Flies UAVs 1 and 2 on held setpoints while UAV 0 is silent, from tick `from` to `to`.
+    fn fly_silent_0(v: &mut Vehicles, from: u64, to: u64) {
+        for k in from..to {
+            for i in 1..3u32 {
+                assert!(v.accept(&setpoint(i, k, k, v.cmd[i as usize])));
+            }
+            v.step(k);
+        }
+    }
+
+    #[test]
+    fn a_silent_uav_lands_leaves_the_airspace_and_takes_off_once_the_air_above_is_clear() {
+        let s = Scenario::default();
+        let (after, descent) = s.landing_ticks().expect("lands by default");
+        let mut v = Vehicles::new(&s);
+        let flag = |v: &Vehicles, f: u32| v.flags[0] & f != 0;
+        fly_silent_0(&mut v, 0, after - 1);
+        assert!(flag(&v, flags::FAILSAFE) && !flag(&v, flags::LANDING));
+        fly_silent_0(&mut v, after - 1, after);
+        assert!(
+            flag(&v, flags::LANDING | flags::REMOVED),
+            "landing from the removal timeout"
+        );
+        let hover = v.failsafe[0].unwrap();
+        fly_silent_0(&mut v, after, after + descent - 1);
+        assert!(flag(&v, flags::LANDING) && !flag(&v, flags::LANDED));
+        fly_silent_0(&mut v, after + descent - 1, after + descent);
+        assert!(flag(&v, flags::LANDED) && !flag(&v, flags::LANDING));
+        assert_eq!(v.landings, 1);
+        // On the ground: at rest where it held, applying nothing, flags FAILSAFE and REMOVED.
+        let at = v.s[0];
+        assert!(
+            (at[0] - hover[0]).hypot(at[1] - hover[1]) < 1e-3,
+            "{at:?} {hover:?}"
+        );
+        assert_eq!((at[2], at[3], v.cmd[0]), (0.0, 0.0, [0.0; 2]));
+        fly_silent_0(&mut v, after + descent, after + descent + 50);
+        assert_eq!(v.s[0], at, "no dynamics on the ground");
+        // Out of the airspace: another vehicle right above it is no near miss.
+        v.s[1] = [at[0] + 0.1, at[1], 0.0, 0.0];
+        let k = v.tick;
+        fly_silent_0(&mut v, k, k + 1);
+        assert_eq!(v.flags[1] & flags::NEAR_MISS, 0);
+        // A fresh setpoint rejoins it, but it takes off only once UAV 1 has moved away.
+        let k = v.tick;
+        assert!(v.accept(&setpoint(
+            0,
+            k,
+            0,
+            Qball::new(s.plant.qball).hover_command(at[0], at[1])
+        )));
+        assert!(!flag(&v, flags::REMOVED | flags::FAILSAFE) && flag(&v, flags::LANDED));
+        v.s[1] = [at[0] + 0.1, at[1], 0.0, 0.0];
+        v.step(k);
+        assert!(flag(&v, flags::LANDED), "UAV 1 is 0.1 m away: it waits");
+        v.s[1] = [at[0] + 0.81, at[1], 0.0, 0.0];
+        v.step(k + 1);
+        assert!(!flag(&v, flags::LANDED), "0.81 m > d_min: it takes off");
+        assert_eq!(v.landings, 1);
+    }
+
+    #[test]
+    fn under_hover_a_silent_uav_holds_its_hover_point_to_the_end() {
+        let s = scenario_with("[plant]\nfailsafe = \"hover\"\n");
+        let mut v = Vehicles::new(&s);
+        fly_silent_0(&mut v, 0, 2000);
+        let hover = v.failsafe[0].unwrap();
+        assert_eq!(v.flags[0] & (flags::LANDING | flags::LANDED), 0);
+        assert!((v.s[0][0] - hover[0]).hypot(v.s[0][1] - hover[1]) < 1e-6);
+        assert_eq!(v.landings, 0);
     }
 
     #[test]

@@ -528,10 +528,11 @@ pub struct SeparationMetrics {
     out: Separation,
 }
 
-/// Whether a recorded position counts: finite, in range, measured at `tick` (not stuck).
+/// Whether a recorded position counts: finite, in range, measured at `tick` (not stuck), and in
+/// the airspace (a landed vehicle is on the ground: no distance to it counts).
 fn position_counts(u: &UavState, tick: u64) -> bool {
     let ok = |v: f64| v.is_finite() && v.abs() <= MAX_POSITION;
-    ok(u.x) && ok(u.y) && u.stamp_tick == tick
+    ok(u.x) && ok(u.y) && u.stamp_tick == tick && !u.has(flags::LANDED)
 }
 
 impl SeparationMetrics {
@@ -1138,6 +1139,26 @@ mod tests {
             let table = separation_table(&r);
             assert_eq!(table.len(), n + 2);
         }
+    }
+
+    #[test]
+    fn a_landed_vehicle_is_out_of_the_airspace_and_no_distance_to_it_counts() {
+        let mut m = SeparationMetrics::new(3, 0.8);
+        let mut s = Box::new(SwarmState::default());
+        s.n = 3;
+        for (i, x) in [0.0, 0.1, 5.0].into_iter().enumerate() {
+            let u = &mut s.uavs[i];
+            (u.x, u.y, u.flags) = (x, 0.0, flags::ACTIVE);
+        }
+        s.uavs[1].flags |= flags::LANDED | flags::REMOVED;
+        assert_eq!(
+            m.observe(&s),
+            Some(5.0),
+            "UAV 1 is on the ground under UAV 0"
+        );
+        let r = m.results();
+        assert_eq!((r.below_d_min_ticks, r.min_pair), (0, Some([0, 2])));
+        assert_eq!(r.uavs[1].min_distance_m, None);
     }
 
     #[test]

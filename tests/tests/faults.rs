@@ -386,13 +386,13 @@ fn in_lockstep_a_crashed_vehicle_lands_the_survivors_re_form_near_the_bound_and_
 
     // With a restart: the restarted agent's first fresh setpoint rejoins the vehicle, which
     // takes off once nobody is above it, and the four re-form. The restart comes 1.5 s of wall
-    // time after the crash, 25 to 90 s of sim time here (lockstep runs at 25–60× real time on
-    // this VM): the run is long enough for either.
+    // time after the crash, which is 35 to 150 s of sim time (lockstep runs at 25–100× real
+    // time on this VM, depending on load): a 600 s run leaves room for either.
     let restart = [
         "supervisor.restart_delay=1.5",
         "timing.lockstep_timeout=0.5",
     ];
-    let (data, msgs, s) = fly_crash("crash-rejoin", "120", &restart);
+    let (data, msgs, s) = fly_crash("crash-rejoin", "600", &restart);
     let took_off = fault_events(&msgs, "took_off", Some(1));
     let rejoined = fault_events(&msgs, "rejoined", Some(1));
     assert!(!rejoined.is_empty(), "the restart rejoins");

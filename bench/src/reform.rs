@@ -1,8 +1,10 @@
 //! `encircle-bench reform [--baseline OTHER_ENCIRCLE] [--n 3,4,6,10]`: how long the survivors
 //! of an agent crash take to re-form, against the shortest re-spacing the controllers' bounds
 //! allow (docs/ARCHITECTURE.md §5.2), and against another build. Each run is N UAVs evenly spaced
-//! on the paper's circle (R_D = 1.5 m, φ_D = 0.15 rad/s, d_min 0.8 m), in lockstep, UAV 0's agent
-//! SIGKILLed at 15 s, each build with its own defaults. Lockstep runs are deterministic, so one
+//! on a circle (φ_D = 0.15 rad/s, d_min 0.8 m), in lockstep, UAV 0's agent SIGKILLed at 15 s, each
+//! build with its own defaults. The circle is the paper's (R_D = 1.5 m) up to N = 8 and, beyond,
+//! as large as keeps neighbours the arc apart they are at N = 8 (`--radius` fixes one for all):
+//! on 1.5 m nine or ten UAVs fly at the limit of the separation's pair halves (§5.2). Lockstep runs are deterministic, so one
 //! run per build and N: a second would repeat it bit for bit.
 
 use std::path::{Path, PathBuf};
@@ -22,6 +24,16 @@ pub struct Args {
     /// The swarm sizes.
     #[arg(long, value_delimiter = ',', default_value = "3,4,6,10")]
     n: Vec<usize>,
+    /// One circle radius for every N, m (default: 1.5 m, widened beyond N = 8 to keep the arc
+    /// between neighbours that of N = 8).
+    #[arg(long)]
+    radius: Option<f64>,
+}
+
+/// The circle of N UAVs: `fixed`, or the paper's 1.5 m widened past N = 8 so neighbours stay
+/// 1.5 m × 2π/8 apart along it.
+fn radius(n: usize, fixed: Option<f64>) -> f64 {
+    fixed.unwrap_or(1.5 * (n as f64 / 8.0).max(1.0))
 }
 
 /// The crash's onset and the run's length, s.
@@ -29,15 +41,15 @@ const CRASH_AT: f64 = 15.0;
 const SECONDS: f64 = 35.0;
 
 /// N UAVs evenly spaced on the circle, UAV 0 crashed at [`CRASH_AT`]: keys every build knows.
-fn scenario(n: usize) -> String {
+fn scenario(n: usize, r_d: f64) -> String {
     let at: Vec<String> = (0..n)
         .map(|k| {
             let a = std::f64::consts::TAU * k as f64 / n as f64;
-            format!("[{:.6}, {:.6}]", 1.5 * a.cos(), 1.5 * a.sin())
+            format!("[{:.6}, {:.6}]", r_d * a.cos(), r_d * a.sin())
         })
         .collect();
     format!(
-        "name = \"reform-{n}\"\n[swarm]\nn = {n}\n[plant]\ninitial = [{}]\n[timing]\n\
+        "name = \"reform-{n}\"\n[swarm]\nn = {n}\nr_d = {r_d}\n[plant]\ninitial = [{}]\n[timing]\n\
          mode = \"lockstep\"\nduration = {SECONDS}\nlockstep_timeout = 0.5\n[supervisor]\n\
          restart = false\n[[fault]]\nat = {CRASH_AT}\nuav = 0\nkind = \"agent_crash\"\n",
         at.join(", ")
@@ -103,9 +115,15 @@ fn line(r: &Reformed) -> String {
 }
 
 /// The table's row of N: the bounds, the baseline's figures (if any) and this build's.
-fn row(n: usize, dir: &Path, exe: &Path, baseline: Option<&Path>) -> Result<String, String> {
+fn row(
+    n: usize,
+    r_d: f64,
+    dir: &Path,
+    exe: &Path,
+    baseline: Option<&Path>,
+) -> Result<String, String> {
     let file = dir.join(format!("reform-{n}.toml"));
-    std::fs::write(&file, scenario(n)).map_err(|e| format!("{}: {e}", file.display()))?;
+    std::fs::write(&file, scenario(n, r_d)).map_err(|e| format!("{}: {e}", file.display()))?;
     let sc = ScenarioSource::from_file(&file)
         .and_then(|s| s.load())
         .map_err(|e| format!("the scenario does not load: {e}"))?;
@@ -118,7 +136,7 @@ fn row(n: usize, dir: &Path, exe: &Path, baseline: Option<&Path>) -> Result<Stri
     };
     let b = bound(n, &limits).unwrap_or(f64::NAN);
     let bl = bound_landing(n, &limits, &obstruction).unwrap_or(f64::NAN);
-    let mut out = format!("{n:>3} {b:>7.3} {bl:>7.3}");
+    let mut out = format!("{n:>3} {r_d:>5.3} {b:>7.3} {bl:>7.3}");
     if let Some(base) = baseline {
         let r = run(base, &file).map_err(|e| format!("the baseline: {e}"))?;
         out.push_str(&format!(" |       {}", line(&r)));
@@ -137,7 +155,7 @@ pub fn main(args: Args) -> ExitCode {
         Err(code) => return code,
     };
     println!(
-        "re-forming after an agent crash: N UAVs evenly spaced on R_D = 1.5 m, UAV 0 crashed at \
+        "re-forming after an agent crash: N UAVs evenly spaced on R_D m, UAV 0 crashed at \
          {CRASH_AT} s, lockstep, {SECONDS} s; re-form s from the crash and from the removal"
     );
     let cols = "  crash removal  near least m max|r-Rd|";
@@ -147,12 +165,18 @@ pub fn main(args: Args) -> ExitCode {
         .map(|_| format!(" | before{cols}"))
         .unwrap_or_default();
     println!(
-        "{:>3} {:>7} {:>7}{before} | this build{cols} {:>6}",
-        "N", "bound", "landing", "ratio"
+        "{:>3} {:>5} {:>7} {:>7}{before} | this build{cols} {:>6}",
+        "N", "R_D", "bound", "landing", "ratio"
     );
     let mut failed = false;
     for &n in &args.n {
-        match row(n, &dir, &exe, args.baseline.as_deref()) {
+        match row(
+            n,
+            radius(n, args.radius),
+            &dir,
+            &exe,
+            args.baseline.as_deref(),
+        ) {
             Ok(line) => println!("{line}"),
             Err(e) => {
                 eprintln!("error: N = {n}: {e}");

@@ -73,6 +73,12 @@ pub fn settled_count(settled: usize, n_live: usize, d_lead: f64, d_lag: f64) -> 
     }
 }
 
+/// Whether every gap of `ring` is within `tol` of 2π/n (an empty ring is not).
+pub fn evenly_spaced(ring: &Ring, tol: f64) -> bool {
+    let want = TAU / ring.len().max(1) as f64;
+    !ring.is_empty() && ring.gaps().all(|g| (g - want).abs() < tol)
+}
+
 /// Whether a UAV is re-spacing: its live count differs from that of the last formation it saw
 /// settled (after a crash, a removal or a rejoin), so that eq. 33 may use its recovery γ.
 pub fn recovering(settled: usize, n_live: usize) -> bool {
@@ -194,6 +200,16 @@ impl Ring {
     /// [`Ring::len`].
     pub fn id_at(&self, k: usize) -> usize {
         self.order[k].1
+    }
+
+    /// The angle in [0, 2π) of the UAV at position `k`; `k` must be below [`Ring::len`].
+    pub fn angle_at(&self, k: usize) -> f64 {
+        self.order[k].0
+    }
+
+    /// The first position whose angle is above `phi` (rad, in [0, 2π)): [`Ring::len`] if none.
+    pub fn first_after(&self, phi: f64) -> usize {
+        self.order.partition_point(|o| o.0 <= phi)
     }
 
     /// The leader, the lagger and the gaps to them of UAV `id`, or `None` if it is not on the

@@ -15,6 +15,7 @@ pub mod lmpc;
 pub mod misbehave;
 pub mod nmpc;
 mod pool;
+pub mod respace;
 pub mod separation;
 pub mod task;
 #[cfg(test)]

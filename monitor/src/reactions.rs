@@ -171,12 +171,20 @@ pub struct Reactions {
 /// away at most (any distance is found, only slower).
 const NEAR_CELL: f64 = 1.0;
 
+/// The plant's flags whose rising and falling edges are reactions, and their names: the end's
+/// carries how long the episode lasted.
+const EPISODES: [(u32, &str, &str); 3] = [
+    (flags::FAILSAFE, "failsafe_entered", "failsafe_left"),
+    (flags::REMOVED, "removed", "rejoined"),
+    (flags::LANDED, "landed", "took_off"),
+];
+
 #[derive(Debug, Clone, Copy, Default)]
 struct Watch {
     /// Flags of the previous sample.
     flags: u32,
-    failsafe_since: u64,
-    removed_since: u64,
+    /// Since when each of [`EPISODES`] has been on, sim ns.
+    since: [u64; EPISODES.len()],
     /// The entry is invalid or stale, since `bad_since`.
     bad: bool,
     bad_since: u64,
@@ -212,25 +220,21 @@ impl Reactions {
             };
             let changed = u.flags ^ w.flags;
             if changed != 0 {
-                if changed & flags::FAILSAFE != 0 {
-                    if u.has(flags::FAILSAFE) {
-                        w.failsafe_since = t_ns;
-                        emit(ev("failsafe_entered", "plant"));
+                for (k, &(flag, began, ended)) in EPISODES.iter().enumerate() {
+                    if changed & flag == 0 {
+                        continue;
+                    }
+                    if u.has(flag) {
+                        w.since[k] = t_ns;
+                        emit(ev(began, "plant"));
                     } else {
-                        let mut e = ev("failsafe_left", "plant");
-                        e.lasted_s = lasted(w.failsafe_since);
+                        let mut e = ev(ended, "plant");
+                        e.lasted_s = lasted(w.since[k]);
                         emit(e);
                     }
                 }
-                if changed & flags::REMOVED != 0 {
-                    if u.has(flags::REMOVED) {
-                        w.removed_since = t_ns;
-                        emit(ev("removed", "plant"));
-                    } else {
-                        let mut e = ev("rejoined", "plant");
-                        e.lasted_s = lasted(w.removed_since);
-                        emit(e);
-                    }
+                if changed & flags::LANDING != 0 && u.has(flags::LANDING) {
+                    emit(ev("landing", "plant"));
                 }
                 if changed & flags::INVALID_SETPOINT != 0 && u.has(flags::INVALID_SETPOINT) {
                     emit(ev("setpoint_rejected", "plant"));
@@ -275,8 +279,9 @@ impl Reactions {
             return;
         }
         let uavs = &s.active()[..s.active().len().min(self.uavs.len())];
+        // A landed vehicle is out of the airspace: never a partner.
         self.grid.rebuild(uavs.iter().map(|u| {
-            if u.is_valid() {
+            if u.is_valid() && !u.has(flags::LANDED) {
                 [u.x, u.y]
             } else {
                 [f64::NAN; 2]
@@ -426,6 +431,29 @@ mod tests {
         }
         assert_eq!(kinds(&out), vec![k(5, "0", "state_invalid")]);
         assert_eq!(out[0].reason.as_deref(), Some("stale"));
+
+        // A landing: its start, the touch-down, and the take-off with how long it was down.
+        let mut r = Reactions::new(1);
+        let mut out = Vec::new();
+        for tick in 0..60u64 {
+            let mut s = sample(tick, 1);
+            if (10..20).contains(&tick) {
+                s.uavs[0].flags |= flags::LANDING;
+            }
+            if (20..50).contains(&tick) {
+                s.uavs[0].flags |= flags::LANDED;
+            }
+            r.on_state(&s, |e| out.push(e));
+        }
+        assert_eq!(
+            kinds(&out),
+            vec![
+                k(10, "0", "landing"),
+                k(20, "0", "landed"),
+                k(50, "0", "took_off")
+            ]
+        );
+        assert!((out[2].lasted_s.unwrap() - 0.3).abs() < 1e-9);
     }
 
     #[test]

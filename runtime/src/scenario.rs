@@ -20,7 +20,7 @@ pub const PAPER_LMPC_TOML: &str = include_str!("../../scenarios/paper-lmpc.toml"
 
 /// A whole run's parameters.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
+#[serde(deny_unknown_fields, default = "Scenario::unresolved")]
 pub struct Scenario {
     /// A short name, printed in summaries.
     pub name: String,
@@ -349,8 +349,13 @@ pub struct Swarm {
     pub phi_d: f64,
     /// Gain γ ∈ [0, 1] of the adaptive law φ_Di = φ_D + (γ/3)(Δlead − Δlag) (eq. 33).
     pub gamma: f64,
-    /// γ ∈ [0, 1] while an agent's live count differs from that of the last formation it saw
-    /// settled (N at the start): re-spacing after a crash or a rejoin. Unset: `gamma`.
+    /// How the live UAVs re-space after a crash or a rejoin (docs/ARCHITECTURE.md §5.2). Unset:
+    /// `slots` when the vehicles land in failsafe (`plant.failsafe = "land"`), `consensus` when
+    /// they hover (the crashed vehicle stays on the circle, as in earlier versions); filled in
+    /// when the scenario is loaded.
+    pub respacing: Option<Respacing>,
+    /// `respacing = "consensus"`: γ ∈ [0, 1] while an agent's live count differs from that of
+    /// the last formation it saw settled (N at the start). Unset: `gamma`.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub gamma_recovery: Option<f64>,
     /// UAVs per agent process: `encircle run` starts ⌈N/K⌉ agent hosts (`agent --uavs A..B`).
@@ -369,6 +374,27 @@ impl Swarm {
     pub fn recovery_gamma(&self) -> f64 {
         self.gamma_recovery.unwrap_or(self.gamma)
     }
+
+    /// The re-spacing law (resolved when the scenario is loaded; `slots` before).
+    pub fn respacing(&self) -> Respacing {
+        self.respacing.unwrap_or(Respacing::Slots)
+    }
+}
+
+/// `swarm.respacing`: the law the live UAVs re-space by after a crash or a rejoin
+/// (docs/ARCHITECTURE.md §5.2).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Respacing {
+    /// Each UAV flies straight to its place in the evenly spaced ring of the live count, near
+    /// the limit of its angular speed, and the formation waits for a vehicle that holds where it
+    /// is (in failsafe, or landing). Re-spacing takes about 1.2× the shortest time the bounds
+    /// allow; afterwards eq. 33 with `gamma` keeps the spacing.
+    Slots,
+    /// Eq. 33 alone, with `gamma_recovery` while the live count differs from that of the last
+    /// formation an agent saw settled. Its slowest mode decays as e^(−γλt/3): tens of seconds
+    /// at the paper's γ.
+    Consensus,
 }
 
 /// Which vehicle model the plant simulates.
@@ -471,6 +497,10 @@ pub struct Plant {
     pub scatter: Scatter,
     /// The rotors' downwash of each vehicle on its neighbours (off unless `strength > 0`).
     pub wash: Wash,
+    /// What a vehicle does once its newest setpoint is `timing.setpoint_timeout` old.
+    pub failsafe: FailsafePolicy,
+    /// How a vehicle in failsafe lands (`failsafe = "land"`).
+    pub landing: Landing,
     /// The plant is the bench's own (a bridge to real vehicles or its simulator,
     /// docs/PROTOCOL.md): `encircle run` starts every other process and waits for it.
     #[serde(skip_serializing_if = "std::ops::Not::not")]
@@ -503,6 +533,77 @@ impl Default for Wash {
             tau: 0.5,
             seed: 1,
         }
+    }
+}
+
+/// `plant.failsafe`: what the plant does with a vehicle whose setpoints have stopped
+/// (docs/ARCHITECTURE.md §5). Either way it holds where it is from `timing.setpoint_timeout`
+/// (the Qball-X4 hovers, the unicycle loiters).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum FailsafePolicy {
+    /// Hold for the rest of the run, in the airspace: every UAV keeps its distance from it.
+    Hover,
+    /// Hold, then land ([`Landing`]), as PX4's offboard-loss action `land` does: once down the
+    /// vehicle is out of the airspace, and a fresh setpoint takes it off again.
+    #[default]
+    Land,
+}
+
+/// `[plant.landing]`: the landing of `plant.failsafe = "land"`. The vehicle models have no
+/// vertical channel, so the descent is a time to the ground; the vehicle holds where it is
+/// meanwhile, still in the airspace.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Landing {
+    /// The age of the newest setpoint at which the landing starts, s: the vehicle holds from
+    /// `timing.setpoint_timeout` until then. Unset: `timing.removal_timeout` (filled in when the
+    /// scenario is loaded). Allowed: ≥ `timing.setpoint_timeout`, ≤ 86400.
+    pub after: Option<f64>,
+    /// From the start of the landing to the ground, s. Default 1 s: about 0.7 m of height at
+    /// PX4's default landing speed (`MPC_LAND_SPEED` 0.7 m/s), a lab flight's height. Allowed
+    /// 0..=600.
+    pub descent: f64,
+}
+
+impl Default for Landing {
+    fn default() -> Self {
+        Self {
+            after: None,
+            descent: 1.0,
+        }
+    }
+}
+
+impl Landing {
+    /// The longest descent, s.
+    pub const DESCENT_MAX: f64 = 600.0;
+
+    /// `after` (filled in) and `descent` against the run's timing.
+    fn validate(&self, t: &Timing) -> Result<(), Invalid> {
+        let after = self.after.unwrap_or(t.removal_timeout);
+        check(
+            after.is_finite() && after >= t.setpoint_timeout && after <= 86_400.0,
+            "plant.landing.after",
+            || {
+                format!(
+                    "= {after} is out of range: allowed timing.setpoint_timeout = {} ≤ after ≤ \
+                     86400 s (the vehicle lands from failsafe)",
+                    t.setpoint_timeout
+                )
+            },
+        )?;
+        check(
+            (0.0..=Self::DESCENT_MAX).contains(&self.descent),
+            "plant.landing.descent",
+            || {
+                format!(
+                    "= {} is out of range: allowed 0..={} s",
+                    self.descent,
+                    Self::DESCENT_MAX
+                )
+            },
+        )
     }
 }
 
@@ -804,18 +905,24 @@ pub struct Record {
 }
 
 impl Default for Scenario {
-    /// The built-in scenario as it loads: `controller.d_min` resolved for its vehicle.
+    /// The built-in scenario as it loads: the defaults that depend on other keys resolved
+    /// ([`Scenario::resolve_defaults`]).
     fn default() -> Self {
-        let plant = Plant::default();
-        let controller = Controller {
-            d_min: Some(plant.vehicle.default_d_min()),
-            ..Controller::default()
-        };
+        let mut s = Self::unresolved();
+        s.resolve_defaults();
+        s
+    }
+}
+
+impl Scenario {
+    /// Every key at its default, those that depend on other keys still unset: what a file's
+    /// missing keys are taken from, before [`Scenario::resolve_defaults`].
+    fn unresolved() -> Self {
         Self {
             name: "paper-lmpc".into(),
             swarm: Swarm::default(),
-            plant,
-            controller,
+            plant: Plant::default(),
+            controller: Controller::default(),
             timing: Timing::default(),
             target: Target::default(),
             record: Record::default(),
@@ -826,6 +933,21 @@ impl Default for Scenario {
             debug: Debug::default(),
         }
     }
+
+    /// Fills in the defaults that depend on other keys, as loading does: `controller.d_min`
+    /// from the vehicle, `plant.landing.after` from `timing.removal_timeout`, and
+    /// `swarm.respacing` from `plant.failsafe`.
+    fn resolve_defaults(&mut self) {
+        if self.controller.d_min.is_none() {
+            self.controller.d_min = Some(self.plant.vehicle.default_d_min());
+        }
+        let landing = &mut self.plant.landing;
+        landing.after = landing.after.or(Some(self.timing.removal_timeout));
+        self.swarm.respacing = self.swarm.respacing.or(Some(match self.plant.failsafe {
+            FailsafePolicy::Land => Respacing::Slots,
+            FailsafePolicy::Hover => Respacing::Consensus,
+        }));
+    }
 }
 
 impl Default for Swarm {
@@ -835,6 +957,7 @@ impl Default for Swarm {
             r_d: 1.5,
             phi_d: 0.15,
             gamma: 0.1,
+            respacing: None,
             gamma_recovery: None,
             agents_per_process: 1,
             agent_threads: 2,
@@ -855,6 +978,8 @@ impl Default for Plant {
             mass: 1.4,
             scatter: Scatter::default(),
             wash: Wash::default(),
+            failsafe: FailsafePolicy::Land,
+            landing: Landing::default(),
             external: false,
         }
     }
@@ -956,6 +1081,14 @@ impl Scenario {
     /// Removal timeout in plant ticks.
     pub fn removal_timeout_ticks(&self) -> u64 {
         (self.timing.removal_timeout * self.plant.rate_hz).round() as u64
+    }
+    /// `plant.failsafe = "land"`: the setpoint age at which a vehicle in failsafe starts to
+    /// land, and its descent, in plant ticks; `None` for `hover`.
+    pub fn landing_ticks(&self) -> Option<(u64, u64)> {
+        let l = &self.plant.landing;
+        let after = l.after.unwrap_or(self.timing.removal_timeout);
+        let ticks = |s: f64| (s * self.plant.rate_hz).round() as u64;
+        (self.plant.failsafe == FailsafePolicy::Land).then(|| (ticks(after), ticks(l.descent)))
     }
     /// Number of plant ticks in the run.
     pub fn total_ticks(&self) -> u64 {
@@ -1123,9 +1256,7 @@ impl ScenarioSource {
             err
         })?;
         let mut scenario = scenario;
-        if scenario.controller.d_min.is_none() {
-            scenario.controller.d_min = Some(scenario.plant.vehicle.default_d_min());
-        }
+        scenario.resolve_defaults();
         scatter_initial(&mut scenario)
             .map_err(|(key, msg)| self.error(ScenarioErrorKind::Range, Some(key), msg))?;
         validate(&scenario)
@@ -1540,6 +1671,7 @@ fn validate(s: &Scenario) -> Result<(), Invalid> {
     validate_unicycle(&s.plant.unicycle)?;
     validate_pairing(s)?;
     validate_timing(&s.timing, s.plant.rate_hz)?;
+    s.plant.landing.validate(&s.timing)?;
     validate_debug(&s.debug, s.swarm.n)?;
     validate_target(&s.target)?;
     positive("plant.mass", s.plant.mass)?;
@@ -1623,6 +1755,15 @@ fn validate_swarm(w: &Swarm) -> Result<(), Invalid> {
     check((0.0..=1.0).contains(&g), "swarm.gamma_recovery", || {
         format!("= {g} is out of range: allowed 0..=1")
     })?;
+    check(
+        w.gamma_recovery.is_none() || w.respacing() == Respacing::Consensus,
+        "swarm.gamma_recovery",
+        || {
+            "is eq. 33's γ of swarm.respacing = \"consensus\"; with \"slots\" it has no use: \
+             remove it, or set swarm.respacing = \"consensus\""
+                .into()
+        },
+    )?;
     check(
         (1..=MAX_UAVS).contains(&w.agents_per_process),
         "swarm.agents_per_process",
@@ -2419,18 +2560,93 @@ mod tests {
     }
 
     #[test]
-    fn gamma_recovery_defaults_to_gamma() {
-        let src = || ScenarioSource::from_str("g.toml", "[swarm]\ngamma = 0.3\n").unwrap();
+    fn gamma_recovery_defaults_to_gamma_and_belongs_to_the_consensus() {
+        let text = "[swarm]\ngamma = 0.3\nrespacing = \"consensus\"\n";
+        let src = || ScenarioSource::from_str("g.toml", text).unwrap();
         assert_eq!(src().load().unwrap().swarm.recovery_gamma(), 0.3);
         let mut src = src();
         src.set("swarm.gamma_recovery=0.8").unwrap();
         let s = src.load().unwrap();
         assert_eq!((s.swarm.gamma, s.swarm.recovery_gamma()), (0.3, 0.8));
-        let e = ScenarioSource::from_str("g.toml", "[swarm]\ngamma_recovery = 1.5\n")
-            .unwrap()
-            .load()
-            .unwrap_err();
+        let load = |t: &str| ScenarioSource::from_str("g.toml", t).unwrap().load();
+        let e = load("[swarm]\nrespacing = \"consensus\"\ngamma_recovery = 1.5\n").unwrap_err();
         assert_eq!(e.key.as_deref(), Some("swarm.gamma_recovery"), "{e}");
+        // With the slot law (the default when vehicles land) it has no use, and says so.
+        let e = load("[swarm]\ngamma_recovery = 0.6\n").unwrap_err();
+        assert_eq!(
+            (e.key.as_deref(), e.line),
+            (Some("swarm.gamma_recovery"), Some(2))
+        );
+        assert!(e.message.contains("respacing = \"consensus\""), "{e}");
+    }
+
+    #[test]
+    fn the_failsafe_lands_by_default_and_its_keys_are_checked() {
+        let s = Scenario::default();
+        assert_eq!(s.plant.failsafe, FailsafePolicy::Land);
+        // Landing starts at the removal timeout unless set, 1 s to the ground; slots re-space.
+        assert_eq!(s.plant.landing.after, Some(s.timing.removal_timeout));
+        assert_eq!(s.landing_ticks(), Some((100, 100)));
+        assert_eq!(s.swarm.respacing, Some(Respacing::Slots));
+        let load = |t: &str| ScenarioSource::from_str("f.toml", t).unwrap().load();
+        let hover = load("[plant]\nfailsafe = \"hover\"\n").unwrap();
+        assert_eq!(hover.landing_ticks(), None);
+        assert_eq!(
+            hover.swarm.respacing,
+            Some(Respacing::Consensus),
+            "as before"
+        );
+        let set =
+            load("[plant]\nfailsafe = \"land\"\n[plant.landing]\nafter = 0.5\ndescent = 2.0\n");
+        assert_eq!(set.unwrap().landing_ticks(), Some((50, 200)));
+        // Each bad value names its key and line, and the range.
+        for (text, key, line, says) in [
+            (
+                "[plant]\nfailsafe = \"drop\"\n",
+                "plant.failsafe",
+                2,
+                "unknown variant",
+            ),
+            (
+                "[plant.landing]\nafter = 0.1\n",
+                "plant.landing.after",
+                2,
+                "setpoint_timeout",
+            ),
+            (
+                "[plant.landing]\nafter = inf\n",
+                "plant.landing.after",
+                2,
+                "86400",
+            ),
+            (
+                "[plant.landing]\ndescent = -1.0\n",
+                "plant.landing.descent",
+                2,
+                "0..=600",
+            ),
+            (
+                "[swarm]\nrespacing = \"fast\"\n",
+                "swarm.respacing",
+                2,
+                "unknown variant",
+            ),
+        ] {
+            let e = load(text).unwrap_err();
+            assert_eq!(e.key.as_deref(), Some(key), "{text}: {e}");
+            assert_eq!(e.line, Some(line), "{text}: {e}");
+            assert!(e.to_string().contains(says), "{text}: {e}");
+        }
+        let e = load("[plant.landing]\nheight = 1.0\n").unwrap_err();
+        assert_eq!(
+            (&e.kind, e.line),
+            (&ScenarioErrorKind::UnknownKey, Some(2)),
+            "{e}"
+        );
+        assert!(e.to_string().contains("height"), "{e}");
+        // A removal timeout set in the file moves the landing with it.
+        let later = load("[timing]\nremoval_timeout = 2.0\n").unwrap();
+        assert_eq!(later.landing_ticks(), Some((200, 100)));
     }
 
     #[test]

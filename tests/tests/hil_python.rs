@@ -206,11 +206,21 @@ fn python_plant_report(outputs: &[(String, Output)]) -> String {
 /// The same scenario, in lockstep for `seconds`, with our plant and with the Python one: the
 /// report's per-tick tables must be the same bytes.
 fn conformance(scenario: &str, seconds: &str) {
+    let (_, report) = conformance_of(scenario, seconds, 3, &[]);
+    assert!(report.contains("failsafe entries 0,"), "{report}");
+}
+
+/// [`conformance`] for a scenario of `n` UAVs with `sets` (`key=value`) on top; returns the
+/// scratch holding our record (`ours.mcap`) and the Python plant's report.
+fn conformance_of(scenario: &str, seconds: &str, n: usize, sets: &[&str]) -> (Scratch, String) {
     let py = bench_python();
     let _guard = lock();
     let scratch = Scratch::new("hilpy");
     let file = scratch.path("resolved.toml");
-    let args = ["--mode", "lockstep", "--duration", seconds];
+    let mut args = vec!["--mode", "lockstep", "--duration", seconds];
+    for set in sets {
+        args.extend(["--set", set]);
+    }
     resolve(scenario, &args, &file);
     let ours = scratch.path("ours.mcap");
     let id = unique_run_id("hilpy-ours");
@@ -229,8 +239,7 @@ fn conformance(scenario: &str, seconds: &str) {
     assert_all_succeeded(&outputs);
     let report = python_plant_report(&outputs);
     assert_clean_plant_report(&report);
-    assert!(report.contains("failsafe entries 0,"), "{report}");
-    same_states(&ours, &theirs, 3);
+    same_states(&ours, &theirs, n);
     let (a, b) = (csv(&ours), csv(&theirs));
     assert!(
         a.lines().count() > 100,
@@ -247,6 +256,7 @@ fn conformance(scenario: &str, seconds: &str) {
             first.and_then(|i| b.lines().nth(i)),
         );
     }
+    (scratch, report)
 }
 
 /// Every `/uav/<i>/state` message of the two records is the same (flags, setpoint ticks and
@@ -275,6 +285,23 @@ fn the_python_plant_flies_the_paper_lmpc_case_to_the_same_record_as_ours() {
 #[test]
 fn the_python_plant_flies_the_paper_nmpc_case_to_the_same_record_as_ours() {
     conformance("scenarios/paper-nmpc.toml", "30");
+}
+
+/// An agent crash: failsafe, removal, the landing and the vehicle on the ground, bit for bit
+/// (the flags are in the states compared). No restart: the rejoin's tick depends on wall time.
+#[test]
+fn the_python_plant_lands_a_crashed_vehicle_as_ours() {
+    let sets = ["supervisor.restart=false", "timing.lockstep_timeout=0.5"];
+    let (scratch, _) = conformance_of("scenarios/faults-agent-crash.toml", "25", 4, &sets);
+    let data = encircle_tests::read_record(&scratch.path("ours.mcap"));
+    let landed = data.states[1]
+        .iter()
+        .filter(|s| s.flags & (1 << 8) != 0)
+        .count();
+    assert!(
+        landed > 200,
+        "UAV 1 lands 2 s after its crash at 20 s: {landed} ticks down"
+    );
 }
 
 #[test]

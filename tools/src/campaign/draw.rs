@@ -249,6 +249,47 @@ pub fn draw(draws: &[Draw], n: usize, seed: u64) -> Vec<Fault> {
     out
 }
 
+/// Leaves `quiet` s after each `agent_crash` of `faults` (sorted by onset) in which no other
+/// fault starts, so that the crash's recovery is measured to the formation's return
+/// (docs/ARCHITECTURE.md §6.2): a fault drawn to start inside that window starts at its end
+/// instead, and is left out when that is not before `end` (the run's duration). Faults are
+/// taken in onset order, so a moved fault is checked against the crashes after it; the result
+/// is sorted by onset.
+pub fn keep_quiet(faults: &mut Vec<Fault>, quiet: f64, end: f64) {
+    if quiet <= 0.0 {
+        return;
+    }
+    // Latest first, a crash after the other faults of its onset, so that pop takes the earliest.
+    let later_first = |a: &Fault, b: &Fault| {
+        let key = |f: &Fault| (f.at, f.kind != FaultKind::AgentCrash);
+        let (ka, kb) = (key(a), key(b));
+        kb.0.total_cmp(&ka.0).then(kb.1.cmp(&ka.1))
+    };
+    let mut out: Vec<Fault> = Vec::with_capacity(faults.len());
+    let mut pending: Vec<Fault> = std::mem::take(faults);
+    pending.sort_by(later_first);
+    while let Some(mut f) = pending.pop() {
+        let window = out
+            .iter()
+            .filter(|c| c.kind == FaultKind::AgentCrash)
+            .map(|c| (c.at, c.at + quiet))
+            .find(|&(from, to)| from <= f.at && f.at < to);
+        if let Some((_, to)) = window {
+            // Rounded up to the draws' 1 ms, so that it is out of the window.
+            f.at = ((to * 1e3).ceil() / 1e3).max(to);
+            if f.at >= end {
+                continue;
+            }
+            // Back in onset order: it may fall inside a later crash's window.
+            pending.push(f);
+            pending.sort_by(later_first);
+            continue;
+        }
+        out.push(f);
+    }
+    *faults = out;
+}
+
 fn stream(seed: u64, entry: u64) -> Rng {
     let mut mixed = Rng::new(seed ^ (entry + 1).wrapping_mul(0xd6e8_feb8_6659_fd93));
     Rng::new(mixed.next_u64())
@@ -310,6 +351,17 @@ fn one(d: &Draw, n: usize, rng: &mut Rng) -> Fault {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    trait At {
+        fn with_at(self, at: f64) -> Self;
+    }
+
+    impl At for Fault {
+        fn with_at(mut self, at: f64) -> Self {
+            self.at = at;
+            self
+        }
+    }
 
     fn entry(kinds: Vec<FaultKind>) -> Draw {
         Draw {
@@ -380,6 +432,51 @@ mod tests {
                 .collect();
             assert_eq!(alone, with);
         }
+    }
+
+    #[test]
+    fn no_fault_starts_within_the_quiet_window_after_a_crash() {
+        let crash = |at: f64| {
+            Fault {
+                kind: FaultKind::AgentCrash,
+                ..one(&entry(vec![FaultKind::AgentCrash]), 4, &mut Rng::new(1))
+            }
+            .with_at(at)
+        };
+        let drop =
+            |at: f64| one(&entry(vec![FaultKind::SetpointDrop]), 4, &mut Rng::new(2)).with_at(at);
+        let mut f = vec![
+            drop(1.0),
+            crash(2.0),
+            drop(2.0),
+            drop(4.5),
+            crash(6.0),
+            drop(9.0),
+            drop(13.5),
+        ];
+        keep_quiet(&mut f, 5.0, 15.0);
+        let got: Vec<(FaultKind, f64)> = f.iter().map(|f| (f.kind, f.at)).collect();
+        use FaultKind::{AgentCrash as C, SetpointDrop as D};
+        // 2.0 and 4.5 move to 7.0, into the window of the crash at 6.0 (which itself moves to
+        // 7.0: crashes cut each other too), and on to 12.0; 13.5 is past 12.0; 12.0 + 5 > 15.
+        assert_eq!(
+            got,
+            vec![
+                (D, 1.0),
+                (C, 2.0),
+                (C, 7.0),
+                (D, 12.0),
+                (D, 12.0),
+                (D, 12.0),
+                (D, 13.5)
+            ]
+        );
+        let mut f = vec![crash(12.0), drop(12.5)];
+        keep_quiet(&mut f, 5.0, 15.0);
+        assert_eq!(f.len(), 1, "a fault pushed past the run's end is left out");
+        let mut f = vec![crash(2.0), drop(3.0)];
+        keep_quiet(&mut f, 0.0, 15.0);
+        assert_eq!(f[1].at, 3.0, "no window: nothing moves");
     }
 
     #[test]

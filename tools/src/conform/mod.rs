@@ -86,9 +86,9 @@ pub const PLANT_CASES: &[Case] = &[
     Case {
         name: "agent-crash",
         what: "UAV 2's agent is killed at 0.5 s: the plant stops waiting for it after \
-               timing.lockstep_timeout; failsafe and removal",
+               timing.lockstep_timeout; failsafe, removal, the landing and the vehicle down",
         vehicle: Vehicle::Qball,
-        sets: &["timing.duration=2", "timing.lockstep_timeout=0.3"],
+        sets: &["timing.duration=3", "timing.lockstep_timeout=0.3"],
         faults: "[[fault]]\nat = 0.5\nuav = 2\nkind = \"agent_crash\"\n",
         hostile: None,
     },

@@ -18,7 +18,7 @@ import iceoryx2 as iox2
 from . import domain as d
 from . import payloads as p
 from .scenario import Scenario
-from .vehicles import Phase, UnsupportedScenario, Vehicles  # noqa: F401 (re-exported)
+from .vehicles import Phase, Schedule, UnsupportedScenario, Vehicles  # noqa: F401 (re-exported)
 
 START_SETTLE_NS = 100_000_000
 """Realtime: tick 0 comes this long after the last expected subscriber connected."""
@@ -35,21 +35,25 @@ class Plant:
 
     `vehicles` is the model (default: `Vehicles(scenario)`, the simulation of `encircle plant`); a
     bench passes its bridge, an object with the same methods (`admit`, `accept`, `step`, `write`)
-    and attributes (`n`, `tick`, `answered`, `counts`).
+    and attributes (`n`, `tick`, `answered`, `counts`). `node_name` is free: Encircle finds the
+    plant as the publisher of the run's state.
     """
 
     def __init__(self, run_id: str, scenario: Scenario, expect_subscribers: int | None = None,
-                 omit_active: bool = False, vehicles=None):
+                 omit_active: bool = False, vehicles=None, node_name: str = "plant"):
         self.run_id = d.check_run_id(run_id)
         self.sc = scenario
         self.vehicles = Vehicles(scenario) if vehicles is None else vehicles
         self.omit_active = omit_active
+        self.node_name = node_name
+        self.applies_faults = getattr(self.vehicles, "applies_faults", ())
         self.expect = expected_subscribers(run_id, scenario) if expect_subscribers is None else expect_subscribers
         self.lockstep = scenario.lockstep
         self.tick_ns = scenario.tick_ns()
         self.total = scenario.total_ticks()
         self.start_at = scenario.start_at_ns()
-        self.phase = Phase.next(Phase.WAITING, self.start_at, 0)
+        self.schedule = Schedule(scenario)
+        self.phase = self.schedule.phase_at(Phase.WAITING, 0)
         self.stop_requested = False
         self.tick_cost_ns = []
         self.overruns = 0
@@ -58,7 +62,7 @@ class Plant:
 
     def _open(self) -> None:
         params = self.params = d.ServiceParams.of(self.sc)
-        node = self.node = d.create_node(self.run_id, "plant")
+        node = self.node = d.create_node(self.run_id, self.node_name)
         self.state, state_event = d.open_state(node, self.run_id, params)
         self.publisher = (self.state.publisher_builder().initial_max_slice_len(self.sc.n).max_loaned_samples(1)
                           .backpressure_strategy(iox2.BackpressureStrategy.RetryUntilDelivered).create())
@@ -68,6 +72,10 @@ class Plant:
         self.setpoint_listener = d.open_setpoint_event(node, self.run_id, params).listener_builder().create()
         self.control = d.open_control(node, self.run_id, params).listener_builder().create()
         self.faults = d.open_fault(node, self.run_id, params).subscriber_builder().buffer_size(d.FAULT_BUFFER).create()
+        # The plant-side fault kinds it applies (docs/PROTOCOL.md §3.8): none. The monitor then
+        # measures no recovery from an injected one, which had no effect here.
+        with open(d.run_dir(self.run_id) + "/plant_faults", "w") as f:
+            f.write("".join(f"{k}\n" for k in self.applies_faults))
         self._keep = (state_event,)
 
     def publish(self, k: int, wake_ns: int, ideal_ns: int, extra_flags: int) -> None:
@@ -168,7 +176,7 @@ class Plant:
                 self.take(g)
             v.step(k)
             end = k + 1 == total or shutdown
-            self.phase = Phase.next(self.phase, self.start_at, (k + 1) * tick_ns)
+            self.phase = self.schedule.phase_at(self.phase, (k + 1) * tick_ns)
             self.publish(k + 1, wake, ideal, p.run_flags.END if end else 0)
             self.tick_cost_ns.append(d.monotonic_ns() - wake)
             if end:
@@ -257,7 +265,7 @@ class Plant:
         v.step(k)
         self._drain_faults()
         last = k + 1 == self.total or shutdown or self.stop_requested
-        self.phase = Phase.next(self.phase, self.start_at, (k + 1) * self.tick_ns)
+        self.phase = self.schedule.phase_at(self.phase, (k + 1) * self.tick_ns)
         self.publish(k + 1, d.monotonic_ns(), 0, p.run_flags.END if last else 0)
         return last
 

@@ -52,6 +52,28 @@ class Phase:
         return 0 if phase == Phase.ENCIRCLING else p.run_flags.WAITING
 
 
+class Schedule:
+    """`timing.commands` (plant.rs `Schedule`): the STOPs and STARTs the plant applies itself. The
+    sample of sim time t carries the phase after `timing.start`'s rule and then every command
+    with `at` <= t not applied yet, in order."""
+
+    _IDS = {"start": p.control.START, "stop": p.control.STOP}
+
+    def __init__(self, sc):
+        from .scenario import round_half_away
+        self.start_at = sc.start_at_ns()
+        self.commands = [(round_half_away(float(c["at"]) * 1e9), self._IDS[c["command"]])
+                         for c in sc.get("timing.commands", [])]
+        self.next = 0
+
+    def phase_at(self, phase: str, t_ns: int) -> str:
+        phase = Phase.next(phase, self.start_at, t_ns)
+        while self.next < len(self.commands) and self.commands[self.next][0] <= t_ns:
+            phase = Phase.next(phase, self.start_at, t_ns, self.commands[self.next][1])
+            self.next += 1
+        return phase
+
+
 AIRBORNE, DESCENDING, LANDED = "airborne", "descending", "landed"
 """A vehicle's part in a failsafe landing (plant.rs `Ground`)."""
 
@@ -126,7 +148,9 @@ class Vehicles:
                 continue
             for j in range(i + 1, self.n):
                 if up[j]:
-                    if hypot(s[i][0] - s[j][0], s[i][1] - s[j][1]) < self.d_min:
+                    dx, dy = s[i][0] - s[j][0], s[i][1] - s[j][1]
+                    # runtime/src/grid.rs `distance`: √(dx² + dy²), not hypot.
+                    if math.sqrt(dx * dx + dy * dy) < self.d_min:
                         near[i] = near[j] = True
         for i in range(self.n):
             self.flags[i] = self.flags[i] | p.flags.NEAR_MISS if near[i] else self.flags[i] & ~p.flags.NEAR_MISS

@@ -7,9 +7,9 @@
 //! - In realtime it keeps the timing contract (`--check`).
 //! - The package's payload layouts and service parameters are the Rust build's.
 //!
-//! The interpreter is `ENCIRCLE_PYTHON` (default `python3`), with `iceoryx2==0.10.0`; the package
-//! is taken from the working tree (PYTHONPATH). Without iceoryx2 these tests skip loudly, except
-//! under `CI`, where that is a failure (.ci/run installs it).
+//! The interpreter is that of `encircle_tests::python_interpreter`, with `iceoryx2==0.10.0`; the
+//! package is taken from the working tree (PYTHONPATH). Without iceoryx2 these tests fail, naming
+//! the command that installs it.
 
 use std::io::{BufRead, BufReader, Write};
 use std::path::Path;
@@ -71,15 +71,6 @@ impl Run {
         buffer
     }
 
-    /// `encircle ARGS --domain ID --scenario F`.
-    fn encircle(&mut self, role: &str, args: &[&str], scenario: &Path) {
-        let mut cmd = Command::new(encircle_bin());
-        cmd.args(args)
-            .args(["--domain", &self.id, "--scenario"])
-            .arg(scenario);
-        self.spawn(role, cmd);
-    }
-
     /// Waits for every process to end, at most `limit` in all; panics past it (the drop kills
     /// them). Returns each one's role and output.
     fn finish(&mut self, limit: Duration) -> Vec<(String, Output)> {
@@ -138,47 +129,17 @@ fn csv(record: &Path) -> String {
     String::from_utf8(o.stdout).expect("UTF-8 CSV")
 }
 
-/// Flies `scenario` (resolved at `file`) with the Python plant, the monitor recording to
-/// `record` with `monitor_flags`: through `encircle run --external-plant` when the build has it,
-/// else with the monitor and one agent per UAV started by hand. Returns every process's output.
+/// Flies `scenario` (resolved at `file`) with the Python plant under `encircle run
+/// --external-plant`, the monitor recording to `record` with `monitor_flags`. Returns every
+/// process's output.
 fn fly_with_python_plant(
     py: &str,
     tag: &str,
     file: &Path,
-    n: usize,
     record: &Path,
     monitor_flags: &[&str],
 ) -> Vec<(String, Output)> {
-    if has_external_plant() {
-        return fly_external(py, tag, file, record, monitor_flags);
-    }
-    let mut run = Run::new(tag);
-    let mut monitor = vec!["monitor", "--quiet", "--record", record.to_str().unwrap()];
-    monitor.extend_from_slice(monitor_flags);
-    run.encircle("monitor", &monitor, file);
-    for i in 0..n {
-        run.encircle(
-            &format!("agent {i}"),
-            &["agent", "--uav", &i.to_string()],
-            file,
-        );
-    }
-    let mut plant = py_command(py);
-    plant
-        .arg(workspace().join("examples/python/plant.py"))
-        .args(["--run-id", &run.id, "--scenario"])
-        .arg(file)
-        .args(["--expect-subscribers", &(n + 1).to_string()]);
-    run.spawn("python plant", plant);
-    run.finish(Duration::from_secs(600))
-}
-
-fn has_external_plant() -> bool {
-    let o = Command::new(encircle_bin())
-        .args(["run", "--help"])
-        .output()
-        .expect("encircle run --help");
-    String::from_utf8_lossy(&o.stdout).contains("--external-plant")
+    fly_external(py, tag, file, record, monitor_flags)
 }
 
 /// `encircle run FILE --external-plant`: once it says it waits, the Python plant joins the run
@@ -226,6 +187,14 @@ fn assert_all_succeeded(outputs: &[(String, Output)]) {
     }
 }
 
+/// The Python plant read exactly the setpoints the agents sent, all valid (a reader sized by a
+/// received slice's byte length would take hundreds per sample, and reject nearly all), and
+/// printed no iceoryx2 noise.
+fn assert_clean_plant_report(report: &str) {
+    assert!(report.contains("rejected setpoints 0,"), "{report}");
+    assert!(!report.contains("No config file was loaded"), "{report}");
+}
+
 fn python_plant_report(outputs: &[(String, Output)]) -> String {
     let (_, o) = outputs
         .iter()
@@ -237,13 +206,14 @@ fn python_plant_report(outputs: &[(String, Output)]) -> String {
 /// The same scenario, in lockstep for `seconds`, with our plant and with the Python one: the
 /// report's per-tick tables must be the same bytes.
 fn conformance(scenario: &str, seconds: &str) {
-    conformance_of(scenario, seconds, 3, &[]);
+    let (_, report) = conformance_of(scenario, seconds, 3, &[]);
+    assert!(report.contains("failsafe entries 0,"), "{report}");
 }
 
 /// [`conformance`] for a scenario of `n` UAVs with `sets` (`key=value`) on top; returns the
-/// record of ours.
-fn conformance_of(scenario: &str, seconds: &str, n: usize, sets: &[&str]) -> Option<Scratch> {
-    let py = bench_python()?;
+/// scratch holding our record (`ours.mcap`) and the Python plant's report.
+fn conformance_of(scenario: &str, seconds: &str, n: usize, sets: &[&str]) -> (Scratch, String) {
+    let py = bench_python();
     let _guard = lock();
     let scratch = Scratch::new("hilpy");
     let file = scratch.path("resolved.toml");
@@ -265,9 +235,10 @@ fn conformance_of(scenario: &str, seconds: &str, n: usize, sets: &[&str]) -> Opt
     assert!(o.status.success(), "{}", text(&o));
 
     let theirs = scratch.path("python.mcap");
-    let outputs = fly_with_python_plant(&py, "hilpy", &file, n, &theirs, &[]);
+    let outputs = fly_with_python_plant(&py, "hilpy", &file, &theirs, &[]);
     assert_all_succeeded(&outputs);
-    eprintln!("{}", python_plant_report(&outputs));
+    let report = python_plant_report(&outputs);
+    assert_clean_plant_report(&report);
     same_states(&ours, &theirs, n);
     let (a, b) = (csv(&ours), csv(&theirs));
     assert!(
@@ -285,7 +256,7 @@ fn conformance_of(scenario: &str, seconds: &str, n: usize, sets: &[&str]) -> Opt
             first.and_then(|i| b.lines().nth(i)),
         );
     }
-    Some(scratch)
+    (scratch, report)
 }
 
 /// Every `/uav/<i>/state` message of the two records is the same (flags, setpoint ticks and
@@ -321,9 +292,7 @@ fn the_python_plant_flies_the_paper_nmpc_case_to_the_same_record_as_ours() {
 #[test]
 fn the_python_plant_lands_a_crashed_vehicle_as_ours() {
     let sets = ["supervisor.restart=false", "timing.lockstep_timeout=0.5"];
-    let Some(scratch) = conformance_of("scenarios/faults-agent-crash.toml", "25", 4, &sets) else {
-        return;
-    };
+    let (scratch, _) = conformance_of("scenarios/faults-agent-crash.toml", "25", 4, &sets);
     let data = encircle_tests::read_record(&scratch.path("ours.mcap"));
     let landed = data.states[1]
         .iter()
@@ -337,7 +306,7 @@ fn the_python_plant_lands_a_crashed_vehicle_as_ours() {
 
 #[test]
 fn the_python_plant_keeps_the_timing_contract_in_realtime() {
-    let Some(py) = bench_python() else { return };
+    let py = bench_python();
     let _guard = lock();
     let scratch = Scratch::new("hilpy-rt");
     let file = scratch.path("resolved.toml");
@@ -347,9 +316,9 @@ fn the_python_plant_keeps_the_timing_contract_in_realtime() {
         &file,
     );
     let record = scratch.path("rt.mcap");
-    let outputs = fly_with_python_plant(&py, "hilpy-rt", &file, 3, &record, &["--check"]);
+    let outputs = fly_with_python_plant(&py, "hilpy-rt", &file, &record, &["--check"]);
     assert_all_succeeded(&outputs);
-    eprintln!("{}", python_plant_report(&outputs));
+    assert_clean_plant_report(&python_plant_report(&outputs));
     let table = csv(&record);
     assert_eq!(table.lines().count(), 1 + 2001, "a row per tick, 0..=2000");
 }
@@ -357,7 +326,7 @@ fn the_python_plant_keeps_the_timing_contract_in_realtime() {
 /// A plant made to forget `ACTIVE` (a bench's bug) publishes no UAV as active, and says it ran.
 #[test]
 fn the_python_plant_can_omit_active_for_the_diagnostic_tests() {
-    let Some(py) = bench_python() else { return };
+    let py = bench_python();
     let _guard = lock();
     let scratch = Scratch::new("hilpy-omit");
     let file = scratch.path("resolved.toml");
@@ -398,10 +367,7 @@ fn the_python_plant_can_omit_active_for_the_diagnostic_tests() {
 /// the agents say why their UAV is not live.
 #[test]
 fn an_external_plant_that_omits_active_is_diagnosed() {
-    let Some(py) = bench_python() else { return };
-    if !has_external_plant() {
-        return;
-    }
+    let py = bench_python();
     let _guard = lock();
     let scratch = Scratch::new("hilpy-diag");
     let file = scratch.path("resolved.toml");
@@ -428,6 +394,157 @@ fn an_external_plant_that_omits_active_is_diagnosed() {
     run.finish(Duration::from_secs(120));
     let said = stderr.lock().unwrap().clone();
     assert!(said.contains("flag ACTIVE is not set"), "{said}");
+}
+
+/// `encircle start` finds a bench's plant by the state's publisher, whatever its node's name.
+#[test]
+fn encircle_start_reaches_a_bench_plant_whose_node_has_another_name() {
+    let py = bench_python();
+    let _guard = lock();
+    let scratch = Scratch::new("hilpy-name");
+    let file = scratch.path("resolved.toml");
+    let args = [
+        "--mode",
+        "realtime",
+        "--duration",
+        "3",
+        "--set",
+        "timing.start=on_command",
+    ];
+    resolve("scenarios/paper-lmpc.toml", &args, &file);
+    let mut run = Run::new("hilpy-name");
+    let mut launcher = Command::new(encircle_bin());
+    launcher.arg("run").arg(&file);
+    launcher.args([
+        "--external-plant",
+        "--quiet",
+        "--run-id",
+        &run.id,
+        "--record",
+    ]);
+    launcher.arg(scratch.path("name.mcap"));
+    let stderr = run.spawn_watched("launcher", launcher);
+    wait_for_line(&stderr, "waiting for an external plant");
+    let mut plant = py_command(&py);
+    plant.arg(workspace().join("examples/python/plant.py"));
+    plant.args(["--run-id", &run.id, "--node-name", "bench-bridge"]);
+    run.spawn("python plant", plant);
+    wait_for_line(&stderr, "external plant connected: node \"bench-bridge\"");
+    let o = Command::new(encircle_bin())
+        .args(["start", "--domain", &run.id])
+        .output()
+        .expect("encircle start");
+    assert!(o.status.success(), "{}", text(&o));
+    assert!(
+        String::from_utf8_lossy(&o.stdout).contains("sent START"),
+        "{}",
+        text(&o)
+    );
+    let outputs = run.finish(Duration::from_secs(120));
+    assert_all_succeeded(&outputs);
+}
+
+/// A bench plant whose open of the state service fails (here: one `Setpoint` per sample
+/// instead of a slice of `UavState`) joined the run's domain but never publishes: the launcher
+/// names it and points at the contract, instead of doubting the run id.
+#[test]
+fn a_bench_plant_that_joined_but_never_published_is_named() {
+    let py = bench_python();
+    let _guard = lock();
+    let scratch = Scratch::new("hilpy-join");
+    let mut run = Run::new("hilpy-join");
+    let mut launcher = Command::new(encircle_bin());
+    launcher.args(["run", "--external-plant", "--quiet", "--run-id", &run.id]);
+    launcher.args(["--set", "timing.startup_timeout=2", "--record"]);
+    launcher.arg(scratch.path("join.mcap"));
+    let stderr = run.spawn_watched("launcher", launcher);
+    wait_for_line(&stderr, "waiting for an external plant");
+    let mut plant = py_command(&py);
+    plant.args(["-c", WRONG_OPEN, &run.id]);
+    let plant_err = run.spawn_watched("bad plant", plant);
+    let outputs = run.finish(Duration::from_secs(60));
+    let (_, launcher) = outputs.iter().find(|(r, _)| r == "launcher").unwrap();
+    assert_eq!(launcher.status.code(), Some(1));
+    let said = stderr.lock().unwrap().clone();
+    assert!(
+        said.contains("never published the state") && said.contains("node \"bad-plant\" (pid "),
+        "{said}"
+    );
+    assert!(
+        said.contains(&format!("`encircle contract --run-id {}`", run.id)),
+        "{said}"
+    );
+    assert!(!said.contains("started with this run id"), "{said}");
+    assert!(
+        plant_err.lock().unwrap().contains("open failed"),
+        "the bench saw its own error"
+    );
+}
+
+/// Joins run argv[1] as node "bad-plant", opens the state service with the wrong payload,
+/// and stays in the domain for 4 s.
+const WRONG_OPEN: &str = r#"
+import sys, time, iceoryx2 as iox2, encircle
+from encircle import domain as d
+node = d.create_node(sys.argv[1], "bad-plant")
+try:
+    d._open_pubsub(node, sys.argv[1], d.ServiceParams(3, True).state().__class__(
+        "state", encircle.Setpoint, 1, 9, 11, 64, 2, 0, False))
+except Exception as e:
+    print("open failed:", e, file=sys.stderr, flush=True)
+time.sleep(4)
+"#;
+
+/// The Python plant applies no plant-side fault and declares so (`plant_faults`): an injected
+/// gust is listed in the summary as not applied, with no recovery figures, and the plant says
+/// it ignored it.
+#[test]
+fn a_gust_the_bench_plant_does_not_apply_gets_no_recovery_figures() {
+    let py = bench_python();
+    let _guard = lock();
+    let scratch = Scratch::new("hilpy-gust");
+    let file = scratch.path("resolved.toml");
+    let args = ["--mode", "realtime", "--duration", "3"];
+    resolve("scenarios/paper-lmpc.toml", &args, &file);
+    let record = scratch.path("gust.mcap");
+    let mut run = Run::new("hilpy-gust");
+    let mut launcher = Command::new(encircle_bin());
+    launcher.arg("run").arg(&file);
+    launcher.args(["--external-plant", "--run-id", &run.id, "--record"]);
+    launcher.arg(&record);
+    let stderr = run.spawn_watched("launcher", launcher);
+    wait_for_line(&stderr, "waiting for an external plant");
+    let mut plant = py_command(&py);
+    plant.arg(workspace().join("examples/python/plant.py"));
+    plant.args(["--run-id", &run.id]);
+    run.spawn("python plant", plant);
+    wait_for_line(&stderr, "external plant connected");
+    std::thread::sleep(Duration::from_millis(800));
+    let o = Command::new(encircle_bin())
+        .args(["inject", "--domain", &run.id, "wind_gust", "--uav", "0"])
+        .args(["--for", "0.5", "--force", "2.0,0.0"])
+        .output()
+        .expect("encircle inject");
+    assert!(o.status.success(), "{}", text(&o));
+    let outputs = run.finish(Duration::from_secs(120));
+    assert_all_succeeded(&outputs);
+    let (_, launcher) = outputs.iter().find(|(r, _)| r == "launcher").unwrap();
+    let shown = String::from_utf8_lossy(&launcher.stdout);
+    assert!(
+        shown.contains("wind_gust") && shown.contains("not applied by the plant"),
+        "{shown}"
+    );
+    let summary = encircle_tests::read_record(&record)
+        .summary
+        .expect("a summary");
+    let gust = summary
+        .faults
+        .iter()
+        .find(|f| f.kind == "wind_gust")
+        .expect("the gust");
+    assert!(!gust.applied, "{gust:?}");
+    assert_eq!(gust.recovery.recovery_s, None, "{gust:?}");
+    assert!(python_plant_report(&outputs).contains("ignored an injected wind_gust"));
 }
 
 fn wait_for_line(stderr: &Arc<Mutex<String>>, line: &str) {
@@ -479,7 +596,7 @@ fn run_python(py: &str, code: &str, stdin: &str) -> Output {
 /// package's parameters: every static configuration agrees, in both modes and bridged.
 #[test]
 fn the_python_service_parameters_are_the_rust_ones() {
-    let Some(py) = bench_python() else { return };
+    let py = bench_python();
     for (n, lockstep, bridged) in [(3, true, false), (7, false, false), (5, true, true)] {
         let id = unique_run_id("hilpy-svc");
         let mut domain = Domain::new(&id, n, lockstep).expect("domain");
@@ -511,7 +628,7 @@ fn the_python_service_parameters_are_the_rust_ones() {
 /// The package's own unit tests (python/tests): the plant's rules without transport.
 #[test]
 fn the_python_packages_unit_tests_pass() {
-    let Some(py) = bench_python() else { return };
+    let py = bench_python();
     let out = py_command(&py)
         .args(["-m", "unittest", "discover", "-s"])
         .arg(workspace().join("python/tests"))
@@ -525,7 +642,7 @@ fn the_python_packages_unit_tests_pass() {
 /// constants, flags and enums all agree.
 #[test]
 fn the_python_package_agrees_with_encircle_contract() {
-    let Some(py) = bench_python() else { return };
+    let py = bench_python();
     let o = Command::new(encircle_bin())
         .args(["contract", "--json"])
         .output()

@@ -63,9 +63,8 @@ impl Misbehave {
         }
     }
 
-    /// The extra samples after `batch` (a flood's copies), each its own sample.
+    /// Appends to `out` what follows `batch` in its sample (a flood's copies).
     pub fn extra(&self, batch: &[Setpoint], out: &mut Vec<Setpoint>) {
-        out.clear();
         if self.kind != MisbehaveKind::Flood {
             return;
         }
@@ -110,11 +109,14 @@ mod tests {
         let (f, mut out) = (m(MisbehaveKind::Flood), Vec::new());
         f.extra(&[sp(49)], &mut out);
         assert!(out.is_empty(), "before the window");
+        // The answer first, its copies after it, in one sample.
+        f.apply(&[sp(50)], &mut out);
         f.extra(&[sp(50)], &mut out);
-        assert_eq!(out.len() as u32, FLOOD_COPIES - 1);
-        assert_eq!(out[0].seq, 8);
-        assert_eq!(out[FLOOD_PER_TICK as usize - 2].cmd, [1.0, 2.0]);
-        assert_eq!(out[FLOOD_PER_TICK as usize - 1].cmd, FLOOD_COMMAND);
+        assert_eq!(out.len() as u32, FLOOD_COPIES);
+        assert_eq!((out[0].seq, out[1].seq), (7, 8));
+        assert_eq!(out[FLOOD_PER_TICK as usize - 1].cmd, [1.0, 2.0]);
+        assert_eq!(out[FLOOD_PER_TICK as usize].cmd, FLOOD_COMMAND);
+        out.clear();
         f.extra(&[sp(150)], &mut out);
         assert!(out.is_empty(), "after the window");
     }

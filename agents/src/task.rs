@@ -247,10 +247,14 @@ pub fn run_misbehaving(
         encircle_runtime::rt::apply_or_warn(&team.to_string(), &scenario.timing.realtime);
     }
     let node = domain.join(&team.node_name())?;
-    let ports = Ports::open(domain, &node, group)?;
+    // A flooding agent sends each answer with its copies in one sample.
+    let most = match misbehave {
+        Some(_) => crate::misbehave::FLOOD_COPIES as usize * uavs.len(),
+        None => uavs.len(),
+    };
+    let ports = Ports::open(domain, &node, group, most)?;
     let mut task = Task::new(scenario, domain, team);
     if let Some(m) = misbehave {
-        let most = crate::misbehave::FLOOD_COPIES as usize * uavs.len();
         task.outbox.wrong.reserve(most);
         task.outbox.misbehave = Some(m);
     }
@@ -335,12 +339,14 @@ struct Ports {
 }
 
 impl Ports {
+    /// The ports of setpoint service `group`, whose samples hold `room` setpoints.
     fn open(
         domain: &Domain,
         node: &encircle_runtime::service::RunNode,
         group: usize,
+        room: usize,
     ) -> Result<Self, TransportError> {
-        let setpoint_tx = domain.setpoint_tx(node, group)?;
+        let setpoint_tx = domain.setpoint_tx_with_room(node, group, room)?;
         let control_rx = domain.control_rx(node)?;
         let fault_rx = domain.fault_rx(node)?;
         // Last: the plant starts on counting this subscriber.
@@ -738,21 +744,14 @@ impl Outbox {
         }
     }
 
-    /// The batch as `m` changes it, then a flood's copies, one sample each.
+    /// The batch as `m` changes it, and a flood's copies after it, as one sample: in lockstep a
+    /// plant takes a sample as soon as it answers the tick, so copies in samples of their own
+    /// could fall into either of two intakes and the run would not repeat.
     fn send_wrongly(&mut self, m: Misbehave, ports: &Ports, report: &mut AgentReport) {
         m.apply(&self.batch, &mut self.wrong);
+        m.extra(&self.batch, &mut self.wrong);
         if ports.setpoint_tx.publish(&self.wrong).is_err() {
             report.send_errors += self.wrong.len() as u64;
-        }
-        m.extra(&self.batch, &mut self.wrong);
-        for copy in &self.wrong {
-            if ports
-                .setpoint_tx
-                .publish(std::slice::from_ref(copy))
-                .is_err()
-            {
-                report.send_errors += 1;
-            }
         }
     }
 }

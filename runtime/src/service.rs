@@ -733,7 +733,21 @@ impl Domain {
         node: &Node<Svc>,
         group: usize,
     ) -> Result<SetpointTx, TransportError> {
+        let room = self.shape.setpoint_uavs(group).len();
+        self.setpoint_tx_with_room(node, group, room)
+    }
+
+    /// [`Domain::setpoint_tx`] whose samples hold up to `room` setpoints (at least one per UAV of
+    /// the service): `encircle conform`'s flooding agent sends an answer and its copies as one
+    /// sample, so that a plant takes them all in the same intake.
+    pub fn setpoint_tx_with_room(
+        &self,
+        node: &Node<Svc>,
+        group: usize,
+        room: usize,
+    ) -> Result<SetpointTx, TransportError> {
         let uavs = self.shape.setpoint_uavs(group);
+        let room = room.max(uavs.len()).max(1);
         let (name, pubsub) = self.setpoint_service(node, group)?;
         let event = self.setpoint_event(node)?;
         let port_err = |e: &dyn fmt::Debug| TransportError::CreatePort {
@@ -742,7 +756,7 @@ impl Domain {
         };
         let publisher = pubsub
             .publisher_builder()
-            .initial_max_slice_len(uavs.len().max(1))
+            .initial_max_slice_len(room)
             .max_loaned_samples(1)
             .set_backpressure_handler(setpoint_backpressure)
             .create()
@@ -760,6 +774,7 @@ impl Domain {
         Ok(SetpointTx {
             name,
             uavs,
+            room,
             publisher,
             notifier,
             _pubsub: pubsub,
@@ -1382,6 +1397,8 @@ pub struct SetpointTx {
     name: String,
     /// The UAVs whose setpoints this service carries.
     uavs: core::ops::Range<usize>,
+    /// The most setpoints one sample holds: the UAVs', unless made with more room.
+    room: usize,
     publisher: Publisher<Svc, [Setpoint], ()>,
     notifier: Notifier<Svc>,
     _pubsub: SetpointFactory,
@@ -1389,10 +1406,10 @@ pub struct SetpointTx {
 }
 
 impl SetpointTx {
-    /// Sends `batch` (at most one setpoint per UAV of the service) as one sample, stamping every
-    /// `publish_ns` with the same instant, and notifies once with the service's event id. An
-    /// empty batch sends nothing. More entries than the service's UAVs is an error, and nothing
-    /// is sent.
+    /// Sends `batch` (at most one setpoint per UAV of the service, or the room it was made with)
+    /// as one sample, stamping every `publish_ns` with the same instant, and notifies once with
+    /// the service's event id. An empty batch sends nothing. More entries than that is an
+    /// error, and nothing is sent.
     pub fn publish(&self, batch: &[Setpoint]) -> Result<(), TransportError> {
         let err = |e: &dyn fmt::Debug| TransportError::Send {
             service: self.name.clone(),
@@ -1401,10 +1418,10 @@ impl SetpointTx {
         if batch.is_empty() {
             return Ok(());
         }
-        if batch.len() > self.uavs.len() {
-            let (len, room) = (batch.len(), self.uavs.len());
+        if batch.len() > self.room {
+            let (len, room) = (batch.len(), self.room);
             return Err(err(&format_args!(
-                "{len} setpoints in one sample, and the service carries {room} UAVs"
+                "{len} setpoints in one sample, and its samples hold {room}"
             )));
         }
         let sample = self

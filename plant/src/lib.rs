@@ -6,7 +6,9 @@
 //! rotor wash (and the monitor and the record for their separation figures).
 
 pub mod dynamics;
+pub mod model;
 pub mod plant;
 pub mod separation;
 
-pub use plant::{run, PlantError, PlantOptions, PlantReport};
+pub use model::{Builtin, Measured, VehicleModel};
+pub use plant::{run, run_with, PlantError, PlantOptions, PlantReport};

@@ -17,7 +17,7 @@ use encircle_runtime::msg::{
     control, fault_source, flags, run_flags, FaultCommand, FaultKind, Setpoint, StateHeader,
     SwarmState, TargetState, UavState, MAX_POSITION, NO_SETPOINT,
 };
-use encircle_runtime::scenario::{Mode, Scenario, Start, Vehicle};
+use encircle_runtime::scenario::{Mode, Scenario, Start};
 use encircle_runtime::service::{
     react, termination_requested, ControlRx, Domain, FaultRx, Flow, ReactEnd, SetpointRx, Source,
     StateTx, TransportError, Wake, RECORDER_BUFFER,
@@ -25,7 +25,8 @@ use encircle_runtime::service::{
 
 use encircle_runtime::timing::{LatencyHistogram, LatencySummary};
 
-use crate::dynamics::{Qball, TargetPath, Unicycle};
+use crate::dynamics::TargetPath;
+use crate::model::{Builtin, VehicleModel};
 use crate::separation::Separation;
 
 /// How the plant is started.
@@ -121,12 +122,12 @@ impl From<TransportError> for PlantError {
     }
 }
 
-/// The simulated swarm: the caller-owned vehicle states and the plant's bookkeeping.
-/// Every buffer is allocated in [`Vehicles::new`].
-pub struct Vehicles {
-    model: Model,
-    /// `[x, y, vx, vy]` per Qball-X4, `[x, y, θ, V]` per unicycle.
-    s: Vec<[f64; 4]>,
+/// The swarm under the plant's rules: the vehicles (a [`VehicleModel`], by default the built-in
+/// ones) and the plant's bookkeeping. Every buffer is allocated in [`Vehicles::with_model`].
+pub struct Vehicles<M: VehicleModel = Builtin> {
+    pub(crate) model: M,
+    /// The number of vehicles.
+    n: usize,
     /// The target, which moves with the swarm's clock.
     target: TargetPath,
     /// The command held over the current tick.
@@ -161,8 +162,6 @@ pub struct Vehicles {
     mass: f64,
     /// Setpoints held back by a `setpoint_delay`: (due tick, setpoint), per UAV.
     pending: Vec<Vec<(u64, Setpoint)>>,
-    /// The unicycle's drift velocity under a gust (it has no lateral dynamics of its own).
-    drift: Vec<[f64; 2]>,
     /// A stuck sensor's frozen entry, per UAV.
     stuck: Vec<Option<UavState>>,
     /// The near-miss check and the rotor wash, from the true positions at each tick.
@@ -186,8 +185,6 @@ pub struct Vehicles {
 
 /// Setpoints one UAV can have in flight under a `setpoint_delay`; more are dropped (and counted).
 pub const PENDING_SLOTS: usize = 64;
-/// Time constant of the unicycle's gust drift, s.
-const DRIFT_TAU: f64 = 1.0;
 
 /// A vehicle's part in a failsafe landing (`plant.failsafe = "land"`), mirrored by the flags
 /// [`flags::LANDING`] and [`flags::LANDED`].
@@ -201,45 +198,21 @@ enum Ground {
     Landed,
 }
 
-/// The vehicle model of a run.
-#[derive(Debug, Clone, Copy)]
-enum Model {
-    Qball(Qball),
-    Unicycle(Unicycle),
+impl Vehicles<Builtin> {
+    /// The scenario's built-in vehicles (Qball-X4 or unicycle) at their initial state.
+    pub fn new(scenario: &Scenario) -> Self {
+        Self::with_model(scenario, Builtin::new(scenario))
+    }
 }
 
-impl Vehicles {
-    pub fn new(scenario: &Scenario) -> Self {
+impl<M: VehicleModel> Vehicles<M> {
+    /// The rules of `scenario` over `model`'s `swarm.n` vehicles, at their initial state.
+    pub fn with_model(scenario: &Scenario, model: M) -> Self {
         let n = scenario.swarm.n;
-        let pl = &scenario.plant;
-        let model = match pl.vehicle {
-            Vehicle::Qball => Model::Qball(Qball::new(pl.qball)),
-            Vehicle::Unicycle => Model::Unicycle(Unicycle::new(pl.unicycle)),
-        };
-        let s: Vec<[f64; 4]> = pl
-            .initial
-            .iter()
-            .map(|p| match model {
-                // The Qball-X4 starts hovering; the unicycle at its initial speed and heading.
-                Model::Qball(_) => [p[0], p[1], 0.0, 0.0],
-                Model::Unicycle(_) => [
-                    p[0],
-                    p[1],
-                    pl.unicycle.initial_heading,
-                    pl.unicycle.initial_speed,
-                ],
-            })
-            .collect();
-        let cmd = s
-            .iter()
-            .map(|v| match model {
-                Model::Qball(q) => q.hover_command(v[0], v[1]),
-                Model::Unicycle(_) => [0.0, 0.0],
-            })
-            .collect();
+        let cmd = (0..n).map(|i| model.initial_command(i)).collect();
         let mut v = Self {
             model,
-            s,
+            n,
             target: TargetPath::new(&scenario.target),
             cmd,
             sp_tick: vec![None; n],
@@ -261,7 +234,6 @@ impl Vehicles {
             faults: FaultSet::new(&scenario.fault),
             mass: scenario.plant.mass,
             pending: (0..n).map(|_| Vec::with_capacity(PENDING_SLOTS)).collect(),
-            drift: vec![[0.0; 2]; n],
             stuck: vec![None; n],
             separation: Separation::new(scenario),
             dropped: vec![0; n],
@@ -287,11 +259,11 @@ impl Vehicles {
         if !self.separation.is_on() {
             return;
         }
-        let ground = &self.ground;
+        let (ground, model) = (&self.ground, &self.model);
         self.separation
-            .update(self.s.iter().zip(ground).map(|(s, g)| match g {
+            .update(ground.iter().enumerate().map(|(i, g)| match g {
                 Ground::Landed => [f64::NAN; 2],
-                _ => [s[0], s[1]],
+                _ => model.position(i),
             }));
         for (i, f) in self.flags.iter_mut().enumerate() {
             if self.separation.near_miss(i) {
@@ -360,7 +332,7 @@ impl Vehicles {
     /// `setpoint_delay` holds it back; otherwise [`Vehicles::accept`] takes it.
     pub fn intake(&mut self, sp: &Setpoint) {
         let i = sp.uav as usize;
-        if i >= self.s.len() || self.faults.is_empty() || sp.is_skip() {
+        if i >= self.n || self.faults.is_empty() || sp.is_skip() {
             self.accept(sp);
             return;
         }
@@ -422,11 +394,16 @@ impl Vehicles {
     }
 
     pub fn len(&self) -> usize {
-        self.s.len()
+        self.n
     }
 
     pub fn is_empty(&self) -> bool {
-        self.s.is_empty()
+        self.n == 0
+    }
+
+    /// The vehicles.
+    pub fn model(&self) -> &M {
+        &self.model
     }
 
     /// The newest accepted setpoint's state tick of UAV `i`.
@@ -438,7 +415,7 @@ impl Vehicles {
     /// setpoint takes the UAV out of failsafe.
     pub fn accept(&mut self, sp: &Setpoint) -> bool {
         let i = sp.uav as usize;
-        if i >= self.s.len() {
+        if i >= self.n {
             self.rejected_setpoints += 1;
             return false;
         }
@@ -560,7 +537,7 @@ impl Vehicles {
     pub fn step(&mut self, k: u64) {
         let gusts = self.faults.has_kind(FaultKind::WindGust);
         let t = k * self.tick_ns;
-        for i in 0..self.s.len() {
+        for i in 0..self.n {
             if self.ground[i] == Ground::Landed {
                 // On the ground: at rest, no gust or wash moves it.
                 continue;
@@ -575,31 +552,16 @@ impl Vehicles {
                     a[1] += g.cmd.params[1] * p / m;
                 });
             }
-            match &self.model {
-                Model::Qball(q) => q.rk4_step_disturbed(&mut self.s[i], self.cmd[i], a, self.h),
-                Model::Unicycle(u) => {
-                    if self.failsafe[i].is_some() {
-                        self.cmd[i] = u.loiter_command(&self.s[i], self.h);
-                    }
-                    u.rk4_step(&mut self.s[i], self.cmd[i], self.h);
-                    if a != [0.0; 2] || self.drift[i] != [0.0; 2] {
-                        // A gust or the wash pushes the vehicle sideways: a drift velocity
-                        // that decays.
-                        let d = &mut self.drift[i];
-                        d[0] += self.h * (a[0] - d[0] / DRIFT_TAU);
-                        d[1] += self.h * (a[1] - d[1] / DRIFT_TAU);
-                        if d[0].abs() < 1e-9 && d[1].abs() < 1e-9 {
-                            *d = [0.0; 2];
-                        }
-                        self.s[i][0] += self.h * d[0];
-                        self.s[i][1] += self.h * d[1];
-                    }
-                }
+            if let Some(hover) = self.failsafe[i] {
+                // A vehicle that hovers holds one command; one that cannot (the unicycle's
+                // loiter) is given its failsafe command afresh at every step.
+                self.cmd[i] = self.model.failsafe_command(i, hover, self.h);
             }
+            self.model.step(i, self.cmd[i], a, self.h);
         }
         self.target.advance(k, self.h);
         self.tick = k + 1;
-        for i in 0..self.s.len() {
+        for i in 0..self.n {
             if self.age(i) >= self.removal_ticks && self.flags[i] & flags::REMOVED == 0 {
                 // Declared dead: the survivors re-space without it.
                 self.flags[i] |= flags::REMOVED;
@@ -607,13 +569,10 @@ impl Vehicles {
             }
             if self.is_stale(i) && self.failsafe[i].is_none() {
                 self.failsafe_entries += 1;
-                let hover = [self.s[i][0], self.s[i][1]];
+                let hover = self.model.position(i);
                 self.failsafe[i] = Some(hover);
                 self.flags[i] |= flags::STALE_SETPOINT | flags::FAILSAFE;
-                self.cmd[i] = match &self.model {
-                    Model::Qball(q) => q.hover_command(hover[0], hover[1]),
-                    Model::Unicycle(u) => u.loiter_command(&self.s[i], self.h),
-                };
+                self.cmd[i] = self.model.failsafe_command(i, hover, self.h);
             }
             self.land(i);
         }
@@ -644,11 +603,7 @@ impl Vehicles {
                 self.flags[i] = (self.flags[i] & !flags::LANDING) | flags::LANDED;
                 self.landings += 1;
                 self.cmd[i] = [0.0; 2];
-                self.drift[i] = [0.0; 2];
-                match &self.model {
-                    Model::Qball(_) => (self.s[i][2], self.s[i][3]) = (0.0, 0.0),
-                    Model::Unicycle(_) => self.s[i][3] = 0.0,
-                }
+                self.model.land(i);
             }
         }
     }
@@ -670,13 +625,14 @@ impl Vehicles {
     /// vehicle waiting to take off, nothing otherwise.
     fn take_off_where_clear(&mut self) {
         let d2 = self.d_min * self.d_min;
-        for i in 0..self.s.len() {
+        for i in 0..self.n {
             if self.ground[i] != Ground::Landed || self.failsafe[i].is_some() {
                 continue;
             }
-            let (x, y) = (self.s[i][0], self.s[i][1]);
-            let crowded = (0..self.s.len()).any(|j| {
-                let (dx, dy) = (self.s[j][0] - x, self.s[j][1] - y);
+            let [x, y] = self.model.position(i);
+            let crowded = (0..self.n).any(|j| {
+                let p = self.model.position(j);
+                let (dx, dy) = (p[0] - x, p[1] - y);
                 j != i && self.ground[j] != Ground::Landed && dx * dx + dy * dy < d2
             });
             if crowded {
@@ -684,9 +640,7 @@ impl Vehicles {
             }
             self.ground[i] = Ground::Airborne;
             self.flags[i] &= !flags::LANDED;
-            if let Model::Unicycle(u) = &self.model {
-                self.s[i][3] = self.s[i][3].max(u.c.v_min);
-            }
+            self.model.take_off(i);
         }
     }
 
@@ -708,35 +662,24 @@ impl Vehicles {
     /// A copy of the whole sample: the header's swarm fields and every entry (tests, and a
     /// reader of what a plant would publish).
     pub fn write(&mut self, out: &mut SwarmState) {
-        out.n = self.s.len() as u32;
+        out.n = self.n as u32;
         out.target = self.target_state();
-        for i in 0..self.s.len() {
+        for i in 0..self.n {
             out.uavs[i] = self.entry(i);
         }
     }
 
     /// UAV `i` as measured without faults.
     fn measured(&self, i: usize) -> UavState {
-        let s = &self.s[i];
-        let (vx, vy, speed, theta, applied) = match &self.model {
-            Model::Qball(_) => (s[2], s[3], s[2].hypot(s[3]), s[3].atan2(s[2]), self.cmd[i]),
-            Model::Unicycle(m) => (
-                s[3] * s[2].cos() + self.drift[i][0],
-                s[3] * s[2].sin() + self.drift[i][1],
-                s[3],
-                s[2],
-                // What the vehicle applies: the plant enforces the bounds.
-                m.clamp(self.cmd[i]),
-            ),
-        };
+        let m = self.model.measure(i, self.cmd[i]);
         UavState {
-            x: s[0],
-            y: s[1],
-            vx,
-            vy,
-            theta,
-            speed,
-            applied,
+            x: m.x,
+            y: m.y,
+            vx: m.vx,
+            vy: m.vy,
+            theta: m.theta,
+            speed: m.speed,
+            applied: m.applied,
             stamp_tick: self.tick,
             setpoint_tick: self.sp_tick[i].unwrap_or(NO_SETPOINT),
             setpoint_mpc_tick: self.sp_mpc_tick[i].unwrap_or(NO_SETPOINT),
@@ -793,7 +736,7 @@ impl Vehicles {
 
 /// The header of the sample of tick `k` at sim time `t_ns`, with the plant's wake-up and ideal
 /// times (`n` is the publish's).
-fn header(v: &Vehicles, k: u64, t_ns: u64, times: (u64, u64), run_flags: u32) -> StateHeader {
+fn header<M: VehicleModel>(v: &Vehicles<M>, k: u64, t_ns: u64, times: (u64, u64), run_flags: u32) -> StateHeader {
     let (wake_ns, ideal_ns) = times;
     StateHeader {
         tick: k,
@@ -806,11 +749,23 @@ fn header(v: &Vehicles, k: u64, t_ns: u64, times: (u64, u64), run_flags: u32) ->
     }
 }
 
-/// Runs the plant of `scenario` in `domain` until the end of the scenario or a shutdown.
+/// Runs the plant of `scenario` in `domain`, with the built-in vehicles, until the end of the
+/// scenario or a shutdown.
 pub fn run(
     scenario: &Scenario,
     domain: &Domain,
     opts: &PlantOptions,
+) -> Result<PlantReport, PlantError> {
+    run_with(scenario, domain, opts, Builtin::new(scenario))
+}
+
+/// [`run`] with the vehicles of `model` (`swarm.n` of them): the same rules, ports and
+/// deadlines whatever the vehicles are.
+pub fn run_with<M: VehicleModel>(
+    scenario: &Scenario,
+    domain: &Domain,
+    opts: &PlantOptions,
+    model: M,
 ) -> Result<PlantReport, PlantError> {
     let lockstep = scenario.timing.mode == Mode::Lockstep;
     if opts.resume && lockstep {
@@ -823,7 +778,7 @@ pub fn run(
     let setpoints = domain.setpoint_rx(&node, RECORDER_BUFFER, lockstep)?;
     let control_rx = domain.control_rx(&node)?;
     let fault_rx = domain.fault_rx(&node)?;
-    let mut vehicles = Vehicles::new(scenario);
+    let mut vehicles = Vehicles::with_model(scenario, model);
     declare_faults(domain);
     if !lockstep {
         encircle_runtime::rt::apply_or_warn("plant", &scenario.timing.realtime);
@@ -839,7 +794,7 @@ pub fn run(
 
     let tick_ns = scenario.tick_ns();
     let mode_flag = if lockstep { run_flags::LOCKSTEP } else { 0 };
-    let publish = |v: &mut Vehicles, k: u64, wake_ns: u64, ideal_ns: u64, flags: u32| {
+    let publish = |v: &mut Vehicles<M>, k: u64, wake_ns: u64, ideal_ns: u64, flags: u32| {
         let head = header(v, k, k * tick_ns, (wake_ns, ideal_ns), mode_flag | flags);
         state_tx.publish(head, v.len(), |i| v.entry(i))
     };
@@ -912,7 +867,7 @@ impl PlantReport {
     }
 
     /// Takes the vehicles' counts at the end of the run.
-    fn add(&mut self, vehicles: &Vehicles) {
+    fn add<M: VehicleModel>(&mut self, vehicles: &Vehicles<M>) {
         self.response = vehicles.response.summary();
         self.failsafe_entries = vehicles.failsafe_entries;
         self.rejected_setpoints = vehicles.rejected_setpoints;
@@ -1049,7 +1004,7 @@ fn wait_for_subscribers(
 }
 
 /// Lockstep: whether every live agent has answered tick `k`.
-fn all_answered(vehicles: &Vehicles, live: &[bool], k: u64) -> bool {
+fn all_answered<M: VehicleModel>(vehicles: &Vehicles<M>, live: &[bool], k: u64) -> bool {
     live.iter()
         .enumerate()
         .all(|(i, l)| !l || vehicles.answered(i).is_some_and(|t| t >= k))
@@ -1060,7 +1015,7 @@ const LOCKSTEP_POLL_NS: u64 = 300_000;
 
 /// Publishes a sample: the vehicles, tick, wake and ideal times, and run flags (`END`,
 /// `WAITING`; the mode's flag is added).
-type Publish<'a> = dyn Fn(&mut Vehicles, u64, u64, u64, u32) -> Result<(), TransportError> + 'a;
+type Publish<'a, M> = dyn Fn(&mut Vehicles<M>, u64, u64, u64, u32) -> Result<(), TransportError> + 'a;
 
 /// `END` if `end`.
 fn end_flag(end: bool) -> u32 {
@@ -1100,11 +1055,11 @@ fn realtime_start(
     }
 }
 
-fn run_realtime(
+fn run_realtime<M: VehicleModel>(
     scenario: &Scenario,
-    vehicles: &mut Vehicles,
+    vehicles: &mut Vehicles<M>,
     ports: &Ports<'_>,
-    publish: &Publish<'_>,
+    publish: &Publish<'_, M>,
     report: &mut PlantReport,
     resume_epoch: Option<u64>,
     epoch_file: &std::path::Path,
@@ -1164,8 +1119,8 @@ fn run_realtime(
 /// Realtime, outside the deadline after tick `k` was published (at sim time `t_ns`): a due
 /// `plant_crash`, the injected faults, and the control events (the tactic's start and stop,
 /// moving `phase` under `rule`). True if a shutdown was requested.
-fn between_ticks(
-    vehicles: &mut Vehicles,
+fn between_ticks<M: VehicleModel>(
+    vehicles: &mut Vehicles<M>,
     ports: &Ports<'_>,
     k: u64,
     t_ns: u64,
@@ -1187,11 +1142,11 @@ fn between_ticks(
     shutdown || termination_requested()
 }
 
-fn run_lockstep(
+fn run_lockstep<M: VehicleModel>(
     scenario: &Scenario,
-    vehicles: &mut Vehicles,
+    vehicles: &mut Vehicles<M>,
     ports: &Ports<'_>,
-    publish: &Publish<'_>,
+    publish: &Publish<'_, M>,
     report: &mut PlantReport,
 ) -> Result<(), PlantError> {
     let total = scenario.total_ticks();
@@ -1257,10 +1212,10 @@ fn run_lockstep(
 
 /// The lockstep loop between its wake-ups: tick `k` is published, and the plant waits for the
 /// answers of the `live` agents to it.
-struct Lockstep<'a, 'p> {
-    vehicles: &'a mut Vehicles,
+struct Lockstep<'a, 'p, M: VehicleModel> {
+    vehicles: &'a mut Vehicles<M>,
     ports: &'a Ports<'p>,
-    publish: &'a Publish<'p>,
+    publish: &'a Publish<'p, M>,
     report: &'a mut PlantReport,
     clock: LockstepClock,
     /// Agents the plant waits for; one that misses the lockstep timeout is left out until it
@@ -1279,7 +1234,7 @@ struct Lockstep<'a, 'p> {
     error: Option<TransportError>,
 }
 
-impl Lockstep<'_, '_> {
+impl<M: VehicleModel> Lockstep<'_, '_, M> {
     fn on_wake(&mut self, wake: Wake) -> Flow {
         let mut timed_out = false;
         match wake {
@@ -1403,6 +1358,7 @@ impl Lockstep<'_, '_> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::dynamics::Qball;
     use encircle_runtime::msg::SetpointKind;
 
     fn setpoint(uav: u32, tick: u64, seq: u64, cmd: [f64; 2]) -> Setpoint {
@@ -1493,7 +1449,7 @@ mod tests {
         assert_eq!(v.failsafe_entries, 3, "UAVs 1 and 2 never got a setpoint");
         // Hovering: the held command is the hover command of the latched position.
         let hover = v.failsafe[0].unwrap();
-        let Model::Qball(q) = v.model else {
+        let Some(q) = v.model.qball() else {
             panic!("the paper case flies the Qball-X4")
         };
         assert_eq!(v.cmd[0], q.hover_command(hover[0], hover[1]));
@@ -1566,16 +1522,16 @@ mod tests {
         assert!(flag(&v, flags::LANDED) && !flag(&v, flags::LANDING));
         assert_eq!(v.landings, 1);
         // On the ground: at rest where it held, applying nothing, flags FAILSAFE and REMOVED.
-        let at = v.s[0];
+        let at = v.model.s[0];
         assert!(
             (at[0] - hover[0]).hypot(at[1] - hover[1]) < 1e-3,
             "{at:?} {hover:?}"
         );
         assert_eq!((at[2], at[3], v.cmd[0]), (0.0, 0.0, [0.0; 2]));
         fly_silent_0(&mut v, after + descent, after + descent + 50);
-        assert_eq!(v.s[0], at, "no dynamics on the ground");
+        assert_eq!(v.model.s[0], at, "no dynamics on the ground");
         // Out of the airspace: another vehicle right above it is no near miss.
-        v.s[1] = [at[0] + 0.1, at[1], 0.0, 0.0];
+        v.model.s[1] = [at[0] + 0.1, at[1], 0.0, 0.0];
         let k = v.tick;
         fly_silent_0(&mut v, k, k + 1);
         assert_eq!(v.flags[1] & flags::NEAR_MISS, 0);
@@ -1588,10 +1544,10 @@ mod tests {
             Qball::new(s.plant.qball).hover_command(at[0], at[1])
         )));
         assert!(!flag(&v, flags::REMOVED | flags::FAILSAFE) && flag(&v, flags::LANDED));
-        v.s[1] = [at[0] + 0.1, at[1], 0.0, 0.0];
+        v.model.s[1] = [at[0] + 0.1, at[1], 0.0, 0.0];
         v.step(k);
         assert!(flag(&v, flags::LANDED), "UAV 1 is 0.1 m away: it waits");
-        v.s[1] = [at[0] + 0.81, at[1], 0.0, 0.0];
+        v.model.s[1] = [at[0] + 0.81, at[1], 0.0, 0.0];
         v.step(k + 1);
         assert!(!flag(&v, flags::LANDED), "0.81 m > d_min: it takes off");
         assert_eq!(v.landings, 1);
@@ -1604,7 +1560,7 @@ mod tests {
         fly_silent_0(&mut v, 0, 2000);
         let hover = v.failsafe[0].unwrap();
         assert_eq!(v.flags[0] & (flags::LANDING | flags::LANDED), 0);
-        assert!((v.s[0][0] - hover[0]).hypot(v.s[0][1] - hover[1]) < 1e-6);
+        assert!((v.model.s[0][0] - hover[0]).hypot(v.model.s[0][1] - hover[1]) < 1e-6);
         assert_eq!(v.landings, 0);
     }
 
@@ -1698,8 +1654,8 @@ mod tests {
         v.write(&mut out);
         let first = out.uavs[1];
         assert!(out.uavs[0].x.is_nan() && !out.uavs[0].is_valid());
-        assert!(v.s[0][0].is_finite(), "the vehicle itself is fine");
-        assert!((out.uavs[2].x - (v.s[2][0] + 0.5)).abs() < 1e-12);
+        assert!(v.model.s[0][0].is_finite(), "the vehicle itself is fine");
+        assert!((out.uavs[2].x - (v.model.s[2][0] + 0.5)).abs() < 1e-12);
         for k in 0..5 {
             v.step(k);
         }
@@ -1728,9 +1684,9 @@ mod tests {
             a.step(k);
             b.step(k);
         }
-        let dx = b.s[0][0] - a.s[0][0];
+        let dx = b.model.s[0][0] - a.model.s[0][0];
         assert!(dx > 0.05, "pushed along +x by {dx}");
-        assert_eq!(a.s[1], b.s[1], "the others are not hit");
+        assert_eq!(a.model.s[1], b.model.s[1], "the others are not hit");
     }
 
     #[test]
@@ -1744,23 +1700,23 @@ mod tests {
             [false; 3],
             "the paper's start is 2.6 m apart and more"
         );
-        v.s[1] = [v.s[0][0], v.s[0][1] + 0.5, 0.0, 0.0];
+        v.model.s[1] = [v.model.s[0][0], v.model.s[0][1] + 0.5, 0.0, 0.0];
         v.step(0);
         assert_eq!(near(&v), [true, true, false]);
         let mut out = Box::new(SwarmState::default());
         v.write(&mut out);
         assert!(out.uavs[1].has(flags::NEAR_MISS) && !out.uavs[2].has(flags::NEAR_MISS));
-        v.s[1] = [v.s[0][0], v.s[0][1] + 0.81, 0.0, 0.0];
+        v.model.s[1] = [v.model.s[0][0], v.model.s[0][1] + 0.81, 0.0, 0.0];
         v.step(1);
         assert_eq!(near(&v), [false; 3], "0.81 m: apart again");
         // Removed or in failsafe, a vehicle is still there: the check is of all of them.
         let mut v = Vehicles::new(&scenario_with("[controller]\nd_min = 1.2\n"));
         v.flags[2] |= flags::REMOVED | flags::FAILSAFE;
-        v.s[0] = [v.s[2][0] + 1.0, v.s[2][1], 0.0, 0.0];
+        v.model.s[0] = [v.model.s[2][0] + 1.0, v.model.s[2][1], 0.0, 0.0];
         v.step(0);
         assert_eq!(near(&v), [true, false, true], "1.0 m < d_min = 1.2 m");
         let mut off = Vehicles::new(&scenario_with("[controller]\nd_min = 0.0\n"));
-        off.s[1] = off.s[0];
+        off.model.s[1] = off.model.s[0];
         off.step(0);
         assert_eq!(near(&off), [false; 3], "d_min = 0 turns the check off");
     }
@@ -1786,7 +1742,7 @@ mod tests {
             for k in 0..1000 {
                 v.step(k);
             }
-            v.s.clone()
+            v.model.s.clone()
         };
         let gap = |s: &[[f64; 4]]| (s[0][0] - s[1][0]).hypot(s[0][1] - s[1][1]);
         let calm = fly(text("", None, 0.0));

@@ -172,6 +172,28 @@ impl Domain {
         })
     }
 
+    /// The domain of run `run_id` as `scenario` shapes it (its N, mode and setpoint batches), on
+    /// its near side, or on its far side (`far`) of a `[deploy]` link.
+    pub fn of_scenario(
+        run_id: &str,
+        scenario: &crate::scenario::Scenario,
+        far: bool,
+    ) -> Result<Self, TransportError> {
+        let lockstep = scenario.timing.mode == crate::scenario::Mode::Lockstep;
+        let d = Self::new(run_id, scenario.swarm.n, lockstep)?
+            .batched(scenario.swarm.agents_per_process);
+        if scenario.deploy.is_split() {
+            d.bridged(far)
+        } else if far {
+            Err(TransportError::InvalidRunId(format!(
+                "{run_id}: --far joins the far side of a link, and this scenario has none \
+                 (deploy.far_agents is empty)"
+            )))
+        } else {
+            Ok(d)
+        }
+    }
+
     /// This domain with `batch` UAVs per setpoint service (`swarm.agents_per_process`; clamped
     /// to `1..=n`): an agent host publishes one sample per tick for all of its UAVs
     /// (docs/ARCHITECTURE.md §2.2).

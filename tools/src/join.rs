@@ -77,22 +77,7 @@ impl RunArgs {
 
 /// The domain of run `run_id` on its near side, or on its far side (`far`) of a `[deploy]` link.
 pub fn side_domain(run_id: &str, scenario: &Scenario, far: bool) -> Result<Domain, TransportError> {
-    let d = Domain::new(
-        run_id,
-        scenario.swarm.n,
-        scenario.timing.mode == encircle_runtime::scenario::Mode::Lockstep,
-    )?
-    .batched(scenario.swarm.agents_per_process);
-    if scenario.deploy.is_split() {
-        d.bridged(far)
-    } else if far {
-        Err(TransportError::InvalidRunId(format!(
-            "{run_id}: --far joins the far side of a link, and this scenario has none \
-             (deploy.far_agents is empty)"
-        )))
-    } else {
-        Ok(d)
-    }
+    Domain::of_scenario(run_id, scenario, far)
 }
 
 /// Prints bad input and gives its exit status, 2: nothing was started.

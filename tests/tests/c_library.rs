@@ -1,0 +1,188 @@
+//! libencircle from C and C++: the examples compiled with the system's `cc`/`c++` against the
+//! built library (target/<profile>/libencircle.so) and flown in real runs. The C plant's
+//! lockstep record must be byte-identical to `encircle plant`'s (`encircle report --format
+//! csv`), for the paper LMPC and NMPC cases.
+
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Output, Stdio};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use encircle_runtime::service::Domain;
+use encircle_tests::{encircle_bin, report_csv, text, unique_run_id, workspace, Scratch};
+
+/// The directory of the built `encircle` and `libencircle.so`.
+fn build_dir() -> PathBuf {
+    let dir = encircle_bin().parent().expect("target dir").to_path_buf();
+    let lib = dir.join("libencircle.so");
+    assert!(
+        lib.exists(),
+        "{} is missing: build it with `cargo build --release -p encircle-ffi` (CI builds the \
+         workspace first)",
+        lib.display()
+    );
+    dir
+}
+
+/// Compiles `source` (C with `cc`, C++ with `c++`) against the header and the built library,
+/// with -ffp-contract=off: bit-identity with the Rust plant needs every product rounded on its
+/// own (no fused multiply-add).
+fn compile(source: &str, compiler: &str, std: &str, out: &Path) -> PathBuf {
+    let lib = build_dir();
+    let o = Command::new(compiler)
+        .args([std, "-O2", "-Wall", "-Wextra", "-Werror", "-ffp-contract=off"])
+        .arg(format!("-I{}", workspace().join("include").display()))
+        .arg(workspace().join(source))
+        .arg(format!("-L{}", lib.display()))
+        .arg(format!("-Wl,-rpath,{}", lib.display()))
+        .args(["-lencircle", "-lm", "-o"])
+        .arg(out)
+        .output()
+        .unwrap_or_else(|e| {
+            panic!("cannot run {compiler} ({e}): install a C/C++ compiler (apt-get install g++)")
+        });
+    assert!(o.status.success(), "{compiler} {source}: {}", text(&o));
+    out.to_path_buf()
+}
+
+/// The processes of one run: killed on drop, and the run's files removed.
+struct Run {
+    id: String,
+    children: Vec<(String, Child)>,
+}
+
+impl Run {
+    fn new(tag: &str) -> Self {
+        let id = unique_run_id(tag);
+        Self {
+            id,
+            children: Vec::new(),
+        }
+    }
+
+    /// Starts `cmd`; returns its stderr as it comes.
+    fn spawn(&mut self, role: &str, mut cmd: Command) -> Arc<Mutex<String>> {
+        let mut child = (cmd.env("RUST_LOG", "warn").stdin(Stdio::null()))
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap_or_else(|e| panic!("start {role}: {e}"));
+        let pipe = child.stderr.take().expect("stderr");
+        let buffer = Arc::new(Mutex::new(String::new()));
+        let sink = Arc::clone(&buffer);
+        std::thread::spawn(move || {
+            for line in BufReader::new(pipe).lines().map_while(Result::ok) {
+                let mut b = sink.lock().unwrap();
+                b.push_str(&line);
+                b.push('\n');
+            }
+        });
+        self.children.push((role.into(), child));
+        buffer
+    }
+
+    /// Waits for every process to end (at most `limit`), and returns each one's exit status.
+    fn finish(&mut self, limit: Duration) -> Vec<(String, Output)> {
+        let start = Instant::now();
+        while (self.children.iter_mut()).any(|(_, c)| matches!(c.try_wait(), Ok(None))) {
+            assert!(start.elapsed() < limit, "run {} did not end in {limit:?}", self.id);
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        (self.children.drain(..))
+            .map(|(role, c)| (role, c.wait_with_output().expect("output")))
+            .collect()
+    }
+}
+
+impl Drop for Run {
+    fn drop(&mut self) {
+        for (_, c) in &mut self.children {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+        Domain::remove_files(&self.id);
+    }
+}
+
+fn wait_for_line(stderr: &Arc<Mutex<String>>, line: &str) {
+    let start = Instant::now();
+    while !stderr.lock().unwrap().contains(line) {
+        let said = stderr.lock().unwrap().clone();
+        assert!(start.elapsed() < Duration::from_secs(60), "never said {line:?}: {said}");
+        std::thread::sleep(Duration::from_millis(10));
+    }
+}
+
+/// `encircle run SCENARIO ARGS --record RECORD` with our own plant, to its end.
+fn fly_ours(scenario: &str, args: &[&str], record: &Path) {
+    let id = unique_run_id("cours");
+    let o = Command::new(encircle_bin())
+        .arg("run")
+        .arg(workspace().join(scenario))
+        .args(args)
+        .args(["--quiet", "--run-id", &id, "--record"])
+        .arg(record)
+        .env("RUST_LOG", "warn")
+        .output()
+        .expect("encircle run");
+    Domain::remove_files(&id);
+    assert!(o.status.success(), "{}", text(&o));
+}
+
+/// `encircle run SCENARIO ARGS --external-plant` with `plant RUN_ID` as the plant, to the end;
+/// returns the launcher's and the plant's stderr.
+fn fly_with_plant(scenario: &str, args: &[&str], plant: &Path, record: &Path) -> [String; 2] {
+    let mut run = Run::new("cplant");
+    let mut launcher = Command::new(encircle_bin());
+    launcher
+        .arg("run")
+        .arg(workspace().join(scenario))
+        .args(args)
+        .args(["--external-plant", "--quiet", "--run-id", &run.id, "--record"])
+        .arg(record);
+    let said = run.spawn("launcher", launcher);
+    wait_for_line(&said, "waiting for an external plant");
+    let mut bench = Command::new(plant);
+    bench.arg(&run.id);
+    let plant_said = run.spawn("plant", bench);
+    for (role, o) in run.finish(Duration::from_secs(300)) {
+        let all = [said.lock().unwrap().clone(), plant_said.lock().unwrap().clone()];
+        assert!(o.status.success(), "{role} failed: {o:?}\n{}\n{}", all[0], all[1]);
+    }
+    let out = [said.lock().unwrap().clone(), plant_said.lock().unwrap().clone()];
+    out
+}
+
+fn c_plant_matches_ours(scenario: &str, tag: &str) {
+    let scratch = Scratch::new(tag);
+    let plant = compile("examples/c/plant.c", "cc", "-std=c11", &scratch.path("plant"));
+    let args = ["--mode", "lockstep", "--duration", "30"];
+    let (ours, theirs) = (scratch.path("ours.mcap"), scratch.path("c.mcap"));
+    fly_ours(scenario, &args, &ours);
+    let [_, plant_said] = fly_with_plant(scenario, &args, &plant, &theirs);
+    assert!(
+        plant_said.contains("completed after 3000 ticks") && plant_said.contains("rejected setpoints 0"),
+        "{plant_said}"
+    );
+    let (a, b) = (report_csv(&ours), report_csv(&theirs));
+    assert!(a.lines().count() > 3000, "{a}");
+    if a != b {
+        let first = (a.lines().zip(b.lines())).position(|(x, y)| x != y);
+        let at = first.map(|i| (a.lines().nth(i), b.lines().nth(i)));
+        panic!("the C plant's record differs from encircle plant's, first at line {first:?}: {at:?}");
+    }
+}
+
+/// The C example plant under `encircle run --external-plant`, lockstep, paper LMPC (Qball-X4):
+/// the record is byte-identical to our plant's.
+#[test]
+fn the_c_plant_flies_the_paper_lmpc_case_bit_for_bit() {
+    c_plant_matches_ours("scenarios/paper-lmpc.toml", "clmpc");
+}
+
+/// The same for the paper NMPC case (unicycles).
+#[test]
+fn the_c_plant_flies_the_paper_nmpc_case_bit_for_bit() {
+    c_plant_matches_ours("scenarios/paper-nmpc.toml", "cnmpc");
+}

@@ -9,7 +9,9 @@ use std::time::Duration;
 
 use encircle_runtime::accept::{accept_state, Rejections};
 use encircle_runtime::clock::monotonic_ns;
-use encircle_runtime::msg::{setpoint_flags, Setpoint, SetpointKind, StateHeader, UavState, NO_UAV};
+use encircle_runtime::msg::{
+    setpoint_flags, Setpoint, SetpointKind, StateHeader, UavState, NO_UAV,
+};
 use encircle_runtime::scenario::{Mode, Scenario, Vehicle};
 use encircle_runtime::service::{
     termination_requested, Domain, RunNode, SetpointTx, StateRx, StateSample, AGENT_BUFFER,
@@ -168,11 +170,22 @@ impl EncircleAgent {
             return Ok(false);
         };
         let (head, n) = (sample.user_header(), self.info.n as usize);
-        let verdict = accept_state(self.accepted_tick, head, sample.payload().len(), n, self.tick_ns);
+        let verdict = accept_state(
+            self.accepted_tick,
+            head,
+            sample.payload().len(),
+            n,
+            self.tick_ns,
+        );
         if let Err(r) = verdict {
             if self.hostile.count(r) {
                 let (uav, tick) = (self.info.uav, head.tick);
-                tracing::warn!(uav, tick, reason = r.name(), "rejected a state sample from the transport (further ones are only counted)");
+                tracing::warn!(
+                    uav,
+                    tick,
+                    reason = r.name(),
+                    "rejected a state sample from the transport (further ones are only counted)"
+                );
             }
             return Ok(false);
         }
@@ -200,7 +213,10 @@ impl EncircleAgent {
             }
             let now = monotonic_ns();
             if termination_requested() {
-                return Err(fail(EncircleStatus::Ended, "SIGINT or SIGTERM: the agent ends"));
+                return Err(fail(
+                    EncircleStatus::Ended,
+                    "SIGINT or SIGTERM: the agent ends",
+                ));
             }
             if now >= deadline {
                 return Err(fail(
@@ -213,7 +229,10 @@ impl EncircleAgent {
             let _ = (self.state_rx.listener()).timed_wait(|_| {}, left);
         }
         self.release_ns = monotonic_ns();
-        let sample = self.held.as_ref().expect("take() holds the sample it accepted");
+        let sample = self
+            .held
+            .as_ref()
+            .expect("take() holds the sample it accepted");
         if sample.user_header().is_end() {
             return Err(fail(EncircleStatus::Ended, "the run is over (END sample)"));
         }

@@ -36,7 +36,11 @@ macro_rules! layout {
 
 fn layouts() -> Vec<Layout> {
     vec![
-        layout!("EncircleMeasured", Measured, [x, y, vx, vy, theta, speed, applied]),
+        layout!(
+            "EncircleMeasured",
+            Measured,
+            [x, y, vx, vy, theta, speed, applied]
+        ),
         layout!(
             "EncirclePlantInfo",
             EncirclePlantInfo,
@@ -55,7 +59,15 @@ fn layouts() -> Vec<Layout> {
         layout!(
             "EncircleVehicleModel",
             EncircleVehicleModel,
-            [user, initial_command, step, failsafe_command, land, take_off, measure]
+            [
+                user,
+                initial_command,
+                step,
+                failsafe_command,
+                land,
+                take_off,
+                measure
+            ]
         ),
         layout!(
             "EncirclePlantReport",
@@ -98,7 +110,9 @@ pub fn header() -> String {
             );
         }
     }
-    h.push_str("\n#ifdef __cplusplus\n} /* extern \"C\" */\n#endif\n\n#endif /* ENCIRCLE_LIB_H */\n");
+    h.push_str(
+        "\n#ifdef __cplusplus\n} /* extern \"C\" */\n#endif\n\n#endif /* ENCIRCLE_LIB_H */\n",
+    );
     h
 }
 

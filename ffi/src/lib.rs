@@ -7,7 +7,7 @@
 //! Every entry point runs under `catch_unwind`: no panic crosses the ABI. A call returns an
 //! [`error::EncircleStatus`]; `encircle_last_error()` gives the calling thread's message.
 
-pub mod error;
-pub mod plant;
 pub mod agent;
+pub mod error;
 pub mod header;
+pub mod plant;

@@ -79,8 +79,7 @@ pub struct EncircleVehicleModel {
     /// `accel[0..2]` (a gust's F/m plus the rotor wash, m/s²) held over the step.
     pub step: Option<unsafe extern "C" fn(*mut c_void, u32, *const f64, *const f64, f64)>,
     /// Vehicle `i`'s failsafe command, its hover point `hover[0..2]`: write it to `cmd[0..2]`.
-    pub failsafe_command:
-        Option<unsafe extern "C" fn(*mut c_void, u32, *const f64, f64, *mut f64)>,
+    pub failsafe_command: Option<unsafe extern "C" fn(*mut c_void, u32, *const f64, f64, *mut f64)>,
     /// Vehicle `i` is on the ground: it comes to rest.
     pub land: Option<unsafe extern "C" fn(*mut c_void, u32)>,
     /// Vehicle `i` takes off from where it landed.
@@ -211,11 +210,13 @@ pub(crate) fn run_scenario(run_id: &str, path: Option<&str>) -> Result<Scenario,
         }
         None => dir.scenario(),
     };
-    let source = ScenarioSource::from_file(&file)
-        .map_err(|e| fail(EncircleStatus::Scenario, format!("{e} (the run's scenario)")))?;
-    source
-        .load()
-        .map_err(|e| fail(EncircleStatus::Scenario, e))
+    let source = ScenarioSource::from_file(&file).map_err(|e| {
+        fail(
+            EncircleStatus::Scenario,
+            format!("{e} (the run's scenario)"),
+        )
+    })?;
+    source.load().map_err(|e| fail(EncircleStatus::Scenario, e))
 }
 
 /// Logs the library's warnings (a rejected setpoint, a lockstep timeout) to stderr, `RUST_LOG`
@@ -444,4 +445,3 @@ pub unsafe extern "C" fn encircle_plant_close(plant: *mut EncirclePlant) {
         drop(unsafe { Box::from_raw(plant) });
     }
 }
-

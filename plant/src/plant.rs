@@ -736,7 +736,13 @@ impl<M: VehicleModel> Vehicles<M> {
 
 /// The header of the sample of tick `k` at sim time `t_ns`, with the plant's wake-up and ideal
 /// times (`n` is the publish's).
-fn header<M: VehicleModel>(v: &Vehicles<M>, k: u64, t_ns: u64, times: (u64, u64), run_flags: u32) -> StateHeader {
+fn header<M: VehicleModel>(
+    v: &Vehicles<M>,
+    k: u64,
+    t_ns: u64,
+    times: (u64, u64),
+    run_flags: u32,
+) -> StateHeader {
     let (wake_ns, ideal_ns) = times;
     StateHeader {
         tick: k,
@@ -1015,7 +1021,8 @@ const LOCKSTEP_POLL_NS: u64 = 300_000;
 
 /// Publishes a sample: the vehicles, tick, wake and ideal times, and run flags (`END`,
 /// `WAITING`; the mode's flag is added).
-type Publish<'a, M> = dyn Fn(&mut Vehicles<M>, u64, u64, u64, u32) -> Result<(), TransportError> + 'a;
+type Publish<'a, M> =
+    dyn Fn(&mut Vehicles<M>, u64, u64, u64, u32) -> Result<(), TransportError> + 'a;
 
 /// `END` if `end`.
 fn end_flag(end: bool) -> u32 {

@@ -31,7 +31,14 @@ fn build_dir() -> PathBuf {
 fn compile(source: &str, compiler: &str, std: &str, out: &Path) -> PathBuf {
     let lib = build_dir();
     let o = Command::new(compiler)
-        .args([std, "-O2", "-Wall", "-Wextra", "-Werror", "-ffp-contract=off"])
+        .args([
+            std,
+            "-O2",
+            "-Wall",
+            "-Wextra",
+            "-Werror",
+            "-ffp-contract=off",
+        ])
         .arg(format!("-I{}", workspace().join("include").display()))
         .arg(workspace().join(source))
         .arg(format!("-L{}", lib.display()))
@@ -86,7 +93,11 @@ impl Run {
     fn finish(&mut self, limit: Duration) -> Vec<(String, Output)> {
         let start = Instant::now();
         while (self.children.iter_mut()).any(|(_, c)| matches!(c.try_wait(), Ok(None))) {
-            assert!(start.elapsed() < limit, "run {} did not end in {limit:?}", self.id);
+            assert!(
+                start.elapsed() < limit,
+                "run {} did not end in {limit:?}",
+                self.id
+            );
             std::thread::sleep(Duration::from_millis(20));
         }
         (self.children.drain(..))
@@ -109,7 +120,10 @@ fn wait_for_line(stderr: &Arc<Mutex<String>>, line: &str) {
     let start = Instant::now();
     while !stderr.lock().unwrap().contains(line) {
         let said = stderr.lock().unwrap().clone();
-        assert!(start.elapsed() < Duration::from_secs(60), "never said {line:?}: {said}");
+        assert!(
+            start.elapsed() < Duration::from_secs(60),
+            "never said {line:?}: {said}"
+        );
         std::thread::sleep(Duration::from_millis(10));
     }
 }
@@ -139,7 +153,13 @@ fn fly_with_plant(scenario: &str, args: &[&str], plant: &Path, record: &Path) ->
         .arg("run")
         .arg(workspace().join(scenario))
         .args(args)
-        .args(["--external-plant", "--quiet", "--run-id", &run.id, "--record"])
+        .args([
+            "--external-plant",
+            "--quiet",
+            "--run-id",
+            &run.id,
+            "--record",
+        ])
         .arg(record);
     let said = run.spawn("launcher", launcher);
     wait_for_line(&said, "waiting for an external plant");
@@ -147,22 +167,39 @@ fn fly_with_plant(scenario: &str, args: &[&str], plant: &Path, record: &Path) ->
     bench.arg(&run.id);
     let plant_said = run.spawn("plant", bench);
     for (role, o) in run.finish(Duration::from_secs(300)) {
-        let all = [said.lock().unwrap().clone(), plant_said.lock().unwrap().clone()];
-        assert!(o.status.success(), "{role} failed: {o:?}\n{}\n{}", all[0], all[1]);
+        let all = [
+            said.lock().unwrap().clone(),
+            plant_said.lock().unwrap().clone(),
+        ];
+        assert!(
+            o.status.success(),
+            "{role} failed: {o:?}\n{}\n{}",
+            all[0],
+            all[1]
+        );
     }
-    let out = [said.lock().unwrap().clone(), plant_said.lock().unwrap().clone()];
+    let out = [
+        said.lock().unwrap().clone(),
+        plant_said.lock().unwrap().clone(),
+    ];
     out
 }
 
 fn c_plant_matches_ours(scenario: &str, tag: &str) {
     let scratch = Scratch::new(tag);
-    let plant = compile("examples/c/plant.c", "cc", "-std=c11", &scratch.path("plant"));
+    let plant = compile(
+        "examples/c/plant.c",
+        "cc",
+        "-std=c11",
+        &scratch.path("plant"),
+    );
     let args = ["--mode", "lockstep", "--duration", "30"];
     let (ours, theirs) = (scratch.path("ours.mcap"), scratch.path("c.mcap"));
     fly_ours(scenario, &args, &ours);
     let [_, plant_said] = fly_with_plant(scenario, &args, &plant, &theirs);
     assert!(
-        plant_said.contains("completed after 3000 ticks") && plant_said.contains("rejected setpoints 0"),
+        plant_said.contains("completed after 3000 ticks")
+            && plant_said.contains("rejected setpoints 0"),
         "{plant_said}"
     );
     let (a, b) = (report_csv(&ours), report_csv(&theirs));
@@ -170,7 +207,9 @@ fn c_plant_matches_ours(scenario: &str, tag: &str) {
     if a != b {
         let first = (a.lines().zip(b.lines())).position(|(x, y)| x != y);
         let at = first.map(|i| (a.lines().nth(i), b.lines().nth(i)));
-        panic!("the C plant's record differs from encircle plant's, first at line {first:?}: {at:?}");
+        panic!(
+            "the C plant's record differs from encircle plant's, first at line {first:?}: {at:?}"
+        );
     }
 }
 
@@ -185,4 +224,54 @@ fn the_c_plant_flies_the_paper_lmpc_case_bit_for_bit() {
 #[test]
 fn the_c_plant_flies_the_paper_nmpc_case_bit_for_bit() {
     c_plant_matches_ours("scenarios/paper-nmpc.toml", "cnmpc");
+}
+
+/// The C++ example agent replaces agent 1 (lockstep, 60 s of the paper LMPC case): it answers
+/// every state, makes every release of its control grid with no miss, and the formation
+/// converges with the unchanged agents of UAVs 0 and 2.
+#[test]
+fn the_cpp_agent_replaces_agent_1_and_the_formation_converges() {
+    use encircle_tests::{convergence, read_record, start_run, wait_for_file};
+    let scratch = Scratch::new("cppagent-bin");
+    let agent = compile(
+        "examples/cpp/agent.cpp",
+        "c++",
+        "-std=c++17",
+        &scratch.path("agent"),
+    );
+    let t = start_run(
+        "cppagent",
+        "lockstep",
+        "60",
+        &["--external-agent", "1", "--json"],
+    );
+    // The seat opens on the scenario the launcher leaves in the run's directory.
+    wait_for_file(&encircle_runtime::paths::RunDir::new(&t.id).scenario());
+    let mut bench = Run::new("cppagent-seat");
+    let mut cmd = Command::new(&agent);
+    cmd.args([t.id.as_str(), "1"]);
+    let said = bench.spawn("agent", cmd);
+    let out = t.run.finish(Duration::from_secs(300));
+    let agent_out = bench.finish(Duration::from_secs(30));
+    let said = said.lock().unwrap().clone();
+    assert!(out.status.success(), "{}\nagent: {said}", text(&out));
+    assert!(agent_out[0].1.status.success(), "agent: {said}");
+    assert!(
+        said.contains("UAV 1: 6000 answers, 600 releases; the run ended"),
+        "{said}"
+    );
+    let data = read_record(&t.record);
+    let summary = data.summary.as_ref().expect("a summary");
+    let one = &summary.timing.agents[1];
+    assert_eq!((one.mpc.releases, one.mpc.misses), (600, 0), "{one:?}");
+    assert_eq!((one.inner.releases, one.inner.misses), (6000, 0), "{one:?}");
+    assert!(summary.warnings.is_empty(), "{:?}", summary.warnings);
+    let c = convergence(&data, 1.5, 0.15);
+    assert!(
+        c.final_r_err.iter().all(|e| *e < 0.02),
+        "{:?}",
+        c.final_r_err
+    );
+    assert!(c.final_gap_err < 0.03, "{}", c.final_gap_err);
+    assert!(c.settle_gaps.is_some(), "the gaps never settled");
 }

@@ -275,3 +275,23 @@ fn the_cpp_agent_replaces_agent_1_and_the_formation_converges() {
     assert!(c.final_gap_err < 0.03, "{}", c.final_gap_err);
     assert!(c.settle_gaps.is_some(), "the gaps never settled");
 }
+
+/// `encircle conform plant --unicycle -- <the C example> {run_id}`: every case passes, bit for
+/// bit (the paper LMPC, `start = "at T"`, START/STOP, a stale agent, an agent crash with
+/// failsafe and removal, a flood, an invalid command, the NMPC unicycles).
+#[test]
+fn the_c_plant_conforms() {
+    let scratch = Scratch::new("cconform");
+    let plant = compile("examples/c/plant.c", "cc", "-std=c11", &scratch.path("plant"));
+    let o = Command::new(encircle_bin())
+        .args(["conform", "plant", "--unicycle", "--"])
+        .arg(&plant)
+        .arg("{run_id}")
+        .env("RUST_LOG", "warn")
+        .output()
+        .expect("encircle conform");
+    let said = text(&o);
+    assert!(o.status.success(), "{said}");
+    assert!(said.contains("conform plant: 8 of 8 cases pass"), "{said}");
+    assert_eq!(said.matches(": pass (").count(), 8, "{said}");
+}

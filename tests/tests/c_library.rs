@@ -295,3 +295,49 @@ fn the_c_plant_conforms() {
     assert!(said.contains("conform plant: 8 of 8 cases pass"), "{said}");
     assert_eq!(said.matches(": pass (").count(), 8, "{said}");
 }
+
+/// `make -C ffi install PREFIX=…` installs the headers, the library and `encircle.pc`; a plant
+/// compiled with `pkg-config --cflags --libs encircle` alone links and runs, and a run id with
+/// no run is refused with the library's NoRun status and message (exit status 2).
+#[test]
+fn the_installed_library_is_found_by_pkg_config() {
+    let scratch = Scratch::new("cpkg");
+    let prefix = scratch.path("prefix");
+    let o = Command::new("make")
+        .args(["-s", "-C"])
+        .arg(workspace().join("ffi"))
+        .arg("install")
+        .arg(format!("PREFIX={}", prefix.display()))
+        .arg(format!("BUILD={}", build_dir().display()))
+        .output()
+        .expect("make (apt-get install make)");
+    assert!(o.status.success(), "make install: {}", text(&o));
+    let pc_dir = prefix.join("lib/pkgconfig");
+    let flags = Command::new("pkg-config")
+        .args(["--cflags", "--libs", "encircle"])
+        .env("PKG_CONFIG_PATH", &pc_dir)
+        .output()
+        .expect("pkg-config (apt-get install pkg-config)");
+    assert!(flags.status.success(), "pkg-config: {}", text(&flags));
+    let flags = String::from_utf8(flags.stdout).unwrap();
+    let exe = scratch.path("plant");
+    let o = Command::new("cc")
+        .args(["-std=c11", "-ffp-contract=off"])
+        .arg(workspace().join("examples/c/plant.c"))
+        .args(flags.split_whitespace())
+        .args(["-lm", "-o"])
+        .arg(&exe)
+        .output()
+        .expect("cc");
+    assert!(o.status.success(), "cc with pkg-config's flags {flags}: {}", text(&o));
+    let id = unique_run_id("cpkg-none");
+    let o = Command::new(&exe)
+        .arg(&id)
+        .env("LD_LIBRARY_PATH", prefix.join("lib"))
+        .output()
+        .expect("the plant");
+    let said = text(&o);
+    assert_eq!(o.status.code(), Some(2), "{said}");
+    assert!(said.contains("plant: open: no run: there is no run"), "{said}");
+    assert!(said.contains(&id), "{said}");
+}

@@ -12,6 +12,14 @@ use std::time::{Duration, Instant};
 use encircle_runtime::service::Domain;
 use encircle_tests::{encircle_bin, report_csv, text, unique_run_id, workspace, Scratch};
 
+/// One test of this file at a time: the realtime one must not share the two cores with a
+/// lockstep one.
+static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
+
+fn lock() -> std::sync::MutexGuard<'static, ()> {
+    ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner())
+}
+
 /// The directory of the built `encircle` and `libencircle.so`.
 fn build_dir() -> PathBuf {
     let dir = encircle_bin().parent().expect("target dir").to_path_buf();
@@ -217,12 +225,14 @@ fn c_plant_matches_ours(scenario: &str, tag: &str) {
 /// the record is byte-identical to our plant's.
 #[test]
 fn the_c_plant_flies_the_paper_lmpc_case_bit_for_bit() {
+    let _guard = lock();
     c_plant_matches_ours("scenarios/paper-lmpc.toml", "clmpc");
 }
 
 /// The same for the paper NMPC case (unicycles).
 #[test]
 fn the_c_plant_flies_the_paper_nmpc_case_bit_for_bit() {
+    let _guard = lock();
     c_plant_matches_ours("scenarios/paper-nmpc.toml", "cnmpc");
 }
 
@@ -231,6 +241,7 @@ fn the_c_plant_flies_the_paper_nmpc_case_bit_for_bit() {
 /// converges with the unchanged agents of UAVs 0 and 2.
 #[test]
 fn the_cpp_agent_replaces_agent_1_and_the_formation_converges() {
+    let _guard = lock();
     use encircle_tests::{convergence, read_record, start_run, wait_for_file};
     let scratch = Scratch::new("cppagent-bin");
     let agent = compile(
@@ -281,8 +292,14 @@ fn the_cpp_agent_replaces_agent_1_and_the_formation_converges() {
 /// failsafe and removal, a flood, an invalid command, the NMPC unicycles).
 #[test]
 fn the_c_plant_conforms() {
+    let _guard = lock();
     let scratch = Scratch::new("cconform");
-    let plant = compile("examples/c/plant.c", "cc", "-std=c11", &scratch.path("plant"));
+    let plant = compile(
+        "examples/c/plant.c",
+        "cc",
+        "-std=c11",
+        &scratch.path("plant"),
+    );
     let o = Command::new(encircle_bin())
         .args(["conform", "plant", "--unicycle", "--"])
         .arg(&plant)
@@ -301,6 +318,7 @@ fn the_c_plant_conforms() {
 /// no run is refused with the library's NoRun status and message (exit status 2).
 #[test]
 fn the_installed_library_is_found_by_pkg_config() {
+    let _guard = lock();
     let scratch = Scratch::new("cpkg");
     let prefix = scratch.path("prefix");
     let o = Command::new("make")
@@ -329,7 +347,11 @@ fn the_installed_library_is_found_by_pkg_config() {
         .arg(&exe)
         .output()
         .expect("cc");
-    assert!(o.status.success(), "cc with pkg-config's flags {flags}: {}", text(&o));
+    assert!(
+        o.status.success(),
+        "cc with pkg-config's flags {flags}: {}",
+        text(&o)
+    );
     let id = unique_run_id("cpkg-none");
     let o = Command::new(&exe)
         .arg(&id)
@@ -338,6 +360,35 @@ fn the_installed_library_is_found_by_pkg_config() {
         .expect("the plant");
     let said = text(&o);
     assert_eq!(o.status.code(), Some(2), "{said}");
-    assert!(said.contains("plant: open: no run: there is no run"), "{said}");
+    assert!(
+        said.contains("plant: open: no run: there is no run"),
+        "{said}"
+    );
     assert!(said.contains(&id), "{said}");
+}
+
+/// The C example plant in realtime, 20 s of the paper LMPC case, under `--check`: the timing
+/// contract holds (exit status 0, not 4), with every tick published.
+#[test]
+fn the_c_plant_passes_check_in_realtime() {
+    let _guard = lock();
+    let scratch = Scratch::new("crt");
+    let plant = compile(
+        "examples/c/plant.c",
+        "cc",
+        "-std=c11",
+        &scratch.path("plant"),
+    );
+    let args = ["--mode", "realtime", "--duration", "20", "--check"];
+    let [launcher, plant_said] = fly_with_plant(
+        "scenarios/paper-lmpc.toml",
+        &args,
+        &plant,
+        &scratch.path("rt.mcap"),
+    );
+    assert!(
+        plant_said.contains("completed after 2000 ticks"),
+        "{plant_said}"
+    );
+    assert!(!launcher.contains("violat"), "{launcher}");
 }

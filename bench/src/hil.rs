@@ -1,6 +1,7 @@
 //! `encircle-bench hil`: a bench's plant against ours. Realtime runs of the paper case with our
-//! plant and with the reference Python plant (`examples/python/plant.py` under
-//! `encircle run --external-plant`) alternate in one benchmark run, and are compared by what the
+//! plant and with a bench's plant under `encircle run --external-plant` (the reference Python
+//! plant `examples/python/plant.py`, or with `--plant-exe` a program run as `PROGRAM RUN_ID`,
+//! such as the C example `examples/c/plant` over libencircle) alternate in one benchmark run, and are compared by what the
 //! deadline monitor measured: the plant's tick lateness (wake − ideal) and the agents' response
 //! times (state publish → setpoint publish), p50 and p99, medians over the rounds.
 
@@ -27,6 +28,28 @@ pub struct Args {
     /// The bench's plant script.
     #[arg(long, default_value = "examples/python/plant.py")]
     plant: PathBuf,
+    /// Instead of the Python plant: a plant program, run as `PROGRAM RUN_ID` (the C example:
+    /// `make -C ffi examples`, then `--plant-exe examples/c/plant`).
+    #[arg(long, value_name = "PROGRAM")]
+    plant_exe: Option<PathBuf>,
+}
+
+/// The bench's plant of a run.
+#[derive(Debug, Clone, Copy)]
+enum Bench<'a> {
+    /// `PYTHON SCRIPT --run-id ID`.
+    Python(&'a Path, &'a Path),
+    /// `PROGRAM ID`.
+    Program(&'a Path),
+}
+
+impl Bench<'_> {
+    fn name(&self) -> &'static str {
+        match self {
+            Bench::Python(..) => "python",
+            Bench::Program(_) => "bench",
+        }
+    }
 }
 
 /// What one run measured, µs: plant lateness, inner-loop and MPC response, each (p50, p99).
@@ -45,12 +68,17 @@ pub fn main(args: Args) -> ExitCode {
     let python = (args.python.clone())
         .or_else(|| std::env::var_os("ENCIRCLE_PYTHON").map(PathBuf::from))
         .unwrap_or_else(|| PathBuf::from("python3"));
+    let bench = match &args.plant_exe {
+        Some(p) => Bench::Program(p),
+        None => Bench::Python(&python, &args.plant),
+    };
+    let what = match bench {
+        Bench::Python(py, script) => format!("{} {}", py.display(), script.display()),
+        Bench::Program(p) => p.display().to_string(),
+    };
     println!(
-        "HIL plant: paper case, realtime, {} s per run, {} rounds; ours against {} {}",
-        args.seconds,
-        args.rounds,
-        python.display(),
-        args.plant.display()
+        "HIL plant: paper case, realtime, {} s per run, {} rounds; ours against {what}",
+        args.seconds, args.rounds,
     );
     println!(
         "{:<8} {:>5} {:>11} {:>11} {:>11} {:>11} {:>11} {:>11}",
@@ -65,17 +93,14 @@ pub fn main(args: Args) -> ExitCode {
                 seconds: args.seconds,
                 round,
             };
-            let bench = external.then_some((python.as_path(), args.plant.as_path()));
-            match run.once(bench) {
+            let name = if external { bench.name() } else { "ours" };
+            match run.once(external.then_some(bench)) {
                 Ok(f) => {
-                    print_row(if external { "python" } else { "ours" }, round, &f);
+                    print_row(name, round, &f);
                     all[k].push(f);
                 }
                 Err(e) => {
-                    eprintln!(
-                        "error: round {round} ({}): {e}",
-                        if external { "python" } else { "ours" }
-                    );
+                    eprintln!("error: round {round} ({name}): {e}");
                     let _ = std::fs::remove_dir_all(&dir);
                     return ExitCode::FAILURE;
                 }
@@ -83,7 +108,7 @@ pub fn main(args: Args) -> ExitCode {
         }
     }
     let _ = std::fs::remove_dir_all(&dir);
-    print_medians(&all);
+    print_medians(&all, bench.name());
     ExitCode::SUCCESS
 }
 
@@ -94,8 +119,8 @@ fn print_row(name: &str, round: usize, f: &Figures) {
     );
 }
 
-/// Medians of each figure for both plants, and the ratio Python / ours.
-fn print_medians(all: &[Vec<Figures>; 2]) {
+/// Medians of each figure for both plants, and the ratio the bench's / ours.
+fn print_medians(all: &[Vec<Figures>; 2], name: &str) {
     type Pick = fn(&Figures) -> f64;
     let figures: [(&str, Pick); 6] = [
         ("plant lateness p50", |f| f.lateness.0),
@@ -106,12 +131,12 @@ fn print_medians(all: &[Vec<Figures>; 2]) {
         ("MPC response p99", |f| f.mpc.1),
     ];
     println!("medians over the rounds (µs):");
-    for (name, pick) in figures {
+    for (figure, pick) in figures {
         let mut ours: Vec<f64> = all[0].iter().map(pick).collect();
         let mut theirs: Vec<f64> = all[1].iter().map(pick).collect();
         let (a, b) = (median(&mut ours), median(&mut theirs));
         println!(
-            "  {name:<20} ours {a:>9.1}  python {b:>9.1}  ratio python / ours {:.2}",
+            "  {figure:<20} ours {a:>9.1}  {name} {b:>9.1}  ratio {name} / ours {:.2}",
             b / a
         );
     }
@@ -128,7 +153,7 @@ struct Run<'a> {
 impl Run<'_> {
     /// Runs it with our plant, or with the bench's (`python`, `script`), and reads the
     /// monitor's figures from the summary it prints.
-    fn once(&self, bench: Option<(&Path, &Path)>) -> Result<Figures, String> {
+    fn once(&self, bench: Option<Bench<'_>>) -> Result<Figures, String> {
         let tag = if bench.is_some() { "py" } else { "rs" };
         let id = format!("bench-hil-{}-{}-{tag}", std::process::id(), self.round);
         let mut cmd = Command::new(self.exe);
@@ -153,7 +178,7 @@ impl Run<'_> {
         .spawn()
         .map_err(|e| format!("cannot start {}: {e}", self.exe.display()))?;
         let plant = match bench {
-            Some((python, script)) => Some(start_bench_plant(python, script, &id)?),
+            Some(b) => Some(start_bench_plant(b, &id)?),
             None => None,
         };
         let out = launcher.wait_with_output().map_err(|e| e.to_string())?;
@@ -170,7 +195,7 @@ impl Run<'_> {
 }
 
 /// Starts the bench's plant once the launcher has written what it waits for.
-fn start_bench_plant(python: &Path, script: &Path, id: &str) -> Result<Child, String> {
+fn start_bench_plant(bench: Bench<'_>, id: &str) -> Result<Child, String> {
     let expect = RunDir::new(id).expected_subscribers();
     let until = Instant::now() + Duration::from_secs(30);
     while !expect.exists() {
@@ -179,18 +204,21 @@ fn start_bench_plant(python: &Path, script: &Path, id: &str) -> Result<Child, St
         }
         std::thread::sleep(Duration::from_millis(10));
     }
-    Command::new(python)
-        .arg(script)
-        .args(["--run-id", id])
-        .stdout(Stdio::null())
+    let mut cmd = match bench {
+        Bench::Python(python, script) => {
+            let mut c = Command::new(python);
+            c.arg(script).args(["--run-id", id]);
+            c
+        }
+        Bench::Program(p) => {
+            let mut c = Command::new(p);
+            c.arg(id);
+            c
+        }
+    };
+    (cmd.stdout(Stdio::null()).stderr(Stdio::null()))
         .spawn()
-        .map_err(|e| {
-            format!(
-                "cannot start {} {}: {e}",
-                python.display(),
-                script.display()
-            )
-        })
+        .map_err(|e| format!("cannot start the bench's plant {cmd:?}: {e}"))
 }
 
 fn figures(summary: &serde_json::Value) -> Figures {

@@ -11,6 +11,7 @@ mod ab;
 mod campaign;
 mod delivery;
 mod encircle;
+mod ffi;
 mod foxglove;
 mod hil;
 mod hostile;
@@ -79,9 +80,13 @@ enum What {
     /// in the same realtime runs.
     Link(link::Args),
     /// A bench's plant against ours: realtime paper-case runs with our plant and with the
-    /// reference Python plant (`--external-plant`), alternated; plant lateness and the agents'
-    /// response times, p50/p99, medians and the ratio.
+    /// reference Python plant, or a plant program such as the C example (`--plant-exe`), under
+    /// `--external-plant`, alternated; plant lateness and the agents' response times, p50/p99,
+    /// medians and the ratio.
     Hil(hil::Args),
+    /// libencircle's plant side: ns per tick of the plant's rules over the built-in model and
+    /// over a model behind the C ABI, at N = 3, 100, 1000 (no IPC); medians and the ratio.
+    Ffi(ffi::Args),
     /// This build against another build's `encircle` binary (`--baseline`): paper-case runs of
     /// the two alternated in one benchmark run; response times (inner, MPC, the plant's own) and
     /// wall time, medians and the ratio.
@@ -126,6 +131,7 @@ fn main() -> ExitCode {
         What::Soak(a) => soak::main(a),
         What::Record(a) => record::main(a),
         What::Hil(a) => hil::main(a),
+        What::Ffi(a) => ffi::main(a),
         What::Ab(a) => ab::main(a),
         What::Campaign(a) => campaign::main(a),
         What::Reform(a) => reform::main(a),

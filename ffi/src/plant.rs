@@ -180,6 +180,17 @@ impl VehicleModel for Callbacks {
     }
 }
 
+/// The bench's callbacks as the [`VehicleModel`] the plant's rules fly, as
+/// [`encircle_plant_run`] builds it (for a benchmark of the ABI's cost); `None` if a required
+/// callback is NULL.
+///
+/// # Safety
+/// The callbacks and `user` of `model` must stay valid, and callable as the header documents,
+/// for as long as the returned model is used.
+pub unsafe fn vehicle_model(model: EncircleVehicleModel) -> Option<impl VehicleModel> {
+    Callbacks::new(model)
+}
+
 /// A C string argument, or the status of a bad one.
 pub(crate) fn c_str<'a>(p: *const c_char, what: &str) -> Result<&'a str, EncircleStatus> {
     if p.is_null() {

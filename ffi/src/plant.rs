@@ -231,8 +231,10 @@ pub(crate) fn run_scenario(run_id: &str, path: Option<&str>) -> Result<Scenario,
 }
 
 /// Logs the library's warnings (a rejected setpoint, a lockstep timeout) to stderr, `RUST_LOG`
-/// style (default `warn`), once per process.
+/// style (default `warn`), once per process; iceoryx2's own only from errors up (its
+/// `IOX2_LOG_LEVEL` overrides).
 pub(crate) fn init_logging() {
+    encircle_runtime::service::quiet_iceoryx2_warnings();
     static GUARD: std::sync::OnceLock<tracing_appender::non_blocking::WorkerGuard> =
         std::sync::OnceLock::new();
     GUARD.get_or_init(|| {

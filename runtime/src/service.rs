@@ -1694,6 +1694,14 @@ fn dispatch(
     stop
 }
 
+/// Sets iceoryx2's own log level to errors, unless `IOX2_LOG_LEVEL` says otherwise: iceoryx2
+/// warns on stderr that it loaded no config file whenever something reads its global config,
+/// and every process of a run uses the run's own config ([`Domain`]), so that warning only
+/// misleads a bench's user. For libencircle, in a host process that set no level of its own.
+pub fn quiet_iceoryx2_warnings() {
+    iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Error);
+}
+
 /// Whether SIGINT or SIGTERM has arrived (iceoryx2's signal handler records them).
 pub fn termination_requested() -> bool {
     iceoryx2_bb_posix::signal::SignalHandler::termination_requested()

@@ -392,3 +392,84 @@ fn the_c_plant_passes_check_in_realtime() {
     );
     assert!(!launcher.contains("violat"), "{launcher}");
 }
+
+/// `encircle conform agent --uav 1 -- <the C++ example> {run_id} {uav}`: it answers every
+/// sample once, releases on the grid and meets the deadlines, in every case.
+#[test]
+fn the_cpp_agent_conforms() {
+    let _guard = lock();
+    let scratch = Scratch::new("cppconform");
+    let agent = compile(
+        "examples/cpp/agent.cpp",
+        "c++",
+        "-std=c++17",
+        &scratch.path("agent"),
+    );
+    let o = Command::new(encircle_bin())
+        .args(["conform", "agent", "--uav", "1", "--"])
+        .arg(&agent)
+        .args(["{run_id}", "{uav}"])
+        .env("RUST_LOG", "warn")
+        .output()
+        .expect("encircle conform");
+    let said = text(&o);
+    assert!(o.status.success(), "{said}");
+    assert!(said.contains("conform agent: 2 of 2 cases pass"), "{said}");
+}
+
+/// The agent side's refusals, each with its status and a message that says what to do: a UAV the
+/// run does not have, and a second agent for a seat already taken (the first flies on).
+#[test]
+fn a_wrong_or_taken_seat_is_refused_with_its_reason() {
+    use encircle_tests::{start_run, wait_for_file};
+    let _guard = lock();
+    let scratch = Scratch::new("cppseat-bin");
+    let agent = compile(
+        "examples/cpp/agent.cpp",
+        "c++",
+        "-std=c++17",
+        &scratch.path("agent"),
+    );
+    let t = start_run("cppseat", "lockstep", "120", &["--external-agent", "1"]);
+    wait_for_file(&encircle_runtime::paths::RunDir::new(&t.id).scenario());
+    let o = Command::new(&agent)
+        .args([t.id.as_str(), "7"])
+        .output()
+        .expect("agent");
+    let said = text(&o);
+    assert_eq!(o.status.code(), Some(2), "{said}");
+    let wrong = "invalid argument: UAV 7 is not one of the run's: it has UAVs 0..3";
+    assert!(said.contains(wrong), "{said}");
+    let mut seat = Run::new("cppseat-first");
+    let mut first = Command::new(&agent);
+    first.args([t.id.as_str(), "1"]);
+    let first_said = seat.spawn("agent", first);
+    // The seat is held once the first agent's node is up and its ports a moment later.
+    let domain = Domain::new(&t.id, 3, true).expect("the run's domain");
+    let until = Instant::now() + Duration::from_secs(30);
+    while domain.agent_node(1).ok().flatten().is_none() {
+        assert!(
+            Instant::now() < until,
+            "the first agent never took its seat"
+        );
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    std::thread::sleep(Duration::from_millis(100));
+    let second = Command::new(&agent)
+        .args([t.id.as_str(), "1"])
+        .output()
+        .expect("agent");
+    let said = text(&second);
+    assert_eq!(second.status.code(), Some(2), "{said}");
+    let taken = "agent: open: taken: encircle/";
+    assert!(
+        said.contains(taken) && said.contains("already has a live publisher"),
+        "{said}"
+    );
+    let out = t.run.finish(Duration::from_secs(120));
+    let _ = seat.finish(Duration::from_secs(30));
+    let first_said = first_said.lock().unwrap().clone();
+    assert!(out.status.success(), "{}", text(&out));
+    let flew = "UAV 1: 12000 answers, 1200 releases; the run ended";
+    assert!(first_said.contains(flew), "{first_said}");
+}

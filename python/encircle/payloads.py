@@ -105,6 +105,7 @@ class FaultKind(enum.IntEnum):
     WIND_GUST = 11
     PLANT_CRASH = 12
     LINK_CUT = 13
+    HOST_CRASH = 14
 
 
 PLANT_FAULTS = frozenset(
@@ -128,6 +129,7 @@ class LifecycleKind(enum.IntEnum):
     LINK_DOWN = 3
     LINK_UP = 4
     SIDE_READY = 5
+    PEER_REFUSED = 6
 
 
 _f64, _u64, _u32, _i32 = ctypes.c_double, ctypes.c_uint64, ctypes.c_uint32, ctypes.c_int32

@@ -307,7 +307,11 @@ mod tests {
                 at_ns: 21_000_000_000,
                 duration_ns: 1_000_000_000,
             },
-            Lifecycle::SideReady { far_agents: 2 },
+            Lifecycle::SideReady {
+                uav: 1,
+                far_agents: 2,
+            },
+            Lifecycle::PeerRefused { uav: NO_UAV },
         ];
         for e in events {
             assert_eq!(Lifecycle::try_from(&e.event()), Ok(e));

@@ -11,7 +11,7 @@
 //! - [`service`]: the run's domain, its services and ports, and the WaitSet-based [`service::react`] loop.
 //! - [`clock`]: the [`clock::Clock`] trait, a monotonic realtime clock and a lockstep clock.
 //! - [`timing`]: latency histograms.
-//! - [`scenario`]: the typed, validated scenario.
+//! - [`scenario`]: the typed, validated scenario; [`deploy`] its hosts.
 //! - [`fault`]: the faults in force in a process, with seeded random streams.
 //! - [`paths`]: the user's runtime root and the files of a run's directory ([`paths::RunDir`]).
 //! - [`private`]: private directories, checked before use, and removal that follows no link.
@@ -21,6 +21,7 @@
 pub mod accept;
 pub mod clock;
 pub mod contract;
+pub mod deploy;
 mod diagnose;
 pub mod expect;
 pub mod fault;

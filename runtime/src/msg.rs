@@ -440,14 +440,19 @@ pub enum FaultKind {
     WindGust = 11,
     /// The plant is SIGKILLed at `at`.
     PlantCrash = 12,
-    /// The link between the two sides of a deployment carries nothing for the duration (the near
-    /// side's tunnel stops relaying, both ways).
+    /// A link of a deployment carries nothing for the duration, both ways: every host's
+    /// (`uav` = [`NO_UAV`]: the plant host's tunnel stops relaying), or that of the host that
+    /// runs the agent of `uav` (its tunnel stops).
     LinkCut = 13,
+    /// The host that runs the agent of `uav` crashes at `at`: its launcher SIGKILLs itself, and
+    /// every process it started dies with it. With `[supervisor] restart`, the plant's launcher
+    /// starts the host again.
+    HostCrash = 14,
 }
 
 impl FaultKind {
     /// Every kind, by wire value.
-    pub const ALL: [FaultKind; 13] = [
+    pub const ALL: [FaultKind; 14] = [
         Self::AgentCrash,
         Self::AgentStall,
         Self::SetpointDrop,
@@ -461,6 +466,7 @@ impl FaultKind {
         Self::WindGust,
         Self::PlantCrash,
         Self::LinkCut,
+        Self::HostCrash,
     ];
 
     /// The wire value ([`FaultCommand::kind`]).
@@ -484,6 +490,7 @@ impl FaultKind {
             Self::WindGust => "wind_gust",
             Self::PlantCrash => "plant_crash",
             Self::LinkCut => "link_cut",
+            Self::HostCrash => "host_crash",
         }
     }
 }
@@ -594,10 +601,14 @@ pub enum Lifecycle {
     LinkDown { at_ns: u64, duration_ns: u64 },
     /// The tunnel carries again, from sim time `at_ns`, after `duration_ns` down.
     LinkUp { at_ns: u64, duration_ns: u64 },
-    /// The far side of a deployment is up: its `far_agents` agents subscribed and its tunnel
-    /// runs. The far launcher repeats it until the first state arrives; the near launcher starts
-    /// the plant on it.
-    SideReady { far_agents: u32 },
+    /// A host of a deployment is up: its `far_agents` agents subscribed and its tunnel runs.
+    /// `uav` is the first UAV of the host, which names it. Its launcher repeats it until the
+    /// first state arrives; the plant's launcher starts the plant once every host said it.
+    SideReady { uav: u32, far_agents: u32 },
+    /// A tunnel refused a peer that did not show a certificate of the run's CA (or spoke no
+    /// TLS): `uav` names the host whose tunnel refused it (its first UAV), [`NO_UAV`] for the
+    /// plant's host.
+    PeerRefused { uav: u32 },
 }
 
 /// The kind of a [`Lifecycle`] event: [`LifecycleEvent::kind`] on the wire.
@@ -609,15 +620,17 @@ pub enum LifecycleKind {
     LinkDown = 3,
     LinkUp = 4,
     SideReady = 5,
+    PeerRefused = 6,
 }
 
 impl LifecycleKind {
-    pub const ALL: [LifecycleKind; 5] = [
+    pub const ALL: [LifecycleKind; 6] = [
         Self::ProcessExit,
         Self::ProcessRestart,
         Self::LinkDown,
         Self::LinkUp,
         Self::SideReady,
+        Self::PeerRefused,
     ];
 
     /// The name the record writes (`/fault` `kind`).
@@ -628,6 +641,7 @@ impl LifecycleKind {
             Self::LinkDown => "link_down",
             Self::LinkUp => "link_up",
             Self::SideReady => "side_ready",
+            Self::PeerRefused => "peer_refused",
         }
     }
 }
@@ -653,13 +667,18 @@ impl Lifecycle {
             Self::LinkDown { .. } => LifecycleKind::LinkDown,
             Self::LinkUp { .. } => LifecycleKind::LinkUp,
             Self::SideReady { .. } => LifecycleKind::SideReady,
+            Self::PeerRefused { .. } => LifecycleKind::PeerRefused,
         }
     }
 
-    /// The UAV the event is about: the process's, or [`NO_UAV`] (link and side events).
+    /// The UAV the event is about: the process's, the first of the host (side events, a
+    /// refusal), or [`NO_UAV`] (link events, a refusal by the plant's host).
     pub fn uav(&self) -> u32 {
         match *self {
-            Self::ProcessExit { uav, .. } | Self::ProcessRestart { uav, .. } => uav,
+            Self::ProcessExit { uav, .. }
+            | Self::ProcessRestart { uav, .. }
+            | Self::SideReady { uav, .. }
+            | Self::PeerRefused { uav } => uav,
             _ => NO_UAV,
         }
     }
@@ -683,7 +702,8 @@ impl Lifecycle {
             Self::LinkDown { at_ns, duration_ns } | Self::LinkUp { at_ns, duration_ns } => {
                 (e.at_ns, e.duration_ns) = (at_ns, duration_ns);
             }
-            Self::SideReady { far_agents } => e.far_agents = far_agents,
+            Self::SideReady { far_agents, .. } => e.far_agents = far_agents,
+            Self::PeerRefused { .. } => {}
         }
         e
     }
@@ -697,7 +717,8 @@ impl Lifecycle {
 pub struct LifecycleEvent {
     /// A [`LifecycleKind`] as u32.
     pub kind: u32,
-    /// The UAV of the process, [`PLANT`], or [`NO_UAV`].
+    /// The UAV of the process, [`PLANT`], the first UAV of a host (side ready, peer refused),
+    /// or [`NO_UAV`].
     pub uav: u32,
     /// The process's pid (exit: the one that ended; restart: the new one).
     pub pid: u32,
@@ -739,8 +760,10 @@ impl TryFrom<&LifecycleEvent> for Lifecycle {
                 duration_ns: e.duration_ns,
             },
             LifecycleKind::SideReady => Self::SideReady {
+                uav,
                 far_agents: e.far_agents,
             },
+            LifecycleKind::PeerRefused => Self::PeerRefused { uav },
         })
     }
 }

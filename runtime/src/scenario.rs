@@ -37,68 +37,12 @@ pub struct Scenario {
     /// `[[expect]]`: the temporal rules the run is held to (docs/ARCHITECTURE.md §7.1).
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub expect: Vec<Expect>,
-    /// `[deploy]`: which agents run on the far side of a Zenoh link (docs/ARCHITECTURE.md §8).
+    /// `[deploy]`: the hosts of a run over a Zenoh link (docs/ARCHITECTURE.md §8).
     pub deploy: Deploy,
     pub debug: Debug,
 }
 
-/// `[deploy]`: a run over two sides, each its own iceoryx2 domain, bridged by iceoryx2's Zenoh
-/// tunnel. The near side holds the plant, the monitor (and record) and the other agents; the far
-/// side the agents of `far_agents`. Empty `far_agents`: one host, no tunnel.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct Deploy {
-    /// The UAVs whose agents run on the far side.
-    pub far_agents: Vec<usize>,
-    /// The Zenoh endpoint the near side's tunnel listens on (`tcp/host:port`).
-    pub listen: String,
-    /// The endpoint the far side's tunnel connects to; empty: `listen`.
-    pub connect: String,
-    /// Run the far side (its launcher, agents and tunnel) in this network namespace, made
-    /// beforehand (`ip netns add`); empty: the host's. Only for a far side started by the near
-    /// launcher on the same machine.
-    pub netns: String,
-    /// How long either side waits for the other: the near launcher for the far side to come
-    /// up, the far side for the plant's first state (and, later, for any state), s.
-    pub connect_timeout: f64,
-    /// The near launcher starts the far side on this machine (in `netns` if set). Off: the far
-    /// side is started elsewhere, with `encircle run --far` and the same run id.
-    pub start_far: bool,
-}
-
-impl Default for Deploy {
-    fn default() -> Self {
-        Self {
-            far_agents: Vec::new(),
-            listen: "tcp/127.0.0.1:7447".into(),
-            connect: String::new(),
-            netns: String::new(),
-            connect_timeout: 30.0,
-            start_far: true,
-        }
-    }
-}
-
-impl Deploy {
-    /// Whether the run spans two sides.
-    pub fn is_split(&self) -> bool {
-        !self.far_agents.is_empty()
-    }
-
-    /// Whether the agent of `uav` runs on the far side.
-    pub fn is_far(&self, uav: usize) -> bool {
-        self.far_agents.contains(&uav)
-    }
-
-    /// The endpoint the far side connects to.
-    pub fn connect_endpoint(&self) -> &str {
-        if self.connect.is_empty() {
-            &self.listen
-        } else {
-            &self.connect
-        }
-    }
-}
+pub use crate::deploy::{Deploy, Host, Tls};
 
 /// `[supervisor]`: how `encircle run` treats a child that dies before the end of the run.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -1083,6 +1027,11 @@ impl ScenarioSource {
             err
         })?;
         let mut scenario = scenario;
+        scenario
+            .deploy
+            .validate_two_sides(deploy_context(&scenario))
+            .map_err(|(key, msg)| self.error(ScenarioErrorKind::Range, Some(key), msg))?;
+        scenario.deploy.normalize();
         if scenario.controller.d_min.is_none() {
             scenario.controller.d_min = Some(scenario.plant.vehicle.default_d_min());
         }
@@ -1507,7 +1456,7 @@ fn validate(s: &Scenario) -> Result<(), Invalid> {
     for (i, f) in s.fault.iter().enumerate() {
         validate_fault(s, i, f)?;
     }
-    validate_deploy(s)?;
+    s.deploy.validate(deploy_context(s))?;
     validate_external(s)?;
     validate_expect(s, &s.expect)
 }
@@ -1550,7 +1499,7 @@ fn validate_external(s: &Scenario) -> Result<(), Invalid> {
         || "needs swarm.agents_per_process = 1".into(),
     )?;
     check(!external || !s.deploy.is_split(), key, || {
-        "cannot be combined with a link (deploy.far_agents)".into()
+        "cannot be combined with a run over hosts (deploy)".into()
     })?;
     for (i, f) in s.fault.iter().enumerate() {
         let kills_external = match (f.kind, f.uav) {
@@ -1946,54 +1895,14 @@ fn validate_supervisor(sv: &Supervisor) -> Result<(), Invalid> {
     })
 }
 
-/// `[deploy]`: far agents that exist, once each; realtime, one process per UAV; endpoints that
-/// name a protocol.
-fn validate_deploy(s: &Scenario) -> Result<(), Invalid> {
-    let d = &s.deploy;
-    for (i, &u) in d.far_agents.iter().enumerate() {
-        check(u < s.swarm.n, "deploy.far_agents", || {
-            format!(
-                "[{i}] = {u} names a UAV that does not exist: allowed 0..{}",
-                s.swarm.n
-            )
-        })?;
-        check(!d.far_agents[..i].contains(&u), "deploy.far_agents", || {
-            format!("[{i}] = {u} is listed twice")
-        })?;
+/// What `[deploy]`'s checks need of the rest of the scenario.
+fn deploy_context(s: &Scenario) -> crate::deploy::Context<'_> {
+    crate::deploy::Context {
+        n: s.swarm.n,
+        batch: s.swarm.agents_per_process,
+        mode: s.timing.mode,
+        external: &s.swarm.external_agents,
     }
-    if !d.is_split() {
-        return Ok(());
-    }
-    check(s.timing.mode == Mode::Realtime, "deploy.far_agents", || {
-        "needs timing.mode = \"realtime\": a lockstep plant would wait on the link every tick, \
-         and its lossless delivery would stall on it"
-            .into()
-    })?;
-    check(s.swarm.agents_per_process == 1, "deploy.far_agents", || {
-        "needs swarm.agents_per_process = 1".into()
-    })?;
-    for (key, ep) in [("deploy.listen", &d.listen), ("deploy.connect", &d.connect)] {
-        let ok = ep.is_empty() && key == "deploy.connect"
-            || ep
-                .split_once('/')
-                .is_some_and(|(proto, addr)| !proto.is_empty() && !addr.is_empty());
-        check(ok, key, || {
-            format!("= {ep:?} is not a Zenoh endpoint: allowed \"tcp/host:port\" and the like")
-        })?;
-    }
-    check(
-        d.netns
-            .bytes()
-            .all(|b| b.is_ascii_alphanumeric() || b == b'-' || b == b'_'),
-        "deploy.netns",
-        || {
-            format!(
-                "= {:?} is not a namespace name: allowed letters, digits, - and _",
-                d.netns
-            )
-        },
-    )?;
-    positive("deploy.connect_timeout", d.connect_timeout)
 }
 
 /// One `[[fault]]` entry; keys are named `fault[i].key`.
@@ -2060,8 +1969,22 @@ fn validate_fault_kind(
             })?;
         }
         FaultKind::LinkCut => {
-            check(s.deploy.is_split(), &key("kind"), || {
-                "= \"link_cut\" needs a link: deploy.far_agents is empty".into()
+            s.deploy.check_cut(s.timing.mode, &key("kind"))?;
+            if let UavSelect::One(u) = f.uav {
+                check(s.deploy.is_far(u), &key("uav"), || {
+                    format!(
+                        "= {u}: its agent runs on the plant's host, which has no link of its own \
+                         to cut; name a UAV of another host, or \"all\""
+                    )
+                })?;
+            }
+        }
+        FaultKind::HostCrash => {
+            let far = matches!(f.uav, UavSelect::One(u) if s.deploy.is_far(u));
+            check(far, &key("uav"), || {
+                "= \"host_crash\" names a UAV whose agent runs on a host other than the \
+                 plant's (deploy.host): that host crashes"
+                    .into()
             })?;
         }
         FaultKind::PlantCrash => {
@@ -2073,7 +1996,10 @@ fn validate_fault_kind(
         }
         _ => {}
     }
-    let needs_duration = !matches!(f.kind, FaultKind::AgentCrash | FaultKind::PlantCrash);
+    let needs_duration = !matches!(
+        f.kind,
+        FaultKind::AgentCrash | FaultKind::PlantCrash | FaultKind::HostCrash
+    );
     check(
         !needs_duration || f.duration > 0.0,
         &key("duration"),
@@ -2551,7 +2477,15 @@ mod tests {
         };
         let s = load(&[]).unwrap();
         assert!(s.deploy.is_split() && s.deploy.is_far(2) && !s.deploy.is_far(0));
-        assert_eq!(s.deploy.connect_endpoint(), "tcp/127.0.0.1:7447");
+        assert_eq!(s.deploy.connect_endpoint(1), "tcp/127.0.0.1:7447");
+        // Normalized: the resolved scenario has the two hosts, and loads to the same.
+        let again = ScenarioSource::from_str("r.toml", &ScenarioSource::resolved_toml(&s))
+            .unwrap()
+            .load()
+            .unwrap();
+        assert_eq!(again, s);
+        // Lockstep runs over hosts too.
+        assert!(load(&["timing.mode=\"lockstep\""]).is_ok());
         for (set, key, says) in [
             (
                 "deploy.far_agents=[3]",
@@ -2559,7 +2493,6 @@ mod tests {
                 "does not exist",
             ),
             ("deploy.far_agents=[1, 1]", "deploy.far_agents", "twice"),
-            ("timing.mode=\"lockstep\"", "deploy.far_agents", "realtime"),
             (
                 "deploy.listen=\"127.0.0.1\"",
                 "deploy.listen",
@@ -2585,6 +2518,37 @@ mod tests {
             .unwrap_err();
         assert_eq!(e.key.as_deref(), Some("fault[0].kind"), "{e}");
         assert!(e.to_string().contains("needs a link"), "{e}");
+        // A cut of one host names a UAV of that host; a lockstep run cannot be cut.
+        let cut = |uav: &str, mode: &str| {
+            let text = format!(
+                "[timing]\nmode = \"{mode}\"\n[deploy]\nfar_agents = [1, 2]\n\
+                 [[fault]]\nat = 1.0\nduration = 1.0\nuav = {uav}\nkind = \"link_cut\"\n"
+            );
+            ScenarioSource::from_str("c.toml", &text).unwrap().load()
+        };
+        assert!(cut("1", "realtime").is_ok());
+        let e = cut("0", "realtime").unwrap_err();
+        assert_eq!(e.key.as_deref(), Some("fault[0].uav"), "{e}");
+        let e = cut("\"all\"", "lockstep").unwrap_err();
+        assert!(e.to_string().contains("stall"), "{e}");
+    }
+
+    #[test]
+    fn hosts_load_from_their_tables_with_the_line_of_a_mistake() {
+        let text = "[timing]\nmode = \"lockstep\"\n\
+                    [[deploy.host]]\nname = \"sim\"\nplant = true\nendpoint = \"tcp/127.0.0.1:0\"\n\
+                    [[deploy.host]]\nname = \"u1\"\nagents = [1]\n\
+                    [[deploy.host]]\nname = \"u2\"\nagents = [2, 7]\n";
+        let e = ScenarioSource::from_str("h.toml", text)
+            .unwrap()
+            .load()
+            .unwrap_err();
+        assert_eq!(e.key.as_deref(), Some("deploy.host[2].agents"), "{e}");
+        assert_eq!(e.line, Some(12), "{e}");
+        let ok = text.replace("[2, 7]", "[2]");
+        let s = ScenarioSource::from_str("h.toml", &ok).unwrap().load().unwrap();
+        assert_eq!(s.deploy.far_uavs(3), [1, 2]);
+        assert_eq!(s.deploy.host_of(0), 0);
     }
 
     #[test]

@@ -144,7 +144,7 @@ impl std::error::Error for TransportError {}
 #[derive(Clone)]
 pub struct Domain {
     run_id: String,
-    /// What isolates the domain: the run id, or `<run id>.far` for the far side of a link.
+    /// What isolates the domain: the run id, or `<run id>.<host>` for another host of a link.
     key: String,
     config: Config,
     /// What the services' parameters are computed from (the contract's table).
@@ -180,23 +180,24 @@ impl Domain {
         self
     }
 
-    /// This domain as one side of a link (docs/ARCHITECTURE.md §8): its services leave room for a tunnel's
-    /// ports, and the far side is a domain of its own (`<run id>.far`) with the same service
-    /// names, so that the tunnel can bridge the two.
-    pub fn bridged(mut self, far: bool) -> Result<Self, TransportError> {
+    /// This domain as one host of a run over a link (docs/ARCHITECTURE.md §8): its services
+    /// leave room for a tunnel's ports, and a host other than the plant's (`host` = its name)
+    /// is a domain of its own (`<run id>.<name>`) with the same service names, so that the
+    /// tunnels can bridge them.
+    pub fn bridged(mut self, host: Option<&str>) -> Result<Self, TransportError> {
         self.shape.bridged = true;
-        if far {
-            let key = Self::far_key(&self.run_id);
+        if let Some(name) = host {
+            let key = crate::deploy::host_domain_key(&self.run_id, name);
             self.config = Self::config_for(&key)?;
             self.key = key;
         }
         Ok(self)
     }
 
-    /// The key of the far side's domain of run `run_id`: its files are `prefix_for(key)`, its
-    /// directory `RunDir::new(key)`.
+    /// The key of the two-side form's far host's domain of run `run_id` (`<run id>.far`): its
+    /// files are `prefix_for(key)`, its directory `RunDir::new(key)`.
     pub fn far_key(run_id: &str) -> String {
-        format!("{run_id}.far")
+        crate::deploy::host_domain_key(run_id, crate::deploy::FAR)
     }
 
     pub(crate) fn config_for(key: &str) -> Result<Config, TransportError> {

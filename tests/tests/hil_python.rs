@@ -455,7 +455,7 @@ fn the_python_service_parameters_are_the_rust_ones() {
         let id = unique_run_id("hilpy-svc");
         let mut domain = Domain::new(&id, n, lockstep).expect("domain");
         if bridged {
-            domain = domain.bridged(false).expect("bridged");
+            domain = domain.bridged(None).expect("bridged");
         }
         let node = domain.node("launcher").expect("node");
         let services = domain.create_all(&node).expect("create every service");

@@ -125,9 +125,10 @@ fn enum_values_are_the_wire_values() {
     assert_eq!(get("SolveStatus", "InvalidInput"), Some(6));
     assert_eq!(get("FaultKind", "LinkCut"), Some(13));
     assert_eq!(get("LifecycleKind", "SideReady"), Some(5));
+    assert_eq!(get("LifecycleKind", "PeerRefused"), Some(6));
     assert_eq!(
         all.iter().map(|e| e.values.len()).collect::<Vec<_>>(),
-        [3, 7, 13, 5]
+        [3, 7, 14, 6]
     );
 }
 

@@ -98,7 +98,7 @@ impl Book {
             scenario.mpc_deadline_ticks(),
             tick_ns,
         );
-        deadlines.set_far(&scenario.deploy.far_agents);
+        deadlines.set_far(&scenario.deploy.far_uavs(scenario.swarm.n));
         // The plant is lost after a setpoint timeout without a sample; in lockstep it may wait
         // that long for a silent agent on purpose, so allow for that too.
         let lockstep = scenario.timing.mode == Mode::Lockstep;

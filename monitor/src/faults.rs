@@ -43,8 +43,9 @@ pub(crate) struct Faults {
     pub(crate) counts: BTreeMap<String, u64>,
     /// Events for the record, with their log time, until the loop takes them.
     pub(crate) out: Vec<(FaultEvent, u64)>,
-    /// A `side_ready` was recorded (the far launcher repeats it).
-    side_ready: bool,
+    /// The hosts (by their first UAV) whose `side_ready` was recorded (each host's launcher
+    /// repeats it).
+    side_ready: Vec<u32>,
 }
 
 /// Whether faults of `kind` can make an agent miss a deadline by themselves.
@@ -82,7 +83,7 @@ impl Faults {
             recovery: RecoveryBook::new(),
             reactions: Vec::new(),
             counts: BTreeMap::new(),
-            side_ready: false,
+            side_ready: Vec::new(),
             out: Vec::with_capacity(64),
         }
     }
@@ -173,8 +174,13 @@ impl Faults {
     pub(crate) fn lifecycle(&mut self, event: Lifecycle, now_ns: u64) {
         let (at_ns, source) = match event {
             Lifecycle::LinkDown { at_ns, .. } | Lifecycle::LinkUp { at_ns, .. } => (at_ns, "link"),
-            // Repeated by the far launcher until the plant starts: the first one is the news.
-            Lifecycle::SideReady { .. } if std::mem::replace(&mut self.side_ready, true) => return,
+            Lifecycle::PeerRefused { .. } => (0, "link"),
+            // Repeated by each host's launcher until the plant starts: its first one is the news.
+            Lifecycle::SideReady { uav, .. } if self.side_ready.contains(&uav) => return,
+            Lifecycle::SideReady { uav, .. } => {
+                self.side_ready.push(uav);
+                (0, "launcher")
+            }
             _ => (0, "launcher"),
         };
         let t_ns = if at_ns > 0 { at_ns } else { now_ns };
@@ -358,9 +364,17 @@ mod tests {
         let mut f = Faults::new(&[]);
         let s_ns = 1_000_000_000u64;
         for _ in 0..3 {
-            f.lifecycle(Lifecycle::SideReady { far_agents: 2 }, 0);
+            f.lifecycle(
+                Lifecycle::SideReady {
+                    uav: 1,
+                    far_agents: 2,
+                },
+                0,
+            );
         }
+        f.lifecycle(Lifecycle::PeerRefused { uav: NO_UAV }, 5 * s_ns);
         let down = Lifecycle::LinkDown {
+            uav: NO_UAV,
             at_ns: 20 * s_ns,
             duration_ns: s_ns,
         };
@@ -375,7 +389,8 @@ mod tests {
         assert_eq!(
             got,
             vec![
-                (0.0, "side_ready", UavRef::All, "launcher", None),
+                (0.0, "side_ready", UavRef::One(1), "launcher", None),
+                (5.0, "peer_refused", UavRef::All, "link", None),
                 (20.0, "link_down", UavRef::All, "link", None),
                 (
                     22.0,

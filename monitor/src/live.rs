@@ -373,7 +373,7 @@ fn attach_writers(
     setpoints: &SetpointRx,
 ) -> Result<(), MonitorError> {
     let watch = domain.state_watch(node)?;
-    let far = &scenario.deploy.far_agents;
+    let far = scenario.deploy.far_uavs(scenario.swarm.n);
     let local = |g: usize| !setpoints.uavs(g).any(|u| far.contains(&u));
     let limit = WRITERS_WAIT.min(Duration::from_secs_f64(
         scenario.timing.startup_timeout.max(0.0),

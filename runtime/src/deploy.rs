@@ -20,6 +20,9 @@ use crate::scenario::Mode;
 /// certificate's files.
 pub const MAX_HOST_NAME: usize = 16;
 
+/// The most hosts a deployment has (the launcher keeps their readiness in a 64-bit mask).
+pub const MAX_HOSTS: usize = 64;
+
 /// The name the two-side form gives the plant's host.
 pub const NEAR: &str = "near";
 /// The name the two-side form gives the other host (its domain is `<run id>.far`).
@@ -29,7 +32,8 @@ pub const FAR: &str = "far";
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct Deploy {
-    /// `[[deploy.host]]`: the run's hosts, exactly one with `plant = true`. Default: none.
+    /// `[[deploy.host]]`: the run's hosts, exactly one with `plant = true`, at most
+    /// [`MAX_HOSTS`]. Default: none.
     pub host: Vec<Host>,
     /// Two-side form: the UAVs whose agents run on the far host. Default: none (no link).
     /// Each an existing UAV, once; not with `[[deploy.host]]`.
@@ -286,6 +290,9 @@ impl Deploy {
         })?;
         check(self.host.len() >= 2, "deploy.host", || {
             "one host is no deployment: list at least one host beside the plant's, or none".into()
+        })?;
+        check(self.host.len() <= MAX_HOSTS, "deploy.host", || {
+            format!("{} hosts: allowed at most {MAX_HOSTS}", self.host.len())
         })?;
         let mut seen = Vec::new();
         for (i, h) in self.host.iter().enumerate() {

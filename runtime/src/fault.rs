@@ -300,10 +300,12 @@ mod tests {
                 pid: 8,
             },
             Lifecycle::LinkDown {
+                uav: NO_UAV,
                 at_ns: 20_000_000_000,
                 duration_ns: 1_000_000_000,
             },
             Lifecycle::LinkUp {
+                uav: 2,
                 at_ns: 21_000_000_000,
                 duration_ns: 1_000_000_000,
             },

@@ -596,11 +596,20 @@ pub enum Lifecycle {
     /// The launcher started a process again. `uav` as for an exit, or [`NO_UAV`] for a process
     /// without a UAV (the tunnel).
     ProcessRestart { uav: u32, pid: u32 },
-    /// The tunnel stopped carrying (a `link_cut`): from sim time `at_ns` (0 when the plant's
-    /// clock is not known: the receiver's now), for `duration_ns`.
-    LinkDown { at_ns: u64, duration_ns: u64 },
+    /// A tunnel stopped carrying (a `link_cut`): from sim time `at_ns` (0 when the plant's
+    /// clock is not known: the receiver's now), for `duration_ns`. `uav` names the host whose
+    /// link it is (its first UAV), [`NO_UAV`] for every host's (the plant host's tunnel).
+    LinkDown {
+        uav: u32,
+        at_ns: u64,
+        duration_ns: u64,
+    },
     /// The tunnel carries again, from sim time `at_ns`, after `duration_ns` down.
-    LinkUp { at_ns: u64, duration_ns: u64 },
+    LinkUp {
+        uav: u32,
+        at_ns: u64,
+        duration_ns: u64,
+    },
     /// A host of a deployment is up: its `far_agents` agents subscribed and its tunnel runs.
     /// `uav` is the first UAV of the host, which names it. Its launcher repeats it until the
     /// first state arrives; the plant's launcher starts the plant once every host said it.
@@ -671,15 +680,16 @@ impl Lifecycle {
         }
     }
 
-    /// The UAV the event is about: the process's, the first of the host (side events, a
-    /// refusal), or [`NO_UAV`] (link events, a refusal by the plant's host).
+    /// The UAV the event is about: the process's, or the first of the host (link and side
+    /// events, a refusal; [`NO_UAV`] for every host, or the plant's).
     pub fn uav(&self) -> u32 {
         match *self {
             Self::ProcessExit { uav, .. }
             | Self::ProcessRestart { uav, .. }
+            | Self::LinkDown { uav, .. }
+            | Self::LinkUp { uav, .. }
             | Self::SideReady { uav, .. }
             | Self::PeerRefused { uav } => uav,
-            _ => NO_UAV,
         }
     }
 
@@ -699,7 +709,12 @@ impl Lifecycle {
                 }
             }
             Self::ProcessRestart { pid, .. } => e.pid = pid,
-            Self::LinkDown { at_ns, duration_ns } | Self::LinkUp { at_ns, duration_ns } => {
+            Self::LinkDown {
+                at_ns, duration_ns, ..
+            }
+            | Self::LinkUp {
+                at_ns, duration_ns, ..
+            } => {
                 (e.at_ns, e.duration_ns) = (at_ns, duration_ns);
             }
             Self::SideReady { far_agents, .. } => e.far_agents = far_agents,
@@ -752,10 +767,12 @@ impl TryFrom<&LifecycleEvent> for Lifecycle {
             },
             LifecycleKind::ProcessRestart => Self::ProcessRestart { uav, pid },
             LifecycleKind::LinkDown => Self::LinkDown {
+                uav,
                 at_ns: e.at_ns,
                 duration_ns: e.duration_ns,
             },
             LifecycleKind::LinkUp => Self::LinkUp {
+                uav,
                 at_ns: e.at_ns,
                 duration_ns: e.duration_ns,
             },

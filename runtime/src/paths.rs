@@ -207,6 +207,12 @@ impl RunDir {
         self.root.join("expect_subscribers")
     }
 
+    /// Written by a host's tunnel once it bridges every service of its host: with its agents
+    /// subscribed, the host is ready (its launcher then says `side_ready`).
+    pub fn tunnel_ready(&self) -> PathBuf {
+        self.root.join("tunnel.ready")
+    }
+
     /// A file of the run's own that the contract does not name (a bench's socket, say).
     pub fn file(&self, name: &str) -> PathBuf {
         self.root.join(name)

@@ -811,23 +811,16 @@ impl Domain {
         Ok(pubsub.dynamic_config().number_of_subscribers())
     }
 
-    /// Listeners on the state and the setpoint events, for a tunnel to wake on what its side
-    /// publishes. (The tunnel's own relayed notifications skip its node's listeners.)
-    pub fn wake_listeners(&self, node: &Node<Svc>) -> Result<Vec<Listener<Svc>>, TransportError> {
-        let (_, _, state) = self.state_services(node)?;
-        let setpoint = self.setpoint_event(node)?;
-        [("state", state), ("setpoint", setpoint)]
-            .into_iter()
-            .map(|(name, event)| {
-                event
-                    .listener_builder()
-                    .create()
-                    .map_err(|e| TransportError::CreatePort {
-                        service: name.into(),
-                        reason: format!("{e:?}"),
-                    })
+    /// A listener on the setpoint event, for a host's tunnel to wake on what its agents publish.
+    /// (A tunnel's own relayed notifications skip its node's listeners.)
+    pub fn setpoint_listener(&self, node: &Node<Svc>) -> Result<Listener<Svc>, TransportError> {
+        self.setpoint_event(node)?
+            .listener_builder()
+            .create()
+            .map_err(|e| TransportError::CreatePort {
+                service: "setpoint".into(),
+                reason: format!("{e:?}"),
             })
-            .collect()
     }
 
     /// The launcher's side of the control service.

@@ -20,8 +20,11 @@ pub struct RunArgs {
     /// Override a scenario key (`section.key=value`); repeatable.
     #[arg(long = "set", value_name = "KEY=VALUE")]
     pub set: Vec<String>,
-    /// Join the far side's domain of a run over a link (`[deploy]`), not the near side's.
+    /// Join the domain of this host of a run over hosts (`[deploy]`), not the plant's.
     #[arg(long)]
+    pub host: Option<String>,
+    /// Join the two-side form's far host (`--host far`).
+    #[arg(long, conflicts_with = "host")]
     pub far: bool,
 }
 
@@ -39,7 +42,16 @@ impl RunArgs {
     }
 
     pub fn domain(&self, scenario: &Scenario) -> Result<Domain, TransportError> {
-        side_domain(&self.domain, scenario, self.far)
+        side_domain(&self.domain, scenario, self.host_name())
+    }
+
+    /// The host named by `--host`, or by `--far`.
+    pub fn host_name(&self) -> Option<&str> {
+        match (&self.host, self.far) {
+            (Some(h), _) => Some(h),
+            (None, true) => Some(encircle_runtime::deploy::FAR),
+            (None, false) => None,
+        }
     }
 
     /// The scenario of a run that is already on this host: `--scenario`, else the one its
@@ -75,23 +87,34 @@ impl RunArgs {
     }
 }
 
-/// The domain of run `run_id` on its near side, or on its far side (`far`) of a `[deploy]` link.
-pub fn side_domain(run_id: &str, scenario: &Scenario, far: bool) -> Result<Domain, TransportError> {
+/// The domain of run `run_id` on the plant's host, or on host `host` of a `[deploy]` (the
+/// plant's host named is the plant's domain).
+pub fn side_domain(
+    run_id: &str,
+    scenario: &Scenario,
+    host: Option<&str>,
+) -> Result<Domain, TransportError> {
     let d = Domain::new(
         run_id,
         scenario.swarm.n,
         scenario.timing.mode == encircle_runtime::scenario::Mode::Lockstep,
     )?
     .batched(scenario.swarm.agents_per_process);
-    if scenario.deploy.is_split() {
-        d.bridged(far)
-    } else if far {
-        Err(TransportError::InvalidRunId(format!(
-            "{run_id}: --far joins the far side of a link, and this scenario has none \
-             (deploy.far_agents is empty)"
-        )))
-    } else {
-        Ok(d)
+    let deploy = &scenario.deploy;
+    match host {
+        _ if !deploy.is_split() && host.is_some() => Err(TransportError::InvalidRunId(format!(
+            "{run_id}: --host joins a host of a run over hosts, and this scenario has none \
+             ([deploy] lists no hosts)"
+        ))),
+        _ if !deploy.is_split() => Ok(d),
+        None => d.bridged(None),
+        Some(name) => match deploy.find(name) {
+            Some((i, _)) if i == deploy.plant_index() => d.bridged(None),
+            Some(_) => d.bridged(Some(name)),
+            None => Err(TransportError::InvalidRunId(format!(
+                "{run_id}: the deployment has no host {name:?}"
+            ))),
+        },
     }
 }
 

@@ -31,8 +31,11 @@ pub struct Args {
     /// The swarm size (default: the scenario's `swarm.n`).
     #[arg(long)]
     pub n: Option<usize>,
-    /// The far side's domain of a run over a link (`deploy.far_agents`).
+    /// The domain of this host of a run over hosts (`[[deploy.host]]`).
     #[arg(long, requires = "run_id")]
+    pub host: Option<String>,
+    /// The two-side form's far host's domain (`--host far`).
+    #[arg(long, requires = "run_id", conflicts_with = "host")]
     pub far: bool,
     /// Print JSON.
     #[arg(long, group = "format")]
@@ -76,7 +79,12 @@ fn resolve(args: &Args) -> Result<(Contract, Option<encircle_runtime::service::D
     let Some(id) = &args.run_id else {
         return Ok((Contract::new(None, shape), None));
     };
-    let domain = side_domain(id, &scenario, args.far).map_err(|e| e.to_string())?;
+    let host = match (&args.host, args.far) {
+        (Some(h), _) => Some(h.as_str()),
+        (None, true) => Some(encircle_runtime::deploy::FAR),
+        (None, false) => None,
+    };
+    let domain = side_domain(id, &scenario, host).map_err(|e| e.to_string())?;
     let mut c = Contract::new(Some(id), domain.shape());
     c.domain = Some(domain.files());
     Ok((c, Some(domain)))

@@ -142,13 +142,16 @@ fn judge(args: &Args, record: &std::path::Path) -> Result<bool, ReplayError> {
 fn prepare(args: &Args) -> Result<(replay::Recorded, Scenario), ReplayError> {
     let path = &args.record;
     let recorded = replay::read(path)?;
-    let scenario = replay::scenario(path, &recorded.run, &args.set)?;
+    let mut scenario = replay::scenario(path, &recorded.run, &args.set)?;
     let unsupported = |why: String| ReplayError::Unsupported {
         path: path.clone(),
         why,
     };
     if let Some(why) = replay::unsupported(&scenario) {
         return Err(unsupported(why));
+    }
+    if let Some(hosts) = replay::on_one_host(&mut scenario) {
+        eprintln!("note: the run spanned {hosts} hosts; the replay runs on this one");
     }
     if scenario.timing.mode == Mode::Realtime {
         if let Some(why) = replay::open_loop::refused(&scenario) {

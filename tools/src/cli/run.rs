@@ -56,11 +56,14 @@ pub struct Args {
     /// there is. For measuring what the monitor costs.
     #[arg(long, conflicts_with_all = ["check", "foxglove"])]
     pub no_monitor: bool,
-    /// Be the far side of a run over a link (`[deploy]`): start the agents of
-    /// `deploy.far_agents` and a tunnel that connects to `deploy.connect`, here, and end with
-    /// the run. Give the near side's `--run-id`. (With `deploy.start_far`, the near launcher
-    /// starts this itself.)
+    /// Be host NAME of a run over hosts (`[[deploy.host]]`): start the agents it lists and a
+    /// tunnel that connects to the plant's host, here, and end with the run; give the plant
+    /// host's `--run-id`. Of the plant's host: run it alone, the other hosts being started
+    /// elsewhere. (With `deploy.start_far`, the plant's launcher starts every host itself.)
     #[arg(long)]
+    pub host: Option<String>,
+    /// Be the two-side form's far host (`--host far`).
+    #[arg(long, conflicts_with = "host")]
     pub far: bool,
     /// The plant is the bench's own (`plant.external = true`): start every other process, print
     /// what it must connect to, and wait `timing.startup_timeout` for it (docs/PROTOCOL.md).
@@ -102,10 +105,11 @@ pub fn main(args: Args) -> ExitCode {
         }
     };
     let (run_id, record) = (run.domain.run_id(), &run.options.record);
-    if run.side.is_far() {
-        // The record is the near side's.
+    if let (true, Some(link)) = (run.side.is_far(), run.side.link()) {
+        // The record is the plant host's.
         eprintln!(
-            "encircle: far side of run {run_id}: {} after {:.1} s",
+            "encircle: host {} of run {run_id}: {} after {:.1} s",
+            link.name,
             if out.clean {
                 "ended cleanly"
             } else {
@@ -152,7 +156,16 @@ fn resolve(args: &Args) -> Result<Option<Resolved>, String> {
         return Ok(None);
     }
     let run_id = (args.run_id.clone()).unwrap_or_else(|| default_run_id(&scenario));
-    let domain = encircle_tools::join::side_domain(&run_id, &scenario, args.far)
+    let host = match (&args.host, args.far) {
+        (Some(h), _) => Some(h.as_str()),
+        (None, true) => Some(encircle_runtime::deploy::FAR),
+        (None, false) => None,
+    };
+    let side = Side::of(&scenario, host)?;
+    if side.is_far() && args.run_id.is_none() {
+        return Err("--host of another host needs the plant host's --run-id".into());
+    }
+    let domain = encircle_tools::join::side_domain(&run_id, &scenario, host)
         .map_err(|e| e.to_string())?;
     let record = (args.record.clone())
         .or_else(|| {
@@ -168,7 +181,7 @@ fn resolve(args: &Args) -> Result<Option<Resolved>, String> {
         no_monitor: args.no_monitor,
     };
     Ok(Some(Resolved {
-        side: Side::of(&scenario, args.far),
+        side,
         scenario,
         domain,
         options,

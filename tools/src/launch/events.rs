@@ -9,13 +9,14 @@ use encircle_runtime::msg::{self, fault_source, FaultCommand, FaultKind, Lifecyc
 use super::exit::Status;
 use super::plan::{KillTarget, Role};
 
-/// The contract's `uav` of a process event about a child of `role`: the UAV, a host's first UAV,
-/// or `PLANT`; none for the recorder, the tunnel and the far side (the record has no code for
-/// them).
-fn uav_code(role: Role) -> Option<u32> {
+/// The contract's `uav` of a process event about a child of `role`: the UAV, an agent host's
+/// first UAV, the first UAV of another host (`first`, its launcher), or `PLANT`; none for the
+/// recorder and the tunnel (the record has no code for them).
+fn uav_code(role: Role, first: usize) -> Option<u32> {
     match role {
-        Role::Monitor | Role::Tunnel | Role::FarSide => None,
+        Role::Monitor | Role::Tunnel => None,
         Role::Agent(i) | Role::Host(i, _) => Some(i as u32),
+        Role::FarHost(_) => Some(first as u32),
         Role::Plant => Some(msg::PLANT),
     }
 }
@@ -29,37 +30,50 @@ fn process_end(status: Status) -> ProcessEnd {
     }
 }
 
-/// The exit of a child of `role` (none for a child the record has no code for).
-pub fn process_exit(role: Role, status: Status, pid: u32) -> Option<Lifecycle> {
-    let uav = uav_code(role)?;
+/// The exit of a child of `role` whose first UAV is `first` (none for a child the record has no
+/// code for).
+pub fn process_exit(role: Role, first: usize, status: Status, pid: u32) -> Option<Lifecycle> {
+    let uav = uav_code(role, first)?;
     let end = process_end(status);
     Some(Lifecycle::ProcessExit { uav, pid, end })
 }
 
 /// The restart of a child of `role` (`uav` = `NO_UAV` if it has no code), with its new pid.
-pub fn process_restart(role: Role, pid: u32) -> Lifecycle {
-    let uav = uav_code(role).unwrap_or(msg::NO_UAV);
+pub fn process_restart(role: Role, first: usize, pid: u32) -> Lifecycle {
+    let uav = uav_code(role, first).unwrap_or(msg::NO_UAV);
     Lifecycle::ProcessRestart { uav, pid }
 }
 
-/// From the far side: its agents and its tunnel are subscribed.
-pub fn side_ready(far_agents: usize) -> Lifecycle {
+/// From another host, named by its first UAV `uav`: its agents and its tunnel are subscribed.
+pub fn side_ready(uav: u32, far_agents: usize) -> Lifecycle {
     Lifecycle::SideReady {
+        uav,
         far_agents: far_agents as u32,
     }
 }
 
-/// Whether a `lifecycle` event says that the far side is up.
-pub fn is_side_ready(e: &Lifecycle) -> bool {
-    matches!(e, Lifecycle::SideReady { .. })
+/// The host (by its first UAV) that a `lifecycle` event says is up, if it does.
+pub fn side_ready_of(e: &Lifecycle) -> Option<u32> {
+    match e {
+        Lifecycle::SideReady { uav, .. } => Some(*uav),
+        _ => None,
+    }
 }
 
-/// `encircle inject` announces a crash on the `fault` service before it sends the SIGKILL, so
-/// that the death it causes is planned: the child it is meant for.
-pub fn injected_kill(kind: FaultKind, c: &FaultCommand) -> Option<KillTarget> {
+/// `encircle inject` announces a crash on the `fault` service before it sends the SIGKILL (or,
+/// for a host, before the host's launcher kills itself on hearing it), so that the death it
+/// causes is planned: the child it is meant for. `host_of` maps a UAV to its host's index.
+pub fn injected_kill(
+    kind: FaultKind,
+    c: &FaultCommand,
+    host_of: impl Fn(usize) -> usize,
+) -> Option<KillTarget> {
     match (kind, c.source) {
         (FaultKind::AgentCrash, fault_source::INJECT) => Some(KillTarget::Uav(c.uav as usize)),
         (FaultKind::PlantCrash, fault_source::INJECT) => Some(KillTarget::Plant),
+        (FaultKind::HostCrash, fault_source::INJECT) => {
+            Some(KillTarget::Host(host_of(c.uav as usize)))
+        }
         _ => None,
     }
 }
@@ -112,7 +126,7 @@ mod tests {
 
     #[test]
     fn process_events_carry_the_status_and_the_pid() {
-        let e = process_exit(Role::Plant, Status::Signal(9), 42).unwrap();
+        let e = process_exit(Role::Plant, 0, Status::Signal(9), 42).unwrap();
         assert_eq!(
             e,
             Lifecycle::ProcessExit {
@@ -121,7 +135,7 @@ mod tests {
                 end: ProcessEnd::Signal(9)
             }
         );
-        let e = process_exit(Role::Agent(1), Status::Code(3), 7).unwrap();
+        let e = process_exit(Role::Agent(1), 1, Status::Code(3), 7).unwrap();
         assert!(matches!(
             e,
             Lifecycle::ProcessExit {
@@ -130,44 +144,51 @@ mod tests {
                 ..
             }
         ));
-        assert_eq!(process_exit(Role::Monitor, Status::Signal(9), 7), None);
-        let r = process_restart(Role::Agent(2), 99);
+        assert_eq!(process_exit(Role::Monitor, 0, Status::Signal(9), 7), None);
+        let host = process_exit(Role::FarHost(2), 4, Status::Signal(9), 8).unwrap();
+        assert_eq!(host.uav(), 4, "a host is named by its first UAV");
+        let r = process_restart(Role::Agent(2), 2, 99);
         assert_eq!(r, Lifecycle::ProcessRestart { uav: 2, pid: 99 });
         assert_eq!(
-            process_restart(Role::Tunnel, 5),
+            process_restart(Role::Tunnel, 0, 5),
             Lifecycle::ProcessRestart {
                 uav: msg::NO_UAV,
                 pid: 5
             }
         );
-        assert_eq!(uav_code(Role::Host(4, 6)), Some(4));
-        assert_eq!(uav_code(Role::Monitor), None);
+        assert_eq!(uav_code(Role::Host(4, 6), 4), Some(4));
+        assert_eq!(uav_code(Role::Monitor, 0), None);
     }
 
     #[test]
     fn the_launcher_hears_readiness_and_injected_crashes_only() {
-        assert!(is_side_ready(&side_ready(2)));
-        assert!(!is_side_ready(&process_restart(Role::Plant, 1)));
+        assert_eq!(side_ready_of(&side_ready(3, 2)), Some(3));
+        assert_eq!(side_ready_of(&process_restart(Role::Plant, 0, 1)), None);
         let inject = |uav| FaultCommand {
             uav,
             source: fault_source::INJECT,
             ..FaultCommand::default()
         };
+        let host_of = |u: usize| u / 2;
         assert_eq!(
-            injected_kill(FaultKind::AgentCrash, &inject(3)),
+            injected_kill(FaultKind::AgentCrash, &inject(3), host_of),
             Some(KillTarget::Uav(3))
         );
         assert_eq!(
-            injected_kill(FaultKind::PlantCrash, &inject(msg::NO_UAV)),
+            injected_kill(FaultKind::PlantCrash, &inject(msg::NO_UAV), host_of),
             Some(KillTarget::Plant)
         );
-        assert_eq!(injected_kill(FaultKind::AgentStall, &inject(3)), None);
+        assert_eq!(
+            injected_kill(FaultKind::HostCrash, &inject(3), host_of),
+            Some(KillTarget::Host(1))
+        );
+        assert_eq!(injected_kill(FaultKind::AgentStall, &inject(3), host_of), None);
         // The timeline's own crashes are planned already, from the scenario.
         let timeline = FaultCommand {
             source: fault_source::TIMELINE,
             ..inject(1)
         };
-        assert_eq!(injected_kill(FaultKind::AgentCrash, &timeline), None);
+        assert_eq!(injected_kill(FaultKind::AgentCrash, &timeline, host_of), None);
     }
 
     #[test]

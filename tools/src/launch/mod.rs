@@ -8,6 +8,7 @@
 //! - [`policy`]: restart, stay down or end the run (pure);
 //! - [`phase`]: starting, waiting for the far side, running, draining by stages, done (pure);
 //! - [`events`]: the process and side-ready events on the `fault` service;
+//! - [`link`]: what a run over hosts needs before it starts (its port, its certificates);
 //! - `supervise`: the loop that observes, asks the pure parts, and acts.
 //!
 //! Supervision (docs/ARCHITECTURE.md §5), polled every 10 ms:
@@ -32,6 +33,7 @@
 pub mod events;
 pub mod exit;
 pub mod foreign;
+pub mod link;
 pub mod phase;
 pub mod plan;
 pub mod policy;
@@ -90,9 +92,11 @@ pub fn launch(
     contract_broken: u8,
 ) -> Result<Outcome, String> {
     let started = Instant::now();
+    let spawner = spawn::Spawner::new(side.link().is_some())?;
+    let prepared = link::prepare(scenario, domain, side, &spawner)?;
+    let scenario = &prepared;
     write_files(scenario, options)?;
     let ports = open_ports(scenario, domain, side)?;
-    let spawner = spawn::Spawner::new(side.link().is_some())?;
     let supervision = supervise::Supervision {
         side,
         domain,
@@ -103,6 +107,10 @@ pub fn launch(
         contract_broken,
         external_plant: (scenario.plant.external)
             .then(|| Duration::from_secs_f64(scenario.timing.startup_timeout)),
+        host_of: (0..scenario.swarm.n)
+            .map(|u| scenario.deploy.host_of(u))
+            .collect(),
+        crashes: link::host_crashes(scenario, side),
     };
     let plan = plan::plan(scenario, side, options);
     let expect = plan::expected_subscribers(scenario, side, options);
@@ -167,7 +175,11 @@ fn open_ports(scenario: &Scenario, domain: &Domain, side: &Side) -> Result<Ports
         .map_err(|e| format!("{}: {e}", attach.display()))?;
     let services = domain.create_all(&node).map_err(e)?;
     let far_states = match side {
-        Side::Far(_) => Some(domain.state_rx(&node, 2).map_err(e)?),
+        Side::Far(_) => {
+            // A restarted host's tunnel says anew when it has bridged every service.
+            let _ = std::fs::remove_file(domain.run_dir().tunnel_ready());
+            Some(domain.state_rx(&node, 2).map_err(e)?)
+        }
         _ => None,
     };
     Ok(Ports {
@@ -195,11 +207,17 @@ fn started_line(
 ) -> String {
     let where_ = match side {
         Side::Single => String::new(),
-        Side::Near(_) => format!(
-            ", near side of a link on {} (far agents {:?})",
-            scenario.deploy.listen, scenario.deploy.far_agents
-        ),
-        Side::Far(link) => format!(", far side of a link to {}", link.connect),
+        Side::Near(link) => {
+            let hosts: Vec<&str> = link.hosts.iter().map(|h| h.name.as_str()).collect();
+            format!(
+                ", plant's host {} of a link on {} (hosts {}; far agents {:?})",
+                link.name,
+                link.listen,
+                hosts.join(", "),
+                scenario.deploy.far_uavs(scenario.swarm.n)
+            )
+        }
+        Side::Far(link) => format!(", host {} of a link to {}", link.name, link.connect),
     };
     let mut bench = String::new();
     if scenario.plant.external {

@@ -39,7 +39,8 @@ pub struct Drain {
 pub enum Stage {
     /// This side's plant, agents and recorder end on the plant's last sample.
     ThisSide,
-    /// Then the far side (its end crosses the link, so the tunnel must still run).
+    /// Then the other hosts this one started (their end crosses the link, so the tunnel must
+    /// still run).
     FarSide,
     /// Then the tunnel, sent SIGTERM.
     Tunnel,
@@ -51,7 +52,7 @@ impl Stage {
     /// Whether this stage waits for a child of `role` to end.
     pub fn waits_for(self, role: Role) -> bool {
         match self {
-            Self::ThisSide => !matches!(role, Role::Tunnel | Role::FarSide),
+            Self::ThisSide => !matches!(role, Role::Tunnel | Role::FarHost(_)),
             Self::FarSide => role != Role::Tunnel,
             Self::Tunnel | Self::Stragglers => true,
         }
@@ -75,8 +76,12 @@ pub struct Seen {
     /// The supervisor ended the run: the plant finished, an essential child is down for good, or
     /// a plant could not be restarted.
     pub run_over: bool,
-    /// The far side said it is ready (near side).
+    /// Every other host said it is ready (the plant's host).
     pub far_side_ready: bool,
+    /// The hosts that said so, by their index in `deploy.host` (bit i: host i).
+    pub hosts_ready: u64,
+    /// A host this one started ended before it said it was ready (the plant's host).
+    pub far_host_down: bool,
     /// Every agent of this side is down for good (far side).
     pub agents_down: bool,
     /// When the near side's state last arrived, and whether one ever did (far side).
@@ -108,11 +113,14 @@ pub enum Action {
 #[derive(Debug, Clone, PartialEq)]
 pub enum Failure {
     Interrupted,
-    /// The near side gave up on the far side.
+    /// The plant's host gave up on the other hosts: those not ready.
     FarSideNeverReady {
         timeout: Duration,
         listen: String,
+        missing: Vec<String>,
     },
+    /// A host the plant's host started ended before it was ready (its error is above).
+    FarHostDown,
     /// The far side heard no state from the near side for `timeout`.
     NearSideSilent {
         timeout: Duration,
@@ -127,11 +135,19 @@ impl Failure {
     pub fn line(&self) -> Option<String> {
         Some(match self {
             Self::Interrupted => "encircle: interrupted; ending every process of the run".into(),
-            Self::FarSideNeverReady { timeout, listen } => format!(
-                "error: the far side did not come up across the link within {} s (deploy.connect_timeout): \
-                 is it started (encircle run --far, or deploy.start_far), and does deploy.connect reach {listen}?",
+            Self::FarSideNeverReady {
+                timeout,
+                listen,
+                missing,
+            } => format!(
+                "error: host {} did not come up across the link within {} s (deploy.connect_timeout): \
+                 is each started (encircle run --host NAME, or deploy.start_far), and does it reach {listen}?",
+                missing.join(", "),
                 timeout.as_secs_f64()
             ),
+            Self::FarHostDown => {
+                "error: a host ended before it came up across the link: the run cannot start".into()
+            }
             Self::NearSideSilent { timeout, seen } => format!(
                 "error: no state from the near side for {} s (deploy.connect_timeout): {}",
                 timeout.as_secs_f64(),
@@ -191,10 +207,16 @@ fn wait_for_far_side(
     };
     if seen.far_side_ready {
         (Phase::Running, vec![Action::StartDeferred])
+    } else if seen.far_host_down {
+        drain(seen, now, vec![Action::Fail(Failure::FarHostDown)])
     } else if now.duration_since(since) > link.connect_timeout {
         let why = Failure::FarSideNeverReady {
             timeout: link.connect_timeout,
             listen: link.listen.clone(),
+            missing: (link.hosts.iter())
+                .filter(|h| seen.hosts_ready & (1 << h.index) == 0)
+                .map(|h| h.name.clone())
+                .collect(),
         };
         drain(seen, now, vec![Action::Fail(why)])
     } else {
@@ -289,14 +311,30 @@ impl Drain {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::launch::plan::Link;
+    use crate::launch::plan::{FarHost, Link};
 
     fn link(timeout: f64) -> Link {
         Link {
             connect_timeout: Duration::from_secs_f64(timeout),
             listen: "tcp/127.0.0.1:7447".into(),
             connect: "tcp/127.0.0.1:7447".into(),
-            far_agents: 2,
+            host: 0,
+            name: "near".into(),
+            hosts: vec![
+                FarHost {
+                    index: 1,
+                    name: "u1".into(),
+                    uav: 1,
+                },
+                FarHost {
+                    index: 2,
+                    name: "u2".into(),
+                    uav: 2,
+                },
+            ],
+            start_hosts: true,
+            agents: 1,
+            uav: encircle_runtime::msg::NO_UAV,
         }
     }
 
@@ -391,10 +429,25 @@ mod tests {
         };
         assert_eq!(
             why.line().unwrap(),
-            "error: the far side did not come up across the link within 2 s (deploy.connect_timeout): \
-             is it started (encircle run --far, or deploy.start_far), and does deploy.connect reach \
+            "error: host u1, u2 did not come up across the link within 2 s (deploy.connect_timeout): \
+             is each started (encircle run --host NAME, or deploy.start_far), and does it reach \
              tcp/127.0.0.1:7447?"
         );
+        // Only those not heard from are named.
+        let one = Seen {
+            hosts_ready: 1 << 1,
+            ..Seen::default()
+        };
+        let (_, a) = waiting.step(&side, &one, t0 + secs(2.01));
+        assert!(matches!(&a[0], Action::Fail(Failure::FarSideNeverReady { missing, .. }) if missing == &["u2"]));
+        // A host that ended before it came up ends the wait at once.
+        let down = Seen {
+            far_host_down: true,
+            ..Seen::default()
+        };
+        let (p, a) = waiting.step(&side, &down, t0 + secs(0.5));
+        assert!(matches!(p, Phase::Draining(_)));
+        assert_eq!(a, [Action::Fail(Failure::FarHostDown)]);
         // An essential child lost while waiting ends the run at once, without the message.
         let over = Seen {
             run_over: true,
@@ -512,8 +565,8 @@ mod tests {
         use Role::*;
         let here = [Monitor, Agent(0), Host(0, 2), Plant];
         assert!(here.iter().all(|&r| Stage::ThisSide.waits_for(r)));
-        assert!(!Stage::ThisSide.waits_for(Tunnel) && !Stage::ThisSide.waits_for(FarSide));
-        assert!(Stage::FarSide.waits_for(FarSide) && !Stage::FarSide.waits_for(Tunnel));
+        assert!(!Stage::ThisSide.waits_for(Tunnel) && !Stage::ThisSide.waits_for(FarHost(1)));
+        assert!(Stage::FarSide.waits_for(FarHost(1)) && !Stage::FarSide.waits_for(Tunnel));
         assert!(Stage::Tunnel.waits_for(Tunnel) && Stage::Stragglers.waits_for(Plant));
     }
 }

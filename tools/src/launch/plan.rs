@@ -8,50 +8,97 @@ use std::time::Duration;
 
 use encircle_runtime::scenario::{FaultKind, Mode, Scenario, UavSelect};
 
-/// Which launcher this is. A run over a link (`[deploy]`) has two, one per side.
+/// Which launcher this is. A run over hosts (`[deploy]`) has one per host: the plant's host
+/// (the near side) and every other host (a far side).
 #[derive(Debug, Clone, PartialEq)]
 pub enum Side {
     /// The whole run on one host: recorder, agents, plant.
     Single,
-    /// The plant's side of a link: recorder, plant, the near agents and a tunnel; it starts the
-    /// plant once the far side says it is ready.
+    /// The plant's host of a run over hosts: recorder, plant, its agents and a tunnel; it starts
+    /// the plant once every other host says it is ready.
     Near(Link),
-    /// The other side of a link (`encircle run --far`): the far agents and a tunnel.
+    /// Another host (`encircle run --host NAME`): its agents and a tunnel.
     Far(Link),
 }
 
-/// What either side of a link needs to know of it.
+/// What a host of a run over a link needs to know of it.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Link {
-    /// How long a side waits for the other (`deploy.connect_timeout`).
+    /// How long a host waits for the others (`deploy.connect_timeout`).
     pub connect_timeout: Duration,
-    /// Where the near side's tunnel listens (`deploy.listen`).
+    /// Where the plant host's tunnel listens.
     pub listen: String,
-    /// Where the far side's tunnel connects (`deploy.connect`, or `listen`).
+    /// Where this host's tunnel connects (the plant host's: where it listens).
     pub connect: String,
-    /// How many agents the far side runs.
-    pub far_agents: usize,
+    /// This host: its index in `deploy.host`, and its name.
+    pub host: usize,
+    pub name: String,
+    /// The plant's host: the other hosts, each of which must say it is ready before the plant
+    /// starts. Another host: empty.
+    pub hosts: Vec<FarHost>,
+    /// The plant's host: it starts the other hosts itself (`deploy.start_far`, and no `--host`).
+    pub start_hosts: bool,
+    /// How many agent processes this host runs.
+    pub agents: usize,
+    /// This host's first UAV, which names it in its `lifecycle` events (`NO_UAV` for the
+    /// plant's).
+    pub uav: u32,
+}
+
+/// A host other than the plant's, as the plant's launcher knows it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FarHost {
+    pub index: usize,
+    pub name: String,
+    /// Its first UAV, which names it in its `lifecycle` events.
+    pub uav: u32,
 }
 
 impl Side {
-    /// The side a launcher is, from the scenario and `--far`. (`--far` without a `[deploy]` link
-    /// is refused earlier, when the domain is opened.)
-    pub fn of(scenario: &Scenario, far: bool) -> Self {
+    /// The side a launcher is, from the scenario and `--host` (the plant's host when none; an
+    /// unknown name is an error that lists the hosts). `--host` of the plant's host runs it
+    /// alone: the other hosts are started elsewhere.
+    pub fn of(scenario: &Scenario, host: Option<&str>) -> Result<Self, String> {
         let d = &scenario.deploy;
         if !d.is_split() {
-            return Self::Single;
+            return match host {
+                None => Ok(Self::Single),
+                Some(h) => Err(format!(
+                    "--host {h}: the scenario runs on one host ([deploy] lists no hosts)"
+                )),
+            };
         }
+        let index = match host {
+            None => d.plant_index(),
+            Some(h) => d.find(h).map(|(i, _)| i).ok_or_else(|| {
+                let names: Vec<&str> = d.host.iter().map(|h| h.name.as_str()).collect();
+                format!("--host {h}: the deployment has no such host; its hosts are {names:?}")
+            })?,
+        };
+        let n = scenario.swarm.n;
+        let hosts = (d.far_hosts())
+            .map(|(i, h)| FarHost {
+                index: i,
+                name: h.name.clone(),
+                uav: d.uavs_of(i, n).first().copied().unwrap_or(0) as u32,
+            })
+            .collect();
+        let near = index == d.plant_index();
         let link = Link {
             connect_timeout: Duration::from_secs_f64(d.connect_timeout),
-            listen: d.listen.clone(),
-            connect: d.connect_endpoint().to_string(),
-            far_agents: d.far_agents.len(),
+            listen: d.listen_endpoint().to_string(),
+            connect: d.connect_endpoint(index).to_string(),
+            host: index,
+            name: d.host[index].name.clone(),
+            hosts: if near { hosts } else { Vec::new() },
+            start_hosts: near && d.start_far && host.is_none(),
+            agents: agent_processes(scenario, index).len(),
+            uav: match near {
+                true => encircle_runtime::msg::NO_UAV,
+                false => d.uavs_of(index, n).first().map_or(0, |&u| u as u32),
+            },
         };
-        if far {
-            Self::Far(link)
-        } else {
-            Self::Near(link)
-        }
+        Ok(if near { Self::Near(link) } else { Self::Far(link) })
     }
 
     pub fn is_far(&self) -> bool {
@@ -63,6 +110,12 @@ impl Side {
             Self::Single => None,
             Self::Near(l) | Self::Far(l) => Some(l),
         }
+    }
+
+    /// The index in `deploy.host` of this launcher's host (the plant's, 0, without hosts).
+    pub fn host(&self, scenario: &Scenario) -> usize {
+        self.link()
+            .map_or_else(|| scenario.deploy.plant_index(), |l| l.host)
     }
 }
 
@@ -76,8 +129,9 @@ pub enum Role {
     Plant,
     /// This side's end of the link (`encircle-tunnel`).
     Tunnel,
-    /// The far side's launcher (`encircle run --far`), started by the near one.
-    FarSide,
+    /// The launcher of another host (`encircle run --host NAME`, its index in `deploy.host`),
+    /// started by the plant host's.
+    FarHost(usize),
 }
 
 impl std::fmt::Display for Role {
@@ -88,7 +142,7 @@ impl std::fmt::Display for Role {
             Self::Host(a, b) => write!(f, "agents {a}..{b}"),
             Self::Plant => write!(f, "plant"),
             Self::Tunnel => write!(f, "tunnel"),
-            Self::FarSide => write!(f, "far side"),
+            Self::FarHost(i) => write!(f, "host {i}"),
         }
     }
 }
@@ -108,7 +162,7 @@ pub enum Program {
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Start {
     AtOnce,
-    /// The near side's plant: once the far side is up across the link.
+    /// The plant host's plant: once every other host is up across the link.
     WhenFarSideReady,
 }
 
@@ -117,7 +171,7 @@ pub enum Start {
 pub enum EndsRun {
     /// Nothing: the run goes on without it.
     Never,
-    /// Its death, unless it is restarted (a tunnel, the far side's launcher).
+    /// Its death, unless it is restarted (a tunnel).
     WhenDown,
     /// Any end: a plant that finishes has completed the run, and one that dies and is not
     /// restarted leaves the swarm nothing to fly.
@@ -140,8 +194,6 @@ pub enum Restart {
 pub enum NoRestart {
     /// A second recorder would overwrite the record.
     Recorder,
-    /// The far side's launcher ends with its agents; the link cannot be rebuilt from here.
-    FarSide,
     /// A lockstep plant cannot resume: its clock is the run.
     LockstepPlant,
 }
@@ -178,18 +230,21 @@ impl ChildPlan {
     /// Whether an injected crash of `target` hits this child.
     pub fn hit_by(&self, target: KillTarget) -> bool {
         match target {
-            KillTarget::Uav(i) => self.uavs.contains(&i),
+            KillTarget::Uav(i) => self.uavs.contains(&i) && !matches!(self.role, Role::FarHost(_)),
             KillTarget::Plant => self.role == Role::Plant,
+            KillTarget::Host(i) => self.role == Role::FarHost(i),
         }
     }
 }
 
-/// What an injected crash (`encircle inject agent_crash | plant_crash`) kills.
+/// What an injected crash (`encircle inject agent_crash | plant_crash | host_crash`) kills.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum KillTarget {
     /// The process that controls this UAV (its agent, or its agent host).
     Uav(usize),
     Plant,
+    /// The launcher of this host (an index in `deploy.host`), and every process it started.
+    Host(usize),
 }
 
 /// The launcher's options that shape the plan.
@@ -215,17 +270,26 @@ pub fn plant_report_path(record: &Path) -> PathBuf {
     record.with_extension("plant.json")
 }
 
-/// The far side's own record path, when the near side starts it.
-pub fn far_record_path(record: &Path) -> PathBuf {
-    record.with_extension("far.mcap")
+/// The path another host's launcher is given for its (unused) record, when the plant host's
+/// starts it: its resolved scenario is named after it.
+pub fn far_record_path(record: &Path, host: &str) -> PathBuf {
+    record.with_extension(format!("{host}.mcap"))
+}
+
+/// Where a host's tunnel writes its figures (`encircle-tunnel --stats`), next to its launcher's
+/// record path (`runs/r1.tunnel.json` for the plant's host, `runs/r1.u1.tunnel.json` for host
+/// `u1`).
+pub fn tunnel_stats_path(record: &Path) -> PathBuf {
+    record.with_extension("tunnel.json")
 }
 
 /// The children of this side, in the order they start.
 pub fn plan(scenario: &Scenario, side: &Side, o: &Options) -> Vec<ChildPlan> {
     let far = side.is_far();
+    let host = side.host(scenario);
     let mut join = strings(&["--domain", &o.run_id, "--scenario", &path(&o.resolved)]);
-    if far {
-        join.push("--far".into());
+    if let Side::Far(link) = side {
+        join.extend(strings(&["--host", &link.name]));
     }
     let child = |role, args| joined(role, args, &join);
     let mut children = Vec::new();
@@ -236,7 +300,7 @@ pub fn plan(scenario: &Scenario, side: &Side, o: &Options) -> Vec<ChildPlan> {
         });
     }
     let (agent_kills, plant_kills) = planned_kills(scenario);
-    for (role, args) in agent_processes(scenario, far) {
+    for (role, args) in agent_processes(scenario, host) {
         let uavs = match role {
             Role::Host(a, b) => a..b,
             Role::Agent(i) => i..i + 1,
@@ -250,14 +314,17 @@ pub fn plan(scenario: &Scenario, side: &Side, o: &Options) -> Vec<ChildPlan> {
         });
     }
     if side.link().is_some() {
+        let stats = path(&tunnel_stats_path(&o.record));
         children.push(ChildPlan {
             program: Program::Tunnel,
             ends_run: EndsRun::WhenDown,
-            ..child(Role::Tunnel, Vec::new())
+            ..child(Role::Tunnel, strings(&["--stats", &stats]))
         });
     }
-    if matches!(side, Side::Near(_)) && scenario.deploy.start_far {
-        children.push(far_side(scenario, o));
+    if let Side::Near(link) = side {
+        if link.start_hosts {
+            children.extend(link.hosts.iter().map(|h| far_host(scenario, h, o)));
+        }
     }
     // An external plant is the bench's: it is waited for, not started (launch::foreign).
     if !far && !scenario.plant.external {
@@ -312,21 +379,23 @@ fn monitor_args(o: &Options) -> Vec<String> {
     args
 }
 
-/// The agent processes of this side: one per UAV, or (`agents_per_process` = K > 1) ⌈N/K⌉ hosts
-/// of K UAVs each, the last one with the rest. (A run over a link has one agent per UAV: the
-/// scenario refuses hosts there.)
-fn agent_processes(scenario: &Scenario, far: bool) -> Vec<(Role, Vec<String>)> {
+/// The agent processes of host `host` (an index in `deploy.host`; the plant's, without hosts):
+/// one per UAV, or (`agents_per_process` = K > 1) ⌈N/K⌉ agent hosts of K UAVs each, the last
+/// one with the rest, each on the host of its first UAV (the scenario keeps them whole).
+pub fn agent_processes(scenario: &Scenario, host: usize) -> Vec<(Role, Vec<String>)> {
     let n = scenario.swarm.n;
     let per = scenario.swarm.agents_per_process;
+    let here = |i: usize| scenario.deploy.host_of(i) == host;
     if per <= 1 {
         (0..n)
-            .filter(|&i| scenario.deploy.is_far(i) == far)
+            .filter(|&i| here(i))
             .filter(|i| !scenario.swarm.external_agents.contains(i))
             .map(|i| (Role::Agent(i), strings(&["agent", "--uav", &i.to_string()])))
             .collect()
     } else {
         (0..n)
             .step_by(per)
+            .filter(|&a| here(a))
             .map(|a| {
                 let b = (a + per).min(n);
                 (
@@ -338,13 +407,22 @@ fn agent_processes(scenario: &Scenario, far: bool) -> Vec<(Role, Vec<String>)> {
     }
 }
 
+/// The subscribers a tunnel keeps on its host's state service: its bridge's relay, and the
+/// reader of its sim time and stamps.
+pub const TUNNEL_STATE_READERS: usize = 2;
+
 /// How many state subscribers the plant waits for before its first tick: one per agent process
-/// of this side (the bench's external agents too), the recorder's, and the tunnel's. An external
+/// of its host (the bench's external agents too), the recorder's, and the tunnel's. An external
 /// plant is told the same number (docs/PROTOCOL.md).
 pub fn expected_subscribers(scenario: &Scenario, side: &Side, o: &Options) -> usize {
-    let agent_procs = agent_processes(scenario, side.is_far()).len();
+    let agent_procs = agent_processes(scenario, side.host(scenario)).len();
     let external = scenario.swarm.external_agents.len();
-    agent_procs + external + usize::from(!o.no_monitor) + usize::from(side.link().is_some())
+    let tunnel = if side.link().is_some() {
+        TUNNEL_STATE_READERS
+    } else {
+        0
+    };
+    agent_procs + external + usize::from(!o.no_monitor) + tunnel
 }
 
 /// The plant's arguments.
@@ -359,12 +437,19 @@ fn plant_args(scenario: &Scenario, side: &Side, o: &Options) -> Vec<String> {
     ])
 }
 
-/// The far side's launcher, started by the near one (`deploy.start_far`), in `deploy.netns` if
-/// one is given. It joins the run by its `--run-id` and reads the same resolved scenario.
-fn far_side(scenario: &Scenario, o: &Options) -> ChildPlan {
-    let netns = &scenario.deploy.netns;
+/// The launcher of another host, started by the plant host's (`deploy.start_far`), in the
+/// host's `netns` if it names one. It joins the run by its `--run-id` and reads the same
+/// resolved scenario. Its death leaves the run going (its UAVs go to failsafe, then are
+/// removed); with `[supervisor] restart` it is started again, and its agents rejoin.
+fn far_host(scenario: &Scenario, h: &FarHost, o: &Options) -> ChildPlan {
+    let netns = &scenario.deploy.host[h.index].netns;
+    let uavs = scenario.deploy.uavs_of(h.index, scenario.swarm.n);
+    let crashes = (scenario.fault.iter())
+        .filter(|f| f.kind == FaultKind::HostCrash)
+        .filter(|f| matches!(f.uav, UavSelect::One(u) if uavs.contains(&u)))
+        .count() as u32;
     ChildPlan {
-        role: Role::FarSide,
+        role: Role::FarHost(h.index),
         program: if netns.is_empty() {
             Program::Encircle
         } else {
@@ -373,19 +458,20 @@ fn far_side(scenario: &Scenario, o: &Options) -> ChildPlan {
         args: strings(&[
             "run",
             &path(&o.resolved),
-            "--far",
+            "--host",
+            &h.name,
             "--quiet",
             "--run-id",
             &o.run_id,
             "--record",
-            &path(&far_record_path(&o.record)),
+            &path(&far_record_path(&o.record, &h.name)),
         ]),
         join: Vec::new(),
         start: Start::AtOnce,
-        ends_run: EndsRun::WhenDown,
-        restart: Restart::Never(NoRestart::FarSide),
-        uavs: 0..0,
-        planned_kills: 0,
+        ends_run: EndsRun::Never,
+        restart: Restart::OnCrash,
+        uavs: uavs.first().map_or(0..0, |&u| u..u + 1),
+        planned_kills: crashes,
     }
 }
 
@@ -444,7 +530,7 @@ mod tests {
     #[test]
     fn the_paper_case_is_a_recorder_three_agents_and_a_plant() {
         let s = ScenarioSource::builtin().load().unwrap();
-        let side = Side::of(&s, false);
+        let side = Side::of(&s, None).unwrap();
         assert_eq!(side, Side::Single);
         let p = plan(&s, &side, &options());
         use Role::*;
@@ -574,28 +660,39 @@ mod tests {
     #[test]
     fn the_near_side_runs_the_near_agents_a_tunnel_the_far_side_and_a_deferred_plant() {
         let s = scenario(LINK, &["deploy.connect_timeout=2"]);
-        let side = Side::of(&s, false);
+        let side = Side::of(&s, None).unwrap();
         let Side::Near(link) = &side else {
             panic!("{side:?}")
         };
         assert_eq!(link.connect_timeout, Duration::from_secs(2));
-        assert_eq!(link.far_agents, 2);
+        assert_eq!((link.name.as_str(), link.agents), ("near", 1));
+        assert_eq!(
+            link.hosts,
+            [super::FarHost {
+                index: 1,
+                name: "far".into(),
+                uav: 1
+            }]
+        );
         let p = plan(&s, &side, &options());
         use Role::*;
-        assert_eq!(roles(&p), [Monitor, Agent(0), Tunnel, FarSide, Plant]);
+        assert_eq!(roles(&p), [Monitor, Agent(0), Tunnel, FarHost(1), Plant]);
         let (tunnel, far, plant) = (&p[2], &p[3], &p[4]);
         assert_eq!(tunnel.program, Program::Tunnel);
-        assert!(tunnel.args.is_empty() && tunnel.join == JOIN);
+        assert_eq!(tunnel.args, ["--stats", "runs/r1.tunnel.json"]);
+        assert_eq!(tunnel.join, JOIN);
         assert_eq!(tunnel.ends_run, EndsRun::WhenDown);
-        assert_eq!(far.ends_run, EndsRun::WhenDown);
-        assert_eq!(far.restart, Restart::Never(NoRestart::FarSide));
+        // A host that dies leaves the run going, and comes back with restarts on.
+        assert_eq!(far.ends_run, EndsRun::Never);
+        assert_eq!(far.restart, Restart::OnCrash);
         assert!(far.join.is_empty());
         assert_eq!(
             far.argv(false),
             strings(&[
                 "run",
                 "runs/r1.toml",
-                "--far",
+                "--host",
+                "far",
                 "--quiet",
                 "--run-id",
                 "r1",
@@ -603,28 +700,58 @@ mod tests {
                 "runs/r1.far.mcap"
             ])
         );
-        // One near agent, the recorder and the tunnel's relay.
-        assert_eq!(plant.args[2], "3");
+        // One near agent, the recorder and the tunnel's two readers.
+        assert_eq!(plant.args[2], "4");
         assert_eq!(plant.start, Start::WhenFarSideReady);
-        // Without start_far, the far side is someone else's; in a namespace, `ip netns exec`.
+        // Without start_far, or with --host of the plant's host, the other hosts are someone
+        // else's; in a namespace, `ip netns exec`.
         let s2 = scenario(LINK, &["deploy.start_far=false"]);
-        assert!(!roles(&plan(&s2, &side, &options())).contains(&FarSide));
+        let side2 = Side::of(&s2, None).unwrap();
+        assert!(!roles(&plan(&s2, &side2, &options())).contains(&FarHost(1)));
+        let alone = Side::of(&s, Some("near")).unwrap();
+        assert!(!roles(&plan(&s, &alone, &options())).contains(&FarHost(1)));
         let s3 = scenario(LINK, &["deploy.netns=\"ns1\""]);
         let far = plan(&s3, &side, &options())[3].clone();
         assert_eq!(far.program, Program::EncircleIn("ns1".into()));
+        assert!(Side::of(&s, Some("nope")).unwrap_err().contains("\"near\", \"far\""));
     }
 
     #[test]
-    fn the_far_side_runs_its_agents_and_a_tunnel_joined_with_far() {
+    fn another_host_runs_its_agents_and_a_tunnel_joined_with_its_name() {
         let s = scenario(LINK, &[]);
-        let side = Side::of(&s, true);
+        let side = Side::of(&s, Some("far")).unwrap();
         assert!(side.is_far());
         let p = plan(&s, &side, &options());
         use Role::*;
         assert_eq!(roles(&p), [Agent(1), Agent(2), Tunnel]);
         for c in &p {
-            assert_eq!(c.join.last().map(String::as_str), Some("--far"), "{c:?}");
+            assert_eq!(&c.join[4..], ["--host", "far"], "{c:?}");
         }
+    }
+
+    const HOSTS: &str = "[timing]\nmode = \"lockstep\"\n[swarm]\nn = 6\nagents_per_process = 2\n\
+        [plant]\ninitial = []\n\
+        [[deploy.host]]\nname = \"sim\"\nplant = true\nendpoint = \"tcp/127.0.0.1:7447\"\n\
+        [[deploy.host]]\nname = \"a\"\nagents = [2, 3]\n\
+        [[deploy.host]]\nname = \"b\"\nagents = [4, 5]\n\
+        [[fault]]\nat = 5.0\nuav = 5\nkind = \"host_crash\"\n";
+
+    #[test]
+    fn the_plant_host_starts_every_other_host_and_each_runs_its_agent_hosts() {
+        use Role::*;
+        let s = scenario(HOSTS, &[]);
+        let side = Side::of(&s, None).unwrap();
+        let p = plan(&s, &side, &options());
+        assert_eq!(
+            roles(&p),
+            [Monitor, Host(0, 2), Tunnel, FarHost(1), FarHost(2), Plant]
+        );
+        // Host b's crash is planned: its launcher's SIGKILL is no failure.
+        assert_eq!((p[3].planned_kills, p[4].planned_kills), (0, 1));
+        assert!(p[4].hit_by(KillTarget::Host(2)) && !p[4].hit_by(KillTarget::Uav(4)));
+        let b = Side::of(&s, Some("b")).unwrap();
+        assert_eq!(roles(&plan(&s, &b, &options())), [Host(4, 6), Tunnel]);
+        assert_eq!(b.link().unwrap().agents, 1);
     }
 
     #[test]

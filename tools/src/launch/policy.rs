@@ -84,13 +84,17 @@ pub fn explain(decision: Decision, role: Role, delay: f64, record: &Path) -> Opt
             "the record {} stops here; the swarm flies on without a recorder",
             record.display()
         ),
-        (Reason::Never(NoRestart::FarSide), _) => {
-            "the far side of the link is gone, and its agents with it".into()
-        }
         (Reason::Never(NoRestart::LockstepPlant), _) => {
             "a lockstep run cannot go on without its plant: the run ends".into()
         }
         (_, Role::Tunnel) => "this side's end of the link is gone: the run ends".into(),
+        (Reason::OutOfRestarts, Role::FarHost(_)) => {
+            format!("{role} has used all its restarts: its UAVs stay in failsafe, then removed")
+        }
+        (Reason::RestartsOff, Role::FarHost(_)) => format!(
+            "{role} is gone, and its agents with it: its UAVs go to failsafe, then are removed \
+             ([supervisor] restart = true starts it again)"
+        ),
         (Reason::OutOfRestarts, Role::Plant) => {
             "the plant has used all its restarts: the run ends".into()
         }
@@ -214,13 +218,15 @@ mod tests {
             explain(d, Role::Monitor, 1.0, Path::new("runs/x.mcap")).unwrap(),
             "the record runs/x.mcap stops here; the swarm flies on without a recorder"
         );
-        let far = child(
-            Role::FarSide,
-            EndsRun::WhenDown,
-            Restart::Never(NoRestart::FarSide),
-        );
-        let d = decide(&far, CRASH, &on, 0, now);
-        assert_eq!(d, Decision::EndRun(Reason::Never(NoRestart::FarSide)));
+        // Another host's launcher: the run goes on without it, and it comes back with restarts.
+        let far = child(Role::FarHost(1), EndsRun::Never, Restart::OnCrash);
+        let d = decide(&far, Exit::PlannedKill, &on, 0, now);
+        assert!(matches!(d, Decision::Restart { n: 1, .. }));
+        let d = decide(&far, CRASH, &restarts(false, 1), 0, now);
+        assert_eq!(d, Decision::StayDown(Reason::RestartsOff));
+        assert!(explain(d, Role::FarHost(1), 1.0, Path::new("r"))
+            .unwrap()
+            .starts_with("host 1 is gone"));
     }
 
     #[test]

@@ -27,6 +27,11 @@ impl Spawner {
         Ok(Self { encircle, tunnel })
     }
 
+    /// `encircle-tunnel`, next to this executable.
+    pub fn tunnel(&self) -> &std::path::Path {
+        &self.tunnel
+    }
+
     /// Starts `child` (`resumed`: as a restart). Its stdin is closed, and it dies with the
     /// launcher.
     pub fn spawn(&self, child: &ChildPlan, resumed: bool) -> Result<Child, String> {

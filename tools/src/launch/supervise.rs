@@ -5,7 +5,7 @@ use std::path::Path;
 use std::process::Child;
 use std::time::Instant;
 
-use encircle_runtime::msg::control;
+use encircle_runtime::msg::{control, fault_source, FaultKind};
 use encircle_runtime::scenario::Supervisor;
 use encircle_runtime::service::{termination_requested, Domain};
 
@@ -80,6 +80,20 @@ pub struct Supervision<'a> {
     pub contract_broken: u8,
     /// An external plant, and how long to wait for it (`timing.startup_timeout`).
     pub external_plant: Option<std::time::Duration>,
+    /// The host (an index in `deploy.host`) of each UAV's agent.
+    pub host_of: Vec<usize>,
+    /// Another host: the crashes of this host that the timeline plans.
+    pub crashes: HostCrashes,
+}
+
+/// The `host_crash`es of another host: when the timeline plans them (sim ns, by onset), and
+/// which UAVs of an injection name this host. Its launcher SIGKILLs itself when one is due, and
+/// every process it started dies with it.
+#[derive(Debug, Clone, Default)]
+pub struct HostCrashes {
+    pub at_ns: Vec<u64>,
+    pub own: Vec<u32>,
+    pub tick_ns: u64,
 }
 
 /// The loop's state between two steps.
@@ -89,8 +103,12 @@ struct Run {
     deferred: Vec<ChildPlan>,
     accounts: Accounts,
     run_over: bool,
-    far_side_ready: bool,
+    /// The other hosts that said they are ready (bit i: host i).
+    hosts_ready: u64,
     near: NearWatch,
+    /// Another host: the sim time of the first state it saw (a restarted launcher does not
+    /// crash again on a timeline crash that is past).
+    first_sim_ns: Option<u64>,
     /// The external plant, if the plant is the bench's.
     plant: Option<PlantWatch>,
     /// When the node list was last read for it.
@@ -114,8 +132,9 @@ impl Supervision<'_> {
                 monitor_died: false,
             },
             run_over: false,
-            far_side_ready: false,
+            hosts_ready: 0,
             near: NearWatch::new(Instant::now()),
+            first_sim_ns: None,
             plant: (self.external_plant).map(|t| PlantWatch::new(Instant::now(), t)),
             plant_checked: None,
         };
@@ -210,9 +229,17 @@ impl Supervision<'_> {
         let agents_down = self.watch_near_side(run, now);
         self.watch_external_plant(run, now);
         let external_failed = run.plant.as_ref().is_some_and(PlantWatch::failed);
+        let hosts = self.side.link().map_or(&[][..], |l| &l.hosts[..]);
+        let all_ready = hosts.iter().all(|h| run.hosts_ready & (1 << h.index) != 0);
+        let far_host_down = (run.procs.iter()).any(|p| match p.role() {
+            Role::FarHost(i) => p.down_for_good() && run.hosts_ready & (1 << i) == 0,
+            _ => false,
+        });
         Seen {
             run_over: run.run_over,
-            far_side_ready: run.far_side_ready,
+            far_side_ready: all_ready,
+            hosts_ready: run.hosts_ready,
+            far_host_down: far_host_down && !run.deferred.is_empty(),
             agents_down,
             near_state: Some((run.near.last_state, run.near.seen_state)),
             plant_failed: plant_failed(&run.procs) || external_failed,
@@ -264,12 +291,26 @@ impl Supervision<'_> {
     }
 
     fn read_faults(&self, run: &mut Run) {
+        let host_of = |u: usize| self.host_of.get(u).copied().unwrap_or(0);
+        let mut crash = false;
         let _ = self.ports.fault_rx.poll(|kind, c| {
-            if let Some(target) = events::injected_kill(kind, c) {
+            if let Some(target) = events::injected_kill(kind, c, host_of) {
                 note_kill(&mut run.procs, target);
             }
+            crash |= kind == FaultKind::HostCrash
+                && c.source == fault_source::INJECT
+                && self.crashes.own.contains(&c.uav);
         });
-        let _ = (self.ports.lifecycle_rx).poll(|e| run.far_side_ready |= events::is_side_ready(&e));
+        if crash {
+            crash_this_host("injected");
+        }
+        let hosts = self.side.link().map_or(&[][..], |l| &l.hosts[..]);
+        let _ = (self.ports.lifecycle_rx).poll(|e| {
+            let ready = events::side_ready_of(&e);
+            if let Some(h) = hosts.iter().find(|h| Some(h.uav) == ready) {
+                run.hosts_ready |= 1 << h.index;
+            }
+        });
     }
 
     /// Classifies each end, reports the deaths, and applies the policy.
@@ -320,7 +361,7 @@ impl Supervision<'_> {
             p.pid(),
             if planned { " (a planned fault)" } else { "" }
         );
-        if let Some(event) = events::process_exit(p.role(), status, p.pid()) {
+        if let Some(event) = events::process_exit(p.role(), p.plan.uavs.start, status, p.pid()) {
             if let Err(e) = self.ports.lifecycle_tx.send(&event) {
                 eprintln!("encircle: cannot publish the death of {}: {e}", p.role());
             }
@@ -349,29 +390,38 @@ impl Supervision<'_> {
         p.child = self.spawner.spawn(&p.plan, true)?;
         (p.status, p.exit) = (None, None);
         eprintln!("encircle: {} restarted (pid {})", p.role(), p.pid());
-        let event = events::process_restart(p.role(), p.pid());
+        let event = events::process_restart(p.role(), p.plan.uavs.start, p.pid());
         if let Err(e) = self.ports.lifecycle_tx.send(&event) {
             eprintln!("encircle: cannot publish the restart of {}: {e}", p.role());
         }
         Ok(())
     }
 
-    /// The far side: notes the near side's states, announces `SIDE_READY` until the first one
-    /// arrives, and says whether every agent of this side is down for good.
+    /// Another host: notes the plant's states, crashes this host when the timeline says so,
+    /// announces `SIDE_READY` until the first state arrives (once its agents are subscribed and
+    /// its tunnel has bridged every service), and says whether every agent of this host is down
+    /// for good.
     fn watch_near_side(&self, run: &mut Run, now: Instant) -> bool {
         let (Side::Far(link), Some(rx)) = (self.side, &self.ports.far_states) else {
             return false;
         };
-        if matches!(rx.latest(), Ok(Some(_))) {
+        if let Ok(Some(s)) = rx.latest() {
             run.near.on_state(now);
+            let sim = s.user_header().tick * self.crashes.tick_ns;
+            let first = *run.first_sim_ns.get_or_insert(sim);
+            if (self.crashes.at_ns.iter()).any(|&at| at > first && at <= sim) {
+                crash_this_host("the timeline's");
+            }
         }
-        // Its agents, the reader above and the tunnel's relay.
+        // Its agents, the launcher's reader and the tunnel's two.
         let subscribed = self.domain.state_subscribers(&self.ports.node).unwrap_or(0);
-        if run.near.announce(subscribed >= link.far_agents + 2, now) {
-            let _ = (self.ports.lifecycle_tx).send(&events::side_ready(link.far_agents));
+        let bridged = self.domain.run_dir().tunnel_ready().exists();
+        let ready = bridged && subscribed > link.agents + super::plan::TUNNEL_STATE_READERS;
+        if run.near.announce(ready, now) {
+            let _ = (self.ports.lifecycle_tx).send(&events::side_ready(link.uav, link.agents));
         }
         (run.procs.iter())
-            .filter(|p| matches!(p.role(), Role::Agent(_)))
+            .filter(|p| matches!(p.role(), Role::Agent(_) | Role::Host(..)))
             .all(Proc::down_for_good)
     }
 
@@ -429,12 +479,12 @@ impl Supervision<'_> {
         }
     }
 
-    /// The near side's plant, once the far side is up.
+    /// The plant host's plant, once every other host is up.
     fn start_deferred(&self, run: &mut Run) {
         for c in std::mem::take(&mut run.deferred) {
             match self.start(c) {
                 Ok(p) => {
-                    eprintln!("encircle: the far side is up across the link; plant started");
+                    eprintln!("encircle: every host is up across the link; plant started");
                     run.procs.push(p);
                 }
                 Err(e) => {
@@ -458,6 +508,13 @@ fn plant_failed(procs: &[Proc]) -> bool {
     procs
         .iter()
         .any(|p| p.role() == Role::Plant && p.status.is_some_and(|s| !s.success()))
+}
+
+/// This host's crash (`host_crash`): its launcher SIGKILLs itself, and every process it started
+/// dies with it (they were started with PR_SET_PDEATHSIG).
+fn crash_this_host(which: &str) -> ! {
+    eprintln!("encircle: fault: host_crash ({which}): SIGKILL of this host's launcher");
+    encircle_runtime::fault::kill_self();
 }
 
 /// Counts an injected crash as planned for the child it hits.

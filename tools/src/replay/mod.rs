@@ -104,17 +104,31 @@ pub fn scenario(path: &Path, run: &RunInfo, sets: &[String]) -> Result<Scenario,
 }
 
 /// Why `s` cannot be re-run in lockstep here: a bench's own plant or agents (they are not
-/// ours to start), or a link. `None`: it can.
+/// ours to start), or a host's crash (its hosts are not set up here). `None`: it can.
 pub fn unsupported(s: &Scenario) -> Option<String> {
     if s.plant.external || !s.swarm.external_agents.is_empty() {
         return Some("the run had an external plant or agents, which a replay cannot start".into());
     }
-    if s.deploy.is_split() {
+    if s.fault.iter().any(|f| f.kind == FaultKind::HostCrash) {
         return Some(
-            "the run spanned a link (deploy.far_agents), which a replay does not set up".into(),
+            "the run crashed a host (host_crash), and a replay runs on one host only".into(),
         );
     }
     None
+}
+
+/// A run over hosts, to be run again on this one: its deployment dropped. A lockstep run over
+/// hosts is the same run as on one host (the plant waits for every answer wherever it comes
+/// from), so its replay is compared as any; a realtime one's states are fed to controllers
+/// here. `None` when the run had one host.
+pub fn on_one_host(s: &mut Scenario) -> Option<usize> {
+    let hosts = s.deploy.host.len();
+    if !s.deploy.is_split() {
+        return None;
+    }
+    s.deploy = Default::default();
+    s.fault.retain(|f| f.kind != FaultKind::LinkCut);
+    Some(hosts)
 }
 
 /// What in a lockstep scenario depends on the wall clock, so that a replay may differ from its
@@ -159,7 +173,7 @@ pub fn rerun(scenario: &Scenario, run_id: &str, record: &Path) -> Result<Rerun, 
     if scenario.timing.mode != Mode::Lockstep {
         return Err(ReplayError::Rerun("a re-run is lockstep only".into()));
     }
-    let domain = encircle_tools::join::side_domain(run_id, scenario, false)
+    let domain = encircle_tools::join::side_domain(run_id, scenario, None)
         .map_err(|e| ReplayError::Rerun(e.to_string()))?;
     let options = launch::Options {
         run_id: run_id.into(),

@@ -49,11 +49,22 @@ fn check_target(a: &Args, s: &Scenario, name: &str) -> Result<(), String> {
             "--uav {u} names a UAV that does not exist: allowed 0..{n} (the run has N = {n})"
         ));
     }
-    if matches!(kind, K::AgentCrash | K::AgentStall) && a.uav.is_none() {
+    if matches!(kind, K::AgentCrash | K::AgentStall | K::HostCrash) && a.uav.is_none() {
         return Err(format!("{name} needs --uav I: allowed 0..{n}"));
     }
-    if kind == K::LinkCut && !s.deploy.is_split() {
-        return Err("link_cut needs a run over a link: its deploy.far_agents is empty".into());
+    if let (K::LinkCut | K::HostCrash, Some(u)) = (kind, a.uav) {
+        if s.deploy.is_split() && !s.deploy.is_far(u) {
+            return Err(format!(
+                "--uav {u}: its agent runs on the plant's host; {name} of one host names a UAV \
+                 of another host"
+            ));
+        }
+    }
+    if matches!(kind, K::LinkCut | K::HostCrash) && !s.deploy.is_split() {
+        return Err(format!(
+            "{} needs a run over hosts: its [deploy] lists none",
+            kind.name()
+        ));
     }
     if kind == K::PlantCrash && s.timing.mode != Mode::Realtime {
         return Err(
@@ -100,7 +111,7 @@ fn check_needed(a: &Args, name: &str) -> Result<(), String> {
         None => Err(format!("{name} needs --{flag}: allowed {allowed}")),
         Some(_) => Ok(()),
     };
-    if !matches!(a.kind, K::AgentCrash | K::PlantCrash) {
+    if !matches!(a.kind, K::AgentCrash | K::PlantCrash | K::HostCrash) {
         needed("for SECONDS", a.duration, "> 0 s")?;
     }
     match a.kind {

@@ -149,6 +149,7 @@ fn init_logging(refusals: &Arc<refusals::Refusals>) {
         .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
     let fmt = tracing_subscriber::fmt::layer()
         .with_writer(std::io::stderr)
+        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
         .with_target(false)
         .with_filter(filter);
     let tls = tracing_subscriber::filter::Targets::new()

@@ -1,10 +1,17 @@
 //! One host's end of the link: its iceoryx2 domain bridged to the other hosts' over Zenoh by
 //! iceoryx2's own tunnel (`iceoryx2-link` over the Zenoh carrier), driven by this loop.
 //!
-//! - **What it bridges.** The plant host's tunnel: every service of the run but the setpoints of
-//!   the agents beside the plant (nobody elsewhere reads them). Another host's: the state, the
-//!   setpoints of its own agents, and the shared event, control, fault and lifecycle services.
-//!   A host hears only what it needs; the plant host's side hears every host.
+//! - **What it bridges.** The plant host's tunnel: the state, the setpoints of the agents of the
+//!   other hosts, and the control, fault and lifecycle services. Another host's: the state, the
+//!   setpoints of its own agents, control, fault and lifecycle. A host hears only what it needs;
+//!   the plant host's side hears every host.
+//! - **It rings the readers' doorbells itself.** The state's and the setpoints' events are not
+//!   bridged: the peer's notification and its sample would come as two frames, and a reader
+//!   woken by the first could find the second not there yet (a lockstep plant or agent then
+//!   waits for a notification that never comes). Once a round has put a relayed state into its
+//!   side's memory (another host), or setpoints of another host's agents (the plant's), the
+//!   tunnel notifies the event itself, so the sample is always there first; and each tick
+//!   crosses as one frame less.
 //! - **Discovery runs until every one of those services is bridged, then never again.** The
 //!   launcher creates every service of its host before it starts the tunnel and holds them for
 //!   the whole run, so a bridge once open stays right; a discovery, which lists every service and
@@ -26,8 +33,11 @@ use encircle_runtime::clock::monotonic_ns;
 use encircle_runtime::msg::{Lifecycle, NO_UAV};
 use encircle_runtime::scenario::Scenario;
 use encircle_runtime::service::{
-    termination_requested, Domain, FaultRx, LifecycleTx, StateRx, Svc, AGENT_BUFFER,
+    termination_requested, Bell, Domain, FaultRx, LifecycleTx, SetpointWatch, StateRx, Svc,
+    AGENT_BUFFER,
 };
+use iceoryx2::port::event_id::EventId;
+use iceoryx2::port::notifier::Notifier;
 use iceoryx2::prelude::*;
 use iceoryx2::service::messaging_pattern::MessagingPattern;
 use iceoryx2::service::service_hash::ServiceHash;
@@ -85,28 +95,14 @@ pub struct Wanted {
 
 impl Wanted {
     pub fn of(domain: &Domain, scenario: &Scenario, host: &Host) -> Result<Self, String> {
-        let d = &scenario.deploy;
-        let shape = domain.shape();
-        let groups = (0..shape.setpoint_groups()).filter(|&g| {
-            let first = shape.setpoint_uavs(g).start;
-            let here = d.host_of(first) == host.index;
-            // The plant host's tunnel carries every host's setpoints but its own.
-            if host.plant {
-                !here
-            } else {
-                here
-            }
-        });
         let prefix = domain.service_prefix();
         let mut pubsub: Vec<String> = ["state", "fault", "lifecycle"]
             .iter()
             .map(|s| format!("{prefix}{s}"))
             .collect();
-        pubsub.extend(groups.map(|g| format!("{prefix}setpoint/{g}")));
-        let events: Vec<String> = ["state", "setpoint", "control"]
-            .iter()
-            .map(|s| format!("{prefix}{s}"))
-            .collect();
+        pubsub.extend((relayed_groups(domain, scenario, host).into_iter())
+            .map(|g| format!("{prefix}setpoint/{g}")));
+        let events = vec![format!("{prefix}control")];
         let hash = |name: &str, p: MessagingPattern| -> Result<ServiceHash, String> {
             let n = ServiceName::new(name).map_err(|e| format!("{name}: {e:?}"))?;
             Ok(ServiceHash::new::<<Svc as Service>::ServiceNameHasher>(&n, p))
@@ -138,6 +134,27 @@ impl Wanted {
     }
 }
 
+/// The setpoint services a host's tunnel relays: on the plant's host, those of the other hosts'
+/// agents; on another, its own agents'.
+fn relayed_groups(domain: &Domain, scenario: &Scenario, host: &Host) -> Vec<usize> {
+    let d = &scenario.deploy;
+    let shape = domain.shape();
+    (0..shape.setpoint_groups())
+        .filter(|&g| {
+            let here = d.host_of(shape.setpoint_uavs(g).start) == host.index;
+            here != host.plant
+        })
+        .collect()
+}
+
+/// Who the tunnel wakes once a round has put relayed samples into its side's memory.
+enum Doorbell {
+    /// Another host: its agents, once a new state is in.
+    State(Notifier<Svc>),
+    /// The plant's host: the plant and the monitor, once setpoints of these groups are in.
+    Setpoints(Notifier<Svc>, SetpointWatch),
+}
+
 /// The tunnel of one host: the link, and what it holds.
 type TunnelLink = Link<Svc, Tunnel<ZenohCarrier>>;
 
@@ -157,6 +174,7 @@ struct Relay {
     refusals_seen: u64,
     uav: u32,
     ready_file: std::path::PathBuf,
+    doorbell: Doorbell,
     stats: Stats,
 }
 
@@ -175,6 +193,13 @@ pub fn run(
     let setpoints = match host.plant {
         true => None,
         false => Some(domain.setpoint_listener(&node).map_err(err)?),
+    };
+    let doorbell = match host.plant {
+        false => Doorbell::State(domain.bell(&node, Bell::State).map_err(err)?),
+        true => Doorbell::Setpoints(
+            domain.bell(&node, Bell::Setpoint).map_err(err)?,
+            (domain.setpoint_watch(&node, &relayed_groups(domain, scenario, host))).map_err(err)?,
+        ),
     };
     let tls = tls_files(scenario, host)?;
     let role = role(scenario, host);
@@ -220,6 +245,7 @@ pub fn run(
         refusals_seen: 0,
         uav: host.uav(scenario),
         ready_file: domain.run_dir().tunnel_ready(),
+        doorbell,
         stats: Stats::new(),
     };
     let result = waitset.wait_and_process(|_| {
@@ -311,24 +337,39 @@ impl Relay {
         }
         let moved = monotonic_ns();
         self.stats.propagated(moved - woke);
-        self.note_state(states, woke, moved);
+        let new_state = self.note_state(states, woke, moved);
+        self.ring(new_state);
+    }
+
+    /// Wakes the readers of what the round put into this side's memory.
+    fn ring(&self, new_state: bool) {
+        match &self.doorbell {
+            Doorbell::State(bell) if new_state => {
+                let _ = bell.notify();
+            }
+            Doorbell::State(_) => {}
+            Doorbell::Setpoints(bell, watch) => watch.filled(|g| {
+                let _ = bell.notify_with_custom_event_id(EventId::new(g));
+            }),
+        }
     }
 
     /// The newest state of this side: its tick (the sim time of the cuts) and, when it is new,
-    /// its stamps.
-    fn note_state(&mut self, states: &StateRx, woke: u64, moved: u64) {
+    /// its stamps. True if a new one came.
+    fn note_state(&mut self, states: &StateRx, woke: u64, moved: u64) -> bool {
         let Ok(Some(s)) = states.latest() else {
-            return;
+            return false;
         };
         let h = s.user_header();
         if self.last_tick.is_some_and(|t| h.tick <= t) {
-            return;
+            return false;
         }
         self.last_tick = Some(h.tick);
         if h.publish_ns > 0 {
             let since = |t: u64| t.saturating_sub(h.publish_ns);
             self.stats.state(since(woke), since(moved));
         }
+        true
     }
 
     /// Discovers (every [`INTERVAL`]) until every wanted service is bridged; then says the

@@ -85,6 +85,8 @@ pub struct Book {
     was_waiting: Option<bool>,
     /// The scenario's `[[expect]]` rules, fed what the record gets.
     expect: Expectations,
+    /// The run's hosts, for the summary's.
+    deploy: encircle_runtime::deploy::Deploy,
 }
 
 impl Book {
@@ -139,7 +141,14 @@ impl Book {
             plant_silences: 0,
             reactions: Reactions::new(n),
             hostile: Hostile::new(n, tick_ns),
-            faults: Faults::new(&scenario.fault),
+            faults: Faults::new(&scenario.fault).with_hosts(
+                match scenario.deploy.is_split() {
+                    true => (0..n).map(|u| scenario.deploy.host_of(u)).collect(),
+                    false => Vec::new(),
+                },
+                n,
+            ),
+            deploy: scenario.deploy.clone(),
             misses: MissLedger::new(n, scenario.tick_s(), scenario.ticks_per_control()),
             plant_lost: false,
             was_waiting: None,
@@ -459,6 +468,13 @@ impl Book {
         violations.extend(warnings.iter().cloned());
         let expectations = self.expectations(&mut violations);
         let faults = self.faults.reports();
+        let hosts = crate::hosts::reports(
+            &self.deploy,
+            &timing,
+            |uavs| self.deadlines.merged_round_trip(uavs),
+            &self.faults.failsafe,
+            &faults,
+        );
         // Setpoints are taken after the states they answer; list the reactions in sim time.
         let mut reactions = std::mem::take(&mut self.faults.reactions);
         reactions.sort_by(|a, b| a.t.total_cmp(&b.t));
@@ -499,6 +515,7 @@ impl Book {
                 self.misses.finish();
                 self.misses.counts()
             },
+            hosts,
         }
     }
 }

@@ -46,6 +46,20 @@ pub(crate) struct Faults {
     /// The hosts (by their first UAV) whose `side_ready` was recorded (each host's launcher
     /// repeats it).
     side_ready: Vec<u32>,
+    /// A run over hosts: the host (an index in `deploy.host`) of each UAV's agent; empty for
+    /// one host. A host's faults (its crash, a cut of its link) act on all its UAVs.
+    host_of: Vec<usize>,
+    /// Per UAV: its failsafe entries and exits, for the summary's hosts.
+    pub(crate) failsafe: Vec<[u64; 2]>,
+}
+
+/// Which count of [`Faults::failsafe`] a reaction `kind` moves: entries (0) or exits (1).
+fn failsafe_side(kind: &str) -> Option<usize> {
+    match kind {
+        "failsafe_entered" => Some(0),
+        "failsafe_left" => Some(1),
+        _ => None,
+    }
 }
 
 /// Whether faults of `kind` can make an agent miss a deadline by themselves.
@@ -62,6 +76,7 @@ fn delays_or_stops(kind: FaultKind) -> bool {
             | Garbage
             | PlantCrash
             | LinkCut
+            | HostCrash
     )
 }
 
@@ -85,12 +100,38 @@ impl Faults {
             counts: BTreeMap::new(),
             side_ready: Vec::new(),
             out: Vec::with_capacity(64),
+            host_of: Vec::new(),
+            failsafe: Vec::new(),
         }
+    }
+
+    /// The run's hosts (the host of each of its `n` UAVs' agents), and room for the per-UAV
+    /// counts.
+    pub(crate) fn with_hosts(mut self, host_of: Vec<usize>, n: usize) -> Self {
+        self.host_of = host_of;
+        self.failsafe = vec![[0; 2]; n];
+        self
+    }
+
+    /// Whether fault `c` of `kind` acts on UAV `uav`: a fault of every UAV (or of the plant), of
+    /// `uav` itself, or a host's fault of `uav`'s host.
+    fn acts_on(&self, kind: FaultKind, c: &FaultCommand, uav: usize) -> bool {
+        let host = |u: usize| self.host_of.get(u).copied();
+        let whole_host = matches!(kind, FaultKind::HostCrash | FaultKind::LinkCut);
+        c.uav == NO_UAV
+            || c.uav == PLANT
+            || c.uav as usize == uav
+            || whole_host && host(c.uav as usize).is_some() && host(c.uav as usize) == host(uav)
     }
 
     /// Queues `e` for the record (logged at sim time `log_ns`), and keeps a process event or a
     /// reaction for the summary.
     pub(crate) fn emit(&mut self, e: FaultEvent, log_ns: u64) {
+        if let (UavRef::One(u), Some(side)) = (e.uav, failsafe_side(&e.kind)) {
+            if let Some(c) = self.failsafe.get_mut(u as usize) {
+                c[side] += 1;
+            }
+        }
         self.out.push((e.clone(), log_ns));
         if !e.is_injection() {
             match self.counts.get_mut(e.kind.as_ref()) {
@@ -222,9 +263,11 @@ impl Faults {
             .iter()
             .take_while(|(_, c)| c.at_ns <= t_ns + CRASH_AHEAD_NS)
             .map(|(k, c)| (*k, c));
+        let host = |u: u32| self.host_of.get(u as usize).copied();
         let explained = released.chain(coming).any(|(kind, c)| {
-            kind == crash
-                && c.uav == uav
+            let whose = (kind == crash && c.uav == uav)
+                || (kind == FaultKind::HostCrash && host(c.uav).is_some() && host(c.uav) == host(uav));
+            whose
                 && c.at_ns <= t_ns + CRASH_AHEAD_NS
                 && t_ns.saturating_sub(c.at_ns) <= CRASH_EXPLAINS_NS
         });
@@ -252,7 +295,7 @@ impl Faults {
         self.entries.iter().find_map(|e| {
             let kind = e.kind.filter(|k| delays_or_stops(*k))?;
             let c = &e.cmd;
-            let on_uav = c.uav == NO_UAV || c.uav as usize == uav || c.uav == PLANT;
+            let on_uav = self.acts_on(kind, c, uav);
             let end = match c.duration_ns {
                 0 => u64::MAX,
                 d => c.at_ns.saturating_add(d),

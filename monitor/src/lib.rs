@@ -20,6 +20,7 @@ use encircle_runtime::service::{Domain, TransportError};
 mod args;
 mod book;
 mod faults;
+mod hosts;
 mod live;
 mod misses;
 mod reactions;

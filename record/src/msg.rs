@@ -727,6 +727,46 @@ impl PoseMsg {
 /// Reactions the summary lists (`/fault` holds every one).
 pub const SUMMARY_REACTIONS: usize = 500;
 
+/// One host of a run over hosts (docs/ARCHITECTURE.md §8), its agents' figures taken together:
+/// what `encircle report` and `encircle campaign` give per host.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct HostReport {
+    /// Its name in `[[deploy.host]]`.
+    pub name: String,
+    /// It runs the plant and the monitor (its agents' transport is shared memory).
+    pub plant: bool,
+    /// The UAVs whose agents it runs.
+    pub uavs: Vec<usize>,
+    /// State publish → the monitor's receipt of a setpoint, on the plant host's clock, over its
+    /// agents, ns.
+    #[schemars(with = "crate::timing_schema::LatencySummary")]
+    pub round_trip: LatencySummary,
+    /// The round trip less the agents' own time: the transport's share, ns.
+    #[schemars(with = "crate::timing_schema::LatencySummary")]
+    pub transport: LatencySummary,
+    pub inner_releases: u64,
+    pub inner_misses: u64,
+    pub mpc_releases: u64,
+    pub mpc_misses: u64,
+    /// Times its UAVs went to failsafe.
+    pub failsafe_entries: u64,
+    /// Times they left it again: the recoveries.
+    pub recoveries: u64,
+    /// The faults of this host (a cut of its link, its crash, a fault of one of its UAVs) and
+    /// the cuts of every host's link, with the formation's recovery after each.
+    pub faults: Vec<HostFault>,
+}
+
+/// A fault of a host, as [`HostReport`] lists it.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct HostFault {
+    pub kind: String,
+    /// Onset, sim s.
+    pub at: f64,
+    /// From the onset until the formation is back within the tolerances, s (`None`: never).
+    pub recovery_s: Option<f64>,
+}
+
 /// The `/summary` message: what `encircle run` prints at the end.
 #[derive(Debug, Clone, Default, Serialize, Deserialize, JsonSchema)]
 #[schemars(title = "encircle.Summary")]
@@ -808,6 +848,9 @@ pub struct Summary {
     /// in `/miss`).
     #[serde(default)]
     pub miss_causes: Vec<MissCauseCount>,
+    /// A run over hosts: each host's figures (none for a run on one host).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub hosts: Vec<HostReport>,
 }
 
 fn started_at_zero() -> Option<f64> {
@@ -1006,6 +1049,10 @@ mod schema_tests {
                 ..Default::default()
             },
             miss_causes: vec![MissCauseCount::default()],
+            hosts: vec![HostReport {
+                faults: vec![HostFault::default()],
+                ..Default::default()
+            }],
             uavs: vec![Default::default()],
             separation: Separation {
                 uavs: vec![Default::default()],

@@ -1,6 +1,49 @@
-//! The timing table that `monitor`, `run` and `report` print from a [`TimingSummary`].
+//! The timing table that `monitor`, `run` and `report` print from a [`TimingSummary`], and the
+//! table of a run's hosts.
 
 use encircle_runtime::timing::TimingSummary;
+
+use crate::HostReport;
+
+/// One line per host of a run over hosts: its agents' round trip and the transport's share,
+/// their misses, their failsafe entries and recoveries, and the recovery after each of its
+/// faults. None for a run on one host.
+pub fn host_table(hosts: &[HostReport]) -> Vec<String> {
+    let mut rows = Vec::new();
+    if hosts.is_empty() {
+        return rows;
+    }
+    rows.push(format!(
+        "{:<16} {:>5} {:>9} {:>9} {:>9} {:>5} {:>12} {:>10} {:>8}",
+        "host", "uavs", "rt p50 µs", "rt p99 µs", "transport", "share", "inner misses", "mpc misses", "failsafe"
+    ));
+    for h in hosts {
+        let share = match h.round_trip.p50_ns {
+            0 => 0.0,
+            rt => 100.0 * h.transport.p50_ns as f64 / rt as f64,
+        };
+        rows.push(format!(
+            "{:<16} {:>5} {:>9.1} {:>9.1} {:>9.1} {:>4.0}% {:>12} {:>10} {:>8}",
+            format!("{}{}", h.name, if h.plant { " (plant)" } else { "" }),
+            h.uavs.len(),
+            us(h.round_trip.p50_ns),
+            us(h.round_trip.p99_ns),
+            us(h.transport.p50_ns),
+            share,
+            format!("{}/{}", h.inner_misses, h.inner_releases),
+            format!("{}/{}", h.mpc_misses, h.mpc_releases),
+            format!("{}/{}", h.recoveries, h.failsafe_entries),
+        ));
+        for f in &h.faults {
+            let rec = f
+                .recovery_s
+                .map_or("not recovered".to_string(), |s| format!("recovered in {s:.2} s"));
+            rows.push(format!("{:<16} {} at {:.2} s: {rec}", "", f.kind, f.at));
+        }
+    }
+    rows.push("(failsafe: recoveries/entries of its UAVs; share: transport p50 of round trip p50)".into());
+    rows
+}
 
 /// One line per agent and loop, and the plant's line; at most 80 columns.
 /// Each row comes with whether it shows a miss or an overrun (drawn in red in a terminal).

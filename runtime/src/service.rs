@@ -823,6 +823,51 @@ impl Domain {
             })
     }
 
+    /// A tunnel's doorbell for what it puts into this domain's memory: the state's readers
+    /// (`Bell::State`, on another host) or the setpoints' (`Bell::Setpoint`, on the plant's),
+    /// rung only once the relayed sample is there, so that no reader wakes before its sample.
+    pub fn bell(&self, node: &Node<Svc>, which: Bell) -> Result<Notifier<Svc>, TransportError> {
+        let (service, event) = match which {
+            Bell::State => ("state", self.state_services(node)?.2),
+            Bell::Setpoint => ("setpoint", self.setpoint_event(node)?),
+        };
+        event
+            .notifier_builder()
+            .create()
+            .map_err(|e| TransportError::CreatePort {
+                service: service.into(),
+                reason: format!("{e:?}"),
+            })
+    }
+
+    /// Subscribers of the setpoint services `groups`, for the plant host's tunnel to tell which
+    /// of them it has just filled with another host's setpoints ([`SetpointWatch::filled`]).
+    pub fn setpoint_watch(
+        &self,
+        node: &Node<Svc>,
+        groups: &[usize],
+    ) -> Result<SetpointWatch, TransportError> {
+        let mut subscribers = Vec::with_capacity(groups.len());
+        let mut factories = Vec::with_capacity(groups.len());
+        for &g in groups {
+            let (name, pubsub) = self.setpoint_service(node, g)?;
+            let sub = pubsub
+                .subscriber_builder()
+                .buffer_size(AGENT_BUFFER)
+                .create()
+                .map_err(|e| TransportError::CreatePort {
+                    service: name,
+                    reason: format!("{e:?}"),
+                })?;
+            subscribers.push((g, sub));
+            factories.push(pubsub);
+        }
+        Ok(SetpointWatch {
+            subscribers,
+            _factories: factories,
+        })
+    }
+
     /// The launcher's side of the control service.
     pub fn control_tx(&self, node: &Node<Svc>) -> Result<ControlTx, TransportError> {
         let event = self.control_event(node)?;
@@ -1486,6 +1531,35 @@ impl SetpointRx {
 
     pub fn listener(&self) -> Option<&Listener<Svc>> {
         self.listener.as_ref()
+    }
+}
+
+/// Which readers a tunnel's doorbell wakes ([`Domain::bell`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Bell {
+    State,
+    Setpoint,
+}
+
+/// A tunnel's subscribers of some setpoint services ([`Domain::setpoint_watch`]).
+pub struct SetpointWatch {
+    subscribers: Vec<(usize, Subscriber<Svc, [Setpoint], ()>)>,
+    _factories: Vec<SetpointFactory>,
+}
+
+impl SetpointWatch {
+    /// Takes every sample that arrived, and calls `f` with the group of each service that had
+    /// some. Taking them keeps the watch from holding a lossless publisher back.
+    pub fn filled(&self, mut f: impl FnMut(usize)) {
+        for (g, sub) in &self.subscribers {
+            let mut any = false;
+            while let Ok(Some(_)) = sub.receive() {
+                any = true;
+            }
+            if any {
+                f(*g);
+            }
+        }
     }
 }
 

@@ -51,6 +51,26 @@ impl LatencyHistogram {
         }
     }
 
+    /// The figures of `parts` taken together (a host's agents); allocates one histogram, so
+    /// for a run's summary, not a loop.
+    pub fn merged<'a>(parts: impl IntoIterator<Item = &'a LatencyHistogram>) -> LatencySummary {
+        let mut parts = parts.into_iter();
+        let Some(first) = parts.next() else {
+            return LatencySummary::default();
+        };
+        let mut all = LatencyHistogram {
+            hist: first.hist.clone(),
+            overflows: first.overflows,
+            max_ns: first.max_ns,
+        };
+        for p in parts {
+            let _ = all.hist.add(&p.hist);
+            all.overflows += p.overflows;
+            all.max_ns = all.max_ns.max(p.max_ns);
+        }
+        all.summary()
+    }
+
     pub fn summary(&self) -> LatencySummary {
         let h = &self.hist;
         LatencySummary {
@@ -562,6 +582,16 @@ impl DeadlineBook {
         let rt = recv_ns.checked_sub(sp.state_publish_ns)?;
         let own = sp.publish_ns.saturating_sub(sp.release_ns);
         Some((rt, rt.saturating_sub(own)))
+    }
+
+    /// The round trip and the transport's share of the agents of `uavs` taken together (a
+    /// host's), for the run's summary.
+    pub fn merged_round_trip(&self, uavs: &[usize]) -> (LatencySummary, LatencySummary) {
+        let agents = || uavs.iter().filter_map(|&u| self.agents.get(u));
+        (
+            LatencyHistogram::merged(agents().map(|a| &a.round_trip)),
+            LatencyHistogram::merged(agents().map(|a| &a.transport)),
+        )
     }
 
     /// Marks the agents of `uavs` as running on the far side of a link.

@@ -136,11 +136,29 @@ impl Drop for Launched {
             let _ = c.wait();
         }
         if !self.run_id.is_empty() {
-            Domain::remove_files(&self.run_id);
-            // The far side of a run over a link, if it had one.
-            Domain::remove_files(&Domain::far_key(&self.run_id));
+            for key in domain_keys(&self.run_id) {
+                Domain::remove_files(&key);
+            }
         }
     }
+}
+
+/// The keys of every domain of run `run_id` on this machine: its own, and those of its other
+/// hosts (`<run id>.<host>`, each named in its run directory's key file).
+pub fn domain_keys(run_id: &str) -> Vec<String> {
+    let hosts = format!("{run_id}.");
+    let mut keys = vec![run_id.to_string(), Domain::far_key(run_id)];
+    for f in encircle_runtime::sweep::survey(encircle_runtime::sweep::GRACE).found {
+        if let Some(k) = f.key.filter(|k| k.starts_with(&hosts) && !keys.contains(k)) {
+            keys.push(k);
+        }
+    }
+    keys
+}
+
+/// The `/dev/shm` files of every domain of run `run_id` ([`domain_keys`]).
+pub fn run_shm_files(run_id: &str) -> usize {
+    domain_keys(run_id).iter().map(|k| shm_files(k)).sum()
 }
 
 /// A run started by [`start_run`]: its scratch directory (removed on drop), record path, run id,

@@ -1,8 +1,11 @@
-//! Runs over a Zenoh link (docs/ARCHITECTURE.md §8), through real processes: two iceoryx2 domains on this
-//! machine, each with its own prefix and root, bridged by two `encircle-tunnel`s over loopback
-//! TCP, on a port no other test uses. Realtime runs share the two cores, so the tests here take
-//! one lock; none asserts a run time.
+//! Runs over a Zenoh link (docs/ARCHITECTURE.md §8), through real processes: several iceoryx2
+//! domains on this machine (one per host), each with its own prefix and root, bridged by one
+//! `encircle-tunnel` per host over loopback TCP (or a veth pair into a network namespace), on a
+//! port no other test uses. Realtime runs share the two cores, so the tests here take one lock;
+//! none asserts a run time.
 
+use std::path::{Path, PathBuf};
+use std::process::Output;
 use std::sync::Mutex;
 use std::time::Duration;
 
@@ -66,7 +69,7 @@ fn the_paper_case_converges_with_its_three_agents_across_the_link() {
     let out = fly(&scratch, &id, "link-paper.toml", &[]);
     let log = text(&out);
     assert!(out.status.success(), "{log}");
-    assert!(log.contains("the far side is up across the link"), "{log}");
+    assert!(log.contains("every host is up across the link"), "{log}");
     let s = summary(&out);
     assert!(s.complete, "{s:?}");
 
@@ -267,7 +270,7 @@ fn a_far_side_that_never_comes_up_is_a_clear_error() {
     let log = text(&out);
     assert!(!out.status.success(), "{log}");
     assert!(
-        log.contains("the far side did not come up across the link within 2 s"),
+        log.contains("host far did not come up across the link within 2 s"),
         "{log}"
     );
 }
@@ -426,4 +429,340 @@ fn the_far_side_in_its_own_network_namespace_rides_out_a_real_1_s_cut_of_its_vet
     let (er, ew, eg) = window_errors(&data, &[0, 1, 2], end - 3 * HZ..end, 1.5, 0.15);
     eprintln!("end: |r−R_D| {er:.2e}, |φ̇−φ_D| {ew:.2e}, gap {eg:.2e}");
     assert!(er < 0.05 && ew < 0.02 && eg < 0.05, "{er} {ew} {eg}");
+}
+
+/// The hosts of `scenarios/hosts-paper.toml` besides the plant's.
+const VEHICLE_HOSTS: [&str; 3] = ["uav0", "uav1", "uav2"];
+
+/// Runs the scenario file `scenario` over its hosts, all started here; checks that every
+/// process of every host has ended and that no host's shared memory is left.
+fn fly_hosts(scratch: &Scratch, id: &str, scenario: &Path, extra: &[&str]) -> Output {
+    let record = scratch.path("hosts.mcap");
+    let mut args = vec![
+        "run",
+        scenario.to_str().unwrap(),
+        "--record",
+        record.to_str().unwrap(),
+        "--json",
+        "--quiet",
+    ];
+    args.extend_from_slice(extra);
+    let out = Launched::start(id, &args).finish(Duration::from_secs(240));
+    let left = processes_with(&format!("--domain {id}"));
+    assert!(left.is_empty(), "processes left: {left:?}");
+    assert_eq!(shm_files(id), 0, "the plant host's shared memory");
+    for h in VEHICLE_HOSTS {
+        assert_eq!(shm_files(&format!("{id}.{h}")), 0, "host {h}'s shared memory");
+    }
+    out
+}
+
+fn hosts_paper() -> PathBuf {
+    encircle_tests::workspace().join("scenarios/hosts-paper.toml")
+}
+
+/// `scenarios/hosts-paper.toml` with `extra` TOML after it, as a file of the scratch directory.
+fn hosts_paper_with(scratch: &Scratch, name: &str, extra: &str) -> PathBuf {
+    let text = std::fs::read_to_string(hosts_paper()).unwrap() + extra;
+    let path = scratch.path(name);
+    std::fs::write(&path, text).unwrap();
+    path
+}
+
+#[test]
+fn each_agent_on_a_host_of_its_own_converges_and_the_timing_contract_holds() {
+    let _guard = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let scratch = Scratch::new("hosts");
+    let id = unique_run_id("hosts");
+    let out = fly_hosts(&scratch, &id, &hosts_paper(), &["--duration", "30", "--check"]);
+    let log = text(&out);
+    // `--check`: the deadline contract held (exit 4 otherwise).
+    assert!(out.status.success(), "{log}");
+    let s = summary(&out);
+    assert!(s.complete, "{s:?}");
+    let c = convergence(&read_record(&scratch.path("hosts.mcap")), 1.5, 0.15);
+    eprintln!("{c:?}");
+    c.assert_paper_case(1e-2, 2e-2);
+    // Each host's figures: the plant's runs no agent; each vehicle's one, across the link.
+    let names: Vec<&str> = s.hosts.iter().map(|h| h.name.as_str()).collect();
+    assert_eq!(names, ["sim", "uav0", "uav1", "uav2"]);
+    assert!(s.hosts[0].plant && s.hosts[0].uavs.is_empty());
+    for (i, h) in s.hosts[1..].iter().enumerate() {
+        assert_eq!(h.uavs, [i]);
+        assert!(s.timing.agents[i].far);
+        assert!(h.round_trip.count > 2500, "{h:?}");
+        assert!(h.transport.p50_ns <= h.round_trip.p50_ns, "{h:?}");
+        assert_eq!(h.mpc_misses, 0, "{h:?}");
+        assert_eq!(h.failsafe_entries, 0, "{h:?}");
+        eprintln!(
+            "host {}: round trip p50 {} p99 {} ns, transport p50 {} ns; inner misses {} of {}",
+            h.name, h.round_trip.p50_ns, h.round_trip.p99_ns, h.transport.p50_ns,
+            h.inner_misses, h.inner_releases
+        );
+    }
+    // Every host said it was ready, and the record has it.
+    let (msgs, _) = read_messages(&scratch.path("hosts.mcap"));
+    let ready = faults_of(&msgs).filter(|e| e.kind == "side_ready").count();
+    assert_eq!(ready, 3, "one side_ready per vehicle host");
+}
+
+/// The CSV of `encircle report --format csv` of `record`.
+fn csv_of(record: &Path) -> String {
+    let args = ["report", record.to_str().unwrap(), "--format", "csv", "--no-plots"];
+    let out = run_against(&unique_run_id("csv"), &args, Duration::from_secs(120));
+    assert!(out.status.success(), "{}", text(&out));
+    String::from_utf8(out.stdout).unwrap()
+}
+
+#[test]
+fn a_lockstep_run_over_hosts_is_the_one_host_run_byte_for_byte_and_replays_identical() {
+    let _guard = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let scratch = Scratch::new("lockhosts");
+    // Over four hosts: the plant waits for every agent's answer across the link.
+    let id = unique_run_id("lockhosts");
+    let lockstep = ["--mode", "lockstep", "--duration", "20"];
+    let out = fly_hosts(&scratch, &id, &hosts_paper(), &lockstep);
+    assert!(out.status.success(), "{}", text(&out));
+    let hosts_csv = csv_of(&scratch.path("hosts.mcap"));
+    // The same scenario on one host.
+    let one = Scratch::new("lockone");
+    let plain = std::fs::read_to_string(hosts_paper()).unwrap();
+    let plain = plain.split("[[deploy.host]]").next().unwrap().to_string();
+    let path = one.path("one-host.toml");
+    std::fs::write(&path, plain).unwrap();
+    let record = one.path("one.mcap");
+    let mut args = vec!["run", path.to_str().unwrap(), "--record", record.to_str().unwrap()];
+    args.extend_from_slice(&["--json", "--quiet"]);
+    args.extend_from_slice(&lockstep);
+    let out = Launched::start(&unique_run_id("lockone"), &args).finish(Duration::from_secs(240));
+    assert!(out.status.success(), "{}", text(&out));
+    let one_csv = csv_of(&record);
+    assert_eq!(one_csv.lines().count(), 2002, "a header and 2001 ticks");
+    assert!(hosts_csv == one_csv, "the CSVs differ: {}", first_difference(&hosts_csv, &one_csv));
+    // `encircle replay` of the run over hosts (on this one) says identical.
+    let record = scratch.path("hosts.mcap");
+    let args = ["replay", record.to_str().unwrap()];
+    let out = run_against(&unique_run_id("lockrep"), &args, Duration::from_secs(240));
+    let log = text(&out);
+    assert!(out.status.success(), "{log}");
+    assert!(log.contains(": identical ("), "{log}");
+    assert!(log.contains("the run spanned 4 hosts"), "{log}");
+}
+
+/// The first line where `a` and `b` differ, for a failure message.
+fn first_difference(a: &str, b: &str) -> String {
+    let pair = a.lines().zip(b.lines()).enumerate().find(|(_, (x, y))| x != y);
+    match pair {
+        Some((i, (x, y))) => format!("line {}: {x:?} against {y:?}", i + 1),
+        None => format!("{} lines against {}", a.lines().count(), b.lines().count()),
+    }
+}
+
+/// The plant host's endpoint as its launcher resolved it (`resolved`: the `.toml` beside the
+/// record), once it has written it.
+fn resolved_endpoint(resolved: &Path) -> String {
+    let text = encircle_tests::wait_for_file(resolved);
+    let s = encircle_runtime::scenario::ScenarioSource::from_str("resolved", &text)
+        .unwrap()
+        .load()
+        .unwrap();
+    s.deploy.listen_endpoint().to_string()
+}
+
+/// `encircle-tunnel probe ARGS`: what a stranger reached and heard.
+fn probe(args: &[&str]) -> serde_json::Value {
+    let exe = encircle_tests::encircle_bin().with_file_name("encircle-tunnel");
+    let out = std::process::Command::new(&exe)
+        .arg("probe")
+        .args(args)
+        .output()
+        .expect("encircle-tunnel probe");
+    assert!(out.status.success(), "{}", text(&out));
+    serde_json::from_slice(&out.stdout).unwrap_or_else(|e| panic!("{e}: {}", text(&out)))
+}
+
+#[test]
+fn a_peer_without_the_runs_certificate_is_refused_recorded_and_the_run_flies_on() {
+    let _guard = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let scratch = Scratch::new("tls");
+    let id = unique_run_id("tls");
+    let record = scratch.path("hosts.mcap");
+    let scenario = hosts_paper();
+    let run = Launched::start(
+        &id,
+        &[
+            "run",
+            scenario.to_str().unwrap(),
+            "--duration",
+            "25",
+            "--set",
+            "deploy.tls=\"on\"",
+            "--record",
+            record.to_str().unwrap(),
+            "--json",
+            "--quiet",
+        ],
+    );
+    let ep = resolved_endpoint(&record.with_extension("toml"));
+    let addr = ep.strip_prefix("tcp/").expect("a tcp endpoint");
+    let ca = encircle_runtime::paths::RunDir::new(&id).file("certs").join("ca.pem");
+    std::thread::sleep(Duration::from_secs(6));
+    assert!(ca.is_file(), "the launcher made the run's CA: {}", ca.display());
+    let ca = ca.to_str().unwrap().to_string();
+    let tls = format!("tls/{addr}");
+    // Plain TCP, TLS without a certificate, and TLS with another CA's: none gets in.
+    for args in [
+        vec!["--connect", ep.as_str()],
+        vec!["--connect", tls.as_str(), "--ca", ca.as_str()],
+        vec!["--connect", tls.as_str(), "--ca", ca.as_str(), "--foreign"],
+    ] {
+        let seen = probe(&args);
+        eprintln!("probe {args:?}: {seen}");
+        assert_eq!(seen["peers"], 0, "{args:?} reached the run: {seen}");
+        assert_eq!(seen["samples"], 0, "{args:?} heard the run: {seen}");
+    }
+    let out = run.finish(Duration::from_secs(120));
+    let log = text(&out);
+    assert!(out.status.success(), "{log}");
+    assert!(log.contains("refused a peer without a certificate of the run's CA"), "{log}");
+    let s = summary(&out);
+    assert!(s.complete);
+    // The refusals are in the record, and the swarm flew on: nobody went to failsafe.
+    let (msgs, _) = read_messages(&record);
+    let refused = faults_of(&msgs).filter(|e| e.kind == "peer_refused").count();
+    assert!(refused >= 3, "{refused} refusals recorded");
+    assert_eq!(s.failsafe_ticks, 0);
+    let c = convergence(&read_record(&record), 1.5, 0.15);
+    c.assert_paper_case(1e-2, 2e-2);
+}
+
+#[test]
+fn a_hosts_link_cut_and_its_crash_send_only_its_uavs_to_failsafe_and_they_rejoin() {
+    let _guard = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let scratch = Scratch::new("hostfault");
+    let id = unique_run_id("hostfault");
+    // UAV 2's host loses its link for 1 s at 10 s; UAV 1's crashes at 16 s and is started again
+    // 2 s later.
+    let faults = "\n[supervisor]\nrestart = true\nrestart_delay = 2.0\n\
+        [[fault]]\nat = 10.0\nduration = 1.0\nuav = 2\nkind = \"link_cut\"\n\
+        [[fault]]\nat = 16.0\nuav = 1\nkind = \"host_crash\"\n";
+    let path = hosts_paper_with(&scratch, "faults.toml", faults);
+    let out = fly_hosts(&scratch, &id, &path, &["--duration", "45"]);
+    let log = text(&out);
+    assert!(out.status.success(), "{log}");
+    let data = read_record(&scratch.path("hosts.mcap"));
+    let episodes = |uav: usize| -> Vec<(u64, u64)> {
+        let st = &data.states[uav];
+        let mut out = Vec::new();
+        let mut from = None;
+        for r in st {
+            match (from, r.flags & FAILSAFE != 0) {
+                (None, true) => from = Some(r.tick),
+                (Some(f), false) => {
+                    out.push((f, r.tick));
+                    from = None;
+                }
+                _ => {}
+            }
+        }
+        out.extend(from.map(|f| (f, u64::MAX)));
+        out
+    };
+    let (cut, crash) = (10 * HZ as u64, 16 * HZ as u64);
+    // UAV 0 flies on throughout.
+    assert!(episodes(0).is_empty(), "UAV 0: {:?}", episodes(0));
+    // UAV 2: one failsafe, within the setpoint timeout of the cut, ended once its link is back.
+    let e2 = episodes(2);
+    assert_eq!(e2.len(), 1, "UAV 2: {e2:?}");
+    assert!(e2[0].0 > cut && e2[0].0 <= cut + 30, "UAV 2: {e2:?}");
+    assert!(e2[0].1 >= cut + 100 && e2[0].1 <= cut + 300, "UAV 2: {e2:?}");
+    // UAV 1: failsafe within the setpoint timeout of its host's crash, left when it is back.
+    let e1 = episodes(1);
+    assert_eq!(e1.len(), 1, "UAV 1: {e1:?}");
+    assert!(e1[0].0 > crash && e1[0].0 <= crash + 30, "UAV 1: {e1:?}");
+    assert!(e1[0].1 != u64::MAX, "UAV 1 never rejoined: {e1:?}");
+    eprintln!("UAV 1 in failsafe from tick {} to {}; UAV 2 from {} to {}", e1[0].0, e1[0].1, e2[0].0, e2[0].1);
+    // While UAV 1 was down the others re-spaced to half a turn apart; at the end all three fly
+    // the formation again.
+    let (back, end) = (e1[0].1 as usize, data.states[0].len());
+    let down = (crash as usize + 300)..(back.min(crash as usize + 450));
+    if down.len() > 50 {
+        let (_, _, eg) = window_errors(&data, &[0, 2], down.clone(), 1.5, 0.15);
+        eprintln!("re-spaced gap error over ticks {down:?}: {eg:.3}");
+    }
+    let (er, ew, eg) = window_errors(&data, &[0, 1, 2], end - 3 * HZ..end, 1.5, 0.15);
+    eprintln!("end: |r−R_D| {er:.2e}, |φ̇−φ_D| {ew:.2e}, gap {eg:.2e}");
+    assert!(er < 0.05 && ew < 0.02 && eg < 0.1, "{er} {ew} {eg}");
+    // The record and the summary say what happened, host by host.
+    let (msgs, _) = read_messages(&scratch.path("hosts.mcap"));
+    let events: Vec<(String, String)> = faults_of(&msgs)
+        .map(|e| (e.kind.to_string(), e.uav.to_string()))
+        .collect();
+    for (kind, uav) in [
+        ("link_cut", "2"),
+        ("link_down", "2"),
+        ("link_up", "2"),
+        ("host_crash", "1"),
+        ("process_exit", "1"),
+        ("process_restart", "1"),
+        ("removed", "1"),
+        ("rejoined", "1"),
+    ] {
+        assert!(
+            events.iter().any(|(k, u)| k == kind && u == uav),
+            "{kind} of UAV {uav} in /fault: {events:?}"
+        );
+    }
+    let s = summary(&out);
+    let host = |name: &str| s.hosts.iter().find(|h| h.name == name).unwrap();
+    let (h1, h2) = (host("uav1"), host("uav2"));
+    assert_eq!((h1.failsafe_entries, h1.recoveries), (1, 1), "{h1:?}");
+    assert_eq!((h2.failsafe_entries, h2.recoveries), (1, 1), "{h2:?}");
+    assert!(h1.faults.iter().any(|f| f.kind == "host_crash"), "{h1:?}");
+    assert!(h2.faults.iter().any(|f| f.kind == "link_cut"), "{h2:?}");
+    assert_eq!(host("uav0").failsafe_entries, 0);
+    // The plant's launcher planned the host's death: the run is clean.
+    assert!(log.contains("host 2 (pid"), "{log}");
+}
+
+#[test]
+fn a_hosts_link_rides_out_the_removal_of_its_shared_memory_files_under_it() {
+    // What a sweep that took a live run's files for a dead one's did (fixed in the sweep): the
+    // tunnel's bridges, open since the start, keep carrying; it never reopens them.
+    let _guard = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let scratch = Scratch::new("swept");
+    let id = unique_run_id("swept");
+    let record = scratch.path("hosts.mcap");
+    let scenario = hosts_paper();
+    let run = Launched::start(
+        &id,
+        &[
+            "run",
+            scenario.to_str().unwrap(),
+            "--duration",
+            "16",
+            "--record",
+            record.to_str().unwrap(),
+            "--json",
+            "--quiet",
+        ],
+    );
+    std::thread::sleep(Duration::from_secs(8));
+    let prefix = Domain::prefix_for(&format!("{id}.uav1"));
+    let mut removed = 0;
+    for e in std::fs::read_dir("/dev/shm").unwrap().flatten() {
+        if e.file_name().to_string_lossy().starts_with(&prefix) {
+            removed += usize::from(std::fs::remove_file(e.path()).is_ok());
+        }
+    }
+    assert!(removed > 0, "host uav1 had files in /dev/shm");
+    let out = run.finish(Duration::from_secs(120));
+    let log = text(&out);
+    assert!(out.status.success(), "{log}");
+    assert!(!log.contains("Failed to bridge"), "{log}");
+    let data = read_record(&record);
+    assert!(
+        data.states[1].iter().all(|r| r.flags & FAILSAFE == 0),
+        "UAV 1 kept its link"
+    );
 }

@@ -55,6 +55,8 @@ enum Command {
     Contract(cli::contract::Args),
     /// Remove the shared-memory files and run directories of runs whose every process died.
     Clean(cli::clean::Args),
+    /// Make a run's CA and one certificate per host of its `[deploy]`, for a link over TLS.
+    Certs(cli::certs::Args),
 }
 
 fn main() -> ExitCode {
@@ -74,6 +76,7 @@ fn main() -> ExitCode {
         Command::Stop(a) => cli::tactic::main(a, cli::tactic::Command::Stop),
         Command::Clean(a) => cli::clean::main(a),
         Command::Contract(a) => cli::contract::main(a),
+        Command::Certs(a) => cli::certs::main(a),
     }
 }
 

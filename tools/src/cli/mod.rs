@@ -5,6 +5,7 @@
 
 pub mod agent;
 pub mod campaign;
+pub mod certs;
 pub mod clean;
 pub mod contract;
 pub mod inject;

@@ -342,6 +342,9 @@ mod summary {
         for (line, _) in encircle_record::table::table(&s.timing, &[]) {
             println!("{line}");
         }
+        for line in encircle_record::table::host_table(&s.hosts) {
+            println!("{line}");
+        }
         if s.lost_state_samples > 0 || s.lost_setpoints > 0 || s.failsafe_ticks > 0 {
             println!(
                 "lost state samples: {}, lost setpoints: {}, UAV-ticks in failsafe: {}",

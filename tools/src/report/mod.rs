@@ -528,6 +528,10 @@ fn timing_text(data: &RunData, out: &mut String) {
         for (line, _) in encircle_record::table::table(t, &[]) {
             let _ = writeln!(out, "{line}");
         }
+        let hosts = data.summary.as_ref().map_or(&[][..], |s| &s.hosts[..]);
+        for line in encircle_record::table::host_table(hosts) {
+            let _ = writeln!(out, "{line}");
+        }
     } else if !data.timing.is_empty() {
         let _ = writeln!(
             out,

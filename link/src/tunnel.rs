@@ -188,6 +188,9 @@ pub fn run(
 ) -> Result<(), String> {
     let err = |e: encircle_runtime::service::TransportError| e.to_string();
     let node = domain.join(&format!("tunnel-{}", host.name)).map_err(err)?;
+    // Its own reports (a cut, a refusal) go out from a node of their own: the link exports no
+    // sample of its own node's (those are what it ingested from the peer).
+    let reports = domain.join(&format!("tunnel-{}-reports", host.name)).map_err(err)?;
     let wanted = Wanted::of(domain, scenario, host)?;
     let states = domain.state_rx(&node, AGENT_BUFFER).map_err(err)?;
     let setpoints = match host.plant {
@@ -237,8 +240,8 @@ pub fn run(
         last_discovery_ns: 0,
         warned_missing: false,
         cuts: Cuts::of(scenario, host.index),
-        faults: domain.fault_rx(link.node()).map_err(err)?,
-        events: domain.lifecycle_tx(link.node()).map_err(err)?,
+        faults: domain.fault_rx(&reports).map_err(err)?,
+        events: domain.lifecycle_tx(&reports).map_err(err)?,
         last_tick: None,
         tick_ns: scenario.tick_ns(),
         refusals,

@@ -37,6 +37,10 @@ pub struct Args {
     /// Seconds of Zenoh's own ping-pong per round.
     #[arg(long, default_value_t = 10.0)]
     pub ping_seconds: f64,
+    /// A scenario override for every run (`encircle run --set`), e.g.
+    /// `timing.realtime.fifo_priority=50`; repeatable.
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub set: Vec<String>,
 }
 
 /// The bytes of one UAV's entry in the state sample (docs/PROTOCOL.md §3).
@@ -105,6 +109,8 @@ struct Round {
     out_moved: f64,
     /// The plant's publish → the state in a far host's memory (p50, median over hosts).
     far_in: f64,
+    /// A far agent's publish → its setpoint in the plant's memory (p50).
+    ret_in: f64,
     /// CPU per plant tick: the plant host's tunnel, the mean of the others'.
     cpu_plant: f64,
     cpu_far: f64,
@@ -146,7 +152,7 @@ fn fly(
     file: &Path,
     record: &Path,
     layout: &Layout,
-    seconds: f64,
+    a: &Args,
 ) -> Result<serde_json::Value, String> {
     let mut cmd = Command::new(exe);
     cmd.arg("run").arg(file);
@@ -163,10 +169,13 @@ fn fly(
     if n > 3 {
         cmd.args(["--set", "timing.releases=\"spread\""]);
     }
+    for s in &a.set {
+        cmd.args(["--set", s]);
+    }
     let out = cmd
         .args([
             "--duration",
-            &seconds.to_string(),
+            &a.seconds.to_string(),
             "--json",
             "--quiet",
             "--record",
@@ -242,6 +251,7 @@ fn read_round(s: &serde_json::Value, record: &Path, r: &mut Round) -> Result<(),
             r.near_misses = misses;
             r.out_woke = us(&stats["state_woke"]["p50_ns"]);
             r.out_moved = us(&stats["state_moved"]["p50_ns"]);
+            r.ret_in = us(&stats["setpoint_in"]["p50_ns"]);
             r.cpu_plant = cpu;
             continue;
         }
@@ -286,7 +296,7 @@ fn round(
         load: [load(), 0.0],
         ..Round::default()
     };
-    let s = fly(exe, &file, &record, layout, a.seconds)?;
+    let s = fly(exe, &file, &record, layout, a)?;
     read_round(&s, &record, &mut r)?;
     (r.zenoh_p50, r.zenoh_p99) = zenoh_ping(tunnel, a.ping_seconds, n * STATE_BYTES_PER_UAV)?;
     r.load[1] = load();
@@ -307,8 +317,11 @@ pub fn main(a: Args) -> ExitCode {
         return ExitCode::FAILURE;
     }
     println!(
-        "bench link: {} rounds of {} s realtime per (K, N), loopback TCP; each round then {} s of Zenoh's own ping-pong (a state's bytes, one per {TICK_MS} ms tick). µs.",
-        a.rounds, a.seconds, a.ping_seconds
+        "bench link: {} rounds of {} s realtime per (K, N), loopback TCP{}; each round then {} s of Zenoh's own ping-pong (a state's bytes, one per {TICK_MS} ms tick). µs.",
+        a.rounds,
+        a.seconds,
+        a.set.iter().map(|s| format!(", --set {s}")).collect::<String>(),
+        a.ping_seconds
     );
     print_header();
     let mut table = Vec::new();
@@ -356,18 +369,18 @@ pub fn main(a: Args) -> ExitCode {
 
 fn print_header() {
     println!(
-        "{:>10} {:>7} {:>7} {:>7} {:>7} {:>7} {:>7} {:>8} {:>15} {:>6} {:>6} {:>6} {:>6} {:>6} {:>11}",
-        "K N", "near50", "near99", "far50", "far99", "zen50", "zen99", "extra50", "far misses", "n.mis", "o.wake", "o.zen", "f.in", "cpu.p", "cpu.f load"
+        "{:>10} {:>7} {:>7} {:>7} {:>7} {:>7} {:>7} {:>8} {:>15} {:>6} {:>6} {:>6} {:>6} {:>6} {:>6} {:>11}",
+        "K N", "near50", "near99", "far50", "far99", "zen50", "zen99", "extra50", "far misses", "n.mis", "o.wake", "o.zen", "f.in", "r.in", "cpu.p", "cpu.f load"
     );
 }
 
 fn print_row(label: &str, r: &Round) {
     let far50 = r.far_p50();
     println!(
-        "{label:>10} {:>7.0} {:>7.0} {:>7.0} {:>7.0} {:>7.0} {:>7.0} {:>8.0} {:>8}/{:<6} {:>6} {:>6.0} {:>6.0} {:>6.0} {:>6.0} {:>6.0} {:.1}-{:.1}",
+        "{label:>10} {:>7.0} {:>7.0} {:>7.0} {:>7.0} {:>7.0} {:>7.0} {:>8.0} {:>8}/{:<6} {:>6} {:>6.0} {:>6.0} {:>6.0} {:>6.0} {:>6.0} {:>6.0} {:.1}-{:.1}",
         r.near_p50, r.near_p99, far50, r.far_p99(), r.zenoh_p50, r.zenoh_p99,
         far50 - r.near_p50 - r.zenoh_p50, r.far_misses, r.far_releases, r.near_misses,
-        r.out_woke, r.out_moved, r.far_in, r.cpu_plant, r.cpu_far, r.load[0], r.load[1]
+        r.out_woke, r.out_moved, r.far_in, r.ret_in, r.cpu_plant, r.cpu_far, r.load[0], r.load[1]
     );
 }
 
@@ -387,6 +400,7 @@ fn medians(rounds: &[Round]) -> Round {
         out_woke: m(&|r| r.out_woke),
         out_moved: m(&|r| r.out_moved),
         far_in: m(&|r| r.far_in),
+        ret_in: m(&|r| r.ret_in),
         cpu_plant: m(&|r| r.cpu_plant),
         cpu_far: m(&|r| r.cpu_far),
         load: [m(&|r| r.load[0]), m(&|r| r.load[1])],

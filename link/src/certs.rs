@@ -39,7 +39,9 @@ pub fn make(dir: &Path, run: &str, hosts: &[String]) -> Result<Vec<PathBuf>, Str
         let key = KeyPair::generate().map_err(e)?;
         let sans = vec![name.clone(), "localhost".into(), "127.0.0.1".into()];
         let mut params = CertificateParams::new(sans).map_err(e)?;
-        params.distinguished_name.push(DnType::CommonName, name.clone());
+        params
+            .distinguished_name
+            .push(DnType::CommonName, name.clone());
         params.key_usages = vec![KeyUsagePurpose::DigitalSignature];
         params.extended_key_usages = vec![
             ExtendedKeyUsagePurpose::ServerAuth,
@@ -47,7 +49,12 @@ pub fn make(dir: &Path, run: &str, hosts: &[String]) -> Result<Vec<PathBuf>, Str
         ];
         let cert = params.signed_by(&key, &issuer).map_err(e)?;
         written.push(write(dir, &format!("{name}.pem"), &cert.pem(), false)?);
-        written.push(write(dir, &format!("{name}.key"), &key.serialize_pem(), true)?);
+        written.push(write(
+            dir,
+            &format!("{name}.key"),
+            &key.serialize_pem(),
+            true,
+        )?);
     }
     Ok(written)
 }
@@ -81,7 +88,10 @@ mod tests {
             assert!(text.starts_with("-----BEGIN"), "{}", f.display());
         }
         use std::os::unix::fs::PermissionsExt;
-        let mode = std::fs::metadata(dir.join("uav1.key")).unwrap().permissions().mode();
+        let mode = std::fs::metadata(dir.join("uav1.key"))
+            .unwrap()
+            .permissions()
+            .mode();
         assert_eq!(mode & 0o777, 0o600);
         let _ = std::fs::remove_dir_all(&dir);
     }

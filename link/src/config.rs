@@ -156,7 +156,10 @@ mod tests {
         let text = json5(&spoke, Some(&files));
         assert!(text.contains(r#""tls/10.0.0.1:7447""#), "{text}");
         assert!(text.contains("enable_mtls: true"), "{text}");
-        assert!(text.contains(r#"root_ca_certificate: "/x/certs/ca.pem""#), "{text}");
+        assert!(
+            text.contains(r#"root_ca_certificate: "/x/certs/ca.pem""#),
+            "{text}"
+        );
         assert!(config(&spoke, Some(&files)).is_ok());
         assert_eq!(endpoint("tls/a:1", false), "tls/a:1");
     }

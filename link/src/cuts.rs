@@ -140,7 +140,10 @@ mod tests {
             [[deploy.host]]\nname = \"u2\"\nagents = [2]\n\
             [[fault]]\nat = 20.0\nduration = 1.0\nuav = 1\nkind = \"link_cut\"\n\
             [[fault]]\nat = 30.0\nduration = 2.0\nkind = \"link_cut\"\n";
-        ScenarioSource::from_str("c.toml", text).unwrap().load().unwrap()
+        ScenarioSource::from_str("c.toml", text)
+            .unwrap()
+            .load()
+            .unwrap()
     }
 
     #[test]

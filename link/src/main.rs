@@ -163,7 +163,10 @@ type Failure = (u8, String);
 
 fn tunnel_main(args: &TunnelArgs, refusals: Arc<refusals::Refusals>) -> Result<(), Failure> {
     let bad = |e: String| (2, e);
-    let run_id = args.domain.as_deref().ok_or_else(|| bad("--domain is required".into()))?;
+    let run_id = args
+        .domain
+        .as_deref()
+        .ok_or_else(|| bad("--domain is required".into()))?;
     let scenario = load(args).map_err(bad)?;
     let d = &scenario.deploy;
     let name = match (&args.host, args.far) {
@@ -174,7 +177,9 @@ fn tunnel_main(args: &TunnelArgs, refusals: Arc<refusals::Refusals>) -> Result<(
     let index = match name {
         Some(n) => d.find(n).map(|(i, _)| i).ok_or_else(|| {
             let names: Vec<&str> = d.host.iter().map(|h| h.name.as_str()).collect();
-            bad(format!("the deployment has no host {n:?}: its hosts are {names:?}"))
+            bad(format!(
+                "the deployment has no host {n:?}: its hosts are {names:?}"
+            ))
         })?,
         None => d.plant_index(),
     };
@@ -234,7 +239,10 @@ fn tool_main(tool: Tool) -> Result<(), Failure> {
             let tls = files.as_ref().map(|(h, s)| (h, s));
             let report = ping::ping(&exe, &endpoint, seconds, period, size, tls);
             let _ = std::fs::remove_dir_all(&dir);
-            println!("{}", serde_json::to_string(&report.map_err(fail)?).unwrap_or_default());
+            println!(
+                "{}",
+                serde_json::to_string(&report.map_err(fail)?).unwrap_or_default()
+            );
             Ok(())
         }
         Tool::Pong {
@@ -259,7 +267,12 @@ fn tool_main(tool: Tool) -> Result<(), Failure> {
     }
 }
 
-fn probe_main(connect: &str, ca: Option<PathBuf>, foreign: bool, seconds: f64) -> Result<(), String> {
+fn probe_main(
+    connect: &str,
+    ca: Option<PathBuf>,
+    foreign: bool,
+    seconds: f64,
+) -> Result<(), String> {
     let dir = std::env::temp_dir().join(format!("encircle-probe-{}", std::process::id()));
     let mut who = probe::Identity {
         ca,

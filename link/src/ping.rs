@@ -57,7 +57,9 @@ pub fn pong(endpoint: &str, tag: &str, tls: Option<&TlsFiles>) -> Result<(), Str
         .declare_subscriber(ping_key)
         .allowed_origin(Locality::Remote)
         .callback(move |sample| {
-            let _ = publisher.put(sample.payload().to_bytes().into_owned()).wait();
+            let _ = publisher
+                .put(sample.payload().to_bytes().into_owned())
+                .wait();
         })
         .wait()
         .map_err(|e| format!("cannot declare the ping subscriber: {e}"))?;

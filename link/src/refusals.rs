@@ -76,7 +76,8 @@ impl<S: Subscriber> Layer<S> for RefusalLayer {
         let mut m = Message::default();
         event.record(&mut m);
         if is_refusal(meta.target(), &m.0) {
-            let why = m.0.trim_end_matches(". Hint: increase the system open file limit.");
+            let why =
+                m.0.trim_end_matches(". Hint: increase the system open file limit.");
             self.0.push(why.to_string());
         }
     }
@@ -94,7 +95,13 @@ mod tests {
             "peer sent no certificates. Hint: increase the system open file limit."
         ));
         assert!(is_refusal(t, "Error getting client cert common name: x"));
-        assert!(!is_refusal(t, "Can not accept TLS connections: bad address"));
-        assert!(!is_refusal("zenoh_transport", "peer sent no certificates. Hint: increase"));
+        assert!(!is_refusal(
+            t,
+            "Can not accept TLS connections: bad address"
+        ));
+        assert!(!is_refusal(
+            "zenoh_transport",
+            "peer sent no certificates. Hint: increase"
+        ));
     }
 }

@@ -48,6 +48,7 @@ pub struct Stats {
     propagate: Histogram<u64>,
     woke: Histogram<u64>,
     moved: Histogram<u64>,
+    setpoint_in: Histogram<u64>,
     pub cut_wakes: u64,
     pub refused: u64,
 }
@@ -71,6 +72,9 @@ pub struct Report {
     /// The plant's publish of a state → the end of the round that moved it (out to Zenoh on the
     /// plant's host, into shared memory on another).
     pub state_moved: Figures,
+    /// The plant's host: an agent's publish of a setpoint on another host → the setpoint in the
+    /// plant's memory (the return leg; true when the hosts share a clock, as in the benchmark).
+    pub setpoint_in: Figures,
     pub refused: u64,
 }
 
@@ -85,6 +89,7 @@ impl Stats {
             propagate: histogram(),
             woke: histogram(),
             moved: histogram(),
+            setpoint_in: histogram(),
             cut_wakes: 0,
             refused: 0,
         }
@@ -105,6 +110,11 @@ impl Stats {
         let _ = self.moved.record(moved.max(100));
     }
 
+    /// Another host's setpoint is in: `ns` after its agent published it.
+    pub fn setpoint(&mut self, ns: u64) {
+        let _ = self.setpoint_in.record(ns.max(100));
+    }
+
     pub fn report(&self, host: &str, plant_host: bool) -> Report {
         Report {
             host: host.into(),
@@ -118,6 +128,7 @@ impl Stats {
             propagate: figures(&self.propagate),
             state_woke: figures(&self.woke),
             state_moved: figures(&self.moved),
+            setpoint_in: figures(&self.setpoint_in),
             refused: self.refused,
         }
     }

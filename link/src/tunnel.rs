@@ -82,7 +82,11 @@ impl Host {
         if self.plant {
             return NO_UAV;
         }
-        (scenario.deploy.uavs_of(self.index, scenario.swarm.n).first()).map_or(NO_UAV, |&u| u as u32)
+        (scenario
+            .deploy
+            .uavs_of(self.index, scenario.swarm.n)
+            .first())
+        .map_or(NO_UAV, |&u| u as u32)
     }
 }
 
@@ -100,12 +104,16 @@ impl Wanted {
             .iter()
             .map(|s| format!("{prefix}{s}"))
             .collect();
-        pubsub.extend((relayed_groups(domain, scenario, host).into_iter())
-            .map(|g| format!("{prefix}setpoint/{g}")));
+        pubsub.extend(
+            (relayed_groups(domain, scenario, host).into_iter())
+                .map(|g| format!("{prefix}setpoint/{g}")),
+        );
         let events = vec![format!("{prefix}control")];
         let hash = |name: &str, p: MessagingPattern| -> Result<ServiceHash, String> {
             let n = ServiceName::new(name).map_err(|e| format!("{name}: {e:?}"))?;
-            Ok(ServiceHash::new::<<Svc as Service>::ServiceNameHasher>(&n, p))
+            Ok(ServiceHash::new::<<Svc as Service>::ServiceNameHasher>(
+                &n, p,
+            ))
         };
         let mut hashes = Vec::new();
         for n in &pubsub {
@@ -123,7 +131,9 @@ impl Wanted {
 
     /// Whether the link bridges service `name` (either pattern).
     pub fn admits(&self, name: &str) -> bool {
-        self.names.binary_search_by(|n| n.as_str().cmp(name)).is_ok()
+        self.names
+            .binary_search_by(|n| n.as_str().cmp(name))
+            .is_ok()
     }
 
     /// The services not bridged yet.
@@ -190,7 +200,9 @@ pub fn run(
     let node = domain.join(&format!("tunnel-{}", host.name)).map_err(err)?;
     // Its own reports (a cut, a refusal) go out from a node of their own: the link exports no
     // sample of its own node's (those are what it ingested from the peer).
-    let reports = domain.join(&format!("tunnel-{}-reports", host.name)).map_err(err)?;
+    let reports = domain
+        .join(&format!("tunnel-{}-reports", host.name))
+        .map_err(err)?;
     let wanted = Wanted::of(domain, scenario, host)?;
     let states = domain.state_rx(&node, AGENT_BUFFER).map_err(err)?;
     let setpoints = match host.plant {
@@ -204,6 +216,12 @@ pub fn run(
             (domain.setpoint_watch(&node, &relayed_groups(domain, scenario, host))).map_err(err)?,
         ),
     };
+    // The link is part of every loop's round trip: it runs with the realtime options the plant
+    // and the agents run with, before Zenoh starts its threads (which inherit them).
+    encircle_runtime::rt::apply_or_warn(
+        &format!("tunnel-{}", host.name),
+        &scenario.timing.realtime,
+    );
     let tls = tls_files(scenario, host)?;
     let role = role(scenario, host);
     let carrier = ZenohCarrier::create(config::config(&role, tls.as_ref())?)
@@ -219,7 +237,9 @@ pub fn run(
         .create::<Svc>()
         .map_err(|e| format!("cannot create the wait set: {e:?}"))?;
     let attach_err = |e: &dyn std::fmt::Debug| format!("cannot attach to the wait set: {e:?}");
-    let _interval = waitset.attach_interval(INTERVAL).map_err(|e| attach_err(&e))?;
+    let _interval = waitset
+        .attach_interval(INTERVAL)
+        .map_err(|e| attach_err(&e))?;
     let _peer = waitset
         .attach_notification(&link_wake)
         .map_err(|e| attach_err(&e))?;
@@ -341,18 +361,25 @@ impl Relay {
         let moved = monotonic_ns();
         self.stats.propagated(moved - woke);
         let new_state = self.note_state(states, woke, moved);
-        self.ring(new_state);
+        self.ring(new_state, moved);
     }
 
-    /// Wakes the readers of what the round put into this side's memory.
-    fn ring(&self, new_state: bool) {
-        match &self.doorbell {
+    /// Wakes the readers of what the round put into this side's memory (`moved`: when the
+    /// round had moved it).
+    fn ring(&mut self, new_state: bool, moved: u64) {
+        let Self {
+            doorbell, stats, ..
+        } = self;
+        match doorbell {
             Doorbell::State(bell) if new_state => {
                 let _ = bell.notify();
             }
             Doorbell::State(_) => {}
-            Doorbell::Setpoints(bell, watch) => watch.filled(|g| {
+            Doorbell::Setpoints(bell, watch) => watch.filled(|g, publish_ns| {
                 let _ = bell.notify_with_custom_event_id(EventId::new(g));
+                if publish_ns > 0 {
+                    stats.setpoint(moved.saturating_sub(publish_ns));
+                }
             }),
         }
     }

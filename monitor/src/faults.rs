@@ -266,7 +266,9 @@ impl Faults {
         let host = |u: u32| self.host_of.get(u as usize).copied();
         let explained = released.chain(coming).any(|(kind, c)| {
             let whose = (kind == crash && c.uav == uav)
-                || (kind == FaultKind::HostCrash && host(c.uav).is_some() && host(c.uav) == host(uav));
+                || (kind == FaultKind::HostCrash
+                    && host(c.uav).is_some()
+                    && host(c.uav) == host(uav));
             whose
                 && c.at_ns <= t_ns + CRASH_AHEAD_NS
                 && t_ns.saturating_sub(c.at_ns) <= CRASH_EXPLAINS_NS

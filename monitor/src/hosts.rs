@@ -28,7 +28,10 @@ pub(crate) fn reports(
             let (round_trip, transport) = merged(&uavs);
             let agents = || uavs.iter().filter_map(|&u| timing.agents.get(u));
             let counts = |side: usize| -> u64 {
-                uavs.iter().filter_map(|&u| failsafe.get(u)).map(|c| c[side]).sum()
+                uavs.iter()
+                    .filter_map(|&u| failsafe.get(u))
+                    .map(|c| c[side])
+                    .sum()
             };
             HostReport {
                 name: h.name.clone(),
@@ -78,7 +81,10 @@ mod tests {
             [[deploy.host]]\nname = \"sim\"\nplant = true\nendpoint = \"tcp/127.0.0.1:7447\"\n\
             [[deploy.host]]\nname = \"u1\"\nagents = [1]\n\
             [[deploy.host]]\nname = \"u2\"\nagents = [2]\n";
-        let s = ScenarioSource::from_str("h.toml", text).unwrap().load().unwrap();
+        let s = ScenarioSource::from_str("h.toml", text)
+            .unwrap()
+            .load()
+            .unwrap();
         let mut timing = TimingSummary::default();
         for u in 0..3 {
             let mut a = AgentTimingSummary {
@@ -113,11 +119,17 @@ mod tests {
         let failsafe = [[0, 0], [1, 1], [2, 1]];
         let r = reports(&s.deploy, &timing, merged, &failsafe, &faults);
         assert_eq!(r.len(), 3);
-        assert_eq!((r[0].name.as_str(), r[0].plant, &r[0].uavs[..]), ("sim", true, &[0][..]));
+        assert_eq!(
+            (r[0].name.as_str(), r[0].plant, &r[0].uavs[..]),
+            ("sim", true, &[0][..])
+        );
         assert_eq!((r[2].inner_misses, r[2].inner_releases), (2, 100));
         assert_eq!((r[2].failsafe_entries, r[2].recoveries), (2, 1));
         assert_eq!(r[1].round_trip.count, 1);
-        assert!(r[0].faults.is_empty(), "the plant's host has no link of its own");
+        assert!(
+            r[0].faults.is_empty(),
+            "the plant's host has no link of its own"
+        );
         assert_eq!(r[1].faults.len(), 1, "every host's cut");
         assert_eq!(r[2].faults.len(), 2, "its own cut, and every host's");
     }

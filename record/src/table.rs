@@ -15,7 +15,15 @@ pub fn host_table(hosts: &[HostReport]) -> Vec<String> {
     }
     rows.push(format!(
         "{:<16} {:>5} {:>9} {:>9} {:>9} {:>5} {:>12} {:>10} {:>8}",
-        "host", "uavs", "rt p50 µs", "rt p99 µs", "transport", "share", "inner misses", "mpc misses", "failsafe"
+        "host",
+        "uavs",
+        "rt p50 µs",
+        "rt p99 µs",
+        "transport",
+        "share",
+        "inner misses",
+        "mpc misses",
+        "failsafe"
     ));
     for h in hosts {
         let share = match h.round_trip.p50_ns {
@@ -35,13 +43,15 @@ pub fn host_table(hosts: &[HostReport]) -> Vec<String> {
             format!("{}/{}", h.recoveries, h.failsafe_entries),
         ));
         for f in &h.faults {
-            let rec = f
-                .recovery_s
-                .map_or("not recovered".to_string(), |s| format!("recovered in {s:.2} s"));
+            let rec = f.recovery_s.map_or("not recovered".to_string(), |s| {
+                format!("recovered in {s:.2} s")
+            });
             rows.push(format!("{:<16} {} at {:.2} s: {rec}", "", f.kind, f.at));
         }
     }
-    rows.push("(failsafe: recoveries/entries of its UAVs; share: transport p50 of round trip p50)".into());
+    rows.push(
+        "(failsafe: recoveries/entries of its UAVs; share: transport p50 of round trip p50)".into(),
+    );
     rows
 }
 

@@ -175,7 +175,10 @@ impl Deploy {
     /// The hosts other than the plant's, with their indices.
     pub fn far_hosts(&self) -> impl Iterator<Item = (usize, &Host)> {
         let plant = self.plant_index();
-        self.host.iter().enumerate().filter(move |(i, _)| *i != plant)
+        self.host
+            .iter()
+            .enumerate()
+            .filter(move |(i, _)| *i != plant)
     }
 
     /// Where the plant host's tunnel listens (empty without hosts).
@@ -268,9 +271,11 @@ impl Deploy {
         }
         if self.tls == Tls::Off {
             for (i, h) in self.host.iter().enumerate() {
-                check(!h.endpoint.starts_with("tls/"), &host_key(i, "endpoint"), || {
-                    "is a tls/ endpoint, and deploy.tls = \"off\"".into()
-                })?;
+                check(
+                    !h.endpoint.starts_with("tls/"),
+                    &host_key(i, "endpoint"),
+                    || "is a tls/ endpoint, and deploy.tls = \"off\"".into(),
+                )?;
             }
         }
         check(
@@ -298,9 +303,16 @@ impl Deploy {
         for (i, h) in self.host.iter().enumerate() {
             host_name(i, h, &self.host[..i])?;
             uav_list(&host_key(i, "agents"), &h.agents, cx.n, &mut seen)?;
-            check(h.plant || !h.agents.is_empty(), &host_key(i, "agents"), || {
-                format!("host {:?} runs no agent: a host beside the plant's needs one", h.name)
-            })?;
+            check(
+                h.plant || !h.agents.is_empty(),
+                &host_key(i, "agents"),
+                || {
+                    format!(
+                        "host {:?} runs no agent: a host beside the plant's needs one",
+                        h.name
+                    )
+                },
+            )?;
             endpoint(&host_key(i, "endpoint"), &h.endpoint, !h.plant)?;
             check(
                 h.plant || !h.endpoint.ends_with(":0"),
@@ -308,12 +320,16 @@ impl Deploy {
                 || "port 0 is for the plant's host only (its launcher picks the port)".into(),
             )?;
             netns(&host_key(i, "netns"), &h.netns)?;
-            check(h.plant || h.netns.is_empty() || self.start_far, &host_key(i, "netns"), || {
-                "is for a host the plant's launcher starts (deploy.start_far)".into()
-            })?;
-            check(!h.plant || h.netns.is_empty(), &host_key(i, "netns"), || {
-                "the plant's host is where `encircle run` runs: it has no namespace".into()
-            })?;
+            check(
+                h.plant || h.netns.is_empty() || self.start_far,
+                &host_key(i, "netns"),
+                || "is for a host the plant's launcher starts (deploy.start_far)".into(),
+            )?;
+            check(
+                !h.plant || h.netns.is_empty(),
+                &host_key(i, "netns"),
+                || "the plant's host is where `encircle run` runs: it has no namespace".into(),
+            )?;
         }
         self.validate_groups(cx)
     }
@@ -401,7 +417,8 @@ fn host_name(i: usize, h: &Host, before: &[Host]) -> Result<(), Invalid> {
     check(
         !n.is_empty()
             && n.len() <= MAX_HOST_NAME
-            && n.bytes().all(|b| b.is_ascii_alphanumeric() || b == b'-' || b == b'_'),
+            && n.bytes()
+                .all(|b| b.is_ascii_alphanumeric() || b == b'-' || b == b'_'),
         &key,
         || {
             format!(
@@ -573,13 +590,41 @@ mod tests {
         };
         assert!(base().validate(cx(3, 1)).is_ok());
         let cases: Vec<(Box<dyn Fn(&mut Deploy)>, &str, &str)> = vec![
-            (Box::new(|d| d.host[1].plant = true), "deploy.host", "exactly one"),
-            (Box::new(|d| d.host.truncate(1)), "deploy.host", "at least one host"),
-            (Box::new(|d| d.host[2].name = "u1".into()), "deploy.host[2].name", "two hosts"),
-            (Box::new(|d| d.host[1].name = "a b".into()), "deploy.host[1].name", "host name"),
-            (Box::new(|d| d.host[2].agents = vec![1]), "deploy.host[2].agents", "twice"),
-            (Box::new(|d| d.host[2].agents = vec![3]), "deploy.host[2].agents", "does not exist"),
-            (Box::new(|d| d.host[2].agents.clear()), "deploy.host[2].agents", "runs no agent"),
+            (
+                Box::new(|d| d.host[1].plant = true),
+                "deploy.host",
+                "exactly one",
+            ),
+            (
+                Box::new(|d| d.host.truncate(1)),
+                "deploy.host",
+                "at least one host",
+            ),
+            (
+                Box::new(|d| d.host[2].name = "u1".into()),
+                "deploy.host[2].name",
+                "two hosts",
+            ),
+            (
+                Box::new(|d| d.host[1].name = "a b".into()),
+                "deploy.host[1].name",
+                "host name",
+            ),
+            (
+                Box::new(|d| d.host[2].agents = vec![1]),
+                "deploy.host[2].agents",
+                "twice",
+            ),
+            (
+                Box::new(|d| d.host[2].agents = vec![3]),
+                "deploy.host[2].agents",
+                "does not exist",
+            ),
+            (
+                Box::new(|d| d.host[2].agents.clear()),
+                "deploy.host[2].agents",
+                "runs no agent",
+            ),
             (
                 Box::new(|d| d.host[0].endpoint = "127.0.0.1:7447".into()),
                 "deploy.host[0].endpoint",
@@ -595,7 +640,11 @@ mod tests {
                 "deploy.host[0].netns",
                 "no namespace",
             ),
-            (Box::new(|d| d.connect_timeout = 0.0), "deploy.connect_timeout", "> 0"),
+            (
+                Box::new(|d| d.connect_timeout = 0.0),
+                "deploy.connect_timeout",
+                "> 0",
+            ),
         ];
         for (change, key, says) in cases {
             let mut d = base();
@@ -609,12 +658,18 @@ mod tests {
     #[test]
     fn agent_hosts_stay_whole_on_one_host() {
         let d = Deploy {
-            host: vec![host("sim", &[], true, "tcp/127.0.0.1:7447"), host("h", &[2, 3], false, "")],
+            host: vec![
+                host("sim", &[], true, "tcp/127.0.0.1:7447"),
+                host("h", &[2, 3], false, ""),
+            ],
             ..Deploy::default()
         };
         assert!(d.validate(cx(6, 2)).is_ok());
         let split = Deploy {
-            host: vec![host("sim", &[], true, "tcp/127.0.0.1:7447"), host("h", &[3], false, "")],
+            host: vec![
+                host("sim", &[], true, "tcp/127.0.0.1:7447"),
+                host("h", &[3], false, ""),
+            ],
             ..Deploy::default()
         };
         let (key, msg) = split.validate(cx(6, 2)).unwrap_err();
@@ -637,6 +692,9 @@ mod tests {
             host: vec![host("sim", &[], true, "tcp/127.0.0.1:7447")],
             ..Deploy::default()
         };
-        assert_eq!(d.validate_two_sides(cx(3, 1)).unwrap_err().0, "deploy.connect");
+        assert_eq!(
+            d.validate_two_sides(cx(3, 1)).unwrap_err().0,
+            "deploy.connect"
+        );
     }
 }

@@ -243,11 +243,12 @@ impl Default for Debug {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct RealtimeOptions {
-    /// SCHED_FIFO priority 1..=99; 0 keeps the default scheduler.
+    /// SCHED_FIFO priority 1..=99 of the plant, the agents and the link's tunnels; 0 keeps the
+    /// default scheduler.
     pub fifo_priority: u32,
     /// mlockall(MCL_CURRENT | MCL_FUTURE): no page faults in the loops.
     pub lock_memory: bool,
-    /// CPUs the plant and agents may run on; empty for all.
+    /// CPUs the plant, the agents and the tunnels may run on; empty for all.
     pub cpu: Vec<usize>,
     /// How an agent waits for the next state sample (`crate::wake`).
     pub wake: Wake,
@@ -2546,7 +2547,10 @@ mod tests {
         assert_eq!(e.key.as_deref(), Some("deploy.host[2].agents"), "{e}");
         assert_eq!(e.line, Some(12), "{e}");
         let ok = text.replace("[2, 7]", "[2]");
-        let s = ScenarioSource::from_str("h.toml", &ok).unwrap().load().unwrap();
+        let s = ScenarioSource::from_str("h.toml", &ok)
+            .unwrap()
+            .load()
+            .unwrap();
         assert_eq!(s.deploy.far_uavs(3), [1, 2]);
         assert_eq!(s.deploy.host_of(0), 0);
     }

@@ -1549,15 +1549,16 @@ pub struct SetpointWatch {
 
 impl SetpointWatch {
     /// Takes every sample that arrived, and calls `f` with the group of each service that had
-    /// some. Taking them keeps the watch from holding a lossless publisher back.
-    pub fn filled(&self, mut f: impl FnMut(usize)) {
+    /// some and the newest one's `publish_ns` (its agent's stamp, CLOCK_MONOTONIC of its host; 0
+    /// for an empty sample). Taking them keeps the watch from holding a lossless publisher back.
+    pub fn filled(&self, mut f: impl FnMut(usize, u64)) {
         for (g, sub) in &self.subscribers {
-            let mut any = false;
-            while let Ok(Some(_)) = sub.receive() {
-                any = true;
+            let mut newest = None;
+            while let Ok(Some(sample)) = sub.receive() {
+                newest = Some(sample.payload().first().map_or(0, |s| s.publish_ns));
             }
-            if any {
-                f(*g);
+            if let Some(publish_ns) = newest {
+                f(*g, publish_ns);
             }
         }
     }

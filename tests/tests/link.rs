@@ -452,7 +452,11 @@ fn fly_hosts(scratch: &Scratch, id: &str, scenario: &Path, extra: &[&str]) -> Ou
     assert!(left.is_empty(), "processes left: {left:?}");
     assert_eq!(shm_files(id), 0, "the plant host's shared memory");
     for h in VEHICLE_HOSTS {
-        assert_eq!(shm_files(&format!("{id}.{h}")), 0, "host {h}'s shared memory");
+        assert_eq!(
+            shm_files(&format!("{id}.{h}")),
+            0,
+            "host {h}'s shared memory"
+        );
     }
     out
 }
@@ -474,7 +478,12 @@ fn each_agent_on_a_host_of_its_own_converges_and_the_timing_contract_holds() {
     let _guard = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let scratch = Scratch::new("hosts");
     let id = unique_run_id("hosts");
-    let out = fly_hosts(&scratch, &id, &hosts_paper(), &["--duration", "30", "--check"]);
+    let out = fly_hosts(
+        &scratch,
+        &id,
+        &hosts_paper(),
+        &["--duration", "30", "--check"],
+    );
     let log = text(&out);
     // `--check`: the deadline contract held (exit 4 otherwise).
     assert!(out.status.success(), "{log}");
@@ -496,8 +505,12 @@ fn each_agent_on_a_host_of_its_own_converges_and_the_timing_contract_holds() {
         assert_eq!(h.failsafe_entries, 0, "{h:?}");
         eprintln!(
             "host {}: round trip p50 {} p99 {} ns, transport p50 {} ns; inner misses {} of {}",
-            h.name, h.round_trip.p50_ns, h.round_trip.p99_ns, h.transport.p50_ns,
-            h.inner_misses, h.inner_releases
+            h.name,
+            h.round_trip.p50_ns,
+            h.round_trip.p99_ns,
+            h.transport.p50_ns,
+            h.inner_misses,
+            h.inner_releases
         );
     }
     // Every host said it was ready, and the record has it.
@@ -508,7 +521,13 @@ fn each_agent_on_a_host_of_its_own_converges_and_the_timing_contract_holds() {
 
 /// The CSV of `encircle report --format csv` of `record`.
 fn csv_of(record: &Path) -> String {
-    let args = ["report", record.to_str().unwrap(), "--format", "csv", "--no-plots"];
+    let args = [
+        "report",
+        record.to_str().unwrap(),
+        "--format",
+        "csv",
+        "--no-plots",
+    ];
     let out = run_against(&unique_run_id("csv"), &args, Duration::from_secs(120));
     assert!(out.status.success(), "{}", text(&out));
     String::from_utf8(out.stdout).unwrap()
@@ -531,14 +550,23 @@ fn a_lockstep_run_over_hosts_is_the_one_host_run_byte_for_byte_and_replays_ident
     let path = one.path("one-host.toml");
     std::fs::write(&path, plain).unwrap();
     let record = one.path("one.mcap");
-    let mut args = vec!["run", path.to_str().unwrap(), "--record", record.to_str().unwrap()];
+    let mut args = vec![
+        "run",
+        path.to_str().unwrap(),
+        "--record",
+        record.to_str().unwrap(),
+    ];
     args.extend_from_slice(&["--json", "--quiet"]);
     args.extend_from_slice(&lockstep);
     let out = Launched::start(&unique_run_id("lockone"), &args).finish(Duration::from_secs(240));
     assert!(out.status.success(), "{}", text(&out));
     let one_csv = csv_of(&record);
     assert_eq!(one_csv.lines().count(), 2002, "a header and 2001 ticks");
-    assert!(hosts_csv == one_csv, "the CSVs differ: {}", first_difference(&hosts_csv, &one_csv));
+    assert!(
+        hosts_csv == one_csv,
+        "the CSVs differ: {}",
+        first_difference(&hosts_csv, &one_csv)
+    );
     // `encircle replay` of the run over hosts (on this one) says identical.
     let record = scratch.path("hosts.mcap");
     let args = ["replay", record.to_str().unwrap()];
@@ -551,7 +579,11 @@ fn a_lockstep_run_over_hosts_is_the_one_host_run_byte_for_byte_and_replays_ident
 
 /// The first line where `a` and `b` differ, for a failure message.
 fn first_difference(a: &str, b: &str) -> String {
-    let pair = a.lines().zip(b.lines()).enumerate().find(|(_, (x, y))| x != y);
+    let pair = a
+        .lines()
+        .zip(b.lines())
+        .enumerate()
+        .find(|(_, (x, y))| x != y);
     match pair {
         Some((i, (x, y))) => format!("line {}: {x:?} against {y:?}", i + 1),
         None => format!("{} lines against {}", a.lines().count(), b.lines().count()),
@@ -605,9 +637,15 @@ fn a_peer_without_the_runs_certificate_is_refused_recorded_and_the_run_flies_on(
     );
     let ep = resolved_endpoint(&record.with_extension("toml"));
     let addr = ep.strip_prefix("tcp/").expect("a tcp endpoint");
-    let ca = encircle_runtime::paths::RunDir::new(&id).file("certs").join("ca.pem");
+    let ca = encircle_runtime::paths::RunDir::new(&id)
+        .file("certs")
+        .join("ca.pem");
     std::thread::sleep(Duration::from_secs(6));
-    assert!(ca.is_file(), "the launcher made the run's CA: {}", ca.display());
+    assert!(
+        ca.is_file(),
+        "the launcher made the run's CA: {}",
+        ca.display()
+    );
     let ca = ca.to_str().unwrap().to_string();
     let tls = format!("tls/{addr}");
     // Plain TCP, TLS without a certificate, and TLS with another CA's: none gets in.
@@ -624,12 +662,17 @@ fn a_peer_without_the_runs_certificate_is_refused_recorded_and_the_run_flies_on(
     let out = run.finish(Duration::from_secs(120));
     let log = text(&out);
     assert!(out.status.success(), "{log}");
-    assert!(log.contains("refused a peer without a certificate of the run's CA"), "{log}");
+    assert!(
+        log.contains("refused a peer without a certificate of the run's CA"),
+        "{log}"
+    );
     let s = summary(&out);
     assert!(s.complete);
     // The refusals are in the record, and the swarm flew on: nobody went to failsafe.
     let (msgs, _) = read_messages(&record);
-    let refused = faults_of(&msgs).filter(|e| e.kind == "peer_refused").count();
+    let refused = faults_of(&msgs)
+        .filter(|e| e.kind == "peer_refused")
+        .count();
     assert!(refused >= 3, "{refused} refusals recorded");
     assert_eq!(s.failsafe_ticks, 0);
     let c = convergence(&read_record(&record), 1.5, 0.15);
@@ -675,13 +718,19 @@ fn a_hosts_link_cut_and_its_crash_send_only_its_uavs_to_failsafe_and_they_rejoin
     let e2 = episodes(2);
     assert_eq!(e2.len(), 1, "UAV 2: {e2:?}");
     assert!(e2[0].0 > cut && e2[0].0 <= cut + 30, "UAV 2: {e2:?}");
-    assert!(e2[0].1 >= cut + 100 && e2[0].1 <= cut + 300, "UAV 2: {e2:?}");
+    assert!(
+        e2[0].1 >= cut + 100 && e2[0].1 <= cut + 300,
+        "UAV 2: {e2:?}"
+    );
     // UAV 1: failsafe within the setpoint timeout of its host's crash, left when it is back.
     let e1 = episodes(1);
     assert_eq!(e1.len(), 1, "UAV 1: {e1:?}");
     assert!(e1[0].0 > crash && e1[0].0 <= crash + 30, "UAV 1: {e1:?}");
     assert!(e1[0].1 != u64::MAX, "UAV 1 never rejoined: {e1:?}");
-    eprintln!("UAV 1 in failsafe from tick {} to {}; UAV 2 from {} to {}", e1[0].0, e1[0].1, e2[0].0, e2[0].1);
+    eprintln!(
+        "UAV 1 in failsafe from tick {} to {}; UAV 2 from {} to {}",
+        e1[0].0, e1[0].1, e2[0].0, e2[0].1
+    );
     // While UAV 1 was down the others re-spaced to half a turn apart; at the end all three fly
     // the formation again.
     let (back, end) = (e1[0].1 as usize, data.states[0].len());

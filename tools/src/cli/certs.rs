@@ -41,9 +41,16 @@ pub fn main(args: Args) -> ExitCode {
         Ok(s) => s,
         Err(e) => return bad_input(e),
     };
-    let hosts: Vec<String> = scenario.deploy.host.iter().map(|h| h.name.clone()).collect();
+    let hosts: Vec<String> = scenario
+        .deploy
+        .host
+        .iter()
+        .map(|h| h.name.clone())
+        .collect();
     if hosts.is_empty() {
-        return bad_input("the scenario runs on one host ([deploy] lists no hosts): no certificates to make");
+        return bad_input(
+            "the scenario runs on one host ([deploy] lists no hosts): no certificates to make",
+        );
     }
     let tunnel = match std::env::current_exe() {
         Ok(e) => e.with_file_name("encircle-tunnel"),
@@ -54,8 +61,16 @@ pub fn main(args: Args) -> ExitCode {
         eprintln!("error: {e}");
         return ExitCode::FAILURE;
     }
-    println!("the CA of {} and certificates for {} in {}:", scenario.name, hosts.join(", "), out.display());
+    println!(
+        "the CA of {} and certificates for {} in {}:",
+        scenario.name,
+        hosts.join(", "),
+        out.display()
+    );
     println!("  every host needs ca.pem and its own <host>.pem and <host>.key; ca.key stays here");
-    println!("  set deploy.certs = {:?} (where each host finds them)", out.display().to_string());
+    println!(
+        "  set deploy.certs = {:?} (where each host finds them)",
+        out.display().to_string()
+    );
     ExitCode::SUCCESS
 }

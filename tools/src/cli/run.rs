@@ -165,8 +165,8 @@ fn resolve(args: &Args) -> Result<Option<Resolved>, String> {
     if side.is_far() && args.run_id.is_none() {
         return Err("--host of another host needs the plant host's --run-id".into());
     }
-    let domain = encircle_tools::join::side_domain(&run_id, &scenario, host)
-        .map_err(|e| e.to_string())?;
+    let domain =
+        encircle_tools::join::side_domain(&run_id, &scenario, host).map_err(|e| e.to_string())?;
     let record = (args.record.clone())
         .or_else(|| {
             (!scenario.record.path.is_empty()).then(|| PathBuf::from(&scenario.record.path))

@@ -182,13 +182,19 @@ mod tests {
             injected_kill(FaultKind::HostCrash, &inject(3), host_of),
             Some(KillTarget::Host(1))
         );
-        assert_eq!(injected_kill(FaultKind::AgentStall, &inject(3), host_of), None);
+        assert_eq!(
+            injected_kill(FaultKind::AgentStall, &inject(3), host_of),
+            None
+        );
         // The timeline's own crashes are planned already, from the scenario.
         let timeline = FaultCommand {
             source: fault_source::TIMELINE,
             ..inject(1)
         };
-        assert_eq!(injected_kill(FaultKind::AgentCrash, &timeline, host_of), None);
+        assert_eq!(
+            injected_kill(FaultKind::AgentCrash, &timeline, host_of),
+            None
+        );
     }
 
     #[test]

@@ -69,7 +69,8 @@ fn free_port(ep: &str) -> Result<u16, String> {
     let addr = ep.split_once('/').map_or(ep, |(_, a)| a);
     let host = addr.rsplit_once(':').map_or(addr, |(h, _)| h);
     let bind = format!("{}:0", host.trim_start_matches('[').trim_end_matches(']'));
-    let l = TcpListener::bind(&bind).map_err(|e| format!("cannot find a free port on {bind}: {e}"))?;
+    let l =
+        TcpListener::bind(&bind).map_err(|e| format!("cannot find a free port on {bind}: {e}"))?;
     l.local_addr()
         .map(|a| a.port())
         .map_err(|e| format!("cannot find a free port on {bind}: {e}"))
@@ -99,9 +100,12 @@ pub fn host_crashes(scenario: &Scenario, side: &Side) -> HostCrashes {
     let Side::Far(link) = side else {
         return HostCrashes::default();
     };
-    let own: Vec<u32> = (scenario.deploy.uavs_of(link.host, scenario.swarm.n).into_iter())
-        .map(|u| u as u32)
-        .collect();
+    let own: Vec<u32> = (scenario
+        .deploy
+        .uavs_of(link.host, scenario.swarm.n)
+        .into_iter())
+    .map(|u| u as u32)
+    .collect();
     let mut at_ns: Vec<u64> = (scenario.fault.iter())
         .filter(|f| f.kind == FaultKind::HostCrash)
         .filter(|f| matches!(f.uav, UavSelect::One(u) if own.contains(&(u as u32))))

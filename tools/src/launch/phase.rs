@@ -439,7 +439,9 @@ mod tests {
             ..Seen::default()
         };
         let (_, a) = waiting.step(&side, &one, t0 + secs(2.01));
-        assert!(matches!(&a[0], Action::Fail(Failure::FarSideNeverReady { missing, .. }) if missing == &["u2"]));
+        assert!(
+            matches!(&a[0], Action::Fail(Failure::FarSideNeverReady { missing, .. }) if missing == &["u2"])
+        );
         // A host that ended before it came up ends the wait at once.
         let down = Seen {
             far_host_down: true,

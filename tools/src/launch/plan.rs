@@ -98,7 +98,11 @@ impl Side {
                 false => d.uavs_of(index, n).first().map_or(0, |&u| u as u32),
             },
         };
-        Ok(if near { Self::Near(link) } else { Self::Far(link) })
+        Ok(if near {
+            Self::Near(link)
+        } else {
+            Self::Far(link)
+        })
     }
 
     pub fn is_far(&self) -> bool {
@@ -713,7 +717,9 @@ mod tests {
         let s3 = scenario(LINK, &["deploy.netns=\"ns1\""]);
         let far = plan(&s3, &side, &options())[3].clone();
         assert_eq!(far.program, Program::EncircleIn("ns1".into()));
-        assert!(Side::of(&s, Some("nope")).unwrap_err().contains("\"near\", \"far\""));
+        assert!(Side::of(&s, Some("nope"))
+            .unwrap_err()
+            .contains("\"near\", \"far\""));
     }
 
     #[test]

@@ -103,6 +103,7 @@ typedef enum EncircleFaultKind {
     ENCIRCLE_FAULT_KIND_WIND_GUST = 11,
     ENCIRCLE_FAULT_KIND_PLANT_CRASH = 12,
     ENCIRCLE_FAULT_KIND_LINK_CUT = 13,
+    ENCIRCLE_FAULT_KIND_HOST_CRASH = 14,
 } EncircleFaultKind;
 
 /* LifecycleKind: the values of LifecycleEvent.kind (a uint32_t). */
@@ -112,6 +113,7 @@ typedef enum EncircleLifecycleKind {
     ENCIRCLE_LIFECYCLE_KIND_LINK_DOWN = 3,
     ENCIRCLE_LIFECYCLE_KIND_LINK_UP = 4,
     ENCIRCLE_LIFECYCLE_KIND_SIDE_READY = 5,
+    ENCIRCLE_LIFECYCLE_KIND_PEER_REFUSED = 6,
 } EncircleLifecycleKind;
 
 /* Service names: printf patterns of the run id (%s) and the setpoint service's index g (%u).

@@ -1541,9 +1541,12 @@ pub enum Bell {
     Setpoint,
 }
 
+/// A subscriber of one setpoint service.
+type SetpointSub = Subscriber<Svc, [Setpoint], ()>;
+
 /// A tunnel's subscribers of some setpoint services ([`Domain::setpoint_watch`]).
 pub struct SetpointWatch {
-    subscribers: Vec<(usize, Subscriber<Svc, [Setpoint], ()>)>,
+    subscribers: Vec<(usize, SetpointSub)>,
     _factories: Vec<SetpointFactory>,
 }
 

@@ -165,6 +165,24 @@ enum Doorbell {
     Setpoints(Notifier<Svc>, SetpointWatch),
 }
 
+impl Doorbell {
+    /// The doorbell of `host`'s tunnel, its ports on `node`.
+    fn of(
+        domain: &Domain,
+        node: &iceoryx2::node::Node<Svc>,
+        scenario: &Scenario,
+        host: &Host,
+    ) -> Result<Self, encircle_runtime::service::TransportError> {
+        Ok(match host.plant {
+            false => Doorbell::State(domain.bell(node, Bell::State)?),
+            true => Doorbell::Setpoints(
+                domain.bell(node, Bell::Setpoint)?,
+                domain.setpoint_watch(node, &relayed_groups(domain, scenario, host))?,
+            ),
+        })
+    }
+}
+
 /// The tunnel of one host: the link, and what it holds.
 type TunnelLink = Link<Svc, Tunnel<ZenohCarrier>>;
 
@@ -209,13 +227,7 @@ pub fn run(
         true => None,
         false => Some(domain.setpoint_listener(&node).map_err(err)?),
     };
-    let doorbell = match host.plant {
-        false => Doorbell::State(domain.bell(&node, Bell::State).map_err(err)?),
-        true => Doorbell::Setpoints(
-            domain.bell(&node, Bell::Setpoint).map_err(err)?,
-            (domain.setpoint_watch(&node, &relayed_groups(domain, scenario, host))).map_err(err)?,
-        ),
-    };
+    let doorbell = Doorbell::of(domain, &node, scenario, host).map_err(err)?;
     // The link is part of every loop's round trip: it runs with the realtime options the plant
     // and the agents run with, before Zenoh starts its threads (which inherit them).
     encircle_runtime::rt::apply_or_warn(
@@ -280,17 +292,22 @@ pub fn run(
         }
         CallbackProgression::Continue
     });
-    let report = relay.stats.report(&host.name, host.plant);
+    write_stats(&relay.stats, host, stats);
+    result
+        .map(|_| ())
+        .map_err(|e| format!("the wait set failed: {e:?}"))
+}
+
+/// Logs the tunnel's end and writes its figures to `path`, if given.
+fn write_stats(stats: &Stats, host: &Host, path: Option<&Path>) {
+    let report = stats.report(&host.name, host.plant);
     tracing::info!(host = %host.name, wakes = report.wakes, failures = report.failures, discoveries = report.discoveries, "tunnel down");
-    if let Some(path) = stats {
+    if let Some(path) = path {
         let text = serde_json::to_string_pretty(&report).unwrap_or_default();
         if let Err(e) = std::fs::write(path, text) {
             tracing::warn!("cannot write {}: {e}", path.display());
         }
     }
-    result
-        .map(|_| ())
-        .map_err(|e| format!("the wait set failed: {e:?}"))
 }
 
 /// The plant host's tunnel listens on its endpoint; another host's connects to the plant's.

@@ -116,7 +116,7 @@ fn open(run_id: &str, uav: usize) -> Result<EncircleAgent, EncircleStatus> {
             format!("UAV {uav} is not one of the run's: it has UAVs 0..{n}"),
         ));
     }
-    let domain = Domain::of_scenario(run_id, &scenario, false).map_err(|e| transport(&e))?;
+    let domain = Domain::of_scenario(run_id, &scenario, None).map_err(|e| transport(&e))?;
     let shape = domain.shape();
     let group = shape.setpoint_group_of(uav);
     if shape.setpoint_uavs(group) != (uav..uav + 1) {

@@ -253,7 +253,7 @@ pub(crate) fn init_logging() {
 fn open(run_id: &str, path: Option<&str>) -> Result<EncirclePlant, EncircleStatus> {
     init_logging();
     let scenario = run_scenario(run_id, path)?;
-    let domain = Domain::of_scenario(run_id, &scenario, false).map_err(|e| transport(&e))?;
+    let domain = Domain::of_scenario(run_id, &scenario, None).map_err(|e| transport(&e))?;
     let from_launcher = std::fs::read_to_string(domain.run_dir().expected_subscribers())
         .ok()
         .and_then(|t| t.trim().parse().ok());

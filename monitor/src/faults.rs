@@ -46,12 +46,27 @@ pub(crate) struct Faults {
     pub(crate) counts: BTreeMap<String, u64>,
     /// Events for the record, with their log time, until the loop takes them.
     pub(crate) out: Vec<(FaultEvent, u64)>,
-    /// A `side_ready` was recorded (the far launcher repeats it).
-    side_ready: bool,
+    /// The hosts (by their first UAV) whose `side_ready` was recorded (each host's launcher
+    /// repeats it).
+    side_ready: Vec<u32>,
+    /// A run over hosts: the host (an index in `deploy.host`) of each UAV's agent; empty for
+    /// one host. A host's faults (its crash, a cut of its link) act on all its UAVs.
+    host_of: Vec<usize>,
+    /// Per UAV: its failsafe entries and exits, for the summary's hosts.
+    pub(crate) failsafe: Vec<[u64; 2]>,
     /// The plant's declaration of the plant-side kinds it applies (docs/PROTOCOL.md §3.8): its
     /// file, read once at the first plant-side fault; `None` (tests): every kind is applied.
     declaration: Option<PathBuf>,
     applies: Option<Vec<FaultKind>>,
+}
+
+/// Which count of [`Faults::failsafe`] a reaction `kind` moves: entries (0) or exits (1).
+fn failsafe_side(kind: &str) -> Option<usize> {
+    match kind {
+        "failsafe_entered" => Some(0),
+        "failsafe_left" => Some(1),
+        _ => None,
+    }
 }
 
 /// The kinds the plant applies (the others are the agents', the tunnel's or signals).
@@ -80,6 +95,7 @@ fn delays_or_stops(kind: FaultKind) -> bool {
             | Garbage
             | PlantCrash
             | LinkCut
+            | HostCrash
     )
 }
 
@@ -101,10 +117,12 @@ impl Faults {
             recovery: RecoveryBook::new(),
             reactions: Vec::new(),
             counts: BTreeMap::new(),
-            side_ready: false,
+            side_ready: Vec::new(),
             out: Vec::with_capacity(64),
             declaration: None,
             applies: None,
+            host_of: Vec::new(),
+            failsafe: Vec::new(),
         }
     }
 
@@ -132,9 +150,33 @@ impl Faults {
         applies.contains(&kind)
     }
 
+    /// The run's hosts (the host of each of its `n` UAVs' agents), and room for the per-UAV
+    /// counts.
+    pub(crate) fn with_hosts(mut self, host_of: Vec<usize>, n: usize) -> Self {
+        self.host_of = host_of;
+        self.failsafe = vec![[0; 2]; n];
+        self
+    }
+
+    /// Whether fault `c` of `kind` acts on UAV `uav`: a fault of every UAV (or of the plant), of
+    /// `uav` itself, or a host's fault of `uav`'s host.
+    fn acts_on(&self, kind: FaultKind, c: &FaultCommand, uav: usize) -> bool {
+        let host = |u: usize| self.host_of.get(u).copied();
+        let whole_host = matches!(kind, FaultKind::HostCrash | FaultKind::LinkCut);
+        c.uav == NO_UAV
+            || c.uav == PLANT
+            || c.uav as usize == uav
+            || whole_host && host(c.uav as usize).is_some() && host(c.uav as usize) == host(uav)
+    }
+
     /// Queues `e` for the record (logged at sim time `log_ns`), and keeps a process event or a
     /// reaction for the summary.
     pub(crate) fn emit(&mut self, e: FaultEvent, log_ns: u64) {
+        if let (UavRef::One(u), Some(side)) = (e.uav, failsafe_side(&e.kind)) {
+            if let Some(c) = self.failsafe.get_mut(u as usize) {
+                c[side] += 1;
+            }
+        }
         self.out.push((e.clone(), log_ns));
         if !e.is_injection() {
             match self.counts.get_mut(e.kind.as_ref()) {
@@ -234,8 +276,13 @@ impl Faults {
     pub(crate) fn lifecycle(&mut self, event: Lifecycle, now_ns: u64) {
         let (at_ns, source) = match event {
             Lifecycle::LinkDown { at_ns, .. } | Lifecycle::LinkUp { at_ns, .. } => (at_ns, "link"),
-            // Repeated by the far launcher until the plant starts: the first one is the news.
-            Lifecycle::SideReady { .. } if std::mem::replace(&mut self.side_ready, true) => return,
+            Lifecycle::PeerRefused { .. } => (0, "link"),
+            // Repeated by each host's launcher until the plant starts: its first one is the news.
+            Lifecycle::SideReady { uav, .. } if self.side_ready.contains(&uav) => return,
+            Lifecycle::SideReady { uav, .. } => {
+                self.side_ready.push(uav);
+                (0, "launcher")
+            }
             _ => (0, "launcher"),
         };
         let t_ns = if at_ns > 0 { at_ns } else { now_ns };
@@ -277,9 +324,13 @@ impl Faults {
             .iter()
             .take_while(|(_, c)| c.at_ns <= t_ns + CRASH_AHEAD_NS)
             .map(|(k, c)| (*k, c));
+        let host = |u: u32| self.host_of.get(u as usize).copied();
         let explained = released.chain(coming).any(|(kind, c)| {
-            kind == crash
-                && c.uav == uav
+            let whose = (kind == crash && c.uav == uav)
+                || (kind == FaultKind::HostCrash
+                    && host(c.uav).is_some()
+                    && host(c.uav) == host(uav));
+            whose
                 && c.at_ns <= t_ns + CRASH_AHEAD_NS
                 && t_ns.saturating_sub(c.at_ns) <= CRASH_EXPLAINS_NS
         });
@@ -307,7 +358,7 @@ impl Faults {
         self.entries.iter().find_map(|e| {
             let kind = e.kind.filter(|k| delays_or_stops(*k))?;
             let c = &e.cmd;
-            let on_uav = c.uav == NO_UAV || c.uav as usize == uav || c.uav == PLANT;
+            let on_uav = self.acts_on(kind, c, uav);
             let end = match c.duration_ns {
                 0 => u64::MAX,
                 d => c.at_ns.saturating_add(d),
@@ -420,9 +471,17 @@ mod tests {
         let mut f = Faults::new(&[]);
         let s_ns = 1_000_000_000u64;
         for _ in 0..3 {
-            f.lifecycle(Lifecycle::SideReady { far_agents: 2 }, 0);
+            f.lifecycle(
+                Lifecycle::SideReady {
+                    uav: 1,
+                    far_agents: 2,
+                },
+                0,
+            );
         }
+        f.lifecycle(Lifecycle::PeerRefused { uav: NO_UAV }, 5 * s_ns);
         let down = Lifecycle::LinkDown {
+            uav: NO_UAV,
             at_ns: 20 * s_ns,
             duration_ns: s_ns,
         };
@@ -437,7 +496,8 @@ mod tests {
         assert_eq!(
             got,
             vec![
-                (0.0, "side_ready", UavRef::All, "launcher", None),
+                (0.0, "side_ready", UavRef::One(1), "launcher", None),
+                (5.0, "peer_refused", UavRef::All, "link", None),
                 (20.0, "link_down", UavRef::All, "link", None),
                 (
                     22.0,

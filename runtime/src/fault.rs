@@ -300,14 +300,20 @@ mod tests {
                 pid: 8,
             },
             Lifecycle::LinkDown {
+                uav: NO_UAV,
                 at_ns: 20_000_000_000,
                 duration_ns: 1_000_000_000,
             },
             Lifecycle::LinkUp {
+                uav: 2,
                 at_ns: 21_000_000_000,
                 duration_ns: 1_000_000_000,
             },
-            Lifecycle::SideReady { far_agents: 2 },
+            Lifecycle::SideReady {
+                uav: 1,
+                far_agents: 2,
+            },
+            Lifecycle::PeerRefused { uav: NO_UAV },
         ];
         for e in events {
             assert_eq!(Lifecycle::try_from(&e.event()), Ok(e));

@@ -144,7 +144,7 @@ impl std::error::Error for TransportError {}
 #[derive(Clone)]
 pub struct Domain {
     run_id: String,
-    /// What isolates the domain: the run id, or `<run id>.far` for the far side of a link.
+    /// What isolates the domain: the run id, or `<run id>.<host>` for another host of a link.
     key: String,
     config: Config,
     /// What the services' parameters are computed from (the contract's table).
@@ -173,24 +173,31 @@ impl Domain {
     }
 
     /// The domain of run `run_id` as `scenario` shapes it (its N, mode and setpoint batches), on
-    /// its near side, or on its far side (`far`) of a `[deploy]` link.
+    /// the plant's host, or on host `host` of a `[deploy]` (the plant's host named is the
+    /// plant's domain).
     pub fn of_scenario(
         run_id: &str,
         scenario: &crate::scenario::Scenario,
-        far: bool,
+        host: Option<&str>,
     ) -> Result<Self, TransportError> {
         let lockstep = scenario.timing.mode == crate::scenario::Mode::Lockstep;
         let d = Self::new(run_id, scenario.swarm.n, lockstep)?
             .batched(scenario.swarm.agents_per_process);
-        if scenario.deploy.is_split() {
-            d.bridged(far)
-        } else if far {
-            Err(TransportError::InvalidRunId(format!(
-                "{run_id}: --far joins the far side of a link, and this scenario has none \
-                 (deploy.far_agents is empty)"
-            )))
-        } else {
-            Ok(d)
+        let deploy = &scenario.deploy;
+        match host {
+            _ if !deploy.is_split() && host.is_some() => Err(TransportError::InvalidRunId(format!(
+                "{run_id}: --host joins a host of a run over hosts, and this scenario has none \
+                 ([deploy] lists no hosts)"
+            ))),
+            _ if !deploy.is_split() => Ok(d),
+            None => d.bridged(None),
+            Some(name) => match deploy.find(name) {
+                Some((i, _)) if i == deploy.plant_index() => d.bridged(None),
+                Some(_) => d.bridged(Some(name)),
+                None => Err(TransportError::InvalidRunId(format!(
+                    "{run_id}: the deployment has no host {name:?}"
+                ))),
+            },
         }
     }
 
@@ -202,23 +209,24 @@ impl Domain {
         self
     }
 
-    /// This domain as one side of a link (docs/ARCHITECTURE.md §8): its services leave room for a tunnel's
-    /// ports, and the far side is a domain of its own (`<run id>.far`) with the same service
-    /// names, so that the tunnel can bridge the two.
-    pub fn bridged(mut self, far: bool) -> Result<Self, TransportError> {
+    /// This domain as one host of a run over a link (docs/ARCHITECTURE.md §8): its services
+    /// leave room for a tunnel's ports, and a host other than the plant's (`host` = its name)
+    /// is a domain of its own (`<run id>.<name>`) with the same service names, so that the
+    /// tunnels can bridge them.
+    pub fn bridged(mut self, host: Option<&str>) -> Result<Self, TransportError> {
         self.shape.bridged = true;
-        if far {
-            let key = Self::far_key(&self.run_id);
+        if let Some(name) = host {
+            let key = crate::deploy::host_domain_key(&self.run_id, name);
             self.config = Self::config_for(&key)?;
             self.key = key;
         }
         Ok(self)
     }
 
-    /// The key of the far side's domain of run `run_id`: its files are `prefix_for(key)`, its
-    /// directory `RunDir::new(key)`.
+    /// The key of the two-side form's far host's domain of run `run_id` (`<run id>.far`): its
+    /// files are `prefix_for(key)`, its directory `RunDir::new(key)`.
     pub fn far_key(run_id: &str) -> String {
-        format!("{run_id}.far")
+        crate::deploy::host_domain_key(run_id, crate::deploy::FAR)
     }
 
     pub(crate) fn config_for(key: &str) -> Result<Config, TransportError> {
@@ -857,23 +865,61 @@ impl Domain {
         Ok(pubsub.dynamic_config().number_of_subscribers())
     }
 
-    /// Listeners on the state and the setpoint events, for a tunnel to wake on what its side
-    /// publishes. (The tunnel's own relayed notifications skip its node's listeners.)
-    pub fn wake_listeners(&self, node: &Node<Svc>) -> Result<Vec<Listener<Svc>>, TransportError> {
-        let (_, _, state) = self.state_services(node)?;
-        let setpoint = self.setpoint_event(node)?;
-        [("state", state), ("setpoint", setpoint)]
-            .into_iter()
-            .map(|(name, event)| {
-                event
-                    .listener_builder()
-                    .create()
-                    .map_err(|e| TransportError::CreatePort {
-                        service: name.into(),
-                        reason: format!("{e:?}"),
-                    })
+    /// A listener on the setpoint event, for a host's tunnel to wake on what its agents publish.
+    /// (A tunnel's own relayed notifications skip its node's listeners.)
+    pub fn setpoint_listener(&self, node: &Node<Svc>) -> Result<Listener<Svc>, TransportError> {
+        self.setpoint_event(node)?
+            .listener_builder()
+            .create()
+            .map_err(|e| TransportError::CreatePort {
+                service: "setpoint".into(),
+                reason: format!("{e:?}"),
             })
-            .collect()
+    }
+
+    /// A tunnel's doorbell for what it puts into this domain's memory: the state's readers
+    /// (`Bell::State`, on another host) or the setpoints' (`Bell::Setpoint`, on the plant's),
+    /// rung only once the relayed sample is there, so that no reader wakes before its sample.
+    pub fn bell(&self, node: &Node<Svc>, which: Bell) -> Result<Notifier<Svc>, TransportError> {
+        let (service, event) = match which {
+            Bell::State => ("state", self.state_services(node)?.2),
+            Bell::Setpoint => ("setpoint", self.setpoint_event(node)?),
+        };
+        event
+            .notifier_builder()
+            .create()
+            .map_err(|e| TransportError::CreatePort {
+                service: service.into(),
+                reason: format!("{e:?}"),
+            })
+    }
+
+    /// Subscribers of the setpoint services `groups`, for the plant host's tunnel to tell which
+    /// of them it has just filled with another host's setpoints ([`SetpointWatch::filled`]).
+    pub fn setpoint_watch(
+        &self,
+        node: &Node<Svc>,
+        groups: &[usize],
+    ) -> Result<SetpointWatch, TransportError> {
+        let mut subscribers = Vec::with_capacity(groups.len());
+        let mut factories = Vec::with_capacity(groups.len());
+        for &g in groups {
+            let (name, pubsub) = self.setpoint_service(node, g)?;
+            let sub = pubsub
+                .subscriber_builder()
+                .buffer_size(AGENT_BUFFER)
+                .create()
+                .map_err(|e| TransportError::CreatePort {
+                    service: name,
+                    reason: format!("{e:?}"),
+                })?;
+            subscribers.push((g, sub));
+            factories.push(pubsub);
+        }
+        Ok(SetpointWatch {
+            subscribers,
+            _factories: factories,
+        })
     }
 
     /// The launcher's side of the control service.
@@ -1541,6 +1587,39 @@ impl SetpointRx {
 
     pub fn listener(&self) -> Option<&Listener<Svc>> {
         self.listener.as_ref()
+    }
+}
+
+/// Which readers a tunnel's doorbell wakes ([`Domain::bell`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Bell {
+    State,
+    Setpoint,
+}
+
+/// A subscriber of one setpoint service.
+type SetpointSub = Subscriber<Svc, [Setpoint], ()>;
+
+/// A tunnel's subscribers of some setpoint services ([`Domain::setpoint_watch`]).
+pub struct SetpointWatch {
+    subscribers: Vec<(usize, SetpointSub)>,
+    _factories: Vec<SetpointFactory>,
+}
+
+impl SetpointWatch {
+    /// Takes every sample that arrived, and calls `f` with the group of each service that had
+    /// some and the newest one's `publish_ns` (its agent's stamp, CLOCK_MONOTONIC of its host; 0
+    /// for an empty sample). Taking them keeps the watch from holding a lossless publisher back.
+    pub fn filled(&self, mut f: impl FnMut(usize, u64)) {
+        for (g, sub) in &self.subscribers {
+            let mut newest = None;
+            while let Ok(Some(sample)) = sub.receive() {
+                newest = Some(sample.payload().first().map_or(0, |s| s.publish_ns));
+            }
+            if let Some(publish_ns) = newest {
+                f(*g, publish_ns);
+            }
+        }
     }
 }
 

@@ -20,8 +20,11 @@ pub struct RunArgs {
     /// Override a scenario key (`section.key=value`); repeatable.
     #[arg(long = "set", value_name = "KEY=VALUE")]
     pub set: Vec<String>,
-    /// Join the far side's domain of a run over a link (`[deploy]`), not the near side's.
+    /// Join the domain of this host of a run over hosts (`[deploy]`), not the plant's.
     #[arg(long)]
+    pub host: Option<String>,
+    /// Join the two-side form's far host (`--host far`).
+    #[arg(long, conflicts_with = "host")]
     pub far: bool,
 }
 
@@ -39,7 +42,16 @@ impl RunArgs {
     }
 
     pub fn domain(&self, scenario: &Scenario) -> Result<Domain, TransportError> {
-        side_domain(&self.domain, scenario, self.far)
+        side_domain(&self.domain, scenario, self.host_name())
+    }
+
+    /// The host named by `--host`, or by `--far`.
+    pub fn host_name(&self) -> Option<&str> {
+        match (&self.host, self.far) {
+            (Some(h), _) => Some(h),
+            (None, true) => Some(encircle_runtime::deploy::FAR),
+            (None, false) => None,
+        }
     }
 
     /// The scenario of a run that is already on this host: `--scenario`, else the one its
@@ -75,9 +87,14 @@ impl RunArgs {
     }
 }
 
-/// The domain of run `run_id` on its near side, or on its far side (`far`) of a `[deploy]` link.
-pub fn side_domain(run_id: &str, scenario: &Scenario, far: bool) -> Result<Domain, TransportError> {
-    Domain::of_scenario(run_id, scenario, far)
+/// The domain of run `run_id` on the plant's host, or on host `host` of a `[deploy]` (the
+/// plant's host named is the plant's domain).
+pub fn side_domain(
+    run_id: &str,
+    scenario: &Scenario,
+    host: Option<&str>,
+) -> Result<Domain, TransportError> {
+    Domain::of_scenario(run_id, scenario, host)
 }
 
 /// Prints bad input and gives its exit status, 2: nothing was started.

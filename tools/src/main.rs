@@ -60,6 +60,8 @@ enum Command {
     Conform(cli::conform::Args),
     /// Remove the shared-memory files and run directories of runs whose every process died.
     Clean(cli::clean::Args),
+    /// Make a run's CA and one certificate per host of its `[deploy]`, for a link over TLS.
+    Certs(cli::certs::Args),
 }
 
 fn main() -> ExitCode {
@@ -80,6 +82,7 @@ fn main() -> ExitCode {
         Command::Clean(a) => cli::clean::main(a),
         Command::Contract(a) => cli::contract::main(a),
         Command::Conform(a) => cli::conform::main(a),
+        Command::Certs(a) => cli::certs::main(a),
     }
 }
 

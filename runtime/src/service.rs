@@ -185,10 +185,12 @@ impl Domain {
             .batched(scenario.swarm.agents_per_process);
         let deploy = &scenario.deploy;
         match host {
-            _ if !deploy.is_split() && host.is_some() => Err(TransportError::InvalidRunId(format!(
+            _ if !deploy.is_split() && host.is_some() => {
+                Err(TransportError::InvalidRunId(format!(
                 "{run_id}: --host joins a host of a run over hosts, and this scenario has none \
                  ([deploy] lists no hosts)"
-            ))),
+            )))
+            }
             _ if !deploy.is_split() => Ok(d),
             None => d.bridged(None),
             Some(name) => match deploy.find(name) {

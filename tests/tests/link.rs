@@ -214,7 +214,10 @@ fn a_1_s_link_cut_sends_the_far_uavs_to_failsafe_and_the_formation_recovers() {
     assert!(s.timing.agents[1].far);
 
     // The scenario's rule (the formation back within 20 s of the link's return) held, live and
-    // from the record; the same rule with 0.5 s is broken, and named with when it re-formed.
+    // from the record. A rule the run breaks — a removal within 5 s of the link's return, where
+    // the 1 s cut is shorter than the removal timeout — fails the report (exit 4) and is named.
+    // (A formation rule of 0.5 s no longer breaks: the survivors' places hold the vehicles in
+    // failsafe, so the ring keeps its spacing through the cut, docs/ARCHITECTURE.md §5.2.)
     let rule = s
         .expectations
         .iter()
@@ -228,8 +231,8 @@ fn a_1_s_link_cut_sends_the_far_uavs_to_failsafe_and_the_formation_recovers() {
     let tight = scratch.path("tight.toml");
     std::fs::write(
         &tight,
-        "[[expect]]\nname = \"too-soon\"\nafter = \"link_cut\"\nedge = \"end\"\n\
-         expect = \"formation\"\nwithin = 0.5\n",
+        "[[expect]]\nname = \"a-removal\"\nafter = \"link_cut\"\nedge = \"end\"\n\
+         expect = \"removed\"\nwithin = 5.0\n",
     )
     .unwrap();
     let record = scratch.path("link.mcap");
@@ -245,8 +248,8 @@ fn a_1_s_link_cut_sends_the_far_uavs_to_failsafe_and_the_formation_recovers() {
     let shown = text(&rep);
     assert_eq!(rep.status.code(), Some(4), "{shown}");
     assert!(shown.contains("held      re-forms-after-cut"), "{shown}");
-    let named = "expect too-soon: after link_cut of all UAVs ended at t=21.00 s: formation not \
-                 seen within 0.50 s (first at ";
+    let named = "expect a-removal: after link_cut of all UAVs ended at t=21.00 s: removed not \
+                 seen within 5.00 s (not seen by the end, t=45.00 s)";
     assert!(shown.contains(named), "{shown}");
 }
 

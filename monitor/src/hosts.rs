@@ -110,6 +110,7 @@ mod tests {
             duration: 1.0,
             params: [0.0; 4],
             seed: 1,
+            applied: true,
             recovery: Default::default(),
         };
         let faults = [

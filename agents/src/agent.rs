@@ -607,7 +607,8 @@ impl Controller {
     /// release grid (`timing.releases`), or at once when the held input is missing or older
     /// than one control period (start-up, or after a stall: never act on pre-stall data).
     pub fn releases_at(&self, k: u64) -> bool {
-        self.grid.on_grid(self.uav, k) || self.held.is_none_or(|h| k >= h.tick + self.grid.per())
+        self.grid
+            .releases_at(self.uav, k, self.held.as_ref().map(|h| h.tick))
     }
 
     fn step_with(

@@ -191,11 +191,10 @@ impl EncircleAgent {
         }
         let k = head.tick;
         self.accepted_tick = Some(k);
-        let per = self.grid.per();
         let uav = self.info.uav as usize;
         self.release = !head.is_waiting()
             && !head.is_end()
-            && (self.grid.on_grid(uav, k) || self.last_release.is_none_or(|t| k >= t + per));
+            && self.grid.releases_at(uav, k, self.last_release);
         if self.release {
             self.last_release = Some(k);
         }

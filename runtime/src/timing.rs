@@ -733,6 +733,13 @@ impl ReleaseGrid {
         k % self.per == self.phase(uav)
     }
 
+    /// Whether the sample of tick `k` is an MPC release of UAV `uav`, whose last release (the
+    /// tick of the input it holds) was `last`: on its grid, or at once when it has none or that
+    /// is a control period old (start-up, or after a stall: never act on pre-stall data).
+    pub fn releases_at(&self, uav: usize, k: u64, last: Option<u64>) -> bool {
+        self.on_grid(uav, k) || last.is_none_or(|t| k >= t + self.per)
+    }
+
     /// The ticks of UAV `uav`'s grid in `first..=last`.
     pub fn count(&self, uav: usize, first: u64, last: u64) -> u64 {
         let shift = (self.per - self.phase(uav)) % self.per;

@@ -2,9 +2,11 @@
 //! bound its time, end everything it started, and read its record back through the record's own
 //! message types.
 
+use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
 use std::sync::atomic::{AtomicU32, Ordering};
+use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 pub use encircle_record::{FaultEvent, Message, Parser, SetpointMsg, StateMsg, Summary, UavRef};
@@ -715,4 +717,91 @@ pub fn gaps_settle(
         }
     }
     settled
+}
+
+/// The processes of one hand-assembled run: killed on drop, and the run's files removed.
+pub struct Run {
+    pub id: String,
+    children: Vec<(String, Child)>,
+}
+
+impl Run {
+    pub fn new(tag: &str) -> Self {
+        Self {
+            id: unique_run_id(tag),
+            children: Vec::new(),
+        }
+    }
+
+    pub fn spawn(&mut self, role: &str, mut cmd: Command) {
+        let child = cmd
+            .env("RUST_LOG", "warn")
+            .stdin(Stdio::null())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap_or_else(|e| panic!("start {role}: {e}"));
+        self.children.push((role.into(), child));
+    }
+
+    /// Like [`Run::spawn`], with its stderr collected as it comes, into the returned buffer.
+    pub fn spawn_watched(&mut self, role: &str, cmd: Command) -> Arc<Mutex<String>> {
+        self.spawn(role, cmd);
+        let pipe = self.children.last_mut().unwrap().1.stderr.take().unwrap();
+        let buffer = Arc::new(Mutex::new(String::new()));
+        let sink = Arc::clone(&buffer);
+        std::thread::spawn(move || {
+            for line in BufReader::new(pipe).lines().map_while(Result::ok) {
+                let mut b = sink.lock().unwrap();
+                b.push_str(&line);
+                b.push('\n');
+            }
+        });
+        buffer
+    }
+
+    /// Waits for every process to end, at most `limit` in all; panics past it (the drop kills
+    /// them). Returns each one's role and output.
+    pub fn finish(&mut self, limit: Duration) -> Vec<(String, Output)> {
+        let start = Instant::now();
+        while self
+            .children
+            .iter_mut()
+            .any(|(_, c)| matches!(c.try_wait(), Ok(None)))
+        {
+            assert!(
+                start.elapsed() < limit,
+                "run {} did not end within {limit:?}",
+                self.id
+            );
+            std::thread::sleep(Duration::from_millis(50));
+        }
+        self.children
+            .drain(..)
+            .map(|(role, c)| (role, c.wait_with_output().expect("output")))
+            .collect()
+    }
+}
+
+impl Drop for Run {
+    fn drop(&mut self) {
+        for (_, c) in &mut self.children {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+        Domain::remove_files(&self.id);
+    }
+}
+
+/// Waits (at most 60 s) until `stderr`, collected by [`Run::spawn_watched`], holds `line`.
+pub fn wait_for_line(stderr: &Arc<Mutex<String>>, line: &str) {
+    let start = Instant::now();
+    while !stderr.lock().unwrap().contains(line) {
+        let said = stderr.lock().unwrap().clone();
+        assert!(
+            start.elapsed() < Duration::from_secs(60),
+            "never said {line:?}: {said}"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
 }

@@ -3,14 +3,15 @@
 //! lockstep record must be byte-identical to `encircle plant`'s (`encircle report --format
 //! csv`), for the paper LMPC and NMPC cases.
 
-use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Output, Stdio};
-use std::sync::{Arc, Mutex};
+use std::process::Command;
+use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
 use encircle_runtime::service::Domain;
-use encircle_tests::{encircle_bin, report_csv, text, unique_run_id, workspace, Scratch};
+use encircle_tests::{
+    encircle_bin, report_csv, text, unique_run_id, wait_for_line, workspace, Run, Scratch,
+};
 
 /// One test of this file at a time: the realtime one must not share the two cores with a
 /// lockstep one.
@@ -61,81 +62,6 @@ fn compile(source: &str, compiler: &str, std: &str, out: &Path) -> PathBuf {
     out.to_path_buf()
 }
 
-/// The processes of one run: killed on drop, and the run's files removed.
-struct Run {
-    id: String,
-    children: Vec<(String, Child)>,
-}
-
-impl Run {
-    fn new(tag: &str) -> Self {
-        let id = unique_run_id(tag);
-        Self {
-            id,
-            children: Vec::new(),
-        }
-    }
-
-    /// Starts `cmd`; returns its stderr as it comes.
-    fn spawn(&mut self, role: &str, mut cmd: Command) -> Arc<Mutex<String>> {
-        let mut child = (cmd.env("RUST_LOG", "warn").stdin(Stdio::null()))
-            .stdout(Stdio::piped())
-            .stderr(Stdio::piped())
-            .spawn()
-            .unwrap_or_else(|e| panic!("start {role}: {e}"));
-        let pipe = child.stderr.take().expect("stderr");
-        let buffer = Arc::new(Mutex::new(String::new()));
-        let sink = Arc::clone(&buffer);
-        std::thread::spawn(move || {
-            for line in BufReader::new(pipe).lines().map_while(Result::ok) {
-                let mut b = sink.lock().unwrap();
-                b.push_str(&line);
-                b.push('\n');
-            }
-        });
-        self.children.push((role.into(), child));
-        buffer
-    }
-
-    /// Waits for every process to end (at most `limit`), and returns each one's exit status.
-    fn finish(&mut self, limit: Duration) -> Vec<(String, Output)> {
-        let start = Instant::now();
-        while (self.children.iter_mut()).any(|(_, c)| matches!(c.try_wait(), Ok(None))) {
-            assert!(
-                start.elapsed() < limit,
-                "run {} did not end in {limit:?}",
-                self.id
-            );
-            std::thread::sleep(Duration::from_millis(20));
-        }
-        (self.children.drain(..))
-            .map(|(role, c)| (role, c.wait_with_output().expect("output")))
-            .collect()
-    }
-}
-
-impl Drop for Run {
-    fn drop(&mut self) {
-        for (_, c) in &mut self.children {
-            let _ = c.kill();
-            let _ = c.wait();
-        }
-        Domain::remove_files(&self.id);
-    }
-}
-
-fn wait_for_line(stderr: &Arc<Mutex<String>>, line: &str) {
-    let start = Instant::now();
-    while !stderr.lock().unwrap().contains(line) {
-        let said = stderr.lock().unwrap().clone();
-        assert!(
-            start.elapsed() < Duration::from_secs(60),
-            "never said {line:?}: {said}"
-        );
-        std::thread::sleep(Duration::from_millis(10));
-    }
-}
-
 /// `encircle run SCENARIO ARGS --record RECORD` with our own plant, to its end.
 fn fly_ours(scenario: &str, args: &[&str], record: &Path) {
     let id = unique_run_id("cours");
@@ -169,11 +95,11 @@ fn fly_with_plant(scenario: &str, args: &[&str], plant: &Path, record: &Path) ->
             "--record",
         ])
         .arg(record);
-    let said = run.spawn("launcher", launcher);
+    let said = run.spawn_watched("launcher", launcher);
     wait_for_line(&said, "waiting for an external plant");
     let mut bench = Command::new(plant);
     bench.arg(&run.id);
-    let plant_said = run.spawn("plant", bench);
+    let plant_said = run.spawn_watched("plant", bench);
     for (role, o) in run.finish(Duration::from_secs(300)) {
         let all = [
             said.lock().unwrap().clone(),
@@ -261,7 +187,7 @@ fn the_cpp_agent_replaces_agent_1_and_the_formation_converges() {
     let mut bench = Run::new("cppagent-seat");
     let mut cmd = Command::new(&agent);
     cmd.args([t.id.as_str(), "1"]);
-    let said = bench.spawn("agent", cmd);
+    let said = bench.spawn_watched("agent", cmd);
     let out = t.run.finish(Duration::from_secs(300));
     let agent_out = bench.finish(Duration::from_secs(30));
     let said = said.lock().unwrap().clone();
@@ -443,7 +369,7 @@ fn a_wrong_or_taken_seat_is_refused_with_its_reason() {
     let mut seat = Run::new("cppseat-first");
     let mut first = Command::new(&agent);
     first.args([t.id.as_str(), "1"]);
-    let first_said = seat.spawn("agent", first);
+    let first_said = seat.spawn_watched("agent", first);
     // The seat is held once the first agent's node is up and its ports a moment later.
     let domain = Domain::new(&t.id, 3, true).expect("the run's domain");
     let until = Instant::now() + Duration::from_secs(30);

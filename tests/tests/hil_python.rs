@@ -11,16 +11,16 @@
 //! package is taken from the working tree (PYTHONPATH). Without iceoryx2 these tests fail, naming
 //! the command that installs it.
 
-use std::io::{BufRead, BufReader, Write};
+use std::io::Write;
 use std::path::Path;
-use std::process::{Child, Command, Output, Stdio};
-use std::sync::{Arc, Mutex};
-use std::time::{Duration, Instant};
+use std::process::{Command, Output, Stdio};
+use std::sync::Mutex;
+use std::time::Duration;
 
 use encircle_runtime::service::Domain;
 use encircle_tests::{
     bench_python, encircle_bin, py_command, read_messages, states_of, text, unique_run_id,
-    workspace, Message, Scratch,
+    wait_for_line, workspace, Message, Run, Scratch,
 };
 
 /// The runs here load the machine's two cores: one at a time.
@@ -28,80 +28,6 @@ static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
 
 fn lock() -> std::sync::MutexGuard<'static, ()> {
     ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner())
-}
-
-/// The processes of one hand-assembled run: killed on drop, and the run's files removed.
-struct Run {
-    id: String,
-    children: Vec<(String, Child)>,
-}
-
-impl Run {
-    fn new(tag: &str) -> Self {
-        Self {
-            id: unique_run_id(tag),
-            children: Vec::new(),
-        }
-    }
-
-    fn spawn(&mut self, role: &str, mut cmd: Command) {
-        let child = cmd
-            .env("RUST_LOG", "warn")
-            .stdin(Stdio::null())
-            .stdout(Stdio::piped())
-            .stderr(Stdio::piped())
-            .spawn()
-            .unwrap_or_else(|e| panic!("start {role}: {e}"));
-        self.children.push((role.into(), child));
-    }
-
-    /// Like [`Run::spawn`], with its stderr collected as it comes, into the returned buffer.
-    fn spawn_watched(&mut self, role: &str, cmd: Command) -> Arc<Mutex<String>> {
-        self.spawn(role, cmd);
-        let pipe = self.children.last_mut().unwrap().1.stderr.take().unwrap();
-        let buffer = Arc::new(Mutex::new(String::new()));
-        let sink = Arc::clone(&buffer);
-        std::thread::spawn(move || {
-            for line in BufReader::new(pipe).lines().map_while(Result::ok) {
-                let mut b = sink.lock().unwrap();
-                b.push_str(&line);
-                b.push('\n');
-            }
-        });
-        buffer
-    }
-
-    /// Waits for every process to end, at most `limit` in all; panics past it (the drop kills
-    /// them). Returns each one's role and output.
-    fn finish(&mut self, limit: Duration) -> Vec<(String, Output)> {
-        let start = Instant::now();
-        while self
-            .children
-            .iter_mut()
-            .any(|(_, c)| matches!(c.try_wait(), Ok(None)))
-        {
-            assert!(
-                start.elapsed() < limit,
-                "run {} did not end within {limit:?}",
-                self.id
-            );
-            std::thread::sleep(Duration::from_millis(50));
-        }
-        self.children
-            .drain(..)
-            .map(|(role, c)| (role, c.wait_with_output().expect("output")))
-            .collect()
-    }
-}
-
-impl Drop for Run {
-    fn drop(&mut self) {
-        for (_, c) in &mut self.children {
-            let _ = c.kill();
-            let _ = c.wait();
-        }
-        Domain::remove_files(&self.id);
-    }
 }
 
 /// The resolved scenario of `encircle run SCENARIO ARGS --print-scenario`, written to `out`.
@@ -545,18 +471,6 @@ fn a_gust_the_bench_plant_does_not_apply_gets_no_recovery_figures() {
     assert!(!gust.applied, "{gust:?}");
     assert_eq!(gust.recovery.recovery_s, None, "{gust:?}");
     assert!(python_plant_report(&outputs).contains("ignored an injected wind_gust"));
-}
-
-fn wait_for_line(stderr: &Arc<Mutex<String>>, line: &str) {
-    let start = Instant::now();
-    while !stderr.lock().unwrap().contains(line) {
-        let said = stderr.lock().unwrap().clone();
-        assert!(
-            start.elapsed() < Duration::from_secs(60),
-            "never said {line:?}: {said}"
-        );
-        std::thread::sleep(Duration::from_millis(20));
-    }
 }
 
 /// Counts the samples of a run and how many UAV entries carry ACTIVE.

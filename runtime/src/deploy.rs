@@ -14,7 +14,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::scenario::Mode;
+use crate::scenario::{check, positive, Mode};
 
 /// The longest host name: it names the host's domain (`<run id>.<name>`), its `--host` and its
 /// certificate's files.
@@ -468,20 +468,6 @@ fn netns(key: &str, ns: &str) -> Result<(), Invalid> {
         key,
         || format!("= {ns:?} is not a namespace name: allowed letters, digits, - and _"),
     )
-}
-
-fn check(ok: bool, key: &str, msg: impl FnOnce() -> String) -> Result<(), Invalid> {
-    if ok {
-        Ok(())
-    } else {
-        Err((key.into(), msg()))
-    }
-}
-
-fn positive(key: &str, v: f64) -> Result<(), Invalid> {
-    check(v.is_finite() && v > 0.0, key, || {
-        format!("= {v} is out of range: allowed > 0")
-    })
 }
 
 #[cfg(test)]

@@ -12,6 +12,7 @@ use std::path::Path;
 use serde::{Deserialize, Serialize};
 use toml_edit::{DocumentMut, Item, Value};
 
+use crate::deploy::Invalid;
 pub use crate::expect::Expect;
 use crate::msg::MAX_UAVS;
 
@@ -1482,8 +1483,6 @@ fn parse_value(raw: &str) -> Value {
     }
 }
 
-type Invalid = (String, String);
-
 /// Candidates the scatter draws per UAV before it gives up on placing it `controller.d_min` from
 /// the others.
 const SCATTER_ATTEMPTS: usize = 10_000;
@@ -1586,7 +1585,8 @@ impl SpacingGrid {
     }
 }
 
-fn check(ok: bool, key: &str, msg: impl FnOnce() -> String) -> Result<(), Invalid> {
+/// `Ok` when `ok`, else the error `(key, msg())` of a setting (also deploy.rs's).
+pub(crate) fn check(ok: bool, key: &str, msg: impl FnOnce() -> String) -> Result<(), Invalid> {
     if ok {
         Ok(())
     } else {
@@ -1594,7 +1594,8 @@ fn check(ok: bool, key: &str, msg: impl FnOnce() -> String) -> Result<(), Invali
     }
 }
 
-fn positive(key: &str, v: f64) -> Result<(), Invalid> {
+/// A setting that must be finite and > 0.
+pub(crate) fn positive(key: &str, v: f64) -> Result<(), Invalid> {
     check(v.is_finite() && v > 0.0, key, || {
         format!("= {v} is out of range: allowed > 0")
     })

@@ -113,21 +113,7 @@ impl Launched {
     /// is read while it runs, so that a long summary cannot fill the pipe and block it.
     pub fn finish(mut self, limit: Duration) -> Output {
         let child = self.child.take().expect("a child");
-        let pid = child.id();
-        let (tx, rx) = std::sync::mpsc::channel();
-        std::thread::spawn(move || {
-            let _ = tx.send(child.wait_with_output());
-        });
-        match rx.recv_timeout(limit) {
-            Ok(out) => out.expect("output"),
-            Err(_) => {
-                // SAFETY: kill(2) of our own child.
-                unsafe {
-                    libc::kill(pid as i32, libc::SIGKILL);
-                }
-                panic!("encircle {} did not end within {limit:?}", self.run_id);
-            }
-        }
+        output_within(child, limit, &format!("encircle {}", self.run_id))
     }
 }
 
@@ -803,5 +789,25 @@ pub fn wait_for_line(stderr: &Arc<Mutex<String>>, line: &str) {
             "never said {line:?}: {said}"
         );
         std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+/// Waits for `child` at most `limit`, reading its output while it runs (so that a long output
+/// cannot fill the pipe and block it); past `limit` it kills it and panics, naming `what`.
+pub fn output_within(child: Child, limit: Duration, what: &str) -> Output {
+    let pid = child.id();
+    let (tx, rx) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        let _ = tx.send(child.wait_with_output());
+    });
+    match rx.recv_timeout(limit) {
+        Ok(out) => out.expect("output"),
+        Err(_) => {
+            // SAFETY: kill(2) of a child of this process, still unreaped (its waiter holds it).
+            unsafe {
+                libc::kill(pid as i32, libc::SIGKILL);
+            }
+            panic!("{what} did not end within {limit:?}");
+        }
     }
 }

@@ -16,7 +16,9 @@ use std::time::{Duration, Instant};
 
 use encircle_runtime::contract::prefix_of_id;
 use encircle_runtime::paths::domain_id_of;
-use encircle_tests::{bench_python, encircle_bin, processes_with, py_command, read_record, text};
+use encircle_tests::{
+    bench_python, encircle_bin, output_within, processes_with, py_command, read_record, text,
+};
 
 const LIMIT: Duration = Duration::from_secs(120);
 static TURN: Mutex<()> = Mutex::new(());
@@ -177,18 +179,7 @@ impl Drop for Site {
 /// Waits for `child` at most `limit`, reading its output; kills it past that.
 fn finish(child: Child, limit: Duration) -> Output {
     let pid = child.id();
-    let (tx, rx) = std::sync::mpsc::channel();
-    std::thread::spawn(move || {
-        let _ = tx.send(child.wait_with_output());
-    });
-    match rx.recv_timeout(limit) {
-        Ok(out) => out.expect("output"),
-        Err(_) => {
-            // SAFETY: kill(2) of a child of this test.
-            unsafe { libc::kill(pid as i32, libc::SIGKILL) };
-            panic!("process {pid} did not end within {limit:?}");
-        }
-    }
+    output_within(child, limit, &format!("process {pid}"))
 }
 
 /// Every file under `dir` with its contents: what must survive an attack untouched.

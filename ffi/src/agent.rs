@@ -18,7 +18,7 @@ use encircle_runtime::service::{
 };
 use encircle_runtime::timing::ReleaseGrid;
 
-use crate::error::{fail, guard, transport, EncircleStatus};
+use crate::error::{fail, guard, hand_out, transport, EncircleStatus};
 use crate::plant::{c_str, init_logging, run_scenario, EncircleVehicle};
 
 /// A UAV's seat in a run, from [`encircle_agent_open`] to [`encircle_agent_close`].
@@ -305,14 +305,8 @@ pub unsafe extern "C" fn encircle_agent_open(
             Ok(s) => s,
             Err(e) => return e,
         };
-        match open(id, uav as usize) {
-            // SAFETY: `out` is non-null and writable (the caller's contract).
-            Ok(a) => unsafe {
-                *out = Box::into_raw(Box::new(a));
-                EncircleStatus::Ok
-            },
-            Err(e) => e,
-        }
+        // SAFETY: `out` was checked non-null above; writable (the caller's contract).
+        unsafe { hand_out(out, open(id, uav as usize)) }
     })
 }
 

@@ -47,6 +47,22 @@ pub fn fail(status: EncircleStatus, message: impl std::fmt::Display) -> Encircle
     status
 }
 
+/// Hands the handle of an `open` out through `out` (checked non-null and writable by the caller
+/// of this), or returns the failure's status.
+///
+/// # Safety
+/// `out` is non-null and writable.
+pub unsafe fn hand_out<T>(out: *mut *mut T, opened: Result<T, EncircleStatus>) -> EncircleStatus {
+    match opened {
+        // SAFETY: `out` is non-null and writable (this function's contract).
+        Ok(h) => unsafe {
+            *out = Box::into_raw(Box::new(h));
+            EncircleStatus::Ok
+        },
+        Err(e) => e,
+    }
+}
+
 /// Runs `f`, turning a panic into [`EncircleStatus::Panic`] with its message. A handle that `f`
 /// was using may be left half-updated (hence `AssertUnwindSafe`): the header says that after
 /// `ENCIRCLE_PANIC` a handle may only be closed, and closing only drops it.

@@ -15,7 +15,7 @@ use encircle_runtime::paths::{NoRun, RunDir};
 use encircle_runtime::scenario::{Mode, Scenario, ScenarioSource, Vehicle};
 use encircle_runtime::service::Domain;
 
-use crate::error::{fail, guard, transport, EncircleStatus};
+use crate::error::{fail, guard, hand_out, transport, EncircleStatus};
 
 /// A plant's seat in a run, from [`encircle_plant_open`] to [`encircle_plant_close`].
 pub struct EncirclePlant {
@@ -292,14 +292,8 @@ pub unsafe extern "C" fn encircle_plant_open(
                 Err(e) => return e,
             },
         };
-        match open(id, path) {
-            // SAFETY: `out` is non-null and writable (the caller's contract).
-            Ok(p) => unsafe {
-                *out = Box::into_raw(Box::new(p));
-                EncircleStatus::Ok
-            },
-            Err(e) => e,
-        }
+        // SAFETY: `out` was checked non-null above; writable (the caller's contract).
+        unsafe { hand_out(out, open(id, path)) }
     })
 }
 

@@ -701,7 +701,7 @@ fn a_hosts_link_cut_and_its_crash_send_only_its_uavs_to_failsafe_and_they_rejoin
         [[fault]]\nat = 10.0\nduration = 1.0\nuav = 2\nkind = \"link_cut\"\n\
         [[fault]]\nat = 16.0\nuav = 1\nkind = \"host_crash\"\n";
     let path = hosts_paper_with(&scratch, "faults.toml", faults);
-    let out = fly_hosts(&scratch, &id, &path, &["--duration", "45"]);
+    let out = fly_hosts(&scratch, &id, &path, &["--duration", "60"]);
     let log = text(&out);
     assert!(out.status.success(), "{log}");
     let data = read_record(&scratch.path("hosts.mcap"));

@@ -9,7 +9,7 @@
 pub mod agent;
 mod delay;
 mod fast;
-pub mod geometry;
+pub use encircle_runtime::geometry;
 pub mod liveness;
 pub mod lmpc;
 pub mod misbehave;

@@ -22,7 +22,6 @@ pub mod reader;
 mod sink;
 mod swarm;
 pub mod table;
-mod timing_schema;
 mod writer;
 
 pub use msg::{

@@ -1,7 +1,7 @@
 //! Control metrics of a run (docs/ARCHITECTURE.md §4.5): settle times and final errors, per UAV. Pure: fed one
 //! state sample at a time, by the recorder during a run and by tests and reports afterwards.
 
-use encircle_agents::geometry::{polar, Ring};
+use encircle_runtime::geometry::{polar, Ring};
 use encircle_runtime::grid::Grid;
 use encircle_runtime::msg::{flags, SwarmState, UavState, MAX_POSITION, MAX_UAVS};
 use schemars::JsonSchema;

@@ -4,7 +4,7 @@
 use std::borrow::Cow;
 use std::collections::BTreeMap;
 
-use encircle_agents::geometry::polar;
+use encircle_runtime::geometry::polar;
 use encircle_runtime::msg::{
     Setpoint, SetpointKind, SwarmState, UavState, NO_SETPOINT, NO_UAV, PLANT,
 };
@@ -752,10 +752,8 @@ pub struct HostReport {
     pub uavs: Vec<usize>,
     /// State publish → the monitor's receipt of a setpoint, on the plant host's clock, over its
     /// agents, ns.
-    #[schemars(with = "crate::timing_schema::LatencySummary")]
     pub round_trip: LatencySummary,
     /// The round trip less the agents' own time: the transport's share, ns.
-    #[schemars(with = "crate::timing_schema::LatencySummary")]
     pub transport: LatencySummary,
     pub inner_releases: u64,
     pub inner_misses: u64,
@@ -825,12 +823,9 @@ pub struct Summary {
     #[serde(default)]
     pub separation: Separation,
     /// LMPC solve time over all releases of all agents, ns.
-    #[schemars(with = "crate::timing_schema::LatencySummary")]
     pub solve_time: LatencySummary,
     /// State publish → setpoint publish, per loop, ns.
-    #[schemars(with = "crate::timing_schema::LatencySummary")]
     pub response_time_inner: LatencySummary,
-    #[schemars(with = "crate::timing_schema::LatencySummary")]
     pub response_time_mpc: LatencySummary,
     /// MPC releases whose solver status was not usable (the agent fell back).
     pub solver_fallbacks: u64,
@@ -845,7 +840,6 @@ pub struct Summary {
     /// Times the state did not arrive within 5 plant periods during the run.
     pub plant_silences: u64,
     /// The deadline monitor's figures.
-    #[schemars(with = "crate::timing_schema::TimingSummary")]
     pub timing: TimingSummary,
     /// How the run broke the checked timing contract; empty when it held.
     pub violations: Vec<String>,

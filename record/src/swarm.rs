@@ -3,7 +3,7 @@
 //! better (docs/ARCHITECTURE.md §6). The readers expand them back into [`StateMsg`] and
 //! [`SetpointMsg`], bit for bit what the writer was given.
 
-use encircle_agents::geometry::polar;
+use encircle_runtime::geometry::polar;
 use encircle_runtime::msg::{Setpoint, SetpointKind, SwarmState, MAX_UAVS, NO_SETPOINT, NO_UAV};
 use schemars::JsonSchema;
 use serde::{Deserialize, Deserializer, Serialize};

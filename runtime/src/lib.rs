@@ -13,18 +13,23 @@
 //! - [`timing`]: latency histograms.
 //! - [`scenario`]: the typed, validated scenario; [`deploy`] its hosts.
 //! - [`fault`]: the faults in force in a process, with seeded random streams.
+//! - [`geometry`]: the formation's geometry (polar state, the angle-sorted ring of neighbours, the
+//!   adaptive law), shared by the agents that control it and the record that measures it.
 //! - [`paths`]: the user's runtime root and the files of a run's directory ([`paths::RunDir`]).
 //! - [`private`]: private directories, checked before use, and removal that follows no link.
 //! - [`sweep`]: crash hygiene: finds and removes the files of runs whose every process died.
 //! - [`wake`]: when the next state sample is due, and whether a reader sleeps and polls for it.
+//! - [`child`]: children that die with the process that started them.
 
 pub mod accept;
+pub mod child;
 pub mod clock;
 pub mod contract;
 pub mod deploy;
 mod diagnose;
 pub mod expect;
 pub mod fault;
+pub mod geometry;
 pub mod grid;
 pub mod msg;
 pub mod paths;

@@ -15,6 +15,9 @@
 //! agent a sample of one. One event service is shared by all setpoint services, with g as the
 //! event id: a plant then waits on one listener whatever N is, and drains only the subscriber
 //! that notified.
+//!
+//! [`sem`] is a second service type for the state, with a semaphore for its event, that
+//! `encircle-bench delivery` measures against this one.
 
 use core::time::Duration;
 use std::cell::Cell;
@@ -66,6 +69,8 @@ use crate::contract::{
     TypeInfo, FAULT_BUFFER, LIFECYCLE_BUFFER,
 };
 pub use crate::contract::{AGENT_BUFFER, RECORDER_BUFFER};
+
+pub mod sem;
 
 /// What went wrong in the transport. The message says what to do next.
 #[derive(Debug, Clone, PartialEq, Eq)]

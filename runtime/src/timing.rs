@@ -16,6 +16,7 @@ pub struct LatencyHistogram {
 
 /// The figures of a [`LatencyHistogram`], in ns.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 pub struct LatencySummary {
     pub count: u64,
     pub min_ns: u64,
@@ -23,6 +24,7 @@ pub struct LatencySummary {
     pub p99_ns: u64,
     pub p999_ns: u64,
     pub max_ns: u64,
+    /// Values over the histogram's range (counted at its maximum).
     pub overflows: u64,
 }
 
@@ -189,6 +191,7 @@ impl LoopStats {
 
 /// The figures of a [`LoopStats`].
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 pub struct LoopSummary {
     pub releases: u64,
     pub responses: u64,
@@ -369,6 +372,7 @@ impl AgentTiming {
 
 /// Per-agent timing, as the run's summary and JSON report carry it.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 pub struct AgentTimingSummary {
     pub uav: usize,
     pub mpc: LoopSummary,
@@ -396,6 +400,7 @@ pub struct AgentTimingSummary {
 
 /// The plant's timing.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 pub struct PlantTimingSummary {
     pub ticks: u64,
     /// Wake time minus ideal tick time (realtime mode).
@@ -412,6 +417,7 @@ pub struct PlantTimingSummary {
 
 /// The timing section of a run's report.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 pub struct TimingSummary {
     pub agents: Vec<AgentTimingSummary>,
     pub plant: PlantTimingSummary,

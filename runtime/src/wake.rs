@@ -58,12 +58,19 @@ impl Schedule {
 
     /// When the sample after the last one observed is expected, once a whole window was seen.
     pub fn expected_ns(&self) -> Option<u64> {
+        Some(self.last_ideal_ns? + self.period_ns + self.offset_ns()?)
+    }
+
+    /// The publish offset a sample is expected at, `publish_ns − ideal_ns`: the low quantile of
+    /// the window, once a whole window was seen. A reader that knows the plant's epoch wakes for
+    /// tick k at `epoch + k·T + offset` (`encircle-bench delivery` does, to measure this learner).
+    pub fn offset_ns(&self) -> Option<u64> {
         if self.len < WINDOW {
             return None;
         }
         let mut sorted = self.offsets;
         sorted.sort_unstable();
-        Some(self.last_ideal_ns? + self.period_ns + sorted[RANK])
+        Some(sorted[RANK])
     }
 }
 

@@ -22,8 +22,8 @@
 //!   comes from the first sample's `ideal_ns`), then polls `receive()` with `sched_yield` between
 //!   tries. After `--poll-max-us` past the tick's time it gives up and blocks on the listener.
 //! - **iceoryx2, learned time** (`learn`): the same publish; each reader learns when the plant
-//!   publishes (`publish_ns − ideal_ns`, the 10th percentile over its last 64 iceoryx2 samples of
-//!   any mode), sleeps until `--margin-us` before that, polls `receive()` for at most `--spin-us`
+//!   publishes with the agents' own learner (`encircle_runtime::wake::Schedule`: a low quantile
+//!   of `publish_ns − ideal_ns` over its last 32 iceoryx2 samples of any mode), sleeps until `--margin-us` before that, polls `receive()` for at most `--spin-us`
 //!   (`--pause`: `sched_yield` between polls, `spin_loop`, or a 10 µs nap), then blocks on the
 //!   listener (`timed_wait`). A reader that got its sample by polling leaves the wake-up pending:
 //!   iceoryx2 0.10 does not signal a listener whose last notification is still untaken (its
@@ -73,13 +73,11 @@
 //! [`LatencyHistogram`]: encircle_runtime::timing::LatencyHistogram
 
 mod advice;
-mod learn;
 mod plant;
 mod print;
 mod reader;
 mod runs;
 mod schedule;
-mod sem;
 mod spawn;
 mod sys;
 
@@ -94,13 +92,13 @@ use encircle_runtime::timing::LatencySummary;
 use serde::{Deserialize, Serialize};
 
 use advice::recommend;
+use encircle_runtime::service::sem::SemServices;
 use plant::{merge, Plant};
 use print::{print_case, print_summary};
 pub use reader::reader_main;
 use runs::merge_runs;
 pub use schedule::WakeChoice;
 use schedule::{Mode, Schedule, DEFAULT_WAKE, MODES, NMODES};
-use sem::SemServices;
 use spawn::{Burner, Readers};
 use sys::uds_listen;
 

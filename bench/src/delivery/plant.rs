@@ -9,12 +9,12 @@ use encircle_runtime::msg::{flags, run_flags, StateHeader, UavState};
 use encircle_runtime::service::{termination_requested, StateTx};
 use encircle_runtime::timing::{LatencyHistogram, LatencySummary};
 
-use super::sem::SemTx;
 use super::sys::{minor_faults, send_packet, thread_cpu_ns};
 use super::{
     wire_len, Case, CaseResult, Mode, Packet, ReaderReport, Row, Schedule, SplitSummary, HEADER,
     KEPT_GAPS, MODES, NMODES, PERIOD_NS,
 };
+use encircle_runtime::service::sem::SemTx;
 
 /// The plant's side: its own state, the UDS send buffer, the ports and the histograms. Everything
 /// is allocated in [`Plant::new`].

@@ -70,8 +70,8 @@ fn print_notes(c: &CaseMedian, args: &Args, sched: Schedule) {
     }
     if sched.modes().iter().any(|m| m.learns()) {
         println!(
-            "  learned time: the readers' learned publish offset {:.1} µs (p10 of the last 64 \
-             iceoryx2 samples); wake {} µs before it, poll ≤ {} µs (pause: {}), then block",
+            "  learned time: the readers' learned publish offset {:.1} µs (the agents' learner: p25 of \
+             the last 32 iceoryx2 samples); wake {} µs before it, poll ≤ {} µs (pause: {}), then block",
             us(n.learned_offset_ns),
             args.margin_us,
             args.spin_us,

@@ -11,8 +11,6 @@ use encircle_runtime::service::{
     react, termination_requested, Domain, Flow, ReactEnd, Source, StateRx, Wake, AGENT_BUFFER,
 };
 
-use super::learn::OffsetLearner;
-use super::sem::{SemRx, SemServices};
 use super::sys::{
     recv_packet, rusage_ns, set_timer_slack_ns, thread_cpu_ns, uds_connect, Received,
 };
@@ -20,6 +18,7 @@ use super::{
     wire_len, Mode, Packet, Pause, ReaderArgs, ReaderReport, Schedule, HEADER, KEPT_GAPS,
     MAX_TIMEOUTS, PERIOD_NS, RX_TIMEOUT,
 };
+use encircle_runtime::service::sem::{SemRx, SemServices};
 
 /// A reader's timer slack: a sleep to an absolute time wakes within this of it (the default,
 /// 50 µs, would be most of a learned margin).
@@ -99,7 +98,7 @@ fn run_reader(a: &ReaderArgs) -> Result<ReaderReport, String> {
         "reader ends"
     );
     r.report.rusage_ns = rusage_ns();
-    r.report.learned_offset_ns = r.learner.offset().unwrap_or(0);
+    r.report.learned_offset_ns = r.learner.offset_ns().unwrap_or(0);
     Ok(r.report)
 }
 
@@ -130,7 +129,9 @@ struct Reader {
     spin_ns: u64,
     pause: Pause,
     /// When the plant publishes, from the iceoryx2 samples seen.
-    learner: OffsetLearner,
+    /// When samples come: the agents' own learner ([`encircle_runtime::wake::Schedule`]), so that this bench measures
+    /// the wake-up the agents ship.
+    learner: encircle_runtime::wake::Schedule,
     /// The next tick it expects.
     next: u64,
     /// The plant's tick epoch, from the first sample's `ideal_ns`.
@@ -158,7 +159,7 @@ impl Reader {
             margin_ns: a.margin_us * 1000,
             spin_ns: a.spin_us * 1000,
             pause: a.pause,
-            learner: OffsetLearner::default(),
+            learner: encircle_runtime::wake::Schedule::new(PERIOD_NS),
             next: 0,
             epoch: None,
             done: false,
@@ -215,7 +216,7 @@ impl Reader {
         // Every iceoryx2 sample teaches the learner (the socket's publish skips the loan and
         // the zeroing, so it comes earlier).
         if mode != Mode::Uds {
-            self.learner.add(s.publish_ns, s.ideal_ns);
+            self.learner.observe(s.ideal_ns, s.publish_ns);
         }
         if t >= self.sched.warm_up() {
             let m = mode.idx();
@@ -328,7 +329,7 @@ impl Reader {
         if self.drain_port(port)? > 0 {
             return Ok(());
         }
-        let (Some(epoch), Some(offset)) = (self.epoch, self.learner.offset()) else {
+        let (Some(epoch), Some(offset)) = (self.epoch, self.learner.offset_ns()) else {
             return self.block_until_sample(port);
         };
         let wake = (epoch + self.next * PERIOD_NS + offset).saturating_sub(self.margin_ns);

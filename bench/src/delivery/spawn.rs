@@ -38,18 +38,7 @@ impl Readers {
         };
         for index in 0..case.readers {
             let mut cmd = reader_command(&exe, case, args, run_id, socket, index);
-            let parent = std::process::id();
-            // SAFETY: prctl, getppid and _exit are async-signal-safe. The child dies with the
-            // bench; if the bench died before the prctl took effect, the child ends at once.
-            unsafe {
-                cmd.pre_exec(move || {
-                    libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGKILL);
-                    if libc::getppid() as u32 != parent {
-                        libc::_exit(1);
-                    }
-                    Ok(())
-                });
-            }
+            encircle_runtime::child::die_with_parent(&mut cmd);
             let mut child = cmd
                 .spawn()
                 .map_err(|e| format!("cannot start reader {index}: {e}"))?;

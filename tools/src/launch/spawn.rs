@@ -50,15 +50,8 @@ impl Spawner {
             }
         };
         cmd.args(argv).stdin(Stdio::null());
-        // SAFETY: the closure runs in the child between fork and exec, and only calls prctl(2),
-        // which is async-signal-safe and touches no memory of the parent. PR_SET_PDEATHSIG makes
-        // the child die with the launcher, so that no orphan outlives a killed run.
-        unsafe {
-            cmd.pre_exec(|| {
-                libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGKILL);
-                Ok(())
-            });
-        }
+        // It dies with the launcher, so that no orphan outlives a killed run.
+        encircle_runtime::child::die_with_parent(&mut cmd);
         cmd.spawn()
             .map_err(|e| format!("cannot start {}: {e}", child.role))
     }

@@ -1,7 +1,10 @@
-//! A service type of the bench's own: iceoryx2's `ipc::Service` in every part but the event,
-//! which is a process-shared POSIX semaphore in shared memory instead of a Unix datagram socket.
-//! A notify is then `sem_post`: an atomic increment, and a futex wake only if the listener is
-//! blocked in `sem_wait`. It has no file descriptor, so it cannot be attached to a WaitSet.
+//! A second service type for the run's state, which `encircle-bench delivery` measures against
+//! the run's own: iceoryx2's `ipc::Service` in every part but the event, which is a
+//! process-shared POSIX semaphore in shared memory instead of a Unix datagram socket. A notify is
+//! then `sem_post`: an atomic increment, and a futex wake only if the listener is blocked in
+//! `sem_wait`. It has no file descriptor, so it cannot be attached to a WaitSet, which is why the
+//! run does not use it. It lives here, beside the run's services, so that every iceoryx2 service
+//! is built in one module from the same contract (`with_params`, the run's shape).
 
 use core::fmt::Debug;
 
@@ -11,10 +14,10 @@ use iceoryx2_cal::shm_allocator::bump_allocator::BumpAllocator;
 use iceoryx2_cal::shm_allocator::pool_allocator::PoolAllocator;
 use iceoryx2_cal::*;
 
-use encircle_runtime::clock::monotonic_ns;
-use encircle_runtime::contract::service_name;
-use encircle_runtime::msg::{StateHeader, UavState};
-use encircle_runtime::service::{with_params, Domain, AGENT_BUFFER};
+use crate::clock::monotonic_ns;
+use crate::contract::service_name;
+use crate::msg::{StateHeader, UavState};
+use crate::service::{with_params, Domain, AGENT_BUFFER};
 use iceoryx2::port::listener::{Listener, ListenerWaitError};
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
@@ -25,7 +28,7 @@ use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFac
 
 /// `ipc::Service` with `Event = SemaphoreShmCountingBitSet`.
 #[derive(Debug, Clone)]
-pub(super) struct SemService {}
+pub struct SemService {}
 
 impl iceoryx2::service::Service for SemService {
     type StaticStorage = static_storage::recommended::Ipc;
@@ -55,7 +58,7 @@ impl iceoryx2::service::internal::ServiceInternal<SemService> for SemService {}
 /// The bench's state services of [`SemService`]: a publish-subscribe service with the same
 /// payload and parameters as the run's state, and its wake-up event. The names differ from the
 /// `ipc::Service` ones, so that neither type opens the other's files.
-pub(super) struct SemServices {
+pub struct SemServices {
     name: String,
     /// The run's N: the entries of every sample.
     n: usize,
@@ -67,7 +70,7 @@ pub(super) struct SemServices {
 
 impl SemServices {
     /// Opens (or creates) both services on a node of this process named `node`.
-    pub(super) fn open(domain: &Domain, node: &str) -> Result<Self, String> {
+    pub fn open(domain: &Domain, node: &str) -> Result<Self, String> {
         let node_name = NodeName::new(node).map_err(|e| format!("node {node:?}: {e:?}"))?;
         let node = NodeBuilder::new()
             .name(&node_name)
@@ -108,7 +111,7 @@ impl SemServices {
         format!("{} ({what}): {e:?}", self.name)
     }
 
-    pub(super) fn tx(&self) -> Result<SemTx, String> {
+    pub fn tx(&self) -> Result<SemTx, String> {
         let publisher = self
             .pubsub
             .publisher_builder()
@@ -129,7 +132,7 @@ impl SemServices {
 
     /// A subscriber and its listener; the listener first, as `Domain::state_rx` does, so that
     /// the plant, which starts when it counts the subscribers, wakes every one.
-    pub(super) fn rx(&self) -> Result<SemRx, String> {
+    pub fn rx(&self) -> Result<SemRx, String> {
         let listener = self
             .event
             .listener_builder()
@@ -147,13 +150,13 @@ impl SemServices {
         })
     }
 
-    pub(super) fn subscribers(&self) -> usize {
+    pub fn subscribers(&self) -> usize {
         self.pubsub.dynamic_config().number_of_subscribers()
     }
 }
 
 /// The plant's ports of the semaphore services.
-pub(super) struct SemTx {
+pub struct SemTx {
     publisher: Publisher<SemService, [UavState], StateHeader>,
     notifier: Notifier<SemService>,
 }
@@ -162,7 +165,7 @@ impl SemTx {
     /// The steps of `StateTx::publish`, on this service type: loan `n` entries, write entry `i`
     /// as `entry(i)`, write the header (`n`, `publish_ns` stamped), send, notify. The one place
     /// to adapt when the payload changes.
-    pub(super) fn publish(
+    pub fn publish(
         &self,
         head: StateHeader,
         n: usize,
@@ -187,7 +190,7 @@ impl SemTx {
 }
 
 /// A reader's ports of the semaphore services.
-pub(super) struct SemRx {
+pub struct SemRx {
     subscriber: Subscriber<SemService, [UavState], StateHeader>,
     listener: Listener<SemService>,
 }
@@ -195,10 +198,7 @@ pub(super) struct SemRx {
 impl SemRx {
     /// Hands every buffered sample to `f`, oldest first; returns how many. The one place to adapt
     /// when the payload changes.
-    pub(super) fn drain(
-        &self,
-        mut f: impl FnMut(&StateHeader, &[UavState]),
-    ) -> Result<usize, String> {
+    pub fn drain(&self, mut f: impl FnMut(&StateHeader, &[UavState])) -> Result<usize, String> {
         let mut count = 0;
         while let Some(s) = self
             .subscriber
@@ -214,7 +214,7 @@ impl SemRx {
     /// Blocks in `sem_wait` until notified (or a pending notification is taken); `false` if a
     /// signal interrupted it. No time-out: the semaphore's timed wait in iceoryx2 0.10 is an
     /// adaptive busy wait (10 000 `sched_yield`s first), which a reader must not do.
-    pub(super) fn block(&self) -> Result<bool, String> {
+    pub fn block(&self) -> Result<bool, String> {
         match self.listener.blocking_wait(|_| {}) {
             Ok(_) => Ok(true),
             Err(ListenerWaitError::InterruptSignal) => Ok(false),
@@ -223,7 +223,7 @@ impl SemRx {
     }
 
     /// Takes a pending notification without blocking.
-    pub(super) fn take_pending(&self) -> Result<(), String> {
+    pub fn take_pending(&self) -> Result<(), String> {
         self.listener
             .try_wait(|_| {})
             .map(|_| ())

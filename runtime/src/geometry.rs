@@ -26,7 +26,7 @@ pub struct Polar {
 ///
 /// - ṙ = (Δx·Δẋ + Δy·Δẏ)/r and φ̇ = (Δx·Δẏ − Δy·Δẋ)/r².
 /// - At r = 0 the polar state is undefined: ṙ and φ̇ are NaN, so a caller that validates its input
-///   (such as [`crate::lmpc::Lmpc::solve`]) treats it as invalid.
+///   (such as the agents' LMPC, `encircle_agents::lmpc::Lmpc::solve`) treats it as invalid.
 pub fn polar(dx: f64, dy: f64, dvx: f64, dvy: f64) -> Polar {
     let r = dx.hypot(dy);
     let (rdot, phidot) = if r > 0.0 {

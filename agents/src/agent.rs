@@ -287,7 +287,22 @@ impl Idle {
     }
 }
 
-/// The control law of an agent.
+/// What one solve of the law sees at a release: the UAV, its polar state about the target, the
+/// gaps to its leader and lagger, and the re-spacing term (with whether it re-spaces).
+#[derive(Clone, Copy)]
+struct Situation<'a> {
+    own: &'a UavState,
+    p: Polar,
+    target: &'a TargetState,
+    gaps: (f64, f64),
+    respace: f64,
+    respacing: bool,
+}
+
+/// The control law of an agent. Each UAV's is built once and stays where it is (it is never
+/// moved or copied in the loop), so the LMPC variant is kept inline rather than boxed: boxing it
+/// would only add an indirection to every solve.
+#[allow(clippy::large_enum_variant)]
 enum Law {
     /// LMPC on the feedback-linearised Qball-X4; the inner loop re-linearises every tick.
     Lmpc { lmpc: Pair<Lmpc>, model: QballModel },
@@ -709,7 +724,15 @@ impl Controller {
             holding,
         };
         let (respacing, respace) = respacing(&self.recovery, &mut self.settled_n, uav, &view);
-        let o = self.solve(own, p, t, (d_lead, d_lag), respace, &near, respacing);
+        let situation = Situation {
+            own,
+            p,
+            target: t,
+            gaps: (d_lead, d_lag),
+            respace,
+            respacing,
+        };
+        let o = self.solve(&situation, &near);
         if let Some(d) = self.solve_delay {
             std::thread::sleep(d);
         }
@@ -729,16 +752,15 @@ impl Controller {
     }
 
     /// One solve of the control law: with the recovery γ while re-spacing, if it has one.
-    fn solve(
-        &mut self,
-        own: &UavState,
-        p: Polar,
-        target: &TargetState,
-        (d_lead, d_lag): (f64, f64),
-        respace: f64,
-        near: &Near,
-        respacing: bool,
-    ) -> Solved {
+    fn solve(&mut self, situation: &Situation<'_>, near: &Near) -> Solved {
+        let Situation {
+            own,
+            p,
+            target,
+            gaps: (d_lead, d_lag),
+            respace,
+            respacing,
+        } = *situation;
         let law = match (&mut self.recovery, respacing) {
             (Recovery::Consensus(law) | Recovery::Slots { law, .. }, true) => law,
             _ => &mut self.law,

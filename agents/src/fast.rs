@@ -6,6 +6,7 @@
 
 use clarabel::algebra::CscMatrix;
 use nalgebra::DMatrix;
+use std::cmp::Ordering;
 
 use crate::separation::MAX_NEAR;
 
@@ -519,15 +520,19 @@ fn solve_small(
         .fold(0.0, |m: f64, (i, j)| m.max(s[i][j].abs()));
     for c in 0..w {
         let p = (c..w).max_by(|&i, &j| s[i][c].abs().total_cmp(&s[j][c].abs()))?;
-        if !(s[p][c].abs() > 1e-12 * scale) {
+        // Not `<=`: a NaN pivot must also end the solve.
+        let pivot_ok = s[p][c].abs().partial_cmp(&(1e-12 * scale)) == Some(Ordering::Greater);
+        if !pivot_ok {
             return None;
         }
         s.swap(c, p);
         rhs.swap(c, p);
         for r in c + 1..w {
-            let f = s[r][c] / s[c][c];
-            for k in c..w {
-                s[r][k] -= f * s[c][k];
+            let (above, below) = s.split_at_mut(r);
+            let (pivot_row, row) = (&above[c], &mut below[0]);
+            let f = row[c] / pivot_row[c];
+            for (x, &v) in row[c..w].iter_mut().zip(&pivot_row[c..w]) {
+                *x -= f * v;
             }
             rhs[r] -= f * rhs[c];
         }

@@ -229,6 +229,27 @@ impl Grid {
         }
     }
 
+    /// Whether no point of the last rebuild is closer than `within` (m) to `q`, a point that
+    /// need not be in the grid: the scatter of initial positions asks it of each candidate. A
+    /// non-finite `q` is clear of nothing.
+    pub fn clear_of(&self, q: [f64; 2], within: f64) -> bool {
+        let Some(c) = self.cell_at(q) else {
+            return false;
+        };
+        let reach = self.reach(within);
+        if self.too_wide(reach) {
+            return (0..self.xy.len())
+                .filter(|&j| self.cell_of[j].is_some())
+                .all(|j| distance(q, self.xy[j]) >= within);
+        }
+        (-reach..=reach).all(|dx| {
+            (-reach..=reach).all(|dy| {
+                let n = (c.0.wrapping_add(dx), c.1.wrapping_add(dy));
+                self.in_cell(n).all(|j| distance(q, self.xy[j]) >= within)
+            })
+        })
+    }
+
     /// The nearest point to `i` closer than `within`, by a scan of all points.
     fn scan(&self, i: usize, within: f64) -> Option<(usize, f64)> {
         let mut best: Option<(usize, f64)> = None;
@@ -320,6 +341,27 @@ mod tests {
             // A cutoff wider than a cell searches farther.
             assert_eq!(grid_pairs(&g, 2.1), brute_pairs(&p, 2.1), "n {n}");
         }
+    }
+
+    #[test]
+    fn clear_of_matches_the_brute_force_for_points_outside_the_grid() {
+        let mut rng = Rng::new(11);
+        let pts = points(&mut rng, 300, 40.0, 5);
+        for (cell, within) in [(0.8, 0.8), (0.8, 3.0), (0.2, 30.0)] {
+            let mut g = Grid::new(pts.len(), cell);
+            g.rebuild(pts.iter().copied());
+            for _ in 0..500 {
+                let q = [rng.uniform() * 50.0 - 5.0, rng.uniform() * 50.0 - 5.0];
+                let brute = pts.iter().all(|&p| distance(q, p) >= within);
+                assert_eq!(g.clear_of(q, within), brute, "{q:?} within {within}");
+            }
+        }
+        let g = Grid::new(4, 1.0);
+        assert!(g.clear_of([0.0, 0.0], 1.0), "an empty grid is clear");
+        assert!(
+            !g.clear_of([f64::NAN, 0.0], 1.0),
+            "a NaN is clear of nothing"
+        );
     }
 
     #[test]

@@ -1509,7 +1509,9 @@ fn scatter_initial(s: &mut Scenario) -> Result<(), Invalid> {
     let mut rng = crate::fault::Rng::new(sc.seed);
     let n = s.swarm.n.min(MAX_UAVS);
     let d = s.d_min();
-    let mut grid = SpacingGrid::new(d);
+    // The neighbour grid the plant and the monitor use, rebuilt after each placement: O(N) a
+    // rebuild, so O(N²) in all, a few ms at MAX_UAVS; a draw is O(1).
+    let mut grid = crate::grid::Grid::new(n, if d > 0.0 { d } else { 1.0 });
     let mut initial = Vec::with_capacity(n);
     for i in 0..n {
         let mut placed = false;
@@ -1519,9 +1521,9 @@ fn scatter_initial(s: &mut Scenario) -> Result<(), Invalid> {
             let r = (sc.r_min * sc.r_min + u * (sc.r_max * sc.r_max - sc.r_min * sc.r_min)).sqrt();
             let a = std::f64::consts::TAU * rng.uniform();
             let q = [tx + r * a.cos(), ty + r * a.sin()];
-            if grid.clear_of(q, &initial) {
-                grid.insert(q, initial.len());
+            if d <= 0.0 || grid.clear_of(q, d) {
                 initial.push(q);
+                grid.rebuild(initial.iter().copied());
                 placed = true;
                 break;
             }
@@ -1537,52 +1539,6 @@ fn scatter_initial(s: &mut Scenario) -> Result<(), Invalid> {
     }
     s.plant.initial = initial;
     Ok(())
-}
-
-/// Positions hashed into square cells of side d, so that the points within d of a point are
-/// found among its 3 × 3 cells.
-struct SpacingGrid {
-    d: f64,
-    cells: std::collections::HashMap<(i64, i64), Vec<usize>>,
-}
-
-impl SpacingGrid {
-    fn new(d: f64) -> Self {
-        Self {
-            d,
-            cells: std::collections::HashMap::new(),
-        }
-    }
-
-    fn cell(&self, q: [f64; 2]) -> (i64, i64) {
-        (
-            (q[0] / self.d).floor() as i64,
-            (q[1] / self.d).floor() as i64,
-        )
-    }
-
-    /// Whether `q` is at least d from every point of `points` in the grid (always, for d = 0).
-    fn clear_of(&self, q: [f64; 2], points: &[[f64; 2]]) -> bool {
-        if self.d <= 0.0 {
-            return true;
-        }
-        let (cx, cy) = self.cell(q);
-        (-1..=1).all(|i| {
-            (-1..=1).all(|j| {
-                self.cells.get(&(cx + i, cy + j)).is_none_or(|ids| {
-                    ids.iter()
-                        .all(|&k| (points[k][0] - q[0]).hypot(points[k][1] - q[1]) >= self.d)
-                })
-            })
-        })
-    }
-
-    fn insert(&mut self, q: [f64; 2], id: usize) {
-        if self.d > 0.0 {
-            let c = self.cell(q);
-            self.cells.entry(c).or_default().push(id);
-        }
-    }
 }
 
 /// `Ok` when `ok`, else the error `(key, msg())` of a setting (also deploy.rs's).
@@ -1790,29 +1746,40 @@ fn validate_initial(s: &Scenario) -> Result<(), Invalid> {
     validate_spacing(s)
 }
 
-/// No two initial positions closer than `controller.d_min` (checked on a grid: O(N)).
+/// No two initial positions closer than `controller.d_min` (checked on the neighbour grid:
+/// O(N)). The error names the first UAV, in order, that is too close to one before it, and the
+/// nearest of those.
 fn validate_spacing(s: &Scenario) -> Result<(), Invalid> {
     let d = s.d_min();
     let points = &s.plant.initial;
-    let mut grid = SpacingGrid::new(d);
-    for (i, &q) in points.iter().enumerate() {
-        if !grid.clear_of(q, &points[..i]) {
-            let (j, dist) = (0..i)
-                .map(|j| (j, (points[j][0] - q[0]).hypot(points[j][1] - q[1])))
-                .min_by(|a, b| a.1.total_cmp(&b.1))
-                .unwrap_or((0, 0.0));
-            return Err((
-                "plant.initial".into(),
-                format!(
-                    "UAVs {j} at {:?} and {i} at {q:?} are {dist:.3} m apart: allowed ≥ \
-                     controller.d_min = {d} m",
-                    points[j]
-                ),
-            ));
-        }
-        grid.insert(q, i);
+    if d <= 0.0 || points.len() < 2 {
+        return Ok(());
     }
-    Ok(())
+    let mut grid = crate::grid::Grid::new(points.len(), d);
+    grid.rebuild(points.iter().copied());
+    // (i, j, distance) with j < i: the least i, then the least distance, then the least j.
+    let mut first: Option<(usize, usize, f64)> = None;
+    grid.pairs_within(d, |a, b, dist| {
+        let (i, j) = (a.max(b), a.min(b));
+        let better = first.is_none_or(|(fi, fj, fd)| {
+            let order = i.cmp(&fi).then(dist.total_cmp(&fd)).then(j.cmp(&fj));
+            order.is_lt()
+        });
+        if better {
+            first = Some((i, j, dist));
+        }
+    });
+    let Some((i, j, dist)) = first else {
+        return Ok(());
+    };
+    Err((
+        "plant.initial".into(),
+        format!(
+            "UAVs {j} at {:?} and {i} at {:?} are {dist:.3} m apart: allowed ≥ \
+             controller.d_min = {d} m",
+            points[j], points[i]
+        ),
+    ))
 }
 
 /// The target's starting point: a circle starts at its centre + radius.
@@ -2831,6 +2798,40 @@ mod tests {
             .unwrap();
         assert_eq!(s.deploy.far_uavs(3), [1, 2]);
         assert_eq!(s.deploy.host_of(0), 0);
+    }
+
+    #[test]
+    fn initial_positions_closer_than_d_min_name_the_first_uav_too_close_and_its_nearest() {
+        let mut src = ScenarioSource::builtin();
+        src.set("swarm.n=4").unwrap();
+        src.set("controller.d_min=0.8").unwrap();
+        src.set("plant.initial=[[3.0, 0.0], [0.0, 3.0], [3.5, 0.1], [3.4, 0.0]]")
+            .unwrap();
+        let e = src.load().unwrap_err();
+        assert_eq!(e.key.as_deref(), Some("plant.initial"), "{e}");
+        let msg = e.to_string();
+        assert!(
+            msg.contains("UAVs 0 at [3.0, 0.0] and 2 at [3.5, 0.1] are 0.510 m apart"),
+            "{msg}"
+        );
+    }
+
+    #[test]
+    fn a_scatter_of_a_thousand_keeps_every_pair_d_min_apart() {
+        let text = include_str!("../../scenarios/scale-1000.toml");
+        let s = ScenarioSource::from_str("scale-1000.toml", text)
+            .unwrap()
+            .load()
+            .unwrap();
+        assert!(s.d_min() >= 0.8, "{}", s.d_min());
+        let p = &s.plant.initial;
+        assert_eq!(p.len(), 1000);
+        for i in 0..p.len() {
+            for j in 0..i {
+                let d = crate::grid::distance(p[i], p[j]);
+                assert!(d >= s.d_min(), "UAVs {j} and {i} are {d} m apart");
+            }
+        }
     }
 
     #[test]

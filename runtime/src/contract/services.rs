@@ -85,6 +85,10 @@ pub struct EventParams {
     pub event_id_max_value: usize,
 }
 
+/// The marker of a spec's payload and header types: covariant in both, owning neither, and
+/// `Send + Sync` whatever they are (a spec is data about a service, not a sample).
+type PayloadMarker<T, H> = PhantomData<fn() -> (Box<T>, H)>;
+
 /// A publish-subscribe service of payload `T` (one value, or a slice `[E]`) with user header
 /// `H`: the types tie the builder's payload to the table's, so that a service cannot be created
 /// with a payload the contract does not list.
@@ -96,7 +100,7 @@ pub struct PubSubSpec<T: ?Sized, H = ()> {
     /// A slice payload's length: the entries every sample carries (its publisher's
     /// `initial_max_slice_len`). `None` for a payload of one value.
     pub slice_len: Option<usize>,
-    payload: PhantomData<fn() -> (Box<T>, H)>,
+    payload: PayloadMarker<T, H>,
 }
 
 /// An event service.

@@ -115,13 +115,13 @@ fn gap_bands(t: &[f64], gap: &[Vec<f64>], n: usize, t_end: f64) -> Vec<(f64, f64
     }
     let mut out = Vec::new();
     let mut start = (0.0, live(0));
-    for k in 1..t.len() {
+    for (k, &t_k) in t.iter().enumerate().skip(1) {
         let n_k = live(k);
         if n_k != start.1 {
             if start.1 > 0 {
-                out.push((start.0, t[k], want(start.1)));
+                out.push((start.0, t_k, want(start.1)));
             }
-            start = (t[k], n_k);
+            start = (t_k, n_k);
         }
     }
     if start.1 > 0 {

@@ -12,9 +12,10 @@ use std::process::ExitCode;
 use std::time::Instant;
 
 use clap::Args as ClapArgs;
+use encircle_monitor::deadlines::DeadlineBook;
 use encircle_record::{Recorder, RunInfo, Summary};
 use encircle_runtime::msg::{flags, Setpoint, SetpointKind, SwarmState};
-use encircle_runtime::timing::{DeadlineBook, Loop, ReleaseGrid};
+use encircle_runtime::timing::{Loop, ReleaseGrid};
 
 #[derive(ClapArgs, Debug)]
 pub struct Args {

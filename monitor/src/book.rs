@@ -10,8 +10,9 @@ use encircle_runtime::msg::{
 };
 use std::ops::Range;
 
+use crate::deadlines::DeadlineBook;
 use encircle_runtime::scenario::{Mode, Scenario};
-use encircle_runtime::timing::{Contract, DeadlineBook, LatencyHistogram, Loop, TimingSummary};
+use encircle_runtime::timing::{Contract, LatencyHistogram, Loop, TimingSummary};
 
 use crate::faults::Faults;
 use crate::misses::{self, MissLedger};

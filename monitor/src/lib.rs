@@ -19,6 +19,7 @@ use encircle_runtime::service::{Domain, TransportError};
 
 mod args;
 mod book;
+pub mod deadlines;
 mod faults;
 mod hosts;
 mod live;

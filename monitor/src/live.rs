@@ -6,6 +6,7 @@ use std::ops::Range;
 use std::path::Path;
 use std::time::Duration;
 
+use crate::deadlines::DeadlineBook;
 use encircle_record::{Recorder, RunInfo, Summary};
 use encircle_runtime::clock::monotonic_ns;
 use encircle_runtime::msg::{control, Setpoint, SwarmState};
@@ -14,7 +15,7 @@ use encircle_runtime::service::{
     react, ControlRx, Domain, FaultRx, Flow, LifecycleRx, ReactEnd, RunNode, SetpointRx, Source,
     StateRx, StateSample, TransportError, Wake, RECORDER_BUFFER,
 };
-use encircle_runtime::timing::{DeadlineBook, Loop};
+use encircle_runtime::timing::Loop;
 
 use crate::book::Book;
 use crate::view::{show, Progress, View};

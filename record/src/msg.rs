@@ -200,7 +200,7 @@ pub struct SetpointMsg {
 
 impl SetpointMsg {
     /// The message of `sp`; `tick_ns` is the sim time of its state tick, `round_trip` the round
-    /// trip and transport times (`DeadlineBook::round_trip`).
+    /// trip and transport times (the monitor's `DeadlineBook::round_trip`).
     pub fn of(
         sp: &Setpoint,
         tick_ns: u64,

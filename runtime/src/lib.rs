@@ -10,7 +10,7 @@
 //!   as data (`encircle contract`, `include/encircle.h`); [`service`] builds from it.
 //! - [`service`]: the run's domain, its services and ports, and the WaitSet-based [`service::react`] loop.
 //! - [`clock`]: the [`clock::Clock`] trait, a monotonic realtime clock and a lockstep clock.
-//! - [`timing`]: latency histograms.
+//! - [`timing`]: latency histograms, the release grid, the timing figures and the contract.
 //! - [`scenario`]: the typed, validated scenario; [`deploy`] its hosts.
 //! - [`fault`]: the faults in force in a process, with seeded random streams.
 //! - [`geometry`]: the formation's geometry (polar state, the angle-sorted ring of neighbours, the

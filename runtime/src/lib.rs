@@ -10,21 +10,26 @@
 //!   as data (`encircle contract`, `include/encircle.h`); [`service`] builds from it.
 //! - [`service`]: the run's domain, its services and ports, and the WaitSet-based [`service::react`] loop.
 //! - [`clock`]: the [`clock::Clock`] trait, a monotonic realtime clock and a lockstep clock.
-//! - [`timing`]: latency histograms.
+//! - [`timing`]: latency histograms, the release grid, the timing figures and the contract.
 //! - [`scenario`]: the typed, validated scenario; [`deploy`] its hosts.
 //! - [`fault`]: the faults in force in a process, with seeded random streams.
+//! - [`geometry`]: the formation's geometry (polar state, the angle-sorted ring of neighbours, the
+//!   adaptive law), shared by the agents that control it and the record that measures it.
 //! - [`paths`]: the user's runtime root and the files of a run's directory ([`paths::RunDir`]).
 //! - [`private`]: private directories, checked before use, and removal that follows no link.
 //! - [`sweep`]: crash hygiene: finds and removes the files of runs whose every process died.
 //! - [`wake`]: when the next state sample is due, and whether a reader sleeps and polls for it.
+//! - [`child`]: children that die with the process that started them.
 
 pub mod accept;
+pub mod child;
 pub mod clock;
 pub mod contract;
 pub mod deploy;
 mod diagnose;
 pub mod expect;
 pub mod fault;
+pub mod geometry;
 pub mod grid;
 pub mod msg;
 pub mod paths;

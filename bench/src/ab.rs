@@ -7,7 +7,7 @@
 //! baseline / this build (above 1× means this build is better).
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, ExitCode, Stdio};
+use std::process::{Command, ExitCode};
 
 use crate::encircle::{binary_and_scratch, median};
 
@@ -125,15 +125,15 @@ fn run_once(
             "--run-id",
             &format!("bench-ab-{}-{round}-{label}", std::process::id()),
         ])
-        .stderr(Stdio::null())
         .env("RUST_LOG", "warn")
         .output()
         .map_err(|e| format!("{} did not start: {e}", bin.display()))?;
+    let what = format!("{} run", bin.display());
     if !out.status.success() {
-        return Err(format!("{} exited with {}", bin.display(), out.status));
+        return Err(crate::encircle::child_error(&what, out.status, &out.stderr));
     }
     let summary: serde_json::Value =
-        serde_json::from_slice(&out.stdout).map_err(|e| format!("its summary: {e}"))?;
+        crate::encircle::child_json(&what, out.status, &out.stdout, &out.stderr)?;
     let plant: serde_json::Value = std::fs::read(record.with_extension("plant.json"))
         .ok()
         .and_then(|b| serde_json::from_slice(&b).ok())

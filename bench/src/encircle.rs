@@ -37,6 +37,36 @@ pub fn binary_and_scratch(tag: &str) -> Result<(PathBuf, PathBuf), std::process:
     Ok((exe, dir))
 }
 
+/// The JSON a child printed on stdout (its `--json` summary or report), or, when there is none,
+/// the child's own error: its exit status and the tail of its stderr, so that a run the
+/// validator refused says why rather than "EOF while parsing".
+pub fn child_json<T: serde::de::DeserializeOwned>(
+    what: &str,
+    status: std::process::ExitStatus,
+    stdout: &[u8],
+    stderr: &[u8],
+) -> Result<T, String> {
+    serde_json::from_slice(stdout)
+        .map_err(|e| child_error(&format!("{what} printed no JSON ({e})"), status, stderr))
+}
+
+/// What a failed child said: `what`, its exit status and the tail of its stderr.
+pub fn child_error(what: &str, status: std::process::ExitStatus, stderr: &[u8]) -> String {
+    let tail = stderr_tail(stderr, 12);
+    if tail.is_empty() {
+        format!("{what}; it exited with {status}, nothing on stderr")
+    } else {
+        format!("{what}; it exited with {status}, its stderr ends:\n{tail}")
+    }
+}
+
+/// The last `lines` lines of a child's stderr, trimmed.
+pub fn stderr_tail(stderr: &[u8], lines: usize) -> String {
+    let text = String::from_utf8_lossy(stderr);
+    let all: Vec<&str> = text.trim_end().lines().collect();
+    all[all.len().saturating_sub(lines)..].join("\n")
+}
+
 /// The median of `v` (NaN if empty); sorts `v`.
 pub fn median(v: &mut [f64]) -> f64 {
     v.sort_by(f64::total_cmp);
@@ -46,6 +76,28 @@ pub fn median(v: &mut [f64]) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_child_without_json_is_reported_with_its_status_and_stderr() {
+        use std::os::unix::process::ExitStatusExt;
+        let status = std::process::ExitStatus::from_raw(2 << 8);
+        let err = child_json::<serde_json::Value>(
+            "N = 7: encircle run",
+            status,
+            b"",
+            b"INFO start\nerror: swarm.n = 7: the spacing is below d_min\n",
+        )
+        .unwrap_err();
+        assert!(
+            err.starts_with("N = 7: encircle run printed no JSON (EOF"),
+            "{err}"
+        );
+        assert!(err.contains("it exited with exit status: 2, its stderr ends:\nINFO"), "{err}");
+        assert!(err.ends_with("error: swarm.n = 7: the spacing is below d_min"), "{err}");
+        let ok: serde_json::Value = child_json("x", status, b"{\"n\": 3}", b"").unwrap();
+        assert_eq!(ok["n"], 3);
+        assert_eq!(stderr_tail(b"a\nb\nc\n", 2), "b\nc");
+    }
 
     #[test]
     fn median_of_odd_even_and_empty() {

@@ -173,7 +173,7 @@ impl Run<'_> {
         }
         let launcher = (cmd
             .stdout(Stdio::piped())
-            .stderr(Stdio::null())
+            .stderr(Stdio::piped())
             .env("RUST_LOG", "warn"))
         .spawn()
         .map_err(|e| format!("cannot start {}: {e}", self.exe.display()))?;
@@ -186,10 +186,11 @@ impl Run<'_> {
             let _ = p.wait();
         }
         if !out.status.success() {
-            return Err(format!("encircle run exited with {}", out.status));
+            let e = crate::encircle::child_error("encircle run failed", out.status, &out.stderr);
+            return Err(e);
         }
         let summary: serde_json::Value =
-            serde_json::from_slice(&out.stdout).map_err(|e| format!("the summary: {e}"))?;
+            crate::encircle::child_json("encircle run", out.status, &out.stdout, &out.stderr)?;
         Ok(figures(&summary))
     }
 }

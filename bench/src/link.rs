@@ -186,13 +186,13 @@ fn fly(
         .output()
         .map_err(|e| format!("cannot run encircle: {e}"))?;
     if !out.status.success() {
-        return Err(format!(
-            "the run failed ({}): {}",
+        return Err(crate::encircle::child_error(
+            "the run failed",
             out.status,
-            String::from_utf8_lossy(&out.stderr).trim()
+            &out.stderr,
         ));
     }
-    serde_json::from_slice(&out.stdout).map_err(|e| format!("its summary: {e}"))
+    crate::encircle::child_json("the run", out.status, &out.stdout, &out.stderr)
 }
 
 /// Zenoh's own round trip, p50 and p99 µs: `encircle-tunnel ping` over loopback.

@@ -75,10 +75,8 @@ fn run(exe: &Path, file: &Path) -> Result<Reformed, String> {
         .stdin(Stdio::null())
         .output()
         .map_err(|e| format!("{}: {e}", exe.display()))?;
-    let s: Summary = serde_json::from_slice(&out.stdout).map_err(|e| {
-        let err = String::from_utf8_lossy(&out.stderr);
-        format!("{}: no summary ({e}): {}", exe.display(), err.trim())
-    })?;
+    let what = format!("{} run {}", exe.display(), file.display());
+    let s: Summary = crate::encircle::child_json(&what, out.status, &out.stdout, &out.stderr)?;
     let crash = s
         .faults
         .iter()

@@ -508,6 +508,7 @@ impl Book {
                 .unwrap_or(0.0),
             n_live: self.metrics.last().n_live,
             formation_settle_s: self.metrics.formation_settle(),
+            tolerances: self.metrics.tolerances(),
             tactic_started_s: self.metrics.started(),
             uavs: results,
             gaps_settle_s,

@@ -111,6 +111,22 @@ mod tests {
     }
 
     #[test]
+    fn the_near_miss_distance_is_the_grids_to_the_last_bit() {
+        // Two pairs 0.8 m apart to within one ulp, where hypot and √(dx² + dy²) round to the two
+        // doubles either side of d_min; python/tests/test_vehicles.py holds the Python plant to
+        // the same two answers.
+        let mut s = Separation::new(&scenario(""));
+        for ((dx, dy), near) in [
+            ((0.253041415443653, 0.7589269016646284), false),
+            ((0.11742447254492078, 0.7913352597019465), true),
+        ] {
+            s.update([[dx, dy], [0.0, 0.0], [-5.0, 0.0], [0.0, -5.0]]);
+            assert_eq!([s.near_miss(0), s.near_miss(1)], [near, near], "{dx} {dy}");
+            assert_ne!(f64::hypot(dx, dy) < 0.8, near, "not a boundary pair");
+        }
+    }
+
+    #[test]
     fn the_wash_of_each_neighbour_within_5_lengths_adds_up() {
         let mut s = Separation::new(&scenario(
             "[plant.wash]\nstrength = 0.3\nlength = 0.6\nturbulence = 0.0\n",

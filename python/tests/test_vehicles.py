@@ -1,5 +1,6 @@
 """The reference plant's rules without transport, as plant/src/plant.rs tests them."""
 
+import math
 import os
 import unittest
 
@@ -128,6 +129,23 @@ class VehiclesTest(unittest.TestCase):
         v.s[1] = [v.s[0][0], v.s[0][1] + 0.5, 0.0, 0.0]
         v.step(0)
         self.assertEqual([bool(f & p.flags.NEAR_MISS) for f in v.flags], [True, True, False])
+
+    def test_the_near_miss_distance_is_rusts_to_the_last_bit(self):
+        # Two pairs 0.8 m apart to within one ulp, where hypot and √(dx² + dy²) round to the two
+        # neighbouring doubles around d_min: runtime/src/grid.rs `distance` (and so this plant)
+        # flags the second and not the first; hypot would decide both the other way.
+        # plant/src/separation.rs tests the same two pairs.
+        v = Vehicles(scenario())
+        self.assertEqual(v.d_min, 0.8)
+        for (dx, dy), near in [((0.253041415443653, 0.7589269016646284), False),
+                               ((0.11742447254492078, 0.7913352597019465), True)]:
+            self.assertNotEqual(math.hypot(dx, dy) < v.d_min, near, "not a boundary pair")
+            v.s[0] = [dx, dy, 0.0, 0.0]
+            v.s[1] = [0.0, 0.0, 0.0, 0.0]
+            v.s[2] = [-5.0, -5.0, 0.0, 0.0]
+            v.separate()
+            got = [bool(f & p.flags.NEAR_MISS) for f in v.flags]
+            self.assertEqual(got, [near, near, False], (dx, dy))
 
     def test_what_the_plant_does_not_implement_is_refused_by_key(self):
         with self.assertRaisesRegex(UnsupportedScenario, r"\[plant.wash\]"):

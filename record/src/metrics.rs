@@ -7,10 +7,106 @@ use encircle_runtime::msg::{flags, SwarmState, UavState, MAX_POSITION, MAX_UAVS}
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
-/// The tolerances of "settled".
+/// The paper case's tolerances of "settled" (docs/ARCHITECTURE.md §4.5): |r − R_D| in m,
+/// |φ̇ − φ_D| in rad/s, |gap − 2π/N| in rad. [`Tolerances`] tightens them for finer formations.
 pub const TOL_R: f64 = 0.05;
 pub const TOL_PHIDOT: f64 = 0.01;
 pub const TOL_GAP: f64 = 0.05;
+
+/// The fraction of the formation's own scale (R_D, |φ_D|, the spacing 2π/N) that a tolerance
+/// never exceeds.
+pub const TOL_FRACTION: f64 = 0.1;
+
+/// What "settled" means for one formation (docs/ARCHITECTURE.md §4.5): each tolerance is the
+/// paper case's ([`TOL_R`], [`TOL_PHIDOT`], [`TOL_GAP`]) or [`TOL_FRACTION`] of the quantity it
+/// bounds, whichever is tighter. So a figure means the same at any N: the paper case (R_D = 1.5 m,
+/// φ_D = 0.15 rad/s, N = 3) and every formation up to N = 12 keep 0.05 m, 0.01 rad/s and
+/// 0.05 rad, while `scale-1000.toml` (R_D = 200 m, φ_D = 0.005 rad/s, spacing 6.3·10⁻³ rad)
+/// gets 0.05 m, 5·10⁻⁴ rad/s and 6.3·10⁻⁴ rad, where the paper's would hold at t = 0.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct Tolerances {
+    /// Bound of |r − R_D|, m.
+    pub radius_m: f64,
+    /// Bound of |φ̇ − φ_D|, rad/s.
+    pub phidot_rad_s: f64,
+    /// Bound of |gap − 2π/N| with all N UAVs in the formation, rad; with n_live of them it is
+    /// [`Tolerances::gap`] of 2π/n_live.
+    pub gap_rad: f64,
+}
+
+/// Records from before the tolerances scaled used the paper case's everywhere.
+impl Default for Tolerances {
+    fn default() -> Self {
+        Self {
+            radius_m: TOL_R,
+            phidot_rad_s: TOL_PHIDOT,
+            gap_rad: TOL_GAP,
+        }
+    }
+}
+
+impl Tolerances {
+    /// The tolerances of N UAVs at radius `r_d` (m) and angular speed `phi_d` (rad/s).
+    pub fn new(n: usize, r_d: f64, phi_d: f64) -> Self {
+        Self {
+            radius_m: Self::radius(r_d),
+            phidot_rad_s: Self::phidot(phi_d),
+            gap_rad: Self::gap(spacing(n)),
+        }
+    }
+
+    /// The radius tolerance around `r_d`, m.
+    pub fn radius(r_d: f64) -> f64 {
+        tighter(TOL_R, r_d)
+    }
+
+    /// The angular-speed tolerance around `phi_d`, rad/s.
+    pub fn phidot(phi_d: f64) -> f64 {
+        tighter(TOL_PHIDOT, phi_d)
+    }
+
+    /// The gap tolerance around a desired gap of `spacing` (2π/n_live), rad.
+    pub fn gap(spacing: f64) -> f64 {
+        tighter(TOL_GAP, spacing)
+    }
+
+    /// The three as one line: what the settle times are measured against.
+    pub fn line(&self) -> String {
+        format!(
+            "settled: |r−R_D| < {} m, |φ̇−φ_D| < {} rad/s, |gap−2π/N| < {} rad, to the end \
+             (the paper's tolerances, or {} of R_D, φ_D and 2π/N where that is tighter)",
+            tolerance_text(self.radius_m),
+            tolerance_text(self.phidot_rad_s),
+            tolerance_text(self.gap_rad),
+            TOL_FRACTION
+        )
+    }
+}
+
+/// The even spacing of `n` UAVs, 2π/n rad (2π for none).
+fn spacing(n: usize) -> f64 {
+    std::f64::consts::TAU / n.max(1) as f64
+}
+
+/// `absolute`, or TOL_FRACTION of |scale| where that is smaller (a zero scale, such as φ_D = 0,
+/// has no fraction to offer and keeps `absolute`).
+fn tighter(absolute: f64, scale: f64) -> f64 {
+    let part = TOL_FRACTION * scale.abs();
+    if part > 0.0 && part < absolute {
+        part
+    } else {
+        absolute
+    }
+}
+
+/// A tolerance as printed: two decimals down to 0.01, else two significant digits.
+pub fn tolerance_text(v: f64) -> String {
+    if v >= 0.01 {
+        format!("{v:.2}")
+    } else {
+        format!("{v:.1e}")
+    }
+}
 
 /// The first time after which a condition holds to the end of the run.
 #[derive(Debug, Clone, Copy, Default)]
@@ -99,6 +195,8 @@ pub struct FormationSample {
 pub struct FormationMetrics {
     r_d: f64,
     phi_d: f64,
+    /// The tolerances at N; the gap's follows n_live sample by sample.
+    tol: Tolerances,
     ring: Ring,
     uavs: Vec<UavMetrics>,
     settle: Vec<[Settle; 3]>,
@@ -115,6 +213,7 @@ impl FormationMetrics {
         Self {
             r_d,
             phi_d,
+            tol: Tolerances::new(n, r_d, phi_d),
             ring: Ring::with_capacity(MAX_UAVS),
             uavs: (0..n)
                 .map(|uav| UavMetrics {
@@ -149,8 +248,12 @@ impl FormationMetrics {
                 .map(|(i, u)| (i, (u.y - tg.y).atan2(u.x - tg.x))),
         );
         let n_live = self.ring.len();
-        let want_gap = std::f64::consts::TAU / n_live.max(1) as f64;
-        let tol = [TOL_R, TOL_PHIDOT, TOL_GAP];
+        let want_gap = spacing(n_live);
+        let tol = [
+            self.tol.radius_m,
+            self.tol.phidot_rad_s,
+            Tolerances::gap(want_gap),
+        ];
         let mut worst = [0.0f64; 3];
         let mut ok = n_live > 0;
         for (i, u) in uavs.iter().enumerate().take(self.uavs.len()) {
@@ -196,6 +299,11 @@ impl FormationMetrics {
             ok,
         };
         self.last
+    }
+
+    /// What "settled" means here: the tolerances at N.
+    pub fn tolerances(&self) -> Tolerances {
+        self.tol
     }
 
     /// The newest sample's formation figures.
@@ -707,11 +815,15 @@ pub fn start_line(started: Option<f64>) -> Option<String> {
     }
 }
 
-/// The per-UAV control table that `run` and `report` print. A UAV that is not in the formation
-/// at the end (removed, invalid or stale) shows "absent" instead of settle times, and the errors
-/// it had when it was last in it.
-pub fn control_table(uavs: &[UavMetrics], gaps_settle_s: Option<f64>) -> Vec<String> {
-    let mut out = vec![format!(
+/// The per-UAV control table that `run` and `report` print, under the tolerances it is measured
+/// against. A UAV that is not in the formation at the end (removed, invalid or stale) shows
+/// "absent" instead of settle times, and the errors it had when it was last in it.
+pub fn control_table(
+    uavs: &[UavMetrics],
+    gaps_settle_s: Option<f64>,
+    tol: &Tolerances,
+) -> Vec<String> {
+    let mut out = vec![tol.line(), format!(
         "{:>4} {:>10} {:>10} {:>10} {:>12} {:>14} {:>12}",
         "uav", "settle r", "settle φ̇", "settle gap", "|r−R_D| m", "|φ̇−φ_D| rad/s", "|gap−2π/N|"
     )];
@@ -807,6 +919,54 @@ mod tests {
 
     fn even(n: usize) -> Vec<f64> {
         (0..n).map(|i| i as f64 * TAU / n as f64 + 0.3).collect()
+    }
+
+    #[test]
+    fn the_tolerances_are_the_papers_or_a_tenth_of_the_formations_scale() {
+        let paper = Tolerances::new(3, R_D, PHI_D);
+        assert_eq!(paper, Tolerances::default(), "the paper case keeps its tolerances");
+        assert_eq!(Tolerances::new(12, 0.5, -0.1), paper);
+        let big = Tolerances::new(1000, 200.0, 0.005);
+        assert_eq!(big.radius_m, 0.05);
+        assert!((big.phidot_rad_s - 5e-4).abs() < 1e-15, "{big:?}");
+        assert!((big.gap_rad - TAU / 1e4).abs() < 1e-15, "{big:?}");
+        assert!(Tolerances::new(13, 0.4, 0.0).gap_rad < TOL_GAP);
+        assert_eq!(Tolerances::new(13, 0.4, 0.0).phidot_rad_s, TOL_PHIDOT, "φ_D = 0");
+        assert!((Tolerances::new(13, 0.4, 0.0).radius_m - 0.04).abs() < 1e-15);
+        assert!(paper.line().contains("< 0.05 m, |φ̇−φ_D| < 0.01 rad/s"), "{}", paper.line());
+        assert!(big.line().contains("< 5.0e-4 rad/s, |gap−2π/N| < 6.3e-4 rad"));
+    }
+
+    #[test]
+    fn a_thousand_uavs_settle_when_they_are_within_a_tenth_of_phi_d_and_the_spacing() {
+        // scale-1000.toml's formation: every UAV 0.3 spacings off its place and 0.002 rad/s
+        // fast for the first second (both inside the paper's 0.05 rad and 0.01 rad/s), then
+        // exact: settled at 1 s, not at 0.
+        let (n, r_d, phi_d) = (1000, 200.0, 0.005);
+        let mut m = FormationMetrics::new(n, r_d, phi_d);
+        let spacing = TAU / n as f64;
+        for tick in 0..=200u64 {
+            let early = tick < 100;
+            let mut s = Box::new(SwarmState::default());
+            (s.tick, s.t_ns, s.n) = (tick, tick * 10_000_000, n as u32);
+            for (i, u) in s.uavs[..n].iter_mut().enumerate() {
+                let off = if early && i % 2 == 0 { 0.3 * spacing } else { 0.0 };
+                let phi = i as f64 * spacing + off;
+                let w = phi_d + if early { 0.002 } else { 0.0 };
+                (u.x, u.y) = (r_d * phi.cos(), r_d * phi.sin());
+                (u.vx, u.vy) = (-w * r_d * phi.sin(), w * r_d * phi.cos());
+                (u.flags, u.stamp_tick) = (flags::ACTIVE, tick);
+            }
+            m.observe(&s);
+        }
+        let u = m.results();
+        for k in [0, 1, 500, 999] {
+            assert_eq!(u[k].settle_radius_s, Some(0.0), "{:?}", u[k]);
+            let phidot = u[k].settle_phidot_s.unwrap();
+            let gap = u[k].settle_gap_s.unwrap();
+            assert!((phidot - 1.0).abs() < 1e-9 && (gap - 1.0).abs() < 1e-9, "{:?}", u[k]);
+        }
+        assert!((m.formation_settle().unwrap() - 1.0).abs() < 1e-9);
     }
 
     #[test]
@@ -1050,8 +1210,9 @@ mod tests {
         let text = serde_json::to_string(&u).unwrap();
         let back: Vec<UavMetrics> = serde_json::from_str(&text).unwrap();
         assert_eq!(back, u);
-        let table = control_table(&u, gaps_settle(&u));
-        assert!(table[1].contains("absent"), "{table:?}");
+        let table = control_table(&u, gaps_settle(&u), &m.tolerances());
+        assert!(table[0].contains("< 0.05 m"), "{table:?}");
+        assert!(table[2].contains("absent"), "{table:?}");
         assert!(table.last().unwrap().contains("2π/1"), "{table:?}");
     }
 

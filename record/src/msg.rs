@@ -12,7 +12,7 @@ use encircle_runtime::timing::{LatencySummary, LoopStats, TimingSummary};
 use schemars::{JsonSchema, Schema, SchemaGenerator};
 use serde::{Deserialize, Deserializer, Serialize, Serializer};
 
-use crate::metrics::{Recovery, Separation, UavMetrics};
+use crate::metrics::{Recovery, Separation, Tolerances, UavMetrics};
 
 /// The JSON schema of `T` and its name (the schema's `title`, such as `encircle.UavState`), as
 /// the record's channels carry them.
@@ -795,6 +795,11 @@ pub struct Summary {
     /// Wall time from the first to the last state sample, s.
     pub wall_time_s: f64,
     pub uavs: Vec<UavMetrics>,
+    /// What the settle and recovery times are measured against (docs/ARCHITECTURE.md §4.5):
+    /// the paper's tolerances, tightened to a fraction of R_D, φ_D and 2π/N for finer
+    /// formations. Records from before they scaled read as the paper's.
+    #[serde(default)]
+    pub tolerances: Tolerances,
     /// When every angle-sorted gap has settled, s after the tactic's start (over the UAVs in
     /// the formation at the end, against 2π/n_live).
     pub gaps_settle_s: Option<f64>,

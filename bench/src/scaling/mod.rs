@@ -90,22 +90,23 @@ fn run_one(
         .arg(dir.join("run.mcap"))
         .stdin(Stdio::null())
         .stdout(Stdio::piped())
-        .stderr(Stdio::null())
+        .stderr(Stdio::piped())
         .spawn()
         .map_err(|e| format!("cannot start encircle run: {e}"))?;
-    let mut stdout = child.stdout.take().expect("piped");
-    let reader = std::thread::spawn(move || {
-        let mut buf = Vec::new();
-        let _ = std::io::Read::read_to_end(&mut stdout, &mut buf);
-        buf
-    });
+    let stdout = read_all(child.stdout.take());
+    let stderr = read_all(child.stderr.take());
     let mut parts = cpu::ChildCpu::default();
     let status = parts.follow(&mut child).map_err(|e| e.to_string())?;
-    let stdout = reader.join().unwrap_or_default();
+    let (stdout, stderr) = (stdout.join(), stderr.join());
     let cpu = children_cpu_s() - before;
     let _ = std::fs::remove_dir_all(&dir);
-    let v: serde_json::Value = serde_json::from_slice(&stdout)
-        .map_err(|e| format!("N = {n}: no summary ({e}); exit {:?}", status.code()))?;
+    let what = format!("N = {n}: encircle run");
+    let v: serde_json::Value = crate::encircle::child_json(
+        &what,
+        status,
+        &stdout.unwrap_or_default(),
+        &stderr.unwrap_or_default(),
+    )?;
     let t = &v["timing"];
     let u = |x: &serde_json::Value| x.as_u64().unwrap_or(0);
     let periods = args.seconds / 0.1;
@@ -120,6 +121,18 @@ fn run_one(
         components: (parts.by_role().into_iter())
             .map(|(role, (count, s))| (role, count, s * 1e3 / periods))
             .collect(),
+    })
+}
+
+/// Reads a child's pipe to its end on a thread of its own, so that neither pipe fills while the
+/// other is read.
+fn read_all(pipe: Option<impl std::io::Read + Send + 'static>) -> std::thread::JoinHandle<Vec<u8>> {
+    std::thread::spawn(move || {
+        let mut buf = Vec::new();
+        if let Some(mut p) = pipe {
+            let _ = p.read_to_end(&mut buf);
+        }
+        buf
     })
 }
 

@@ -27,6 +27,7 @@ use serde::Serialize;
 
 use encircle_record::metrics::{
     control_table, gaps_settle, separation_table, start_line, FormationMetrics, Separation,
+    Tolerances,
     UavMetrics,
 };
 use encircle_record::{
@@ -276,6 +277,11 @@ impl Tactic {
     }
 }
 
+/// What the record's settle times are measured against: its formation's tolerances.
+pub fn tolerances(info: &RunInfo) -> Tolerances {
+    Tolerances::new(info.n, info.r_d, info.phi_d)
+}
+
 /// The control metrics of the record, computed as the recorder computes them (settle times from
 /// the tactic's first start).
 pub fn metrics(data: &RunData) -> Vec<UavMetrics> {
@@ -411,6 +417,8 @@ struct JsonReport<'a> {
     sim_time_s: f64,
     truncated: Option<&'a str>,
     uavs: &'a [UavMetrics],
+    /// What the settle times are measured against (docs/ARCHITECTURE.md §4.5).
+    tolerances: Tolerances,
     /// When the tactic first started, sim s (`None`: never); the settle times are from it.
     tactic_started_s: Option<f64>,
     gaps_settle_s: Option<f64>,
@@ -446,6 +454,7 @@ pub fn json(record: &Path, data: &RunData, plots: &[PathBuf]) -> String {
         sim_time_s: data.sim_time_s(),
         truncated: data.truncated.as_deref(),
         uavs: &uavs,
+        tolerances: tolerances(&data.info),
         tactic_started_s: Tactic::of(data).starts.first().copied(),
         gaps_settle_s: gaps_settle(&uavs),
         timing: &data.timing,
@@ -484,7 +493,7 @@ pub fn text(record: &Path, data: &RunData, plots: &[PathBuf]) -> String {
     if let Some(line) = start_line(Tactic::of(data).starts.first().copied()) {
         let _ = writeln!(out, "{line}");
     }
-    for line in control_table(&uavs, gaps_settle(&uavs)) {
+    for line in control_table(&uavs, gaps_settle(&uavs), &tolerances(&data.info)) {
         let _ = writeln!(out, "{line}");
     }
     for line in separation_table(&separation::separation(data).0) {

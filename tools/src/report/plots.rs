@@ -7,6 +7,9 @@ use plotters::coord::types::{RangedCoordf64, RangedCoordu64};
 use plotters::coord::{CoordTranslate, Shift};
 use plotters::prelude::*;
 
+use encircle_record::metrics::{tolerance_text as tol_text, Tolerances};
+use std::f64::consts::TAU;
+
 use super::ReportError;
 
 /// Width and height of every plot, px.
@@ -95,7 +98,8 @@ struct TimePlot<'a> {
     /// (from, to, want), s and the series' unit.
     bands: Vec<(f64, f64, f64)>,
     band_label: String,
-    tol: f64,
+    /// The tolerance of a band, from its desired value (docs/ARCHITECTURE.md §4.5).
+    tol: fn(f64) -> f64,
     /// Sim time drawn at x = 0 (the tactic's start on the experiment's plots), s.
     shift: f64,
 }
@@ -109,7 +113,7 @@ fn gap_bands(t: &[f64], gap: &[Vec<f64>], n: usize, t_end: f64) -> Vec<(f64, f64
             .filter(|g| g.get(k).is_some_and(|v| v.is_finite()))
             .count()
     };
-    let want = |n: usize| std::f64::consts::TAU / n as f64;
+    let want = |n: usize| TAU / n as f64;
     if t.is_empty() {
         return vec![(0.0, t_end, want(n.max(1)))];
     }
@@ -142,8 +146,8 @@ pub fn draw(d: &PlotData, dir: &Path) -> Result<Vec<PathBuf>, ReportError> {
             y_desc: "r [m]",
             ys: &d.r,
             bands: vec![(0.0, t_end, d.r_d)],
-            band_label: format!("{:.3} ± 0.05", d.r_d),
-            tol: 0.05,
+            band_label: format!("{:.3} ± {}", d.r_d, tol_text(Tolerances::radius(d.r_d))),
+            tol: Tolerances::radius,
             shift: 0.0,
         },
         TimePlot {
@@ -152,8 +156,8 @@ pub fn draw(d: &PlotData, dir: &Path) -> Result<Vec<PathBuf>, ReportError> {
             y_desc: "φ̇ [rad/s]",
             ys: &d.phidot,
             bands: vec![(0.0, t_end, d.phi_d)],
-            band_label: format!("{:.3} ± 0.01", d.phi_d),
-            tol: 0.01,
+            band_label: format!("{:.3} ± {}", d.phi_d, tol_text(Tolerances::phidot(d.phi_d))),
+            tol: Tolerances::phidot,
             shift: 0.0,
         },
         TimePlot {
@@ -162,8 +166,11 @@ pub fn draw(d: &PlotData, dir: &Path) -> Result<Vec<PathBuf>, ReportError> {
             y_desc: "gap to leader [rad]",
             ys: &d.gap,
             bands: gap_bands(&d.t, &d.gap, d.n, t_end),
-            band_label: "2π/n_live ± 0.05 (UAVs in the formation)".into(),
-            tol: 0.05,
+            band_label: format!(
+                "2π/n_live ± {} (UAVs in the formation)",
+                tol_text(Tolerances::gap(TAU / d.n.max(1) as f64))
+            ),
+            tol: Tolerances::gap,
             shift: 0.0,
         },
     ];
@@ -193,7 +200,7 @@ fn experiment(
 ) -> Result<Vec<PathBuf>, ReportError> {
     let from = -BEFORE_START_S.min(start);
     let x = (from, (t_end - start).max(1e-3));
-    let plot = |file, title, y_desc, ys, want: f64, label: String, tol| TimePlot {
+    let plot = |file, title, y_desc, ys, want: f64, label: String, tol: fn(f64) -> f64| TimePlot {
         file,
         title,
         y_desc,
@@ -203,7 +210,7 @@ fn experiment(
         tol,
         shift: start,
     };
-    let sep = std::f64::consts::TAU / d.n.max(1) as f64;
+    let sep = TAU / d.n.max(1) as f64;
     let plots = [
         plot(
             "experiment-radius.png",
@@ -211,8 +218,8 @@ fn experiment(
             "r [m]",
             &d.r,
             d.r_d,
-            format!("{:.3} ± 0.05", d.r_d),
-            0.05,
+            format!("{:.3} ± {}", d.r_d, tol_text(Tolerances::radius(d.r_d))),
+            Tolerances::radius,
         ),
         plot(
             "experiment-phidot.png",
@@ -220,8 +227,8 @@ fn experiment(
             "φ̇ [rad/s]",
             &d.phidot,
             d.phi_d,
-            format!("{:.3} ± 0.01", d.phi_d),
-            0.01,
+            format!("{:.3} ± {}", d.phi_d, tol_text(Tolerances::phidot(d.phi_d))),
+            Tolerances::phidot,
         ),
         plot(
             "experiment-separation.png",
@@ -229,8 +236,8 @@ fn experiment(
             "separation [rad]",
             &d.separation,
             sep,
-            format!("2π/{} ± 0.05", d.n),
-            0.05,
+            format!("2π/{} ± {}", d.n, tol_text(Tolerances::gap(sep))),
+            Tolerances::gap,
         ),
     ];
     plots
@@ -401,7 +408,7 @@ fn time_plot(
                     .filter(|(t, _)| shown(**t))
                     .map(|(_, v)| *v)
             })
-            .chain(p.bands.iter().flat_map(|b| [b.2 - tol, b.2 + tol])),
+            .chain(p.bands.iter().flat_map(|b| [b.2 - tol(b.2), b.2 + tol(b.2)])),
         0.06,
     );
     let mut chart = ChartBuilder::on(&root)
@@ -426,7 +433,7 @@ fn time_plot(
     chart
         .draw_series(p.bands.iter().map(|&(a, b, want)| {
             Rectangle::new(
-                [(a - shift, want - tol), (b - shift, want + tol)],
+                [(a - shift, want - tol(want)), (b - shift, want + tol(want))],
                 GREEN.mix(0.15).filled(),
             )
         }))

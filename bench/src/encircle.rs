@@ -92,8 +92,14 @@ mod tests {
             err.starts_with("N = 7: encircle run printed no JSON (EOF"),
             "{err}"
         );
-        assert!(err.contains("it exited with exit status: 2, its stderr ends:\nINFO"), "{err}");
-        assert!(err.ends_with("error: swarm.n = 7: the spacing is below d_min"), "{err}");
+        assert!(
+            err.contains("it exited with exit status: 2, its stderr ends:\nINFO"),
+            "{err}"
+        );
+        assert!(
+            err.ends_with("error: swarm.n = 7: the spacing is below d_min"),
+            "{err}"
+        );
         let ok: serde_json::Value = child_json("x", status, b"{\"n\": 3}", b"").unwrap();
         assert_eq!(ok["n"], 3);
         assert_eq!(stderr_tail(b"a\nb\nc\n", 2), "b\nc");

@@ -823,10 +823,13 @@ pub fn control_table(
     gaps_settle_s: Option<f64>,
     tol: &Tolerances,
 ) -> Vec<String> {
-    let mut out = vec![tol.line(), format!(
-        "{:>4} {:>10} {:>10} {:>10} {:>12} {:>14} {:>12}",
-        "uav", "settle r", "settle φ̇", "settle gap", "|r−R_D| m", "|φ̇−φ_D| rad/s", "|gap−2π/N|"
-    )];
+    let mut out = vec![
+        tol.line(),
+        format!(
+            "{:>4} {:>10} {:>10} {:>10} {:>12} {:>14} {:>12}",
+            "uav", "settle r", "settle φ̇", "settle gap", "|r−R_D| m", "|φ̇−φ_D| rad/s", "|gap−2π/N|"
+        ),
+    ];
     for u in uavs {
         let settle = |v| {
             if u.live {
@@ -924,17 +927,31 @@ mod tests {
     #[test]
     fn the_tolerances_are_the_papers_or_a_tenth_of_the_formations_scale() {
         let paper = Tolerances::new(3, R_D, PHI_D);
-        assert_eq!(paper, Tolerances::default(), "the paper case keeps its tolerances");
+        assert_eq!(
+            paper,
+            Tolerances::default(),
+            "the paper case keeps its tolerances"
+        );
         assert_eq!(Tolerances::new(12, 0.5, -0.1), paper);
         let big = Tolerances::new(1000, 200.0, 0.005);
         assert_eq!(big.radius_m, 0.05);
         assert!((big.phidot_rad_s - 5e-4).abs() < 1e-15, "{big:?}");
         assert!((big.gap_rad - TAU / 1e4).abs() < 1e-15, "{big:?}");
         assert!(Tolerances::new(13, 0.4, 0.0).gap_rad < TOL_GAP);
-        assert_eq!(Tolerances::new(13, 0.4, 0.0).phidot_rad_s, TOL_PHIDOT, "φ_D = 0");
+        assert_eq!(
+            Tolerances::new(13, 0.4, 0.0).phidot_rad_s,
+            TOL_PHIDOT,
+            "φ_D = 0"
+        );
         assert!((Tolerances::new(13, 0.4, 0.0).radius_m - 0.04).abs() < 1e-15);
-        assert!(paper.line().contains("< 0.05 m, |φ̇−φ_D| < 0.01 rad/s"), "{}", paper.line());
-        assert!(big.line().contains("< 5.0e-4 rad/s, |gap−2π/N| < 6.3e-4 rad"));
+        assert!(
+            paper.line().contains("< 0.05 m, |φ̇−φ_D| < 0.01 rad/s"),
+            "{}",
+            paper.line()
+        );
+        assert!(big
+            .line()
+            .contains("< 5.0e-4 rad/s, |gap−2π/N| < 6.3e-4 rad"));
     }
 
     #[test]
@@ -950,7 +967,11 @@ mod tests {
             let mut s = Box::new(SwarmState::default());
             (s.tick, s.t_ns, s.n) = (tick, tick * 10_000_000, n as u32);
             for (i, u) in s.uavs[..n].iter_mut().enumerate() {
-                let off = if early && i % 2 == 0 { 0.3 * spacing } else { 0.0 };
+                let off = if early && i % 2 == 0 {
+                    0.3 * spacing
+                } else {
+                    0.0
+                };
                 let phi = i as f64 * spacing + off;
                 let w = phi_d + if early { 0.002 } else { 0.0 };
                 (u.x, u.y) = (r_d * phi.cos(), r_d * phi.sin());
@@ -964,7 +985,11 @@ mod tests {
             assert_eq!(u[k].settle_radius_s, Some(0.0), "{:?}", u[k]);
             let phidot = u[k].settle_phidot_s.unwrap();
             let gap = u[k].settle_gap_s.unwrap();
-            assert!((phidot - 1.0).abs() < 1e-9 && (gap - 1.0).abs() < 1e-9, "{:?}", u[k]);
+            assert!(
+                (phidot - 1.0).abs() < 1e-9 && (gap - 1.0).abs() < 1e-9,
+                "{:?}",
+                u[k]
+            );
         }
         assert!((m.formation_settle().unwrap() - 1.0).abs() < 1e-9);
     }

@@ -85,6 +85,8 @@ fn report_matches_the_run_and_exports_csv_and_plots() {
         }
     }
     assert_eq!(rep["gaps_settle_s"], summary["gaps_settle_s"]);
+    assert_eq!(rep["tolerances"], summary["tolerances"]);
+    assert_eq!(summary["tolerances"]["gap_rad"], 0.05, "the paper case's");
 
     // The plots: valid PNGs of the expected size, not blank.
     let files = rep["plots"].as_array().expect("plots");

@@ -133,4 +133,18 @@ fn a_thousand_uavs_fly_in_lockstep_on_four_agent_hosts() {
     );
     let summary = data.summary.expect("summary");
     assert_eq!(summary.timing.mpc_misses, 0, "{:?}", summary.violations);
+    // "Settled" is a tenth of φ_D and of the spacing here (docs/ARCHITECTURE.md §4.5). With the
+    // paper's 0.01 rad/s, more than φ_D itself, every UAV starting at rest (φ̇ = 0) counted as
+    // settled at t = 0.
+    let tol = summary.tolerances;
+    assert!(
+        (tol.phidot_rad_s - 5e-4).abs() < 1e-12
+            && (tol.gap_rad - std::f64::consts::TAU / 1e4).abs() < 1e-12,
+        "{tol:?}"
+    );
+    let at_zero: Vec<usize> = (summary.uavs.iter())
+        .filter(|u| u.settle_phidot_s == Some(0.0))
+        .map(|u| u.uav)
+        .collect();
+    assert!(at_zero.is_empty(), "φ̇ settled at t = 0: {at_zero:?}");
 }

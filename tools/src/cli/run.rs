@@ -314,11 +314,8 @@ mod summary {
         if let Some(line) = encircle_record::metrics::start_line(s.tactic_started_s) {
             println!("{line}");
         }
-        for line in encircle_record::metrics::control_table(
-            &s.uavs,
-            s.gaps_settle_s,
-            &s.tolerances,
-        ) {
+        for line in encircle_record::metrics::control_table(&s.uavs, s.gaps_settle_s, &s.tolerances)
+        {
             println!("{line}");
         }
         for line in encircle_record::metrics::separation_table(&s.separation) {

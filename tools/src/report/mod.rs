@@ -27,8 +27,7 @@ use serde::Serialize;
 
 use encircle_record::metrics::{
     control_table, gaps_settle, separation_table, start_line, FormationMetrics, Separation,
-    Tolerances,
-    UavMetrics,
+    Tolerances, UavMetrics,
 };
 use encircle_record::{
     FaultEvent, FaultReport, Message, MissMsg, Parser, RunInfo, SetpointMsg, StateMsg, Summary,

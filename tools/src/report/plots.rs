@@ -408,7 +408,11 @@ fn time_plot(
                     .filter(|(t, _)| shown(**t))
                     .map(|(_, v)| *v)
             })
-            .chain(p.bands.iter().flat_map(|b| [b.2 - tol(b.2), b.2 + tol(b.2)])),
+            .chain(
+                p.bands
+                    .iter()
+                    .flat_map(|b| [b.2 - tol(b.2), b.2 + tol(b.2)]),
+            ),
         0.06,
     );
     let mut chart = ChartBuilder::on(&root)

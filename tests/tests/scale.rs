@@ -52,12 +52,19 @@ fn a_hundred_uavs_in_lockstep_converge_and_their_gaps_settle() {
          {er:.2e} m, |φ̇−φ_D| ≤ {ew:.2e} rad/s, |gap−2π/N| ≤ {eg:.2e} rad"
     );
     assert!(er < 0.05 && ew < 0.01 && eg < 0.05, "{er} {ew} {eg}");
-    let summary = data.summary.expect("summary");
+    let summary = data.summary.as_ref().expect("summary");
     assert_eq!(summary.n, 100);
-    assert!(
-        summary.gaps_settle_s.is_some(),
-        "{:?}",
-        summary.gaps_settle_s
+    // The summary's gap settle time is the record's at the summary's own tolerance, a tenth of
+    // 2π/100 (docs/ARCHITECTURE.md §4.5), which the gaps of 60 s do not reach: the paper's
+    // 0.05 rad, the band checked above, is 80 % of the spacing at N = 100.
+    let tol = summary.tolerances.gap_rad;
+    assert!((tol - std::f64::consts::TAU / 1e3).abs() < 1e-12, "{tol}");
+    let at_tol = gaps_settle(&data, &all, 0, end, tol);
+    eprintln!("N = 100: gaps within {tol:.2e} rad from {at_tol:?} (samples)");
+    assert_eq!(
+        summary.gaps_settle_s.map(|t| (t * 100.0).round() as usize),
+        at_tol,
+        "the summary's gap settle time against the record's"
     );
 }
 

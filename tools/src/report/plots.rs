@@ -104,6 +104,16 @@ struct TimePlot<'a> {
     shift: f64,
 }
 
+impl TimePlot<'_> {
+    /// The lower and upper edge of every band.
+    fn band_edges(&self) -> impl Iterator<Item = f64> + '_ {
+        let tol = self.tol;
+        self.bands
+            .iter()
+            .flat_map(move |b| [b.2 - tol(b.2), b.2 + tol(b.2)])
+    }
+}
+
 /// The stretches of constant live count of the gap series (a UAV is in the formation at a
 /// sample when its gap is finite), each with its desired gap 2π/n_live: (from, to, 2π/n), s and
 /// rad. A stretch with no UAV in the formation has no band; with no samples, one band of 2π/`n`.
@@ -119,13 +129,13 @@ fn gap_bands(t: &[f64], gap: &[Vec<f64>], n: usize, t_end: f64) -> Vec<(f64, f64
     }
     let mut out = Vec::new();
     let mut start = (0.0, live(0));
-    for k in 1..t.len() {
+    for (k, &t_k) in t.iter().enumerate().skip(1) {
         let n_k = live(k);
         if n_k != start.1 {
             if start.1 > 0 {
-                out.push((start.0, t[k], want(start.1)));
+                out.push((start.0, t_k, want(start.1)));
             }
-            start = (t[k], n_k);
+            start = (t_k, n_k);
         }
     }
     if start.1 > 0 {
@@ -408,11 +418,7 @@ fn time_plot(
                     .filter(|(t, _)| shown(**t))
                     .map(|(_, v)| *v)
             })
-            .chain(
-                p.bands
-                    .iter()
-                    .flat_map(|b| [b.2 - tol(b.2), b.2 + tol(b.2)]),
-            ),
+            .chain(p.band_edges()),
         0.06,
     );
     let mut chart = ChartBuilder::on(&root)

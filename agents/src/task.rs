@@ -37,7 +37,7 @@ use std::ops::Range;
 
 use encircle_runtime::accept::{accept_state, Rejections};
 use encircle_runtime::clock::monotonic_ns;
-use encircle_runtime::fault::{FaultSet, MAX_FAULTS};
+use encircle_runtime::fault::{FaultSet, FaultSpec, MAX_FAULTS};
 use encircle_runtime::msg::{
     control, fault_source, setpoint_flags, FaultCommand, FaultKind, Setpoint, NO_UAV,
 };
@@ -434,9 +434,11 @@ impl Seat {
     fn answer(&mut self, tick: &Tick<'_>) -> Option<Setpoint> {
         let (uav, t, view) = (self.controller.uav(), tick.t_ns, &tick.state);
         let mut dropped = false;
-        self.faults.each_on(FaultKind::StateDrop, uav, t, |a| {
-            dropped |= a.rng.uniform() < a.cmd.params[0];
-        });
+        for a in self.faults.on(uav, t) {
+            if let FaultSpec::StateDrop { probability } = a.spec {
+                dropped |= a.rng.uniform() < probability;
+            }
+        }
         if dropped {
             self.dropped_states += 1;
             let flag = setpoint_flags::DROPPED_STATE;
@@ -463,10 +465,12 @@ impl Seat {
     fn delayed(&mut self, tick: &Tick<'_>) -> Setpoint {
         let (uav, t, view) = (self.controller.uav(), tick.t_ns, &tick.state);
         let mut delay_ns = 0u64;
-        self.faults.each_on(FaultKind::StateDelay, uav, t, |a| {
-            let d = a.cmd.params[0] + a.cmd.params[1] * a.rng.uniform();
-            delay_ns = delay_ns.max((d * 1e9) as u64);
-        });
+        for a in self.faults.on(uav, t) {
+            if let FaultSpec::StateDelay { delay, jitter } = a.spec {
+                let d = delay + jitter * a.rng.uniform();
+                delay_ns = delay_ns.max((d * 1e9) as u64);
+            }
+        }
         let n = self.n;
         let line = self.delay.get_or_insert_with(|| DelayLine::new(n));
         line.push(view, view.tick + delay_ns.div_ceil(self.tick_ns));

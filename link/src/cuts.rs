@@ -52,7 +52,7 @@ impl Cuts {
             UavSelect::One(u) => own.contains(&(u as u32)),
         };
         let mut timeline: Vec<(u64, u64)> = (scenario.fault.iter())
-            .filter(|f| f.kind == FaultKind::LinkCut)
+            .filter(|f| f.kind() == FaultKind::LinkCut)
             .filter(mine)
             .map(|f| ((f.at * 1e9) as u64, (f.duration * 1e9) as u64))
             .collect();

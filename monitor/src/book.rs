@@ -4,7 +4,7 @@
 
 use encircle_record::expect::{ExpectResult, Expectations};
 use encircle_record::metrics::{gaps_settle, FormationMetrics, SeparationMetrics};
-use encircle_record::{FaultEvent, Summary, UavRef};
+use encircle_record::{EventClass, EventSource, FaultEvent, Reaction, Summary, UavRef};
 use encircle_runtime::msg::{
     flags, FaultCommand, FaultKind, Lifecycle, Setpoint, SwarmState, NO_SETPOINT,
 };
@@ -179,7 +179,7 @@ impl Book {
         }
         self.published[(s.tick as usize) % PUBLISH_RING] = (s.tick, s.t_ns);
         if std::mem::take(&mut self.plant_lost) {
-            let mut e = reaction(s.t_ns, "plant_back", s.tick);
+            let mut e = reaction(s.t_ns, Reaction::PlantBack, s.tick);
             e.gap_s = Some(now_ns.saturating_sub(self.last_wall) as f64 / 1e9);
             self.faults.emit(e, s.t_ns);
         }
@@ -238,13 +238,13 @@ impl Book {
             return;
         }
         let kind = if waiting {
-            "tactic_stopped"
+            Reaction::TacticStopped
         } else {
-            "tactic_started"
+            Reaction::TacticStarted
         };
         let mut e = reaction(s.t_ns, kind, s.tick);
         e.uav = UavRef::All;
-        e.source = "plant".into();
+        e.source = EventSource::Plant;
         self.faults.emit(e, s.t_ns);
     }
 
@@ -334,7 +334,7 @@ impl Book {
             && now_ns.saturating_sub(self.last_wall) > self.lost_after_ns
         {
             self.plant_lost = true;
-            let e = reaction(self.sim_ns, "plant_lost", self.ticks);
+            let e = reaction(self.sim_ns, Reaction::PlantLost, self.ticks);
             self.faults.emit(e, self.sim_ns);
         }
     }
@@ -576,13 +576,13 @@ fn inactive_uavs(inactive: &[u64], samples: u64) -> Vec<String> {
 }
 
 /// A reaction of the monitor about the plant, at sim time `t_ns` and tick `tick`.
-fn reaction(t_ns: u64, kind: &'static str, tick: u64) -> FaultEvent {
+fn reaction(t_ns: u64, kind: Reaction, tick: u64) -> FaultEvent {
     let mut e = FaultEvent::new(
         t_ns as f64 / 1e9,
-        encircle_record::event::REACTION,
+        EventClass::Reaction,
         kind,
         UavRef::Plant,
-        "monitor",
+        EventSource::Monitor,
     );
     e.tick = Some(tick);
     e
@@ -657,7 +657,7 @@ mod tests {
         }
         let marks: Vec<(String, u64, UavRef)> = book
             .events()
-            .filter(|(e, _)| e.kind.starts_with("tactic_"))
+            .filter(|(e, _)| e.kind.as_str().starts_with("tactic_"))
             .map(|(e, _)| (e.kind.to_string(), e.tick.unwrap(), e.uav))
             .collect();
         let want = [
@@ -752,7 +752,7 @@ mod tests {
         assert_eq!(book.take_new_misses(), vec![[0, 0], [0, 0]]);
         // The fallback MPC setpoint is a reaction of the agent.
         let events: Vec<_> = book.events().map(|(e, ns)| (e.kind, ns)).collect();
-        assert_eq!(events, vec![("fallback".into(), 100 * MS)]);
+        assert_eq!(events, vec![(Reaction::Fallback.into(), 100 * MS)]);
         // UAV 1's last setpoint taken (tick 49) has not been received.
         assert!(book.complete());
         assert_eq!(book.owed_setpoints(), 1);

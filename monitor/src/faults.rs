@@ -5,7 +5,10 @@ use std::collections::BTreeMap;
 use std::path::PathBuf;
 
 use encircle_record::metrics::{RecoveryBook, MAX_TRACKED_FAULTS};
-use encircle_record::{event, FaultEvent, FaultReport, UavRef, SUMMARY_REACTIONS};
+use encircle_record::{
+    EventClass, EventKind, EventSource, FaultEvent, FaultReport, Reaction, UavRef,
+    SUMMARY_REACTIONS,
+};
 use encircle_runtime::msg::{
     fault_source, FaultCommand, FaultKind, Lifecycle, LifecycleKind, ProcessEnd, NO_UAV, PLANT,
 };
@@ -24,7 +27,7 @@ struct FaultEntry {
     /// The injected kind; `None` for a process exit that no injection explains.
     kind: Option<FaultKind>,
     cmd: FaultCommand,
-    source: &'static str,
+    source: EventSource,
     track: Option<usize>,
     /// False for a plant-side kind the plant does not apply.
     applied: bool,
@@ -60,11 +63,11 @@ pub(crate) struct Faults {
     applies: Option<Vec<FaultKind>>,
 }
 
-/// Which count of [`Faults::failsafe`] a reaction `kind` moves: entries (0) or exits (1).
-fn failsafe_side(kind: &str) -> Option<usize> {
+/// Which count of [`Faults::failsafe`] a `kind` moves: entries (0) or exits (1).
+fn failsafe_side(kind: EventKind) -> Option<usize> {
     match kind {
-        "failsafe_entered" => Some(0),
-        "failsafe_left" => Some(1),
+        EventKind::Reaction(Reaction::FailsafeEntered) => Some(0),
+        EventKind::Reaction(Reaction::FailsafeLeft) => Some(1),
         _ => None,
     }
 }
@@ -107,7 +110,7 @@ fn same_fault(a: &FaultCommand, b: &FaultCommand) -> bool {
 impl Faults {
     pub(crate) fn new(timeline: &[Fault]) -> Self {
         let mut cmds: Vec<(FaultKind, FaultCommand)> =
-            timeline.iter().map(|f| (f.kind, f.command())).collect();
+            timeline.iter().map(|f| (f.kind(), f.command())).collect();
         cmds.sort_by_key(|(_, c)| c.at_ns);
         Self {
             scenario: cmds.iter().map(|(_, c)| *c).collect(),
@@ -172,7 +175,7 @@ impl Faults {
     /// Queues `e` for the record (logged at sim time `log_ns`), and keeps a process event or a
     /// reaction for the summary.
     pub(crate) fn emit(&mut self, e: FaultEvent, log_ns: u64) {
-        if let (UavRef::One(u), Some(side)) = (e.uav, failsafe_side(&e.kind)) {
+        if let (UavRef::One(u), Some(side)) = (e.uav, failsafe_side(e.kind)) {
             if let Some(c) = self.failsafe.get_mut(u as usize) {
                 c[side] += 1;
             }
@@ -192,12 +195,12 @@ impl Faults {
     }
 
     /// A fault starts: into the record, and its recovery window opens.
-    fn inject(&mut self, kind: FaultKind, cmd: FaultCommand, source: &'static str, now_ns: u64) {
+    fn inject(&mut self, kind: FaultKind, cmd: FaultCommand, source: EventSource, now_ns: u64) {
         let at = cmd.at_ns as f64 / 1e9;
         let mut e = FaultEvent::new(
             now_ns.max(cmd.at_ns) as f64 / 1e9,
-            event::INJECTION,
-            kind.name(),
+            EventClass::Injection,
+            kind,
             UavRef::of(cmd.uav),
             source,
         );
@@ -224,7 +227,7 @@ impl Faults {
         }
     }
 
-    fn track(&mut self, kind: Option<FaultKind>, cmd: FaultCommand, source: &'static str) {
+    fn track(&mut self, kind: Option<FaultKind>, cmd: FaultCommand, source: EventSource) {
         if self.entries.len() < MAX_TRACKED_FAULTS {
             let track = self
                 .recovery
@@ -247,7 +250,7 @@ impl Faults {
             .filter(|(_, c)| c.at_ns <= t_ns)
         {
             self.next += 1;
-            self.inject(kind, cmd, "timeline", cmd.at_ns);
+            self.inject(kind, cmd, EventSource::Timeline, cmd.at_ns);
         }
     }
 
@@ -264,32 +267,34 @@ impl Faults {
                 self.timeline.insert(self.next + at, (kind, cmd));
                 return;
             }
-            return self.inject(kind, cmd, "timeline", now_ns);
+            return self.inject(kind, cmd, EventSource::Timeline, now_ns);
         }
         // A live injection starts now: re-base it to this monitor's sim time.
         cmd.at_ns = now_ns;
-        self.inject(kind, cmd, "inject", now_ns);
+        self.inject(kind, cmd, EventSource::Inject, now_ns);
     }
 
     /// An event of the `lifecycle` service (a launcher's or a tunnel's), received at sim time
     /// `now_ns`.
     pub(crate) fn lifecycle(&mut self, event: Lifecycle, now_ns: u64) {
         let (at_ns, source) = match event {
-            Lifecycle::LinkDown { at_ns, .. } | Lifecycle::LinkUp { at_ns, .. } => (at_ns, "link"),
-            Lifecycle::PeerRefused { .. } => (0, "link"),
+            Lifecycle::LinkDown { at_ns, .. } | Lifecycle::LinkUp { at_ns, .. } => {
+                (at_ns, EventSource::Link)
+            }
+            Lifecycle::PeerRefused { .. } => (0, EventSource::Link),
             // Repeated by each host's launcher until the plant starts: its first one is the news.
             Lifecycle::SideReady { uav, .. } if self.side_ready.contains(&uav) => return,
             Lifecycle::SideReady { uav, .. } => {
                 self.side_ready.push(uav);
-                (0, "launcher")
+                (0, EventSource::Launcher)
             }
-            _ => (0, "launcher"),
+            _ => (0, EventSource::Launcher),
         };
         let t_ns = if at_ns > 0 { at_ns } else { now_ns };
         let mut e = FaultEvent::new(
             t_ns as f64 / 1e9,
-            event::PROCESS,
-            event.kind().name(),
+            EventClass::Process,
+            event.kind(),
             UavRef::of(event.uav()),
             source,
         );
@@ -346,7 +351,7 @@ impl Faults {
                 params: [code, f64::from(pid), 0.0, 0.0],
                 ..FaultCommand::default()
             };
-            self.track(None, cmd, "launcher");
+            self.track(None, cmd, EventSource::Launcher);
         }
     }
 
@@ -372,7 +377,7 @@ impl Faults {
         self.entries
             .iter()
             .map(|f| FaultReport {
-                source: f.source.into(),
+                source: f.source.as_str().into(),
                 kind: f
                     .kind
                     .map_or(LifecycleKind::ProcessExit.name(), FaultKind::name)
@@ -408,7 +413,7 @@ mod tests {
         let mut f = Faults::new(&s.fault);
         let s_ns = 1_000_000_000u64;
         // The launcher's copy of the timeline is not recorded twice.
-        f.received(s.fault[0].kind, &s.fault[0].command(), 0);
+        f.received(s.fault[0].kind(), &s.fault[0].command(), 0);
         f.due(4 * s_ns);
         assert!(f.entries.is_empty());
         // Agent 1's exit reported a little before this monitor reads the crash's sample.

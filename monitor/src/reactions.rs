@@ -2,7 +2,7 @@
 
 use std::borrow::Cow;
 
-use encircle_record::{event, FaultEvent, UavRef};
+use encircle_record::{EventClass, EventSource, FaultEvent, Reaction, UavRef};
 use std::ops::Range;
 
 use encircle_runtime::accept::{
@@ -147,7 +147,13 @@ impl Hostile {
         self.reported[i] = self.counts.of(r);
         self.reported_at[i] = t_ns;
         let t = t_ns as f64 / 1e9;
-        let mut e = FaultEvent::new(t, event::REACTION, "input_rejected", uav, "monitor");
+        let mut e = FaultEvent::new(
+            t,
+            EventClass::Reaction,
+            Reaction::InputRejected,
+            uav,
+            EventSource::Monitor,
+        );
         e.tick = self.accepted_tick;
         e.reason = Some(Cow::Borrowed(r.name()));
         e.count = Some(self.counts.of(r));
@@ -173,10 +179,10 @@ const NEAR_CELL: f64 = 1.0;
 
 /// The plant's flags whose rising and falling edges are reactions, and their names: the end's
 /// carries how long the episode lasted.
-const EPISODES: [(u32, &str, &str); 3] = [
-    (flags::FAILSAFE, "failsafe_entered", "failsafe_left"),
-    (flags::REMOVED, "removed", "rejoined"),
-    (flags::LANDED, "landed", "took_off"),
+const EPISODES: [(u32, Reaction, Reaction); 3] = [
+    (flags::FAILSAFE, Reaction::FailsafeEntered, Reaction::FailsafeLeft),
+    (flags::REMOVED, Reaction::Removed, Reaction::Rejoined),
+    (flags::LANDED, Reaction::Landed, Reaction::TookOff),
 ];
 
 #[derive(Debug, Clone, Copy, Default)]
@@ -213,8 +219,8 @@ impl Reactions {
         for (i, u) in s.active().iter().enumerate().take(self.uavs.len()) {
             let w = &mut self.uavs[i];
             let uav = UavRef::One(i as u32);
-            let ev = |kind: &'static str, source: &'static str| {
-                let mut e = FaultEvent::new(t, event::REACTION, kind, uav, source);
+            let ev = |kind: Reaction, source: EventSource| {
+                let mut e = FaultEvent::new(t, EventClass::Reaction, kind, uav, source);
                 e.tick = Some(s.tick);
                 e
             };
@@ -226,18 +232,18 @@ impl Reactions {
                     }
                     if u.has(flag) {
                         w.since[k] = t_ns;
-                        emit(ev(began, "plant"));
+                        emit(ev(began, EventSource::Plant));
                     } else {
-                        let mut e = ev(ended, "plant");
+                        let mut e = ev(ended, EventSource::Plant);
                         e.lasted_s = lasted(w.since[k]);
                         emit(e);
                     }
                 }
                 if changed & flags::LANDING != 0 && u.has(flags::LANDING) {
-                    emit(ev("landing", "plant"));
+                    emit(ev(Reaction::Landing, EventSource::Plant));
                 }
                 if changed & flags::INVALID_SETPOINT != 0 && u.has(flags::INVALID_SETPOINT) {
-                    emit(ev("setpoint_rejected", "plant"));
+                    emit(ev(Reaction::SetpointRejected, EventSource::Plant));
                 }
                 if changed & flags::NEAR_MISS != 0 && u.has(flags::NEAR_MISS) {
                     self.near.push(i as u32);
@@ -257,11 +263,11 @@ impl Reactions {
                 w.bad = reason.is_some();
                 if let Some(r) = reason {
                     w.bad_since = t_ns;
-                    let mut e = ev("state_invalid", "monitor");
+                    let mut e = ev(Reaction::StateInvalid, EventSource::Monitor);
                     e.reason = Some(Cow::Borrowed(r));
                     emit(e);
                 } else {
-                    let mut e = ev("state_valid_again", "monitor");
+                    let mut e = ev(Reaction::StateValidAgain, EventSource::Monitor);
                     e.lasted_s = lasted(w.bad_since);
                     emit(e);
                 }
@@ -290,10 +296,10 @@ impl Reactions {
         for &i in &self.near {
             let mut e = FaultEvent::new(
                 s.t_ns as f64 / 1e9,
-                event::REACTION,
-                "near_miss",
+                EventClass::Reaction,
+                Reaction::NearMiss,
                 UavRef::One(i),
-                "plant",
+                EventSource::Plant,
             );
             e.tick = Some(s.tick);
             if let Some((j, d)) = self.grid.nearest(i as usize, f64::INFINITY) {
@@ -310,8 +316,14 @@ impl Reactions {
             return;
         };
         let t = t_ns as f64 / 1e9;
-        let ev = |kind: &'static str| {
-            let mut e = FaultEvent::new(t, event::REACTION, kind, UavRef::One(sp.uav), "agent");
+        let ev = |kind: Reaction| {
+            let mut e = FaultEvent::new(
+                t,
+                EventClass::Reaction,
+                kind,
+                UavRef::One(sp.uav),
+                EventSource::Agent,
+            );
             e.tick = Some(if sp.is_skip() { sp.reply_tick } else { sp.tick });
             e
         };
@@ -321,9 +333,9 @@ impl Reactions {
             w.hold = hold;
             if hold {
                 w.hold_since = t_ns;
-                emit(ev("hold_entered"));
+                emit(ev(Reaction::HoldEntered));
             } else {
-                let mut e = ev("hold_left");
+                let mut e = ev(Reaction::HoldLeft);
                 e.lasted_s = Some(t_ns.saturating_sub(w.hold_since) as f64 / 1e9);
                 emit(e);
             }
@@ -331,7 +343,7 @@ impl Reactions {
         if !sp.is_skip() {
             let fallback = sp.flags & setpoint_flags::FALLBACK != 0;
             if fallback && !w.fallback {
-                let mut e = ev("fallback");
+                let mut e = ev(Reaction::Fallback);
                 e.status = Some(sp.status);
                 emit(e);
             }
@@ -416,7 +428,7 @@ mod tests {
         assert_eq!(out[4].reason.as_deref(), Some("invalid"));
         assert!((out[6].lasted_s.unwrap() - 0.4).abs() < 1e-9);
         assert!((out[7].lasted_s.unwrap() - 0.2).abs() < 1e-9);
-        assert!(out.iter().all(|e| e.event == event::REACTION));
+        assert!(out.iter().all(|e| e.event == EventClass::Reaction));
         assert_eq!(out[1].source, "plant");
 
         // A stuck sensor alone: the stamp freezes while the values stay valid.

@@ -12,7 +12,7 @@ use std::ops::Range;
 
 use encircle_runtime::accept::{accept_setpoint, answered_tick, Rejections};
 use encircle_runtime::clock::{monotonic_ns, Clock, LockstepClock, MonotonicClock};
-use encircle_runtime::fault::{FaultSet, Rng};
+use encircle_runtime::fault::{FaultSet, FaultSpec, GarbageValue, Rng};
 use encircle_runtime::msg::{
     control, fault_source, flags, run_flags, FaultCommand, FaultKind, Setpoint, StateHeader,
     SwarmState, TargetState, UavState, MAX_POSITION, NO_SETPOINT,
@@ -340,9 +340,11 @@ impl<M: VehicleModel> Vehicles<M> {
         // Keyed draws: the same setpoint meets the same fate whatever order setpoints arrive in.
         let key = (sp.tick << 20) ^ sp.seq;
         let mut drop = false;
-        self.faults.each_on(FaultKind::SetpointDrop, i, t, |a| {
-            drop |= a.keyed(i, key).uniform() < a.cmd.params[0];
-        });
+        for a in self.faults.on(i, t) {
+            if let FaultSpec::SetpointDrop { probability } = a.spec {
+                drop |= a.keyed(i, key).uniform() < probability;
+            }
+        }
         if drop {
             self.note_answer(sp);
             self.dropped_setpoints += 1;
@@ -351,10 +353,12 @@ impl<M: VehicleModel> Vehicles<M> {
         }
         let mut delay = 0.0f64;
         let mut delayed = false;
-        self.faults.each_on(FaultKind::SetpointDelay, i, t, |a| {
-            delayed = true;
-            delay = delay.max(a.cmd.params[0] + a.cmd.params[1] * a.keyed(i, key).uniform());
-        });
+        for a in self.faults.on(i, t) {
+            if let FaultSpec::SetpointDelay { delay: d, jitter } = a.spec {
+                delayed = true;
+                delay = delay.max(d + jitter * a.keyed(i, key).uniform());
+            }
+        }
         if delayed {
             self.note_answer(sp);
             let due = self.tick + ((delay * 1e9) as u64).div_ceil(self.tick_ns);
@@ -546,11 +550,13 @@ impl<M: VehicleModel> Vehicles<M> {
             let mut a = self.separation.wash(i);
             if gusts {
                 let m = self.mass;
-                self.faults.each_on(FaultKind::WindGust, i, t, |g| {
-                    let p = g.profile(t);
-                    a[0] += g.cmd.params[0] * p / m;
-                    a[1] += g.cmd.params[1] * p / m;
-                });
+                for g in self.faults.on(i, t) {
+                    if let FaultSpec::WindGust { force, .. } = g.spec {
+                        let p = g.profile(t);
+                        a[0] += force[0] * p / m;
+                        a[1] += force[1] * p / m;
+                    }
+                }
             }
             if let Some(hover) = self.failsafe[i] {
                 // A vehicle that hovers holds one command; one that cannot (the unicycle's
@@ -690,18 +696,21 @@ impl<M: VehicleModel> Vehicles<M> {
 
     fn sensor_faults(&mut self, i: usize, u: &mut UavState) {
         let t = self.t_ns();
-        self.faults.each_on(FaultKind::SensorNoise, i, t, |a| {
-            let (sp, sv) = (a.cmd.params[0], a.cmd.params[1]);
-            let rng: &mut Rng = &mut a.rng;
-            u.x += sp * rng.normal();
-            u.y += sp * rng.normal();
-            u.vx += sv * rng.normal();
-            u.vy += sv * rng.normal();
-        });
-        self.faults.each_on(FaultKind::SensorBias, i, t, |a| {
-            u.x += a.cmd.params[0];
-            u.y += a.cmd.params[1];
-        });
+        for a in self.faults.on(i, t) {
+            if let FaultSpec::SensorNoise { sigma, sigma_v } = a.spec {
+                let rng: &mut Rng = &mut a.rng;
+                u.x += sigma * rng.normal();
+                u.y += sigma * rng.normal();
+                u.vx += sigma_v * rng.normal();
+                u.vy += sigma_v * rng.normal();
+            }
+        }
+        for a in self.faults.on(i, t) {
+            if let FaultSpec::SensorBias { bias } = a.spec {
+                u.x += bias[0];
+                u.y += bias[1];
+            }
+        }
         if self.faults.any_on(FaultKind::SensorStuck, i, t) {
             // The measured values and their stamp freeze; the plant's own flags stay live.
             let frozen = *self.stuck[i].get_or_insert(*u);
@@ -719,18 +728,26 @@ impl<M: VehicleModel> Vehicles<M> {
         } else {
             self.stuck[i] = None;
         }
-        self.faults
-            .each_on(FaultKind::Garbage, i, t, |a| match a.cmd.params[0] as u32 {
-                0 => {
+        for a in self.faults.on(i, t) {
+            match a.spec {
+                FaultSpec::Garbage {
+                    value: GarbageValue::Nan,
+                } => {
                     u.x = f64::NAN;
                     u.vy = f64::NAN;
                 }
-                1 => {
+                FaultSpec::Garbage {
+                    value: GarbageValue::Inf,
+                } => {
                     u.y = f64::INFINITY;
                     u.vx = f64::NEG_INFINITY;
                 }
-                _ => u.x = 10.0 * MAX_POSITION,
-            });
+                FaultSpec::Garbage {
+                    value: GarbageValue::OutOfRange,
+                } => u.x = 10.0 * MAX_POSITION,
+                _ => {}
+            }
+        }
     }
 }
 

@@ -135,10 +135,10 @@ impl Expectations {
 
     /// A `/fault` message: a fault's window, a trigger, an answer, or a forbidden occurrence.
     pub fn on_event(&mut self, e: &FaultEvent) {
-        let injection = e.event == "injection";
+        let injection = e.is_injection();
         self.window(e, injection);
         // A fault kind's occurrence is its injection; a reaction or process event is itself.
-        let occurs = |name: &str| name == e.kind && (injection || fault_kind(name).is_none());
+        let occurs = |name: &str| e.kind == name && (injection || fault_kind(name).is_none());
         let windows = &self.windows;
         for j in &mut self.rules {
             match (&j.rule, &mut j.progress) {
@@ -559,12 +559,17 @@ mod tests {
     use super::*;
     use encircle_runtime::expect::Outside;
     use encircle_runtime::msg::{flags, UavState};
-    use std::borrow::Cow;
+    use crate::{EventClass, EventKind, EventSource};
 
     fn event(t: f64, kind: &'static str, uav: UavRef) -> FaultEvent {
         let injection = fault_kind(kind).is_some();
-        let what = if injection { "injection" } else { "reaction" };
-        let mut e = FaultEvent::new(t, what, kind, uav, "test");
+        let what = if injection {
+            EventClass::Injection
+        } else {
+            EventClass::Reaction
+        };
+        let kind = EventKind::from_name(kind).expect("a name /fault records");
+        let mut e = FaultEvent::new(t, what, kind, uav, EventSource::Monitor);
         e.at = injection.then_some(t);
         e
     }
@@ -763,7 +768,7 @@ mod tests {
         x.on_event(&event(5.0, "agent_crash", UavRef::One(1)));
         x.on_mpc_miss(1, 6.0);
         let mut restart = event(8.0, "process_restart", UavRef::One(1));
-        restart.event = Cow::Borrowed("process");
+        restart.event = EventClass::Process;
         x.on_event(&restart);
         x.on_mpc_miss(1, 8.5);
         x.on_mpc_miss(1, 9.5);

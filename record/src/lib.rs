@@ -26,7 +26,7 @@ mod timing_schema;
 mod writer;
 
 pub use msg::{
-    event, schema, FaultEvent, FaultReport, HostFault, HostReport, JitterMsg, MissCauseCount,
+    schema, EventClass, EventKind, EventSource, FaultEvent, Reaction, FaultReport, HostFault, HostReport, JitterMsg, MissCauseCount,
     MissMsg, PoseMsg, PosesMsg, RunInfo, SetpointMsg, StateMsg, Summary, TargetMsg, TimingMsg,
     UavRef, POSES_SCHEMA, POSE_SCHEMA, SUMMARY_REACTIONS,
 };

@@ -456,15 +456,8 @@ impl JsonSchema for UavRef {
     }
 }
 
-/// What a `/fault` message is.
-pub mod event {
-    /// A fault injected from the timeline or live.
-    pub const INJECTION: &str = "injection";
-    /// A process ended or was restarted (from the launcher).
-    pub const PROCESS: &str = "process";
-    /// A reaction, derived by the monitor from what the plant and the agents publish.
-    pub const REACTION: &str = "reaction";
-}
+/// What a `/fault` message is, and its kind and source: the names the record writes.
+pub use encircle_runtime::event::{EventClass, EventKind, EventSource, Reaction};
 
 /// One `/fault` message: an injection, a process event, or a reaction. Fields that do not apply
 /// are left out.
@@ -474,17 +467,20 @@ pub struct FaultEvent {
     /// sim time the monitor saw it, s
     pub t: f64,
     /// one of `injection`, `process`, `reaction`
+    #[schemars(with = "Cow<'static, str>")]
     #[schemars(extend("enum" = ["injection", "process", "reaction"]))]
-    pub event: Cow<'static, str>,
+    pub event: EventClass,
     /// fault kind (`FaultKind::name`), a lifecycle event (`LifecycleKind::name`), or reaction
     /// (failsafe_entered, failsafe_left, removed, rejoined, landing, landed, took_off,
     /// setpoint_rejected, state_invalid, state_valid_again, hold_entered, hold_left, fallback,
     /// plant_lost, plant_back, input_rejected, tactic_started, tactic_stopped, near_miss)
-    pub kind: Cow<'static, str>,
+    #[schemars(with = "Cow<'static, str>")]
+    pub kind: EventKind,
     pub uav: UavRef,
     /// timeline, inject, launcher; for a reaction, who reacted: plant, agent, or monitor (what it
     /// saw of the data and of the plant)
-    pub source: Cow<'static, str>,
+    #[schemars(with = "Cow<'static, str>")]
+    pub source: EventSource,
     /// the state tick at which a reaction was seen
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub tick: Option<u64>,
@@ -545,17 +541,17 @@ impl FaultEvent {
     /// An event with only its essentials set.
     pub fn new(
         t: f64,
-        event: &'static str,
-        kind: &'static str,
+        event: EventClass,
+        kind: impl Into<EventKind>,
         uav: UavRef,
-        source: &'static str,
+        source: EventSource,
     ) -> Self {
         Self {
             t,
-            event: Cow::Borrowed(event),
-            kind: Cow::Borrowed(kind),
+            event,
+            kind: kind.into(),
             uav,
-            source: Cow::Borrowed(source),
+            source,
             tick: None,
             at: None,
             duration: None,
@@ -576,7 +572,7 @@ impl FaultEvent {
     }
 
     pub fn is_injection(&self) -> bool {
-        self.event == event::INJECTION
+        self.event == EventClass::Injection
     }
 }
 
@@ -877,7 +873,13 @@ mod tests {
 
     #[test]
     fn fault_events_and_summaries_round_trip_through_json() {
-        let mut e = FaultEvent::new(30.0, event::INJECTION, "garbage", UavRef::All, "timeline");
+        let mut e = FaultEvent::new(
+            30.0,
+            EventClass::Injection,
+            FaultKind::Garbage,
+            UavRef::All,
+            EventSource::Timeline,
+        );
         e.at = Some(30.0);
         e.duration = Some(2.0);
         e.params = Some([f64::NAN, 0.0, 1.0, 0.0]);
@@ -891,7 +893,7 @@ mod tests {
         let back: FaultEvent = serde_json::from_str(&text).unwrap();
         assert!(back.params.unwrap()[0].is_nan());
         assert_eq!(
-            (back.kind.as_ref(), back.uav, back.at),
+            (back.kind.as_str(), back.uav, back.at),
             ("garbage", UavRef::All, Some(30.0))
         );
         for (u, j) in [(UavRef::One(3), "3"), (UavRef::Plant, r#""plant""#)] {

@@ -374,7 +374,7 @@ impl Recorder {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::{event, SetpointMsg, StateMsg, UavRef};
+    use crate::{EventClass, EventSource, Reaction, SetpointMsg, StateMsg, UavRef};
     use encircle_runtime::msg::{flags, SetpointKind, NO_SETPOINT, NO_UAV};
 
     struct TempDir(PathBuf);
@@ -442,10 +442,10 @@ mod tests {
             if tick == 500 {
                 let e = FaultEvent::new(
                     5.0,
-                    event::REACTION,
-                    "failsafe_entered",
+                    EventClass::Reaction,
+                    Reaction::FailsafeEntered,
                     UavRef::One(1),
-                    "plant",
+                    EventSource::Plant,
                 );
                 rec.fault(&e, s.t_ns).unwrap();
             }

@@ -15,36 +15,26 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::msg::FaultKind;
+use crate::event::Reaction;
+use crate::msg::{FaultKind, LifecycleKind};
 
 /// The reactions and process events a rule may name, besides the fault kinds
-/// ([`FaultKind::name`]): what `/fault` records (docs/ARCHITECTURE.md §6).
-pub const EVENT_NAMES: &[&str] = &[
-    "failsafe_entered",
-    "failsafe_left",
-    "removed",
-    "rejoined",
-    "landing",
-    "landed",
-    "took_off",
-    "setpoint_rejected",
-    "state_invalid",
-    "state_valid_again",
-    "hold_entered",
-    "hold_left",
-    "fallback",
-    "plant_lost",
-    "plant_back",
-    "input_rejected",
-    "tactic_started",
-    "tactic_stopped",
-    "near_miss",
-    "process_exit",
-    "process_restart",
-    "link_down",
-    "link_up",
-    "side_ready",
-];
+/// ([`FaultKind::name`]): what `/fault` records (docs/ARCHITECTURE.md §6), derived from
+/// [`Reaction::ALL`] and [`LifecycleKind::ALL`].
+pub const EVENT_NAMES: [&str; Reaction::ALL.len() + LifecycleKind::ALL.len()] = {
+    let mut names = [""; Reaction::ALL.len() + LifecycleKind::ALL.len()];
+    let mut i = 0;
+    while i < Reaction::ALL.len() {
+        names[i] = Reaction::ALL[i].as_str();
+        i += 1;
+    }
+    let mut j = 0;
+    while j < LifecycleKind::ALL.len() {
+        names[i + j] = LifecycleKind::ALL[j].name();
+        j += 1;
+    }
+    names
+};
 
 /// The pseudo-event of `expect`: the formation within the tolerances of §4.5.
 pub const FORMATION: &str = "formation";
@@ -341,6 +331,26 @@ fn known_event(name: &str, key: &str) -> Result<(), Invalid> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::event::EventKind;
+
+    #[test]
+    fn every_name_the_monitor_can_write_is_a_rules_event_and_no_other() {
+        // `/fault`'s kind is an EventKind: every one of them, and nothing else, is a name a rule
+        // may use (besides the pseudo-events), so no rule can wait for a name never written.
+        for k in EventKind::all() {
+            assert!(is_event(k.as_str()), "{k} is written but no rule may name it");
+        }
+        for name in EVENT_NAMES {
+            assert!(EventKind::from_name(name).is_some(), "{name} is never written");
+        }
+        assert_eq!(
+            EVENT_NAMES.len() + FaultKind::ALL.len(),
+            EventKind::all().count()
+        );
+        for pseudo in [FORMATION, MPC_MISS, R_MIN] {
+            assert!(EventKind::from_name(pseudo).is_none(), "{pseudo}");
+        }
+    }
 
     fn after(a: &str, x: &str, w: f64) -> Expect {
         Expect {

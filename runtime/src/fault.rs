@@ -1,12 +1,20 @@
-//! The faults in force (docs/ARCHITECTURE.md §5), shared by the plant and the agents.
+//! Faults (docs/ARCHITECTURE.md §5): what one is ([`FaultSpec`] and [`Fault`], with the one
+//! encoding to the wire and the one check, in `spec.rs` and `validate.rs`), and the faults in
+//! force in a process, shared by the plant and the agents.
 //!
 //! A [`FaultSet`] holds the scenario's timeline and the live injections from the `fault` service,
 //! each with its own seeded random stream, so that a lockstep run with the same seeds draws the
 //! same drops, jitter and noise. It holds at most [`MAX_FAULTS`] entries, allocated once; a full
 //! set refuses more ([`FaultSet::push`] returns `false`).
 
+mod spec;
+mod validate;
+
+pub use spec::{
+    params_of, AllUavs, Fault, FaultSpec, GarbageValue, GustProfile, UavSelect, MAX_FAULT_DELAY,
+};
+
 use crate::msg::{FaultCommand, FaultKind, NO_UAV};
-use crate::scenario::Fault;
 
 /// Faults one process keeps: its timeline plus live injections.
 pub const MAX_FAULTS: usize = 64;
@@ -41,13 +49,16 @@ impl Rng {
 /// One fault and its random stream.
 #[derive(Debug, Clone, Copy)]
 pub struct Active {
-    /// `cmd.kind`, decoded.
-    pub kind: FaultKind,
+    /// `cmd.kind` and `cmd.params`, decoded.
+    pub spec: FaultSpec,
     pub cmd: FaultCommand,
     pub rng: Rng,
 }
 
 impl Active {
+    pub fn kind(&self) -> FaultKind {
+        self.spec.kind()
+    }
     /// Whether the fault hits `uav`.
     pub fn hits(&self, uav: usize) -> bool {
         self.cmd.uav == NO_UAV || self.cmd.uav as usize == uav
@@ -68,10 +79,14 @@ impl Active {
         let mut mixed = Rng::new(salt ^ key.wrapping_mul(0x8cb9_2ba7_2f3d_8dd7));
         Rng::new(mixed.next_u64())
     }
-    /// The fault's time profile at `t_ns` (1 for a step; the 1 − cos gust shape for a gust with
-    /// profile 1).
+    /// The fault's time profile at `t_ns` (1 for a step; the 1 − cos shape for a gust of that
+    /// profile).
     pub fn profile(&self, t_ns: u64) -> f64 {
-        if self.kind == FaultKind::WindGust && self.cmd.params[2] == 1.0 {
+        if let FaultSpec::WindGust {
+            profile: GustProfile::OneMinusCos,
+            ..
+        } = self.spec
+        {
             let s = (t_ns - self.cmd.at_ns) as f64 / self.cmd.duration_ns.max(1) as f64;
             0.5 * (1.0 - (std::f64::consts::TAU * s).cos())
         } else {
@@ -109,7 +124,7 @@ impl FaultSet {
         // Distinct streams for equal seeds of different faults.
         let salt = (self.faults.len() as u64) << 32 | u64::from(cmd.kind);
         self.faults.push(Active {
-            kind,
+            spec: FaultSpec::decode(kind, cmd.params),
             cmd,
             rng: Rng::new(cmd.seed ^ salt.wrapping_mul(0x2545_f491_4f6c_dd1d)),
         });
@@ -124,22 +139,15 @@ impl FaultSet {
     pub fn any_on(&self, kind: FaultKind, uav: usize, t_ns: u64) -> bool {
         self.faults
             .iter()
-            .any(|a| a.kind == kind && a.hits(uav) && a.is_on(t_ns))
+            .any(|a| a.kind() == kind && a.hits(uav) && a.is_on(t_ns))
     }
 
-    /// Calls `f` with every fault of `kind` that is on for `uav` at `t_ns`.
-    pub fn each_on(
-        &mut self,
-        kind: FaultKind,
-        uav: usize,
-        t_ns: u64,
-        mut f: impl FnMut(&mut Active),
-    ) {
-        for a in self.faults.iter_mut() {
-            if a.kind == kind && a.hits(uav) && a.is_on(t_ns) {
-                f(a);
-            }
-        }
+    /// Every fault that is on for `uav` at `t_ns`, in the order they came; a caller matches on
+    /// [`Active::spec`] for the kinds it applies.
+    pub fn on(&mut self, uav: usize, t_ns: u64) -> impl Iterator<Item = &mut Active> {
+        self.faults
+            .iter_mut()
+            .filter(move |a| a.hits(uav) && a.is_on(t_ns))
     }
 
     /// A fault of `kind` for `uav` whose start lies in (prev_ns, t_ns]: a one-shot event such as
@@ -147,12 +155,12 @@ impl FaultSet {
     pub fn crossed(&self, kind: FaultKind, uav: usize, prev_ns: u64, t_ns: u64) -> Option<&Active> {
         self.faults
             .iter()
-            .find(|a| a.kind == kind && a.hits(uav) && prev_ns < a.cmd.at_ns && a.cmd.at_ns <= t_ns)
+            .find(|a| a.kind() == kind && a.hits(uav) && prev_ns < a.cmd.at_ns && a.cmd.at_ns <= t_ns)
     }
 
     /// Whether any fault hits the process at all (the plant skips its fault pass when not).
     pub fn has_kind(&self, kind: FaultKind) -> bool {
-        self.faults.iter().any(|a| a.kind == kind)
+        self.faults.iter().any(|a| a.kind() == kind)
     }
 }
 

@@ -12,7 +12,9 @@
 //! - [`clock`]: the [`clock::Clock`] trait, a monotonic realtime clock and a lockstep clock.
 //! - [`timing`]: latency histograms.
 //! - [`scenario`]: the typed, validated scenario; [`deploy`] its hosts.
-//! - [`fault`]: the faults in force in a process, with seeded random streams.
+//! - [`fault`]: what a fault is (its kind with its parameters, the one wire encoding and the one
+//!   check), and the faults in force in a process, with seeded random streams.
+//! - [`event`]: the names of what `/fault` records: event classes, kinds, reactions, sources.
 //! - [`paths`]: the user's runtime root and the files of a run's directory ([`paths::RunDir`]).
 //! - [`private`]: private directories, checked before use, and removal that follows no link.
 //! - [`sweep`]: crash hygiene: finds and removes the files of runs whose every process died.
@@ -23,6 +25,7 @@ pub mod clock;
 pub mod contract;
 pub mod deploy;
 mod diagnose;
+pub mod event;
 pub mod expect;
 pub mod fault;
 pub mod grid;

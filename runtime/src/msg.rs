@@ -415,6 +415,8 @@ impl Setpoint {
 /// The kind of an injected fault (docs/ARCHITECTURE.md §5): the `[[fault]] kind` of a scenario,
 /// the `KIND` of `encircle inject`, and [`FaultCommand::kind`] on the wire (as its `u32` value,
 /// decoded with `TryFrom<u32>` where it arrives). The values are the contract's: never renumber.
+/// Each kind's parameters, and which of [`FaultCommand::params`] carries each, are those of its
+/// [`crate::fault::FaultSpec`] variant ([`crate::fault::FaultSpec::encode`]).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "snake_case")]
 #[repr(u32)]
@@ -423,27 +425,24 @@ pub enum FaultKind {
     AgentCrash = 1,
     /// The agent of `uav` stops for `duration`: it reads and sends nothing.
     AgentStall = 2,
-    /// The plant discards each setpoint of `uav` with `probability` (params\[0\]).
+    /// The plant discards each setpoint of `uav` with `probability`.
     SetpointDrop = 3,
-    /// The agent of `uav` ignores each state sample with `probability` (params\[0\]).
+    /// The agent of `uav` ignores each state sample with `probability`.
     StateDrop = 4,
-    /// Setpoints of `uav` reach the plant `delay` (params\[0\], s) + uniform `jitter`
-    /// (params\[1\], s) late.
+    /// Setpoints of `uav` reach the plant `delay` + uniform `jitter` (s) late.
     SetpointDelay = 5,
-    /// The agent of `uav` reads each state sample `delay` (params\[0\]) + uniform `jitter`
-    /// (params\[1\]) late.
+    /// The agent of `uav` reads each state sample `delay` + uniform `jitter` (s) late.
     StateDelay = 6,
-    /// Gaussian noise of `sigma` (params\[0\], m) on the position and `sigma_v` (params\[1\],
-    /// m/s) on the velocity of the published state.
+    /// Gaussian noise of `sigma` (m) on the position and `sigma_v` (m/s) on the velocity of
+    /// the published state.
     SensorNoise = 7,
-    /// A constant bias (params\[0\], params\[1\], m) on the published position.
+    /// A constant `bias` (x, y, m) on the published position.
     SensorBias = 8,
     /// The published state of `uav` freezes, stamp and all.
     SensorStuck = 9,
-    /// The published state of `uav` becomes NaN, +inf or out of range (params\[0\] = 0, 1, 2).
+    /// The published state of `uav` becomes NaN, +inf or out of range (`value`).
     Garbage = 10,
-    /// A force Fx, Fy (params\[0\], params\[1\], N) on `uav`; params\[2\]: the profile,
-    /// 0 = step, 1 = 1 − cos.
+    /// A `force` Fx, Fy (N) on `uav`, with a `profile`: a step, or 1 − cos.
     WindGust = 11,
     /// The plant is SIGKILLed at `at`.
     PlantCrash = 12,
@@ -567,7 +566,8 @@ pub struct FaultCommand {
     pub duration_ns: u64,
     /// Seed of the fault's random draws (drops, noise, jitter).
     pub seed: u64,
-    /// Kind-specific parameters, see [`FaultKind`].
+    /// Kind-specific parameters: [`crate::fault::FaultSpec::encode`] writes them and
+    /// [`crate::fault::FaultSpec::decode`] reads them.
     pub params: [f64; 4],
     /// A [`fault_source`].
     pub source: u32,

@@ -72,153 +72,9 @@ impl Default for Supervisor {
 /// fault-injection tools: the one enum of the contract, with its wire values.
 pub use crate::msg::FaultKind;
 
-/// What `garbage` writes into the state.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
-#[serde(rename_all = "snake_case")]
-pub enum GarbageValue {
-    #[default]
-    Nan,
-    Inf,
-    OutOfRange,
-}
-
-/// The time profile of a `wind_gust`.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
-#[serde(rename_all = "snake_case")]
-pub enum GustProfile {
-    /// Full force over [at, at + duration).
-    #[default]
-    Step,
-    /// The "1 − cos" gust: F·(1 − cos(2π t/duration))/2, peaking mid-way.
-    OneMinusCos,
-}
-
-/// Which UAVs a fault hits: one index, or `"all"`.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(untagged)]
-pub enum UavSelect {
-    One(usize),
-    All(AllUavs),
-}
-
-/// The word `"all"`.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum AllUavs {
-    All,
-}
-
-impl UavSelect {
-    /// The contract's `uav` field: the index, or [`crate::msg::NO_UAV`] for all.
-    pub fn code(self) -> u32 {
-        match self {
-            Self::One(i) => i as u32,
-            Self::All(_) => crate::msg::NO_UAV,
-        }
-    }
-}
-
-/// One `[[fault]]` entry. Parameters a kind does not use are ignored.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct Fault {
-    /// Sim time of the start, s.
-    pub at: f64,
-    /// How long it lasts, s (0 for a crash: it lasts until a restart).
-    #[serde(default)]
-    pub duration: f64,
-    /// The UAV, or `"all"`. Not used by `plant_crash`.
-    #[serde(default = "all_uavs")]
-    pub uav: UavSelect,
-    pub kind: FaultKind,
-    /// Drops: probability of each drop, 0..=1.
-    #[serde(default)]
-    pub probability: f64,
-    /// Delays: fixed delay, s.
-    #[serde(default)]
-    pub delay: f64,
-    /// Delays: extra uniform delay in [0, jitter], s.
-    #[serde(default)]
-    pub jitter: f64,
-    /// Noise: σ of the position, m.
-    #[serde(default)]
-    pub sigma: f64,
-    /// Noise: σ of the velocity, m/s.
-    #[serde(default)]
-    pub sigma_v: f64,
-    /// Bias of the position, m.
-    #[serde(default)]
-    pub bias: [f64; 2],
-    /// Garbage: what the state becomes.
-    #[serde(default)]
-    pub value: GarbageValue,
-    /// Gust: force, N.
-    #[serde(default)]
-    pub force: [f64; 2],
-    #[serde(default)]
-    pub profile: GustProfile,
-    /// Seed of the fault's random draws.
-    #[serde(default = "one")]
-    pub seed: u64,
-}
-
-fn all_uavs() -> UavSelect {
-    UavSelect::All(AllUavs::All)
-}
-
-fn one() -> u64 {
-    1
-}
-
-/// The longest injected delay + jitter, s: the delay lines hold this much.
-pub const MAX_FAULT_DELAY: f64 = 0.25;
-
-impl Fault {
-    /// The fault as the `fault` service carries it.
-    pub fn command(&self) -> crate::msg::FaultCommand {
-        let params = match self.kind {
-            FaultKind::SetpointDrop | FaultKind::StateDrop => [self.probability, 0.0, 0.0, 0.0],
-            FaultKind::SetpointDelay | FaultKind::StateDelay => [self.delay, self.jitter, 0.0, 0.0],
-            FaultKind::SensorNoise => [self.sigma, self.sigma_v, 0.0, 0.0],
-            FaultKind::SensorBias => [self.bias[0], self.bias[1], 0.0, 0.0],
-            FaultKind::Garbage => [
-                match self.value {
-                    GarbageValue::Nan => 0.0,
-                    GarbageValue::Inf => 1.0,
-                    GarbageValue::OutOfRange => 2.0,
-                },
-                0.0,
-                0.0,
-                0.0,
-            ],
-            FaultKind::WindGust => [
-                self.force[0],
-                self.force[1],
-                match self.profile {
-                    GustProfile::Step => 0.0,
-                    GustProfile::OneMinusCos => 1.0,
-                },
-                0.0,
-            ],
-            _ => [0.0; 4],
-        };
-        crate::msg::FaultCommand {
-            kind: self.kind.code(),
-            uav: if self.kind == FaultKind::PlantCrash {
-                crate::msg::PLANT
-            } else {
-                self.uav.code()
-            },
-            at_ns: (self.at * 1e9).round() as u64,
-            duration_ns: (self.duration * 1e9).round() as u64,
-            seed: self.seed,
-            params,
-            source: crate::msg::fault_source::TIMELINE,
-            _reserved: 0,
-            sent_ns: 0,
-        }
-    }
-}
+pub use crate::fault::{
+    AllUavs, Fault, FaultSpec, GarbageValue, GustProfile, UavSelect, MAX_FAULT_DELAY,
+};
 
 /// `[debug]`: test-only knobs, off by default. They make a run misbehave on purpose.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -1601,13 +1457,13 @@ pub(crate) fn positive(key: &str, v: f64) -> Result<(), Invalid> {
     })
 }
 
-fn non_negative(key: &str, v: f64) -> Result<(), Invalid> {
+pub(crate) fn non_negative(key: &str, v: f64) -> Result<(), Invalid> {
     check(v.is_finite() && v >= 0.0, key, || {
         format!("= {v} is out of range: allowed ≥ 0")
     })
 }
 
-fn finite(key: &str, v: f64) -> Result<(), Invalid> {
+pub(crate) fn finite(key: &str, v: f64) -> Result<(), Invalid> {
     check(v.is_finite(), key, || {
         format!("= {v} is out of range: allowed a finite number")
     })
@@ -1628,7 +1484,7 @@ fn validate(s: &Scenario) -> Result<(), Invalid> {
     positive("plant.mass", s.plant.mass)?;
     validate_supervisor(&s.supervisor)?;
     for (i, f) in s.fault.iter().enumerate() {
-        validate_fault(s, i, f)?;
+        f.validate(s, &|k| format!("fault[{i}].{k}"))?;
     }
     s.deploy.validate(deploy_context(s))?;
     validate_external(s)?;
@@ -1637,7 +1493,7 @@ fn validate(s: &Scenario) -> Result<(), Invalid> {
 
 /// `[[expect]]`: each rule against the run's fault timeline.
 fn validate_expect(s: &Scenario, rules: &[Expect]) -> Result<(), Invalid> {
-    let kinds: Vec<FaultKind> = s.fault.iter().map(|f| f.kind).collect();
+    let kinds: Vec<FaultKind> = s.fault.iter().map(Fault::kind).collect();
     for (i, e) in rules.iter().enumerate() {
         crate::expect::validate(i, e, &kinds)?;
     }
@@ -1646,7 +1502,8 @@ fn validate_expect(s: &Scenario, rules: &[Expect]) -> Result<(), Invalid> {
 
 /// `[plant] external` and `[swarm] external_agents`: UAVs that exist, once each; one process
 /// per UAV (a host's range cannot leave one out); no link (its far side would need the bench's
-/// processes too); no fault that kills a process the launcher did not start.
+/// processes too). A fault that kills a process the launcher did not start is refused by the
+/// fault's own check ([`Fault::validate`]).
 fn validate_external(s: &Scenario) -> Result<(), Invalid> {
     let ext = &s.swarm.external_agents;
     let key = "swarm.external_agents";
@@ -1674,22 +1531,7 @@ fn validate_external(s: &Scenario) -> Result<(), Invalid> {
     )?;
     check(!external || !s.deploy.is_split(), key, || {
         "cannot be combined with a run over hosts (deploy)".into()
-    })?;
-    for (i, f) in s.fault.iter().enumerate() {
-        let kills_external = match (f.kind, f.uav) {
-            (FaultKind::PlantCrash, _) => s.plant.external,
-            (FaultKind::AgentCrash | FaultKind::AgentStall, UavSelect::One(u)) => ext.contains(&u),
-            _ => false,
-        };
-        check(!kills_external, &format!("fault[{i}].kind"), || {
-            format!(
-                "{:?} hits a process of the bench's own, which the launcher did not start",
-                f.kind
-            )
-            .to_lowercase()
-        })?;
-    }
-    Ok(())
+    })
 }
 
 /// `[swarm]`: N within the message arrays, the formation's objectives, the process layout.
@@ -2107,140 +1949,6 @@ fn deploy_context(s: &Scenario) -> crate::deploy::Context<'_> {
         mode: s.timing.mode,
         external: &s.swarm.external_agents,
     }
-}
-
-/// One `[[fault]]` entry; keys are named `fault[i].key`.
-fn validate_fault(s: &Scenario, i: usize, f: &Fault) -> Result<(), Invalid> {
-    let key = |k: &str| format!("fault[{i}].{k}");
-    validate_fault_window(s, f, &key)?;
-    validate_fault_kind(s, f, &key)?;
-    validate_fault_params(f, &key)
-}
-
-/// When and whom a fault hits: a start within the run, a duration ≥ 0, a UAV that exists.
-fn validate_fault_window(
-    s: &Scenario,
-    f: &Fault,
-    key: &impl Fn(&str) -> String,
-) -> Result<(), Invalid> {
-    check(
-        f.at.is_finite() && f.at >= 0.0 && f.at < s.timing.duration,
-        &key("at"),
-        || {
-            format!(
-                "= {} is out of range: allowed 0 ≤ at < timing.duration = {} s",
-                f.at, s.timing.duration
-            )
-        },
-    )?;
-    non_negative(&key("duration"), f.duration)?;
-    if let UavSelect::One(u) = f.uav {
-        check(u < s.swarm.n, &key("uav"), || {
-            format!(
-                "= {u} names a UAV that does not exist: allowed 0..{} or \"all\"",
-                s.swarm.n
-            )
-        })?;
-    }
-    Ok(())
-}
-
-/// What the kind needs from the run: state faults a single-UAV agent to apply them, process
-/// faults one UAV, a link cut a link, a plant crash a realtime clock to resume on; every kind
-/// but the crashes a duration > 0.
-fn validate_fault_kind(
-    s: &Scenario,
-    f: &Fault,
-    key: &impl Fn(&str) -> String,
-) -> Result<(), Invalid> {
-    if s.swarm.agents_per_process > 1 {
-        check(
-            !matches!(f.kind, FaultKind::StateDrop | FaultKind::StateDelay),
-            &key("kind"),
-            || {
-                format!(
-                    "{:?} is applied by a single-UAV agent: it needs swarm.agents_per_process = 1",
-                    f.kind
-                )
-                .to_lowercase()
-            },
-        )?;
-    }
-    match f.kind {
-        FaultKind::AgentCrash | FaultKind::AgentStall => {
-            check(matches!(f.uav, UavSelect::One(_)), &key("uav"), || {
-                format!("{:?} needs one UAV: allowed 0..{}", f.kind, s.swarm.n).to_lowercase()
-            })?;
-        }
-        FaultKind::LinkCut => {
-            s.deploy.check_cut(s.timing.mode, &key("kind"))?;
-            if let UavSelect::One(u) = f.uav {
-                check(s.deploy.is_far(u), &key("uav"), || {
-                    format!(
-                        "= {u}: its agent runs on the plant's host, which has no link of its own \
-                         to cut; name a UAV of another host, or \"all\""
-                    )
-                })?;
-            }
-        }
-        FaultKind::HostCrash => {
-            let far = matches!(f.uav, UavSelect::One(u) if s.deploy.is_far(u));
-            check(far, &key("uav"), || {
-                "= \"host_crash\" names a UAV whose agent runs on a host other than the \
-                 plant's (deploy.host): that host crashes"
-                    .into()
-            })?;
-        }
-        FaultKind::PlantCrash => {
-            check(s.timing.mode == Mode::Realtime, &key("kind"), || {
-                "= \"plant_crash\" needs timing.mode = \"realtime\": a lockstep run has no clock \
-                 to resume on"
-                    .into()
-            })?;
-        }
-        _ => {}
-    }
-    let needs_duration = !matches!(
-        f.kind,
-        FaultKind::AgentCrash | FaultKind::PlantCrash | FaultKind::HostCrash
-    );
-    check(
-        !needs_duration || f.duration > 0.0,
-        &key("duration"),
-        || {
-            format!(
-                "= {} is out of range: this kind needs a duration > 0 s",
-                f.duration
-            )
-        },
-    )
-}
-
-/// The kind's parameters: a probability, delays the delay lines can hold, finite noise, bias
-/// and force.
-fn validate_fault_params(f: &Fault, key: &impl Fn(&str) -> String) -> Result<(), Invalid> {
-    check(
-        (0.0..=1.0).contains(&f.probability),
-        &key("probability"),
-        || format!("= {} is out of range: allowed 0..=1", f.probability),
-    )?;
-    non_negative(&key("delay"), f.delay)?;
-    non_negative(&key("jitter"), f.jitter)?;
-    check(f.delay + f.jitter <= MAX_FAULT_DELAY, &key("delay"), || {
-        format!(
-            "+ jitter = {} s is out of range: allowed ≤ {MAX_FAULT_DELAY} s",
-            f.delay + f.jitter
-        )
-    })?;
-    non_negative(&key("sigma"), f.sigma)?;
-    non_negative(&key("sigma_v"), f.sigma_v)?;
-    for v in f.bias {
-        finite(&key("bias"), v)?;
-    }
-    for v in f.force {
-        finite(&key("force"), v)?;
-    }
-    Ok(())
 }
 
 #[cfg(test)]

@@ -5,7 +5,9 @@
 use serde::Deserialize;
 
 use encircle_runtime::fault::Rng;
-use encircle_runtime::scenario::{AllUavs, Fault, FaultKind, UavSelect, MAX_FAULT_DELAY};
+use encircle_runtime::scenario::{
+    AllUavs, Fault, FaultKind, FaultSpec, UavSelect, MAX_FAULT_DELAY,
+};
 
 /// `[min, max]`, both included.
 pub type Span = [f64; 2];
@@ -261,7 +263,7 @@ pub fn keep_quiet(faults: &mut Vec<Fault>, quiet: f64, end: f64) {
     }
     // Latest first, a crash after the other faults of its onset, so that pop takes the earliest.
     let later_first = |a: &Fault, b: &Fault| {
-        let key = |f: &Fault| (f.at, f.kind != FaultKind::AgentCrash);
+        let key = |f: &Fault| (f.at, f.kind() != FaultKind::AgentCrash);
         let (ka, kb) = (key(a), key(b));
         kb.0.total_cmp(&ka.0).then(kb.1.cmp(&ka.1))
     };
@@ -271,7 +273,7 @@ pub fn keep_quiet(faults: &mut Vec<Fault>, quiet: f64, end: f64) {
     while let Some(mut f) = pending.pop() {
         let window = out
             .iter()
-            .filter(|c| c.kind == FaultKind::AgentCrash)
+            .filter(|c| c.kind() == FaultKind::AgentCrash)
             .map(|c| (c.at, c.at + quiet))
             .find(|&(from, to)| from <= f.at && f.at < to);
         if let Some((_, to)) = window {
@@ -325,26 +327,29 @@ fn one(d: &Draw, n: usize, rng: &mut Rng) -> Fault {
     let sigma_v = param(d.sigma_v);
     let bias = [param(d.bias), param(d.bias)];
     let force = [param(d.force), param(d.force)];
-    Fault {
-        at,
-        duration: if kind == FaultKind::AgentCrash {
-            0.0
-        } else {
-            duration
+    let spec = match kind {
+        FaultKind::SetpointDrop => FaultSpec::SetpointDrop { probability },
+        FaultKind::StateDrop => FaultSpec::StateDrop { probability },
+        FaultKind::SetpointDelay => FaultSpec::SetpointDelay { delay, jitter },
+        FaultKind::StateDelay => FaultSpec::StateDelay { delay, jitter },
+        FaultKind::SensorNoise => FaultSpec::SensorNoise { sigma, sigma_v },
+        FaultKind::SensorBias => FaultSpec::SensorBias { bias },
+        FaultKind::WindGust => FaultSpec::WindGust {
+            force,
+            profile: Default::default(),
         },
-        uav,
-        kind,
-        probability,
-        delay,
-        jitter,
-        sigma,
-        sigma_v,
-        bias,
-        force,
-        value: Default::default(),
-        profile: Default::default(),
+        // The kinds without parameters, and garbage at its default value.
+        _ => FaultSpec::decode(kind, [0.0; 4]),
+    };
+    let duration = if kind == FaultKind::AgentCrash {
+        0.0
+    } else {
+        duration
+    };
+    Fault {
         // TOML integers are signed 64-bit.
         seed: rng.next_u64() >> 33,
+        ..Fault::new(at, duration, uav, spec)
     }
 }
 
@@ -397,18 +402,26 @@ mod tests {
             for f in faults {
                 assert!((1.0..=5.0).contains(&f.at), "{f:?}");
                 assert!(matches!(f.uav, UavSelect::One(u) if u < 4));
-                match f.kind {
+                match f.kind() {
                     FaultKind::AgentCrash => assert_eq!(f.duration, 0.0),
                     _ => assert!((0.5..=2.0).contains(&f.duration), "{f:?}"),
                 }
-                assert!((0.2..=0.8).contains(&f.probability));
-                assert!(f.delay + f.jitter <= 0.15 + 1e-12);
+                match f.spec {
+                    FaultSpec::SetpointDrop { probability } => {
+                        assert!((0.2..=0.8).contains(&probability))
+                    }
+                    FaultSpec::StateDelay { delay, jitter } => {
+                        assert!(delay + jitter <= 0.15 + 1e-12)
+                    }
+                    FaultSpec::AgentCrash => {}
+                    other => panic!("not a kind of the entries: {other:?}"),
+                }
             }
         }
         // Every kind of the list turns up over enough seeds.
         let kinds: Vec<FaultKind> = (0..40)
             .flat_map(|s| draw(&draws, 4, s))
-            .map(|f| f.kind)
+            .map(|f| f.kind())
             .collect();
         for k in [
             FaultKind::SetpointDrop,
@@ -428,7 +441,7 @@ mod tests {
             let alone = draw(&first, 4, seed);
             let with: Vec<Fault> = draw(&both, 4, seed)
                 .into_iter()
-                .filter(|f| f.kind == FaultKind::SetpointDrop)
+                .filter(|f| f.kind() == FaultKind::SetpointDrop)
                 .collect();
             assert_eq!(alone, with);
         }
@@ -438,7 +451,7 @@ mod tests {
     fn no_fault_starts_within_the_quiet_window_after_a_crash() {
         let crash = |at: f64| {
             Fault {
-                kind: FaultKind::AgentCrash,
+                spec: FaultSpec::AgentCrash,
                 ..one(&entry(vec![FaultKind::AgentCrash]), 4, &mut Rng::new(1))
             }
             .with_at(at)
@@ -455,7 +468,7 @@ mod tests {
             drop(13.5),
         ];
         keep_quiet(&mut f, 5.0, 15.0);
-        let got: Vec<(FaultKind, f64)> = f.iter().map(|f| (f.kind, f.at)).collect();
+        let got: Vec<(FaultKind, f64)> = f.iter().map(|f| (f.kind(), f.at)).collect();
         use FaultKind::{AgentCrash as C, SetpointDrop as D};
         // 2.0 and 4.5 move to 7.0, into the window of the crash at 6.0 (which itself moves to
         // 7.0: crashes cut each other too), and on to 12.0; 13.5 is past 12.0; 12.0 + 5 > 15.

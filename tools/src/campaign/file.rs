@@ -198,7 +198,7 @@ impl Campaign {
         draw::keep_quiet(&mut drawn, self.quiet_after_crash, s.timing.duration);
         s.fault.extend(drawn);
         s.fault.sort_by(|a, b| a.at.total_cmp(&b.at));
-        let kinds: Vec<FaultKind> = s.fault.iter().map(|f| f.kind).collect();
+        let kinds: Vec<FaultKind> = s.fault.iter().map(|f| f.kind()).collect();
         s.expect
             .extend(self.rules.iter().filter(|r| applies(r, &kinds)).cloned());
         s
@@ -335,7 +335,7 @@ impl Located<'_> {
         for (i, d) in file.draw.iter().enumerate() {
             draw::validate(i, d, n, duration).map_err(|(k, m)| self.at_key(&k, &m))?;
         }
-        let mut kinds: Vec<FaultKind> = base.fault.iter().map(|f| f.kind).collect();
+        let mut kinds: Vec<FaultKind> = base.fault.iter().map(|f| f.kind()).collect();
         kinds.extend(file.draw.iter().flat_map(|d| d.kind.list().iter().copied()));
         for (i, e) in file.expect.iter().enumerate() {
             encircle_runtime::expect::validate(i, e, &kinds)
@@ -401,7 +401,7 @@ mod tests {
         for seed in c.seed_list() {
             let s = c.scenario_for(seed);
             assert_eq!(s, c.scenario_for(seed));
-            let crash = s.fault.iter().any(|f| f.kind == FaultKind::AgentCrash);
+            let crash = s.fault.iter().any(|f| f.kind() == FaultKind::AgentCrash);
             assert_eq!(s.expect.len(), usize::from(crash));
             // It loads as a scenario of its own.
             let text = ScenarioSource::resolved_toml(&s);

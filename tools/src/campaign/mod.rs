@@ -80,7 +80,7 @@ pub fn fault_outcomes(s: &Scenario) -> Vec<FaultOutcome> {
     s.fault
         .iter()
         .map(|f| FaultOutcome {
-            kind: f.kind.name().into(),
+            kind: f.kind().name().into(),
             uav: table::uav_code(f.uav),
             at: f.at,
             duration: f.duration,
@@ -130,7 +130,7 @@ pub fn fails_the_same(original: &RunOutcome, verdict: &Verdict, cand: &Ran) -> b
 
 /// `s` without the rules after a fault kind it no longer has (a scenario refuses them).
 pub fn prune_rules(mut s: Scenario) -> Scenario {
-    let kinds: Vec<FaultKind> = s.fault.iter().map(|f| f.kind).collect();
+    let kinds: Vec<FaultKind> = s.fault.iter().map(|f| f.kind()).collect();
     s.expect.retain(|r| file::applies(r, &kinds));
     s
 }

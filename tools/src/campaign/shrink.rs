@@ -191,8 +191,13 @@ mod tests {
     use encircle_runtime::scenario::{Fault, FaultKind, ScenarioSource};
 
     fn fault(kind: &str, at: f64, uav: usize) -> Fault {
+        let probability = if kind.ends_with("_drop") {
+            "probability = 0.5\n"
+        } else {
+            ""
+        };
         let text = format!(
-            "[[fault]]\nat = {at}\nduration = 1.0\nuav = 0\nkind = \"{kind}\"\nprobability = 0.5\n"
+            "[[fault]]\nat = {at}\nduration = 1.0\nuav = 0\nkind = \"{kind}\"\n{probability}"
         );
         let s = ScenarioSource::from_str("t", &text)
             .unwrap()
@@ -200,7 +205,7 @@ mod tests {
             .unwrap();
         Fault {
             uav: UavSelect::One(uav),
-            ..s.fault[0].clone()
+            ..s.fault[0]
         }
     }
 
@@ -240,12 +245,12 @@ mod tests {
     fn a_failure_that_needs_one_fault_shrinks_to_it_an_early_end_and_fewer_uavs() {
         // Fails while the crash of UAV 1 is in and the run lasts past 7 s.
         let fails = |s: &Scenario| {
-            s.timing.duration > 7.0 && s.fault.iter().any(|f| f.kind == FaultKind::AgentCrash)
+            s.timing.duration > 7.0 && s.fault.iter().any(|f| f.kind() == FaultKind::AgentCrash)
         };
         let (best, runs) = shrink(failing(), fails, 100);
         assert!(fails(&best));
         assert_eq!(best.fault.len(), 1);
-        assert_eq!(best.fault[0].kind, FaultKind::AgentCrash);
+        assert_eq!(best.fault[0].kind(), FaultKind::AgentCrash);
         assert_eq!(best.fault[0].uav, UavSelect::One(1));
         assert!(
             best.timing.duration > 7.0 && best.timing.duration <= 7.6,
@@ -269,7 +274,7 @@ mod tests {
         };
         let (best, _) = shrink(failing(), hits_it, 100);
         assert_eq!(best.fault.len(), 1);
-        assert_eq!(best.fault[0].kind, FaultKind::StateDrop);
+        assert_eq!(best.fault[0].kind(), FaultKind::StateDrop);
         assert_eq!(best.swarm.n, 2);
         // UAV 3 is now UAV 1; its position came along.
         assert_eq!(best.fault[0].uav, UavSelect::One(1));

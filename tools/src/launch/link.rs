@@ -107,7 +107,7 @@ pub fn host_crashes(scenario: &Scenario, side: &Side) -> HostCrashes {
     .map(|u| u as u32)
     .collect();
     let mut at_ns: Vec<u64> = (scenario.fault.iter())
-        .filter(|f| f.kind == FaultKind::HostCrash)
+        .filter(|f| f.kind() == FaultKind::HostCrash)
         .filter(|f| matches!(f.uav, UavSelect::One(u) if own.contains(&(u as u32))))
         .map(|f| (f.at * 1e9).round() as u64)
         .collect();

@@ -449,7 +449,7 @@ fn far_host(scenario: &Scenario, h: &FarHost, o: &Options) -> ChildPlan {
     let netns = &scenario.deploy.host[h.index].netns;
     let uavs = scenario.deploy.uavs_of(h.index, scenario.swarm.n);
     let crashes = (scenario.fault.iter())
-        .filter(|f| f.kind == FaultKind::HostCrash)
+        .filter(|f| f.kind() == FaultKind::HostCrash)
         .filter(|f| matches!(f.uav, UavSelect::One(u) if uavs.contains(&u)))
         .count() as u32;
     ChildPlan {
@@ -484,7 +484,7 @@ fn planned_kills(scenario: &Scenario) -> (Vec<u32>, u32) {
     let mut agents = vec![0; scenario.swarm.n];
     let mut plant = 0;
     for f in &scenario.fault {
-        match (f.kind, f.uav) {
+        match (f.kind(), f.uav) {
             (FaultKind::AgentCrash, UavSelect::One(i)) if i < agents.len() => agents[i] += 1,
             (FaultKind::PlantCrash, _) => plant += 1,
             _ => {}

@@ -109,7 +109,7 @@ pub fn unsupported(s: &Scenario) -> Option<String> {
     if s.plant.external || !s.swarm.external_agents.is_empty() {
         return Some("the run had an external plant or agents, which a replay cannot start".into());
     }
-    if s.fault.iter().any(|f| f.kind == FaultKind::HostCrash) {
+    if s.fault.iter().any(|f| f.kind() == FaultKind::HostCrash) {
         return Some(
             "the run crashed a host (host_crash), and a replay runs on one host only".into(),
         );
@@ -127,7 +127,7 @@ pub fn on_one_host(s: &mut Scenario) -> Option<usize> {
         return None;
     }
     s.deploy = Default::default();
-    s.fault.retain(|f| f.kind != FaultKind::LinkCut);
+    s.fault.retain(|f| f.kind() != FaultKind::LinkCut);
     Some(hosts)
 }
 
@@ -146,11 +146,11 @@ pub fn wall_clock_dependencies(s: &Scenario) -> Vec<String> {
         why.push("timing.start = \"on_command\": the start came by command, at a wall time".into());
     }
     for f in &s.fault {
-        if matches!(f.kind, FaultKind::AgentCrash | FaultKind::AgentStall) {
+        if matches!(f.kind(), FaultKind::AgentCrash | FaultKind::AgentStall) {
             why.push(format!(
                 "the {} fault at {} s: the plant notices a silent agent after \
                  timing.lockstep_timeout of wall time",
-                f.kind.name(),
+                f.kind().name(),
                 f.at
             ));
         }

@@ -8,7 +8,8 @@ use encircle_runtime::msg::{SwarmState, MAX_UAVS};
 
 use super::{fill, RunData};
 use encircle_record::metrics::{FormationMetrics, Recovery, RecoveryBook};
-use encircle_record::{event, FaultEvent, FaultReport, Summary, UavRef};
+use encircle_record::{EventClass, EventKind, FaultEvent, FaultReport, Summary, UavRef};
+use encircle_runtime::msg::LifecycleKind;
 
 /// How long after an injected crash a process exit is its consequence, s (as the monitor).
 const CRASH_EXPLAINS_S: f64 = 10.0;
@@ -54,7 +55,10 @@ pub(super) fn recoveries(data: &RunData) -> Vec<FaultReport> {
 /// injected crash of the same process shortly before it.
 fn is_unexplained_exit(e: &FaultEvent, at: f64, tracked: &[FaultReport]) -> bool {
     let failed = e.signal.is_some_and(|s| s != 0) || e.exit_code.is_some_and(|c| c != 0);
-    if e.event != event::PROCESS || e.kind != "process_exit" || !failed {
+    if e.event != EventClass::Process
+        || e.kind != EventKind::Lifecycle(LifecycleKind::ProcessExit)
+        || !failed
+    {
         return false;
     }
     let crash = if e.uav == UavRef::Plant {

@@ -1,117 +1,120 @@
-//! The fault that `encircle inject`'s arguments describe, checked like a scenario's `[[fault]]`
-//! (docs/ARCHITECTURE.md §5), with messages that name the flag and the allowed range.
+//! The fault that `encircle inject`'s arguments describe, checked by the one check of a
+//! scenario's `[[fault]]` ([`Fault::validate`], docs/ARCHITECTURE.md §5), with messages that name
+//! the flag.
 
-use encircle_runtime::scenario::MAX_FAULT_DELAY;
-use encircle_runtime::scenario::{AllUavs, Fault, FaultKind, Mode, Scenario, UavSelect};
+use serde_json::{Map, Value};
+
+use encircle_runtime::fault::params_of;
+use encircle_runtime::scenario::{Fault, Scenario};
 
 use super::Args;
 
-use FaultKind as K;
-
-/// The numeric parameters, each checked against its range (0 where not given).
-struct Numbers {
-    duration: f64,
-    probability: f64,
-    delay: f64,
-    jitter: f64,
-    sigma: f64,
-    sigma_v: f64,
-}
-
 pub(super) fn fault_of(a: &Args, s: &Scenario) -> Result<Fault, String> {
-    let name = a.kind.name();
-    check_target(a, s, name)?;
-    let v = numbers(a)?;
-    check_needed(a, name)?;
-    Ok(Fault {
-        at: 0.0,
-        duration: v.duration,
-        uav: a.uav.map_or(UavSelect::All(AllUavs::All), UavSelect::One),
-        kind: a.kind,
-        probability: v.probability,
-        delay: v.delay,
-        jitter: v.jitter,
-        sigma: v.sigma,
-        sigma_v: v.sigma_v,
-        bias: a.bias.unwrap_or_default(),
-        value: a.value.unwrap_or_default(),
-        force: a.force.unwrap_or_default(),
-        profile: a.profile.unwrap_or_default(),
-        seed: a.seed,
-    })
+    check_needed(a, s.swarm.n)?;
+    let fault = read(a)?;
+    fault
+        .validate(s, &flag_of)
+        .map_err(|(flag, message)| said(&flag, &message))?;
+    Ok(fault)
 }
 
-/// The UAV exists, and the run can take this kind of fault.
-fn check_target(a: &Args, s: &Scenario, name: &str) -> Result<(), String> {
-    let (kind, n) = (a.kind, s.swarm.n);
-    if let Some(u) = a.uav.filter(|u| *u >= n) {
+/// The flag of a `[[fault]]` key.
+fn flag_of(key: &str) -> String {
+    match key {
+        "duration" => "--for".into(),
+        "kind" => "KIND".into(),
+        "at" => "the start (now)".into(),
+        k => format!("--{}", k.replace('_', "-")),
+    }
+}
+
+/// A check's message, after the flag it is about: `--uav 4 names a UAV …`.
+fn said(flag: &str, message: &str) -> String {
+    match message.strip_prefix("= ") {
+        Some(rest) => format!("{flag} {rest}"),
+        None if message.starts_with('+') => format!("{flag} {message}"),
+        None => format!("{flag}: {message}"),
+    }
+}
+
+/// The parameter flags given, by their `[[fault]]` keys, as values of the scenario's format.
+fn params(a: &Args) -> Vec<(&'static str, Value)> {
+    let name = |v: Option<Value>| v.unwrap_or(Value::Null);
+    let given = [
+        ("probability", a.probability.map(Value::from)),
+        ("delay", a.delay.map(Value::from)),
+        ("jitter", a.jitter.map(Value::from)),
+        ("sigma", a.sigma.map(Value::from)),
+        ("sigma_v", a.sigma_v.map(Value::from)),
+        ("bias", a.bias.map(|b| Value::from(b.to_vec()))),
+        ("value", a.value.map(|v| name(serde_json::to_value(v).ok()))),
+        ("force", a.force.map(|f| Value::from(f.to_vec()))),
+        ("profile", a.profile.map(|p| name(serde_json::to_value(p).ok()))),
+    ];
+    given
+        .into_iter()
+        .filter_map(|(k, v)| Some((k, v?)))
+        .collect()
+}
+
+/// The fault, read from the flags as a `[[fault]]` table is read: starting now (a receiver
+/// re-bases `at`), with only the parameters its kind takes.
+fn read(a: &Args) -> Result<Fault, String> {
+    let (kind, takes) = (a.kind.name(), params_of(a.kind));
+    let numbers = [
+        ("duration", a.duration),
+        ("probability", a.probability),
+        ("delay", a.delay),
+        ("jitter", a.jitter),
+        ("sigma", a.sigma),
+        ("sigma_v", a.sigma_v),
+    ];
+    if let Some((key, Some(v))) = numbers.iter().find(|(_, v)| v.is_some_and(|v| !v.is_finite())) {
         return Err(format!(
-            "--uav {u} names a UAV that does not exist: allowed 0..{n} (the run has N = {n})"
+            "{} {v} is out of range: allowed a finite number",
+            flag_of(key)
         ));
     }
-    if matches!(kind, K::AgentCrash | K::AgentStall | K::HostCrash) && a.uav.is_none() {
-        return Err(format!("{name} needs --uav I: allowed 0..{n}"));
+    let mut table = Map::new();
+    table.insert("at".into(), 0.0.into());
+    table.insert("kind".into(), kind.into());
+    table.insert("seed".into(), a.seed.into());
+    if let Some(d) = a.duration {
+        table.insert("duration".into(), d.into());
     }
-    if let (K::LinkCut | K::HostCrash, Some(u)) = (kind, a.uav) {
-        if s.deploy.is_split() && !s.deploy.is_far(u) {
+    if let Some(u) = a.uav {
+        table.insert("uav".into(), u.into());
+    }
+    for (key, v) in params(a) {
+        if !takes.contains(&key) {
+            let takes: Vec<String> = takes.iter().map(|k| flag_of(k)).collect();
             return Err(format!(
-                "--uav {u}: its agent runs on the plant's host; {name} of one host names a UAV \
-                 of another host"
+                "{} is not a parameter of {kind}: it takes {}",
+                flag_of(key),
+                if takes.is_empty() {
+                    "none".into()
+                } else {
+                    takes.join(", ")
+                }
             ));
         }
+        table.insert(key.into(), v);
     }
-    if matches!(kind, K::LinkCut | K::HostCrash) && !s.deploy.is_split() {
-        return Err(format!(
-            "{} needs a run over hosts: its [deploy] lists none",
-            kind.name()
-        ));
-    }
-    if kind == K::PlantCrash && s.timing.mode != Mode::Realtime {
-        return Err(
-            "plant_crash needs a realtime run: a lockstep plant has no clock to resume on".into(),
-        );
-    }
-    Ok(())
-}
-
-fn numbers(a: &Args) -> Result<Numbers, String> {
-    let in_range = |flag: &str, v: Option<f64>, ok: fn(f64) -> bool, allowed: &str| match v {
-        Some(v) if !ok(v) => Err(format!("--{flag} {v} is out of range: allowed {allowed}")),
-        _ => Ok(v.unwrap_or(0.0)),
-    };
-    let non_negative = |v: f64| v.is_finite() && v >= 0.0;
-    let duration = in_range("for", a.duration, |v| v.is_finite() && v > 0.0, "> 0 s")?;
-    let probability = in_range(
-        "probability",
-        a.probability,
-        |v| (0.0..=1.0).contains(&v),
-        "0..=1",
-    )?;
-    let delay = in_range("delay", a.delay, non_negative, "≥ 0 s")?;
-    let jitter = in_range("jitter", a.jitter, non_negative, "≥ 0 s")?;
-    if delay + jitter > MAX_FAULT_DELAY {
-        return Err(format!(
-            "--delay + --jitter = {} s is out of range: allowed ≤ {MAX_FAULT_DELAY} s",
-            delay + jitter
-        ));
-    }
-    Ok(Numbers {
-        duration,
-        probability,
-        delay,
-        jitter,
-        sigma: in_range("sigma", a.sigma, non_negative, "≥ 0 m")?,
-        sigma_v: in_range("sigma-v", a.sigma_v, non_negative, "≥ 0 m/s")?,
-    })
+    serde_json::from_value(Value::Object(table)).map_err(|e| e.to_string())
 }
 
 /// Every flag that the kind needs is given.
-fn check_needed(a: &Args, name: &str) -> Result<(), String> {
+fn check_needed(a: &Args, n: usize) -> Result<(), String> {
+    use encircle_runtime::scenario::FaultKind as K;
+    let name = a.kind.name();
     let needed = |flag: &str, v: Option<f64>, allowed: &str| match v {
         None => Err(format!("{name} needs --{flag}: allowed {allowed}")),
         Some(_) => Ok(()),
     };
-    if !matches!(a.kind, K::AgentCrash | K::PlantCrash | K::HostCrash) {
+    if a.kind.needs_one_uav() && a.uav.is_none() {
+        return Err(format!("{name} needs --uav I: allowed 0..{n}"));
+    }
+    if a.kind.needs_duration() {
         needed("for SECONDS", a.duration, "> 0 s")?;
     }
     match a.kind {
@@ -131,6 +134,7 @@ mod tests {
     use super::*;
     use crate::cli::inject::Args;
     use clap::Parser;
+    use encircle_runtime::scenario::Mode;
 
     #[derive(Parser)]
     struct Cli {
@@ -170,6 +174,13 @@ mod tests {
             .unwrap_err()
             .contains("--for 0"));
         assert!(check("no_such_kind").unwrap_err().contains("agent_crash"));
+        // A flag the kind does not take; a kind a run cannot take, in the scenario's words.
+        let e = check("sensor_noise --for 1 --sigma 0.1 --probability 0.5").unwrap_err();
+        assert!(e.contains("--probability") && e.contains("--sigma-v"), "{e}");
+        let e = check("link_cut --for 1").unwrap_err();
+        assert!(e.starts_with("KIND \"link_cut\" needs a link"), "{e}");
+        let e = check("agent_crash --uav 4").unwrap_err();
+        assert!(e.starts_with("--uav 4 names a UAV that does not exist"), "{e}");
         let g = check("wind_gust --uav 2 --for 3 --force -2,1.5 --profile one_minus_cos").unwrap();
         assert_eq!(g.command().params[..3], [-2.0, 1.5, 1.0]);
         assert_eq!(

@@ -18,7 +18,7 @@ mod send;
 
 use std::process::ExitCode;
 
-use encircle_runtime::scenario::{Fault, FaultKind};
+use encircle_runtime::scenario::{Fault, FaultKind, FaultSpec};
 
 use encircle_tools::join::{bad_input, RunArgs};
 use fault::fault_of;
@@ -90,20 +90,26 @@ pub fn main(args: Args) -> ExitCode {
 
 /// What a data fault does, for the one line the injector prints.
 pub(super) fn describe(a: &Args, f: &Fault) -> String {
-    use FaultKind as K;
-    let params = match f.kind {
-        K::SetpointDrop | K::StateDrop => format!("probability {}", f.probability),
-        K::SetpointDelay | K::StateDelay => format!("delay {} s + jitter {} s", f.delay, f.jitter),
-        K::SensorNoise => format!("σ {} m, σv {} m/s", f.sigma, f.sigma_v),
-        K::SensorBias => format!("bias ({}, {}) m", f.bias[0], f.bias[1]),
-        K::Garbage => format!("value {}", name_of(f.value)),
-        K::WindGust => format!(
-            "force ({}, {}) N, profile {}",
-            f.force[0],
-            f.force[1],
-            name_of(f.profile)
-        ),
-        _ => String::new(),
+    let params = match f.spec {
+        FaultSpec::SetpointDrop { probability } | FaultSpec::StateDrop { probability } => {
+            format!("probability {probability}")
+        }
+        FaultSpec::SetpointDelay { delay, jitter } | FaultSpec::StateDelay { delay, jitter } => {
+            format!("delay {delay} s + jitter {jitter} s")
+        }
+        FaultSpec::SensorNoise { sigma, sigma_v } => format!("σ {sigma} m, σv {sigma_v} m/s"),
+        FaultSpec::SensorBias { bias: [x, y] } => format!("bias ({x}, {y}) m"),
+        FaultSpec::Garbage { value } => format!("value {}", name_of(value)),
+        FaultSpec::WindGust {
+            force: [fx, fy],
+            profile,
+        } => format!("force ({fx}, {fy}) N, profile {}", name_of(profile)),
+        FaultSpec::AgentCrash
+        | FaultSpec::AgentStall
+        | FaultSpec::SensorStuck
+        | FaultSpec::PlantCrash
+        | FaultSpec::LinkCut
+        | FaultSpec::HostCrash => String::new(),
     };
     let on = a.uav.map_or("all UAVs".into(), |u| format!("UAV {u}"));
     format!(

@@ -26,7 +26,7 @@ pub(super) fn inject(args: &Args, scenario: &Scenario, fault: &Fault) -> Result<
     let id = &args.run.domain;
     let domain = args.run.domain(scenario).map_err(|e| e.to_string())?;
     let node = domain.join("inject").map_err(|e| e.to_string())?;
-    let target = target_of(&domain, id, fault.kind, args.uav.unwrap_or(0))?;
+    let target = target_of(&domain, id, fault.kind(), args.uav.unwrap_or(0))?;
     let tx = domain.fault_tx(&node).map_err(|e| e.to_string())?;
     if tx.readers() == 0 {
         return Err(format!("no process of run {id} reads faults: nothing sent"));
@@ -34,7 +34,7 @@ pub(super) fn inject(args: &Args, scenario: &Scenario, fault: &Fault) -> Result<
     let mut cmd = fault.command();
     (cmd.source, cmd.at_ns) = (fault_source::INJECT, 0);
     tx.send(&cmd).map_err(|e| e.to_string())?;
-    let name = fault.kind.name();
+    let name = fault.kind().name();
     let root = RunDir::new(id);
     let Some(target) = target else {
         println!("injected {name} into run {id}: {}", describe(args, fault));
@@ -42,7 +42,7 @@ pub(super) fn inject(args: &Args, scenario: &Scenario, fault: &Fault) -> Result<
         return Ok(());
     };
     let Target { pid, what } = &target;
-    if fault.kind != FaultKind::AgentStall {
+    if fault.kind() != FaultKind::AgentStall {
         signal(&target, libc::SIGKILL)?;
         println!("injected {name} into run {id}: SIGKILL to the {what} (pid {pid})");
     } else {

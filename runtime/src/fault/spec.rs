@@ -623,11 +623,14 @@ mod tests {
             struct File {
                 fault: Vec<Fault>,
             }
-            let text = toml_edit::ser::to_string(&File { fault: vec![f] }).unwrap();
+            // As a resolved scenario writes it.
+            let text = toml_edit::ser::to_string_pretty(&File { fault: vec![f] }).unwrap();
             assert_eq!(load(&text), Ok(f), "{text}");
             let doc: toml_edit::DocumentMut = text.parse().unwrap();
-            let table = doc["fault"].as_array_of_tables().unwrap().get(0).unwrap();
-            let keys: Vec<&str> = table.iter().map(|(k, _)| k).collect();
+            let keys: Vec<String> = match &doc["fault"] {
+                toml_edit::Item::ArrayOfTables(a) => a.get(0).unwrap().iter().map(|(k, _)| k.to_string()).collect(),
+                other => panic!("not an array of tables: {other:?}"),
+            };
             let mut want = vec!["at", "duration", "uav", "kind"];
             want.extend(params_of(spec.kind()));
             want.push("seed");

@@ -72,34 +72,15 @@ fn failsafe_side(kind: EventKind) -> Option<usize> {
     }
 }
 
-/// The kinds the plant applies (the others are the agents', the tunnel's or signals).
-pub const PLANT_SIDE: [FaultKind; 8] = [
-    FaultKind::SetpointDrop,
-    FaultKind::SetpointDelay,
-    FaultKind::SensorNoise,
-    FaultKind::SensorBias,
-    FaultKind::SensorStuck,
-    FaultKind::Garbage,
-    FaultKind::WindGust,
-    FaultKind::PlantCrash,
-];
-
-/// Whether faults of `kind` can make an agent miss a deadline by themselves.
+/// Whether faults of `kind` can make an agent miss a deadline by themselves (an exhaustive
+/// match: a new kind must be placed here).
 fn delays_or_stops(kind: FaultKind) -> bool {
     use FaultKind::*;
-    matches!(
-        kind,
-        AgentCrash
-            | AgentStall
-            | SetpointDrop
-            | StateDrop
-            | SetpointDelay
-            | StateDelay
-            | Garbage
-            | PlantCrash
-            | LinkCut
-            | HostCrash
-    )
+    match kind {
+        AgentCrash | AgentStall | SetpointDrop | StateDrop | SetpointDelay | StateDelay
+        | Garbage | PlantCrash | LinkCut | HostCrash => true,
+        SensorNoise | SensorBias | SensorStuck | WindGust => false,
+    }
 }
 
 fn same_fault(a: &FaultCommand, b: &FaultCommand) -> bool {
@@ -137,7 +118,7 @@ impl Faults {
     /// Whether the run's plant applies faults of `kind`: every kind that is not plant-side;
     /// a plant-side one if the plant's declaration names it (none when it wrote none).
     fn applied(&mut self, kind: FaultKind) -> bool {
-        if !PLANT_SIDE.contains(&kind) {
+        if !kind.is_plant_side() {
             return true;
         }
         let Some(path) = &self.declaration else {

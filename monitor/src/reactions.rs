@@ -180,7 +180,11 @@ const NEAR_CELL: f64 = 1.0;
 /// The plant's flags whose rising and falling edges are reactions, and their names: the end's
 /// carries how long the episode lasted.
 const EPISODES: [(u32, Reaction, Reaction); 3] = [
-    (flags::FAILSAFE, Reaction::FailsafeEntered, Reaction::FailsafeLeft),
+    (
+        flags::FAILSAFE,
+        Reaction::FailsafeEntered,
+        Reaction::FailsafeLeft,
+    ),
     (flags::REMOVED, Reaction::Removed, Reaction::Rejoined),
     (flags::LANDED, Reaction::Landed, Reaction::TookOff),
 ];

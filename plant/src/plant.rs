@@ -852,18 +852,8 @@ pub fn run_with<M: VehicleModel>(
 /// The plant-side fault kinds this plant applies, every one (docs/PROTOCOL.md §3.8), into the
 /// run directory's `plant_faults`, before tick 0: the monitor measures recoveries of those only.
 fn declare_faults(domain: &Domain) {
-    use FaultKind as K;
-    let kinds = [
-        K::SetpointDrop,
-        K::SetpointDelay,
-        K::SensorNoise,
-        K::SensorBias,
-        K::SensorStuck,
-        K::Garbage,
-        K::WindGust,
-        K::PlantCrash,
-    ];
-    let text: String = kinds.iter().map(|k| format!("{}\n", k.name())).collect();
+    let kinds = FaultKind::ALL.into_iter().filter(|k| k.is_plant_side());
+    let text: String = kinds.map(|k| format!("{}\n", k.name())).collect();
     let path = domain.run_dir().plant_faults();
     if let Err(e) = std::fs::write(&path, text) {
         tracing::warn!(file = %path.display(), "cannot declare the faults this plant applies, so the monitor measures no recovery of them: {e}");

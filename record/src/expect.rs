@@ -557,9 +557,9 @@ fn describe(rule: &Rule) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::{EventClass, EventKind, EventSource};
     use encircle_runtime::expect::Outside;
     use encircle_runtime::msg::{flags, UavState};
-    use crate::{EventClass, EventKind, EventSource};
 
     fn event(t: f64, kind: &'static str, uav: UavRef) -> FaultEvent {
         let injection = fault_kind(kind).is_some();

@@ -26,9 +26,9 @@ mod timing_schema;
 mod writer;
 
 pub use msg::{
-    schema, EventClass, EventKind, EventSource, FaultEvent, Reaction, FaultReport, HostFault, HostReport, JitterMsg, MissCauseCount,
-    MissMsg, PoseMsg, PosesMsg, RunInfo, SetpointMsg, StateMsg, Summary, TargetMsg, TimingMsg,
-    UavRef, POSES_SCHEMA, POSE_SCHEMA, SUMMARY_REACTIONS,
+    schema, EventClass, EventKind, EventSource, FaultEvent, FaultReport, HostFault, HostReport,
+    JitterMsg, MissCauseCount, MissMsg, PoseMsg, PosesMsg, Reaction, RunInfo, SetpointMsg,
+    StateMsg, Summary, TargetMsg, TimingMsg, UavRef, POSES_SCHEMA, POSE_SCHEMA, SUMMARY_REACTIONS,
 };
 pub use reader::{read_messages, read_summary, Message, Parser, ReadError, Record};
 pub use swarm::{HeldColumns, KindName, SwarmSetpointMsg, SwarmStateMsg};

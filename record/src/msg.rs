@@ -470,6 +470,8 @@ pub struct FaultEvent {
     #[schemars(with = "Cow<'static, str>")]
     #[schemars(extend("enum" = ["injection", "process", "reaction"]))]
     pub event: EventClass,
+    // The list is `Reaction::ALL` (a test holds them equal); it is part of the schema, so of the
+    // record's bytes.
     /// fault kind (`FaultKind::name`), a lifecycle event (`LifecycleKind::name`), or reaction
     /// (failsafe_entered, failsafe_left, removed, rejoined, landing, landed, took_off,
     /// setpoint_rejected, state_invalid, state_valid_again, hold_entered, hold_left, fallback,
@@ -870,6 +872,23 @@ fn started_at_zero() -> Option<f64> {
 mod tests {
     use super::*;
     use encircle_runtime::msg::FaultKind;
+
+    #[test]
+    fn the_fault_schema_names_every_reaction_in_order() {
+        // The description of `kind` is part of the record's bytes: it stays as written, and
+        // this ties its list to the enum the monitor writes from.
+        let (_, bytes) = schema::<FaultEvent>();
+        let v: serde_json::Value = serde_json::from_slice(&bytes).unwrap();
+        let d = v["properties"]["kind"]["description"].as_str().unwrap();
+        let d = d.split_whitespace().collect::<Vec<_>>().join(" ");
+        let names: Vec<&str> = Reaction::ALL.iter().map(|r| r.as_str()).collect();
+        assert!(
+            d.ends_with(&format!("or reaction ({})", names.join(", "))),
+            "{d}"
+        );
+        let classes: Vec<&str> = EventClass::ALL.iter().map(|c| c.as_str()).collect();
+        assert_eq!(v["properties"]["event"]["enum"], serde_json::json!(classes));
+    }
 
     #[test]
     fn fault_events_and_summaries_round_trip_through_json() {

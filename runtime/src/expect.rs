@@ -338,10 +338,16 @@ mod tests {
         // `/fault`'s kind is an EventKind: every one of them, and nothing else, is a name a rule
         // may use (besides the pseudo-events), so no rule can wait for a name never written.
         for k in EventKind::all() {
-            assert!(is_event(k.as_str()), "{k} is written but no rule may name it");
+            assert!(
+                is_event(k.as_str()),
+                "{k} is written but no rule may name it"
+            );
         }
         for name in EVENT_NAMES {
-            assert!(EventKind::from_name(name).is_some(), "{name} is never written");
+            assert!(
+                EventKind::from_name(name).is_some(),
+                "{name} is never written"
+            );
         }
         assert_eq!(
             EVENT_NAMES.len() + FaultKind::ALL.len(),

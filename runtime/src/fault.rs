@@ -153,9 +153,9 @@ impl FaultSet {
     /// A fault of `kind` for `uav` whose start lies in (prev_ns, t_ns]: a one-shot event such as
     /// a crash, which fires once, and never for a process that started after it.
     pub fn crossed(&self, kind: FaultKind, uav: usize, prev_ns: u64, t_ns: u64) -> Option<&Active> {
-        self.faults
-            .iter()
-            .find(|a| a.kind() == kind && a.hits(uav) && prev_ns < a.cmd.at_ns && a.cmd.at_ns <= t_ns)
+        self.faults.iter().find(|a| {
+            a.kind() == kind && a.hits(uav) && prev_ns < a.cmd.at_ns && a.cmd.at_ns <= t_ns
+        })
     }
 
     /// Whether any fault hits the process at all (the plant skips its fault pass when not).

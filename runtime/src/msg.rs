@@ -480,6 +480,27 @@ impl FaultKind {
         self as u32
     }
 
+    /// Whether the plant applies faults of this kind (docs/PROTOCOL.md §3.8): a plant declares
+    /// which of these it applies; the others are the agents', the tunnel's or the launchers'.
+    pub const fn is_plant_side(self) -> bool {
+        match self {
+            Self::SetpointDrop
+            | Self::SetpointDelay
+            | Self::SensorNoise
+            | Self::SensorBias
+            | Self::SensorStuck
+            | Self::Garbage
+            | Self::WindGust
+            | Self::PlantCrash => true,
+            Self::AgentCrash
+            | Self::AgentStall
+            | Self::StateDrop
+            | Self::StateDelay
+            | Self::LinkCut
+            | Self::HostCrash => false,
+        }
+    }
+
     /// The scenario name (`[[fault]] kind`), as the record writes it.
     pub const fn name(self) -> &'static str {
         match self {

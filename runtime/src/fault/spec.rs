@@ -246,9 +246,7 @@ impl FaultSpec {
                 sigma: num(g.sigma),
                 sigma_v: num(g.sigma_v),
             },
-            FaultKind::SensorBias => Self::SensorBias {
-                bias: pair(g.bias),
-            },
+            FaultKind::SensorBias => Self::SensorBias { bias: pair(g.bias) },
             FaultKind::Garbage => Self::Garbage {
                 value: g.value.unwrap_or_default(),
             },
@@ -385,8 +383,10 @@ impl Key {
 
     /// Whether a fault of `kind` takes this key: every kind takes the keys of when and whom.
     fn is_taken_by(self, kind: FaultKind) -> bool {
-        matches!(self, Self::At | Self::Duration | Self::Uav | Self::Kind | Self::Seed)
-            || params_of(kind).contains(&self.name())
+        matches!(
+            self,
+            Self::At | Self::Duration | Self::Uav | Self::Kind | Self::Seed
+        ) || params_of(kind).contains(&self.name())
     }
 }
 
@@ -440,7 +440,10 @@ impl Given {
             *slot = Some(map.next_value()?);
             Ok(())
         }
-        if !matches!(key, Key::At | Key::Duration | Key::Uav | Key::Kind | Key::Seed) {
+        if !matches!(
+            key,
+            Key::At | Key::Duration | Key::Uav | Key::Kind | Key::Seed
+        ) {
             self.params.push(key);
         }
         match key {
@@ -557,7 +560,11 @@ mod tests {
             FaultSpec::HostCrash,
         ];
         let kinds: Vec<FaultKind> = specs.iter().map(FaultSpec::kind).collect();
-        assert_eq!(kinds, FaultKind::ALL, "one spec of every kind, in wire order");
+        assert_eq!(
+            kinds,
+            FaultKind::ALL,
+            "one spec of every kind, in wire order"
+        );
         specs
     }
 
@@ -566,7 +573,11 @@ mod tests {
         for spec in one_of_each() {
             assert_eq!(FaultSpec::decode(spec.kind(), spec.encode()), spec);
         }
-        for value in [GarbageValue::Nan, GarbageValue::Inf, GarbageValue::OutOfRange] {
+        for value in [
+            GarbageValue::Nan,
+            GarbageValue::Inf,
+            GarbageValue::OutOfRange,
+        ] {
             let g = FaultSpec::Garbage { value };
             assert_eq!(FaultSpec::decode(FaultKind::Garbage, g.encode()), g);
         }
@@ -628,7 +639,12 @@ mod tests {
             assert_eq!(load(&text), Ok(f), "{text}");
             let doc: toml_edit::DocumentMut = text.parse().unwrap();
             let keys: Vec<String> = match &doc["fault"] {
-                toml_edit::Item::ArrayOfTables(a) => a.get(0).unwrap().iter().map(|(k, _)| k.to_string()).collect(),
+                toml_edit::Item::ArrayOfTables(a) => a
+                    .get(0)
+                    .unwrap()
+                    .iter()
+                    .map(|(k, _)| k.to_string())
+                    .collect(),
                 other => panic!("not an array of tables: {other:?}"),
             };
             let mut want = vec!["at", "duration", "uav", "kind"];
@@ -646,9 +662,12 @@ mod tests {
         assert!(e.contains("`sigma`") && e.contains("sensor_bias"), "{e}");
         assert!(e.contains("it takes bias"), "{e}");
         // Before it: refused once the table is read.
-        let e = load("[[fault]]\nat = 1.0\nprobability = 0.5\nkind = \"agent_crash\"\n")
-            .unwrap_err();
-        assert!(e.contains("`probability`") && e.contains("agent_crash"), "{e}");
+        let e =
+            load("[[fault]]\nat = 1.0\nprobability = 0.5\nkind = \"agent_crash\"\n").unwrap_err();
+        assert!(
+            e.contains("`probability`") && e.contains("agent_crash"),
+            "{e}"
+        );
         assert!(e.contains("no parameters"), "{e}");
         // Left out: 0, or the default.
         let f = load("[[fault]]\nat = 1.0\nkind = \"wind_gust\"\nforce = [1, 2]\n").unwrap();
@@ -665,10 +684,15 @@ mod tests {
             )
         );
         // No kind, no start, a key of no kind.
-        assert!(load("[[fault]]\nat = 1.0\n").unwrap_err().contains("`kind`"));
+        assert!(load("[[fault]]\nat = 1.0\n")
+            .unwrap_err()
+            .contains("`kind`"));
         let e = load("[[fault]]\nkind = \"sensor_stuck\"\n").unwrap_err();
         assert!(e.contains("`at`"), "{e}");
         let e = load("[[fault]]\nat = 1.0\nkind = \"garbage\"\nsize = 3\n").unwrap_err();
-        assert!(e.contains("unknown field `size`") && e.contains("line 4"), "{e}");
+        assert!(
+            e.contains("unknown field `size`") && e.contains("line 4"),
+            "{e}"
+        );
     }
 }

@@ -146,11 +146,11 @@ impl FaultSpec {
     /// noise ≥ 0, a finite bias and force.
     pub fn validate(&self, key: &dyn Fn(&str) -> String) -> Result<(), Invalid> {
         match *self {
-            Self::SetpointDrop { probability } | Self::StateDrop { probability } => {
-                check((0.0..=1.0).contains(&probability), &key("probability"), || {
-                    format!("= {probability} is out of range: allowed 0..=1")
-                })
-            }
+            Self::SetpointDrop { probability } | Self::StateDrop { probability } => check(
+                (0.0..=1.0).contains(&probability),
+                &key("probability"),
+                || format!("= {probability} is out of range: allowed 0..=1"),
+            ),
             Self::SetpointDelay { delay, jitter } | Self::StateDelay { delay, jitter } => {
                 non_negative(&key("delay"), delay)?;
                 non_negative(&key("jitter"), jitter)?;

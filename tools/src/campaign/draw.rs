@@ -338,8 +338,14 @@ fn one(d: &Draw, n: usize, rng: &mut Rng) -> Fault {
             force,
             profile: Default::default(),
         },
-        // The kinds without parameters, and garbage at its default value.
-        _ => FaultSpec::decode(kind, [0.0; 4]),
+        // Garbage at its default value; the kinds without parameters.
+        FaultKind::Garbage
+        | FaultKind::AgentCrash
+        | FaultKind::AgentStall
+        | FaultKind::SensorStuck
+        | FaultKind::PlantCrash
+        | FaultKind::LinkCut
+        | FaultKind::HostCrash => FaultSpec::decode(kind, [0.0; 4]),
     };
     let duration = if kind == FaultKind::AgentCrash {
         0.0

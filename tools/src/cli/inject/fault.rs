@@ -49,7 +49,10 @@ fn params(a: &Args) -> Vec<(&'static str, Value)> {
         ("bias", a.bias.map(|b| Value::from(b.to_vec()))),
         ("value", a.value.map(|v| name(serde_json::to_value(v).ok()))),
         ("force", a.force.map(|f| Value::from(f.to_vec()))),
-        ("profile", a.profile.map(|p| name(serde_json::to_value(p).ok()))),
+        (
+            "profile",
+            a.profile.map(|p| name(serde_json::to_value(p).ok())),
+        ),
     ];
     given
         .into_iter()
@@ -69,7 +72,10 @@ fn read(a: &Args) -> Result<Fault, String> {
         ("sigma", a.sigma),
         ("sigma_v", a.sigma_v),
     ];
-    if let Some((key, Some(v))) = numbers.iter().find(|(_, v)| v.is_some_and(|v| !v.is_finite())) {
+    if let Some((key, Some(v))) = numbers
+        .iter()
+        .find(|(_, v)| v.is_some_and(|v| !v.is_finite()))
+    {
         return Err(format!(
             "{} {v} is out of range: allowed a finite number",
             flag_of(key)
@@ -176,11 +182,17 @@ mod tests {
         assert!(check("no_such_kind").unwrap_err().contains("agent_crash"));
         // A flag the kind does not take; a kind a run cannot take, in the scenario's words.
         let e = check("sensor_noise --for 1 --sigma 0.1 --probability 0.5").unwrap_err();
-        assert!(e.contains("--probability") && e.contains("--sigma-v"), "{e}");
+        assert!(
+            e.contains("--probability") && e.contains("--sigma-v"),
+            "{e}"
+        );
         let e = check("link_cut --for 1").unwrap_err();
         assert!(e.starts_with("KIND \"link_cut\" needs a link"), "{e}");
         let e = check("agent_crash --uav 4").unwrap_err();
-        assert!(e.starts_with("--uav 4 names a UAV that does not exist"), "{e}");
+        assert!(
+            e.starts_with("--uav 4 names a UAV that does not exist"),
+            "{e}"
+        );
         let g = check("wind_gust --uav 2 --for 3 --force -2,1.5 --profile one_minus_cos").unwrap();
         assert_eq!(g.command().params[..3], [-2.0, 1.5, 1.0]);
         assert_eq!(

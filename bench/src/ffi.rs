@@ -125,8 +125,8 @@ unsafe extern "C" fn measure(user: *mut c_void, i: u32, cmd: *const f64, out: *m
     };
 }
 
-/// ns per tick of the rules over `model`, for `ticks` ticks.
-fn per_tick<M: VehicleModel>(scenario: &Scenario, model: M, ticks: u64) -> f64 {
+/// ns per tick of the rules over `model`, for `ticks` ticks (also `encircle-bench fmu`'s).
+pub(crate) fn per_tick<M: VehicleModel>(scenario: &Scenario, model: M, ticks: u64) -> f64 {
     let n = scenario.swarm.n;
     let mut v = Vehicles::with_model(scenario, model);
     let mut state = Box::new(SwarmState::default());

@@ -12,6 +12,7 @@ mod campaign;
 mod delivery;
 mod encircle;
 mod ffi;
+mod fmu;
 mod foxglove;
 mod hil;
 mod hostile;
@@ -87,6 +88,9 @@ enum What {
     /// libencircle's plant side: ns per tick of the plant's rules over the built-in model and
     /// over a model behind the C ABI, at N = 3, 100, 1000 (no IPC); medians and the ratio.
     Ffi(ffi::Args),
+    /// The FMU plant: ns per tick of the plant's rules over the built-in Qball-X4s and over one
+    /// FMU co-simulation instance per UAV, at N = 3, 100, 1000 (no IPC); medians and the ratio.
+    Fmu(fmu::Args),
     /// This build against another build's `encircle` binary (`--baseline`): paper-case runs of
     /// the two alternated in one benchmark run; response times (inner, MPC, the plant's own) and
     /// wall time, medians and the ratio.
@@ -132,6 +136,7 @@ fn main() -> ExitCode {
         What::Record(a) => record::main(a),
         What::Hil(a) => hil::main(a),
         What::Ffi(a) => ffi::main(a),
+        What::Fmu(a) => fmu::main(a),
         What::Ab(a) => ab::main(a),
         What::Campaign(a) => campaign::main(a),
         What::Reform(a) => reform::main(a),

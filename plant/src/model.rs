@@ -51,6 +51,12 @@ pub trait VehicleModel {
     fn measure(&self, i: usize, cmd: [f64; 2]) -> Measured;
     /// Vehicle `i`'s true position (the near-miss check, the wash, the failsafe's hover point).
     fn position(&self, i: usize) -> [f64; 2];
+    /// Whether `step`'s external acceleration reaches the vehicles. A model whose vehicles take
+    /// none (an FMU without acceleration inputs) does not apply a `wind_gust`: the plant
+    /// declares so (docs/PROTOCOL.md §3.8) and takes no injected gust.
+    fn takes_acceleration(&self) -> bool {
+        true
+    }
 }
 
 /// The built-in vehicles: the Qball-X4 with its autopilot (eq. 36) or the unicycle, RK4.

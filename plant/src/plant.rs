@@ -300,9 +300,8 @@ impl<M: VehicleModel> Vehicles<M> {
                 | K::SensorNoise
                 | K::SensorBias
                 | K::SensorStuck
-                | K::Garbage
-                | K::WindGust)
-        );
+                | K::Garbage)
+        ) || (matches!(cmd.fault_kind(), Ok(K::WindGust)) && self.model.takes_acceleration());
         if cmd.source != fault_source::INJECT || !plant_kind {
             return false;
         }
@@ -785,7 +784,7 @@ pub fn run_with<M: VehicleModel>(
     let control_rx = domain.control_rx(&node)?;
     let fault_rx = domain.fault_rx(&node)?;
     let mut vehicles = Vehicles::with_model(scenario, model);
-    declare_faults(domain);
+    declare_faults(domain, vehicles.model.takes_acceleration());
     if !lockstep {
         encircle_runtime::rt::apply_or_warn("plant", &scenario.timing.realtime);
     }
@@ -832,9 +831,10 @@ pub fn run_with<M: VehicleModel>(
     Ok(report)
 }
 
-/// The plant-side fault kinds this plant applies, every one (docs/PROTOCOL.md §3.8), into the
-/// run directory's `plant_faults`, before tick 0: the monitor measures recoveries of those only.
-fn declare_faults(domain: &Domain) {
+/// The plant-side fault kinds this plant applies (docs/PROTOCOL.md §3.8), into the run
+/// directory's `plant_faults`, before tick 0: the monitor measures recoveries of those only.
+/// Every one, but `wind_gust` for vehicles that take no external acceleration.
+fn declare_faults(domain: &Domain, gusts: bool) {
     use FaultKind as K;
     let kinds = [
         K::SetpointDrop,
@@ -846,7 +846,10 @@ fn declare_faults(domain: &Domain) {
         K::WindGust,
         K::PlantCrash,
     ];
-    let text: String = kinds.iter().map(|k| format!("{}\n", k.name())).collect();
+    let text: String = (kinds.iter())
+        .filter(|k| gusts || **k != K::WindGust)
+        .map(|k| format!("{}\n", k.name()))
+        .collect();
     let path = domain.run_dir().plant_faults();
     if let Err(e) = std::fs::write(&path, text) {
         tracing::warn!(file = %path.display(), "cannot declare the faults this plant applies, so the monitor measures no recovery of them: {e}");

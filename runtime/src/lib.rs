@@ -25,6 +25,7 @@ pub mod deploy;
 mod diagnose;
 pub mod expect;
 pub mod fault;
+pub mod fmu;
 pub mod grid;
 pub mod msg;
 pub mod paths;

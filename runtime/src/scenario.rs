@@ -451,6 +451,19 @@ pub struct Plant {
     /// docs/PROTOCOL.md): `encircle run` starts every other process and waits for it.
     #[serde(skip_serializing_if = "std::ops::Not::not")]
     pub external: bool,
+    /// The vehicles are an FMU's (FMI 2.0 or 3.0 co-simulation), one instance per UAV, stepped by
+    /// T at every tick under this plant's rules (docs/ARCHITECTURE.md §4.1.2): the `.fmu`'s
+    /// path, relative to the scenario file (made absolute when the scenario is loaded). Unset:
+    /// the built-in vehicles.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub fmu: Option<std::path::PathBuf>,
+    /// `[plant.fmu_map]`: the FMU's variables for the command, the acceleration, the
+    /// measurements, the initial pose and the constants ([`crate::fmu::FmuMap`]).
+    #[serde(skip_serializing_if = "crate::fmu::FmuMap::is_unset")]
+    pub fmu_map: crate::fmu::FmuMap,
+    /// `[plant.fmu_parameters]`: the FMU's own parameters, `name = number`.
+    #[serde(skip_serializing_if = "std::collections::BTreeMap::is_empty")]
+    pub fmu_parameters: crate::fmu::FmuParameters,
 }
 
 /// `[plant.wash]`: the disturbance the rotors of each vehicle put on the others (the noise of
@@ -893,6 +906,9 @@ impl Scenario {
             FailsafePolicy::Land => Respacing::Slots,
             FailsafePolicy::Hover => Respacing::Consensus,
         }));
+        if self.plant.fmu.is_some() {
+            self.plant.fmu_map.resolve(self.plant.vehicle);
+        }
     }
 }
 
@@ -927,6 +943,9 @@ impl Default for Plant {
             failsafe: FailsafePolicy::Land,
             landing: Landing::default(),
             external: false,
+            fmu: None,
+            fmu_map: crate::fmu::FmuMap::default(),
+            fmu_parameters: crate::fmu::FmuParameters::new(),
         }
     }
 }
@@ -1101,6 +1120,8 @@ pub struct ScenarioSource {
     original: String,
     /// The keys set with `--set`, and the override text.
     overrides: Vec<(String, String)>,
+    /// The scenario file's folder: a relative `plant.fmu` in the file is relative to it.
+    base: Option<std::path::PathBuf>,
 }
 
 impl ScenarioSource {
@@ -1121,7 +1142,12 @@ impl ScenarioSource {
             via_set: None,
             message: format!("cannot read the scenario file: {e}"),
         })?;
-        Self::from_str(&origin, &text)
+        let mut source = Self::from_str(&origin, &text)?;
+        source.base = Some(match path.parent() {
+            Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
+            _ => Path::new(".").to_path_buf(),
+        });
+        Ok(source)
     }
 
     /// Parses scenario text; `origin` names it in errors.
@@ -1141,6 +1167,7 @@ impl ScenarioSource {
             doc,
             original: text.into(),
             overrides: Vec::new(),
+            base: None,
         })
     }
 
@@ -1208,6 +1235,10 @@ impl ScenarioSource {
             .map_err(|(key, msg)| self.error(ScenarioErrorKind::Range, Some(key), msg))?;
         scenario.deploy.normalize();
         scenario.resolve_defaults();
+        // A `--set plant.fmu=…` is relative to the working directory, the file's to its folder.
+        let fmu_set = self.overrides.iter().any(|(k, _)| k == "plant.fmu");
+        let base = self.base.as_deref().filter(|_| !fmu_set);
+        crate::fmu::resolve_path(&mut scenario.plant.fmu, base);
         scatter_initial(&mut scenario)
             .map_err(|(key, msg)| self.error(ScenarioErrorKind::Range, Some(key), msg))?;
         validate(&scenario)
@@ -1294,6 +1325,10 @@ fn unknown_key(key: &str) -> Option<String> {
     if known.iter().any(|k| k == key) {
         return None;
     }
+    if key.strip_prefix("plant.fmu_parameters.").is_some_and(|n| !n.contains('.')) {
+        // The FMU's own parameter names: the importer checks them against the FMU.
+        return None;
+    }
     let section = key.split('.').next().unwrap_or(key);
     let hint: Vec<&str> = known
         .iter()
@@ -1342,6 +1377,14 @@ const UNSET_BY_DEFAULT: &[&str] = &[
     "controller.rdot_max",
     "plant.external",
     "swarm.external_agents",
+    "plant.fmu",
+    "plant.fmu_map.command",
+    "plant.fmu_map.acceleration",
+    "plant.fmu_map.position",
+    "plant.fmu_map.velocity",
+    "plant.fmu_map.heading",
+    "plant.fmu_map.initial",
+    "plant.fmu_map.constants",
 ];
 
 /// Every dotted key of the format, from the serialised defaults and [`UNSET_BY_DEFAULT`].
@@ -1632,6 +1675,7 @@ fn validate(s: &Scenario) -> Result<(), Invalid> {
     }
     s.deploy.validate(deploy_context(s))?;
     validate_external(s)?;
+    crate::fmu::validate(s)?;
     validate_expect(s, &s.expect)
 }
 

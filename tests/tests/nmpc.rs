@@ -150,8 +150,10 @@ fn every_shipped_scenario_runs() {
         let name = f.file_name().to_string_lossy().into_owned();
         // Fault scenarios and the realtime four-UAV bench are run by tests/faults.rs, the
         // thousand-UAV case by tests/scale.rs, the runs over a link by tests/link.rs, the
-        // campaigns (not scenarios) by tests/campaign.rs.
+        // campaigns (not scenarios) by tests/campaign.rs, the FMU plant's (which need
+        // `make -C fmus`) by tests/fmu_plant.rs.
         if name.starts_with("faults-")
+            || name.ends_with("-fmu.toml")
             || name.starts_with("link-")
             || name.starts_with("campaign-")
             || name == "four-uavs.toml"

@@ -58,6 +58,9 @@ enum Command {
     /// compared with ours bit for bit (`conform plant -- CMD …`), or its agent is held to the
     /// answer rules and deadlines (`conform agent --uav I -- CMD …`); exit 0 when all pass.
     Conform(cli::conform::Args),
+    /// An FMU as the importer reads it (`info`), or one instance stepped on its own
+    /// (`simulate`), for a check against another FMI tool.
+    Fmu(cli::fmu::Args),
     /// Remove the shared-memory files and run directories of runs whose every process died.
     Clean(cli::clean::Args),
     /// Make a run's CA and one certificate per host of its `[deploy]`, for a link over TLS.
@@ -80,6 +83,7 @@ fn main() -> ExitCode {
         Command::Start(a) => cli::tactic::main(a, cli::tactic::Command::Start),
         Command::Stop(a) => cli::tactic::main(a, cli::tactic::Command::Stop),
         Command::Clean(a) => cli::clean::main(a),
+        Command::Fmu(a) => cli::fmu::main(a),
         Command::Contract(a) => cli::contract::main(a),
         Command::Conform(a) => cli::conform::main(a),
         Command::Certs(a) => cli::certs::main(a),

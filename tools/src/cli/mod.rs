@@ -9,6 +9,7 @@ pub mod certs;
 pub mod clean;
 pub mod conform;
 pub mod contract;
+pub mod fmu;
 pub mod inject;
 pub mod monitor;
 pub mod plant;

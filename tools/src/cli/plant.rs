@@ -35,7 +35,18 @@ pub fn main(args: Args) -> ExitCode {
         expect_subscribers: args.expect_subscribers.unwrap_or(scenario.swarm.n),
         resume: args.resume,
     };
-    match encircle_plant::run(&scenario, &domain, &opts) {
+    let result = match &scenario.plant.fmu {
+        None => encircle_plant::run(&scenario, &domain, &opts),
+        // The vehicles are the FMU's: opened, checked and instantiated before any port exists.
+        Some(_) => match encircle_fmu::FmuVehicles::new(&scenario) {
+            Ok(model) => encircle_plant::run_with(&scenario, &domain, &opts, model),
+            Err(e) => {
+                eprintln!("error: plant: {e}");
+                return ExitCode::from(2);
+            }
+        },
+    };
+    match result {
         Ok(r) => {
             if let Some(path) = &args.report {
                 let json = serde_json::json!({

@@ -155,6 +155,10 @@ fn resolve(args: &Args) -> Result<Option<Resolved>, String> {
         print!("{}", ScenarioSource::resolved_toml(&scenario));
         return Ok(None);
     }
+    if scenario.plant.fmu.is_some() {
+        // The FMU, its map and parameters, checked on one instance before anything starts.
+        encircle_fmu::FmuVehicles::with_count(&scenario, 1).map_err(|e| e.to_string())?;
+    }
     let run_id = (args.run_id.clone()).unwrap_or_else(|| default_run_id(&scenario));
     let host = match (&args.host, args.far) {
         (Some(h), _) => Some(h.as_str()),

@@ -215,6 +215,14 @@ impl Fmu {
     /// and checks that it offers co-simulation with a binary for this platform. Refusals name
     /// the file and what is missing.
     pub fn open(path: &Path) -> Result<Self, OpenError> {
+        let fmu = Self::read(path)?;
+        fmu.check_co_simulation()?;
+        Ok(fmu)
+    }
+
+    /// Reads and describes the FMU at `path` without [`Fmu::open`]'s checks of co-simulation
+    /// and the platform's binary (`encircle fmu info` describes any FMU it can read).
+    pub fn read(path: &Path) -> Result<Self, OpenError> {
         let unreadable = |why: String| OpenError::Unreadable {
             path: path.to_path_buf(),
             why,
@@ -239,13 +247,11 @@ impl Fmu {
         }
         .map_err(|e| unreadable(format!("modelDescription.xml cannot be read: {e}")))?;
         let description = describe(&import);
-        let fmu = Self {
+        Ok(Self {
             path: path.to_path_buf(),
             description,
             import,
-        };
-        fmu.check_co_simulation()?;
-        Ok(fmu)
+        })
     }
 
     /// The archive's file.

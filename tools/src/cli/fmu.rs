@@ -71,7 +71,7 @@ pub fn main(args: Args) -> ExitCode {
 fn run(args: Args) -> Result<(), String> {
     match args.command {
         Command::Info { path } => {
-            let fmu = Fmu::open(&path).map_err(|e| e.to_string())?;
+            let fmu = Fmu::read(&path).map_err(|e| e.to_string())?;
             print!("{}", encircle_fmu::info(&fmu));
             Ok(())
         }

@@ -313,7 +313,11 @@ fn print_scenario_shows_the_fmu_settings_resolved() {
         said.contains(&format!("fmu = \"{}\"", expected.display())),
         "{said}"
     );
-    assert!(said.contains("[plant.fmu_map]"), "{said}");
-    assert!(said.contains(r#"command = ["X_d", "Y_d"]"#), "{said}");
-    assert!(said.contains(r#"constants = ["kx", "cx", "bx", "ky", "cy", "by"]"#), "{said}");
+    let map = said.split("[plant.fmu_map]").nth(1).expect("a [plant.fmu_map] table");
+    let squeezed: String = map.split_whitespace().collect();
+    assert!(squeezed.contains(r#"command=["X_d","Y_d",]"#), "{said}");
+    assert!(
+        squeezed.contains(r#"constants=["kx","cx","bx","ky","cy","by",]"#),
+        "{said}"
+    );
 }

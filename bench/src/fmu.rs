@@ -58,7 +58,8 @@ pub fn main(args: Args) -> ExitCode {
             eprintln!("error: {name} is not a shipped scenario (scenarios/)");
             return ExitCode::from(2);
         };
-        let scenario = match encircle_tools::load_scenario(Some(&path), &[set.clone()]) {
+        let scenario = match encircle_tools::load_scenario(Some(&path), std::slice::from_ref(&set))
+        {
             Ok(s) => s,
             Err(e) => {
                 eprintln!("error: {name}: {e}");

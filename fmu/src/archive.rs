@@ -366,8 +366,14 @@ fn describe2(md: &s2::Fmi2ModelDescription) -> Description {
     Description {
         version: FmiVersion::V2,
         model_name: md.model_name.clone(),
-        co_simulation: md.co_simulation.as_ref().map(|c| c.model_identifier.clone()),
-        model_exchange: md.model_exchange.as_ref().map(|m| m.model_identifier.clone()),
+        co_simulation: md
+            .co_simulation
+            .as_ref()
+            .map(|c| c.model_identifier.clone()),
+        model_exchange: md
+            .model_exchange
+            .as_ref()
+            .map(|m| m.model_identifier.clone()),
         scheduled_execution: None,
         platforms: Vec::new(),
         variables,

@@ -135,8 +135,7 @@ impl Binding {
         let initial = r.all("initial", &v(&m.initial), Use::Parameter)?;
         let constants = v(&m.constants);
         let mut parameter_refs = r.all("constants", &constants, Use::Parameter)?;
-        let mut parameter_values: Vec<f64> =
-            constants.iter().map(|c| constant(plant, c)).collect();
+        let mut parameter_values: Vec<f64> = constants.iter().map(|c| constant(plant, c)).collect();
         for (name, value) in &plant.fmu_parameters {
             let key = format!("plant.fmu_parameters.{name}");
             parameter_refs.push(r.resolve(&key, name, Use::Parameter)?);

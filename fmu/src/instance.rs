@@ -12,9 +12,10 @@ use fmi::traits::FmiInstance;
 use crate::archive::{Fmu, Import};
 use crate::error::InstanceError;
 
+/// Boxed: an instance holds its binary's table of functions (over 2 KB).
 enum Inner {
-    V2(fmi::fmi2::instance::InstanceCS),
-    V3(fmi::fmi3::instance::InstanceCS),
+    V2(Box<fmi::fmi2::instance::InstanceCS>),
+    V3(Box<fmi::fmi3::instance::InstanceCS>),
 }
 
 /// A co-simulation instance. Its binary stays loaded, and the [`Fmu`]'s extracted folder must
@@ -47,10 +48,12 @@ impl Instance {
     /// event mode, no early return, no intermediate update).
     pub fn new(fmu: &Fmu, name: &str) -> Result<Self, InstanceError> {
         let inner = match &fmu.import {
-            Import::V2(i) => i.instantiate_cs(name, false, false).map(Inner::V2),
+            Import::V2(i) => i
+                .instantiate_cs(name, false, false)
+                .map(|i| Inner::V2(Box::new(i))),
             Import::V3(i) => i
                 .instantiate_cs(name, false, false, false, false, &[])
-                .map(Inner::V3),
+                .map(|i| Inner::V3(Box::new(i))),
         }
         .map_err(|e| InstanceError::Instantiate {
             path: fmu.path().to_path_buf(),
@@ -82,19 +85,23 @@ impl Instance {
     /// step (FMI 3.0: Step Mode).
     pub fn initialise(&mut self, start_time: f64) -> Result<(), InstanceError> {
         let enter = match &mut self.inner {
-            Inner::V2(i) => FmiInstance::enter_initialization_mode(i, None, start_time, None)
-                .map(|_| ())
-                .map_err(|e| status2(&e)),
-            Inner::V3(i) => FmiInstance::enter_initialization_mode(i, None, start_time, None)
-                .map(|_| ())
-                .map_err(|e| status3(&e)),
+            Inner::V2(i) => {
+                FmiInstance::enter_initialization_mode(&mut **i, None, start_time, None)
+                    .map(|_| ())
+                    .map_err(|e| status2(&e))
+            }
+            Inner::V3(i) => {
+                FmiInstance::enter_initialization_mode(&mut **i, None, start_time, None)
+                    .map(|_| ())
+                    .map_err(|e| status3(&e))
+            }
         };
         enter.map_err(|s| self.call_error("enterInitializationMode", s))?;
         let exit = match &mut self.inner {
-            Inner::V2(i) => FmiInstance::exit_initialization_mode(i)
+            Inner::V2(i) => FmiInstance::exit_initialization_mode(&mut **i)
                 .map(|_| ())
                 .map_err(|e| status2(&e)),
-            Inner::V3(i) => FmiInstance::exit_initialization_mode(i)
+            Inner::V3(i) => FmiInstance::exit_initialization_mode(&mut **i)
                 .map(|_| ())
                 .map_err(|e| status3(&e)),
         };
@@ -118,10 +125,7 @@ impl Instance {
         debug_assert_eq!(vrs.len(), out.len());
         match &mut self.inner {
             Inner::V2(i) => i.get_real(vrs, out).map(|_| ()).map_err(|e| status2(&e)),
-            Inner::V3(i) => i
-                .get_float64(vrs, out)
-                .map(|_| ())
-                .map_err(|e| status3(&e)),
+            Inner::V3(i) => i.get_float64(vrs, out).map(|_| ()).map_err(|e| status3(&e)),
         }
     }
 
@@ -184,8 +188,12 @@ impl Instance {
     /// initialisation.
     pub fn reset(&mut self) -> Result<(), &'static str> {
         match &mut self.inner {
-            Inner::V2(i) => FmiInstance::reset(i).map(|_| ()).map_err(|e| status2(&e)),
-            Inner::V3(i) => FmiInstance::reset(i).map(|_| ()).map_err(|e| status3(&e)),
+            Inner::V2(i) => FmiInstance::reset(&mut **i)
+                .map(|_| ())
+                .map_err(|e| status2(&e)),
+            Inner::V3(i) => FmiInstance::reset(&mut **i)
+                .map(|_| ())
+                .map_err(|e| status3(&e)),
         }
     }
 }

@@ -15,8 +15,8 @@ fn archive(tag: &str, files: &[(&str, &str)]) -> PathBuf {
     std::fs::create_dir_all(&dir).unwrap();
     let path = dir.join(format!("{tag}.fmu"));
     let mut z = zip::ZipWriter::new(std::fs::File::create(&path).unwrap());
-    let opts = zip::write::SimpleFileOptions::default()
-        .compression_method(zip::CompressionMethod::Stored);
+    let opts =
+        zip::write::SimpleFileOptions::default().compression_method(zip::CompressionMethod::Stored);
     for (name, content) in files {
         z.start_file(*name, opts).unwrap();
         z.write_all(content.as_bytes()).unwrap();
@@ -81,14 +81,20 @@ fn a_model_exchange_only_fmu_is_refused_naming_its_interfaces() {
     let me = archive(
         "me",
         &[
-            ("modelDescription.xml", &description2(r#"<ModelExchange modelIdentifier="m"/>"#)),
+            (
+                "modelDescription.xml",
+                &description2(r#"<ModelExchange modelIdentifier="m"/>"#),
+            ),
             ("binaries/linux64/m.so", ""),
         ],
     );
     let e = Fmu::open(&me).unwrap_err();
     assert!(matches!(e, OpenError::NotCoSimulation { .. }), "{e}");
     let s = e.to_string();
-    assert!(s.contains("me.fmu") && s.contains("offers: ModelExchange"), "{s}");
+    assert!(
+        s.contains("me.fmu") && s.contains("offers: ModelExchange"),
+        "{s}"
+    );
 }
 
 #[test]
@@ -128,7 +134,10 @@ fn the_description_and_the_map_are_read_once_into_value_references() {
         (mode.causality, mode.value_type, mode.start.as_deref()),
         (Causality::Parameter, ValueType::Int32, Some("2"))
     );
-    let s = scenario(&[r#"plant.fmu_map.acceleration=[]"#, "plant.fmu_map.constants=[]"]);
+    let s = scenario(&[
+        r#"plant.fmu_map.acceleration=[]"#,
+        "plant.fmu_map.constants=[]",
+    ]);
     let b = Binding::new(&fmu, &s.plant).unwrap();
     assert_eq!(b.inputs, [3, 4]);
     assert_eq!(b.outputs, [5, 6, 7, 8]);
@@ -138,18 +147,30 @@ fn the_description_and_the_map_are_read_once_into_value_references() {
     let e = Binding::new(&fmu, &scenario(&[]).plant).unwrap_err();
     let s = e.to_string();
     assert!(matches!(e, MapError::Missing { .. }), "{s}");
-    assert!(s.contains("plant.fmu_map.acceleration") && s.contains("\"a_x\""), "{s}");
+    assert!(
+        s.contains("plant.fmu_map.acceleration") && s.contains("\"a_x\""),
+        "{s}"
+    );
     assert!(s.contains("its input variables: X_d, Y_d"), "{s}");
     let bad = |sets: &[&str]| {
-        let mut all = vec!["plant.fmu_map.acceleration=[]", "plant.fmu_map.constants=[]"];
+        let mut all = vec![
+            "plant.fmu_map.acceleration=[]",
+            "plant.fmu_map.constants=[]",
+        ];
         all.extend_from_slice(sets);
         Binding::new(&fmu, &scenario(&all).plant).unwrap_err()
     };
     let e = bad(&[r#"plant.fmu_map.position=["x", "X_d"]"#]);
-    assert!(e.to_string().contains("\"X_d\" is input, not output"), "{e}");
+    assert!(
+        e.to_string().contains("\"X_d\" is input, not output"),
+        "{e}"
+    );
     let e = bad(&["plant.fmu_parameters.mode=1"]);
     assert!(matches!(e, MapError::Type { .. }), "{e}");
     let e = bad(&["plant.fmu_parameters.nosuch=1"]);
     let s = e.to_string();
-    assert!(s.contains("plant.fmu_parameters.nosuch") && s.contains("x0, y0, mode"), "{s}");
+    assert!(
+        s.contains("plant.fmu_parameters.nosuch") && s.contains("x0, y0, mode"),
+        "{s}"
+    );
 }

@@ -132,8 +132,18 @@ impl FmuVehicles {
                     status,
                 })
         };
-        set(inst, &b.parameter_refs, &b.parameter_values, "set parameters")?;
-        set(inst, &b.initial, &pose[..b.initial.len()], "set the initial pose")?;
+        set(
+            inst,
+            &b.parameter_refs,
+            &b.parameter_values,
+            "set parameters",
+        )?;
+        set(
+            inst,
+            &b.initial,
+            &pose[..b.initial.len()],
+            "set the initial pose",
+        )?;
         inst.initialise(t)?;
         let n = b.outputs.len();
         inst.get_reals(&b.outputs, &mut self.out[i][..n])
@@ -238,7 +248,9 @@ impl VehicleModel for FmuVehicles {
     fn measure(&self, i: usize, cmd: [f64; 2]) -> Measured {
         let o = &self.out[i];
         let (theta, speed, applied) = match &self.kind {
-            Kind::Qball(_) if !self.binding.has_heading() => (o[3].atan2(o[2]), o[2].hypot(o[3]), cmd),
+            Kind::Qball(_) if !self.binding.has_heading() => {
+                (o[3].atan2(o[2]), o[2].hypot(o[3]), cmd)
+            }
             Kind::Qball(_) => (o[4], o[5], cmd),
             // What the vehicle applies: the plant enforces the bounds.
             Kind::Unicycle(u) => (o[4], o[5], u.clamp(cmd)),

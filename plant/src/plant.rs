@@ -301,7 +301,8 @@ impl<M: VehicleModel> Vehicles<M> {
                 | K::SensorBias
                 | K::SensorStuck
                 | K::Garbage)
-        ) || (matches!(cmd.fault_kind(), Ok(K::WindGust)) && self.model.takes_acceleration());
+        ) || (matches!(cmd.fault_kind(), Ok(K::WindGust))
+            && self.model.takes_acceleration());
         if cmd.source != fault_source::INJECT || !plant_kind {
             return false;
         }

@@ -65,16 +65,16 @@ impl FmuMap {
 
     /// Fills every key left out with the shipped FMUs' name for `vehicle`.
     pub fn resolve(&mut self, vehicle: Vehicle) {
-        let (cmd, heading, initial, constants): (&[&str], &[&str], &[&str], &[&str]) =
-            match vehicle {
-                Vehicle::Qball => (&["X_d", "Y_d"], &[], &["x0", "y0"], &QBALL_CONSTANTS),
-                Vehicle::Unicycle => (
-                    &["omega", "accel"],
-                    &["theta", "V"],
-                    &["x0", "y0", "theta0", "V0"],
-                    &UNICYCLE_CONSTANTS,
-                ),
-            };
+        let (cmd, heading, initial, constants): (&[&str], &[&str], &[&str], &[&str]) = match vehicle
+        {
+            Vehicle::Qball => (&["X_d", "Y_d"], &[], &["x0", "y0"], &QBALL_CONSTANTS),
+            Vehicle::Unicycle => (
+                &["omega", "accel"],
+                &["theta", "V"],
+                &["x0", "y0", "theta0", "V0"],
+                &UNICYCLE_CONSTANTS,
+            ),
+        };
         let fill = |k: &mut Option<Vec<String>>, v: &[&str]| {
             if k.is_none() {
                 *k = names(v);
@@ -163,11 +163,15 @@ pub fn validate(s: &Scenario) -> Result<(), Invalid> {
                 .into()
         })?;
         for (i, f) in s.fault.iter().enumerate() {
-            check(f.kind != FaultKind::WindGust, &format!("fault[{i}].kind"), || {
-                "= \"wind_gust\" needs an FMU that takes an external acceleration: \
+            check(
+                f.kind != FaultKind::WindGust,
+                &format!("fault[{i}].kind"),
+                || {
+                    "= \"wind_gust\" needs an FMU that takes an external acceleration: \
                  plant.fmu_map.acceleration is []"
-                    .into()
-            })?;
+                        .into()
+                },
+            )?;
         }
     }
     Ok(())
@@ -211,12 +215,16 @@ fn validate_map(m: &FmuMap, vehicle: Vehicle) -> Result<(), Invalid> {
         &QBALL_CONSTANTS
     };
     for c in m.constants.as_deref().unwrap_or(&[]) {
-        check(fields.contains(&c.as_str()), "plant.fmu_map.constants", || {
-            format!(
-                "\"{c}\" is not a constant of the vehicle: allowed {}",
-                fields.join(", ")
-            )
-        })?;
+        check(
+            fields.contains(&c.as_str()),
+            "plant.fmu_map.constants",
+            || {
+                format!(
+                    "\"{c}\" is not a constant of the vehicle: allowed {}",
+                    fields.join(", ")
+                )
+            },
+        )?;
     }
     Ok(())
 }
@@ -297,7 +305,10 @@ mod tests {
         let e = err("[plant.fmu_map]\ncommand = [\"a\", \"b\"]\n", &[]);
         assert_eq!(e.key.as_deref(), Some("plant.fmu_map"));
         assert!(e.message.contains("plant.fmu is not"), "{e}");
-        let e = err("[plant]\nfmu = \"q.fmu\"\n[plant.fmu_map]\ncommand = [\"a\"]\n", &[]);
+        let e = err(
+            "[plant]\nfmu = \"q.fmu\"\n[plant.fmu_map]\ncommand = [\"a\"]\n",
+            &[],
+        );
         assert_eq!(e.key.as_deref(), Some("plant.fmu_map.command"));
         assert_eq!(e.line, Some(4));
         assert!(e.message.contains("allowed 2"), "{e}");

@@ -1325,7 +1325,10 @@ fn unknown_key(key: &str) -> Option<String> {
     if known.iter().any(|k| k == key) {
         return None;
     }
-    if key.strip_prefix("plant.fmu_parameters.").is_some_and(|n| !n.contains('.')) {
+    if key
+        .strip_prefix("plant.fmu_parameters.")
+        .is_some_and(|n| !n.contains('.'))
+    {
         // The FMU's own parameter names: the importer checks them against the FMU.
         return None;
     }

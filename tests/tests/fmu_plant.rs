@@ -46,7 +46,11 @@ fn fmu(name: &str) -> PathBuf {
         panic!("{e}");
     }
     let path = workspace().join("fmus/build").join(name);
-    assert!(path.is_file(), "make -C fmus did not build {}", path.display());
+    assert!(
+        path.is_file(),
+        "make -C fmus did not build {}",
+        path.display()
+    );
     path
 }
 
@@ -142,7 +146,10 @@ fn faulted(vehicle: &str, fmu: Option<&Path>) -> String {
 #[test]
 fn a_gust_a_landing_and_a_take_off_through_the_fmu_are_the_built_in_plants() {
     let _guard = lock();
-    for (vehicle, file) in [("qball", "qball-fmi3.fmu"), ("unicycle", "unicycle-fmi2.fmu")] {
+    for (vehicle, file) in [
+        ("qball", "qball-fmi3.fmu"),
+        ("unicycle", "unicycle-fmi2.fmu"),
+    ] {
         let f = fmu(file);
         let scratch = Scratch::new("ffault");
         let (a, b) = (scratch.path("ours.toml"), scratch.path("fmu.toml"));
@@ -155,7 +162,10 @@ fn a_gust_a_landing_and_a_take_off_through_the_fmu_are_the_built_in_plants() {
         let s1 = &read_record(&theirs).states[1];
         let landed = s1.iter().position(|r| r.flags & LANDED != 0);
         let again = landed.and_then(|k| s1[k..].iter().position(|r| r.flags & LANDED == 0));
-        assert!(landed.is_some() && again.is_some(), "{vehicle}: UAV 1 did not land and take off");
+        assert!(
+            landed.is_some() && again.is_some(),
+            "{vehicle}: UAV 1 did not land and take off"
+        );
         assert_same_csv(&ours, &theirs);
     }
 }
@@ -235,7 +245,11 @@ fn an_fmu_without_a_binary_for_this_platform_is_refused_naming_the_folders() {
     let f = fmu("no-binary-fmi2.fmu");
     refused_paper(
         &[format!("plant.fmu={}", f.display())],
-        &["no-binary-fmi2.fmu", "no binary for this platform", "binaries/linux64/"],
+        &[
+            "no-binary-fmi2.fmu",
+            "no binary for this platform",
+            "binaries/linux64/",
+        ],
     );
 }
 
@@ -307,13 +321,16 @@ fn print_scenario_shows_the_fmu_settings_resolved() {
         .unwrap();
     let said = text(&out);
     assert!(out.status.success(), "{said}");
-    let expected = std::path::absolute(workspace().join("scenarios/../fmus/build/qball-fmi2.fmu"))
-        .unwrap();
+    let expected =
+        std::path::absolute(workspace().join("scenarios/../fmus/build/qball-fmi2.fmu")).unwrap();
     assert!(
         said.contains(&format!("fmu = \"{}\"", expected.display())),
         "{said}"
     );
-    let map = said.split("[plant.fmu_map]").nth(1).expect("a [plant.fmu_map] table");
+    let map = said
+        .split("[plant.fmu_map]")
+        .nth(1)
+        .expect("a [plant.fmu_map] table");
     let squeezed: String = map.split_whitespace().collect();
     assert!(squeezed.contains(r#"command=["X_d","Y_d",]"#), "{said}");
     assert!(

@@ -87,9 +87,7 @@ fn run(args: Args) -> Result<(), String> {
             encircle_fmu::simulate(&fmu, &sim, &mut csv).map_err(|e| e.to_string())?;
             if a.out.as_os_str() == "-" {
                 use std::io::Write;
-                std::io::stdout()
-                    .write_all(&csv)
-                    .map_err(|e| e.to_string())
+                std::io::stdout().write_all(&csv).map_err(|e| e.to_string())
             } else {
                 std::fs::write(&a.out, csv).map_err(|e| format!("{}: {e}", a.out.display()))
             }

@@ -3,8 +3,9 @@
 //! one benchmark run: the built-in model, and one FMU co-simulation instance per UAV
 //! ([`FmuVehicles`]: set inputs, doStep, get outputs, per UAV per tick). Per tick: every UAV's
 //! setpoint taken, the step, and the N state entries written; no IPC (the transport's cost is
-//! the same for both). In a realtime run the FMU's step is inside the plant's tick, between
-//! the wake-up and the publish, so the plant's lateness figures already count it.
+//! the same for both). In a realtime run these steps run inside the plant's tick, between its
+//! wake-up and its publish (plant/src/plant.rs `run_realtime`), so the plant's lateness counts
+//! them once they push the next wake-up late (docs/ARCHITECTURE.md §4.1.2).
 
 use std::path::PathBuf;
 use std::process::ExitCode;

@@ -300,9 +300,9 @@ impl<M: VehicleModel> Vehicles<M> {
                 | K::SensorNoise
                 | K::SensorBias
                 | K::SensorStuck
-                | K::Garbage
-                | K::WindGust)
-        );
+                | K::Garbage)
+        ) || (matches!(cmd.fault_kind(), Ok(K::WindGust))
+            && self.model.takes_acceleration());
         if cmd.source != fault_source::INJECT || !plant_kind {
             return false;
         }
@@ -802,7 +802,7 @@ pub fn run_with<M: VehicleModel>(
     let control_rx = domain.control_rx(&node)?;
     let fault_rx = domain.fault_rx(&node)?;
     let mut vehicles = Vehicles::with_model(scenario, model);
-    declare_faults(domain);
+    declare_faults(domain, vehicles.model.takes_acceleration());
     if !lockstep {
         encircle_runtime::rt::apply_or_warn("plant", &scenario.timing.realtime);
     }
@@ -849,10 +849,13 @@ pub fn run_with<M: VehicleModel>(
     Ok(report)
 }
 
-/// The plant-side fault kinds this plant applies, every one (docs/PROTOCOL.md §3.8), into the
-/// run directory's `plant_faults`, before tick 0: the monitor measures recoveries of those only.
-fn declare_faults(domain: &Domain) {
-    let kinds = FaultKind::ALL.into_iter().filter(|k| k.is_plant_side());
+/// The plant-side fault kinds this plant applies (docs/PROTOCOL.md §3.8), into the run
+/// directory's `plant_faults`, before tick 0: the monitor measures recoveries of those only.
+/// Every one, but `wind_gust` for vehicles that take no external acceleration.
+fn declare_faults(domain: &Domain, gusts: bool) {
+    let kinds = (FaultKind::ALL.into_iter())
+        .filter(|k| k.is_plant_side())
+        .filter(|&k| gusts || k != FaultKind::WindGust);
     let text: String = kinds.map(|k| format!("{}\n", k.name())).collect();
     let path = domain.run_dir().plant_faults();
     if let Err(e) = std::fs::write(&path, text) {

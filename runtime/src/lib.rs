@@ -32,6 +32,7 @@ mod diagnose;
 pub mod event;
 pub mod expect;
 pub mod fault;
+pub mod fmu;
 pub mod geometry;
 pub mod grid;
 pub mod msg;

@@ -11,7 +11,8 @@ CC ?= cc
 SHELL := /bin/bash
 PYTHON ?= python3
 CFLAGS ?= -O2
-CFLAGS += -std=c11 -fPIC -ffp-contract=off -fvisibility=hidden -Wall -Wextra
+# What every build needs, whatever CFLAGS the command line gives.
+FMU_CFLAGS := -std=c11 -fPIC -ffp-contract=off -fvisibility=hidden -Wall -Wextra
 BUILD := build
 
 # The platform folders an importer looks in (FMI 2.0: linux64; FMI 3.0: <arch>-linux).
@@ -34,7 +35,7 @@ $(BUILD)/$(1)/described: models/$(2).json describe.py
 	touch $$@
 
 $(BUILD)/$(1)/$(2).so: src/$(2).c src/fmi$(3).c include/fmi$(3)_abi.h $(COMMON) $(BUILD)/$(1)/described
-	$(CC) $(CFLAGS) -shared -Iinclude -Isrc -I$(BUILD)/$(1) -o $$@ src/$(2).c src/fmi$(3).c \
+	$(CC) $(CFLAGS) $(FMU_CFLAGS) -shared -Iinclude -Isrc -I$(BUILD)/$(1) -o $$@ src/$(2).c src/fmi$(3).c \
 	    src/instance.c -lm
 
 $(BUILD)/$(1).fmu: $(BUILD)/$(1)/described $(if $(5),$(BUILD)/$(1)/$(2).so)
@@ -64,11 +65,11 @@ abi-check: $(BUILD)/qball-fmi2/described $(BUILD)/me-only-fmi2/described \
 	@test -n "$(OFFICIAL)" && test -f "$(OFFICIAL)/fmi2Functions.h" && \
 	    test -f "$(OFFICIAL)/fmi3Functions.h" || \
 	    { echo "abi-check: OFFICIAL=$(OFFICIAL) has no fmi2Functions.h and fmi3Functions.h"; exit 2; }
-	$(CC) $(CFLAGS) -Werror -c -o /dev/null -I$(OFFICIAL) -include fmi2Functions.h -Iinclude \
+	$(CC) $(CFLAGS) $(FMU_CFLAGS) -Werror -c -o /dev/null -I$(OFFICIAL) -include fmi2Functions.h -Iinclude \
 	    -Isrc -I$(BUILD)/qball-fmi2 src/fmi2.c
-	$(CC) $(CFLAGS) -Werror -c -o /dev/null -I$(OFFICIAL) -include fmi2Functions.h -Iinclude \
+	$(CC) $(CFLAGS) $(FMU_CFLAGS) -Werror -c -o /dev/null -I$(OFFICIAL) -include fmi2Functions.h -Iinclude \
 	    -Isrc -I$(BUILD)/me-only-fmi2 src/fmi2.c
-	$(CC) $(CFLAGS) -Werror -c -o /dev/null -I$(OFFICIAL) -include fmi3Functions.h -Iinclude \
+	$(CC) $(CFLAGS) $(FMU_CFLAGS) -Werror -c -o /dev/null -I$(OFFICIAL) -include fmi3Functions.h -Iinclude \
 	    -Isrc -I$(BUILD)/qball-fmi3 src/fmi3.c
 	@for pair in 2:$(BUILD)/qball-fmi2/qball.so 2:$(BUILD)/me-only-fmi2/bouncing_ball.so \
 	             3:$(BUILD)/qball-fmi3/qball.so; do \

@@ -43,7 +43,7 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
                               fmi2Boolean loggingOn) {
     (void)fmuResourceLocation, (void)visible;
     if (!functions) return NULL;
-    Instance probe = {.sink = sink, .logger = (void *)functions->logger,
+    Instance probe = {.sink = sink, .logger = (void (*)(void))functions->logger,
                       .env = functions->componentEnvironment};
     instance_start(&probe, instanceName, loggingOn);
     int wanted = fmuType == fmi2CoSimulation ? HAS_CO_SIMULATION

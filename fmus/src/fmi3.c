@@ -49,7 +49,7 @@ fmi3Instance fmi3InstantiateCoSimulation(
     (void)resourcePath, (void)visible, (void)earlyReturnAllowed;
     (void)requiredIntermediateVariables, (void)intermediateUpdate;
     const char *f = "fmi3InstantiateCoSimulation";
-    Instance probe = {.sink = sink, .logger = (void *)logMessage, .env = env};
+    Instance probe = {.sink = sink, .logger = (void (*)(void))logMessage, .env = env};
     instance_start(&probe, instanceName, loggingOn);
     if (!instantiationToken || strcmp(instantiationToken, INSTANTIATION_TOKEN) != 0) {
         instance_fail(&probe, f,
@@ -79,7 +79,7 @@ fmi3Instance fmi3InstantiateModelExchange(fmi3String instanceName, fmi3String in
                                           fmi3Boolean loggingOn, fmi3InstanceEnvironment env,
                                           fmi3LogMessageCallback logMessage) {
     (void)instantiationToken, (void)resourcePath, (void)visible;
-    Instance probe = {.sink = sink, .logger = (void *)logMessage, .env = env};
+    Instance probe = {.sink = sink, .logger = (void (*)(void))logMessage, .env = env};
     instance_start(&probe, instanceName, loggingOn);
     instance_fail(&probe, "fmi3InstantiateModelExchange", NO_ME);
     return NULL;
@@ -92,7 +92,7 @@ fmi3Instance fmi3InstantiateScheduledExecution(
     fmi3LockPreemptionCallback lockPreemption, fmi3UnlockPreemptionCallback unlockPreemption) {
     (void)instantiationToken, (void)resourcePath, (void)visible;
     (void)clockUpdate, (void)lockPreemption, (void)unlockPreemption;
-    Instance probe = {.sink = sink, .logger = (void *)logMessage, .env = env};
+    Instance probe = {.sink = sink, .logger = (void (*)(void))logMessage, .env = env};
     instance_start(&probe, instanceName, loggingOn);
     instance_fail(&probe, "fmi3InstantiateScheduledExecution",
                   "this FMU has no scheduled-execution interface");

@@ -22,7 +22,7 @@ static const char *mode_name(Mode m) {
 }
 
 void instance_start(Instance *in, const char *name, int logging) {
-    snprintf(in->name, sizeof in->name, "%s", name ? name : "");
+    if (name != in->name) snprintf(in->name, sizeof in->name, "%s", name ? name : "");
     in->mode = MODE_INSTANTIATED;
     in->logging = logging;
     in->stale = 1;

@@ -38,7 +38,8 @@ struct Instance {
     double v[N_VARIABLES];
     LogSink sink;
     void *env;           /* the importer's environment pointer, handed back to its logger */
-    void *logger;        /* the importer's logger (the wrapper knows its type) */
+    void (*logger)(void); /* the importer's logger, as a generic function pointer (the wrapper
+                           * knows its type) */
     void (*release)(void *); /* frees this block (FMI 2.0's freeMemory, or free) */
 };
 
@@ -50,6 +51,7 @@ typedef struct {
     double v[N_VARIABLES];
 } Snapshot;
 
+/* Start values, Instantiated (also fmi2Reset / fmi3Reset, with the instance's own name). */
 void instance_start(Instance *in, const char *name, int logging);
 int instance_fail(const Instance *in, const char *function, const char *fmt, ...)
     __attribute__((format(printf, 3, 4)));

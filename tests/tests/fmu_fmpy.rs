@@ -35,11 +35,11 @@ const DYADIC_STEP: f64 = 1.0 / 128.0;
 const PLANT_STEP: f64 = 0.01;
 
 /// How far `encircle fmu simulate` (steps of exactly H) and FMPy (steps of (n+1)·H − n·H) may
-/// drift apart over 3 s at H = 10 ms: each of FMPy's steps is off H by at most a few ulp of
-/// n·H (below 1e-17 s here), which moves states of order 1 by about 1e-16 per step; 300 steps
-/// and the bouncing ball's impact times (where a velocity of ~4 m/s meets the change of step)
-/// stay far below 1e-9. Measured: see the report in the test's output.
-const PLANT_RATE_TOLERANCE: f64 = 1e-9;
+/// drift apart over 3 s at H = 10 ms. Each of FMPy's steps is off H by a few ulp of n·H (below
+/// 1e-17 s here), which moves a state of order 1 by about 1e-16 a step; over 300 steps, and
+/// with the bouncing ball's impacts (~4 m/s meeting the shifted step), FMPy against FMPy's own
+/// exact steps measured at most 1.5e-14 (qball 4.4e-16, unicycle 1.0e-14, ball 1.5e-14).
+const PLANT_RATE_TOLERANCE: f64 = 1e-12;
 
 fn python() -> String {
     python_with("fmpy", FMPY, "our FMUs against FMPy")

@@ -87,8 +87,8 @@ struct Table {
 
 impl Table {
     fn read(path: &Path) -> Self {
-        let body = std::fs::read_to_string(path)
-            .unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+        let body =
+            std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
         let mut lines = body.lines();
         let names: Vec<String> = lines
             .next()
@@ -140,12 +140,36 @@ const UNICYCLE_IN: &[(&str, f64)] = &[("omega", 0.8), ("accel", 0.1), ("a_x", 0.
 const BALL: &[(&str, f64)] = &[("h0", 1.0), ("e", 0.7)];
 
 const CASES: &[Case] = &[
-    Case { fmu: "qball-fmi2", params: QBALL, inputs: QBALL_IN },
-    Case { fmu: "qball-fmi3", params: QBALL, inputs: QBALL_IN },
-    Case { fmu: "unicycle-fmi2", params: UNICYCLE, inputs: UNICYCLE_IN },
-    Case { fmu: "unicycle-fmi3", params: UNICYCLE, inputs: UNICYCLE_IN },
-    Case { fmu: "bouncing-ball-fmi2", params: BALL, inputs: &[] },
-    Case { fmu: "bouncing-ball-fmi3", params: BALL, inputs: &[] },
+    Case {
+        fmu: "qball-fmi2",
+        params: QBALL,
+        inputs: QBALL_IN,
+    },
+    Case {
+        fmu: "qball-fmi3",
+        params: QBALL,
+        inputs: QBALL_IN,
+    },
+    Case {
+        fmu: "unicycle-fmi2",
+        params: UNICYCLE,
+        inputs: UNICYCLE_IN,
+    },
+    Case {
+        fmu: "unicycle-fmi3",
+        params: UNICYCLE,
+        inputs: UNICYCLE_IN,
+    },
+    Case {
+        fmu: "bouncing-ball-fmi2",
+        params: BALL,
+        inputs: &[],
+    },
+    Case {
+        fmu: "bouncing-ball-fmi3",
+        params: BALL,
+        inputs: &[],
+    },
 ];
 
 fn assignments(pairs: &[(&str, f64)]) -> Vec<String> {
@@ -158,7 +182,9 @@ fn fmpy_run(py: &str, how: &str, case: &Case, h: f64, stop: f64, dir: &Scratch) 
     let out = dir.path(&format!("fmpy-{how}-{}.csv", case.fmu));
     let (path, h, stop) = (fmu(case.fmu), h.to_string(), stop.to_string());
     let mut args = vec![how, path.to_str().unwrap(), "--step", &h, "--stop", &stop];
-    let sets = assignments(case.params).into_iter().chain(assignments(case.inputs));
+    let sets = assignments(case.params)
+        .into_iter()
+        .chain(assignments(case.inputs));
     let sets: Vec<String> = sets.collect();
     for s in &sets {
         args.extend(["--set", s]);
@@ -181,8 +207,17 @@ fn encircle_run(case: &Case, h: f64, stop: f64, dir: &Scratch) -> Table {
     for i in assignments(case.inputs) {
         cmd.args(["--input", &i]);
     }
-    let o = cmd.arg("--out").arg(&out).output().expect("encircle fmu simulate");
-    assert!(o.status.success(), "encircle fmu simulate {}:\n{}", case.fmu, text(&o));
+    let o = cmd
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .expect("encircle fmu simulate");
+    assert!(
+        o.status.success(),
+        "encircle fmu simulate {}:\n{}",
+        case.fmu,
+        text(&o)
+    );
     Table::read(&out)
 }
 
@@ -190,8 +225,14 @@ fn encircle_run(case: &Case, h: f64, stop: f64, dir: &Scratch) -> Table {
 fn fmpy_finds_no_problem_in_any_of_our_fmus() {
     let py = python();
     let names = [
-        "qball-fmi2", "qball-fmi3", "unicycle-fmi2", "unicycle-fmi3", "bouncing-ball-fmi2",
-        "bouncing-ball-fmi3", "me-only-fmi2", "no-binary-fmi2",
+        "qball-fmi2",
+        "qball-fmi3",
+        "unicycle-fmi2",
+        "unicycle-fmi3",
+        "bouncing-ball-fmi2",
+        "bouncing-ball-fmi3",
+        "me-only-fmi2",
+        "no-binary-fmi2",
     ];
     let paths: Vec<String> = names.iter().map(|n| fmu(n).display().to_string()).collect();
     let mut args = vec!["validate"];
@@ -235,8 +276,17 @@ fn the_importer_matches_fmpy_to_the_last_bit_at_a_dyadic_step() {
     for case in CASES {
         let theirs = fmpy_run(&py, "simulate", case, DYADIC_STEP, 3.0, &dir);
         let ours = encircle_run(case, DYADIC_STEP, 3.0, &dir);
-        assert_eq!(ours.rows.len(), 385, "{}: 3 s of 1/128 s and t = 0", case.fmu);
-        assert_eq!(ours, theirs, "{}: encircle fmu simulate against FMPy", case.fmu);
+        assert_eq!(
+            ours.rows.len(),
+            385,
+            "{}: 3 s of 1/128 s and t = 0",
+            case.fmu
+        );
+        assert_eq!(
+            ours, theirs,
+            "{}: encircle fmu simulate against FMPy",
+            case.fmu
+        );
     }
 }
 
@@ -247,12 +297,20 @@ fn the_importer_matches_fmpy_within_round_off_at_the_plant_rate() {
         let theirs = fmpy_run(&py, "simulate", case, PLANT_STEP, 3.0, &dir);
         let ours = encircle_run(case, PLANT_STEP, 3.0, &dir);
         let worst = ours.max_difference(&theirs);
-        println!("{}: H = 10 ms, 3 s: max |encircle − FMPy| = {worst:e}", case.fmu);
+        println!(
+            "{}: H = 10 ms, 3 s: max |encircle − FMPy| = {worst:e}",
+            case.fmu
+        );
         assert!(worst <= PLANT_RATE_TOLERANCE, "{}: {worst:e}", case.fmu);
         // FMPy's steps of exactly H, through its own FMU classes, are the importer's to the bit.
         let exact = fmpy_run(&py, "steps", case, PLANT_STEP, 3.0, &dir);
         assert_eq!(ours.rows.len(), exact.rows.len(), "{}", case.fmu);
-        assert_eq!(ours.max_difference(&exact), 0.0, "{}: exact steps", case.fmu);
+        assert_eq!(
+            ours.max_difference(&exact),
+            0.0,
+            "{}: exact steps",
+            case.fmu
+        );
     }
 }
 
@@ -268,12 +326,19 @@ fn builtin(vehicle: Vehicle, case: &Case, h: f64, n: usize) -> Vec<Vec<f64>> {
     s.plant.initial = vec![[get(case.params, "x0"), get(case.params, "y0")]];
     let (cmd_names, theta0, v0) = match vehicle {
         Vehicle::Qball => (["X_d", "Y_d"], 0.0, 0.0),
-        Vehicle::Unicycle => (["omega", "accel"], get(case.params, "theta0"), get(case.params, "V0")),
+        Vehicle::Unicycle => (
+            ["omega", "accel"],
+            get(case.params, "theta0"),
+            get(case.params, "V0"),
+        ),
     };
     s.plant.unicycle.initial_heading = theta0;
     s.plant.unicycle.initial_speed = v0;
     let mut model = Builtin::new(&s);
-    let cmd = [get(case.inputs, cmd_names[0]), get(case.inputs, cmd_names[1])];
+    let cmd = [
+        get(case.inputs, cmd_names[0]),
+        get(case.inputs, cmd_names[1]),
+    ];
     let a = [get(case.inputs, "a_x"), get(case.inputs, "a_y")];
     let row = |model: &Builtin, k: usize| {
         let m = model.measure(0, cmd);
@@ -301,8 +366,15 @@ fn flies_the_builtin_model(vehicle: Vehicle, case: &Case) {
         assert_eq!(fmpy.rows.len(), want.len(), "{} {how}", case.fmu);
         for (k, (got, want)) in fmpy.rows.iter().zip(&want).enumerate() {
             // to_bits: equal to the last bit (and -0.0 is not 0.0).
-            let same = got.iter().zip(want).all(|(a, b)| a.to_bits() == b.to_bits());
-            assert!(same, "{} {how} step {k}: FMU {got:?}, built-in {want:?}", case.fmu);
+            let same = got
+                .iter()
+                .zip(want)
+                .all(|(a, b)| a.to_bits() == b.to_bits());
+            assert!(
+                same,
+                "{} {how} step {k}: FMU {got:?}, built-in {want:?}",
+                case.fmu
+            );
         }
     }
 }
@@ -345,11 +417,19 @@ fn the_bouncing_ball_bounces_where_its_parabola_meets_the_floor() {
         let (t, h) = (run.column("time"), run.column("h"));
         let mut worst = 0.0f64;
         for row in &run.rows {
-            assert!(row[h] >= 0.0, "{}: below the floor at t = {}", case.fmu, row[t]);
+            assert!(
+                row[h] >= 0.0,
+                "{}: below the floor at t = {}",
+                case.fmu,
+                row[t]
+            );
             worst = worst.max((row[h] - ball_height(1.0, 9.81, 0.7, 0.1, row[t])).abs());
         }
         let v = run.column("v");
-        let bounces = run.rows.windows(2).filter(|w| w[0][v] < 0.0 && w[1][v] > 0.0);
+        let bounces = run
+            .rows
+            .windows(2)
+            .filter(|w| w[0][v] < 0.0 && w[1][v] > 0.0);
         assert!(bounces.count() >= 5, "{}: the ball bounces", case.fmu);
         assert!(worst < 1e-9, "{}: {worst:e} m from the parabolas", case.fmu);
     }

@@ -4,6 +4,8 @@ built-in models.
 
     fmpy_check.py simulate FMU --step H --stop T [--set NAME=VALUE]... --out CSV
         fmpy.simulate_fmu(fmi_type='CoSimulation', step_size=H, output_interval=H, ...)
+        (with --model-exchange [--tolerance R]: FMPy's CVode on the FMU's model-exchange
+        interface, output every H)
     fmpy_check.py steps FMU --step H --stop T [--set NAME=VALUE]... --out CSV
         FMPy's own FMU2Slave / FMU3Slave, doStep(k H, H) for k = 0, 1, ... (every step exactly H)
     fmpy_check.py validate FMU...      fmpy.validation.validate_fmu: no problem in any
@@ -50,8 +52,13 @@ def parse_sets(pairs):
 def simulate(a):
     md = read_model_description(a.fmu)
     names = [v.name for v in outputs(md)]
-    r = simulate_fmu(a.fmu, fmi_type="CoSimulation", step_size=a.step, output_interval=a.step,
-                     stop_time=a.stop, start_values=parse_sets(a.set), output=names)
+    if a.model_exchange:
+        # FMPy's own solver (CVode) integrates the model and locates its events.
+        kind = dict(fmi_type="ModelExchange", relative_tolerance=a.tolerance)
+    else:
+        kind = dict(fmi_type="CoSimulation", step_size=a.step)
+    r = simulate_fmu(a.fmu, output_interval=a.step, stop_time=a.stop,
+                     start_values=parse_sets(a.set), output=names, **kind)
     write_csv(a.out, names, ([row[n] for n in ["time"] + names] for row in r))
 
 
@@ -222,6 +229,10 @@ def main():
         s.add_argument("--stop", type=float, required=True)
         s.add_argument("--set", action="append", default=[])
         s.add_argument("--out", required=True)
+    sim = sub.choices["simulate"]
+    sim.add_argument("--model-exchange", action="store_true",
+                     help="simulate the model-exchange interface (--step is the output interval)")
+    sim.add_argument("--tolerance", type=float, help="the ME solver's relative tolerance")
     sub.add_parser("validate").add_argument("fmu", nargs="+")
     sub.add_parser("behaviour").add_argument("fmu")
     sub.add_parser("headers")

@@ -11,7 +11,9 @@
 //!   H = 0.01 in the last bits (the bound is in [`PLANT_RATE_TOLERANCE`]).
 //! - The Qball-X4 and unicycle FMUs, driven by FMPy, fly exactly the built-in models
 //!   (`encircle_plant::Builtin`) to the bit, at 10 ms steps and at a dyadic step.
-//! - The bouncing ball's bounces, located inside doStep, fall where the parabola meets the floor.
+//! - The bouncing ball's bounces, located inside doStep, fall where the parabola meets the floor;
+//!   its model-exchange FMU, integrated by FMPy's CVode (which locates the events through the
+//!   FMU's event indicator), stays within the solver's tolerance of the same parabolas.
 //!
 //! The interpreter is `ENCIRCLE_PYTHON` (see `encircle_tests::python_with`) with `fmpy`; without
 //! it these tests fail, naming the pip command that installs it. The FMUs are built first by
@@ -433,4 +435,36 @@ fn the_bouncing_ball_bounces_where_its_parabola_meets_the_floor() {
         assert!(bounces.count() >= 5, "{}: the ball bounces", case.fmu);
         assert!(worst < 1e-9, "{}: {worst:e} m from the parabolas", case.fmu);
     }
+}
+
+#[test]
+fn fmpys_solver_bounces_the_model_exchange_ball_on_the_same_parabolas() {
+    let (py, dir) = (python(), Scratch::new("fmu-ball-me"));
+    let (path, out) = (fmu("me-only-fmi2"), dir.path("me.csv"));
+    let args = [
+        "simulate",
+        path.to_str().unwrap(),
+        "--model-exchange",
+        "--tolerance",
+        "1e-8",
+        "--step",
+        "0.01",
+        "--stop",
+        "3",
+        "--out",
+        out.to_str().unwrap(),
+    ];
+    fmpy_check(&py, &args);
+    let run = Table::read(&out);
+    let (t, h) = (run.column("time"), run.column("h"));
+    let off = |row: &Vec<f64>| (row[h] - ball_height(1.0, 9.81, 0.7, 0.1, row[t])).abs();
+    let worst = run.rows.iter().map(off).fold(0.0, f64::max);
+    // CVode at a relative tolerance of 1e-8 measured 1.3e-7 m; the bound leaves a margin for
+    // another CVode build, and is far below the ~4 cm of a bounce found one 10 ms output
+    // interval late (at ~4 m/s).
+    assert!(
+        run.rows.len() >= 300 && worst < 1e-5,
+        "{} rows, {worst:e} m",
+        run.rows.len()
+    );
 }

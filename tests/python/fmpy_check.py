@@ -213,6 +213,15 @@ def behaviour(a):
     two.free()
     print(f"{os.path.basename(a.fmu)}: bad input refused and logged ({said[0]!r}), "
           "instances apart, FMU state and reset exact")
+    for bad in a.bad_parameter:
+        # A finite parameter out of its range is refused when Initialization Mode ends.
+        name = bad.partition("=")[0]
+        three = Instance(a.fmu, md, unzipped, "three")
+        status = refused(lambda: three.init(parse_sets([bad])))
+        said = [m for s, m in three.log.lines if name in m]
+        assert status == 3 and said, f"{bad}: status {status}, log {three.log.lines}"
+        three.fmu.freeInstance()
+        print(f"{os.path.basename(a.fmu)}: {bad} refused ({said[0]!r})")
 
 
 def headers(_):
@@ -234,7 +243,10 @@ def main():
                      help="simulate the model-exchange interface (--step is the output interval)")
     sim.add_argument("--tolerance", type=float, help="the ME solver's relative tolerance")
     sub.add_parser("validate").add_argument("fmu", nargs="+")
-    sub.add_parser("behaviour").add_argument("fmu")
+    b = sub.add_parser("behaviour")
+    b.add_argument("fmu")
+    b.add_argument("--bad-parameter", action="append", default=[],
+                   help="NAME=VALUE, a parameter out of its range that initialisation refuses")
     sub.add_parser("headers")
     a = p.parse_args()
     {"simulate": simulate, "steps": steps, "validate": validate, "behaviour": behaviour,

@@ -266,9 +266,22 @@ fn our_fmi_headers_are_the_standards() {
 fn our_fmus_refuse_bad_input_keep_instances_apart_and_restore_states() {
     let py = python();
     for case in CASES {
-        let o = fmpy_check(&py, &["behaviour", fmu(case.fmu).to_str().unwrap()]);
+        let path = fmu(case.fmu);
+        let mut args = vec!["behaviour", path.to_str().unwrap()];
+        // Finite parameters out of their ranges, refused when Initialization Mode ends.
+        match case.fmu.split("-fmi").next() {
+            Some("unicycle") => args.extend(["--bad-parameter", "v_min=0.6"]),
+            Some("bouncing-ball") => args.extend(["--bad-parameter", "g=-1"]),
+            _ => {}
+        }
+        let o = fmpy_check(&py, &args);
         let said = String::from_utf8_lossy(&o.stdout);
         assert!(said.contains("not a finite number"), "{said}");
+        assert_eq!(
+            said.matches("refused (").count(),
+            args.len() / 2 - 1,
+            "{said}"
+        );
     }
 }
 

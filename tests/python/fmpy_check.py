@@ -31,7 +31,9 @@ from fmpy.fmi3 import FMU3Slave, fmi3LogMessageCallback
 
 
 def outputs(md):
-    return [v for v in md.modelVariables if v.causality == "output"]
+    """The outputs FMPy records: every one but strings, binaries and clocks."""
+    return [v for v in md.modelVariables
+            if v.causality == "output" and v.type not in ("String", "Binary", "Clock")]
 
 
 def write_csv(path, names, rows):

@@ -206,6 +206,40 @@ struct Relay {
     stats: Stats,
 }
 
+impl Relay {
+    /// The relay of `host`'s tunnel at its start: nothing relayed yet; its fault and lifecycle
+    /// ports on the tunnel's `reports` node.
+    fn new(
+        scenario: &Scenario,
+        domain: &Domain,
+        host: &Host,
+        reports: &Node<Svc>,
+        wanted: Wanted,
+        refusals: Arc<Refusals>,
+        doorbell: Doorbell,
+    ) -> Result<Self, String> {
+        let err = |e: encircle_runtime::service::TransportError| e.to_string();
+        Ok(Self {
+            wanted,
+            complete: false,
+            started_ns: monotonic_ns(),
+            last_discovery_ns: 0,
+            warned_missing: false,
+            cuts: Cuts::of(scenario, host.index),
+            faults: domain.fault_rx(reports).map_err(err)?,
+            events: domain.lifecycle_tx(reports).map_err(err)?,
+            last_tick: None,
+            tick_ns: scenario.tick_ns(),
+            refusals,
+            refusals_seen: 0,
+            uav: host.uav(scenario),
+            ready_file: domain.run_dir().tunnel_ready(),
+            doorbell,
+            stats: Stats::new(),
+        })
+    }
+}
+
 /// Runs the tunnel of `host` until SIGTERM; `stats`: where to write its figures at the end.
 pub fn run(
     scenario: &Scenario,
@@ -264,25 +298,7 @@ pub fn run(
         Role::Spoke { connect } => connect,
     };
     tracing::info!(run = %domain.run_id(), host = %host.name, endpoint = %config::endpoint(ep, tls.is_some()), "tunnel up");
-    let now = monotonic_ns();
-    let mut relay = Relay {
-        wanted,
-        complete: false,
-        started_ns: now,
-        last_discovery_ns: 0,
-        warned_missing: false,
-        cuts: Cuts::of(scenario, host.index),
-        faults: domain.fault_rx(&reports).map_err(err)?,
-        events: domain.lifecycle_tx(&reports).map_err(err)?,
-        last_tick: None,
-        tick_ns: scenario.tick_ns(),
-        refusals,
-        refusals_seen: 0,
-        uav: host.uav(scenario),
-        ready_file: domain.run_dir().tunnel_ready(),
-        doorbell,
-        stats: Stats::new(),
-    };
+    let mut relay = Relay::new(scenario, domain, host, &reports, wanted, refusals, doorbell)?;
     let result = waitset.wait_and_process(|_| {
         let _ = link_wake.try_wait(|_| {});
         let _ = local.try_wait(|_| {});

@@ -406,6 +406,16 @@ impl Convergence {
         let eg = self.final_gap_err;
         assert!(eg <= gap_tol, "final gap error {eg}");
     }
+
+    /// What a bench's own plant or controller must reach in the paper case: every final radius
+    /// error under 0.02 m, the final gap error under 0.03 rad, and the gaps settled.
+    pub fn assert_bench_converged(&self) {
+        let r = &self.final_r_err;
+        assert!(r.iter().all(|e| *e < 0.02), "final radius errors {r:?}");
+        let g = self.final_gap_err;
+        assert!(g < 0.03, "final gap error {g}");
+        assert!(self.settle_gaps.is_some(), "the gaps never settled");
+    }
 }
 
 pub fn convergence(data: &RecordData, r_d: f64, phi_d: f64) -> Convergence {

@@ -203,14 +203,7 @@ fn the_cpp_agent_replaces_agent_1_and_the_formation_converges() {
     assert_eq!((one.mpc.releases, one.mpc.misses), (600, 0), "{one:?}");
     assert_eq!((one.inner.releases, one.inner.misses), (6000, 0), "{one:?}");
     assert!(summary.warnings.is_empty(), "{:?}", summary.warnings);
-    let c = convergence(&data, 1.5, 0.15);
-    assert!(
-        c.final_r_err.iter().all(|e| *e < 0.02),
-        "{:?}",
-        c.final_r_err
-    );
-    assert!(c.final_gap_err < 0.03, "{}", c.final_gap_err);
-    assert!(c.settle_gaps.is_some(), "the gaps never settled");
+    convergence(&data, 1.5, 0.15).assert_bench_converged();
 }
 
 /// `encircle conform plant --unicycle -- <the C example> {run_id}`: every case passes, bit for

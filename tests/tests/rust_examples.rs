@@ -61,13 +61,7 @@ fn assert_converged(data: &encircle_tests::RecordData) {
         );
     }
     assert!(summary.violations.is_empty(), "{:?}", summary.violations);
-    let c = convergence(data, 1.5, 0.15);
-    assert!(
-        c.final_r_err.iter().all(|e| *e < 0.02),
-        "{:?}",
-        c.final_r_err
-    );
-    assert!(c.final_gap_err < 0.03, "{}", c.final_gap_err);
+    convergence(data, 1.5, 0.15).assert_bench_converged();
 }
 
 /// The Rust plant: 6000 ticks, no UAV in failsafe, every release of every agent met.

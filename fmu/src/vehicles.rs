@@ -123,36 +123,21 @@ impl FmuVehicles {
         let b = &self.binding;
         let t = self.steps[i] as f64 * self.h;
         let inst = &mut self.instances[i];
-        let set = |inst: &mut Instance, vrs: &[u32], vals: &[f64], call| {
-            inst.set_reals(vrs, vals)
-                .map_err(|status| InstanceError::Call {
-                    path: self.fmu.path().to_path_buf(),
-                    instance: inst.name().to_string(),
-                    call,
-                    status,
-                })
+        let path = self.fmu.path();
+        let failed = |inst: &Instance, call, status| InstanceError::Call {
+            path: path.to_path_buf(),
+            instance: inst.name().to_string(),
+            call,
+            status,
         };
-        set(
-            inst,
-            &b.parameter_refs,
-            &b.parameter_values,
-            "set parameters",
-        )?;
-        set(
-            inst,
-            &b.initial,
-            &pose[..b.initial.len()],
-            "set the initial pose",
-        )?;
+        (inst.set_reals(&b.parameter_refs, &b.parameter_values))
+            .map_err(|status| failed(inst, "set parameters", status))?;
+        (inst.set_reals(&b.initial, &pose[..b.initial.len()]))
+            .map_err(|status| failed(inst, "set the initial pose", status))?;
         inst.initialise(t)?;
         let n = b.outputs.len();
-        inst.get_reals(&b.outputs, &mut self.out[i][..n])
-            .map_err(|status| InstanceError::Call {
-                path: self.fmu.path().to_path_buf(),
-                instance: inst.name().to_string(),
-                call: "get outputs",
-                status,
-            })
+        (inst.get_reals(&b.outputs, &mut self.out[i][..n]))
+            .map_err(|status| failed(inst, "get outputs", status))
     }
 
     fn fail(&mut self, i: usize, call: &'static str, status: &'static str) {
